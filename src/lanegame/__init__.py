@@ -1,0 +1,9 @@
+"""lanegame: learning structured driving strategies from demonstration.
+
+Implements the system of "Game-Theoretic Procedures for Learning Structured Strategies from
+Demonstration": Phase 1 learns one primitive policy per basis road with MWAL, Phase 2 composes
+them per road region by multiplicative-weights regret minimisation. Backends: the native grid
+road (``lanegame.grid``), highway-env and SUMO (``lanegame.adapters``).
+"""
+
+__version__ = "0.1.0"
