@@ -16,7 +16,7 @@ from .errors import UserError
 
 # Modules that provide ``register(subparsers)``; each adds its sub-commands.
 _COMMANDS = (
-    "lanegame.scenarios.commands",
+    "lanegame.evaluation.roads",
     "lanegame.grid.commands",
 )
 

@@ -1,0 +1,65 @@
+"""Figures (PNG, matplotlib Agg backend, headless).
+
+Figures are drawn on explicit :class:`matplotlib.figure.Figure` objects (no pyplot state), so
+they are safe in tests and worker processes. Each drawing function takes an ``Axes`` so that it
+can serve as a panel of a larger figure.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from ..runio import atomic_write_bytes
+from ..scenarios import Road
+
+# Terrain colours: a grey map over the full value range [-1, 1], so paved (+0.5) is light,
+# unpaved (-1) is black and intermediate terrain values show as intermediate greys.
+TERRAIN_CMAP = "gray"
+TERRAIN_RANGE = (-1.0, 1.0)
+REGION_LINE = {"color": "tab:orange", "linestyle": "--", "linewidth": 1.5}
+
+
+def draw_terrain(ax, road: Road, title: str | None = None) -> None:
+    """Draw ``road.terrain`` on ``ax``: rows top to bottom in driving order (row 1 at the top),
+    lanes 1..L left to right, dashed lines at region boundaries and region labels on the
+    right. ``title`` defaults to the road's name."""
+    n, lanes = road.terrain.shape
+    d = road.region_length
+    ax.imshow(road.terrain, cmap=TERRAIN_CMAP, vmin=TERRAIN_RANGE[0], vmax=TERRAIN_RANGE[1],
+              interpolation="nearest", aspect="equal",
+              extent=(-0.5, lanes - 0.5, n - 0.5, -0.5))
+    # thin cell borders, so single cells can be counted
+    ax.set_xticks(np.arange(-0.5, lanes, 1.0), minor=True)
+    ax.set_yticks(np.arange(-0.5, n, 1.0), minor=True)
+    ax.grid(which="minor", color="tab:gray", linewidth=0.4)
+    ax.tick_params(which="minor", length=0)
+    ax.set_xticks(range(lanes), [str(k + 1) for k in range(lanes)])
+    ax.set_xlabel("lane")
+    step = 1 if n <= 15 else d
+    yt = list(range(0, n, step))
+    ax.set_yticks(yt, [str(i + 1) for i in yt])
+    ax.set_ylabel("row (driving order)")
+    for r in range(1, road.n_regions):
+        ax.axhline(r * d - 0.5, **REGION_LINE)
+    for r in range(road.n_regions):
+        ax.text(lanes - 0.5 + 0.15, r * d + (d - 1) / 2, f"region {r + 1}", va="center",
+                ha="left", fontsize=8, clip_on=False)
+    ax.set_xlim(-0.5, lanes - 0.5)
+    ax.set_ylim(n - 0.5, -0.5)
+    ax.set_title(road.name if title is None else title)
+
+
+def save_terrain_png(road: Road, path: str | os.PathLike, dpi: int = 100) -> None:
+    """Write the terrain of ``road`` to the PNG file ``path`` (atomically)."""
+    n, lanes = road.terrain.shape
+    fig = Figure(figsize=(0.45 * lanes + 2.4, max(2.6, 0.3 * n + 1.3)), layout="constrained")
+    FigureCanvasAgg(fig)
+    draw_terrain(fig.add_subplot(), road)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    atomic_write_bytes(path, buf.getvalue())

@@ -1,0 +1,80 @@
+"""``lanegame roads [NAME|FILE|SUITE ...] [--png DIR]``: validate roads and list them.
+
+With no arguments, lists every built-in road. Each item is a built-in road name, a suite name
+(its evaluation roads), or a path to a road or suite file (format: :mod:`lanegame.scenarios`).
+Every road is validated before anything is written; ``--png DIR`` then draws one terrain
+picture per road, ``DIR/<name>.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pandas as pd
+
+from ..errors import UserError
+from ..runio import prepare_output_dir
+from ..scenarios import Road, builtin_road_names, resolve_roads
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "roads", help="validate and list roads; draw them with --png",
+        description=__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("items", nargs="*", metavar="NAME|FILE|SUITE",
+                   help="built-in road or suite name, or a .toml road/suite file "
+                        "(default: all built-in roads)")
+    p.add_argument("--png", metavar="DIR", help="write one terrain PNG per road into DIR")
+    p.set_defaults(func=run)
+
+
+def _unique(roads: list[Road]) -> list[Road]:
+    """Drop repeats of the same road; refuse two different roads with one name (their PNGs
+    would overwrite each other)."""
+    seen: dict[str, Road] = {}
+    out = []
+    for road in roads:
+        other = seen.get(road.name)
+        if other is None:
+            seen[road.name] = road
+            out.append(road)
+        elif other != road:
+            raise UserError(f"{road.source}: name: {road.name!r} is also the name of a "
+                            f"different road in {other.source}")
+    return out
+
+
+def roads_table(roads: list[Road]) -> pd.DataFrame:
+    """One row per road: name, size, regions, D, spawn p, paved fraction per lane
+    (``lane1``..), the spawn lane distribution and the source."""
+    max_lanes = max(r.lanes for r in roads)
+    rows = []
+    for r in roads:
+        row = {"name": r.name, "rows x lanes": f"{r.rows} x {r.lanes}",
+               "regions": r.n_regions, "D": r.region_length, "spawn p": r.spawn_probability}
+        frac = r.paved_fraction()
+        for k in range(max_lanes):
+            row[f"lane{k + 1}"] = float(frac[k]) if k < r.lanes else float("nan")
+        uniform = bool(np.allclose(r.lane_weights, 1.0 / r.lanes))
+        row["spawn lanes"] = "uniform" if uniform else " ".join(
+            f"{w:.2f}" for w in r.lane_weights)
+        row["source"] = r.source
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def run(args: argparse.Namespace) -> int:
+    roads = _unique(resolve_roads(args.items or builtin_road_names()))
+    table = roads_table(roads)
+    print(table.to_string(index=False, float_format=lambda x: f"{x:.2f}", na_rep="-"))
+    print("lane k: fraction of the lane's cells that are paved (terrain > 0)")
+    if args.png:
+        from .figures import save_terrain_png  # matplotlib only when drawing
+
+        out = prepare_output_dir(args.png, "--png")
+        for road in roads:
+            save_terrain_png(road, out / f"{road.name}.png")
+        print(f"wrote {len(roads)} PNG file(s) to {out}/")
+    return 0
