@@ -346,8 +346,12 @@ def _parse_terrain(text: str, lanes: int, source: str) -> np.ndarray:
     return np.array(grid, dtype=np.float64)
 
 
+def _is_suite_data(data: dict) -> bool:
+    return "terrain" not in data and ("roads" in data or "basis" in data)
+
+
 def _road_from_data(data: dict, source: str) -> Road:
-    if "terrain" not in data and "roads" in data:
+    if _is_suite_data(data):
         raise UserError(f"{source}: is a suite file, not a road file")
     _check_keys(data, _ROAD_REQUIRED, _ROAD_OPTIONAL, source, "road")
     name = _check_name(_get(data, "name", (str,), "a string", source), source)
@@ -507,7 +511,7 @@ def resolve_roads(items: list[str]) -> list[Road]:
         elif _looks_like_path(item):
             path = Path(item)
             data = _parse_toml(_read_text(path), item)
-            if "terrain" not in data and "roads" in data:
+            if _is_suite_data(data):
                 out.extend(_suite_from_data(data, item, path.parent).evaluation_roads())
             else:
                 out.append(_road_from_data(data, item))
