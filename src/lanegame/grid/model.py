@@ -1,0 +1,510 @@
+"""The exact Markov model of the thesis road (MODEL.md section 1, "the exact model").
+
+Rows are spawned independently: empty with probability ``1 - p``, a car in lane ``l`` with
+probability ``p w_l``. Given the current observation each unseen row is independently empty or
+holds a car in one of the lanes whose nearest car is nearer the agent than that row, so the
+observation process is an exact Markov chain. Traffic is exogenous, so
+
+    P(s' | s, a) = P_traffic(c' | c) [lane' = clamp(lane + a - 1)] [row' = row + 1 mod N].
+
+``P_traffic`` (C x C, sparse) is stored once; the agent's part is applied as index maps and a
+shift along the rows. Value arrays are indexed ``V[lane, row, config]``, shape (L, N, C).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+import scipy.sparse as sp
+
+from .space import (
+    COLLISION_VALUE, N_ACTIONS, NO_COLLISION_VALUE, CarSpace, Policy, car_space, next_lane_map,
+)
+
+GAMMA = 0.99
+
+
+def traffic_matrix(space: CarSpace, spawn_probability: float,
+                   lane_weights: np.ndarray | None = None) -> sp.csr_matrix:
+    """``P_traffic[c, c']``, shape (C, C), CSR: one time step of traffic (steps 1-2 of
+    MODEL.md section 1) for the observed nearest-car configurations.
+
+    Cars in rows 1..D-1 move one row nearer. The car in row D (at most one) leaves, and the next
+    car in its lane is revealed: hidden row ``r`` (not another lane's nearest row) holds a car in
+    that lane with probability ``p w_k / ((1-p) + p sum_{j: c_j > r} w_j)``, independently per
+    row. Then a car spawns in row 1 of lane ``j`` with probability ``p w_j``; it is seen only if
+    lane ``j`` is otherwise empty.
+    """
+    return _traffic_matrix_cached(space.lanes, space.depth, float(spawn_probability),
+                                  _weights_key(space.lanes, lane_weights))
+
+
+def _weights_key(lanes: int, lane_weights) -> tuple[float, ...]:
+    w = np.ones(lanes) if lane_weights is None else np.asarray(lane_weights, dtype=np.float64)
+    if w.shape != (lanes,) or np.any(w < 0) or w.sum() <= 0:
+        raise ValueError(f"lane_weights must be {lanes} non-negative numbers, not all zero")
+    return tuple((w / w.sum()).tolist())
+
+
+@lru_cache(maxsize=32)
+def _traffic_matrix_cached(lanes: int, depth: int, p: float, w: tuple) -> sp.csr_matrix:
+    if not 0.0 <= p <= 1.0:
+        raise ValueError(f"spawn probability must be in [0, 1], got {p}")
+    space = car_space(lanes, depth)
+    w = np.asarray(w)
+    L, D = lanes, depth
+    configs = space.configs.astype(np.int64)
+    powers = space.powers
+    spawn = np.concatenate([[1.0 - p], p * w])  # outcome 0: no car; 1+j: car in lane j
+    rows_i, cols_i, vals = [], [], []
+    for ci, c in enumerate(configs):
+        moved = np.where((c >= 1) & (c < D), c + 1, 0)
+        leaving = np.flatnonzero(c == D)
+        # Reveal distribution for the lane whose car leaves: list of (new row or 0, prob).
+        if leaving.size:
+            k = int(leaving[0])
+            reveal = []
+            none_left = 1.0
+            occupied = set(c[c > 0].tolist())
+            for r in range(D - 1, 0, -1):  # nearest hidden row first
+                if r in occupied:
+                    continue
+                allowed = w[c > r].sum()
+                denom = (1.0 - p) + p * allowed
+                q = p * w[k] / denom if denom > 0 else 0.0
+                if q > 0:
+                    reveal.append((r + 1, none_left * q))
+                    none_left *= 1.0 - q
+            reveal.append((0, none_left))
+        else:
+            k = -1
+            reveal = [(None, 1.0)]
+        for new_row, pr in reveal:
+            if pr <= 0:
+                continue
+            base = moved.copy()
+            if k >= 0:
+                base[k] = new_row
+            for outcome, ps in enumerate(spawn):
+                if ps <= 0:
+                    continue
+                nxt = base
+                if outcome > 0 and base[outcome - 1] == 0:
+                    nxt = base.copy()
+                    nxt[outcome - 1] = 1
+                rows_i.append(ci)
+                cols_i.append(space.lookup[int(nxt @ powers)])
+                vals.append(pr * ps)
+    C = space.size
+    P = sp.csr_matrix((vals, (rows_i, cols_i)), shape=(C, C))
+    P.sum_duplicates()
+    P.eliminate_zeros()
+    P.sort_indices()
+    return P
+
+
+@dataclass(frozen=True, eq=False)
+class RoadModel:
+    """The exact MDP of a road (or of one region): the model contract the learners see.
+
+    Arrays are config-major so that the sparse traffic product reads contiguous rows.
+    Shapes with L lanes, N rows, C car configurations, k = L + 1 features:
+      terrain      (N, L)     terrain value of each cell
+      traffic      (C, C)     CSR ``P_traffic[c, c']``; ``traffic_T`` is its transpose (CSR)
+      next_lane    (L, 3)     lane after each action
+      collide      (C, L)     bool: a car in row D of lane l (a collision if the agent ends there)
+      start        (C, L, N)  start distribution: lane uniform, row 0, after the first spawn
+      gamma        discount (thesis 0.99)
+    Value arrays are ``V[config, lane, row]`` (C, L, N); Q and policy tables add a trailing
+    action axis (C, L, N, 3). A state's flat index is ``(config * L + lane) * N + row``.
+    """
+
+    terrain: np.ndarray
+    region_length: int
+    spawn_probability: float
+    lane_weights: np.ndarray
+    gamma: float = GAMMA
+    name: str = "road"
+    space: CarSpace = field(init=False, repr=False)
+    traffic: sp.csr_matrix = field(init=False, repr=False)
+    traffic_T: sp.csr_matrix = field(init=False, repr=False)
+    next_lane: np.ndarray = field(init=False, repr=False)
+    next_row: np.ndarray = field(init=False, repr=False)
+    collide: np.ndarray = field(init=False, repr=False)
+    start: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        terrain = np.asarray(self.terrain, dtype=np.float64)
+        L, N = terrain.shape[1], terrain.shape[0]
+        if N % self.region_length:
+            raise ValueError(f"{N} rows is not a multiple of the region length")
+        space = car_space(L, self.region_length)
+        w = np.asarray(_weights_key(L, self.lane_weights))
+        P = traffic_matrix(space, self.spawn_probability, w)
+        collide = space.configs == self.region_length
+        start = np.zeros((space.size, L, N))
+        start[:, :, 0] = P[space.empty].toarray().ravel()[:, None] / L
+        for name, value in (("terrain", terrain), ("lane_weights", w), ("space", space),
+                            ("traffic", P), ("traffic_T", P.T.tocsr()),
+                            ("next_lane", next_lane_map(L)),
+                            ("next_row", (np.arange(N) + 1) % N), ("collide", collide),
+                            ("start", start)):
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def from_road(cls, road, gamma: float = GAMMA, spawn_probability: float | None = None,
+                  lane_weights=None) -> "RoadModel":
+        """Model of a :class:`lanegame.scenarios.Road`, optionally with other traffic."""
+        return cls(road.terrain, road.region_length,
+                   road.spawn_probability if spawn_probability is None else spawn_probability,
+                   road.lane_weights if lane_weights is None else lane_weights,
+                   gamma, road.name)
+
+    # -- sizes ------------------------------------------------------------------------------
+    @property
+    def lanes(self) -> int:
+        return self.terrain.shape[1]
+
+    @property
+    def rows(self) -> int:
+        return self.terrain.shape[0]
+
+    @property
+    def n_regions(self) -> int:
+        return self.rows // self.region_length
+
+    @property
+    def n_configs(self) -> int:
+        return self.space.size
+
+    @property
+    def n_states(self) -> int:
+        return self.lanes * self.rows * self.n_configs
+
+    @property
+    def n_features(self) -> int:
+        return self.lanes + 1
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(C, L, N): the shape of a value array."""
+        return (self.n_configs, self.lanes, self.rows)
+
+    # -- features ---------------------------------------------------------------------------
+    def _collision_values(self) -> np.ndarray:
+        return np.where(self.collide, COLLISION_VALUE, NO_COLLISION_VALUE)  # (C, L)
+
+    def step_features(self) -> np.ndarray:
+        """``phi[c, l, n, a, j]``, shape (C, L, N, 3, k): the features of taking ``a`` in state
+        ``(c, l, n)``. Dense and large; prefer :meth:`reward` and :meth:`features_of`."""
+        C, L, N = self.shape
+        phi = np.zeros((C, L, N, N_ACTIONS, L + 1))
+        coll = self._collision_values()
+        for a in range(N_ACTIONS):
+            for l in range(L):
+                nl = self.next_lane[l, a]
+                phi[:, l, :, a, nl] = self.terrain[None, :, nl]
+                phi[:, l, :, a, L] = coll[:, nl, None]
+        return phi
+
+    def reward(self, weights: np.ndarray) -> np.ndarray:
+        """``R[c, l, n, a] = w . phi(s, a)``, shape (C, L, N, 3), for ``weights`` (k,)."""
+        w = np.asarray(weights, dtype=np.float64)
+        L = self.lanes
+        coll = self._collision_values() * w[L]  # (C, L)
+        lane_val = self.terrain * w[:L][None, :]  # (N, L)
+        nl = self.next_lane  # (L, 3)
+        # R[c, l, n, a] = lane_val[n, nl[l, a]] + coll[c, nl[l, a]]
+        return (lane_val.T[nl].transpose(0, 2, 1)[None, :, :, :]
+                + coll[:, nl][:, :, None, :])
+
+    # -- dynamics as operators --------------------------------------------------------------
+    def expected_next(self, V: np.ndarray) -> np.ndarray:
+        """``EV[c, l', n] = sum_c' P(c'|c) V[c', l', n + 1]``, shape (C, L, N): the expected
+        next value of an agent now in row ``n`` that moves to lane ``l'``."""
+        C, L, N = self.shape
+        EV = (self.traffic @ V.reshape(C, L * N)).reshape(C, L, N)
+        return EV[:, :, self.next_row]
+
+    def q_values(self, V: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """One Bellman backup: ``Q[c, l, n, a] = R + gamma EV[c, next_lane[l, a], n]``."""
+        EV = self.expected_next(V)  # (C, L, N)
+        return R + self.gamma * EV[:, self.next_lane, :].transpose(0, 1, 3, 2)
+
+    def evaluate_backup(self, V: np.ndarray, r_pi: np.ndarray, pi: np.ndarray) -> np.ndarray:
+        """Policy-evaluation backup ``V <- r_pi + gamma sum_a pi(a|s) EV[c, next_lane, n]``.
+
+        ``r_pi`` (C, L, N[, k]) is the expected immediate reward (or feature vector) under pi."""
+        C, L, N = self.shape
+        extra = V.shape[3:]
+        EV = (self.traffic @ V.reshape(C, -1)).reshape((C, L, N) + extra)[:, :, self.next_row]
+        out = r_pi.copy()
+        for a in range(N_ACTIONS):
+            w = pi[..., a]
+            if extra:
+                w = w[..., None]
+            out += self.gamma * w * EV[:, self.next_lane[:, a]]
+        return out
+
+    def push_forward(self, d: np.ndarray, pi: np.ndarray) -> np.ndarray:
+        """One step of the state distribution, shape (C, L, N): ``d'[c', l', n+1] =
+        sum d[c,l,n] pi[c,l,n,a] [next_lane[l,a] = l'] P(c'|c)``."""
+        C, L, N = self.shape
+        moved = np.zeros((C, L, N))
+        for a in range(N_ACTIONS):
+            x = d * pi[..., a]
+            nl = self.next_lane[:, a]
+            # clamping makes the lane map non-injective only at the edges
+            for l in range(L):
+                moved[:, nl[l], :] += x[:, l, :]
+        moved = moved[:, :, np.argsort(self.next_row)]  # row n -> n + 1
+        return (self.traffic_T @ moved.reshape(C, L * N)).reshape(C, L, N)
+
+    # -- exact evaluation -------------------------------------------------------------------
+    # The row advances deterministically, so the chain is a cycle of N layers (one per row).
+    # A distribution started on one layer stays on one layer per step, and a value array is
+    # determined by its values on one layer. Exact evaluation therefore solves a fixed point of
+    # the lap operator ("drive once round the road") on a single (C, L) layer with GMRES, whose
+    # spectrum is clustered because traffic forgets everything after D steps; then one pass
+    # through the layers fills in the rest. Each layer step is one sparse (C x C) product.
+    def layer_back(self, V_next: np.ndarray, pi_n: np.ndarray) -> np.ndarray:
+        """``(B_n V)[c, l] = sum_a pi_n[c, l, a] sum_c' P[c, c'] V_next[c', next_lane[l, a]]``.
+
+        ``V_next`` (C, L[, m]) values on the next layer, ``pi_n`` (C, L, 3) -> (C, L[, m])."""
+        EV = self.traffic @ V_next.reshape(V_next.shape[0], -1)
+        EV = EV.reshape(V_next.shape)
+        if V_next.ndim == 3:
+            pi_n = pi_n[..., None]
+        nl = self.next_lane
+        return (pi_n[:, :, 1] * EV + pi_n[:, :, 0] * EV[:, nl[:, 0]]
+                + pi_n[:, :, 2] * EV[:, nl[:, 2]])
+
+    def layer_forward(self, x: np.ndarray, pi_n: np.ndarray) -> np.ndarray:
+        """Transpose of :meth:`layer_back`: the distribution ``x`` (C, L) on layer n pushed one
+        step (actions by ``pi_n``, then traffic) onto layer n + 1."""
+        y = x[:, :, None] * pi_n
+        moved = y[:, :, 1].copy()
+        moved[:, :-1] += y[:, 1:, 0]
+        moved[:, 0] += y[:, 0, 0]
+        moved[:, 1:] += y[:, :-1, 2]
+        moved[:, -1] += y[:, -1, 2]
+        return self.traffic_T @ moved
+
+    def _solve_lap(self, apply_lap, rhs: np.ndarray, x0: np.ndarray | None, tol: float):
+        """Solve ``x - gamma^N Lap(x) = rhs`` on one (C, L) layer (GMRES, dense fallback to
+        fixed-point iteration if GMRES stalls)."""
+        from scipy.sparse.linalg import LinearOperator, gmres
+
+        shape = rhs.shape
+        n = rhs.size
+        gN = self.gamma ** self.rows
+
+        def matvec(v):
+            v = v.reshape(shape)
+            return (v - gN * apply_lap(v)).ravel()
+
+        op = LinearOperator((n, n), matvec=matvec, dtype=np.float64)
+        b = rhs.ravel()
+        x, info = gmres(op, b, x0=None if x0 is None else x0.ravel(), rtol=tol, atol=0.0,
+                        restart=60, maxiter=50)
+        if info != 0:  # not converged: finish by fixed-point iteration (contraction gamma^N)
+            x = x.reshape(shape)
+            for _ in range(100_000):
+                new = rhs + gN * apply_lap(x)
+                if np.abs(new - x).max() <= tol * max(1.0, np.abs(new).max()):
+                    x = new
+                    break
+                x = new
+            return x
+        return x.reshape(shape)
+
+    def evaluate(self, policy, rewards: np.ndarray, V0: np.ndarray | None = None,
+                 tol: float = 1e-12) -> np.ndarray:
+        """Exact discounted values ``V = sum_t gamma^t P_pi^t r`` on the cyclic road.
+
+        ``rewards`` (C, L, N[, m]) expected immediate reward under the policy (e.g.
+        ``(pi * R).sum(-1)``, or :meth:`policy_features` for m = k features at once).
+        Returns V with the same shape as ``rewards``. ``V0`` warm-starts the solver."""
+        pi = self.table(policy)
+        N = self.rows
+
+        def lap(v0):  # values on layer 0 from values on layer 0 one lap later
+            v = v0
+            for n in range(N - 1, -1, -1):
+                v = self.layer_back(v, pi[:, :, n])
+            return v
+
+        # a = rewards accumulated backwards over one lap with zero terminal value
+        a = np.zeros_like(rewards[:, :, 0])
+        for n in range(N - 1, -1, -1):
+            a = rewards[:, :, n] + self.gamma * self.layer_back(a, pi[:, :, n])
+        v0 = self._solve_lap(lap, a, None if V0 is None else V0[:, :, 0], tol)
+        V = np.empty_like(rewards)
+        V[:, :, 0] = v0
+        v = v0
+        for n in range(N - 1, 0, -1):
+            v = rewards[:, :, n] + self.gamma * self.layer_back(v, pi[:, :, n])
+            V[:, :, n] = v
+        return V
+
+    def occupancy(self, policy, start: np.ndarray | None = None, tol: float = 1e-12,
+                  start_row: int = 0) -> np.ndarray:
+        """Discounted state occupancy ``d(s) = sum_t gamma^t P(s_t = s)``, shape (C, L, N),
+        for a start distribution ``start`` (C, L) on row ``start_row`` (default: the model's
+        start: lane uniform, row 0, after the first spawn). Sums to ``1 / (1 - gamma)``."""
+        pi = self.table(policy)
+        N = self.rows
+        rho = self.start[:, :, 0] if start is None else np.asarray(start, dtype=np.float64)
+        order = [(start_row + j) % N for j in range(N)]
+
+        def lap(x):
+            for n in order:
+                x = self.layer_forward(x, pi[:, :, n])
+            return x
+
+        x = self._solve_lap(lap, rho, None, tol)
+        out = np.empty(self.shape)
+        for j, n in enumerate(order):
+            out[:, :, n] = x
+            x = self.gamma * self.layer_forward(x, pi[:, :, n])
+        return out
+
+    def feature_expectations(self, policy, occupancy: np.ndarray | None = None) -> np.ndarray:
+        """Exact ``mu(pi) = E[sum_t gamma^t phi_t]``, shape (k,)."""
+        pi = self.table(policy)
+        d = self.occupancy(pi) if occupancy is None else occupancy
+        return self.features_of(d[..., None] * pi)
+
+    def stationary_distribution(self, policy, tol: float = 1e-13,
+                                max_laps: int = 100_000) -> np.ndarray:
+        """Long-run state distribution of a drive from the start, shape (C, L, N), sums to 1.
+
+        The row-0 layer seen once per lap is a Markov chain; its distribution is iterated lap by
+        lap until it stops changing (the Cesaro limit from the start if several classes recur),
+        then spread over the rows with one more lap (mass 1/N per row)."""
+        pi = self.table(policy)
+        N = self.rows
+        x = self.start[:, :, 0].copy()
+        for _ in range(max_laps):
+            y = x
+            for n in range(N):
+                y = self.layer_forward(y, pi[:, :, n])
+            done = np.abs(y - x).sum() < tol
+            x = y
+            if done:
+                break
+        out = np.empty(self.shape)
+        for n in range(N):
+            out[:, :, n] = x / N
+            x = self.layer_forward(x, pi[:, :, n])
+        return out
+
+    def finite_horizon(self, policy, steps: int) -> dict:
+        """Exact expectations of a drive of ``steps`` steps from the start (what one simulated
+        episode estimates): ``features`` (k,) the truncated discounted sums
+        ``E sum_{t<T} gamma^t phi_t``, and per-step averages over the drive: ``rates`` (k,),
+        ``off_paved``, ``collisions``, ``lane_share`` (L,), ``lane_off_paved`` (L,) and
+        ``lane_collisions`` (L,) (per step, split by the lane the step ends in)."""
+        pi = self.table(policy)
+        N, L = self.rows, self.lanes
+        coll_val = self._collision_values()
+        disc = np.zeros(L + 1)
+        rates = np.zeros(L + 1)
+        share = np.zeros(L)
+        off = np.zeros(L)
+        coll = np.zeros(L)
+        x = self.start[:, :, 0].copy()
+        g = 1.0
+        for t in range(steps):
+            n = t % N
+            y = x[:, :, None] * pi[:, :, n]  # (C, L, 3)
+            for a in range(N_ACTIONS):
+                for l in range(L):
+                    nl = self.next_lane[l, a]
+                    ya = y[:, l, a]
+                    m = ya.sum()
+                    c = ya @ self.collide[:, nl]
+                    tv = self.terrain[n, nl]
+                    share[nl] += m
+                    off[nl] += m * (tv <= 0)
+                    coll[nl] += c
+                    f_lane = m * tv
+                    f_coll = ya @ coll_val[:, nl]
+                    rates[nl] += f_lane
+                    rates[L] += f_coll
+                    disc[nl] += g * f_lane
+                    disc[L] += g * f_coll
+            x = self.layer_forward(x, pi[:, :, n])
+            g *= self.gamma
+        T = float(steps)
+        return {"features": disc, "rates": rates / T, "off_paved": off.sum() / T,
+                "collisions": coll.sum() / T, "lane_share": share / T,
+                "lane_off_paved": off / T, "lane_collisions": coll / T}
+
+    def long_run_rates(self, policy) -> dict:
+        """Exact per-step rates on the cyclic road: ``off_paved`` (steps ending on a cell with
+        terrain value <= 0), ``collisions``, ``reward`` (the features summed with equal weights,
+        per step), ``lane_share`` (L,) and ``features`` (k,), each per step."""
+        pi = self.table(policy)
+        x = self.stationary_distribution(pi)[..., None] * pi
+        L = self.lanes
+        off = coll = 0.0
+        lane_share = np.zeros(L)
+        for a in range(N_ACTIONS):
+            for l in range(L):
+                nl = self.next_lane[l, a]
+                xa = x[:, l, :, a]
+                per_row = xa.sum(axis=0)
+                lane_share[nl] += per_row.sum()
+                off += per_row @ (self.terrain[:, nl] <= 0)
+                coll += xa.sum(axis=1) @ self.collide[:, nl]
+        rate = self.features_of(x)
+        return {"off_paved": float(off), "collisions": float(coll), "reward": float(rate.sum()),
+                "lane_share": lane_share, "features": rate}
+
+    def features_of(self, x: np.ndarray) -> np.ndarray:
+        """``sum_{s,a} x(s, a) phi(s, a)`` for a state-action measure ``x`` (C, L, N, 3).
+        With ``x`` the discounted occupancy this is ``mu``; with the stationary measure it is
+        the per-step feature rate."""
+        L = self.lanes
+        mu = np.zeros(L + 1)
+        coll = self._collision_values()
+        for a in range(N_ACTIONS):
+            for l in range(L):
+                nl = self.next_lane[l, a]
+                xa = x[:, l, :, a]  # (C, N)
+                mu[nl] += xa.sum(axis=0) @ self.terrain[:, nl]
+                mu[L] += xa.sum(axis=1) @ coll[:, nl]
+        return mu
+
+    def policy_features(self, pi: np.ndarray) -> np.ndarray:
+        """Expected immediate features under ``pi``: shape (C, L, N, k)."""
+        C, L, N = self.shape
+        out = np.zeros((C, L, N, L + 1))
+        coll = self._collision_values()
+        for a in range(N_ACTIONS):
+            for l in range(L):
+                nl = self.next_lane[l, a]
+                p = pi[:, l, :, a]
+                out[:, l, :, nl] += p * self.terrain[None, :, nl]
+                out[:, l, :, L] += p * coll[:, nl, None]
+        return out
+
+    def table(self, policy) -> np.ndarray:
+        """A policy's table on this road's rows, shape (C, L, N, 3)."""
+        if isinstance(policy, Policy):
+            return policy.on_rows(self.rows)
+        t = np.asarray(policy)
+        if t.shape != self.shape + (N_ACTIONS,):
+            raise ValueError(f"policy table shape {t.shape} does not fit the model {self.shape}")
+        return t
+
+    def region(self, r: int) -> "RoadModel":
+        """The model of region ``r`` alone (a basis road), with the same traffic."""
+        D = self.region_length
+        return RoadModel(self.terrain[r * D:(r + 1) * D], D, self.spawn_probability,
+                         self.lane_weights, self.gamma, f"{self.name}[{r + 1}]")

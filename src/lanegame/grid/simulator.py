@@ -1,0 +1,184 @@
+"""Batched simulator of the thesis road (MODEL.md section 1, thesis Appendix A ``simulate``)
+and the expert heuristic (thesis 4.3.1).
+
+Many episodes advance at once as numpy arrays. The true traffic (cars hidden behind the nearest
+one included) is kept per episode as ``traffic[e, r]`` = lane of the car in window row r + 1
+(-1 for none); the agent observes only the nearest car per lane. One step:
+
+1. every car moves one row nearer; the car in row D leaves;
+2. with probability p a car appears in row 1, lane drawn from the lane weights;
+3. the agent observes ``(lane, row, c)`` and draws an action from its policy table;
+4. a collision is a car in row D of the agent's new lane (the episode goes on);
+5. the agent advances one terrain row, cyclically over the road.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import GAMMA
+from .space import (
+    COLLISION_VALUE, N_ACTIONS, NO_COLLISION_VALUE, Policy, car_space, next_lane_map,
+)
+
+
+@dataclass(frozen=True)
+class Records:
+    """Per-step records of a drive; every array has shape (steps, episodes).
+
+    ``lane`` is the lane (0-based) the agent ends the step in, ``terrain`` that cell's value,
+    ``collision`` whether the step collided, ``region`` the region (0-based) of the step's row,
+    ``row`` the road row, ``config`` the car-configuration index and ``action`` the action
+    (0 left, 1 stay, 2 right); ``prev_lane`` is the lane the decision was taken in."""
+
+    lane: np.ndarray
+    prev_lane: np.ndarray
+    row: np.ndarray
+    config: np.ndarray
+    action: np.ndarray
+    terrain: np.ndarray
+    collision: np.ndarray
+    region: np.ndarray
+
+
+@dataclass(frozen=True)
+class Drive:
+    """Result of :func:`simulate`: ``features`` (episodes, k) discounted feature sums
+    ``sum_t gamma^t phi_t``, and ``records`` when asked for."""
+
+    features: np.ndarray
+    steps: int
+    gamma: float
+    records: Records | None = None
+
+    def mean_features(self) -> tuple[np.ndarray, np.ndarray]:
+        """Monte Carlo ``mu`` and its 95% half-width, each shape (k,)."""
+        n = self.features.shape[0]
+        mean = self.features.mean(axis=0)
+        half = 1.96 * self.features.std(axis=0, ddof=1) / np.sqrt(n) if n > 1 else np.full_like(
+            mean, np.inf)
+        return mean, half
+
+
+def simulate(terrain: np.ndarray, region_length: int, spawn_probability: float,
+             lane_weights: np.ndarray | None, policy: Policy, episodes: int, steps: int,
+             rng: np.random.Generator, gamma: float = GAMMA, record: bool = False,
+             progress: bool = False) -> Drive:
+    """Drive ``episodes`` episodes of ``steps`` steps at once.
+
+    ``terrain`` (N, L); ``policy`` a :class:`Policy` whose table covers ``N`` rows or divides
+    them. Episodes start in a uniformly drawn lane, on row 0, with an empty road."""
+    terrain = np.asarray(terrain, dtype=np.float64)
+    N, L = terrain.shape
+    D = int(region_length)
+    space = car_space(L, D)
+    table = policy.table
+    R = policy.period
+    if table.shape[0] != space.size or table.shape[1] != L or N % R:
+        raise ValueError(f"policy {policy.name!r} table {table.shape} does not fit a road of "
+                         f"{N} rows x {L} lanes with region length {D}")
+    w = np.ones(L) if lane_weights is None else np.asarray(lane_weights, dtype=np.float64)
+    cum_w = np.cumsum(w / w.sum())
+    cum_w[-1] = 1.0
+    next_lane = next_lane_map(L)
+    E = int(episodes)
+    idx = np.arange(E)
+    lane = rng.integers(0, L, size=E)
+    row = 0
+    traffic = np.full((E, D), -1, dtype=np.int64)
+    mu = np.zeros((E, L + 1))
+    g = 1.0
+    if record:
+        rec = {k: np.empty((steps, E), dtype=dt) for k, dt in (
+            ("lane", np.int8), ("prev_lane", np.int8), ("row", np.int32), ("config", np.int32),
+            ("action", np.int8), ("terrain", np.float32), ("collision", bool),
+            ("region", np.int16))}
+    iterator = range(steps)
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc="simulate", unit="step", leave=False)
+    cars = np.zeros((E, L), dtype=np.int64)
+    for t in iterator:
+        # 1-2: traffic moves one row nearer, a car may spawn in row 1
+        traffic[:, 1:] = traffic[:, :-1]
+        spawn = rng.random(E) < spawn_probability
+        spawn_lane = np.searchsorted(cum_w, rng.random(E), side="right")
+        traffic[:, 0] = np.where(spawn, spawn_lane, -1)
+        # observation: nearest car per lane (later rows are nearer and overwrite)
+        cars[:] = 0
+        for r in range(D):
+            lr = traffic[:, r]
+            has = lr >= 0
+            cars[idx[has], lr[has]] = r + 1
+        config = space.lookup[cars @ space.powers]
+        # 3: act
+        probs = table[config, lane, row % R]
+        u = rng.random(E)
+        action = (u >= probs[:, 0]).astype(np.int64) + (u >= probs[:, 0] + probs[:, 1])
+        new_lane = next_lane[lane, action]
+        # 4: collision with a car in row D of the new lane
+        collision = cars[idx, new_lane] == D
+        tv = terrain[row, new_lane]
+        mu[idx, new_lane] += g * tv
+        mu[:, L] += g * np.where(collision, COLLISION_VALUE, NO_COLLISION_VALUE)
+        if record:
+            rec["lane"][t] = new_lane
+            rec["prev_lane"][t] = lane
+            rec["row"][t] = row
+            rec["config"][t] = config
+            rec["action"][t] = action
+            rec["terrain"][t] = tv
+            rec["collision"][t] = collision
+            rec["region"][t] = row // D
+        lane = new_lane
+        # 5: advance one terrain row
+        row = (row + 1) % N
+        g *= gamma
+    return Drive(mu, steps, gamma, Records(**rec) if record else None)
+
+
+def simulate_road(road, policy: Policy, episodes: int, steps: int, rng: np.random.Generator,
+                  gamma: float = GAMMA, record: bool = False, progress: bool = False) -> Drive:
+    """:func:`simulate` on a :class:`lanegame.scenarios.Road`."""
+    return simulate(road.terrain, road.region_length, road.spawn_probability, road.lane_weights,
+                    policy, episodes, steps, rng, gamma, record, progress)
+
+
+def expert_policy(terrain: np.ndarray, region_length: int, name: str = "expert") -> Policy:
+    """The thesis's heuristic expert (4.3.1), as a table over the road's rows (C, L, N, 3).
+
+    - Impending collision (a car in row D of the agent's lane): change to an adjacent lane
+      without a car in row D, preferring the better terrain; ties split evenly.
+    - Otherwise: change to an adjacent safe lane whose terrain is strictly better than the
+      current lane's (the better of the two if both are); else stay.
+    Terrain is compared on the row the agent is about to drive (the cell of this step).
+    Appendix A's expert only dodges; the text's terrain-aware rules are followed (MODEL.md 2).
+    """
+    terrain = np.asarray(terrain, dtype=np.float64)
+    N, L = terrain.shape
+    D = int(region_length)
+    space = car_space(L, D)
+    at_D = space.configs == D  # (C, L)
+    C = space.size
+    table = np.zeros((C, L, N, N_ACTIONS))
+    for l in range(L):
+        impending = at_D[:, l]  # (C,)
+        for n in range(N):
+            here = terrain[n, l]
+            scores = np.full((C, N_ACTIONS), -np.inf)
+            for a, nl in ((0, l - 1), (2, l + 1)):
+                if 0 <= nl < L:
+                    safe = ~at_D[:, nl]
+                    scores[safe, a] = terrain[n, nl]
+            best = scores.max(axis=1)
+            # dodge: any safe side; otherwise only a strictly better safe side
+            move = np.where(impending, np.isfinite(best), best > here)
+            choice = np.zeros((C, N_ACTIONS))
+            ties = (scores == best[:, None]) & np.isfinite(scores)
+            choice[move] = ties[move] / ties[move].sum(axis=1, keepdims=True)
+            choice[~move, 1] = 1.0
+            table[:, l, n] = choice
+    return Policy(table, name, {"kind": "expert"})
