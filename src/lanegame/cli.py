@@ -17,7 +17,6 @@ from .errors import UserError
 # Modules that provide ``register(subparsers)``; each adds its sub-commands.
 _COMMANDS = (
     "lanegame.evaluation.roads",
-    "lanegame.grid.commands",
 )
 
 

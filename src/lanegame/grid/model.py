@@ -20,7 +20,13 @@ import numpy as np
 import scipy.sparse as sp
 
 from .space import (
-    COLLISION_VALUE, N_ACTIONS, NO_COLLISION_VALUE, CarSpace, Policy, car_space, next_lane_map,
+    COLLISION_VALUE,
+    N_ACTIONS,
+    NO_COLLISION_VALUE,
+    CarSpace,
+    Policy,
+    car_space,
+    next_lane_map,
 )
 
 GAMMA = 0.99
@@ -54,7 +60,7 @@ def _traffic_matrix_cached(lanes: int, depth: int, p: float, w: tuple) -> sp.csr
         raise ValueError(f"spawn probability must be in [0, 1], got {p}")
     space = car_space(lanes, depth)
     w = np.asarray(w)
-    L, D = lanes, depth
+    D = depth
     configs = space.configs.astype(np.int64)
     powers = space.powers
     spawn = np.concatenate([[1.0 - p], p * w])  # outcome 0: no car; 1+j: car in lane j
@@ -157,7 +163,7 @@ class RoadModel:
 
     @classmethod
     def from_road(cls, road, gamma: float = GAMMA, spawn_probability: float | None = None,
-                  lane_weights=None) -> "RoadModel":
+                  lane_weights=None) -> RoadModel:
         """Model of a :class:`lanegame.scenarios.Road`, optionally with other traffic."""
         return cls(road.terrain, road.region_length,
                    road.spawn_probability if spawn_probability is None else spawn_probability,
@@ -503,7 +509,7 @@ class RoadModel:
             raise ValueError(f"policy table shape {t.shape} does not fit the model {self.shape}")
         return t
 
-    def region(self, r: int) -> "RoadModel":
+    def region(self, r: int) -> RoadModel:
         """The model of region ``r`` alone (a basis road), with the same traffic."""
         D = self.region_length
         return RoadModel(self.terrain[r * D:(r + 1) * D], D, self.spawn_probability,

@@ -20,7 +20,12 @@ import numpy as np
 
 from .model import GAMMA
 from .space import (
-    COLLISION_VALUE, N_ACTIONS, NO_COLLISION_VALUE, Policy, car_space, next_lane_map,
+    COLLISION_VALUE,
+    N_ACTIONS,
+    NO_COLLISION_VALUE,
+    Policy,
+    car_space,
+    next_lane_map,
 )
 
 

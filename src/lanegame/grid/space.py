@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import lru_cache
-from itertools import permutations, combinations
+from itertools import combinations, permutations
 from pathlib import Path
 
 import numpy as np
@@ -144,10 +144,10 @@ class Policy:
 
     def save(self, path: str | Path, **extra) -> None:
         """Save as ``.npz`` with the table, name and JSON metadata."""
+        import io
         import json
 
         from ..runio import atomic_write_bytes
-        import io
 
         buf = io.BytesIO()
         meta = dict(self.meta)
@@ -157,7 +157,7 @@ class Policy:
         atomic_write_bytes(path, buf.getvalue())
 
     @classmethod
-    def load(cls, path: str | Path) -> "Policy":
+    def load(cls, path: str | Path) -> Policy:
         import json
 
         with np.load(path, allow_pickle=False) as data:
