@@ -239,7 +239,47 @@ class RoadModel:
     def q_values(self, V: np.ndarray, R: np.ndarray) -> np.ndarray:
         """One Bellman backup: ``Q[c, l, n, a] = R + gamma EV[c, next_lane[l, a], n]``."""
         EV = self.expected_next(V)  # (C, L, N)
-        return R + self.gamma * EV[:, self.next_lane, :].transpose(0, 1, 3, 2)
+        EV *= self.gamma
+        Q = R.copy()
+        for a in range(N_ACTIONS):
+            Q[..., a] += EV[:, self.next_lane[:, a]]
+        return Q
+
+    def reward_by_action(self, weights: np.ndarray) -> np.ndarray:
+        """:meth:`reward` in action-major layout, shape (3, C, L, N), for fast backups."""
+        return np.ascontiguousarray(np.moveaxis(self.reward(weights), -1, 0))
+
+    def bellman_backup(self, V: np.ndarray, R_by_action: np.ndarray,
+                       greedy: bool = False):
+        """Optimal Bellman backup ``V <- max_a (R_a + gamma E[V(s') | s, a])`` without
+        materialising Q: one sparse product, one roll along the rows, then the lane shifts of
+        "left" and "right" as slice copies (clamped at the edges).
+
+        ``V`` (C, L, N), ``R_by_action`` (3, C, L, N) from :meth:`reward_by_action`. Returns the
+        new values (C, L, N), and with ``greedy=True`` also the greedy action (C, L, N) int8
+        (ties go to "stay", then "left")."""
+        C, L, N = self.shape
+        EV = (self.traffic @ V.reshape(C, L * N)).reshape(C, L, N)
+        EV = np.concatenate((EV[:, :, 1:], EV[:, :, :1]), axis=2)  # row n sees row n + 1
+        EV *= self.gamma
+        best = R_by_action[1] + EV
+        left = np.empty_like(EV)
+        left[:, 1:] = EV[:, :-1]
+        left[:, 0] = EV[:, 0]
+        left += R_by_action[0]
+        right = EV  # reuse the buffer: "stay" is already in best
+        right[:, :-1] = EV[:, 1:].copy()
+        right += R_by_action[2]
+        if greedy:
+            arg = np.ones((C, L, N), dtype=np.int8)
+            arg[left > best] = 0
+            np.maximum(best, left, out=best)
+            arg[right > best] = 2
+            np.maximum(best, right, out=best)
+            return best, arg
+        np.maximum(best, left, out=best)
+        np.maximum(best, right, out=best)
+        return best
 
     def evaluate_backup(self, V: np.ndarray, r_pi: np.ndarray, pi: np.ndarray) -> np.ndarray:
         """Policy-evaluation backup ``V <- r_pi + gamma sum_a pi(a|s) EV[c, next_lane, n]``.
