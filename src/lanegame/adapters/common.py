@@ -1,0 +1,420 @@
+"""What every simulator backend shares: geometry, discretiser, lane maps, arrivals, drive loop.
+
+A simulator backend (highway-env, SUMO) drives the ego through the thesis road (MODEL.md
+section 1) in continuous space and shows the grid policy the grid's own observation
+``(lane, row, c_1..c_L)``. This module holds the backend-agnostic pieces:
+
+- :class:`Geometry`: how metres and seconds map onto terrain rows and traffic cells;
+- :func:`discretise` / :func:`to_config`: continuous vehicle positions -> the nearest-car
+  vector ``c`` -> a reachable grid configuration index;
+- lane maps between grid lanes (0-based, 0 = leftmost = grid lane 1) and simulator lanes;
+- :class:`ArrivalProcess`: the grid's spawn process (one car per step with probability p,
+  lane drawn from the lane weights), kept in continuous space;
+- :class:`GridObservation`, :class:`Backend` (the small protocol a simulator implements),
+  :func:`drive` (the shared decision loop producing :class:`lanegame.grid.Records`) and
+  :func:`records_features` (discounted feature sums, thesis 4.2.1).
+
+Only numpy and :mod:`lanegame.grid` are imported, so this module works without either
+simulator installed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from ..grid.model import GAMMA
+from ..grid.simulator import Records
+from ..grid.space import (
+    COLLISION_VALUE,
+    NO_COLLISION_VALUE,
+    CarSpace,
+    Policy,
+    car_space,
+    next_lane_map,
+)
+
+__all__ = [
+    "ArrivalProcess",
+    "Backend",
+    "Geometry",
+    "GridObservation",
+    "discretise",
+    "drive",
+    "grid_to_highway_lane",
+    "grid_to_sumo_lane",
+    "highway_to_grid_lane",
+    "policy_action",
+    "records_features",
+    "resolve_conflicts",
+    "step_features",
+    "sumo_to_grid_lane",
+    "to_config",
+]
+
+
+# --------------------------------------------------------------------------- geometry
+@dataclass(frozen=True)
+class Geometry:
+    """Metres and seconds of the continuous road, chosen so one decision = one grid step.
+
+    Derivation (MODEL.md section 1): on the grid the agent crosses one terrain row per step and
+    every car comes one window row nearer per step. In continuous space the ego drives at
+    ``ego_speed`` and traffic at ``traffic_speed``, decisions are ``decision_period`` apart, so
+
+    - a terrain row is the ego's advance per step: ``row_length = ego_speed * decision_period``
+      (defaults: 30 m/s * 1 s = 30 m);
+    - a traffic cell is the gap the ego closes on traffic per step:
+      ``cell_length = (ego_speed - traffic_speed) * decision_period`` (defaults: 15 m), so a
+      car approaches one cell per step, as on the grid.
+
+    The window of ``D`` rows starts ``window_offset`` metres ahead of the ego's centre: window
+    row ``r`` (1 = farthest, D = the ego's own row) holds the cars whose centre is
+    ``dx = x_car - x_ego`` in ``[offset + (D - r) * cell, offset + (D - r + 1) * cell)``.
+    The offset places the row-D car so that, with the simulator's lane-change dynamics, the car
+    is passed during the step that follows the decision (a collision then depends on the lane
+    the ego ends that step in, as on the grid). Cars are spawned at ``spawn_phase`` (a fraction
+    of a cell) into row 1, so with constant-speed traffic every car sits at that phase of its
+    cell at every decision.
+    """
+
+    ego_speed: float = 30.0  # [m/s] ego speed (constant; the ego only changes lanes)
+    traffic_speed: float = 15.0  # [m/s] speed of every traffic car (constant-speed model)
+    decision_period: float = 1.0  # [s] time between two decisions (= one grid step)
+    window_offset: float = 8.0  # [m] ego centre -> near edge of window row D
+    spawn_phase: float = 0.5  # [1] where in its cell a new car's centre is placed (0 = near edge)
+    lane_width: float = 4.0  # [m] lateral lane width
+
+    def __post_init__(self):
+        if not (self.ego_speed > self.traffic_speed >= 0):
+            raise ValueError("Geometry: ego_speed must exceed traffic_speed >= 0 "
+                             f"(got {self.ego_speed} and {self.traffic_speed})")
+        if not self.decision_period > 0:
+            raise ValueError("Geometry: decision_period must be positive")
+        if not 0.0 <= self.spawn_phase < 1.0:
+            raise ValueError("Geometry: spawn_phase must be in [0, 1)")
+        if self.window_offset < 0 or self.lane_width <= 0:
+            raise ValueError("Geometry: window_offset must be >= 0 and lane_width > 0")
+
+    @property
+    def row_length(self) -> float:
+        """[m] ego advance per decision step = length of one terrain row."""
+        return self.ego_speed * self.decision_period
+
+    @property
+    def cell_length(self) -> float:
+        """[m] gap the ego closes on traffic per decision step = length of one traffic cell."""
+        return (self.ego_speed - self.traffic_speed) * self.decision_period
+
+    def window_length(self, depth: int) -> float:
+        """[m] extent of the ``depth``-row traffic window."""
+        return depth * self.cell_length
+
+    def spawn_dx(self, depth: int) -> float:
+        """[m] ``x_car - x_ego`` of a newly spawned car: in window row 1, at ``spawn_phase``.
+
+        It is placed after the simulator step and before the observation, as the grid spawns
+        after moving the cars (MODEL.md section 1, step 2)."""
+        return self.window_offset + (depth - 1 + self.spawn_phase) * self.cell_length
+
+    def road_row(self, distance: float, rows: int) -> int:
+        """Terrain row (0-based, cyclic over ``rows``) of the ego after ``distance`` metres.
+
+        Decisions happen at multiples of ``row_length``; rounding to the nearest row absorbs
+        the small longitudinal loss of a lane change (the ego's heading turns briefly)."""
+        return math.floor(distance / self.row_length + 0.5) % rows
+
+    def as_dict(self) -> dict:
+        return {"ego_speed": self.ego_speed, "traffic_speed": self.traffic_speed,
+                "decision_period": self.decision_period, "window_offset": self.window_offset,
+                "spawn_phase": self.spawn_phase, "lane_width": self.lane_width,
+                "row_length": self.row_length, "cell_length": self.cell_length}
+
+
+# --------------------------------------------------------------------------- discretiser
+def discretise(ego_lane: int, ego_x: float, veh_lanes: np.ndarray, veh_xs: np.ndarray,
+               lanes: int, depth: int, cell_length: float, offset: float = 0.0) -> np.ndarray:
+    """The grid's nearest-car vector from continuous positions (MODEL.md section 1).
+
+    ``veh_lanes`` (n,) grid lanes (0-based) of the other vehicles, ``veh_xs`` (n,) their
+    longitudinal positions [m]; ``ego_x`` the ego's [m] (its lane is not needed: every lane is
+    observed, the argument keeps the call self-describing). A car at
+    ``dx = x - ego_x - offset`` with ``0 <= dx < depth * cell_length`` is in window row
+    ``depth - floor(dx / cell_length)`` (row ``depth`` = the ego's own row, 1 = the farthest).
+    Boundaries: a car exactly on a cell boundary belongs to the farther cell (``floor``), so
+    ``dx = cell_length`` is row ``depth - 1`` and ``dx = 0`` is row ``depth``; a car at exactly
+    ``depth * cell_length`` is outside the window. Cars behind (``dx < 0``), beyond the window,
+    or in lanes outside ``0..lanes-1`` are ignored. Per lane the nearest car (largest row) is
+    kept, as the grid hides the cars behind it.
+
+    Returns shape (L,), int64: row 1..D per lane, 0 for none. The result may be unreachable on
+    the grid (two lanes in one row); see :func:`to_config`.
+    """
+    del ego_lane
+    cars = np.zeros(lanes, dtype=np.int64)
+    veh_lanes = np.asarray(veh_lanes, dtype=np.int64).reshape(-1)
+    dx = np.asarray(veh_xs, dtype=np.float64).reshape(-1) - float(ego_x) - float(offset)
+    if veh_lanes.shape != dx.shape:
+        raise ValueError("veh_lanes and veh_xs must have the same length")
+    inside = (dx >= 0) & (dx < depth * cell_length) & (veh_lanes >= 0) & (veh_lanes < lanes)
+    rows = depth - np.floor(dx[inside] / cell_length).astype(np.int64)
+    # guard against rounding at the far edge (floor of a value a hair below depth)
+    rows = np.clip(rows, 1, depth)
+    np.maximum.at(cars, veh_lanes[inside], rows)
+    return cars
+
+
+def resolve_conflicts(cars: np.ndarray, depth: int, dx: np.ndarray | None = None) -> np.ndarray:
+    """Map a nearest-car vector onto a reachable grid configuration.
+
+    The continuous world can put the nearest cars of two lanes in one window row, which the
+    grid (one car per row) cannot. Rule: going from the ego's row outward, when several lanes
+    share a row the nearest car keeps it (smallest ``dx`` when ``dx`` (L,) is given, else the
+    lowest lane index) and the others are pushed one row farther; a car pushed beyond row 1 is
+    dropped. The ego's own row is never given up by the car that is truly nearest, so an
+    impending collision stays visible. Returns a new (L,) int64 array; reachable vectors are
+    returned unchanged.
+    """
+    cars = np.array(cars, dtype=np.int64).reshape(-1)
+    L = cars.shape[0]
+    key = np.arange(L, dtype=np.float64) if dx is None else np.asarray(dx, dtype=np.float64)
+    for row in range(depth, 0, -1):
+        here = np.flatnonzero(cars == row)
+        if here.size <= 1:
+            continue
+        keep = here[np.argmin(key[here])]
+        for lane in here:
+            if lane != keep:
+                cars[lane] = row - 1  # 0 when pushed beyond row 1 = dropped
+    return cars
+
+
+def to_config(space: CarSpace, cars: np.ndarray, dx: np.ndarray | None = None) -> int:
+    """Config index (0..C-1) of a nearest-car vector ``cars`` (L,), after
+    :func:`resolve_conflicts` (``dx`` (L,) optional tie-break distances)."""
+    return int(space.index(resolve_conflicts(cars, space.depth, dx)))
+
+
+# --------------------------------------------------------------------------- lane maps
+def grid_to_highway_lane(k: int, lanes: int) -> int:
+    """highway-env lane index of grid lane ``k`` (both 0 = leftmost; LANE_LEFT = index - 1)."""
+    if not 0 <= k < lanes:
+        raise ValueError(f"grid lane {k} outside 0..{lanes - 1}")
+    return int(k)
+
+
+def highway_to_grid_lane(index: int, lanes: int) -> int:
+    """Grid lane of highway-env lane ``index`` (identity; both count from the left)."""
+    if not 0 <= index < lanes:
+        raise ValueError(f"highway-env lane {index} outside 0..{lanes - 1}")
+    return int(index)
+
+
+def grid_to_sumo_lane(k: int, lanes: int) -> int:
+    """SUMO lane index of grid lane ``k``: SUMO counts from the right, ``L - 1 - k``."""
+    if not 0 <= k < lanes:
+        raise ValueError(f"grid lane {k} outside 0..{lanes - 1}")
+    return int(lanes - 1 - k)
+
+
+def sumo_to_grid_lane(index: int, lanes: int) -> int:
+    """Grid lane of SUMO lane ``index``: ``L - 1 - index``."""
+    if not 0 <= index < lanes:
+        raise ValueError(f"SUMO lane {index} outside 0..{lanes - 1}")
+    return int(lanes - 1 - index)
+
+
+# --------------------------------------------------------------------------- arrivals
+class ArrivalProcess:
+    """The grid's arrival process (MODEL.md section 1, step 2) in continuous space.
+
+    Each step, with probability ``spawn_probability`` one car enters at the far edge of the
+    window (:meth:`Geometry.spawn_dx`), in a lane drawn from ``lane_weights`` (L,) among the
+    lanes whose entry spot is free. :meth:`draw` always consumes exactly two uniforms, so the
+    random stream does not depend on the traffic state (determinism across backends).
+    """
+
+    def __init__(self, spawn_probability: float, lane_weights: np.ndarray):
+        w = np.asarray(lane_weights, dtype=np.float64).reshape(-1)
+        if not 0.0 <= spawn_probability <= 1.0:
+            raise ValueError("spawn_probability must be in [0, 1]")
+        if w.size < 1 or np.any(w < 0) or w.sum() <= 0:
+            raise ValueError("lane_weights must be non-negative and not all zero")
+        self.spawn_probability = float(spawn_probability)
+        self.lane_weights = w / w.sum()
+
+    @classmethod
+    def from_road(cls, road) -> ArrivalProcess:
+        return cls(road.spawn_probability, road.lane_weights)
+
+    def draw(self, rng: np.random.Generator, free_lanes_mask: np.ndarray | None = None) -> int:
+        """Lane (0-based grid lane) of this step's new car, or -1 for none.
+
+        ``free_lanes_mask`` (L,) bool: lanes where a car may enter (all when None). If the
+        drawn spawn finds no free lane with positive weight, no car enters."""
+        u_spawn, u_lane = rng.random(2)
+        if u_spawn >= self.spawn_probability:
+            return -1
+        w = self.lane_weights
+        if free_lanes_mask is not None:
+            w = np.where(np.asarray(free_lanes_mask, dtype=bool), w, 0.0)
+        total = w.sum()
+        if total <= 0:
+            return -1
+        cum = np.cumsum(w / total)
+        cum[-1] = 1.0
+        lane = int(np.searchsorted(cum, u_lane, side="right"))
+        # skip zero-weight lanes a rounding could land on
+        while w[lane] <= 0:
+            lane += 1
+        return lane
+
+
+# --------------------------------------------------------------------------- drive loop
+@dataclass(frozen=True)
+class GridObservation:
+    """What a backend shows the grid policy at a decision.
+
+    ``lane`` the ego's grid lane (0-based; after a lane change: the target lane), ``row`` the
+    terrain row (0-based, along the road, cyclic) the ego is about to drive, ``cars`` (L,) the
+    nearest-car vector (:func:`discretise`, possibly unreachable), ``dx`` (L,) optional
+    distances [m] of those cars for :func:`resolve_conflicts`'s tie-break."""
+
+    lane: int
+    row: int
+    cars: np.ndarray
+    dx: np.ndarray | None = None
+
+
+class Backend(Protocol):
+    """The protocol :func:`drive` needs from a simulator.
+
+    ``reset(seed, start_row=0, start_lane=None)`` starts an episode on an empty road with the
+    ego at terrain row ``start_row`` in ``start_lane`` (a grid lane; None = uniformly drawn
+    from the backend's seeded generator) and returns the first observation;
+    ``step(action)`` applies a grid action (0 left, 1 stay, 2 right) for one decision period
+    and returns ``(observation, collided, done)``; ``done`` ends the episode (a crash always
+    does in highway-env)."""
+
+    def reset(self, seed: int | None = None, start_row: int = 0,
+              start_lane: int | None = None) -> GridObservation: ...
+
+    def step(self, action: int) -> tuple[GridObservation, bool, bool]: ...
+
+
+def policy_action(policy: Policy, config: int, lane: int, row: int,
+                  rng: np.random.Generator) -> int:
+    """Draw an action from ``policy.table[config, lane, row % policy.period]`` with one
+    uniform, as the grid simulator does (inverse CDF over left, stay, right)."""
+    p = policy.table[config, lane, row % policy.period]
+    u = rng.random()
+    return int((u >= p[0]) + (u >= p[0] + p[1]))
+
+
+_RECORD_DTYPES = (("lane", np.int8), ("prev_lane", np.int8), ("row", np.int32),
+                  ("config", np.int32), ("action", np.int8), ("terrain", np.float32),
+                  ("collision", bool), ("region", np.int16))
+
+
+def drive(backend: Backend, policy: Policy, terrain: np.ndarray, region_length: int,
+          steps: int, seed: int, progress: bool = False, restart: str = "continue") -> Records:
+    """Drive a grid ``policy`` for exactly ``steps`` decisions through ``backend``.
+
+    The grid's step (MODEL.md section 1) in a simulator: observe ``(lane, row, c)``, map ``c``
+    to a reachable configuration (:func:`to_config`), draw the action from
+    ``policy.table[config, lane, row % R]`` with ``np.random.default_rng(seed)``, step the
+    simulator. The step's lane is ``clamp(lane + a - 1)``, its terrain ``terrain[row, lane]``;
+    ``collision`` is the simulator's crash flag. A crash ends the simulator's episode: the
+    collision is counted and a new episode starts (``restart="continue"``: at the next terrain
+    row, in the lane the ego was heading for, as the grid agent drives on after a collision;
+    ``restart="fresh"``: row 0 and a random lane), until ``steps`` decisions are spent, so
+    rates are per step as on the grid. Episodes the backend ends without a crash restart the
+    same way.
+
+    ``terrain`` (N, L); ``policy.table`` (C, L, R, 3) with R dividing N. Returns
+    :class:`Records` with every field of shape (steps, 1).
+    """
+    terrain = np.asarray(terrain, dtype=np.float64)
+    N, L = terrain.shape
+    D = int(region_length)
+    space = car_space(L, D)
+    if policy.table.shape[0] != space.size or policy.lanes != L or N % policy.period:
+        raise ValueError(f"policy {policy.name!r} table {policy.table.shape} does not fit a road "
+                         f"of {N} rows x {L} lanes with region length {D}")
+    if restart not in ("continue", "fresh"):
+        raise ValueError("restart must be 'continue' or 'fresh'")
+    rng = np.random.default_rng(seed)
+    # the backend's own randomness (start lane, arrivals) gets an independent child seed
+    env_seed = int(np.random.default_rng([seed, 1]).integers(2**31 - 1))
+    next_lane = next_lane_map(L)
+    rec = {k: np.empty((steps, 1), dtype=dt) for k, dt in _RECORD_DTYPES}
+    obs = backend.reset(seed=env_seed)
+    iterator = range(steps)
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc="drive", unit="step", leave=False)
+    for t in iterator:
+        lane, row = int(obs.lane), int(obs.row) % N
+        config = to_config(space, obs.cars, obs.dx)
+        action = policy_action(policy, config, lane, row, rng)
+        new_lane = int(next_lane[lane, action])
+        obs, collided, done = backend.step(action)
+        rec["lane"][t, 0] = new_lane
+        rec["prev_lane"][t, 0] = lane
+        rec["row"][t, 0] = row
+        rec["config"][t, 0] = config
+        rec["action"][t, 0] = action
+        rec["terrain"][t, 0] = terrain[row, new_lane]
+        rec["collision"][t, 0] = bool(collided)
+        rec["region"][t, 0] = row // D
+        if done and t + 1 < steps:
+            if restart == "continue":
+                obs = backend.reset(seed=None, start_row=(row + 1) % N, start_lane=new_lane)
+            else:
+                obs = backend.reset(seed=None)
+    return Records(**rec)
+
+
+def records_features(records: Records, terrain: np.ndarray | None = None,
+                     gamma: float = GAMMA) -> np.ndarray:
+    """Discounted feature sums ``sum_t gamma^t phi_t`` (thesis 4.2.1) of recorded drives.
+
+    ``records`` fields of shape (T, E); returns (E, k), k = L + 1, in
+    :func:`lanegame.grid.feature_names` order: feature j < L adds the step's terrain value
+    when the step ends in lane j, feature L adds -1 on a collision and +0.5 otherwise. The
+    discount runs over the whole drive (collisions do not restart it, as on the grid).
+    ``terrain`` (N, L) is used to recompute the terrain values from ``row`` and ``lane``
+    (when None the recorded ``terrain`` field is used); L is taken from it, else from the
+    recorded lanes' maximum (pass ``terrain`` when some lane is never visited).
+    """
+    lane = np.asarray(records.lane, dtype=np.int64)
+    T, E = lane.shape
+    if terrain is not None:
+        terrain = np.asarray(terrain, dtype=np.float64)
+        L = terrain.shape[1]
+        tv = terrain[np.asarray(records.row) % terrain.shape[0], lane]
+    else:
+        L = int(lane.max()) + 1
+        tv = np.asarray(records.terrain, dtype=np.float64)
+    disc = gamma ** np.arange(T, dtype=np.float64)  # (T,)
+    mu = np.zeros((E, L + 1))
+    onehot = lane[..., None] == np.arange(L)  # (T, E, L)
+    mu[:, :L] = np.einsum("t,te,tel->el", disc, tv, onehot)
+    coll = np.where(np.asarray(records.collision, dtype=bool), COLLISION_VALUE,
+                    NO_COLLISION_VALUE)
+    mu[:, L] = disc @ coll
+    return mu
+
+
+def step_features(lane: int, terrain_value: float, collided: bool, lanes: int) -> np.ndarray:
+    """One step's feature vector phi (k,) (thesis 4.2.1): the terrain value in the slot of
+    the lane the step ends in, and -1 / +0.5 for collision / none."""
+    phi = np.zeros(lanes + 1)
+    phi[lane] = terrain_value
+    phi[lanes] = COLLISION_VALUE if collided else NO_COLLISION_VALUE
+    return phi
+
