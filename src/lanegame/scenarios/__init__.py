@@ -81,7 +81,9 @@ _SUITES_DIR = _HERE / "suites"
 _ROAD_REQUIRED = ("name", "lanes", "region_length", "spawn_probability", "terrain")
 _ROAD_OPTIONAL = ("lane_weights", "description")
 _SUITE_REQUIRED = ("name", "basis", "roads")
-_SUITE_OPTIONAL = ("description",)
+_SUITE_OPTIONAL = ("description", "batch")
+# The ``[batch]`` table of a suite (read by ``lanegame batch``; lanegame.evaluation.batch).
+_BATCH_KEYS = ("kind", "backends", "learners", "seeds", "calibrate", "settings", "quick")
 _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
 _CELL_HELP = "(expected '.', '#' or a number in [-1, 1])"
 
@@ -476,7 +478,71 @@ def _suite_from_data(data: dict, source: str, base: Path | None) -> Suite:
         _get(data, "description", (str,), "a string", source)
     basis = _suite_entries(data, "basis", source, base)
     roads = _suite_entries(data, "roads", source, base)
+    if "batch" in data:
+        _check_batch(data["batch"], source)
     return Suite(name, basis, roads, source, data)
+
+
+def _check_batch_names(batch: dict, key: str, source: str) -> None:
+    items = batch[key]
+    if not isinstance(items, list) or not items:
+        raise UserError(f"{source}: batch.{key}: expected a non-empty list of names")
+    for k, item in enumerate(items, start=1):
+        if not isinstance(item, str) or not _NAME_RE.match(item):
+            raise UserError(f"{source}: batch.{key}: entry {k}: {item!r} is not a valid name")
+    if len(set(items)) != len(items):
+        raise UserError(f"{source}: batch.{key}: repeated entries")
+
+
+def _check_batch_settings(table: Any, key: str, source: str) -> None:
+    if not isinstance(table, dict):
+        raise UserError(f"{source}: batch.{key}: expected a table of settings")
+    for name, value in table.items():
+        place = f"batch.{key}.{name}"
+        if not _NAME_RE.match(name):
+            raise UserError(f"{source}: {place}: not a valid setting name")
+        values = value if isinstance(value, list) else [value]
+        if not values:
+            raise UserError(f"{source}: {place}: empty list")
+        for v in values:
+            if isinstance(v, (dict, list)) or not isinstance(v, (str, int, float, bool)):
+                raise UserError(f"{source}: {place}: expected a string, number or boolean "
+                                f"(or a list of them, one task each), got {v!r}"[:200])
+            if isinstance(v, float) and not math.isfinite(v):
+                raise UserError(f"{source}: {place}: {v!r} is not finite")
+
+
+def _check_batch(batch: Any, source: str) -> None:
+    """Structure of a suite's ``[batch]`` table (the kinds and backends themselves are checked
+    by lanegame.evaluation.batch, which knows them)."""
+    if not isinstance(batch, dict):
+        raise UserError(f"{source}: batch: expected a table ([batch])")
+    for key in batch:
+        if key not in _BATCH_KEYS:
+            raise UserError(f"{source}: batch.{key}: unknown key in a suite's [batch] table "
+                            f"(allowed: {', '.join(_BATCH_KEYS)})")
+    for key in ("kind", "backends"):
+        if key not in batch:
+            raise UserError(f"{source}: batch.{key}: missing key")
+    if not isinstance(batch["kind"], str) or not _NAME_RE.match(batch["kind"]):
+        raise UserError(f"{source}: batch.kind: expected a task kind name, "
+                        f"got {batch['kind']!r}")
+    for key in ("backends", "learners", "calibrate"):
+        if key in batch:
+            _check_batch_names(batch, key, source)
+    if "seeds" in batch:
+        seeds = batch["seeds"]
+        if not isinstance(seeds, list) or not seeds:
+            raise UserError(f"{source}: batch.seeds: expected a non-empty list of integers")
+        for k, s in enumerate(seeds, start=1):
+            if isinstance(s, bool) or not isinstance(s, int) or s < 0:
+                raise UserError(f"{source}: batch.seeds: entry {k}: {s!r} is not a "
+                                f"non-negative integer")
+        if len(set(seeds)) != len(seeds):
+            raise UserError(f"{source}: batch.seeds: repeated entries")
+    for key in ("settings", "quick"):
+        if key in batch:
+            _check_batch_settings(batch[key], key, source)
 
 
 def suite_from_toml_text(text: str, source: str, base: Path | None = None) -> Suite:
