@@ -1,0 +1,207 @@
+"""``lanegame demo ROAD [--policy expert|random] [--episodes N] [--steps T] [--seed S]
+[--out DIR]``: drive a road and compare Monte Carlo with the exact model.
+
+Drives ``N`` episodes of ``T`` steps with the batched simulator (MODEL.md section 1, thesis
+Appendix A ``simulate``) under the expert (thesis 4.3.1) or the random policy (thesis 4.3.2),
+and prints per lane: the share of time spent in it, the off-paved rate and the collision rate
+(per step, split by the lane the step ends in), and the feature expectation of the lane's
+feature (thesis 4.2.1); then a totals row and the no_collision feature. Each Monte Carlo value
+comes with its 95% confidence interval (mean +- half-width over the episodes) beside the exact
+value of a ``T``-step drive from the exact model (``RoadModel.finite_horizon``); the feature
+column also gives the infinite-horizon exact ``mu`` (``RoadModel.feature_expectations``).
+
+The discounted sums estimate ``mu`` only when ``gamma^T`` is small (0.99^1000 = 4e-5); the
+thesis's episodes of T = 100 steps truncate it (0.99^100 = 0.37).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..errors import UserError
+from ..grid.model import GAMMA, RoadModel
+from ..grid.simulator import expert_policy, simulate_road
+from ..grid.space import car_space, feature_names, uniform_policy
+from ..runio import atomic_write_text, prepare_output_dir, write_manifest
+from ..scenarios import Road, load_road
+
+POLICIES = ("expert", "random")
+Z95 = 1.959963984540054
+# Records cost ~16 bytes per episode-step; simulate in chunks of at most this many.
+_CHUNK_CELLS = 2_000_000
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """What ``lanegame demo`` drives (saved in ``manifest.json``)."""
+
+    road: str                # built-in road name or road file
+    policy: str = "expert"   # "expert" (thesis 4.3.1) or "random" (4.3.2)
+    episodes: int = 1000     # [episodes] Monte Carlo sample size, >= 2
+    steps: int = 1000        # [steps] per episode T; gamma^T small for mu
+    seed: int = 0            # numpy.random.default_rng seed
+    gamma: float = GAMMA     # discount of the feature sums (thesis 0.99)
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "demo", help="drive a road; Monte Carlo rates and features beside the exact model",
+        description=__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("road", metavar="ROAD", help="built-in road name or a road .toml file")
+    p.add_argument("--policy", choices=POLICIES, default="expert",
+                   help="the expert (thesis 4.3.1) or the random policy (default: expert)")
+    p.add_argument("--episodes", type=int, default=1000, metavar="N",
+                   help="episodes to simulate, at least 2 (default: 1000)")
+    p.add_argument("--steps", type=int, default=1000, metavar="T",
+                   help="steps per episode (default: 1000). gamma^T must be small for the "
+                        "discounted sums to estimate mu (0.99^1000 = 4e-5); the thesis used "
+                        "T = 100 (0.99^100 = 0.37)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default: 0)")
+    p.add_argument("--out", metavar="DIR", help="also write DIR/demo.csv and DIR/manifest.json")
+    p.set_defaults(func=run)
+
+
+def make_policy(road: Road, kind: str):
+    """The expert over the road's rows, or the random policy over one region's rows."""
+    if kind == "expert":
+        return expert_policy(road.terrain, road.region_length)
+    n_configs = car_space(road.lanes, road.region_length).size
+    return uniform_policy(road.lanes, road.region_length, n_configs)
+
+
+def _mean_ci(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and 95% half-width over axis 0 (episodes)."""
+    return x.mean(axis=0), Z95 * x.std(axis=0, ddof=1) / np.sqrt(x.shape[0])
+
+
+def simulate_stats(road: Road, policy, episodes: int, steps: int, rng: np.random.Generator,
+                   gamma: float = GAMMA, progress: bool = True) -> dict[str, np.ndarray]:
+    """Per-episode statistics of a drive, each with one row per episode:
+    ``share``, ``off_paved``, ``collisions`` (E, L) per step, split by the lane the step ends
+    in; ``features`` (E, k) the discounted feature sums. Episodes run in chunks so that the
+    per-step records stay small."""
+    L = road.lanes
+    chunk = max(1, min(episodes, _CHUNK_CELLS // steps))
+    sizes = [chunk] * (episodes // chunk) + ([episodes % chunk] if episodes % chunk else [])
+    out = {"share": [], "off_paved": [], "collisions": [], "features": []}
+    bar = None
+    if progress and len(sizes) > 1:
+        from tqdm import tqdm
+
+        bar = tqdm(total=episodes, desc="simulate", unit="episode", leave=False)
+    lanes = np.arange(L)[:, None, None]
+    for size in sizes:
+        d = simulate_road(road, policy, size, steps, rng, gamma, record=True,
+                          progress=progress and bar is None)
+        rec = d.records
+        ends = rec.lane[None] == lanes  # (L, T, E)
+        out["share"].append(ends.mean(axis=1).T)
+        out["off_paved"].append((ends & (rec.terrain[None] <= 0)).mean(axis=1).T)
+        out["collisions"].append((ends & rec.collision[None]).mean(axis=1).T)
+        out["features"].append(d.features)
+        if bar is not None:
+            bar.update(size)
+    if bar is not None:
+        bar.close()
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def demo_table(road: Road, stats: dict, exact: dict, mu: np.ndarray) -> pd.DataFrame:
+    """One row per lane, then ``total`` and ``no_collision``; for each quantity the Monte Carlo
+    mean (``_mc``), its 95% half-width (``_ci95``) and the exact value (``_exact``; the feature
+    also ``feature_exact_inf``, the infinite-horizon ``mu``). NaN where not applicable."""
+    L = road.lanes
+    names = feature_names(L)
+    cols = {}
+    nan = np.full(2, np.nan)
+    for key, ex in (("share", exact["lane_share"]), ("off_paved", exact["lane_off_paved"]),
+                    ("collisions", exact["lane_collisions"])):
+        per_lane = stats[key]
+        m, h = _mean_ci(per_lane)
+        tm, th = _mean_ci(per_lane.sum(axis=1, keepdims=True))
+        cols[f"{key}_mc"] = np.concatenate([m, tm, nan[:1]])
+        cols[f"{key}_ci95"] = np.concatenate([h, th, nan[:1]])
+        cols[f"{key}_exact"] = np.concatenate([ex, [ex.sum()], nan[:1]])
+    f = stats["features"]
+    m, h = _mean_ci(f)
+    tm, th = _mean_ci(f[:, :L].sum(axis=1, keepdims=True))
+    cols["feature_mc"] = np.concatenate([m[:L], tm, m[L:]])
+    cols["feature_ci95"] = np.concatenate([h[:L], th, h[L:]])
+    ft = exact["features"]
+    cols["feature_exact"] = np.concatenate([ft[:L], [ft[:L].sum()], ft[L:]])
+    cols["feature_exact_inf"] = np.concatenate([mu[:L], [mu[:L].sum()], mu[L:]])
+    frame = pd.DataFrame(cols)
+    frame.insert(0, "row", list(names[:L]) + ["total", names[L]])
+    return frame
+
+
+def _fmt(mean: float, half: float, exact: float, digits: int) -> tuple[str, str]:
+    if np.isnan(mean):
+        return "-", "-"
+    return f"{mean:.{digits}f} ± {half:.{digits}f}", f"{exact:.{digits}f}"
+
+
+def format_table(frame: pd.DataFrame) -> str:
+    """The printed table: Monte Carlo ``mean ± 95% half-width`` beside the exact values."""
+    rows = []
+    for _, r in frame.iterrows():
+        out = {"": r["row"]}
+        for key, title, digits in (("share", "time share", 3), ("off_paved", "off-paved", 4),
+                                   ("collisions", "collisions", 4), ("feature", "mu", 3)):
+            mc, ex = _fmt(r[f"{key}_mc"], r[f"{key}_ci95"], r[f"{key}_exact"], digits)
+            out[f"{title} MC"] = mc
+            out[f"{title} exact"] = ex
+        out["mu exact inf"] = f"{r['feature_exact_inf']:.3f}"
+        rows.append(out)
+    return pd.DataFrame(rows).to_string(index=False)
+
+
+def _check(args: argparse.Namespace) -> DemoConfig:
+    if args.episodes < 2:
+        raise UserError(f"--episodes: {args.episodes}: need at least 2 episodes "
+                        "(for a confidence interval)")
+    if args.steps < 1:
+        raise UserError(f"--steps: {args.steps}: need at least 1 step")
+    if args.out is not None and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise UserError(f"{args.out}: --out: is an existing file, not a directory")
+    return DemoConfig(road=args.road, policy=args.policy, episodes=args.episodes,
+                      steps=args.steps, seed=args.seed)
+
+
+def run(args: argparse.Namespace) -> int:
+    started = time.time()
+    config = _check(args)
+    road = load_road(config.road)
+    policy = make_policy(road, config.policy)
+    model = RoadModel.from_road(road, gamma=config.gamma)
+    rng = np.random.default_rng(config.seed)
+    stats = simulate_stats(road, policy, config.episodes, config.steps, rng, config.gamma)
+    exact = model.finite_horizon(policy, config.steps)
+    mu = model.feature_expectations(policy)
+    frame = demo_table(road, stats, exact, mu)
+
+    gT = config.gamma ** config.steps
+    print(f"road {road.name} ({road.rows} rows x {road.lanes} lanes, D = {road.region_length}, "
+          f"p = {road.spawn_probability:g}), policy {config.policy}: {config.episodes} episodes "
+          f"x {config.steps} steps, seed {config.seed}, gamma {config.gamma:g}")
+    print(format_table(frame))
+    print("time share, off-paved, collisions: per step, split by the lane the step ends in; "
+          "mu: discounted feature sums. MC: mean ± 95% CI half-width; exact: the exact model "
+          f"for a {config.steps}-step drive; exact inf: mu of the infinite discounted sum.")
+    if gT > 1e-3:
+        print(f"note: gamma^T = {gT:.2g}: the {config.steps}-step sums truncate mu; "
+              "compare them with 'mu exact', not 'mu exact inf'.")
+    if args.out is not None:
+        out = prepare_output_dir(args.out, "--out")
+        atomic_write_text(out / "demo.csv", frame.to_csv(index=False))
+        write_manifest(out, "demo", config, config.seed, started,
+                       {"road_source": road.source, "gamma_T": gT})
+        print(f"wrote {out / 'demo.csv'} and {out / 'manifest.json'}")
+    return 0
