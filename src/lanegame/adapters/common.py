@@ -311,7 +311,8 @@ def policy_action(policy: Policy, config: int, lane: int, row: int,
     uniform, as the grid simulator does (inverse CDF over left, stay, right)."""
     p = policy.table[config, lane, row % policy.period]
     u = rng.random()
-    return int((u >= p[0]) + (u >= p[0] + p[1]))
+    # int() each comparison: numpy bools add as logical or
+    return int(u >= p[0]) + int(u >= p[0] + p[1])
 
 
 _RECORD_DTYPES = (("lane", np.int8), ("prev_lane", np.int8), ("row", np.int32),

@@ -1,0 +1,514 @@
+"""highway-env backend: the thesis road as a terrain-cost highway (issue 5).
+
+``lanegame/TerrainHighway-v0`` (registered on import) is highway-env's fast highway
+(``highway-fast-v0``: 5 Hz simulation, collisions checked for the ego only) on a straight road
+with the scenario's ``L`` lanes and its terrain laid along it: terrain row ``n`` covers
+``[n * row_length, (n + 1) * row_length)`` metres, cyclically over the road's ``N`` rows
+(:class:`~lanegame.adapters.common.Geometry`). The ego drives at constant speed, faster than the
+traffic, and only changes lanes (``DiscreteMetaAction`` with ``longitudinal=False``: 0 =
+LANE_LEFT, 1 = IDLE, 2 = LANE_RIGHT, the grid's actions; grid lane 1 = highway-env lane 0,
+leftmost, LANE_LEFT decreases the index and is a no-op in lane 0).
+
+Traffic keeps coming: the episode starts on an empty road (as the grid's drive does) and after
+every decision period the grid's arrival process (MODEL.md section 1, step 2) may put one car
+at the far edge of the window (:meth:`Geometry.spawn_dx`) in a free lane drawn from the
+scenario's lane weights; cars that have passed the ego are removed. Traffic keeps its lane and
+speed by default (the thesis); ``HighwayOptions(traffic_model="idm")`` uses highway-env's IDM
+cars and ``mobil=True`` also turns on their MOBIL lane changes.
+
+Each step's ``info`` carries ``features`` (the grid's named features, thesis 4.2.1:
+``lane_1..lane_L`` = the terrain value of the cell driven in the lane the step ends in,
+``no_collision`` = -1 on a crash else +0.5), ``lane`` (grid lane, 0-based), ``paved`` (the
+cell's terrain value > 0), ``terrain``, ``row`` and ``crashed``. The reward is the sum of the
+features. A crash terminates highway-env's episode; :func:`drive_records` counts it and starts
+a new one until the requested number of decisions is spent (rates per step, as on the grid).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+
+from ..grid.model import GAMMA
+from ..grid.simulator import Records
+from ..grid.space import N_ACTIONS, Policy, feature_names
+from .common import (
+    ArrivalProcess,
+    Geometry,
+    GridObservation,
+    drive,
+    records_features,
+    step_features,
+)
+
+ENV_ID = "lanegame/TerrainHighway-v0"
+RAW_ENV_ID = "highway-fast-v0"
+
+__all__ = [
+    "ENV_ID", "HighwayBackend", "HighwayOptions", "TerrainHighwayEnv", "demo_features",
+    "drive_many", "drive_records", "make_env", "render_drive",
+]
+
+
+@dataclass(frozen=True)
+class HighwayOptions:
+    """Configuration of the highway-env backend (saved into run manifests via :meth:`as_dict`).
+
+    ``geometry``: metres and seconds of the road (:class:`Geometry`); ``traffic_model``:
+    ``"constant"`` (cars keep lane and speed, the thesis's exogenous traffic) or ``"idm"``
+    (highway-env's IDM cars, which brake for the car ahead); ``mobil``: IDM cars also change
+    lanes with MOBIL (implies ``"idm"``); ``vehicles_cap``: at most this many traffic cars on
+    the road (a spawn is skipped beyond it); ``observation``: ``"grid"`` (the cheap
+    ``(lane, row, c_1..c_L)`` vector) or ``"kinematics"`` (highway-env's default, for
+    comparison); ``simulation_frequency`` [Hz] of highway-env's integrator (5 = highway-fast);
+    ``max_episode_steps``: decisions before highway-env truncates an episode."""
+
+    geometry: Geometry = field(default_factory=Geometry)
+    traffic_model: str = "constant"
+    mobil: bool = False
+    vehicles_cap: int = 40
+    observation: str = "grid"
+    simulation_frequency: int = 5  # [Hz]
+    max_episode_steps: int = 20_000  # [decisions]
+
+    def __post_init__(self):
+        if self.traffic_model not in ("constant", "idm"):
+            raise ValueError("HighwayOptions.traffic_model must be 'constant' or 'idm'")
+        if self.observation not in ("grid", "kinematics"):
+            raise ValueError("HighwayOptions.observation must be 'grid' or 'kinematics'")
+        if self.vehicles_cap < 1 or self.max_episode_steps < 1 or self.simulation_frequency < 1:
+            raise ValueError("HighwayOptions: vehicles_cap, max_episode_steps and "
+                             "simulation_frequency must be positive")
+        frames = self.simulation_frequency * self.geometry.decision_period
+        if abs(frames - round(frames)) > 1e-9 or round(frames) < 1:
+            raise ValueError("HighwayOptions: simulation_frequency * decision_period must be a "
+                             "positive integer (frames per decision)")
+
+    @property
+    def traffic(self) -> str:
+        """The traffic model in effect: MOBIL needs IDM cars."""
+        return "idm" if self.mobil else self.traffic_model
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["geometry"] = self.geometry.as_dict()
+        return d
+
+
+def _road(road):
+    if isinstance(road, (str, os.PathLike)):
+        from ..scenarios import load_road
+
+        return load_road(road)
+    return road
+
+
+def _highway_modules():
+    """Import highway-env lazily (the grid works without it)."""
+    import highway_env  # noqa: F401  (registers highway-fast-v0)
+    from highway_env.envs.common.action import action_factory
+    from highway_env.envs.common.observation import ObservationType, observation_factory
+    from highway_env.envs.highway_env import HighwayEnvFast
+    from highway_env.road.road import Road as HwRoad
+    from highway_env.road.road import RoadNetwork
+    from highway_env.vehicle.behavior import IDMVehicle
+    from highway_env.vehicle.kinematics import Vehicle
+
+    return (action_factory, ObservationType, observation_factory, HighwayEnvFast, HwRoad,
+            RoadNetwork, IDMVehicle, Vehicle)
+
+
+(_action_factory, _ObservationType, _observation_factory, _HighwayEnvFast, _HwRoad,
+ _RoadNetwork, _IDMVehicle, _Vehicle) = _highway_modules()
+
+
+class _ConstantCar(_Vehicle):
+    """A traffic car that keeps its lane and speed (the grid's exogenous traffic). Its lane
+    never changes, so the per-step closest-lane search of highway-env is skipped."""
+
+    def on_state_update(self) -> None:
+        pass
+
+
+class LaneGridObservation(_ObservationType):
+    """The cheap observation: ``[lane, row, c_1..c_L]`` (int64), the grid's state
+    (MODEL.md section 1) with ``row`` the terrain row along the road (0..N-1) and ``c`` the
+    raw nearest-car vector (:func:`~lanegame.adapters.common.discretise`; see
+    :func:`~lanegame.adapters.common.to_config` for the grid configuration)."""
+
+    def space(self):
+        from gymnasium import spaces
+
+        env = self.env
+        L, N, D = env.lanes, env.rows, env.depth
+        return spaces.MultiDiscrete(np.array([L, N] + [D + 1] * L, dtype=np.int64))
+
+    def observe(self) -> np.ndarray:
+        g = self.env.grid_observation()
+        return np.concatenate(([g.lane, g.row], g.cars)).astype(np.int64)
+
+
+class TerrainHighwayEnv(_HighwayEnvFast):
+    """highway-fast with the scenario's terrain, constant-speed ego and the grid's arrivals.
+
+    ``road``: a :class:`lanegame.scenarios.Road` or a built-in road name / path; ``options``:
+    :class:`HighwayOptions`. ``reset(seed=..., options={"start_row": n, "start_lane": k})``
+    starts on an empty road at terrain row ``n`` (default 0) in grid lane ``k`` (default:
+    drawn uniformly from the env's generator)."""
+
+    metadata: ClassVar[dict] = {"render_modes": ["human", "rgb_array"], "render_fps": 5}
+
+    def __init__(self, road="R1", options: HighwayOptions | None = None,
+                 render_mode: str | None = None):
+        self.lg_road = _road(road)
+        self.lg_options = options or HighwayOptions()
+        g = self.lg_options.geometry
+        self.geometry = g
+        self.lanes = self.lg_road.lanes
+        self.rows = self.lg_road.rows
+        self.depth = self.lg_road.region_length
+        self.terrain = np.asarray(self.lg_road.terrain, dtype=np.float64)
+        self.arrivals = ArrivalProcess.from_road(self.lg_road)
+        self._reset_options: dict = {}
+        self._origin = 0.0  # [m] where terrain row 0 of the episode starts
+        self._row = 0
+        self._last = None
+        config = {
+            "observation": {"type": "LaneGrid" if self.lg_options.observation == "grid"
+                            else "Kinematics"},
+            "action": {"type": "DiscreteMetaAction", "longitudinal": False, "lateral": True,
+                       # two speeds: MDPVehicle divides by their spacing; only the first is used
+                       "target_speeds": [g.ego_speed, g.ego_speed + 1.0]},
+            "lanes_count": self.lanes,
+            "vehicles_count": 0,
+            "simulation_frequency": self.lg_options.simulation_frequency,
+            "policy_frequency": 1.0 / g.decision_period,
+            "duration": self.lg_options.max_episode_steps * g.decision_period,
+            "offscreen_rendering": True,
+            "screen_width": 900,
+            "screen_height": 40 + int(self.lanes * g.lane_width * 5.5),
+            "scaling": 5.5,
+            "centering_position": [0.25, 0.5],
+        }
+        super().__init__(config=config, render_mode=render_mode)
+
+    # ------------------------------------------------------------------ spaces
+    def define_spaces(self) -> None:
+        if self.config["observation"]["type"] == "LaneGrid":
+            self.observation_type = LaneGridObservation(self)
+        else:
+            self.observation_type = _observation_factory(self, self.config["observation"])
+        self.action_type = _action_factory(self, self.config["action"])
+        self.observation_space = self.observation_type.space()
+        self.action_space = self.action_type.space()
+
+    # ------------------------------------------------------------------ scene
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._reset_options = dict(options or {})
+        return super().reset(seed=seed, options=options)
+
+    def _reset(self) -> None:
+        g = self.geometry
+        opts = self._reset_options
+        start_row = int(opts.get("start_row", 0)) % self.rows
+        start_lane = opts.get("start_lane")
+        if start_lane is None:
+            start_lane = int(self.np_random.integers(self.lanes))
+        if not 0 <= int(start_lane) < self.lanes:
+            raise ValueError(f"start_lane {start_lane} outside 0..{self.lanes - 1}")
+        # the road is long enough for a whole episode; terrain rows are measured from _origin
+        length = (self.lg_options.max_episode_steps + self.rows + 10) * g.row_length
+        self.road = _HwRoad(network=_RoadNetwork.straight_road_network(
+            self.lanes, length=length, speed_limit=g.ego_speed), np_random=self.np_random,
+            record_history=False)
+        self._origin = -start_row * g.row_length
+        x0 = 0.0
+        lane = self.road.network.get_lane(("0", "1", int(start_lane)))
+        ego = self.action_type.vehicle_class(self.road, lane.position(x0, 0.0), 0.0, g.ego_speed)
+        ego.target_speed = g.ego_speed
+        self.controlled_vehicles = [ego]
+        self.road.vehicles.append(ego)
+        self._row = start_row
+        self._last = None
+
+    def _simulate(self, action=None) -> None:
+        super()._simulate(action)
+        self._maintain_traffic()
+
+    def _maintain_traffic(self) -> None:
+        """Remove the cars the ego has passed, then let the arrival process add one at the far
+        edge of the window (after the cars moved, before the observation: MODEL.md step 2)."""
+        g = self.geometry
+        ego = self.vehicle
+        ex = ego.position[0]
+        behind = ex - 2.0 * _Vehicle.LENGTH
+        vehicles = self.road.vehicles
+        vehicles[:] = [v for v in vehicles if v is ego or v.position[0] >= behind]
+        x_new = ex + g.spawn_dx(self.depth)
+        gap = max(0.5 * g.cell_length, _Vehicle.LENGTH + 1.0)
+        free = np.ones(self.lanes, dtype=bool)
+        for v in vehicles:
+            if v is not ego and abs(v.position[0] - x_new) < gap:
+                free[self._lane_of(v)] = False
+        lane = self.arrivals.draw(self.np_random, free)
+        if lane < 0 or len(vehicles) - 1 >= self.lg_options.vehicles_cap:
+            return
+        hw_lane = self.road.network.get_lane(("0", "1", lane))
+        pos = hw_lane.position(x_new, 0.0)
+        if self.lg_options.traffic == "constant":
+            car = _ConstantCar(self.road, pos, 0.0, g.traffic_speed)
+        else:
+            car = _IDMVehicle(self.road, pos, 0.0, g.traffic_speed,
+                              target_speed=g.traffic_speed,
+                              enable_lane_change=self.lg_options.mobil)
+        car.check_collisions = False  # highway-fast: only the ego checks collisions
+        vehicles.append(car)
+
+    @staticmethod
+    def _lane_of(v) -> int:
+        return int(v.lane_index[2])
+
+    # ------------------------------------------------------------------ observation
+    def _decision_row(self) -> int:
+        return self.geometry.road_row(self.vehicle.position[0] - self._origin, self.rows)
+
+    def grid_observation(self) -> GridObservation:
+        """The grid state now: ego's target lane, the terrain row about to be driven, and the
+        nearest car per lane in the window (with its distance for conflict resolution)."""
+        g = self.geometry
+        ego = self.vehicle
+        ex = ego.position[0] + g.window_offset
+        D, c, L = self.depth, g.cell_length, self.lanes
+        cars = np.zeros(L, dtype=np.int64)
+        dx_near = np.full(L, np.inf)
+        for v in self.road.vehicles:
+            if v is ego:
+                continue
+            dx = v.position[0] - ex
+            if 0.0 <= dx < D * c:
+                k = self._lane_of(v)
+                dx_near[k] = min(dx_near[k], dx)
+        has = np.isfinite(dx_near)
+        # same rule as common.discretise: row D - floor(dx / c)
+        cars[has] = np.clip(D - np.floor(dx_near[has] / c).astype(np.int64), 1, D)
+        return GridObservation(int(ego.target_lane_index[2]), self._decision_row(), cars,
+                               dx_near)
+
+    # ------------------------------------------------------------------ step
+    def step(self, action):
+        self._row = self._decision_row()
+        return super().step(action)
+
+    def _step_outcome(self) -> tuple[int, float, bool]:
+        lane = int(self.vehicle.target_lane_index[2])
+        return lane, float(self.terrain[self._row, lane]), bool(self.vehicle.crashed)
+
+    def _rewards(self, action) -> dict[str, float]:
+        lane, tv, crashed = self._step_outcome()
+        phi = step_features(lane, tv, crashed, self.lanes)
+        return dict(zip(feature_names(self.lanes), (float(x) for x in phi), strict=True))
+
+    def _reward(self, action) -> float:
+        return float(sum(self._rewards(action).values()))
+
+    def _info(self, obs, action=None) -> dict:
+        lane, tv, crashed = self._step_outcome()
+        feats = self._rewards(action)
+        return {"features": feats, "lane": lane, "row": self._row, "terrain": tv,
+                "paved": bool(tv > 0), "crashed": crashed, "speed": float(self.vehicle.speed),
+                "action": action}
+
+    def _is_terminated(self) -> bool:
+        return bool(self.vehicle.crashed)
+
+    def _is_truncated(self) -> bool:
+        return bool(self.time >= self.config["duration"])
+
+    # ------------------------------------------------------------------ rendering
+    def render_with_terrain(self, alpha: float = 0.45) -> np.ndarray:
+        """An rgb frame (H, W, 3) of highway-env's renderer with the terrain cells blended
+        onto the road (paved: grey-green, unpaved: brown)."""
+        frame = np.array(self.render(), dtype=np.float64)
+        surf = self.viewer.sim_surface
+        g = self.geometry
+        H, W = frame.shape[:2]
+        x_left = surf.origin[0]
+        x_right = x_left + W / surf.scaling
+        n0 = int(np.floor((x_left - self._origin) / g.row_length))
+        n1 = int(np.ceil((x_right - self._origin) / g.row_length))
+        for n in range(n0, n1 + 1):
+            xa = self._origin + n * g.row_length
+            for k in range(self.lanes):
+                v = self.terrain[n % self.rows, k]
+                color = np.array([90, 170, 90]) if v > 0 else np.array([150, 95, 40])
+                ya = (k - 0.5) * g.lane_width
+                (px0, py0) = surf.pos2pix(xa, ya)
+                (px1, py1) = surf.pos2pix(xa + g.row_length, ya + g.lane_width)
+                px0, px1 = max(px0, 0), min(px1, W)
+                py0, py1 = max(py0, 0), min(py1, H)
+                if px1 > px0 and py1 > py0:
+                    frame[py0:py1, px0:px1] = ((1 - alpha) * frame[py0:py1, px0:px1]
+                                               + alpha * color)
+            # a thin line at each row boundary
+            px, _ = surf.pos2pix(xa, 0.0)
+            if 0 <= px < W:
+                frame[:, px] = 0.7 * frame[:, px]
+        return frame.astype(np.uint8)
+
+
+def _register() -> None:
+    from gymnasium.envs.registration import register, registry
+
+    if ENV_ID not in registry:
+        register(id=ENV_ID, entry_point="lanegame.adapters.highway:TerrainHighwayEnv")
+
+
+_register()
+
+
+def make_env(road, options: HighwayOptions | None = None,
+             render_mode: str | None = None) -> TerrainHighwayEnv:
+    """A bare :class:`TerrainHighwayEnv` (no gymnasium wrappers: the drive loops call it
+    directly; ``gymnasium.make(ENV_ID, road=..., options=...)`` gives the wrapped one)."""
+    return TerrainHighwayEnv(road, options, render_mode)
+
+
+class HighwayBackend:
+    """:class:`lanegame.adapters.common.Backend` over a :class:`TerrainHighwayEnv`."""
+
+    def __init__(self, env: TerrainHighwayEnv):
+        self.env = env
+
+    def reset(self, seed: int | None = None, start_row: int = 0,
+              start_lane: int | None = None) -> GridObservation:
+        self.env.reset(seed=seed, options={"start_row": start_row, "start_lane": start_lane})
+        return self.env.grid_observation()
+
+    def step(self, action: int) -> tuple[GridObservation, bool, bool]:
+        _, _, terminated, truncated, info = self.env.step(int(action))
+        return self.env.grid_observation(), bool(info["crashed"]), bool(terminated or truncated)
+
+
+def _check_policy(road, policy: Policy) -> None:
+    from ..errors import UserError
+
+    if policy.table.shape[-1] != N_ACTIONS or policy.lanes != road.lanes \
+            or road.rows % policy.period:
+        raise UserError(f"policy {policy.name!r}: table {policy.table.shape} does not fit road "
+                        f"{road.name!r} ({road.rows} rows x {road.lanes} lanes)")
+
+
+def drive_records(road, policy: Policy, steps: int, seed: int,
+                  options: HighwayOptions | None = None, progress: bool = False,
+                  env: TerrainHighwayEnv | None = None) -> Records:
+    """Drive grid ``policy`` for ``steps`` decisions in highway-env (shape (steps, 1) records).
+
+    The policy reads ``policy.table[config, lane, row % policy.period]`` on the discretised
+    state and its actions are drawn with ``np.random.default_rng(seed)``; collisions are
+    counted and a new episode starts at the next terrain row (see
+    :func:`lanegame.adapters.common.drive`). Same seed, same records."""
+    road = _road(road)
+    _check_policy(road, policy)
+    env = env or make_env(road, options)
+    return drive(HighwayBackend(env), policy, road.terrain, road.region_length, int(steps),
+                 int(seed), progress=progress)
+
+
+def demo_features(road, policy: Policy, episodes: int, steps: int, seed: int,
+                  options: HighwayOptions | None = None, gamma: float = GAMMA,
+                  progress: bool = False) -> np.ndarray:
+    """Discounted feature sums of ``episodes`` drives of ``steps`` decisions (thesis 4.2.1).
+
+    Each episode starts from a fresh reset (row 0, lane drawn uniformly, empty road) with its
+    own seed drawn from ``seed``; a crash inside an episode is counted and the drive goes on
+    (as on the grid). Returns (episodes, k), k = L + 1, in ``feature_names(L)`` order: the
+    Monte Carlo ``mu_E`` is its mean over episodes (thesis: 500 expert episodes)."""
+    road = _road(road)
+    _check_policy(road, policy)
+    env = make_env(road, options)
+    seeds = np.random.default_rng(seed).integers(0, 2**31 - 1, size=int(episodes))
+    out = np.zeros((int(episodes), road.lanes + 1))
+    iterator = range(int(episodes))
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc="highway demos", unit="episode", leave=False)
+    for e in iterator:
+        rec = drive_records(road, policy, steps, int(seeds[e]), env=env)
+        out[e] = records_features(rec, road.terrain, gamma)[0]
+    return out
+
+
+def _drive_worker(args):
+    road, policy, steps, seed, options = args
+    return drive_records(road, policy, steps, seed, options)
+
+
+def drive_many(road, policy: Policy, steps: int, seeds, workers: int,
+               options: HighwayOptions | None = None) -> list[Records]:
+    """:func:`drive_records` for each seed in ``seeds``, one env per worker process
+    (``ProcessPoolExecutor`` with the spawn start method; ``workers <= 1`` runs in this
+    process). Results are in ``seeds`` order and equal to the serial ones."""
+    road = _road(road)
+    _check_policy(road, policy)
+    seeds = [int(s) for s in seeds]
+    jobs = [(road, policy, int(steps), s, options) for s in seeds]
+    if workers <= 1 or len(seeds) <= 1:
+        return [_drive_worker(j) for j in jobs]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=min(int(workers), len(seeds)),
+                             mp_context=mp.get_context("spawn")) as pool:
+        return list(pool.map(_drive_worker, jobs))
+
+
+def render_drive(road, policy: Policy, steps: int, seed: int, out_dir,
+                 options: HighwayOptions | None = None, frames: int = 6) -> list[Path]:
+    """Drive ``policy`` for ``steps`` decisions headless and save ``frames`` PNG frames
+    (evenly spaced) with the terrain drawn on the road into ``out_dir`` (created if missing;
+    existing frames of the same names are replaced atomically). Returns the paths."""
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..grid.space import car_space
+    from ..runio import atomic_write_bytes
+    from .common import policy_action, to_config
+
+    road = _road(road)
+    _check_policy(road, policy)
+    env = make_env(road, options, render_mode="rgb_array")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    space = car_space(road.lanes, road.region_length)
+    rng = np.random.default_rng(seed)
+    env_seed = int(np.random.default_rng([seed, 1]).integers(2**31 - 1))
+    env.reset(seed=env_seed)
+    keep = set(np.linspace(0, max(steps - 1, 0), num=min(frames, steps)).astype(int).tolist())
+    paths = []
+    for t in range(int(steps)):
+        obs = env.grid_observation()
+        a = policy_action(policy, to_config(space, obs.cars, obs.dx), obs.lane,
+                          obs.row % road.rows, rng)
+        _, _, term, trunc, info = env.step(a)
+        if t in keep:
+            img = env.render_with_terrain()
+            buf = io.BytesIO()
+            plt.imsave(buf, img, format="png")
+            p = out / f"frame_{t:05d}.png"
+            atomic_write_bytes(p, buf.getvalue())
+            paths.append(p)
+        if term or trunc:
+            env.reset(options={"start_row": (obs.row + 1) % road.rows,
+                               "start_lane": info["lane"]})
+    env.close()
+    return paths
