@@ -19,6 +19,7 @@ _COMMANDS = (
     "lanegame.evaluation.roads",
     "lanegame.evaluation.batch",
     "lanegame.evaluation.demo",
+    "lanegame.adapters.sumo",
 )
 
 

@@ -1,0 +1,672 @@
+"""SUMO backend through libsumo: road networks, the simulation session and drives.
+
+**Network format** (``lanegame sumo-net ROAD --out DIR``; read back by :func:`discretise_net`).
+A road becomes a straight SUMO network of one edge per terrain row, in driving order:
+
+- ``DIR/<name>.nod.xml`` and ``DIR/<name>.edg.xml`` are plain netconvert input; ``netconvert
+  --no-internal-links --no-turnarounds`` turns them into ``DIR/<name>.net.xml``;
+- edge ``row<i>`` (i = 1..N) runs from node ``n<i-1>`` to node ``n<i>``; it is
+  ``Geometry.row_length`` metres long (the ego's advance per decision, 30 m by default) and has
+  the road's ``L`` lanes;
+- every lane carries its terrain value in [-1, 1] as a lane parameter
+  ``<lane index="k"><param key="terrain" value="0.5"/></lane>``. SUMO numbers lanes from the
+  right (index 0 = rightmost), the grid from the left, so SUMO lane ``k`` of an ``L``-lane edge
+  is grid lane ``L - k`` (1-based; :func:`lanegame.adapters.common.grid_to_sumo_lane`);
+- every edge also carries ``<param key="region" value="r"/>`` (1-based region of the row) and
+  ``<param key="region_length" value="D"/>``.
+
+A user's own ``.net.xml`` can be discretised directly: its non-internal edges must form one
+chain (each edge ends where the next begins); each edge is one terrain row whatever its length;
+all edges need the same lane count and every lane a numeric ``terrain`` parameter. The region
+length comes from the edges' ``region_length`` parameter when present, else from the caller.
+
+**Simulation** (thesis road, MODEL.md section 1, in continuous space; ``common.Geometry``).
+One libsumo simulation per process (libsumo allows one); episodes are reset with
+``simulation.load`` on a private straight ``L``-lane edge (the terrain is read from the road by
+row, as on the grid; the edge only carries the traffic dynamics). Options passed to SUMO:
+``--seed``, ``--collision.action warn`` (collisions are reported and the drive goes on, as on
+the grid; the adapter latches the ego's flag because SUMO reports a collision only in the step
+it happens), ``--collision.mingap-factor 0`` (a collision is a physical overlap),
+``--time-to-teleport -1`` and ``--step-length = Geometry.decision_period`` (one SUMO step per
+decision). The ego: lane-change mode 0, speed mode 32 (every speed check off: no safe-gap
+braking, so it runs into a car as the grid agent does) and a fixed speed; both are re-applied
+after every load. Traffic: cars drive SUMO's Krauss car following at ``traffic_speed``
+(driver imperfection ``sigma`` optional), lane changes off (mode 0) unless asked for, and
+arrive by the grid's process (``common.ArrivalProcess``) at the far edge of the window.
+
+The ego's lane change is applied with ``vehicle.moveTo`` to the clipped target lane at its
+current position, before the step. ``vehicle.changeLane`` is not used because SUMO executes a
+requested change after the step's movement phase (``MSNet::simulationStep``: movements, collision
+check, then lane changes); a dodge would then still collide in the old lane, which the grid's
+step (the collision depends on the lane the step ends in) does not do.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import os
+import subprocess
+import tempfile
+import time
+import xml.etree.ElementTree as ET
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserError
+from ..grid.simulator import Records
+from ..grid.space import Policy
+from ..scenarios import Road
+from .common import (
+    ArrivalProcess,
+    Geometry,
+    GridObservation,
+    discretise,
+    drive,
+    grid_to_sumo_lane,
+    records_features,
+    sumo_to_grid_lane,
+)
+
+__all__ = [
+    "TERRAIN_PARAM",
+    "SumoOptions",
+    "SumoSession",
+    "demo_features",
+    "discretise_net",
+    "drive_many",
+    "drive_records",
+    "observed_arrivals",
+    "register",
+    "session",
+    "write_road_net",
+]
+
+TERRAIN_PARAM = "terrain"
+EGO = "ego"
+_EDGE = "road"
+_ROUTE = "lanegame_route"
+_EGO_TYPE = "lanegame_ego"
+_CAR_TYPE = "lanegame_car"
+EGO_SPEED_MODE = 32  # bits 0-4 off: no safe speed, no accel/decel limits, no junction rules
+EGO_LANE_CHANGE_MODE = 0  # no own lane changes; TraCI moves are not safety-checked
+
+
+@dataclass(frozen=True)
+class SumoOptions:
+    """How the SUMO backend drives (saved into run manifests).
+
+    ``geometry`` maps metres/seconds onto rows and cells (:class:`common.Geometry`).
+    """
+
+    geometry: Geometry = field(default_factory=Geometry)
+    sigma: float = 0.0  # [1] Krauss driver imperfection of traffic (0 = perfect drivers)
+    traffic_lane_changes: bool = False  # traffic changes lanes by SUMO's LC2013 model
+    car_length: float = 5.0  # [m] length of every vehicle (ego included)
+    traffic_tau: float = 0.5  # [s] traffic's desired headway (must fit one cell of spacing)
+    traffic_min_gap: float = 1.0  # [m] traffic's standstill gap
+    edge_length: float = 5000.0  # [m] private driving edge; vehicles are shifted back near its end
+    start_x: float = 100.0  # [m] ego's start position on the driving edge
+
+    def __post_init__(self):
+        if not 0.0 <= self.sigma <= 1.0:
+            raise UserError(f"sigma: {self.sigma}: expected a value in [0, 1]")
+        if self.car_length <= 0 or self.car_length >= self.geometry.cell_length:
+            raise UserError(f"car_length: {self.car_length} m: must be positive and shorter "
+                            f"than a traffic cell ({self.geometry.cell_length:g} m)")
+
+    def sumo_args(self, net: str | os.PathLike, seed: int) -> list[str]:
+        """Command-line options of one SUMO run (without the binary name, as ``load`` wants)."""
+        return ["-n", str(net), "--seed", str(int(seed)),
+                "--step-length", repr(float(self.geometry.decision_period)),
+                "--collision.action", "warn", "--collision.mingap-factor", "0",
+                "--collision.check-junctions", "false",
+                "--time-to-teleport", "-1", "--no-step-log", "true", "--no-warnings", "true",
+                "--duration-log.disable", "true", "--device.rerouting.probability", "0"]
+
+
+# --------------------------------------------------------------------------- SUMO tooling
+def _sumo_home() -> str:
+    """SUMO_HOME of the pip package ``eclipse-sumo`` (set in-process when unset)."""
+    home = os.environ.get("SUMO_HOME")
+    if home and Path(home).is_dir():
+        return home
+    try:
+        import sumo  # the eclipse-sumo package
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise UserError("--backend sumo: SUMO is not installed (pip install 'lanegame[sumo]')"
+                        ) from exc
+    os.environ["SUMO_HOME"] = sumo.SUMO_HOME
+    return sumo.SUMO_HOME
+
+
+def _libsumo():
+    """Import libsumo lazily (silencing its pyarrow-version notice on stdout)."""
+    _sumo_home()
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            import libsumo
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise UserError("--backend sumo: libsumo is not installed (pip install "
+                        "'lanegame[sumo]')") from exc
+    return libsumo
+
+
+def _netconvert(nodes: Path, edges: Path, out: Path) -> None:
+    home = _sumo_home()
+    binary = Path(home) / "bin" / "netconvert"
+    if not binary.exists():
+        import sumolib
+
+        binary = Path(sumolib.checkBinary("netconvert"))
+    proc = subprocess.run(
+        [str(binary), "--node-files", str(nodes), "--edge-files", str(edges),
+         "--no-internal-links", "true", "--no-turnarounds", "true", "--offset.disable-normalization",
+         "true", "--output-file", str(out)],
+        check=False, capture_output=True, text=True,
+        env={**os.environ, "SUMO_HOME": home})
+    if proc.returncode != 0 or not out.exists():
+        msg = (proc.stderr or proc.stdout).strip().splitlines()
+        raise UserError(f"{out}: netconvert failed: {msg[-1] if msg else proc.returncode}")
+
+
+def _fmt(x: float) -> str:
+    return f"{float(x):.6g}"
+
+
+def _write_xml(path: Path, root: ET.Element) -> None:
+    from ..runio import atomic_write_bytes
+
+    ET.indent(root)
+    atomic_write_bytes(path, ET.tostring(root, encoding="utf-8", xml_declaration=True) + b"\n")
+
+
+# --------------------------------------------------------------------------- networks
+def write_road_net(road: Road, out_dir: str | os.PathLike,
+                   geometry: Geometry | None = None) -> Path:
+    """Write ``<name>.nod.xml``, ``<name>.edg.xml`` and (netconvert) ``<name>.net.xml`` into
+    ``out_dir``: one edge per terrain row, lane terrain as ``terrain`` lane parameters (format:
+    module docstring). Returns the ``.net.xml`` path."""
+    geometry = geometry or Geometry()
+    out = Path(out_dir)
+    stem = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in road.name)
+    N, L = road.rows, road.lanes
+    length = geometry.row_length
+    nodes = ET.Element("nodes")
+    for i in range(N + 1):
+        ET.SubElement(nodes, "node", id=f"n{i}", x=_fmt(i * length), y="0")
+    edges = ET.Element("edges")
+    speed = _fmt(geometry.ego_speed + 5.0)
+    for i in range(N):
+        e = ET.SubElement(edges, "edge", id=f"row{i + 1}", **{"from": f"n{i}", "to": f"n{i + 1}"},
+                          numLanes=str(L), speed=speed)
+        for k in range(L):  # SUMO lane index k = grid lane L-1-k
+            lane = ET.SubElement(e, "lane", index=str(k))
+            ET.SubElement(lane, "param", key=TERRAIN_PARAM,
+                          value=_fmt(road.terrain[i, sumo_to_grid_lane(k, L)]))
+        ET.SubElement(e, "param", key="region", value=str(i // road.region_length + 1))
+        ET.SubElement(e, "param", key="region_length", value=str(road.region_length))
+    nod, edg, net = out / f"{stem}.nod.xml", out / f"{stem}.edg.xml", out / f"{stem}.net.xml"
+    _write_xml(nod, nodes)
+    _write_xml(edg, edges)
+    with tempfile.TemporaryDirectory(dir=out) as tmp:  # net appears only when complete
+        tmp_net = Path(tmp) / net.name
+        _netconvert(nod, edg, tmp_net)
+        os.replace(tmp_net, net)
+    return net
+
+
+def _params(elem: ET.Element) -> dict[str, str]:
+    return {p.get("key"): p.get("value") for p in elem.findall("param")}
+
+
+def discretise_net(path: str | os.PathLike, region_length: int | None = None,
+                   spawn_probability: float = 0.5, lane_weights=None,
+                   name: str | None = None) -> Road:
+    """The terrain grid of a SUMO ``.net.xml`` whose lanes carry ``terrain`` parameters.
+
+    Rows are the non-internal edges in chain order (driving order); columns are grid lanes
+    (column 0 = leftmost = the highest SUMO lane index). ``region_length`` defaults to the
+    edges' ``region_length`` parameter. Returns a :class:`Road` (N, L) with the given traffic.
+    Raises :class:`UserError` ``"<file>: edge <id>[ lane <id>]: <problem>"`` on bad input.
+    """
+    path = Path(path)
+    src = str(path)
+    try:
+        root = ET.parse(path).getroot()
+    except FileNotFoundError:
+        raise UserError(f"{src}: no such file") from None
+    except ET.ParseError as exc:
+        raise UserError(f"{src}: not valid XML ({exc})") from None
+    if root.tag != "net":
+        raise UserError(f"{src}: not a SUMO network (root element <{root.tag}>, expected <net>)")
+    edges = [e for e in root.findall("edge")
+             if e.get("function", "normal") == "normal" and not e.get("id", "").startswith(":")]
+    if not edges:
+        raise UserError(f"{src}: no edges")
+    by_from: dict[str, ET.Element] = {}
+    to_nodes = set()
+    for e in edges:
+        f = e.get("from")
+        if f in by_from:
+            raise UserError(f"{src}: edge {e.get('id')}: a second edge leaves node {f} (edge "
+                            f"{by_from[f].get('id')}); the road must be one chain of edges")
+        by_from[f] = e
+        to_nodes.add(e.get("to"))
+    starts = [e for e in edges if e.get("from") not in to_nodes]
+    if len(starts) != 1:
+        raise UserError(f"{src}: the edges do not form one chain (found {len(starts)} start "
+                        "edges)")
+    chain = [starts[0]]
+    while chain[-1].get("to") in by_from and len(chain) <= len(edges):
+        chain.append(by_from[chain[-1].get("to")])
+    if len(chain) != len(edges):
+        raise UserError(f"{src}: the edges do not form one chain ({len(chain)} of {len(edges)} "
+                        "edges reachable from the start)")
+    L = None
+    rows = []
+    d_params = set()
+    for e in chain:
+        eid = e.get("id")
+        lanes = sorted(e.findall("lane"), key=lambda lane: int(lane.get("index", "-1")))
+        if L is None:
+            L = len(lanes)
+            first = eid
+        elif len(lanes) != L:
+            raise UserError(f"{src}: edge {eid}: {len(lanes)} lanes, but edge {first} has {L} "
+                            "(every edge needs the same lane count)")
+        row = np.empty(L)
+        for k, lane in enumerate(lanes):
+            if int(lane.get("index", "-1")) != k:
+                raise UserError(f"{src}: edge {eid}: lane indices are not 0..{L - 1}")
+            value = _params(lane).get(TERRAIN_PARAM)
+            lid = lane.get("id", f"{eid}_{k}")
+            if value is None:
+                raise UserError(f'{src}: edge {eid} lane {lid}: no <param key="{TERRAIN_PARAM}">'
+                                " (terrain value in [-1, 1])")
+            try:
+                v = float(value)
+            except ValueError:
+                raise UserError(f"{src}: edge {eid} lane {lid}: terrain {value!r} is not a "
+                                "number") from None
+            if not (math.isfinite(v) and -1.0 <= v <= 1.0):
+                raise UserError(f"{src}: edge {eid} lane {lid}: terrain {value} outside [-1, 1]")
+            row[sumo_to_grid_lane(k, L)] = v
+        rows.append(row)
+        if "region_length" in _params(e):
+            d_params.add(_params(e)["region_length"])
+    if region_length is None:
+        if len(d_params) > 1:
+            raise UserError(f"{src}: edges disagree on region_length ({sorted(d_params)})")
+        if not d_params:
+            raise UserError(f"{src}: no region_length edge parameter; give the region length")
+        try:
+            region_length = int(next(iter(d_params)))
+        except ValueError:
+            raise UserError(f"{src}: region_length {next(iter(d_params))!r} is not an "
+                            "integer") from None
+    return Road(name or path.name.removesuffix(".xml").removesuffix(".net"), np.array(rows),
+                int(region_length), spawn_probability, lane_weights, source=src)
+
+
+_DRIVE_NETS: dict[tuple, Path] = {}
+
+
+def _drive_net(lanes: int, options: SumoOptions) -> Path:
+    """The private straight driving edge for ``lanes`` lanes (built once per process)."""
+    key = (lanes, options.edge_length, options.geometry.ego_speed)
+    net = _DRIVE_NETS.get(key)
+    if net is not None and net.exists():
+        return net
+    tmp = Path(tempfile.mkdtemp(prefix="lanegame-sumo-"))
+    nodes = ET.Element("nodes")
+    ET.SubElement(nodes, "node", id="a", x="0", y="0")
+    ET.SubElement(nodes, "node", id="b", x=_fmt(options.edge_length), y="0")
+    edges = ET.Element("edges")
+    ET.SubElement(edges, "edge", id=_EDGE, **{"from": "a", "to": "b"}, numLanes=str(lanes),
+                  speed=_fmt(options.geometry.ego_speed + 5.0))
+    _write_xml(tmp / "drive.nod.xml", nodes)
+    _write_xml(tmp / "drive.edg.xml", edges)
+    net = tmp / "drive.net.xml"
+    _netconvert(tmp / "drive.nod.xml", tmp / "drive.edg.xml", net)
+    _DRIVE_NETS[key] = net
+    return net
+
+
+# --------------------------------------------------------------------------- session
+_ACTIVE: dict = {"started": False, "session": None}
+
+
+class SumoSession:
+    """One libsumo simulation of the thesis road (the ``common.Backend`` protocol).
+
+    libsumo holds one simulation per process: the first session starts it, later ones (and
+    every :meth:`reset`) reload it. Lanes in and out are grid lanes (0 = leftmost).
+    """
+
+    def __init__(self, road: Road, options: SumoOptions | None = None):
+        self.road = road
+        self.options = options or SumoOptions()
+        self.geometry = self.options.geometry
+        self.lanes = road.lanes
+        self.depth = road.region_length
+        self.arrivals = ArrivalProcess.from_road(road)
+        self.net = _drive_net(self.lanes, self.options)
+        self.traci = _libsumo()
+        self.rng = np.random.default_rng(0)
+        self._collided = False
+        self._counter = 0
+        self.row = 0
+        self.ego_x = 0.0
+        self.ego_lane = 0
+        self.window: dict[str, tuple[int, float]] = {}  # id -> (grid lane, dx) in the window
+        self._queued: list[str] = []
+        self._present: set[str] = set()
+        _ACTIVE["session"] = self
+
+    # -- low level
+    def _load(self, seed: int) -> None:
+        args = self.options.sumo_args(self.net, seed)
+        t = self.traci
+        if not _ACTIVE["started"]:
+            t.start(["sumo", *args])
+            _ACTIVE["started"] = True
+        else:
+            t.load(args)
+        o, g = self.options, self.geometry
+        t.route.add(_ROUTE, [_EDGE])
+        t.vehicletype.copy("DEFAULT_VEHTYPE", _EGO_TYPE)
+        t.vehicletype.setMaxSpeed(_EGO_TYPE, g.ego_speed)
+        t.vehicletype.setLength(_EGO_TYPE, o.car_length)
+        # a hard-braking, short-headway ego never blocks the insertion of a car ahead of it
+        for setter in (t.vehicletype.setDecel, t.vehicletype.setEmergencyDecel,
+                       t.vehicletype.setApparentDecel):
+            setter(_EGO_TYPE, 100.0)
+        t.vehicletype.setTau(_EGO_TYPE, 0.05)
+        t.vehicletype.setImperfection(_EGO_TYPE, 0.0)
+        t.vehicletype.setSpeedFactor(_EGO_TYPE, 1.0)
+        t.vehicletype.copy("DEFAULT_VEHTYPE", _CAR_TYPE)
+        t.vehicletype.setMaxSpeed(_CAR_TYPE, g.traffic_speed)
+        t.vehicletype.setLength(_CAR_TYPE, o.car_length)
+        t.vehicletype.setMinGap(_CAR_TYPE, o.traffic_min_gap)
+        t.vehicletype.setTau(_CAR_TYPE, o.traffic_tau)
+        t.vehicletype.setImperfection(_CAR_TYPE, o.sigma)
+        t.vehicletype.setSpeedFactor(_CAR_TYPE, 1.0)
+        t.vehicletype.setSpeedDeviation(_CAR_TYPE, 0.0)
+
+    def _lane_id(self, grid_lane: int) -> str:
+        return f"{_EDGE}_{grid_to_sumo_lane(grid_lane, self.lanes)}"
+
+    def add_car(self, grid_lane: int, x: float) -> str:
+        """Queue a traffic car at ``x`` [m] on the driving edge in ``grid_lane``; SUMO inserts
+        it at the end of the next simulation step (it is pending until then)."""
+        t = self.traci
+        vid = f"c{self._counter}"
+        self._counter += 1
+        t.vehicle.add(vid, _ROUTE, typeID=_CAR_TYPE, departLane=str(grid_to_sumo_lane(
+            grid_lane, self.lanes)), departPos=repr(float(x)),
+            departSpeed=repr(float(self.geometry.traffic_speed)))
+        self._queued.append(vid)
+        return vid
+
+    def _simulation_step(self) -> None:
+        t = self.traci
+        t.simulationStep()
+        if EGO in t.simulation.getCollidingVehiclesIDList():
+            self._collided = True  # latched until consume_collision()
+        present = set(t.vehicle.getIDList())
+        for vid in self._queued:
+            if vid not in present:  # still pending (blocked insertion): never query it
+                t.vehicle.remove(vid)
+            else:
+                if not self.options.traffic_lane_changes:
+                    t.vehicle.setLaneChangeMode(vid, 0)
+        self._queued = []
+        self._present = present
+
+    def _read(self) -> None:
+        """Ego state and the window (grid lane, dx) of every present traffic car; cars that
+        have passed the window's near edge are removed."""
+        t = self.traci
+        v = t.vehicle
+        self.ego_x = v.getLanePosition(EGO)
+        self.ego_lane = sumo_to_grid_lane(v.getLaneIndex(EGO), self.lanes)
+        window = {}
+        # a car that has passed the window's near edge has left the grid's world (the step
+        # in which it could collide is over); removing it now keeps a later lane change of the
+        # ego from landing on it
+        near = self.geometry.window_offset
+        for vid in self._present:
+            if vid == EGO:
+                continue
+            dx = v.getLanePosition(vid) - self.ego_x
+            if dx < near:
+                v.remove(vid)
+                continue
+            window[vid] = (sumo_to_grid_lane(v.getLaneIndex(vid), self.lanes), dx)
+        self.window = window
+
+    def observation(self) -> GridObservation:
+        """The grid observation ``(lane, row, c)`` now (``common.discretise``)."""
+        L, D, g = self.lanes, self.depth, self.geometry
+        if self.window:
+            lanes = np.fromiter((w[0] for w in self.window.values()), np.int64)
+            xs = np.fromiter((w[1] for w in self.window.values()), np.float64)
+        else:
+            lanes, xs = np.zeros(0, np.int64), np.zeros(0)
+        cars = discretise(self.ego_lane, 0.0, lanes, xs, L, D, g.cell_length, g.window_offset)
+        dx = np.full(L, np.inf)
+        rel = xs - g.window_offset
+        for lane, d in zip(lanes, rel):
+            if 0 <= d < D * g.cell_length:
+                dx[lane] = min(dx[lane], d)
+        return GridObservation(self.ego_lane, self.row, cars, dx)
+
+    def _spawn(self, ego_x_next: float) -> int:
+        """Draw this step's arrival (``ArrivalProcess``) and queue it at the window's far edge
+        as seen after the step; returns its grid lane or -1."""
+        g = self.geometry
+        x_new = ego_x_next + g.spawn_dx(self.depth)
+        free = np.ones(self.lanes, dtype=bool)
+        step = g.traffic_speed * g.decision_period
+        for lane, dx in self.window.values():  # positions predicted after the step
+            if abs(self.ego_x + dx + step - x_new) < g.cell_length - 1e-9:
+                free[lane] = False
+        lane = self.arrivals.draw(self.rng, free)
+        if lane >= 0:
+            self.add_car(lane, x_new)
+        return lane
+
+    def _shift_back(self) -> None:
+        """Move every vehicle back by the same distance before the ego runs off the edge."""
+        t = self.traci
+        shift = self.ego_x - self.options.start_x
+        for vid in [EGO, *self.window]:
+            t.vehicle.moveTo(vid, t.vehicle.getLaneID(vid), t.vehicle.getLanePosition(vid) - shift)
+        self.ego_x -= shift
+
+    # -- Backend protocol
+    def reset(self, seed: int | None = None, start_row: int = 0,
+              start_lane: int | None = None) -> GridObservation:
+        """Reload SUMO (``simulation.load``) and start an episode: empty road, ego at terrain
+        row ``start_row`` in grid lane ``start_lane`` (None: drawn), then the grid's first
+        arrival (thesis step 2 precedes the first observation)."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        sumo_seed = int(self.rng.integers(2**31 - 1))
+        if start_lane is None:
+            start_lane = int(self.rng.integers(self.lanes))
+        self._load(sumo_seed)
+        t = self.traci
+        self._queued, self._present, self.window = [], set(), {}
+        self._collided = False
+        x0 = self.options.start_x
+        t.vehicle.add(EGO, _ROUTE, typeID=_EGO_TYPE,
+                      departLane=str(grid_to_sumo_lane(start_lane, self.lanes)),
+                      departPos=repr(x0), departSpeed=repr(float(self.geometry.ego_speed)))
+        self.ego_x = x0
+        self._spawn(x0)  # inserted in the same step as the ego, which does not move in it
+        self._simulation_step()
+        if EGO not in self._present:  # pragma: no cover - an empty road always admits the ego
+            raise RuntimeError("SUMO did not insert the ego")
+        t.vehicle.setSpeedMode(EGO, EGO_SPEED_MODE)
+        t.vehicle.setLaneChangeMode(EGO, EGO_LANE_CHANGE_MODE)
+        t.vehicle.setSpeed(EGO, self.geometry.ego_speed)
+        self._read()
+        self.row = int(start_row) % self.road.rows
+        self._collided = False
+        return self.observation()
+
+    def advance(self, action: int) -> None:
+        """Apply a grid action (0 left, 1 stay, 2 right) and run one decision period; the
+        collision flag latches (see :meth:`consume_collision`)."""
+        t = self.traci
+        if self.ego_x > self.options.edge_length - 3 * self.geometry.row_length - \
+                self.geometry.spawn_dx(self.depth):
+            self._shift_back()
+        target = min(max(self.ego_lane + int(action) - 1, 0), self.lanes - 1)
+        if target != self.ego_lane:
+            t.vehicle.moveTo(EGO, self._lane_id(target), self.ego_x)
+        self._spawn(self.ego_x + self.geometry.row_length)
+        self._simulation_step()
+        self._read()
+        self.row = (self.row + 1) % self.road.rows
+
+    @property
+    def collided(self) -> bool:
+        """The latched collision flag: set when SUMO reported the ego colliding in some step
+        since the last :meth:`consume_collision`."""
+        return self._collided
+
+    def consume_collision(self) -> bool:
+        flag, self._collided = self._collided, False
+        return flag
+
+    def step(self, action: int) -> tuple[GridObservation, bool, bool]:
+        self.advance(action)
+        return self.observation(), self.consume_collision(), False
+
+
+def session(road: Road, options: SumoOptions | None = None) -> SumoSession:
+    """The process's SUMO session for ``road`` (reusing the running simulation)."""
+    s = _ACTIVE.get("session")
+    options = options or SumoOptions()
+    if s is not None and s.road == road and s.options == options:
+        return s
+    return SumoSession(road, options)
+
+
+# --------------------------------------------------------------------------- drives
+def drive_records(road: Road, policy: Policy, steps: int, seed: int,
+                  options: SumoOptions | None = None, progress: bool = False) -> Records:
+    """Drive ``policy`` for ``steps`` decisions on ``road`` in SUMO (``common.drive``; a
+    collision is counted and the drive goes on). Returns :class:`Records`, fields (steps, 1)."""
+    s = session(road, options)
+    return drive(s, policy, road.terrain, road.region_length, int(steps), int(seed),
+                 progress=progress)
+
+
+def _child_seeds(seed: int, n: int) -> list[int]:
+    return [int(x) for x in np.random.SeedSequence(int(seed)).generate_state(n) % (2**31 - 1)]
+
+
+def demo_features(road: Road, policy: Policy, episodes: int, steps: int, seed: int,
+                  options: SumoOptions | None = None) -> np.ndarray:
+    """Discounted feature sums of ``episodes`` SUMO drives (thesis 4.2.1), shape
+    (episodes, k), k = L + 1, in ``feature_names`` order."""
+    out = np.empty((int(episodes), road.lanes + 1))
+    for e, s in enumerate(_child_seeds(seed, int(episodes))):
+        out[e] = records_features(drive_records(road, policy, steps, s, options),
+                                  road.terrain)[0]
+    return out
+
+
+def _worker(args) -> list[Records]:
+    road, policy, steps, seeds, options = args
+    return [drive_records(road, policy, steps, s, options) for s in seeds]
+
+
+def drive_many(road: Road, policy: Policy, steps: int, seeds, workers: int,
+               options: SumoOptions | None = None) -> list[Records]:
+    """One :func:`drive_records` per seed, in ``workers`` processes (``spawn`` context: one
+    libsumo simulation per process). ``workers <= 1`` drives in this process. Results are in
+    ``seeds`` order and do not depend on ``workers``."""
+    seeds = [int(s) for s in seeds]
+    if workers <= 1 or len(seeds) <= 1:
+        return [drive_records(road, policy, steps, s, options) for s in seeds]
+    workers = min(int(workers), len(seeds))
+    chunks = [seeds[i::workers] for i in range(workers)]
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        parts = list(pool.map(_worker, [(road, policy, steps, c, options) for c in chunks]))
+    out: list[Records | None] = [None] * len(seeds)
+    for i, part in enumerate(parts):
+        for j, rec in enumerate(part):
+            out[i + j * workers] = rec
+    return out  # type: ignore[return-value]
+
+
+def observed_arrivals(road: Road, steps: int, seed: int,
+                      options: SumoOptions | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """What an observer at the window's far edge sees of SUMO's traffic over ``steps`` steps.
+
+    The ego keeps its lane (action stay); a car *arrives* in the step where it is first seen
+    inside the window. Returns ``arrived`` (steps,) bool (at least one arrival in that step)
+    and ``lanes`` (n,) the grid lanes (0-based) of the arrivals in order (n >= arrived.sum();
+    two cars entering in one step both count for the lane distribution)."""
+    s = session(road, options)
+    s.reset(seed=int(seed))
+    seen = set()
+    g = s.geometry
+    top = g.window_offset + s.depth * g.cell_length
+    arrived = np.zeros(int(steps), dtype=bool)
+    lanes = []
+    for t in range(int(steps)):
+        s.advance(1)
+        s.consume_collision()
+        for vid, (lane, dx) in s.window.items():
+            if vid not in seen and g.window_offset <= dx < top:
+                seen.add(vid)
+                arrived[t] = True
+                lanes.append(lane)
+    return arrived, np.asarray(lanes, dtype=np.int64)
+
+
+# --------------------------------------------------------------------------- CLI
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "sumo-net", help="write a road as a SUMO network (terrain as lane parameters)",
+        description="Write ROAD as SUMO node/edge XML and a netconvert network "
+                    "(DIR/<name>.net.xml): one edge per terrain row, each lane's terrain as "
+                    '<param key="terrain"/>. SUMO lane 0 is the rightmost lane.')
+    p.add_argument("road", metavar="ROAD", help="built-in road name or .toml road file")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.set_defaults(func=_run_net)
+
+
+def _run_net(args) -> int:
+    from ..runio import prepare_output_dir, write_manifest
+    from ..scenarios import load_road
+
+    started = time.time()
+    road = load_road(args.road)
+    net_name = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in road.name)
+    out = Path(args.out)
+    for suffix in (".nod.xml", ".edg.xml", ".net.xml"):
+        if (out / f"{net_name}{suffix}").exists():
+            raise UserError(f"{out / (net_name + suffix)}: --out: exists (nothing overwritten)")
+    out = prepare_output_dir(args.out, "--out")
+    geometry = Geometry()
+    net = write_road_net(road, out, geometry)
+    back = discretise_net(net)  # the written network must read back as the road
+    if not np.array_equal(back.terrain, road.terrain):  # pragma: no cover - self-check
+        raise RuntimeError(f"{net}: terrain does not round-trip")
+    write_manifest(out, "sumo-net", {"road": road.name, "geometry": geometry.as_dict()}, None,
+                   started, {"net": net.name})
+    print(f"{net}: {road.rows} edges x {road.lanes} lanes, "
+          f"{geometry.row_length:g} m per row")
+    return 0
