@@ -26,7 +26,8 @@ feeds the ``grid-calibrated`` rows (column ``calibrated_on``).
 Task kinds: ``evaluate`` (basis -> composition -> drives on a backend; thesis 4.5, MODEL.md
 section 5), ``grid-expert`` (the thesis expert and the random baseline, thesis 4.3, driven on
 the grid: no learning, fast), and two kinds that test the runner itself: ``flaky`` (fails its
-first attempt, then runs as ``grid-expert``) and ``fail`` (always fails).
+first attempt, then runs as ``grid-expert``) and ``fail`` (always fails on the road named by
+setting ``fail_road``, default every road, and runs as ``grid-expert`` on the others).
 
 Run directory ``DIR``:
 
@@ -255,7 +256,12 @@ def _run_flaky(spec: TaskSpec, out_dir: Path) -> Path:
 
 
 def _run_fail(spec: TaskSpec, out_dir: Path) -> Path:
-    raise RuntimeError("fail task: always fails on purpose")
+    """Always fails on the road named by setting ``fail_road`` (default ``"*"``: every road);
+    runs as ``grid-expert`` on the others."""
+    target = spec.setting("fail_road", "*")
+    if target in ("*", spec.road, Path(spec.road).stem):
+        raise RuntimeError("fail task: always fails on purpose")
+    return _run_grid_expert(spec, out_dir)
 
 
 def _require(module: str, what: str):

@@ -1,0 +1,336 @@
+"""lanegame batch: suite [batch] validation, planning, the local runner, retries, resume after
+kill -9, --quick, and the Dask LocalCluster executor."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lanegame.cli import main
+from lanegame.errors import UserError
+from lanegame.evaluation.batch import (
+    METRIC_COLUMNS,
+    BatchConfig,
+    TaskSpec,
+    drive_metrics,
+    plan_tasks,
+    run_batch,
+    run_task,
+)
+from lanegame.grid import RoadModel, expert_policy
+from lanegame.scenarios import load_road, load_suite
+
+PY = sys.executable
+
+
+def write_suite(tmp_path: Path, batch: str, roads: str = '["R1", "R2"]',
+                name: str = "s.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(f'name = "t"\nbasis = ["R1", "R2"]\nroads = {roads}\n'
+                    + textwrap.dedent(batch))
+    return path
+
+
+EXPERT = """
+[batch]
+kind = "grid-expert"
+backends = ["grid"]
+seeds = [0, 1]
+[batch.settings]
+steps = 120
+replicates = 3
+[batch.quick]
+steps = 20
+replicates = 2
+"""
+
+
+def ledger_rows(out: Path) -> list[tuple]:
+    db = sqlite3.connect(out / "ledger.sqlite")
+    try:
+        return db.execute("SELECT id, state, attempts, error FROM tasks ORDER BY position"
+                          ).fetchall()
+    finally:
+        db.close()
+
+
+# ----------------------------------------------------------------------------------------------
+# validation
+
+
+@pytest.mark.parametrize("batch, message", [
+    ("[batch]\nbackends = ['grid']\n", r"batch\.kind: missing key"),
+    ("[batch]\nkind = 'grid-expert'\n", r"batch\.backends: missing key"),
+    ("[batch]\nkind = 'grid-expert'\nbackends = ['grid']\nworkers = 2\n",
+     r"batch\.workers: unknown key"),
+    ("[batch]\nkind = 'grid-expert'\nbackends = []\n", r"batch\.backends: expected a non-empty"),
+    ("[batch]\nkind = 'grid-expert'\nbackends = ['grid', 'grid']\n",
+     r"batch\.backends: repeated"),
+    ("[batch]\nkind = 'grid-expert'\nbackends = ['grid']\nseeds = [-1]\n",
+     r"batch\.seeds: entry 1: -1 is not a non-negative integer"),
+    ("[batch]\nkind = 'grid-expert'\nbackends = ['grid']\nseeds = [1.5]\n",
+     r"batch\.seeds: entry 1"),
+    ("[batch]\nkind = 'grid-expert'\nbackends = ['grid']\n[batch.settings]\nsteps = {a = 1}\n",
+     r"batch\.settings\.steps: expected a string, number or boolean"),
+    ("[batch]\nkind = 'grid-expert'\nbackends = ['grid']\n[batch.quick]\nsteps = []\n",
+     r"batch\.quick\.steps: empty list"),
+    ("batch = 3\n", r"batch: expected a table"),
+])
+def test_suite_batch_structure_errors(tmp_path, batch, message):
+    path = write_suite(tmp_path, batch)
+    with pytest.raises(UserError, match=rf"^{path}: {message}"):
+        load_suite(str(path))
+
+
+@pytest.mark.parametrize("batch, message", [
+    ("[batch]\nkind = 'train'\nbackends = ['grid']\n", r"batch\.kind: unknown task kind 'train'"),
+    ("[batch]\nkind = 'evaluate'\nbackends = ['carla']\nlearners = ['mwal']\n",
+     r"batch\.backends: entry 1: unknown backend 'carla'"),
+    ("[batch]\nkind = 'evaluate'\nbackends = ['grid']\n", r"batch\.learners: missing key"),
+    ("[batch]\nkind = 'evaluate'\nbackends = ['grid-calibrated']\nlearners = ['mwal']\n",
+     r"batch\.calibrate: missing key"),
+    (("[batch]\nkind = 'evaluate'\nbackends = ['grid']\nlearners = ['mwal']\n"
+     "calibrate = ['sumo']\n"), r"batch\.calibrate: given but"),
+    (("[batch]\nkind = 'evaluate'\nbackends = ['grid', 'grid-calibrated']\n"
+     "learners = ['mwal']\ncalibrate = ['grid']\n"), r"batch\.calibrate: entry 1: unknown"),
+    ("[batch]\nkind = 'grid-expert'\nbackends = ['sumo']\n",
+     r"batch\.backends: kind grid-expert"),
+])
+def test_suite_batch_semantic_errors(tmp_path, batch, message):
+    path = write_suite(tmp_path, batch)
+    with pytest.raises(UserError, match=rf"^{path}: {message}"):
+        plan_tasks(load_suite(str(path)))
+
+
+def test_cli_error_is_one_line_and_writes_nothing(tmp_path, capsys):
+    path = write_suite(tmp_path, "[batch]\nkind = 'grid-expert'\nbackends = ['grid']\nx = 1\n")
+    out = tmp_path / "out"
+    assert main(["batch", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "batch.x: unknown key" in err[0]
+    assert not out.exists()
+
+
+def test_suite_without_batch_is_refused(tmp_path):
+    with pytest.raises(UserError, match=r"^builtin:basis: batch: missing table"):
+        plan_tasks(load_suite("basis"))
+
+
+def test_shipped_suites_plan():
+    thesis = plan_tasks(load_suite("thesis"))
+    kinds = [t.kind for t in thesis]
+    assert kinds.count("basis") == 1  # learned once, shared by all 11 roads
+    evals = [t for t in thesis if t.kind == "evaluate"]
+    assert len(evals) == 11 and all(t.depends == (thesis[0].id,) for t in evals)
+    compare = plan_tasks(load_suite("compare"), quick=True)
+    cal = [t for t in compare if t.kind == "calibrate"]
+    assert sorted(t.backend for t in cal) == ["highway", "sumo"]
+    grid_cal = [t for t in compare if t.backend == "grid-calibrated"]
+    assert {t.calibrated_on for t in grid_cal} == {"highway", "sumo"}
+    for t in grid_cal:  # each calibrated row reads its simulator's calibration
+        assert any(d.startswith(f"calibrate-{t.calibrated_on}-") for d in t.depends)
+    # dependencies come before the tasks that read them
+    seen = set()
+    for t in compare:
+        assert set(t.depends) <= seen
+        seen.add(t.id)
+    assert len({t.id for t in compare}) == len(compare)
+
+
+def test_settings_sweep_and_quick(tmp_path):
+    path = write_suite(tmp_path, EXPERT.replace("steps = 120", "steps = [120, 60]"))
+    suite = load_suite(str(path))
+    tasks = plan_tasks(suite)
+    assert len(tasks) == 2 * 2 * 2  # roads x seeds x steps
+    assert sorted({t.setting("steps") for t in tasks}) == [60, 120]
+    quick = plan_tasks(suite, quick=True)
+    assert len(quick) == 4 and {t.setting("steps") for t in quick} == {20}
+    assert {t.setting("replicates") for t in quick} == {2}
+
+
+def test_spec_roundtrip_and_stable_id():
+    spec = TaskSpec("grid-expert", "R1", "grid", "expert", 3, (("steps", 10),), depends=("a",))
+    again = TaskSpec.from_json(spec.to_json())
+    assert again == spec and again.id == spec.id
+    assert spec.id != TaskSpec("grid-expert", "R1", "grid", "expert", 4, (("steps", 10),)).id
+
+
+# ----------------------------------------------------------------------------------------------
+# tasks and metrics
+
+
+def test_drive_metrics_match_exact_rates():
+    """Monte Carlo rates of the expert on R2 agree with the road model's exact long-run rates
+    within a few CI half-widths (the drive starts in a random lane, so the first steps bias
+    it a little; 2,000 steps make that negligible)."""
+    road = load_road("R2")
+    pi = expert_policy(road.terrain, road.region_length)
+    row = drive_metrics(road, pi, 2000, 8, np.random.default_rng(0))
+    exact = RoadModel.from_road(road).long_run_rates(pi)
+    assert set(row) == set(METRIC_COLUMNS)
+    assert row["exact_off_paved_rate"] == pytest.approx(exact["off_paved"])
+    assert abs(row["collision_rate"] - exact["collisions"]) < 4 * row["collision_ci95"] + 1e-3
+    assert abs(row["off_paved_rate"] - exact["off_paved"]) < 4 * row["off_paved_ci95"] + 2e-3
+    # reward = terrain + collision feature, so on R2 (+0.5 paved, -1 unpaved) it is
+    # 0.5 - 1.5 * off_paved + 0.5 - 1.5 * collisions
+    expect = 1.0 - 1.5 * row["off_paved_rate"] - 1.5 * row["collision_rate"]
+    assert row["reward_per_step"] == pytest.approx(expect)
+
+
+def test_run_task_is_deterministic_and_atomic(tmp_path):
+    spec = TaskSpec("grid-expert", "R2", "grid", "expert", 0, (("replicates", 2), ("steps", 50)))
+    a = run_task(spec, tmp_path / "a")
+    b = run_task(spec, tmp_path / "b")
+    assert a.read_bytes() == b.read_bytes()
+    df = pd.read_csv(a)
+    assert list(df["policy"]) == ["expert", "random"] and list(df.columns) == list(METRIC_COLUMNS)
+    assert not [p for p in a.parent.iterdir() if p.name.endswith(".tmp")]
+
+
+# ----------------------------------------------------------------------------------------------
+# the runner
+
+
+def test_local_runner(tmp_path):
+    path = write_suite(tmp_path, EXPERT)
+    res = run_batch(BatchConfig(str(path), str(tmp_path / "out"), workers=2), progress=False)
+    assert (res.done, res.failed) == (4, 0)
+    table = pd.read_csv(tmp_path / "out" / "metrics.csv", keep_default_na=False)
+    assert list(table.columns[:len(METRIC_COLUMNS)]) == list(METRIC_COLUMNS)
+    assert {"task", "learner", "seed", "calibrated_on"} <= set(table.columns)
+    assert len(table) == 8  # 2 roads x 2 seeds x (expert, random)
+    assert not table.duplicated(["road", "policy", "seed"]).any()
+    parquet = pd.read_parquet(tmp_path / "out" / "metrics.parquet")
+    pd.testing.assert_frame_equal(parquet.reset_index(drop=True), res.table, check_dtype=False)
+    # the expert never leaves the pavement of R1; the random policy collides about 1 in 10
+    r1 = table[table.road == "R1"].set_index(["policy", "seed"])
+    assert (r1.loc["expert", "off_paved_rate"] == 0).all()
+    assert r1.loc["random", "exact_collision_rate"].iloc[0] == pytest.approx(0.1, abs=0.01)
+    assert all(r[1] == "done" and r[2] == 1 for r in ledger_rows(tmp_path / "out"))
+    # a second run without --resume is refused and changes nothing
+    before = (tmp_path / "out" / "metrics.csv").read_bytes()
+    with pytest.raises(UserError, match=r"--out: holds a previous run"):
+        run_batch(BatchConfig(str(path), str(tmp_path / "out")), progress=False)
+    assert (tmp_path / "out" / "metrics.csv").read_bytes() == before
+
+
+def test_retries_and_failures(tmp_path):
+    roads = '["R1", "R2"]'
+    flaky = write_suite(tmp_path, EXPERT.replace("grid-expert", "flaky"), roads, "flaky.toml")
+    res = run_batch(BatchConfig(str(flaky), str(tmp_path / "f"), workers=2, retries=1),
+                    progress=False)
+    rows = ledger_rows(tmp_path / "f")
+    assert res.failed == 0 and all(r[1] == "done" and r[2] == 2 for r in rows)
+    assert len(res.table) == 8
+
+    # tasks that always fail are recorded failed after 1 + retries attempts
+    fail = write_suite(tmp_path, EXPERT.replace("grid-expert", "fail"), roads, "fail.toml")
+    res = run_batch(BatchConfig(str(fail), str(tmp_path / "x"), workers=1, retries=2),
+                    progress=False)
+    rows = ledger_rows(tmp_path / "x")
+    assert res.failed == 4 and all(r[1] == "failed" and r[2] == 3 for r in rows)
+    assert all("always fails on purpose" in r[3] for r in rows)
+    assert len(res.table) == 0 and (tmp_path / "x" / "metrics.parquet").is_file()
+
+
+def test_failed_task_does_not_stop_the_others(tmp_path, capsys):
+    batch = EXPERT.replace("grid-expert", "fail").replace("replicates = 3",
+                                                          "replicates = 3\nfail_road = 'R1'")
+    path = write_suite(tmp_path, batch)
+    out = tmp_path / "out"
+    assert main(["batch", str(path), "--out", str(out), "--retries", "1"]) == 1
+    states = {(r[0].split("-")[1], r[1], r[2]) for r in ledger_rows(out)}
+    assert states == {("R1", "failed", 2), ("R2", "done", 1)}
+    table = pd.read_csv(out / "metrics.csv")
+    assert set(table.road) == {"R2"} and len(table) == 4 and set(table.fail_road) == {"R1"}
+    assert "2 task(s) done, 2 failed" in capsys.readouterr().out
+    # --resume gives failed tasks a new set of attempts (they fail again here)
+    assert main(["batch", str(path), "--out", str(out), "--resume", "--retries", "0"]) == 1
+    assert {r[2] for r in ledger_rows(out) if r[1] == "failed"} == {1}
+
+
+def _cli(*args: str) -> list[str]:
+    return [PY, "-m", "lanegame.cli", *args]
+
+
+def _run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(_cli(*args), capture_output=True, text=True, check=False)
+
+
+def test_kill_and_resume(tmp_path):
+    """kill -9 the coordinator (and its workers) once the ledger shows finished tasks, resume,
+    and compare with an uninterrupted run: same rows, no duplicates."""
+    batch = EXPERT.replace("seeds = [0, 1]", "seeds = [0, 1, 2, 3, 4, 5]").replace(
+        "steps = 120", "steps = 400")
+    path = write_suite(tmp_path, batch, '["R2", "road6"]')
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    proc = subprocess.Popen(_cli("batch", str(path), "--out", str(out), "--workers", "1"),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.time() + 60
+    done = 0
+    try:
+        while time.time() < deadline and proc.poll() is None:
+            if (out / "ledger.sqlite").exists():
+                try:
+                    done = sum(r[1] == "done" for r in ledger_rows(out))
+                except sqlite3.OperationalError:
+                    done = 0
+                if done >= 2:
+                    break
+            time.sleep(0.05)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert 2 <= done < 12, "the run must be killed mid-way"
+    states = [r[1] for r in ledger_rows(out)]
+    assert "pending" in states or "running" in states
+    assert not (out / "metrics.csv").exists()
+    # without --resume the interrupted run is refused
+    r = _run_cli("batch", str(path), "--out", str(out))
+    assert r.returncode == 2 and "--resume" in r.stderr
+    r = _run_cli("batch", str(path), "--out", str(out), "--resume", "--workers", "2")
+    assert r.returncode == 0, r.stderr
+    r = _run_cli("batch", str(path), "--out", str(ref), "--workers", "2")
+    assert r.returncode == 0, r.stderr
+    a = pd.read_csv(out / "metrics.csv")
+    b = pd.read_csv(ref / "metrics.csv")
+    assert len(a) == 24 and not a.duplicated(["road", "policy", "seed"]).any()
+    pd.testing.assert_frame_equal(a, b)
+    assert all(r[1] == "done" for r in ledger_rows(out))
+
+
+def test_quick_cli(tmp_path, capsys):
+    path = write_suite(tmp_path, EXPERT)
+    assert main(["batch", str(path), "--quick", "--out", str(tmp_path / "q")]) == 0
+    table = pd.read_parquet(tmp_path / "q" / "metrics.parquet")
+    assert set(table.steps) == {20} and set(table.replicates) == {2}
+    assert "4 task(s) done, 0 failed" in capsys.readouterr().out
+    # resuming with another budget is refused
+    assert main(["batch", str(path), "--resume", "--out", str(tmp_path / "q")]) == 2
+    assert "another suite or budget" in capsys.readouterr().err
+
+
+@pytest.mark.dask
+def test_dask_local_cluster(tmp_path):
+    path = write_suite(tmp_path, EXPERT)
+    res = run_batch(BatchConfig(str(path), str(tmp_path / "d"), workers=2, executor="dask"),
+                    progress=False)
+    ref = run_batch(BatchConfig(str(path), str(tmp_path / "l"), workers=1), progress=False)
+    assert (res.done, res.failed) == (4, 0)
+    pd.testing.assert_frame_equal(res.table, ref.table)
+    # retries work the same through Dask
+    flaky = write_suite(tmp_path, EXPERT.replace("grid-expert", "flaky"), name="f.toml")
+    res = run_batch(BatchConfig(str(flaky), str(tmp_path / "df"), workers=2, executor="dask",
+                                retries=1), progress=False)
+    assert res.failed == 0 and all(r[2] == 2 for r in ledger_rows(tmp_path / "df"))
