@@ -20,6 +20,7 @@ _COMMANDS = (
     "lanegame.evaluation.batch",
     "lanegame.evaluation.demo",
     "lanegame.adapters.sumo",
+    "lanegame.evaluation.calibrate",
 )
 
 

@@ -1,0 +1,233 @@
+"""``lanegame calibrate --backend sumo|highway ROAD``: the grid's traffic from a simulator's.
+
+The grid's traffic (MODEL.md section 1, step 2) has two parameters: the spawn probability
+``p`` (each step, one car appears in window row 1 with probability p) and the lane
+distribution ``w`` (L,) of a new car. A simulator's traffic is observed at the far edge of the
+window over ``T`` steps (``observed_arrivals`` of the backend adapter): ``arrived[t]`` is
+whether a car entered the window in step t, ``lanes`` the grid lanes of the cars that entered.
+
+Maximum likelihood (arrivals independent across steps, lanes independent of time):
+
+- ``arrived[t] ~ Bernoulli(p)``: ``p_hat = k / T`` with ``k = sum(arrived)``;
+- ``lanes[i] ~ Categorical(w)`` (multinomial counts ``n_l``): ``w_hat_l = n_l / n``.
+
+95% confidence intervals are Wilson score intervals (``z = 1.96``), for ``p`` from (k, T) and
+for each ``w_l`` from its binomial margin (n_l, n): each lane's interval covers 95% on its own
+(not simultaneously). Wilson intervals keep their coverage near 0 and 1 where the Wald interval
+collapses (Brown, Cai & DasGupta 2001).
+
+Output: ``DIR/calibration.json`` with ``backend``, ``road``, ``roads``, ``steps``,
+``episodes``, ``seed``, ``spawn_probability``, ``spawn_ci95`` ``[lo, hi]``, ``lane_weights``
+(L,), ``lane_weights_ci95`` (L x [lo, hi]), ``arrival_steps`` k, ``arrivals`` n,
+``lane_counts`` (L,), ``method`` and the road's configured traffic (``configured``), plus
+``DIR/manifest.json``. ``lanegame evaluate --calibrated FILE`` runs the grid with
+``spawn_probability`` and ``lane_weights`` from this file.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserError
+from ..runio import atomic_write_text, prepare_output_dir, write_manifest
+from ..scenarios import Road, resolve_roads
+
+__all__ = ["CalibrateConfig", "batch_calibrate", "calibrate", "estimate", "register",
+           "wilson_interval"]
+
+Z95 = 1.959963984540054
+BACKENDS = ("sumo", "highway")
+
+
+def wilson_interval(k: float, n: float, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion with ``k`` successes in ``n`` trials;
+    ``(0, 1)`` when ``n = 0``."""
+    if n <= 0:
+        return 0.0, 1.0
+    phat = k / n
+    denom = 1.0 + z * z / n
+    centre = (phat + z * z / (2 * n)) / denom
+    half = z * math.sqrt(phat * (1 - phat) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def estimate(arrived: np.ndarray, lanes: np.ndarray, n_lanes: int) -> dict:
+    """MLE and Wilson 95% intervals of the grid's traffic from observed arrivals.
+
+    ``arrived`` (T,) bool per step; ``lanes`` (n,) grid lanes (0-based) of the arrivals.
+    Returns ``spawn_probability``, ``spawn_ci95``, ``lane_weights`` (L,),
+    ``lane_weights_ci95`` (L, 2), ``arrival_steps``, ``arrivals``, ``lane_counts``, ``steps``."""
+    arrived = np.asarray(arrived, dtype=bool).reshape(-1)
+    lanes = np.asarray(lanes, dtype=np.int64).reshape(-1)
+    T = arrived.size
+    if T == 0:
+        raise UserError("--steps: no steps observed")
+    if lanes.size and (lanes.min() < 0 or lanes.max() >= n_lanes):
+        raise ValueError(f"arrival lanes outside 0..{n_lanes - 1}")
+    k = int(arrived.sum())
+    counts = np.bincount(lanes, minlength=n_lanes)
+    n = int(counts.sum())
+    if n == 0:
+        weights = np.full(n_lanes, 1.0 / n_lanes)  # no information: the uniform prior's mode
+    else:
+        weights = counts / n
+    return {
+        "spawn_probability": k / T,
+        "spawn_ci95": list(wilson_interval(k, T)),
+        "lane_weights": weights.tolist(),
+        "lane_weights_ci95": [list(wilson_interval(int(c), n)) for c in counts],
+        "arrival_steps": k,
+        "arrivals": n,
+        "lane_counts": counts.tolist(),
+        "steps": T,
+    }
+
+
+@dataclass(frozen=True)
+class CalibrateConfig:
+    backend: str
+    roads: tuple[str, ...]
+    steps: int = 2000  # [steps] observed per episode
+    episodes: int = 1  # episodes per road (independent seeds)
+    seed: int = 0
+
+
+def _observer(backend: str):
+    if backend not in BACKENDS:
+        raise UserError(f"--backend: {backend!r}: expected one of {', '.join(BACKENDS)}")
+    try:
+        module = importlib.import_module(f"lanegame.adapters.{backend}")
+    except ImportError as exc:
+        raise UserError(f"--backend {backend}: its adapter cannot be imported ({exc})") from None
+    fn = getattr(module, "observed_arrivals", None)
+    if fn is None:
+        raise UserError(f"--backend {backend}: the adapter has no observed_arrivals() yet; "
+                        "calibration from it is not available")
+    return fn
+
+
+def calibrate(roads: list[Road], config: CalibrateConfig, progress: bool = True) -> dict:
+    """Observe ``config.episodes`` x ``config.steps`` steps of the simulator's traffic on each
+    road (all with the same lane count; arrivals pooled) and estimate the grid's traffic."""
+    if not roads:
+        raise UserError("ROAD: no road given")
+    lane_counts = {r.lanes for r in roads}
+    if len(lane_counts) > 1:
+        raise UserError(f"ROAD: roads with different lane counts {sorted(lane_counts)} cannot be "
+                        "pooled into one lane distribution")
+    if config.steps < 1 or config.episodes < 1:
+        raise UserError("--steps: must be at least 1")
+    observe = _observer(config.backend)
+    L = roads[0].lanes
+    seeds = np.random.SeedSequence(int(config.seed)).generate_state(
+        len(roads) * config.episodes) % (2**31 - 1)
+    jobs = [(road, int(s)) for road, s in zip(
+        [r for r in roads for _ in range(config.episodes)], seeds)]
+    iterator = jobs
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(jobs, desc=f"calibrate {config.backend}", unit="episode", leave=False)
+    arrived, lanes = [], []
+    for road, s in iterator:
+        a, ln = observe(road, config.steps, s)
+        arrived.append(np.asarray(a, dtype=bool))
+        lanes.append(np.asarray(ln, dtype=np.int64))
+    result = estimate(np.concatenate(arrived), np.concatenate(lanes), L)
+    first = roads[0]
+    out = {
+        "backend": config.backend,
+        "road": ",".join(r.name for r in roads),
+        "roads": [r.name for r in roads],
+        **result,
+        "steps": config.steps,
+        "episodes": config.episodes,
+        "observed_steps": result["steps"],
+        "seed": config.seed,
+        "method": "Bernoulli/multinomial MLE; Wilson score 95% intervals (per lane marginal)",
+        "configured": {"spawn_probability": first.spawn_probability,
+                       "lane_weights": first.lane_weights.tolist()},
+    }
+    return out
+
+
+def _table(result: dict) -> str:
+    lo, hi = result["spawn_ci95"]
+    lines = [f"{'parameter':<18}{'estimate':>10}{'95% CI':>20}{'configured':>12}",
+             (f"{'spawn p':<18}{result['spawn_probability']:>10.4f}"
+              f"{f'[{lo:.4f}, {hi:.4f}]':>20}"
+              f"{result['configured']['spawn_probability']:>12.4f}")]
+    for j, (w, (lo, hi), c) in enumerate(zip(result["lane_weights"], result["lane_weights_ci95"],
+                                             result["configured"]["lane_weights"])):
+        lines.append(f"{f'lane {j + 1} weight':<18}{w:>10.4f}{f'[{lo:.4f}, {hi:.4f}]':>20}"
+                     f"{c:>12.4f}")
+    lines.append(f"{result['arrivals']} arrivals in {result['observed_steps']} steps "
+                 f"({result['backend']})")
+    return "\n".join(lines)
+
+
+def _write(out_dir: Path, result: dict, config: CalibrateConfig, started: float) -> Path:
+    path = out_dir / "calibration.json"
+    atomic_write_text(path, json.dumps(result, indent=2) + "\n")
+    write_manifest(out_dir, "calibrate", config, config.seed, started,
+                   {"calibration": path.name})
+    return path
+
+
+def batch_calibrate(roads: list[str], backend: str, seed: int, path, calibration_steps: int = 2000,
+                    calibration_episodes: int = 1) -> Path:
+    """For ``lanegame batch``: calibrate on ``roads`` (names or files) and write ``path``
+    (``calibration.json``, manifest beside it). Returns ``path``."""
+    started = time.time()
+    config = CalibrateConfig(backend, tuple(roads), int(calibration_steps),
+                             int(calibration_episodes), int(seed))
+    result = calibrate(resolve_roads(list(roads)), config, progress=False)
+    out_dir = prepare_output_dir(Path(path).parent, "calibration")
+    written = _write(out_dir, result, config, started)
+    if written != Path(path):  # pragma: no cover - path is always <dir>/calibration.json here
+        atomic_write_text(path, written.read_text())
+    return Path(path)
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "calibrate", help="estimate the grid's traffic parameters from a simulator",
+        description="Estimate the grid's spawn probability and lane distribution by maximum "
+                    "likelihood from the arrivals a simulator shows at the far edge of the "
+                    "window, with Wilson 95%% intervals; writes DIR/calibration.json.")
+    p.add_argument("roads", nargs="+", metavar="ROAD",
+                   help="built-in road or suite name or .toml file (arrivals are pooled)")
+    p.add_argument("--backend", required=True, choices=BACKENDS)
+    p.add_argument("--steps", type=int, default=2000, help="steps observed per episode")
+    p.add_argument("--episodes", type=int, default=1, help="episodes per road")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    started = time.time()
+    if args.steps < 1:
+        raise UserError(f"--steps: {args.steps}: must be at least 1")
+    if args.episodes < 1:
+        raise UserError(f"--episodes: {args.episodes}: must be at least 1")
+    roads = resolve_roads(list(args.roads))
+    out = Path(args.out)
+    if (out / "calibration.json").exists():
+        raise UserError(f"{out / 'calibration.json'}: --out: exists (nothing overwritten)")
+    config = CalibrateConfig(args.backend, tuple(r.name for r in roads), args.steps,
+                             args.episodes, args.seed)
+    _observer(args.backend)  # fail before creating anything
+    result = calibrate(roads, config)
+    out = prepare_output_dir(out, "--out")
+    path = _write(out, result, config, started)
+    print(_table(result))
+    print(f"wrote {path}")
+    return 0
