@@ -68,7 +68,7 @@ class Geometry:
     - a terrain row is the ego's advance per step: ``row_length = ego_speed * decision_period``
       (defaults: 30 m/s * 1 s = 30 m);
     - a traffic cell is the gap the ego closes on traffic per step:
-      ``cell_length = (ego_speed - traffic_speed) * decision_period`` (defaults: 15 m), so a
+      ``cell_length = (ego_speed - traffic_speed) * decision_period`` (defaults: 20 m), so a
       car approaches one cell per step, as on the grid.
 
     The window of ``D`` rows starts ``window_offset`` metres ahead of the ego's centre: window
@@ -76,15 +76,19 @@ class Geometry:
     ``dx = x_car - x_ego`` in ``[offset + (D - r) * cell, offset + (D - r + 1) * cell)``.
     The offset places the row-D car so that, with the simulator's lane-change dynamics, the car
     is passed during the step that follows the decision (a collision then depends on the lane
-    the ego ends that step in, as on the grid). Cars are spawned at ``spawn_phase`` (a fraction
+    the ego ends that step in, as on the grid). Measured in highway-env (5 Hz, 5 m cars, lane
+    change time constant 0.6 s): with the defaults the row-D car overlaps the ego
+    longitudinally from 0.55 s to 1.05 s after the decision, after a dodging ego has left its
+    lane and before a returning one re-enters; offsets 4..8 m give the same outcomes, while
+    15 m/s traffic (0.67 s overlap) fails on dodge-and-return at 8 m. Cars are spawned at ``spawn_phase`` (a fraction
     of a cell) into row 1, so with constant-speed traffic every car sits at that phase of its
     cell at every decision.
     """
 
     ego_speed: float = 30.0  # [m/s] ego speed (constant; the ego only changes lanes)
-    traffic_speed: float = 15.0  # [m/s] speed of every traffic car (constant-speed model)
+    traffic_speed: float = 10.0  # [m/s] speed of every traffic car (constant-speed model)
     decision_period: float = 1.0  # [s] time between two decisions (= one grid step)
-    window_offset: float = 8.0  # [m] ego centre -> near edge of window row D
+    window_offset: float = 6.0  # [m] ego centre -> near edge of window row D
     spawn_phase: float = 0.5  # [1] where in its cell a new car's centre is placed (0 = near edge)
     lane_width: float = 4.0  # [m] lateral lane width
 

@@ -233,7 +233,10 @@ class TerrainHighwayEnv(_HighwayEnvFast):
         self.controlled_vehicles = [ego]
         self.road.vehicles.append(ego)
         self._row = start_row
-        self._last = None
+        self._x_decision = float(ego.position[0])
+        # cars carried over from a crashed episode: (grid lane, dx [m] ahead of the ego)
+        for lane_k, dx in opts.get("traffic", ()):
+            self._add_car(int(lane_k), float(ego.position[0] + dx))
 
     def _simulate(self, action=None) -> None:
         super()._simulate(action)
@@ -244,7 +247,9 @@ class TerrainHighwayEnv(_HighwayEnvFast):
         edge of the window (after the cars moved, before the observation: MODEL.md step 2)."""
         g = self.geometry
         ego = self.vehicle
-        ex = ego.position[0]
+        # a crashed ego brakes for the rest of the step: measure from where it would have been,
+        # so carried-over and new cars keep their cell phase
+        ex = self._reference_x()
         behind = ex - 2.0 * _Vehicle.LENGTH
         vehicles = self.road.vehicles
         vehicles[:] = [v for v in vehicles if v is ego or v.position[0] >= behind]
@@ -257,8 +262,32 @@ class TerrainHighwayEnv(_HighwayEnvFast):
         lane = self.arrivals.draw(self.np_random, free)
         if lane < 0 or len(vehicles) - 1 >= self.lg_options.vehicles_cap:
             return
+        self._add_car(lane, x_new)
+
+    def _reference_x(self) -> float:
+        ego = self.vehicle
+        if ego.crashed:
+            return self._x_decision + self.geometry.row_length
+        return float(ego.position[0])
+
+    def carried_traffic(self) -> list[tuple[int, float]]:
+        """The cars still ahead of the ego's window edge, as ``(grid lane, dx)`` relative to
+        where the ego would be without the crash: passed to the next episode's reset so the
+        traffic goes on as on the grid (where a collision does not stop the drive)."""
+        ex = self._reference_x()
+        out = []
+        for v in self.road.vehicles:
+            if v is not self.vehicle:
+                dx = float(v.position[0] - ex)
+                if dx >= self.geometry.window_offset:
+                    out.append((self._lane_of(v), dx))
+        return out
+
+    def _add_car(self, lane: int, x: float) -> None:
+        g = self.geometry
+        vehicles = self.road.vehicles
         hw_lane = self.road.network.get_lane(("0", "1", lane))
-        pos = hw_lane.position(x_new, 0.0)
+        pos = hw_lane.position(x, 0.0)
         if self.lg_options.traffic == "constant":
             car = _ConstantCar(self.road, pos, 0.0, g.traffic_speed)
         else:
@@ -301,6 +330,7 @@ class TerrainHighwayEnv(_HighwayEnvFast):
     # ------------------------------------------------------------------ step
     def step(self, action):
         self._row = self._decision_row()
+        self._x_decision = float(self.vehicle.position[0])
         return super().step(action)
 
     def _step_outcome(self) -> tuple[int, float, bool]:
@@ -380,16 +410,26 @@ def make_env(road, options: HighwayOptions | None = None,
 class HighwayBackend:
     """:class:`lanegame.adapters.common.Backend` over a :class:`TerrainHighwayEnv`."""
 
-    def __init__(self, env: TerrainHighwayEnv):
+    def __init__(self, env: TerrainHighwayEnv, carry_traffic: bool = True):
         self.env = env
+        self.carry_traffic = carry_traffic
+        self._carry: list = []
 
     def reset(self, seed: int | None = None, start_row: int = 0,
               start_lane: int | None = None) -> GridObservation:
-        self.env.reset(seed=seed, options={"start_row": start_row, "start_lane": start_lane})
+        """A fresh episode; a restart after a crash (``seed=None``) carries the traffic ahead
+        over when ``carry_traffic`` (the grid's traffic does not vanish at a collision)."""
+        opts = {"start_row": start_row, "start_lane": start_lane}
+        if seed is None and self.carry_traffic:
+            opts["traffic"] = self._carry
+        self.env.reset(seed=seed, options=opts)
+        self._carry = []
         return self.env.grid_observation()
 
     def step(self, action: int) -> tuple[GridObservation, bool, bool]:
         _, _, terminated, truncated, info = self.env.step(int(action))
+        if terminated or truncated:
+            self._carry = self.env.carried_traffic()
         return self.env.grid_observation(), bool(info["crashed"]), bool(terminated or truncated)
 
 
