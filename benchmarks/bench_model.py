@@ -1,0 +1,118 @@
+"""Building the exact model of road11 (45 rows) from scratch, and one Bellman backup on it
+(issue 2; targets: build < 0.5 s, < 200 MiB, backup < 5 ms; traffic nnz about 9,300).
+
+Prints one JSON object. Usage: ``python benchmarks/bench_model.py [--road road11]``.
+The build clears the traffic-matrix and car-space caches first, and is measured once in wall
+time (``time.perf_counter``) and once under ``tracemalloc`` (peak Python allocations); the
+resident-set growth (``resource.getrusage`` maxrss delta) is taken over both. The backup is
+``RoadModel.q_values(V, R)`` (median and best of ``--repeats``), with a breakdown of its parts
+so that a slow backup can be traced; ``R`` is used both as ``RoadModel.reward`` returns it and
+as a C-contiguous copy. One exact ``evaluate`` and ``feature_expectations`` of the expert are
+timed too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import time
+import tracemalloc
+
+import numpy as np
+
+import lanegame.grid.model as model_mod
+from lanegame.grid.model import RoadModel
+from lanegame.grid.simulator import expert_policy
+from lanegame.grid.space import car_space
+from lanegame.scenarios import load_road
+
+
+def clear_caches() -> None:
+    model_mod._traffic_matrix_cached.cache_clear()
+    car_space.cache_clear()
+
+
+def timed(fn, repeats: int) -> dict:
+    fn()  # warm up
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return {"median_ms": round(1e3 * float(np.median(times)), 3),
+            "best_ms": round(1e3 * min(times), 3)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--road", default="road11")
+    ap.add_argument("--repeats", type=int, default=30)
+    args = ap.parse_args()
+    road = load_road(args.road)
+
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+    clear_caches()
+    t = time.perf_counter()
+    model = RoadModel.from_road(road)
+    build_s = time.perf_counter() - t
+    clear_caches()
+    tracemalloc.start()
+    RoadModel.from_road(road)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+    C, L, N = model.shape
+    V = np.random.default_rng(0).random(model.shape)
+    R = model.reward(np.full(L + 1, 1.0 / (L + 1)))
+    Rc = np.ascontiguousarray(R)
+    P = model.traffic
+    EV2 = P @ V.reshape(C, L * N)
+    EV = EV2.reshape(C, L, N)[:, :, model.next_row]
+    gathered = EV[:, model.next_lane, :].transpose(0, 1, 3, 2)
+    flat_idx = model.next_lane[:, None, :] * N + model.next_row[None, :, None]  # (L, N, 3)
+    np.testing.assert_allclose(Rc + model.gamma * np.take(EV2, flat_idx, axis=1),
+                               model.q_values(V, R), rtol=1e-12)
+    backup = timed(lambda: model.q_values(V, R), args.repeats)
+    profile = {
+        "q_values_contiguous_R": timed(lambda: model.q_values(V, Rc), args.repeats),
+        "sparse_product": timed(lambda: P @ V.reshape(C, L * N), args.repeats),
+        "expected_next": timed(lambda: model.expected_next(V), args.repeats),
+        "lane_gather_transposed": timed(
+            lambda: EV[:, model.next_lane, :].transpose(0, 1, 3, 2), args.repeats),
+        "add_R_as_returned": timed(lambda: R + model.gamma * gathered, args.repeats),
+        "add_R_contiguous": timed(lambda: Rc + model.gamma * gathered, args.repeats),
+        "alternative_one_take_contiguous_R": timed(
+            lambda: Rc + model.gamma * np.take(P @ V.reshape(C, L * N), flat_idx, axis=1),
+            args.repeats),
+        "reward_strides": list(R.strides),
+    }
+
+    expert = expert_policy(road.terrain, road.region_length)
+    pi = model.table(expert)
+    r_pi = (pi * R).sum(-1)
+    evaluate = timed(lambda: model.evaluate(expert, r_pi), 3)
+    fe = timed(lambda: model.feature_expectations(expert), 3)
+    result = {
+        "benchmark": "model",
+        "road": road.name,
+        "shape_CLN": [C, L, N],
+        "states": model.n_states,
+        "traffic_nnz": int(P.nnz),
+        "build_s": round(build_s, 4),
+        "build_peak_tracemalloc_MiB": round(peak / 2**20, 2),
+        "maxrss_delta_MiB": round((rss1 - rss0) / 1024, 2),
+        "backup_q_values": backup,
+        "evaluate_expert": evaluate,
+        "feature_expectations_expert": fe,
+        "targets": {"build_s": 0.5, "memory_MiB": 200, "backup_ms": 5},
+        "meets_targets": {"build": build_s < 0.5, "memory": peak / 2**20 < 200,
+                          "backup": backup["median_ms"] < 5},
+        "backup_profile": profile,
+    }
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
