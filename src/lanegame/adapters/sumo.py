@@ -441,12 +441,13 @@ class SumoSession:
         # in which it could collide is over); removing it now keeps a later lane change of the
         # ego from landing on it
         near = self.geometry.window_offset
-        for vid in self._present:
+        for vid in list(self._present):
             if vid == EGO:
                 continue
             dx = v.getLanePosition(vid) - self.ego_x
             if dx < near:
                 v.remove(vid)
+                self._present.discard(vid)
                 continue
             window[vid] = (sumo_to_grid_lane(v.getLaneIndex(vid), self.lanes), dx)
         self.window = window

@@ -1,0 +1,282 @@
+"""SUMO backend (libsumo): networks, lane order, discretiser with hand-placed vehicles,
+collision latching, grid-consistent drives, determinism, arrivals and bad networks.
+
+SUMO runs in this process: libsumo holds one simulation per process and every session reset
+reloads it (``simulation.load``), so no state leaks between tests; ``drive_many`` starts its
+own spawn workers.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from lanegame import cli
+from lanegame.adapters import sumo as S
+from lanegame.adapters.common import Geometry, grid_to_sumo_lane, sumo_to_grid_lane
+from lanegame.errors import UserError
+from lanegame.evaluation.calibrate import estimate
+from lanegame.grid.simulator import expert_policy
+from lanegame.grid.space import Policy, car_space, uniform_policy
+from lanegame.scenarios import Road, load_road
+
+pytestmark = pytest.mark.sumo
+
+G = Geometry()
+D = 5
+
+
+def empty_road(lanes: int = 5) -> Road:
+    """A paved road without traffic (p = 0): only hand-placed cars."""
+    return Road("empty", np.full((D, lanes), 0.5), D, 0.0)
+
+
+def stay_policy(lanes: int = 5) -> Policy:
+    t = np.zeros((car_space(lanes, D).size, lanes, D, 3))
+    t[..., 1] = 1.0
+    return Policy(t, "stay")
+
+
+@pytest.fixture(scope="module")
+def road6_net(tmp_path_factory):
+    out = tmp_path_factory.mktemp("net")
+    return S.write_road_net(load_road("road6"), out)
+
+
+# --------------------------------------------------------------------------- lane order
+def test_lane_mapping_is_mirror():
+    # SUMO lane 0 is the rightmost lane, grid lane 0 (thesis lane 1) the leftmost
+    assert [grid_to_sumo_lane(k, 5) for k in range(5)] == [4, 3, 2, 1, 0]
+    assert [sumo_to_grid_lane(i, 5) for i in range(5)] == [4, 3, 2, 1, 0]
+    assert [grid_to_sumo_lane(k, 2) for k in range(2)] == [1, 0]
+    with pytest.raises(ValueError):
+        grid_to_sumo_lane(5, 5)
+
+
+def test_network_lane_params_follow_sumo_order(tmp_path):
+    # R7's 4th row is "..###": grid lanes 1-2 paved, so SUMO lanes 3-4 (the left ones) are paved
+    net = S.write_road_net(load_road("R7"), tmp_path)
+    edge = next(e for e in ET.parse(net).getroot().findall("edge") if e.get("id") == "row4")
+    values = {int(lane.get("index")): float(lane.find("param[@key='terrain']").get("value"))
+              for lane in edge.findall("lane")}
+    assert values == {0: -1.0, 1: -1.0, 2: -1.0, 3: 0.5, 4: 0.5}
+
+
+# --------------------------------------------------------------------------- networks
+def test_network_build_and_round_trip(road6_net):
+    root = ET.parse(road6_net).getroot()
+    edges = root.findall("edge")
+    # netconvert sorts edges by id as text; discretise_net follows the from/to chain instead
+    assert sorted(e.get("id") for e in edges) == sorted(f"row{i}" for i in range(1, 16))
+    assert not [e for e in edges if e.get("function") == "internal"]  # --no-internal-links
+    for e in edges:
+        lanes = e.findall("lane")
+        assert len(lanes) == 5
+        assert all(float(lane.get("length")) == pytest.approx(G.row_length) for lane in lanes)
+        assert all(lane.find("param[@key='terrain']") is not None for lane in lanes)
+    road = load_road("road6")
+    back = S.discretise_net(road6_net)
+    np.testing.assert_array_equal(back.terrain, road.terrain)
+    assert back.region_length == 5 and back.name == "road6"
+
+
+def test_sumo_net_command(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.adapters.sumo",))
+    assert cli.main(["sumo-net", "R3", "--out", str(tmp_path)]) == 0
+    assert {p.name for p in tmp_path.iterdir()} == {"R3.nod.xml", "R3.edg.xml", "R3.net.xml",
+                                                    "manifest.json"}
+    before = (tmp_path / "R3.net.xml").read_bytes()
+    capsys.readouterr()
+    assert cli.main(["sumo-net", "R3", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "exists" in err[0]
+    assert (tmp_path / "R3.net.xml").read_bytes() == before
+
+
+def _edit(net, tmp_path, old, new, count=1):
+    text = net.read_text()
+    assert old in text
+    bad = tmp_path / "bad.net.xml"
+    bad.write_text(text.replace(old, new, count))
+    return bad
+
+
+@pytest.mark.parametrize("old,new,needles", [
+    ('<param key="terrain" value="0.5"/>', "", ["no <param", "lane row"]),
+    ('<param key="terrain" value="0.5"/>', '<param key="terrain" value="paved"/>',
+     ["is not a number", "edge row"]),
+    ('<param key="terrain" value="0.5"/>', '<param key="terrain" value="2"/>',
+     ["outside [-1, 1]"]),
+])
+def test_bad_net_lane_params(road6_net, tmp_path, old, new, needles):
+    bad = _edit(road6_net, tmp_path, old, new)
+    with pytest.raises(UserError) as exc:
+        S.discretise_net(bad)
+    msg = str(exc.value)
+    assert msg.startswith(str(bad)) and "\n" not in msg
+    for n in needles:
+        assert n in msg
+
+
+def test_bad_net_ragged_lanes(road6_net, tmp_path):
+    root = ET.parse(road6_net).getroot()
+    edge = next(e for e in root.findall("edge") if e.get("id") == "row3")
+    edge.remove(edge.findall("lane")[-1])
+    bad = tmp_path / "ragged.net.xml"
+    ET.ElementTree(root).write(bad)
+    with pytest.raises(UserError, match=r"ragged\.net\.xml: edge row3: 4 lanes, but edge row1 "
+                                        r"has 5"):
+        S.discretise_net(bad)
+
+
+def test_bad_net_files(tmp_path, road6_net):
+    with pytest.raises(UserError, match="no such file"):
+        S.discretise_net(tmp_path / "missing.net.xml")
+    (tmp_path / "junk.net.xml").write_text("<net><edge")
+    with pytest.raises(UserError, match="not valid XML"):
+        S.discretise_net(tmp_path / "junk.net.xml")
+    (tmp_path / "x.net.xml").write_text("<routes/>")
+    with pytest.raises(UserError, match="not a SUMO network"):
+        S.discretise_net(tmp_path / "x.net.xml")
+    # two edges leaving one node: not a single road
+    bad = _edit(road6_net, tmp_path, 'from="n1"', 'from="n0"')
+    with pytest.raises(UserError, match="one chain"):
+        S.discretise_net(bad)
+    # without the region_length parameter the caller must give it
+    text = road6_net.read_text().replace('<param key="region_length" value="5"/>', "")
+    (tmp_path / "nod.net.xml").write_text(text)
+    with pytest.raises(UserError, match="region_length"):
+        S.discretise_net(tmp_path / "nod.net.xml")
+    assert S.discretise_net(tmp_path / "nod.net.xml", region_length=3).region_length == 3
+
+
+# --------------------------------------------------------------------------- simulation
+def place(session, cars):
+    """Queue hand-placed cars ``[(grid lane, dx)]`` so that they are at ``dx`` [m] ahead of the
+    ego after one step, and take that step (the ego stays)."""
+    x_next = session.ego_x + G.row_length
+    ids = [session.add_car(lane, x_next + dx) for lane, dx in cars]
+    session.advance(1)
+    return ids
+
+
+def row_dx(row: int, phase: float = 0.5) -> float:
+    """dx [m] of a car in window row ``row`` (1 = farthest, D = the ego's own row)."""
+    return G.window_offset + (D - row + phase) * G.cell_length
+
+
+def test_discretiser_with_hand_placed_vehicles():
+    s = S.SumoSession(empty_road(), S.SumoOptions())
+    obs = s.reset(seed=3, start_lane=2)
+    assert obs.lane == 2 and obs.row == 0 and not obs.cars.any()
+    ids = place(s, [(0, row_dx(5)), (1, row_dx(1)), (4, row_dx(3)), (4, row_dx(2))])
+    traci = S._libsumo()
+    # SUMO numbers lanes from the right: grid lane 0 is SUMO lane 4
+    assert traci.vehicle.getLaneIndex(ids[0]) == 4 and traci.vehicle.getLaneIndex(ids[2]) == 0
+    obs = s.observation()
+    # lane 4 shows only its nearest car (row 3 hides row 2), lanes 2-3 are empty
+    np.testing.assert_array_equal(obs.cars, [5, 1, 0, 0, 3])
+    assert obs.row == 1 and obs.lane == 2
+    # one step later every car is one row nearer; the row-5 car has left the window
+    s.advance(1)
+    np.testing.assert_array_equal(s.observation().cars, [0, 2, 0, 0, 4])
+    assert ids[0] not in traci.vehicle.getIDList()  # removed once past the window
+    # moveTo a car to a cell boundary: dx exactly at a row's near edge belongs to that row
+    traci.vehicle.moveTo(ids[1], traci.vehicle.getLaneID(ids[1]),
+                         s.ego_x + G.window_offset + 1 * G.cell_length)
+    s._read()
+    np.testing.assert_array_equal(s.observation().cars, [0, 4, 0, 0, 4])
+
+
+def test_collision_latches_until_consumed():
+    s = S.SumoSession(empty_road(), S.SumoOptions())
+    s.reset(seed=1, start_lane=2)
+    place(s, [(2, row_dx(5))])
+    assert s.observation().cars[2] == 5 and not s.collided
+    traci = S._libsumo()
+    s.advance(1)  # stay: the ego runs into the car
+    assert S.EGO in traci.simulation.getCollidingVehiclesIDList()
+    assert s.collided
+    s.advance(1)
+    assert S.EGO not in traci.simulation.getCollidingVehiclesIDList()  # SUMO forgot it
+    assert s.collided  # the latch did not
+    assert s.consume_collision() is True
+    assert s.consume_collision() is False and not s.collided
+
+
+@pytest.mark.parametrize("car_lane,action,collides", [
+    (2, 0, False),  # dodge left
+    (2, 2, False),  # dodge right
+    (1, 0, True),  # change into the car's lane
+    (3, 1, False),  # stay beside it
+])
+def test_collision_depends_on_the_lane_the_step_ends_in(car_lane, action, collides):
+    s = S.SumoSession(empty_road(), S.SumoOptions())
+    s.reset(seed=2, start_lane=2)
+    place(s, [(car_lane, row_dx(5))])
+    obs, collided, done = s.step(action)
+    assert collided is collides and not done
+    assert obs.lane == 2 + action - 1
+
+
+def test_drive_matches_grid_collision_rule():
+    # a random policy on R1: a step collides exactly when the observed row-D car is in the
+    # lane the step ends in (the grid's rule, MODEL.md section 1 step 4)
+    road = load_road("R1")
+    space = car_space(5, D)
+    rec = S.drive_records(road, uniform_policy(5, D, space.size), 400, seed=5)
+    cfg = space.configs[rec.config[:, 0]]
+    predicted = cfg[np.arange(400), rec.lane[:, 0]] == D
+    np.testing.assert_array_equal(rec.collision[:, 0], predicted)
+    assert 10 < predicted.sum() < 100
+    assert rec.lane.shape == (400, 1)
+    np.testing.assert_array_equal(rec.row[:, 0], np.arange(400) % 5)
+
+
+def test_determinism():
+    road = load_road("road6")
+    pol = expert_policy(road.terrain, road.region_length)
+    a = S.drive_records(road, pol, 150, seed=11)
+    b = S.drive_records(road, pol, 150, seed=11)
+    c = S.drive_records(road, pol, 150, seed=12)
+    for f in a.__dataclass_fields__:
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    assert not np.array_equal(a.config, c.config)
+
+
+def test_demo_features_and_drive_many():
+    road = load_road("R3")
+    pol = expert_policy(road.terrain, road.region_length)
+    mu = S.demo_features(road, pol, 2, 60, seed=0)
+    assert mu.shape == (2, 6)
+    seeds = [4, 9]
+    many = S.drive_many(road, pol, 60, seeds, workers=2)
+    for s, rec in zip(seeds, many):
+        np.testing.assert_array_equal(rec.config, S.drive_records(road, pol, 60, s).config)
+        np.testing.assert_array_equal(rec.collision, S.drive_records(road, pol, 60, s).collision)
+
+
+def test_traffic_options_run():
+    # driver imperfection and traffic lane changes (SUMO's own models) still give a drive
+    road = load_road("R1")
+    opts = S.SumoOptions(sigma=0.5, traffic_lane_changes=True)
+    rec = S.drive_records(road, expert_policy(road.terrain, D), 100, seed=1, options=opts)
+    assert rec.collision.shape == (100, 1)
+    with pytest.raises(UserError, match="sigma"):
+        S.SumoOptions(sigma=2.0)
+
+
+def test_calibration_recovers_spawn_probability():
+    # traffic generated with p = 0.3 and skewed lane weights; the MLE's 95% intervals cover them
+    w = np.array([0.4, 0.3, 0.1, 0.1, 0.1])
+    road = load_road("R1").with_traffic(0.3, w)
+    arrived, lanes = S.observed_arrivals(road, 800, seed=7)
+    assert arrived.shape == (800,) and lanes.size == arrived.sum()
+    est = estimate(arrived, lanes, 5)
+    lo, hi = est["spawn_ci95"]
+    assert lo <= 0.3 <= hi and hi - lo < 0.08
+    for wl, (lo, hi) in zip(w, est["lane_weights_ci95"]):
+        assert lo <= wl <= hi
+    assert est["lane_weights"][0] > est["lane_weights"][2]  # the skew is seen

@@ -1,0 +1,151 @@
+"""``lanegame calibrate``: the MLE and its Wilson intervals against known answers, the command's
+output and its errors."""
+
+from __future__ import annotations
+
+import json
+import types
+
+import numpy as np
+import pytest
+
+from lanegame import cli
+from lanegame.evaluation import calibrate as C
+
+
+@pytest.fixture(autouse=True)
+def only_calibrate_command(monkeypatch):
+    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.evaluation.calibrate",))
+
+
+@pytest.mark.parametrize("k,n,lo,hi", [
+    # Wilson score intervals, z = 1.96 (e.g. Brown, Cai & DasGupta 2001; R binom.confint)
+    (0, 10, 0.0, 0.2775328),
+    (5, 10, 0.2365931, 0.7634069),
+    (10, 10, 0.7224672, 1.0),
+])
+def test_wilson_known_values(k, n, lo, hi):
+    got = C.wilson_interval(k, n)
+    assert got == pytest.approx((lo, hi), abs=1e-6)
+
+
+@pytest.mark.parametrize("k,n", [(81, 263), (3, 40), (199, 200)])
+def test_wilson_endpoints_solve_the_score_equation(k, n):
+    # the Wilson interval is {p : (k/n - p)^2 <= z^2 p (1 - p) / n}; its ends are the roots
+    z = C.Z95
+    for p in C.wilson_interval(k, n):
+        assert (k / n - p) ** 2 == pytest.approx(z * z * p * (1 - p) / n, rel=1e-9, abs=1e-15)
+
+
+def test_wilson_covers_at_nominal_rate():
+    # exact coverage of the Wilson interval for p = 0.3, n = 200 (sum of binomial masses)
+    from scipy.stats import binom
+
+    n, p = 200, 0.3
+    cover = sum(binom.pmf(k, n, p) for k in range(n + 1)
+                if C.wilson_interval(k, n)[0] <= p <= C.wilson_interval(k, n)[1])
+    assert 0.93 < cover < 0.97
+
+
+def test_estimate_is_the_mle():
+    arrived = np.array([1, 0, 1, 1, 0, 0, 0, 1, 0, 1], dtype=bool)
+    lanes = np.array([0, 2, 2, 1, 2])
+    est = C.estimate(arrived, lanes, 3)
+    assert est["spawn_probability"] == 0.5
+    assert est["lane_weights"] == pytest.approx([0.2, 0.2, 0.6])
+    assert est["lane_counts"] == [1, 1, 3] and est["arrivals"] == 5
+    # the MLE maximises the Bernoulli log-likelihood
+    ps = np.linspace(0.01, 0.99, 99)
+    ll = 5 * np.log(ps) + 5 * np.log(1 - ps)
+    assert ps[np.argmax(ll)] == pytest.approx(est["spawn_probability"])
+    assert est["spawn_ci95"] == pytest.approx(C.wilson_interval(5, 10))
+    assert est["lane_weights_ci95"][2] == pytest.approx(C.wilson_interval(3, 5))
+
+
+def test_estimate_recovers_grid_traffic():
+    # arrivals drawn from the grid's own process: the intervals cover the truth
+    rng = np.random.default_rng(0)
+    p, w = 0.35, np.array([0.5, 0.3, 0.2])
+    arrived = rng.random(3000) < p
+    lanes = rng.choice(3, size=int(arrived.sum()), p=w)
+    est = C.estimate(arrived, lanes, 3)
+    assert est["spawn_ci95"][0] <= p <= est["spawn_ci95"][1]
+    for wl, (lo, hi) in zip(w, est["lane_weights_ci95"]):
+        assert lo <= wl <= hi
+
+
+def _fake_backend(monkeypatch, p=0.4):
+    def observed_arrivals(road, steps, seed, options=None):
+        rng = np.random.default_rng(seed)
+        arrived = rng.random(steps) < p
+        return arrived, rng.integers(0, road.lanes, size=int(arrived.sum()))
+
+    real = C.importlib.import_module
+    monkeypatch.setattr(C.importlib, "import_module", lambda name: types.SimpleNamespace(
+        observed_arrivals=observed_arrivals) if name == "lanegame.adapters.highway" else real(
+        name))
+
+
+def test_command_writes_calibration_json(tmp_path, capsys, monkeypatch):
+    _fake_backend(monkeypatch)
+    out = tmp_path / "cal"
+    assert cli.main(["calibrate", "--backend", "highway", "R1", "--steps", "500", "--seed", "3",
+                     "--out", str(out)]) == 0
+    data = json.loads((out / "calibration.json").read_text())
+    for key in ("backend", "road", "steps", "spawn_probability", "spawn_ci95", "lane_weights",
+                "lane_weights_ci95"):
+        assert key in data
+    assert data["backend"] == "highway" and data["road"] == "R1" and data["steps"] == 500
+    assert len(data["lane_weights"]) == 5 and sum(data["lane_weights"]) == pytest.approx(1)
+    assert data["spawn_ci95"][0] <= 0.4 <= data["spawn_ci95"][1]
+    assert (out / "manifest.json").exists()
+    text = capsys.readouterr().out
+    assert "spawn p" in text and "lane 5 weight" in text
+    # nothing is overwritten
+    assert cli.main(["calibrate", "--backend", "highway", "R1", "--out", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err
+
+
+def test_missing_observer_is_a_user_error(tmp_path, capsys, monkeypatch):
+    real = C.importlib.import_module
+    monkeypatch.setattr(C.importlib, "import_module", lambda name: types.SimpleNamespace()
+                        if name == "lanegame.adapters.highway" else real(name))
+    code = cli.main(["calibrate", "--backend", "highway", "R1", "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "observed_arrivals" in err[0]
+    assert not (tmp_path / "x").exists()
+
+
+def test_bad_options(tmp_path, capsys, monkeypatch):
+    _fake_backend(monkeypatch)
+    assert cli.main(["calibrate", "--backend", "highway", "R1", "--steps", "0", "--out",
+                     str(tmp_path / "a")]) == 2
+    assert "--steps" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main(["calibrate", "--backend", "carla", "R1", "--out", str(tmp_path / "b")])
+    capsys.readouterr()
+    road3 = tmp_path / "three.toml"
+    road3.write_text('name = "three"\nlanes = 3\nregion_length = 2\nspawn_probability = 0.5\n'
+                     'terrain = """\n...\n...\n"""\n')
+    assert cli.main(["calibrate", "--backend", "highway", "R1", str(road3), "--out",
+                     str(tmp_path / "c")]) == 2
+    assert "different lane counts" in capsys.readouterr().err
+
+
+def test_batch_calibrate(tmp_path, monkeypatch):
+    _fake_backend(monkeypatch, p=0.2)
+    path = tmp_path / "calibration" / "highway-s1" / "calibration.json"
+    got = C.batch_calibrate(["R1", "R2"], "highway", 1, path, calibration_steps=300,
+                            calibration_episodes=2)
+    data = json.loads(got.read_text())
+    assert got == path and data["roads"] == ["R1", "R2"] and data["observed_steps"] == 1200
+
+
+@pytest.mark.sumo
+def test_command_on_sumo(tmp_path, capsys):
+    out = tmp_path / "sumo"
+    assert cli.main(["calibrate", "--backend", "sumo", "R2", "--steps", "300", "--out",
+                     str(out)]) == 0
+    data = json.loads((out / "calibration.json").read_text())
+    assert data["backend"] == "sumo"
+    assert data["spawn_ci95"][0] <= 0.5 <= data["spawn_ci95"][1]
