@@ -1,0 +1,174 @@
+"""adapters.common: discretiser, conflict mapping, lane maps, arrivals, drive loop, features."""
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from lanegame.adapters.common import (
+    ArrivalProcess,
+    Geometry,
+    GridObservation,
+    discretise,
+    drive,
+    grid_to_highway_lane,
+    grid_to_sumo_lane,
+    highway_to_grid_lane,
+    records_features,
+    resolve_conflicts,
+    sumo_to_grid_lane,
+    to_config,
+)
+from lanegame.grid import car_space, expert_policy, simulate_road, uniform_policy
+from lanegame.scenarios import load_road
+
+L, D, C = 5, 5, 15.0
+
+
+def test_geometry_derivation():
+    g = Geometry(ego_speed=30.0, traffic_speed=10.0, decision_period=1.0, window_offset=6.0)
+    assert g.row_length == 30.0 and g.cell_length == 20.0
+    # a new car sits in row 1 at the spawn phase
+    dx = g.spawn_dx(D) - g.window_offset
+    assert D - np.floor(dx / g.cell_length) == 1
+    assert g.road_row(3 * 30.0 - 0.3, 5) == 3 and g.road_row(5 * 30.0, 5) == 0
+    with pytest.raises(ValueError, match="exceed"):
+        Geometry(ego_speed=10.0, traffic_speed=10.0)
+
+
+def test_discretise_rows_and_boundaries():
+    # dx = 0 -> own row D; exactly on a boundary belongs to the farther cell
+    cars = discretise(2, 100.0, np.array([0, 1, 2, 3, 4]),
+                      100.0 + np.array([0.0, C, 2 * C - 1e-9, 4 * C, 5 * C]), L, D, C)
+    assert cars.tolist() == [5, 4, 4, 1, 0]  # 5*C is outside the window
+
+
+def test_discretise_two_cars_one_lane_and_behind():
+    cars = discretise(0, 0.0, np.array([1, 1, 3, 3]), np.array([50.0, 10.0, -3.0, 200.0]),
+                      L, D, C)
+    # the nearer car of lane 1 (dx 10 -> row 5) hides the farther one; behind/beyond ignored
+    assert cars.tolist() == [0, 5, 0, 0, 0]
+
+
+def test_discretise_offset_and_foreign_lanes():
+    cars = discretise(0, 0.0, np.array([0, 7, -1]), np.array([6.0, 10.0, 10.0]), L, D, C,
+                      offset=6.0)
+    assert cars.tolist() == [5, 0, 0, 0, 0]
+
+
+def test_resolve_conflicts_pushes_farther_and_drops():
+    space = car_space(L, D)
+    # lanes 0 and 1 share row 5, lane 2 holds row 4: lane 1 is pushed to 4, then lane 2 to 3
+    out = resolve_conflicts(np.array([5, 5, 4, 0, 0]), D)
+    assert out.tolist() == [5, 4, 3, 0, 0]
+    # with distances the truly nearer car keeps the row
+    out = resolve_conflicts(np.array([5, 5, 0, 0, 0]), D, dx=np.array([3.0, 1.0, 9, 9, 9]))
+    assert out.tolist() == [4, 5, 0, 0, 0]
+    # pushed beyond row 1 -> dropped
+    assert resolve_conflicts(np.array([1, 1, 0, 0, 0]), D).tolist() == [1, 0, 0, 0, 0]
+    reachable = np.array([3, 0, 5, 1, 0])
+    assert resolve_conflicts(reachable, D).tolist() == reachable.tolist()
+    assert to_config(space, reachable) == int(space.index(reachable))
+    idx = to_config(space, np.array([2, 2, 2, 2, 2]))
+    assert space.configs[idx].tolist() == [2, 1, 0, 0, 0]
+
+
+def test_lane_maps():
+    assert [grid_to_highway_lane(k, 5) for k in range(5)] == [0, 1, 2, 3, 4]
+    assert [grid_to_sumo_lane(k, 5) for k in range(5)] == [4, 3, 2, 1, 0]
+    for k in range(5):
+        assert sumo_to_grid_lane(grid_to_sumo_lane(k, 5), 5) == k
+        assert highway_to_grid_lane(grid_to_highway_lane(k, 5), 5) == k
+    with pytest.raises(ValueError):
+        grid_to_sumo_lane(5, 5)
+
+
+def test_arrival_process_statistics():
+    w = np.array([1.0, 2.0, 3.0, 0.0, 4.0])
+    proc = ArrivalProcess(0.5, w)
+    rng = np.random.default_rng(3)
+    n = 20_000
+    draws = np.array([proc.draw(rng) for _ in range(n)])
+    spawned = draws >= 0
+    # spawn frequency within a 99.9% binomial interval
+    half = 3.3 * np.sqrt(0.25 / n)
+    assert abs(spawned.mean() - 0.5) < half
+    counts = np.bincount(draws[spawned], minlength=5)
+    assert counts[3] == 0
+    nz = w > 0
+    chi2 = stats.chisquare(counts[nz], counts[nz].sum() * w[nz] / w.sum())
+    assert chi2.pvalue > 1e-3
+    # blocked lanes are never chosen; all blocked -> no car
+    free = np.array([True, False, True, True, False])
+    d2 = np.array([proc.draw(rng, free) for _ in range(2000)])
+    assert set(d2[d2 >= 0].tolist()) <= {0, 2}
+    assert all(proc.draw(rng, np.zeros(5, bool)) == -1 for _ in range(50))
+
+
+class GridBackend:
+    """A toy backend that replays the grid's own dynamics: drive() through it must match
+    the grid simulator's rates (and rates per step are what drive() promises)."""
+
+    def __init__(self, road, crash_ends=True):
+        self.road, self.crash_ends = road, crash_ends
+        self.rng = None
+
+    def reset(self, seed=None, start_row=0, start_lane=None):
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        self.row = start_row
+        self.lane = int(self.rng.integers(L)) if start_lane is None else start_lane
+        self.traffic = np.full(D, -1)
+        self.resets = getattr(self, "resets", 0) + 1
+        return self._obs()
+
+    def _obs(self):
+        self.traffic[1:] = self.traffic[:-1].copy()
+        self.traffic[0] = int(self.rng.integers(L)) if self.rng.random() < 0.5 else -1
+        cars = np.zeros(L, dtype=np.int64)
+        for r in range(D):
+            if self.traffic[r] >= 0:
+                cars[self.traffic[r]] = r + 1
+        self.cars = cars
+        return GridObservation(self.lane, self.row, cars)
+
+    def step(self, a):
+        self.lane = int(np.clip(self.lane + a - 1, 0, L - 1))
+        collided = bool(self.cars[self.lane] == D)
+        self.row = (self.row + 1) % self.road.rows
+        return self._obs(), collided, collided and self.crash_ends
+
+
+def test_drive_counts_collisions_and_spends_all_steps():
+    road = load_road("R1")
+    pol = uniform_policy(L, D, car_space(L, D).size)
+    be = GridBackend(road)
+    rec = drive(be, pol, road.terrain, D, 3000, seed=5)
+    assert rec.lane.shape == (3000, 1)
+    n_coll = int(rec.collision.sum())
+    assert n_coll > 0 and be.resets == 1 + n_coll  # each crash restarts, steps all spent
+    # random policy on the grid collides with probability 0.1 per step (p/L * ...)
+    grid = simulate_road(road, pol, 1, 3000, np.random.default_rng(0), record=True)
+    p_grid = grid.records.collision.mean()
+    se = np.sqrt(p_grid * (1 - p_grid) / 3000)
+    assert abs(rec.collision.mean() - p_grid) < 5 * se + 0.01
+    # lanes follow the actions and the edges clamp
+    assert np.array_equal(rec.lane[:, 0], np.clip(rec.prev_lane[:, 0] + rec.action[:, 0] - 1, 0,
+                                                  L - 1))
+
+
+def test_drive_deterministic():
+    road = load_road("R3")
+    pol = expert_policy(road.terrain, D)
+    r1 = drive(GridBackend(road), pol, road.terrain, D, 200, seed=9)
+    r2 = drive(GridBackend(road), pol, road.terrain, D, 200, seed=9)
+    for f in r1.__dataclass_fields__:
+        assert np.array_equal(getattr(r1, f), getattr(r2, f))
+
+
+def test_records_features_match_grid_simulator():
+    road = load_road("R3")
+    pol = expert_policy(road.terrain, D)
+    d = simulate_road(road, pol, 3, 300, np.random.default_rng(1), record=True)
+    mu = records_features(d.records, road.terrain, 0.99)
+    np.testing.assert_allclose(mu, d.features, atol=1e-9)
+    np.testing.assert_allclose(records_features(d.records, None, 0.99), d.features, atol=1e-5)

@@ -1,0 +1,183 @@
+"""highway-env backend: env checker, discretiser on hand-placed vehicles, collisions,
+determinism, features named like the grid."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from lanegame.adapters import highway as hw
+from lanegame.adapters.common import Geometry, records_features
+from lanegame.grid import (
+    RoadModel,
+    car_space,
+    expert_policy,
+    feature_names,
+    uniform_policy,
+)
+from lanegame.scenarios import load_road
+
+pytestmark = [pytest.mark.highway,
+              pytest.mark.filterwarnings("ignore::DeprecationWarning"),
+              pytest.mark.filterwarnings("ignore::UserWarning")]
+
+LEFT, STAY, RIGHT = 0, 1, 2
+
+
+@pytest.fixture(scope="module")
+def empty_road():
+    return load_road("R1").with_traffic(0.0, None)
+
+
+def place(env, lane, row, phase=None):
+    """Put a constant-speed car in grid ``lane`` at window ``row`` (D+1 = just passed)."""
+    g = env.geometry
+    phase = g.spawn_phase if phase is None else phase
+    dx = g.window_offset + (env.depth - row + phase) * g.cell_length
+    hw_lane = env.road.network.get_lane(("0", "1", lane))
+    car = hw._ConstantCar(env.road, hw_lane.position(env.vehicle.position[0] + dx, 0.0), 0.0,
+                          g.traffic_speed)
+    car.check_collisions = False
+    env.road.vehicles.append(car)
+    return car
+
+
+def fresh(road, lane, options=None):
+    env = hw.make_env(road, options)
+    env.reset(seed=0, options={"start_lane": lane})
+    return env
+
+
+def test_check_env():
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(hw.ENV_ID, road="R3")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=1)
+    assert env.observation_space.contains(obs)
+    obs, r, _, _, info = env.step(STAY)
+    assert tuple(info["features"]) == feature_names(5)
+    assert {"lane", "paved", "crashed", "features"} <= set(info)
+    assert r == pytest.approx(sum(info["features"].values()))
+
+
+def test_discretiser_cell_boundary(empty_road):
+    env = fresh(empty_road, 2)
+    g = env.geometry
+    # exactly on the boundary between rows 4 and 5 -> the farther cell (row 4)
+    place(env, 0, 5, phase=0.999)  # just inside row 5's far edge -> row 5
+    place(env, 1, 4, phase=0.0)    # exactly on the row 4/5 boundary -> the farther cell, 4
+    place(env, 3, 5, phase=0.0)    # exactly on the window's near edge -> row 5
+    place(env, 4, 1, phase=1.0)    # exactly on the window's far edge -> outside
+    assert env.grid_observation().cars.tolist() == [5, 4, 0, 5, 0]
+    assert g.cell_length == pytest.approx(20.0)
+
+
+def test_discretiser_two_cars_one_lane(empty_road):
+    env = fresh(empty_road, 2)
+    place(env, 1, 2)
+    place(env, 1, 4)
+    assert env.grid_observation().cars.tolist() == [0, 4, 0, 0, 0]
+
+
+def test_car_in_lane_changed_into(empty_road):
+    # row D in the target lane: a collision in this step, as on the grid
+    env = fresh(empty_road, 2)
+    place(env, 1, 5)
+    _, _, term, _, info = env.step(LEFT)
+    assert info["crashed"] and term and info["features"]["no_collision"] == -1.0
+    # row D-1 in the target lane: safe now, a collision next step if the ego stays
+    env = fresh(empty_road, 2)
+    place(env, 1, 4)
+    _, _, _, _, info = env.step(LEFT)
+    assert not info["crashed"] and info["lane"] == 1
+    _, _, _, _, info = env.step(STAY)
+    assert info["crashed"]
+    # a car that has just left the window (was row D a step ago): no collision
+    env = fresh(empty_road, 2)
+    place(env, 1, 6)
+    _, _, _, _, info = env.step(LEFT)
+    assert not info["crashed"]
+
+
+def test_dodge_and_return(empty_road):
+    env = fresh(empty_road, 2)
+    place(env, 2, 5)
+    _, _, _, _, info = env.step(RIGHT)  # dodge the impending car
+    assert not info["crashed"] and info["lane"] == 3
+    _, _, _, _, info = env.step(LEFT)  # come straight back behind it
+    assert not info["crashed"] and info["lane"] == 2
+
+
+@pytest.mark.parametrize("lane,action,expected", [(0, LEFT, 0), (4, RIGHT, 4), (0, RIGHT, 1),
+                                                  (4, LEFT, 3)])
+def test_edge_lanes(empty_road, lane, action, expected):
+    env = fresh(empty_road, lane)
+    _, _, _, _, info = env.step(action)
+    env.step(STAY)
+    assert info["lane"] == expected
+    assert env.grid_observation().lane == expected
+    assert round(env.vehicle.position[1] / env.geometry.lane_width) == expected
+
+
+def test_terrain_rows_and_paved():
+    road = load_road("R3").with_traffic(0.0, None)
+    env = fresh(road, 0)
+    rows, paved = [], []
+    for _ in range(7):
+        _, _, _, _, info = env.step(STAY)
+        rows.append(info["row"])
+        paved.append(info["paved"])
+    assert rows == [0, 1, 2, 3, 4, 0, 1]
+    assert not any(paved)  # lane 1 of R3 is unpaved
+    _, _, _, _, info = env.step(RIGHT)
+    assert info["paved"] and info["features"]["lane_2"] == 0.5
+
+
+def test_collisions_counted_and_steps_spent():
+    road = load_road("R1")
+    pol = uniform_policy(5, 5, car_space(5, 5).size)
+    rec = hw.drive_records(road, pol, 400, seed=2)
+    assert rec.collision.shape == (400, 1)
+    n = int(rec.collision.sum())
+    # the random policy collides about 0.1 per step on the grid: many restarts happened
+    assert 15 <= n <= 80
+    rates = RoadModel.from_road(road).long_run_rates(pol)
+    assert abs(rec.collision.mean() - rates["collisions"]) < 0.06
+
+
+def test_determinism_and_expert_safe():
+    road = load_road("R3")
+    ex = expert_policy(road.terrain, road.region_length)
+    r1 = hw.drive_records(road, ex, 150, seed=4)
+    r2 = hw.drive_records(road, ex, 150, seed=4)
+    for f in r1.__dataclass_fields__:
+        assert np.array_equal(getattr(r1, f), getattr(r2, f)), f
+    r3 = hw.drive_records(road, ex, 150, seed=5)
+    assert not np.array_equal(r1.config, r3.config)
+    # the grid expert never collides on R3; the transferred one should not either
+    assert r1.collision.sum() == 0
+    assert np.mean(r1.terrain <= 0) < 0.2
+
+
+def test_demo_features_shape_and_names():
+    road = load_road("R1")
+    ex = expert_policy(road.terrain, road.region_length)
+    mu = hw.demo_features(road, ex, episodes=2, steps=60, seed=0)
+    assert mu.shape == (2, len(feature_names(5)))
+    # all paved and no collisions: terrain features sum to 0.5 * sum gamma^t, as does the last
+    total = 0.5 * (1 - 0.99**60) / (1 - 0.99)
+    np.testing.assert_allclose(mu[:, :5].sum(axis=1), total, rtol=1e-9)
+    np.testing.assert_allclose(mu[:, 5], total, rtol=1e-9)
+
+
+def test_mobil_option_runs_and_resolves_conflicts():
+    road = load_road("R1")
+    opts = hw.HighwayOptions(mobil=True, geometry=Geometry())
+    pol = uniform_policy(5, 5, car_space(5, 5).size)
+    rec = hw.drive_records(road, pol, 60, seed=1, options=opts)
+    assert (rec.config >= 0).all() and (rec.config < car_space(5, 5).size).all()
+    assert records_features(rec, road.terrain).shape == (1, 6)
