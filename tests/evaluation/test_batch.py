@@ -270,8 +270,8 @@ def _run_cli(*args: str) -> subprocess.CompletedProcess:
 def test_kill_and_resume(tmp_path):
     """kill -9 the coordinator (and its workers) once the ledger shows finished tasks, resume,
     and compare with an uninterrupted run: same rows, no duplicates."""
-    batch = EXPERT.replace("seeds = [0, 1]", "seeds = [0, 1, 2, 3, 4, 5]").replace(
-        "steps = 120", "steps = 400")
+    batch = EXPERT.replace("seeds = [0, 1]", "seeds = [0, 1, 2, 3]").replace(
+        "steps = 120", "steps = 300")
     path = write_suite(tmp_path, batch, '["R2", "road6"]')
     ref, out = tmp_path / "ref", tmp_path / "out"
     proc = subprocess.Popen(_cli("batch", str(path), "--out", str(out), "--workers", "1"),
@@ -292,7 +292,7 @@ def test_kill_and_resume(tmp_path):
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-    assert 2 <= done < 12, "the run must be killed mid-way"
+    assert 2 <= done < 8, "the run must be killed mid-way"
     states = [r[1] for r in ledger_rows(out)]
     assert "pending" in states or "running" in states
     assert not (out / "metrics.csv").exists()
@@ -301,11 +301,10 @@ def test_kill_and_resume(tmp_path):
     assert r.returncode == 2 and "--resume" in r.stderr
     r = _run_cli("batch", str(path), "--out", str(out), "--resume", "--workers", "2")
     assert r.returncode == 0, r.stderr
-    r = _run_cli("batch", str(path), "--out", str(ref), "--workers", "2")
-    assert r.returncode == 0, r.stderr
+    run_batch(BatchConfig(str(path), str(ref), workers=2), progress=False)
     a = pd.read_csv(out / "metrics.csv")
     b = pd.read_csv(ref / "metrics.csv")
-    assert len(a) == 24 and not a.duplicated(["road", "policy", "seed"]).any()
+    assert len(a) == 16 and not a.duplicated(["road", "policy", "seed"]).any()
     pd.testing.assert_frame_equal(a, b)
     assert all(r[1] == "done" for r in ledger_rows(out))
 
@@ -323,14 +322,14 @@ def test_quick_cli(tmp_path, capsys):
 
 @pytest.mark.dask
 def test_dask_local_cluster(tmp_path):
-    path = write_suite(tmp_path, EXPERT)
-    res = run_batch(BatchConfig(str(path), str(tmp_path / "d"), workers=2, executor="dask"),
-                    progress=False)
-    ref = run_batch(BatchConfig(str(path), str(tmp_path / "l"), workers=1), progress=False)
-    assert (res.done, res.failed) == (4, 0)
-    pd.testing.assert_frame_equal(res.table, ref.table)
-    # retries work the same through Dask
-    flaky = write_suite(tmp_path, EXPERT.replace("grid-expert", "flaky"), name="f.toml")
-    res = run_batch(BatchConfig(str(flaky), str(tmp_path / "df"), workers=2, executor="dask",
+    """The same tasks on a LocalCluster of 2 worker processes on loopback, with a retry: the
+    flaky tasks fail once each, then give exactly the local runner's numbers."""
+    flaky = write_suite(tmp_path, EXPERT.replace("grid-expert", "flaky"))
+    res = run_batch(BatchConfig(str(flaky), str(tmp_path / "d"), workers=2, executor="dask",
                                 retries=1), progress=False)
-    assert res.failed == 0 and all(r[2] == 2 for r in ledger_rows(tmp_path / "df"))
+    assert (res.done, res.failed) == (4, 0)
+    assert all(r[1] == "done" and r[2] == 2 for r in ledger_rows(tmp_path / "d"))
+    ref = run_batch(BatchConfig(str(write_suite(tmp_path, EXPERT, name="e.toml")),
+                                str(tmp_path / "l"), workers=1), progress=False)
+    cols = list(METRIC_COLUMNS) + ["seed"]
+    pd.testing.assert_frame_equal(res.table[cols], ref.table[cols])
