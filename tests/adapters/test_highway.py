@@ -181,3 +181,18 @@ def test_mobil_option_runs_and_resolves_conflicts():
     rec = hw.drive_records(road, pol, 60, seed=1, options=opts)
     assert (rec.config >= 0).all() and (rec.config < car_space(5, 5).size).all()
     assert records_features(rec, road.terrain).shape == (1, 6)
+
+
+def test_render_drive_headless(tmp_path, monkeypatch):
+    import matplotlib.pyplot as plt
+
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    road = load_road("R3")
+    ex = expert_policy(road.terrain, road.region_length)
+    paths = hw.render_drive(road, ex, 6, seed=0, out_dir=tmp_path / "frames", frames=2)
+    assert [p.name for p in paths] == ["frame_00000.png", "frame_00005.png"]
+    img = plt.imread(paths[-1])[..., :3]
+    # unpaved lanes of R3 are drawn brown (red > green), paved ones green
+    brown = (img[..., 0] > img[..., 1] + 0.1).mean()
+    green = (img[..., 1] > img[..., 0] + 0.1).mean()
+    assert brown > 0.1 and green > 0.05

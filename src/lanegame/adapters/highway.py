@@ -191,7 +191,7 @@ class TerrainHighwayEnv(_HighwayEnvFast):
             "offscreen_rendering": True,
             "screen_width": 900,
             "screen_height": 40 + int(self.lanes * g.lane_width * 5.5),
-            "scaling": 5.5,
+            "scaling": 5.5,  # [px/m]
             "centering_position": [0.25, 0.5],
         }
         super().__init__(config=config, render_mode=render_mode)
@@ -362,7 +362,15 @@ class TerrainHighwayEnv(_HighwayEnvFast):
     def render_with_terrain(self, alpha: float = 0.45) -> np.ndarray:
         """An rgb frame (H, W, 3) of highway-env's renderer with the terrain cells blended
         onto the road (paved: grey-green, unpaved: brown)."""
+        if self.viewer is None:
+            from highway_env.envs.common.graphics import EnvViewer
+
+            self.viewer = EnvViewer(self)
+        # highway-env stops drawing when SDL_VIDEODRIVER=dummy; offscreen drawing works anyway
+        self.viewer.enabled = True
         frame = np.array(self.render(), dtype=np.float64)
+        # blend only the grey road pixels, so the vehicles keep their colours
+        grey = (np.ptp(frame, axis=2) < 1.0)
         surf = self.viewer.sim_surface
         g = self.geometry
         H, W = frame.shape[:2]
@@ -381,8 +389,9 @@ class TerrainHighwayEnv(_HighwayEnvFast):
                 px0, px1 = max(px0, 0), min(px1, W)
                 py0, py1 = max(py0, 0), min(py1, H)
                 if px1 > px0 and py1 > py0:
-                    frame[py0:py1, px0:px1] = ((1 - alpha) * frame[py0:py1, px0:px1]
-                                               + alpha * color)
+                    block = frame[py0:py1, px0:px1]
+                    m = grey[py0:py1, px0:px1]
+                    block[m] = (1 - alpha) * block[m] + alpha * color
             # a thin line at each row boundary
             px, _ = surf.pos2pix(xa, 0.0)
             if 0 <= px < W:
