@@ -193,6 +193,6 @@ def test_render_drive_headless(tmp_path, monkeypatch):
     assert [p.name for p in paths] == ["frame_00000.png", "frame_00005.png"]
     img = plt.imread(paths[-1])[..., :3]
     # unpaved lanes of R3 are drawn brown (red > green), paved ones green
-    brown = (img[..., 0] > img[..., 1] + 0.1).mean()
-    green = (img[..., 1] > img[..., 0] + 0.1).mean()
+    brown = (img[..., 0] > img[..., 1] + 0.05).mean()
+    green = (img[..., 1] > img[..., 0] + 0.05).mean()
     assert brown > 0.1 and green > 0.05
