@@ -44,6 +44,16 @@ def timed(fn, repeats: int) -> dict:
             "best_ms": round(1e3 * min(times), 3)}
 
 
+def one_take_backup(P, V, flat_idx, gamma, R):
+    """The candidate faster backup: one gather straight into a C-contiguous (C, L, N, 3) array
+    (``flat_idx[l, n, a] = next_lane[l, a] * N + next_row[n]``), then in-place scale and add."""
+    C = V.shape[0]
+    Q = np.take(P @ V.reshape(C, -1), flat_idx, axis=1)
+    Q *= gamma
+    Q += R
+    return Q
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--road", default="road11")
@@ -72,7 +82,7 @@ def main() -> None:
     EV = EV2.reshape(C, L, N)[:, :, model.next_row]
     gathered = EV[:, model.next_lane, :].transpose(0, 1, 3, 2)
     flat_idx = model.next_lane[:, None, :] * N + model.next_row[None, :, None]  # (L, N, 3)
-    np.testing.assert_allclose(Rc + model.gamma * np.take(EV2, flat_idx, axis=1),
+    np.testing.assert_allclose(one_take_backup(P, V, flat_idx, model.gamma, Rc),
                                model.q_values(V, R), rtol=1e-12)
     backup = timed(lambda: model.q_values(V, R), args.repeats)
     profile = {
@@ -83,9 +93,8 @@ def main() -> None:
             lambda: EV[:, model.next_lane, :].transpose(0, 1, 3, 2), args.repeats),
         "add_R_as_returned": timed(lambda: R + model.gamma * gathered, args.repeats),
         "add_R_contiguous": timed(lambda: Rc + model.gamma * gathered, args.repeats),
-        "alternative_one_take_contiguous_R": timed(
-            lambda: Rc + model.gamma * np.take(P @ V.reshape(C, L * N), flat_idx, axis=1),
-            args.repeats),
+        "alternative_one_take_inplace_contiguous_R": timed(
+            lambda: one_take_backup(P, V, flat_idx, model.gamma, Rc), args.repeats),
         "reward_strides": list(R.strides),
     }
 
