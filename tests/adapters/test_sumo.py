@@ -15,7 +15,7 @@ import pytest
 
 from lanegame import cli
 from lanegame.adapters import sumo as S
-from lanegame.adapters.common import Geometry, grid_to_sumo_lane, sumo_to_grid_lane
+from lanegame.adapters.common import grid_to_sumo_lane, sumo_to_grid_lane
 from lanegame.errors import UserError
 from lanegame.evaluation.calibrate import estimate
 from lanegame.grid.simulator import expert_policy
@@ -24,7 +24,7 @@ from lanegame.scenarios import Road, load_road
 
 pytestmark = pytest.mark.sumo
 
-G = Geometry()
+G = S.sumo_geometry()
 D = 5
 
 

@@ -52,7 +52,7 @@ import tempfile
 import time
 import xml.etree.ElementTree as ET
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -84,6 +84,7 @@ __all__ = [
     "observed_arrivals",
     "register",
     "session",
+    "sumo_geometry",
     "write_road_net",
 ]
 
@@ -97,14 +98,30 @@ EGO_SPEED_MODE = 32  # bits 0-4 off: no safe speed, no accel/decel limits, no ju
 EGO_LANE_CHANGE_MODE = 0  # no own lane changes; TraCI moves are not safety-checked
 
 
+def sumo_geometry(**kwargs) -> Geometry:
+    """:class:`common.Geometry` with the window offset the SUMO backend needs (unless given).
+
+    The ego's lane move is instantaneous (``moveTo``) and one SUMO step is one decision, so a
+    car in window row D sits at ``offset + spawn_phase * cell`` at the decision and one cell
+    nearer after the step. ``offset = (1 - spawn_phase) * cell`` puts it level with the ego
+    after the step: a full overlap (a collision, with a car length of margin for driver
+    imperfection) in the lane the ego ends the step in, while a row D-1 car ends a cell ahead.
+    """
+    g = Geometry(**kwargs)
+    if "window_offset" in kwargs:
+        return g
+    return replace(g, window_offset=(1.0 - g.spawn_phase) * g.cell_length)
+
+
 @dataclass(frozen=True)
 class SumoOptions:
     """How the SUMO backend drives (saved into run manifests).
 
-    ``geometry`` maps metres/seconds onto rows and cells (:class:`common.Geometry`).
+    ``geometry`` maps metres/seconds onto rows and cells (:class:`common.Geometry`; default
+    :func:`sumo_geometry`).
     """
 
-    geometry: Geometry = field(default_factory=Geometry)
+    geometry: Geometry = field(default_factory=sumo_geometry)
     sigma: float = 0.0  # [1] Krauss driver imperfection of traffic (0 = perfect drivers)
     traffic_lane_changes: bool = False  # traffic changes lanes by SUMO's LC2013 model
     car_length: float = 5.0  # [m] length of every vehicle (ego included)
@@ -192,7 +209,7 @@ def write_road_net(road: Road, out_dir: str | os.PathLike,
     """Write ``<name>.nod.xml``, ``<name>.edg.xml`` and (netconvert) ``<name>.net.xml`` into
     ``out_dir``: one edge per terrain row, lane terrain as ``terrain`` lane parameters (format:
     module docstring). Returns the ``.net.xml`` path."""
-    geometry = geometry or Geometry()
+    geometry = geometry or sumo_geometry()
     out = Path(out_dir)
     stem = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in road.name)
     N, L = road.rows, road.lanes
@@ -365,8 +382,8 @@ class SumoSession:
         self.ego_x = 0.0
         self.ego_lane = 0
         self.window: dict[str, tuple[int, float]] = {}  # id -> (grid lane, dx) in the window
-        self._queued: list[str] = []
-        self._present: set[str] = set()
+        self._queued: list[str] = []  # added, pending insertion (never queried)
+        self._active: dict[str, None] = {}  # traffic cars on the road (ordered: determinism)
         _ACTIVE["session"] = self
 
     # -- low level
@@ -403,8 +420,8 @@ class SumoSession:
         return f"{_EDGE}_{grid_to_sumo_lane(grid_lane, self.lanes)}"
 
     def add_car(self, grid_lane: int, x: float) -> str:
-        """Queue a traffic car at ``x`` [m] on the driving edge in ``grid_lane``; SUMO inserts
-        it at the end of the next simulation step (it is pending until then)."""
+        """Queue a new traffic car at ``x`` [m] on the driving edge in ``grid_lane``; SUMO
+        inserts it at the end of the next simulation step (it is pending until then)."""
         t = self.traci
         vid = f"c{self._counter}"
         self._counter += 1
@@ -419,21 +436,22 @@ class SumoSession:
         t.simulationStep()
         if EGO in t.simulation.getCollidingVehiclesIDList():
             self._collided = True  # latched until consume_collision()
-        present = set(t.vehicle.getIDList())
-        for vid in self._queued:
-            if vid not in present:  # still pending (blocked insertion): never query it
-                t.vehicle.remove(vid)
-            else:
-                if not self.options.traffic_lane_changes:
-                    t.vehicle.setLaneChangeMode(vid, 0)
-        self._queued = []
-        self._present = present
+        if self._queued:
+            present = set(t.vehicle.getIDList())
+            for vid in self._queued:
+                if vid not in present:  # still pending (blocked insertion): never query it
+                    t.vehicle.remove(vid)
+                    continue
+                if vid != EGO:
+                    if not self.options.traffic_lane_changes:
+                        t.vehicle.setLaneChangeMode(vid, 0)
+                    self._active[vid] = None
+            self._queued = []
 
     def _read(self) -> None:
-        """Ego state and the window (grid lane, dx) of every present traffic car; cars that
+        """Ego state and the window (grid lane, dx) of every active traffic car; cars that
         have passed the window's near edge are removed."""
-        t = self.traci
-        v = t.vehicle
+        v = self.traci.vehicle
         self.ego_x = v.getLanePosition(EGO)
         self.ego_lane = sumo_to_grid_lane(v.getLaneIndex(EGO), self.lanes)
         window = {}
@@ -441,32 +459,32 @@ class SumoSession:
         # in which it could collide is over); removing it now keeps a later lane change of the
         # ego from landing on it
         near = self.geometry.window_offset
-        for vid in list(self._present):
-            if vid == EGO:
-                continue
+        L = self.lanes
+        for vid in list(self._active):
             dx = v.getLanePosition(vid) - self.ego_x
+            index = v.getLaneIndex(vid)
             if dx < near:
+                del self._active[vid]
                 v.remove(vid)
-                self._present.discard(vid)
                 continue
-            window[vid] = (sumo_to_grid_lane(v.getLaneIndex(vid), self.lanes), dx)
+            window[vid] = (L - 1 - index, dx)  # sumo_to_grid_lane, inlined (hot loop)
         self.window = window
 
     def observation(self) -> GridObservation:
-        """The grid observation ``(lane, row, c)`` now (``common.discretise``)."""
+        """The grid observation ``(lane, row, c)`` now (``common.discretise``); ``dx`` (L,)
+        per lane the distance [m] of its nearest car into the window (inf for none)."""
         L, D, g = self.lanes, self.depth, self.geometry
-        if self.window:
-            lanes = np.fromiter((w[0] for w in self.window.values()), np.int64)
-            xs = np.fromiter((w[1] for w in self.window.values()), np.float64)
-        else:
-            lanes, xs = np.zeros(0, np.int64), np.zeros(0)
-        cars = discretise(self.ego_lane, 0.0, lanes, xs, L, D, g.cell_length, g.window_offset)
-        dx = np.full(L, np.inf)
-        rel = xs - g.window_offset
-        for lane, d in zip(lanes, rel):
-            if 0 <= d < D * g.cell_length:
-                dx[lane] = min(dx[lane], d)
-        return GridObservation(self.ego_lane, self.row, cars, dx)
+        lanes = [w[0] for w in self.window.values()]
+        xs = [w[1] for w in self.window.values()]
+        cars = discretise(self.ego_lane, 0.0, np.array(lanes, dtype=np.int64),
+                          np.array(xs, dtype=np.float64), L, D, g.cell_length, g.window_offset)
+        dx = [math.inf] * L
+        top = D * g.cell_length
+        for lane, x in zip(lanes, xs):
+            d = x - g.window_offset
+            if 0 <= d < top and d < dx[lane]:
+                dx[lane] = d
+        return GridObservation(self.ego_lane, self.row, cars, np.array(dx))
 
     def _spawn(self, ego_x_next: float) -> int:
         """Draw this step's arrival (``ArrivalProcess``) and queue it at the window's far edge
@@ -479,17 +497,18 @@ class SumoSession:
             if abs(self.ego_x + dx + step - x_new) < g.cell_length - 1e-9:
                 free[lane] = False
         lane = self.arrivals.draw(self.rng, free)
-        if lane >= 0:
-            self.add_car(lane, x_new)
+        if lane < 0:
+            return lane
+        self.add_car(lane, x_new)
         return lane
 
     def _shift_back(self) -> None:
         """Move every vehicle back by the same distance before the ego runs off the edge."""
-        t = self.traci
+        v = self.traci.vehicle
         shift = self.ego_x - self.options.start_x
-        for vid in [EGO, *self.window]:
-            t.vehicle.moveTo(vid, t.vehicle.getLaneID(vid), t.vehicle.getLanePosition(vid) - shift)
-        self.ego_x -= shift
+        for vid in [EGO, *self._active]:
+            v.moveTo(vid, v.getLaneID(vid), v.getLanePosition(vid) - shift)
+        self.ego_x -= shift  # window distances are relative and do not change
 
     # -- Backend protocol
     def reset(self, seed: int | None = None, start_row: int = 0,
@@ -504,16 +523,17 @@ class SumoSession:
             start_lane = int(self.rng.integers(self.lanes))
         self._load(sumo_seed)
         t = self.traci
-        self._queued, self._present, self.window = [], set(), {}
+        self._queued, self._active, self.window = [], {}, {}
         self._collided = False
         x0 = self.options.start_x
         t.vehicle.add(EGO, _ROUTE, typeID=_EGO_TYPE,
                       departLane=str(grid_to_sumo_lane(start_lane, self.lanes)),
                       departPos=repr(x0), departSpeed=repr(float(self.geometry.ego_speed)))
         self.ego_x = x0
+        self._queued.append(EGO)
         self._spawn(x0)  # inserted in the same step as the ego, which does not move in it
         self._simulation_step()
-        if EGO not in self._present:  # pragma: no cover - an empty road always admits the ego
+        if EGO not in self.traci.vehicle.getIDList():  # pragma: no cover - an empty road always admits the ego
             raise RuntimeError("SUMO did not insert the ego")
         t.vehicle.setSpeedMode(EGO, EGO_SPEED_MODE)
         t.vehicle.setLaneChangeMode(EGO, EGO_LANE_CHANGE_MODE)
@@ -661,7 +681,7 @@ def _run_net(args) -> int:
         if (out / f"{net_name}{suffix}").exists():
             raise UserError(f"{out / (net_name + suffix)}: --out: exists (nothing overwritten)")
     out = prepare_output_dir(args.out, "--out")
-    geometry = Geometry()
+    geometry = sumo_geometry()
     net = write_road_net(road, out, geometry)
     back = discretise_net(net)  # the written network must read back as the road
     if not np.array_equal(back.terrain, road.terrain):  # pragma: no cover - self-check
