@@ -248,3 +248,24 @@ def test_region_model_and_table_checks():
     # a policy over the region's rows repeats along the road
     basis = Policy(np.full((1546, 5, 5, 3), 1 / 3))
     assert m.table(basis).shape == m.shape + (3,)
+
+
+def test_operators_agree_with_each_other():
+    """push_forward (whole array) = layer_forward per row; evaluate's values are a fixed point of
+    evaluate_backup (one reward and k features at once); step_features . w = reward(w)."""
+    m = RoadModel.from_road(tiny_road())
+    pi = random_policy_table(m, seed=3)
+    d = np.random.default_rng(4).random(m.shape)
+    layers = np.stack([m.layer_forward(d[:, :, n], pi[:, :, n]) for n in range(m.rows)], 2)
+    np.testing.assert_allclose(m.push_forward(d, pi), np.roll(layers, 1, axis=2), atol=1e-15)
+    w = np.array([0.3, -0.2, 0.5, 1.0])
+    R = m.reward(w)
+    np.testing.assert_allclose(m.step_features() @ w, R, atol=1e-15)
+    r_pi = (pi * R).sum(-1)
+    V = m.evaluate(pi, r_pi)
+    np.testing.assert_allclose(m.evaluate_backup(V, r_pi, pi), V, atol=1e-10)
+    phi = m.policy_features(pi)
+    np.testing.assert_allclose(phi @ w, r_pi, atol=1e-14)
+    Vk = m.evaluate(pi, phi)
+    np.testing.assert_allclose(m.evaluate_backup(Vk, phi, pi), Vk, atol=1e-10)
+    np.testing.assert_allclose(Vk @ w, V, atol=1e-9)

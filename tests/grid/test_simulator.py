@@ -302,3 +302,19 @@ def test_expert_never_collides(name):
     # while the random policy does (p / L per step on every road with uniform traffic)
     rand = model.long_run_rates(uniform_policy(5, road.region_length, 1546))
     assert rand["collisions"] == pytest.approx(road.spawn_probability / road.lanes, abs=1e-9)
+
+
+def test_long_run_rates_inside_simulator_ci():
+    """Exact per-step rates on the cyclic road against long drives (the first 500 steps, which
+    still remember the start, dropped; 0.99 ** 500 and the traffic's D-step memory make the
+    remaining bias negligible)."""
+    road = load_road("road6")
+    model = RoadModel.from_road(road)
+    expert = expert_policy(road.terrain, road.region_length)
+    rates = model.long_run_rates(expert)
+    rec = simulate_road(road, expert, 200, 3500, np.random.default_rng(9), record=True).records
+    tail = slice(500, None)
+    samples = np.column_stack([(rec.terrain[tail] <= 0).mean(0)]
+                              + [(rec.lane[tail] == j).mean(0) for j in range(road.lanes)])
+    exact = np.concatenate([[rates["off_paved"]], rates["lane_share"]])
+    assert_inside_ci(samples, exact, np.ones(road.lanes + 1), "road6/expert/long-run")
