@@ -18,6 +18,7 @@ from .errors import UserError
 _COMMANDS = (
     "lanegame.evaluation.roads",
     "lanegame.evaluation.batch",
+    "lanegame.evaluation.report",
     "lanegame.evaluation.demo",
     "lanegame.adapters.sumo",
     "lanegame.evaluation.calibrate",

@@ -1,0 +1,206 @@
+"""lanegame report: the tables and numbers it computes from a run's files, and the HTML as
+rendered by headless Chromium (figures decoded, tables present, no broken images)."""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import re
+import shutil
+import struct
+import subprocess
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lanegame.cli import main
+from lanegame.errors import UserError
+from lanegame.evaluation.batch import METRIC_COLUMNS, BatchConfig, run_batch
+from lanegame.evaluation.report import (
+    _labels,
+    build_report,
+    rank_correlations,
+    reference_tables,
+    write_report,
+)
+
+POLICIES = ["composite", "R1", "R2", "R3", "R4"]
+
+
+def synthetic_run(tmp_path: Path) -> Path:
+    """A run directory as lanegame batch writes it, with known numbers: on sumo the policies'
+    reward order is grid's; on highway it is reversed; grid@sumo equals grid."""
+    rows = []
+    for road in ("road1", "road6"):
+        for k, policy in enumerate(POLICIES):
+            base = {"road": road, "policy": policy, "steps": 100, "replicates": 4,
+                    "off_paved_ci95": 0.01, "collision_ci95": 0.002, "reward_ci95": 0.02,
+                    "exact_off_paved_rate": np.nan, "exact_collision_rate": np.nan,
+                    "learner": "mwal", "seed": 0}
+            off = 0.1 + 0.1 * k
+            for backend, on, sign in (("grid", "", 1), ("sumo", "", 1), ("highway", "", -1),
+                                      ("grid-calibrated", "sumo", 1)):
+                o = off if sign > 0 else 0.6 - off
+                rows.append({**base, "backend": backend, "calibrated_on": on,
+                             "off_paved_rate": o, "collision_rate": 0.01 * (k + 1) * sign % 0.07,
+                             "reward_per_step": 1.0 - 1.5 * o})
+    df = pd.DataFrame(rows)
+    run = tmp_path / "run"
+    (run / "calibration" / "sumo-s0").mkdir(parents=True)
+    df.to_csv(run / "metrics.csv", index=False)
+    cal = {"backend": "sumo", "spawn_probability": 0.42, "spawn_ci95": [0.4, 0.44],
+           "lane_weights": [0.2] * 5, "lane_weights_ci95": [[0.18, 0.22]] * 5,
+           "arrivals": 840, "configured": {"spawn_probability": 0.5}}
+    (run / "calibration" / "sumo-s0" / "calibration.json").write_text(json.dumps(cal))
+    (run / "manifest.json").write_text(json.dumps({"suite": "synthetic"}))
+    return run
+
+
+def test_rank_correlations_known_orderings(tmp_path):
+    table = pd.read_csv(synthetic_run(tmp_path) / "metrics.csv", keep_default_na=False,
+                        na_values=[""])
+    rho = rank_correlations(_labels(table))
+    reward = rho[rho.metric == "reward_per_step"].set_index(["road", "a", "b"])["rho"]
+    assert reward[("road1", "grid", "sumo")] == pytest.approx(1.0)
+    assert reward[("road1", "grid", "highway")] == pytest.approx(-1.0)
+    assert reward[("road6", "grid", "grid-calibrated@sumo")] == pytest.approx(1.0)
+    assert set(rho.policies) == {5}
+
+
+def test_report_contents(tmp_path):
+    run = synthetic_run(tmp_path)
+    report = build_report(run)
+    titles = [s.title for s in report.sections]
+    assert titles[:2] == ["Summary", "Overview"]
+    assert "Road road1" in titles and "Calibrated traffic" in titles
+    summary = " ".join(report.sections[0].text)
+    assert "grid vs highway" in summary and "-1.00" in summary
+    assert "grid vs sumo" in summary and "+1.00" in summary
+    assert "agree on the best policy by reward on 2 of 2" in summary
+    overview = report.sections[1].tables[0][1]
+    grid = overview[overview.backend == "grid"]
+    assert list(grid["rank"]) == ["1 of 5", "1 of 5"]  # the composite has the lowest off-paved
+    assert set(overview.backend) == {"grid", "sumo", "highway", "grid-calibrated@sumo"}
+    md, _page = write_report(report, run)
+    text = md.read_text()
+    assert "0.4200" in text and "[0.4000, 0.4400]" in text  # the calibrated spawn probability
+    assert "0.1000 ± 0.0100" in text  # composite off-paved on grid with its half-width
+    assert len(list((run / "report").glob("*.png"))) == 2  # one figure per road
+    # no recomputation: the report reads only the run's files (a deleted ledger is fine)
+    assert not (run / "ledger.sqlite").exists()
+
+
+def test_reference_tables_are_read_when_shipped():
+    ref = reference_tables()
+    for df in ref.values():  # as in the thesis: one row per policy, one column per road
+        assert "composite" in df.index and "road1" in df.columns
+
+
+def test_report_errors(tmp_path, capsys):
+    assert main(["report", str(tmp_path / "nope")]) == 2
+    assert "no such run directory" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(UserError, match="no metrics.parquet or metrics.csv"):
+        build_report(tmp_path / "empty")
+    (tmp_path / "bad").mkdir()
+    pd.DataFrame({"road": ["x"]}).to_csv(tmp_path / "bad" / "metrics.csv", index=False)
+    with pytest.raises(UserError, match=r"metrics: missing column\(s\) backend"):
+        build_report(tmp_path / "bad")
+
+
+# ----------------------------------------------------------------------------------------------
+# Chromium
+
+CHECK = """
+<script>
+window.addEventListener("load", function () {
+  var imgs = Array.prototype.slice.call(document.images);
+  var broken = imgs.filter(function (i) { return !(i.complete && i.naturalWidth > 0); });
+  var out = document.createElement("pre");
+  out.id = "render-check";
+  out.textContent = JSON.stringify({
+    images: imgs.length, broken: broken.length,
+    widths: imgs.map(function (i) { return i.naturalWidth; }),
+    tables: document.querySelectorAll("table").length,
+    rows: document.querySelectorAll("tbody tr").length,
+    h2: Array.prototype.map.call(document.querySelectorAll("h2"),
+                                 function (h) { return h.textContent; })
+  });
+  document.body.appendChild(out);
+});
+</script>
+"""
+
+
+def chromium() -> str:
+    for name in ("chromium", "chromium-browser"):
+        path = shutil.which(name)
+        if path:
+            return path
+    if Path("/usr/bin/chromium").exists():
+        return "/usr/bin/chromium"
+    pytest.fail("headless Chromium is needed to check the HTML report: install the Debian "
+                "package 'chromium' (scripts/setup-system.sh does)", pytrace=False)
+
+
+def render(page: Path, tmp_path: Path) -> dict:
+    """Load a copy of ``page`` with a checking script in headless Chromium; return the
+    script's findings (written into the DOM, read back with --dump-dom)."""
+    probe = tmp_path / "probe.html"
+    probe.write_text(page.read_text().replace("</body>", CHECK + "</body>"))
+    cmd = [chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+           "--no-first-run", "--disable-background-networking", "--disable-component-update",
+           "--disable-sync", "--disable-dev-shm-usage", f"--user-data-dir={tmp_path / 'chr'}",
+           "--virtual-time-budget=10000", "--dump-dom", probe.as_uri()]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+    m = re.search(r'<pre id="render-check">(.*?)</pre>', r.stdout, re.DOTALL)
+    assert m, f"Chromium did not run the check (exit {r.returncode}): {r.stderr[-800:]}"
+    return json.loads(html.unescape(m.group(1)))
+
+
+def png_size(data: bytes) -> tuple[int, int]:
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
+    return struct.unpack(">II", data[16:24])
+
+
+def test_html_renders_in_chromium(tmp_path):
+    run = synthetic_run(tmp_path)
+    _md, page = write_report(build_report(run), run)
+    text = page.read_text()
+    # self-contained: every image is an embedded PNG, nothing is fetched
+    srcs = re.findall(r'<img [^>]*src="([^"]+)"', text)
+    assert len(srcs) == 2 and all(s.startswith("data:image/png;base64,") for s in srcs)
+    for s in srcs:
+        w, h = png_size(base64.b64decode(s.split(",", 1)[1]))
+        assert w > 100 and h > 100
+    assert not re.search(r'(src|href)="(https?:|file:|/)', text)
+    found = render(page, tmp_path)
+    assert found["images"] == 2 and found["broken"] == 0 and min(found["widths"]) > 100
+    assert found["tables"] >= 6 and found["rows"] > 20
+    assert found["h2"][:2] == ["Summary", "Overview"]
+    assert "Rank correlation between backends" in found["h2"]
+
+
+def test_batch_then_report_end_to_end(tmp_path, capsys):
+    """lanegame batch (grid-expert, quick) then lanegame report on its directory."""
+    suite = tmp_path / "s.toml"
+    suite.write_text('name = "e2e"\nbasis = ["R1"]\nroads = ["R2", "road6"]\n' + textwrap.dedent(
+        """
+        [batch]
+        kind = "grid-expert"
+        backends = ["grid"]
+        [batch.quick]
+        steps = 40
+        replicates = 2
+        """))
+    res = run_batch(BatchConfig(str(suite), str(tmp_path / "run"), quick=True), progress=False)
+    assert list(res.table.columns[:len(METRIC_COLUMNS)]) == list(METRIC_COLUMNS)
+    assert main(["report", str(tmp_path / "run")]) == 0
+    out = capsys.readouterr().out
+    assert "road6" in out and "report.html" in out
+    found = render(tmp_path / "run" / "report.html", tmp_path)
+    assert found["images"] == 2 and found["broken"] == 0
