@@ -491,10 +491,12 @@ class SumoSession:
         as seen after the step; returns its grid lane or -1."""
         g = self.geometry
         x_new = ego_x_next + g.spawn_dx(self.depth)
-        free = np.ones(self.lanes, dtype=bool)
+        free = None  # all lanes (the common case: skip building a mask)
         step = g.traffic_speed * g.decision_period
         for lane, dx in self.window.values():  # positions predicted after the step
             if abs(self.ego_x + dx + step - x_new) < g.cell_length - 1e-9:
+                if free is None:
+                    free = np.ones(self.lanes, dtype=bool)
                 free[lane] = False
         lane = self.arrivals.draw(self.rng, free)
         if lane < 0:

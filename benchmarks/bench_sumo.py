@@ -1,0 +1,102 @@
+"""SUMO backend speed: bare ``simulationStep`` against the adapter's decision step, and the cost
+of an episode reset (``simulation.load``). Prints one JSON object.
+
+- ``bare_steps_per_s``: libsumo ``simulationStep`` calls per second with the adapter's own
+  traffic (time spent inside ``simulationStep`` during the adapter's drives, same run);
+- ``bare_loop_steps_per_s``: a loop of nothing but ``simulationStep`` on episodes holding the
+  adapter's traffic (``bare_loop_cars`` cars on average), for reference;
+- ``adapter_steps_per_s``: full decisions per second of ``drive_records`` (observation,
+  discretiser, policy draw, lane move, arrivals, step, collision latch);
+- ``slowdown``: bare / adapter (target: at most 2);
+- ``reset_ms``: mean wall time of ``SumoSession.reset`` (load + ego insertion), milliseconds.
+
+Usage: ``python benchmarks/bench_sumo.py [--road road6] [--steps 2000] [--resets 20]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from lanegame.adapters import sumo as S
+from lanegame.grid.simulator import expert_policy
+from lanegame.scenarios import load_road
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--road", default="road6")
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--resets", type=int, default=20)
+    args = ap.parse_args()
+    road = load_road(args.road)
+    policy = expert_policy(road.terrain, road.region_length)
+    traci = S._libsumo()
+    S.drive_records(road, policy, 50, seed=0)  # warm up: start SUMO, build the net
+
+    # adapter drive, timing simulationStep inside it
+    inner = {"t": 0.0, "n": 0}
+    real_step = traci.simulationStep
+
+    def timed_step(*a):
+        t0 = time.perf_counter()
+        real_step(*a)
+        inner["t"] += time.perf_counter() - t0
+        inner["n"] += 1
+
+    traci.simulationStep = timed_step
+    try:
+        t0 = time.perf_counter()
+        rec = S.drive_records(road, policy, args.steps, seed=1)
+        adapter_s = time.perf_counter() - t0
+    finally:
+        traci.simulationStep = real_step
+    bare_in_run = inner["n"] / inner["t"]
+    adapter = args.steps / adapter_s
+
+    # a bare loop: episodes with the adapter's traffic (50 adapter steps), then nothing but
+    # simulationStep for 100 steps (before the ego reaches the end of the driving edge)
+    s = S.session(road)
+    bare_t, bare_n, cars = 0.0, 0, []
+    while bare_n < args.steps:
+        s.reset(seed=2 + bare_n)
+        for _ in range(50):
+            s.advance(1)
+        cars.append(len(traci.vehicle.getIDList()) - 1)
+        t0 = time.perf_counter()
+        for _ in range(100):
+            real_step()
+        bare_t += time.perf_counter() - t0
+        bare_n += 100
+    bare_loop = bare_n / bare_t
+
+    # resets
+    times = []
+    for i in range(args.resets):
+        t0 = time.perf_counter()
+        s.reset(seed=100 + i)
+        times.append(time.perf_counter() - t0)
+
+    print(json.dumps({
+        "benchmark": "sumo",
+        "road": road.name,
+        "steps": args.steps,
+        "bare_steps_per_s": round(bare_in_run, 1),
+        "bare_loop_steps_per_s": round(bare_loop, 1),
+        "bare_loop_cars": round(float(np.mean(cars)), 2),
+        "adapter_steps_per_s": round(adapter, 1),
+        "slowdown": round(bare_in_run / adapter, 3),
+        "slowdown_vs_bare_loop": round(bare_loop / adapter, 3),
+        "target_slowdown": 2.0,
+        "reset_ms": round(1000 * float(np.mean(times)), 2),
+        "reset_ms_max": round(1000 * float(np.max(times)), 2),
+        "collision_rate": float(rec.collision.mean()),
+        "off_paved_rate": float((rec.terrain < 0).mean()),
+    }))
+
+
+if __name__ == "__main__":
+    main()
