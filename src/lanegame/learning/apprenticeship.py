@@ -1,0 +1,382 @@
+"""Phase 1 apprenticeship learners (MODEL.md section 3): MWAL (thesis Algorithm 2; Syed &
+Schapire 2008), LPAL (Syed, Bowling & Schapire 2008), projection (Abbeel & Ng 2004),
+behaviour cloning and the random baseline (thesis 4.3.2), and the conversion of a mixture of
+policies into one stationary policy through discounted state-action occupancy measures.
+
+Feature expectations are ``mu(pi) = E[sum_t gamma^t phi_t]`` (k,), ``k = L + 1``, features in
+[-1, 1]. The game value of a policy against the expert's ``mu_E`` is
+``min_i (mu(i) - mu_E(i))`` (>= 0: at least as good as the expert for every weighting of the
+features on the simplex).
+
+Learners see the model contract (:class:`lanegame.grid.model.RoadModel`) and, for Monte Carlo
+best responses, a sampler (:mod:`lanegame.learning.montecarlo`); never the simulator.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..grid.model import RoadModel
+from ..grid.space import N_ACTIONS, Policy, uniform_policy
+from .hedge import hedge_regret_bound, hedge_update, thesis_beta
+from .planning import best_response, deterministic_table
+
+__all__ = [
+    "STEP_SIZES",
+    "ApprenticeResult",
+    "ExactResponder",
+    "Iterate",
+    "LPALResult",
+    "Mixture",
+    "Responder",
+    "behaviour_cloning",
+    "game_value",
+    "lpal",
+    "mwal",
+    "mwal_regret_bound",
+    "projection",
+    "random_policy",
+    "stationary_policy",
+    "stationary_table",
+]
+
+STEP_SIZES = ("thesis", "tuned")
+
+
+def game_value(mu: np.ndarray, mu_E: np.ndarray) -> float:
+    """``min_i (mu(i) - mu_E(i))``: the policy's value in the MWAL game (thesis 3.2)."""
+    return float(np.min(np.asarray(mu) - np.asarray(mu_E)))
+
+
+def mwal_regret_bound(k: int, T: int, gamma: float) -> float:
+    """Hedge's average-regret bound converted to feature units: ``4/(1-gamma)`` times
+    ``sqrt(2 ln k / T) + ln k / T`` (G = ((1-gamma) dmu + 2)/4 compresses by that factor).
+    MWAL's mixture game value is at least ``v* -`` this with exact best responses."""
+    return 4.0 / (1.0 - gamma) * hedge_regret_bound(k, T)
+
+
+# -- best-response solvers -------------------------------------------------------------------
+@dataclass(frozen=True)
+class Iterate:
+    """One best response: ``actions`` (C, L, N) int8 greedy action per state, played
+    epsilon-soft with ``epsilon`` (0 = deterministic); ``mu`` (k,) its feature expectations as
+    the learner measured them (exact or Monte Carlo); ``evaluations`` work done."""
+
+    actions: np.ndarray
+    epsilon: float
+    mu: np.ndarray
+    evaluations: int = 0
+
+    def table(self) -> np.ndarray:
+        """Policy table (C, L, N, 3)."""
+        return deterministic_table(self.actions, self.epsilon)
+
+
+class Responder(Protocol):
+    """A best-response solver: ``responder(weights (k,)) -> Iterate`` for the reward
+    ``R = weights . phi``. ``name`` is ``"exact"`` or ``"mc"``."""
+
+    name: str
+
+    def __call__(self, weights: np.ndarray) -> Iterate: ...
+
+
+class ExactResponder:
+    """Exact best responses by policy iteration (:func:`planning.best_response`), warm-started
+    from the previous call's policy and values; ``mu`` exact from the occupancy."""
+
+    name = "exact"
+
+    def __init__(self, model: RoadModel):
+        self.model = model
+        self._actions = None
+        self._values = None
+
+    def __call__(self, weights: np.ndarray) -> Iterate:
+        br = best_response(self.model, weights, start=self._actions, V0=self._values)
+        self._actions, self._values = br.actions, br.values
+        mu = self.model.feature_expectations(deterministic_table(br.actions))
+        return Iterate(br.actions, 0.0, mu, br.evaluations)
+
+
+# -- mixtures and stationary policies -----------------------------------------------------------
+@dataclass(frozen=True)
+class Mixture:
+    """A mixture of epsilon-soft deterministic policies: ``actions`` (T, C, L, N) int8,
+    ``epsilon`` (T,), ``weights`` (T,) on the simplex. Playing it means drawing one policy with
+    ``weights`` at the start and following it for the whole episode."""
+
+    actions: np.ndarray
+    epsilon: np.ndarray
+    weights: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.weights.shape[0])
+
+    def table(self, i: int) -> np.ndarray:
+        return deterministic_table(self.actions[i], float(self.epsilon[i]))
+
+    def feature_expectations(self, model: RoadModel) -> np.ndarray:
+        """Exact ``sum_i w_i mu(pi_i)`` (k,)."""
+        return sum(w * model.feature_expectations(self.table(i))
+                   for i, w in enumerate(self.weights) if w > 0)
+
+
+def stationary_table(x: np.ndarray) -> np.ndarray:
+    """Per-state normalisation of a state-action measure ``x`` (C, L, N, 3) into a policy
+    table (C, L, N, 3); uniform where the state has zero measure (never reached)."""
+    x = np.clip(np.asarray(x, dtype=np.float64), 0.0, None)
+    tot = x.sum(axis=-1, keepdims=True)
+    reached = tot > 0
+    return np.where(reached, x / np.where(reached, tot, 1.0), 1.0 / N_ACTIONS)
+
+
+def stationary_policy(model: RoadModel, tables, weights, name: str = "apprentice",
+                      meta: dict | None = None) -> Policy:
+    """One stationary policy with exactly the feature expectations of the mixture
+    ``sum_i weights[i] pi_i`` (Syed, Bowling & Schapire 2008, Theorem 2; MODEL.md 3).
+
+    ``tables``: iterable of policy tables (C, L, N, 3); ``weights`` (n,) on the simplex. The
+    mixture's state-action occupancy ``sum_i w_i d_i(s) pi_i(a|s)`` is normalised per state."""
+    x = np.zeros(model.shape + (N_ACTIONS,))
+    for w, t in zip(weights, tables):
+        if w > 0:
+            x += w * model.occupancy(t)[..., None] * t
+    return Policy(stationary_table(x), name, dict(meta or {}))
+
+
+@dataclass
+class ApprenticeResult:
+    """Result of :func:`mwal` or :func:`projection`.
+
+    ``policy`` the stationary policy (C, L, N, 3) with the mixture's feature expectations;
+    ``mixture`` the iterates and their weights; ``mu`` (k,) exact feature expectations of
+    ``policy``; ``iterate_mu`` (T, k) each iterate's mu as the learner measured it;
+    ``game_values`` (T,) the game value of the running mixture after each iteration (learner's
+    measurements); ``weights`` (T, k) the feature weights each best response answered;
+    ``evaluations`` total exact policy evaluations; ``seconds``."""
+
+    policy: Policy
+    mixture: Mixture
+    mu: np.ndarray
+    iterate_mu: np.ndarray
+    game_values: np.ndarray
+    weights: np.ndarray
+    evaluations: int
+    seconds: float
+    info: dict = field(default_factory=dict)
+
+
+def _progress(iterable, progress, desc):
+    if not progress:
+        return iterable
+    from tqdm import tqdm
+
+    return tqdm(iterable, desc=desc, unit="it", leave=False)
+
+
+def mwal(model: RoadModel, mu_E: np.ndarray, T: int = 100, responder: Responder | None = None,
+         step_size: str = "thesis", eta: float | None = None, progress: bool = False,
+         name: str = "mwal") -> ApprenticeResult:
+    """MWAL (thesis Algorithm 2; Syed & Schapire 2008).
+
+    ``mu_E`` (k,) the expert's (estimated) feature expectations. For t = 1..T: best response
+    ``pi_t`` to ``R = w_t . phi`` (``responder``, default exact), its ``mu_t``,
+    ``G(i) = ((1-gamma)(mu_t(i) - mu_E(i)) + 2)/4`` in [0, 1], ``W(i) <- W(i) beta^G(i)``.
+
+    Step sizes: ``"thesis"``: ``beta = 1/(1 + sqrt(2 ln k / T))``. ``"tuned"``: Hedge's
+    ``eta = sqrt(8 ln k / T)`` for gains of range 1, divided by the largest spread
+    ``max_i G - min_i G`` seen so far (the gains actually occupy a small part of [0, 1], so the
+    thesis step barely moves the weights); ``eta`` overrides both with a fixed rate.
+    Returns the uniform mixture of the iterates and its stationary policy.
+    """
+    if step_size not in STEP_SIZES:
+        raise ValueError(f"step_size must be one of {STEP_SIZES}, got {step_size!r}")
+    if T < 1:
+        raise ValueError("T must be positive")
+    started = time.perf_counter()
+    mu_E = np.asarray(mu_E, dtype=np.float64)
+    k = model.n_features
+    responder = responder or ExactResponder(model)
+    beta_thesis = thesis_beta(k, T)
+    eta_tuned = math.sqrt(8.0 * math.log(k) / T)
+    W = np.full(k, 1.0 / k)
+    spread = 0.0
+    x = np.zeros(model.shape + (N_ACTIONS,))
+    acts, eps, mus, ws, gvs = [], [], [], [], []
+    evaluations = 0
+    mu_sum = np.zeros(k)
+    for t in _progress(range(T), progress, f"{name} {model.name}"):
+        it = responder(W)
+        ws.append(W.copy())
+        table = it.table()
+        x += model.occupancy(table)[..., None] * table
+        acts.append(it.actions)
+        eps.append(it.epsilon)
+        mus.append(it.mu)
+        evaluations += it.evaluations
+        mu_sum += it.mu
+        gvs.append(game_value(mu_sum / (t + 1), mu_E))
+        G = np.clip(((1.0 - model.gamma) * (it.mu - mu_E) + 2.0) / 4.0, 0.0, 1.0)
+        if eta is not None:
+            beta = math.exp(-eta)
+        elif step_size == "thesis":
+            beta = beta_thesis
+        else:
+            spread = max(spread, float(G.max() - G.min()), 1e-12)
+            beta = math.exp(-eta_tuned / spread)
+        W = hedge_update(W, G, beta)
+    weights = np.full(T, 1.0 / T)
+    policy = Policy(stationary_table(x / T), name, {"learner": "mwal"})
+    mu = model.feature_expectations(policy)
+    return ApprenticeResult(
+        policy, Mixture(np.stack(acts), np.asarray(eps), weights), mu, np.stack(mus),
+        np.asarray(gvs), np.stack(ws), evaluations, time.perf_counter() - started,
+        {"step_size": step_size if eta is None else f"eta={eta}", "beta_thesis": beta_thesis,
+         "regret_bound": mwal_regret_bound(k, T, model.gamma), "solver": responder.name})
+
+
+def projection(model: RoadModel, mu_E: np.ndarray, T: int = 100,
+               responder: Responder | None = None, tol: float = 1e-6,
+               progress: bool = False, name: str = "projection") -> ApprenticeResult:
+    """Projection apprenticeship learning (Abbeel & Ng 2004, section 3.1).
+
+    ``mubar_0 = mu(pi_0)`` (pi_0: best response to equal weights); then ``w = mu_E - mubar``,
+    ``pi_i`` best response to ``R = w . phi`` (any sign), and ``mubar`` moves to the point of
+    the segment ``[mubar, mu_i]`` nearest ``mu_E``. The mixture weights follow the convex
+    combinations, so ``mubar`` is exactly the mixture's ``mu``. Stops after ``T`` best
+    responses or when ``||mu_E - mubar|| <= tol``."""
+    started = time.perf_counter()
+    mu_E = np.asarray(mu_E, dtype=np.float64)
+    k = model.n_features
+    responder = responder or ExactResponder(model)
+    it = responder(np.full(k, 1.0 / k))
+    iterates, lam = [it], [1.0]
+    mubar = it.mu.copy()
+    gvs, ws = [game_value(mubar, mu_E)], [np.full(k, 1.0 / k)]
+    for _ in _progress(range(1, T), progress, f"{name} {model.name}"):
+        w = mu_E - mubar
+        if np.linalg.norm(w) <= tol:
+            break
+        it = responder(w)
+        d = it.mu - mubar
+        dd = float(d @ d)
+        alpha = 0.0 if dd <= 0 else float(np.clip(d @ w / dd, 0.0, 1.0))
+        mubar = mubar + alpha * d
+        lam = [v * (1.0 - alpha) for v in lam] + [alpha]
+        iterates.append(it)
+        ws.append(w)
+        gvs.append(game_value(mubar, mu_E))
+    lam = np.asarray(lam)
+    tables = (i.table() for i in iterates)
+    policy = stationary_policy(model, tables, lam, name, {"learner": "projection"})
+    mu = model.feature_expectations(policy)
+    mix = Mixture(np.stack([i.actions for i in iterates]),
+                  np.asarray([i.epsilon for i in iterates]), lam)
+    return ApprenticeResult(policy, mix, mu, np.stack([i.mu for i in iterates]),
+                            np.asarray(gvs), np.stack(ws), sum(i.evaluations for i in iterates),
+                            time.perf_counter() - started,
+                            {"distance": float(np.linalg.norm(mu_E - mubar)),
+                             "solver": responder.name})
+
+
+# -- LPAL -----------------------------------------------------------------------------------------
+@dataclass
+class LPALResult:
+    """``value`` v* the max-min game value; ``policy`` the stationary policy from the optimal
+    occupancy ``x`` (C, L, N, 3); ``mu`` (k,) the LP's feature expectations ``sum x phi``;
+    ``seconds``; ``status`` HiGHS's message."""
+
+    value: float
+    policy: Policy
+    x: np.ndarray
+    mu: np.ndarray
+    seconds: float
+    status: str
+
+
+def transition_matrices(model: RoadModel) -> list[sp.csr_matrix]:
+    """``P_a[s, s']`` (S, S) CSR per action, state index ``(c L + l) N + n``: the factorised
+    model ``P_traffic (x) lane map (x) row shift`` (MODEL.md section 1)."""
+    L, N = model.lanes, model.rows
+    shift = sp.csr_matrix((np.ones(N), (np.arange(N), model.next_row)), shape=(N, N))
+    out = []
+    for a in range(N_ACTIONS):
+        lanes = sp.csr_matrix((np.ones(L), (np.arange(L), model.next_lane[:, a])), shape=(L, L))
+        out.append(sp.kron(model.traffic, sp.kron(lanes, shift, "csr"), "csr"))
+    return out
+
+
+def action_features(model: RoadModel) -> list[np.ndarray]:
+    """``phi(s, a)`` as (S, k) per action."""
+    out = []
+    for a in range(N_ACTIONS):
+        t = deterministic_table(np.full(model.shape, a, dtype=np.int8))
+        out.append(model.policy_features(t).reshape(model.n_states, -1))
+    return out
+
+
+def lpal(model: RoadModel, mu_E: np.ndarray, name: str = "lpal") -> LPALResult:
+    """LPAL (Syed, Bowling & Schapire 2008): maximise ``v`` over occupancy ``x(s, a) >= 0``
+    subject to the Bellman flow ``sum_a x(s,a) - gamma sum_{s',a'} P(s|s',a') x(s',a') =
+    rho(s)`` and ``v <= sum_{s,a} x(s,a) phi_i(s,a) - mu_E(i)`` for every feature i; HiGHS via
+    ``scipy.optimize.linprog``. 3S + 1 variables (S = 38,650 on a 5 x 5 region)."""
+    from scipy.optimize import linprog
+
+    started = time.perf_counter()
+    mu_E = np.asarray(mu_E, dtype=np.float64)
+    S, k = model.n_states, model.n_features
+    eye = sp.identity(S, format="csr")
+    P = transition_matrices(model)
+    A_eq = sp.hstack([eye - model.gamma * Pa.T for Pa in P]
+                     + [sp.csr_matrix((S, 1))], format="csc")
+    rho = model.start.reshape(-1)
+    Phi = action_features(model)
+    A_ub = sp.hstack([sp.csr_matrix(-f.T) for f in Phi]
+                     + [sp.csr_matrix(np.ones((k, 1)))], format="csc")
+    c = np.zeros(3 * S + 1)
+    c[-1] = -1.0
+    bounds = np.zeros((3 * S + 1, 2))
+    bounds[:, 1] = np.inf
+    bounds[-1] = (-np.inf, np.inf)
+    res = linprog(c, A_ub=A_ub, b_ub=-mu_E, A_eq=A_eq, b_eq=rho, bounds=bounds,
+                  method="highs")
+    if res.status != 0:
+        raise RuntimeError(f"LPAL linear program failed: {res.message}")
+    xa = np.clip(res.x[:-1], 0.0, None).reshape(N_ACTIONS, S)
+    x = xa.T.reshape(model.shape + (N_ACTIONS,))
+    mu = sum(Phi[a].T @ xa[a] for a in range(N_ACTIONS))
+    policy = Policy(stationary_table(x), name, {"learner": "lpal"})
+    return LPALResult(float(-res.fun), policy, x, mu, time.perf_counter() - started,
+                      str(res.message))
+
+
+# -- baselines ------------------------------------------------------------------------------------
+def behaviour_cloning(config: np.ndarray, lane: np.ndarray, row: np.ndarray,
+                      action: np.ndarray, n_configs: int, lanes: int, rows: int,
+                      name: str = "bc") -> Policy:
+    """Behaviour cloning: the expert's empirical action frequencies per state.
+
+    ``config``, ``lane`` (the lane the decision was taken in), ``row`` and ``action``: arrays
+    of equal shape (e.g. (steps, episodes)) from the demonstrations; ``row`` is taken modulo
+    ``rows`` (the policy's period: D for a basis policy). States no demonstration reached get
+    the uniform distribution. Returns a :class:`Policy` (C, L, rows, 3)."""
+    c = np.asarray(config, dtype=np.int64).ravel()
+    l = np.asarray(lane, dtype=np.int64).ravel()
+    r = np.asarray(row, dtype=np.int64).ravel() % rows
+    a = np.asarray(action, dtype=np.int64).ravel()
+    flat = ((c * lanes + l) * rows + r) * N_ACTIONS + a
+    counts = np.bincount(flat, minlength=n_configs * lanes * rows * N_ACTIONS)
+    counts = counts.reshape(n_configs, lanes, rows, N_ACTIONS).astype(np.float64)
+    return Policy(stationary_table(counts), name, {"learner": "bc", "samples": int(c.size)})
+
+
+def random_policy(model: RoadModel) -> Policy:
+    """The thesis's random baseline (4.3.2): each action with probability 1/3."""
+    return uniform_policy(model.lanes, model.rows, model.n_configs)

@@ -1,0 +1,78 @@
+"""Exact best responses on the road model (MODEL.md section 1 "the exact model"; the
+``exact`` solver of thesis Algorithm 2's line "compute the optimal policy for R = w . phi").
+
+Policy iteration: exact evaluation with :meth:`RoadModel.evaluate` (warm-started from the
+previous values), greedy improvement with one Bellman backup :meth:`RoadModel.q_values`.
+Warm-started from the previous MWAL iterate's policy it usually stops after 1-3 evaluations,
+because consecutive reward weights differ little.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..grid.model import RoadModel
+from ..grid.space import N_ACTIONS
+
+__all__ = ["BestResponse", "best_response", "deterministic_table", "greedy_actions"]
+
+
+@dataclass(frozen=True)
+class BestResponse:
+    """``actions`` (C, L, N) int8 the greedy action per state, ``values`` (C, L, N) its exact
+    values for the reward, ``evaluations`` the number of policy evaluations used."""
+
+    actions: np.ndarray
+    values: np.ndarray
+    evaluations: int
+
+
+def deterministic_table(actions: np.ndarray, epsilon: float = 0.0) -> np.ndarray:
+    """Policy table (..., 3) of an action array (...): the action with probability
+    ``1 - epsilon + epsilon / 3``, each other action ``epsilon / 3`` (epsilon-soft)."""
+    table = np.full(actions.shape + (N_ACTIONS,), epsilon / N_ACTIONS)
+    np.put_along_axis(table, actions[..., None].astype(np.int64),
+                      1.0 - epsilon + epsilon / N_ACTIONS, axis=-1)
+    return table
+
+
+def greedy_actions(Q: np.ndarray, current: np.ndarray | None = None,
+                   tol: float = 1e-9) -> np.ndarray:
+    """Greedy action per state from Q (..., 3), keeping ``current`` (...) where it is within
+    ``tol`` of the best (so policy iteration cannot cycle between tied actions)."""
+    best = Q.argmax(axis=-1)
+    if current is None:
+        return best.astype(np.int8)
+    qmax = np.take_along_axis(Q, best[..., None], -1)[..., 0]
+    qcur = np.take_along_axis(Q, current[..., None].astype(np.int64), -1)[..., 0]
+    keep = qcur >= qmax - tol * np.maximum(1.0, np.abs(qmax))
+    return np.where(keep, current, best).astype(np.int8)
+
+
+def best_response(model: RoadModel, weights: np.ndarray, start: np.ndarray | None = None,
+                  V0: np.ndarray | None = None, max_iterations: int = 200,
+                  tol: float = 1e-9) -> BestResponse:
+    """Optimal deterministic policy for the reward ``R = weights . phi`` (k,) by policy
+    iteration on the exact model.
+
+    ``start`` (C, L, N) int actions to start from (e.g. the previous MWAL iterate), ``V0``
+    values to warm-start the evaluation. Stops when no state's action improves by more than
+    ``tol`` (relative); the result is optimal up to that tolerance in every state.
+    """
+    R = model.reward(weights)  # (C, L, N, 3)
+    if start is None:
+        # one backup from zero values: the myopically best action
+        actions = greedy_actions(R)
+    else:
+        actions = np.asarray(start, dtype=np.int8)
+    V = V0
+    for it in range(1, max_iterations + 1):
+        r_pi = np.take_along_axis(R, actions[..., None].astype(np.int64), -1)[..., 0]
+        V = model.evaluate(deterministic_table(actions), r_pi, V0=V)
+        new = greedy_actions(model.q_values(V, R), actions, tol)
+        if np.array_equal(new, actions):
+            return BestResponse(actions, V, it)
+        actions = new
+    return BestResponse(actions, V, max_iterations)
