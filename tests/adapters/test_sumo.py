@@ -280,3 +280,17 @@ def test_calibration_recovers_spawn_probability():
     for wl, (lo, hi) in zip(w, est["lane_weights_ci95"]):
         assert lo <= wl <= hi
     assert est["lane_weights"][0] > est["lane_weights"][2]  # the skew is seen
+
+
+def test_blocked_insertion_is_dropped_not_queried():
+    # two cars on one spot: SUMO keeps the second pending; the session removes it without
+    # ever querying it (querying a pending vehicle returns garbage or crashes libsumo)
+    s = S.SumoSession(empty_road(), S.SumoOptions())
+    s.reset(seed=4, start_lane=1)
+    ids = place(s, [(3, row_dx(2)), (3, row_dx(2))])
+    traci = S._libsumo()
+    present = traci.vehicle.getIDList()
+    assert ids[0] in present and ids[1] not in present
+    assert ids[1] not in traci.simulation.getPendingVehicles()
+    assert list(s.window) == [ids[0]]
+    np.testing.assert_array_equal(s.observation().cars, [0, 0, 0, 2, 0])
