@@ -8,6 +8,8 @@ own spawn workers.
 
 from __future__ import annotations
 
+import os
+import subprocess
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -294,3 +296,18 @@ def test_blocked_insertion_is_dropped_not_queried():
     assert ids[1] not in traci.simulation.getPendingVehicles()
     assert list(s.window) == [ids[0]]
     np.testing.assert_array_equal(s.observation().cars, [0, 0, 0, 2, 0])
+
+
+def test_user_net_with_internal_links(road6_net, tmp_path):
+    # a user's own network built with netconvert's defaults (internal junction lanes kept)
+    import sumolib
+
+    stem = road6_net.parent / "road6"
+    out = tmp_path / "user.net.xml"
+    subprocess.run([sumolib.checkBinary("netconvert"), "-n", f"{stem}.nod.xml", "-e",
+                    f"{stem}.edg.xml", "-o", str(out)], check=True, capture_output=True,
+                   env={**os.environ, "SUMO_HOME": S._sumo_home()})
+    assert 'function="internal"' in out.read_text()
+    road = S.discretise_net(out, spawn_probability=0.25)
+    np.testing.assert_array_equal(road.terrain, load_road("road6").terrain)
+    assert road.name == "user" and road.spawn_probability == 0.25
