@@ -32,7 +32,14 @@ decision). The ego: lane-change mode 0, speed mode 32 (every speed check off: no
 braking, so it runs into a car as the grid agent does) and a fixed speed; both are re-applied
 after every load. Traffic: cars drive SUMO's Krauss car following at ``traffic_speed``
 (driver imperfection ``sigma`` optional), lane changes off (mode 0) unless asked for, and
-arrive by the grid's process (``common.ArrivalProcess``) at the far edge of the window.
+arrive by the grid's process (``common.ArrivalProcess``) at the far edge of the window; a car
+is removed once it has passed the window's near edge (the grid's car leaves after row D).
+Geometry: :func:`sumo_geometry` (``common.Geometry`` with the window offset that makes a row-D
+car level with the ego after the step). Cars are queued with ``vehicle.add`` and inserted by
+SUMO at the end of the next step; a vehicle is queried only once ``vehicle.getIDList`` lists
+it (querying a vehicle still pending insertion returns garbage or crashes libsumo), and an
+insertion SUMO could not make is dropped. Near the end of the driving edge every vehicle is
+moved back by the same distance (``moveTo``), so drives of any length fit on one edge.
 
 The ego's lane change is applied with ``vehicle.moveTo`` to the clipped target lane at its
 current position, before the step. ``vehicle.changeLane`` is not used because SUMO executes a
