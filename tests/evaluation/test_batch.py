@@ -333,3 +333,40 @@ def test_dask_local_cluster(tmp_path):
                                 str(tmp_path / "l"), workers=1), progress=False)
     cols = list(METRIC_COLUMNS) + ["seed"]
     pd.testing.assert_frame_equal(res.table[cols], ref.table[cols])
+
+
+@pytest.mark.sumo
+def test_baseline_on_sumo_with_calibrated_grid(tmp_path):
+    """kind baseline on grid, SUMO and the grid with SUMO-calibrated traffic: the calibrate
+    task runs once and the calibrated rows use its spawn probability and lane weights."""
+    import json
+
+    from lanegame.grid import uniform_policy
+    from lanegame.grid.space import car_space
+
+    batch = """
+    [batch]
+    kind = "baseline"
+    backends = ["grid", "sumo", "grid-calibrated"]
+    calibrate = ["sumo"]
+    [batch.settings]
+    steps = 40
+    replicates = 2
+    calibration_steps = 300
+    """
+    path = write_suite(tmp_path, batch, '["R2"]')
+    res = run_batch(BatchConfig(str(path), str(tmp_path / "o"), workers=2), progress=False)
+    assert (res.done, res.failed) == (4, 0)  # calibrate + 3 backends
+    t = res.table.set_index(["backend", "policy"])
+    assert set(t.index.get_level_values(0)) == {"grid", "sumo", "grid-calibrated"}
+    assert t.loc[("grid-calibrated", "random"), "calibrated_on"] == "sumo"
+    assert np.isnan(t.loc[("sumo", "expert"), "exact_collision_rate"])
+    cal = json.loads((tmp_path / "o" / "calibration" / "sumo-s0" / "calibration.json")
+                     .read_text())
+    road = load_road("R2").with_traffic(cal["spawn_probability"], cal["lane_weights"])
+    C = car_space(road.lanes, road.region_length).size
+    exact = RoadModel.from_road(road).long_run_rates(uniform_policy(road.lanes, road.rows, C))
+    assert t.loc[("grid-calibrated", "random"), "exact_collision_rate"] == pytest.approx(
+        exact["collisions"])
+    # with the thesis traffic (p = 0.5, uniform) the random policy collides 0.5 / 5 = 0.1
+    assert t.loc[("grid", "random"), "exact_collision_rate"] == pytest.approx(0.1, abs=1e-9)

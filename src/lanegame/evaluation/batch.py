@@ -24,7 +24,8 @@ simulator (``calibrate`` tasks, ``DIR/calibration/<backend>-s<seed>/calibration.
 feeds the ``grid-calibrated`` rows (column ``calibrated_on``).
 
 Task kinds: ``evaluate`` (basis -> composition -> drives on a backend; thesis 4.5, MODEL.md
-section 5), ``grid-expert`` (the thesis expert and the random baseline, thesis 4.3, driven on
+section 5), ``baseline`` (the expert, random and keep-lane policies on any backend: no
+learning), ``grid-expert`` (the thesis expert and the random baseline, thesis 4.3, driven on
 the grid: no learning, fast), and two kinds that test the runner itself: ``flaky`` (fails its
 first attempt, then runs as ``grid-expert``) and ``fail`` (always fails on the road named by
 setting ``fail_road``, default every road, and runs as ``grid-expert`` on the others).
@@ -206,44 +207,97 @@ def _ci95(x: np.ndarray) -> float:
     return float(1.96 * x.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
 
 
+def records_metrics(records: list) -> dict:
+    """The Monte Carlo columns of :data:`METRIC_COLUMNS` from drives' records (thesis 4.5,
+    MODEL.md section 5): per replicate (episode column of each :class:`Records`, fields
+    (steps, E)), the fraction of steps ending on a cell with terrain <= 0 (off-paved),
+    collisions per step and the per-step sum of the features (reward with equal weights);
+    their means over replicates with normal 95% half-widths."""
+    terrain = np.concatenate([r.terrain for r in records], axis=1)  # (steps, replicates)
+    collision = np.concatenate([r.collision for r in records], axis=1).astype(bool)
+    off = (terrain <= 0).mean(axis=0)
+    coll = collision.mean(axis=0)
+    reward = (terrain + np.where(collision, -1.0, 0.5)).mean(axis=0)
+    return {"steps": int(terrain.shape[0]), "replicates": int(terrain.shape[1]),
+            "off_paved_rate": float(off.mean()), "off_paved_ci95": _ci95(off),
+            "collision_rate": float(coll.mean()), "collision_ci95": _ci95(coll),
+            "reward_per_step": float(reward.mean()), "reward_ci95": _ci95(reward)}
+
+
 def drive_metrics(road, policy, steps: int, replicates: int, rng: np.random.Generator,
                   backend: str = "grid") -> dict:
     """One row of :data:`METRIC_COLUMNS` for ``policy`` driven ``replicates`` times for
-    ``steps`` steps on the grid (thesis 4.5, MODEL.md section 5): per replicate, the fraction of
-    steps ending on a cell with terrain <= 0 (off-paved), collisions per step and the per-step
-    sum of the features (reward with equal weights); means over replicates with 95%
-    half-widths; the exact long-run rates from the road model beside them."""
+    ``steps`` steps on ``backend`` (``grid``: the batched simulator with ``road``'s traffic;
+    ``highway``/``sumo``: the adapters' ``drive_records``, one seed per replicate drawn from
+    ``rng``). The exact long-run rates of the grid road model stand beside the grid's rows
+    (NaN for a simulator, which has no exact model)."""
     from ..grid import RoadModel, simulate_road
 
-    drive = simulate_road(road, policy, replicates, steps, rng, record=True)
-    rec = drive.records  # arrays (steps, replicates)
-    off = (rec.terrain <= 0).mean(axis=0)
-    coll = rec.collision.mean(axis=0)
-    reward = (rec.terrain + np.where(rec.collision, -1.0, 0.5)).mean(axis=0)
-    exact = RoadModel.from_road(road).long_run_rates(policy)
-    return {"road": road.name, "policy": policy.name, "backend": backend, "steps": steps,
-            "replicates": replicates, "off_paved_rate": float(off.mean()),
-            "off_paved_ci95": _ci95(off), "collision_rate": float(coll.mean()),
-            "collision_ci95": _ci95(coll), "reward_per_step": float(reward.mean()),
-            "reward_ci95": _ci95(reward), "exact_off_paved_rate": exact["off_paved"],
-            "exact_collision_rate": exact["collisions"]}
+    if backend == "grid":
+        records = [simulate_road(road, policy, replicates, steps, rng, record=True).records]
+        exact = RoadModel.from_road(road).long_run_rates(policy)
+        exact_off, exact_coll = exact["off_paved"], exact["collisions"]
+    else:
+        adapter = _require(f"lanegame.adapters.{backend}", f"backend {backend}")
+        seeds = rng.integers(0, 2**31 - 1, size=replicates)
+        records = [adapter.drive_records(road, policy, steps, int(s)) for s in seeds]
+        exact_off = exact_coll = float("nan")
+    row = {"road": road.name, "policy": policy.name, "backend": backend}
+    row.update(records_metrics(records))
+    row.update(exact_off_paved_rate=exact_off, exact_collision_rate=exact_coll)
+    return {c: row[c] for c in METRIC_COLUMNS}
+
+
+def _baseline_policies(road, names: tuple[str, ...]) -> list:
+    """The thesis expert (4.3.1), the random policy (4.3.2) and a keep-lane policy, over the
+    road's rows (C, L, N, 3)."""
+    from ..grid import STAY, Policy, expert_policy, uniform_policy
+    from ..grid.space import car_space
+
+    C = car_space(road.lanes, road.region_length).size
+    out = []
+    for name in names:
+        if name == "expert":
+            out.append(expert_policy(road.terrain, road.region_length))
+        elif name == "random":
+            out.append(uniform_policy(road.lanes, road.rows, C))
+        elif name == "keep-lane":
+            table = np.zeros((C, road.lanes, road.rows, 3))
+            table[..., STAY] = 1.0
+            out.append(Policy(table, "keep-lane", {"kind": "keep-lane"}))
+    return out
+
+
+def _calibrated_road(road, out_dir: Path, spec: TaskSpec):
+    cal = json.loads(_calibration_path(out_dir, spec.calibrated_on, spec.seed).read_text())
+    return road.with_traffic(cal["spawn_probability"], cal["lane_weights"])
+
+
+def _run_baselines(spec: TaskSpec, out_dir: Path, names: tuple[str, ...]) -> Path:
+    road = load_road(spec.road)
+    backend = spec.backend
+    if backend == "grid-calibrated":
+        road, backend = _calibrated_road(road, out_dir, spec), "grid"
+    steps = int(spec.setting("steps", DEFAULT_SETTINGS["steps"]))
+    reps = int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"]))
+    rows = [drive_metrics(road, pi, steps, reps, _rng(spec, pi.name), backend)
+            for pi in _baseline_policies(road, names)]
+    for row in rows:
+        row["backend"] = spec.backend
+    return _write_rows(_result_path(out_dir, spec), rows)
 
 
 def _run_grid_expert(spec: TaskSpec, out_dir: Path) -> Path:
     """The expert (thesis 4.3.1) and the random baseline (4.3.2) on the grid."""
-    from ..grid import expert_policy, uniform_policy
-    from ..grid.space import car_space
-
     if spec.backend != "grid":
         raise ValueError(f"kind grid-expert runs on the grid backend only, not {spec.backend}")
-    road = load_road(spec.road)
-    steps = int(spec.setting("steps", DEFAULT_SETTINGS["steps"]))
-    reps = int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"]))
-    C = car_space(road.lanes, road.region_length).size
-    policies = [expert_policy(road.terrain, road.region_length),
-                uniform_policy(road.lanes, road.rows, C)]
-    rows = [drive_metrics(road, pi, steps, reps, _rng(spec, pi.name)) for pi in policies]
-    return _write_rows(_result_path(out_dir, spec), rows)
+    return _run_baselines(spec, out_dir, ("expert", "random"))
+
+
+def _run_baseline(spec: TaskSpec, out_dir: Path) -> Path:
+    """Expert, random and keep-lane policies on any backend: no learning, so a cross-backend
+    comparison that needs only the simulators."""
+    return _run_baselines(spec, out_dir, ("expert", "random", "keep-lane"))
 
 
 def _run_flaky(spec: TaskSpec, out_dir: Path) -> Path:
@@ -315,6 +369,7 @@ def _run_evaluate(spec: TaskSpec, out_dir: Path) -> Path:
 #: Task kind -> function ``(spec, out_dir) -> result path``.
 TASK_KINDS: dict[str, Callable[[TaskSpec, Path], Path]] = {
     "grid-expert": _run_grid_expert,
+    "baseline": _run_baseline,
     "flaky": _run_flaky,
     "fail": _run_fail,
     "basis": _run_basis,
@@ -322,7 +377,7 @@ TASK_KINDS: dict[str, Callable[[TaskSpec, Path], Path]] = {
     "evaluate": _run_evaluate,
 }
 # Kinds a suite's [batch] table may name (the others are dependency tasks planned for it).
-SUITE_KINDS = ("evaluate", "grid-expert", "flaky", "fail")
+SUITE_KINDS = ("evaluate", "baseline", "grid-expert", "flaky", "fail")
 
 
 def run_task(spec: TaskSpec, out_dir: str | os.PathLike) -> Path:
@@ -394,7 +449,7 @@ def plan_tasks(suite: Suite, quick: bool = False) -> list[TaskSpec]:
     if kind != "evaluate":
         if learners:
             raise UserError(f"{source}: batch.learners: kind {kind} learns nothing")
-        if backends != ["grid"]:
+        if kind != "baseline" and backends != ["grid"]:
             raise UserError(f"{source}: batch.backends: kind {kind} runs on [\"grid\"] only")
         learners = ["expert"]
     settings = batch_settings(suite, quick)
