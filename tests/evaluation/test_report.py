@@ -94,6 +94,24 @@ def test_report_contents(tmp_path):
     assert not (run / "ledger.sqlite").exists()
 
 
+def test_thesis_beside_ours(tmp_path, monkeypatch):
+    from lanegame.evaluation import report
+
+    ref = {"off_paved_rate": pd.DataFrame(
+        {"road1": [0.4, 0.5, 0.3], "road6": [0.12, 0.36, 0.2]},
+        index=pd.Index(["composite", "R1", "R2"], name="policy"))}
+    monkeypatch.setattr(report, "reference_tables", lambda: ref)
+    rep = build_report(synthetic_run(tmp_path))
+    sec = next(s for s in rep.sections if s.title == "Thesis beside ours")
+    (_name, table), = sec.tables
+    assert len(table) == 6 and len(sec.figures) == 1  # 2 roads x 3 shared policies
+    row = table[(table.road == "road6") & (table.policy == "composite")].iloc[0]
+    assert (row.thesis, row.ours) == (pytest.approx(0.12), pytest.approx(0.1))
+    summary = " ".join(rep.sections[0].text)
+    # ours: composite 0.1 on both roads, below the thesis's 0.4 and 0.12
+    assert "our composite is lower than the thesis's on 2 of 2 road(s)" in summary
+
+
 def test_reference_tables_are_read_when_shipped():
     ref = reference_tables()
     for df in ref.values():  # as in the thesis: one row per policy, one column per road

@@ -593,8 +593,8 @@ class _LocalExecutor:
             return True
         return False
 
-    def close(self) -> None:
-        self.pool.shutdown(wait=True, cancel_futures=True)
+    def close(self, wait: bool = True) -> None:
+        self.pool.shutdown(wait=wait, cancel_futures=True)
 
 
 class _DaskExecutor:
@@ -632,7 +632,7 @@ class _DaskExecutor:
     def broken(self, exc: BaseException) -> bool:
         return False  # Dask reschedules work of a lost worker itself, or raises KilledWorker
 
-    def close(self) -> None:
+    def close(self, wait: bool = True) -> None:
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
@@ -772,6 +772,7 @@ def _run(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out: Path, le
                 else _DaskExecutor(config.workers, config.scheduler))
     running: dict[Any, str] = {}
     out_str = str(out)
+    finished = False
     try:
         while True:
             # dependencies: a failed dependency fails its dependents; submit the ready ones
@@ -824,9 +825,12 @@ def _run(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out: Path, le
                 ledger.mark(tid, "done", seconds=round(seconds, 3), result=rel, error=None)
                 states[tid] = "done"
                 bar.update(1)
+        finished = True
     finally:
         bar.close()
-        executor.close()
+        # interrupted (Ctrl-C): do not wait for running tasks; the ledger says "running" and
+        # --resume runs them again
+        executor.close(wait=finished)
     table = combine(out, specs, ledger)
     atomic_write_text(out / "metrics.csv", table.to_csv(index=False))
     buf = io.BytesIO()
