@@ -8,7 +8,8 @@ observation process is an exact Markov chain. Traffic is exogenous, so
     P(s' | s, a) = P_traffic(c' | c) [lane' = clamp(lane + a - 1)] [row' = row + 1 mod N].
 
 ``P_traffic`` (C x C, sparse) is stored once; the agent's part is applied as index maps and a
-shift along the rows. Value arrays are indexed ``V[lane, row, config]``, shape (L, N, C).
+shift along the rows. Value arrays are config-major, ``V[config, lane, row]``, shape
+(C, L, N), so that the sparse product reads contiguous rows.
 """
 
 from __future__ import annotations
@@ -225,8 +226,8 @@ class RoadModel:
         lane_val = self.terrain * w[:L][None, :]  # (N, L)
         nl = self.next_lane  # (L, 3)
         # R[c, l, n, a] = lane_val[n, nl[l, a]] + coll[c, nl[l, a]]
-        return (lane_val.T[nl].transpose(0, 2, 1)[None, :, :, :]
-                + coll[:, nl][:, :, None, :])
+        return np.ascontiguousarray(lane_val.T[nl].transpose(0, 2, 1)[None, :, :, :]
+                                    + coll[:, nl][:, :, None, :])
 
     # -- dynamics as operators --------------------------------------------------------------
     def expected_next(self, V: np.ndarray) -> np.ndarray:
@@ -238,11 +239,14 @@ class RoadModel:
 
     def q_values(self, V: np.ndarray, R: np.ndarray) -> np.ndarray:
         """One Bellman backup: ``Q[c, l, n, a] = R + gamma EV[c, next_lane[l, a], n]``."""
-        EV = self.expected_next(V)  # (C, L, N)
-        EV *= self.gamma
-        Q = R.copy()
-        for a in range(N_ACTIONS):
-            Q[..., a] += EV[:, self.next_lane[:, a]]
+        C, L, N = self.shape
+        flat = self.__dict__.get("_flat_successor")
+        if flat is None:  # flat[l, n, a] = column of (next_lane[l, a], next_row[n])
+            flat = (self.next_lane[:, None, :] * N + self.next_row[None, :, None])
+            object.__setattr__(self, "_flat_successor", flat)
+        Q = np.take(self.traffic @ V.reshape(C, L * N), flat, axis=1)
+        Q *= self.gamma
+        Q += R
         return Q
 
     def reward_by_action(self, weights: np.ndarray) -> np.ndarray:
@@ -429,9 +433,11 @@ class RoadModel:
                                 max_laps: int = 100_000) -> np.ndarray:
         """Long-run state distribution of a drive from the start, shape (C, L, N), sums to 1.
 
-        The row-0 layer seen once per lap is a Markov chain; its distribution is iterated lap by
-        lap until it stops changing (the Cesaro limit from the start if several classes recur),
-        then spread over the rows with one more lap (mass 1/N per row)."""
+        The row-0 layer seen once per lap is a Markov chain. It may be periodic (a policy can
+        cycle between lanes lap after lap), so the lazy chain ``x <- (x + Lap(x)) / 2`` is
+        iterated instead: it has the same stationary distribution and always converges, to
+        the Cesaro limit from the start when several classes recur. The result is then spread
+        over the rows with one more lap (mass 1/N per row)."""
         pi = self.table(policy)
         N = self.rows
         x = self.start[:, :, 0].copy()
@@ -439,6 +445,7 @@ class RoadModel:
             y = x
             for n in range(N):
                 y = self.layer_forward(y, pi[:, :, n])
+            y = 0.5 * (x + y)
             done = np.abs(y - x).sum() < tol
             x = y
             if done:

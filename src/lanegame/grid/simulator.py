@@ -2,8 +2,8 @@
 and the expert heuristic (thesis 4.3.1).
 
 Many episodes advance at once as numpy arrays. The true traffic (cars hidden behind the nearest
-one included) is kept per episode as ``traffic[e, r]`` = lane of the car in window row r + 1
-(-1 for none); the agent observes only the nearest car per lane. One step:
+one included) is kept per episode as one integer code of the window (one base-(L+1) digit per
+row); the agent observes only the nearest car per lane. One step:
 
 1. every car moves one row nearer; the car in row D leaves;
 2. with probability p a car appears in row 1, lane drawn from the lane weights;
@@ -92,7 +92,13 @@ def simulate(terrain: np.ndarray, region_length: int, spawn_probability: float,
     idx = np.arange(E)
     lane = rng.integers(0, L, size=E)
     row = 0
-    traffic = np.full((E, D), -1, dtype=np.int64)
+    # The true window (hidden cars included) is one base-(L+1) number per episode: digit of
+    # row r is 1 + the lane of its car (0 for none), row D least significant. The shift of
+    # step 1 is then one integer division, and a lookup table gives the observed config.
+    B = L + 1
+    code_config = _window_configs(L, D)
+    top = B ** (D - 1)
+    window = np.zeros(E, dtype=np.int64)
     mu = np.zeros((E, L + 1))
     g = 1.0
     if record:
@@ -105,30 +111,27 @@ def simulate(terrain: np.ndarray, region_length: int, spawn_probability: float,
         from tqdm import tqdm
 
         iterator = tqdm(iterator, desc="simulate", unit="step", leave=False)
-    cars = np.zeros((E, L), dtype=np.int64)
+    p_left = np.ascontiguousarray(table[..., 0]).ravel()  # flat (C * L * R,)
+    p_not_right = np.ascontiguousarray(table[..., 0] + table[..., 1]).ravel()
+    collide = (space.configs == D).ravel()  # flat (C * L,)
+    coll_value = np.array([NO_COLLISION_VALUE, COLLISION_VALUE])
     for t in iterator:
-        # 1-2: traffic moves one row nearer, a car may spawn in row 1
-        traffic[:, 1:] = traffic[:, :-1]
+        # 1-2: traffic moves one row nearer (row D leaves), a car may spawn in row 1
         spawn = rng.random(E) < spawn_probability
         spawn_lane = np.searchsorted(cum_w, rng.random(E), side="right")
-        traffic[:, 0] = np.where(spawn, spawn_lane, -1)
-        # observation: nearest car per lane (later rows are nearer and overwrite)
-        cars[:] = 0
-        for r in range(D):
-            lr = traffic[:, r]
-            has = lr >= 0
-            cars[idx[has], lr[has]] = r + 1
-        config = space.lookup[cars @ space.powers]
-        # 3: act
-        probs = table[config, lane, row % R]
+        window //= B
+        window += np.where(spawn, spawn_lane + 1, 0) * top
+        config = code_config[window]
+        # 3: act on the observation (lane, row, nearest car per lane)
+        cell = (config * L + lane) * R + row % R
         u = rng.random(E)
-        action = (u >= probs[:, 0]).astype(np.int64) + (u >= probs[:, 0] + probs[:, 1])
+        action = (u >= p_left[cell]).astype(np.int64) + (u >= p_not_right[cell])
         new_lane = next_lane[lane, action]
         # 4: collision with a car in row D of the new lane
-        collision = cars[idx, new_lane] == D
+        collision = collide[config * L + new_lane]
         tv = terrain[row, new_lane]
         mu[idx, new_lane] += g * tv
-        mu[:, L] += g * np.where(collision, COLLISION_VALUE, NO_COLLISION_VALUE)
+        mu[:, L] += g * coll_value[collision.view(np.int8)]
         if record:
             rec["lane"][t] = new_lane
             rec["prev_lane"][t] = lane
@@ -143,6 +146,28 @@ def simulate(terrain: np.ndarray, region_length: int, spawn_probability: float,
         row = (row + 1) % N
         g *= gamma
     return Drive(mu, steps, gamma, Records(**rec) if record else None)
+
+
+_WINDOW_CACHE: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _window_configs(lanes: int, depth: int) -> np.ndarray:
+    """``config[w]`` for every window code ``w`` in ``[0, (L+1)^D)`` (see :func:`simulate`):
+    the index of the observed nearest-car configuration."""
+    key = (lanes, depth)
+    if key not in _WINDOW_CACHE:
+        B = lanes + 1
+        codes = np.arange(B ** depth, dtype=np.int64)
+        cars = np.zeros((codes.size, lanes), dtype=np.int64)
+        for r in range(1, depth + 1):  # ascending: nearer rows overwrite farther ones
+            digit = (codes // B ** (depth - r)) % B
+            has = digit > 0
+            cars[np.flatnonzero(has), digit[has] - 1] = r
+        space = car_space(lanes, depth)
+        table = space.lookup[cars @ space.powers].astype(np.int64)
+        table.setflags(write=False)
+        _WINDOW_CACHE[key] = table
+    return _WINDOW_CACHE[key]
 
 
 def simulate_road(road, policy: Policy, episodes: int, steps: int, rng: np.random.Generator,
