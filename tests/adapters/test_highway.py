@@ -196,3 +196,12 @@ def test_render_drive_headless(tmp_path, monkeypatch):
     brown = (img[..., 0] > img[..., 1] + 0.05).mean()
     green = (img[..., 1] > img[..., 0] + 0.05).mean()
     assert brown > 0.1 and green > 0.05
+
+
+def test_drive_many_matches_serial():
+    road = load_road("R3")
+    ex = expert_policy(road.terrain, road.region_length)
+    par = hw.drive_many(road, ex, 40, seeds=[3, 4], workers=2)
+    ser = [hw.drive_records(road, ex, 40, seed=s) for s in (3, 4)]
+    for a, b in zip(par, ser, strict=True):
+        assert np.array_equal(a.config, b.config) and np.array_equal(a.lane, b.lane)

@@ -183,6 +183,9 @@ def resolve_conflicts(cars: np.ndarray, depth: int, dx: np.ndarray | None = None
     returned unchanged.
     """
     cars = np.array(cars, dtype=np.int64).reshape(-1)
+    occupied = [c for c in cars.tolist() if c > 0]
+    if len(set(occupied)) == len(occupied):  # the common case: already reachable
+        return cars
     L = cars.shape[0]
     key = np.arange(L, dtype=np.float64) if dx is None else np.asarray(dx, dtype=np.float64)
     for row in range(depth, 0, -1):
@@ -199,7 +202,13 @@ def resolve_conflicts(cars: np.ndarray, depth: int, dx: np.ndarray | None = None
 def to_config(space: CarSpace, cars: np.ndarray, dx: np.ndarray | None = None) -> int:
     """Config index (0..C-1) of a nearest-car vector ``cars`` (L,), after
     :func:`resolve_conflicts` (``dx`` (L,) optional tie-break distances)."""
-    return int(space.index(resolve_conflicts(cars, space.depth, dx)))
+    c = resolve_conflicts(cars, space.depth, dx).tolist()
+    # the base-(D+1) code of CarSpace, in plain integers (called once per simulator step)
+    code = sum(ck * pk for ck, pk in zip(c, space.powers.tolist(), strict=True))
+    idx = int(space.lookup[code])
+    if idx < 0:  # cannot happen after resolve_conflicts; keep CarSpace.index's contract
+        raise ValueError("unreachable car configuration: two lanes' nearest cars share a row")
+    return idx
 
 
 # --------------------------------------------------------------------------- lane maps
@@ -249,6 +258,8 @@ class ArrivalProcess:
             raise ValueError("lane_weights must be non-negative and not all zero")
         self.spawn_probability = float(spawn_probability)
         self.lane_weights = w / w.sum()
+        self._cum = np.cumsum(self.lane_weights)
+        self._cum[-1] = 1.0
 
     @classmethod
     def from_road(cls, road) -> ArrivalProcess:
@@ -263,13 +274,15 @@ class ArrivalProcess:
         if u_spawn >= self.spawn_probability:
             return -1
         w = self.lane_weights
-        if free_lanes_mask is not None:
+        if free_lanes_mask is None or np.all(free_lanes_mask):
+            cum = self._cum
+        else:
             w = np.where(np.asarray(free_lanes_mask, dtype=bool), w, 0.0)
-        total = w.sum()
-        if total <= 0:
-            return -1
-        cum = np.cumsum(w / total)
-        cum[-1] = 1.0
+            total = w.sum()
+            if total <= 0:
+                return -1
+            cum = np.cumsum(w / total)
+            cum[-1] = 1.0
         lane = int(np.searchsorted(cum, u_lane, side="right"))
         # skip zero-weight lanes a rounding could land on
         while w[lane] <= 0:

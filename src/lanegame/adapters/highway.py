@@ -176,7 +176,8 @@ class TerrainHighwayEnv(_HighwayEnvFast):
         self._reset_options: dict = {}
         self._origin = 0.0  # [m] where terrain row 0 of the episode starts
         self._row = 0
-        self._last = None
+        self._last_obs: GridObservation | None = None  # set by every grid_observation()
+        self._features: dict | None = None  # this step's named features (computed once)
         config = {
             "observation": {"type": "LaneGrid" if self.lg_options.observation == "grid"
                             else "Kinematics"},
@@ -233,6 +234,8 @@ class TerrainHighwayEnv(_HighwayEnvFast):
         self.controlled_vehicles = [ego]
         self.road.vehicles.append(ego)
         self._row = start_row
+        self._last_obs = None
+        self._features = None
         self._x_decision = float(ego.position[0])
         # cars carried over from a crashed episode: (grid lane, dx [m] ahead of the ego)
         for lane_k, dx in opts.get("traffic", ()):
@@ -324,13 +327,22 @@ class TerrainHighwayEnv(_HighwayEnvFast):
         has = np.isfinite(dx_near)
         # same rule as common.discretise: row D - floor(dx / c)
         cars[has] = np.clip(D - np.floor(dx_near[has] / c).astype(np.int64), 1, D)
-        return GridObservation(int(ego.target_lane_index[2]), self._decision_row(), cars,
-                               dx_near)
+        obs = GridObservation(int(ego.target_lane_index[2]), self._decision_row(), cars,
+                              dx_near)
+        self._last_obs = obs
+        return obs
+
+    def last_grid_observation(self) -> GridObservation:
+        """The observation computed at the end of the last step or reset (no recomputation:
+        the grid observation type already computed it)."""
+        return self._last_obs if self._last_obs is not None else self.grid_observation()
 
     # ------------------------------------------------------------------ step
     def step(self, action):
         self._row = self._decision_row()
         self._x_decision = float(self.vehicle.position[0])
+        self._last_obs = None
+        self._features = None
         return super().step(action)
 
     def _step_outcome(self) -> tuple[int, float, bool]:
@@ -338,9 +350,11 @@ class TerrainHighwayEnv(_HighwayEnvFast):
         return lane, float(self.terrain[self._row, lane]), bool(self.vehicle.crashed)
 
     def _rewards(self, action) -> dict[str, float]:
-        lane, tv, crashed = self._step_outcome()
-        phi = step_features(lane, tv, crashed, self.lanes)
-        return dict(zip(feature_names(self.lanes), (float(x) for x in phi), strict=True))
+        if self._features is None:
+            lane, tv, crashed = self._step_outcome()
+            phi = step_features(lane, tv, crashed, self.lanes)
+            self._features = dict(zip(feature_names(self.lanes), phi.tolist(), strict=True))
+        return dict(self._features)
 
     def _reward(self, action) -> float:
         return float(sum(self._rewards(action).values()))
@@ -433,13 +447,14 @@ class HighwayBackend:
             opts["traffic"] = self._carry
         self.env.reset(seed=seed, options=opts)
         self._carry = []
-        return self.env.grid_observation()
+        return self.env.last_grid_observation()
 
     def step(self, action: int) -> tuple[GridObservation, bool, bool]:
         _, _, terminated, truncated, info = self.env.step(int(action))
         if terminated or truncated:
             self._carry = self.env.carried_traffic()
-        return self.env.grid_observation(), bool(info["crashed"]), bool(terminated or truncated)
+        return (self.env.last_grid_observation(), bool(info["crashed"]),
+                bool(terminated or truncated))
 
 
 def _check_policy(road, policy: Policy) -> None:

@@ -1,0 +1,119 @@
+"""Benchmark of the highway-env backend (issue 5); prints one JSON object.
+
+- raw ``highway-fast-v0`` steps/s: its defaults (3 lanes, 20 cars, Kinematics observation)
+  and with 5 lanes and 20 cars (the issue's ~45 steps/s reference), random lateral actions;
+- the adapter (``lanegame/TerrainHighway-v0`` on ``--road``) with the cheap grid observation
+  and with highway-env's Kinematics observation, driven by the expert through the
+  discretiser (``drive`` loop, policy sampling included);
+- the adapter's overhead in the same run: the time spent in lanegame's own code per step
+  (traffic maintenance incl. creating the new cars, discretiser, features, the drive loop)
+  relative to the highway-env work of the same steps (simulation, collision checks,
+  observation), and relative to one raw highway-fast step.
+
+Usage: python benchmarks/bench_highway.py [--steps 1500] [--road road6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+import warnings
+
+import numpy as np
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+warnings.filterwarnings("ignore")
+
+
+def raw_sps(steps: int, lanes: int | None, cars: int | None, seed: int = 0) -> float:
+    import gymnasium as gym
+    import highway_env  # noqa: F401
+
+    cfg = {}
+    if lanes is not None:
+        cfg["lanes_count"] = lanes
+    if cars is not None:
+        cfg["vehicles_count"] = cars
+    env = gym.make("highway-fast-v0", config=cfg).unwrapped
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, _, term, trunc, _ = env.step(int(rng.integers(3)))  # LANE_LEFT / IDLE / LANE_RIGHT
+        if term or trunc:
+            env.reset()
+    return steps / (time.perf_counter() - t0)
+
+
+class _Timer:
+    def __init__(self):
+        self.total = 0.0
+
+    def wrap(self, fn):
+        def timed(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                self.total += time.perf_counter() - t0
+        return timed
+
+
+def adapter_run(road, steps: int, observation: str, seed: int = 0) -> dict:
+    from lanegame.adapters import highway as hw
+    from lanegame.adapters.common import drive
+    from lanegame.grid import expert_policy
+
+    policy = expert_policy(road.terrain, road.region_length)
+    env = hw.make_env(road, hw.HighwayOptions(observation=observation))
+    lg, step_t = _Timer(), _Timer()
+    # lanegame's own work inside env.step (none of these call each other)
+    for name in ("_maintain_traffic", "grid_observation", "_info", "_reward"):
+        setattr(env, name, lg.wrap(getattr(env, name)))
+    env.step = step_t.wrap(env.step)
+    backend = hw.HighwayBackend(env)
+    t0 = time.perf_counter()
+    rec = drive(backend, policy, road.terrain, road.region_length, steps, seed)
+    total = time.perf_counter() - t0
+    loop = total - step_t.total  # the drive loop: discretiser -> config, policy, records
+    lanegame = lg.total + loop
+    highway = total - lanegame
+    return {"steps_per_s": steps / total, "collisions_per_step": float(rec.collision.mean()),
+            "lanegame_ms_per_step": 1e3 * lanegame / steps,
+            "highway_env_ms_per_step": 1e3 * highway / steps,
+            "overhead_vs_own_highway_env_work": lanegame / highway}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=1500)
+    ap.add_argument("--road", default="road6")
+    args = ap.parse_args()
+    import highway_env
+
+    from lanegame.scenarios import load_road
+
+    road = load_road(args.road)
+    out = {"benchmark": "highway", "road": road.name, "steps": args.steps,
+           "highway_env": highway_env.__version__, "python": platform.python_version(),
+           "cpu_count": os.cpu_count()}
+    out["raw_highway_fast_default_steps_per_s"] = raw_sps(args.steps, None, None)
+    out["raw_highway_fast_5lanes_20cars_steps_per_s"] = raw_sps(args.steps, 5, 20)
+    grid = adapter_run(road, args.steps, "grid")
+    kin = adapter_run(road, args.steps, "kinematics")
+    out["adapter_grid_obs"] = grid
+    out["adapter_kinematics_obs"] = kin
+    raw5 = out["raw_highway_fast_5lanes_20cars_steps_per_s"]
+    out["adapter_grid_obs_speedup_vs_raw_5lanes_20cars"] = grid["steps_per_s"] / raw5
+    # lanegame's per-step work against a raw highway-fast step (same run)
+    out["overhead_vs_raw_highway_fast_step"] = (
+        grid["lanegame_ms_per_step"] / 1e3 * out["raw_highway_fast_default_steps_per_s"])
+    out["overhead_target"] = 0.15
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
