@@ -80,7 +80,9 @@ def test_report_contents(tmp_path):
     summary = " ".join(report.sections[0].text)
     assert "grid vs highway" in summary and "-1.00" in summary
     assert "grid vs sumo" in summary and "+1.00" in summary
-    assert "agree on the best policy by reward on 2 of 2" in summary
+    assert ("grid vs sumo: Spearman rho of the policy orderings (mean over 2 road(s)) "
+            "off-paved +1.00") in summary
+    assert "same best policy by reward on 2 of 2" in summary and "on 0 of 2" in summary
     overview = report.sections[1].tables[0][1]
     grid = overview[overview.backend == "grid"]
     assert list(grid["rank"]) == ["1 of 5", "1 of 5"]  # the composite has the lowest off-paved

@@ -234,32 +234,28 @@ def summary_lines(t: pd.DataFrame, rho: pd.DataFrame, over: pd.DataFrame,
             best = int((o["rank"] == 1).sum())
             lines.append(f"On {label}, the {o['policy'].iloc[0]} has the best reward per step on "
                          f"{best} of {len(o)} road(s).")
+    scored = []
     for a, b in itertools.combinations(labels, 2):
         r = rho[(rho.a == a) & (rho.b == b)]
-        parts = []
+        parts, n_roads = [], 0
         for metric, _ci, name, _low in METRICS:
             vals = r[r.metric == metric]["rho"].dropna()
             if len(vals):
-                parts.append(f"{name} {vals.mean():+.2f} (over {len(vals)} road(s))")
-        if not parts:
-            continue
+                parts.append(f"{name.split()[0]} {vals.mean():+.2f}")
+                n_roads = max(n_roads, len(vals))
         agree = []
-        for (variant, road), g in t[t.label.isin([a, b])].groupby(["variant", "road"]):
+        for (_variant, _road), g in t[t.label.isin([a, b])].groupby(["variant", "road"]):
             w = g.pivot_table(index="policy", columns="label", values="reward_per_step")
             if a in w and b in w and len(w[[a, b]].dropna()) >= 2:
                 w = w[[a, b]].dropna()
                 agree.append(w[a].idxmax() == w[b].idxmax())
-        text = f"{a} vs {b}: mean Spearman rho of the policy orderings: {'; '.join(parts)}."
-        if agree:
-            text += (f" They agree on the best policy by reward on {sum(agree)} of "
-                     f"{len(agree)} road(s).")
-        lines.append(text)
-        # the largest disagreement beyond both confidence intervals
+        # differences beyond both confidence intervals, and the largest one
         w = t[t.label.isin([a, b])].pivot_table(
             index=["variant", "road", "policy"], columns="label",
             values=["off_paved_rate", "off_paved_ci95", "collision_rate", "collision_ci95"])
-        for metric, ci, name in (("off_paved_rate", "off_paved_ci95", "off-paved rate"),
-                                 ("collision_rate", "collision_ci95", "collision rate")):
+        beyond, largest = [], None
+        for metric, ci, name in (("off_paved_rate", "off_paved_ci95", "off-paved"),
+                                 ("collision_rate", "collision_ci95", "collisions")):
             try:
                 d = (w[(metric, a)] - w[(metric, b)]).dropna()
                 half = (w[(ci, a)].fillna(0) + w[(ci, b)].fillna(0)).reindex(d.index)
@@ -267,12 +263,31 @@ def summary_lines(t: pd.DataFrame, rho: pd.DataFrame, over: pd.DataFrame,
                 continue
             if d.empty:
                 continue
-            beyond = (d.abs() > half).sum()
+            beyond.append(f"{name} {int((d.abs() > half).sum())}/{len(d)}")
             k = d.abs().idxmax()
-            lines.append(f"{a} vs {b}, {name}: {beyond} of {len(d)} (road, policy) pairs differ "
-                         f"by more than their combined 95% half-widths; the largest difference "
-                         f"is {k[2]} on {k[1]}: {_pct(w.loc[k, (metric, a)])} vs "
-                         f"{_pct(w.loc[k, (metric, b)])}.")
+            if largest is None or abs(d[k]) > largest[0]:
+                largest = (abs(d[k]), (f"{name} of {k[2]} on {k[1]}: "
+                                      f"{_pct(w.loc[k, (metric, a)])} vs "
+                                      f"{_pct(w.loc[k, (metric, b)])}"))
+        if not parts and not beyond:
+            continue
+        text = f"{a} vs {b}:"
+        if parts:
+            text += f" Spearman rho of the policy orderings (mean over {n_roads} road(s)) " \
+                    + ", ".join(parts) + ";"
+        if agree:
+            text += f" same best policy by reward on {sum(agree)} of {len(agree)} road(s);"
+        if beyond:
+            text += (" rates that differ by more than their combined 95% half-widths: "
+                     + ", ".join(beyond) + f" (largest: {largest[1]})")
+        lines.append(text.rstrip(";") + ".")
+        reward_rho = r[r.metric == "reward_per_step"]["rho"].dropna()
+        if len(reward_rho):
+            scored.append((float(reward_rho.mean()), a, b))
+    if len(scored) > 1:
+        hi, lo = max(scored), min(scored)
+        lines.append(f"Closest policy orderings: {hi[1]} and {hi[2]} (reward rho {hi[0]:+.2f}); "
+                     f"furthest apart: {lo[1]} and {lo[2]} (reward rho {lo[0]:+.2f}).")
     grid = t[t.label == "grid"]
     for metric, name in (("off_paved_rate", "off-paved rate"), ("collision_rate",
                                                                  "collision rate")):
