@@ -11,6 +11,7 @@
   observation), and relative to one raw highway-fast step.
 
 Usage: python benchmarks/bench_highway.py [--steps 1500] [--road road6]
+       python benchmarks/bench_highway.py --transfer --steps 1000 [--mobil]
 """
 
 from __future__ import annotations
@@ -87,11 +88,61 @@ def adapter_run(road, steps: int, observation: str, seed: int = 0) -> dict:
             "overhead_vs_own_highway_env_work": lanegame / highway}
 
 
+def transfer_figures(roads, steps: int, episodes: int, horizon: int, seed: int = 0,
+                     mobil: bool = False) -> dict:
+    """Grid vs highway-env per-step off-paved and collision rates (expert and random policy,
+    ``steps`` decisions in highway-env; the grid's exact long-run rates) and the gap between
+    the grid's exact discounted feature expectations of the expert and highway-env's Monte
+    Carlo estimate (``episodes`` episodes of ``horizon`` decisions, 95% half-width)."""
+    from lanegame.adapters import highway as hw
+    from lanegame.grid import RoadModel, car_space, expert_policy, uniform_policy
+    from lanegame.scenarios import load_road
+
+    opts = hw.HighwayOptions(mobil=mobil)
+    out = {}
+    for name in roads:
+        road = load_road(name)
+        model = RoadModel.from_road(road)
+        pols = {"expert": expert_policy(road.terrain, road.region_length),
+                "random": uniform_policy(road.lanes, road.region_length,
+                                         car_space(road.lanes, road.region_length).size)}
+        row = {}
+        for pname, pol in pols.items():
+            exact = model.long_run_rates(pol)
+            rec = hw.drive_records(road, pol, steps, seed, opts)
+            row[pname] = {"grid_off_paved": exact["off_paved"],
+                          "grid_collisions": exact["collisions"],
+                          "highway_off_paved": float(np.mean(rec.terrain <= 0)),
+                          "highway_collisions": float(rec.collision.mean())}
+        # the grid's exact expectation of the same truncated drive (horizon decisions)
+        mu_grid = np.asarray(model.finite_horizon(pols["expert"], horizon)["features"])
+        demos = hw.demo_features(road, pols["expert"], episodes, horizon, seed + 1, opts)
+        mu_hw = demos.mean(axis=0)
+        half = 1.96 * demos.std(axis=0, ddof=1) / np.sqrt(episodes)
+        row["expert_mu_grid"] = mu_grid.tolist()
+        row["expert_mu_highway"] = mu_hw.tolist()
+        row["expert_mu_highway_halfwidth"] = half.tolist()
+        row["expert_mu_max_abs_gap"] = float(np.max(np.abs(mu_hw - mu_grid)))
+        row["expert_mu_gap_over_halfwidth"] = (np.abs(mu_hw - mu_grid)
+                                               / np.maximum(half, 1e-12)).tolist()
+        out[name] = row
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=1500)
     ap.add_argument("--road", default="road6")
+    ap.add_argument("--transfer", action="store_true",
+                    help="print only the grid-vs-highway transfer figures")
+    ap.add_argument("--mobil", action="store_true", help="transfer figures with MOBIL traffic")
     args = ap.parse_args()
+    if args.transfer:
+        print(json.dumps({"benchmark": "highway_transfer", "mobil": args.mobil,
+                          "steps": args.steps, "episodes": 40, "horizon": 700,
+                          "roads": transfer_figures(["R1", "R3", "road6"], args.steps, 40, 700,
+                                                    mobil=args.mobil)}, indent=1))
+        return
     import highway_env
 
     from lanegame.scenarios import load_road
