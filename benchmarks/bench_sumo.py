@@ -10,7 +10,13 @@ of an episode reset (``simulation.load``). Prints one JSON object.
 - ``slowdown``: bare / adapter (target: at most 2);
 - ``reset_ms``: mean wall time of ``SumoSession.reset`` (load + ego insertion), milliseconds.
 
-Usage: ``python benchmarks/bench_sumo.py [--road road6] [--steps 2000] [--resets 20]``.
+With ``--compare``, also ``grid_vs_sumo``: per-step off-paved and collision rates of the
+expert and the random policy on R1, R3 and road6, exact on the grid (``finite_horizon`` of a
+``--compare-steps`` drive) and measured in SUMO (two drives, seeds 0 and 1, with 95%
+half-widths).
+
+Usage: ``python benchmarks/bench_sumo.py [--road road6] [--steps 2000] [--resets 20]
+[--compare [--compare-steps 1000]]``.
 """
 
 from __future__ import annotations
@@ -22,7 +28,9 @@ import time
 import numpy as np
 
 from lanegame.adapters import sumo as S
+from lanegame.grid.model import RoadModel
 from lanegame.grid.simulator import expert_policy
+from lanegame.grid.space import car_space, uniform_policy
 from lanegame.scenarios import load_road
 
 
@@ -31,6 +39,8 @@ def main() -> None:
     ap.add_argument("--road", default="road6")
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--resets", type=int, default=20)
+    ap.add_argument("--compare", action="store_true")
+    ap.add_argument("--compare-steps", type=int, default=1000)
     args = ap.parse_args()
     road = load_road(args.road)
     policy = expert_policy(road.terrain, road.region_length)
@@ -80,7 +90,7 @@ def main() -> None:
         s.reset(seed=100 + i)
         times.append(time.perf_counter() - t0)
 
-    print(json.dumps({
+    result = {
         "benchmark": "sumo",
         "road": road.name,
         "steps": args.steps,
@@ -94,8 +104,36 @@ def main() -> None:
         "reset_ms": round(1000 * float(np.mean(times)), 2),
         "reset_ms_max": round(1000 * float(np.max(times)), 2),
         "collision_rate": float(rec.collision.mean()),
-        "off_paved_rate": float((rec.terrain < 0).mean()),
-    }))
+        "off_paved_rate": float((rec.terrain <= 0).mean()),
+    }
+    if args.compare:
+        result["grid_vs_sumo"] = compare(args.compare_steps)
+    print(json.dumps(result))
+
+
+def _rate(x: np.ndarray) -> tuple[float, float]:
+    m = float(x.mean())
+    return round(m, 4), round(1.96 * float(np.sqrt(m * (1 - m) / x.size)), 4)
+
+
+def compare(steps: int) -> list[dict]:
+    rows = []
+    for name in ("R1", "R3", "road6"):
+        road = load_road(name)
+        model = RoadModel.from_road(road)
+        C = car_space(road.lanes, road.region_length).size
+        for pname, pol in (("expert", expert_policy(road.terrain, road.region_length)),
+                           ("random", uniform_policy(road.lanes, road.rows, C))):
+            exact = model.finite_horizon(pol, steps)
+            recs = [S.drive_records(road, pol, steps, seed) for seed in (0, 1)]
+            off, off_hw = _rate(np.concatenate([(r.terrain <= 0)[:, 0] for r in recs]))
+            col, col_hw = _rate(np.concatenate([r.collision[:, 0] for r in recs]))
+            rows.append({"road": name, "policy": pname,
+                         "grid_off_paved": round(float(exact["off_paved"]), 4),
+                         "sumo_off_paved": off, "sumo_off_paved_hw95": off_hw,
+                         "grid_collisions": round(float(exact["collisions"]), 4),
+                         "sumo_collisions": col, "sumo_collisions_hw95": col_hw})
+    return rows
 
 
 if __name__ == "__main__":
