@@ -376,7 +376,17 @@ class SumoSession:
     def __init__(self, road: Road, options: SumoOptions | None = None):
         self.road = road
         self.options = options or SumoOptions()
-        self.geometry = self.options.geometry
+        self.geometry = g = self.options.geometry
+        # geometry constants, read every step (Geometry's derived values are properties)
+        self._cell = g.cell_length
+        self._offset = g.window_offset
+        self._row_length = g.row_length
+        self._spawn_dx = g.spawn_dx(road.region_length)
+        self._traffic_step = g.traffic_speed * g.decision_period
+        self._traffic_speed = repr(float(g.traffic_speed))
+        self._wrap_at = self.options.edge_length - 3 * g.row_length - self._spawn_dx
+        self._sumo_lane = [str(grid_to_sumo_lane(k, road.lanes)) for k in range(road.lanes)]
+        self._rows = road.rows
         self.lanes = road.lanes
         self.depth = road.region_length
         self.arrivals = ArrivalProcess.from_road(road)
@@ -432,9 +442,8 @@ class SumoSession:
         t = self.traci
         vid = f"c{self._counter}"
         self._counter += 1
-        t.vehicle.add(vid, _ROUTE, typeID=_CAR_TYPE, departLane=str(grid_to_sumo_lane(
-            grid_lane, self.lanes)), departPos=repr(float(x)),
-            departSpeed=repr(float(self.geometry.traffic_speed)))
+        t.vehicle.add(vid, _ROUTE, typeID=_CAR_TYPE, departLane=self._sumo_lane[grid_lane],
+                      departPos=repr(float(x)), departSpeed=self._traffic_speed)
         self._queued.append(vid)
         return vid
 
@@ -465,7 +474,7 @@ class SumoSession:
         # a car that has passed the window's near edge has left the grid's world (the step
         # in which it could collide is over); removing it now keeps a later lane change of the
         # ego from landing on it
-        near = self.geometry.window_offset
+        near = self._offset
         L = self.lanes
         for vid in list(self._active):
             dx = v.getLanePosition(vid) - self.ego_x
@@ -480,15 +489,15 @@ class SumoSession:
     def observation(self) -> GridObservation:
         """The grid observation ``(lane, row, c)`` now (``common.discretise``); ``dx`` (L,)
         per lane the distance [m] of its nearest car into the window (inf for none)."""
-        L, D, g = self.lanes, self.depth, self.geometry
+        L, D, cell, offset = self.lanes, self.depth, self._cell, self._offset
         lanes = [w[0] for w in self.window.values()]
         xs = [w[1] for w in self.window.values()]
         cars = discretise(self.ego_lane, 0.0, np.array(lanes, dtype=np.int64),
-                          np.array(xs, dtype=np.float64), L, D, g.cell_length, g.window_offset)
+                          np.array(xs, dtype=np.float64), L, D, cell, offset)
         dx = [math.inf] * L
-        top = D * g.cell_length
+        top = D * cell
         for lane, x in zip(lanes, xs):
-            d = x - g.window_offset
+            d = x - offset
             if 0 <= d < top and d < dx[lane]:
                 dx[lane] = d
         return GridObservation(self.ego_lane, self.row, cars, np.array(dx))
@@ -496,12 +505,11 @@ class SumoSession:
     def _spawn(self, ego_x_next: float) -> int:
         """Draw this step's arrival (``ArrivalProcess``) and queue it at the window's far edge
         as seen after the step; returns its grid lane or -1."""
-        g = self.geometry
-        x_new = ego_x_next + g.spawn_dx(self.depth)
+        x_new = ego_x_next + self._spawn_dx
         free = None  # all lanes (the common case: skip building a mask)
-        step = g.traffic_speed * g.decision_period
+        step, cell = self._traffic_step, self._cell - 1e-9
         for lane, dx in self.window.values():  # positions predicted after the step
-            if abs(self.ego_x + dx + step - x_new) < g.cell_length - 1e-9:
+            if abs(self.ego_x + dx + step - x_new) < cell:
                 if free is None:
                     free = np.ones(self.lanes, dtype=bool)
                 free[lane] = False
@@ -556,16 +564,15 @@ class SumoSession:
         """Apply a grid action (0 left, 1 stay, 2 right) and run one decision period; the
         collision flag latches (see :meth:`consume_collision`)."""
         t = self.traci
-        if self.ego_x > self.options.edge_length - 3 * self.geometry.row_length - \
-                self.geometry.spawn_dx(self.depth):
+        if self.ego_x > self._wrap_at:
             self._shift_back()
         target = min(max(self.ego_lane + int(action) - 1, 0), self.lanes - 1)
         if target != self.ego_lane:
             t.vehicle.moveTo(EGO, self._lane_id(target), self.ego_x)
-        self._spawn(self.ego_x + self.geometry.row_length)
+        self._spawn(self.ego_x + self._row_length)
         self._simulation_step()
         self._read()
-        self.row = (self.row + 1) % self.road.rows
+        self.row = (self.row + 1) % self._rows
 
     @property
     def collided(self) -> bool:
