@@ -311,3 +311,16 @@ def test_user_net_with_internal_links(road6_net, tmp_path):
     road = S.discretise_net(out, spawn_probability=0.25)
     np.testing.assert_array_equal(road.terrain, load_road("road6").terrain)
     assert road.name == "user" and road.spawn_probability == 0.25
+
+
+def test_roads_by_name_or_net_and_policy_checks(road6_net):
+    # a road name and the road's own SUMO network drive identically
+    pol = expert_policy(load_road("road6").terrain, D)
+    a = S.drive_records("road6", pol, 40, seed=3)
+    b = S.drive_records(str(road6_net), pol, 40, seed=3)
+    np.testing.assert_array_equal(a.config, b.config)
+    np.testing.assert_array_equal(a.terrain, b.terrain)
+    with pytest.raises(UserError, match="does not fit road"):
+        S.drive_records("R1", pol, 10, seed=0)  # a 15-row policy cannot drive a 5-row road
+    with pytest.raises(UserError, match="does not fit road"):
+        S.drive_records("R1", uniform_policy(4, D, car_space(4, D).size), 10, seed=0)

@@ -66,8 +66,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
+from ..grid.model import GAMMA
 from ..grid.simulator import Records
-from ..grid.space import Policy
+from ..grid.space import Policy, car_space
 from ..scenarios import Road
 from .common import (
     ArrivalProcess,
@@ -599,27 +600,59 @@ def session(road: Road, options: SumoOptions | None = None) -> SumoSession:
 
 
 # --------------------------------------------------------------------------- drives
+def _road(road) -> Road:
+    """A :class:`Road` from a Road, a built-in name or a road file (``.toml``), or a SUMO
+    network whose lanes carry terrain (``.net.xml``, :func:`discretise_net`)."""
+    if isinstance(road, Road):
+        return road
+    if str(road).endswith(".net.xml"):
+        return discretise_net(road)
+    from ..scenarios import load_road
+
+    return load_road(str(road))
+
+
+def _check_policy(road: Road, policy: Policy) -> None:
+    if policy.table.shape[-1] != 3 or policy.lanes != road.lanes or road.rows % policy.period \
+            or policy.table.shape[0] != car_space(road.lanes, road.region_length).size:
+        raise UserError(f"policy {policy.name!r}: table {policy.table.shape} does not fit road "
+                        f"{road.name!r} ({road.rows} rows x {road.lanes} lanes, region length "
+                        f"{road.region_length})")
+
+
 def drive_records(road: Road, policy: Policy, steps: int, seed: int,
                   options: SumoOptions | None = None, progress: bool = False) -> Records:
     """Drive ``policy`` for ``steps`` decisions on ``road`` in SUMO (``common.drive``; a
-    collision is counted and the drive goes on). Returns :class:`Records`, fields (steps, 1)."""
+    collision is counted and the drive goes on). The policy reads
+    ``policy.table[config, lane, row % policy.period]`` on the discretised state; actions are
+    drawn with ``np.random.default_rng(seed)``, SUMO and the arrivals get a child seed. Same
+    seed, same records. Returns :class:`Records`, every field (steps, 1)."""
+    road = _road(road)
+    _check_policy(road, policy)
     s = session(road, options)
     return drive(s, policy, road.terrain, road.region_length, int(steps), int(seed),
                  progress=progress)
 
 
-def _child_seeds(seed: int, n: int) -> list[int]:
-    return [int(x) for x in np.random.SeedSequence(int(seed)).generate_state(n) % (2**31 - 1)]
-
-
 def demo_features(road: Road, policy: Policy, episodes: int, steps: int, seed: int,
-                  options: SumoOptions | None = None) -> np.ndarray:
-    """Discounted feature sums of ``episodes`` SUMO drives (thesis 4.2.1), shape
-    (episodes, k), k = L + 1, in ``feature_names`` order."""
+                  options: SumoOptions | None = None, gamma: float = GAMMA,
+                  progress: bool = False) -> np.ndarray:
+    """Discounted feature sums ``sum_t gamma^t phi_t`` of ``episodes`` SUMO drives of
+    ``steps`` decisions (thesis 4.2.1), each from a fresh reset with its own seed drawn from
+    ``seed``. Returns (episodes, k), k = L + 1, in ``feature_names(L)`` order; its mean over
+    episodes is the Monte Carlo ``mu_E`` (thesis: 500 expert episodes)."""
+    road = _road(road)
+    _check_policy(road, policy)
+    seeds = np.random.default_rng(seed).integers(0, 2**31 - 1, size=int(episodes))
     out = np.empty((int(episodes), road.lanes + 1))
-    for e, s in enumerate(_child_seeds(seed, int(episodes))):
-        out[e] = records_features(drive_records(road, policy, steps, s, options),
-                                  road.terrain)[0]
+    iterator = range(int(episodes))
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc="sumo demos", unit="episode", leave=False)
+    for e in iterator:
+        out[e] = records_features(drive_records(road, policy, steps, int(seeds[e]), options),
+                                  road.terrain, gamma)[0]
     return out
 
 
@@ -633,6 +666,8 @@ def drive_many(road: Road, policy: Policy, steps: int, seeds, workers: int,
     """One :func:`drive_records` per seed, in ``workers`` processes (``spawn`` context: one
     libsumo simulation per process). ``workers <= 1`` drives in this process. Results are in
     ``seeds`` order and do not depend on ``workers``."""
+    road = _road(road)
+    _check_policy(road, policy)
     seeds = [int(s) for s in seeds]
     if workers <= 1 or len(seeds) <= 1:
         return [drive_records(road, policy, steps, s, options) for s in seeds]
@@ -655,6 +690,7 @@ def observed_arrivals(road: Road, steps: int, seed: int,
     inside the window. Returns ``arrived`` (steps,) bool (at least one arrival in that step)
     and ``lanes`` (n,) the grid lanes (0-based) of the arrivals in order (n >= arrived.sum();
     two cars entering in one step both count for the lane distribution)."""
+    road = _road(road)
     s = session(road, options)
     s.reset(seed=int(seed))
     seen = set()
