@@ -408,11 +408,11 @@ class SumoSession:
     def _load(self, seed: int) -> None:
         args = self.options.sumo_args(self.net, seed)
         t = self.traci
-        if not _ACTIVE["started"]:
+        if _ACTIVE["started"] and t.isLoaded():
+            t.load(args)
+        else:  # first simulation of this process (or someone closed it)
             t.start(["sumo", *args])
             _ACTIVE["started"] = True
-        else:
-            t.load(args)
         o, g = self.options, self.geometry
         t.route.add(_ROUTE, [_EDGE])
         t.vehicletype.copy("DEFAULT_VEHTYPE", _EGO_TYPE)
