@@ -260,6 +260,26 @@ def test_demo_features_and_drive_many():
         np.testing.assert_array_equal(rec.collision, S.drive_records(road, pol, 60, s).collision)
 
 
+@pytest.mark.parametrize("sigma,lane_changes", [(0.0, False), (0.9, True)])
+def test_traffic_options_reach_sumo(sigma, lane_changes):
+    s = S.SumoSession(load_road("R1"), S.SumoOptions(sigma=sigma,
+                                                     traffic_lane_changes=lane_changes))
+    s.reset(seed=5)
+    traci = S._libsumo()
+    speeds, modes = [], set()
+    for _ in range(30):
+        s.advance(1)
+        for vid in s.window:
+            speeds.append(traci.vehicle.getSpeed(vid))
+            modes.add(traci.vehicle.getLaneChangeMode(vid))
+    assert traci.vehicle.getLaneChangeMode(S.EGO) == 0
+    assert traci.vehicle.getSpeedMode(S.EGO) == S.EGO_SPEED_MODE
+    if sigma == 0:  # perfect drivers keep the traffic speed exactly
+        assert np.allclose(speeds, G.traffic_speed) and modes == {0}
+    else:  # Krauss dawdling slows some cars; SUMO's default lane-change mode is kept
+        assert min(speeds) < G.traffic_speed - 0.5 and 0 not in modes
+
+
 def test_traffic_options_run():
     # driver imperfection and traffic lane changes (SUMO's own models) still give a drive
     road = load_road("R1")
