@@ -8,6 +8,9 @@ of an episode reset (``simulation.load``). Prints one JSON object.
 - ``adapter_steps_per_s``: full decisions per second of ``drive_records`` (observation,
   discretiser, policy draw, lane move, arrivals, step, collision latch);
 - ``slowdown``: bare / adapter (target: at most 2);
+- ``per_step_us``: where a decision's time goes: ``simulationStep``, the other libsumo calls
+  (vehicle add/remove/moveTo/getters) and lanegame's own Python (drive loop, discretiser,
+  arrivals, records);
 - ``reset_ms``: mean wall time of ``SumoSession.reset`` (load + ego insertion), milliseconds.
 
 With ``--compare``, also ``grid_vs_sumo``: per-step off-paved and collision rates of the
@@ -47,8 +50,9 @@ def main() -> None:
     traci = S._libsumo()
     S.drive_records(road, policy, 50, seed=0)  # warm up: start SUMO, build the net
 
-    # adapter drive, timing simulationStep inside it
+    # adapter drive, timing simulationStep (and the other SUMO calls) inside it
     inner = {"t": 0.0, "n": 0}
+    other = {"t": 0.0}
     real_step = traci.simulationStep
 
     def timed_step(*a):
@@ -57,13 +61,29 @@ def main() -> None:
         inner["t"] += time.perf_counter() - t0
         inner["n"] += 1
 
+    def timed(fn):
+        def call(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                other["t"] += time.perf_counter() - t0
+        return call
+
+    patched = {name: getattr(traci.vehicle, name) for name in (
+        "add", "remove", "moveTo", "getLanePosition", "getLaneIndex", "getIDList",
+        "setLaneChangeMode")}
     traci.simulationStep = timed_step
+    for name, fn in patched.items():
+        setattr(traci.vehicle, name, timed(fn))
     try:
         t0 = time.perf_counter()
         rec = S.drive_records(road, policy, args.steps, seed=1)
         adapter_s = time.perf_counter() - t0
     finally:
         traci.simulationStep = real_step
+        for name, fn in patched.items():
+            setattr(traci.vehicle, name, fn)
     bare_in_run = inner["n"] / inner["t"]
     adapter = args.steps / adapter_s
 
@@ -99,6 +119,11 @@ def main() -> None:
         "bare_loop_cars": round(float(np.mean(cars)), 2),
         "adapter_steps_per_s": round(adapter, 1),
         "slowdown": round(bare_in_run / adapter, 3),
+        "per_step_us": {
+            "simulationStep": round(1e6 * inner["t"] / args.steps, 1),
+            "other_sumo_calls": round(1e6 * other["t"] / args.steps, 1),
+            "lanegame": round(1e6 * (adapter_s - inner["t"] - other["t"]) / args.steps, 1),
+            "total": round(1e6 * adapter_s / args.steps, 1)},
         "slowdown_vs_bare_loop": round(bare_loop / adapter, 3),
         "target_slowdown": 2.0,
         "reset_ms": round(1000 * float(np.mean(times)), 2),
