@@ -149,6 +149,18 @@ def test_collisions_counted_and_steps_spent():
     assert abs(rec.collision.mean() - rates["collisions"]) < 0.06
 
 
+def test_rows_stay_aligned_over_lane_changes_and_crashes():
+    # the random policy changes lanes 2/3 of the time and crashes ~0.1 per step; the ego still
+    # crosses exactly one terrain row per decision (restarts continue at the next row)
+    road = load_road("road6")
+    pol = uniform_policy(5, 5, car_space(5, 5).size)
+    rec = hw.drive_records(road, pol, 300, seed=8)
+    assert rec.collision.sum() > 5
+    np.testing.assert_array_equal(rec.row[:, 0], np.arange(300) % road.rows)
+    np.testing.assert_array_equal(rec.terrain[:, 0],
+                                  road.terrain[rec.row[:, 0], rec.lane[:, 0]].astype(np.float32))
+
+
 def test_determinism_and_expert_safe():
     road = load_road("R3")
     ex = expert_policy(road.terrain, road.region_length)

@@ -5,9 +5,10 @@
 with the scenario's ``L`` lanes and its terrain laid along it: terrain row ``n`` covers
 ``[n * row_length, (n + 1) * row_length)`` metres, cyclically over the road's ``N`` rows
 (:class:`~lanegame.adapters.common.Geometry`). The ego drives at constant speed, faster than the
-traffic, and only changes lanes (``DiscreteMetaAction`` with ``longitudinal=False``: 0 =
-LANE_LEFT, 1 = IDLE, 2 = LANE_RIGHT, the grid's actions; grid lane 1 = highway-env lane 0,
-leftmost, LANE_LEFT decreases the index and is a no-op in lane 0).
+traffic, advances exactly one terrain row per decision, and only changes lanes
+(``DiscreteMetaAction`` with ``longitudinal=False``: 0 = LANE_LEFT, 1 = IDLE, 2 = LANE_RIGHT,
+the grid's actions; grid lane 1 = highway-env lane 0, leftmost, LANE_LEFT decreases the index
+and is a no-op in lane 0).
 
 Traffic keeps coming: the episode starts on an empty road (as the grid's drive does) and after
 every decision period the grid's arrival process (MODEL.md section 1, step 2) may put one car
@@ -243,6 +244,12 @@ class TerrainHighwayEnv(_HighwayEnvFast):
 
     def _simulate(self, action=None) -> None:
         super()._simulate(action)
+        ego = self.vehicle
+        if not ego.crashed:
+            # A lane change turns the ego's heading briefly and costs ~0.28 m of advance in
+            # highway-env; hold the advance at exactly one terrain row per decision so rows
+            # and traffic cells stay aligned with decisions over long drives (as on the grid).
+            ego.position[0] = self._x_decision + self.geometry.row_length
         self._maintain_traffic()
 
     def _maintain_traffic(self) -> None:
