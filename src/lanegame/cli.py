@@ -17,6 +17,7 @@ from .errors import UserError
 # Modules that provide ``register(subparsers)``; each adds its sub-commands.
 _COMMANDS = (
     "lanegame.evaluation.roads",
+    "lanegame.evaluation.basis",
     "lanegame.evaluation.batch",
     "lanegame.evaluation.report",
     "lanegame.evaluation.demo",

@@ -38,6 +38,7 @@ __all__ = [
     "behaviour_cloning",
     "game_value",
     "lpal",
+    "lpal_full",
     "mwal",
     "mwal_regret_bound",
     "projection",
@@ -291,7 +292,8 @@ def projection(model: RoadModel, mu_E: np.ndarray, T: int = 100,
 class LPALResult:
     """``value`` v* the max-min game value; ``policy`` the stationary policy from the optimal
     occupancy ``x`` (C, L, N, 3); ``mu`` (k,) the LP's feature expectations ``sum x phi``;
-    ``seconds``; ``status`` HiGHS's message."""
+    ``seconds``; ``status`` the solver's message; ``upper`` an upper bound on v* (equal to
+    ``value`` for the full LP)."""
 
     value: float
     policy: Policy
@@ -299,6 +301,7 @@ class LPALResult:
     mu: np.ndarray
     seconds: float
     status: str
+    upper: float = float("nan")
 
 
 def transition_matrices(model: RoadModel) -> list[sp.csr_matrix]:
@@ -322,7 +325,66 @@ def action_features(model: RoadModel) -> list[np.ndarray]:
     return out
 
 
-def lpal(model: RoadModel, mu_E: np.ndarray, name: str = "lpal") -> LPALResult:
+def lpal(model: RoadModel, mu_E: np.ndarray, name: str = "lpal", method: str = "columns",
+         tol: float = 1e-7, max_columns: int = 500) -> LPALResult:
+    """LPAL (Syed, Bowling & Schapire 2008): ``v* = max_x min_i (sum x phi_i - mu_E(i))`` over
+    the discounted occupancy polytope, and a stationary policy attaining it.
+
+    ``method="full"``: the LP over all 3S + 1 variables (:func:`lpal_full`); exact but slow
+    on a 5 x 5 region (HiGHS needs minutes). ``method="columns"`` (default): the same LP by
+    Dantzig-Wolfe column generation. The polytope's vertices are the occupancies of
+    deterministic policies, so the LP equals ``max_{lambda in simplex} min_i sum_j lambda_j
+    (mu_j(i) - mu_E(i))`` over all deterministic ``pi_j``. A restricted master over the
+    columns found so far (HiGHS, k + n variables) gives a lower bound and dual feature weights
+    ``w``; the exact best response to ``R = w . phi`` prices a new column and gives the upper
+    bound ``w . (mu_br - mu_E)``. Stops when the bounds meet within ``tol`` (absolute, in
+    feature units). ``value`` is the lower bound (attained by the returned policy)."""
+    if method == "full":
+        return lpal_full(model, mu_E, name)
+    if method != "columns":
+        raise ValueError(f"method must be 'columns' or 'full', got {method!r}")
+    from scipy.optimize import linprog
+
+    started = time.perf_counter()
+    mu_E = np.asarray(mu_E, dtype=np.float64)
+    k = model.n_features
+    responder = ExactResponder(model)
+    iterates: list[Iterate] = []
+    w = np.full(k, 1.0 / k)
+    lower, upper = -np.inf, np.inf
+    lam = np.ones(1)
+    status = "column limit reached"
+    for _ in range(max_columns):
+        it = responder(w)
+        iterates.append(it)
+        upper = min(upper, float(w @ (it.mu - mu_E)))
+        M = np.stack([i.mu for i in iterates], axis=1) - mu_E[:, None]  # (k, n)
+        n = M.shape[1]
+        # variables (lambda (n), v): max v s.t. v - M lambda <= 0, sum lambda = 1
+        res = linprog(np.r_[np.zeros(n), -1.0], A_ub=np.hstack([-M, np.ones((k, 1))]),
+                      b_ub=np.zeros(k), A_eq=np.r_[np.ones(n), 0.0][None, :], b_eq=[1.0],
+                      bounds=[(0, None)] * n + [(None, None)], method="highs")
+        if res.status != 0:
+            raise RuntimeError(f"LPAL master problem failed: {res.message}")
+        lam, lower = np.clip(res.x[:n], 0.0, None), float(-res.fun)
+        lam = lam / lam.sum()
+        w = np.clip(-res.ineqlin.marginals, 0.0, None)
+        w = w / w.sum() if w.sum() > 0 else np.full(k, 1.0 / k)
+        if upper - lower <= tol:
+            status = f"converged: gap {upper - lower:.2e} after {n} columns"
+            break
+    tables = [i.table() for i in iterates]
+    x = np.zeros(model.shape + (N_ACTIONS,))
+    for lw, t in zip(lam, tables):
+        if lw > 0:
+            x += lw * model.occupancy(t)[..., None] * t
+    policy = Policy(stationary_table(x), name, {"learner": "lpal"})
+    mu = model.features_of(x)
+    return LPALResult(lower, policy, x, mu, time.perf_counter() - started, status,
+                      upper)
+
+
+def lpal_full(model: RoadModel, mu_E: np.ndarray, name: str = "lpal") -> LPALResult:
     """LPAL (Syed, Bowling & Schapire 2008): maximise ``v`` over occupancy ``x(s, a) >= 0``
     subject to the Bellman flow ``sum_a x(s,a) - gamma sum_{s',a'} P(s|s',a') x(s',a') =
     rho(s)`` and ``v <= sum_{s,a} x(s,a) phi_i(s,a) - mu_E(i)`` for every feature i; HiGHS via
@@ -354,7 +416,7 @@ def lpal(model: RoadModel, mu_E: np.ndarray, name: str = "lpal") -> LPALResult:
     mu = sum(Phi[a].T @ xa[a] for a in range(N_ACTIONS))
     policy = Policy(stationary_table(x), name, {"learner": "lpal"})
     return LPALResult(float(-res.fun), policy, x, mu, time.perf_counter() - started,
-                      str(res.message))
+                      str(res.message), float(-res.fun))
 
 
 # -- baselines ------------------------------------------------------------------------------------

@@ -1,0 +1,455 @@
+"""``lanegame basis [ROAD ...] --out DIR``: Phase 1, learn one primitive policy per basis road
+from the expert's demonstrations (thesis 4.3, Algorithm 2; MODEL.md section 3).
+
+Each road (default: the ``basis`` suite, R1..R8) is learned independently, in a process pool
+of ``--workers`` processes. The expert (thesis 4.3.1) drives ``--demos`` demonstrations of
+``--demo-steps`` steps; their mean discounted feature sums are the ``mu_E`` the learners see
+(the exact ``mu_E`` of the model is reported beside it). Learners (``--learner``, repeatable or
+a comma list): ``mwal`` (thesis Algorithm 2, best responses ``--solver exact`` on the exact
+model or ``mc``, Monte Carlo control, thesis Algorithm 1), ``lpal`` (one linear program),
+``projection`` (Abbeel & Ng) and ``bc`` (behaviour cloning). The random policy (4.3.2) is
+always evaluated as the baseline.
+
+Writes DIR/policies/<road>.npz (the FIRST learner's stationary policy: the one Phase 2 uses;
+every learner's policy is also in DIR/policies/<learner>/<road>.npz), DIR/basis.csv and
+DIR/basis.parquet (one row per road and learner), DIR/figures/<road>.png (terrain, feature
+expectations of expert, apprentice and random, lane usage and collisions per 100 steps, as
+thesis Figures 4.3-4.11), DIR/figures/<road>_game_value.png (MWAL's game value per iteration)
+and DIR/manifest.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserError
+from ..grid.model import RoadModel
+from ..grid.simulator import expert_policy, simulate_road
+from ..grid.space import Policy, feature_names
+from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
+from ..scenarios import Road, resolve_roads
+
+LEARNERS = ("mwal", "lpal", "projection", "bc")
+SOLVERS = ("exact", "mc")
+DEMO_SOURCES = ("grid", "highway", "sumo")
+COLUMNS = (
+    "road", "learner", "solver", "iterations", "demos", "game_value", "game_value_true",
+    "lpal_value", "expert_game_value", "max_abs_gap",
+    "expert_off_paved", "expert_collisions", "expert_reward",
+    "apprentice_off_paved", "apprentice_collisions", "apprentice_reward",
+    "random_off_paved", "random_collisions", "random_reward", "seconds",
+)
+
+
+@dataclass(frozen=True)
+class BasisConfig:
+    """Settings of one ``lanegame basis`` run.
+
+    learners: learners in order; the first one's policies are DIR/policies/<road>.npz
+    solver: MWAL/projection best responses: "exact" (policy iteration) or "mc" (Algorithm 1)
+    iterations: MWAL/projection iterations T (thesis 100)
+    step_size: MWAL Hedge step: "thesis" beta = 1/(1+sqrt(2 ln k/T)) or "tuned"
+    demos: expert demonstrations [episodes] (thesis 500)
+    demo_steps: their length [steps]; gamma^700 < 1e-3
+    demos_from: backend that drives the demonstrations: grid, highway or sumo
+    mc_episodes, mc_steps, mc_epsilon, mc_batch: Monte Carlo control (thesis 100, 100, 0.01, 1)
+    seed: master seed; road i uses the i-th child of SeedSequence(seed)
+    workers: processes
+    gamma: discount (thesis 0.99)
+    """
+
+    learners: tuple[str, ...] = ("mwal",)
+    solver: str = "exact"
+    iterations: int = 100
+    step_size: str = "thesis"
+    demos: int = 500
+    demo_steps: int = 700
+    demos_from: str = "grid"
+    mc_episodes: int = 100
+    mc_steps: int = 100
+    mc_epsilon: float = 0.01
+    mc_batch: int = 1
+    seed: int = 0
+    workers: int = 1
+    gamma: float = 0.99
+    figures: bool = True
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "basis", help="Phase 1: learn one primitive policy per basis road (MWAL, LPAL, ...)",
+        description=__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("roads", nargs="*", metavar="ROAD",
+                   help="basis road names, suite names or .toml files (default: the basis "
+                        "suite, R1..R8)")
+    p.add_argument("--learner", action="append", metavar="NAME",
+                   help=f"one of {', '.join(LEARNERS)}; repeat or comma-separate for several "
+                        "(default mwal); the first learner's policies are used downstream")
+    p.add_argument("--solver", default="exact", help="best responses: exact or mc")
+    p.add_argument("--iterations", type=int, default=100, metavar="T",
+                   help="MWAL/projection iterations (default 100)")
+    p.add_argument("--step-size", default="thesis",
+                   help="MWAL step: thesis (beta = 1/(1+sqrt(2 ln k/T))) or tuned")
+    p.add_argument("--demos", type=int, default=500, metavar="N",
+                   help="expert demonstrations (default 500)")
+    p.add_argument("--demo-steps", type=int, default=700, metavar="STEPS",
+                   help="steps per demonstration (default 700: gamma^700 < 1e-3)")
+    p.add_argument("--demos-from", default="grid", help="grid (default), highway or sumo")
+    p.add_argument("--mc-episodes", type=int, default=100,
+                   help="Monte Carlo control episodes per iteration (default 100, thesis)")
+    p.add_argument("--mc-steps", type=int, default=100,
+                   help="steps per Monte Carlo control episode (default 100, thesis)")
+    p.add_argument("--mc-epsilon", type=float, default=0.01,
+                   help="epsilon of the epsilon-soft policy (default 0.01, thesis)")
+    p.add_argument("--mc-batch", type=int, default=1,
+                   help="episodes per policy improvement (default 1, Algorithm 1)")
+    p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
+    p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.set_defaults(func=run)
+
+
+def _parse_learners(values) -> tuple[str, ...]:
+    out: list[str] = []
+    for v in values or ["mwal"]:
+        for name in v.split(","):
+            name = name.strip()
+            if name not in LEARNERS:
+                raise UserError(f"--learner: {name!r}: unknown learner (choose from "
+                                f"{', '.join(LEARNERS)})")
+            if name not in out:
+                out.append(name)
+    return tuple(out)
+
+
+def config_from_args(args) -> BasisConfig:
+    learners = _parse_learners(args.learner)
+    for opt, value, choices in (("--solver", args.solver, SOLVERS),
+                                ("--step-size", args.step_size, ("thesis", "tuned")),
+                                ("--demos-from", args.demos_from, DEMO_SOURCES)):
+        if value not in choices:
+            raise UserError(f"{opt}: {value!r}: choose from {', '.join(choices)}")
+    for opt, value in (("--iterations", args.iterations), ("--demos", args.demos),
+                       ("--demo-steps", args.demo_steps), ("--workers", args.workers),
+                       ("--mc-episodes", args.mc_episodes), ("--mc-steps", args.mc_steps),
+                       ("--mc-batch", args.mc_batch)):
+        if value < 1:
+            raise UserError(f"{opt}: {value}: must be a positive integer")
+    if args.demos < 2:
+        raise UserError(f"--demos: {args.demos}: at least 2 demonstrations are needed")
+    if not 0.0 <= args.mc_epsilon <= 1.0:
+        raise UserError(f"--mc-epsilon: {args.mc_epsilon}: must lie in [0, 1]")
+    if "bc" in learners and args.demos_from != "grid":
+        raise UserError(f"--learner: bc: needs state-action records, which only "
+                        f"--demos-from grid provides (got {args.demos_from})")
+    return BasisConfig(learners, args.solver, args.iterations, args.step_size, args.demos,
+                       args.demo_steps, args.demos_from, args.mc_episodes, args.mc_steps,
+                       args.mc_epsilon, args.mc_batch, args.seed, args.workers,
+                       figures=not args.no_figures)
+
+
+# -- the sampler adapter (learning never imports the simulator) ----------------------------------
+class GridSampler:
+    """Adapts :func:`lanegame.grid.simulator.simulate_road` to
+    :class:`lanegame.learning.montecarlo.Sampler`: features per step rebuilt from the records
+    (terrain of the end lane; -1 on a collision, +0.5 otherwise)."""
+
+    def __init__(self, road: Road, gamma: float):
+        self.road, self.gamma = road, gamma
+
+    def __call__(self, table, episodes, steps, rng):
+        from ..learning.montecarlo import Samples
+
+        drive = simulate_road(self.road, Policy(table, "mc"), episodes, steps, rng,
+                              self.gamma, record=True)
+        rec = drive.records
+        L = self.road.lanes
+        feats = np.zeros(rec.lane.shape + (L + 1,))
+        np.put_along_axis(feats, rec.lane[..., None].astype(np.int64),
+                          rec.terrain[..., None].astype(np.float64), axis=-1)
+        feats[..., L] = np.where(rec.collision, -1.0, 0.5)
+        return Samples(rec.config, rec.prev_lane, rec.row, rec.action, feats)
+
+
+def demonstrations(road: Road, expert: Policy, cfg: BasisConfig, rng: np.random.Generator):
+    """Expert demonstrations: (features (E, k) discounted sums, records or None)."""
+    if cfg.demos_from == "grid":
+        drive = simulate_road(road, expert, cfg.demos, cfg.demo_steps, rng, cfg.gamma,
+                              record="bc" in cfg.learners)
+        return drive.features, drive.records
+    import importlib
+
+    try:
+        adapter = importlib.import_module(f"lanegame.adapters.{cfg.demos_from}")
+        demo_features = adapter.demo_features
+    except (ImportError, AttributeError) as exc:
+        raise UserError(f"--demos-from: {cfg.demos_from}: the {cfg.demos_from} adapter is not "
+                        f"available ({exc})") from None
+    seed = int(rng.integers(2**31))
+    feats = np.asarray(demo_features(road, expert, cfg.demos, cfg.demo_steps, seed),
+                       dtype=np.float64)
+    if feats.shape != (cfg.demos, road.lanes + 1):
+        raise UserError(f"--demos-from: {cfg.demos_from}: adapter returned features of shape "
+                        f"{feats.shape}, expected {(cfg.demos, road.lanes + 1)}")
+    return feats, None
+
+
+def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -> dict:
+    """Learn every configured learner on one basis road; returns rows, policies and plot
+    data (picklable, for the process pool)."""
+    from ..learning import apprenticeship as ap
+    from ..learning.montecarlo import MCConfig, MCResponder
+
+    started = time.perf_counter()
+    rng = np.random.default_rng(seed_seq)
+    model = RoadModel.from_road(road, gamma=cfg.gamma)
+    expert = expert_policy(road.terrain, road.region_length)
+    demo_feats, records = demonstrations(road, expert, cfg, rng)
+    mu_E = demo_feats.mean(axis=0)
+    mu_E_true = model.feature_expectations(expert)
+    mu_expert = mu_E_true  # the expert's exact feature expectations
+    random = ap.random_policy(model)
+    mu_random = model.feature_expectations(random)
+    rates = {"expert": model.long_run_rates(expert), "random": model.long_run_rates(random)}
+    t0 = time.perf_counter()
+    lp = ap.lpal(model, mu_E)
+    lp_seconds = time.perf_counter() - t0
+    base_seconds = time.perf_counter() - started - lp_seconds
+
+    def responder():
+        if cfg.solver == "exact":
+            return ap.ExactResponder(model)
+        mc = MCConfig(cfg.mc_episodes, cfg.mc_steps, cfg.mc_epsilon, cfg.mc_batch,
+                      mu_episodes=100, mu_steps=cfg.demo_steps)
+        return MCResponder(GridSampler(road, cfg.gamma), model.shape, cfg.gamma, mc, rng)
+
+    rows, policies, curves, mus = [], {}, {}, {}
+    for learner in cfg.learners:
+        t0 = time.perf_counter()
+        extra: dict = {}
+        iterations = 0
+        if learner == "mwal":
+            res = ap.mwal(model, mu_E, cfg.iterations, responder(), cfg.step_size,
+                          progress=progress, name=f"mwal:{road.name}")
+            policy, iterations = res.policy, cfg.iterations
+            curves["mwal"] = res.game_values
+            extra = {"game_values": res.game_values.tolist(), "step_size": cfg.step_size}
+        elif learner == "projection":
+            res = ap.projection(model, mu_E, cfg.iterations, responder(), progress=progress,
+                                name=f"projection:{road.name}")
+            policy, iterations = res.policy, len(res.mixture)
+            extra = {"game_values": res.game_values.tolist(),
+                     "mixture_weights": res.mixture.weights.tolist()}
+        elif learner == "lpal":
+            policy = lp.policy
+        else:
+            policy = ap.behaviour_cloning(records.config, records.prev_lane, records.row,
+                                          records.action, model.n_configs, model.lanes,
+                                          model.rows)
+        seconds = time.perf_counter() - t0 + (lp_seconds if learner == "lpal" else 0.0)
+        mu = model.feature_expectations(policy)
+        mus[learner] = mu
+        rate = model.long_run_rates(policy)
+        solver = {"lpal": "lp", "bc": "counts"}.get(learner, cfg.solver)
+        row = {"road": road.name, "learner": learner, "solver": solver,
+               "iterations": iterations, "demos": cfg.demos,
+               "game_value": ap.game_value(mu, mu_E),
+               "game_value_true": ap.game_value(mu, mu_E_true),
+               "lpal_value": lp.value,
+               "expert_game_value": ap.game_value(mu_expert, mu_E),
+               "max_abs_gap": float(np.max(np.abs(mu - mu_E)))}
+        for who, r in (("expert", rates["expert"]), ("apprentice", rate),
+                       ("random", rates["random"])):
+            for key in ("off_paved", "collisions", "reward"):
+                row[f"{who}_{key}"] = float(r[key])
+        row["seconds"] = seconds + base_seconds
+        rows.append(row)
+        meta = {"road": road.name, "learner": learner, "solver": solver,
+                "iterations": iterations, "demos": cfg.demos, "mu": mu.tolist(),
+                "mu_E": mu_E.tolist(), "mu_E_true": mu_E_true.tolist(),
+                "game_value": row["game_value"], "lpal_value": lp.value,
+                "features": list(feature_names(road.lanes)), **extra}
+        policies[learner] = (policy.table, meta)
+    first = policies[cfg.learners[0]][0]
+    fh = {"expert": model.finite_horizon(expert, 100),
+          "apprentice": model.finite_horizon(first, 100),
+          "random": model.finite_horizon(random, 100)}
+    plot = {"mu": {"expert": mu_expert, "apprentice": mus[cfg.learners[0]],
+                   "random": mu_random},
+            "lane_share": {k: v["lane_share"] for k, v in fh.items()},
+            "collisions": {k: v["lane_collisions"] for k, v in fh.items()},
+            "mu_E": mu_E, "lpal_value": lp.value,
+            "expert_game_value": ap.game_value(mu_expert, mu_E), "curves": curves}
+    return {"road": road, "rows": rows, "policies": policies, "plot": plot,
+            "mu_E": mu_E, "mu_E_true": mu_E_true}
+
+
+# -- figures -------------------------------------------------------------------------------------
+_COLOURS = {"expert": "tab:red", "apprentice": "tab:green", "random": "tab:blue"}
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    return buf.getvalue()
+
+
+def road_figure(road: Road, plot: dict, learner: str) -> bytes:
+    """Thesis Figures 4.3-4.11: (a) terrain, (b) feature expectations of expert, apprentice and
+    random, (c) lane usage and collisions per lane in a 100-step drive (exact expectations)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from .figures import draw_terrain
+
+    fig = Figure(figsize=(13, 3.8), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 3, gridspec_kw={"width_ratios": [0.8, 1.6, 1.6]})
+    draw_terrain(axes[0], road, f"(a) {road.name}")
+    names = feature_names(road.lanes)
+    x = np.arange(len(names))
+    labels = {"expert": "expert", "apprentice": f"apprentice ({learner})", "random": "random"}
+    for j, who in enumerate(("expert", "apprentice", "random")):
+        axes[1].bar(x + (j - 1) * 0.27, plot["mu"][who], 0.27, color=_COLOURS[who],
+                    label=labels[who])
+    axes[1].set_xticks(x, names, rotation=20)
+    axes[1].axhline(0, color="black", linewidth=0.6)
+    axes[1].set_ylabel("feature expectation mu")
+    axes[1].set_title("(b) feature expectations")
+    axes[1].legend(fontsize=8)
+    lanes = np.arange(road.lanes)
+    ax = axes[2]
+    for j, who in enumerate(("expert", "apprentice", "random")):
+        ax.bar(lanes + (j - 1) * 0.27, 100 * plot["lane_share"][who], 0.27,
+               color=_COLOURS[who], alpha=0.8, label=f"{labels[who]}")
+        ax.bar(lanes + (j - 1) * 0.27, 100 * plot["collisions"][who], 0.27, color="black",
+               alpha=0.9)
+    ax.set_xticks(lanes, [str(k + 1) for k in lanes])
+    ax.set_xlabel("lane (black: collisions)")
+    ax.set_ylabel("steps in 100")
+    ax.set_title("(c) lane usage and collisions")
+    ax.legend(fontsize=8)
+    return _png(fig)
+
+
+def game_value_figure(road: Road, plot: dict, title: str) -> bytes:
+    """MWAL's game value of the running mixture per iteration, beside v* and the expert's."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6, 3.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    for label, curve in plot["curves"].items():
+        ax.plot(np.arange(1, len(curve) + 1), curve, label=label)
+    ax.axhline(plot["lpal_value"], color="black", linestyle="--", label="v* (LPAL)")
+    ax.axhline(plot["expert_game_value"], color="tab:red", linestyle=":", label="expert")
+    ax.set_xscale("log")
+    ax.set_xlabel("iteration t")
+    ax.set_ylabel("game value min_i (mu - mu_E)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    return _png(fig)
+
+
+# -- the command ---------------------------------------------------------------------------------
+def _resolve(items: list[str]) -> list[Road]:
+    roads = resolve_roads(items or ["basis"])
+    seen: dict[str, Road] = {}
+    out = []
+    for road in roads:
+        if road.name in seen:
+            if seen[road.name] != road:
+                raise UserError(f"{road.source}: name: {road.name!r} is also the name of a "
+                                f"different road in {seen[road.name].source}")
+            continue
+        if road.n_regions != 1:
+            raise UserError(f"{road.source}: terrain: {road.name} has {road.n_regions} "
+                            f"regions; a basis road is one region of {road.region_length} rows")
+        seen[road.name] = road
+        out.append(road)
+    return out
+
+
+def run_basis(roads: list[Road], cfg: BasisConfig, out: Path, progress: bool = True) -> list:
+    """Learn all roads (process pool when ``cfg.workers > 1``); returns the per-road results
+    in the order of ``roads``."""
+    from tqdm import tqdm
+
+    seeds = np.random.SeedSequence(cfg.seed).spawn(len(roads))
+    results: dict[str, dict] = {}
+    bar = tqdm(total=len(roads), desc="basis roads", unit="road", disable=not progress)
+    if cfg.workers == 1 or len(roads) == 1:
+        for road, ss in zip(roads, seeds):
+            results[road.name] = learn_road(road, cfg, ss, progress=progress)
+            bar.update()
+    else:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("fork")
+        with ProcessPoolExecutor(max_workers=min(cfg.workers, len(roads)),
+                                 mp_context=ctx) as pool:
+            futures = {pool.submit(learn_road, road, cfg, ss): road.name
+                       for road, ss in zip(roads, seeds)}
+            for fut in as_completed(futures):
+                results[futures[fut]] = fut.result()
+                bar.update()
+    bar.close()
+    return [results[r.name] for r in roads]
+
+
+def write_outputs(results: list, cfg: BasisConfig, out: Path):
+    import pandas as pd
+
+    rows = [row for res in results for row in res["rows"]]
+    table = pd.DataFrame(rows, columns=list(COLUMNS))
+    for res in results:
+        road = res["road"]
+        for j, (learner, (tab, meta)) in enumerate(res["policies"].items()):
+            pol = Policy(tab, f"{road.name}:{learner}", {})
+            if j == 0:
+                pol.save(out / "policies" / f"{road.name}.npz", **meta)
+            pol.save(out / "policies" / learner / f"{road.name}.npz", **meta)
+        if cfg.figures:
+            atomic_write_bytes(out / "figures" / f"{road.name}.png",
+                               road_figure(road, res["plot"], cfg.learners[0]))
+            if res["plot"]["curves"]:
+                atomic_write_bytes(out / "figures" / f"{road.name}_game_value.png",
+                                   game_value_figure(road, res["plot"],
+                                                     f"{road.name}: MWAL ({cfg.solver}, "
+                                                     f"{cfg.step_size} step)"))
+    atomic_write_text(out / "basis.csv", table.to_csv(index=False))
+    buf = io.BytesIO()
+    table.to_parquet(buf, index=False)
+    atomic_write_bytes(out / "basis.parquet", buf.getvalue())
+    return table
+
+
+def run(args: argparse.Namespace) -> int:
+    started = time.time()
+    cfg = config_from_args(args)
+    roads = _resolve(args.roads)
+    out = prepare_output_dir(args.out, "--out")
+    results = run_basis(roads, cfg, out)
+    table = write_outputs(results, cfg, out)
+    extra = {"roads": [r.name for r in roads],
+             "mu_E": {r["road"].name: r["mu_E"] for r in results},
+             "mu_E_true": {r["road"].name: r["mu_E_true"] for r in results},
+             "policies": "policies/<road>.npz: first learner " + cfg.learners[0]}
+    write_manifest(out, "basis", asdict(cfg), cfg.seed, started, json.loads(json.dumps(
+        extra, default=lambda v: v.tolist())))
+    cols = ["road", "learner", "game_value", "lpal_value", "expert_game_value",
+            "apprentice_reward", "expert_reward", "random_reward", "seconds"]
+    print(table[cols].to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+    print(f"wrote {out}/basis.csv, basis.parquet, policies/, figures/, manifest.json")
+    return 0
