@@ -1,5 +1,35 @@
-"""Phase 1 learners: Hedge, MWAL (thesis Algorithm 2), LPAL, projection, behaviour cloning."""
+"""Phase 1 learners (MODEL.md section 3): Hedge, exact best responses, MWAL (thesis
+Algorithm 2), LPAL, projection, behaviour cloning, the random baseline, and Monte Carlo control
+(thesis Algorithm 1). Learners see the model contract and a sampler, never a simulator."""
 
+from .apprenticeship import (
+    STEP_SIZES,
+    ApprenticeResult,
+    ExactResponder,
+    Iterate,
+    LPALResult,
+    Mixture,
+    Responder,
+    behaviour_cloning,
+    game_value,
+    lpal,
+    lpal_full,
+    mwal,
+    mwal_regret_bound,
+    projection,
+    random_policy,
+    stationary_policy,
+    stationary_table,
+)
 from .hedge import hedge_beta_from_eta, hedge_regret_bound, hedge_update, thesis_beta
+from .montecarlo import MCConfig, MCResponder, Sampler, Samples, mc_control
+from .planning import BestResponse, best_response, deterministic_table
 
-__all__ = ["hedge_beta_from_eta", "hedge_regret_bound", "hedge_update", "thesis_beta"]
+__all__ = [
+    "STEP_SIZES", "ApprenticeResult", "BestResponse", "ExactResponder", "Iterate",
+    "LPALResult", "MCConfig", "MCResponder", "Mixture", "Responder", "Sampler", "Samples",
+    "behaviour_cloning", "best_response", "deterministic_table", "game_value",
+    "hedge_beta_from_eta", "hedge_regret_bound", "hedge_update", "lpal", "lpal_full",
+    "mc_control", "mwal", "mwal_regret_bound", "projection", "random_policy",
+    "stationary_policy", "stationary_table", "thesis_beta",
+]

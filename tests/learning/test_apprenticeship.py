@@ -1,0 +1,139 @@
+"""Phase 1 learners on a tiny road (3 lanes, D = 3: 34 car configurations, 306 states), where
+the full LP is cheap: LPAL by column generation equals the full LP, MWAL's game value
+approaches v*, the occupancy conversion keeps the mixture's feature expectations, policy
+iteration is optimal, behaviour cloning copies the demonstrations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lanegame.grid import RoadModel, expert_policy, simulate_road
+from lanegame.learning import (
+    behaviour_cloning,
+    best_response,
+    game_value,
+    lpal,
+    mwal,
+    mwal_regret_bound,
+    projection,
+    random_policy,
+    stationary_policy,
+)
+from lanegame.learning.planning import deterministic_table
+from lanegame.scenarios import road_from_toml_text
+
+TINY = ('name = "tiny"\nlanes = 3\nregion_length = 3\nspawn_probability = 0.5\n'
+        'terrain = """\n#..\n.#.\n..#\n"""\n')
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    road = road_from_toml_text(TINY, "<tiny>")
+    model = RoadModel.from_road(road)
+    expert = expert_policy(road.terrain, road.region_length)
+    return road, model, expert
+
+
+@pytest.fixture(scope="module")
+def mu_E(tiny):
+    # a noisy estimate, as the learners see it: v* is then not simply 0
+    _, model, expert = tiny
+    return model.feature_expectations(expert) + np.array([0.3, -0.4, 0.2, -0.1])
+
+
+def test_best_response_is_optimal(tiny):
+    _, model, _ = tiny
+    w = np.array([0.1, 0.4, 0.2, 0.3])
+    br = best_response(model, w)
+    R = model.reward(w)
+    Q = model.q_values(br.values, R)
+    # Bellman optimality: no action improves on the policy's own value anywhere
+    np.testing.assert_allclose(Q.max(axis=-1), br.values, atol=1e-9)
+    # and value iteration from scratch reaches the same optimal values
+    V = np.zeros(model.shape)
+    for _ in range(3000):
+        V = model.q_values(V, R).max(axis=-1)
+    np.testing.assert_allclose(V, br.values, atol=1e-8)
+
+
+def test_lpal_columns_equal_full_lp(tiny, mu_E):
+    _, model, _ = tiny
+    full = lpal(model, mu_E, method="full")
+    cols = lpal(model, mu_E)
+    assert cols.value == pytest.approx(full.value, abs=1e-7)
+    assert cols.upper - cols.value <= 1e-7
+    # the returned stationary policy attains v*
+    assert game_value(model.feature_expectations(cols.policy), mu_E) == pytest.approx(
+        cols.value, abs=1e-7)
+    assert game_value(model.feature_expectations(full.policy), mu_E) == pytest.approx(
+        full.value, abs=1e-6)
+
+
+def test_expert_and_random_never_beat_v_star(tiny, mu_E):
+    _, model, expert = tiny
+    v = lpal(model, mu_E).value
+    assert game_value(model.feature_expectations(expert), mu_E) <= v + 1e-9
+    assert game_value(model.feature_expectations(random_policy(model)), mu_E) <= v + 1e-9
+
+
+def test_mwal_approaches_lpal(tiny, mu_E):
+    _, model, _ = tiny
+    v = lpal(model, mu_E).value
+    gaps = {}
+    for step, T in (("thesis", 100), ("thesis", 1000), ("tuned", 1000)):
+        res = mwal(model, mu_E, T, step_size=step)
+        gv = game_value(res.mu, mu_E)
+        assert gv <= v + 1e-6  # nobody beats the max-min value
+        assert v - gv <= mwal_regret_bound(model.n_features, T, model.gamma)
+        gaps[step, T] = v - gv
+    assert gaps["thesis", 1000] < gaps["thesis", 100]
+    assert gaps["tuned", 1000] < 0.05  # the tuned step gets close
+    assert gaps["tuned", 1000] < gaps["thesis", 1000]
+
+
+def test_stationary_policy_keeps_mixture_feature_expectations(tiny, mu_E):
+    _, model, _ = tiny
+    res = mwal(model, mu_E, 40, step_size="tuned")
+    assert len({a.tobytes() for a in res.mixture.actions}) > 1  # a genuine mixture
+    np.testing.assert_allclose(res.mu, res.mixture.feature_expectations(model), atol=1e-8)
+    np.testing.assert_allclose(res.mu, res.iterate_mu.mean(axis=0), atol=1e-8)
+    # per-state mixing instead would not preserve them in general
+    tables = [res.mixture.table(i) for i in range(len(res.mixture))]
+    pol = stationary_policy(model, tables, res.mixture.weights)
+    np.testing.assert_allclose(model.feature_expectations(pol), res.mu, atol=1e-8)
+
+
+def test_projection_mixture_and_distance(tiny, mu_E):
+    _, model, _ = tiny
+    res = projection(model, mu_E, 30)
+    np.testing.assert_allclose(res.mu, res.mixture.feature_expectations(model), atol=1e-8)
+    assert res.mixture.weights.sum() == pytest.approx(1.0)
+    first = np.linalg.norm(res.iterate_mu[0] - mu_E)
+    assert res.info["distance"] < first  # projection moved towards mu_E
+    assert game_value(res.mu, mu_E) <= lpal(model, mu_E).value + 1e-6
+
+
+def test_behaviour_cloning_copies_visited_states(tiny):
+    road, model, expert = tiny
+    drive = simulate_road(road, expert, 50, 200, np.random.default_rng(1), record=True)
+    rec = drive.records
+    bc = behaviour_cloning(rec.config, rec.prev_lane, rec.row, rec.action, model.n_configs,
+                           model.lanes, model.rows)
+    visited = np.zeros(model.shape, bool)
+    visited[rec.config, rec.prev_lane, rec.row] = True
+    det = (expert.table.max(axis=-1) == 1.0) & visited
+    np.testing.assert_array_equal(bc.table[det], expert.table[det])
+    np.testing.assert_allclose(bc.table[~visited], 1.0 / 3.0)
+    assert (~visited).any()
+
+
+def test_random_policy_is_uniform(tiny):
+    _, model, _ = tiny
+    t = model.table(random_policy(model))
+    np.testing.assert_allclose(t, 1.0 / 3.0)
+
+
+def test_deterministic_table_epsilon_soft():
+    t = deterministic_table(np.array([0, 2], dtype=np.int8), 0.3)
+    np.testing.assert_allclose(t, [[0.8, 0.1, 0.1], [0.1, 0.1, 0.8]])
