@@ -128,10 +128,11 @@ def test_suite_without_batch_is_refused(tmp_path):
 
 def test_shipped_suites_plan():
     thesis = plan_tasks(load_suite("thesis"))
-    kinds = [t.kind for t in thesis]
-    assert kinds.count("basis") == 1  # learned once, shared by all 11 roads
+    basis = [t for t in thesis if t.kind == "basis"]
+    # each primitive learned once (one task per basis road), shared by all 11 roads
+    assert [t.road for t in basis] == [f"R{i}" for i in range(1, 9)]
     evals = [t for t in thesis if t.kind == "evaluate"]
-    assert len(evals) == 11 and all(t.depends == (thesis[0].id,) for t in evals)
+    assert len(evals) == 11 and all(t.depends == tuple(b.id for b in basis) for t in evals)
     compare = plan_tasks(load_suite("compare"), quick=True)
     cal = [t for t in compare if t.kind == "calibrate"]
     assert sorted(t.backend for t in cal) == ["highway", "sumo"]
@@ -361,8 +362,8 @@ def test_baseline_on_sumo_with_calibrated_grid(tmp_path):
     assert set(t.index.get_level_values(0)) == {"grid", "sumo", "grid-calibrated"}
     assert t.loc[("grid-calibrated", "random"), "calibrated_on"] == "sumo"
     assert np.isnan(t.loc[("sumo", "expert"), "exact_collision_rate"])
-    cal = json.loads((tmp_path / "o" / "calibration" / "sumo-s0" / "calibration.json")
-                     .read_text())
+    (cal_file,) = (tmp_path / "o" / "calibration").glob("sumo-s0-*/calibration.json")
+    cal = json.loads(cal_file.read_text())
     road = load_road("R2").with_traffic(cal["spawn_probability"], cal["lane_weights"])
     C = car_space(road.lanes, road.region_length).size
     exact = RoadModel.from_road(road).long_run_rates(uniform_policy(road.lanes, road.rows, C))

@@ -6,7 +6,7 @@ A suite file (:mod:`lanegame.scenarios`) declares a batch in its ``[batch]`` tab
     [batch]
     kind = "evaluate"           # task kind (below)
     backends = ["grid", "highway", "sumo", "grid-calibrated"]
-    learners = ["mwal"]         # phase-1 learners; one basis task per learner and seed
+    learners = ["mwal"]         # phase-1 learners; one basis task per basis road, learner, seed
     seeds = [0]                 # one task per seed (default [0])
     calibrate = ["highway", "sumo"]  # simulators whose traffic calibrates "grid-calibrated"
     [batch.settings]            # passed to every task; a list sweeps (one task per value)
@@ -18,10 +18,12 @@ A suite file (:mod:`lanegame.scenarios`) declares a batch in its ``[batch]`` tab
 The batch is the product roads x backends x learners x seeds x settings: one *task* per cell
 (:class:`TaskSpec`, a frozen, picklable dataclass), run by the module-level
 :func:`run_task` ``(spec, out_dir) -> path of its result file``. Work shared by many cells is a
-dependency task run once and cached on disk: the basis of one learner (``basis`` tasks,
-``DIR/basis/<learner>-s<seed>/policies/<road>.npz``) and the traffic calibration of one
-simulator (``calibrate`` tasks, ``DIR/calibration/<backend>-s<seed>/calibration.json``), which
-feeds the ``grid-calibrated`` rows (column ``calibrated_on``).
+dependency task run once and cached on disk: the primitives of one learner (one ``basis`` task
+per basis road, ``DIR/basis/<learner>-s<seed>[-<hash>]/policies/<road>.npz``) and the traffic
+calibration on one simulator (``calibrate`` tasks,
+``DIR/calibration/<backend>-s<seed>[-<hash>]/calibration.json``), which feeds the
+``grid-calibrated`` rows (column ``calibrated_on``). ``<hash>`` names the basis (calibration)
+settings when the suite sets any, so a sweep over them keeps each version apart.
 
 Task kinds: ``evaluate`` (basis -> composition -> drives on a backend; thesis 4.5, MODEL.md
 section 5), ``baseline`` (the expert, random and keep-lane policies on any backend: no
@@ -85,6 +87,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import UserError
+from ..grid.space import Policy
 from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
 from ..scenarios import Suite, load_road, load_suite
 
@@ -113,7 +116,7 @@ TASK_COLUMNS = ("task", "kind", "learner", "seed", "calibrated_on")
 SIMULATORS = ("highway", "sumo")
 BACKENDS = ("grid", *SIMULATORS, "grid-calibrated")
 # Settings read by the dependency tasks; a sweep over any other setting shares their results.
-BASIS_SETTINGS = ("basis_iterations", "demos", "solver", "demos_from")
+BASIS_SETTINGS = ("basis_iterations", "demos", "demo_steps", "solver", "demos_from")
 CALIBRATE_SETTINGS = ("calibration_steps", "calibration_episodes")
 DEFAULT_SETTINGS = {"steps": 4500, "replicates": 20}
 
@@ -188,12 +191,22 @@ def _result_path(out_dir: Path, spec: TaskSpec) -> Path:
     return out_dir / "tasks" / f"{spec.id}.csv"
 
 
-def _basis_dir(out_dir: Path, learner: str, seed: int) -> Path:
-    return out_dir / "basis" / f"{learner}-s{seed}"
+def _suffix(spec: TaskSpec, names: tuple[str, ...]) -> str:
+    chosen = [(k, v) for k, v in spec.settings if k in names]
+    if not chosen:
+        return ""
+    return "-" + hashlib.sha1(json.dumps(chosen).encode()).hexdigest()[:6]
 
 
-def _calibration_path(out_dir: Path, backend: str, seed: int) -> Path:
-    return out_dir / "calibration" / f"{backend}-s{seed}" / "calibration.json"
+def _basis_dir(out_dir: Path, spec: TaskSpec) -> Path:
+    """Where the basis of ``spec``'s learner, seed and basis settings lives."""
+    return out_dir / "basis" / f"{spec.learner}-s{spec.seed}{_suffix(spec, BASIS_SETTINGS)}"
+
+
+def _calibration_path(out_dir: Path, spec: TaskSpec, backend: str) -> Path:
+    """The calibration on ``backend`` for ``spec``'s seed and calibration settings."""
+    name = f"{backend}-s{spec.seed}{_suffix(spec, CALIBRATE_SETTINGS)}"
+    return out_dir / "calibration" / name / "calibration.json"
 
 
 def _write_rows(path: Path, rows: list[dict]) -> Path:
@@ -269,7 +282,7 @@ def _baseline_policies(road, names: tuple[str, ...]) -> list:
 
 
 def _calibrated_road(road, out_dir: Path, spec: TaskSpec):
-    cal = json.loads(_calibration_path(out_dir, spec.calibrated_on, spec.seed).read_text())
+    cal = json.loads(_calibration_path(out_dir, spec, spec.calibrated_on).read_text())
     return road.with_traffic(cal["spawn_probability"], cal["lane_weights"])
 
 
@@ -328,18 +341,33 @@ def _require(module: str, what: str):
 
 
 def _run_basis(spec: TaskSpec, out_dir: Path) -> Path:
-    """Phase 1 (thesis Algorithm 2): one primitive per basis road, learned once per learner and
-    seed, into ``DIR/basis/<learner>-s<seed>/policies/<road>.npz``."""
+    """Phase 1 (thesis Algorithm 2) on one basis road ``spec.road`` with learner
+    ``spec.learner``: ``lanegame.evaluation.basis.learn_road``, seeded as ``lanegame basis
+    --seed S`` seeds that road (the road's child of ``SeedSequence(S)`` in the basis list
+    ``spec.roads``), so the primitives equal those of ``lanegame basis``. Writes
+    ``DIR/basis/<learner>-s<seed>/policies/<road>.npz`` (what Phase 2 reads) and returns the
+    road's row of ``basis.csv`` (``rows/<road>.csv``)."""
     basis = _require("lanegame.evaluation.basis", "a basis task")
-    target = _basis_dir(out_dir, spec.learner, spec.seed)
-    kwargs = {k: v for k, v in spec.settings if k in BASIS_SETTINGS}
-    return Path(basis.batch_basis(list(spec.roads), spec.learner, spec.seed, target, **kwargs))
+    target = _basis_dir(out_dir, spec)
+    names = {"basis_iterations": "iterations", "demos": "demos", "solver": "solver",
+             "demos_from": "demos_from", "demo_steps": "demo_steps"}
+    kwargs = {names[k]: v for k, v in spec.settings if k in names}
+    cfg = basis.BasisConfig(learners=(spec.learner,), seed=spec.seed, workers=1, figures=False,
+                            **kwargs)
+    roads = list(spec.roads)
+    seed_seq = np.random.SeedSequence(spec.seed).spawn(len(roads))[roads.index(spec.road)]
+    road = load_road(spec.road)
+    result = basis.learn_road(road, cfg, seed_seq)
+    table, meta = result["policies"][spec.learner]
+    Policy(table, f"{road.name}:{spec.learner}", {}).save(
+        target / "policies" / f"{road.name}.npz", **meta)
+    return _write_rows(target / "rows" / f"{road.name}.csv", result["rows"])
 
 
 def _run_calibrate(spec: TaskSpec, out_dir: Path) -> Path:
     """Grid traffic parameters estimated from a simulator's arrivals -> calibration.json."""
     calibrate = _require("lanegame.evaluation.calibrate", "a calibrate task")
-    path = _calibration_path(out_dir, spec.backend, spec.seed)
+    path = _calibration_path(out_dir, spec, spec.backend)
     kwargs = {k: v for k, v in spec.settings if k in CALIBRATE_SETTINGS}
     return Path(calibrate.batch_calibrate(list(spec.roads), spec.backend, spec.seed, path,
                                           **kwargs))
@@ -349,11 +377,11 @@ def _run_evaluate(spec: TaskSpec, out_dir: Path) -> Path:
     """Compose on one road with the learner's basis and drive composite and primitives on the
     backend (thesis 4.5); rows with :data:`METRIC_COLUMNS`."""
     evaluate = _require("lanegame.evaluation.evaluate", "an evaluate task")
-    basis_dir = _basis_dir(out_dir, spec.learner, spec.seed)
+    basis_dir = _basis_dir(out_dir, spec)
     calibrated = None
     backend = spec.backend
     if backend == "grid-calibrated":
-        calibrated = _calibration_path(out_dir, spec.calibrated_on, spec.seed)
+        calibrated = _calibration_path(out_dir, spec, spec.calibrated_on)
         backend = "grid"
     kwargs = {k: v for k, v in spec.settings
               if k not in BASIS_SETTINGS and k not in CALIBRATE_SETTINGS}
@@ -463,10 +491,10 @@ def plan_tasks(suite: Suite, quick: bool = False) -> list[TaskSpec]:
 
     for seed, learner, cell in itertools.product(seeds, learners, cells):
         deps: tuple[str, ...] = ()
-        if kind == "evaluate":
-            deps = (add(TaskSpec("basis", "", "", learner, seed,
-                                 _settings_tuple(cell, lambda k: k in BASIS_SETTINGS),
-                                 roads=suite.basis)),)
+        if kind == "evaluate":  # one task per basis road, shared by every evaluation
+            deps = tuple(add(TaskSpec("basis", b, "", learner, seed,
+                                      _settings_tuple(cell, lambda k: k in BASIS_SETTINGS),
+                                      roads=suite.basis)) for b in suite.basis)
         for road, backend in itertools.product(suite.roads, backends):
             on = calibrate if backend == "grid-calibrated" else [""]
             for sim in on:
