@@ -94,7 +94,10 @@ def mc_control(sampler: Sampler, weights: np.ndarray, shape: tuple[int, int, int
     ``shape`` (C, L, R): the policy's states (R rows, the period). Starts from a uniformly
     random deterministic policy (made epsilon-soft); after every ``config.batch`` episodes,
     Q(s, a) is the mean first-visit return and each visited state turns greedy (ties broken at
-    random). Returns ``actions`` (C, L, R) int8, ``Q`` (C, L, R, 3), ``counts`` (C, L, R, 3).
+    random). Algorithm 1's "Q arbitrary" is taken optimistic for untried pairs,
+    ``sum_i |w_i| / (1 - gamma)`` (an upper bound on any return, features in [-1, 1]), so each
+    action of a visited state is tried once before the greedy choice settles: with Q = 0 and
+    epsilon = 0.01 an untried action is almost never tried. Returns ``actions`` (C, L, R) int8, ``Q`` (C, L, R, 3), ``counts`` (C, L, R, 3).
     """
     C, L, R = shape
     n_sa = C * L * R * N_ACTIONS
@@ -102,6 +105,7 @@ def mc_control(sampler: Sampler, weights: np.ndarray, shape: tuple[int, int, int
     actions = rng.integers(0, N_ACTIONS, size=shape).astype(np.int8)
     q_sum = np.zeros(n_sa)
     counts = np.zeros(n_sa)
+    q0 = float(np.abs(w).sum()) / (1.0 - gamma)
     done = 0
     while done < config.episodes:
         E = min(config.batch, config.episodes - done)
@@ -118,11 +122,11 @@ def mc_control(sampler: Sampler, weights: np.ndarray, shape: tuple[int, int, int
         counts += np.bincount(sa, minlength=n_sa)
         # policy improvement in the states of these episodes (Algorithm 1's last loop)
         states = np.unique(sa // N_ACTIONS)
-        q = np.where(counts > 0, q_sum / np.maximum(counts, 1), 0.0).reshape(-1, N_ACTIONS)
+        q = np.where(counts > 0, q_sum / np.maximum(counts, 1), q0).reshape(-1, N_ACTIONS)
         qs = q[states] + 1e-12 * rng.random((states.size, N_ACTIONS))  # random tie-break
         actions.reshape(-1)[states] = qs.argmax(axis=1)
         done += E
-    Q = np.where(counts > 0, q_sum / np.maximum(counts, 1), 0.0).reshape(shape + (N_ACTIONS,))
+    Q = np.where(counts > 0, q_sum / np.maximum(counts, 1), q0).reshape(shape + (N_ACTIONS,))
     return actions, Q, counts.reshape(shape + (N_ACTIONS,))
 
 
@@ -137,10 +141,11 @@ class MCResponder:
                  config: MCConfig, rng: np.random.Generator, exact_mu=None):
         self.sampler, self.shape, self.gamma = sampler, tuple(shape), float(gamma)
         self.config, self.rng, self.exact_mu = config, rng, exact_mu
+        self.last_q = self.last_counts = None  # Q and counts of the last call (C, L, R, 3)
 
     def __call__(self, weights: np.ndarray) -> Iterate:
-        actions, _, _ = mc_control(self.sampler, weights, self.shape, self.gamma, self.config,
-                                   self.rng)
+        actions, self.last_q, self.last_counts = mc_control(
+            self.sampler, weights, self.shape, self.gamma, self.config, self.rng)
         table = deterministic_table(actions, self.config.epsilon)
         if self.exact_mu is not None:
             mu = np.asarray(self.exact_mu(table), dtype=np.float64)
