@@ -67,12 +67,14 @@ def mwal_regret_bound(k: int, T: int, gamma: float) -> float:
 class Iterate:
     """One best response: ``actions`` (C, L, N) int8 greedy action per state, played
     epsilon-soft with ``epsilon`` (0 = deterministic); ``mu`` (k,) its feature expectations as
-    the learner measured them (exact or Monte Carlo); ``evaluations`` work done."""
+    the learner measured them (exact or Monte Carlo); ``evaluations`` work done;
+    ``occupancy`` the exact discounted state occupancy when the solver computed it."""
 
     actions: np.ndarray
     epsilon: float
     mu: np.ndarray
     evaluations: int = 0
+    occupancy: np.ndarray | None = None  # (C, L, N) exact discounted occupancy, if known
 
     def table(self) -> np.ndarray:
         """Policy table (C, L, N, 3)."""
@@ -102,8 +104,10 @@ class ExactResponder:
     def __call__(self, weights: np.ndarray) -> Iterate:
         br = best_response(self.model, weights, start=self._actions, V0=self._values)
         self._actions, self._values = br.actions, br.values
-        mu = self.model.feature_expectations(deterministic_table(br.actions))
-        return Iterate(br.actions, 0.0, mu, br.evaluations)
+        table = deterministic_table(br.actions)
+        d = self.model.occupancy(table)
+        mu = self.model.feature_expectations(table, occupancy=d)
+        return Iterate(br.actions, 0.0, mu, br.evaluations, d)
 
 
 # -- mixtures and stationary policies -----------------------------------------------------------
@@ -217,7 +221,8 @@ def mwal(model: RoadModel, mu_E: np.ndarray, T: int = 100, responder: Responder 
         it = responder(W)
         ws.append(W.copy())
         table = it.table()
-        x += model.occupancy(table)[..., None] * table
+        d = model.occupancy(table) if it.occupancy is None else it.occupancy
+        x += d[..., None] * table
         acts.append(it.actions)
         eps.append(it.epsilon)
         mus.append(it.mu)
@@ -373,11 +378,10 @@ def lpal(model: RoadModel, mu_E: np.ndarray, name: str = "lpal", method: str = "
         if upper - lower <= tol:
             status = f"converged: gap {upper - lower:.2e} after {n} columns"
             break
-    tables = [i.table() for i in iterates]
     x = np.zeros(model.shape + (N_ACTIONS,))
-    for lw, t in zip(lam, tables):
+    for lw, i in zip(lam, iterates):
         if lw > 0:
-            x += lw * model.occupancy(t)[..., None] * t
+            x += lw * i.occupancy[..., None] * i.table()
     policy = Policy(stationary_table(x), name, {"learner": "lpal"})
     mu = model.features_of(x)
     return LPALResult(lower, policy, x, mu, time.perf_counter() - started, status,

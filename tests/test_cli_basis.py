@@ -1,0 +1,155 @@
+"""``lanegame basis``: end to end on a tiny road with a tiny budget (files, columns, policies,
+determinism) and one-line errors that write nothing."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lanegame import cli
+from lanegame.evaluation.basis import COLUMNS
+from lanegame.grid import Policy
+
+TINY = ('name = "tiny"\nlanes = 3\nregion_length = 3\nspawn_probability = 0.5\n'
+        'terrain = """\n#..\n.#.\n..#\n"""\n')
+LONG = ('name = "long"\nlanes = 2\nregion_length = 2\nspawn_probability = 0.5\n'
+        'terrain = """\n..\n..\n.#\n.#\n"""\n')
+
+
+@pytest.fixture(autouse=True)
+def only_basis_command(monkeypatch):
+    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.evaluation.basis",))
+
+
+@pytest.fixture
+def tiny_file(tmp_path):
+    p = tmp_path / "tiny.toml"
+    p.write_text(TINY)
+    return p
+
+
+def run(capsys, *argv):
+    code = cli.main(["basis", *argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_end_to_end_tiny_budget(tmp_path, tiny_file, capsys):
+    out = tmp_path / "run"
+    code, stdout, _ = run(capsys, str(tiny_file), "--iterations", "5", "--demos", "20",
+                          "--demo-steps", "300", "--learner", "mwal,lpal",
+                          "--learner", "projection", "--learner", "bc", "--out", str(out))
+    assert code == 0, stdout
+    table = pd.read_csv(out / "basis.csv")
+    assert tuple(table.columns) == COLUMNS
+    assert list(table.learner) == ["mwal", "lpal", "projection", "bc"]
+    assert (table.road == "tiny").all() and (table.demos == 20).all()
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "basis.parquet"), table)
+    # no learner beats the LP's max-min value; LPAL attains it
+    assert (table.game_value <= table.lpal_value + 1e-6).all()
+    lp = table[table.learner == "lpal"].iloc[0]
+    assert lp.game_value == pytest.approx(lp.lpal_value, abs=1e-6)
+    assert (table.lpal_value >= table.expert_game_value - 1e-9).all()
+    # the random baseline (4.3.2) is worse than the expert on the equal-weights reward
+    assert (table.random_reward < table.expert_reward).all()
+    # policies: the first learner's at policies/<road>.npz, all under policies/<learner>/
+    pol = Policy.load(out / "policies" / "tiny.npz")
+    assert pol.table.shape == (34, 3, 3, 3)
+    assert pol.meta["learner"] == "mwal" and pol.meta["iterations"] == 5
+    assert len(pol.meta["game_values"]) == 5 and len(pol.meta["mu_E"]) == 4
+    for learner in ("mwal", "lpal", "projection", "bc"):
+        assert (out / "policies" / learner / "tiny.npz").is_file()
+    assert (out / "figures" / "tiny.png").stat().st_size > 1000
+    assert (out / "figures" / "tiny_game_value.png").stat().st_size > 1000
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["command"] == "basis"
+    assert manifest["config"]["learners"] == ["mwal", "lpal", "projection", "bc"]
+    assert len(manifest["mu_E"]["tiny"]) == 4
+
+
+def test_same_seed_same_numbers_and_mc_solver(tmp_path, tiny_file, capsys):
+    tables = []
+    for name in ("a", "b"):
+        code, _, err = run(capsys, str(tiny_file), "--iterations", "3", "--demos", "10",
+                           "--demo-steps", "200", "--solver", "mc", "--mc-episodes", "5",
+                           "--mc-steps", "30", "--seed", "4", "--no-figures",
+                           "--out", str(tmp_path / name))
+        assert code == 0, err
+        tables.append(pd.read_csv(tmp_path / name / "basis.csv").drop(columns="seconds"))
+    pd.testing.assert_frame_equal(*tables)
+    assert tables[0].solver[0] == "mc"
+    assert not (tmp_path / "a" / "figures").exists()
+
+
+@pytest.mark.parametrize("argv,needles", [
+    (["--learner", "mwal,foo"], ["--learner", "'foo'"]),
+    (["--solver", "dp"], ["--solver", "'dp'"]),
+    (["--step-size", "huge"], ["--step-size"]),
+    (["--iterations", "0"], ["--iterations", "positive"]),
+    (["--demos", "1"], ["--demos"]),
+    (["--mc-epsilon", "1.5"], ["--mc-epsilon"]),
+    (["--demos-from", "carla"], ["--demos-from", "'carla'"]),
+    (["--demos-from", "sumo", "--learner", "bc"], ["--learner", "bc"]),
+    (["nosuchroad"], ["nosuchroad"]),
+])
+def test_bad_input_one_line_error_nothing_written(tmp_path, tiny_file, capsys, argv, needles):
+    out = tmp_path / "run"
+    items = [] if argv and not argv[0].startswith("-") else [str(tiny_file)]
+    code, _, err = run(capsys, *items, *argv, "--out", str(out))
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("lanegame: error: "), err
+    for needle in needles:
+        assert needle in lines[0]
+    assert not out.exists()
+
+
+def test_multi_region_road_refused(tmp_path, capsys):
+    p = tmp_path / "long.toml"
+    p.write_text(LONG)
+    code, _, err = run(capsys, str(p), "--out", str(tmp_path / "run"))
+    assert code == 2 and "2 regions" in err and "long" in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_out_is_existing_file(tmp_path, tiny_file, capsys):
+    f = tmp_path / "taken"
+    f.write_text("keep me")
+    code, _, err = run(capsys, str(tiny_file), "--iterations", "2", "--demos", "5",
+                       "--out", str(f))
+    assert code == 2 and "--out" in err
+    assert f.read_text() == "keep me"
+
+
+def test_missing_adapter_is_a_user_error(tmp_path, tiny_file, capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "lanegame.adapters.highway", None)  # not importable
+    code, _, err = run(capsys, str(tiny_file), "--iterations", "2", "--demos", "5",
+                       "--demos-from", "highway", "--out", str(tmp_path / "run"))
+    assert code == 2 and "--demos-from: highway" in err
+
+
+def test_adapter_demo_features_are_used(tmp_path, tiny_file, capsys, monkeypatch):
+    import sys
+    import types
+
+    calls = {}
+
+    def demo_features(road, policy, episodes, steps, seed):
+        calls["args"] = (road.name, episodes, steps)
+        return np.tile([0.0, 10.0, 5.0, 40.0], (episodes, 1))
+
+    monkeypatch.setitem(sys.modules, "lanegame.adapters.sumo",
+                        types.SimpleNamespace(demo_features=demo_features))
+    out = tmp_path / "run"
+    code, _, err = run(capsys, str(tiny_file), "--iterations", "2", "--demos", "6",
+                       "--demo-steps", "50", "--demos-from", "sumo", "--no-figures",
+                       "--out", str(out))
+    assert code == 0, err
+    assert calls["args"] == ("tiny", 6, 50)
+    pol = Policy.load(out / "policies" / "tiny.npz")
+    assert pol.meta["mu_E"] == [0.0, 10.0, 5.0, 40.0]
