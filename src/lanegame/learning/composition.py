@@ -59,7 +59,7 @@ from .hedge import hedge_regret_bound, hedge_update, thesis_beta
 
 __all__ = [
     "CompositionConfig", "CompositionResult", "TrafficProcess", "compose", "counterfactual_values",
-    "counterfactual_values_full", "long_run_many", "nature_processes", "region_values_alone",
+    "counterfactual_values_full", "grid_sampler", "long_run_many", "nature_processes", "region_values_alone",
     "solve_matrix_game_lp", "solve_matrix_game_mw",
 ]
 
@@ -133,7 +133,7 @@ def _summed_reward(model: RoadModel, table: np.ndarray) -> np.ndarray:
     return model.policy_features(table).sum(axis=-1)
 
 
-def long_run_many(model: RoadModel, tables: np.ndarray, tol: float = 1e-11,
+def long_run_many(model: RoadModel, tables: np.ndarray, tol: float = 1e-9,
                   max_laps: int = 20_000) -> dict[str, np.ndarray]:
     """Exact long-run per-step rates of ``m`` policies at once on the cyclic road.
 
@@ -144,12 +144,13 @@ def long_run_many(model: RoadModel, tables: np.ndarray, tol: float = 1e-11,
     tables = np.asarray(tables, dtype=np.float64)
     m = tables.shape[0]
     _C, L, N = model.shape
-    pis = np.moveaxis(tables, 0, 3)  # (C, L, N, m, 3)
+    # per row a contiguous (C, L, m, 3) block: strided views make the products slow
+    pis = [np.ascontiguousarray(np.moveaxis(tables[:, :, :, n], 0, 2)) for n in range(N)]
     x = np.repeat(model.start[:, :, 0][:, :, None], m, axis=2)
     for _ in range(max_laps):
         y = x
         for n in range(N):
-            y = _forward_many(model, y, pis[:, :, n])
+            y = _forward_many(model, y, pis[n])
         done = np.abs(y - x).sum(axis=(0, 1)).max() < tol
         x = y
         if done:
@@ -161,7 +162,7 @@ def long_run_many(model: RoadModel, tables: np.ndarray, tol: float = 1e-11,
     for n in range(N):
         xs = x / N  # (C, L, m)
         for a in range(N_ACTIONS):
-            xa = xs * pis[:, :, n, :, a]  # (C, L, m)
+            xa = xs * pis[n][..., a]  # (C, L, m)
             for l in range(L):
                 nl = model.next_lane[l, a]
                 tv = model.terrain[n, nl]
@@ -170,7 +171,7 @@ def long_run_many(model: RoadModel, tables: np.ndarray, tol: float = 1e-11,
                 reward += mass * tv + coll_val[:, nl] @ xa[:, l]
                 off += mass * (tv <= 0)
                 coll += c
-        x = _forward_many(model, x, pis[:, :, n])
+        x = _forward_many(model, x, pis[n])
     return {"reward": reward, "off_paved": off, "collisions": coll}
 
 
@@ -416,20 +417,27 @@ def _mix_rewards(basis_rew: np.ndarray, w: np.ndarray, D: int) -> np.ndarray:
 # Monte Carlo region values (thesis Appendix B ``simulate``, without erratum 7)
 
 
-def _mc_region_values(road, policy: Policy, episodes: int, steps: int, seed: int,
-                      gamma: float) -> np.ndarray:
-    """Thesis-normalised region values from ``episodes`` simulated episodes of ``steps`` steps,
-    discount ``gamma^(t mod D)``: ``(sum mu_r + T/n) / (2T/n)``, shape (R,)."""
+def grid_sampler(road, policy: Policy, episodes: int, steps: int, seed: int):
+    """The default Monte Carlo sampler: ``episodes`` grid episodes of ``steps`` steps from
+    ``default_rng(seed)``; returns :class:`lanegame.grid.Records` (steps, episodes). The same
+    seed gives the same traffic for every policy (the simulator draws traffic first)."""
     from ..grid.simulator import simulate_road
 
     rng = np.random.default_rng(seed)
-    drive = simulate_road(road, policy, episodes, steps, rng, gamma=gamma, record=True)
-    rec = drive.records
+    return simulate_road(road, policy, episodes, steps, rng, record=True).records
+
+
+def _mc_region_values(road, policy: Policy, episodes: int, steps: int, seed: int,
+                      gamma: float, sampler=None) -> np.ndarray:
+    """Thesis-normalised region values from ``episodes`` sampled episodes of ``steps`` steps,
+    discount ``gamma^(t mod D)``: ``(sum mu_r + T/n) / (2T/n)``, shape (R,)."""
+    rec = (sampler or grid_sampler)(road, policy, episodes, steps, seed)
     D, R = road.region_length, road.n_regions
     x = rec.terrain.astype(float) + np.where(rec.collision, COLLISION_VALUE, NO_COLLISION_VALUE)
     g = gamma ** (np.arange(steps) % D)
     x = x * g[:, None]
-    sums = np.array([(x * (rec.region == r)).sum() / episodes for r in range(R)])
+    E = x.shape[1]
+    sums = np.array([(x * (rec.region == r)).sum() / E for r in range(R)])
     per = steps / R
     return (sums + per) / (2.0 * per)
 
@@ -578,12 +586,15 @@ class CompositionResult:
 
 def compose(road, basis: list[Policy], config: CompositionConfig = CompositionConfig(),
             names: list[str] | None = None, progress: bool = False,
-            processes: tuple[TrafficProcess, ...] | None = None) -> CompositionResult:
+            processes: tuple[TrafficProcess, ...] | None = None, sampler=None
+            ) -> CompositionResult:
     """Thesis Algorithm 3 on ``road`` (a :class:`lanegame.scenarios.Road`) with the primitives
     ``basis`` (each a :class:`Policy` of period D or N). Returns a :class:`CompositionResult`.
 
     ``processes`` overrides nature's set (default: the road's own traffic for
-    ``nature="random"``, :func:`nature_processes` for ``"adversarial"``)."""
+    ``nature="random"``, :func:`nature_processes` for ``"adversarial"``). ``sampler``
+    replaces the grid simulator for ``solver="mc"`` (``sampler(road, policy, episodes, steps,
+    seed)`` -> Records (steps, episodes), e.g. a highway-env or SUMO backend)."""
     import time
 
     t0 = time.time()
@@ -636,7 +647,7 @@ def compose(road, basis: list[Policy], config: CompositionConfig = CompositionCo
         if cfg.values == "thesis":
             alone = np.stack([
                 np.stack([_mc_region_values(rj, p, cfg.mc_episodes, cfg.mc_steps, cfg.seed + j,
-                                            cfg.gamma) for p in basis]) for j, rj in
+                                            cfg.gamma, sampler) for p in basis]) for j, rj in
                 enumerate(road_j)], axis=-1)
 
     iterator = range(T)
@@ -671,7 +682,7 @@ def compose(road, basis: list[Policy], config: CompositionConfig = CompositionCo
             for j, rj in enumerate(road_j):
                 seed = cfg.seed + 1000 * (t + 1) + j  # common random numbers within (t, j)
                 base = _mc_region_values(rj, comp, cfg.mc_episodes, cfg.mc_steps, seed,
-                                         cfg.gamma)
+                                         cfg.gamma, sampler)
                 comp_vals[:, j] = base
                 if cfg.values == "thesis":
                     mats[:, :, j] = alone[:, :, j].T
@@ -682,8 +693,8 @@ def compose(road, basis: list[Policy], config: CompositionConfig = CompositionCo
                             ws[r] = 0.0
                             ws[r, i] = 1.0
                             sw = mix_policies(basis, ws, N)
-                            v = _mc_region_values(rj, sw, cfg.mc_episodes, cfg.mc_steps, seed,
-                                                  cfg.gamma)
+                            v = _mc_region_values(rj, sw, cfg.mc_episodes, cfg.mc_steps,
+                                                  seed, cfg.gamma, sampler)
                             mats[r, i, j] = base[r] + (v.sum() - base.sum())
         # Hedge for the agent (thesis G) and, when nature has a choice, for nature
         for r in range(R):

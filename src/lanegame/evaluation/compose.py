@@ -1,0 +1,435 @@
+"""``lanegame compose ROAD --basis DIR --out DIR``: Phase 2 on one road (thesis Algorithm 3,
+section 4.4; MODEL.md section 4).
+
+ROAD is a built-in road name or a road file; ``--experiment ID`` runs one of the thesis's 4.4
+experiments instead (road and basis subset built in; ``--list-experiments`` lists them).
+The basis is ``DIR/policies/<name>.npz`` as written by ``lanegame basis``; ``--use R1,R2``
+restricts it. Defaults: counterfactual values, the thesis's random traffic, exact values,
+T = 1,000 iterations.
+
+Writes into ``--out``:
+
+- ``weights.csv``: iteration, region, player (agent|nature), strategy, weight (long format;
+  iteration 0 is the uniform start, T the final weights);
+- ``game_values.csv``: iteration, region, game_value (the composite's normalised region value
+  against nature's current mixture);
+- ``games.csv``: per region the game value of the composition's play, the exact value of the
+  final matrix game by linear programming (HiGHS), and multiplicative weights on that matrix;
+- ``nature.csv``: exact long-run per-step reward, off-paved and collision rates of the
+  composite and every primitive under each of nature's 12 traffic processes, and
+  ``worst_case.csv``: each policy's worst process;
+- ``composite.npz`` (a :class:`lanegame.grid.Policy` over the road's rows), ``manifest.json``;
+- ``figure.png`` in the style of thesis Figures 4.12-4.22: (a) terrain, (b) game value per
+  region against iteration, (c) lane usage and collisions per region, (d) final weights.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import io
+import re
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..errors import UserError
+from ..grid.model import RoadModel
+from ..grid.space import N_ACTIONS, Policy, car_space
+from ..learning.composition import (
+    NATURES,
+    SOLVERS,
+    VALUES,
+    CompositionConfig,
+    CompositionResult,
+    compose,
+    long_run_many,
+    nature_processes,
+)
+from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
+from ..scenarios import Road, load_road
+
+__all__ = [
+    "EXPERIMENTS",
+    "Experiment",
+    "basis_hash",
+    "load_basis",
+    "region_usage",
+    "run_composition",
+    "worst_case_table",
+]
+
+VALUES_FROM = ("grid", "highway", "sumo")
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One of the thesis's section 4.4 experiments: a road and the basis subset it uses
+    (``None``: the full basis), with the thesis figure it reproduces."""
+
+    id: str
+    road: str
+    use: tuple[str, ...] | None
+    figure: str
+    description: str
+
+
+#: The thesis's section 4.4 experiments, in the order of the text.
+EXPERIMENTS: tuple[Experiment, ...] = (
+    Experiment("road6", "road6", None, "4.12", "R3 -> R4 -> R1 with the full basis"),
+    Experiment("road1-R7R8", "road1", ("R7", "R8"), "4.13", "R7 -> R8 with the basis {R7, R8}"),
+    Experiment("road1-R1-R6", "road1", ("R1", "R2", "R3", "R4", "R5", "R6"), "4.14",
+               "R7 -> R8 with the basis {R1..R6}"),
+    Experiment("road1", "road1", None, "4.15", "R7 -> R8 with the full basis {R1..R8}"),
+    Experiment("road7", "road7", None, "4.16", "unseen road 7"),
+    Experiment("road8", "road8", None, "4.17", "unseen road 8"),
+    Experiment("road9", "road9", None, "4.18", "unseen road 9"),
+    Experiment("road2", "road2", None, "4.19", "diagonal 1: right part paved, widening"),
+    Experiment("road3", "road3", None, "4.20", "diagonal 2: left part paved, widening"),
+    Experiment("road4", "road4", None, "4.21", "diagonal 3: narrowing to the right"),
+    Experiment("road5", "road5", None, "4.22", "diagonal 4: narrowing to the left"),
+)
+
+
+def get_experiment(exp_id: str) -> Experiment:
+    for e in EXPERIMENTS:
+        if e.id == exp_id:
+            return e
+    raise UserError(f"--experiment: unknown experiment {exp_id!r} (choose from "
+                    f"{', '.join(e.id for e in EXPERIMENTS)})")
+
+
+# ---------------------------------------------------------------------------------------------
+# The basis directory
+
+
+def _natural(s: str) -> tuple:
+    return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", s))
+
+
+def load_basis(basis_dir, use: list[str] | tuple[str, ...] | None = None,
+               option: str = "--basis") -> tuple[list[str], list[Policy], str]:
+    """The primitives in ``basis_dir/policies/<name>.npz`` (``lanegame basis``), in natural
+    name order or in the order of ``use``. Returns ``(names, policies, hash)`` where ``hash``
+    is the SHA-256 of the chosen files' names and bytes (it identifies the basis)."""
+    d = Path(basis_dir)
+    if not d.is_dir():
+        raise UserError(f"{d}: {option}: no such directory")
+    pdir = d / "policies"
+    files = {p.stem: p for p in pdir.glob("*.npz")} if pdir.is_dir() else {}
+    if not files:
+        raise UserError(f"{d}: {option}: no policies/<road>.npz files (run lanegame basis "
+                        f"--out {d})")
+    if use:
+        missing = [u for u in use if u not in files]
+        if missing:
+            raise UserError(f"--use: unknown basis polic{'y' if len(missing) == 1 else 'ies'} "
+                            f"{', '.join(missing)} (the basis in {d} has "
+                            f"{', '.join(sorted(files, key=_natural))})")
+        names = list(dict.fromkeys(use))
+    else:
+        names = sorted(files, key=_natural)
+    policies, h = [], hashlib.sha256()
+    for name in names:
+        data = files[name].read_bytes()
+        h.update(name.encode() + b"\0" + data)
+        try:
+            pol = Policy.load(files[name])
+        except (OSError, ValueError, KeyError) as exc:  # a damaged or foreign file
+            raise UserError(f"{files[name]}: {option}: not a policy file ({exc})") from None
+        policies.append(Policy(pol.table, name, pol.meta))
+    return names, policies, h.hexdigest()
+
+
+def basis_hash(basis_dir, use=None) -> str:
+    return load_basis(basis_dir, use)[2]
+
+
+def _check_fit(road: Road, policies: list[Policy], basis_dir) -> None:
+    C = car_space(road.lanes, road.region_length).size
+    for p in policies:
+        t = p.table
+        if t.shape[:2] != (C, road.lanes) or t.shape[2] != road.region_length:
+            raise UserError(f"{basis_dir}: --basis: policy {p.name} table {t.shape} does not fit "
+                            f"road {road.name} ({C} configs, {road.lanes} lanes, region length "
+                            f"{road.region_length})")
+
+
+# ---------------------------------------------------------------------------------------------
+# Exact summaries of a road policy
+
+
+def region_usage(model: RoadModel, table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Long-run lane usage (R, L) (share of a region's steps ending in each lane) and
+    collisions per step (R,) in each region, exact (thesis Figures 4.12-4.22 (c))."""
+    x = model.stationary_distribution(table)  # (C, L, N), sums to 1
+    D, R, L = model.region_length, model.n_regions, model.lanes
+    lanes = np.zeros((R, L))
+    coll = np.zeros(R)
+    for a in range(N_ACTIONS):
+        xa = x * table[..., a]
+        for l in range(L):
+            nl = model.next_lane[l, a]
+            per_row = xa[:, l, :].sum(axis=0)  # (N,)
+            lanes[:, nl] += per_row.reshape(R, D).sum(axis=1)
+            coll += (model.collide[:, nl] @ xa[:, l, :]).reshape(R, D).sum(axis=1)
+    mass = lanes.sum(axis=1, keepdims=True)
+    return lanes / mass, coll / mass[:, 0]
+
+
+def worst_case_table(road: Road, policies: list[Policy], names: list[str]) -> pd.DataFrame:
+    """Exact long-run per-step rates of each policy under each of nature's 12 processes
+    (:func:`lanegame.learning.composition.nature_processes`): columns policy, process,
+    spawn_probability, lane_weights, reward_per_step, off_paved_rate, collision_rate."""
+    rows = []
+    for pr in nature_processes(road.lanes):
+        m = RoadModel.from_road(road, spawn_probability=pr.spawn_probability,
+                                lane_weights=np.array(pr.lane_weights))
+        tables = np.stack([m.table(p) for p in policies])
+        lr = long_run_many(m, tables)
+        for i, name in enumerate(names):
+            rows.append({"policy": name, "process": pr.name,
+                         "spawn_probability": pr.spawn_probability,
+                         "lane_weights": " ".join(f"{w:.3f}" for w in pr.lane_weights),
+                         "reward_per_step": float(lr["reward"][i]),
+                         "off_paved_rate": float(lr["off_paved"][i]),
+                         "collision_rate": float(lr["collisions"][i])})
+    return pd.DataFrame(rows)
+
+
+def worst_cases(table: pd.DataFrame) -> pd.DataFrame:
+    """Each policy's worst process by reward per step (one row per policy, input order)."""
+    idx = table.groupby("policy", sort=False)["reward_per_step"].idxmin()
+    return table.loc[idx.values, ["policy", "process", "reward_per_step", "off_paved_rate",
+                                  "collision_rate"]].reset_index(drop=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# Figures (thesis Figures 4.12-4.22)
+
+
+REGION_COLOURS = ("tab:blue", "tab:green", "tab:red", "tab:purple", "tab:orange", "tab:brown",
+                  "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
+
+
+def composition_figure(road: Road, result: CompositionResult, usage, collisions,
+                       title: str | None = None) -> bytes:
+    """The four panels of thesis Figures 4.12-4.22 as PNG bytes."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from .figures import draw_terrain
+
+    R = road.n_regions
+    fig = Figure(figsize=(13, 3.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    axs = fig.subplots(1, 4, width_ratios=[0.8, 1.4, 1.2, 1.4])
+    draw_terrain(axs[0], road, "(a) " + road.name)
+    colours = [REGION_COLOURS[r % len(REGION_COLOURS)] for r in range(R)]
+    it = np.arange(1, result.game_values.shape[0] + 1)
+    for r in range(R):
+        axs[1].plot(it, result.game_values[:, r], color=colours[r], label=f"region {r + 1}",
+                    linewidth=1)
+    axs[1].set_xlabel("iteration")
+    axs[1].set_ylabel("game value (normalised)")
+    axs[1].set_title("(b) game value per region")
+    if R <= 5:
+        axs[1].legend(fontsize=7)
+    L = road.lanes
+    x = np.arange(1, L + 2)
+    for r in range(R):
+        axs[2].plot(x, np.r_[usage[r], collisions[r]], marker="o", color=colours[r],
+                    linewidth=1, markersize=3)
+    axs[2].set_xticks(x, [str(k) for k in range(1, L + 1)] + ["coll."])
+    axs[2].set_xlabel("lane (1-5) / collisions")
+    axs[2].set_ylabel("share of steps")
+    axs[2].set_title("(c) lane usage, collisions")
+    n = len(result.names)
+    width = 0.8 / R
+    for r in range(R):
+        axs[3].bar(np.arange(n) + (r - (R - 1) / 2) * width, result.final_weights[r], width,
+                   color=colours[r])
+    axs[3].set_xticks(np.arange(n), result.names, fontsize=8)
+    axs[3].set_ylabel("weight")
+    axs[3].set_title("(d) final weights")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    return buf.getvalue()
+
+
+# ---------------------------------------------------------------------------------------------
+# Running and writing
+
+
+def _sampler(values_from: str, workers: int = 1):
+    """Monte Carlo sampler for ``--values-from``: None (the grid simulator inside the
+    composition) or a backend of :mod:`lanegame.evaluation.backends`."""
+    if values_from == "grid":
+        return None
+    from .backends import get_backend
+
+    backend = get_backend(values_from, "--values-from")
+
+    def sample(road, policy, episodes, steps, seed):
+        from ..grid.simulator import Records
+
+        seeds = [seed * 1009 + e for e in range(episodes)]
+        recs = backend.drive(road, policy, steps, seeds, workers)
+        fields = Records.__dataclass_fields__
+        return Records(**{f: np.concatenate([getattr(r, f) for r in recs], axis=1)
+                          for f in fields})
+
+    return sample
+
+
+def run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, out: Path,
+                    values_from: str = "grid", progress: bool = True, label: str | None = None,
+                    figures: bool = True, nature_table: bool = True) -> dict:
+    """Compose ``road`` with the basis in ``basis_dir`` (subset ``use``) and write every
+    output of ``lanegame compose`` into ``out`` (module docstring). Returns a summary dict."""
+    started = time.time()
+    names, basis, digest = load_basis(basis_dir, use)
+    _check_fit(road, basis, basis_dir)
+    res = compose(road, basis, cfg, names=names, progress=progress,
+                  sampler=_sampler(values_from))
+    T, R, n = cfg.iterations, road.n_regions, len(names)
+    it = np.arange(T + 1)
+    wrows = pd.DataFrame({
+        "iteration": np.repeat(it, R * n), "region": np.tile(np.repeat(np.arange(1, R + 1), n),
+                                                             T + 1),
+        "player": "agent", "strategy": np.tile(names, (T + 1) * R),
+        "weight": res.weights.reshape(-1)})
+    if len(res.processes) > 1:
+        M = len(res.processes)
+        pnames = [p.name for p in res.processes]
+        nrows = pd.DataFrame({
+            "iteration": np.repeat(it, R * M),
+            "region": np.tile(np.repeat(np.arange(1, R + 1), M), T + 1),
+            "player": "nature", "strategy": np.tile(pnames, (T + 1) * R),
+            "weight": res.nature_weights.reshape(-1)})
+        wrows = pd.concat([wrows, nrows], ignore_index=True)
+    atomic_write_text(out / "weights.csv", wrows.to_csv(index=False))
+    gv = pd.DataFrame({"iteration": np.repeat(np.arange(1, T + 1), R),
+                       "region": np.tile(np.arange(1, R + 1), T),
+                       "game_value": res.game_values.reshape(-1)})
+    atomic_write_text(out / "game_values.csv", gv.to_csv(index=False))
+    games = pd.DataFrame([{k: v for k, v in g.items() if k != "lp_weights"} | {
+        "lp_weights": " ".join(f"{x:.3f}" for x in g["lp_weights"])} for g in res.games])
+    atomic_write_text(out / "games.csv", games.to_csv(index=False))
+    comp = Policy(res.policy.table, f"composite:{road.name}", {})
+    comp.save(out / "composite.npz", road=road.name, basis=names, basis_hash=digest,
+              config=asdict(cfg), values_from=values_from)
+    model = RoadModel.from_road(road)
+    usage, coll = region_usage(model, comp.table)
+    worst = None
+    if nature_table:
+        nat = worst_case_table(road, [comp, *basis], ["composite", *names])
+        atomic_write_text(out / "nature.csv", nat.to_csv(index=False))
+        worst = worst_cases(nat)
+        atomic_write_text(out / "worst_case.csv", worst.to_csv(index=False))
+    if figures:
+        atomic_write_bytes(out / "figure.png", composition_figure(
+            road, res, usage, coll, label or f"{road.name}: basis {', '.join(names)} "
+            f"({cfg.values} values, {cfg.nature} nature, {cfg.solver})"))
+    summary = {"road": road.name, "basis": names, "basis_hash": digest,
+               "final_weights": {f"region {r + 1}": dict(zip(names, res.final_weights[r]
+                                                             .round(4).tolist()))
+                                 for r in range(R)},
+               "games": games.to_dict("records"), "composition_seconds": res.seconds,
+               "solver_stats": res.extra}
+    write_manifest(out, "compose", {"composition": asdict(cfg), "road": road.name,
+                                    "basis_dir": str(basis_dir), "use": names,
+                                    "values_from": values_from}, cfg.seed, started, summary)
+    summary["result"] = res
+    summary["worst"] = worst
+    summary["usage"] = usage
+    summary["collisions"] = coll
+    return summary
+
+
+def config_from_args(args) -> CompositionConfig:
+    if args.iterations < 1:
+        raise UserError(f"--iterations: {args.iterations}: need at least 1")
+    solver = args.solver
+    if getattr(args, "values_from", "grid") != "grid":
+        solver = "mc"  # a simulator gives samples, not a model
+    return CompositionConfig(iterations=args.iterations, values=args.values, nature=args.nature,
+                             solver=solver, seed=args.seed,
+                             refresh_every=args.refresh_every)
+
+
+def add_composition_options(p) -> None:
+    """Options shared by compose, evaluate and reproduce."""
+    p.add_argument("--iterations", type=int, default=1000, metavar="T",
+                   help="Hedge iterations (thesis 1,000; default 1000)")
+    p.add_argument("--values", choices=VALUES, default="counterfactual",
+                   help="region values: counterfactual (default) or thesis")
+    p.add_argument("--nature", choices=NATURES, default="random",
+                   help="random: the road's traffic (thesis); adversarial: 12 processes")
+    p.add_argument("--solver", choices=SOLVERS, default="exact",
+                   help="exact road model (default) or mc (Monte Carlo, thesis settings)")
+    p.add_argument("--refresh-every", type=int, default=CompositionConfig.refresh_every,
+                   metavar="K", help="recompute region values every K iterations "
+                   f"(default {CompositionConfig.refresh_every}; 1 = every iteration)")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "compose", help="Phase 2: compose the basis policies on a road (thesis Algorithm 3)",
+        description=__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("road", nargs="?", metavar="ROAD", help="built-in road name or road file")
+    p.add_argument("--experiment", metavar="ID", help="one of the thesis 4.4 experiments")
+    p.add_argument("--list-experiments", action="store_true", help="list them and exit")
+    p.add_argument("--basis", metavar="DIR", help="output of lanegame basis")
+    p.add_argument("--use", metavar="R1,R2,...", help="basis subset (default: all)")
+    add_composition_options(p)
+    p.add_argument("--values-from", choices=VALUES_FROM, default="grid",
+                   help="grid (default), or sample values in highway-env / SUMO (implies mc)")
+    p.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (default 0)")
+    p.add_argument("--out", metavar="DIR", help="output directory")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.list_experiments:
+        for e in EXPERIMENTS:
+            use = ",".join(e.use) if e.use else "all"
+            print(f"{e.id:12s} road {e.road:7s} basis {use:18s} thesis Fig {e.figure}: "
+                  f"{e.description}")
+        return 0
+    if bool(args.road) == bool(args.experiment):
+        raise UserError("ROAD: give a road or --experiment ID (not both)")
+    if not args.basis:
+        raise UserError("--basis: required (a directory written by lanegame basis)")
+    if not args.out:
+        raise UserError("--out: required")
+    use = [u.strip() for u in args.use.split(",") if u.strip()] if args.use else None
+    label = None
+    if args.experiment:
+        exp = get_experiment(args.experiment)
+        road = load_road(exp.road)
+        use = use or (list(exp.use) if exp.use else None)
+        label = f"{exp.id} (thesis Figure {exp.figure}): {exp.description}"
+    else:
+        road = load_road(args.road)
+    cfg = config_from_args(args)
+    load_basis(args.basis, use)  # validate before creating anything
+    out = prepare_output_dir(args.out, "--out")
+    s = run_composition(road, args.basis, use, cfg, out, args.values_from, label=label)
+    print(f"{road.name}: final weights per region")
+    fw = pd.DataFrame(s["result"].final_weights, columns=s["basis"],
+                      index=[f"region {r + 1}" for r in range(road.n_regions)])
+    print(fw.to_string(float_format=lambda x: f"{x:.3f}"))
+    print(pd.DataFrame(s["games"]).to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+    if s["worst"] is not None:
+        print("worst case over nature's 12 processes (exact long-run rates):")
+        print(s["worst"].to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+    print(f"wrote {out}/weights.csv, game_values.csv, games.csv, nature.csv, worst_case.csv, "
+          f"composite.npz, figure.png, manifest.json")
+    return 0
