@@ -1,0 +1,123 @@
+"""Phase 1 learning benchmarks; prints one JSON object.
+
+    python benchmarks/bench_learning.py [--road R3] [--roads R1,...,R8] [--workers 2]
+        [--mc-iterations 10] [--mc-episodes 100] [--mc-steps 100] [--mc-epsilon 0.01]
+        [--convergence] [--skip-all] [--skip-mc]
+
+- ``mwal_exact_one_road``: exact MWAL, T = 100, on one basis road (target < 10 s);
+- ``mwal_exact_all``: the same on all eight basis roads in a process pool (target < 60 s);
+- ``lpal_one_road``: LPAL (column generation) on one basis road;
+- ``mc_mwal``: MWAL with Monte Carlo best responses with the thesis's settings (100 episodes
+  of 100 steps, epsilon 0.01) per road, for ``--mc-iterations`` iterations (default 10, to
+  finish in minutes; the thesis's T = 100 takes ~10x as long), its game value and gap to
+  exact MWAL at the same T;
+- ``--convergence``: per road, v* and the MWAL gap at T = 100 and 1,000 for the thesis and
+  the tuned step sizes beside the regret bound in feature units.
+mu_E is the expert's exact feature expectations here (no demonstration noise), so v* >= 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from lanegame.evaluation.basis import GridSampler
+from lanegame.grid import RoadModel, expert_policy
+from lanegame.learning import MCConfig, MCResponder, game_value, lpal, mwal, mwal_regret_bound
+from lanegame.scenarios import load_road
+
+
+def _setup(name):
+    road = load_road(name)
+    model = RoadModel.from_road(road)
+    expert = expert_policy(road.terrain, road.region_length)
+    return road, model, model.feature_expectations(expert)
+
+
+def mwal_one(name, T=100, step="thesis"):
+    _, model, mu_E = _setup(name)
+    t0 = time.perf_counter()
+    res = mwal(model, mu_E, T, step_size=step)
+    return {"road": name, "T": T, "step_size": step,
+            "seconds": round(time.perf_counter() - t0, 3), "evaluations": res.evaluations,
+            "game_value": game_value(res.mu, mu_E)}
+
+
+def lpal_one(name):
+    _, model, mu_E = _setup(name)
+    t0 = time.perf_counter()
+    lp = lpal(model, mu_E)
+    return {"road": name, "seconds": round(time.perf_counter() - t0, 3), "v_star": lp.value,
+            "upper": lp.upper, "status": lp.status}
+
+
+def mc_one(name, T, cfg: MCConfig, seed=0):
+    road, model, mu_E = _setup(name)
+    resp = MCResponder(GridSampler(road, model.gamma), model.shape, model.gamma, cfg,
+                       np.random.default_rng(seed))
+    t0 = time.perf_counter()
+    res = mwal(model, mu_E, T, resp)
+    seconds = time.perf_counter() - t0
+    exact = mwal(model, mu_E, T)
+    v = lpal(model, mu_E).value
+    return {"road": name, "T": T, "seconds": round(seconds, 2),
+            "seconds_per_iteration": round(seconds / T, 3),
+            "game_value": game_value(res.mu, mu_E),
+            "exact_game_value": game_value(exact.mu, mu_E), "v_star": v,
+            "gap_to_exact": game_value(exact.mu, mu_E) - game_value(res.mu, mu_E),
+            "equal_weights_reward": model.long_run_rates(res.policy)["reward"],
+            "exact_equal_weights_reward": model.long_run_rates(exact.policy)["reward"]}
+
+
+def convergence_one(name):
+    _, model, mu_E = _setup(name)
+    v = lpal(model, mu_E).value
+    out = {"road": name, "v_star": v}
+    for step in ("thesis", "tuned"):
+        for T in (100, 1000):
+            res = mwal(model, mu_E, T, step_size=step)
+            out[f"gap_{step}_T{T}"] = v - game_value(res.mu, mu_E)
+    out["bound_T100"] = mwal_regret_bound(model.n_features, 100, model.gamma)
+    out["bound_T1000"] = mwal_regret_bound(model.n_features, 1000, model.gamma)
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--road", default="R3")
+    ap.add_argument("--roads", default="R1,R2,R3,R4,R5,R6,R7,R8")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--mc-iterations", type=int, default=10)
+    ap.add_argument("--mc-episodes", type=int, default=100)
+    ap.add_argument("--mc-steps", type=int, default=100)
+    ap.add_argument("--mc-epsilon", type=float, default=0.01)
+    ap.add_argument("--mc-roads", default=None, help="roads for mc (default: --roads)")
+    ap.add_argument("--convergence", action="store_true")
+    ap.add_argument("--skip-all", action="store_true")
+    ap.add_argument("--skip-mc", action="store_true")
+    args = ap.parse_args()
+    roads = args.roads.split(",")
+    out = {"mwal_exact_one_road": mwal_one(args.road), "lpal_one_road": lpal_one(args.road)}
+    with ProcessPoolExecutor(args.workers) as pool:
+        if not args.skip_all:
+            t0 = time.perf_counter()
+            per = list(pool.map(mwal_one, roads))
+            out["mwal_exact_all"] = {"seconds": round(time.perf_counter() - t0, 2),
+                                     "workers": args.workers, "roads": per}
+        if not args.skip_mc:
+            cfg = MCConfig(args.mc_episodes, args.mc_steps, args.mc_epsilon)
+            mc_roads = (args.mc_roads or args.roads).split(",")
+            out["mc_mwal"] = {"config": cfg.__dict__, "roads": list(pool.map(
+                mc_one, mc_roads, [args.mc_iterations] * len(mc_roads),
+                [cfg] * len(mc_roads)))}
+        if args.convergence:
+            out["convergence"] = list(pool.map(convergence_one, roads))
+    print(json.dumps(out, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()
