@@ -17,6 +17,9 @@ from .errors import UserError
 # Modules that provide ``register(subparsers)``; each adds its sub-commands.
 _COMMANDS = (
     "lanegame.evaluation.roads",
+    "lanegame.evaluation.compose",
+    "lanegame.evaluation.evaluate",
+    "lanegame.evaluation.reproduce",
     "lanegame.evaluation.basis",
     "lanegame.evaluation.batch",
     "lanegame.evaluation.report",

@@ -1,0 +1,431 @@
+"""``lanegame evaluate --basis DIR --out DIR``: thesis section 4.5 / Appendix C (MODEL.md 5).
+
+For each road (``--roads``: built-in names, suite names or road/suite files; default the
+``thesis`` suite, road1..road11) the basis is composed on the road (``lanegame compose``, into
+``DIR/compositions/<road>/``), or the composite already in ``DIR/composites/<road>.npz`` is
+reused when it was composed from the same basis files (SHA-256) with the same settings. The
+composite and every primitive then drive the road for ``--steps`` steps, ``--replicates``
+times, on ``--backend`` (:mod:`lanegame.evaluation.backends`; ``--calibrated FILE`` runs the
+grid with the traffic of a ``lanegame calibrate`` result).
+
+Writes ``DIR/metrics.csv`` and ``metrics.parquet`` with the columns of :data:`COLUMNS`:
+per replicate the off-paved rate (steps ending on a cell with terrain <= 0, per step; the
+thesis's "accuracy"), the collision rate and the reward per step (the features summed with
+equal weights), their means over replicates with normal 95% half-widths, and beside them the
+exact long-run rates of the grid's road model (grid backend; NaN for a simulator).
+``table_c1.csv`` / ``table_c2.csv`` / ``tables.md`` put ours beside the thesis's Tables C.1
+and C.2 (reference data in ``lanegame.evaluation.reference``), and ``figure_4_24.png`` /
+``figure_4_25.png`` plot them as the thesis's Figures 4.24 and 4.25.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import math
+import time
+import zlib
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..errors import UserError
+from ..grid.model import RoadModel
+from ..grid.space import Policy
+from ..learning.composition import CompositionConfig, long_run_many
+from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
+from ..scenarios import Road, resolve_roads
+from .backends import BACKENDS, get_backend
+from .compose import add_composition_options, load_basis, run_composition
+
+__all__ = ["COLUMNS", "EvaluateConfig", "batch_evaluate", "evaluate_roads", "load_calibration",
+           "metrics_from_records", "reference_tables", "targets", "thesis_tables"]
+
+COLUMNS = (
+    "road", "policy", "backend", "steps", "replicates", "off_paved_rate", "off_paved_ci95",
+    "collision_rate", "collision_ci95", "reward_per_step", "reward_ci95",
+    "exact_off_paved_rate", "exact_collision_rate",
+)
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """Settings of ``lanegame evaluate``.
+
+    steps        steps per drive (thesis 4,500)   [steps]
+    replicates   drives per policy and road (independent seeds)
+    backend      grid | highway | sumo (lanegame.evaluation.backends)
+    workers      processes for the simulator backends
+    seed         master seed of the drives
+    calibrated   path of a calibration.json (grid traffic), or None
+    composition  the composition settings (lanegame compose)
+    """
+
+    steps: int = 4500
+    replicates: int = 20
+    backend: str = "grid"
+    workers: int = 1
+    seed: int = 0
+    calibrated: str | None = None
+    composition: CompositionConfig = field(default_factory=CompositionConfig)
+
+
+def _ci95(x: np.ndarray) -> float:
+    n = x.shape[0]
+    return float(1.96 * x.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
+
+
+def metrics_from_records(records: list) -> dict:
+    """Monte Carlo columns from a list of :class:`lanegame.grid.Records` (fields (steps, E));
+    every episode column is one replicate."""
+    terrain = np.concatenate([r.terrain for r in records], axis=1).astype(float)
+    collision = np.concatenate([r.collision for r in records], axis=1).astype(bool)
+    off = (terrain <= 0).mean(axis=0)
+    coll = collision.mean(axis=0)
+    reward = (terrain + np.where(collision, -1.0, 0.5)).mean(axis=0)
+    return {"steps": int(terrain.shape[0]), "replicates": int(terrain.shape[1]),
+            "off_paved_rate": float(off.mean()), "off_paved_ci95": _ci95(off),
+            "collision_rate": float(coll.mean()), "collision_ci95": _ci95(coll),
+            "reward_per_step": float(reward.mean()), "reward_ci95": _ci95(reward)}
+
+
+def load_calibration(path) -> tuple[float, np.ndarray]:
+    """``spawn_probability`` and ``lane_weights`` of a ``lanegame calibrate`` result."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise UserError(f"{p}: --calibrated: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise UserError(f"{p}: --calibrated: not a JSON file ({exc})") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{p}: --calibrated: expected a JSON object")
+    sp = data.get("spawn_probability")
+    if isinstance(sp, bool) or not isinstance(sp, (int, float)) or not 0 <= sp <= 1:
+        raise UserError(f"{p}: spawn_probability: expected a number in [0, 1], got {sp!r}")
+    w = data.get("lane_weights")
+    if (not isinstance(w, list) or not w or any(isinstance(v, bool) or not isinstance(
+            v, (int, float)) or v < 0 or not math.isfinite(v) for v in w) or sum(w) <= 0):
+        raise UserError(f"{p}: lane_weights: expected a list of non-negative numbers, "
+                        f"not all zero, got {w!r}")
+    return float(sp), np.asarray(w, dtype=float)
+
+
+def _calibrated_road(road: Road, calibrated) -> Road:
+    if not calibrated:
+        return road
+    sp, w = load_calibration(calibrated)
+    if w.shape != (road.lanes,):
+        raise UserError(f"{calibrated}: lane_weights: {w.size} weights for road {road.name} "
+                        f"with {road.lanes} lanes")
+    return road.with_traffic(sp, w / w.sum())
+
+
+def _seeds(seed: int, road: str, policy: str, n: int) -> list[int]:
+    """Replicate seeds of one (road, policy), stable across runs and orderings."""
+    key = zlib.crc32(f"{road}\0{policy}".encode())
+    return np.random.default_rng([seed, key]).integers(0, 2**31 - 1, size=n).tolist()
+
+
+def _composite(road: Road, basis_dir, cfg: EvaluateConfig, out: Path, progress: bool
+               ) -> tuple[Policy, bool]:
+    """The road's composite: reused from ``out/composites/<road>.npz`` when composed from the
+    same basis with the same settings, else composed now. Returns (policy, reused)."""
+    _, _, digest = load_basis(basis_dir)
+    path = out / "composites" / f"{road.name}.npz"
+    want = json.loads(json.dumps(asdict(cfg.composition)))
+    if path.exists():
+        try:
+            pol = Policy.load(path)
+        except (OSError, ValueError, KeyError):
+            pol = None
+        if (pol is not None and pol.meta.get("basis_hash") == digest
+                and pol.meta.get("config") == want and pol.table.shape[2] == road.rows):
+            return pol, True
+    target = prepare_output_dir(out / "compositions" / road.name, "--out")
+    run_composition(road, basis_dir, None, cfg.composition, target, progress=progress)
+    pol = Policy.load(target / "composite.npz")
+    pol.save(path)
+    return pol, False
+
+
+def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
+                  progress: bool = True) -> tuple[list[dict], bool]:
+    """Rows of :data:`COLUMNS` for the composite and every primitive on ``road``."""
+    names, basis, _ = load_basis(basis_dir)
+    comp, reused = _composite(road, basis_dir, cfg, out, progress)
+    driven = _calibrated_road(road, cfg.calibrated)
+    backend = get_backend(cfg.backend)
+    policies = [("composite", comp), *zip(names, basis)]
+    exact = {"off_paved": [math.nan] * len(policies), "collisions": [math.nan] * len(policies)}
+    if backend.exact:
+        m = RoadModel.from_road(driven)
+        lr = long_run_many(m, np.stack([m.table(p) for _, p in policies]))
+        exact = {k: lr[k].tolist() for k in ("off_paved", "collisions")}
+    rows = []
+    for k, (name, pol) in enumerate(policies):
+        recs = backend.drive(driven, pol, cfg.steps, _seeds(cfg.seed, road.name, name,
+                                                            cfg.replicates), cfg.workers)
+        row = {"road": road.name, "policy": name, "backend": cfg.backend}
+        row.update(metrics_from_records(recs))
+        row.update(exact_off_paved_rate=exact["off_paved"][k],
+                   exact_collision_rate=exact["collisions"][k])
+        rows.append({c: row[c] for c in COLUMNS})
+    return rows, reused
+
+
+def evaluate_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig, out: Path,
+                   progress: bool = True) -> pd.DataFrame:
+    """Every road in turn; writes nothing but the compositions (see :func:`write_outputs`)."""
+    from tqdm import tqdm
+
+    rows = []
+    bar = tqdm(roads, desc="evaluate roads", unit="road", disable=not progress)
+    for road in bar:
+        bar.set_postfix_str(road.name)
+        r, _ = evaluate_road(road, basis_dir, cfg, out, progress)
+        rows.extend(r)
+    return pd.DataFrame(rows, columns=list(COLUMNS))
+
+
+# ---------------------------------------------------------------------------------------------
+# Thesis tables and figures
+
+
+def reference_tables() -> dict[str, pd.DataFrame]:
+    """Thesis Tables C.1 (``off_paved_rate``) and C.2 (``collision_rate``): policy x road."""
+    from importlib import resources
+
+    folder = resources.files("lanegame.evaluation").joinpath("reference")
+    out = {}
+    for key, name in (("off_paved_rate", "thesis_table_c1_offpaved.csv"),
+                      ("collision_rate", "thesis_table_c2_collisions.csv")):
+        with folder.joinpath(name).open("r") as fh:
+            out[key] = pd.read_csv(fh, comment="#").set_index("policy")
+    return out
+
+
+def thesis_tables(metrics: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """Ours beside the thesis's in the shape of Tables C.1/C.2: one row per policy, for each
+    road a column ``<road>`` (ours) and ``<road> thesis``; keys ``c1`` and ``c2``."""
+    ref = reference_tables()
+    out = {}
+    for key, metric in (("c1", "off_paved_rate"), ("c2", "collision_rate")):
+        ours = metrics.pivot_table(index="policy", columns="road", values=metric, sort=False)
+        roads = list(dict.fromkeys(metrics["road"]))
+        policies = list(dict.fromkeys(metrics["policy"]))
+        ours = ours.reindex(index=policies, columns=roads)
+        t = pd.DataFrame(index=policies)
+        for road in roads:
+            t[road] = ours[road]
+            th = ref[metric]
+            t[f"{road} thesis"] = [th.at[p, road] if (p in th.index and road in th.columns)
+                                   else math.nan for p in policies]
+        t.index.name = "policy"
+        out[key] = t
+    return out
+
+
+def targets(metrics: pd.DataFrame) -> dict:
+    """The issue's targets computed from ``metrics`` (grid rows): per road whether the
+    composite's reward per step is at least every primitive's within its CI (composite mean
+    + its 95% half-width >= the best primitive's mean), whether its off-paved rate is the
+    lowest, and the thesis's off-paved count from Table C.1."""
+    ref = reference_tables()["off_paved_rate"]
+    per_road = []
+    for road, g in metrics.groupby("road", sort=False):
+        c = g[g.policy == "composite"].iloc[0]
+        prim = g[g.policy != "composite"]
+        best = prim.loc[prim.reward_per_step.idxmax()]
+        row = {"road": road,
+               "reward_ok": bool(c.reward_per_step + c.reward_ci95 >= best.reward_per_step),
+               "composite_reward": c.reward_per_step, "best_primitive": best.policy,
+               "best_primitive_reward": best.reward_per_step,
+               "off_paved_best": bool(c.off_paved_rate < prim.off_paved_rate.min()),
+               "exact_reward_ok": None}
+        if road in ref.columns:
+            row["thesis_off_paved_best"] = bool(ref.at["composite", road] <= ref[road].drop(
+                "composite").min())
+        per_road.append(row)
+    df = pd.DataFrame(per_road)
+    return {"table": df, "reward_ok": int(df.reward_ok.sum()), "roads": len(df),
+            "off_paved_best": int(df.off_paved_best.sum()),
+            "thesis_off_paved_best": int(df.get("thesis_off_paved_best",
+                                                pd.Series(dtype=bool)).fillna(False).sum()),
+            "thesis_roads": int(df.get("thesis_off_paved_best", pd.Series(
+                dtype=object)).notna().sum())}
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    return buf.getvalue()
+
+
+def performance_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: str) -> bytes:
+    """Thesis Figures 4.24 (off-paved) / 4.25 (collisions): every policy per road, roads sorted
+    by length, the composite in bold and the primitives' average dashed; the thesis's
+    composite and primitive average (Appendix C) in grey for comparison."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from ..scenarios import load_road
+
+    roads = list(dict.fromkeys(metrics["road"]))
+    lengths = {}
+    for r in roads:
+        try:
+            lengths[r] = load_road(r).rows
+        except UserError:
+            lengths[r] = 0
+    roads.sort(key=lambda r: (lengths[r], r))
+    t = metrics.pivot_table(index="policy", columns="road", values=metric)[roads]
+    fig = Figure(figsize=(9, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    x = np.arange(len(roads))
+    for p in t.index:
+        if p == "composite":
+            continue
+        ax.plot(x, t.loc[p], marker=".", linewidth=0.8, alpha=0.7, label=p)
+    prim = t.drop(index="composite", errors="ignore")
+    ax.plot(x, prim.mean(axis=0), "k--", linewidth=1.5, label="primitive average")
+    if "composite" in t.index:
+        ax.plot(x, t.loc["composite"], "k-o", linewidth=2.5, label="composite")
+    ref = reference_tables()[metric]
+    have = [r for r in roads if r in ref.columns]
+    if have:
+        xi = [roads.index(r) for r in have]
+        ax.plot(xi, ref.loc["composite", have], color="0.6", marker="s", linewidth=2,
+                label="thesis composite")
+        ax.plot(xi, ref.drop(index="composite")[have].mean(axis=0), color="0.6",
+                linestyle=":", linewidth=1.5, label="thesis primitive average")
+    ax.set_xticks(x, roads, rotation=30)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=7, ncol=2)
+    return _png(fig)
+
+
+def _md(df: pd.DataFrame, digits: int = 4) -> str:
+    cols = [df.index.name or ""] + [str(c) for c in df.columns]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for idx, row in df.iterrows():
+        cells = [str(idx)] + [("" if isinstance(v, float) and math.isnan(v) else
+                               f"{v:.{digits}f}" if isinstance(v, float) else str(v))
+                              for v in row]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_outputs(metrics: pd.DataFrame, out: Path) -> dict:
+    """metrics.csv/.parquet, table_c1.csv, table_c2.csv, tables.md and the two figures."""
+    atomic_write_text(out / "metrics.csv", metrics.to_csv(index=False))
+    buf = io.BytesIO()
+    metrics.to_parquet(buf, index=False)
+    atomic_write_bytes(out / "metrics.parquet", buf.getvalue())
+    tabs = thesis_tables(metrics)
+    for key, t in tabs.items():
+        atomic_write_text(out / f"table_{key}.csv", t.to_csv())
+    md = ["# Thesis Tables C.1 and C.2 beside lanegame", "",
+          ("Table C.1: off-paved steps per step (lower is better); `<road>` ours, "
+           "`<road> thesis` the thesis's Appendix C."), "", _md(tabs["c1"]), "",
+          "Table C.2: collisions per step (lower is better).", "", _md(tabs["c2"]), ""]
+    atomic_write_text(out / "tables.md", "\n".join(md))
+    atomic_write_bytes(out / "figure_4_24.png", performance_figure(
+        metrics, "off_paved_rate", "Performance: off-paved rate (thesis Figure 4.24)",
+        "off-paved steps per step"))
+    atomic_write_bytes(out / "figure_4_25.png", performance_figure(
+        metrics, "collision_rate", "Performance: collisions (thesis Figure 4.25)",
+        "collisions per step"))
+    return tabs
+
+
+def batch_evaluate(road, backend: str, basis_dir, work, rng: np.random.Generator,
+                   calibrated=None, steps: int = 4500, replicates: int = 20, **settings
+                   ) -> list[dict]:
+    """For ``lanegame batch``: compose on ``road`` (name, path or Road) with the basis in
+    ``basis_dir`` (reusing ``work/composites``) and return the rows of :data:`COLUMNS` for
+    ``backend``. ``settings`` may hold composition settings (``iterations``, ``values``,
+    ``nature``, ``solver``, ``refresh_every``)."""
+    if isinstance(road, str):
+        road = resolve_roads([road])[0]
+    comp_fields = set(CompositionConfig.__dataclass_fields__)
+    unknown = set(settings) - comp_fields
+    if unknown:
+        raise UserError(f"evaluate settings: unknown {', '.join(sorted(unknown))}")
+    comp = replace(CompositionConfig(), **settings)
+    cfg = EvaluateConfig(int(steps), int(replicates), backend, 1,
+                         int(rng.integers(0, 2**31 - 1)),
+                         None if calibrated is None else str(calibrated), comp)
+    out = prepare_output_dir(work, "work")
+    rows, _ = evaluate_road(road, basis_dir, cfg, out, progress=False)
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------
+# The command
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "evaluate", help="drive composites and primitives on the roads (thesis 4.5, App. C)",
+        description=__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--basis", required=True, metavar="DIR", help="output of lanegame basis")
+    p.add_argument("--roads", nargs="+", default=["thesis"], metavar="NAME|FILE|SUITE",
+                   help="roads (default: the thesis suite)")
+    p.add_argument("--steps", type=int, default=4500, help="steps per drive (default 4500)")
+    p.add_argument("--replicates", type=int, default=20, help="drives per policy (default 20)")
+    p.add_argument("--backend", default="grid", choices=list(BACKENDS),
+                   help="grid (default), highway or sumo")
+    p.add_argument("--workers", type=int, default=1, help="processes for simulator backends")
+    p.add_argument("--calibrated", metavar="FILE", help="calibration.json: grid traffic")
+    p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
+    add_composition_options(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.set_defaults(func=run)
+
+
+def config_from_args(args) -> EvaluateConfig:
+    from .compose import config_from_args as comp_cfg
+
+    for opt, v in (("--steps", args.steps), ("--replicates", args.replicates)):
+        if v < 1:
+            raise UserError(f"{opt}: {v}: need at least 1")
+    if args.calibrated:
+        load_calibration(args.calibrated)
+    args.values_from = "grid"
+    return EvaluateConfig(args.steps, args.replicates, args.backend, max(1, args.workers),
+                          args.seed, args.calibrated, comp_cfg(args))
+
+
+def print_targets(metrics: pd.DataFrame) -> dict:
+    t = targets(metrics)
+    print(f"composite reward per step >= every primitive's (within its CI): "
+          f"{t['reward_ok']} of {t['roads']} roads")
+    print(f"composite has the lowest off-paved rate: {t['off_paved_best']} of {t['roads']} "
+          f"roads (thesis: {t['thesis_off_paved_best']} of {t['thesis_roads']})")
+    return t
+
+
+def run(args: argparse.Namespace) -> int:
+    started = time.time()
+    cfg = config_from_args(args)
+    roads = resolve_roads(args.roads)
+    load_basis(args.basis)
+    out = prepare_output_dir(args.out, "--out")
+    metrics = evaluate_roads(roads, args.basis, cfg, out)
+    write_outputs(metrics, out)
+    t = print_targets(metrics)
+    write_manifest(out, "evaluate", cfg, cfg.seed, started,
+                   {"roads": [r.name for r in roads], "basis_dir": str(args.basis),
+                    "basis_hash": load_basis(args.basis)[2],
+                    "targets": {k: v for k, v in t.items() if k != "table"}})
+    print(metrics.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+    print(f"wrote {out}/metrics.csv, metrics.parquet, table_c1.csv, table_c2.csv, tables.md, "
+          f"figure_4_24.png, figure_4_25.png, manifest.json")
+    return 0

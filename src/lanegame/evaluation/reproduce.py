@@ -1,0 +1,328 @@
+"""``lanegame reproduce [--out DIR] [--quick]``: the thesis's Chapter 4, end to end.
+
+1. Phase 1, the basis: ``lanegame basis`` on R1..R8 (thesis 4.3), into ``DIR/basis`` (or
+   ``--basis DIR`` reuses one);
+2. Phase 2, the section 4.4 experiments (:data:`lanegame.evaluation.compose.EXPERIMENTS`),
+   each into ``DIR/experiments/<id>/`` as ``lanegame compose --experiment <id>`` writes it;
+3. the section 4.5 evaluation on road1..road11 (``lanegame evaluate``) into
+   ``DIR/evaluation/`` (the experiments' full-basis composites are reused);
+4. the report, built only from those outputs: ``DIR/report.md`` (figures beside it in
+   ``DIR/report/``) and one self-contained ``DIR/report.html`` (figures embedded as base64
+   PNG). It opens with the thesis-vs-lanegame tables and computed statements of where we
+   agree and where we differ.
+
+``--quick`` uses tiny budgets (a smoke test, not a reproduction).
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import html
+import json
+import math
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from ..errors import UserError
+from ..learning.composition import CompositionConfig
+from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
+from ..scenarios import load_road, load_suite
+from .compose import EXPERIMENTS, load_basis, run_composition
+from .evaluate import EvaluateConfig, evaluate_roads, targets, thesis_tables, write_outputs
+
+__all__ = ["ReproduceConfig", "build_report", "reproduce"]
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """Budgets of one reproduction (defaults: the thesis's; ``--quick``: a smoke test).
+
+    basis_args    arguments passed to ``lanegame basis`` (after the roads)
+    experiments   ids of the 4.4 experiments to run
+    roads         evaluation roads
+    evaluate      drive settings and composition settings (lanegame evaluate)
+    """
+
+    basis_args: tuple[str, ...] = ()
+    experiments: tuple[str, ...] = tuple(e.id for e in EXPERIMENTS)
+    roads: tuple[str, ...] = tuple(load_suite("thesis").roads)
+    evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
+    quick: bool = False
+
+
+def quick_config() -> ReproduceConfig:
+    comp = CompositionConfig(iterations=20, refresh_every=5)
+    return ReproduceConfig(
+        basis_args=("--iterations", "3", "--demos", "10", "--demo-steps", "50",
+                    "--no-figures"),
+        experiments=("road6", "road1-R7R8"), roads=("road1", "road6"),
+        evaluate=EvaluateConfig(steps=200, replicates=3, composition=comp), quick=True)
+
+
+def _say(msg: str) -> None:
+    import sys
+
+    print(f"[reproduce] {msg}", file=sys.stderr, flush=True)
+
+
+def run_basis_step(out: Path, cfg: ReproduceConfig, workers: int) -> Path:
+    """``lanegame basis R1..R8 --out DIR/basis`` in this process."""
+    from .. import cli
+
+    target = out / "basis"
+    roads = list(load_suite("thesis").basis)
+    code = cli.main(["basis", *roads, *cfg.basis_args, "--workers", str(workers),
+                     "--out", str(target)])
+    if code != 0:
+        raise UserError(f"{target}: basis step failed (exit {code})")
+    return target
+
+
+def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
+              workers: int = 2) -> dict:
+    """Run the four steps (module docstring); returns the timings and output paths."""
+    times = {}
+    t0 = time.time()
+    if basis_dir is None:
+        _say("step 1/4: basis (Phase 1, MWAL on R1..R8)")
+        basis_dir = run_basis_step(out, cfg, workers)
+    else:
+        _say(f"step 1/4: reusing the basis in {basis_dir}")
+    names, _, digest = load_basis(basis_dir)
+    times["basis"] = time.time() - t0
+    comp_cfg = cfg.evaluate.composition
+    exps = [e for e in EXPERIMENTS if e.id in cfg.experiments]
+    t1 = time.time()
+    eval_dir = prepare_output_dir(out / "evaluation", "--out")
+    for k, e in enumerate(exps):
+        _say(f"step 2/4: experiment {k + 1}/{len(exps)}: {e.id} (thesis Figure {e.figure})")
+        target = prepare_output_dir(out / "experiments" / e.id, "--out")
+        road = load_road(e.road)
+        full = e.use is None and e.road in cfg.roads
+        run_composition(road, basis_dir, list(e.use) if e.use else None, comp_cfg, target,
+                        label=f"{e.id} (thesis Figure {e.figure}): {e.description}",
+                        nature_table=full)
+        if full:  # the evaluation reuses it (same basis hash and settings)
+            (eval_dir / "composites").mkdir(exist_ok=True)
+            shutil.copyfile(target / "composite.npz", eval_dir / "composites" /
+                            f"{road.name}.npz")
+            comp_dir = eval_dir / "compositions" / road.name
+            if comp_dir.exists():
+                shutil.rmtree(comp_dir)
+            shutil.copytree(target, comp_dir)
+    times["experiments"] = time.time() - t1
+    t2 = time.time()
+    _say(f"step 3/4: evaluation on {len(cfg.roads)} roads")
+    roads = [load_road(r) for r in cfg.roads]
+    metrics = evaluate_roads(roads, basis_dir, cfg.evaluate, eval_dir)
+    write_outputs(metrics, eval_dir)
+    times["evaluation"] = time.time() - t2
+    _say("step 4/4: report")
+    t3 = time.time()
+    md_path, html_path = build_report(out, basis_dir, exps, times)
+    times["report"] = time.time() - t3
+    times["total"] = time.time() - t0
+    return {"times": times, "report_md": md_path, "report_html": html_path,
+            "basis_hash": digest, "basis": names}
+
+
+# ---------------------------------------------------------------------------------------------
+# The report (only from the run's outputs)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return "" if math.isnan(v) else f"{v:.4f}"
+    return str(v)
+
+
+def _md_table(df: pd.DataFrame, index: bool = True) -> str:
+    d = df.reset_index() if index else df
+    cols = [str(c) for c in d.columns]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(_fmt(v) for v in row) + " |" for row in d.itertuples(index=False)]
+    return "\n".join(lines)
+
+
+def _html_table(df: pd.DataFrame, index: bool = True) -> str:
+    d = df.reset_index() if index else df
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in d.columns)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(_fmt(v))}</td>" for v in row) + "</tr>"
+                   for row in d.itertuples(index=False))
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def statements(metrics: pd.DataFrame, worst: pd.DataFrame | None) -> list[str]:
+    """Computed sentences: where lanegame agrees with the thesis and where it differs."""
+    t = targets(metrics)
+    tab = t["table"]
+    out = [f"The composite's reward per step is at least every primitive's (within its 95% "
+           f"interval) on {t['reward_ok']} of {t['roads']} roads"
+           + ("." if t["reward_ok"] == t["roads"] else
+              f"; not on {', '.join(tab[~tab.reward_ok].road)}."),
+           (f"The composite has the best (lowest) off-paved rate on {t['off_paved_best']} of "
+           f"{t['roads']} roads; the thesis: {t['thesis_off_paved_best']} of "
+           f"{t['thesis_roads']} (Table C.1).")]
+    for road in ("road10", "road11"):
+        row = tab[tab.road == road]
+        if len(row):
+            ok = bool(row.off_paved_best.iloc[0])
+            out.append(f"On {road} the composite's off-paved rate is "
+                       f"{'below' if ok else 'not below'} every primitive's "
+                       f"(the thesis: below on {road}).")
+    ref = thesis_tables(metrics)["c1"]
+    roads = list(dict.fromkeys(metrics.road))
+    agree = 0
+    for road in roads:
+        ours = metrics[(metrics.road == road)].set_index("policy").off_paved_rate
+        theirs = ref[f"{road} thesis"].dropna()
+        if len(theirs):
+            agree += int(ours.drop("composite").idxmin() == theirs.drop(
+                "composite", errors="ignore").idxmin())
+    out.append(f"The best primitive by off-paved rate is the same as the thesis's on {agree} "
+               f"of {len(roads)} roads.")
+    coll = metrics.pivot_table(index="road", columns="policy", values="collision_rate")
+    prim = coll.drop(columns="composite")
+    between = int(((coll.composite >= prim.min(axis=1)) &
+                   (coll.composite <= prim.max(axis=1))).sum())
+    out.append(f"The composite's collision rate lies within the primitives' range on {between} "
+               f"of {len(coll)} roads (the thesis: between its 'broad' and 'narrow' bands "
+               f"on every road).")
+    if worst is not None and len(worst):
+        better = 0
+        n = 0
+        for road, g in worst.groupby("road"):
+            g = g.set_index("policy")
+            if "composite" in g.index:
+                n += 1
+                better += int(g.at["composite", "reward_per_step"] >= g.drop(
+                    "composite").reward_per_step.max() - 1e-9)
+        out.append(f"Against nature's 12 traffic processes, the composite's worst-case reward "
+                   f"per step is at least every primitive's worst case on {better} of {n} roads.")
+    return out
+
+
+def build_report(out: Path, basis_dir: Path, exps, times: dict) -> tuple[Path, Path]:
+    """Write ``report.md`` (+ ``report/*.png``) and a self-contained ``report.html``."""
+    eval_dir = out / "evaluation"
+    metrics = pd.read_csv(eval_dir / "metrics.csv")
+    tabs = thesis_tables(metrics)
+    worst_rows = []
+    for road in dict.fromkeys(metrics.road):
+        p = eval_dir / "compositions" / road / "worst_case.csv"
+        if p.exists():
+            w = pd.read_csv(p)
+            w.insert(0, "road", road)
+            worst_rows.append(w)
+    worst = pd.concat(worst_rows, ignore_index=True) if worst_rows else None
+    fig_dir = out / "report"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    figures: list[tuple[str, str, bytes]] = []  # (name, caption, png)
+    for name, cap in (("figure_4_24.png", "Off-paved rate per road (thesis Figure 4.24)"),
+                      ("figure_4_25.png", "Collisions per road (thesis Figure 4.25)")):
+        figures.append((name, cap, (eval_dir / name).read_bytes()))
+    exp_rows = []
+    for e in exps:
+        d = out / "experiments" / e.id
+        man = json.loads((d / "manifest.json").read_text())
+        games = pd.read_csv(d / "games.csv")
+        top = "; ".join(f"region {r[-1]}: {max(w, key=w.get)} ({max(w.values()):.2f})"
+                        for r, w in man["final_weights"].items())
+        gap = float((games.lp_value - games.mw_check).abs().max())
+        exp_rows.append({"experiment": e.id, "thesis figure": e.figure,
+                         "description": e.description, "dominant primitive per region": top,
+                         "max |LP - MW| on the final games": gap})
+        figures.append((f"experiment_{e.id}.png", (f"Experiment {e.id} (thesis Figure "
+                        f"{e.figure}): {e.description}"), (d / "figure.png").read_bytes()))
+    for name, _, png in figures:
+        atomic_write_bytes(fig_dir / name, png)
+    state = statements(metrics, worst)
+    exp_table = pd.DataFrame(exp_rows)
+    time_table = pd.DataFrame([{"step": k, "seconds": round(v, 1)} for k, v in times.items()])
+    sections: list[tuple[str, list]] = [
+        ("Where we agree and where we differ", [("list", state)]),
+        ("Table C.1: off-paved rate, lanegame beside the thesis", [("table", tabs["c1"])]),
+        ("Table C.2: collision rate, lanegame beside the thesis", [("table", tabs["c2"])]),
+        ("Section 4.4 experiments", [("table", exp_table)]),
+    ]
+    if worst is not None:
+        sections.append(("Worst case over nature's 12 traffic processes (exact long-run rates)",
+                         [("table", worst)]))
+    sections.append(("Evaluation metrics (all policies)", [("table", metrics)]))
+    sections.append(("Figures", [("figure", f) for f in figures]))
+    sections.append(("Timings", [("table", time_table)]))
+    md = ["# lanegame reproduction of the thesis's Chapter 4", "",
+          f"Basis: `{basis_dir}`. Outputs: `experiments/`, `evaluation/`.", ""]
+    body = []
+    for title, items in sections:
+        md += [f"## {title}", ""]
+        body.append(f"<h2>{html.escape(title)}</h2>")
+        for kind, item in items:
+            if kind == "list":
+                md += [f"- {s}" for s in item] + [""]
+                body.append("<ul>" + "".join(f"<li>{html.escape(s)}</li>" for s in item)
+                            + "</ul>")
+            elif kind == "table":
+                idx = item.index.name is not None
+                md += [_md_table(item, index=idx), ""]
+                body.append(_html_table(item, index=idx))
+            else:
+                name, cap, png = item
+                md += [f"![{cap}](report/{name})", "", f"*{cap}*", ""]
+                b64 = base64.b64encode(png).decode("ascii")
+                body.append(f"<figure><img alt=\"{html.escape(cap)}\" "
+                            f"src=\"data:image/png;base64,{b64}\"><figcaption>"
+                            f"{html.escape(cap)}</figcaption></figure>")
+    md_path = out / "report.md"
+    atomic_write_text(md_path, "\n".join(md) + "\n")
+    style = ("body{font-family:sans-serif;max-width:1300px;margin:2em auto;padding:0 1em}"
+             "table{border-collapse:collapse;font-size:12px;margin:1em 0}"
+             "td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}"
+             "img{max-width:100%}figcaption{font-style:italic}")
+    page = (f"<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>lanegame reproduction"
+            f"</title><style>{style}</style></head><body><h1>lanegame reproduction of the "
+            f"thesis's Chapter 4</h1>{''.join(body)}</body></html>\n")
+    html_path = out / "report.html"
+    atomic_write_text(html_path, page)
+    return md_path, html_path
+
+
+# ---------------------------------------------------------------------------------------------
+# The command
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "reproduce", help="basis -> 4.4 experiments -> evaluation -> report (thesis Ch. 4)",
+        description=__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="lanegame-reproduction", metavar="DIR",
+                   help="output directory (default ./lanegame-reproduction)")
+    p.add_argument("--quick", action="store_true", help="tiny budgets (smoke test)")
+    p.add_argument("--basis", metavar="DIR", help="reuse this basis (skip step 1)")
+    p.add_argument("--workers", type=int, default=2, help="processes for the basis step")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    started = time.time()
+    cfg = quick_config() if args.quick else ReproduceConfig()
+    basis = Path(args.basis) if args.basis else None
+    if basis is not None:
+        load_basis(basis)
+    out = prepare_output_dir(args.out, "--out")
+    res = reproduce(out, cfg, basis, max(1, args.workers))
+    write_manifest(out, "reproduce", asdict(cfg), cfg.evaluate.seed, started,
+                   {"times": res["times"], "basis_hash": res["basis_hash"],
+                    "basis_dir": str(basis or out / "basis")})
+    metrics = pd.read_csv(out / "evaluation" / "metrics.csv")
+    for s in statements(metrics, None):
+        print(s)
+    print(f"total {res['times']['total']:.0f} s")
+    print(f"report: {res['report_md']} and {res['report_html']}")
+    return 0
