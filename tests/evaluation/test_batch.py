@@ -131,8 +131,11 @@ def test_shipped_suites_plan():
     basis = [t for t in thesis if t.kind == "basis"]
     # each primitive learned once (one task per basis road), shared by all 11 roads
     assert [t.road for t in basis] == [f"R{i}" for i in range(1, 9)]
+    composes = {t.road: t for t in thesis if t.kind == "compose"}
+    assert all(t.depends == tuple(b.id for b in basis) for t in composes.values())
     evals = [t for t in thesis if t.kind == "evaluate"]
-    assert len(evals) == 11 and all(t.depends == tuple(b.id for b in basis) for t in evals)
+    # each road composed once; its evaluation on each backend reads that composite
+    assert len(evals) == 11 and all(t.depends == (composes[t.road].id,) for t in evals)
     compare = plan_tasks(load_suite("compare"), quick=True)
     cal = [t for t in compare if t.kind == "calibrate"]
     assert sorted(t.backend for t in cal) == ["highway", "sumo"]

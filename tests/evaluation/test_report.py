@@ -91,7 +91,8 @@ def test_report_contents(tmp_path):
     text = md.read_text()
     assert "0.4200" in text and "[0.4000, 0.4400]" in text  # the calibrated spawn probability
     assert "0.1000 ± 0.0100" in text  # composite off-paved on grid with its half-width
-    assert len(list((run / "report").glob("*.png"))) == 2  # one figure per road
+    # one figure per road, and the thesis-vs-ours figure when the reference tables are shipped
+    assert len(list((run / "report").glob("*.png"))) == 2 + bool(reference_tables())
     # no recomputation: the report reads only the run's files (a deleted ledger is fine)
     assert not (run / "ledger.sqlite").exists()
 
@@ -193,13 +194,14 @@ def test_html_renders_in_chromium(tmp_path):
     text = page.read_text()
     # self-contained: every image is an embedded PNG, nothing is fetched
     srcs = re.findall(r'<img [^>]*src="([^"]+)"', text)
-    assert len(srcs) == 2 and all(s.startswith("data:image/png;base64,") for s in srcs)
+    figures = 2 + bool(reference_tables())
+    assert len(srcs) == figures and all(s.startswith("data:image/png;base64,") for s in srcs)
     for s in srcs:
         w, h = png_size(base64.b64decode(s.split(",", 1)[1]))
         assert w > 100 and h > 100
     assert not re.search(r'(src|href)="(https?:|file:|/)', text)
     found = render(page, tmp_path)
-    assert found["images"] == 2 and found["broken"] == 0 and min(found["widths"]) > 100
+    assert found["images"] == figures and found["broken"] == 0 and min(found["widths"]) > 100
     assert found["tables"] >= 6 and found["rows"] > 20
     assert found["h2"][:2] == ["Summary", "Overview"]
     assert "Rank correlation between backends" in found["h2"]

@@ -42,8 +42,9 @@ Run directory ``DIR``:
   (load with ``pandas.read_parquet("DIR/metrics.parquet")``);
 - ``manifest.json``.
 
-A failed task is retried up to ``--retries`` times, then recorded failed; the others go on
-(tasks that depend on it are recorded failed too). ``--resume`` continues an interrupted run
+A failed task is retried up to ``--retries`` times (not when it failed on bad input, a
+:class:`UserError`), then recorded failed; the others go on (tasks that depend on it are
+recorded failed too). ``--resume`` continues an interrupted run
 (even one killed with ``kill -9``): finished tasks are skipped, tasks left running are run
 again, and the table ends up identical to an uninterrupted run's, because each task's numbers
 depend only on its spec (its random generator is seeded from the task's seed and cell).
@@ -118,6 +119,7 @@ BACKENDS = ("grid", *SIMULATORS, "grid-calibrated")
 # Settings read by the dependency tasks; a sweep over any other setting shares their results.
 BASIS_SETTINGS = ("basis_iterations", "demos", "demo_steps", "solver", "demos_from")
 CALIBRATE_SETTINGS = ("calibration_steps", "calibration_episodes")
+COMPOSE_SETTINGS = ("iterations", "values", "nature", "compose_solver", "refresh_every")
 DEFAULT_SETTINGS = {"steps": 4500, "replicates": 20}
 
 LEDGER = "ledger.sqlite"
@@ -373,24 +375,62 @@ def _run_calibrate(spec: TaskSpec, out_dir: Path) -> Path:
                                           **kwargs))
 
 
+def _work_dir(out_dir: Path, spec: TaskSpec) -> Path:
+    """Shared by the compose task of a road and its evaluate tasks on every backend: holds
+    ``composites/<road>.npz``, which ``evaluate.batch_evaluate`` reuses (same basis, same
+    composition settings) instead of composing again."""
+    name = f"{spec.learner}-s{spec.seed}{_suffix(spec, BASIS_SETTINGS + COMPOSE_SETTINGS)}"
+    return out_dir / "work" / name
+
+
+def _composition_settings(spec: TaskSpec) -> dict:
+    """The ``CompositionConfig`` fields among the task's settings (``compose_solver`` is the
+    composition's ``solver``; plain ``solver`` is the basis learner's)."""
+    names = {"iterations": "iterations", "values": "values", "nature": "nature",
+             "compose_solver": "solver", "refresh_every": "refresh_every"}
+    return {names[k]: v for k, v in spec.settings if k in names}
+
+
+def _run_compose(spec: TaskSpec, out_dir: Path) -> Path:
+    """Phase 2 (thesis Algorithm 3) on one road with the learner's primitives, once for all
+    backends: ``lanegame.evaluation.compose.run_composition`` into
+    ``work/compositions/<road>/``, the composite copied to ``work/composites/<road>.npz``
+    (where ``lanegame evaluate`` looks for a composite to reuse)."""
+    from ..learning.composition import CompositionConfig
+
+    compose = _require("lanegame.evaluation.compose", "a compose task")
+    road = load_road(spec.road)
+    work = _work_dir(out_dir, spec)
+    target = work / "compositions" / road.name
+    target.mkdir(parents=True, exist_ok=True)
+    cfg = CompositionConfig(**_composition_settings(spec))
+    # figures and the worst case over nature's processes are lanegame compose's business;
+    # the batch needs only the composite
+    compose.run_composition(road, _basis_dir(out_dir, spec), None, cfg, target,
+                            progress=False, figures=False, nature_table=False)
+    path = work / "composites" / f"{road.name}.npz"
+    atomic_write_bytes(path, (target / "composite.npz").read_bytes())
+    return path
+
+
 def _run_evaluate(spec: TaskSpec, out_dir: Path) -> Path:
-    """Compose on one road with the learner's basis and drive composite and primitives on the
-    backend (thesis 4.5); rows with :data:`METRIC_COLUMNS`."""
+    """The road's composite and every primitive driven on the backend
+    (``lanegame.evaluation.evaluate.batch_evaluate``; thesis 4.5, MODEL.md section 5): rows
+    with :data:`METRIC_COLUMNS`. The same policies (composed on the grid with the road's own
+    traffic) go to every backend, so backends are compared on identical strategies;
+    ``grid-calibrated`` drives them on the grid with the simulator's calibrated traffic."""
     evaluate = _require("lanegame.evaluation.evaluate", "an evaluate task")
-    basis_dir = _basis_dir(out_dir, spec)
     calibrated = None
     backend = spec.backend
     if backend == "grid-calibrated":
-        calibrated = _calibration_path(out_dir, spec, spec.calibrated_on)
-        backend = "grid"
-    kwargs = {k: v for k, v in spec.settings
-              if k not in BASIS_SETTINGS and k not in CALIBRATE_SETTINGS}
-    work = out_dir / "work" / spec.id
-    rows = evaluate.batch_evaluate(spec.road, backend, basis_dir, work, _rng(spec),
-                                   calibrated=calibrated, **kwargs)
+        calibrated, backend = _calibration_path(out_dir, spec, spec.calibrated_on), "grid"
+    rows = evaluate.batch_evaluate(
+        spec.road, backend, _basis_dir(out_dir, spec), _work_dir(out_dir, spec), _rng(spec),
+        calibrated=calibrated, steps=int(spec.setting("steps", DEFAULT_SETTINGS["steps"])),
+        replicates=int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"])),
+        **_composition_settings(spec))
     rows = pd.DataFrame(rows)
-    if spec.backend == "grid-calibrated":
-        rows["backend"] = "grid-calibrated"
+    rows["backend"] = spec.backend
     return _write_rows(_result_path(out_dir, spec), rows.to_dict("records"))
 
 
@@ -402,8 +442,10 @@ TASK_KINDS: dict[str, Callable[[TaskSpec, Path], Path]] = {
     "fail": _run_fail,
     "basis": _run_basis,
     "calibrate": _run_calibrate,
+    "compose": _run_compose,
     "evaluate": _run_evaluate,
 }
+_KIND_ORDER = {"basis": 0, "calibrate": 1, "compose": 2}
 # Kinds a suite's [batch] table may name (the others are dependency tasks planned for it).
 SUITE_KINDS = ("evaluate", "baseline", "grid-expert", "flaky", "fail")
 
@@ -495,18 +537,26 @@ def plan_tasks(suite: Suite, quick: bool = False) -> list[TaskSpec]:
             deps = tuple(add(TaskSpec("basis", b, "", learner, seed,
                                       _settings_tuple(cell, lambda k: k in BASIS_SETTINGS),
                                       roads=suite.basis)) for b in suite.basis)
+        composed: dict[str, str] = {}
+        if kind == "evaluate":  # one composite per road, driven on every backend
+            for road in suite.roads:
+                composed[road] = add(TaskSpec(
+                    "compose", road, "", learner, seed,
+                    _settings_tuple(cell, lambda k: k in BASIS_SETTINGS + COMPOSE_SETTINGS),
+                    roads=suite.basis, depends=deps))
         for road, backend in itertools.product(suite.roads, backends):
             on = calibrate if backend == "grid-calibrated" else [""]
             for sim in on:
-                more = ()
+                more = (composed[road],) if road in composed else ()
                 if sim:
-                    more = (add(TaskSpec("calibrate", "", sim, "", seed,
+                    more += (add(TaskSpec("calibrate", "", sim, "", seed,
                                          _settings_tuple(cell,
                                                          lambda k: k in CALIBRATE_SETTINGS),
                                          roads=suite.roads)),)
                 add(TaskSpec(kind, road, backend, learner, seed, _settings_tuple(cell),
-                             calibrated_on=sim, depends=deps + more))
-    order = sorted(tasks.values(), key=lambda s: (s.kind not in ("basis", "calibrate"),))
+                             calibrated_on=sim, roads=suite.basis if composed else (),
+                             depends=more or deps))
+    order = sorted(tasks.values(), key=lambda s: _KIND_ORDER.get(s.kind, 3))
     return order
 
 
@@ -714,7 +764,7 @@ def combine(out: Path, specs: list[TaskSpec], ledger: Ledger) -> pd.DataFrame:
     setting_names: set[str] = set()
     for row in ledger.rows():
         spec = by_id.get(row["id"])
-        if spec is None or row["state"] != "done" or spec.kind in ("basis", "calibrate"):
+        if spec is None or row["state"] != "done" or spec.kind in _KIND_ORDER:
             continue
         df = pd.read_csv(out / row["result"])
         extra = {"task": spec.id, "kind": spec.kind, "learner": spec.learner,
@@ -839,7 +889,8 @@ def _run(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out: Path, le
                             if states[t] == "failed":
                                 bar.update(1)
                         break
-                    if tries[tid] <= config.retries:
+                    # bad input (UserError) fails the same way every time: no retry
+                    if tries[tid] <= config.retries and not isinstance(exc, UserError):
                         ledger.mark(tid, "pending", error=_one_line(exc))
                         states[tid] = "pending"
                     else:
