@@ -374,3 +374,43 @@ def test_baseline_on_sumo_with_calibrated_grid(tmp_path):
         exact["collisions"])
     # with the thesis traffic (p = 0.5, uniform) the random policy collides 0.5 / 5 = 0.1
     assert t.loc[("grid", "random"), "exact_collision_rate"] == pytest.approx(0.1, abs=1e-9)
+
+
+def test_evaluate_kind_end_to_end(tmp_path):
+    """kind evaluate on the grid: one basis task per basis road (the same primitives as
+    lanegame basis with the same seed), one composition per road, then evaluate's rows."""
+    from lanegame.evaluation import basis as basis_mod
+    from lanegame.grid import Policy
+
+    batch = """
+    [batch]
+    kind = "evaluate"
+    backends = ["grid"]
+    learners = ["mwal"]
+    [batch.settings]
+    steps = 40
+    replicates = 2
+    iterations = 10
+    basis_iterations = 5
+    demos = 20
+    """
+    path = tmp_path / "ev.toml"
+    path.write_text('name = "ev"\nbasis = ["R2", "R6"]\nroads = ["road6"]\n'
+                    + textwrap.dedent(batch))
+    res = run_batch(BatchConfig(str(path), str(tmp_path / "o"), workers=2), progress=False)
+    assert (res.done, res.failed) == (4, 0)  # 2 basis + 1 compose + 1 evaluate
+    assert list(res.table.policy) == ["composite", "R2", "R6"]
+    assert set(res.table.road) == {"road6"} and set(res.table.steps) == {40}
+    # the composite is composed once and reused by the evaluation
+    (work,) = (tmp_path / "o" / "work").iterdir()
+    assert [p.name for p in (work / "compositions").iterdir()] == ["road6"]
+    # the primitives are those of `lanegame basis --seed 0` on the same roads
+    cfg = basis_mod.BasisConfig(learners=("mwal",), iterations=5, demos=20, seed=0,
+                                figures=False)
+    roads = [load_road(r) for r in ("R2", "R6")]
+    ref = basis_mod.run_basis(roads, cfg, tmp_path / "ref", progress=False)
+    (bdir,) = (tmp_path / "o" / "basis").iterdir()
+    for road, r in zip(roads, ref):
+        ours = Policy.load(bdir / "policies" / f"{road.name}.npz")
+        # equal up to rounding (BLAS summation order may differ between processes)
+        np.testing.assert_allclose(ours.table, r["policies"]["mwal"][0], rtol=1e-9, atol=1e-12)
