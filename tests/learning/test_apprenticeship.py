@@ -65,7 +65,7 @@ def test_lpal_columns_equal_full_lp(tiny, mu_E):
     assert cols.upper - cols.value <= 1e-7
     # the returned stationary policy attains v*
     assert game_value(model.feature_expectations(cols.policy), mu_E) == pytest.approx(
-        cols.value, abs=1e-7)
+        cols.value, abs=2e-6)
     assert game_value(model.feature_expectations(full.policy), mu_E) == pytest.approx(
         full.value, abs=1e-6)
 

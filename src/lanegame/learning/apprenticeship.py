@@ -330,8 +330,43 @@ def action_features(model: RoadModel) -> list[np.ndarray]:
     return out
 
 
+def _lpal_refine(responder, iterates: list, mu_E: np.ndarray, floor: float, tol: float,
+                 max_columns: int) -> np.ndarray:
+    """Second, lexicographic stage of LPAL: among the mixtures whose game value is at least
+    ``floor`` (v* less a small slack), maximise the total margin ``sum_i (mu(i) - mu_E(i))``.
+
+    The max-min LP has many optima and leaves the non-binding features free: a vertex may
+    give up feature value it could keep (on R6 the first-stage policy drifts into unpaved
+    lanes in the long run while meeting every discounted bound). Column generation again:
+    the master maximises ``1' M lambda`` s.t. ``M lambda >= floor``; its duals ``y >= 0`` price
+    a new column by the best response to ``R = (1 + y) . phi``. Returns lambda over
+    ``iterates`` (extended in place)."""
+    from scipy.optimize import linprog
+
+    k = mu_E.shape[0]
+    for _ in range(max_columns):
+        M = np.stack([i.mu for i in iterates], axis=1) - mu_E[:, None]
+        n = M.shape[1]
+        res = linprog(-M.sum(axis=0), A_ub=-M, b_ub=np.full(k, -floor),
+                      A_eq=np.ones((1, n)), b_eq=[1.0], bounds=[(0, None)] * n,
+                      method="highs")
+        if res.status != 0:
+            raise RuntimeError(f"LPAL refinement failed: {res.message}")
+        lam = np.clip(res.x, 0.0, None)
+        y = np.clip(-res.ineqlin.marginals, 0.0, None)
+        sigma = float(res.eqlin.marginals[0])  # dual of sum(lambda) = 1 (minimisation form)
+        weights = 1.0 + y
+        it = responder(weights / weights.sum())
+        reduced = float(weights @ (it.mu - mu_E)) + sigma  # > 0: the column improves
+        if reduced <= tol * max(1.0, abs(sigma)):
+            break
+        iterates.append(it)
+    return lam / lam.sum()
+
+
 def lpal(model: RoadModel, mu_E: np.ndarray, name: str = "lpal", method: str = "columns",
-         tol: float = 1e-7, max_columns: int = 500) -> LPALResult:
+         tol: float = 1e-7, max_columns: int = 500, refine: bool = True,
+         refine_slack: float = 1e-6) -> LPALResult:
     """LPAL (Syed, Bowling & Schapire 2008): ``v* = max_x min_i (sum x phi_i - mu_E(i))`` over
     the discounted occupancy polytope, and a stationary policy attaining it.
 
@@ -343,7 +378,10 @@ def lpal(model: RoadModel, mu_E: np.ndarray, name: str = "lpal", method: str = "
     columns found so far (HiGHS, k + n variables) gives a lower bound and dual feature weights
     ``w``; the exact best response to ``R = w . phi`` prices a new column and gives the upper
     bound ``w . (mu_br - mu_E)``. Stops when the bounds meet within ``tol`` (absolute, in
-    feature units). ``value`` is the lower bound (attained by the returned policy)."""
+    feature units). ``value`` is the lower bound (attained by the returned policy).
+
+    ``refine`` (default): among the optimal mixtures (game value >= v* - ``refine_slack``),
+    return the one with the largest total margin (:func:`_lpal_refine`)."""
     if method == "full":
         return lpal_full(model, mu_E, name)
     if method != "columns":
@@ -378,6 +416,9 @@ def lpal(model: RoadModel, mu_E: np.ndarray, name: str = "lpal", method: str = "
         if upper - lower <= tol:
             status = f"converged: gap {upper - lower:.2e} after {n} columns"
             break
+    if refine:
+        lam = _lpal_refine(responder, iterates, mu_E, lower - refine_slack, tol, max_columns)
+        status += f"; refined to {len(iterates)} columns"
     x = np.zeros(model.shape + (N_ACTIONS,))
     for lw, i in zip(lam, iterates):
         if lw > 0:
