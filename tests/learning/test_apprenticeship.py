@@ -81,15 +81,15 @@ def test_mwal_approaches_lpal(tiny, mu_E):
     _, model, _ = tiny
     v = lpal(model, mu_E).value
     gaps = {}
-    for step, T in (("thesis", 100), ("thesis", 1000), ("tuned", 1000)):
+    for step, T in (("thesis", 100), ("thesis", 300), ("tuned", 300)):
         res = mwal(model, mu_E, T, step_size=step)
         gv = game_value(res.mu, mu_E)
         assert gv <= v + 1e-6  # nobody beats the max-min value
         assert v - gv <= mwal_regret_bound(model.n_features, T, model.gamma)
         gaps[step, T] = v - gv
-    assert gaps["thesis", 1000] < gaps["thesis", 100]
-    assert gaps["tuned", 1000] < 0.05  # the tuned step gets close
-    assert gaps["tuned", 1000] < gaps["thesis", 1000]
+    assert gaps["thesis", 300] < gaps["thesis", 100]
+    assert gaps["tuned", 300] < 0.05  # the tuned step gets close (thesis step: ~0.18)
+    assert gaps["tuned", 300] < gaps["thesis", 300] / 3
 
 
 def test_stationary_policy_keeps_mixture_feature_expectations(tiny, mu_E):
