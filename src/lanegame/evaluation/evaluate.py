@@ -62,6 +62,8 @@ class EvaluateConfig:
     seed         master seed of the drives
     calibrated   path of a calibration.json (grid traffic), or None
     composition  the composition settings (lanegame compose)
+    nature_table whether each composition also writes its worst case over nature (12
+                 exact evaluations per policy)
     """
 
     steps: int = 4500
@@ -71,6 +73,7 @@ class EvaluateConfig:
     seed: int = 0
     calibrated: str | None = None
     composition: CompositionConfig = field(default_factory=CompositionConfig)
+    nature_table: bool = True
 
 
 def _ci95(x: np.ndarray) -> float:
@@ -146,7 +149,8 @@ def _composite(road: Road, basis_dir, cfg: EvaluateConfig, out: Path, progress: 
                 and pol.meta.get("config") == want and pol.table.shape[2] == road.rows):
             return pol, True
     target = prepare_output_dir(out / "compositions" / road.name, "--out")
-    run_composition(road, basis_dir, None, cfg.composition, target, progress=progress)
+    run_composition(road, basis_dir, None, cfg.composition, target, progress=progress,
+                    nature_table=cfg.nature_table)
     pol = Policy.load(target / "composite.npz")
     pol.save(path)
     return pol, False
@@ -385,6 +389,8 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, default=1, help="processes for simulator backends")
     p.add_argument("--calibrated", metavar="FILE", help="calibration.json: grid traffic")
     p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
+    p.add_argument("--no-nature-table", action="store_true",
+                   help="skip each composition's worst case over nature's 12 processes")
     add_composition_options(p)
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.set_defaults(func=run)
@@ -400,7 +406,8 @@ def config_from_args(args) -> EvaluateConfig:
         load_calibration(args.calibrated)
     args.values_from = "grid"
     return EvaluateConfig(args.steps, args.replicates, args.backend, max(1, args.workers),
-                          args.seed, args.calibrated, comp_cfg(args))
+                          args.seed, args.calibrated, comp_cfg(args),
+                          not args.no_nature_table)
 
 
 def print_targets(metrics: pd.DataFrame) -> dict:
@@ -417,6 +424,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     roads = resolve_roads(args.roads)
     load_basis(args.basis)
+    for road in roads:  # calibrated traffic must fit every road before anything is written
+        _calibrated_road(road, cfg.calibrated)
     out = prepare_output_dir(args.out, "--out")
     metrics = evaluate_roads(roads, args.basis, cfg, out)
     write_outputs(metrics, out)

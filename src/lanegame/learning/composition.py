@@ -534,7 +534,7 @@ class CompositionConfig:
     tol: float = 1e-8
     refresh_every: int = 10
     sweeps: int = 2
-    track_tol: float = 1e-2
+    track_tol: float = 5e-2
     resolve_every: int = 10
     gamma: float = 0.99
     seed: int = 0

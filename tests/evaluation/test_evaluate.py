@@ -1,0 +1,236 @@
+"""``lanegame compose`` / ``lanegame evaluate``: files and columns with tiny budgets, composite
+reuse, metrics on hand-made records, the thesis tables, and one-line errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lanegame import cli
+from lanegame.evaluation import backends
+from lanegame.evaluation.compose import EXPERIMENTS, load_basis
+from lanegame.evaluation.evaluate import (
+    COLUMNS,
+    metrics_from_records,
+    reference_tables,
+    targets,
+    thesis_tables,
+)
+from lanegame.grid import Records, expert_policy
+from lanegame.scenarios import load_road
+
+TINY = ["--iterations", "4", "--refresh-every", "2"]
+
+
+@pytest.fixture(scope="module")
+def basis_dir(tmp_path_factory):
+    """A stand-in basis: the expert of each basis road as its primitive."""
+    d = tmp_path_factory.mktemp("basis")
+    (d / "policies").mkdir()
+    for i in range(1, 9):
+        expert_policy(load_road(f"R{i}").terrain, 5, name=f"R{i}").save(
+            d / "policies" / f"R{i}.npz")
+    return d
+
+
+@pytest.fixture(autouse=True)
+def only_my_commands(monkeypatch):
+    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.evaluation.compose",
+                                           "lanegame.evaluation.evaluate"))
+
+
+def run(capsys, *argv):
+    code = cli.main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def one_line_error(code, err, *needles):
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("lanegame: error: "), err
+    for n in needles:
+        assert n in lines[0], lines[0]
+
+
+def test_compose_writes_everything(capsys, tmp_path, basis_dir):
+    out = tmp_path / "c"
+    code, stdout, _ = run(capsys, "compose", "road1", "--basis", str(basis_dir), "--use",
+                          "R7,R8,R2", *TINY, "--out", str(out))
+    assert code == 0, stdout
+    for f in ("weights.csv", "game_values.csv", "games.csv", "nature.csv", "worst_case.csv",
+              "composite.npz", "figure.png", "manifest.json"):
+        assert (out / f).is_file(), f
+    w = pd.read_csv(out / "weights.csv")
+    assert list(w.columns) == ["iteration", "region", "player", "strategy", "weight"]
+    assert len(w) == 5 * 2 * 3 and set(w.strategy) == {"R7", "R8", "R2"}
+    sums = w.groupby(["iteration", "region"]).weight.sum()
+    np.testing.assert_allclose(sums, 1.0)
+    gv = pd.read_csv(out / "game_values.csv")
+    assert len(gv) == 4 * 2
+    games = pd.read_csv(out / "games.csv")
+    assert {"lp_value", "mw_value", "mw_check"} <= set(games.columns)
+    nat = pd.read_csv(out / "nature.csv")
+    assert len(nat) == 12 * 4  # composite + 3 primitives under 12 processes
+    worst = pd.read_csv(out / "worst_case.csv")
+    assert list(worst.policy) == ["composite", "R7", "R8", "R2"]
+    for _, row in worst.iterrows():
+        assert row.reward_per_step == pytest.approx(
+            nat[nat.policy == row.policy].reward_per_step.min())
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["config"]["composition"]["iterations"] == 4
+    assert "worst case" in stdout
+
+
+def test_compose_experiment_and_listing(capsys, tmp_path, basis_dir):
+    code, stdout, _ = run(capsys, "compose", "--list-experiments")
+    assert code == 0 and all(e.id in stdout for e in EXPERIMENTS)
+    assert len(EXPERIMENTS) == 11
+    out = tmp_path / "e"
+    code, _, _ = run(capsys, "compose", "--experiment", "road1-R7R8", "--basis",
+                     str(basis_dir), *TINY, "--values", "thesis", "--out", str(out))
+    assert code == 0
+    assert set(pd.read_csv(out / "weights.csv").strategy) == {"R7", "R8"}
+
+
+def test_evaluate_files_columns_and_reuse(capsys, tmp_path, basis_dir):
+    out = tmp_path / "ev"
+    args = ["evaluate", "--basis", str(basis_dir), "--roads", "road1", "--steps", "60",
+            "--replicates", "3", *TINY, "--no-nature-table", "--out", str(out)]
+    code, stdout, _ = run(capsys, *args)
+    assert code == 0
+    m = pd.read_csv(out / "metrics.csv")
+    assert tuple(m.columns) == COLUMNS
+    assert list(m.policy) == ["composite"] + [f"R{i}" for i in range(1, 9)]
+    assert (m.steps == 60).all() and (m.replicates == 3).all() and (m.backend == "grid").all()
+    assert m.exact_off_paved_rate.between(0, 1).all()
+    assert pd.read_parquet(out / "metrics.parquet").shape == m.shape
+    c1 = pd.read_csv(out / "table_c1.csv", index_col=0)
+    assert list(c1.columns) == ["road1", "road1 thesis"]
+    assert c1.at["composite", "road1 thesis"] == pytest.approx(0.4009)
+    for f in ("table_c2.csv", "tables.md", "figure_4_24.png", "figure_4_25.png",
+              "manifest.json", "composites/road1.npz"):
+        assert (out / f).is_file(), f
+    assert "of 1 roads" in stdout
+    # a second run reuses the composite (same basis hash and settings): same numbers
+    stamp = (out / "composites" / "road1.npz").stat().st_mtime_ns
+    code, _, _ = run(capsys, *args)
+    assert code == 0
+    assert (out / "composites" / "road1.npz").stat().st_mtime_ns == stamp
+    pd.testing.assert_frame_equal(pd.read_csv(out / "metrics.csv"), m)
+
+
+def test_evaluate_with_calibrated_traffic(capsys, tmp_path, basis_dir):
+    cal = tmp_path / "calibration.json"
+    cal.write_text(json.dumps({"spawn_probability": 0.0, "lane_weights": [1, 1, 1, 1, 1]}))
+    out = tmp_path / "evc"
+    code, _, _ = run(capsys, "evaluate", "--basis", str(basis_dir), "--roads", "road1",
+                     "--steps", "40", "--replicates", "2", *TINY, "--no-nature-table",
+                     "--calibrated", str(cal),
+                     "--out", str(out))
+    assert code == 0
+    m = pd.read_csv(out / "metrics.csv")
+    assert (m.collision_rate == 0).all() and (m.exact_collision_rate.abs() < 1e-12).all()
+
+
+@pytest.mark.parametrize("content,needle", [
+    (None, "no such file"),
+    ("{not json", "not a JSON file"),
+    ('{"spawn_probability": 1.5, "lane_weights": [1, 1, 1, 1, 1]}', "spawn_probability"),
+    ('{"spawn_probability": 0.5, "lane_weights": [1, -1]}', "lane_weights"),
+    ('{"spawn_probability": 0.5, "lane_weights": [1, 1]}', "2 weights"),
+])
+def test_bad_calibration_file(capsys, tmp_path, basis_dir, content, needle):
+    cal = tmp_path / "cal.json"
+    if content is not None:
+        cal.write_text(content)
+    out = tmp_path / "never"
+    code, _, err = run(capsys, "evaluate", "--basis", str(basis_dir), "--roads", "road1",
+                       *TINY, "--calibrated", str(cal), "--out", str(out))
+    one_line_error(code, err, needle)
+    assert not out.exists()  # validated before anything is written
+
+
+def test_bad_basis_and_use(capsys, tmp_path, basis_dir):
+    code, _, err = run(capsys, "compose", "road1", "--basis", str(tmp_path / "missing"),
+                       "--out", str(tmp_path / "o1"))
+    one_line_error(code, err, "--basis", "no such directory")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    code, _, err = run(capsys, "evaluate", "--basis", str(empty), "--out", str(tmp_path / "o2"))
+    one_line_error(code, err, "no policies")
+    code, _, err = run(capsys, "compose", "road1", "--basis", str(basis_dir), "--use", "R1,R9",
+                       "--out", str(tmp_path / "o3"))
+    one_line_error(code, err, "--use", "R9")
+    assert not (tmp_path / "o3").exists()
+    code, _, err = run(capsys, "compose", "--experiment", "nope", "--basis", str(basis_dir),
+                       "--out", str(tmp_path / "o4"))
+    one_line_error(code, err, "--experiment", "nope")
+    f = tmp_path / "file"
+    f.write_text("x")
+    code, _, err = run(capsys, "compose", "road1", "--basis", str(basis_dir), *TINY,
+                       "--out", str(f))
+    one_line_error(code, err, "--out", "existing file")
+    assert f.read_text() == "x"
+
+
+def test_load_basis_order_and_hash(basis_dir):
+    names, pols, h = load_basis(basis_dir)
+    assert names == [f"R{i}" for i in range(1, 9)] and len(pols) == 8
+    names2, _, h2 = load_basis(basis_dir, ["R8", "R1"])
+    assert names2 == ["R8", "R1"] and h2 != h
+    assert load_basis(basis_dir)[2] == h
+
+
+def test_metrics_from_records_known_answer():
+    # 2 replicates x 4 steps: replicate 0 off-paved twice and one collision
+    terrain = np.array([[0.5, 0.5], [-1.0, 0.5], [-1.0, 0.5], [0.5, 0.5]], dtype=np.float32)
+    collision = np.array([[False, False], [True, False], [False, False], [False, False]])
+    z = np.zeros((4, 2), dtype=np.int8)
+    rec = Records(z, z, z, z, z, terrain, collision, z)
+    m = metrics_from_records([rec])
+    assert m["off_paved_rate"] == pytest.approx(0.25)
+    assert m["collision_rate"] == pytest.approx(0.125)
+    # replicate 0: (1 - 2 - 1.5 + 1 + ... ) per step; replicate 1: 1.0 per step
+    r0 = np.mean([0.5 + 0.5, -1.0 - 1.0, -1.0 + 0.5, 0.5 + 0.5])
+    assert m["reward_per_step"] == pytest.approx((r0 + 1.0) / 2)
+    assert m["reward_ci95"] == pytest.approx(1.96 * np.std([r0, 1.0], ddof=1) / np.sqrt(2))
+
+
+def test_reference_tables_and_targets():
+    ref = reference_tables()
+    assert ref["off_paved_rate"].shape == (9, 11)
+    assert ref["collision_rate"].at["R3", "road1"] == pytest.approx(0.0582)
+    # Table C.1: the thesis's composite is best on 5 of the 11 roads (road1, 6, 7, 10, 11;
+    # the issue text says 6, the table's numbers say 5)
+    t = ref["off_paved_rate"]
+    best = [r for r in t.columns if t.at["composite", r] <= t[r].drop("composite").min()]
+    assert best == ["road1", "road6", "road7", "road10", "road11"]
+    rows = []
+    for road, comp, prim in (("road1", 0.8, 0.7), ("road2", 0.5, 0.7)):
+        for pol, reward in (("composite", comp), ("R1", prim)):
+            rows.append({"road": road, "policy": pol, "reward_per_step": reward,
+                         "reward_ci95": 0.01, "off_paved_rate": 1 - reward,
+                         "collision_rate": 0.0})
+    m = pd.DataFrame(rows)
+    tg = targets(m)
+    assert tg["reward_ok"] == 1 and tg["off_paved_best"] == 1 and tg["roads"] == 2
+    tabs = thesis_tables(m)
+    assert list(tabs["c1"].columns) == ["road1", "road1 thesis", "road2", "road2 thesis"]
+
+
+def test_backend_registry():
+    assert set(backends.BACKENDS) == {"grid", "highway", "sumo"}
+    from lanegame.errors import UserError
+
+    with pytest.raises(UserError, match="unknown backend"):
+        backends.get_backend("carla")
+    road = load_road("R1")
+    pol = expert_policy(road.terrain, 5)
+    a = backends.drive("grid", road, pol, 30, [5, 6, 7])
+    b = backends.drive("grid", road, pol, 30, [5, 6, 7])
+    assert a[0].lane.shape == (30, 3)
+    np.testing.assert_array_equal(a[0].lane, b[0].lane)
