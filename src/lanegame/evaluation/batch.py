@@ -672,7 +672,7 @@ class _LocalExecutor:
         return False
 
     def close(self, wait: bool = True) -> None:
-        self.pool.shutdown(wait=wait, cancel_futures=True)
+        self.pool.shutdown(wait=wait, cancel_futures=True)  # a second call does nothing
 
 
 class _DaskExecutor:
@@ -711,9 +711,12 @@ class _DaskExecutor:
         return False  # Dask reschedules work of a lost worker itself, or raises KilledWorker
 
     def close(self, wait: bool = True) -> None:
+        if self.client is None:
+            return
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
+        self.client = self.cluster = None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -808,10 +811,17 @@ def run_batch(config: BatchConfig, progress: bool = True) -> BatchResult:
         if held:
             raise UserError(f"{out_path}: --out: holds a previous run ({held[0]}); use --resume "
                             f"to continue it, or choose another directory")
-    out = prepare_output_dir(out_path, "--out").resolve()
+    # start (or reach) the workers before writing anything: a cluster that cannot be reached
+    # leaves no half-made run directory behind
+    executor = (_LocalExecutor(config.workers) if config.executor == "local"
+                else _DaskExecutor(config.workers, config.scheduler))
+    try:
+        out = prepare_output_dir(out_path, "--out").resolve()
+    except BaseException:
+        executor.close(wait=False)
+        raise
     fingerprint = _fingerprint(suite, config.quick, specs)
-    ledger_path = out / LEDGER
-    ledger = Ledger(ledger_path)
+    ledger = Ledger(out / LEDGER)
     try:
         previous = ledger.get_meta("plan")
         if previous is not None and previous != fingerprint:
@@ -821,13 +831,14 @@ def run_batch(config: BatchConfig, progress: bool = True) -> BatchResult:
         if previous is None:
             ledger.add_tasks(specs)  # idempotent, so a kill between these two lines is harmless
             ledger.set_meta("plan", fingerprint)
-        return _run(config, suite, specs, out, ledger, started, progress)
+        return _run(config, suite, specs, out, ledger, executor, started, progress)
     finally:
         ledger.close()
+        executor.close(wait=False)  # already closed by _run unless it never started
 
 
 def _run(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out: Path, ledger: Ledger,
-         started: float, progress: bool) -> BatchResult:
+         executor, started: float, progress: bool) -> BatchResult:
     from tqdm import tqdm
 
     by_id = {s.id: s for s in specs}
@@ -846,8 +857,6 @@ def _run(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out: Path, le
     n_done_before = sum(st == "done" for st in states.values())
     bar = tqdm(total=len(specs), initial=n_done_before, unit="task", desc=f"batch {suite.name}",
                disable=not progress, file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
-    executor = (_LocalExecutor(config.workers) if config.executor == "local"
-                else _DaskExecutor(config.workers, config.scheduler))
     running: dict[Any, str] = {}
     out_str = str(out)
     finished = False
