@@ -2,7 +2,7 @@
 
     python benchmarks/bench_learning.py [--road R3] [--roads R1,...,R8] [--workers 2]
         [--mc-iterations 10] [--mc-episodes 100] [--mc-steps 100] [--mc-epsilon 0.01]
-        [--convergence] [--skip-all] [--skip-mc]
+        [--mc-batch 1] [--convergence] [--skip-one] [--skip-all] [--skip-mc]
 
 - ``mwal_exact_one_road``: exact MWAL, T = 100, on one basis road (target < 10 s);
 - ``mwal_exact_all``: the same on all eight basis roads in a process pool (target < 60 s);
@@ -95,13 +95,18 @@ def main():
     ap.add_argument("--mc-episodes", type=int, default=100)
     ap.add_argument("--mc-steps", type=int, default=100)
     ap.add_argument("--mc-epsilon", type=float, default=0.01)
+    ap.add_argument("--mc-batch", type=int, default=1, help="episodes per improvement")
     ap.add_argument("--mc-roads", default=None, help="roads for mc (default: --roads)")
     ap.add_argument("--convergence", action="store_true")
     ap.add_argument("--skip-all", action="store_true")
     ap.add_argument("--skip-mc", action="store_true")
+    ap.add_argument("--skip-one", action="store_true")
     args = ap.parse_args()
     roads = args.roads.split(",")
-    out = {"mwal_exact_one_road": mwal_one(args.road), "lpal_one_road": lpal_one(args.road)}
+    out = {}
+    if not args.skip_one:
+        out["mwal_exact_one_road"] = mwal_one(args.road)
+        out["lpal_one_road"] = lpal_one(args.road)
     with ProcessPoolExecutor(args.workers) as pool:
         if not args.skip_all:
             t0 = time.perf_counter()
@@ -109,7 +114,7 @@ def main():
             out["mwal_exact_all"] = {"seconds": round(time.perf_counter() - t0, 2),
                                      "workers": args.workers, "roads": per}
         if not args.skip_mc:
-            cfg = MCConfig(args.mc_episodes, args.mc_steps, args.mc_epsilon)
+            cfg = MCConfig(args.mc_episodes, args.mc_steps, args.mc_epsilon, args.mc_batch)
             mc_roads = (args.mc_roads or args.roads).split(",")
             out["mc_mwal"] = {"config": cfg.__dict__, "roads": list(pool.map(
                 mc_one, mc_roads, [args.mc_iterations] * len(mc_roads),

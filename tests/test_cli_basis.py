@@ -41,7 +41,8 @@ def test_end_to_end_tiny_budget(tmp_path, tiny_file, capsys):
     out = tmp_path / "run"
     code, stdout, _ = run(capsys, str(tiny_file), "--iterations", "5", "--demos", "20",
                           "--demo-steps", "300", "--learner", "mwal,lpal",
-                          "--learner", "projection", "--learner", "bc", "--out", str(out))
+                          "--learner", "projection", "--learner", "bc", "--compare-steps",
+                          "--out", str(out))
     assert code == 0, stdout
     table = pd.read_csv(out / "basis.csv")
     assert tuple(table.columns) == COLUMNS
@@ -60,6 +61,7 @@ def test_end_to_end_tiny_budget(tmp_path, tiny_file, capsys):
     assert pol.table.shape == (34, 3, 3, 3)
     assert pol.meta["learner"] == "mwal" and pol.meta["iterations"] == 5
     assert len(pol.meta["game_values"]) == 5 and len(pol.meta["mu_E"]) == 4
+    assert len(pol.meta["game_values_tuned"]) == 5  # --compare-steps
     for learner in ("mwal", "lpal", "projection", "bc"):
         assert (out / "policies" / learner / "tiny.npz").is_file()
     assert (out / "figures" / "tiny.png").stat().st_size > 1000

@@ -64,6 +64,8 @@ class BasisConfig:
     seed: master seed; road i uses the i-th child of SeedSequence(seed)
     workers: processes
     gamma: discount (thesis 0.99)
+    figures: write the PNG figures
+    compare_steps: also run MWAL with the other step size; both curves in the game-value plot
     """
 
     learners: tuple[str, ...] = ("mwal",)
@@ -81,6 +83,7 @@ class BasisConfig:
     workers: int = 1
     gamma: float = 0.99
     figures: bool = True
+    compare_steps: bool = False
 
 
 def register(subparsers) -> None:
@@ -115,6 +118,9 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
     p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--compare-steps", action="store_true",
+                   help="also run MWAL with the other step size and plot both game-value "
+                        "curves (the CSV rows use --step-size)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.set_defaults(func=run)
 
@@ -155,7 +161,7 @@ def config_from_args(args) -> BasisConfig:
     return BasisConfig(learners, args.solver, args.iterations, args.step_size, args.demos,
                        args.demo_steps, args.demos_from, args.mc_episodes, args.mc_steps,
                        args.mc_epsilon, args.mc_batch, args.seed, args.workers,
-                       figures=not args.no_figures)
+                       figures=not args.no_figures, compare_steps=args.compare_steps)
 
 
 # -- the sampler adapter (learning never imports the simulator) ----------------------------------
@@ -242,8 +248,14 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
             res = ap.mwal(model, mu_E, cfg.iterations, responder(), cfg.step_size,
                           progress=progress, name=f"mwal:{road.name}")
             policy, iterations = res.policy, cfg.iterations
-            curves["mwal"] = res.game_values
+            curves[f"mwal ({cfg.step_size} step)"] = res.game_values
             extra = {"game_values": res.game_values.tolist(), "step_size": cfg.step_size}
+            if cfg.compare_steps:
+                other = "tuned" if cfg.step_size == "thesis" else "thesis"
+                alt = ap.mwal(model, mu_E, cfg.iterations, responder(), other,
+                              progress=progress, name=f"mwal-{other}:{road.name}")
+                curves[f"mwal ({other} step)"] = alt.game_values
+                extra[f"game_values_{other}"] = alt.game_values.tolist()
         elif learner == "projection":
             res = ap.projection(model, mu_E, cfg.iterations, responder(), progress=progress,
                                 name=f"projection:{road.name}")
@@ -289,7 +301,8 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
             "lane_share": {k: v["lane_share"] for k, v in fh.items()},
             "collisions": {k: v["lane_collisions"] for k, v in fh.items()},
             "mu_E": mu_E, "lpal_value": lp.value,
-            "expert_game_value": ap.game_value(mu_expert, mu_E), "curves": curves}
+            "expert_game_value": ap.game_value(mu_expert, mu_E), "curves": curves,
+            "bound": ap.mwal_regret_bound(model.n_features, cfg.iterations, cfg.gamma)}
     return {"road": road, "rows": rows, "policies": policies, "plot": plot,
             "mu_E": mu_E, "mu_E_true": mu_E_true}
 
@@ -354,6 +367,8 @@ def game_value_figure(road: Road, plot: dict, title: str) -> bytes:
         ax.plot(np.arange(1, len(curve) + 1), curve, label=label)
     ax.axhline(plot["lpal_value"], color="black", linestyle="--", label="v* (LPAL)")
     ax.axhline(plot["expert_game_value"], color="tab:red", linestyle=":", label="expert")
+    ax.text(0.02, 0.03, f"Hedge regret bound at T = {len(next(iter(plot['curves'].values())))}:"
+            f" v* - {plot['bound']:.1f}", transform=ax.transAxes, fontsize=8)
     ax.set_xscale("log")
     ax.set_xlabel("iteration t")
     ax.set_ylabel("game value min_i (mu - mu_E)")
@@ -426,8 +441,8 @@ def write_outputs(results: list, cfg: BasisConfig, out: Path):
             if res["plot"]["curves"]:
                 atomic_write_bytes(out / "figures" / f"{road.name}_game_value.png",
                                    game_value_figure(road, res["plot"],
-                                                     f"{road.name}: MWAL ({cfg.solver}, "
-                                                     f"{cfg.step_size} step)"))
+                                                     f"{road.name}: MWAL ({cfg.solver}), "
+                                                     f"T = {cfg.iterations}"))
     atomic_write_text(out / "basis.csv", table.to_csv(index=False))
     buf = io.BytesIO()
     table.to_parquet(buf, index=False)
