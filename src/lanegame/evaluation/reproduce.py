@@ -60,7 +60,7 @@ def quick_config() -> ReproduceConfig:
     return ReproduceConfig(
         basis_args=("--iterations", "3", "--demos", "10", "--demo-steps", "50",
                     "--no-figures"),
-        experiments=("road6", "road1-R7R8"), roads=("road1", "road6"),
+        experiments=("road1-R7R8", "road1"), roads=("road1",),
         evaluate=EvaluateConfig(steps=200, replicates=3, composition=comp), quick=True)
 
 

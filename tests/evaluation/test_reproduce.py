@@ -1,0 +1,82 @@
+"""``lanegame reproduce --quick``: the whole chain with tiny budgets on a stand-in basis, the
+report's files and computed statements, and its errors."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+
+from lanegame import cli
+from lanegame.evaluation.reproduce import statements
+from lanegame.grid import expert_policy
+from lanegame.scenarios import load_road
+
+
+@pytest.fixture(scope="module")
+def basis_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("basis")
+    (d / "policies").mkdir()
+    for i in range(1, 9):
+        expert_policy(load_road(f"R{i}").terrain, 5, name=f"R{i}").save(
+            d / "policies" / f"R{i}.npz")
+    return d
+
+
+@pytest.fixture(autouse=True)
+def only_my_commands(monkeypatch):
+    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.evaluation.reproduce",))
+
+
+def test_reproduce_quick(capsys, tmp_path, basis_dir):
+    out = tmp_path / "r"
+    code = cli.main(["reproduce", "--quick", "--basis", str(basis_dir), "--out", str(out)])
+    stdout, err = capsys.readouterr()
+    assert code == 0, err
+    assert f"report: {out}/report.md and {out}/report.html" in stdout
+    assert "step 2/4" in err and "step 3/4" in err  # progress on stderr
+    for f in ("report.md", "report.html", "manifest.json", "evaluation/metrics.csv",
+              "evaluation/table_c1.csv", "experiments/road1-R7R8/figure.png",
+              "experiments/road1/composite.npz", "report/figure_4_24.png"):
+        assert (out / f).is_file(), f
+    md = (out / "report.md").read_text()
+    # it opens with the computed comparison, then the thesis tables
+    assert md.index("Where we agree") < md.index("Table C.1") < md.index("Table C.2")
+    assert "of 1 roads; the thesis: 1 of 1 (Table C.1)" in md
+    assert "worst-case reward" in md
+    page = (out / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == 4  # 2 evaluation + 2 experiment figures
+    assert 'src="report/' not in page  # self-contained
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["config"]["quick"] is True and man["times"]["total"] > 0
+    # the evaluation reused the experiment's full-basis composite
+    comp = json.loads((out / "evaluation" / "compositions" / "road1" / "manifest.json")
+                      .read_text())
+    assert comp["config"]["use"] == [f"R{i}" for i in range(1, 9)]
+
+
+def test_reproduce_bad_basis(capsys, tmp_path):
+    code = cli.main(["reproduce", "--quick", "--basis", str(tmp_path / "nope"), "--out",
+                     str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.strip().startswith("lanegame: error: ")
+    assert "no such directory" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_statements_are_computed():
+    rows = []
+    for road, comp, prim in (("road10", 0.9, 0.7), ("road11", 0.5, 0.7)):
+        for pol, reward, coll in (("composite", comp, 0.02), ("R1", prim, 0.01),
+                                  ("R3", prim - 0.1, 0.05)):
+            rows.append({"road": road, "policy": pol, "reward_per_step": reward,
+                         "reward_ci95": 0.01, "off_paved_rate": 1 - reward,
+                         "collision_rate": coll})
+    s = statements(pd.DataFrame(rows), None)
+    assert s[0].startswith("The composite's reward per step is at least every primitive's "
+                           "(within its 95% interval) on 1 of 2 roads; not on road11")
+    assert "on 1 of 2 roads; the thesis: 2 of 2" in s[1]
+    assert any("On road10 the composite's off-paved rate is below" in x for x in s)
+    assert any("On road11 the composite's off-paved rate is not below" in x for x in s)
+    assert any("within the primitives' range on 2 of 2 roads" in x for x in s)
