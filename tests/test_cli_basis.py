@@ -141,7 +141,7 @@ def test_adapter_demo_features_are_used(tmp_path, tiny_file, capsys, monkeypatch
 
     calls = {}
 
-    def demo_features(road, policy, episodes, steps, seed):
+    def demo_features(road, policy, episodes, steps, seed, gamma):
         calls["args"] = (road.name, episodes, steps)
         return np.tile([0.0, 10.0, 5.0, 40.0], (episodes, 1))
 

@@ -202,8 +202,8 @@ def demonstrations(road: Road, expert: Policy, cfg: BasisConfig, rng: np.random.
         raise UserError(f"--demos-from: {cfg.demos_from}: the {cfg.demos_from} adapter is not "
                         f"available ({exc})") from None
     seed = int(rng.integers(2**31))
-    feats = np.asarray(demo_features(road, expert, cfg.demos, cfg.demo_steps, seed),
-                       dtype=np.float64)
+    feats = np.asarray(demo_features(road, expert, cfg.demos, cfg.demo_steps, seed,
+                                     gamma=cfg.gamma), dtype=np.float64)
     if feats.shape != (cfg.demos, road.lanes + 1):
         raise UserError(f"--demos-from: {cfg.demos_from}: adapter returned features of shape "
                         f"{feats.shape}, expected {(cfg.demos, road.lanes + 1)}")
