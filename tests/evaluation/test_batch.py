@@ -138,9 +138,9 @@ def test_shipped_suites_plan():
     assert len(evals) == 11 and all(t.depends == (composes[t.road].id,) for t in evals)
     compare = plan_tasks(load_suite("compare"), quick=True)
     cal = [t for t in compare if t.kind == "calibrate"]
-    assert sorted(t.backend for t in cal) == ["highway", "sumo"]
+    assert sorted(t.backend for t in cal) == ["sumo"]
     grid_cal = [t for t in compare if t.backend == "grid-calibrated"]
-    assert {t.calibrated_on for t in grid_cal} == {"highway", "sumo"}
+    assert {t.calibrated_on for t in grid_cal} == {"sumo"} and len(grid_cal) == 11
     for t in grid_cal:  # each calibrated row reads its simulator's calibration
         assert any(d.startswith(f"calibrate-{t.calibrated_on}-") for d in t.depends)
     # dependencies come before the tasks that read them
