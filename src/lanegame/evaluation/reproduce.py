@@ -33,7 +33,7 @@ from ..learning.composition import CompositionConfig
 from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
 from ..scenarios import load_road, load_suite
 from .compose import EXPERIMENTS, load_basis, run_composition
-from .evaluate import EvaluateConfig, evaluate_roads, targets, thesis_tables, write_outputs
+from .evaluate import EvaluateConfig, evaluate_road, targets, thesis_tables, write_outputs
 
 __all__ = ["ReproduceConfig", "build_report", "reproduce"]
 
@@ -99,27 +99,37 @@ def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
     exps = [e for e in EXPERIMENTS if e.id in cfg.experiments]
     t1 = time.time()
     eval_dir = prepare_output_dir(out / "evaluation", "--out")
-    for k, e in enumerate(exps):
-        _say(f"step 2/4: experiment {k + 1}/{len(exps)}: {e.id} (thesis Figure {e.figure})")
-        target = prepare_output_dir(out / "experiments" / e.id, "--out")
-        road = load_road(e.road)
+    (eval_dir / "composites").mkdir(exist_ok=True)
+    # one job per composition: the experiments, then the evaluation roads no experiment covers
+    jobs = []
+    covered = set()
+    for e in exps:
         full = e.use is None and e.road in cfg.roads
-        run_composition(road, basis_dir, list(e.use) if e.use else None, comp_cfg, target,
-                        label=f"{e.id} (thesis Figure {e.figure}): {e.description}",
-                        nature_table=full)
+        covered |= {e.road} if full else set()
+        jobs.append((e.road, list(e.use) if e.use else None, str(out / "experiments" / e.id),
+                     f"{e.id} (thesis Figure {e.figure}): {e.description}", full))
+    for r in cfg.roads:
+        if r not in covered:
+            jobs.append((r, None, str(eval_dir / "compositions" / r), None, True))
+    _say(f"step 2/4: {len(jobs)} compositions ({len(exps)} section 4.4 experiments), "
+         f"{workers} process(es)")
+    args = [(job, str(basis_dir), comp_cfg) for job in jobs]
+    for k, (road, target, full) in enumerate(_pool_map(_compose_job, args, workers)):
+        _say(f"  composed {k + 1}/{len(jobs)}: {Path(target).name}")
         if full:  # the evaluation reuses it (same basis hash and settings)
-            (eval_dir / "composites").mkdir(exist_ok=True)
-            shutil.copyfile(target / "composite.npz", eval_dir / "composites" /
-                            f"{road.name}.npz")
-            comp_dir = eval_dir / "compositions" / road.name
-            if comp_dir.exists():
-                shutil.rmtree(comp_dir)
-            shutil.copytree(target, comp_dir)
-    times["experiments"] = time.time() - t1
+            shutil.copyfile(Path(target) / "composite.npz", eval_dir / "composites" /
+                            f"{road}.npz")
+            comp_dir = eval_dir / "compositions" / road
+            if comp_dir.resolve() != Path(target).resolve():
+                if comp_dir.exists():
+                    shutil.rmtree(comp_dir)
+                shutil.copytree(target, comp_dir)
+    times["compositions"] = time.time() - t1
     t2 = time.time()
     _say(f"step 3/4: evaluation on {len(cfg.roads)} roads")
-    roads = [load_road(r) for r in cfg.roads]
-    metrics = evaluate_roads(roads, basis_dir, cfg.evaluate, eval_dir)
+    parts = _pool_map(_evaluate_job, [(r, str(basis_dir), cfg.evaluate, str(eval_dir))
+                                      for r in cfg.roads], workers)
+    metrics = pd.DataFrame([row for rows in parts for row in rows])
     write_outputs(metrics, eval_dir)
     times["evaluation"] = time.time() - t2
     _say("step 4/4: report")
@@ -129,6 +139,37 @@ def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
     times["total"] = time.time() - t0
     return {"times": times, "report_md": md_path, "report_html": html_path,
             "basis_hash": digest, "basis": names}
+
+
+def _compose_job(arg):
+    (road_name, use, target, label, full), basis_dir, comp_cfg = arg
+    road = load_road(road_name)
+    out = prepare_output_dir(target, "--out")
+    run_composition(road, basis_dir, use, comp_cfg, out, label=label, nature_table=full,
+                    progress=False)
+    return road_name, target, full
+
+
+def _evaluate_job(arg):
+    road_name, basis_dir, ecfg, eval_dir = arg
+    rows, _ = evaluate_road(load_road(road_name), basis_dir, ecfg, Path(eval_dir),
+                            progress=False)
+    return rows
+
+
+def _pool_map(fn, args: list, workers: int) -> list:
+    """``[fn(a) for a in args]`` in order, in ``workers`` forked processes (a progress bar
+    on stderr counts finished jobs)."""
+    from tqdm import tqdm
+
+    if workers <= 1 or len(args) <= 1:
+        return [fn(a) for a in tqdm(args, unit="job", leave=False)]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=min(workers, len(args)),
+                             mp_context=mp.get_context("fork")) as pool:
+        return list(tqdm(pool.map(fn, args), total=len(args), unit="job", leave=False))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -305,7 +346,8 @@ def register(subparsers) -> None:
                    help="output directory (default ./lanegame-reproduction)")
     p.add_argument("--quick", action="store_true", help="tiny budgets (smoke test)")
     p.add_argument("--basis", metavar="DIR", help="reuse this basis (skip step 1)")
-    p.add_argument("--workers", type=int, default=2, help="processes for the basis step")
+    p.add_argument("--workers", type=int, default=2,
+                   help="processes for the basis, the compositions and the drives (default 2)")
     p.set_defaults(func=run)
 
 
