@@ -172,3 +172,55 @@ def test_records_features_match_grid_simulator():
     mu = records_features(d.records, road.terrain, 0.99)
     np.testing.assert_allclose(mu, d.features, atol=1e-9)
     np.testing.assert_allclose(records_features(d.records, None, 0.99), d.features, atol=1e-5)
+
+
+def _discretise_numpy(ego_lane, ego_x, veh_lanes, veh_xs, lanes, depth, cell_length,
+                      offset=0.0):
+    """The former vectorised discretise, kept as the reference of the plain-Python one."""
+    del ego_lane
+    cars = np.zeros(lanes, dtype=np.int64)
+    veh_lanes = np.asarray(veh_lanes, dtype=np.int64).reshape(-1)
+    dx = np.asarray(veh_xs, dtype=np.float64).reshape(-1) - float(ego_x) - float(offset)
+    inside = (dx >= 0) & (dx < depth * cell_length) & (veh_lanes >= 0) & (veh_lanes < lanes)
+    rows = np.clip(depth - np.floor(dx[inside] / cell_length).astype(np.int64), 1, depth)
+    np.maximum.at(cars, veh_lanes[inside], rows)
+    return cars
+
+
+def test_discretise_matches_numpy_reference_on_random_inputs():
+    rng = np.random.default_rng(11)
+    space = car_space(L, D)
+    hits = np.zeros(D + 1, dtype=np.int64)  # rows produced, to show the inputs cover them all
+    for trial in range(3000):
+        n = int(rng.integers(0, 9))
+        lanes = rng.integers(-1, L + 1, size=n)  # some lanes outside 0..L-1
+        cell = float(rng.choice([C, 20.0, 0.1, rng.uniform(0.5, 40.0)]))
+        offset = float(rng.choice([0.0, 6.0, rng.uniform(0.0, 15.0)]))
+        ego_x = float(rng.choice([0.0, 100.0, rng.uniform(-1e4, 1e5)]))
+        # exact cell boundaries (the window's near and far edges included), a hair either
+        # side of them, and anywhere from behind the ego to beyond the window
+        k = rng.integers(0, D + 2, size=n).astype(np.float64)
+        dx = np.select([rng.random(n) < 0.4, rng.random(n) < 0.5],
+                       [k * cell, np.nextafter(k * cell, rng.choice([-np.inf, np.inf], n))],
+                       rng.uniform(-2 * cell, (D + 1) * cell, size=n))
+        xs = ego_x + offset + dx
+        if trial % 3 == 0:  # the offset folded into the ego's position
+            ego_x, offset = ego_x + offset, 0.0
+        got = discretise(0, ego_x, lanes, xs, L, D, cell, offset)
+        want = _discretise_numpy(0, ego_x, lanes, xs, L, D, cell, offset)
+        assert got.dtype == np.int64 and got.shape == (L,)
+        assert got.tolist() == want.tolist(), (lanes, xs, ego_x, offset, cell)
+        # lists in, same answer; the conflict mapping accepts every result
+        assert discretise(0, ego_x, lanes.tolist(), xs.tolist(), L, D, cell,
+                          offset).tolist() == want.tolist()
+        assert np.array_equal(space.configs[to_config(space, got)],
+                              resolve_conflicts(want, D))
+        hits += np.bincount(got, minlength=D + 1)
+    assert (hits > 0).all()
+
+
+def test_discretise_rejects_length_mismatch_and_keeps_empty():
+    with pytest.raises(ValueError, match="same length"):
+        discretise(0, 0.0, np.array([0, 1]), np.array([1.0]), L, D, C)
+    assert discretise(0, 0.0, np.array([], dtype=np.int64), np.array([]), L, D,
+                      C).tolist() == [0] * L

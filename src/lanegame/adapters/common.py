@@ -156,19 +156,37 @@ def discretise(ego_lane: int, ego_x: float, veh_lanes: np.ndarray, veh_xs: np.nd
 
     Returns shape (L,), int64: row 1..D per lane, 0 for none. The result may be unreachable on
     the grid (two lanes in one row); see :func:`to_config`.
+
+    Called once per simulator step on a handful of cars, so it loops in plain Python (numpy's
+    per-call overhead dominates on 3-5 elements). The arithmetic is the vectorised form's,
+    operation for operation (``(x - ego_x) - offset``, ``floor(dx / cell_length)`` of the
+    rounded quotient, not ``dx // cell_length``, which differs from it a hair below a
+    boundary), so results are bit-for-bit those of the former numpy implementation.
     """
     del ego_lane
-    cars = np.zeros(lanes, dtype=np.int64)
-    veh_lanes = np.asarray(veh_lanes, dtype=np.int64).reshape(-1)
-    dx = np.asarray(veh_xs, dtype=np.float64).reshape(-1) - float(ego_x) - float(offset)
-    if veh_lanes.shape != dx.shape:
+    # ndarray.tolist() is the cheap path; anything else is converted as numpy would
+    if isinstance(veh_lanes, np.ndarray) and veh_lanes.dtype == np.int64:
+        lane_list = veh_lanes.reshape(-1).tolist()
+    else:
+        lane_list = np.asarray(veh_lanes, dtype=np.int64).reshape(-1).tolist()
+    if isinstance(veh_xs, np.ndarray) and veh_xs.dtype == np.float64:
+        x_list = veh_xs.reshape(-1).tolist()
+    else:
+        x_list = np.asarray(veh_xs, dtype=np.float64).reshape(-1).tolist()
+    if len(lane_list) != len(x_list):
         raise ValueError("veh_lanes and veh_xs must have the same length")
-    inside = (dx >= 0) & (dx < depth * cell_length) & (veh_lanes >= 0) & (veh_lanes < lanes)
-    rows = depth - np.floor(dx[inside] / cell_length).astype(np.int64)
-    # guard against rounding at the far edge (floor of a value a hair below depth)
-    rows = np.clip(rows, 1, depth)
-    np.maximum.at(cars, veh_lanes[inside], rows)
-    return cars
+    ego_x, offset, cell = float(ego_x), float(offset), float(cell_length)
+    top = depth * cell
+    cars = [0] * lanes
+    for lane, x in zip(lane_list, x_list):
+        dx = x - ego_x - offset
+        if 0.0 <= dx < top and 0 <= lane < lanes:  # NaN fails both comparisons: ignored
+            # dx >= 0 keeps row <= depth; max(1, .) guards the far edge, where dx a hair
+            # below top can round to a quotient of exactly depth
+            row = max(1, depth - math.floor(dx / cell))
+            # the nearest car (largest row) of a lane hides the ones behind it
+            cars[lane] = max(cars[lane], row)
+    return np.array(cars, dtype=np.int64)
 
 
 def resolve_conflicts(cars: np.ndarray, depth: int, dx: np.ndarray | None = None) -> np.ndarray:
