@@ -217,3 +217,64 @@ def test_drive_many_matches_serial():
     ser = [hw.drive_records(road, ex, 40, seed=s) for s in (3, 4)]
     for a, b in zip(par, ser, strict=True):
         assert np.array_equal(a.config, b.config) and np.array_equal(a.lane, b.lane)
+
+
+def test_observed_arrivals_contract():
+    # every step spawns when p = 1 (constant traffic keeps every entry spot free): one car
+    # per step, seen in the step it enters; p = 0: nothing. A short episode limit is lifted so
+    # the observation runs through all steps
+    short = hw.HighwayOptions(max_episode_steps=50)
+    arrived, lanes = hw.observed_arrivals(load_road("R1").with_traffic(1.0, None), 120, 3,
+                                          short)
+    assert arrived.shape == (120,) and arrived.dtype == bool and arrived.all()
+    assert lanes.shape == (120,) and lanes.dtype == np.int64
+    assert lanes.min() >= 0 and lanes.max() < 5 and len(set(lanes.tolist())) == 5
+    arrived, lanes = hw.observed_arrivals(load_road("R1").with_traffic(0.0, None), 60, 3)
+    assert not arrived.any() and lanes.size == 0
+    a1, l1 = hw.observed_arrivals("R1", 150, 7)
+    a2, l2 = hw.observed_arrivals("R1", 150, 7)
+    a3, _ = hw.observed_arrivals("R1", 150, 8)
+    assert np.array_equal(a1, a2) and np.array_equal(l1, l2) and not np.array_equal(a1, a3)
+    assert l1.size == a1.sum()  # at most one arrival per step with constant traffic
+    # MOBIL cars may change lanes inside the window: still counted once, at entry
+    a, ln = hw.observed_arrivals("R1", 100, 1, hw.HighwayOptions(mobil=True))
+    assert ln.size == a.sum() and 0 < a.sum() < 100
+
+
+def test_calibration_recovers_spawn_probability_and_lane_weights():
+    from scipy import stats
+
+    from lanegame.evaluation.calibrate import CalibrateConfig, calibrate
+
+    w = np.array([0.0, 1.0, 2.0, 3.0, 4.0]) / 10.0  # lane 1 empty; a mirror would show
+    road = load_road("R1").with_traffic(0.3, w)
+    res = calibrate([road], CalibrateConfig("highway", (road.name,), steps=2000, seed=0),
+                    progress=False)
+    lo, hi = res["spawn_ci95"]
+    assert lo <= 0.3 <= hi and hi - lo < 0.05
+    assert res["configured"]["spawn_probability"] == 0.3
+    counts = np.array(res["lane_counts"])
+    assert counts.sum() == res["arrivals"] > 450 and counts[0] == 0
+    # the lane counts follow w (goodness of fit over the lanes with weight)
+    fit = stats.chisquare(counts[1:], counts.sum() * w[1:])
+    assert fit.pvalue > 1e-3
+    np.testing.assert_allclose(res["lane_weights"], w, atol=0.05)
+    assert np.all(np.diff(res["lane_weights"]) > 0)
+
+
+def test_calibrate_cli_highway(tmp_path):
+    import json
+
+    from lanegame.cli import main
+
+    out = tmp_path / "cal"
+    assert main(["calibrate", "--backend", "highway", "R1", "--steps", "500", "--seed", "0",
+                 "--out", str(out)]) == 0
+    res = json.loads((out / "calibration.json").read_text())
+    assert res["backend"] == "highway" and res["steps"] == 500
+    lo, hi = res["spawn_ci95"]
+    assert lo <= 0.5 <= hi
+    assert (out / "manifest.json").exists()
+    # a second run refuses to overwrite
+    assert main(["calibrate", "--backend", "highway", "R1", "--steps", "10",
+                 "--out", str(out)]) == 2

@@ -28,7 +28,7 @@ a new one until the requested number of decisions is spent (rates per step, as o
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import ClassVar
 
@@ -51,7 +51,7 @@ RAW_ENV_ID = "highway-fast-v0"
 
 __all__ = [
     "ENV_ID", "HighwayBackend", "HighwayOptions", "TerrainHighwayEnv", "demo_features",
-    "drive_many", "drive_records", "make_env", "render_drive",
+    "drive_many", "drive_records", "make_env", "observed_arrivals", "render_drive",
 ]
 
 
@@ -536,6 +536,55 @@ def drive_many(road, policy: Policy, steps: int, seeds, workers: int,
     with ProcessPoolExecutor(max_workers=min(int(workers), len(seeds)),
                              mp_context=mp.get_context("spawn")) as pool:
         return list(pool.map(_drive_worker, jobs))
+
+
+def observed_arrivals(road, steps: int, seed: int,
+                      options: HighwayOptions | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """What an observer at the window's far edge sees of highway-env's traffic over ``steps``
+    steps (``lanegame calibrate --backend highway``; same contract as
+    :func:`lanegame.adapters.sumo.observed_arrivals`).
+
+    One episode from ``env.reset(seed=seed)`` (empty road, row 0, random lane); the ego keeps
+    its lane (action stay) and its collision check is off, so it never crashes and the episode
+    runs through all ``steps`` (the traffic is the env's own either way: arrival process,
+    free-lane rule, ``vehicles_cap``, constant/IDM/MOBIL dynamics). A car *arrives* in the step
+    in which it is first seen inside the window, ``window_offset <= dx < window_offset + D *
+    cell_length`` ahead of the ego. Returns ``arrived`` (steps,) bool (at least one arrival in
+    that step) and ``lanes`` (n,) int64, the grid lanes (0-based) of the arrivals in order
+    (n >= arrived.sum(); two cars entering in one step both count for the lane distribution).
+    Same seed, same arrays."""
+    road = _road(road)
+    steps = int(steps)
+    options = options or HighwayOptions()
+    if options.max_episode_steps <= steps:  # one episode covers the whole observation
+        options = replace(options, max_episode_steps=steps + 1)
+    env = make_env(road, options)
+    env.reset(seed=int(seed))
+    ego = env.vehicle
+    ego.check_collisions = False  # traffic cars do not check either (highway-fast)
+    g = env.geometry
+    near = g.window_offset
+    far = near + env.depth * g.cell_length
+    arrived = np.zeros(steps, dtype=bool)
+    lanes: list[int] = []
+    seen: set = set()  # the cars seen so far that are still on the road (identity)
+    for t in range(steps):
+        _, _, terminated, truncated, _ = env.step(1)
+        if terminated or truncated:  # pragma: no cover - no crash, duration > steps
+            raise RuntimeError("highway-env ended the observation episode early")
+        on_road = []
+        ex = float(ego.position[0])
+        for v in env.road.vehicles:
+            if v is ego:
+                continue
+            on_road.append(v)
+            if v not in seen and near <= v.position[0] - ex < far:
+                seen.add(v)
+                arrived[t] = True
+                lanes.append(env._lane_of(v))
+        seen.intersection_update(on_road)  # removed cars never come back: forget them
+    env.close()
+    return arrived, np.asarray(lanes, dtype=np.int64)
 
 
 def render_drive(road, policy: Policy, steps: int, seed: int, out_dir,
