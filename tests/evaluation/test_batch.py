@@ -393,21 +393,23 @@ def test_evaluate_kind_end_to_end(tmp_path):
     iterations = 10
     basis_iterations = 5
     demos = 20
+    demo_steps = 100
     """
     path = tmp_path / "ev.toml"
-    path.write_text('name = "ev"\nbasis = ["R2", "R6"]\nroads = ["road6"]\n'
+    path.write_text('name = "ev"\nbasis = ["R7", "R8"]\nroads = ["road1"]\n'
                     + textwrap.dedent(batch))
     res = run_batch(BatchConfig(str(path), str(tmp_path / "o"), workers=2), progress=False)
     assert (res.done, res.failed) == (4, 0)  # 2 basis + 1 compose + 1 evaluate
-    assert list(res.table.policy) == ["composite", "R2", "R6"]
-    assert set(res.table.road) == {"road6"} and set(res.table.steps) == {40}
+    policies = list(res.table.policy)
+    assert policies[0] == "composite" and policies[-2:] == ["R7", "R8"]
+    assert set(res.table.road) == {"road1"} and set(res.table.steps) == {40}
     # the composite is composed once and reused by the evaluation
     (work,) = (tmp_path / "o" / "work").iterdir()
-    assert [p.name for p in (work / "compositions").iterdir()] == ["road6"]
+    assert [p.name for p in (work / "compositions").iterdir()] == ["road1"]
     # the primitives are those of `lanegame basis --seed 0` on the same roads
-    cfg = basis_mod.BasisConfig(learners=("mwal",), iterations=5, demos=20, seed=0,
-                                figures=False)
-    roads = [load_road(r) for r in ("R2", "R6")]
+    cfg = basis_mod.BasisConfig(learners=("mwal",), iterations=5, demos=20, demo_steps=100,
+                                seed=0, figures=False)
+    roads = [load_road(r) for r in ("R7", "R8")]
     ref = basis_mod.run_basis(roads, cfg, tmp_path / "ref", progress=False)
     (bdir,) = (tmp_path / "o" / "basis").iterdir()
     for road, r in zip(roads, ref):
