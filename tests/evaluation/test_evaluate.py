@@ -62,7 +62,7 @@ def test_compose_writes_everything(capsys, tmp_path, basis_dir):
                           "R7,R8,R2", *TINY, "--out", str(out))
     assert code == 0, stdout
     for f in ("weights.csv", "game_values.csv", "games.csv", "nature.csv", "worst_case.csv",
-              "composite.npz", "figure.png", "manifest.json"):
+              "composite.npz", "composite_purified.npz", "figure.png", "manifest.json"):
         assert (out / f).is_file(), f
     w = pd.read_csv(out / "weights.csv")
     assert list(w.columns) == ["iteration", "region", "player", "strategy", "weight"]
@@ -74,9 +74,9 @@ def test_compose_writes_everything(capsys, tmp_path, basis_dir):
     games = pd.read_csv(out / "games.csv")
     assert {"lp_value", "mw_value", "mw_check"} <= set(games.columns)
     nat = pd.read_csv(out / "nature.csv")
-    assert len(nat) == 12 * 4  # composite + 3 primitives under 12 processes
+    assert len(nat) == 12 * 5  # composite, purified + 3 primitives under 12 processes
     worst = pd.read_csv(out / "worst_case.csv")
-    assert list(worst.policy) == ["composite", "R7", "R8", "R2"]
+    assert list(worst.policy) == ["composite", "composite-purified", "R7", "R8", "R2"]
     for _, row in worst.iterrows():
         assert row.reward_per_step == pytest.approx(
             nat[nat.policy == row.policy].reward_per_step.min())
@@ -104,7 +104,7 @@ def test_evaluate_files_columns_and_reuse(capsys, tmp_path, basis_dir):
     assert code == 0
     m = pd.read_csv(out / "metrics.csv")
     assert tuple(m.columns) == COLUMNS
-    assert list(m.policy) == ["composite"] + [f"R{i}" for i in range(1, 9)]
+    assert list(m.policy) == ["composite", "composite-purified"] + [f"R{i}" for i in range(1, 9)]
     assert (m.steps == 60).all() and (m.replicates == 3).all() and (m.backend == "grid").all()
     assert m.exact_off_paved_rate.between(0, 1).all()
     assert pd.read_parquet(out / "metrics.parquet").shape == m.shape
@@ -114,7 +114,7 @@ def test_evaluate_files_columns_and_reuse(capsys, tmp_path, basis_dir):
     for f in ("table_c2.csv", "tables.md", "figure_4_24.png", "figure_4_25.png",
               "manifest.json", "composites/road1.npz"):
         assert (out / f).is_file(), f
-    assert "of 1 roads" in stdout
+    assert "composite: reward per step >= every primitive's" in stdout and "of 1 roads" in stdout
     # a second run reuses the composite (same basis hash and settings): same numbers
     stamp = (out / "composites" / "road1.npz").stat().st_mtime_ns
     code, _, _ = run(capsys, *args)

@@ -80,6 +80,10 @@ def test_regions_pick_different_primitives():
     res = compose(road, basis, CompositionConfig(iterations=400, refresh_every=1))
     w = res.final_weights
     assert w[0, 0] > 0.5 and w[1, 1] > 0.5, w
+    # the purified composite plays "left" in region 1 and "right" in region 2, row by row
+    pure = res.purified(basis).table
+    np.testing.assert_array_equal(pure[:, :, :2, 0], 1.0)
+    np.testing.assert_array_equal(pure[:, :, 2:, 2], 1.0)
 
 
 def test_tracked_values_match_exact_solves(basis):

@@ -18,7 +18,9 @@ Writes into ``--out``:
 - ``nature.csv``: exact long-run per-step reward, off-paved and collision rates of the
   composite and every primitive under each of nature's 12 traffic processes, and
   ``worst_case.csv``: each policy's worst process;
-- ``composite.npz`` (a :class:`lanegame.grid.Policy` over the road's rows), ``manifest.json``;
+- ``composite.npz`` (a :class:`lanegame.grid.Policy` over the road's rows; the thesis's
+  per-state mixture) and ``composite_purified.npz`` (each region's largest-weight primitive,
+  beyond the thesis), ``manifest.json``;
 - ``figure.png`` in the style of thesis Figures 4.12-4.22: (a) terrain, (b) game value per
   region against iteration, (c) lane usage and collisions per region, (d) final weights.
 """
@@ -324,11 +326,16 @@ def run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, out: Pat
     comp = Policy(res.policy.table, f"composite:{road.name}", {})
     comp.save(out / "composite.npz", road=road.name, basis=names, basis_hash=digest,
               config=asdict(cfg), values_from=values_from)
+    pur = Policy(res.purified(basis).table, f"composite-purified:{road.name}", {})
+    pur.save(
+        out / "composite_purified.npz", road=road.name, basis=names, basis_hash=digest,
+        config=asdict(cfg), values_from=values_from)
     model = RoadModel.from_road(road)
     usage, coll = region_usage(model, comp.table)
     worst = None
     if nature_table:
-        nat = worst_case_table(road, [comp, *basis], ["composite", *names])
+        nat = worst_case_table(road, [comp, pur, *basis],
+                               ["composite", "composite-purified", *names])
         atomic_write_text(out / "nature.csv", nat.to_csv(index=False))
         worst = worst_cases(nat)
         atomic_write_text(out / "worst_case.csv", worst.to_csv(index=False))

@@ -133,37 +133,48 @@ def _seeds(seed: int, road: str, policy: str, n: int) -> list[int]:
     return np.random.default_rng([seed, key]).integers(0, 2**31 - 1, size=n).tolist()
 
 
+def _load_matching(path: Path, digest: str, want: dict, rows: int) -> Policy | None:
+    try:
+        pol = Policy.load(path)
+    except (OSError, ValueError, KeyError):
+        return None
+    ok = (pol.meta.get("basis_hash") == digest and pol.meta.get("config") == want
+          and pol.table.shape[2] == rows)
+    return pol if ok else None
+
+
 def _composite(road: Road, basis_dir, cfg: EvaluateConfig, out: Path, progress: bool
-               ) -> tuple[Policy, bool]:
-    """The road's composite: reused from ``out/composites/<road>.npz`` when composed from the
-    same basis with the same settings, else composed now. Returns (policy, reused)."""
+               ) -> tuple[Policy, Policy, bool]:
+    """The road's composite and purified composite: reused from
+    ``out/composites/<road>.npz`` (and ``<road>_purified.npz``) when composed from the same
+    basis with the same settings, else composed now. Returns (mixture, purified, reused)."""
     _, _, digest = load_basis(basis_dir)
     path = out / "composites" / f"{road.name}.npz"
+    ppath = out / "composites" / f"{road.name}_purified.npz"
     want = json.loads(json.dumps(asdict(cfg.composition)))
-    if path.exists():
-        try:
-            pol = Policy.load(path)
-        except (OSError, ValueError, KeyError):
-            pol = None
-        if (pol is not None and pol.meta.get("basis_hash") == digest
-                and pol.meta.get("config") == want and pol.table.shape[2] == road.rows):
-            return pol, True
+    if path.exists() and ppath.exists():
+        pol = _load_matching(path, digest, want, road.rows)
+        pur = _load_matching(ppath, digest, want, road.rows)
+        if pol is not None and pur is not None:
+            return pol, pur, True
     target = prepare_output_dir(out / "compositions" / road.name, "--out")
     run_composition(road, basis_dir, None, cfg.composition, target, progress=progress,
                     nature_table=cfg.nature_table)
     pol = Policy.load(target / "composite.npz")
+    pur = Policy.load(target / "composite_purified.npz")
     pol.save(path)
-    return pol, False
+    pur.save(ppath)
+    return pol, pur, False
 
 
 def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
                   progress: bool = True) -> tuple[list[dict], bool]:
     """Rows of :data:`COLUMNS` for the composite and every primitive on ``road``."""
     names, basis, _ = load_basis(basis_dir)
-    comp, reused = _composite(road, basis_dir, cfg, out, progress)
+    comp, pur, reused = _composite(road, basis_dir, cfg, out, progress)
     driven = _calibrated_road(road, cfg.calibrated)
     backend = get_backend(cfg.backend)
-    policies = [("composite", comp), *zip(names, basis)]
+    policies = [("composite", comp), ("composite-purified", pur), *zip(names, basis)]
     exact = {"off_paved": [math.nan] * len(policies), "collisions": [math.nan] * len(policies)}
     if backend.exact:
         m = RoadModel.from_road(driven)
@@ -233,16 +244,17 @@ def thesis_tables(metrics: pd.DataFrame) -> dict[str, pd.DataFrame]:
     return out
 
 
-def targets(metrics: pd.DataFrame) -> dict:
+def targets(metrics: pd.DataFrame, composite: str = "composite") -> dict:
     """The issue's targets computed from ``metrics`` (grid rows): per road whether the
     composite's reward per step is at least every primitive's within its CI (composite mean
     + its 95% half-width >= the best primitive's mean), whether its off-paved rate is the
-    lowest, and the thesis's off-paved count from Table C.1."""
+    lowest, and the thesis's off-paved count from Table C.1. ``composite`` names the row
+    compared ("composite" or "composite-purified"); the primitives are the other rows."""
     ref = reference_tables()["off_paved_rate"]
     per_road = []
     for road, g in metrics.groupby("road", sort=False):
-        c = g[g.policy == "composite"].iloc[0]
-        prim = g[g.policy != "composite"]
+        c = g[g.policy == composite].iloc[0]
+        prim = g[~g.policy.str.startswith("composite")]
         best = prim.loc[prim.reward_per_step.idxmax()]
         row = {"road": road,
                "reward_ok": bool(c.reward_per_step + c.reward_ci95 >= best.reward_per_step),
@@ -292,13 +304,16 @@ def performance_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: s
     ax = fig.add_subplot()
     x = np.arange(len(roads))
     for p in t.index:
-        if p == "composite":
+        if p.startswith("composite"):
             continue
         ax.plot(x, t.loc[p], marker=".", linewidth=0.8, alpha=0.7, label=p)
-    prim = t.drop(index="composite", errors="ignore")
+    prim = t.drop(index=[p for p in t.index if p.startswith("composite")])
     ax.plot(x, prim.mean(axis=0), "k--", linewidth=1.5, label="primitive average")
     if "composite" in t.index:
         ax.plot(x, t.loc["composite"], "k-o", linewidth=2.5, label="composite")
+    if "composite-purified" in t.index:
+        ax.plot(x, t.loc["composite-purified"], "r-^", linewidth=1.5,
+                label="composite, purified")
     ref = reference_tables()[metric]
     have = [r for r in roads if r in ref.columns]
     if have:
@@ -412,10 +427,13 @@ def config_from_args(args) -> EvaluateConfig:
 
 def print_targets(metrics: pd.DataFrame) -> dict:
     t = targets(metrics)
-    print(f"composite reward per step >= every primitive's (within its CI): "
-          f"{t['reward_ok']} of {t['roads']} roads")
-    print(f"composite has the lowest off-paved rate: {t['off_paved_best']} of {t['roads']} "
-          f"roads (thesis: {t['thesis_off_paved_best']} of {t['thesis_roads']})")
+    for name in ("composite", "composite-purified"):
+        if name in set(metrics.policy):
+            tn = targets(metrics, name)
+            print(f"{name}: reward per step >= every primitive's (within its CI) on "
+                  f"{tn['reward_ok']} of {tn['roads']} roads; lowest off-paved rate on "
+                  f"{tn['off_paved_best']} (thesis: {tn['thesis_off_paved_best']} of "
+                  f"{tn['thesis_roads']})")
     return t
 
 

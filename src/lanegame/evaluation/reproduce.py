@@ -198,11 +198,35 @@ def _html_table(df: pd.DataFrame, index: bool = True) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
+def _composite_names(policies) -> list[str]:
+    return [p for p in dict.fromkeys(policies) if str(p).startswith("composite")]
+
+
 def statements(metrics: pd.DataFrame, worst: pd.DataFrame | None) -> list[str]:
     """Computed sentences: where lanegame agrees with the thesis and where it differs."""
-    t = targets(metrics)
+    out = _target_statements(metrics, "composite", "The composite")
+    if "composite-purified" in set(metrics.policy):
+        pt = targets(metrics, "composite-purified")
+        tab = pt["table"]
+        out.append(
+            f"The purified composite (each region's largest-weight primitive; beyond the "
+            f"thesis) has reward per step at least every primitive's on {pt['reward_ok']} of "
+            f"{pt['roads']} roads and the lowest off-paved rate on {pt['off_paved_best']}"
+            + ("" if pt["reward_ok"] == pt["roads"] else
+               f" (reward not on {', '.join(tab[~tab.reward_ok].road)})") + ".")
+        coll = metrics.pivot_table(index="road", columns="policy", values="collision_rate")
+        out.append(f"Mean collision rate: composite {coll['composite'].mean():.4f}, purified "
+                   f"{coll['composite-purified'].mean():.4f}, primitives "
+                   f"{coll.drop(columns=_composite_names(coll.columns)).mean().mean():.4f} "
+                   f"per step: the per-state mixture of near-deterministic primitives visits "
+                   f"states none of them drives well.")
+    return out + _other_statements(metrics, worst)
+
+
+def _target_statements(metrics: pd.DataFrame, name: str, label: str) -> list[str]:
+    t = targets(metrics, name)
     tab = t["table"]
-    out = [f"The composite's reward per step is at least every primitive's (within its 95% "
+    out = [f"{label}'s reward per step is at least every primitive's (within its 95% "
            f"interval) on {t['reward_ok']} of {t['roads']} roads"
            + ("." if t["reward_ok"] == t["roads"] else
               f"; not on {', '.join(tab[~tab.reward_ok].road)}."),
@@ -213,9 +237,14 @@ def statements(metrics: pd.DataFrame, worst: pd.DataFrame | None) -> list[str]:
         row = tab[tab.road == road]
         if len(row):
             ok = bool(row.off_paved_best.iloc[0])
-            out.append(f"On {road} the composite's off-paved rate is "
+            out.append(f"On {road} {label.lower()}'s off-paved rate is "
                        f"{'below' if ok else 'not below'} every primitive's "
                        f"(the thesis: below on {road}).")
+    return out
+
+
+def _other_statements(metrics: pd.DataFrame, worst: pd.DataFrame | None) -> list[str]:
+    out = []
     ref = thesis_tables(metrics)["c1"]
     roads = list(dict.fromkeys(metrics.road))
     agree = 0
@@ -223,12 +252,12 @@ def statements(metrics: pd.DataFrame, worst: pd.DataFrame | None) -> list[str]:
         ours = metrics[(metrics.road == road)].set_index("policy").off_paved_rate
         theirs = ref[f"{road} thesis"].dropna()
         if len(theirs):
-            agree += int(ours.drop("composite").idxmin() == theirs.drop(
+            agree += int(ours.drop(_composite_names(ours.index)).idxmin() == theirs.drop(
                 "composite", errors="ignore").idxmin())
     out.append(f"The best primitive by off-paved rate is the same as the thesis's on {agree} "
                f"of {len(roads)} roads.")
     coll = metrics.pivot_table(index="road", columns="policy", values="collision_rate")
-    prim = coll.drop(columns="composite")
+    prim = coll.drop(columns=_composite_names(coll.columns))
     between = int(((coll.composite >= prim.min(axis=1)) &
                    (coll.composite <= prim.max(axis=1))).sum())
     out.append(f"The composite's collision rate lies within the primitives' range on {between} "
@@ -242,7 +271,7 @@ def statements(metrics: pd.DataFrame, worst: pd.DataFrame | None) -> list[str]:
             if "composite" in g.index:
                 n += 1
                 better += int(g.at["composite", "reward_per_step"] >= g.drop(
-                    "composite").reward_per_step.max() - 1e-9)
+                    _composite_names(g.index)).reward_per_step.max() - 1e-9)
         out.append(f"Against nature's 12 traffic processes, the composite's worst-case reward "
                    f"per step is at least every primitive's worst case on {better} of {n} roads.")
     return out

@@ -521,6 +521,10 @@ class CompositionConfig:
     sweeps       warm-started sweeps per refresh (exact solver)
     track_tol    largest relative error bound of the sweeps before an exact solve
     resolve_every  exact solve every this many refreshes regardless
+    gain_scale   s in the gain ``G = (s dV + 2) / 4`` (clipped to [0, 1]); 1 is the thesis's
+                 Appendix B. The region values differ by a few hundredths, so with s = 1 Hedge
+                 uses a tenth of its range and moves slowly; larger s is Hedge with a larger
+                 step on the same values
     gamma        discount (thesis 0.99)
     seed         Monte Carlo seed (iteration t uses seed + t)
     """
@@ -536,6 +540,7 @@ class CompositionConfig:
     sweeps: int = 2
     track_tol: float = 5e-2
     resolve_every: int = 10
+    gain_scale: float = 1.0
     gamma: float = 0.99
     seed: int = 0
 
@@ -548,6 +553,8 @@ class CompositionConfig:
             raise ValueError(f"solver must be one of {SOLVERS}")
         if self.iterations < 1:
             raise ValueError("iterations must be at least 1")
+        if not self.gain_scale > 0:
+            raise ValueError("gain_scale must be positive")
 
 
 @dataclass
@@ -582,6 +589,16 @@ class CompositionResult:
     @property
     def final_weights(self) -> np.ndarray:
         return self.weights[-1]
+
+    def purified(self, basis: list[Policy]) -> Policy:
+        """The composite with each region's mixture replaced by its largest-weight primitive
+        (beyond the thesis). A per-state mixture of near-deterministic primitives visits
+        states none of them drives well (off their own basis road), which costs collisions;
+        the purified composite switches primitives only at region boundaries."""
+        w = self.final_weights
+        pure = np.eye(w.shape[1])[w.argmax(axis=1)]
+        rows = self.policy.table.shape[2]
+        return mix_policies(basis, pure, rows, name=self.policy.name + ":purified")
 
 
 def compose(road, basis: list[Policy], config: CompositionConfig = CompositionConfig(),
@@ -702,10 +719,10 @@ def compose(road, basis: list[Policy], config: CompositionConfig = CompositionCo
             v_i = mats[r] @ q[r]  # (n,)
             values[t, r] = v_comp
             payoff[t, r] = float(w[r] @ v_i)
-            G = np.clip(((v_comp - v_i) + 2.0) / 4.0, 0.0, 1.0)
+            G = np.clip((cfg.gain_scale * (v_comp - v_i) + 2.0) / 4.0, 0.0, 1.0)
             new_w = hedge_update(w[r], G, beta)
             if Mn > 1:
-                Gn = np.clip(((comp_vals[r] - v_comp) + 2.0) / 4.0, 0.0, 1.0)
+                Gn = np.clip((cfg.gain_scale * (comp_vals[r] - v_comp) + 2.0) / 4.0, 0.0, 1.0)
                 # nature minimises: a process under which the composite does well loses weight
                 q[r] = hedge_update(q[r], Gn, beta_nat)
             w[r] = new_w
