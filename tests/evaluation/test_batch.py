@@ -138,9 +138,9 @@ def test_shipped_suites_plan():
     assert len(evals) == 11 and all(t.depends == (composes[t.road].id,) for t in evals)
     compare = plan_tasks(load_suite("compare"), quick=True)
     cal = [t for t in compare if t.kind == "calibrate"]
-    assert sorted(t.backend for t in cal) == ["sumo"]
+    assert sorted(t.backend for t in cal) == ["highway", "sumo"]
     grid_cal = [t for t in compare if t.backend == "grid-calibrated"]
-    assert {t.calibrated_on for t in grid_cal} == {"sumo"} and len(grid_cal) == 11
+    assert {t.calibrated_on for t in grid_cal} == {"highway", "sumo"} and len(grid_cal) == 22
     for t in grid_cal:  # each calibrated row reads its simulator's calibration
         assert any(d.startswith(f"calibrate-{t.calibrated_on}-") for d in t.depends)
     # dependencies come before the tasks that read them
@@ -412,6 +412,12 @@ def test_evaluate_kind_end_to_end(tmp_path):
     roads = [load_road(r) for r in ("R7", "R8")]
     ref = basis_mod.run_basis(roads, cfg, tmp_path / "ref", progress=False)
     (bdir,) = (tmp_path / "o" / "basis").iterdir()
+    # evaluate's reuse check accepts the composite the compose task left (no recomposition)
+    from lanegame.evaluation import evaluate as ev
+    from lanegame.learning.composition import CompositionConfig
+
+    cfg_ev = ev.EvaluateConfig(composition=CompositionConfig(iterations=10))
+    assert ev._composite(load_road("road1"), bdir, cfg_ev, work, False)[-1] is True
     for road, r in zip(roads, ref):
         ours = Policy.load(bdir / "policies" / f"{road.name}.npz")
         # equal up to rounding (BLAS summation order may differ between processes)

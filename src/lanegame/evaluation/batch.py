@@ -80,7 +80,7 @@ import threading
 import time
 import zlib
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -393,24 +393,20 @@ def _composition_settings(spec: TaskSpec) -> dict:
 
 def _run_compose(spec: TaskSpec, out_dir: Path) -> Path:
     """Phase 2 (thesis Algorithm 3) on one road with the learner's primitives, once for all
-    backends: ``lanegame.evaluation.compose.run_composition`` into
-    ``work/compositions/<road>/``, the composite copied to ``work/composites/<road>.npz``
-    (where ``lanegame evaluate`` looks for a composite to reuse)."""
+    backends: ``lanegame evaluate``'s own compose-or-reuse step (its composites in
+    ``work/composites/``, checked by basis hash and settings), so that the evaluate tasks of
+    this road on every backend reuse the composite instead of composing again."""
     from ..learning.composition import CompositionConfig
 
-    compose = _require("lanegame.evaluation.compose", "a compose task")
+    evaluate = _require("lanegame.evaluation.evaluate", "a compose task")
     road = load_road(spec.road)
-    work = _work_dir(out_dir, spec)
-    target = work / "compositions" / road.name
-    target.mkdir(parents=True, exist_ok=True)
-    cfg = CompositionConfig(**_composition_settings(spec))
-    # figures and the worst case over nature's processes are lanegame compose's business;
-    # the batch needs only the composite
-    compose.run_composition(road, _basis_dir(out_dir, spec), None, cfg, target,
-                            progress=False, figures=False, nature_table=False)
-    path = work / "composites" / f"{road.name}.npz"
-    atomic_write_bytes(path, (target / "composite.npz").read_bytes())
-    return path
+    work = prepare_output_dir(_work_dir(out_dir, spec), "work")
+    comp = replace(CompositionConfig(), **_composition_settings(spec))
+    # the worst case over nature's processes is lanegame compose's report, not the batch's
+    cfg = evaluate.EvaluateConfig(composition=comp, nature_table=False)
+    compose = getattr(evaluate, "batch_compose", None) or evaluate._composite
+    compose(road, _basis_dir(out_dir, spec), cfg, work, False)
+    return work / "composites" / f"{road.name}.npz"
 
 
 def _run_evaluate(spec: TaskSpec, out_dir: Path) -> Path:
