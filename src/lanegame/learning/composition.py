@@ -24,8 +24,10 @@ Two ways to value "region r under policy i" (``values=``):
   ``r`` depends on where that policy itself left the agent). These never change, so they are
   computed once; ``V(composite)`` cancels in Hedge (erratum 6).
 - ``"counterfactual"``: the composite with region ``r`` switched to policy ``i``. The exact
-  solver computes the composite's values ``V`` (C, L, N) once per iteration (warm-started
-  backward sweeps, checked by their residual), then one batched D-row backward pass per region
+  solver computes the composite's values ``V`` (C, L, N) at each refresh (every
+  ``refresh_every`` iterations, default 10; Hedge plays on the latest values in between):
+  warm-started sweeps whose error bound is checked, with an exact GMRES solve as fallback and
+  every ``resolve_every`` refreshes. Then one batched D-row backward pass per region
   with every ``pi_i`` from ``V`` at the region's exit gives ``Q_{r,i}`` = "drive region r with
   pi_i, then the composite" from each entry state. The advantage ``A_{r,i} = E_e[Q_{r,i} - V]``
   under the composite's discounted entry distribution ``e`` into region r (its occupancy on
