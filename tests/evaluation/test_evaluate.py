@@ -234,3 +234,13 @@ def test_backend_registry():
     b = backends.drive("grid", road, pol, 30, [5, 6, 7])
     assert a[0].lane.shape == (30, 3)
     np.testing.assert_array_equal(a[0].lane, b[0].lane)
+
+
+@pytest.mark.parametrize("opt,value,needle", [("--refresh-every", "0", "--refresh-every"),
+                                              ("--gain-scale", "0", "--gain-scale"),
+                                              ("--iterations", "0", "--iterations")])
+def test_bad_composition_options(capsys, tmp_path, basis_dir, opt, value, needle):
+    code, _, err = run(capsys, "compose", "road1", "--basis", str(basis_dir), opt, value,
+                       "--out", str(tmp_path / "o"))
+    one_line_error(code, err, needle)
+    assert not (tmp_path / "o").exists()

@@ -365,9 +365,13 @@ def config_from_args(args) -> CompositionConfig:
     solver = args.solver
     if getattr(args, "values_from", "grid") != "grid":
         solver = "mc"  # a simulator gives samples, not a model
+    if args.refresh_every < 1:
+        raise UserError(f"--refresh-every: {args.refresh_every}: need at least 1")
+    if not args.gain_scale > 0:
+        raise UserError(f"--gain-scale: {args.gain_scale}: must be positive")
     return CompositionConfig(iterations=args.iterations, values=args.values, nature=args.nature,
-                             solver=solver, seed=args.seed,
-                             refresh_every=args.refresh_every)
+                             solver=solver, seed=getattr(args, "seed", 0),
+                             refresh_every=args.refresh_every, gain_scale=args.gain_scale)
 
 
 def add_composition_options(p) -> None:
@@ -383,6 +387,8 @@ def add_composition_options(p) -> None:
     p.add_argument("--refresh-every", type=int, default=CompositionConfig.refresh_every,
                    metavar="K", help="recompute region values every K iterations "
                    f"(default {CompositionConfig.refresh_every}; 1 = every iteration)")
+    p.add_argument("--gain-scale", type=float, default=1.0, metavar="S",
+                   help="Hedge gain (S dV + 2) / 4; 1 = thesis Appendix B (default)")
 
 
 def register(subparsers) -> None:
