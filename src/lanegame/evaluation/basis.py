@@ -16,6 +16,14 @@ DIR/basis.parquet (one row per road and learner), DIR/figures/<road>.png (terrai
 expectations of expert, apprentice and random, lane usage and collisions per 100 steps, as
 thesis Figures 4.3-4.11), DIR/figures/<road>_game_value.png (MWAL's game value per iteration)
 and DIR/manifest.json.
+
+basis.csv columns: game_value = min_i (mu(i) - mu_E(i)) of the apprentice's exact mu against
+the estimated mu_E; game_value_true the same against the exact mu_E; lpal_value = v* for the
+estimated mu_E; expert_game_value = the expert's exact mu against the estimated mu_E (a lower
+bound on v*); max_abs_gap = max_i |mu(i) - mu_E(i)|; expert_/apprentice_/random_ off_paved,
+collisions and reward (features summed with equal weights) are exact long-run per-step rates;
+seconds = the learner's time plus the road's shared setup (model, demonstrations,
+baselines). Rows for lpal and bc have iterations 0 and solver "lp" / "counts".
 """
 
 from __future__ import annotations
