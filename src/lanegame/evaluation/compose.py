@@ -167,8 +167,16 @@ def _check_fit(road: Road, policies: list[Policy], basis_dir) -> None:
 def region_usage(model: RoadModel, table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Long-run lane usage (R, L) (share of a region's steps ending in each lane) and
     collisions per step (R,) in each region, exact (thesis Figures 4.12-4.22 (c))."""
-    x = model.stationary_distribution(table)  # (C, L, N), sums to 1
-    D, R, L = model.region_length, model.n_regions, model.lanes
+    from ..learning.composition import _forward_many, _stationary_layer0
+
+    C, L, N = model.shape
+    pis = [np.ascontiguousarray(table[:, :, n][:, :, None]) for n in range(N)]
+    x0 = _stationary_layer0(model, pis, 1e-10, 5000)
+    x = np.empty((C, L, N))  # long-run distribution, mass 1/N per row
+    for n in range(N):
+        x[:, :, n] = x0[:, :, 0] / N
+        x0 = _forward_many(model, x0, pis[n])
+    D, R = model.region_length, model.n_regions
     lanes = np.zeros((R, L))
     coll = np.zeros(R)
     for a in range(N_ACTIONS):

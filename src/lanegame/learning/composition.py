@@ -135,6 +135,41 @@ def _summed_reward(model: RoadModel, table: np.ndarray) -> np.ndarray:
     return model.policy_features(table).sum(axis=-1)
 
 
+def _stationary_layer0(model: RoadModel, pis: list, tol: float, max_laps: int) -> np.ndarray:
+    """Long-run distributions on row 0 (C, L, m) of the lap chains of ``m`` policies, each
+    normalised to sum to 1: the fixed point ``x = Lap(x)`` reached from the
+    start. Solved as ``(I - Lap) z = Lap(rho) - rho``, ``x = rho + z`` by GMRES (power
+    iteration converges slowly when a policy rarely leaves a lane), checked by its residual,
+    with lap-by-lap iteration as the fallback."""
+    from scipy.sparse.linalg import LinearOperator, gmres
+
+    C, L, N = model.shape
+    m = pis[0].shape[2]
+    rho = np.repeat(model.start[:, :, 0][:, :, None], m, axis=2)
+
+    def lap(x):
+        for n in range(N):
+            x = _forward_many(model, x, pis[n])
+        return x
+
+    def matvec(v):
+        v = v.reshape(C, L, m)
+        return (v - lap(v)).ravel()
+
+    op = LinearOperator((C * L * m,) * 2, matvec=matvec, dtype=np.float64)
+    b = (lap(rho) - rho).ravel()
+    z, _ = gmres(op, b, rtol=1e-12, atol=0.0, restart=80, maxiter=10)
+    x = np.clip(rho + z.reshape(C, L, m), 0.0, None)
+    x /= x.sum(axis=(0, 1), keepdims=True)
+    for _ in range(max_laps):  # polish / fallback: plain laps until the change is below tol
+        y = lap(x)
+        done = np.abs(y - x).sum(axis=(0, 1)).max() < tol
+        x = y
+        if done:
+            break
+    return x
+
+
 def long_run_many(model: RoadModel, tables: np.ndarray, tol: float = 1e-9,
                   max_laps: int = 20_000) -> dict[str, np.ndarray]:
     """Exact long-run per-step rates of ``m`` policies at once on the cyclic road.
@@ -148,15 +183,7 @@ def long_run_many(model: RoadModel, tables: np.ndarray, tol: float = 1e-9,
     _C, L, N = model.shape
     # per row a contiguous (C, L, m, 3) block: strided views make the products slow
     pis = [np.ascontiguousarray(np.moveaxis(tables[:, :, :, n], 0, 2)) for n in range(N)]
-    x = np.repeat(model.start[:, :, 0][:, :, None], m, axis=2)
-    for _ in range(max_laps):
-        y = x
-        for n in range(N):
-            y = _forward_many(model, y, pis[n])
-        done = np.abs(y - x).sum(axis=(0, 1)).max() < tol
-        x = y
-        if done:
-            break
+    x = _stationary_layer0(model, pis, tol, max_laps)
     coll_val = np.where(model.collide, COLLISION_VALUE, NO_COLLISION_VALUE)  # (C, L)
     reward = np.zeros(m)
     off = np.zeros(m)
