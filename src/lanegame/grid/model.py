@@ -433,19 +433,33 @@ class RoadModel:
                                 max_laps: int = 100_000) -> np.ndarray:
         """Long-run state distribution of a drive from the start, shape (C, L, N), sums to 1.
 
-        The row-0 layer seen once per lap is a Markov chain. It may be periodic (a policy can
-        cycle between lanes lap after lap), so the lazy chain ``x <- (x + Lap(x)) / 2`` is
-        iterated instead: it has the same stationary distribution and always converges, to
-        the Cesaro limit from the start when several classes recur. The result is then spread
-        over the rows with one more lap (mass 1/N per row)."""
+        The row-0 layer seen once per lap is a Markov chain; its stationary distribution
+        reached from the start is ``x = rho + z`` with ``(I - Lap) z = Lap(rho) - rho``, solved
+        by GMRES (plain lap-by-lap iteration converges slowly when a policy rarely leaves a
+        lane). The chain may be periodic (a policy can cycle between lanes lap after lap), so
+        the result is polished with the lazy chain ``x <- (x + Lap(x)) / 2``, which has the same
+        stationary distribution and always converges (to the Cesaro limit from the start when
+        several classes recur). It is then spread over the rows with one more lap (mass 1/N
+        per row)."""
+        from scipy.sparse.linalg import LinearOperator, gmres
+
         pi = self.table(policy)
-        N = self.rows
-        x = self.start[:, :, 0].copy()
-        for _ in range(max_laps):
-            y = x
+        C, L, N = self.shape
+
+        def lap(x):
             for n in range(N):
-                y = self.layer_forward(y, pi[:, :, n])
-            y = 0.5 * (x + y)
+                x = self.layer_forward(x, pi[:, :, n])
+            return x
+
+        rho = self.start[:, :, 0]
+        op = LinearOperator((C * L, C * L), matvec=lambda v: v - lap(v.reshape(C, L)).ravel(),
+                            dtype=np.float64)
+        z, _ = gmres(op, (lap(rho) - rho).ravel(), rtol=1e-12, atol=0.0, restart=80,
+                     maxiter=10)
+        x = np.clip(rho + z.reshape(C, L), 0.0, None)
+        x /= x.sum()
+        for _ in range(max_laps):
+            y = 0.5 * (x + lap(x))
             done = np.abs(y - x).sum() < tol
             x = y
             if done:
