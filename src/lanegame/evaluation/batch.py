@@ -72,7 +72,6 @@ import hashlib
 import io
 import itertools
 import json
-import math
 import os
 import sqlite3
 import sys
@@ -91,6 +90,8 @@ from ..errors import UserError
 from ..grid.space import Policy
 from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
 from ..scenarios import Suite, load_road, load_suite
+from .evaluate import COLUMNS as METRIC_COLUMNS
+from .evaluate import metrics_from_records
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -105,12 +106,6 @@ __all__ = [
     "run_task",
 ]
 
-#: The columns of ``lanegame evaluate``'s ``metrics.csv`` (lanegame.evaluation.evaluate).
-METRIC_COLUMNS = (
-    "road", "policy", "backend", "steps", "replicates", "off_paved_rate", "off_paved_ci95",
-    "collision_rate", "collision_ci95", "reward_per_step", "reward_ci95",
-    "exact_off_paved_rate", "exact_collision_rate",
-)
 #: Columns every batch row adds after :data:`METRIC_COLUMNS`, before the settings.
 TASK_COLUMNS = ("task", "kind", "learner", "seed", "calibrated_on")
 
@@ -216,29 +211,6 @@ def _write_rows(path: Path, rows: list[dict]) -> Path:
     return path
 
 
-def _ci95(x: np.ndarray) -> float:
-    """Half-width of the normal 95% interval of the mean of ``x`` (shape (n,))."""
-    n = x.shape[0]
-    return float(1.96 * x.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
-
-
-def records_metrics(records: list) -> dict:
-    """The Monte Carlo columns of :data:`METRIC_COLUMNS` from drives' records (thesis 4.5,
-    MODEL.md section 5): per replicate (episode column of each :class:`Records`, fields
-    (steps, E)), the fraction of steps ending on a cell with terrain <= 0 (off-paved),
-    collisions per step and the per-step sum of the features (reward with equal weights);
-    their means over replicates with normal 95% half-widths."""
-    terrain = np.concatenate([r.terrain for r in records], axis=1)  # (steps, replicates)
-    collision = np.concatenate([r.collision for r in records], axis=1).astype(bool)
-    off = (terrain <= 0).mean(axis=0)
-    coll = collision.mean(axis=0)
-    reward = (terrain + np.where(collision, -1.0, 0.5)).mean(axis=0)
-    return {"steps": int(terrain.shape[0]), "replicates": int(terrain.shape[1]),
-            "off_paved_rate": float(off.mean()), "off_paved_ci95": _ci95(off),
-            "collision_rate": float(coll.mean()), "collision_ci95": _ci95(coll),
-            "reward_per_step": float(reward.mean()), "reward_ci95": _ci95(reward)}
-
-
 def drive_metrics(road, policy, steps: int, replicates: int, rng: np.random.Generator,
                   backend: str = "grid") -> dict:
     """One row of :data:`METRIC_COLUMNS` for ``policy`` driven ``replicates`` times for
@@ -258,7 +230,7 @@ def drive_metrics(road, policy, steps: int, replicates: int, rng: np.random.Gene
         records = [adapter.drive_records(road, policy, steps, int(s)) for s in seeds]
         exact_off = exact_coll = float("nan")
     row = {"road": road.name, "policy": policy.name, "backend": backend}
-    row.update(records_metrics(records))
+    row.update(metrics_from_records(records))
     row.update(exact_off_paved_rate=exact_off, exact_collision_rate=exact_coll)
     return {c: row[c] for c in METRIC_COLUMNS}
 
