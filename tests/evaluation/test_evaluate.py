@@ -244,3 +244,25 @@ def test_bad_composition_options(capsys, tmp_path, basis_dir, opt, value, needle
                        "--out", str(tmp_path / "o"))
     one_line_error(code, err, needle)
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.highway
+def test_evaluate_on_highway_renders_frames(capsys, tmp_path, basis_dir):
+    out, frames = tmp_path / "ev", tmp_path / "frames"
+    code, stdout, _ = run(capsys, "evaluate", "--basis", str(basis_dir), "--roads", "road1",
+                          "--backend", "highway", "--steps", "12", "--replicates", "2", *TINY,
+                          "--no-nature-table", "--render", str(frames), "--out", str(out))
+    assert code == 0
+    m = pd.read_csv(out / "metrics.csv")
+    assert (m.backend == "highway").all() and (m.steps == 12).all()
+    assert m.exact_off_paved_rate.isna().all()  # no exact model of a simulator
+    pngs = sorted((frames / "road1").glob("*.png"))
+    assert len(pngs) >= 2 and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    assert "rendered" in stdout
+
+
+def test_render_needs_the_highway_backend(capsys, tmp_path, basis_dir):
+    code, _, err = run(capsys, "evaluate", "--basis", str(basis_dir), "--roads", "road1",
+                       "--render", str(tmp_path / "f"), "--out", str(tmp_path / "ev"))
+    one_line_error(code, err, "--render", "highway")
+    assert not (tmp_path / "ev").exists()

@@ -406,6 +406,9 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
     p.add_argument("--no-nature-table", action="store_true",
                    help="skip each composition's worst case over nature's 12 processes")
+    p.add_argument("--render", metavar="DIR",
+                   help="highway backend: save PNG frames of each road's composite drive, "
+                        "terrain drawn on the road, into DIR/<road>/")
     add_composition_options(p)
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.set_defaults(func=run)
@@ -423,6 +426,20 @@ def config_from_args(args) -> EvaluateConfig:
     return EvaluateConfig(args.steps, args.replicates, args.backend, max(1, args.workers),
                           args.seed, args.calibrated, comp_cfg(args),
                           not args.no_nature_table)
+
+
+def render_composites(roads: list[Road], cfg: EvaluateConfig, out: Path, render_dir: Path,
+                      steps: int = 60) -> None:
+    """Save a few PNG frames of each road's composite (composed above, in
+    ``out/composites``) driving ``steps`` steps in highway-env, into ``render_dir/<road>/``."""
+    from ..adapters.highway import render_drive
+
+    for road in roads:
+        policy = Policy.load(out / "composites" / f"{road.name}.npz")
+        target = prepare_output_dir(render_dir / road.name, "--render")
+        paths = render_drive(_calibrated_road(road, cfg.calibrated), policy,
+                             min(steps, cfg.steps), cfg.seed, target)
+        print(f"rendered {len(paths)} frames of {road.name} into {target}")
 
 
 def print_targets(metrics: pd.DataFrame) -> dict:
@@ -444,9 +461,16 @@ def run(args: argparse.Namespace) -> int:
     load_basis(args.basis)
     for road in roads:  # calibrated traffic must fit every road before anything is written
         _calibrated_road(road, cfg.calibrated)
+    render = getattr(args, "render", None)
+    if render and cfg.backend != "highway":
+        raise UserError(f"--render: {render}: frames are drawn by the highway backend only "
+                        f"(use --backend highway)")
     out = prepare_output_dir(args.out, "--out")
+    render_dir = prepare_output_dir(render, "--render") if render else None
     metrics = evaluate_roads(roads, args.basis, cfg, out)
     write_outputs(metrics, out)
+    if render_dir is not None:
+        render_composites(roads, cfg, out, render_dir)
     t = print_targets(metrics)
     write_manifest(out, "evaluate", cfg, cfg.seed, started,
                    {"roads": [r.name for r in roads], "basis_dir": str(args.basis),
