@@ -44,6 +44,7 @@ __all__ = [
     "GridObservation",
     "discretise",
     "drive",
+    "episode_features",
     "grid_to_highway_lane",
     "grid_to_sumo_lane",
     "highway_to_grid_lane",
@@ -413,6 +414,25 @@ def drive(backend: Backend, policy: Policy, terrain: np.ndarray, region_length: 
             else:
                 obs = backend.reset(seed=None)
     return Records(**rec)
+
+
+def episode_features(drive_one, lanes: int, terrain: np.ndarray, episodes: int, seed: int,
+                     gamma: float = GAMMA, progress: bool = False,
+                     desc: str = "episodes") -> np.ndarray:
+    """Discounted feature sums of ``episodes`` drives, shape (episodes, L + 1) (thesis 4.2.1):
+    the Monte Carlo ``mu`` is its mean over episodes. ``drive_one(seed) -> Records`` drives one
+    episode from a fresh reset; each episode's seed is drawn from ``seed``, so every backend's
+    demonstrations are seeded alike."""
+    seeds = np.random.default_rng(seed).integers(0, 2**31 - 1, size=int(episodes))
+    out = np.empty((int(episodes), lanes + 1))
+    iterator = range(int(episodes))
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc=desc, unit="episode", leave=False)
+    for e in iterator:
+        out[e] = records_features(drive_one(int(seeds[e])), terrain, gamma)[0]
+    return out
 
 
 def records_features(records: Records, terrain: np.ndarray | None = None,

@@ -42,7 +42,7 @@ from .common import (
     Geometry,
     GridObservation,
     drive,
-    records_features,
+    episode_features,
     step_features,
 )
 
@@ -501,17 +501,9 @@ def demo_features(road, policy: Policy, episodes: int, steps: int, seed: int,
     road = _road(road)
     _check_policy(road, policy)
     env = make_env(road, options)
-    seeds = np.random.default_rng(seed).integers(0, 2**31 - 1, size=int(episodes))
-    out = np.zeros((int(episodes), road.lanes + 1))
-    iterator = range(int(episodes))
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(iterator, desc="highway demos", unit="episode", leave=False)
-    for e in iterator:
-        rec = drive_records(road, policy, steps, int(seeds[e]), env=env)
-        out[e] = records_features(rec, road.terrain, gamma)[0]
-    return out
+    return episode_features(lambda s: drive_records(road, policy, steps, s, env=env),
+                            road.lanes, road.terrain, episodes, seed, gamma, progress,
+                            "highway demos")
 
 
 def _drive_worker(args):

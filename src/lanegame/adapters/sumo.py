@@ -76,8 +76,8 @@ from .common import (
     GridObservation,
     discretise,
     drive,
+    episode_features,
     grid_to_sumo_lane,
-    records_features,
     sumo_to_grid_lane,
 )
 
@@ -643,17 +643,9 @@ def demo_features(road: Road, policy: Policy, episodes: int, steps: int, seed: i
     episodes is the Monte Carlo ``mu_E`` (thesis: 500 expert episodes)."""
     road = _road(road)
     _check_policy(road, policy)
-    seeds = np.random.default_rng(seed).integers(0, 2**31 - 1, size=int(episodes))
-    out = np.empty((int(episodes), road.lanes + 1))
-    iterator = range(int(episodes))
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(iterator, desc="sumo demos", unit="episode", leave=False)
-    for e in iterator:
-        out[e] = records_features(drive_records(road, policy, steps, int(seeds[e]), options),
-                                  road.terrain, gamma)[0]
-    return out
+    return episode_features(lambda s: drive_records(road, policy, steps, s, options),
+                            road.lanes, road.terrain, episodes, seed, gamma, progress,
+                            "sumo demos")
 
 
 def _worker(args) -> list[Records]:
