@@ -25,17 +25,6 @@ from lanegame.scenarios import load_road
 TINY = ["--iterations", "4", "--refresh-every", "2"]
 
 
-@pytest.fixture(scope="module")
-def basis_dir(tmp_path_factory):
-    """A stand-in basis: the expert of each basis road as its primitive."""
-    d = tmp_path_factory.mktemp("basis")
-    (d / "policies").mkdir()
-    for i in range(1, 9):
-        expert_policy(load_road(f"R{i}").terrain, 5, name=f"R{i}").save(
-            d / "policies" / f"R{i}.npz")
-    return d
-
-
 @pytest.fixture(autouse=True)
 def only_my_commands(monkeypatch):
     monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.evaluation.compose",

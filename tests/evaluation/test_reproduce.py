@@ -10,18 +10,6 @@ import pytest
 
 from lanegame import cli
 from lanegame.evaluation.reproduce import statements
-from lanegame.grid import expert_policy
-from lanegame.scenarios import load_road
-
-
-@pytest.fixture(scope="module")
-def basis_dir(tmp_path_factory):
-    d = tmp_path_factory.mktemp("basis")
-    (d / "policies").mkdir()
-    for i in range(1, 9):
-        expert_policy(load_road(f"R{i}").terrain, 5, name=f"R{i}").save(
-            d / "policies" / f"R{i}.npz")
-    return d
 
 
 @pytest.fixture(autouse=True)
