@@ -137,3 +137,43 @@ def test_random_policy_is_uniform(tiny):
 def test_deterministic_table_epsilon_soft():
     t = deterministic_table(np.array([0, 2], dtype=np.int8), 0.3)
     np.testing.assert_allclose(t, [[0.8, 0.1, 0.1], [0.1, 0.1, 0.8]])
+
+
+def test_lpal_value_is_zero_against_the_exact_expert():
+    """Known answer: against its exact mu_E the expert scores 0, so v* >= 0; on R6 the expert
+    never collides, so nobody beats it on the no-collision feature and v* = 0 exactly."""
+    from lanegame.scenarios import resolve_roads
+
+    road = resolve_roads(["R6"])[0]
+    model = RoadModel.from_road(road)
+    expert = expert_policy(road.terrain, road.region_length)
+    assert model.long_run_rates(expert)["collisions"] == pytest.approx(0.0, abs=1e-12)
+    mu_E = model.feature_expectations(expert)
+    res = lpal(model, mu_E)
+    assert res.value == pytest.approx(0.0, abs=1e-7)
+    assert res.upper == pytest.approx(0.0, abs=1e-7)
+    assert game_value(model.feature_expectations(res.policy), mu_E) == pytest.approx(0.0,
+                                                                                    abs=2e-6)
+
+
+def test_default_demonstrations_leave_no_truncation_margin():
+    """700-step demonstrations undercount every feature's tail; the game reads that as a margin
+    learners have over the expert. Known answer on R1 (all paved, the expert never collides):
+    the lane features sum to 0.5/(1-gamma) for every policy, so v* = (that sum minus mu_E's
+    lane sum) / 5 = 0.5 gamma^700/(1-gamma)/5 = 0.0088 for 700 steps, and 0 for the default."""
+    from lanegame.evaluation.basis import BasisConfig, demonstrations
+    from lanegame.scenarios import resolve_roads
+
+    road = resolve_roads(["R1"])[0]
+    model = RoadModel.from_road(road)
+    expert = expert_policy(road.terrain, road.region_length)
+    rng = np.random.default_rng(3)
+    short, _ = demonstrations(road, expert, BasisConfig(demos=5, demo_steps=700), rng)
+    full, _ = demonstrations(road, expert, BasisConfig(demos=5), rng)
+    perfect = 0.5 / (1.0 - model.gamma)
+    tail = 0.5 * model.gamma**700 / (1.0 - model.gamma)  # 0.044
+    assert perfect - short[:, -1].mean() == pytest.approx(tail, rel=1e-9)
+    assert perfect - short[:, :-1].sum(axis=1).mean() == pytest.approx(tail, rel=1e-9)
+    assert perfect - full[:, -1].mean() < 1e-9
+    assert lpal(model, short.mean(axis=0)).value == pytest.approx(tail / 5, abs=1e-7)
+    assert lpal(model, full.mean(axis=0)).value == pytest.approx(0.0, abs=1e-7)

@@ -66,7 +66,10 @@ class BasisConfig:
     iterations: MWAL/projection iterations T (thesis 100)
     step_size: MWAL Hedge step: "thesis" beta = 1/(1+sqrt(2 ln k/T)) or "tuned"
     demos: expert demonstrations [episodes] (thesis 500)
-    demo_steps: their length [steps]; gamma^700 < 1e-3
+    demo_steps: their length [steps]. 2,500 makes the truncated tail of the infinite discounted
+        sum ``0.5 gamma^T / (1 - gamma)`` 6e-10 feature units, below LPAL's tolerance; at
+        700 it is 0.044 on the no-collision feature, which the max-min game reads as a real
+        margin of every learner over the expert
     demos_from: backend that drives the demonstrations: grid, highway or sumo
     mc_episodes, mc_steps, mc_epsilon, mc_batch: Monte Carlo control (thesis 100, 100, 0.01, 1)
     seed: master seed; road i uses the i-th child of SeedSequence(seed)
@@ -81,7 +84,7 @@ class BasisConfig:
     iterations: int = 100
     step_size: str = "thesis"
     demos: int = 500
-    demo_steps: int = 700
+    demo_steps: int = 2500
     demos_from: str = "grid"
     mc_episodes: int = 100
     mc_steps: int = 100
@@ -112,8 +115,9 @@ def register(subparsers) -> None:
                    help="MWAL step: thesis (beta = 1/(1+sqrt(2 ln k/T))) or tuned")
     p.add_argument("--demos", type=int, default=500, metavar="N",
                    help="expert demonstrations (default 500)")
-    p.add_argument("--demo-steps", type=int, default=700, metavar="STEPS",
-                   help="steps per demonstration (default 700: gamma^700 < 1e-3)")
+    p.add_argument("--demo-steps", type=int, default=2500, metavar="STEPS",
+                   help="steps per demonstration (default 2500: the truncated discounted tail "
+                        "is below 1e-9 feature units)")
     p.add_argument("--demos-from", default="grid", help="grid (default), highway or sumo")
     p.add_argument("--mc-episodes", type=int, default=100,
                    help="Monte Carlo control episodes per iteration (default 100, thesis)")

@@ -57,7 +57,7 @@ class MCConfig:
     epsilon: exploration of the epsilon-soft policy (thesis 0.01)
     batch: episodes driven with one policy before each improvement (1 = Algorithm 1)
     mu_episodes: episodes to estimate the best response's mu [episodes]
-    mu_steps: their length [steps] (gamma^700 < 1e-3)
+    mu_steps: their length [steps] (2,500: the truncated discounted tail is below 1e-9)
     """
 
     episodes: int = 100
@@ -65,7 +65,7 @@ class MCConfig:
     epsilon: float = 0.01
     batch: int = 1
     mu_episodes: int = 100
-    mu_steps: int = 700
+    mu_steps: int = 2500
 
     def __post_init__(self):
         for name in ("episodes", "steps", "batch", "mu_episodes", "mu_steps"):
