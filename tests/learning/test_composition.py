@@ -216,3 +216,33 @@ def test_config_validation():
         CompositionConfig(values="nope")
     with pytest.raises(ValueError, match="iterations"):
         CompositionConfig(iterations=0)
+
+
+@pytest.mark.parametrize("solver", ["gmres", "fallback only"])
+def test_long_run_many_on_a_periodic_lap_chain(solver, monkeypatch):
+    """A policy whose lane map per lap is 0 -> 1, 1 -> 0, 2 -> 1: from the uniform start the
+    lane shares alternate (1/3, 2/3, 0) and (2/3, 1/3, 0) lap after lap, so plain lap-by-lap
+    iteration never settles; the long-run (Cesaro) shares are 1/2, 1/2, 0. Lane 0 is paved and
+    lane 1 unpaved, so the off-paved rate is the share of steps that end in lane 1. With
+    "fallback only" GMRES returns nothing and the lap iteration alone must find it (plain laps
+    stop at one phase: 2/3)."""
+    if solver != "gmres":
+        import scipy.sparse.linalg
+
+        monkeypatch.setattr(scipy.sparse.linalg, "gmres", lambda op, b, **kw: (0.0 * b, 1))
+    road = road_of([".#.", ".#."])  # one region of D = 2 rows
+    m = RoadModel.from_road(road)
+    C, L, N = m.shape
+    actions = np.ones((C, L, N), dtype=np.int64)  # stay
+    actions[:, 0, 0], actions[:, 1, 0], actions[:, 2, 0] = 2, 0, 0  # row 0: right, left, left
+    table = np.zeros((C, L, N, 3))
+    np.put_along_axis(table, actions[..., None], 1.0, axis=-1)
+    # row 0 ends in the swapped lane, row 1 stays: each lap is one step in each of lanes 0 / 1
+    # for the two lane classes, so half the steps end in lane 1
+    ref = m.long_run_rates(table)
+    assert ref["off_paved"] == pytest.approx(0.5, abs=1e-9)
+    np.testing.assert_allclose(ref["lane_share"], [0.5, 0.5, 0.0], atol=1e-9)
+    lr = long_run_many(m, table[None])
+    assert lr["off_paved"][0] == pytest.approx(0.5, abs=1e-7)
+    assert lr["reward"][0] == pytest.approx(ref["reward"], abs=1e-7)
+    assert lr["collisions"][0] == pytest.approx(ref["collisions"], abs=1e-7)

@@ -139,8 +139,9 @@ def _stationary_layer0(model: RoadModel, pis: list, tol: float, max_laps: int) -
     """Long-run distributions on row 0 (C, L, m) of the lap chains of ``m`` policies, each
     normalised to sum to 1: the fixed point ``x = Lap(x)`` reached from the
     start. Solved as ``(I - Lap) z = Lap(rho) - rho``, ``x = rho + z`` by GMRES (power
-    iteration converges slowly when a policy rarely leaves a lane), checked by its residual,
-    with lap-by-lap iteration as the fallback."""
+    iteration converges slowly when a policy rarely leaves a lane), then polished with the lazy
+    chain ``x <- (x + Lap(x)) / 2``: the lap chain can be periodic, and plain laps would then
+    stop at one phase (as :meth:`RoadModel.stationary_distribution`)."""
     from scipy.sparse.linalg import LinearOperator, gmres
 
     C, L, N = model.shape
@@ -161,8 +162,8 @@ def _stationary_layer0(model: RoadModel, pis: list, tol: float, max_laps: int) -
     z, _ = gmres(op, b, rtol=1e-12, atol=0.0, restart=80, maxiter=10)
     x = np.clip(rho + z.reshape(C, L, m), 0.0, None)
     x /= x.sum(axis=(0, 1), keepdims=True)
-    for _ in range(max_laps):  # polish / fallback: plain laps until the change is below tol
-        y = lap(x)
+    for _ in range(max_laps):  # polish / fallback: lazy laps until the change is below tol
+        y = 0.5 * (x + lap(x))
         done = np.abs(y - x).sum(axis=(0, 1)).max() < tol
         x = y
         if done:
