@@ -344,3 +344,23 @@ def test_roads_by_name_or_net_and_policy_checks(road6_net):
         S.drive_records("R1", pol, 10, seed=0)  # a 15-row policy cannot drive a 5-row road
     with pytest.raises(UserError, match="does not fit road"):
         S.drive_records("R1", uniform_policy(4, D, car_space(4, D).size), 10, seed=0)
+
+
+def test_a_net_file_is_a_road_everywhere(road6_net, tmp_path, capsys, monkeypatch):
+    """A ``.net.xml`` is accepted wherever a road is: ``load_road``, ``resolve_roads`` (so every
+    command's road arguments) and ``lanegame roads``; a broken one is a one-line error."""
+    from lanegame.scenarios import resolve_roads
+
+    road = load_road("road6")
+    for got in (load_road(str(road6_net)), resolve_roads([str(road6_net)])[0]):
+        np.testing.assert_array_equal(got.terrain, road.terrain)
+        assert (got.region_length, got.spawn_probability) == (5, 0.5)
+        assert got.source == str(road6_net)
+    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.evaluation.roads",))
+    assert cli.main(["roads", str(road6_net)]) == 0
+    assert "road6" in capsys.readouterr().out
+    bad = tmp_path / "bad.net.xml"
+    bad.write_text('name = "toml, not xml"\n')
+    assert cli.main(["roads", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(bad) in err[0] and "not valid XML" in err[0]

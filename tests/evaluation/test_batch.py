@@ -417,7 +417,7 @@ def test_evaluate_kind_end_to_end(tmp_path):
     from lanegame.learning.composition import CompositionConfig
 
     cfg_ev = ev.EvaluateConfig(composition=CompositionConfig(iterations=10))
-    assert ev._composite(load_road("road1"), bdir, cfg_ev, work, False)[-1] is True
+    assert ev.composite_policies(load_road("road1"), bdir, cfg_ev, work, False)[-1] is True
     for road, r in zip(roads, ref):
         ours = Policy.load(bdir / "policies" / f"{road.name}.npz")
         # equal up to rounding (BLAS summation order may differ between processes)

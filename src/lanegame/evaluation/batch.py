@@ -376,8 +376,7 @@ def _run_compose(spec: TaskSpec, out_dir: Path) -> Path:
     comp = replace(CompositionConfig(), **_composition_settings(spec))
     # the worst case over nature's processes is lanegame compose's report, not the batch's
     cfg = evaluate.EvaluateConfig(composition=comp, nature_table=False)
-    compose = getattr(evaluate, "batch_compose", None) or evaluate._composite
-    compose(road, _basis_dir(out_dir, spec), cfg, work, False)
+    evaluate.composite_policies(road, _basis_dir(out_dir, spec), cfg, work, False)
     return work / "composites" / f"{road.name}.npz"
 
 

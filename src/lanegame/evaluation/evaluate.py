@@ -41,8 +41,9 @@ from ..scenarios import Road, resolve_roads
 from .backends import BACKENDS, get_backend
 from .compose import add_composition_options, load_basis, run_composition
 
-__all__ = ["COLUMNS", "EvaluateConfig", "batch_evaluate", "evaluate_roads", "load_calibration",
-           "metrics_from_records", "reference_tables", "targets", "thesis_tables"]
+__all__ = ["COLUMNS", "EvaluateConfig", "batch_evaluate", "composite_policies", "evaluate_roads",
+           "load_calibration", "metrics_from_records", "reference_tables", "targets",
+           "thesis_tables"]
 
 COLUMNS = (
     "road", "policy", "backend", "steps", "replicates", "off_paved_rate", "off_paved_ci95",
@@ -143,8 +144,8 @@ def _load_matching(path: Path, digest: str, want: dict, rows: int) -> Policy | N
     return pol if ok else None
 
 
-def _composite(road: Road, basis_dir, cfg: EvaluateConfig, out: Path, progress: bool
-               ) -> tuple[Policy, Policy, bool]:
+def composite_policies(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
+                       progress: bool) -> tuple[Policy, Policy, bool]:
     """The road's composite and purified composite: reused from
     ``out/composites/<road>.npz`` (and ``<road>_purified.npz``) when composed from the same
     basis with the same settings, else composed now. Returns (mixture, purified, reused)."""
@@ -171,7 +172,7 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
                   progress: bool = True) -> tuple[list[dict], bool]:
     """Rows of :data:`COLUMNS` for the composite and every primitive on ``road``."""
     names, basis, _ = load_basis(basis_dir)
-    comp, pur, reused = _composite(road, basis_dir, cfg, out, progress)
+    comp, pur, reused = composite_policies(road, basis_dir, cfg, out, progress)
     driven = _calibrated_road(road, cfg.calibrated)
     backend = get_backend(cfg.backend)
     policies = [("composite", comp), ("composite-purified", pur), *zip(names, basis)]

@@ -397,18 +397,28 @@ def builtin_suite_names() -> list[str]:
 
 
 def _looks_like_path(s: str) -> bool:
-    return s.endswith(".toml") or "/" in s or "\\" in s or Path(s).exists()
+    return s.endswith((".toml", ".net.xml")) or "/" in s or "\\" in s or Path(s).exists()
+
+
+def _road_from_net(path: str) -> Road:
+    """A SUMO ``.net.xml`` whose lanes carry ``terrain`` parameters (the format ``lanegame
+    sumo-net`` writes; README "SUMO networks"), discretised into the grid road with the
+    thesis's traffic (spawn probability 0.5, uniform lanes)."""
+    from ..adapters.sumo import discretise_net  # XML only: needs neither libsumo nor SUMO
+
+    return discretise_net(path)
 
 
 def _unknown_name(name: str, suites: bool) -> UserError:
     msg = f"{name}: unknown road (built-in roads: {', '.join(builtin_road_names())}"
     if suites:
         msg += f"; suites: {', '.join(builtin_suite_names())}"
-    return UserError(msg + "; or give a path to a .toml file)")
+    return UserError(msg + "; or give a path to a .toml or SUMO .net.xml file)")
 
 
 def load_road(name_or_path: str) -> Road:
-    """A built-in road by name (source ``"builtin:<name>"``), or a road file by path."""
+    """A built-in road by name (source ``"builtin:<name>"``), or a road file by path: TOML, or
+    a SUMO ``.net.xml`` with terrain lane parameters."""
     name_or_path = str(name_or_path)
     if name_or_path in builtin_road_names():
         source = f"builtin:{name_or_path}"
@@ -416,6 +426,8 @@ def load_road(name_or_path: str) -> Road:
         if road.name != name_or_path:
             raise UserError(f"{source}: name: {road.name!r} differs from the file name")
         return road
+    if name_or_path.endswith(".net.xml"):
+        return _road_from_net(name_or_path)
     if _looks_like_path(name_or_path):
         return road_from_toml_text(_read_text(Path(name_or_path)), name_or_path)
     raise _unknown_name(name_or_path, suites=False)
@@ -574,6 +586,8 @@ def resolve_roads(items: list[str]) -> list[Road]:
             out.append(load_road(item))
         elif item in suites:
             out.extend(load_suite(item).evaluation_roads())
+        elif item.endswith(".net.xml"):
+            out.append(_road_from_net(item))
         elif _looks_like_path(item):
             path = Path(item)
             data = _parse_toml(_read_text(path), item)
