@@ -30,6 +30,7 @@ COLLISION_VALUE = -1.0
 NO_COLLISION_VALUE = 0.5
 
 
+@lru_cache(maxsize=64)  # the adapters name every simulator step's features
 def feature_names(lanes: int) -> tuple[str, ...]:
     """The named features shared by all backends: ``lane_1..lane_L, no_collision``."""
     return tuple(f"lane_{j + 1}" for j in range(lanes)) + ("no_collision",)
