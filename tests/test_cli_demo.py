@@ -31,14 +31,6 @@ def run(capsys, *argv):
     return code, out, err
 
 
-def assert_one_line_error(code, err, *needles):
-    assert code == 2
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("lanegame: error: "), err
-    for needle in needles:
-        assert needle in lines[0], lines[0]
-
-
 def test_prints_the_per_lane_table(capsys):
     code, out, err = run(capsys, "R3", "--episodes", "20", "--steps", "30")
     assert code == 0, err
@@ -128,20 +120,20 @@ def test_help_explains_the_horizon(capsys):
     (["R1", "--episodes", "1"], ["--episodes", "at least 2"]),
     (["R1", "--steps", "0"], ["--steps", "at least 1"]),
 ])
-def test_bad_input_is_one_line(capsys, argv, needles):
+def test_bad_input_is_one_line(capsys, argv, needles, one_line_error):
     code, out, err = run(capsys, *argv)
-    assert_one_line_error(code, err, *needles)
+    one_line_error(code, err, *needles)
     assert "Traceback" not in err and out == ""
 
 
-def test_bad_road_file_and_existing_out_file(capsys, tmp_path):
+def test_bad_road_file_and_existing_out_file(capsys, tmp_path, one_line_error):
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "bad"\nlanes = [\n')
     code, _, err = run(capsys, str(bad), "--episodes", "5", "--steps", "4")
-    assert_one_line_error(code, err, str(bad))
+    one_line_error(code, err, str(bad))
     target = tmp_path / "taken"
     target.write_text("mine")
     code, _, err = run(capsys, "R1", "--episodes", "5", "--steps", "4", "--out", str(target))
-    assert_one_line_error(code, err, str(target), "--out", "existing file")
+    one_line_error(code, err, str(target), "--out", "existing file")
     assert target.read_text() == "mine"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "taken"]

@@ -31,15 +31,6 @@ def run(capsys, *argv):
     return code, out, err
 
 
-def assert_one_line_error(code, err, *needles):
-    assert code == 2
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("lanegame: error: "), err
-    assert "Traceback" not in err
-    for needle in needles:
-        assert needle in lines[0]
-
-
 def test_lists_all_builtin_roads(capsys):
     code, out, err = run(capsys)
     assert code == 0 and not err
@@ -84,9 +75,9 @@ def test_png_numeric_file(capsys, tmp_path):
     ("R9", ["R9: unknown road", "road11", "thesis"]),
     ("missing.toml", ["missing.toml: no such file"]),
 ])
-def test_bad_names(capsys, tmp_path, item, needles):
+def test_bad_names(capsys, tmp_path, item, needles, one_line_error):
     code, _, err = run(capsys, "R1", item, "--png", str(tmp_path / "o"))
-    assert_one_line_error(code, err, *needles)
+    one_line_error(code, err, *needles)
     assert not (tmp_path / "o").exists()
 
 
@@ -97,28 +88,28 @@ def test_bad_names(capsys, tmp_path, item, needles):
     (GOOD_ROAD.replace("= 0.5", "= 2"), "spawn_probability: 2 outside [0, 1]"),
     ('name = "s"\nbasis = ["R1"]\nroads = ["R99"]\n', "roads: entry 1: 'R99'"),
 ])
-def test_bad_file_writes_nothing(capsys, tmp_path, text, needle):
+def test_bad_file_writes_nothing(capsys, tmp_path, text, needle, one_line_error):
     path = tmp_path / "bad.toml"
     path.write_text(text)
     out_dir = tmp_path / "o"
     code, _, err = run(capsys, "R1", str(path), "--png", str(out_dir))
-    assert_one_line_error(code, err, str(path), needle)
+    one_line_error(code, err, str(path), needle)
     assert not out_dir.exists()
 
 
-def test_same_name_different_roads(capsys, tmp_path):
+def test_same_name_different_roads(capsys, tmp_path, one_line_error):
     path = tmp_path / "r1.toml"
     path.write_text(GOOD_ROAD.replace('"mine"', '"R1"'))
     code, _, err = run(capsys, "R1", str(path), "--png", str(tmp_path / "o"))
-    assert_one_line_error(code, err, str(path), "'R1' is also the name of a different road")
+    one_line_error(code, err, str(path), "'R1' is also the name of a different road")
     assert not (tmp_path / "o").exists()
 
 
-def test_png_path_is_existing_file(capsys, tmp_path):
+def test_png_path_is_existing_file(capsys, tmp_path, one_line_error):
     target = tmp_path / "taken"
     target.write_bytes(b"keep me")
     code, _, err = run(capsys, "R1", "--png", str(target))
-    assert_one_line_error(code, err, str(target), "--png")
+    one_line_error(code, err, str(target), "--png")
     assert target.read_bytes() == b"keep me"
 
 
