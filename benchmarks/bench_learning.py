@@ -2,7 +2,7 @@
 
     python benchmarks/bench_learning.py [--road R3] [--roads R1,...,R8] [--workers 2]
         [--mc-iterations 10] [--mc-episodes 100] [--mc-steps 100] [--mc-epsilon 0.01]
-        [--mc-batch 1] [--convergence] [--skip-one] [--skip-all] [--skip-mc]
+        [--mc-batch 1] [--convergence] [--lpal-seeds N] [--skip-one] [--skip-all] [--skip-mc]
 
 - ``mwal_exact_one_road``: exact MWAL, T = 100, on one basis road (target < 10 s);
 - ``mwal_exact_all``: the same on all eight basis roads in a process pool (target < 60 s);
@@ -13,7 +13,12 @@
   exact MWAL at the same T;
 - ``--convergence``: per road, v* and the MWAL gap at T = 100 and 1,000 for the thesis and
   the tuned step sizes beside the regret bound in feature units.
-mu_E is the expert's exact feature expectations here (no demonstration noise), so v* >= 0.
+- ``--lpal-seeds N``: per road, the long-run equal-weights reward per step of the LPAL and
+  MWAL apprentices beside the expert's, with the exact mu_E and with mu_E estimated as
+  ``lanegame basis --seed s`` estimates it (seeds 0..N-1, same demonstrations), and the
+  seeds where an apprentice scores below the expert's minus 0.01 (issue 3's criterion).
+mu_E is the expert's exact feature expectations here (no demonstration noise), so v* >= 0,
+except in ``--lpal-seeds``.
 """
 
 from __future__ import annotations
@@ -86,6 +91,34 @@ def convergence_one(name):
     return out
 
 
+def long_run_one(name, seeds: int):
+    from lanegame.evaluation.basis import BasisConfig, demonstrations
+    from lanegame.scenarios import resolve_roads
+
+    road, model, mu_exact = _setup(name)
+    expert = expert_policy(road.terrain, road.region_length)
+    basis = [r.name for r in resolve_roads(["basis"])]
+    ref = model.long_run_rates(expert)["reward"]
+
+    def rewards(mu_E):
+        return {"lpal": model.long_run_rates(lpal(model, mu_E).policy)["reward"],
+                "mwal": model.long_run_rates(mwal(model, mu_E, 100).policy)["reward"]}
+
+    out = {"road": name, "expert_reward": ref, "exact_mu_E": rewards(mu_exact),
+           "seeds": {}, "below_expert_minus_0.01": {"lpal": [], "mwal": []}}
+    for s in range(seeds):
+        # the road's child of SeedSequence(s) among the eight basis roads: lanegame basis --seed s
+        rng = np.random.default_rng(np.random.SeedSequence(s).spawn(len(basis))[
+            basis.index(name)])
+        feats, _ = demonstrations(road, expert, BasisConfig(seed=s), rng)
+        got = rewards(feats.mean(axis=0))
+        out["seeds"][s] = got
+        for who, r in got.items():
+            if r < ref - 0.01:
+                out["below_expert_minus_0.01"][who].append(s)
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--road", default="R3")
@@ -98,6 +131,8 @@ def main():
     ap.add_argument("--mc-batch", type=int, default=1, help="episodes per improvement")
     ap.add_argument("--mc-roads", default=None, help="roads for mc (default: --roads)")
     ap.add_argument("--convergence", action="store_true")
+    ap.add_argument("--lpal-seeds", type=int, default=0, metavar="N",
+                    help="long-run reward of LPAL/MWAL vs the expert over N demo seeds")
     ap.add_argument("--skip-all", action="store_true")
     ap.add_argument("--skip-mc", action="store_true")
     ap.add_argument("--skip-one", action="store_true")
@@ -121,6 +156,9 @@ def main():
                 [cfg] * len(mc_roads)))}
         if args.convergence:
             out["convergence"] = list(pool.map(convergence_one, roads))
+        if args.lpal_seeds:
+            out["long_run_reward"] = list(pool.map(long_run_one, roads,
+                                                   [args.lpal_seeds] * len(roads)))
     print(json.dumps(out, indent=1, default=float))
 
 
