@@ -42,6 +42,10 @@ def test_reproduce_quick(capsys, tmp_path, basis_dir):
     comp = json.loads((out / "evaluation" / "compositions" / "road1" / "manifest.json")
                       .read_text())
     assert comp["config"]["use"] == [f"R{i}" for i in range(1, 9)]
+    # ... both composites, so step 3 composed nothing again (it copied step 2's outputs)
+    assert ((out / "evaluation" / "compositions" / "road1" / "manifest.json").read_bytes()
+            == (out / "experiments" / "road1" / "manifest.json").read_bytes())
+    assert (out / "evaluation" / "composites" / "road1_purified.npz").is_file()
 
 
 def test_reproduce_bad_basis(capsys, tmp_path):

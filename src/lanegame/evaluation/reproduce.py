@@ -116,9 +116,10 @@ def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
     args = [(job, str(basis_dir), comp_cfg) for job in jobs]
     for k, (road, target, full) in enumerate(_pool_map(_compose_job, args, workers)):
         _say(f"  composed {k + 1}/{len(jobs)}: {Path(target).name}")
-        if full:  # the evaluation reuses it (same basis hash and settings)
-            shutil.copyfile(Path(target) / "composite.npz", eval_dir / "composites" /
-                            f"{road}.npz")
+        if full:  # the evaluation reuses both composites (same basis hash and settings)
+            for src, dst in (("composite.npz", f"{road}.npz"),
+                             ("composite_purified.npz", f"{road}_purified.npz")):
+                shutil.copyfile(Path(target) / src, eval_dir / "composites" / dst)
             comp_dir = eval_dir / "compositions" / road
             if comp_dir.resolve() != Path(target).resolve():
                 if comp_dir.exists():
