@@ -47,8 +47,9 @@ from ..learning.composition import (
     VALUES,
     CompositionConfig,
     CompositionResult,
+    _by_action,
+    _long_run_rows,
     compose,
-    long_run_many,
     nature_processes,
 )
 from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
@@ -170,7 +171,7 @@ def region_usage(model: RoadModel, table: np.ndarray) -> tuple[np.ndarray, np.nd
     from ..learning.composition import _forward_many, _stationary_layer0
 
     C, L, N = model.shape
-    pis = [np.ascontiguousarray(table[:, :, n][:, :, None]) for n in range(N)]
+    pis = _by_action(table[:, :, :, None, :], 2)  # (N, 3, C, L, 1)
     x0 = _stationary_layer0(model, pis, 1e-10, 5000)
     x = np.empty((C, L, N))  # long-run distribution, mass 1/N per row
     for n in range(N):
@@ -195,11 +196,13 @@ def worst_case_table(road: Road, policies: list[Policy], names: list[str]) -> pd
     (:func:`lanegame.learning.composition.nature_processes`): columns policy, process,
     spawn_probability, lane_weights, reward_per_step, off_paved_rate, collision_rate."""
     rows = []
+    blocks = None  # the policies' action blocks (N, 3, C, L, m): the same for every process
     for pr in nature_processes(road.lanes):
         m = RoadModel.from_road(road, spawn_probability=pr.spawn_probability,
                                 lane_weights=np.array(pr.lane_weights))
-        tables = np.stack([m.table(p) for p in policies])
-        lr = long_run_many(m, tables)
+        if blocks is None:
+            blocks = _by_action(np.stack([m.table(p) for p in policies], axis=3), 2)
+        lr = _long_run_rows(m, blocks)
         for i, name in enumerate(names):
             rows.append({"policy": name, "process": pr.name,
                          "spawn_probability": pr.spawn_probability,

@@ -108,26 +108,46 @@ def nature_processes(lanes: int, spawns=(0.3, 0.5, 0.7)) -> tuple[TrafficProcess
 # Batched layer operators: several value arrays (or distributions) at once, one sparse product
 
 
-def _back_many(model: RoadModel, X: np.ndarray, pi: np.ndarray) -> np.ndarray:
-    """``X`` (C, L, ...) values on the next layer, ``pi`` (C, L, ..., 3) (broadcast against
-    X's trailing axes) -> (C, L, ...): the policy-weighted expected next values, one sparse
-    product for all columns."""
+def _by_action(pi: np.ndarray, row_axis: int) -> np.ndarray:
+    """A policy array with its row axis ``row_axis`` and a trailing action axis, as one
+    contiguous array (rows, 3, ...) (the remaining axes in order): the per-row, per-action
+    blocks the layer operators read are then contiguous (strided reads of ``pi[:, :, n, a]``
+    dominate the cost of a layer step otherwise)."""
+    pi = np.moveaxis(pi, (row_axis, pi.ndim - 1), (0, 1))
+    return np.ascontiguousarray(pi)
+
+
+def _back_many(model: RoadModel, X: np.ndarray, p) -> np.ndarray:
+    """``X`` (C, L, ...) values on the next layer, ``p`` the policy's action blocks ``p[a]``
+    (C, L, ...) (broadcast against X's trailing axes) -> (C, L, ...): the policy-weighted
+    expected next values, one sparse product for all columns. The lane shifts are the clamped
+    ``next_lane`` map (one lane left / right, staying at the edges), as slice copies."""
     C, _L = X.shape[:2]
     EV = (model.traffic @ X.reshape(C, -1)).reshape(X.shape)
-    nl = model.next_lane
-    return (pi[..., 1] * EV + pi[..., 0] * EV[:, nl[:, 0]] + pi[..., 2] * EV[:, nl[:, 2]])
+    # out = p1 EV + p0 EV[:, next_lane[:, 0]] + p2 EV[:, next_lane[:, 2]], summed in this order
+    out = p[1] * EV
+    shift = np.empty_like(EV)
+    shift[:, 1:] = EV[:, :-1]
+    shift[:, 0] = EV[:, 0]
+    shift *= p[0]
+    out += shift
+    shift[:, :-1] = EV[:, 1:]
+    shift[:, -1] = EV[:, -1]
+    shift *= p[2]
+    out += shift
+    return out
 
 
-def _forward_many(model: RoadModel, x: np.ndarray, pi: np.ndarray) -> np.ndarray:
-    """Transpose of :func:`_back_many`: distributions ``x`` (C, L, m) pushed one step."""
-    C, L, m = x.shape
-    y = x[..., None] * pi
-    moved = y[..., 1].copy()
-    moved[:, :-1] += y[:, 1:, :, 0]
-    moved[:, 0] += y[:, 0, :, 0]
-    moved[:, 1:] += y[:, :-1, :, 2]
-    moved[:, -1] += y[:, -1, :, 2]
-    return (model.traffic_T @ moved.reshape(C, L * m)).reshape(C, L, m)
+def _forward_many(model: RoadModel, x: np.ndarray, p) -> np.ndarray:
+    """Transpose of :func:`_back_many`: distributions ``x`` (C, L, ...) pushed one step, with
+    the action blocks ``p[a]`` of the same shape."""
+    C = x.shape[0]
+    moved = x * p[1]
+    moved[:, :-1] += x[:, 1:] * p[0][:, 1:]
+    moved[:, 0] += x[:, 0] * p[0][:, 0]
+    moved[:, 1:] += x[:, :-1] * p[2][:, :-1]
+    moved[:, -1] += x[:, -1] * p[2][:, -1]
+    return (model.traffic_T @ moved.reshape(C, -1)).reshape(x.shape)
 
 
 def _summed_reward(model: RoadModel, table: np.ndarray) -> np.ndarray:
@@ -135,17 +155,18 @@ def _summed_reward(model: RoadModel, table: np.ndarray) -> np.ndarray:
     return model.policy_features(table).sum(axis=-1)
 
 
-def _stationary_layer0(model: RoadModel, pis: list, tol: float, max_laps: int) -> np.ndarray:
+def _stationary_layer0(model: RoadModel, pis, tol: float, max_laps: int) -> np.ndarray:
     """Long-run distributions on row 0 (C, L, m) of the lap chains of ``m`` policies, each
     normalised to sum to 1: the fixed point ``x = Lap(x)`` reached from the
-    start. Solved as ``(I - Lap) z = Lap(rho) - rho``, ``x = rho + z`` by GMRES (power
+    start. ``pis`` (N, 3, C, L, m): per row the action blocks (:func:`_by_action`). Solved as
+    ``(I - Lap) z = Lap(rho) - rho``, ``x = rho + z`` by GMRES (power
     iteration converges slowly when a policy rarely leaves a lane), then polished with the lazy
     chain ``x <- (x + Lap(x)) / 2``: the lap chain can be periodic, and plain laps would then
     stop at one phase (as :meth:`RoadModel.stationary_distribution`)."""
     from scipy.sparse.linalg import LinearOperator, gmres
 
     C, L, N = model.shape
-    m = pis[0].shape[2]
+    m = pis[0].shape[-1]
     rho = np.repeat(model.start[:, :, 0][:, :, None], m, axis=2)
 
     def lap(x):
@@ -180,10 +201,14 @@ def long_run_many(model: RoadModel, tables: np.ndarray, tol: float = 1e-9,
     :meth:`RoadModel.long_run_rates`, but with one sparse product per row for all policies.
     """
     tables = np.asarray(tables, dtype=np.float64)
-    m = tables.shape[0]
+    return _long_run_rows(model, _by_action(np.moveaxis(tables, 0, -2), 2), tol, max_laps)
+
+
+def _long_run_rows(model: RoadModel, pis: np.ndarray, tol: float = 1e-9,
+                   max_laps: int = 20_000) -> dict[str, np.ndarray]:
+    """:func:`long_run_many` for policies given as action blocks ``pis`` (N, 3, C, L, m)."""
+    m = pis.shape[-1]
     _C, L, N = model.shape
-    # per row a contiguous (C, L, m, 3) block: strided views make the products slow
-    pis = [np.ascontiguousarray(np.moveaxis(tables[:, :, :, n], 0, 2)) for n in range(N)]
     x = _stationary_layer0(model, pis, tol, max_laps)
     coll_val = np.where(model.collide, COLLISION_VALUE, NO_COLLISION_VALUE)  # (C, L)
     reward = np.zeros(m)
@@ -192,7 +217,7 @@ def long_run_many(model: RoadModel, tables: np.ndarray, tol: float = 1e-9,
     for n in range(N):
         xs = x / N  # (C, L, m)
         for a in range(N_ACTIONS):
-            xa = xs * pis[n][..., a]  # (C, L, m)
+            xa = xs * pis[n, a]  # (C, L, m)
             for l in range(L):
                 nl = model.next_lane[l, a]
                 tv = model.terrain[n, nl]
@@ -225,13 +250,14 @@ def _local_pass(model: RoadModel, pi_rows: np.ndarray, r_rows: np.ndarray,
                 exit_values: np.ndarray | None = None) -> np.ndarray:
     """Backward pass over one region's D rows for ``m`` columns at once.
 
-    ``pi_rows`` (C, L, D, m, 3) policy rows, ``r_rows`` (C, L, D, m) immediate rewards,
-    ``exit_values`` (C, L, m) values after the region (zero: the region-local pass with the
-    discount restarted at the entry). Returns values at the region's first row (C, L, m)."""
-    D = pi_rows.shape[2]
-    X = np.zeros(r_rows.shape[:2] + r_rows.shape[3:]) if exit_values is None else exit_values
+    ``pi_rows`` (D, 3, C, L, m) the policy rows' action blocks (:func:`_by_action`),
+    ``r_rows`` (D, C, L, m) immediate rewards, ``exit_values`` (C, L, m) values after the
+    region (zero: the region-local pass with the discount restarted at the entry). Returns
+    values at the region's first row (C, L, m)."""
+    D = pi_rows.shape[0]
+    X = np.zeros(r_rows.shape[1:]) if exit_values is None else exit_values
     for j in range(D - 1, -1, -1):
-        X = r_rows[:, :, j] + model.gamma * _back_many(model, X, pi_rows[:, :, j])
+        X = r_rows[j] + model.gamma * _back_many(model, X, pi_rows[j])
     return X
 
 
@@ -246,20 +272,34 @@ def region_values_alone(model: RoadModel, tables: np.ndarray) -> np.ndarray:
         rew = _summed_reward(model, t)
         for r in range(R):
             rows = slice(r * D, (r + 1) * D)
-            w = _local_pass(model, t[:, :, rows, None], rew[:, :, rows, None])[..., 0]
+            w = _local_pass(model, _by_action(t[:, :, rows, None], 2),
+                            np.moveaxis(rew[:, :, rows, None], 2, 0))[..., 0]
             out[i, r] = (e[:, :, r] * w).sum()
     return _normalise(out, D)
 
 
-def _composite_local_values(model, pi, rew, entries) -> np.ndarray:
-    """Region-local values of one road policy ``pi`` (C, L, N, 3), normalised, (R,)."""
+def _composite_local_values(model, pi_rows, rew, entries) -> np.ndarray:
+    """Region-local values of one road policy, normalised, (R,): ``pi_rows`` (N, 3, C, L) its
+    action blocks per row, ``rew`` (C, L, N) its immediate rewards."""
     D, R = model.region_length, model.n_regions
     C, L, _N = model.shape
-    # regions side by side as columns: (C, L, D, R, 3)
-    pr = pi.reshape(C, L, R, D, 3).transpose(0, 1, 3, 2, 4)
-    rr = rew.reshape(C, L, R, D).transpose(0, 1, 3, 2)
+    # regions side by side as columns: (D, 3, C, L, R)
+    pr = np.ascontiguousarray(pi_rows.reshape(R, D, 3, C, L).transpose(1, 2, 3, 4, 0))
+    rr = rew.reshape(C, L, R, D).transpose(3, 0, 1, 2)
     w = _local_pass(model, pr, rr)  # (C, L, R)
     return _normalise((entries * w).sum(axis=(0, 1)), D)
+
+
+def _basis_blocks(basis_rows: np.ndarray, basis_rew: np.ndarray, R: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The constant inputs of :func:`_counterfactual` from those of
+    :func:`counterfactual_values`: action blocks (D, 3, C, L, 1, n) and rewards per region
+    row (D, C, L, R, n), contiguous."""
+    C, L, N, n = basis_rew.shape
+    D = N // R
+    rows = _by_action(basis_rows, 2)[:, :, :, :, None]  # the same rows in every region
+    rew = np.ascontiguousarray(basis_rew.reshape(C, L, R, D, n).transpose(3, 0, 1, 2, 4))
+    return rows, rew
 
 
 def counterfactual_values(model: RoadModel, basis_rows: np.ndarray, basis_rew: np.ndarray,
@@ -271,15 +311,21 @@ def counterfactual_values(model: RoadModel, basis_rows: np.ndarray, basis_rew: n
     road, ``V`` (C, L, N) the composite's values, ``entries`` (C, L, R) its normalised entry
     distributions. ``A[r, i] = E_e[Q_{r,i} - V]`` where ``Q_{r,i}`` drives region r with pi_i
     and then the composite (module docstring)."""
+    rows, rew = _basis_blocks(basis_rows, basis_rew, model.n_regions)
+    return _counterfactual(model, rows, rew, V, entries)
+
+
+def _counterfactual(model: RoadModel, rows: np.ndarray, rew: np.ndarray, V: np.ndarray,
+                    entries: np.ndarray) -> np.ndarray:
+    """:func:`counterfactual_values` on the blocks of :func:`_basis_blocks` (computed once
+    per composition: the primitives never change)."""
     D, R = model.region_length, model.n_regions
-    C, L, N = model.shape
-    n = basis_rows.shape[3]
+    N = model.rows
+    n = rows.shape[-1]
     exit_rows = (np.arange(R) + 1) * D % N
     X = np.repeat(V[:, :, exit_rows][:, :, :, None], n, axis=3)  # (C, L, R, n)
-    rew = basis_rew.reshape(C, L, R, D, n)
     for j in range(D - 1, -1, -1):
-        pi = basis_rows[:, :, j][:, :, None]  # (C, L, 1, n, 3): the same rows in every region
-        X = rew[:, :, :, j] + model.gamma * _back_many(model, X, pi)
+        X = rew[j] + model.gamma * _back_many(model, X, rows[j])
     entry_V = V[:, :, ::D]  # (C, L, R)
     return np.einsum("clr,clri->ri", entries, X - entry_V[..., None])
 
@@ -306,11 +352,12 @@ def counterfactual_values_full(model: RoadModel, basis: list[Policy], weights: n
     return out
 
 
-def _occupancy_warm(model: RoadModel, pi: np.ndarray, x0: np.ndarray | None, tol: float
+def _occupancy_warm(model: RoadModel, rows: np.ndarray, x0: np.ndarray | None, tol: float
                     ) -> np.ndarray:
     """Discounted occupancy (C, L, N) from the model's start (as
-    :meth:`RoadModel.occupancy`), with the row-0 layer's lap equation
-    ``x = rho + gamma^N Lap(x)`` solved by GMRES warm-started from ``x0`` (C, L)."""
+    :meth:`RoadModel.occupancy`) of the policy with action blocks ``rows`` (N, 3, C, L), with
+    the row-0 layer's lap equation ``x = rho + gamma^N Lap(x)`` solved by GMRES warm-started
+    from ``x0`` (C, L)."""
     from scipy.sparse.linalg import LinearOperator, gmres
 
     C, L, N = model.shape
@@ -320,7 +367,7 @@ def _occupancy_warm(model: RoadModel, pi: np.ndarray, x0: np.ndarray | None, tol
 
     def lap(x):
         for n in range(N):
-            x = model.layer_forward(x, pi[:, :, n])
+            x = _forward_many(model, x, rows[n])
         return x
 
     def matvec(v):
@@ -338,11 +385,16 @@ def _occupancy_warm(model: RoadModel, pi: np.ndarray, x0: np.ndarray | None, tol
             x = new
             if done:
                 break
-    out = np.empty((C, L, N))
+    out = np.empty((N, C, L))
     for n in range(N):
-        out[:, :, n] = x
-        x = g * model.layer_forward(x, pi[:, :, n])
-    return out
+        out[n] = x
+        x = g * _forward_many(model, x, rows[n])
+    return _rows_last(out)
+
+
+def _rows_last(a: np.ndarray) -> np.ndarray:
+    """(N, C, L) -> (C, L, N), contiguous (the layout of the model's value arrays)."""
+    return np.ascontiguousarray(a.transpose(1, 2, 0))
 
 
 class _ExactComposite:
@@ -371,17 +423,18 @@ class _ExactComposite:
         self.solves = 0
         self.max_error = 0.0
 
-    def _solve(self, pi, rew, values):
+    def _solve(self, pi, rows, rew, values):
         m = self.model
         self.solves += 1
         V = m.evaluate(pi, rew, V0=self.V, tol=self.tol) if values else None
         x0 = None if self.occ is None else self.occ[:, :, 0]
-        return V, _occupancy_warm(m, pi, x0, self.tol)
+        return V, _occupancy_warm(m, rows, x0, self.tol)
 
-    def update(self, pi: np.ndarray, rew: np.ndarray, values: bool = True
+    def update(self, pi: np.ndarray, rows: np.ndarray, rew: np.ndarray, values: bool = True
                ) -> tuple[np.ndarray | None, np.ndarray]:
         """Values (C, L, N) (None unless ``values``) and discounted occupancy (C, L, N) of
-        the road policy ``pi`` (C, L, N, 3) with immediate rewards ``rew`` (C, L, N)."""
+        the road policy ``pi`` (C, L, N, 3) (``rows``: its action blocks (N, 3, C, L)) with
+        immediate rewards ``rew`` (C, L, N)."""
         m = self.model
         C, L, N = m.shape
         g = m.gamma
@@ -390,16 +443,18 @@ class _ExactComposite:
         self.calls += 1
         if self.occ is None or self.calls % self.resolve_every == 0 or (
                 values and self.V is None):
-            self.V, self.occ = self._solve(pi, rew, values)
+            self.V, self.occ = self._solve(pi, rows, rew, values)
             return self.V, self.occ
         err = 0.0
         V = self.V if values else None
+        rew_rows = np.ascontiguousarray(rew.transpose(2, 0, 1)) if values else None
         for _ in range(self.sweeps if values else 0):
-            new = np.empty_like(V)
+            new = np.empty((N, C, L))
             v = V[:, :, 0]
             for n in range(N - 1, -1, -1):
-                v = rew[:, :, n] + g * m.layer_back(v, pi[:, :, n])
-                new[:, :, n] = v
+                v = rew_rows[n] + g * _back_many(m, v, rows[n])
+                new[n] = v
+            new = _rows_last(new)
             change = float(np.abs(new - V).max()) / max(1.0, float(np.abs(new).max()))
             V = new
         if values:
@@ -407,17 +462,18 @@ class _ExactComposite:
         occ = self.occ
         rho = m.start[:, :, 0]
         for _ in range(self.sweeps):
-            new = np.empty((C, L, N))
+            new = np.empty((N, C, L))
             x = occ[:, :, 0]
             for n in range(N):
-                new[:, :, n] = x
-                x = g * m.layer_forward(x, pi[:, :, n])
-            new[:, :, 0] = rho + x
+                new[n] = x
+                x = g * _forward_many(m, x, rows[n])
+            new[0] = rho + x
+            new = _rows_last(new)
             change = float(np.abs(new - occ).sum()) / float(new.sum())
             occ = new
         err = max(err, change * factor)
         if err > self.track_tol:
-            self.V, self.occ = self._solve(pi, rew, values)
+            self.V, self.occ = self._solve(pi, rows, rew, values)
             return self.V, self.occ
         self.max_error = max(self.max_error, err)
         self.V, self.occ = V, occ
@@ -683,6 +739,8 @@ def compose(road, basis: list[Policy], config: CompositionConfig = CompositionCo
         flat_basis = np.stack([p.table.ravel() for p in basis])  # (n, C*L*D*3)
         basis_rew = [np.stack([_summed_reward(m, t) for t in tables], axis=-1) for m in models]
         # (C, L, N, n) each
+        if cfg.values == "counterfactual":
+            blocks = [_basis_blocks(basis_rows, b, R) for b in basis_rew]
         if cfg.values == "thesis":
             alone = np.stack([region_values_alone(m, tables) for m in models], axis=-1)
             # (n, R, M)
@@ -712,17 +770,19 @@ def compose(road, basis: list[Policy], config: CompositionConfig = CompositionCo
             pass  # Hedge plays on the latest values (refresh_every > 1)
         elif exact:
             pi = _mix_rows(flat_basis, basis_rows.shape[:3], w)
+            rows = _by_action(pi, 2)  # (N, 3, C, L)
             for j, m in enumerate(models):
                 rew = _mix_rewards(basis_rew[j], w, D)
                 # thesis values: V(composite) only feeds the game-value curve and nature's
                 # update; it cancels in the agent's update (erratum 6)
-                V, occ = engines[j].update(pi, rew, values=cfg.values == "counterfactual")
+                V, occ = engines[j].update(pi, rows, rew,
+                                           values=cfg.values == "counterfactual")
                 e = _entries(m, occ)
-                comp_vals[:, j] = _composite_local_values(m, pi, rew, e)
+                comp_vals[:, j] = _composite_local_values(m, rows, rew, e)
                 if cfg.values == "thesis":
                     mats[:, :, j] = alone[:, :, j].T
                 else:
-                    adv = counterfactual_values(m, basis_rows, basis_rew[j], V, e)
+                    adv = _counterfactual(m, *blocks[j], V, e)
                     mats[:, :, j] = comp_vals[:, j, None] + adv / (2.0 * D)
         else:
             comp = mix_policies(basis, w, N, name=f"composite:{road.name}")
