@@ -26,6 +26,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from ..errors import UserError
@@ -113,8 +114,14 @@ def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
             jobs.append((r, None, str(eval_dir / "compositions" / r), None, True))
     _say(f"step 2/4: {len(jobs)} compositions ({len(exps)} section 4.4 experiments), "
          f"{workers} process(es)")
+    roads = {name: load_road(name) for name in dict.fromkeys(
+        [j[0] for j in jobs] + list(cfg.roads))}
+    _warm_traffic_cache(roads.values())
     args = [(job, str(basis_dir), comp_cfg) for job in jobs]
-    for k, (road, target, full) in enumerate(_pool_map(_compose_job, args, workers)):
+    # longest first: a composition costs about rows x primitives (x 2 with the nature table)
+    cost = [roads[j[0]].rows * (len(j[1]) if j[1] else len(names)) * (2 if j[4] else 1)
+            for j in jobs]
+    for k, (road, target, full) in enumerate(_pool_map(_compose_job, args, workers, cost)):
         _say(f"  composed {k + 1}/{len(jobs)}: {Path(target).name}")
         if full:  # the evaluation reuses both composites (same basis hash and settings)
             for src, dst in (("composite.npz", f"{road}.npz"),
@@ -129,7 +136,8 @@ def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
     t2 = time.time()
     _say(f"step 3/4: evaluation on {len(cfg.roads)} roads")
     parts = _pool_map(_evaluate_job, [(r, str(basis_dir), cfg.evaluate, str(eval_dir))
-                                      for r in cfg.roads], workers)
+                                      for r in cfg.roads], workers,
+                      [roads[r].rows for r in cfg.roads])
     metrics = pd.DataFrame([row for rows in parts for row in rows])
     write_outputs(metrics, eval_dir)
     times["evaluation"] = time.time() - t2
@@ -158,19 +166,47 @@ def _evaluate_job(arg):
     return rows
 
 
-def _pool_map(fn, args: list, workers: int) -> list:
+def _warm_traffic_cache(roads) -> None:
+    """Build the traffic matrices the jobs will ask for (each road's own traffic and nature's
+    12 processes) once in this process, so that the forked workers inherit them from the
+    model's cache instead of each building its own (about 0.1 s each)."""
+    from ..grid.model import RoadModel
+    from ..learning.composition import nature_processes
+
+    seen = set()
+    for road in roads:
+        key = (road.lanes, road.region_length, float(road.spawn_probability),
+               tuple(np.asarray(road.lane_weights, dtype=float).tolist()))
+        if key in seen:
+            continue
+        RoadModel.from_road(road)
+        if key[:2] not in seen:
+            for pr in nature_processes(road.lanes):
+                RoadModel.from_road(road, spawn_probability=pr.spawn_probability,
+                                    lane_weights=np.array(pr.lane_weights))
+        seen |= {key, key[:2]}
+
+
+def _pool_map(fn, args: list, workers: int, cost: list | None = None) -> list:
     """``[fn(a) for a in args]`` in order, in ``workers`` forked processes (a progress bar
-    on stderr counts finished jobs)."""
+    on stderr counts finished jobs). With ``cost`` (one number per job) the jobs are
+    submitted most costly first, so that a long job does not start last and leave the other
+    workers idle."""
     from tqdm import tqdm
 
     if workers <= 1 or len(args) <= 1:
         return [fn(a) for a in tqdm(args, unit="job", leave=False)]
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
+    order = sorted(range(len(args)), key=lambda i: -cost[i]) if cost else range(len(args))
     with ProcessPoolExecutor(max_workers=min(workers, len(args)),
                              mp_context=mp.get_context("fork")) as pool:
-        return list(tqdm(pool.map(fn, args), total=len(args), unit="job", leave=False))
+        futures = {pool.submit(fn, args[i]): i for i in order}
+        out = [None] * len(args)
+        for fut in tqdm(as_completed(futures), total=len(args), unit="job", leave=False):
+            out[futures[fut]] = fut.result()
+        return out
 
 
 # ---------------------------------------------------------------------------------------------
