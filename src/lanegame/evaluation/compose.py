@@ -47,9 +47,9 @@ from ..learning.composition import (
     VALUES,
     CompositionConfig,
     CompositionResult,
-    _by_action,
-    _long_run_rows,
+    action_blocks,
     compose,
+    long_run_blocks,
     nature_processes,
 )
 from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
@@ -168,15 +168,8 @@ def _check_fit(road: Road, policies: list[Policy], basis_dir) -> None:
 def region_usage(model: RoadModel, table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Long-run lane usage (R, L) (share of a region's steps ending in each lane) and
     collisions per step (R,) in each region, exact (thesis Figures 4.12-4.22 (c))."""
-    from ..learning.composition import _forward_many, _stationary_layer0
-
-    C, L, N = model.shape
-    pis = _by_action(table[:, :, :, None, :], 2)  # (N, 3, C, L, 1)
-    x0 = _stationary_layer0(model, pis, 1e-10, 5000)
-    x = np.empty((C, L, N))  # long-run distribution, mass 1/N per row
-    for n in range(N):
-        x[:, :, n] = x0[:, :, 0] / N
-        x0 = _forward_many(model, x0, pis[n])
+    L = model.lanes
+    x = model.stationary_distribution(table)  # (C, L, N), mass 1/N per row
     D, R = model.region_length, model.n_regions
     lanes = np.zeros((R, L))
     coll = np.zeros(R)
@@ -201,8 +194,8 @@ def worst_case_table(road: Road, policies: list[Policy], names: list[str]) -> pd
         m = RoadModel.from_road(road, spawn_probability=pr.spawn_probability,
                                 lane_weights=np.array(pr.lane_weights))
         if blocks is None:
-            blocks = _by_action(np.stack([m.table(p) for p in policies], axis=3), 2)
-        lr = _long_run_rows(m, blocks)
+            blocks = action_blocks(np.stack([m.table(p) for p in policies], axis=3), 2)
+        lr = long_run_blocks(m, blocks)
         for i, name in enumerate(names):
             rows.append({"policy": name, "process": pr.name,
                          "spawn_probability": pr.spawn_probability,

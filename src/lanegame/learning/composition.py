@@ -60,9 +60,10 @@ from ..grid.space import COLLISION_VALUE, N_ACTIONS, NO_COLLISION_VALUE, Policy,
 from .hedge import hedge_regret_bound, hedge_update, thesis_beta
 
 __all__ = [
-    "CompositionConfig", "CompositionResult", "TrafficProcess", "compose", "counterfactual_values",
-    "counterfactual_values_full", "grid_sampler", "long_run_many", "nature_processes", "region_values_alone",
-    "solve_matrix_game_lp", "solve_matrix_game_mw",
+    "CompositionConfig", "CompositionResult", "TrafficProcess", "action_blocks", "compose",
+    "counterfactual_values", "counterfactual_values_full", "grid_sampler", "long_run_blocks",
+    "long_run_many", "nature_processes", "region_values_alone", "solve_matrix_game_lp",
+    "solve_matrix_game_mw",
 ]
 
 VALUES = ("thesis", "counterfactual")
@@ -108,7 +109,7 @@ def nature_processes(lanes: int, spawns=(0.3, 0.5, 0.7)) -> tuple[TrafficProcess
 # Batched layer operators: several value arrays (or distributions) at once, one sparse product
 
 
-def _by_action(pi: np.ndarray, row_axis: int) -> np.ndarray:
+def action_blocks(pi: np.ndarray, row_axis: int) -> np.ndarray:
     """A policy array with its row axis ``row_axis`` and a trailing action axis, as one
     contiguous array (rows, 3, ...) (the remaining axes in order): the per-row, per-action
     blocks the layer operators read are then contiguous (strided reads of ``pi[:, :, n, a]``
@@ -158,7 +159,7 @@ def _summed_reward(model: RoadModel, table: np.ndarray) -> np.ndarray:
 def _stationary_layer0(model: RoadModel, pis, tol: float, max_laps: int) -> np.ndarray:
     """Long-run distributions on row 0 (C, L, m) of the lap chains of ``m`` policies, each
     normalised to sum to 1: the fixed point ``x = Lap(x)`` reached from the
-    start. ``pis`` (N, 3, C, L, m): per row the action blocks (:func:`_by_action`). Solved as
+    start. ``pis`` (N, 3, C, L, m): per row the action blocks (:func:`action_blocks`). Solved as
     ``(I - Lap) z = Lap(rho) - rho``, ``x = rho + z`` by GMRES (power
     iteration converges slowly when a policy rarely leaves a lane), then polished with the lazy
     chain ``x <- (x + Lap(x)) / 2``: the lap chain can be periodic, and plain laps would then
@@ -201,10 +202,10 @@ def long_run_many(model: RoadModel, tables: np.ndarray, tol: float = 1e-9,
     :meth:`RoadModel.long_run_rates`, but with one sparse product per row for all policies.
     """
     tables = np.asarray(tables, dtype=np.float64)
-    return _long_run_rows(model, _by_action(np.moveaxis(tables, 0, -2), 2), tol, max_laps)
+    return long_run_blocks(model, action_blocks(np.moveaxis(tables, 0, -2), 2), tol, max_laps)
 
 
-def _long_run_rows(model: RoadModel, pis: np.ndarray, tol: float = 1e-9,
+def long_run_blocks(model: RoadModel, pis: np.ndarray, tol: float = 1e-9,
                    max_laps: int = 20_000) -> dict[str, np.ndarray]:
     """:func:`long_run_many` for policies given as action blocks ``pis`` (N, 3, C, L, m)."""
     m = pis.shape[-1]
@@ -250,7 +251,7 @@ def _local_pass(model: RoadModel, pi_rows: np.ndarray, r_rows: np.ndarray,
                 exit_values: np.ndarray | None = None) -> np.ndarray:
     """Backward pass over one region's D rows for ``m`` columns at once.
 
-    ``pi_rows`` (D, 3, C, L, m) the policy rows' action blocks (:func:`_by_action`),
+    ``pi_rows`` (D, 3, C, L, m) the policy rows' action blocks (:func:`action_blocks`),
     ``r_rows`` (D, C, L, m) immediate rewards, ``exit_values`` (C, L, m) values after the
     region (zero: the region-local pass with the discount restarted at the entry). Returns
     values at the region's first row (C, L, m)."""
@@ -272,7 +273,7 @@ def region_values_alone(model: RoadModel, tables: np.ndarray) -> np.ndarray:
         rew = _summed_reward(model, t)
         for r in range(R):
             rows = slice(r * D, (r + 1) * D)
-            w = _local_pass(model, _by_action(t[:, :, rows, None], 2),
+            w = _local_pass(model, action_blocks(t[:, :, rows, None], 2),
                             np.moveaxis(rew[:, :, rows, None], 2, 0))[..., 0]
             out[i, r] = (e[:, :, r] * w).sum()
     return _normalise(out, D)
@@ -297,7 +298,7 @@ def _basis_blocks(basis_rows: np.ndarray, basis_rew: np.ndarray, R: int
     row (D, C, L, R, n), contiguous."""
     C, L, N, n = basis_rew.shape
     D = N // R
-    rows = _by_action(basis_rows, 2)[:, :, :, :, None]  # the same rows in every region
+    rows = action_blocks(basis_rows, 2)[:, :, :, :, None]  # the same rows in every region
     rew = np.ascontiguousarray(basis_rew.reshape(C, L, R, D, n).transpose(3, 0, 1, 2, 4))
     return rows, rew
 
@@ -770,7 +771,7 @@ def compose(road, basis: list[Policy], config: CompositionConfig = CompositionCo
             pass  # Hedge plays on the latest values (refresh_every > 1)
         elif exact:
             pi = _mix_rows(flat_basis, basis_rows.shape[:3], w)
-            rows = _by_action(pi, 2)  # (N, 3, C, L)
+            rows = action_blocks(pi, 2)  # (N, 3, C, L)
             for j, m in enumerate(models):
                 rew = _mix_rewards(basis_rew[j], w, D)
                 # thesis values: V(composite) only feeds the game-value curve and nature's
