@@ -70,6 +70,24 @@ def test_end_to_end_tiny_budget(tmp_path, tiny_file, capsys):
     assert manifest["command"] == "basis"
     assert manifest["config"]["learners"] == ["mwal", "lpal", "projection", "bc"]
     assert len(manifest["mu_E"]["tiny"]) == 4
+    # every apprentice more than 0.01 below the expert's long-run reward is named on stdout
+    low = table[table.apprentice_reward < table.expert_reward - 0.01]
+    notes = [line for line in stdout.splitlines() if line.startswith("note: ")]
+    assert len(notes) == len(low)
+    for r in low.itertuples():
+        assert any(f"{r.learner} on {r.road} " in line for line in notes)
+
+
+def test_below_expert_lines():
+    from lanegame.evaluation.basis import below_expert
+
+    table = pd.DataFrame({"road": ["R6", "R6", "R3"], "learner": ["mwal", "lpal", "lpal"],
+                          "apprentice_reward": [0.85, 0.835, 0.885],
+                          "expert_reward": [0.85, 0.85, 0.857]})
+    lines = below_expert(table)
+    assert lines == [("note: lpal on R6 scores 0.8350 per step in the long run, more than 0.01 "
+                      "below the expert's 0.8500")]
+    assert below_expert(table, margin=0.02) == []
 
 
 def test_same_seed_same_numbers_and_mc_solver(tmp_path, tiny_file, capsys):

@@ -478,5 +478,17 @@ def run(args: argparse.Namespace) -> int:
     cols = ["road", "learner", "game_value", "lpal_value", "expert_game_value",
             "apprentice_reward", "expert_reward", "random_reward", "seconds"]
     print(table[cols].to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+    for line in below_expert(table):
+        print(line)
     print(f"wrote {out}/basis.csv, basis.parquet, policies/, figures/, manifest.json")
     return 0
+
+
+def below_expert(table, margin: float = 0.01) -> list[str]:
+    """One line per apprentice whose long-run equal-weights reward per step is below the
+    expert's by more than ``margin`` (the quality bar of issue 3; README "LPAL and the long
+    run" explains why LPAL can miss it on R6)."""
+    low = table[table.apprentice_reward < table.expert_reward - margin]
+    return [f"note: {r.learner} on {r.road} scores {r.apprentice_reward:.4f} per step in the "
+            f"long run, more than {margin} below the expert's {r.expert_reward:.4f}"
+            for r in low.itertuples()]
