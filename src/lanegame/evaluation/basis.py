@@ -323,19 +323,13 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
 _COLOURS = {"expert": "tab:red", "apprentice": "tab:green", "random": "tab:blue"}
 
 
-def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    return buf.getvalue()
-
-
 def road_figure(road: Road, plot: dict, learner: str) -> bytes:
     """Thesis Figures 4.3-4.11: (a) terrain, (b) feature expectations of expert, apprentice and
     random, (c) lane usage and collisions per lane in a 100-step drive (exact expectations)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .figures import draw_terrain
+    from .figures import draw_terrain, png_bytes
 
     fig = Figure(figsize=(13, 3.8), layout="constrained")
     FigureCanvasAgg(fig)
@@ -364,13 +358,15 @@ def road_figure(road: Road, plot: dict, learner: str) -> bytes:
     ax.set_ylabel("steps in 100")
     ax.set_title("(c) lane usage and collisions")
     ax.legend(fontsize=8)
-    return _png(fig)
+    return png_bytes(fig, dpi=100)
 
 
 def game_value_figure(road: Road, plot: dict, title: str) -> bytes:
     """MWAL's game value of the running mixture per iteration, beside v* and the expert's."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+
+    from .figures import png_bytes
 
     fig = Figure(figsize=(6, 3.6), layout="constrained")
     FigureCanvasAgg(fig)
@@ -386,7 +382,7 @@ def game_value_figure(road: Road, plot: dict, title: str) -> bytes:
     ax.set_ylabel("game value min_i (mu - mu_E)")
     ax.set_title(title)
     ax.legend(fontsize=8)
-    return _png(fig)
+    return png_bytes(fig, dpi=100)
 
 
 # -- the command ---------------------------------------------------------------------------------

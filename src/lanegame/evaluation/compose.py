@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import io
 import re
 import time
 from dataclasses import asdict, dataclass
@@ -227,7 +226,7 @@ def composition_figure(road: Road, result: CompositionResult, usage, collisions,
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .figures import draw_terrain
+    from .figures import draw_terrain, png_bytes
 
     R = road.n_regions
     fig = Figure(figsize=(13, 3.6), layout="constrained")
@@ -263,9 +262,7 @@ def composition_figure(road: Road, result: CompositionResult, usage, collisions,
     axs[3].set_title("(d) final weights")
     if title:
         fig.suptitle(title, fontsize=10)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    return buf.getvalue()
+    return png_bytes(fig)
 
 
 # ---------------------------------------------------------------------------------------------

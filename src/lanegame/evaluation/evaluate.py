@@ -276,12 +276,6 @@ def targets(metrics: pd.DataFrame, composite: str = "composite") -> dict:
                 dtype=object)).notna().sum())}
 
 
-def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    return buf.getvalue()
-
-
 def performance_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: str) -> bytes:
     """Thesis Figures 4.24 (off-paved) / 4.25 (collisions): every policy per road, roads sorted
     by length, the composite in bold and the primitives' average dashed; the thesis's
@@ -290,6 +284,7 @@ def performance_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: s
     from matplotlib.figure import Figure
 
     from ..scenarios import load_road
+    from .figures import png_bytes
 
     roads = list(dict.fromkeys(metrics["road"]))
     lengths = {}
@@ -327,7 +322,7 @@ def performance_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: s
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.legend(fontsize=7, ncol=2)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def _md(df: pd.DataFrame, digits: int = 4) -> str:

@@ -54,12 +54,17 @@ def draw_terrain(ax, road: Road, title: str | None = None) -> None:
     ax.set_title(road.name if title is None else title)
 
 
+def png_bytes(fig: Figure, dpi: int = 90) -> bytes:
+    """The figure rendered as PNG bytes (for atomic writes and base64 embedding)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return buf.getvalue()
+
+
 def save_terrain_png(road: Road, path: str | os.PathLike, dpi: int = 100) -> None:
     """Write the terrain of ``road`` to the PNG file ``path`` (atomically)."""
     n, lanes = road.terrain.shape
     fig = Figure(figsize=(0.45 * lanes + 2.4, max(2.6, 0.3 * n + 1.3)), layout="constrained")
     FigureCanvasAgg(fig)
     draw_terrain(fig.add_subplot(), road)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, png_bytes(fig, dpi))

@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import base64
 import html
-import io
 import itertools
 import json
 import math
@@ -319,17 +318,13 @@ def _thesis_pairs(grid: pd.DataFrame, ref: pd.DataFrame, metric: str) -> pd.Data
 # Figures
 
 
-def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    return buf.getvalue()
-
-
 def road_figure(g: pd.DataFrame, road: str) -> bytes:
     """Three panels (off-paved, collisions, reward): bars per policy, one colour per backend,
     95% half-widths as error bars."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+
+    from .figures import png_bytes
 
     policies = _policy_order(g["policy"])
     labels = _backend_order(g["label"])
@@ -347,12 +342,14 @@ def road_figure(g: pd.DataFrame, road: str) -> bytes:
         ax.set_title(f"{name} ({'lower' if low else 'higher'} is better)", fontsize=9)
     axes[0].legend(fontsize=7)
     fig.suptitle(road, fontsize=10)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def thesis_figure(pairs: dict[str, pd.DataFrame]) -> bytes:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+
+    from .figures import png_bytes
 
     fig = Figure(figsize=(7.0, 3.4), layout="constrained")
     FigureCanvasAgg(fig)
@@ -368,7 +365,7 @@ def thesis_figure(pairs: dict[str, pd.DataFrame]) -> bytes:
         ax.set_ylabel("lanegame (grid)")
         ax.set_title(metric.replace("_", " "), fontsize=9)
         ax.legend(fontsize=7)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 # ----------------------------------------------------------------------------------------------
