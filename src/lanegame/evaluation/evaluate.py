@@ -40,6 +40,7 @@ from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, w
 from ..scenarios import Road, resolve_roads
 from .backends import BACKENDS, get_backend
 from .compose import add_composition_options, load_basis, run_composition
+from .report import md_table
 
 __all__ = ["COLUMNS", "EvaluateConfig", "batch_evaluate", "composite_policies", "evaluate_roads",
            "load_calibration", "metrics_from_records", "reference_tables", "targets",
@@ -325,17 +326,6 @@ def performance_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: s
     return png_bytes(fig)
 
 
-def _md(df: pd.DataFrame, digits: int = 4) -> str:
-    cols = [df.index.name or ""] + [str(c) for c in df.columns]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for idx, row in df.iterrows():
-        cells = [str(idx)] + [("" if isinstance(v, float) and math.isnan(v) else
-                               f"{v:.{digits}f}" if isinstance(v, float) else str(v))
-                              for v in row]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
 def write_outputs(metrics: pd.DataFrame, out: Path) -> dict:
     """metrics.csv/.parquet, table_c1.csv, table_c2.csv, tables.md and the two figures."""
     atomic_write_text(out / "metrics.csv", metrics.to_csv(index=False))
@@ -347,8 +337,8 @@ def write_outputs(metrics: pd.DataFrame, out: Path) -> dict:
         atomic_write_text(out / f"table_{key}.csv", t.to_csv())
     md = ["# Thesis Tables C.1 and C.2 beside lanegame", "",
           ("Table C.1: off-paved steps per step (lower is better); `<road>` ours, "
-           "`<road> thesis` the thesis's Appendix C."), "", _md(tabs["c1"]), "",
-          "Table C.2: collisions per step (lower is better).", "", _md(tabs["c2"]), ""]
+           "`<road> thesis` the thesis's Appendix C."), "", md_table(tabs["c1"], index=True), "",
+          "Table C.2: collisions per step (lower is better).", "", md_table(tabs["c2"], index=True), ""]
     atomic_write_text(out / "tables.md", "\n".join(md))
     atomic_write_bytes(out / "figure_4_24.png", performance_figure(
         metrics, "off_paved_rate", "Performance: off-paved rate (thesis Figure 4.24)",

@@ -392,18 +392,24 @@ def _fmt_cell(v) -> str:
     return str(v)
 
 
-def _md_table(df: pd.DataFrame) -> str:
-    cols = [str(c) for c in df.columns]
+def md_table(df: pd.DataFrame, index: bool = False) -> str:
+    """A Markdown table of ``df`` (floats to 4 decimals, NaN blank, ``|`` escaped); with
+    ``index`` the (named) index is the first column. Shared by report, reproduce and evaluate's
+    ``tables.md``."""
+    d = df.reset_index() if index else df
+    cols = [str(c) for c in d.columns]
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    for row in df.itertuples(index=False):
+    for row in d.itertuples(index=False):
         lines.append("| " + " | ".join(_fmt_cell(v).replace("|", "\\|") for v in row) + " |")
     return "\n".join(lines)
 
 
-def _html_table(df: pd.DataFrame) -> str:
-    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in df.columns)
+def html_table(df: pd.DataFrame, index: bool = False) -> str:
+    """The HTML table of :func:`md_table`'s cells."""
+    d = df.reset_index() if index else df
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in d.columns)
     body = "".join("<tr>" + "".join(f"<td>{html.escape(_fmt_cell(v))}</td>" for v in row)
-                   + "</tr>" for row in df.itertuples(index=False))
+                   + "</tr>" for row in d.itertuples(index=False))
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
@@ -580,8 +586,8 @@ def write_report(report: Report, run_dir: Path) -> tuple[Path, Path]:
             data = base64.b64encode(fig).decode("ascii")
             body.append(f'<img alt="{html.escape(name)}" src="data:image/png;base64,{data}">')
         for name, df in sec.tables:
-            md += [f"*{name}*", "", _md_table(df), ""]
-            body += [f"<p><em>{html.escape(name)}</em></p>", _html_table(df)]
+            md += [f"*{name}*", "", md_table(df), ""]
+            body += [f"<p><em>{html.escape(name)}</em></p>", html_table(df)]
     stamp = time.strftime("%Y-%m-%d %H:%M:%S")
     md += [f"Built by `lanegame report` on {stamp} from the run's files only.", ""]
     body.append(f"<p><small>Built by lanegame report on {stamp} from the run's files "

@@ -20,7 +20,6 @@ import argparse
 import base64
 import html
 import json
-import math
 import shutil
 import time
 from dataclasses import asdict, dataclass, field
@@ -35,6 +34,7 @@ from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, w
 from ..scenarios import load_road, load_suite
 from .compose import EXPERIMENTS, load_basis, run_composition
 from .evaluate import EvaluateConfig, evaluate_road, targets, thesis_tables, write_outputs
+from .report import html_table, md_table
 
 __all__ = ["ReproduceConfig", "build_report", "reproduce"]
 
@@ -213,28 +213,6 @@ def _pool_map(fn, args: list, workers: int, cost: list | None = None) -> list:
 # The report (only from the run's outputs)
 
 
-def _fmt(v) -> str:
-    if isinstance(v, float):
-        return "" if math.isnan(v) else f"{v:.4f}"
-    return str(v)
-
-
-def _md_table(df: pd.DataFrame, index: bool = True) -> str:
-    d = df.reset_index() if index else df
-    cols = [str(c) for c in d.columns]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    lines += ["| " + " | ".join(_fmt(v) for v in row) + " |" for row in d.itertuples(index=False)]
-    return "\n".join(lines)
-
-
-def _html_table(df: pd.DataFrame, index: bool = True) -> str:
-    d = df.reset_index() if index else df
-    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in d.columns)
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(_fmt(v))}</td>" for v in row) + "</tr>"
-                   for row in d.itertuples(index=False))
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
-
-
 def _composite_names(policies) -> list[str]:
     return [p for p in dict.fromkeys(policies) if str(p).startswith("composite")]
 
@@ -376,8 +354,8 @@ def build_report(out: Path, basis_dir: Path, exps, times: dict) -> tuple[Path, P
                             + "</ul>")
             elif kind == "table":
                 idx = item.index.name is not None
-                md += [_md_table(item, index=idx), ""]
-                body.append(_html_table(item, index=idx))
+                md += [md_table(item, index=idx), ""]
+                body.append(html_table(item, index=idx))
             else:
                 name, cap, png = item
                 md += [f"![{cap}](report/{name})", "", f"*{cap}*", ""]
