@@ -173,10 +173,10 @@ def _table(result: dict) -> str:
     return "\n".join(lines)
 
 
-def _write(out_dir: Path, result: dict, config: CalibrateConfig, started: float) -> Path:
-    path = out_dir / "calibration.json"
+def _write(path: Path, result: dict, config: CalibrateConfig, started: float) -> Path:
+    """``path`` (the calibration JSON) and the manifest beside it."""
     atomic_write_text(path, json.dumps(result, indent=2) + "\n")
-    write_manifest(out_dir, "calibrate", config, config.seed, started,
+    write_manifest(path.parent, "calibrate", config, config.seed, started,
                    {"calibration": path.name})
     return path
 
@@ -190,10 +190,7 @@ def batch_calibrate(roads: list[str], backend: str, seed: int, path, calibration
                              int(calibration_episodes), int(seed))
     result = calibrate(resolve_roads(list(roads)), config, progress=False)
     out_dir = prepare_output_dir(Path(path).parent, "calibration")
-    written = _write(out_dir, result, config, started)
-    if written != Path(path):  # pragma: no cover - path is always <dir>/calibration.json here
-        atomic_write_text(path, written.read_text())
-    return Path(path)
+    return _write(out_dir / Path(path).name, result, config, started)
 
 
 def register(subparsers) -> None:
@@ -227,7 +224,7 @@ def _run(args) -> int:
     _observer(args.backend)  # fail before creating anything
     result = calibrate(roads, config)
     out = prepare_output_dir(out, "--out")
-    path = _write(out, result, config, started)
+    path = _write(out / "calibration.json", result, config, started)
     print(_table(result))
     print(f"wrote {path}")
     return 0
