@@ -1,11 +1,14 @@
 """Wall time of ``lanegame batch`` with 1 and 2 workers; prints one JSON object.
 
     python benchmarks/bench_batch.py [--suite compare] [--full] [--workers 1,2] [--dask]
+        [--smoke]
 
 For each worker count: the wall seconds of ``lanegame batch SUITE [--quick]`` run as a
 subprocess (what a user waits, process start-up included), tasks done/failed, the summed task
 seconds from the manifest (the work itself) and the speed-up over the first worker count. Also
 times a runner-only batch (kind ``grid-expert``, 16 small tasks) to show the runner's overhead.
+``--smoke`` checks that the script works in seconds: one worker, a runner-only batch of two
+tiny tasks, and no suite run (``runs`` is empty).
 """
 
 from __future__ import annotations
@@ -46,23 +49,29 @@ def main() -> None:
     ap.add_argument("--full", action="store_true", help="the suite's full budget, not --quick")
     ap.add_argument("--workers", default="1,2")
     ap.add_argument("--dask", action="store_true", help="--executor dask (LocalCluster)")
+    ap.add_argument("--smoke", action="store_true", help="tiny budget: check the script runs")
     args = ap.parse_args()
+    if args.smoke:
+        args.workers = "1"
     counts = [int(x) for x in args.workers.split(",")]
-    out: dict = {"suite": args.suite, "quick": not args.full,
+    out: dict = {"suite": args.suite, "quick": not args.full, "smoke": args.smoke,
                  "executor": "dask" if args.dask else "local"}
+    roads, seeds, steps = ('["R1", "R2", "road6", "road9"]', "[0, 1, 2, 3]", 200)
+    if args.smoke:
+        roads, seeds, steps = '["R1", "R2"]', "[0]", 20
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         suite = tmp / "runner.toml"
-        suite.write_text('name = "runner"\nbasis = ["R1"]\nroads = ["R1", "R2", "road6", "road9"]'
-                         '\n[batch]\nkind = "grid-expert"\nbackends = ["grid"]\n'
-                         'seeds = [0, 1, 2, 3]\n[batch.settings]\nsteps = 200\nreplicates = 2\n')
+        suite.write_text(f'name = "runner"\nbasis = ["R1"]\nroads = {roads}\n[batch]\n'
+                         f'kind = "grid-expert"\nbackends = ["grid"]\nseeds = {seeds}\n'
+                         f'[batch.settings]\nsteps = {steps}\nreplicates = 2\n')
         out["runner_only"] = [run(str(suite), tmp / f"r{w}", w, False, args.dask)
                               for w in counts]
-        out["runs"] = [run(args.suite, tmp / f"s{w}", w, not args.full, args.dask)
-                       for w in counts]
-    base = out["runs"][0]["wall_s"]
+        out["runs"] = [] if args.smoke else [
+            run(args.suite, tmp / f"s{w}", w, not args.full, args.dask) for w in counts]
+    base = out["runs"][0]["wall_s"] if out["runs"] else None
     for r in out["runs"]:
-        r["speedup"] = round(base / r["wall_s"], 2) if r["wall_s"] else None
+        r["speedup"] = round(base / r["wall_s"], 2) if base and r["wall_s"] else None
     print(json.dumps(out))
 
 

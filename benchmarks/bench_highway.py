@@ -1,7 +1,7 @@
-"""Benchmark of the highway-env backend (issue 5); prints one JSON object.
+"""Benchmark of the highway-env backend; prints one JSON object.
 
 - raw ``highway-fast-v0`` steps/s: its defaults (3 lanes, 20 cars, Kinematics observation)
-  and with 5 lanes and 20 cars (the issue's ~45 steps/s reference), random lateral actions;
+  and with 5 lanes and 20 cars (a reference of about 45 steps/s), random lateral actions;
 - the adapter (``lanegame/TerrainHighway-v0`` on ``--road``) with the cheap grid observation
   and with highway-env's Kinematics observation, driven by the expert through the
   discretiser (``drive`` loop, policy sampling included);
@@ -10,13 +10,16 @@
   relative to the highway-env work of the same steps (simulation, collision checks,
   observation), and relative to one raw highway-fast step.
 
-Usage: python benchmarks/bench_highway.py [--steps 1500] [--road road6]
+Usage: python benchmarks/bench_highway.py [--steps 1500] [--road road6] [--smoke]
        python benchmarks/bench_highway.py --transfer --steps 1000 [--mobil]
+
+``--smoke`` drives 30 steps of each kind (seconds) to check that the script works.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import platform
@@ -31,8 +34,8 @@ warnings.filterwarnings("ignore")
 
 def raw_sps(steps: int, lanes: int | None, cars: int | None, seed: int = 0) -> float:
     import gymnasium as gym
-    import highway_env  # noqa: F401
 
+    importlib.import_module("highway_env")  # registers highway-fast-v0 with gymnasium
     cfg = {}
     if lanes is not None:
         cfg["lanes_count"] = lanes
@@ -136,7 +139,10 @@ def main() -> None:
     ap.add_argument("--transfer", action="store_true",
                     help="print only the grid-vs-highway transfer figures")
     ap.add_argument("--mobil", action="store_true", help="transfer figures with MOBIL traffic")
+    ap.add_argument("--smoke", action="store_true", help="tiny budget: check the script runs")
     args = ap.parse_args()
+    if args.smoke:
+        args.steps, args.transfer = 30, False
     if args.transfer:
         print(json.dumps({"benchmark": "highway_transfer", "mobil": args.mobil,
                           "steps": args.steps, "episodes": 40, "horizon": 700,
@@ -148,7 +154,7 @@ def main() -> None:
     from lanegame.scenarios import load_road
 
     road = load_road(args.road)
-    out = {"benchmark": "highway", "road": road.name, "steps": args.steps,
+    out = {"benchmark": "highway", "smoke": args.smoke, "road": road.name, "steps": args.steps,
            "highway_env": highway_env.__version__, "python": platform.python_version(),
            "cpu_count": os.cpu_count()}
     out["raw_highway_fast_default_steps_per_s"] = raw_sps(args.steps, None, None)

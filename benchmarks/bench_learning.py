@@ -3,8 +3,10 @@
     python benchmarks/bench_learning.py [--road R3] [--roads R1,...,R8] [--workers 2]
         [--mc-iterations 10] [--mc-episodes 100] [--mc-steps 100] [--mc-epsilon 0.01]
         [--mc-batch 1] [--convergence] [--lpal-seeds N] [--skip-one] [--skip-all] [--skip-mc]
+        [--iterations 100] [--smoke]
 
-- ``mwal_exact_one_road``: exact MWAL, T = 100, on one basis road (target < 10 s);
+- ``mwal_exact_one_road``: exact MWAL, T = ``--iterations`` (100), on one basis road
+  (target < 10 s);
 - ``mwal_exact_all``: the same on all eight basis roads in a process pool (target < 60 s);
 - ``lpal_one_road``: LPAL (column generation) on one basis road;
 - ``mc_mwal``: MWAL with Monte Carlo best responses with the thesis's settings (100 episodes
@@ -16,7 +18,10 @@
 - ``--lpal-seeds N``: per road, the long-run equal-weights reward per step of the LPAL and
   MWAL apprentices beside the expert's, with the exact mu_E and with mu_E estimated as
   ``lanegame basis --seed s`` estimates it (seeds 0..N-1, same demonstrations), and the
-  seeds where an apprentice scores below the expert's minus 0.01 (issue 3's criterion).
+  seeds where an apprentice scores below the expert's minus 0.01 (the Phase 1 long-run
+  criterion of README's measured targets).
+- ``--smoke``: R1 only, T = 3, one Monte Carlo iteration of 2 episodes, one worker: seconds,
+  to check that the script works (the figures mean nothing).
 mu_E is the expert's exact feature expectations here (no demonstration noise), so v* >= 0,
 except in ``--lpal-seeds``.
 """
@@ -136,20 +141,30 @@ def main():
     ap.add_argument("--skip-all", action="store_true")
     ap.add_argument("--skip-mc", action="store_true")
     ap.add_argument("--skip-one", action="store_true")
+    ap.add_argument("--iterations", type=int, default=100, help="MWAL's T (thesis 100)")
+    ap.add_argument("--smoke", action="store_true", help="tiny budget: check the script runs")
     args = ap.parse_args()
+    mu_episodes, mu_steps = 100, 2500  # MCConfig's defaults
+    if args.smoke:
+        args.road, args.roads, args.workers, args.iterations = "R1", "R1", 1, 3
+        args.mc_iterations, args.mc_episodes, args.mc_steps = 1, 2, 10
+        args.convergence, args.lpal_seeds = False, 0
+        mu_episodes, mu_steps = 2, 50
     roads = args.roads.split(",")
-    out = {}
+    T = args.iterations
+    out: dict = {"smoke": args.smoke, "iterations": T}
     if not args.skip_one:
-        out["mwal_exact_one_road"] = mwal_one(args.road)
+        out["mwal_exact_one_road"] = mwal_one(args.road, T)
         out["lpal_one_road"] = lpal_one(args.road)
     with ProcessPoolExecutor(args.workers) as pool:
         if not args.skip_all:
             t0 = time.perf_counter()
-            per = list(pool.map(mwal_one, roads))
+            per = list(pool.map(mwal_one, roads, [T] * len(roads)))
             out["mwal_exact_all"] = {"seconds": round(time.perf_counter() - t0, 2),
                                      "workers": args.workers, "roads": per}
         if not args.skip_mc:
-            cfg = MCConfig(args.mc_episodes, args.mc_steps, args.mc_epsilon, args.mc_batch)
+            cfg = MCConfig(args.mc_episodes, args.mc_steps, args.mc_epsilon, args.mc_batch,
+                           mu_episodes, mu_steps)
             mc_roads = (args.mc_roads or args.roads).split(",")
             out["mc_mwal"] = {"config": cfg.__dict__, "roads": list(pool.map(
                 mc_one, mc_roads, [args.mc_iterations] * len(mc_roads),

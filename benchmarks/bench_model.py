@@ -1,7 +1,8 @@
 """Building the exact model of road11 (45 rows) from scratch, and one Bellman backup on it
-(issue 2; targets: build < 0.5 s, < 200 MiB, backup < 5 ms; traffic nnz about 9,300).
+(targets: build < 0.5 s, < 200 MiB, backup < 5 ms; traffic nnz about 9,300).
 
-Prints one JSON object. Usage: ``python benchmarks/bench_model.py [--road road11]``.
+Prints one JSON object. Usage: ``python benchmarks/bench_model.py [--road road11] [--smoke]``
+(``--smoke``: basis road R1 and two repeats, seconds, to check that the script works).
 The build clears the traffic-matrix and car-space caches first, and is measured once in wall
 time (``time.perf_counter``) and once under ``tracemalloc`` (peak Python allocations); the
 resident-set growth (``resource.getrusage`` maxrss delta) is taken over both. The backup is
@@ -60,7 +61,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--road", default="road11")
     ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--smoke", action="store_true", help="tiny budget: check the script runs")
     args = ap.parse_args()
+    if args.smoke:
+        args.road, args.repeats = "R1", 2
     road = load_road(args.road)
 
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
@@ -112,6 +116,7 @@ def main() -> None:
     fe = timed(lambda: model.feature_expectations(expert), 3)
     result = {
         "benchmark": "model",
+        "smoke": args.smoke,
         "road": road.name,
         "shape_CLN": [C, L, N],
         "states": model.n_states,

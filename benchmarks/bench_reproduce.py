@@ -1,16 +1,20 @@
 """Wall time of ``lanegame reproduce`` in exact mode (target: under 5 minutes on the 2-core
 machine), and of one default composition per road length. Prints one JSON object.
 
-    python benchmarks/bench_reproduce.py [--basis DIR] [--quick] [--out DIR]
+    python benchmarks/bench_reproduce.py [--basis DIR] [--quick] [--out DIR] [--smoke]
 
 ``--basis`` reuses a basis (then the basis step is not timed); without it the basis step runs
-as ``lanegame reproduce`` runs it.
+as ``lanegame reproduce`` runs it. ``--smoke`` checks that the script works: ``--quick`` on a
+stand-in basis (each basis road's expert as its primitive), so no learning is timed.
+The command's own progress output goes to stderr; stdout carries only the JSON object.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import shutil
 import sys
 import tempfile
 import time
@@ -22,24 +26,32 @@ def main() -> int:
     ap.add_argument("--basis")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out")
+    ap.add_argument("--smoke", action="store_true",
+                    help="--quick on a stand-in basis: check the script runs")
     args = ap.parse_args()
     from lanegame import cli
 
     out = Path(args.out or tempfile.mkdtemp(prefix="bench-reproduce-"))
+    if args.smoke:
+        args.quick = True
+        args.basis = args.basis or str(standin_basis(
+            Path(tempfile.mkdtemp(prefix="bench-reproduce-basis-"))))
     argv = ["reproduce", "--out", str(out)]
     if args.basis:
         argv += ["--basis", args.basis]
     if args.quick:
         argv.append("--quick")
     t0 = time.time()
-    code = cli.main(argv)
+    with contextlib.redirect_stdout(sys.stderr):
+        code = cli.main(argv)
     wall = time.time() - t0
     man = json.loads((out / "manifest.json").read_text()) if code == 0 else {}
     import pandas as pd
 
     from lanegame.evaluation.evaluate import targets
 
-    result = {"benchmark": "reproduce", "exit": code, "wall_seconds": round(wall, 1),
+    result = {"benchmark": "reproduce", "smoke": args.smoke, "exit": code,
+              "wall_seconds": round(wall, 1),
               "target_seconds": 300, "quick": args.quick, "basis_reused": bool(args.basis),
               "steps": {k: round(v, 1) for k, v in man.get("times", {}).items()}, "out": str(out)}
     if code == 0:
@@ -50,8 +62,26 @@ def main() -> int:
                       thesis_off_paved_best_roads=t["thesis_off_paved_best"],
                       long_roads_off_paved_best={r: bool(tab.at[r, "off_paved_best"])
                                                  for r in ("road10", "road11") if r in tab.index})
+    if args.smoke and not args.out:  # nothing to inspect: remove the temporary run
+        shutil.rmtree(out, ignore_errors=True)
+        shutil.rmtree(args.basis, ignore_errors=True)
+        result["out"] = None
     print(json.dumps(result))
     return code
+
+
+def standin_basis(d: Path) -> Path:
+    """The expert of each basis road as its primitive, in ``d/policies/<road>.npz`` as
+    ``lanegame basis`` writes them."""
+    from lanegame.grid import expert_policy
+    from lanegame.scenarios import load_road, load_suite
+
+    (d / "policies").mkdir(parents=True, exist_ok=True)
+    for name in load_suite("thesis").basis:
+        road = load_road(name)
+        expert_policy(road.terrain, road.region_length, name=name).save(
+            d / "policies" / f"{name}.npz")
+    return d
 
 
 if __name__ == "__main__":

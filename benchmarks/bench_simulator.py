@@ -1,7 +1,9 @@
 """Batched simulator steps per second against the one-step-at-a-time reference loop
-(``reference_loop.py``), measured in the same run (issue 2; target: at least 50x).
+(``reference_loop.py``), measured in the same run (target: at least 50x).
 
-Prints one JSON object. Usage: ``python benchmarks/bench_simulator.py [--road road11]``.
+Prints one JSON object. Usage: ``python benchmarks/bench_simulator.py [--road road11]
+[--smoke]``; ``--smoke`` runs a tiny budget (seconds) to check that the script works, its
+figures mean nothing.
 A step is one episode-step; the rate is episodes x steps / wall-clock seconds (best of
 ``--repeats``). Both drive the expert's table; the mean discounted features of both and the
 exact ones are printed as a sanity check (the reference's sample is small).
@@ -42,7 +44,10 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--ref-episodes", type=int, default=10)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--smoke", action="store_true", help="tiny budget: check the script runs")
     args = ap.parse_args()
+    if args.smoke:
+        args.episodes, args.steps, args.ref_episodes, args.repeats = 20, 20, 2, 1
 
     road = load_road(args.road)
     policy = expert_policy(road.terrain, road.region_length)
@@ -69,6 +74,7 @@ def main() -> None:
     mu_exact = RoadModel.from_road(road).finite_horizon(policy, T)["features"]
     result = {
         "benchmark": "simulator",
+        "smoke": args.smoke,
         "road": road.name,
         "policy": "expert",
         "batched": {"episodes": E, "steps": T, "seconds": round(t_batch, 4),

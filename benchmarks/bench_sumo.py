@@ -19,7 +19,8 @@ expert and the random policy on R1, R3 and road6, exact on the grid (``finite_ho
 half-widths).
 
 Usage: ``python benchmarks/bench_sumo.py [--road road6] [--steps 2000] [--resets 20]
-[--compare [--compare-steps 1000]]``.
+[--compare [--compare-steps 1000]] [--smoke]``; ``--smoke`` drives 30 steps and two resets
+(seconds) to check that the script works.
 """
 
 from __future__ import annotations
@@ -44,7 +45,10 @@ def main() -> None:
     ap.add_argument("--resets", type=int, default=20)
     ap.add_argument("--compare", action="store_true")
     ap.add_argument("--compare-steps", type=int, default=1000)
+    ap.add_argument("--smoke", action="store_true", help="tiny budget: check the script runs")
     args = ap.parse_args()
+    if args.smoke:
+        args.steps, args.resets, args.compare = 30, 2, False
     road = load_road(args.road)
     policy = expert_policy(road.terrain, road.region_length)
     traci = S._libsumo()
@@ -112,6 +116,7 @@ def main() -> None:
 
     result = {
         "benchmark": "sumo",
+        "smoke": args.smoke,
         "road": road.name,
         "steps": args.steps,
         "bare_steps_per_s": round(bare_in_run, 1),

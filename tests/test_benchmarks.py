@@ -1,0 +1,53 @@
+"""Every benchmark script runs: ``benchmarks/bench_*.py --smoke`` (a tiny budget, seconds) in
+a subprocess must exit 0 and print exactly one JSON object on stdout.
+
+Benchmarks are never asserted on speed (their figures are for people); this only keeps the
+scripts from rotting as the library changes under them. New ``bench_*.py`` files are picked up
+by the discovery below and must accept ``--smoke`` too.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+SCRIPTS = sorted(BENCHMARKS.glob("bench_*.py"))
+
+# which simulator (or how long) a benchmark needs, read from its name
+_MARKS = {"highway": pytest.mark.highway, "sumo": pytest.mark.sumo,
+          "reproduce": pytest.mark.slow}
+
+
+def _params():
+    for script in SCRIPTS:
+        marks = [m for key, m in _MARKS.items() if key in script.stem]
+        yield pytest.param(script, id=script.stem, marks=marks)
+
+
+def test_benchmarks_are_discovered():
+    # the discovery must see the scripts it is meant to smoke-run (a moved folder or a renamed
+    # convention would otherwise pass silently with nothing run)
+    names = {s.stem for s in SCRIPTS}
+    assert {"bench_simulator", "bench_model", "bench_learning", "bench_reproduce",
+            "bench_batch", "bench_highway", "bench_sumo"} <= names
+
+
+@pytest.mark.parametrize("script", list(_params()))
+def test_benchmark_smoke(script, tmp_path):
+    env = dict(os.environ, SDL_VIDEODRIVER="dummy", MPLBACKEND="Agg")
+    r = subprocess.run([sys.executable, str(script), "--smoke"], capture_output=True, text=True,
+                       cwd=tmp_path, env=env, timeout=600, check=False)
+    assert r.returncode == 0, f"{script.name} --smoke exited {r.returncode}:\n{r.stderr[-3000:]}"
+    try:
+        result = json.loads(r.stdout)
+    except json.JSONDecodeError as e:
+        pytest.fail(f"{script.name} --smoke did not print one JSON object ({e}):\n"
+                    f"{r.stdout[:2000]}")
+    assert isinstance(result, dict), f"{script.name} printed {type(result).__name__}, not an object"
+    assert result, f"{script.name} printed an empty object"
