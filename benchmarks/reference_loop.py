@@ -2,7 +2,7 @@
 a time in plain Python (the shape of thesis Appendix A ``simulate``), with per-step numpy
 scalars for the random draws and the policy-table lookups.
 
-Same dynamics as :func:`lanegame.grid.simulator.simulate` (MODEL.md section 1): cars move one
+Same dynamics as :func:`lanegame.grid.simulator.simulate` (docs/model.md section 1.2): cars move one
 row nearer and the car in row D leaves; with probability p a car spawns in row 1 in a lane
 drawn from the lane weights; the agent observes the nearest car per lane, draws an action from
 the same policy table (``table[config, lane, row % R]``), moves (clamped), collides with a car
