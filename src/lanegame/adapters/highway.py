@@ -1,17 +1,17 @@
-"""highway-env backend: the thesis road as a terrain-cost highway (issue 5).
+"""highway-env backend: the thesis road as a terrain-cost highway.
 
 ``lanegame/TerrainHighway-v0`` (registered on import) is highway-env's fast highway
 (``highway-fast-v0``: 5 Hz simulation, collisions checked for the ego only) on a straight road
 with the scenario's ``L`` lanes and its terrain laid along it: terrain row ``n`` covers
 ``[n * row_length, (n + 1) * row_length)`` metres, cyclically over the road's ``N`` rows
-(:class:`~lanegame.adapters.common.Geometry`). The ego drives at constant speed, faster than the
+(:class:`~lanegame.adapters.geometry.Geometry`). The ego drives at constant speed, faster than the
 traffic, advances exactly one terrain row per decision, and only changes lanes
 (``DiscreteMetaAction`` with ``longitudinal=False``: 0 = LANE_LEFT, 1 = IDLE, 2 = LANE_RIGHT,
 the grid's actions; grid lane 1 = highway-env lane 0, leftmost, LANE_LEFT decreases the index
 and is a no-op in lane 0).
 
 Traffic keeps coming: the episode starts on an empty road (as the grid's drive does) and after
-every decision period the grid's arrival process (MODEL.md section 1, step 2) may put one car
+every decision period the grid's arrival process (docs/model.md section 1, step 2) may put one car
 at the far edge of the window (:meth:`Geometry.spawn_dx`) in a free lane drawn from the
 scenario's lane weights; cars that have passed the ego are removed. Traffic keeps its lane and
 speed by default (the thesis); ``HighwayOptions(traffic_model="idm")`` uses highway-env's IDM
@@ -22,7 +22,13 @@ Each step's ``info`` carries ``features`` (the grid's named features, thesis 4.2
 ``no_collision`` = -1 on a crash else +0.5), ``lane`` (grid lane, 0-based), ``paved`` (the
 cell's terrain value > 0), ``terrain``, ``row`` and ``crashed``. The reward is the sum of the
 features. A crash terminates highway-env's episode; :func:`drive_records` counts it and starts
-a new one until the requested number of decisions is spent (rates per step, as on the grid).
+a new one until the requested number of decisions is spent (rates per step, as on the grid),
+carrying the traffic ahead over into the new episode.
+
+The drives, demonstrations and observed arrivals are the shared driver's
+(:class:`lanegame.adapters.base.Adapter`) on a :class:`HighwaySession`; importing this module
+imports highway-env (the registry, :mod:`lanegame.adapters.registry`, imports it only when the
+``highway`` backend is used).
 """
 
 from __future__ import annotations
@@ -34,24 +40,18 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..grid.model import GAMMA
-from ..grid.simulator import Records
-from ..grid.space import N_ACTIONS, Policy, feature_names
-from .common import (
-    ArrivalProcess,
-    Geometry,
-    GridObservation,
-    drive,
-    episode_features,
-    step_features,
-)
+from ..grid.space import Policy, feature_names
+from ..road import Road, off_paved
+from .base import Adapter, GridObservation, as_road, check_policy, step_features
+from .geometry import ArrivalProcess, Geometry
 
 ENV_ID = "lanegame/TerrainHighway-v0"
 RAW_ENV_ID = "highway-fast-v0"
 
 __all__ = [
-    "ENV_ID", "HighwayBackend", "HighwayOptions", "TerrainHighwayEnv", "demo_features",
-    "drive_many", "drive_records", "make_env", "observed_arrivals", "render_drive",
+    "ENV_ID", "ADAPTER", "HighwayOptions", "HighwaySession", "TerrainHighwayEnv",
+    "demo_features", "drive_many", "drive_records", "make_env", "observed_arrivals",
+    "render_drive",
 ]
 
 
@@ -100,14 +100,6 @@ class HighwayOptions:
         return d
 
 
-def _road(road):
-    if isinstance(road, (str, os.PathLike)):
-        from ..scenarios import load_road
-
-        return load_road(road)
-    return road
-
-
 def _highway_modules():
     """Import highway-env lazily (the grid works without it)."""
     import highway_env  # noqa: F401  (registers highway-fast-v0)
@@ -137,9 +129,9 @@ class _ConstantCar(_Vehicle):
 
 class LaneGridObservation(_ObservationType):
     """The cheap observation: ``[lane, row, c_1..c_L]`` (int64), the grid's state
-    (MODEL.md section 1) with ``row`` the terrain row along the road (0..N-1) and ``c`` the
-    raw nearest-car vector (:func:`~lanegame.adapters.common.discretise`; see
-    :func:`~lanegame.adapters.common.to_config` for the grid configuration)."""
+    (docs/model.md section 1) with ``row`` the terrain row along the road (0..N-1) and ``c`` the
+    raw nearest-car vector (:func:`~lanegame.adapters.geometry.discretise`; see
+    :func:`~lanegame.adapters.geometry.to_config` for the grid configuration)."""
 
     def space(self):
         from gymnasium import spaces
@@ -156,7 +148,7 @@ class LaneGridObservation(_ObservationType):
 class TerrainHighwayEnv(_HighwayEnvFast):
     """highway-fast with the scenario's terrain, constant-speed ego and the grid's arrivals.
 
-    ``road``: a :class:`lanegame.scenarios.Road` or a built-in road name / path; ``options``:
+    ``road``: a :class:`lanegame.road.Road` or a built-in road name / path; ``options``:
     :class:`HighwayOptions`. ``reset(seed=..., options={"start_row": n, "start_lane": k})``
     starts on an empty road at terrain row ``n`` (default 0) in grid lane ``k`` (default:
     drawn uniformly from the env's generator)."""
@@ -165,7 +157,7 @@ class TerrainHighwayEnv(_HighwayEnvFast):
 
     def __init__(self, road="R1", options: HighwayOptions | None = None,
                  render_mode: str | None = None):
-        self.lg_road = _road(road)
+        self.lg_road = as_road(road)
         self.lg_options = options or HighwayOptions()
         g = self.lg_options.geometry
         self.geometry = g
@@ -254,7 +246,8 @@ class TerrainHighwayEnv(_HighwayEnvFast):
 
     def _maintain_traffic(self) -> None:
         """Remove the cars the ego has passed, then let the arrival process add one at the far
-        edge of the window (after the cars moved, before the observation: MODEL.md step 2)."""
+        edge of the window (after the cars moved, before the observation: docs/model.md
+        section 1, step 2)."""
         g = self.geometry
         ego = self.vehicle
         # a crashed ego brakes for the rest of the step: measure from where it would have been,
@@ -292,6 +285,12 @@ class TerrainHighwayEnv(_HighwayEnvFast):
                 if dx >= self.geometry.window_offset:
                     out.append((self._lane_of(v), dx))
         return out
+
+    def insert_car(self, lane: int, dx: float) -> None:
+        """Add a traffic car in grid ``lane`` ``dx`` metres ahead of the ego (the next
+        observation shows it)."""
+        self._add_car(int(lane), float(self.vehicle.position[0] + dx))
+        self._last_obs = None
 
     def _add_car(self, lane: int, x: float) -> None:
         g = self.geometry
@@ -332,7 +331,7 @@ class TerrainHighwayEnv(_HighwayEnvFast):
                 k = self._lane_of(v)
                 dx_near[k] = min(dx_near[k], dx)
         has = np.isfinite(dx_near)
-        # same rule as common.discretise: row D - floor(dx / c)
+        # same rule as geometry.discretise: row D - floor(dx / c)
         cars[has] = np.clip(D - np.floor(dx_near[has] / c).astype(np.int64), 1, D)
         obs = GridObservation(int(ego.target_lane_index[2]), self._decision_row(), cars,
                               dx_near)
@@ -370,7 +369,7 @@ class TerrainHighwayEnv(_HighwayEnvFast):
         lane, tv, crashed = self._step_outcome()
         feats = self._rewards(action)
         return {"features": feats, "lane": lane, "row": self._row, "terrain": tv,
-                "paved": bool(tv > 0), "crashed": crashed, "speed": float(self.vehicle.speed),
+                "paved": not bool(off_paved(tv)), "crashed": crashed, "speed": float(self.vehicle.speed),
                 "action": action}
 
     def _is_terminated(self) -> bool:
@@ -437,146 +436,86 @@ def make_env(road, options: HighwayOptions | None = None,
     return TerrainHighwayEnv(road, options, render_mode)
 
 
-class HighwayBackend:
-    """:class:`lanegame.adapters.common.Backend` over a :class:`TerrainHighwayEnv`."""
+class HighwaySession:
+    """The :class:`lanegame.adapters.base.Session` of a :class:`TerrainHighwayEnv`.
 
-    def __init__(self, env: TerrainHighwayEnv, carry_traffic: bool = True):
+    A restart after a crash (``reset`` without a seed) carries the traffic ahead over into the
+    new episode when ``carry_traffic`` (the grid's traffic does not vanish at a collision).
+    ``observer``: the ego's collision check is off after every reset, so an observation drive
+    never crashes (the traffic cars check none either, as in highway-fast)."""
+
+    def __init__(self, env: TerrainHighwayEnv, carry_traffic: bool = True,
+                 observer: bool = False):
         self.env = env
+        self.geometry = env.geometry
+        self.depth = env.depth
         self.carry_traffic = carry_traffic
-        self._carry: list = []
+        self.observer = observer
+        self._carry: list[tuple[int, float]] = []
 
     def reset(self, seed: int | None = None, start_row: int = 0,
               start_lane: int | None = None) -> GridObservation:
-        """A fresh episode; a restart after a crash (``seed=None``) carries the traffic ahead
-        over when ``carry_traffic`` (the grid's traffic does not vanish at a collision)."""
-        opts = {"start_row": start_row, "start_lane": start_lane}
-        if seed is None and self.carry_traffic:
-            opts["traffic"] = self._carry
-        self.env.reset(seed=seed, options=opts)
+        carry = self._carry if seed is None and self.carry_traffic else []
         self._carry = []
+        self.env.reset(seed=seed, options={"start_row": start_row, "start_lane": start_lane})
+        for lane, dx in carry:
+            self.insert(lane, dx)
+        if self.observer:
+            self.env.vehicle.check_collisions = False
+        return self.observe()
+
+    def observe(self) -> GridObservation:
         return self.env.last_grid_observation()
 
-    def step(self, action: int) -> tuple[GridObservation, bool, bool]:
+    def act(self, action: int) -> tuple[bool, bool]:
         _, _, terminated, truncated, info = self.env.step(int(action))
         if terminated or truncated:
             self._carry = self.env.carried_traffic()
-        return (self.env.last_grid_observation(), bool(info["crashed"]),
-                bool(terminated or truncated))
+        return bool(info["crashed"]), bool(terminated or truncated)
 
-
-def _check_policy(road, policy: Policy) -> None:
-    from ..errors import UserError
-
-    if policy.table.shape[-1] != N_ACTIONS or policy.lanes != road.lanes \
-            or road.rows % policy.period:
-        raise UserError(f"policy {policy.name!r}: table {policy.table.shape} does not fit road "
-                        f"{road.name!r} ({road.rows} rows x {road.lanes} lanes)")
-
-
-def drive_records(road, policy: Policy, steps: int, seed: int,
-                  options: HighwayOptions | None = None, progress: bool = False,
-                  env: TerrainHighwayEnv | None = None) -> Records:
-    """Drive grid ``policy`` for ``steps`` decisions in highway-env (shape (steps, 1) records).
-
-    The policy reads ``policy.table[config, lane, row % policy.period]`` on the discretised
-    state and its actions are drawn with ``np.random.default_rng(seed)``; collisions are
-    counted and a new episode starts at the next terrain row (see
-    :func:`lanegame.adapters.common.drive`). Same seed, same records."""
-    road = _road(road)
-    _check_policy(road, policy)
-    env = env or make_env(road, options)
-    return drive(HighwayBackend(env), policy, road.terrain, road.region_length, int(steps),
-                 int(seed), progress=progress)
-
-
-def demo_features(road, policy: Policy, episodes: int, steps: int, seed: int,
-                  options: HighwayOptions | None = None, gamma: float = GAMMA,
-                  progress: bool = False) -> np.ndarray:
-    """Discounted feature sums of ``episodes`` drives of ``steps`` decisions (thesis 4.2.1).
-
-    Each episode starts from a fresh reset (row 0, lane drawn uniformly, empty road) with its
-    own seed drawn from ``seed``; a crash inside an episode is counted and the drive goes on
-    (as on the grid). Returns (episodes, k), k = L + 1, in ``feature_names(L)`` order: the
-    Monte Carlo ``mu_E`` is its mean over episodes (thesis: 500 expert episodes)."""
-    road = _road(road)
-    _check_policy(road, policy)
-    env = make_env(road, options)
-    return episode_features(lambda s: drive_records(road, policy, steps, s, env=env),
-                            road.lanes, road.terrain, episodes, seed, gamma, progress,
-                            "highway demos")
-
-
-def _drive_worker(args):
-    road, policy, steps, seed, options = args
-    return drive_records(road, policy, steps, seed, options)
-
-
-def drive_many(road, policy: Policy, steps: int, seeds, workers: int,
-               options: HighwayOptions | None = None) -> list[Records]:
-    """:func:`drive_records` for each seed in ``seeds``, one env per worker process
-    (``ProcessPoolExecutor`` with the spawn start method; ``workers <= 1`` runs in this
-    process). Results are in ``seeds`` order and equal to the serial ones."""
-    road = _road(road)
-    _check_policy(road, policy)
-    seeds = [int(s) for s in seeds]
-    jobs = [(road, policy, int(steps), s, options) for s in seeds]
-    if workers <= 1 or len(seeds) <= 1:
-        return [_drive_worker(j) for j in jobs]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    with ProcessPoolExecutor(max_workers=min(int(workers), len(seeds)),
-                             mp_context=mp.get_context("spawn")) as pool:
-        return list(pool.map(_drive_worker, jobs))
-
-
-def observed_arrivals(road, steps: int, seed: int,
-                      options: HighwayOptions | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """What an observer at the window's far edge sees of highway-env's traffic over ``steps``
-    steps (``lanegame calibrate --backend highway``; same contract as
-    :func:`lanegame.adapters.sumo.observed_arrivals`).
-
-    One episode from ``env.reset(seed=seed)`` (empty road, row 0, random lane); the ego keeps
-    its lane (action stay) and its collision check is off, so it never crashes and the episode
-    runs through all ``steps`` (the traffic is the env's own either way: arrival process,
-    free-lane rule, ``vehicles_cap``, constant/IDM/MOBIL dynamics). A car *arrives* in the step
-    in which it is first seen inside the window, ``window_offset <= dx < window_offset + D *
-    cell_length`` ahead of the ego. Returns ``arrived`` (steps,) bool (at least one arrival in
-    that step) and ``lanes`` (n,) int64, the grid lanes (0-based) of the arrivals in order
-    (n >= arrived.sum(); two cars entering in one step both count for the lane distribution).
-    Same seed, same arrays."""
-    road = _road(road)
-    steps = int(steps)
-    options = options or HighwayOptions()
-    if options.max_episode_steps <= steps:  # one episode covers the whole observation
-        options = replace(options, max_episode_steps=steps + 1)
-    env = make_env(road, options)
-    env.reset(seed=int(seed))
-    ego = env.vehicle
-    ego.check_collisions = False  # traffic cars do not check either (highway-fast)
-    g = env.geometry
-    near = g.window_offset
-    far = near + env.depth * g.cell_length
-    arrived = np.zeros(steps, dtype=bool)
-    lanes: list[int] = []
-    seen: set = set()  # the cars seen so far that are still on the road (identity)
-    for t in range(steps):
-        _, _, terminated, truncated, _ = env.step(1)
-        if terminated or truncated:  # pragma: no cover - no crash, duration > steps
-            raise RuntimeError("highway-env ended the observation episode early")
-        on_road = []
+    def traffic(self) -> list[tuple[object, int, float]]:
+        env = self.env
+        ego = env.vehicle
         ex = float(ego.position[0])
-        for v in env.road.vehicles:
-            if v is ego:
-                continue
-            on_road.append(v)
-            if v not in seen and near <= v.position[0] - ex < far:
-                seen.add(v)
-                arrived[t] = True
-                lanes.append(env._lane_of(v))
-        seen.intersection_update(on_road)  # removed cars never come back: forget them
-    env.close()
-    return arrived, np.asarray(lanes, dtype=np.int64)
+        return [(v, env._lane_of(v), float(v.position[0] - ex))
+                for v in env.road.vehicles if v is not ego]
+
+    def insert(self, lane: int, dx: float) -> None:
+        self.env.insert_car(lane, dx)
+
+
+class HighwayAdapter(Adapter):
+    """The shared driver (:class:`lanegame.adapters.base.Adapter`) on highway-env: one fresh
+    :class:`TerrainHighwayEnv` per drive (and one for all episodes of ``demo_features``)."""
+
+    name = "highway"
+
+    def session(self, road: Road, options: HighwayOptions | None = None) -> HighwaySession:
+        return HighwaySession(make_env(road, options))
+
+    def arrival_session(self, road: Road, steps: int,
+                        options: HighwayOptions | None = None) -> HighwaySession:
+        """An observer session whose single episode covers all ``steps`` (the traffic is the
+        env's own either way: arrival process, free-lane rule, ``vehicles_cap``,
+        constant/IDM/MOBIL dynamics)."""
+        options = options or HighwayOptions()
+        if options.max_episode_steps <= steps:
+            options = replace(options, max_episode_steps=steps + 1)
+        return HighwaySession(make_env(road, options), observer=True)
+
+    def close_session(self, session: HighwaySession) -> None:
+        session.env.close()
+
+
+ADAPTER = HighwayAdapter()
+#: The adapter contract (:mod:`lanegame.adapters.registry`): ``drive_records(road, policy,
+#: steps, seed, options=None, progress=False)``, ``demo_features(road, policy, episodes, steps,
+#: seed, options=None, gamma=GAMMA, progress=False)``, ``drive_many(road, policy, steps, seeds,
+#: workers, options=None)`` and ``observed_arrivals(road, steps, seed, options=None)``.
+drive_records = ADAPTER.drive_records
+demo_features = ADAPTER.demo_features
+drive_many = ADAPTER.drive_many
+observed_arrivals = ADAPTER.observed_arrivals
 
 
 def render_drive(road, policy: Policy, steps: int, seed: int, out_dir,
@@ -594,10 +533,11 @@ def render_drive(road, policy: Policy, steps: int, seed: int, out_dir,
 
     from ..grid.space import car_space
     from ..runio import atomic_write_bytes
-    from .common import policy_action, to_config
+    from .base import policy_action
+    from .geometry import to_config
 
-    road = _road(road)
-    _check_policy(road, policy)
+    road = as_road(road)
+    check_policy(road, policy)
     env = make_env(road, options, render_mode="rgb_array")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,26 +1,14 @@
 """SUMO backend through libsumo: road networks, the simulation session and drives.
 
-**Network format** (``lanegame sumo-net ROAD --out DIR``; read back by :func:`discretise_net`).
-A road becomes a straight SUMO network of one edge per terrain row, in driving order:
+**Networks.** ``lanegame sumo-net ROAD --out DIR`` writes a road as a SUMO network
+(:func:`write_road_net`: ``DIR/<name>.nod.xml`` and ``DIR/<name>.edg.xml``, plain netconvert
+input, and ``netconvert --no-internal-links --no-turnarounds``'s ``DIR/<name>.net.xml``), one
+``Geometry.row_length``-metre edge per terrain row with the terrain as lane parameters. The
+format, and reading a network back as a road (:func:`discretise_net`, pure XML, no SUMO
+needed), live in :mod:`lanegame.scenarios.net`.
 
-- ``DIR/<name>.nod.xml`` and ``DIR/<name>.edg.xml`` are plain netconvert input; ``netconvert
-  --no-internal-links --no-turnarounds`` turns them into ``DIR/<name>.net.xml``;
-- edge ``row<i>`` (i = 1..N) runs from node ``n<i-1>`` to node ``n<i>``; it is
-  ``Geometry.row_length`` metres long (the ego's advance per decision, 30 m by default) and has
-  the road's ``L`` lanes;
-- every lane carries its terrain value in [-1, 1] as a lane parameter
-  ``<lane index="k"><param key="terrain" value="0.5"/></lane>``. SUMO numbers lanes from the
-  right (index 0 = rightmost), the grid from the left, so SUMO lane ``k`` of an ``L``-lane edge
-  is grid lane ``L - k`` (1-based; :func:`lanegame.adapters.common.grid_to_sumo_lane`);
-- every edge also carries ``<param key="region" value="r"/>`` (1-based region of the row) and
-  ``<param key="region_length" value="D"/>``.
-
-A user's own ``.net.xml`` can be discretised directly: its non-internal edges must form one
-chain (each edge ends where the next begins); each edge is one terrain row whatever its length;
-all edges need the same lane count and every lane a numeric ``terrain`` parameter. The region
-length comes from the edges' ``region_length`` parameter when present, else from the caller.
-
-**Simulation** (thesis road, MODEL.md section 1, in continuous space; ``common.Geometry``).
+**Simulation** (thesis road, docs/model.md section 1, in continuous space;
+``geometry.Geometry``).
 One libsumo simulation per process (libsumo allows one); episodes are reset with
 ``simulation.load`` on a private straight ``L``-lane edge (the terrain is read from the road by
 row, as on the grid; the edge only carries the traffic dynamics). Options passed to SUMO:
@@ -32,9 +20,9 @@ decision). The ego: lane-change mode 0, speed mode 32 (every speed check off: no
 braking, so it runs into a car as the grid agent does) and a fixed speed; both are re-applied
 after every load. Traffic: cars drive SUMO's Krauss car following at ``traffic_speed``
 (driver imperfection ``sigma`` optional), lane changes off (mode 0) unless asked for, and
-arrive by the grid's process (``common.ArrivalProcess``) at the far edge of the window; a car
+arrive by the grid's process (``geometry.ArrivalProcess``) at the far edge of the window; a car
 is removed once it has passed the window's near edge (the grid's car leaves after row D).
-Geometry: :func:`sumo_geometry` (``common.Geometry`` with the window offset that makes a row-D
+Geometry: :func:`sumo_geometry` (``geometry.Geometry`` with the window offset that makes a row-D
 car level with the ego after the step). Cars are queued with ``vehicle.add`` and inserted by
 SUMO at the end of the next step; a vehicle is queried only once ``vehicle.getIDList`` lists
 it (querying a vehicle still pending insertion returns garbage or crashes libsumo), and an
@@ -46,6 +34,9 @@ current position, before the step. ``vehicle.changeLane`` is not used because SU
 requested change after the step's movement phase (``MSNet::simulationStep``: movements, collision
 check, then lane changes); a dodge would then still collide in the old lane, which the grid's
 step (the collision depends on the lane the step ends in) does not do.
+
+The drives, demonstrations and observed arrivals are the shared driver's
+(:class:`lanegame.adapters.base.Adapter`) on the process's :class:`SumoSession`.
 """
 
 from __future__ import annotations
@@ -58,30 +49,26 @@ import subprocess
 import tempfile
 import time
 import xml.etree.ElementTree as ET
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import UserError
-from ..grid.model import GAMMA
-from ..grid.simulator import Records
-from ..grid.space import Policy, car_space
-from ..scenarios import Road
-from .common import (
-    ArrivalProcess,
-    Geometry,
-    GridObservation,
-    discretise,
-    drive,
-    episode_features,
+from ..road import Road
+from ..scenarios.net import (
+    REGION_LENGTH_PARAM,
+    REGION_PARAM,
+    TERRAIN_PARAM,
+    discretise_net,
     grid_to_sumo_lane,
     sumo_to_grid_lane,
 )
+from .base import Adapter, GridObservation
+from .geometry import ArrivalProcess, Geometry, discretise
 
 __all__ = [
+    "ADAPTER",
     "TERRAIN_PARAM",
     "SumoOptions",
     "SumoSession",
@@ -96,7 +83,6 @@ __all__ = [
     "write_road_net",
 ]
 
-TERRAIN_PARAM = "terrain"
 EGO = "ego"
 _EDGE = "road"
 _ROUTE = "lanegame_route"
@@ -107,7 +93,7 @@ EGO_LANE_CHANGE_MODE = 0  # no own lane changes; TraCI moves are not safety-chec
 
 
 def sumo_geometry(**kwargs) -> Geometry:
-    """:class:`common.Geometry` with the window offset the SUMO backend needs (unless given).
+    """:class:`geometry.Geometry` with the window offset the SUMO backend needs (unless given).
 
     The ego's lane move is instantaneous (``moveTo``) and one SUMO step is one decision, so a
     car in window row D sits at ``offset + spawn_phase * cell`` at the decision and one cell
@@ -125,7 +111,7 @@ def sumo_geometry(**kwargs) -> Geometry:
 class SumoOptions:
     """How the SUMO backend drives (saved into run manifests).
 
-    ``geometry`` maps metres/seconds onto rows and cells (:class:`common.Geometry`; default
+    ``geometry`` maps metres/seconds onto rows and cells (:class:`geometry.Geometry`; default
     :func:`sumo_geometry`).
     """
 
@@ -216,7 +202,7 @@ def write_road_net(road: Road, out_dir: str | os.PathLike,
                    geometry: Geometry | None = None) -> Path:
     """Write ``<name>.nod.xml``, ``<name>.edg.xml`` and (netconvert) ``<name>.net.xml`` into
     ``out_dir``: one edge per terrain row, lane terrain as ``terrain`` lane parameters (format:
-    module docstring). Returns the ``.net.xml`` path."""
+    :mod:`lanegame.scenarios.net`). Returns the ``.net.xml`` path."""
     geometry = geometry or sumo_geometry()
     out = Path(out_dir)
     stem = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in road.name)
@@ -234,8 +220,8 @@ def write_road_net(road: Road, out_dir: str | os.PathLike,
             lane = ET.SubElement(e, "lane", index=str(k))
             ET.SubElement(lane, "param", key=TERRAIN_PARAM,
                           value=_fmt(road.terrain[i, sumo_to_grid_lane(k, L)]))
-        ET.SubElement(e, "param", key="region", value=str(i // road.region_length + 1))
-        ET.SubElement(e, "param", key="region_length", value=str(road.region_length))
+        ET.SubElement(e, "param", key=REGION_PARAM, value=str(i // road.region_length + 1))
+        ET.SubElement(e, "param", key=REGION_LENGTH_PARAM, value=str(road.region_length))
     nod, edg, net = out / f"{stem}.nod.xml", out / f"{stem}.edg.xml", out / f"{stem}.net.xml"
     _write_xml(nod, nodes)
     _write_xml(edg, edges)
@@ -244,99 +230,6 @@ def write_road_net(road: Road, out_dir: str | os.PathLike,
         _netconvert(nod, edg, tmp_net)
         os.replace(tmp_net, net)
     return net
-
-
-def _params(elem: ET.Element) -> dict[str, str]:
-    return {p.get("key"): p.get("value") for p in elem.findall("param")}
-
-
-def discretise_net(path: str | os.PathLike, region_length: int | None = None,
-                   spawn_probability: float = 0.5, lane_weights=None,
-                   name: str | None = None) -> Road:
-    """The terrain grid of a SUMO ``.net.xml`` whose lanes carry ``terrain`` parameters.
-
-    Rows are the non-internal edges in chain order (driving order); columns are grid lanes
-    (column 0 = leftmost = the highest SUMO lane index). ``region_length`` defaults to the
-    edges' ``region_length`` parameter. Returns a :class:`Road` (N, L) with the given traffic.
-    Raises :class:`UserError` ``"<file>: edge <id>[ lane <id>]: <problem>"`` on bad input.
-    """
-    path = Path(path)
-    src = str(path)
-    try:
-        root = ET.parse(path).getroot()
-    except FileNotFoundError:
-        raise UserError(f"{src}: no such file") from None
-    except ET.ParseError as exc:
-        raise UserError(f"{src}: not valid XML ({exc})") from None
-    if root.tag != "net":
-        raise UserError(f"{src}: not a SUMO network (root element <{root.tag}>, expected <net>)")
-    edges = [e for e in root.findall("edge")
-             if e.get("function", "normal") == "normal" and not e.get("id", "").startswith(":")]
-    if not edges:
-        raise UserError(f"{src}: no edges")
-    by_from: dict[str, ET.Element] = {}
-    to_nodes = set()
-    for e in edges:
-        f = e.get("from")
-        if f in by_from:
-            raise UserError(f"{src}: edge {e.get('id')}: a second edge leaves node {f} (edge "
-                            f"{by_from[f].get('id')}); the road must be one chain of edges")
-        by_from[f] = e
-        to_nodes.add(e.get("to"))
-    starts = [e for e in edges if e.get("from") not in to_nodes]
-    if len(starts) != 1:
-        raise UserError(f"{src}: the edges do not form one chain (found {len(starts)} start "
-                        "edges)")
-    chain = [starts[0]]
-    while chain[-1].get("to") in by_from and len(chain) <= len(edges):
-        chain.append(by_from[chain[-1].get("to")])
-    if len(chain) != len(edges):
-        raise UserError(f"{src}: the edges do not form one chain ({len(chain)} of {len(edges)} "
-                        "edges reachable from the start)")
-    L = None
-    rows = []
-    d_params = set()
-    for e in chain:
-        eid = e.get("id")
-        lanes = sorted(e.findall("lane"), key=lambda lane: int(lane.get("index", "-1")))
-        if L is None:
-            L = len(lanes)
-            first = eid
-        elif len(lanes) != L:
-            raise UserError(f"{src}: edge {eid}: {len(lanes)} lanes, but edge {first} has {L} "
-                            "(every edge needs the same lane count)")
-        row = np.empty(L)
-        for k, lane in enumerate(lanes):
-            if int(lane.get("index", "-1")) != k:
-                raise UserError(f"{src}: edge {eid}: lane indices are not 0..{L - 1}")
-            value = _params(lane).get(TERRAIN_PARAM)
-            lid = lane.get("id", f"{eid}_{k}")
-            if value is None:
-                raise UserError(f'{src}: edge {eid} lane {lid}: no <param key="{TERRAIN_PARAM}">'
-                                " (terrain value in [-1, 1])")
-            try:
-                v = float(value)
-            except ValueError:
-                raise UserError(f"{src}: edge {eid} lane {lid}: terrain {value!r} is not a "
-                                "number") from None
-            if not (math.isfinite(v) and -1.0 <= v <= 1.0):
-                raise UserError(f"{src}: edge {eid} lane {lid}: terrain {value} outside [-1, 1]")
-            row[sumo_to_grid_lane(k, L)] = v
-        rows.append(row)
-        if "region_length" in _params(e):
-            d_params.add(_params(e)["region_length"])
-    if region_length is None:
-        if len(d_params) > 1:
-            raise UserError(f"{src}: edges disagree on region_length ({sorted(d_params)})")
-        if not d_params:
-            raise UserError(f"{src}: no region_length edge parameter; give the region length")
-        try:
-            region_length = int(next(iter(d_params)))
-        except ValueError:
-            raise UserError(f"{src}: region_length {next(iter(d_params))!r} is not an "
-                            "integer") from None
-    return Road(name or path.name.removesuffix(".xml").removesuffix(".net"), np.array(rows),
-                int(region_length), spawn_probability, lane_weights, source=src)
 
 
 _DRIVE_NETS: dict[tuple, Path] = {}
@@ -368,7 +261,7 @@ _ACTIVE: dict = {"started": False, "session": None}
 
 
 class SumoSession:
-    """One libsumo simulation of the thesis road (the ``common.Backend`` protocol).
+    """One libsumo simulation of the thesis road (a :class:`lanegame.adapters.base.Session`).
 
     libsumo holds one simulation per process: the first session starts it, later ones (and
     every :meth:`reset`) reload it. Lanes in and out are grid lanes (0 = leftmost).
@@ -488,7 +381,7 @@ class SumoSession:
         self.window = window
 
     def observation(self) -> GridObservation:
-        """The grid observation ``(lane, row, c)`` now (``common.discretise``); ``dx`` (L,)
+        """The grid observation ``(lane, row, c)`` now (``geometry.discretise``); ``dx`` (L,)
         per lane the distance [m] of its nearest car into the window (inf for none)."""
         L, D, cell, offset = self.lanes, self.depth, self._cell, self._offset
         lanes = [w[0] for w in self.window.values()]
@@ -528,7 +421,7 @@ class SumoSession:
             v.moveTo(vid, v.getLaneID(vid), v.getLanePosition(vid) - shift)
         self.ego_x -= shift  # window distances are relative and do not change
 
-    # -- Backend protocol
+    # -- the Session interface (lanegame.adapters.base.Session)
     def reset(self, seed: int | None = None, start_row: int = 0,
               start_lane: int | None = None) -> GridObservation:
         """Reload SUMO (``simulation.load``) and start an episode: empty road, ego at terrain
@@ -585,9 +478,28 @@ class SumoSession:
         flag, self._collided = self._collided, False
         return flag
 
-    def step(self, action: int) -> tuple[GridObservation, bool, bool]:
+    def observe(self) -> GridObservation:
+        return self.observation()
+
+    def act(self, action: int) -> tuple[bool, bool]:
+        """One decision period; SUMO's episode never ends (collisions warn, the drive goes
+        on), so the second value is always False."""
         self.advance(action)
-        return self.observation(), self.consume_collision(), False
+        return self.consume_collision(), False
+
+    def traffic(self) -> list[tuple[str, int, float]]:
+        """The active traffic cars as ``(id, grid lane, dx)``; cars that have passed the
+        window's near edge are already removed."""
+        return [(vid, lane, dx) for vid, (lane, dx) in self.window.items()]
+
+    def insert(self, lane: int, dx: float) -> None:
+        """Queue a car ``dx`` metres ahead of the ego (SUMO inserts it in the next step)."""
+        self.add_car(lane, self.ego_x + dx)
+
+    def step(self, action: int) -> tuple[GridObservation, bool, bool]:
+        """:meth:`act`, then the observation: ``(observation, collided, done)``."""
+        collided, done = self.act(action)
+        return self.observation(), collided, done
 
 
 def session(road: Road, options: SumoOptions | None = None) -> SumoSession:
@@ -600,105 +512,23 @@ def session(road: Road, options: SumoOptions | None = None) -> SumoSession:
 
 
 # --------------------------------------------------------------------------- drives
-def _road(road) -> Road:
-    """A :class:`Road` from a Road, a built-in name or a road file (``.toml``), or a SUMO
-    network whose lanes carry terrain (``.net.xml``, :func:`discretise_net`)."""
-    if isinstance(road, Road):
-        return road
-    if str(road).endswith(".net.xml"):
-        return discretise_net(road)
-    from ..scenarios import load_road
+class SumoAdapter(Adapter):
+    """The shared driver (:class:`lanegame.adapters.base.Adapter`) on the process's SUMO
+    session (libsumo holds one simulation per process; :func:`session` reuses it)."""
 
-    return load_road(str(road))
+    name = "sumo"
+
+    def session(self, road: Road, options: SumoOptions | None = None) -> SumoSession:
+        return session(road, options)
 
 
-def _check_policy(road: Road, policy: Policy) -> None:
-    if policy.table.shape[-1] != 3 or policy.lanes != road.lanes or road.rows % policy.period \
-            or policy.table.shape[0] != car_space(road.lanes, road.region_length).size:
-        raise UserError(f"policy {policy.name!r}: table {policy.table.shape} does not fit road "
-                        f"{road.name!r} ({road.rows} rows x {road.lanes} lanes, region length "
-                        f"{road.region_length})")
-
-
-def drive_records(road: Road, policy: Policy, steps: int, seed: int,
-                  options: SumoOptions | None = None, progress: bool = False) -> Records:
-    """Drive ``policy`` for ``steps`` decisions on ``road`` in SUMO (``common.drive``; a
-    collision is counted and the drive goes on). The policy reads
-    ``policy.table[config, lane, row % policy.period]`` on the discretised state; actions are
-    drawn with ``np.random.default_rng(seed)``, SUMO and the arrivals get a child seed. Same
-    seed, same records. Returns :class:`Records`, every field (steps, 1)."""
-    road = _road(road)
-    _check_policy(road, policy)
-    s = session(road, options)
-    return drive(s, policy, road.terrain, road.region_length, int(steps), int(seed),
-                 progress=progress)
-
-
-def demo_features(road: Road, policy: Policy, episodes: int, steps: int, seed: int,
-                  options: SumoOptions | None = None, gamma: float = GAMMA,
-                  progress: bool = False) -> np.ndarray:
-    """Discounted feature sums ``sum_t gamma^t phi_t`` of ``episodes`` SUMO drives of
-    ``steps`` decisions (thesis 4.2.1), each from a fresh reset with its own seed drawn from
-    ``seed``. Returns (episodes, k), k = L + 1, in ``feature_names(L)`` order; its mean over
-    episodes is the Monte Carlo ``mu_E`` (thesis: 500 expert episodes)."""
-    road = _road(road)
-    _check_policy(road, policy)
-    return episode_features(lambda s: drive_records(road, policy, steps, s, options),
-                            road.lanes, road.terrain, episodes, seed, gamma, progress,
-                            "sumo demos")
-
-
-def _worker(args) -> list[Records]:
-    road, policy, steps, seeds, options = args
-    return [drive_records(road, policy, steps, s, options) for s in seeds]
-
-
-def drive_many(road: Road, policy: Policy, steps: int, seeds, workers: int,
-               options: SumoOptions | None = None) -> list[Records]:
-    """One :func:`drive_records` per seed, in ``workers`` processes (``spawn`` context: one
-    libsumo simulation per process). ``workers <= 1`` drives in this process. Results are in
-    ``seeds`` order and do not depend on ``workers``."""
-    road = _road(road)
-    _check_policy(road, policy)
-    seeds = [int(s) for s in seeds]
-    if workers <= 1 or len(seeds) <= 1:
-        return [drive_records(road, policy, steps, s, options) for s in seeds]
-    workers = min(int(workers), len(seeds))
-    chunks = [seeds[i::workers] for i in range(workers)]
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        parts = list(pool.map(_worker, [(road, policy, steps, c, options) for c in chunks]))
-    out: list[Records | None] = [None] * len(seeds)
-    for i, part in enumerate(parts):
-        for j, rec in enumerate(part):
-            out[i + j * workers] = rec
-    return out  # type: ignore[return-value]
-
-
-def observed_arrivals(road: Road, steps: int, seed: int,
-                      options: SumoOptions | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """What an observer at the window's far edge sees of SUMO's traffic over ``steps`` steps.
-
-    The ego keeps its lane (action stay); a car *arrives* in the step where it is first seen
-    inside the window. Returns ``arrived`` (steps,) bool (at least one arrival in that step)
-    and ``lanes`` (n,) the grid lanes (0-based) of the arrivals in order (n >= arrived.sum();
-    two cars entering in one step both count for the lane distribution)."""
-    road = _road(road)
-    s = session(road, options)
-    s.reset(seed=int(seed))
-    seen = set()
-    g = s.geometry
-    top = g.window_offset + s.depth * g.cell_length
-    arrived = np.zeros(int(steps), dtype=bool)
-    lanes = []
-    for t in range(int(steps)):
-        s.advance(1)
-        s.consume_collision()
-        for vid, (lane, dx) in s.window.items():
-            if vid not in seen and g.window_offset <= dx < top:
-                seen.add(vid)
-                arrived[t] = True
-                lanes.append(lane)
-    return arrived, np.asarray(lanes, dtype=np.int64)
+ADAPTER = SumoAdapter()
+#: The adapter contract (:mod:`lanegame.adapters.registry`); signatures as in
+#: :class:`lanegame.adapters.base.Adapter`.
+drive_records = ADAPTER.drive_records
+demo_features = ADAPTER.demo_features
+drive_many = ADAPTER.drive_many
+observed_arrivals = ADAPTER.observed_arrivals
 
 
 # --------------------------------------------------------------------------- CLI

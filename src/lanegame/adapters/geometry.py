@@ -1,57 +1,40 @@
-"""What every simulator backend shares: geometry, discretiser, lane maps, arrivals, drive loop.
+"""The continuous road of a simulator seen as the grid: metres, cells, lanes and arrivals.
 
-A simulator backend (highway-env, SUMO) drives the ego through the thesis road (MODEL.md
+A simulator backend (highway-env, SUMO) drives the ego through the thesis road (docs/model.md
 section 1) in continuous space and shows the grid policy the grid's own observation
-``(lane, row, c_1..c_L)``. This module holds the backend-agnostic pieces:
+``(lane, row, c_1..c_L)``. This module holds the backend-agnostic geometry of that mapping:
 
 - :class:`Geometry`: how metres and seconds map onto terrain rows and traffic cells;
 - :func:`discretise` / :func:`to_config`: continuous vehicle positions -> the nearest-car
   vector ``c`` -> a reachable grid configuration index;
-- lane maps between grid lanes (0-based, 0 = leftmost = grid lane 1) and simulator lanes;
+- lane maps between grid lanes (0-based, 0 = leftmost = grid lane 1) and simulator lanes
+  (SUMO's, which count from the right, are part of the network format,
+  :mod:`lanegame.scenarios.net`, and re-exported here);
 - :class:`ArrivalProcess`: the grid's spawn process (one car per step with probability p,
-  lane drawn from the lane weights), kept in continuous space;
-- :class:`GridObservation`, :class:`Backend` (the small protocol a simulator implements),
-  :func:`drive` (the shared decision loop producing :class:`lanegame.grid.Records`) and
-  :func:`records_features` (discounted feature sums, thesis 4.2.1).
+  lane drawn from the lane weights), kept in continuous space.
 
 Only numpy and :mod:`lanegame.grid` are imported, so this module works without either
-simulator installed.
+simulator installed. The driver that uses it is :mod:`lanegame.adapters.base`.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
-from ..grid.model import GAMMA
-from ..grid.simulator import Records
-from ..grid.space import (
-    COLLISION_VALUE,
-    NO_COLLISION_VALUE,
-    CarSpace,
-    Policy,
-    car_space,
-    next_lane_map,
-)
+from ..grid.space import CarSpace
+from ..scenarios.net import grid_to_sumo_lane, sumo_to_grid_lane
 
 __all__ = [
     "ArrivalProcess",
-    "Backend",
     "Geometry",
-    "GridObservation",
     "discretise",
-    "drive",
-    "episode_features",
     "grid_to_highway_lane",
     "grid_to_sumo_lane",
     "highway_to_grid_lane",
-    "policy_action",
-    "records_features",
     "resolve_conflicts",
-    "step_features",
     "sumo_to_grid_lane",
     "to_config",
 ]
@@ -62,7 +45,7 @@ __all__ = [
 class Geometry:
     """Metres and seconds of the continuous road, chosen so one decision = one grid step.
 
-    Derivation (MODEL.md section 1): on the grid the agent crosses one terrain row per step and
+    Derivation (docs/model.md section 1): on the grid the agent crosses one terrain row per step and
     every car comes one window row nearer per step. In continuous space the ego drives at
     ``ego_speed`` and traffic at ``traffic_speed``, decisions are ``decision_period`` apart, so
 
@@ -122,7 +105,7 @@ class Geometry:
         """[m] ``x_car - x_ego`` of a newly spawned car: in window row 1, at ``spawn_phase``.
 
         It is placed after the simulator step and before the observation, as the grid spawns
-        after moving the cars (MODEL.md section 1, step 2)."""
+        after moving the cars (docs/model.md section 1, step 2)."""
         return self.window_offset + (depth - 1 + self.spawn_phase) * self.cell_length
 
     def road_row(self, distance: float, rows: int) -> int:
@@ -142,7 +125,7 @@ class Geometry:
 # --------------------------------------------------------------------------- discretiser
 def discretise(ego_lane: int, ego_x: float, veh_lanes: np.ndarray, veh_xs: np.ndarray,
                lanes: int, depth: int, cell_length: float, offset: float = 0.0) -> np.ndarray:
-    """The grid's nearest-car vector from continuous positions (MODEL.md section 1).
+    """The grid's nearest-car vector from continuous positions (docs/model.md section 1).
 
     ``veh_lanes`` (n,) grid lanes (0-based) of the other vehicles, ``veh_xs`` (n,) their
     longitudinal positions [m]; ``ego_x`` the ego's [m] (its lane is not needed: every lane is
@@ -245,23 +228,9 @@ def highway_to_grid_lane(index: int, lanes: int) -> int:
     return int(index)
 
 
-def grid_to_sumo_lane(k: int, lanes: int) -> int:
-    """SUMO lane index of grid lane ``k``: SUMO counts from the right, ``L - 1 - k``."""
-    if not 0 <= k < lanes:
-        raise ValueError(f"grid lane {k} outside 0..{lanes - 1}")
-    return int(lanes - 1 - k)
-
-
-def sumo_to_grid_lane(index: int, lanes: int) -> int:
-    """Grid lane of SUMO lane ``index``: ``L - 1 - index``."""
-    if not 0 <= index < lanes:
-        raise ValueError(f"SUMO lane {index} outside 0..{lanes - 1}")
-    return int(lanes - 1 - index)
-
-
 # --------------------------------------------------------------------------- arrivals
 class ArrivalProcess:
-    """The grid's arrival process (MODEL.md section 1, step 2) in continuous space.
+    """The grid's arrival process (docs/model.md section 1, step 2) in continuous space.
 
     Each step, with probability ``spawn_probability`` one car enters at the far edge of the
     window (:meth:`Geometry.spawn_dx`), in a lane drawn from ``lane_weights`` (L,) among the
@@ -307,170 +276,3 @@ class ArrivalProcess:
         while w[lane] <= 0:
             lane += 1
         return lane
-
-
-# --------------------------------------------------------------------------- drive loop
-@dataclass(frozen=True)
-class GridObservation:
-    """What a backend shows the grid policy at a decision.
-
-    ``lane`` the ego's grid lane (0-based; after a lane change: the target lane), ``row`` the
-    terrain row (0-based, along the road, cyclic) the ego is about to drive, ``cars`` (L,) the
-    nearest-car vector (:func:`discretise`, possibly unreachable), ``dx`` (L,) optional
-    distances [m] of those cars for :func:`resolve_conflicts`'s tie-break."""
-
-    lane: int
-    row: int
-    cars: np.ndarray
-    dx: np.ndarray | None = None
-
-
-class Backend(Protocol):
-    """The protocol :func:`drive` needs from a simulator.
-
-    ``reset(seed, start_row=0, start_lane=None)`` starts an episode on an empty road with the
-    ego at terrain row ``start_row`` in ``start_lane`` (a grid lane; None = uniformly drawn
-    from the backend's seeded generator) and returns the first observation;
-    ``step(action)`` applies a grid action (0 left, 1 stay, 2 right) for one decision period
-    and returns ``(observation, collided, done)``; ``done`` ends the episode (a crash always
-    does in highway-env)."""
-
-    def reset(self, seed: int | None = None, start_row: int = 0,
-              start_lane: int | None = None) -> GridObservation: ...
-
-    def step(self, action: int) -> tuple[GridObservation, bool, bool]: ...
-
-
-def policy_action(policy: Policy, config: int, lane: int, row: int,
-                  rng: np.random.Generator) -> int:
-    """Draw an action from ``policy.table[config, lane, row % policy.period]`` with one
-    uniform, as the grid simulator does (inverse CDF over left, stay, right)."""
-    p = policy.table[config, lane, row % policy.period]
-    u = rng.random()
-    # int() each comparison: numpy bools add as logical or
-    return int(u >= p[0]) + int(u >= p[0] + p[1])
-
-
-_RECORD_DTYPES = (("lane", np.int8), ("prev_lane", np.int8), ("row", np.int32),
-                  ("config", np.int32), ("action", np.int8), ("terrain", np.float32),
-                  ("collision", bool), ("region", np.int16))
-
-
-def drive(backend: Backend, policy: Policy, terrain: np.ndarray, region_length: int,
-          steps: int, seed: int, progress: bool = False, restart: str = "continue") -> Records:
-    """Drive a grid ``policy`` for exactly ``steps`` decisions through ``backend``.
-
-    The grid's step (MODEL.md section 1) in a simulator: observe ``(lane, row, c)``, map ``c``
-    to a reachable configuration (:func:`to_config`), draw the action from
-    ``policy.table[config, lane, row % R]`` with ``np.random.default_rng(seed)``, step the
-    simulator. The step's lane is ``clamp(lane + a - 1)``, its terrain ``terrain[row, lane]``;
-    ``collision`` is the simulator's crash flag. A crash ends the simulator's episode: the
-    collision is counted and a new episode starts (``restart="continue"``: at the next terrain
-    row, in the lane the ego was heading for, as the grid agent drives on after a collision;
-    ``restart="fresh"``: row 0 and a random lane), until ``steps`` decisions are spent, so
-    rates are per step as on the grid. Episodes the backend ends without a crash restart the
-    same way.
-
-    ``terrain`` (N, L); ``policy.table`` (C, L, R, 3) with R dividing N. Returns
-    :class:`Records` with every field of shape (steps, 1).
-    """
-    terrain = np.asarray(terrain, dtype=np.float64)
-    N, L = terrain.shape
-    D = int(region_length)
-    space = car_space(L, D)
-    if policy.table.shape[0] != space.size or policy.lanes != L or N % policy.period:
-        raise ValueError(f"policy {policy.name!r} table {policy.table.shape} does not fit a road "
-                         f"of {N} rows x {L} lanes with region length {D}")
-    if restart not in ("continue", "fresh"):
-        raise ValueError("restart must be 'continue' or 'fresh'")
-    rng = np.random.default_rng(seed)
-    # the backend's own randomness (start lane, arrivals) gets an independent child seed
-    env_seed = int(np.random.default_rng([seed, 1]).integers(2**31 - 1))
-    next_lane = next_lane_map(L)
-    rec = {k: np.empty((steps, 1), dtype=dt) for k, dt in _RECORD_DTYPES}
-    obs = backend.reset(seed=env_seed)
-    iterator = range(steps)
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(iterator, desc="drive", unit="step", leave=False)
-    for t in iterator:
-        lane, row = int(obs.lane), int(obs.row) % N
-        config = to_config(space, obs.cars, obs.dx)
-        action = policy_action(policy, config, lane, row, rng)
-        new_lane = int(next_lane[lane, action])
-        obs, collided, done = backend.step(action)
-        rec["lane"][t, 0] = new_lane
-        rec["prev_lane"][t, 0] = lane
-        rec["row"][t, 0] = row
-        rec["config"][t, 0] = config
-        rec["action"][t, 0] = action
-        rec["terrain"][t, 0] = terrain[row, new_lane]
-        rec["collision"][t, 0] = bool(collided)
-        rec["region"][t, 0] = row // D
-        if done and t + 1 < steps:
-            if restart == "continue":
-                obs = backend.reset(seed=None, start_row=(row + 1) % N, start_lane=new_lane)
-            else:
-                obs = backend.reset(seed=None)
-    return Records(**rec)
-
-
-def episode_features(drive_one, lanes: int, terrain: np.ndarray, episodes: int, seed: int,
-                     gamma: float = GAMMA, progress: bool = False,
-                     desc: str = "episodes") -> np.ndarray:
-    """Discounted feature sums of ``episodes`` drives, shape (episodes, L + 1) (thesis 4.2.1):
-    the Monte Carlo ``mu`` is its mean over episodes. ``drive_one(seed) -> Records`` drives one
-    episode from a fresh reset; each episode's seed is drawn from ``seed``, so every backend's
-    demonstrations are seeded alike."""
-    seeds = np.random.default_rng(seed).integers(0, 2**31 - 1, size=int(episodes))
-    out = np.empty((int(episodes), lanes + 1))
-    iterator = range(int(episodes))
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(iterator, desc=desc, unit="episode", leave=False)
-    for e in iterator:
-        out[e] = records_features(drive_one(int(seeds[e])), terrain, gamma)[0]
-    return out
-
-
-def records_features(records: Records, terrain: np.ndarray | None = None,
-                     gamma: float = GAMMA) -> np.ndarray:
-    """Discounted feature sums ``sum_t gamma^t phi_t`` (thesis 4.2.1) of recorded drives.
-
-    ``records`` fields of shape (T, E); returns (E, k), k = L + 1, in
-    :func:`lanegame.grid.feature_names` order: feature j < L adds the step's terrain value
-    when the step ends in lane j, feature L adds -1 on a collision and +0.5 otherwise. The
-    discount runs over the whole drive (collisions do not restart it, as on the grid).
-    ``terrain`` (N, L) is used to recompute the terrain values from ``row`` and ``lane``
-    (when None the recorded ``terrain`` field is used); L is taken from it, else from the
-    recorded lanes' maximum (pass ``terrain`` when some lane is never visited).
-    """
-    lane = np.asarray(records.lane, dtype=np.int64)
-    T, E = lane.shape
-    if terrain is not None:
-        terrain = np.asarray(terrain, dtype=np.float64)
-        L = terrain.shape[1]
-        tv = terrain[np.asarray(records.row) % terrain.shape[0], lane]
-    else:
-        L = int(lane.max()) + 1
-        tv = np.asarray(records.terrain, dtype=np.float64)
-    disc = gamma ** np.arange(T, dtype=np.float64)  # (T,)
-    mu = np.zeros((E, L + 1))
-    onehot = lane[..., None] == np.arange(L)  # (T, E, L)
-    mu[:, :L] = np.einsum("t,te,tel->el", disc, tv, onehot)
-    coll = np.where(np.asarray(records.collision, dtype=bool), COLLISION_VALUE,
-                    NO_COLLISION_VALUE)
-    mu[:, L] = disc @ coll
-    return mu
-
-
-def step_features(lane: int, terrain_value: float, collided: bool, lanes: int) -> np.ndarray:
-    """One step's feature vector phi (k,) (thesis 4.2.1): the terrain value in the slot of
-    the lane the step ends in, and -1 / +0.5 for collision / none."""
-    phi = np.zeros(lanes + 1)
-    phi[lane] = terrain_value
-    phi[lanes] = COLLISION_VALUE if collided else NO_COLLISION_VALUE
-    return phi
-
