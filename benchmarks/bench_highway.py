@@ -65,7 +65,7 @@ class _Timer:
 
 def adapter_run(road, steps: int, observation: str, seed: int = 0) -> dict:
     from lanegame.adapters import highway as hw
-    from lanegame.adapters.common import drive
+    from lanegame.adapters.base import drive
     from lanegame.grid import expert_policy
 
     policy = expert_policy(road.terrain, road.region_length)
@@ -75,7 +75,7 @@ def adapter_run(road, steps: int, observation: str, seed: int = 0) -> dict:
     for name in ("_maintain_traffic", "grid_observation", "_info", "_reward"):
         setattr(env, name, lg.wrap(getattr(env, name)))
     env.step = step_t.wrap(env.step)
-    backend = hw.HighwayBackend(env)
+    backend = hw.HighwaySession(env)
     t0 = time.perf_counter()
     rec = drive(backend, policy, road.terrain, road.region_length, steps, seed)
     total = time.perf_counter() - t0

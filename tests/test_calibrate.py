@@ -3,6 +3,7 @@ output and its errors."""
 
 from __future__ import annotations
 
+import importlib
 import json
 import types
 
@@ -70,7 +71,7 @@ def test_estimate_recovers_grid_traffic():
     lanes = rng.choice(3, size=int(arrived.sum()), p=w)
     est = C.estimate(arrived, lanes, 3)
     assert est["spawn_ci95"][0] <= p <= est["spawn_ci95"][1]
-    for wl, (lo, hi) in zip(w, est["lane_weights_ci95"]):
+    for wl, (lo, hi) in zip(w, est["lane_weights_ci95"], strict=True):
         assert lo <= wl <= hi
 
 
@@ -80,8 +81,8 @@ def _fake_backend(monkeypatch, p=0.4):
         arrived = rng.random(steps) < p
         return arrived, rng.integers(0, road.lanes, size=int(arrived.sum()))
 
-    real = C.importlib.import_module
-    monkeypatch.setattr(C.importlib, "import_module", lambda name: types.SimpleNamespace(
+    real = importlib.import_module
+    monkeypatch.setattr(importlib, "import_module", lambda name: types.SimpleNamespace(
         observed_arrivals=observed_arrivals) if name == "lanegame.adapters.highway" else real(
         name))
 
@@ -107,8 +108,8 @@ def test_command_writes_calibration_json(tmp_path, capsys, monkeypatch):
 
 
 def test_missing_observer_is_a_user_error(tmp_path, capsys, monkeypatch):
-    real = C.importlib.import_module
-    monkeypatch.setattr(C.importlib, "import_module", lambda name: types.SimpleNamespace()
+    real = importlib.import_module
+    monkeypatch.setattr(importlib, "import_module", lambda name: types.SimpleNamespace()
                         if name == "lanegame.adapters.highway" else real(name))
     code = cli.main(["calibrate", "--backend", "highway", "R1", "--out", str(tmp_path / "x")])
     err = capsys.readouterr().err.strip().splitlines()

@@ -21,7 +21,7 @@ _COMMANDS = (
     "lanegame.evaluation.evaluate",
     "lanegame.evaluation.reproduce",
     "lanegame.evaluation.basis",
-    "lanegame.evaluation.batch",
+    "lanegame.batch.command",
     "lanegame.evaluation.report",
     "lanegame.evaluation.demo",
     "lanegame.adapters.sumo",

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from lanegame.adapters import highway as hw
-from lanegame.adapters.common import Geometry, records_features
+from lanegame.adapters.base import records_features
+from lanegame.adapters.geometry import Geometry
 from lanegame.grid import (
     RoadModel,
     car_space,

@@ -17,7 +17,7 @@ import pytest
 
 from lanegame import cli
 from lanegame.adapters import sumo as S
-from lanegame.adapters.common import grid_to_sumo_lane, sumo_to_grid_lane
+from lanegame.adapters.geometry import grid_to_sumo_lane, sumo_to_grid_lane
 from lanegame.errors import UserError
 from lanegame.evaluation.calibrate import estimate
 from lanegame.grid.simulator import expert_policy
@@ -225,7 +225,7 @@ def test_collision_depends_on_the_lane_the_step_ends_in(car_lane, action, collid
 
 def test_drive_matches_grid_collision_rule():
     # a random policy on R1: a step collides exactly when the observed row-D car is in the
-    # lane the step ends in (the grid's rule, MODEL.md section 1 step 4)
+    # lane the step ends in (the grid's rule, docs/model.md section 1, step 4)
     road = load_road("R1")
     space = car_space(5, D)
     rec = S.drive_records(road, uniform_policy(5, D, space.size), 400, seed=5)
@@ -255,7 +255,7 @@ def test_demo_features_and_drive_many():
     assert mu.shape == (2, 6)
     seeds = [4, 9]
     many = S.drive_many(road, pol, 60, seeds, workers=2)
-    for s, rec in zip(seeds, many):
+    for s, rec in zip(seeds, many, strict=True):
         np.testing.assert_array_equal(rec.config, S.drive_records(road, pol, 60, s).config)
         np.testing.assert_array_equal(rec.collision, S.drive_records(road, pol, 60, s).collision)
 
@@ -299,7 +299,7 @@ def test_calibration_recovers_spawn_probability():
     est = estimate(arrived, lanes, 5)
     lo, hi = est["spawn_ci95"]
     assert lo <= 0.3 <= hi and hi - lo < 0.08
-    for wl, (lo, hi) in zip(w, est["lane_weights_ci95"]):
+    for wl, (lo, hi) in zip(w, est["lane_weights_ci95"], strict=True):
         assert lo <= wl <= hi
     assert est["lane_weights"][0] > est["lane_weights"][2]  # the skew is seen
 

@@ -19,7 +19,7 @@ import pytest
 
 from lanegame.cli import main
 from lanegame.errors import UserError
-from lanegame.evaluation.batch import METRIC_COLUMNS, BatchConfig, run_batch
+from lanegame.batch import METRIC_COLUMNS, BatchConfig, run_batch
 from lanegame.evaluation.report import (
     _labels,
     build_report,

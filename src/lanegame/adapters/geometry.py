@@ -64,9 +64,9 @@ class Geometry:
     change time constant 0.6 s): with the defaults the row-D car overlaps the ego
     longitudinally from 0.55 s to 1.05 s after the decision, after a dodging ego has left its
     lane and before a returning one re-enters; offsets 4..8 m give the same outcomes, while
-    15 m/s traffic (0.67 s overlap) fails on dodge-and-return at 8 m. Cars are spawned at ``spawn_phase`` (a fraction
-    of a cell) into row 1, so with constant-speed traffic every car sits at that phase of its
-    cell at every decision.
+    15 m/s traffic (0.67 s overlap) fails on dodge-and-return at 8 m. Cars are spawned at
+    ``spawn_phase`` (a fraction of a cell) into row 1, so with constant-speed traffic every
+    car sits at that phase of its cell at every decision.
     """
 
     ego_speed: float = 30.0  # [m/s] ego speed (constant; the ego only changes lanes)
@@ -162,7 +162,7 @@ def discretise(ego_lane: int, ego_x: float, veh_lanes: np.ndarray, veh_xs: np.nd
     ego_x, offset, cell = float(ego_x), float(offset), float(cell_length)
     top = depth * cell
     cars = [0] * lanes
-    for lane, x in zip(lane_list, x_list):
+    for lane, x in zip(lane_list, x_list, strict=True):
         dx = x - ego_x - offset
         if 0.0 <= dx < top and 0 <= lane < lanes:  # NaN fails both comparisons: ignored
             # dx >= 0 keeps row <= depth; max(1, .) guards the far edge, where dx a hair

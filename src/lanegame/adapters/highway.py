@@ -369,8 +369,8 @@ class TerrainHighwayEnv(_HighwayEnvFast):
         lane, tv, crashed = self._step_outcome()
         feats = self._rewards(action)
         return {"features": feats, "lane": lane, "row": self._row, "terrain": tv,
-                "paved": not bool(off_paved(tv)), "crashed": crashed, "speed": float(self.vehicle.speed),
-                "action": action}
+                "paved": not bool(off_paved(tv)), "crashed": crashed,
+                "speed": float(self.vehicle.speed), "action": action}
 
     def _is_terminated(self) -> bool:
         return bool(self.vehicle.crashed)

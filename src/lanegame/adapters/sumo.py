@@ -177,8 +177,8 @@ def _netconvert(nodes: Path, edges: Path, out: Path) -> None:
         binary = Path(sumolib.checkBinary("netconvert"))
     proc = subprocess.run(
         [str(binary), "--node-files", str(nodes), "--edge-files", str(edges),
-         "--no-internal-links", "true", "--no-turnarounds", "true", "--offset.disable-normalization",
-         "true", "--output-file", str(out)],
+         "--no-internal-links", "true", "--no-turnarounds", "true",
+         "--offset.disable-normalization", "true", "--output-file", str(out)],
         check=False, capture_output=True, text=True,
         env={**os.environ, "SUMO_HOME": home})
     if proc.returncode != 0 or not out.exists():
@@ -390,7 +390,7 @@ class SumoSession:
                           np.array(xs, dtype=np.float64), L, D, cell, offset)
         dx = [math.inf] * L
         top = D * cell
-        for lane, x in zip(lanes, xs):
+        for lane, x in zip(lanes, xs, strict=True):
             d = x - offset
             if 0 <= d < top and d < dx[lane]:
                 dx[lane] = d
@@ -444,7 +444,8 @@ class SumoSession:
         self._queued.append(EGO)
         self._spawn(x0)  # inserted in the same step as the ego, which does not move in it
         self._simulation_step()
-        if EGO not in self.traci.vehicle.getIDList():  # pragma: no cover - an empty road always admits the ego
+        # an empty road always admits the ego
+        if EGO not in self.traci.vehicle.getIDList():  # pragma: no cover
             raise RuntimeError("SUMO did not insert the ego")
         t.vehicle.setSpeedMode(EGO, EGO_SPEED_MODE)
         t.vehicle.setLaneChangeMode(EGO, EGO_LANE_CHANGE_MODE)

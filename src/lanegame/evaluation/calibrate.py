@@ -1,6 +1,6 @@
 """``lanegame calibrate --backend sumo|highway ROAD``: the grid's traffic from a simulator's.
 
-The grid's traffic (MODEL.md section 1, step 2) has two parameters: the spawn probability
+The grid's traffic (docs/model.md section 1, step 2) has two parameters: the spawn probability
 ``p`` (each step, one car appears in window row 1 with probability p) and the lane
 distribution ``w`` (L,) of a new car. A simulator's traffic is observed at the far edge of the
 window over ``T`` steps (``observed_arrivals`` of the backend adapter): ``arrived[t]`` is
@@ -21,12 +21,12 @@ Output: ``DIR/calibration.json`` with ``backend``, ``road``, ``roads``, ``steps`
 (L,), ``lane_weights_ci95`` (L x [lo, hi]), ``arrival_steps`` k, ``arrivals`` n,
 ``lane_counts`` (L,), ``method`` and the road's configured traffic (``configured``), plus
 ``DIR/manifest.json``. ``lanegame evaluate --calibrated FILE`` runs the grid with
-``spawn_probability`` and ``lane_weights`` from this file.
+``spawn_probability`` and ``lane_weights`` from this file (:func:`calibrated_road`, which
+``lanegame batch``'s ``grid-calibrated`` rows use too).
 """
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 import time
@@ -35,15 +35,18 @@ from pathlib import Path
 
 import numpy as np
 
+from ..adapters.registry import backend_names, get_backend
 from ..errors import UserError
+from ..road import Road
 from ..runio import atomic_write_text, prepare_output_dir, write_manifest
-from ..scenarios import Road, resolve_roads
+from ..scenarios import resolve_roads
 
-__all__ = ["CalibrateConfig", "batch_calibrate", "calibrate", "estimate", "register",
-           "wilson_interval"]
+__all__ = ["CalibrateConfig", "batch_calibrate", "calibrate", "calibrated_road", "estimate",
+           "load_calibration", "register", "wilson_interval"]
 
 Z95 = 1.959963984540054
-BACKENDS = ("sumo", "highway")
+#: The simulators whose traffic can be observed (registry capability ``arrivals``).
+BACKENDS = backend_names("arrivals")
 
 
 def wilson_interval(k: float, n: float, z: float = Z95) -> tuple[float, float]:
@@ -74,10 +77,8 @@ def estimate(arrived: np.ndarray, lanes: np.ndarray, n_lanes: int) -> dict:
     k = int(arrived.sum())
     counts = np.bincount(lanes, minlength=n_lanes)
     n = int(counts.sum())
-    if n == 0:
-        weights = np.full(n_lanes, 1.0 / n_lanes)  # no information: the uniform prior's mode
-    else:
-        weights = counts / n
+    # no arrival, no information: the uniform prior's mode
+    weights = np.full(n_lanes, 1.0 / n_lanes) if n == 0 else counts / n
     return {
         "spawn_probability": k / T,
         "spawn_ci95": list(wilson_interval(k, T)),
@@ -102,10 +103,7 @@ class CalibrateConfig:
 def _observer(backend: str):
     if backend not in BACKENDS:
         raise UserError(f"--backend: {backend!r}: expected one of {', '.join(BACKENDS)}")
-    try:
-        module = importlib.import_module(f"lanegame.adapters.{backend}")
-    except ImportError as exc:
-        raise UserError(f"--backend {backend}: its adapter cannot be imported ({exc})") from None
+    module = get_backend(backend, "--backend", "arrivals").load(f"--backend {backend}")
     fn = getattr(module, "observed_arrivals", None)
     if fn is None:
         raise UserError(f"--backend {backend}: the adapter has no observed_arrivals() yet; "
@@ -129,7 +127,7 @@ def calibrate(roads: list[Road], config: CalibrateConfig, progress: bool = True)
     seeds = np.random.SeedSequence(int(config.seed)).generate_state(
         len(roads) * config.episodes) % (2**31 - 1)
     jobs = [(road, int(s)) for road, s in zip(
-        [r for r in roads for _ in range(config.episodes)], seeds)]
+        [r for r in roads for _ in range(config.episodes)], seeds, strict=True)]
     iterator = jobs
     if progress:
         from tqdm import tqdm
@@ -158,6 +156,39 @@ def calibrate(roads: list[Road], config: CalibrateConfig, progress: bool = True)
     return out
 
 
+def load_calibration(path, option: str = "--calibrated") -> tuple[float, np.ndarray]:
+    """``spawn_probability`` and ``lane_weights`` (L,) of a ``lanegame calibrate`` result
+    (``calibration.json``); anything else is a :class:`UserError` naming the file."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise UserError(f"{p}: {option}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise UserError(f"{p}: {option}: not a JSON file ({exc})") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{p}: {option}: expected a JSON object")
+    sp = data.get("spawn_probability")
+    if isinstance(sp, bool) or not isinstance(sp, (int, float)) or not 0 <= sp <= 1:
+        raise UserError(f"{p}: spawn_probability: expected a number in [0, 1], got {sp!r}")
+    w = data.get("lane_weights")
+    if (not isinstance(w, list) or not w or any(isinstance(v, bool) or not isinstance(
+            v, (int, float)) or v < 0 or not math.isfinite(v) for v in w) or sum(w) <= 0):
+        raise UserError(f"{p}: lane_weights: expected a list of non-negative numbers, "
+                        f"not all zero, got {w!r}")
+    return float(sp), np.asarray(w, dtype=float)
+
+
+def calibrated_road(road: Road, path, option: str = "--calibrated") -> Road:
+    """``road`` with the traffic of the calibration file ``path`` (spawn probability and lane
+    weights; the road normalises the weights); the file's lane count must be the road's."""
+    sp, w = load_calibration(path, option)
+    if w.shape != (road.lanes,):
+        raise UserError(f"{path}: lane_weights: {w.size} weights for road {road.name} "
+                        f"with {road.lanes} lanes")
+    return road.with_traffic(sp, w)
+
+
 def _table(result: dict) -> str:
     lo, hi = result["spawn_ci95"]
     lines = [f"{'parameter':<18}{'estimate':>10}{'95% CI':>20}{'configured':>12}",
@@ -165,7 +196,8 @@ def _table(result: dict) -> str:
               f"{f'[{lo:.4f}, {hi:.4f}]':>20}"
               f"{result['configured']['spawn_probability']:>12.4f}")]
     for j, (w, (lo, hi), c) in enumerate(zip(result["lane_weights"], result["lane_weights_ci95"],
-                                             result["configured"]["lane_weights"])):
+                                             result["configured"]["lane_weights"],
+                                             strict=True)):
         lines.append(f"{f'lane {j + 1} weight':<18}{w:>10.4f}{f'[{lo:.4f}, {hi:.4f}]':>20}"
                      f"{c:>12.4f}")
     lines.append(f"{result['arrivals']} arrivals in {result['observed_steps']} steps "

@@ -1,6 +1,7 @@
 """SUMO ``.net.xml`` road networks read as grid roads: pure XML, no simulator import.
 
-**Network format** (written by ``lanegame sumo-net``, :func:`lanegame.adapters.sumo.write_road_net`).
+**Network format** (written by ``lanegame sumo-net``,
+:func:`lanegame.adapters.sumo.write_road_net`).
 A road is a straight SUMO network of one edge per terrain row, in driving order:
 
 - edge ``row<i>`` (i = 1..N) runs from node ``n<i-1>`` to node ``n<i>`` and has the road's

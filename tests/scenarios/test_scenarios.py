@@ -264,5 +264,6 @@ def test_bad_suite_file(text, pattern, tmp_path):
 
 
 def test_unknown_suite_name():
-    with pytest.raises(UserError, match=r"paper: unknown suite \(built-in suites: basis, compare, thesis"):
+    with pytest.raises(UserError,
+                       match=r"paper: unknown suite \(built-in suites: basis, compare, thesis"):
         load_suite("paper")

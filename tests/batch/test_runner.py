@@ -1,5 +1,5 @@
-"""lanegame batch: suite [batch] validation, planning, the local runner, retries, resume after
-kill -9, --quick, and the Dask LocalCluster executor."""
+"""lanegame batch runner: the local runner, retries, resume after kill -9, --quick, the Dask
+LocalCluster executor, baseline on SUMO with a calibrated grid, and kind evaluate end to end."""
 
 from __future__ import annotations
 
@@ -7,202 +7,19 @@ import os
 import signal
 import sqlite3
 import subprocess
-import sys
 import textwrap
 import time
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from batch_helpers import EXPERT, PY, ledger_rows, write_suite
 
+from lanegame.batch import METRIC_COLUMNS, BatchConfig, run_batch
 from lanegame.cli import main
 from lanegame.errors import UserError
-from lanegame.evaluation.batch import (
-    METRIC_COLUMNS,
-    BatchConfig,
-    TaskSpec,
-    drive_metrics,
-    plan_tasks,
-    run_batch,
-    run_task,
-)
-from lanegame.grid import RoadModel, expert_policy
-from lanegame.scenarios import load_road, load_suite
-
-PY = sys.executable
-
-
-def write_suite(tmp_path: Path, batch: str, roads: str = '["R1", "R2"]',
-                name: str = "s.toml") -> Path:
-    path = tmp_path / name
-    path.write_text(f'name = "t"\nbasis = ["R1", "R2"]\nroads = {roads}\n'
-                    + textwrap.dedent(batch))
-    return path
-
-
-EXPERT = """
-[batch]
-kind = "grid-expert"
-backends = ["grid"]
-seeds = [0, 1]
-[batch.settings]
-steps = 120
-replicates = 3
-[batch.quick]
-steps = 20
-replicates = 2
-"""
-
-
-def ledger_rows(out: Path) -> list[tuple]:
-    db = sqlite3.connect(out / "ledger.sqlite")
-    try:
-        return db.execute("SELECT id, state, attempts, error FROM tasks ORDER BY position"
-                          ).fetchall()
-    finally:
-        db.close()
-
-
-# ----------------------------------------------------------------------------------------------
-# validation
-
-
-@pytest.mark.parametrize("batch, message", [
-    ("[batch]\nbackends = ['grid']\n", r"batch\.kind: missing key"),
-    ("[batch]\nkind = 'grid-expert'\n", r"batch\.backends: missing key"),
-    ("[batch]\nkind = 'grid-expert'\nbackends = ['grid']\nworkers = 2\n",
-     r"batch\.workers: unknown key"),
-    ("[batch]\nkind = 'grid-expert'\nbackends = []\n", r"batch\.backends: expected a non-empty"),
-    ("[batch]\nkind = 'grid-expert'\nbackends = ['grid', 'grid']\n",
-     r"batch\.backends: repeated"),
-    ("[batch]\nkind = 'grid-expert'\nbackends = ['grid']\nseeds = [-1]\n",
-     r"batch\.seeds: entry 1: -1 is not a non-negative integer"),
-    ("[batch]\nkind = 'grid-expert'\nbackends = ['grid']\nseeds = [1.5]\n",
-     r"batch\.seeds: entry 1"),
-    ("[batch]\nkind = 'grid-expert'\nbackends = ['grid']\n[batch.settings]\nsteps = {a = 1}\n",
-     r"batch\.settings\.steps: expected a string, number or boolean"),
-    ("[batch]\nkind = 'grid-expert'\nbackends = ['grid']\n[batch.quick]\nsteps = []\n",
-     r"batch\.quick\.steps: empty list"),
-    ("batch = 3\n", r"batch: expected a table"),
-])
-def test_suite_batch_structure_errors(tmp_path, batch, message):
-    path = write_suite(tmp_path, batch)
-    with pytest.raises(UserError, match=rf"^{path}: {message}"):
-        load_suite(str(path))
-
-
-@pytest.mark.parametrize("batch, message", [
-    ("[batch]\nkind = 'train'\nbackends = ['grid']\n", r"batch\.kind: unknown task kind 'train'"),
-    ("[batch]\nkind = 'evaluate'\nbackends = ['carla']\nlearners = ['mwal']\n",
-     r"batch\.backends: entry 1: unknown backend 'carla'"),
-    ("[batch]\nkind = 'evaluate'\nbackends = ['grid']\n", r"batch\.learners: missing key"),
-    ("[batch]\nkind = 'evaluate'\nbackends = ['grid-calibrated']\nlearners = ['mwal']\n",
-     r"batch\.calibrate: missing key"),
-    (("[batch]\nkind = 'evaluate'\nbackends = ['grid']\nlearners = ['mwal']\n"
-     "calibrate = ['sumo']\n"), r"batch\.calibrate: given but"),
-    (("[batch]\nkind = 'evaluate'\nbackends = ['grid', 'grid-calibrated']\n"
-     "learners = ['mwal']\ncalibrate = ['grid']\n"), r"batch\.calibrate: entry 1: unknown"),
-    ("[batch]\nkind = 'grid-expert'\nbackends = ['sumo']\n",
-     r"batch\.backends: kind grid-expert"),
-])
-def test_suite_batch_semantic_errors(tmp_path, batch, message):
-    path = write_suite(tmp_path, batch)
-    with pytest.raises(UserError, match=rf"^{path}: {message}"):
-        plan_tasks(load_suite(str(path)))
-
-
-def test_cli_error_is_one_line_and_writes_nothing(tmp_path, capsys):
-    path = write_suite(tmp_path, "[batch]\nkind = 'grid-expert'\nbackends = ['grid']\nx = 1\n")
-    out = tmp_path / "out"
-    assert main(["batch", str(path), "--out", str(out)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "batch.x: unknown key" in err[0]
-    assert not out.exists()
-
-
-def test_suite_without_batch_is_refused(tmp_path):
-    with pytest.raises(UserError, match=r"^builtin:basis: batch: missing table"):
-        plan_tasks(load_suite("basis"))
-
-
-def test_shipped_suites_plan():
-    thesis = plan_tasks(load_suite("thesis"))
-    basis = [t for t in thesis if t.kind == "basis"]
-    # each primitive learned once (one task per basis road), shared by all 11 roads
-    assert [t.road for t in basis] == [f"R{i}" for i in range(1, 9)]
-    composes = {t.road: t for t in thesis if t.kind == "compose"}
-    assert all(t.depends == tuple(b.id for b in basis) for t in composes.values())
-    evals = [t for t in thesis if t.kind == "evaluate"]
-    # each road composed once; its evaluation on each backend reads that composite
-    assert len(evals) == 11 and all(t.depends == (composes[t.road].id,) for t in evals)
-    compare = plan_tasks(load_suite("compare"), quick=True)
-    cal = [t for t in compare if t.kind == "calibrate"]
-    assert sorted(t.backend for t in cal) == ["highway", "sumo"]
-    grid_cal = [t for t in compare if t.backend == "grid-calibrated"]
-    assert {t.calibrated_on for t in grid_cal} == {"highway", "sumo"} and len(grid_cal) == 22
-    for t in grid_cal:  # each calibrated row reads its simulator's calibration
-        assert any(d.startswith(f"calibrate-{t.calibrated_on}-") for d in t.depends)
-    # dependencies come before the tasks that read them
-    seen = set()
-    for t in compare:
-        assert set(t.depends) <= seen
-        seen.add(t.id)
-    assert len({t.id for t in compare}) == len(compare)
-
-
-def test_settings_sweep_and_quick(tmp_path):
-    path = write_suite(tmp_path, EXPERT.replace("steps = 120", "steps = [120, 60]"))
-    suite = load_suite(str(path))
-    tasks = plan_tasks(suite)
-    assert len(tasks) == 2 * 2 * 2  # roads x seeds x steps
-    assert sorted({t.setting("steps") for t in tasks}) == [60, 120]
-    quick = plan_tasks(suite, quick=True)
-    assert len(quick) == 4 and {t.setting("steps") for t in quick} == {20}
-    assert {t.setting("replicates") for t in quick} == {2}
-
-
-def test_spec_roundtrip_and_stable_id():
-    spec = TaskSpec("grid-expert", "R1", "grid", "expert", 3, (("steps", 10),), depends=("a",))
-    again = TaskSpec.from_json(spec.to_json())
-    assert again == spec and again.id == spec.id
-    assert spec.id != TaskSpec("grid-expert", "R1", "grid", "expert", 4, (("steps", 10),)).id
-
-
-# ----------------------------------------------------------------------------------------------
-# tasks and metrics
-
-
-def test_drive_metrics_match_exact_rates():
-    """Monte Carlo rates of the expert on R2 agree with the road model's exact long-run rates
-    within a few CI half-widths (the drive starts in a random lane, so the first steps bias
-    it a little; 2,000 steps make that negligible)."""
-    road = load_road("R2")
-    pi = expert_policy(road.terrain, road.region_length)
-    row = drive_metrics(road, pi, 2000, 8, np.random.default_rng(0))
-    exact = RoadModel.from_road(road).long_run_rates(pi)
-    assert set(row) == set(METRIC_COLUMNS)
-    assert row["exact_off_paved_rate"] == pytest.approx(exact["off_paved"])
-    assert abs(row["collision_rate"] - exact["collisions"]) < 4 * row["collision_ci95"] + 1e-3
-    assert abs(row["off_paved_rate"] - exact["off_paved"]) < 4 * row["off_paved_ci95"] + 2e-3
-    # reward = terrain + collision feature, so on R2 (+0.5 paved, -1 unpaved) it is
-    # 0.5 - 1.5 * off_paved + 0.5 - 1.5 * collisions
-    expect = 1.0 - 1.5 * row["off_paved_rate"] - 1.5 * row["collision_rate"]
-    assert row["reward_per_step"] == pytest.approx(expect)
-
-
-def test_run_task_is_deterministic_and_atomic(tmp_path):
-    spec = TaskSpec("grid-expert", "R2", "grid", "expert", 0, (("replicates", 2), ("steps", 50)))
-    a = run_task(spec, tmp_path / "a")
-    b = run_task(spec, tmp_path / "b")
-    assert a.read_bytes() == b.read_bytes()
-    df = pd.read_csv(a)
-    assert list(df["policy"]) == ["expert", "random"] and list(df.columns) == list(METRIC_COLUMNS)
-    assert not [p for p in a.parent.iterdir() if p.name.endswith(".tmp")]
-
-
-# ----------------------------------------------------------------------------------------------
-# the runner
+from lanegame.grid import RoadModel
+from lanegame.scenarios import load_road
 
 
 def test_local_runner(tmp_path):
@@ -418,7 +235,7 @@ def test_evaluate_kind_end_to_end(tmp_path):
 
     cfg_ev = ev.EvaluateConfig(composition=CompositionConfig(iterations=10))
     assert ev.composite_policies(load_road("road1"), bdir, cfg_ev, work, False)[-1] is True
-    for road, r in zip(roads, ref):
+    for road, r in zip(roads, ref, strict=True):
         ours = Policy.load(bdir / "policies" / f"{road.name}.npz")
         # equal up to rounding (BLAS summation order may differ between processes)
         np.testing.assert_allclose(ours.table, r["policies"]["mwal"][0], rtol=1e-9, atol=1e-12)

@@ -1,25 +1,22 @@
-"""adapters.common: discretiser, conflict mapping, lane maps, arrivals, drive loop, features."""
+"""adapters.geometry: the continuous road as the grid (metres -> rows and cells), the
+discretiser, conflict mapping, lane maps and the arrival process."""
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from lanegame.adapters.common import (
+from lanegame.adapters.geometry import (
     ArrivalProcess,
     Geometry,
-    GridObservation,
     discretise,
-    drive,
     grid_to_highway_lane,
     grid_to_sumo_lane,
     highway_to_grid_lane,
-    records_features,
     resolve_conflicts,
     sumo_to_grid_lane,
     to_config,
 )
-from lanegame.grid import car_space, expert_policy, simulate_road, uniform_policy
-from lanegame.scenarios import load_road
+from lanegame.grid import car_space
 
 L, D, C = 5, 5, 15.0
 
@@ -102,76 +99,6 @@ def test_arrival_process_statistics():
     d2 = np.array([proc.draw(rng, free) for _ in range(2000)])
     assert set(d2[d2 >= 0].tolist()) <= {0, 2}
     assert all(proc.draw(rng, np.zeros(5, bool)) == -1 for _ in range(50))
-
-
-class GridBackend:
-    """A toy backend that replays the grid's own dynamics: drive() through it must match
-    the grid simulator's rates (and rates per step are what drive() promises)."""
-
-    def __init__(self, road, crash_ends=True):
-        self.road, self.crash_ends = road, crash_ends
-        self.rng = None
-
-    def reset(self, seed=None, start_row=0, start_lane=None):
-        if seed is not None:
-            self.rng = np.random.default_rng(seed)
-        self.row = start_row
-        self.lane = int(self.rng.integers(L)) if start_lane is None else start_lane
-        self.traffic = np.full(D, -1)
-        self.resets = getattr(self, "resets", 0) + 1
-        return self._obs()
-
-    def _obs(self):
-        self.traffic[1:] = self.traffic[:-1].copy()
-        self.traffic[0] = int(self.rng.integers(L)) if self.rng.random() < 0.5 else -1
-        cars = np.zeros(L, dtype=np.int64)
-        for r in range(D):
-            if self.traffic[r] >= 0:
-                cars[self.traffic[r]] = r + 1
-        self.cars = cars
-        return GridObservation(self.lane, self.row, cars)
-
-    def step(self, a):
-        self.lane = int(np.clip(self.lane + a - 1, 0, L - 1))
-        collided = bool(self.cars[self.lane] == D)
-        self.row = (self.row + 1) % self.road.rows
-        return self._obs(), collided, collided and self.crash_ends
-
-
-def test_drive_counts_collisions_and_spends_all_steps():
-    road = load_road("R1")
-    pol = uniform_policy(L, D, car_space(L, D).size)
-    be = GridBackend(road)
-    rec = drive(be, pol, road.terrain, D, 3000, seed=5)
-    assert rec.lane.shape == (3000, 1)
-    n_coll = int(rec.collision.sum())
-    assert n_coll > 0 and be.resets == 1 + n_coll  # each crash restarts, steps all spent
-    # random policy on the grid collides with probability 0.1 per step (p/L * ...)
-    grid = simulate_road(road, pol, 1, 3000, np.random.default_rng(0), record=True)
-    p_grid = grid.records.collision.mean()
-    se = np.sqrt(p_grid * (1 - p_grid) / 3000)
-    assert abs(rec.collision.mean() - p_grid) < 5 * se + 0.01
-    # lanes follow the actions and the edges clamp
-    assert np.array_equal(rec.lane[:, 0], np.clip(rec.prev_lane[:, 0] + rec.action[:, 0] - 1, 0,
-                                                  L - 1))
-
-
-def test_drive_deterministic():
-    road = load_road("R3")
-    pol = expert_policy(road.terrain, D)
-    r1 = drive(GridBackend(road), pol, road.terrain, D, 200, seed=9)
-    r2 = drive(GridBackend(road), pol, road.terrain, D, 200, seed=9)
-    for f in r1.__dataclass_fields__:
-        assert np.array_equal(getattr(r1, f), getattr(r2, f))
-
-
-def test_records_features_match_grid_simulator():
-    road = load_road("R3")
-    pol = expert_policy(road.terrain, D)
-    d = simulate_road(road, pol, 3, 300, np.random.default_rng(1), record=True)
-    mu = records_features(d.records, road.terrain, 0.99)
-    np.testing.assert_allclose(mu, d.features, atol=1e-9)
-    np.testing.assert_allclose(records_features(d.records, None, 0.99), d.features, atol=1e-5)
 
 
 def _discretise_numpy(ego_lane, ego_x, veh_lanes, veh_xs, lanes, depth, cell_length,

@@ -1,0 +1,53 @@
+"""``lanegame batch``: the command line of the batch engine (parse, run, report)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from . import __doc__ as _package_doc
+from .ledger import LEDGER
+from .runner import BatchConfig, run_batch
+
+__all__ = ["register", "run"]
+
+
+def _help() -> str:
+    """The package docstring without its first paragraph (the usage line)."""
+    return (_package_doc or "").split("\n\n", 1)[1]
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "batch", help="run a suite's batch of tasks (local processes or Dask)",
+        description=_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("suite", metavar="SUITE", help="built-in suite name (thesis, compare) or a "
+                                                  "suite .toml file with a [batch] table")
+    p.add_argument("--out", required=True, metavar="DIR", help="run directory")
+    p.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="worker processes (default 1)")
+    p.add_argument("--executor", choices=("local", "dask"), default="local",
+                   help="local process pool (default) or a Dask distributed cluster")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="Dask scheduler, e.g. tcp://host:8786 (default: a LocalCluster)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the interrupted run in DIR, skipping finished tasks")
+    p.add_argument("--quick", action="store_true",
+                   help="small budget from the suite's [batch.quick] table (CI, first look)")
+    p.add_argument("--retries", type=int, default=2, metavar="K",
+                   help="retry a failing task up to K times (default 2)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    config = BatchConfig(args.suite, args.out, args.workers, args.executor, args.scheduler,
+                         args.resume, args.quick, args.retries)
+    result = run_batch(config)
+    print(f"{result.done} task(s) done, {result.failed} failed; {len(result.table)} row(s) in "
+          f"{result.out / 'metrics.csv'} and metrics.parquet")
+    if result.failed:
+        print(f"failed tasks and their errors: {result.out / LEDGER} (table tasks)",
+              file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,250 @@
+"""Running a batch: plan, ledger, executor and the combined table (``lanegame batch``).
+
+:func:`run_batch` plans the suite's tasks (:mod:`lanegame.batch.plan`), records them in the
+ledger (:mod:`lanegame.batch.ledger`), submits every task whose dependencies are done to the
+executor (:mod:`lanegame.batch.executors`), retries failures, and finally writes
+``metrics.csv``/``metrics.parquet`` (all rows in plan order) and ``manifest.json``. Behaviour
+on failure, resume and kill: :mod:`lanegame.batch`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from ..errors import UserError
+from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
+from ..scenarios import Suite, load_road, load_suite
+from .executors import DaskExecutor, LocalExecutor
+from .ledger import LEDGER, Ledger
+from .plan import batch_settings, plan_tasks
+from .tasks import METRIC_COLUMNS, TaskSpec, get_kind
+
+__all__ = ["TASK_COLUMNS", "BatchConfig", "BatchResult", "combine", "run_batch"]
+
+#: Columns every batch row adds after :data:`METRIC_COLUMNS`, before the settings.
+TASK_COLUMNS = ("task", "kind", "learner", "seed", "calibrated_on")
+
+
+@dataclass(frozen=True)
+class BatchConfig:
+    """``lanegame batch`` options (saved in the run's ``manifest.json``)."""
+
+    suite: str                    # suite name or file
+    out: str                      # run directory
+    workers: int = 1              # worker processes
+    executor: str = "local"       # local | dask
+    scheduler: str | None = None  # dask scheduler address (tcp://host:8786)
+    resume: bool = False          # continue the run in ``out``
+    quick: bool = False           # the suite's [batch.quick] budget
+    retries: int = 2              # extra attempts of a failing task
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """A finished (or partly failed) run: its directory, task counts and the combined table
+    (the rows of ``metrics.csv``)."""
+
+    out: Path
+    done: int
+    failed: int
+    table: pd.DataFrame
+
+
+_RUN_MARKERS = (LEDGER, "metrics.csv", "metrics.parquet", "manifest.json", "tasks")
+
+
+def _fingerprint(suite: Suite, quick: bool, specs: list[TaskSpec]) -> str:
+    ids = "\n".join(s.id for s in specs)
+    return json.dumps({"suite": suite.name, "quick": quick,
+                       "tasks": hashlib.sha1(ids.encode()).hexdigest()})
+
+
+def _one_line(exc: BaseException) -> str:
+    text = f"{type(exc).__name__}: {exc}".strip()
+    return " ".join(text.split())[:500]
+
+
+def combine(out: Path, specs: list[TaskSpec], ledger: Ledger) -> pd.DataFrame:
+    """All done tasks' rows, in plan order: :data:`METRIC_COLUMNS`, :data:`TASK_COLUMNS`, then
+    the settings columns (sorted)."""
+    by_id = {s.id: s for s in specs}
+    frames = []
+    setting_names: set[str] = set()
+    for row in ledger.rows():
+        spec = by_id.get(row["id"])
+        if spec is None or row["state"] != "done" or not get_kind(spec.kind).rows:
+            continue
+        df = pd.read_csv(out / row["result"])
+        extra = {"task": spec.id, "kind": spec.kind, "learner": spec.learner,
+                 "seed": spec.seed, "calibrated_on": spec.calibrated_on}
+        for name, value in spec.settings:
+            if name not in METRIC_COLUMNS:
+                extra[name] = value
+                setting_names.add(name)
+        for k, v in extra.items():
+            df[k] = v
+        frames.append(df)
+    columns = list(METRIC_COLUMNS) + list(TASK_COLUMNS) + sorted(setting_names)
+    if not frames:
+        return pd.DataFrame(columns=columns)
+    table = pd.concat(frames, ignore_index=True)
+    for c in columns:
+        if c not in table:
+            table[c] = None
+    table["calibrated_on"] = table["calibrated_on"].fillna("").astype(str)
+    return table[columns]
+
+
+def run_batch(config: BatchConfig, progress: bool = True) -> BatchResult:
+    """Run (or resume) a suite's batch into ``config.out``; see the module docstring."""
+    started = time.time()
+    if config.workers < 1:
+        raise UserError(f"--workers: {config.workers}: need at least 1")
+    if config.retries < 0:
+        raise UserError(f"--retries: {config.retries}: need 0 or more")
+    if config.executor not in ("local", "dask"):
+        raise UserError(f"--executor: {config.executor!r}: expected local or dask")
+    if config.scheduler and config.executor != "dask":
+        raise UserError("--scheduler: only with --executor dask")
+    suite = load_suite(config.suite)
+    specs = plan_tasks(suite, config.quick)
+    for road in suite.roads:  # validate the roads before anything is written
+        load_road(road)
+    out_path = Path(config.out)
+    if out_path.is_dir() and not config.resume:
+        held = [m for m in _RUN_MARKERS if (out_path / m).exists()]
+        if held:
+            raise UserError(f"{out_path}: --out: holds a previous run ({held[0]}); use --resume "
+                            f"to continue it, or choose another directory")
+    # start (or reach) the workers before writing anything: a cluster that cannot be reached
+    # leaves no half-made run directory behind
+    executor = (LocalExecutor(config.workers) if config.executor == "local"
+                else DaskExecutor(config.workers, config.scheduler))
+    try:
+        out = prepare_output_dir(out_path, "--out").resolve()
+    except BaseException:
+        executor.close(wait=False)
+        raise
+    fingerprint = _fingerprint(suite, config.quick, specs)
+    ledger = Ledger(out / LEDGER)
+    try:
+        previous = ledger.get_meta("plan")
+        if previous is not None and previous != fingerprint:
+            raise UserError(f"{out}: --resume: this run was started with another suite or "
+                            f"budget ({json.loads(previous)['suite']}, quick="
+                            f"{json.loads(previous)['quick']}); choose another directory")
+        if previous is None:
+            ledger.add_tasks(specs)  # idempotent, so a kill between these two lines is harmless
+            ledger.set_meta("plan", fingerprint)
+        return _run(config, suite, specs, out, ledger, executor, started, progress)
+    finally:
+        ledger.close()
+        executor.close(wait=False)  # already closed by _run unless it never started
+
+
+def _run(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out: Path, ledger: Ledger,
+         executor, started: float, progress: bool) -> BatchResult:
+    from tqdm import tqdm
+
+    by_id = {s.id: s for s in specs}
+    # a resumed run: tasks left running are run again; a done task whose file is gone too
+    for row in ledger.rows():
+        if row["state"] == "running" or (
+                row["state"] == "done" and not (out / (row["result"] or "")).is_file()):
+            ledger.mark(row["id"], "pending")
+    states = {r["id"]: r["state"] for r in ledger.rows()}
+    # failed tasks of an earlier attempt get a fresh set of retries on --resume
+    for tid, st in states.items():
+        if st == "failed":
+            ledger.mark(tid, "pending", attempts=0, error=None)
+            states[tid] = "pending"
+    tries = {tid: 0 for tid in states}  # attempts in this session (a kill is not an attempt)
+    n_done_before = sum(st == "done" for st in states.values())
+    bar = tqdm(total=len(specs), initial=n_done_before, unit="task", desc=f"batch {suite.name}",
+               disable=not progress, file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
+    running: dict[Any, str] = {}
+    out_str = str(out)
+    finished = False
+    try:
+        while True:
+            # dependencies: a failed dependency fails its dependents; submit the ready ones
+            changed = True
+            while changed:
+                changed = False
+                for tid, st in states.items():
+                    if st != "pending":
+                        continue
+                    deps = by_id[tid].depends
+                    bad = [d for d in deps if states[d] == "failed"]
+                    if bad:
+                        ledger.mark(tid, "failed", error=f"dependency {bad[0]} failed")
+                        states[tid] = "failed"
+                        bar.update(1)
+                        changed = True
+                    elif all(states[d] == "done" for d in deps):
+                        attempt = ledger.start_attempt(tid)
+                        tries[tid] += 1
+                        states[tid] = "running"
+                        running[executor.submit(by_id[tid], out_str, attempt)] = tid
+            if not running:
+                break
+            for fut in executor.wait_any(list(running)):
+                tid = running.pop(fut)
+                try:
+                    path, seconds = fut.result()
+                except Exception as exc:  # noqa: BLE001 - any task error: retry or record it
+                    if executor.broken(exc):
+                        # every task in flight died with the pool; run them again
+                        lost = [tid] + list(running.values())
+                        running.clear()
+                        for t in lost:
+                            states[t] = "pending" if tries[t] <= config.retries else "failed"
+                            ledger.mark(t, states[t], error=_one_line(exc))
+                            if states[t] == "failed":
+                                bar.update(1)
+                        break
+                    # bad input (UserError) fails the same way every time: no retry
+                    if tries[tid] <= config.retries and not isinstance(exc, UserError):
+                        ledger.mark(tid, "pending", error=_one_line(exc))
+                        states[tid] = "pending"
+                    else:
+                        ledger.mark(tid, "failed", error=_one_line(exc))
+                        states[tid] = "failed"
+                        bar.update(1)
+                        tqdm.write(f"lanegame batch: task {tid} failed: {_one_line(exc)}",
+                                   file=sys.stderr)
+                    continue
+                rel = os.path.relpath(path, out)
+                ledger.mark(tid, "done", seconds=round(seconds, 3), result=rel, error=None)
+                states[tid] = "done"
+                bar.update(1)
+        finished = True
+    finally:
+        bar.close()
+        # interrupted (Ctrl-C): do not wait for running tasks; the ledger says "running" and
+        # --resume runs them again
+        executor.close(wait=finished)
+    table = combine(out, specs, ledger)
+    atomic_write_text(out / "metrics.csv", table.to_csv(index=False))
+    buf = io.BytesIO()
+    table.to_parquet(buf, index=False)
+    atomic_write_bytes(out / "metrics.parquet", buf.getvalue())
+    rows = ledger.rows()
+    done = sum(r["state"] == "done" for r in rows)
+    failed = sum(r["state"] == "failed" for r in rows)
+    write_manifest(out, "batch", config, None, started,
+                   {"suite": suite.name, "suite_source": suite.source,
+                    "settings": batch_settings(suite, config.quick),
+                    "tasks": len(rows), "done": done, "failed": failed,
+                    "task_seconds": round(sum(r["seconds"] or 0.0 for r in rows), 3)})
+    return BatchResult(out, done, failed, table)

@@ -1,0 +1,380 @@
+"""Task kinds of ``lanegame batch``: what one cell of a batch runs, and where it writes.
+
+A task is a :class:`TaskSpec` (plain, picklable, JSON-able data); its *kind* names a
+:class:`TaskKind` in :data:`TASK_KINDS`: the function ``run(spec, out_dir) -> path of its
+result file`` and the settings it reads. The kinds a suite may name are ``evaluate``,
+``baseline`` and ``grid-expert``; ``basis``, ``calibrate`` and ``compose`` are dependency tasks
+the planner adds for them. :func:`register_task_kind` adds a kind (the tests add two that fail
+on purpose, to exercise the runner's retries).
+
+This module is where the batch calls the pipeline; the call sites are
+``evaluation.basis.learn_road`` (:func:`_run_basis`), ``evaluation.calibrate.batch_calibrate``
+and ``calibrated_road`` (:func:`_run_calibrate`, :func:`_run_baselines`),
+``evaluation.evaluate.composite_policies`` (:func:`_run_compose`),
+``evaluation.evaluate.batch_evaluate`` (:func:`_run_evaluate`) and
+``evaluation.evaluate.metrics_from_records`` / ``COLUMNS`` (:func:`drive_metrics`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ..errors import UserError
+from ..evaluation.evaluate import COLUMNS as METRIC_COLUMNS
+from ..evaluation.evaluate import metrics_from_records
+from ..grid.space import Policy
+from ..runio import atomic_write_text, prepare_output_dir
+from ..scenarios import load_road
+
+__all__ = [
+    "METRIC_COLUMNS",
+    "TASK_KINDS",
+    "TaskKind",
+    "TaskSpec",
+    "drive_metrics",
+    "register_task_kind",
+    "run_task",
+    "unregister_task_kind",
+]
+
+#: The settings every kind reads, with their defaults (thesis 4.5: 4,500 steps, 20 drives).
+DEFAULT_SETTINGS = {"steps": 4500, "replicates": 20}
+# Settings read by the dependency tasks; a sweep over any other setting shares their results.
+BASIS_SETTINGS = ("basis_iterations", "demos", "demo_steps", "solver", "demos_from")
+CALIBRATE_SETTINGS = ("calibration_steps", "calibration_episodes")
+COMPOSE_SETTINGS = ("iterations", "values", "nature", "compose_solver", "refresh_every")
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One cell of a batch: what to run, with which settings. Plain data, picklable, JSON-able.
+
+    ``kind`` names the function in :data:`TASK_KINDS`; ``road`` is a built-in road name or a
+    road file path ("" for basis/calibrate tasks, which read ``roads``); ``settings`` is a
+    sorted tuple of ``(name, value)`` pairs; ``depends`` lists the ids of the tasks whose
+    results this one reads."""
+
+    kind: str
+    road: str
+    backend: str
+    learner: str
+    seed: int
+    settings: tuple[tuple[str, Any], ...] = ()
+    calibrated_on: str = ""
+    roads: tuple[str, ...] = ()
+    depends: tuple[str, ...] = ()
+
+    @property
+    def id(self) -> str:
+        """Readable, file-name safe and unique: the cell's names plus a hash of the spec."""
+        parts = [self.kind]
+        if self.road:
+            parts.append(Path(self.road).stem if self.road.endswith(".toml") else self.road)
+        if self.backend:
+            parts.append(self.backend + (f"@{self.calibrated_on}" if self.calibrated_on else ""))
+        if self.learner:
+            parts.append(self.learner)
+        parts.append(f"s{self.seed}")
+        digest = hashlib.sha1(self.to_json().encode()).hexdigest()[:8]
+        return "-".join(parts) + "-" + digest
+
+    def setting(self, name: str, default: Any = None) -> Any:
+        return dict(self.settings).get(name, default)
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> TaskSpec:
+        d = json.loads(text)
+        d["settings"] = tuple((k, v) for k, v in d["settings"])
+        d["roads"] = tuple(d["roads"])
+        d["depends"] = tuple(d["depends"])
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class TaskKind:
+    """A registered task kind.
+
+    ``run(spec, out_dir) -> Path`` writes the task's result file atomically and returns its
+    path (module-level, so a worker process can unpickle it); ``settings`` the suite settings
+    it reads (a suite naming any other is refused, to catch typos); ``suite``: a suite's
+    ``[batch]`` table may name it (else it is a dependency task the planner adds);
+    ``grid_only``: it runs on ``backends = ["grid"]`` only; ``learns``: it needs
+    ``batch.learners`` (and other kinds refuse them); ``stage``: plan order (dependency stages
+    0-2 come first; stage 3 tasks write the metric rows of ``metrics.csv``)."""
+
+    name: str
+    run: Callable[[TaskSpec, Path], Path]
+    settings: frozenset[str] = frozenset(DEFAULT_SETTINGS)
+    suite: bool = True
+    grid_only: bool = False
+    learns: bool = False
+    stage: int = 3
+
+    @property
+    def rows(self) -> bool:
+        """Its result file holds rows of the batch's table."""
+        return self.stage >= 3
+
+
+def _settings_tuple(settings: dict, keep: Callable[[str], bool] = lambda k: True) -> tuple:
+    return tuple(sorted((k, v) for k, v in settings.items() if keep(k)))
+
+
+def task_rng(spec: TaskSpec, *salt: str) -> np.random.Generator:
+    """The task's generator: seeded by the seed and the cell (never by attempt or order), so a
+    resumed or retried task draws the same numbers."""
+    words = [spec.seed] + [zlib.crc32(s.encode()) for s in (spec.road, spec.backend, *salt)]
+    return np.random.default_rng(words)
+
+
+def result_path(out_dir: Path, spec: TaskSpec) -> Path:
+    return out_dir / "tasks" / f"{spec.id}.csv"
+
+
+def _suffix(spec: TaskSpec, names: tuple[str, ...]) -> str:
+    chosen = [(k, v) for k, v in spec.settings if k in names]
+    if not chosen:
+        return ""
+    return "-" + hashlib.sha1(json.dumps(chosen).encode()).hexdigest()[:6]
+
+
+def _basis_dir(out_dir: Path, spec: TaskSpec) -> Path:
+    """Where the basis of ``spec``'s learner, seed and basis settings lives."""
+    return out_dir / "basis" / f"{spec.learner}-s{spec.seed}{_suffix(spec, BASIS_SETTINGS)}"
+
+
+def _calibration_path(out_dir: Path, spec: TaskSpec, backend: str) -> Path:
+    """The calibration on ``backend`` for ``spec``'s seed and calibration settings."""
+    name = f"{backend}-s{spec.seed}{_suffix(spec, CALIBRATE_SETTINGS)}"
+    return out_dir / "calibration" / name / "calibration.json"
+
+
+def _work_dir(out_dir: Path, spec: TaskSpec) -> Path:
+    """Shared by the compose task of a road and its evaluate tasks on every backend: holds
+    ``composites/<road>.npz``, which ``evaluate.batch_evaluate`` reuses (same basis, same
+    composition settings) instead of composing again."""
+    name = f"{spec.learner}-s{spec.seed}{_suffix(spec, BASIS_SETTINGS + COMPOSE_SETTINGS)}"
+    return out_dir / "work" / name
+
+
+def write_rows(path: Path, rows: list[dict]) -> Path:
+    atomic_write_text(path, pd.DataFrame(rows).to_csv(index=False))
+    return path
+
+
+# ----------------------------------------------------------------------------------------------
+# Metrics of a drive
+
+
+def drive_metrics(road, policy, steps: int, replicates: int, rng: np.random.Generator,
+                  backend: str = "grid") -> dict:
+    """One row of :data:`METRIC_COLUMNS` for ``policy`` driven ``replicates`` times for
+    ``steps`` steps on ``backend`` (``grid``: the batched simulator with ``road``'s traffic;
+    ``highway``/``sumo``: the adapters' ``drive_records``, one seed per replicate drawn from
+    ``rng``). The exact long-run rates of the grid road model stand beside the grid's rows
+    (NaN for a simulator, which has no exact model)."""
+    from ..adapters.registry import get_backend
+    from ..grid import RoadModel, simulate_road
+
+    if backend == "grid":
+        records = [simulate_road(road, policy, replicates, steps, rng, record=True).records]
+        exact = RoadModel.from_road(road).long_run_rates(policy)
+        exact_off, exact_coll = exact["off_paved"], exact["collisions"]
+    else:
+        adapter = get_backend(backend, "batch.backends").load(f"backend {backend}")
+        seeds = rng.integers(0, 2**31 - 1, size=replicates)
+        records = [adapter.drive_records(road, policy, steps, int(s)) for s in seeds]
+        exact_off = exact_coll = float("nan")
+    row = {"road": road.name, "policy": policy.name, "backend": backend}
+    row.update(metrics_from_records(records))
+    row.update(exact_off_paved_rate=exact_off, exact_collision_rate=exact_coll)
+    return {c: row[c] for c in METRIC_COLUMNS}
+
+
+# ----------------------------------------------------------------------------------------------
+# The built-in kinds
+
+
+def _baseline_policies(road, names: tuple[str, ...]) -> list:
+    """The thesis expert (4.3.1), the random policy (4.3.2) and a keep-lane policy, over the
+    road's rows (C, L, N, 3)."""
+    from ..grid import STAY, expert_policy, uniform_policy
+    from ..grid.space import car_space
+
+    C = car_space(road.lanes, road.region_length).size
+    out = []
+    for name in names:
+        if name == "expert":
+            out.append(expert_policy(road.terrain, road.region_length))
+        elif name == "random":
+            out.append(uniform_policy(road.lanes, road.rows, C))
+        elif name == "keep-lane":
+            table = np.zeros((C, road.lanes, road.rows, 3))
+            table[..., STAY] = 1.0
+            out.append(Policy(table, "keep-lane", {"kind": "keep-lane"}))
+    return out
+
+
+def _run_baselines(spec: TaskSpec, out_dir: Path, names: tuple[str, ...]) -> Path:
+    from ..evaluation.calibrate import calibrated_road
+
+    road = load_road(spec.road)
+    backend = spec.backend
+    if backend == "grid-calibrated":
+        path = _calibration_path(out_dir, spec, spec.calibrated_on)
+        road, backend = calibrated_road(road, path, "calibration"), "grid"
+    steps = int(spec.setting("steps", DEFAULT_SETTINGS["steps"]))
+    reps = int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"]))
+    rows = [drive_metrics(road, pi, steps, reps, task_rng(spec, pi.name), backend)
+            for pi in _baseline_policies(road, names)]
+    for row in rows:
+        row["backend"] = spec.backend
+    return write_rows(result_path(out_dir, spec), rows)
+
+
+def run_grid_expert(spec: TaskSpec, out_dir: Path) -> Path:
+    """The expert (thesis 4.3.1) and the random baseline (4.3.2) on the grid."""
+    if spec.backend != "grid":
+        raise ValueError(f"kind grid-expert runs on the grid backend only, not {spec.backend}")
+    return _run_baselines(spec, out_dir, ("expert", "random"))
+
+
+def _run_baseline(spec: TaskSpec, out_dir: Path) -> Path:
+    """Expert, random and keep-lane policies on any backend: no learning, so a cross-backend
+    comparison that needs only the simulators."""
+    return _run_baselines(spec, out_dir, ("expert", "random", "keep-lane"))
+
+
+def _run_basis(spec: TaskSpec, out_dir: Path) -> Path:
+    """Phase 1 (thesis Algorithm 2) on one basis road ``spec.road`` with learner
+    ``spec.learner``: ``lanegame.evaluation.basis.learn_road``, seeded as ``lanegame basis
+    --seed S`` seeds that road (the road's child of ``SeedSequence(S)`` in the basis list
+    ``spec.roads``), so the primitives equal those of ``lanegame basis``. Writes
+    ``DIR/basis/<learner>-s<seed>/policies/<road>.npz`` (what Phase 2 reads) and returns the
+    road's row of ``basis.csv`` (``rows/<road>.csv``)."""
+    from ..evaluation import basis
+
+    target = _basis_dir(out_dir, spec)
+    names = {"basis_iterations": "iterations", "demos": "demos", "solver": "solver",
+             "demos_from": "demos_from", "demo_steps": "demo_steps"}
+    kwargs = {names[k]: v for k, v in spec.settings if k in names}
+    cfg = basis.BasisConfig(learners=(spec.learner,), seed=spec.seed, workers=1, figures=False,
+                            **kwargs)
+    roads = list(spec.roads)
+    seed_seq = np.random.SeedSequence(spec.seed).spawn(len(roads))[roads.index(spec.road)]
+    road = load_road(spec.road)
+    result = basis.learn_road(road, cfg, seed_seq)
+    table, meta = result["policies"][spec.learner]
+    Policy(table, f"{road.name}:{spec.learner}", {}).save(
+        target / "policies" / f"{road.name}.npz", **meta)
+    return write_rows(target / "rows" / f"{road.name}.csv", result["rows"])
+
+
+def _run_calibrate(spec: TaskSpec, out_dir: Path) -> Path:
+    """Grid traffic parameters estimated from a simulator's arrivals -> calibration.json."""
+    from ..evaluation.calibrate import batch_calibrate
+
+    path = _calibration_path(out_dir, spec, spec.backend)
+    kwargs = {k: v for k, v in spec.settings if k in CALIBRATE_SETTINGS}
+    return Path(batch_calibrate(list(spec.roads), spec.backend, spec.seed, path, **kwargs))
+
+
+def _composition_settings(spec: TaskSpec) -> dict:
+    """The ``CompositionConfig`` fields among the task's settings (``compose_solver`` is the
+    composition's ``solver``; plain ``solver`` is the basis learner's)."""
+    names = {"iterations": "iterations", "values": "values", "nature": "nature",
+             "compose_solver": "solver", "refresh_every": "refresh_every"}
+    return {names[k]: v for k, v in spec.settings if k in names}
+
+
+def _run_compose(spec: TaskSpec, out_dir: Path) -> Path:
+    """Phase 2 (thesis Algorithm 3) on one road with the learner's primitives, once for all
+    backends: ``lanegame evaluate``'s own compose-or-reuse step (its composites in
+    ``work/composites/``, checked by basis hash and settings), so that the evaluate tasks of
+    this road on every backend reuse the composite instead of composing again."""
+    from ..evaluation import evaluate
+    from ..learning.composition import CompositionConfig
+
+    road = load_road(spec.road)
+    work = prepare_output_dir(_work_dir(out_dir, spec), "work")
+    comp = replace(CompositionConfig(), **_composition_settings(spec))
+    # the worst case over nature's processes is lanegame compose's report, not the batch's
+    cfg = evaluate.EvaluateConfig(composition=comp, nature_table=False)
+    evaluate.composite_policies(road, _basis_dir(out_dir, spec), cfg, work, False)
+    return work / "composites" / f"{road.name}.npz"
+
+
+def _run_evaluate(spec: TaskSpec, out_dir: Path) -> Path:
+    """The road's composite and every primitive driven on the backend
+    (``lanegame.evaluation.evaluate.batch_evaluate``; thesis 4.5, docs/model.md section 5):
+    rows with :data:`METRIC_COLUMNS`. The same policies (composed on the grid with the road's
+    own traffic) go to every backend, so backends are compared on identical strategies;
+    ``grid-calibrated`` drives them on the grid with the simulator's calibrated traffic."""
+    from ..evaluation import evaluate
+
+    calibrated = None
+    backend = spec.backend
+    if backend == "grid-calibrated":
+        calibrated, backend = _calibration_path(out_dir, spec, spec.calibrated_on), "grid"
+    rows = evaluate.batch_evaluate(
+        spec.road, backend, _basis_dir(out_dir, spec), _work_dir(out_dir, spec), task_rng(spec),
+        calibrated=calibrated, steps=int(spec.setting("steps", DEFAULT_SETTINGS["steps"])),
+        replicates=int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"])),
+        **_composition_settings(spec))
+    frame = pd.DataFrame(rows)
+    frame["backend"] = spec.backend
+    return write_rows(result_path(out_dir, spec), frame.to_dict("records"))
+
+
+_DRIVES = frozenset(DEFAULT_SETTINGS)
+
+#: Task kind name -> :class:`TaskKind`.
+TASK_KINDS: dict[str, TaskKind] = {k.name: k for k in (
+    TaskKind("basis", _run_basis, frozenset(BASIS_SETTINGS), suite=False, stage=0),
+    TaskKind("calibrate", _run_calibrate, frozenset(CALIBRATE_SETTINGS), suite=False, stage=1),
+    TaskKind("compose", _run_compose, frozenset(BASIS_SETTINGS + COMPOSE_SETTINGS),
+             suite=False, stage=2),
+    TaskKind("evaluate", _run_evaluate,
+             _DRIVES | frozenset(BASIS_SETTINGS + CALIBRATE_SETTINGS + COMPOSE_SETTINGS),
+             learns=True),
+    TaskKind("baseline", _run_baseline, _DRIVES | frozenset(CALIBRATE_SETTINGS)),
+    TaskKind("grid-expert", run_grid_expert, _DRIVES, grid_only=True),
+)}
+
+
+def register_task_kind(kind: TaskKind) -> None:
+    """Add (or replace) a task kind. ``kind.run`` must be importable by name in a worker
+    process (a module-level function of a module on the workers' ``sys.path``)."""
+    TASK_KINDS[kind.name] = kind
+
+
+def unregister_task_kind(name: str) -> None:
+    """Remove a task kind added with :func:`register_task_kind`."""
+    TASK_KINDS.pop(name, None)
+
+
+def get_kind(name: str) -> TaskKind:
+    try:
+        return TASK_KINDS[name]
+    except KeyError:
+        raise UserError(f"task kind {name!r} is not registered (known: "
+                        f"{', '.join(TASK_KINDS)})") from None
+
+
+def run_task(spec: TaskSpec, out_dir) -> Path:
+    """Run one task in this process and return the path of its result file (written
+    atomically, so it either exists complete or not at all)."""
+    return Path(get_kind(spec.kind).run(spec, Path(out_dir)))

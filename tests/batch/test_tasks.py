@@ -1,0 +1,42 @@
+"""lanegame batch task kinds: drive_metrics against the exact model, run_task's determinism
+and atomic result files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lanegame.batch import METRIC_COLUMNS, TaskSpec, drive_metrics, run_task
+from lanegame.grid import RoadModel, expert_policy
+from lanegame.scenarios import load_road
+
+
+def test_drive_metrics_match_exact_rates():
+    """Monte Carlo rates of the expert on R2 agree with the road model's exact long-run rates
+    within a few CI half-widths (the drive starts in a random lane, so the first steps bias
+    it a little; 2,000 steps make that negligible)."""
+    road = load_road("R2")
+    pi = expert_policy(road.terrain, road.region_length)
+    row = drive_metrics(road, pi, 2000, 8, np.random.default_rng(0))
+    exact = RoadModel.from_road(road).long_run_rates(pi)
+    assert set(row) == set(METRIC_COLUMNS)
+    assert row["exact_off_paved_rate"] == pytest.approx(exact["off_paved"])
+    assert abs(row["collision_rate"] - exact["collisions"]) < 4 * row["collision_ci95"] + 1e-3
+    assert abs(row["off_paved_rate"] - exact["off_paved"]) < 4 * row["off_paved_ci95"] + 2e-3
+    # reward = terrain + collision feature, so on R2 (+0.5 paved, -1 unpaved) it is
+    # 0.5 - 1.5 * off_paved + 0.5 - 1.5 * collisions
+    expect = 1.0 - 1.5 * row["off_paved_rate"] - 1.5 * row["collision_rate"]
+    assert row["reward_per_step"] == pytest.approx(expect)
+
+
+def test_run_task_is_deterministic_and_atomic(tmp_path):
+    spec = TaskSpec("grid-expert", "R2", "grid", "expert", 0, (("replicates", 2), ("steps", 50)))
+    a = run_task(spec, tmp_path / "a")
+    b = run_task(spec, tmp_path / "b")
+    assert a.read_bytes() == b.read_bytes()
+    df = pd.read_csv(a)
+    assert list(df["policy"]) == ["expert", "random"] and list(df.columns) == list(METRIC_COLUMNS)
+    assert not [p for p in a.parent.iterdir() if p.name.endswith(".tmp")]
+
+

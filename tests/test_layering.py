@@ -1,0 +1,123 @@
+"""The package's layering: no import circle, and each layer imports only the layers below it
+(``road`` and ``scenarios`` at the bottom; highway-env and SUMO only when used)."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import lanegame
+
+SRC = Path(lanegame.__file__).resolve().parent
+
+
+def _module(path: Path) -> str:
+    parts = list(path.relative_to(SRC.parent).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _imports(path: Path, module_level: bool) -> set[str]:
+    """The lanegame modules ``path`` imports (names imported from a package count as the
+    submodule when one exists); ``module_level``: only statements run at import time."""
+    name = _module(path)
+    package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+    tree = ast.parse(path.read_text())
+    nodes = tree.body if module_level else list(ast.walk(tree))
+    out = set()
+    for node in nodes:
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[:len(package.split(".")) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            if not mod.startswith("lanegame"):
+                continue
+            out.add(mod)
+            for alias in node.names:
+                sub = SRC.parent / (f"{mod}.{alias.name}".replace(".", "/"))
+                if sub.with_suffix(".py").exists() or sub.is_dir():
+                    out.add(f"{mod}.{alias.name}")
+        elif isinstance(node, ast.Import):
+            out |= {a.name for a in node.names if a.name.startswith("lanegame")}
+    return out
+
+
+def _graph(module_level: bool) -> dict[str, set[str]]:
+    return {_module(p): _imports(p, module_level) for p in SRC.rglob("*.py")}
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph[v] & graph.keys():
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_circle():
+    assert _cycles(_graph(module_level=True)) == []
+
+
+def _layer(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else ""
+
+
+# what each layer may import (lazy imports inside functions included: a lazy import that goes
+# upwards is the circle that hid between scenarios and the SUMO adapter)
+_ALLOWED = {
+    "errors": set(),
+    "road": {"errors"},
+    "scenarios": {"errors", "road"},
+    "adapters": {"errors", "road", "scenarios", "grid", "runio"},
+}
+
+
+@pytest.mark.parametrize("layer", sorted(_ALLOWED))
+def test_lower_layers_import_only_below(layer):
+    for module, deps in _graph(module_level=False).items():
+        if _layer(module) != layer:
+            continue
+        upward = {d for d in deps if _layer(d) not in _ALLOWED[layer] | {layer}}
+        assert not upward, f"{module} imports {sorted(upward)}"
+
+
+def test_registry_and_scenarios_import_no_simulator():
+    code = ("import sys, lanegame.adapters.registry, lanegame.scenarios, lanegame.batch; "
+            "print(sorted(m for m in ('highway_env', 'gymnasium', 'libsumo', 'sumolib') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"
