@@ -1,7 +1,7 @@
 """Run directories: output-path checks, atomic writes and the manifest written beside results.
 
 Every run writes ``manifest.json`` with its configuration, seed, package versions and timings
-(DESIGN.md practice 10) so that any table can be traced back to what produced it.
+so that any table can be traced back to what produced it.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Roads and suites: the built-in files (MODEL.md section 7) and every validation failure."""
+"""Roads and suites: the built-in files (docs/model.md section 7) and every validation failure."""
 
 from __future__ import annotations
 

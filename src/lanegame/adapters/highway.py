@@ -29,6 +29,10 @@ The drives, demonstrations and observed arrivals are the shared driver's
 (:class:`lanegame.adapters.base.Adapter`) on a :class:`HighwaySession`; importing this module
 imports highway-env (the registry, :mod:`lanegame.adapters.registry`, imports it only when the
 ``highway`` backend is used).
+
+The module is longer than most (~570 lines) because :class:`TerrainHighwayEnv` is one
+highway-env subclass whose hooks (scene, traffic, observation, rewards, terrain rendering) only
+make sense together; the session and adapter on top of it are some 80 lines.
 """
 
 from __future__ import annotations

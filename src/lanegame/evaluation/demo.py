@@ -1,7 +1,7 @@
 """``lanegame demo ROAD [--policy expert|random] [--episodes N] [--steps T] [--seed S]
 [--out DIR]``: drive a road and compare Monte Carlo with the exact model.
 
-Drives ``N`` episodes of ``T`` steps with the batched simulator (MODEL.md section 1, thesis
+Drives ``N`` episodes of ``T`` steps with the batched simulator (docs/model.md section 1, thesis
 Appendix A ``simulate``) under the expert (thesis 4.3.1) or the random policy (thesis 4.3.2),
 and prints per lane: the share of time spent in it, the off-paved rate and the collision rate
 (per step, split by the lane the step ends in), and the feature expectation of the lane's
@@ -28,8 +28,9 @@ from ..errors import UserError
 from ..grid.model import GAMMA, RoadModel
 from ..grid.simulator import expert_policy, simulate_road
 from ..grid.space import car_space, feature_names, uniform_policy
+from ..road import Road, off_paved
 from ..runio import atomic_write_text, prepare_output_dir, write_manifest
-from ..scenarios import Road, load_road
+from ..scenarios import load_road
 
 POLICIES = ("expert", "random")
 Z95 = 1.959963984540054
@@ -103,7 +104,7 @@ def simulate_stats(road: Road, policy, episodes: int, steps: int, rng: np.random
         rec = d.records
         ends = rec.lane[None] == lanes  # (L, T, E)
         out["share"].append(ends.mean(axis=1).T)
-        out["off_paved"].append((ends & (rec.terrain[None] <= 0)).mean(axis=1).T)
+        out["off_paved"].append((ends & off_paved(rec.terrain)[None]).mean(axis=1).T)
         out["collisions"].append((ends & rec.collision[None]).mean(axis=1).T)
         out["features"].append(d.features)
         if bar is not None:
