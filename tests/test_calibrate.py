@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from lanegame import cli
+from lanegame.errors import UserError
 from lanegame.evaluation import calibrate as C
 
 
@@ -150,3 +151,18 @@ def test_command_on_sumo(tmp_path, capsys):
     data = json.loads((out / "calibration.json").read_text())
     assert data["backend"] == "sumo"
     assert data["spawn_ci95"][0] <= 0.5 <= data["spawn_ci95"][1]
+
+
+def test_calibrated_road_checks_the_lane_count(tmp_path):
+    from lanegame.scenarios import load_road
+
+    path = tmp_path / "calibration.json"
+    path.write_text(json.dumps({"spawn_probability": 0.3, "lane_weights": [1, 1, 2, 0, 0]}))
+    road = C.calibrated_road(load_road("R1"), path)
+    assert road.spawn_probability == 0.3
+    np.testing.assert_allclose(road.lane_weights, [0.25, 0.25, 0.5, 0, 0])
+    path.write_text(json.dumps({"spawn_probability": 0.3, "lane_weights": [1, 1, 2]}))
+    with pytest.raises(UserError, match=r"lane_weights: 3 weights for road R1 with 5 lanes"):
+        C.calibrated_road(load_road("R1"), path)
+    with pytest.raises(UserError, match=r"--calibrated: no such file"):
+        C.calibrated_road(load_road("R1"), tmp_path / "none.json")

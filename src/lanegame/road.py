@@ -207,7 +207,7 @@ class Road:
     # -- value semantics
     def _key(self) -> tuple:
         return (self.name, self.terrain.shape, self.terrain.tobytes(), self.region_length,
-                self.spawn_probability, self.lane_weights.tobytes())
+                self.spawn_probability, np.asarray(self.lane_weights).tobytes())
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Road):

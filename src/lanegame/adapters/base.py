@@ -324,7 +324,7 @@ class Adapter:
     def arrival_session(self, road: Road, steps: int, options: Any = None) -> Session:
         return self.session(road, options)
 
-    def close_session(self, session: Session) -> None:
+    def close_session(self, session: Any) -> None:
         """Release a session made for one call (default: keep it)."""
 
     # -- the driver

@@ -123,7 +123,8 @@ def _highway_modules():
  _RoadNetwork, _IDMVehicle, _Vehicle) = _highway_modules()
 
 
-class _ConstantCar(_Vehicle):
+# the base classes come from the lazily imported highway-env (mypy cannot see them)
+class _ConstantCar(_Vehicle):  # type: ignore[valid-type,misc]
     """A traffic car that keeps its lane and speed (the grid's exogenous traffic). Its lane
     never changes, so the per-step closest-lane search of highway-env is skipped."""
 
@@ -131,7 +132,7 @@ class _ConstantCar(_Vehicle):
         pass
 
 
-class LaneGridObservation(_ObservationType):
+class LaneGridObservation(_ObservationType):  # type: ignore[valid-type,misc]
     """The cheap observation: ``[lane, row, c_1..c_L]`` (int64), the grid's state
     (docs/model.md section 1) with ``row`` the terrain row along the road (0..N-1) and ``c`` the
     raw nearest-car vector (:func:`~lanegame.adapters.geometry.discretise`; see
@@ -149,7 +150,7 @@ class LaneGridObservation(_ObservationType):
         return np.concatenate(([g.lane, g.row], g.cars)).astype(np.int64)
 
 
-class TerrainHighwayEnv(_HighwayEnvFast):
+class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
     """highway-fast with the scenario's terrain, constant-speed ego and the grid's arrivals.
 
     ``road``: a :class:`lanegame.road.Road` or a built-in road name / path; ``options``:
@@ -386,7 +387,7 @@ class TerrainHighwayEnv(_HighwayEnvFast):
     def render_with_terrain(self, alpha: float = 0.45) -> np.ndarray:
         """An rgb frame (H, W, 3) of highway-env's renderer with the terrain cells blended
         onto the road (paved: grey-green, unpaved: brown)."""
-        if self.viewer is None:
+        if self.viewer is None:  # type: ignore[has-type]
             from highway_env.envs.common.graphics import EnvViewer
 
             self.viewer = EnvViewer(self)

@@ -40,6 +40,12 @@ __all__ = ["BACKENDS", "CAPABILITIES", "Backend", "backend_names", "drive", "get
 CAPABILITIES = ("drive", "demos", "arrivals", "render")
 
 
+def _records(drive: Any) -> Records:
+    """The records of a ``simulate_road(..., record=True)`` drive (always present)."""
+    assert drive.records is not None
+    return drive.records
+
+
 @dataclass(frozen=True)
 class Backend:
     """A registered backend.
@@ -75,9 +81,10 @@ class Backend:
         if self.module is None:
             if batched:
                 rng = np.random.default_rng(seeds[0])
-                return [simulate_road(road, policy, len(seeds), steps, rng, record=True).records]
-            return [simulate_road(road, policy, 1, steps, np.random.default_rng(s),
-                                  record=True).records for s in seeds]
+                return [_records(simulate_road(road, policy, len(seeds), steps, rng,
+                                               record=True))]
+            return [_records(simulate_road(road, policy, 1, steps, np.random.default_rng(s),
+                                           record=True)) for s in seeds]
         mod = self.load()
         if workers > 1 and len(seeds) > 1:
             return list(mod.drive_many(road, policy, steps, seeds, workers, options))

@@ -218,7 +218,8 @@ def write_road_net(road: Road, out_dir: str | os.PathLike,
     edges = ET.Element("edges")
     speed = _fmt(geometry.ego_speed + 5.0)
     for i in range(N):
-        e = ET.SubElement(edges, "edge", id=f"row{i + 1}", **{"from": f"n{i}", "to": f"n{i + 1}"},
+        e = ET.SubElement(edges, "edge", id=f"row{i + 1}",
+                          **{"from": f"n{i}", "to": f"n{i + 1}"},  # type: ignore[arg-type]
                           numLanes=str(L), speed=speed)
         for k in range(L):  # SUMO lane index k = grid lane L-1-k
             lane = ET.SubElement(e, "lane", index=str(k))
@@ -250,8 +251,8 @@ def _drive_net(lanes: int, options: SumoOptions) -> Path:
     ET.SubElement(nodes, "node", id="a", x="0", y="0")
     ET.SubElement(nodes, "node", id="b", x=_fmt(options.edge_length), y="0")
     edges = ET.Element("edges")
-    ET.SubElement(edges, "edge", id=_EDGE, **{"from": "a", "to": "b"}, numLanes=str(lanes),
-                  speed=_fmt(options.geometry.ego_speed + 5.0))
+    ET.SubElement(edges, "edge", id=_EDGE, **{"from": "a", "to": "b"},  # type: ignore[arg-type]
+                  numLanes=str(lanes), speed=_fmt(options.geometry.ego_speed + 5.0))
     _write_xml(tmp / "drive.nod.xml", nodes)
     _write_xml(tmp / "drive.edg.xml", edges)
     net = tmp / "drive.net.xml"

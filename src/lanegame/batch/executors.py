@@ -15,6 +15,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from ..errors import UserError
 from .tasks import TaskSpec, get_kind
@@ -92,7 +93,8 @@ class DaskExecutor:
         except ImportError:
             raise UserError("--executor dask: needs dask[distributed] "
                             "(pip install 'lanegame[dask]')") from None
-        self.cluster = None
+        self.cluster: Any = None
+        self.client: Any = None
         try:
             if scheduler:
                 self.client = Client(scheduler, timeout="20s")

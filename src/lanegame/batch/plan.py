@@ -132,9 +132,9 @@ def plan_tasks(suite: Suite, quick: bool = False) -> list[TaskSpec]:
                     _settings_tuple(cell, lambda k: k in BASIS_SETTINGS + COMPOSE_SETTINGS),
                     roads=suite.basis, depends=deps))
         for road, backend in itertools.product(suite.roads, batch.backends):
-            on = batch.calibrate if backend == CALIBRATED else ("",)
+            on: tuple[str, ...] = batch.calibrate if backend == CALIBRATED else ("",)
             for sim in on:
-                more = (composed[road],) if road in composed else ()
+                more: tuple[str, ...] = (composed[road],) if road in composed else ()
                 if sim:
                     more += (add(TaskSpec("calibrate", "", sim, "", seed,
                                          _settings_tuple(cell,

@@ -66,7 +66,7 @@ def sumo_to_grid_lane(index: int, lanes: int) -> int:
     return int(lanes - 1 - index)
 
 
-def params(elem: ET.Element) -> dict[str, str]:
+def params(elem: ET.Element) -> dict[str | None, str | None]:
     """The ``<param key=... value=...>`` children of an XML element as a dict."""
     return {p.get("key"): p.get("value") for p in elem.findall("param")}
 
@@ -90,7 +90,7 @@ def _chain(root: ET.Element, src: str) -> list[ET.Element]:
              if e.get("function", "normal") == "normal" and not e.get("id", "").startswith(":")]
     if not edges:
         raise UserError(f"{src}: no edges")
-    by_from: dict[str, ET.Element] = {}
+    by_from: dict[str | None, ET.Element] = {}
     to_nodes = set()
     for e in edges:
         f = e.get("from")
@@ -162,7 +162,8 @@ def discretise_net(path: str | os.PathLike, region_length: int | None = None,
     src = str(path)
     chain = _chain(_parse(path), src)
     L, first = None, None
-    rows, d_params = [], set()
+    rows: list[np.ndarray] = []
+    d_params: set[str] = set()
     for e in chain:
         lanes = sorted(e.findall("lane"), key=lambda lane: int(lane.get("index", "-1")))
         if L is None:
@@ -172,7 +173,7 @@ def discretise_net(path: str | os.PathLike, region_length: int | None = None,
                             f"has {L} (every edge needs the same lane count)")
         rows.append(_terrain_row(e, lanes, src))
         if REGION_LENGTH_PARAM in params(e):
-            d_params.add(params(e)[REGION_LENGTH_PARAM])
+            d_params.add(str(params(e)[REGION_LENGTH_PARAM]))
     if region_length is None:
         region_length = _region_length(d_params, src)
     return Road(name or path.name.removesuffix(".xml").removesuffix(".net"), np.array(rows),
