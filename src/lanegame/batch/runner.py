@@ -157,17 +157,7 @@ def _run(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out: Path, le
     from tqdm import tqdm
 
     by_id = {s.id: s for s in specs}
-    # a resumed run: tasks left running are run again; a done task whose file is gone too
-    for row in ledger.rows():
-        if row["state"] == "running" or (
-                row["state"] == "done" and not (out / (row["result"] or "")).is_file()):
-            ledger.mark(row["id"], "pending")
-    states = {r["id"]: r["state"] for r in ledger.rows()}
-    # failed tasks of an earlier attempt get a fresh set of retries on --resume
-    for tid, st in states.items():
-        if st == "failed":
-            ledger.mark(tid, "pending", attempts=0, error=None)
-            states[tid] = "pending"
+    states = _resume_states(ledger, out)
     tries = {tid: 0 for tid in states}  # attempts in this session (a kill is not an attempt)
     n_done_before = sum(st == "done" for st in states.values())
     bar = tqdm(total=len(specs), initial=n_done_before, unit="task", desc=f"batch {suite.name}",
@@ -234,6 +224,29 @@ def _run(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out: Path, le
         # interrupted (Ctrl-C): do not wait for running tasks; the ledger says "running" and
         # --resume runs them again
         executor.close(wait=finished)
+    return _write_results(config, suite, specs, out, ledger, started)
+
+
+def _resume_states(ledger: Ledger, out: Path) -> dict[str, str]:
+    """Task id -> state at the start of a session. On a resumed run, tasks left running are run
+    again, and so is a done task whose result file is gone; failed tasks of an earlier session
+    get a fresh set of retries."""
+    for row in ledger.rows():
+        if row["state"] == "running" or (
+                row["state"] == "done" and not (out / (row["result"] or "")).is_file()):
+            ledger.mark(row["id"], "pending")
+    states = {r["id"]: r["state"] for r in ledger.rows()}
+    for tid, st in states.items():
+        if st == "failed":
+            ledger.mark(tid, "pending", attempts=0, error=None)
+            states[tid] = "pending"
+    return states
+
+
+def _write_results(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out: Path,
+                   ledger: Ledger, started: float) -> BatchResult:
+    """``metrics.csv``, ``metrics.parquet`` and ``manifest.json`` from the ledger's done
+    tasks."""
     table = combine(out, specs, ledger)
     atomic_write_text(out / "metrics.csv", table.to_csv(index=False))
     buf = io.BytesIO()
