@@ -279,3 +279,19 @@ def test_calibrate_cli_highway(tmp_path):
     # a second run refuses to overwrite
     assert main(["calibrate", "--backend", "highway", "R1", "--steps", "10",
                  "--out", str(out)]) == 2
+
+
+def test_policy_that_misses_car_configurations_is_refused():
+    """The same policy check as SUMO's: a table with too few car configurations is a one-line
+    UserError before any environment is made (it used to reach the drive loop)."""
+    from lanegame.errors import UserError
+    from lanegame.grid import Policy
+
+    road = load_road("R2")
+    C = car_space(road.lanes, road.region_length).size
+    short = Policy(np.full((C - 1, road.lanes, road.rows, 3), 1 / 3), "short", {})
+    for call in (lambda: hw.drive_records(road, short, 10, 0),
+                 lambda: hw.demo_features(road, short, 2, 10, 0),
+                 lambda: hw.drive_many(road, short, 10, [0, 1], 2)):
+        with pytest.raises(UserError, match=r"policy 'short': table .* does not fit road 'R2'"):
+            call()
