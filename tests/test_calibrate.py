@@ -3,6 +3,7 @@ output and its errors."""
 
 from __future__ import annotations
 
+import importlib
 import json
 import types
 
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 
 from lanegame import cli
+from lanegame.errors import UserError
 from lanegame.evaluation import calibrate as C
 
 
@@ -70,7 +72,7 @@ def test_estimate_recovers_grid_traffic():
     lanes = rng.choice(3, size=int(arrived.sum()), p=w)
     est = C.estimate(arrived, lanes, 3)
     assert est["spawn_ci95"][0] <= p <= est["spawn_ci95"][1]
-    for wl, (lo, hi) in zip(w, est["lane_weights_ci95"]):
+    for wl, (lo, hi) in zip(w, est["lane_weights_ci95"], strict=True):
         assert lo <= wl <= hi
 
 
@@ -80,8 +82,8 @@ def _fake_backend(monkeypatch, p=0.4):
         arrived = rng.random(steps) < p
         return arrived, rng.integers(0, road.lanes, size=int(arrived.sum()))
 
-    real = C.importlib.import_module
-    monkeypatch.setattr(C.importlib, "import_module", lambda name: types.SimpleNamespace(
+    real = importlib.import_module
+    monkeypatch.setattr(importlib, "import_module", lambda name: types.SimpleNamespace(
         observed_arrivals=observed_arrivals) if name == "lanegame.adapters.highway" else real(
         name))
 
@@ -107,8 +109,8 @@ def test_command_writes_calibration_json(tmp_path, capsys, monkeypatch):
 
 
 def test_missing_observer_is_a_user_error(tmp_path, capsys, monkeypatch):
-    real = C.importlib.import_module
-    monkeypatch.setattr(C.importlib, "import_module", lambda name: types.SimpleNamespace()
+    real = importlib.import_module
+    monkeypatch.setattr(importlib, "import_module", lambda name: types.SimpleNamespace()
                         if name == "lanegame.adapters.highway" else real(name))
     code = cli.main(["calibrate", "--backend", "highway", "R1", "--out", str(tmp_path / "x")])
     err = capsys.readouterr().err.strip().splitlines()
@@ -149,3 +151,18 @@ def test_command_on_sumo(tmp_path, capsys):
     data = json.loads((out / "calibration.json").read_text())
     assert data["backend"] == "sumo"
     assert data["spawn_ci95"][0] <= 0.5 <= data["spawn_ci95"][1]
+
+
+def test_calibrated_road_checks_the_lane_count(tmp_path):
+    from lanegame.scenarios import load_road
+
+    path = tmp_path / "calibration.json"
+    path.write_text(json.dumps({"spawn_probability": 0.3, "lane_weights": [1, 1, 2, 0, 0]}))
+    road = C.calibrated_road(load_road("R1"), path)
+    assert road.spawn_probability == 0.3
+    np.testing.assert_allclose(road.lane_weights, [0.25, 0.25, 0.5, 0, 0])
+    path.write_text(json.dumps({"spawn_probability": 0.3, "lane_weights": [1, 1, 2]}))
+    with pytest.raises(UserError, match=r"lane_weights: 3 weights for road R1 with 5 lanes"):
+        C.calibrated_road(load_road("R1"), path)
+    with pytest.raises(UserError, match=r"--calibrated: no such file"):
+        C.calibrated_road(load_road("R1"), tmp_path / "none.json")
