@@ -7,3 +7,9 @@ road (``lanegame.grid``), highway-env and SUMO (``lanegame.adapters``).
 """
 
 __version__ = "0.1.0"
+
+# gymnasium ids (lanegame/GridRoad-v0, lanegame/TerrainHighway-v0) by string entry points:
+# imports gymnasium's registry only, never highway-env or SUMO (lanegame.envs).
+from .envs import register_envs as _register_envs
+
+_register_envs()

@@ -420,16 +420,6 @@ class TerrainHighwayEnv(_HighwayEnvFast):
         return frame.astype(np.uint8)
 
 
-def _register() -> None:
-    from gymnasium.envs.registration import register, registry
-
-    if ENV_ID not in registry:
-        register(id=ENV_ID, entry_point="lanegame.adapters.highway:TerrainHighwayEnv")
-
-
-_register()
-
-
 def make_env(road, options: HighwayOptions | None = None,
              render_mode: str | None = None) -> TerrainHighwayEnv:
     """A bare :class:`TerrainHighwayEnv` (no gymnasium wrappers: the drive loops call it
