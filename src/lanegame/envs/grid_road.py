@@ -298,7 +298,7 @@ class GridRoadEnv(gym.Env):
             raise ValueError(f"reset options: start_row {row} outside 0..{dyn.rows - 1}")
         self._lane, self._row, self._window, self._steps = lane, row, 0, 0
         self._traffic()
-        return self._obs(), {"row": self._row}
+        return self._obs(), {}
 
     def step(self, action):
         if self._lane is None:

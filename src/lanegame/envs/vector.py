@@ -21,8 +21,9 @@ resets in the ending step and returns the last observation and info in
 ``info["final_obs"]``/``info["final_info"]``; ``"disabled"`` leaves it to
 ``reset(options={"reset_mask": mask})``.
 
-Infos follow ``SyncVectorEnv``'s layout: ``info["features"]`` a dict from feature name to an
-array (N,), ``info["collision"]`` (N,) bool, each key with its ``"_key"`` mask.
+Infos are the single env's, in ``SyncVectorEnv``'s layout: ``info["features"]`` a dict from
+feature name to an array (N,), ``info["collision"]`` (N,) bool, ``lane``, ``row``, ``terrain``
+and ``paved`` (N,), each key with its ``"_key"`` mask.
 """
 
 from __future__ import annotations
@@ -149,7 +150,8 @@ class GridRoadVectorEnv(VectorEnv):
         phi = np.zeros((self.num_envs, L + 1))
         phi[self._idx, lane] = terrain
         phi[:, L] = coll_value
-        self._lane = lane
+        driven = self._row.copy()
+        self._lane = lane.copy()  # the info keeps ``lane``; restarts write into ``_lane``
         self._row += 1
         self._row %= dyn.rows
         self._steps += 1
@@ -171,11 +173,12 @@ class GridRoadVectorEnv(VectorEnv):
             terminated[restart] = False
             truncated[restart] = False
             phi[restart] = 0.0
+            terrain[restart] = 0.0
             collision = collision & ~restart
             has = ~restart
         self._traffic()
         obs = self._obs()
-        info = self._info(phi, collision, has)
+        info = self._info(phi, collision, lane, driven, terrain, has)
         done = terminated | truncated
         if mode is AutoresetMode.SAME_STEP and done.any():
             final_obs = np.full(self.num_envs, None, dtype=object)
@@ -184,12 +187,14 @@ class GridRoadVectorEnv(VectorEnv):
                 final_obs[i] = obs[i].copy()
                 final_info[i] = {"features": {n: float(phi[i, j])
                                               for j, n in enumerate(self.feature_names)},
-                                 "collision": bool(collision[i])}
+                                 "collision": bool(collision[i]), "lane": int(lane[i]),
+                                 "row": int(driven[i]), "terrain": float(terrain[i]),
+                                 "paved": bool(terrain[i] > 0)}
             self._restart(done)
             self._traffic(done)
             obs = self._obs()
             # the reset roads report the reset's (empty) info, as SyncVectorEnv does
-            info = self._info(phi, collision, ~done)
+            info = self._info(phi, collision, lane, driven, terrain, ~done)
             info["final_obs"], info["_final_obs"] = final_obs, done.copy()
             info["final_info"], info["_final_info"] = final_info, done.copy()
             self._autoreset[:] = False
@@ -244,13 +249,16 @@ class GridRoadVectorEnv(VectorEnv):
         obs[:, 3:] = self.dynamics.configs[self._config]
         return obs
 
-    def _info(self, phi: np.ndarray, collision: np.ndarray, has: np.ndarray) -> dict[str, Any]:
+    def _info(self, phi, collision, lane, row, terrain, has) -> dict[str, Any]:
+        """The single env's step info, batched as ``SyncVectorEnv`` batches it (``has``: the
+        roads that stepped, False for those reset in this call)."""
         features: dict[str, Any] = {}
         for j, name in enumerate(self.feature_names):
             features[name] = phi[:, j]
             features["_" + name] = has
         return {"features": features, "_features": has, "collision": collision,
-                "_collision": has}
+                "_collision": has, "lane": lane, "_lane": has, "row": row, "_row": has,
+                "terrain": terrain, "_terrain": has, "paved": terrain > 0, "_paved": has}
 
 
 def _autoreset_mode(mode) -> AutoresetMode:
