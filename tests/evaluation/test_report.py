@@ -22,26 +22,33 @@ from lanegame.errors import UserError
 from lanegame.evaluation.batch import METRIC_COLUMNS, BatchConfig, run_batch
 from lanegame.evaluation.report import (
     _labels,
+    agreement,
     build_report,
+    composite_comparison,
+    grid_pairs,
+    headline_composite,
     rank_correlations,
     reference_tables,
+    role,
     write_report,
 )
 
-POLICIES = ["composite", "R1", "R2", "R3", "R4"]
+# off-paved rate of each policy on the grid (reward = 1 - 1.5 * off): the composite beats the
+# best primitive (R1), the purified composite ties with it within the CI, the oracle is best.
+POLICIES = {"composite": 0.1, "composite-purified": 0.205, "R1": 0.2, "R2": 0.3, "R3": 0.4,
+            "R4": 0.5, "optimal": 0.05}
 
 
 def synthetic_run(tmp_path: Path) -> Path:
     """A run directory as lanegame batch writes it, with known numbers: on sumo the policies'
-    reward order is grid's; on highway it is reversed; grid@sumo equals grid."""
+    rates are grid's; on highway the off-paved order is reversed; grid@sumo equals grid."""
     rows = []
     for road in ("road1", "road6"):
-        for k, policy in enumerate(POLICIES):
+        for k, (policy, off) in enumerate(POLICIES.items()):
             base = {"road": road, "policy": policy, "steps": 100, "replicates": 4,
                     "off_paved_ci95": 0.01, "collision_ci95": 0.002, "reward_ci95": 0.02,
                     "exact_off_paved_rate": np.nan, "exact_collision_rate": np.nan,
                     "learner": "mwal", "seed": 0}
-            off = 0.1 + 0.1 * k
             for backend, on, sign in (("grid", "", 1), ("sumo", "", 1), ("highway", "", -1),
                                       ("grid-calibrated", "sumo", 1)):
                 o = off if sign > 0 else 0.6 - off
@@ -56,8 +63,17 @@ def synthetic_run(tmp_path: Path) -> Path:
            "lane_weights": [0.2] * 5, "lane_weights_ci95": [[0.18, 0.22]] * 5,
            "arrivals": 840, "configured": {"spawn_probability": 0.5}}
     (run / "calibration" / "sumo-s0" / "calibration.json").write_text(json.dumps(cal))
-    (run / "manifest.json").write_text(json.dumps({"suite": "synthetic"}))
+    (run / "manifest.json").write_text(json.dumps({
+        "suite": "synthetic", "argv": ["lanegame", "batch", "synthetic", "--quick"], "seed": 7,
+        "settings": {"steps": 100, "replicates": 4, "iterations": 30},
+        "versions": {"lanegame": "0.1.0", "numpy": "2"}}))
     return run
+
+
+# figures: one per road, the roads' terrain, one scatter per rate (off-paved, collisions,
+# reward), and the thesis-vs-ours figure when the reference tables are shipped
+def n_figures(roads: int = 2, scatter: int = 3) -> int:
+    return roads + 1 + scatter + bool(reference_tables())
 
 
 def test_rank_correlations_known_orderings(tmp_path):
@@ -68,14 +84,75 @@ def test_rank_correlations_known_orderings(tmp_path):
     assert reward[("road1", "grid", "sumo")] == pytest.approx(1.0)
     assert reward[("road1", "grid", "highway")] == pytest.approx(-1.0)
     assert reward[("road6", "grid", "grid-calibrated@sumo")] == pytest.approx(1.0)
-    assert set(rho.policies) == {5}
+    assert set(rho.policies) == {7}
+
+
+def test_roles():
+    assert [role(p) for p in ("composite", "composite-purified", "composite-assigned",
+                              "optimal", "R3", "expert", "keep-lane")] == [
+        "composite", "composite", "composite", "oracle", "primitive", "baseline", "baseline"]
+
+
+def test_each_composite_against_the_best_primitive(tmp_path):
+    comp = composite_comparison(_labels(pd.read_csv(synthetic_run(tmp_path) / "metrics.csv",
+                                                    keep_default_na=False, na_values=[""])))
+    grid = comp[(comp.backend == "grid") & (comp.road == "road1")].set_index("composite")
+    assert grid.loc["composite", "best_primitive"] == "R1"
+    assert grid.loc["composite", "diff"] == pytest.approx(0.15)  # 0.85 - 0.7
+    assert grid.loc["composite", "verdict"] == "better"
+    assert grid.loc["composite-purified", "verdict"] == "within CI"  # -0.0075 vs 0.028
+    # the oracle is neither a learner nor a primitive: 2 composites + 4 primitives ranked
+    assert set(comp["learners"]) == {6} and grid.loc["composite", "rank"] == 1
+    assert grid.loc["composite", "oracle_reward"] == pytest.approx(0.925)
+    hw = comp[comp.backend == "highway"]
+    assert set(hw["verdict"]) == {"worse"} and set(hw["best_primitive"]) == {"R4"}
+    name, score = headline_composite(comp)
+    # both are at least as good on 6 of 8 cells; the composite's margin is larger
+    assert name == "composite"
+    assert list(score["at_least"]) == [6, 6] and list(score["cells"]) == [8, 8]
+
+
+def test_summary_names_the_headline_and_marks_the_oracle(tmp_path):
+    report = build_report(synthetic_run(tmp_path))
+    summary = report.sections[0].text
+    text = " ".join(summary)
+    assert ("composite against the best primitive on each road, by reward per step (at least "
+            "as good within the 95% CI of the difference): grid 2 of 2 (better 2, within CI 0); "
+            "highway 0 of 2 (better 0, within CI 0); sumo 2 of 2 (better 2, within CI 0)") in text
+    assert "composite-purified against the best primitive" in text
+    assert "grid 2 of 2 (better 0, within CI 2)" in text
+    assert ("Headline: composite, because it is at least as good as the best primitive in the "
+            "most (road, backend) cells: 6 of 8") in text
+    assert "Oracle optimal" in text and "not a learner or a primitive" in text
+    # sumo's rates are the grid's: perfect agreement; highway's off-paved order is reversed
+    assert ("sumo against grid (14 (road, policy) points): off-paved bias +0.000, r +1.00, "
+            "within CI 100%") in text
+    assert "highway against grid (14 (road, policy) points): off-paved bias" in text
+    assert "off-paved bias +0.000, r -1.00" not in text  # highway's bias is not zero
+    road = next(s for s in report.sections if s.title == "Road road1")
+    rates = road.details[0][1]
+    assert rates["policy"].iloc[0] == "composite" and rates["policy"].iloc[-1] == "optimal (oracle)"
+
+
+def test_agreement_statistics_known_answers(tmp_path):
+    t = _labels(pd.read_csv(synthetic_run(tmp_path) / "metrics.csv", keep_default_na=False,
+                            na_values=[""]))
+    st = agreement(grid_pairs(t)).set_index(["metric", "backend"])
+    assert st.loc[("off_paved_rate", "sumo"), "r"] == pytest.approx(1.0)
+    assert st.loc[("off_paved_rate", "sumo"), "within CI"] == 1.0
+    assert st.loc[("off_paved_rate", "highway"), "r"] == pytest.approx(-1.0)
+    # highway: y = 0.6 - x, so the mean of y - x is 0.6 - 2 * mean(x)
+    x = np.array(list(POLICIES.values()))
+    assert st.loc[("off_paved_rate", "highway"), "bias"] == pytest.approx(0.6 - 2 * x.mean())
+    assert st.loc[("reward_per_step", "grid-calibrated@sumo"), "points"] == 14
 
 
 def test_report_contents(tmp_path):
     run = synthetic_run(tmp_path)
     report = build_report(run)
     titles = [s.title for s in report.sections]
-    assert titles[:2] == ["Summary", "Overview"]
+    assert titles[:5] == ["Summary", "Settings", "Composites against the primitives",
+                          "Grid against the simulators", "Roads"]
     assert "Road road1" in titles and "Calibrated traffic" in titles
     summary = " ".join(report.sections[0].text)
     assert "grid vs highway" in summary and "-1.00" in summary
@@ -83,18 +160,60 @@ def test_report_contents(tmp_path):
     assert ("grid vs sumo: Spearman rho of the policy orderings (mean over 2 road(s)) "
             "off-paved +1.00") in summary
     assert "same best policy by reward on 2 of 2" in summary and "on 0 of 2" in summary
-    overview = report.sections[1].tables[0][1]
-    grid = overview[overview.backend == "grid"]
-    assert list(grid["rank"]) == ["1 of 5", "1 of 5"]  # the composite has the lowest off-paved
-    assert set(overview.backend) == {"grid", "sumo", "highway", "grid-calibrated@sumo"}
+    settings = dict(report.sections[1].tables[0][1].itertuples(index=False))
+    assert settings["settings.steps"] == "100" and settings["seed"] == "7"
+    assert settings["command line"] == "lanegame batch synthetic --quick"
+    assert "numpy 2" in settings["versions"]
+    glance = report.sections[2].tables[0][1]
+    assert list(glance.columns) == ["road", "composite", "grid", "highway", "sumo",
+                                    "grid-calibrated@sumo"]
+    assert glance.iloc[0]["grid"] == "better (+0.150)"
+    detail = report.sections[2].details[0][1]
+    grid = detail[(detail.backend == "grid") & (detail.composite == "composite")]
+    assert list(grid["rank"]) == ["1 of 6", "1 of 6"]
+    assert list(grid["oracle ± CI"]) == ["0.9250 ± 0.0200"] * 2
     md, _page = write_report(report, run)
     text = md.read_text()
     assert "0.4200" in text and "[0.4000, 0.4400]" in text  # the calibrated spawn probability
     assert "0.1000 ± 0.0100" in text  # composite off-paved on grid with its half-width
-    # one figure per road, and the thesis-vs-ours figure when the reference tables are shipped
-    assert len(list((run / "report").glob("*.png"))) == 2 + bool(reference_tables())
+    assert len(list((run / "report").glob("*.png"))) == n_figures()
     # no recomputation: the report reads only the run's files (a deleted ledger is fine)
     assert not (run / "ledger.sqlite").exists()
+
+
+def test_every_named_figure_is_embedded(tmp_path):
+    """Each figure the report names (Markdown image, section figure or figure beside a table)
+    is a PNG file in DIR/report and the same bytes are embedded in report.html."""
+    run = synthetic_run(tmp_path)
+    report = build_report(run)
+    md, page = write_report(report, run)
+    named = re.findall(r"!\[([^\]]+)\]\((report/[^)]+\.png)\)", md.read_text())
+    expected = [n for s in report.sections for n, _f in s.figures] + [
+        b[0] for s in report.sections for b in s.beside]
+    assert sorted(n for n, _f in named) == sorted(expected) and len(expected) == n_figures()
+    assert {"grid-vs-off_paved_rate", "grid-vs-collision_rate", "grid-vs-reward_per_step",
+            "roads", "road1", "road6"} <= set(expected)
+    embedded = dict(re.findall(r'<img alt="([^"]+)" src="data:image/png;base64,([^"]+)"',
+                               page.read_text()))
+    for name, fname in named:
+        assert name in embedded, f"figure {name} is not in report.html"
+        assert base64.b64decode(embedded[name]) == (run / fname).read_bytes()
+
+
+def test_terrain_figures_have_a_legend_and_region_boundaries():
+    from matplotlib.figure import Figure
+
+    from lanegame.evaluation.figures import draw_terrain, roads_figure
+    from lanegame.scenarios import load_road
+
+    ax = Figure().add_subplot()
+    draw_terrain(ax, load_road("road6"))
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["paved (+0.5)", "unpaved (-1)", "region boundary"]
+    dashed = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
+    assert len(dashed) == 2  # road6: 3 regions, 2 boundaries
+    fig = roads_figure([load_road("road6"), load_road("R3")])
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == labels
 
 
 def test_thesis_beside_ours(tmp_path, monkeypatch):
@@ -194,7 +313,7 @@ def test_html_renders_in_chromium(tmp_path):
     text = page.read_text()
     # self-contained: every image is an embedded PNG, nothing is fetched
     srcs = re.findall(r'<img [^>]*src="([^"]+)"', text)
-    figures = 2 + bool(reference_tables())
+    figures = n_figures()
     assert len(srcs) == figures and all(s.startswith("data:image/png;base64,") for s in srcs)
     for s in srcs:
         w, h = png_size(base64.b64decode(s.split(",", 1)[1]))
@@ -203,7 +322,8 @@ def test_html_renders_in_chromium(tmp_path):
     found = render(page, tmp_path)
     assert found["images"] == figures and found["broken"] == 0 and min(found["widths"]) > 100
     assert found["tables"] >= 6 and found["rows"] > 20
-    assert found["h2"][:2] == ["Summary", "Overview"]
+    assert found["h2"][:3] == ["Summary", "Settings", "Composites against the primitives"]
+    assert "Grid against the simulators" in found["h2"] and "Roads" in found["h2"]
     assert "Rank correlation between backends" in found["h2"]
 
 
@@ -223,6 +343,8 @@ def test_batch_then_report_end_to_end(tmp_path, capsys):
     assert list(res.table.columns[:len(METRIC_COLUMNS)]) == list(METRIC_COLUMNS)
     assert main(["report", str(tmp_path / "run")]) == 0
     out = capsys.readouterr().out
-    assert "road6" in out and "report.html" in out
+    assert "- 4 rows: 2 road(s), 2 policies, backend(s) grid." in out and "report.html" in out
     found = render(tmp_path / "run" / "report.html", tmp_path)
-    assert found["images"] == 2 and found["broken"] == 0
+    # one figure per road and the roads' terrain; no scatter (the grid is the only backend)
+    assert found["images"] == 3 and found["broken"] == 0
+    assert "No composite in this run" in out

@@ -9,15 +9,24 @@ plus the settings columns of ``lanegame batch``), every ``calibration.json`` und
 
 Contents:
 
-1. a computed summary of where the backends agree and where they differ;
-2. an overview: per road and backend, the composite's rates and its rank by reward;
-3. per road, the off-paved, collision and reward rates (thesis 4.5, MODEL.md section 5) of the
-   composite and every primitive on each backend side by side, with 95% half-widths, and a
-   figure of them;
-4. the rank correlation (Spearman's rho, ``scipy.stats.spearmanr``) of the policies' ordering
+1. a computed summary: each composite (every policy named ``composite*``, thesis Algorithm 3)
+   against the best primitive on each road and backend by reward per step, within the 95% CI
+   of the difference; which composite is the headline and why (at least as good as the best
+   primitive in the most cells, then the larger mean margin); the oracle ``optimal`` (the
+   exact best response, a reference row, never counted as a learner or a primitive); how
+   each backend's rates agree with the grid's; where the backends' policy orderings agree;
+2. the settings that produced the numbers, from ``manifest.json``;
+3. the composites against the best primitive, at a glance (road x backend) and in detail;
+4. grid against the simulators: per rate (off-paved, collisions, reward) a scatter of the grid
+   (x) against each other backend (y), one point per (road, policy) with 95% CI bars and
+   y = x, its agreement statistics (bias, Pearson r, Spearman rho, share within CI) beside it;
+5. the roads' terrain (paved/unpaved legend, region boundaries);
+6. per road, small multiples of the three rates (thesis 4.5, docs/model.md section 5) with
+   the policies as rows and one marker per backend, and the numbers behind them;
+7. the rank correlation (Spearman's rho, ``scipy.stats.spearmanr``) of the policies' ordering
    between each pair of backends, per road and metric;
-5. the calibrated traffic parameters, with their 95% intervals;
-6. the thesis's Appendix C numbers (Tables C.1, C.2; reference data shipped in
+8. the calibrated traffic parameters, with their 95% intervals;
+9. the thesis's Appendix C numbers (Tables C.1, C.2; reference data shipped in
    ``lanegame.evaluation.reference``) beside ours on the grid.
 
 A backend column is the ``backend`` value, with ``@<simulator>`` appended for the grid run
@@ -43,8 +52,9 @@ import pandas as pd
 from ..errors import UserError
 from ..runio import atomic_write_bytes, atomic_write_text
 
-__all__ = ["Report", "build_report", "load_run", "rank_correlations", "reference_tables",
-           "register", "write_report"]
+__all__ = ["Report", "agreement", "build_report", "composite_comparison", "grid_pairs",
+           "headline_composite", "load_run", "rank_correlations", "reference_tables", "register",
+           "role", "write_report"]
 
 METRICS = (  # column, its CI column, label, lower is better
     ("off_paved_rate", "off_paved_ci95", "off-paved rate", True),
@@ -1062,5 +1072,9 @@ def run(args: argparse.Namespace) -> int:
     summary = next((s.text for s in report.sections if s.title == "Summary"), [])
     for line in summary:
         print(f"- {line}")
+    glance = next((df for s in report.sections if s.title.startswith("Composites against")
+                   for _n, df in s.tables), None)
+    if glance is not None and not glance.empty:
+        print(glance.to_string(index=False))
     print(f"wrote {md} and {page}")
     return 0
