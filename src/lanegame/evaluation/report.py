@@ -934,13 +934,21 @@ def build_report(run_dir: Path) -> Report:
         wide = wide.iloc[sorted(range(len(wide)), key=lambda i: _natural(wide["road"].iloc[i]))]
         if t["variant"].nunique() <= 1:
             wide = wide.drop(columns="variant")
-        mean = r.groupby(["metric", "pair"], as_index=False)["rho"].agg(["mean", "count"])
+        # one row per pair of backends, a column per rate (and how many roads it averages)
+        agg = r.groupby(["pair", "metric"])["rho"].agg(["mean", "count"])
+        mean = agg["mean"].unstack("metric")
+        mean = mean[[m for m, *_ in METRICS if m in mean.columns]]
+        mean.columns = [f"{n.split(' rate')[0].split(' per')[0]} rho" for m, _c, n, _l in METRICS
+                        if m in mean.columns]
+        mean["roads"] = agg["count"].groupby(level="pair").max()
+        pairs_order = [f"{a} vs {b}" for a, b in itertools.combinations(
+            _backend_order(t["label"]), 2)]
+        mean = mean.reindex([p for p in pairs_order if p in mean.index]).reset_index()
         sections.append(Section(
             "Rank correlation between backends",
             [("Spearman's rho of the policies' ordering on each road (1: the same order; "
              "-1: reversed; blank: fewer than 3 shared policies or a constant column).")],
-            [("mean over roads", mean.rename(columns={"mean": "mean rho", "count": "roads"})),
-             ("per road", wide)], []))
+            [("mean over roads", mean)], [], details=[("per road", wide)]))
     else:
         sections.append(Section("Rank correlation between backends",
                                 ["Needs at least two backends with 3 or more shared policies; "
@@ -984,7 +992,7 @@ def build_report(run_dir: Path) -> Report:
             "Thesis beside ours",
             [("Thesis Appendix C (Table C.1 off-paved, C.2 collisions; 4,500 steps per policy) "
              "beside our grid rates (means over replicates).")],
-            tables, [("thesis-vs-ours", thesis_figure(pairs))]))
+            [], [("thesis-vs-ours", thesis_figure(pairs))], details=tables))
     else:
         why = ("the reference tables are not installed" if not reference else
                "no grid rows with the thesis's roads and policies")
@@ -997,7 +1005,8 @@ table{border-collapse:collapse;margin:0.6em 0 1.2em;font-size:0.85em}
 th,td{border:1px solid #bbb;padding:2px 6px;text-align:right}th{background:#eee}
 td:first-child{text-align:left}img{max-width:100%;display:block;margin:0.5em 0}
 h2{border-bottom:1px solid #ccc;margin-top:1.6em}
-.beside{display:flex;gap:1.2em;align-items:flex-start}.beside img{max-width:60%}"""
+.beside{display:flex;gap:1.2em;align-items:flex-start}.beside img{max-width:60%}
+.scroll{overflow-x:auto;max-width:100%}summary{cursor:pointer;margin:0.4em 0}"""
 
 
 def _slug(s: str) -> str:
@@ -1027,11 +1036,12 @@ def write_report(report: Report, run_dir: Path) -> tuple[Path, Path]:
             body.append(f'<img alt="{html.escape(name)}" src="data:image/png;base64,{data}">')
         for name, df in sec.tables:
             md += [f"*{name}*", "", md_table(df), ""]
-            body += [f"<p><em>{html.escape(name)}</em></p>", html_table(df)]
+            body += [f"<p><em>{html.escape(name)}</em></p>",
+                     f'<div class="scroll">{html_table(df)}</div>']
         for name, df in sec.details:
             md += [f"*{name}*", "", md_table(df), ""]
             body.append(f"<details><summary><em>{html.escape(name)}</em> ({len(df)} rows)"
-                        f"</summary>{html_table(df)}</details>")
+                        f'</summary><div class="scroll">{html_table(df)}</div></details>')
         for name, fig, tname, df in sec.beside:
             fname = f"report/{_slug(name)}.png"
             atomic_write_bytes(run_dir / fname, fig)
