@@ -225,7 +225,7 @@ def test_thesis_beside_ours(tmp_path, monkeypatch):
     monkeypatch.setattr(report, "reference_tables", lambda: ref)
     rep = build_report(synthetic_run(tmp_path))
     sec = next(s for s in rep.sections if s.title == "Thesis beside ours")
-    (_name, table), = sec.tables
+    (_name, table), = sec.details  # folded under the figure
     assert len(table) == 6 and len(sec.figures) == 1  # 2 roads x 3 shared policies
     row = table[(table.road == "road6") & (table.policy == "composite")].iloc[0]
     assert (row.thesis, row.ours) == (pytest.approx(0.12), pytest.approx(0.1))
