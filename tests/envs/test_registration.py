@@ -73,3 +73,15 @@ def test_terrain_highway_after_import_lanegame():
     assert found["cls"]
     assert found["features"] == ["lane_1", "lane_2", "lane_3", "lane_4", "lane_5",
                                  "no_collision"]
+
+
+def test_import_lanegame_without_gymnasium():
+    found = run_fresh("""
+        import json, sys
+        sys.modules["gymnasium"] = None  # as if gymnasium were not installed
+        import lanegame
+        from lanegame.envs import register_envs
+        from lanegame.grid import RoadModel  # the grid works without it
+        print(json.dumps({"registered": register_envs()}))
+        """)
+    assert found == {"registered": False}

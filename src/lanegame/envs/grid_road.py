@@ -235,8 +235,9 @@ def draw_frame(dyn: RoadDynamics, lane: int, row: int, window: int) -> np.ndarra
 class GridRoadEnv(gym.Env):
     """The grid road of thesis 4.2 as a gymnasium ``Env`` (see the module docstring).
 
-    Parameters: ``road`` a :class:`lanegame.scenarios.Road`, a built-in road name (``"road6"``)
-    or a road file (``.toml`` / SUMO ``.net.xml``); ``reward_weights`` see
+    Parameters: ``road`` a :class:`lanegame.scenarios.Road`, a built-in road name (default
+    ``"road6"``, the three-region road of thesis Figure 4.12) or a road file (``.toml`` / SUMO
+    ``.net.xml``); ``reward_weights`` see
     :func:`resolve_weights`; ``terminate_on_collision`` end the episode on a collision (default:
     it goes on, as on the grid); ``max_episode_steps`` truncate after this many steps (``None``:
     never; ``gymnasium.make`` adds its ``TimeLimit`` instead); ``render_mode`` ``"rgb_array"``
@@ -247,7 +248,7 @@ class GridRoadEnv(gym.Env):
 
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 4}
 
-    def __init__(self, road="R1", reward_weights=None, terminate_on_collision: bool = False,
+    def __init__(self, road="road6", reward_weights=None, terminate_on_collision: bool = False,
                  max_episode_steps: int | None = None, render_mode: str | None = None):
         road = _as_road(road)
         self.dynamics = RoadDynamics(road, resolve_weights(road.lanes, reward_weights),

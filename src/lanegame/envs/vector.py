@@ -53,7 +53,7 @@ class GridRoadVectorEnv(VectorEnv):
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 4,
                                 "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, road="R1", reward_weights=None,
+    def __init__(self, num_envs: int = 1, road="road6", reward_weights=None,
                  terminate_on_collision: bool = False, max_episode_steps: int | None = None,
                  render_mode: str | None = None,
                  autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP):
