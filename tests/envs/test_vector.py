@@ -110,8 +110,14 @@ def test_disabled_autoreset_needs_a_masked_reset():
     assert truncated.all()
     with pytest.raises(RuntimeError, match="reset_mask"):
         envs.step(np.ones(3, dtype=np.int64))
-    obs, _ = envs.reset(options={"reset_mask": np.array([True, True, True])})
-    envs.step(np.ones(3, dtype=np.int64))
+    lanes_before = envs.unwrapped._lane.copy()
+    obs, _ = envs.reset(options={"reset_mask": np.array([True, False, True])})
+    assert list(obs[:, 2]) == [0, 1, 0]  # the masked roads start again on row 0
+    assert obs[1, 0] == lanes_before[1]  # the unmasked road kept its lane
+    with pytest.raises(RuntimeError, match="reset_mask"):  # road 1 has ended and waits
+        envs.step(np.ones(3, dtype=np.int64))
+    envs.reset(options={"reset_mask": np.array([False, True, False])})
+    assert envs.step(np.ones(3, dtype=np.int64))[3].all()  # each ran its one step
 
 
 def test_vector_errors_and_render():
