@@ -115,8 +115,10 @@ def test_lower_layers_import_only_below(layer):
 
 
 def test_registry_and_scenarios_import_no_simulator():
+    # gymnasium itself is imported on purpose: `import lanegame` registers the environment ids
+    # (string entry points, so neither simulator is loaded)
     code = ("import sys, lanegame.adapters.registry, lanegame.scenarios, lanegame.batch; "
-            "print(sorted(m for m in ('highway_env', 'gymnasium', 'libsumo', 'sumolib') "
+            "print(sorted(m for m in ('highway_env', 'libsumo', 'sumolib', 'traci') "
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
