@@ -57,10 +57,10 @@ from ..grid.space import (
     feature_names,
     next_lane_map,
 )
+from ..grid.simulator import window_configs
 from ..scenarios import Road, load_road
 
-__all__ = ["GridRoadEnv", "RoadDynamics", "draw_frame", "resolve_weights", "state_index",
-           "window_configs"]
+__all__ = ["GridRoadEnv", "RoadDynamics", "draw_frame", "resolve_weights", "state_index"]
 
 
 def _as_road(road) -> Road:
@@ -96,33 +96,6 @@ def resolve_weights(lanes: int, weights=None) -> np.ndarray:
         raise ValueError("reward_weights: weights must be finite")
     w.setflags(write=False)
     return w
-
-
-_WINDOW_CACHE: dict[tuple[int, int], np.ndarray] = {}
-
-
-def window_configs(lanes: int, depth: int) -> np.ndarray:
-    """``config[w]`` for every true-window code ``w`` in ``[0, (L+1)^D)``: the index of the
-    observed nearest-car configuration (:class:`lanegame.grid.CarSpace`).
-
-    A window code holds one base-(L+1) digit per window row (1 + the lane of the row's car, 0
-    for none; row D least significant): the encoding :func:`lanegame.grid.simulate` uses, so the
-    traffic step is one integer division. (The simulator keeps its table private; this is the
-    same table.)"""
-    key = (lanes, depth)
-    if key not in _WINDOW_CACHE:
-        B = lanes + 1
-        codes = np.arange(B ** depth, dtype=np.int64)
-        cars = np.zeros((codes.size, lanes), dtype=np.int64)
-        for r in range(1, depth + 1):  # ascending: nearer rows overwrite farther ones
-            digit = (codes // B ** (depth - r)) % B
-            has = digit > 0
-            cars[np.flatnonzero(has), digit[has] - 1] = r
-        space = car_space(lanes, depth)
-        table = space.lookup[cars @ space.powers].astype(np.int64)
-        table.setflags(write=False)
-        _WINDOW_CACHE[key] = table
-    return _WINDOW_CACHE[key]
 
 
 @dataclass(frozen=True, eq=False)

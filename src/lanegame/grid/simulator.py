@@ -96,7 +96,7 @@ def simulate(terrain: np.ndarray, region_length: int, spawn_probability: float,
     # row r is 1 + the lane of its car (0 for none), row D least significant. The shift of
     # step 1 is then one integer division, and a lookup table gives the observed config.
     B = L + 1
-    code_config = _window_configs(L, D)
+    code_config = window_configs(L, D)
     top = B ** (D - 1)
     window = np.zeros(E, dtype=np.int64)
     mu = np.zeros((E, L + 1))
@@ -151,9 +151,13 @@ def simulate(terrain: np.ndarray, region_length: int, spawn_probability: float,
 _WINDOW_CACHE: dict[tuple[int, int], np.ndarray] = {}
 
 
-def _window_configs(lanes: int, depth: int) -> np.ndarray:
-    """``config[w]`` for every window code ``w`` in ``[0, (L+1)^D)`` (see :func:`simulate`):
-    the index of the observed nearest-car configuration."""
+def window_configs(lanes: int, depth: int) -> np.ndarray:
+    """``config[w]`` for every true-window code ``w`` in ``[0, (L+1)^D)``: the index of the
+    observed nearest-car configuration (:class:`lanegame.grid.CarSpace`).
+
+    A window code holds one base-(L+1) digit per window row (1 + the lane of the row's car, 0
+    for none; row D least significant), so the traffic step is one integer division; the
+    gymnasium environments (:mod:`lanegame.envs`) step the same codes."""
     key = (lanes, depth)
     if key not in _WINDOW_CACHE:
         B = lanes + 1
