@@ -62,8 +62,8 @@ def sync_vector(road: str, n: int, seconds: float, repeats: int) -> dict:
     return out
 
 
-def single(road: str, seconds: float, repeats: int) -> dict:
-    env = gym.make(GRID_ROAD_ID, road=road)
+def _one_env(env, seconds: float, repeats: int) -> dict:
+    """Steps per second of one environment under a uniform random agent (reset on episode end)."""
     env.reset(seed=0)
     rng = np.random.default_rng(1)
 
@@ -75,6 +75,10 @@ def single(road: str, seconds: float, repeats: int) -> dict:
     out = rate(one, 1, seconds, repeats)
     env.close()
     return out
+
+
+def single(road: str, seconds: float, repeats: int) -> dict:
+    return _one_env(gym.make(GRID_ROAD_ID, road=road), seconds, repeats)
 
 
 def highway(road: str, seconds: float, repeats: int) -> dict:
@@ -82,17 +86,7 @@ def highway(road: str, seconds: float, repeats: int) -> dict:
         env = gym.make(TERRAIN_HIGHWAY_ID, road=road)
     except ImportError as exc:  # highway-env is an optional extra
         return {"error": f"highway-env not installed: {exc}"}
-    env.reset(seed=0)
-    rng = np.random.default_rng(1)
-
-    def one():
-        _obs, _r, term, trunc, _info = env.step(int(rng.integers(0, 3)))
-        if term or trunc:
-            env.reset()
-
-    out = rate(one, 1, seconds, repeats)
-    env.close()
-    return out
+    return _one_env(env, seconds, repeats)
 
 
 def main() -> None:

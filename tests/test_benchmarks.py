@@ -21,7 +21,9 @@ SCRIPTS = sorted(BENCHMARKS.glob("bench_*.py"))
 
 # which simulator (or how long) a benchmark needs, read from its name
 _MARKS = {"highway": pytest.mark.highway, "sumo": pytest.mark.sumo,
-          "reproduce": pytest.mark.slow}
+          "reproduce": pytest.mark.slow,
+          # bench_env times TerrainHighway-v0 beside the grid environments
+          "bench_env": pytest.mark.highway}
 
 
 def _params():
@@ -35,7 +37,7 @@ def test_benchmarks_are_discovered():
     # convention would otherwise pass silently with nothing run)
     names = {s.stem for s in SCRIPTS}
     assert {"bench_simulator", "bench_model", "bench_learning", "bench_reproduce",
-            "bench_batch", "bench_highway", "bench_sumo"} <= names
+            "bench_batch", "bench_highway", "bench_sumo", "bench_env"} <= names
 
 
 @pytest.mark.parametrize("script", list(_params()))
