@@ -20,13 +20,13 @@ from functools import lru_cache
 import numpy as np
 import scipy.sparse as sp
 
+from . import operators as ops
 from .space import (
-    COLLISION_VALUE,
     N_ACTIONS,
-    NO_COLLISION_VALUE,
     CarSpace,
     Policy,
     car_space,
+    collision_value,
     next_lane_map,
 )
 
@@ -48,7 +48,7 @@ def traffic_matrix(space: CarSpace, spawn_probability: float,
                                   _weights_key(space.lanes, lane_weights))
 
 
-def _weights_key(lanes: int, lane_weights) -> tuple[float, ...]:
+def _weights_key(lanes: int, lane_weights: np.ndarray | None) -> tuple[float, ...]:
     w = np.ones(lanes) if lane_weights is None else np.asarray(lane_weights, dtype=np.float64)
     if w.shape != (lanes,) or np.any(w < 0) or w.sum() <= 0:
         raise ValueError(f"lane_weights must be {lanes} non-negative numbers, not all zero")
@@ -56,11 +56,13 @@ def _weights_key(lanes: int, lane_weights) -> tuple[float, ...]:
 
 
 @lru_cache(maxsize=32)
-def _traffic_matrix_cached(lanes: int, depth: int, p: float, w: tuple) -> sp.csr_matrix:
+def _traffic_matrix_cached(lanes: int, depth: int, p: float, weights: tuple[float, ...]
+                           ) -> sp.csr_matrix:
+    # the weights arrive as a tuple so that lru_cache can hash them
     if not 0.0 <= p <= 1.0:
         raise ValueError(f"spawn probability must be in [0, 1], got {p}")
     space = car_space(lanes, depth)
-    w = np.asarray(w)
+    w = np.asarray(weights)
     D = depth
     configs = space.configs.astype(np.int64)
     powers = space.powers
@@ -72,7 +74,7 @@ def _traffic_matrix_cached(lanes: int, depth: int, p: float, w: tuple) -> sp.csr
         # Reveal distribution for the lane whose car leaves: list of (new row or 0, prob).
         if leaving.size:
             k = int(leaving[0])
-            reveal = []
+            reveal: list[tuple[int | None, float]] = []
             none_left = 1.0
             occupied = set(c[c > 0].tolist())
             for r in range(D - 1, 0, -1):  # nearest hidden row first
@@ -203,7 +205,7 @@ class RoadModel:
 
     # -- features ---------------------------------------------------------------------------
     def _collision_values(self) -> np.ndarray:
-        return np.where(self.collide, COLLISION_VALUE, NO_COLLISION_VALUE)  # (C, L)
+        return collision_value(self.collide)  # (C, L)
 
     def step_features(self) -> np.ndarray:
         """``phi[c, l, n, a, j]``, shape (C, L, N, 3, k): the features of taking ``a`` in state
@@ -304,234 +306,108 @@ class RoadModel:
         """One step of the state distribution, shape (C, L, N): ``d'[c', l', n+1] =
         sum d[c,l,n] pi[c,l,n,a] [next_lane[l,a] = l'] P(c'|c)``."""
         C, L, N = self.shape
-        moved = np.zeros((C, L, N))
-        for a in range(N_ACTIONS):
-            x = d * pi[..., a]
-            nl = self.next_lane[:, a]
-            # clamping makes the lane map non-injective only at the edges
-            for l in range(L):
-                moved[:, nl[l], :] += x[:, l, :]
+        moved = ops.move(d, np.moveaxis(pi, -1, 0))  # every row at once
         moved = moved[:, :, np.argsort(self.next_row)]  # row n -> n + 1
-        return (self.traffic_T @ moved.reshape(C, L * N)).reshape(C, L, N)
+        return ops.traffic_step(self, moved)
 
-    # -- exact evaluation -------------------------------------------------------------------
-    # The row advances deterministically, so the chain is a cycle of N layers (one per row).
-    # A distribution started on one layer stays on one layer per step, and a value array is
-    # determined by its values on one layer. Exact evaluation therefore solves a fixed point of
-    # the lap operator ("drive once round the road") on a single (C, L) layer with GMRES, whose
-    # spectrum is clustered because traffic forgets everything after D steps; then one pass
-    # through the layers fills in the rest. Each layer step is one sparse (C x C) product.
+    # -- exact evaluation (lanegame.grid.operators; docs/model.md section 1.6) ---------------
+    # The row advances deterministically, so the chain is a cycle of N layers (one per row);
+    # exact evaluation solves the lap operator's fixed point on the row-0 layer and fills in
+    # the other rows by one pass.
     def layer_back(self, V_next: np.ndarray, pi_n: np.ndarray) -> np.ndarray:
-        """``(B_n V)[c, l] = sum_a pi_n[c, l, a] sum_c' P[c, c'] V_next[c', next_lane[l, a]]``.
+        """``(B_n V)[c, l] = sum_a pi_n[c, l, a] sum_c' P[c, c'] V_next[c', next_lane[l, a]]``
+        (:func:`lanegame.grid.operators.back`).
 
         ``V_next`` (C, L[, m]) values on the next layer, ``pi_n`` (C, L, 3) -> (C, L[, m])."""
-        EV = self.traffic @ V_next.reshape(V_next.shape[0], -1)
-        EV = EV.reshape(V_next.shape)
-        if V_next.ndim == 3:
-            pi_n = pi_n[..., None]
-        nl = self.next_lane
-        return (pi_n[:, :, 1] * EV + pi_n[:, :, 0] * EV[:, nl[:, 0]]
-                + pi_n[:, :, 2] * EV[:, nl[:, 2]])
+        p = np.moveaxis(pi_n, -1, 0)
+        return ops.back(self, V_next, p[..., None] if V_next.ndim == 3 else p)
 
     def layer_forward(self, x: np.ndarray, pi_n: np.ndarray) -> np.ndarray:
         """Transpose of :meth:`layer_back`: the distribution ``x`` (C, L) on layer n pushed one
-        step (actions by ``pi_n``, then traffic) onto layer n + 1."""
-        y = x[:, :, None] * pi_n
-        moved = y[:, :, 1].copy()
-        moved[:, :-1] += y[:, 1:, 0]
-        moved[:, 0] += y[:, 0, 0]
-        moved[:, 1:] += y[:, :-1, 2]
-        moved[:, -1] += y[:, -1, 2]
-        return self.traffic_T @ moved
+        step (actions by ``pi_n`` (C, L, 3), then traffic) onto layer n + 1."""
+        return ops.forward(self, x, np.moveaxis(pi_n, -1, 0))
 
-    def _solve_lap(self, apply_lap, rhs: np.ndarray, x0: np.ndarray | None, tol: float):
-        """Solve ``x - gamma^N Lap(x) = rhs`` on one (C, L) layer (GMRES, dense fallback to
-        fixed-point iteration if GMRES stalls)."""
-        from scipy.sparse.linalg import LinearOperator, gmres
+    def blocks(self, policy: Policy | np.ndarray) -> np.ndarray:
+        """A policy's action blocks on this road, (N, 3, C, L) (the layout the operators read:
+        :func:`lanegame.grid.operators.action_blocks`)."""
+        return ops.action_blocks(self.table(policy), 2)
 
-        shape = rhs.shape
-        n = rhs.size
-        gN = self.gamma ** self.rows
-
-        def matvec(v):
-            v = v.reshape(shape)
-            return (v - gN * apply_lap(v)).ravel()
-
-        op = LinearOperator((n, n), matvec=matvec, dtype=np.float64)
-        b = rhs.ravel()
-        x, info = gmres(op, b, x0=None if x0 is None else x0.ravel(), rtol=tol, atol=0.0,
-                        restart=60, maxiter=50)
-        if info != 0:  # not converged: finish by fixed-point iteration (contraction gamma^N)
-            x = x.reshape(shape)
-            for _ in range(100_000):
-                new = rhs + gN * apply_lap(x)
-                if np.abs(new - x).max() <= tol * max(1.0, np.abs(new).max()):
-                    x = new
-                    break
-                x = new
-            return x
-        return x.reshape(shape)
-
-    def evaluate(self, policy, rewards: np.ndarray, V0: np.ndarray | None = None,
-                 tol: float = 1e-12) -> np.ndarray:
+    def evaluate(self, policy: Policy | np.ndarray, rewards: np.ndarray,
+                 V0: np.ndarray | None = None, tol: float = 1e-12) -> np.ndarray:
         """Exact discounted values ``V = sum_t gamma^t P_pi^t r`` on the cyclic road.
 
         ``rewards`` (C, L, N[, m]) expected immediate reward under the policy (e.g.
         ``(pi * R).sum(-1)``, or :meth:`policy_features` for m = k features at once).
-        Returns V with the same shape as ``rewards``. ``V0`` warm-starts the solver."""
-        pi = self.table(policy)
-        N = self.rows
+        Returns V with the same shape as ``rewards``. ``V0`` warm-starts the solver
+        (:func:`lanegame.grid.operators.evaluate`)."""
+        return ops.evaluate(self, self.blocks(policy), rewards, tol, V0)
 
-        def lap(v0):  # values on layer 0 from values on layer 0 one lap later
-            v = v0
-            for n in range(N - 1, -1, -1):
-                v = self.layer_back(v, pi[:, :, n])
-            return v
-
-        # a = rewards accumulated backwards over one lap with zero terminal value
-        a = np.zeros_like(rewards[:, :, 0])
-        for n in range(N - 1, -1, -1):
-            a = rewards[:, :, n] + self.gamma * self.layer_back(a, pi[:, :, n])
-        v0 = self._solve_lap(lap, a, None if V0 is None else V0[:, :, 0], tol)
-        V = np.empty_like(rewards)
-        V[:, :, 0] = v0
-        v = v0
-        for n in range(N - 1, 0, -1):
-            v = rewards[:, :, n] + self.gamma * self.layer_back(v, pi[:, :, n])
-            V[:, :, n] = v
-        return V
-
-    def occupancy(self, policy, start: np.ndarray | None = None, tol: float = 1e-12,
-                  start_row: int = 0) -> np.ndarray:
+    def occupancy(self, policy: Policy | np.ndarray, start: np.ndarray | None = None,
+                  tol: float = 1e-12, start_row: int = 0) -> np.ndarray:
         """Discounted state occupancy ``d(s) = sum_t gamma^t P(s_t = s)``, shape (C, L, N),
         for a start distribution ``start`` (C, L) on row ``start_row`` (default: the model's
-        start: lane uniform, row 0, after the first spawn). Sums to ``1 / (1 - gamma)``."""
-        pi = self.table(policy)
-        N = self.rows
+        start: lane uniform, row 0, after the first spawn). Sums to ``1 / (1 - gamma)``
+        (:func:`lanegame.grid.operators.occupancy`)."""
         rho = self.start[:, :, 0] if start is None else np.asarray(start, dtype=np.float64)
-        order = [(start_row + j) % N for j in range(N)]
+        return ops.occupancy(self, self.blocks(policy), rho, tol, start_row=start_row)
 
-        def lap(x):
-            for n in order:
-                x = self.layer_forward(x, pi[:, :, n])
-            return x
-
-        x = self._solve_lap(lap, rho, None, tol)
-        out = np.empty(self.shape)
-        for j, n in enumerate(order):
-            out[:, :, n] = x
-            x = self.gamma * self.layer_forward(x, pi[:, :, n])
-        return out
-
-    def feature_expectations(self, policy, occupancy: np.ndarray | None = None) -> np.ndarray:
+    def feature_expectations(self, policy: Policy | np.ndarray,
+                             occupancy: np.ndarray | None = None) -> np.ndarray:
         """Exact ``mu(pi) = E[sum_t gamma^t phi_t]``, shape (k,)."""
         pi = self.table(policy)
         d = self.occupancy(pi) if occupancy is None else occupancy
         return self.features_of(d[..., None] * pi)
 
-    def stationary_distribution(self, policy, tol: float = 1e-13,
+    def stationary_distribution(self, policy: Policy | np.ndarray, tol: float = 1e-13,
                                 max_laps: int = 100_000) -> np.ndarray:
-        """Long-run state distribution of a drive from the start, shape (C, L, N), sums to 1.
-
-        The row-0 layer seen once per lap is a Markov chain; its stationary distribution
-        reached from the start is ``x = rho + z`` with ``(I - Lap) z = Lap(rho) - rho``, solved
-        by GMRES (plain lap-by-lap iteration converges slowly when a policy rarely leaves a
-        lane). The chain may be periodic (a policy can cycle between lanes lap after lap), so
-        the result is polished with the lazy chain ``x <- (x + Lap(x)) / 2``, which has the same
-        stationary distribution and always converges (to the Cesaro limit from the start when
-        several classes recur). It is then spread over the rows with one more lap (mass 1/N
-        per row)."""
-        from scipy.sparse.linalg import LinearOperator, gmres
-
-        pi = self.table(policy)
-        C, L, N = self.shape
-
-        def lap(x):
-            for n in range(N):
-                x = self.layer_forward(x, pi[:, :, n])
-            return x
-
-        rho = self.start[:, :, 0]
-        op = LinearOperator((C * L, C * L), matvec=lambda v: v - lap(v.reshape(C, L)).ravel(),
-                            dtype=np.float64)
-        z, _ = gmres(op, (lap(rho) - rho).ravel(), rtol=1e-12, atol=0.0, restart=80,
-                     maxiter=10)
-        x = np.clip(rho + z.reshape(C, L), 0.0, None)
-        x /= x.sum()
-        for _ in range(max_laps):
-            y = 0.5 * (x + lap(x))
-            done = np.abs(y - x).sum() < tol
-            x = y
-            if done:
-                break
+        """Long-run state distribution of a drive from the start, shape (C, L, N), sums to 1:
+        the row-0 layer's long-run distribution of the lap chain
+        (:func:`lanegame.grid.operators.stationary_layer0`: GMRES, polished by the lazy chain,
+        which also handles periodic lap chains) spread over the rows with one more lap (mass
+        1/N per row)."""
+        blocks = self.blocks(policy)
+        x = ops.stationary_layer0(self, blocks[..., None], tol, max_laps)[..., 0]
         out = np.empty(self.shape)
-        for n in range(N):
-            out[:, :, n] = x / N
-            x = self.layer_forward(x, pi[:, :, n])
+        for n in range(self.rows):
+            out[:, :, n] = x / self.rows
+            x = ops.forward(self, x, blocks[n])
         return out
 
-    def finite_horizon(self, policy, steps: int) -> dict:
+    def finite_horizon(self, policy: Policy | np.ndarray, steps: int) -> dict:
         """Exact expectations of a drive of ``steps`` steps from the start (what one simulated
         episode estimates): ``features`` (k,) the truncated discounted sums
         ``E sum_{t<T} gamma^t phi_t``, and per-step averages over the drive: ``rates`` (k,),
         ``off_paved``, ``collisions``, ``lane_share`` (L,), ``lane_off_paved`` (L,) and
         ``lane_collisions`` (L,) (per step, split by the lane the step ends in)."""
-        pi = self.table(policy)
+        blocks = self.blocks(policy)
         N, L = self.rows, self.lanes
-        coll_val = self._collision_values()
-        disc = np.zeros(L + 1)
-        rates = np.zeros(L + 1)
-        share = np.zeros(L)
-        off = np.zeros(L)
-        coll = np.zeros(L)
+        mass = np.zeros((steps, L))
+        coll = np.zeros((steps, L))
         x = self.start[:, :, 0].copy()
-        g = 1.0
         for t in range(steps):
-            n = t % N
-            y = x[:, :, None] * pi[:, :, n]  # (C, L, 3)
-            for a in range(N_ACTIONS):
-                for l in range(L):
-                    nl = self.next_lane[l, a]
-                    ya = y[:, l, a]
-                    m = ya.sum()
-                    c = ya @ self.collide[:, nl]
-                    tv = self.terrain[n, nl]
-                    share[nl] += m
-                    off[nl] += m * (tv <= 0)
-                    coll[nl] += c
-                    f_lane = m * tv
-                    f_coll = ya @ coll_val[:, nl]
-                    rates[nl] += f_lane
-                    rates[L] += f_coll
-                    disc[nl] += g * f_lane
-                    disc[L] += g * f_coll
-            x = self.layer_forward(x, pi[:, :, n])
-            g *= self.gamma
+            moved = ops.move(x, blocks[t % N])
+            mass[t], coll[t] = ops.tally(self, moved)
+            x = ops.traffic_step(self, moved)
+        tl = ops.Tally(np.arange(steps) % N, mass, coll)
+        per = ops.rates(self, tl)
         T = float(steps)
-        return {"features": disc, "rates": rates / T, "off_paved": off.sum() / T,
-                "collisions": coll.sum() / T, "lane_share": share / T,
-                "lane_off_paved": off / T, "lane_collisions": coll / T}
+        return {"features": ops.rates(self, tl, self.gamma ** np.arange(steps))["features"],
+                "rates": per["features"] / T, "off_paved": float(per["off_paved"]) / T,
+                "collisions": float(per["collisions"]) / T, "lane_share": per["lane_share"] / T,
+                "lane_off_paved": per["lane_off_paved"] / T,
+                "lane_collisions": per["lane_collisions"] / T}
 
-    def long_run_rates(self, policy) -> dict:
-        """Exact per-step rates on the cyclic road: ``off_paved`` (steps ending on a cell with
-        terrain value <= 0), ``collisions``, ``reward`` (the features summed with equal weights,
-        per step), ``lane_share`` (L,) and ``features`` (k,), each per step."""
-        pi = self.table(policy)
-        x = self.stationary_distribution(pi)[..., None] * pi
-        L = self.lanes
-        off = coll = 0.0
-        lane_share = np.zeros(L)
-        for a in range(N_ACTIONS):
-            for l in range(L):
-                nl = self.next_lane[l, a]
-                xa = x[:, l, :, a]
-                per_row = xa.sum(axis=0)
-                lane_share[nl] += per_row.sum()
-                off += per_row @ (self.terrain[:, nl] <= 0)
-                coll += xa.sum(axis=1) @ self.collide[:, nl]
-        rate = self.features_of(x)
-        return {"off_paved": float(off), "collisions": float(coll), "reward": float(rate.sum()),
-                "lane_share": lane_share, "features": rate}
+    def long_run_rates(self, policy: Policy | np.ndarray) -> dict:
+        """Exact per-step rates on the cyclic road (docs/model.md section 5.3): ``off_paved``
+        (steps ending on an off-paved cell, :func:`lanegame.road.off_paved`), ``collisions``,
+        ``reward`` (the features summed with equal weights, per step), ``lane_share`` (L,)
+        and ``features`` (k,), each per step (:func:`lanegame.grid.operators.long_run_rates`
+        with the tolerances of :meth:`stationary_distribution`)."""
+        r = ops.long_run_rates(self, self.blocks(policy)[..., None], tol=1e-13,
+                               max_laps=100_000)
+        return {"off_paved": float(r["off_paved"][0]), "collisions": float(r["collisions"][0]),
+                "reward": float(r["reward"][0]), "lane_share": r["lane_share"][:, 0],
+                "features": r["features"][:, 0]}
 
     def features_of(self, x: np.ndarray) -> np.ndarray:
         """``sum_{s,a} x(s, a) phi(s, a)`` for a state-action measure ``x`` (C, L, N, 3).

@@ -14,6 +14,7 @@ row); the agent observes only the nearest car per lane. One step:
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,7 +107,7 @@ def simulate(terrain: np.ndarray, region_length: int, spawn_probability: float,
             ("lane", np.int8), ("prev_lane", np.int8), ("row", np.int32), ("config", np.int32),
             ("action", np.int8), ("terrain", np.float32), ("collision", bool),
             ("region", np.int16))}
-    iterator = range(steps)
+    iterator: Iterable[int] = range(steps)
     if progress:
         from tqdm import tqdm
 

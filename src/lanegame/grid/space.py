@@ -22,12 +22,27 @@ from itertools import combinations, permutations
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 LEFT, STAY, RIGHT = 0, 1, 2
 ACTIONS = ("left", "stay", "right")
 N_ACTIONS = 3
 COLLISION_VALUE = -1.0
 NO_COLLISION_VALUE = 0.5
+
+
+def collision_value(collision: ArrayLike) -> np.ndarray:
+    """The ``no_collision`` feature of a step: :data:`COLLISION_VALUE` (-1) on a collision,
+    :data:`NO_COLLISION_VALUE` (+0.5) otherwise (thesis 4.2.1). Bools of any shape -> floats
+    of the same shape."""
+    return np.where(collision, COLLISION_VALUE, NO_COLLISION_VALUE)
+
+
+def step_reward(terrain: ArrayLike, collision: ArrayLike) -> np.ndarray:
+    """Reward of one step: its features summed with equal weights, i.e. the terrain value of
+    the cell the step ends on plus :func:`collision_value` (docs/model.md section 5.1; in
+    [-2, 1]). Broadcasts ``terrain`` (floats) against ``collision`` (bools)."""
+    return np.asarray(terrain, dtype=np.float64) + collision_value(collision)
 
 
 @lru_cache(maxsize=64)  # the adapters name every simulator step's features

@@ -55,8 +55,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..grid import operators as ops
 from ..grid.model import RoadModel
-from ..grid.space import COLLISION_VALUE, N_ACTIONS, NO_COLLISION_VALUE, Policy, mix_policies
+from ..grid.operators import action_blocks
+from ..grid.space import N_ACTIONS, Policy, mix_policies, step_reward
 from .hedge import hedge_regret_bound, hedge_update, thesis_beta
 
 __all__ = [
@@ -106,129 +108,53 @@ def nature_processes(lanes: int, spawns=(0.3, 0.5, 0.7)) -> tuple[TrafficProcess
 
 
 # ---------------------------------------------------------------------------------------------
-# Batched layer operators: several value arrays (or distributions) at once, one sparse product
-
-
-def action_blocks(pi: np.ndarray, row_axis: int) -> np.ndarray:
-    """A policy array with its row axis ``row_axis`` and a trailing action axis, as one
-    contiguous array (rows, 3, ...) (the remaining axes in order): the per-row, per-action
-    blocks the layer operators read are then contiguous (strided reads of ``pi[:, :, n, a]``
-    dominate the cost of a layer step otherwise)."""
-    pi = np.moveaxis(pi, (row_axis, pi.ndim - 1), (0, 1))
-    return np.ascontiguousarray(pi)
+# Batched layer operators: several value arrays (or distributions) at once, one sparse product.
+# The operators live in lanegame.grid.operators (the one home of the exact numerics); these
+# names are the composition's views of them.
 
 
 def _back_many(model: RoadModel, X: np.ndarray, p) -> np.ndarray:
     """``X`` (C, L, ...) values on the next layer, ``p`` the policy's action blocks ``p[a]``
-    (C, L, ...) (broadcast against X's trailing axes) -> (C, L, ...): the policy-weighted
-    expected next values, one sparse product for all columns. The lane shifts are the clamped
-    ``next_lane`` map (one lane left / right, staying at the edges), as slice copies."""
-    C, _L = X.shape[:2]
-    EV = (model.traffic @ X.reshape(C, -1)).reshape(X.shape)
-    # out = p1 EV + p0 EV[:, next_lane[:, 0]] + p2 EV[:, next_lane[:, 2]], summed in this order
-    out = p[1] * EV
-    shift = np.empty_like(EV)
-    shift[:, 1:] = EV[:, :-1]
-    shift[:, 0] = EV[:, 0]
-    shift *= p[0]
-    out += shift
-    shift[:, :-1] = EV[:, 1:]
-    shift[:, -1] = EV[:, -1]
-    shift *= p[2]
-    out += shift
-    return out
+    (C, L, ...) -> (C, L, ...): :func:`lanegame.grid.operators.back`."""
+    return ops.back(model, X, p)
 
 
 def _forward_many(model: RoadModel, x: np.ndarray, p) -> np.ndarray:
-    """Transpose of :func:`_back_many`: distributions ``x`` (C, L, ...) pushed one step, with
-    the action blocks ``p[a]`` of the same shape."""
-    C = x.shape[0]
-    moved = x * p[1]
-    moved[:, :-1] += x[:, 1:] * p[0][:, 1:]
-    moved[:, 0] += x[:, 0] * p[0][:, 0]
-    moved[:, 1:] += x[:, :-1] * p[2][:, :-1]
-    moved[:, -1] += x[:, -1] * p[2][:, -1]
-    return (model.traffic_T @ moved.reshape(C, -1)).reshape(x.shape)
+    """Distributions ``x`` (C, L, ...) pushed one step with the action blocks ``p[a]``:
+    :func:`lanegame.grid.operators.forward`."""
+    return ops.forward(model, x, p)
 
 
 def _summed_reward(model: RoadModel, table: np.ndarray) -> np.ndarray:
-    """Expected immediate reward with all features weighted one, (C, L, N)."""
+    """Expected immediate reward with all features weighted one (the reward per step of
+    :func:`lanegame.grid.space.step_reward`, in expectation over the policy), (C, L, N)."""
     return model.policy_features(table).sum(axis=-1)
 
 
-def _stationary_layer0(model: RoadModel, pis, tol: float, max_laps: int) -> np.ndarray:
-    """Long-run distributions on row 0 (C, L, m) of the lap chains of ``m`` policies, each
-    normalised to sum to 1: the fixed point ``x = Lap(x)`` reached from the
-    start. ``pis`` (N, 3, C, L, m): per row the action blocks (:func:`action_blocks`). Solved as
-    ``(I - Lap) z = Lap(rho) - rho``, ``x = rho + z`` by GMRES (power
-    iteration converges slowly when a policy rarely leaves a lane), then polished with the lazy
-    chain ``x <- (x + Lap(x)) / 2``: the lap chain can be periodic, and plain laps would then
-    stop at one phase (as :meth:`RoadModel.stationary_distribution`)."""
-    from scipy.sparse.linalg import LinearOperator, gmres
-
-    C, L, N = model.shape
-    m = pis[0].shape[-1]
-    rho = np.repeat(model.start[:, :, 0][:, :, None], m, axis=2)
-
-    def lap(x):
-        for n in range(N):
-            x = _forward_many(model, x, pis[n])
-        return x
-
-    def matvec(v):
-        v = v.reshape(C, L, m)
-        return (v - lap(v)).ravel()
-
-    op = LinearOperator((C * L * m,) * 2, matvec=matvec, dtype=np.float64)
-    b = (lap(rho) - rho).ravel()
-    z, _ = gmres(op, b, rtol=1e-12, atol=0.0, restart=80, maxiter=10)
-    x = np.clip(rho + z.reshape(C, L, m), 0.0, None)
-    x /= x.sum(axis=(0, 1), keepdims=True)
-    for _ in range(max_laps):  # polish / fallback: lazy laps until the change is below tol
-        y = 0.5 * (x + lap(x))
-        done = np.abs(y - x).sum(axis=(0, 1)).max() < tol
-        x = y
-        if done:
-            break
-    return x
+def _stationary_layer0(model: RoadModel, pis: np.ndarray, tol: float, max_laps: int
+                       ) -> np.ndarray:
+    """Long-run distributions on row 0 (C, L, m) of ``m`` policies with action blocks ``pis``
+    (N, 3, C, L, m): :func:`lanegame.grid.operators.stationary_layer0`."""
+    return ops.stationary_layer0(model, pis, tol, max_laps)
 
 
 def long_run_many(model: RoadModel, tables: np.ndarray, tol: float = 1e-9,
                   max_laps: int = 20_000) -> dict[str, np.ndarray]:
-    """Exact long-run per-step rates of ``m`` policies at once on the cyclic road.
+    """Exact long-run per-step rates of ``m`` policies at once on the cyclic road
+    (docs/model.md section 5.3).
 
     ``tables`` (m, C, L, N, 3). Returns ``reward`` (summed features per step), ``off_paved``
-    and ``collisions``, each shape (m,): the same numbers as
-    :meth:`RoadModel.long_run_rates`, but with one sparse product per row for all policies.
-    """
+    and ``collisions``, each shape (m,) (and the other keys of
+    :func:`lanegame.grid.operators.rates`): the numbers of :meth:`RoadModel.long_run_rates`,
+    with one sparse product per row for all policies."""
     tables = np.asarray(tables, dtype=np.float64)
     return long_run_blocks(model, action_blocks(np.moveaxis(tables, 0, -2), 2), tol, max_laps)
 
 
 def long_run_blocks(model: RoadModel, pis: np.ndarray, tol: float = 1e-9,
-                   max_laps: int = 20_000) -> dict[str, np.ndarray]:
+                    max_laps: int = 20_000) -> dict[str, np.ndarray]:
     """:func:`long_run_many` for policies given as action blocks ``pis`` (N, 3, C, L, m)."""
-    m = pis.shape[-1]
-    _C, L, N = model.shape
-    x = _stationary_layer0(model, pis, tol, max_laps)
-    coll_val = np.where(model.collide, COLLISION_VALUE, NO_COLLISION_VALUE)  # (C, L)
-    reward = np.zeros(m)
-    off = np.zeros(m)
-    coll = np.zeros(m)
-    for n in range(N):
-        xs = x / N  # (C, L, m)
-        for a in range(N_ACTIONS):
-            xa = xs * pis[n, a]  # (C, L, m)
-            for l in range(L):
-                nl = model.next_lane[l, a]
-                tv = model.terrain[n, nl]
-                mass = xa[:, l].sum(axis=0)
-                c = model.collide[:, nl] @ xa[:, l]
-                reward += mass * tv + coll_val[:, nl] @ xa[:, l]
-                off += mass * (tv <= 0)
-                coll += c
-        x = _forward_many(model, x, pis[n])
-    return {"reward": reward, "off_paved": off, "collisions": coll}
+    return ops.long_run_rates(model, pis, tol, max_laps)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -255,11 +181,8 @@ def _local_pass(model: RoadModel, pi_rows: np.ndarray, r_rows: np.ndarray,
     ``r_rows`` (D, C, L, m) immediate rewards, ``exit_values`` (C, L, m) values after the
     region (zero: the region-local pass with the discount restarted at the entry). Returns
     values at the region's first row (C, L, m)."""
-    D = pi_rows.shape[0]
     X = np.zeros(r_rows.shape[1:]) if exit_values is None else exit_values
-    for j in range(D - 1, -1, -1):
-        X = r_rows[j] + model.gamma * _back_many(model, X, pi_rows[j])
-    return X
+    return ops.back_pass(model, pi_rows, r_rows, X)
 
 
 def region_values_alone(model: RoadModel, tables: np.ndarray) -> np.ndarray:
@@ -316,17 +239,19 @@ def counterfactual_values(model: RoadModel, basis_rows: np.ndarray, basis_rew: n
     return _counterfactual(model, rows, rew, V, entries)
 
 
-def _counterfactual(model: RoadModel, rows: np.ndarray, rew: np.ndarray, V: np.ndarray,
-                    entries: np.ndarray) -> np.ndarray:
+def _counterfactual(model: RoadModel, rows: np.ndarray, rew: np.ndarray,
+                    V: np.ndarray | None, entries: np.ndarray) -> np.ndarray:
     """:func:`counterfactual_values` on the blocks of :func:`_basis_blocks` (computed once
-    per composition: the primitives never change)."""
+    per composition: the primitives never change). ``V`` is Optional only because the
+    composite's tracker returns no values when none were asked for."""
+    if V is None:
+        raise ValueError("counterfactual values need the composite's values V")
     D, R = model.region_length, model.n_regions
     N = model.rows
     n = rows.shape[-1]
     exit_rows = (np.arange(R) + 1) * D % N
     X = np.repeat(V[:, :, exit_rows][:, :, :, None], n, axis=3)  # (C, L, R, n)
-    for j in range(D - 1, -1, -1):
-        X = rew[j] + model.gamma * _back_many(model, X, rows[j])
+    X = ops.back_pass(model, rows, rew, X)
     entry_V = V[:, :, ::D]  # (C, L, R)
     return np.einsum("clr,clri->ri", entries, X - entry_V[..., None])
 
@@ -358,39 +283,8 @@ def _occupancy_warm(model: RoadModel, rows: np.ndarray, x0: np.ndarray | None, t
     """Discounted occupancy (C, L, N) from the model's start (as
     :meth:`RoadModel.occupancy`) of the policy with action blocks ``rows`` (N, 3, C, L), with
     the row-0 layer's lap equation ``x = rho + gamma^N Lap(x)`` solved by GMRES warm-started
-    from ``x0`` (C, L)."""
-    from scipy.sparse.linalg import LinearOperator, gmres
-
-    C, L, N = model.shape
-    g = model.gamma
-    gN = g ** N
-    rho = model.start[:, :, 0]
-
-    def lap(x):
-        for n in range(N):
-            x = _forward_many(model, x, rows[n])
-        return x
-
-    def matvec(v):
-        v = v.reshape(C, L)
-        return (v - gN * lap(v)).ravel()
-
-    op = LinearOperator((C * L, C * L), matvec=matvec, dtype=np.float64)
-    x, info = gmres(op, rho.ravel(), x0=None if x0 is None else x0.ravel(), rtol=tol, atol=0.0,
-                    restart=60, maxiter=50)
-    x = x.reshape(C, L)
-    if info != 0:  # not converged: finish by fixed-point iteration (contraction gamma^N)
-        for _ in range(100_000):
-            new = rho + gN * lap(x)
-            done = np.abs(new - x).sum() <= tol * np.abs(new).sum()
-            x = new
-            if done:
-                break
-    out = np.empty((N, C, L))
-    for n in range(N):
-        out[n] = x
-        x = g * _forward_many(model, x, rows[n])
-    return _rows_last(out)
+    from ``x0`` (C, L) (:func:`lanegame.grid.operators.occupancy`)."""
+    return ops.occupancy(model, rows, model.start[:, :, 0], tol, x0)
 
 
 def _rows_last(a: np.ndarray) -> np.ndarray:
@@ -418,63 +312,71 @@ class _ExactComposite:
         self.track_tol = track_tol
         self.resolve_every = max(1, int(resolve_every))
         self.sweeps = max(1, int(sweeps))
-        self.V = None
-        self.occ = None
+        self.V: np.ndarray | None = None
+        self.occ: np.ndarray | None = None
         self.calls = 0
         self.solves = 0
         self.max_error = 0.0
 
-    def _solve(self, pi, rows, rew, values):
+    def _solve(self, rows: np.ndarray, rew: np.ndarray, values: bool
+               ) -> tuple[np.ndarray | None, np.ndarray]:
         m = self.model
         self.solves += 1
-        V = m.evaluate(pi, rew, V0=self.V, tol=self.tol) if values else None
+        V = ops.evaluate(m, rows, rew, self.tol, self.V) if values else None
         x0 = None if self.occ is None else self.occ[:, :, 0]
         return V, _occupancy_warm(m, rows, x0, self.tol)
+
+    def _sweep_values(self, V: np.ndarray, rows: np.ndarray, rew: np.ndarray
+                      ) -> tuple[np.ndarray, float]:
+        """``sweeps`` backward laps from ``V`` (C, L, N); returns the new values and the last
+        lap's change relative to the largest value (at least 1)."""
+        C, L, N = self.model.shape
+        rew_rows = np.ascontiguousarray(rew.transpose(2, 0, 1))  # (N, C, L)
+        change = 0.0
+        for _ in range(self.sweeps):
+            new = np.empty((N, C, L))
+            ops.back_pass(self.model, rows, rew_rows, V[:, :, 0], out=new)
+            new = _rows_last(new)
+            change = float(np.abs(new - V).max()) / max(1.0, float(np.abs(new).max()))
+            V = new
+        return V, change
+
+    def _sweep_occupancy(self, occ: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, float]:
+        """``sweeps`` forward laps from ``occ`` (C, L, N); returns the new occupancy and the
+        last lap's L1 change relative to its mass."""
+        m = self.model
+        C, L, N = m.shape
+        change = 0.0
+        for _ in range(self.sweeps):
+            new = np.empty((N, C, L))
+            x = ops.forward_pass(m, rows, occ[:, :, 0], out=new)
+            new[0] = m.start[:, :, 0] + x
+            new = _rows_last(new)
+            change = float(np.abs(new - occ).sum()) / float(new.sum())
+            occ = new
+        return occ, change
 
     def update(self, pi: np.ndarray, rows: np.ndarray, rew: np.ndarray, values: bool = True
                ) -> tuple[np.ndarray | None, np.ndarray]:
         """Values (C, L, N) (None unless ``values``) and discounted occupancy (C, L, N) of
         the road policy ``pi`` (C, L, N, 3) (``rows``: its action blocks (N, 3, C, L)) with
         immediate rewards ``rew`` (C, L, N)."""
-        m = self.model
-        C, L, N = m.shape
-        g = m.gamma
-        gN = g ** N
+        gN = self.model.gamma ** self.model.rows
         factor = gN / (1.0 - gN)
         self.calls += 1
         if self.occ is None or self.calls % self.resolve_every == 0 or (
                 values and self.V is None):
-            self.V, self.occ = self._solve(pi, rows, rew, values)
+            self.V, self.occ = self._solve(rows, rew, values)
             return self.V, self.occ
         err = 0.0
-        V = self.V if values else None
-        rew_rows = np.ascontiguousarray(rew.transpose(2, 0, 1)) if values else None
-        for _ in range(self.sweeps if values else 0):
-            new = np.empty((N, C, L))
-            v = V[:, :, 0]
-            for n in range(N - 1, -1, -1):
-                v = rew_rows[n] + g * _back_many(m, v, rows[n])
-                new[n] = v
-            new = _rows_last(new)
-            change = float(np.abs(new - V).max()) / max(1.0, float(np.abs(new).max()))
-            V = new
-        if values:
+        V = None
+        if values and self.V is not None:
+            V, change = self._sweep_values(self.V, rows, rew)
             err = change * factor
-        occ = self.occ
-        rho = m.start[:, :, 0]
-        for _ in range(self.sweeps):
-            new = np.empty((N, C, L))
-            x = occ[:, :, 0]
-            for n in range(N):
-                new[n] = x
-                x = g * _forward_many(m, x, rows[n])
-            new[0] = rho + x
-            new = _rows_last(new)
-            change = float(np.abs(new - occ).sum()) / float(new.sum())
-            occ = new
+        occ, change = self._sweep_occupancy(self.occ, rows)
         err = max(err, change * factor)
         if err > self.track_tol:
-            self.V, self.occ = self._solve(pi, rows, rew, values)
+            self.V, self.occ = self._solve(rows, rew, values)
             return self.V, self.occ
         self.max_error = max(self.max_error, err)
         self.V, self.occ = V, occ
@@ -520,7 +422,7 @@ def _mc_region_values(road, policy: Policy, episodes: int, steps: int, seed: int
     discount ``gamma^(t mod D)``: ``(sum mu_r + T/n) / (2T/n)``, shape (R,)."""
     rec = (sampler or grid_sampler)(road, policy, episodes, steps, seed)
     D, R = road.region_length, road.n_regions
-    x = rec.terrain.astype(float) + np.where(rec.collision, COLLISION_VALUE, NO_COLLISION_VALUE)
+    x = step_reward(rec.terrain, rec.collision)
     g = gamma ** (np.arange(steps) % D)
     x = x * g[:, None]
     E = x.shape[1]
@@ -548,7 +450,7 @@ def solve_matrix_game_lp(M: np.ndarray) -> tuple[float, np.ndarray]:
     A_eq = np.hstack([np.ones((1, n)), np.zeros((1, 1))])
     res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=[1.0],
                   bounds=[(0, None)] * n + [(None, None)], method="highs")
-    if res.status != 0:
+    if res.status != 0 or res.x is None:
         raise RuntimeError(f"matrix game LP failed: {res.message}")
     w = np.clip(res.x[:n], 0, None)
     return float(res.x[-1]), w / w.sum()
