@@ -99,6 +99,7 @@ def transfer_figures(roads, steps: int, episodes: int, horizon: int, seed: int =
     Carlo estimate (``episodes`` episodes of ``horizon`` decisions, 95% half-width)."""
     from lanegame.adapters import highway as hw
     from lanegame.grid import RoadModel, car_space, expert_policy, uniform_policy
+    from lanegame.road import off_paved
     from lanegame.scenarios import load_road
 
     opts = hw.HighwayOptions(mobil=mobil)
@@ -115,7 +116,7 @@ def transfer_figures(roads, steps: int, episodes: int, horizon: int, seed: int =
             rec = hw.drive_records(road, pol, steps, seed, opts)
             row[pname] = {"grid_off_paved": exact["off_paved"],
                           "grid_collisions": exact["collisions"],
-                          "highway_off_paved": float(np.mean(rec.terrain <= 0)),
+                          "highway_off_paved": float(np.mean(off_paved(rec.terrain))),
                           "highway_collisions": float(rec.collision.mean())}
         # the grid's exact expectation of the same truncated drive (horizon decisions)
         mu_grid = np.asarray(model.finite_horizon(pols["expert"], horizon)["features"])

@@ -35,6 +35,7 @@ from lanegame.adapters import sumo as S
 from lanegame.grid.model import RoadModel
 from lanegame.grid.simulator import expert_policy
 from lanegame.grid.space import car_space, uniform_policy
+from lanegame.road import off_paved
 from lanegame.scenarios import load_road
 
 
@@ -134,7 +135,7 @@ def main() -> None:
         "reset_ms": round(1000 * float(np.mean(times)), 2),
         "reset_ms_max": round(1000 * float(np.max(times)), 2),
         "collision_rate": float(rec.collision.mean()),
-        "off_paved_rate": float((rec.terrain <= 0).mean()),
+        "off_paved_rate": float(off_paved(rec.terrain).mean()),
     }
     if args.compare:
         result["grid_vs_sumo"] = compare(args.compare_steps)
@@ -156,7 +157,7 @@ def compare(steps: int) -> list[dict]:
                            ("random", uniform_policy(road.lanes, road.rows, C))):
             exact = model.finite_horizon(pol, steps)
             recs = [S.drive_records(road, pol, steps, seed) for seed in (0, 1)]
-            off, off_hw = _rate(np.concatenate([(r.terrain <= 0)[:, 0] for r in recs]))
+            off, off_hw = _rate(np.concatenate([off_paved(r.terrain)[:, 0] for r in recs]))
             col, col_hw = _rate(np.concatenate([r.collision[:, 0] for r in recs]))
             rows.append({"road": name, "policy": pname,
                          "grid_off_paved": round(float(exact["off_paved"]), 4),

@@ -39,7 +39,8 @@ import pandas as pd
 
 from ..errors import UserError
 from ..grid.model import RoadModel
-from ..grid.space import N_ACTIONS, Policy, car_space
+from ..grid.operators import long_run_tally
+from ..grid.space import Policy, car_space
 from ..learning.composition import (
     NATURES,
     SOLVERS,
@@ -166,19 +167,12 @@ def _check_fit(road: Road, policies: list[Policy], basis_dir) -> None:
 
 def region_usage(model: RoadModel, table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Long-run lane usage (R, L) (share of a region's steps ending in each lane) and
-    collisions per step (R,) in each region, exact (thesis Figures 4.12-4.22 (c))."""
-    L = model.lanes
-    x = model.stationary_distribution(table)  # (C, L, N), mass 1/N per row
-    D, R = model.region_length, model.n_regions
-    lanes = np.zeros((R, L))
-    coll = np.zeros(R)
-    for a in range(N_ACTIONS):
-        xa = x * table[..., a]
-        for l in range(L):
-            nl = model.next_lane[l, a]
-            per_row = xa[:, l, :].sum(axis=0)  # (N,)
-            lanes[:, nl] += per_row.reshape(R, D).sum(axis=1)
-            coll += (model.collide[:, nl] @ xa[:, l, :]).reshape(R, D).sum(axis=1)
+    collisions per step (R,) in each region, exact (thesis Figures 4.12-4.22 (c);
+    docs/model.md section 5.3)."""
+    t = long_run_tally(model, model.blocks(table)[..., None], tol=1e-13, max_laps=100_000)
+    D, R, L = model.region_length, model.n_regions, model.lanes
+    lanes = t.mass[..., 0].reshape(R, D, L).sum(axis=1)  # by region and ending lane
+    coll = t.collisions[..., 0].reshape(R, D * L).sum(axis=1)
     mass = lanes.sum(axis=1, keepdims=True)
     return lanes / mass, coll / mass[:, 0]
 

@@ -21,11 +21,10 @@ import numpy as np
 
 from .model import GAMMA
 from .space import (
-    COLLISION_VALUE,
     N_ACTIONS,
-    NO_COLLISION_VALUE,
     Policy,
     car_space,
+    collision_value,
     next_lane_map,
 )
 
@@ -115,7 +114,6 @@ def simulate(terrain: np.ndarray, region_length: int, spawn_probability: float,
     p_left = np.ascontiguousarray(table[..., 0]).ravel()  # flat (C * L * R,)
     p_not_right = np.ascontiguousarray(table[..., 0] + table[..., 1]).ravel()
     collide = (space.configs == D).ravel()  # flat (C * L,)
-    coll_value = np.array([NO_COLLISION_VALUE, COLLISION_VALUE])
     for t in iterator:
         # 1-2: traffic moves one row nearer (row D leaves), a car may spawn in row 1
         spawn = rng.random(E) < spawn_probability
@@ -132,7 +130,7 @@ def simulate(terrain: np.ndarray, region_length: int, spawn_probability: float,
         collision = collide[config * L + new_lane]
         tv = terrain[row, new_lane]
         mu[idx, new_lane] += g * tv
-        mu[:, L] += g * coll_value[collision.view(np.int8)]
+        mu[:, L] += g * collision_value(collision)
         if record:
             rec["lane"][t] = new_lane
             rec["prev_lane"][t] = lane
