@@ -12,6 +12,7 @@ from scipy import stats
 from lanegame.grid.model import RoadModel
 from lanegame.grid.simulator import expert_policy, simulate, simulate_road
 from lanegame.grid.space import LEFT, RIGHT, STAY, Policy, car_space, uniform_policy
+from lanegame.road import off_paved
 from lanegame.scenarios import Road, builtin_road_names, load_road
 
 GAMMA = 0.99
@@ -220,7 +221,7 @@ def compare_exact_and_simulated(road, policy, episodes, steps, seed):
     model = RoadModel.from_road(road)
     fh = model.finite_horizon(policy, steps)
     d = simulate_road(road, policy, episodes, steps, np.random.default_rng(seed), record=True)
-    off = (d.records.terrain <= 0).mean(axis=0)
+    off = off_paved(d.records.terrain).mean(axis=0)
     coll = d.records.collision.mean(axis=0)
     samples = np.column_stack([d.features, off, coll])
     exact = np.concatenate([fh["features"], [fh["off_paved"], fh["collisions"]]])
@@ -232,7 +233,7 @@ def compare_exact_and_simulated(road, policy, episodes, steps, seed):
     ends = d.records.lane[None] == lanes  # (L, T, E)
     per_lane = np.concatenate([
         ends.mean(axis=1),
-        (ends & (d.records.terrain[None] <= 0)).mean(axis=1),
+        (ends & off_paved(d.records.terrain[None])).mean(axis=1),
         (ends & d.records.collision[None]).mean(axis=1)]).T
     exact_lane = np.concatenate([fh["lane_share"], fh["lane_off_paved"], fh["lane_collisions"]])
     assert_inside_ci(per_lane, exact_lane, np.ones(3 * road.lanes), f"{road.name}/lanes")
@@ -314,7 +315,7 @@ def test_long_run_rates_inside_simulator_ci():
     rates = model.long_run_rates(expert)
     rec = simulate_road(road, expert, 200, 3500, np.random.default_rng(9), record=True).records
     tail = slice(500, None)
-    samples = np.column_stack([(rec.terrain[tail] <= 0).mean(0)]
+    samples = np.column_stack([off_paved(rec.terrain[tail]).mean(0)]
                               + [(rec.lane[tail] == j).mean(0) for j in range(road.lanes)])
     exact = np.concatenate([[rates["off_paved"]], rates["lane_share"]])
     assert_inside_ci(samples, exact, np.ones(road.lanes + 1), "road6/expert/long-run")

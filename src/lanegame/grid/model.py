@@ -1,4 +1,4 @@
-"""The exact Markov model of the thesis road (MODEL.md section 1, "the exact model").
+"""The exact Markov model of the thesis road (docs/model.md section 1.6, "the exact model").
 
 Rows are spawned independently: empty with probability ``1 - p``, a car in lane ``l`` with
 probability ``p w_l``. Given the current observation each unseen row is independently empty or
@@ -36,7 +36,7 @@ GAMMA = 0.99
 def traffic_matrix(space: CarSpace, spawn_probability: float,
                    lane_weights: np.ndarray | None = None) -> sp.csr_matrix:
     """``P_traffic[c, c']``, shape (C, C), CSR: one time step of traffic (steps 1-2 of
-    MODEL.md section 1) for the observed nearest-car configurations.
+    docs/model.md section 1.2) for the observed nearest-car configurations.
 
     Cars in rows 1..D-1 move one row nearer. The car in row D (at most one) leaves, and the next
     car in its lane is revealed: hidden row ``r`` (not another lane's nearest row) holds a car in

@@ -1,4 +1,4 @@
-"""Batched simulator of the thesis road (MODEL.md section 1, thesis Appendix A ``simulate``)
+"""Batched simulator of the thesis road (docs/model.md section 1.2, thesis Appendix A ``simulate``)
 and the expert heuristic (thesis 4.3.1).
 
 Many episodes advance at once as numpy arrays. The true traffic (cars hidden behind the nearest
@@ -188,7 +188,8 @@ def expert_policy(terrain: np.ndarray, region_length: int, name: str = "expert")
     - Otherwise: change to an adjacent safe lane whose terrain is strictly better than the
       current lane's (the better of the two if both are); else stay.
     Terrain is compared on the row the agent is about to drive (the cell of this step).
-    Appendix A's expert only dodges; the text's terrain-aware rules are followed (MODEL.md 2).
+    Appendix A's expert only dodges; the text's terrain-aware rules are followed
+    (docs/model.md section 2).
     """
     terrain = np.asarray(terrain, dtype=np.float64)
     N, L = terrain.shape

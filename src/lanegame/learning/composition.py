@@ -186,7 +186,8 @@ def _local_pass(model: RoadModel, pi_rows: np.ndarray, r_rows: np.ndarray,
 
 
 def region_values_alone(model: RoadModel, tables: np.ndarray) -> np.ndarray:
-    """Thesis region values (erratum 5): each policy driven alone over the whole road.
+    """Thesis region values (docs/model.md section 6, item 5): each policy driven alone over
+    the whole road.
 
     ``tables`` (m, C, L, N, 3). Returns ``V[i, r]`` (m, R) in the normalised unit."""
     D, R = model.region_length, model.n_regions
@@ -403,7 +404,8 @@ def _mix_rewards(basis_rew: np.ndarray, w: np.ndarray, D: int) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
-# Monte Carlo region values (thesis Appendix B ``simulate``, without erratum 7)
+# Monte Carlo region values (thesis Appendix B ``simulate``, without the departure of
+# docs/model.md section 6, item 7)
 
 
 def grid_sampler(road, policy: Policy, episodes: int, steps: int, seed: int):
