@@ -1,6 +1,6 @@
-"""The exact model (MODEL.md section 1, "the exact model"): the traffic matrix against hand
-calculations and against brute-force marginalisation over the true (hidden) traffic, and the
-evaluation operators against plain value iteration and against each other."""
+"""The exact model (docs/model.md section 1.6): the traffic matrix against hand calculations
+and against brute-force marginalisation over the true (hidden) traffic, and the evaluation
+operators against plain value iteration and against each other."""
 
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ def test_rows_sum_to_one(lanes, depth, p, weights):
 
 def test_thesis_traffic_nonzeros():
     P = traffic_matrix(car_space(5, 5), 0.5)
-    assert P.nnz == 9276  # "about 9,300" (issue 2)
+    assert P.nnz == 9276  # "about 9,300" (docs/model.md section 1.6)
 
 
 def test_hand_checked_rows_two_lanes():

@@ -1,7 +1,7 @@
-"""The batched simulator (MODEL.md section 1, thesis Appendix A ``simulate``) and the expert
-(thesis 4.3.1): hand-checked dynamics in deterministic settings, determinism, a chi-square test
-of sampled transitions against the exact traffic matrix, and the exact model's expectations
-inside the simulator's confidence intervals."""
+"""The batched simulator (docs/model.md section 1.2, thesis Appendix A ``simulate``) and the
+expert (thesis 4.3.1): hand-checked dynamics in deterministic settings, determinism, a
+chi-square test of sampled transitions against the exact traffic matrix, and the exact model's
+expectations inside the simulator's confidence intervals."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
-"""State encoding (thesis 4.2.1, MODEL.md section 1): reachable car configurations, their index,
-the feature vocabulary and policy tables."""
+"""State encoding (thesis 4.2.1, docs/model.md sections 1.3 and 1.5): reachable car
+configurations, their index, the feature vocabulary and policy tables."""
 
 from __future__ import annotations
 

@@ -20,7 +20,10 @@ from functools import lru_cache
 import numpy as np
 import scipy.sparse as sp
 
-from . import operators as ops
+# the submodule by its full name: ``from . import operators`` would read as importing the
+# package, which imports this module
+import lanegame.grid.operators as ops
+
 from .space import (
     N_ACTIONS,
     CarSpace,
