@@ -10,6 +10,11 @@ observation process is an exact Markov chain. Traffic is exogenous, so
 ``P_traffic`` (C x C, sparse) is stored once; the agent's part is applied as index maps and a
 shift along the rows. Value arrays are config-major, ``V[config, lane, row]``, shape
 (C, L, N), so that the sparse product reads contiguous rows.
+
+:class:`RoadModel` holds the model's arrays and the full-array Bellman backups the planners
+use; exact evaluation, occupancies, long-run and finite-drive rates are the batched operators
+of :mod:`lanegame.grid.operators` (the one home of those numerics, shared with the
+composition), applied to one policy.
 """
 
 from __future__ import annotations
