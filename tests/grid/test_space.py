@@ -12,9 +12,11 @@ from lanegame.grid.model import RoadModel
 from lanegame.grid.space import (
     Policy,
     car_space,
+    collision_value,
     feature_names,
     mix_policies,
     next_lane_map,
+    step_reward,
     uniform_policy,
 )
 from lanegame.scenarios import load_road
@@ -110,3 +112,13 @@ def test_mix_policies_per_region():
     whole = mix_policies([a, b], np.array([0.5, 0.5]), rows=2)
     np.testing.assert_allclose(whole.table[..., 1], 0.0)
     np.testing.assert_allclose(whole.table[..., 0], 0.5)
+
+
+def test_collision_value_and_step_reward():
+    """The no_collision feature is -1 on a collision and +0.5 otherwise; the reward of a step
+    is the terrain value plus it (docs/model.md section 5.1), elementwise and broadcast."""
+    coll = np.array([[True, False], [False, False]])
+    np.testing.assert_array_equal(collision_value(coll), [[-1.0, 0.5], [0.5, 0.5]])
+    terrain = np.array([0.5, -1.0])
+    np.testing.assert_array_equal(step_reward(terrain, coll), [[-0.5, -0.5], [1.0, -0.5]])
+    assert step_reward(np.float32(0.5), True) == -0.5
