@@ -80,7 +80,7 @@ def action_blocks(pi: np.ndarray, row_axis: int) -> np.ndarray:
 # One layer step
 
 
-def back(model: LayerModel, X: np.ndarray, p) -> np.ndarray:
+def back(model: LayerModel, X: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Policy-weighted expected next values, (C, L, ...):
 
         (B X)[c, l] = sum_a p[a][c, l] sum_c' P[c, c'] X[c', next_lane(l, a)]
@@ -104,7 +104,7 @@ def back(model: LayerModel, X: np.ndarray, p) -> np.ndarray:
     return out
 
 
-def move(x: np.ndarray, p) -> np.ndarray:
+def move(x: np.ndarray, p: np.ndarray) -> np.ndarray:
     """The agent's part of a step: the measure ``x`` (C, L, ...) after each state's action by
     ``p`` (3, C, L, ...), indexed by the (unchanged) configuration and the lane the step ends
     in, (C, L, ...). Collisions and the step's features are read off it (:func:`tally`)."""
@@ -122,7 +122,7 @@ def traffic_step(model: LayerModel, moved: np.ndarray) -> np.ndarray:
     return (model.traffic_T @ moved.reshape(C, -1)).reshape(moved.shape)
 
 
-def forward(model: LayerModel, x: np.ndarray, p) -> np.ndarray:
+def forward(model: LayerModel, x: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Transpose of :func:`back`: distributions ``x`` (C, L, ...) on one layer pushed one step
     (actions by ``p`` (3, C, L, ...), then traffic) onto the next, (C, L, ...)."""
     return traffic_step(model, move(x, p))
@@ -132,8 +132,8 @@ def forward(model: LayerModel, x: np.ndarray, p) -> np.ndarray:
 # Passes and laps
 
 
-def back_pass(model: LayerModel, blocks, rewards, exit_values: np.ndarray,
-              out: np.ndarray | None = None) -> np.ndarray:
+def back_pass(model: LayerModel, blocks: np.ndarray, rewards: np.ndarray,
+              exit_values: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Backward pass over consecutive rows ``j = J-1 .. 0``:
     ``X_j = rewards[j] + gamma B_j X_{j+1}`` with ``X_J = exit_values``.
 
@@ -149,7 +149,8 @@ def back_pass(model: LayerModel, blocks, rewards, exit_values: np.ndarray,
     return X
 
 
-def forward_pass(model: LayerModel, blocks, x: np.ndarray, out: np.ndarray | None = None,
+def forward_pass(model: LayerModel, blocks: np.ndarray, x: np.ndarray,
+                 out: np.ndarray | None = None,
                  order: Sequence[int] | None = None) -> np.ndarray:
     """Discounted forward pass over the rows in ``order`` (default 0 .. len(blocks) - 1):
     ``x_{j+1} = gamma F_j x_j`` from ``x_0 = x`` (C, L, ...), with :func:`forward` by the
@@ -163,7 +164,7 @@ def forward_pass(model: LayerModel, blocks, x: np.ndarray, out: np.ndarray | Non
     return x
 
 
-def lap_back(model: LayerModel, blocks, v: np.ndarray) -> np.ndarray:
+def lap_back(model: LayerModel, blocks: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Values on row 0 from values ``v`` (C, L, ...) on row 0 one lap later, without rewards
     or discount: ``B_0 B_1 ... B_{N-1} v``."""
     for n in range(len(blocks) - 1, -1, -1):
@@ -171,8 +172,8 @@ def lap_back(model: LayerModel, blocks, v: np.ndarray) -> np.ndarray:
     return v
 
 
-def lap_forward(model: LayerModel, blocks, x: np.ndarray, order: Sequence[int] | None = None
-                ) -> np.ndarray:
+def lap_forward(model: LayerModel, blocks: np.ndarray, x: np.ndarray,
+                order: Sequence[int] | None = None) -> np.ndarray:
     """A distribution ``x`` (C, L, ...) pushed once round the road, over the rows in
     ``order`` (default 0 .. N-1)."""
     for n in range(len(blocks)) if order is None else order:
