@@ -2,8 +2,8 @@
 
 Every exact quantity lanegame computes on a road (values, discounted occupancies, long-run and
 finite-drive rates, the composition's region values) is built from the operators here, for
-one policy or for many at once (:class:`lanegame.grid.model.RoadModel` and
-:mod:`lanegame.learning.composition` both call them).
+one policy or for many at once (:class:`lanegame.grid.model.RoadModel`,
+:mod:`lanegame.learning.region_values` and :mod:`lanegame.learning.composition` call them).
 
 Layouts, with C car configurations, L lanes, N road rows and any trailing axes ``...`` (several
 policies, regions or features side by side, one sparse product for all of them):
