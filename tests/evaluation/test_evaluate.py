@@ -51,7 +51,8 @@ def test_compose_writes_everything(capsys, tmp_path, basis_dir):
                           "R7,R8,R2", *TINY, "--out", str(out))
     assert code == 0, stdout
     for f in ("weights.csv", "game_values.csv", "games.csv", "nature.csv", "worst_case.csv",
-              "composite.npz", "composite_purified.npz", "figure.png", "manifest.json"):
+              "composite.npz", "composite_purified.npz", "composite_assigned.npz",
+              "assignment.csv", "figure.png", "manifest.json"):
         assert (out / f).is_file(), f
     w = pd.read_csv(out / "weights.csv")
     assert list(w.columns) == ["iteration", "region", "player", "strategy", "weight"]
@@ -63,15 +64,26 @@ def test_compose_writes_everything(capsys, tmp_path, basis_dir):
     games = pd.read_csv(out / "games.csv")
     assert {"lp_value", "mw_value", "mw_check"} <= set(games.columns)
     nat = pd.read_csv(out / "nature.csv")
-    assert len(nat) == 12 * 5  # composite, purified + 3 primitives under 12 processes
+    assert len(nat) == 12 * 6  # composite, purified, assigned + 3 primitives, 12 processes
     worst = pd.read_csv(out / "worst_case.csv")
-    assert list(worst.policy) == ["composite", "composite-purified", "R7", "R8", "R2"]
+    assert list(worst.policy) == ["composite", "composite-purified", "composite-assigned",
+                                  "R7", "R8", "R2"]
     for _, row in worst.iterrows():
         assert row.reward_per_step == pytest.approx(
             nat[nat.policy == row.policy].reward_per_step.min())
     man = json.loads((out / "manifest.json").read_text())
     assert man["config"]["composition"]["iterations"] == 4
     assert "worst case" in stdout
+    # the assignment search: one primitive per region, its cost in the manifest, and a
+    # composite at least as good as each primitive on the exact road model
+    asg = pd.read_csv(out / "assignment.csv")
+    assert list(asg.segment) == [1, 2] and set(asg.primitive) <= {"R7", "R8", "R2"}
+    search = man["assignment_search"]["composite-assigned"]
+    assert search["evaluations"] >= 3 + 1 and search["seconds"] >= 0
+    base = nat[nat.process == "p0.5-uniform"].set_index("policy").reward_per_step
+    assert base["composite-assigned"] >= base[["R7", "R8", "R2"]].max() - 1e-9
+    assert base["composite-assigned"] >= base["composite-purified"] - 1e-9
+    assert "composite-assigned:" in stdout and "exact evaluations" in stdout
 
 
 def test_compose_experiment_and_listing(capsys, tmp_path, basis_dir):
@@ -93,7 +105,16 @@ def test_evaluate_files_columns_and_reuse(capsys, tmp_path, basis_dir):
     assert code == 0
     m = pd.read_csv(out / "metrics.csv")
     assert tuple(m.columns) == COLUMNS
-    assert list(m.policy) == ["composite", "composite-purified"] + [f"R{i}" for i in range(1, 9)]
+    assert list(m.policy) == ["composite-assigned", "composite", "composite-purified",
+                              "optimal"] + [f"R{i}" for i in range(1, 9)]
+    # the oracle is the ceiling of every policy's exact long-run reward
+    assert (m.exact_reward_per_step <= m.set_index("policy").at["optimal",
+                                                                "exact_reward_per_step"]
+            + 1e-9).all()
+    gaps = pd.read_csv(out / "gaps.csv")
+    assert len(gaps) == len(m)
+    g = gaps.set_index("policy").gap_closed
+    assert g["optimal"] == pytest.approx(1.0) and (g <= 1.0 + 1e-9).all()
     assert (m.steps == 60).all() and (m.replicates == 3).all() and (m.backend == "grid").all()
     assert m.exact_off_paved_rate.between(0, 1).all()
     assert pd.read_parquet(out / "metrics.parquet").shape == m.shape

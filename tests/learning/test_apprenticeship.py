@@ -124,8 +124,14 @@ def test_behaviour_cloning_copies_visited_states(tiny):
     visited[rec.config, rec.prev_lane, rec.row] = True
     det = (expert.table.max(axis=-1) == 1.0) & visited
     np.testing.assert_array_equal(bc.table[det], expert.table[det])
-    np.testing.assert_allclose(bc.table[~visited], 1.0 / 3.0)
     assert (~visited).any()
+    # states no demonstration reached act as the demonstrations did in that lane and row
+    counts = np.zeros((model.lanes, model.rows, 3))
+    np.add.at(counts, (rec.prev_lane.ravel(), rec.row.ravel(), rec.action.ravel()), 1.0)
+    freq = counts / counts.sum(axis=-1, keepdims=True)
+    c, l, n = np.nonzero(~visited)
+    np.testing.assert_allclose(bc.table[c, l, n], freq[l, n])
+    assert bc.meta["filled_share"] == pytest.approx((~visited).mean())
 
 
 def test_random_policy_is_uniform(tiny):

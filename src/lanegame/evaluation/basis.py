@@ -53,7 +53,7 @@ COLUMNS = (
     "lpal_value", "expert_game_value", "max_abs_gap",
     "expert_off_paved", "expert_collisions", "expert_reward",
     "apprentice_off_paved", "apprentice_collisions", "apprentice_reward",
-    "random_off_paved", "random_collisions", "random_reward", "seconds",
+    "random_off_paved", "random_collisions", "random_reward", "filled_share", "seconds",
 )
 
 
@@ -279,7 +279,7 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
         else:
             policy = ap.behaviour_cloning(records.config, records.prev_lane, records.row,
                                           records.action, model.n_configs, model.lanes,
-                                          model.rows)
+                                          model.rows, configs=model.space.configs)
         seconds = time.perf_counter() - t0 + (lp_seconds if learner == "lpal" else 0.0)
         mu = model.feature_expectations(policy)
         mus[learner] = mu
@@ -296,6 +296,7 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
                        ("random", rates["random"])):
             for key in ("off_paved", "collisions", "reward"):
                 row[f"{who}_{key}"] = float(r[key])
+        row["filled_share"] = float(policy.meta.get("filled_share", float("nan")))
         row["seconds"] = seconds + base_seconds
         rows.append(row)
         meta = {"road": road.name, "learner": learner, "solver": solver,

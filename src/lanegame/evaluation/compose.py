@@ -19,8 +19,13 @@ Writes into ``--out``:
   composite and every primitive under each of nature's 12 traffic processes, and
   ``worst_case.csv``: each policy's worst process;
 - ``composite.npz`` (a :class:`lanegame.grid.Policy` over the road's rows; the thesis's
-  per-state mixture) and ``composite_purified.npz`` (each region's largest-weight primitive,
-  beyond the thesis), ``manifest.json``;
+  per-state mixture), ``composite_purified.npz`` (each region's largest-weight primitive,
+  beyond the thesis) and ``composite_assigned.npz`` (beyond the thesis: one primitive per
+  region found by an exact search on the road model, started from the best of the purified
+  composite and every primitive on the whole road; never worse than either), with
+  ``--assign-rows`` also ``composite_assigned_rows.npz`` (the same search with one
+  primitive per row); ``assignment.csv``: the primitive of each region (and row) and the
+  search's cost; ``manifest.json``;
 - ``figure.png`` in the style of thesis Figures 4.12-4.22: (a) terrain, (b) game value per
   region against iteration, (c) lane usage and collisions per region, (d) final weights.
 """
@@ -42,11 +47,13 @@ from ..grid.model import RoadModel
 from ..grid.space import N_ACTIONS, Policy, car_space
 from ..learning.composition import (
     NATURES,
+    STEP_SIZES as COMPOSITION_STEPS,
     SOLVERS,
     VALUES,
     CompositionConfig,
     CompositionResult,
     action_blocks,
+    assign_primitives,
     compose,
     long_run_blocks,
     nature_processes,
@@ -332,11 +339,17 @@ def run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, out: Pat
         out / "composite_purified.npz", road=road.name, basis=names, basis_hash=digest,
         config=asdict(cfg), values_from=values_from)
     model = RoadModel.from_road(road)
+    assigned, search, arows = assignment_search(model, basis, names, res, cfg)
+    for pol, fname, info in assigned:
+        pol.save(out / fname, road=road.name, basis=names, basis_hash=digest,
+                 config=asdict(cfg), values_from=values_from, search=info)
+    atomic_write_text(out / "assignment.csv", arows.to_csv(index=False))
     usage, coll = region_usage(model, comp.table)
     worst = None
+    extra_names = [a[0].name.split(":")[0] for a in assigned]
     if nature_table:
-        nat = worst_case_table(road, [comp, pur, *basis],
-                               ["composite", "composite-purified", *names])
+        nat = worst_case_table(road, [comp, pur, *(a[0] for a in assigned), *basis],
+                               ["composite", "composite-purified", *extra_names, *names])
         atomic_write_text(out / "nature.csv", nat.to_csv(index=False))
         worst = worst_cases(nat)
         atomic_write_text(out / "worst_case.csv", worst.to_csv(index=False))
@@ -349,7 +362,7 @@ def run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, out: Pat
                                                              .round(4).tolist()))
                                  for r in range(R)},
                "games": games.to_dict("records"), "composition_seconds": res.seconds,
-               "solver_stats": res.extra}
+               "solver_stats": res.extra, "assignment_search": search}
     write_manifest(out, "compose", {"composition": asdict(cfg), "road": road.name,
                                     "basis_dir": str(basis_dir), "use": names,
                                     "values_from": values_from}, cfg.seed, started, summary)
@@ -358,6 +371,37 @@ def run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, out: Pat
     summary["usage"] = usage
     summary["collisions"] = coll
     return summary
+
+
+def assignment_search(model: RoadModel, basis: list[Policy], names: list[str],
+                      res: CompositionResult, cfg: CompositionConfig):
+    """The exact region-assignment search beside Hedge
+    (:func:`lanegame.learning.composition.assign_primitives`), started from the purified
+    composition; with ``cfg.assign_rows`` also the per-row search, started from the region
+    result. Returns ``(policies, search, table)``: ``[(policy, file name, cost dict)]``, the
+    cost per composite (exact evaluations, sweeps, seconds, exact long-run reward per step,
+    start) and the assignment table (composite, segment, first_row, last_row, primitive)."""
+    N = model.rows
+    found = [("composite-assigned", "composite_assigned.npz",
+              assign_primitives(model, basis, start=res.final_weights.argmax(axis=1)))]
+    if cfg.assign_rows:
+        found.append(("composite-assigned-rows", "composite_assigned_rows.npz",
+                      assign_primitives(model, basis, 1,
+                                        start=found[0][2].row_assignment(N))))
+    policies, search, rows = [], {}, []
+    for label, fname, a in found:
+        info = {"evaluations": a.evaluations, "sweeps": a.sweeps,
+                "seconds": round(a.seconds, 3), "reward_per_step": a.reward,
+                "start": names[int(a.start[4:])] + " everywhere" if a.start.startswith("all:")
+                else "purified composite", "start_reward_per_step": a.start_reward,
+                "segment_rows": a.segment_rows}
+        search[label] = info
+        policies.append((a.policy(basis, N, f"{label}:{model.name}"), fname, info))
+        for k, i in enumerate(a.assignment):
+            rows.append({"composite": label, "segment": k + 1,
+                         "first_row": k * a.segment_rows + 1,
+                         "last_row": (k + 1) * a.segment_rows, "primitive": names[int(i)]})
+    return policies, search, pd.DataFrame(rows)
 
 
 def config_from_args(args) -> CompositionConfig:
@@ -372,7 +416,8 @@ def config_from_args(args) -> CompositionConfig:
         raise UserError(f"--gain-scale: {args.gain_scale}: must be positive")
     return CompositionConfig(iterations=args.iterations, values=args.values, nature=args.nature,
                              solver=solver, seed=getattr(args, "seed", 0),
-                             refresh_every=args.refresh_every, gain_scale=args.gain_scale)
+                             refresh_every=args.refresh_every, gain_scale=args.gain_scale,
+                             step_size=args.step_size, assign_rows=args.assign_rows)
 
 
 def add_composition_options(p) -> None:
@@ -390,6 +435,12 @@ def add_composition_options(p) -> None:
                    f"(default {CompositionConfig.refresh_every}; 1 = every iteration)")
     p.add_argument("--gain-scale", type=float, default=1.0, metavar="S",
                    help="Hedge gain (S dV + 2) / 4; 1 = thesis Appendix B (default)")
+    p.add_argument("--step-size", choices=COMPOSITION_STEPS, default="tuned",
+                   help="Hedge step: tuned (default; eta = sqrt(8 ln n / T) over the gains' "
+                        "spread per region) or thesis (beta = 1/(1+sqrt(2 ln n/T)))")
+    p.add_argument("--assign-rows", action="store_true",
+                   help="also search one primitive per row (composite-assigned-rows; "
+                        "finer than the thesis's regions, for bands that move every row)")
 
 
 def register(subparsers) -> None:
@@ -444,6 +495,11 @@ def run(args: argparse.Namespace) -> int:
     if s["worst"] is not None:
         print("worst case over nature's 12 processes (exact long-run rates):")
         print(s["worst"].to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+    for label, info in s["assignment_search"].items():
+        print(f"{label}: {info['reward_per_step']:.4f} per step (exact long run; start "
+              f"{info['start']} {info['start_reward_per_step']:.4f}), "
+              f"{info['evaluations']} exact evaluations in {info['seconds']:.1f} s")
     print(f"wrote {out}/weights.csv, game_values.csv, games.csv, nature.csv, worst_case.csv, "
-          f"composite.npz, figure.png, manifest.json")
+          f"composite.npz, composite_purified.npz, composite_assigned.npz, assignment.csv, "
+          f"figure.png, manifest.json")
     return 0

@@ -42,15 +42,34 @@ from .backends import BACKENDS, get_backend
 from .compose import add_composition_options, load_basis, run_composition
 from .report import md_table
 
-__all__ = ["COLUMNS", "EvaluateConfig", "batch_evaluate", "composite_policies", "evaluate_roads",
+__all__ = ["COLUMNS", "COMPOSITES", "GAP_COLUMNS", "ORACLE", "EvaluateConfig", "batch_evaluate",
+           "composite_names", "composite_policies", "evaluate_roads", "gap_table",
+           "is_primitive",
            "load_calibration", "metrics_from_records", "reference_tables", "targets",
            "thesis_tables"]
 
 COLUMNS = (
     "road", "policy", "backend", "steps", "replicates", "off_paved_rate", "off_paved_ci95",
     "collision_rate", "collision_ci95", "reward_per_step", "reward_ci95",
-    "exact_off_paved_rate", "exact_collision_rate",
+    "exact_off_paved_rate", "exact_collision_rate", "exact_reward_per_step",
 )
+
+#: The composites ``evaluate`` drives, in the order of the tables (the first is the one the
+#: statements lead with: the exact assignment, which is never below a primitive on the grid).
+COMPOSITES = ("composite-assigned", "composite", "composite-purified")
+
+#: The oracle row: the optimal policy of the road's own reward (not a learner).
+ORACLE = "optimal"
+
+#: Composite files of a composition directory and of ``DIR/composites/<road>...``.
+COMPOSITE_FILES = {"composite": ("composite.npz", ""),
+                    "composite-purified": ("composite_purified.npz", "_purified"),
+                    "composite-assigned": ("composite_assigned.npz", "_assigned"),
+                    "composite-assigned-rows": ("composite_assigned_rows.npz",
+                                                "_assigned_rows")}
+
+GAP_COLUMNS = ("road", "policy", "exact_reward_per_step", "random_reward_per_step",
+               "optimal_reward_per_step", "gap_closed")
 
 
 @dataclass(frozen=True)
@@ -145,43 +164,62 @@ def _load_matching(path: Path, digest: str, want: dict, rows: int) -> Policy | N
     return pol if ok else None
 
 
+def composite_names(cfg: EvaluateConfig) -> list[str]:
+    """The composites composed for ``cfg``: :data:`COMPOSITES`, and the per-row assignment
+    when the composition asks for it (``--assign-rows``)."""
+    names = list(COMPOSITES)
+    if cfg.composition.assign_rows:
+        names.insert(1, "composite-assigned-rows")
+    return names
+
+
 def composite_policies(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
-                       progress: bool) -> tuple[Policy, Policy, bool]:
-    """The road's composite and purified composite: reused from
-    ``out/composites/<road>.npz`` (and ``<road>_purified.npz``) when composed from the same
-    basis with the same settings, else composed now. Returns (mixture, purified, reused)."""
+                       progress: bool) -> tuple[dict[str, Policy], bool]:
+    """The road's composites (:func:`composite_names`): reused from
+    ``out/composites/<road>.npz``, ``<road>_purified.npz``, ``<road>_assigned.npz`` (and
+    ``<road>_assigned_rows.npz``) when composed from the same basis with the same settings,
+    else composed now. Returns ({name: policy}, reused)."""
     _, _, digest = load_basis(basis_dir)
-    path = out / "composites" / f"{road.name}.npz"
-    ppath = out / "composites" / f"{road.name}_purified.npz"
     want = json.loads(json.dumps(asdict(cfg.composition)))
-    if path.exists() and ppath.exists():
-        pol = _load_matching(path, digest, want, road.rows)
-        pur = _load_matching(ppath, digest, want, road.rows)
-        if pol is not None and pur is not None:
-            return pol, pur, True
+    names = composite_names(cfg)
+    paths = {n: out / "composites" / f"{road.name}{COMPOSITE_FILES[n][1]}.npz" for n in names}
+    if all(p.exists() for p in paths.values()):
+        found = {n: _load_matching(p, digest, want, road.rows) for n, p in paths.items()}
+        if all(v is not None for v in found.values()):
+            return found, True
     target = prepare_output_dir(out / "compositions" / road.name, "--out")
     run_composition(road, basis_dir, None, cfg.composition, target, progress=progress,
                     nature_table=cfg.nature_table)
-    pol = Policy.load(target / "composite.npz")
-    pur = Policy.load(target / "composite_purified.npz")
-    pol.save(path)
-    pur.save(ppath)
-    return pol, pur, False
+    found = {}
+    for n in names:
+        found[n] = Policy.load(target / COMPOSITE_FILES[n][0])
+        found[n].save(paths[n])
+    return found, False
 
 
 def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
-                  progress: bool = True) -> tuple[list[dict], bool]:
-    """Rows of :data:`COLUMNS` for the composite and every primitive on ``road``."""
+                  progress: bool = True) -> tuple[list[dict], bool, float]:
+    """Rows of :data:`COLUMNS` for the composites, the oracle (``optimal``: the optimal policy
+    of the road's own equal-weights reward on the exact model,
+    :func:`lanegame.learning.planning.optimal_policy`) and every primitive on ``road``.
+    Returns (rows, reused, the random policy's exact long-run reward per step)."""
+    from ..learning.apprenticeship import random_policy
+    from ..learning.planning import optimal_policy
+
     names, basis, _ = load_basis(basis_dir)
-    comp, pur, reused = composite_policies(road, basis_dir, cfg, out, progress)
+    comps, reused = composite_policies(road, basis_dir, cfg, out, progress)
     driven = _calibrated_road(road, cfg.calibrated)
     backend = get_backend(cfg.backend)
-    policies = [("composite", comp), ("composite-purified", pur), *zip(names, basis)]
-    exact = {"off_paved": [math.nan] * len(policies), "collisions": [math.nan] * len(policies)}
+    m = RoadModel.from_road(driven)
+    optimal = optimal_policy(m, name=f"optimal:{road.name}")
+    policies = [*comps.items(), (ORACLE, optimal), *zip(names, basis)]
+    exact = {k: [math.nan] * len(policies) for k in ("off_paved", "collisions", "reward")}
+    rand = math.nan
     if backend.exact:
-        m = RoadModel.from_road(driven)
-        lr = long_run_many(m, np.stack([m.table(p) for _, p in policies]))
-        exact = {k: lr[k].tolist() for k in ("off_paved", "collisions")}
+        lr = long_run_many(m, np.stack([m.table(p) for _, p in policies]
+                                       + [m.table(random_policy(m))]))
+        exact = {k: lr[k][:-1].tolist() for k in ("off_paved", "collisions", "reward")}
+        rand = float(lr["reward"][-1])
     rows = []
     for k, (name, pol) in enumerate(policies):
         recs = backend.drive(driven, pol, cfg.steps, _seeds(cfg.seed, road.name, name,
@@ -189,23 +227,49 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
         row = {"road": road.name, "policy": name, "backend": cfg.backend}
         row.update(metrics_from_records(recs))
         row.update(exact_off_paved_rate=exact["off_paved"][k],
-                   exact_collision_rate=exact["collisions"][k])
+                   exact_collision_rate=exact["collisions"][k],
+                   exact_reward_per_step=exact["reward"][k])
         rows.append({c: row[c] for c in COLUMNS})
-    return rows, reused
+    return rows, reused, rand
+
+
+def gap_table(metrics: pd.DataFrame, random_rewards: dict[str, float]) -> pd.DataFrame:
+    """Each policy's share of the gap between the random policy (thesis 4.3.2) and the
+    optimum on each road, from the exact long-run rewards per step:
+    ``gap_closed = (reward - random) / (optimal - random)`` (1: as good as the optimum, 0: no
+    better than random). Columns :data:`GAP_COLUMNS`; empty without exact rates."""
+    rows = []
+    for road, g in metrics.groupby("road", sort=False):
+        opt = g[g.policy == ORACLE].exact_reward_per_step
+        rnd = random_rewards.get(road, math.nan)
+        if not len(opt) or not np.isfinite(opt.iloc[0]) or not np.isfinite(rnd):
+            continue
+        span = float(opt.iloc[0]) - rnd
+        for r in g.itertuples():
+            rows.append({"road": road, "policy": r.policy,
+                         "exact_reward_per_step": r.exact_reward_per_step,
+                         "random_reward_per_step": rnd,
+                         "optimal_reward_per_step": float(opt.iloc[0]),
+                         "gap_closed": (r.exact_reward_per_step - rnd) / span if span > 0
+                         else math.nan})
+    return pd.DataFrame(rows, columns=list(GAP_COLUMNS))
 
 
 def evaluate_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig, out: Path,
-                   progress: bool = True) -> pd.DataFrame:
-    """Every road in turn; writes nothing but the compositions (see :func:`write_outputs`)."""
+                   progress: bool = True) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Every road in turn; returns (metrics, :func:`gap_table`) and writes nothing but the
+    compositions (see :func:`write_outputs`)."""
     from tqdm import tqdm
 
     rows = []
+    rand = {}
     bar = tqdm(roads, desc="evaluate roads", unit="road", disable=not progress)
     for road in bar:
         bar.set_postfix_str(road.name)
-        r, _ = evaluate_road(road, basis_dir, cfg, out, progress)
+        r, _, rand[road.name] = evaluate_road(road, basis_dir, cfg, out, progress)
         rows.extend(r)
-    return pd.DataFrame(rows, columns=list(COLUMNS))
+    metrics = pd.DataFrame(rows, columns=list(COLUMNS))
+    return metrics, gap_table(metrics, rand)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -246,24 +310,38 @@ def thesis_tables(metrics: pd.DataFrame) -> dict[str, pd.DataFrame]:
     return out
 
 
-def targets(metrics: pd.DataFrame, composite: str = "composite") -> dict:
-    """The issue's targets computed from ``metrics`` (grid rows): per road whether the
-    composite's reward per step is at least every primitive's within its CI (composite mean
-    + its 95% half-width >= the best primitive's mean), whether its off-paved rate is the
-    lowest, and the thesis's off-paved count from Table C.1. ``composite`` names the row
-    compared ("composite" or "composite-purified"); the primitives are the other rows."""
+def is_primitive(policy: str) -> bool:
+    """A metrics row of a basis primitive: not a composite and not the oracle."""
+    return not str(policy).startswith("composite") and policy != ORACLE
+
+
+def targets(metrics: pd.DataFrame, composite: str = "composite",
+            gaps: pd.DataFrame | None = None) -> dict:
+    """The targets computed from ``metrics`` (grid rows): per road whether the composite's
+    reward per step is at least every primitive's within its CI (composite mean + its 95%
+    half-width >= the best primitive's mean), whether its off-paved rate is the lowest, and
+    the thesis's off-paved count from Table C.1. ``composite`` names the row compared
+    (``composite``, ``composite-purified``, ``composite-assigned``, ...); the primitives are
+    the rows that are neither composites nor the oracle. With ``gaps`` (:func:`gap_table`)
+    each road also has the composite's share of the random-to-optimal gap."""
     ref = reference_tables()["off_paved_rate"]
     per_road = []
     for road, g in metrics.groupby("road", sort=False):
         c = g[g.policy == composite].iloc[0]
-        prim = g[~g.policy.str.startswith("composite")]
+        prim = g[g.policy.map(is_primitive)]
         best = prim.loc[prim.reward_per_step.idxmax()]
         row = {"road": road,
                "reward_ok": bool(c.reward_per_step + c.reward_ci95 >= best.reward_per_step),
                "composite_reward": c.reward_per_step, "best_primitive": best.policy,
                "best_primitive_reward": best.reward_per_step,
+               "margin": float(c.reward_per_step - best.reward_per_step),
                "off_paved_best": bool(c.off_paved_rate < prim.off_paved_rate.min()),
-               "exact_reward_ok": None}
+               "exact_reward_ok": bool(c.exact_reward_per_step >= prim.exact_reward_per_step
+                                       .max() - 1e-9) if "exact_reward_per_step" in g
+               and np.isfinite(c.exact_reward_per_step) else None}
+        if gaps is not None and len(gaps):
+            hit = gaps[(gaps.road == road) & (gaps.policy == composite)]
+            row["gap_closed"] = float(hit.gap_closed.iloc[0]) if len(hit) else math.nan
         if road in ref.columns:
             row["thesis_off_paved_best"] = bool(ref.at["composite", road] <= ref[road].drop(
                 "composite").min())
@@ -271,6 +349,7 @@ def targets(metrics: pd.DataFrame, composite: str = "composite") -> dict:
     df = pd.DataFrame(per_road)
     return {"table": df, "reward_ok": int(df.reward_ok.sum()), "roads": len(df),
             "off_paved_best": int(df.off_paved_best.sum()),
+            "mean_margin": float(df.margin.mean()),
             "thesis_off_paved_best": int(df.get("thesis_off_paved_best",
                                                 pd.Series(dtype=bool)).fillna(False).sum()),
             "thesis_roads": int(df.get("thesis_off_paved_best", pd.Series(
@@ -301,16 +380,19 @@ def performance_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: s
     ax = fig.add_subplot()
     x = np.arange(len(roads))
     for p in t.index:
-        if p.startswith("composite"):
+        if not is_primitive(p):
             continue
         ax.plot(x, t.loc[p], marker=".", linewidth=0.8, alpha=0.7, label=p)
-    prim = t.drop(index=[p for p in t.index if p.startswith("composite")])
+    prim = t.drop(index=[p for p in t.index if not is_primitive(p)])
     ax.plot(x, prim.mean(axis=0), "k--", linewidth=1.5, label="primitive average")
-    if "composite" in t.index:
-        ax.plot(x, t.loc["composite"], "k-o", linewidth=2.5, label="composite")
-    if "composite-purified" in t.index:
-        ax.plot(x, t.loc["composite-purified"], "r-^", linewidth=1.5,
-                label="composite, purified")
+    for name, style, width, label in (
+            ("composite", "k-o", 2.5, "composite (mixture)"),
+            ("composite-purified", "r-^", 1.5, "composite, purified"),
+            ("composite-assigned", "b-s", 1.5, "composite, assigned"),
+            ("composite-assigned-rows", "c-d", 1.2, "composite, assigned per row"),
+            (ORACLE, "g:*", 1.5, "optimal (oracle)")):
+        if name in t.index:
+            ax.plot(x, t.loc[name], style, linewidth=width, label=label)
     ref = reference_tables()[metric]
     have = [r for r in roads if r in ref.columns]
     if have:
@@ -326,9 +408,12 @@ def performance_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: s
     return png_bytes(fig)
 
 
-def write_outputs(metrics: pd.DataFrame, out: Path) -> dict:
-    """metrics.csv/.parquet, table_c1.csv, table_c2.csv, tables.md and the two figures."""
+def write_outputs(metrics: pd.DataFrame, out: Path, gaps: pd.DataFrame | None = None) -> dict:
+    """metrics.csv/.parquet, table_c1.csv, table_c2.csv, tables.md, the two figures and, with
+    ``gaps``, gaps.csv (:func:`gap_table`)."""
     atomic_write_text(out / "metrics.csv", metrics.to_csv(index=False))
+    if gaps is not None:
+        atomic_write_text(out / "gaps.csv", gaps.to_csv(index=False))
     buf = io.BytesIO()
     metrics.to_parquet(buf, index=False)
     atomic_write_bytes(out / "metrics.parquet", buf.getvalue())
@@ -367,7 +452,7 @@ def batch_evaluate(road, backend: str, basis_dir, work, rng: np.random.Generator
                          int(rng.integers(0, 2**31 - 1)),
                          None if calibrated is None else str(calibrated), comp)
     out = prepare_output_dir(work, "work")
-    rows, _ = evaluate_road(road, basis_dir, cfg, out, progress=False)
+    rows, _, _ = evaluate_road(road, basis_dir, cfg, out, progress=False)
     return rows
 
 
@@ -428,15 +513,18 @@ def render_composites(roads: list[Road], cfg: EvaluateConfig, out: Path, render_
         print(f"rendered {len(paths)} frames of {road.name} into {target}")
 
 
-def print_targets(metrics: pd.DataFrame) -> dict:
-    t = targets(metrics)
-    for name in ("composite", "composite-purified"):
-        if name in set(metrics.policy):
-            tn = targets(metrics, name)
-            print(f"{name}: reward per step >= every primitive's (within its CI) on "
-                  f"{tn['reward_ok']} of {tn['roads']} roads; lowest off-paved rate on "
-                  f"{tn['off_paved_best']} (thesis: {tn['thesis_off_paved_best']} of "
-                  f"{tn['thesis_roads']})")
+def print_targets(metrics: pd.DataFrame, gaps: pd.DataFrame | None = None) -> dict:
+    t = targets(metrics, gaps=gaps)
+    for name in [p for p in dict.fromkeys(metrics.policy) if str(p).startswith("composite")]:
+        tn = targets(metrics, name, gaps)
+        line = (f"{name}: reward per step >= every primitive's (within its CI) on "
+                f"{tn['reward_ok']} of {tn['roads']} roads; lowest off-paved rate on "
+                f"{tn['off_paved_best']} (thesis: {tn['thesis_off_paved_best']} of "
+                f"{tn['thesis_roads']})")
+        if "gap_closed" in tn["table"]:
+            line += (f"; share of the random-to-optimal gap closed: mean "
+                     f"{tn['table'].gap_closed.mean():.3f}, min {tn['table'].gap_closed.min():.3f}")
+        print(line)
     return t
 
 
@@ -453,16 +541,16 @@ def run(args: argparse.Namespace) -> int:
                         f"(use --backend highway)")
     out = prepare_output_dir(args.out, "--out")
     render_dir = prepare_output_dir(render, "--render") if render else None
-    metrics = evaluate_roads(roads, args.basis, cfg, out)
-    write_outputs(metrics, out)
+    metrics, gaps = evaluate_roads(roads, args.basis, cfg, out)
+    write_outputs(metrics, out, gaps)
     if render_dir is not None:
         render_composites(roads, cfg, out, render_dir)
-    t = print_targets(metrics)
+    t = print_targets(metrics, gaps)
     write_manifest(out, "evaluate", cfg, cfg.seed, started,
                    {"roads": [r.name for r in roads], "basis_dir": str(args.basis),
                     "basis_hash": load_basis(args.basis)[2],
                     "targets": {k: v for k, v in t.items() if k != "table"}})
     print(metrics.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
-    print(f"wrote {out}/metrics.csv, metrics.parquet, table_c1.csv, table_c2.csv, tables.md, "
-          f"figure_4_24.png, figure_4_25.png, manifest.json")
+    print(f"wrote {out}/metrics.csv, metrics.parquet, gaps.csv, table_c1.csv, table_c2.csv, "
+          f"tables.md, figure_4_24.png, figure_4_25.png, manifest.json")
     return 0

@@ -33,7 +33,17 @@ from ..learning.composition import CompositionConfig
 from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
 from ..scenarios import load_road, load_suite
 from .compose import EXPERIMENTS, load_basis, run_composition
-from .evaluate import EvaluateConfig, evaluate_road, targets, thesis_tables, write_outputs
+from .evaluate import (
+    _COMPOSITE_FILES as COMPOSITE_FILES,
+    EvaluateConfig,
+    composite_names,
+    evaluate_road,
+    gap_table,
+    is_primitive,
+    targets,
+    thesis_tables,
+    write_outputs,
+)
 from .report import html_table, md_table
 
 __all__ = ["ReproduceConfig", "build_report", "reproduce"]
@@ -123,10 +133,11 @@ def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
             for j in jobs]
     for k, (road, target, full) in enumerate(_pool_map(_compose_job, args, workers, cost)):
         _say(f"  composed {k + 1}/{len(jobs)}: {Path(target).name}")
-        if full:  # the evaluation reuses both composites (same basis hash and settings)
-            for src, dst in (("composite.npz", f"{road}.npz"),
-                             ("composite_purified.npz", f"{road}_purified.npz")):
-                shutil.copyfile(Path(target) / src, eval_dir / "composites" / dst)
+        if full:  # the evaluation reuses the composites (same basis hash and settings)
+            for name in composite_names(cfg.evaluate):
+                src, suffix = COMPOSITE_FILES[name]
+                shutil.copyfile(Path(target) / src,
+                                eval_dir / "composites" / f"{road}{suffix}.npz")
             comp_dir = eval_dir / "compositions" / road
             if comp_dir.resolve() != Path(target).resolve():
                 if comp_dir.exists():
@@ -138,8 +149,9 @@ def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
     parts = _pool_map(_evaluate_job, [(r, str(basis_dir), cfg.evaluate, str(eval_dir))
                                       for r in cfg.roads], workers,
                       [roads[r].rows for r in cfg.roads])
-    metrics = pd.DataFrame([row for rows in parts for row in rows])
-    write_outputs(metrics, eval_dir)
+    metrics = pd.DataFrame([row for rows, _ in parts for row in rows])
+    gaps = gap_table(metrics, {r: rand for r, (_, rand) in zip(cfg.roads, parts)})
+    write_outputs(metrics, eval_dir, gaps)
     times["evaluation"] = time.time() - t2
     _say("step 4/4: report")
     t3 = time.time()
@@ -161,9 +173,9 @@ def _compose_job(arg):
 
 def _evaluate_job(arg):
     road_name, basis_dir, ecfg, eval_dir = arg
-    rows, _ = evaluate_road(load_road(road_name), basis_dir, ecfg, Path(eval_dir),
-                            progress=False)
-    return rows
+    rows, _, rand = evaluate_road(load_road(road_name), basis_dir, ecfg, Path(eval_dir),
+                                  progress=False)
+    return rows, rand
 
 
 def _warm_traffic_cache(roads) -> None:
@@ -217,29 +229,51 @@ def _composite_names(policies) -> list[str]:
     return [p for p in dict.fromkeys(policies) if str(p).startswith("composite")]
 
 
-def statements(metrics: pd.DataFrame, worst: pd.DataFrame | None) -> list[str]:
+def _not_primitives(policies) -> list[str]:
+    """The composites and the oracle: every column that is not a basis primitive."""
+    return [p for p in dict.fromkeys(policies) if not is_primitive(p)]
+
+
+_LABELS = {"composite": "The composite (the thesis's per-state mixture)",
+           "composite-purified": "The purified composite (each region's largest-weight "
+                                 "primitive; beyond the thesis)",
+           "composite-assigned": "The assigned composite (exact search, one primitive per "
+                                 "region; beyond the thesis)",
+           "composite-assigned-rows": "The per-row assigned composite (exact search, one "
+                                      "primitive per row; beyond the thesis)"}
+
+
+def statements(metrics: pd.DataFrame, worst: pd.DataFrame | None,
+               gaps: pd.DataFrame | None = None) -> list[str]:
     """Computed sentences: where lanegame agrees with the thesis and where it differs."""
-    out = _target_statements(metrics, "composite", "The composite")
-    if "composite-purified" in set(metrics.policy):
-        pt = targets(metrics, "composite-purified")
+    out = _target_statements(metrics, "composite", "The composite", gaps)
+    for name in _composite_names(metrics.policy):
+        if name == "composite":
+            continue
+        pt = targets(metrics, name, gaps)
         tab = pt["table"]
-        out.append(
-            f"The purified composite (each region's largest-weight primitive; beyond the "
-            f"thesis) has reward per step at least every primitive's on {pt['reward_ok']} of "
-            f"{pt['roads']} roads and the lowest off-paved rate on {pt['off_paved_best']}"
-            + ("" if pt["reward_ok"] == pt["roads"] else
-               f" (reward not on {', '.join(tab[~tab.reward_ok].road)})") + ".")
-        coll = metrics.pivot_table(index="road", columns="policy", values="collision_rate")
-        out.append(f"Mean collision rate: composite {coll['composite'].mean():.4f}, purified "
-                   f"{coll['composite-purified'].mean():.4f}, primitives "
-                   f"{coll.drop(columns=_composite_names(coll.columns)).mean().mean():.4f} "
-                   f"per step: the per-state mixture of near-deterministic primitives visits "
-                   f"states none of them drives well.")
+        line = (f"{_LABELS.get(name, name)} has reward per step at least every primitive's on "
+                f"{pt['reward_ok']} of {pt['roads']} roads and the lowest off-paved rate on "
+                f"{pt['off_paved_best']}"
+                + ("" if pt["reward_ok"] == pt["roads"] else
+                   f" (reward not on {', '.join(tab[~tab.reward_ok].road)})"))
+        if "gap_closed" in tab:
+            line += (f"; it closes {tab.gap_closed.mean():.1%} of the random-to-optimal gap "
+                     f"on average (least {tab.gap_closed.min():.1%}, on "
+                     f"{tab.road[tab.gap_closed.idxmin()]})")
+        out.append(line + ".")
+    coll = metrics.pivot_table(index="road", columns="policy", values="collision_rate")
+    parts = [f"{n} {coll[n].mean():.4f}" for n in _not_primitives(metrics.policy)]
+    prim = coll.drop(columns=_not_primitives(coll.columns)).mean().mean()
+    out.append(f"Mean collision rate per step: {', '.join(parts)}, primitives {prim:.4f}. "
+               f"The optimum accepts collisions where the terrain pays for them; lower "
+               f"collisions are not the goal in themselves.")
     return out + _other_statements(metrics, worst)
 
 
-def _target_statements(metrics: pd.DataFrame, name: str, label: str) -> list[str]:
-    t = targets(metrics, name)
+def _target_statements(metrics: pd.DataFrame, name: str, label: str,
+                       gaps: pd.DataFrame | None = None) -> list[str]:
+    t = targets(metrics, name, gaps)
     tab = t["table"]
     out = [f"{label}'s reward per step is at least every primitive's (within its 95% "
            f"interval) on {t['reward_ok']} of {t['roads']} roads"
@@ -267,12 +301,12 @@ def _other_statements(metrics: pd.DataFrame, worst: pd.DataFrame | None) -> list
         ours = metrics[(metrics.road == road)].set_index("policy").off_paved_rate
         theirs = ref[f"{road} thesis"].dropna()
         if len(theirs):
-            agree += int(ours.drop(_composite_names(ours.index)).idxmin() == theirs.drop(
+            agree += int(ours.drop(_not_primitives(ours.index)).idxmin() == theirs.drop(
                 "composite", errors="ignore").idxmin())
     out.append(f"The best primitive by off-paved rate is the same as the thesis's on {agree} "
                f"of {len(roads)} roads.")
     coll = metrics.pivot_table(index="road", columns="policy", values="collision_rate")
-    prim = coll.drop(columns=_composite_names(coll.columns))
+    prim = coll.drop(columns=_not_primitives(coll.columns))
     between = int(((coll.composite >= prim.min(axis=1)) &
                    (coll.composite <= prim.max(axis=1))).sum())
     out.append(f"The composite's collision rate lies within the primitives' range on {between} "
@@ -286,7 +320,7 @@ def _other_statements(metrics: pd.DataFrame, worst: pd.DataFrame | None) -> list
             if "composite" in g.index:
                 n += 1
                 better += int(g.at["composite", "reward_per_step"] >= g.drop(
-                    _composite_names(g.index)).reward_per_step.max() - 1e-9)
+                    _not_primitives(g.index)).reward_per_step.max() - 1e-9)
         out.append(f"Against nature's 12 traffic processes, the composite's worst-case reward "
                    f"per step is at least every primitive's worst case on {better} of {n} roads.")
     return out
@@ -326,7 +360,9 @@ def build_report(out: Path, basis_dir: Path, exps, times: dict) -> tuple[Path, P
                         f"{e.figure}): {e.description}"), (d / "figure.png").read_bytes()))
     for name, _, png in figures:
         atomic_write_bytes(fig_dir / name, png)
-    state = statements(metrics, worst)
+    gaps_path = eval_dir / "gaps.csv"
+    gaps = pd.read_csv(gaps_path) if gaps_path.exists() else None
+    state = statements(metrics, worst, gaps)
     exp_table = pd.DataFrame(exp_rows)
     time_table = pd.DataFrame([{"step": k, "seconds": round(v, 1)} for k, v in times.items()])
     sections: list[tuple[str, list]] = [
@@ -338,6 +374,10 @@ def build_report(out: Path, basis_dir: Path, exps, times: dict) -> tuple[Path, P
     if worst is not None:
         sections.append(("Worst case over nature's 12 traffic processes (exact long-run rates)",
                          [("table", worst)]))
+    if gaps is not None and len(gaps):
+        gt = gaps.pivot_table(index="road", columns="policy", values="gap_closed", sort=False)
+        sections.append(("Share of the random-to-optimal gap closed (exact long-run reward; "
+                         "optimal = 1, random = 0)", [("table", gt.round(3))]))
     sections.append(("Evaluation metrics (all policies)", [("table", metrics)]))
     sections.append(("Figures", [("figure", f) for f in figures]))
     sections.append(("Timings", [("table", time_table)]))
@@ -407,7 +447,9 @@ def run(args: argparse.Namespace) -> int:
                    {"times": res["times"], "basis_hash": res["basis_hash"],
                     "basis_dir": str(basis or out / "basis")})
     metrics = pd.read_csv(out / "evaluation" / "metrics.csv")
-    for s in statements(metrics, None):
+    gaps_path = out / "evaluation" / "gaps.csv"
+    gaps = pd.read_csv(gaps_path) if gaps_path.exists() else None
+    for s in statements(metrics, None, gaps):
         print(s)
     print(f"total {res['times']['total']:.0f} s")
     print(f"report: {res['report_md']} and {res['report_html']}")

@@ -11,6 +11,7 @@ from .apprenticeship import (
     Mixture,
     Responder,
     behaviour_cloning,
+    filled_share,
     game_value,
     lpal,
     lpal_full,
@@ -23,13 +24,13 @@ from .apprenticeship import (
 )
 from .hedge import hedge_beta_from_eta, hedge_regret_bound, hedge_update, thesis_beta
 from .montecarlo import MCConfig, MCResponder, Sampler, Samples, mc_control
-from .planning import BestResponse, best_response, deterministic_table
+from .planning import BestResponse, best_response, deterministic_table, optimal_policy
 
 __all__ = [
     "STEP_SIZES", "ApprenticeResult", "BestResponse", "ExactResponder", "Iterate",
     "LPALResult", "MCConfig", "MCResponder", "Mixture", "Responder", "Sampler", "Samples",
-    "behaviour_cloning", "best_response", "deterministic_table", "game_value",
+    "behaviour_cloning", "best_response", "filled_share", "deterministic_table", "game_value",
     "hedge_beta_from_eta", "hedge_regret_bound", "hedge_update", "lpal", "lpal_full",
-    "mc_control", "mwal", "mwal_regret_bound", "projection", "random_policy",
+    "mc_control", "mwal", "mwal_regret_bound", "optimal_policy", "projection", "random_policy",
     "stationary_policy", "stationary_table", "thesis_beta",
 ]

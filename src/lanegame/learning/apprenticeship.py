@@ -43,11 +43,12 @@ __all__ = [
     "mwal_regret_bound",
     "projection",
     "random_policy",
+    "filled_share",
     "stationary_policy",
     "stationary_table",
 ]
 
-STEP_SIZES = ("thesis", "tuned")
+STEP_SIZES = ("thesis", "tuned", "optimistic")
 
 
 def game_value(mu: np.ndarray, mu_E: np.ndarray) -> float:
@@ -133,27 +134,54 @@ class Mixture:
                    for i, w in enumerate(self.weights) if w > 0)
 
 
-def stationary_table(x: np.ndarray) -> np.ndarray:
+def stationary_table(x: np.ndarray, fallback: np.ndarray | None = None) -> np.ndarray:
     """Per-state normalisation of a state-action measure ``x`` (C, L, N, 3) into a policy
-    table (C, L, N, 3); uniform where the state has zero measure (never reached)."""
+    table (C, L, N, 3).
+
+    A state with zero measure is one the mixture never reaches on the road it was learned on;
+    its action distribution does not change the feature expectations there, but a longer road
+    reaches it. ``fallback`` (C, L, N, 3), a policy table, fills those states: the learner's
+    own iterates mixed with their weights, ``sum_i w_i pi_i(a|s)`` (every best response is
+    defined in every state), so a primitive acts off its basis road as what the learner
+    learned, not at random. Without ``fallback`` they get the uniform distribution (thesis
+    4.3.2's random policy)."""
     x = np.clip(np.asarray(x, dtype=np.float64), 0.0, None)
     tot = x.sum(axis=-1, keepdims=True)
     reached = tot > 0
-    return np.where(reached, x / np.where(reached, tot, 1.0), 1.0 / N_ACTIONS)
+    if fallback is None:
+        fill = np.full(x.shape, 1.0 / N_ACTIONS)
+    else:
+        fill = np.asarray(fallback, dtype=np.float64)
+        if fill.shape != x.shape:
+            raise ValueError(f"fallback {fill.shape} must have the shape of x {x.shape}")
+    return np.where(reached, x / np.where(reached, tot, 1.0), fill)
+
+
+def filled_share(x: np.ndarray) -> float:
+    """Share of the states of a state-action measure ``x`` (C, L, N, 3) with zero measure:
+    the states :func:`stationary_table` fills from its ``fallback``."""
+    return float((np.clip(np.asarray(x), 0.0, None).sum(axis=-1) <= 0).mean())
 
 
 def stationary_policy(model: RoadModel, tables, weights, name: str = "apprentice",
                       meta: dict | None = None) -> Policy:
     """One stationary policy with exactly the feature expectations of the mixture
-    ``sum_i weights[i] pi_i`` (Syed, Bowling & Schapire 2008, Theorem 2; MODEL.md 3).
+    ``sum_i weights[i] pi_i`` (Syed, Bowling & Schapire 2008, Theorem 2; docs/model.md
+    section 3).
 
     ``tables``: iterable of policy tables (C, L, N, 3); ``weights`` (n,) on the simplex. The
-    mixture's state-action occupancy ``sum_i w_i d_i(s) pi_i(a|s)`` is normalised per state."""
+    mixture's state-action occupancy ``sum_i w_i d_i(s) pi_i(a|s)`` is normalised per state;
+    states it never reaches act as ``sum_i w_i pi_i(a|s)`` (:func:`stationary_table`). The
+    share of those states is ``meta["filled_share"]``."""
     x = np.zeros(model.shape + (N_ACTIONS,))
+    mean = np.zeros_like(x)
     for w, t in zip(weights, tables):
         if w > 0:
             x += w * model.occupancy(t)[..., None] * t
-    return Policy(stationary_table(x), name, dict(meta or {}))
+            mean += w * t
+    meta = dict(meta or {})
+    meta["filled_share"] = filled_share(x)
+    return Policy(stationary_table(x, mean / mean.sum(axis=-1, keepdims=True)), name, meta)
 
 
 @dataclass
@@ -198,8 +226,13 @@ def mwal(model: RoadModel, mu_E: np.ndarray, T: int = 100, responder: Responder 
     Step sizes: ``"thesis"``: ``beta = 1/(1 + sqrt(2 ln k / T))``. ``"tuned"``: Hedge's
     ``eta = sqrt(8 ln k / T)`` for gains of range 1, divided by the largest spread
     ``max_i G - min_i G`` seen so far (the gains actually occupy a small part of [0, 1], so the
-    thesis step barely moves the weights); ``eta`` overrides both with a fixed rate.
-    Returns the uniform mixture of the iterates and its stationary policy.
+    thesis step barely moves the weights). ``"optimistic"``: the tuned step, and the best
+    response answers the weights one more Hedge step with the last gains would give
+    (optimistic Hedge, Rakhlin & Sridharan 2013: consecutive gains are close, so the guess
+    halves the lag of plain Hedge). ``eta`` overrides the rate with a fixed one.
+
+    Returns the uniform mixture of the iterates and its stationary policy; states that
+    mixture never reaches act as the iterates' mean action (:func:`stationary_table`).
     """
     if step_size not in STEP_SIZES:
         raise ValueError(f"step_size must be one of {STEP_SIZES}, got {step_size!r}")
@@ -212,17 +245,20 @@ def mwal(model: RoadModel, mu_E: np.ndarray, T: int = 100, responder: Responder 
     beta_thesis = thesis_beta(k, T)
     eta_tuned = math.sqrt(8.0 * math.log(k) / T)
     W = np.full(k, 1.0 / k)
+    played = W
     spread = 0.0
     x = np.zeros(model.shape + (N_ACTIONS,))
+    mean = np.zeros_like(x)  # sum of the iterates' tables: the fill off the mixture's states
     acts, eps, mus, ws, gvs = [], [], [], [], []
     evaluations = 0
     mu_sum = np.zeros(k)
     for t in _progress(range(T), progress, f"{name} {model.name}"):
-        it = responder(W)
-        ws.append(W.copy())
+        it = responder(played)
+        ws.append(played.copy())
         table = it.table()
         d = model.occupancy(table) if it.occupancy is None else it.occupancy
         x += d[..., None] * table
+        mean += table
         acts.append(it.actions)
         eps.append(it.epsilon)
         mus.append(it.mu)
@@ -236,10 +272,13 @@ def mwal(model: RoadModel, mu_E: np.ndarray, T: int = 100, responder: Responder 
             beta = beta_thesis
         else:
             spread = max(spread, float(G.max() - G.min()), 1e-12)
-            beta = math.exp(-eta_tuned / spread)
+            beta = math.exp(-min(eta_tuned / spread, 700.0))  # > 0 even for equal gains
         W = hedge_update(W, G, beta)
+        # optimistic Hedge: answer the weights the last gains would give one step further
+        played = hedge_update(W, G, beta) if step_size == "optimistic" else W
     weights = np.full(T, 1.0 / T)
-    policy = Policy(stationary_table(x / T), name, {"learner": "mwal"})
+    policy = Policy(stationary_table(x / T, mean / T), name,
+                    {"learner": "mwal", "filled_share": filled_share(x)})
     mu = model.feature_expectations(policy)
     return ApprenticeResult(
         policy, Mixture(np.stack(acts), np.asarray(eps), weights), mu, np.stack(mus),
@@ -420,10 +459,14 @@ def lpal(model: RoadModel, mu_E: np.ndarray, name: str = "lpal", method: str = "
         lam = _lpal_refine(responder, iterates, mu_E, lower - refine_slack, tol, max_columns)
         status += f"; refined to {len(iterates)} columns"
     x = np.zeros(model.shape + (N_ACTIONS,))
+    mean = np.zeros_like(x)  # the columns mixed with lambda: the fill off the mixture's states
     for lw, i in zip(lam, iterates):
         if lw > 0:
-            x += lw * i.occupancy[..., None] * i.table()
-    policy = Policy(stationary_table(x), name, {"learner": "lpal"})
+            table = i.table()
+            x += lw * i.occupancy[..., None] * table
+            mean += lw * table
+    policy = Policy(stationary_table(x, mean / mean.sum(axis=-1, keepdims=True)), name,
+                    {"learner": "lpal", "filled_share": filled_share(x)})
     mu = model.features_of(x)
     return LPALResult(lower, policy, x, mu, time.perf_counter() - started, status,
                       upper)
@@ -467,13 +510,20 @@ def lpal_full(model: RoadModel, mu_E: np.ndarray, name: str = "lpal") -> LPALRes
 # -- baselines ------------------------------------------------------------------------------------
 def behaviour_cloning(config: np.ndarray, lane: np.ndarray, row: np.ndarray,
                       action: np.ndarray, n_configs: int, lanes: int, rows: int,
-                      name: str = "bc") -> Policy:
+                      name: str = "bc", configs: np.ndarray | None = None) -> Policy:
     """Behaviour cloning: the expert's empirical action frequencies per state.
 
     ``config``, ``lane`` (the lane the decision was taken in), ``row`` and ``action``: arrays
     of equal shape (e.g. (steps, episodes)) from the demonstrations; ``row`` is taken modulo
-    ``rows`` (the policy's period: D for a basis policy). States no demonstration reached get
-    the uniform distribution. Returns a :class:`Policy` (C, L, rows, 3)."""
+    ``rows`` (the policy's period: D for a basis policy). Returns a :class:`Policy`
+    (C, L, rows, 3); ``meta["filled_share"]`` is the share of states no demonstration reached.
+
+    Those states are filled from what the demonstrations do show, as MWAL's are filled from its
+    iterates (:func:`stationary_table`): with ``configs`` (C, L), the car rows of each
+    configuration (:class:`lanegame.grid.space.CarSpace`), the frequencies among demonstrated
+    states with the same lane, row and the same cars in the two rows nearest the agent (the
+    ones an action can collide with); then those of the same lane and row; uniform only where
+    the demonstrations never were in that lane and row."""
     c = np.asarray(config, dtype=np.int64).ravel()
     l = np.asarray(lane, dtype=np.int64).ravel()
     r = np.asarray(row, dtype=np.int64).ravel() % rows
@@ -481,7 +531,21 @@ def behaviour_cloning(config: np.ndarray, lane: np.ndarray, row: np.ndarray,
     flat = ((c * lanes + l) * rows + r) * N_ACTIONS + a
     counts = np.bincount(flat, minlength=n_configs * lanes * rows * N_ACTIONS)
     counts = counts.reshape(n_configs, lanes, rows, N_ACTIONS).astype(np.float64)
-    return Policy(stationary_table(counts), name, {"learner": "bc", "samples": int(c.size)})
+    # coarser and coarser views of the same records, each filling what the finer one lacks
+    lane_row = counts.sum(axis=0, keepdims=True)  # (1, L, rows, 3)
+    fill = stationary_table(np.broadcast_to(lane_row, counts.shape))
+    if configs is not None:
+        cfg = np.asarray(configs)
+        depth = int(cfg.max())
+        near = np.where(cfg >= depth - 1, cfg, 0)  # cars in the last two rows, per lane
+        _, group = np.unique(near, axis=0, return_inverse=True)
+        group = group.ravel()
+        coarse = np.zeros((group.max() + 1,) + counts.shape[1:])
+        np.add.at(coarse, group, counts)
+        fill = stationary_table(coarse[group], fill)
+    return Policy(stationary_table(counts, fill), name,
+                  {"learner": "bc", "samples": int(c.size),
+                   "filled_share": filled_share(counts)})
 
 
 def random_policy(model: RoadModel) -> Policy:

@@ -51,6 +51,7 @@ numbers across the policies of one iteration).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -60,6 +61,7 @@ from ..grid.space import COLLISION_VALUE, N_ACTIONS, NO_COLLISION_VALUE, Policy,
 from .hedge import hedge_regret_bound, hedge_update, thesis_beta
 
 __all__ = [
+    "AssignmentResult", "assign_primitives", "assigned_policy",
     "CompositionConfig", "CompositionResult", "TrafficProcess", "action_blocks", "compose",
     "counterfactual_values", "counterfactual_values_full", "grid_sampler", "long_run_blocks",
     "long_run_many", "nature_processes", "region_values_alone", "solve_matrix_game_lp",
@@ -69,6 +71,7 @@ __all__ = [
 VALUES = ("thesis", "counterfactual")
 NATURES = ("random", "adversarial")
 SOLVERS = ("exact", "mc")
+STEP_SIZES = ("tuned", "thesis")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -530,6 +533,131 @@ def _mc_region_values(road, policy: Policy, episodes: int, steps: int, seed: int
 
 
 # ---------------------------------------------------------------------------------------------
+# Exact assignment search (beyond the thesis)
+
+
+@dataclass
+class AssignmentResult:
+    """Output of :func:`assign_primitives`.
+
+    assignment    (S,) the primitive driven in each segment (index into the basis)
+    segment_rows  rows per segment: D (one primitive per region) or 1 (per row)
+    reward        exact long-run reward per step of the assigned composite
+    start         where the search started: "given" or a primitive's index as "all:<i>"
+    start_reward  the exact long-run reward per step of that start
+    evaluations   exact long-run evaluations (one per candidate composite)
+    sweeps        passes over the segments (the last one changes nothing)
+    seconds       wall time
+    """
+
+    assignment: np.ndarray
+    segment_rows: int
+    reward: float
+    start: str
+    start_reward: float
+    evaluations: int
+    sweeps: int
+    seconds: float
+
+    def row_assignment(self, rows: int) -> np.ndarray:
+        """(rows,) the primitive driven in each road row."""
+        return np.repeat(self.assignment, self.segment_rows)[:rows]
+
+    def policy(self, basis: list[Policy], rows: int, name: str = "composite-assigned"
+               ) -> Policy:
+        """The composite (C, L, rows, 3): row n drives primitive ``row_assignment[n]``'s table
+        at its row ``n mod D``."""
+        return assigned_policy(basis, self.row_assignment(rows), name)
+
+
+def assigned_policy(basis: list[Policy], row_assignment: np.ndarray,
+                    name: str = "composite-assigned") -> Policy:
+    """A road policy (C, L, N, 3) that drives primitive ``row_assignment[n]`` in row ``n``
+    (its own row ``n mod D``); ``row_assignment`` (N,) indices into ``basis``."""
+    ra = np.asarray(row_assignment, dtype=np.int64)
+    N = ra.shape[0]
+    tables = [p.on_rows(N) for p in basis]
+    out = np.empty_like(tables[0])
+    for n, i in enumerate(ra):
+        out[:, :, n] = tables[i][:, :, n]
+    return Policy(out, name, {"row_assignment": ra.tolist()})
+
+
+def assign_primitives(model: RoadModel, basis: list[Policy], segment_rows: int | None = None,
+                      start: np.ndarray | None = None, tol: float = 1e-9,
+                      max_sweeps: int = 50) -> AssignmentResult:
+    """Exact search for one primitive per segment that maximises the long-run reward per step
+    (the features summed with equal weights, as the evaluation scores it; docs/model.md
+    section 5), by coordinate ascent on the exact road model.
+
+    ``basis``: primitives of period D; ``segment_rows`` rows per segment (default D: one
+    primitive per region; 1: per row, finer than thesis Algorithm 3's regions, which cannot
+    follow a band that moves every row); ``start`` (S,) a start assignment (e.g. the purified
+    composition's). The search starts from the best of ``start`` and every primitive driven on
+    the whole road, then changes one segment at a time to the primitive that helps most, each
+    candidate evaluated exactly (:func:`long_run_blocks`, all candidates of a segment in one
+    batch), until a whole sweep changes nothing. The result is at least as good as each
+    primitive alone and as ``start``, by construction."""
+    import time
+
+    t0 = time.perf_counter()
+    D, N = model.region_length, model.rows
+    seg = D if segment_rows is None else int(segment_rows)
+    if seg < 1 or N % seg:
+        raise ValueError(f"segment_rows {seg} must divide the road's {N} rows")
+    n = len(basis)
+    if n < 1:
+        raise ValueError("the basis is empty")
+    for p in basis:
+        if p.period != D:
+            raise ValueError(f"primitive {p.name!r} has period {p.period}, expected {D}")
+    S = N // seg
+    # each primitive's action blocks (D, 3, C, L): candidate composites are assembled from them
+    blocks = np.stack([action_blocks(p.table, 2) for p in basis])  # (n, D, 3, C, L)
+    row_of = np.arange(N) % D
+    evaluations = 0
+
+    def rewards(assignments: list[np.ndarray]) -> np.ndarray:
+        nonlocal evaluations
+        ra = np.stack([np.repeat(a, seg) for a in assignments], axis=-1)  # (N, m)
+        pis = blocks[ra, row_of[:, None]]  # (N, m, 3, C, L)
+        pis = np.ascontiguousarray(np.moveaxis(pis, 1, -1))  # (N, 3, C, L, m)
+        evaluations += ra.shape[1]
+        return long_run_blocks(model, pis)["reward"]
+
+    starts = [np.full(S, i, dtype=np.int64) for i in range(n)]
+    labels = [f"all:{i}" for i in range(n)]
+    if start is not None:
+        st = np.asarray(start, dtype=np.int64)
+        if st.shape != (S,) or st.min() < 0 or st.max() >= n:
+            raise ValueError(f"start must be {S} indices into the basis, got {st.tolist()}")
+        starts.append(st)
+        labels.append("given")
+    r0 = rewards(starts)
+    best = int(np.argmax(r0))
+    current, value = starts[best].copy(), float(r0[best])
+    start_label, start_value = labels[best], value
+    sweeps = 0
+    changed = n > 1
+    while changed and sweeps < max_sweeps:
+        sweeps += 1
+        changed = False
+        for s_ in range(S):
+            others = [i for i in range(n) if i != current[s_]]
+            cands = []
+            for i in others:
+                c = current.copy()
+                c[s_] = i
+                cands.append(c)
+            r = rewards(cands)
+            j = int(np.argmax(r))
+            if r[j] > value + tol:
+                current, value, changed = cands[j], float(r[j]), True
+    return AssignmentResult(current, seg, value, start_label, start_value, evaluations, sweeps,
+                            time.perf_counter() - t0)
+
+
+# ---------------------------------------------------------------------------------------------
 # Matrix games
 
 
@@ -612,6 +740,13 @@ class CompositionConfig:
                  Appendix B. The region values differ by a few hundredths, so with s = 1 Hedge
                  uses a tenth of its range and moves slowly; larger s is Hedge with a larger
                  step on the same values
+    step_size    "tuned" (default): per region Hedge's ``eta = sqrt(8 ln n / T)`` divided by
+                 the largest spread ``max_i G - min_i G`` of that region's gains so far (the
+                 step Hedge's bound asks for when the gains span that range, as MWAL's tuned
+                 step); "thesis": ``beta = 1 / (1 + sqrt(2 ln n / T))`` (thesis Algorithm 3),
+                 which barely moves the weights in 1,000 iterations
+    assign_rows  beside Hedge, the exact assignment search also runs with one primitive per
+                 row (``lanegame compose --assign-rows``; :func:`assign_primitives`)
     gamma        discount (thesis 0.99)
     seed         Monte Carlo seed (iteration t uses seed + t)
     """
@@ -628,6 +763,8 @@ class CompositionConfig:
     track_tol: float = 5e-2
     resolve_every: int = 10
     gain_scale: float = 1.0
+    step_size: str = "tuned"
+    assign_rows: bool = False
     gamma: float = 0.99
     seed: int = 0
 
@@ -642,6 +779,8 @@ class CompositionConfig:
             raise ValueError("iterations must be at least 1")
         if not self.gain_scale > 0:
             raise ValueError("gain_scale must be positive")
+        if self.step_size not in STEP_SIZES:
+            raise ValueError(f"step_size must be one of {STEP_SIZES}")
 
 
 @dataclass
@@ -718,6 +857,11 @@ def compose(road, basis: list[Policy], config: CompositionConfig = CompositionCo
     Mn = len(processes)
     beta = thesis_beta(n, T) if n > 1 else 1.0
     beta_nat = thesis_beta(Mn, T) if Mn > 1 else 1.0
+    tuned = cfg.step_size == "tuned"
+    eta = math.sqrt(8.0 * math.log(n) / T) if n > 1 else 0.0
+    eta_nat = math.sqrt(8.0 * math.log(Mn) / T) if Mn > 1 else 0.0
+    spread = np.zeros(R)  # largest gain spread seen per region (tuned step)
+    spread_nat = np.zeros(R)
 
     w = np.full((R, n), 1.0 / n)
     q = np.full((R, Mn), 1.0 / Mn)
@@ -811,11 +955,19 @@ def compose(road, basis: list[Policy], config: CompositionConfig = CompositionCo
             values[t, r] = v_comp
             payoff[t, r] = float(w[r] @ v_i)
             G = np.clip((cfg.gain_scale * (v_comp - v_i) + 2.0) / 4.0, 0.0, 1.0)
-            new_w = hedge_update(w[r], G, beta)
+            b = beta
+            if tuned:
+                spread[r] = max(spread[r], float(G.max() - G.min()), 1e-12)
+                b = math.exp(-min(eta / spread[r], 700.0))  # beta > 0 even for equal gains
+            new_w = hedge_update(w[r], G, b)
             if Mn > 1:
                 Gn = np.clip((cfg.gain_scale * (comp_vals[r] - v_comp) + 2.0) / 4.0, 0.0, 1.0)
+                bn = beta_nat
+                if tuned:
+                    spread_nat[r] = max(spread_nat[r], float(Gn.max() - Gn.min()), 1e-12)
+                    bn = math.exp(-min(eta_nat / spread_nat[r], 700.0))
                 # nature minimises: a process under which the composite does well loses weight
-                q[r] = hedge_update(q[r], Gn, beta_nat)
+                q[r] = hedge_update(q[r], Gn, bn)
             w[r] = new_w
     W_hist[T] = w
     Q_hist[T] = q

@@ -16,7 +16,8 @@ import numpy as np
 from ..grid.model import RoadModel
 from ..grid.space import N_ACTIONS
 
-__all__ = ["BestResponse", "best_response", "deterministic_table", "greedy_actions"]
+__all__ = ["BestResponse", "best_response", "deterministic_table", "greedy_actions",
+           "optimal_policy"]
 
 
 @dataclass(frozen=True)
@@ -76,3 +77,22 @@ def best_response(model: RoadModel, weights: np.ndarray, start: np.ndarray | Non
             return BestResponse(actions, V, it)
         actions = new
     return BestResponse(actions, V, max_iterations)
+
+
+def optimal_policy(model: RoadModel, weights: np.ndarray | None = None,
+                   name: str = "optimal"):
+    """The oracle: the optimal deterministic policy (C, L, N, 3) for the road's own reward
+    ``R = weights . phi`` (default every feature weighted one: the reward per step the
+    evaluation reports, docs/model.md section 5), by policy iteration on the exact model of
+    the whole road (:func:`best_response`; the fixed point value iteration converges to).
+
+    It knows the road's terrain and traffic, which no learner does: no composite of basis
+    policies can do better on the discounted criterion, so it is the ceiling the composites
+    are measured against, not a learner. ``meta["evaluations"]`` the policy evaluations."""
+    from ..grid.space import Policy
+
+    w = np.ones(model.n_features) if weights is None else np.asarray(weights, dtype=float)
+    br = best_response(model, w)
+    return Policy(deterministic_table(br.actions), name,
+                  {"oracle": True, "weights": w.tolist(), "gamma": model.gamma,
+                   "evaluations": br.evaluations})
