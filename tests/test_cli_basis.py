@@ -61,7 +61,13 @@ def test_end_to_end_tiny_budget(tmp_path, tiny_file, capsys):
     assert pol.table.shape == (34, 3, 3, 3)
     assert pol.meta["learner"] == "mwal" and pol.meta["iterations"] == 5
     assert len(pol.meta["game_values"]) == 5 and len(pol.meta["mu_E"]) == 4
-    assert len(pol.meta["game_values_tuned"]) == 5  # --compare-steps
+    assert len(pol.meta["game_values_thesis"]) == 5  # --compare-steps (default: tuned)
+    assert pol.meta["step_size"] == "tuned"
+    # the share of states filled from the learner's own iterates (never reached on the road)
+    assert table.filled_share.between(0.0, 1.0).all()
+    bc = Policy.load(out / "policies" / "bc" / "tiny.npz")
+    assert bc.meta["filled_share"] == pytest.approx(
+        table[table.learner == "bc"].filled_share.iloc[0])
     for learner in ("mwal", "lpal", "projection", "bc"):
         assert (out / "policies" / learner / "tiny.npz").is_file()
     assert (out / "figures" / "tiny.png").stat().st_size > 1000

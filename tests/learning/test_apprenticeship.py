@@ -183,3 +183,17 @@ def test_default_demonstrations_leave_no_truncation_margin():
     assert perfect - full[:, -1].mean() < 1e-9
     assert lpal(model, short.mean(axis=0)).value == pytest.approx(tail / 5, abs=1e-7)
     assert lpal(model, full.mean(axis=0)).value == pytest.approx(0.0, abs=1e-7)
+
+
+def test_mwal_default_step_reaches_lp_value(tiny, mu_E):
+    """At the defaults (T = 100, the tuned step) MWAL's mixture is within 0.05 of the LP's v*
+    on the tiny road (0.04 measured), where the thesis's step at the same T stays 0.19 away:
+    the thesis's gains span a small part of [0, 1], so its step barely moves the weights."""
+    _, model, _ = tiny
+    v = lpal(model, mu_E).value
+    default = mwal(model, mu_E)
+    assert default.info["step_size"] == "tuned" and len(default.mixture) == 100
+    gap = v - game_value(default.mu, mu_E)
+    assert -1e-6 <= gap <= 0.05
+    thesis = v - game_value(mwal(model, mu_E, 100, step_size="thesis").mu, mu_E)
+    assert gap < thesis / 4

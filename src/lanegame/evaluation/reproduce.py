@@ -34,7 +34,7 @@ from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, w
 from ..scenarios import load_road, load_suite
 from .compose import EXPERIMENTS, load_basis, run_composition
 from .evaluate import (
-    _COMPOSITE_FILES as COMPOSITE_FILES,
+    COMPOSITE_FILES,
     EvaluateConfig,
     composite_names,
     evaluate_road,

@@ -215,7 +215,7 @@ def _progress(iterable, progress, desc):
 
 
 def mwal(model: RoadModel, mu_E: np.ndarray, T: int = 100, responder: Responder | None = None,
-         step_size: str = "thesis", eta: float | None = None, progress: bool = False,
+         step_size: str = "tuned", eta: float | None = None, progress: bool = False,
          name: str = "mwal") -> ApprenticeResult:
     """MWAL (thesis Algorithm 2; Syed & Schapire 2008).
 

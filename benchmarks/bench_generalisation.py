@@ -1,0 +1,146 @@
+"""Does composition generalise? Compose and evaluate the basis on random roads that are not in
+the repository (:mod:`lanegame.scenarios.generate`: 5 lanes, 20-40 rows, regions of 5,
+drifting paved corridors, diagonals, islands), with a fixed seed. Prints one JSON object:
+for each composite the share of roads where its reward per step is at least every
+primitive's within its 95% interval, its mean margin over the best primitive, its share of
+the random-to-optimal gap (exact long-run rewards) and its collision rate, beside the
+optimum's.
+
+    python benchmarks/bench_generalisation.py [--basis DIR] [--roads 24] [--seed 0]
+        [--workers 2] [--assign-rows] [--out DIR] [--smoke SECONDS]
+
+Without ``--basis`` the basis is learned first with ``lanegame basis``'s defaults. The roads
+are written to ``OUT/roads/*.toml`` (``lanegame evaluate --roads OUT/roads/gen0-1.toml``
+re-runs one), the rows to ``OUT/metrics.csv`` and ``OUT/gaps.csv``. ``--smoke S``: tiny
+budgets (a basis of 3 MWAL iterations, 2 roads, 20 Hedge iterations, 200-step drives) that
+finish in about S seconds; the figures are then meaningless.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def _evaluate_job(arg):
+    from lanegame.evaluation.evaluate import evaluate_road
+
+    road, basis, cfg, out = arg
+    rows, _, rand = evaluate_road(road, basis, cfg, Path(out), progress=False)
+    return rows, rand
+
+
+def summarise(metrics, gaps) -> dict:
+    """Per composite: roads where it is >= every primitive within its CI, mean margin over
+    the best primitive (Monte Carlo means), gap closed (exact), mean collision rate."""
+    from lanegame.evaluation.evaluate import ORACLE, is_primitive, targets
+
+    out = {}
+    coll = metrics.pivot_table(index="road", columns="policy", values="collision_rate")
+    for name in [p for p in dict.fromkeys(metrics.policy) if str(p).startswith("composite")]:
+        t = targets(metrics, name, gaps)
+        tab = t["table"]
+        out[name] = {"roads_ok": t["reward_ok"], "roads": t["roads"],
+                     "share_ok": round(t["reward_ok"] / t["roads"], 4),
+                     "mean_margin": round(float(tab.margin.mean()), 5),
+                     "worst_margin": round(float(tab.margin.min()), 5),
+                     "exact_ok": int(tab.exact_reward_ok.fillna(False).sum()),
+                     "gap_closed_mean": round(float(tab.gap_closed.mean()), 4),
+                     "gap_closed_min": round(float(tab.gap_closed.min()), 4),
+                     "collision_rate": round(float(coll[name].mean()), 5),
+                     "roads_not_ok": tab.road[~tab.reward_ok].tolist()}
+    prim = [p for p in coll.columns if is_primitive(p)]
+    out["primitives"] = {"collision_rate": round(float(coll[prim].mean().mean()), 5)}
+    if ORACLE in coll:
+        out[ORACLE] = {"collision_rate": round(float(coll[ORACLE].mean()), 5),
+                       "reward_per_step": round(float(metrics[metrics.policy == ORACLE]
+                                                      .exact_reward_per_step.mean()), 4)}
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--basis", help="a lanegame basis output (default: learn one)")
+    ap.add_argument("--roads", type=int, default=24, help="random roads (default 24)")
+    ap.add_argument("--seed", type=int, default=0, help="generator seed (default 0)")
+    ap.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    ap.add_argument("--assign-rows", action="store_true",
+                    help="also the per-row assignment (composite-assigned-rows)")
+    ap.add_argument("--out", help="output directory (default: a temporary one)")
+    ap.add_argument("--smoke", type=float, metavar="SECONDS",
+                    help="tiny budgets: a smoke run of about this many seconds")
+    args = ap.parse_args()
+    from dataclasses import replace
+
+    import pandas as pd
+
+    from lanegame import cli
+    from lanegame.evaluation.evaluate import EvaluateConfig, gap_table
+    from lanegame.evaluation.reproduce import _pool_map
+    from lanegame.learning.composition import CompositionConfig
+    from lanegame.runio import atomic_write_text
+    from lanegame.scenarios.generate import random_roads, road_to_toml
+
+    t0 = time.time()
+    out = Path(args.out or tempfile.mkdtemp(prefix="bench-generalisation-"))
+    out.mkdir(parents=True, exist_ok=True)
+    smoke = args.smoke is not None
+    n_roads = 2 if smoke else args.roads
+    basis = args.basis
+    if basis is None:
+        basis = str(out / "basis")
+        extra = (["--iterations", "3", "--demos", "10", "--demo-steps", "50"] if smoke else [])
+        code = cli.main(["basis", *extra, "--no-figures", "--workers", str(args.workers),
+                         "--out", basis])
+        if code != 0:
+            return code
+    basis_seconds = time.time() - t0
+    comp = CompositionConfig(assign_rows=args.assign_rows)
+    cfg = EvaluateConfig(nature_table=False, composition=comp)
+    if smoke:
+        cfg = replace(cfg, steps=200, replicates=3,
+                      composition=replace(comp, iterations=20, refresh_every=5))
+    roads = random_roads(n_roads, args.seed)
+    (out / "roads").mkdir(exist_ok=True)
+    for r in roads:
+        atomic_write_text(out / "roads" / f"{r.name}.toml", road_to_toml(r))
+    eval_dir = out / "evaluation"
+    (eval_dir / "composites").mkdir(parents=True, exist_ok=True)
+    t1 = time.time()
+    parts = _pool_map(_evaluate_job, [(r, basis, cfg, str(eval_dir)) for r in roads],
+                      args.workers, [r.rows for r in roads])
+    metrics = pd.DataFrame([row for rows, _ in parts for row in rows])
+    gaps = gap_table(metrics, {r.name: rand for r, (_, rand) in zip(roads, parts)})
+    atomic_write_text(out / "metrics.csv", metrics.to_csv(index=False))
+    atomic_write_text(out / "gaps.csv", gaps.to_csv(index=False))
+    searches = []
+    for r in roads:
+        man = json.loads((eval_dir / "compositions" / r.name / "manifest.json").read_text())
+        searches.append(man["assignment_search"])
+    search_cost = {k: {"evaluations_mean": round(sum(s[k]["evaluations"] for s in searches)
+                                                 / len(searches), 1),
+                       "seconds_mean": round(sum(s[k]["seconds"] for s in searches)
+                                             / len(searches), 2)}
+                   for k in searches[0]}
+    result = {"benchmark": "generalisation", "smoke": smoke, "seed": args.seed,
+              "roads": n_roads, "rows": [r.rows for r in roads],
+              "settings": {"composition": {"iterations": cfg.composition.iterations,
+                                           "step_size": cfg.composition.step_size,
+                                           "values": cfg.composition.values},
+                           "steps": cfg.steps, "replicates": cfg.replicates,
+                           "basis": basis},
+              "composites": summarise(metrics, gaps), "assignment_search": search_cost,
+              "seconds": {"basis": round(basis_seconds, 1),
+                          "compose_and_evaluate": round(time.time() - t1, 1),
+                          "total": round(time.time() - t0, 1)},
+              "out": str(out)}
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
