@@ -90,10 +90,14 @@ def test_tracked_values_match_exact_solves(basis):
     road = road_of([".#.", "..#", "#..", ".#."])
     rng = np.random.default_rng(3)
     b = [random_policy(rng, f"p{i}") for i in range(3)]
+    # the thesis step: the weights then move in proportion to the values, so their difference
+    # measures the tracking error (the tuned step divides by the gains' spread, tiny on this
+    # random basis, and would amplify it)
     exact = compose(road, b, CompositionConfig(iterations=60, refresh_every=1,
-                                               resolve_every=1))
+                                               resolve_every=1, step_size="thesis"))
     tracked = compose(road, b, CompositionConfig(iterations=60, refresh_every=1,
-                                                 resolve_every=1000, track_tol=1.0))
+                                                 resolve_every=1000, track_tol=1.0,
+                                                 step_size="thesis"))
     assert tracked.extra["exact_solves"] == 1
     np.testing.assert_allclose(tracked.weights, exact.weights, atol=1e-6)
 
