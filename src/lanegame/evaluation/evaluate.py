@@ -4,15 +4,21 @@ For each road (``--roads``: built-in names, suite names or road/suite files; def
 ``thesis`` suite, road1..road11) the basis is composed on the road (``lanegame compose``, into
 ``DIR/compositions/<road>/``), or the composite already in ``DIR/composites/<road>.npz`` is
 reused when it was composed from the same basis files (SHA-256) with the same settings. The
-composite and every primitive then drive the road for ``--steps`` steps, ``--replicates``
-times, on ``--backend`` (:mod:`lanegame.evaluation.backends`; ``--calibrated FILE`` runs the
-grid with the traffic of a ``lanegame calibrate`` result).
+composites (``composite-assigned``: the exact region-assignment search, first because it is
+never below a primitive on the grid; ``composite``: the thesis's per-state mixture;
+``composite-purified``; with ``--assign-rows`` also ``composite-assigned-rows``), the oracle
+``optimal`` (the optimal policy of the road's own equal-weights reward on the exact model:
+the ceiling, not a learner) and every primitive then drive the road for ``--steps`` steps,
+``--replicates`` times, on ``--backend`` (:mod:`lanegame.evaluation.backends`;
+``--calibrated FILE`` runs the grid with the traffic of a ``lanegame calibrate`` result).
 
 Writes ``DIR/metrics.csv`` and ``metrics.parquet`` with the columns of :data:`COLUMNS`:
 per replicate the off-paved rate (steps ending on a cell with terrain <= 0, per step; the
 thesis's "accuracy"), the collision rate and the reward per step (the features summed with
 equal weights), their means over replicates with normal 95% half-widths, and beside them the
 exact long-run rates of the grid's road model (grid backend; NaN for a simulator).
+``gaps.csv``: each policy's share of the gap between the random policy (thesis 4.3.2) and the
+optimum, ``(reward - random) / (optimal - random)`` from the exact long-run rewards.
 ``table_c1.csv`` / ``table_c2.csv`` / ``tables.md`` put ours beside the thesis's Tables C.1
 and C.2 (reference data in ``lanegame.evaluation.reference``), and ``figure_4_24.png`` /
 ``figure_4_25.png`` plot them as the thesis's Figures 4.24 and 4.25.
