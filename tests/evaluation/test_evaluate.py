@@ -115,6 +115,10 @@ def test_evaluate_files_columns_and_reuse(capsys, tmp_path, basis_dir):
     assert len(gaps) == len(m)
     g = gaps.set_index("policy").gap_closed
     assert g["optimal"] == pytest.approx(1.0) and (g <= 1.0 + 1e-9).all()
+    search = pd.read_csv(out / "assignment_search.csv")
+    assert list(search.composite) == ["composite-assigned"] and search.evaluations[0] >= 9
+    assert search.reward_per_step[0] == pytest.approx(
+        m.set_index("policy").at["composite-assigned", "exact_reward_per_step"], abs=1e-6)
     assert (m.steps == 60).all() and (m.replicates == 3).all() and (m.backend == "grid").all()
     assert m.exact_off_paved_rate.between(0, 1).all()
     assert pd.read_parquet(out / "metrics.parquet").shape == m.shape

@@ -46,6 +46,14 @@ def test_reproduce_quick(capsys, tmp_path, basis_dir):
     assert ((out / "evaluation" / "compositions" / "road1" / "manifest.json").read_bytes()
             == (out / "experiments" / "road1" / "manifest.json").read_bytes())
     assert (out / "evaluation" / "composites" / "road1_purified.npz").is_file()
+    assert (out / "evaluation" / "composites" / "road1_assigned.npz").is_file()
+    # the assigned composite, the oracle's gap table and the search cost are reported
+    gaps = pd.read_csv(out / "evaluation" / "gaps.csv")
+    assert set(gaps.policy) >= {"composite", "composite-assigned", "optimal"}
+    search = pd.read_csv(out / "evaluation" / "assignment_search.csv")
+    assert list(search.road) == ["road1"] and search.evaluations[0] > 0
+    assert "The assigned composite" in md and "random-to-optimal gap" in md
+    assert "Exact assignment search: cost per road" in md
 
 
 def test_reproduce_bad_basis(capsys, tmp_path):
@@ -60,8 +68,9 @@ def test_reproduce_bad_basis(capsys, tmp_path):
 def test_statements_are_computed():
     rows = []
     for road, comp, prim in (("road10", 0.9, 0.7), ("road11", 0.5, 0.7)):
+        # the oracle is not a primitive: the composite is not measured against it
         for pol, reward, coll in (("composite", comp, 0.02), ("R1", prim, 0.01),
-                                  ("R3", prim - 0.1, 0.05)):
+                                  ("R3", prim - 0.1, 0.05), ("optimal", 1.0, 0.03)):
             rows.append({"road": road, "policy": pol, "reward_per_step": reward,
                          "reward_ci95": 0.01, "off_paved_rate": 1 - reward,
                          "collision_rate": coll})
@@ -72,3 +81,4 @@ def test_statements_are_computed():
     assert any("On road10 the composite's off-paved rate is below" in x for x in s)
     assert any("On road11 the composite's off-paved rate is not below" in x for x in s)
     assert any("within the primitives' range on 2 of 2 roads" in x for x in s)
+    assert any("optimal 0.0300" in x and "primitives 0.0300" in x for x in s)

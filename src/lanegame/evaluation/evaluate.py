@@ -18,7 +18,9 @@ thesis's "accuracy"), the collision rate and the reward per step (the features s
 equal weights), their means over replicates with normal 95% half-widths, and beside them the
 exact long-run rates of the grid's road model (grid backend; NaN for a simulator).
 ``gaps.csv``: each policy's share of the gap between the random policy (thesis 4.3.2) and the
-optimum, ``(reward - random) / (optimal - random)`` from the exact long-run rewards.
+optimum, ``(reward - random) / (optimal - random)`` from the exact long-run rewards;
+``assignment_search.csv``: the cost of each road's assignment search (exact evaluations,
+sweeps, seconds).
 ``table_c1.csv`` / ``table_c2.csv`` / ``tables.md`` put ours beside the thesis's Tables C.1
 and C.2 (reference data in ``lanegame.evaluation.reference``), and ``figure_4_24.png`` /
 ``figure_4_25.png`` plot them as the thesis's Figures 4.24 and 4.25.
@@ -414,12 +416,33 @@ def performance_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: s
     return png_bytes(fig)
 
 
+def search_table(metrics: pd.DataFrame, out: Path) -> pd.DataFrame:
+    """The cost of each road's assignment searches, from the compositions' manifests in
+    ``out/compositions/<road>/``: road, composite, evaluations (exact long-run evaluations),
+    sweeps, seconds, reward_per_step (exact), start, start_reward_per_step."""
+    rows = []
+    for road in dict.fromkeys(metrics.road):
+        path = out / "compositions" / str(road) / "manifest.json"
+        if not path.is_file():
+            continue
+        for name, info in json.loads(path.read_text()).get("assignment_search", {}).items():
+            rows.append({"road": road, "composite": name,
+                         **{k: info[k] for k in ("evaluations", "sweeps", "seconds",
+                                                 "reward_per_step", "start",
+                                                 "start_reward_per_step")}})
+    return pd.DataFrame(rows)
+
+
 def write_outputs(metrics: pd.DataFrame, out: Path, gaps: pd.DataFrame | None = None) -> dict:
-    """metrics.csv/.parquet, table_c1.csv, table_c2.csv, tables.md, the two figures and, with
-    ``gaps``, gaps.csv (:func:`gap_table`)."""
+    """metrics.csv/.parquet, table_c1.csv, table_c2.csv, tables.md, the two figures, with
+    ``gaps`` gaps.csv (:func:`gap_table`), and assignment_search.csv
+    (:func:`search_table`) when the compositions are in ``out/compositions``."""
     atomic_write_text(out / "metrics.csv", metrics.to_csv(index=False))
     if gaps is not None:
         atomic_write_text(out / "gaps.csv", gaps.to_csv(index=False))
+    search = search_table(metrics, out)
+    if len(search):
+        atomic_write_text(out / "assignment_search.csv", search.to_csv(index=False))
     buf = io.BytesIO()
     metrics.to_parquet(buf, index=False)
     atomic_write_bytes(out / "metrics.parquet", buf.getvalue())
@@ -557,6 +580,7 @@ def run(args: argparse.Namespace) -> int:
                     "basis_hash": load_basis(args.basis)[2],
                     "targets": {k: v for k, v in t.items() if k != "table"}})
     print(metrics.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
-    print(f"wrote {out}/metrics.csv, metrics.parquet, gaps.csv, table_c1.csv, table_c2.csv, "
-          f"tables.md, figure_4_24.png, figure_4_25.png, manifest.json")
+    print(f"wrote {out}/metrics.csv, metrics.parquet, gaps.csv, assignment_search.csv, "
+          f"table_c1.csv, table_c2.csv, tables.md, figure_4_24.png, figure_4_25.png, "
+          f"manifest.json")
     return 0

@@ -378,6 +378,10 @@ def build_report(out: Path, basis_dir: Path, exps, times: dict) -> tuple[Path, P
         gt = gaps.pivot_table(index="road", columns="policy", values="gap_closed", sort=False)
         sections.append(("Share of the random-to-optimal gap closed (exact long-run reward; "
                          "optimal = 1, random = 0)", [("table", gt.round(3))]))
+    search_path = eval_dir / "assignment_search.csv"
+    if search_path.exists():
+        sections.append(("Exact assignment search: cost per road", [
+            ("table", pd.read_csv(search_path))]))
     sections.append(("Evaluation metrics (all policies)", [("table", metrics)]))
     sections.append(("Figures", [("figure", f) for f in figures]))
     sections.append(("Timings", [("table", time_table)]))
