@@ -12,8 +12,9 @@ optimum's.
 Without ``--basis`` the basis is learned first with ``lanegame basis``'s defaults. The roads
 are written to ``OUT/roads/*.toml`` (``lanegame evaluate --roads OUT/roads/gen0-1.toml``
 re-runs one), the rows to ``OUT/metrics.csv`` and ``OUT/gaps.csv``. ``--smoke S``: tiny
-budgets (a basis of 3 MWAL iterations, 2 roads, 20 Hedge iterations, 200-step drives) that
-finish in about S seconds; the figures are then meaningless.
+budgets (a basis of R6-R8 with 3 MWAL iterations, one road, or two when S >= 60, 10 Hedge
+iterations, 100-step drives) for a run of well under a minute on a quiet machine; the figures
+are then meaningless.
 """
 
 from __future__ import annotations
@@ -89,11 +90,13 @@ def main() -> int:
     out = Path(args.out or tempfile.mkdtemp(prefix="bench-generalisation-"))
     out.mkdir(parents=True, exist_ok=True)
     smoke = args.smoke is not None
-    n_roads = 2 if smoke else args.roads
+    # a smoke run: one road (two with a budget of a minute or more) and a three-road basis
+    n_roads = (1 if args.smoke < 60 else 2) if smoke else args.roads
     basis = args.basis
     if basis is None:
         basis = str(out / "basis")
-        extra = (["--iterations", "3", "--demos", "10", "--demo-steps", "50"] if smoke else [])
+        extra = (["R6", "R7", "R8", "--iterations", "3", "--demos", "10", "--demo-steps", "50"]
+                 if smoke else [])
         code = cli.main(["basis", *extra, "--no-figures", "--workers", str(args.workers),
                          "--out", basis])
         if code != 0:
@@ -102,8 +105,8 @@ def main() -> int:
     comp = CompositionConfig(assign_rows=args.assign_rows)
     cfg = EvaluateConfig(nature_table=False, composition=comp)
     if smoke:
-        cfg = replace(cfg, steps=200, replicates=3,
-                      composition=replace(comp, iterations=20, refresh_every=5))
+        cfg = replace(cfg, steps=100, replicates=2,
+                      composition=replace(comp, iterations=10, refresh_every=5))
     roads = random_roads(n_roads, args.seed)
     (out / "roads").mkdir(exist_ok=True)
     for r in roads:
