@@ -54,6 +54,7 @@ def test_reproduce_quick(capsys, tmp_path, basis_dir):
     assert list(search.road) == ["road1"] and search.evaluations[0] > 0
     assert "The assigned composite" in md and "random-to-optimal gap" in md
     assert "Exact assignment search: cost per road" in md
+    assert "Settings behind these numbers" in md and "T = 20 Hedge iterations, tuned step" in md
 
 
 def test_reproduce_bad_basis(capsys, tmp_path):

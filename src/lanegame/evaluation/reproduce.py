@@ -326,6 +326,33 @@ def _other_statements(metrics: pd.DataFrame, worst: pd.DataFrame | None) -> list
     return out
 
 
+def settings_lines(basis_dir: Path, eval_dir: Path, metrics: pd.DataFrame) -> list[str]:
+    """The settings of the basis, the compositions and the drives, read from the run's
+    manifests (the report states which settings produced its numbers)."""
+    out = []
+    man = Path(basis_dir) / "manifest.json"
+    if man.is_file():
+        c = json.loads(man.read_text()).get("config", {})
+        out.append(f"Phase 1 (lanegame basis): learners {', '.join(c.get('learners', []))}, "
+                   f"{c.get('solver')} best responses, T = {c.get('iterations')}, "
+                   f"{c.get('step_size')} step, {c.get('demos')} demonstrations of "
+                   f"{c.get('demo_steps')} steps, seed {c.get('seed')}.")
+    comp = next(iter(sorted((eval_dir / "compositions").glob("*/manifest.json"))), None)
+    if comp is not None:
+        c = json.loads(comp.read_text()).get("config", {}).get("composition", {})
+        out.append(f"Phase 2 (lanegame compose): T = {c.get('iterations')} Hedge iterations, "
+                   f"{c.get('step_size')} step, {c.get('values')} values, {c.get('nature')} "
+                   f"nature, {c.get('solver')} solver, region values refreshed every "
+                   f"{c.get('refresh_every')} iterations; exact assignment search per region"
+                   + (" and per row" if c.get("assign_rows") else "") + ".")
+    if len(metrics):
+        out.append(f"Evaluation: {int(metrics.steps.iloc[0])} steps x "
+                   f"{int(metrics.replicates.iloc[0])} drives per policy on "
+                   f"{metrics.backend.iloc[0]}; 'optimal' is the oracle (the optimal policy "
+                   f"of each road's own reward on the exact model), not a learner.")
+    return out
+
+
 def build_report(out: Path, basis_dir: Path, exps, times: dict) -> tuple[Path, Path]:
     """Write ``report.md`` (+ ``report/*.png``) and a self-contained ``report.html``."""
     eval_dir = out / "evaluation"
@@ -367,6 +394,8 @@ def build_report(out: Path, basis_dir: Path, exps, times: dict) -> tuple[Path, P
     time_table = pd.DataFrame([{"step": k, "seconds": round(v, 1)} for k, v in times.items()])
     sections: list[tuple[str, list]] = [
         ("Where we agree and where we differ", [("list", state)]),
+        ("Settings behind these numbers", [("list", settings_lines(basis_dir, eval_dir,
+                                                                   metrics))]),
         ("Table C.1: off-paved rate, lanegame beside the thesis", [("table", tabs["c1"])]),
         ("Table C.2: collision rate, lanegame beside the thesis", [("table", tabs["c2"])]),
         ("Section 4.4 experiments", [("table", exp_table)]),
