@@ -31,8 +31,8 @@ def _evaluate_job(arg):
     from lanegame.evaluation.evaluate import evaluate_road
 
     road, basis, cfg, out = arg
-    rows, _, rand = evaluate_road(road, basis, cfg, Path(out), progress=False)
-    return rows, rand
+    rows, _, exact = evaluate_road(road, basis, cfg, Path(out), progress=False)
+    return rows, exact
 
 
 def summarise(metrics, gaps) -> dict:
@@ -58,8 +58,8 @@ def summarise(metrics, gaps) -> dict:
     out["primitives"] = {"collision_rate": round(float(coll[prim].mean().mean()), 5)}
     if ORACLE in coll:
         out[ORACLE] = {"collision_rate": round(float(coll[ORACLE].mean()), 5),
-                       "reward_per_step": round(float(metrics[metrics.policy == ORACLE]
-                                                      .exact_reward_per_step.mean()), 4)}
+                       "reward_per_step": round(float(
+                           gaps[gaps.policy == ORACLE].exact_reward_per_step.mean()), 4)}
     return out
 
 
@@ -117,7 +117,7 @@ def main() -> int:
     parts = _pool_map(_evaluate_job, [(r, basis, cfg, str(eval_dir)) for r in roads],
                       args.workers, [r.rows for r in roads])
     metrics = pd.DataFrame([row for rows, _ in parts for row in rows])
-    gaps = gap_table(metrics, {r.name: rand for r, (_, rand) in zip(roads, parts)})
+    gaps = gap_table(metrics, {r.name: exact for r, (_, exact) in zip(roads, parts)})
     atomic_write_text(out / "metrics.csv", metrics.to_csv(index=False))
     atomic_write_text(out / "gaps.csv", gaps.to_csv(index=False))
     searches = []

@@ -108,17 +108,16 @@ def test_evaluate_files_columns_and_reuse(capsys, tmp_path, basis_dir):
     assert list(m.policy) == ["composite-assigned", "composite", "composite-purified",
                               "optimal"] + [f"R{i}" for i in range(1, 9)]
     # the oracle is the ceiling of every policy's exact long-run reward
-    assert (m.exact_reward_per_step <= m.set_index("policy").at["optimal",
-                                                                "exact_reward_per_step"]
-            + 1e-9).all()
     gaps = pd.read_csv(out / "gaps.csv")
-    assert len(gaps) == len(m)
+    assert list(gaps.policy) == list(m.policy)
+    ex = gaps.set_index("policy").exact_reward_per_step
+    assert (ex <= ex["optimal"] + 1e-9).all()
     g = gaps.set_index("policy").gap_closed
     assert g["optimal"] == pytest.approx(1.0) and (g <= 1.0 + 1e-9).all()
+    assert (gaps.random_reward_per_step < ex.min()).all()  # every policy beats random here
     search = pd.read_csv(out / "assignment_search.csv")
     assert list(search.composite) == ["composite-assigned"] and search.evaluations[0] >= 9
-    assert search.reward_per_step[0] == pytest.approx(
-        m.set_index("policy").at["composite-assigned", "exact_reward_per_step"], abs=1e-6)
+    assert search.reward_per_step[0] == pytest.approx(ex["composite-assigned"], abs=1e-6)
     assert (m.steps == 60).all() and (m.replicates == 3).all() and (m.backend == "grid").all()
     assert m.exact_off_paved_rate.between(0, 1).all()
     assert pd.read_parquet(out / "metrics.parquet").shape == m.shape

@@ -223,16 +223,15 @@ def drive_metrics(road, policy, steps: int, replicates: int, rng: np.random.Gene
     if backend == "grid":
         records = [simulate_road(road, policy, replicates, steps, rng, record=True).records]
         exact = RoadModel.from_road(road).long_run_rates(policy)
-        exact_off, exact_coll, exact_rew = exact["off_paved"], exact["collisions"], exact["reward"]
+        exact_off, exact_coll = exact["off_paved"], exact["collisions"]
     else:
         adapter = _require(f"lanegame.adapters.{backend}", f"backend {backend}")
         seeds = rng.integers(0, 2**31 - 1, size=replicates)
         records = [adapter.drive_records(road, policy, steps, int(s)) for s in seeds]
-        exact_off = exact_coll = exact_rew = float("nan")
+        exact_off = exact_coll = float("nan")
     row = {"road": road.name, "policy": policy.name, "backend": backend}
     row.update(metrics_from_records(records))
-    row.update(exact_off_paved_rate=exact_off, exact_collision_rate=exact_coll,
-               exact_reward_per_step=exact_rew)
+    row.update(exact_off_paved_rate=exact_off, exact_collision_rate=exact_coll)
     return {c: row[c] for c in METRIC_COLUMNS}
 
 

@@ -59,7 +59,7 @@ __all__ = ["COLUMNS", "COMPOSITES", "GAP_COLUMNS", "ORACLE", "EvaluateConfig", "
 COLUMNS = (
     "road", "policy", "backend", "steps", "replicates", "off_paved_rate", "off_paved_ci95",
     "collision_rate", "collision_ci95", "reward_per_step", "reward_ci95",
-    "exact_off_paved_rate", "exact_collision_rate", "exact_reward_per_step",
+    "exact_off_paved_rate", "exact_collision_rate",
 )
 
 #: The composites ``evaluate`` drives, in the order of the tables (the first is the one the
@@ -206,11 +206,12 @@ def composite_policies(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
 
 
 def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
-                  progress: bool = True) -> tuple[list[dict], bool, float]:
+                  progress: bool = True) -> tuple[list[dict], bool, dict[str, float]]:
     """Rows of :data:`COLUMNS` for the composites, the oracle (``optimal``: the optimal policy
     of the road's own equal-weights reward on the exact model,
     :func:`lanegame.learning.planning.optimal_policy`) and every primitive on ``road``.
-    Returns (rows, reused, the random policy's exact long-run reward per step)."""
+    Returns (rows, reused, exact) with ``exact`` the exact long-run reward per step of each
+    policy and of ``"random"`` (the thesis 4.3.2 baseline; empty for a simulator backend)."""
     from ..learning.apprenticeship import random_policy
     from ..learning.planning import optimal_policy
 
@@ -221,13 +222,13 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
     m = RoadModel.from_road(driven)
     optimal = optimal_policy(m, name=f"optimal:{road.name}")
     policies = [*comps.items(), (ORACLE, optimal), *zip(names, basis)]
-    exact = {k: [math.nan] * len(policies) for k in ("off_paved", "collisions", "reward")}
-    rand = math.nan
+    exact = {k: [math.nan] * len(policies) for k in ("off_paved", "collisions")}
+    rewards: dict[str, float] = {}
     if backend.exact:
         lr = long_run_many(m, np.stack([m.table(p) for _, p in policies]
                                        + [m.table(random_policy(m))]))
-        exact = {k: lr[k][:-1].tolist() for k in ("off_paved", "collisions", "reward")}
-        rand = float(lr["reward"][-1])
+        exact = {k: lr[k][:-1].tolist() for k in ("off_paved", "collisions")}
+        rewards = dict(zip([n for n, _ in policies] + ["random"], lr["reward"].tolist()))
     rows = []
     for k, (name, pol) in enumerate(policies):
         recs = backend.drive(driven, pol, cfg.steps, _seeds(cfg.seed, road.name, name,
@@ -235,31 +236,30 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
         row = {"road": road.name, "policy": name, "backend": cfg.backend}
         row.update(metrics_from_records(recs))
         row.update(exact_off_paved_rate=exact["off_paved"][k],
-                   exact_collision_rate=exact["collisions"][k],
-                   exact_reward_per_step=exact["reward"][k])
+                   exact_collision_rate=exact["collisions"][k])
         rows.append({c: row[c] for c in COLUMNS})
-    return rows, reused, rand
+    return rows, reused, rewards
 
 
-def gap_table(metrics: pd.DataFrame, random_rewards: dict[str, float]) -> pd.DataFrame:
+def gap_table(metrics: pd.DataFrame, exact: dict[str, dict[str, float]]) -> pd.DataFrame:
     """Each policy's share of the gap between the random policy (thesis 4.3.2) and the
-    optimum on each road, from the exact long-run rewards per step:
-    ``gap_closed = (reward - random) / (optimal - random)`` (1: as good as the optimum, 0: no
-    better than random). Columns :data:`GAP_COLUMNS`; empty without exact rates."""
+    optimum on each road, from the exact long-run rewards per step ``exact[road][policy]``
+    (:func:`evaluate_road`'s third result): ``gap_closed = (reward - random) / (optimal -
+    random)`` (1: as good as the optimum, 0: no better than random). Columns
+    :data:`GAP_COLUMNS`, in the order of ``metrics``; roads without exact rewards are left
+    out."""
     rows = []
     for road, g in metrics.groupby("road", sort=False):
-        opt = g[g.policy == ORACLE].exact_reward_per_step
-        rnd = random_rewards.get(road, math.nan)
-        if not len(opt) or not np.isfinite(opt.iloc[0]) or not np.isfinite(rnd):
+        ex = exact.get(road, {})
+        if ORACLE not in ex or "random" not in ex:
             continue
-        span = float(opt.iloc[0]) - rnd
-        for r in g.itertuples():
-            rows.append({"road": road, "policy": r.policy,
-                         "exact_reward_per_step": r.exact_reward_per_step,
-                         "random_reward_per_step": rnd,
-                         "optimal_reward_per_step": float(opt.iloc[0]),
-                         "gap_closed": (r.exact_reward_per_step - rnd) / span if span > 0
-                         else math.nan})
+        opt, rnd = ex[ORACLE], ex["random"]
+        span = opt - rnd
+        for policy in g.policy:
+            r = ex.get(policy, math.nan)
+            rows.append({"road": road, "policy": policy, "exact_reward_per_step": r,
+                         "random_reward_per_step": rnd, "optimal_reward_per_step": opt,
+                         "gap_closed": (r - rnd) / span if span > 0 else math.nan})
     return pd.DataFrame(rows, columns=list(GAP_COLUMNS))
 
 
@@ -270,14 +270,14 @@ def evaluate_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig, out: Path,
     from tqdm import tqdm
 
     rows = []
-    rand = {}
+    exact = {}
     bar = tqdm(roads, desc="evaluate roads", unit="road", disable=not progress)
     for road in bar:
         bar.set_postfix_str(road.name)
-        r, _, rand[road.name] = evaluate_road(road, basis_dir, cfg, out, progress)
+        r, _, exact[road.name] = evaluate_road(road, basis_dir, cfg, out, progress)
         rows.extend(r)
     metrics = pd.DataFrame(rows, columns=list(COLUMNS))
-    return metrics, gap_table(metrics, rand)
+    return metrics, gap_table(metrics, exact)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -331,7 +331,8 @@ def targets(metrics: pd.DataFrame, composite: str = "composite",
     the thesis's off-paved count from Table C.1. ``composite`` names the row compared
     (``composite``, ``composite-purified``, ``composite-assigned``, ...); the primitives are
     the rows that are neither composites nor the oracle. With ``gaps`` (:func:`gap_table`)
-    each road also has the composite's share of the random-to-optimal gap."""
+    each road also has the composite's share of the random-to-optimal gap and whether its
+    exact long-run reward is at least every primitive's (``exact_reward_ok``)."""
     ref = reference_tables()["off_paved_rate"]
     per_road = []
     for road, g in metrics.groupby("road", sort=False):
@@ -344,12 +345,17 @@ def targets(metrics: pd.DataFrame, composite: str = "composite",
                "best_primitive_reward": best.reward_per_step,
                "margin": float(c.reward_per_step - best.reward_per_step),
                "off_paved_best": bool(c.off_paved_rate < prim.off_paved_rate.min()),
-               "exact_reward_ok": bool(c.exact_reward_per_step >= prim.exact_reward_per_step
-                                       .max() - 1e-9) if "exact_reward_per_step" in g
-               and np.isfinite(c.exact_reward_per_step) else None}
+               "exact_reward_ok": None}
         if gaps is not None and len(gaps):
-            hit = gaps[(gaps.road == road) & (gaps.policy == composite)]
-            row["gap_closed"] = float(hit.gap_closed.iloc[0]) if len(hit) else math.nan
+            gr = gaps[gaps.road == road].set_index("policy")
+            if composite in gr.index:
+                row["gap_closed"] = float(gr.at[composite, "gap_closed"])
+                ex = gr.exact_reward_per_step
+                row["exact_reward_ok"] = bool(ex[composite] >= ex[[p for p in ex.index
+                                                                   if is_primitive(p)]].max()
+                                              - 1e-9)
+            else:
+                row["gap_closed"] = math.nan
         if road in ref.columns:
             row["thesis_off_paved_best"] = bool(ref.at["composite", road] <= ref[road].drop(
                 "composite").min())

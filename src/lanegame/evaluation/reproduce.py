@@ -150,7 +150,7 @@ def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
                                       for r in cfg.roads], workers,
                       [roads[r].rows for r in cfg.roads])
     metrics = pd.DataFrame([row for rows, _ in parts for row in rows])
-    gaps = gap_table(metrics, {r: rand for r, (_, rand) in zip(cfg.roads, parts)})
+    gaps = gap_table(metrics, {r: exact for r, (_, exact) in zip(cfg.roads, parts)})
     write_outputs(metrics, eval_dir, gaps)
     times["evaluation"] = time.time() - t2
     _say("step 4/4: report")
@@ -173,9 +173,9 @@ def _compose_job(arg):
 
 def _evaluate_job(arg):
     road_name, basis_dir, ecfg, eval_dir = arg
-    rows, _, rand = evaluate_road(load_road(road_name), basis_dir, ecfg, Path(eval_dir),
-                                  progress=False)
-    return rows, rand
+    rows, _, exact = evaluate_road(load_road(road_name), basis_dir, ecfg, Path(eval_dir),
+                                   progress=False)
+    return rows, exact
 
 
 def _warm_traffic_cache(roads) -> None:
