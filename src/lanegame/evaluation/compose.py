@@ -24,8 +24,9 @@ Writes into ``--out``:
   region found by an exact search on the road model, started from the best of the purified
   composite and every primitive on the whole road; never worse than either), with
   ``--assign-rows`` also ``composite_assigned_rows.npz`` (the same search with one
-  primitive per row); ``assignment.csv``: the primitive of each region (and row) and the
-  search's cost; ``manifest.json``;
+  primitive per row); ``assignment.csv``: the primitive of each region (and row);
+  ``manifest.json`` (the search's cost under ``assignment_search``: exact evaluations, sweeps,
+  seconds);
 - ``figure.png`` in the style of thesis Figures 4.12-4.22: (a) terrain, (b) game value per
   region against iteration, (c) lane usage and collisions per region, (d) final weights.
 """
