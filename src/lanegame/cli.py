@@ -1,18 +1,30 @@
 """The ``lanegame`` command. Each sub-command lives beside the code it drives and registers
 itself through a ``register(subparsers)`` function listed in ``_COMMANDS``.
 
-Bad input raises :class:`lanegame.errors.UserError`, which ends here as one line on stderr
-and exit status 2 (no traceback).
+Failures end here as one line on stderr and no traceback:
+
+* bad input (:class:`lanegame.errors.UserError`, a bad option): exit status 2;
+* a fault of the environment (an unwritable path, a full disk, memory exhausted;
+  :class:`lanegame.errors.EnvironmentFault` and :class:`OSError`): exit status 1;
+* anything unexpected (a bug): exit status 1, one line naming a log file that holds the
+  traceback, for a bug report;
+* a closed stdout (``lanegame roads thesis | head -3``): quiet, as Python's documentation on
+  SIGPIPE recommends.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import re
 import sys
+import tempfile
+import time
+import traceback
 
 from . import __version__
-from .errors import UserError
+from .errors import EXIT_FAULT, UserError, os_error_message
 
 # Modules that provide ``register(subparsers)``; each adds its sub-commands.
 _COMMANDS = (
@@ -28,33 +40,137 @@ _COMMANDS = (
     "lanegame.evaluation.calibrate",
 )
 
+# Sphinx roles and literals as they appear in docstrings used as --help text
+_ROLE = re.compile(r":(?:py:)?(?:mod|class|func|meth|data|attr|obj|exc|ref):`~?([^`]+)`")
+_LITERAL = re.compile(r"``([^`]+)``")
+
+
+def plain(text: str | None) -> str | None:
+    """``text`` without Sphinx markup: ``:class:`~a.B``` -> ``a.B``, double backquotes
+    dropped."""
+    if not text:
+        return text
+    return _LITERAL.sub(r"\1", _ROLE.sub(r"\1", text))
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Plain-text help: descriptions keep their line breaks, Sphinx markup is stripped, and
+    every option shows its choices and its default."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = plain(action.help) or ""
+        extra = []
+        if action.choices is not None and action.metavar is not None and "choices" not in text:
+            extra.append("choices: " + ", ".join(map(str, action.choices)))
+        default = action.default
+        if ("default" not in text and default not in (None, False, argparse.SUPPRESS)
+                and action.nargs != 0 and action.option_strings):
+            shown = ", ".join(map(str, default)) if isinstance(default, list | tuple) else default
+            extra.append(f"default: {shown}")
+        if extra:
+            text = f"{text} ({'; '.join(extra)})" if text else "; ".join(extra)
+        return text.replace("%", "%%").replace("%%(", "%(")
+
+    def _format_text(self, text: str) -> str:
+        return super()._format_text(plain(text) or "")
+
+    def _format_usage(self, usage, actions, groups, prefix) -> str:
+        return super()._format_usage(plain(usage), actions, groups, prefix)
+
+
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (the usage is one ``--help`` away)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        if kwargs["formatter_class"] in (argparse.HelpFormatter,
+                                         argparse.RawDescriptionHelpFormatter):
+            kwargs["formatter_class"] = HelpFormatter
+        if "description" in kwargs:
+            kwargs["description"] = plain(kwargs["description"])
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="lanegame",
         description="Learn structured driving strategies from demonstration (MWAL + composition).",
     )
     parser.add_argument("--version", action="version", version=f"lanegame {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     for name in _COMMANDS:
         importlib.import_module(name).register(sub)
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
+def crash_log(exc: BaseException) -> str:
+    """Write the traceback of ``exc`` to a log file and return its path (the state directory
+    ``$XDG_STATE_HOME/lanegame``, else the temporary directory)."""
+    text = (f"lanegame {__version__}, {time.strftime('%Y-%m-%dT%H:%M:%S')}\n"
+            f"argv: {sys.argv}\n\n" + "".join(traceback.format_exception(exc)))
+    stamp = f"lanegame-crash-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.log"
+    for base in (os.environ.get("XDG_STATE_HOME"), os.path.expanduser("~/.local/state"),
+                 tempfile.gettempdir()):
+        if not base:
+            continue
+        try:
+            d = os.path.join(base, "lanegame") if base != tempfile.gettempdir() else base
+            os.makedirs(d, exist_ok=True)
+            path = os.path.join(d, stamp)
+            with open(path, "w") as fh:
+                fh.write(text)
+            return path
+        except OSError:
+            continue
+    return "(no writable place for a log)"
+
+
+def _fail(message: str, status: int) -> int:
+    print(f"lanegame: error: {message}", file=sys.stderr)
+    return status
+
+
+def _dispatch(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args) or 0)
     except UserError as exc:
-        print(f"lanegame: error: {exc}", file=sys.stderr)
-        return 2
+        return _fail(str(exc), exc.exit_status)
     except KeyboardInterrupt:
         print("lanegame: interrupted", file=sys.stderr)
         return 130
+    except MemoryError:
+        return _fail("out of memory (a smaller road, fewer lanes or a shorter region_length "
+                     "needs less; --max-memory sets the size guard's limit)", EXIT_FAULT)
+    except BrokenPipeError:
+        raise
+    except OSError as exc:  # the environment: permissions, a full disk, a vanished path
+        return _fail(os_error_message(exc), EXIT_FAULT)
+    except Exception as exc:
+        log = crash_log(exc)
+        first = (str(exc).splitlines() or [""])[0]
+        return _fail(f"internal error: {type(exc).__name__}: {first} (traceback in {log}; "
+                     f"please include it in a bug report)", EXIT_FAULT)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return 2
+        status = _dispatch(args)
+        sys.stdout.flush()
+        return status
+    except BrokenPipeError:
+        # the reader went away (`| head`): Python's documented recipe (signal module notes)
+        # points stdout at devnull so the interpreter's final flush does not fail again
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":

@@ -1,10 +1,35 @@
-"""The one exception type that reaches the user as a one-line message.
+"""The exception types that reach the user as a one-line message.
 
 The CLI catches :class:`UserError`, prints ``lanegame: error: <message>`` on stderr and exits
 with status 2, with no traceback. Messages name the file, the place (row, key, option) and the
 problem, e.g. ``roads/x.toml: terrain row 3: unknown cell 'x' (use '.', '#' or a number)``.
+
+:class:`EnvironmentFault` is the same for a fault of the machine rather than of the input (an
+unwritable path, a full disk, memory exhausted): one line, exit status 1.
 """
+
+#: exit status of bad input (a file, an option, an output path the user gave)
+EXIT_BAD_INPUT = 2
+#: exit status of a fault of the environment (permissions, disk, memory) or an internal error
+EXIT_FAULT = 1
 
 
 class UserError(Exception):
     """Bad input from the user: a file, an option or an output path."""
+
+    exit_status = EXIT_BAD_INPUT
+
+
+class EnvironmentFault(UserError):
+    """The machine refused: an unwritable path, a full disk, not enough memory."""
+
+    exit_status = EXIT_FAULT
+
+
+def os_error_message(exc: OSError, what: str = "") -> str:
+    """``path: problem`` for an :class:`OSError` (``strerror`` without Python's repr)."""
+    path = exc.filename if exc.filename is not None else what
+    problem = exc.strerror or exc.__class__.__name__
+    if exc.filename2 is not None:
+        path = f"{path} -> {exc.filename2}"
+    return f"{path}: {problem}" if path else problem

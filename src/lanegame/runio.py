@@ -1,42 +1,247 @@
-"""Run directories: output-path checks, atomic writes and the manifest written beside results.
+"""Run directories: the one rule every command follows, atomic writes and the manifest.
+
+**The run-directory rule.** A run owns its output directory (``--out``):
+
+* a new or empty directory is used;
+* a directory holding a previous run is refused with one line, unless the user asks for
+  ``--resume`` (commands that can continue a run) or ``--overwrite`` (the new run replaces the
+  old one as a whole, and only when it completes; a directory that is not a lanegame run is
+  never replaced);
+* results are written into a staging directory beside it, ``DIR.incomplete/``, marked by an
+  ``INCOMPLETE`` file, and moved into place when the run completes. A failed or interrupted
+  run leaves nothing, or (commands with ``--resume``, when something was finished) the
+  marked ``DIR.incomplete/`` that ``--resume`` finishes;
+* ``--out ""`` is an error (an unset shell variable must not write into the current
+  directory).
+
+:func:`run_directory` is that rule; every command calls it once per output directory.
 
 Every run writes ``manifest.json`` with its configuration, seed, package versions and timings
-so that any table can be traced back to what produced it.
+so that any table can be traced back to what produced it. Files are written atomically (a
+temporary file and a rename) with the mode the umask gives, as ``open`` would.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import errno
 import json
 import os
 import platform
+import shutil
 import sys
 import tempfile
+import threading
 import time
+from collections.abc import Iterator
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from .errors import UserError
+from .errors import EnvironmentFault, UserError, os_error_message
 
 _VERSIONED = (
     "lanegame", "numpy", "scipy", "pandas", "matplotlib", "pyarrow",
     "gymnasium", "highway-env", "libsumo", "sumolib", "eclipse-sumo", "dask", "distributed",
 )
 
+#: the staging directory of ``DIR`` is ``DIR`` + this suffix
+STAGING_SUFFIX = ".incomplete"
+#: the file that marks a staging directory (and says how to finish or discard it)
+INCOMPLETE = "INCOMPLETE"
+#: written into every run directory, so that ``--overwrite`` recognises a run it may replace
+RUN_MARKER = ".lanegame-run"
+# files that mark a directory written by lanegame before RUN_MARKER existed
+_OLD_MARKERS = ("manifest.json", "ledger.sqlite")
+_umask_lock = threading.Lock()
 
-def prepare_output_dir(path: str | os.PathLike, option: str = "--out") -> Path:
-    """Create ``path`` as a directory, refusing an existing file (nothing is overwritten)."""
+
+def _umask() -> int:
+    """The process's umask (read by setting and restoring it, under a lock)."""
+    with _umask_lock:
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return mask
+
+
+def check_out_path(path: str | os.PathLike | None, option: str = "--out") -> Path:
+    """``path`` as a :class:`Path` after the checks that need no writing: not empty, not an
+    existing file, no ancestor that is a file. Raises :class:`UserError` naming ``option``."""
+    if path is None or not str(path).strip():
+        raise UserError(f"{option}: empty path (give a directory; is a shell variable unset?)")
     out = Path(path)
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: {option}: is an existing file, not a directory")
-    out.mkdir(parents=True, exist_ok=True)
+    for parent in out.parents:  # nearest first; the first that exists must be a directory
+        if parent.exists():
+            if not parent.is_dir():
+                raise UserError(f"{out}: {option}: {parent} is a file, not a directory")
+            break
     return out
+
+
+def _mkdirs(path: Path) -> list[Path]:
+    """Create ``path`` and its missing ancestors; returns those created, deepest last.
+    An :class:`OSError` (permissions, read-only or full file system) becomes an
+    :class:`EnvironmentFault`."""
+    missing = [p for p in (path, *path.parents) if not p.exists()][::-1]
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise EnvironmentFault(f"{os_error_message(exc, str(path))} (cannot create the output "
+                               f"directory)") from None
+    return missing
+
+
+def prepare_output_dir(path: str | os.PathLike, option: str = "--out") -> Path:
+    """Create ``path`` as a directory (an existing one is used as it is). For directories
+    inside a run; a command's own ``--out`` goes through :func:`run_directory`."""
+    out = check_out_path(path, option)
+    _mkdirs(out)
+    return out
+
+
+def is_run(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a directory written by lanegame (a run, complete or not)."""
+    p = Path(path)
+    return p.is_dir() and any((p / m).exists() for m in (RUN_MARKER, INCOMPLETE, *_OLD_MARKERS))
+
+
+def staging_dir(path: str | os.PathLike) -> Path:
+    """The staging directory of run directory ``path``: ``path.incomplete`` beside it."""
+    p = Path(path)
+    return p.with_name(p.name + STAGING_SUFFIX)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunDir:
+    """A run directory in use. ``staging`` is where the run writes (``path`` + ``.incomplete``);
+    ``path`` is where it appears when complete; ``resumed``: the staging directory holds the
+    previous run's files (``--resume``)."""
+
+    path: Path
+    staging: Path
+    resumed: bool
+
+
+def _remove(path: Path) -> None:
+    shutil.rmtree(path, ignore_errors=True)
+
+
+def _has_results(staging: Path) -> bool:
+    return staging.is_dir() and any(p.name not in (INCOMPLETE, RUN_MARKER)
+                                    for p in staging.iterdir())
+
+
+def _move_into_place(staging: Path, out: Path) -> None:
+    """Move the finished ``staging`` to ``out``: a rename (onto an empty directory too); a
+    previous run at ``out`` (``--overwrite``) is renamed aside first and removed after."""
+    old = None
+    if out.is_dir() and any(out.iterdir()):
+        old = out.with_name(f".{out.name}.replaced-{os.getpid()}")
+        os.rename(out, old)
+    try:
+        os.replace(staging, out)
+    except OSError as exc:
+        if old is not None or not out.is_dir() or exc.errno not in (errno.EBUSY, errno.EXDEV,
+                                                                      errno.EPERM):
+            if old is not None:
+                os.rename(old, out)
+            raise
+        # an empty directory that cannot be renamed onto (a mount point): move the contents
+        for child in staging.iterdir():
+            shutil.move(str(child), str(out / child.name))
+        staging.rmdir()
+    if old is not None:
+        _remove(old)
+
+
+@contextlib.contextmanager
+def run_directory(path: str | os.PathLike | None, command: str, *, option: str = "--out",
+                  overwrite: bool = False, resume: bool | None = None) -> Iterator[RunDir]:
+    """The run-directory rule (module docstring) for one output directory.
+
+    ``resume`` is None for a command without ``--resume``; True/False is the user's choice.
+    Yields a :class:`RunDir`; write into its ``staging``. All checks happen before anything
+    is created, so refused input leaves the file system as it was. On success the staging
+    directory becomes ``path``; on an exception (Ctrl-C included) it is removed, or kept as
+    a marked incomplete run when the command can resume and something was finished.
+    """
+    out = check_out_path(path, option)
+    staging = staging_dir(out)
+    can_resume = resume is not None
+    if resume and overwrite:
+        raise UserError(f"{option}: --resume and --overwrite exclude each other")
+    again = ("use --resume to finish it or --overwrite to start again" if can_resume
+             else "use --overwrite to start again (or remove it)")
+    resumed = False
+    if staging.exists():
+        if not (staging / INCOMPLETE).is_file():
+            raise UserError(f"{staging}: in the way of {option} {out}'s staging directory and "
+                            f"not a lanegame run; move it")
+        if resume:
+            resumed = True
+        elif overwrite:
+            pass  # removed below, once every check has passed
+        else:
+            raise UserError(f"{out}: {option}: an unfinished run is in {staging}; {again}")
+    previous = out.is_dir() and any(out.iterdir())
+    if previous and not resumed:
+        if not is_run(out):
+            raise UserError(f"{out}: {option}: not empty and not a lanegame run; nothing is "
+                            f"replaced (choose a new or empty directory)")
+        if not (resume or overwrite):
+            hint = ("use --resume to continue it or --overwrite to replace it" if can_resume
+                    else "use --overwrite to replace it")
+            raise UserError(f"{out}: {option}: holds a previous run; {hint}, or choose "
+                            f"another directory")
+    created: list[Path] = []
+    try:
+        if staging.exists() and overwrite:
+            _remove(staging)
+        if previous and resume and not resumed:
+            os.rename(out, staging)  # continue the complete run in place of the staging dir
+            resumed = True
+        created = _mkdirs(staging)
+        marker = {"command": command, "argv": sys.argv, "pid": os.getpid(),
+                  "started": time.strftime("%Y-%m-%dT%H:%M:%S")}
+        atomic_write_text(staging / RUN_MARKER, json.dumps(marker) + "\n")
+        finish = (f"`lanegame {command} ... --resume --out {out}` finishes it" if can_resume
+                  else f"`lanegame {command} ... --overwrite --out {out}` starts it again")
+        atomic_write_text(staging / INCOMPLETE,
+                          f"This run of `lanegame {command}` has not finished (started "
+                          f"{marker['started']}, pid {os.getpid()}). When it completes, this "
+                          f"directory is moved to {out}.\n{finish}; removing this directory "
+                          f"discards it.\n")
+    except OSError as exc:
+        if not resumed:
+            _remove(staging)
+        raise EnvironmentFault(os_error_message(exc, str(staging))) from None
+    try:
+        yield RunDir(out, staging, resumed)
+    except BaseException:
+        if can_resume and _has_results(staging):
+            print(f"lanegame: the unfinished run is kept in {staging} (--resume finishes it)",
+                  file=sys.stderr)
+        else:
+            _remove(staging)
+            for p in reversed(created):
+                with contextlib.suppress(OSError):
+                    p.rmdir()
+        raise
+    try:
+        (staging / INCOMPLETE).unlink()
+        _move_into_place(staging, out)
+    except OSError as exc:
+        raise EnvironmentFault(f"{os_error_message(exc, str(out))} (the finished run is in "
+                               f"{staging})") from None
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file and a rename, so a reader (or a
-    resumed batch) never sees a half-written file."""
+    resumed batch) never sees a half-written file. The file gets the mode ``open`` would give
+    it (0666 less the umask: 0644 under umask 022), not ``mkstemp``'s private 0600."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -44,6 +249,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
+            os.fchmod(fh.fileno(), 0o666 & ~_umask())
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
