@@ -81,16 +81,16 @@ def check_out_path(path: str | os.PathLike | None, option: str = "--out") -> Pat
     return out
 
 
-def _mkdirs(path: Path) -> list[Path]:
+def _mkdirs(path: Path, shown: Path | None = None, option: str = "--out") -> list[Path]:
     """Create ``path`` and its missing ancestors; returns those created, deepest last.
     An :class:`OSError` (permissions, read-only or full file system) becomes an
-    :class:`EnvironmentFault`."""
+    :class:`EnvironmentFault` naming ``shown`` (the path the user gave) and ``option``."""
     missing = [p for p in (path, *path.parents) if not p.exists()][::-1]
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise EnvironmentFault(f"{os_error_message(exc, str(path))} (cannot create the output "
-                               f"directory)") from None
+        raise EnvironmentFault(f"{shown or path}: {option}: cannot create the directory "
+                               f"({exc.strerror or type(exc).__name__})") from None
     return missing
 
 
@@ -98,7 +98,7 @@ def prepare_output_dir(path: str | os.PathLike, option: str = "--out") -> Path:
     """Create ``path`` as a directory (an existing one is used as it is). For directories
     inside a run; a command's own ``--out`` goes through :func:`run_directory`."""
     out = check_out_path(path, option)
-    _mkdirs(out)
+    _mkdirs(out, out, option)
     return out
 
 
@@ -157,6 +157,25 @@ def _move_into_place(staging: Path, out: Path) -> None:
         _remove(old)
 
 
+def _live_writer(staging: Path) -> int | None:
+    """The pid of a process on this machine still writing ``staging`` (from its run marker),
+    or None when the run is dead (interrupted, killed) or the marker unreadable."""
+    try:
+        marker = json.loads((staging / RUN_MARKER).read_text())
+        pid, host = int(marker["pid"]), marker.get("host")
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if host != platform.node() or pid == os.getpid():
+        return None
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return None
+    except OSError:
+        return pid  # exists, owned by another user
+    return pid
+
+
 @contextlib.contextmanager
 def run_directory(path: str | os.PathLike | None, command: str, *, option: str = "--out",
                   overwrite: bool = False, resume: bool | None = None) -> Iterator[RunDir]:
@@ -177,6 +196,10 @@ def run_directory(path: str | os.PathLike | None, command: str, *, option: str =
              else "use --overwrite to start again (or remove it)")
     resumed = False
     if staging.exists():
+        writer = _live_writer(staging)
+        if writer is not None:
+            raise UserError(f"{out}: {option}: a running lanegame (pid {writer}) is writing "
+                            f"{staging}; wait for it or stop it first")
         if not (staging / INCOMPLETE).is_file():
             raise UserError(f"{staging}: in the way of {option} {out}'s staging directory and "
                             f"not a lanegame run; move it")
@@ -203,8 +226,8 @@ def run_directory(path: str | os.PathLike | None, command: str, *, option: str =
         if previous and resume and not resumed:
             os.rename(out, staging)  # continue the complete run in place of the staging dir
             resumed = True
-        created = _mkdirs(staging)
-        marker = {"command": command, "argv": sys.argv, "pid": os.getpid(),
+        created = _mkdirs(staging, out, option)
+        marker = {"command": command, "argv": sys.argv, "pid": os.getpid(), "host": platform.node(),
                   "started": time.strftime("%Y-%m-%dT%H:%M:%S")}
         atomic_write_text(staging / RUN_MARKER, json.dumps(marker) + "\n")
         finish = (f"`lanegame {command} ... --resume --out {out}` finishes it" if can_resume
