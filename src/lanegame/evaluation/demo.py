@@ -17,9 +17,9 @@ thesis's episodes of T = 100 steps truncate it (0.99^100 = 0.37).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -27,9 +27,11 @@ import pandas as pd
 from ..errors import UserError
 from ..grid.model import GAMMA, RoadModel
 from ..grid.simulator import expert_policy, simulate_road
+from ..grid.size import check_size
 from ..grid.space import car_space, feature_names, uniform_policy
+from ..options import add_memory_option, add_out_options, seed
 from ..road import Road, off_paved
-from ..runio import atomic_write_text, prepare_output_dir, write_manifest
+from ..runio import atomic_write_text, run_directory, write_manifest
 from ..scenarios import load_road
 
 POLICIES = ("expert", "random")
@@ -64,8 +66,10 @@ def register(subparsers) -> None:
                    help="steps per episode (default: 1000). gamma^T must be small for the "
                         "discounted sums to estimate mu (0.99^1000 = 4e-5); the thesis used "
                         "T = 100 (0.99^100 = 0.37)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default: 0)")
+    p.add_argument("--seed", type=seed, default=0, metavar="S", help="random seed (default: 0)")
     p.add_argument("--out", metavar="DIR", help="also write DIR/demo.csv and DIR/manifest.json")
+    add_out_options(p)
+    add_memory_option(p)
     p.set_defaults(func=run)
 
 
@@ -170,8 +174,6 @@ def _check(args: argparse.Namespace) -> DemoConfig:
                         "(for a confidence interval)")
     if args.steps < 1:
         raise UserError(f"--steps: {args.steps}: need at least 1 step")
-    if args.out is not None and Path(args.out).exists() and not Path(args.out).is_dir():
-        raise UserError(f"{args.out}: --out: is an existing file, not a directory")
     return DemoConfig(road=args.road, policy=args.policy, episodes=args.episodes,
                       steps=args.steps, seed=args.seed)
 
@@ -180,6 +182,14 @@ def run(args: argparse.Namespace) -> int:
     started = time.time()
     config = _check(args)
     road = load_road(config.road)
+    check_size(road, limit=args.max_memory)
+    # the run-directory rule (lanegame.runio): refused before anything is driven
+    with (run_directory(args.out, "demo", overwrite=args.overwrite) if args.out is not None
+          else contextlib.nullcontext()) as rd:
+        return _run(args, config, road, rd, started)
+
+
+def _run(args: argparse.Namespace, config: DemoConfig, road: Road, rd, started: float) -> int:
     policy = make_policy(road, config.policy)
     model = RoadModel.from_road(road, gamma=config.gamma)
     rng = np.random.default_rng(config.seed)
@@ -199,10 +209,9 @@ def run(args: argparse.Namespace) -> int:
     if gT > 1e-3:
         print(f"note: gamma^T = {gT:.2g}: the {config.steps}-step sums truncate mu; "
               "compare them with 'mu exact', not 'mu exact inf'.")
-    if args.out is not None:
-        out = prepare_output_dir(args.out, "--out")
-        atomic_write_text(out / "demo.csv", frame.to_csv(index=False))
-        write_manifest(out, "demo", config, config.seed, started,
+    if rd is not None:
+        atomic_write_text(rd.staging / "demo.csv", frame.to_csv(index=False))
+        write_manifest(rd.staging, "demo", config, config.seed, started,
                        {"road_source": road.source, "gamma_T": gT})
-        print(f"wrote {out / 'demo.csv'} and {out / 'manifest.json'}")
+        print(f"wrote {rd.path / 'demo.csv'} and {rd.path / 'manifest.json'}")
     return 0
