@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import pickle
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
@@ -41,8 +42,10 @@ import numpy as np
 from ..errors import UserError
 from ..grid.model import RoadModel
 from ..grid.simulator import expert_policy, simulate_road
+from ..grid.size import check_size
 from ..grid.space import Policy, feature_names
-from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
+from ..options import add_memory_option, add_out_options, seed, workers
+from ..runio import atomic_write_bytes, atomic_write_text, run_directory, write_manifest
 from ..scenarios import Road, resolve_roads
 
 LEARNERS = ("mwal", "lpal", "projection", "bc")
@@ -108,17 +111,20 @@ def register(subparsers) -> None:
     p.add_argument("--learner", action="append", metavar="NAME",
                    help=f"one of {', '.join(LEARNERS)}; repeat or comma-separate for several "
                         "(default mwal); the first learner's policies are used downstream")
-    p.add_argument("--solver", default="exact", help="best responses: exact or mc")
+    p.add_argument("--solver", default="exact", choices=SOLVERS,
+                   help="best responses: exact (policy iteration on the exact model) or mc "
+                        "(Monte Carlo control, thesis Algorithm 1)")
     p.add_argument("--iterations", type=int, default=100, metavar="T",
                    help="MWAL/projection iterations (default 100)")
-    p.add_argument("--step-size", default="thesis",
+    p.add_argument("--step-size", default="thesis", choices=("thesis", "tuned"),
                    help="MWAL step: thesis (beta = 1/(1+sqrt(2 ln k/T))) or tuned")
     p.add_argument("--demos", type=int, default=500, metavar="N",
                    help="expert demonstrations (default 500)")
     p.add_argument("--demo-steps", type=int, default=2500, metavar="STEPS",
                    help="steps per demonstration (default 2500: the truncated discounted tail "
                         "is below 1e-9 feature units)")
-    p.add_argument("--demos-from", default="grid", help="grid (default), highway or sumo")
+    p.add_argument("--demos-from", default="grid", choices=DEMO_SOURCES,
+                   help="backend that drives the demonstrations")
     p.add_argument("--mc-episodes", type=int, default=100,
                    help="Monte Carlo control episodes per iteration (default 100, thesis)")
     p.add_argument("--mc-steps", type=int, default=100,
@@ -127,13 +133,16 @@ def register(subparsers) -> None:
                    help="epsilon of the epsilon-soft policy (default 0.01, thesis)")
     p.add_argument("--mc-batch", type=int, default=1,
                    help="episodes per policy improvement (default 1, Algorithm 1)")
-    p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
-    p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    p.add_argument("--seed", type=seed, default=0, help="master seed (default 0)")
+    p.add_argument("--workers", type=workers, default=1, metavar="N",
+                   help="processes, one road each (default 1)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--compare-steps", action="store_true",
                    help="also run MWAL with the other step size and plot both game-value "
                         "curves (the CSV rows use --step-size)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    add_out_options(p, resume=True)
+    add_memory_option(p)
     p.set_defaults(func=run)
 
 
@@ -404,29 +413,70 @@ def _resolve(items: list[str]) -> list[Road]:
     return out
 
 
-def run_basis(roads: list[Road], cfg: BasisConfig, out: Path, progress: bool = True) -> list:
+# finished roads of an unfinished run, one pickle each (written and read only by this module,
+# inside the run's own staging directory), so that Ctrl-C keeps them and --resume skips them
+PARTIAL = ".finished-roads"
+
+
+def _checkpoint_key(road: Road, cfg: BasisConfig) -> dict:
+    # what a finished road's result depends on (not the worker count or the figures)
+    return {"road": road, "config": {k: v for k, v in asdict(cfg).items()
+                                     if k not in ("workers", "figures")}}
+
+
+def _load_finished(out: Path, roads: list[Road], cfg: BasisConfig) -> dict[str, dict]:
+    found = {}
+    for road in roads:
+        path = out / PARTIAL / f"{road.name}.pkl"
+        try:
+            saved = pickle.loads(path.read_bytes())
+        except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError):
+            continue  # absent or unreadable: learn the road again
+        key = _checkpoint_key(road, cfg)
+        if saved.get("road") == key["road"] and saved.get("config") == key["config"]:
+            found[road.name] = saved["result"]
+    return found
+
+
+def _save_finished(out: Path, road: Road, cfg: BasisConfig, result: dict) -> None:
+    atomic_write_bytes(out / PARTIAL / f"{road.name}.pkl",
+                       pickle.dumps({**_checkpoint_key(road, cfg), "result": result}))
+
+
+def run_basis(roads: list[Road], cfg: BasisConfig, out: Path, progress: bool = True,
+              checkpoint: bool = False) -> list:
     """Learn all roads (process pool when ``cfg.workers > 1``); returns the per-road results
-    in the order of ``roads``."""
+    in the order of ``roads``. ``checkpoint``: save each finished road in ``out`` and reuse
+    the roads a previous, interrupted call saved there with the same settings."""
     from tqdm import tqdm
 
     seeds = np.random.SeedSequence(cfg.seed).spawn(len(roads))
-    results: dict[str, dict] = {}
-    bar = tqdm(total=len(roads), desc="basis roads", unit="road", disable=not progress)
-    if cfg.workers == 1 or len(roads) == 1:
-        for road, ss in zip(roads, seeds):
-            results[road.name] = learn_road(road, cfg, ss, progress=progress)
-            bar.update()
+    results: dict[str, dict] = _load_finished(out, roads, cfg) if checkpoint else {}
+    if results and progress:
+        print(f"resuming: {len(results)} road(s) already finished ({', '.join(results)})")
+    todo = [(road, ss) for road, ss in zip(roads, seeds, strict=True)
+            if road.name not in results]
+
+    def finished(road: Road, result: dict) -> None:
+        results[road.name] = result
+        if checkpoint:
+            _save_finished(out, road, cfg, result)
+        bar.update()
+
+    bar = tqdm(total=len(roads), initial=len(results), desc="basis roads", unit="road",
+               disable=not progress)
+    if cfg.workers == 1 or len(todo) <= 1:
+        for road, ss in todo:
+            finished(road, learn_road(road, cfg, ss, progress=progress))
     else:
         import multiprocessing as mp
 
         ctx = mp.get_context("fork")
-        with ProcessPoolExecutor(max_workers=min(cfg.workers, len(roads)),
+        with ProcessPoolExecutor(max_workers=min(cfg.workers, len(todo)),
                                  mp_context=ctx) as pool:
-            futures = {pool.submit(learn_road, road, cfg, ss): road.name
-                       for road, ss in zip(roads, seeds)}
+            futures = {pool.submit(learn_road, road, cfg, ss): road for road, ss in todo}
             for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
-                bar.update()
+                finished(futures[fut], fut.result())
     bar.close()
     return [results[r.name] for r in roads]
 
@@ -462,8 +512,16 @@ def run(args: argparse.Namespace) -> int:
     started = time.time()
     cfg = config_from_args(args)
     roads = _resolve(args.roads)
-    out = prepare_output_dir(args.out, "--out")
-    results = run_basis(roads, cfg, out)
+    for road in roads:  # the size guard, before any model is built
+        check_size(road, limit=args.max_memory)
+    with run_directory(args.out, "basis", overwrite=args.overwrite, resume=args.resume) as rd:
+        return _run(args, cfg, roads, rd, started)
+
+
+def _run(args: argparse.Namespace, cfg: BasisConfig, roads: list[Road], rd,
+         started: float) -> int:
+    out = rd.staging
+    results = run_basis(roads, cfg, out, checkpoint=True)
     table = write_outputs(results, cfg, out)
     extra = {"roads": [r.name for r in roads],
              "mu_E": {r["road"].name: r["mu_E"] for r in results},
@@ -476,7 +534,11 @@ def run(args: argparse.Namespace) -> int:
     print(table[cols].to_string(index=False, float_format=lambda x: f"{x:.4f}"))
     for line in below_expert(table):
         print(line)
-    print(f"wrote {out}/basis.csv, basis.parquet, policies/, figures/, manifest.json")
+    import shutil
+
+    shutil.rmtree(out / PARTIAL, ignore_errors=True)  # complete: the checkpoints are done with
+    figures = "figures/, " if cfg.figures else ""
+    print(f"wrote {rd.path}/basis.csv, basis.parquet, policies/, {figures}manifest.json")
     return 0
 
 
