@@ -155,7 +155,19 @@ def _dispatch(args: argparse.Namespace) -> int:
                      f"please include it in a bug report)", EXIT_FAULT)
 
 
+def _quiet_progress_off_terminal() -> None:
+    """Progress bars into a log (stderr not a terminal): tqdm's nested bars move the cursor
+    with ANSI escapes (``ESC[A``) that a log file keeps; pinning every bar to line 0 leaves
+    plain carriage returns, and a 5 s interval keeps the log short. Set as tqdm's environment
+    defaults (``TQDM_*``, read when tqdm is imported), so worker processes inherit them."""
+    if "tqdm" in sys.modules or sys.stderr is None or sys.stderr.isatty():
+        return
+    os.environ.setdefault("TQDM_POSITION", "0")
+    os.environ.setdefault("TQDM_MININTERVAL", "5")
+
+
 def main(argv: list[str] | None = None) -> int:
+    _quiet_progress_off_terminal()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
