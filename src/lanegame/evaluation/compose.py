@@ -39,7 +39,8 @@ import pandas as pd
 
 from ..errors import UserError
 from ..grid.model import RoadModel
-from ..grid.space import N_ACTIONS, Policy, car_space
+from ..grid.size import check_size, configurations
+from ..grid.space import N_ACTIONS, Policy
 from ..learning.composition import (
     NATURES,
     SOLVERS,
@@ -51,7 +52,8 @@ from ..learning.composition import (
     long_run_blocks,
     nature_processes,
 )
-from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
+from ..options import add_memory_option, add_out_options, seed
+from ..runio import atomic_write_bytes, atomic_write_text, run_directory, write_manifest
 from ..scenarios import Road, load_road
 
 __all__ = [
@@ -151,7 +153,13 @@ def basis_hash(basis_dir, use=None) -> str:
 
 
 def _check_fit(road: Road, policies: list[Policy], basis_dir) -> None:
-    C = car_space(road.lanes, road.region_length).size
+    """Every primitive's table fits ``road`` (lanes, region length, car configurations),
+    from arithmetic alone: checked before any model of the road is built."""
+    for p in policies:
+        if p.table.shape[1] != road.lanes:
+            raise UserError(f"{basis_dir}: --basis: policy {p.name} is for {p.table.shape[1]} "
+                            f"lanes; road {road.name} ({road.source}) has {road.lanes}")
+    C = configurations(road.lanes, road.region_length)
     for p in policies:
         t = p.table
         if t.shape[:2] != (C, road.lanes) or t.shape[2] != road.region_length:
@@ -249,7 +257,7 @@ def composition_figure(road: Road, result: CompositionResult, usage, collisions,
         axs[2].plot(x, np.r_[usage[r], collisions[r]], marker="o", color=colours[r],
                     linewidth=1, markersize=3)
     axs[2].set_xticks(x, [str(k) for k in range(1, L + 1)] + ["coll."])
-    axs[2].set_xlabel("lane (1-5) / collisions")
+    axs[2].set_xlabel(f"lane (1-{L}) / collisions")
     axs[2].set_ylabel("share of steps")
     axs[2].set_title("(c) lane usage, collisions")
     n = len(result.names)
@@ -395,6 +403,8 @@ def add_composition_options(p) -> None:
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "compose", help="Phase 2: compose the basis policies on a road (thesis Algorithm 3)",
+        usage="lanegame compose (ROAD | --experiment ID) --basis DIR --out DIR [options]\n"
+              "       lanegame compose --list-experiments",
         description=__doc__.split("\n\n", 1)[1],
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("road", nargs="?", metavar="ROAD", help="built-in road name or road file")
@@ -405,8 +415,10 @@ def register(subparsers) -> None:
     add_composition_options(p)
     p.add_argument("--values-from", choices=VALUES_FROM, default="grid",
                    help="grid (default), or sample values in highway-env / SUMO (implies mc)")
-    p.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (default 0)")
-    p.add_argument("--out", metavar="DIR", help="output directory")
+    p.add_argument("--seed", type=seed, default=0, help="Monte Carlo seed (default 0)")
+    p.add_argument("--out", metavar="DIR", help="output directory (required)")
+    add_out_options(p)
+    add_memory_option(p)
     p.set_defaults(func=run)
 
 
@@ -421,7 +433,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("ROAD: give a road or --experiment ID (not both)")
     if not args.basis:
         raise UserError("--basis: required (a directory written by lanegame basis)")
-    if not args.out:
+    if args.out is None:
         raise UserError("--out: required")
     use = [u.strip() for u in args.use.split(",") if u.strip()] if args.use else None
     label = None
@@ -433,9 +445,18 @@ def run(args: argparse.Namespace) -> int:
     else:
         road = load_road(args.road)
     cfg = config_from_args(args)
-    load_basis(args.basis, use)  # validate before creating anything
-    out = prepare_output_dir(args.out, "--out")
-    s = run_composition(road, args.basis, use, cfg, out, args.values_from, label=label)
+    # validate before creating anything: the basis, its fit to the road, the model's size
+    _, basis, _ = load_basis(args.basis, use)
+    _check_fit(road, basis, args.basis)
+    check_size(road, limit=args.max_memory)
+    with run_directory(args.out, "compose", overwrite=args.overwrite) as rd:
+        s = run_composition(road, args.basis, use, cfg, rd.staging, args.values_from,
+                            label=label)
+        _print_summary(road, s, rd.path)
+    return 0
+
+
+def _print_summary(road: Road, s: dict, out: Path) -> None:
     print(f"{road.name}: final weights per region")
     fw = pd.DataFrame(s["result"].final_weights, columns=s["basis"],
                       index=[f"region {r + 1}" for r in range(road.n_regions)])
@@ -444,6 +465,6 @@ def run(args: argparse.Namespace) -> int:
     if s["worst"] is not None:
         print("worst case over nature's 12 processes (exact long-run rates):")
         print(s["worst"].to_string(index=False, float_format=lambda x: f"{x:.4f}"))
-    print(f"wrote {out}/weights.csv, game_values.csv, games.csv, nature.csv, worst_case.csv, "
-          f"composite.npz, figure.png, manifest.json")
-    return 0
+    nature = "nature.csv, worst_case.csv, " if s["worst"] is not None else ""
+    print(f"wrote {out}/weights.csv, game_values.csv, games.csv, {nature}composite.npz, "
+          f"composite_purified.npz, figure.png, manifest.json")
