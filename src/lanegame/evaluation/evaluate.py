@@ -21,6 +21,7 @@ and C.2 (reference data in ``lanegame.evaluation.reference``), and ``figure_4_24
 from __future__ import annotations
 
 import argparse
+import contextlib
 import io
 import json
 import math
@@ -34,12 +35,20 @@ import pandas as pd
 
 from ..errors import UserError
 from ..grid.model import RoadModel
+from ..grid.size import check_size
 from ..grid.space import Policy
 from ..learning.composition import CompositionConfig, long_run_many
-from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
+from ..options import add_memory_option, add_out_options, seed, workers
+from ..runio import (
+    atomic_write_bytes,
+    atomic_write_text,
+    prepare_output_dir,
+    run_directory,
+    write_manifest,
+)
 from ..scenarios import Road, resolve_roads
 from .backends import BACKENDS, get_backend
-from .compose import add_composition_options, load_basis, run_composition
+from .compose import _check_fit, add_composition_options, load_basis, run_composition
 from .report import md_table
 
 __all__ = ["COLUMNS", "EvaluateConfig", "batch_evaluate", "composite_policies", "evaluate_roads",
@@ -387,9 +396,10 @@ def register(subparsers) -> None:
     p.add_argument("--replicates", type=int, default=20, help="drives per policy (default 20)")
     p.add_argument("--backend", default="grid", choices=list(BACKENDS),
                    help="grid (default), highway or sumo")
-    p.add_argument("--workers", type=int, default=1, help="processes for simulator backends")
+    p.add_argument("--workers", type=workers, default=1, metavar="N",
+                   help="processes for simulator backends (default 1)")
     p.add_argument("--calibrated", metavar="FILE", help="calibration.json: grid traffic")
-    p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="master seed (default 0)")
     p.add_argument("--no-nature-table", action="store_true",
                    help="skip each composition's worst case over nature's 12 processes")
     p.add_argument("--render", metavar="DIR",
@@ -397,6 +407,8 @@ def register(subparsers) -> None:
                         "terrain drawn on the road, into DIR/<road>/")
     add_composition_options(p)
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    add_out_options(p, resume=True)
+    add_memory_option(p)
     p.set_defaults(func=run)
 
 
@@ -425,7 +437,7 @@ def render_composites(roads: list[Road], cfg: EvaluateConfig, out: Path, render_
         target = prepare_output_dir(render_dir / road.name, "--render")
         paths = render_drive(_calibrated_road(road, cfg.calibrated), policy,
                              min(steps, cfg.steps), cfg.seed, target)
-        print(f"rendered {len(paths)} frames of {road.name} into {target}")
+        print(f"rendered {len(paths)} frames of {road.name} into {render_dir.name}/{road.name}")
 
 
 def print_targets(metrics: pd.DataFrame) -> dict:
@@ -445,14 +457,29 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     roads = resolve_roads(args.roads)
     load_basis(args.basis)
-    for road in roads:  # calibrated traffic must fit every road before anything is written
+    _, basis, _ = load_basis(args.basis)
+    for road in roads:  # traffic, basis and size must fit every road before anything is written
         _calibrated_road(road, cfg.calibrated)
+        _check_fit(road, basis, args.basis)
+        check_size(road, limit=args.max_memory)
     render = getattr(args, "render", None)
     if render and cfg.backend != "highway":
         raise UserError(f"--render: {render}: frames are drawn by the highway backend only "
                         f"(use --backend highway)")
-    out = prepare_output_dir(args.out, "--out")
-    render_dir = prepare_output_dir(render, "--render") if render else None
+    with contextlib.ExitStack() as stack:
+        # the run-directory rule (lanegame.runio); --resume reuses the finished compositions
+        rd = stack.enter_context(run_directory(args.out, "evaluate", overwrite=args.overwrite,
+                                               resume=args.resume))
+        rr = (stack.enter_context(run_directory(render, "evaluate", option="--render",
+                                                overwrite=args.overwrite))
+              if render else None)
+        return _run(args, cfg, roads, rd, rr, started)
+
+
+def _run(args: argparse.Namespace, cfg: EvaluateConfig, roads: list[Road], rd, rr,
+         started: float) -> int:
+    out = rd.staging
+    render_dir = rr.staging if rr is not None else None
     metrics = evaluate_roads(roads, args.basis, cfg, out)
     write_outputs(metrics, out)
     if render_dir is not None:
@@ -463,6 +490,6 @@ def run(args: argparse.Namespace) -> int:
                     "basis_hash": load_basis(args.basis)[2],
                     "targets": {k: v for k, v in t.items() if k != "table"}})
     print(metrics.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
-    print(f"wrote {out}/metrics.csv, metrics.parquet, table_c1.csv, table_c2.csv, tables.md, "
+    print(f"wrote {rd.path}/metrics.csv, metrics.parquet, table_c1.csv, table_c2.csv, tables.md, "
           f"figure_4_24.png, figure_4_25.png, manifest.json")
     return 0
