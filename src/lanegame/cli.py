@@ -63,7 +63,8 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         if action.choices is not None and action.metavar is not None and "choices" not in text:
             extra.append("choices: " + ", ".join(map(str, action.choices)))
         default = action.default
-        if ("default" not in text and default not in (None, False, argparse.SUPPRESS)
+        if ("default" not in text and default is not None and default is not False
+                and default is not argparse.SUPPRESS
                 and action.nargs != 0 and action.option_strings):
             shown = ", ".join(map(str, default)) if isinstance(default, list | tuple) else default
             extra.append(f"default: {shown}")

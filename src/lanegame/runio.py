@@ -134,6 +134,19 @@ def _has_results(staging: Path) -> bool:
                                     for p in staging.iterdir())
 
 
+def _rebase_manifests(staging: Path, out: Path) -> None:
+    """Manifests written inside the run name paths in its staging directory (a nested run's
+    ``basis_dir``, say); make them name the place the run is moved to."""
+    pairs = [(str(staging.resolve()), str(out.resolve().parent / out.name)),
+             (str(staging), str(out))]
+    for path in staging.rglob("manifest.json"):
+        text = original = path.read_text()
+        for old, new in pairs:
+            text = text.replace(json.dumps(old)[1:-1], json.dumps(new)[1:-1])
+        if text != original:
+            atomic_write_text(path, text)
+
+
 def _move_into_place(staging: Path, out: Path) -> None:
     """Move the finished ``staging`` to ``out``: a rename (onto an empty directory too); a
     previous run at ``out`` (``--overwrite``) is renamed aside first and removed after."""
@@ -255,6 +268,7 @@ def run_directory(path: str | os.PathLike | None, command: str, *, option: str =
         raise
     try:
         (staging / INCOMPLETE).unlink()
+        _rebase_manifests(staging, out)
         _move_into_place(staging, out)
     except OSError as exc:
         raise EnvironmentFault(f"{os_error_message(exc, str(out))} (the finished run is in "
