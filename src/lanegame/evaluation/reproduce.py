@@ -30,7 +30,14 @@ import pandas as pd
 
 from ..errors import UserError
 from ..learning.composition import CompositionConfig
-from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
+from ..options import add_out_options, workers
+from ..runio import (
+    atomic_write_bytes,
+    atomic_write_text,
+    prepare_output_dir,
+    run_directory,
+    write_manifest,
+)
 from ..scenarios import load_road, load_suite
 from .compose import EXPERIMENTS, load_basis, run_composition
 from .evaluate import EvaluateConfig, evaluate_road, targets, thesis_tables, write_outputs
@@ -292,6 +299,15 @@ def _other_statements(metrics: pd.DataFrame, worst: pd.DataFrame | None) -> list
     return out
 
 
+def _shown(path: Path, out: Path) -> str:
+    # a basis inside the run is named relative to it (the run is written in a staging
+    # directory and moved, lanegame.runio)
+    try:
+        return str(Path(path).relative_to(out))
+    except ValueError:
+        return str(path)
+
+
 def build_report(out: Path, basis_dir: Path, exps, times: dict) -> tuple[Path, Path]:
     """Write ``report.md`` (+ ``report/*.png``) and a self-contained ``report.html``."""
     eval_dir = out / "evaluation"
@@ -342,7 +358,7 @@ def build_report(out: Path, basis_dir: Path, exps, times: dict) -> tuple[Path, P
     sections.append(("Figures", [("figure", f) for f in figures]))
     sections.append(("Timings", [("table", time_table)]))
     md = ["# lanegame reproduction of the thesis's Chapter 4", "",
-          f"Basis: `{basis_dir}`. Outputs: `experiments/`, `evaluation/`.", ""]
+          f"Basis: `{_shown(basis_dir, out)}`. Outputs: `experiments/`, `evaluation/`.", ""]
     body = []
     for title, items in sections:
         md += [f"## {title}", ""]
@@ -390,8 +406,9 @@ def register(subparsers) -> None:
                    help="output directory (default ./lanegame-reproduction)")
     p.add_argument("--quick", action="store_true", help="tiny budgets (smoke test)")
     p.add_argument("--basis", metavar="DIR", help="reuse this basis (skip step 1)")
-    p.add_argument("--workers", type=int, default=2,
+    p.add_argument("--workers", type=workers, default=2, metavar="N",
                    help="processes for the basis, the compositions and the drives (default 2)")
+    add_out_options(p)
     p.set_defaults(func=run)
 
 
@@ -401,14 +418,16 @@ def run(args: argparse.Namespace) -> int:
     basis = Path(args.basis) if args.basis else None
     if basis is not None:
         load_basis(basis)
-    out = prepare_output_dir(args.out, "--out")
-    res = reproduce(out, cfg, basis, max(1, args.workers))
-    write_manifest(out, "reproduce", asdict(cfg), cfg.evaluate.seed, started,
-                   {"times": res["times"], "basis_hash": res["basis_hash"],
-                    "basis_dir": str(basis or out / "basis")})
-    metrics = pd.read_csv(out / "evaluation" / "metrics.csv")
-    for s in statements(metrics, None):
-        print(s)
-    print(f"total {res['times']['total']:.0f} s")
-    print(f"report: {res['report_md']} and {res['report_html']}")
+    with run_directory(args.out, "reproduce", overwrite=args.overwrite) as rd:
+        out = rd.staging
+        res = reproduce(out, cfg, basis, args.workers)
+        write_manifest(out, "reproduce", asdict(cfg), cfg.evaluate.seed, started,
+                       {"times": res["times"], "basis_hash": res["basis_hash"],
+                        "basis_dir": str(basis or rd.path / "basis")})
+        metrics = pd.read_csv(out / "evaluation" / "metrics.csv")
+        for s in statements(metrics, None):
+            print(s)
+        print(f"total {res['times']['total']:.0f} s")
+    md, html = (rd.path / Path(res[k]).relative_to(out) for k in ("report_md", "report_html"))
+    print(f"report: {md} and {html}")
     return 0
