@@ -37,8 +37,9 @@ import numpy as np
 
 from ..adapters.registry import backend_names, get_backend
 from ..errors import UserError
+from ..options import add_out_options, seed
 from ..road import Road
-from ..runio import atomic_write_text, prepare_output_dir, write_manifest
+from ..runio import atomic_write_text, prepare_output_dir, run_directory, write_manifest
 from ..scenarios import resolve_roads
 
 __all__ = ["CalibrateConfig", "batch_calibrate", "calibrate", "calibrated_road", "estimate",
@@ -230,14 +231,16 @@ def register(subparsers) -> None:
         "calibrate", help="estimate the grid's traffic parameters from a simulator",
         description="Estimate the grid's spawn probability and lane distribution by maximum "
                     "likelihood from the arrivals a simulator shows at the far edge of the "
-                    "window, with Wilson 95%% intervals; writes DIR/calibration.json.")
+                    "window, with Wilson 95% intervals; writes DIR/calibration.json.")
     p.add_argument("roads", nargs="+", metavar="ROAD",
                    help="built-in road or suite name or .toml file (arrivals are pooled)")
     p.add_argument("--backend", required=True, choices=BACKENDS)
     p.add_argument("--steps", type=int, default=2000, help="steps observed per episode")
     p.add_argument("--episodes", type=int, default=1, help="episodes per road")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--seed", type=seed, default=0, help="random seed of the simulator")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output directory (calibration.json, manifest.json)")
+    add_out_options(p)
     p.set_defaults(func=_run)
 
 
@@ -248,15 +251,12 @@ def _run(args) -> int:
     if args.episodes < 1:
         raise UserError(f"--episodes: {args.episodes}: must be at least 1")
     roads = resolve_roads(list(args.roads))
-    out = Path(args.out)
-    if (out / "calibration.json").exists():
-        raise UserError(f"{out / 'calibration.json'}: --out: exists (nothing overwritten)")
     config = CalibrateConfig(args.backend, tuple(r.name for r in roads), args.steps,
                              args.episodes, args.seed)
     _observer(args.backend)  # fail before creating anything
-    result = calibrate(roads, config)
-    out = prepare_output_dir(out, "--out")
-    path = _write(out / "calibration.json", result, config, started)
-    print(_table(result))
-    print(f"wrote {path}")
+    with run_directory(args.out, "calibrate", overwrite=args.overwrite) as rd:
+        result = calibrate(roads, config)
+        _write(rd.staging / "calibration.json", result, config, started)
+        print(_table(result))
+    print(f"wrote {rd.path / 'calibration.json'}")
     return 0
