@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
+from ..fmt import fixed
 from ..grid.model import RoadModel
 from ..grid.simulator import expert_policy, simulate_road
 from ..grid.size import check_size
@@ -531,7 +532,7 @@ def _run(args: argparse.Namespace, cfg: BasisConfig, roads: list[Road], rd,
         extra, default=lambda v: v.tolist())))
     cols = ["road", "learner", "game_value", "lpal_value", "expert_game_value",
             "apprentice_reward", "expert_reward", "random_reward", "seconds"]
-    print(table[cols].to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+    print(table[cols].to_string(index=False, float_format=fixed(4)))
     for line in below_expert(table):
         print(line)
     import shutil

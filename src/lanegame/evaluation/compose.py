@@ -38,6 +38,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import UserError
+from ..fmt import fixed
 from ..grid.model import RoadModel
 from ..grid.size import check_size, configurations
 from ..grid.space import N_ACTIONS, Policy
@@ -460,11 +461,11 @@ def _print_summary(road: Road, s: dict, out: Path) -> None:
     print(f"{road.name}: final weights per region")
     fw = pd.DataFrame(s["result"].final_weights, columns=s["basis"],
                       index=[f"region {r + 1}" for r in range(road.n_regions)])
-    print(fw.to_string(float_format=lambda x: f"{x:.3f}"))
-    print(pd.DataFrame(s["games"]).to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+    print(fw.to_string(float_format=fixed(3)))
+    print(pd.DataFrame(s["games"]).to_string(index=False, float_format=fixed(4)))
     if s["worst"] is not None:
         print("worst case over nature's 12 processes (exact long-run rates):")
-        print(s["worst"].to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+        print(s["worst"].to_string(index=False, float_format=fixed(4)))
     nature = "nature.csv, worst_case.csv, " if s["worst"] is not None else ""
     print(f"wrote {out}/weights.csv, game_values.csv, games.csv, {nature}composite.npz, "
           f"composite_purified.npz, figure.png, manifest.json")

@@ -34,6 +34,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import UserError
+from ..fmt import fixed
 from ..grid.model import RoadModel
 from ..grid.size import check_size
 from ..grid.space import Policy
@@ -489,7 +490,7 @@ def _run(args: argparse.Namespace, cfg: EvaluateConfig, roads: list[Road], rd, r
                    {"roads": [r.name for r in roads], "basis_dir": str(args.basis),
                     "basis_hash": load_basis(args.basis)[2],
                     "targets": {k: v for k, v in t.items() if k != "table"}})
-    print(metrics.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+    print(metrics.to_string(index=False, float_format=fixed(4)))
     print(f"wrote {rd.path}/metrics.csv, metrics.parquet, table_c1.csv, table_c2.csv, tables.md, "
           f"figure_4_24.png, figure_4_25.png, manifest.json")
     return 0
