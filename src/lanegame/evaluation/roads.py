@@ -3,7 +3,9 @@
 With no arguments, lists every built-in road. Each item is a built-in road name, a suite name
 (its evaluation roads), or a path to a road or suite file (format: :mod:`lanegame.scenarios`).
 Every road is validated before anything is written; ``--png DIR`` then draws one terrain
-picture per road, ``DIR/<name>.png``.
+picture per road, ``DIR/<name>.png``. The ``states`` and ``memory`` columns are the size of
+each road's exact model (states = car configurations x lanes x rows) and the size guard's
+estimate of its peak memory (:mod:`lanegame.grid.size`), computed without building it.
 """
 
 from __future__ import annotations
@@ -14,7 +16,10 @@ import numpy as np
 import pandas as pd
 
 from ..errors import UserError
-from ..runio import prepare_output_dir
+from ..fmt import fixed
+from ..grid.size import estimate, human_bytes
+from ..options import add_out_options
+from ..runio import run_directory
 from ..scenarios import Road, builtin_road_names, resolve_roads
 
 
@@ -27,6 +32,7 @@ def register(subparsers) -> None:
                    help="built-in road or suite name, or a .toml road/suite file "
                         "(default: all built-in roads)")
     p.add_argument("--png", metavar="DIR", help="write one terrain PNG per road into DIR")
+    add_out_options(p)
     p.set_defaults(func=run)
 
 
@@ -52,8 +58,10 @@ def roads_table(roads: list[Road]) -> pd.DataFrame:
     max_lanes = max(r.lanes for r in roads)
     rows = []
     for r in roads:
+        size = estimate(r.lanes, r.region_length, r.rows)
         row = {"name": r.name, "rows x lanes": f"{r.rows} x {r.lanes}",
-               "regions": r.n_regions, "D": r.region_length, "spawn p": r.spawn_probability}
+               "regions": r.n_regions, "D": r.region_length, "spawn p": r.spawn_probability,
+               "states": f"{size.states:,}", "memory": human_bytes(size.bytes)}
         frac = r.paved_fraction()
         for k in range(max_lanes):
             row[f"lane{k + 1}"] = float(frac[k]) if k < r.lanes else float("nan")
@@ -68,13 +76,14 @@ def roads_table(roads: list[Road]) -> pd.DataFrame:
 def run(args: argparse.Namespace) -> int:
     roads = _unique(resolve_roads(args.items or builtin_road_names()))
     table = roads_table(roads)
-    print(table.to_string(index=False, float_format=lambda x: f"{x:.2f}", na_rep="-"))
-    print("lane k: fraction of the lane's cells that are paved (terrain > 0)")
-    if args.png:
+    print(table.to_string(index=False, float_format=fixed(2), na_rep="-"))
+    print("lane k: fraction of the lane's cells that are paved (terrain > 0); states, memory: "
+          "the exact model's states and estimated peak memory")
+    if args.png is not None:
         from .figures import save_terrain_png  # matplotlib only when drawing
 
-        out = prepare_output_dir(args.png, "--png")
-        for road in roads:
-            save_terrain_png(road, out / f"{road.name}.png")
-        print(f"wrote {len(roads)} PNG file(s) to {out}/")
+        with run_directory(args.png, "roads", option="--png", overwrite=args.overwrite) as rd:
+            for road in roads:
+                save_terrain_png(road, rd.staging / f"{road.name}.png")
+        print(f"wrote {len(roads)} PNG file(s) to {rd.path}/")
     return 0
