@@ -546,28 +546,28 @@ def register(subparsers) -> None:
                     '<param key="terrain"/>. SUMO lane 0 is the rightmost lane.')
     p.add_argument("road", metavar="ROAD", help="built-in road name or .toml road file")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a previous run in the output directory as a whole")
     p.set_defaults(func=_run_net)
 
 
 def _run_net(args) -> int:
-    from ..runio import prepare_output_dir, write_manifest
+    from ..runio import run_directory, write_manifest
     from ..scenarios import load_road
 
     started = time.time()
     road = load_road(args.road)
-    net_name = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in road.name)
-    out = Path(args.out)
-    for suffix in (".nod.xml", ".edg.xml", ".net.xml"):
-        if (out / f"{net_name}{suffix}").exists():
-            raise UserError(f"{out / (net_name + suffix)}: --out: exists (nothing overwritten)")
-    out = prepare_output_dir(args.out, "--out")
     geometry = sumo_geometry()
-    net = write_road_net(road, out, geometry)
-    back = discretise_net(net)  # the written network must read back as the road
-    if not np.array_equal(back.terrain, road.terrain):  # pragma: no cover - self-check
-        raise RuntimeError(f"{net}: terrain does not round-trip")
-    write_manifest(out, "sumo-net", {"road": road.name, "geometry": geometry.as_dict()}, None,
-                   started, {"net": net.name})
+    # the run-directory rule (lanegame.runio): written in a staging directory, then moved
+    with run_directory(args.out, "sumo-net", overwrite=args.overwrite) as rd:
+        net = write_road_net(road, rd.staging, geometry)
+        back = discretise_net(net)  # the written network must read back as the road
+        if not np.array_equal(back.terrain, road.terrain):  # pragma: no cover - self-check
+            raise RuntimeError(f"{net}: terrain does not round-trip")
+        write_manifest(rd.staging, "sumo-net", {"road": road.name,
+                                                "geometry": geometry.as_dict()}, None,
+                       started, {"net": net.name})
+    net = rd.path / net.name
     print(f"{net}: {road.rows} edges x {road.lanes} lanes, "
           f"{geometry.row_length:g} m per row")
     return 0
