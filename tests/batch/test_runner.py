@@ -95,6 +95,7 @@ def test_kill_and_resume(tmp_path):
         "steps = 120", "steps = 300")
     path = write_suite(tmp_path, batch, '["R2", "road6"]')
     ref, out = tmp_path / "ref", tmp_path / "out"
+    staging = tmp_path / "out.incomplete"  # where the run lives until it completes
     proc = subprocess.Popen(_cli("batch", str(path), "--out", str(out), "--workers", "1"),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
@@ -102,9 +103,9 @@ def test_kill_and_resume(tmp_path):
     done = 0
     try:
         while time.time() < deadline and proc.poll() is None:
-            if (out / "ledger.sqlite").exists():
+            if (staging / "ledger.sqlite").exists():
                 try:
-                    done = sum(r[1] == "done" for r in ledger_rows(out))
+                    done = sum(r[1] == "done" for r in ledger_rows(staging))
                 except sqlite3.OperationalError:
                     done = 0
                 if done >= 2:
@@ -114,9 +115,9 @@ def test_kill_and_resume(tmp_path):
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
     assert 2 <= done < 8, "the run must be killed mid-way"
-    states = [r[1] for r in ledger_rows(out)]
+    states = [r[1] for r in ledger_rows(staging)]
     assert "pending" in states or "running" in states
-    assert not (out / "metrics.csv").exists()
+    assert not out.exists() and not (staging / "metrics.csv").exists()
     # without --resume the interrupted run is refused
     r = _run_cli("batch", str(path), "--out", str(out))
     assert r.returncode == 2 and "--resume" in r.stderr
@@ -127,7 +128,7 @@ def test_kill_and_resume(tmp_path):
     b = pd.read_csv(ref / "metrics.csv")
     assert len(a) == 16 and not a.duplicated(["road", "policy", "seed"]).any()
     pd.testing.assert_frame_equal(a, b)
-    assert all(r[1] == "done" for r in ledger_rows(out))
+    assert all(r[1] == "done" for r in ledger_rows(out)) and not staging.exists()
 
 
 def test_quick_cli(tmp_path, capsys):

@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..grid.size import check_size
+from ..options import add_memory_option, workers
+from ..runio import run_directory
+from ..scenarios import load_road, load_suite
 from . import __doc__ as _package_doc
 from .ledger import LEDGER
 from .runner import BatchConfig, run_batch
@@ -25,14 +29,18 @@ def register(subparsers) -> None:
     p.add_argument("suite", metavar="SUITE", help="built-in suite name (thesis, compare) or a "
                                                   "suite .toml file with a [batch] table")
     p.add_argument("--out", required=True, metavar="DIR", help="run directory")
-    p.add_argument("--workers", type=int, default=1, metavar="N",
+    p.add_argument("--workers", type=workers, default=1, metavar="N",
                    help="worker processes (default 1)")
     p.add_argument("--executor", choices=("local", "dask"), default="local",
                    help="local process pool (default) or a Dask distributed cluster")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="Dask scheduler, e.g. tcp://host:8786 (default: a LocalCluster)")
     p.add_argument("--resume", action="store_true",
-                   help="continue the interrupted run in DIR, skipping finished tasks")
+                   help="continue the interrupted run of DIR (in DIR.incomplete, or DIR itself "
+                        "to retry its failed tasks), skipping finished tasks")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a previous run in DIR as a whole (when the new run completes)")
+    add_memory_option(p)
     p.add_argument("--quick", action="store_true",
                    help="small budget from the suite's [batch.quick] table (CI, first look)")
     p.add_argument("--retries", type=int, default=2, metavar="K",
@@ -41,13 +49,18 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    config = BatchConfig(args.suite, args.out, args.workers, args.executor, args.scheduler,
-                         args.resume, args.quick, args.retries)
-    result = run_batch(config)
+    for road in load_suite(args.suite).roads:  # the size guard, before anything is written
+        check_size(load_road(road), limit=args.max_memory)
+    # the run-directory rule (lanegame.runio): the batch runs in DIR.incomplete (its ledger
+    # there, so that --resume finishes an interrupted run) and is moved to DIR when done
+    with run_directory(args.out, "batch", overwrite=args.overwrite, resume=args.resume) as rd:
+        config = BatchConfig(args.suite, str(rd.staging), args.workers, args.executor,
+                             args.scheduler, rd.resumed, args.quick, args.retries)
+        result = run_batch(config)
     print(f"{result.done} task(s) done, {result.failed} failed; {len(result.table)} row(s) in "
-          f"{result.out / 'metrics.csv'} and metrics.parquet")
+          f"{rd.path / 'metrics.csv'} and metrics.parquet")
     if result.failed:
-        print(f"failed tasks and their errors: {result.out / LEDGER} (table tasks)",
+        print(f"failed tasks and their errors: {rd.path / LEDGER} (table tasks)",
               file=sys.stderr)
         return 1
     return 0
