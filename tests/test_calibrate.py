@@ -105,7 +105,7 @@ def test_command_writes_calibration_json(tmp_path, capsys, monkeypatch):
     assert "spawn p" in text and "lane 5 weight" in text
     # nothing is overwritten
     assert cli.main(["calibrate", "--backend", "highway", "R1", "--out", str(out)]) == 2
-    assert "exists" in capsys.readouterr().err
+    assert "holds a previous run" in capsys.readouterr().err
 
 
 def test_missing_observer_is_a_user_error(tmp_path, capsys, monkeypatch):

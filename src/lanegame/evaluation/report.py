@@ -86,12 +86,22 @@ def load_run(run_dir: Path) -> tuple[pd.DataFrame, list[dict], dict]:
     missing = sorted(need - set(table.columns))
     if missing:
         raise UserError(f"{run_dir}: metrics: missing column(s) {', '.join(missing)}")
+    source = parquet if parquet.is_file() else csv
+    for col in sorted(need - {"road", "policy", "backend"}):
+        values = pd.to_numeric(table[col], errors="coerce")
+        bad = values.isna() & table[col].notna()
+        if bad.any():  # a cell that is neither a number nor empty
+            i = int(bad.to_numpy().nonzero()[0][0])
+            raise UserError(f"{source}: row {i + 2}, column {col}: {table[col].iloc[i]!r} is "
+                            f"not a number")
+        table[col] = values
     calibrations = []
     for path in sorted(run_dir.rglob("calibration.json")):
         try:
             data = json.loads(path.read_text())
         except (OSError, ValueError) as exc:
             raise UserError(f"{path}: cannot read: {exc}") from None
+        _check_calibration(path, data)
         data["_file"] = str(path.relative_to(run_dir))
         calibrations.append(data)
     manifest = {}
@@ -101,6 +111,29 @@ def load_run(run_dir: Path) -> tuple[pd.DataFrame, list[dict], dict]:
         except ValueError:
             manifest = {}
     return table, calibrations, manifest
+
+
+def _number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_calibration(path: Path, data) -> None:
+    """The fields the report shows (written by ``lanegame calibrate``), or a one-line error
+    naming the file and the field."""
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: expected a JSON object (a lanegame calibrate result)")
+    sp, ci = data.get("spawn_probability"), data.get("spawn_ci95")
+    if not _number(sp):
+        raise UserError(f"{path}: spawn_probability: expected a number, got {sp!r}")
+    if not (isinstance(ci, list) and len(ci) == 2 and all(map(_number, ci))):
+        raise UserError(f"{path}: spawn_ci95: expected [low, high], got {ci!r}")
+    w, wci = data.get("lane_weights"), data.get("lane_weights_ci95")
+    if not (isinstance(w, list) and w and all(map(_number, w))):
+        raise UserError(f"{path}: lane_weights: expected a list of numbers, got {w!r}")
+    if not (isinstance(wci, list) and len(wci) == len(w) and all(
+            isinstance(c, list) and len(c) == 2 and all(map(_number, c)) for c in wci)):
+        raise UserError(f"{path}: lane_weights_ci95: expected {len(w)} [low, high] pairs, "
+                        f"got {wci!r}")
 
 
 def _labels(table: pd.DataFrame) -> pd.DataFrame:
