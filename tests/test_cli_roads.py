@@ -57,9 +57,9 @@ def test_png_default_list(capsys, tmp_path):
     out_dir = tmp_path / "pngs"
     code, out, _ = run(capsys, "--png", str(out_dir))
     assert code == 0
-    files = sorted(p.name for p in out_dir.iterdir())
+    files = sorted(p.name for p in out_dir.iterdir() if not p.name.startswith("."))
     assert files == sorted(f"{n}.png" for n in builtin_road_names()) and len(files) == 19
-    for f in out_dir.iterdir():
+    for f in (p for p in out_dir.iterdir() if not p.name.startswith(".")):
         assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert str(out_dir) in out
 

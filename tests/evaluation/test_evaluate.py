@@ -104,9 +104,12 @@ def test_evaluate_files_columns_and_reuse(capsys, tmp_path, basis_dir):
               "manifest.json", "composites/road1.npz"):
         assert (out / f).is_file(), f
     assert "composite: reward per step >= every primitive's" in stdout and "of 1 roads" in stdout
-    # a second run reuses the composite (same basis hash and settings): same numbers
+    # a second run into the same directory is refused; with --resume it reuses the composite
+    # (same basis hash and settings): same numbers
     stamp = (out / "composites" / "road1.npz").stat().st_mtime_ns
-    code, _, _ = run(capsys, *args)
+    code, _, err = run(capsys, *args)
+    assert code == 2 and "holds a previous run" in err
+    code, _, _ = run(capsys, *args, "--resume")
     assert code == 0
     assert (out / "composites" / "road1.npz").stat().st_mtime_ns == stamp
     pd.testing.assert_frame_equal(pd.read_csv(out / "metrics.csv"), m)
