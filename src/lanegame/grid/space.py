@@ -159,10 +159,24 @@ class Policy:
 
     @classmethod
     def load(cls, path: str | Path) -> Policy:
+        """Read a file written by :meth:`save`. A file that is not one (truncated, not an
+        .npz archive, arrays missing) raises ``ValueError`` with a plain reason (never
+        numpy's advice to allow pickles, which would run code from the file)."""
         import json
+        import zipfile
+        import zlib
 
-        with np.load(path, allow_pickle=False) as data:
-            return cls(data["table"], str(data["name"]), json.loads(str(data["meta"])))
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                return cls(data["table"], str(data["name"]), json.loads(str(data["meta"])))
+        except (zipfile.BadZipFile, EOFError, zlib.error) as exc:
+            raise ValueError(f"truncated or damaged .npz archive ({exc})") from None
+        except KeyError as exc:
+            raise ValueError(f"no {exc} array: not a lanegame policy file") from None
+        except ValueError as exc:
+            if "pickle" in str(exc):
+                raise ValueError("not an .npz archive of arrays") from None
+            raise ValueError(f"not a lanegame policy file ({exc})") from None
 
 
 def uniform_policy(lanes: int, rows: int, n_configs: int, name: str = "random") -> Policy:
