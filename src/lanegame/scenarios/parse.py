@@ -30,7 +30,10 @@ def parse_toml(text: str, source: str) -> dict:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"{source}: malformed TOML: {exc}") from None
+        hint = ""
+        if text.startswith("\ufeff"):  # Notepad's UTF-8 with BOM: TOML wants plain UTF-8
+            hint = " (the file starts with a byte-order mark; save it as UTF-8 without BOM)"
+        raise UserError(f"{source}: malformed TOML: {exc}{hint}") from None
 
 
 def read_text(path: Path) -> str:
