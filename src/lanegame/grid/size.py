@@ -27,8 +27,9 @@ from pathlib import Path
 
 from ..errors import UserError
 
-#: float64 arrays of shape (C, L, N, 3) a learner holds at once (Q, policy, iterates, mixture)
-TABLES_HELD = 6
+#: float64 arrays of shape (C, L, N, 3) a learner holds at once (Q, policy, iterates, mixture,
+#: occupancies); measured: 250-300 bytes per state above the interpreter (bench_sizes.py)
+TABLES_HELD = 12
 #: bytes per traffic non-zero while the matrix is built (three Python lists)
 BUILD_BYTES_PER_NONZERO = 110
 #: seconds per traffic non-zero to build the model (2-core machine, shared)
