@@ -1,0 +1,255 @@
+"""Bad input and environment faults, across every command: one table of cases.
+
+Each case runs ``lanegame`` (in this process, through ``cli.main``) inside a work directory
+that holds the inputs (roads, a tiny basis, run directories, damaged files) and asserts:
+
+* the exit status: 2 for bad input, 1 for a fault of the environment (an unwritable path);
+* exactly one line on stderr, starting ``lanegame: error:``, holding the case's needles;
+* no traceback and no internal-error line (the crash guard of ``lanegame.cli``);
+* nothing changed in the work directory: the same files, sizes, modes and times after the
+  run as before it (the run-directory rule of ``lanegame.runio``).
+
+A few cases that need the console script itself (a closed pipe, the exit status seen by the
+shell) run in a subprocess at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lanegame import cli
+from lanegame.scenarios.catalogue import SUITES_DIR
+
+ROAD4 = ('name = "four"\nlanes = 4\nregion_length = 5\nspawn_probability = 0.5\n'
+         'terrain = """\n' + "#..#\n" * 10 + '"""\n')
+
+
+def _big(lanes: int, d: int, name: str) -> str:
+    row = "#" + "." * (lanes - 2) + "#\n"
+    return (f'name = "{name}"\nlanes = {lanes}\nregion_length = {d}\nspawn_probability = 0.5\n'
+            f'terrain = """\n{row * d}"""\n')
+
+
+METRIC_HEADER = ("road,policy,backend,steps,replicates,off_paved_rate,off_paved_ci95,"
+                 "collision_rate,collision_ci95,reward_per_step,reward_ci95\n")
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    """The inputs every case may use (built once; the cases must leave them unchanged)."""
+    w = tmp_path_factory.mktemp("bad-input")
+    (w / "four.toml").write_text(ROAD4)
+    (w / "big12.toml").write_text(_big(12, 10, "big12"))
+    (w / "big8.toml").write_text(_big(8, 10, "big8"))
+    (w / "bom.toml").write_bytes(b"\xef\xbb\xbf" + _big(5, 5, "bom").encode())
+    (w / "afile").write_text("a file, not a directory\n")
+    (w / "userdir").mkdir()
+    (w / "userdir" / "notes.txt").write_text("not a lanegame run\n")
+    # a tiny basis (R1, R2), which is also "a previous run" for --out
+    code = cli.main(["basis", "R1", "R2", "--demos", "4", "--demo-steps", "50",
+                     "--iterations", "2", "--no-figures", "--out", str(w / "basis")])
+    assert code == 0
+    for name, damage in (("trunc", lambda b: b[: len(b) // 3]), ("garbage", lambda b: b"x" * 99)):
+        (w / name / "policies").mkdir(parents=True)
+        shutil.copy(w / "basis" / "policies" / "R1.npz", w / name / "policies" / "R1.npz")
+        data = (w / "basis" / "policies" / "R2.npz").read_bytes()
+        (w / name / "policies" / "R2.npz").write_bytes(damage(data))
+    # report inputs: a non-numeric metrics cell; a calibration.json without its fields
+    (w / "nonnum").mkdir()
+    (w / "nonnum" / "metrics.csv").write_text(
+        METRIC_HEADER + "road1,R1,grid,10,2,0.1,0.01,0.0,0.0,0.5,0.01\n"
+                        "road1,R2,grid,10,2,abc,0.01,0.0,0.0,0.5,0.01\n")
+    (w / "nocal").mkdir()
+    (w / "nocal" / "metrics.csv").write_text(
+        METRIC_HEADER + "road1,R1,grid,10,2,0.1,0.01,0.0,0.0,0.5,0.01\n")
+    (w / "nocal" / "calibration.json").write_text(json.dumps({"backend": "sumo"}))
+    (w / "nofields.json").write_text(json.dumps({"backend": "sumo"}))
+    thesis = (SUITES_DIR / "thesis.toml").read_text()
+    (w / "typo.toml").write_text(thesis.replace("[batch.settings]\n",
+                                                "[batch.settings]\nreplicats = 2\n"))
+    return w
+
+
+def snapshot(root: Path) -> dict[str, tuple]:
+    out = {}
+    for p in sorted(root.rglob("*")):
+        st = p.lstat()
+        out[str(p.relative_to(root))] = (st.st_mode, st.st_size if p.is_file() else 0,
+                                         st.st_mtime_ns if p.is_file() else 0)
+    return out
+
+
+B = "--basis=basis"
+# (id, argv, exit status, needles in the one line)
+CASES = [
+    # roads
+    ("roads-unknown", ["roads", "nosuchroad"], 2, ["nosuchroad"]),
+    ("roads-bom", ["roads", "bom.toml"], 2, ["byte-order mark"]),
+    ("roads-png-file", ["roads", "R3", "--png", "afile"], 2, ["afile", "existing file"]),
+    ("roads-png-empty", ["roads", "R3", "--png", ""], 2, ["--png", "empty path"]),
+    ("roads-png-userdir", ["roads", "R3", "--png", "userdir", "--overwrite"], 2,
+     ["not a lanegame run"]),
+    ("roads-png-proc", ["roads", "R3", "--png", "/proc/x"], 1, ["/proc/x", "--png"]),
+    # demo
+    ("demo-seed", ["demo", "R3", "--seed", "-1"], 2, ["--seed", "-1"]),
+    ("demo-parent-file", ["demo", "R3", "--out", "afile/sub"], 2, ["afile", "is a file"]),
+    ("demo-out-empty", ["demo", "R3", "--out", ""], 2, ["--out", "empty path"]),
+    ("demo-out-proc", ["demo", "R3", "--out", "/proc/x"], 1, ["/proc/x"]),
+    ("demo-previous-run", ["demo", "R3", "--out", "basis"], 2, ["previous run", "--overwrite"]),
+    ("demo-size-12x10", ["demo", "big12.toml"], 2, ["big12", "reduce lanes or region_length"]),
+    ("demo-size-8x10", ["demo", "big8.toml"], 2, ["12,975,561 car configurations"]),
+    ("demo-max-memory", ["demo", "R3", "--max-memory", "1K"], 2, ["over the limit", "1.0 KiB"]),
+    ("demo-max-memory-bad", ["demo", "R3", "--max-memory", "lots"], 2, ["--max-memory"]),
+    ("demo-episodes", ["demo", "R3", "--episodes", "1"], 2, ["--episodes"]),
+    ("demo-policy", ["demo", "R3", "--policy", "god"], 2, ["--policy", "god"]),
+    # basis
+    ("basis-seed", ["basis", "R3", "--seed", "-1", "--out", "x"], 2, ["--seed"]),
+    ("basis-workers", ["basis", "R3", "--workers", "0", "--out", "x"], 2, ["--workers"]),
+    ("basis-solver", ["basis", "R3", "--solver", "dp", "--out", "x"], 2, ["--solver", "dp"]),
+    ("basis-size", ["basis", "big12.toml", "--out", "x"], 2, ["reduce lanes or region_length"]),
+    ("basis-out-proc", ["basis", "R3", "--out", "/proc/x"], 1, ["/proc/x"]),
+    ("basis-previous-run", ["basis", "R3", "--out", "basis"], 2, ["--resume", "--overwrite"]),
+    ("basis-resume-and-overwrite", ["basis", "R3", "--out", "basis", "--resume", "--overwrite"],
+     2, ["exclude each other"]),
+    ("basis-out-empty", ["basis", "R3", "--out", ""], 2, ["empty path"]),
+    ("basis-multi-region", ["basis", "road6", "--out", "x"], 2, ["regions"]),
+    # compose
+    ("compose-lanes", ["compose", "four.toml", B, "--out", "x"], 2, ["5 lanes", "has 4"]),
+    ("compose-no-basis-dir", ["compose", "road6", "--basis", "nodir", "--out", "x"], 2,
+     ["nodir"]),
+    ("compose-truncated-npz", ["compose", "road6", "--basis", "trunc", "--out", "x"], 2,
+     ["R2.npz", "truncated"]),
+    ("compose-garbage-npz", ["compose", "road6", "--basis", "garbage", "--out", "x"], 2,
+     ["R2.npz", "not an .npz archive"]),
+    ("compose-out-proc", ["compose", "road6", B, "--out", "/proc/x"], 1, ["/proc/x"]),
+    ("compose-previous-run", ["compose", "road6", B, "--out", "basis"], 2, ["previous run"]),
+    ("compose-no-out", ["compose", "road6", B], 2, ["--out"]),
+    ("compose-no-road", ["compose", B, "--out", "x"], 2, ["ROAD"]),
+    ("compose-use", ["compose", "road6", B, "--use", "R9", "--out", "x"], 2, ["R9"]),
+    ("compose-seed", ["compose", "road6", B, "--seed", "-1", "--out", "x"], 2, ["--seed"]),
+    ("compose-experiment", ["compose", "--experiment", "nope", B, "--out", "x"], 2, ["nope"]),
+    # evaluate
+    ("evaluate-workers", ["evaluate", B, "--workers", "0", "--out", "x"], 2, ["--workers"]),
+    ("evaluate-seed", ["evaluate", B, "--seed", "-1", "--out", "x"], 2, ["--seed"]),
+    ("evaluate-lanes", ["evaluate", B, "--roads", "four.toml", "--out", "x"], 2, ["5 lanes"]),
+    ("evaluate-calibration-fields", ["evaluate", B, "--roads", "road6", "--calibrated",
+                                     "nofields.json", "--out", "x"], 2, ["spawn_probability"]),
+    ("evaluate-out-proc", ["evaluate", B, "--roads", "road6", "--out", "/proc/x"], 1,
+     ["/proc/x"]),
+    ("evaluate-backend", ["evaluate", B, "--backend", "carla", "--out", "x"], 2, ["carla"]),
+    ("evaluate-render-grid", ["evaluate", B, "--roads", "road6", "--render", "r", "--out", "x"],
+     2, ["--render"]),
+    ("evaluate-previous-run", ["evaluate", B, "--roads", "road6", "--out", "basis"], 2,
+     ["previous run"]),
+    # batch
+    ("batch-setting-typo", ["batch", "typo.toml", "--out", "x"], 2,
+     ["batch.settings.replicats"]),
+    ("batch-unknown-suite", ["batch", "nosuite", "--out", "x"], 2, ["nosuite"]),
+    ("batch-workers", ["batch", "thesis", "--workers", "0", "--out", "x"], 2, ["--workers"]),
+    ("batch-previous-run", ["batch", "thesis", "--out", "basis"], 2, ["previous run"]),
+    ("batch-out-empty", ["batch", "thesis", "--out", ""], 2, ["empty path"]),
+    # report
+    ("report-non-numeric", ["report", "nonnum"], 2, ["row 3", "off_paved_rate", "'abc'"]),
+    ("report-calibration-fields", ["report", "nocal"], 2, ["calibration.json",
+                                                          "spawn_probability"]),
+    ("report-no-dir", ["report", "nodir"], 2, ["nodir"]),
+    # calibrate
+    ("calibrate-seed", ["calibrate", "--backend", "highway", "R3", "--seed", "-1", "--out", "x"],
+     2, ["--seed"]),
+    ("calibrate-backend", ["calibrate", "--backend", "carla", "R3", "--out", "x"], 2, ["carla"]),
+    ("calibrate-steps", ["calibrate", "--backend", "highway", "R3", "--steps", "0", "--out",
+                         "x"], 2, ["--steps"]),
+    # sumo-net
+    ("sumo-net-out-proc", ["sumo-net", "R3", "--out", "/proc/x"], 1, ["/proc/x"]),
+    ("sumo-net-out-file", ["sumo-net", "R3", "--out", "afile"], 2, ["existing file"]),
+    ("sumo-net-unknown", ["sumo-net", "nosuchroad", "--out", "x"], 2, ["nosuchroad"]),
+    # reproduce
+    ("reproduce-out-empty", ["reproduce", "--out", ""], 2, ["empty path"]),
+    ("reproduce-workers", ["reproduce", "--workers", "0", "--out", "x"], 2, ["--workers"]),
+    ("reproduce-basis", ["reproduce", "--basis", "nodir", "--out", "x"], 2, ["nodir"]),
+]
+
+
+def test_the_table_is_large():
+    assert len(CASES) >= 40 and len({c[0] for c in CASES}) == len(CASES)
+    assert {c[1][0] for c in CASES} == {"roads", "demo", "basis", "compose", "evaluate",
+                                         "batch", "report", "calibrate", "sumo-net",
+                                         "reproduce"}
+
+
+@pytest.mark.parametrize("argv, status, needles",
+                         [pytest.param(*c[1:], id=c[0]) for c in CASES])
+def test_bad_input(work, monkeypatch, capsys, argv, status, needles):
+    monkeypatch.chdir(work)
+    before = snapshot(work)
+    code = cli.main(list(argv))
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert code == status, err
+    assert len(lines) == 1 and lines[0].startswith("lanegame: error: "), err
+    assert "Traceback" not in err and "internal error" not in err and "allow_pickle" not in err
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    assert snapshot(work) == before, "the command changed the work directory"
+
+
+def _lanegame(*argv: str, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "lanegame.cli", *argv], capture_output=True,
+                          text=True, check=False, **kw)
+
+
+def test_console_exit_status_and_one_line(work):
+    r = _lanegame("demo", "R3", "--seed", "-1", cwd=work)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    r = _lanegame("demo", "R3", "--out", "/proc/x", cwd=work)
+    assert r.returncode == 1 and r.stderr.startswith("lanegame: error: /proc/x")
+
+
+def test_closed_pipe_is_quiet():
+    # `lanegame roads thesis | head -3`: the reader leaves; no BrokenPipeError traceback
+    proc = subprocess.Popen([sys.executable, "-m", "lanegame.cli", "roads", "thesis"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.readline()
+    proc.stdout.close()  # before the command has written everything
+    err = proc.stderr.read().decode()
+    proc.wait()
+    assert "Traceback" not in err and "BrokenPipe" not in err
+
+
+def test_unexpected_exception_is_one_line_and_a_log(monkeypatch, capsys, tmp_path):
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path))
+
+    def boom(args):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr("lanegame.evaluation.roads.run", boom)
+    code = cli.main(["roads", "R3"])
+    err = capsys.readouterr().err
+    assert code == 1 and len(err.strip().splitlines()) == 1
+    assert "internal error: ZeroDivisionError: a bug" in err
+    log = Path(err.split("traceback in ")[1].split(";")[0])
+    assert log.parent == tmp_path / "lanegame" and "Traceback" in log.read_text()
+
+
+def test_files_get_the_umask_mode(tmp_path):
+    from lanegame.runio import atomic_write_bytes
+
+    old = os.umask(0o022)
+    try:
+        atomic_write_bytes(tmp_path / "a.csv", b"x")
+        os.umask(0o027)
+        atomic_write_bytes(tmp_path / "b.csv", b"x")
+    finally:
+        os.umask(old)
+    assert (tmp_path / "a.csv").stat().st_mode & 0o777 == 0o644
+    assert (tmp_path / "b.csv").stat().st_mode & 0o777 == 0o640
+    assert np.array_equal(np.frombuffer((tmp_path / "a.csv").read_bytes(), np.uint8), [120])
