@@ -11,7 +11,7 @@ Contents:
 
 1. a computed summary of where the backends agree and where they differ;
 2. an overview: per road and backend, the composite's rates and its rank by reward;
-3. per road, the off-paved, collision and reward rates (thesis 4.5, MODEL.md section 5) of the
+3. per road, the off-paved, collision and reward rates (thesis 4.5, docs/model.md section 5) of the
    composite and every primitive on each backend side by side, with 95% half-widths, and a
    figure of them;
 4. the rank correlation (Spearman's rho, ``scipy.stats.spearmanr``) of the policies' ordering
