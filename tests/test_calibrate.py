@@ -123,9 +123,9 @@ def test_bad_options(tmp_path, capsys, monkeypatch):
     assert cli.main(["calibrate", "--backend", "highway", "R1", "--steps", "0", "--out",
                      str(tmp_path / "a")]) == 2
     assert "--steps" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        cli.main(["calibrate", "--backend", "carla", "R1", "--out", str(tmp_path / "b")])
-    capsys.readouterr()
+    assert cli.main(["calibrate", "--backend", "carla", "R1", "--out",
+                     str(tmp_path / "b")]) == 2
+    assert "carla" in capsys.readouterr().err
     road3 = tmp_path / "three.toml"
     road3.write_text('name = "three"\nlanes = 3\nregion_length = 2\nspawn_probability = 0.5\n'
                      'terrain = """\n...\n...\n"""\n')

@@ -109,8 +109,7 @@ def test_road_file(capsys, tmp_path):
 
 
 def test_help_explains_the_horizon(capsys):
-    with pytest.raises(SystemExit):
-        cli.main(["demo", "--help"])
+    assert cli.main(["demo", "--help"]) == 0
     out = capsys.readouterr().out
     assert "gamma^T" in out and "T = 100" in out and "--episodes" in out
 

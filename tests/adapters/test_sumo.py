@@ -88,12 +88,12 @@ def test_sumo_net_command(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.adapters.sumo",))
     assert cli.main(["sumo-net", "R3", "--out", str(tmp_path)]) == 0
     assert {p.name for p in tmp_path.iterdir()} == {"R3.nod.xml", "R3.edg.xml", "R3.net.xml",
-                                                    "manifest.json"}
+                                                    "manifest.json", ".lanegame-run"}
     before = (tmp_path / "R3.net.xml").read_bytes()
     capsys.readouterr()
     assert cli.main(["sumo-net", "R3", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "exists" in err[0]
+    assert len(err) == 1 and "holds a previous run" in err[0]
     assert (tmp_path / "R3.net.xml").read_bytes() == before
 
 

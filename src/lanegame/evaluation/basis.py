@@ -1,5 +1,5 @@
 """``lanegame basis [ROAD ...] --out DIR``: Phase 1, learn one primitive policy per basis road
-from the expert's demonstrations (thesis 4.3, Algorithm 2; MODEL.md section 3).
+from the expert's demonstrations (thesis 4.3, Algorithm 2; docs/model.md section 3).
 
 Each road (default: the ``basis`` suite, R1..R8) is learned independently, in a process pool
 of ``--workers`` processes. The expert (thesis 4.3.1) drives ``--demos`` demonstrations of
@@ -545,7 +545,7 @@ def _run(args: argparse.Namespace, cfg: BasisConfig, roads: list[Road], rd,
 
 def below_expert(table, margin: float = 0.01) -> list[str]:
     """One line per apprentice whose long-run equal-weights reward per step is below the
-    expert's by more than ``margin`` (the quality bar of issue 3; README "LPAL and the long
+    expert's by more than ``margin`` (the Phase 1 quality bar; README "LPAL and the long
     run" explains why LPAL can miss it on R6)."""
     low = table[table.apprentice_reward < table.expert_reward - margin]
     return [f"note: {r.learner} on {r.road} scores {r.apprentice_reward:.4f} per step in the "

@@ -1,5 +1,5 @@
 """``lanegame compose ROAD --basis DIR --out DIR``: Phase 2 on one road (thesis Algorithm 3,
-section 4.4; MODEL.md section 4).
+section 4.4; docs/model.md section 4).
 
 ROAD is a built-in road name or a road file; ``--experiment ID`` runs one of the thesis's 4.4
 experiments instead (road and basis subset built in; ``--list-experiments`` lists them).

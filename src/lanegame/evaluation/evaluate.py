@@ -1,4 +1,5 @@
-"""``lanegame evaluate --basis DIR --out DIR``: thesis section 4.5 / Appendix C (MODEL.md 5).
+"""``lanegame evaluate --basis DIR --out DIR``: thesis section 4.5 / Appendix C
+(docs/model.md section 5).
 
 For each road (``--roads``: built-in names, suite names or road/suite files; default the
 ``thesis`` suite, road1..road11) the basis is composed on the road (``lanegame compose``, into

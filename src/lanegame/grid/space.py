@@ -1,6 +1,6 @@
 """The thesis road's observation space, its feature vocabulary and policy tables.
 
-State (thesis 4.2.1, MODEL.md section 1): ``s = (lane, row, c_1..c_L)`` where ``lane`` is
+State (thesis 4.2.1, docs/model.md section 1): ``s = (lane, row, c_1..c_L)`` where ``lane`` is
 0-based (0 = grid lane 1, the leftmost), ``row`` is the agent's terrain row (0-based, within the
 region for a basis policy or along the road for a road policy) and ``c_k`` is the row (1..D, D =
 the agent's own row) of the nearest car in lane ``k``, 0 for none. Each traffic row holds at most
