@@ -274,3 +274,15 @@ def test_environment_defaults_for_progress_off_a_terminal():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          env=env, check=True).stdout.strip()
     assert out == "0"  # stderr is a pipe here, not a terminal
+
+
+def test_a_long_build_is_announced_before_it_starts(capsys):
+    from types import SimpleNamespace
+
+    big = SimpleNamespace(name="b77", source="b77.toml", lanes=7, region_length=7, rows=7)
+    est = check_size(big, limit=2**40)
+    err = capsys.readouterr().err
+    assert est.configurations == 130_922
+    assert err.startswith("lanegame: b77: building an exact model of 6,415,178 states")
+    check_size(load_road("R3"), limit=2**40)
+    assert capsys.readouterr().err == ""  # a small model is built without a word

@@ -112,12 +112,19 @@ def human_seconds(s: float) -> str:
     return f"{s / 86400:,.0f} days"
 
 
+#: a build estimated to take longer than this is announced on stderr before it starts
+ANNOUNCE_SECONDS = 10.0
+
+
 def check_size(road, rows: int | None = None, limit: int | None = None,
-               what: str = "its exact model", option: str = "--max-memory") -> SizeEstimate:
+               what: str = "its exact model", option: str = "--max-memory",
+               announce: bool = True) -> SizeEstimate:
     """Refuse ``road`` (a :class:`lanegame.road.Road`) before any allocation when its model
     would need more than ``limit`` bytes (default :func:`default_limit`). ``rows``: rows of
     the model (default the road's). Raises :class:`UserError` naming the estimate, the limit
-    and what to reduce; returns the estimate otherwise."""
+    and what to reduce; returns the estimate otherwise. ``announce``: a model that passes but
+    takes more than :data:`ANNOUNCE_SECONDS` to build is named on stderr first, so that a
+    long silence has an explanation."""
     est = estimate(road.lanes, road.region_length, road.rows if rows is None else rows)
     if limit is None:
         limit = default_limit()
@@ -130,4 +137,9 @@ def check_size(road, rows: int | None = None, limit: int | None = None,
             f"({est.configurations:,} car configurations x {road.lanes} lanes x {est.rows} rows "
             f"x 3 actions; build ~{human_seconds(est.seconds)}), over the limit of "
             f"{human_bytes(limit)} ({source}); reduce lanes or region_length")
+    if announce and est.seconds > ANNOUNCE_SECONDS:
+        import sys
+
+        print(f"lanegame: {road.name}: building an exact model of {est.states:,} states "
+              f"(~{human_bytes(est.bytes)}, ~{human_seconds(est.seconds)})", file=sys.stderr)
     return est
