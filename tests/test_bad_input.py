@@ -253,3 +253,42 @@ def test_files_get_the_umask_mode(tmp_path):
     assert (tmp_path / "a.csv").stat().st_mode & 0o777 == 0o644
     assert (tmp_path / "b.csv").stat().st_mode & 0o777 == 0o640
     assert np.array_equal(np.frombuffer((tmp_path / "a.csv").read_bytes(), np.uint8), [120])
+
+
+def test_a_full_disk_is_one_line_exit_1_and_leaves_nothing(work, monkeypatch, capsys):
+    import errno
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.chdir(work)
+    before = snapshot(work)
+    monkeypatch.setattr("lanegame.runio.os.fsync", full)
+    code = cli.main(["demo", "R3", "--episodes", "2", "--steps", "10", "--out", "full"])
+    err = capsys.readouterr().err
+    assert code == 1 and err.strip().splitlines() == [
+        "lanegame: error: full.incomplete/.lanegame-run: cannot write (No space left on device)"]
+    assert snapshot(work) == before
+
+
+def test_a_disk_that_fills_during_the_run_names_the_file(work, monkeypatch, capsys):
+    import errno
+
+    from lanegame import runio
+
+    real = runio.os.fsync
+
+    def full_for_csv(fd):
+        if os.readlink(f"/proc/self/fd/{fd}").split("/")[-1].startswith(".demo.csv"):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(fd)
+
+    monkeypatch.chdir(work)
+    before = snapshot(work)
+    monkeypatch.setattr("lanegame.runio.os.fsync", full_for_csv)
+    code = cli.main(["demo", "R3", "--episodes", "2", "--steps", "10", "--out", "full"])
+    err = capsys.readouterr().err
+    # the drive ran (its progress bar is on stderr too); the error is the one line after it
+    assert code == 1 and "Traceback" not in err and err.strip().splitlines()[-1] == (
+        "lanegame: error: full.incomplete/demo.csv: cannot write (No space left on device)")
+    assert snapshot(work) == before

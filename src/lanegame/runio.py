@@ -250,10 +250,16 @@ def run_directory(path: str | os.PathLike | None, command: str, *, option: str =
                           f"{marker['started']}, pid {os.getpid()}). When it completes, this "
                           f"directory is moved to {out}.\n{finish}; removing this directory "
                           f"discards it.\n")
-    except OSError as exc:
+    except BaseException as exc:  # nothing may stay behind from a run that never started
         if not resumed:
             _remove(staging)
-        raise EnvironmentFault(os_error_message(exc, str(staging))) from None
+            for p in reversed(created):
+                with contextlib.suppress(OSError):
+                    p.rmdir()
+        if isinstance(exc, OSError):
+            raise EnvironmentFault(f"{out}: {option}: cannot write "
+                                   f"({exc.strerror or type(exc).__name__})") from None
+        raise
     try:
         yield RunDir(out, staging, resumed)
     except BaseException:
@@ -289,9 +295,12 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
             os.fchmod(fh.fileno(), 0o666 & ~_umask())
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError):  # a full disk, a vanished directory: name the file
+            raise EnvironmentFault(f"{path}: cannot write "
+                                   f"({exc.strerror or type(exc).__name__})") from None
         raise
 
 
