@@ -286,3 +286,15 @@ def test_a_long_build_is_announced_before_it_starts(capsys):
     assert err.startswith("lanegame: b77: building an exact model of 6,415,178 states")
     check_size(load_road("R3"), limit=2**40)
     assert capsys.readouterr().err == ""  # a small model is built without a word
+
+
+def test_the_current_directory_as_out(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "here").mkdir()
+    monkeypatch.chdir(tmp_path / "here")
+    with run_directory(".", "demo") as rd:
+        assert rd.staging == tmp_path / "here.incomplete"
+        atomic_write_text(rd.staging / "x.csv", "1\n")
+    assert (tmp_path / "here" / "x.csv").is_file()
+    with pytest.raises(UserError, match="holds a previous run"), run_directory(".", "demo"):
+        pass

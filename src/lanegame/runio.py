@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import errno
 import json
 import os
 import platform
@@ -71,6 +70,8 @@ def check_out_path(path: str | os.PathLike | None, option: str = "--out") -> Pat
     if path is None or not str(path).strip():
         raise UserError(f"{option}: empty path (give a directory; is a shell variable unset?)")
     out = Path(path)
+    if out.name in ("", ".", ".."):  # ".", "..", "/": the staging directory needs a name
+        out = out.resolve()
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: {option}: is an existing file, not a directory")
     for parent in out.parents:  # nearest first; the first that exists must be a directory
@@ -148,24 +149,23 @@ def _rebase_manifests(staging: Path, out: Path) -> None:
 
 
 def _move_into_place(staging: Path, out: Path) -> None:
-    """Move the finished ``staging`` to ``out``: a rename (onto an empty directory too); a
-    previous run at ``out`` (``--overwrite``) is renamed aside first and removed after."""
+    """Move the finished ``staging`` to ``out``: one rename when ``out`` does not exist.
+    An existing ``out`` (empty, or a previous run replaced by ``--overwrite``) keeps its own
+    directory, which may be a mount point or a shell's working directory: the previous run's
+    entries are moved aside first (and removed after), then the new run's entries are moved
+    in, each by a rename."""
+    if not out.exists():
+        os.rename(staging, out)
+        return
     old = None
-    if out.is_dir() and any(out.iterdir()):
+    if any(out.iterdir()):
         old = out.with_name(f".{out.name}.replaced-{os.getpid()}")
-        os.rename(out, old)
-    try:
-        os.replace(staging, out)
-    except OSError as exc:
-        if old is not None or not out.is_dir() or exc.errno not in (errno.EBUSY, errno.EXDEV,
-                                                                      errno.EPERM):
-            if old is not None:
-                os.rename(old, out)
-            raise
-        # an empty directory that cannot be renamed onto (a mount point): move the contents
-        for child in staging.iterdir():
-            shutil.move(str(child), str(out / child.name))
-        staging.rmdir()
+        old.mkdir()
+        for child in list(out.iterdir()):
+            os.rename(child, old / child.name)
+    for child in list(staging.iterdir()):
+        os.rename(child, out / child.name)
+    staging.rmdir()
     if old is not None:
         _remove(old)
 
