@@ -105,7 +105,7 @@ def test_command_writes_calibration_json(tmp_path, capsys, monkeypatch):
     assert "spawn p" in text and "lane 5 weight" in text
     # nothing is overwritten
     assert cli.main(["calibrate", "--backend", "highway", "R1", "--out", str(out)]) == 2
-    assert "exists" in capsys.readouterr().err
+    assert "holds a previous run" in capsys.readouterr().err
 
 
 def test_missing_observer_is_a_user_error(tmp_path, capsys, monkeypatch):
@@ -123,9 +123,9 @@ def test_bad_options(tmp_path, capsys, monkeypatch):
     assert cli.main(["calibrate", "--backend", "highway", "R1", "--steps", "0", "--out",
                      str(tmp_path / "a")]) == 2
     assert "--steps" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        cli.main(["calibrate", "--backend", "carla", "R1", "--out", str(tmp_path / "b")])
-    capsys.readouterr()
+    assert cli.main(["calibrate", "--backend", "carla", "R1", "--out",
+                     str(tmp_path / "b")]) == 2
+    assert "carla" in capsys.readouterr().err
     road3 = tmp_path / "three.toml"
     road3.write_text('name = "three"\nlanes = 3\nregion_length = 2\nspawn_probability = 0.5\n'
                      'terrain = """\n...\n...\n"""\n')
