@@ -7,7 +7,7 @@ the random-to-optimal gap (exact long-run rewards) and its collision rate, besid
 optimum's.
 
     python benchmarks/bench_generalisation.py [--basis DIR] [--roads 24] [--seed 0]
-        [--workers 2] [--assign-rows] [--out DIR] [--smoke SECONDS]
+        [--workers 2] [--assign-rows] [--out DIR] [--smoke [SECONDS]]
 
 Without ``--basis`` the basis is learned first with ``lanegame basis``'s defaults. The roads
 are written to ``OUT/roads/*.toml`` (``lanegame evaluate --roads OUT/roads/gen0-1.toml``
@@ -20,6 +20,7 @@ are then meaningless.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import tempfile
@@ -72,8 +73,9 @@ def main() -> int:
     ap.add_argument("--assign-rows", action="store_true",
                     help="also the per-row assignment (composite-assigned-rows)")
     ap.add_argument("--out", help="output directory (default: a temporary one)")
-    ap.add_argument("--smoke", type=float, metavar="SECONDS",
-                    help="tiny budgets: a smoke run of about this many seconds")
+    ap.add_argument("--smoke", type=float, nargs="?", const=10.0, metavar="SECONDS",
+                    help="tiny budgets: a smoke run of about this many seconds (default 10, "
+                         "the convention every benchmark's --smoke follows)")
     args = ap.parse_args()
     from dataclasses import replace
 
@@ -97,8 +99,10 @@ def main() -> int:
         basis = str(out / "basis")
         extra = (["R6", "R7", "R8", "--iterations", "3", "--demos", "10", "--demo-steps", "50"]
                  if smoke else [])
-        code = cli.main(["basis", *extra, "--no-figures", "--workers", str(args.workers),
-                         "--out", basis])
+        # the basis command's tables go to stderr: stdout carries the benchmark's JSON alone
+        with contextlib.redirect_stdout(sys.stderr):
+            code = cli.main(["basis", *extra, "--no-figures", "--workers", str(args.workers),
+                             "--out", basis])
         if code != 0:
             return code
     basis_seconds = time.time() - t0
@@ -117,7 +121,7 @@ def main() -> int:
     parts = _pool_map(_evaluate_job, [(r, basis, cfg, str(eval_dir)) for r in roads],
                       args.workers, [r.rows for r in roads])
     metrics = pd.DataFrame([row for rows, _ in parts for row in rows])
-    gaps = gap_table(metrics, {r.name: exact for r, (_, exact) in zip(roads, parts)})
+    gaps = gap_table(metrics, {r.name: exact for r, (_, exact) in zip(roads, parts, strict=True)})
     atomic_write_text(out / "metrics.csv", metrics.to_csv(index=False))
     atomic_write_text(out / "gaps.csv", gaps.to_csv(index=False))
     searches = []
