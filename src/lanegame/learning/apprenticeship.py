@@ -99,8 +99,9 @@ class ExactResponder:
 
     def __init__(self, model: RoadModel):
         self.model = model
-        self._actions = None
-        self._values = None
+        # the last best response, the warm start of the next one
+        self._actions: np.ndarray | None = None
+        self._values: np.ndarray | None = None
 
     def __call__(self, weights: np.ndarray) -> Iterate:
         br = best_response(self.model, weights, start=self._actions, V0=self._values)
@@ -318,12 +319,12 @@ def projection(model: RoadModel, mu_E: np.ndarray, T: int = 100,
         iterates.append(it)
         ws.append(w)
         gvs.append(game_value(mubar, mu_E))
-    lam = np.asarray(lam)
+    weights = np.asarray(lam)
     tables = (i.table() for i in iterates)
-    policy = stationary_policy(model, tables, lam, name, {"learner": "projection"})
+    policy = stationary_policy(model, tables, weights, name, {"learner": "projection"})
     mu = model.feature_expectations(policy)
     mix = Mixture(np.stack([i.actions for i in iterates]),
-                  np.asarray([i.epsilon for i in iterates]), lam)
+                  np.asarray([i.epsilon for i in iterates]), weights)
     return ApprenticeResult(policy, mix, mu, np.stack([i.mu for i in iterates]),
                             np.asarray(gvs), np.stack(ws), sum(i.evaluations for i in iterates),
                             time.perf_counter() - started,
@@ -391,6 +392,7 @@ def _lpal_refine(responder, iterates: list, mu_E: np.ndarray, floor: float, tol:
                       method="highs")
         if res.status != 0:
             raise RuntimeError(f"LPAL refinement failed: {res.message}")
+        assert res.x is not None and res.ineqlin is not None  # status 0 carries a solution
         lam = np.clip(res.x, 0.0, None)
         y = np.clip(-res.ineqlin.marginals, 0.0, None)
         sigma = float(res.eqlin.marginals[0])  # dual of sum(lambda) = 1 (minimisation form)
@@ -448,6 +450,8 @@ def lpal(model: RoadModel, mu_E: np.ndarray, name: str = "lpal", method: str = "
                       bounds=[(0, None)] * n + [(None, None)], method="highs")
         if res.status != 0:
             raise RuntimeError(f"LPAL master problem failed: {res.message}")
+        # status 0 carries a solution
+        assert res.x is not None and res.ineqlin is not None and res.fun is not None
         lam, lower = np.clip(res.x[:n], 0.0, None), float(-res.fun)
         lam = lam / lam.sum()
         w = np.clip(-res.ineqlin.marginals, 0.0, None)
@@ -460,8 +464,9 @@ def lpal(model: RoadModel, mu_E: np.ndarray, name: str = "lpal", method: str = "
         status += f"; refined to {len(iterates)} columns"
     x = np.zeros(model.shape + (N_ACTIONS,))
     mean = np.zeros_like(x)  # the columns mixed with lambda: the fill off the mixture's states
-    for lw, i in zip(lam, iterates):
+    for lw, i in zip(lam, iterates, strict=True):
         if lw > 0:
+            assert i.occupancy is not None  # LPAL's columns are exact best responses
             table = i.table()
             x += lw * i.occupancy[..., None] * table
             mean += lw * table
@@ -495,8 +500,9 @@ def lpal_full(model: RoadModel, mu_E: np.ndarray, name: str = "lpal") -> LPALRes
     bounds = np.zeros((3 * S + 1, 2))
     bounds[:, 1] = np.inf
     bounds[-1] = (-np.inf, np.inf)
-    res = linprog(c, A_ub=A_ub, b_ub=-mu_E, A_eq=A_eq, b_eq=rho, bounds=bounds,
-                  method="highs")
+    # scipy accepts bounds as an (n, 2) array; its stubs list only sequences of pairs
+    res = linprog(c, A_ub=A_ub, b_ub=-mu_E, A_eq=A_eq, b_eq=rho,  # type: ignore[call-overload]
+                  bounds=bounds, method="highs")
     if res.status != 0:
         raise RuntimeError(f"LPAL linear program failed: {res.message}")
     xa = np.clip(res.x[:-1], 0.0, None).reshape(N_ACTIONS, S)

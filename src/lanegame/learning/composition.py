@@ -52,6 +52,7 @@ numbers across the policies of one iteration).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -522,7 +523,7 @@ def compose(road, basis: list[Policy], config: CompositionConfig = CompositionCo
                                             cfg.gamma, sampler) for p in basis]) for j, rj in
                 enumerate(road_j)], axis=-1)
 
-    iterator = range(T)
+    iterator: Iterable[int] = range(T)
     if progress:
         from tqdm import tqdm
 

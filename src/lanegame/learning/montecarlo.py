@@ -139,9 +139,12 @@ class MCResponder:
 
     def __init__(self, sampler: Sampler, shape: tuple[int, int, int], gamma: float,
                  config: MCConfig, rng: np.random.Generator, exact_mu=None):
-        self.sampler, self.shape, self.gamma = sampler, tuple(shape), float(gamma)
+        self.sampler, self.gamma = sampler, float(gamma)
+        self.shape: tuple[int, int, int] = (int(shape[0]), int(shape[1]), int(shape[2]))
         self.config, self.rng, self.exact_mu = config, rng, exact_mu
-        self.last_q = self.last_counts = None  # Q and counts of the last call (C, L, R, 3)
+        # Q and counts of the last call (C, L, R, 3)
+        self.last_q: np.ndarray | None = None
+        self.last_counts: np.ndarray | None = None
 
     def __call__(self, weights: np.ndarray) -> Iterate:
         actions, self.last_q, self.last_counts = mc_control(

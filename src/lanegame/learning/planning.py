@@ -76,6 +76,8 @@ def best_response(model: RoadModel, weights: np.ndarray, start: np.ndarray | Non
         if np.array_equal(new, actions):
             return BestResponse(actions, V, it)
         actions = new
+    if V is None:  # max_iterations < 1 and no start values: nothing was evaluated
+        raise ValueError("policy iteration needs max_iterations >= 1 or start values V0")
     return BestResponse(actions, V, max_iterations)
 
 
