@@ -48,6 +48,7 @@ from ..grid.space import Policy, feature_names
 from ..road import Road, off_paved
 from .base import Adapter, GridObservation, as_road, check_policy, step_features
 from .geometry import ArrivalProcess, Geometry
+from .traffic import car_speed
 
 ENV_ID = "lanegame/TerrainHighway-v0"
 RAW_ENV_ID = "highway-fast-v0"
@@ -70,7 +71,9 @@ class HighwayOptions:
     the road (a spawn is skipped beyond it); ``observation``: ``"grid"`` (the cheap
     ``(lane, row, c_1..c_L)`` vector) or ``"kinematics"`` (highway-env's default, for
     comparison); ``simulation_frequency`` [Hz] of highway-env's integrator (5 = highway-fast);
-    ``max_episode_steps``: decisions before highway-env truncates an episode."""
+    ``max_episode_steps``: decisions before highway-env truncates an episode;
+    ``speed_spread``: each traffic car drives ``traffic_speed * f``, ``f ~ Normal(1,
+    speed_spread)`` clipped (:func:`lanegame.adapters.traffic.car_speed`), 0 = all alike."""
 
     geometry: Geometry = field(default_factory=Geometry)
     traffic_model: str = "constant"
@@ -79,12 +82,15 @@ class HighwayOptions:
     observation: str = "grid"
     simulation_frequency: int = 5  # [Hz]
     max_episode_steps: int = 20_000  # [decisions]
+    speed_spread: float = 0.0  # [1] relative std of the traffic cars' speeds (traffic.py)
 
     def __post_init__(self):
         if self.traffic_model not in ("constant", "idm"):
             raise ValueError("HighwayOptions.traffic_model must be 'constant' or 'idm'")
         if self.observation not in ("grid", "kinematics"):
             raise ValueError("HighwayOptions.observation must be 'grid' or 'kinematics'")
+        if not 0.0 <= self.speed_spread <= 0.5:
+            raise ValueError("HighwayOptions.speed_spread must lie in [0, 0.5]")
         if self.vehicles_cap < 1 or self.max_episode_steps < 1 or self.simulation_frequency < 1:
             raise ValueError("HighwayOptions: vehicles_cap, max_episode_steps and "
                              "simulation_frequency must be positive")
@@ -176,6 +182,9 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
         self._row = 0
         self._last_obs: GridObservation | None = None  # set by every grid_observation()
         self._features: dict | None = None  # this step's named features (computed once)
+        # the cars' speeds come from a generator of their own, so the arrivals' stream
+        # (np_random) is the same with and without a spread
+        self._speed_rng = np.random.default_rng(0)
         config = {
             "observation": {"type": "LaneGrid" if self.lg_options.observation == "grid"
                             else "Kinematics"},
@@ -208,6 +217,8 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
     # ------------------------------------------------------------------ scene
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         self._reset_options = dict(options or {})
+        if seed is not None:
+            self._speed_rng = np.random.default_rng([int(seed), 17])
         return super().reset(seed=seed, options=options)
 
     def _reset(self) -> None:
@@ -302,11 +313,11 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
         vehicles = self.road.vehicles
         hw_lane = self.road.network.get_lane(("0", "1", lane))
         pos = hw_lane.position(x, 0.0)
+        speed = car_speed(g, self.lg_options.speed_spread, self._speed_rng)
         if self.lg_options.traffic == "constant":
-            car = _ConstantCar(self.road, pos, 0.0, g.traffic_speed)
+            car = _ConstantCar(self.road, pos, 0.0, speed)
         else:
-            car = _IDMVehicle(self.road, pos, 0.0, g.traffic_speed,
-                              target_speed=g.traffic_speed,
+            car = _IDMVehicle(self.road, pos, 0.0, speed, target_speed=speed,
                               enable_lane_change=self.lg_options.mobil)
         car.check_collisions = False  # highway-fast: only the ego checks collisions
         vehicles.append(car)

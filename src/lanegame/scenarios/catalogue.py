@@ -32,20 +32,22 @@ def builtin_suite_names() -> list[str]:
 
 
 def looks_like_path(s: str) -> bool:
-    return s.endswith((".toml", ".net.xml")) or "/" in s or "\\" in s or Path(s).exists()
+    return (s.endswith((".toml", ".net.xml", ".sumocfg")) or "/" in s or "\\" in s
+            or Path(s).exists())
 
 
 def unknown_name(name: str, suites: bool) -> UserError:
     msg = f"{name}: unknown road (built-in roads: {', '.join(builtin_road_names())}"
     if suites:
         msg += f"; suites: {', '.join(builtin_suite_names())}"
-    return UserError(msg + "; or give a path to a .toml or SUMO .net.xml file)")
+    return UserError(msg + "; or give a path to a .toml, SUMO .net.xml or .sumocfg file)")
 
 
 def load_road(name_or_path: str) -> Road:
     """A built-in road by name (source ``"builtin:<name>"``), or a road file by path: TOML, or
     a SUMO ``.net.xml`` with terrain lane parameters (:func:`~lanegame.scenarios.net.
-    discretise_net`, with the thesis's traffic: spawn probability 0.5, uniform lanes)."""
+    discretise_net`, with the thesis's traffic: spawn probability 0.5, uniform lanes), or a
+    SUMO scenario ``.sumocfg`` (:mod:`~lanegame.scenarios.sumocfg`: its network's road)."""
     name_or_path = str(name_or_path)
     if name_or_path in builtin_road_names():
         source = f"builtin:{name_or_path}"
@@ -55,6 +57,10 @@ def load_road(name_or_path: str) -> Road:
         return road
     if name_or_path.endswith(".net.xml"):
         return discretise_net(name_or_path)
+    if name_or_path.endswith(".sumocfg"):
+        from .sumocfg import scenario_road
+
+        return scenario_road(name_or_path)
     if looks_like_path(name_or_path):
         return road_from_toml_text(read_text(Path(name_or_path)), name_or_path)
     raise unknown_name(name_or_path, suites=False)

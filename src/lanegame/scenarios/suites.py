@@ -25,7 +25,6 @@ from .catalogue import (
     looks_like_path,
     unknown_name,
 )
-from .net import discretise_net
 from .parse import (
     NAME_RE,
     check_keys,
@@ -223,7 +222,8 @@ def load_suite(name_or_path: str) -> Suite:
 
 def resolve_roads(items: list[str]) -> list[Road]:
     """Roads for a list of items, in order: each a built-in road name, a built-in suite name
-    (its ``roads``), or a path to a road file (TOML or SUMO ``.net.xml``) or a suite file.
+    (its ``roads``), or a path to a road file (TOML, SUMO ``.net.xml`` or ``.sumocfg``) or a
+    suite file.
     Road names take precedence."""
     out: list[Road] = []
     roads, suites = builtin_road_names(), builtin_suite_names()
@@ -233,8 +233,8 @@ def resolve_roads(items: list[str]) -> list[Road]:
             out.append(load_road(item))
         elif item in suites:
             out.extend(load_suite(item).evaluation_roads())
-        elif item.endswith(".net.xml"):
-            out.append(discretise_net(item))
+        elif item.endswith((".net.xml", ".sumocfg")):
+            out.append(load_road(item))
         elif looks_like_path(item):
             path = Path(item)
             data = parse_toml(read_text(path), item)

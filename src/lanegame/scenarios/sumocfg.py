@@ -1,0 +1,122 @@
+"""A user's SUMO scenario (``.sumocfg``: network plus demand) read as the road the grid sees.
+
+A SUMO scenario is a configuration file naming a network (``<net-file value=...>``) and its
+demand (``<route-files value="a.rou.xml,b.rou.xml">``: vehicle types, routes, flows). lanegame
+reads it with plain XML (no SUMO needed) and drives it as it is with ``--backend sumo``
+(:mod:`lanegame.adapters.sumo`, ``ScenarioSession``):
+
+- the ego drives the network's chain of non-internal edges (each edge ends where the next
+  begins; every edge has the same lane count, else the error names the first edge that
+  differs), over and over (the grid's road is cyclic);
+- the traffic is the user's: their routes and flows, with their vehicle types;
+- the road the grid sees is the chain resampled by distance
+  (:func:`lanegame.scenarios.net.resample_rows`): a row is the ego's advance per decision (30
+  m), grid lane 1 is the leftmost lane (SUMO's highest index), and each cell's terrain is the
+  ``terrain`` parameter of the lane under the row's midpoint (docs/model.md section 8).
+
+The road's traffic parameters (spawn probability, lane weights) are the thesis's 0.5 and
+uniform until ``lanegame calibrate --backend sumo my.sumocfg`` measures the scenario's.
+"""
+
+from __future__ import annotations
+
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import UserError
+from ..road import Road
+from .net import ROW_LENGTH, chain_edges, discretise_net
+
+__all__ = ["SumoScenario", "is_scenario", "load_scenario", "scenario_road"]
+
+
+def is_scenario(path: str | os.PathLike) -> bool:
+    """Whether ``path`` names a SUMO configuration (``.sumocfg``)."""
+    return str(path).endswith(".sumocfg")
+
+
+@dataclass(frozen=True)
+class SumoScenario:
+    """A parsed ``.sumocfg``: ``config`` its path (absolute), ``net`` the network,
+    ``routes`` the route files (absolute, in order), ``edges`` the chain's edge ids in driving
+    order, ``lengths`` [m] their lengths, ``lanes`` the lane count, ``road`` the grid's road
+    (source = ``config``)."""
+
+    config: str
+    net: str
+    routes: tuple[str, ...]
+    edges: tuple[str, ...]
+    lengths: tuple[float, ...]
+    lanes: int
+    road: Road
+
+    @property
+    def offsets(self) -> dict[str, float]:
+        """[m] distance along the chain at which each edge starts."""
+        out, x = {}, 0.0
+        for e, length in zip(self.edges, self.lengths, strict=True):
+            out[e] = x
+            x += length
+        return out
+
+    @property
+    def length(self) -> float:
+        """[m] the chain's length."""
+        return float(sum(self.lengths))
+
+
+def _files(elem: ET.Element | None, base: Path) -> list[Path]:
+    if elem is None or not elem.get("value", "").strip():
+        return []
+    return [(base / f.strip()).resolve() for f in elem.get("value", "").split(",") if f.strip()]
+
+
+def load_scenario(path: str | os.PathLike, row_length: float = ROW_LENGTH) -> SumoScenario:
+    """Read ``path`` (``.sumocfg``) and its network; errors are one :class:`UserError` line
+    naming the file and the problem."""
+    cfg = Path(path)
+    src = str(path)
+    try:
+        root = ET.parse(cfg).getroot()
+    except FileNotFoundError:
+        raise UserError(f"{src}: no such file") from None
+    except ET.ParseError as exc:
+        raise UserError(f"{src}: not valid XML ({exc})") from None
+    if root.tag != "configuration":
+        raise UserError(f"{src}: not a SUMO configuration (root element <{root.tag}>, "
+                        f"expected <configuration>)")
+    inp = root.find("input")
+    base = cfg.resolve().parent
+    nets = _files(inp.find("net-file") if inp is not None else None, base)
+    if len(nets) != 1:
+        raise UserError(f"{src}: input.net-file: expected one network file, got {len(nets)}")
+    routes = _files(inp.find("route-files") if inp is not None else None, base)
+    for f in (*nets, *routes):
+        if not f.is_file():
+            raise UserError(f"{src}: {f.name}: no such file (named in the configuration)")
+    if not routes:
+        raise UserError(f"{src}: input.route-files: none given (the scenario's traffic comes "
+                        f"from its routes and flows)")
+    chain = chain_edges(nets[0])
+    lanes = {n for _, n, _ in chain}
+    if len(lanes) > 1:  # the net reader names the edges; this keeps the message on the cfg
+        first = chain[0]
+        bad = next(e for e in chain if e[1] != first[1])
+        raise UserError(f"{src}: edge {bad[0]}: {bad[1]} lanes, but edge {first[0]} has "
+                        f"{first[1]} (the ego's chain of edges needs one lane count)")
+    if any(length is None for _, _, length in chain):
+        raise UserError(f"{nets[0]}: lanes without a length: not a netconvert network")
+    name = cfg.name.removesuffix(".sumocfg")
+    road = discretise_net(nets[0], name=name, row_length=row_length,
+                          source=str(cfg.resolve()))
+    return SumoScenario(str(cfg.resolve()), str(nets[0]), tuple(str(r) for r in routes),
+                        tuple(e for e, _, _ in chain),
+                        tuple(float(length) for _, _, length in chain if length is not None),
+                        chain[0][1], road)
+
+
+def scenario_road(path: str | os.PathLike) -> Road:
+    """The road the grid sees of a SUMO scenario (:func:`load_scenario`)."""
+    return load_scenario(path).road
