@@ -70,11 +70,13 @@ from ..scenarios.net import (
 )
 from .base import Adapter, GridObservation
 from .geometry import ArrivalProcess, Geometry, discretise
+from .traffic import car_speed
 
 __all__ = [
     "ADAPTER",
     "TERRAIN_PARAM",
     "SumoOptions",
+    "ScenarioSession",
     "SumoSession",
     "demo_features",
     "discretise_net",
@@ -127,17 +129,25 @@ class SumoOptions:
     traffic_min_gap: float = 1.0  # [m] traffic's standstill gap
     edge_length: float = 5000.0  # [m] private driving edge; vehicles are shifted back near its end
     start_x: float = 100.0  # [m] ego's start position on the driving edge
+    speed_spread: float = 0.0  # [1] relative std of traffic speeds (traffic.car_speed)
+    scenario: str | None = None  # a user's .sumocfg driven as it is (ScenarioSession)
+    warmup: float = 120.0  # [s] a scenario's traffic runs this long before the ego enters
 
     def __post_init__(self):
         if not 0.0 <= self.sigma <= 1.0:
             raise UserError(f"sigma: {self.sigma}: expected a value in [0, 1]")
+        if not 0.0 <= self.speed_spread <= 0.5:
+            raise UserError(f"speed_spread: {self.speed_spread}: expected a value in [0, 0.5]")
+        if self.warmup < 0:
+            raise UserError(f"warmup: {self.warmup}: must be >= 0 s")
         if self.car_length <= 0 or self.car_length >= self.geometry.cell_length:
             raise UserError(f"car_length: {self.car_length} m: must be positive and shorter "
                             f"than a traffic cell ({self.geometry.cell_length:g} m)")
 
-    def sumo_args(self, net: str | os.PathLike, seed: int) -> list[str]:
-        """Command-line options of one SUMO run (without the binary name, as ``load`` wants)."""
-        return ["-n", str(net), "--seed", str(int(seed)),
+    def sumo_args(self, net: str | os.PathLike, seed: int, config: bool = False) -> list[str]:
+        """Command-line options of one SUMO run (without the binary name, as ``load`` wants);
+        ``config``: ``net`` is a ``.sumocfg`` (its network and demand, these options on top)."""
+        return ["-c" if config else "-n", str(net), "--seed", str(int(seed)),
                 "--step-length", repr(float(self.geometry.decision_period)),
                 "--collision.action", "warn", "--collision.mingap-factor", "0",
                 "--collision.check-junctions", "false",
@@ -265,6 +275,24 @@ def _drive_net(lanes: int, options: SumoOptions) -> Path:
 _ACTIVE: dict = {"started": False, "session": None}
 
 
+def _window_observation(s) -> GridObservation:
+    """The grid observation ``(lane, row, c)`` of a SUMO session ``s`` now
+    (``geometry.discretise`` of ``s.window``); ``dx`` (L,) per lane the distance [m] of its
+    nearest car into the window (inf for none)."""
+    L, D, cell, offset = s.lanes, s.depth, s.geometry.cell_length, s.geometry.window_offset
+    lanes = [w[0] for w in s.window.values()]
+    xs = [w[1] for w in s.window.values()]
+    cars = discretise(s.ego_lane, 0.0, np.array(lanes, dtype=np.int64),
+                      np.array(xs, dtype=np.float64), L, D, cell, offset)
+    dx = [math.inf] * L
+    top = D * cell
+    for lane, x in zip(lanes, xs, strict=True):
+        d = x - offset
+        if 0 <= d < top and d < dx[lane]:
+            dx[lane] = d
+    return GridObservation(s.ego_lane, s.row, cars, np.array(dx))
+
+
 class SumoSession:
     """One libsumo simulation of the thesis road (a :class:`lanegame.adapters.base.Session`).
 
@@ -292,6 +320,9 @@ class SumoSession:
         self.net = _drive_net(self.lanes, self.options)
         self.traci = _libsumo()
         self.rng = np.random.default_rng(0)
+        # traffic speeds from a generator of their own: the arrivals' stream stays the same
+        self._speed_rng = np.random.default_rng(0)
+        self._speeds: dict[str, float] = {}  # queued car -> its speed (speed spread only)
         self._collided = False
         self._counter = 0
         self.row = 0
@@ -341,8 +372,13 @@ class SumoSession:
         t = self.traci
         vid = f"c{self._counter}"
         self._counter += 1
+        speed = self._traffic_speed
+        if self.options.speed_spread:
+            v = car_speed(self.geometry, self.options.speed_spread, self._speed_rng)
+            self._speeds[vid] = v
+            speed = repr(v)
         t.vehicle.add(vid, _ROUTE, typeID=_CAR_TYPE, departLane=self._sumo_lane[grid_lane],
-                      departPos=repr(float(x)), departSpeed=self._traffic_speed)
+                      departPos=repr(float(x)), departSpeed=speed)
         self._queued.append(vid)
         return vid
 
@@ -360,8 +396,11 @@ class SumoSession:
                 if vid != EGO:
                     if not self.options.traffic_lane_changes:
                         t.vehicle.setLaneChangeMode(vid, 0)
+                    if vid in self._speeds:  # its own desired speed (the type's is the mean)
+                        t.vehicle.setMaxSpeed(vid, self._speeds.pop(vid))
                     self._active[vid] = None
             self._queued = []
+            self._speeds.clear()
 
     def _read(self) -> None:
         """Ego state and the window (grid lane, dx) of every active traffic car; cars that
@@ -386,20 +425,8 @@ class SumoSession:
         self.window = window
 
     def observation(self) -> GridObservation:
-        """The grid observation ``(lane, row, c)`` now (``geometry.discretise``); ``dx`` (L,)
-        per lane the distance [m] of its nearest car into the window (inf for none)."""
-        L, D, cell, offset = self.lanes, self.depth, self._cell, self._offset
-        lanes = [w[0] for w in self.window.values()]
-        xs = [w[1] for w in self.window.values()]
-        cars = discretise(self.ego_lane, 0.0, np.array(lanes, dtype=np.int64),
-                          np.array(xs, dtype=np.float64), L, D, cell, offset)
-        dx = [math.inf] * L
-        top = D * cell
-        for lane, x in zip(lanes, xs, strict=True):
-            d = x - offset
-            if 0 <= d < top and d < dx[lane]:
-                dx[lane] = d
-        return GridObservation(self.ego_lane, self.row, cars, np.array(dx))
+        """The grid observation ``(lane, row, c)`` now (:func:`_window_observation`)."""
+        return _window_observation(self)
 
     def _spawn(self, ego_x_next: float) -> int:
         """Draw this step's arrival (``ArrivalProcess``) and queue it at the window's far edge
@@ -434,6 +461,7 @@ class SumoSession:
         arrival (thesis step 2 precedes the first observation)."""
         if seed is not None:
             self.rng = np.random.default_rng(seed)
+            self._speed_rng = np.random.default_rng([int(seed), 17])
         sumo_seed = int(self.rng.integers(2**31 - 1))
         if start_lane is None:
             start_lane = int(self.rng.integers(self.lanes))
@@ -508,12 +536,220 @@ class SumoSession:
         return self.observation(), collided, done
 
 
-def session(road: Road, options: SumoOptions | None = None) -> SumoSession:
-    """The process's SUMO session for ``road`` (reusing the running simulation)."""
-    s = _ACTIVE.get("session")
+class ScenarioSession:
+    """A user's SUMO scenario (``.sumocfg``) driven as it is: a
+    :class:`lanegame.adapters.base.Session` on the user's network and demand.
+
+    The scenario (:mod:`lanegame.scenarios.sumocfg`) is loaded with SUMO's own ``-c`` and the
+    options of :meth:`SumoOptions.sumo_args` on top; its traffic (routes, flows, vehicle types)
+    runs ``options.warmup`` seconds before the ego enters, so the road is not empty. The ego
+    (the same vehicle type as :class:`SumoSession`'s: fixed speed, no safety checks, lane
+    changes by ``moveTo``) drives the chain of edges; its distance ``s`` along the chain is the
+    edge's start offset plus its lane position, its terrain row ``floor(s / row_length)``.
+    The grid's road is cyclic: when a step would carry the ego past the last row
+    (``N * row_length``), a new ego vehicle (``ego<lap>``) is inserted at the chain's start in
+    the same step (the old one leaves), so drives of any length run on a short network. The
+    traffic is never touched: no arrivals are added, no car is removed. A traffic car's ``dx``
+    is its chain distance minus the ego's, taken cyclically (a car near the chain's start is
+    ahead of an ego about to wrap), and cars on internal (junction) lanes are not seen.
+    """
+
+    def __init__(self, road: Road, options: SumoOptions):
+        from ..scenarios.sumocfg import load_scenario
+
+        if options.scenario is None:
+            raise ValueError("ScenarioSession needs SumoOptions.scenario")
+        g = options.geometry
+        self.scenario = load_scenario(options.scenario, g.row_length)
+        if road.terrain.shape != self.scenario.road.terrain.shape:
+            raise UserError(f"{options.scenario}: road {road.name!r} has "
+                            f"{road.rows} x {road.lanes} cells, the scenario "
+                            f"{self.scenario.road.rows} x {self.scenario.road.lanes}")
+        self.road = road
+        self.options = options
+        self.geometry = g
+        self.depth = road.region_length
+        self.lanes = road.lanes
+        self._row_length = g.row_length
+        self._wrap = road.rows * g.row_length  # [m] the ego drives [0, wrap) cyclically
+        self._offsets = self.scenario.offsets
+        self.traci = _libsumo()
+        self.rng = np.random.default_rng(0)
+        self._collided = False
+        self.ego = EGO
+        self._lap = 0
+        self.row = 0
+        self.ego_x = 0.0
+        self.ego_lane = 0
+        self.window: dict[str, tuple[int, float]] = {}
+        _ACTIVE["session"] = self
+
+    # -- low level
+    def _load(self, seed: int) -> None:
+        t = self.traci
+        args = self.options.sumo_args(self.scenario.config, seed, config=True)
+        if _ACTIVE["started"] and t.isLoaded():
+            t.load(args)
+        else:
+            t.start(["sumo", *args])
+            _ACTIVE["started"] = True
+        edges = list(self.scenario.edges)
+        for i in range(len(edges)):  # one route per start edge (departPos is per edge)
+            t.route.add(f"{_ROUTE}_{i}", edges[i:])
+        g, o = self.geometry, self.options
+        t.vehicletype.copy("DEFAULT_VEHTYPE", _EGO_TYPE)
+        t.vehicletype.setMaxSpeed(_EGO_TYPE, g.ego_speed)
+        t.vehicletype.setLength(_EGO_TYPE, o.car_length)
+        for setter in (t.vehicletype.setDecel, t.vehicletype.setEmergencyDecel,
+                       t.vehicletype.setApparentDecel):
+            setter(_EGO_TYPE, 100.0)
+        t.vehicletype.setTau(_EGO_TYPE, 0.05)
+        t.vehicletype.setImperfection(_EGO_TYPE, 0.0)
+        t.vehicletype.setSpeedFactor(_EGO_TYPE, 1.0)
+
+    def _edge_at(self, s: float) -> tuple[int, float]:
+        """(chain index of the edge under distance ``s``, position on it)."""
+        x = 0.0
+        for i, length in enumerate(self.scenario.lengths):
+            if s < x + length or i == len(self.scenario.lengths) - 1:
+                return i, s - x
+            x += length
+        return 0, s  # pragma: no cover - the loop always returns
+
+    def _add_ego(self, vid: str, s: float, grid_lane: int) -> bool:
+        """Queue ego ``vid`` at chain distance ``s`` in ``grid_lane``; True once SUMO inserted
+        it (tries the following steps while the scenario's traffic blocks the spot)."""
+        i, pos = self._edge_at(s)
+        self.traci.vehicle.add(vid, f"{_ROUTE}_{i}", typeID=_EGO_TYPE,
+                               departLane=str(grid_to_sumo_lane(grid_lane, self.lanes)),
+                               departPos=repr(float(max(pos, 0.0))),
+                               departSpeed=repr(float(self.geometry.ego_speed)))
+        return False
+
+    def _enter(self, vid: str) -> None:
+        """Step until SUMO inserted ``vid`` (at most 50 s of the scenario's time)."""
+        t = self.traci
+        for _ in range(50):
+            if vid in t.vehicle.getIDList():
+                break
+            t.simulationStep()
+        else:
+            raise UserError(f"{self.scenario.config}: the scenario's traffic blocked the ego's "
+                            f"entry for 50 s")
+        t.vehicle.setSpeedMode(vid, EGO_SPEED_MODE)
+        t.vehicle.setLaneChangeMode(vid, EGO_LANE_CHANGE_MODE)
+        t.vehicle.setSpeed(vid, self.geometry.ego_speed)
+
+    def _along(self, vid: str) -> float | None:
+        v = self.traci.vehicle
+        off = self._offsets.get(v.getRoadID(vid))
+        return None if off is None else off + v.getLanePosition(vid)
+
+    def _read(self) -> None:
+        v = self.traci.vehicle
+        ego = self.ego
+        x = self._along(ego)
+        if x is not None:  # on an internal lane: keep the constant-speed prediction
+            self.ego_x = x
+            self.ego_lane = sumo_to_grid_lane(v.getLaneIndex(ego), self.lanes)
+        L, wrap, half = self.lanes, self._wrap, self._wrap / 2
+        window = {}
+        for vid in v.getIDList():
+            if vid == ego:
+                continue
+            xc = self._along(vid)
+            if xc is None:
+                continue
+            dx = xc - self.ego_x
+            if dx < -half:  # the chain is the grid's cyclic road
+                dx += wrap
+            index = v.getLaneIndex(vid)
+            if 0 <= index < L:
+                window[vid] = (L - 1 - index, dx)
+        self.window = window
+
+    def observation(self) -> GridObservation:
+        return _window_observation(self)
+
+    # -- the Session interface
+    def reset(self, seed: int | None = None, start_row: int = 0,
+              start_lane: int | None = None) -> GridObservation:
+        """Reload the scenario, run its traffic ``warmup`` seconds, then insert the ego at
+        terrain row ``start_row`` (chain distance ``start_row * row_length``) in grid lane
+        ``start_lane`` (None: drawn)."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        sumo_seed = int(self.rng.integers(2**31 - 1))
+        if start_lane is None:
+            start_lane = int(self.rng.integers(self.lanes))
+        self._load(sumo_seed)
+        t = self.traci
+        for _ in range(int(round(self.options.warmup / self.geometry.decision_period))):
+            t.simulationStep()
+        self._lap = 0
+        self.ego = f"{EGO}{self._lap}"
+        self.row = int(start_row) % self.road.rows
+        self._add_ego(self.ego, self.row * self._row_length, int(start_lane))
+        self._enter(self.ego)
+        self.ego_x = self.row * self._row_length
+        self._read()
+        self._collided = False
+        return self.observation()
+
+    def act(self, action: int) -> tuple[bool, bool]:
+        """One decision period (the scenario never ends a drive: the second value is
+        False)."""
+        t = self.traci
+        v = t.vehicle
+        ego = self.ego
+        target = min(max(self.ego_lane + int(action) - 1, 0), self.lanes - 1)
+        road = v.getRoadID(ego)
+        if target != self.ego_lane and road in self._offsets:
+            v.moveTo(ego, f"{road}_{grid_to_sumo_lane(target, self.lanes)}",
+                     v.getLanePosition(ego))
+        wrap = self.ego_x + self._row_length >= self._wrap - 1e-6
+        nxt = f"{EGO}{self._lap + 1}"
+        if wrap:  # the next lap's ego enters at the chain's start during this step
+            self._add_ego(nxt, self.ego_x + self._row_length - self._wrap, target)
+        t.simulationStep()
+        collided = ego in t.simulation.getCollidingVehiclesIDList()
+        if wrap:
+            if ego in v.getIDList():
+                v.remove(ego)
+            self._enter(nxt)
+            self.ego, self._lap = nxt, self._lap + 1
+            self.ego_x = self.ego_x + self._row_length - self._wrap
+        else:
+            self.ego_x += self._row_length
+        self._read()
+        self.row = (self.row + 1) % self.road.rows
+        return bool(collided), False
+
+    def observe(self) -> GridObservation:
+        return self.observation()
+
+    def traffic(self) -> list[tuple[tuple[str, int], int, float]]:
+        """The cars on the chain as ``((id, lap), grid lane, dx)``: a car met again on a
+        later lap is a new arrival for the observer."""
+        return [((vid, self._lap), lane, dx) for vid, (lane, dx) in self.window.items()]
+
+    def insert(self, lane: int, dx: float) -> None:
+        raise UserError(f"{self.scenario.config}: a scenario's traffic is its own demand; "
+                        f"no car is inserted")
+
+
+def session(road: Road, options: SumoOptions | None = None):
+    """The process's SUMO session for ``road`` (reusing the running simulation): a
+    :class:`ScenarioSession` when ``options.scenario`` is set or ``road`` was read from a
+    ``.sumocfg``, else a :class:`SumoSession` on the private straight edge."""
     options = options or SumoOptions()
+    if options.scenario is None and str(road.source).endswith(".sumocfg"):
+        options = replace(options, scenario=road.source)
+    s = _ACTIVE.get("session")
     if s is not None and s.road == road and s.options == options:
         return s
+    if options.scenario is not None:
+        return ScenarioSession(road, options)
     return SumoSession(road, options)
 
 
@@ -524,7 +760,7 @@ class SumoAdapter(Adapter):
 
     name = "sumo"
 
-    def session(self, road: Road, options: SumoOptions | None = None) -> SumoSession:
+    def session(self, road: Road, options: SumoOptions | None = None):
         return session(road, options)
 
 
