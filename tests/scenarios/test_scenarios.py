@@ -50,7 +50,7 @@ def bad(text: str, pattern: str, tmp_path) -> None:
 
 def test_builtin_names():
     assert builtin_road_names() == ROAD_NAMES
-    assert builtin_suite_names() == ["basis", "compare", "thesis"]
+    assert builtin_suite_names() == ["basis", "compare", "robustness", "thesis"]
     assert not set(builtin_road_names()) & set(builtin_suite_names())
 
 
@@ -206,7 +206,7 @@ def test_good_file_loads_by_path(tmp_path):
 def test_unknown_name_lists_builtins():
     with pytest.raises(UserError, match=r"R9: unknown road \(built-in roads: R1, R2, .*road11"):
         load_road("R9")
-    with pytest.raises(UserError, match=r"nothing: unknown road .*suites: basis, compare, thesis"):
+    with pytest.raises(UserError, match=r"nothing: unknown road .*suites: basis, compare, robustness, thesis"):
         resolve_roads(["nothing"])
 
 
@@ -265,5 +265,5 @@ def test_bad_suite_file(text, pattern, tmp_path):
 
 def test_unknown_suite_name():
     with pytest.raises(UserError,
-                       match=r"paper: unknown suite \(built-in suites: basis, compare, thesis"):
+                       match=r"paper: unknown suite \(built-in suites: basis, compare, robustness, thesis"):
         load_suite("paper")

@@ -12,6 +12,7 @@ from __future__ import annotations
 import itertools
 
 from ..adapters.registry import backend_names
+from ..adapters.traffic import parse_traffic
 from ..errors import UserError
 from ..scenarios import BatchTable, Suite
 from .tasks import (
@@ -66,6 +67,22 @@ def _check_settings(batch: BatchTable, kind: TaskKind, source: str) -> None:
             if name not in kind.settings:
                 raise UserError(f"{source}: batch.{table}.{name}: not a setting of kind "
                                 f"{kind.name} (its settings: {', '.join(sorted(kind.settings))})")
+        for name in ("traffic", "demo_traffic"):
+            items = values.get(name, [])
+            for k, v in enumerate(items if isinstance(items, list) else [items], start=1):
+                parse_traffic(v, f"{source}: batch.{table}.{name}"
+                                 + (f": entry {k}" if isinstance(items, list) else ""))
+
+
+def _on(backend: str, traffic: str, calibrate: tuple[str, ...]) -> tuple[str, ...]:
+    """The simulators a cell of ``backend`` with mode ``traffic`` runs on: ``("",)`` for a
+    plain backend that runs the mode, the calibration simulators that run it for
+    ``grid-calibrated``, ``()`` when the mode does not belong (a sweep over traffic modes runs
+    each mode on its own simulators: docs/model.md section 8)."""
+    sims = parse_traffic(traffic).simulators
+    if backend == CALIBRATED:
+        return tuple(s for s in calibrate if s in sims)
+    return ("",) if backend in sims else ()
 
 
 def batch_settings(suite: Suite, quick: bool) -> dict:
@@ -132,7 +149,7 @@ def plan_tasks(suite: Suite, quick: bool = False) -> list[TaskSpec]:
                     _settings_tuple(cell, lambda k: k in BASIS_SETTINGS + COMPOSE_SETTINGS),
                     roads=suite.basis, depends=deps))
         for road, backend in itertools.product(suite.roads, batch.backends):
-            on: tuple[str, ...] = batch.calibrate if backend == CALIBRATED else ("",)
+            on = _on(backend, str(cell.get("traffic", "thesis")), batch.calibrate)
             for sim in on:
                 more: tuple[str, ...] = (composed[road],) if road in composed else ()
                 if sim:

@@ -158,7 +158,7 @@ def _run(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out: Path, le
 
     by_id = {s.id: s for s in specs}
     states = _resume_states(ledger, out)
-    tries = {tid: 0 for tid in states}  # attempts in this session (a kill is not an attempt)
+    tries = dict.fromkeys(states, 0)  # attempts in this session (a kill is not an attempt)
     n_done_before = sum(st == "done" for st in states.values())
     bar = tqdm(total=len(specs), initial=n_done_before, unit="task", desc=f"batch {suite.name}",
                disable=not progress, file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
@@ -192,7 +192,7 @@ def _run(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out: Path, le
                 tid = running.pop(fut)
                 try:
                     path, seconds = fut.result()
-                except Exception as exc:  # noqa: BLE001 - any task error: retry or record it
+                except Exception as exc:
                     if executor.broken(exc):
                         # every task in flight died with the pool; run them again
                         lost = [tid] + list(running.values())

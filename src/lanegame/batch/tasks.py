@@ -50,8 +50,11 @@ __all__ = [
 #: The settings every kind reads, with their defaults (thesis 4.5: 4,500 steps, 20 drives).
 DEFAULT_SETTINGS = {"steps": 4500, "replicates": 20}
 # Settings read by the dependency tasks; a sweep over any other setting shares their results.
-BASIS_SETTINGS = ("basis_iterations", "demos", "demo_steps", "solver", "demos_from")
-CALIBRATE_SETTINGS = ("calibration_steps", "calibration_episodes")
+BASIS_SETTINGS = ("basis_iterations", "demos", "demo_steps", "solver", "demos_from",
+                  "demo_traffic")
+# ``traffic`` (lanegame.adapters.traffic) is a calibration setting too: every simulator mode
+# is calibrated on its own arrivals
+CALIBRATE_SETTINGS = ("calibration_steps", "calibration_episodes", "traffic")
 COMPOSE_SETTINGS = ("iterations", "values", "nature", "compose_solver", "refresh_every")
 
 
@@ -180,13 +183,15 @@ def write_rows(path: Path, rows: list[dict]) -> Path:
 
 
 def drive_metrics(road, policy, steps: int, replicates: int, rng: np.random.Generator,
-                  backend: str = "grid") -> dict:
+                  backend: str = "grid", traffic: str = "thesis") -> dict:
     """One row of :data:`METRIC_COLUMNS` for ``policy`` driven ``replicates`` times for
     ``steps`` steps on ``backend`` (``grid``: the batched simulator with ``road``'s traffic;
     ``highway``/``sumo``: the adapters' ``drive_records``, one seed per replicate drawn from
-    ``rng``). The exact long-run rates of the grid road model stand beside the grid's rows
-    (NaN for a simulator, which has no exact model)."""
+    ``rng``, with the ``traffic`` mode, :mod:`lanegame.adapters.traffic`). The exact long-run
+    rates of the grid road model stand beside the grid's rows (NaN for a simulator, which has
+    no exact model)."""
     from ..adapters.registry import get_backend
+    from ..adapters.traffic import parse_traffic
     from ..grid import RoadModel, simulate_road
 
     if backend == "grid":
@@ -196,9 +201,11 @@ def drive_metrics(road, policy, steps: int, replicates: int, rng: np.random.Gene
     else:
         adapter = get_backend(backend, "batch.backends").load(f"backend {backend}")
         seeds = rng.integers(0, 2**31 - 1, size=replicates)
-        records = [adapter.drive_records(road, policy, steps, int(s)) for s in seeds]
+        options = parse_traffic(traffic).options(backend)
+        records = [adapter.drive_records(road, policy, steps, int(s), options) for s in seeds]
         exact_off = exact_coll = float("nan")
-    row = {"road": road.name, "policy": policy.name, "backend": backend}
+    row = {"road": road.name, "policy": policy.name, "backend": backend,
+           "traffic": parse_traffic(traffic).spec()}
     row.update(metrics_from_records(records))
     row.update(exact_off_paved_rate=exact_off, exact_collision_rate=exact_coll)
     return {c: row[c] for c in METRIC_COLUMNS}
@@ -238,8 +245,12 @@ def _run_baselines(spec: TaskSpec, out_dir: Path, names: tuple[str, ...]) -> Pat
         road, backend = calibrated_road(road, path, "calibration"), "grid"
     steps = int(spec.setting("steps", DEFAULT_SETTINGS["steps"]))
     reps = int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"]))
-    rows = [drive_metrics(road, pi, steps, reps, task_rng(spec, pi.name), backend)
+    traffic = str(spec.setting("traffic", "thesis"))
+    rows = [drive_metrics(road, pi, steps, reps, task_rng(spec, pi.name), backend,
+                          "thesis" if spec.calibrated_on else traffic)
             for pi in _baseline_policies(road, names)]
+    for row in rows:
+        row["traffic"] = traffic
     for row in rows:
         row["backend"] = spec.backend
     return write_rows(result_path(out_dir, spec), rows)
@@ -269,7 +280,8 @@ def _run_basis(spec: TaskSpec, out_dir: Path) -> Path:
 
     target = _basis_dir(out_dir, spec)
     names = {"basis_iterations": "iterations", "demos": "demos", "solver": "solver",
-             "demos_from": "demos_from", "demo_steps": "demo_steps"}
+             "demos_from": "demos_from", "demo_steps": "demo_steps",
+             "demo_traffic": "demo_traffic"}
     kwargs = {names[k]: v for k, v in spec.settings if k in names}
     cfg = basis.BasisConfig(learners=(spec.learner,), seed=spec.seed, workers=1, figures=False,
                             **kwargs)
@@ -333,7 +345,7 @@ def _run_evaluate(spec: TaskSpec, out_dir: Path) -> Path:
         spec.road, backend, _basis_dir(out_dir, spec), _work_dir(out_dir, spec), task_rng(spec),
         calibrated=calibrated, steps=int(spec.setting("steps", DEFAULT_SETTINGS["steps"])),
         replicates=int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"])),
-        **_composition_settings(spec))
+        traffic=str(spec.setting("traffic", "thesis")), **_composition_settings(spec))
     frame = pd.DataFrame(rows)
     frame["backend"] = spec.backend
     return write_rows(result_path(out_dir, spec), frame.to_dict("records"))

@@ -38,12 +38,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..adapters.traffic import parse_traffic
 from ..errors import UserError
 from ..grid.model import RoadModel
 from ..grid.simulator import expert_policy, simulate_road
 from ..grid.space import Policy, feature_names
 from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
 from ..scenarios import Road, resolve_roads
+from .traffic_options import add_traffic_options, traffic_from_args
 
 LEARNERS = ("mwal", "lpal", "projection", "bc")
 SOLVERS = ("exact", "mc")
@@ -71,6 +73,7 @@ class BasisConfig:
         700 it is 0.044 on the no-collision feature, which the max-min game reads as a real
         margin of every learner over the expert
     demos_from: backend that drives the demonstrations: grid, highway or sumo
+    demo_traffic: the simulator's traffic mode for them (lanegame.adapters.traffic)
     mc_episodes, mc_steps, mc_epsilon, mc_batch: Monte Carlo control (thesis 100, 100, 0.01, 1)
     seed: master seed; road i uses the i-th child of SeedSequence(seed)
     workers: processes
@@ -95,6 +98,7 @@ class BasisConfig:
     gamma: float = 0.99
     figures: bool = True
     compare_steps: bool = False
+    demo_traffic: str = "thesis"
 
 
 def register(subparsers) -> None:
@@ -119,6 +123,7 @@ def register(subparsers) -> None:
                    help="steps per demonstration (default 2500: the truncated discounted tail "
                         "is below 1e-9 feature units)")
     p.add_argument("--demos-from", default="grid", help="grid (default), highway or sumo")
+    add_traffic_options(p, scenario=False)
     p.add_argument("--mc-episodes", type=int, default=100,
                    help="Monte Carlo control episodes per iteration (default 100, thesis)")
     p.add_argument("--mc-steps", type=int, default=100,
@@ -173,7 +178,8 @@ def config_from_args(args) -> BasisConfig:
     return BasisConfig(learners, args.solver, args.iterations, args.step_size, args.demos,
                        args.demo_steps, args.demos_from, args.mc_episodes, args.mc_steps,
                        args.mc_epsilon, args.mc_batch, args.seed, args.workers,
-                       figures=not args.no_figures, compare_steps=args.compare_steps)
+                       figures=not args.no_figures, compare_steps=args.compare_steps,
+                       demo_traffic=traffic_from_args(args, args.demos_from))
 
 
 # -- the sampler adapter (learning never imports the simulator) ----------------------------------
@@ -214,7 +220,8 @@ def demonstrations(road: Road, expert: Policy, cfg: BasisConfig, rng: np.random.
         raise UserError(f"--demos-from: {cfg.demos_from}: the {cfg.demos_from} adapter is not "
                         f"available ({exc})") from None
     seed = int(rng.integers(2**31))
-    feats = np.asarray(demo_features(road, expert, cfg.demos, cfg.demo_steps, seed,
+    options = parse_traffic(cfg.demo_traffic).options(cfg.demos_from)
+    feats = np.asarray(demo_features(road, expert, cfg.demos, cfg.demo_steps, seed, options,
                                      gamma=cfg.gamma), dtype=np.float64)
     if feats.shape != (cfg.demos, road.lanes + 1):
         raise UserError(f"--demos-from: {cfg.demos_from}: adapter returned features of shape "

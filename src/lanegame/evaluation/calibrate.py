@@ -19,8 +19,11 @@ collapses (Brown, Cai & DasGupta 2001).
 Output: ``DIR/calibration.json`` with ``backend``, ``road``, ``roads``, ``steps``,
 ``episodes``, ``seed``, ``spawn_probability``, ``spawn_ci95`` ``[lo, hi]``, ``lane_weights``
 (L,), ``lane_weights_ci95`` (L x [lo, hi]), ``arrival_steps`` k, ``arrivals`` n,
-``lane_counts`` (L,), ``method`` and the road's configured traffic (``configured``), plus
-``DIR/manifest.json``. ``lanegame evaluate --calibrated FILE`` runs the grid with
+``lane_counts`` (L,), ``method``, the road's configured traffic (``configured``) and the
+simulator's traffic mode (``traffic``: ``--traffic``, :mod:`lanegame.adapters.traffic`, or
+``scenario`` for a SUMO scenario's own demand), plus ``DIR/manifest.json``. Every simulator
+mode is calibrated on its own arrivals: car following and lane changes change what reaches the
+window edge (docs/model.md section 8). ``lanegame evaluate --calibrated FILE`` runs the grid with
 ``spawn_probability`` and ``lane_weights`` from this file (:func:`calibrated_road`, which
 ``lanegame batch``'s ``grid-calibrated`` rows use too).
 """
@@ -40,6 +43,7 @@ from ..errors import UserError
 from ..road import Road
 from ..runio import atomic_write_text, prepare_output_dir, write_manifest
 from ..scenarios import resolve_roads
+from .traffic_options import add_traffic_options, road_traffic, scenario_roads, traffic_from_args
 
 __all__ = ["CalibrateConfig", "batch_calibrate", "calibrate", "calibrated_road", "estimate",
            "load_calibration", "register", "wilson_interval"]
@@ -98,6 +102,7 @@ class CalibrateConfig:
     steps: int = 2000  # [steps] observed per episode
     episodes: int = 1  # episodes per road (independent seeds)
     seed: int = 0
+    traffic: str = "thesis"  # the simulator's traffic mode (lanegame.adapters.traffic)
 
 
 def _observer(backend: str):
@@ -133,9 +138,12 @@ def calibrate(roads: list[Road], config: CalibrateConfig, progress: bool = True)
         from tqdm import tqdm
 
         iterator = tqdm(jobs, desc=f"calibrate {config.backend}", unit="episode", leave=False)
+    from .traffic_options import traffic_label
+
     arrived, lanes = [], []
     for road, s in iterator:
-        a, ln = observe(road, config.steps, s)
+        a, ln = observe(road, config.steps, s,
+                        road_traffic(config, road).options(config.backend))
         arrived.append(np.asarray(a, dtype=bool))
         lanes.append(np.asarray(ln, dtype=np.int64))
     result = estimate(np.concatenate(arrived), np.concatenate(lanes), L)
@@ -149,6 +157,7 @@ def calibrate(roads: list[Road], config: CalibrateConfig, progress: bool = True)
         "episodes": config.episodes,
         "observed_steps": result["steps"],
         "seed": config.seed,
+        "traffic": traffic_label(config, first),
         "method": "Bernoulli/multinomial MLE; Wilson score 95% intervals (per lane marginal)",
         "configured": {"spawn_probability": first.spawn_probability,
                        "lane_weights": first.lane_weights.tolist()},
@@ -214,12 +223,13 @@ def _write(path: Path, result: dict, config: CalibrateConfig, started: float) ->
 
 
 def batch_calibrate(roads: list[str], backend: str, seed: int, path, calibration_steps: int = 2000,
-                    calibration_episodes: int = 1) -> Path:
-    """For ``lanegame batch``: calibrate on ``roads`` (names or files) and write ``path``
-    (``calibration.json``, manifest beside it). Returns ``path``."""
+                    calibration_episodes: int = 1, traffic: str = "thesis") -> Path:
+    """For ``lanegame batch``: calibrate on ``roads`` (names or files) with the simulator's
+    ``traffic`` mode and write ``path`` (``calibration.json``, manifest beside it). Returns
+    ``path``."""
     started = time.time()
     config = CalibrateConfig(backend, tuple(roads), int(calibration_steps),
-                             int(calibration_episodes), int(seed))
+                             int(calibration_episodes), int(seed), str(traffic))
     result = calibrate(resolve_roads(list(roads)), config, progress=False)
     out_dir = prepare_output_dir(Path(path).parent, "calibration")
     return _write(out_dir / Path(path).name, result, config, started)
@@ -231,9 +241,12 @@ def register(subparsers) -> None:
         description="Estimate the grid's spawn probability and lane distribution by maximum "
                     "likelihood from the arrivals a simulator shows at the far edge of the "
                     "window, with Wilson 95%% intervals; writes DIR/calibration.json.")
-    p.add_argument("roads", nargs="+", metavar="ROAD",
-                   help="built-in road or suite name or .toml file (arrivals are pooled)")
-    p.add_argument("--backend", required=True, choices=BACKENDS)
+    p.add_argument("roads", nargs="*", metavar="ROAD",
+                   help="built-in road or suite name, .toml, .net.xml or .sumocfg file "
+                        "(arrivals are pooled)")
+    p.add_argument("--backend", choices=BACKENDS,
+                   help="the simulator observed (default sumo with --scenario, else required)")
+    add_traffic_options(p)
     p.add_argument("--steps", type=int, default=2000, help="steps observed per episode")
     p.add_argument("--episodes", type=int, default=1, help="episodes per road")
     p.add_argument("--seed", type=int, default=0)
@@ -247,12 +260,22 @@ def _run(args) -> int:
         raise UserError(f"--steps: {args.steps}: must be at least 1")
     if args.episodes < 1:
         raise UserError(f"--episodes: {args.episodes}: must be at least 1")
-    roads = resolve_roads(list(args.roads))
+    items = scenario_roads(args, default=())
+    if not items:
+        raise UserError("ROAD: no road given (name roads, or a SUMO scenario with --scenario)")
+    if args.backend is None:
+        if not all(str(i).endswith(".sumocfg") for i in items):
+            raise UserError("--backend: required (sumo or highway); only a SUMO scenario "
+                            "implies --backend sumo")
+        args.backend = "sumo"
+    roads = resolve_roads(items)
     out = Path(args.out)
     if (out / "calibration.json").exists():
         raise UserError(f"{out / 'calibration.json'}: --out: exists (nothing overwritten)")
     config = CalibrateConfig(args.backend, tuple(r.name for r in roads), args.steps,
-                             args.episodes, args.seed)
+                             args.episodes, args.seed, traffic_from_args(args, args.backend))
+    for road in roads:
+        road_traffic(config, road)  # a mode on a scenario fails before anything runs
     _observer(args.backend)  # fail before creating anything
     result = calibrate(roads, config)
     out = prepare_output_dir(out, "--out")

@@ -41,13 +41,21 @@ from ..scenarios import Road, resolve_roads
 from .backends import BACKENDS, get_backend
 from .compose import add_composition_options, load_basis, run_composition
 from .report import md_table
+from .traffic_options import (
+    add_traffic_options,
+    road_traffic,
+    scenario_roads,
+    traffic_from_args,
+    traffic_label,
+)
 
 __all__ = ["COLUMNS", "EvaluateConfig", "batch_evaluate", "composite_policies", "evaluate_roads",
            "load_calibration", "metrics_from_records", "reference_tables", "targets",
            "thesis_tables"]
 
 COLUMNS = (
-    "road", "policy", "backend", "steps", "replicates", "off_paved_rate", "off_paved_ci95",
+    "road", "policy", "backend", "traffic", "steps", "replicates", "off_paved_rate",
+    "off_paved_ci95",
     "collision_rate", "collision_ci95", "reward_per_step", "reward_ci95",
     "exact_off_paved_rate", "exact_collision_rate",
 )
@@ -66,6 +74,7 @@ class EvaluateConfig:
     composition  the composition settings (lanegame compose)
     nature_table whether each composition also writes its worst case over nature (12
                  exact evaluations per policy)
+    traffic      the simulators' traffic mode, MODE[:key=value,...] (lanegame.adapters.traffic)
     """
 
     steps: int = 4500
@@ -76,6 +85,7 @@ class EvaluateConfig:
     calibrated: str | None = None
     composition: CompositionConfig = field(default_factory=CompositionConfig)
     nature_table: bool = True
+    traffic: str = "thesis"
 
 
 def _ci95(x: np.ndarray) -> float:
@@ -176,6 +186,7 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
     comp, pur, reused = composite_policies(road, basis_dir, cfg, out, progress)
     driven = _calibrated_road(road, cfg.calibrated)
     backend = get_backend(cfg.backend)
+    traffic = road_traffic(cfg, road)
     policies = [("composite", comp), ("composite-purified", pur), *zip(names, basis)]
     exact = {"off_paved": [math.nan] * len(policies), "collisions": [math.nan] * len(policies)}
     if backend.exact:
@@ -185,8 +196,10 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
     rows = []
     for k, (name, pol) in enumerate(policies):
         recs = backend.drive(driven, pol, cfg.steps, _seeds(cfg.seed, road.name, name,
-                                                            cfg.replicates), cfg.workers)
-        row = {"road": road.name, "policy": name, "backend": cfg.backend}
+                                                            cfg.replicates), cfg.workers,
+                             traffic.options(cfg.backend))
+        row = {"road": road.name, "policy": name, "backend": cfg.backend,
+               "traffic": traffic_label(cfg, road)}
         row.update(metrics_from_records(recs))
         row.update(exact_off_paved_rate=exact["off_paved"][k],
                    exact_collision_rate=exact["collisions"][k])
@@ -350,8 +363,8 @@ def write_outputs(metrics: pd.DataFrame, out: Path) -> dict:
 
 
 def batch_evaluate(road, backend: str, basis_dir, work, rng: np.random.Generator,
-                   calibrated=None, steps: int = 4500, replicates: int = 20, **settings
-                   ) -> list[dict]:
+                   calibrated=None, steps: int = 4500, replicates: int = 20,
+                   traffic: str = "thesis", **settings) -> list[dict]:
     """For ``lanegame batch``: compose on ``road`` (name, path or Road) with the basis in
     ``basis_dir`` (reusing ``work/composites``) and return the rows of :data:`COLUMNS` for
     ``backend``. ``settings`` may hold composition settings (``iterations``, ``values``,
@@ -365,7 +378,8 @@ def batch_evaluate(road, backend: str, basis_dir, work, rng: np.random.Generator
     comp = replace(CompositionConfig(), **settings)
     cfg = EvaluateConfig(int(steps), int(replicates), backend, 1,
                          int(rng.integers(0, 2**31 - 1)),
-                         None if calibrated is None else str(calibrated), comp)
+                         None if calibrated is None else str(calibrated), comp,
+                         traffic=str(traffic))
     out = prepare_output_dir(work, "work")
     rows, _ = evaluate_road(road, basis_dir, cfg, out, progress=False)
     return rows
@@ -381,8 +395,9 @@ def register(subparsers) -> None:
         description=__doc__.split("\n\n", 1)[1],
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--basis", required=True, metavar="DIR", help="output of lanegame basis")
-    p.add_argument("--roads", nargs="+", default=["thesis"], metavar="NAME|FILE|SUITE",
-                   help="roads (default: the thesis suite)")
+    p.add_argument("--roads", nargs="+", metavar="NAME|FILE|SUITE",
+                   help="roads (default: the thesis suite, or only --scenario's road)")
+    add_traffic_options(p)
     p.add_argument("--steps", type=int, default=4500, help="steps per drive (default 4500)")
     p.add_argument("--replicates", type=int, default=20, help="drives per policy (default 20)")
     p.add_argument("--backend", default="grid", choices=list(BACKENDS),
@@ -409,9 +424,10 @@ def config_from_args(args) -> EvaluateConfig:
     if args.calibrated:
         load_calibration(args.calibrated)
     args.values_from = "grid"
+    traffic = traffic_from_args(args, "grid" if args.calibrated else args.backend)
     return EvaluateConfig(args.steps, args.replicates, args.backend, max(1, args.workers),
                           args.seed, args.calibrated, comp_cfg(args),
-                          not args.no_nature_table)
+                          not args.no_nature_table, traffic)
 
 
 def render_composites(roads: list[Road], cfg: EvaluateConfig, out: Path, render_dir: Path,
@@ -443,7 +459,7 @@ def print_targets(metrics: pd.DataFrame) -> dict:
 def run(args: argparse.Namespace) -> int:
     started = time.time()
     cfg = config_from_args(args)
-    roads = resolve_roads(args.roads)
+    roads = resolve_roads(scenario_roads(args))
     load_basis(args.basis)
     for road in roads:  # calibrated traffic must fit every road before anything is written
         _calibrated_road(road, cfg.calibrated)

@@ -550,6 +550,9 @@ def build_report(run_dir: Path) -> Report:
         why = ("the reference tables are not installed" if not reference else
                "no grid rows with the thesis's roads and policies")
         sections.append(Section("Thesis beside ours", [f"Nothing to compare: {why}."], [], []))
+    from .robustness import robustness_sections  # traffic modes: their own module
+
+    sections.extend(robustness_sections(table))
     return Report(title, sections)
 
 

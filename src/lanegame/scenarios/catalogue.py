@@ -27,7 +27,7 @@ def builtin_road_names() -> list[str]:
 
 
 def builtin_suite_names() -> list[str]:
-    """The suite files shipped with lanegame (``["basis", "compare", "thesis"]``)."""
+    """The suite files shipped with lanegame (``["basis", "compare", "robustness", "thesis"]``)."""
     return sorted(p.stem for p in SUITES_DIR.glob("*.toml"))
 
 

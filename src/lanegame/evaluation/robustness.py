@@ -1,0 +1,297 @@
+"""The robustness part of ``lanegame report``: do grid-learned strategies survive richer traffic?
+
+Built from a run's metrics table only (``metrics.parquet`` of ``lanegame batch robustness``,
+or any run with a ``traffic`` column holding more than the thesis's mode); nothing is
+recomputed. Two questions, one table and one figure each (docs/model.md sections 5 and 8):
+
+1. **Does the composites' advantage survive?** For every traffic mode and backend that drove
+   it, and every composite (policies named ``composite*``): on how many roads its reward per
+   step is at least the best primitive's within its CI (composite mean + 95% half-width >=
+   the best primitive's mean, the thesis-target test of ``lanegame evaluate``), and the mean
+   margin (composite - best primitive, reward per step) over the roads. ``optimal`` (the
+   oracle, where the run has it) is neither composite nor primitive; its mean gap to the
+   composite is shown beside. Every other policy is a primitive.
+2. **Does the calibrated grid still predict the simulator?** For every simulator mode, the
+   grid driven with traffic calibrated on that mode's arrivals (``grid-calibrated`` rows,
+   ``calibrated_on`` the simulator, the same ``traffic``) against the simulator's rows, over
+   the (road, policy) pairs both have: Spearman's rank correlation of the reward per step
+   (``scipy.stats.spearmanr``) and the share of pairs whose off-paved *and* collision rates
+   both lie within the combined 95% interval ``|grid - sim| <= sqrt(h_grid^2 + h_sim^2)``.
+
+Where the calibrated grid stops predicting, the section says so in words: the grid's arrival
+process brings every car in at the window's far row and keeps it in its lane, so traffic that
+changes lanes (MOBIL, LC2013) enters the ego's lane from the side, where the grid has no state
+for it, and car following lets cars bunch and slow, which a per-step Bernoulli arrival does not
+describe.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from ..errors import UserError
+
+__all__ = ["advantage_table", "agreement_table", "has_traffic_modes", "robustness_sections"]
+
+#: Below this share of (road, policy) pairs within CI, the grid "stops predicting".
+AGREEMENT_TARGET = 0.95
+#: Roads out of 11 on which the composite's advantage must hold to count as surviving.
+WINS_TARGET = 9 / 11
+
+
+def _kind(policy: str) -> str:
+    if policy.startswith("composite"):
+        return "composite"
+    return "optimal" if policy == "optimal" else "primitive"
+
+
+def _label(t: pd.DataFrame) -> pd.Series:
+    on = t["calibrated_on"].fillna("").astype(str) if "calibrated_on" in t else ""
+    return t["backend"].astype(str) + np.where(on != "", "@" + on, "")
+
+
+def has_traffic_modes(table: pd.DataFrame) -> bool:
+    """Whether the run holds a traffic sweep (a ``traffic`` column with a mode other than the
+    thesis's)."""
+    if "traffic" not in table:
+        return False
+    modes = set(table["traffic"].dropna().astype(str))
+    return bool(modes - {"thesis", "scenario"})
+
+
+def _mode_order(modes) -> list[str]:
+    from ..adapters.traffic import MODES
+
+    names = list(MODES)
+    return sorted(set(modes), key=lambda m: (names.index(m.split(":")[0])
+                                             if m.split(":")[0] in names else 99, m))
+
+
+def advantage_table(table: pd.DataFrame) -> pd.DataFrame:
+    """Per traffic mode, backend (driven rows, not the calibrated grid) and composite: ``wins``
+    (roads where the composite's reward per step + its CI >= the best primitive's mean),
+    ``roads``, ``mean_margin`` (composite - best primitive, averaged over roads),
+    ``failed_on`` (the roads it loses) and ``optimal_gap`` (optimal - composite, where the run
+    has ``optimal``)."""
+    t = table.copy()
+    t["label"] = _label(t)
+    t = t[~t["label"].str.contains("@")]
+    rows = []
+    for (mode, label), g in t.groupby(["traffic", "label"], sort=False):
+        composites = sorted(p for p in g["policy"].unique() if _kind(p) == "composite")
+        for comp in composites:
+            wins, margins, gaps, failed = 0, [], [], []
+            roads = 0
+            for road, r in g.groupby("road", sort=False):
+                c = r[r.policy == comp]
+                prim = r[r.policy.map(_kind) == "primitive"]
+                if c.empty or prim.empty:
+                    continue
+                roads += 1
+                c = c.iloc[0]
+                best = prim.reward_per_step.max()
+                ok = c.reward_per_step + np.nan_to_num(c.reward_ci95) >= best
+                wins += int(ok)
+                if not ok:
+                    failed.append(str(road))
+                margins.append(c.reward_per_step - best)
+                opt = r[r.policy == "optimal"]
+                if not opt.empty:
+                    gaps.append(opt.reward_per_step.iloc[0] - c.reward_per_step)
+            if roads:
+                rows.append({"traffic": mode, "backend": label, "composite": comp,
+                             "wins": wins, "roads": roads,
+                             "mean_margin": float(np.mean(margins)),
+                             "failed_on": " ".join(sorted(failed, key=_natural)),
+                             "optimal_gap": float(np.mean(gaps)) if gaps else math.nan})
+    out = pd.DataFrame(rows, columns=["traffic", "backend", "composite", "wins", "roads",
+                                      "mean_margin", "failed_on", "optimal_gap"])
+    order = _mode_order(out["traffic"])
+    return out.sort_values(["traffic", "backend", "composite"],
+                           key=lambda s: s.map(order.index) if s.name == "traffic" else s,
+                           ignore_index=True)
+
+
+def _natural(s: str) -> tuple:
+    from ..road import natural_key
+
+    return natural_key(s)
+
+
+def _within(a: pd.Series, ha: pd.Series, b: pd.Series, hb: pd.Series) -> pd.Series:
+    h = np.sqrt(np.nan_to_num(ha) ** 2 + np.nan_to_num(hb) ** 2)
+    return (a - b).abs() <= h + 1e-12
+
+
+def agreement_table(table: pd.DataFrame) -> pd.DataFrame:
+    """Per traffic mode and simulator: the calibrated grid (``grid@<sim>`` with that mode)
+    against the simulator over their shared (road, policy) pairs: ``pairs``, ``rho`` (Spearman
+    of the reward per step), ``within_ci`` (share of pairs with off-paved and collision rates
+    both within the combined 95% interval), ``off_paved_within``, ``collision_within``, and the
+    mean collision rates of both (``sim_collisions``, ``grid_collisions``)."""
+    from scipy.stats import spearmanr
+
+    t = table.copy()
+    t["label"] = _label(t)
+    rows = []
+    for mode, g in t.groupby("traffic", sort=False):
+        for sim in sorted(set(g.loc[~g["label"].str.contains("@"), "label"])):
+            cal = g[g["label"] == f"grid@{sim}"]
+            drv = g[g["label"] == sim]
+            if cal.empty or drv.empty:
+                continue
+            m = drv.merge(cal, on=["road", "policy"], suffixes=("_s", "_g"))
+            if m.empty:
+                continue
+            off = _within(m.off_paved_rate_s, m.off_paved_ci95_s, m.off_paved_rate_g,
+                          m.off_paved_ci95_g)
+            col = _within(m.collision_rate_s, m.collision_ci95_s, m.collision_rate_g,
+                          m.collision_ci95_g)
+            rho = math.nan
+            if len(m) >= 3 and m.reward_per_step_s.nunique() > 1 \
+                    and m.reward_per_step_g.nunique() > 1:
+                rho = float(spearmanr(m.reward_per_step_s, m.reward_per_step_g).statistic)
+            rows.append({"traffic": mode, "simulator": sim, "pairs": len(m), "rho": rho,
+                         "within_ci": float((off & col).mean()),
+                         "off_paved_within": float(off.mean()),
+                         "collision_within": float(col.mean()),
+                         "sim_collisions": float(m.collision_rate_s.mean()),
+                         "grid_collisions": float(m.collision_rate_g.mean())})
+    out = pd.DataFrame(rows, columns=["traffic", "simulator", "pairs", "rho", "within_ci",
+                                      "off_paved_within", "collision_within",
+                                      "sim_collisions", "grid_collisions"])
+    order = _mode_order(out["traffic"])
+    return out.sort_values(["traffic", "simulator"],
+                           key=lambda s: s.map(order.index) if s.name == "traffic" else s,
+                           ignore_index=True)
+
+
+def _advantage_figure(adv: pd.DataFrame) -> bytes:
+    """Wins (roads where the composite holds its advantage) per traffic mode and backend, one
+    bar per composite; the 9-of-11 line dashed."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from .figures import png_bytes
+
+    groups = list(dict.fromkeys(zip(adv.traffic, adv.backend, strict=True)))
+    comps = sorted(adv.composite.unique())
+    fig = Figure(figsize=(max(6.0, 1.1 * len(groups)), 3.4), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    x = np.arange(len(groups))
+    width = 0.8 / max(1, len(comps))
+    for k, comp in enumerate(comps):
+        a = adv[adv.composite == comp].set_index(["traffic", "backend"])
+        share = [a.loc[gk, "wins"] / a.loc[gk, "roads"] if gk in a.index else np.nan
+                 for gk in groups]
+        ax.bar(x + (k - (len(comps) - 1) / 2) * width, share, width, label=comp)
+    ax.axhline(WINS_TARGET, color="k", linestyle="--", linewidth=1, label="9 of 11 roads")
+    ax.set_xticks(x, [f"{m}\n{b}" for m, b in groups], fontsize=7)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("share of roads won within CI")
+    ax.set_title("Does the composite's advantage survive richer traffic?", fontsize=10)
+    ax.legend(fontsize=7)
+    return png_bytes(fig)
+
+
+def _agreement_figure(agr: pd.DataFrame) -> bytes:
+    """Share of (road, policy) pairs within CI and Spearman's rho per traffic mode and
+    simulator; the 95% target dashed."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from .figures import png_bytes
+
+    labels = [f"{m}\n{s}" for m, s in zip(agr.traffic, agr.simulator, strict=True)]
+    fig = Figure(figsize=(max(6.0, 1.1 * len(labels)), 3.4), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    x = np.arange(len(labels))
+    ax.bar(x - 0.2, agr.within_ci, 0.4, label="rates within CI (share of pairs)")
+    ax.bar(x + 0.2, agr.rho, 0.4, label="Spearman rho (reward)")
+    ax.axhline(AGREEMENT_TARGET, color="k", linestyle="--", linewidth=1, label="95%")
+    ax.set_xticks(x, labels, fontsize=7)
+    ax.set_ylim(min(0.0, float(np.nanmin(agr.rho)) if len(agr) else 0.0), 1.05)
+    ax.set_title("Does the calibrated grid still predict the simulator?", fontsize=10)
+    ax.legend(fontsize=7)
+    return png_bytes(fig)
+
+
+def _advantage_words(adv: pd.DataFrame) -> list[str]:
+    lines = []
+    for (mode, backend), g in adv.groupby(["traffic", "backend"], sort=False):
+        best = g.loc[(g.wins / g.roads).idxmax()]
+        verdict = ("holds" if best.wins >= WINS_TARGET * best.roads else "does not hold")
+        where = f"; it loses on {best.failed_on}" if best.failed_on else ""
+        lines.append(f"- {mode} on {backend}: the advantage {verdict} — {best.composite} "
+                     f"wins within CI on {best.wins} of {best.roads} roads, mean margin "
+                     f"{best.mean_margin:+.4f} reward per step{where}.")
+    return lines
+
+
+def _agreement_words(agr: pd.DataFrame) -> list[str]:
+    from ..adapters.traffic import parse_traffic
+
+    lines = []
+    for r in agr.itertuples():
+        ok = r.within_ci >= AGREEMENT_TARGET
+        line = (f"- {r.traffic} on {r.simulator}: {r.within_ci:.0%} of {r.pairs} (road, "
+                f"policy) pairs within CI (off-paved {r.off_paved_within:.0%}, collisions "
+                f"{r.collision_within:.0%}), Spearman rho {r.rho:.2f}: the calibrated grid "
+                f"{'still predicts' if ok else 'stops predicting'} the simulator.")
+        if not ok:
+            try:
+                lanes = parse_traffic(r.traffic).lane_changes
+            except UserError:  # a label the parser does not know (e.g. "scenario")
+                lanes = False
+            ratio = (r.sim_collisions / r.grid_collisions if r.grid_collisions > 0
+                     else math.inf)
+            if lanes:
+                line += (f" Traffic here changes lanes: a car can enter the ego's lane from "
+                         f"the side, inside the window, which the grid (every car arrives at "
+                         f"the window's far row and keeps its lane) has no state for; the "
+                         f"simulator's collision rate is {ratio:.1f}x the calibrated grid's.")
+            else:
+                line += (f" Car following and speed differences make cars bunch and "
+                         f"slow; the calibrated arrival rate matches, but not how long a car "
+                         f"stays in the window (collision rate {ratio:.1f}x the grid's).")
+        lines.append(line)
+    return lines
+
+
+def robustness_sections(table: pd.DataFrame) -> list:
+    """The report sections (``lanegame.evaluation.report.Section``) of a run with traffic
+    modes; ``[]`` for a run without (:func:`has_traffic_modes`)."""
+    from .report import Section
+
+    if not has_traffic_modes(table):
+        return []
+    adv = advantage_table(table)
+    agr = agreement_table(table)
+    out = []
+    text = [("Per traffic mode (lanegame.adapters.traffic) and backend: on how many roads "
+             "each composite's reward per step is at least the best primitive's within its "
+             "95% interval, and its mean margin over the best primitive.")]
+    if adv.empty:
+        text.append("No road has both a composite and primitives in this run.")
+        out.append(Section("Robustness: the composites' advantage", text, [], []))
+    else:
+        out.append(Section("Robustness: the composites' advantage",
+                           text + _advantage_words(adv), [("advantage", adv)],
+                           [("robustness-advantage", _advantage_figure(adv))]))
+    text = [("Per simulator traffic mode: the grid driven with traffic calibrated on that "
+             "mode's arrivals against the simulator, over their shared (road, policy) pairs. "
+             "A pair is within CI when its off-paved and collision rates both differ by at "
+             "most the combined 95% half-widths.")]
+    if agr.empty:
+        text.append("This run has no grid-calibrated rows to compare with a simulator.")
+        out.append(Section("Robustness: does the calibrated grid predict?", text, [], []))
+    else:
+        out.append(Section("Robustness: does the calibrated grid predict?",
+                           text + _agreement_words(agr), [("agreement", agr)],
+                           [("robustness-agreement", _agreement_figure(agr))]))
+    return out
