@@ -355,7 +355,9 @@ class SumoSession:
         t.vehicletype.setImperfection(_EGO_TYPE, 0.0)
         t.vehicletype.setSpeedFactor(_EGO_TYPE, 1.0)
         t.vehicletype.copy("DEFAULT_VEHTYPE", _CAR_TYPE)
-        t.vehicletype.setMaxSpeed(_CAR_TYPE, g.traffic_speed)
+        # with a speed spread each car gets its own maximum after insertion; the type's must
+        # admit the fastest departure (traffic.car_speed clips at 1.5 x traffic_speed)
+        t.vehicletype.setMaxSpeed(_CAR_TYPE, g.traffic_speed * (1.5 if o.speed_spread else 1.0))
         t.vehicletype.setLength(_CAR_TYPE, o.car_length)
         t.vehicletype.setMinGap(_CAR_TYPE, o.traffic_min_gap)
         t.vehicletype.setTau(_CAR_TYPE, o.traffic_tau)

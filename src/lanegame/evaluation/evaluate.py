@@ -463,6 +463,7 @@ def run(args: argparse.Namespace) -> int:
     load_basis(args.basis)
     for road in roads:  # calibrated traffic must fit every road before anything is written
         _calibrated_road(road, cfg.calibrated)
+        road_traffic(cfg, road)  # and the traffic mode every road's simulator
     render = getattr(args, "render", None)
     if render and cfg.backend != "highway":
         raise UserError(f"--render: {render}: frames are drawn by the highway backend only "
