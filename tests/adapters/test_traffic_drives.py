@@ -110,7 +110,7 @@ def test_sumo_krauss_dawdles_with_a_speed_spread():
     assert np.std(list(top.values())) > 0.5  # each car its own desired speed
     # sigma 0.5: drivers dawdle below their desired speed now and then
     dawdle = [s < m - 0.5 for step in seen for (_, s, m) in step.values()]
-    assert 0.05 < np.mean(dawdle) and _lane_changes(seen) == 0
+    assert np.mean(dawdle) > 0.05 and _lane_changes(seen) == 0
 
 
 @pytest.mark.sumo

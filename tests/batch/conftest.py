@@ -10,9 +10,9 @@ import pytest
 # imported by plain name so that spawned workers (which inherit sys.path) find the kinds
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import batch_test_kinds  # noqa: E402
+import batch_test_kinds
 
-from lanegame.batch import register_task_kind, unregister_task_kind  # noqa: E402
+from lanegame.batch import register_task_kind, unregister_task_kind
 
 
 @pytest.fixture(autouse=True)

@@ -29,6 +29,10 @@ def run(capsys, *argv):
 def test_example_scenario_end_to_end(capsys, tmp_path, basis_dir):
     out = run(capsys, "roads", CFG)
     assert "five_lane" in out and "20 x 5" in out  # 600 m of 30 m rows, not 4 edge rows
+    # the road the grid sees: which rows each edge became, and the terrain
+    assert ("approach 90 m -> rows 1-3, bend 120 m -> rows 4-7, works 180 m -> rows 8-13, "
+            "exit 210 m -> rows 14-20") in out
+    assert "    8 ##..." in out and "   20 #...#" in out
 
     cal = tmp_path / "cal"
     out = run(capsys, "calibrate", CFG, "--steps", "300", "--seed", "1", "--out", cal)

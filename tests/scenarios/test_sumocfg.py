@@ -93,3 +93,12 @@ def test_bad_scenarios_are_one_line_errors(tmp_path, old, new, message):
     assert "\n" not in str(e.value)
     with pytest.raises(UserError):
         load_road(str(tmp_path / "missing.sumocfg"))
+
+
+def test_describe_network_road():
+    from lanegame.scenarios.sumocfg import describe_network_road
+
+    lines = describe_network_road(load_road(str(CFG)))
+    assert "works 180 m -> rows 8-13" in lines[0] and "routes/flows" in lines[0]
+    assert lines[1:4] == ["    1 #...#", "    2 #...#", "    3 #...#"] and len(lines) == 21
+    assert describe_network_road(load_road("R1")) == []

@@ -70,6 +70,11 @@ def run(args: argparse.Namespace) -> int:
     table = roads_table(roads)
     print(table.to_string(index=False, float_format=lambda x: f"{x:.2f}", na_rep="-"))
     print("lane k: fraction of the lane's cells that are paved (terrain > 0)")
+    from ..scenarios.sumocfg import describe_network_road  # SUMO networks: the rows seen
+
+    for road in roads:
+        for line in describe_network_road(road):
+            print(line)
     if args.png:
         from .figures import save_terrain_png  # matplotlib only when drawing
 

@@ -5,8 +5,9 @@ rows by ``L`` lanes, read top to bottom in driving order, cut into regions of ``
 ``N`` is a multiple of ``D``. The built-in roads (docs/model.md section 7) live in
 ``scenarios/roads/*.toml``: the basis roads ``R1``..``R8`` and the evaluation roads
 ``road1``..``road11``. A *suite* names the basis roads and the evaluation roads of one
-experiment (``scenarios/suites/*.toml``: ``basis``, ``compare``, ``robustness``, ``thesis``); its optional
-``[batch]`` table declares a batch for ``lanegame batch`` (format: :mod:`lanegame.batch`).
+experiment (``scenarios/suites/*.toml``: ``basis``, ``compare``, ``robustness``,
+``thesis``); its optional ``[batch]`` table declares a batch for ``lanegame batch``
+(format: :mod:`lanegame.batch`).
 
 Road file format (TOML)::
 

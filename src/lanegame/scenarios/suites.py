@@ -208,7 +208,8 @@ def suite_from_toml_text(text: str, source: str, base: Path | None = None) -> Su
 
 
 def load_suite(name_or_path: str) -> Suite:
-    """A built-in suite by name (``basis``, ``compare``, ``robustness``, ``thesis``), or a suite file by path."""
+    """A built-in suite by name (``basis``, ``compare``, ``robustness``, ``thesis``), or a
+    suite file by path."""
     name_or_path = str(name_or_path)
     if name_or_path in builtin_suite_names():
         path = SUITES_DIR / f"{name_or_path}.toml"

@@ -20,6 +20,7 @@ uniform until ``lanegame calibrate --backend sumo my.sumocfg`` measures the scen
 
 from __future__ import annotations
 
+import math
 import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -29,7 +30,8 @@ from ..errors import UserError
 from ..road import Road
 from .net import ROW_LENGTH, chain_edges, discretise_net
 
-__all__ = ["SumoScenario", "is_scenario", "load_scenario", "scenario_road"]
+__all__ = ["SumoScenario", "describe_network_road", "is_scenario", "load_scenario",
+           "scenario_road"]
 
 
 def is_scenario(path: str | os.PathLike) -> bool:
@@ -120,3 +122,33 @@ def load_scenario(path: str | os.PathLike, row_length: float = ROW_LENGTH) -> Su
 def scenario_road(path: str | os.PathLike) -> Road:
     """The road the grid sees of a SUMO scenario (:func:`load_scenario`)."""
     return load_scenario(path).road
+
+
+def describe_network_road(road: Road, row_length: float = ROW_LENGTH) -> list[str]:
+    """Lines showing how a road read from a SUMO network or scenario became grid rows: each
+    edge with its length and the rows whose midpoints fall on it, then the terrain grid
+    (``.`` paved, ``#`` unpaved, grid lane 1 leftmost). ``[]`` for other roads."""
+    src = str(road.source)
+    if src.endswith(".sumocfg"):
+        sc = load_scenario(src, row_length)
+        net, demand = sc.net, f"traffic: the scenario's routes/flows ({len(sc.routes)} file(s))"
+    elif src.endswith(".net.xml"):
+        net, demand = src, "traffic: the grid's arrivals (a network has no demand)"
+    else:
+        return []
+    chain = chain_edges(net)
+    if any(length is None for _, _, length in chain):
+        return [f"{road.name}: one row per edge ({len(chain)} edges)"]
+    parts, x = [], 0.0
+    for eid, _, length in chain:
+        assert length is not None
+        first = math.ceil(x / row_length - 0.5)  # rows whose midpoint lies in [x, x + length)
+        x += length
+        last = min(math.ceil(x / row_length - 0.5), road.rows) - 1
+        rows = f"rows {first + 1}-{last + 1}" if last >= first else "no row"
+        parts.append(f"{eid} {length:g} m -> {rows}")
+    lines = [f"{road.name}: {', '.join(parts)}; {row_length:g} m per row, {road.rows} rows x "
+             f"{road.lanes} lanes, {road.n_regions} regions of {road.region_length}; {demand}"]
+    lines += [f"  {i + 1:>3} " + "".join("." if v > 0 else "#" for v in row)
+              for i, row in enumerate(road.terrain)]
+    return lines
