@@ -138,6 +138,21 @@ class _ConstantCar(_Vehicle):  # type: ignore[valid-type,misc]
         pass
 
 
+class _TrafficIDM(_IDMVehicle):  # type: ignore[valid-type,misc]
+    """highway-env's IDM car (MOBIL lane changes when enabled) on the straight road: its lane is
+    read from its lateral position (lane k is centred at ``y = k * lane width``, the lane
+    boundaries half-way between) instead of highway-env's search over every lane of the
+    network, which is a fifth of an IDM drive's time; the car's dynamics are unchanged."""
+
+    def on_state_update(self) -> None:
+        lanes = self.road.network.graph["0"]["1"]
+        k = min(max(int(round(float(self.position[1]) / lanes[0].width_at(0))), 0),
+                len(lanes) - 1)
+        if self.lane_index[2] != k or self.lane is None:
+            self.lane_index = ("0", "1", k)
+            self.lane = lanes[k]
+
+
 class LaneGridObservation(_ObservationType):  # type: ignore[valid-type,misc]
     """The cheap observation: ``[lane, row, c_1..c_L]`` (int64), the grid's state
     (docs/model.md section 1) with ``row`` the terrain row along the road (0..N-1) and ``c`` the
@@ -317,7 +332,7 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
         if self.lg_options.traffic == "constant":
             car = _ConstantCar(self.road, pos, 0.0, speed)
         else:
-            car = _IDMVehicle(self.road, pos, 0.0, speed, target_speed=speed,
+            car = _TrafficIDM(self.road, pos, 0.0, speed, target_speed=speed,
                               enable_lane_change=self.lg_options.mobil)
         car.check_collisions = False  # highway-fast: only the ego checks collisions
         vehicles.append(car)
