@@ -35,7 +35,7 @@ def test_benchmarks_are_discovered():
     # convention would otherwise pass silently with nothing run)
     names = {s.stem for s in SCRIPTS}
     assert {"bench_simulator", "bench_model", "bench_learning", "bench_reproduce",
-            "bench_batch", "bench_highway", "bench_sumo"} <= names
+            "bench_batch", "bench_highway", "bench_sumo", "bench_traffic"} <= names
 
 
 @pytest.mark.parametrize("script", list(_params()))
