@@ -160,3 +160,55 @@ def test_runner_test_kinds_are_not_shipped():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
     assert out == ["basis", "calibrate", "compose", "evaluate", "baseline", "grid-expert"]
+
+
+SWEEP = """
+[batch]
+kind = "evaluate"
+backends = ["grid", "highway", "sumo", "grid-calibrated"]
+calibrate = ["highway", "sumo"]
+learners = ["mwal"]
+[batch.settings]
+traffic = ["thesis", "mobil", "krauss:sigma=0.3"]
+"""
+
+
+def test_a_traffic_sweep_runs_each_mode_on_its_own_simulators(tmp_path):
+    from collections import Counter
+
+    tasks = plan_tasks(load_suite(str(write_suite(tmp_path, SWEEP, roads='["R1"]'))))
+    cells = Counter((s.backend, s.calibrated_on, s.setting("traffic"))
+                    for s in tasks if s.kind == "evaluate")
+    assert cells == Counter({
+        ("grid", "", "thesis"): 1, ("highway", "", "thesis"): 1, ("sumo", "", "thesis"): 1,
+        ("grid-calibrated", "highway", "thesis"): 1, ("grid-calibrated", "sumo", "thesis"): 1,
+        ("highway", "", "mobil"): 1, ("grid-calibrated", "highway", "mobil"): 1,
+        ("sumo", "", "krauss:sigma=0.3"): 1, ("grid-calibrated", "sumo", "krauss:sigma=0.3"): 1})
+    # every simulator mode is calibrated on its own arrivals; basis and composition are shared
+    cal = Counter((s.backend, s.setting("traffic")) for s in tasks if s.kind == "calibrate")
+    assert cal == Counter({("highway", "thesis"): 1, ("sumo", "thesis"): 1,
+                           ("highway", "mobil"): 1, ("sumo", "krauss:sigma=0.3"): 1})
+    assert sum(s.kind == "compose" for s in tasks) == 1
+    assert sum(s.kind == "basis" for s in tasks) == 2
+
+
+@pytest.mark.parametrize("value, message", [
+    ("'carla'", r"batch\.settings\.traffic: unknown traffic mode 'carla'"),
+    ("['thesis', 'idm:sigma=0.5']", r"batch\.settings\.traffic: entry 2: idm: sigma is SUMO"),
+])
+def test_bad_traffic_settings_name_the_suite(tmp_path, value, message):
+    batch = SWEEP.replace("traffic = [\"thesis\", \"mobil\", \"krauss:sigma=0.3\"]",
+                          f"traffic = {value}")
+    path = write_suite(tmp_path, batch)
+    with pytest.raises(UserError, match=rf"^{path}: {message}"):
+        plan_tasks(load_suite(str(path)))
+
+
+def test_robustness_suite_plan():
+    from collections import Counter
+
+    tasks = plan_tasks(load_suite("robustness"), quick=True)
+    kinds = Counter(s.kind for s in tasks)
+    # 11 roads x (grid + 3 highway + 3 SUMO modes + 6 calibrated grids); one calibration per
+    # simulator mode
+    assert kinds == Counter({"evaluate": 143, "compose": 11, "basis": 8, "calibrate": 6})

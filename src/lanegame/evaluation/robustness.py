@@ -12,8 +12,8 @@ recomputed. Two questions, one table and one figure each (docs/model.md sections
    oracle, where the run has it) is neither composite nor primitive; its mean gap to the
    composite is shown beside. Every other policy is a primitive.
 2. **Does the calibrated grid still predict the simulator?** For every simulator mode, the
-   grid driven with traffic calibrated on that mode's arrivals (``grid-calibrated`` rows,
-   ``calibrated_on`` the simulator, the same ``traffic``) against the simulator's rows, over
+   grid driven with traffic calibrated on that mode's arrivals (``grid-calibrated`` rows of a
+   batch, ``calibrated_on`` the simulator, the same ``traffic``) against the simulator's rows, over
    the (road, policy) pairs both have: Spearman's rank correlation of the reward per step
    (``scipy.stats.spearmanr``) and the share of pairs whose off-paved *and* collision rates
    both lie within the combined 95% interval ``|grid - sim| <= sqrt(h_grid^2 + h_sim^2)``.
@@ -139,7 +139,8 @@ def agreement_table(table: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for mode, g in t.groupby("traffic", sort=False):
         for sim in sorted(set(g.loc[~g["label"].str.contains("@"), "label"])):
-            cal = g[g["label"] == f"grid@{sim}"]
+            # the calibrated grid: ``grid`` run with --calibrated, or a batch's grid-calibrated
+            cal = g[g["label"].isin([f"grid@{sim}", f"grid-calibrated@{sim}"])]
             drv = g[g["label"] == sim]
             if cal.empty or drv.empty:
                 continue
