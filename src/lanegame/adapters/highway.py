@@ -148,7 +148,8 @@ class _TrafficIDM(_IDMVehicle):  # type: ignore[valid-type,misc]
         lanes = self.road.network.graph["0"]["1"]
         k = min(max(int(round(float(self.position[1]) / lanes[0].width_at(0))), 0),
                 len(lanes) - 1)
-        if self.lane_index[2] != k or self.lane is None:
+        index: tuple = getattr(self, "lane_index")  # noqa: B009 - set by highway-env (untyped)
+        if index[2] != k:
             self.lane_index = ("0", "1", k)
             self.lane = lanes[k]
 
