@@ -28,6 +28,8 @@ def stay(lanes: int = 5) -> Policy:
 # --------------------------------------------------------------------------- highway-env
 def _highway_cars(mode: str, steps: int = 500):
     """Per step, {car: (lane, speed)} of a stay-policy drive's traffic in highway-env."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
     from lanegame.adapters.highway import HighwaySession, make_env
 
     env = make_env(busy_road(), parse_traffic(mode).options("highway"))
@@ -37,7 +39,8 @@ def _highway_cars(mode: str, steps: int = 500):
     for _ in range(steps):
         s.act(1)
         # keyed by the car itself: holding it keeps its id from being reused
-        seen.append({v: (env._lane_of(v), float(v.speed), type(v).__name__)
+        seen.append({v: (env._lane_of(v), float(v.speed),
+                         "IDMVehicle" if isinstance(v, IDMVehicle) else type(v).__name__)
                      for v in env.road.vehicles if v is not env.vehicle})
     env.close()
     return seen
