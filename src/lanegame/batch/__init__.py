@@ -19,8 +19,15 @@ Every setting must be one the kind reads (``steps``, ``replicates``; for ``evalu
 basis settings ``basis_iterations``, ``demos``, ``demo_steps``, ``solver``, ``demos_from``, the
 composition settings ``iterations``, ``values``, ``nature``, ``compose_solver``,
 ``refresh_every``, and the calibration settings ``calibration_steps``,
-``calibration_episodes``, which ``baseline`` reads too), so a typo is refused before anything
-runs.
+``calibration_episodes`` and ``traffic``, which ``baseline`` reads too), so a typo is refused
+before anything runs.
+
+``traffic`` is the simulators' traffic mode (``MODE[:sigma=S,spread=F]``:
+``thesis``, ``idm``, ``mobil``, ``krauss``, ``krauss-lc``; :mod:`lanegame.adapters.traffic`).
+A list sweeps the modes: each mode runs on the backends it belongs to only (``idm`` on
+highway-env, ``krauss`` on SUMO, ``thesis`` everywhere), and ``grid-calibrated`` is calibrated
+on each simulator mode's own arrivals; the rows' ``traffic`` column names the mode (suite
+``robustness``; ``lanegame report`` then adds its robustness sections).
 
 The batch is the product roads x backends x learners x seeds x settings: one *task* per cell
 (:class:`TaskSpec`, a frozen, picklable dataclass), run by the module-level
