@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..adapters.traffic import parse_traffic
+from ..adapters.traffic import DEFAULT_TRAFFIC, parse_traffic
 from ..errors import UserError
 from ..grid.model import RoadModel
 from ..grid.simulator import expert_policy, simulate_road
@@ -220,9 +220,10 @@ def demonstrations(road: Road, expert: Policy, cfg: BasisConfig, rng: np.random.
         raise UserError(f"--demos-from: {cfg.demos_from}: the {cfg.demos_from} adapter is not "
                         f"available ({exc})") from None
     seed = int(rng.integers(2**31))
-    options = parse_traffic(cfg.demo_traffic).options(cfg.demos_from)
-    feats = np.asarray(demo_features(road, expert, cfg.demos, cfg.demo_steps, seed, options,
-                                     gamma=cfg.gamma), dtype=np.float64)
+    traffic = parse_traffic(cfg.demo_traffic)  # the adapters' defaults are the thesis's
+    extra = {} if traffic == DEFAULT_TRAFFIC else {"options": traffic.options(cfg.demos_from)}
+    feats = np.asarray(demo_features(road, expert, cfg.demos, cfg.demo_steps, seed,
+                                     gamma=cfg.gamma, **extra), dtype=np.float64)
     if feats.shape != (cfg.demos, road.lanes + 1):
         raise UserError(f"--demos-from: {cfg.demos_from}: adapter returned features of shape "
                         f"{feats.shape}, expected {(cfg.demos, road.lanes + 1)}")
