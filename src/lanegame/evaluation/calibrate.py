@@ -245,7 +245,8 @@ def register(subparsers) -> None:
                    help="built-in road or suite name, .toml, .net.xml or .sumocfg file "
                         "(arrivals are pooled)")
     p.add_argument("--backend", choices=BACKENDS,
-                   help="the simulator observed (default sumo with --scenario, else required)")
+                   help="the simulator observed (required, except that a .sumocfg scenario "
+                        "alone implies sumo)")
     add_traffic_options(p)
     p.add_argument("--steps", type=int, default=2000, help="steps observed per episode")
     p.add_argument("--episodes", type=int, default=1, help="episodes per road")

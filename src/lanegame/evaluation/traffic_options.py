@@ -30,8 +30,8 @@ def add_traffic_options(p, scenario: bool = True) -> None:
     if scenario:
         p.add_argument("--scenario", metavar="FILE.sumocfg",
                        help="a SUMO scenario (network + routes/flows) driven as it is with "
-                            "--backend sumo; its road is evaluated (alone unless --roads "
-                            "names more)")
+                            "--backend sumo; its road is added to the roads (it is the only "
+                            "road unless more are named)")
 
 
 def traffic_from_args(args, backend: str, option: str = "--traffic") -> str:
