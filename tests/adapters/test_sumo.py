@@ -146,11 +146,10 @@ def test_bad_net_files(tmp_path, road6_net):
     bad = _edit(road6_net, tmp_path, 'from="n1"', 'from="n0"')
     with pytest.raises(UserError, match="one chain"):
         S.discretise_net(bad)
-    # without the region_length parameter the caller must give it
+    # without the region_length parameter: the thesis's D = 5, or the caller's
     text = road6_net.read_text().replace('<param key="region_length" value="5"/>', "")
     (tmp_path / "nod.net.xml").write_text(text)
-    with pytest.raises(UserError, match="region_length"):
-        S.discretise_net(tmp_path / "nod.net.xml")
+    assert S.discretise_net(tmp_path / "nod.net.xml").region_length == 5
     assert S.discretise_net(tmp_path / "nod.net.xml", region_length=3).region_length == 3
 
 
