@@ -92,3 +92,11 @@ def test_no_sections_without_a_traffic_sweep():
     assert robustness_sections(thesis.drop(columns="traffic")) == []
     assert np.isnan(advantage_table(t.assign(policy="R1")).mean_margin.sum()) or \
         advantage_table(t.assign(policy="R1")).empty
+
+
+def test_thesis_misses_are_called_sampling_noise():
+    t = table()
+    miss = (t.traffic == "thesis") & (t.backend == "grid-calibrated") & (t.road == "road1")
+    t.loc[miss, "off_paved_rate"] = 0.5  # 4 of 12 pairs now outside the interval
+    words = "\n".join(robustness_sections(t)[1].text)
+    assert "thesis on highway: 67% of 12" in words and "sampling noise" in words

@@ -246,20 +246,27 @@ def _agreement_words(agr: pd.DataFrame) -> list[str]:
                 f"{'still predicts' if ok else 'stops predicting'} the simulator.")
         if not ok:
             try:
-                lanes = parse_traffic(r.traffic).lane_changes
+                mode = parse_traffic(r.traffic)
             except UserError:  # a label the parser does not know (e.g. "scenario")
-                lanes = False
+                mode = None
+            lanes = mode is not None and mode.lane_changes
             ratio = (r.sim_collisions / r.grid_collisions if r.grid_collisions > 0
                      else math.inf)
-            if lanes:
+            if mode is not None and mode.mode == "thesis" and not mode.spread:
+                line += (f" Grid and simulator share this traffic model (collision rate "
+                         f"{ratio:.1f}x the grid's): the misses are the sampling noise of "
+                         f"short or few drives; more steps and replicates narrow them.")
+            elif lanes:
                 line += (f" Traffic here changes lanes: a car can enter the ego's lane from "
                          f"the side, inside the window, which the grid (every car arrives at "
                          f"the window's far row and keeps its lane) has no state for; the "
                          f"simulator's collision rate is {ratio:.1f}x the calibrated grid's.")
             else:
-                line += (f" Car following and speed differences make cars bunch and "
-                         f"slow; the calibrated arrival rate matches, but not how long a car "
-                         f"stays in the window (collision rate {ratio:.1f}x the grid's).")
+                line += (f" Cars with their own speeds (the speed spread) do not approach "
+                         f"one cell per step, and car following makes them bunch behind "
+                         f"slower ones: the calibrated arrivals match, but a car's row no "
+                         f"longer tells when it will be level with the ego (collision rate "
+                         f"{ratio:.1f}x the grid's).")
         lines.append(line)
     return lines
 
