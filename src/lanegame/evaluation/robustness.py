@@ -254,8 +254,9 @@ def _agreement_words(agr: pd.DataFrame) -> list[str]:
                      else math.inf)
             if mode is not None and mode.mode == "thesis" and not mode.spread:
                 line += (f" Grid and simulator share this traffic model (collision rate "
-                         f"{ratio:.1f}x the grid's): the misses are the sampling noise of "
-                         f"short or few drives; more steps and replicates narrow them.")
+                         f"{ratio:.1f}x the grid's): the misses are sampling noise; with few "
+                         f"drives the normal 95% half-widths under-cover (more replicates "
+                         f"lift the share).")
             elif lanes:
                 line += (f" Traffic here changes lanes: a car can enter the ego's lane from "
                          f"the side, inside the window, which the grid (every car arrives at "
