@@ -17,9 +17,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from lanegame.batch import METRIC_COLUMNS, BatchConfig, run_batch
 from lanegame.cli import main
 from lanegame.errors import UserError
-from lanegame.batch import METRIC_COLUMNS, BatchConfig, run_batch
 from lanegame.evaluation.report import (
     _labels,
     agreement,

@@ -49,6 +49,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ..grid.simulator import window_configs
 from ..grid.space import (
     COLLISION_VALUE,
     N_ACTIONS,
@@ -57,7 +58,6 @@ from ..grid.space import (
     feature_names,
     next_lane_map,
 )
-from ..grid.simulator import window_configs
 from ..scenarios import Road, load_road
 
 __all__ = ["GridRoadEnv", "RoadDynamics", "draw_frame", "resolve_weights", "state_index"]

@@ -51,7 +51,6 @@ from ..grid.size import check_size, configurations
 from ..grid.space import Policy
 from ..learning.composition import (
     NATURES,
-    STEP_SIZES as COMPOSITION_STEPS,
     SOLVERS,
     VALUES,
     CompositionConfig,
@@ -62,6 +61,7 @@ from ..learning.composition import (
     long_run_blocks,
     nature_processes,
 )
+from ..learning.composition import STEP_SIZES as COMPOSITION_STEPS
 from ..options import add_memory_option, add_out_options, seed
 from ..runio import atomic_write_bytes, atomic_write_text, run_directory, write_manifest
 from ..scenarios import Road, load_road

@@ -79,6 +79,11 @@ def run(args: argparse.Namespace) -> int:
     print(table.to_string(index=False, float_format=fixed(2), na_rep="-"))
     print("lane k: fraction of the lane's cells that are paved (terrain > 0); states, memory: "
           "the exact model's states and estimated peak memory")
+    from ..scenarios.sumocfg import describe_network_road  # SUMO networks: the rows seen
+
+    for road in roads:
+        for line in describe_network_road(road):
+            print(line)
     if args.png is not None:
         from .figures import save_terrain_png  # matplotlib only when drawing
 
