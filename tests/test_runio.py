@@ -262,8 +262,9 @@ def test_help_is_plain_text_with_choices_and_defaults(command, capsys):
 def test_basis_help_shows_choices_and_defaults(capsys):
     cli.main(["basis", "--help"])
     flat = " ".join(capsys.readouterr().out.split())
-    for part in ("{exact,mc}", "{thesis,tuned}", "{grid,highway,sumo}", "(default: exact)",
-                 "(default: thesis)", "(default: grid)", "processes, one road each (default 1)"):
+    for part in ("{exact,mc}", "{tuned,thesis,optimistic}", "{grid,highway,sumo}",
+                 "(default: exact)", "(default: tuned)", "(default: grid)",
+                 "processes, one road each (default 1)"):
         assert part in flat, part
 
 

@@ -132,9 +132,10 @@ def register(subparsers) -> None:
     p.add_argument("--iterations", type=int, default=100, metavar="T",
                    help="MWAL/projection iterations (default 100)")
     p.add_argument("--step-size", default="tuned", choices=STEP_SIZES,
-                   help="MWAL step: tuned (default; Hedge's sqrt(8 ln k/T) over the observed "
-                        "gain spread), thesis (beta = 1/(1+sqrt(2 ln k/T)); the thesis's "
-                        "settings are --step-size thesis --iterations 100) or optimistic")
+                   help="MWAL step: tuned (Hedge's sqrt(8 ln k/T) over the observed gain "
+                        "spread), thesis (beta = 1/(1+sqrt(2 ln k/T)); the thesis's settings "
+                        "are --step-size thesis --iterations 100) or optimistic (optimistic "
+                        "Hedge)")
     p.add_argument("--demos", type=int, default=500, metavar="N",
                    help="expert demonstrations (default 500)")
     p.add_argument("--demo-steps", type=int, default=2500, metavar="STEPS",
