@@ -1,4 +1,4 @@
-"""Phase 2 composition (thesis Algorithm 3; MODEL.md section 4) on tiny roads with hand-made
+"""Phase 2 composition (thesis Algorithm 3; docs/model.md section 4) on tiny roads with hand-made
 primitives, the matrix games (MW against the HiGHS LP), and the exact value machinery."""
 
 from __future__ import annotations

@@ -79,7 +79,8 @@ def test_mc_control_finds_obvious_optimum(obvious, seed):
 
 
 def test_mc_responder_resets_q_per_reward():
-    # erratum 3: Q and the return counts start afresh for each MWAL iteration's reward
+    # docs/model.md section 6, item 3: Q and the return counts start afresh for each MWAL
+    # iteration's reward
     feats = np.zeros((4, 1, 2))
     feats[:, 0, 0] = [1.0, 0.0, 3.0, 5.0]
     feats[:, 0, 1] = [0.0, 5.0, 0.0, 0.0]

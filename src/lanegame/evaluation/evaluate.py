@@ -482,7 +482,8 @@ def write_outputs(metrics: pd.DataFrame, out: Path, gaps: pd.DataFrame | None = 
     md = ["# Thesis Tables C.1 and C.2 beside lanegame", "",
           ("Table C.1: off-paved steps per step (lower is better); `<road>` ours, "
            "`<road> thesis` the thesis's Appendix C."), "", md_table(tabs["c1"], index=True), "",
-          "Table C.2: collisions per step (lower is better).", "", md_table(tabs["c2"], index=True), ""]
+          "Table C.2: collisions per step (lower is better).", "",
+          md_table(tabs["c2"], index=True), ""]
     atomic_write_text(out / "tables.md", "\n".join(md))
     atomic_write_bytes(out / "figure_4_24.png", performance_figure(
         metrics, "off_paved_rate", "Performance: off-paved rate (thesis Figure 4.24)",

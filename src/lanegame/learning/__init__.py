@@ -1,4 +1,4 @@
-"""Phase 1 learners (MODEL.md section 3): Hedge, exact best responses, MWAL (thesis
+"""Phase 1 learners (docs/model.md section 3): Hedge, exact best responses, MWAL (thesis
 Algorithm 2), LPAL, projection, behaviour cloning, the random baseline, and Monte Carlo control
 (thesis Algorithm 1). Learners see the model contract and a sampler, never a simulator."""
 

@@ -1,4 +1,4 @@
-"""Phase 1 apprenticeship learners (MODEL.md section 3): MWAL (thesis Algorithm 2; Syed &
+"""Phase 1 apprenticeship learners (docs/model.md section 3): MWAL (thesis Algorithm 2; Syed &
 Schapire 2008), LPAL (Syed, Bowling & Schapire 2008), projection (Abbeel & Ng 2004),
 behaviour cloning and the random baseline (thesis 4.3.2), and the conversion of a mixture of
 policies into one stationary policy through discounted state-action occupancy measures.
@@ -351,7 +351,7 @@ class LPALResult:
 
 def transition_matrices(model: RoadModel) -> list[sp.csr_matrix]:
     """``P_a[s, s']`` (S, S) CSR per action, state index ``(c L + l) N + n``: the factorised
-    model ``P_traffic (x) lane map (x) row shift`` (MODEL.md section 1)."""
+    model ``P_traffic (x) lane map (x) row shift`` (docs/model.md section 1)."""
     L, N = model.lanes, model.rows
     shift = sp.csr_matrix((np.ones(N), (np.arange(N), model.next_row)), shape=(N, N))
     out = []

@@ -1,4 +1,4 @@
-"""Phase 2: strategy composition (thesis Algorithm 3, Appendix B; MODEL.md section 4).
+"""Phase 2: strategy composition (thesis Algorithm 3, Appendix B; docs/model.md section 4).
 
 A road of ``R`` regions (``D`` rows each) and a basis of ``n`` stationary primitive policies.
 One weight vector ``w_r`` on the simplex over the basis per region, starting uniform; the
@@ -6,7 +6,8 @@ composite acts in region ``r`` with the per-state mixture ``sum_i w_r(i) pi_i(a|
 iteration values every region under the composite and under each primitive and applies Hedge
 (:func:`lanegame.learning.hedge.hedge_update`, the same update MWAL uses) with the thesis's
 (Appendix B) gain ``G_r(i) = ((V_r(composite) - V_r(pi_i)) + 2) / 4`` and
-``beta = 1 / (1 + sqrt(2 ln n / T))`` (erratum 4: the text's ``(dV + 1) / 2`` is not used).
+``beta = 1 / (1 + sqrt(2 ln n / T))`` (docs/model.md section 6, item 4: the text's
+``(dV + 1) / 2`` is not used).
 
 Region values, in the thesis's normalised unit
     ``V_r = (v_r + D) / (2 D)``,
@@ -20,9 +21,9 @@ summed features lie in [-2, 1], ``V_r`` lies in [-1/2, 1].
 
 Two ways to value "region r under policy i" (``values=``):
 
-- ``"thesis"``: policy ``i`` driven alone over the whole road (erratum 5: its value in region
-  ``r`` depends on where that policy itself left the agent). These never change, so they are
-  computed once; ``V(composite)`` cancels in Hedge (erratum 6).
+- ``"thesis"``: policy ``i`` driven alone over the whole road (docs/model.md section 6, item 5:
+  its value in region ``r`` depends on where that policy itself left the agent). These never change, so they are
+  computed once; ``V(composite)`` cancels in Hedge (docs/model.md section 6, item 6).
 - ``"counterfactual"``: the composite with region ``r`` switched to policy ``i``. The exact
   solver computes the composite's values ``V`` (C, L, N) at each refresh (every
   ``refresh_every`` iterations, default 10; Hedge plays on the latest values in between):
@@ -36,8 +37,8 @@ Two ways to value "region r under policy i" (``values=``):
   (discounted by ``gamma^N`` per lap); :func:`counterfactual_values_full` is the exact
   alternative used in the tests.
 
-The game against nature (thesis 3.4; made real here, erratum 6): nature chooses among traffic
-processes (:func:`nature_processes`: spawn probability 0.3/0.5/0.7 x a lane distribution).
+The game against nature (thesis 3.4; made real here, docs/model.md section 6, item 6): nature
+chooses among traffic processes (:func:`nature_processes`: spawn probability 0.3/0.5/0.7 x a lane distribution).
 ``nature="random"`` is the thesis's one fixed process (the road's own traffic). With
 ``nature="adversarial"`` each region is a matrix game ``M_r[i, j]`` (value of primitive ``i``
 in region ``r`` under process ``j``); both players run Hedge (nature minimises), and the
@@ -542,7 +543,7 @@ def compose(road, basis: list[Policy], config: CompositionConfig = CompositionCo
             for j, m in enumerate(models):
                 rew = _mix_rewards(basis_rew[j], w, D)
                 # thesis values: V(composite) only feeds the game-value curve and nature's
-                # update; it cancels in the agent's update (erratum 6)
+                # update; it cancels in the agent's update (docs/model.md section 6, item 6)
                 V, occ = engines[j].update(pi, rows, rew,
                                            values=cfg.values == "counterfactual")
                 e = _entries(m, occ)

@@ -1,6 +1,6 @@
 """Monte Carlo best responses: thesis Algorithm 1 (epsilon-soft on-policy first-visit Monte
 Carlo control, Sutton & Barto 1998, 5.4) done as the text says, not as Appendix A's ``MC_RL``
-does it (MODEL.md errata 1-3):
+does it (docs/model.md section 6, items 1-3):
 
 1. ``Q(s, a)`` averages the *return* following the first occurrence of ``(s, a)`` in an
    episode, ``G_t = sum_{u >= t} gamma^(u-t) r_u``, not the next immediate reward;
@@ -89,7 +89,8 @@ def mc_control(sampler: Sampler, weights: np.ndarray, shape: tuple[int, int, int
                gamma: float, config: MCConfig, rng: np.random.Generator
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Epsilon-soft on-policy first-visit Monte Carlo control (thesis Algorithm 1) for the
-    reward ``r = weights . phi``, from scratch (fresh Q and counts: erratum 3).
+    reward ``r = weights . phi``, from scratch (fresh Q and counts: docs/model.md section 6,
+    item 3).
 
     ``shape`` (C, L, R): the policy's states (R rows, the period). Starts from a uniformly
     random deterministic policy (made epsilon-soft); after every ``config.batch`` episodes,
@@ -97,7 +98,8 @@ def mc_control(sampler: Sampler, weights: np.ndarray, shape: tuple[int, int, int
     random). Algorithm 1's "Q arbitrary" is taken optimistic for untried pairs,
     ``sum_i |w_i| / (1 - gamma)`` (an upper bound on any return, features in [-1, 1]), so each
     action of a visited state is tried once before the greedy choice settles: with Q = 0 and
-    epsilon = 0.01 an untried action is almost never tried. Returns ``actions`` (C, L, R) int8, ``Q`` (C, L, R, 3), ``counts`` (C, L, R, 3).
+    epsilon = 0.01 an untried action is almost never tried. Returns ``actions`` (C, L, R)
+    int8, ``Q`` (C, L, R, 3), ``counts`` (C, L, R, 3).
     """
     C, L, R = shape
     n_sa = C * L * R * N_ACTIONS

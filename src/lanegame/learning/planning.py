@@ -1,4 +1,4 @@
-"""Exact best responses on the road model (MODEL.md section 1 "the exact model"; the
+"""Exact best responses on the road model (docs/model.md section 1.6; the
 ``exact`` solver of thesis Algorithm 2's line "compute the optimal policy for R = w . phi").
 
 Policy iteration: exact evaluation with :meth:`RoadModel.evaluate` (warm-started from the
