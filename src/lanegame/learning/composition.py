@@ -22,8 +22,9 @@ summed features lie in [-2, 1], ``V_r`` lies in [-1/2, 1].
 Two ways to value "region r under policy i" (``values=``):
 
 - ``"thesis"``: policy ``i`` driven alone over the whole road (docs/model.md section 6, item 5:
-  its value in region ``r`` depends on where that policy itself left the agent). These never change, so they are
-  computed once; ``V(composite)`` cancels in Hedge (docs/model.md section 6, item 6).
+  its value in region ``r`` depends on where that policy itself left the agent). These never
+  change, so they are computed once; ``V(composite)`` cancels in Hedge (docs/model.md
+  section 6, item 6).
 - ``"counterfactual"``: the composite with region ``r`` switched to policy ``i``. The exact
   solver computes the composite's values ``V`` (C, L, N) at each refresh (every
   ``refresh_every`` iterations, default 10; Hedge plays on the latest values in between):
@@ -38,7 +39,8 @@ Two ways to value "region r under policy i" (``values=``):
   alternative used in the tests.
 
 The game against nature (thesis 3.4; made real here, docs/model.md section 6, item 6): nature
-chooses among traffic processes (:func:`nature_processes`: spawn probability 0.3/0.5/0.7 x a lane distribution).
+chooses among traffic processes (:func:`nature_processes`: spawn probability 0.3/0.5/0.7 x a
+lane distribution).
 ``nature="random"`` is the thesis's one fixed process (the road's own traffic). With
 ``nature="adversarial"`` each region is a matrix game ``M_r[i, j]`` (value of primitive ``i``
 in region ``r`` under process ``j``); both players run Hedge (nature minimises), and the
