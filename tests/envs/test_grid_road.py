@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import lanegame  # noqa: F401  (registers the ids)
+import lanegame
 from lanegame.envs import GRID_ROAD_ID
 from lanegame.envs.grid_road import GridRoadEnv, state_index
 from lanegame.grid import (

@@ -74,7 +74,7 @@ def test_next_step_autoreset_as_sync_vector_env():
     for name, envs in (("native", native), ("sync", sync)):
         envs.reset(seed=0)
         results[name] = [envs.step(np.array([1, 1, 2, 0])) for _ in range(5)]
-    for (o_n, r_n, te_n, tr_n, i_n), (o_s, r_s, te_s, tr_s, i_s) in zip(
+    for (o_n, _r_n, te_n, tr_n, i_n), (o_s, _r_s, te_s, tr_s, i_s) in zip(
             results["native"], results["sync"], strict=True):
         np.testing.assert_array_equal(tr_n, tr_s)
         np.testing.assert_array_equal(te_n, te_s)

@@ -25,7 +25,7 @@ def r3():
 
 def _occupancy_measure(model, tables, weights):
     x = np.zeros(model.shape + (3,))
-    for w, t in zip(weights, tables):
+    for w, t in zip(weights, tables, strict=True):
         x += w * model.occupancy(t)[..., None] * t
     return x
 
@@ -35,7 +35,7 @@ def _check_fill(model, policy, tables, weights):
     unreached = x.sum(axis=-1) <= 0
     assert unreached.mean() == pytest.approx(policy.meta["filled_share"])
     assert unreached.any(), "nothing to fill: the test needs a road with unreached states"
-    mean = sum(w * t for w, t in zip(weights, tables)) / np.sum(weights)
+    mean = sum(w * t for w, t in zip(weights, tables, strict=True)) / np.sum(weights)
     filled = policy.table[unreached]
     np.testing.assert_allclose(filled, mean[unreached], atol=1e-12)
     # uniform only where the iterates split evenly over the three actions

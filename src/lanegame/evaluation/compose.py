@@ -363,7 +363,7 @@ def run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, out: Pat
             f"({cfg.values} values, {cfg.nature} nature, {cfg.solver})"))
     summary = {"road": road.name, "basis": names, "basis_hash": digest,
                "final_weights": {f"region {r + 1}": dict(zip(names, res.final_weights[r]
-                                                             .round(4).tolist()))
+                                                             .round(4).tolist(), strict=True))
                                  for r in range(R)},
                "games": games.to_dict("records"), "composition_seconds": res.seconds,
                "solver_stats": res.extra, "assignment_search": search}

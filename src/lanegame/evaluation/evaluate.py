@@ -243,14 +243,15 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
     traffic = road_traffic(cfg, road)
     m = RoadModel.from_road(driven)
     optimal = optimal_policy(m, name=f"optimal:{road.name}")
-    policies = [*comps.items(), (ORACLE, optimal), *zip(names, basis)]
+    policies = [*comps.items(), (ORACLE, optimal), *zip(names, basis, strict=True)]
     exact = {k: [math.nan] * len(policies) for k in ("off_paved", "collisions")}
     rewards: dict[str, float] = {}
     if backend.exact:
         lr = long_run_many(m, np.stack([m.table(p) for _, p in policies]
                                        + [m.table(random_policy(m))]))
         exact = {k: lr[k][:-1].tolist() for k in ("off_paved", "collisions")}
-        rewards = dict(zip([n for n, _ in policies] + ["random"], lr["reward"].tolist()))
+        rewards = dict(zip([n for n, _ in policies] + ["random"], lr["reward"].tolist(),
+                           strict=True))
     rows = []
     for k, (name, pol) in enumerate(policies):
         recs = backend.drive(driven, pol, cfg.steps, _seeds(cfg.seed, road.name, name,

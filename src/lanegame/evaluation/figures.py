@@ -108,7 +108,7 @@ def roads_figure(roads: list[Road], max_per_row: int = 11) -> Figure:
                  layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(n_rows, cols, squeeze=False)
-    for ax, road in zip(axes.ravel(), roads):
+    for ax, road in zip(axes.ravel(), roads, strict=False):
         draw_terrain(ax, road, legend=False, region_labels=False)
         ax.set_ylabel("")
         ax.set_xlabel("lane", fontsize=7)

@@ -92,7 +92,7 @@ def load_run(run_dir: Path) -> tuple[pd.DataFrame, list[dict], dict]:
                             f"lanegame batch or lanegame evaluate first)")
     except UserError:
         raise
-    except Exception as exc:  # noqa: BLE001 - any unreadable table is the user's file
+    except Exception as exc:
         raise UserError(f"{run_dir}: metrics: cannot read: {exc}") from None
     need = {"road", "policy", "backend"} | {c for m in METRICS for c in m[:2]}
     missing = sorted(need - set(table.columns))
@@ -159,7 +159,7 @@ def _labels(table: pd.DataFrame) -> pd.DataFrame:
         c for c in cols if c not in _VARIANT_CANDIDATES)
     if cols:
         t["variant"] = t[cols].astype(str).apply(
-            lambda r: ", ".join(f"{c}={v}" for c, v in zip(cols, r)), axis=1)
+            lambda r: ", ".join(f"{c}={v}" for c, v in zip(cols, r, strict=True)), axis=1)
     else:
         t["variant"] = ""
     return t
@@ -372,7 +372,7 @@ def agreement(pairs: pd.DataFrame) -> pd.DataFrame:
         if g.empty:
             continue
         d = g["y"] - g["x"]
-        half = [_half(a, b) for a, b in zip(g["x_ci95"], g["y_ci95"])]
+        half = [_half(a, b) for a, b in zip(g["x_ci95"], g["y_ci95"], strict=True)]
         r = rho = float("nan")
         if len(g) >= 3 and g["x"].nunique() > 1 and g["y"].nunique() > 1:
             r = float(pearsonr(g["x"], g["y"]).statistic)
@@ -430,7 +430,7 @@ def composite_lines(comp: pd.DataFrame, labels: list[str]) -> list[str]:
     if len(o):
         gap = o["oracle_reward"] - o["reward"]
         within = int(sum(g <= _half(a, b) for g, a, b in zip(gap, o["reward_ci95"],
-                                                             o["oracle_ci95"])))
+                                                             o["oracle_ci95"], strict=True)))
         lines.append(f"Oracle {ORACLE} (the exact best response on each road: a reference, "
                      f"not a learner or a primitive): {headline} is within the 95% CI of its "
                      f"reward per step in {within} of {len(o)} cells; mean gap "
@@ -582,7 +582,7 @@ def road_figure(g: pd.DataFrame, road: str) -> bytes:
     y = np.arange(P)
     offsets = (np.arange(len(labels)) - (len(labels) - 1) / 2) * (0.7 / max(1, len(labels)))
     markers = "osD^vP*X"
-    for ax, (metric, ci, name, low) in zip(axes, METRICS):
+    for ax, (metric, ci, name, low) in zip(axes, METRICS, strict=True):
         for k, label in enumerate(labels):
             m = g[g.label == label].groupby("policy")[[metric, ci]].mean().reindex(policies)
             ax.errorbar(m[metric], y + offsets[k], xerr=m[ci].fillna(0), fmt=markers[k % 8],
@@ -594,7 +594,7 @@ def road_figure(g: pd.DataFrame, road: str) -> bytes:
         ax.grid(axis="x", alpha=0.3)
         ax.tick_params(labelsize=8)
     axes[0].set_yticks(y, [_display(p) for p in policies])
-    for tick, p in zip(axes[0].get_yticklabels(), policies):
+    for tick, p in zip(axes[0].get_yticklabels(), policies, strict=False):
         if role(p) == "composite":
             tick.set_fontweight("bold")
     axes[0].set_ylim(P - 0.5, -0.5)
@@ -615,7 +615,7 @@ def scatter_figure(pairs: pd.DataFrame, metric: str, stats: pd.DataFrame) -> byt
 
     name = next(n for m, _c, n, _l in METRICS if m == metric)
     p = pairs[pairs.metric == metric]
-    labels = [b for b in _backend_order(p["backend"])]
+    labels = list(_backend_order(p["backend"]))
     ncols = min(2, len(labels))
     nrows = -(-len(labels) // ncols)
     fig = Figure(figsize=(3.3 * ncols + 0.3, 3.2 * nrows + 0.5), layout="constrained")
@@ -626,7 +626,7 @@ def scatter_figure(pairs: pd.DataFrame, metric: str, stats: pd.DataFrame) -> byt
     pad = 0.05 * max(hi - lo, 1e-3)
     lim = (lo - pad, hi + pad)
     seen = set()
-    for ax, label in zip(axes.ravel(), labels):
+    for ax, label in zip(axes.ravel(), labels, strict=False):
         q = p[p.backend == label]
         ax.plot(lim, lim, color="grey", linewidth=0.8, linestyle="--", zorder=0)
         for r, (marker, colour, text) in _ROLE_STYLE.items():
@@ -657,7 +657,7 @@ def scatter_figure(pairs: pd.DataFrame, metric: str, stats: pd.DataFrame) -> byt
         ax.set_axis_off()
     handles, texts = [], []
     for ax in axes.ravel():
-        for h, t_ in zip(*ax.get_legend_handles_labels()):
+        for h, t_ in zip(*ax.get_legend_handles_labels(), strict=True):
             if t_ not in texts:
                 handles.append(h)
                 texts.append(t_)
@@ -676,7 +676,7 @@ def thesis_figure(pairs: dict[str, pd.DataFrame]) -> bytes:
     fig = Figure(figsize=(7.0, 3.4), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, len(pairs), squeeze=False)[0]
-    for ax, (metric, p) in zip(axes, pairs.items()):
+    for ax, (metric, p) in zip(axes, pairs.items(), strict=True):
         comp = p.policy == COMPOSITE
         ax.scatter(p.loc[~comp, "thesis"], p.loc[~comp, "ours"], s=12, label="primitives")
         ax.scatter(p.loc[comp, "thesis"], p.loc[comp, "ours"], s=24, marker="D",
@@ -805,15 +805,17 @@ def overview_section(comp: pd.DataFrame, t: pd.DataFrame) -> Section:
         return Section("Composites against the primitives",
                        ["No policy named composite* in this run."], [], [])
     ov = comp.copy()
-    ov["reward ± CI"] = [_pm(v, h) for v, h in zip(ov.reward, ov.reward_ci95)]
-    ov["best primitive ± CI"] = [_pm(v, h) for v, h in zip(ov.best_reward, ov.best_ci95)]
-    ov["difference ± CI"] = [_pm(v, h) for v, h in zip(ov["diff"], ov.diff_ci95)]
-    ov["rank"] = [f"{r} of {n}" for r, n in zip(ov["rank"], ov["learners"])]
+    ov["reward ± CI"] = [_pm(v, h) for v, h in zip(ov.reward, ov.reward_ci95, strict=True)]
+    ov["best primitive ± CI"] = [_pm(v, h)
+                                 for v, h in zip(ov.best_reward, ov.best_ci95, strict=True)]
+    ov["difference ± CI"] = [_pm(v, h) for v, h in zip(ov["diff"], ov.diff_ci95, strict=True)]
+    ov["rank"] = [f"{r} of {n}" for r, n in zip(ov["rank"], ov["learners"], strict=True)]
     cols = (["variant"] if t["variant"].nunique() > 1 else []) + [
         "road", "backend", "composite", "reward ± CI", "best_primitive",
         "best primitive ± CI", "difference ± CI", "verdict", "rank"]
     if ov["oracle_reward"].notna().any():
-        ov["oracle ± CI"] = [_pm(v, h) for v, h in zip(ov.oracle_reward, ov.oracle_ci95)]
+        ov["oracle ± CI"] = [_pm(v, h)
+                             for v, h in zip(ov.oracle_reward, ov.oracle_ci95, strict=True)]
         cols.append("oracle ± CI")
     order = _backend_order(t["label"])
     comps = _policy_order(ov["composite"])
@@ -824,7 +826,7 @@ def overview_section(comp: pd.DataFrame, t: pd.DataFrame) -> Section:
     # at a glance: one row per (road, composite), one column per backend
     mark = {"better": "better", "within CI": "≈ within CI", "worse": "worse", "": ""}
     glance = comp.assign(cell=[f"{mark[v]} ({d:+.3f})" if v else ""
-                               for v, d in zip(comp.verdict, comp["diff"])])
+                               for v, d in zip(comp.verdict, comp["diff"], strict=True)])
     index = (["variant"] if t["variant"].nunique() > 1 else []) + ["road", "composite"]
     glance = glance.pivot_table(index=index, columns="backend", values="cell",
                                 aggfunc="first").reindex(columns=[
@@ -997,7 +999,7 @@ def build_report(run_dir: Path) -> Report:
                    "spawn p 95% CI": f"[{lo:.4f}, {hi:.4f}]",
                    "configured p": c.get("configured", {}).get("spawn_probability", "")}
             for j, (w, ci) in enumerate(zip(c.get("lane_weights", []),
-                                            c.get("lane_weights_ci95", []))):
+                                            c.get("lane_weights_ci95", []), strict=False)):
                 row[f"lane {j + 1}"] = f"{w:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
             row["arrivals"] = c.get("arrivals", "")
             rows.append(row)

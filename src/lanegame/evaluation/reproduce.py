@@ -157,7 +157,7 @@ def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
                                       for r in cfg.roads], workers,
                       [roads[r].rows for r in cfg.roads])
     metrics = pd.DataFrame([row for rows, _ in parts for row in rows])
-    gaps = gap_table(metrics, {r: exact for r, (_, exact) in zip(cfg.roads, parts)})
+    gaps = gap_table(metrics, {r: exact for r, (_, exact) in zip(cfg.roads, parts, strict=True)})
     write_outputs(metrics, eval_dir, gaps)
     times["evaluation"] = time.time() - t2
     _say("step 4/4: report")
@@ -322,7 +322,7 @@ def _other_statements(metrics: pd.DataFrame, worst: pd.DataFrame | None) -> list
     if worst is not None and len(worst):
         better = 0
         n = 0
-        for road, g in worst.groupby("road"):
+        for _road, g in worst.groupby("road"):
             g = g.set_index("policy")
             if "composite" in g.index:
                 n += 1

@@ -176,7 +176,7 @@ def stationary_policy(model: RoadModel, tables, weights, name: str = "apprentice
     share of those states is ``meta["filled_share"]``."""
     x = np.zeros(model.shape + (N_ACTIONS,))
     mean = np.zeros_like(x)
-    for w, t in zip(weights, tables):
+    for w, t in zip(weights, tables, strict=True):
         if w > 0:
             x += w * model.occupancy(t)[..., None] * t
             mean += w * t
