@@ -64,7 +64,9 @@ from ..grid import operators as ops
 from ..grid.model import RoadModel
 from ..grid.operators import action_blocks
 from ..grid.space import Policy, mix_policies
-from .hedge import hedge_regret_bound, hedge_update, thesis_beta
+from .assignment import AssignmentResult, assign_primitives, assigned_policy
+from .games import solve_matrix_game_lp, solve_matrix_game_mw
+from .hedge import hedge_update, thesis_beta
 from .region_values import (
     _basis_blocks,
     _composite_local_values,
@@ -156,190 +158,6 @@ def long_run_blocks(model: RoadModel, pis: np.ndarray, tol: float = 1e-9,
                     max_laps: int = 20_000) -> dict[str, np.ndarray]:
     """:func:`long_run_many` for policies given as action blocks ``pis`` (N, 3, C, L, m)."""
     return ops.long_run_rates(model, pis, tol, max_laps)
-
-
-# ---------------------------------------------------------------------------------------------
-# Exact assignment search (beyond the thesis)
-
-
-@dataclass
-class AssignmentResult:
-    """Output of :func:`assign_primitives`.
-
-    assignment    (S,) the primitive driven in each segment (index into the basis)
-    segment_rows  rows per segment: D (one primitive per region) or 1 (per row)
-    reward        exact long-run reward per step of the assigned composite
-    start         where the search started: "given" or a primitive's index as "all:<i>"
-    start_reward  the exact long-run reward per step of that start
-    evaluations   exact long-run evaluations (one per candidate composite)
-    sweeps        passes over the segments (the last one changes nothing)
-    seconds       wall time
-    """
-
-    assignment: np.ndarray
-    segment_rows: int
-    reward: float
-    start: str
-    start_reward: float
-    evaluations: int
-    sweeps: int
-    seconds: float
-
-    def row_assignment(self, rows: int) -> np.ndarray:
-        """(rows,) the primitive driven in each road row."""
-        return np.repeat(self.assignment, self.segment_rows)[:rows]
-
-    def policy(self, basis: list[Policy], rows: int, name: str = "composite-assigned"
-               ) -> Policy:
-        """The composite (C, L, rows, 3): row n drives primitive ``row_assignment[n]``'s table
-        at its row ``n mod D``."""
-        return assigned_policy(basis, self.row_assignment(rows), name)
-
-
-def assigned_policy(basis: list[Policy], row_assignment: np.ndarray,
-                    name: str = "composite-assigned") -> Policy:
-    """A road policy (C, L, N, 3) that drives primitive ``row_assignment[n]`` in row ``n``
-    (its own row ``n mod D``); ``row_assignment`` (N,) indices into ``basis``."""
-    ra = np.asarray(row_assignment, dtype=np.int64)
-    N = ra.shape[0]
-    tables = [p.on_rows(N) for p in basis]
-    out = np.empty_like(tables[0])
-    for n, i in enumerate(ra):
-        out[:, :, n] = tables[i][:, :, n]
-    return Policy(out, name, {"row_assignment": ra.tolist()})
-
-
-def assign_primitives(model: RoadModel, basis: list[Policy], segment_rows: int | None = None,
-                      start: np.ndarray | None = None, tol: float = 1e-9,
-                      max_sweeps: int = 50) -> AssignmentResult:
-    """Exact search for one primitive per segment that maximises the long-run reward per step
-    (the features summed with equal weights, as the evaluation scores it; docs/model.md
-    section 5), by coordinate ascent on the exact road model.
-
-    ``basis``: primitives of period D; ``segment_rows`` rows per segment (default D: one
-    primitive per region; 1: per row, finer than thesis Algorithm 3's regions, which cannot
-    follow a band that moves every row); ``start`` (S,) a start assignment (e.g. the purified
-    composition's). The search starts from the best of ``start`` and every primitive driven on
-    the whole road, then changes one segment at a time to the primitive that helps most, each
-    candidate evaluated exactly (:func:`long_run_blocks`, all candidates of a segment in one
-    batch), until a whole sweep changes nothing. The result is at least as good as each
-    primitive alone and as ``start``, by construction."""
-    import time
-
-    t0 = time.perf_counter()
-    D, N = model.region_length, model.rows
-    seg = D if segment_rows is None else int(segment_rows)
-    if seg < 1 or N % seg:
-        raise ValueError(f"segment_rows {seg} must divide the road's {N} rows")
-    n = len(basis)
-    if n < 1:
-        raise ValueError("the basis is empty")
-    for p in basis:
-        if p.period != D:
-            raise ValueError(f"primitive {p.name!r} has period {p.period}, expected {D}")
-    S = N // seg
-    # each primitive's action blocks (D, 3, C, L): candidate composites are assembled from them
-    blocks = np.stack([action_blocks(p.table, 2) for p in basis])  # (n, D, 3, C, L)
-    row_of = np.arange(N) % D
-    evaluations = 0
-
-    def rewards(assignments: list[np.ndarray]) -> np.ndarray:
-        nonlocal evaluations
-        ra = np.stack([np.repeat(a, seg) for a in assignments], axis=-1)  # (N, m)
-        pis = blocks[ra, row_of[:, None]]  # (N, m, 3, C, L)
-        pis = np.ascontiguousarray(np.moveaxis(pis, 1, -1))  # (N, 3, C, L, m)
-        evaluations += ra.shape[1]
-        return long_run_blocks(model, pis)["reward"]
-
-    starts = [np.full(S, i, dtype=np.int64) for i in range(n)]
-    labels = [f"all:{i}" for i in range(n)]
-    if start is not None:
-        st = np.asarray(start, dtype=np.int64)
-        if st.shape != (S,) or st.min() < 0 or st.max() >= n:
-            raise ValueError(f"start must be {S} indices into the basis, got {st.tolist()}")
-        starts.append(st)
-        labels.append("given")
-    r0 = rewards(starts)
-    best = int(np.argmax(r0))
-    current, value = starts[best].copy(), float(r0[best])
-    start_label, start_value = labels[best], value
-    sweeps = 0
-    changed = n > 1
-    while changed and sweeps < max_sweeps:
-        sweeps += 1
-        changed = False
-        for s_ in range(S):
-            others = [i for i in range(n) if i != current[s_]]
-            cands = []
-            for i in others:
-                c = current.copy()
-                c[s_] = i
-                cands.append(c)
-            r = rewards(cands)
-            j = int(np.argmax(r))
-            if r[j] > value + tol:
-                current, value, changed = cands[j], float(r[j]), True
-    return AssignmentResult(current, seg, value, start_label, start_value, evaluations, sweeps,
-                            time.perf_counter() - t0)
-
-
-# ---------------------------------------------------------------------------------------------
-# Matrix games
-
-
-def solve_matrix_game_lp(M: np.ndarray) -> tuple[float, np.ndarray]:
-    """Exact value of the zero-sum matrix game ``max_w min_j (w^T M)_j`` (row player
-    maximises), by ``scipy.optimize.linprog(method="highs")``. ``M`` (n, m). Returns
-    ``(value, w)`` with ``w`` (n,) an optimal mixed strategy of the row player."""
-    from scipy.optimize import linprog
-
-    M = np.asarray(M, dtype=np.float64)
-    n, m = M.shape
-    c = np.zeros(n + 1)
-    c[-1] = -1.0  # maximise v
-    A_ub = np.hstack([-M.T, np.ones((m, 1))])  # v - (w^T M)_j <= 0
-    b_ub = np.zeros(m)
-    A_eq = np.hstack([np.ones((1, n)), np.zeros((1, 1))])
-    res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=[1.0],
-                  bounds=[(0, None)] * n + [(None, None)], method="highs")
-    if res.status != 0 or res.x is None:
-        raise RuntimeError(f"matrix game LP failed: {res.message}")
-    w = np.clip(res.x[:n], 0, None)
-    return float(res.x[-1]), w / w.sum()
-
-
-def solve_matrix_game_mw(M: np.ndarray, T: int = 1000) -> dict:
-    """The same game by multiplicative weights for both players (Freund & Schapire 1999).
-
-    Payoffs are rescaled to [0, 1]; each round the row player's loss for row i is
-    ``1 - (M q)_i`` and the column player's for column j is ``(w^T M)_j``. Returns ``value``
-    (the average payoff of the play), ``w`` and ``q`` (the average strategies), ``lower`` /
-    ``upper`` (``min_j (w^T M)_j`` and ``max_i (M q)_i``, which bracket the true value) and
-    ``bound`` (the sum of both players' regret bounds in payoff units)."""
-    M = np.asarray(M, dtype=np.float64)
-    n, m = M.shape
-    lo, hi = float(M.min()), float(M.max())
-    span = hi - lo if hi > lo else 1.0
-    S = (M - lo) / span
-    w = np.full(n, 1.0 / n)
-    q = np.full(m, 1.0 / m)
-    bw, bq = (thesis_beta(n, T) if n > 1 else 1.0), (thesis_beta(m, T) if m > 1 else 1.0)
-    w_sum = np.zeros(n)
-    q_sum = np.zeros(m)
-    total = 0.0
-    for _ in range(T):
-        w_sum += w
-        q_sum += q
-        total += w @ S @ q
-        loss_w = 1.0 - S @ q
-        loss_q = w @ S
-        w = hedge_update(w, loss_w, bw)
-        q = hedge_update(q, loss_q, bq)
-    w_bar, q_bar = w_sum / T, q_sum / T
-    bound = span * (hedge_regret_bound(n, T) + hedge_regret_bound(m, T))
-    return {"value": lo + span * total / T, "w": w_bar, "q": q_bar,
-            "lower": float((w_bar @ M).min()), "upper": float((M @ q_bar).max()),
-            "bound": float(bound)}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -453,6 +271,133 @@ class CompositionResult:
         return mix_policies(basis, pure, rows, name=self.policy.name + ":purified")
 
 
+@dataclass
+class _ExactSetup:
+    """The exact solver's arrays, built once per composition: per traffic process ``j`` its
+    road model, the primitives' summed step rewards (C, L, N, n), the counterfactual blocks or
+    the thesis's values "alone" (n, R, M), and the warm-started composite evaluator."""
+
+    models: list[RoadModel]
+    basis_rows: np.ndarray  # (C, L, D, n, 3)
+    flat_basis: np.ndarray  # (n, C*L*D*3)
+    basis_rew: list[np.ndarray]
+    blocks: list[tuple[np.ndarray, np.ndarray]] | None
+    alone: np.ndarray | None
+    engines: list[_ExactComposite]
+
+
+def _nature_set(road, cfg: CompositionConfig, processes) -> tuple[TrafficProcess, ...]:
+    """Nature's processes: given, the road's own traffic (random nature), or the standard set
+    (adversarial; :func:`nature_processes`)."""
+    if processes is not None:
+        return tuple(processes)
+    if cfg.nature == "random":
+        return (TrafficProcess("road", float(road.spawn_probability),
+                               tuple(np.asarray(road.lane_weights).tolist())),)
+    return nature_processes(road.lanes)
+
+
+def _exact_setup(road, basis: list[Policy], cfg: CompositionConfig, processes) -> _ExactSetup:
+    D, R = road.region_length, road.n_regions
+    models = [RoadModel.from_road(road, gamma=cfg.gamma, spawn_probability=pr.spawn_probability,
+                                  lane_weights=np.array(pr.lane_weights))
+              for pr in processes]
+    m0 = models[0]
+    tables = np.stack([m0.table(p) for p in basis])  # (n, C, L, N, 3)
+    for p in basis:
+        if p.period != D:
+            raise ValueError(f"primitive {p.name!r} has period {p.period}, expected {D}")
+    basis_rows = np.stack([p.table for p in basis], axis=3)  # (C, L, D, n, 3)
+    flat_basis = np.stack([p.table.ravel() for p in basis])  # (n, C*L*D*3)
+    basis_rew = [np.stack([_summed_reward(m, t) for t in tables], axis=-1) for m in models]
+    blocks = ([_basis_blocks(basis_rows, b, R) for b in basis_rew]
+              if cfg.values == "counterfactual" else None)
+    alone = (np.stack([region_values_alone(m, tables) for m in models], axis=-1)
+             if cfg.values == "thesis" else None)
+    engines = [_ExactComposite(m, cfg.tol, cfg.track_tol, cfg.resolve_every, cfg.sweeps)
+               for m in models]
+    return _ExactSetup(models, basis_rows, flat_basis, basis_rew, blocks, alone, engines)
+
+
+def _value_exact(ex: _ExactSetup, w: np.ndarray, cfg: CompositionConfig, D: int,
+                 comp_vals: np.ndarray, mats: np.ndarray) -> None:
+    """One refresh of the exact region values under the composite of weights ``w`` (R, n):
+    fills ``comp_vals`` (R, M) and ``mats`` (R, n, M) in place (docs/model.md section 4.4)."""
+    pi = _mix_rows(ex.flat_basis, ex.basis_rows.shape[:3], w)
+    rows = action_blocks(pi, 2)  # (N, 3, C, L)
+    for j, m in enumerate(ex.models):
+        rew = _mix_rewards(ex.basis_rew[j], w, D)
+        # thesis values: V(composite) only feeds the game-value curve and nature's
+        # update; it cancels in the agent's update (docs/model.md section 6, item 6)
+        V, occ = ex.engines[j].update(pi, rows, rew, values=cfg.values == "counterfactual")
+        e = _entries(m, occ)
+        comp_vals[:, j] = _composite_local_values(m, rows, rew, e)
+        if ex.alone is not None:
+            mats[:, :, j] = ex.alone[:, :, j].T
+        else:
+            assert ex.blocks is not None
+            rows_j, rew_j = ex.blocks[j]
+            adv = _counterfactual(m, rows_j, rew_j, V, e)
+            mats[:, :, j] = comp_vals[:, j, None] + adv / (2.0 * D)
+
+
+def _value_mc(road, basis: list[Policy], road_j: list, alone, w: np.ndarray, t: int,
+              cfg: CompositionConfig, sampler, comp_vals: np.ndarray, mats: np.ndarray) -> None:
+    """One refresh of the Monte Carlo region values (the thesis's settings), in place like
+    :func:`_value_exact`; common random numbers within one (iteration, process)."""
+    N, R, n = road.rows, road.n_regions, len(basis)
+    comp = mix_policies(basis, w, N, name=f"composite:{road.name}")
+    for j, rj in enumerate(road_j):
+        seed = cfg.seed + 1000 * (t + 1) + j  # common random numbers within (t, j)
+        base = _mc_region_values(rj, comp, cfg.mc_episodes, cfg.mc_steps, seed,
+                                 cfg.gamma, sampler)
+        comp_vals[:, j] = base
+        if alone is not None:
+            mats[:, :, j] = alone[:, :, j].T
+            continue
+        for r in range(R):
+            for i in range(n):
+                ws = w.copy()
+                ws[r] = 0.0
+                ws[r, i] = 1.0
+                sw = mix_policies(basis, ws, N)
+                v = _mc_region_values(rj, sw, cfg.mc_episodes, cfg.mc_steps,
+                                      seed, cfg.gamma, sampler)
+                mats[r, i, j] = base[r] + (v.sum() - base.sum())
+
+
+class _Step:
+    """Hedge's step for one player on every region: the thesis's fixed ``beta``, or the tuned
+    step ``exp(-eta / spread)`` with ``eta = sqrt(8 ln n / T)`` fitted to the largest gain
+    spread seen so far in the region (docs/model.md section 4.2)."""
+
+    def __init__(self, n: int, T: int, R: int, tuned: bool):
+        self.beta = thesis_beta(n, T) if n > 1 else 1.0
+        self.eta = math.sqrt(8.0 * math.log(n) / T) if n > 1 else 0.0
+        self.spread = np.zeros(R)
+        self.tuned = tuned
+
+    def __call__(self, r: int, G: np.ndarray) -> float:
+        if not self.tuned:
+            return self.beta
+        self.spread[r] = max(self.spread[r], float(G.max() - G.min()), 1e-12)
+        return math.exp(-min(self.eta / self.spread[r], 700.0))  # beta > 0 even for equal gains
+
+
+def _region_games(mats: np.ndarray, payoff: np.ndarray, T: int) -> list[dict]:
+    """Per region, the composition's average payoff over the last half of the iterations
+    beside the LP value of the final matrix and an MW check (thesis 3.4)."""
+    half = T // 2
+    games = []
+    for r in range(mats.shape[0]):
+        lp_value, lp_w = solve_matrix_game_lp(mats[r])
+        check = solve_matrix_game_mw(mats[r], T=max(T, 200))
+        games.append({"region": r + 1, "mw_value": float(payoff[half:, r].mean()),
+                      "lp_value": lp_value, "mw_check": check["value"],
+                      "mw_check_bound": check["bound"], "lp_weights": lp_w})
+    return games
+
+
 def compose(road, basis: list[Policy], config: CompositionConfig = CompositionConfig(),
             names: list[str] | None = None, progress: bool = False,
             processes: tuple[TrafficProcess, ...] | None = None, sampler=None
@@ -472,22 +417,12 @@ def compose(road, basis: list[Policy], config: CompositionConfig = CompositionCo
     if n < 1:
         raise ValueError("the basis is empty")
     names = list(names) if names is not None else [p.name for p in basis]
-    D, R, N, L = road.region_length, road.n_regions, road.rows, road.lanes
+    D, R, N = road.region_length, road.n_regions, road.rows
     T = cfg.iterations
-    if processes is None:
-        if cfg.nature == "random":
-            processes = (TrafficProcess("road", float(road.spawn_probability),
-                                        tuple(np.asarray(road.lane_weights).tolist())),)
-        else:
-            processes = nature_processes(L)
+    processes = _nature_set(road, cfg, processes)
     Mn = len(processes)
-    beta = thesis_beta(n, T) if n > 1 else 1.0
-    beta_nat = thesis_beta(Mn, T) if Mn > 1 else 1.0
-    tuned = cfg.step_size == "tuned"
-    eta = math.sqrt(8.0 * math.log(n) / T) if n > 1 else 0.0
-    eta_nat = math.sqrt(8.0 * math.log(Mn) / T) if Mn > 1 else 0.0
-    spread = np.zeros(R)  # largest gain spread seen per region (tuned step)
-    spread_nat = np.zeros(R)
+    step_agent = _Step(n, T, R, cfg.step_size == "tuned")
+    step_nature = _Step(Mn, T, R, cfg.step_size == "tuned")
 
     w = np.full((R, n), 1.0 / n)
     q = np.full((R, Mn), 1.0 / Mn)
@@ -496,28 +431,9 @@ def compose(road, basis: list[Policy], config: CompositionConfig = CompositionCo
     values = np.empty((T, R))
     payoff = np.empty((T, R))
 
-    exact = cfg.solver == "exact"
-    if exact:
-        models = [RoadModel.from_road(road, gamma=cfg.gamma, spawn_probability=pr.spawn_probability,
-                                      lane_weights=np.array(pr.lane_weights))
-                  for pr in processes]
-        m0 = models[0]
-        tables = np.stack([m0.table(p) for p in basis])  # (n, C, L, N, 3)
-        for p in basis:
-            if p.period != D:
-                raise ValueError(f"primitive {p.name!r} has period {p.period}, expected {D}")
-        basis_rows = np.stack([p.table for p in basis], axis=3)  # (C, L, D, n, 3)
-        flat_basis = np.stack([p.table.ravel() for p in basis])  # (n, C*L*D*3)
-        basis_rew = [np.stack([_summed_reward(m, t) for t in tables], axis=-1) for m in models]
-        # (C, L, N, n) each
-        if cfg.values == "counterfactual":
-            blocks = [_basis_blocks(basis_rows, b, R) for b in basis_rew]
-        if cfg.values == "thesis":
-            alone = np.stack([region_values_alone(m, tables) for m in models], axis=-1)
-            # (n, R, M)
-        engines = [_ExactComposite(m, cfg.tol, cfg.track_tol, cfg.resolve_every, cfg.sweeps)
-                   for m in models]
-    else:
+    exact = _exact_setup(road, basis, cfg, processes) if cfg.solver == "exact" else None
+    road_j, alone = [], None
+    if exact is None:
         road_j = [road.with_traffic(pr.spawn_probability, np.array(pr.lane_weights))
                   for pr in processes]
         if cfg.values == "thesis":
@@ -539,41 +455,10 @@ def compose(road, basis: list[Policy], config: CompositionConfig = CompositionCo
         Q_hist[t] = q
         if t % refresh:
             pass  # Hedge plays on the latest values (refresh_every > 1)
-        elif exact:
-            pi = _mix_rows(flat_basis, basis_rows.shape[:3], w)
-            rows = action_blocks(pi, 2)  # (N, 3, C, L)
-            for j, m in enumerate(models):
-                rew = _mix_rewards(basis_rew[j], w, D)
-                # thesis values: V(composite) only feeds the game-value curve and nature's
-                # update; it cancels in the agent's update (docs/model.md section 6, item 6)
-                V, occ = engines[j].update(pi, rows, rew,
-                                           values=cfg.values == "counterfactual")
-                e = _entries(m, occ)
-                comp_vals[:, j] = _composite_local_values(m, rows, rew, e)
-                if cfg.values == "thesis":
-                    mats[:, :, j] = alone[:, :, j].T
-                else:
-                    adv = _counterfactual(m, *blocks[j], V, e)
-                    mats[:, :, j] = comp_vals[:, j, None] + adv / (2.0 * D)
+        elif exact is not None:
+            _value_exact(exact, w, cfg, D, comp_vals, mats)
         else:
-            comp = mix_policies(basis, w, N, name=f"composite:{road.name}")
-            for j, rj in enumerate(road_j):
-                seed = cfg.seed + 1000 * (t + 1) + j  # common random numbers within (t, j)
-                base = _mc_region_values(rj, comp, cfg.mc_episodes, cfg.mc_steps, seed,
-                                         cfg.gamma, sampler)
-                comp_vals[:, j] = base
-                if cfg.values == "thesis":
-                    mats[:, :, j] = alone[:, :, j].T
-                else:
-                    for r in range(R):
-                        for i in range(n):
-                            ws = w.copy()
-                            ws[r] = 0.0
-                            ws[r, i] = 1.0
-                            sw = mix_policies(basis, ws, N)
-                            v = _mc_region_values(rj, sw, cfg.mc_episodes, cfg.mc_steps,
-                                                  seed, cfg.gamma, sampler)
-                            mats[r, i, j] = base[r] + (v.sum() - base.sum())
+            _value_mc(road, basis, road_j, alone, w, t, cfg, sampler, comp_vals, mats)
         # Hedge for the agent (thesis G) and, when nature has a choice, for nature
         for r in range(R):
             v_comp = float(comp_vals[r] @ q[r])
@@ -581,35 +466,20 @@ def compose(road, basis: list[Policy], config: CompositionConfig = CompositionCo
             values[t, r] = v_comp
             payoff[t, r] = float(w[r] @ v_i)
             G = np.clip((cfg.gain_scale * (v_comp - v_i) + 2.0) / 4.0, 0.0, 1.0)
-            b = beta
-            if tuned:
-                spread[r] = max(spread[r], float(G.max() - G.min()), 1e-12)
-                b = math.exp(-min(eta / spread[r], 700.0))  # beta > 0 even for equal gains
-            new_w = hedge_update(w[r], G, b)
+            new_w = hedge_update(w[r], G, step_agent(r, G))
             if Mn > 1:
                 Gn = np.clip((cfg.gain_scale * (comp_vals[r] - v_comp) + 2.0) / 4.0, 0.0, 1.0)
-                bn = beta_nat
-                if tuned:
-                    spread_nat[r] = max(spread_nat[r], float(Gn.max() - Gn.min()), 1e-12)
-                    bn = math.exp(-min(eta_nat / spread_nat[r], 700.0))
                 # nature minimises: a process under which the composite does well loses weight
-                q[r] = hedge_update(q[r], Gn, bn)
+                q[r] = hedge_update(q[r], Gn, step_nature(r, Gn))
             w[r] = new_w
     W_hist[T] = w
     Q_hist[T] = q
-    half = T // 2
-    games = []
-    for r in range(R):
-        lp_value, lp_w = solve_matrix_game_lp(mats[r])
-        check = solve_matrix_game_mw(mats[r], T=max(T, 200))
-        games.append({"region": r + 1, "mw_value": float(payoff[half:, r].mean()),
-                      "lp_value": lp_value, "mw_check": check["value"],
-                      "mw_check_bound": check["bound"], "lp_weights": lp_w})
+    games = _region_games(mats, payoff, T)
     policy = mix_policies(basis, w, N, name=f"composite:{road.name}")
     extra = {}
-    if exact:
-        extra = {"exact_solves": sum(e_.solves for e_ in engines),
-                 "refreshes": sum(e_.calls for e_ in engines),
-                 "max_tracking_error": max(e_.max_error for e_ in engines)}
+    if exact is not None:
+        extra = {"exact_solves": sum(e_.solves for e_ in exact.engines),
+                 "refreshes": sum(e_.calls for e_ in exact.engines),
+                 "max_tracking_error": max(e_.max_error for e_ in exact.engines)}
     return CompositionResult(names, tuple(processes), W_hist, Q_hist, values, mats.copy(), games,
                              policy, time.time() - t0, extra)
