@@ -10,6 +10,11 @@ features on the simplex).
 
 Learners see the model contract (:class:`lanegame.grid.model.RoadModel`) and, for Monte Carlo
 best responses, a sampler (:mod:`lanegame.learning.montecarlo`); never the simulator.
+
+The module is a little over 500 lines on purpose: the four learners share the best-response
+protocol, the ``Iterate``/``Mixture`` types and the stationary policy with its fill of unreached
+states (docs/model.md section 3.5), and each is one function of 40-70 lines; split per learner,
+every file would import the same shared half.
 """
 
 from __future__ import annotations
