@@ -29,7 +29,7 @@ from pathlib import Path
 
 
 def _evaluate_job(arg):
-    from lanegame.evaluation.evaluate import evaluate_road
+    from lanegame.pipeline.evaluate import evaluate_road
 
     road, basis, cfg, out = arg
     rows, _, exact = evaluate_road(road, basis, cfg, Path(out), progress=False)
@@ -39,7 +39,7 @@ def _evaluate_job(arg):
 def summarise(metrics, gaps) -> dict:
     """Per composite: roads where it is >= every primitive within its CI, mean margin over
     the best primitive (Monte Carlo means), gap closed (exact), mean collision rate."""
-    from lanegame.evaluation.evaluate import ORACLE, is_primitive, targets
+    from lanegame.pipeline.evaluate import ORACLE, is_primitive, targets
 
     out = {}
     coll = metrics.pivot_table(index="road", columns="policy", values="collision_rate")
@@ -81,10 +81,10 @@ def main() -> int:
 
     import pandas as pd
 
-    from lanegame import cli
-    from lanegame.evaluation.evaluate import EvaluateConfig, gap_table
-    from lanegame.evaluation.reproduce import _pool_map
     from lanegame.learning.composition import CompositionConfig
+    from lanegame.pipeline.basis import BasisConfig, basis_roads, write_basis
+    from lanegame.pipeline.evaluate import EvaluateConfig, gap_table
+    from lanegame.pipeline.reproduce import _pool_map
     from lanegame.runio import atomic_write_text
     from lanegame.scenarios.generate import random_roads, road_to_toml
 
@@ -97,14 +97,15 @@ def main() -> int:
     basis = args.basis
     if basis is None:
         basis = str(out / "basis")
-        extra = (["R6", "R7", "R8", "--iterations", "3", "--demos", "10", "--demo-steps", "50"]
-                 if smoke else [])
-        # the basis command's tables go to stderr: stdout carries the benchmark's JSON alone
+        # as `lanegame basis [R6 R7 R8 --iterations 3 --demos 10 --demo-steps 50] --no-figures`
+        bcfg = BasisConfig(workers=args.workers, figures=False)
+        if smoke:
+            bcfg = replace(bcfg, iterations=3, demos=10, demo_steps=50)
+        Path(basis).mkdir(parents=True, exist_ok=True)
+        # progress goes to stderr: stdout carries the benchmark's JSON alone
         with contextlib.redirect_stdout(sys.stderr):
-            code = cli.main(["basis", *extra, "--no-figures", "--workers", str(args.workers),
-                             "--out", basis])
-        if code != 0:
-            return code
+            write_basis(basis_roads(["R6", "R7", "R8"] if smoke else []), bcfg, Path(basis),
+                        time.time())
     basis_seconds = time.time() - t0
     comp = CompositionConfig(assign_rows=args.assign_rows)
     cfg = EvaluateConfig(nature_table=False, composition=comp)

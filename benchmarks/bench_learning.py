@@ -35,9 +35,9 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from lanegame.evaluation.basis import GridSampler
 from lanegame.grid import RoadModel, expert_policy
 from lanegame.learning import MCConfig, MCResponder, game_value, lpal, mwal, mwal_regret_bound
+from lanegame.pipeline.basis import GridSampler
 from lanegame.scenarios import load_road
 
 
@@ -97,7 +97,7 @@ def convergence_one(name):
 
 
 def long_run_one(name, seeds: int):
-    from lanegame.evaluation.basis import BasisConfig, demonstrations
+    from lanegame.pipeline.basis import BasisConfig, demonstrations
     from lanegame.scenarios import resolve_roads
 
     road, model, mu_exact = _setup(name)

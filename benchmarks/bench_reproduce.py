@@ -4,7 +4,8 @@ machine), and of one default composition per road length. Prints one JSON object
     python benchmarks/bench_reproduce.py [--basis DIR] [--quick] [--out DIR] [--smoke]
 
 ``--basis`` reuses a basis (then the basis step is not timed); without it the basis step runs
-as ``lanegame reproduce`` runs it. ``--smoke`` checks that the script works: ``--quick`` on a
+as ``lanegame reproduce`` runs it (the pipeline's :func:`lanegame.pipeline.reproduce.reproduce`,
+called here directly). ``--smoke`` checks that the script works: ``--quick`` on a
 stand-in basis (each basis road's expert as its primitive), so no learning is timed.
 The command's own progress output goes to stderr; stdout carries only the JSON object.
 """
@@ -29,31 +30,38 @@ def main() -> int:
     ap.add_argument("--smoke", action="store_true",
                     help="--quick on a stand-in basis: check the script runs")
     args = ap.parse_args()
-    from lanegame import cli
+    from lanegame.errors import UserError
+    from lanegame.pipeline.compose import load_basis
+    from lanegame.pipeline.reproduce import ReproduceConfig, quick_config, reproduce
 
     out = Path(args.out or tempfile.mkdtemp(prefix="bench-reproduce-"))
     if args.smoke:
         args.quick = True
         args.basis = args.basis or str(standin_basis(
             Path(tempfile.mkdtemp(prefix="bench-reproduce-basis-"))))
-    argv = ["reproduce", "--out", str(out)]
-    if args.basis:
-        argv += ["--basis", args.basis]
-    if args.quick:
-        argv.append("--quick")
+    cfg = quick_config() if args.quick else ReproduceConfig()
+    basis = Path(args.basis) if args.basis else None
+    out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    with contextlib.redirect_stdout(sys.stderr):
-        code = cli.main(argv)
+    times: dict = {}
+    try:
+        if basis is not None:
+            load_basis(basis)
+        with contextlib.redirect_stdout(sys.stderr):
+            times = reproduce(out, cfg, basis, workers=2)["times"]
+        code = 0
+    except UserError as exc:
+        print(f"bench_reproduce: {exc}", file=sys.stderr)
+        code = 2
     wall = time.time() - t0
-    man = json.loads((out / "manifest.json").read_text()) if code == 0 else {}
     import pandas as pd
 
-    from lanegame.evaluation.evaluate import targets
+    from lanegame.pipeline.evaluate import targets
 
     result = {"benchmark": "reproduce", "smoke": args.smoke, "exit": code,
               "wall_seconds": round(wall, 1),
               "target_seconds": 300, "quick": args.quick, "basis_reused": bool(args.basis),
-              "steps": {k: round(v, 1) for k, v in man.get("times", {}).items()}, "out": str(out)}
+              "steps": {k: round(v, 1) for k, v in times.items()}, "out": str(out)}
     if code == 0:
         t = targets(pd.read_csv(out / "evaluation" / "metrics.csv"))
         tab = t["table"].set_index("road")

@@ -24,7 +24,7 @@ import numpy as np
 from lanegame.road import Road
 from lanegame.grid.model import RoadModel
 from lanegame.grid.size import estimate
-from lanegame.evaluation.basis import BasisConfig, learn_road
+from lanegame.pipeline.basis import BasisConfig, learn_road
 
 L, D, demos, iters = (int(v) for v in sys.argv[1:5])
 terrain = np.full((D, L), 0.5)

@@ -1,5 +1,6 @@
 """The package's layering: no import circle, and each layer imports only the layers below it
-(``road`` and ``scenarios`` at the bottom; highway-env and SUMO only when used)."""
+(``road`` and ``scenarios`` at the bottom, ``cli`` at the top and imported by nothing; only
+``cli`` parses arguments; highway-env and SUMO only when used)."""
 
 from __future__ import annotations
 
@@ -97,11 +98,17 @@ def _layer(module: str) -> str:
 
 # what each layer may import (lazy imports inside functions included: a lazy import that goes
 # upwards is the circle that hid between scenarios and the SUMO adapter)
+_CORE = {"errors", "road", "scenarios", "grid", "learning", "adapters", "envs", "runio", "fmt"}
 _ALLOWED = {
     "errors": set(),
     "road": {"errors"},
     "scenarios": {"errors", "road"},
     "adapters": {"errors", "road", "scenarios", "grid", "runio"},
+    # evaluation's tables, figures, reference data and report; the pipeline draws with them
+    "evaluation": _CORE,
+    "pipeline": _CORE | {"evaluation"},
+    "batch": _CORE | {"evaluation", "pipeline"},
+    "cli": _CORE | {"evaluation", "pipeline", "batch"},
 }
 
 
@@ -112,6 +119,24 @@ def test_lower_layers_import_only_below(layer):
             continue
         upward = {d for d in deps if _layer(d) not in _ALLOWED[layer] | {layer}}
         assert not upward, f"{module} imports {sorted(upward)}"
+
+
+def test_nothing_imports_the_cli():
+    # the command line is the top: the library (pipeline included) works without it
+    for module, deps in _graph(module_level=False).items():
+        if _layer(module) != "cli":
+            assert not {d for d in deps if _layer(d) == "cli"}, f"{module} imports the cli"
+
+
+def test_only_the_cli_parses_arguments():
+    for path in SRC.rglob("*.py"):
+        if _layer(_module(path)) == "cli":
+            continue
+        tree = ast.parse(path.read_text())
+        names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import | ast.ImportFrom)
+                 for a in n.names} | {n.module for n in ast.walk(tree)
+                                      if isinstance(n, ast.ImportFrom) and n.module}
+        assert "argparse" not in names, f"{_module(path)} imports argparse"
 
 
 def test_registry_and_scenarios_import_no_simulator():

@@ -13,10 +13,10 @@ import pandas as pd
 import pytest
 
 from lanegame import cli
+from lanegame.cli.options import memory, seed
 from lanegame.errors import EnvironmentFault, UserError
 from lanegame.grid.size import check_size, configurations, estimate, human_bytes
 from lanegame.grid.space import car_space
-from lanegame.options import memory, seed
 from lanegame.runio import INCOMPLETE, atomic_write_text, run_directory, staging_dir
 from lanegame.scenarios import load_road
 
@@ -164,7 +164,7 @@ def test_manifests_name_the_final_place(tmp_path):
 
 def test_basis_keeps_finished_roads_on_ctrl_c_and_resume_matches(tmp_path, monkeypatch,
                                                                    capsys):
-    from lanegame.evaluation import basis
+    from lanegame.pipeline import basis
 
     args = ["basis", "R1", "R2", "R3", "--demos", "4", "--demo-steps", "60", "--iterations", "3",
             "--no-figures"]

@@ -245,7 +245,7 @@ def test_observed_arrivals_contract():
 def test_calibration_recovers_spawn_probability_and_lane_weights():
     from scipy import stats
 
-    from lanegame.evaluation.calibrate import CalibrateConfig, calibrate
+    from lanegame.pipeline.calibrate import CalibrateConfig, calibrate
 
     w = np.array([0.0, 1.0, 2.0, 3.0, 4.0]) / 10.0  # lane 1 empty; a mirror would show
     road = load_road("R1").with_traffic(0.3, w)

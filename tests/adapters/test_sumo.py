@@ -19,9 +19,9 @@ from lanegame import cli
 from lanegame.adapters import sumo as S
 from lanegame.adapters.geometry import grid_to_sumo_lane, sumo_to_grid_lane
 from lanegame.errors import UserError
-from lanegame.evaluation.calibrate import estimate
 from lanegame.grid.simulator import expert_policy
 from lanegame.grid.space import Policy, car_space, uniform_policy
+from lanegame.pipeline.calibrate import estimate
 from lanegame.scenarios import Road, load_road
 
 pytestmark = pytest.mark.sumo
@@ -85,7 +85,7 @@ def test_network_build_and_round_trip(road6_net):
 
 
 def test_sumo_net_command(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.adapters.sumo",))
+    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.cli.sumo_net",))
     assert cli.main(["sumo-net", "R3", "--out", str(tmp_path)]) == 0
     assert {p.name for p in tmp_path.iterdir()} == {"R3.nod.xml", "R3.edg.xml", "R3.net.xml",
                                                     "manifest.json", ".lanegame-run"}
@@ -355,7 +355,7 @@ def test_a_net_file_is_a_road_everywhere(road6_net, tmp_path, capsys, monkeypatc
         np.testing.assert_array_equal(got.terrain, road.terrain)
         assert (got.region_length, got.spawn_probability) == (5, 0.5)
         assert got.source == str(road6_net)
-    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.evaluation.roads",))
+    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.cli.roads",))
     assert cli.main(["roads", str(road6_net)]) == 0
     assert "road6" in capsys.readouterr().out
     bad = tmp_path / "bad.net.xml"

@@ -197,8 +197,8 @@ def test_baseline_on_sumo_with_calibrated_grid(tmp_path):
 def test_evaluate_kind_end_to_end(tmp_path):
     """kind evaluate on the grid: one basis task per basis road (the same primitives as
     lanegame basis with the same seed), one composition per road, then evaluate's rows."""
-    from lanegame.evaluation import basis as basis_mod
     from lanegame.grid import Policy
+    from lanegame.pipeline import basis as basis_mod
 
     batch = """
     [batch]
@@ -232,8 +232,8 @@ def test_evaluate_kind_end_to_end(tmp_path):
     ref = basis_mod.run_basis(roads, cfg, tmp_path / "ref", progress=False)
     (bdir,) = (tmp_path / "o" / "basis").iterdir()
     # evaluate's reuse check accepts the composite the compose task left (no recomposition)
-    from lanegame.evaluation import evaluate as ev
     from lanegame.learning.composition import CompositionConfig
+    from lanegame.pipeline import evaluate as ev
 
     cfg_ev = ev.EvaluateConfig(composition=CompositionConfig(iterations=10))
     assert ev.composite_policies(load_road("road1"), bdir, cfg_ev, work, False)[-1] is True

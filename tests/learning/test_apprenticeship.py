@@ -167,7 +167,7 @@ def test_default_demonstrations_leave_no_truncation_margin():
     learners have over the expert. Known answer on R1 (all paved, the expert never collides):
     the lane features sum to 0.5/(1-gamma) for every policy, so v* = (that sum minus mu_E's
     lane sum) / 5 = 0.5 gamma^700/(1-gamma)/5 = 0.0088 for 700 steps, and 0 for the default."""
-    from lanegame.evaluation.basis import BasisConfig, demonstrations
+    from lanegame.pipeline.basis import BasisConfig, demonstrations
     from lanegame.scenarios import resolve_roads
 
     road = resolve_roads(["R1"])[0]

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lanegame.evaluation.basis import GridSampler
 from lanegame.grid import RoadModel
 from lanegame.learning import MCConfig, MCResponder, Samples, best_response, mc_control, mwal
 from lanegame.learning.montecarlo import discounted_returns
 from lanegame.learning.planning import deterministic_table
+from lanegame.pipeline.basis import GridSampler
 from lanegame.scenarios import road_from_toml_text
 
 # lane 1 paved, lane 2 unpaved, no traffic: the optimum is "be in lane 1"

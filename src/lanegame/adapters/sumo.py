@@ -51,7 +51,6 @@ import math
 import os
 import subprocess
 import tempfile
-import time
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -83,7 +82,6 @@ __all__ = [
     "drive_many",
     "drive_records",
     "observed_arrivals",
-    "register",
     "session",
     "sumo_geometry",
     "write_road_net",
@@ -773,39 +771,3 @@ drive_records = ADAPTER.drive_records
 demo_features = ADAPTER.demo_features
 drive_many = ADAPTER.drive_many
 observed_arrivals = ADAPTER.observed_arrivals
-
-
-# --------------------------------------------------------------------------- CLI
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "sumo-net", help="write a road as a SUMO network (terrain as lane parameters)",
-        description="Write ROAD as SUMO node/edge XML and a netconvert network "
-                    "(DIR/<name>.net.xml): one edge per terrain row, each lane's terrain as "
-                    '<param key="terrain"/>. SUMO lane 0 is the rightmost lane.')
-    p.add_argument("road", metavar="ROAD", help="built-in road name or .toml road file")
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace a previous run in the output directory as a whole")
-    p.set_defaults(func=_run_net)
-
-
-def _run_net(args) -> int:
-    from ..runio import run_directory, write_manifest
-    from ..scenarios import load_road
-
-    started = time.time()
-    road = load_road(args.road)
-    geometry = sumo_geometry()
-    # the run-directory rule (lanegame.runio): written in a staging directory, then moved
-    with run_directory(args.out, "sumo-net", overwrite=args.overwrite) as rd:
-        net = write_road_net(road, rd.staging, geometry)
-        back = discretise_net(net)  # the written network must read back as the road
-        if not np.array_equal(back.terrain, road.terrain):  # pragma: no cover - self-check
-            raise RuntimeError(f"{net}: terrain does not round-trip")
-        write_manifest(rd.staging, "sumo-net", {"road": road.name,
-                                                "geometry": geometry.as_dict()}, None,
-                       started, {"net": net.name})
-    net = rd.path / net.name
-    print(f"{net}: {road.rows} edges x {road.lanes} lanes, "
-          f"{geometry.row_length:g} m per row")
-    return 0

@@ -79,7 +79,7 @@ their dependencies' files and write their results there), then::
 Modules: :mod:`~lanegame.batch.tasks` (task specs and kinds; the calls into the pipeline),
 :mod:`~lanegame.batch.plan` (suite -> tasks), :mod:`~lanegame.batch.ledger`,
 :mod:`~lanegame.batch.executors` (local pool, Dask), :mod:`~lanegame.batch.runner`
-(:func:`run_batch`) and :mod:`~lanegame.batch.command` (the ``lanegame batch`` command).
+(:func:`run_batch`) and :mod:`~lanegame.cli.batch` (the ``lanegame batch`` command).
 """
 
 from __future__ import annotations

@@ -8,11 +8,11 @@ the planner adds for them. :func:`register_task_kind` adds a kind (the tests add
 on purpose, to exercise the runner's retries).
 
 This module is where the batch calls the pipeline; the call sites are
-``evaluation.basis.learn_road`` (:func:`_run_basis`), ``evaluation.calibrate.batch_calibrate``
+``pipeline.basis.learn_road`` (:func:`_run_basis`), ``pipeline.calibrate.batch_calibrate``
 and ``calibrated_road`` (:func:`_run_calibrate`, :func:`_run_baselines`),
-``evaluation.evaluate.composite_policies`` (:func:`_run_compose`),
-``evaluation.evaluate.batch_evaluate`` (:func:`_run_evaluate`) and
-``evaluation.evaluate.metrics_from_records`` / ``COLUMNS`` (:func:`drive_metrics`).
+``pipeline.evaluate.composite_policies`` (:func:`_run_compose`),
+``pipeline.evaluate.batch_evaluate`` (:func:`_run_evaluate`) and
+``pipeline.evaluate.metrics_from_records`` / ``COLUMNS`` (:func:`drive_metrics`).
 """
 
 from __future__ import annotations
@@ -30,9 +30,9 @@ import numpy as np
 import pandas as pd
 
 from ..errors import UserError
-from ..evaluation.evaluate import COLUMNS as METRIC_COLUMNS
-from ..evaluation.evaluate import metrics_from_records
 from ..grid.space import Policy
+from ..pipeline.evaluate import COLUMNS as METRIC_COLUMNS
+from ..pipeline.evaluate import metrics_from_records
 from ..runio import atomic_write_text, prepare_output_dir
 from ..scenarios import load_road
 
@@ -236,7 +236,7 @@ def _baseline_policies(road, names: tuple[str, ...]) -> list:
 
 
 def _run_baselines(spec: TaskSpec, out_dir: Path, names: tuple[str, ...]) -> Path:
-    from ..evaluation.calibrate import calibrated_road
+    from ..pipeline.calibrate import calibrated_road
 
     road = load_road(spec.road)
     backend = spec.backend
@@ -271,12 +271,12 @@ def _run_baseline(spec: TaskSpec, out_dir: Path) -> Path:
 
 def _run_basis(spec: TaskSpec, out_dir: Path) -> Path:
     """Phase 1 (thesis Algorithm 2) on one basis road ``spec.road`` with learner
-    ``spec.learner``: ``lanegame.evaluation.basis.learn_road``, seeded as ``lanegame basis
+    ``spec.learner``: ``lanegame.pipeline.basis.learn_road``, seeded as ``lanegame basis
     --seed S`` seeds that road (the road's child of ``SeedSequence(S)`` in the basis list
     ``spec.roads``), so the primitives equal those of ``lanegame basis``. Writes
     ``DIR/basis/<learner>-s<seed>/policies/<road>.npz`` (what Phase 2 reads) and returns the
     road's row of ``basis.csv`` (``rows/<road>.csv``)."""
-    from ..evaluation import basis
+    from ..pipeline import basis
 
     target = _basis_dir(out_dir, spec)
     names = {"basis_iterations": "iterations", "demos": "demos", "solver": "solver",
@@ -297,7 +297,7 @@ def _run_basis(spec: TaskSpec, out_dir: Path) -> Path:
 
 def _run_calibrate(spec: TaskSpec, out_dir: Path) -> Path:
     """Grid traffic parameters estimated from a simulator's arrivals -> calibration.json."""
-    from ..evaluation.calibrate import batch_calibrate
+    from ..pipeline.calibrate import batch_calibrate
 
     path = _calibration_path(out_dir, spec, spec.backend)
     kwargs = {k: v for k, v in spec.settings if k in CALIBRATE_SETTINGS}
@@ -317,8 +317,8 @@ def _run_compose(spec: TaskSpec, out_dir: Path) -> Path:
     backends: ``lanegame evaluate``'s own compose-or-reuse step (its composites in
     ``work/composites/``, checked by basis hash and settings), so that the evaluate tasks of
     this road on every backend reuse the composite instead of composing again."""
-    from ..evaluation import evaluate
     from ..learning.composition import CompositionConfig
+    from ..pipeline import evaluate
 
     road = load_road(spec.road)
     work = prepare_output_dir(_work_dir(out_dir, spec), "work")
@@ -331,11 +331,11 @@ def _run_compose(spec: TaskSpec, out_dir: Path) -> Path:
 
 def _run_evaluate(spec: TaskSpec, out_dir: Path) -> Path:
     """The road's composite and every primitive driven on the backend
-    (``lanegame.evaluation.evaluate.batch_evaluate``; thesis 4.5, docs/model.md section 5):
+    (``lanegame.pipeline.evaluate.batch_evaluate``; thesis 4.5, docs/model.md section 5):
     rows with :data:`METRIC_COLUMNS`. The same policies (composed on the grid with the road's
     own traffic) go to every backend, so backends are compared on identical strategies;
     ``grid-calibrated`` drives them on the grid with the simulator's calibrated traffic."""
-    from ..evaluation import evaluate
+    from ..pipeline import evaluate
 
     calibrated = None
     backend = spec.backend

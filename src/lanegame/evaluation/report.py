@@ -36,7 +36,6 @@ learners, seeds or settings, each distinct combination becomes its own "variant"
 
 from __future__ import annotations
 
-import argparse
 import base64
 import html
 import itertools
@@ -53,7 +52,7 @@ from ..errors import UserError
 from ..runio import atomic_write_bytes, atomic_write_text
 
 __all__ = ["Report", "agreement", "build_report", "composite_comparison", "grid_pairs",
-           "headline_composite", "load_run", "rank_correlations", "reference_tables", "register",
+           "headline_composite", "load_run", "rank_correlations", "reference_tables",
            "role", "write_report"]
 
 METRICS = (  # column, its CI column, label, lower is better
@@ -1099,30 +1098,3 @@ def write_report(report: Report, run_dir: Path) -> tuple[Path, Path]:
     atomic_write_text(md_path, "\n".join(md))
     atomic_write_text(html_path, page)
     return md_path, html_path
-
-
-# ----------------------------------------------------------------------------------------------
-# CLI
-
-
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "report", help="Markdown + self-contained HTML report of a run directory",
-        description=__doc__.split("\n\n", 1)[1],
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run_dir", metavar="DIR", help="a lanegame batch or evaluate run directory")
-    p.set_defaults(func=run)
-
-
-def run(args: argparse.Namespace) -> int:
-    report = build_report(Path(args.run_dir))
-    md, page = write_report(report, Path(args.run_dir))
-    summary = next((s.text for s in report.sections if s.title == "Summary"), [])
-    for line in summary:
-        print(f"- {line}")
-    glance = next((df for s in report.sections if s.title.startswith("Composites against")
-                   for _n, df in s.tables), None)
-    if glance is not None and not glance.empty:
-        print(glance.to_string(index=False))
-    print(f"wrote {md} and {page}")
-    return 0

@@ -1,5 +1,5 @@
-"""``lanegame compose ROAD --basis DIR --out DIR``: Phase 2 on one road (thesis Algorithm 3,
-section 4.4; docs/model.md section 4).
+"""Phase 2 on one road (thesis Algorithm 3, section 4.4; docs/model.md section 4); run as
+``lanegame compose ROAD --basis DIR --out DIR`` (:mod:`lanegame.cli.compose`).
 
 ROAD is a built-in road name or a road file; ``--experiment ID`` runs one of the thesis's 4.4
 experiments instead (road and basis subset built in; ``--list-experiments`` lists them).
@@ -33,7 +33,6 @@ Writes into ``--out``:
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import re
 import time
@@ -44,15 +43,11 @@ import numpy as np
 import pandas as pd
 
 from ..errors import UserError
-from ..fmt import fixed
 from ..grid.model import RoadModel
 from ..grid.operators import long_run_tally
-from ..grid.size import check_size, configurations
+from ..grid.size import configurations
 from ..grid.space import Policy
 from ..learning.composition import (
-    NATURES,
-    SOLVERS,
-    VALUES,
     CompositionConfig,
     CompositionResult,
     action_blocks,
@@ -61,10 +56,8 @@ from ..learning.composition import (
     long_run_blocks,
     nature_processes,
 )
-from ..learning.composition import STEP_SIZES as COMPOSITION_STEPS
-from ..options import add_memory_option, add_out_options, seed
-from ..runio import atomic_write_bytes, atomic_write_text, run_directory, write_manifest
-from ..scenarios import Road, load_road
+from ..runio import atomic_write_bytes, atomic_write_text, write_manifest
+from ..scenarios import Road
 
 __all__ = [
     "EXPERIMENTS",
@@ -237,7 +230,7 @@ def composition_figure(road: Road, result: CompositionResult, usage, collisions,
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .figures import draw_terrain, png_bytes
+    from ..evaluation.figures import draw_terrain, png_bytes
 
     R = road.n_regions
     fig = Figure(figsize=(13, 3.6), layout="constrained")
@@ -285,7 +278,7 @@ def _sampler(values_from: str, workers: int = 1):
     composition) or a backend of :mod:`lanegame.evaluation.backends`."""
     if values_from == "grid":
         return None
-    from .backends import get_backend
+    from ..adapters.registry import get_backend
 
     backend = get_backend(values_from, "--values-from")
 
@@ -408,115 +401,3 @@ def assignment_search(model: RoadModel, basis: list[Policy], names: list[str],
     return policies, search, pd.DataFrame(rows)
 
 
-def config_from_args(args) -> CompositionConfig:
-    if args.iterations < 1:
-        raise UserError(f"--iterations: {args.iterations}: need at least 1")
-    solver = args.solver
-    if getattr(args, "values_from", "grid") != "grid":
-        solver = "mc"  # a simulator gives samples, not a model
-    if args.refresh_every < 1:
-        raise UserError(f"--refresh-every: {args.refresh_every}: need at least 1")
-    if not args.gain_scale > 0:
-        raise UserError(f"--gain-scale: {args.gain_scale}: must be positive")
-    return CompositionConfig(iterations=args.iterations, values=args.values, nature=args.nature,
-                             solver=solver, seed=getattr(args, "seed", 0),
-                             refresh_every=args.refresh_every, gain_scale=args.gain_scale,
-                             step_size=args.step_size, assign_rows=args.assign_rows)
-
-
-def add_composition_options(p) -> None:
-    """Options shared by compose, evaluate and reproduce."""
-    p.add_argument("--iterations", type=int, default=1000, metavar="T",
-                   help="Hedge iterations (thesis 1,000; default 1000)")
-    p.add_argument("--values", choices=VALUES, default="counterfactual",
-                   help="region values: counterfactual (default) or thesis")
-    p.add_argument("--nature", choices=NATURES, default="random",
-                   help="random: the road's traffic (thesis); adversarial: 12 processes")
-    p.add_argument("--solver", choices=SOLVERS, default="exact",
-                   help="exact road model (default) or mc (Monte Carlo, thesis settings)")
-    p.add_argument("--refresh-every", type=int, default=CompositionConfig.refresh_every,
-                   metavar="K", help="recompute region values every K iterations "
-                   f"(default {CompositionConfig.refresh_every}; 1 = every iteration)")
-    p.add_argument("--gain-scale", type=float, default=1.0, metavar="S",
-                   help="Hedge gain (S dV + 2) / 4; 1 = thesis Appendix B (default)")
-    p.add_argument("--step-size", choices=COMPOSITION_STEPS, default="tuned",
-                   help="Hedge step: tuned (default; eta = sqrt(8 ln n / T) over the gains' "
-                        "spread per region) or thesis (beta = 1/(1+sqrt(2 ln n/T)))")
-    p.add_argument("--assign-rows", action="store_true",
-                   help="also search one primitive per row (composite-assigned-rows; "
-                        "finer than the thesis's regions, for bands that move every row)")
-
-
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "compose", help="Phase 2: compose the basis policies on a road (thesis Algorithm 3)",
-        usage="lanegame compose (ROAD | --experiment ID) --basis DIR --out DIR [options]\n"
-              "       lanegame compose --list-experiments",
-        description=__doc__.split("\n\n", 1)[1],
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("road", nargs="?", metavar="ROAD", help="built-in road name or road file")
-    p.add_argument("--experiment", metavar="ID", help="one of the thesis 4.4 experiments")
-    p.add_argument("--list-experiments", action="store_true", help="list them and exit")
-    p.add_argument("--basis", metavar="DIR", help="output of lanegame basis")
-    p.add_argument("--use", metavar="R1,R2,...", help="basis subset (default: all)")
-    add_composition_options(p)
-    p.add_argument("--values-from", choices=VALUES_FROM, default="grid",
-                   help="grid (default), or sample values in highway-env / SUMO (implies mc)")
-    p.add_argument("--seed", type=seed, default=0, help="Monte Carlo seed (default 0)")
-    p.add_argument("--out", metavar="DIR", help="output directory (required)")
-    add_out_options(p)
-    add_memory_option(p)
-    p.set_defaults(func=run)
-
-
-def run(args: argparse.Namespace) -> int:
-    if args.list_experiments:
-        for e in EXPERIMENTS:
-            use = ",".join(e.use) if e.use else "all"
-            print(f"{e.id:12s} road {e.road:7s} basis {use:18s} thesis Fig {e.figure}: "
-                  f"{e.description}")
-        return 0
-    if bool(args.road) == bool(args.experiment):
-        raise UserError("ROAD: give a road or --experiment ID (not both)")
-    if not args.basis:
-        raise UserError("--basis: required (a directory written by lanegame basis)")
-    if args.out is None:
-        raise UserError("--out: required")
-    use = [u.strip() for u in args.use.split(",") if u.strip()] if args.use else None
-    label = None
-    if args.experiment:
-        exp = get_experiment(args.experiment)
-        road = load_road(exp.road)
-        use = use or (list(exp.use) if exp.use else None)
-        label = f"{exp.id} (thesis Figure {exp.figure}): {exp.description}"
-    else:
-        road = load_road(args.road)
-    cfg = config_from_args(args)
-    # validate before creating anything: the basis, its fit to the road, the model's size
-    _, basis, _ = load_basis(args.basis, use)
-    _check_fit(road, basis, args.basis)
-    check_size(road, limit=args.max_memory)
-    with run_directory(args.out, "compose", overwrite=args.overwrite) as rd:
-        s = run_composition(road, args.basis, use, cfg, rd.staging, args.values_from,
-                            label=label)
-        _print_summary(road, s, rd.path)
-    return 0
-
-
-def _print_summary(road: Road, s: dict, out: Path) -> None:
-    print(f"{road.name}: final weights per region")
-    fw = pd.DataFrame(s["result"].final_weights, columns=s["basis"],
-                      index=[f"region {r + 1}" for r in range(road.n_regions)])
-    print(fw.to_string(float_format=fixed(3)))
-    print(pd.DataFrame(s["games"]).to_string(index=False, float_format=fixed(4)))
-    if s["worst"] is not None:
-        print("worst case over nature's 12 processes (exact long-run rates):")
-        print(s["worst"].to_string(index=False, float_format=fixed(4)))
-    for label, info in s["assignment_search"].items():
-        print(f"{label}: {info['reward_per_step']:.4f} per step (exact long run; start "
-              f"{info['start']} {info['start_reward_per_step']:.4f}), "
-              f"{info['evaluations']} exact evaluations in {info['seconds']:.1f} s")
-    nature = "nature.csv, worst_case.csv, " if s["worst"] is not None else ""
-    print(f"wrote {out}/weights.csv, game_values.csv, games.csv, {nature}composite.npz, "
-          f"composite_purified.npz, composite_assigned.npz, assignment.csv, figure.png, "
-          f"manifest.json")

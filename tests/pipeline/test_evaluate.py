@@ -11,15 +11,15 @@ import pytest
 
 from lanegame import cli
 from lanegame.evaluation import backends
-from lanegame.evaluation.compose import EXPERIMENTS, load_basis
-from lanegame.evaluation.evaluate import (
+from lanegame.grid import Records, expert_policy
+from lanegame.pipeline.compose import EXPERIMENTS, load_basis
+from lanegame.pipeline.evaluate import (
     COLUMNS,
     metrics_from_records,
     reference_tables,
     targets,
     thesis_tables,
 )
-from lanegame.grid import Records, expert_policy
 from lanegame.scenarios import load_road
 
 TINY = ["--iterations", "4", "--refresh-every", "2"]
@@ -27,8 +27,8 @@ TINY = ["--iterations", "4", "--refresh-every", "2"]
 
 @pytest.fixture(autouse=True)
 def only_my_commands(monkeypatch):
-    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.evaluation.compose",
-                                           "lanegame.evaluation.evaluate"))
+    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.cli.compose",
+                                           "lanegame.cli.evaluate"))
 
 
 def run(capsys, *argv):

@@ -231,7 +231,7 @@ def test_unexpected_exception_is_one_line_and_a_log(monkeypatch, capsys, tmp_pat
     def boom(args):
         raise ZeroDivisionError("a bug")
 
-    monkeypatch.setattr("lanegame.evaluation.roads.run", boom)
+    monkeypatch.setattr("lanegame.cli.roads.run", boom)
     code = cli.main(["roads", "R3"])
     err = capsys.readouterr().err
     assert code == 1 and len(err.strip().splitlines()) == 1

@@ -1,5 +1,7 @@
-"""The ``lanegame`` command. Each sub-command lives beside the code it drives and registers
-itself through a ``register(subparsers)`` function listed in ``_COMMANDS``.
+"""The ``lanegame`` command. Each sub-command is one thin module of this package (parse the
+options, call :mod:`lanegame.pipeline` or the library, write the run directory) that registers
+itself through a ``register(subparsers)`` function listed in ``_COMMANDS``. Nothing else in
+lanegame imports this package: the library is usable without it.
 
 Failures end here as one line on stderr and no traceback:
 
@@ -23,21 +25,21 @@ import tempfile
 import time
 import traceback
 
-from . import __version__
-from .errors import EXIT_FAULT, UserError, os_error_message
+from .. import __version__
+from ..errors import EXIT_FAULT, UserError, os_error_message
 
 # Modules that provide ``register(subparsers)``; each adds its sub-commands.
 _COMMANDS = (
-    "lanegame.evaluation.roads",
-    "lanegame.evaluation.compose",
-    "lanegame.evaluation.evaluate",
-    "lanegame.evaluation.reproduce",
-    "lanegame.evaluation.basis",
-    "lanegame.batch.command",
-    "lanegame.evaluation.report",
-    "lanegame.evaluation.demo",
-    "lanegame.adapters.sumo",
-    "lanegame.evaluation.calibrate",
+    "lanegame.cli.roads",
+    "lanegame.cli.compose",
+    "lanegame.cli.evaluate",
+    "lanegame.cli.reproduce",
+    "lanegame.cli.basis",
+    "lanegame.cli.batch",
+    "lanegame.cli.report",
+    "lanegame.cli.demo",
+    "lanegame.cli.sumo_net",
+    "lanegame.cli.calibrate",
 )
 
 # Sphinx roles and literals as they appear in docstrings used as --help text

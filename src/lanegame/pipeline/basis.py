@@ -1,5 +1,6 @@
-"""``lanegame basis [ROAD ...] --out DIR``: Phase 1, learn one primitive policy per basis road
-from the expert's demonstrations (thesis 4.3, Algorithm 2; docs/model.md section 3).
+"""Phase 1: learn one primitive policy per basis road from the expert's demonstrations
+(thesis 4.3, Algorithm 2; docs/model.md section 3); ``lanegame basis [ROAD ...] --out DIR``
+(:mod:`lanegame.cli.basis`) runs it.
 
 Each road (default: the ``basis`` suite, R1..R8) is learned independently, in a process pool
 of ``--workers`` processes. The expert (thesis 4.3.1) drives ``--demos`` demonstrations of
@@ -33,10 +34,10 @@ baselines). Rows for lpal and bc have iterations 0 and solver "lp" / "counts".
 
 from __future__ import annotations
 
-import argparse
 import io
 import json
 import pickle
+import shutil
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
@@ -46,15 +47,11 @@ import numpy as np
 
 from ..adapters.traffic import DEFAULT_TRAFFIC, parse_traffic
 from ..errors import UserError
-from ..fmt import fixed
 from ..grid.model import RoadModel
 from ..grid.simulator import expert_policy, simulate_road
-from ..grid.size import check_size
 from ..grid.space import Policy, feature_names
-from ..options import add_memory_option, add_out_options, seed, workers
-from ..runio import atomic_write_bytes, atomic_write_text, run_directory, write_manifest
+from ..runio import atomic_write_bytes, atomic_write_text, write_manifest
 from ..scenarios import Road, resolve_roads
-from .traffic_options import add_traffic_options, traffic_from_args
 
 LEARNERS = ("mwal", "lpal", "projection", "bc")
 STEP_SIZES = ("tuned", "thesis", "optimistic")
@@ -113,96 +110,6 @@ class BasisConfig:
     figures: bool = True
     compare_steps: bool = False
     demo_traffic: str = "thesis"
-
-
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "basis", help="Phase 1: learn one primitive policy per basis road (MWAL, LPAL, ...)",
-        description=__doc__.split("\n\n", 1)[1],
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("roads", nargs="*", metavar="ROAD",
-                   help="basis road names, suite names or .toml files (default: the basis "
-                        "suite, R1..R8)")
-    p.add_argument("--learner", action="append", metavar="NAME",
-                   help=f"one of {', '.join(LEARNERS)}; repeat or comma-separate for several "
-                        "(default mwal); the first learner's policies are used downstream")
-    p.add_argument("--solver", default="exact", choices=SOLVERS,
-                   help="best responses: exact (policy iteration on the exact model) or mc "
-                        "(Monte Carlo control, thesis Algorithm 1)")
-    p.add_argument("--iterations", type=int, default=100, metavar="T",
-                   help="MWAL/projection iterations (default 100)")
-    p.add_argument("--step-size", default="tuned", choices=STEP_SIZES,
-                   help="MWAL step: tuned (Hedge's sqrt(8 ln k/T) over the observed gain "
-                        "spread), thesis (beta = 1/(1+sqrt(2 ln k/T)); the thesis's settings "
-                        "are --step-size thesis --iterations 100) or optimistic (optimistic "
-                        "Hedge)")
-    p.add_argument("--demos", type=int, default=500, metavar="N",
-                   help="expert demonstrations (default 500)")
-    p.add_argument("--demo-steps", type=int, default=2500, metavar="STEPS",
-                   help="steps per demonstration (default 2500: the truncated discounted tail "
-                        "is below 1e-9 feature units)")
-    p.add_argument("--demos-from", default="grid", choices=DEMO_SOURCES,
-                   help="backend that drives the demonstrations")
-    add_traffic_options(p, scenario=False)
-    p.add_argument("--mc-episodes", type=int, default=100,
-                   help="Monte Carlo control episodes per iteration (default 100, thesis)")
-    p.add_argument("--mc-steps", type=int, default=100,
-                   help="steps per Monte Carlo control episode (default 100, thesis)")
-    p.add_argument("--mc-epsilon", type=float, default=0.01,
-                   help="epsilon of the epsilon-soft policy (default 0.01, thesis)")
-    p.add_argument("--mc-batch", type=int, default=1,
-                   help="episodes per policy improvement (default 1, Algorithm 1)")
-    p.add_argument("--seed", type=seed, default=0, help="master seed (default 0)")
-    p.add_argument("--workers", type=workers, default=1, metavar="N",
-                   help="processes, one road each (default 1)")
-    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    p.add_argument("--compare-steps", action="store_true",
-                   help="also run MWAL with the other step size and plot both game-value "
-                        "curves (the CSV rows use --step-size)")
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    add_out_options(p, resume=True)
-    add_memory_option(p)
-    p.set_defaults(func=run)
-
-
-def _parse_learners(values) -> tuple[str, ...]:
-    out: list[str] = []
-    for v in values or ["mwal"]:
-        for name in v.split(","):
-            name = name.strip()
-            if name not in LEARNERS:
-                raise UserError(f"--learner: {name!r}: unknown learner (choose from "
-                                f"{', '.join(LEARNERS)})")
-            if name not in out:
-                out.append(name)
-    return tuple(out)
-
-
-def config_from_args(args) -> BasisConfig:
-    learners = _parse_learners(args.learner)
-    for opt, value, choices in (("--solver", args.solver, SOLVERS),
-                                ("--step-size", args.step_size, STEP_SIZES),
-                                ("--demos-from", args.demos_from, DEMO_SOURCES)):
-        if value not in choices:
-            raise UserError(f"{opt}: {value!r}: choose from {', '.join(choices)}")
-    for opt, value in (("--iterations", args.iterations), ("--demos", args.demos),
-                       ("--demo-steps", args.demo_steps), ("--workers", args.workers),
-                       ("--mc-episodes", args.mc_episodes), ("--mc-steps", args.mc_steps),
-                       ("--mc-batch", args.mc_batch)):
-        if value < 1:
-            raise UserError(f"{opt}: {value}: must be a positive integer")
-    if args.demos < 2:
-        raise UserError(f"--demos: {args.demos}: at least 2 demonstrations are needed")
-    if not 0.0 <= args.mc_epsilon <= 1.0:
-        raise UserError(f"--mc-epsilon: {args.mc_epsilon}: must lie in [0, 1]")
-    if "bc" in learners and args.demos_from != "grid":
-        raise UserError(f"--learner: bc: needs state-action records, which only "
-                        f"--demos-from grid provides (got {args.demos_from})")
-    return BasisConfig(learners, args.solver, args.iterations, args.step_size, args.demos,
-                       args.demo_steps, args.demos_from, args.mc_episodes, args.mc_steps,
-                       args.mc_epsilon, args.mc_batch, args.seed, args.workers,
-                       figures=not args.no_figures, compare_steps=args.compare_steps,
-                       demo_traffic=traffic_from_args(args, args.demos_from))
 
 
 # -- the sampler adapter (learning never imports the simulator) ----------------------------------
@@ -362,7 +269,7 @@ def road_figure(road: Road, plot: dict, learner: str) -> bytes:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .figures import draw_terrain, png_bytes
+    from ..evaluation.figures import draw_terrain, png_bytes
 
     fig = Figure(figsize=(13, 3.8), layout="constrained")
     FigureCanvasAgg(fig)
@@ -399,7 +306,7 @@ def game_value_figure(road: Road, plot: dict, title: str) -> bytes:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .figures import png_bytes
+    from ..evaluation.figures import png_bytes
 
     fig = Figure(figsize=(6, 3.6), layout="constrained")
     FigureCanvasAgg(fig)
@@ -418,8 +325,38 @@ def game_value_figure(road: Road, plot: dict, title: str) -> bytes:
     return png_bytes(fig, dpi=100)
 
 
-# -- the command ---------------------------------------------------------------------------------
-def _resolve(items: list[str]) -> list[Road]:
+# -- a basis run ---------------------------------------------------------------------------------
+def check_config(cfg: BasisConfig) -> BasisConfig:
+    """``cfg`` if its settings are usable, else a one-line :class:`UserError` naming the
+    option (the ``lanegame basis`` spelling) and the problem."""
+    for name in cfg.learners:
+        if name not in LEARNERS:
+            raise UserError(f"--learner: {name!r}: unknown learner (choose from "
+                            f"{', '.join(LEARNERS)})")
+    for opt, value, choices in (("--solver", cfg.solver, SOLVERS),
+                                ("--step-size", cfg.step_size, STEP_SIZES),
+                                ("--demos-from", cfg.demos_from, DEMO_SOURCES)):
+        if value not in choices:
+            raise UserError(f"{opt}: {value!r}: choose from {', '.join(choices)}")
+    for opt, value in (("--iterations", cfg.iterations), ("--demos", cfg.demos),
+                       ("--demo-steps", cfg.demo_steps), ("--workers", cfg.workers),
+                       ("--mc-episodes", cfg.mc_episodes), ("--mc-steps", cfg.mc_steps),
+                       ("--mc-batch", cfg.mc_batch)):
+        if value < 1:
+            raise UserError(f"{opt}: {value}: must be a positive integer")
+    if cfg.demos < 2:
+        raise UserError(f"--demos: {cfg.demos}: at least 2 demonstrations are needed")
+    if not 0.0 <= cfg.mc_epsilon <= 1.0:
+        raise UserError(f"--mc-epsilon: {cfg.mc_epsilon}: must lie in [0, 1]")
+    if "bc" in cfg.learners and cfg.demos_from != "grid":
+        raise UserError(f"--learner: bc: needs state-action records, which only "
+                        f"--demos-from grid provides (got {cfg.demos_from})")
+    return cfg
+
+
+def basis_roads(items: list[str]) -> list[Road]:
+    """The basis roads named by ``items`` (road names, suite names or files; default the
+    ``basis`` suite), each once; a road of more than one region is refused."""
     roads = resolve_roads(items or ["basis"])
     seen: dict[str, Road] = {}
     out = []
@@ -532,20 +469,12 @@ def write_outputs(results: list, cfg: BasisConfig, out: Path):
     return table
 
 
-def run(args: argparse.Namespace) -> int:
-    started = time.time()
-    cfg = config_from_args(args)
-    roads = _resolve(args.roads)
-    for road in roads:  # the size guard, before any model is built
-        check_size(road, limit=args.max_memory)
-    with run_directory(args.out, "basis", overwrite=args.overwrite, resume=args.resume) as rd:
-        return _run(args, cfg, roads, rd, started)
-
-
-def _run(args: argparse.Namespace, cfg: BasisConfig, roads: list[Road], rd,
-         started: float) -> int:
-    out = rd.staging
-    results = run_basis(roads, cfg, out, checkpoint=True)
+def write_basis(roads: list[Road], cfg: BasisConfig, out: Path, started: float,
+                progress: bool = True, checkpoint: bool = False):
+    """Learn ``roads`` (:func:`run_basis`) and write a whole basis directory into ``out``:
+    policies/, basis.csv, basis.parquet, figures/ and manifest.json (``started``: the run's
+    start, a ``time.time()``). Returns the basis table (one row per road and learner)."""
+    results = run_basis(roads, cfg, out, progress=progress, checkpoint=checkpoint)
     table = write_outputs(results, cfg, out)
     extra = {"roads": [r.name for r in roads],
              "mu_E": {r["road"].name: r["mu_E"] for r in results},
@@ -553,17 +482,8 @@ def _run(args: argparse.Namespace, cfg: BasisConfig, roads: list[Road], rd,
              "policies": "policies/<road>.npz: first learner " + cfg.learners[0]}
     write_manifest(out, "basis", asdict(cfg), cfg.seed, started, json.loads(json.dumps(
         extra, default=lambda v: v.tolist())))
-    cols = ["road", "learner", "game_value", "lpal_value", "expert_game_value",
-            "apprentice_reward", "expert_reward", "random_reward", "seconds"]
-    print(table[cols].to_string(index=False, float_format=fixed(4)))
-    for line in below_expert(table):
-        print(line)
-    import shutil
-
     shutil.rmtree(out / PARTIAL, ignore_errors=True)  # complete: the checkpoints are done with
-    figures = "figures/, " if cfg.figures else ""
-    print(f"wrote {rd.path}/basis.csv, basis.parquet, policies/, {figures}manifest.json")
-    return 0
+    return table
 
 
 def below_expert(table, margin: float = 0.01) -> list[str]:

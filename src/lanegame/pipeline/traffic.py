@@ -1,7 +1,7 @@
-"""``--traffic`` and ``--scenario``: the command-line side of traffic modes and SUMO scenarios.
-
-Shared by ``evaluate``, ``calibrate`` and ``basis --demos-from`` so the options read, check and
-label alike. The modes themselves (what each one drives in which simulator) are
+"""Which traffic mode drives a road, and the label of its rows: shared by ``evaluate``,
+``calibrate`` and ``basis --demos-from`` so they check and label alike (the options
+``--traffic`` and ``--scenario`` are read by :mod:`lanegame.cli.options`). The modes
+themselves (what each one drives in which simulator) are
 :mod:`lanegame.adapters.traffic`; a SUMO scenario (``.sumocfg``) is
 :mod:`lanegame.scenarios.sumocfg` and is driven by :class:`lanegame.adapters.sumo.
 ScenarioSession` (docs/model.md section 8).
@@ -13,45 +13,14 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ..adapters.traffic import DEFAULT_TRAFFIC, Traffic, parse_traffic, traffic_help
+from ..adapters.traffic import DEFAULT_TRAFFIC, Traffic, parse_traffic
 from ..errors import UserError
 from ..road import Road
 
-__all__ = ["SCENARIO_LABEL", "add_traffic_options", "is_scenario_road", "road_traffic",
-           "scenario_roads", "traffic_from_args", "traffic_label"]
+__all__ = ["SCENARIO_LABEL", "is_scenario_road", "road_traffic", "traffic_label"]
 
 #: The ``traffic`` column of a scenario's rows on SUMO: the scenario's own demand.
 SCENARIO_LABEL = "scenario"
-
-
-def add_traffic_options(p, scenario: bool = True) -> None:
-    """Add ``--traffic`` (and ``--scenario``) to an argparse parser."""
-    p.add_argument("--traffic", default="thesis", metavar="MODE", help=traffic_help())
-    if scenario:
-        p.add_argument("--scenario", metavar="FILE.sumocfg",
-                       help="a SUMO scenario (network + routes/flows) driven as it is with "
-                            "--backend sumo; its road is added to the roads (it is the only "
-                            "road unless more are named)")
-
-
-def traffic_from_args(args, backend: str, option: str = "--traffic") -> str:
-    """The canonical spec of ``args.traffic``, checked for ``backend`` (one-line errors)."""
-    return parse_traffic(getattr(args, "traffic", "thesis") or "thesis", option).check(
-        backend, option).spec()
-
-
-def scenario_roads(args, default: tuple[str, ...] = ("thesis",), key: str = "roads") -> list:
-    """The road items of a command: ``args.<key>`` (default ``default``, or nothing when a
-    scenario is given) followed by ``--scenario``."""
-    items = list(getattr(args, key, None) or [])
-    sc = getattr(args, "scenario", None)
-    if sc:
-        if not str(sc).endswith(".sumocfg"):
-            raise UserError(f"--scenario: {sc}: expected a SUMO configuration (.sumocfg)")
-        if not Path(sc).is_file():
-            raise UserError(f"--scenario: {sc}: no such file")
-        return [*items, str(sc)]
-    return items or list(default)
 
 
 def is_scenario_road(road: Road) -> bool:

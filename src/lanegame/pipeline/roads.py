@@ -1,4 +1,5 @@
-"""``lanegame roads [NAME|FILE|SUITE ...] [--png DIR]``: validate roads and list them.
+"""The table of roads that ``lanegame roads [NAME|FILE|SUITE ...] [--png DIR]``
+(:mod:`lanegame.cli.roads`) prints: validate roads and list them.
 
 With no arguments, lists every built-in road. Each item is a built-in road name, a suite name
 (its evaluation roads), or a path to a road or suite file (format: :mod:`lanegame.scenarios`).
@@ -10,33 +11,15 @@ estimate of its peak memory (:mod:`lanegame.grid.size`), computed without buildi
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 import pandas as pd
 
 from ..errors import UserError
-from ..fmt import fixed
 from ..grid.size import estimate, human_bytes
-from ..options import add_out_options
-from ..runio import run_directory
-from ..scenarios import Road, builtin_road_names, resolve_roads
+from ..scenarios import Road
 
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "roads", help="validate and list roads; draw them with --png",
-        description=__doc__.split("\n\n", 1)[1],
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("items", nargs="*", metavar="NAME|FILE|SUITE",
-                   help="built-in road or suite name, or a .toml road/suite file "
-                        "(default: all built-in roads)")
-    p.add_argument("--png", metavar="DIR", help="write one terrain PNG per road into DIR")
-    add_out_options(p)
-    p.set_defaults(func=run)
-
-
-def _unique(roads: list[Road]) -> list[Road]:
+def unique_roads(roads: list[Road]) -> list[Road]:
     """Drop repeats of the same road; refuse two different roads with one name (their PNGs
     would overwrite each other)."""
     seen: dict[str, Road] = {}
@@ -73,22 +56,3 @@ def roads_table(roads: list[Road]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def run(args: argparse.Namespace) -> int:
-    roads = _unique(resolve_roads(args.items or builtin_road_names()))
-    table = roads_table(roads)
-    print(table.to_string(index=False, float_format=fixed(2), na_rep="-"))
-    print("lane k: fraction of the lane's cells that are paved (terrain > 0); states, memory: "
-          "the exact model's states and estimated peak memory")
-    from ..scenarios.sumocfg import describe_network_road  # SUMO networks: the rows seen
-
-    for road in roads:
-        for line in describe_network_road(road):
-            print(line)
-    if args.png is not None:
-        from .figures import save_terrain_png  # matplotlib only when drawing
-
-        with run_directory(args.png, "roads", option="--png", overwrite=args.overwrite) as rd:
-            for road in roads:
-                save_terrain_png(road, rd.staging / f"{road.name}.png")
-        print(f"wrote {len(roads)} PNG file(s) to {rd.path}/")
-    return 0

@@ -1,5 +1,5 @@
-"""``lanegame evaluate --basis DIR --out DIR``: thesis section 4.5 / Appendix C
-(docs/model.md section 5).
+"""The evaluation of thesis section 4.5 / Appendix C (docs/model.md section 5); run as
+``lanegame evaluate --basis DIR --out DIR`` (:mod:`lanegame.cli.evaluate`).
 
 For each road (``--roads``: built-in names, suite names or road/suite files; default the
 ``thesis`` suite, road1..road11) the basis is composed on the road (``lanegame compose``, into
@@ -10,7 +10,7 @@ never below a primitive on the grid; ``composite``: the thesis's per-state mixtu
 ``composite-purified``; with ``--assign-rows`` also ``composite-assigned-rows``), the oracle
 ``optimal`` (the optimal policy of the road's own equal-weights reward on the exact model:
 the ceiling, not a learner) and every primitive then drive the road for ``--steps`` steps,
-``--replicates`` times, on ``--backend`` (:mod:`lanegame.evaluation.backends`;
+``--replicates`` times, on ``--backend`` (:mod:`lanegame.adapters.registry`;
 ``--calibrated FILE`` runs the grid with the traffic of a ``lanegame calibrate`` result).
 
 Writes ``DIR/metrics.csv`` and ``metrics.parquet`` with the columns of :data:`COLUMNS`:
@@ -29,12 +29,9 @@ and C.2 (reference data in ``lanegame.evaluation.reference``), and ``figure_4_24
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import io
 import json
 import math
-import time
 import zlib
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -42,29 +39,22 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..adapters.registry import get_backend
 from ..errors import UserError
-from ..fmt import fixed
+from ..evaluation.report import md_table
 from ..grid.model import RoadModel
 from ..grid.size import check_size
 from ..grid.space import Policy
 from ..learning.composition import CompositionConfig, long_run_many
-from ..options import add_memory_option, add_out_options, seed, workers
 from ..runio import (
     atomic_write_bytes,
     atomic_write_text,
     prepare_output_dir,
-    run_directory,
-    write_manifest,
 )
 from ..scenarios import Road, resolve_roads
-from .backends import BACKENDS, get_backend
-from .compose import _check_fit, add_composition_options, load_basis, run_composition
-from .report import md_table
-from .traffic_options import (
-    add_traffic_options,
+from .compose import _check_fit, load_basis, run_composition
+from .traffic import (
     road_traffic,
-    scenario_roads,
-    traffic_from_args,
     traffic_label,
 )
 
@@ -105,7 +95,7 @@ class EvaluateConfig:
 
     steps        steps per drive (thesis 4,500)   [steps]
     replicates   drives per policy and road (independent seeds)
-    backend      grid | highway | sumo (lanegame.evaluation.backends)
+    backend      grid | highway | sumo (lanegame.adapters.registry)
     workers      processes for the simulator backends
     seed         master seed of the drives
     calibrated   path of a calibration.json (grid traffic), or None
@@ -402,8 +392,8 @@ def performance_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: s
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    from ..evaluation.figures import png_bytes
     from ..scenarios import load_road
-    from .figures import png_bytes
 
     roads = list(dict.fromkeys(metrics["road"]))
     lengths = {}
@@ -518,52 +508,19 @@ def batch_evaluate(road, backend: str, basis_dir, work, rng: np.random.Generator
     return rows
 
 
-# ---------------------------------------------------------------------------------------------
-# The command
 
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "evaluate", help="drive composites and primitives on the roads (thesis 4.5, App. C)",
-        description=__doc__.split("\n\n", 1)[1],
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--basis", required=True, metavar="DIR", help="output of lanegame basis")
-    p.add_argument("--roads", nargs="+", metavar="NAME|FILE|SUITE",
-                   help="roads (default: the thesis suite, or only --scenario's road)")
-    add_traffic_options(p)
-    p.add_argument("--steps", type=int, default=4500, help="steps per drive (default 4500)")
-    p.add_argument("--replicates", type=int, default=20, help="drives per policy (default 20)")
-    p.add_argument("--backend", default="grid", choices=list(BACKENDS),
-                   help="grid (default), highway or sumo")
-    p.add_argument("--workers", type=workers, default=1, metavar="N",
-                   help="processes for simulator backends (default 1)")
-    p.add_argument("--calibrated", metavar="FILE", help="calibration.json: grid traffic")
-    p.add_argument("--seed", type=seed, default=0, help="master seed (default 0)")
-    p.add_argument("--no-nature-table", action="store_true",
-                   help="skip each composition's worst case over nature's 12 processes")
-    p.add_argument("--render", metavar="DIR",
-                   help="highway backend: save PNG frames of each road's composite drive, "
-                        "terrain drawn on the road, into DIR/<road>/")
-    add_composition_options(p)
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    add_out_options(p, resume=True)
-    add_memory_option(p)
-    p.set_defaults(func=run)
-
-
-def config_from_args(args) -> EvaluateConfig:
-    from .compose import config_from_args as comp_cfg
-
-    for opt, v in (("--steps", args.steps), ("--replicates", args.replicates)):
-        if v < 1:
-            raise UserError(f"{opt}: {v}: need at least 1")
-    if args.calibrated:
-        load_calibration(args.calibrated)
-    args.values_from = "grid"
-    traffic = traffic_from_args(args, "grid" if args.calibrated else args.backend)
-    return EvaluateConfig(args.steps, args.replicates, args.backend, max(1, args.workers),
-                          args.seed, args.calibrated, comp_cfg(args),
-                          not args.no_nature_table, traffic)
+def check_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig,
+                max_memory: int | None = None) -> None:
+    """Refuse, before anything is written, a road that the calibration, the basis (its car
+    space), the size guard (``max_memory`` bytes; None: half the machine's memory) or the
+    traffic mode does not fit: one-line :class:`UserError`."""
+    _, basis, _ = load_basis(basis_dir)
+    for road in roads:
+        _calibrated_road(road, cfg.calibrated)
+        _check_fit(road, basis, basis_dir)
+        check_size(road, limit=max_memory)
+        road_traffic(cfg, road)  # and the traffic mode every road's simulator
 
 
 def render_composites(roads: list[Road], cfg: EvaluateConfig, out: Path, render_dir: Path,
@@ -580,61 +537,3 @@ def render_composites(roads: list[Road], cfg: EvaluateConfig, out: Path, render_
         print(f"rendered {len(paths)} frames of {road.name} into {render_dir.name}/{road.name}")
 
 
-def print_targets(metrics: pd.DataFrame, gaps: pd.DataFrame | None = None) -> dict:
-    t = targets(metrics, gaps=gaps)
-    for name in [p for p in dict.fromkeys(metrics.policy) if str(p).startswith("composite")]:
-        tn = targets(metrics, name, gaps)
-        line = (f"{name}: reward per step >= every primitive's (within its CI) on "
-                f"{tn['reward_ok']} of {tn['roads']} roads; lowest off-paved rate on "
-                f"{tn['off_paved_best']} (thesis: {tn['thesis_off_paved_best']} of "
-                f"{tn['thesis_roads']})")
-        if "gap_closed" in tn["table"]:
-            line += (f"; share of the random-to-optimal gap closed: mean "
-                     f"{tn['table'].gap_closed.mean():.3f}, min {tn['table'].gap_closed.min():.3f}")
-        print(line)
-    return t
-
-
-def run(args: argparse.Namespace) -> int:
-    started = time.time()
-    cfg = config_from_args(args)
-    roads = resolve_roads(scenario_roads(args))
-    load_basis(args.basis)
-    _, basis, _ = load_basis(args.basis)
-    for road in roads:  # traffic, basis and size must fit every road before anything is written
-        _calibrated_road(road, cfg.calibrated)
-        _check_fit(road, basis, args.basis)
-        check_size(road, limit=args.max_memory)
-        road_traffic(cfg, road)  # and the traffic mode every road's simulator
-    render = getattr(args, "render", None)
-    if render and cfg.backend != "highway":
-        raise UserError(f"--render: {render}: frames are drawn by the highway backend only "
-                        f"(use --backend highway)")
-    with contextlib.ExitStack() as stack:
-        # the run-directory rule (lanegame.runio); --resume reuses the finished compositions
-        rd = stack.enter_context(run_directory(args.out, "evaluate", overwrite=args.overwrite,
-                                               resume=args.resume))
-        rr = (stack.enter_context(run_directory(render, "evaluate", option="--render",
-                                                overwrite=args.overwrite))
-              if render else None)
-        return _run(args, cfg, roads, rd, rr, started)
-
-
-def _run(args: argparse.Namespace, cfg: EvaluateConfig, roads: list[Road], rd, rr,
-         started: float) -> int:
-    out = rd.staging
-    render_dir = rr.staging if rr is not None else None
-    metrics, gaps = evaluate_roads(roads, args.basis, cfg, out)
-    write_outputs(metrics, out, gaps)
-    if render_dir is not None:
-        render_composites(roads, cfg, out, render_dir)
-    t = print_targets(metrics, gaps)
-    write_manifest(out, "evaluate", cfg, cfg.seed, started,
-                   {"roads": [r.name for r in roads], "basis_dir": str(args.basis),
-                    "basis_hash": load_basis(args.basis)[2],
-                    "targets": {k: v for k, v in t.items() if k != "table"}})
-    print(metrics.to_string(index=False, float_format=fixed(4)))
-    print(f"wrote {rd.path}/metrics.csv, metrics.parquet, gaps.csv, assignment_search.csv, "
-          f"table_c1.csv, table_c2.csv, tables.md, figure_4_24.png, figure_4_25.png, "
-          f"manifest.json")
-    return 0

@@ -9,12 +9,12 @@ import pandas as pd
 import pytest
 
 from lanegame import cli
-from lanegame.evaluation.reproduce import statements
+from lanegame.pipeline.reproduce import statements
 
 
 @pytest.fixture(autouse=True)
 def only_my_commands(monkeypatch):
-    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.evaluation.reproduce",))
+    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.cli.reproduce",))
 
 
 def test_reproduce_quick(capsys, tmp_path, basis_dir):

@@ -12,12 +12,12 @@ import pytest
 
 from lanegame import cli
 from lanegame.errors import UserError
-from lanegame.evaluation import calibrate as C
+from lanegame.pipeline import calibrate as C
 
 
 @pytest.fixture(autouse=True)
 def only_calibrate_command(monkeypatch):
-    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.evaluation.calibrate",))
+    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.cli.calibrate",))
 
 
 @pytest.mark.parametrize("k,n,lo,hi", [

@@ -7,6 +7,10 @@ from __future__ import annotations
 
 import argparse
 import re
+from pathlib import Path
+
+from ..adapters.traffic import parse_traffic, traffic_help
+from ..errors import UserError
 
 _UNITS = {"": 1, "b": 1, "k": 2**10, "kb": 10**3, "kib": 2**10, "m": 2**20, "mb": 10**6,
           "mib": 2**20, "g": 2**30, "gb": 10**9, "gib": 2**30, "t": 2**40, "tb": 10**12,
@@ -67,3 +71,33 @@ def add_memory_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-memory", type=memory, default=None, metavar="SIZE",
                    help="refuse roads whose exact model needs more (e.g. 800M, 4G; default: "
                         "half the machine's memory)")
+
+
+def add_traffic_options(p, scenario: bool = True) -> None:
+    """Add ``--traffic`` (and ``--scenario``) to an argparse parser."""
+    p.add_argument("--traffic", default="thesis", metavar="MODE", help=traffic_help())
+    if scenario:
+        p.add_argument("--scenario", metavar="FILE.sumocfg",
+                       help="a SUMO scenario (network + routes/flows) driven as it is with "
+                            "--backend sumo; its road is added to the roads (it is the only "
+                            "road unless more are named)")
+
+
+def traffic_from_args(args, backend: str, option: str = "--traffic") -> str:
+    """The canonical spec of ``args.traffic``, checked for ``backend`` (one-line errors)."""
+    return parse_traffic(getattr(args, "traffic", "thesis") or "thesis", option).check(
+        backend, option).spec()
+
+
+def scenario_roads(args, default: tuple[str, ...] = ("thesis",), key: str = "roads") -> list:
+    """The road items of a command: ``args.<key>`` (default ``default``, or nothing when a
+    scenario is given) followed by ``--scenario``."""
+    items = list(getattr(args, key, None) or [])
+    sc = getattr(args, "scenario", None)
+    if sc:
+        if not str(sc).endswith(".sumocfg"):
+            raise UserError(f"--scenario: {sc}: expected a SUMO configuration (.sumocfg)")
+        if not Path(sc).is_file():
+            raise UserError(f"--scenario: {sc}: no such file")
+        return [*items, str(sc)]
+    return items or list(default)

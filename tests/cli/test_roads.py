@@ -22,7 +22,7 @@ GOOD_ROAD = 'name = "mine"\nlanes = 3\nregion_length = 2\nspawn_probability = 0.
 def only_roads_command(monkeypatch):
     """Build the parser with this command alone, so other sub-commands under construction
     cannot break these tests."""
-    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.evaluation.roads",))
+    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.cli.roads",))
 
 
 def run(capsys, *argv):
@@ -121,7 +121,7 @@ def test_console_script_has_no_traceback(tmp_path):
         cmd = [sys.executable, "-m", "lanegame.cli"]
     else:  # another sub-command is not written yet: run the same main() with this one alone
         shim = ("import sys, lanegame.cli as c; "
-                "c._COMMANDS = ('lanegame.evaluation.roads',); sys.exit(c.main())")
+                "c._COMMANDS = ('lanegame.cli.roads',); sys.exit(c.main())")
         cmd = [sys.executable, "-c", shim]
     proc = subprocess.run([*cmd, "roads", str(bad), "--png", str(tmp_path / "o")],
                           capture_output=True, text=True, timeout=120, check=False)

@@ -1,17 +1,18 @@
-"""``lanegame batch``: the command line of the batch engine (parse, run, report)."""
+"""``lanegame batch``: the command line of the batch engine (:mod:`lanegame.batch`): parse,
+run the suite's tasks (:func:`lanegame.batch.run_batch`) in a run directory, report."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
+from ..batch import __doc__ as _package_doc
+from ..batch.ledger import LEDGER
+from ..batch.runner import BatchConfig, run_batch
 from ..grid.size import check_size
-from ..options import add_memory_option, workers
 from ..runio import run_directory
 from ..scenarios import load_road, load_suite
-from . import __doc__ as _package_doc
-from .ledger import LEDGER
-from .runner import BatchConfig, run_batch
+from .options import add_memory_option, workers
 
 __all__ = ["register", "run"]
 

@@ -1,5 +1,6 @@
-"""``lanegame demo ROAD [--policy expert|random] [--episodes N] [--steps T] [--seed S]
-[--out DIR]``: drive a road and compare Monte Carlo with the exact model.
+"""Drive a road and compare Monte Carlo with the exact model; run as ``lanegame demo ROAD
+[--policy expert|random] [--episodes N] [--steps T] [--seed S] [--out DIR]``
+(:mod:`lanegame.cli.demo`).
 
 Drives ``N`` episodes of ``T`` steps with the batched simulator (docs/model.md section 1, thesis
 Appendix A ``simulate``) under the expert (thesis 4.3.1) or the random policy (thesis 4.3.2),
@@ -16,9 +17,6 @@ thesis's episodes of T = 100 steps truncate it (0.99^100 = 0.37).
 
 from __future__ import annotations
 
-import argparse
-import contextlib
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,12 +25,8 @@ import pandas as pd
 from ..errors import UserError
 from ..grid.model import GAMMA, RoadModel
 from ..grid.simulator import expert_policy, simulate_road
-from ..grid.size import check_size
 from ..grid.space import car_space, feature_names, uniform_policy
-from ..options import add_memory_option, add_out_options, seed
 from ..road import Road, off_paved
-from ..runio import atomic_write_text, run_directory, write_manifest
-from ..scenarios import load_road
 
 POLICIES = ("expert", "random")
 Z95 = 1.959963984540054
@@ -50,27 +44,6 @@ class DemoConfig:
     steps: int = 1000        # [steps] per episode T; gamma^T small for mu
     seed: int = 0            # numpy.random.default_rng seed
     gamma: float = GAMMA     # discount of the feature sums (thesis 0.99)
-
-
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "demo", help="drive a road; Monte Carlo rates and features beside the exact model",
-        description=__doc__.split("\n\n", 1)[1],
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("road", metavar="ROAD", help="built-in road name or a road .toml file")
-    p.add_argument("--policy", choices=POLICIES, default="expert",
-                   help="the expert (thesis 4.3.1) or the random policy (default: expert)")
-    p.add_argument("--episodes", type=int, default=1000, metavar="N",
-                   help="episodes to simulate, at least 2 (default: 1000)")
-    p.add_argument("--steps", type=int, default=1000, metavar="T",
-                   help="steps per episode (default: 1000). gamma^T must be small for the "
-                        "discounted sums to estimate mu (0.99^1000 = 4e-5); the thesis used "
-                        "T = 100 (0.99^100 = 0.37)")
-    p.add_argument("--seed", type=seed, default=0, metavar="S", help="random seed (default: 0)")
-    p.add_argument("--out", metavar="DIR", help="also write DIR/demo.csv and DIR/manifest.json")
-    add_out_options(p)
-    add_memory_option(p)
-    p.set_defaults(func=run)
 
 
 def make_policy(road: Road, kind: str):
@@ -168,50 +141,26 @@ def format_table(frame: pd.DataFrame) -> str:
     return pd.DataFrame(rows).to_string(index=False)
 
 
-def _check(args: argparse.Namespace) -> DemoConfig:
-    if args.episodes < 2:
-        raise UserError(f"--episodes: {args.episodes}: need at least 2 episodes "
+def check_config(config: DemoConfig) -> DemoConfig:
+    """``config`` if it can be driven, else a one-line :class:`UserError` naming the option
+    (the ``lanegame demo`` spelling)."""
+    if config.episodes < 2:
+        raise UserError(f"--episodes: {config.episodes}: need at least 2 episodes "
                         "(for a confidence interval)")
-    if args.steps < 1:
-        raise UserError(f"--steps: {args.steps}: need at least 1 step")
-    return DemoConfig(road=args.road, policy=args.policy, episodes=args.episodes,
-                      steps=args.steps, seed=args.seed)
+    if config.steps < 1:
+        raise UserError(f"--steps: {config.steps}: need at least 1 step")
+    return config
 
 
-def run(args: argparse.Namespace) -> int:
-    started = time.time()
-    config = _check(args)
-    road = load_road(config.road)
-    check_size(road, limit=args.max_memory)
-    # the run-directory rule (lanegame.runio): refused before anything is driven
-    with (run_directory(args.out, "demo", overwrite=args.overwrite) if args.out is not None
-          else contextlib.nullcontext()) as rd:
-        return _run(args, config, road, rd, started)
-
-
-def _run(args: argparse.Namespace, config: DemoConfig, road: Road, rd, started: float) -> int:
+def demo(road: Road, config: DemoConfig, progress: bool = True) -> pd.DataFrame:
+    """Drive ``road`` as ``config`` says and return the table of :func:`demo_table`: one row
+    per lane, a totals row and the no_collision feature, Monte Carlo (mean, 95% half-width)
+    beside the exact model's ``config.steps``-step values and its infinite-horizon ``mu``."""
     policy = make_policy(road, config.policy)
     model = RoadModel.from_road(road, gamma=config.gamma)
     rng = np.random.default_rng(config.seed)
-    stats = simulate_stats(road, policy, config.episodes, config.steps, rng, config.gamma)
+    stats = simulate_stats(road, policy, config.episodes, config.steps, rng, config.gamma,
+                           progress=progress)
     exact = model.finite_horizon(policy, config.steps)
     mu = model.feature_expectations(policy)
-    frame = demo_table(road, stats, exact, mu)
-
-    gT = config.gamma ** config.steps
-    print(f"road {road.name} ({road.rows} rows x {road.lanes} lanes, D = {road.region_length}, "
-          f"p = {road.spawn_probability:g}), policy {config.policy}: {config.episodes} episodes "
-          f"x {config.steps} steps, seed {config.seed}, gamma {config.gamma:g}")
-    print(format_table(frame))
-    print("time share, off-paved, collisions: per step, split by the lane the step ends in; "
-          "mu: discounted feature sums. MC: mean ± 95% CI half-width; exact: the exact model "
-          f"for a {config.steps}-step drive; exact inf: mu of the infinite discounted sum.")
-    if gT > 1e-3:
-        print(f"note: gamma^T = {gT:.2g}: the {config.steps}-step sums truncate mu; "
-              "compare them with 'mu exact', not 'mu exact inf'.")
-    if rd is not None:
-        atomic_write_text(rd.staging / "demo.csv", frame.to_csv(index=False))
-        write_manifest(rd.staging, "demo", config, config.seed, started,
-                       {"road_source": road.source, "gamma_T": gT})
-        print(f"wrote {rd.path / 'demo.csv'} and {rd.path / 'manifest.json'}")
-    return 0
+    return demo_table(road, stats, exact, mu)

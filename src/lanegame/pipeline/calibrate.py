@@ -1,4 +1,5 @@
-"""``lanegame calibrate --backend sumo|highway ROAD``: the grid's traffic from a simulator's.
+"""The grid's traffic from a simulator's; run as ``lanegame calibrate --backend sumo|highway
+ROAD`` (:mod:`lanegame.cli.calibrate`).
 
 The grid's traffic (docs/model.md section 1, step 2) has two parameters: the spawn probability
 ``p`` (each step, one car appears in window row 1 with probability p) and the lane
@@ -40,14 +41,14 @@ import numpy as np
 
 from ..adapters.registry import backend_names, get_backend
 from ..errors import UserError
-from ..options import add_out_options, seed
 from ..road import Road
-from ..runio import atomic_write_text, prepare_output_dir, run_directory, write_manifest
+from ..runio import atomic_write_text, prepare_output_dir, write_manifest
 from ..scenarios import resolve_roads
-from .traffic_options import add_traffic_options, road_traffic, scenario_roads, traffic_from_args
+from .traffic import road_traffic
 
 __all__ = ["CalibrateConfig", "batch_calibrate", "calibrate", "calibrated_road", "estimate",
-           "load_calibration", "register", "wilson_interval"]
+           "arrivals_observer", "load_calibration", "wilson_interval",
+           "write_calibration"]
 
 Z95 = 1.959963984540054
 #: The simulators whose traffic can be observed (registry capability ``arrivals``).
@@ -106,7 +107,9 @@ class CalibrateConfig:
     traffic: str = "thesis"  # the simulator's traffic mode (lanegame.adapters.traffic)
 
 
-def _observer(backend: str):
+def arrivals_observer(backend: str):
+    """The ``observed_arrivals`` function of ``backend``'s adapter (a one-line
+    :class:`UserError` for an unknown backend or one without it)."""
     if backend not in BACKENDS:
         raise UserError(f"--backend: {backend!r}: expected one of {', '.join(BACKENDS)}")
     module = get_backend(backend, "--backend", "arrivals").load(f"--backend {backend}")
@@ -128,7 +131,7 @@ def calibrate(roads: list[Road], config: CalibrateConfig, progress: bool = True)
                         "pooled into one lane distribution")
     if config.steps < 1 or config.episodes < 1:
         raise UserError("--steps: must be at least 1")
-    observe = _observer(config.backend)
+    observe = arrivals_observer(config.backend)
     L = roads[0].lanes
     seeds = np.random.SeedSequence(int(config.seed)).generate_state(
         len(roads) * config.episodes) % (2**31 - 1)
@@ -139,7 +142,7 @@ def calibrate(roads: list[Road], config: CalibrateConfig, progress: bool = True)
         from tqdm import tqdm
 
         iterator = tqdm(jobs, desc=f"calibrate {config.backend}", unit="episode", leave=False)
-    from .traffic_options import traffic_label
+    from .traffic import traffic_label
 
     arrived, lanes = [], []
     for road, s in iterator:
@@ -199,23 +202,7 @@ def calibrated_road(road: Road, path, option: str = "--calibrated") -> Road:
     return road.with_traffic(sp, w)
 
 
-def _table(result: dict) -> str:
-    lo, hi = result["spawn_ci95"]
-    lines = [f"{'parameter':<18}{'estimate':>10}{'95% CI':>20}{'configured':>12}",
-             (f"{'spawn p':<18}{result['spawn_probability']:>10.4f}"
-              f"{f'[{lo:.4f}, {hi:.4f}]':>20}"
-              f"{result['configured']['spawn_probability']:>12.4f}")]
-    for j, (w, (lo, hi), c) in enumerate(zip(result["lane_weights"], result["lane_weights_ci95"],
-                                             result["configured"]["lane_weights"],
-                                             strict=True)):
-        lines.append(f"{f'lane {j + 1} weight':<18}{w:>10.4f}{f'[{lo:.4f}, {hi:.4f}]':>20}"
-                     f"{c:>12.4f}")
-    lines.append(f"{result['arrivals']} arrivals in {result['observed_steps']} steps "
-                 f"({result['backend']})")
-    return "\n".join(lines)
-
-
-def _write(path: Path, result: dict, config: CalibrateConfig, started: float) -> Path:
+def write_calibration(path: Path, result: dict, config: CalibrateConfig, started: float) -> Path:
     """``path`` (the calibration JSON) and the manifest beside it."""
     atomic_write_text(path, json.dumps(result, indent=2) + "\n")
     write_manifest(path.parent, "calibrate", config, config.seed, started,
@@ -233,54 +220,6 @@ def batch_calibrate(roads: list[str], backend: str, seed: int, path, calibration
                              int(calibration_episodes), int(seed), str(traffic))
     result = calibrate(resolve_roads(list(roads)), config, progress=False)
     out_dir = prepare_output_dir(Path(path).parent, "calibration")
-    return _write(out_dir / Path(path).name, result, config, started)
+    return write_calibration(out_dir / Path(path).name, result, config, started)
 
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "calibrate", help="estimate the grid's traffic parameters from a simulator",
-        description="Estimate the grid's spawn probability and lane distribution by maximum "
-                    "likelihood from the arrivals a simulator shows at the far edge of the "
-                    "window, with Wilson 95% intervals; writes DIR/calibration.json.")
-    p.add_argument("roads", nargs="*", metavar="ROAD",
-                   help="built-in road or suite name, .toml, .net.xml or .sumocfg file "
-                        "(arrivals are pooled)")
-    p.add_argument("--backend", choices=BACKENDS,
-                   help="the simulator observed (required, except that a .sumocfg scenario "
-                        "alone implies sumo)")
-    add_traffic_options(p)
-    p.add_argument("--steps", type=int, default=2000, help="steps observed per episode")
-    p.add_argument("--episodes", type=int, default=1, help="episodes per road")
-    p.add_argument("--seed", type=seed, default=0, help="random seed of the simulator")
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="output directory (calibration.json, manifest.json)")
-    add_out_options(p)
-    p.set_defaults(func=_run)
-
-
-def _run(args) -> int:
-    started = time.time()
-    if args.steps < 1:
-        raise UserError(f"--steps: {args.steps}: must be at least 1")
-    if args.episodes < 1:
-        raise UserError(f"--episodes: {args.episodes}: must be at least 1")
-    items = scenario_roads(args, default=())
-    if not items:
-        raise UserError("ROAD: no road given (name roads, or a SUMO scenario with --scenario)")
-    if args.backend is None:
-        if not all(str(i).endswith(".sumocfg") for i in items):
-            raise UserError("--backend: required (sumo or highway); only a SUMO scenario "
-                            "implies --backend sumo")
-        args.backend = "sumo"
-    roads = resolve_roads(items)
-    config = CalibrateConfig(args.backend, tuple(r.name for r in roads), args.steps,
-                             args.episodes, args.seed, traffic_from_args(args, args.backend))
-    for road in roads:
-        road_traffic(config, road)  # a mode on a scenario fails before anything runs
-    _observer(args.backend)  # fail before creating anything
-    with run_directory(args.out, "calibrate", overwrite=args.overwrite) as rd:
-        result = calibrate(roads, config)
-        _write(rd.staging / "calibration.json", result, config, started)
-        print(_table(result))
-    print(f"wrote {rd.path / 'calibration.json'}")
-    return 0

@@ -1,8 +1,9 @@
-"""``lanegame reproduce [--out DIR] [--quick]``: the thesis's Chapter 4, end to end.
+"""The thesis's Chapter 4, end to end (:func:`reproduce`; ``lanegame reproduce [--out DIR]
+[--quick]``, :mod:`lanegame.cli.reproduce`, runs it).
 
-1. Phase 1, the basis: ``lanegame basis`` on R1..R8 (thesis 4.3), into ``DIR/basis`` (or
-   ``--basis DIR`` reuses one);
-2. Phase 2, the section 4.4 experiments (:data:`lanegame.evaluation.compose.EXPERIMENTS`),
+1. Phase 1, the basis: :func:`lanegame.pipeline.basis.write_basis` on R1..R8 (thesis 4.3),
+   into ``DIR/basis`` as ``lanegame basis`` writes it (or ``--basis DIR`` reuses one);
+2. Phase 2, the section 4.4 experiments (:data:`lanegame.pipeline.compose.EXPERIMENTS`),
    each into ``DIR/experiments/<id>/`` as ``lanegame compose --experiment <id>`` writes it;
 3. the section 4.5 evaluation on road1..road11 (``lanegame evaluate``) into
    ``DIR/evaluation/`` (the experiments' full-basis composites are reused);
@@ -16,29 +17,28 @@
 
 from __future__ import annotations
 
-import argparse
 import base64
 import html
 import json
 import shutil
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from ..errors import UserError
+from ..evaluation.report import html_table, md_table
+from ..grid.size import check_size
 from ..learning.composition import CompositionConfig
-from ..options import add_out_options, workers
 from ..runio import (
     atomic_write_bytes,
     atomic_write_text,
     prepare_output_dir,
     run_directory,
-    write_manifest,
 )
 from ..scenarios import load_road, load_suite
+from .basis import BasisConfig, basis_roads, write_basis
 from .compose import EXPERIMENTS, load_basis, run_composition
 from .evaluate import (
     COMPOSITE_FILES,
@@ -51,24 +51,29 @@ from .evaluate import (
     thesis_tables,
     write_outputs,
 )
-from .report import html_table, md_table
 
 __all__ = ["ReproduceConfig", "build_report", "reproduce"]
+
+
+def _thesis_roads() -> tuple[str, ...]:
+    # read when a config is made, not when the module is imported
+    return tuple(load_suite("thesis").roads)
 
 
 @dataclass(frozen=True)
 class ReproduceConfig:
     """Budgets of one reproduction (defaults: the thesis's; ``--quick``: a smoke test).
 
-    basis_args    arguments passed to ``lanegame basis`` (after the roads)
+    basis         the Phase 1 settings (``lanegame basis``; its ``workers`` is replaced by
+                  :func:`reproduce`'s)
     experiments   ids of the 4.4 experiments to run
-    roads         evaluation roads
+    roads         evaluation roads (default: the ``thesis`` suite's, road1..road11)
     evaluate      drive settings and composition settings (lanegame evaluate)
     """
 
-    basis_args: tuple[str, ...] = ()
+    basis: BasisConfig = field(default_factory=BasisConfig)
     experiments: tuple[str, ...] = tuple(e.id for e in EXPERIMENTS)
-    roads: tuple[str, ...] = tuple(load_suite("thesis").roads)
+    roads: tuple[str, ...] = field(default_factory=_thesis_roads)
     evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
     quick: bool = False
 
@@ -76,8 +81,7 @@ class ReproduceConfig:
 def quick_config() -> ReproduceConfig:
     comp = CompositionConfig(iterations=20, refresh_every=5)
     return ReproduceConfig(
-        basis_args=("--iterations", "3", "--demos", "10", "--demo-steps", "50",
-                    "--no-figures"),
+        basis=BasisConfig(iterations=3, demos=10, demo_steps=50, figures=False),
         experiments=("road1-R7R8", "road1"), roads=("road1",),
         evaluate=EvaluateConfig(steps=200, replicates=3, composition=comp), quick=True)
 
@@ -89,16 +93,16 @@ def _say(msg: str) -> None:
 
 
 def run_basis_step(out: Path, cfg: ReproduceConfig, workers: int) -> Path:
-    """``lanegame basis R1..R8 --out DIR/basis`` in this process."""
-    from .. import cli
-
-    target = out / "basis"
-    roads = list(load_suite("thesis").basis)
-    code = cli.main(["basis", *roads, *cfg.basis_args, "--workers", str(workers),
-                     "--out", str(target)])
-    if code != 0:
-        raise UserError(f"{target}: basis step failed (exit {code})")
-    return target
+    """Phase 1 on the thesis suite's basis roads (R1..R8) into ``out/basis``, a run directory
+    as ``lanegame basis R1..R8 --out DIR/basis`` writes it. Returns that directory."""
+    started = time.time()
+    roads = basis_roads(list(load_suite("thesis").basis))
+    for road in roads:  # the size guard, before any model is built
+        check_size(road)
+    bcfg = replace(cfg.basis, workers=workers)
+    with run_directory(out / "basis", "basis") as rd:
+        write_basis(roads, bcfg, rd.staging, started)
+    return rd.path
 
 
 def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
@@ -470,39 +474,3 @@ def build_report(out: Path, basis_dir: Path, exps, times: dict) -> tuple[Path, P
 # The command
 
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "reproduce", help="basis -> 4.4 experiments -> evaluation -> report (thesis Ch. 4)",
-        description=__doc__.split("\n\n", 1)[1],
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", default="lanegame-reproduction", metavar="DIR",
-                   help="output directory (default ./lanegame-reproduction)")
-    p.add_argument("--quick", action="store_true", help="tiny budgets (smoke test)")
-    p.add_argument("--basis", metavar="DIR", help="reuse this basis (skip step 1)")
-    p.add_argument("--workers", type=workers, default=2, metavar="N",
-                   help="processes for the basis, the compositions and the drives (default 2)")
-    add_out_options(p)
-    p.set_defaults(func=run)
-
-
-def run(args: argparse.Namespace) -> int:
-    started = time.time()
-    cfg = quick_config() if args.quick else ReproduceConfig()
-    basis = Path(args.basis) if args.basis else None
-    if basis is not None:
-        load_basis(basis)
-    with run_directory(args.out, "reproduce", overwrite=args.overwrite) as rd:
-        out = rd.staging
-        res = reproduce(out, cfg, basis, args.workers)
-        write_manifest(out, "reproduce", asdict(cfg), cfg.evaluate.seed, started,
-                       {"times": res["times"], "basis_hash": res["basis_hash"],
-                        "basis_dir": str(basis or rd.path / "basis")})
-        metrics = pd.read_csv(out / "evaluation" / "metrics.csv")
-        gaps_path = out / "evaluation" / "gaps.csv"
-        gaps = pd.read_csv(gaps_path) if gaps_path.exists() else None
-        for s in statements(metrics, None, gaps):
-            print(s)
-        print(f"total {res['times']['total']:.0f} s")
-    md, html = (rd.path / Path(res[k]).relative_to(out) for k in ("report_md", "report_html"))
-    print(f"report: {md} and {html}")
-    return 0

@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lanegame.evaluation.compose import region_usage, worst_case_table, worst_cases
 from lanegame.grid import RoadModel, expert_policy, uniform_policy
 from lanegame.grid.space import car_space
+from lanegame.pipeline.compose import region_usage, worst_case_table, worst_cases
 from lanegame.scenarios import load_road
 
 

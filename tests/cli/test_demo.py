@@ -10,9 +10,9 @@ import pandas as pd
 import pytest
 
 from lanegame import cli
-from lanegame.evaluation import demo
 from lanegame.grid.model import RoadModel
 from lanegame.grid.simulator import expert_policy
+from lanegame.pipeline import demo
 from lanegame.scenarios import load_road
 
 ROAD_FILE = 'name = "mine"\nlanes = 3\nregion_length = 2\nspawn_probability = 0.5\n' \
@@ -22,7 +22,7 @@ ROAD_FILE = 'name = "mine"\nlanes = 3\nregion_length = 2\nspawn_probability = 0.
 @pytest.fixture(autouse=True)
 def only_demo_command(monkeypatch):
     """The parser with this command alone: other commands under construction cannot break it."""
-    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.evaluation.demo",))
+    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.cli.demo",))
 
 
 def run(capsys, *argv):

@@ -10,8 +10,8 @@ import pandas as pd
 import pytest
 
 from lanegame import cli
-from lanegame.evaluation.basis import COLUMNS
 from lanegame.grid import Policy
+from lanegame.pipeline.basis import COLUMNS
 
 TINY = ('name = "tiny"\nlanes = 3\nregion_length = 3\nspawn_probability = 0.5\n'
         'terrain = """\n#..\n.#.\n..#\n"""\n')
@@ -21,7 +21,7 @@ LONG = ('name = "long"\nlanes = 2\nregion_length = 2\nspawn_probability = 0.5\n'
 
 @pytest.fixture(autouse=True)
 def only_basis_command(monkeypatch):
-    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.evaluation.basis",))
+    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.cli.basis",))
 
 
 @pytest.fixture
@@ -85,7 +85,7 @@ def test_end_to_end_tiny_budget(tmp_path, tiny_file, capsys):
 
 
 def test_below_expert_lines():
-    from lanegame.evaluation.basis import below_expert
+    from lanegame.pipeline.basis import below_expert
 
     table = pd.DataFrame({"road": ["R6", "R6", "R3"], "learner": ["mwal", "lpal", "lpal"],
                           "apprentice_reward": [0.85, 0.835, 0.885],

@@ -1,0 +1,7 @@
+"""``python -m lanegame.cli``: the ``lanegame`` command."""
+
+import sys
+
+from . import main
+
+sys.exit(main())

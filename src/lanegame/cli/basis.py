@@ -1,0 +1,119 @@
+"""``lanegame basis``: parse the options into a :class:`~lanegame.pipeline.basis.BasisConfig`,
+learn the basis (:func:`lanegame.pipeline.basis.write_basis`) into a run directory and print
+its table."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from ..errors import UserError
+from ..fmt import fixed
+from ..grid.size import check_size
+from ..pipeline import basis as pipeline
+from ..pipeline.basis import DEMO_SOURCES, LEARNERS, SOLVERS, STEP_SIZES, BasisConfig
+from ..runio import run_directory
+from .options import (
+    add_memory_option,
+    add_out_options,
+    add_traffic_options,
+    seed,
+    traffic_from_args,
+    workers,
+)
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "basis", help="Phase 1: learn one primitive policy per basis road (MWAL, LPAL, ...)",
+        description=pipeline.__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("roads", nargs="*", metavar="ROAD",
+                   help="basis road names, suite names or .toml files (default: the basis "
+                        "suite, R1..R8)")
+    p.add_argument("--learner", action="append", metavar="NAME",
+                   help=f"one of {', '.join(LEARNERS)}; repeat or comma-separate for several "
+                        "(default mwal); the first learner's policies are used downstream")
+    p.add_argument("--solver", default="exact", choices=SOLVERS,
+                   help="best responses: exact (policy iteration on the exact model) or mc "
+                        "(Monte Carlo control, thesis Algorithm 1)")
+    p.add_argument("--iterations", type=int, default=100, metavar="T",
+                   help="MWAL/projection iterations (default 100)")
+    p.add_argument("--step-size", default="tuned", choices=STEP_SIZES,
+                   help="MWAL step: tuned (Hedge's sqrt(8 ln k/T) over the observed gain "
+                        "spread), thesis (beta = 1/(1+sqrt(2 ln k/T)); the thesis's settings "
+                        "are --step-size thesis --iterations 100) or optimistic (optimistic "
+                        "Hedge)")
+    p.add_argument("--demos", type=int, default=500, metavar="N",
+                   help="expert demonstrations (default 500)")
+    p.add_argument("--demo-steps", type=int, default=2500, metavar="STEPS",
+                   help="steps per demonstration (default 2500: the truncated discounted tail "
+                        "is below 1e-9 feature units)")
+    p.add_argument("--demos-from", default="grid", choices=DEMO_SOURCES,
+                   help="backend that drives the demonstrations")
+    add_traffic_options(p, scenario=False)
+    p.add_argument("--mc-episodes", type=int, default=100,
+                   help="Monte Carlo control episodes per iteration (default 100, thesis)")
+    p.add_argument("--mc-steps", type=int, default=100,
+                   help="steps per Monte Carlo control episode (default 100, thesis)")
+    p.add_argument("--mc-epsilon", type=float, default=0.01,
+                   help="epsilon of the epsilon-soft policy (default 0.01, thesis)")
+    p.add_argument("--mc-batch", type=int, default=1,
+                   help="episodes per policy improvement (default 1, Algorithm 1)")
+    p.add_argument("--seed", type=seed, default=0, help="master seed (default 0)")
+    p.add_argument("--workers", type=workers, default=1, metavar="N",
+                   help="processes, one road each (default 1)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--compare-steps", action="store_true",
+                   help="also run MWAL with the other step size and plot both game-value "
+                        "curves (the CSV rows use --step-size)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    add_out_options(p, resume=True)
+    add_memory_option(p)
+    p.set_defaults(func=run)
+
+
+def _parse_learners(values) -> tuple[str, ...]:
+    out: list[str] = []
+    for v in values or ["mwal"]:
+        for name in v.split(","):
+            name = name.strip()
+            if name not in LEARNERS:
+                raise UserError(f"--learner: {name!r}: unknown learner (choose from "
+                                f"{', '.join(LEARNERS)})")
+            if name not in out:
+                out.append(name)
+    return tuple(out)
+
+
+def config_from_args(args) -> BasisConfig:
+    """The checked :class:`BasisConfig` of parsed ``lanegame basis`` options."""
+    learners = _parse_learners(args.learner)
+    return pipeline.check_config(BasisConfig(
+        learners, args.solver, args.iterations, args.step_size, args.demos, args.demo_steps,
+        args.demos_from, args.mc_episodes, args.mc_steps, args.mc_epsilon, args.mc_batch,
+        args.seed, args.workers, figures=not args.no_figures, compare_steps=args.compare_steps,
+        demo_traffic=traffic_from_args(args, args.demos_from)
+        if args.demos_from in DEMO_SOURCES else "thesis"))
+
+
+def run(args: argparse.Namespace) -> int:
+    started = time.time()
+    cfg = config_from_args(args)
+    roads = pipeline.basis_roads(args.roads)
+    for road in roads:  # the size guard, before any model is built
+        check_size(road, limit=args.max_memory)
+    with run_directory(args.out, "basis", overwrite=args.overwrite, resume=args.resume) as rd:
+        return _run(args, cfg, roads, rd, started)
+
+
+def _run(args: argparse.Namespace, cfg: BasisConfig, roads, rd, started: float) -> int:
+    table = pipeline.write_basis(roads, cfg, rd.staging, started, checkpoint=True)
+    cols = ["road", "learner", "game_value", "lpal_value", "expert_game_value",
+            "apprentice_reward", "expert_reward", "random_reward", "seconds"]
+    print(table[cols].to_string(index=False, float_format=fixed(4)))
+    for line in pipeline.below_expert(table):
+        print(line)
+    figures = "figures/, " if cfg.figures else ""
+    print(f"wrote {rd.path}/basis.csv, basis.parquet, policies/, {figures}manifest.json")
+    return 0

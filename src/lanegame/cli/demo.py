@@ -1,0 +1,78 @@
+"""``lanegame demo``: parse the options into a :class:`~lanegame.pipeline.demo.DemoConfig`,
+drive the road (:func:`lanegame.pipeline.demo.demo`), print the table and, with ``--out``,
+write it into a run directory."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import time
+
+from ..grid.size import check_size
+from ..pipeline import demo as pipeline
+from ..pipeline.demo import POLICIES, DemoConfig
+from ..road import Road
+from ..runio import atomic_write_text, run_directory, write_manifest
+from ..scenarios import load_road
+from .options import add_memory_option, add_out_options, seed
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "demo", help="drive a road; Monte Carlo rates and features beside the exact model",
+        description=pipeline.__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("road", metavar="ROAD", help="built-in road name or a road .toml file")
+    p.add_argument("--policy", choices=POLICIES, default="expert",
+                   help="the expert (thesis 4.3.1) or the random policy (default: expert)")
+    p.add_argument("--episodes", type=int, default=1000, metavar="N",
+                   help="episodes to simulate, at least 2 (default: 1000)")
+    p.add_argument("--steps", type=int, default=1000, metavar="T",
+                   help="steps per episode (default: 1000). gamma^T must be small for the "
+                        "discounted sums to estimate mu (0.99^1000 = 4e-5); the thesis used "
+                        "T = 100 (0.99^100 = 0.37)")
+    p.add_argument("--seed", type=seed, default=0, metavar="S", help="random seed (default: 0)")
+    p.add_argument("--out", metavar="DIR", help="also write DIR/demo.csv and DIR/manifest.json")
+    add_out_options(p)
+    add_memory_option(p)
+    p.set_defaults(func=run)
+
+
+def _check(args: argparse.Namespace) -> DemoConfig:
+    return pipeline.check_config(DemoConfig(road=args.road, policy=args.policy,
+                                            episodes=args.episodes, steps=args.steps,
+                                            seed=args.seed))
+
+
+def run(args: argparse.Namespace) -> int:
+    started = time.time()
+    config = _check(args)
+    road = load_road(config.road)
+    check_size(road, limit=args.max_memory)
+    # the run-directory rule (lanegame.runio): refused before anything is driven
+    with (run_directory(args.out, "demo", overwrite=args.overwrite) if args.out is not None
+          else contextlib.nullcontext()) as rd:
+        return _run(args, config, road, rd, started)
+
+
+def _run(args: argparse.Namespace, config: DemoConfig, road: Road, rd, started: float) -> int:
+    frame = pipeline.demo(road, config)
+
+    gT = config.gamma ** config.steps
+    print(f"road {road.name} ({road.rows} rows x {road.lanes} lanes, D = {road.region_length}, "
+          f"p = {road.spawn_probability:g}), policy {config.policy}: {config.episodes} episodes "
+          f"x {config.steps} steps, seed {config.seed}, gamma {config.gamma:g}")
+    print(pipeline.format_table(frame))
+    print("time share, off-paved, collisions: per step, split by the lane the step ends in; "
+          "mu: discounted feature sums. MC: mean ± 95% CI half-width; exact: the exact model "
+          f"for a {config.steps}-step drive; exact inf: mu of the infinite discounted sum.")
+    if gT > 1e-3:
+        print(f"note: gamma^T = {gT:.2g}: the {config.steps}-step sums truncate mu; "
+              "compare them with 'mu exact', not 'mu exact inf'.")
+    if rd is not None:
+        atomic_write_text(rd.staging / "demo.csv", frame.to_csv(index=False))
+        write_manifest(rd.staging, "demo", config, config.seed, started,
+                       {"road_source": road.source, "gamma_T": gT})
+        print(f"wrote {rd.path / 'demo.csv'} and {rd.path / 'manifest.json'}")
+    return 0
+

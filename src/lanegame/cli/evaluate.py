@@ -1,0 +1,139 @@
+"""``lanegame evaluate``: parse the options into an
+:class:`~lanegame.pipeline.evaluate.EvaluateConfig`, evaluate the roads
+(:func:`lanegame.pipeline.evaluate.evaluate_roads`) into a run directory and print the
+targets and the metrics."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import time
+
+import pandas as pd
+
+from ..adapters.registry import BACKENDS
+from ..errors import UserError
+from ..fmt import fixed
+from ..pipeline import evaluate as pipeline
+from ..pipeline.compose import load_basis
+from ..pipeline.evaluate import (
+    EvaluateConfig,
+    check_roads,
+    evaluate_roads,
+    load_calibration,
+    render_composites,
+    targets,
+    write_outputs,
+)
+from ..road import Road
+from ..runio import run_directory, write_manifest
+from ..scenarios import resolve_roads
+from .compose import add_composition_options
+from .compose import config_from_args as comp_cfg
+from .options import (
+    add_memory_option,
+    add_out_options,
+    add_traffic_options,
+    scenario_roads,
+    seed,
+    traffic_from_args,
+    workers,
+)
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "evaluate", help="drive composites and primitives on the roads (thesis 4.5, App. C)",
+        description=pipeline.__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--basis", required=True, metavar="DIR", help="output of lanegame basis")
+    p.add_argument("--roads", nargs="+", metavar="NAME|FILE|SUITE",
+                   help="roads (default: the thesis suite, or only --scenario's road)")
+    add_traffic_options(p)
+    p.add_argument("--steps", type=int, default=4500, help="steps per drive (default 4500)")
+    p.add_argument("--replicates", type=int, default=20, help="drives per policy (default 20)")
+    p.add_argument("--backend", default="grid", choices=list(BACKENDS),
+                   help="grid (default), highway or sumo")
+    p.add_argument("--workers", type=workers, default=1, metavar="N",
+                   help="processes for simulator backends (default 1)")
+    p.add_argument("--calibrated", metavar="FILE", help="calibration.json: grid traffic")
+    p.add_argument("--seed", type=seed, default=0, help="master seed (default 0)")
+    p.add_argument("--no-nature-table", action="store_true",
+                   help="skip each composition's worst case over nature's 12 processes")
+    p.add_argument("--render", metavar="DIR",
+                   help="highway backend: save PNG frames of each road's composite drive, "
+                        "terrain drawn on the road, into DIR/<road>/")
+    add_composition_options(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    add_out_options(p, resume=True)
+    add_memory_option(p)
+    p.set_defaults(func=run)
+
+
+def config_from_args(args) -> EvaluateConfig:
+    for opt, v in (("--steps", args.steps), ("--replicates", args.replicates)):
+        if v < 1:
+            raise UserError(f"{opt}: {v}: need at least 1")
+    if args.calibrated:
+        load_calibration(args.calibrated)
+    args.values_from = "grid"
+    traffic = traffic_from_args(args, "grid" if args.calibrated else args.backend)
+    return EvaluateConfig(args.steps, args.replicates, args.backend, max(1, args.workers),
+                          args.seed, args.calibrated, comp_cfg(args),
+                          not args.no_nature_table, traffic)
+
+
+def print_targets(metrics: pd.DataFrame, gaps: pd.DataFrame | None = None) -> dict:
+    t = targets(metrics, gaps=gaps)
+    for name in [p for p in dict.fromkeys(metrics.policy) if str(p).startswith("composite")]:
+        tn = targets(metrics, name, gaps)
+        line = (f"{name}: reward per step >= every primitive's (within its CI) on "
+                f"{tn['reward_ok']} of {tn['roads']} roads; lowest off-paved rate on "
+                f"{tn['off_paved_best']} (thesis: {tn['thesis_off_paved_best']} of "
+                f"{tn['thesis_roads']})")
+        if "gap_closed" in tn["table"]:
+            line += (f"; share of the random-to-optimal gap closed: mean "
+                     f"{tn['table'].gap_closed.mean():.3f}, min {tn['table'].gap_closed.min():.3f}")
+        print(line)
+    return t
+
+
+def run(args: argparse.Namespace) -> int:
+    started = time.time()
+    cfg = config_from_args(args)
+    roads = resolve_roads(scenario_roads(args))
+    # traffic, basis and size must fit every road before anything is written
+    check_roads(roads, args.basis, cfg, args.max_memory)
+    render = getattr(args, "render", None)
+    if render and cfg.backend != "highway":
+        raise UserError(f"--render: {render}: frames are drawn by the highway backend only "
+                        f"(use --backend highway)")
+    with contextlib.ExitStack() as stack:
+        # the run-directory rule (lanegame.runio); --resume reuses the finished compositions
+        rd = stack.enter_context(run_directory(args.out, "evaluate", overwrite=args.overwrite,
+                                               resume=args.resume))
+        rr = (stack.enter_context(run_directory(render, "evaluate", option="--render",
+                                                overwrite=args.overwrite))
+              if render else None)
+        return _run(args, cfg, roads, rd, rr, started)
+
+
+def _run(args: argparse.Namespace, cfg: EvaluateConfig, roads: list[Road], rd, rr,
+         started: float) -> int:
+    out = rd.staging
+    render_dir = rr.staging if rr is not None else None
+    metrics, gaps = evaluate_roads(roads, args.basis, cfg, out)
+    write_outputs(metrics, out, gaps)
+    if render_dir is not None:
+        render_composites(roads, cfg, out, render_dir)
+    t = print_targets(metrics, gaps)
+    write_manifest(out, "evaluate", cfg, cfg.seed, started,
+                   {"roads": [r.name for r in roads], "basis_dir": str(args.basis),
+                    "basis_hash": load_basis(args.basis)[2],
+                    "targets": {k: v for k, v in t.items() if k != "table"}})
+    print(metrics.to_string(index=False, float_format=fixed(4)))
+    print(f"wrote {rd.path}/metrics.csv, metrics.parquet, gaps.csv, assignment_search.csv, "
+          f"table_c1.csv, table_c2.csv, tables.md, figure_4_24.png, figure_4_25.png, "
+          f"manifest.json")
+    return 0
+

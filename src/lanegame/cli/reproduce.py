@@ -1,0 +1,56 @@
+"""``lanegame reproduce``: the thesis's Chapter 4 end to end
+(:func:`lanegame.pipeline.reproduce.reproduce`) into a run directory, then its statements."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import pandas as pd
+
+from ..pipeline import reproduce as pipeline
+from ..pipeline.compose import load_basis
+from ..pipeline.reproduce import ReproduceConfig, quick_config, reproduce, statements
+from ..runio import run_directory, write_manifest
+from .options import add_out_options, workers
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "reproduce", help="basis -> 4.4 experiments -> evaluation -> report (thesis Ch. 4)",
+        description=pipeline.__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="lanegame-reproduction", metavar="DIR",
+                   help="output directory (default ./lanegame-reproduction)")
+    p.add_argument("--quick", action="store_true", help="tiny budgets (smoke test)")
+    p.add_argument("--basis", metavar="DIR", help="reuse this basis (skip step 1)")
+    p.add_argument("--workers", type=workers, default=2, metavar="N",
+                   help="processes for the basis, the compositions and the drives (default 2)")
+    add_out_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    started = time.time()
+    cfg = quick_config() if args.quick else ReproduceConfig()
+    basis = Path(args.basis) if args.basis else None
+    if basis is not None:
+        load_basis(basis)
+    with run_directory(args.out, "reproduce", overwrite=args.overwrite) as rd:
+        out = rd.staging
+        res = reproduce(out, cfg, basis, args.workers)
+        write_manifest(out, "reproduce", asdict(cfg), cfg.evaluate.seed, started,
+                       {"times": res["times"], "basis_hash": res["basis_hash"],
+                        "basis_dir": str(basis or rd.path / "basis")})
+        metrics = pd.read_csv(out / "evaluation" / "metrics.csv")
+        gaps_path = out / "evaluation" / "gaps.csv"
+        gaps = pd.read_csv(gaps_path) if gaps_path.exists() else None
+        for s in statements(metrics, None, gaps):
+            print(s)
+        print(f"total {res['times']['total']:.0f} s")
+    md, html = (rd.path / Path(res[k]).relative_to(out) for k in ("report_md", "report_html"))
+    print(f"report: {md} and {html}")
+    return 0
+
