@@ -108,7 +108,8 @@ _ALLOWED = {
     "evaluation": _CORE,
     "pipeline": _CORE | {"evaluation"},
     "batch": _CORE | {"evaluation", "pipeline"},
-    "cli": _CORE | {"evaluation", "pipeline", "batch"},
+    # and the package itself, for its version
+    "cli": _CORE | {"evaluation", "pipeline", "batch", ""},
 }
 
 

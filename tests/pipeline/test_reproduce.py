@@ -83,3 +83,31 @@ def test_statements_are_computed():
     assert any("On road11 the composite's off-paved rate is not below" in x for x in s)
     assert any("within the primitives' range on 2 of 2 roads" in x for x in s)
     assert any("optimal 0.0300" in x and "primitives 0.0300" in x for x in s)
+
+
+def test_the_config_reads_the_suite_when_made_not_when_imported():
+    import subprocess
+    import sys
+
+    # with the suite reader broken, importing the module still works; making a config
+    # with the default roads is what reads the thesis suite
+    code = ("import lanegame.scenarios as s\n"
+            "def boom(*a, **k): raise RuntimeError('suite read')\n"
+            "s.load_suite = boom\n"
+            "import lanegame.pipeline.reproduce as r\n"
+            "r.quick_config()\n"
+            "try:\n    r.ReproduceConfig()\nexcept RuntimeError as e:\n    print(e)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "suite read"
+
+
+def test_quick_config_is_the_basis_commands_tiny_budget():
+    from lanegame.pipeline.basis import BasisConfig
+    from lanegame.pipeline.reproduce import ReproduceConfig, quick_config
+    from lanegame.scenarios import load_suite
+
+    assert quick_config().basis == BasisConfig(iterations=3, demos=10, demo_steps=50,
+                                               figures=False)
+    assert ReproduceConfig().roads == tuple(load_suite("thesis").roads)
+    assert ReproduceConfig().basis == BasisConfig()
