@@ -275,7 +275,7 @@ def composition_figure(road: Road, result: CompositionResult, usage, collisions,
 
 def _sampler(values_from: str, workers: int = 1):
     """Monte Carlo sampler for ``--values-from``: None (the grid simulator inside the
-    composition) or a backend of :mod:`lanegame.evaluation.backends`."""
+    composition) or a backend of :mod:`lanegame.adapters.registry`."""
     if values_from == "grid":
         return None
     from ..adapters.registry import get_backend

@@ -25,6 +25,10 @@ sweeps, seconds).
 ``table_c1.csv`` / ``table_c2.csv`` / ``tables.md`` put ours beside the thesis's Tables C.1
 and C.2 (reference data in ``lanegame.evaluation.reference``), and ``figure_4_24.png`` /
 ``figure_4_25.png`` plot them as the thesis's Figures 4.24 and 4.25.
+
+The module is a little above 500 lines because it keeps the evaluation and the writer of its
+outputs together: the tables and the two figures read the metrics' columns and the oracle's
+name defined here.
 """
 
 from __future__ import annotations
