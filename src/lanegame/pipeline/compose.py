@@ -328,18 +328,26 @@ def run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, out: Pat
     games = pd.DataFrame([{k: v for k, v in g.items() if k != "lp_weights"} | {
         "lp_weights": " ".join(f"{x:.3f}" for x in g["lp_weights"])} for g in res.games])
     atomic_write_text(out / "games.csv", games.to_csv(index=False))
-    comp = Policy(res.policy.table, f"composite:{road.name}", {})
-    comp.save(out / "composite.npz", road=road.name, basis=names, basis_hash=digest,
-              config=asdict(cfg), values_from=values_from)
-    pur = Policy(res.purified(basis).table, f"composite-purified:{road.name}", {})
-    pur.save(
-        out / "composite_purified.npz", road=road.name, basis=names, basis_hash=digest,
-        config=asdict(cfg), values_from=values_from)
+    # each composite as saved (table, name and the metadata its file carries), so a caller
+    # gets them from memory instead of reading the files back
+    saved: dict[str, Policy] = {}
+
+    def keep(label: str, pol: Policy, fname: str, **extra) -> Policy:
+        pol.meta.update(road=road.name, basis=names, basis_hash=digest, config=asdict(cfg),
+                        values_from=values_from, **extra)
+        pol.save(out / fname)
+        saved[label] = pol
+        return pol
+
+    comp = keep("composite", Policy(res.policy.table, f"composite:{road.name}", {}),
+                "composite.npz")
+    pur = keep("composite-purified",
+               Policy(res.purified(basis).table, f"composite-purified:{road.name}", {}),
+               "composite_purified.npz")
     model = RoadModel.from_road(road)
     assigned, search, arows = assignment_search(model, basis, names, res, cfg)
     for pol, fname, info in assigned:
-        pol.save(out / fname, road=road.name, basis=names, basis_hash=digest,
-                 config=asdict(cfg), values_from=values_from, search=info)
+        keep(pol.name.split(":")[0], pol, fname, search=info)
     atomic_write_text(out / "assignment.csv", arows.to_csv(index=False))
     usage, coll = region_usage(model, comp.table)
     worst = None
@@ -364,6 +372,7 @@ def run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, out: Pat
                                     "basis_dir": str(basis_dir), "use": names,
                                     "values_from": values_from}, cfg.seed, started, summary)
     summary["result"] = res
+    summary["policies"] = saved
     summary["worst"] = worst
     summary["usage"] = usage
     summary["collisions"] = coll

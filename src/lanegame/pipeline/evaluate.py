@@ -211,11 +211,13 @@ def composite_policies(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
         if all(v is not None for v in found.values()):
             return found, True
     target = prepare_output_dir(out / "compositions" / road.name, "--out")
-    run_composition(road, basis_dir, None, cfg.composition, target, progress=progress,
-                    nature_table=cfg.nature_table)
-    found = {}
-    for n in names:
-        found[n] = Policy.load(target / COMPOSITE_FILES[n][0])
+    s = run_composition(road, basis_dir, None, cfg.composition, target, progress=progress,
+                        nature_table=cfg.nature_table)
+    # rebuilt as Policy.load rebuilds a saved file (one more normalisation of the rows), so a
+    # composite composed now and one reused from `out/composites` are the same to the bit
+    found = {n: Policy(p.table, p.name, p.meta) for n, p in
+             ((n, s["policies"][n]) for n in names)}
+    for n in names:  # the reuse cache (see above)
         found[n].save(paths[n])
     return found, False
 
