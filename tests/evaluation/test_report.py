@@ -20,18 +20,16 @@ import pytest
 from lanegame.batch import METRIC_COLUMNS, BatchConfig, run_batch
 from lanegame.cli import main
 from lanegame.errors import UserError
-from lanegame.evaluation.report import (
-    _labels,
+from lanegame.evaluation.compare import (
     agreement,
-    build_report,
     composite_comparison,
     grid_pairs,
     headline_composite,
     rank_correlations,
-    reference_tables,
     role,
-    write_report,
 )
+from lanegame.evaluation.report import _labels, build_report, write_report
+from lanegame.evaluation.tables import reference_tables
 
 # off-paved rate of each policy on the grid (reward = 1 - 1.5 * off): the composite beats the
 # best primitive (R1), the purified composite ties with it within the CI, the oracle is best.

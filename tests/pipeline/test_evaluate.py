@@ -11,15 +11,10 @@ import pytest
 
 from lanegame import cli
 from lanegame.evaluation import backends
+from lanegame.evaluation.tables import reference_tables
 from lanegame.grid import Records, expert_policy
 from lanegame.pipeline.compose import EXPERIMENTS, load_basis
-from lanegame.pipeline.evaluate import (
-    COLUMNS,
-    metrics_from_records,
-    reference_tables,
-    targets,
-    thesis_tables,
-)
+from lanegame.pipeline.evaluate import COLUMNS, metrics_from_records, targets, thesis_tables
 from lanegame.scenarios import load_road
 
 TINY = ["--iterations", "4", "--refresh-every", "2"]

@@ -38,9 +38,10 @@ step (the collision depends on the lane the step ends in) does not do.
 The drives, demonstrations and observed arrivals are the shared driver's
 (:class:`lanegame.adapters.base.Adapter`) on the process's :class:`SumoSession`.
 
-The module is longer than most (~570 lines): the libsumo session (insertion, removal, the
-latched collision flag, the edge wrap-around) is one class of some 250 lines, and the network
-writer and the ``sumo-net`` command share its SUMO tooling (``SUMO_HOME``, netconvert).
+The module is longer than most (~770 lines): it holds the two libsumo sessions, the private
+straight edge of the thesis traffic (insertion, removal, the latched collision flag, the edge
+wrap-around; some 250 lines) and a user's own scenario driven as it is, which share the SUMO
+tooling (``SUMO_HOME``, netconvert, the network writer) and the vehicle-type handling.
 """
 
 from __future__ import annotations

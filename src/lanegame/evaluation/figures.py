@@ -11,6 +11,7 @@ import io
 import os
 
 import numpy as np
+import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -18,6 +19,7 @@ from matplotlib.patches import Patch
 
 from ..runio import atomic_write_bytes
 from ..scenarios import Road
+from .compare import COMPOSITE, METRICS, _backend_order, _display, _policy_order, role
 
 # Terrain colours: a grey map over the full value range [-1, 1], so paved (+0.5) is light,
 # unpaved (-1) is black and intermediate terrain values show as intermediate greys.
@@ -121,3 +123,135 @@ def roads_figure(roads: list[Road], max_per_row: int = 11) -> Figure:
     fig.legend(handles=terrain_legend_handles(), loc="outside lower center", ncol=3,
                fontsize=8, frameon=False)
     return fig
+
+
+# ----------------------------------------------------------------------------------------------
+# The report's figures
+
+_ROLE_STYLE = {  # marker, colour, label of each policy role in the scatter figures
+    "composite": ("D", "tab:red", "composites"),
+    "primitive": ("o", "tab:blue", "primitives"),
+    "baseline": ("s", "tab:gray", "baselines"),
+    "oracle": ("*", "goldenrod", "oracle (optimal)"),
+}
+
+
+def road_figure(g: pd.DataFrame, road: str) -> bytes:
+    """Small multiples of one road: a panel per rate (off-paved, collisions, reward), the
+    policies as rows (composites on top, the oracle at the bottom), one marker per backend with
+    its 95% half-width as a horizontal bar."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    policies = _policy_order(g["policy"])
+    labels = _backend_order(g["label"])
+    P = len(policies)
+    fig = Figure(figsize=(11.0, 0.3 * P * max(1.0, len(labels) / 4) + 1.6),
+                 layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 3, sharey=True)
+    y = np.arange(P)
+    offsets = (np.arange(len(labels)) - (len(labels) - 1) / 2) * (0.7 / max(1, len(labels)))
+    markers = "osD^vP*X"
+    for ax, (metric, ci, name, low) in zip(axes, METRICS, strict=True):
+        for k, label in enumerate(labels):
+            m = g[g.label == label].groupby("policy")[[metric, ci]].mean().reindex(policies)
+            ax.errorbar(m[metric], y + offsets[k], xerr=m[ci].fillna(0), fmt=markers[k % 8],
+                        markersize=4, capsize=2, linewidth=1, label=label)
+        for i, p in enumerate(policies):  # shade the composites' rows
+            if role(p) == "composite":
+                ax.axhspan(i - 0.45, i + 0.45, color="tab:red", alpha=0.07, linewidth=0)
+        ax.set_title(f"{name} ({'lower' if low else 'higher'} is better)", fontsize=9)
+        ax.grid(axis="x", alpha=0.3)
+        ax.tick_params(labelsize=8)
+    axes[0].set_yticks(y, [_display(p) for p in policies])
+    for tick, p in zip(axes[0].get_yticklabels(), policies, strict=False):
+        if role(p) == "composite":
+            tick.set_fontweight("bold")
+    axes[0].set_ylim(P - 0.5, -0.5)
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center",
+               ncol=len(labels), fontsize=8, frameon=False)
+    fig.suptitle(road, fontsize=10)
+    return png_bytes(fig)
+
+
+def scatter_figure(pairs: pd.DataFrame, metric: str, stats: pd.DataFrame) -> bytes:
+    """Grid (x) against each other backend (y) for one rate: a panel per backend, one point
+    per (road, policy) with 95% half-widths on both axes, the line y = x, and the panel's
+    agreement statistics (:func:`agreement`) in its corner."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    name = next(n for m, _c, n, _l in METRICS if m == metric)
+    p = pairs[pairs.metric == metric]
+    labels = list(_backend_order(p["backend"]))
+    ncols = min(2, len(labels))
+    nrows = -(-len(labels) // ncols)
+    fig = Figure(figsize=(3.3 * ncols + 0.3, 3.2 * nrows + 0.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, ncols, squeeze=False)
+    lo = float(np.nanmin(np.r_[p["x"] - p["x_ci95"].fillna(0), p["y"] - p["y_ci95"].fillna(0)]))
+    hi = float(np.nanmax(np.r_[p["x"] + p["x_ci95"].fillna(0), p["y"] + p["y_ci95"].fillna(0)]))
+    pad = 0.05 * max(hi - lo, 1e-3)
+    lim = (lo - pad, hi + pad)
+    seen = set()
+    for ax, label in zip(axes.ravel(), labels, strict=False):
+        q = p[p.backend == label]
+        ax.plot(lim, lim, color="grey", linewidth=0.8, linestyle="--", zorder=0)
+        for r, (marker, colour, text) in _ROLE_STYLE.items():
+            sel = q[q.policy.map(role) == r]
+            if sel.empty:
+                continue
+            ax.errorbar(sel["x"], sel["y"], xerr=sel["x_ci95"].fillna(0),
+                        yerr=sel["y_ci95"].fillna(0), fmt=marker, color=colour,
+                        markersize=6 if r == "oracle" else 4, elinewidth=0.6, capsize=1.5,
+                        alpha=0.85, label=None if r in seen else text)
+            seen.add(r)
+        st = stats[(stats.metric == metric) & (stats.backend == label)]
+        if len(st):
+            st = st.iloc[0]
+            ax.text(0.03, 0.97, f"n = {st['points']}\nbias {st['bias']:+.3f}\n"
+                    f"r = {st['r']:.2f}, rho = {st['rho']:.2f}\n"
+                    f"within CI {st['within CI']:.0%}", transform=ax.transAxes, va="top",
+                    ha="left", fontsize=7, bbox={"facecolor": "white", "alpha": 0.8,
+                                                 "edgecolor": "none"})
+        ax.set_xlim(lim)
+        ax.set_ylim(lim)
+        ax.set_aspect("equal")
+        ax.set_xlabel(f"grid {name}", fontsize=8)
+        ax.set_ylabel(f"{label}", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.set_title(f"{label} against grid", fontsize=9)
+    for ax in axes.ravel()[len(labels):]:
+        ax.set_axis_off()
+    handles, texts = [], []
+    for ax in axes.ravel():
+        for h, t_ in zip(*ax.get_legend_handles_labels(), strict=True):
+            if t_ not in texts:
+                handles.append(h)
+                texts.append(t_)
+    fig.legend(handles, texts, loc="outside lower center", ncol=len(texts), fontsize=8,
+               frameon=False)
+    fig.suptitle(f"{name}: grid (x) against each backend (y)", fontsize=9)
+    return png_bytes(fig)
+
+
+def thesis_figure(pairs: dict[str, pd.DataFrame]) -> bytes:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.0, 3.4), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(pairs), squeeze=False)[0]
+    for ax, (metric, p) in zip(axes, pairs.items(), strict=True):
+        comp = p.policy == COMPOSITE
+        ax.scatter(p.loc[~comp, "thesis"], p.loc[~comp, "ours"], s=12, label="primitives")
+        ax.scatter(p.loc[comp, "thesis"], p.loc[comp, "ours"], s=24, marker="D",
+                   label="composite")
+        hi = max(float(p[["thesis", "ours"]].max().max()), 1e-3) * 1.05
+        ax.plot([0, hi], [0, hi], color="grey", linewidth=0.8)
+        ax.set_xlabel("thesis (Appendix C)")
+        ax.set_ylabel("lanegame (grid)")
+        ax.set_title(metric.replace("_", " "), fontsize=9)
+        ax.legend(fontsize=7)
+    return png_bytes(fig)

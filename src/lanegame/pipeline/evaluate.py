@@ -45,7 +45,7 @@ import pandas as pd
 
 from ..adapters.registry import get_backend
 from ..errors import UserError
-from ..evaluation.report import md_table
+from ..evaluation.tables import md_table, reference_tables
 from ..grid.model import RoadModel
 from ..grid.size import check_size
 from ..grid.space import Policy
@@ -65,8 +65,7 @@ from .traffic import (
 __all__ = ["COLUMNS", "COMPOSITES", "GAP_COLUMNS", "ORACLE", "EvaluateConfig", "batch_evaluate",
            "composite_names", "composite_policies", "evaluate_roads", "gap_table",
            "is_primitive",
-           "load_calibration", "metrics_from_records", "reference_tables", "targets",
-           "thesis_tables"]
+           "load_calibration", "metrics_from_records", "targets", "thesis_tables"]
 
 COLUMNS = (
     "road", "policy", "backend", "traffic", "steps", "replicates", "off_paved_rate",
@@ -305,19 +304,6 @@ def evaluate_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig, out: Path,
 # Thesis tables and figures
 
 
-def reference_tables() -> dict[str, pd.DataFrame]:
-    """Thesis Tables C.1 (``off_paved_rate``) and C.2 (``collision_rate``): policy x road."""
-    from importlib import resources
-
-    folder = resources.files("lanegame.evaluation").joinpath("reference")
-    out = {}
-    for key, name in (("off_paved_rate", "thesis_table_c1_offpaved.csv"),
-                      ("collision_rate", "thesis_table_c2_collisions.csv")):
-        with folder.joinpath(name).open("r") as fh:
-            out[key] = pd.read_csv(fh, comment="#").set_index("policy")
-    return out
-
-
 def thesis_tables(metrics: pd.DataFrame) -> dict[str, pd.DataFrame]:
     """Ours beside the thesis's in the shape of Tables C.1/C.2: one row per policy, for each
     road a column ``<road>`` (ours) and ``<road> thesis``; keys ``c1`` and ``c2``."""
@@ -512,8 +498,6 @@ def batch_evaluate(road, backend: str, basis_dir, work, rng: np.random.Generator
     out = prepare_output_dir(work, "work")
     rows, _, _ = evaluate_road(road, basis_dir, cfg, out, progress=False)
     return rows
-
-
 
 
 def check_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig,

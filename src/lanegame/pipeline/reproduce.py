@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..evaluation.report import html_table, md_table
+from ..evaluation.tables import html_table, md_table
 from ..grid.size import check_size
 from ..learning.composition import CompositionConfig
 from ..runio import (
