@@ -39,8 +39,9 @@ def test_unknown_names_name_the_option():
 
 def test_missing_simulator_is_a_user_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "lanegame.adapters.sumo", None)  # not importable
-    with pytest.raises(UserError, match=r"^--backend: backend needs lanegame\.adapters\.sumo, "
-                                        r"which cannot be imported .*install lanegame\[sumo\]$"):
+    with pytest.raises(UserError, match=r"^--backend: sumo: backend needs "
+                                        r"lanegame\.adapters\.sumo, which cannot be imported "
+                                        r".*install lanegame\[sumo\]$"):
         registry.get_backend("sumo").load()
 
 

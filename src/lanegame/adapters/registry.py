@@ -70,8 +70,8 @@ class Backend:
         try:
             return importlib.import_module(self.module)
         except ImportError as exc:
-            raise UserError(f"{option}: backend needs {self.module}, which cannot be imported "
-                            f"({exc}); install lanegame[{self.extra}]") from None
+            raise UserError(f"{option}: {self.name}: backend needs {self.module}, which cannot "
+                            f"be imported ({exc}); install lanegame[{self.extra}]") from None
 
     def drive(self, road, policy, steps: int, seeds, workers: int = 1, options: Any = None,
               batched: bool = True) -> list[Records]:

@@ -14,6 +14,8 @@ import math
 import numpy as np
 import pandas as pd
 
+from ..road import natural_key
+
 __all__ = [
     "BASELINES", "COMPOSITE", "METRICS", "ORACLE", "agreement", "agreement_lines",
     "composite_comparison", "composite_lines", "grid_pairs", "headline_composite",
@@ -34,12 +36,6 @@ ORACLE = "optimal"
 
 
 BASELINES = ("expert", "random", "keep-lane")
-
-
-def _natural(s: str) -> tuple:
-    import re
-
-    return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", str(s)))
 
 
 def role(policy: str) -> str:
@@ -63,7 +59,7 @@ _ROLE_ORDER = {"composite": 0, "primitive": 1, "baseline": 2, "oracle": 3}
 def _policy_order(policies) -> list[str]:
     """Composites (``composite`` first), primitives, baselines, then the oracle."""
     return sorted(set(policies), key=lambda p: (_ROLE_ORDER[role(p)], p != COMPOSITE,
-                                                 _natural(p)))
+                                                 natural_key(p)))
 
 
 def _display(policy: str) -> str:

@@ -54,13 +54,13 @@ import numpy as np
 import pandas as pd
 
 from ..errors import UserError
+from ..road import natural_key
 from ..runio import atomic_write_bytes, atomic_write_text
 from .compare import (
     COMPOSITE,
     METRICS,
     _backend_order,
     _display,
-    _natural,
     _pct,
     _policy_order,
     _thesis_pairs,
@@ -192,7 +192,7 @@ def summary_lines(t: pd.DataFrame, rho: pd.DataFrame, over: pd.DataFrame,
         agree = agreement(grid_pairs(t))
     lines = []
     labels = _backend_order(t["label"])
-    roads = sorted(t["road"].unique(), key=_natural)
+    roads = sorted(t["road"].unique(), key=natural_key)
     lines.append(f"{len(t)} rows: {len(roads)} road(s), {t['policy'].nunique()} policies, "
                  f"backend(s) {', '.join(labels)}"
                  + (f", {t['variant'].nunique()} variants" if t["variant"].nunique() > 1 else "")
@@ -352,7 +352,7 @@ def settings_section(manifest: dict, t: pd.DataFrame) -> Section:
     per_row = [c for c in ("steps", "replicates", "learner", "seed") if c in t]
     if per_row:
         text.append("Per row of the metrics table: " + "; ".join(
-            f"{c} {', '.join(map(str, sorted(t[c].dropna().unique(), key=_natural)))}"
+            f"{c} {', '.join(map(str, sorted(t[c].dropna().unique(), key=natural_key)))}"
             for c in per_row) + ".")
     return Section("Settings", text, [("manifest", pd.DataFrame(rows, columns=["setting",
                                                                               "value"]))], [])
@@ -380,7 +380,7 @@ def overview_section(comp: pd.DataFrame, t: pd.DataFrame) -> Section:
     order = _backend_order(t["label"])
     comps = _policy_order(ov["composite"])
     ov = ov.iloc[sorted(range(len(ov)), key=lambda i: (
-        str(ov["variant"].iloc[i]), _natural(ov["road"].iloc[i]),
+        str(ov["variant"].iloc[i]), natural_key(ov["road"].iloc[i]),
         order.index(ov["backend"].iloc[i]), comps.index(ov["composite"].iloc[i])))]
     ov = ov[cols].rename(columns={"best_primitive": "best primitive"})
     # at a glance: one row per (road, composite), one column per backend
@@ -393,7 +393,7 @@ def overview_section(comp: pd.DataFrame, t: pd.DataFrame) -> Section:
                                     b for b in order if b in set(comp.backend)])
     glance = glance.reset_index()
     glance = glance.iloc[sorted(range(len(glance)), key=lambda i: (
-        _natural(glance["road"].iloc[i]), comps.index(glance["composite"].iloc[i])))]
+        natural_key(glance["road"].iloc[i]), comps.index(glance["composite"].iloc[i])))]
     glance.columns.name = None
     return Section(
         "Composites against the primitives",
@@ -431,7 +431,7 @@ def grid_vs_simulators_section(pairs: pd.DataFrame, agree: pd.DataFrame,
 
 def roads_section(t: pd.DataFrame, manifest: dict) -> Section:
     """The terrain of the run's roads (the suite's road files, else the built-in roads)."""
-    roads, missing = _run_roads(sorted(t["road"].unique(), key=_natural), manifest)
+    roads, missing = _run_roads(sorted(t["road"].unique(), key=natural_key), manifest)
     if not roads:
         return Section("Roads", [f"Terrain not available for {', '.join(missing)}."], [], [])
     from .figures import png_bytes, roads_figure
@@ -503,7 +503,7 @@ def build_report(run_dir: Path) -> Report:
     sections.append(roads_section(t, manifest))
 
     for (variant, road), g in sorted(t.groupby(["variant", "road"], sort=False),
-                                     key=lambda kv: (kv[0][0], _natural(kv[0][1]))):
+                                     key=lambda kv: (kv[0][0], natural_key(kv[0][1]))):
         name = road + (f" ({variant})" if variant else "")
         steps = sorted(g["steps"].unique()) if "steps" in g else []
         reps = sorted(g["replicates"].unique()) if "replicates" in g else []
@@ -526,7 +526,7 @@ def build_report(run_dir: Path) -> Report:
                              values="rho", aggfunc="mean", dropna=False)
         wide.columns = [f"{m.split('_')[0]} {p}" for m, p in wide.columns]
         wide = wide.reset_index()
-        wide = wide.iloc[sorted(range(len(wide)), key=lambda i: _natural(wide["road"].iloc[i]))]
+        wide = wide.iloc[sorted(range(len(wide)), key=lambda i: natural_key(wide["road"].iloc[i]))]
         if t["variant"].nunique() <= 1:
             wide = wide.drop(columns="variant")
         # one row per pair of backends, a column per rate (and how many roads it averages)
@@ -580,7 +580,7 @@ def build_report(run_dir: Path) -> Report:
         for metric, p in pairs.items():
             wide = p.assign(diff=p["ours"] - p["thesis"])
             wide = wide.iloc[sorted(range(len(wide)), key=lambda i: (
-                _natural(wide["road"].iloc[i]), _policy_order(p.policy).index(
+                natural_key(wide["road"].iloc[i]), _policy_order(p.policy).index(
                     wide["policy"].iloc[i])))]
             tables.append((metric.replace("_", " "), wide))
         sections.append(Section(

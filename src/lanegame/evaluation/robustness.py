@@ -33,6 +33,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import UserError
+from ..road import natural_key
 
 __all__ = ["advantage_table", "agreement_table", "has_traffic_modes", "robustness_sections"]
 
@@ -105,7 +106,7 @@ def advantage_table(table: pd.DataFrame) -> pd.DataFrame:
                 rows.append({"traffic": mode, "backend": label, "composite": comp,
                              "wins": wins, "roads": roads,
                              "mean_margin": float(np.mean(margins)),
-                             "failed_on": " ".join(sorted(failed, key=_natural)),
+                             "failed_on": " ".join(sorted(failed, key=natural_key)),
                              "optimal_gap": float(np.mean(gaps)) if gaps else math.nan})
     out = pd.DataFrame(rows, columns=["traffic", "backend", "composite", "wins", "roads",
                                       "mean_margin", "failed_on", "optimal_gap"])
@@ -113,12 +114,6 @@ def advantage_table(table: pd.DataFrame) -> pd.DataFrame:
     return out.sort_values(["traffic", "backend", "composite"],
                            key=lambda s: s.map(order.index) if s.name == "traffic" else s,
                            ignore_index=True)
-
-
-def _natural(s: str) -> tuple:
-    from ..road import natural_key
-
-    return natural_key(s)
 
 
 def _within(a: pd.Series, ha: pd.Series, b: pd.Series, hb: pd.Series) -> pd.Series:

@@ -45,18 +45,19 @@ from pathlib import Path
 
 import numpy as np
 
+from ..adapters.registry import backend_names, get_backend
 from ..adapters.traffic import DEFAULT_TRAFFIC, parse_traffic
 from ..errors import UserError
 from ..grid.model import RoadModel
 from ..grid.simulator import expert_policy, simulate_road
-from ..grid.space import Policy, feature_names
+from ..grid.space import Policy, collision_value, feature_names
 from ..runio import atomic_write_bytes, atomic_write_text, write_manifest
 from ..scenarios import Road, resolve_roads
 
 LEARNERS = ("mwal", "lpal", "projection", "bc")
 STEP_SIZES = ("tuned", "thesis", "optimistic")
 SOLVERS = ("exact", "mc")
-DEMO_SOURCES = ("grid", "highway", "sumo")
+DEMO_SOURCES = backend_names("demos")  # the registry's backends that drive demonstrations
 COLUMNS = (
     "road", "learner", "solver", "iterations", "demos", "game_value", "game_value_true",
     "lpal_value", "expert_game_value", "max_abs_gap",
@@ -131,7 +132,7 @@ class GridSampler:
         feats = np.zeros(rec.lane.shape + (L + 1,))
         np.put_along_axis(feats, rec.lane[..., None].astype(np.int64),
                           rec.terrain[..., None].astype(np.float64), axis=-1)
-        feats[..., L] = np.where(rec.collision, -1.0, 0.5)
+        feats[..., L] = collision_value(rec.collision)
         return Samples(rec.config, rec.prev_lane, rec.row, rec.action, feats)
 
 
@@ -141,14 +142,9 @@ def demonstrations(road: Road, expert: Policy, cfg: BasisConfig, rng: np.random.
         drive = simulate_road(road, expert, cfg.demos, cfg.demo_steps, rng, cfg.gamma,
                               record="bc" in cfg.learners)
         return drive.features, drive.records
-    import importlib
-
-    try:
-        adapter = importlib.import_module(f"lanegame.adapters.{cfg.demos_from}")
-        demo_features = adapter.demo_features
-    except (ImportError, AttributeError) as exc:
-        raise UserError(f"--demos-from: {cfg.demos_from}: the {cfg.demos_from} adapter is not "
-                        f"available ({exc})") from None
+    # the registry imports the adapter (a one-line error when its simulator is missing)
+    demo_features = get_backend(cfg.demos_from, "--demos-from", "demos").load(
+        "--demos-from").demo_features
     seed = int(rng.integers(2**31))
     traffic = parse_traffic(cfg.demo_traffic)  # the adapters' defaults are the thesis's
     extra = {} if traffic == DEFAULT_TRAFFIC else {"options": traffic.options(cfg.demos_from)}

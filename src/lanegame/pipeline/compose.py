@@ -34,7 +34,6 @@ Writes into ``--out``:
 from __future__ import annotations
 
 import hashlib
-import re
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -42,6 +41,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..adapters.registry import backend_names
 from ..errors import UserError
 from ..grid.model import RoadModel
 from ..grid.operators import long_run_tally
@@ -56,6 +56,7 @@ from ..learning.composition import (
     long_run_blocks,
     nature_processes,
 )
+from ..road import natural_key
 from ..runio import atomic_write_bytes, atomic_write_text, write_manifest
 from ..scenarios import Road
 
@@ -69,7 +70,7 @@ __all__ = [
     "worst_case_table",
 ]
 
-VALUES_FROM = ("grid", "highway", "sumo")
+VALUES_FROM = backend_names("drive")  # any registered backend can drive Monte Carlo values
 
 
 @dataclass(frozen=True)
@@ -113,10 +114,6 @@ def get_experiment(exp_id: str) -> Experiment:
 # The basis directory
 
 
-def _natural(s: str) -> tuple:
-    return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", s))
-
-
 def load_basis(basis_dir, use: list[str] | tuple[str, ...] | None = None,
                option: str = "--basis") -> tuple[list[str], list[Policy], str]:
     """The primitives in ``basis_dir/policies/<name>.npz`` (``lanegame basis``), in natural
@@ -135,10 +132,10 @@ def load_basis(basis_dir, use: list[str] | tuple[str, ...] | None = None,
         if missing:
             raise UserError(f"--use: unknown basis polic{'y' if len(missing) == 1 else 'ies'} "
                             f"{', '.join(missing)} (the basis in {d} has "
-                            f"{', '.join(sorted(files, key=_natural))})")
+                            f"{', '.join(sorted(files, key=natural_key))})")
         names = list(dict.fromkeys(use))
     else:
-        names = sorted(files, key=_natural)
+        names = sorted(files, key=natural_key)
     policies, h = [], hashlib.sha256()
     for name in names:
         data = files[name].read_bytes()

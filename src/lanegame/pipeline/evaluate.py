@@ -48,8 +48,9 @@ from ..errors import UserError
 from ..evaluation.tables import md_table, reference_tables
 from ..grid.model import RoadModel
 from ..grid.size import check_size
-from ..grid.space import Policy
+from ..grid.space import Policy, step_reward
 from ..learning.composition import CompositionConfig, long_run_many
+from ..road import off_paved
 from ..runio import (
     atomic_write_bytes,
     atomic_write_text,
@@ -129,9 +130,9 @@ def metrics_from_records(records: list) -> dict:
     every episode column is one replicate."""
     terrain = np.concatenate([r.terrain for r in records], axis=1).astype(float)
     collision = np.concatenate([r.collision for r in records], axis=1).astype(bool)
-    off = (terrain <= 0).mean(axis=0)
+    off = off_paved(terrain).mean(axis=0)
     coll = collision.mean(axis=0)
-    reward = (terrain + np.where(collision, -1.0, 0.5)).mean(axis=0)
+    reward = step_reward(terrain, collision).mean(axis=0)
     return {"steps": int(terrain.shape[0]), "replicates": int(terrain.shape[1]),
             "off_paved_rate": float(off.mean()), "off_paved_ci95": _ci95(off),
             "collision_rate": float(coll.mean()), "collision_ci95": _ci95(coll),
