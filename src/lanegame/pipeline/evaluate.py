@@ -57,6 +57,7 @@ from ..runio import (
     prepare_output_dir,
 )
 from ..scenarios import Road, resolve_roads
+from .calibrate import calibrated_road, load_calibration
 from .compose import _check_fit, load_basis, run_composition
 from .traffic import (
     road_traffic,
@@ -139,38 +140,6 @@ def metrics_from_records(records: list) -> dict:
             "reward_per_step": float(reward.mean()), "reward_ci95": _ci95(reward)}
 
 
-def load_calibration(path) -> tuple[float, np.ndarray]:
-    """``spawn_probability`` and ``lane_weights`` of a ``lanegame calibrate`` result."""
-    p = Path(path)
-    try:
-        data = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise UserError(f"{p}: --calibrated: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UserError(f"{p}: --calibrated: not a JSON file ({exc})") from None
-    if not isinstance(data, dict):
-        raise UserError(f"{p}: --calibrated: expected a JSON object")
-    sp = data.get("spawn_probability")
-    if isinstance(sp, bool) or not isinstance(sp, (int, float)) or not 0 <= sp <= 1:
-        raise UserError(f"{p}: spawn_probability: expected a number in [0, 1], got {sp!r}")
-    w = data.get("lane_weights")
-    if (not isinstance(w, list) or not w or any(isinstance(v, bool) or not isinstance(
-            v, (int, float)) or v < 0 or not math.isfinite(v) for v in w) or sum(w) <= 0):
-        raise UserError(f"{p}: lane_weights: expected a list of non-negative numbers, "
-                        f"not all zero, got {w!r}")
-    return float(sp), np.asarray(w, dtype=float)
-
-
-def _calibrated_road(road: Road, calibrated) -> Road:
-    if not calibrated:
-        return road
-    sp, w = load_calibration(calibrated)
-    if w.shape != (road.lanes,):
-        raise UserError(f"{calibrated}: lane_weights: {w.size} weights for road {road.name} "
-                        f"with {road.lanes} lanes")
-    return road.with_traffic(sp, w / w.sum())
-
-
 def _seeds(seed: int, road: str, policy: str, n: int) -> list[int]:
     """Replicate seeds of one (road, policy), stable across runs and orderings."""
     key = zlib.crc32(f"{road}\0{policy}".encode())
@@ -185,6 +154,11 @@ def _load_matching(path: Path, digest: str, want: dict, rows: int) -> Policy | N
     ok = (pol.meta.get("basis_hash") == digest and pol.meta.get("config") == want
           and pol.table.shape[2] == rows)
     return pol if ok else None
+
+
+def _calibrated_road(road: Road, calibrated) -> Road:
+    """``road`` with the traffic of ``calibrated`` (a calibration.json), or ``road`` itself."""
+    return calibrated_road(road, calibrated) if calibrated else road
 
 
 def composite_names(cfg: EvaluateConfig) -> list[str]:
