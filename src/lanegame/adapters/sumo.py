@@ -292,6 +292,21 @@ def _window_observation(s) -> GridObservation:
     return GridObservation(s.ego_lane, s.row, cars, np.array(dx))
 
 
+def _add_ego_type(t, speed: float, length: float) -> None:
+    """The ego's vehicle type in the running simulation ``t`` (libsumo): the grid's speed and a
+    car's length; hard braking and a short headway, so the ego never blocks the insertion of a
+    car ahead of it; no driver imperfection and no speed factor."""
+    t.vehicletype.copy("DEFAULT_VEHTYPE", _EGO_TYPE)
+    t.vehicletype.setMaxSpeed(_EGO_TYPE, speed)
+    t.vehicletype.setLength(_EGO_TYPE, length)
+    for setter in (t.vehicletype.setDecel, t.vehicletype.setEmergencyDecel,
+                   t.vehicletype.setApparentDecel):
+        setter(_EGO_TYPE, 100.0)
+    t.vehicletype.setTau(_EGO_TYPE, 0.05)
+    t.vehicletype.setImperfection(_EGO_TYPE, 0.0)
+    t.vehicletype.setSpeedFactor(_EGO_TYPE, 1.0)
+
+
 class SumoSession:
     """One libsumo simulation of the thesis road (a :class:`lanegame.adapters.base.Session`).
 
@@ -343,16 +358,7 @@ class SumoSession:
             _ACTIVE["started"] = True
         o, g = self.options, self.geometry
         t.route.add(_ROUTE, [_EDGE])
-        t.vehicletype.copy("DEFAULT_VEHTYPE", _EGO_TYPE)
-        t.vehicletype.setMaxSpeed(_EGO_TYPE, g.ego_speed)
-        t.vehicletype.setLength(_EGO_TYPE, o.car_length)
-        # a hard-braking, short-headway ego never blocks the insertion of a car ahead of it
-        for setter in (t.vehicletype.setDecel, t.vehicletype.setEmergencyDecel,
-                       t.vehicletype.setApparentDecel):
-            setter(_EGO_TYPE, 100.0)
-        t.vehicletype.setTau(_EGO_TYPE, 0.05)
-        t.vehicletype.setImperfection(_EGO_TYPE, 0.0)
-        t.vehicletype.setSpeedFactor(_EGO_TYPE, 1.0)
+        _add_ego_type(t, g.ego_speed, o.car_length)
         t.vehicletype.copy("DEFAULT_VEHTYPE", _CAR_TYPE)
         # with a speed spread each car gets its own maximum after insertion; the type's must
         # admit the fastest departure (traffic.car_speed clips at 1.5 x traffic_speed)
@@ -597,16 +603,7 @@ class ScenarioSession:
         edges = list(self.scenario.edges)
         for i in range(len(edges)):  # one route per start edge (departPos is per edge)
             t.route.add(f"{_ROUTE}_{i}", edges[i:])
-        g, o = self.geometry, self.options
-        t.vehicletype.copy("DEFAULT_VEHTYPE", _EGO_TYPE)
-        t.vehicletype.setMaxSpeed(_EGO_TYPE, g.ego_speed)
-        t.vehicletype.setLength(_EGO_TYPE, o.car_length)
-        for setter in (t.vehicletype.setDecel, t.vehicletype.setEmergencyDecel,
-                       t.vehicletype.setApparentDecel):
-            setter(_EGO_TYPE, 100.0)
-        t.vehicletype.setTau(_EGO_TYPE, 0.05)
-        t.vehicletype.setImperfection(_EGO_TYPE, 0.0)
-        t.vehicletype.setSpeedFactor(_EGO_TYPE, 1.0)
+        _add_ego_type(t, self.geometry.ego_speed, self.options.car_length)
 
     def _edge_at(self, s: float) -> tuple[int, float]:
         """(chain index of the edge under distance ``s``, position on it)."""
