@@ -84,7 +84,10 @@ def params(elem: ET.Element) -> dict[str | None, str | None]:
     return {p.get("key"): p.get("value") for p in elem.findall("param")}
 
 
-def _parse(path: Path) -> ET.Element:
+def parse_sumo_xml(path, root_tag: str, what: str) -> ET.Element:
+    """The root element of the SUMO XML file ``path``, which must be ``<root_tag>`` (``what``
+    names that kind of file in the error); a missing file, invalid XML or another root is one
+    :class:`UserError` line naming the file."""
     src = str(path)
     try:
         root = ET.parse(path).getroot()
@@ -92,9 +95,14 @@ def _parse(path: Path) -> ET.Element:
         raise UserError(f"{src}: no such file") from None
     except ET.ParseError as exc:
         raise UserError(f"{src}: not valid XML ({exc})") from None
-    if root.tag != "net":
-        raise UserError(f"{src}: not a SUMO network (root element <{root.tag}>, expected <net>)")
+    if root.tag != root_tag:
+        raise UserError(f"{src}: not a {what} (root element <{root.tag}>, "
+                        f"expected <{root_tag}>)")
     return root
+
+
+def _parse(path: Path) -> ET.Element:
+    return parse_sumo_xml(path, "net", "SUMO network")
 
 
 def _chain(root: ET.Element, src: str) -> list[ET.Element]:

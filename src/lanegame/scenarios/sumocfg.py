@@ -28,7 +28,7 @@ from pathlib import Path
 
 from ..errors import UserError
 from ..road import Road
-from .net import ROW_LENGTH, chain_edges, discretise_net
+from .net import ROW_LENGTH, chain_edges, discretise_net, parse_sumo_xml
 
 __all__ = ["SumoScenario", "describe_network_road", "is_scenario", "load_scenario",
            "scenario_road"]
@@ -80,15 +80,7 @@ def load_scenario(path: str | os.PathLike, row_length: float = ROW_LENGTH) -> Su
     naming the file and the problem."""
     cfg = Path(path)
     src = str(path)
-    try:
-        root = ET.parse(cfg).getroot()
-    except FileNotFoundError:
-        raise UserError(f"{src}: no such file") from None
-    except ET.ParseError as exc:
-        raise UserError(f"{src}: not valid XML ({exc})") from None
-    if root.tag != "configuration":
-        raise UserError(f"{src}: not a SUMO configuration (root element <{root.tag}>, "
-                        f"expected <configuration>)")
+    root = parse_sumo_xml(cfg, "configuration", "SUMO configuration")
     inp = root.find("input")
     base = cfg.resolve().parent
     nets = _files(inp.find("net-file") if inp is not None else None, base)
