@@ -17,12 +17,16 @@ _UNITS = {"": 1, "b": 1, "k": 2**10, "kb": 10**3, "kib": 2**10, "m": 2**20, "mb"
           "tib": 2**40}
 
 
-def seed(text: str) -> int:
-    """A random seed: an integer >= 0 (``numpy.random.SeedSequence`` rejects negatives)."""
+def _integer(text: str) -> int:
     try:
-        value = int(text)
+        return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: not an integer") from None
+
+
+def seed(text: str) -> int:
+    """A random seed: an integer >= 0 (``numpy.random.SeedSequence`` rejects negatives)."""
+    value = _integer(text)
     if value < 0:
         raise argparse.ArgumentTypeError(f"{value}: a seed is an integer >= 0")
     return value
@@ -30,10 +34,7 @@ def seed(text: str) -> int:
 
 def positive_int(text: str) -> int:
     """An integer >= 1 (``--workers``, counts of steps, episodes, iterations)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: not an integer") from None
+    value = _integer(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"{value}: need at least 1")
     return value
