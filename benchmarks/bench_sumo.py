@@ -7,10 +7,14 @@ of an episode reset (``simulation.load``). Prints one JSON object.
   adapter's traffic (``bare_loop_cars`` cars on average), for reference;
 - ``adapter_steps_per_s``: full decisions per second of ``drive_records`` (observation,
   discretiser, policy draw, lane move, arrivals, step, collision latch);
-- ``slowdown``: bare / adapter (target: at most 2);
-- ``per_step_us``: where a decision's time goes: ``simulationStep``, the other libsumo calls
-  (vehicle add/remove/moveTo/getters) and lanegame's own Python (drive loop, discretiser,
-  arrivals, records);
+- ``slowdown``: bare / adapter in wall time (target: at most 2); ``slowdown_cpu`` the same in
+  this thread's CPU time (libsumo runs in-process), the figure to read on a loaded machine,
+  where the wall clock also counts the time other processes hold the core (``load_1min``
+  before and after the drives);
+- ``per_step_us`` / ``per_step_cpu_us``: where a decision's time goes (a second drive with
+  every SUMO call timed): ``simulationStep``, the other libsumo calls (vehicle
+  add/remove/moveTo/getters, the collision list) and lanegame's own Python (drive loop,
+  discretiser, arrivals, records);
 - ``reset_ms``: mean wall time of ``SumoSession.reset`` (load + ego insertion), milliseconds.
 
 With ``--compare``, also ``grid_vs_sumo``: per-step off-paved and collision rates of the
@@ -27,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import numpy as np
@@ -55,42 +60,62 @@ def main() -> None:
     traci = S._libsumo()
     S.drive_records(road, policy, 50, seed=0)  # warm up: start SUMO, build the net
 
-    # adapter drive, timing simulationStep (and the other SUMO calls) inside it
-    inner = {"t": 0.0, "n": 0}
-    other = {"t": 0.0}
+    # adapter drives, timing simulationStep (and, in a second drive, the other SUMO calls)
+    # inside them, in wall time and in this thread's CPU time (libsumo runs in-process, in
+    # this thread): on a loaded machine the wall clock also counts the time other processes
+    # hold the core, the CPU clock does not
+    clock = {"t": 0.0, "c": 0.0, "n": 0, "other_t": 0.0, "other_c": 0.0}
     real_step = traci.simulationStep
 
     def timed_step(*a):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         real_step(*a)
-        inner["t"] += time.perf_counter() - t0
-        inner["n"] += 1
+        clock["c"] += time.thread_time() - c0
+        clock["t"] += time.perf_counter() - t0
+        clock["n"] += 1
 
     def timed(fn):
         def call(*a, **k):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             try:
                 return fn(*a, **k)
             finally:
-                other["t"] += time.perf_counter() - t0
+                clock["other_c"] += time.thread_time() - c0
+                clock["other_t"] += time.perf_counter() - t0
         return call
 
-    patched = {name: getattr(traci.vehicle, name) for name in (
+    patched = [(traci.vehicle, name) for name in (
         "add", "remove", "moveTo", "getLanePosition", "getLaneIndex", "getIDList",
-        "setLaneChangeMode")}
-    traci.simulationStep = timed_step
-    for name, fn in patched.items():
-        setattr(traci.vehicle, name, timed(fn))
-    try:
-        t0 = time.perf_counter()
-        rec = S.drive_records(road, policy, args.steps, seed=1)
-        adapter_s = time.perf_counter() - t0
-    finally:
-        traci.simulationStep = real_step
-        for name, fn in patched.items():
-            setattr(traci.vehicle, name, fn)
-    bare_in_run = inner["n"] / inner["t"]
+        "setLaneChangeMode", "setMaxSpeed")]
+    patched.append((traci.simulation, "getCollidingVehiclesIDList"))
+    originals = [(mod, name, getattr(mod, name)) for mod, name in patched]
+
+    def adapter_drive(seed: int, breakdown: bool) -> dict:
+        for k in clock:
+            clock[k] = 0
+        traci.simulationStep = timed_step
+        if breakdown:
+            for mod, name, fn in originals:
+                setattr(mod, name, timed(fn))
+        try:
+            t0, c0 = time.perf_counter(), time.thread_time()
+            rec = S.drive_records(road, policy, args.steps, seed=seed)
+            c, t = time.thread_time() - c0, time.perf_counter() - t0
+        finally:
+            traci.simulationStep = real_step
+            for mod, name, fn in originals:
+                setattr(mod, name, fn)
+        return {"wall": t, "cpu": c, "rec": rec, **clock}
+
+    load_before = os.getloadavg()[0]
+    run = adapter_drive(1, False)  # the speed and the ratio: only simulationStep is timed
+    parts = adapter_drive(1, True)  # where the time goes (every SUMO call timed)
+    rec = run["rec"]
+    adapter_s = run["wall"]
+    bare_in_run = run["n"] / run["t"]
+    bare_in_run_cpu = run["n"] / run["c"]
     adapter = args.steps / adapter_s
+    adapter_cpu = args.steps / run["cpu"]
 
     # a bare loop: episodes with the adapter's traffic (50 adapter steps), then nothing but
     # simulationStep for 100 steps (before the ego reaches the end of the driving edge)
@@ -125,11 +150,12 @@ def main() -> None:
         "bare_loop_cars": round(float(np.mean(cars)), 2),
         "adapter_steps_per_s": round(adapter, 1),
         "slowdown": round(bare_in_run / adapter, 3),
-        "per_step_us": {
-            "simulationStep": round(1e6 * inner["t"] / args.steps, 1),
-            "other_sumo_calls": round(1e6 * other["t"] / args.steps, 1),
-            "lanegame": round(1e6 * (adapter_s - inner["t"] - other["t"]) / args.steps, 1),
-            "total": round(1e6 * adapter_s / args.steps, 1)},
+        "bare_steps_per_cpu_s": round(bare_in_run_cpu, 1),
+        "adapter_steps_per_cpu_s": round(adapter_cpu, 1),
+        "slowdown_cpu": round(bare_in_run_cpu / adapter_cpu, 3),
+        "per_step_us": _split(parts, args.steps, "t", "wall"),
+        "per_step_cpu_us": _split(parts, args.steps, "c", "cpu"),
+        "load_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
         "slowdown_vs_bare_loop": round(bare_loop / adapter, 3),
         "target_slowdown": 2.0,
         "reset_ms": round(1000 * float(np.mean(times)), 2),
@@ -140,6 +166,15 @@ def main() -> None:
     if args.compare:
         result["grid_vs_sumo"] = compare(args.compare_steps)
     print(json.dumps(result))
+
+
+def _split(run: dict, steps: int, key: str, total: str) -> dict:
+    """Per decision [us]: simulationStep, the other libsumo calls, lanegame's own Python."""
+    other = run["other_" + key]
+    return {"simulationStep": round(1e6 * run[key] / steps, 1),
+            "other_sumo_calls": round(1e6 * other / steps, 1),
+            "lanegame": round(1e6 * (run[total] - run[key] - other) / steps, 1),
+            "total": round(1e6 * run[total] / steps, 1)}
 
 
 def _rate(x: np.ndarray) -> tuple[float, float]:

@@ -42,7 +42,7 @@ from ..grid.space import (
     next_lane_map,
 )
 from ..road import Road
-from .geometry import Geometry, to_config
+from .geometry import Geometry, config_index
 
 __all__ = [
     "Adapter",
@@ -134,10 +134,12 @@ def policy_action(policy: Policy, config: int, lane: int, row: int,
                   rng: np.random.Generator) -> int:
     """Draw an action from ``policy.table[config, lane, row % policy.period]`` with one
     uniform, as the grid simulator does (inverse CDF over left, stay, right)."""
-    p = policy.table[config, lane, row % policy.period]
+    table = policy.table
+    r = row % policy.period
+    # item() reads plain floats (no array view per call); the sum is the same float64 add
+    p0, p1 = table.item(config, lane, r, 0), table.item(config, lane, r, 1)
     u = rng.random()
-    # int() each comparison: numpy bools add as logical or
-    return int(u >= p[0]) + int(u >= p[0] + p[1])
+    return int(u >= p0) + int(u >= p0 + p1)
 
 
 _RECORD_DTYPES = (("lane", np.int8), ("prev_lane", np.int8), ("row", np.int32),
@@ -174,8 +176,14 @@ def drive(session: Session, policy: Policy, terrain: np.ndarray, region_length: 
     rng = np.random.default_rng(seed)
     # the session's own randomness (start lane, arrivals) gets an independent child seed
     env_seed = int(np.random.default_rng([seed, 1]).integers(2**31 - 1))
-    next_lane = next_lane_map(L)
-    rec = {k: np.empty((steps, 1), dtype=dt) for k, dt in _RECORD_DTYPES}
+    next_lane = next_lane_map(L).tolist()
+    powers, lookup = space.powers.tolist(), space.lookup  # to_config's, taken once
+    terrain_rows = terrain.tolist()  # plain floats: one list lookup per step
+    # the records are collected as plain lists and converted once at the end (the same
+    # values: every field is an integer, a bool or a float64 terrain value cast to float32)
+    cols: dict[str, list] = {k: [] for k, _ in _RECORD_DTYPES}
+    (lane_c, prev_c, row_c, config_c, action_c, terrain_c, coll_c, region_c) = (
+        cols[k] for k, _ in _RECORD_DTYPES)
     session.reset(seed=env_seed)
     iterator: Iterable[int] = range(steps)
     if progress:
@@ -185,23 +193,24 @@ def drive(session: Session, policy: Policy, terrain: np.ndarray, region_length: 
     for t in iterator:
         obs = session.observe()
         lane, row = int(obs.lane), int(obs.row) % N
-        config = to_config(space, obs.cars, obs.dx)
+        config = config_index(obs.cars, obs.dx, D, powers, lookup)  # to_config
         action = policy_action(policy, config, lane, row, rng)
-        new_lane = int(next_lane[lane, action])
+        new_lane = next_lane[lane][action]
         collided, done = session.act(action)
-        rec["lane"][t, 0] = new_lane
-        rec["prev_lane"][t, 0] = lane
-        rec["row"][t, 0] = row
-        rec["config"][t, 0] = config
-        rec["action"][t, 0] = action
-        rec["terrain"][t, 0] = terrain[row, new_lane]
-        rec["collision"][t, 0] = bool(collided)
-        rec["region"][t, 0] = row // D
+        lane_c.append(new_lane)
+        prev_c.append(lane)
+        row_c.append(row)
+        config_c.append(config)
+        action_c.append(action)
+        terrain_c.append(terrain_rows[row][new_lane])
+        coll_c.append(bool(collided))
+        region_c.append(row // D)
         if done and t + 1 < steps:
             if restart == "continue":
                 session.reset(seed=None, start_row=(row + 1) % N, start_lane=new_lane)
             else:
                 session.reset(seed=None)
+    rec = {k: np.array(cols[k], dtype=dt).reshape(steps, 1) for k, dt in _RECORD_DTYPES}
     return Records(**rec)
 
 

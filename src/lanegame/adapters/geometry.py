@@ -19,6 +19,7 @@ simulator installed. The driver that uses it is :mod:`lanegame.adapters.base`.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -34,6 +35,7 @@ __all__ = [
     "grid_to_highway_lane",
     "grid_to_sumo_lane",
     "highway_to_grid_lane",
+    "config_index",
     "resolve_conflicts",
     "sumo_to_grid_lane",
     "to_config",
@@ -204,10 +206,28 @@ def resolve_conflicts(cars: np.ndarray, depth: int, dx: np.ndarray | None = None
 def to_config(space: CarSpace, cars: np.ndarray, dx: np.ndarray | None = None) -> int:
     """Config index (0..C-1) of a nearest-car vector ``cars`` (L,), after
     :func:`resolve_conflicts` (``dx`` (L,) optional tie-break distances)."""
-    c = resolve_conflicts(cars, space.depth, dx).tolist()
-    # the base-(D+1) code of CarSpace, in plain integers (called once per simulator step)
-    code = sum(ck * pk for ck, pk in zip(c, space.powers.tolist(), strict=True))
-    idx = int(space.lookup[code])
+    return config_index(cars, dx, space.depth, space.powers.tolist(), space.lookup)
+
+
+def config_index(cars: np.ndarray, dx: np.ndarray | None, depth: int, powers: list,
+                 lookup) -> int:
+    """:func:`to_config` with the car space's ``powers`` (L,) as a list and its ``lookup``
+    (a list or an array) taken once by a caller that converts a whole drive (the drive loop
+    of :mod:`lanegame.adapters.base`)."""
+    # once per simulator step on L <= 8 integers: plain Python; resolve_conflicts only when
+    # two lanes' nearest cars share a row (it returns a reachable vector unchanged)
+    if isinstance(cars, np.ndarray) and cars.dtype.kind in "iu":
+        c = cars.reshape(-1).tolist()
+    else:
+        c = np.asarray(cars).astype(np.int64).reshape(-1).tolist()
+    occupied = [ck for ck in c if ck > 0]
+    if len(set(occupied)) != len(occupied):
+        c = resolve_conflicts(cars, depth, dx).tolist()
+    # the base-(D+1) code of CarSpace, in plain integers
+    code = 0
+    for ck, pk in zip(c, powers, strict=True):
+        code += ck * pk
+    idx = int(lookup[code])
     if idx < 0:  # cannot happen after resolve_conflicts; keep CarSpace.index's contract
         raise ValueError("unreachable car configuration: two lanes' nearest cars share a row")
     return idx
@@ -248,6 +268,8 @@ class ArrivalProcess:
         self.lane_weights = w / w.sum()
         self._cum = np.cumsum(self.lane_weights)
         self._cum[-1] = 1.0
+        self._cum_list = self._cum.tolist()  # draw() bisects these (one call per step)
+        self._w_list = self.lane_weights.tolist()
 
     @classmethod
     def from_road(cls, road) -> ArrivalProcess:
@@ -258,19 +280,22 @@ class ArrivalProcess:
 
         ``free_lanes_mask`` (L,) bool: lanes where a car may enter (all when None). If the
         drawn spawn finds no free lane with positive weight, no car enters."""
-        u_spawn, u_lane = rng.random(2)
+        u_spawn, u_lane = rng.random(2).tolist()
         if u_spawn >= self.spawn_probability:
             return -1
-        w = self.lane_weights
-        if free_lanes_mask is None or np.all(free_lanes_mask):
-            cum = self._cum
-        else:
-            w = np.where(np.asarray(free_lanes_mask, dtype=bool), w, 0.0)
-            total = w.sum()
-            if total <= 0:
-                return -1
-            cum = np.cumsum(w / total)
-            cum[-1] = 1.0
+        if free_lanes_mask is None or all(free_lanes_mask):
+            # the common case, in plain Python: bisect_right is searchsorted(side="right")
+            # on the same cumulative weights
+            lane = bisect.bisect_right(self._cum_list, u_lane)
+            while self._w_list[lane] <= 0:  # skip zero-weight lanes a rounding could land on
+                lane += 1
+            return lane
+        w = np.where(np.asarray(free_lanes_mask, dtype=bool), self.lane_weights, 0.0)
+        total = w.sum()
+        if total <= 0:
+            return -1
+        cum = np.cumsum(w / total)
+        cum[-1] = 1.0
         lane = int(np.searchsorted(cum, u_lane, side="right"))
         # skip zero-weight lanes a rounding could land on
         while w[lane] <= 0:

@@ -69,7 +69,7 @@ from ..scenarios.net import (
     sumo_to_grid_lane,
 )
 from .base import Adapter, GridObservation
-from .geometry import ArrivalProcess, Geometry, discretise
+from .geometry import ArrivalProcess, Geometry
 from .traffic import car_speed
 
 __all__ = [
@@ -277,19 +277,27 @@ _ACTIVE: dict = {"started": False, "session": None}
 def _window_observation(s) -> GridObservation:
     """The grid observation ``(lane, row, c)`` of a SUMO session ``s`` now
     (``geometry.discretise`` of ``s.window``); ``dx`` (L,) per lane the distance [m] of its
-    nearest car into the window (inf for none)."""
-    L, D, cell, offset = s.lanes, s.depth, s.geometry.cell_length, s.geometry.window_offset
-    lanes = [w[0] for w in s.window.values()]
-    xs = [w[1] for w in s.window.values()]
-    cars = discretise(s.ego_lane, 0.0, np.array(lanes, dtype=np.int64),
-                      np.array(xs, dtype=np.float64), L, D, cell, offset)
-    dx = [math.inf] * L
+    nearest car into the window (inf for none).
+
+    One pass over the window's handful of cars in plain Python (numpy's per-call overhead
+    dominates on 3-5 cars): the arithmetic of :func:`geometry.discretise` operation for
+    operation (``dx = x - offset``, row ``max(1, D - floor(dx / cell))``, the nearest car of
+    a lane kept), so the vector is bit-for-bit the discretiser's."""
+    L, D = s.lanes, s.depth
+    g = s.geometry
+    cell, offset = g.cell_length, g.window_offset
     top = D * cell
-    for lane, x in zip(lanes, xs, strict=True):
+    cars = [0] * L
+    dx = [math.inf] * L
+    for lane, x in s.window.values():
         d = x - offset
-        if 0 <= d < top and d < dx[lane]:
-            dx[lane] = d
-    return GridObservation(s.ego_lane, s.row, cars, np.array(dx))
+        if 0.0 <= d < top and 0 <= lane < L:  # NaN fails both comparisons: ignored
+            row = max(1, D - math.floor(d / cell))
+            if row > cars[lane]:
+                cars[lane] = row
+            if d < dx[lane]:
+                dx[lane] = d
+    return GridObservation(s.ego_lane, s.row, np.array(cars, dtype=np.int64), np.array(dx))
 
 
 def _add_ego_type(t, speed: float, length: float) -> None:
@@ -413,22 +421,25 @@ class SumoSession:
         """Ego state and the window (grid lane, dx) of every active traffic car; cars that
         have passed the window's near edge are removed."""
         v = self.traci.vehicle
-        self.ego_x = v.getLanePosition(EGO)
-        self.ego_lane = sumo_to_grid_lane(v.getLaneIndex(EGO), self.lanes)
+        position, index = v.getLanePosition, v.getLaneIndex
+        ego_x = self.ego_x = position(EGO)
+        self.ego_lane = sumo_to_grid_lane(index(EGO), self.lanes)
         window = {}
         # a car that has passed the window's near edge has left the grid's world (the step
         # in which it could collide is over); removing it now keeps a later lane change of the
-        # ego from landing on it
+        # ego from landing on it. Two getters per car: under libsumo they cost less than a
+        # subscription (measured: subscribing a car costs ~8 getter calls, and a removed car
+        # must be unsubscribed first; benchmarks/bench_sumo.py)
         near = self._offset
-        L = self.lanes
-        for vid in list(self._active):
-            dx = v.getLanePosition(vid) - self.ego_x
-            index = v.getLaneIndex(vid)
+        last = self.lanes - 1
+        active = self._active
+        for vid in list(active):
+            dx = position(vid) - ego_x
             if dx < near:
-                del self._active[vid]
+                del active[vid]
                 v.remove(vid)
                 continue
-            window[vid] = (L - 1 - index, dx)  # sumo_to_grid_lane, inlined (hot loop)
+            window[vid] = (last - index(vid), dx)  # sumo_to_grid_lane, inlined (hot loop)
         self.window = window
 
     def observation(self) -> GridObservation:
