@@ -110,6 +110,7 @@ def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
     """Run the four steps (module docstring); returns the timings and output paths."""
     times = {}
     t0 = time.time()
+    _preload()
     if basis_dir is None:
         _say("step 1/4: basis (Phase 1, MWAL on R1..R8)")
         basis_dir = run_basis_step(out, cfg, workers)
@@ -134,36 +135,52 @@ def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
         if r not in covered:
             jobs.append((r, None, str(eval_dir / "compositions" / r), None, True))
     _say(f"step 2/4: {len(jobs)} compositions ({len(exps)} section 4.4 experiments), "
-         f"{workers} process(es)")
+         f"{workers} process(es); step 3/4, the evaluation on {len(cfg.roads)} roads, starts "
+         f"on each road as soon as its composition is done")
     roads = {name: load_road(name) for name in dict.fromkeys(
         [j[0] for j in jobs] + list(cfg.roads))}
     _warm_traffic_cache(roads.values())
-    args = [(job, str(basis_dir), comp_cfg) for job in jobs]
     # longest first: a composition costs about rows x primitives (x 2 with the nature table)
     cost = [roads[j[0]].rows * (len(j[1]) if j[1] else len(names)) * (2 if j[4] else 1)
             for j in jobs]
-    for k, (road, target, full) in enumerate(_pool_map(_compose_job, args, workers, cost)):
-        _say(f"  composed {k + 1}/{len(jobs)}: {Path(target).name}")
-        if full:  # the evaluation reuses the composites (same basis hash and settings)
-            for name in composite_names(cfg.evaluate):
-                src, suffix = COMPOSITE_FILES[name]
-                shutil.copyfile(Path(target) / src,
-                                eval_dir / "composites" / f"{road}{suffix}.npz")
-            comp_dir = eval_dir / "compositions" / road
-            if comp_dir.resolve() != Path(target).resolve():
-                if comp_dir.exists():
-                    shutil.rmtree(comp_dir)
-                shutil.copytree(target, comp_dir)
-    times["compositions"] = time.time() - t1
-    t2 = time.time()
-    _say(f"step 3/4: evaluation on {len(cfg.roads)} roads")
-    parts = _pool_map(_evaluate_job, [(r, str(basis_dir), cfg.evaluate, str(eval_dir))
-                                      for r in cfg.roads], workers,
-                      [roads[r].rows for r in cfg.roads])
-    metrics = pd.DataFrame([row for rows, _ in parts for row in rows])
-    gaps = gap_table(metrics, {r: exact for r, (_, exact) in zip(cfg.roads, parts, strict=True)})
+    parts: dict[str, tuple] = {}
+    done = {"compositions": 0}
+
+    def composed(result) -> list:
+        """A composition finished: copy a full one for the evaluation and return the
+        evaluation job of its road (the composites it reuses are in place now)."""
+        road, target, full = result
+        done["compositions"] += 1
+        _say(f"  composed {done['compositions']}/{len(jobs)}: {Path(target).name}")
+        if done["compositions"] == len(jobs):
+            times["compositions"] = time.time() - t1
+        if not full:
+            return []
+        for name in composite_names(cfg.evaluate):
+            src, suffix = COMPOSITE_FILES[name]
+            shutil.copyfile(Path(target) / src, eval_dir / "composites" / f"{road}{suffix}.npz")
+        comp_dir = eval_dir / "compositions" / road
+        if comp_dir.resolve() != Path(target).resolve():
+            if comp_dir.exists():
+                shutil.rmtree(comp_dir)
+            shutil.copytree(target, comp_dir)
+        return [(_evaluate_named_job, (road, str(basis_dir), cfg.evaluate, str(eval_dir)))]
+
+    def evaluated(result) -> list:
+        road, rows, exact = result
+        parts[road] = (rows, exact)
+        _say(f"  evaluated {len(parts)}/{len(cfg.roads)}: {road}")
+        return []
+
+    order = sorted(range(len(jobs)), key=lambda i: -cost[i])
+    _run_jobs([(_compose_job, (jobs[i], str(basis_dir), comp_cfg)) for i in order],
+              {_compose_job: composed, _evaluate_named_job: evaluated}, workers)
+    times.setdefault("compositions", time.time() - t1)
+    metrics = pd.DataFrame([row for r in cfg.roads for row in parts[r][0]])
+    gaps = gap_table(metrics, {r: parts[r][1] for r in cfg.roads})
     write_outputs(metrics, eval_dir, gaps)
-    times["evaluation"] = time.time() - t2
+    # the evaluation overlaps the compositions: its time is what it added after them
+    times["evaluation"] = time.time() - t1 - times["compositions"]
     _say("step 4/4: report")
     t3 = time.time()
     md_path, html_path = build_report(out, basis_dir, exps, times)
@@ -187,6 +204,46 @@ def _evaluate_job(arg):
     rows, _, exact = evaluate_road(load_road(road_name), basis_dir, ecfg, Path(eval_dir),
                                    progress=False)
     return rows, exact
+
+
+def _evaluate_named_job(arg):
+    """:func:`_evaluate_job` with the road's name in front (results arrive in any order)."""
+    return (arg[0], *_evaluate_job(arg))
+
+
+def _preload() -> None:
+    """Import what every job imports (the figures' matplotlib, scipy's solvers) once, in this
+    process, so that the forked workers inherit the modules instead of each importing its
+    own (a second or more per worker; the workers of three pools)."""
+    import importlib
+
+    for name in ("matplotlib.backends.backend_agg", "matplotlib.figure", "scipy.optimize",
+                 "scipy.sparse.linalg"):
+        importlib.import_module(name)
+
+
+def _run_jobs(jobs: list, then: dict, workers: int) -> None:
+    """Run ``jobs`` (``(fn, arg)`` pairs) in ``workers`` forked processes, handing each result
+    to ``then[fn](result)`` in this process as it arrives; that returns further jobs, which
+    join the queue (the evaluation of a road once its composition is done, so no worker idles
+    between the two steps). In this process, in order, when ``workers <= 1``."""
+    if workers <= 1:
+        queue = list(jobs)
+        while queue:
+            fn, arg = queue.pop(0)
+            queue += then[fn](fn(arg))
+        return
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
+        pending = {pool.submit(fn, arg): fn for fn, arg in jobs}
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                fn = pending.pop(fut)
+                for fn2, arg2 in then[fn](fut.result()):
+                    pending[pool.submit(fn2, arg2)] = fn2
 
 
 def _warm_traffic_cache(roads) -> None:

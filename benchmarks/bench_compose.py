@@ -1,0 +1,95 @@
+"""Cost of ``lanegame compose`` (the full composition run: Hedge, the exact assignment
+search, nature's worst-case table and the figure) against road length. Prints one JSON
+object.
+
+    python benchmarks/bench_compose.py --basis DIR [--rows 50,100,200] [--smoke]
+
+Each road of ``rows`` rows repeats road11's terrain (45 rows, 9 regions) row by row, with
+road11's traffic, so the roads differ only in length. For each length: wall and CPU seconds
+of :func:`lanegame.pipeline.compose.run_composition` with the default
+:class:`~lanegame.learning.composition.CompositionConfig` (target: under 20 s at 200 rows on
+a quiet machine), and the seconds of its parts (``compose``: Hedge with the exact region
+values; ``assignment_search``; ``worst_case_table``: the 12 processes' long-run rates;
+``figure``). CPU seconds are this process's (``time.process_time``): on a loaded machine
+the wall clock also counts the time other processes hold the cores (``load_1min``).
+``--basis`` is a ``lanegame basis`` output (default: each basis road's expert as its
+primitive, as ``bench_reproduce.py --smoke`` builds it). ``--smoke``: one 10-row road with
+20 Hedge iterations, to check that the script works.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def road_of(rows: int):
+    from lanegame.road import Road
+    from lanegame.scenarios import load_road
+
+    base = load_road("road11")
+    terrain = base.terrain[np.arange(rows) % base.rows]
+    return Road(name=f"road11x{rows}", terrain=terrain, region_length=base.region_length,
+                spawn_probability=base.spawn_probability, lane_weights=base.lane_weights)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--basis")
+    ap.add_argument("--rows", default="50,100,200")
+    ap.add_argument("--smoke", action="store_true")
+    args = ap.parse_args()
+    from lanegame.learning.composition import CompositionConfig
+    from lanegame.pipeline import compose as pc
+    from lanegame.runio import prepare_output_dir
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from bench_reproduce import standin_basis
+
+    basis = Path(args.basis) if args.basis else standin_basis(
+        Path(tempfile.mkdtemp(prefix="bench-compose-basis-")))
+    cfg = CompositionConfig(iterations=20) if args.smoke else CompositionConfig()
+    lengths = [10] if args.smoke else [int(r) for r in args.rows.split(",")]
+    parts: dict[str, list[float]] = {}
+
+    def timed(name: str, fn):
+        def call(*a, **k):
+            t0, c0 = time.perf_counter(), time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                parts[name] = [time.perf_counter() - t0, time.process_time() - c0]
+        return call
+
+    for name, attr in (("compose", "compose"), ("assignment_search", "assignment_search"),
+                       ("worst_case_table", "worst_case_table"),
+                       ("figure", "composition_figure")):
+        setattr(pc, attr, timed(name, getattr(pc, attr)))
+    runs = []
+    for rows in lengths:
+        road = road_of(rows)
+        out = prepare_output_dir(tempfile.mkdtemp(prefix=f"bench-compose-{rows}-"), "--out")
+        parts.clear()
+        load = os.getloadavg()[0]
+        t0, c0 = time.perf_counter(), time.process_time()
+        pc.run_composition(road, basis, None, cfg, out, progress=False)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        runs.append({"rows": rows, "regions": road.n_regions, "wall_s": round(wall, 2),
+                     "cpu_s": round(cpu, 2),
+                     "parts_wall_s": {k: round(v[0], 2) for k, v in parts.items()},
+                     "parts_cpu_s": {k: round(v[1], 2) for k, v in parts.items()},
+                     "load_1min": [round(load, 2), round(os.getloadavg()[0], 2)]})
+    print(json.dumps({"benchmark": "compose", "smoke": args.smoke, "basis": str(basis),
+                      "iterations": cfg.iterations, "target_s_200_rows": 20, "runs": runs}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
