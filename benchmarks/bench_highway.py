@@ -8,7 +8,9 @@
 - the adapter's overhead in the same run: the time spent in lanegame's own code per step
   (traffic maintenance incl. creating the new cars, discretiser, features, the drive loop)
   relative to the highway-env work of the same steps (simulation, collision checks,
-  observation), and relative to one raw highway-fast step.
+  observation), and relative to one raw highway-fast step; in wall time and (``_cpu``) in this
+  thread's CPU time, the figure to read on a loaded machine (``load_1min`` before and after).
+  Target: at most 10%.
 
 Usage: python benchmarks/bench_highway.py [--steps 1500] [--road road6] [--smoke]
        python benchmarks/bench_highway.py --transfer --steps 1000 [--mobil]
@@ -53,15 +55,19 @@ def raw_sps(steps: int, lanes: int | None, cars: int | None, seed: int = 0) -> f
 
 
 class _Timer:
+    """Wall (``total``) and this thread's CPU time (``cpu``) spent inside wrapped calls."""
+
     def __init__(self):
         self.total = 0.0
+        self.cpu = 0.0
 
     def wrap(self, fn):
         def timed(*a, **k):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             try:
                 return fn(*a, **k)
             finally:
+                self.cpu += time.thread_time() - c0
                 self.total += time.perf_counter() - t0
         return timed
 
@@ -79,16 +85,23 @@ def adapter_run(road, steps: int, observation: str, seed: int = 0) -> dict:
         setattr(env, name, lg.wrap(getattr(env, name)))
     env.step = step_t.wrap(env.step)
     backend = hw.HighwaySession(env)
-    t0 = time.perf_counter()
+    load = os.getloadavg()[0]
+    t0, c0 = time.perf_counter(), time.thread_time()
     rec = drive(backend, policy, road.terrain, road.region_length, steps, seed)
-    total = time.perf_counter() - t0
+    total, cpu = time.perf_counter() - t0, time.thread_time() - c0
     loop = total - step_t.total  # the drive loop: discretiser -> config, policy, records
     lanegame = lg.total + loop
     highway = total - lanegame
+    lanegame_cpu = lg.cpu + cpu - step_t.cpu
+    highway_cpu = cpu - lanegame_cpu
     return {"steps_per_s": steps / total, "collisions_per_step": float(rec.collision.mean()),
             "lanegame_ms_per_step": 1e3 * lanegame / steps,
             "highway_env_ms_per_step": 1e3 * highway / steps,
-            "overhead_vs_own_highway_env_work": lanegame / highway}
+            "overhead_vs_own_highway_env_work": lanegame / highway,
+            "lanegame_cpu_ms_per_step": 1e3 * lanegame_cpu / steps,
+            "highway_env_cpu_ms_per_step": 1e3 * highway_cpu / steps,
+            "overhead_cpu_vs_own_highway_env_work": lanegame_cpu / highway_cpu,
+            "load_1min": [round(load, 2), round(os.getloadavg()[0], 2)]}
 
 
 def transfer_figures(roads, steps: int, episodes: int, horizon: int, seed: int = 0,
@@ -169,7 +182,7 @@ def main() -> None:
     # lanegame's per-step work against a raw highway-fast step (same run)
     out["overhead_vs_raw_highway_fast_step"] = (
         grid["lanegame_ms_per_step"] / 1e3 * out["raw_highway_fast_default_steps_per_s"])
-    out["overhead_target"] = 0.15
+    out["overhead_target"] = 0.10
     print(json.dumps(out, indent=1))
 
 

@@ -37,6 +37,7 @@ make sense together; the session and adapter on top of it are some 80 lines.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -198,6 +199,7 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
         self._row = 0
         self._last_obs: GridObservation | None = None  # set by every grid_observation()
         self._features: dict | None = None  # this step's named features (computed once)
+        self._feature_names = feature_names(self.lanes)
         # the cars' speeds come from a generator of their own, so the arrivals' stream
         # (np_random) is the same with and without a spread
         self._speed_rng = np.random.default_rng(0)
@@ -290,10 +292,10 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
         vehicles[:] = [v for v in vehicles if v is ego or v.position[0] >= behind]
         x_new = ex + g.spawn_dx(self.depth)
         gap = max(0.5 * g.cell_length, _Vehicle.LENGTH + 1.0)
-        free = np.ones(self.lanes, dtype=bool)
+        free = [True] * self.lanes  # a plain list: ArrivalProcess.draw takes any mask
         for v in vehicles:
             if v is not ego and abs(v.position[0] - x_new) < gap:
-                free[self._lane_of(v)] = False
+                free[v.lane_index[2]] = False  # _lane_of, inlined (per car, per step)
         lane = self.arrivals.draw(self.np_random, free)
         if lane < 0 or len(vehicles) - 1 >= self.lg_options.vehicles_cap:
             return
@@ -331,7 +333,11 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
         pos = hw_lane.position(x, 0.0)
         speed = car_speed(g, self.lg_options.speed_spread, self._speed_rng)
         if self.lg_options.traffic == "constant":
-            car = _ConstantCar(self.road, pos, 0.0, speed)
+            # built off the road and placed on its lane: highway-env would search every lane
+            # of the network for the closest one, which is this lane (the car sits on its
+            # centre line), at a fifth of a step's cost per new car
+            car = _ConstantCar(None, pos, 0.0, speed)
+            car.road, car.lane_index, car.lane = self.road, ("0", "1", lane), hw_lane
         else:
             car = _TrafficIDM(self.road, pos, 0.0, speed, target_speed=speed,
                               enable_lane_change=self.lg_options.mobil)
@@ -353,20 +359,22 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
         ego = self.vehicle
         ex = ego.position[0] + g.window_offset
         D, c, L = self.depth, g.cell_length, self.lanes
-        cars = np.zeros(L, dtype=np.int64)
-        dx_near = np.full(L, np.inf)
+        top = D * c
+        # plain Python over the handful of cars (numpy's per-call cost dominates here)
+        dx_near = [math.inf] * L
         for v in self.road.vehicles:
             if v is ego:
                 continue
             dx = v.position[0] - ex
-            if 0.0 <= dx < D * c:
-                k = self._lane_of(v)
-                dx_near[k] = min(dx_near[k], dx)
-        has = np.isfinite(dx_near)
-        # same rule as geometry.discretise: row D - floor(dx / c)
-        cars[has] = np.clip(D - np.floor(dx_near[has] / c).astype(np.int64), 1, D)
-        obs = GridObservation(int(ego.target_lane_index[2]), self._decision_row(), cars,
-                              dx_near)
+            if 0.0 <= dx < top:
+                k = v.lane_index[2]  # _lane_of, inlined
+                if dx < dx_near[k]:
+                    dx_near[k] = dx
+        # same rule as geometry.discretise: row D - floor(dx / c), clipped to 1..D
+        cars = [0 if d == math.inf else min(max(D - math.floor(d / c), 1), D)
+                for d in dx_near]
+        obs = GridObservation(int(ego.target_lane_index[2]), self._decision_row(),
+                              np.array(cars, dtype=np.int64), np.array(dx_near))
         self._last_obs = obs
         return obs
 
@@ -391,7 +399,7 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
         if self._features is None:
             lane, tv, crashed = self._step_outcome()
             phi = step_features(lane, tv, crashed, self.lanes)
-            self._features = dict(zip(feature_names(self.lanes), phi.tolist(), strict=True))
+            self._features = dict(zip(self._feature_names, phi.tolist(), strict=True))
         return dict(self._features)
 
     def _reward(self, action) -> float:

@@ -35,7 +35,8 @@ from .space import COLLISION_VALUE, NO_COLLISION_VALUE, step_reward
 
 __all__ = [
     "LayerModel", "Tally", "action_blocks", "back", "back_pass", "evaluate", "forward",
-    "forward_pass", "lap_back", "lap_forward", "long_run_rates", "long_run_tally", "move",
+    "forward_pass", "lap_back", "lap_forward", "limit_blas_threads", "long_run_rates",
+    "long_run_tally", "move",
     "occupancy", "rates", "solve_lap", "stationary_layer0", "tally", "traffic_step",
 ]
 
@@ -74,6 +75,26 @@ def action_blocks(pi: np.ndarray, row_axis: int) -> np.ndarray:
     dominate the cost of a layer step otherwise). A table (C, L, N, 3) gives (N, 3, C, L)."""
     pi = np.moveaxis(pi, (row_axis, pi.ndim - 1), (0, 1))
     return np.ascontiguousarray(pi)
+
+
+def limit_blas_threads(threads: int = 1):
+    """Let BLAS use at most ``threads`` threads in this process and in the workers it forks
+    afterwards (``threadpoolctl``). Returns a context manager: ``with limit_blas_threads():``
+    restores the previous limits on exit; a plain call keeps them.
+
+    The operators' BLAS calls are GMRES's dot products and updates on vectors of one layer
+    (C x L x m, about 1e5 numbers): too short for threads to pay, while OpenBLAS's threads
+    spin between calls and take the core a second worker of a process pool needs. Measured
+    on a long-run solve of 11 policies on road6 (2 cores): 0.27 s of CPU with one thread
+    against 0.69 s with two. A threaded dot sums in another order, so results move at the
+    last bits (1e-15), not beyond the solvers' tolerances."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(threads, user_api="blas")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -44,7 +44,7 @@ import pandas as pd
 from ..adapters.registry import backend_names
 from ..errors import UserError
 from ..grid.model import RoadModel
-from ..grid.operators import long_run_tally
+from ..grid.operators import limit_blas_threads, long_run_tally
 from ..grid.size import configurations
 from ..grid.space import Policy
 from ..learning.composition import (
@@ -295,7 +295,16 @@ def run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, out: Pat
                     values_from: str = "grid", progress: bool = True, label: str | None = None,
                     figures: bool = True, nature_table: bool = True) -> dict:
     """Compose ``road`` with the basis in ``basis_dir`` (subset ``use``) and write every
-    output of ``lanegame compose`` into ``out`` (module docstring). Returns a summary dict."""
+    output of ``lanegame compose`` into ``out`` (module docstring). Returns a summary dict.
+    BLAS runs single-threaded meanwhile (:func:`lanegame.grid.operators.limit_blas_threads`)."""
+    with limit_blas_threads():
+        return _run_composition(road, basis_dir, use, cfg, out, values_from, progress, label,
+                                figures, nature_table)
+
+
+def _run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, out: Path,
+                     values_from: str, progress: bool, label: str | None, figures: bool,
+                     nature_table: bool) -> dict:
     started = time.time()
     names, basis, digest = load_basis(basis_dir, use)
     _check_fit(road, basis, basis_dir)

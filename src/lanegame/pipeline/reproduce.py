@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 
 from ..evaluation.tables import html_table, md_table
+from ..grid.operators import limit_blas_threads
 from ..grid.size import check_size
 from ..learning.composition import CompositionConfig
 from ..runio import (
@@ -110,6 +111,7 @@ def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
     """Run the four steps (module docstring); returns the timings and output paths."""
     times = {}
     t0 = time.time()
+    limit_blas_threads()  # one BLAS thread per process: the pools use the cores
     _preload()
     if basis_dir is None:
         _say("step 1/4: basis (Phase 1, MWAL on R1..R8)")
