@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import bisect
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -275,7 +276,8 @@ class ArrivalProcess:
     def from_road(cls, road) -> ArrivalProcess:
         return cls(road.spawn_probability, road.lane_weights)
 
-    def draw(self, rng: np.random.Generator, free_lanes_mask: np.ndarray | None = None) -> int:
+    def draw(self, rng: np.random.Generator,
+             free_lanes_mask: np.ndarray | Sequence[bool] | None = None) -> int:
         """Lane (0-based grid lane) of this step's new car, or -1 for none.
 
         ``free_lanes_mask`` (L,) bool: lanes where a car may enter (all when None). If the
