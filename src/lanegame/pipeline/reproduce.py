@@ -108,10 +108,16 @@ def run_basis_step(out: Path, cfg: ReproduceConfig, workers: int) -> Path:
 
 def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
               workers: int = 2) -> dict:
-    """Run the four steps (module docstring); returns the timings and output paths."""
+    """Run the four steps (module docstring); returns the timings and output paths. BLAS
+    runs single-threaded meanwhile, in this process and the workers it forks (the pools use
+    the cores; :func:`lanegame.grid.operators.limit_blas_threads`)."""
+    with limit_blas_threads():
+        return _reproduce(out, cfg, basis_dir, workers)
+
+
+def _reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None, workers: int) -> dict:
     times = {}
     t0 = time.time()
-    limit_blas_threads()  # one BLAS thread per process: the pools use the cores
     _preload()
     if basis_dir is None:
         _say("step 1/4: basis (Phase 1, MWAL on R1..R8)")
@@ -126,7 +132,7 @@ def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
     eval_dir = prepare_output_dir(out / "evaluation", "--out")
     (eval_dir / "composites").mkdir(exist_ok=True)
     # one job per composition: the experiments, then the evaluation roads no experiment covers
-    jobs = []
+    jobs: list[tuple] = []
     covered = set()
     for e in exps:
         full = e.use is None and e.road in cfg.roads
