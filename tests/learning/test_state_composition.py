@@ -1,0 +1,206 @@
+"""State-level composites (docs/model.md section 4.9): generalised policy improvement over the
+primitives and the region composites, and the gate over the primitives' own actions.
+
+The guarantees, checked state by state on tiny roads and on random generated roads with
+random stochastic primitives: V^gpi >= every library member's value, V^gated >= every
+primitive's and the region composites' value, the gate acts only as some primitive acts, no
+primitive improves the gate at convergence; with the optimum in the basis both reach it; ties
+go to the member the region composition prefers, deterministically."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lanegame.grid import RoadModel
+from lanegame.grid.space import Policy, car_space
+from lanegame.learning.assignment import assign_primitives, assigned_policy
+from lanegame.learning.planning import optimal_policy
+from lanegame.learning.state_composition import (
+    StateCompositionConfig,
+    evaluate_many,
+    gate_occupancy,
+    gate_shares,
+    region_preference,
+    state_compositions,
+)
+from lanegame.scenarios import road_from_toml_text
+from lanegame.scenarios.generate import GeneratorConfig, random_road
+
+MIXED = ('name = "mixed"\nlanes = 3\nregion_length = 3\nspawn_probability = 0.5\n'
+         'terrain = """\n.##\n.##\n#.#\n##.\n##.\n#.#\n...\n.#.\n#..\n"""\n')
+TOL = 1e-9
+
+
+def _random_basis(C: int, L: int, D: int, n: int, rng: np.random.Generator) -> list[Policy]:
+    return [Policy(rng.dirichlet(np.full(3, 0.3), size=(C, L, D)), f"p{i}") for i in range(n)]
+
+
+def _values(model: RoadModel, policy) -> np.ndarray:
+    R = model.reward(np.ones(model.n_features))
+    t = model.table(policy)
+    return model.evaluate(t, (t * R).sum(-1))
+
+
+def _compose(road, basis, rng):
+    """The region composites as the pipeline builds them: the exact assignment and a
+    purified composite (here: each region's primitive of random Hedge weights)."""
+    model = RoadModel.from_road(road)
+    N, R = road.rows, road.n_regions
+    w = rng.dirichlet(np.ones(len(basis)), size=R)
+    purified = w.argmax(axis=1)
+    a = assign_primitives(model, basis, start=purified)
+    comps = {"composite-assigned": a.row_assignment(N),
+             "composite-purified": np.repeat(purified, road.region_length)}
+    res = state_compositions(model, basis, comps, region_preference(w, a.assignment))
+    return model, comps, res
+
+
+def _check_guarantees(model, basis, comps, res):
+    prim_V = np.stack([_values(model, p) for p in basis], axis=-1)
+    comp_V = np.stack([_values(model, assigned_policy(basis, a)) for a in comps.values()],
+                      axis=-1)
+    V_gpi, V_gated = _values(model, res.gpi), _values(model, res.gated)
+    best_prim = prim_V.max(axis=-1)
+    # every state: never worse than any primitive, nor than the assigned (or purified)
+    # composite, in the discounted criterion
+    assert (V_gpi - best_prim).min() >= -TOL
+    assert (V_gated - best_prim).min() >= -TOL
+    assert (V_gpi[..., None] - comp_V).min() >= -TOL
+    assert (V_gated[..., None] - comp_V).min() >= -TOL
+    # the gate acts exactly as the primitive it names, so never outside their supports
+    prim = np.stack([model.table(p) for p in basis])
+    named = np.take_along_axis(prim, res.gate[None, ..., None], axis=0)[0]
+    np.testing.assert_allclose(res.gated.table, named, rtol=0, atol=1e-15)  # renormalised
+    support = (prim > 0).any(axis=0)
+    assert not np.any((res.gated.table > 0) & ~support)
+    # at convergence no primitive, followed for one step, improves on the gate anywhere
+    R = model.reward(np.ones(model.n_features))
+    Q = model.q_values(V_gated, R)
+    G = np.einsum("iclna,clna->clni", prim, Q)
+    assert (G.max(axis=-1) - V_gated).max() <= 1e-8
+    # GPI is deterministic and greedy with respect to the best library member's Q
+    assert set(np.unique(res.gpi.table)) <= {0.0, 1.0}
+    tables = np.stack([model.table(assigned_policy(basis, a)) for a in comps.values()]
+                      + [model.table(p) for p in basis])
+    lib_V = np.concatenate([comp_V, prim_V], axis=-1)
+    Qmax = np.max([model.q_values(np.ascontiguousarray(lib_V[..., j]), R)
+                   for j in range(tables.shape[0])], axis=0)
+    chosen = (res.gpi.table * Qmax).sum(-1)
+    np.testing.assert_allclose(chosen, Qmax.max(-1), atol=1e-9)
+    # the reported guarantee is the measured one
+    assert res.guarantee["composite-gpi"] >= -TOL
+    assert res.guarantee["composite-gated"] >= -TOL
+    return V_gpi, V_gated
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_guarantees_on_a_tiny_road(seed):
+    road = road_from_toml_text(MIXED, "<mixed>")
+    rng = np.random.default_rng(seed)
+    basis = _random_basis(car_space(3, 3).size, 3, 3, 3, rng)
+    model, comps, res = _compose(road, basis, rng)
+    _check_guarantees(model, basis, comps, res)
+    assert res.members == ["composite-assigned", "composite-purified", "p0", "p1", "p2"]
+    assert res.iterations >= 1 and res.evaluations == 5 + 2 + res.iterations - 1
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_guarantees_on_random_generated_roads(seed):
+    rng = np.random.default_rng(seed)
+    cfg = GeneratorConfig(lanes=3, region_length=3, min_regions=3, max_regions=5,
+                          min_width=1.0, max_width=2.0)
+    road = random_road(rng, cfg, f"gen{seed}")
+    basis = _random_basis(car_space(3, 3).size, 3, 3, 4, rng)
+    model, comps, res = _compose(road, basis, rng)
+    _check_guarantees(model, basis, comps, res)
+
+
+def test_the_optimum_in_the_basis_is_reached():
+    """A known answer: with the road's optimal policy among the primitives, GPI and the gate
+    both have the optimal values in every state."""
+    road = road_from_toml_text(MIXED, "<mixed>")
+    model = RoadModel.from_road(road)
+    rng = np.random.default_rng(5)
+    opt = optimal_policy(model)
+    basis = [*_random_basis(car_space(3, 3).size, 3, 3, 2, rng),
+             Policy(opt.table, "opt")]  # period N: a road policy is a valid primitive here
+    comps = {"composite-assigned": np.zeros(road.rows, dtype=np.int64)}
+    res = state_compositions(model, basis, comps, np.tile(np.arange(3), (3, 1)))
+    V_opt = _values(model, opt)
+    np.testing.assert_allclose(_values(model, res.gpi), V_opt, atol=1e-8)
+    np.testing.assert_allclose(_values(model, res.gated), V_opt, atol=1e-8)
+
+
+def test_ties_go_to_the_preferred_member_deterministically():
+    """Two primitives that act identically: the gate names the one the region composition
+    prefers (region by region), GPI follows the preferred region composite; two runs agree
+    bit for bit."""
+    road = road_from_toml_text(MIXED, "<mixed>")
+    model = RoadModel.from_road(road)
+    rng = np.random.default_rng(6)
+    (a,) = _random_basis(car_space(3, 3).size, 3, 3, 1, rng)
+    basis = [a, Policy(a.table, "copy")]
+    # region 1 and 3 prefer the copy (index 1), region 2 the original
+    pref = np.array([[1, 0], [0, 1], [1, 0]])
+    comps = {"composite-assigned": np.zeros(road.rows, dtype=np.int64),
+             "composite-purified": np.ones(road.rows, dtype=np.int64)}
+    res = state_compositions(model, basis, comps, pref)
+    want = np.repeat(np.array([1, 0, 1]), 3)
+    assert np.array_equal(res.gate, np.broadcast_to(want, res.gate.shape))
+    assert np.all(res.gpi_member == 0)  # every member ties: the assigned composite leads
+    # identical to each other's and to the primitive's values
+    np.testing.assert_allclose(_values(model, res.gated), _values(model, a), atol=1e-9)
+    again = state_compositions(model, basis, comps, pref)
+    np.testing.assert_array_equal(again.gpi.table, res.gpi.table)
+    np.testing.assert_array_equal(again.gated.table, res.gated.table)
+    np.testing.assert_array_equal(again.gate, res.gate)
+
+
+def test_region_preference_order():
+    w = np.array([[0.2, 0.5, 0.3], [0.6, 0.1, 0.3]])
+    assert region_preference(w).tolist() == [[2, 0, 1], [0, 2, 1]]
+    # the assignment's primitive comes first, then the weights
+    assert region_preference(w, np.array([2, 1])).tolist() == [[2, 1, 0], [1, 0, 2]]
+
+
+def test_evaluate_many_matches_one_at_a_time():
+    road = road_from_toml_text(MIXED, "<mixed>")
+    model = RoadModel.from_road(road)
+    basis = _random_basis(car_space(3, 3).size, 3, 3, 3, np.random.default_rng(7))
+    R = model.reward(np.ones(model.n_features))
+    V = evaluate_many(model, np.stack([model.table(p) for p in basis]), R, 1e-12)
+    for i, p in enumerate(basis):
+        np.testing.assert_allclose(V[..., i], _values(model, p), atol=1e-9)
+
+
+def test_gate_shares_sum_to_one_per_region():
+    road = road_from_toml_text(MIXED, "<mixed>")
+    rng = np.random.default_rng(8)
+    basis = _random_basis(car_space(3, 3).size, 3, 3, 3, rng)
+    model, _, res = _compose(road, basis, rng)
+    occ = gate_occupancy(model, res.gate, res.gated.table, len(basis))
+    assert occ.shape == (road.rows, 3, 3)
+    # the split occupancy is the composite's long-run distribution over the cells
+    np.testing.assert_allclose(occ.sum(axis=-1),
+                               model.stationary_distribution(res.gated).sum(axis=0).T,
+                               atol=1e-12)
+    rows = gate_shares(model, res.gate, occ, [p.name for p in basis])
+    for r in (1, 2, 3):
+        mine = [x for x in rows if x["region"] == r]
+        assert sum(x["state_share"] for x in mine) == pytest.approx(1.0)
+        assert sum(x["occupancy_share"] for x in mine) == pytest.approx(1.0)
+
+
+def test_bad_arguments():
+    road = road_from_toml_text(MIXED, "<mixed>")
+    model = RoadModel.from_road(road)
+    basis = _random_basis(car_space(3, 3).size, 3, 3, 2, np.random.default_rng(9))
+    with pytest.raises(ValueError, match="preference must have shape"):
+        state_compositions(model, basis, {}, np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="indices into the basis"):
+        state_compositions(model, basis, {"x": np.full(9, 5)}, np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="empty"):
+        state_compositions(model, [], {}, np.zeros((3, 0)))
+    with pytest.raises(ValueError, match="max_iterations"):
+        StateCompositionConfig(max_iterations=0)
