@@ -4,7 +4,10 @@ drifting paved corridors, diagonals, islands), with a fixed seed. Prints one JSO
 for each composite the share of roads where its reward per step is at least every
 primitive's within its 95% interval, its mean margin over the best primitive, its share of
 the random-to-optimal gap (exact long-run rewards) and its collision rate, beside the
-optimum's.
+optimum's; for the better of the two state-level composites (``composite-gpi``,
+``composite-gated``) on each road its gap closed (mean, least, roads at 85% or more, and
+whether its worst road lies above the region assignment's); and the cost of the
+assignment search and of the state-level composition per road.
 
     python benchmarks/bench_generalisation.py [--basis DIR] [--roads 24] [--seed 0]
         [--workers 2] [--assign-rows] [--out DIR] [--smoke [SECONDS]]
@@ -55,6 +58,19 @@ def summarise(metrics, gaps) -> dict:
                      "gap_closed_min": round(float(tab.gap_closed.min()), 4),
                      "collision_rate": round(float(coll[name].mean()), 5),
                      "roads_not_ok": tab.road[~tab.reward_ok].tolist()}
+    # the better of the two state-level composites on each road (their targets are stated
+    # for it), beside the region assignment's worst road
+    pair = [p for p in ("composite-gpi", "composite-gated") if p in set(gaps.policy)]
+    if pair:
+        g = gaps.pivot_table(index="road", columns="policy", values="gap_closed", sort=False)
+        best = g[pair].max(axis=1)
+        out["state-level best"] = {
+            "of": pair, "gap_closed_mean": round(float(best.mean()), 4),
+            "gap_closed_min": round(float(best.min()), 4),
+            "worst_road": str(best.idxmin()),
+            "roads_at_least_85": int((best >= 0.85).sum()),
+            "above_assigned_worst": (bool(best.min() > g["composite-assigned"].min())
+                                     if "composite-assigned" in g else None)}
     prim = [p for p in coll.columns if is_primitive(p)]
     out["primitives"] = {"collision_rate": round(float(coll[prim].mean().mean()), 5)}
     if ORACLE in coll:
@@ -125,15 +141,25 @@ def main() -> int:
     gaps = gap_table(metrics, {r.name: exact for r, (_, exact) in zip(roads, parts, strict=True)})
     atomic_write_text(out / "metrics.csv", metrics.to_csv(index=False))
     atomic_write_text(out / "gaps.csv", gaps.to_csv(index=False))
-    searches = []
+    searches, states = [], []
     for r in roads:
         man = json.loads((eval_dir / "compositions" / r.name / "manifest.json").read_text())
         searches.append(man["assignment_search"])
+        states.append(man.get("state_composition", {}))
     search_cost = {k: {"evaluations_mean": round(sum(s[k]["evaluations"] for s in searches)
                                                  / len(searches), 1),
                        "seconds_mean": round(sum(s[k]["seconds"] for s in searches)
                                              / len(searches), 2)}
                    for k in searches[0]}
+    state_cost = {k: {"seconds_mean": round(sum(s[k]["seconds"] for s in states)
+                                            / len(states), 2),
+                      "seconds_max": round(max(s[k]["seconds"] for s in states), 2)}
+                  for k in states[0]}
+    if states[0]:
+        first = next(iter(states[0]))
+        state_cost["peak_memory_mb_max"] = max(s[first]["peak_memory_mb"] for s in states)
+        state_cost["evaluations_mean"] = round(sum(s[first]["exact_evaluations"]
+                                                   for s in states) / len(states), 1)
     result = {"benchmark": "generalisation", "smoke": smoke, "seed": args.seed,
               "roads": n_roads, "rows": [r.rows for r in roads],
               "settings": {"composition": {"iterations": cfg.composition.iterations,
@@ -142,6 +168,7 @@ def main() -> int:
                            "steps": cfg.steps, "replicates": cfg.replicates,
                            "basis": basis},
               "composites": summarise(metrics, gaps), "assignment_search": search_cost,
+              "state_composition": state_cost,
               "seconds": {"basis": round(basis_seconds, 1),
                           "compose_and_evaluate": round(time.time() - t1, 1),
                           "total": round(time.time() - t0, 1)},

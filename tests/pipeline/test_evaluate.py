@@ -47,6 +47,7 @@ def test_compose_writes_everything(capsys, tmp_path, basis_dir):
     assert code == 0, stdout
     for f in ("weights.csv", "game_values.csv", "games.csv", "nature.csv", "worst_case.csv",
               "composite.npz", "composite_purified.npz", "composite_assigned.npz",
+              "composite_gpi.npz", "composite_gated.npz", "gate.csv", "gate.npz",
               "assignment.csv", "figure.png", "manifest.json"):
         assert (out / f).is_file(), f
     w = pd.read_csv(out / "weights.csv")
@@ -59,10 +60,10 @@ def test_compose_writes_everything(capsys, tmp_path, basis_dir):
     games = pd.read_csv(out / "games.csv")
     assert {"lp_value", "mw_value", "mw_check"} <= set(games.columns)
     nat = pd.read_csv(out / "nature.csv")
-    assert len(nat) == 12 * 6  # composite, purified, assigned + 3 primitives, 12 processes
+    assert len(nat) == 12 * 8  # 5 composites + 3 primitives, 12 processes
     worst = pd.read_csv(out / "worst_case.csv")
     assert list(worst.policy) == ["composite", "composite-purified", "composite-assigned",
-                                  "R7", "R8", "R2"]
+                                  "composite-gpi", "composite-gated", "R7", "R8", "R2"]
     for _, row in worst.iterrows():
         assert row.reward_per_step == pytest.approx(
             nat[nat.policy == row.policy].reward_per_step.min())
@@ -79,6 +80,27 @@ def test_compose_writes_everything(capsys, tmp_path, basis_dir):
     assert base["composite-assigned"] >= base[["R7", "R8", "R2"]].max() - 1e-9
     assert base["composite-assigned"] >= base["composite-purified"] - 1e-9
     assert "composite-assigned:" in stdout and "exact evaluations" in stdout
+    # the state-level composites: their cost and measured discounted guarantee in the
+    # manifest, the gate as shares per region, and never below a primitive on the grid
+    for name in ("composite-gpi", "composite-gated"):
+        st = man["state_composition"][name]
+        assert st["guarantee_margin"] >= -1e-9 and st["seconds"] >= 0
+        assert st["peak_memory_mb"] > 0 and st["exact_evaluations"] >= 5 + 2
+        assert st["reward_per_step"] == pytest.approx(base[name], abs=1e-6)
+        assert f"{name}:" in stdout
+    assert man["state_composition"]["composite-gpi"]["library"] == [
+        "composite-assigned", "composite-purified", "R7", "R8", "R2"]
+    gate = pd.read_csv(out / "gate.csv")
+    assert set(gate.composite) == {"composite-gpi", "composite-gated"}
+    shares = gate.groupby(["composite", "region"])[["state_share", "occupancy_share"]].sum()
+    np.testing.assert_allclose(shares.to_numpy(), 1.0)
+    assert set(gate[gate.composite == "composite-gated"].member) <= {"R7", "R8", "R2"}
+    g = np.load(out / "gate.npz")
+    assert g["gate"].shape == g["gpi_member"].shape == (1546, 5, 10)  # (C, L, N)
+    assert g["gate"].max() < 3 and g["gpi_member"].max() < 5
+    assert list(g["primitives"]) == ["R7", "R8", "R2"]
+    assert g["gated_occupancy"].shape == (10, 5, 3)
+    assert g["gated_occupancy"].sum() == pytest.approx(1.0)
 
 
 def test_compose_experiment_and_listing(capsys, tmp_path, basis_dir):
@@ -100,7 +122,8 @@ def test_evaluate_files_columns_and_reuse(capsys, tmp_path, basis_dir):
     assert code == 0
     m = pd.read_csv(out / "metrics.csv")
     assert tuple(m.columns) == COLUMNS
-    assert list(m.policy) == ["composite-assigned", "composite", "composite-purified",
+    assert list(m.policy) == ["composite-assigned", "composite-gpi", "composite-gated",
+                              "composite", "composite-purified",
                               "optimal"] + [f"R{i}" for i in range(1, 9)]
     # the oracle is the ceiling of every policy's exact long-run reward
     gaps = pd.read_csv(out / "gaps.csv")

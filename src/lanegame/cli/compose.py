@@ -137,8 +137,13 @@ def _print_summary(road: Road, s: dict, out: Path) -> None:
         print(f"{label}: {info['reward_per_step']:.4f} per step (exact long run; start "
               f"{info['start']} {info['start_reward_per_step']:.4f}), "
               f"{info['evaluations']} exact evaluations in {info['seconds']:.1f} s")
+    for label, info in s["state_composition"].items():
+        print(f"{label}: {info['reward_per_step']:.4f} per step (exact long run), discounted "
+              f"value at least every library member's in every state (least margin "
+              f"{info['guarantee_margin']:.3g}), {info['seconds']:.1f} s")
     nature = "nature.csv, worst_case.csv, " if s["worst"] is not None else ""
     print(f"wrote {out}/weights.csv, game_values.csv, games.csv, {nature}composite.npz, "
-          f"composite_purified.npz, composite_assigned.npz, assignment.csv, figure.png, "
+          f"composite_purified.npz, composite_assigned.npz, composite_gpi.npz, "
+          f"composite_gated.npz, assignment.csv, gate.csv, gate.npz, figure.png, "
           f"manifest.json")
 

@@ -15,7 +15,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Patch
+from matplotlib.patches import Patch, Rectangle
 
 from ..runio import atomic_write_bytes
 from ..scenarios import Road
@@ -82,6 +82,47 @@ def draw_terrain(ax, road: Road, title: str | None = None, legend: bool = True,
         ax.legend(handles=terrain_legend_handles(), loc="upper center",
                   bbox_to_anchor=(0.5, 0.0), borderaxespad=4.6, fontsize=7, frameon=False,
                   handlelength=1.5)
+
+
+def draw_gate(ax, road: Road, drive: np.ndarray, names: list[str],
+              title: str | None = None) -> None:
+    """Which primitive drives where along the road, as a picture of the road like
+    :func:`draw_terrain` (rows top to bottom in driving order, lanes left to right):
+    each cell in the colour of the primitive that drives most of the composite's long-run
+    occupancy there, faded where the car seldom is (opacity: the cell's share of its row's
+    occupancy), empty where it never is. ``drive`` (N, L, n) the long-run occupancy of each
+    cell split by the driving primitive (:func:`lanegame.pipeline.compose.state_level`);
+    ``names`` (n,) the primitives, in the legend when they drive somewhere."""
+    from matplotlib import colormaps
+
+    n_rows, lanes, n = drive.shape
+    cmap = colormaps["tab10" if n <= 10 else "tab20"]
+    cell = drive.sum(axis=-1)  # (N, L)
+    row = cell.sum(axis=1, keepdims=True)
+    alpha = np.divide(cell, row, out=np.zeros_like(cell), where=row > 0)
+    alpha = np.clip(alpha / max(float(alpha.max()), 1e-12), 0.0, 1.0)
+    who = drive.argmax(axis=-1)
+    rgba = np.ones((n_rows, lanes, 4))
+    rgba[..., :3] = np.asarray([cmap(i % cmap.N)[:3] for i in range(n)])[who]
+    rgba[..., 3] = np.where(cell > 1e-9, 0.15 + 0.85 * alpha, 0.0)
+    ax.imshow(rgba, interpolation="nearest", aspect="equal",
+              extent=(-0.5, lanes - 0.5, n_rows - 0.5, -0.5))
+    ax.set_xticks(range(lanes), [str(k + 1) for k in range(lanes)])
+    ax.set_xlabel("lane")
+    d = road.region_length
+    step = 1 if n_rows <= 15 else d
+    yt = list(range(0, n_rows, step))
+    ax.set_yticks(yt, [str(i + 1) for i in yt])
+    for r in range(1, road.n_regions):
+        ax.axhline(r * d - 0.5, **REGION_LINE)
+    # the unpaved cells outlined, so the picture reads against the terrain
+    for n_, l_ in zip(*np.nonzero(road.terrain <= 0), strict=True):
+        ax.add_patch(Rectangle((l_ - 0.5, n_ - 0.5), 1, 1, fill=False,
+                           edgecolor="0.4", linewidth=0.4, hatch="////"))
+    used = sorted(set(who[cell > 1e-9].ravel().tolist()))
+    ax.legend(handles=[Patch(facecolor=cmap(i % cmap.N), label=names[i]) for i in used],
+              fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
+    ax.set_title("who drives where" if title is None else title)
 
 
 def png_bytes(fig: Figure, dpi: int = 90) -> bytes:

@@ -25,10 +25,20 @@ Writes into ``--out``:
   composite and every primitive on the whole road; never worse than either), with
   ``--assign-rows`` also ``composite_assigned_rows.npz`` (the same search with one
   primitive per row); ``assignment.csv``: the primitive of each region (and row);
-  ``manifest.json`` (the search's cost under ``assignment_search``: exact evaluations, sweeps,
-  seconds);
+- ``composite_gpi.npz`` and ``composite_gated.npz`` (beyond the thesis; docs/model.md section
+  4.9): generalised policy improvement over the primitives and the region composites, and a
+  gate that picks one primitive per state by policy iteration restricted to the primitives'
+  own actions; each is at least every primitive and region composite in every state, in the
+  discounted criterion. ``gate.npz``: the gate ``k`` (C, L, N), GPI's member per state, and
+  the long-run occupancy of each cell split by who drives there; ``gate.csv``: per region
+  and primitive (or library member) the share of states and of long-run occupancy;
+- ``manifest.json`` (the search's cost under ``assignment_search``: exact evaluations, sweeps,
+  seconds; the state-level composites' under ``state_composition``: seconds, exact
+  evaluations, peak traced memory, the measured discounted guarantee margin, the exact
+  long-run reward per step);
 - ``figure.png`` in the style of thesis Figures 4.12-4.22: (a) terrain, (b) game value per
-  region against iteration, (c) lane usage and collisions per region, (d) final weights.
+  region against iteration, (c) lane usage and collisions per region, (d) final weights,
+  and beyond the thesis (e) which primitive the gate drives where along the road.
 """
 
 from __future__ import annotations
@@ -56,17 +66,25 @@ from ..learning.composition import (
     long_run_blocks,
     nature_processes,
 )
+from ..learning.state_composition import (
+    gate_occupancy,
+    gate_shares,
+    region_preference,
+    state_compositions,
+)
 from ..road import natural_key
 from ..runio import atomic_write_bytes, atomic_write_text, write_manifest
 from ..scenarios import Road
 
 __all__ = [
     "EXPERIMENTS",
+    "STATE_FILES",
     "Experiment",
     "basis_hash",
     "load_basis",
     "region_usage",
     "run_composition",
+    "state_level",
     "worst_case_table",
 ]
 
@@ -222,17 +240,25 @@ REGION_COLOURS = ("tab:blue", "tab:green", "tab:red", "tab:purple", "tab:orange"
 
 
 def composition_figure(road: Road, result: CompositionResult, usage, collisions,
-                       title: str | None = None) -> bytes:
-    """The four panels of thesis Figures 4.12-4.22 as PNG bytes."""
+                       title: str | None = None, drive: np.ndarray | None = None) -> bytes:
+    """The four panels of thesis Figures 4.12-4.22 as PNG bytes; with ``drive`` (N, L, n)
+    (the gated composite's long-run occupancy by cell and driving primitive,
+    :func:`state_level`) a fifth: which primitive drives where along the road
+    (:func:`lanegame.evaluation.figures.draw_gate`)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from ..evaluation.figures import draw_terrain, png_bytes
+    from ..evaluation.figures import draw_gate, draw_terrain, png_bytes
 
     R = road.n_regions
-    fig = Figure(figsize=(13, 3.6), layout="constrained")
+    extra = drive is not None
+    fig = Figure(figsize=(16 if extra else 13, 3.6 if road.rows <= 15 else 4.6),
+                 layout="constrained")
     FigureCanvasAgg(fig)
-    axs = fig.subplots(1, 4, width_ratios=[0.8, 1.4, 1.2, 1.4])
+    axs = fig.subplots(1, 5 if extra else 4,
+                       width_ratios=[0.8, 1.4, 1.2, 1.4] + ([1.1] if extra else []))
+    if drive is not None:
+        draw_gate(axs[4], road, drive, result.names, "(e) gate: who drives where")
     draw_terrain(axs[0], road, "(a) " + road.name)
     colours = [REGION_COLOURS[r % len(REGION_COLOURS)] for r in range(R)]
     it = np.arange(1, result.game_values.shape[0] + 1)
@@ -346,11 +372,18 @@ def run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, out: Pat
     for pol, fname, info in assigned:
         keep(pol.name.split(":")[0], pol, fname, search=info)
     atomic_write_text(out / "assignment.csv", arows.to_csv(index=False))
+    state, state_cost, gate_rows, drive = state_level(model, basis, names, res, assigned[0][0])
+    for label_, fname in STATE_FILES.items():
+        keep(label_, getattr(state, label_.split("-")[1]), fname,
+             state_composition=state_cost[label_])
+    atomic_write_text(out / "gate.csv", gate_rows.to_csv(index=False))
+    _save_gate(out / "gate.npz", state, names, drive)
     usage, coll = region_usage(model, comp.table)
     worst = None
-    extra_names = [a[0].name.split(":")[0] for a in assigned]
+    extra_names = [a[0].name.split(":")[0] for a in assigned] + list(STATE_FILES)
     if nature_table:
-        nat = worst_case_table(road, [comp, pur, *(a[0] for a in assigned), *basis],
+        nat = worst_case_table(road, [comp, pur, *(a[0] for a in assigned), state.gpi,
+                                      state.gated, *basis],
                                ["composite", "composite-purified", *extra_names, *names])
         atomic_write_text(out / "nature.csv", nat.to_csv(index=False))
         worst = worst_cases(nat)
@@ -358,13 +391,14 @@ def run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, out: Pat
     if figures:
         atomic_write_bytes(out / "figure.png", composition_figure(
             road, res, usage, coll, label or f"{road.name}: basis {', '.join(names)} "
-            f"({cfg.values} values, {cfg.nature} nature, {cfg.solver})"))
+            f"({cfg.values} values, {cfg.nature} nature, {cfg.solver})", drive["gated"]))
     summary = {"road": road.name, "basis": names, "basis_hash": digest,
                "final_weights": {f"region {r + 1}": dict(zip(names, res.final_weights[r]
                                                              .round(4).tolist(), strict=True))
                                  for r in range(R)},
                "games": games.to_dict("records"), "composition_seconds": res.seconds,
-               "solver_stats": res.extra, "assignment_search": search}
+               "solver_stats": res.extra, "assignment_search": search,
+               "state_composition": state_cost}
     write_manifest(out, "compose", {"composition": asdict(cfg), "road": road.name,
                                     "basis_dir": str(basis_dir), "use": names,
                                     "values_from": values_from}, cfg.seed, started, summary)
@@ -407,3 +441,77 @@ def assignment_search(model: RoadModel, basis: list[Policy], names: list[str],
     return policies, search, pd.DataFrame(rows)
 
 
+
+
+#: The state-level composites (:mod:`lanegame.learning.state_composition`) and their files.
+STATE_FILES = {"composite-gpi": "composite_gpi.npz", "composite-gated": "composite_gated.npz"}
+
+
+def state_level(model: RoadModel, basis: list[Policy], names: list[str],
+                res: CompositionResult, assigned: Policy):
+    """``composite-gpi`` and ``composite-gated`` on ``model``
+    (:func:`lanegame.learning.state_composition.state_compositions`): the GPI library is the
+    assigned composite (``assigned``, its ``meta["row_assignment"]``), the purified
+    composite of ``res`` and the primitives; ties go to the region composition's preference
+    (the assignment's primitive, then the final Hedge weights). Returns ``(result, cost,
+    table, drive)``: the cost per composite for the manifest (seconds, exact evaluations,
+    peak traced memory in MB, the measured discounted guarantee, the exact long-run reward
+    per step, ...), the gate table (who
+    drives in each region: composite, region, first_row, last_row, member, state_share,
+    occupancy_share) and ``drive[name]`` (N, L, k) the long-run occupancy of each cell split
+    by the member driving there (``gated``: by primitive; ``gpi``: by library member)."""
+    import tracemalloc
+
+    D = model.region_length
+    row_assign = np.asarray(assigned.meta["row_assignment"], dtype=np.int64)
+    comps = {"composite-assigned": row_assign,
+             "composite-purified": np.repeat(res.final_weights.argmax(axis=1), D)}
+    pref = region_preference(res.final_weights, row_assign[::D])
+    own_trace = not tracemalloc.is_tracing()
+    if own_trace:
+        tracemalloc.start()
+    base = tracemalloc.get_traced_memory()[0]
+    tracemalloc.reset_peak()
+    sc = state_compositions(model, basis, comps, pref, names=names)
+    peak = (tracemalloc.get_traced_memory()[1] - base) / 2**20
+    if own_trace:
+        tracemalloc.stop()
+    t0 = time.perf_counter()
+    drive = {"gated": gate_occupancy(model, sc.gate, sc.gated.table, len(names)),
+             "gpi": gate_occupancy(model, sc.gpi_member, sc.gpi.table, len(sc.members))}
+    rows = [{"composite": "composite-gated", **r}
+            for r in gate_shares(model, sc.gate, drive["gated"], names)]
+    rows += [{"composite": "composite-gpi", **r}
+             for r in gate_shares(model, sc.gpi_member, drive["gpi"], sc.members)]
+    lr = long_run_blocks(model, action_blocks(np.stack([sc.gpi.table, sc.gated.table],
+                                                       axis=3), 2))["reward"]
+    occupancy_seconds = time.perf_counter() - t0
+    common = {"library": sc.members, "exact_evaluations": sc.evaluations,
+              "peak_memory_mb": round(peak, 1), "seconds_total": round(sc.seconds["total"], 3),
+              "summary_seconds": round(occupancy_seconds, 3),
+              "states": int(np.prod(model.shape))}
+    cost = {"composite-gpi": {"seconds": round(sc.seconds["gpi"], 3),
+                              "reward_per_step": float(lr[0]),
+                              "guarantee_margin": sc.guarantee["composite-gpi"],
+                              "start_value": sc.start_values["composite-gpi"], **common},
+            "composite-gated": {"seconds": round(sc.seconds["gated"], 3),
+                                "reward_per_step": float(lr[1]),
+                                "iterations": sc.iterations, "start": sc.gate_start,
+                                "guarantee_margin": sc.guarantee["composite-gated"],
+                                "start_value": sc.start_values["composite-gated"], **common}}
+    return sc, cost, pd.DataFrame(rows), drive
+
+
+def _save_gate(path: Path, sc, names: list[str], drive: dict[str, np.ndarray]) -> None:
+    """``gate.npz``: ``gate`` (C, L, N) the primitive the gate drives in each state (index
+    into ``primitives``), ``gpi_member`` (C, L, N) the library member GPI follows (index
+    into ``members``), ``gated_occupancy`` (N, L, n) and ``gpi_occupancy`` (N, L, m) the
+    long-run occupancy of each cell split by who drives there."""
+    import io
+
+    buf = io.BytesIO()
+    np.savez_compressed(buf, gate=sc.gate.astype(np.int16),
+                        gpi_member=sc.gpi_member.astype(np.int16),
+                        primitives=np.array(names), members=np.array(sc.members),
+                        gated_occupancy=drive["gated"], gpi_occupancy=drive["gpi"])
+    atomic_write_bytes(path, buf.getvalue())

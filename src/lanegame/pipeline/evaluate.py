@@ -6,8 +6,10 @@ For each road (``--roads``: built-in names, suite names or road/suite files; def
 ``DIR/compositions/<road>/``), or the composite already in ``DIR/composites/<road>.npz`` is
 reused when it was composed from the same basis files (SHA-256) with the same settings. The
 composites (``composite-assigned``: the exact region-assignment search, first because it is
-never below a primitive on the grid; ``composite``: the thesis's per-state mixture;
-``composite-purified``; with ``--assign-rows`` also ``composite-assigned-rows``), the oracle
+never below a primitive on the grid; ``composite-gpi`` and ``composite-gated``: state-level
+composites of the primitives, docs/model.md section 4.9; ``composite``: the thesis's
+per-state mixture; ``composite-purified``; with ``--assign-rows`` also
+``composite-assigned-rows``), the oracle
 ``optimal`` (the optimal policy of the road's own equal-weights reward on the exact model:
 the ceiling, not a learner) and every primitive then drive the road for ``--steps`` steps,
 ``--replicates`` times, on ``--backend`` (:mod:`lanegame.adapters.registry`;
@@ -78,7 +80,8 @@ COLUMNS = (
 
 #: The composites ``evaluate`` drives, in the order of the tables (the first is the one the
 #: statements lead with: the exact assignment, which is never below a primitive on the grid).
-COMPOSITES = ("composite-assigned", "composite", "composite-purified")
+COMPOSITES = ("composite-assigned", "composite-gpi", "composite-gated", "composite",
+              "composite-purified")
 
 #: The oracle row: the optimal policy of the road's own reward (not a learner).
 ORACLE = "optimal"
@@ -88,7 +91,9 @@ COMPOSITE_FILES = {"composite": ("composite.npz", ""),
                     "composite-purified": ("composite_purified.npz", "_purified"),
                     "composite-assigned": ("composite_assigned.npz", "_assigned"),
                     "composite-assigned-rows": ("composite_assigned_rows.npz",
-                                                "_assigned_rows")}
+                                                "_assigned_rows"),
+                    "composite-gpi": ("composite_gpi.npz", "_gpi"),
+                    "composite-gated": ("composite_gated.npz", "_gated")}
 
 GAP_COLUMNS = ("road", "policy", "exact_reward_per_step", "random_reward_per_step",
                "optimal_reward_per_step", "gap_closed")
@@ -386,6 +391,8 @@ def performance_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: s
             ("composite-purified", "r-^", 1.5, "composite, purified"),
             ("composite-assigned", "b-s", 1.5, "composite, assigned"),
             ("composite-assigned-rows", "c-d", 1.2, "composite, assigned per row"),
+            ("composite-gpi", "m-v", 1.5, "composite, GPI per state"),
+            ("composite-gated", "y-P", 1.5, "composite, gated per state"),
             (ORACLE, "g:*", 1.5, "optimal (oracle)")):
         if name in t.index:
             ax.plot(x, t.loc[name], style, linewidth=width, label=label)

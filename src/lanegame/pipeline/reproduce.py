@@ -251,7 +251,11 @@ _LABELS = {"composite": "The composite (the thesis's per-state mixture)",
            "composite-assigned": "The assigned composite (exact search, one primitive per "
                                  "region; beyond the thesis)",
            "composite-assigned-rows": "The per-row assigned composite (exact search, one "
-                                      "primitive per row; beyond the thesis)"}
+                                      "primitive per row; beyond the thesis)",
+           "composite-gpi": "The GPI composite (generalised policy improvement over the "
+                            "primitives and the region composites; beyond the thesis)",
+           "composite-gated": "The gated composite (one primitive per state by restricted "
+                              "policy iteration; beyond the thesis)"}
 
 
 def statements(metrics: pd.DataFrame, worst: pd.DataFrame | None,
