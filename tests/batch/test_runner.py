@@ -219,8 +219,9 @@ def test_evaluate_kind_end_to_end(tmp_path):
     res = run_batch(BatchConfig(str(path), str(tmp_path / "o"), workers=2), progress=False)
     assert (res.done, res.failed) == (4, 0)  # 2 basis + 1 compose + 1 evaluate
     policies = list(res.table.policy)
-    assert policies[:5] == ["composite-assigned", "composite", "composite-purified", "optimal",
-                            "R7"] and policies[-2:] == ["R7", "R8"]
+    assert policies[:7] == ["composite-assigned", "composite-gpi", "composite-gated",
+                            "composite", "composite-purified", "optimal", "R7"]
+    assert policies[-2:] == ["R7", "R8"]
     assert set(res.table.road) == {"road1"} and set(res.table.steps) == {40}
     # the composite is composed once and reused by the evaluation
     (work,) = (tmp_path / "o" / "work").iterdir()

@@ -49,10 +49,14 @@ def test_reproduce_quick(capsys, tmp_path, basis_dir):
     assert (out / "evaluation" / "composites" / "road1_assigned.npz").is_file()
     # the assigned composite, the oracle's gap table and the search cost are reported
     gaps = pd.read_csv(out / "evaluation" / "gaps.csv")
-    assert set(gaps.policy) >= {"composite", "composite-assigned", "optimal"}
+    assert set(gaps.policy) >= {"composite", "composite-assigned", "composite-gpi",
+                                "composite-gated", "optimal"}
+    assert (out / "evaluation" / "composites" / "road1_gpi.npz").is_file()
+    assert (out / "evaluation" / "composites" / "road1_gated.npz").is_file()
     search = pd.read_csv(out / "evaluation" / "assignment_search.csv")
     assert list(search.road) == ["road1"] and search.evaluations[0] > 0
     assert "The assigned composite" in md and "random-to-optimal gap" in md
+    assert "The GPI composite" in md and "The gated composite" in md
     assert "Exact assignment search: cost per road" in md
     assert "Settings behind these numbers" in md and "T = 20 Hedge iterations, tuned step" in md
 
