@@ -128,18 +128,23 @@ def region_preference(final_weights: np.ndarray, assignment: np.ndarray | None =
     return rank
 
 
-def evaluate_many(model: RoadModel, tables: np.ndarray, R: np.ndarray, tol: float,
+def evaluate_many(model: RoadModel, tables, R: np.ndarray, tol: float,
                   V0: np.ndarray | None = None) -> np.ndarray:
     """Exact discounted values of ``m`` policies at once, (C, L, N, m).
 
-    ``tables`` (m, C, L, N, 3), ``R`` (C, L, N, 3) the reward of each state and action. The
-    evaluation of :func:`lanegame.grid.operators.evaluate` (GMRES on the row-0 layer of the
-    lap operator, then one backward pass), with every policy's action blocks side by side so
-    that each layer step is one sparse product for all of them; ``V0`` (C, L, N, m) warm-starts
-    it."""
-    N = model.rows
-    blocks = ops.action_blocks(np.moveaxis(tables, 0, -2), 2)  # (N, 3, C, L, m)
-    rewards = np.einsum("mclna,clna->clnm", tables, R)  # (C, L, N, m)
+    ``tables`` m policy tables (C, L, N, 3) (a sequence, or an array (m, C, L, N, 3)), ``R``
+    (C, L, N, 3) the reward of each state and action. The evaluation of
+    :func:`lanegame.grid.operators.evaluate` (GMRES on the row-0 layer of the lap operator,
+    then one backward pass), with every policy's action blocks side by side so that each
+    layer step is one sparse product for all of them; ``V0`` (C, L, N, m) warm-starts it. The
+    blocks are filled one policy at a time, so the tables are never stacked a second time."""
+    C, L, N = model.shape
+    m = len(tables)
+    blocks = np.empty((N, 3, C, L, m))  # the layout of lanegame.grid.operators.action_blocks
+    rewards = np.empty((C, L, N, m))
+    for j, t in enumerate(tables):
+        blocks[..., j] = np.moveaxis(t, (2, 3), (0, 1))
+        rewards[..., j] = np.einsum("clna,clna->cln", t, R)
     r = np.moveaxis(rewards, 2, 0)  # (N, C, L, m)
     a = ops.back_pass(model, blocks, r, np.zeros_like(r[0]))
     v0 = ops.solve_lap(lambda v: ops.lap_back(model, blocks, v), a, model.gamma ** N, tol,
@@ -202,7 +207,7 @@ def state_compositions(model: RoadModel, basis: list[Policy],
     rows = np.arange(N)
     comp_tables = [prim[a, :, :, rows].transpose(1, 2, 0, 3) for a in comps.values()]
     members = [*comps, *names]
-    tables = np.concatenate([np.stack(comp_tables), prim]) if comps else prim
+    tables = [*comp_tables, *prim]  # views of prim's tables, no second stack
     start = model.start[:, :, 0]
     evaluations = 0
 
@@ -279,8 +284,12 @@ def state_compositions(model: RoadModel, basis: list[Policy],
     # where several primitives act identically, name the preferred one (the policy is the
     # same; the gate array then shows where the gate departs from the region composition)
     own = _gate_table(prim, gate)
-    same = np.all(np.abs(np.moveaxis(prim, 0, -2) - own[..., None, :]) <= 1e-12, axis=-1)
-    gate = np.where(same, prank_full, np.iinfo(np.int64).max).argmin(axis=-1)
+    named = np.take_along_axis(prank_full, gate[..., None], -1)[..., 0]
+    for i in range(n):  # one primitive at a time: no (n, C, L, N, 3) temporary
+        same = (np.all(np.abs(prim[i] - own) <= 1e-12, axis=-1)
+                & (prank_full[..., i] < named))
+        gate = np.where(same, i, gate)
+        named = np.where(same, prank_full[..., i], named)
     gated_table = _gate_table(prim, gate)
     V_gated = V
     t_gate = time.perf_counter() - t1
