@@ -98,9 +98,13 @@ def _layer(module: str) -> str:
 
 # what each layer may import (lazy imports inside functions included: a lazy import that goes
 # upwards is the circle that hid between scenarios and the SUMO adapter)
-_CORE = {"errors", "road", "scenarios", "grid", "learning", "adapters", "envs", "runio", "fmt"}
+_CORE = {"errors", "road", "scenarios", "grid", "learning", "adapters", "envs", "runio", "fmt",
+         "stats", "seeds"}
 _ALLOWED = {
     "errors": set(),
+    # the statistics and the seed scheme sit at the bottom: numpy and scipy only
+    "stats": set(),
+    "seeds": set(),
     "road": {"errors"},
     "scenarios": {"errors", "road"},
     "adapters": {"errors", "road", "scenarios", "grid", "runio"},

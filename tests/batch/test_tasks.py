@@ -18,8 +18,16 @@ def test_drive_metrics_match_exact_rates():
     it a little; 2,000 steps make that negligible)."""
     road = load_road("R2")
     pi = expert_policy(road.terrain, road.region_length)
-    row = drive_metrics(road, pi, 2000, 8, np.random.default_rng(0))
+    row, reps = drive_metrics(road, pi, 2000, 8, 0, horizon=True)
     exact = RoadModel.from_road(road).long_run_rates(pi)
+    assert len(reps) == 8 and [r["replicate"] for r in reps] == list(range(8))
+    assert row["reward_per_step"] == pytest.approx(np.mean([r["reward_per_step"] for r in reps]))
+    # the exact expectation of a 2,000-step drive from the start (finite horizon)
+    fh = RoadModel.from_road(road).finite_horizon(pi, 2000)
+    assert row["horizon_off_paved_rate"] == pytest.approx(fh["off_paved"])
+    assert row["horizon_reward_per_step"] == pytest.approx(fh["rates"].sum())
+    gap = abs(row["reward_per_step"] - row["horizon_reward_per_step"])
+    assert gap <= 3 * row["reward_ci95"] + 1e-9
     assert set(row) == set(METRIC_COLUMNS)
     assert row["exact_off_paved_rate"] == pytest.approx(exact["off_paved"])
     assert abs(row["collision_rate"] - exact["collisions"]) < 4 * row["collision_ci95"] + 1e-3
@@ -37,6 +45,10 @@ def test_run_task_is_deterministic_and_atomic(tmp_path):
     assert a.read_bytes() == b.read_bytes()
     df = pd.read_csv(a)
     assert list(df["policy"]) == ["expert", "random"] and list(df.columns) == list(METRIC_COLUMNS)
+    reps = pd.read_csv(a.with_name(a.stem + ".replicates.csv"))
+    assert len(reps) == 4 and set(reps.policy) == {"expert", "random"}
+    # common random numbers: both policies' replicate j share one seed
+    assert (reps.groupby("replicate").seed.nunique() == 1).all()
     assert not [p for p in a.parent.iterdir() if p.name.endswith(".tmp")]
 
 

@@ -14,7 +14,15 @@ from lanegame.evaluation import backends
 from lanegame.evaluation.tables import reference_tables
 from lanegame.grid import Records, expert_policy
 from lanegame.pipeline.compose import EXPERIMENTS, load_basis
-from lanegame.pipeline.evaluate import COLUMNS, metrics_from_records, targets, thesis_tables
+from lanegame.pipeline.evaluate import (
+    COLUMNS,
+    REPLICATE_COLUMNS,
+    EvaluateConfig,
+    metrics_from_records,
+    metrics_from_replicates,
+    targets,
+    thesis_tables,
+)
 from lanegame.scenarios import load_road
 
 TINY = ["--iterations", "4", "--refresh-every", "2"]
@@ -122,7 +130,27 @@ def test_evaluate_files_columns_and_reuse(capsys, tmp_path, basis_dir):
     for f in ("table_c2.csv", "tables.md", "figure_4_24.png", "figure_4_25.png",
               "manifest.json", "composites/road1.npz"):
         assert (out / f).is_file(), f
-    assert "composite: reward per step >= every primitive's" in stdout and "of 1 roads" in stdout
+    assert "composite against the best primitive (paired 95% t interval" in stdout
+    assert "of 1 roads" in stdout
+    # one row per drive; metrics.csv is its summary (means, Student-t half-widths)
+    reps = pd.read_csv(out / "replicates.csv")
+    assert list(reps.columns) == list(REPLICATE_COLUMNS)
+    assert len(reps) == 3 * len(m) and set(reps.replicate) == {0, 1, 2}
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "replicates.parquet"), reps)
+    # common random numbers: replicate j has one seed whatever the policy
+    assert (reps.groupby("replicate").seed.nunique() == 1).all()
+    summary = metrics_from_replicates(reps)
+    for c in ("off_paved_rate", "reward_per_step", "reward_ci95", "collision_ci95"):
+        np.testing.assert_allclose(summary[c], m[c], rtol=1e-12, atol=1e-15)
+    comp = pd.read_csv(out / "comparisons.csv")
+    assert {"road", "backend", "traffic", "policy", "baseline", "diff", "diff_low",
+            "diff_high", "verdict"} <= set(comp.columns)
+    assert set(comp.policy) == {"composite-assigned", "composite", "composite-purified"}
+    assert set(comp.baseline) == {f"R{i}" for i in range(1, 9)}
+    assert comp.groupby("policy").best.sum().eq(1).all()
+    assert set(comp.verdict) <= {"better", "worse", "tied", "equivalent"}
+    agg = pd.read_csv(out / "aggregates.csv")
+    assert {"mean_reward", "p_beats_best", "mean_gap_closed"} <= set(agg.statistic)
     # a second run into the same directory is refused; with --resume it reuses the composite
     # (same basis hash and settings): same numbers
     stamp = (out / "composites" / "road1.npz").stat().st_mtime_ns
@@ -208,7 +236,22 @@ def test_metrics_from_records_known_answer():
     # replicate 0: (1 - 2 - 1.5 + 1 + ... ) per step; replicate 1: 1.0 per step
     r0 = np.mean([0.5 + 0.5, -1.0 - 1.0, -1.0 + 0.5, 0.5 + 0.5])
     assert m["reward_per_step"] == pytest.approx((r0 + 1.0) / 2)
-    assert m["reward_ci95"] == pytest.approx(1.96 * np.std([r0, 1.0], ddof=1) / np.sqrt(2))
+    # the Student-t half-width with one degree of freedom: t_{0.975,1} = 12.706
+    assert m["reward_ci95"] == pytest.approx(12.7062 * np.std([r0, 1.0], ddof=1) / np.sqrt(2),
+                                             rel=1e-4)
+
+
+def test_one_replicate_is_refused():
+    with pytest.raises(ValueError, match="at least 2 .*two drives"):
+        EvaluateConfig(replicates=1)
+    EvaluateConfig(replicates=2)
+
+
+def test_evaluate_refuses_one_replicate(capsys, tmp_path, basis_dir):
+    code, _, err = run(capsys, "evaluate", "--basis", str(basis_dir), "--roads", "road1",
+                       "--replicates", "1", "--out", str(tmp_path / "never"))
+    one_line_error(code, err, "--replicates", "two drives")
+    assert not (tmp_path / "never").exists()
 
 
 def test_reference_tables_and_targets():

@@ -3,8 +3,10 @@
 :func:`run_batch` plans the suite's tasks (:mod:`lanegame.batch.plan`), records them in the
 ledger (:mod:`lanegame.batch.ledger`), submits every task whose dependencies are done to the
 executor (:mod:`lanegame.batch.executors`), retries failures, and finally writes
-``metrics.csv``/``metrics.parquet`` (all rows in plan order) and ``manifest.json``. Behaviour
-on failure, resume and kill: :mod:`lanegame.batch`.
+``metrics.csv``/``metrics.parquet`` (all rows in plan order), ``replicates.csv``/``.parquet``
+(one row per drive) with the tables computed from it (``comparisons.csv``, ``agreement.csv``,
+``aggregates.csv``: :func:`lanegame.pipeline.evaluate.write_stat_tables`) and
+``manifest.json``. Behaviour on failure, resume and kill: :mod:`lanegame.batch`.
 """
 
 from __future__ import annotations
@@ -27,9 +29,10 @@ from ..scenarios import Suite, load_road, load_suite
 from .executors import DaskExecutor, LocalExecutor
 from .ledger import LEDGER, Ledger
 from .plan import batch_settings, plan_tasks
-from .tasks import METRIC_COLUMNS, TaskSpec, get_kind
+from .tasks import METRIC_COLUMNS, REPLICATE_COLUMNS, TaskSpec, get_kind, replicates_path
 
-__all__ = ["TASK_COLUMNS", "BatchConfig", "BatchResult", "combine", "run_batch"]
+__all__ = ["TASK_COLUMNS", "BatchConfig", "BatchResult", "combine", "combine_replicates",
+           "run_batch"]
 
 #: Columns every batch row adds after :data:`METRIC_COLUMNS`, before the settings.
 TASK_COLUMNS = ("task", "kind", "learner", "seed", "calibrated_on")
@@ -102,6 +105,39 @@ def combine(out: Path, specs: list[TaskSpec], ledger: Ledger) -> pd.DataFrame:
         if c not in table:
             table[c] = None
     table["calibrated_on"] = table["calibrated_on"].fillna("").astype(str)
+    return table[columns]
+
+
+def combine_replicates(out: Path, specs: list[TaskSpec], ledger: Ledger) -> pd.DataFrame:
+    """All done driving tasks' per-replicate rows, in plan order: :data:`REPLICATE_COLUMNS`,
+    then ``calibrated_on``, ``learner``, ``master_seed`` (the task's seed) and the settings
+    that are not columns already (sorted)."""
+    by_id = {s.id: s for s in specs}
+    frames = []
+    names: set[str] = set()
+    for row in ledger.rows():
+        spec = by_id.get(row["id"])
+        if spec is None or row["state"] != "done" or not get_kind(spec.kind).rows:
+            continue
+        path = replicates_path(out / row["result"])
+        if not path.is_file():
+            continue
+        df = pd.read_csv(path, keep_default_na=False, na_values=[""])
+        df["calibrated_on"] = spec.calibrated_on
+        df["learner"] = spec.learner
+        df["master_seed"] = spec.seed
+        for name, value in spec.settings:
+            if name not in METRIC_COLUMNS and name not in REPLICATE_COLUMNS:
+                df[name] = value
+                names.add(name)
+        frames.append(df)
+    columns = [*REPLICATE_COLUMNS, "calibrated_on", "learner", "master_seed", *sorted(names)]
+    if not frames:
+        return pd.DataFrame(columns=columns)
+    table = pd.concat(frames, ignore_index=True)
+    for c in columns:
+        if c not in table:
+            table[c] = None
     return table[columns]
 
 
@@ -247,11 +283,16 @@ def _write_results(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out
                    ledger: Ledger, started: float) -> BatchResult:
     """``metrics.csv``, ``metrics.parquet`` and ``manifest.json`` from the ledger's done
     tasks."""
+    from ..pipeline.evaluate import write_stat_tables
+
     table = combine(out, specs, ledger)
     atomic_write_text(out / "metrics.csv", table.to_csv(index=False))
     buf = io.BytesIO()
     table.to_parquet(buf, index=False)
     atomic_write_bytes(out / "metrics.parquet", buf.getvalue())
+    reps = combine_replicates(out, specs, ledger)
+    if len(reps):
+        write_stat_tables(out, reps, table)
     rows = ledger.rows()
     done = sum(r["state"] == "done" for r in rows)
     failed = sum(r["state"] == "failed" for r in rows)

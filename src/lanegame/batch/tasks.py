@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -32,9 +31,10 @@ import pandas as pd
 from ..errors import UserError
 from ..grid.space import Policy
 from ..pipeline.evaluate import COLUMNS as METRIC_COLUMNS
-from ..pipeline.evaluate import metrics_from_records
+from ..pipeline.evaluate import REPLICATE_COLUMNS, metrics_from_replicates, replicate_rows
 from ..runio import atomic_write_text, prepare_output_dir
 from ..scenarios import load_road
+from ..seeds import replicate_seeds
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -136,15 +136,13 @@ def _settings_tuple(settings: dict, keep: Callable[[str], bool] = lambda k: True
     return tuple(sorted((k, v) for k, v in settings.items() if keep(k)))
 
 
-def task_rng(spec: TaskSpec, *salt: str) -> np.random.Generator:
-    """The task's generator: seeded by the seed and the cell (never by attempt or order), so a
-    resumed or retried task draws the same numbers."""
-    words = [spec.seed] + [zlib.crc32(s.encode()) for s in (spec.road, spec.backend, *salt)]
-    return np.random.default_rng(words)
-
-
 def result_path(out_dir: Path, spec: TaskSpec) -> Path:
     return out_dir / "tasks" / f"{spec.id}.csv"
+
+
+def replicates_path(result: Path) -> Path:
+    """The per-replicate rows (``replicates.csv`` columns) beside a driving task's result."""
+    return result.with_name(result.stem + ".replicates.csv")
 
 
 def _suffix(spec: TaskSpec, names: tuple[str, ...]) -> str:
@@ -173,7 +171,12 @@ def _work_dir(out_dir: Path, spec: TaskSpec) -> Path:
     return out_dir / "work" / name
 
 
-def write_rows(path: Path, rows: list[dict]) -> Path:
+def write_rows(path: Path, rows: list[dict], replicates: list[dict] | None = None) -> Path:
+    """The task's rows into ``path``; with ``replicates`` its per-replicate rows beside it
+    (:func:`replicates_path`), written first, so a result file never lacks them."""
+    if replicates is not None:
+        atomic_write_text(replicates_path(path), pd.DataFrame(
+            replicates, columns=list(REPLICATE_COLUMNS)).to_csv(index=False))
     atomic_write_text(path, pd.DataFrame(rows).to_csv(index=False))
     return path
 
@@ -182,33 +185,40 @@ def write_rows(path: Path, rows: list[dict]) -> Path:
 # Metrics of a drive
 
 
-def drive_metrics(road, policy, steps: int, replicates: int, rng: np.random.Generator,
-                  backend: str = "grid", traffic: str = "thesis") -> dict:
+def drive_metrics(road, policy, steps: int, replicates: int, seed: int,
+                  backend: str = "grid", traffic: str = "thesis", horizon: bool = False
+                  ) -> tuple[dict, list[dict]]:
     """One row of :data:`METRIC_COLUMNS` for ``policy`` driven ``replicates`` times for
     ``steps`` steps on ``backend`` (``grid``: the batched simulator with ``road``'s traffic;
-    ``highway``/``sumo``: the adapters' ``drive_records``, one seed per replicate drawn from
-    ``rng``, with the ``traffic`` mode, :mod:`lanegame.adapters.traffic`). The exact long-run
-    rates of the grid road model stand beside the grid's rows (NaN for a simulator, which has
-    no exact model)."""
+    ``highway``/``sumo``: the adapters' ``drive_records`` with the ``traffic`` mode,
+    :mod:`lanegame.adapters.traffic`), and its rows of ``replicates.csv``. Replicate ``j`` is
+    seeded by :func:`lanegame.seeds.replicate_seed` of (``seed``, road, traffic, ``j``), so
+    every policy meets the same traffic. The exact long-run rates of the grid road model
+    stand beside the grid's rows (NaN for a simulator, which has no exact model); with
+    ``horizon`` (the grid with a simulator's calibrated traffic) also the exact expectation of
+    a drive of ``steps`` steps (``horizon_*``), which the simulator's drives are tested
+    against."""
     from ..adapters.registry import get_backend
     from ..adapters.traffic import parse_traffic
-    from ..grid import RoadModel, simulate_road
+    from ..grid import RoadModel
+    from ..pipeline.evaluate import horizon_rates
 
-    if backend == "grid":
-        records = [simulate_road(road, policy, replicates, steps, rng, record=True).records]
+    label = parse_traffic(traffic).spec()
+    seeds = replicate_seeds(seed, road.name, label, replicates)
+    b = get_backend(backend, "batch.backends")
+    records = b.drive(road, policy, steps, seeds, 1,
+                      None if b.exact else parse_traffic(traffic).options(backend))
+    exact_off = exact_coll = float("nan")
+    if b.exact:
         exact = RoadModel.from_road(road).long_run_rates(policy)
         exact_off, exact_coll = exact["off_paved"], exact["collisions"]
-    else:
-        adapter = get_backend(backend, "batch.backends").load(f"backend {backend}")
-        seeds = rng.integers(0, 2**31 - 1, size=replicates)
-        options = parse_traffic(traffic).options(backend)
-        records = [adapter.drive_records(road, policy, steps, int(s), options) for s in seeds]
-        exact_off = exact_coll = float("nan")
-    row = {"road": road.name, "policy": policy.name, "backend": backend,
-           "traffic": parse_traffic(traffic).spec()}
-    row.update(metrics_from_records(records))
+    reps = replicate_rows(records, seeds, road=road.name, policy=policy.name, backend=backend,
+                          traffic=label)
+    row = metrics_from_replicates(pd.DataFrame(reps)).iloc[0].to_dict()
     row.update(exact_off_paved_rate=exact_off, exact_collision_rate=exact_coll)
-    return {c: row[c] for c in METRIC_COLUMNS}
+    if horizon and b.exact:
+        row.update(horizon_rates(RoadModel.from_road(road), policy, steps))
+    return {c: row.get(c, float("nan")) for c in METRIC_COLUMNS}, reps
 
 
 # ----------------------------------------------------------------------------------------------
@@ -246,14 +256,17 @@ def _run_baselines(spec: TaskSpec, out_dir: Path, names: tuple[str, ...]) -> Pat
     steps = int(spec.setting("steps", DEFAULT_SETTINGS["steps"]))
     reps = int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"]))
     traffic = str(spec.setting("traffic", "thesis"))
-    rows = [drive_metrics(road, pi, steps, reps, task_rng(spec, pi.name), backend,
-                          "thesis" if spec.calibrated_on else traffic)
-            for pi in _baseline_policies(road, names)]
-    for row in rows:
+    rows, drives = [], []
+    for pi in _baseline_policies(road, names):
+        row, dr = drive_metrics(road, pi, steps, reps, spec.seed, backend,
+                                "thesis" if spec.calibrated_on else traffic,
+                                horizon=bool(spec.calibrated_on))
+        rows.append(row)
+        drives.extend(dr)
+    for row in rows + drives:
         row["traffic"] = traffic
-    for row in rows:
         row["backend"] = spec.backend
-    return write_rows(result_path(out_dir, spec), rows)
+    return write_rows(result_path(out_dir, spec), rows, drives)
 
 
 def run_grid_expert(spec: TaskSpec, out_dir: Path) -> Path:
@@ -341,14 +354,16 @@ def _run_evaluate(spec: TaskSpec, out_dir: Path) -> Path:
     backend = spec.backend
     if backend == "grid-calibrated":
         calibrated, backend = _calibration_path(out_dir, spec, spec.calibrated_on), "grid"
-    rows = evaluate.batch_evaluate(
-        spec.road, backend, _basis_dir(out_dir, spec), _work_dir(out_dir, spec), task_rng(spec),
+    rows, reps = evaluate.batch_evaluate(
+        spec.road, backend, _basis_dir(out_dir, spec), _work_dir(out_dir, spec), spec.seed,
         calibrated=calibrated, steps=int(spec.setting("steps", DEFAULT_SETTINGS["steps"])),
         replicates=int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"])),
         traffic=str(spec.setting("traffic", "thesis")), **_composition_settings(spec))
     frame = pd.DataFrame(rows)
     frame["backend"] = spec.backend
-    return write_rows(result_path(out_dir, spec), frame.to_dict("records"))
+    for r in reps:
+        r["backend"] = spec.backend
+    return write_rows(result_path(out_dir, spec), frame.to_dict("records"), reps)
 
 
 _DRIVES = frozenset(DEFAULT_SETTINGS)

@@ -58,6 +58,9 @@ def register(subparsers) -> None:
                    help="processes for simulator backends (default 1)")
     p.add_argument("--calibrated", metavar="FILE", help="calibration.json: grid traffic")
     p.add_argument("--seed", type=seed, default=0, help="master seed (default 0)")
+    p.add_argument("--margin", type=float, default=0.01, metavar="R",
+                   help="equivalence margin of the paired composite-vs-primitive verdicts, "
+                        "reward per step (default 0.01; docs/model.md section 9)")
     p.add_argument("--no-nature-table", action="store_true",
                    help="skip each composition's worst case over nature's 12 processes")
     p.add_argument("--render", metavar="DIR",
@@ -71,27 +74,56 @@ def register(subparsers) -> None:
 
 
 def config_from_args(args) -> EvaluateConfig:
-    for opt, v in (("--steps", args.steps), ("--replicates", args.replicates)):
-        if v < 1:
-            raise UserError(f"{opt}: {v}: need at least 1")
+    for opt, v, least in (("--steps", args.steps, 1), ("--replicates", args.replicates, 2)):
+        if v < least:
+            raise UserError(f"{opt}: {v}: need at least {least}"
+                            + (" (an interval needs at least two drives)" if least == 2 else ""))
+    margin = getattr(args, "margin", 0.01)
+    if not margin >= 0:
+        raise UserError(f"--margin: {margin}: need a margin >= 0")
     if args.calibrated:
         load_calibration(args.calibrated)
     args.values_from = "grid"
     traffic = traffic_from_args(args, "grid" if args.calibrated else args.backend)
     return EvaluateConfig(args.steps, args.replicates, args.backend, max(1, args.workers),
                           args.seed, args.calibrated, comp_cfg(args),
-                          not args.no_nature_table, traffic)
+                          not args.no_nature_table, traffic, margin)
 
 
-def print_targets(metrics: pd.DataFrame, gaps: pd.DataFrame | None = None) -> dict:
-    t = targets(metrics, gaps=gaps)
+def verdict_line(name: str, tn: dict) -> str:
+    """One composite's paired verdicts against the best primitive, and the never-worse
+    count (Holm); roads without an interval are named as undecided, never counted lost."""
+    v = tn["verdicts"]
+    line = (f"{name} against the best primitive (paired 95% t interval of reward per step): "
+            f"better on {v['better']}, equivalent {v['equivalent']}, tied {v['tied']}, worse "
+            f"{v['worse']} of {tn['roads']} roads")
+    if v["undecided"]:
+        line += f" ({v['undecided']} undecided: no interval)"
+    return line + (f"; never worse than any primitive (Holm, 5%) on {tn['never_worse']} of "
+                   f"{tn['decided']}")
+
+
+def print_targets(metrics: pd.DataFrame, gaps: pd.DataFrame | None = None,
+                  comparisons: pd.DataFrame | None = None,
+                  aggregates: pd.DataFrame | None = None) -> dict:
+    t = targets(metrics, gaps=gaps, comparisons=comparisons)
     for name in [p for p in dict.fromkeys(metrics.policy) if str(p).startswith("composite")]:
-        tn = targets(metrics, name, gaps)
-        line = (f"{name}: reward per step >= every primitive's (within its CI) on "
-                f"{tn['reward_ok']} of {tn['roads']} roads; lowest off-paved rate on "
-                f"{tn['off_paved_best']} (thesis: {tn['thesis_off_paved_best']} of "
-                f"{tn['thesis_roads']})")
-        if "gap_closed" in tn["table"]:
+        tn = targets(metrics, name, gaps, comparisons)
+        if tn["verdicts"] and sum(tn["verdicts"].values()):
+            line = verdict_line(name, tn)
+        else:
+            line = (f"{name}: reward per step >= every primitive's (within its CI) on "
+                    f"{tn['reward_ok']} of {tn['decided']} roads")
+        line += (f"; lowest off-paved rate on {tn['off_paved_best']} (thesis: "
+                 f"{tn['thesis_off_paved_best']} of {tn['thesis_roads']})")
+        if aggregates is not None and len(aggregates):
+            a = aggregates[(aggregates.policy == name)
+                           & (aggregates.statistic == "mean_gap_closed")]
+            if len(a):
+                r = a.iloc[0]
+                line += (f"; mean gap closed {r.value:.3f} [95% bootstrap {r.low:.3f}, "
+                         f"{r.high:.3f}]")
+        elif "gap_closed" in tn["table"]:
             line += (f"; share of the random-to-optimal gap closed: mean "
                      f"{tn['table'].gap_closed.mean():.3f}, min {tn['table'].gap_closed.min():.3f}")
         print(line)
@@ -122,17 +154,19 @@ def _run(args: argparse.Namespace, cfg: EvaluateConfig, roads: list[Road], rd, r
          started: float) -> int:
     out = rd.staging
     render_dir = rr.staging if rr is not None else None
-    metrics, gaps = evaluate_roads(roads, args.basis, cfg, out)
-    write_outputs(metrics, out, gaps)
+    metrics, gaps, reps = evaluate_roads(roads, args.basis, cfg, out)
+    write_outputs(metrics, out, gaps, reps, cfg.margin)
     if render_dir is not None:
         render_composites(roads, cfg, out, render_dir)
-    t = print_targets(metrics, gaps)
+    t = print_targets(metrics, gaps, pd.read_csv(out / "comparisons.csv"),
+                      pd.read_csv(out / "aggregates.csv"))
     write_manifest(out, "evaluate", cfg, cfg.seed, started,
                    {"roads": [r.name for r in roads], "basis_dir": str(args.basis),
                     "basis_hash": load_basis(args.basis)[2],
                     "targets": {k: v for k, v in t.items() if k != "table"}})
     print(metrics.to_string(index=False, float_format=fixed(4)))
-    print(f"wrote {rd.path}/metrics.csv, metrics.parquet, gaps.csv, assignment_search.csv, "
+    print(f"wrote {rd.path}/metrics.csv, metrics.parquet, replicates.csv, replicates.parquet, "
+          f"comparisons.csv, aggregates.csv, gaps.csv, assignment_search.csv, "
           f"table_c1.csv, table_c2.csv, tables.md, figure_4_24.png, figure_4_25.png, "
           f"manifest.json")
     return 0

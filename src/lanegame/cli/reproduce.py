@@ -47,7 +47,9 @@ def run(args: argparse.Namespace) -> int:
         metrics = pd.read_csv(out / "evaluation" / "metrics.csv")
         gaps_path = out / "evaluation" / "gaps.csv"
         gaps = pd.read_csv(gaps_path) if gaps_path.exists() else None
-        for s in statements(metrics, None, gaps):
+        comp_path = out / "evaluation" / "comparisons.csv"
+        comparisons = pd.read_csv(comp_path) if comp_path.exists() else None
+        for s in statements(metrics, None, gaps, comparisons):
             print(s)
         print(f"total {res['times']['total']:.0f} s")
     md, html = (rd.path / Path(res[k]).relative_to(out) for k in ("report_md", "report_html"))

@@ -298,3 +298,360 @@ def _thesis_pairs(grid: pd.DataFrame, ref: pd.DataFrame, metric: str) -> pd.Data
             rows.append({"road": r["road"], "policy": r["policy"], "ours": r[metric],
                          "thesis": float(ref.loc[r["policy"], r["road"]])})
     return pd.DataFrame(rows, columns=["road", "policy", "ours", "thesis"])
+
+
+# ---------------------------------------------------------------------------------------------
+# Paired verdicts, equivalence and aggregates from the per-replicate table (docs/model.md
+# section 9). ``reps`` has the columns of ``replicates.csv`` (lanegame.pipeline.evaluate
+# .REPLICATE_COLUMNS), and in a batch also the task's columns (calibrated_on, learner, seed
+# sweep settings); every column that is not a rate or a drive's own label is a grouping key.
+
+RATES = ("off_paved_rate", "collision_rate", "reward_per_step")
+
+#: Margins of the grid-vs-simulator equivalence tests, per step (docs/model.md section 9).
+MARGINS = {"off_paved_rate": 0.02, "collision_rate": 0.002, "reward_per_step": 0.03}
+
+#: Margin of the paired composite-vs-primitive verdicts, reward per step.
+MARGIN = 0.01
+
+COMPARISON_COLUMNS = ["road", "backend", "traffic", "policy", "baseline", "diff", "diff_low",
+                      "diff_high", "verdict", "best", "n", "p_worse", "p_worse_holm",
+                      "worse_holm"]
+AGREEMENT_COLUMNS = ["road", "policy", "simulator", "traffic", "metric", "grid_exact",
+                     "sim_mean", "low", "high", "margin", "verdict", "drives", "n", "p"]
+AGGREGATE_COLUMNS = ["backend", "traffic", "policy", "statistic", "roads", "value", "low",
+                     "high"]
+
+_DRIVE_COLUMNS = {"policy", "replicate", "seed", "steps", "backend", "calibrated_on", "task",
+                  "kind", *RATES}
+
+
+def backend_label(t: pd.DataFrame) -> pd.Series:
+    """``backend`` with ``@<simulator>`` for the grid driven with a simulator's calibrated
+    traffic (a batch's ``grid-calibrated`` rows, ``calibrated_on`` set)."""
+    on = (t["calibrated_on"].fillna("").astype(str) if "calibrated_on" in t
+          else pd.Series("", index=t.index))
+    return t["backend"].astype(str) + np.where(on != "", "@" + on, "")
+
+
+def _keys(reps: pd.DataFrame) -> list[str]:
+    """The grouping columns of a per-replicate table: backend label, traffic, road, then any
+    other column (a batch's learner, seed or swept setting)."""
+    rest = [c for c in reps.columns if c not in _DRIVE_COLUMNS | {"label", "road", "traffic"}]
+    return ["label", "traffic", "road", *rest]
+
+
+def _wide(g: pd.DataFrame, metric: str) -> pd.DataFrame:
+    """policy x replicate of ``metric`` (replicates paired by index)."""
+    return g.pivot_table(index="policy", columns="replicate", values=metric, aggfunc="mean")
+
+
+def comparisons(reps: pd.DataFrame, margin: float = MARGIN, level: float = 0.95
+                ) -> pd.DataFrame:
+    """Each composite against every primitive, per (backend, traffic, road, ...): the paired t
+    interval of the per-replicate reward-per-step differences (composite minus primitive) and
+    its verdict (:func:`lanegame.stats.paired_verdict`: better / worse / tied / equivalent
+    within ``margin``). ``best`` marks the row against the best primitive (highest mean
+    reward); ``p_worse`` is the one-sided p-value of "the composite is worse" and
+    ``p_worse_holm`` its Holm adjustment across the road's primitives, so "never worse than
+    any primitive" (no ``worse_holm``) holds at 5% family-wise. Composites and primitives are
+    picked by :func:`role`, whatever their names."""
+    from ..stats import holm, paired
+
+    if reps.empty:
+        return pd.DataFrame(columns=COMPARISON_COLUMNS)
+    t = reps.copy()
+    t["label"] = backend_label(t)
+    keys = _keys(t)
+    rows = []
+    for k, g in t.groupby(keys, sort=False, dropna=False):
+        key = dict(zip(keys, k, strict=True))
+        w = _wide(g, "reward_per_step")
+        order = _policy_order(w.index)
+        comps = [p for p in order if role(p) == "composite"]
+        prims = [p for p in order if role(p) == "primitive"]
+        if not comps or not prims:
+            continue
+        best = w.loc[prims].mean(axis=1).idxmax()
+        for c in comps:
+            block = []
+            for p in prims:
+                pair = w.loc[[c, p]].dropna(axis=1)
+                r = paired(pair.loc[c].to_numpy(), pair.loc[p].to_numpy(), margin, level)
+                block.append({**{x: key[x] for x in keys if x != "label"},
+                              "backend": key["label"], "policy": c, "baseline": p,
+                              "diff": r.diff, "diff_low": r.low, "diff_high": r.high,
+                              "verdict": r.verdict, "best": p == best, "n": r.n,
+                              "p_worse": r.p_worse})
+            adj = holm([b["p_worse"] for b in block])
+            for b, a in zip(block, adj, strict=True):
+                b["p_worse_holm"] = float(a)
+                b["worse_holm"] = bool(np.isfinite(a) and a < 1 - level)
+            rows.extend(block)
+    extra = [c for c in keys if c not in ("label", "traffic", "road")]
+    return pd.DataFrame(rows, columns=COMPARISON_COLUMNS + extra)
+
+
+def best_rows(comp: pd.DataFrame) -> pd.DataFrame:
+    """The rows of :func:`comparisons` against each road's best primitive."""
+    return comp[comp["best"].astype(bool)] if len(comp) else comp
+
+
+def _zero_floor(x: np.ndarray, steps: int, alpha: float) -> float:
+    """The least standard error of a rate never observed in ``n`` drives of ``steps`` steps:
+    the rule of three (``3 / (n steps)``, the one-sided 95% upper bound of a Poisson rate with
+    no event) as the TOST's one-sided bound (docs/model.md section 9)."""
+    from scipy.stats import t as student
+
+    n = x.size
+    if n < 2 or np.ptp(x) > 0 or x[0] != 0:
+        return 0.0
+    return 3.0 / (n * steps) / float(student.ppf(1 - alpha, n - 1))
+
+
+def agreement_tests(reps: pd.DataFrame, metrics: pd.DataFrame, margins: dict | None = None,
+                    alpha: float = 0.05) -> pd.DataFrame:
+    """The calibrated grid against each simulator as equivalence tests (TOST at ``alpha``,
+    :func:`lanegame.stats.tost`): per (road, policy, simulator, traffic, metric), the
+    simulator's per-replicate rates against the calibrated grid's **exact** expectation of a
+    drive of the same length (``horizon_*`` of the ``grid@<simulator>`` metrics rows: no Monte
+    Carlo noise on the grid side). ``low``/``high`` is the 90% interval of the simulator's
+    mean (equivalent when inside ``grid_exact +- margin``); ``different`` when the 95% one lies
+    wholly outside; ``drives`` the drives that would decide an inconclusive row at the
+    observed spread. ``margins`` per metric, default :data:`MARGINS`."""
+    from ..stats import tost
+
+    margins = {**MARGINS, **(margins or {})}
+    if reps.empty or metrics.empty or "horizon_reward_per_step" not in metrics:
+        return pd.DataFrame(columns=AGREEMENT_COLUMNS)
+    m = metrics.copy()
+    m["label"] = backend_label(m)
+    cal = m[m["label"].str.contains("@") & m["horizon_reward_per_step"].notna()]
+    t = reps.copy()
+    t["label"] = backend_label(t)
+    rows = []
+    for r in cal.itertuples(index=False):
+        sim = str(r.label).split("@", 1)[1]
+        g = t[(t.label == sim) & (t.road == r.road) & (t.policy == r.policy)
+              & (t.traffic.astype(str) == str(r.traffic))]
+        if g.empty:
+            continue
+        steps = int(g["steps"].iloc[0])
+        for metric in RATES:
+            x = g[metric].to_numpy(dtype=float)
+            exact = float(getattr(r, "horizon_" + metric))
+            floor = _zero_floor(x, steps, alpha) if metric != "reward_per_step" else 0.0
+            e = tost(x, exact, margins[metric], alpha, floor)
+            rows.append({"road": r.road, "policy": r.policy, "simulator": sim,
+                         "traffic": r.traffic, "metric": metric, "grid_exact": exact,
+                         "sim_mean": e.mean, "low": e.low, "high": e.high,
+                         "margin": margins[metric], "verdict": e.verdict, "drives": e.drives,
+                         "n": x.size, "p": e.p})
+    return pd.DataFrame(rows, columns=AGREEMENT_COLUMNS).drop_duplicates(
+        subset=["road", "policy", "simulator", "traffic", "metric"], ignore_index=True)
+
+
+def agreement_counts(agr: pd.DataFrame) -> pd.DataFrame:
+    """Per simulator and traffic mode: rows, ``equivalent``, ``different``, ``inconclusive``
+    and the share equivalent; per metric beside them (``<metric>_equivalent`` etc.)."""
+    cols = ["simulator", "traffic", "rows", "equivalent", "different", "inconclusive",
+            "share_equivalent", "median_drives"]
+    out = []
+    for (sim, mode), g in agr.groupby(["simulator", "traffic"], sort=False):
+        v = g["verdict"]
+        inc = g.loc[v == "inconclusive", "drives"]
+        row = {"simulator": sim, "traffic": mode, "rows": len(g),
+               "equivalent": int((v == "equivalent").sum()),
+               "different": int((v == "different").sum()),
+               "inconclusive": int((v == "inconclusive").sum()),
+               "share_equivalent": float((v == "equivalent").mean()),
+               "median_drives": float(inc[inc > 0].median()) if (inc > 0).any() else math.nan}
+        for metric in RATES:
+            gv = g.loc[g.metric == metric, "verdict"]
+            for word in ("equivalent", "different", "inconclusive"):
+                row[f"{metric}_{word}"] = int((gv == word).sum())
+        out.append(row)
+    extra = [f"{m}_{w}" for m in RATES for w in ("equivalent", "different", "inconclusive")]
+    return pd.DataFrame(out, columns=cols + extra)
+
+
+def aggregates(reps: pd.DataFrame, gaps: pd.DataFrame | None = None,
+               level: float = 0.95, n_resamples: int = 2000, seed: int = 0) -> pd.DataFrame:
+    """Across roads, after rliable (Agarwal et al. 2021), with stratified bootstrap intervals
+    over roads and replicates (:func:`lanegame.stats.stratified_bootstrap`), per (backend,
+    traffic, ...) and composite: ``mean_reward`` (reward per step, every road weighing the
+    same), ``p_beats_best`` (the probability that the composite's drive beats the best
+    primitive's drive of the same replicate on a random (road, replicate); ties count a half)
+    and, where ``gaps`` holds each road's exact random and optimal rewards
+    (:func:`lanegame.pipeline.evaluate.gap_table`), ``mean_gap_closed`` (per replicate
+    ``(reward - random) / (optimal - random)``)."""
+    from ..stats import stratified_bootstrap
+
+    if reps.empty:
+        return pd.DataFrame(columns=AGGREGATE_COLUMNS)
+    t = reps.copy()
+    t["label"] = backend_label(t)
+    keys = [k for k in _keys(t) if k != "road"]
+    norm = {}
+    if gaps is not None and len(gaps):
+        for r in gaps.drop_duplicates("road").itertuples(index=False):
+            span = r.optimal_reward_per_step - r.random_reward_per_step
+            if span > 0:
+                norm[r.road] = (r.random_reward_per_step, span)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for k, g in t.groupby(keys, sort=False, dropna=False):
+        key = dict(zip(keys, k, strict=True))
+        per_road = {road: _wide(gr, "reward_per_step") for road, gr in g.groupby("road",
+                                                                                 sort=False)}
+        comps = [p for p in _policy_order(g["policy"]) if role(p) == "composite"]
+        for c in comps:
+            stats = {"mean_reward": [], "p_beats_best": [], "mean_gap_closed": []}
+            for road, w in per_road.items():
+                if c not in w.index:
+                    continue
+                x = w.loc[c].dropna()
+                stats["mean_reward"].append(x.to_numpy())
+                prims = [p for p in w.index if role(p) == "primitive"]
+                if prims:
+                    best = w.loc[prims].mean(axis=1).idxmax()
+                    pair = w.loc[[c, best]].dropna(axis=1)
+                    a, b = pair.loc[c].to_numpy(), pair.loc[best].to_numpy()
+                    stats["p_beats_best"].append((a > b) + 0.5 * (a == b))
+                if key["label"] == "grid" and road in norm:
+                    rnd, span = norm[road]
+                    stats["mean_gap_closed"].append((x.to_numpy() - rnd) / span)
+            for name, strata in stats.items():
+                if not strata:
+                    continue
+                v, lo, hi = stratified_bootstrap(strata, level=level, n_resamples=n_resamples,
+                                                 rng=rng)
+                rows.append({**{x: key[x] for x in keys if x != "label"},
+                             "backend": key["label"], "policy": c, "statistic": name,
+                             "roads": len(strata), "value": v, "low": lo, "high": hi})
+    extra = [c for c in keys if c not in ("label", "traffic")]
+    return pd.DataFrame(rows, columns=AGGREGATE_COLUMNS + extra)
+
+
+def stat_tables(reps: pd.DataFrame, metrics: pd.DataFrame, gaps: pd.DataFrame | None = None,
+                margin: float = MARGIN, margins: dict | None = None) -> dict[str, pd.DataFrame]:
+    """``comparisons``, ``agreement`` and ``aggregates`` of a run (the CSV files of the same
+    names; docs/model.md section 9)."""
+    return {"comparisons": comparisons(reps, margin),
+            "agreement": agreement_tests(reps, metrics, margins),
+            "aggregates": aggregates(reps, gaps)}
+
+
+# ---------------------------------------------------------------------------------------------
+# Sentences of the paired verdicts, the equivalence tests and the aggregates
+
+
+def paired_headline(comp: pd.DataFrame) -> tuple[str | None, pd.DataFrame]:
+    """The composite to lead with from :func:`comparisons`: the one whose paired verdict
+    against the best primitive is not ``worse`` in the most decided (road, backend, traffic)
+    cells; ties go to the larger mean difference. Score columns: ``composite, cells, better,
+    equivalent, tied, worse, undecided, at_least, never_worse, mean_diff``."""
+    cols = ["composite", "cells", "better", "equivalent", "tied", "worse", "undecided",
+            "at_least", "never_worse", "mean_diff"]
+    best = best_rows(comp)
+    if best.empty:
+        return None, pd.DataFrame(columns=cols)
+    rows = []
+    keys = [c for c in comp.columns if c not in COMPARISON_COLUMNS] + ["road", "backend",
+                                                                        "traffic"]
+    worse_any = comp.groupby(["policy", *keys], dropna=False)["worse_holm"].any()
+    for name, g in best.groupby("policy", sort=False):
+        v = g["verdict"]
+        w = worse_any.loc[name]
+        rows.append({"composite": name, "cells": len(g),
+                     **{k: int((v == k).sum()) for k in ("better", "equivalent", "tied",
+                                                         "worse", "undecided")},
+                     "at_least": int(v.isin(["better", "equivalent", "tied"]).sum()),
+                     "never_worse": int((~w.astype(bool)).sum() - (v == "undecided").sum()),
+                     "mean_diff": float(g["diff"].mean())})
+    score = pd.DataFrame(rows, columns=cols)
+    order = _policy_order(score["composite"])
+    score = score.iloc[sorted(range(len(score)), key=lambda i: (
+        -score["at_least"].iloc[i], -score["mean_diff"].iloc[i],
+        order.index(score["composite"].iloc[i])))].reset_index(drop=True)
+    return str(score["composite"].iloc[0]), score
+
+
+def verdict_lines(comp: pd.DataFrame, margin: float = MARGIN) -> list[str]:
+    """The summary's sentences on the paired verdicts: each composite against the best
+    primitive per backend and traffic, the never-worse count (Holm) and the headline."""
+    best = best_rows(comp)
+    if best.empty:
+        return ["No composite and primitive driven together in this run: no paired verdict."]
+    lines = []
+    for name in _policy_order(best["policy"]):
+        parts = []
+        for (label, mode), g in best[best.policy == name].groupby(["backend", "traffic"],
+                                                                 sort=False):
+            v = g["verdict"]
+            decided = int((v != "undecided").sum())
+            part = (f"{label}" + (f" ({mode})" if mode != "thesis" else "")
+                    + f": not worse on {int(v.isin(['better', 'equivalent', 'tied']).sum())} of "
+                    f"{decided} roads (better {int((v == 'better').sum())}, equivalent "
+                    f"{int((v == 'equivalent').sum())}, tied {int((v == 'tied').sum())}, worse "
+                    f"{int((v == 'worse').sum())})")
+            if decided < len(g):
+                part += f", {len(g) - decided} undecided (no interval)"
+            parts.append(part)
+        lines.append(f"{name} against the best primitive on each road, by the paired 95% t "
+                     f"interval of the per-replicate reward-per-step difference (equivalent: "
+                     f"inside +-{margin:g}): " + "; ".join(parts) + ".")
+    headline, score = paired_headline(comp)
+    if headline is not None:
+        s = score.iloc[0]
+        lines.append(f"Headline: {headline}, not worse than the best primitive in "
+                     f"{s.at_least} of {s.cells - s.undecided} decided cells (mean difference "
+                     f"{s.mean_diff:+.4f} reward per step); never worse than any primitive "
+                     f"after Holm's correction in {s.never_worse}.")
+    return lines
+
+
+def aggregate_lines(agg: pd.DataFrame, policy: str | None = None) -> list[str]:
+    """The headline's aggregates across roads (rliable): per backend and traffic, the mean
+    gap closed, the mean reward and the probability of beating the best primitive, with
+    their stratified bootstrap 95% intervals."""
+    if agg.empty:
+        return []
+    a = agg if policy is None else agg[agg.policy == policy]
+    names = {"mean_gap_closed": "mean gap closed", "mean_reward": "mean reward per step",
+             "p_beats_best": "P(beats the best primitive)"}
+    lines = []
+    for (label, mode, name), g in a.groupby(["backend", "traffic", "policy"], sort=False):
+        parts = []
+        for stat in ("mean_gap_closed", "mean_reward", "p_beats_best"):
+            r = g[g.statistic == stat]
+            if len(r):
+                r = r.iloc[0]
+                ci = ("" if not np.isfinite(r.low) else f" [{r.low:.3f}, {r.high:.3f}]")
+                parts.append(f"{names[stat]} {r.value:.3f}{ci}")
+        lines.append(f"{name} on {label}" + (f" ({mode})" if mode != "thesis" else "")
+                     + f", across {int(g.roads.max())} roads (stratified bootstrap 95%): "
+                     + "; ".join(parts) + ".")
+    return lines
+
+
+def equivalence_lines(counts: pd.DataFrame) -> list[str]:
+    """One sentence per simulator and traffic mode: how many (road, policy, metric) rows of
+    the calibrated grid are equivalent to the simulator, different, inconclusive; the
+    collisions' verdicts in words."""
+    lines = []
+    for r in counts.itertuples(index=False):
+        line = (f"Calibrated grid against {r.simulator} ({r.traffic} traffic), TOST at 5% "
+                f"against the grid's exact expectation: {r.equivalent} of {r.rows} (road, "
+                f"policy, metric) rows equivalent ({r.share_equivalent:.0%}), {r.different} "
+                f"different, {r.inconclusive} inconclusive")
+        if r.inconclusive and np.isfinite(r.median_drives):
+            line += f" (median {r.median_drives:.0f} drives would decide one)"
+        line += "."
+        coll = r.collision_rate_different
+        if coll:
+            line += (f" The grid's collision rate is different from {r.simulator}'s on {coll} "
+                     f"(road, policy) pairs: a finding about the traffic model, not a failure "
+                     f"of the test.")
+        lines.append(line)
+    return lines

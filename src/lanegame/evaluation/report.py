@@ -64,19 +64,28 @@ from .compare import (
     _pct,
     _policy_order,
     _thesis_pairs,
+    aggregate_lines,
     agreement,
+    agreement_counts,
     agreement_lines,
     composite_comparison,
     composite_lines,
+    equivalence_lines,
     grid_pairs,
+    paired_headline,
     rank_correlations,
     role,
+    verdict_lines,
 )
 from .figures import road_figure, scatter_figure, thesis_figure
 from .tables import html_table, md_table, reference_tables
 
-__all__ = ["Report", "Section", "build_report", "html_table", "load_run", "md_table",
-           "reference_tables", "write_report"]
+__all__ = ["Report", "Section", "build_report", "html_table", "load_run", "load_stats",
+           "md_table", "reference_tables", "write_report"]
+
+#: The tables computed from ``replicates.csv`` when the run was written
+#: (lanegame.evaluation.compare.stat_tables; docs/model.md section 9).
+STAT_TABLES = ("comparisons", "agreement", "aggregates")
 
 # Columns that identify a row's cell apart from road, policy and backend.
 _VARIANT_CANDIDATES = ("learner", "seed", "kind")
@@ -162,6 +171,21 @@ def _check_calibration(path: Path, data) -> None:
                         f"got {wci!r}")
 
 
+def load_stats(run_dir: Path) -> dict[str, pd.DataFrame]:
+    """The run's ``comparisons.csv``, ``agreement.csv`` and ``aggregates.csv`` (those it has;
+    a run written before them has none, and the report falls back to the unpaired
+    comparison of its metrics)."""
+    out = {}
+    for name in STAT_TABLES:
+        path = Path(run_dir) / f"{name}.csv"
+        if path.is_file():
+            try:
+                out[name] = pd.read_csv(path, keep_default_na=False, na_values=[""])
+            except Exception as exc:
+                raise UserError(f"{path}: cannot read: {exc}") from None
+    return out
+
+
 def _labels(table: pd.DataFrame) -> pd.DataFrame:
     """Add ``label`` (backend, with ``@sim`` for calibrated grid) and ``variant``."""
     t = table.copy()
@@ -185,19 +209,30 @@ def _labels(table: pd.DataFrame) -> pd.DataFrame:
 
 def summary_lines(t: pd.DataFrame, rho: pd.DataFrame, over: pd.DataFrame,
                   reference: dict[str, pd.DataFrame],
-                  agree: pd.DataFrame | None = None) -> list[str]:
-    """Sentences computed from the tables: the composites against the primitives (``over``,
-    :func:`composite_comparison`), and where the backends agree and where they differ."""
+                  agree: pd.DataFrame | None = None,
+                  stats: dict[str, pd.DataFrame] | None = None) -> list[str]:
+    """Sentences computed from the tables: the headline composite's aggregates across roads
+    and the paired verdicts (``stats``, :func:`load_stats`; without them the unpaired
+    comparison ``over``, :func:`composite_comparison`), the calibrated grid's equivalence
+    with each simulator, and where the backends agree and where they differ."""
+    stats = stats or {}
     if agree is None:
         agree = agreement(grid_pairs(t))
     lines = []
     labels = _backend_order(t["label"])
     roads = sorted(t["road"].unique(), key=natural_key)
+    paired = stats.get("comparisons")
+    if paired is not None and len(paired):
+        headline, _ = paired_headline(paired)
+        lines += aggregate_lines(stats.get("aggregates", pd.DataFrame()), headline)
     lines.append(f"{len(t)} rows: {len(roads)} road(s), {t['policy'].nunique()} policies, "
                  f"backend(s) {', '.join(labels)}"
                  + (f", {t['variant'].nunique()} variants" if t["variant"].nunique() > 1 else "")
                  + ".")
-    lines += composite_lines(over, labels)
+    lines += (verdict_lines(paired) if paired is not None and len(paired)
+              else composite_lines(over, labels))
+    if "agreement" in stats and len(stats["agreement"]):
+        lines += equivalence_lines(agreement_counts(stats["agreement"]))
     lines += agreement_lines(agree)
     scored = []
     for a, b in itertools.combinations(labels, 2):
@@ -406,14 +441,61 @@ def overview_section(comp: pd.DataFrame, t: pd.DataFrame) -> Section:
         details=[("composites against the best primitive, in detail", ov)])
 
 
+def paired_section(stats: dict[str, pd.DataFrame]) -> Section:
+    """The composites against the primitives by paired verdicts (``comparisons.csv``), with
+    the aggregates across roads (``aggregates.csv``) at the top."""
+    comp = stats["comparisons"]
+    agg = stats.get("aggregates", pd.DataFrame())
+    title = "Composites against the primitives"
+    if comp.empty:
+        return Section(title, ["No composite and primitive driven together in this run."],
+                       [], [])
+    best = comp[comp["best"].astype(bool)]
+    glance = best.assign(cell=[f"{v} ({d:+.4f})" for v, d in zip(best.verdict, best["diff"],
+                                                                  strict=True)])
+    glance = glance.pivot_table(index=["road", "policy"], columns=["backend", "traffic"],
+                                values="cell", aggfunc="first")
+    glance.columns = [f"{b}" + (f" ({m})" if m != "thesis" else "") for b, m in glance.columns]
+    glance = glance.reset_index()
+    glance = glance.iloc[sorted(range(len(glance)), key=lambda i: (
+        natural_key(glance["road"].iloc[i]),
+        _policy_order(glance["policy"]).index(glance["policy"].iloc[i])))]
+    _, score = paired_headline(comp)
+    text = ["Aggregates across roads (rliable; stratified bootstrap 95% intervals over roads "
+            "and replicates): the mean gap closed (grid), the mean reward per step and the "
+            "probability that the composite's drive beats the best primitive's drive of the "
+            "same replicate (docs/model.md section 9.5).",
+            "Paired verdicts: replicate j of every policy meets the same traffic, so the "
+            "composite-minus-primitive difference is paired; its 95% t interval decides better "
+            "(low > 0), worse (high < 0), equivalent (inside the margin) or tied "
+            "(docs/model.md section 9.3). The detailed table has every primitive, with the "
+            "Holm-adjusted p-value of 'worse'."]
+    tables = [("aggregates across roads", agg)] if len(agg) else []
+    tables += [("headline score", score),
+               ("at a glance: verdict against the best primitive (difference)", glance)]
+    return Section(title, text, tables, [], details=[("every comparison", comp)])
+
+
 def grid_vs_simulators_section(pairs: pd.DataFrame, agree: pd.DataFrame,
-                               t: pd.DataFrame) -> Section:
+                               t: pd.DataFrame, equiv: pd.DataFrame | None = None) -> Section:
     """Does a policy's rate on a simulator match its rate on the grid? One scatter figure per
-    rate, its agreement statistics beside it."""
+    rate, its agreement statistics beside it; with ``equiv`` (``agreement.csv``) first the
+    equivalence tests' counts per simulator and traffic mode."""
     title = "Grid against the simulators"
     if pairs.empty:
         return Section(title, ["Needs the grid and at least one other backend; this run has "
                                + ", ".join(_backend_order(t.label)) + "."], [], [])
+    tables, details, words = [], [], []
+    if equiv is not None and len(equiv):
+        counts = agreement_counts(equiv)
+        words = (["Equivalence (docs/model.md section 9.4): the simulator's per-replicate "
+                  "rates against the calibrated grid's exact expectation of a drive of the same "
+                  "length, two one-sided t tests at 5% with margins (per step) "
+                  + ", ".join(f"{m.split('_')[0]} {g:g}" for m, g in
+                              equiv.groupby("metric", sort=False)["margin"].first().items())
+                  + "."] + equivalence_lines(counts))
+        tables = [("equivalence: verdicts per simulator and traffic mode", counts)]
+        details = [("every equivalence test", equiv)]
     beside = []
     for metric, _ci, name, _low in METRICS:
         st = agree[agree.metric == metric].drop(columns="metric")
@@ -421,12 +503,13 @@ def grid_vs_simulators_section(pairs: pd.DataFrame, agree: pd.DataFrame,
             continue
         beside.append((f"grid-vs-{metric}", scatter_figure(pairs, metric, agree),
                        f"{name}: agreement with the grid", st))
-    return Section(title, [
+    return Section(title, words + [
         "x: the policy's rate on the grid; y: the same policy on the same road on each other "
         "backend (highway-env, SUMO, and the grid driven with traffic calibrated on each). Points "
         "on the dashed line y = x agree; bars are 95% half-widths. Statistics: bias = mean of "
         "y - x, r = Pearson, rho = Spearman, within CI = share of points whose difference lies "
-        "within its 95% half-width."], [], [], beside)
+        "within its 95% half-width (descriptive; the verdicts are the equivalence tests)."],
+        tables, [], beside, details)
 
 
 def roads_section(t: pd.DataFrame, manifest: dict) -> Section:
@@ -494,12 +577,17 @@ def build_report(run_dir: Path) -> Report:
     comp = composite_comparison(t)
     pairs = grid_pairs(t)
     agree = agreement(pairs)
+    stats = load_stats(run_dir)
     sections = []
     title = f"lanegame report: {manifest.get('suite', Path(run_dir).name)}"
-    sections.append(Section("Summary", summary_lines(t, rho, comp, reference, agree), [], []))
+    sections.append(Section("Summary", summary_lines(t, rho, comp, reference, agree, stats),
+                            [], []))
     sections.append(settings_section(manifest, t))
-    sections.append(overview_section(comp, t))
-    sections.append(grid_vs_simulators_section(pairs, agree, t))
+    if "comparisons" in stats:
+        sections.append(paired_section(stats))
+    else:
+        sections.append(overview_section(comp, t))
+    sections.append(grid_vs_simulators_section(pairs, agree, t, stats.get("agreement")))
     sections.append(roads_section(t, manifest))
 
     for (variant, road), g in sorted(t.groupby(["variant", "road"], sort=False),
@@ -594,7 +682,7 @@ def build_report(run_dir: Path) -> Report:
         sections.append(Section("Thesis beside ours", [f"Nothing to compare: {why}."], [], []))
     from .robustness import robustness_sections  # traffic modes: their own module
 
-    sections.extend(robustness_sections(table))
+    sections.extend(robustness_sections(table, stats))
     return Report(title, sections)
 
 

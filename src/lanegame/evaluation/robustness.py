@@ -18,6 +18,14 @@ recomputed. Two questions, one table and one figure each (docs/model.md sections
    (``scipy.stats.spearmanr``) and the share of pairs whose off-paved *and* collision rates
    both lie within the combined 95% interval ``|grid - sim| <= sqrt(h_grid^2 + h_sim^2)``.
 
+A run written with ``replicates.csv`` (every current run) answers both with the tests of
+docs/model.md section 9 instead: (1) a composite holds its advantage on a road when its paired
+verdict against the best primitive (``comparisons.csv``) is not ``worse``, and a road without
+an interval is counted neither way; (2) the calibrated grid predicts the simulator where the
+equivalence tests of ``agreement.csv`` say ``equivalent``, with the counts of ``equivalent``,
+``different`` and ``inconclusive`` rows per simulator and traffic mode. The CI-overlap shares
+above remain for runs without those files.
+
 Where the calibrated grid stops predicting, the section says so in words: the grid's arrival
 process brings every car in at the window's far row and keeps it in its lane, so traffic that
 changes lanes (MOBIL, LC2013) enters the ego's lane from the side, where the grid has no state
@@ -223,10 +231,71 @@ def _advantage_words(adv: pd.DataFrame) -> list[str]:
         best = g.loc[(g.wins / g.roads).idxmax()]
         verdict = ("holds" if best.wins >= WINS_TARGET * best.roads else "does not hold")
         where = f"; it loses on {best.failed_on}" if best.failed_on else ""
+        how = ("is not worse (paired 95% interval)" if "worse" in adv else "wins within CI")
         lines.append(f"- {mode} on {backend}: the advantage {verdict} — {best.composite} "
-                     f"wins within CI on {best.wins} of {best.roads} roads, mean margin "
+                     f"{how} on {best.wins} of {best.roads} roads, mean margin "
                      f"{best.mean_margin:+.4f} reward per step{where}.")
     return lines
+
+
+def paired_advantage_table(comp: pd.DataFrame) -> pd.DataFrame:
+    """:func:`advantage_table` from paired verdicts (``comparisons.csv``, the rows against
+    each road's best primitive): per traffic mode, driven backend and composite, ``wins``
+    (roads where the verdict is not ``worse``), ``roads`` (decided roads: an ``undecided`` one
+    counts neither way), ``mean_margin`` (mean paired difference), ``failed_on``."""
+    cols = ["traffic", "backend", "composite", "wins", "roads", "mean_margin", "failed_on",
+            "better", "equivalent", "tied", "worse"]
+    best = comp[comp["best"].astype(bool) & ~comp["backend"].astype(str).str.contains("@")]
+    rows = []
+    for (mode, label, name), g in best.groupby(["traffic", "backend", "policy"], sort=False):
+        g = g[g.verdict != "undecided"]
+        if g.empty:
+            continue
+        v = g["verdict"]
+        rows.append({"traffic": mode, "backend": label, "composite": name,
+                     "wins": int((v != "worse").sum()), "roads": len(g),
+                     "mean_margin": float(g["diff"].mean()),
+                     "failed_on": " ".join(sorted(g.loc[v == "worse", "road"].astype(str),
+                                                  key=natural_key)),
+                     **{k: int((v == k).sum()) for k in ("better", "equivalent", "tied",
+                                                         "worse")}})
+    out = pd.DataFrame(rows, columns=cols)
+    order = _mode_order(out["traffic"])
+    return out.sort_values(["traffic", "backend", "composite"],
+                           key=lambda s: s.map(order.index) if s.name == "traffic" else s,
+                           ignore_index=True)
+
+
+def _equivalence_figure(counts: pd.DataFrame) -> bytes:
+    """Per traffic mode and simulator: the shares of (road, policy, metric) rows the TOST calls
+    equivalent, inconclusive and different (stacked), the 95% target dashed."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from .figures import png_bytes
+
+    labels = [f"{m}\n{s}" for m, s in zip(counts.traffic, counts.simulator, strict=True)]
+    fig = Figure(figsize=(max(6.0, 1.1 * len(labels)), 3.4), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    x = np.arange(len(labels))
+    bottom = np.zeros(len(labels))
+    for word, colour in (("equivalent", "tab:green"), ("inconclusive", "0.7"),
+                         ("different", "tab:red")):
+        share = (counts[word] / counts["rows"]).to_numpy(dtype=float)
+        ax.bar(x, share, 0.6, bottom=bottom, color=colour, label=word)
+        for xi, b, sh, k in zip(x, bottom, share, counts[word], strict=True):
+            if k:
+                ax.text(xi, b + sh / 2, str(int(k)), ha="center", va="center", fontsize=7)
+        bottom += share
+    ax.axhline(AGREEMENT_TARGET, color="k", linestyle="--", linewidth=1, label="95%")
+    ax.set_xticks(x, labels, fontsize=7)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("share of (road, policy, metric) rows")
+    ax.set_title("Is the calibrated grid equivalent to the simulator? (TOST at 5%)",
+                 fontsize=10)
+    ax.legend(fontsize=7)
+    return png_bytes(fig)
 
 
 def _agreement_words(agr: pd.DataFrame) -> list[str]:
@@ -267,19 +336,28 @@ def _agreement_words(agr: pd.DataFrame) -> list[str]:
     return lines
 
 
-def robustness_sections(table: pd.DataFrame) -> list:
+def robustness_sections(table: pd.DataFrame, stats: dict | None = None) -> list:
     """The report sections (``lanegame.evaluation.report.Section``) of a run with traffic
-    modes; ``[]`` for a run without (:func:`has_traffic_modes`)."""
+    modes; ``[]`` for a run without (:func:`has_traffic_modes`). ``stats``: the run's
+    ``comparisons`` and ``agreement`` tables (:func:`lanegame.evaluation.report.load_stats`),
+    which replace the CI-overlap tests where present."""
+    from .compare import agreement_counts, equivalence_lines
     from .report import Section
 
     if not has_traffic_modes(table):
         return []
-    adv = advantage_table(table)
+    stats = stats or {}
+    paired = "comparisons" in stats and len(stats["comparisons"])
+    adv = paired_advantage_table(stats["comparisons"]) if paired else advantage_table(table)
     agr = agreement_table(table)
     out = []
     text = [("Per traffic mode (lanegame.adapters.traffic) and backend: on how many roads "
-             "each composite's reward per step is at least the best primitive's within its "
-             "95% interval, and its mean margin over the best primitive.")]
+             + ("each composite is not worse than the best primitive by the paired 95% "
+                "interval of the difference (docs/model.md section 9.3; undecided roads are "
+                "not counted), " if paired else
+                "each composite's reward per step is at least the best primitive's within its "
+                "95% interval, ")
+             + "and its mean margin over the best primitive.")]
     if adv.empty:
         text.append("No road has both a composite and primitives in this run.")
         out.append(Section("Robustness: the composites' advantage", text, [], []))
@@ -287,6 +365,19 @@ def robustness_sections(table: pd.DataFrame) -> list:
         out.append(Section("Robustness: the composites' advantage",
                            text + _advantage_words(adv), [("advantage", adv)],
                            [("robustness-advantage", _advantage_figure(adv))]))
+    equiv = stats.get("agreement")
+    if equiv is not None and len(equiv):
+        counts = agreement_counts(equiv)
+        text = [("Per simulator traffic mode: the simulator's per-replicate rates against the "
+                 "exact expectation of the grid driven with traffic calibrated on that mode's "
+                 "arrivals, as equivalence tests (TOST at 5%, docs/model.md section 9.4): "
+                 "equivalent, different (the 95% interval wholly outside the margin) or "
+                 "inconclusive (with the drives that would decide it).")]
+        text += [f"- {line}" for line in equivalence_lines(counts)]
+        out.append(Section("Robustness: does the calibrated grid predict?", text,
+                           [("equivalence", counts), ("CI overlap (descriptive)", agr)],
+                           [("robustness-equivalence", _equivalence_figure(counts))]))
+        return out
     text = [("Per simulator traffic mode: the grid driven with traffic calibrated on that "
              "mode's arrivals against the simulator, over their shared (road, policy) pairs. "
              "A pair is within CI when its off-paved and collision rates both differ by at "

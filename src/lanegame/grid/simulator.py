@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..stats import t_half
 from .model import GAMMA
 from .space import (
     N_ACTIONS,
@@ -59,11 +60,12 @@ class Drive:
     records: Records | None = None
 
     def mean_features(self) -> tuple[np.ndarray, np.ndarray]:
-        """Monte Carlo ``mu`` and its 95% half-width, each shape (k,)."""
+        """Monte Carlo ``mu`` and its Student-t 95% half-width (:func:`lanegame.stats.t_half`;
+        infinite for a single episode), each shape (k,)."""
         n = self.features.shape[0]
         mean = self.features.mean(axis=0)
-        half = 1.96 * self.features.std(axis=0, ddof=1) / np.sqrt(n) if n > 1 else np.full_like(
-            mean, np.inf)
+        half = (np.asarray(t_half(self.features, axis=0)) if n > 1
+                else np.full_like(mean, np.inf))
         return mean, half
 
 

@@ -36,7 +36,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import zlib
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -57,6 +56,8 @@ from ..runio import (
     prepare_output_dir,
 )
 from ..scenarios import Road, resolve_roads
+from ..seeds import replicate_seeds
+from ..stats import check_replicates, t_half
 from .calibrate import calibrated_road, load_calibration
 from .compose import _check_fit, load_basis, run_composition
 from .traffic import (
@@ -64,17 +65,28 @@ from .traffic import (
     traffic_label,
 )
 
-__all__ = ["COLUMNS", "COMPOSITES", "GAP_COLUMNS", "ORACLE", "EvaluateConfig", "batch_evaluate",
-           "composite_names", "composite_policies", "evaluate_roads", "gap_table",
-           "is_primitive",
-           "load_calibration", "metrics_from_records", "targets", "thesis_tables"]
+__all__ = ["COLUMNS", "COMPOSITES", "GAP_COLUMNS", "ORACLE", "REPLICATE_COLUMNS",
+           "EvaluateConfig", "batch_evaluate", "composite_names", "composite_policies",
+           "evaluate_roads", "gap_table", "is_primitive", "load_calibration",
+           "metrics_from_records", "metrics_from_replicates", "replicate_rows", "targets",
+           "thesis_tables"]
 
 COLUMNS = (
     "road", "policy", "backend", "traffic", "steps", "replicates", "off_paved_rate",
     "off_paved_ci95",
     "collision_rate", "collision_ci95", "reward_per_step", "reward_ci95",
     "exact_off_paved_rate", "exact_collision_rate",
+    "horizon_off_paved_rate", "horizon_collision_rate", "horizon_reward_per_step",
 )
+
+#: ``replicates.csv``: one row per drive (docs/model.md section 9). ``seed`` is the
+#: replicate's seed of :func:`lanegame.seeds.replicate_seed` (the grid drives its replicates
+#: as one batch of episodes from replicate 0's seed).
+REPLICATE_COLUMNS = ("road", "policy", "backend", "traffic", "replicate", "seed", "steps",
+                     "off_paved_rate", "collision_rate", "reward_per_step")
+
+#: The three rates of a drive, per step.
+RATES = ("off_paved_rate", "collision_rate", "reward_per_step")
 
 #: The composites ``evaluate`` drives, in the order of the tables (the first is the one the
 #: statements lead with: the exact assignment, which is never below a primitive on the grid).
@@ -99,7 +111,8 @@ class EvaluateConfig:
     """Settings of ``lanegame evaluate``.
 
     steps        steps per drive (thesis 4,500)   [steps]
-    replicates   drives per policy and road (independent seeds)
+    replicates   drives per policy and road, at least 2 (replicate j of every policy meets
+                 the same traffic: lanegame.seeds, docs/model.md section 9)
     backend      grid | highway | sumo (lanegame.adapters.registry)
     workers      processes for the simulator backends
     seed         master seed of the drives
@@ -108,6 +121,7 @@ class EvaluateConfig:
     nature_table whether each composition also writes its worst case over nature (12
                  exact evaluations per policy)
     traffic      the simulators' traffic mode, MODE[:key=value,...] (lanegame.adapters.traffic)
+    margin       equivalence margin of the paired verdicts (comparisons.csv)  [reward/step]
     """
 
     steps: int = 4500
@@ -119,31 +133,68 @@ class EvaluateConfig:
     composition: CompositionConfig = field(default_factory=CompositionConfig)
     nature_table: bool = True
     traffic: str = "thesis"
+    margin: float = 0.01
+
+    def __post_init__(self):
+        check_replicates(self.replicates)
+        if not self.margin >= 0:
+            raise ValueError(f"margin must be >= 0 (got {self.margin})")
 
 
-def _ci95(x: np.ndarray) -> float:
-    n = x.shape[0]
-    return float(1.96 * x.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
+def replicate_rates(records: list) -> dict[str, np.ndarray]:
+    """Per-replicate rates of a list of :class:`lanegame.grid.Records` (fields (steps, E);
+    every episode column is one replicate): :data:`RATES`, each shape (replicates,), and
+    ``steps``."""
+    terrain = np.concatenate([r.terrain for r in records], axis=1).astype(float)
+    collision = np.concatenate([r.collision for r in records], axis=1).astype(bool)
+    return {"steps": int(terrain.shape[0]),
+            "off_paved_rate": off_paved(terrain).mean(axis=0),
+            "collision_rate": collision.mean(axis=0),
+            "reward_per_step": step_reward(terrain, collision).mean(axis=0)}
+
+
+def _summary(steps: int, rates: dict) -> dict:
+    """Means and Student-t 95% half-widths (:func:`lanegame.stats.t_half`) of per-replicate
+    rates."""
+    off, coll, rew = (np.asarray(rates[k], dtype=float) for k in RATES)
+    return {"steps": int(steps), "replicates": int(off.size),
+            "off_paved_rate": float(off.mean()), "off_paved_ci95": t_half(off),
+            "collision_rate": float(coll.mean()), "collision_ci95": t_half(coll),
+            "reward_per_step": float(rew.mean()), "reward_ci95": t_half(rew)}
 
 
 def metrics_from_records(records: list) -> dict:
     """Monte Carlo columns from a list of :class:`lanegame.grid.Records` (fields (steps, E));
-    every episode column is one replicate."""
-    terrain = np.concatenate([r.terrain for r in records], axis=1).astype(float)
-    collision = np.concatenate([r.collision for r in records], axis=1).astype(bool)
-    off = off_paved(terrain).mean(axis=0)
-    coll = collision.mean(axis=0)
-    reward = step_reward(terrain, collision).mean(axis=0)
-    return {"steps": int(terrain.shape[0]), "replicates": int(terrain.shape[1]),
-            "off_paved_rate": float(off.mean()), "off_paved_ci95": _ci95(off),
-            "collision_rate": float(coll.mean()), "collision_ci95": _ci95(coll),
-            "reward_per_step": float(reward.mean()), "reward_ci95": _ci95(reward)}
+    every episode column is one replicate: the rates' means and their Student-t 95%
+    half-widths ``t_{0.975, n-1} sd / sqrt(n)`` (NaN for one replicate)."""
+    r = replicate_rates(records)
+    return _summary(r["steps"], r)
 
 
-def _seeds(seed: int, road: str, policy: str, n: int) -> list[int]:
-    """Replicate seeds of one (road, policy), stable across runs and orderings."""
-    key = zlib.crc32(f"{road}\0{policy}".encode())
-    return np.random.default_rng([seed, key]).integers(0, 2**31 - 1, size=n).tolist()
+def replicate_rows(records: list, seeds, **labels) -> list[dict]:
+    """Rows of :data:`REPLICATE_COLUMNS` for the drives in ``records``; ``labels`` gives
+    ``road``, ``policy``, ``backend`` and ``traffic``; ``seeds`` one per replicate."""
+    r = replicate_rates(records)
+    n = r["off_paved_rate"].size
+    seeds = [int(s) for s in seeds]
+    if len(seeds) != n:
+        raise ValueError(f"{len(seeds)} seeds for {n} replicates")
+    return [{**{k: labels[k] for k in ("road", "policy", "backend", "traffic")},
+             "replicate": j, "seed": seeds[j], "steps": r["steps"],
+             **{k: float(r[k][j]) for k in RATES}} for j in range(n)]
+
+
+def metrics_from_replicates(reps: pd.DataFrame) -> pd.DataFrame:
+    """The Monte Carlo columns of :data:`COLUMNS` (road, policy, backend, traffic, steps,
+    replicates, the rates and their Student-t 95% half-widths) computed from the rows of
+    ``replicates.csv`` (:data:`REPLICATE_COLUMNS`), one row per (road, policy, backend,
+    traffic) in the order of first appearance."""
+    keys = ["road", "policy", "backend", "traffic"]
+    rows = []
+    for k, g in reps.groupby(keys, sort=False):
+        rows.append({**dict(zip(keys, k, strict=True)),
+                     **_summary(int(g["steps"].iloc[0]), {c: g[c].to_numpy() for c in RATES})})
+    return pd.DataFrame(rows)
 
 
 def _load_matching(path: Path, digest: str, want: dict, rows: int) -> Policy | None:
@@ -197,12 +248,20 @@ def composite_policies(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
 
 
 def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
-                  progress: bool = True) -> tuple[list[dict], bool, dict[str, float]]:
+                  progress: bool = True
+                  ) -> tuple[list[dict], bool, dict[str, float], list[dict]]:
     """Rows of :data:`COLUMNS` for the composites, the oracle (``optimal``: the optimal policy
     of the road's own equal-weights reward on the exact model,
     :func:`lanegame.learning.planning.optimal_policy`) and every primitive on ``road``.
-    Returns (rows, reused, exact) with ``exact`` the exact long-run reward per step of each
-    policy and of ``"random"`` (the thesis 4.3.2 baseline; empty for a simulator backend)."""
+    Returns (rows, reused, exact, replicates) with ``exact`` the exact long-run reward per
+    step of each policy and of ``"random"`` (the thesis 4.3.2 baseline; empty for a simulator
+    backend) and ``replicates`` the rows of :data:`REPLICATE_COLUMNS` the metrics rows are
+    computed from. Every policy is driven with the same replicate seeds
+    (:func:`lanegame.seeds.replicate_seeds` of the seed, the road and the traffic: common
+    random numbers). The grid with a calibration (``cfg.calibrated``) also gets the exact
+    expectation of a drive of ``cfg.steps`` steps (``horizon_*``,
+    :meth:`lanegame.grid.RoadModel.finite_horizon`), what the simulator's drives are tested
+    against (docs/model.md section 9)."""
     from ..learning.apprenticeship import random_policy
     from ..learning.planning import optimal_policy
 
@@ -222,18 +281,38 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
         exact = {k: lr[k][:-1].tolist() for k in ("off_paved", "collisions")}
         rewards = dict(zip([n for n, _ in policies] + ["random"], lr["reward"].tolist(),
                            strict=True))
-    rows = []
+    label = traffic_label(cfg, road)
+    seeds = replicate_seeds(cfg.seed, road.name, label, cfg.replicates)
+    rows, reps = [], []
     for k, (name, pol) in enumerate(policies):
-        recs = backend.drive(driven, pol, cfg.steps, _seeds(cfg.seed, road.name, name,
-                                                            cfg.replicates), cfg.workers,
+        recs = backend.drive(driven, pol, cfg.steps, seeds, cfg.workers,
                              traffic.options(cfg.backend))
-        row = {"road": road.name, "policy": name, "backend": cfg.backend,
-               "traffic": traffic_label(cfg, road)}
-        row.update(metrics_from_records(recs))
+        labels = {"road": road.name, "policy": name, "backend": cfg.backend, "traffic": label}
+        drives = replicate_rows(recs, seeds, **labels)
+        reps.extend(drives)
+        row = dict(labels)  # the summary columns are computed from the replicates' rows
+        row.update(_summary(drives[0]["steps"], {c: [d[c] for d in drives] for c in RATES}))
         row.update(exact_off_paved_rate=exact["off_paved"][k],
                    exact_collision_rate=exact["collisions"][k])
+        row.update(horizon_rates(m, pol, cfg.steps) if backend.exact and cfg.calibrated
+                   else dict.fromkeys(HORIZON, math.nan))
         rows.append({c: row[c] for c in COLUMNS})
-    return rows, reused, rewards
+    return rows, reused, rewards, reps
+
+
+#: The exact finite-horizon columns of :data:`COLUMNS`.
+HORIZON = ("horizon_off_paved_rate", "horizon_collision_rate", "horizon_reward_per_step")
+
+
+def horizon_rates(model: RoadModel, policy, steps: int) -> dict[str, float]:
+    """The exact expected rates of one drive of ``steps`` steps from the start
+    (:meth:`lanegame.grid.RoadModel.finite_horizon`): what the mean of the drives of that
+    length estimates, with no Monte Carlo noise. Reward per step: the features summed with
+    equal weights (docs/model.md section 5.1)."""
+    fh = model.finite_horizon(policy, int(steps))
+    return {"horizon_off_paved_rate": float(fh["off_paved"]),
+            "horizon_collision_rate": float(fh["collisions"]),
+            "horizon_reward_per_step": float(np.sum(fh["rates"]))}
 
 
 def gap_table(metrics: pd.DataFrame, exact: dict[str, dict[str, float]]) -> pd.DataFrame:
@@ -259,20 +338,21 @@ def gap_table(metrics: pd.DataFrame, exact: dict[str, dict[str, float]]) -> pd.D
 
 
 def evaluate_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig, out: Path,
-                   progress: bool = True) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Every road in turn; returns (metrics, :func:`gap_table`) and writes nothing but the
-    compositions (see :func:`write_outputs`)."""
+                   progress: bool = True) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """Every road in turn; returns (metrics, :func:`gap_table`, replicates) and writes nothing
+    but the compositions (see :func:`write_outputs`)."""
     from tqdm import tqdm
 
-    rows = []
+    rows, reps = [], []
     exact = {}
     bar = tqdm(roads, desc="evaluate roads", unit="road", disable=not progress)
     for road in bar:
         bar.set_postfix_str(road.name)
-        r, _, exact[road.name] = evaluate_road(road, basis_dir, cfg, out, progress)
+        r, _, exact[road.name], rp = evaluate_road(road, basis_dir, cfg, out, progress)
         rows.extend(r)
+        reps.extend(rp)
     metrics = pd.DataFrame(rows, columns=list(COLUMNS))
-    return metrics, gap_table(metrics, exact)
+    return metrics, gap_table(metrics, exact), pd.DataFrame(reps, columns=list(REPLICATE_COLUMNS))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -306,28 +386,47 @@ def is_primitive(policy: str) -> bool:
 
 
 def targets(metrics: pd.DataFrame, composite: str = "composite",
-            gaps: pd.DataFrame | None = None) -> dict:
+            gaps: pd.DataFrame | None = None, comparisons: pd.DataFrame | None = None) -> dict:
     """The targets computed from ``metrics`` (grid rows): per road whether the composite's
-    reward per step is at least every primitive's within its CI (composite mean + its 95%
-    half-width >= the best primitive's mean), whether its off-paved rate is the lowest, and
-    the thesis's off-paved count from Table C.1. ``composite`` names the row compared
-    (``composite``, ``composite-purified``, ``composite-assigned``, ...); the primitives are
-    the rows that are neither composites nor the oracle. With ``gaps`` (:func:`gap_table`)
-    each road also has the composite's share of the random-to-optimal gap and whether its
-    exact long-run reward is at least every primitive's (``exact_reward_ok``)."""
+    reward per step is at least the best primitive's, whether its off-paved rate is the
+    lowest, and the thesis's off-paved count from Table C.1. ``composite`` names the row
+    compared (``composite``, ``composite-purified``, ``composite-assigned``, ...); the
+    primitives are the rows that are neither composites nor the oracle.
+
+    With ``comparisons`` (``comparisons.csv``, :func:`lanegame.evaluation.compare.comparisons`)
+    ``reward_ok`` is the paired verdict against the best primitive: not ``worse`` (``better``,
+    ``tied`` or ``equivalent``); a road without an interval (``undecided``) is neither won nor
+    lost (``reward_ok`` None, not counted in ``decided``); ``never_worse`` says that no
+    primitive is worse-than after Holm's correction. Without, the unpaired test (composite
+    mean + its 95% half-width >= the best primitive's mean). With ``gaps``
+    (:func:`gap_table`) each road also has the composite's share of the random-to-optimal gap
+    and whether its exact long-run reward is at least every primitive's
+    (``exact_reward_ok``)."""
     ref = reference_tables()["off_paved_rate"]
     per_road = []
     for road, g in metrics.groupby("road", sort=False):
         c = g[g.policy == composite].iloc[0]
         prim = g[g.policy.map(is_primitive)]
         best = prim.loc[prim.reward_per_step.idxmax()]
+        ok = c.reward_per_step + c.reward_ci95 >= best.reward_per_step
         row = {"road": road,
-               "reward_ok": bool(c.reward_per_step + c.reward_ci95 >= best.reward_per_step),
+               "reward_ok": None if math.isnan(c.reward_ci95) else bool(ok),
+               "verdict": "", "never_worse": None,
                "composite_reward": c.reward_per_step, "best_primitive": best.policy,
                "best_primitive_reward": best.reward_per_step,
                "margin": float(c.reward_per_step - best.reward_per_step),
                "off_paved_best": bool(c.off_paved_rate < prim.off_paved_rate.min()),
                "exact_reward_ok": None}
+        if comparisons is not None and len(comparisons):
+            cr = comparisons[(comparisons.road == road) & (comparisons.policy == composite)
+                             & (comparisons.backend == c.backend)]
+            b = cr[cr["best"].astype(bool)]
+            if len(b):
+                v = str(b.verdict.iloc[0])
+                row.update(verdict=v, best_primitive=b.baseline.iloc[0],
+                           reward_ok=None if v == "undecided" else v != "worse",
+                           never_worse=None if v == "undecided"
+                           else not bool(cr.worse_holm.astype(bool).any()))
         if gaps is not None and len(gaps):
             gr = gaps[gaps.road == road].set_index("policy")
             if composite in gr.index:
@@ -343,7 +442,13 @@ def targets(metrics: pd.DataFrame, composite: str = "composite",
                 "composite").min())
         per_road.append(row)
     df = pd.DataFrame(per_road)
-    return {"table": df, "reward_ok": int(df.reward_ok.sum()), "roads": len(df),
+    decided = df.reward_ok.notna()
+    verdicts = df.verdict[df.verdict != ""]
+    return {"table": df, "reward_ok": int((df.reward_ok[decided] == True).sum()),  # noqa: E712
+            "roads": len(df), "decided": int(decided.sum()),
+            "verdicts": {v: int((verdicts == v).sum()) for v in
+                         ("better", "equivalent", "tied", "worse", "undecided")},
+            "never_worse": int((df.never_worse == True).sum()),  # noqa: E712
             "off_paved_best": int(df.off_paved_best.sum()),
             "mean_margin": float(df.margin.mean()),
             "thesis_off_paved_best": int(df.get("thesis_off_paved_best",
@@ -421,11 +526,44 @@ def search_table(metrics: pd.DataFrame, out: Path) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def write_outputs(metrics: pd.DataFrame, out: Path, gaps: pd.DataFrame | None = None) -> dict:
+def write_table(out: Path, name: str, table: pd.DataFrame, parquet: bool = False) -> None:
+    """``out/<name>.csv`` (and ``.parquet``), atomically."""
+    atomic_write_text(out / f"{name}.csv", table.to_csv(index=False))
+    if parquet:
+        buf = io.BytesIO()
+        table.to_parquet(buf, index=False)
+        atomic_write_bytes(out / f"{name}.parquet", buf.getvalue())
+
+
+def write_stat_tables(out: Path, replicates: pd.DataFrame, metrics: pd.DataFrame,
+                      gaps: pd.DataFrame | None = None, margin: float = 0.01,
+                      margins: dict | None = None) -> dict[str, pd.DataFrame]:
+    """replicates.csv/.parquet and the tables computed from them
+    (:func:`lanegame.evaluation.compare.stat_tables`): comparisons.csv (paired verdicts),
+    aggregates.csv (across roads, stratified bootstrap) and, when the run holds a simulator
+    and the grid calibrated on it, agreement.csv (TOST against the grid's exact expectation).
+    Returns the tables."""
+    from ..evaluation.compare import stat_tables
+
+    write_table(out, "replicates", replicates, parquet=True)
+    tabs = stat_tables(replicates, metrics, gaps, margin, margins)
+    for name, table in tabs.items():
+        if name != "agreement" or len(table):
+            write_table(out, name, table)
+    return tabs
+
+
+def write_outputs(metrics: pd.DataFrame, out: Path, gaps: pd.DataFrame | None = None,
+                  replicates: pd.DataFrame | None = None, margin: float = 0.01) -> dict:
     """metrics.csv/.parquet, table_c1.csv, table_c2.csv, tables.md, the two figures, with
-    ``gaps`` gaps.csv (:func:`gap_table`), and assignment_search.csv
-    (:func:`search_table`) when the compositions are in ``out/compositions``."""
+    ``gaps`` gaps.csv (:func:`gap_table`), with ``replicates`` (rows of
+    :data:`REPLICATE_COLUMNS`) replicates.csv/.parquet, comparisons.csv and aggregates.csv
+    (:func:`write_stat_tables`, ``margin`` the paired verdicts' equivalence margin), and
+    assignment_search.csv (:func:`search_table`) when the compositions are in
+    ``out/compositions``."""
     atomic_write_text(out / "metrics.csv", metrics.to_csv(index=False))
+    if replicates is not None:
+        write_stat_tables(out, replicates, metrics, gaps, margin)
     if gaps is not None:
         atomic_write_text(out / "gaps.csv", gaps.to_csv(index=False))
     search = search_table(metrics, out)
@@ -452,13 +590,14 @@ def write_outputs(metrics: pd.DataFrame, out: Path, gaps: pd.DataFrame | None = 
     return tabs
 
 
-def batch_evaluate(road, backend: str, basis_dir, work, rng: np.random.Generator,
+def batch_evaluate(road, backend: str, basis_dir, work, seed: int,
                    calibrated=None, steps: int = 4500, replicates: int = 20,
-                   traffic: str = "thesis", **settings) -> list[dict]:
+                   traffic: str = "thesis", **settings) -> tuple[list[dict], list[dict]]:
     """For ``lanegame batch``: compose on ``road`` (name, path or Road) with the basis in
-    ``basis_dir`` (reusing ``work/composites``) and return the rows of :data:`COLUMNS` for
-    ``backend``. ``settings`` may hold composition settings (``iterations``, ``values``,
-    ``nature``, ``solver``, ``refresh_every``)."""
+    ``basis_dir`` (reusing ``work/composites``) and return the rows of :data:`COLUMNS` and of
+    :data:`REPLICATE_COLUMNS` for ``backend``, the drives seeded from master ``seed``
+    (:mod:`lanegame.seeds`). ``settings`` may hold composition settings (``iterations``,
+    ``values``, ``nature``, ``solver``, ``refresh_every``)."""
     if isinstance(road, str):
         road = resolve_roads([road])[0]
     comp_fields = set(CompositionConfig.__dataclass_fields__)
@@ -466,13 +605,12 @@ def batch_evaluate(road, backend: str, basis_dir, work, rng: np.random.Generator
     if unknown:
         raise UserError(f"evaluate settings: unknown {', '.join(sorted(unknown))}")
     comp = replace(CompositionConfig(), **settings)
-    cfg = EvaluateConfig(int(steps), int(replicates), backend, 1,
-                         int(rng.integers(0, 2**31 - 1)),
+    cfg = EvaluateConfig(int(steps), int(replicates), backend, 1, int(seed),
                          None if calibrated is None else str(calibrated), comp,
                          traffic=str(traffic))
     out = prepare_output_dir(work, "work")
-    rows, _, _ = evaluate_road(road, basis_dir, cfg, out, progress=False)
-    return rows
+    rows, _, _, reps = evaluate_road(road, basis_dir, cfg, out, progress=False)
+    return rows, reps
 
 
 def check_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig,

@@ -160,9 +160,11 @@ def reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None = None,
     parts = _pool_map(_evaluate_job, [(r, str(basis_dir), cfg.evaluate, str(eval_dir))
                                       for r in cfg.roads], workers,
                       [roads[r].rows for r in cfg.roads])
-    metrics = pd.DataFrame([row for rows, _ in parts for row in rows])
-    gaps = gap_table(metrics, {r: exact for r, (_, exact) in zip(cfg.roads, parts, strict=True)})
-    write_outputs(metrics, eval_dir, gaps)
+    metrics = pd.DataFrame([row for rows, _, _ in parts for row in rows])
+    reps = pd.DataFrame([row for _, _, rp in parts for row in rp])
+    gaps = gap_table(metrics, {r: exact for r, (_, exact, _) in zip(cfg.roads, parts,
+                                                                    strict=True)})
+    write_outputs(metrics, eval_dir, gaps, reps, cfg.evaluate.margin)
     times["evaluation"] = time.time() - t2
     _say("step 4/4: report")
     t3 = time.time()
@@ -184,9 +186,9 @@ def _compose_job(arg):
 
 def _evaluate_job(arg):
     road_name, basis_dir, ecfg, eval_dir = arg
-    rows, _, exact = evaluate_road(load_road(road_name), basis_dir, ecfg, Path(eval_dir),
-                                   progress=False)
-    return rows, exact
+    rows, _, exact, reps = evaluate_road(load_road(road_name), basis_dir, ecfg, Path(eval_dir),
+                                         progress=False)
+    return rows, exact, reps
 
 
 def _warm_traffic_cache(roads) -> None:
@@ -255,19 +257,22 @@ _LABELS = {"composite": "The composite (the thesis's per-state mixture)",
 
 
 def statements(metrics: pd.DataFrame, worst: pd.DataFrame | None,
-               gaps: pd.DataFrame | None = None) -> list[str]:
-    """Computed sentences: where lanegame agrees with the thesis and where it differs."""
-    out = _target_statements(metrics, "composite", "The composite", gaps)
+               gaps: pd.DataFrame | None = None,
+               comparisons: pd.DataFrame | None = None) -> list[str]:
+    """Computed sentences: where lanegame agrees with the thesis and where it differs. With
+    ``comparisons`` (``comparisons.csv``) "at least every primitive's" is the paired verdict
+    against the best primitive (not ``worse``; docs/model.md section 9)."""
+    out = _target_statements(metrics, "composite", "The composite", gaps, comparisons)
     for name in _composite_names(metrics.policy):
         if name == "composite":
             continue
-        pt = targets(metrics, name, gaps)
+        pt = targets(metrics, name, gaps, comparisons)
         tab = pt["table"]
+        lost = tab[tab.reward_ok == False].road  # noqa: E712 (None: undecided, not lost)
         line = (f"{_LABELS.get(name, name)} has reward per step at least every primitive's on "
-                f"{pt['reward_ok']} of {pt['roads']} roads and the lowest off-paved rate on "
+                f"{pt['reward_ok']} of {pt['decided']} roads and the lowest off-paved rate on "
                 f"{pt['off_paved_best']}"
-                + ("" if pt["reward_ok"] == pt["roads"] else
-                   f" (reward not on {', '.join(tab[~tab.reward_ok].road)})"))
+                + ("" if lost.empty else f" (reward not on {', '.join(lost)})"))
         if "gap_closed" in tab:
             line += (f"; it closes {tab.gap_closed.mean():.1%} of the random-to-optimal gap "
                      f"on average (least {tab.gap_closed.min():.1%}, on "
@@ -283,13 +288,16 @@ def statements(metrics: pd.DataFrame, worst: pd.DataFrame | None,
 
 
 def _target_statements(metrics: pd.DataFrame, name: str, label: str,
-                       gaps: pd.DataFrame | None = None) -> list[str]:
-    t = targets(metrics, name, gaps)
+                       gaps: pd.DataFrame | None = None,
+                       comparisons: pd.DataFrame | None = None) -> list[str]:
+    t = targets(metrics, name, gaps, comparisons)
     tab = t["table"]
-    out = [f"{label}'s reward per step is at least every primitive's (within its 95% "
-           f"interval) on {t['reward_ok']} of {t['roads']} roads"
-           + ("." if t["reward_ok"] == t["roads"] else
-              f"; not on {', '.join(tab[~tab.reward_ok].road)}."),
+    lost = tab[tab.reward_ok == False].road  # noqa: E712 (None: undecided, not lost)
+    how = ("not worse by the paired 95% interval" if comparisons is not None
+           else "within its 95% interval")
+    out = [f"{label}'s reward per step is at least the best primitive's ({how}) on "
+           f"{t['reward_ok']} of {t['decided']} roads"
+           + ("." if lost.empty else f"; not on {', '.join(lost)}."),
            (f"The composite has the best (lowest) off-paved rate on {t['off_paved_best']} of "
            f"{t['roads']} roads; the thesis: {t['thesis_off_paved_best']} of "
            f"{t['thesis_roads']} (Table C.1).")]
@@ -409,7 +417,9 @@ def build_report(out: Path, basis_dir: Path, exps, times: dict) -> tuple[Path, P
         atomic_write_bytes(fig_dir / name, png)
     gaps_path = eval_dir / "gaps.csv"
     gaps = pd.read_csv(gaps_path) if gaps_path.exists() else None
-    state = statements(metrics, worst, gaps)
+    comp_path = eval_dir / "comparisons.csv"
+    state = statements(metrics, worst, gaps,
+                       pd.read_csv(comp_path) if comp_path.exists() else None)
     exp_table = pd.DataFrame(exp_rows)
     time_table = pd.DataFrame([{"step": k, "seconds": round(v, 1)} for k, v in times.items()])
     sections: list[tuple[str, list]] = [
