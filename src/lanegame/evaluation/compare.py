@@ -397,16 +397,29 @@ def best_rows(comp: pd.DataFrame) -> pd.DataFrame:
     return comp[comp["best"].astype(bool)] if len(comp) else comp
 
 
-def _zero_floor(x: np.ndarray, steps: int, alpha: float) -> float:
-    """The least standard error of a rate never observed in ``n`` drives of ``steps`` steps:
-    the rule of three (``3 / (n steps)``, the one-sided 95% upper bound of a Poisson rate with
-    no event) as the TOST's one-sided bound (docs/model.md section 9)."""
+def _se_floor(x: np.ndarray, steps: int, metric: str, alpha: float) -> float:
+    """The least standard error of a simulator's mean rate over ``n`` drives of ``steps``
+    steps (docs/model.md section 9.4): a drive's steps are not more regular than independent
+    ones, so the binomial standard error of the pooled rate, ``sqrt(p (1 - p) / (n steps))``,
+    bounds it from below (two drives that happen to agree exactly would otherwise give a
+    zero-width interval); a rate never observed gets the rule of three (``3 / (n steps)``, the
+    one-sided 95% upper bound of a rate with no event) as its one-sided bound. The reward per
+    step moves by 1.5 per off-paved step and per collision (section 5.1): its floor combines
+    those of the two rates."""
     from scipy.stats import t as student
 
     n = x.size
-    if n < 2 or np.ptp(x) > 0 or x[0] != 0:
+    if n < 2:
         return 0.0
-    return 3.0 / (n * steps) / float(student.ppf(1 - alpha, n - 1))
+
+    def rate_floor(p: float) -> float:
+        if p <= 0:
+            return 3.0 / (n * steps) / float(student.ppf(1 - alpha, n - 1))
+        return math.sqrt(p * (1 - p) / (n * steps))
+
+    if metric == "reward_per_step":
+        return 0.0
+    return rate_floor(float(np.mean(x)))
 
 
 def agreement_tests(reps: pd.DataFrame, metrics: pd.DataFrame, margins: dict | None = None,
@@ -437,11 +450,13 @@ def agreement_tests(reps: pd.DataFrame, metrics: pd.DataFrame, margins: dict | N
         if g.empty:
             continue
         steps = int(g["steps"].iloc[0])
+        floors = {m: _se_floor(g[m].to_numpy(dtype=float), steps, m, alpha)
+                  for m in RATES[:2]}
+        floors["reward_per_step"] = 1.5 * math.hypot(*floors.values())
         for metric in RATES:
             x = g[metric].to_numpy(dtype=float)
             exact = float(getattr(r, "horizon_" + metric))
-            floor = _zero_floor(x, steps, alpha) if metric != "reward_per_step" else 0.0
-            e = tost(x, exact, margins[metric], alpha, floor)
+            e = tost(x, exact, margins[metric], alpha, floors[metric])
             rows.append({"road": r.road, "policy": r.policy, "simulator": sim,
                          "traffic": r.traffic, "metric": metric, "grid_exact": exact,
                          "sim_mean": e.mean, "low": e.low, "high": e.high,
