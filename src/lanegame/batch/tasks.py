@@ -35,6 +35,7 @@ from ..pipeline.evaluate import REPLICATE_COLUMNS, metrics_from_replicates, repl
 from ..runio import atomic_write_text, prepare_output_dir
 from ..scenarios import load_road
 from ..seeds import replicate_seeds
+from ..stats import check_replicates
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -204,7 +205,7 @@ def drive_metrics(road, policy, steps: int, replicates: int, seed: int,
     from ..pipeline.evaluate import horizon_rates
 
     label = parse_traffic(traffic).spec()
-    seeds = replicate_seeds(seed, road.name, label, replicates)
+    seeds = replicate_seeds(seed, road.name, label, check_replicates(replicates))
     b = get_backend(backend, "batch.backends")
     records = b.drive(road, policy, steps, seeds, 1,
                       None if b.exact else parse_traffic(traffic).options(backend))

@@ -29,7 +29,6 @@ from ..grid.space import car_space, feature_names, uniform_policy
 from ..road import Road, off_paved
 
 POLICIES = ("expert", "random")
-Z95 = 1.959963984540054
 # Records cost ~16 bytes per episode-step; simulate in chunks of at most this many.
 _CHUNK_CELLS = 2_000_000
 
@@ -55,8 +54,11 @@ def make_policy(road: Road, kind: str):
 
 
 def _mean_ci(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mean and 95% half-width over axis 0 (episodes)."""
-    return x.mean(axis=0), Z95 * x.std(axis=0, ddof=1) / np.sqrt(x.shape[0])
+    """Mean and Student-t 95% half-width over axis 0 (episodes; :func:`lanegame.stats.t_half`,
+    docs/model.md section 9.2)."""
+    from ..stats import t_half
+
+    return x.mean(axis=0), np.asarray(t_half(x, axis=0))
 
 
 def simulate_stats(road: Road, policy, episodes: int, steps: int, rng: np.random.Generator,

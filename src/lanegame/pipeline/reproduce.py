@@ -293,9 +293,9 @@ def _target_statements(metrics: pd.DataFrame, name: str, label: str,
     t = targets(metrics, name, gaps, comparisons)
     tab = t["table"]
     lost = tab[tab.reward_ok == False].road  # noqa: E712 (None: undecided, not lost)
-    how = ("not worse by the paired 95% interval" if comparisons is not None
-           else "within its 95% interval")
-    out = [f"{label}'s reward per step is at least the best primitive's ({how}) on "
+    how = ("the best primitive's (not worse by the paired 95% interval of the difference)"
+           if comparisons is not None else "every primitive's (within its 95% interval)")
+    out = [f"{label}'s reward per step is at least {how} on "
            f"{t['reward_ok']} of {t['decided']} roads"
            + ("." if lost.empty else f"; not on {', '.join(lost)}."),
            (f"The composite has the best (lowest) off-paved rate on {t['off_paved_best']} of "
