@@ -161,3 +161,8 @@ def test_report_states_aggregates_verdicts_and_equivalence(tmp_path):
     grid = next(s for s in report.sections if s.title == "Grid against the simulators")
     counts = grid.tables[0][1]
     assert counts.rows.iloc[0] == 24 and counts.equivalent.iloc[0] == 24
+    assert [name for name, _ in grid.figures] == ["grid-vs-simulators-equivalence"]
+    from lanegame.evaluation.report import write_report
+
+    md, _ = write_report(report, run)
+    assert "grid-vs-simulators-equivalence" in md.read_text()

@@ -1,9 +1,13 @@
-"""The comparisons a report states (docs/model.md section 5): policy roles (composites, the
-primitives, baselines and the oracle ``optimal``), each composite against the best primitive
-per road and backend within the 95% CI of the difference, the headline composite, the grid
-against each simulator (paired rates and their agreement statistics) and the rank correlation
-of the policies' orderings between backends. Pure functions of a run's metrics table; the
-report (:mod:`lanegame.evaluation.report`) lays them out.
+"""The comparisons a report states (docs/model.md sections 5 and 9): policy roles (composites,
+the primitives, baselines and the oracle ``optimal``); from the per-replicate table
+(``replicates.csv``) the paired verdicts of each composite against every primitive
+(:func:`comparisons`, with Holm's correction), the calibrated grid's equivalence with each
+simulator (:func:`agreement_tests`, TOST against the grid's exact expectation) and the
+aggregates across roads (:func:`aggregates`, stratified bootstrap); and from the metrics table
+the descriptive ones (each composite against the best primitive within the unpaired 95% CI of
+the difference, for runs written without replicates; the grid against each simulator; the
+rank correlation of the policies' orderings between backends). Pure functions of a run's
+tables; the report (:mod:`lanegame.evaluation.report`) lays them out.
 """
 
 from __future__ import annotations

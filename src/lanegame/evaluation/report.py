@@ -485,7 +485,7 @@ def grid_vs_simulators_section(pairs: pd.DataFrame, agree: pd.DataFrame,
     if pairs.empty:
         return Section(title, ["Needs the grid and at least one other backend; this run has "
                                + ", ".join(_backend_order(t.label)) + "."], [], [])
-    tables, details, words = [], [], []
+    tables, details, words, figures = [], [], [], []
     if equiv is not None and len(equiv):
         counts = agreement_counts(equiv)
         words = (["Equivalence (docs/model.md section 9.4): the simulator's per-replicate "
@@ -496,6 +496,9 @@ def grid_vs_simulators_section(pairs: pd.DataFrame, agree: pd.DataFrame,
                   + "."] + equivalence_lines(counts))
         tables = [("equivalence: verdicts per simulator and traffic mode", counts)]
         details = [("every equivalence test", equiv)]
+        from .robustness import equivalence_figure
+
+        figures = [("grid-vs-simulators-equivalence", equivalence_figure(counts))]
     beside = []
     for metric, _ci, name, _low in METRICS:
         st = agree[agree.metric == metric].drop(columns="metric")
@@ -509,7 +512,7 @@ def grid_vs_simulators_section(pairs: pd.DataFrame, agree: pd.DataFrame,
         "on the dashed line y = x agree; bars are 95% half-widths. Statistics: bias = mean of "
         "y - x, r = Pearson, rho = Spearman, within CI = share of points whose difference lies "
         "within its 95% half-width (descriptive; the verdicts are the equivalence tests)."],
-        tables, [], beside, details)
+        tables, figures, beside, details)
 
 
 def roads_section(t: pd.DataFrame, manifest: dict) -> Section:

@@ -266,7 +266,7 @@ def paired_advantage_table(comp: pd.DataFrame) -> pd.DataFrame:
                            ignore_index=True)
 
 
-def _equivalence_figure(counts: pd.DataFrame) -> bytes:
+def equivalence_figure(counts: pd.DataFrame) -> bytes:
     """Per traffic mode and simulator: the shares of (road, policy, metric) rows the TOST calls
     equivalent, inconclusive and different (stacked), the 95% target dashed."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -376,7 +376,7 @@ def robustness_sections(table: pd.DataFrame, stats: dict | None = None) -> list:
         text += [f"- {line}" for line in equivalence_lines(counts)]
         out.append(Section("Robustness: does the calibrated grid predict?", text,
                            [("equivalence", counts), ("CI overlap (descriptive)", agr)],
-                           [("robustness-equivalence", _equivalence_figure(counts))]))
+                           [("robustness-equivalence", equivalence_figure(counts))]))
         return out
     text = [("Per simulator traffic mode: the grid driven with traffic calibrated on that "
              "mode's arrivals against the simulator, over their shared (road, policy) pairs. "
