@@ -47,7 +47,7 @@ def _section_6_items() -> list[int]:
 
 def test_section_numbering_is_the_one_the_code_cites():
     main, sub, _ = _headings()
-    assert main == [str(i) for i in range(1, 9)]
+    assert main == [str(i) for i in range(1, 10)]
     text = MODEL.read_text(encoding="utf-8")
     assert re.search(r"^### 1\.\d+ The exact model$", text, re.MULTILINE)
     assert re.search(r"^### 4\.\d+ Region assignment and the optimum$", text, re.MULTILINE)
