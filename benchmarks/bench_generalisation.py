@@ -32,7 +32,7 @@ def _evaluate_job(arg):
     from lanegame.pipeline.evaluate import evaluate_road
 
     road, basis, cfg, out = arg
-    rows, _, exact = evaluate_road(road, basis, cfg, Path(out), progress=False)
+    rows, _, exact, _replicates = evaluate_road(road, basis, cfg, Path(out), progress=False)
     return rows, exact
 
 
