@@ -401,29 +401,24 @@ def best_rows(comp: pd.DataFrame) -> pd.DataFrame:
     return comp[comp["best"].astype(bool)] if len(comp) else comp
 
 
-def _se_floor(x: np.ndarray, steps: int, metric: str, alpha: float) -> float:
-    """The least standard error of a simulator's mean rate over ``n`` drives of ``steps``
-    steps (docs/model.md section 9.4): a drive's steps are not more regular than independent
-    ones, so the binomial standard error of the pooled rate, ``sqrt(p (1 - p) / (n steps))``,
-    bounds it from below (two drives that happen to agree exactly would otherwise give a
-    zero-width interval); a rate never observed gets the rule of three (``3 / (n steps)``, the
-    one-sided 95% upper bound of a rate with no event) as its one-sided bound. The reward per
-    step moves by 1.5 per off-paved step and per collision (section 5.1): its floor combines
-    those of the two rates."""
+def _se_floor(x: np.ndarray, steps: int, alpha: float) -> float:
+    """The least standard error of a simulator's mean collision rate over ``n`` drives of
+    ``steps`` steps (docs/model.md section 9.4). Collisions are rare events of the traffic,
+    not of the terrain: the binomial standard error of the pooled rate, ``sqrt(p (1 - p) /
+    (n steps))``, bounds it from below (two drives with one collision each would otherwise
+    give a zero-width interval); a rate never observed gets the rule of three (``3 / (n
+    steps)``, the one-sided 95% upper bound of a rate with no event) as its one-sided bound.
+    (The off-paved rate has no such floor: a policy that keeps its lanes drives the same
+    terrain in every drive, and its rate has no spread.)"""
     from scipy.stats import t as student
 
     n = x.size
     if n < 2:
         return 0.0
-
-    def rate_floor(p: float) -> float:
-        if p <= 0:
-            return 3.0 / (n * steps) / float(student.ppf(1 - alpha, n - 1))
-        return math.sqrt(p * (1 - p) / (n * steps))
-
-    if metric == "reward_per_step":
-        return 0.0
-    return rate_floor(float(np.mean(x)))
+    p = float(np.mean(x))
+    if p <= 0:
+        return 3.0 / (n * steps) / float(student.ppf(1 - alpha, n - 1))
+    return math.sqrt(p * (1 - p) / (n * steps))
 
 
 def agreement_tests(reps: pd.DataFrame, metrics: pd.DataFrame, margins: dict | None = None,
@@ -454,9 +449,9 @@ def agreement_tests(reps: pd.DataFrame, metrics: pd.DataFrame, margins: dict | N
         if g.empty:
             continue
         steps = int(g["steps"].iloc[0])
-        floors = {m: _se_floor(g[m].to_numpy(dtype=float), steps, m, alpha)
-                  for m in RATES[:2]}
-        floors["reward_per_step"] = 1.5 * math.hypot(*floors.values())
+        coll = _se_floor(g["collision_rate"].to_numpy(dtype=float), steps, alpha)
+        # a collision moves the reward by 1.5 (from +0.5 to -1, docs/model.md section 5.1)
+        floors = {"off_paved_rate": 0.0, "collision_rate": coll, "reward_per_step": 1.5 * coll}
         for metric in RATES:
             x = g[metric].to_numpy(dtype=float)
             exact = float(getattr(r, "horizon_" + metric))
