@@ -98,8 +98,11 @@ def _layer(module: str) -> str:
 
 # what each layer may import (lazy imports inside functions included: a lazy import that goes
 # upwards is the circle that hid between scenarios and the SUMO adapter)
-_CORE = {"errors", "road", "scenarios", "grid", "learning", "adapters", "envs", "runio", "fmt"}
+_CORE = {"errors", "road", "scenarios", "grid", "learning", "adapters", "envs", "runio", "fmt",
+         "demos"}
 _ALLOWED = {
+    # demonstration sets: drive (adapters), store (runio), the env's spaces (envs)
+    "demos": _CORE - {"demos", "learning"},
     "errors": set(),
     "road": {"errors"},
     "scenarios": {"errors", "road"},

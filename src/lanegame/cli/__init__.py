@@ -40,6 +40,8 @@ _COMMANDS = (
     "lanegame.cli.demo",
     "lanegame.cli.sumo_net",
     "lanegame.cli.calibrate",
+    "lanegame.cli.demos",
+    "lanegame.cli.record",
 )
 
 # Sphinx roles and literals as they appear in docstrings used as --help text

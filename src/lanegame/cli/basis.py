@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 from ..errors import UserError
 from ..fmt import fixed
@@ -44,8 +45,12 @@ def register(subparsers) -> None:
                         "spread), thesis (beta = 1/(1+sqrt(2 ln k/T)); the thesis's settings "
                         "are --step-size thesis --iterations 100) or optimistic (optimistic "
                         "Hedge)")
-    p.add_argument("--demos", type=int, default=500, metavar="N",
-                   help="expert demonstrations (default 500)")
+    p.add_argument("--demos", type=_demos, default=500, metavar="N|SET",
+                   help="a number of expert demonstrations to drive (default 500), or a "
+                        "demonstration set to learn from: a directory written by lanegame "
+                        "demos / record, or a Minari dataset id (docs/demonstrations.md); "
+                        "without ROAD the set's road is learned (a directory named by digits "
+                        "is written ./500)")
     p.add_argument("--demo-steps", type=int, default=2500, metavar="STEPS",
                    help="steps per demonstration (default 2500: the truncated discounted tail "
                         "is below 1e-9 feature units)")
@@ -73,6 +78,15 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _demos(text: str) -> int | str:
+    """``--demos``: a count (digits) or a demonstration set (anything else)."""
+    if text.strip().lstrip("+-").isdigit():
+        return int(text)
+    if not text.strip():
+        raise argparse.ArgumentTypeError("empty: a number of demonstrations or a set")
+    return text
+
+
 def _parse_learners(values) -> tuple[str, ...]:
     out: list[str] = []
     for v in values or ["mwal"]:
@@ -90,17 +104,32 @@ def config_from_args(args) -> BasisConfig:
     """The checked :class:`BasisConfig` of parsed ``lanegame basis`` options."""
     learners = _parse_learners(args.learner)
     return pipeline.check_config(BasisConfig(
-        learners, args.solver, args.iterations, args.step_size, args.demos, args.demo_steps,
+        learners, args.solver, args.iterations, args.step_size,
+        args.demos if isinstance(args.demos, int) else 500, args.demo_steps,
         args.demos_from, args.mc_episodes, args.mc_steps, args.mc_epsilon, args.mc_batch,
         args.seed, args.workers, figures=not args.no_figures, compare_steps=args.compare_steps,
         demo_traffic=traffic_from_args(args, args.demos_from)
-        if args.demos_from in DEMO_SOURCES else "thesis"))
+        if args.demos_from in DEMO_SOURCES else "thesis",
+        demo_set=None if isinstance(args.demos, int) else args.demos))
 
 
 def run(args: argparse.Namespace) -> int:
     started = time.time()
     cfg = config_from_args(args)
-    roads = pipeline.basis_roads(args.roads)
+    items = list(args.roads)
+    if cfg.demo_set is not None:
+        demos = pipeline.read_demo_set(cfg.demo_set)
+        if not items:  # the set's own road (its file, else the built-in's name)
+            items = [demos.road_source if Path(demos.road_source).is_file() else demos.road]
+    roads = pipeline.basis_roads(items)
+    if cfg.demo_set is not None:
+        if len(roads) != 1:
+            raise UserError(f"--demos {cfg.demo_set}: a set demonstrates one road; name one "
+                            f"ROAD (got {len(roads)})")
+        pipeline.load_demo_set(cfg.demo_set, roads[0])  # refused before the run directory
+        if demos.road != roads[0].name:
+            print(f"note: the set was recorded on {demos.road}; learning {roads[0].name} "
+                  f"from it")
     for road in roads:  # the size guard, before any model is built
         check_size(road, limit=args.max_memory)
     with run_directory(args.out, "basis", overwrite=args.overwrite, resume=args.resume) as rd:

@@ -2,14 +2,18 @@
 (thesis 4.3, Algorithm 2; docs/model.md section 3); ``lanegame basis [ROAD ...] --out DIR``
 (:mod:`lanegame.cli.basis`) runs it.
 
-Each road (default: the ``basis`` suite, R1..R8) is learned independently, in a process pool
-of ``--workers`` processes. The expert (thesis 4.3.1) drives ``--demos`` demonstrations of
+Each road (default: the ``basis`` suite, R1..R8) is learned independently, in a process pool of
+``--workers`` processes. The expert (thesis 4.3.1) drives ``--demos`` demonstrations of
 ``--demo-steps`` steps; their mean discounted feature sums are the ``mu_E`` the learners see
-(the exact ``mu_E`` of the model is reported beside it). Learners (``--learner``, repeatable or
-a comma list): ``mwal`` (thesis Algorithm 2, best responses ``--solver exact`` on the exact
-model or ``mc``, Monte Carlo control, thesis Algorithm 1), ``lpal`` (one linear program),
-``projection`` (Abbeel & Ng) and ``bc`` (behaviour cloning). The random policy (4.3.2) is
-always evaluated as the baseline.
+(the exact ``mu_E`` of the model is reported beside it). ``--demos SET`` (a directory written
+by ``lanegame demos`` / ``lanegame record``, or a Minari dataset id; docs/demonstrations.md)
+learns from a demonstration set instead: ``mu_E`` is the mean of its episodes' discounted
+feature sums, and a set whose lanes, region length or observation space differ from the road's,
+an empty one or one with actions outside {0, 1, 2} is refused. Learners (``--learner``,
+repeatable or a comma list): ``mwal`` (thesis Algorithm 2, best responses ``--solver exact`` on
+the exact model or ``mc``, Monte Carlo control, thesis Algorithm 1), ``lpal`` (one linear
+program), ``projection`` (Abbeel & Ng) and ``bc`` (behaviour cloning). The random policy
+(4.3.2) is always evaluated as the baseline.
 
 Writes DIR/policies/<road>.npz (the FIRST learner's stationary policy: the one Phase 2 uses;
 every learner's policy is also in DIR/policies/<learner>/<road>.npz), DIR/basis.csv and
@@ -29,7 +33,9 @@ estimated mu_E; expert_game_value = the expert's exact mu against the estimated 
 bound on v*); max_abs_gap = max_i |mu(i) - mu_E(i)|; expert_/apprentice_/random_ off_paved,
 collisions and reward (features summed with equal weights) are exact long-run per-step rates;
 seconds = the learner's time plus the road's shared setup (model, demonstrations,
-baselines). Rows for lpal and bc have iterations 0 and solver "lp" / "counts".
+baselines); demo_source = where mu_E came from ("expert on grid", "expert on highway (thesis
+traffic)", "set DIR (policy: ...)"). Rows for lpal and bc have iterations 0 and solver "lp" /
+"counts".
 """
 
 from __future__ import annotations
@@ -64,6 +70,7 @@ COLUMNS = (
     "expert_off_paved", "expert_collisions", "expert_reward",
     "apprentice_off_paved", "apprentice_collisions", "apprentice_reward",
     "random_off_paved", "random_collisions", "random_reward", "filled_share", "seconds",
+    "demo_source",
 )
 
 
@@ -80,6 +87,10 @@ class BasisConfig:
         2; far from converged at T = 100: -1.32 on R3 against the expert's -0.23), or
         "optimistic" (optimistic Hedge with the tuned step)
     demos: expert demonstrations [episodes] (thesis 500)
+    demo_set: a demonstration set (a directory written by ``lanegame demos`` / ``record``, or
+        a Minari dataset id; :mod:`lanegame.demos`) to learn from instead of driving the
+        expert: ``mu_E`` is estimated from its episodes (``demos``, ``demo_steps`` and
+        ``demos_from`` are then unused)
     demo_steps: their length [steps]. 2,500 makes the truncated tail of the infinite discounted
         sum ``0.5 gamma^T / (1 - gamma)`` 6e-10 feature units, below LPAL's tolerance; at
         700 it is 0.044 on the no-collision feature, which the max-min game reads as a real
@@ -111,6 +122,7 @@ class BasisConfig:
     figures: bool = True
     compare_steps: bool = False
     demo_traffic: str = "thesis"
+    demo_set: str | None = None
 
 
 # -- the sampler adapter (learning never imports the simulator) ----------------------------------
@@ -136,8 +148,62 @@ class GridSampler:
         return Samples(rec.config, rec.prev_lane, rec.row, rec.action, feats)
 
 
+_SETS: dict[str, object] = {}  # demonstration sets read in this process (workers inherit them)
+
+
+def read_demo_set(path: str):
+    """The demonstration set ``path`` (:func:`lanegame.demos.load`), read once per process."""
+    from ..demos import load
+
+    if path not in _SETS:
+        _SETS[path] = load(path)
+    return _SETS[path]
+
+
+def load_demo_set(path: str, road: Road):
+    """The demonstration set ``path`` (:func:`lanegame.demos.load`), checked against ``road``
+    (:meth:`lanegame.demos.Demonstrations.check_road`: lanes, region length, observation space,
+    not empty, actions in {0, 1, 2}); one-line :class:`UserError` naming ``--demos``."""
+    demos = read_demo_set(path)
+    demos.check_road(road, f"--demos {path}")  # type: ignore[attr-defined]
+    return demos
+
+
+def demo_source(cfg: BasisConfig) -> str:
+    """Where a run's ``mu_E`` came from (basis.csv's ``demo_source``): ``set <path> (<how it
+    was made>)`` or ``expert on <backend>[ (<traffic> traffic)]``."""
+    if cfg.demo_set is not None:
+        src = getattr(_SETS.get(cfg.demo_set), "source", {}) or {}
+        if src.get("kind") == "trajectory":
+            how = f"trajectory {src.get('trajectory')}, ego {src.get('ego')}"
+        else:
+            who = "human" if src.get("human") else src.get("policy", "unknown")
+            traffic = src.get("traffic")
+            how = f"{who} on {src.get('backend', 'unknown')}" + (
+                f" ({traffic} traffic)" if traffic not in (None, "grid") else "")
+        return f"set {cfg.demo_set} ({how})"
+    if cfg.demos_from == "grid":
+        return "expert on grid"
+    return f"expert on {cfg.demos_from} ({cfg.demo_traffic} traffic)"
+
+
+class _SetRecords:
+    """A set's steps in the fields behaviour cloning reads (flat arrays (n,))."""
+
+    def __init__(self, demos):
+        self.config = demos.config()
+        self.prev_lane = demos.lane
+        self.row = demos.row
+        self.action = demos.action
+
+
 def demonstrations(road: Road, expert: Policy, cfg: BasisConfig, rng: np.random.Generator):
-    """Expert demonstrations: (features (E, k) discounted sums, records or None)."""
+    """Expert demonstrations: (features (E, k) discounted sums, records or None). With
+    ``cfg.demo_set`` the set's episodes (:meth:`lanegame.demos.Demonstrations.feature_sums`,
+    the simulator's summation order) and its steps; ``rng`` is then not drawn from."""
+    if cfg.demo_set is not None:
+        demos = load_demo_set(cfg.demo_set, road)
+        return demos.feature_sums(cfg.gamma), _SetRecords(demos)
     if cfg.demos_from == "grid":
         drive = simulate_road(road, expert, cfg.demos, cfg.demo_steps, rng, cfg.gamma,
                               record="bc" in cfg.learners)
@@ -168,6 +234,7 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
     expert = expert_policy(road.terrain, road.region_length)
     demo_feats, records = demonstrations(road, expert, cfg, rng)
     mu_E = demo_feats.mean(axis=0)
+    n_demos = int(demo_feats.shape[0])
     mu_E_true = model.feature_expectations(expert)
     mu_expert = mu_E_true  # the expert's exact feature expectations
     random = ap.random_policy(model)
@@ -220,7 +287,7 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
         rate = model.long_run_rates(policy)
         solver = {"lpal": "lp", "bc": "counts"}.get(learner, cfg.solver)
         row = {"road": road.name, "learner": learner, "solver": solver,
-               "iterations": iterations, "demos": cfg.demos,
+               "iterations": iterations, "demos": n_demos,
                "game_value": ap.game_value(mu, mu_E),
                "game_value_true": ap.game_value(mu, mu_E_true),
                "lpal_value": lp.value,
@@ -232,9 +299,10 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
                 row[f"{who}_{key}"] = float(r[key])
         row["filled_share"] = float(policy.meta.get("filled_share", float("nan")))
         row["seconds"] = seconds + base_seconds
+        row["demo_source"] = demo_source(cfg)
         rows.append(row)
         meta = {"road": road.name, "learner": learner, "solver": solver,
-                "iterations": iterations, "demos": cfg.demos, "mu": mu.tolist(),
+                "iterations": iterations, "demos": n_demos, "mu": mu.tolist(),
                 "mu_E": mu_E.tolist(), "mu_E_true": mu_E_true.tolist(),
                 "game_value": row["game_value"], "lpal_value": lp.value,
                 "filled_share": row["filled_share"],
@@ -344,6 +412,9 @@ def check_config(cfg: BasisConfig) -> BasisConfig:
         raise UserError(f"--demos: {cfg.demos}: at least 2 demonstrations are needed")
     if not 0.0 <= cfg.mc_epsilon <= 1.0:
         raise UserError(f"--mc-epsilon: {cfg.mc_epsilon}: must lie in [0, 1]")
+    if cfg.demo_set is not None and cfg.demos_from != "grid":
+        raise UserError(f"--demos-from: {cfg.demos_from}: not with a demonstration set "
+                        f"(--demos {cfg.demo_set} is what the learners see)")
     if "bc" in cfg.learners and cfg.demos_from != "grid":
         raise UserError(f"--learner: bc: needs state-action records, which only "
                         f"--demos-from grid provides (got {cfg.demos_from})")

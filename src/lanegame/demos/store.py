@@ -1,0 +1,326 @@
+"""Demonstration sets on disk: a Minari dataset and a Parquet table of the same steps.
+
+Layout of a set written into a directory ``DIR`` (``lanegame demos``, ``lanegame record``)::
+
+    DIR/minari/<dataset_id>/data/     the Minari dataset (arrow storage): metadata.json and
+                                      one directory per episode
+    DIR/steps.parquet                 one row per step (Demonstrations.to_frame)
+    DIR/manifest.json                 the run's configuration, versions and seed
+
+``DIR/minari`` is a Minari datasets root: ``MINARI_DATASETS_PATH=DIR/minari`` makes
+``minari.load_dataset(dataset_id)`` find the set, and copying ``DIR/minari/<dataset_id>``
+into ``~/.minari/datasets`` installs it for every Minari user.
+
+**The Minari dataset.** Observations and actions are those of ``lanegame/GridRoad-v0`` on the
+set's road (``MultiDiscrete([L, N/D, D, D+1, ...])``, ``Discrete(3)``); the env spec names the
+road (``gymnasium.make`` of it recovers the environment). Rewards are the thesis's evaluation
+reward (the step's features summed, docs/model.md section 5). Every episode ends truncated (a
+drive has no terminal state). ``infos`` follow Minari's convention, one entry per observation
+(``T + 1``: entry 0 belongs to the reset, entry ``t + 1`` to step ``t``): ``features``, an
+array ``(T + 1, k)`` in ``feature_names(L)`` order (the values of ``lanegame/GridRoad-v0``'s
+``info["features"]`` dict; Minari 0.5's arrow storage does not read nested dicts back), zeros
+for the reset. The step's lane is the next observation's, its terrain the feature of that lane,
+its collision ``no_collision == -1``. The dataset's metadata holds, under ``lanegame``, the
+road (name, source, lanes, rows, region length, terrain), the source of the set (policy,
+backend, traffic, human, trajectory file, ego) and the seed.
+
+**Writing** goes through Minari's storage API (``MinariStorage.new`` and
+``update_episodes`` with whole-episode ``EpisodeBuffer`` objects). ``minari[create]``'s jax
+is needed only by Minari's ``DataCollector``, which appends one step at a time; lanegame has
+whole episodes as arrays, so reading and writing need ``minari`` and pyarrow only
+(``pip install 'lanegame[demos]'``; docs/demonstrations.md has the measurements).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import UserError
+from ..grid.space import COLLISION_VALUE, N_ACTIONS
+from .format import FORMAT_VERSION, Demonstrations, observation_nvec
+
+__all__ = ["MINARI_DIR", "PARQUET", "dataset_id_for", "find_dataset", "load", "write"]
+
+MINARI_DIR = "minari"
+PARQUET = "steps.parquet"
+DATA_FORMAT = "arrow"
+_NAMESPACE_FILE = "namespace_metadata.json"  # Minari's marker of a namespace directory
+
+
+def _minari(what: str):
+    try:
+        import minari
+    except ImportError:
+        raise UserError(f"{what}: demonstration sets need Minari (pip install "
+                        f"'lanegame[demos]')") from None
+    return minari
+
+
+def _slug(text: str) -> str:
+    """A Minari-safe name part (letters, digits, ``_`` and ``-``)."""
+    s = re.sub(r"[^-\w]+", "_", str(text)).strip("_")
+    return s or "road"
+
+
+def dataset_id_for(road_name: str, kind: str) -> str:
+    """The dataset id of a set: ``lanegame/<road>/<kind>-v0`` (Minari's
+    ``namespace/name-vN``)."""
+    return f"lanegame/{_slug(road_name)}/{_slug(kind)}-v0"
+
+
+def _spaces(lanes: int, rows: int, region_length: int):
+    from gymnasium import spaces
+
+    return (spaces.MultiDiscrete(observation_nvec(lanes, rows, region_length), dtype=np.int64),
+            spaces.Discrete(N_ACTIONS))
+
+
+def _env_spec(demos: Demonstrations):
+    """``lanegame/GridRoad-v0``'s spec with the set's road (its file, or the built-in's name)
+    as ``road``, so that ``MinariDataset.recover_environment()`` drives the same road."""
+    from dataclasses import replace
+
+    import gymnasium as gym
+
+    from ..envs import GRID_ROAD_ID, register_envs
+
+    register_envs()
+    spec = gym.spec(GRID_ROAD_ID)
+    road = demos.road_source if os.path.isfile(demos.road_source) else demos.road
+    return replace(spec, kwargs={**spec.kwargs, "road": road})
+
+
+def _episode_buffer(demos: Demonstrations, e: int):
+    from minari.data_collector.episode_buffer import EpisodeBuffer
+
+    sl = demos.episode_slice(e)
+    T = sl.stop - sl.start
+    obs = demos.episode_observations(e)
+    feats = demos.features[sl]
+    # only the features: Minari 0.5's arrow reader stacks every info value one by one (half a
+    # minute per million scalars), and the lane, terrain and collision of a step follow from
+    # the observations and the features; nested dicts do not read back, hence one array
+    infos = {"features": np.vstack([np.zeros((1, demos.lanes + 1)), feats])}
+    rewards = feats.sum(axis=1)
+    trunc = np.zeros(T, dtype=bool)
+    trunc[-1:] = True
+    return EpisodeBuffer(id=e, seed=None, observations=obs, actions=demos.action[sl].copy(),
+                         rewards=rewards.tolist(), terminations=[False] * T,
+                         truncations=trunc.tolist(), infos=infos)
+
+
+def _lanegame_meta(demos: Demonstrations) -> dict:
+    return {"format_version": FORMAT_VERSION, "road": demos.road,
+            "road_source": demos.road_source, "lanes": demos.lanes, "rows": demos.rows,
+            "region_length": demos.region_length, "terrain": demos.terrain.tolist(),
+            "features": list(demos.feature_names), "source": demos.source, "seed": demos.seed,
+            "meta": demos.meta}
+
+
+def write(demos: Demonstrations, out_dir: str | os.PathLike, dataset_id: str | None = None,
+          description: str | None = None) -> str:
+    """Write ``demos`` into ``out_dir`` (the layout of the module docstring): the Minari
+    dataset ``out_dir/minari/<dataset_id>`` and ``out_dir/steps.parquet``. ``dataset_id``
+    defaults to :func:`dataset_id_for` the road and the source's kind. Returns the id.
+
+    Write into a run's staging directory (:func:`lanegame.runio.run_directory`): the set
+    appears only when the run completes."""
+    minari = _minari("--out")
+    from minari.dataset.minari_storage import MinariStorage
+
+    from ..runio import atomic_write_bytes
+
+    out = Path(out_dir)
+    kind = str(demos.source.get("policy") or demos.source.get("kind") or "demos")
+    dataset_id = dataset_id or dataset_id_for(demos.road, kind)
+    minari.dataset.minari_dataset.parse_dataset_id(dataset_id)  # ValueError when malformed
+    root = out / MINARI_DIR
+    data = root / dataset_id / "data"
+    if data.exists():
+        raise UserError(f"{data}: a dataset is already there")
+    data.parent.mkdir(parents=True, exist_ok=False)
+    parts = dataset_id.split("/")[:-1]  # the namespaces, outermost first
+    for i in range(1, len(parts) + 1):
+        marker = root.joinpath(*parts[:i]) / _NAMESPACE_FILE
+        if not marker.exists():
+            marker.write_text("{}")
+    obs_space, act_space = _spaces(demos.lanes, demos.rows, demos.region_length)
+    storage = MinariStorage.new(data, observation_space=obs_space, action_space=act_space,
+                                env_spec=_env_spec(demos), data_format=DATA_FORMAT,
+                                jpeg_encoding=False)
+    storage.update_metadata({
+        "dataset_id": dataset_id,
+        "algorithm_name": kind,
+        "author": {"lanegame"},
+        "code_permalink": "https://github.com/lanegame/lanegame",
+        "description": description or demos.describe(),
+        "minari_version": minari.__version__,
+        "lanegame": _lanegame_meta(demos),
+    })
+    # Minari 0.5.4 walks the whole directory for the dataset size after every episode
+    # (quadratic: minutes for 500 episodes); the size is computed once, at the end
+    storage.get_size = lambda: 0.0  # type: ignore[method-assign]
+    storage.update_episodes(_episode_buffer(demos, e) for e in range(demos.n_episodes))
+    del storage.get_size
+    storage.update_metadata({"dataset_size": storage.get_size()})
+    buf = io.BytesIO()
+    demos.to_frame().to_parquet(buf, index=False)
+    atomic_write_bytes(out / PARQUET, buf.getvalue())
+    return dataset_id
+
+
+# -- reading -------------------------------------------------------------------------------------
+def find_dataset(path: str | os.PathLike) -> Path:
+    """The Minari ``data`` directory of a set named by ``path``: a directory written by
+    ``lanegame demos`` / ``record`` (its ``minari/`` root must hold exactly one dataset), a
+    dataset directory or its ``data`` directory, or a Minari dataset id in Minari's local
+    root (``MINARI_DATASETS_PATH``, default ``~/.minari/datasets``). A :class:`UserError`
+    naming ``path`` otherwise."""
+    p = Path(path)
+    if p.is_dir():
+        for cand in (p, p / "data"):
+            if (cand / "metadata.json").is_file():
+                return cand
+        root = p / MINARI_DIR
+        found = sorted(m.parent for m in root.glob("**/data/metadata.json")) \
+            if root.is_dir() else []
+        if len(found) == 1:
+            return found[0]
+        if len(found) > 1:
+            names = ", ".join(str(f.parent.relative_to(root)) for f in found)
+            raise UserError(f"{path}: holds {len(found)} datasets ({names}); name one")
+        raise UserError(f"{path}: not a demonstration set (no Minari dataset in it)")
+    if not re.fullmatch(r"[-\w/]+-v\d+", str(path)):
+        raise UserError(f"{path}: no such directory, and not a Minari dataset id "
+                        f"(namespace/name-vN)")
+    minari = _minari(str(path))
+    from minari.storage.datasets_root_dir import get_dataset_path
+
+    data = Path(get_dataset_path(str(path))) / "data"
+    if not (data / "metadata.json").is_file():
+        local = minari.storage.datasets_root_dir.get_dataset_path()
+        raise UserError(f"{path}: no such directory, and no Minari dataset of that id in "
+                        f"{local}")
+    return data
+
+
+def _minari_episodes(ds):
+    """``(id, observations, actions, features)`` of every episode, by Minari's reader."""
+    for ep in ds.iterate_episodes():
+        feats = (ep.infos or {}).get("features")
+        yield (ep.id, ep.observations, np.asarray(ep.actions, dtype=np.int64).reshape(-1),
+               None if feats is None else np.asarray(feats, dtype=np.float64))
+
+
+def _fixed_list(column, width: int, dtype) -> np.ndarray:
+    """A pyarrow ``FixedSizeList`` column -> (rows, width) array, without a copy per row."""
+    import pyarrow as pa
+
+    arr = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
+    return np.asarray(arr.flatten().to_numpy(zero_copy_only=False), dtype=dtype).reshape(
+        -1, width)
+
+
+def _arrow_episodes(data: Path, raw: dict, total: int):
+    """:func:`_minari_episodes` for Minari's arrow storage, column by column: Minari 0.5's own
+    reader stacks the observations and infos row by row (a minute and a half for 500
+    episodes of 2,500 steps); this reads the same files (one directory per episode id, the
+    last row of the actions padding, ``infos`` a struct) as whole columns. Minari's reader is
+    the reference: ``tests/demos`` checks both give the same arrays."""
+    import pyarrow.dataset as pds
+    from minari.serialization import deserialize_space
+
+    obs_space = deserialize_space(raw["observation_space"])
+    width = int(np.prod(obs_space.shape))
+    for ep_id in range(total):
+        table = pds.dataset(str(data / str(ep_id)), format="arrow",
+                            ignore_prefixes=["_", ".", "metadata.json"]).to_table()
+        obs = _fixed_list(table.column("observations"), width, np.int64)
+        actions = np.asarray(table.column("actions").to_numpy(), dtype=np.int64)[:-1]
+        feats = None
+        if "infos" in table.column_names:
+            infos = table.column("infos").combine_chunks()
+            names = [f.name for f in infos.type]
+            if "features" in names:
+                col = infos.field(names.index("features"))
+                feats = _fixed_list(col, col.type.list_size, np.float64)
+        yield ep_id, obs, actions, feats
+
+
+def load(path: str | os.PathLike) -> Demonstrations:
+    """Read a demonstration set (:func:`find_dataset` names what ``path`` may be) into
+    :class:`Demonstrations`. Needs ``minari``; a set written by another tool is read when its
+    observations are ``lanegame/GridRoad-v0``'s and its metadata names the road
+    (``lanegame`` key). Problems are one :class:`UserError` line naming the set."""
+    _minari(str(path))
+    from minari import MinariDataset
+
+    data = find_dataset(path)
+    try:
+        ds = MinariDataset(data)
+    except (ValueError, OSError, KeyError, json.JSONDecodeError) as exc:
+        raise UserError(f"{data}: not a readable Minari dataset ({exc})") from None
+    raw = json.loads((data / "metadata.json").read_text())
+    meta = raw.get("lanegame")
+    if not isinstance(meta, dict):
+        raise UserError(f"{data}: metadata.json: no 'lanegame' entry naming the road (not a "
+                        f"lanegame demonstration set)")
+    try:
+        L, N, D = int(meta["lanes"]), int(meta["rows"]), int(meta["region_length"])
+        terrain = np.asarray(meta["terrain"], dtype=np.float64).reshape(N, L)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise UserError(f"{data}: metadata.json: lanegame: incomplete road description "
+                        f"({exc})") from None
+    nvec = getattr(ds.observation_space, "nvec", None)
+    want = observation_nvec(L, N, D)
+    if nvec is None or np.asarray(nvec).shape != want.shape or np.any(nvec != want):
+        raise UserError(f"{data}: observation space {ds.observation_space} is not "
+                        f"lanegame/GridRoad-v0's for {L} lanes, {N} rows and region length "
+                        f"{D} (MultiDiscrete({want.tolist()}))")
+    parts: dict[str, list] = {k: [] for k in ("episode", "step", "lane", "row", "cars",
+                                              "action", "features", "collision")}
+    finals: dict[str, list] = {"lane": [], "row": [], "cars": []}
+    episodes = _arrow_episodes(data, raw, ds.total_episodes) \
+        if raw.get("data_format") == DATA_FORMAT else _minari_episodes(ds)
+    for e, (ep_id, obs, actions, feats) in enumerate(episodes):
+        obs = np.asarray(obs, dtype=np.int64).reshape(-1, 3 + L)
+        T = actions.shape[0]
+        if obs.shape[0] != T + 1:
+            raise UserError(f"{data}: episode {ep_id}: {obs.shape[0]} observations for {T} "
+                            f"actions (expected {T + 1})")
+        if feats is None or feats.shape != (T + 1, L + 1):
+            raise UserError(f"{data}: episode {ep_id}: infos: no 'features' array of shape "
+                            f"{(T + 1, L + 1)} (the per-step features)")
+        rows = obs[:, 1] * D + obs[:, 2]
+        parts["episode"].append(np.full(T, e, dtype=np.int64))
+        parts["step"].append(np.arange(T, dtype=np.int64))
+        parts["lane"].append(obs[:T, 0])
+        parts["row"].append(rows[:T])
+        parts["cars"].append(obs[:T, 3:])
+        parts["action"].append(actions)
+        parts["features"].append(feats[1:])
+        parts["collision"].append(feats[1:, L] == COLLISION_VALUE)
+        finals["lane"].append(int(obs[T, 0]))
+        finals["row"].append(int(rows[T]))
+        finals["cars"].append(obs[T, 3:])
+    empty: dict[str, Any] = {"cars": np.zeros((0, L), dtype=np.int64),
+                             "features": np.zeros((0, L + 1)),
+                             "collision": np.zeros(0, dtype=bool)}
+    cat = {k: np.concatenate(v) if v else empty.get(k, np.zeros(0, dtype=np.int64))
+           for k, v in parts.items()}
+    return Demonstrations(
+        road=str(meta.get("road", "")), road_source=str(meta.get("road_source", "")),
+        lanes=L, rows=N, region_length=D, terrain=terrain,
+        final_lane=np.asarray(finals["lane"], dtype=np.int64),
+        final_row=np.asarray(finals["row"], dtype=np.int64),
+        final_cars=np.asarray(finals["cars"], dtype=np.int64).reshape(-1, L),
+        source=dict(meta.get("source") or {}), seed=meta.get("seed"),
+        meta={"dataset_id": raw.get("dataset_id"), "path": str(data),
+              **(meta.get("meta") or {})}, **cat)
