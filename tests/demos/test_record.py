@@ -1,0 +1,89 @@
+"""``lanegame record``, headless: a key file posted as pygame events (``SDL_VIDEODRIVER=dummy``)
+through the recording loop. Replaying the expert's actions as keys reproduces the expert's
+highway set; Esc keeps the complete episodes; no display without ``--keys`` is one line."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lanegame import cli
+from lanegame.errors import UserError
+
+pytestmark = pytest.mark.highway
+pytest.importorskip("minari")
+pytest.importorskip("highway_env")
+
+from lanegame.demos import load  # noqa: E402
+from lanegame.demos.drive import DriveConfig, drive_demos  # noqa: E402
+from lanegame.demos.record import (  # noqa: E402
+    RecordConfig,
+    keys_from_actions,
+    parse_keys,
+    record,
+)
+from lanegame.scenarios import load_road  # noqa: E402
+
+FIELDS = ("episode", "step", "lane", "row", "cars", "action", "features", "collision",
+          "final_lane", "final_row", "final_cars")
+
+
+@pytest.fixture(autouse=True)
+def headless(monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.cli.record",))
+
+
+def test_key_file_replaying_the_expert_reproduces_its_set(tmp_path, capsys):
+    road = load_road("R3")
+    expert = drive_demos(road, DriveConfig(backend="highway", episodes=2, steps=60, seed=2))
+    assert (expert.action != 1).sum() > 5  # the expert does change lanes here
+    keys = tmp_path / "keys.txt"
+    keys.write_text(keys_from_actions(expert.action))
+    code = cli.main(["record", "R3", "--keys", str(keys), "--episodes", "2", "--steps", "60",
+                     "--seed", "2", "--out", str(tmp_path / "rec")])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    got = load(tmp_path / "rec")
+    for f in FIELDS:
+        assert np.array_equal(getattr(got, f), getattr(expert, f)), f
+    assert got.source["human"] is True and got.source["backend"] == "highway"
+
+
+def test_held_keys_and_esc_keep_complete_episodes(tmp_path):
+    keys = tmp_path / "keys.txt"
+    # hold Up (left) from 2 s to 6 s; Esc during the second episode (decision 15 of 10 + 10)
+    keys.write_text("2 hold-left\n6 release\n15 esc  # quit\n")
+    road = load_road("R1")
+    d = record(road, RecordConfig(episodes=3, steps=10, seed=0, keys=str(keys)))
+    assert d.n_episodes == 1 and d.n_steps == 10
+    assert d.meta["stopped"] == [1, 5]
+    a = d.action
+    assert a[2:6].tolist() == [0, 0, 0, 0] and set(a[:2]) == {1} and set(a[6:]) == {1}
+
+
+def test_close_event_ends_the_session(tmp_path, capsys):
+    keys = tmp_path / "keys.txt"
+    keys.write_text("0 close\n")
+    code = cli.main(["record", "R1", "--keys", str(keys), "--out", str(tmp_path / "r")])
+    _, err = capsys.readouterr()
+    assert code == 2 and "no episode was completed" in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_no_display_names_keys(tmp_path, capsys, monkeypatch, one_line_error):
+    monkeypatch.delenv("SDL_VIDEODRIVER")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    code = cli.main(["record", "R1", "--out", str(tmp_path / "r")])
+    one_line_error(code, capsys.readouterr()[1], "no display", "--keys")
+
+
+def test_bad_key_file(tmp_path):
+    p = tmp_path / "k.txt"
+    p.write_text("1 left\n2 jump\n")
+    with pytest.raises(UserError, match=r"line 2: unknown key 'jump'"):
+        parse_keys(p)
+    p.write_text("x left\n")
+    with pytest.raises(UserError, match="line 1: 'x' is not a time"):
+        parse_keys(p)
