@@ -15,6 +15,7 @@ unchanged by it.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -120,7 +121,7 @@ def drive_demos(road: Road, cfg: DriveConfig, progress: bool = False) -> Demonst
     session = adapter.session(road, options)
     parts: list[Records] = []
     try:
-        iterator = range(int(cfg.episodes))
+        iterator: Iterable[int] = range(int(cfg.episodes))
         if progress:
             from tqdm import tqdm
 

@@ -167,7 +167,8 @@ def _episode(steps: list[tuple[float, dict, str]], egos: set[str], scenario, geo
         edge, index, pos, speed = veh[ego]
         if edge is not None and 0 <= index < L:
             s, lane = offsets[edge] + pos, L - 1 - index
-        elif s_prev is not None:  # a junction lane: the session's constant-speed prediction
+        elif s_prev is not None and t_prev is not None:  # a junction lane: the session's
+            # constant-speed prediction
             s, lane = (s_prev + speed * (t - t_prev)) % wrap, lane_prev
         else:
             continue  # not on the road yet

@@ -118,11 +118,11 @@ def keys_from_actions(actions: Iterable[int], period: float = 1.0) -> str:
 # -- the display ---------------------------------------------------------------------------------
 def has_display() -> bool:
     """Whether a window can be opened (an X11 or Wayland display, or not Linux)."""
-    import sys
+    import platform
 
     if os.environ.get("SDL_VIDEODRIVER") == "dummy":
         return False
-    if sys.platform.startswith("linux"):
+    if platform.system() == "Linux":
         return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
     return True
 
@@ -137,7 +137,7 @@ class _KeyCapture:
         from highway_env.envs.common.action import DiscreteMetaAction
         from highway_env.envs.common.graphics import EventHandler
 
-        class Capture(DiscreteMetaAction):  # type: ignore[misc,valid-type]
+        class Capture(DiscreteMetaAction):
             # lateral only, as TerrainHighwayEnv's action type; act() records the index
             def __init__(self):
                 self.lateral, self.longitudinal = True, False
@@ -247,7 +247,7 @@ def record(road: Road, cfg: RecordConfig, progress: bool = False) -> Demonstrati
     closed (module docstring). A missing display without ``--keys`` is a one-line
     :class:`UserError` naming ``--keys``."""
     headless = cfg.keys is not None
-    presses = parse_keys(cfg.keys) if headless else []
+    presses = parse_keys(cfg.keys) if cfg.keys is not None else []
     if headless:
         os.environ["SDL_VIDEODRIVER"] = "dummy"
     elif not has_display():

@@ -166,7 +166,7 @@ def write(demos: Demonstrations, out_dir: str | os.PathLike, dataset_id: str | N
     })
     # Minari 0.5.4 walks the whole directory for the dataset size after every episode
     # (quadratic: minutes for 500 episodes); the size is computed once, at the end
-    storage.get_size = lambda: 0.0  # type: ignore[method-assign]
+    storage.get_size = lambda: 0.0
     storage.update_episodes(_episode_buffer(demos, e) for e in range(demos.n_episodes))
     del storage.get_size
     storage.update_metadata({"dataset_size": storage.get_size()})
