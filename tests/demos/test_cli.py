@@ -138,3 +138,13 @@ def test_demos_bad_input(tmp_path, roads, capsys, one_line_error):
                        "--out", str(tmp_path / "x"))
     one_line_error(code, err, "--from-fcd: needs --scenario")
     assert not (tmp_path / "x").exists()
+
+
+def test_without_minari_one_line_before_driving(tmp_path, roads, capsys, monkeypatch,
+                                                one_line_error):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "minari", None)  # `import minari` raises ImportError
+    code, out, err = run(capsys, "demos", roads["tiny"], "--out", str(tmp_path / "x"))
+    one_line_error(code, err, "need Minari", "lanegame[demos]")
+    assert out == "" and not (tmp_path / "x").exists()

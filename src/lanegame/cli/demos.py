@@ -76,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
     started = time.time()
     from ..demos import store
 
+    store.require_minari("--out")  # Minari writes the set: say so before anything is driven
     if args.from_fcd:
         from ..demos import fcd
 

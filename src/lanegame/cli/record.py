@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     elif not rec.has_display():
         raise UserError("no display for highway-env's window (DISPLAY is not set); record "
                         "headless with --keys FILE (timed key presses)")
-    store._minari("--out")  # Minari is needed to write the set: say so before driving
+    store.require_minari("--out")  # Minari is needed to write the set: say so before driving
     with run_directory(args.out, "record", overwrite=args.overwrite) as rd:
         demos = rec.record(road, cfg, progress=True)
         if demos.n_episodes == 0:

@@ -46,7 +46,8 @@ from ..errors import UserError
 from ..grid.space import COLLISION_VALUE, N_ACTIONS
 from .format import FORMAT_VERSION, Demonstrations, observation_nvec
 
-__all__ = ["MINARI_DIR", "PARQUET", "dataset_id_for", "find_dataset", "load", "write"]
+__all__ = ["MINARI_DIR", "PARQUET", "dataset_id_for", "find_dataset", "load", "require_minari",
+           "write"]
 
 MINARI_DIR = "minari"
 PARQUET = "steps.parquet"
@@ -54,7 +55,8 @@ DATA_FORMAT = "arrow"
 _NAMESPACE_FILE = "namespace_metadata.json"  # Minari's marker of a namespace directory
 
 
-def _minari(what: str):
+def require_minari(what: str):
+    """The minari module, or a one-line :class:`UserError` naming ``what`` and the extra."""
     try:
         import minari
     except ImportError:
@@ -132,7 +134,7 @@ def write(demos: Demonstrations, out_dir: str | os.PathLike, dataset_id: str | N
 
     Write into a run's staging directory (:func:`lanegame.runio.run_directory`): the set
     appears only when the run completes."""
-    minari = _minari("--out")
+    minari = require_minari("--out")
     from minari.dataset.minari_storage import MinariStorage
 
     from ..runio import atomic_write_bytes
@@ -200,7 +202,7 @@ def find_dataset(path: str | os.PathLike) -> Path:
     if not re.fullmatch(r"[-\w/]+-v\d+", str(path)):
         raise UserError(f"{path}: no such directory, and not a Minari dataset id "
                         f"(namespace/name-vN)")
-    minari = _minari(str(path))
+    minari = require_minari(str(path))
     from minari.storage.datasets_root_dir import get_dataset_path
 
     data = Path(get_dataset_path(str(path))) / "data"
@@ -259,7 +261,7 @@ def load(path: str | os.PathLike) -> Demonstrations:
     :class:`Demonstrations`. Needs ``minari``; a set written by another tool is read when its
     observations are ``lanegame/GridRoad-v0``'s and its metadata names the road
     (``lanegame`` key). Problems are one :class:`UserError` line naming the set."""
-    _minari(str(path))
+    require_minari(str(path))
     from minari import MinariDataset
 
     data = find_dataset(path)
