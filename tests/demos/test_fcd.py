@@ -32,30 +32,35 @@ STEPS = 90  # four and a half laps of the 20-row chain (one ego vehicle per lap)
 
 @dataclass(frozen=True)
 class FcdOptions(SumoOptions):
-    """The adapter's options plus SUMO's own ``--fcd-output`` of the run."""
+    """The adapter's options plus SUMO's own ``--fcd-output`` and ``--collision-output`` of
+    the run."""
 
     fcd_output: str = ""
+    collision_output: str = ""
 
     def sumo_args(self, net, seed, config=False):
-        return [*super().sumo_args(net, seed, config), "--fcd-output", self.fcd_output]
+        return [*super().sumo_args(net, seed, config), "--fcd-output", self.fcd_output,
+                "--collision-output", self.collision_output]
 
 
 @pytest.fixture(scope="module")
 def live(tmp_path_factory):
-    trace = str(tmp_path_factory.mktemp("fcd") / "trace.xml")
+    d = tmp_path_factory.mktemp("fcd")
+    trace, collisions = str(d / "trace.xml"), str(d / "collisions.xml")
     road = load_scenario(CFG).road
-    session = ScenarioSession(road, FcdOptions(scenario=CFG, fcd_output=trace))
+    session = ScenarioSession(road, FcdOptions(scenario=CFG, fcd_output=trace,
+                                               collision_output=collisions))
     records = drive(session, expert_policy(road.terrain, road.region_length), road.terrain,
                     road.region_length, STEPS, seed=11)
     laps = session._lap
     session.traci.close()  # SUMO flushes the trace
-    return road, records, trace, ",".join(f"ego{k}" for k in range(laps + 1))
+    return road, records, trace, ",".join(f"ego{k}" for k in range(laps + 1)), collisions
 
 
 def test_fcd_matches_the_live_adapter_step_for_step(live, tmp_path, capsys):
-    road, rec, trace, egos = live
+    road, rec, trace, egos, collisions = live
     code = cli.main(["demos", "--from-fcd", trace, "--scenario", CFG, "--ego", egos,
-                     "--out", str(tmp_path / "set")])
+                     "--collisions", collisions, "--out", str(tmp_path / "set")])
     out, err = capsys.readouterr()
     assert code == 0, err
     d = load(tmp_path / "set")
@@ -71,6 +76,12 @@ def test_fcd_matches_the_live_adapter_step_for_step(live, tmp_path, capsys):
     # the nearest cars: SUMO writes positions with 2 decimals, which may move a car across a
     # cell boundary on a rare step (docs/demonstrations.md); on this run none does
     assert np.mean(d.config() == rec.config[:, 0]) >= 0.97
+    # SUMO's collision output gives the adapter's collision flag (the scenario's lane-changing
+    # traffic runs into the ego now and then: 3 contacts on this run)
+    assert rec.collision.sum() >= 1
+    assert np.array_equal(d.collision, rec.collision[:, 0])
+    assert np.array_equal(d.features, np.column_stack(
+        [live_terrain, np.where(rec.collision[:, 0], -1.0, 0.5)]))
 
 
 def test_fcd_splits_a_two_lane_jump(tmp_path):
@@ -96,7 +107,7 @@ def test_fcd_splits_a_two_lane_jump(tmp_path):
 
 
 def test_fcd_errors(live, tmp_path):
-    _, _, trace, _ = live
+    trace = live[2]
     with pytest.raises(UserError, match="--ego: nobody: no such vehicle"):
         fcd_demos(FcdConfig(trace, CFG, "nobody"))
     bad = tmp_path / "bad.xml"

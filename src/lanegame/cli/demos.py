@@ -51,7 +51,11 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=seed, default=0, help="master seed (default 0)")
     p.add_argument("--from-fcd", metavar="TRACE.xml",
                    help="read a SUMO FCD trace instead of driving (needs --scenario, --ego)")
-    p.add_argument("--ego", metavar="VEH_ID", help="with --from-fcd: the vehicle to follow")
+    p.add_argument("--ego", metavar="VEH_ID",
+                   help="with --from-fcd: the vehicle to follow (comma-separated: several)")
+    p.add_argument("--collisions", metavar="FILE.xml",
+                   help="with --from-fcd: SUMO's --collision-output of the same run (default: "
+                        "a collision is a car in the ego's row of its new lane)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     add_out_options(p)
     p.set_defaults(func=run)
@@ -89,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
         if args.road:
             raise UserError("ROAD: not with --from-fcd (the road is the scenario's)")
         fcfg = fcd.FcdConfig(trace=str(args.from_fcd), scenario=str(args.scenario),
-                             ego=str(args.ego))
+                             ego=str(args.ego), collisions=args.collisions)
         fcd.check_inputs(fcfg)
         config: object = fcfg
         with run_directory(args.out, "demos", overwrite=args.overwrite) as rd:
@@ -100,8 +104,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.backend not in DEMO_BACKENDS:
         raise UserError(f"--backend: {args.backend!r}: choose from {', '.join(DEMO_BACKENDS)}")
-    if args.ego:
-        raise UserError("--ego: only with --from-fcd")
+    if args.ego or args.collisions:
+        raise UserError(f"{'--ego' if args.ego else '--collisions'}: only with --from-fcd")
     road = _road(args)
     cfg = DriveConfig(policy=args.policy, backend=args.backend,
                       traffic=traffic_from_args(args, args.backend), episodes=args.episodes,

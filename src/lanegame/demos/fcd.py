@@ -24,8 +24,11 @@ subsampled; a coarser one is refused. **Lane changes become actions**: from the 
 A change of two or more lanes within one period is split over the following decisions: the
 demonstration's lane follows the trace one lane per decision until it catches up (the grid
 agent cannot jump lanes), so its lane lags the trace for the extra decisions. **Collisions**:
-an FCD trace does not record them; a step collides when the lane it ends in has a car in the
-ego's own window row ``D`` (the grid's rule, thesis 4.2.1).
+an FCD trace does not record them. With ``--collisions`` (SUMO's ``--collision-output`` of the
+same run) a step collides when the ego was the collider or the victim of a collision reported
+within it, as the adapter's flag; without it, when the lane the step ends in has a car in the
+ego's own window row ``D`` (the grid's rule, thesis 4.2.1), which misses contacts the traffic
+causes (a car changing lanes into the ego).
 
 Each ``--ego`` vehicle (a comma-separated list gives several) is one episode: its records
 from its first time step on the chain to its last; the last record is the episode's final
@@ -59,11 +62,14 @@ class FcdConfig:
     scenario: the ``.sumocfg`` the trace was driven on (its network is the road)
     ego: the vehicle id(s) whose trajectory is the demonstration (comma-separated: one
         episode each)
+    collisions: SUMO's ``--collision-output`` of the same run (optional): a step collides
+        when the ego is the collider or the victim of a collision reported within it
     """
 
     trace: str
     scenario: str
     ego: str
+    collisions: str | None = None
 
     @property
     def egos(self) -> tuple[str, ...]:
@@ -79,6 +85,20 @@ def check_inputs(cfg: FcdConfig) -> None:
                         f"configuration (.sumocfg)")
     if not cfg.egos:
         raise UserError("--ego: empty (name the vehicle to follow)")
+    if cfg.collisions is not None and not Path(cfg.collisions).is_file():
+        raise UserError(f"--collisions: {cfg.collisions}: no such file")
+
+
+def read_collisions(path: str | os.PathLike) -> list[tuple[float, str, str]]:
+    """SUMO's collision output as ``[(time, collider, victim)]``."""
+    import sumolib
+
+    try:
+        return [(float(c.time), str(c.collider), str(c.victim))
+                for c in sumolib.xml.parse(str(path), "collision")]
+    except Exception as exc:
+        raise UserError(f"--collisions: {path}: not a readable SUMO collision output "
+                        f"({type(exc).__name__})") from None
 
 
 def _split_lane(lane_id: str) -> tuple[str, int]:
@@ -152,7 +172,7 @@ def _decisions(trace, egos: tuple[str, ...], period: float, path: str
 
 
 def _episode(steps: list[tuple[float, dict, str]], egos: set[str], scenario, geometry, road,
-             path: str) -> dict:
+             path: str, collisions: list[tuple[float, str, str]] | None = None) -> dict:
     L, D, N = road.lanes, road.region_length, road.rows
     offsets = scenario.offsets
     wrap = road.rows * geometry.row_length
@@ -207,7 +227,12 @@ def _episode(steps: list[tuple[float, dict, str]], egos: set[str], scenario, geo
         grid_lane.append(grid_lane[k] + a - 1)
     car_arr = np.array(cars, dtype=np.int64)
     new_lane = np.array(grid_lane[1:], dtype=np.int64)
-    collision = car_arr[np.arange(T), new_lane] == D  # cars seen at the decision
+    if collisions is None:  # the grid's rule on the cars seen at the decision
+        collision = car_arr[np.arange(T), new_lane] == D
+    else:  # SUMO's report: the ego was in a collision during the step (t_k, t_k+1]
+        hit = sorted(t for t, a, b in collisions if a in egos or b in egos)
+        collision = np.array([any(times[k] < t <= times[k + 1] + 1e-9 for t in hit)
+                              for k in range(T)], dtype=bool)
     lagged = int(np.sum(np.array(grid_lane) != np.array(lanes)))
     return {"lane": np.array(grid_lane, dtype=np.int64), "row": np.array(rows, dtype=np.int64),
             "cars": car_arr, "action": action, "collision": collision, "times": times,
@@ -225,11 +250,12 @@ def fcd_demos(cfg: FcdConfig) -> Demonstrations:
     scenario = load_scenario(cfg.scenario, geometry.row_length)
     road = scenario.road
     trace = read_trace(cfg.trace, set(scenario.edges))
-    episodes = [_episode(steps, set(cfg.egos), scenario, geometry, road, cfg.trace)
+    collisions = read_collisions(cfg.collisions) if cfg.collisions is not None else None
+    episodes = [_episode(steps, set(cfg.egos), scenario, geometry, road, cfg.trace, collisions)
                 for steps in _decisions(trace, cfg.egos, geometry.decision_period, cfg.trace)]
     source = {"kind": "trajectory", "policy": "fcd", "backend": "sumo", "traffic": "scenario",
               "human": False, "trajectory": str(Path(cfg.trace).resolve()),
-              "ego": ",".join(cfg.egos)}
+              "ego": ",".join(cfg.egos), "collisions": cfg.collisions}
     meta = {"times": [ep["times"] for ep in episodes],
             "lagged_decisions": [ep["lagged"] for ep in episodes],
             "geometry": geometry.as_dict()}
