@@ -148,3 +148,16 @@ def test_without_minari_one_line_before_driving(tmp_path, roads, capsys, monkeyp
     code, out, err = run(capsys, "demos", roads["tiny"], "--out", str(tmp_path / "x"))
     one_line_error(code, err, "need Minari", "lanegame[demos]")
     assert out == "" and not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("command", ["demos", "record"])
+def test_help_is_plain_text_with_defaults(command, capsys, monkeypatch):
+    monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.cli.demos", "lanegame.cli.record"))
+    assert cli.main([command, "--help"]) == 0
+    text = capsys.readouterr().out
+    for markup in ("``", ":mod:", ":class:", ":func:", "%%"):
+        assert markup not in text, markup
+    flat = " ".join(text.split())
+    for needle in ("(default 500", "(default 2500", "--from-fcd") if command == "demos" \
+            else ("(default 3)", "--keys", "Esc"):
+        assert needle in flat, needle
