@@ -87,3 +87,37 @@ def test_bad_key_file(tmp_path):
     p.write_text("x left\n")
     with pytest.raises(UserError, match="line 1: 'x' is not a time"):
         parse_keys(p)
+
+
+def test_window_draws_terrain_and_the_step_line():
+    # the window's drawing under SDL's dummy driver (a display surface without a screen)
+    import pygame
+
+    from lanegame.adapters import highway as hw
+    from lanegame.demos.record import _Window
+
+    pygame.display.init()
+    try:
+        env = hw.make_env(load_road("R3"))
+        env.reset(seed=0)
+        window = _Window(env)
+        window.draw(0, 3, 7, 200, 1)
+        frame = pygame.surfarray.array3d(env.viewer.screen).swapaxes(0, 1)
+        assert frame.shape[:2] == (env.config["screen_height"], env.config["screen_width"])
+        # the terrain blend puts both green (paved) and brown (unpaved) on the road
+        r, g, b = (frame[..., i].astype(int) for i in range(3))
+        assert np.any((g > r + 20) & (g > b + 20)) and np.any((r > g + 20) & (g > b + 10))
+        assert np.all(frame[4:20, 6:200] >= 0) and (frame[4:20, 6:200] < 100).any()  # text
+        env.close()
+    finally:
+        pygame.display.quit()
+
+
+def test_window_session_runs_the_same_loop(monkeypatch):
+    # the interactive path (window, pacing) on SDL's dummy driver: no key pressed = stay
+    import lanegame.demos.record as R
+
+    monkeypatch.setattr(R, "has_display", lambda: True)
+    d = record(load_road("R1"), RecordConfig(episodes=1, steps=5, fps=60))
+    assert d.n_steps == 5 and d.action.tolist() == [1] * 5
+    assert d.source["keys"] is None and d.source["human"] is True

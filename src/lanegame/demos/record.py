@@ -216,6 +216,7 @@ class _Window:
         self.pygame = pygame
         self.env = env
         env.config["offscreen_rendering"] = False  # the viewer opens its window
+        env.render_mode = "rgb_array"  # frames come back to be drawn on with the terrain
         from highway_env.envs.common.graphics import EnvViewer
 
         try:
@@ -223,6 +224,10 @@ class _Window:
         except pygame.error as exc:
             raise UserError(f"no window for highway-env ({exc}); record headless with --keys "
                             f"FILE") from None
+        # the window is open; from now on the viewer draws off screen, so that its render()
+        # neither flips the window nor consumes the key events (its EventHandler would steer
+        # the ego in the middle of a decision): the session's loop reads them
+        env.viewer.offscreen = True
         pygame.display.set_caption("lanegame record: Up = left lane, Down = right lane, "
                                    "Esc = quit")
         self.font = pygame.font.Font(None, 22)
