@@ -11,7 +11,9 @@ written as a key file, then timed, alternately and ``--repeats`` times each in t
   under ``SDL_VIDEODRIVER=dummy``, highway-env's ``EventHandler``, the observation and the
   discretiser, the session's restarts), i.e. the recording path headless.
 
-``record_over_env`` is the median ratio of their times (1.0 = highway-env's own speed).
+``record_over_env_cpu`` is the median over repeats of the ratio of their CPU times (1.0 =
+highway-env's own speed; ``_wall``: the wall clock, which other work on the machine disturbs).
+Every path builds its env (``make_env``) inside the timing.
 
 Usage: python benchmarks/bench_highway_record.py [--steps 1500] [--road R3] [--smoke]
 """
@@ -57,42 +59,51 @@ def main() -> None:
     env_seed = int(np.random.default_rng([int(episode_seeds(0, 1)[0]), 1]).integers(2**31 - 1))
     policy = expert_policy(road.terrain, road.region_length)
 
-    def run_env() -> float:
+    def timed(fn) -> tuple[float, float]:
+        """(wall, CPU) seconds of ``fn()``: the CPU time of this process is less disturbed by
+        other work on a shared machine than the wall clock."""
+        w0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        return time.perf_counter() - w0, time.process_time() - c0
+
+    def run_env() -> None:
+        # make_env is part of every path: the recording path builds its session the same way
         env = hw.make_env(road)
-        t0 = time.perf_counter()
         env.reset(seed=env_seed)
         for a in actions:
             _, _, term, trunc, _ = env.step(a)
             if term or trunc:
                 env.reset()
-        dt = time.perf_counter() - t0
         env.close()
-        return dt
 
-    def run_adapter() -> float:
-        t0 = time.perf_counter()
+    def run_adapter() -> None:
         hw.drive_records(road, policy, steps, 0)
-        return time.perf_counter() - t0
 
-    def run_record() -> float:
-        t0 = time.perf_counter()
+    def run_record() -> None:
         record(road, RecordConfig(episodes=1, steps=steps, seed=0, keys=keys))
-        return time.perf_counter() - t0
 
-    times: dict[str, list[float]] = {"env": [], "adapter": [], "record": []}
+    wall: dict[str, list[float]] = {"env": [], "adapter": [], "record": []}
+    cpu: dict[str, list[float]] = {"env": [], "adapter": [], "record": []}
     run_record()  # warm-up: pygame and highway-env's first imports
     for _ in range(repeats):
         for name, fn in (("env", run_env), ("record", run_record), ("adapter", run_adapter)):
-            times[name].append(fn())
-    ratio = [r / e for r, e in zip(times["record"], times["env"], strict=True)]
+            w, c = timed(fn)
+            wall[name].append(w)
+            cpu[name].append(c)
+
+    def ratio(times, a, b) -> float:
+        return round(statistics.median(x / y for x, y in zip(times[a], times[b], strict=True)),
+                     3)
+
     print(json.dumps({
         "benchmark": "highway_record", "road": args.road, "steps": steps, "repeats": repeats,
-        "seconds": {k: [round(x, 3) for x in v] for k, v in times.items()},
-        "steps_per_second": {k: round(steps / statistics.median(v), 1)
-                             for k, v in times.items()},
-        "record_over_env": round(statistics.median(ratio), 3),
-        "record_over_adapter": round(statistics.median(times["record"])
-                                     / statistics.median(times["adapter"]), 3),
+        "wall_seconds": {k: [round(x, 3) for x in v] for k, v in wall.items()},
+        "cpu_seconds": {k: [round(x, 3) for x in v] for k, v in cpu.items()},
+        "steps_per_cpu_second": {k: round(steps / statistics.median(v), 1)
+                                 for k, v in cpu.items()},
+        "record_over_env_wall": ratio(wall, "record", "env"),
+        "record_over_env_cpu": ratio(cpu, "record", "env"),
+        "record_over_adapter_cpu": ratio(cpu, "record", "adapter"),
         "load": os.getloadavg(), "platform": platform.platform(),
     }))
 
