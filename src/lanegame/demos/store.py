@@ -95,7 +95,7 @@ def _env_spec(demos: Demonstrations):
 
     register_envs()
     spec = gym.spec(GRID_ROAD_ID)
-    road = demos.road_source if os.path.isfile(demos.road_source) else demos.road
+    road = _road_source(demos) if os.path.isfile(demos.road_source) else demos.road
     return replace(spec, kwargs={**spec.kwargs, "road": road})
 
 
@@ -118,9 +118,15 @@ def _episode_buffer(demos: Demonstrations, e: int):
                          truncations=trunc.tolist(), infos=infos)
 
 
+def _road_source(demos: Demonstrations) -> str:
+    """The road's file as an absolute path (a set is read from anywhere), else its name."""
+    src = demos.road_source
+    return os.path.abspath(src) if os.path.isfile(src) else src
+
+
 def _lanegame_meta(demos: Demonstrations) -> dict:
     return {"format_version": FORMAT_VERSION, "road": demos.road,
-            "road_source": demos.road_source, "lanes": demos.lanes, "rows": demos.rows,
+            "road_source": _road_source(demos), "lanes": demos.lanes, "rows": demos.rows,
             "region_length": demos.region_length, "terrain": demos.terrain.tolist(),
             "features": list(demos.feature_names), "source": demos.source, "seed": demos.seed,
             "meta": demos.meta}
