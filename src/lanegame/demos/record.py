@@ -253,8 +253,9 @@ def record(road: Road, cfg: RecordConfig, progress: bool = False) -> Demonstrati
     :class:`UserError` naming ``--keys``."""
     headless = cfg.keys is not None
     presses = parse_keys(cfg.keys) if cfg.keys is not None else []
+    video = os.environ.get("SDL_VIDEODRIVER")
     if headless:
-        os.environ["SDL_VIDEODRIVER"] = "dummy"
+        os.environ["SDL_VIDEODRIVER"] = "dummy"  # restored when the session ends
     elif not has_display():
         raise UserError("no display for highway-env's window (DISPLAY is not set); record "
                         "headless with --keys FILE (timed key presses)")
@@ -324,6 +325,11 @@ def record(road: Road, cfg: RecordConfig, progress: bool = False) -> Demonstrati
     finally:
         hw.ADAPTER.close_session(session)
         pygame.display.quit()
+        if headless:
+            if video is None:
+                os.environ.pop("SDL_VIDEODRIVER", None)
+            else:
+                os.environ["SDL_VIDEODRIVER"] = video
     if stopped is not None and progress:
         print(f"stopped in episode {stopped[0] + 1} at step {stopped[1]}: that episode is "
               f"not kept; {len(episodes)} complete episode(s) recorded")
