@@ -17,7 +17,13 @@ from lanegame.cli.options import memory, seed
 from lanegame.errors import EnvironmentFault, UserError
 from lanegame.grid.size import check_size, configurations, estimate, human_bytes
 from lanegame.grid.space import car_space
-from lanegame.runio import INCOMPLETE, atomic_write_text, run_directory, staging_dir
+from lanegame.runio import (
+    INCOMPLETE,
+    RunComplete,
+    atomic_write_text,
+    run_directory,
+    staging_dir,
+)
 from lanegame.scenarios import load_road
 
 
@@ -105,13 +111,43 @@ def test_an_interrupted_resumable_run_is_kept_and_resumed(tmp_path, capsys):
     assert _files(out) == [".lanegame-run", "R1.done", "R2.done"] and not staging.exists()
 
 
-def test_resume_of_a_complete_run_continues_it(tmp_path):
+def _tree(root):
+    return {str(p.relative_to(root)): (p.lstat().st_mode, p.lstat().st_mtime_ns)
+            for p in sorted(root.rglob("*"))}
+
+
+def test_resume_of_a_complete_run_says_so_and_changes_nothing(tmp_path):
     out = tmp_path / "run"
     with run_directory(out, "evaluate", resume=False) as rd:
         atomic_write_text(rd.staging / "a", "a\n")
-    with run_directory(out, "evaluate", resume=True) as rd:
+    before = _tree(tmp_path)
+    with pytest.raises(RunComplete, match="run: the run is complete"), \
+            run_directory(out, "evaluate", resume=True):
+        pass
+    assert _tree(tmp_path) == before
+    # another command's run is not "finished" by --resume
+    with pytest.raises(UserError, match="holds a `lanegame evaluate` run"), \
+            run_directory(out, "basis", resume=True):
+        pass
+    assert _tree(tmp_path) == before
+
+
+def test_resume_of_a_complete_run_with_work_left_continues_it(tmp_path):
+    # a batch whose ledger holds failed tasks: the complete run is continued in place
+    out = tmp_path / "run"
+    with run_directory(out, "batch", resume=False) as rd:
+        atomic_write_text(rd.staging / "a", "a\n")
+    with run_directory(out, "batch", resume=True, unfinished=lambda p: True) as rd:
         assert rd.resumed and (rd.staging / "a").is_file() and not out.exists()
     assert (out / "a").is_file()
+
+
+def test_a_dangling_link_is_refused_before_the_work(tmp_path):
+    (tmp_path / "link").symlink_to(tmp_path / "gone")
+    with pytest.raises(UserError, match="link: --out: a symbolic link to .*gone, which does "
+                                        "not exist"), run_directory(tmp_path / "link", "demo"):
+        pass
+    assert _files(tmp_path) == ["link"]
 
 
 @pytest.mark.parametrize("path, message", [

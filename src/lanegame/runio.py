@@ -33,7 +33,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -72,6 +72,9 @@ def check_out_path(path: str | os.PathLike | None, option: str = "--out") -> Pat
     out = Path(path)
     if out.name in ("", ".", ".."):  # ".", "..", "/": the staging directory needs a name
         out = out.resolve()
+    if out.is_symlink() and not out.exists():  # found now, not at the final rename
+        raise UserError(f"{out}: {option}: a symbolic link to {os.readlink(out)}, which does "
+                        f"not exist (remove the link or create its target)")
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: {option}: is an existing file, not a directory")
     for parent in out.parents:  # nearest first; the first that exists must be a directory
@@ -113,6 +116,12 @@ def staging_dir(path: str | os.PathLike) -> Path:
     """The staging directory of run directory ``path``: ``path.incomplete`` beside it."""
     p = Path(path)
     return p.with_name(p.name + STAGING_SUFFIX)
+
+
+class RunComplete(Exception):
+    """``--resume`` on a run that is complete: nothing to finish, nothing changed. Not an
+    error (the run the user asked for exists): the command line prints the message and exits
+    with status 0."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -189,12 +198,29 @@ def _live_writer(staging: Path) -> int | None:
     return pid
 
 
+def _run_command(path: Path) -> str | None:
+    """The command that wrote the run in ``path`` (its run marker, else its manifest), or
+    None when unknown."""
+    for name in (RUN_MARKER, "manifest.json"):
+        try:
+            command = json.loads((path / name).read_text()).get("command")
+        except (OSError, ValueError, AttributeError):
+            continue
+        if isinstance(command, str):
+            return command
+    return None
+
+
 @contextlib.contextmanager
 def run_directory(path: str | os.PathLike | None, command: str, *, option: str = "--out",
-                  overwrite: bool = False, resume: bool | None = None) -> Iterator[RunDir]:
+                  overwrite: bool = False, resume: bool | None = None,
+                  unfinished: Callable[[Path], bool] | None = None) -> Iterator[RunDir]:
     """The run-directory rule (module docstring) for one output directory.
 
     ``resume`` is None for a command without ``--resume``; True/False is the user's choice.
+    ``--resume`` on a complete run raises :class:`RunComplete` and changes nothing, unless
+    ``unfinished(path)`` says the complete run still has work to redo (a batch's failed
+    tasks).
     Yields a :class:`RunDir`; write into its ``staging``. All checks happen before anything
     is created, so refused input leaves the file system as it was. On success the staging
     directory becomes ``path``; on an exception (Ctrl-C included) it is removed, or kept as
@@ -223,6 +249,18 @@ def run_directory(path: str | os.PathLike | None, command: str, *, option: str =
         else:
             raise UserError(f"{out}: {option}: an unfinished run is in {staging}; {again}")
     previous = out.is_dir() and any(out.iterdir())
+    if resume:  # --resume continues a run of this command only
+        other = _run_command(staging if resumed else out)
+        if other is not None and other != command:
+            where = staging if resumed else out
+            raise UserError(f"{where}: {option}: holds a `lanegame {other}` run, not a "
+                            f"`lanegame {command}` run; --resume cannot finish it (choose "
+                            f"another directory)")
+    if (previous and resume and not resumed and is_run(out)
+            and not (out / INCOMPLETE).exists()
+            and not (unfinished is not None and unfinished(out))):
+        raise RunComplete(f"{out}: the run is complete: --resume has nothing to finish and "
+                          f"changed nothing (--overwrite runs it again)")
     if previous and not resumed:
         if not is_run(out):
             raise UserError(f"{out}: {option}: not empty and not a lanegame run; nothing is "

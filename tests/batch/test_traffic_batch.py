@@ -17,7 +17,7 @@ backends = ["highway", "sumo"]
 [batch.settings]
 traffic = ["thesis", "mobil", "krauss-lc"]
 steps = 30
-replicates = 1
+replicates = 2
 """
 
 

@@ -38,6 +38,14 @@ def _big(lanes: int, d: int, name: str) -> str:
             f'terrain = """\n{row * d}"""\n')
 
 
+def _suite(roads: str = '["R1"]', settings: str = "steps = 10\nreplicates = 2\n",
+           extra: str = "") -> str:
+    return (f'name = "s"\nbasis = ["R1", "R2"]\nroads = {roads}\n[batch]\nkind = "grid-expert"\n'
+            f'backends = ["grid"]\n[batch.settings]\n{settings}{extra}')
+
+
+SCENARIO = SUITES_DIR.parent / "sumo" / "five_lane.sumocfg"
+
 METRIC_HEADER = ("road,policy,backend,steps,replicates,off_paved_rate,off_paved_ci95,"
                  "collision_rate,collision_ci95,reward_per_step,reward_ci95\n")
 
@@ -72,6 +80,35 @@ def work(tmp_path_factory) -> Path:
         METRIC_HEADER + "road1,R1,grid,10,2,0.1,0.01,0.0,0.0,0.5,0.01\n")
     (w / "nocal" / "calibration.json").write_text(json.dumps({"backend": "sumo"}))
     (w / "nofields.json").write_text(json.dumps({"backend": "sumo"}))
+    # two files that define the same road name
+    (w / "dup_a.toml").write_text(_big(5, 5, "dupe"))
+    (w / "dup_b.toml").write_text(_big(5, 5, "dupe").replace("#", "."))
+    # a SUMO scenario whose routes hold no vehicle
+    (w / "empty").mkdir()
+    for f in ("five_lane.sumocfg", "five_lane.net.xml"):
+        shutil.copy(SCENARIO.parent / f, w / "empty" / f)
+    (w / "empty" / "five_lane.rou.xml").write_text(
+        '<routes>\n  <vType id="car"/>\n  <route id="r" edges="approach"/>\n'
+        '  <flow id="f" type="car" route="r" begin="0" end="10" number="0"/>\n</routes>\n')
+    (w / "dangling").symlink_to(w / "nowhere")
+    # a finished compose run given where a basis belongs
+    (w / "composed").mkdir()
+    (w / "composed" / ".lanegame-run").write_text(json.dumps({"command": "compose"}))
+    (w / "composed" / "manifest.json").write_text(json.dumps({"command": "compose"}))
+    (w / "composed" / "composite.npz").write_bytes(b"")
+    # suites a careless script writes
+    for name, text in {
+        "s-rep1": _suite(settings="steps = 10\nreplicates = 1\n"),
+        "s-repstr": _suite(settings='steps = 10\nreplicates = "20"\n'),
+        "s-repbool": _suite(settings="steps = 10\nreplicates = true\n"),
+        "s-repsweep": _suite(settings="steps = 10\nreplicates = [20, 1]\n"),
+        "s-steps0": _suite(settings="steps = 0\nreplicates = 2\n"),
+        "s-quick1": _suite(extra="[batch.quick]\nreplicates = 1\n"),
+        "s-duproad": _suite(roads='["road1", "road2", "road1"]'),
+        "s-budget": _suite(settings="steps = 1000000000000\nreplicates = 20\n"),
+        "s-float": _suite(settings="steps = 10.5\nreplicates = 2\n"),
+    }.items():
+        (w / f"{name}.toml").write_text(text)
     thesis = (SUITES_DIR / "thesis.toml").read_text()
     (w / "typo.toml").write_text(thesis.replace("[batch.settings]\n",
                                                 "[batch.settings]\nreplicats = 2\n"))
@@ -175,11 +212,92 @@ CASES = [
     ("reproduce-out-empty", ["reproduce", "--out", ""], 2, ["empty path"]),
     ("reproduce-workers", ["reproduce", "--workers", "0", "--out", "x"], 2, ["--workers"]),
     ("reproduce-basis", ["reproduce", "--basis", "nodir", "--out", "x"], 2, ["nodir"]),
+    # --- the second round (mistakes caught before the work) ---
+    # 1. duplicate roads, refused when the road list is read (before any composing)
+    ("evaluate-duplicate-road", ["evaluate", B, "--roads", "road1", "road1", "--out", "x"], 2,
+     ["--roads", "'road1'", "twice"]),
+    ("evaluate-duplicate-file", ["evaluate", B, "--roads", "dup_a.toml", "dup_b.toml",
+                                 "--out", "x"], 2, ["'dupe'", "dup_a.toml", "dup_b.toml"]),
+    ("evaluate-duplicate-resume", ["evaluate", B, "--roads", "road1", "road1", "--resume",
+                                   "--out", "x"], 2, ["'road1'", "twice"]),
+    ("evaluate-duplicate-in-suite", ["evaluate", B, "--roads", "thesis", "road3", "--out", "x"],
+     2, ["'road3'", "twice"]),
+    ("calibrate-duplicate-road", ["calibrate", "--backend", "sumo", "R1", "R1", "--out", "x"], 2,
+     ["ROAD", "'R1'"]),
+    ("batch-suite-duplicate-road", ["batch", "s-duproad.toml", "--out", "x"], 2,
+     ["s-duproad.toml", "roads: entry 3", "repeats entry 1"]),
+    # 2. a budget mistake names the budget, before anything runs
+    ("evaluate-steps-budget", ["evaluate", B, "--roads", "road6", "--steps", "1000000000000",
+                               "--out", "x"], 2,
+     ["--steps 1,000,000,000,000 x --replicates 20", "drive records", "lower --steps"]),
+    # 3. the 10^7 x 20 budget past a given limit: refused with its estimate
+    ("evaluate-budget-limit", ["evaluate", B, "--roads", "road6", "--steps", "10000000",
+                               "--replicates", "20", "--max-memory", "4G", "--out", "x"], 2,
+     ["about 7.5 GiB", "over the limit of 4.0 GiB", "--max-memory"]),
+    ("demo-steps-budget", ["demo", "R3", "--steps", "100000000000", "--episodes", "2"], 2,
+     ["--steps 100,000,000,000 x --episodes 2", "lower --steps"]),
+    ("batch-settings-budget", ["batch", "s-budget.toml", "--out", "x"], 2,
+     ["s-budget.toml: batch.settings: steps = 1,000,000,000,000 x replicates = 20",
+      "lower steps or replicates"]),
+    # 4. a scenario's demand is not silently replaced by the grid's traffic
+    ("evaluate-scenario-grid", ["evaluate", B, "--scenario", str(SCENARIO), "--out", "x"], 2,
+     ["--scenario", "lanegame calibrate", "--calibrated", "--backend sumo"]),
+    ("evaluate-scenario-as-road-grid", ["evaluate", B, "--roads", str(SCENARIO), "--out", "x"],
+     2, ["lanegame calibrate", "--calibrated"]),
+    # 5. a scenario without vehicles, on every backend
+    ("calibrate-scenario-empty", ["calibrate", "--scenario", "empty/five_lane.sumocfg", "--out",
+                                  "x"], 2, ["five_lane.sumocfg", "no vehicle, trip or flow"]),
+    ("evaluate-scenario-empty-sumo", ["evaluate", B, "--backend", "sumo", "--scenario",
+                                      "empty/five_lane.sumocfg", "--out", "x"], 2,
+     ["no vehicle, trip or flow"]),
+    ("roads-scenario-empty", ["roads", "empty/five_lane.sumocfg"], 2, ["no vehicle"]),
+    # 6. a dangling symbolic link as the output directory
+    ("evaluate-out-dangling", ["evaluate", B, "--roads", "road6", "--out", "dangling"], 2,
+     ["dangling", "symbolic link", "does not exist"]),
+    ("demo-out-dangling", ["demo", "R3", "--out", "dangling"], 2, ["symbolic link"]),
+    # 7, 8. --resume on a complete run: said, nothing changed (status 0; see the table test)
+    ("basis-resume-complete", ["basis", "R1", "R2", "--resume", "--out", "basis"], 0,
+     ["basis: the run is complete", "changed nothing"]),
+    ("evaluate-resume-other-command", ["evaluate", B, "--roads", "road6", "--resume", "--out",
+                                       "basis"], 2, ["`lanegame basis` run", "--resume"]),
+    # 9. an empty --use is not "all"
+    ("compose-use-empty", ["compose", "road6", B, "--use", "", "--out", "x"], 2,
+     ["--use", "no basis policy"]),
+    ("compose-use-commas", ["compose", "road6", B, "--use", " , ", "--out", "x"], 2, ["--use"]),
+    # 11. one replicate has no interval
+    ("evaluate-replicates-1", ["evaluate", B, "--replicates", "1", "--out", "x"], 2,
+     ["--replicates: 1", "at least 2 drives"]),
+    ("evaluate-replicates-negative", ["evaluate", B, "--replicates", "-3", "--out", "x"], 2,
+     ["--replicates: -3"]),
+    ("evaluate-steps-0", ["evaluate", B, "--steps", "0", "--out", "x"], 2, ["--steps: 0"]),
+    ("batch-suite-replicates-1", ["batch", "s-rep1.toml", "--out", "x"], 2,
+     ["s-rep1.toml: batch.settings.replicates: 1", "at least 2 drives"]),
+    ("batch-suite-replicates-sweep", ["batch", "s-repsweep.toml", "--out", "x"], 2,
+     ["batch.settings.replicates: 1"]),
+    ("batch-suite-quick-replicates-1", ["batch", "s-quick1.toml", "--quick", "--out", "x"], 2,
+     ["batch.quick.replicates: 1"]),
+    # wrong types in suites
+    ("batch-suite-replicates-string", ["batch", "s-repstr.toml", "--out", "x"], 2,
+     ["batch.settings.replicates", "expected an integer", "'20'"]),
+    ("batch-suite-replicates-bool", ["batch", "s-repbool.toml", "--out", "x"], 2,
+     ["batch.settings.replicates", "expected an integer", "True"]),
+    ("batch-suite-steps-float", ["batch", "s-float.toml", "--out", "x"], 2,
+     ["batch.settings.steps", "expected an integer", "10.5"]),
+    ("batch-suite-steps-0", ["batch", "s-steps0.toml", "--out", "x"], 2,
+     ["batch.settings.steps: 0"]),
+    # 12. the size guard names a built-in road once
+    ("demo-max-memory-name", ["demo", "R1", "--max-memory", "10"], 2,
+     ["builtin:R1: its exact model", "over the limit of 10 B"]),
+    # 13. a compose run given as --basis: advice the run-directory rule accepts
+    ("compose-basis-is-compose-run", ["compose", "road6", "--basis", "composed", "--out", "x"],
+     2, ["composed: --basis", "`lanegame compose` run", "--out NEWDIR"]),
+    ("evaluate-basis-is-compose-run", ["evaluate", "--basis", "composed", "--roads", "road6",
+                                       "--out", "x"], 2, ["`lanegame compose` run"]),
 ]
 
 
 def test_the_table_is_large():
-    assert len(CASES) >= 40 and len({c[0] for c in CASES}) == len(CASES)
+    assert len(CASES) >= 85 and len({c[0] for c in CASES}) == len(CASES)
     assert {c[1][0] for c in CASES} == {"roads", "demo", "basis", "compose", "evaluate",
                                          "batch", "report", "calibrate", "sumo-net",
                                          "reproduce"}
@@ -194,7 +312,10 @@ def test_bad_input(work, monkeypatch, capsys, argv, status, needles):
     out, err = capsys.readouterr()
     lines = err.strip().splitlines()
     assert code == status, err
-    assert len(lines) == 1 and lines[0].startswith("lanegame: error: "), err
+    # status 0: a request already met (--resume on a complete run) is one line, not an error
+    prefix = "lanegame: error: " if status else "lanegame: "
+    assert len(lines) == 1 and lines[0].startswith(prefix), err
+    assert status != 0 or "error" not in lines[0], err
     assert "Traceback" not in err and "internal error" not in err and "allow_pickle" not in err
     for needle in needles:
         assert needle in lines[0], lines[0]

@@ -11,22 +11,29 @@ Failures end here as one line on stderr and no traceback:
 * anything unexpected (a bug): exit status 1, one line naming a log file that holds the
   traceback, for a bug report;
 * a closed stdout (``lanegame roads thesis | head -3``): quiet, as Python's documentation on
-  SIGPIPE recommends.
+  SIGPIPE recommends;
+* Ctrl-C (SIGINT) and SIGTERM: ``lanegame: interrupted``, a resumable run kept for
+  ``--resume``; exit status 130 and 143 (128 + the signal's number, as a shell reports it);
+* ``--resume`` on a complete run: one line saying so, nothing changed, exit status 0.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import re
+import signal
 import sys
 import tempfile
+import threading
 import time
 import traceback
 
 from .. import __version__
 from ..errors import EXIT_FAULT, UserError, os_error_message
+from ..runio import RunComplete
 
 # Modules that provide ``register(subparsers)``; each adds its sub-commands.
 _COMMANDS = (
@@ -131,6 +138,32 @@ def crash_log(exc: BaseException) -> str:
     return "(no writable place for a log)"
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``kill``, a batch system's time limit), raised where the program is, as
+    Ctrl-C raises :class:`KeyboardInterrupt`: the same cleanup (a resumable run is kept for
+    ``--resume``), the same message, exit status 128 + 15 = 143."""
+
+    signum = int(signal.SIGTERM)
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """Handle SIGTERM as :class:`Terminated` while a command runs (main thread only; the
+    previous handler is restored, so that ``main`` called in-process leaves no trace)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _fail(message: str, status: int) -> int:
     print(f"lanegame: error: {message}", file=sys.stderr)
     return status
@@ -141,12 +174,17 @@ def _dispatch(args: argparse.Namespace) -> int:
         return int(args.func(args) or 0)
     except UserError as exc:
         return _fail(str(exc), exc.exit_status)
-    except KeyboardInterrupt:
+    except RunComplete as exc:  # --resume on a complete run: said, nothing changed
+        print(f"lanegame: {exc}", file=sys.stderr)
+        return 0
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (Terminated): the same line
         print("lanegame: interrupted", file=sys.stderr)
-        return 130
+        return 128 + (exc.signum if isinstance(exc, Terminated) else int(signal.SIGINT))
     except MemoryError:
-        return _fail("out of memory (a smaller road, fewer lanes or a shorter region_length "
-                     "needs less; --max-memory sets the size guard's limit)", EXIT_FAULT)
+        # the guards refuse what they can foresee; this is what they did not: name both causes
+        return _fail("out of memory (the road's exact model grows with lanes and "
+                     "region_length, the drive records with --steps x --replicates; "
+                     "--max-memory sets the guards' limit)", EXIT_FAULT)
     except BrokenPipeError:
         raise
     except OSError as exc:  # the environment: permissions, a full disk, a vanished path
@@ -180,7 +218,8 @@ def main(argv: list[str] | None = None) -> int:
         if not getattr(args, "func", None):
             parser.print_help()
             return 2
-        status = _dispatch(args)
+        with _sigterm_as_interrupt():
+            status = _dispatch(args)
         sys.stdout.flush()
         return status
     except BrokenPipeError:

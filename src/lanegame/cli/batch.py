@@ -4,12 +4,18 @@ run the suite's tasks (:func:`lanegame.batch.run_batch`) in a run directory, rep
 from __future__ import annotations
 
 import argparse
+import sqlite3
 import sys
+from dataclasses import replace
+from pathlib import Path
 
 from ..batch import __doc__ as _package_doc
 from ..batch.ledger import LEDGER
+from ..batch.plan import CALIBRATED, plan_tasks
 from ..batch.runner import BatchConfig, run_batch
+from ..batch.tasks import DEFAULT_SETTINGS, TASK_KINDS
 from ..grid.size import check_size
+from ..pipeline.budget import DriveBudget, announce, check_memory, drive_budget
 from ..runio import run_directory
 from ..scenarios import load_road, load_suite
 from .options import add_memory_option, workers
@@ -49,12 +55,71 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _has_unfinished_tasks(run_dir: Path) -> bool:
+    """Whether the ledger of the complete batch in ``run_dir`` holds tasks that are not done
+    (failed ones, which ``--resume`` retries); an unreadable ledger counts as unfinished, so
+    that the runner reports it."""
+    try:
+        con = sqlite3.connect(f"file:{run_dir / LEDGER}?mode=ro", uri=True)
+        try:
+            (n,) = con.execute("SELECT COUNT(*) FROM tasks WHERE state != 'done'").fetchone()
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return True
+    return bool(n)
+
+
+def _budget(suite, args: argparse.Namespace) -> DriveBudget | None:
+    """Refuse a settings cell whose drive records exceed ``--max-memory`` (naming the suite
+    file and the settings), and estimate the drives of every task that writes metric rows:
+    ``policies x replicates x steps`` each (policies: the basis and four more for a kind that
+    learns, three baselines otherwise); the longest total over the backends is returned."""
+    specs = [t for t in plan_tasks(suite, args.quick) if TASK_KINDS[t.kind].rows]
+    where = f"{suite.source}: batch.{'quick' if args.quick else 'settings'}"
+    for t in specs:
+        steps = int(t.setting("steps", DEFAULT_SETTINGS["steps"]))
+        replicates = int(t.setting("replicates", DEFAULT_SETTINGS["replicates"]))
+        check_memory(steps, replicates, args.max_memory,
+                     place=f"{where}: steps = {{steps:,}} x replicates = {{replicates:,}}",
+                     advice="lower steps or replicates")
+    per_backend: dict[str, list] = {}
+    for t in specs:
+        backend = "grid" if t.backend == CALIBRATED else t.backend
+        policies = len(suite.basis) + 4 if TASK_KINDS[t.kind].learns else 3
+        per_backend.setdefault(backend, []).append(
+            (int(t.setting("steps", DEFAULT_SETTINGS["steps"])),
+             int(t.setting("replicates", DEFAULT_SETTINGS["replicates"])), policies))
+    best = None
+    for backend, cells in per_backend.items():
+        seconds = 0.0
+        b = None
+        for steps, replicates, policies in cells:
+            b = drive_budget(backend, steps, replicates, policies, "", 1)
+            if b.seconds is None:
+                break
+            seconds += b.seconds
+        else:
+            if b is not None:
+                total = replace(b, what=f"{len(cells)} task(s) of about {cells[0][2]} policies x "
+                                     f"{cells[0][1]} replicates",
+                                seconds=seconds / max(1, args.workers))
+                if best is None or (total.seconds or 0) > (best.seconds or 0):
+                    best = total
+    return best
+
+
 def run(args: argparse.Namespace) -> int:
-    for road in load_suite(args.suite).roads:  # the size guard, before anything is written
+    suite = load_suite(args.suite)
+    for road in suite.roads:  # the size guard, before anything is written
         check_size(load_road(road), limit=args.max_memory)
+    budget = _budget(suite, args) if suite.batch is not None else None
     # the run-directory rule (lanegame.runio): the batch runs in DIR.incomplete (its ledger
     # there, so that --resume finishes an interrupted run) and is moved to DIR when done
-    with run_directory(args.out, "batch", overwrite=args.overwrite, resume=args.resume) as rd:
+    with run_directory(args.out, "batch", overwrite=args.overwrite, resume=args.resume,
+                       unfinished=_has_unfinished_tasks) as rd:
+        if budget is not None:
+            announce(budget)
         config = BatchConfig(args.suite, str(rd.staging), args.workers, args.executor,
                              args.scheduler, rd.resumed, args.quick, args.retries)
         result = run_batch(config)

@@ -8,10 +8,11 @@ import time
 
 from ..errors import UserError
 from ..pipeline import calibrate as pipeline
+from ..pipeline.budget import announce, drive_budget
 from ..pipeline.calibrate import BACKENDS, CalibrateConfig
 from ..pipeline.traffic import road_traffic
 from ..runio import run_directory
-from ..scenarios import resolve_roads
+from ..scenarios import check_distinct, resolve_roads
 from .options import add_out_options, add_traffic_options, scenario_roads, seed, traffic_from_args
 
 
@@ -67,13 +68,15 @@ def _run(args) -> int:
             raise UserError("--backend: required (sumo or highway); only a SUMO scenario "
                             "implies --backend sumo")
         args.backend = "sumo"
-    roads = resolve_roads(items)
+    roads = check_distinct(resolve_roads(items), "ROAD")  # pooled arrivals: each road once
     config = CalibrateConfig(args.backend, tuple(r.name for r in roads), args.steps,
                              args.episodes, args.seed, traffic_from_args(args, args.backend))
     for road in roads:
         road_traffic(config, road)  # a mode on a scenario fails before anything runs
     pipeline.arrivals_observer(args.backend)  # fail before creating anything
     with run_directory(args.out, "calibrate", overwrite=args.overwrite) as rd:
+        announce(drive_budget(args.backend, args.steps, args.episodes, len(roads),
+                              f"{len(roads)} road(s) x {args.episodes} episode(s)"))
         result = pipeline.calibrate(roads, config)
         pipeline.write_calibration(rd.staging / "calibration.json", result, config, started)
         print(_table(result))

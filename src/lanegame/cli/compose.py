@@ -103,7 +103,12 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--basis: required (a directory written by lanegame basis)")
     if args.out is None:
         raise UserError("--out: required")
-    use = [u.strip() for u in args.use.split(",") if u.strip()] if args.use else None
+    use = None
+    if args.use is not None:  # `--use ""` (an unset variable) is not "all": leave it out
+        use = [u.strip() for u in args.use.split(",") if u.strip()]
+        if not use:
+            raise UserError(f"--use: {args.use!r}: no basis policy named (e.g. --use R1,R2; "
+                            f"leave --use out for all)")
     label = None
     if args.experiment:
         exp = get_experiment(args.experiment)

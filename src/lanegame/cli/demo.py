@@ -10,6 +10,7 @@ import time
 
 from ..grid.size import check_size
 from ..pipeline import demo as pipeline
+from ..pipeline.budget import announce, check_memory, drive_budget
 from ..pipeline.demo import POLICIES, DemoConfig
 from ..road import Road
 from ..runio import atomic_write_text, run_directory, write_manifest
@@ -49,9 +50,17 @@ def run(args: argparse.Namespace) -> int:
     config = _check(args)
     road = load_road(config.road)
     check_size(road, limit=args.max_memory)
+    # the drives' budget: episodes run in chunks of a bounded number of step records
+    held = pipeline.chunk_episodes(config.episodes, config.steps)
+    check_memory(config.steps, config.episodes, args.max_memory, held=held,
+                 place="--steps {steps:,} x --episodes {replicates:,}", advice="lower --steps")
     # the run-directory rule (lanegame.runio): refused before anything is driven
     with (run_directory(args.out, "demo", overwrite=args.overwrite) if args.out is not None
           else contextlib.nullcontext()) as rd:
+        chunks = -(-config.episodes // held)
+        announce(drive_budget("grid", config.steps, held, chunks,
+                              f"{config.episodes:,} episodes ({chunks:,} batch(es) of "
+                              f"{held:,})"))
         return _run(args, config, road, rd, started)
 
 

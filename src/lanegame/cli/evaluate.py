@@ -15,10 +15,12 @@ from ..adapters.registry import BACKENDS
 from ..errors import UserError
 from ..fmt import fixed
 from ..pipeline import evaluate as pipeline
+from ..pipeline.budget import announce, check_memory, drive_budget
 from ..pipeline.compose import load_basis
 from ..pipeline.evaluate import (
     EvaluateConfig,
     check_roads,
+    composite_names,
     evaluate_roads,
     load_calibration,
     render_composites,
@@ -27,7 +29,7 @@ from ..pipeline.evaluate import (
 )
 from ..road import Road
 from ..runio import run_directory, write_manifest
-from ..scenarios import resolve_roads
+from ..scenarios import check_distinct, resolve_roads
 from .compose import add_composition_options
 from .compose import config_from_args as comp_cfg
 from .options import (
@@ -71,9 +73,10 @@ def register(subparsers) -> None:
 
 
 def config_from_args(args) -> EvaluateConfig:
-    for opt, v in (("--steps", args.steps), ("--replicates", args.replicates)):
-        if v < 1:
-            raise UserError(f"{opt}: {v}: need at least 1")
+    if args.steps < 1:
+        raise UserError(f"--steps: {args.steps}: need at least 1")
+    if args.replicates < 2:
+        raise UserError(f"--replicates: {args.replicates}: an interval needs at least 2 drives")
     if args.calibrated:
         load_calibration(args.calibrated)
     args.values_from = "grid"
@@ -101,13 +104,20 @@ def print_targets(metrics: pd.DataFrame, gaps: pd.DataFrame | None = None) -> di
 def run(args: argparse.Namespace) -> int:
     started = time.time()
     cfg = config_from_args(args)
-    roads = resolve_roads(scenario_roads(args))
+    roads = check_distinct(resolve_roads(scenario_roads(args)))
     # traffic, basis and size must fit every road before anything is written
     check_roads(roads, args.basis, cfg, args.max_memory)
     render = getattr(args, "render", None)
     if render and cfg.backend != "highway":
         raise UserError(f"--render: {render}: frames are drawn by the highway backend only "
                         f"(use --backend highway)")
+    # the drives' budget: refused past --max-memory before anything runs, announced when long
+    check_memory(cfg.steps, cfg.replicates, args.max_memory)
+    policies = len(composite_names(cfg)) + 1 + len(load_basis(args.basis)[0])
+    budget = drive_budget(cfg.backend, cfg.steps, cfg.replicates, policies * len(roads),
+                          f"{policies} policies x {len(roads)} road{'s' * (len(roads) > 1)} x "
+                          f"{cfg.replicates} replicates",
+                          cfg.workers)
     with contextlib.ExitStack() as stack:
         # the run-directory rule (lanegame.runio); --resume reuses the finished compositions
         rd = stack.enter_context(run_directory(args.out, "evaluate", overwrite=args.overwrite,
@@ -115,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
         rr = (stack.enter_context(run_directory(render, "evaluate", option="--render",
                                                 overwrite=args.overwrite))
               if render else None)
+        announce(budget)  # once the output directories are accepted
         return _run(args, cfg, roads, rd, rr, started)
 
 

@@ -132,8 +132,11 @@ def check_size(road, rows: int | None = None, limit: int | None = None,
     else:
         source = option
     if limit is not None and est.bytes > limit:
+        # a built-in road's source is "builtin:<name>": name it once
+        where = (road.source if str(road.source) == f"builtin:{road.name}"
+                 else f"{road.source}: {road.name}")
         raise UserError(
-            f"{road.source}: {road.name}: {what} needs about {human_bytes(est.bytes)} "
+            f"{where}: {what} needs about {human_bytes(est.bytes)} "
             f"({est.configurations:,} car configurations x {road.lanes} lanes x {est.rows} rows "
             f"x 3 actions; build ~{human_seconds(est.seconds)}), over the limit of "
             f"{human_bytes(limit)} ({source}); reduce lanes or region_length")

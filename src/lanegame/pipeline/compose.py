@@ -34,6 +34,7 @@ Writes into ``--out``:
 from __future__ import annotations
 
 import hashlib
+import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -114,6 +115,21 @@ def get_experiment(exp_id: str) -> Experiment:
 # The basis directory
 
 
+def _not_a_basis(d: Path) -> str:
+    """What ``d`` is instead of a basis, and advice that the run-directory rule accepts:
+    ``lanegame basis --out d`` only when ``d`` is empty (an occupied directory is refused)."""
+    try:
+        command = json.loads((d / "manifest.json").read_text()).get("command")
+    except (OSError, ValueError, AttributeError):
+        command = None
+    if command:
+        return (f"it holds a `lanegame {command}` run; give the --out of `lanegame basis`, "
+                f"or run `lanegame basis --out NEWDIR` and pass --basis NEWDIR")
+    if any(d.iterdir()):
+        return "run `lanegame basis --out NEWDIR` and pass --basis NEWDIR"
+    return f"run `lanegame basis --out {d}` first"
+
+
 def load_basis(basis_dir, use: list[str] | tuple[str, ...] | None = None,
                option: str = "--basis") -> tuple[list[str], list[Policy], str]:
     """The primitives in ``basis_dir/policies/<name>.npz`` (``lanegame basis``), in natural
@@ -125,8 +141,7 @@ def load_basis(basis_dir, use: list[str] | tuple[str, ...] | None = None,
     pdir = d / "policies"
     files = {p.stem: p for p in pdir.glob("*.npz")} if pdir.is_dir() else {}
     if not files:
-        raise UserError(f"{d}: {option}: no policies/<road>.npz files (run lanegame basis "
-                        f"--out {d})")
+        raise UserError(f"{d}: {option}: no policies/<road>.npz files ({_not_a_basis(d)})")
     if use:
         missing = [u for u in use if u not in files]
         if missing:

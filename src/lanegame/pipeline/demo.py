@@ -59,6 +59,12 @@ def _mean_ci(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return x.mean(axis=0), Z95 * x.std(axis=0, ddof=1) / np.sqrt(x.shape[0])
 
 
+def chunk_episodes(episodes: int, steps: int) -> int:
+    """Episodes simulated at once: at most ``_CHUNK_CELLS`` step records (at least one
+    episode)."""
+    return max(1, min(episodes, _CHUNK_CELLS // max(1, steps)))
+
+
 def simulate_stats(road: Road, policy, episodes: int, steps: int, rng: np.random.Generator,
                    gamma: float = GAMMA, progress: bool = True) -> dict[str, np.ndarray]:
     """Per-episode statistics of a drive, each with one row per episode:
@@ -66,7 +72,7 @@ def simulate_stats(road: Road, policy, episodes: int, steps: int, rng: np.random
     in; ``features`` (E, k) the discounted feature sums. Episodes run in chunks so that the
     per-step records stay small."""
     L = road.lanes
-    chunk = max(1, min(episodes, _CHUNK_CELLS // steps))
+    chunk = chunk_episodes(episodes, steps)
     sizes = [chunk] * (episodes // chunk) + ([episodes % chunk] if episodes % chunk else [])
     out = {"share": [], "off_paved": [], "collisions": [], "features": []}
     bar = None

@@ -32,11 +32,19 @@ def road_traffic(cfg: Any, road: Road) -> Traffic:
     """The traffic mode that drives ``road`` under a config with ``backend``, ``traffic`` and
     ``calibrated`` fields: the grid with a calibration drives the thesis's process with the
     calibrated parameters; a scenario on SUMO drives its own demand (only ``thesis``, the
-    default, is accepted there)."""
+    default, is accepted there); a scenario on the grid without a calibration is refused (the
+    grid cannot drive its demand)."""
     traffic = parse_traffic(cfg.traffic)
     backend = cfg.backend
     if backend == "grid" and getattr(cfg, "calibrated", None):
         return DEFAULT_TRAFFIC
+    if is_scenario_road(road) and backend == "grid":
+        # the grid would drive the thesis's arrivals, not the scenario's demand: refused
+        # rather than silently substituted (its calibration is what the grid can honour)
+        raise UserError(f"--scenario: {road.source}: the grid backend cannot drive the "
+                        f"scenario's own demand; measure it with `lanegame calibrate "
+                        f"--scenario {road.source} --out CAL` and pass --calibrated "
+                        f"CAL/calibration.json, or drive it with --backend sumo")
     if is_scenario_road(road) and backend == "sumo" and traffic != DEFAULT_TRAFFIC:
         raise UserError(f"--traffic: {traffic.spec()}: scenario {road.source} drives its own "
                         f"demand and vehicle types (leave --traffic at thesis)")

@@ -59,7 +59,14 @@ from ..road import PAVED, UNPAVED, Road, natural_key
 from .catalogue import builtin_road_names, builtin_suite_names, load_road
 from .net import TERRAIN_PARAM, discretise_net
 from .parse import road_from_toml_text
-from .suites import BatchTable, Suite, load_suite, resolve_roads, suite_from_toml_text
+from .suites import (
+    BatchTable,
+    Suite,
+    check_distinct,
+    load_suite,
+    resolve_roads,
+    suite_from_toml_text,
+)
 
 __all__ = [
     "PAVED",
@@ -69,6 +76,7 @@ __all__ = [
     "Road",
     "Suite",
     "builtin_road_names",
+    "check_distinct",
     "builtin_suite_names",
     "discretise_net",
     "load_road",

@@ -36,11 +36,17 @@ from .parse import (
     road_from_data,
 )
 
-__all__ = ["BATCH_KEYS", "BatchTable", "Suite", "load_suite", "resolve_roads",
+__all__ = ["BATCH_KEYS", "BatchTable", "Suite", "check_distinct", "load_suite", "resolve_roads",
            "suite_from_toml_text"]
 
 _SUITE_REQUIRED = ("name", "basis", "roads")
 _SUITE_OPTIONAL = ("description", "batch")
+#: Settings that count something: the least value and why (checked when the suite is read,
+#: so a bad value is refused before any task runs).
+_COUNTS = {"replicates": (2, "an interval needs at least 2 drives"),
+           "steps": (1, "need at least 1"),
+           "calibration_steps": (1, "need at least 1"),
+           "calibration_episodes": (1, "need at least 1")}
 #: The keys of a suite's ``[batch]`` table.
 BATCH_KEYS = ("kind", "backends", "learners", "seeds", "calibrate", "settings", "quick")
 
@@ -109,10 +115,14 @@ def _suite_entries(data: dict, key: str, source: str, base: Path | None) -> tupl
             if not path.is_file():
                 raise UserError(f"{source}: {key}: entry {k}: {item}: no such road file")
             load_road(str(path))  # validate now; errors name the road file
-            out.append(str(path.resolve()))
+            item = str(path.resolve())
+            out.append(item)
         else:
             raise UserError(f"{source}: {key}: entry {k}: {item!r} is not a built-in road "
                             f"(built-in roads: {', '.join(builtins)}) nor a road file")
+        if out.index(item) != len(out) - 1:
+            raise UserError(f"{source}: {key}: entry {k}: {items[k - 1]!r} repeats entry "
+                            f"{out.index(item) + 1} (each road may appear once)")
     return tuple(out)
 
 
@@ -174,6 +184,12 @@ def _settings(table: Any, key: str, source: str) -> dict[str, Any]:
                                 f"(or a list of them, one task each), got {v!r}"[:200])
             if isinstance(v, float) and not math.isfinite(v):
                 raise UserError(f"{source}: {place}: {v!r} is not finite")
+            if name in _COUNTS:
+                low, why = _COUNTS[name]
+                if isinstance(v, bool) or not isinstance(v, int):
+                    raise UserError(f"{source}: {place}: expected an integer, got {v!r}"[:200])
+                if v < low:
+                    raise UserError(f"{source}: {place}: {v}: {why}")
     return dict(table)
 
 
@@ -219,6 +235,22 @@ def load_suite(name_or_path: str) -> Suite:
         return suite_from_toml_text(read_text(path), name_or_path, path.parent)
     raise UserError(f"{name_or_path}: unknown suite (built-in suites: "
                     f"{', '.join(builtin_suite_names())}; or give a path to a .toml file)")
+
+
+def check_distinct(roads: list[Road], option: str = "--roads") -> list[Road]:
+    """``roads`` when no two share a name; else a one-line :class:`UserError` naming
+    ``option``, the road and where each came from (the same name twice, the same file twice,
+    or two files that define the same road name: its rows would be driven twice and its
+    results could not be told apart)."""
+    seen: dict[str, Road] = {}
+    for road in roads:
+        first = seen.setdefault(road.name, road)
+        if first is not road:
+            where = (f"twice by {road.source}" if first.source == road.source
+                     else f"by {first.source} and by {road.source}")
+            raise UserError(f"{option}: road {road.name!r} is given {where}; each road may "
+                            f"appear once (a suite counts its roads)")
+    return roads
 
 
 def resolve_roads(items: list[str]) -> list[Road]:

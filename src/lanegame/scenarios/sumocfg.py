@@ -75,6 +75,35 @@ def _files(elem: ET.Element | None, base: Path) -> list[Path]:
     return [(base / f.strip()).resolve() for f in elem.get("value", "").split(",") if f.strip()]
 
 
+#: SUMO demand elements that insert vehicles (routes files, sumo.dlr.de "Definition of
+#: Vehicles, Vehicle Types, and Routes")
+_DEMAND_TAGS = ("vehicle", "trip", "flow")
+
+
+def _inserts(elem: ET.Element) -> bool:
+    """Whether a demand element inserts at least one vehicle: a vehicle or trip always; a
+    flow unless its count, rate, period or probability is zero."""
+    if elem.tag != "flow":
+        return True
+    for key in ("number", "vehsPerHour", "perHour", "probability"):
+        value = elem.get(key)
+        if value is not None:
+            try:
+                return float(value) > 0
+            except ValueError:
+                return True  # SUMO itself reports a malformed value
+    return True
+
+
+def _demand(path: Path) -> bool:
+    """Whether the routes file ``path`` inserts any vehicle."""
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise UserError(f"{path}: not valid XML ({exc})") from None
+    return any(_inserts(e) for tag in _DEMAND_TAGS for e in root.iter(tag))
+
+
 def load_scenario(path: str | os.PathLike, row_length: float = ROW_LENGTH) -> SumoScenario:
     """Read ``path`` (``.sumocfg``) and its network; errors are one :class:`UserError` line
     naming the file and the problem."""
@@ -93,6 +122,10 @@ def load_scenario(path: str | os.PathLike, row_length: float = ROW_LENGTH) -> Su
     if not routes:
         raise UserError(f"{src}: input.route-files: none given (the scenario's traffic comes "
                         f"from its routes and flows)")
+    if not any(_demand(f) for f in routes):
+        raise UserError(f"{src}: input.route-files: no vehicle, trip or flow in "
+                        f"{', '.join(f.name for f in routes)} (the scenario has no traffic: "
+                        f"every policy would drive an empty road)")
     chain = chain_edges(nets[0])
     lanes = {n for _, n, _ in chain}
     if len(lanes) > 1:  # the net reader names the edges; this keeps the message on the cfg

@@ -1,0 +1,239 @@
+"""The budget of a drive, estimated before driving: memory of the records, and time.
+
+Every command that drives (``demo``, ``evaluate``, ``calibrate``, ``batch``) asks this module
+first. Two estimates, from arithmetic and one measured figure:
+
+* **memory.** A drive keeps per-step records (:class:`lanegame.grid.Records`: eight arrays
+  of shape (steps, replicates), 18 bytes per step and replicate); reading the metrics from
+  them doubles that for a moment, and the previous policy's records are still held while the
+  next policy drives. :data:`RECORD_BYTES` per step and replicate is that peak (measured:
+  35 bytes with :mod:`tracemalloc` for ``evaluate`` on the grid). The records are held for one
+  policy at a time, so the peak is ``steps x replicates x RECORD_BYTES`` whatever the number
+  of policies. Past the limit (``--max-memory``; default half the machine's memory, as the
+  size guard of :mod:`lanegame.grid.size`) the command is refused before anything runs, naming
+  ``--steps`` and ``--replicates`` (the budget, not the road). The records are not reduced to
+  running sums: the simulator and the adapters return full records by contract
+  (:mod:`lanegame.adapters.registry`) and the statistics read them, so streaming would change
+  every backend's drive loop; refusing early keeps the results as they are.
+* **time.** ``seconds = steps x (per_step + per_episode_step x episodes)`` for the grid (one
+  batch of ``replicates`` episodes per policy: a per-step overhead plus a per-episode cost),
+  and ``steps x replicates x per_episode_step / workers`` for a simulator (one episode at a
+  time). The two figures of a backend are measured on this machine the first time they are
+  needed (a few short drives of ``road6``: a fraction of a second on the grid, a few seconds
+  for a simulator) and cached in ``$XDG_CACHE_HOME/lanegame/speed.json`` (default
+  ``~/.cache/lanegame``), keyed by backend, host and lanegame version; delete the file to
+  measure again. The estimate is printed on stderr when the drives will take longer than
+  :data:`ANNOUNCE_SECONDS`.
+
+Composition and model building are not in the time estimate (the size guard announces a long
+model build itself).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..adapters.registry import get_backend
+from ..errors import UserError
+from ..grid.size import default_limit, human_bytes, human_seconds, machine_memory
+from ..grid.space import car_space, uniform_policy
+from ..runio import atomic_write_text, versions
+
+__all__ = ["ANNOUNCE_SECONDS", "RECORD_BYTES", "DriveBudget", "Speed", "announce",
+           "check_budget", "drive_budget", "speed", "speed_cache_path"]
+
+#: peak bytes per step and replicate while one policy's drive is recorded and read (18 bytes
+#: of records, the previous policy's still held, the metrics' temporaries; measured 35)
+RECORD_BYTES = 40
+#: drives estimated to take longer than this are announced on stderr before they start [s]
+ANNOUNCE_SECONDS = 60.0
+#: a cached speed older than this is measured again [s]
+SPEED_MAX_AGE = 30 * 86400
+#: the road the speeds are measured on (five lanes, as the thesis's evaluation roads)
+SPEED_ROAD = "road6"
+
+
+@dataclass(frozen=True)
+class Speed:
+    """A backend's measured speed: ``per_step`` seconds of overhead per step of a batch,
+    ``per_episode_step`` seconds per step of each episode; ``measured`` a UTC timestamp;
+    ``cached`` whether it came from the cache file."""
+
+    backend: str
+    per_step: float
+    per_episode_step: float
+    measured: str
+    cached: bool = False
+
+    def seconds(self, steps: int, replicates: int, workers: int = 1, batched: bool = True
+                ) -> float:
+        """Seconds to drive one policy ``replicates`` times for ``steps`` steps."""
+        if batched:
+            return steps * (self.per_step + self.per_episode_step * replicates)
+        return steps * replicates * (self.per_step + self.per_episode_step) / max(
+            1, min(workers, replicates))
+
+
+def speed_cache_path() -> Path:
+    """``$XDG_CACHE_HOME/lanegame/speed.json`` (default ``~/.cache/lanegame/speed.json``)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache")
+    return Path(base) / "lanegame" / "speed.json"
+
+
+def _key(backend: str) -> str:
+    return f"{backend}@{platform.node()}@{versions().get('lanegame', '?')}"
+
+
+def _read_cache(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _timed(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
+
+
+def _measure(backend: str) -> tuple[float, float]:
+    """(per_step, per_episode_step) seconds, from short drives of :data:`SPEED_ROAD` under the
+    uniform policy: the grid at 1 and 257 episodes (the slope is the per-episode cost), a
+    simulator at 40 and 160 steps of one episode (the difference leaves out its start)."""
+    from ..scenarios import load_road
+
+    road = load_road(SPEED_ROAD)
+    b = get_backend(backend)
+    policy = uniform_policy(road.lanes, road.region_length,
+                            car_space(road.lanes, road.region_length).size)
+    if b.module is None:
+        steps, wide = 300, 257
+        b.drive(road, policy, 20, [0])  # warm-up: first-call costs are not the speed
+        t1 = min(_timed(lambda: b.drive(road, policy, steps, [0])) for _ in range(2))
+        tw = _timed(lambda: b.drive(road, policy, steps, list(range(wide))))
+        per_episode = max(tw - t1, 0.0) / ((wide - 1) * steps)
+        return max(t1 / steps - per_episode, 1e-9), per_episode
+    short, long = 40, 160
+    t_short = _timed(lambda: b.drive(road, policy, short, [0]))
+    t_long = _timed(lambda: b.drive(road, policy, long, [0]))
+    per = max(t_long - t_short, t_long / 4) / (long - short)
+    return 0.0, per
+
+
+def speed(backend: str, measure: bool = True) -> Speed | None:
+    """The speed of ``backend`` on this machine: cached (:func:`speed_cache_path`), else
+    measured now and cached (``measure``); None when it cannot be measured (a simulator that
+    is not installed: the command reports that itself). A cache that cannot be written is
+    left alone: the figure is used once."""
+    path = speed_cache_path()
+    cache = _read_cache(path)
+    entry = cache.get(_key(backend))
+    try:
+        if isinstance(entry, dict) and time.time() - float(entry["time"]) < SPEED_MAX_AGE:
+            return Speed(backend, float(entry["per_step"]), float(entry["per_episode_step"]),
+                         str(entry["measured"]), cached=True)
+    except (KeyError, TypeError, ValueError):
+        pass
+    if not measure:
+        return None
+    try:
+        per_step, per_episode = _measure(backend)
+    except (UserError, ImportError, OSError):
+        return None
+    now = time.time()
+    stamp = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(now))
+    cache[_key(backend)] = {"per_step": per_step, "per_episode_step": per_episode,
+                            "measured": stamp, "time": now, "road": SPEED_ROAD}
+    # an unwritable cache directory: the figure is used once and measured again next time
+    with contextlib.suppress(UserError, OSError):
+        atomic_write_text(path, json.dumps(cache, indent=2, sort_keys=True) + "\n")
+    return Speed(backend, per_step, per_episode, stamp)
+
+
+@dataclass(frozen=True)
+class DriveBudget:
+    """The estimated cost of a command's drives.
+
+    ``what`` names them (``12 policies x 1 road x 20 replicates``); ``steps`` and
+    ``replicates`` per drive;
+    ``bytes`` the peak memory of the records (one policy at a time); ``seconds`` the total
+    drive time (None when the backend's speed is unknown); ``speed`` the figure used."""
+
+    what: str
+    backend: str
+    steps: int
+    replicates: int
+    bytes: int
+    seconds: float | None
+    speed: Speed | None
+
+    def describe(self) -> str:
+        t = "time unknown" if self.seconds is None else f"~{human_seconds(self.seconds)}"
+        out = (f"driving {self.what} x {self.steps:,} steps on {self.backend}: {t}, records "
+               f"~{human_bytes(self.bytes)} at a time")
+        if self.speed is not None:
+            how = "cached" if self.speed.cached else "measured now"
+            out += (f" (speed {how} {self.speed.measured}, {speed_cache_path()}; "
+                    f"Ctrl-C keeps finished work for --resume where the command has it)")
+        return out
+
+
+def drive_budget(backend: str, steps: int, replicates: int, drives: int, what: str,
+                 workers: int = 1, held: int | None = None, measure: bool = True
+                 ) -> DriveBudget:
+    """The budget of ``drives`` drives of ``replicates`` x ``steps`` steps each on ``backend``
+    (``what`` describes the drives, e.g. ``"12 policies x 1 road x 20 replicates"``).
+    ``held``: replicates whose records are held at once (default ``replicates``; ``demo``
+    drives in chunks)."""
+    held = replicates if held is None else held
+    nbytes = int(steps) * int(held) * RECORD_BYTES
+    sp = speed(backend, measure) if steps * replicates * drives > 0 else None
+    batched = get_backend(backend).module is None
+    seconds = None if sp is None else drives * sp.seconds(steps, replicates, workers, batched)
+    return DriveBudget(what, backend, int(steps), int(replicates), nbytes, seconds, sp)
+
+
+def check_memory(steps: int, replicates: int, limit: int | None,
+                 place: str = "--steps {steps:,} x --replicates {replicates:,}",
+                 advice: str = "lower --steps or --replicates", option: str = "--max-memory",
+                 held: int | None = None) -> int:
+    """Refuse (one-line :class:`UserError` naming ``place``, the estimate, the limit and
+    ``advice``) records of ``steps x held`` past ``limit`` bytes (None: half the machine's
+    memory). Pure arithmetic: call it before measuring or driving anything. Returns the
+    estimated bytes."""
+    held = replicates if held is None else held
+    nbytes = int(steps) * int(held) * RECORD_BYTES
+    if limit is None:
+        limit = default_limit()
+        source = f"half the machine's {human_bytes(machine_memory() or 0)}; {option} to change"
+    else:
+        source = option
+    if limit is not None and nbytes > limit:
+        where = place.format(steps=steps, replicates=replicates)
+        raise UserError(f"{where}: the drive records need about {human_bytes(nbytes)} at a "
+                        f"time ({RECORD_BYTES} bytes per step and replicate), over the limit "
+                        f"of {human_bytes(limit)} ({source}); {advice}")
+    return nbytes
+
+
+def check_budget(budget: DriveBudget, limit: int | None, **kw) -> None:
+    """:func:`check_memory` for an estimated budget."""
+    check_memory(budget.steps, budget.replicates, limit, **kw)
+
+
+def announce(budget: DriveBudget, force: bool = False) -> bool:
+    """Print the budget on stderr (one line) when the drives will take longer than
+    :data:`ANNOUNCE_SECONDS` (or ``force``); returns whether it printed."""
+    if force or (budget.seconds is not None and budget.seconds > ANNOUNCE_SECONDS):
+        print(f"lanegame: estimate: {budget.describe()}", file=sys.stderr, flush=True)
+        return True
+    return False
