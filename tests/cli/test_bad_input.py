@@ -17,9 +17,12 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -413,3 +416,79 @@ def test_a_disk_that_fills_during_the_run_names_the_file(work, monkeypatch, caps
     assert code == 1 and "Traceback" not in err and err.strip().splitlines()[-1] == (
         "lanegame: error: full.incomplete/demo.csv: cannot write (No space left on device)")
     assert snapshot(work) == before
+
+
+# -- signals: SIGTERM as Ctrl-C ------------------------------------------------------------------
+@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_sigterm_is_handled_as_ctrl_c(tmp_path, monkeypatch, capsys, sig, status):
+    """The signal arrives while the second basis road is learned: the same message, the
+    finished road kept for --resume, exit 128 + the signal's number; the previous SIGTERM
+    handler is back afterwards."""
+    from lanegame.pipeline import basis
+
+    real, calls = basis.learn_road, []
+
+    def signalled(road, *a, **k):
+        calls.append(road.name)
+        if len(calls) == 2:
+            os.kill(os.getpid(), sig)
+            time.sleep(5)  # the handler raises here, at the next bytecode
+        return real(road, *a, **k)
+
+    monkeypatch.setattr(basis, "learn_road", signalled)
+    out = tmp_path / "run"
+    before = signal.getsignal(signal.SIGTERM)
+    code = cli.main(["basis", "R1", "R2", "--demos", "4", "--demo-steps", "50", "--iterations",
+                     "2", "--no-figures", "--out", str(out)])
+    # the lanegame lines, apart from the progress bars' carriage-return updates
+    err = [x[x.index("lanegame: "):] for x in re.split(r"[\r\n]", capsys.readouterr().err)
+           if "lanegame: " in x]
+    assert code == status and signal.getsignal(signal.SIGTERM) is before
+    assert err == [f"lanegame: the unfinished run is kept in {out}.incomplete (--resume "
+                        f"finishes it)", "lanegame: interrupted"]
+    assert not out.exists() and sorted(p.name for p in (
+        tmp_path / "run.incomplete" / basis.PARTIAL).iterdir()) == ["R1.pkl"]
+
+
+def test_sigterm_from_outside_exits_143_with_one_line(tmp_path):
+    # a long demo killed by `kill` (a scheduler's time limit): one line, nothing left behind
+    proc = subprocess.Popen([sys.executable, "-m", "lanegame.cli", "demo", "R1", "--episodes",
+                             "400000", "--steps", "1000", "--out", "d"], cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "TQDM_DISABLE": "1"})
+    deadline = time.time() + 120
+    while not (tmp_path / "d.incomplete").exists() and time.time() < deadline:
+        assert proc.poll() is None
+        time.sleep(0.1)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    err = proc.communicate(timeout=60)[1]
+    assert proc.returncode == 143 and "Traceback" not in err
+    assert err.strip().splitlines()[-1] == "lanegame: interrupted"
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+# -- the budget estimate is printed before the drives ---------------------------------------------
+def test_a_long_evaluate_prints_its_estimate_before_driving(tmp_path, monkeypatch, capsys,
+                                                            basis_dir):
+    """evaluate --steps 10^7 --replicates 20 on road6 (within the default memory limit
+    here or refused before driving): when accepted, the estimate is the first line on
+    stderr, before anything is composed or driven (the work itself is stopped there)."""
+    from lanegame.cli import evaluate
+    from lanegame.grid.size import default_limit
+
+    def stop(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(evaluate, "_run", stop)
+    code = cli.main(["evaluate", "--basis", str(basis_dir), "--roads", "road6", "--steps",
+                     "10000000", "--replicates", "20", "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err.strip().splitlines()
+    limit = default_limit()
+    if limit is not None and limit < 10**7 * 20 * 40:
+        assert code == 2 and "drive records need about 7.5 GiB" in err[0]
+        return
+    assert code == 130 and err[0].startswith("lanegame: estimate: driving 12 policies x 1 road "
+                                             "x 20 replicates x 10,000,000 steps on grid: ~")
+    assert "records ~7.5 GiB at a time" in err[0] and err[1] == "lanegame: interrupted"
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

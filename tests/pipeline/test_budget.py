@@ -1,0 +1,84 @@
+"""The drive budget (lanegame.pipeline.budget): the memory arithmetic and its refusal, the
+time model, and the measured speed's cache."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from lanegame.errors import UserError
+from lanegame.pipeline import budget
+from lanegame.pipeline.budget import (
+    RECORD_BYTES,
+    Speed,
+    announce,
+    check_memory,
+    drive_budget,
+    speed,
+    speed_cache_path,
+)
+
+
+def test_memory_is_steps_times_replicates_times_the_record_peak():
+    assert check_memory(10**7, 20, 10**10) == 10**7 * 20 * RECORD_BYTES == 8 * 10**9
+    assert check_memory(10**7, 20, 10**10, held=3) == 10**7 * 3 * RECORD_BYTES
+    with pytest.raises(UserError, match=r"^--steps 10,000,000 x --replicates 20: the drive "
+                                        r"records need about 7\.5 GiB .* over the limit of "
+                                        r"4\.0 GiB \(--max-memory\); lower --steps"):
+        check_memory(10**7, 20, 4 * 2**30)
+
+
+def test_the_time_model():
+    sp = Speed("grid", per_step=1e-4, per_episode_step=1e-6, measured="now")
+    # grid: one batch of replicates per policy
+    assert sp.seconds(1000, 20) == pytest.approx(1000 * (1e-4 + 20e-6))
+    # a simulator: one episode at a time, shared by the workers
+    assert sp.seconds(1000, 20, workers=4, batched=False) == pytest.approx(
+        1000 * 20 * (1e-4 + 1e-6) / 4)
+    assert sp.seconds(1000, 2, workers=8, batched=False) == pytest.approx(
+        1000 * 2 * (1e-4 + 1e-6) / 2)
+
+
+def test_the_speed_is_measured_once_and_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    calls = []
+    real = budget._measure
+
+    def counted(backend):
+        calls.append(backend)
+        return real(backend)
+
+    monkeypatch.setattr(budget, "_measure", counted)
+    first = speed("grid")
+    assert first is not None and not first.cached and calls == ["grid"]
+    assert first.per_step > 0 and first.per_episode_step >= 0
+    assert speed_cache_path() == tmp_path / "lanegame" / "speed.json"
+    again = speed("grid")
+    assert again is not None and again.cached and calls == ["grid"]
+    assert (again.per_step, again.per_episode_step) == (first.per_step, first.per_episode_step)
+    # a damaged cache is measured again, not an error
+    speed_cache_path().write_text("{not json")
+    assert speed("grid") is not None and calls == ["grid", "grid"]
+    assert json.loads(speed_cache_path().read_text())  # and rewritten
+
+
+def test_an_unwritable_cache_still_gives_a_speed(tmp_path, monkeypatch):
+    (tmp_path / "afile").write_text("x")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "afile"))  # its 'lanegame' can't exist
+    sp = speed("grid")
+    assert sp is not None and not sp.cached
+
+
+def test_announced_only_past_a_minute(monkeypatch, capsys):
+    monkeypatch.setattr(budget, "speed", lambda backend, measure=True: Speed(
+        backend, 1e-3, 0.0, "2026-01-01T00:00:00Z", cached=True))
+    short = drive_budget("grid", 1000, 20, 12, "12 policies x 1 road x 20 replicates")
+    assert short.seconds == pytest.approx(12.0) and not announce(short)
+    long = drive_budget("grid", 100_000, 20, 12, "12 policies x 1 road x 20 replicates")
+    assert long.seconds == pytest.approx(1200.0) and announce(long)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"lanegame: estimate: driving 12 policies x 1 road x 20 replicates x 100,000 "
+                   f"steps on grid: ~20 min, records ~76 MiB at a time (speed cached "
+                   f"2026-01-01T00:00:00Z, {speed_cache_path()}; Ctrl-C keeps finished work "
+                   f"for --resume where the command has it)"]
