@@ -12,7 +12,7 @@ from pathlib import Path
 from ..batch import __doc__ as _package_doc
 from ..batch.ledger import LEDGER
 from ..batch.plan import CALIBRATED, plan_tasks
-from ..batch.runner import BatchConfig, run_batch
+from ..batch.runner import BatchConfig, _fingerprint, run_batch
 from ..batch.tasks import DEFAULT_SETTINGS, TASK_KINDS
 from ..grid.size import check_size
 from ..pipeline.budget import DriveBudget, announce, check_memory, drive_budget
@@ -55,19 +55,27 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _has_unfinished_tasks(run_dir: Path) -> bool:
-    """Whether the ledger of the complete batch in ``run_dir`` holds tasks that are not done
-    (failed ones, which ``--resume`` retries); an unreadable ledger counts as unfinished, so
-    that the runner reports it."""
-    try:
-        con = sqlite3.connect(f"file:{run_dir / LEDGER}?mode=ro", uri=True)
+def _unfinished(suite, quick: bool):
+    """For :func:`lanegame.runio.run_directory`: whether the complete batch in a run
+    directory is not the finished run asked for: its ledger holds tasks that are not done
+    (failed ones, which ``--resume`` retries), or it was planned from another suite or budget
+    (the runner refuses that with its own line). An unreadable ledger counts too, so that the
+    runner reports it."""
+    fingerprint = _fingerprint(suite, quick, plan_tasks(suite, quick))
+
+    def unfinished(run_dir: Path) -> bool:
         try:
-            (n,) = con.execute("SELECT COUNT(*) FROM tasks WHERE state != 'done'").fetchone()
-        finally:
-            con.close()
-    except sqlite3.Error:
-        return True
-    return bool(n)
+            con = sqlite3.connect(f"file:{run_dir / LEDGER}?mode=ro", uri=True)
+            try:
+                (n,) = con.execute("SELECT COUNT(*) FROM tasks WHERE state != 'done'").fetchone()
+                plan = con.execute("SELECT value FROM meta WHERE key = 'plan'").fetchone()
+            finally:
+                con.close()
+        except sqlite3.Error:
+            return True
+        return bool(n) or plan is None or plan[0] != fingerprint
+
+    return unfinished
 
 
 def _budget(suite, args: argparse.Namespace) -> DriveBudget | None:
@@ -117,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
     # the run-directory rule (lanegame.runio): the batch runs in DIR.incomplete (its ledger
     # there, so that --resume finishes an interrupted run) and is moved to DIR when done
     with run_directory(args.out, "batch", overwrite=args.overwrite, resume=args.resume,
-                       unfinished=_has_unfinished_tasks) as rd:
+                       unfinished=_unfinished(suite, args.quick) if suite.batch else None
+                       ) as rd:
         if budget is not None:
             announce(budget)
         config = BatchConfig(args.suite, str(rd.staging), args.workers, args.executor,

@@ -147,8 +147,8 @@ def speed(backend: str, measure: bool = True) -> Speed | None:
         return None
     try:
         per_step, per_episode = _measure(backend)
-    except (UserError, ImportError, OSError):
-        return None
+    except Exception:  # the estimate is advice: a backend that cannot drive here is reported
+        return None    # by the command itself, with its own line, not by the estimate
     now = time.time()
     stamp = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(now))
     cache[_key(backend)] = {"per_step": per_step, "per_episode_step": per_episode,
