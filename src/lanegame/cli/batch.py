@@ -78,11 +78,10 @@ def _unfinished(suite, quick: bool):
     return unfinished
 
 
-def _budget(suite, args: argparse.Namespace) -> DriveBudget | None:
-    """Refuse a settings cell whose drive records exceed ``--max-memory`` (naming the suite
-    file and the settings), and estimate the drives of every task that writes metric rows:
-    ``policies x replicates x steps`` each (policies: the basis and four more for a kind that
-    learns, three baselines otherwise); the longest total over the backends is returned."""
+def _drive_specs(suite, args: argparse.Namespace) -> list:
+    """The tasks that drive and write metric rows; a settings cell whose drive records exceed
+    ``--max-memory`` is refused (naming the suite file and the settings), before anything
+    runs."""
     specs = [t for t in plan_tasks(suite, args.quick) if TASK_KINDS[t.kind].rows]
     where = f"{suite.source}: batch.{'quick' if args.quick else 'settings'}"
     for t in specs:
@@ -91,6 +90,13 @@ def _budget(suite, args: argparse.Namespace) -> DriveBudget | None:
         check_memory(steps, replicates, args.max_memory,
                      place=f"{where}: steps = {{steps:,}} x replicates = {{replicates:,}}",
                      advice="lower steps or replicates")
+    return specs
+
+
+def _budget(suite, specs: list, args: argparse.Namespace) -> DriveBudget | None:
+    """The estimated drives of ``specs``: ``policies x replicates x steps`` each (policies:
+    the basis and four more for a kind that learns, three baselines otherwise), shared by
+    ``--workers``; the longest total over the backends."""
     per_backend: dict[str, list] = {}
     for t in specs:
         backend = "grid" if t.backend == CALIBRATED else t.backend
@@ -121,12 +127,13 @@ def run(args: argparse.Namespace) -> int:
     suite = load_suite(args.suite)
     for road in suite.roads:  # the size guard, before anything is written
         check_size(load_road(road), limit=args.max_memory)
-    budget = _budget(suite, args) if suite.batch is not None else None
+    specs = _drive_specs(suite, args) if suite.batch is not None else []
     # the run-directory rule (lanegame.runio): the batch runs in DIR.incomplete (its ledger
     # there, so that --resume finishes an interrupted run) and is moved to DIR when done
     with run_directory(args.out, "batch", overwrite=args.overwrite, resume=args.resume,
                        unfinished=_unfinished(suite, args.quick) if suite.batch else None
                        ) as rd:
+        budget = _budget(suite, specs, args)  # the speeds may be measured first
         if budget is not None:
             announce(budget)
         config = BatchConfig(args.suite, str(rd.staging), args.workers, args.executor,

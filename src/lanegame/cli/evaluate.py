@@ -114,10 +114,6 @@ def run(args: argparse.Namespace) -> int:
     # the drives' budget: refused past --max-memory before anything runs, announced when long
     check_memory(cfg.steps, cfg.replicates, args.max_memory)
     policies = len(composite_names(cfg)) + 1 + len(load_basis(args.basis)[0])
-    budget = drive_budget(cfg.backend, cfg.steps, cfg.replicates, policies * len(roads),
-                          f"{policies} policies x {len(roads)} road{'s' * (len(roads) > 1)} x "
-                          f"{cfg.replicates} replicates",
-                          cfg.workers)
     with contextlib.ExitStack() as stack:
         # the run-directory rule (lanegame.runio); --resume reuses the finished compositions
         rd = stack.enter_context(run_directory(args.out, "evaluate", overwrite=args.overwrite,
@@ -125,7 +121,11 @@ def run(args: argparse.Namespace) -> int:
         rr = (stack.enter_context(run_directory(render, "evaluate", option="--render",
                                                 overwrite=args.overwrite))
               if render else None)
-        announce(budget)  # once the output directories are accepted
+        # once the output directories are accepted (the speed may be measured first)
+        announce(drive_budget(cfg.backend, cfg.steps, cfg.replicates, policies * len(roads),
+                              f"{policies} policies x {len(roads)} "
+                              f"road{'s' * (len(roads) > 1)} x {cfg.replicates} replicates",
+                              cfg.workers))
         return _run(args, cfg, roads, rd, rr, started)
 
 

@@ -68,10 +68,11 @@ def add_out_options(p: argparse.ArgumentParser, resume: bool = False) -> None:
 
 
 def add_memory_option(p: argparse.ArgumentParser) -> None:
-    """``--max-memory``: the size guard's limit (:mod:`lanegame.grid.size`)."""
+    """``--max-memory``: the limit of the size guard (:mod:`lanegame.grid.size`) and of the
+    drive budget (:mod:`lanegame.pipeline.budget`)."""
     p.add_argument("--max-memory", type=memory, default=None, metavar="SIZE",
-                   help="refuse roads whose exact model needs more (e.g. 800M, 4G; default: "
-                        "half the machine's memory)")
+                   help="refuse roads whose exact model, or drives whose records, need more "
+                        "(e.g. 800M, 4G; default: half the machine's memory)")
 
 
 def add_traffic_options(p, scenario: bool = True) -> None:
