@@ -94,6 +94,9 @@ def work(tmp_path_factory) -> Path:
         '<routes>\n  <vType id="car"/>\n  <route id="r" edges="approach"/>\n'
         '  <flow id="f" type="car" route="r" begin="0" end="10" number="0"/>\n</routes>\n')
     (w / "dangling").symlink_to(w / "nowhere")
+    # a road file a script truncated (or never wrote) before lanegame read it
+    (w / "emptyfile.toml").write_text("")
+    (w / "cut.toml").write_text(ROAD4[:7])
     # a finished compose run given where a basis belongs
     (w / "composed").mkdir()
     (w / "composed" / ".lanegame-run").write_text(json.dumps({"command": "compose"}))
@@ -288,6 +291,11 @@ CASES = [
      ["batch.settings.steps", "expected an integer", "10.5"]),
     ("batch-suite-steps-0", ["batch", "s-steps0.toml", "--out", "x"], 2,
      ["batch.settings.steps: 0"]),
+    # files a script left empty or cut short; a device as the output directory
+    ("roads-empty-file", ["roads", "emptyfile.toml"], 2, ["emptyfile.toml", "name: missing key"]),
+    ("evaluate-cut-file", ["evaluate", B, "--roads", "cut.toml", "--out", "x"], 2,
+     ["cut.toml", "malformed TOML"]),
+    ("demo-out-device", ["demo", "R3", "--out", "/dev/null"], 2, ["/dev/null", "existing file"]),
     # 12. the size guard names a built-in road once
     ("demo-max-memory-name", ["demo", "R1", "--max-memory", "10"], 2,
      ["builtin:R1: its exact model", "over the limit of 10 B"]),
