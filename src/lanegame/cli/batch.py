@@ -4,12 +4,18 @@ run the suite's tasks (:func:`lanegame.batch.run_batch`) in a run directory, rep
 from __future__ import annotations
 
 import argparse
+import sqlite3
 import sys
+from dataclasses import replace
+from pathlib import Path
 
 from ..batch import __doc__ as _package_doc
 from ..batch.ledger import LEDGER
-from ..batch.runner import BatchConfig, run_batch
+from ..batch.plan import CALIBRATED, plan_tasks
+from ..batch.runner import BatchConfig, _fingerprint, run_batch
+from ..batch.tasks import DEFAULT_SETTINGS, TASK_KINDS
 from ..grid.size import check_size
+from ..pipeline.budget import DriveBudget, announce, check_memory, drive_budget
 from ..runio import run_directory
 from ..scenarios import load_road, load_suite
 from .options import add_memory_option, workers
@@ -49,12 +55,87 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _unfinished(suite, quick: bool):
+    """For :func:`lanegame.runio.run_directory`: whether the complete batch in a run
+    directory is not the finished run asked for: its ledger holds tasks that are not done
+    (failed ones, which ``--resume`` retries), or it was planned from another suite or budget
+    (the runner refuses that with its own line). An unreadable ledger counts too, so that the
+    runner reports it."""
+    fingerprint = _fingerprint(suite, quick, plan_tasks(suite, quick))
+
+    def unfinished(run_dir: Path) -> bool:
+        try:
+            con = sqlite3.connect(f"file:{run_dir / LEDGER}?mode=ro", uri=True)
+            try:
+                (n,) = con.execute("SELECT COUNT(*) FROM tasks WHERE state != 'done'").fetchone()
+                plan = con.execute("SELECT value FROM meta WHERE key = 'plan'").fetchone()
+            finally:
+                con.close()
+        except sqlite3.Error:
+            return True
+        return bool(n) or plan is None or plan[0] != fingerprint
+
+    return unfinished
+
+
+def _drive_specs(suite, args: argparse.Namespace) -> list:
+    """The tasks that drive and write metric rows; a settings cell whose drive records exceed
+    ``--max-memory`` is refused (naming the suite file and the settings), before anything
+    runs."""
+    specs = [t for t in plan_tasks(suite, args.quick) if TASK_KINDS[t.kind].rows]
+    where = f"{suite.source}: batch.{'quick' if args.quick else 'settings'}"
+    for t in specs:
+        steps = int(t.setting("steps", DEFAULT_SETTINGS["steps"]))
+        replicates = int(t.setting("replicates", DEFAULT_SETTINGS["replicates"]))
+        check_memory(steps, replicates, args.max_memory,
+                     place=f"{where}: steps = {{steps:,}} x replicates = {{replicates:,}}",
+                     advice="lower steps or replicates")
+    return specs
+
+
+def _budget(suite, specs: list, args: argparse.Namespace) -> DriveBudget | None:
+    """The estimated drives of ``specs``: ``policies x replicates x steps`` each (policies:
+    the basis and four more for a kind that learns, three baselines otherwise), shared by
+    ``--workers``; the longest total over the backends."""
+    per_backend: dict[str, list] = {}
+    for t in specs:
+        backend = "grid" if t.backend == CALIBRATED else t.backend
+        policies = len(suite.basis) + 4 if TASK_KINDS[t.kind].learns else 3
+        per_backend.setdefault(backend, []).append(
+            (int(t.setting("steps", DEFAULT_SETTINGS["steps"])),
+             int(t.setting("replicates", DEFAULT_SETTINGS["replicates"])), policies))
+    best = None
+    for backend, cells in per_backend.items():
+        seconds = 0.0
+        b = None
+        for steps, replicates, policies in cells:
+            b = drive_budget(backend, steps, replicates, policies, "", 1)
+            if b.seconds is None:
+                break
+            seconds += b.seconds
+        else:
+            if b is not None:
+                total = replace(b, what=f"{len(cells)} task(s) of about {cells[0][2]} policies x "
+                                     f"{cells[0][1]} replicates",
+                                seconds=seconds / max(1, args.workers))
+                if best is None or (total.seconds or 0) > (best.seconds or 0):
+                    best = total
+    return best
+
+
 def run(args: argparse.Namespace) -> int:
-    for road in load_suite(args.suite).roads:  # the size guard, before anything is written
+    suite = load_suite(args.suite)
+    for road in suite.roads:  # the size guard, before anything is written
         check_size(load_road(road), limit=args.max_memory)
+    specs = _drive_specs(suite, args) if suite.batch is not None else []
     # the run-directory rule (lanegame.runio): the batch runs in DIR.incomplete (its ledger
     # there, so that --resume finishes an interrupted run) and is moved to DIR when done
-    with run_directory(args.out, "batch", overwrite=args.overwrite, resume=args.resume) as rd:
+    with run_directory(args.out, "batch", overwrite=args.overwrite, resume=args.resume,
+                       unfinished=_unfinished(suite, args.quick) if suite.batch else None
+                       ) as rd:
+        budget = _budget(suite, specs, args)  # the speeds may be measured first
+        if budget is not None:
+            announce(budget)
         config = BatchConfig(args.suite, str(rd.staging), args.workers, args.executor,
                              args.scheduler, rd.resumed, args.quick, args.retries)
         result = run_batch(config)
