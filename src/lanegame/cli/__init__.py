@@ -40,6 +40,7 @@ _COMMANDS = (
     "lanegame.cli.demo",
     "lanegame.cli.sumo_net",
     "lanegame.cli.calibrate",
+    "lanegame.cli.examples",
 )
 
 # Sphinx roles and literals as they appear in docstrings used as --help text

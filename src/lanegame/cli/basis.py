@@ -22,11 +22,42 @@ from .options import (
     workers,
 )
 
+# --help: what the command does and writes, then examples (docs/cli.md is built from these)
+DESCRIPTION = """\
+Phase 1: learns one primitive policy per basis road from the expert's demonstrations
+(default: the basis suite, R1..R8; each road independently, --workers at a time). The expert
+(thesis 4.3.1) drives --demos demonstrations of --demo-steps steps; their mean discounted
+feature sums are the expert's feature expectations the learners see (the exact ones are
+reported beside them). Learners (--learner, repeatable or comma-separated): mwal (thesis
+Algorithm 2, with exact best responses or, --solver mc, the thesis's Monte Carlo control),
+lpal (one linear program), projection (Abbeel & Ng) and bc (behaviour cloning). The random
+policy (thesis 4.3.2) is evaluated as the baseline.
+
+Writes into DIR: policies/<road>.npz (the first learner's policies, the ones Phase 2 uses;
+every learner's are in policies/<learner>/<road>.npz), basis.csv and basis.parquet (one row
+per road and learner: game values, the LPAL optimum, long-run off-paved, collision and reward
+rates of expert, apprentice and random, seconds), figures/<road>.png (as thesis Figures
+4.3-4.11), figures/<road>_game_value.png and manifest.json. A `note:` line names every
+apprentice whose long-run reward is more than 0.01 below the expert's.
+
+States the learned mixture never reaches on its basis road act as the learner's own iterates
+do there (behaviour cloning: the demonstrations' frequencies in coarser states), never at
+random; filled_share in basis.csv is their share (docs/model.md section 3.5).
+"""
+
+EPILOG = """\
+examples:
+  lanegame basis --out runs/basis
+  lanegame basis --step-size thesis --iterations 100 --out runs/basis-thesis
+  lanegame basis R3 R6 --learner mwal,lpal --out runs/basis-two
+  lanegame basis --demos-from highway --demos 40 --workers 2 --out runs/basis-hw
+"""
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "basis", help="Phase 1: learn one primitive policy per basis road (MWAL, LPAL, ...)",
-        description=pipeline.__doc__.split("\n\n", 1)[1],
+        description=DESCRIPTION, epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("roads", nargs="*", metavar="ROAD",
                    help="basis road names, suite names or .toml files (default: the basis "

@@ -22,10 +22,58 @@ def _help() -> str:
     return (_package_doc or "").split("\n\n", 1)[1]
 
 
+# --help: what the command does and writes, then examples (docs/cli.md is built from these)
+DESCRIPTION = """\
+Runs the batch a suite declares: the product roads x backends x learners x seeds x settings,
+one task per cell, on local processes (--workers) or a Dask cluster (--executor dask). The
+suite's [batch] table declares it:
+
+    [batch]
+    kind = "evaluate"           # task kind: evaluate, baseline or grid-expert
+    backends = ["grid", "highway", "sumo", "grid-calibrated"]
+    learners = ["mwal"]         # Phase 1 learners; one basis task per basis road
+    seeds = [0]                 # one task per seed
+    calibrate = ["highway", "sumo"]  # simulators whose traffic calibrates grid-calibrated
+    [batch.settings]            # passed to every task; a list sweeps (one task per value)
+    steps = 4500
+    replicates = 20
+    [batch.quick]               # replaces the settings under --quick
+    steps = 300
+
+Every setting must be one the task kind reads (steps, replicates; for evaluate also
+basis_iterations, demos, demo_steps, solver, demos_from, iterations, values, nature,
+compose_solver, refresh_every, calibration_steps, calibration_episodes and traffic), so a
+typo is refused before anything runs. traffic sweeps the traffic modes; each mode runs on
+the simulators it belongs to, and grid-calibrated is calibrated on each mode's arrivals.
+Shared work (the basis of a learner, the calibration on a simulator) runs once and is cached
+in DIR.
+
+Writes into DIR: ledger.sqlite (every task's state, attempts, seconds and error),
+tasks/<id>.csv (each task's rows), metrics.csv and metrics.parquet (all rows, with the
+columns of `lanegame evaluate` and the task's settings) and manifest.json. A failed task is
+retried up to --retries times, then recorded failed while the others go on. --resume
+continues an interrupted run, even one killed with kill -9, with the same table an
+uninterrupted run gives.
+
+On a cluster: install lanegame on every machine, make DIR visible at the same path on all
+of them, start `dask scheduler` on one and `dask worker tcp://HEAD:8786 --nthreads 1` once
+per core on each (SUMO allows one simulation per process), then pass
+--executor dask --scheduler tcp://HEAD:8786.
+"""
+
+EPILOG = """\
+examples:
+  lanegame batch thesis --quick --out runs/quick
+  lanegame batch compare --workers 2 --out runs/compare
+  lanegame batch compare --resume --out runs/compare
+  lanegame batch compare --executor dask --scheduler tcp://HEAD:8786 --out /shared/runs/compare
+"""
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "batch", help="run a suite's batch of tasks (local processes or Dask)",
-        description=_help(),
+        description=DESCRIPTION, epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("suite", metavar="SUITE", help="built-in suite name (thesis, compare) or a "
                                                   "suite .toml file with a [batch] table")

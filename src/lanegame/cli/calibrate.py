@@ -31,12 +31,28 @@ def _table(result: dict) -> str:
     return "\n".join(lines)
 
 
+# --help: what the command does and writes, then examples (docs/cli.md is built from these)
+DESCRIPTION = """\
+Estimates the grid's traffic from a simulator: the spawn probability (Bernoulli maximum
+likelihood) and the lane distribution (multinomial maximum likelihood) from the arrivals an
+observer at the far edge of the window sees, with Wilson 95% intervals, under --traffic.
+Arrivals are pooled over the roads. Writes DIR/calibration.json and DIR/manifest.json;
+`lanegame evaluate --calibrated DIR/calibration.json` then runs the grid with that traffic,
+so that grid and simulator are compared on equal traffic (docs/model.md section 8.6).
+"""
+
+EPILOG = """\
+examples:
+  lanegame calibrate --backend sumo road6 --out runs/cal
+  lanegame calibrate --backend highway --traffic idm thesis --out runs/cal-idm
+  lanegame calibrate my.sumocfg --out runs/cal-my
+"""
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "calibrate", help="estimate the grid's traffic parameters from a simulator",
-        description="Estimate the grid's spawn probability and lane distribution by maximum "
-                    "likelihood from the arrivals a simulator shows at the far edge of the "
-                    "window, with Wilson 95% intervals; writes DIR/calibration.json.")
+        description=DESCRIPTION, epilog=EPILOG)
     p.add_argument("roads", nargs="*", metavar="ROAD",
                    help="built-in road or suite name, .toml, .net.xml or .sumocfg file "
                         "(arrivals are pooled)")

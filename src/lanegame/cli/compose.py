@@ -14,7 +14,6 @@ from ..fmt import fixed
 from ..grid.size import check_size
 from ..learning.composition import NATURES, SOLVERS, VALUES, CompositionConfig
 from ..learning.composition import STEP_SIZES as COMPOSITION_STEPS
-from ..pipeline import compose as pipeline
 from ..pipeline.compose import (
     EXPERIMENTS,
     VALUES_FROM,
@@ -68,12 +67,40 @@ def add_composition_options(p) -> None:
                         "finer than the thesis's regions, for bands that move every row)")
 
 
+# --help: what the command does and writes, then examples (docs/cli.md is built from these)
+DESCRIPTION = """\
+Phase 2: composes the basis policies on a road (thesis Algorithm 3): one weight vector over
+the primitives per region, updated by multiplicative weights against nature. ROAD is a
+built-in road name or a road file; --experiment ID runs one of the thesis's section 4.4
+experiments instead (road and basis subset built in; --list-experiments lists them). The
+basis is DIR/policies/<name>.npz as `lanegame basis` writes it; --use R1,R2 restricts it.
+Defaults: counterfactual region values, the road's own random traffic, exact values,
+T = 1,000 iterations (docs/model.md section 4).
+
+Writes into --out: weights.csv (iteration, region, player, strategy, weight),
+game_values.csv, games.csv (each region's game value, checked by a linear program),
+nature.csv and worst_case.csv (every policy under nature's 12 traffic processes), the three
+composites composite.npz (the thesis's per-state mixture), composite_purified.npz (each
+region's largest-weight primitive) and composite_assigned.npz (one primitive per region from
+an exact search; never worse than a primitive on the grid), assignment.csv, figure.png (as
+thesis Figures 4.12-4.22) and manifest.json.
+"""
+
+EPILOG = """\
+examples:
+  lanegame compose road6 --basis runs/basis --out runs/road6
+  lanegame compose road1 --basis runs/basis --use R7,R8 --out runs/road1-r78
+  lanegame compose --experiment road1-R7R8 --basis runs/basis --out runs/exp
+  lanegame compose --list-experiments
+"""
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "compose", help="Phase 2: compose the basis policies on a road (thesis Algorithm 3)",
         usage="lanegame compose (ROAD | --experiment ID) --basis DIR --out DIR [options]\n"
               "       lanegame compose --list-experiments",
-        description=pipeline.__doc__.split("\n\n", 1)[1],
+        description=DESCRIPTION, epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("road", nargs="?", metavar="ROAD", help="built-in road name or road file")
     p.add_argument("--experiment", metavar="ID", help="one of the thesis 4.4 experiments")

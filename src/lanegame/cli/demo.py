@@ -16,11 +16,30 @@ from ..runio import atomic_write_text, run_directory, write_manifest
 from ..scenarios import load_road
 from .options import add_memory_option, add_out_options, seed
 
+# --help: what the command does and writes, then examples (docs/cli.md is built from these)
+DESCRIPTION = """\
+Drives N episodes of T steps on the grid under the expert (thesis 4.3.1) or the random
+policy (thesis 4.3.2), and prints per lane the share of time spent in it, the off-paved and
+collision rates per step and the lane's feature expectation (thesis 4.2.1), then a totals row
+and the no_collision feature. Each Monte Carlo value comes with its 95% confidence interval
+beside the exact value of a T-step drive from the road's exact model; the feature column
+also gives the exact infinite-horizon value (docs/model.md section 1).
+
+The discounted sums estimate the feature expectations only when gamma^T is small
+(0.99^1000 = 4e-5); the thesis's episodes of T = 100 steps truncate them (0.99^100 = 0.37).
+"""
+
+EPILOG = """\
+examples:
+  lanegame demo R3
+  lanegame demo road6 --policy random --episodes 200 --steps 500 --out runs/demo
+"""
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "demo", help="drive a road; Monte Carlo rates and features beside the exact model",
-        description=pipeline.__doc__.split("\n\n", 1)[1],
+        description=DESCRIPTION, epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("road", metavar="ROAD", help="built-in road name or a road .toml file")
     p.add_argument("--policy", choices=POLICIES, default="expert",

@@ -14,7 +14,6 @@ import pandas as pd
 from ..adapters.registry import BACKENDS
 from ..errors import UserError
 from ..fmt import fixed
-from ..pipeline import evaluate as pipeline
 from ..pipeline.compose import load_basis
 from ..pipeline.evaluate import (
     EvaluateConfig,
@@ -40,11 +39,37 @@ from .options import (
     workers,
 )
 
+# --help: what the command does and writes, then examples (docs/cli.md is built from these)
+DESCRIPTION = """\
+Composes the basis on each road (--roads: built-in names, suite names or road files;
+default the thesis suite, road1..road11) and drives every composite, the oracle `optimal`
+(the optimal policy of the road's own reward on its exact model: the ceiling, not a learner)
+and every primitive for --steps steps, --replicates times, on --backend (grid, highway or
+sumo). Compositions already in DIR made from the same basis files and settings are reused.
+--calibrated FILE runs the grid with the traffic of a `lanegame calibrate` result;
+--scenario FILE.sumocfg drives a SUMO scenario of your own as it is.
+
+Writes into DIR: metrics.csv and metrics.parquet (per road, policy and backend: off-paved,
+collision and reward rates per step with 95% half-widths, and the exact rates on the grid),
+gaps.csv (each policy's share of the random-to-optimal gap), assignment_search.csv, the
+thesis's Tables C.1 and C.2 beside ours (table_c1.csv, table_c2.csv, tables.md), the figures
+and manifest.json; compositions/<road>/ holds each composition (docs/model.md section 5).
+"""
+
+EPILOG = """\
+examples:
+  lanegame evaluate --basis runs/basis --out runs/eval
+  lanegame evaluate --basis runs/basis --roads road6 --steps 500 --replicates 4 --out runs/ev6
+  lanegame evaluate --basis runs/basis --backend highway --traffic mobil --roads road6 \\
+      --out runs/mobil
+  lanegame evaluate --basis runs/basis --backend sumo --scenario my.sumocfg --out runs/my
+"""
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "evaluate", help="drive composites and primitives on the roads (thesis 4.5, App. C)",
-        description=pipeline.__doc__.split("\n\n", 1)[1],
+        description=DESCRIPTION, epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--basis", required=True, metavar="DIR", help="output of lanegame basis")
     p.add_argument("--roads", nargs="+", metavar="NAME|FILE|SUITE",

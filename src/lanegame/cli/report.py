@@ -7,14 +7,37 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..evaluation import report
 from ..evaluation.report import build_report, write_report
+
+# --help: what the command does and writes, then examples (docs/cli.md is built from these)
+DESCRIPTION = """\
+Builds the report of a run directory of `lanegame evaluate`, `lanegame batch` or
+`lanegame reproduce` from its files only (metrics.parquet or metrics.csv, every
+calibration.json and manifest.json), and writes DIR/report.md with its figures in
+DIR/report/, and DIR/report.html, one self-contained file.
+
+Its sections: a computed summary (each composite against the best primitive per road and
+backend, within the 95% interval of the difference; the headline composite and why; the
+oracle as a reference row; how each backend agrees with the grid); the settings; the
+composites against the primitives; the grid against the simulators (one scatter per rate
+with 95% bars, bias, Pearson r, Spearman's rho and the share within the interval); the
+roads' terrain; per road the three rates; the rank correlations between backends; the
+calibrated traffic; and the thesis's Appendix C beside ours. A run with several learners,
+seeds or settings shows each combination as its own variant; a run with traffic modes adds
+the robustness sections.
+"""
+
+EPILOG = """\
+examples:
+  lanegame report runs/eval
+  lanegame report runs/compare
+"""
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "report", help="Markdown + self-contained HTML report of a run directory",
-        description=report.__doc__.split("\n\n", 1)[1],
+        description=DESCRIPTION, epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dir", metavar="DIR", help="a lanegame batch or evaluate run directory")
     p.set_defaults(func=run)

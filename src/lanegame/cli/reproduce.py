@@ -10,17 +10,41 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..pipeline import reproduce as pipeline
 from ..pipeline.compose import load_basis
 from ..pipeline.reproduce import ReproduceConfig, quick_config, reproduce, statements
 from ..runio import run_directory, write_manifest
 from .options import add_out_options, workers
 
+# --help: what the command does and writes, then examples (docs/cli.md is built from these)
+DESCRIPTION = """\
+Reproduces the thesis's Chapter 4 in one run directory:
+
+1. Phase 1, the basis: MWAL on R1..R8 (thesis 4.3) into DIR/basis, as `lanegame basis`
+   writes it (--basis DIR reuses one instead);
+2. Phase 2, the section 4.4 experiments, each into DIR/experiments/<id>/ as
+   `lanegame compose --experiment <id>` writes it;
+3. the section 4.5 evaluation on road1..road11 into DIR/evaluation/, as
+   `lanegame evaluate` writes it;
+4. the report, built from those outputs only: DIR/report.md (figures in DIR/report/) and
+   the self-contained DIR/report.html. It opens with the thesis-vs-lanegame tables and the
+   computed statements of where the two agree and where they differ.
+
+--quick runs the same chain on tiny budgets: a check that everything works, not a
+reproduction.
+"""
+
+EPILOG = """\
+examples:
+  lanegame reproduce --out runs/reproduce
+  lanegame reproduce --quick --out runs/quick
+  lanegame reproduce --basis runs/reproduce/basis --out runs/again
+"""
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "reproduce", help="basis -> 4.4 experiments -> evaluation -> report (thesis Ch. 4)",
-        description=pipeline.__doc__.split("\n\n", 1)[1],
+        description=DESCRIPTION, epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="lanegame-reproduction", metavar="DIR",
                    help="output directory (default ./lanegame-reproduction)")

@@ -7,17 +7,35 @@ from __future__ import annotations
 import argparse
 
 from ..fmt import fixed
-from ..pipeline import roads as pipeline
 from ..pipeline.roads import roads_table, unique_roads
 from ..runio import run_directory
 from ..scenarios import builtin_road_names, resolve_roads
 from .options import add_out_options
 
+# --help: what the command does and writes, then examples (docs/cli.md is built from these)
+DESCRIPTION = """\
+Checks roads and lists them: rows x lanes, regions, spawn probability, each lane's paved
+share, the size of each road's exact model (states = car configurations x lanes x rows) and
+the memory it is estimated to need, computed without building it. With no arguments it lists every built-in
+road. Each item is a built-in road name, a suite name (its evaluation roads) or a path to a
+road file (TOML, a SUMO .net.xml with terrain lane parameters, or a .sumocfg scenario) or a
+suite file. Every road is checked before anything is written; --png DIR then draws one
+terrain picture per road, DIR/<name>.png. `lanegame examples` shows where the built-in
+files are and copies them out for editing.
+"""
+
+EPILOG = """\
+examples:
+  lanegame roads
+  lanegame roads thesis --png runs/roads
+  lanegame roads my_road.toml
+"""
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "roads", help="validate and list roads; draw them with --png",
-        description=pipeline.__doc__.split("\n\n", 1)[1],
+        description=DESCRIPTION, epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("items", nargs="*", metavar="NAME|FILE|SUITE",
                    help="built-in road or suite name, or a .toml road/suite file "

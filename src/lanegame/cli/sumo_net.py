@@ -14,13 +14,26 @@ from ..runio import run_directory, write_manifest
 from ..scenarios import load_road
 from ..scenarios.net import discretise_net
 
+# --help: what the command does and writes, then examples (docs/cli.md is built from these)
+DESCRIPTION = """\
+Writes ROAD as a SUMO network: node and edge XML and the network netconvert builds from them,
+DIR/<name>.net.xml. One edge per terrain row; each lane carries its terrain as
+<param key="terrain"/>, and the edges carry the region length. SUMO numbers lanes from the
+right: grid lane k of L is SUMO lane L - k. `lanegame roads DIR/<name>.net.xml` reads the
+network back as the same road.
+"""
+
+EPILOG = """\
+examples:
+  lanegame sumo-net road6 --out runs/net
+  lanegame roads runs/net/road6.net.xml
+"""
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "sumo-net", help="write a road as a SUMO network (terrain as lane parameters)",
-        description="Write ROAD as SUMO node/edge XML and a netconvert network "
-                    "(DIR/<name>.net.xml): one edge per terrain row, each lane's terrain as "
-                    '<param key="terrain"/>. SUMO lane 0 is the rightmost lane.')
+        description=DESCRIPTION, epilog=EPILOG)
     p.add_argument("road", metavar="ROAD", help="built-in road name or .toml road file")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--overwrite", action="store_true",
