@@ -34,7 +34,7 @@ def commands() -> dict[str, argparse.ArgumentParser]:
 
     top = build_parser()
     sub = next(a for a in top._actions if isinstance(a, argparse._SubParsersAction))
-    return {name: p for name, p in sub.choices.items()}
+    return dict(sub.choices.items())
 
 
 def render() -> str:

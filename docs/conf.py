@@ -24,7 +24,7 @@ import lanegame  # noqa: E402
 
 project = "lanegame"
 author = "lanegame authors"
-copyright = "lanegame authors"  # noqa: A001 (the name Sphinx reads)
+copyright = "lanegame authors"
 version = release = lanegame.__version__
 
 extensions = ["myst_parser", "sphinx.ext.autodoc"]

@@ -16,12 +16,12 @@ from .options import add_out_options
 DESCRIPTION = """\
 Checks roads and lists them: rows x lanes, regions, spawn probability, each lane's paved
 share, the size of each road's exact model (states = car configurations x lanes x rows) and
-the memory it is estimated to need, computed without building it. With no arguments it lists every built-in
-road. Each item is a built-in road name, a suite name (its evaluation roads) or a path to a
-road file (TOML, a SUMO .net.xml with terrain lane parameters, or a .sumocfg scenario) or a
-suite file. Every road is checked before anything is written; --png DIR then draws one
-terrain picture per road, DIR/<name>.png. `lanegame examples` shows where the built-in
-files are and copies them out for editing.
+the memory it is estimated to need, computed without building it. With no arguments it lists
+every built-in road. Each item is a built-in road name, a suite name (its evaluation roads)
+or a path to a road file (TOML, a SUMO .net.xml with terrain lane parameters, or a .sumocfg
+scenario) or a suite file. Every road is checked before anything is written; --png DIR then
+draws one terrain picture per road, DIR/<name>.png. `lanegame examples` shows where the
+built-in files are and copies them out for editing.
 """
 
 EPILOG = """\
