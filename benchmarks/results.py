@@ -3,6 +3,7 @@
     python benchmarks/results.py                       # everything, the full budgets
     python benchmarks/results.py --only simulator,env  # rerun these, keep the others' data
     python benchmarks/results.py --smoke               # tiny budgets into a temporary folder
+    python benchmarks/results.py --render              # rewrite the page from the stored data
 
 Each section runs one measurement (``lanegame reproduce`` or a ``benchmarks/bench_*.py``
 script) and keeps its JSON output, with the date, the commit, the machine (cores, load
@@ -291,7 +292,8 @@ def render_learning(r: dict) -> str:
     rows = []
     one = r.get("mwal_exact_one_road")
     if one:
-        rows.append([f"MWAL, exact best responses, T = {one['T']}, {one['road']}",
+        rows.append([f"MWAL, exact best responses, T = {one['T']}, {one.get('step_size', '')} "
+                     f"step, {one['road']}",
                      f"{one['seconds']:.1f} s", _f(one["game_value"])])
     lp = r.get("lpal_one_road")
     if lp:
@@ -383,9 +385,13 @@ def main(argv: list[str] | None = None) -> int:
                         s.name for s in SECTIONS))
     ap.add_argument("--out", type=Path, help="the page to write (default docs/results.md; "
                     "with --smoke a temporary folder's results.md)")
+    ap.add_argument("--render", action="store_true",
+                    help="measure nothing: rewrite the page from the stored data")
     args = ap.parse_args(argv)
     names = [s.name for s in SECTIONS]
     only = names if not args.only else [n.strip() for n in args.only.split(",")]
+    if args.render:
+        only = []
     unknown = sorted(set(only) - set(names))
     if unknown:
         ap.error(f"--only: no section {', '.join(unknown)} (sections: {', '.join(names)})")

@@ -41,6 +41,7 @@ autodoc_member_order = "bysource"
 autodoc_default_options = {"members": True, "ignore-module-all": True}
 autodoc_inherit_docstrings = False
 autodoc_typehints = "description"
+autodoc_type_aliases = {"ArrayLike": "ArrayLike", "npt.ArrayLike": "ArrayLike"}
 autoclass_content = "class"
 # the simulators' packages are imported lazily by lanegame; mock them so that the API pages
 # build where they are not installed
