@@ -1,4 +1,4 @@
-"""The README's Q-learning example runs as printed (with a smaller budget)."""
+"""The Q-learning example of docs/environments.md runs as printed (with a smaller budget)."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-README = Path(__file__).resolve().parents[2] / "README.md"
+PAGE = Path(__file__).resolve().parents[2] / "docs" / "environments.md"
 
 
 def test_readme_q_learning_example_runs():
-    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.DOTALL)
+    blocks = re.findall(r"```python\n(.*?)```", PAGE.read_text(encoding="utf-8"), re.DOTALL)
     code = next(b for b in blocks if "lanegame/GridRoad-v0" in b and "Q-learning" in b)
     assert "range(300_000)" in code
     code = code.replace("range(300_000)", "range(5_000)")
@@ -22,5 +22,5 @@ def test_readme_q_learning_example_runs():
                   r.stdout)
     assert m, r.stdout
     learned, optimum, rand = map(float, m.groups())
-    assert optimum == 0.888  # the README's figure, exact on the road model
+    assert optimum == 0.888  # exact on the road model (no sampling)
     assert rand == -0.05 and rand <= learned <= optimum + 1e-9
