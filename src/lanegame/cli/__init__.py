@@ -49,6 +49,7 @@ _COMMANDS = (
     "lanegame.cli.calibrate",
     "lanegame.cli.demos",
     "lanegame.cli.record",
+    "lanegame.cli.examples",
 )
 
 # Sphinx roles and literals as they appear in docstrings used as --help text
