@@ -14,7 +14,6 @@ import pandas as pd
 from ..adapters.registry import BACKENDS
 from ..errors import UserError
 from ..fmt import fixed
-from ..pipeline import evaluate as pipeline
 from ..pipeline.budget import announce, check_memory, drive_budget
 from ..pipeline.compose import load_basis
 from ..pipeline.evaluate import (
