@@ -496,7 +496,11 @@ def test_a_long_evaluate_prints_its_estimate_before_driving(tmp_path, monkeypatc
     if limit is not None and limit < 10**7 * 20 * 40:
         assert code == 2 and "drive records need about 7.5 GiB" in err[0]
         return
-    assert code == 130 and err[0].startswith("lanegame: estimate: driving 12 policies x 1 road "
-                                             "x 20 replicates x 10,000,000 steps on grid: ~")
+    # the composites, the oracle and the eight primitives of the stand-in basis
+    from lanegame.pipeline.evaluate import COMPOSITES
+    policies = len(COMPOSITES) + 1 + 8
+    assert code == 130 and err[0].startswith(f"lanegame: estimate: driving {policies} policies x "
+                                             "1 road x 20 replicates x 10,000,000 steps on "
+                                             "grid: ~")
     assert "records ~7.5 GiB at a time" in err[0] and err[1] == "lanegame: interrupted"
     assert sorted(p.name for p in tmp_path.iterdir()) == []
