@@ -31,11 +31,19 @@ from ..errors import UserError
 from ..runio import run_directory, write_manifest
 from .options import add_out_options, add_traffic_options, positive_int, seed
 
+EPILOG = """\
+examples:
+  lanegame demos R3 --episodes 500 --out runs/demos-r3
+  lanegame basis R3 --demos runs/demos-r3 --out runs/basis-r3
+  lanegame demos road6 --policy random --backend highway --episodes 5 --steps 200 --out runs/rnd
+  lanegame demos --from-fcd fcd.xml --scenario my.sumocfg --ego ego0 --out runs/fcd
+"""
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "demos", help="write a demonstration set (Minari + Parquet) from a policy or an FCD trace",
-        description=__doc__.split("\n\n", 1)[1],
+        description=__doc__.split("\n\n", 1)[1], epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("road", nargs="?", metavar="ROAD",
                    help="built-in road name or road file (default with --scenario: its road)")

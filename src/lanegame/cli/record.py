@@ -36,10 +36,18 @@ def _fps(text: str) -> float:
     return value
 
 
+EPILOG = """\
+examples:
+  lanegame record R3 --out runs/me-r3
+  lanegame record R3 --keys keys.txt --episodes 3 --out runs/scripted
+  lanegame basis R3 --demos runs/me-r3 --out runs/basis-me
+"""
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "record", help="drive a road yourself in highway-env's window; write the set",
-        description=__doc__.split("\n\n", 1)[1],
+        description=__doc__.split("\n\n", 1)[1], epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("road", metavar="ROAD", help="built-in road name or road file")
     p.add_argument("--backend", default="highway", choices=("highway",),
