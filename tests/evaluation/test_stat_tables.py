@@ -155,6 +155,7 @@ def test_report_states_aggregates_verdicts_and_equivalence(tmp_path):
     summary = " ".join(report.sections[0].text)
     assert summary.startswith("composite on grid, across 2 roads (stratified bootstrap 95%)")
     assert "Headline: composite" in summary
+    assert "variants" not in summary  # the horizon_* columns vary per row: not a variant
     assert "Calibrated grid against sumo (thesis traffic)" in summary
     section = next(s for s in report.sections if s.title == "Composites against the primitives")
     assert [n for n, _ in section.tables][0] == "aggregates across roads"
