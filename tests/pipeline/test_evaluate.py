@@ -168,7 +168,8 @@ def test_evaluate_files_columns_and_reuse(capsys, tmp_path, basis_dir):
     comp = pd.read_csv(out / "comparisons.csv")
     assert {"road", "backend", "traffic", "policy", "baseline", "diff", "diff_low",
             "diff_high", "verdict"} <= set(comp.columns)
-    assert set(comp.policy) == {"composite-assigned", "composite", "composite-purified"}
+    assert set(comp.policy) == {"composite-assigned", "composite-gpi", "composite-gated",
+                                "composite", "composite-purified"}
     assert set(comp.baseline) == {f"R{i}" for i in range(1, 9)}
     assert comp.groupby("policy").best.sum().eq(1).all()
     assert set(comp.verdict) <= {"better", "worse", "tied", "equivalent"}
@@ -273,7 +274,7 @@ def test_one_replicate_is_refused():
 def test_evaluate_refuses_one_replicate(capsys, tmp_path, basis_dir):
     code, _, err = run(capsys, "evaluate", "--basis", str(basis_dir), "--roads", "road1",
                        "--replicates", "1", "--out", str(tmp_path / "never"))
-    one_line_error(code, err, "--replicates", "two drives")
+    one_line_error(code, err, "--replicates", "at least 2 drives")
     assert not (tmp_path / "never").exists()
 
 
