@@ -31,7 +31,8 @@ basis.csv columns: game_value = min_i (mu(i) - mu_E(i)) of the apprentice's exac
 the estimated mu_E; game_value_true the same against the exact mu_E; lpal_value = v* for the
 estimated mu_E; expert_game_value = the expert's exact mu against the estimated mu_E (a lower
 bound on v*); max_abs_gap = ``max_i |mu(i) - mu_E(i)|``;
-``expert_``/``apprentice_``/``random_`` off_paved, collisions and reward (features summed with equal weights) are exact long-run per-step rates;
+``expert_``/``apprentice_``/``random_`` off_paved, collisions and reward (features summed
+with equal weights) are exact long-run per-step rates;
 seconds = the learner's time plus the road's shared setup (model, demonstrations,
 baselines); demo_source = where mu_E came from ("expert on grid", "expert on highway (thesis
 traffic)", "set DIR (policy: ...)"). Rows for lpal and bc have iterations 0 and solver "lp" /
