@@ -19,7 +19,7 @@
   MWAL apprentices beside the expert's, with the exact mu_E and with mu_E estimated as
   ``lanegame basis --seed s`` estimates it (seeds 0..N-1, same demonstrations), and the
   seeds where an apprentice scores below the expert's minus 0.01 (the Phase 1 long-run
-  criterion of README's measured targets).
+  criterion of docs/pipeline.md, "Phase 1").
 - ``--smoke``: R1 only, T = 3, one Monte Carlo iteration of 2 episodes, one worker: seconds,
   to check that the script works (the figures mean nothing).
 mu_E is the expert's exact feature expectations here (no demonstration noise), so v* >= 0,
