@@ -338,7 +338,11 @@ def commit() -> str:
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, check=True,
                               capture_output=True, text=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+        # what this script itself writes (the stored data, the page, the figure) is not a
+        # change to the code measured: an earlier section's output must not mark the next
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                ".", ":(exclude)benchmarks/results", ":(exclude)docs/results.md",
+                                ":(exclude)docs/figures"],
                                cwd=ROOT, check=True, capture_output=True, text=True).stdout
         return head + ("+changes" if dirty.strip() else "")
     except (OSError, subprocess.CalledProcessError):
