@@ -15,7 +15,15 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats as sps
+
+
+def _sps():
+    """``scipy.stats``, imported when an interval is first computed: it takes about a second
+    to import, and every command imports this module (through the grid's simulator), so a
+    module-level import would put that second on ``lanegame --help`` and every refusal."""
+    from scipy import stats
+
+    return stats
 
 __all__ = [
     "MIN_REPLICATES", "Equivalence", "Paired", "check_replicates", "drives_to_decide",
@@ -45,7 +53,7 @@ def t_half(x, level: float = 0.95, axis: int = 0) -> np.ndarray | float:
     if n < 2:
         out = np.full(np.delete(x.shape, axis), np.nan) if x.ndim > 1 else np.nan
         return out if x.ndim > 1 else float("nan")
-    q = sps.t.ppf(0.5 + level / 2, n - 1)
+    q = _sps().t.ppf(0.5 + level / 2, n - 1)
     h = q * x.std(axis=axis, ddof=1) / math.sqrt(n)
     return float(h) if np.ndim(h) == 0 else h
 
@@ -101,7 +109,7 @@ def paired(a, b, margin: float = 0.0, level: float = 0.95) -> Paired:
     if n >= 2:
         sd = d.std(ddof=1)
         if sd > 0:
-            p = float(sps.t.cdf(mean / (sd / math.sqrt(n)), n - 1))
+            p = float(_sps().t.cdf(mean / (sd / math.sqrt(n)), n - 1))
         else:
             p = 0.0 if mean < 0 else 1.0
     return Paired(mean, low, high, n, p, paired_verdict(low, high, margin))
@@ -154,11 +162,12 @@ def tost(x, target: float, margin: float, alpha: float = 0.05,
     mean = float(x.mean())
     se = max(float(x.std(ddof=1)) / math.sqrt(n), float(floor))
     d = mean - target
-    q90 = sps.t.ppf(1 - alpha, n - 1)
-    q95 = sps.t.ppf(1 - alpha / 2, n - 1)
+    q90 = _sps().t.ppf(1 - alpha, n - 1)
+    q95 = _sps().t.ppf(1 - alpha / 2, n - 1)
     low, high = mean - q90 * se, mean + q90 * se
     if se > 0:
-        p = float(max(sps.t.sf((d + margin) / se, n - 1), sps.t.cdf((d - margin) / se, n - 1)))
+        t = _sps().t
+        p = float(max(t.sf((d + margin) / se, n - 1), t.cdf((d - margin) / se, n - 1)))
     else:
         p = 0.0 if abs(d) < margin else 1.0
     if target - margin < low and high < target + margin:
@@ -189,7 +198,7 @@ def drives_to_decide(sd: float, gap: float, margin: float, alpha: float = 0.05,
     one = 1 - alpha if gap < margin else 1 - alpha / 2
 
     def decided(n: int) -> bool:
-        return sps.t.ppf(one, n - 1) * sd / math.sqrt(n) < room
+        return _sps().t.ppf(one, n - 1) * sd / math.sqrt(n) < room
 
     lo, hi = 2, 4
     while not decided(hi):
@@ -234,7 +243,7 @@ def stratified_bootstrap(strata, statistic=None, level: float = 0.95,
         means += [np.full(shape, f) for f in fixed]
         return agg(np.stack(means))
 
-    res = sps.bootstrap(tuple(many), stat, n_resamples=n_resamples, confidence_level=level,
+    res = _sps().bootstrap(tuple(many), stat, n_resamples=n_resamples, confidence_level=level,
                         method="percentile", vectorized=True,
                         rng=rng if rng is not None else np.random.default_rng(0))
     return point, float(res.confidence_interval.low), float(res.confidence_interval.high)

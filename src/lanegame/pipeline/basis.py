@@ -556,8 +556,8 @@ def write_basis(roads: list[Road], cfg: BasisConfig, out: Path, started: float,
 
 def below_expert(table, margin: float = 0.01) -> list[str]:
     """One line per apprentice whose long-run equal-weights reward per step is below the
-    expert's by more than ``margin`` (the Phase 1 quality bar; docs/pipeline.md, "Phase 1", and docs/model.md
-    section 3.10 explain why the game's answer can miss it on R6)."""
+    expert's by more than ``margin`` (the Phase 1 quality bar; docs/pipeline.md, "Phase 1",
+    and docs/model.md section 3.10 explain why the game's answer can miss it on R6)."""
     low = table[table.apprentice_reward < table.expert_reward - margin]
     return [f"note: {r.learner} on {r.road} scores {r.apprentice_reward:.4f} per step in the "
             f"long run, more than {margin} below the expert's {r.expert_reward:.4f}"
