@@ -7,8 +7,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..evaluation.report import build_report, write_report
-
 # --help: what the command does and writes, then examples (docs/cli.md is built from these)
 DESCRIPTION = """\
 Builds the report of a run directory of `lanegame evaluate`, `lanegame batch` or
@@ -44,6 +42,10 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # imported here: the report engine brings matplotlib, which no other command's start-up
+    # (--help, a refusal, an estimate) needs
+    from ..evaluation.report import build_report, write_report
+
     report = build_report(Path(args.run_dir))
     md, page = write_report(report, Path(args.run_dir))
     summary = next((s.text for s in report.sections if s.title == "Summary"), [])
