@@ -77,16 +77,22 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(text.split())[:500]
 
 
+def _done_rows(specs: list[TaskSpec], ledger: Ledger):
+    """``(spec, ledger row)`` of every done task whose kind writes rows, in plan order (the
+    tasks :func:`combine` and :func:`combine_replicates` gather)."""
+    by_id = {s.id: s for s in specs}
+    for row in ledger.rows():
+        spec = by_id.get(row["id"])
+        if spec is not None and row["state"] == "done" and get_kind(spec.kind).rows:
+            yield spec, row
+
+
 def combine(out: Path, specs: list[TaskSpec], ledger: Ledger) -> pd.DataFrame:
     """All done tasks' rows, in plan order: :data:`METRIC_COLUMNS`, :data:`TASK_COLUMNS`, then
     the settings columns (sorted)."""
-    by_id = {s.id: s for s in specs}
     frames = []
     setting_names: set[str] = set()
-    for row in ledger.rows():
-        spec = by_id.get(row["id"])
-        if spec is None or row["state"] != "done" or not get_kind(spec.kind).rows:
-            continue
+    for spec, row in _done_rows(specs, ledger):
         df = pd.read_csv(out / row["result"])
         extra = {"task": spec.id, "kind": spec.kind, "learner": spec.learner,
                  "seed": spec.seed, "calibrated_on": spec.calibrated_on}
@@ -112,13 +118,9 @@ def combine_replicates(out: Path, specs: list[TaskSpec], ledger: Ledger) -> pd.D
     """All done driving tasks' per-replicate rows, in plan order: :data:`REPLICATE_COLUMNS`,
     then ``calibrated_on``, ``learner``, ``master_seed`` (the task's seed) and the settings
     that are not columns already (sorted)."""
-    by_id = {s.id: s for s in specs}
     frames = []
     names: set[str] = set()
-    for row in ledger.rows():
-        spec = by_id.get(row["id"])
-        if spec is None or row["state"] != "done" or not get_kind(spec.kind).rows:
-            continue
+    for spec, row in _done_rows(specs, ledger):
         path = replicates_path(out / row["result"])
         if not path.is_file():
             continue
