@@ -87,6 +87,18 @@ def _done_rows(specs: list[TaskSpec], ledger: Ledger):
             yield spec, row
 
 
+def _stack(frames: list[pd.DataFrame], columns: list[str]) -> pd.DataFrame:
+    """The tasks' frames one under the other with exactly ``columns`` (a column a task did not
+    write is None), or an empty table with those columns."""
+    if not frames:
+        return pd.DataFrame(columns=columns)
+    table = pd.concat(frames, ignore_index=True)
+    for c in columns:
+        if c not in table:
+            table[c] = None
+    return table[columns]
+
+
 def combine(out: Path, specs: list[TaskSpec], ledger: Ledger) -> pd.DataFrame:
     """All done tasks' rows, in plan order: :data:`METRIC_COLUMNS`, :data:`TASK_COLUMNS`, then
     the settings columns (sorted)."""
@@ -103,15 +115,10 @@ def combine(out: Path, specs: list[TaskSpec], ledger: Ledger) -> pd.DataFrame:
         for k, v in extra.items():
             df[k] = v
         frames.append(df)
-    columns = list(METRIC_COLUMNS) + list(TASK_COLUMNS) + sorted(setting_names)
-    if not frames:
-        return pd.DataFrame(columns=columns)
-    table = pd.concat(frames, ignore_index=True)
-    for c in columns:
-        if c not in table:
-            table[c] = None
-    table["calibrated_on"] = table["calibrated_on"].fillna("").astype(str)
-    return table[columns]
+    table = _stack(frames, list(METRIC_COLUMNS) + list(TASK_COLUMNS) + sorted(setting_names))
+    if len(table):
+        table["calibrated_on"] = table["calibrated_on"].fillna("").astype(str)
+    return table
 
 
 def combine_replicates(out: Path, specs: list[TaskSpec], ledger: Ledger) -> pd.DataFrame:
@@ -133,14 +140,8 @@ def combine_replicates(out: Path, specs: list[TaskSpec], ledger: Ledger) -> pd.D
                 df[name] = value
                 names.add(name)
         frames.append(df)
-    columns = [*REPLICATE_COLUMNS, "calibrated_on", "learner", "master_seed", *sorted(names)]
-    if not frames:
-        return pd.DataFrame(columns=columns)
-    table = pd.concat(frames, ignore_index=True)
-    for c in columns:
-        if c not in table:
-            table[c] = None
-    return table[columns]
+    return _stack(frames, [*REPLICATE_COLUMNS, "calibrated_on", "learner", "master_seed",
+                           *sorted(names)])
 
 
 def run_batch(config: BatchConfig, progress: bool = True) -> BatchResult:
