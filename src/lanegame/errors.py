@@ -20,6 +20,23 @@ class UserError(Exception):
     exit_status = EXIT_BAD_INPUT
 
 
+class SettingError(UserError):
+    """A bad value of one setting of a typed config, raised by the library: ``setting`` is the
+    config field (``"steps"``, ``"demos_from"``), ``problem`` says what is wrong with the value.
+    The library never names a command-line option; the CLI does, when it reports the error
+    (``--demos-from: ...``; :func:`option_name`)."""
+
+    def __init__(self, setting: str, problem: str):
+        self.setting = setting
+        self.problem = problem
+        super().__init__(f"{setting}: {problem}")
+
+
+def option_name(setting: str) -> str:
+    """The command-line option of a config field: ``demos_from`` -> ``--demos-from``."""
+    return "--" + setting.replace("_", "-")
+
+
 class EnvironmentFault(UserError):
     """The machine refused: an unwritable path, a full disk, not enough memory."""
 

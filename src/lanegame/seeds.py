@@ -1,5 +1,9 @@
 """The one seed scheme of lanegame's drives (docs/model.md section 9): common random numbers.
 
+Everything else that is seeded derives from a master seed here too: the ``i``-th of ``n``
+independent streams (a basis road, a generated road, a calibration road) is
+:func:`child_seeds` ``(seed, n)[i]``, and a single stream is :func:`generator` ``(seed)``.
+
 Replicate ``j`` of the drives of a road under a traffic mode, from master seed ``seed``, is
 seeded by :func:`replicate_seed` ``(seed, road, traffic, j)`` and by nothing else: never by the
 policy driven, the backend or the order of the work. Every policy driven on a road therefore
@@ -19,7 +23,7 @@ import zlib
 
 import numpy as np
 
-__all__ = ["replicate_seed", "replicate_seeds", "word"]
+__all__ = ["child_seeds", "generator", "replicate_seed", "replicate_seeds", "word"]
 
 #: Seeds are drawn in [0, 2**31 - 1): every simulator (SUMO's --seed included) takes them.
 _TOP = 2**31 - 1
@@ -40,3 +44,16 @@ def replicate_seed(seed: int, road: str, traffic: str, replicate: int) -> int:
 def replicate_seeds(seed: int, road: str, traffic: str, n: int) -> list[int]:
     """The seeds of replicates ``0..n-1`` (:func:`replicate_seed`)."""
     return [replicate_seed(seed, road, traffic, j) for j in range(int(n))]
+
+
+def child_seeds(seed: int | np.random.SeedSequence, n: int) -> list[np.random.SeedSequence]:
+    """``n`` independent child streams of master ``seed`` (``SeedSequence(seed).spawn(n)``):
+    child ``i`` is the ``i``-th road of a basis, of generated roads, of a calibration."""
+    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(int(seed))
+    return ss.spawn(int(n))
+
+
+def generator(seed: int | np.random.SeedSequence | None) -> np.random.Generator:
+    """The generator of one stream: ``numpy.random.default_rng(seed)``. Functions take a
+    generator, never a global state; this is where an integer seed becomes one."""
+    return np.random.default_rng(seed)

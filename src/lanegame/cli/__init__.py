@@ -32,7 +32,7 @@ import time
 import traceback
 
 from .. import __version__
-from ..errors import EXIT_FAULT, UserError, os_error_message
+from ..errors import EXIT_FAULT, SettingError, UserError, option_name, os_error_message
 from ..runio import RunComplete
 
 # Modules that provide ``register(subparsers)``; each adds its sub-commands.
@@ -175,6 +175,8 @@ def _fail(message: str, status: int) -> int:
 def _dispatch(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args) or 0)
+    except SettingError as exc:  # the library names the setting; the command line, its option
+        return _fail(f"{option_name(exc.setting)}: {exc.problem}", exc.exit_status)
     except UserError as exc:
         return _fail(str(exc), exc.exit_status)
     except RunComplete as exc:  # --resume on a complete run: said, nothing changed
