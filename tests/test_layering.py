@@ -110,9 +110,10 @@ _ALLOWED = {
     "road": {"errors"},
     "scenarios": {"errors", "road"},
     "adapters": {"errors", "road", "scenarios", "grid", "runio"},
-    # evaluation's tables, figures, reference data and report; the pipeline draws with them
-    "evaluation": _CORE,
-    "pipeline": _CORE | {"evaluation"},
+    # evaluation's tables, figures, reference data, report and the run directories' writers
+    # and loaders: it sits above the pipeline, whose results it writes
+    "evaluation": _CORE | {"pipeline"},
+    "pipeline": _CORE,
     "batch": _CORE | {"evaluation", "pipeline"},
     # and the package itself, for its version
     "cli": _CORE | {"evaluation", "pipeline", "batch", ""},

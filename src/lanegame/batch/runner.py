@@ -5,7 +5,7 @@ ledger (:mod:`lanegame.batch.ledger`), submits every task whose dependencies are
 executor (:mod:`lanegame.batch.executors`), retries failures, and finally writes
 ``metrics.csv``/``metrics.parquet`` (all rows in plan order), ``replicates.csv``/``.parquet``
 (one row per drive) with the tables computed from it (``comparisons.csv``, ``agreement.csv``,
-``aggregates.csv``: :func:`lanegame.pipeline.evaluate.write_stat_tables`) and
+``aggregates.csv``: :func:`lanegame.evaluation.runs.write_stat_tables`) and
 ``manifest.json``. Behaviour on failure, resume and kill: :mod:`lanegame.batch`.
 """
 
@@ -286,7 +286,7 @@ def _write_results(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out
                    ledger: Ledger, started: float) -> BatchResult:
     """``metrics.csv``, ``metrics.parquet`` and ``manifest.json`` from the ledger's done
     tasks."""
-    from ..pipeline.evaluate import write_stat_tables
+    from ..evaluation.runs import write_stat_tables
 
     table = combine(out, specs, ledger)
     atomic_write_text(out / "metrics.csv", table.to_csv(index=False))

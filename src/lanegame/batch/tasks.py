@@ -10,8 +10,8 @@ on purpose, to exercise the runner's retries).
 This module is where the batch calls the pipeline; the call sites are
 ``pipeline.basis.learn_road`` (:func:`_run_basis`), ``pipeline.calibrate.batch_calibrate``
 and ``calibrated_road`` (:func:`_run_calibrate`, :func:`_run_baselines`),
-``pipeline.evaluate.composite_policies`` (:func:`_run_compose`),
-``pipeline.evaluate.batch_evaluate`` (:func:`_run_evaluate`) and
+``pipeline.compose.run_composition`` with ``evaluation.runs``' writers and reuse
+(:func:`_run_compose`), ``pipeline.evaluate.evaluate_roads`` (:func:`_run_evaluate`) and
 ``pipeline.evaluate.metrics_from_records`` / ``COLUMNS`` (:func:`drive_metrics`).
 """
 
@@ -166,8 +166,9 @@ def _calibration_path(out_dir: Path, spec: TaskSpec, backend: str) -> Path:
 
 def _work_dir(out_dir: Path, spec: TaskSpec) -> Path:
     """Shared by the compose task of a road and its evaluate tasks on every backend: holds
-    ``composites/<road>.npz``, which ``evaluate.batch_evaluate`` reuses (same basis, same
-    composition settings) instead of composing again."""
+    ``composites/<road>.npz`` and ``compositions/<road>/``, which the evaluate tasks reuse
+    (same basis, same composition settings;
+    :func:`lanegame.evaluation.runs.reusable_composition`) instead of composing again."""
     name = f"{spec.learner}-s{spec.seed}{_suffix(spec, BASIS_SETTINGS + COMPOSE_SETTINGS)}"
     return out_dir / "work" / name
 
@@ -326,11 +327,27 @@ def _composition_settings(spec: TaskSpec) -> dict:
     return {names[k]: v for k, v in spec.settings if k in names}
 
 
+def _compose_in_work(road, basis_dir: Path, work: Path, cfg) -> object:
+    """The road's composition in the work directory (``lanegame evaluate``'s compose-or-reuse
+    step): the one already there when composed from the same basis with the same settings,
+    else composed now and written there (``compositions/<road>/``, ``composites/``)."""
+    from ..evaluation import runs
+    from ..pipeline import evaluate
+
+    rc = runs.reusable_composition(work, road, basis_dir, cfg)
+    if rc is None:
+        _, rc = evaluate.composite_policies(road, basis_dir, cfg, None, False)
+        runs.write_composition(rc, work / "compositions" / road.name)
+        runs.write_composites(work, road.name, rc.composites, cfg)
+    return rc
+
+
 def _run_compose(spec: TaskSpec, out_dir: Path) -> Path:
     """Phase 2 (thesis Algorithm 3) on one road with the learner's primitives, once for all
-    backends: ``lanegame evaluate``'s own compose-or-reuse step (its composites in
-    ``work/composites/``, checked by basis hash and settings), so that the evaluate tasks of
-    this road on every backend reuse the composite instead of composing again."""
+    backends: ``lanegame evaluate``'s own compose-or-reuse step (:func:`_compose_in_work`;
+    its composites in ``work/composites/``, checked by basis hash and settings), so that the
+    evaluate tasks of this road on every backend reuse the composite instead of composing
+    again."""
     from ..learning.composition import CompositionConfig
     from ..pipeline import evaluate
 
@@ -339,29 +356,38 @@ def _run_compose(spec: TaskSpec, out_dir: Path) -> Path:
     comp = replace(CompositionConfig(), **_composition_settings(spec))
     # the worst case over nature's processes is lanegame compose's report, not the batch's
     cfg = evaluate.EvaluateConfig(composition=comp, nature_table=False)
-    evaluate.composite_policies(road, _basis_dir(out_dir, spec), cfg, work, False)
+    _compose_in_work(road, _basis_dir(out_dir, spec), work, cfg)
     return work / "composites" / f"{road.name}.npz"
 
 
 def _run_evaluate(spec: TaskSpec, out_dir: Path) -> Path:
     """The road's composite and every primitive driven on the backend
-    (``lanegame.pipeline.evaluate.batch_evaluate``; thesis 4.5, docs/model.md section 5):
-    rows with :data:`METRIC_COLUMNS`. The same policies (composed on the grid with the road's
-    own traffic) go to every backend, so backends are compared on identical strategies;
+    (``lanegame.pipeline.evaluate.evaluate_roads`` on the composition in the work directory,
+    :func:`_compose_in_work`; thesis 4.5, docs/model.md section 5): rows with
+    :data:`METRIC_COLUMNS`. The same policies (composed on the grid with the road's own
+    traffic) go to every backend, so backends are compared on identical strategies;
     ``grid-calibrated`` drives them on the grid with the simulator's calibrated traffic."""
+    from ..learning.composition import CompositionConfig
     from ..pipeline import evaluate
 
     calibrated = None
     backend = spec.backend
     if backend == "grid-calibrated":
         calibrated, backend = _calibration_path(out_dir, spec, spec.calibrated_on), "grid"
-    rows, reps = evaluate.batch_evaluate(
-        spec.road, backend, _basis_dir(out_dir, spec), _work_dir(out_dir, spec), spec.seed,
-        calibrated=calibrated, steps=int(spec.setting("steps", DEFAULT_SETTINGS["steps"])),
-        replicates=int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"])),
-        traffic=str(spec.setting("traffic", "thesis")), **_composition_settings(spec))
-    frame = pd.DataFrame(rows)
+    road = load_road(spec.road)
+    comp = replace(CompositionConfig(), **_composition_settings(spec))
+    cfg = evaluate.EvaluateConfig(
+        int(spec.setting("steps", DEFAULT_SETTINGS["steps"])),
+        int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"])), backend, 1,
+        int(spec.seed), None if calibrated is None else str(calibrated), comp,
+        traffic=str(spec.setting("traffic", "thesis")))
+    basis_dir = _basis_dir(out_dir, spec)
+    work = prepare_output_dir(_work_dir(out_dir, spec), "work")
+    rc = _compose_in_work(road, basis_dir, work, cfg)
+    result = evaluate.evaluate_roads([road], basis_dir, cfg, {road.name: rc}, progress=False)
+    frame = result.metrics.copy()
     frame["backend"] = spec.backend
+    reps = result.replicates.to_dict("records")
     for r in reps:
         r["backend"] = spec.backend
     return write_rows(result_path(out_dir, spec), frame.to_dict("records"), reps)

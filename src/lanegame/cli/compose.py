@@ -1,6 +1,7 @@
 """``lanegame compose``: parse the options into a
 :class:`~lanegame.learning.composition.CompositionConfig`, compose one road
-(:func:`lanegame.pipeline.compose.run_composition`) into a run directory and print a summary."""
+(:func:`lanegame.pipeline.compose.run_composition`), write it into a run directory
+(:func:`lanegame.evaluation.runs.write_composition`) and print a summary."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..errors import UserError
+from ..evaluation.runs import write_composition
 from ..fmt import fixed
 from ..grid.size import check_size
 from ..learning.composition import NATURES, SOLVERS, VALUES, CompositionConfig
@@ -22,7 +24,7 @@ from ..pipeline.compose import (
     load_basis,
     run_composition,
 )
-from ..road import Road
+from ..pipeline.results import RoadComposition
 from ..runio import run_directory
 from ..scenarios import load_road
 from .options import add_memory_option, add_out_options, seed
@@ -150,30 +152,32 @@ def run(args: argparse.Namespace) -> int:
     _check_fit(road, basis, args.basis)
     check_size(road, limit=args.max_memory)
     with run_directory(args.out, "compose", overwrite=args.overwrite) as rd:
-        s = run_composition(road, args.basis, use, cfg, rd.staging, args.values_from,
-                            label=label)
-        _print_summary(road, s, rd.path)
+        rc = run_composition(road, args.basis, use, cfg, args.values_from, label=label)
+        write_composition(rc, rd.staging)
+        _print_summary(rc, rd.path)
     return 0
 
 
-def _print_summary(road: Road, s: dict, out: Path) -> None:
+def _print_summary(rc: RoadComposition, out: Path) -> None:
+    road = rc.road
     print(f"{road.name}: final weights per region")
-    fw = pd.DataFrame(s["result"].final_weights, columns=s["basis"],
+    fw = pd.DataFrame(rc.final_weights, columns=list(rc.names),
                       index=[f"region {r + 1}" for r in range(road.n_regions)])
     print(fw.to_string(float_format=fixed(3)))
-    print(pd.DataFrame(s["games"]).to_string(index=False, float_format=fixed(4)))
-    if s["worst"] is not None:
+    print(pd.DataFrame(rc.games.to_dict("records")).to_string(index=False,
+                                                             float_format=fixed(4)))
+    if rc.worst_case is not None:
         print("worst case over nature's 12 processes (exact long-run rates):")
-        print(s["worst"].to_string(index=False, float_format=fixed(4)))
-    for label, info in s["assignment_search"].items():
+        print(rc.worst_case.to_string(index=False, float_format=fixed(4)))
+    for label, info in rc.search.items():
         print(f"{label}: {info['reward_per_step']:.4f} per step (exact long run; start "
               f"{info['start']} {info['start_reward_per_step']:.4f}), "
               f"{info['evaluations']} exact evaluations in {info['seconds']:.1f} s")
-    for label, info in s["state_composition"].items():
+    for label, info in rc.state_cost.items():
         print(f"{label}: {info['reward_per_step']:.4f} per step (exact long run), discounted "
               f"value at least every library member's in every state (least margin "
               f"{info['guarantee_margin']:.3g}), {info['seconds']:.1f} s")
-    nature = "nature.csv, worst_case.csv, " if s["worst"] is not None else ""
+    nature = "nature.csv, worst_case.csv, " if rc.worst_case is not None else ""
     print(f"wrote {out}/weights.csv, game_values.csv, games.csv, {nature}composite.npz, "
           f"composite_purified.npz, composite_assigned.npz, composite_gpi.npz, "
           f"composite_gated.npz, assignment.csv, gate.csv, gate.npz, figure.png, "

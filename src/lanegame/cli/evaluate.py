@@ -1,18 +1,25 @@
 """``lanegame evaluate``: parse the options into an
 :class:`~lanegame.pipeline.evaluate.EvaluateConfig`, evaluate the roads
-(:func:`lanegame.pipeline.evaluate.evaluate_roads`) into a run directory and print the
-targets and the metrics."""
+(:func:`lanegame.pipeline.evaluate.evaluate_roads`), write the result into a run directory
+(:func:`lanegame.evaluation.runs.write_evaluation`) and print the targets and the metrics."""
 
 from __future__ import annotations
 
 import argparse
 import contextlib
 import time
+from dataclasses import replace
 
 import pandas as pd
 
 from ..adapters.registry import BACKENDS
 from ..errors import UserError
+from ..evaluation.runs import (
+    render_composites,
+    reusable_composition,
+    targets,
+    write_evaluation,
+)
 from ..fmt import fixed
 from ..pipeline.budget import announce, check_memory, drive_budget
 from ..pipeline.compose import load_basis
@@ -22,12 +29,9 @@ from ..pipeline.evaluate import (
     composite_names,
     evaluate_roads,
     load_calibration,
-    render_composites,
-    targets,
-    write_outputs,
 )
 from ..road import Road
-from ..runio import run_directory, write_manifest
+from ..runio import run_directory
 from ..scenarios import check_distinct, resolve_roads
 from .compose import add_composition_options
 from .compose import config_from_args as comp_cfg
@@ -189,16 +193,17 @@ def _run(args: argparse.Namespace, cfg: EvaluateConfig, roads: list[Road], rd, r
          started: float) -> int:
     out = rd.staging
     render_dir = rr.staging if rr is not None else None
-    metrics, gaps, reps = evaluate_roads(roads, args.basis, cfg, out)
-    write_outputs(metrics, out, gaps, reps, cfg.margin)
+    # a composition already in the run (--resume) is reused when made from the same basis
+    # files with the same settings
+    given = {r.name: rc for r in roads
+             if (rc := reusable_composition(out, r, args.basis, cfg)) is not None}
+    result = evaluate_roads(roads, args.basis, cfg, given)
+    result = replace(result, started=started)
+    tabs = write_evaluation(result, out)
     if render_dir is not None:
-        render_composites(roads, cfg, out, render_dir)
-    t = print_targets(metrics, gaps, pd.read_csv(out / "comparisons.csv"),
-                      pd.read_csv(out / "aggregates.csv"))
-    write_manifest(out, "evaluate", cfg, cfg.seed, started,
-                   {"roads": [r.name for r in roads], "basis_dir": str(args.basis),
-                    "basis_hash": load_basis(args.basis)[2],
-                    "targets": {k: v for k, v in t.items() if k != "table"}})
+        render_composites(result, render_dir)
+    metrics = result.metrics
+    print_targets(metrics, result.gaps, tabs["comparisons"], tabs["aggregates"])
     print(metrics.to_string(index=False, float_format=fixed(4)))
     print(f"wrote {rd.path}/metrics.csv, metrics.parquet, replicates.csv, replicates.parquet, "
           f"comparisons.csv, aggregates.csv, gaps.csv, assignment_search.csv, "

@@ -1,18 +1,20 @@
-"""``lanegame reproduce``: the thesis's Chapter 4 end to end
-(:func:`lanegame.pipeline.reproduce.reproduce`) into a run directory, then its statements."""
+"""``lanegame reproduce``: the thesis's Chapter 4 end to end: the basis
+(:func:`lanegame.evaluation.runs.run_basis_step`, unless ``--basis``), the compositions and
+the evaluation (:func:`lanegame.pipeline.reproduce.reproduce`, computed), written into a run
+directory with the report (:func:`lanegame.evaluation.runs.write_reproduction`), then the
+report's statements."""
 
 from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import asdict
+from dataclasses import replace
 from pathlib import Path
 
-import pandas as pd
-
+from ..evaluation.runs import reproduction_statements, run_basis_step, write_reproduction
 from ..pipeline.compose import load_basis
-from ..pipeline.reproduce import ReproduceConfig, quick_config, reproduce, statements
-from ..runio import run_directory, write_manifest
+from ..pipeline.reproduce import ReproduceConfig, _say, quick_config, reproduce
+from ..runio import run_directory
 from .options import add_out_options, workers
 
 # --help: what the command does and writes, then examples (docs/cli.md is built from these)
@@ -64,19 +66,21 @@ def run(args: argparse.Namespace) -> int:
         load_basis(basis)
     with run_directory(args.out, "reproduce", overwrite=args.overwrite) as rd:
         out = rd.staging
-        res = reproduce(out, cfg, basis, args.workers)
-        write_manifest(out, "reproduce", asdict(cfg), cfg.evaluate.seed, started,
-                       {"times": res["times"], "basis_hash": res["basis_hash"],
-                        "basis_dir": str(basis or rd.path / "basis")})
-        metrics = pd.read_csv(out / "evaluation" / "metrics.csv")
-        gaps_path = out / "evaluation" / "gaps.csv"
-        gaps = pd.read_csv(gaps_path) if gaps_path.exists() else None
-        comp_path = out / "evaluation" / "comparisons.csv"
-        comparisons = pd.read_csv(comp_path) if comp_path.exists() else None
-        for s in statements(metrics, None, gaps, comparisons):
+        if basis is None:
+            _say("step 1/4: basis (Phase 1, MWAL on R1..R8)")
+            basis_dir = run_basis_step(out, cfg, args.workers)
+        else:
+            _say(f"step 1/4: reusing the basis in {basis}")
+            basis_dir = basis
+        basis_seconds = time.time() - started
+        res = reproduce(cfg, basis_dir, args.workers)
+        # the basis step ran before reproduce: its time is the basis's
+        res = replace(res, started=started, times={**res.times,
+                                                   "basis": basis_seconds + res.times["basis"]})
+        _say("step 4/4: report")
+        tabs = write_reproduction(res, out)
+        for s in reproduction_statements(res, tabs.get("comparisons")):
             print(s)
-        print(f"total {res['times']['total']:.0f} s")
-    md, html = (rd.path / Path(res[k]).relative_to(out) for k in ("report_md", "report_html"))
-    print(f"report: {md} and {html}")
+        print(f"total {res.times['total']:.0f} s")
+    print(f"report: {rd.path / 'report.md'} and {rd.path / 'report.html'}")
     return 0
-

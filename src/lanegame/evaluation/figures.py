@@ -296,3 +296,123 @@ def thesis_figure(pairs: dict[str, pd.DataFrame]) -> bytes:
         ax.set_title(metric.replace("_", " "), fontsize=9)
         ax.legend(fontsize=7)
     return png_bytes(fig)
+
+
+# ---------------------------------------------------------------------------------------------
+# The figures of lanegame compose (thesis Figures 4.12-4.22) and lanegame evaluate (Figures
+# 4.24 and 4.25), drawn by their writers (lanegame.evaluation.runs)
+
+
+REGION_COLOURS = ("tab:blue", "tab:green", "tab:red", "tab:purple", "tab:orange", "tab:brown",
+                  "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
+
+
+def composition_figure(road: Road, result, usage, collisions,
+                       title: str | None = None, drive: np.ndarray | None = None) -> bytes:
+    """The four panels of thesis Figures 4.12-4.22 as PNG bytes (``result``: a
+    :class:`lanegame.learning.composition.CompositionResult`); with ``drive`` (N, L, n)
+    (the gated composite's long-run occupancy by cell and driving primitive,
+    :func:`lanegame.pipeline.compose.state_level`) a fifth: which primitive drives where
+    along the road (:func:`lanegame.evaluation.figures.draw_gate`)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from ..evaluation.figures import draw_gate, draw_terrain, png_bytes
+
+    R = road.n_regions
+    extra = drive is not None
+    fig = Figure(figsize=(16 if extra else 13, 3.6 if road.rows <= 15 else 4.6),
+                 layout="constrained")
+    FigureCanvasAgg(fig)
+    axs = fig.subplots(1, 5 if extra else 4,
+                       width_ratios=[0.8, 1.4, 1.2, 1.4] + ([1.1] if extra else []))
+    if drive is not None:
+        draw_gate(axs[4], road, drive, result.names, "(e) gate: who drives where")
+    draw_terrain(axs[0], road, "(a) " + road.name)
+    colours = [REGION_COLOURS[r % len(REGION_COLOURS)] for r in range(R)]
+    it = np.arange(1, result.game_values.shape[0] + 1)
+    for r in range(R):
+        axs[1].plot(it, result.game_values[:, r], color=colours[r], label=f"region {r + 1}",
+                    linewidth=1)
+    axs[1].set_xlabel("iteration")
+    axs[1].set_ylabel("game value (normalised)")
+    axs[1].set_title("(b) game value per region")
+    if R <= 5:
+        axs[1].legend(fontsize=7)
+    L = road.lanes
+    x = np.arange(1, L + 2)
+    for r in range(R):
+        axs[2].plot(x, np.r_[usage[r], collisions[r]], marker="o", color=colours[r],
+                    linewidth=1, markersize=3)
+    axs[2].set_xticks(x, [str(k) for k in range(1, L + 1)] + ["coll."])
+    axs[2].set_xlabel(f"lane (1-{L}) / collisions")
+    axs[2].set_ylabel("share of steps")
+    axs[2].set_title("(c) lane usage, collisions")
+    n = len(result.names)
+    width = 0.8 / R
+    for r in range(R):
+        axs[3].bar(np.arange(n) + (r - (R - 1) / 2) * width, result.final_weights[r], width,
+                   color=colours[r])
+    axs[3].set_xticks(np.arange(n), result.names, fontsize=8)
+    axs[3].set_ylabel("weight")
+    axs[3].set_title("(d) final weights")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return png_bytes(fig)
+
+
+def performance_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: str) -> bytes:
+    """Thesis Figures 4.24 (off-paved) / 4.25 (collisions): every policy per road, roads sorted
+    by length, the composite in bold and the primitives' average dashed; the thesis's
+    composite and primitive average (Appendix C) in grey for comparison."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from ..errors import UserError
+    from ..evaluation.figures import png_bytes
+    from ..pipeline.evaluate import ORACLE, is_primitive
+    from ..scenarios import load_road
+    from .tables import reference_tables
+
+    roads = list(dict.fromkeys(metrics["road"]))
+    lengths = {}
+    for r in roads:
+        try:
+            lengths[r] = load_road(r).rows
+        except UserError:
+            lengths[r] = 0
+    roads.sort(key=lambda r: (lengths[r], r))
+    t = metrics.pivot_table(index="policy", columns="road", values=metric)[roads]
+    fig = Figure(figsize=(9, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    x = np.arange(len(roads))
+    for p in t.index:
+        if not is_primitive(p):
+            continue
+        ax.plot(x, t.loc[p], marker=".", linewidth=0.8, alpha=0.7, label=p)
+    prim = t.drop(index=[p for p in t.index if not is_primitive(p)])
+    ax.plot(x, prim.mean(axis=0), "k--", linewidth=1.5, label="primitive average")
+    for name, style, width, label in (
+            ("composite", "k-o", 2.5, "composite (mixture)"),
+            ("composite-purified", "r-^", 1.5, "composite, purified"),
+            ("composite-assigned", "b-s", 1.5, "composite, assigned"),
+            ("composite-assigned-rows", "c-d", 1.2, "composite, assigned per row"),
+            ("composite-gpi", "m-v", 1.5, "composite, GPI per state"),
+            ("composite-gated", "y-P", 1.5, "composite, gated per state"),
+            (ORACLE, "g:*", 1.5, "optimal (oracle)")):
+        if name in t.index:
+            ax.plot(x, t.loc[name], style, linewidth=width, label=label)
+    ref = reference_tables()[metric]
+    have = [r for r in roads if r in ref.columns]
+    if have:
+        xi = [roads.index(r) for r in have]
+        ax.plot(xi, ref.loc["composite", have], color="0.6", marker="s", linewidth=2,
+                label="thesis composite")
+        ax.plot(xi, ref.drop(index="composite")[have].mean(axis=0), color="0.6",
+                linestyle=":", linewidth=1.5, label="thesis primitive average")
+    ax.set_xticks(x, roads, rotation=30)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=7, ncol=2)
+    return png_bytes(fig)

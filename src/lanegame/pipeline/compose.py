@@ -7,7 +7,8 @@ The basis is ``DIR/policies/<name>.npz`` as written by ``lanegame basis``; ``--u
 restricts it. Defaults: counterfactual values, the thesis's random traffic, exact values,
 T = 1,000 iterations.
 
-Writes into ``--out``:
+``lanegame compose`` writes into ``--out`` (computed here by :func:`run_composition`, writing
+nothing; written by :func:`lanegame.evaluation.runs.write_composition`):
 
 - ``weights.csv``: iteration, region, player (agent|nature), strategy, weight (long format;
   iteration 0 is the uniform start, T the final weights);
@@ -74,19 +75,23 @@ from ..learning.state_composition import (
     state_compositions,
 )
 from ..road import natural_key
-from ..runio import atomic_write_bytes, atomic_write_text, write_manifest
 from ..scenarios import Road
+from .results import RoadComposition
 
 __all__ = [
     "EXPERIMENTS",
     "STATE_FILES",
     "Experiment",
     "basis_hash",
+    "gate_arrays",
+    "get_experiment",
     "load_basis",
     "region_usage",
     "run_composition",
     "state_level",
+    "weights_table",
     "worst_case_table",
+    "worst_cases",
 ]
 
 VALUES_FROM = backend_names("drive")  # any registered backend can drive Monte Carlo values
@@ -247,68 +252,7 @@ def worst_cases(table: pd.DataFrame) -> pd.DataFrame:
 
 
 # ---------------------------------------------------------------------------------------------
-# Figures (thesis Figures 4.12-4.22)
-
-
-REGION_COLOURS = ("tab:blue", "tab:green", "tab:red", "tab:purple", "tab:orange", "tab:brown",
-                  "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
-
-
-def composition_figure(road: Road, result: CompositionResult, usage, collisions,
-                       title: str | None = None, drive: np.ndarray | None = None) -> bytes:
-    """The four panels of thesis Figures 4.12-4.22 as PNG bytes; with ``drive`` (N, L, n)
-    (the gated composite's long-run occupancy by cell and driving primitive,
-    :func:`state_level`) a fifth: which primitive drives where along the road
-    (:func:`lanegame.evaluation.figures.draw_gate`)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from ..evaluation.figures import draw_gate, draw_terrain, png_bytes
-
-    R = road.n_regions
-    extra = drive is not None
-    fig = Figure(figsize=(16 if extra else 13, 3.6 if road.rows <= 15 else 4.6),
-                 layout="constrained")
-    FigureCanvasAgg(fig)
-    axs = fig.subplots(1, 5 if extra else 4,
-                       width_ratios=[0.8, 1.4, 1.2, 1.4] + ([1.1] if extra else []))
-    if drive is not None:
-        draw_gate(axs[4], road, drive, result.names, "(e) gate: who drives where")
-    draw_terrain(axs[0], road, "(a) " + road.name)
-    colours = [REGION_COLOURS[r % len(REGION_COLOURS)] for r in range(R)]
-    it = np.arange(1, result.game_values.shape[0] + 1)
-    for r in range(R):
-        axs[1].plot(it, result.game_values[:, r], color=colours[r], label=f"region {r + 1}",
-                    linewidth=1)
-    axs[1].set_xlabel("iteration")
-    axs[1].set_ylabel("game value (normalised)")
-    axs[1].set_title("(b) game value per region")
-    if R <= 5:
-        axs[1].legend(fontsize=7)
-    L = road.lanes
-    x = np.arange(1, L + 2)
-    for r in range(R):
-        axs[2].plot(x, np.r_[usage[r], collisions[r]], marker="o", color=colours[r],
-                    linewidth=1, markersize=3)
-    axs[2].set_xticks(x, [str(k) for k in range(1, L + 1)] + ["coll."])
-    axs[2].set_xlabel(f"lane (1-{L}) / collisions")
-    axs[2].set_ylabel("share of steps")
-    axs[2].set_title("(c) lane usage, collisions")
-    n = len(result.names)
-    width = 0.8 / R
-    for r in range(R):
-        axs[3].bar(np.arange(n) + (r - (R - 1) / 2) * width, result.final_weights[r], width,
-                   color=colours[r])
-    axs[3].set_xticks(np.arange(n), result.names, fontsize=8)
-    axs[3].set_ylabel("weight")
-    axs[3].set_title("(d) final weights")
-    if title:
-        fig.suptitle(title, fontsize=10)
-    return png_bytes(fig)
-
-
-# ---------------------------------------------------------------------------------------------
-# Running and writing
+# Running
 
 
 def _sampler(values_from: str, workers: int = 1):
@@ -332,26 +276,23 @@ def _sampler(values_from: str, workers: int = 1):
     return sample
 
 
-def run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, out: Path,
+def run_composition(road: Road, basis_dir, use, cfg: CompositionConfig,
                     values_from: str = "grid", progress: bool = True, label: str | None = None,
-                    figures: bool = True, nature_table: bool = True) -> dict:
-    """Compose ``road`` with the basis in ``basis_dir`` (subset ``use``) and write every
-    output of ``lanegame compose`` into ``out`` (module docstring). Returns a summary dict.
-    BLAS runs single-threaded meanwhile (:func:`lanegame.grid.operators.limit_blas_threads`)."""
+                    nature_table: bool = True) -> RoadComposition:
+    """Compose ``road`` with the basis in ``basis_dir`` (subset ``use``): every output of
+    ``lanegame compose`` (module docstring) in memory, written by
+    :func:`lanegame.evaluation.runs.write_composition`; ``label`` is the figure's title.
+    Writes nothing. BLAS runs single-threaded meanwhile
+    (:func:`lanegame.grid.operators.limit_blas_threads`)."""
     with limit_blas_threads():
-        return _run_composition(road, basis_dir, use, cfg, out, values_from, progress, label,
-                                figures, nature_table)
+        return _run_composition(road, basis_dir, use, cfg, values_from, progress, label,
+                                nature_table)
 
 
-def _run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, out: Path,
-                     values_from: str, progress: bool, label: str | None, figures: bool,
-                     nature_table: bool) -> dict:
-    started = time.time()
-    names, basis, digest = load_basis(basis_dir, use)
-    _check_fit(road, basis, basis_dir)
-    res = compose(road, basis, cfg, names=names, progress=progress,
-                  sampler=_sampler(values_from))
-    T, R, n = cfg.iterations, road.n_regions, len(names)
+def weights_table(res: CompositionResult, names: list[str], regions: int) -> pd.DataFrame:
+    """weights.csv (long format): iteration, region, player (agent|nature), strategy,
+    weight; iteration 0 is the uniform start, T the final weights."""
+    T, R, n = res.weights.shape[0] - 1, regions, len(names)
     it = np.arange(T + 1)
     wrows = pd.DataFrame({
         "iteration": np.repeat(it, R * n), "region": np.tile(np.repeat(np.arange(1, R + 1), n),
@@ -367,71 +308,57 @@ def _run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, out: Pa
             "player": "nature", "strategy": np.tile(pnames, (T + 1) * R),
             "weight": res.nature_weights.reshape(-1)})
         wrows = pd.concat([wrows, nrows], ignore_index=True)
-    atomic_write_text(out / "weights.csv", wrows.to_csv(index=False))
+    return wrows
+
+
+def _run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, values_from: str,
+                     progress: bool, label: str | None, nature_table: bool) -> RoadComposition:
+    started = time.time()
+    names, basis, digest = load_basis(basis_dir, use)
+    _check_fit(road, basis, basis_dir)
+    res = compose(road, basis, cfg, names=names, progress=progress,
+                  sampler=_sampler(values_from))
+    T, R = cfg.iterations, road.n_regions
     gv = pd.DataFrame({"iteration": np.repeat(np.arange(1, T + 1), R),
                        "region": np.tile(np.arange(1, R + 1), T),
                        "game_value": res.game_values.reshape(-1)})
-    atomic_write_text(out / "game_values.csv", gv.to_csv(index=False))
     games = pd.DataFrame([{k: v for k, v in g.items() if k != "lp_weights"} | {
         "lp_weights": " ".join(f"{x:.3f}" for x in g["lp_weights"])} for g in res.games])
-    atomic_write_text(out / "games.csv", games.to_csv(index=False))
-    # each composite as saved (table, name and the metadata its file carries), so a caller
-    # gets them from memory instead of reading the files back
+    # each composite with the metadata its file carries (lanegame.evaluation.runs saves it)
     saved: dict[str, Policy] = {}
 
-    def keep(label: str, pol: Policy, fname: str, **extra) -> Policy:
+    def keep(label: str, pol: Policy, **extra) -> Policy:
         pol.meta.update(road=road.name, basis=names, basis_hash=digest, config=asdict(cfg),
                         values_from=values_from, **extra)
-        pol.save(out / fname)
         saved[label] = pol
         return pol
 
-    comp = keep("composite", Policy(res.policy.table, f"composite:{road.name}", {}),
-                "composite.npz")
+    comp = keep("composite", Policy(res.policy.table, f"composite:{road.name}", {}))
     pur = keep("composite-purified",
-               Policy(res.purified(basis).table, f"composite-purified:{road.name}", {}),
-               "composite_purified.npz")
+               Policy(res.purified(basis).table, f"composite-purified:{road.name}", {}))
     model = RoadModel.from_road(road)
     assigned, search, arows = assignment_search(model, basis, names, res, cfg)
-    for pol, fname, info in assigned:
-        keep(pol.name.split(":")[0], pol, fname, search=info)
-    atomic_write_text(out / "assignment.csv", arows.to_csv(index=False))
+    for pol, _, info in assigned:
+        keep(pol.name.split(":")[0], pol, search=info)
     state, state_cost, gate_rows, drive = state_level(model, basis, names, res, assigned[0][0])
-    for label_, fname in STATE_FILES.items():
-        keep(label_, getattr(state, label_.split("-")[1]), fname,
+    for label_ in STATE_FILES:
+        keep(label_, getattr(state, label_.split("-")[1]),
              state_composition=state_cost[label_])
-    atomic_write_text(out / "gate.csv", gate_rows.to_csv(index=False))
-    _save_gate(out / "gate.npz", state, names, drive)
     usage, coll = region_usage(model, comp.table)
-    worst = None
+    nat = worst = None
     extra_names = [a[0].name.split(":")[0] for a in assigned] + list(STATE_FILES)
     if nature_table:
         nat = worst_case_table(road, [comp, pur, *(a[0] for a in assigned), state.gpi,
                                       state.gated, *basis],
                                ["composite", "composite-purified", *extra_names, *names])
-        atomic_write_text(out / "nature.csv", nat.to_csv(index=False))
         worst = worst_cases(nat)
-        atomic_write_text(out / "worst_case.csv", worst.to_csv(index=False))
-    if figures:
-        atomic_write_bytes(out / "figure.png", composition_figure(
-            road, res, usage, coll, label or f"{road.name}: basis {', '.join(names)} "
-            f"({cfg.values} values, {cfg.nature} nature, {cfg.solver})", drive["gated"]))
-    summary = {"road": road.name, "basis": names, "basis_hash": digest,
-               "final_weights": {f"region {r + 1}": dict(zip(names, res.final_weights[r]
-                                                             .round(4).tolist(), strict=True))
-                                 for r in range(R)},
-               "games": games.to_dict("records"), "composition_seconds": res.seconds,
-               "solver_stats": res.extra, "assignment_search": search,
-               "state_composition": state_cost}
-    write_manifest(out, "compose", {"composition": asdict(cfg), "road": road.name,
-                                    "basis_dir": str(basis_dir), "use": names,
-                                    "values_from": values_from}, cfg.seed, started, summary)
-    summary["result"] = res
-    summary["policies"] = saved
-    summary["worst"] = worst
-    summary["usage"] = usage
-    summary["collisions"] = coll
-    return summary
+    return RoadComposition(
+        road=road, config=cfg, basis_dir=str(basis_dir), names=tuple(names), basis_hash=digest,
+        values_from=values_from, label=label, result=res, composites=saved,
+        weights=weights_table(res, names, R), game_values=gv, games=games, assignment=arows,
+        gate=gate_rows, gate_arrays=gate_arrays(state, names, drive), nature=nat,
+        worst_case=worst, usage=usage, collisions=coll, search=search, state_cost=state_cost,
+        composition_seconds=res.seconds, solver_stats=res.extra, started=started)
 
 
 def assignment_search(model: RoadModel, basis: list[Policy], names: list[str],
@@ -463,8 +390,6 @@ def assignment_search(model: RoadModel, basis: list[Policy], names: list[str],
                          "first_row": k * a.segment_rows + 1,
                          "last_row": (k + 1) * a.segment_rows, "primitive": names[int(i)]})
     return policies, search, pd.DataFrame(rows)
-
-
 
 
 #: The state-level composites (:mod:`lanegame.learning.state_composition`) and their files.
@@ -526,16 +451,11 @@ def state_level(model: RoadModel, basis: list[Policy], names: list[str],
     return sc, cost, pd.DataFrame(rows), drive
 
 
-def _save_gate(path: Path, sc, names: list[str], drive: dict[str, np.ndarray]) -> None:
-    """``gate.npz``: ``gate`` (C, L, N) the primitive the gate drives in each state (index
-    into ``primitives``), ``gpi_member`` (C, L, N) the library member GPI follows (index
-    into ``members``), ``gated_occupancy`` (N, L, n) and ``gpi_occupancy`` (N, L, m) the
-    long-run occupancy of each cell split by who drives there."""
-    import io
-
-    buf = io.BytesIO()
-    np.savez_compressed(buf, gate=sc.gate.astype(np.int16),
-                        gpi_member=sc.gpi_member.astype(np.int16),
-                        primitives=np.array(names), members=np.array(sc.members),
-                        gated_occupancy=drive["gated"], gpi_occupancy=drive["gpi"])
-    atomic_write_bytes(path, buf.getvalue())
+def gate_arrays(sc, names: list[str], drive: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The arrays of ``gate.npz``: ``gate`` (C, L, N) the primitive the gate drives in each
+    state (index into ``primitives``), ``gpi_member`` (C, L, N) the library member GPI follows
+    (index into ``members``), ``gated_occupancy`` (N, L, n) and ``gpi_occupancy`` (N, L, m)
+    the long-run occupancy of each cell split by who drives there."""
+    return {"gate": sc.gate.astype(np.int16), "gpi_member": sc.gpi_member.astype(np.int16),
+            "primitives": np.array(names), "members": np.array(sc.members),
+            "gated_occupancy": drive["gated"], "gpi_occupancy": drive["gpi"]}
