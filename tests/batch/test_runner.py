@@ -233,11 +233,12 @@ def test_evaluate_kind_end_to_end(tmp_path):
     ref = basis_mod.run_basis(roads, cfg, tmp_path / "ref", progress=False)
     (bdir,) = (tmp_path / "o" / "basis").iterdir()
     # evaluate's reuse check accepts the composite the compose task left (no recomposition)
+    from lanegame.evaluation.runs import reusable_composition
     from lanegame.learning.composition import CompositionConfig
     from lanegame.pipeline import evaluate as ev
 
     cfg_ev = ev.EvaluateConfig(composition=CompositionConfig(iterations=10))
-    assert ev.composite_policies(load_road("road1"), bdir, cfg_ev, work, False)[-1] is True
+    assert reusable_composition(work, load_road("road1"), bdir, cfg_ev) is not None
     for road, r in zip(roads, ref, strict=True):
         ours = Policy.load(bdir / "policies" / f"{road.name}.npz")
         # equal up to rounding (BLAS summation order may differ between processes)

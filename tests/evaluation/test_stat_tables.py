@@ -135,7 +135,8 @@ def test_aggregates_stratified_over_roads():
 
 
 def test_report_states_aggregates_verdicts_and_equivalence(tmp_path):
-    from lanegame.pipeline.evaluate import metrics_from_replicates, write_stat_tables
+    from lanegame.evaluation.runs import write_stat_tables
+    from lanegame.pipeline.evaluate import metrics_from_replicates
 
     reps = replicates(noise=0.005)
     metrics = metrics_from_replicates(reps.drop(columns="calibrated_on"))

@@ -11,6 +11,7 @@ import pytest
 
 from lanegame import cli
 from lanegame.evaluation import backends
+from lanegame.evaluation.runs import targets, thesis_tables
 from lanegame.evaluation.tables import reference_tables
 from lanegame.grid import Records, expert_policy
 from lanegame.pipeline.compose import EXPERIMENTS, load_basis
@@ -20,8 +21,6 @@ from lanegame.pipeline.evaluate import (
     EvaluateConfig,
     metrics_from_records,
     metrics_from_replicates,
-    targets,
-    thesis_tables,
 )
 from lanegame.scenarios import load_road
 

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from lanegame import cli
-from lanegame.pipeline.reproduce import statements
+from lanegame.evaluation.runs import statements
 
 
 @pytest.fixture(autouse=True)

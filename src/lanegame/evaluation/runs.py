@@ -267,7 +267,8 @@ def write_evaluation(result: EvaluationResult, out: Path, manifest: bool = True
         if road not in result.reused:
             write_composition(rc, out / "compositions" / road)
     for road, comps in result.composites.items():
-        write_composites(out, road, comps, cfg)
+        if road not in result.reused:  # a reused composition's files are in place
+            write_composites(out, road, comps, cfg)
     atomic_write_text(out / "metrics.csv", metrics.to_csv(index=False))
     tabs = write_stat_tables(out, result.replicates, metrics, result.gaps, cfg.margin)
     atomic_write_text(out / "gaps.csv", result.gaps.to_csv(index=False))

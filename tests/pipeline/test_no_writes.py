@@ -1,0 +1,223 @@
+"""The pipeline computes and writes nothing; the evaluation layer writes its results and reads
+them back (:mod:`lanegame.evaluation.runs`).
+
+Two checks of "writes nothing": a scan of the pipeline's source for every call that writes a
+file (an open for writing, pandas' and numpy's writers, savefig, mkdir, shutil's copies, the
+package's own atomic writers, manifests and run directories, ``Policy.save``), and a run of
+Phase 2 and the evaluation on a small road in an empty working directory that must stay empty.
+Then the loaders' round trips: written, then read back, the tables and arrays are equal.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import lanegame.pipeline
+from lanegame.evaluation import runs
+from lanegame.learning.composition import CompositionConfig
+from lanegame.pipeline.compose import run_composition
+from lanegame.pipeline.evaluate import EvaluateConfig, evaluate_roads
+from lanegame.pipeline.results import COMPOSITION_FILES, EvaluationResult, RoadComposition
+from lanegame.scenarios import load_road
+
+PIPELINE = Path(lanegame.pipeline.__file__).resolve().parent
+
+# Phase 1, the calibration and the demo are being turned into compute-only modules by their
+# own change (their writers move beside these, into the evaluation layer); until it is
+# merged their modules are scanned by test_the_pending_modules_are_the_only_writers
+PENDING = frozenset({"basis.py", "calibrate.py", "demo.py"})
+
+#: Method names that write whatever object they are called on.
+WRITING_METHODS = frozenset({"write_text", "write_bytes", "to_csv", "to_parquet", "savefig",
+                             "mkdir", "save", "touch"})
+#: The package's writers (lanegame.runio), called bare or as an attribute of their module.
+WRITING_FUNCTIONS = frozenset({"atomic_write_text", "atomic_write_bytes", "write_manifest",
+                               "run_directory", "prepare_output_dir"})
+#: Writers of the standard library and numpy, as attributes of their module (``np.save`` and
+#: ``Policy.save`` are both caught: ``save`` is a writing method)
+MODULES_THAT_WRITE = {"np": {"save", "savez", "savez_compressed"},
+                      "shutil": {"copy", "copy2", "copyfile", "copytree", "move", "rmtree"},
+                      "os": {"makedirs", "mkdir", "rename", "replace", "remove", "unlink"}}
+
+
+def _open_mode(call: ast.Call) -> str:
+    mode = call.args[1] if len(call.args) > 1 else next(
+        (k.value for k in call.keywords if k.arg == "mode"), None)
+    if mode is None:
+        return "r"
+    return mode.value if isinstance(mode, ast.Constant) and isinstance(mode.value, str) else "?"
+
+
+def writing_calls(source: str) -> list[str]:
+    """``line: call`` for every call in ``source`` that writes a file (module docstring)."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, ast.Call):
+            continue
+        f = node.func
+        name = f.attr if isinstance(f, ast.Attribute) else f.id if isinstance(f, ast.Name) else ""
+        owner = f.value.id if isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) \
+            else None
+        writes = False
+        if name == "open":
+            mode = _open_mode(node)
+            writes = mode == "?" or any(c in mode for c in "wax+")
+        elif isinstance(f, ast.Attribute) and owner in MODULES_THAT_WRITE:
+            writes = name in MODULES_THAT_WRITE[owner]
+        elif isinstance(f, ast.Attribute):
+            writes = name in WRITING_METHODS or name in WRITING_FUNCTIONS
+        else:
+            writes = name in WRITING_FUNCTIONS
+        if writes:
+            found.append(f"{node.lineno}: {ast.unparse(node)[:70]}")
+    return found
+
+
+def test_the_scan_finds_every_kind_of_write():
+    # the scan itself: each writer it must catch, and reads and string methods it must not
+    src = "\n".join([
+        "open(p, 'w')", "open(p, mode='ab')", "open(p, m)", "p.write_text(s)",
+        "p.write_bytes(b)", "df.to_csv(p)", "df.to_parquet(p)", "np.save(p, a)",
+        "np.savez_compressed(p, a=a)", "fig.savefig(p)", "p.mkdir()", "shutil.copyfile(a, b)",
+        "shutil.copytree(a, b)", "shutil.move(a, b)", "atomic_write_text(p, s)",
+        "write_manifest(p, 'c', {}, 0, 0.0)", "run_directory(p, 'c')",
+        "prepare_output_dir(p)", "policy.save(p)", "os.makedirs(p)"])
+    assert len(writing_calls(src)) == len(src.splitlines())
+    assert writing_calls("open(p)\nopen(p, 'rb')\ns.replace('a', 'b')\nnp.load(p)\n"
+                         "pd.read_csv(p)\nPolicy.load(p)\nx.copy()\n") == []
+
+
+# the one write that is not a run's output: the drive-speed figure the budget measures once per
+# machine, cached in $XDG_CACHE_HOME (lanegame.pipeline.budget)
+MACHINE_CACHE = {"budget.py": ["atomic_write_text(path, json.dumps(cache, indent=2, sort_keys"]}
+
+
+def _writes(path: Path) -> list[str]:
+    allowed = MACHINE_CACHE.get(path.name, [])
+    return [w for w in writing_calls(path.read_text())
+            if not any(w.split(": ", 1)[1].startswith(a) for a in allowed)]
+
+
+@pytest.mark.parametrize("path", sorted(p.name for p in PIPELINE.glob("*.py")
+                                        if p.name not in PENDING))
+def test_pipeline_module_writes_nothing(path):
+    assert _writes(PIPELINE / path) == [], path
+
+
+def test_the_pending_modules_are_the_only_writers():
+    # the set of modules still writing is exactly the pending change's (none is hidden by it)
+    writers = {p.name for p in PIPELINE.glob("*.py") if _writes(p)}
+    assert writers <= PENDING
+    # and the machine's cache is written where the budget says (the exception is not stale)
+    assert len(writing_calls((PIPELINE / "budget.py").read_text())) == 1
+
+
+TINY = CompositionConfig(iterations=4, refresh_every=2)
+
+
+@pytest.fixture(scope="module")
+def computed(basis_dir, tmp_path_factory):
+    """Phase 2 and the evaluation on road1 in an empty working directory: (composition,
+    evaluation, the directory's files afterwards, the basis's files before and after)."""
+    import os
+
+    cwd = tmp_path_factory.mktemp("cwd")
+    before = {p: p.stat().st_mtime_ns for p in Path(basis_dir).rglob("*")}
+    old = os.getcwd()
+    os.chdir(cwd)
+    try:
+        road = load_road("road1")
+        rc = run_composition(road, basis_dir, None, TINY, progress=False)
+        cfg = EvaluateConfig(steps=30, replicates=2, composition=TINY)
+        ev = evaluate_roads([road], basis_dir, cfg, progress=False)
+    finally:
+        os.chdir(old)
+    after = {p: p.stat().st_mtime_ns for p in Path(basis_dir).rglob("*")}
+    return rc, ev, sorted(cwd.rglob("*")), before, after
+
+
+def test_compose_and_evaluate_write_nothing(computed):
+    rc, ev, files, before, after = computed
+    assert files == []
+    assert before == after  # the basis is read, not touched
+    assert isinstance(rc, RoadComposition) and isinstance(ev, EvaluationResult)
+    # the result holds what lanegame compose writes: every composite, the tables, the gate
+    assert list(rc.composites) == [n for n in COMPOSITION_FILES if n != "composite-assigned-rows"]
+    R, L = rc.road.n_regions, rc.road.lanes
+    assert rc.usage.shape == (R, L) and rc.collisions.shape == (R,)
+    np.testing.assert_allclose(rc.usage.sum(axis=1), 1.0)
+    np.testing.assert_allclose(rc.final_weights.sum(axis=1), 1.0)
+    assert len(rc.weights) == (TINY.iterations + 1) * R * len(rc.names)
+    assert len(rc.worst_case) == len(rc.composites) + len(rc.names)
+    assert set(ev.metrics.road) == {"road1"} and len(ev.replicates) == 2 * len(ev.metrics)
+    assert list(ev.gaps.policy) == list(ev.metrics.policy)
+    assert ev.exact["road1"]["optimal"] >= max(ev.exact["road1"].values()) - 1e-12
+
+
+def test_a_handed_in_composition_is_driven_as_composed(basis_dir, computed):
+    # the evaluation of the composition handed in equals the one that composed its own
+    rc, ev, *_ = computed
+    again = evaluate_roads([rc.road], basis_dir, ev.config, {"road1": ev.compositions["road1"]},
+                           progress=False)
+    assert again.reused == ("road1",)
+    pd.testing.assert_frame_equal(again.metrics, ev.metrics)
+    pd.testing.assert_frame_equal(again.replicates, ev.replicates)
+
+
+def _same_composition(a: RoadComposition, b: RoadComposition) -> None:
+    for name in ("weights", "game_values", "games", "assignment", "gate", "nature",
+                 "worst_case"):
+        pd.testing.assert_frame_equal(getattr(a, name).reset_index(drop=True),
+                                      getattr(b, name).reset_index(drop=True),
+                                      check_dtype=False, obj=name)
+    assert list(a.composites) == list(b.composites)
+    for name in a.composites:
+        np.testing.assert_array_equal(a.composites[name].table, b.composites[name].table)
+        assert a.composites[name].name == b.composites[name].name
+    assert a.gate_arrays.keys() == b.gate_arrays.keys()
+    for k in a.gate_arrays:
+        np.testing.assert_array_equal(a.gate_arrays[k], b.gate_arrays[k])
+    np.testing.assert_array_equal(a.final_weights.round(12), b.final_weights.round(12))
+    assert (a.names, a.basis_hash, a.config) == (b.names, b.basis_hash, b.config)
+    assert a.search == b.search
+
+
+def test_composition_round_trip(computed, tmp_path):
+    rc = computed[0]
+    runs.write_composition(rc, tmp_path / "c")
+    assert {p.name for p in (tmp_path / "c").iterdir()} == {
+        "weights.csv", "game_values.csv", "games.csv", "nature.csv", "worst_case.csv",
+        "assignment.csv", "gate.csv", "gate.npz", "figure.png", "manifest.json",
+        *(COMPOSITION_FILES[n] for n in rc.composites)}
+    back = runs.load_composition(tmp_path / "c")
+    assert back.result is None and back.road == rc.road
+    _same_composition(rc, back)
+
+
+def test_evaluation_round_trip_and_reuse(basis_dir, computed, tmp_path):
+    ev = computed[1]
+    runs.write_evaluation(ev, tmp_path / "e")
+    back = runs.load_evaluation(tmp_path / "e")
+    assert back.config == ev.config and back.roads == ev.roads
+    for name in ("metrics", "replicates", "gaps", "search"):
+        pd.testing.assert_frame_equal(getattr(back, name), getattr(ev, name), check_dtype=False,
+                                      obj=name)
+    assert back.exact.keys() == ev.exact.keys()
+    assert back.exact["road1"] == pytest.approx(ev.exact["road1"], rel=0, abs=1e-15)
+    for n, pol in ev.composites["road1"].items():
+        np.testing.assert_array_equal(back.composites["road1"][n].table, pol.table)
+    _same_composition(ev.compositions["road1"], back.compositions["road1"])
+    # the reuse: the composition in the directory, from the same basis and settings
+    road = load_road("road1")
+    again = runs.reusable_composition(tmp_path / "e", road, basis_dir, ev.config)
+    assert again is not None
+    for n, pol in ev.composites["road1"].items():
+        np.testing.assert_array_equal(again.composites[n].table, pol.table)
+    other = dataclasses.replace(ev.config, composition=dataclasses.replace(TINY, iterations=5))
+    assert runs.reusable_composition(tmp_path / "e", road, basis_dir, other) is None
