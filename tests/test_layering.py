@@ -113,7 +113,9 @@ _ALLOWED = {
     # evaluation's tables, figures, reference data, report and the run directories' writers
     # and loaders: it sits above the pipeline, whose results it writes
     "evaluation": _CORE | {"pipeline"},
-    "pipeline": _CORE,
+    # Phase 1's figures still import evaluation from the pipeline (pipeline.basis); the Phase 2
+    # modules import none of it (tests/pipeline/test_no_writes.py)
+    "pipeline": _CORE | {"evaluation"},
     "batch": _CORE | {"evaluation", "pipeline"},
     # and the package itself, for its version
     "cli": _CORE | {"evaluation", "pipeline", "batch", ""},

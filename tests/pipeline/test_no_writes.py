@@ -118,6 +118,26 @@ def test_the_pending_modules_are_the_only_writers():
     assert len(writing_calls((PIPELINE / "budget.py").read_text())) == 1
 
 
+def _imports_evaluation(path: Path) -> list[str]:
+    """The lanegame.evaluation modules ``path`` imports, lazy imports included."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            mod = ("." * node.level) + (node.module or "")
+            if mod.startswith("..evaluation") or mod.startswith("lanegame.evaluation"):
+                out.append(mod)
+        elif isinstance(node, ast.Import):
+            out += [a.name for a in node.names if a.name.startswith("lanegame.evaluation")]
+    return out
+
+
+@pytest.mark.parametrize("path", sorted(p.name for p in PIPELINE.glob("*.py")
+                                        if p.name not in PENDING))
+def test_pipeline_module_imports_no_evaluation(path):
+    # the evaluation layer writes the pipeline's results: it sits above, never below
+    assert _imports_evaluation(PIPELINE / path) == [], path
+
+
 TINY = CompositionConfig(iterations=4, refresh_every=2)
 
 

@@ -156,18 +156,21 @@ def load_composition(d: Path) -> RoadComposition:
                 raise UserError(f"{d / fname}: composite: {exc}") from None
     with np.load(d / "gate.npz", allow_pickle=False) as z:
         gate_arrays = {k: z[k] for k in z.files}
-    tables = {n: pd.read_csv(d / f"{n}.csv") for n in ("weights", "game_values", "games",
-                                                          "assignment", "gate")}
+    def table(name: str) -> pd.DataFrame:
+        return pd.read_csv(d / f"{name}.csv")
+
     return RoadComposition(
         road=road, config=cfg, basis_dir=str(c.get("basis_dir", "")),
         names=tuple(man.get("basis", c.get("use", []))), basis_hash=man.get("basis_hash", ""),
         values_from=c.get("values_from", "grid"), label=None, result=None,
-        composites=composites, gate_arrays=gate_arrays, nature=_read_csv(d / "nature.csv"),
+        composites=composites, weights=table("weights"), game_values=table("game_values"),
+        games=table("games"), assignment=table("assignment"), gate=table("gate"),
+        gate_arrays=gate_arrays, nature=_read_csv(d / "nature.csv"),
         worst_case=_read_csv(d / "worst_case.csv"), usage=np.zeros((0, road.lanes)),
         collisions=np.zeros(0), search=man.get("assignment_search", {}),
         state_cost=man.get("state_composition", {}),
         composition_seconds=float(man.get("composition_seconds", 0.0)),
-        solver_stats=man.get("solver_stats", {}), **tables)
+        solver_stats=man.get("solver_stats", {}))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -210,9 +213,12 @@ def reusable_composition(out: Path, road, basis_dir, cfg: EvaluateConfig
     comp_dir = out / "compositions" / road.name
     if not (all(p.exists() for p in paths.values()) and (comp_dir / "manifest.json").is_file()):
         return None
-    found = {n: _load_matching(p, digest, want, road.rows) for n, p in paths.items()}
-    if any(v is None for v in found.values()):
-        return None
+    found: dict[str, Policy] = {}
+    for n, p in paths.items():
+        pol = _load_matching(p, digest, want, road.rows)
+        if pol is None:
+            return None
+        found[n] = pol
     try:
         rc = load_composition(comp_dir)
     except (UserError, OSError, ValueError, KeyError):
@@ -293,11 +299,11 @@ def write_evaluation(result: EvaluationResult, out: Path, manifest: bool = True
         metrics, "collision_rate", "Performance: collisions (thesis Figure 4.25)",
         "collisions per step"))
     if manifest:
-        t = targets(metrics, gaps=result.gaps, comparisons=tabs["comparisons"])
+        tg = targets(metrics, gaps=result.gaps, comparisons=tabs["comparisons"])
         write_manifest(out, "evaluate", cfg, cfg.seed, result.started,
                        {"roads": list(result.roads), "basis_dir": result.basis_dir,
                         "basis_hash": result.basis_hash,
-                        "targets": {k: v for k, v in t.items() if k != "table"}})
+                        "targets": {k: v for k, v in tg.items() if k != "table"}})
     return tabs
 
 
