@@ -33,6 +33,10 @@ def test_reproduce_quick(capsys, tmp_path, basis_dir):
     assert md.index("Where we agree") < md.index("Table C.1") < md.index("Table C.2")
     assert "of 1 roads; the thesis: 1 of 1 (Table C.1)" in md
     assert "worst-case reward" in md
+    # the command prints the report's statements, the worst case over nature among them
+    section = md.split("## Where we agree and where we differ", 1)[1].split("\n## ", 1)[0]
+    listed = [line[2:] for line in section.splitlines() if line.startswith("- ")]
+    assert len(listed) > 3 and stdout.splitlines()[:len(listed)] == listed
     page = (out / "report.html").read_text()
     assert page.count("data:image/png;base64,") == 4  # 2 evaluation + 2 experiment figures
     assert 'src="report/' not in page  # self-contained
@@ -42,7 +46,7 @@ def test_reproduce_quick(capsys, tmp_path, basis_dir):
     comp = json.loads((out / "evaluation" / "compositions" / "road1" / "manifest.json")
                       .read_text())
     assert comp["config"]["use"] == [f"R{i}" for i in range(1, 9)]
-    # ... both composites, so step 3 composed nothing again (it copied step 2's outputs)
+    # ... both composites, so step 3 composed nothing again (it was handed step 2's result)
     assert ((out / "evaluation" / "compositions" / "road1" / "manifest.json").read_bytes()
             == (out / "experiments" / "road1" / "manifest.json").read_bytes())
     assert (out / "evaluation" / "composites" / "road1_purified.npz").is_file()

@@ -134,7 +134,7 @@ def write_composition(rc: RoadComposition, out: Path, figures: bool = True) -> P
     write_manifest(out, "compose", {"composition": asdict(rc.config), "road": rc.road.name,
                                     "basis_dir": rc.basis_dir, "use": list(rc.names),
                                     "values_from": rc.values_from}, rc.config.seed,
-                   rc.started, rc.summary())
+                   rc.started, {"seconds": rc.seconds, **rc.summary()})
     return out
 
 
@@ -170,7 +170,7 @@ def load_composition(d: Path) -> RoadComposition:
         collisions=np.zeros(0), search=man.get("assignment_search", {}),
         state_cost=man.get("state_composition", {}),
         composition_seconds=float(man.get("composition_seconds", 0.0)),
-        solver_stats=man.get("solver_stats", {}))
+        solver_stats=man.get("solver_stats", {}), seconds=float(man.get("seconds", 0.0)))
 
 
 # ---------------------------------------------------------------------------------------------

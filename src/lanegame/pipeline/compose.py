@@ -358,7 +358,8 @@ def _run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, values_
         weights=weights_table(res, names, R), game_values=gv, games=games, assignment=arows,
         gate=gate_rows, gate_arrays=gate_arrays(state, names, drive), nature=nat,
         worst_case=worst, usage=usage, collisions=coll, search=search, state_cost=state_cost,
-        composition_seconds=res.seconds, solver_stats=res.extra, started=started)
+        composition_seconds=res.seconds, solver_stats=res.extra, started=started,
+        seconds=round(time.time() - started, 3))
 
 
 def assignment_search(model: RoadModel, basis: list[Policy], names: list[str],

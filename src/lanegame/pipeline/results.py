@@ -69,7 +69,8 @@ class RoadComposition:
     usage            (R, L) long-run lane usage per region; ``collisions`` (R,) per step
     search           the assignment search's cost per composite (manifest ``assignment_search``)
     state_cost       the state-level composites' cost (manifest ``state_composition``)
-    started          wall-clock start (``time.time()``), for the manifest's seconds
+    started          wall-clock start (``time.time()``) and ``seconds`` the composition's wall
+                     time, for the manifest (the same whenever and wherever it is written)
     """
 
     road: Road
@@ -96,6 +97,7 @@ class RoadComposition:
     composition_seconds: float = 0.0
     solver_stats: dict = field(default_factory=dict)
     started: float = 0.0
+    seconds: float = 0.0
 
     @property
     def final_weights(self) -> np.ndarray:
