@@ -193,6 +193,9 @@ def test_a_handed_in_composition_is_driven_as_composed(basis_dir, computed):
 def _same_composition(a: RoadComposition, b: RoadComposition) -> None:
     for name in ("weights", "game_values", "games", "assignment", "gate", "nature",
                  "worst_case"):
+        if getattr(a, name) is None:  # the nature table is optional
+            assert getattr(b, name) is None, name
+            continue
         pd.testing.assert_frame_equal(getattr(a, name).reset_index(drop=True),
                                       getattr(b, name).reset_index(drop=True),
                                       check_dtype=False, obj=name)
@@ -241,3 +244,34 @@ def test_evaluation_round_trip_and_reuse(basis_dir, computed, tmp_path):
         np.testing.assert_array_equal(again.composites[n].table, pol.table)
     other = dataclasses.replace(ev.config, composition=dataclasses.replace(TINY, iterations=5))
     assert runs.reusable_composition(tmp_path / "e", road, basis_dir, other) is None
+
+
+def test_reproduction_writes_nothing_then_round_trips(basis_dir, tmp_path, monkeypatch):
+    from lanegame.pipeline.reproduce import quick_config, reproduce
+
+    cfg = dataclasses.replace(quick_config(), experiments=("road1-R7R8", "road1"),
+                              roads=("road1",))
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
+    res = reproduce(cfg, basis_dir, workers=1)
+    assert list(cwd.rglob("*")) == []
+    # the experiment on the full basis is the composition its road's evaluation drove
+    assert res.evaluation.compositions["road1"] is res.compositions["road1"]
+    assert list(res.compositions) == ["road1-R7R8", "road1"]
+    assert res.compositions["road1-R7R8"].names == ("R7", "R8")
+    tabs = runs.write_reproduction(res, tmp_path / "out")
+    assert (tmp_path / "out" / "report.md").is_file() and "comparisons" in tabs
+    back = runs.load_reproduction(tmp_path / "out")
+    assert back.config == res.config and back.basis_hash == res.basis_hash
+    assert [e.id for e in back.experiments] == [e.id for e in res.experiments]
+    for k, rc in res.compositions.items():
+        _same_composition(rc, back.compositions[k])
+    for name in ("metrics", "replicates", "gaps", "search"):
+        pd.testing.assert_frame_equal(getattr(back.evaluation, name),
+                                      getattr(res.evaluation, name), check_dtype=False,
+                                      obj=name)
+    # the report's statements from the result are those from the files read back
+    assert runs.reproduction_statements(res, tabs["comparisons"]) == \
+        runs.reproduction_statements(back, pd.read_csv(tmp_path / "out" / "evaluation"
+                                                       / "comparisons.csv"))
