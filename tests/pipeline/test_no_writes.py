@@ -124,8 +124,10 @@ def _imports_evaluation(path: Path) -> list[str]:
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.ImportFrom):
             mod = ("." * node.level) + (node.module or "")
-            if mod.startswith("..evaluation") or mod.startswith("lanegame.evaluation"):
-                out.append(mod)
+            sep = "" if mod.endswith(".") else "."  # `from .. import evaluation` too
+            names = [mod + sep + a.name for a in node.names]
+            out += [m for m in [mod, *names]
+                    if m.startswith(("..evaluation", "lanegame.evaluation"))][:1]
         elif isinstance(node, ast.Import):
             out += [a.name for a in node.names if a.name.startswith("lanegame.evaluation")]
     return out
