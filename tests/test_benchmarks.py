@@ -4,12 +4,17 @@ a subprocess must exit 0 and print exactly one JSON object on stdout.
 Benchmarks are never asserted on speed (their figures are for people); this only keeps the
 scripts from rotting as the library changes under them. New ``bench_*.py`` files are picked up
 by the discovery below and must accept ``--smoke`` too.
+
+The scripts that ``benchmarks/results.py --smoke`` already runs with ``--smoke`` (its sections,
+``tests/test_docs_results.py``) are not run a second time here: :data:`IN_RESULTS` names them,
+and a test checks that the results page still runs each of them so.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -26,8 +31,14 @@ _MARKS = {"highway": pytest.mark.highway, "sumo": pytest.mark.sumo,
           "bench_env": pytest.mark.highway}
 
 
+# run with a plain --smoke by a section of benchmarks/results.py (see the module docstring)
+IN_RESULTS = {"bench_simulator", "bench_model", "bench_env", "bench_sizes"}
+
+
 def _params():
     for script in SCRIPTS:
+        if script.stem in IN_RESULTS:
+            continue
         marks = [m for key, m in _MARKS.items() if key in script.stem]
         yield pytest.param(script, id=script.stem, marks=marks)
 
@@ -39,6 +50,14 @@ def test_benchmarks_are_discovered():
     assert {"bench_simulator", "bench_model", "bench_learning", "bench_reproduce",
             "bench_batch", "bench_highway", "bench_sumo", "bench_env",
             "bench_traffic"} <= names
+
+
+def test_the_results_page_smoke_runs_the_scripts_left_out_here():
+    # each left-out script is a results.py section `_bench("<script>.py", [...])` with no
+    # smoke arguments of its own, so `results.py --smoke` runs it with a plain --smoke
+    text = (BENCHMARKS / "results.py").read_text(encoding="utf-8")
+    plain = set(re.findall(r'_bench\("(bench_\w+)\.py", \[[^\]]*\]\)', text))
+    assert IN_RESULTS <= plain, sorted(IN_RESULTS - plain)
 
 
 @pytest.mark.parametrize("script", list(_params()))
