@@ -11,8 +11,9 @@ from pathlib import Path
 from ..errors import UserError
 from ..fmt import fixed
 from ..grid.size import check_size
+from ..learning.learners import LEARNERS
 from ..pipeline import basis as pipeline
-from ..pipeline.basis import DEMO_SOURCES, LEARNERS, SOLVERS, STEP_SIZES, BasisConfig
+from ..pipeline.basis import DEMO_SOURCES, SOLVERS, STEP_SIZES, BasisConfig
 from ..runio import run_directory
 from .options import (
     add_memory_option,

@@ -1,6 +1,10 @@
 """Phase 1 learners (docs/model.md section 3): Hedge, exact best responses, MWAL (thesis
 Algorithm 2), LPAL, projection, behaviour cloning, the random baseline, and Monte Carlo control
-(thesis Algorithm 1). Learners see the model contract and a sampler, never a simulator."""
+(thesis Algorithm 1). Learners see the model contract and a sampler, never a simulator.
+
+Every Phase 1 learner has one signature, ``learn(model, demonstrations, config, rng) ->
+LearnerResult``, and is found by name: :func:`get_learner`, :data:`LEARNERS`
+(:mod:`lanegame.learning.learners`)."""
 
 from .apprenticeship import (
     STEP_SIZES,
@@ -9,6 +13,7 @@ from .apprenticeship import (
     Iterate,
     LPALResult,
     Mixture,
+    MWALSolver,
     Responder,
     behaviour_cloning,
     filled_share,
@@ -23,13 +28,25 @@ from .apprenticeship import (
     stationary_table,
 )
 from .hedge import hedge_beta_from_eta, hedge_regret_bound, hedge_update, thesis_beta
+from .learners import (
+    LEARNERS,
+    Demonstrations,
+    Learner,
+    LearnerConfig,
+    LearnerResult,
+    StateActions,
+    Trace,
+    get_learner,
+)
 from .montecarlo import MCConfig, MCResponder, Sampler, Samples, mc_control
 from .planning import BestResponse, best_response, deterministic_table, optimal_policy
 
 __all__ = [
-    "STEP_SIZES", "ApprenticeResult", "BestResponse", "ExactResponder", "Iterate",
-    "LPALResult", "MCConfig", "MCResponder", "Mixture", "Responder", "Sampler", "Samples",
-    "behaviour_cloning", "best_response", "filled_share", "deterministic_table", "game_value",
+    "LEARNERS", "STEP_SIZES", "ApprenticeResult", "BestResponse", "Demonstrations",
+    "ExactResponder", "Iterate", "LPALResult", "Learner", "LearnerConfig", "LearnerResult",
+    "MCConfig", "MCResponder", "MWALSolver", "Mixture", "Responder", "Sampler", "Samples",
+    "StateActions", "Trace", "behaviour_cloning", "best_response", "filled_share",
+    "deterministic_table", "game_value", "get_learner",
     "hedge_beta_from_eta", "hedge_regret_bound", "hedge_update", "lpal", "lpal_full",
     "mc_control", "mwal", "mwal_regret_bound", "optimal_policy", "projection", "random_policy",
     "stationary_policy", "stationary_table", "thesis_beta",

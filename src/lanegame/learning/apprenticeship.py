@@ -11,10 +11,17 @@ features on the simplex).
 Learners see the model contract (:class:`lanegame.grid.model.RoadModel`) and, for Monte Carlo
 best responses, a sampler (:mod:`lanegame.learning.montecarlo`); never the simulator.
 
-The module is a little over 500 lines on purpose: the four learners share the best-response
-protocol, the ``Iterate``/``Mixture`` types and the stationary policy with its fill of unreached
-states (docs/model.md section 3.5), and each is one function of 40-70 lines; split per learner,
-every file would import the same shared half.
+MWAL is :class:`MWALSolver`, stepped one round at a time (as OpenSpiel's solvers are), and
+:func:`mwal` its loop. The one contract all Phase 1 learners share, ``learn(model,
+demonstrations, config, rng) -> LearnerResult``, and their registry are in
+:mod:`lanegame.learning.learners`.
+
+The module is over 500 lines (about 610) on purpose: the four learners share the
+best-response protocol, the ``Iterate``/``Mixture`` types and the stationary policy with its
+fill of unreached states (docs/model.md section 3.5), and each is one class or function of
+40-100 lines; split per learner, every file would import the same shared half, and the
+callers that import the learners from here (``apprenticeship.lpal``, ``.mwal``) would need
+re-exports that close an import circle.
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ __all__ = [
     "ExactResponder",
     "Iterate",
     "LPALResult",
+    "MWALSolver",
     "Mixture",
     "Responder",
     "behaviour_cloning",
@@ -220,12 +228,14 @@ def _progress(iterable, progress, desc):
     return tqdm(iterable, desc=desc, unit="it", leave=False)
 
 
-def mwal(model: RoadModel, mu_E: np.ndarray, T: int = 100, responder: Responder | None = None,
-         step_size: str = "tuned", eta: float | None = None, progress: bool = False,
-         name: str = "mwal") -> ApprenticeResult:
-    """MWAL (thesis Algorithm 2; Syed & Schapire 2008).
+class MWALSolver:
+    """MWAL (thesis Algorithm 2; Syed & Schapire 2008) one iteration at a time, as OpenSpiel's
+    solvers are stepped: :meth:`step` plays one round (nature's weights ``W`` (k,), the best
+    response to ``R = W . phi``, Hedge's update), :attr:`iteration` counts the rounds played,
+    :meth:`result` is the uniform mixture of the iterates so far. :func:`mwal` is ``T`` steps
+    and :meth:`result`.
 
-    ``mu_E`` (k,) the expert's (estimated) feature expectations. For t = 1..T: best response
+    ``mu_E`` (k,) the expert's (estimated) feature expectations. Round t: best response
     ``pi_t`` to ``R = w_t . phi`` (``responder``, default exact), its ``mu_t``,
     ``G(i) = ((1-gamma)(mu_t(i) - mu_E(i)) + 2)/4`` in [0, 1], ``W(i) <- W(i) beta^G(i)``.
 
@@ -235,62 +245,106 @@ def mwal(model: RoadModel, mu_E: np.ndarray, T: int = 100, responder: Responder 
     thesis step barely moves the weights). ``"optimistic"``: the tuned step, and the best
     response answers the weights one more Hedge step with the last gains would give
     (optimistic Hedge, Rakhlin & Sridharan 2013: consecutive gains are close, so the guess
-    halves the lag of plain Hedge). ``eta`` overrides the rate with a fixed one.
-
-    Returns the uniform mixture of the iterates and its stationary policy; states that
-    mixture never reaches act as the iterates' mean action (:func:`stationary_table`).
+    halves the lag of plain Hedge). ``eta`` overrides the rate with a fixed one. ``T`` is the
+    horizon the step sizes are tuned for and the number of rounds :meth:`step` allows.
     """
-    if step_size not in STEP_SIZES:
-        raise ValueError(f"step_size must be one of {STEP_SIZES}, got {step_size!r}")
-    if T < 1:
-        raise ValueError("T must be positive")
-    started = time.perf_counter()
-    mu_E = np.asarray(mu_E, dtype=np.float64)
-    k = model.n_features
-    responder = responder or ExactResponder(model)
-    beta_thesis = thesis_beta(k, T)
-    eta_tuned = math.sqrt(8.0 * math.log(k) / T)
-    W = np.full(k, 1.0 / k)
-    played = W
-    spread = 0.0
-    x = np.zeros(model.shape + (N_ACTIONS,))
-    mean = np.zeros_like(x)  # sum of the iterates' tables: the fill off the mixture's states
-    acts, eps, mus, ws, gvs = [], [], [], [], []
-    evaluations = 0
-    mu_sum = np.zeros(k)
-    for t in _progress(range(T), progress, f"{name} {model.name}"):
-        it = responder(played)
-        ws.append(played.copy())
+
+    def __init__(self, model: RoadModel, mu_E: np.ndarray, T: int = 100,
+                 responder: Responder | None = None, step_size: str = "tuned",
+                 eta: float | None = None, name: str = "mwal"):
+        if step_size not in STEP_SIZES:
+            raise ValueError(f"step_size must be one of {STEP_SIZES}, got {step_size!r}")
+        if T < 1:
+            raise ValueError("T must be positive")
+        self._started = time.perf_counter()
+        self.model, self.T, self.step_size, self.eta, self.name = model, T, step_size, eta, name
+        self.mu_E = np.asarray(mu_E, dtype=np.float64)
+        k = model.n_features
+        self.responder = responder or ExactResponder(model)
+        self.beta_thesis = thesis_beta(k, T)
+        self._eta_tuned = math.sqrt(8.0 * math.log(k) / T)
+        self.weights = np.full(k, 1.0 / k)  # nature's Hedge weights W (k,)
+        self._played = self.weights  # the weights the next best response answers
+        self._spread = 0.0
+        self._x = np.zeros(model.shape + (N_ACTIONS,))  # sum of the iterates' occupancies
+        self._mean = np.zeros_like(self._x)  # sum of their tables: the fill off the mixture
+        self._acts: list[np.ndarray] = []
+        self._eps: list[float] = []
+        self._mus: list[np.ndarray] = []
+        self._ws: list[np.ndarray] = []
+        self._gvs: list[float] = []
+        self._evaluations = 0
+        self._mu_sum = np.zeros(k)
+        self.iteration = 0
+
+    @property
+    def done(self) -> bool:
+        """All ``T`` rounds played."""
+        return self.iteration >= self.T
+
+    def step(self) -> Iterate:
+        """Play one round; returns its best response."""
+        if self.done:
+            raise RuntimeError(f"MWAL has played its T = {self.T} rounds")
+        model, mu_E = self.model, self.mu_E
+        it = self.responder(self._played)
+        self._ws.append(self._played.copy())
         table = it.table()
         d = model.occupancy(table) if it.occupancy is None else it.occupancy
-        x += d[..., None] * table
-        mean += table
-        acts.append(it.actions)
-        eps.append(it.epsilon)
-        mus.append(it.mu)
-        evaluations += it.evaluations
-        mu_sum += it.mu
-        gvs.append(game_value(mu_sum / (t + 1), mu_E))
+        self._x += d[..., None] * table
+        self._mean += table
+        self._acts.append(it.actions)
+        self._eps.append(it.epsilon)
+        self._mus.append(it.mu)
+        self._evaluations += it.evaluations
+        self._mu_sum += it.mu
+        self.iteration += 1
+        self._gvs.append(game_value(self._mu_sum / self.iteration, mu_E))
         G = np.clip(((1.0 - model.gamma) * (it.mu - mu_E) + 2.0) / 4.0, 0.0, 1.0)
-        if eta is not None:
-            beta = math.exp(-eta)
-        elif step_size == "thesis":
-            beta = beta_thesis
+        if self.eta is not None:
+            beta = math.exp(-self.eta)
+        elif self.step_size == "thesis":
+            beta = self.beta_thesis
         else:
-            spread = max(spread, float(G.max() - G.min()), 1e-12)
-            beta = math.exp(-min(eta_tuned / spread, 700.0))  # > 0 even for equal gains
-        W = hedge_update(W, G, beta)
+            self._spread = max(self._spread, float(G.max() - G.min()), 1e-12)
+            beta = math.exp(-min(self._eta_tuned / self._spread, 700.0))  # > 0 for equal gains
+        self.weights = hedge_update(self.weights, G, beta)
         # optimistic Hedge: answer the weights the last gains would give one step further
-        played = hedge_update(W, G, beta) if step_size == "optimistic" else W
-    weights = np.full(T, 1.0 / T)
-    policy = Policy(stationary_table(x / T, mean / T), name,
-                    {"learner": "mwal", "filled_share": filled_share(x)})
-    mu = model.feature_expectations(policy)
-    return ApprenticeResult(
-        policy, Mixture(np.stack(acts), np.asarray(eps), weights), mu, np.stack(mus),
-        np.asarray(gvs), np.stack(ws), evaluations, time.perf_counter() - started,
-        {"step_size": step_size if eta is None else f"eta={eta}", "beta_thesis": beta_thesis,
-         "regret_bound": mwal_regret_bound(k, T, model.gamma), "solver": responder.name})
+        self._played = (hedge_update(self.weights, G, beta) if self.step_size == "optimistic"
+                        else self.weights)
+        return it
+
+    def result(self) -> ApprenticeResult:
+        """The uniform mixture of the iterates so far and its stationary policy; states that
+        mixture never reaches act as the iterates' mean action (:func:`stationary_table`)."""
+        t = self.iteration
+        if t < 1:
+            raise RuntimeError("MWAL has played no round yet")
+        model = self.model
+        weights = np.full(t, 1.0 / t)
+        policy = Policy(stationary_table(self._x / t, self._mean / t), self.name,
+                        {"learner": "mwal", "filled_share": filled_share(self._x)})
+        mu = model.feature_expectations(policy)
+        return ApprenticeResult(
+            policy, Mixture(np.stack(self._acts), np.asarray(self._eps), weights), mu,
+            np.stack(self._mus), np.asarray(self._gvs), np.stack(self._ws), self._evaluations,
+            time.perf_counter() - self._started,
+            {"step_size": self.step_size if self.eta is None else f"eta={self.eta}",
+             "beta_thesis": self.beta_thesis,
+             "regret_bound": mwal_regret_bound(model.n_features, self.T, model.gamma),
+             "solver": self.responder.name})
+
+
+def mwal(model: RoadModel, mu_E: np.ndarray, T: int = 100, responder: Responder | None = None,
+         step_size: str = "tuned", eta: float | None = None, progress: bool = False,
+         name: str = "mwal") -> ApprenticeResult:
+    """MWAL (thesis Algorithm 2; Syed & Schapire 2008): ``T`` rounds of :class:`MWALSolver`
+    (which documents the game and the step sizes) and its :meth:`~MWALSolver.result`, the
+    uniform mixture of the iterates and its stationary policy."""
+    solver = MWALSolver(model, mu_E, T, responder, step_size, eta, name)
+    for _ in _progress(range(T), progress, f"{name} {model.name}"):
+        solver.step()
+    return solver.result()
 
 
 def projection(model: RoadModel, mu_E: np.ndarray, T: int = 100,

@@ -226,8 +226,17 @@ def demonstrations(road: Road, expert: Policy, cfg: BasisConfig, rng: np.random.
 def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -> dict:
     """Learn every configured learner on one basis road; returns rows, policies and plot
     data (picklable, for the process pool)."""
+    from dataclasses import replace
+
     from ..learning import apprenticeship as ap
-    from ..learning.montecarlo import MCConfig, MCResponder
+    from ..learning.learners import (
+        Demonstrations,
+        LearnerConfig,
+        LearnerResult,
+        StateActions,
+        get_learner,
+    )
+    from ..learning.montecarlo import MCConfig
 
     started = time.perf_counter()
     rng = np.random.default_rng(seed_seq)
@@ -246,42 +255,27 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
     lp_seconds = time.perf_counter() - t0
     base_seconds = time.perf_counter() - started - lp_seconds
 
-    def responder():
-        if cfg.solver == "exact":
-            return ap.ExactResponder(model)
-        mc = MCConfig(cfg.mc_episodes, cfg.mc_steps, cfg.mc_epsilon, cfg.mc_batch,
-                      mu_episodes=100, mu_steps=cfg.demo_steps)
-        return MCResponder(GridSampler(road, cfg.gamma), model.shape, cfg.gamma, mc, rng)
+    mc = (MCConfig(cfg.mc_episodes, cfg.mc_steps, cfg.mc_epsilon, cfg.mc_batch,
+                   mu_episodes=100, mu_steps=cfg.demo_steps) if cfg.solver == "mc" else None)
+    settings = LearnerConfig(cfg.iterations, cfg.step_size, solver=cfg.solver, mc=mc,
+                             sampler=None if mc is None else GridSampler(road, cfg.gamma),
+                             progress=progress, label=road.name)
+    demos = Demonstrations(mu_E, StateActions.of(records))
 
     rows, policies, curves, mus = [], {}, {}, {}
     for learner in cfg.learners:
         t0 = time.perf_counter()
-        extra: dict = {}
-        iterations = 0
+        # LPAL was solved above (its v* is every row's lpal_value): its policy is reused
+        res = (LearnerResult.from_lpal(lp, model.n_features) if learner == "lpal"
+               else get_learner(learner)(model, demos, settings, rng))
+        policy, iterations, extra = res.policy, res.iterations, res.record()
         if learner == "mwal":
-            res = ap.mwal(model, mu_E, cfg.iterations, responder(), cfg.step_size,
-                          progress=progress, name=f"mwal:{road.name}")
-            policy, iterations = res.policy, cfg.iterations
-            curves[f"mwal ({cfg.step_size} step)"] = res.game_values
-            extra = {"game_values": res.game_values.tolist(), "step_size": cfg.step_size}
+            curves[f"mwal ({cfg.step_size} step)"] = res.trace.game_values
             if cfg.compare_steps:
                 other = "thesis" if cfg.step_size != "thesis" else "tuned"
-                alt = ap.mwal(model, mu_E, cfg.iterations, responder(), other,
-                              progress=progress, name=f"mwal-{other}:{road.name}")
-                curves[f"mwal ({other} step)"] = alt.game_values
-                extra[f"game_values_{other}"] = alt.game_values.tolist()
-        elif learner == "projection":
-            res = ap.projection(model, mu_E, cfg.iterations, responder(), progress=progress,
-                                name=f"projection:{road.name}")
-            policy, iterations = res.policy, len(res.mixture)
-            extra = {"game_values": res.game_values.tolist(),
-                     "mixture_weights": res.mixture.weights.tolist()}
-        elif learner == "lpal":
-            policy = lp.policy
-        else:
-            policy = ap.behaviour_cloning(records.config, records.prev_lane, records.row,
-                                          records.action, model.n_configs, model.lanes,
-                                          model.rows, configs=model.space.configs)
+                alt = get_learner("mwal")(model, demos, replace(settings, step_size=other), rng)
+                curves[f"mwal ({other} step)"] = alt.trace.game_values
+                extra[f"game_values_{other}"] = alt.trace.game_values.tolist()
         seconds = time.perf_counter() - t0 + (lp_seconds if learner == "lpal" else 0.0)
         mu = model.feature_expectations(policy)
         mus[learner] = mu
