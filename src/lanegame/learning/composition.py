@@ -50,11 +50,18 @@ result is checked against the exact game value of the final matrix from a linear
 Values come from the exact road model (``solver="exact"``) or from Monte Carlo with the
 thesis's settings (``solver="mc"``: 100 episodes of 50 steps per valuation, common random
 numbers across the policies of one iteration).
+
+:class:`CompositionSolver` plays Algorithm 3 one Hedge round at a time (``step()``,
+``iteration``, ``result()``); :func:`compose` is its loop. The module is a little over 500
+lines on purpose: the solver, its config and result types and the two refreshes of the region
+values it steps (exact and Monte Carlo) read one another's fields; the region values
+themselves are in :mod:`lanegame.learning.region_values`.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
@@ -85,7 +92,8 @@ from .region_values import (
 
 __all__ = [
     "AssignmentResult", "assign_primitives", "assigned_policy",
-    "CompositionConfig", "CompositionResult", "TrafficProcess", "action_blocks", "compose",
+    "CompositionConfig", "CompositionResult", "CompositionSolver", "TrafficProcess",
+    "action_blocks", "compose",
     "counterfactual_values", "counterfactual_values_full", "grid_sampler", "long_run_blocks",
     "long_run_many", "nature_processes", "region_values_alone", "solve_matrix_game_lp",
     "solve_matrix_game_mw",
@@ -398,88 +406,129 @@ def _region_games(mats: np.ndarray, payoff: np.ndarray, T: int) -> list[dict]:
     return games
 
 
+class CompositionSolver:
+    """Thesis Algorithm 3 one Hedge round at a time (as OpenSpiel's solvers are stepped):
+    :meth:`step` plays round t (the region values at a refresh, then Hedge for the agent in
+    every region and, when nature has a choice, for nature), :attr:`iteration` counts the
+    rounds played, :meth:`result` is the composite so far. :func:`compose` (which documents
+    the arguments) is ``config.iterations`` steps and :meth:`result`."""
+
+    def __init__(self, road, basis: list[Policy],
+                 config: CompositionConfig = CompositionConfig(),
+                 names: list[str] | None = None,
+                 processes: tuple[TrafficProcess, ...] | None = None, sampler=None):
+        self._t0 = time.time()
+        cfg = self.config = config
+        n = len(basis)
+        if n < 1:
+            raise ValueError("the basis is empty")
+        self.road, self.basis, self.sampler = road, basis, sampler
+        self.names = list(names) if names is not None else [p.name for p in basis]
+        R, T = road.n_regions, cfg.iterations
+        self.processes = _nature_set(road, cfg, processes)
+        Mn = len(self.processes)
+        self._step_agent = _Step(n, T, R, cfg.step_size == "tuned")
+        self._step_nature = _Step(Mn, T, R, cfg.step_size == "tuned")
+        self.w = np.full((R, n), 1.0 / n)  # the agent's weights per region
+        self.q = np.full((R, Mn), 1.0 / Mn)  # nature's weights per region
+        self._W_hist = np.empty((T + 1, R, n))
+        self._Q_hist = np.empty((T + 1, R, Mn))
+        self._values = np.empty((T, R))
+        self._payoff = np.empty((T, R))
+        self._exact = (_exact_setup(road, basis, cfg, self.processes)
+                       if cfg.solver == "exact" else None)
+        self._road_j: list = []
+        self._alone = None
+        if self._exact is None:
+            self._road_j = [road.with_traffic(pr.spawn_probability, np.array(pr.lane_weights))
+                            for pr in self.processes]
+            if cfg.values == "thesis":
+                self._alone = np.stack([
+                    np.stack([_mc_region_values(rj, p, cfg.mc_episodes, cfg.mc_steps,
+                                                cfg.seed + j, cfg.gamma, sampler)
+                              for p in basis]) for j, rj in enumerate(self._road_j)], axis=-1)
+        self._mats = np.empty((R, n, Mn))
+        self._comp_vals = np.empty((R, Mn))  # V_r(composite) under process j, last refresh
+        self._refresh = max(1, int(cfg.refresh_every))
+        self.iteration = 0
+
+    @property
+    def done(self) -> bool:
+        """All ``config.iterations`` rounds played."""
+        return self.iteration >= self.config.iterations
+
+    def step(self) -> None:
+        """Play one round: refresh the region values when due, then Hedge (thesis G)."""
+        if self.done:
+            raise RuntimeError(f"the composition has played its T = "
+                               f"{self.config.iterations} rounds")
+        t, cfg, w, q = self.iteration, self.config, self.w, self.q
+        mats, comp_vals = self._mats, self._comp_vals
+        self._W_hist[t] = w
+        self._Q_hist[t] = q
+        if t % self._refresh:
+            pass  # Hedge plays on the latest values (refresh_every > 1)
+        elif self._exact is not None:
+            _value_exact(self._exact, w, cfg, self.road.region_length, comp_vals, mats)
+        else:
+            _value_mc(self.road, self.basis, self._road_j, self._alone, w, t, cfg,
+                      self.sampler, comp_vals, mats)
+        # Hedge for the agent (thesis G) and, when nature has a choice, for nature
+        for r in range(self.road.n_regions):
+            v_comp = float(comp_vals[r] @ q[r])
+            v_i = mats[r] @ q[r]  # (n,)
+            self._values[t, r] = v_comp
+            self._payoff[t, r] = float(w[r] @ v_i)
+            G = np.clip((cfg.gain_scale * (v_comp - v_i) + 2.0) / 4.0, 0.0, 1.0)
+            new_w = hedge_update(w[r], G, self._step_agent(r, G))
+            if q.shape[1] > 1:
+                Gn = np.clip((cfg.gain_scale * (comp_vals[r] - v_comp) + 2.0) / 4.0, 0.0, 1.0)
+                # nature minimises: a process under which the composite does well loses weight
+                q[r] = hedge_update(q[r], Gn, self._step_nature(r, Gn))
+            w[r] = new_w
+        self.iteration += 1
+
+    def result(self) -> CompositionResult:
+        """The composite of the current weights and the history of the rounds played so far
+        (``weights`` (t + 1, R, n), ``game_values`` (t, R), ... for t = :attr:`iteration`)."""
+        t = self.iteration
+        if t < 1:
+            raise RuntimeError("the composition has played no round yet")
+        self._W_hist[t] = self.w
+        self._Q_hist[t] = self.q
+        games = _region_games(self._mats, self._payoff[:t], t)
+        policy = mix_policies(self.basis, self.w, self.road.rows,
+                              name=f"composite:{self.road.name}")
+        extra = {}
+        if self._exact is not None:
+            engines = self._exact.engines
+            extra = {"exact_solves": sum(e_.solves for e_ in engines),
+                     "refreshes": sum(e_.calls for e_ in engines),
+                     "max_tracking_error": max(e_.max_error for e_ in engines)}
+        return CompositionResult(self.names, tuple(self.processes),
+                                 self._W_hist[:t + 1].copy(), self._Q_hist[:t + 1].copy(),
+                                 self._values[:t].copy(), self._mats.copy(), games, policy,
+                                 time.time() - self._t0, extra)
+
+
 def compose(road, basis: list[Policy], config: CompositionConfig = CompositionConfig(),
             names: list[str] | None = None, progress: bool = False,
             processes: tuple[TrafficProcess, ...] | None = None, sampler=None
             ) -> CompositionResult:
     """Thesis Algorithm 3 on ``road`` (a :class:`lanegame.scenarios.Road`) with the primitives
-    ``basis`` (each a :class:`Policy` of period D or N). Returns a :class:`CompositionResult`.
+    ``basis`` (each a :class:`Policy` of period D or N): ``config.iterations`` rounds of
+    :class:`CompositionSolver`. Returns a :class:`CompositionResult`.
 
     ``processes`` overrides nature's set (default: the road's own traffic for
     ``nature="random"``, :func:`nature_processes` for ``"adversarial"``). ``sampler``
     replaces the grid simulator for ``solver="mc"`` (``sampler(road, policy, episodes, steps,
     seed)`` -> Records (steps, episodes), e.g. a highway-env or SUMO backend)."""
-    import time
-
-    t0 = time.time()
-    cfg = config
-    n = len(basis)
-    if n < 1:
-        raise ValueError("the basis is empty")
-    names = list(names) if names is not None else [p.name for p in basis]
-    D, R, N = road.region_length, road.n_regions, road.rows
-    T = cfg.iterations
-    processes = _nature_set(road, cfg, processes)
-    Mn = len(processes)
-    step_agent = _Step(n, T, R, cfg.step_size == "tuned")
-    step_nature = _Step(Mn, T, R, cfg.step_size == "tuned")
-
-    w = np.full((R, n), 1.0 / n)
-    q = np.full((R, Mn), 1.0 / Mn)
-    W_hist = np.empty((T + 1, R, n))
-    Q_hist = np.empty((T + 1, R, Mn))
-    values = np.empty((T, R))
-    payoff = np.empty((T, R))
-
-    exact = _exact_setup(road, basis, cfg, processes) if cfg.solver == "exact" else None
-    road_j, alone = [], None
-    if exact is None:
-        road_j = [road.with_traffic(pr.spawn_probability, np.array(pr.lane_weights))
-                  for pr in processes]
-        if cfg.values == "thesis":
-            alone = np.stack([
-                np.stack([_mc_region_values(rj, p, cfg.mc_episodes, cfg.mc_steps, cfg.seed + j,
-                                            cfg.gamma, sampler) for p in basis]) for j, rj in
-                enumerate(road_j)], axis=-1)
-
-    iterator: Iterable[int] = range(T)
+    solver = CompositionSolver(road, basis, config, names, processes, sampler)
+    iterator: Iterable[int] = range(config.iterations)
     if progress:
         from tqdm import tqdm
 
         iterator = tqdm(iterator, desc=f"compose {road.name}", unit="it", leave=False)
-    mats = np.empty((R, n, Mn))
-    comp_vals = np.empty((R, Mn))  # V_r(composite) under process j, at the last refresh
-    refresh = max(1, int(cfg.refresh_every))
-    for t in iterator:
-        W_hist[t] = w
-        Q_hist[t] = q
-        if t % refresh:
-            pass  # Hedge plays on the latest values (refresh_every > 1)
-        elif exact is not None:
-            _value_exact(exact, w, cfg, D, comp_vals, mats)
-        else:
-            _value_mc(road, basis, road_j, alone, w, t, cfg, sampler, comp_vals, mats)
-        # Hedge for the agent (thesis G) and, when nature has a choice, for nature
-        for r in range(R):
-            v_comp = float(comp_vals[r] @ q[r])
-            v_i = mats[r] @ q[r]  # (n,)
-            values[t, r] = v_comp
-            payoff[t, r] = float(w[r] @ v_i)
-            G = np.clip((cfg.gain_scale * (v_comp - v_i) + 2.0) / 4.0, 0.0, 1.0)
-            new_w = hedge_update(w[r], G, step_agent(r, G))
-            if Mn > 1:
-                Gn = np.clip((cfg.gain_scale * (comp_vals[r] - v_comp) + 2.0) / 4.0, 0.0, 1.0)
-                # nature minimises: a process under which the composite does well loses weight
-                q[r] = hedge_update(q[r], Gn, step_nature(r, Gn))
-            w[r] = new_w
-    W_hist[T] = w
-    Q_hist[T] = q
-    games = _region_games(mats, payoff, T)
-    policy = mix_policies(basis, w, N, name=f"composite:{road.name}")
-    extra = {}
-    if exact is not None:
-        extra = {"exact_solves": sum(e_.solves for e_ in exact.engines),
-                 "refreshes": sum(e_.calls for e_ in exact.engines),
-                 "max_tracking_error": max(e_.max_error for e_ in exact.engines)}
-    return CompositionResult(names, tuple(processes), W_hist, Q_hist, values, mats.copy(), games,
-                             policy, time.time() - t0, extra)
+    for _ in iterator:
+        solver.step()
+    return solver.result()

@@ -172,6 +172,95 @@ def _preferred(values: np.ndarray, rank: np.ndarray, tie_tol: float) -> np.ndarr
     return np.where(tied, rank, np.iinfo(np.int64).max).argmin(axis=-1)
 
 
+def _check_composites(model: RoadModel, n: int, region_composites: dict[str, np.ndarray],
+                      preference: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The region composites as index arrays (N,) and the preference (R, n), checked."""
+    if n < 1:
+        raise ValueError("the basis is empty")
+    pref = np.asarray(preference, dtype=np.int64)
+    if pref.shape != (model.n_regions, n):
+        raise ValueError(f"preference must have shape ({model.n_regions}, {n}), got "
+                         f"{pref.shape}")
+    comps = {k: np.asarray(v, dtype=np.int64) for k, v in region_composites.items()}
+    for key, v in comps.items():
+        if v.shape != (model.rows,) or v.min() < 0 or v.max() >= n:
+            raise ValueError(f"region composite {key!r} must be {model.rows} indices into "
+                             f"the basis")
+    return comps, pref
+
+
+def _gpi(model: RoadModel, tables: list, V_lib: np.ndarray, R: np.ndarray, rank: np.ndarray,
+         tie_tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """GPI over the library: ``argmax_a max_i Q_i(s, a)``, one member's Q at a time.
+
+    ``tables`` the m members' tables (C, L, N, 3), ``V_lib`` (C, L, N, m) their values,
+    ``R`` (C, L, N, 3) the reward, ``rank`` (N, m) the members' ranks per row (ties go to the
+    smaller). Returns the GPI action (C, L, N) and the member it follows (C, L, N)."""
+    C, L, N = model.shape
+    bestQ = np.zeros((C, L, N))
+    best_i = np.zeros((C, L, N), dtype=np.int64)
+    best_a = np.ones((C, L, N), dtype=np.int64)
+    best_rank = np.full((C, L, N), np.iinfo(np.int64).max)
+    for j in range(len(tables)):
+        Q = model.q_values(np.ascontiguousarray(V_lib[..., j]), R)  # (C, L, N, 3)
+        # the member's own greedy action: among its tied maxima the one it plays most
+        # (then stay, left, right), so a tie keeps this member's own action
+        own = tables[j] + np.array([1e-3, 2e-3, 0.0])  # (C, L, N, 3) stay > left > right
+        a_j = _preferred(Q, -own, tie_tol)  # rank: the larger share first
+        q_j = np.take_along_axis(Q, a_j[..., None], -1)[..., 0]
+        r_j = rank[None, None, :, j]
+        if j == 0:
+            better = np.ones((C, L, N), dtype=bool)
+        else:
+            scale = tie_tol * np.maximum(1.0, np.abs(bestQ))
+            better = (q_j > bestQ + scale) | ((q_j >= bestQ - scale) & (r_j < best_rank))
+        bestQ = np.where(better, q_j, bestQ)
+        best_i = np.where(better, j, best_i)
+        best_a = np.where(better, a_j, best_a)
+        best_rank = np.where(better, r_j, best_rank)
+        del Q, own
+    return best_a, best_i
+
+
+def _gate_iteration(model: RoadModel, prim: np.ndarray, R: np.ndarray, gate: np.ndarray,
+                    V: np.ndarray, prank_full: np.ndarray, cfg: StateCompositionConfig
+                    ) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """Policy iteration over the primitives' own action distributions from the gate ``gate``
+    (C, L, N) of values ``V`` (C, L, N); ``prim`` (n, C, L, N, 3), ``prank_full``
+    (C, L, N, n) the primitives' ranks. Returns the gate, its values, the steps taken (the
+    last one changes nothing, unless ``cfg.max_iterations`` stops it) and the evaluations."""
+    iterations = evaluations = 0
+    for _ in range(cfg.max_iterations):
+        iterations += 1
+        Q = model.q_values(V, R)  # (C, L, N, 3)
+        G = np.einsum("iclna,clna->clni", prim, Q)  # value of following primitive i once
+        cur = np.take_along_axis(G, gate[..., None], -1)[..., 0]
+        gmax = G.max(axis=-1)
+        improve = gmax > cur + cfg.improve_tol * np.maximum(1.0, np.abs(cur))
+        if not improve.any():
+            break
+        choice = _preferred(G, prank_full, cfg.tie_tol)
+        gate = np.where(improve, choice, gate)
+        V = evaluate_many(model, _gate_table(prim, gate)[None], R, cfg.tol, V0=V[..., None]
+                          )[..., 0]
+        evaluations += 1
+    return gate, V, iterations, evaluations
+
+
+def _name_preferred(prim: np.ndarray, gate: np.ndarray, prank_full: np.ndarray) -> np.ndarray:
+    """Where several primitives act identically, the gate names the preferred one (the policy
+    is the same; the gate array then shows where the gate departs from the region
+    composition)."""
+    own = _gate_table(prim, gate)
+    named = np.take_along_axis(prank_full, gate[..., None], -1)[..., 0]
+    for i in range(prim.shape[0]):  # one primitive at a time: no (n, C, L, N, 3) temporary
+        same = (np.all(np.abs(prim[i] - own) <= 1e-12, axis=-1)
+                & (prank_full[..., i] < named))
+        gate = np.where(same, i, gate)
+        named = np.where(same, prank_full[..., i], named)
+    return gate
+
+
 def state_compositions(model: RoadModel, basis: list[Policy],
                        region_composites: dict[str, np.ndarray], preference: np.ndarray,
                        config: StateCompositionConfig = StateCompositionConfig(),
@@ -191,16 +280,8 @@ def state_compositions(model: RoadModel, basis: list[Policy],
     C, L, N = model.shape
     D, Rn = model.region_length, model.n_regions
     n = len(basis)
-    if n < 1:
-        raise ValueError("the basis is empty")
+    comps, pref = _check_composites(model, n, region_composites, preference)
     names = list(names) if names is not None else [p.name for p in basis]
-    pref = np.asarray(preference, dtype=np.int64)
-    if pref.shape != (Rn, n):
-        raise ValueError(f"preference must have shape ({Rn}, {n}), got {pref.shape}")
-    comps = {k: np.asarray(v, dtype=np.int64) for k, v in region_composites.items()}
-    for key, v in comps.items():
-        if v.shape != (N,) or v.min() < 0 or v.max() >= n:
-            raise ValueError(f"region composite {key!r} must be {N} indices into the basis")
     label = label or model.name
     R = model.reward(np.ones(model.n_features))  # (C, L, N, 3)
     prim = np.stack([model.table(p) for p in basis])  # (n, C, L, N, 3)
@@ -209,90 +290,42 @@ def state_compositions(model: RoadModel, basis: list[Policy],
     members = [*comps, *names]
     tables = [*comp_tables, *prim]  # views of prim's tables, no second stack
     start = model.start[:, :, 0]
-    evaluations = 0
 
     # -- the library's values, all members in one evaluation ----------------------------------
     V_lib = evaluate_many(model, tables, R, cfg.tol)  # (C, L, N, m)
-    evaluations += len(members)
     start_values = {name: float((start * V_lib[:, :, 0, j]).sum())
                     for j, name in enumerate(members)}
     best_member_value = V_lib.max(axis=-1)  # (C, L, N)
 
-    # -- GPI: argmax_a max_i Q_i(s, a), one member's Q at a time ------------------------------
-    # member ranks per row: the region composites first (in their order), then the primitives
-    # by the region's preference
+    # -- GPI: member ranks per row, the region composites first (in their order), then the
+    # primitives by the region's preference
     k = len(comps)
     row_rank = np.concatenate([np.broadcast_to(np.arange(k), (Rn, k)), k + pref], axis=1)
-    rank = row_rank[rows // D]  # (N, m)
-    bestQ = np.zeros((C, L, N))
-    best_i = np.zeros((C, L, N), dtype=np.int64)
-    best_a = np.ones((C, L, N), dtype=np.int64)
-    best_rank = np.full((C, L, N), np.iinfo(np.int64).max)
-    for j in range(len(members)):
-        Q = model.q_values(np.ascontiguousarray(V_lib[..., j]), R)  # (C, L, N, 3)
-        # the member's own greedy action: among its tied maxima the one it plays most
-        # (then stay, left, right), so a tie keeps this member's own action
-        own = tables[j] + np.array([1e-3, 2e-3, 0.0])  # (C, L, N, 3) stay > left > right
-        a_j = _preferred(Q, -own, cfg.tie_tol)  # rank: the larger share first
-        q_j = np.take_along_axis(Q, a_j[..., None], -1)[..., 0]
-        r_j = rank[None, None, :, j]
-        if j == 0:
-            better = np.ones((C, L, N), dtype=bool)
-        else:
-            scale = cfg.tie_tol * np.maximum(1.0, np.abs(bestQ))
-            better = (q_j > bestQ + scale) | ((q_j >= bestQ - scale) & (r_j < best_rank))
-        bestQ = np.where(better, q_j, bestQ)
-        best_i = np.where(better, j, best_i)
-        best_a = np.where(better, a_j, best_a)
-        best_rank = np.where(better, r_j, best_rank)
-        del Q, own
+    best_a, best_i = _gpi(model, tables, V_lib, R, row_rank[rows // D], cfg.tie_tol)
     gpi_table = _one_hot(best_a)
     V_gpi = evaluate_many(model, gpi_table[None], R, cfg.tol)[..., 0]
-    evaluations += 1
     t_gpi = time.perf_counter() - t0
 
-    # -- the gate: policy iteration restricted to the primitives' own action distributions ----
+    # -- the gate: policy iteration restricted to the primitives' own action distributions,
+    # from the best of the region composites and policy switching
     t1 = time.perf_counter()
     prank = pref[rows // D]  # (N, n)
     V_prim = V_lib[..., k:]
     switching = _preferred(V_prim, np.broadcast_to(prank, V_prim.shape), cfg.tie_tol)
     V_sw = evaluate_many(model, _gate_table(prim, switching)[None], R, cfg.tol)[..., 0]
-    evaluations += 1
     starts = [(name, np.broadcast_to(a[None, None, :], (C, L, N)), V_lib[..., j])
               for j, (name, a) in enumerate(comps.items())]
     starts.append(("policy switching", switching, V_sw))
     start_values["policy switching"] = float((start * V_sw[:, :, 0]).sum())
     s_best = max(range(len(starts)), key=lambda i: (start_values[starts[i][0]], -i))
     gate_start, gate, V = starts[s_best]
-    gate = np.array(gate, dtype=np.int64)
     prank_full = np.broadcast_to(prank, (C, L, N, n))
-    iterations = 0
-    for _ in range(cfg.max_iterations):
-        iterations += 1
-        Q = model.q_values(V, R)  # (C, L, N, 3)
-        G = np.einsum("iclna,clna->clni", prim, Q)  # value of following primitive i once
-        cur = np.take_along_axis(G, gate[..., None], -1)[..., 0]
-        gmax = G.max(axis=-1)
-        improve = gmax > cur + cfg.improve_tol * np.maximum(1.0, np.abs(cur))
-        if not improve.any():
-            break
-        choice = _preferred(G, prank_full, cfg.tie_tol)
-        gate = np.where(improve, choice, gate)
-        V = evaluate_many(model, _gate_table(prim, gate)[None], R, cfg.tol, V0=V[..., None]
-                          )[..., 0]
-        evaluations += 1
-    # where several primitives act identically, name the preferred one (the policy is the
-    # same; the gate array then shows where the gate departs from the region composition)
-    own = _gate_table(prim, gate)
-    named = np.take_along_axis(prank_full, gate[..., None], -1)[..., 0]
-    for i in range(n):  # one primitive at a time: no (n, C, L, N, 3) temporary
-        same = (np.all(np.abs(prim[i] - own) <= 1e-12, axis=-1)
-                & (prank_full[..., i] < named))
-        gate = np.where(same, i, gate)
-        named = np.where(same, prank_full[..., i], named)
+    gate, V_gated, iterations, steps = _gate_iteration(
+        model, prim, R, np.array(gate, dtype=np.int64), V, prank_full, cfg)
+    gate = _name_preferred(prim, gate, prank_full)
     gated_table = _gate_table(prim, gate)
-    V_gated = V
     t_gate = time.perf_counter() - t1
+    evaluations = len(members) + 2 + steps  # the library, GPI, switching, the gate's steps
     start_values["composite-gpi"] = float((start * V_gpi[:, :, 0]).sum())
     start_values["composite-gated"] = float((start * V_gated[:, :, 0]).sum())
     # the gate's guarantee covers the primitives and the region composites
