@@ -10,6 +10,7 @@ from lanegame.grid import RoadModel, car_space
 from lanegame.grid.space import Policy, mix_policies
 from lanegame.learning.composition import (
     CompositionConfig,
+    CompositionSolver,
     _entries,
     _summed_reward,
     compose,
@@ -213,6 +214,37 @@ def test_monte_carlo_solver_is_deterministic_and_learns(basis):
     b = compose(road, basis, cfg)
     np.testing.assert_array_equal(a.weights, b.weights)
     assert np.all(a.final_weights[:, 0] > a.final_weights[:, 2])
+
+
+@pytest.mark.parametrize("cfg", [
+    CompositionConfig(iterations=12, refresh_every=3),
+    CompositionConfig(iterations=8, nature="adversarial", values="thesis", step_size="thesis"),
+    CompositionConfig(iterations=5, solver="mc", mc_episodes=4, mc_steps=8, seed=2),
+])
+def test_stepped_composition_is_compose_round_by_round(basis, cfg):
+    """One Hedge round per step: after t steps the solver holds the weights compose records
+    for round t, and its final result is compose's, bit for bit."""
+    road = road_of([".#.", "..#", "#..", ".#."])
+    ref = compose(road, basis, cfg)
+    solver = CompositionSolver(road, basis, cfg)
+    with pytest.raises(RuntimeError):
+        solver.result()  # no round played yet
+    while not solver.done:
+        np.testing.assert_array_equal(solver.w, ref.weights[solver.iteration])
+        np.testing.assert_array_equal(solver.q, ref.nature_weights[solver.iteration])
+        solver.step()
+        if solver.iteration == 2:  # the result so far: the history of two rounds
+            part = solver.result()
+            assert part.weights.shape == (3,) + ref.weights.shape[1:]
+            np.testing.assert_array_equal(part.game_values, ref.game_values[:2])
+    res = solver.result()
+    assert solver.iteration == cfg.iterations
+    for name in ("weights", "nature_weights", "game_values", "matrices"):
+        np.testing.assert_array_equal(getattr(res, name), getattr(ref, name))
+    np.testing.assert_array_equal(res.policy.table, ref.policy.table)
+    assert [g["mw_value"] for g in res.games] == [g["mw_value"] for g in ref.games]
+    with pytest.raises(RuntimeError):
+        solver.step()
 
 
 def test_config_validation():
