@@ -58,7 +58,10 @@ def results(tiny):
 
 
 def test_the_registry_names_the_four_learners():
+    from lanegame.pipeline.basis import LEARNERS as BASIS_LEARNERS
+
     assert LEARNERS == ("mwal", "lpal", "projection", "bc")
+    assert BASIS_LEARNERS == LEARNERS  # what lanegame basis checks its --learner against
     for name in LEARNERS:
         assert callable(get_learner(name))
 

@@ -136,7 +136,7 @@ class LearnerConfig:
     label: str = ""
 
     def __post_init__(self):
-        if not isinstance(self.iterations, int) or self.iterations < 1:
+        if not isinstance(self.iterations, int | np.integer) or self.iterations < 1:
             raise SettingError("iterations", f"{self.iterations}: must be a positive integer")
         if self.step_size not in STEP_SIZES:
             raise SettingError("step_size", f"{self.step_size!r}: choose from "
@@ -159,8 +159,9 @@ class Trace:
     """A learner's iterations, one entry per best response (T of them; T = 0 for LPAL and
     behaviour cloning): ``game_values`` (T,) the game value ``min_i (mu(i) - mu_E(i))`` of
     the learner's running mixture after each iteration (its own measurements of ``mu``);
-    ``weights`` (T, k) the reward weights each best response answered (MWAL: nature's Hedge
-    weights, on the simplex; projection: ``mu_E - mubar``, any sign); ``mixture_weights``
+    ``weights`` (T, k) the reward weights each best response answered (MWAL: nature's
+    weights on the simplex, as played: with the optimistic step one Hedge step ahead of
+    nature's own; projection: ``mu_E - mubar``, any sign); ``mixture_weights``
     (T,) the final weight of each iterate in the learned mixture (MWAL: uniform 1/T)."""
 
     game_values: np.ndarray
@@ -214,11 +215,10 @@ class LearnerResult:
         return out
 
     @classmethod
-    def from_lpal(cls, res: LPALResult, k: int) -> LearnerResult:
+    def from_lpal(cls, res: LPALResult) -> LearnerResult:
         """An LPAL solution (:func:`~lanegame.learning.apprenticeship.lpal`) as a learner
-        result, e.g. one solved once for its ``v*`` and then used as a learner; ``k`` the
-        number of features."""
-        return cls("lpal", res.policy, float(res.value), Trace.empty(k), {}, res)
+        result, e.g. one solved once for its ``v*`` and then used as a learner."""
+        return cls("lpal", res.policy, float(res.value), Trace.empty(res.mu.shape[0]), {}, res)
 
 
 #: a Phase 1 learner: ``learn(model, demonstrations, config, rng) -> LearnerResult``
@@ -274,7 +274,7 @@ def learn_lpal(model: RoadModel, demos: Demonstrations, config: LearnerConfig,
     ``value`` v*. ``config`` and ``rng`` are not used."""
     _check(model, demos)
     res = lpal(model, demos.mu_E, name=config.name("lpal"))
-    return LearnerResult.from_lpal(res, model.n_features)
+    return LearnerResult.from_lpal(res)
 
 
 def learn_bc(model: RoadModel, demos: Demonstrations, config: LearnerConfig,

@@ -266,7 +266,7 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
     for learner in cfg.learners:
         t0 = time.perf_counter()
         # LPAL was solved above (its v* is every row's lpal_value): its policy is reused
-        res = (LearnerResult.from_lpal(lp, model.n_features) if learner == "lpal"
+        res = (LearnerResult.from_lpal(lp) if learner == "lpal"
                else get_learner(learner)(model, demos, settings, rng))
         policy, iterations, extra = res.policy, res.iterations, res.record()
         if learner == "mwal":
