@@ -200,6 +200,7 @@ def test_manifests_name_the_final_place(tmp_path):
 
 def test_basis_keeps_finished_roads_on_ctrl_c_and_resume_matches(tmp_path, monkeypatch,
                                                                    capsys):
+    from lanegame.evaluation.basis_runs import PARTIAL
     from lanegame.pipeline import basis
 
     args = ["basis", "R1", "R2", "R3", "--demos", "4", "--demo-steps", "60", "--iterations", "3",
@@ -217,7 +218,7 @@ def test_basis_keeps_finished_roads_on_ctrl_c_and_resume_matches(tmp_path, monke
     out = tmp_path / "run"
     assert cli.main([*args, "--out", str(out)]) == 130
     staging = staging_dir(out)
-    assert not out.exists() and _files(staging / basis.PARTIAL) == ["R1.pkl", "R2.pkl"]
+    assert not out.exists() and _files(staging / PARTIAL) == ["R1.pkl", "R2.pkl"]
     monkeypatch.setattr(basis, "learn_road", real)
     capsys.readouterr()
     assert cli.main([*args, "--resume", "--out", str(out)]) == 0
@@ -225,7 +226,7 @@ def test_basis_keeps_finished_roads_on_ctrl_c_and_resume_matches(tmp_path, monke
     a = pd.read_csv(out / "basis.csv").drop(columns="seconds")
     b = pd.read_csv(tmp_path / "ref" / "basis.csv").drop(columns="seconds")
     pd.testing.assert_frame_equal(a, b)
-    assert not staging.exists() and not (out / basis.PARTIAL).exists()
+    assert not staging.exists() and not (out / PARTIAL).exists()
 
 
 # -- the size guard ------------------------------------------------------------------------------

@@ -251,16 +251,16 @@ def test_calibration_recovers_spawn_probability_and_lane_weights():
     road = load_road("R1").with_traffic(0.3, w)
     res = calibrate([road], CalibrateConfig("highway", (road.name,), steps=2000, seed=0),
                     progress=False)
-    lo, hi = res["spawn_ci95"]
+    lo, hi = res.spawn_ci95
     assert lo <= 0.3 <= hi and hi - lo < 0.05
-    assert res["configured"]["spawn_probability"] == 0.3
-    counts = np.array(res["lane_counts"])
-    assert counts.sum() == res["arrivals"] > 450 and counts[0] == 0
+    assert res.configured_spawn_probability == 0.3
+    counts = np.array(res.lane_counts)
+    assert counts.sum() == res.arrivals > 450 and counts[0] == 0
     # the lane counts follow w (goodness of fit over the lanes with weight)
     fit = stats.chisquare(counts[1:], counts.sum() * w[1:])
     assert fit.pvalue > 1e-3
-    np.testing.assert_allclose(res["lane_weights"], w, atol=0.05)
-    assert np.all(np.diff(res["lane_weights"]) > 0)
+    np.testing.assert_allclose(res.lane_weights, w, atol=0.05)
+    assert np.all(np.diff(res.lane_weights) > 0)
 
 
 def test_calibrate_cli_highway(tmp_path):

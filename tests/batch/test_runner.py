@@ -230,7 +230,7 @@ def test_evaluate_kind_end_to_end(tmp_path):
     cfg = basis_mod.BasisConfig(learners=("mwal",), iterations=5, demos=20, demo_steps=100,
                                 seed=0, figures=False)
     roads = [load_road(r) for r in ("R7", "R8")]
-    ref = basis_mod.run_basis(roads, cfg, tmp_path / "ref", progress=False)
+    ref = basis_mod.run_basis(roads, cfg, progress=False).results
     (bdir,) = (tmp_path / "o" / "basis").iterdir()
     # evaluate's reuse check accepts the composite the compose task left (no recomposition)
     from lanegame.learning.composition import CompositionConfig
@@ -241,4 +241,4 @@ def test_evaluate_kind_end_to_end(tmp_path):
     for road, r in zip(roads, ref, strict=True):
         ours = Policy.load(bdir / "policies" / f"{road.name}.npz")
         # equal up to rounding (BLAS summation order may differ between processes)
-        np.testing.assert_allclose(ours.table, r["policies"]["mwal"][0], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(ours.table, r.policies["mwal"].table, rtol=1e-9, atol=1e-12)

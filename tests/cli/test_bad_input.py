@@ -432,6 +432,7 @@ def test_sigterm_is_handled_as_ctrl_c(tmp_path, monkeypatch, capsys, sig, status
     """The signal arrives while the second basis road is learned: the same message, the
     finished road kept for --resume, exit 128 + the signal's number; the previous SIGTERM
     handler is back afterwards."""
+    from lanegame.evaluation.basis_runs import PARTIAL
     from lanegame.pipeline import basis
 
     real, calls = basis.learn_road, []
@@ -455,7 +456,7 @@ def test_sigterm_is_handled_as_ctrl_c(tmp_path, monkeypatch, capsys, sig, status
     assert err == [f"lanegame: the unfinished run is kept in {out}.incomplete (--resume "
                         f"finishes it)", "lanegame: interrupted"]
     assert not out.exists() and sorted(p.name for p in (
-        tmp_path / "run.incomplete" / basis.PARTIAL).iterdir()) == ["R1.pkl"]
+        tmp_path / "run.incomplete" / PARTIAL).iterdir()) == ["R1.pkl"]
 
 
 def test_sigterm_from_outside_exits_143_with_one_line(tmp_path):

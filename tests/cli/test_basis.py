@@ -85,7 +85,7 @@ def test_end_to_end_tiny_budget(tmp_path, tiny_file, capsys):
 
 
 def test_below_expert_lines():
-    from lanegame.pipeline.basis import below_expert
+    from lanegame.evaluation.basis_runs import below_expert
 
     table = pd.DataFrame({"road": ["R6", "R6", "R3"], "learner": ["mwal", "lpal", "lpal"],
                           "apprentice_reward": [0.85, 0.835, 0.885],

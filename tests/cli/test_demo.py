@@ -136,3 +136,17 @@ def test_bad_road_file_and_existing_out_file(capsys, tmp_path, one_line_error):
     one_line_error(code, err, str(target), "--out", "existing file")
     assert target.read_text() == "mine"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "taken"]
+
+
+def test_demo_computes_then_the_writer_writes_and_loads_it_back(tmp_path, monkeypatch):
+    from lanegame.evaluation.basis_runs import load_demo_result, write_demo
+
+    monkeypatch.chdir(tmp_path)
+    config = demo.check_config(demo.DemoConfig("R2", episodes=4, steps=25, seed=5))
+    result = demo.demo(load_road("R2"), config, progress=False)
+    assert list(tmp_path.iterdir()) == []  # computing wrote nothing
+    assert result.stats["features"].shape == (4, 6) and result.gamma_T == 0.99 ** 25
+    write_demo(result, tmp_path / "run", 0.0)
+    back = load_demo_result(tmp_path / "run")
+    assert back.config == config and back.road == result.road and back.stats is None
+    pd.testing.assert_frame_equal(back.table, result.table, check_exact=False, rtol=1e-15)

@@ -107,7 +107,7 @@ def test_refused_sets_one_line(tmp_path, roads, capsys, one_line_error):
                "--out", str(tmp_path / "set"))[0] == 0
     s = str(tmp_path / "set")
     code, _, err = run(capsys, "basis", roads["four"], "--demos", s, "--out", str(tmp_path / "x"))
-    one_line_error(code, err, f"--demos {s}", "lanes: the set has 3, road four has 4")
+    one_line_error(code, err, f"--demos: {s}: lanes: the set has 3, road four has 4")
     code, _, err = run(capsys, "basis", "R1", "R2", "--demos", s, "--out", str(tmp_path / "x"))
     one_line_error(code, err, "a set demonstrates one road")
     code, _, err = run(capsys, "basis", "--demos", str(tmp_path / "nothing"),

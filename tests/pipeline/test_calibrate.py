@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from lanegame import cli
-from lanegame.errors import UserError
+from lanegame.errors import SettingError, UserError
 from lanegame.pipeline import calibrate as C
 
 
@@ -134,13 +134,39 @@ def test_bad_options(tmp_path, capsys, monkeypatch):
     assert "different lane counts" in capsys.readouterr().err
 
 
-def test_batch_calibrate(tmp_path, monkeypatch):
+def test_calibrate_writes_nothing_and_the_result_round_trips(tmp_path, monkeypatch):
+    from lanegame.evaluation.basis_runs import load_calibration_result, write_calibration
+    from lanegame.scenarios import load_road
+
     _fake_backend(monkeypatch, p=0.2)
-    path = tmp_path / "calibration" / "highway-s1" / "calibration.json"
-    got = C.batch_calibrate(["R1", "R2"], "highway", 1, path, calibration_steps=300,
-                            calibration_episodes=2)
-    data = json.loads(got.read_text())
-    assert got == path and data["roads"] == ["R1", "R2"] and data["observed_steps"] == 1200
+    monkeypatch.chdir(tmp_path)
+    config = C.CalibrateConfig("highway", ("R1", "R2"), steps=300, episodes=2, seed=1)
+    res = C.calibrate([load_road("R1"), load_road("R2")], config, progress=False)
+    assert list(tmp_path.iterdir()) == []  # computing wrote nothing
+    assert res.roads == ("R1", "R2") and res.observed_steps == 1200 and res.config == config
+    assert res.spawn_probability == res.arrival_steps / 1200
+    path = write_calibration(res, tmp_path / "cal" / "calibration.json", 0.0)
+    data = json.loads(path.read_text())
+    assert list(data) == ["backend", "road", "roads", "spawn_probability", "spawn_ci95",
+                          "lane_weights", "lane_weights_ci95", "arrival_steps", "arrivals",
+                          "lane_counts", "steps", "episodes", "observed_steps", "seed",
+                          "traffic", "method", "configured"]
+    assert data["roads"] == ["R1", "R2"] and data["configured"]["spawn_probability"] == 0.5
+    assert load_calibration_result(path) == res
+    assert C.load_calibration(path)[0] == res.spawn_probability
+
+
+def test_calibrate_names_the_setting():
+    from lanegame.scenarios import load_road
+
+    with pytest.raises(SettingError) as exc:
+        C.calibrate([load_road("R1")], C.CalibrateConfig("highway", ("R1",), episodes=0))
+    assert (exc.value.setting, exc.value.problem) == ("episodes", "0: must be at least 1")
+    with pytest.raises(SettingError) as exc:
+        C.arrivals_observer("carla")
+    assert exc.value.setting == "backend" and "'carla'" in exc.value.problem
+    with pytest.raises(SettingError, match="^steps: no steps observed"):
+        C.estimate(np.zeros(0, dtype=bool), np.zeros(0), 3)
 
 
 @pytest.mark.sumo
@@ -164,5 +190,5 @@ def test_calibrated_road_checks_the_lane_count(tmp_path):
     path.write_text(json.dumps({"spawn_probability": 0.3, "lane_weights": [1, 1, 2]}))
     with pytest.raises(UserError, match=r"lane_weights: 3 weights for road R1 with 5 lanes"):
         C.calibrated_road(load_road("R1"), path)
-    with pytest.raises(UserError, match=r"--calibrated: no such file"):
+    with pytest.raises(UserError, match=r"none.json: no such file"):
         C.calibrated_road(load_road("R1"), tmp_path / "none.json")

@@ -8,8 +8,9 @@ the planner adds for them. :func:`register_task_kind` adds a kind (the tests add
 on purpose, to exercise the runner's retries).
 
 This module is where the batch calls the pipeline; the call sites are
-``pipeline.basis.learn_road`` (:func:`_run_basis`), ``pipeline.calibrate.batch_calibrate``
-and ``calibrated_road`` (:func:`_run_calibrate`, :func:`_run_baselines`),
+``pipeline.basis.learn_road`` (:func:`_run_basis`), ``pipeline.calibrate.calibrate`` with
+``evaluation.basis_runs.write_calibration`` and ``calibrated_road`` (:func:`_run_calibrate`,
+:func:`_run_baselines`),
 ``pipeline.evaluate.composite_policies`` (:func:`_run_compose`),
 ``pipeline.evaluate.batch_evaluate`` (:func:`_run_evaluate`) and
 ``pipeline.evaluate.metrics_from_records`` / ``COLUMNS`` (:func:`drive_metrics`).
@@ -253,7 +254,7 @@ def _run_baselines(spec: TaskSpec, out_dir: Path, names: tuple[str, ...]) -> Pat
     backend = spec.backend
     if backend == "grid-calibrated":
         path = _calibration_path(out_dir, spec, spec.calibrated_on)
-        road, backend = calibrated_road(road, path, "calibration"), "grid"
+        road, backend = calibrated_road(road, path), "grid"
     steps = int(spec.setting("steps", DEFAULT_SETTINGS["steps"]))
     reps = int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"]))
     traffic = str(spec.setting("traffic", "thesis"))
@@ -303,19 +304,29 @@ def _run_basis(spec: TaskSpec, out_dir: Path) -> Path:
     seed_seq = np.random.SeedSequence(spec.seed).spawn(len(roads))[roads.index(spec.road)]
     road = load_road(spec.road)
     result = basis.learn_road(road, cfg, seed_seq)
-    table, meta = result["policies"][spec.learner]
-    Policy(table, f"{road.name}:{spec.learner}", {}).save(
-        target / "policies" / f"{road.name}.npz", **meta)
-    return write_rows(target / "rows" / f"{road.name}.csv", result["rows"])
+    result.policies[spec.learner].save(target / "policies" / f"{road.name}.npz")
+    return write_rows(target / "rows" / f"{road.name}.csv", list(result.rows))
 
 
 def _run_calibrate(spec: TaskSpec, out_dir: Path) -> Path:
-    """Grid traffic parameters estimated from a simulator's arrivals -> calibration.json."""
-    from ..pipeline.calibrate import batch_calibrate
+    """Grid traffic parameters estimated from a simulator's arrivals (on ``spec.roads``, names
+    or files, under the simulator's ``traffic`` mode) -> calibration.json, manifest beside it."""
+    import time
 
+    from ..evaluation.basis_runs import write_calibration
+    from ..pipeline.calibrate import CalibrateConfig, calibrate
+    from ..scenarios import resolve_roads
+
+    started = time.time()
     path = _calibration_path(out_dir, spec, spec.backend)
-    kwargs = {k: v for k, v in spec.settings if k in CALIBRATE_SETTINGS}
-    return Path(batch_calibrate(list(spec.roads), spec.backend, spec.seed, path, **kwargs))
+    settings = {k: v for k, v in spec.settings if k in CALIBRATE_SETTINGS}
+    config = CalibrateConfig(spec.backend, tuple(spec.roads),
+                             int(settings.get("calibration_steps", 2000)),
+                             int(settings.get("calibration_episodes", 1)), int(spec.seed),
+                             str(settings.get("traffic", "thesis")))
+    result = calibrate(resolve_roads(list(spec.roads)), config, progress=False)
+    return write_calibration(result, prepare_output_dir(path.parent, "calibration") / path.name,
+                             started)
 
 
 def _composition_settings(spec: TaskSpec) -> dict:

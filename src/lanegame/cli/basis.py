@@ -1,6 +1,7 @@
 """``lanegame basis``: parse the options into a :class:`~lanegame.pipeline.basis.BasisConfig`,
-learn the basis (:func:`lanegame.pipeline.basis.write_basis`) into a run directory and print
-its table."""
+learn the basis (:func:`lanegame.pipeline.basis.run_basis`), write it into a run directory
+(:func:`lanegame.evaluation.basis_runs.write_basis`; each learned road is checkpointed there for
+``--resume``) and print its table."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ import argparse
 import time
 from pathlib import Path
 
-from ..errors import UserError
+from ..errors import SettingError, UserError
+from ..evaluation import basis_runs
 from ..fmt import fixed
 from ..grid.size import check_size
 from ..pipeline import basis as pipeline
@@ -131,8 +133,24 @@ def _parse_learners(values) -> tuple[str, ...]:
     return tuple(out)
 
 
+# the options of the settings whose option is not named after them (errors.option_name)
+_OPTIONS = {"learners": "learner", "demo_set": "demos"}
+
+
+def _option_error(exc: SettingError) -> SettingError:
+    """``exc`` with the setting as ``lanegame basis`` spells its option."""
+    return SettingError(_OPTIONS.get(exc.setting, exc.setting), exc.problem)
+
+
 def config_from_args(args) -> BasisConfig:
     """The checked :class:`BasisConfig` of parsed ``lanegame basis`` options."""
+    try:
+        return _config_from_args(args)
+    except SettingError as exc:
+        raise _option_error(exc) from None
+
+
+def _config_from_args(args) -> BasisConfig:
     learners = _parse_learners(args.learner)
     return pipeline.check_config(BasisConfig(
         learners, args.solver, args.iterations, args.step_size,
@@ -157,7 +175,10 @@ def run(args: argparse.Namespace) -> int:
         if len(roads) != 1:
             raise UserError(f"--demos {cfg.demo_set}: a set demonstrates one road; name one "
                             f"ROAD (got {len(roads)})")
-        pipeline.load_demo_set(cfg.demo_set, roads[0])  # refused before the run directory
+        try:  # refused before the run directory
+            pipeline.load_demo_set(cfg.demo_set, roads[0])
+        except SettingError as exc:
+            raise _option_error(exc) from None
         if demos.road != roads[0].name:
             print(f"note: the set was recorded on {demos.road}; learning {roads[0].name} "
                   f"from it")
@@ -168,11 +189,19 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, cfg: BasisConfig, roads, rd, started: float) -> int:
-    table = pipeline.write_basis(roads, cfg, rd.staging, started, checkpoint=True)
+    done = basis_runs.load_finished(rd.staging, roads, cfg)  # an interrupted run's roads
+    if done:
+        print(f"resuming: {len(done)} road(s) already finished ({', '.join(done)})")
+    try:
+        result = pipeline.run_basis(roads, cfg, done=done,
+                                    finished=basis_runs.checkpoint(rd.staging, cfg))
+    except SettingError as exc:
+        raise _option_error(exc) from None
+    table = basis_runs.write_basis(result, rd.staging, started)
     cols = ["road", "learner", "game_value", "lpal_value", "expert_game_value",
             "apprentice_reward", "expert_reward", "random_reward", "seconds"]
     print(table[cols].to_string(index=False, float_format=fixed(4)))
-    for line in pipeline.below_expert(table):
+    for line in basis_runs.below_expert(table):
         print(line)
     figures = "figures/, " if cfg.figures else ""
     print(f"wrote {rd.path}/basis.csv, basis.parquet, policies/, {figures}manifest.json")

@@ -1,34 +1,35 @@
 """``lanegame calibrate``: parse the options into a
 :class:`~lanegame.pipeline.calibrate.CalibrateConfig`, estimate the grid's traffic
-(:func:`lanegame.pipeline.calibrate.calibrate`) into a run directory and print the estimates."""
+(:func:`lanegame.pipeline.calibrate.calibrate`), write it into a run directory
+(:func:`lanegame.evaluation.basis_runs.write_calibration`) and print the estimates."""
 
 from __future__ import annotations
 
 import time
 
 from ..errors import UserError
+from ..evaluation.basis_runs import write_calibration
 from ..pipeline import calibrate as pipeline
 from ..pipeline.budget import announce, drive_budget
-from ..pipeline.calibrate import BACKENDS, CalibrateConfig
+from ..pipeline.calibrate import BACKENDS, CalibrateConfig, CalibrationResult
 from ..pipeline.traffic import road_traffic
 from ..runio import run_directory
 from ..scenarios import check_distinct, resolve_roads
 from .options import add_out_options, add_traffic_options, scenario_roads, seed, traffic_from_args
 
 
-def _table(result: dict) -> str:
-    lo, hi = result["spawn_ci95"]
+def _table(result: CalibrationResult) -> str:
+    lo, hi = result.spawn_ci95
     lines = [f"{'parameter':<18}{'estimate':>10}{'95% CI':>20}{'configured':>12}",
-             (f"{'spawn p':<18}{result['spawn_probability']:>10.4f}"
+             (f"{'spawn p':<18}{result.spawn_probability:>10.4f}"
               f"{f'[{lo:.4f}, {hi:.4f}]':>20}"
-              f"{result['configured']['spawn_probability']:>12.4f}")]
-    for j, (w, (lo, hi), c) in enumerate(zip(result["lane_weights"], result["lane_weights_ci95"],
-                                             result["configured"]["lane_weights"],
-                                             strict=True)):
+              f"{result.configured_spawn_probability:>12.4f}")]
+    for j, (w, (lo, hi), c) in enumerate(zip(result.lane_weights, result.lane_weights_ci95,
+                                             result.configured_lane_weights, strict=True)):
         lines.append(f"{f'lane {j + 1} weight':<18}{w:>10.4f}{f'[{lo:.4f}, {hi:.4f}]':>20}"
                      f"{c:>12.4f}")
-    lines.append(f"{result['arrivals']} arrivals in {result['observed_steps']} steps "
-                 f"({result['backend']})")
+    lines.append(f"{result.arrivals} arrivals in {result.observed_steps} steps "
+                 f"({result.backend})")
     return "\n".join(lines)
 
 
@@ -94,7 +95,7 @@ def _run(args) -> int:
         announce(drive_budget(args.backend, args.steps, args.episodes, len(roads),
                               f"{len(roads)} road(s) x {args.episodes} episode(s)"))
         result = pipeline.calibrate(roads, config)
-        pipeline.write_calibration(rd.staging / "calibration.json", result, config, started)
+        write_calibration(result, rd.staging / "calibration.json", started)
         print(_table(result))
     print(f"wrote {rd.path / 'calibration.json'}")
     return 0

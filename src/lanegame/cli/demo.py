@@ -1,6 +1,6 @@
 """``lanegame demo``: parse the options into a :class:`~lanegame.pipeline.demo.DemoConfig`,
 drive the road (:func:`lanegame.pipeline.demo.demo`), print the table and, with ``--out``,
-write it into a run directory."""
+write it into a run directory (:func:`lanegame.evaluation.basis_runs.write_demo`)."""
 
 from __future__ import annotations
 
@@ -8,12 +8,13 @@ import argparse
 import contextlib
 import time
 
+from ..evaluation.basis_runs import write_demo
 from ..grid.size import check_size
 from ..pipeline import demo as pipeline
 from ..pipeline.budget import announce, check_memory, drive_budget
 from ..pipeline.demo import POLICIES, DemoConfig
 from ..road import Road
-from ..runio import atomic_write_text, run_directory, write_manifest
+from ..runio import run_directory
 from ..scenarios import load_road
 from .options import add_memory_option, add_out_options, seed
 
@@ -84,13 +85,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, config: DemoConfig, road: Road, rd, started: float) -> int:
-    frame = pipeline.demo(road, config)
-
-    gT = config.gamma ** config.steps
+    result = pipeline.demo(road, config)
+    gT = result.gamma_T
     print(f"road {road.name} ({road.rows} rows x {road.lanes} lanes, D = {road.region_length}, "
           f"p = {road.spawn_probability:g}), policy {config.policy}: {config.episodes} episodes "
           f"x {config.steps} steps, seed {config.seed}, gamma {config.gamma:g}")
-    print(pipeline.format_table(frame))
+    print(pipeline.format_table(result.table))
     print("time share, off-paved, collisions: per step, split by the lane the step ends in; "
           "mu: discounted feature sums. MC: mean ± 95% CI half-width; exact: the exact model "
           f"for a {config.steps}-step drive; exact inf: mu of the infinite discounted sum.")
@@ -98,9 +98,7 @@ def _run(args: argparse.Namespace, config: DemoConfig, road: Road, rd, started: 
         print(f"note: gamma^T = {gT:.2g}: the {config.steps}-step sums truncate mu; "
               "compare them with 'mu exact', not 'mu exact inf'.")
     if rd is not None:
-        atomic_write_text(rd.staging / "demo.csv", frame.to_csv(index=False))
-        write_manifest(rd.staging, "demo", config, config.seed, started,
-                       {"road_source": road.source, "gamma_T": gT})
+        write_demo(result, rd.staging, started)
         print(f"wrote {rd.path / 'demo.csv'} and {rd.path / 'manifest.json'}")
     return 0
 

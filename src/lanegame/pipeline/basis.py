@@ -1,31 +1,22 @@
 """Phase 1: learn one primitive policy per basis road from the expert's demonstrations
-(thesis 4.3, Algorithm 2; docs/model.md section 3); ``lanegame basis [ROAD ...] --out DIR``
-(:mod:`lanegame.cli.basis`) runs it.
+(thesis 4.3, Algorithm 2; docs/model.md section 3); ``lanegame basis`` (:mod:`lanegame.cli.basis`)
+computes with :func:`run_basis` and writes with :func:`lanegame.evaluation.basis_runs.write_basis`.
 
 Each road (default: the ``basis`` suite, R1..R8) is learned independently, in a process pool of
-``--workers`` processes. The expert (thesis 4.3.1) drives ``--demos`` demonstrations of
-``--demo-steps`` steps; their mean discounted feature sums are the ``mu_E`` the learners see
-(the exact ``mu_E`` of the model is reported beside it). ``--demos SET`` (a directory written
-by ``lanegame demos`` / ``lanegame record``, or a Minari dataset id; docs/demonstrations.md)
-learns from a demonstration set instead: ``mu_E`` is the mean of its episodes' discounted
-feature sums, and a set whose lanes, region length or observation space differ from the road's,
-an empty one or one with actions outside {0, 1, 2} is refused. Learners (``--learner``,
-repeatable or a comma list): ``mwal`` (thesis Algorithm 2, best responses ``--solver exact`` on
-the exact model or ``mc``, Monte Carlo control, thesis Algorithm 1), ``lpal`` (one linear
-program), ``projection`` (Abbeel & Ng) and ``bc`` (behaviour cloning). The random policy
-(4.3.2) is always evaluated as the baseline.
+``workers`` processes. The expert (thesis 4.3.1) drives ``demos`` demonstrations of ``demo_steps``
+steps; their mean discounted feature sums are the ``mu_E`` the learners see (the exact ``mu_E``
+of the model is reported beside it). A demonstration set (``demo_set``: a directory written by
+``lanegame demos`` / ``lanegame record``, or a Minari dataset id; docs/demonstrations.md) is
+learned from instead: ``mu_E`` is the mean of its episodes' discounted feature sums, and a set
+whose lanes, region length or observation space differ from the road's, an empty one or one
+with actions outside {0, 1, 2} is refused. Learners (``learners``): ``mwal`` (thesis Algorithm
+2, best responses ``solver = "exact"`` on the exact model or ``"mc"``, Monte Carlo control,
+thesis Algorithm 1), ``lpal`` (one linear program), ``projection`` (Abbeel & Ng) and ``bc``
+(behaviour cloning). The random policy (4.3.2) is always evaluated as the baseline.
 
-Writes DIR/policies/<road>.npz (the FIRST learner's stationary policy: the one Phase 2 uses;
-every learner's policy is also in DIR/policies/<learner>/<road>.npz), DIR/basis.csv and
-DIR/basis.parquet (one row per road and learner), DIR/figures/<road>.png (terrain, feature
-expectations of expert, apprentice and random, lane usage and collisions per 100 steps, as
-thesis Figures 4.3-4.11), DIR/figures/<road>_game_value.png (MWAL's game value per iteration)
-and DIR/manifest.json.
-
-States the learned mixture never reaches on its basis road act as the learner's own
-iterates mixed with their weights (MWAL's best responses, LPAL's columns, projection's
-iterates; behaviour cloning: the demonstrations' frequencies in coarser states), never at
-random; filled_share is the share of states filled so.
+Nothing here writes: :func:`run_basis` returns a :class:`BasisResult`; the run directory
+(policies/, basis.csv, basis.parquet, figures/, manifest.json) is
+:mod:`lanegame.evaluation.basis_runs`'s, which also reads it back.
 
 basis.csv columns: game_value = min_i (mu(i) - mu_E(i)) of the apprentice's exact mu against
 the estimated mu_E; game_value_true the same against the exact mu_E; lpal_value = v* for the
@@ -33,7 +24,10 @@ estimated mu_E; expert_game_value = the expert's exact mu against the estimated 
 bound on v*); max_abs_gap = ``max_i |mu(i) - mu_E(i)|``;
 ``expert_``/``apprentice_``/``random_`` off_paved, collisions and reward (features summed
 with equal weights) are exact long-run per-step rates;
-seconds = the learner's time plus the road's shared setup (model, demonstrations,
+filled_share = the share of states the learned mixture never reaches on its road, which act
+as the learner's own iterates mixed with their weights (MWAL's best responses, LPAL's columns,
+projection's iterates; behaviour cloning: the demonstrations' frequencies in coarser states),
+never at random; seconds = the learner's time plus the road's shared setup (model, demonstrations,
 baselines); demo_source = where mu_E came from ("expert on grid", "expert on highway (thesis
 traffic)", "set DIR (policy: ...)"). Rows for lpal and bc have iterations 0 and solver "lp" /
 "counts".
@@ -41,25 +35,21 @@ traffic)", "set DIR (policy: ...)"). Rows for lpal and bc have iterations 0 and 
 
 from __future__ import annotations
 
-import io
-import json
-import pickle
-import shutil
 import time
+from collections.abc import Callable, Mapping
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..adapters.registry import backend_names, get_backend
 from ..adapters.traffic import DEFAULT_TRAFFIC, parse_traffic
-from ..errors import UserError
+from ..errors import SettingError, UserError
 from ..grid.model import RoadModel
 from ..grid.simulator import expert_policy, simulate_road
 from ..grid.space import Policy, collision_value, feature_names
-from ..runio import atomic_write_bytes, atomic_write_text, write_manifest
 from ..scenarios import Road, resolve_roads
+from ..seeds import child_seeds
 
 LEARNERS = ("mwal", "lpal", "projection", "bc")
 STEP_SIZES = ("tuned", "thesis", "optimistic")
@@ -126,6 +116,68 @@ class BasisConfig:
     demo_set: str | None = None
 
 
+# -- the results (frozen; eq=False: they hold arrays) ---------------------------------------------
+@dataclass(frozen=True, eq=False)
+class RoadPlot:
+    """What a road's figures draw (thesis Figures 4.3-4.11; the game-value curve). Keyed by
+    "expert", "apprentice" (the first learner), "random": mu (k,) exact feature expectations;
+    lane_share, collisions (L,) per lane in an exact 100-step drive; then mu_E (k,), v*, the
+    expert's game value, MWAL's game value per iteration (T,) per step size, Hedge's bound."""
+
+    mu: Mapping[str, np.ndarray]
+    lane_share: Mapping[str, np.ndarray]
+    collisions: Mapping[str, np.ndarray]
+    mu_E: np.ndarray
+    lpal_value: float
+    expert_game_value: float
+    curves: Mapping[str, np.ndarray]
+    bound: float
+
+
+@dataclass(frozen=True, eq=False)
+class RoadResult:
+    """One basis road learned by every configured learner.
+
+    rows: one basis-table row (:data:`COLUMNS`) per learner, in ``cfg.learners`` order;
+    policies: learner -> its stationary policy (C, L, D, 3), named ``<road>:<learner>``, whose
+    ``meta`` is what its .npz stores (mu, mu_E, mu_E_true, the learner's game values per
+    iteration, ...); mu_E (k,) the demonstrations' mean discounted feature sums; mu_E_true (k,)
+    the expert's exact ones; plot: the figures' data (None when read back from a run
+    directory, which keeps no figure data)."""
+
+    road: Road
+    rows: tuple[dict, ...]
+    policies: Mapping[str, Policy]
+    mu_E: np.ndarray
+    mu_E_true: np.ndarray
+    plot: RoadPlot | None = None
+
+    def game_values(self, learner: str) -> np.ndarray:
+        """The learner's trace: the game value of its running mixture per iteration (T,);
+        empty for lpal and bc."""
+        return np.asarray(self.policies[learner].meta.get("game_values", []), dtype=float)
+
+
+@dataclass(frozen=True, eq=False)
+class BasisResult:
+    """A basis run: ``results[i]`` is ``roads[i]`` learned under ``config``; ``started`` the
+    wall-clock start (``time.time()``), ``seconds`` the wall time of the learning (each row
+    holds its road's own ``seconds``)."""
+
+    roads: tuple[Road, ...]
+    config: BasisConfig
+    results: tuple[RoadResult, ...]
+    started: float = 0.0
+    seconds: float = 0.0
+
+    def table(self):
+        """The basis table (pandas, :data:`COLUMNS`; road by road, learner by learner)."""
+        import pandas as pd
+
+        return pd.DataFrame([row for res in self.results for row in res.rows],
+                            columns=list(COLUMNS))
+
+
 # -- the sampler adapter (learning never imports the simulator) ----------------------------------
 class GridSampler:
     """Adapts :func:`lanegame.grid.simulator.simulate_road` to
@@ -164,9 +216,14 @@ def read_demo_set(path: str):
 def load_demo_set(path: str, road: Road):
     """The demonstration set ``path`` (:func:`lanegame.demos.load`), checked against ``road``
     (:meth:`lanegame.demos.Demonstrations.check_road`: lanes, region length, observation space,
-    not empty, actions in {0, 1, 2}); one-line :class:`UserError` naming ``--demos``."""
+    not empty, actions in {0, 1, 2}); a refusal is a :class:`SettingError` of ``demo_set``."""
     demos = read_demo_set(path)
-    demos.check_road(road, f"--demos {path}")  # type: ignore[attr-defined]
+    try:
+        demos.check_road(road, path)  # type: ignore[attr-defined]
+    except SettingError:
+        raise
+    except UserError as exc:  # "<path>: <place>: <problem>"
+        raise SettingError("demo_set", str(exc)) from None
     return demos
 
 
@@ -210,22 +267,21 @@ def demonstrations(road: Road, expert: Policy, cfg: BasisConfig, rng: np.random.
                               record="bc" in cfg.learners)
         return drive.features, drive.records
     # the registry imports the adapter (a one-line error when its simulator is missing)
-    demo_features = get_backend(cfg.demos_from, "--demos-from", "demos").load(
-        "--demos-from").demo_features
+    demo_features = adapter_module(cfg.demos_from, "demos", "demos_from").demo_features
     seed = int(rng.integers(2**31))
     traffic = parse_traffic(cfg.demo_traffic)  # the adapters' defaults are the thesis's
     extra = {} if traffic == DEFAULT_TRAFFIC else {"options": traffic.options(cfg.demos_from)}
     feats = np.asarray(demo_features(road, expert, cfg.demos, cfg.demo_steps, seed,
                                      gamma=cfg.gamma, **extra), dtype=np.float64)
     if feats.shape != (cfg.demos, road.lanes + 1):
-        raise UserError(f"--demos-from: {cfg.demos_from}: adapter returned features of shape "
-                        f"{feats.shape}, expected {(cfg.demos, road.lanes + 1)}")
+        raise SettingError("demos_from", f"{cfg.demos_from}: adapter returned features of "
+                           f"shape {feats.shape}, expected {(cfg.demos, road.lanes + 1)}")
     return feats, None
 
 
-def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -> dict:
-    """Learn every configured learner on one basis road; returns rows, policies and plot
-    data (picklable, for the process pool)."""
+def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -> RoadResult:
+    """Learn every configured learner on one basis road: its rows, policies and figure data
+    (picklable, for the process pool)."""
     from ..learning import apprenticeship as ap
     from ..learning.montecarlo import MCConfig, MCResponder
 
@@ -313,113 +369,59 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
     fh = {"expert": model.finite_horizon(expert, 100),
           "apprentice": model.finite_horizon(first, 100),
           "random": model.finite_horizon(random, 100)}
-    plot = {"mu": {"expert": mu_expert, "apprentice": mus[cfg.learners[0]],
-                   "random": mu_random},
-            "lane_share": {k: v["lane_share"] for k, v in fh.items()},
-            "collisions": {k: v["lane_collisions"] for k, v in fh.items()},
-            "mu_E": mu_E, "lpal_value": lp.value,
-            "expert_game_value": ap.game_value(mu_expert, mu_E), "curves": curves,
-            "bound": ap.mwal_regret_bound(model.n_features, cfg.iterations, cfg.gamma)}
-    return {"road": road, "rows": rows, "policies": policies, "plot": plot,
-            "mu_E": mu_E, "mu_E_true": mu_E_true}
-
-
-# -- figures -------------------------------------------------------------------------------------
-_COLOURS = {"expert": "tab:red", "apprentice": "tab:green", "random": "tab:blue"}
-
-
-def road_figure(road: Road, plot: dict, learner: str) -> bytes:
-    """Thesis Figures 4.3-4.11: (a) terrain, (b) feature expectations of expert, apprentice and
-    random, (c) lane usage and collisions per lane in a 100-step drive (exact expectations)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from ..evaluation.figures import draw_terrain, png_bytes
-
-    fig = Figure(figsize=(13, 3.8), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 3, gridspec_kw={"width_ratios": [0.8, 1.6, 1.6]})
-    draw_terrain(axes[0], road, f"(a) {road.name}")
-    names = feature_names(road.lanes)
-    x = np.arange(len(names))
-    labels = {"expert": "expert", "apprentice": f"apprentice ({learner})", "random": "random"}
-    for j, who in enumerate(("expert", "apprentice", "random")):
-        axes[1].bar(x + (j - 1) * 0.27, plot["mu"][who], 0.27, color=_COLOURS[who],
-                    label=labels[who])
-    axes[1].set_xticks(x, names, rotation=20)
-    axes[1].axhline(0, color="black", linewidth=0.6)
-    axes[1].set_ylabel("feature expectation mu")
-    axes[1].set_title("(b) feature expectations")
-    axes[1].legend(fontsize=8)
-    lanes = np.arange(road.lanes)
-    ax = axes[2]
-    for j, who in enumerate(("expert", "apprentice", "random")):
-        ax.bar(lanes + (j - 1) * 0.27, 100 * plot["lane_share"][who], 0.27,
-               color=_COLOURS[who], alpha=0.8, label=f"{labels[who]}")
-        ax.bar(lanes + (j - 1) * 0.27, 100 * plot["collisions"][who], 0.27, color="black",
-               alpha=0.9)
-    ax.set_xticks(lanes, [str(k + 1) for k in lanes])
-    ax.set_xlabel("lane (black: collisions)")
-    ax.set_ylabel("steps in 100")
-    ax.set_title("(c) lane usage and collisions")
-    ax.legend(fontsize=8)
-    return png_bytes(fig, dpi=100)
-
-
-def game_value_figure(road: Road, plot: dict, title: str) -> bytes:
-    """MWAL's game value of the running mixture per iteration, beside v* and the expert's."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from ..evaluation.figures import png_bytes
-
-    fig = Figure(figsize=(6, 3.6), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
-    for label, curve in plot["curves"].items():
-        ax.plot(np.arange(1, len(curve) + 1), curve, label=label)
-    ax.axhline(plot["lpal_value"], color="black", linestyle="--", label="v* (LPAL)")
-    ax.axhline(plot["expert_game_value"], color="tab:red", linestyle=":", label="expert")
-    ax.text(0.02, 0.03, f"Hedge regret bound at T = {len(next(iter(plot['curves'].values())))}:"
-            f" v* - {plot['bound']:.1f}", transform=ax.transAxes, fontsize=8)
-    ax.set_xscale("log")
-    ax.set_xlabel("iteration t")
-    ax.set_ylabel("game value min_i (mu - mu_E)")
-    ax.set_title(title)
-    ax.legend(fontsize=8)
-    return png_bytes(fig, dpi=100)
+    plot = RoadPlot(
+        mu={"expert": mu_expert, "apprentice": mus[cfg.learners[0]], "random": mu_random},
+        lane_share={k: v["lane_share"] for k, v in fh.items()},
+        collisions={k: v["lane_collisions"] for k, v in fh.items()},
+        mu_E=mu_E, lpal_value=lp.value, expert_game_value=ap.game_value(mu_expert, mu_E),
+        curves=curves, bound=ap.mwal_regret_bound(model.n_features, cfg.iterations, cfg.gamma))
+    named = {learner: Policy(table, f"{road.name}:{learner}", meta)
+             for learner, (table, meta) in policies.items()}
+    return RoadResult(road, tuple(rows), named, mu_E, mu_E_true, plot)
 
 
 # -- a basis run ---------------------------------------------------------------------------------
 def check_config(cfg: BasisConfig) -> BasisConfig:
-    """``cfg`` if its settings are usable, else a one-line :class:`UserError` naming the
-    option (the ``lanegame basis`` spelling) and the problem."""
+    """``cfg`` if its settings are usable, else a one-line :class:`SettingError` naming the
+    setting and the problem."""
     for name in cfg.learners:
         if name not in LEARNERS:
-            raise UserError(f"--learner: {name!r}: unknown learner (choose from "
-                            f"{', '.join(LEARNERS)})")
-    for opt, value, choices in (("--solver", cfg.solver, SOLVERS),
-                                ("--step-size", cfg.step_size, STEP_SIZES),
-                                ("--demos-from", cfg.demos_from, DEMO_SOURCES)):
+            raise SettingError("learners", f"{name!r}: unknown learner (choose from "
+                                           f"{', '.join(LEARNERS)})")
+    for setting, value, choices in (("solver", cfg.solver, SOLVERS),
+                                    ("step_size", cfg.step_size, STEP_SIZES),
+                                    ("demos_from", cfg.demos_from, DEMO_SOURCES)):
         if value not in choices:
-            raise UserError(f"{opt}: {value!r}: choose from {', '.join(choices)}")
-    for opt, value in (("--iterations", cfg.iterations), ("--demos", cfg.demos),
-                       ("--demo-steps", cfg.demo_steps), ("--workers", cfg.workers),
-                       ("--mc-episodes", cfg.mc_episodes), ("--mc-steps", cfg.mc_steps),
-                       ("--mc-batch", cfg.mc_batch)):
+            raise SettingError(setting, f"{value!r}: choose from {', '.join(choices)}")
+    for setting in ("iterations", "demos", "demo_steps", "workers", "mc_episodes", "mc_steps",
+                    "mc_batch"):
+        value = getattr(cfg, setting)
         if value < 1:
-            raise UserError(f"{opt}: {value}: must be a positive integer")
+            raise SettingError(setting, f"{value}: must be a positive integer")
     if cfg.demos < 2:
-        raise UserError(f"--demos: {cfg.demos}: at least 2 demonstrations are needed")
+        raise SettingError("demos", f"{cfg.demos}: at least 2 demonstrations are needed")
     if not 0.0 <= cfg.mc_epsilon <= 1.0:
-        raise UserError(f"--mc-epsilon: {cfg.mc_epsilon}: must lie in [0, 1]")
+        raise SettingError("mc_epsilon", f"{cfg.mc_epsilon}: must lie in [0, 1]")
     if cfg.demo_set is not None and cfg.demos_from != "grid":
-        raise UserError(f"--demos-from: {cfg.demos_from}: not with a demonstration set "
-                        f"(--demos {cfg.demo_set} is what the learners see)")
+        raise SettingError("demos_from", f"{cfg.demos_from}: not with a demonstration set "
+                                         f"(the set {cfg.demo_set} is what the learners see)")
     if "bc" in cfg.learners and cfg.demos_from != "grid":
-        raise UserError(f"--learner: bc: needs state-action records, which only "
-                        f"--demos-from grid provides (got {cfg.demos_from})")
+        raise SettingError("learners", f"bc: needs state-action records, which only "
+                                       f"demonstrations on the grid provide (got "
+                                       f"{cfg.demos_from})")
     return cfg
+
+
+def adapter_module(backend: str, capability: str, setting: str):
+    """The adapter module of the registry's ``backend`` with ``capability``, imported now; a
+    refusal (unknown backend, simulator not installed) is a :class:`SettingError` of
+    ``setting``."""
+    try:
+        return get_backend(backend, setting, capability).load(setting)
+    except SettingError:
+        raise
+    except UserError as exc:  # the registry words it "<setting>: <problem>"
+        raise SettingError(setting, str(exc).removeprefix(f"{setting}: ")) from None
 
 
 def basis_roads(items: list[str]) -> list[Road]:
@@ -442,61 +444,35 @@ def basis_roads(items: list[str]) -> list[Road]:
     return out
 
 
-# finished roads of an unfinished run, one pickle each (written and read only by this module,
-# inside the run's own staging directory), so that Ctrl-C keeps them and --resume skips them
-PARTIAL = ".finished-roads"
+def run_basis(roads: list[Road], cfg: BasisConfig, progress: bool = True,
+              finished: Callable[[Road, RoadResult], None] | None = None,
+              done: Mapping[str, RoadResult] | None = None) -> BasisResult:
+    """Learn all ``roads`` (a process pool when ``cfg.workers > 1``; road i seeded by the i-th
+    child of ``cfg.seed``) and return them in the order of ``roads``; nothing is written.
 
-
-def _checkpoint_key(road: Road, cfg: BasisConfig) -> dict:
-    # what a finished road's result depends on (not the worker count or the figures)
-    return {"road": road, "config": {k: v for k, v in asdict(cfg).items()
-                                     if k not in ("workers", "figures")}}
-
-
-def _load_finished(out: Path, roads: list[Road], cfg: BasisConfig) -> dict[str, dict]:
-    found = {}
-    for road in roads:
-        path = out / PARTIAL / f"{road.name}.pkl"
-        try:
-            saved = pickle.loads(path.read_bytes())
-        except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError):
-            continue  # absent or unreadable: learn the road again
-        key = _checkpoint_key(road, cfg)
-        if saved.get("road") == key["road"] and saved.get("config") == key["config"]:
-            found[road.name] = saved["result"]
-    return found
-
-
-def _save_finished(out: Path, road: Road, cfg: BasisConfig, result: dict) -> None:
-    atomic_write_bytes(out / PARTIAL / f"{road.name}.pkl",
-                       pickle.dumps({**_checkpoint_key(road, cfg), "result": result}))
-
-
-def run_basis(roads: list[Road], cfg: BasisConfig, out: Path, progress: bool = True,
-              checkpoint: bool = False) -> list:
-    """Learn all roads (process pool when ``cfg.workers > 1``); returns the per-road results
-    in the order of ``roads``. ``checkpoint``: save each finished road in ``out`` and reuse
-    the roads a previous, interrupted call saved there with the same settings."""
+    done: roads already learned with these settings, by name (an interrupted run's
+    checkpoints, :func:`lanegame.evaluation.basis_runs.load_finished`): not learned again.
+    finished: called with each road as soon as it is learned (the caller's checkpoint)."""
     from tqdm import tqdm
 
-    seeds = np.random.SeedSequence(cfg.seed).spawn(len(roads))
-    results: dict[str, dict] = _load_finished(out, roads, cfg) if checkpoint else {}
-    if results and progress:
-        print(f"resuming: {len(results)} road(s) already finished ({', '.join(results)})")
+    started, t0 = time.time(), time.perf_counter()
+    seeds = child_seeds(cfg.seed, len(roads))
+    results: dict[str, RoadResult] = {r.name: done[r.name] for r in roads
+                                      if done and r.name in done}
     todo = [(road, ss) for road, ss in zip(roads, seeds, strict=True)
             if road.name not in results]
 
-    def finished(road: Road, result: dict) -> None:
+    def learned(road: Road, result: RoadResult) -> None:
         results[road.name] = result
-        if checkpoint:
-            _save_finished(out, road, cfg, result)
+        if finished is not None:
+            finished(road, result)
         bar.update()
 
     bar = tqdm(total=len(roads), initial=len(results), desc="basis roads", unit="road",
                disable=not progress)
     if cfg.workers == 1 or len(todo) <= 1:
         for road, ss in todo:
-            finished(road, learn_road(road, cfg, ss, progress=progress))
+            learned(road, learn_road(road, cfg, ss, progress=progress))
     else:
         import multiprocessing as mp
 
@@ -505,60 +481,17 @@ def run_basis(roads: list[Road], cfg: BasisConfig, out: Path, progress: bool = T
                                  mp_context=ctx) as pool:
             futures = {pool.submit(learn_road, road, cfg, ss): road for road, ss in todo}
             for fut in as_completed(futures):
-                finished(futures[fut], fut.result())
+                learned(futures[fut], fut.result())
     bar.close()
-    return [results[r.name] for r in roads]
+    return BasisResult(tuple(roads), cfg, tuple(results[r.name] for r in roads), started,
+                       time.perf_counter() - t0)
 
 
-def write_outputs(results: list, cfg: BasisConfig, out: Path):
-    import pandas as pd
+def __getattr__(name: str):
+    # Transitional, for pipeline.reproduce until its basis step calls the evaluation layer
+    # itself (the old write_basis is basis_runs.learn_and_write); delete then.
+    if name == "write_basis":
+        from ..evaluation.basis_runs import learn_and_write
 
-    rows = [row for res in results for row in res["rows"]]
-    table = pd.DataFrame(rows, columns=list(COLUMNS))
-    for res in results:
-        road = res["road"]
-        for j, (learner, (tab, meta)) in enumerate(res["policies"].items()):
-            pol = Policy(tab, f"{road.name}:{learner}", {})
-            if j == 0:
-                pol.save(out / "policies" / f"{road.name}.npz", **meta)
-            pol.save(out / "policies" / learner / f"{road.name}.npz", **meta)
-        if cfg.figures:
-            atomic_write_bytes(out / "figures" / f"{road.name}.png",
-                               road_figure(road, res["plot"], cfg.learners[0]))
-            if res["plot"]["curves"]:
-                atomic_write_bytes(out / "figures" / f"{road.name}_game_value.png",
-                                   game_value_figure(road, res["plot"],
-                                                     f"{road.name}: MWAL ({cfg.solver}), "
-                                                     f"T = {cfg.iterations}"))
-    atomic_write_text(out / "basis.csv", table.to_csv(index=False))
-    buf = io.BytesIO()
-    table.to_parquet(buf, index=False)
-    atomic_write_bytes(out / "basis.parquet", buf.getvalue())
-    return table
-
-
-def write_basis(roads: list[Road], cfg: BasisConfig, out: Path, started: float,
-                progress: bool = True, checkpoint: bool = False):
-    """Learn ``roads`` (:func:`run_basis`) and write a whole basis directory into ``out``:
-    policies/, basis.csv, basis.parquet, figures/ and manifest.json (``started``: the run's
-    start, a ``time.time()``). Returns the basis table (one row per road and learner)."""
-    results = run_basis(roads, cfg, out, progress=progress, checkpoint=checkpoint)
-    table = write_outputs(results, cfg, out)
-    extra = {"roads": [r.name for r in roads],
-             "mu_E": {r["road"].name: r["mu_E"] for r in results},
-             "mu_E_true": {r["road"].name: r["mu_E_true"] for r in results},
-             "policies": "policies/<road>.npz: first learner " + cfg.learners[0]}
-    write_manifest(out, "basis", asdict(cfg), cfg.seed, started, json.loads(json.dumps(
-        extra, default=lambda v: v.tolist())))
-    shutil.rmtree(out / PARTIAL, ignore_errors=True)  # complete: the checkpoints are done with
-    return table
-
-
-def below_expert(table, margin: float = 0.01) -> list[str]:
-    """One line per apprentice whose long-run equal-weights reward per step is below the
-    expert's by more than ``margin`` (the Phase 1 quality bar; docs/pipeline.md, "Phase 1",
-    and docs/model.md section 3.10 explain why the game's answer can miss it on R6)."""
-    low = table[table.apprentice_reward < table.expert_reward - margin]
-    return [f"note: {r.learner} on {r.road} scores {r.apprentice_reward:.4f} per step in the "
-            f"long run, more than {margin} below the expert's {r.expert_reward:.4f}"
-            for r in low.itertuples()]
+        return learn_and_write
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

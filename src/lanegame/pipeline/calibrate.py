@@ -1,5 +1,5 @@
-"""The grid's traffic from a simulator's; run as ``lanegame calibrate --backend sumo|highway
-ROAD`` (:mod:`lanegame.cli.calibrate`).
+"""The grid's traffic from a simulator's; run as ``lanegame calibrate``
+(:mod:`lanegame.cli.calibrate`).
 
 The grid's traffic (docs/model.md section 1, step 2) has two parameters: the spawn probability
 ``p`` (each step, one car appears in window row 1 with probability p) and the lane
@@ -17,38 +17,36 @@ for each ``w_l`` from its binomial margin (n_l, n): each lane's interval covers 
 (not simultaneously). Wilson intervals keep their coverage near 0 and 1 where the Wald interval
 collapses (Brown, Cai & DasGupta 2001).
 
-Output: ``DIR/calibration.json`` with ``backend``, ``road``, ``roads``, ``steps``,
-``episodes``, ``seed``, ``spawn_probability``, ``spawn_ci95`` ``[lo, hi]``, ``lane_weights``
-(L,), ``lane_weights_ci95`` (L x [lo, hi]), ``arrival_steps`` k, ``arrivals`` n,
-``lane_counts`` (L,), ``method``, the road's configured traffic (``configured``) and the
-simulator's traffic mode (``traffic``: ``--traffic``, :mod:`lanegame.adapters.traffic`, or
-``scenario`` for a SUMO scenario's own demand), plus ``DIR/manifest.json``. Every simulator
-mode is calibrated on its own arrivals: car following and lane changes change what reaches the
-window edge (docs/model.md section 8). ``lanegame evaluate --calibrated FILE`` runs the grid with
-``spawn_probability`` and ``lane_weights`` from this file (:func:`calibrated_road`, which
-``lanegame batch``'s ``grid-calibrated`` rows use too).
+:func:`calibrate` returns a :class:`CalibrationResult` and writes nothing; its fields are those
+of ``calibration.json`` (written by :func:`lanegame.evaluation.basis_runs.write_calibration`):
+``backend``, ``road``, ``roads``, ``steps``, ``episodes``, ``seed``, ``spawn_probability``,
+``spawn_ci95`` ``[lo, hi]``, ``lane_weights`` (L,), ``lane_weights_ci95`` (L x [lo, hi]),
+``arrival_steps`` k, ``arrivals`` n, ``lane_counts`` (L,), ``method``, the road's configured
+traffic (``configured``) and the simulator's traffic mode (``traffic``:
+:mod:`lanegame.adapters.traffic`, or ``scenario`` for a SUMO scenario's own demand), plus
+``DIR/manifest.json``. Every simulator mode is calibrated on its own arrivals: car following and
+lane changes change what reaches the window edge (docs/model.md section 8). ``lanegame
+evaluate`` runs the grid with ``spawn_probability`` and ``lane_weights`` from this file
+(:func:`calibrated_road`, which ``lanegame batch``'s ``grid-calibrated`` rows use too).
 """
 
 from __future__ import annotations
 
 import json
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..adapters.registry import backend_names, get_backend
-from ..errors import UserError
+from ..adapters.registry import backend_names
+from ..errors import SettingError, UserError
 from ..road import Road
-from ..runio import atomic_write_text, prepare_output_dir, write_manifest
-from ..scenarios import resolve_roads
+from .basis import adapter_module
 from .traffic import road_traffic
 
-__all__ = ["CalibrateConfig", "batch_calibrate", "calibrate", "calibrated_road", "estimate",
-           "arrivals_observer", "load_calibration", "wilson_interval",
-           "write_calibration"]
+__all__ = ["CalibrateConfig", "CalibrationResult", "calibrate", "calibrated_road", "estimate",
+           "arrivals_observer", "load_calibration", "wilson_interval"]
 
 Z95 = 1.959963984540054
 #: The simulators whose traffic can be observed (registry capability ``arrivals``).
@@ -77,7 +75,7 @@ def estimate(arrived: np.ndarray, lanes: np.ndarray, n_lanes: int) -> dict:
     lanes = np.asarray(lanes, dtype=np.int64).reshape(-1)
     T = arrived.size
     if T == 0:
-        raise UserError("--steps: no steps observed")
+        raise SettingError("steps", "no steps observed")
     if lanes.size and (lanes.min() < 0 or lanes.max() >= n_lanes):
         raise ValueError(f"arrival lanes outside 0..{n_lanes - 1}")
     k = int(arrived.sum())
@@ -107,32 +105,88 @@ class CalibrateConfig:
     traffic: str = "thesis"  # the simulator's traffic mode (lanegame.adapters.traffic)
 
 
+@dataclass(frozen=True)
+class CalibrationResult:
+    """The grid's traffic estimated from a simulator's arrivals (module docstring): the fields
+    of ``calibration.json``, in its order (:meth:`as_dict`). ``spawn_ci95`` and each of
+    ``lane_weights_ci95`` (L of them) are ``(lo, hi)``; ``steps`` per episode,
+    ``observed_steps`` = roads x episodes x steps; ``configured_*`` the first road's own
+    traffic; ``config`` the settings (not in the file's object; the manifest has them)."""
+
+    backend: str
+    road: str
+    roads: tuple[str, ...]
+    spawn_probability: float
+    spawn_ci95: tuple[float, float]
+    lane_weights: tuple[float, ...]
+    lane_weights_ci95: tuple[tuple[float, float], ...]
+    arrival_steps: int
+    arrivals: int
+    lane_counts: tuple[int, ...]
+    steps: int
+    episodes: int
+    observed_steps: int
+    seed: int
+    traffic: str
+    method: str
+    configured_spawn_probability: float
+    configured_lane_weights: tuple[float, ...]
+    config: CalibrateConfig
+
+    def as_dict(self) -> dict:
+        """``calibration.json``'s object (lists for the tuples, ``configured`` nested)."""
+        out: dict = {}
+        for name in self.__dataclass_fields__:
+            value = getattr(self, name)
+            if name == "config" or name.startswith("configured_"):
+                continue
+            out[name] = ([list(v) for v in value] if name == "lane_weights_ci95"
+                         else list(value) if isinstance(value, tuple) else value)
+        out["configured"] = {"spawn_probability": self.configured_spawn_probability,
+                             "lane_weights": list(self.configured_lane_weights)}
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict, config: CalibrateConfig) -> CalibrationResult:
+        """The result of a ``calibration.json`` object (:meth:`as_dict`'s inverse)."""
+        fields = {k: data[k] for k in cls.__dataclass_fields__
+                  if k != "config" and not k.startswith("configured_")}
+        for k in ("roads", "spawn_ci95", "lane_weights", "lane_counts"):
+            fields[k] = tuple(fields[k])
+        fields["lane_weights_ci95"] = tuple(tuple(v) for v in fields["lane_weights_ci95"])
+        return cls(**fields, config=config,
+                   configured_spawn_probability=data["configured"]["spawn_probability"],
+                   configured_lane_weights=tuple(data["configured"]["lane_weights"]))
+
+
 def arrivals_observer(backend: str):
     """The ``observed_arrivals`` function of ``backend``'s adapter (a one-line
-    :class:`UserError` for an unknown backend or one without it)."""
+    :class:`SettingError` of ``backend`` for an unknown backend or one without it)."""
     if backend not in BACKENDS:
-        raise UserError(f"--backend: {backend!r}: expected one of {', '.join(BACKENDS)}")
-    module = get_backend(backend, "--backend", "arrivals").load(f"--backend {backend}")
-    fn = getattr(module, "observed_arrivals", None)
+        raise SettingError("backend", f"{backend!r}: expected one of {', '.join(BACKENDS)}")
+    fn = getattr(adapter_module(backend, "arrivals", "backend"), "observed_arrivals", None)
     if fn is None:
-        raise UserError(f"--backend {backend}: the adapter has no observed_arrivals() yet; "
-                        "calibration from it is not available")
+        raise SettingError("backend", f"{backend}: the adapter has no observed_arrivals() yet; "
+                                      "calibration from it is not available")
     return fn
 
 
-def calibrate(roads: list[Road], config: CalibrateConfig, progress: bool = True) -> dict:
+def calibrate(roads: list[Road], config: CalibrateConfig,
+              progress: bool = True) -> CalibrationResult:
     """Observe ``config.episodes`` x ``config.steps`` steps of the simulator's traffic on each
-    road (all with the same lane count; arrivals pooled) and estimate the grid's traffic."""
+    road (all with the same lane count; arrivals pooled) and estimate the grid's traffic.
+    Episode j of road i is seeded by the state word ``i * episodes + j`` of
+    ``SeedSequence(config.seed)`` (mod 2^31 - 1); nothing is written."""
     if not roads:
-        raise UserError("ROAD: no road given")
+        raise SettingError("roads", "no road given")
     lane_counts = {r.lanes for r in roads}
     if len(lane_counts) > 1:
-        raise UserError(f"ROAD: roads with different lane counts {sorted(lane_counts)} cannot be "
-                        "pooled into one lane distribution")
-    if config.steps < 1 or config.episodes < 1:
-        raise UserError("--steps: must be at least 1")
+        raise SettingError("roads", f"roads with different lane counts {sorted(lane_counts)} "
+                                    "cannot be pooled into one lane distribution")
+    for setting in ("steps", "episodes"):
+        if getattr(config, setting) < 1:
+            raise SettingError(setting, f"{getattr(config, setting)}: must be at least 1")
     observe = arrivals_observer(config.backend)
-    L = roads[0].lanes
     seeds = np.random.SeedSequence(int(config.seed)).generate_state(
         len(roads) * config.episodes) % (2**31 - 1)
     jobs = [(road, int(s)) for road, s in zip(
@@ -150,37 +204,30 @@ def calibrate(roads: list[Road], config: CalibrateConfig, progress: bool = True)
                         road_traffic(config, road).options(config.backend))
         arrived.append(np.asarray(a, dtype=bool))
         lanes.append(np.asarray(ln, dtype=np.int64))
-    result = estimate(np.concatenate(arrived), np.concatenate(lanes), L)
+    est = estimate(np.concatenate(arrived), np.concatenate(lanes), roads[0].lanes)
     first = roads[0]
-    out = {
-        "backend": config.backend,
-        "road": ",".join(r.name for r in roads),
-        "roads": [r.name for r in roads],
-        **result,
-        "steps": config.steps,
-        "episodes": config.episodes,
-        "observed_steps": result["steps"],
-        "seed": config.seed,
+    return CalibrationResult.from_dict({
+        "backend": config.backend, "road": ",".join(r.name for r in roads),
+        "roads": [r.name for r in roads], **est, "steps": config.steps,
+        "episodes": config.episodes, "observed_steps": est["steps"], "seed": config.seed,
         "traffic": traffic_label(config, first),
         "method": "Bernoulli/multinomial MLE; Wilson score 95% intervals (per lane marginal)",
         "configured": {"spawn_probability": first.spawn_probability,
-                       "lane_weights": first.lane_weights.tolist()},
-    }
-    return out
+                       "lane_weights": first.lane_weights.tolist()}}, config)
 
 
-def load_calibration(path, option: str = "--calibrated") -> tuple[float, np.ndarray]:
+def load_calibration(path) -> tuple[float, np.ndarray]:
     """``spawn_probability`` and ``lane_weights`` (L,) of a ``lanegame calibrate`` result
     (``calibration.json``); anything else is a :class:`UserError` naming the file."""
     p = Path(path)
     try:
         data = json.loads(p.read_text())
     except FileNotFoundError:
-        raise UserError(f"{p}: {option}: no such file") from None
+        raise UserError(f"{p}: no such file") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UserError(f"{p}: {option}: not a JSON file ({exc})") from None
+        raise UserError(f"{p}: not a JSON file ({exc})") from None
     if not isinstance(data, dict):
-        raise UserError(f"{p}: {option}: expected a JSON object")
+        raise UserError(f"{p}: expected a JSON object")
     sp = data.get("spawn_probability")
     if isinstance(sp, bool) or not isinstance(sp, (int, float)) or not 0 <= sp <= 1:
         raise UserError(f"{p}: spawn_probability: expected a number in [0, 1], got {sp!r}")
@@ -192,34 +239,11 @@ def load_calibration(path, option: str = "--calibrated") -> tuple[float, np.ndar
     return float(sp), np.asarray(w, dtype=float)
 
 
-def calibrated_road(road: Road, path, option: str = "--calibrated") -> Road:
+def calibrated_road(road: Road, path) -> Road:
     """``road`` with the traffic of the calibration file ``path`` (spawn probability and lane
     weights; the road normalises the weights); the file's lane count must be the road's."""
-    sp, w = load_calibration(path, option)
+    sp, w = load_calibration(path)
     if w.shape != (road.lanes,):
         raise UserError(f"{path}: lane_weights: {w.size} weights for road {road.name} "
                         f"with {road.lanes} lanes")
     return road.with_traffic(sp, w)
-
-
-def write_calibration(path: Path, result: dict, config: CalibrateConfig, started: float) -> Path:
-    """``path`` (the calibration JSON) and the manifest beside it."""
-    atomic_write_text(path, json.dumps(result, indent=2) + "\n")
-    write_manifest(path.parent, "calibrate", config, config.seed, started,
-                   {"calibration": path.name})
-    return path
-
-
-def batch_calibrate(roads: list[str], backend: str, seed: int, path, calibration_steps: int = 2000,
-                    calibration_episodes: int = 1, traffic: str = "thesis") -> Path:
-    """For ``lanegame batch``: calibrate on ``roads`` (names or files) with the simulator's
-    ``traffic`` mode and write ``path`` (``calibration.json``, manifest beside it). Returns
-    ``path``."""
-    started = time.time()
-    config = CalibrateConfig(backend, tuple(roads), int(calibration_steps),
-                             int(calibration_episodes), int(seed), str(traffic))
-    result = calibrate(resolve_roads(list(roads)), config, progress=False)
-    out_dir = prepare_output_dir(Path(path).parent, "calibration")
-    return write_calibration(out_dir / Path(path).name, result, config, started)
-
-

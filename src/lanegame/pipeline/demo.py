@@ -1,6 +1,6 @@
-"""Drive a road and compare Monte Carlo with the exact model; run as ``lanegame demo ROAD
-[--policy expert|random] [--episodes N] [--steps T] [--seed S] [--out DIR]``
-(:mod:`lanegame.cli.demo`).
+"""Drive a road and compare Monte Carlo with the exact model; run as ``lanegame demo``
+(:mod:`lanegame.cli.demo`), which writes the result with
+:func:`lanegame.evaluation.basis_runs.write_demo` (this module writes nothing).
 
 Drives ``N`` episodes of ``T`` steps with the batched simulator (docs/model.md section 1, thesis
 Appendix A ``simulate``) under the expert (thesis 4.3.1) or the random policy (thesis 4.3.2),
@@ -22,11 +22,12 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from ..errors import UserError
+from ..errors import SettingError
 from ..grid.model import GAMMA, RoadModel
 from ..grid.simulator import expert_policy, simulate_road
 from ..grid.space import car_space, feature_names, uniform_policy
 from ..road import Road, off_paved
+from ..seeds import generator
 
 POLICIES = ("expert", "random")
 # Records cost ~16 bytes per episode-step; simulate in chunks of at most this many.
@@ -43,6 +44,24 @@ class DemoConfig:
     steps: int = 1000        # [steps] per episode T; gamma^T small for mu
     seed: int = 0            # numpy.random.default_rng seed
     gamma: float = GAMMA     # discount of the feature sums (thesis 0.99)
+
+
+@dataclass(frozen=True, eq=False)
+class DemoResult:
+    """A drive of ``road`` as ``config`` says: ``table`` is :func:`demo_table`'s (one row per
+    lane, ``total``, ``no_collision``); ``stats`` the per-episode statistics it summarises
+    (:func:`simulate_stats`: share, off_paved, collisions (E, L), features (E, k)), or None
+    when read back from a run directory."""
+
+    road: Road
+    config: DemoConfig
+    table: pd.DataFrame
+    stats: dict[str, np.ndarray] | None = None
+
+    @property
+    def gamma_T(self) -> float:
+        """``gamma^T``: what the ``T``-step discounted sums leave out of ``mu``."""
+        return float(self.config.gamma ** self.config.steps)
 
 
 def make_policy(road: Road, kind: str):
@@ -150,25 +169,27 @@ def format_table(frame: pd.DataFrame) -> str:
 
 
 def check_config(config: DemoConfig) -> DemoConfig:
-    """``config`` if it can be driven, else a one-line :class:`UserError` naming the option
-    (the ``lanegame demo`` spelling)."""
+    """``config`` if it can be driven, else a one-line :class:`SettingError` naming the
+    setting."""
     if config.episodes < 2:
-        raise UserError(f"--episodes: {config.episodes}: need at least 2 episodes "
-                        "(for a confidence interval)")
+        raise SettingError("episodes", f"{config.episodes}: need at least 2 episodes "
+                                       "(for a confidence interval)")
     if config.steps < 1:
-        raise UserError(f"--steps: {config.steps}: need at least 1 step")
+        raise SettingError("steps", f"{config.steps}: need at least 1 step")
+    if config.policy not in POLICIES:
+        raise SettingError("policy", f"{config.policy!r}: choose from {', '.join(POLICIES)}")
     return config
 
 
-def demo(road: Road, config: DemoConfig, progress: bool = True) -> pd.DataFrame:
-    """Drive ``road`` as ``config`` says and return the table of :func:`demo_table`: one row
+def demo(road: Road, config: DemoConfig, progress: bool = True) -> DemoResult:
+    """Drive ``road`` as ``config`` says; the result's table (:func:`demo_table`) has one row
     per lane, a totals row and the no_collision feature, Monte Carlo (mean, 95% half-width)
     beside the exact model's ``config.steps``-step values and its infinite-horizon ``mu``."""
     policy = make_policy(road, config.policy)
     model = RoadModel.from_road(road, gamma=config.gamma)
-    rng = np.random.default_rng(config.seed)
+    rng = generator(config.seed)
     stats = simulate_stats(road, policy, config.episodes, config.steps, rng, config.gamma,
                            progress=progress)
     exact = model.finite_horizon(policy, config.steps)
     mu = model.feature_expectations(policy)
-    return demo_table(road, stats, exact, mu)
+    return DemoResult(road, config, demo_table(road, stats, exact, mu), stats)
