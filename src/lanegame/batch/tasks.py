@@ -303,7 +303,7 @@ def _run_basis(spec: TaskSpec, out_dir: Path) -> Path:
     roads = list(spec.roads)
     seed_seq = np.random.SeedSequence(spec.seed).spawn(len(roads))[roads.index(spec.road)]
     road = load_road(spec.road)
-    result = basis.learn_road(road, cfg, seed_seq)
+    result = basis.road_result(basis.learn_road(road, cfg, seed_seq))
     result.policies[spec.learner].save(target / "policies" / f"{road.name}.npz")
     return write_rows(target / "rows" / f"{road.name}.csv", list(result.rows))
 

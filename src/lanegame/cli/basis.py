@@ -194,7 +194,7 @@ def _run(args: argparse.Namespace, cfg: BasisConfig, roads, rd, started: float) 
         print(f"resuming: {len(done)} road(s) already finished ({', '.join(done)})")
     try:
         result = pipeline.run_basis(roads, cfg, done=done,
-                                    finished=basis_runs.checkpoint(rd.staging, cfg))
+                                    finished=basis_runs.checkpointer(rd.staging, cfg))
     except SettingError as exc:
         raise _option_error(exc) from None
     table = basis_runs.write_basis(result, rd.staging, started)

@@ -11,7 +11,7 @@ of expert, apprentice and random, lane usage and collisions per 100 steps, as th
 4.3-4.11), DIR/figures/<road>_game_value.png (MWAL's game value per iteration) and
 DIR/manifest.json (settings, roads, ``mu_E`` and ``mu_E_true`` per road).
 :func:`load_basis_result` reads one back into a :class:`~lanegame.pipeline.basis.BasisResult`.
-While a run is unfinished its learned roads wait in DIR/.finished-roads/ (:func:`checkpoint`,
+While a run is unfinished its learned roads wait in DIR/.finished-roads/ (:func:`checkpointer`,
 :func:`load_finished`), so that an interrupted run resumes where it stopped.
 
 A calibration (``lanegame calibrate``): DIR/calibration.json and DIR/manifest.json
@@ -40,7 +40,7 @@ from ..pipeline.demo import DemoConfig, DemoResult
 from ..runio import atomic_write_bytes, atomic_write_text, write_manifest
 from ..scenarios import Road, load_road
 
-__all__ = ["PARTIAL", "below_expert", "checkpoint", "game_value_figure", "learn_and_write",
+__all__ = ["PARTIAL", "below_expert", "checkpointer", "game_value_figure", "learn_and_write",
            "load_basis_result", "load_calibration_result", "load_demo_result", "load_finished",
            "road_figure", "write_basis", "write_calibration", "write_demo"]
 
@@ -58,7 +58,7 @@ def _checkpoint_key(road: Road, cfg: BasisConfig) -> dict:
 
 def load_finished(out: Path, roads: list[Road], cfg: BasisConfig) -> dict[str, RoadResult]:
     """The roads of ``roads`` that an interrupted run into ``out`` learned with the settings of
-    ``cfg`` (:func:`checkpoint`), by name; absent or unreadable checkpoints are left out."""
+    ``cfg`` (:func:`checkpointer`), by name; absent or unreadable checkpoints are left out."""
     found = {}
     for road in roads:
         path = Path(out) / PARTIAL / f"{road.name}.pkl"
@@ -75,7 +75,7 @@ def load_finished(out: Path, roads: list[Road], cfg: BasisConfig) -> dict[str, R
     return found
 
 
-def checkpoint(out: Path, cfg: BasisConfig) -> Callable[[Road, RoadResult], None]:
+def checkpointer(out: Path, cfg: BasisConfig) -> Callable[[Road, RoadResult], None]:
     """The ``finished`` callback of :func:`~lanegame.pipeline.basis.run_basis` that saves each
     learned road into ``out`` for :func:`load_finished`."""
     def save(road: Road, result: RoadResult) -> None:
@@ -194,13 +194,13 @@ def write_basis(result: BasisResult, out: Path, started: float | None = None):
 
 
 def learn_and_write(roads: list[Road], cfg: BasisConfig, out: Path, started: float,
-                    progress: bool = True, checkpoint_roads: bool = False):
-    """Learn ``roads`` and write the basis run into ``out`` (what ``lanegame basis`` does);
-    ``checkpoint_roads``: save each learned road and reuse those an interrupted run saved.
-    Returns the basis table."""
-    done = load_finished(out, roads, cfg) if checkpoint_roads else None
+                    progress: bool = True, checkpoint: bool = False):
+    """Learn ``roads`` and write the basis run into ``out`` (what ``lanegame basis`` does; the
+    former ``pipeline.basis.write_basis``); ``checkpoint``: save each learned road and reuse
+    those an interrupted run saved. Returns the basis table."""
+    done = load_finished(out, roads, cfg) if checkpoint else None
     result = run_basis(roads, cfg, progress=progress, done=done,
-                       finished=checkpoint(out, cfg) if checkpoint_roads else None)
+                       finished=checkpointer(out, cfg) if checkpoint else None)
     return write_basis(result, out, started)
 
 

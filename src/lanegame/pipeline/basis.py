@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..adapters.registry import backend_names, get_backend
+from ..adapters.registry import backend_names
 from ..adapters.traffic import DEFAULT_TRAFFIC, parse_traffic
 from ..errors import SettingError, UserError
 from ..grid.model import RoadModel
@@ -50,6 +50,7 @@ from ..grid.simulator import expert_policy, simulate_road
 from ..grid.space import Policy, collision_value, feature_names
 from ..scenarios import Road, resolve_roads
 from ..seeds import child_seeds
+from .calibrate import adapter_module
 
 LEARNERS = ("mwal", "lpal", "projection", "bc")
 STEP_SIZES = ("tuned", "thesis", "optimistic")
@@ -279,9 +280,9 @@ def demonstrations(road: Road, expert: Policy, cfg: BasisConfig, rng: np.random.
     return feats, None
 
 
-def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -> RoadResult:
-    """Learn every configured learner on one basis road: its rows, policies and figure data
-    (picklable, for the process pool)."""
+def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -> dict:
+    """Learn every configured learner on one basis road; returns rows, policies and plot
+    data (picklable, for the process pool)."""
     from ..learning import apprenticeship as ap
     from ..learning.montecarlo import MCConfig, MCResponder
 
@@ -369,15 +370,25 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
     fh = {"expert": model.finite_horizon(expert, 100),
           "apprentice": model.finite_horizon(first, 100),
           "random": model.finite_horizon(random, 100)}
-    plot = RoadPlot(
-        mu={"expert": mu_expert, "apprentice": mus[cfg.learners[0]], "random": mu_random},
-        lane_share={k: v["lane_share"] for k, v in fh.items()},
-        collisions={k: v["lane_collisions"] for k, v in fh.items()},
-        mu_E=mu_E, lpal_value=lp.value, expert_game_value=ap.game_value(mu_expert, mu_E),
-        curves=curves, bound=ap.mwal_regret_bound(model.n_features, cfg.iterations, cfg.gamma))
-    named = {learner: Policy(table, f"{road.name}:{learner}", meta)
-             for learner, (table, meta) in policies.items()}
-    return RoadResult(road, tuple(rows), named, mu_E, mu_E_true, plot)
+    plot = {"mu": {"expert": mu_expert, "apprentice": mus[cfg.learners[0]],
+                   "random": mu_random},
+            "lane_share": {k: v["lane_share"] for k, v in fh.items()},
+            "collisions": {k: v["lane_collisions"] for k, v in fh.items()},
+            "mu_E": mu_E, "lpal_value": lp.value,
+            "expert_game_value": ap.game_value(mu_expert, mu_E), "curves": curves,
+            "bound": ap.mwal_regret_bound(model.n_features, cfg.iterations, cfg.gamma)}
+    return {"road": road, "rows": rows, "policies": policies, "plot": plot,
+            "mu_E": mu_E, "mu_E_true": mu_E_true}
+
+
+def road_result(raw: dict) -> RoadResult:
+    """The :class:`RoadResult` of :func:`learn_road`'s picklable dict (rows, ``policies``
+    learner -> (table, meta), ``plot``, ``mu_E``, ``mu_E_true``)."""
+    road, plot = raw["road"], raw["plot"]
+    policies = {learner: Policy(table, f"{road.name}:{learner}", meta)
+                for learner, (table, meta) in raw["policies"].items()}
+    return RoadResult(road, tuple(raw["rows"]), policies, raw["mu_E"], raw["mu_E_true"],
+                      RoadPlot(**plot))
 
 
 # -- a basis run ---------------------------------------------------------------------------------
@@ -410,18 +421,6 @@ def check_config(cfg: BasisConfig) -> BasisConfig:
                                        f"demonstrations on the grid provide (got "
                                        f"{cfg.demos_from})")
     return cfg
-
-
-def adapter_module(backend: str, capability: str, setting: str):
-    """The adapter module of the registry's ``backend`` with ``capability``, imported now; a
-    refusal (unknown backend, simulator not installed) is a :class:`SettingError` of
-    ``setting``."""
-    try:
-        return get_backend(backend, setting, capability).load(setting)
-    except SettingError:
-        raise
-    except UserError as exc:  # the registry words it "<setting>: <problem>"
-        raise SettingError(setting, str(exc).removeprefix(f"{setting}: ")) from None
 
 
 def basis_roads(items: list[str]) -> list[Road]:
@@ -472,7 +471,7 @@ def run_basis(roads: list[Road], cfg: BasisConfig, progress: bool = True,
                disable=not progress)
     if cfg.workers == 1 or len(todo) <= 1:
         for road, ss in todo:
-            learned(road, learn_road(road, cfg, ss, progress=progress))
+            learned(road, road_result(learn_road(road, cfg, ss, progress=progress)))
     else:
         import multiprocessing as mp
 
@@ -481,7 +480,7 @@ def run_basis(roads: list[Road], cfg: BasisConfig, progress: bool = True,
                                  mp_context=ctx) as pool:
             futures = {pool.submit(learn_road, road, cfg, ss): road for road, ss in todo}
             for fut in as_completed(futures):
-                learned(futures[fut], fut.result())
+                learned(futures[fut], road_result(fut.result()))
     bar.close()
     return BasisResult(tuple(roads), cfg, tuple(results[r.name] for r in roads), started,
                        time.perf_counter() - t0)

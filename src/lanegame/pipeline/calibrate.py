@@ -39,10 +39,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..adapters.registry import backend_names
+from ..adapters.registry import backend_names, get_backend
 from ..errors import SettingError, UserError
 from ..road import Road
-from .basis import adapter_module
 from .traffic import road_traffic
 
 __all__ = ["CalibrateConfig", "CalibrationResult", "calibrate", "calibrated_road", "estimate",
@@ -157,6 +156,18 @@ class CalibrationResult:
         return cls(**fields, config=config,
                    configured_spawn_probability=data["configured"]["spawn_probability"],
                    configured_lane_weights=tuple(data["configured"]["lane_weights"]))
+
+
+def adapter_module(backend: str, capability: str, setting: str):
+    """The adapter module of the registry's ``backend`` with ``capability``, imported now; a
+    refusal (unknown backend, simulator not installed) is a :class:`SettingError` of
+    ``setting``."""
+    try:
+        return get_backend(backend, setting, capability).load(setting)
+    except SettingError:
+        raise
+    except UserError as exc:  # the registry words it "<setting>: <problem>"
+        raise SettingError(setting, str(exc).removeprefix(f"{setting}: ")) from None
 
 
 def arrivals_observer(backend: str):
