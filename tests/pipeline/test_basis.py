@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import os
+import re
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -150,7 +151,7 @@ def test_the_pipeline_step_calls_no_writing_function(module):
                 and (n.module or "").endswith("runio") for a in n.names}
     assert not called & _WRITERS and not imported
     text = Path(module.__file__).read_text()
-    assert '"--' not in text and "``--" not in text and "option=" not in text
+    assert not re.search(r"--[a-z]", text) and "option=" not in text  # settings, not options
 
 
 def test_computing_leaves_the_working_directory_empty(tmp_path, monkeypatch):
