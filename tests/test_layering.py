@@ -110,9 +110,8 @@ _ALLOWED = {
     "road": {"errors"},
     "scenarios": {"errors", "road"},
     "adapters": {"errors", "road", "scenarios", "grid", "runio"},
-    # evaluation's tables, figures, reference data and report, and the writers of the
-    # pipeline's results (basis_runs); the pipeline still draws with its figures meanwhile
-    "evaluation": _CORE | {"pipeline"},
+    # evaluation's tables, figures, reference data and report; the pipeline draws with them
+    "evaluation": _CORE,
     "pipeline": _CORE | {"evaluation"},
     "batch": _CORE | {"evaluation", "pipeline"},
     # and the package itself, for its version

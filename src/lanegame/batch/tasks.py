@@ -8,9 +8,8 @@ the planner adds for them. :func:`register_task_kind` adds a kind (the tests add
 on purpose, to exercise the runner's retries).
 
 This module is where the batch calls the pipeline; the call sites are
-``pipeline.basis.learn_road`` (:func:`_run_basis`), ``pipeline.calibrate.calibrate`` with
-``evaluation.basis_runs.write_calibration`` and ``calibrated_road`` (:func:`_run_calibrate`,
-:func:`_run_baselines`),
+``pipeline.basis.learn_road`` (:func:`_run_basis`), ``pipeline.calibrate.calibrate``
+and ``calibrated_road`` (:func:`_run_calibrate`, :func:`_run_baselines`),
 ``pipeline.evaluate.composite_policies`` (:func:`_run_compose`),
 ``pipeline.evaluate.batch_evaluate`` (:func:`_run_evaluate`) and
 ``pipeline.evaluate.metrics_from_records`` / ``COLUMNS`` (:func:`drive_metrics`).

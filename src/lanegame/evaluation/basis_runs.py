@@ -186,7 +186,7 @@ def write_basis(result: BasisResult, out: Path, started: float | None = None):
              "mu_E": {r.road.name: r.mu_E for r in result.results},
              "mu_E_true": {r.road.name: r.mu_E_true for r in result.results},
              "policies": "policies/<road>.npz: first learner " + cfg.learners[0]}
-    write_manifest(out, "basis", asdict(cfg), cfg.seed,
+    write_manifest(out, "basis", cfg, cfg.seed,
                    result.started if started is None else started,
                    json.loads(json.dumps(extra, default=lambda v: v.tolist())))
     shutil.rmtree(out / PARTIAL, ignore_errors=True)  # complete: the checkpoints are done with
