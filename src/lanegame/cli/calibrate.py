@@ -8,7 +8,6 @@ from __future__ import annotations
 import time
 
 from ..errors import UserError
-from ..evaluation.basis_runs import write_calibration
 from ..pipeline import calibrate as pipeline
 from ..pipeline.budget import announce, drive_budget
 from ..pipeline.calibrate import BACKENDS, CalibrateConfig, CalibrationResult
@@ -95,6 +94,8 @@ def _run(args) -> int:
         announce(drive_budget(args.backend, args.steps, args.episodes, len(roads),
                               f"{len(roads)} road(s) x {args.episodes} episode(s)"))
         result = pipeline.calibrate(roads, config)
+        from ..evaluation.basis_runs import write_calibration
+
         write_calibration(result, rd.staging / "calibration.json", started)
         print(_table(result))
     print(f"wrote {rd.path / 'calibration.json'}")
