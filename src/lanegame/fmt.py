@@ -1,12 +1,38 @@
-"""Number formatting for printed tables: fixed decimals without a negative zero.
+"""Number formatting for printed tables and reports: fixed decimals without a negative zero, and
+one format per kind of number (:func:`cell`), chosen from a column's name (:func:`column_kind`).
 
 ``f"{-1e-12:.4f}"`` is ``-0.0000``, which reads as a sign where there is none; every table the
-commands print goes through :func:`fixed`.
+commands print goes through :func:`fixed`. The reports' tables go through :func:`cell`:
+
+========  ====================================  ===========
+kind      columns                               shown as
+========  ====================================  ===========
+seconds   ``seconds``, ``*_seconds``            ``66.3 s``
+share     ``gap_closed``, ``within CI``, ...    ``79.2%``
+count     ``steps``, ``replicates``, ``n``, ... ``4500``
+rate      every other number                    ``0.0150``
+========  ====================================  ===========
+
+Formatting only: the numbers themselves are never rounded before they are written to a CSV.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
+
+__all__ = ["KINDS", "cell", "column_kind", "count", "fixed", "rate", "seconds", "share"]
+
+KINDS = ("seconds", "share", "count", "rate")
+
+# columns whose numbers are counts (integers even where a missing value made them floats)
+_COUNTS = {"steps", "replicates", "n", "points", "roads", "evaluations", "sweeps", "arrivals",
+           "policies", "cells", "at_least", "better", "worse", "within CI (count)", "tied",
+           "equivalent", "different", "inconclusive", "undecided", "tasks", "done", "failed",
+           "iterations", "demos", "demo_steps", "rows", "region", "seed", "decided", "wins",
+           "learners", "rank", "replicate", "attempts", "thesis figure"}
+# columns whose numbers are shares of a whole (0..1, shown as percentages)
+_SHARES = {"gap_closed", "within CI", "share", "p_beats_best", "probability"}
 
 
 def fixed(digits: int) -> Callable[[float], str]:
@@ -15,3 +41,62 @@ def fixed(digits: int) -> Callable[[float], str]:
         text = f"{x:.{digits}f}"
         return text[1:] if text.startswith("-") and not text.strip("-0.") else text
     return fmt
+
+
+def column_kind(name: object) -> str:
+    """The kind of the numbers in a column named ``name`` (one of :data:`KINDS`)."""
+    n = str(name).strip().lower()
+    if n == "seconds" or n.endswith("_seconds") or n.endswith(" seconds") or n.endswith("(s)"):
+        return "seconds"
+    if n in _SHARES or n.endswith("_share") or n.endswith(" share") or "gap closed" in n:
+        return "share"
+    if n in _COUNTS or n.startswith("n_") or n.endswith("_count"):
+        return "count"
+    return "rate"
+
+
+def seconds(x: float) -> str:
+    """``66.3 s`` (a tenth of a second; ``66.3000`` read as a rate)."""
+    return f"{x:.1f} s"
+
+
+def rate(x: float) -> str:
+    """Four decimals, without a negative zero (``0.0150``)."""
+    return fixed(4)(x)
+
+
+def share(x: float) -> str:
+    """A share of a whole as a percentage with one decimal (``0.792`` -> ``79.2%``)."""
+    text = f"{100 * x:.1f}%"
+    return text[1:] if text.startswith("-") and not text.strip("-0.%") else text
+
+
+def count(x: float) -> str:
+    """An integer (``4500``; a count stored as a float, ``4500.0``, too)."""
+    return str(int(round(x))) if float(x).is_integer() else rate(x)
+
+
+_FORMATS = {"seconds": seconds, "rate": rate, "share": share, "count": count}
+
+
+def cell(value: object, kind: str = "rate") -> str:
+    """One table cell: a number in the format of ``kind``, a missing number blank, a boolean
+    and any other value as ``str``."""
+    if value is None:
+        return ""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        try:  # numpy scalars
+            import numpy as np
+
+            if isinstance(value, np.bool_):
+                return str(bool(value))
+            if isinstance(value, np.integer | np.floating):
+                return cell(value.item(), kind)
+        except ImportError:  # pragma: no cover - numpy is a dependency
+            pass
+        return str(value)
+    if isinstance(value, float) and math.isnan(value):
+        return ""
+    if isinstance(value, int) and kind in ("rate", "count"):
+        return str(value)
+    return _FORMATS[kind](float(value))

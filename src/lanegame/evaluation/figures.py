@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 
+from ..road import natural_key
 from ..runio import atomic_write_bytes
 from ..scenarios import Road
 from .compare import COMPOSITE, METRICS, _backend_order, _display, _policy_order, role
@@ -130,6 +131,13 @@ def png_bytes(fig: Figure, dpi: int = 90) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     return buf.getvalue()
+
+
+def outside_legend(ax, **kw):
+    """A legend to the right of ``ax``, outside the axes, so that it never covers data (with
+    a constrained layout the figure makes room for it)."""
+    return ax.legend(**{"fontsize": 7, "loc": "upper left", "bbox_to_anchor": (1.01, 1.0),
+                        "borderaxespad": 0.0, "frameon": False, **kw})
 
 
 def save_terrain_png(road: Road, path: str | os.PathLike, dpi: int = 100) -> None:
@@ -249,20 +257,18 @@ def scatter_figure(pairs: pd.DataFrame, metric: str, stats: pd.DataFrame) -> byt
                         alpha=0.85, label=None if r in seen else text)
             seen.add(r)
         st = stats[(stats.metric == metric) & (stats.backend == label)]
-        if len(st):
+        title = f"{label} against grid"
+        if len(st):  # in the title, not in a corner of the axes: no point is covered
             st = st.iloc[0]
-            ax.text(0.03, 0.97, f"n = {st['points']}\nbias {st['bias']:+.3f}\n"
-                    f"r = {st['r']:.2f}, rho = {st['rho']:.2f}\n"
-                    f"within CI {st['within CI']:.0%}", transform=ax.transAxes, va="top",
-                    ha="left", fontsize=7, bbox={"facecolor": "white", "alpha": 0.8,
-                                                 "edgecolor": "none"})
+            title += (f"\nn = {st['points']}, bias {st['bias']:+.3f}\nr = {st['r']:.2f}, "
+                      f"rho = {st['rho']:.2f}, within CI {st['within CI']:.0%}")
         ax.set_xlim(lim)
         ax.set_ylim(lim)
         ax.set_aspect("equal")
         ax.set_xlabel(f"grid {name}", fontsize=8)
         ax.set_ylabel(f"{label}", fontsize=8)
         ax.tick_params(labelsize=7)
-        ax.set_title(f"{label} against grid", fontsize=9)
+        ax.set_title(title, fontsize=8)
     for ax in axes.ravel()[len(labels):]:
         ax.set_axis_off()
     handles, texts = [], []
@@ -274,6 +280,103 @@ def scatter_figure(pairs: pd.DataFrame, metric: str, stats: pd.DataFrame) -> byt
     fig.legend(handles, texts, loc="outside lower center", ncol=len(texts), fontsize=8,
                frameon=False)
     fig.suptitle(f"{name}: grid (x) against each backend (y)", fontsize=9)
+    return png_bytes(fig)
+
+
+# the composites and the oracle in Figures 4.24/4.25: line style, width, legend label
+_RATE_STYLE = (
+    ("composite", "k-o", 2.5, "composite (mixture)"),
+    ("composite-purified", "r-^", 1.5, "composite, purified"),
+    ("composite-assigned", "b-s", 1.5, "composite, assigned"),
+    ("composite-assigned-rows", "c-d", 1.2, "composite, assigned per row"),
+    ("composite-gpi", "m-v", 1.5, "composite, GPI per state"),
+    ("composite-gated", "y-P", 1.5, "composite, gated per state"),
+    ("optimal", "g:*", 1.5, "optimal (oracle)"),
+)
+
+
+def coincident_groups(series: dict[str, np.ndarray], tol: float) -> list[list[str]]:
+    """The names of ``series`` (each (R,), one value per road) grouped where the lines would
+    lie on top of each other: every value within ``tol`` of the group's first line. Groups in
+    the order of their first member."""
+    groups: list[list[str]] = []
+    for name, y in series.items():
+        for g in groups:
+            first = series[g[0]]
+            if np.all(np.isnan(first) == np.isnan(y)) and np.nanmax(
+                    np.abs(np.nan_to_num(first - y)), initial=0.0) <= tol:
+                g.append(name)
+                break
+        else:
+            groups.append([name])
+    return groups
+
+
+def _road_lengths(roads: list[str]) -> dict[str, int]:
+    from ..errors import UserError
+    from ..scenarios import load_road
+
+    out = {}
+    for r in roads:
+        try:
+            out[r] = load_road(r).rows
+        except (UserError, OSError, KeyError, ValueError):
+            out[r] = 0  # a road of the user's own: no length known, first
+    return out
+
+
+def thesis_rate_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: str,
+                       reference: pd.DataFrame | None = None) -> bytes:
+    """Thesis Figures 4.24 (off-paved) / 4.25 (collisions): every policy per road, roads sorted
+    by length, the primitives thin, their average dashed, the composites and the oracle bold
+    with their own markers; the thesis's composite and primitive average (Appendix C,
+    ``reference``: policy x road, default the shipped table of ``metric``) in grey.
+    Composite lines that coincide (within 1% of the axis' span) are drawn once, labelled with
+    every name they stand for; the legend is outside the axes (it never covers a point)."""
+    from .tables import reference_tables
+
+    roads = list(dict.fromkeys(metrics["road"]))
+    lengths = _road_lengths(roads)
+    roads.sort(key=lambda r: (lengths[r], natural_key(r)))
+    t = metrics.pivot_table(index="policy", columns="road", values=metric)[roads]
+    fig = Figure(figsize=(10.5, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    x = np.arange(len(roads))
+    prim = [p for p in t.index if role(p) == "primitive"]
+    from matplotlib import colormaps
+
+    # tab10 without its grey: grey is the thesis's
+    colours = [c for i, c in enumerate(colormaps["tab10"].colors) if i != 7]
+    for k, p in enumerate(prim):
+        ax.plot(x, t.loc[p], marker=".", linewidth=0.8, alpha=0.6, label=p,
+                color=colours[k % len(colours)])
+    if prim:
+        ax.plot(x, t.loc[prim].mean(axis=0), "k--", linewidth=1.5, label="primitive average")
+    if reference is None:
+        reference = reference_tables().get(metric)
+    have = [] if reference is None else [r for r in roads if r in reference.columns]
+    if have:
+        xi = [roads.index(r) for r in have]
+        ax.plot(xi, reference.loc["composite", have], color="0.6", marker="s", linewidth=2,
+                label="thesis composite")
+        ax.plot(xi, reference.drop(index="composite")[have].mean(axis=0), color="0.6",
+                linestyle=":", linewidth=1.5, label="thesis primitive average")
+    styles = {name: (style, width, label) for name, style, width, label in _RATE_STYLE}
+    shown = {n: t.loc[n].to_numpy(dtype=float) for n, *_ in _RATE_STYLE if n in t.index}
+    shown |= {p: t.loc[p].to_numpy(dtype=float) for p in t.index
+              if role(p) == "composite" and p not in shown}
+    span = float(np.nanmax(t.to_numpy(dtype=float)) - np.nanmin(t.to_numpy(dtype=float)))
+    for group in coincident_groups(shown, 0.01 * max(span, 1e-12)):
+        style, width, _ = styles.get(group[0], ("-x", 1.5, group[0]))
+        label = (styles.get(group[0], (None, None, group[0]))[2] if len(group) == 1
+                 else " = ".join(group) + " (one line)")
+        ax.plot(x, shown[group[0]], style, linewidth=width, markersize=6, label=label)
+    ax.set_xticks(x, roads, rotation=30)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(axis="y", alpha=0.3)
+    outside_legend(ax)
     return png_bytes(fig)
 
 
@@ -294,5 +397,7 @@ def thesis_figure(pairs: dict[str, pd.DataFrame]) -> bytes:
         ax.set_xlabel("thesis (Appendix C)")
         ax.set_ylabel("lanegame (grid)")
         ax.set_title(metric.replace("_", " "), fontsize=9)
-        ax.legend(fontsize=7)
+    # one legend under both panels, outside the axes
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=2,
+               fontsize=7, frameon=False)
     return png_bytes(fig)

@@ -1,700 +1,45 @@
-"""``lanegame report DIR``: a report built from a run's outputs only (no recomputation).
+"""The report engine: :func:`write_report` lays a :class:`Report` out as ``report.md`` (figures in
+``report/*.png`` beside it) and one self-contained ``report.html`` (the same figures embedded
+as base64 PNG, one style sheet). The only Markdown/HTML writer of lanegame's reports: the run
+report of ``lanegame evaluate`` and ``lanegame batch`` (:mod:`lanegame.evaluation.run_report`)
+and the reproduction of the thesis's Chapter 4 (:mod:`lanegame.evaluation.reproduction`) build
+their sections (:mod:`lanegame.evaluation.sections`) and hand them here.
 
-Reads ``DIR/metrics.parquet`` (or ``DIR/metrics.csv``; the columns of ``lanegame evaluate``,
-plus the settings columns of ``lanegame batch``), every ``calibration.json`` under ``DIR``
-(``lanegame calibrate``) and ``DIR/manifest.json``, and writes
-
-- ``DIR/report.md`` with its figures in ``DIR/report/*.png``;
-- ``DIR/report.html``: one self-contained file, the same figures embedded as base64 PNG.
-
-Contents:
-
-1. a computed summary: each composite (every policy named ``composite*``, thesis Algorithm 3)
-   against the best primitive on each road and backend by reward per step, within the 95% CI
-   of the difference; which composite is the headline and why (at least as good as the best
-   primitive in the most cells, then the larger mean margin); the oracle ``optimal`` (the
-   exact best response, a reference row, never counted as a learner or a primitive); how
-   each backend's rates agree with the grid's; where the backends' policy orderings agree;
-2. the settings that produced the numbers, from ``manifest.json``;
-3. the composites against the best primitive, at a glance (road x backend) and in detail;
-4. grid against the simulators: per rate (off-paved, collisions, reward) a scatter of the grid
-   (x) against each other backend (y), one point per (road, policy) with 95% CI bars and
-   y = x, its agreement statistics (bias, Pearson r, Spearman rho, share within CI) beside it;
-5. the roads' terrain (paved/unpaved legend, region boundaries);
-6. per road, small multiples of the three rates (thesis 4.5, docs/model.md section 5) with
-   the policies as rows and one marker per backend, and the numbers behind them;
-7. the rank correlation (Spearman's rho, ``scipy.stats.spearmanr``) of the policies' ordering
-   between each pair of backends, per road and metric;
-8. the calibrated traffic parameters, with their 95% intervals;
-9. the thesis's Appendix C numbers (Tables C.1, C.2; reference data shipped in
-   ``lanegame.evaluation.reference``) beside ours on the grid.
-
-A backend column is the ``backend`` value, with ``@<simulator>`` appended for the grid run
-with traffic calibrated on that simulator (``calibrated_on``). When a run holds several
-learners, seeds or settings, each distinct combination becomes its own "variant".
-
-The comparisons themselves are :mod:`lanegame.evaluation.compare`, the figures
-:mod:`lanegame.evaluation.figures`, the tables :mod:`lanegame.evaluation.tables`; this module
-(a little over 600 lines) loads a run, builds the nine sections above, one function each, and
-writes the Markdown and the self-contained HTML.
+How a section reads (answers first): its verdict (at most five lines), its words, its figures,
+then its tables, numbers formatted by kind (:mod:`lanegame.fmt`: seconds ``66.3 s``, rates 4
+decimals, shares as percentages, counts as integers); a table of more than
+:data:`FOLD_ROWS` rows is folded (``<details>``) so that it never pushes the next figure down.
 """
 
 from __future__ import annotations
 
 import base64
 import html
-import itertools
-import json
-import math
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
-from ..errors import UserError
-from ..road import natural_key
 from ..runio import atomic_write_bytes, atomic_write_text
-from .compare import (
-    COMPOSITE,
-    METRICS,
-    _backend_order,
-    _display,
-    _pct,
-    _policy_order,
-    _thesis_pairs,
-    aggregate_lines,
-    agreement,
-    agreement_counts,
-    agreement_lines,
-    composite_comparison,
-    composite_lines,
-    equivalence_lines,
-    grid_pairs,
-    paired_headline,
-    rank_correlations,
-    role,
-    verdict_lines,
-)
-from .figures import road_figure, scatter_figure, thesis_figure
-from .tables import html_table, md_table, reference_tables
+from .sections import Report, Section
+from .tables import html_table, md_table
 
-__all__ = ["Report", "Section", "build_report", "html_table", "load_run", "load_stats",
-           "md_table", "reference_tables", "write_report"]
+__all__ = ["FOLD_ROWS", "Report", "Section", "write_report"]
 
-#: The tables computed from ``replicates.csv`` when the run was written
-#: (lanegame.evaluation.compare.stat_tables; docs/model.md section 9).
-STAT_TABLES = ("comparisons", "agreement", "aggregates")
+#: Tables with more rows than this are folded under a summary line.
+FOLD_ROWS = 20
 
-# Columns that identify a row's cell apart from road, policy and backend.
-_VARIANT_CANDIDATES = ("learner", "seed", "kind")
-_NOT_VARIANT = {"road", "policy", "backend", "task", "calibrated_on", "steps", "replicates",
-                "off_paved_rate", "off_paved_ci95", "collision_rate", "collision_ci95",
-                "reward_per_step", "reward_ci95", "exact_off_paved_rate",
-                "exact_collision_rate", "horizon_off_paved_rate", "horizon_collision_rate",
-                "horizon_reward_per_step"}
-
-
-# ----------------------------------------------------------------------------------------------
-# Loading
-
-
-def load_run(run_dir: Path) -> tuple[pd.DataFrame, list[dict], dict]:
-    """The run's metrics table, its calibrations and its manifest (``{}`` if none)."""
-    run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise UserError(f"{run_dir}: DIR: no such run directory")
-    parquet, csv = run_dir / "metrics.parquet", run_dir / "metrics.csv"
-    try:
-        if parquet.is_file():
-            table = pd.read_parquet(parquet)
-        elif csv.is_file():
-            table = pd.read_csv(csv, keep_default_na=False, na_values=[""])
-        else:
-            raise UserError(f"{run_dir}: DIR: no metrics.parquet or metrics.csv (run "
-                            f"lanegame batch or lanegame evaluate first)")
-    except UserError:
-        raise
-    except Exception as exc:
-        raise UserError(f"{run_dir}: metrics: cannot read: {exc}") from None
-    need = {"road", "policy", "backend"} | {c for m in METRICS for c in m[:2]}
-    missing = sorted(need - set(table.columns))
-    if missing:
-        raise UserError(f"{run_dir}: metrics: missing column(s) {', '.join(missing)}")
-    source = parquet if parquet.is_file() else csv
-    for col in sorted(need - {"road", "policy", "backend"}):
-        values = pd.to_numeric(table[col], errors="coerce")
-        bad = values.isna() & table[col].notna()
-        if bad.any():  # a cell that is neither a number nor empty
-            i = int(bad.to_numpy().nonzero()[0][0])
-            raise UserError(f"{source}: row {i + 2}, column {col}: {table[col].iloc[i]!r} is "
-                            f"not a number")
-        table[col] = values
-    calibrations = []
-    for path in sorted(run_dir.rglob("calibration.json")):
-        try:
-            data = json.loads(path.read_text())
-        except (OSError, ValueError) as exc:
-            raise UserError(f"{path}: cannot read: {exc}") from None
-        _check_calibration(path, data)
-        data["_file"] = str(path.relative_to(run_dir))
-        calibrations.append(data)
-    manifest = {}
-    if (run_dir / "manifest.json").is_file():
-        try:
-            manifest = json.loads((run_dir / "manifest.json").read_text())
-        except ValueError:
-            manifest = {}
-    return table, calibrations, manifest
-
-
-def _number(v) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _check_calibration(path: Path, data) -> None:
-    """The fields the report shows (written by ``lanegame calibrate``), or a one-line error
-    naming the file and the field."""
-    if not isinstance(data, dict):
-        raise UserError(f"{path}: expected a JSON object (a lanegame calibrate result)")
-    sp, ci = data.get("spawn_probability"), data.get("spawn_ci95")
-    if not _number(sp):
-        raise UserError(f"{path}: spawn_probability: expected a number, got {sp!r}")
-    if not (isinstance(ci, list) and len(ci) == 2 and all(map(_number, ci))):
-        raise UserError(f"{path}: spawn_ci95: expected [low, high], got {ci!r}")
-    w, wci = data.get("lane_weights"), data.get("lane_weights_ci95")
-    if not (isinstance(w, list) and w and all(map(_number, w))):
-        raise UserError(f"{path}: lane_weights: expected a list of numbers, got {w!r}")
-    if not (isinstance(wci, list) and len(wci) == len(w) and all(
-            isinstance(c, list) and len(c) == 2 and all(map(_number, c)) for c in wci)):
-        raise UserError(f"{path}: lane_weights_ci95: expected {len(w)} [low, high] pairs, "
-                        f"got {wci!r}")
-
-
-def load_stats(run_dir: Path) -> dict[str, pd.DataFrame]:
-    """The run's ``comparisons.csv``, ``agreement.csv`` and ``aggregates.csv`` (those it has;
-    a run written before them has none, and the report falls back to the unpaired
-    comparison of its metrics)."""
-    out = {}
-    for name in STAT_TABLES:
-        path = Path(run_dir) / f"{name}.csv"
-        if path.is_file():
-            try:
-                out[name] = pd.read_csv(path, keep_default_na=False, na_values=[""])
-            except Exception as exc:
-                raise UserError(f"{path}: cannot read: {exc}") from None
-    return out
-
-
-def _labels(table: pd.DataFrame) -> pd.DataFrame:
-    """Add ``label`` (backend, with ``@sim`` for calibrated grid) and ``variant``."""
-    t = table.copy()
-    on = t["calibrated_on"].fillna("").astype(str) if "calibrated_on" in t else ""
-    t["label"] = t["backend"].astype(str) + np.where(on != "", "@" + on, "")
-    cols = [c for c in t.columns if c not in _NOT_VARIANT and c not in ("label",)
-            and t[c].nunique(dropna=False) > 1]
-    cols = [c for c in _VARIANT_CANDIDATES if c in cols] + sorted(
-        c for c in cols if c not in _VARIANT_CANDIDATES)
-    if cols:
-        t["variant"] = t[cols].astype(str).apply(
-            lambda r: ", ".join(f"{c}={v}" for c, v in zip(cols, r, strict=True)), axis=1)
-    else:
-        t["variant"] = ""
-    return t
-
-
-# ----------------------------------------------------------------------------------------------
-# Computation (of the report only: orderings and comparisons of numbers already in the run)
-
-
-def summary_lines(t: pd.DataFrame, rho: pd.DataFrame, over: pd.DataFrame,
-                  reference: dict[str, pd.DataFrame],
-                  agree: pd.DataFrame | None = None,
-                  stats: dict[str, pd.DataFrame] | None = None) -> list[str]:
-    """Sentences computed from the tables: the headline composite's aggregates across roads
-    and the paired verdicts (``stats``, :func:`load_stats`; without them the unpaired
-    comparison ``over``, :func:`composite_comparison`), the calibrated grid's equivalence
-    with each simulator, and where the backends agree and where they differ."""
-    stats = stats or {}
-    if agree is None:
-        agree = agreement(grid_pairs(t))
-    lines = []
-    labels = _backend_order(t["label"])
-    roads = sorted(t["road"].unique(), key=natural_key)
-    paired = stats.get("comparisons")
-    if paired is not None and len(paired):
-        headline, _ = paired_headline(paired)
-        lines += aggregate_lines(stats.get("aggregates", pd.DataFrame()), headline)
-    lines.append(f"{len(t)} rows: {len(roads)} road(s), {t['policy'].nunique()} policies, "
-                 f"backend(s) {', '.join(labels)}"
-                 + (f", {t['variant'].nunique()} variants" if t["variant"].nunique() > 1 else "")
-                 + ".")
-    lines += (verdict_lines(paired) if paired is not None and len(paired)
-              else composite_lines(over, labels))
-    if "agreement" in stats and len(stats["agreement"]):
-        lines += equivalence_lines(agreement_counts(stats["agreement"]))
-    lines += agreement_lines(agree)
-    scored = []
-    for a, b in itertools.combinations(labels, 2):
-        if "@" in a or "@" in b:  # the calibrated grid's agreement line above covers it
-            continue
-        r = rho[(rho.a == a) & (rho.b == b)]
-        parts, n_roads = [], 0
-        for metric, _ci, name, _low in METRICS:
-            vals = r[r.metric == metric]["rho"].dropna()
-            if len(vals):
-                parts.append(f"{name.split()[0]} {vals.mean():+.2f}")
-                n_roads = max(n_roads, len(vals))
-        agree = []
-        for (_variant, _road), g in t[t.label.isin([a, b])].groupby(["variant", "road"]):
-            g = g[g.policy.map(role) != "oracle"]  # the oracle is best by construction
-            w = g.pivot_table(index="policy", columns="label", values="reward_per_step")
-            if a in w and b in w and len(w[[a, b]].dropna()) >= 2:
-                w = w[[a, b]].dropna()
-                agree.append(w[a].idxmax() == w[b].idxmax())
-        # differences beyond both confidence intervals, and the largest one
-        w = t[t.label.isin([a, b])].pivot_table(
-            index=["variant", "road", "policy"], columns="label",
-            values=["off_paved_rate", "off_paved_ci95", "collision_rate", "collision_ci95"])
-        beyond, largest = [], None
-        for metric, ci, name in (("off_paved_rate", "off_paved_ci95", "off-paved"),
-                                 ("collision_rate", "collision_ci95", "collisions")):
-            try:
-                d = (w[(metric, a)] - w[(metric, b)]).dropna()
-                half = (w[(ci, a)].fillna(0) + w[(ci, b)].fillna(0)).reindex(d.index)
-            except KeyError:
-                continue
-            if d.empty:
-                continue
-            beyond.append(f"{name} {int((d.abs() > half).sum())}/{len(d)}")
-            k = d.abs().idxmax()
-            if largest is None or abs(d[k]) > largest[0]:
-                largest = (abs(d[k]), (f"{name} of {k[2]} on {k[1]}: "
-                                      f"{_pct(w.loc[k, (metric, a)])} vs "
-                                      f"{_pct(w.loc[k, (metric, b)])}"))
-        if not parts and not beyond:
-            continue
-        text = f"{a} vs {b}:"
-        if parts:
-            text += f" Spearman rho of the policy orderings (mean over {n_roads} road(s)) " \
-                    + ", ".join(parts) + ";"
-        if agree:
-            text += f" same best policy by reward on {sum(agree)} of {len(agree)} road(s);"
-        if beyond:
-            text += (" rates that differ by more than their combined 95% half-widths: "
-                     + ", ".join(beyond) + f" (largest: {largest[1]})")
-        lines.append(text.rstrip(";") + ".")
-        reward_rho = r[r.metric == "reward_per_step"]["rho"].dropna()
-        if len(reward_rho):
-            scored.append((float(reward_rho.mean()), a, b))
-    if len(scored) > 1:
-        hi, lo = max(scored), min(scored)
-        lines.append(f"Closest policy orderings: {hi[1]} and {hi[2]} (reward rho {hi[0]:+.2f}); "
-                     f"furthest apart: {lo[1]} and {lo[2]} (reward rho {lo[0]:+.2f}).")
-    grid = t[t.label == "grid"]
-    for metric, name in (("off_paved_rate", "off-paved rate"), ("collision_rate",
-                                                                 "collision rate")):
-        ref = reference.get(metric)
-        if ref is None or grid.empty:
-            continue
-        pairs = _thesis_pairs(grid, ref, metric)
-        comp = pairs[pairs.policy == COMPOSITE]
-        if len(comp):
-            lower = int((comp["ours"] < comp["thesis"]).sum())
-            lines.append(f"Thesis vs ours (grid), {name}: our composite is lower than the "
-                         f"thesis's on {lower} of {len(comp)} road(s); mean |difference| over "
-                         f"all {len(pairs)} (road, policy) pairs "
-                         f"{(pairs['ours'] - pairs['thesis']).abs().mean():.3f}.")
-    return lines
-
-
-# ----------------------------------------------------------------------------------------------
-# Figures
-
-
-# ----------------------------------------------------------------------------------------------
-# Rendering
-
-
-@dataclass
-class Section:
-    """``figures`` (name, PNG) then ``tables`` (name, frame); ``beside``: (figure name, PNG,
-    table name, frame) shown side by side (the figure's numbers next to it)."""
-
-    title: str
-    text: list[str]
-    tables: list[tuple[str, pd.DataFrame]]
-    figures: list[tuple[str, bytes]]
-    beside: list[tuple[str, bytes, str, pd.DataFrame]] = field(default_factory=list)
-    details: list[tuple[str, pd.DataFrame]] = field(default_factory=list)  # folded in HTML
-
-
-@dataclass
-class Report:
-    title: str
-    sections: list[Section]
-
-
-def _pm(v: float, h: float) -> str:
-    """``value ± half-width`` (just the value when the half-width is unknown)."""
-    v, h = float(v), float(h)
-    if math.isnan(v):
-        return ""
-    return f"{v:.4f}" if math.isnan(h) else f"{v:.4f} ± {h:.4f}"
-
-
-def _flatten(d: dict, prefix: str = "") -> list[tuple[str, str]]:
-    out = []
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out += _flatten(v, key + ".")
-        elif isinstance(v, list | tuple):
-            out.append((key, " ".join(map(str, v))))
-        else:
-            out.append((key, "" if v is None else str(v)))
-    return out
-
-
-def settings_section(manifest: dict, t: pd.DataFrame) -> Section:
-    """The settings that produced the numbers, from the run's ``manifest.json`` (its
-    command, configuration, budgets, seed and package versions)."""
-    if not manifest:
-        return Section("Settings", ["The run has no manifest.json: its settings are unknown."],
-                       [], [])
-    rows = []
-    if "argv" in manifest:
-        rows.append(("command line", " ".join(map(str, manifest["argv"]))))
-    for k in ("suite", "suite_source", "seed"):
-        if k in manifest:
-            rows.append((k, str(manifest[k])))
-    if isinstance(manifest.get("settings"), dict):
-        rows += _flatten(manifest["settings"], "settings.")
-    if isinstance(manifest.get("config"), dict):
-        rows.append(("config", ", ".join(f"{k}={v}" for k, v in _flatten(manifest["config"])
-                                         if k not in ("suite", "out"))))
-    run = [f"{k} {manifest[k]}" for k in ("started", "seconds", "tasks", "done", "failed")
-           if k in manifest]
-    if run:
-        rows.append(("run", ", ".join(run)))
-    if isinstance(manifest.get("versions"), dict):
-        rows.append(("versions", ", ".join(f"{k} {v}" for k, v in manifest["versions"].items())))
-    if "platform" in manifest:
-        rows.append(("platform", str(manifest["platform"])))
-    text = ["From the run's manifest.json: the budgets under settings.* produced every number "
-            "below (steps and replicates per policy, Phase 1/Phase 2 iterations, demonstrations, "
-            "calibration steps)."]
-    per_row = [c for c in ("steps", "replicates", "learner", "seed") if c in t]
-    if per_row:
-        text.append("Per row of the metrics table: " + "; ".join(
-            f"{c} {', '.join(map(str, sorted(t[c].dropna().unique(), key=natural_key)))}"
-            for c in per_row) + ".")
-    return Section("Settings", text, [("manifest", pd.DataFrame(rows, columns=["setting",
-                                                                              "value"]))], [])
-
-
-def overview_section(comp: pd.DataFrame, t: pd.DataFrame) -> Section:
-    """Each composite against the best primitive, per road and backend (the summary's
-    numbers)."""
-    if comp.empty:
-        return Section("Composites against the primitives",
-                       ["No policy named composite* in this run."], [], [])
-    ov = comp.copy()
-    ov["reward ± CI"] = [_pm(v, h) for v, h in zip(ov.reward, ov.reward_ci95, strict=True)]
-    ov["best primitive ± CI"] = [_pm(v, h)
-                                 for v, h in zip(ov.best_reward, ov.best_ci95, strict=True)]
-    ov["difference ± CI"] = [_pm(v, h) for v, h in zip(ov["diff"], ov.diff_ci95, strict=True)]
-    ov["rank"] = [f"{r} of {n}" for r, n in zip(ov["rank"], ov["learners"], strict=True)]
-    cols = (["variant"] if t["variant"].nunique() > 1 else []) + [
-        "road", "backend", "composite", "reward ± CI", "best_primitive",
-        "best primitive ± CI", "difference ± CI", "verdict", "rank"]
-    if ov["oracle_reward"].notna().any():
-        ov["oracle ± CI"] = [_pm(v, h)
-                             for v, h in zip(ov.oracle_reward, ov.oracle_ci95, strict=True)]
-        cols.append("oracle ± CI")
-    order = _backend_order(t["label"])
-    comps = _policy_order(ov["composite"])
-    ov = ov.iloc[sorted(range(len(ov)), key=lambda i: (
-        str(ov["variant"].iloc[i]), natural_key(ov["road"].iloc[i]),
-        order.index(ov["backend"].iloc[i]), comps.index(ov["composite"].iloc[i])))]
-    ov = ov[cols].rename(columns={"best_primitive": "best primitive"})
-    # at a glance: one row per (road, composite), one column per backend
-    mark = {"better": "better", "within CI": "≈ within CI", "worse": "worse", "": ""}
-    glance = comp.assign(cell=[f"{mark[v]} ({d:+.3f})" if v else ""
-                               for v, d in zip(comp.verdict, comp["diff"], strict=True)])
-    index = (["variant"] if t["variant"].nunique() > 1 else []) + ["road", "composite"]
-    glance = glance.pivot_table(index=index, columns="backend", values="cell",
-                                aggfunc="first").reindex(columns=[
-                                    b for b in order if b in set(comp.backend)])
-    glance = glance.reset_index()
-    glance = glance.iloc[sorted(range(len(glance)), key=lambda i: (
-        natural_key(glance["road"].iloc[i]), comps.index(glance["composite"].iloc[i])))]
-    glance.columns.name = None
-    return Section(
-        "Composites against the primitives",
-        ["Per road and backend, each composite's reward per step against the best primitive's "
-         "(mean ± 95% half-width over replicates; the difference's half-width combines both in "
-         "quadrature): better / ≈ within CI / worse, with the difference in brackets. The "
-         "detailed table gives both rewards, the best primitive's name and the rank among the "
-         "learners (composites and primitives; the oracle and baselines are not counted)."],
-        [("at a glance: verdict (composite - best primitive)", glance)], [],
-        details=[("composites against the best primitive, in detail", ov)])
-
-
-def paired_section(stats: dict[str, pd.DataFrame]) -> Section:
-    """The composites against the primitives by paired verdicts (``comparisons.csv``), with
-    the aggregates across roads (``aggregates.csv``) at the top."""
-    comp = stats["comparisons"]
-    agg = stats.get("aggregates", pd.DataFrame())
-    title = "Composites against the primitives"
-    if comp.empty:
-        return Section(title, ["No composite and primitive driven together in this run."],
-                       [], [])
-    best = comp[comp["best"].astype(bool)]
-    glance = best.assign(cell=[f"{v} ({d:+.4f})" for v, d in zip(best.verdict, best["diff"],
-                                                                  strict=True)])
-    glance = glance.pivot_table(index=["road", "policy"], columns=["backend", "traffic"],
-                                values="cell", aggfunc="first")
-    glance.columns = [f"{b}" + (f" ({m})" if m != "thesis" else "") for b, m in glance.columns]
-    glance = glance.reset_index()
-    glance = glance.iloc[sorted(range(len(glance)), key=lambda i: (
-        natural_key(glance["road"].iloc[i]),
-        _policy_order(glance["policy"]).index(glance["policy"].iloc[i])))]
-    _, score = paired_headline(comp)
-    text = ["Aggregates across roads (rliable; stratified bootstrap 95% intervals over roads "
-            "and replicates): the mean gap closed (grid), the mean reward per step and the "
-            "probability that the composite's drive beats the best primitive's drive of the "
-            "same replicate (docs/model.md section 9.5).",
-            "Paired verdicts: replicate j of every policy meets the same traffic, so the "
-            "composite-minus-primitive difference is paired; its 95% t interval decides better "
-            "(low > 0), worse (high < 0), equivalent (inside the margin) or tied "
-            "(docs/model.md section 9.3). The detailed table has every primitive, with the "
-            "Holm-adjusted p-value of 'worse'."]
-    tables = [("aggregates across roads", agg)] if len(agg) else []
-    tables += [("headline score", score),
-               ("at a glance: verdict against the best primitive (difference)", glance)]
-    return Section(title, text, tables, [], details=[("every comparison", comp)])
-
-
-def grid_vs_simulators_section(pairs: pd.DataFrame, agree: pd.DataFrame,
-                               t: pd.DataFrame, equiv: pd.DataFrame | None = None) -> Section:
-    """Does a policy's rate on a simulator match its rate on the grid? One scatter figure per
-    rate, its agreement statistics beside it; with ``equiv`` (``agreement.csv``) first the
-    equivalence tests' counts per simulator and traffic mode."""
-    title = "Grid against the simulators"
-    if pairs.empty:
-        return Section(title, ["Needs the grid and at least one other backend; this run has "
-                               + ", ".join(_backend_order(t.label)) + "."], [], [])
-    tables, details, words, figures = [], [], [], []
-    if equiv is not None and len(equiv):
-        counts = agreement_counts(equiv)
-        words = (["Equivalence (docs/model.md section 9.4): the simulator's per-replicate "
-                  "rates against the calibrated grid's exact expectation of a drive of the same "
-                  "length, two one-sided t tests at 5% with margins (per step) "
-                  + ", ".join(f"{m.split('_')[0]} {g:g}" for m, g in
-                              equiv.groupby("metric", sort=False)["margin"].first().items())
-                  + "."] + equivalence_lines(counts))
-        tables = [("equivalence: verdicts per simulator and traffic mode", counts)]
-        details = [("every equivalence test", equiv)]
-        from .robustness import equivalence_figure
-
-        figures = [("grid-vs-simulators-equivalence", equivalence_figure(counts))]
-    beside = []
-    for metric, _ci, name, _low in METRICS:
-        st = agree[agree.metric == metric].drop(columns="metric")
-        if st.empty:
-            continue
-        beside.append((f"grid-vs-{metric}", scatter_figure(pairs, metric, agree),
-                       f"{name}: agreement with the grid", st))
-    return Section(title, words + [
-        "x: the policy's rate on the grid; y: the same policy on the same road on each other "
-        "backend (highway-env, SUMO, and the grid driven with traffic calibrated on each). Points "
-        "on the dashed line y = x agree; bars are 95% half-widths. Statistics: bias = mean of "
-        "y - x, r = Pearson, rho = Spearman, within CI = share of points whose difference lies "
-        "within its 95% half-width (descriptive; the verdicts are the equivalence tests)."],
-        tables, figures, beside, details)
-
-
-def roads_section(t: pd.DataFrame, manifest: dict) -> Section:
-    """The terrain of the run's roads (the suite's road files, else the built-in roads)."""
-    roads, missing = _run_roads(sorted(t["road"].unique(), key=natural_key), manifest)
-    if not roads:
-        return Section("Roads", [f"Terrain not available for {', '.join(missing)}."], [], [])
-    from .figures import png_bytes, roads_figure
-
-    text = ["Terrain per road (rows in driving order, lanes 1..L left to right), region "
-            "boundaries dashed (docs/model.md section 7)."]
-    if missing:
-        text.append(f"Not drawn (road file not found): {', '.join(missing)}.")
-    return Section("Roads", text, [], [("roads", png_bytes(roads_figure(roads)))])
-
-
-def _run_roads(names: list[str], manifest: dict):
-    """The roads the run names: from its suite (``manifest["suite_source"]``) when it can be
-    read, else the built-in road of that name. Reading the road definitions is not a
-    recomputation: the terrain is an input."""
-    from ..scenarios import builtin_road_names, load_road, load_suite
-
-    by_name = {}
-    source = str(manifest.get("suite_source", ""))
-    if source:
-        try:
-            suite = load_suite(source.removeprefix("builtin:"))
-            for road in suite.evaluation_roads() + suite.basis_roads():
-                by_name.setdefault(road.name, road)
-        except (UserError, OSError):
-            pass
-    builtin = set(builtin_road_names())
-    roads, missing = [], []
-    for n in names:
-        if n not in by_name and n in builtin:
-            by_name[n] = load_road(n)
-        (roads.append(by_name[n]) if n in by_name else missing.append(n))
-    return roads, missing
-
-
-def _rates_long(g: pd.DataFrame) -> pd.DataFrame:
-    """Rows: (policy, backend) in the figure's order; columns: the three rates, ``value ±
-    ci95``."""
-    m = g.groupby(["policy", "label"]).mean(numeric_only=True)
-    rows = []
-    for p in _policy_order(g["policy"]):
-        for label in _backend_order(g["label"]):
-            if (p, label) not in m.index:
-                continue
-            row = {"policy": _display(p), "backend": label}
-            for metric, ci, name, _low in METRICS:
-                row[name] = _pm(m.loc[(p, label), metric], m.loc[(p, label), ci])
-            rows.append(row)
-    return pd.DataFrame(rows)
-
-
-def build_report(run_dir: Path) -> Report:
-    """Everything the report shows, computed from ``run_dir``'s files."""
-    table, calibrations, manifest = load_run(run_dir)
-    if table.empty:
-        raise UserError(f"{run_dir}: metrics: no rows (did every task fail? see ledger.sqlite)")
-    t = _labels(table)
-    reference = reference_tables()
-    rho = rank_correlations(t)
-    comp = composite_comparison(t)
-    pairs = grid_pairs(t)
-    agree = agreement(pairs)
-    stats = load_stats(run_dir)
-    sections = []
-    title = f"lanegame report: {manifest.get('suite', Path(run_dir).name)}"
-    sections.append(Section("Summary", summary_lines(t, rho, comp, reference, agree, stats),
-                            [], []))
-    sections.append(settings_section(manifest, t))
-    if "comparisons" in stats:
-        sections.append(paired_section(stats))
-    else:
-        sections.append(overview_section(comp, t))
-    sections.append(grid_vs_simulators_section(pairs, agree, t, stats.get("agreement")))
-    sections.append(roads_section(t, manifest))
-
-    for (variant, road), g in sorted(t.groupby(["variant", "road"], sort=False),
-                                     key=lambda kv: (kv[0][0], natural_key(kv[0][1]))):
-        name = road + (f" ({variant})" if variant else "")
-        steps = sorted(g["steps"].unique()) if "steps" in g else []
-        reps = sorted(g["replicates"].unique()) if "replicates" in g else []
-        text = [(f"{len(g['policy'].unique())} policies on {', '.join(_backend_order(g.label))}; "
-                f"steps {', '.join(map(str, steps))}; replicates {', '.join(map(str, reps))}. "
-                 "Composites (shaded, bold) on top; the oracle, when present, at the bottom.")]
-        tables = [("rates (the figure's numbers)", _rates_long(g))]
-        exact = [c for c in ("exact_off_paved_rate", "exact_collision_rate") if c in g]
-        if exact and g[exact].notna().any().any():
-            e = g.dropna(subset=exact).groupby(["policy", "label"], as_index=False)[exact].mean()
-            tables.append(("exact long-run rates (road model)", e))
-        sections.append(Section(f"Road {name}", text, [],
-                                [(f"{road}-{variant}" if variant else road,
-                                  road_figure(g, name))], details=tables))
-
-    r = rho.copy()
-    if not r.empty and r["rho"].notna().any():
-        r["pair"] = r["a"] + " vs " + r["b"]
-        wide = r.pivot_table(index=["variant", "road"], columns=["metric", "pair"],
-                             values="rho", aggfunc="mean", dropna=False)
-        wide.columns = [f"{m.split('_')[0]} {p}" for m, p in wide.columns]
-        wide = wide.reset_index()
-        wide = wide.iloc[sorted(range(len(wide)), key=lambda i: natural_key(wide["road"].iloc[i]))]
-        if t["variant"].nunique() <= 1:
-            wide = wide.drop(columns="variant")
-        # one row per pair of backends, a column per rate (and how many roads it averages)
-        agg = r.groupby(["pair", "metric"])["rho"].agg(["mean", "count"])
-        mean = agg["mean"].unstack("metric")
-        mean = mean[[m for m, *_ in METRICS if m in mean.columns]]
-        mean.columns = [f"{n.split(' rate')[0].split(' per')[0]} rho" for m, _c, n, _l in METRICS
-                        if m in mean.columns]
-        mean["roads"] = agg["count"].groupby(level="pair").max()
-        pairs_order = [f"{a} vs {b}" for a, b in itertools.combinations(
-            _backend_order(t["label"]), 2)]
-        mean = mean.reindex([p for p in pairs_order if p in mean.index]).reset_index()
-        sections.append(Section(
-            "Rank correlation between backends",
-            [("Spearman's rho of the policies' ordering on each road (1: the same order; "
-             "-1: reversed; blank: fewer than 3 shared policies or a constant column).")],
-            [("mean over roads", mean)], [], details=[("per road", wide)]))
-    else:
-        sections.append(Section("Rank correlation between backends",
-                                ["Needs at least two backends with 3 or more shared policies; "
-                                 "this run has " + ", ".join(_backend_order(t.label)) + "."],
-                                [], []))
-
-    if calibrations:
-        rows = []
-        for c in calibrations:
-            lo, hi = c.get("spawn_ci95", [float("nan")] * 2)
-            row = {"backend": c.get("backend", ""), "file": c["_file"],
-                   "spawn p": _pm(c.get("spawn_probability", float("nan")), float("nan")),
-                   "spawn p 95% CI": f"[{lo:.4f}, {hi:.4f}]",
-                   "configured p": c.get("configured", {}).get("spawn_probability", "")}
-            for j, (w, ci) in enumerate(zip(c.get("lane_weights", []),
-                                            c.get("lane_weights_ci95", []), strict=False)):
-                row[f"lane {j + 1}"] = f"{w:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
-            row["arrivals"] = c.get("arrivals", "")
-            rows.append(row)
-        sections.append(Section("Calibrated traffic",
-                                [("Grid traffic estimated from each simulator's observed "
-                                 "arrivals (maximum likelihood, Wilson 95% intervals); the "
-                                 "grid@<simulator> rows are driven with it.")],
-                                [("calibration", pd.DataFrame(rows))], []))
-    else:
-        sections.append(Section("Calibrated traffic", ["This run holds no calibration."],
-                                [], []))
-
-    grid = t[t.label == "grid"]
-    pairs = {m: _thesis_pairs(grid, ref, m) for m, ref in reference.items()}
-    pairs = {m: p for m, p in pairs.items() if len(p)}
-    if pairs:
-        tables = []
-        for metric, p in pairs.items():
-            wide = p.assign(diff=p["ours"] - p["thesis"])
-            wide = wide.iloc[sorted(range(len(wide)), key=lambda i: (
-                natural_key(wide["road"].iloc[i]), _policy_order(p.policy).index(
-                    wide["policy"].iloc[i])))]
-            tables.append((metric.replace("_", " "), wide))
-        sections.append(Section(
-            "Thesis beside ours",
-            [("Thesis Appendix C (Table C.1 off-paved, C.2 collisions; 4,500 steps per policy) "
-             "beside our grid rates (means over replicates).")],
-            [], [("thesis-vs-ours", thesis_figure(pairs))], details=tables))
-    else:
-        why = ("the reference tables are not installed" if not reference else
-               "no grid rows with the thesis's roads and policies")
-        sections.append(Section("Thesis beside ours", [f"Nothing to compare: {why}."], [], []))
-    from .robustness import robustness_sections  # traffic modes: their own module
-
-    sections.extend(robustness_sections(table, stats))
-    return Report(title, sections)
-
-
-_CSS = """body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}
+CSS = """body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222;
+line-height:1.35}
+h1{margin-bottom:0.2em}.subtitle{color:#555;margin-top:0}
+h2{border-bottom:1px solid #ccc;margin-top:1.6em}
+.verdict{background:#f2f6fb;border-left:4px solid #3b6ea8;padding:0.5em 1em;margin:0.8em 0}
+.verdict p{margin:0.25em 0}
 table{border-collapse:collapse;margin:0.6em 0 1.2em;font-size:0.85em}
 th,td{border:1px solid #bbb;padding:2px 6px;text-align:right}th{background:#eee}
-td:first-child{text-align:left}img{max-width:100%;display:block;margin:0.5em 0}
-h2{border-bottom:1px solid #ccc;margin-top:1.6em}
+td:first-child{text-align:left}
+figure{margin:0.6em 0}img{max-width:100%;display:block;margin:0.5em 0}
+figcaption{font-style:italic;color:#444}
 .beside{display:flex;gap:1.2em;align-items:flex-start}.beside img{max-width:60%}
 .scroll{overflow-x:auto;max-width:100%}summary{cursor:pointer;margin:0.4em 0}"""
 
@@ -703,51 +48,87 @@ def _slug(s: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in s)
 
 
-def write_report(report: Report, run_dir: Path) -> tuple[Path, Path]:
-    """Write ``report.md`` (+ ``report/*.png``) and the self-contained ``report.html``."""
-    run_dir = Path(run_dir)
-    md = [f"# {report.title}", ""]
-    body = [f"<h1>{html.escape(report.title)}</h1>"]
-    for sec in report.sections:
-        md += [f"## {sec.title}", ""]
-        body.append(f"<h2>{html.escape(sec.title)}</h2>")
-        if sec.title == "Summary":
-            md += [f"- {x}" for x in sec.text] + [""]
+def _figure(item) -> tuple[str, bytes, str]:
+    name, png, *caption = item
+    return name, png, (caption[0] if caption else "")
+
+
+def _img(name: str, png: bytes, caption: str = "") -> str:
+    data = base64.b64encode(png).decode("ascii")
+    img = f'<img alt="{html.escape(name)}" src="data:image/png;base64,{data}">'
+    if not caption:
+        return img
+    return f"<figure>{img}<figcaption>{html.escape(caption)}</figcaption></figure>"
+
+
+def _table_html(name: str, df: pd.DataFrame, fold: bool) -> str:
+    inner = f'<div class="scroll">{html_table(df)}</div>'
+    if not fold:
+        return f"<p><em>{html.escape(name)}</em></p>{inner}"
+    return (f"<details><summary><em>{html.escape(name)}</em> ({len(df)} rows)</summary>"
+            f"{inner}</details>")
+
+
+def _section(sec: Section, out_dir: Path) -> tuple[list[str], list[str]]:
+    """The Markdown lines and HTML fragments of one section (its figures written to
+    ``out_dir/report/``)."""
+    md = [f"## {sec.title}", ""]
+    body = [f"<h2>{html.escape(sec.title)}</h2>"]
+    if sec.verdict:
+        md += [f"> {x}  " for x in sec.verdict] + [""]
+        body.append('<div class="verdict">' + "".join(
+            f"<p>{html.escape(x)}</p>" for x in sec.verdict) + "</div>")
+    if sec.bullets:
+        md += [f"- {x}" for x in sec.text] + ([""] if sec.text else [])
+        if sec.text:
             body.append("<ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in sec.text)
                         + "</ul>")
-        else:
-            md += [*sec.text, ""]
-            body += [f"<p>{html.escape(x)}</p>" for x in sec.text]
-        for name, fig in sec.figures:
-            fname = f"report/{_slug(name)}.png"
-            atomic_write_bytes(run_dir / fname, fig)
-            md += [f"![{name}]({fname})", ""]
-            data = base64.b64encode(fig).decode("ascii")
-            body.append(f'<img alt="{html.escape(name)}" src="data:image/png;base64,{data}">')
-        for name, df in sec.tables:
-            md += [f"*{name}*", "", md_table(df), ""]
-            body += [f"<p><em>{html.escape(name)}</em></p>",
-                     f'<div class="scroll">{html_table(df)}</div>']
-        for name, df in sec.details:
-            md += [f"*{name}*", "", md_table(df), ""]
-            body.append(f"<details><summary><em>{html.escape(name)}</em> ({len(df)} rows)"
-                        f'</summary><div class="scroll">{html_table(df)}</div></details>')
-        for name, fig, tname, df in sec.beside:
-            fname = f"report/{_slug(name)}.png"
-            atomic_write_bytes(run_dir / fname, fig)
-            md += [f"![{name}]({fname})", "", f"*{tname}*", "", md_table(df), ""]
-            data = base64.b64encode(fig).decode("ascii")
-            body.append(f'<div class="beside"><img alt="{html.escape(name)}" '
-                        f'src="data:image/png;base64,{data}"><div><p><em>'
-                        f'{html.escape(tname)}</em></p>{html_table(df)}</div></div>')
+    else:
+        md += [*sec.text, ""] if sec.text else []
+        body += [f"<p>{html.escape(x)}</p>" for x in sec.text]
+    for item in sec.figures:
+        name, png, caption = _figure(item)
+        fname = f"report/{_slug(name)}.png"
+        atomic_write_bytes(out_dir / fname, png)
+        md += [f"![{name}]({fname})", ""] + ([f"*{caption}*", ""] if caption else [])
+        body.append(_img(name, png, caption))
+    for name, png, tname, df in sec.beside:
+        fname = f"report/{_slug(name)}.png"
+        atomic_write_bytes(out_dir / fname, png)
+        md += [f"![{name}]({fname})", "", f"*{tname}*", "", md_table(df), ""]
+        body.append(f'<div class="beside">{_img(name, png)}<div><p><em>'
+                    f"{html.escape(tname)}</em></p>{html_table(df)}</div></div>")
+    # short tables as they are, then the long ones and the details folded: below the figures
+    tables = [(n, df, False) for n, df in sec.tables if len(df) <= FOLD_ROWS]
+    tables += [(n, df, True) for n, df in sec.tables if len(df) > FOLD_ROWS]
+    tables += [(n, df, True) for n, df in sec.details]
+    for name, df, fold in tables:
+        md += [f"*{name}*" + (f" ({len(df)} rows)" if fold else ""), "", md_table(df), ""]
+        body.append(_table_html(name, df, fold))
+    return md, body
+
+
+def write_report(report: Report, out_dir: Path,
+                 footer: str = "from the run's files only") -> tuple[Path, Path]:
+    """Write ``out_dir/report.md`` (+ ``out_dir/report/*.png``) and the self-contained
+    ``out_dir/report.html``; nothing else in ``out_dir`` is touched. Returns both paths."""
+    out_dir = Path(out_dir)
+    md = [f"# {report.title}", ""] + ([report.subtitle, ""] if report.subtitle else [])
+    body = [f"<h1>{html.escape(report.title)}</h1>"]
+    if report.subtitle:
+        body.append(f'<p class="subtitle">{html.escape(report.subtitle)}</p>')
+    for sec in report.sections:
+        m, b = _section(sec, out_dir)
+        md += m
+        body += b
     stamp = time.strftime("%Y-%m-%d %H:%M:%S")
-    md += [f"Built by `lanegame report` on {stamp} from the run's files only.", ""]
-    body.append(f"<p><small>Built by lanegame report on {stamp} from the run's files "
-                f"only.</small></p>")
+    md += [f"Built by `lanegame report` on {stamp} {footer}.", ""]
+    body.append(f"<p><small>Built by lanegame report on {stamp} {html.escape(footer)}."
+                f"</small></p>")
     page = ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-            f"<title>{html.escape(report.title)}</title><style>{_CSS}</style></head>"
+            f"<title>{html.escape(report.title)}</title><style>{CSS}</style></head>"
             "<body>\n" + "\n".join(body) + "\n</body></html>\n")
-    md_path, html_path = run_dir / "report.md", run_dir / "report.html"
+    md_path, html_path = out_dir / "report.md", out_dir / "report.html"
     atomic_write_text(md_path, "\n".join(md))
     atomic_write_text(html_path, page)
     return md_path, html_path

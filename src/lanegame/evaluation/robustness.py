@@ -42,6 +42,7 @@ import pandas as pd
 
 from ..errors import UserError
 from ..road import natural_key
+from .sections import Section
 
 __all__ = ["advantage_table", "agreement_table", "has_traffic_modes", "robustness_sections"]
 
@@ -179,7 +180,7 @@ def _advantage_figure(adv: pd.DataFrame) -> bytes:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .figures import png_bytes
+    from .figures import outside_legend, png_bytes
 
     groups = list(dict.fromkeys(zip(adv.traffic, adv.backend, strict=True)))
     comps = sorted(adv.composite.unique())
@@ -198,7 +199,7 @@ def _advantage_figure(adv: pd.DataFrame) -> bytes:
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("share of roads won within CI")
     ax.set_title("Does the composite's advantage survive richer traffic?", fontsize=10)
-    ax.legend(fontsize=7)
+    outside_legend(ax)  # beside the axes: never over a bar
     return png_bytes(fig)
 
 
@@ -208,7 +209,7 @@ def _agreement_figure(agr: pd.DataFrame) -> bytes:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .figures import png_bytes
+    from .figures import outside_legend, png_bytes
 
     labels = [f"{m}\n{s}" for m, s in zip(agr.traffic, agr.simulator, strict=True)]
     fig = Figure(figsize=(max(6.0, 1.1 * len(labels)), 3.4), layout="constrained")
@@ -221,7 +222,7 @@ def _agreement_figure(agr: pd.DataFrame) -> bytes:
     ax.set_xticks(x, labels, fontsize=7)
     ax.set_ylim(min(0.0, float(np.nanmin(agr.rho)) if len(agr) else 0.0), 1.05)
     ax.set_title("Does the calibrated grid still predict the simulator?", fontsize=10)
-    ax.legend(fontsize=7)
+    outside_legend(ax)  # beside the axes: never over a bar
     return png_bytes(fig)
 
 
@@ -272,7 +273,7 @@ def equivalence_figure(counts: pd.DataFrame) -> bytes:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .figures import png_bytes
+    from .figures import outside_legend, png_bytes
 
     labels = [f"{m}\n{s}" for m, s in zip(counts.traffic, counts.simulator, strict=True)]
     fig = Figure(figsize=(max(6.0, 1.1 * len(labels)), 3.4), layout="constrained")
@@ -294,7 +295,7 @@ def equivalence_figure(counts: pd.DataFrame) -> bytes:
     ax.set_ylabel("share of (road, policy, metric) rows")
     ax.set_title("Is the calibrated grid equivalent to the simulator? (TOST at 5%)",
                  fontsize=10)
-    ax.legend(fontsize=7)
+    outside_legend(ax)  # beside the axes: never over a bar
     return png_bytes(fig)
 
 
@@ -337,12 +338,11 @@ def _agreement_words(agr: pd.DataFrame) -> list[str]:
 
 
 def robustness_sections(table: pd.DataFrame, stats: dict | None = None) -> list:
-    """The report sections (``lanegame.evaluation.report.Section``) of a run with traffic
-    modes; ``[]`` for a run without (:func:`has_traffic_modes`). ``stats``: the run's
-    ``comparisons`` and ``agreement`` tables (:func:`lanegame.evaluation.report.load_stats`),
+    """The report sections (:class:`lanegame.evaluation.sections.Section`) of a run with
+    traffic modes; ``[]`` for a run without (:func:`has_traffic_modes`). ``stats``: the run's
+    ``comparisons`` and ``agreement`` tables (:func:`lanegame.evaluation.run_report.load_stats`),
     which replace the CI-overlap tests where present."""
     from .compare import agreement_counts, equivalence_lines
-    from .report import Section
 
     if not has_traffic_modes(table):
         return []

@@ -1,43 +1,53 @@
-"""Tables as text: Markdown and HTML of a data frame (floats to 4 decimals, NaN blank), shared
-by the report, ``lanegame reproduce`` and ``lanegame evaluate``'s ``tables.md``; and the
-thesis's Appendix C tables (Tables C.1 and C.2, shipped in ``lanegame.evaluation.reference``,
-docs/model.md section 5.4).
+"""Tables as text: Markdown and HTML of a data frame (each number in the format of its column's
+kind, :func:`lanegame.fmt.column_kind`: rates to 4 decimals, seconds ``66.3 s``, shares as
+percentages, counts as integers; NaN blank), shared by the report, ``lanegame reproduce`` and
+``lanegame evaluate``'s ``tables.md``; and the thesis's Appendix C tables (Tables C.1 and C.2,
+shipped in ``lanegame.evaluation.reference``, docs/model.md section 5.4).
 """
 
 from __future__ import annotations
 
 import html
-import math
+from collections.abc import Mapping
 
 import pandas as pd
 
-__all__ = ["html_table", "md_table", "reference_tables"]
+from ..fmt import cell, column_kind
+
+__all__ = ["html_table", "md_table", "reference_tables", "table_cells"]
 
 
-def _fmt_cell(v) -> str:
-    if isinstance(v, float):
-        return "" if math.isnan(v) else f"{v:.4f}"
-    return str(v)
-
-
-def md_table(df: pd.DataFrame, index: bool = False) -> str:
-    """A Markdown table of ``df`` (floats to 4 decimals, NaN blank, ``|`` escaped); with
-    ``index`` the (named) index is the first column. Shared by report, reproduce and evaluate's
-    ``tables.md``."""
+def table_cells(df: pd.DataFrame, index: bool = False,
+                kinds: Mapping[str, str] | None = None) -> tuple[list[str], list[list[str]]]:
+    """The header and the formatted cells of ``df``; ``kinds`` overrides the kind of a column
+    (by its name) where the name does not tell it."""
     d = df.reset_index() if index else df
     cols = [str(c) for c in d.columns]
+    kind = [(kinds or {}).get(c, column_kind(c)) for c in cols]
+    rows = [[cell(v, k) for v, k in zip(row, kind, strict=True)]
+            for row in d.itertuples(index=False)]
+    return cols, rows
+
+
+def md_table(df: pd.DataFrame, index: bool = False,
+             kinds: Mapping[str, str] | None = None) -> str:
+    """A Markdown table of ``df`` (:func:`table_cells`, ``|`` escaped); with ``index`` the
+    (named) index is the first column. Shared by report, reproduce and evaluate's
+    ``tables.md``."""
+    cols, rows = table_cells(df, index, kinds)
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    for row in d.itertuples(index=False):
-        lines.append("| " + " | ".join(_fmt_cell(v).replace("|", "\\|") for v in row) + " |")
+    for row in rows:
+        lines.append("| " + " | ".join(v.replace("|", "\\|") for v in row) + " |")
     return "\n".join(lines)
 
 
-def html_table(df: pd.DataFrame, index: bool = False) -> str:
+def html_table(df: pd.DataFrame, index: bool = False,
+               kinds: Mapping[str, str] | None = None) -> str:
     """The HTML table of :func:`md_table`'s cells."""
-    d = df.reset_index() if index else df
-    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in d.columns)
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(_fmt_cell(v))}</td>" for v in row)
-                   + "</tr>" for row in d.itertuples(index=False))
+    cols, rows = table_cells(df, index, kinds)
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in cols)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(v)}</td>" for v in row) + "</tr>"
+                   for row in rows)
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
