@@ -46,9 +46,9 @@ def fixed(digits: int) -> Callable[[float], str]:
 def column_kind(name: object) -> str:
     """The kind of the numbers in a column named ``name`` (one of :data:`KINDS`)."""
     n = str(name).strip().lower()
-    if n == "seconds" or n.endswith("_seconds") or n.endswith(" seconds") or n.endswith("(s)"):
+    if n == "seconds" or n.endswith(("_seconds", " seconds", "(s)")):
         return "seconds"
-    if n in _SHARES or n.endswith("_share") or n.endswith(" share") or "gap closed" in n:
+    if n in _SHARES or n.endswith(("_share", " share")) or "gap closed" in n:
         return "share"
     if n in _COUNTS or n.startswith("n_") or n.endswith("_count"):
         return "count"

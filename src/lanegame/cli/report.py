@@ -1,6 +1,9 @@
-"""``lanegame report DIR``: build the report of a run directory
-(:func:`lanegame.evaluation.report.build_report`), write it beside the run's outputs
-(:func:`lanegame.evaluation.report.write_report`) and print its summary."""
+"""``lanegame report DIR``: build the report of a run directory and write it beside the run's
+outputs (:func:`lanegame.evaluation.report.write_report`, ``DIR/report.md``, ``DIR/report/``
+and ``DIR/report.html``; nothing else in DIR is touched), then print its verdict. A
+``lanegame reproduce`` run (:func:`lanegame.evaluation.reproduction.is_reproduction_run`) gets
+the reproduction report (:mod:`lanegame.evaluation.reproduction`), an evaluate or batch run
+the run report (:mod:`lanegame.evaluation.run_report`)."""
 
 from __future__ import annotations
 
@@ -11,24 +14,29 @@ from pathlib import Path
 DESCRIPTION = """\
 Builds the report of a run directory of `lanegame evaluate`, `lanegame batch` or
 `lanegame reproduce` from its files only (metrics.parquet or metrics.csv, every
-calibration.json and manifest.json), and writes DIR/report.md with its figures in
-DIR/report/, and DIR/report.html, one self-contained file.
+calibration.json and manifest.json; for a reproduce run its evaluation/, experiments/ and
+basis/), and writes DIR/report.md with its figures in DIR/report/, and DIR/report.html, one
+self-contained file.
 
-Its sections: a computed summary (each composite against the best primitive per road and
-backend, within the 95% interval of the difference; the headline composite and why; the
-oracle as a reference row; how each backend agrees with the grid); the settings; the
+It opens with a verdict of at most five lines and its headline figure; long tables are
+folded below their figures. For an evaluate or batch run: the verdict (each composite
+against the best primitive per road and backend, within the 95% interval of the difference;
+the headline composite and why; the oracle as a reference row; how each backend agrees with
+the grid); the summary; the settings (per task where a batch sweeps seeds or settings); the
 composites against the primitives; the grid against the simulators (one scatter per rate
 with 95% bars, bias, Pearson r, Spearman's rho and the share within the interval); the
 roads' terrain; per road the three rates; the rank correlations between backends; the
 calibrated traffic; and the thesis's Appendix C beside ours. A run with several learners,
 seeds or settings shows each combination as its own variant; a run with traffic modes adds
-the robustness sections.
+the robustness sections. For a reproduce run: did the thesis reproduce, thesis Figures 4.24
+and 4.25, Tables C.1 and C.2 beside ours, the section 4.4 experiments and the details.
 """
 
 EPILOG = """\
 examples:
   lanegame report runs/eval
   lanegame report runs/compare
+  lanegame report runs/reproduce
 """
 
 
@@ -37,24 +45,35 @@ def register(subparsers) -> None:
         "report", help="Markdown + self-contained HTML report of a run directory",
         description=DESCRIPTION, epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run_dir", metavar="DIR", help="a lanegame batch or evaluate run directory")
+    p.add_argument("run_dir", metavar="DIR",
+                   help="a lanegame evaluate, batch or reproduce run directory")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     # imported here: the report engine brings matplotlib, which no other command's start-up
     # (--help, a refusal, an estimate) needs
-    from ..evaluation.report import build_report, write_report
+    from ..evaluation.report import write_report
+    from ..evaluation.reproduction import is_reproduction_run
 
-    report = build_report(Path(args.run_dir))
-    md, page = write_report(report, Path(args.run_dir))
-    summary = next((s.text for s in report.sections if s.title == "Summary"), [])
-    for line in summary:
+    run_dir = Path(args.run_dir)
+    if is_reproduction_run(run_dir):
+        from ..evaluation.reproduction import load_reproduction_data, reproduction_report
+        from ..pipeline.compose import EXPERIMENTS
+
+        known = {e.id: (e.figure, e.description) for e in EXPERIMENTS}
+        report = reproduction_report(load_reproduction_data(run_dir, known))
+    else:
+        from ..evaluation.run_report import build_report
+
+        report = build_report(run_dir)
+    md, page = write_report(report, run_dir)
+    verdict = next((s.verdict for s in report.sections if s.verdict), [])
+    for line in verdict:
         print(f"- {line}")
     glance = next((df for s in report.sections if s.title.startswith("Composites against")
-                   for _n, df in s.tables), None)
+                   for n, df, *_k in s.tables if n.startswith("at a glance")), None)
     if glance is not None and not glance.empty:
         print(glance.to_string(index=False))
     print(f"wrote {md} and {page}")
     return 0
-

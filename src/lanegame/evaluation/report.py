@@ -37,7 +37,7 @@ h2{border-bottom:1px solid #ccc;margin-top:1.6em}
 .verdict p{margin:0.25em 0}
 table{border-collapse:collapse;margin:0.6em 0 1.2em;font-size:0.85em}
 th,td{border:1px solid #bbb;padding:2px 6px;text-align:right}th{background:#eee}
-td:first-child{text-align:left}
+td.t{text-align:left}th{text-align:center}
 figure{margin:0.6em 0}img{max-width:100%;display:block;margin:0.5em 0}
 figcaption{font-style:italic;color:#444}
 .beside{display:flex;gap:1.2em;align-items:flex-start}.beside img{max-width:60%}
@@ -61,8 +61,8 @@ def _img(name: str, png: bytes, caption: str = "") -> str:
     return f"<figure>{img}<figcaption>{html.escape(caption)}</figcaption></figure>"
 
 
-def _table_html(name: str, df: pd.DataFrame, fold: bool) -> str:
-    inner = f'<div class="scroll">{html_table(df)}</div>'
+def _table_html(name: str, df: pd.DataFrame, fold: bool, kinds=None) -> str:
+    inner = f'<div class="scroll">{html_table(df, kinds=kinds)}</div>'
     if not fold:
         return f"<p><em>{html.escape(name)}</em></p>{inner}"
     return (f"<details><summary><em>{html.escape(name)}</em> ({len(df)} rows)</summary>"
@@ -99,12 +99,14 @@ def _section(sec: Section, out_dir: Path) -> tuple[list[str], list[str]]:
         body.append(f'<div class="beside">{_img(name, png)}<div><p><em>'
                     f"{html.escape(tname)}</em></p>{html_table(df)}</div></div>")
     # short tables as they are, then the long ones and the details folded: below the figures
-    tables = [(n, df, False) for n, df in sec.tables if len(df) <= FOLD_ROWS]
-    tables += [(n, df, True) for n, df in sec.tables if len(df) > FOLD_ROWS]
-    tables += [(n, df, True) for n, df in sec.details]
-    for name, df, fold in tables:
-        md += [f"*{name}*" + (f" ({len(df)} rows)" if fold else ""), "", md_table(df), ""]
-        body.append(_table_html(name, df, fold))
+    items = [(*t, None)[:3] for t in sec.tables]
+    tables = [(n, df, k, False) for n, df, k in items if len(df) <= FOLD_ROWS]
+    tables += [(n, df, k, True) for n, df, k in items if len(df) > FOLD_ROWS]
+    tables += [(*(*t, None)[:3], True) for t in sec.details]
+    for name, df, kinds, fold in tables:
+        md += [f"*{name}*" + (f" ({len(df)} rows)" if fold else ""), "",
+               md_table(df, kinds=kinds), ""]
+        body.append(_table_html(name, df, fold, kinds))
     return md, body
 
 

@@ -41,13 +41,9 @@ writes the Markdown and the self-contained HTML.
 
 from __future__ import annotations
 
-import base64
-import html
 import itertools
 import json
 import math
-import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -55,7 +51,6 @@ import pandas as pd
 
 from ..errors import UserError
 from ..road import natural_key
-from ..runio import atomic_write_bytes, atomic_write_text
 from .compare import (
     COMPOSITE,
     METRICS,
@@ -72,16 +67,18 @@ from .compare import (
     composite_lines,
     equivalence_lines,
     grid_pairs,
+    headline_composite,
     paired_headline,
     rank_correlations,
     role,
     verdict_lines,
 )
-from .figures import road_figure, scatter_figure, thesis_figure
-from .tables import html_table, md_table, reference_tables
+from .figures import road_figure, scatter_figure, thesis_figure, thesis_rate_figure
+from .robustness import equivalence_figure, robustness_sections
+from .sections import Report, Section
+from .tables import reference_tables
 
-__all__ = ["Report", "Section", "build_report", "html_table", "load_run", "load_stats",
-           "md_table", "reference_tables", "write_report"]
+__all__ = ["build_report", "load_run", "load_stats"]
 
 #: The tables computed from ``replicates.csv`` when the run was written
 #: (lanegame.evaluation.compare.stat_tables; docs/model.md section 9).
@@ -239,59 +236,76 @@ def summary_lines(t: pd.DataFrame, rho: pd.DataFrame, over: pd.DataFrame,
     for a, b in itertools.combinations(labels, 2):
         if "@" in a or "@" in b:  # the calibrated grid's agreement line above covers it
             continue
-        r = rho[(rho.a == a) & (rho.b == b)]
-        parts, n_roads = [], 0
-        for metric, _ci, name, _low in METRICS:
-            vals = r[r.metric == metric]["rho"].dropna()
-            if len(vals):
-                parts.append(f"{name.split()[0]} {vals.mean():+.2f}")
-                n_roads = max(n_roads, len(vals))
-        agree = []
-        for (_variant, _road), g in t[t.label.isin([a, b])].groupby(["variant", "road"]):
-            g = g[g.policy.map(role) != "oracle"]  # the oracle is best by construction
-            w = g.pivot_table(index="policy", columns="label", values="reward_per_step")
-            if a in w and b in w and len(w[[a, b]].dropna()) >= 2:
-                w = w[[a, b]].dropna()
-                agree.append(w[a].idxmax() == w[b].idxmax())
-        # differences beyond both confidence intervals, and the largest one
-        w = t[t.label.isin([a, b])].pivot_table(
-            index=["variant", "road", "policy"], columns="label",
-            values=["off_paved_rate", "off_paved_ci95", "collision_rate", "collision_ci95"])
-        beyond, largest = [], None
-        for metric, ci, name in (("off_paved_rate", "off_paved_ci95", "off-paved"),
-                                 ("collision_rate", "collision_ci95", "collisions")):
-            try:
-                d = (w[(metric, a)] - w[(metric, b)]).dropna()
-                half = (w[(ci, a)].fillna(0) + w[(ci, b)].fillna(0)).reindex(d.index)
-            except KeyError:
-                continue
-            if d.empty:
-                continue
-            beyond.append(f"{name} {int((d.abs() > half).sum())}/{len(d)}")
-            k = d.abs().idxmax()
-            if largest is None or abs(d[k]) > largest[0]:
-                largest = (abs(d[k]), (f"{name} of {k[2]} on {k[1]}: "
-                                      f"{_pct(w.loc[k, (metric, a)])} vs "
-                                      f"{_pct(w.loc[k, (metric, b)])}"))
-        if not parts and not beyond:
-            continue
-        text = f"{a} vs {b}:"
-        if parts:
-            text += f" Spearman rho of the policy orderings (mean over {n_roads} road(s)) " \
-                    + ", ".join(parts) + ";"
-        if agree:
-            text += f" same best policy by reward on {sum(agree)} of {len(agree)} road(s);"
-        if beyond:
-            text += (" rates that differ by more than their combined 95% half-widths: "
-                     + ", ".join(beyond) + f" (largest: {largest[1]})")
-        lines.append(text.rstrip(";") + ".")
-        reward_rho = r[r.metric == "reward_per_step"]["rho"].dropna()
-        if len(reward_rho):
-            scored.append((float(reward_rho.mean()), a, b))
+        line, score = _pair_line(t, rho, a, b)
+        if line:
+            lines.append(line)
+        if score is not None:
+            scored.append((score, a, b))
     if len(scored) > 1:
         hi, lo = max(scored), min(scored)
         lines.append(f"Closest policy orderings: {hi[1]} and {hi[2]} (reward rho {hi[0]:+.2f}); "
                      f"furthest apart: {lo[1]} and {lo[2]} (reward rho {lo[0]:+.2f}).")
+    lines += _thesis_lines(t, reference)
+    return lines
+
+
+def _pair_line(t: pd.DataFrame, rho: pd.DataFrame, a: str, b: str
+               ) -> tuple[str | None, float | None]:
+    """One pair of backends: the mean Spearman rho of their policy orderings per rate, the
+    roads with the same best policy, the rates beyond both CIs; and the mean reward rho (the
+    closest/furthest line), or None."""
+    r = rho[(rho.a == a) & (rho.b == b)]
+    parts, n_roads = [], 0
+    for metric, _ci, name, _low in METRICS:
+        vals = r[r.metric == metric]["rho"].dropna()
+        if len(vals):
+            parts.append(f"{name.split()[0]} {vals.mean():+.2f}")
+            n_roads = max(n_roads, len(vals))
+    agree = []
+    for (_variant, _road), g in t[t.label.isin([a, b])].groupby(["variant", "road"]):
+        g = g[g.policy.map(role) != "oracle"]  # the oracle is best by construction
+        w = g.pivot_table(index="policy", columns="label", values="reward_per_step")
+        if a in w and b in w and len(w[[a, b]].dropna()) >= 2:
+            w = w[[a, b]].dropna()
+            agree.append(w[a].idxmax() == w[b].idxmax())
+    # differences beyond both confidence intervals, and the largest one
+    w = t[t.label.isin([a, b])].pivot_table(
+        index=["variant", "road", "policy"], columns="label",
+        values=["off_paved_rate", "off_paved_ci95", "collision_rate", "collision_ci95"])
+    beyond, largest = [], None
+    for metric, ci, name in (("off_paved_rate", "off_paved_ci95", "off-paved"),
+                             ("collision_rate", "collision_ci95", "collisions")):
+        try:
+            d = (w[(metric, a)] - w[(metric, b)]).dropna()
+            half = (w[(ci, a)].fillna(0) + w[(ci, b)].fillna(0)).reindex(d.index)
+        except KeyError:
+            continue
+        if d.empty:
+            continue
+        beyond.append(f"{name} {int((d.abs() > half).sum())}/{len(d)}")
+        k = d.abs().idxmax()
+        if largest is None or abs(d[k]) > largest[0]:
+            largest = (abs(d[k]), (f"{name} of {k[2]} on {k[1]}: "
+                                  f"{_pct(w.loc[k, (metric, a)])} vs "
+                                  f"{_pct(w.loc[k, (metric, b)])}"))
+    if not parts and not beyond:
+        return None, None
+    text = f"{a} vs {b}:"
+    if parts:
+        text += f" Spearman rho of the policy orderings (mean over {n_roads} road(s)) " \
+                + ", ".join(parts) + ";"
+    if agree:
+        text += f" same best policy by reward on {sum(agree)} of {len(agree)} road(s);"
+    if beyond:
+        text += (" rates that differ by more than their combined 95% half-widths: "
+                 + ", ".join(beyond) + f" (largest: {largest[1]})")
+    reward_rho = r[r.metric == "reward_per_step"]["rho"].dropna()
+    return text.rstrip(";") + ".", (float(reward_rho.mean()) if len(reward_rho) else None)
+
+
+def _thesis_lines(t: pd.DataFrame, reference: dict[str, pd.DataFrame]) -> list[str]:
+    """Our composite against the thesis's Appendix C on the grid, per rate."""
+    lines = []
     grid = t[t.label == "grid"]
     for metric, name in (("off_paved_rate", "off-paved rate"), ("collision_rate",
                                                                  "collision rate")):
@@ -309,31 +323,41 @@ def summary_lines(t: pd.DataFrame, rho: pd.DataFrame, over: pd.DataFrame,
     return lines
 
 
-# ----------------------------------------------------------------------------------------------
-# Figures
+def run_verdict(summary: list[str], headline: str | None) -> list[str]:
+    """At most five lines of the summary, answers first: the headline composite and why, its
+    verdicts against the best primitive per road, its aggregates across roads, the first
+    backend agreement line and what the run holds."""
+    def first(pred) -> list[str]:
+        return next(([x] for x in summary if pred(x)), [])
+
+    lines = first(lambda x: x.startswith(("Headline", "No composite")))
+    if headline:
+        lines += first(lambda x: x.startswith(f"{headline} against the best primitive"))
+        lines += first(lambda x: x.startswith(f"{headline} on "))
+    lines += first(lambda x: " against grid " in x or x.startswith("Equivalence"))
+    lines += first(lambda x: " rows: " in x)
+    return lines[:5]
 
 
-# ----------------------------------------------------------------------------------------------
-# Rendering
+def _headline(t: pd.DataFrame, comp: pd.DataFrame, stats: dict) -> str | None:
+    paired = stats.get("comparisons")
+    if paired is not None and len(paired):
+        return paired_headline(paired)[0]
+    return headline_composite(comp)[0] if len(comp) else None
 
 
-@dataclass
-class Section:
-    """``figures`` (name, PNG) then ``tables`` (name, frame); ``beside``: (figure name, PNG,
-    table name, frame) shown side by side (the figure's numbers next to it)."""
-
-    title: str
-    text: list[str]
-    tables: list[tuple[str, pd.DataFrame]]
-    figures: list[tuple[str, bytes]]
-    beside: list[tuple[str, bytes, str, pd.DataFrame]] = field(default_factory=list)
-    details: list[tuple[str, pd.DataFrame]] = field(default_factory=list)  # folded in HTML
-
-
-@dataclass
-class Report:
-    title: str
-    sections: list[Section]
+def verdict_section(t: pd.DataFrame, summary: list[str], headline: str | None) -> Section:
+    """The verdict and the headline figure: every policy's reward per step per road on the
+    grid (or the first backend), the composites bold, the legend beside the axes."""
+    label = "grid" if "grid" in set(t.label) else _backend_order(t.label)[0]
+    g = t[t.label == label]
+    many = g["variant"].nunique() > 1
+    fig = thesis_rate_figure(g, "reward_per_step", f"Reward per step per road on {label}"
+                             + (" (mean over variants)" if many else ""), "reward per step")
+    return Section("Verdict", [], figures=[(
+        "headline", fig, f"Reward per step (higher is better) of every policy on each road, "
+        f"{label}; roads by length, the composites bold, the oracle dotted.")],
+        verdict=run_verdict(summary, headline))
 
 
 def _pm(v: float, h: float) -> str:
@@ -367,7 +391,11 @@ def settings_section(manifest: dict, t: pd.DataFrame) -> Section:
     if "argv" in manifest:
         rows.append(("command line", " ".join(map(str, manifest["argv"]))))
     for k in ("suite", "suite_source", "seed"):
-        if k in manifest:
+        if k == "seed" and manifest.get(k) is None and "seed" in t:
+            # a batch has one seed per task, not one for the run
+            seeds = sorted(t["seed"].dropna().unique(), key=natural_key)
+            rows.append((k, "per task: " + ", ".join(map(str, seeds))))
+        elif k in manifest:
             rows.append((k, str(manifest[k])))
     if isinstance(manifest.get("settings"), dict):
         rows += _flatten(manifest["settings"], "settings.")
@@ -390,8 +418,25 @@ def settings_section(manifest: dict, t: pd.DataFrame) -> Section:
         text.append("Per row of the metrics table: " + "; ".join(
             f"{c} {', '.join(map(str, sorted(t[c].dropna().unique(), key=natural_key)))}"
             for c in per_row) + ".")
-    return Section("Settings", text, [("manifest", pd.DataFrame(rows, columns=["setting",
-                                                                              "value"]))], [])
+    tables = [("manifest", pd.DataFrame(rows, columns=["setting", "value"]))]
+    tasks = _task_settings(t)
+    if tasks is not None:
+        tables.append(("settings per task", tasks))
+    return Section("Settings", text, tables)
+
+
+def _task_settings(t: pd.DataFrame) -> pd.DataFrame | None:
+    """One row per task of a batch (``task`` column): its seed, learner and the settings that
+    vary between tasks; None for a run of one task."""
+    if "task" not in t or t["task"].nunique() <= 1:
+        return None
+    skip = _NOT_VARIANT - {"steps", "replicates", "calibrated_on"} | {"label", "variant"}
+    cols = [c for c in t.columns if c not in skip and c != "task"]
+    per = t.groupby("task", sort=False)[cols].first()
+    keep = [c for c in cols if c in ("seed", "learner", "kind", "backend")
+            or per[c].nunique(dropna=False) > 1]
+    out = per[keep].reset_index()
+    return out.iloc[sorted(range(len(out)), key=lambda i: natural_key(str(out["task"].iloc[i])))]
 
 
 def overview_section(comp: pd.DataFrame, t: pd.DataFrame) -> Section:
@@ -497,8 +542,6 @@ def grid_vs_simulators_section(pairs: pd.DataFrame, agree: pd.DataFrame,
                   + "."] + equivalence_lines(counts))
         tables = [("equivalence: verdicts per simulator and traffic mode", counts)]
         details = [("every equivalence test", equiv)]
-        from .robustness import equivalence_figure
-
         figures = [("grid-vs-simulators-equivalence", equivalence_figure(counts))]
     beside = []
     for metric, _ci, name, _low in METRICS:
@@ -571,7 +614,8 @@ def _rates_long(g: pd.DataFrame) -> pd.DataFrame:
 
 
 def build_report(run_dir: Path) -> Report:
-    """Everything the report shows, computed from ``run_dir``'s files."""
+    """Everything the report shows, computed from ``run_dir``'s files: the verdict and its
+    headline figure first, then the summary, the settings and the detailed sections."""
     table, calibrations, manifest = load_run(run_dir)
     if table.empty:
         raise UserError(f"{run_dir}: metrics: no rows (did every task fail? see ledger.sqlite)")
@@ -582,18 +626,25 @@ def build_report(run_dir: Path) -> Report:
     pairs = grid_pairs(t)
     agree = agreement(pairs)
     stats = load_stats(run_dir)
-    sections = []
     title = f"lanegame report: {manifest.get('suite', Path(run_dir).name)}"
-    sections.append(Section("Summary", summary_lines(t, rho, comp, reference, agree, stats),
-                            [], []))
-    sections.append(settings_section(manifest, t))
-    if "comparisons" in stats:
-        sections.append(paired_section(stats))
-    else:
-        sections.append(overview_section(comp, t))
-    sections.append(grid_vs_simulators_section(pairs, agree, t, stats.get("agreement")))
-    sections.append(roads_section(t, manifest))
+    summary = summary_lines(t, rho, comp, reference, agree, stats)
+    sections = [verdict_section(t, summary, _headline(t, comp, stats)),
+                Section("Summary", summary, bullets=True),
+                settings_section(manifest, t),
+                paired_section(stats) if "comparisons" in stats else overview_section(comp, t),
+                grid_vs_simulators_section(pairs, agree, t, stats.get("agreement")),
+                roads_section(t, manifest)]
+    sections += road_sections(t)
+    sections.append(rank_section(rho, t))
+    sections.append(calibration_section(calibrations))
+    sections.append(thesis_section(t, reference))
+    sections.extend(robustness_sections(table, stats))
+    return Report(title, sections)
 
+
+def road_sections(t: pd.DataFrame) -> list[Section]:
+    """Per road (and variant): the three rates' small multiples and their numbers."""
+    out = []
     for (variant, road), g in sorted(t.groupby(["variant", "road"], sort=False),
                                      key=lambda kv: (kv[0][0], natural_key(kv[0][1]))):
         name = road + (f" ({variant})" if variant else "")
@@ -607,147 +658,84 @@ def build_report(run_dir: Path) -> Report:
         if exact and g[exact].notna().any().any():
             e = g.dropna(subset=exact).groupby(["policy", "label"], as_index=False)[exact].mean()
             tables.append(("exact long-run rates (road model)", e))
-        sections.append(Section(f"Road {name}", text, [],
-                                [(f"{road}-{variant}" if variant else road,
-                                  road_figure(g, name))], details=tables))
+        out.append(Section(f"Road {name}", text, [],
+                           [(f"{road}-{variant}" if variant else road, road_figure(g, name))],
+                           details=tables))
+    return out
 
+
+def rank_section(rho: pd.DataFrame, t: pd.DataFrame) -> Section:
+    """Spearman's rho of the policies' orderings between backends: the mean over roads per
+    pair of backends, and per road folded."""
+    title = "Rank correlation between backends"
     r = rho.copy()
-    if not r.empty and r["rho"].notna().any():
-        r["pair"] = r["a"] + " vs " + r["b"]
-        wide = r.pivot_table(index=["variant", "road"], columns=["metric", "pair"],
-                             values="rho", aggfunc="mean", dropna=False)
-        wide.columns = [f"{m.split('_')[0]} {p}" for m, p in wide.columns]
-        wide = wide.reset_index()
-        wide = wide.iloc[sorted(range(len(wide)), key=lambda i: natural_key(wide["road"].iloc[i]))]
-        if t["variant"].nunique() <= 1:
-            wide = wide.drop(columns="variant")
-        # one row per pair of backends, a column per rate (and how many roads it averages)
-        agg = r.groupby(["pair", "metric"])["rho"].agg(["mean", "count"])
-        mean = agg["mean"].unstack("metric")
-        mean = mean[[m for m, *_ in METRICS if m in mean.columns]]
-        mean.columns = [f"{n.split(' rate')[0].split(' per')[0]} rho" for m, _c, n, _l in METRICS
-                        if m in mean.columns]
-        mean["roads"] = agg["count"].groupby(level="pair").max()
-        pairs_order = [f"{a} vs {b}" for a, b in itertools.combinations(
-            _backend_order(t["label"]), 2)]
-        mean = mean.reindex([p for p in pairs_order if p in mean.index]).reset_index()
-        sections.append(Section(
-            "Rank correlation between backends",
-            [("Spearman's rho of the policies' ordering on each road (1: the same order; "
-             "-1: reversed; blank: fewer than 3 shared policies or a constant column).")],
-            [("mean over roads", mean)], [], details=[("per road", wide)]))
-    else:
-        sections.append(Section("Rank correlation between backends",
-                                ["Needs at least two backends with 3 or more shared policies; "
-                                 "this run has " + ", ".join(_backend_order(t.label)) + "."],
-                                [], []))
+    if r.empty or not r["rho"].notna().any():
+        return Section(title, ["Needs at least two backends with 3 or more shared policies; "
+                               "this run has " + ", ".join(_backend_order(t.label)) + "."])
+    r["pair"] = r["a"] + " vs " + r["b"]
+    wide = r.pivot_table(index=["variant", "road"], columns=["metric", "pair"],
+                         values="rho", aggfunc="mean", dropna=False)
+    wide.columns = [f"{m.split('_')[0]} {p}" for m, p in wide.columns]
+    wide = wide.reset_index()
+    wide = wide.iloc[sorted(range(len(wide)), key=lambda i: natural_key(wide["road"].iloc[i]))]
+    if t["variant"].nunique() <= 1:
+        wide = wide.drop(columns="variant")
+    # one row per pair of backends, a column per rate (and how many roads it averages)
+    agg = r.groupby(["pair", "metric"])["rho"].agg(["mean", "count"])
+    mean = agg["mean"].unstack("metric")
+    mean = mean[[m for m, *_ in METRICS if m in mean.columns]]
+    mean.columns = [f"{n.split(' rate')[0].split(' per')[0]} rho" for m, _c, n, _l in METRICS
+                    if m in mean.columns]
+    mean["roads"] = agg["count"].groupby(level="pair").max()
+    pairs_order = [f"{a} vs {b}" for a, b in itertools.combinations(
+        _backend_order(t["label"]), 2)]
+    mean = mean.reindex([p for p in pairs_order if p in mean.index]).reset_index()
+    return Section(title, [("Spearman's rho of the policies' ordering on each road (1: the "
+                            "same order; -1: reversed; blank: fewer than 3 shared policies or "
+                            "a constant column).")],
+                   [("mean over roads", mean)], [], details=[("per road", wide)])
 
-    if calibrations:
-        rows = []
-        for c in calibrations:
-            lo, hi = c.get("spawn_ci95", [float("nan")] * 2)
-            row = {"backend": c.get("backend", ""), "file": c["_file"],
-                   "spawn p": _pm(c.get("spawn_probability", float("nan")), float("nan")),
-                   "spawn p 95% CI": f"[{lo:.4f}, {hi:.4f}]",
-                   "configured p": c.get("configured", {}).get("spawn_probability", "")}
-            for j, (w, ci) in enumerate(zip(c.get("lane_weights", []),
-                                            c.get("lane_weights_ci95", []), strict=False)):
-                row[f"lane {j + 1}"] = f"{w:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
-            row["arrivals"] = c.get("arrivals", "")
-            rows.append(row)
-        sections.append(Section("Calibrated traffic",
-                                [("Grid traffic estimated from each simulator's observed "
-                                 "arrivals (maximum likelihood, Wilson 95% intervals); the "
-                                 "grid@<simulator> rows are driven with it.")],
-                                [("calibration", pd.DataFrame(rows))], []))
-    else:
-        sections.append(Section("Calibrated traffic", ["This run holds no calibration."],
-                                [], []))
 
+def calibration_section(calibrations: list[dict]) -> Section:
+    """The calibrated traffic parameters with their 95% intervals."""
+    if not calibrations:
+        return Section("Calibrated traffic", ["This run holds no calibration."])
+    rows = []
+    for c in calibrations:
+        lo, hi = c.get("spawn_ci95", [float("nan")] * 2)
+        row = {"backend": c.get("backend", ""), "file": c["_file"],
+               "spawn p": _pm(c.get("spawn_probability", float("nan")), float("nan")),
+               "spawn p 95% CI": f"[{lo:.4f}, {hi:.4f}]",
+               "configured p": c.get("configured", {}).get("spawn_probability", "")}
+        for j, (w, ci) in enumerate(zip(c.get("lane_weights", []),
+                                        c.get("lane_weights_ci95", []), strict=False)):
+            row[f"lane {j + 1}"] = f"{w:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
+        row["arrivals"] = c.get("arrivals", "")
+        rows.append(row)
+    return Section("Calibrated traffic",
+                   [("Grid traffic estimated from each simulator's observed arrivals (maximum "
+                     "likelihood, Wilson 95% intervals); the grid@<simulator> rows are driven "
+                     "with it.")], [("calibration", pd.DataFrame(rows))])
+
+
+def thesis_section(t: pd.DataFrame, reference: dict[str, pd.DataFrame]) -> Section:
+    """The thesis's Appendix C beside our grid rates: a scatter, the tables folded."""
     grid = t[t.label == "grid"]
     pairs = {m: _thesis_pairs(grid, ref, m) for m, ref in reference.items()}
     pairs = {m: p for m, p in pairs.items() if len(p)}
-    if pairs:
-        tables = []
-        for metric, p in pairs.items():
-            wide = p.assign(diff=p["ours"] - p["thesis"])
-            wide = wide.iloc[sorted(range(len(wide)), key=lambda i: (
-                natural_key(wide["road"].iloc[i]), _policy_order(p.policy).index(
-                    wide["policy"].iloc[i])))]
-            tables.append((metric.replace("_", " "), wide))
-        sections.append(Section(
-            "Thesis beside ours",
-            [("Thesis Appendix C (Table C.1 off-paved, C.2 collisions; 4,500 steps per policy) "
-             "beside our grid rates (means over replicates).")],
-            [], [("thesis-vs-ours", thesis_figure(pairs))], details=tables))
-    else:
+    if not pairs:
         why = ("the reference tables are not installed" if not reference else
                "no grid rows with the thesis's roads and policies")
-        sections.append(Section("Thesis beside ours", [f"Nothing to compare: {why}."], [], []))
-    from .robustness import robustness_sections  # traffic modes: their own module
-
-    sections.extend(robustness_sections(table, stats))
-    return Report(title, sections)
-
-
-_CSS = """body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}
-table{border-collapse:collapse;margin:0.6em 0 1.2em;font-size:0.85em}
-th,td{border:1px solid #bbb;padding:2px 6px;text-align:right}th{background:#eee}
-td:first-child{text-align:left}img{max-width:100%;display:block;margin:0.5em 0}
-h2{border-bottom:1px solid #ccc;margin-top:1.6em}
-.beside{display:flex;gap:1.2em;align-items:flex-start}.beside img{max-width:60%}
-.scroll{overflow-x:auto;max-width:100%}summary{cursor:pointer;margin:0.4em 0}"""
-
-
-def _slug(s: str) -> str:
-    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in s)
-
-
-def write_report(report: Report, run_dir: Path) -> tuple[Path, Path]:
-    """Write ``report.md`` (+ ``report/*.png``) and the self-contained ``report.html``."""
-    run_dir = Path(run_dir)
-    md = [f"# {report.title}", ""]
-    body = [f"<h1>{html.escape(report.title)}</h1>"]
-    for sec in report.sections:
-        md += [f"## {sec.title}", ""]
-        body.append(f"<h2>{html.escape(sec.title)}</h2>")
-        if sec.title == "Summary":
-            md += [f"- {x}" for x in sec.text] + [""]
-            body.append("<ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in sec.text)
-                        + "</ul>")
-        else:
-            md += [*sec.text, ""]
-            body += [f"<p>{html.escape(x)}</p>" for x in sec.text]
-        for name, fig in sec.figures:
-            fname = f"report/{_slug(name)}.png"
-            atomic_write_bytes(run_dir / fname, fig)
-            md += [f"![{name}]({fname})", ""]
-            data = base64.b64encode(fig).decode("ascii")
-            body.append(f'<img alt="{html.escape(name)}" src="data:image/png;base64,{data}">')
-        for name, df in sec.tables:
-            md += [f"*{name}*", "", md_table(df), ""]
-            body += [f"<p><em>{html.escape(name)}</em></p>",
-                     f'<div class="scroll">{html_table(df)}</div>']
-        for name, df in sec.details:
-            md += [f"*{name}*", "", md_table(df), ""]
-            body.append(f"<details><summary><em>{html.escape(name)}</em> ({len(df)} rows)"
-                        f'</summary><div class="scroll">{html_table(df)}</div></details>')
-        for name, fig, tname, df in sec.beside:
-            fname = f"report/{_slug(name)}.png"
-            atomic_write_bytes(run_dir / fname, fig)
-            md += [f"![{name}]({fname})", "", f"*{tname}*", "", md_table(df), ""]
-            data = base64.b64encode(fig).decode("ascii")
-            body.append(f'<div class="beside"><img alt="{html.escape(name)}" '
-                        f'src="data:image/png;base64,{data}"><div><p><em>'
-                        f'{html.escape(tname)}</em></p>{html_table(df)}</div></div>')
-    stamp = time.strftime("%Y-%m-%d %H:%M:%S")
-    md += [f"Built by `lanegame report` on {stamp} from the run's files only.", ""]
-    body.append(f"<p><small>Built by lanegame report on {stamp} from the run's files "
-                f"only.</small></p>")
-    page = ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-            f"<title>{html.escape(report.title)}</title><style>{_CSS}</style></head>"
-            "<body>\n" + "\n".join(body) + "\n</body></html>\n")
-    md_path, html_path = run_dir / "report.md", run_dir / "report.html"
-    atomic_write_text(md_path, "\n".join(md))
-    atomic_write_text(html_path, page)
-    return md_path, html_path
+        return Section("Thesis beside ours", [f"Nothing to compare: {why}."])
+    tables = []
+    for metric, p in pairs.items():
+        wide = p.assign(diff=p["ours"] - p["thesis"])
+        wide = wide.iloc[sorted(range(len(wide)), key=lambda i: (
+            natural_key(wide["road"].iloc[i]), _policy_order(p.policy).index(
+                wide["policy"].iloc[i])))]
+        tables.append((metric.replace("_", " "), wide))
+    return Section(
+        "Thesis beside ours",
+        [("Thesis Appendix C (Table C.1 off-paved, C.2 collisions; 4,500 steps per policy) "
+          "beside our grid rates (means over replicates).")],
+        [], [("thesis-vs-ours", thesis_figure(pairs))], details=tables)

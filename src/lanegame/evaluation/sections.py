@@ -8,6 +8,7 @@ engine import it and never each other.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import pandas as pd
@@ -19,6 +20,9 @@ MAX_VERDICT_LINES = 5
 
 #: A figure: (name, PNG bytes) or (name, PNG bytes, caption).
 FigureItem = tuple[str, bytes] | tuple[str, bytes, str]
+#: A table: (name, frame) or (name, frame, {column: kind}) where a column's name does not tell
+#: the kind of its numbers (lanegame.fmt.column_kind).
+TableItem = tuple[str, pd.DataFrame] | tuple[str, pd.DataFrame, Mapping[str, str]]
 
 
 @dataclass
@@ -26,15 +30,15 @@ class Section:
     """One section of a report, shown in this order: ``verdict`` (at most
     :data:`MAX_VERDICT_LINES` lines, highlighted), ``text`` (paragraphs, or a bulleted list
     with ``bullets``), ``figures`` (name, PNG[, caption]), ``beside`` (figure name, PNG, table
-    name, frame: the figure's numbers next to it), then ``tables`` (name, frame; a table of
-    more than 20 rows is folded) and ``details`` (name, frame; always folded)."""
+    name, frame: the figure's numbers next to it), then ``tables`` (name, frame[, kinds]; a
+    table of more than 20 rows is folded) and ``details`` (the same; always folded)."""
 
     title: str
     text: list[str]
-    tables: list[tuple[str, pd.DataFrame]] = field(default_factory=list)
+    tables: list[TableItem] = field(default_factory=list)
     figures: list[FigureItem] = field(default_factory=list)
     beside: list[tuple[str, bytes, str, pd.DataFrame]] = field(default_factory=list)
-    details: list[tuple[str, pd.DataFrame]] = field(default_factory=list)
+    details: list[TableItem] = field(default_factory=list)
     verdict: list[str] = field(default_factory=list)
     bullets: bool = False
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import html
 from collections.abc import Mapping
+from numbers import Number
 
 import pandas as pd
 
@@ -45,9 +46,15 @@ def html_table(df: pd.DataFrame, index: bool = False,
                kinds: Mapping[str, str] | None = None) -> str:
     """The HTML table of :func:`md_table`'s cells."""
     cols, rows = table_cells(df, index, kinds)
+    d = df.reset_index() if index else df
+    # words left-aligned, numbers right-aligned (class "t": a cell of text)
+    text = [[not isinstance(v, Number) or isinstance(v, bool) for v in row]
+            for row in d.itertuples(index=False)]
     head = "".join(f"<th>{html.escape(c)}</th>" for c in cols)
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(v)}</td>" for v in row) + "</tr>"
-                   for row in rows)
+    body = "".join("<tr>" + "".join(
+        ('<td class="t">' if t else "<td>") + f"{html.escape(v)}</td>"
+        for v, t in zip(row, flags, strict=True)) + "</tr>"
+        for row, flags in zip(rows, text, strict=True))
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 

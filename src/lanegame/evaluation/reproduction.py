@@ -1,0 +1,628 @@
+"""The report of a ``lanegame reproduce`` run (the thesis's Chapter 4), built through the report
+engine (:func:`lanegame.evaluation.report.write_report`) from the run's files only.
+
+- :func:`load_reproduction_data` reads a reproduce run directory (``DIR/manifest.json``,
+  ``DIR/basis/``, ``DIR/experiments/<id>/``, ``DIR/evaluation/``) into a
+  :class:`ReproductionData`, plain tables;
+- :func:`reproduction_report` lays it out, answers first: a verdict of at most five lines
+  (did the thesis reproduce; which of Tables C.1/C.2 agree and by how much; where ours differ
+  and why; how the composites beyond the thesis do), then thesis Figures 4.24 and 4.25, then
+  the detailed sections, every long table folded below its figures.
+
+The sentences (:func:`statements`) are those of the report ``lanegame reproduce`` has written
+so far; the per-road targets (:func:`targets`, thesis section 4.5 and Appendix C) are computed
+here from the metrics table, as ``lanegame evaluate`` computes them (the evaluation layer sits
+below the pipeline and does not import it). A little over 500 lines: the loading, the
+sentences and the sections of one report, each a function of its own.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from ..errors import UserError
+from .compare import ORACLE
+from .figures import thesis_figure, thesis_rate_figure
+from .sections import Report, Section
+from .tables import reference_tables
+
+__all__ = ["ExperimentData", "ReproductionData", "is_reproduction_run",
+           "load_reproduction_data", "reproduction_report", "settings_lines", "statements",
+           "targets", "thesis_tables"]
+
+
+@dataclass(frozen=True, eq=False)
+class ExperimentData:
+    """One section 4.4 experiment: its id, the thesis figure it reproduces, its description,
+    the final weights (``{"region 1": {"R1": w, ...}, ...}``), its final games (``games.csv``:
+    ``lp_value``, ``mw_check`` per region) and its figure (PNG)."""
+
+    id: str
+    figure: str
+    description: str
+    final_weights: Mapping[str, Mapping[str, float]]
+    games: pd.DataFrame
+    png: bytes
+
+
+@dataclass(frozen=True, eq=False)
+class ReproductionData:
+    """Everything the reproduction report shows, as plain tables.
+
+    metrics       evaluation/metrics.csv (one row per road and policy)
+    worst         the compositions' worst_case.csv, a ``road`` column in front (or None)
+    gaps          evaluation/gaps.csv (or None)
+    comparisons   evaluation/comparisons.csv, the paired verdicts (or None)
+    search        evaluation/assignment_search.csv (or None)
+    experiments   the section 4.4 experiments
+    basis_config  Phase 1 settings (the basis manifest's ``config``)
+    composition_config  Phase 2 settings (a composition manifest's ``config.composition``)
+    evaluation    the drive budget: ``steps``, ``replicates``, ``backend``
+    times         seconds per step of the run (``basis``, ``compositions``, ...)
+    basis         the basis directory as shown (relative to the run when inside it)
+    """
+
+    metrics: pd.DataFrame
+    worst: pd.DataFrame | None = None
+    gaps: pd.DataFrame | None = None
+    comparisons: pd.DataFrame | None = None
+    search: pd.DataFrame | None = None
+    experiments: tuple[ExperimentData, ...] = ()
+    basis_config: Mapping = field(default_factory=dict)
+    composition_config: Mapping = field(default_factory=dict)
+    evaluation: Mapping = field(default_factory=dict)
+    times: Mapping[str, float] = field(default_factory=dict)
+    basis: str = "basis"
+
+
+# ---------------------------------------------------------------------------------------------
+# Loading
+
+
+def is_reproduction_run(run_dir: Path) -> bool:
+    """Whether ``run_dir`` is the top directory of a ``lanegame reproduce`` run."""
+    run_dir = Path(run_dir)
+    man = run_dir / "manifest.json"
+    if man.is_file():
+        try:
+            if json.loads(man.read_text()).get("command") == "reproduce":
+                return True
+        except (OSError, ValueError, AttributeError):
+            pass
+    return (run_dir / "evaluation" / "metrics.csv").is_file() and (
+        run_dir / "experiments").is_dir()
+
+
+def _json(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise UserError(f"{path}: cannot read: {exc}") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: expected a JSON object")
+    return data
+
+
+def _csv(path: Path, required: bool = False) -> pd.DataFrame | None:
+    if not path.is_file():
+        if required:
+            raise UserError(f"{path}: no such file (is this a lanegame reproduce run?)")
+        return None
+    try:
+        return pd.read_csv(path)
+    except Exception as exc:
+        raise UserError(f"{path}: cannot read: {exc}") from None
+
+
+def _experiment(d: Path, figure: str, description: str) -> ExperimentData:
+    man = _json(d / "manifest.json")
+    games = _csv(d / "games.csv", required=True)
+    png = d / "figure.png"
+    return ExperimentData(d.name, figure, description, man.get("final_weights", {}), games,
+                          png.read_bytes() if png.is_file() else b"")
+
+
+def load_reproduction_data(run_dir: Path, experiments: Mapping[str, tuple[str, str]] | None
+                           = None) -> ReproductionData:
+    """Read a reproduce run directory as ``lanegame reproduce`` writes it. ``experiments``:
+    each experiment id's (thesis figure, description), which the run's files do not hold
+    (:data:`lanegame.pipeline.compose.EXPERIMENTS`); unknown ids get blanks."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise UserError(f"{run_dir}: DIR: no such run directory")
+    eval_dir = run_dir / "evaluation"
+    metrics = _csv(eval_dir / "metrics.csv", required=True)
+    assert metrics is not None
+    man = _json(run_dir / "manifest.json") if (run_dir / "manifest.json").is_file() else {}
+    config = man.get("config", {}) if isinstance(man.get("config"), dict) else {}
+    worst_rows = []
+    for road in dict.fromkeys(metrics.road):
+        w = _csv(eval_dir / "compositions" / str(road) / "worst_case.csv")
+        if w is not None:
+            w.insert(0, "road", road)
+            worst_rows.append(w)
+    # the run's own basis first (a copied run still names where it was written)
+    basis_dir = run_dir / "basis"
+    if not (basis_dir / "manifest.json").is_file() and man.get("basis_dir"):
+        basis_dir = Path(man["basis_dir"])
+    basis_config = (_json(basis_dir / "manifest.json").get("config", {})
+                    if (basis_dir / "manifest.json").is_file() else {})
+    comp = next(iter(sorted((eval_dir / "compositions").glob("*/manifest.json"))), None)
+    comp_config = (_json(comp).get("config", {}).get("composition", {}) if comp else {})
+    known = dict(experiments or {})
+    ids = list(config.get("experiments") or sorted(
+        p.name for p in (run_dir / "experiments").glob("*") if p.is_dir()))
+    exps = tuple(_experiment(run_dir / "experiments" / i, *known.get(i, ("", "")))
+                 for i in ids if (run_dir / "experiments" / i / "manifest.json").is_file())
+    try:
+        shown = str(basis_dir.resolve().relative_to(run_dir.resolve()))
+    except ValueError:
+        shown = str(basis_dir)
+    evaluation = {"steps": int(metrics.steps.iloc[0]) if len(metrics) else None,
+                  "replicates": int(metrics.replicates.iloc[0]) if len(metrics) else None,
+                  "backend": str(metrics.backend.iloc[0]) if len(metrics) else ""}
+    return ReproductionData(
+        metrics=metrics,
+        worst=pd.concat(worst_rows, ignore_index=True) if worst_rows else None,
+        gaps=_csv(eval_dir / "gaps.csv"), comparisons=_csv(eval_dir / "comparisons.csv"),
+        search=_csv(eval_dir / "assignment_search.csv"), experiments=exps,
+        basis_config=basis_config, composition_config=comp_config, evaluation=evaluation,
+        times={k: float(v) for k, v in (man.get("times") or {}).items()}, basis=shown)
+
+
+# ---------------------------------------------------------------------------------------------
+# The targets (thesis 4.5, Appendix C), from the metrics table
+
+
+def is_primitive(policy: str) -> bool:
+    """A metrics row of a basis primitive: not a composite and not the oracle."""
+    return not str(policy).startswith("composite") and policy != ORACLE
+
+
+def thesis_tables(metrics: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """Ours beside the thesis's in the shape of Tables C.1/C.2: one row per policy, for each
+    road a column ``<road>`` (ours) and ``<road> thesis``; keys ``c1`` and ``c2``."""
+    ref = reference_tables()
+    out = {}
+    for key, metric in (("c1", "off_paved_rate"), ("c2", "collision_rate")):
+        ours = metrics.pivot_table(index="policy", columns="road", values=metric, sort=False)
+        roads = list(dict.fromkeys(metrics["road"]))
+        policies = list(dict.fromkeys(metrics["policy"]))
+        ours = ours.reindex(index=policies, columns=roads)
+        t = pd.DataFrame(index=policies)
+        for road in roads:
+            t[road] = ours[road]
+            th = ref[metric]
+            t[f"{road} thesis"] = [th.at[p, road] if (p in th.index and road in th.columns)
+                                   else math.nan for p in policies]
+        t.index.name = "policy"
+        out[key] = t
+    return out
+
+
+def _road_target(g: pd.DataFrame, road: str, composite: str, gaps, comparisons,
+                 ref: pd.DataFrame) -> dict:
+    c = g[g.policy == composite].iloc[0]
+    prim = g[g.policy.map(is_primitive)]
+    best = prim.loc[prim.reward_per_step.idxmax()]
+    ok = c.reward_per_step + c.reward_ci95 >= best.reward_per_step
+    row = {"road": road, "reward_ok": None if math.isnan(c.reward_ci95) else bool(ok),
+           "verdict": "", "never_worse": None, "composite_reward": c.reward_per_step,
+           "best_primitive": best.policy, "best_primitive_reward": best.reward_per_step,
+           "margin": float(c.reward_per_step - best.reward_per_step),
+           "off_paved_best": bool(c.off_paved_rate < prim.off_paved_rate.min()),
+           "exact_reward_ok": None}
+    if comparisons is not None and len(comparisons):
+        cr = comparisons[(comparisons.road == road) & (comparisons.policy == composite)
+                         & (comparisons.backend == c.backend)]
+        b = cr[cr["best"].astype(bool)]
+        if len(b):
+            v = str(b.verdict.iloc[0])
+            row.update(verdict=v, best_primitive=b.baseline.iloc[0],
+                       reward_ok=None if v == "undecided" else v != "worse",
+                       never_worse=None if v == "undecided"
+                       else not bool(cr.worse_holm.astype(bool).any()))
+    if gaps is not None and len(gaps):
+        gr = gaps[gaps.road == road].set_index("policy")
+        if composite in gr.index:
+            row["gap_closed"] = float(gr.at[composite, "gap_closed"])
+            ex = gr.exact_reward_per_step
+            row["exact_reward_ok"] = bool(ex[composite] >= ex[[p for p in ex.index
+                                                               if is_primitive(p)]].max()
+                                          - 1e-9)
+        else:
+            row["gap_closed"] = math.nan
+    if road in ref.columns:
+        row["thesis_off_paved_best"] = bool(ref.at["composite", road] <= ref[road].drop(
+            "composite").min())
+    return row
+
+
+def targets(metrics: pd.DataFrame, composite: str = "composite",
+            gaps: pd.DataFrame | None = None, comparisons: pd.DataFrame | None = None) -> dict:
+    """The targets of ``lanegame evaluate`` (thesis 4.5): per road whether ``composite``'s
+    reward per step is at least the best primitive's (with ``comparisons`` the paired verdict
+    against the best primitive, not ``worse``; without, composite mean + its 95% half-width >=
+    the best primitive's mean), whether its off-paved rate is the lowest, its share of the
+    random-to-optimal gap (``gaps``), and the thesis's off-paved count from Table C.1."""
+    ref = reference_tables()["off_paved_rate"]
+    df = pd.DataFrame([_road_target(g, road, composite, gaps, comparisons, ref)
+                       for road, g in metrics.groupby("road", sort=False)])
+    decided = df.reward_ok.notna()
+    verdicts = df.verdict[df.verdict != ""]
+    return {"table": df, "reward_ok": int((df.reward_ok[decided] == True).sum()),  # noqa: E712
+            "roads": len(df), "decided": int(decided.sum()),
+            "verdicts": {v: int((verdicts == v).sum()) for v in
+                         ("better", "equivalent", "tied", "worse", "undecided")},
+            "never_worse": int((df.never_worse == True).sum()),  # noqa: E712
+            "off_paved_best": int(df.off_paved_best.sum()),
+            "mean_margin": float(df.margin.mean()),
+            "thesis_off_paved_best": int(df.get("thesis_off_paved_best",
+                                                pd.Series(dtype=bool)).fillna(False).sum()),
+            "thesis_roads": int(df.get("thesis_off_paved_best", pd.Series(
+                dtype=object)).notna().sum())}
+
+
+# ---------------------------------------------------------------------------------------------
+# The sentences
+
+
+def _composite_names(policies) -> list[str]:
+    return [p for p in dict.fromkeys(policies) if str(p).startswith("composite")]
+
+
+def _not_primitives(policies) -> list[str]:
+    """The composites and the oracle: every column that is not a basis primitive."""
+    return [p for p in dict.fromkeys(policies) if not is_primitive(p)]
+
+
+_LABELS = {"composite": "The composite (the thesis's per-state mixture)",
+           "composite-purified": "The purified composite (each region's largest-weight "
+                                 "primitive; beyond the thesis)",
+           "composite-assigned": "The assigned composite (exact search, one primitive per "
+                                 "region; beyond the thesis)",
+           "composite-assigned-rows": "The per-row assigned composite (exact search, one "
+                                      "primitive per row; beyond the thesis)",
+           "composite-gpi": "The GPI composite (generalised policy improvement over the "
+                            "primitives and the region composites; beyond the thesis)",
+           "composite-gated": "The gated composite (one primitive per state by restricted "
+                              "policy iteration; beyond the thesis)"}
+
+
+def statements(metrics: pd.DataFrame, worst: pd.DataFrame | None,
+               gaps: pd.DataFrame | None = None,
+               comparisons: pd.DataFrame | None = None) -> list[str]:
+    """Computed sentences: where lanegame agrees with the thesis and where it differs (the
+    thesis named only where it has a number: a road of the user's own has none). With
+    ``comparisons`` (``comparisons.csv``) "at least every primitive's" is the paired verdict
+    against the best primitive (not ``worse``; docs/model.md section 9)."""
+    out = _target_statements(metrics, "composite", "The composite", gaps, comparisons)
+    for name in _composite_names(metrics.policy):
+        if name == "composite":
+            continue
+        pt = targets(metrics, name, gaps, comparisons)
+        tab = pt["table"]
+        lost = tab[tab.reward_ok == False].road  # noqa: E712 (None: undecided, not lost)
+        line = (f"{_LABELS.get(name, name)} has reward per step at least every primitive's on "
+                f"{pt['reward_ok']} of {pt['decided']} roads and the lowest off-paved rate on "
+                f"{pt['off_paved_best']}"
+                + ("" if lost.empty else f" (reward not on {', '.join(lost)})"))
+        if "gap_closed" in tab:
+            line += (f"; it closes {tab.gap_closed.mean():.1%} of the random-to-optimal gap "
+                     f"on average (least {tab.gap_closed.min():.1%}, on "
+                     f"{tab.road[tab.gap_closed.idxmin()]})")
+        out.append(line + ".")
+    coll = metrics.pivot_table(index="road", columns="policy", values="collision_rate")
+    parts = [f"{n} {coll[n].mean():.4f}" for n in _not_primitives(metrics.policy)]
+    prim = coll.drop(columns=_not_primitives(coll.columns)).mean().mean()
+    out.append(f"Mean collision rate per step: {', '.join(parts)}, primitives {prim:.4f}. "
+               f"The optimum accepts collisions where the terrain pays for them; lower "
+               f"collisions are not the goal in themselves.")
+    return out + _other_statements(metrics, worst)
+
+
+def _target_statements(metrics: pd.DataFrame, name: str, label: str,
+                       gaps: pd.DataFrame | None = None,
+                       comparisons: pd.DataFrame | None = None) -> list[str]:
+    t = targets(metrics, name, gaps, comparisons)
+    tab = t["table"]
+    lost = tab[tab.reward_ok == False].road  # noqa: E712 (None: undecided, not lost)
+    how = ("the best primitive's (not worse by the paired 95% interval of the difference)"
+           if comparisons is not None else "every primitive's (within its 95% interval)")
+    thesis = (f"; the thesis: {t['thesis_off_paved_best']} of {t['thesis_roads']} (Table C.1)"
+              if t["thesis_roads"] else "")
+    out = [f"{label}'s reward per step is at least {how} on "
+           f"{t['reward_ok']} of {t['decided']} roads"
+           + ("." if lost.empty else f"; not on {', '.join(lost)}."),
+           (f"The composite has the best (lowest) off-paved rate on {t['off_paved_best']} of "
+            f"{t['roads']} roads{thesis}.")]
+    ref = reference_tables()["off_paved_rate"]
+    for road in ("road10", "road11"):
+        row = tab[tab.road == road]
+        if len(row) and road in ref.columns:
+            ok = bool(row.off_paved_best.iloc[0])
+            out.append(f"On {road} {label.lower()}'s off-paved rate is "
+                       f"{'below' if ok else 'not below'} every primitive's "
+                       f"(the thesis: below on {road}).")
+    return out
+
+
+def _other_statements(metrics: pd.DataFrame, worst: pd.DataFrame | None) -> list[str]:
+    out = []
+    ref = thesis_tables(metrics)["c1"]
+    agree = compared = 0
+    for road in dict.fromkeys(metrics.road):
+        ours = metrics[(metrics.road == road)].set_index("policy").off_paved_rate
+        theirs = ref[f"{road} thesis"].dropna()
+        if len(theirs):
+            compared += 1
+            agree += int(ours.drop(_not_primitives(ours.index)).idxmin() == theirs.drop(
+                "composite", errors="ignore").idxmin())
+    if compared:
+        out.append(f"The best primitive by off-paved rate is the same as the thesis's on "
+                   f"{agree} of {compared} roads.")
+    coll = metrics.pivot_table(index="road", columns="policy", values="collision_rate")
+    prim = coll.drop(columns=_not_primitives(coll.columns))
+    between = int(((coll.composite >= prim.min(axis=1)) &
+                   (coll.composite <= prim.max(axis=1))).sum())
+    out.append(f"The composite's collision rate lies within the primitives' range on {between} "
+               f"of {len(coll)} roads"
+               + (" (the thesis: between its 'broad' and 'narrow' bands on every road)."
+                  if compared else "."))
+    if worst is not None and len(worst):
+        better = n = 0
+        for _road, g in worst.groupby("road"):
+            g = g.set_index("policy")
+            if "composite" in g.index:
+                n += 1
+                better += int(g.at["composite", "reward_per_step"] >= g.drop(
+                    _not_primitives(g.index)).reward_per_step.max() - 1e-9)
+        out.append(f"Against nature's 12 traffic processes, the composite's worst-case reward "
+                   f"per step is at least every primitive's worst case on {better} of {n} roads.")
+    return out
+
+
+def settings_lines(basis_config: Mapping, composition_config: Mapping,
+                   metrics: pd.DataFrame) -> list[str]:
+    """The settings of the basis, the compositions and the drives (the report states which
+    settings produced its numbers)."""
+    out = []
+    c = basis_config
+    if c:
+        out.append(f"Phase 1 (lanegame basis): learners {', '.join(c.get('learners', []))}, "
+                   f"{c.get('solver')} best responses, T = {c.get('iterations')}, "
+                   f"{c.get('step_size')} step, {c.get('demos')} demonstrations of "
+                   f"{c.get('demo_steps')} steps, seed {c.get('seed')}.")
+    c = composition_config
+    if c:
+        out.append(f"Phase 2 (lanegame compose): T = {c.get('iterations')} Hedge iterations, "
+                   f"{c.get('step_size')} step, {c.get('values')} values, {c.get('nature')} "
+                   f"nature, {c.get('solver')} solver, region values refreshed every "
+                   f"{c.get('refresh_every')} iterations; exact assignment search per region"
+                   + (" and per row" if c.get("assign_rows") else "") + ".")
+    if len(metrics):
+        out.append(f"Evaluation: {int(metrics.steps.iloc[0])} steps x "
+                   f"{int(metrics.replicates.iloc[0])} drives per policy on "
+                   f"{metrics.backend.iloc[0]}; 'optimal' is the oracle (the optimal policy "
+                   f"of each road's own reward on the exact model), not a learner.")
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# The verdict
+
+
+def _primitive_pairs(metrics: pd.DataFrame, metric: str) -> pd.DataFrame:
+    """(road, primitive) rows with our rate and the thesis's (Appendix C), where it has one."""
+    ref = reference_tables()[metric]
+    rows = [{"road": r.road, "policy": r.policy, "ours": getattr(r, metric),
+             "thesis": float(ref.at[r.policy, r.road])}
+            for r in metrics.itertuples(index=False)
+            if is_primitive(r.policy) and r.policy in ref.index and r.road in ref.columns
+            and not math.isnan(float(ref.at[r.policy, r.road]))]
+    return pd.DataFrame(rows, columns=["road", "policy", "ours", "thesis"])
+
+
+def _off_paved_line(metrics: pd.DataFrame) -> str | None:
+    p = _primitive_pairs(metrics, "off_paved_rate")
+    if len(p) < 2:
+        return None
+    r = float(p.ours.corr(p.thesis))
+    mad = float((p.ours - p.thesis).abs().mean())
+    agrees = r >= 0.7
+    ours_c = metrics[metrics.policy == "composite"].set_index("road").off_paved_rate
+    ref = reference_tables()["off_paved_rate"]
+    roads = [x for x in ours_c.index if x in ref.columns]
+    lower = sum(float(ours_c[x]) < float(ref.at["composite", x]) for x in roads)
+    return (f"Table C.1 (off-paved) {'agrees' if agrees else 'differs'}: our primitives' rates "
+            f"are {mad:.3f} from the thesis's on average (Pearson r {r:.2f} over "
+            f"{len(p)} road x primitive cells); our composite is below the thesis's on "
+            f"{lower} of {len(roads)} roads.")
+
+
+def _collision_line(metrics: pd.DataFrame, basis_config: Mapping) -> str | None:
+    p = _primitive_pairs(metrics, "collision_rate")
+    if len(p) < 2:
+        return None
+    ours, theirs = float(p.ours.mean()), float(p.thesis.mean())
+    per = p.groupby("policy").ours.max()
+    never = int((per == 0).sum())
+    head = (f"Table C.2 (collisions): our primitives collide {ours:.4f} per step on average, "
+            f"the thesis's {theirs:.4f}")
+    if ours > 0 and 0.5 <= theirs / ours <= 2:
+        return head + f", within a factor of {max(theirs / ours, ours / theirs):.1f}."
+    if ours < theirs:
+        why = (" (exact best responses keep the demonstrated lanes; the thesis's sampled "
+               "learner drifts into traffic)" if basis_config.get("solver") == "exact" else "")
+        times = f"{theirs / ours:.0f}x" if ours > 0 else "far"
+        return (head + f": {times} lower; {never} of {len(per)} primitives never collide"
+                + why + ".")
+    return head + f": {ours / max(theirs, 1e-12):.1f}x higher."
+
+
+def _composites_line(data: ReproductionData) -> str | None:
+    names = _composite_names(data.metrics.policy)
+    if data.gaps is not None and len(data.gaps):
+        g = data.gaps[data.gaps.policy.isin(names)].groupby("policy", sort=False).gap_closed
+        mean, low = g.mean(), g.min()
+        order = mean.sort_values(ascending=False).index
+        return ("Composites, share of the random-to-optimal gap closed (exact long-run reward, "
+                "mean over roads, least in brackets): " + ", ".join(
+                    f"{n} {mean[n]:.1%} ({low[n]:.1%})" for n in order) + ".")
+    if not names:
+        return None
+    parts = [f"{n} {targets(data.metrics, n)['mean_margin']:+.4f}" for n in names]
+    return ("Composites, mean margin over the best primitive (reward per step): "
+            + ", ".join(parts) + ".")
+
+
+def _worst_line(worst: pd.DataFrame | None) -> str | None:
+    if worst is None or not len(worst):
+        return None
+    better = n = 0
+    for _road, g in worst.groupby("road"):
+        g = g.set_index("policy")
+        if "composite" in g.index:
+            n += 1
+            better += int(g.at["composite", "reward_per_step"] >= g.drop(
+                _not_primitives(g.index)).reward_per_step.max() - 1e-9)
+    return (f"Against nature's 12 traffic processes the composite's worst case is at least "
+            f"every primitive's worst case on {better} of {n} roads.") if n else None
+
+
+def verdict_lines(data: ReproductionData) -> list[str]:
+    """At most five computed lines: did the thesis reproduce (the composite's targets), how
+    Tables C.1 and C.2 compare with ours and why they differ, how the composites do and their
+    worst case over nature's traffic processes."""
+    m = data.metrics
+    t = targets(m, "composite", data.gaps, data.comparisons)
+    reward = t["decided"] > 0 and t["reward_ok"] == t["decided"]
+    if t["thesis_roads"]:
+        off = t["off_paved_best"] >= t["thesis_off_paved_best"]
+        word = ("Reproduced" if reward and off else
+                "Partly reproduced" if reward or off else "Not reproduced")
+        thesis = f" (the thesis: {t['thesis_off_paved_best']} of {t['thesis_roads']})"
+    else:
+        word, thesis = "No thesis numbers for these roads", ""
+    how = "not worse than" if data.comparisons is not None else "at least"
+    lines = [f"{word}: the composite's reward per step is {how} the best primitive's on "
+             f"{t['reward_ok']} of {t['decided']} roads and its off-paved rate is the lowest "
+             f"on {t['off_paved_best']} of {t['roads']}{thesis}."]
+    for line in (_off_paved_line(m), _collision_line(m, data.basis_config),
+                 _composites_line(data), _worst_line(data.worst)):
+        if line:
+            lines.append(line)
+    return lines[:5]
+
+
+# ---------------------------------------------------------------------------------------------
+# The report
+
+
+def _figures_section(m: pd.DataFrame) -> Section:
+    figures = []
+    for name, metric, title, ylabel in (
+            ("figure_4_24", "off_paved_rate", "Off-paved rate per road (thesis Figure 4.24)",
+             "off-paved steps per step"),
+            ("figure_4_25", "collision_rate", "Collisions per road (thesis Figure 4.25)",
+             "collisions per step")):
+        figures.append((name, thesis_rate_figure(m, metric, title, ylabel),
+                        f"{title}: every policy per road, roads by length; the thesis's "
+                        f"composite and primitive average in grey (Appendix C)."))
+    return Section("Thesis Figures 4.24 and 4.25", [], figures=figures)
+
+
+def _tables_section(m: pd.DataFrame) -> Section:
+    tabs = thesis_tables(m)
+    ref = reference_tables()
+    pairs = {}
+    for metric, key in (("off_paved_rate", "c1"), ("collision_rate", "c2")):
+        t = tabs[key]
+        rows = [{"road": c, "policy": p, "thesis": t.at[p, f"{c} thesis"], "ours": t.at[p, c]}
+                for c in t.columns if not c.endswith(" thesis") for p in t.index
+                if p in ref[metric].index and not math.isnan(t.at[p, f"{c} thesis"])]
+        if rows:
+            pairs[metric] = pd.DataFrame(rows)
+    figures = [("thesis-vs-ours", thesis_figure(pairs),
+                "Each (road, policy) of Appendix C: the thesis's rate (x) against ours (y); "
+                "on the line they agree.")] if pairs else []
+    return Section("Tables C.1 and C.2: lanegame beside the thesis",
+                   ["`<road>` ours, `<road> thesis` the thesis's Appendix C (4,500 steps per "
+                    "policy); blank: the thesis has no such row."],
+                   [("Table C.1: off-paved rate", tabs["c1"].reset_index()),
+                    ("Table C.2: collision rate", tabs["c2"].reset_index())], figures)
+
+
+def _experiment_sections(exps: tuple[ExperimentData, ...]) -> list[Section]:
+    if not exps:
+        return []
+    rows = []
+    for e in exps:
+        top = "; ".join(f"region {r[-1]}: {max(w, key=w.get)} ({max(w.values()):.2f})"
+                        for r, w in e.final_weights.items())
+        gap = float((e.games.lp_value - e.games.mw_check).abs().max())
+        rows.append({"experiment": e.id, "thesis figure": e.figure,
+                     "description": e.description, "dominant primitive per region": top,
+                     "max |LP - MW| on the final games": gap})
+    figures = [(f"experiment_{e.id}", e.png, f"Experiment {e.id}"
+                + (f" (thesis Figure {e.figure})" if e.figure else "")
+                + (f": {e.description}" if e.description else "")) for e in exps if e.png]
+    return [Section("Section 4.4 experiments",
+                    ["Each experiment's final weights (the dominant primitive of each region) "
+                     "and how far the multiplicative-weights value is from the linear "
+                     "programme's on its final games."], [("experiments", pd.DataFrame(rows))]),
+            Section("Section 4.4 experiments: figures", [], figures=figures)]
+
+
+def _detail_sections(data: ReproductionData) -> list[Section]:
+    out = []
+    if data.gaps is not None and len(data.gaps):
+        gt = data.gaps.pivot_table(index="road", columns="policy", values="gap_closed",
+                                   sort=False).reset_index()
+        gt.columns.name = None
+        out.append(Section("Share of the random-to-optimal gap closed",
+                           ["Exact long-run reward; optimal = 100%, random = 0%."],
+                           [("gap closed per road and policy", gt,
+                             {c: "share" for c in gt.columns if c != "road"})]))
+    if data.search is not None and len(data.search):
+        out.append(Section("Exact assignment search: cost per road", [],
+                           [("assignment search", data.search)]))
+    if data.worst is not None and len(data.worst):
+        out.append(Section("Worst case over nature's 12 traffic processes",
+                           ["Exact long-run rates of each policy under each of nature's "
+                            "processes."], [("worst case per road, policy and process",
+                                             data.worst)]))
+    out.append(Section("Evaluation metrics (all policies)",
+                       [f"{len(data.metrics)} rows: per road and policy the rates per step "
+                        f"with their 95% half-widths, and the exact long-run rates."],
+                       [("metrics", data.metrics)]))
+    if data.times:
+        out.append(Section("Timings", [], [("seconds per step of the run", pd.DataFrame(
+            [{"step": k, "seconds": v} for k, v in data.times.items()]))]))
+    return out
+
+
+def reproduction_report(data: ReproductionData) -> Report:
+    """The reproduction report: the verdict, thesis Figures 4.24/4.25, the statements and
+    settings, Tables C.1/C.2 with their figure, the section 4.4 experiments, then the detailed
+    tables (long ones folded)."""
+    m = data.metrics
+    if m.empty:
+        raise UserError("evaluation/metrics.csv: no rows")
+    sections = [Section("Verdict", [], verdict=verdict_lines(data)), _figures_section(m),
+                Section("Where we agree and where we differ",
+                        statements(m, data.worst, data.gaps, data.comparisons), bullets=True),
+                Section("Settings behind these numbers",
+                        settings_lines(data.basis_config, data.composition_config, m)
+                        + [f"Basis: {data.basis}. Outputs: experiments/, evaluation/."],
+                        bullets=True),
+                _tables_section(m)]
+    sections += _experiment_sections(data.experiments)
+    sections += _detail_sections(data)
+    return Report("lanegame reproduction of the thesis's Chapter 4", sections)
