@@ -48,9 +48,9 @@ def column_kind(name: object) -> str:
     n = str(name).strip().lower()
     if n == "seconds" or n.endswith(("_seconds", " seconds", "(s)")):
         return "seconds"
-    if n in _SHARES or n.endswith(("_share", " share")) or "gap closed" in n:
+    if n in {x.lower() for x in _SHARES} or n.endswith(("_share", " share")) or "gap closed" in n:
         return "share"
-    if n in _COUNTS or n.startswith("n_") or n.endswith("_count"):
+    if n in {x.lower() for x in _COUNTS} or n.startswith("n_") or n.endswith("_count"):
         return "count"
     return "rate"
 

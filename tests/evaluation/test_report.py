@@ -28,7 +28,8 @@ from lanegame.evaluation.compare import (
     rank_correlations,
     role,
 )
-from lanegame.evaluation.report import _labels, build_report, write_report
+from lanegame.evaluation.report import write_report
+from lanegame.evaluation.run_report import _labels, build_report
 from lanegame.evaluation.tables import reference_tables
 
 # off-paved rate of each policy on the grid (reward = 1 - 1.5 * off): the composite beats the
@@ -71,7 +72,11 @@ def synthetic_run(tmp_path: Path) -> Path:
 # figures: one per road, the roads' terrain, one scatter per rate (off-paved, collisions,
 # reward), and the thesis-vs-ours figure when the reference tables are shipped
 def n_figures(roads: int = 2, scatter: int = 3) -> int:
-    return roads + 1 + scatter + bool(reference_tables())
+    return 1 + roads + 1 + scatter + bool(reference_tables())  # 1: the verdict's headline
+
+
+def summary_of(report) -> list[str]:
+    return next(s for s in report.sections if s.title == "Summary").text
 
 
 def test_rank_correlations_known_orderings(tmp_path):
@@ -112,7 +117,7 @@ def test_each_composite_against_the_best_primitive(tmp_path):
 
 def test_summary_names_the_headline_and_marks_the_oracle(tmp_path):
     report = build_report(synthetic_run(tmp_path))
-    summary = report.sections[0].text
+    summary = summary_of(report)
     text = " ".join(summary)
     assert ("composite against the best primitive on each road, by reward per step (at least "
             "as good within the 95% CI of the difference): grid 2 of 2 (better 2, within CI 0); "
@@ -149,24 +154,24 @@ def test_report_contents(tmp_path):
     run = synthetic_run(tmp_path)
     report = build_report(run)
     titles = [s.title for s in report.sections]
-    assert titles[:5] == ["Summary", "Settings", "Composites against the primitives",
+    assert titles[:6] == ["Verdict", "Summary", "Settings", "Composites against the primitives",
                           "Grid against the simulators", "Roads"]
     assert "Road road1" in titles and "Calibrated traffic" in titles
-    summary = " ".join(report.sections[0].text)
+    summary = " ".join(summary_of(report))
     assert "grid vs highway" in summary and "-1.00" in summary
     assert "grid vs sumo" in summary and "+1.00" in summary
     assert ("grid vs sumo: Spearman rho of the policy orderings (mean over 2 road(s)) "
             "off-paved +1.00") in summary
     assert "same best policy by reward on 2 of 2" in summary and "on 0 of 2" in summary
-    settings = dict(report.sections[1].tables[0][1].itertuples(index=False))
+    settings = dict(report.sections[2].tables[0][1].itertuples(index=False))
     assert settings["settings.steps"] == "100" and settings["seed"] == "7"
     assert settings["command line"] == "lanegame batch synthetic --quick"
     assert "numpy 2" in settings["versions"]
-    glance = report.sections[2].tables[0][1]
+    glance = report.sections[3].tables[0][1]
     assert list(glance.columns) == ["road", "composite", "grid", "highway", "sumo",
                                     "grid-calibrated@sumo"]
     assert glance.iloc[0]["grid"] == "better (+0.150)"
-    detail = report.sections[2].details[0][1]
+    detail = report.sections[3].details[0][1]
     grid = detail[(detail.backend == "grid") & (detail.composite == "composite")]
     assert list(grid["rank"]) == ["1 of 6", "1 of 6"]
     assert list(grid["oracle ± CI"]) == ["0.9250 ± 0.0200"] * 2
@@ -186,7 +191,7 @@ def test_every_named_figure_is_embedded(tmp_path):
     report = build_report(run)
     md, page = write_report(report, run)
     named = re.findall(r"!\[([^\]]+)\]\((report/[^)]+\.png)\)", md.read_text())
-    expected = [n for s in report.sections for n, _f in s.figures] + [
+    expected = [f[0] for s in report.sections for f in s.figures] + [
         b[0] for s in report.sections for b in s.beside]
     assert sorted(n for n, _f in named) == sorted(expected) and len(expected) == n_figures()
     assert {"grid-vs-off_paved_rate", "grid-vs-collision_rate", "grid-vs-reward_per_step",
@@ -215,7 +220,7 @@ def test_terrain_figures_have_a_legend_and_region_boundaries():
 
 
 def test_thesis_beside_ours(tmp_path, monkeypatch):
-    from lanegame.evaluation import report
+    from lanegame.evaluation import run_report as report
 
     ref = {"off_paved_rate": pd.DataFrame(
         {"road1": [0.4, 0.5, 0.3], "road6": [0.12, 0.36, 0.2]},
@@ -227,7 +232,7 @@ def test_thesis_beside_ours(tmp_path, monkeypatch):
     assert len(table) == 6 and len(sec.figures) == 1  # 2 roads x 3 shared policies
     row = table[(table.road == "road6") & (table.policy == "composite")].iloc[0]
     assert (row.thesis, row.ours) == (pytest.approx(0.12), pytest.approx(0.1))
-    summary = " ".join(rep.sections[0].text)
+    summary = " ".join(summary_of(rep))
     # ours: composite 0.1 on both roads, below the thesis's 0.4 and 0.12
     assert "our composite is lower than the thesis's on 2 of 2 road(s)" in summary
 
@@ -320,7 +325,8 @@ def test_html_renders_in_chromium(tmp_path):
     found = render(page, tmp_path)
     assert found["images"] == figures and found["broken"] == 0 and min(found["widths"]) > 100
     assert found["tables"] >= 6 and found["rows"] > 20
-    assert found["h2"][:3] == ["Summary", "Settings", "Composites against the primitives"]
+    assert found["h2"][:4] == ["Verdict", "Summary", "Settings",
+                               "Composites against the primitives"]
     assert "Grid against the simulators" in found["h2"] and "Roads" in found["h2"]
     assert "Rank correlation between backends" in found["h2"]
 
@@ -343,6 +349,7 @@ def test_batch_then_report_end_to_end(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "- 4 rows: 2 road(s), 2 policies, backend(s) grid." in out and "report.html" in out
     found = render(tmp_path / "run" / "report.html", tmp_path)
-    # one figure per road and the roads' terrain; no scatter (the grid is the only backend)
-    assert found["images"] == 3 and found["broken"] == 0
+    # the headline, one figure per road and the roads' terrain; no scatter (the grid is the
+    # only backend)
+    assert found["images"] == 4 and found["broken"] == 0
     assert "No composite in this run" in out

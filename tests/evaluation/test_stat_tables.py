@@ -16,7 +16,7 @@ from lanegame.evaluation.compare import (
     equivalence_lines,
     paired_headline,
 )
-from lanegame.evaluation.report import build_report
+from lanegame.evaluation.run_report import build_report
 
 N = 6
 
@@ -152,7 +152,7 @@ def test_report_states_aggregates_verdicts_and_equivalence(tmp_path):
               "aggregates.csv"):
         assert (run / f).is_file(), f
     report = build_report(run)
-    summary = " ".join(report.sections[0].text)
+    summary = " ".join(next(s for s in report.sections if s.title == "Summary").text)
     assert summary.startswith("composite on grid, across 2 roads (stratified bootstrap 95%)")
     assert "Headline: composite" in summary
     assert "variants" not in summary  # the horizon_* columns vary per row: not a variant

@@ -353,6 +353,8 @@ def thesis_rate_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: s
                 color=colours[k % len(colours)])
     if prim:
         ax.plot(x, t.loc[prim].mean(axis=0), "k--", linewidth=1.5, label="primitive average")
+    for p in [p for p in t.index if role(p) == "baseline"]:  # expert, random, keep-lane
+        ax.plot(x, t.loc[p], "-.", marker="x", linewidth=1.0, label=p)
     if reference is None:
         reference = reference_tables().get(metric)
     have = [] if reference is None else [r for r in roads if r in reference.columns]

@@ -1,0 +1,266 @@
+"""evaluation.reproduction: the report of a ``lanegame reproduce`` run, built from a synthetic
+run directory with known numbers, its computed verdict, its number formats, and its layout as
+rendered by headless Chromium at 1400 px (the verdict first, the first figure within 2,000 px
+and before any long table)."""
+
+from __future__ import annotations
+
+import html
+import io
+import json
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lanegame.cli import main
+from lanegame.evaluation.report import FOLD_ROWS, write_report
+from lanegame.evaluation.reproduction import (
+    is_reproduction_run,
+    load_reproduction_data,
+    reproduction_report,
+    statements,
+)
+from lanegame.evaluation.sections import MAX_VERDICT_LINES, Section
+from lanegame.evaluation.tables import reference_tables
+from lanegame.fmt import cell, column_kind
+
+ROADS = [f"road{i}" for i in range(1, 12)]
+PRIMS = [f"R{i}" for i in range(1, 9)]
+POLICIES = ["composite", "composite-gpi", "optimal", *PRIMS]
+COLLISION_FACTOR = 10  # our primitives collide this many times less than the thesis's
+
+
+def _png() -> bytes:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4, 1.5))
+    FigureCanvasAgg(fig)
+    fig.add_subplot().plot([0, 1], [0, 1])
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=60)
+    return buf.getvalue()
+
+
+def metrics_table(roads=ROADS) -> pd.DataFrame:
+    """Primitives at the thesis's off-paved rates and a tenth of its collisions; the composite
+    best (off-paved 0.01, reward 0.9) everywhere, the oracle above it."""
+    ref = reference_tables()
+    rows = []
+    for road in roads:
+        for p in POLICIES:
+            if p in PRIMS:
+                off = float(ref["off_paved_rate"].at[p, road]) if road in ref[
+                    "off_paved_rate"] else 0.3
+                coll = (float(ref["collision_rate"].at[p, road]) if road in ref[
+                    "collision_rate"] else 0.02) / COLLISION_FACTOR
+            else:
+                off, coll = {"composite": (0.01, 0.001), "composite-gpi": (0.005, 0.004),
+                             "optimal": (0.002, 0.003)}[p]
+            rows.append({"road": road, "policy": p, "backend": "grid", "traffic": "thesis",
+                         "steps": 4500, "replicates": 20, "off_paved_rate": off,
+                         "off_paved_ci95": 0.001, "collision_rate": coll,
+                         "collision_ci95": 0.0001, "reward_per_step": 1 - 1.5 * off - coll,
+                         "reward_ci95": 0.002})
+    return pd.DataFrame(rows)
+
+
+def synthetic_reproduction(tmp_path: Path, roads=ROADS) -> Path:
+    """A run directory laid out as ``lanegame reproduce`` writes it."""
+    run = tmp_path / "repro"
+    ev = run / "evaluation"
+    m = metrics_table(roads)
+    (ev / "compositions").mkdir(parents=True)
+    m.to_csv(ev / "metrics.csv", index=False)
+    gaps = m[["road", "policy"]].assign(
+        exact_reward_per_step=m.reward_per_step, random_reward_per_step=-0.05,
+        optimal_reward_per_step=1.0)
+    gaps["gap_closed"] = (gaps.exact_reward_per_step + 0.05) / 1.05
+    gaps.to_csv(ev / "gaps.csv", index=False)
+    for road in roads:
+        d = ev / "compositions" / road
+        d.mkdir()
+        worst = m[m.road == road][["policy", "reward_per_step", "off_paved_rate",
+                                   "collision_rate"]].assign(process="p0.7")
+        worst.to_csv(d / "worst_case.csv", index=False)
+        (d / "manifest.json").write_text(json.dumps({"config": {"composition": {
+            "iterations": 1000, "step_size": "tuned", "values": "counterfactual",
+            "nature": "random", "solver": "exact", "refresh_every": 10}}}))
+    for exp in ("road6", "road1-R7R8"):
+        d = run / "experiments" / exp
+        d.mkdir(parents=True)
+        (d / "manifest.json").write_text(json.dumps({"final_weights": {
+            "region 1": {"R3": 1.0, "R4": 0.0}, "region 2": {"R3": 0.25, "R4": 0.75}}}))
+        pd.DataFrame({"region": [1, 2], "lp_value": [0.9, 0.8],
+                      "mw_check": [0.89, 0.75]}).to_csv(d / "games.csv", index=False)
+        (d / "figure.png").write_bytes(_png())
+    (run / "basis").mkdir()
+    (run / "basis" / "manifest.json").write_text(json.dumps({"config": {
+        "learners": ["mwal"], "solver": "exact", "iterations": 100, "step_size": "tuned",
+        "demos": 500, "demo_steps": 2500, "seed": 0}}))
+    (run / "manifest.json").write_text(json.dumps({
+        "command": "reproduce", "config": {"experiments": ["road6", "road1-R7R8"]},
+        "times": {"basis": 36.75937, "compositions": 66.3, "total": 136.70715}}))
+    (run / "notes.txt").write_text("the user's own file")
+    return run
+
+
+def test_verdict_is_computed_from_the_data(tmp_path):
+    data = load_reproduction_data(synthetic_reproduction(tmp_path),
+                                  {"road6": ("4.12", "R3 -> R4 -> R1 with the full basis")})
+    report = reproduction_report(data)
+    assert report.sections[0].title == "Verdict"
+    verdict = report.sections[0].verdict
+    assert 1 <= len(verdict) <= MAX_VERDICT_LINES
+    text = " ".join(verdict)
+    # the composite has the lowest off-paved rate on every road, the thesis's on fewer
+    ref = reference_tables()["off_paved_rate"]
+    thesis_best = sum(ref.at["composite", r] <= ref[r].drop("composite").min() for r in ROADS)
+    assert text.startswith("Reproduced:")
+    assert f"lowest on 11 of 11 (the thesis: {thesis_best} of 11)" in text
+    # the primitives' off-paved rates are the thesis's: no difference, r = 1
+    assert "Table C.1 (off-paved) agrees" in text and "0.000 from the thesis's" in text
+    assert "Pearson r 1.00 over 88" in text
+    assert f"{COLLISION_FACTOR}x lower" in text  # the collisions, computed
+    assert "exact best responses keep the demonstrated lanes" in text  # the basis is exact
+    assert data.experiments[0].figure == "4.12" and data.experiments[1].figure == ""
+
+
+def test_statements_without_a_thesis_reference(tmp_path):
+    m = metrics_table(["my-road", "other-road"])
+    lines = statements(m, None)
+    # no comparison with the thesis (the labels "beyond the thesis" name what a policy is)
+    assert not any(re.search(r"the thesis: |as the thesis's|Table C\.|0 of 0", x)
+                   for x in lines), lines
+    assert any("off-paved rate on 2 of 2 roads." in x for x in lines)
+    data = load_reproduction_data(synthetic_reproduction(tmp_path, ["my-road"]))
+    verdict = reproduction_report(data).sections[0].verdict
+    assert verdict[0].startswith("No thesis numbers for these roads")
+    assert not any("Table C." in x for x in verdict)
+
+
+def test_section_refuses_a_long_verdict():
+    with pytest.raises(ValueError, match="at most 5"):
+        Section("Verdict", [], verdict=["x"] * (MAX_VERDICT_LINES + 1))
+
+
+def test_number_formats_by_column_kind():
+    assert [column_kind(c) for c in ("seconds", "gap_closed", "steps", "reward_per_step",
+                                     "within CI")] == ["seconds", "share", "count", "rate",
+                                                       "share"]
+    assert cell(66.3, "seconds") == "66.3 s" and cell(np.float64(36.75937), "seconds") == "36.8 s"
+    assert cell(0.79245, "share") == "79.2%" and cell(1.0, "share") == "100.0%"
+    assert cell(4500.0, "count") == "4500" and cell(np.int64(20), "count") == "20"
+    assert cell(-1e-12) == "0.0000" and cell(0.015) == "0.0150" and cell(float("nan")) == ""
+    assert cell("R1") == "R1" and cell(True) == "True"
+
+
+def _chromium() -> str:
+    for name in ("chromium", "chromium-browser"):
+        if shutil.which(name):
+            return str(shutil.which(name))
+    pytest.fail("headless Chromium is needed to check the HTML report: install the Debian "
+                "package 'chromium' (scripts/setup-system.sh does)", pytrace=False)
+
+
+# positions in CSS px from the top of the page, measured after layout
+LAYOUT = """
+<script>
+window.addEventListener("load", function () {
+  function top(el) { return el.getBoundingClientRect().top + window.scrollY; }
+  var h2 = Array.prototype.slice.call(document.querySelectorAll("h2"));
+  var imgs = Array.prototype.slice.call(document.images);
+  var long = Array.prototype.slice.call(document.querySelectorAll("table")).filter(
+      function (t) { return t.querySelectorAll("tbody tr").length > %d; });
+  var out = document.createElement("pre");
+  out.id = "layout";
+  out.textContent = JSON.stringify({
+    width: document.documentElement.clientWidth,
+    h2: h2.map(function (h) { return [h.textContent, top(h)]; }),
+    first_img: imgs.length ? top(imgs[0]) : null,
+    broken: imgs.filter(function (i) { return !(i.complete && i.naturalWidth > 0); }).length,
+    long_tables: long.map(function (t) { return top(t.closest("details") || t); }),
+    long_folded: long.map(function (t) { return !!t.closest("details"); }),
+    verdict_lines: document.querySelectorAll(".verdict p").length,
+    verdict_height: document.querySelector(".verdict").getBoundingClientRect().height
+  });
+  document.body.appendChild(out);
+});
+</script>
+""" % FOLD_ROWS
+
+
+def layout(page: Path, tmp_path: Path) -> dict:
+    probe = tmp_path / "layout.html"
+    probe.write_text(page.read_text().replace("</body>", LAYOUT + "</body>"))
+    cmd = [_chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+           "--disable-background-networking", "--disable-component-update", "--disable-sync",
+           "--disable-dev-shm-usage", "--hide-scrollbars", "--window-size=1400,2000",
+           f"--user-data-dir={tmp_path / 'chr'}", "--virtual-time-budget=10000",
+           "--dump-dom", probe.as_uri()]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+    m = re.search(r'<pre id="layout">(.*?)</pre>', r.stdout, re.DOTALL)
+    assert m, f"Chromium did not run the check (exit {r.returncode}): {r.stderr[-800:]}"
+    return json.loads(html.unescape(m.group(1)))
+
+
+def test_reproduce_report_answers_first_in_chromium(tmp_path, capsys):
+    run = synthetic_reproduction(tmp_path)
+    assert is_reproduction_run(run)
+    assert main(["report", str(run)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("- Reproduced:") and "report.html" in out
+    assert (run / "notes.txt").read_text() == "the user's own file"  # nothing else touched
+    assert (run / "report" / "figure_4_24.png").is_file()
+    found = layout(run / "report.html", tmp_path)
+    assert found["width"] == 1400 and found["broken"] == 0
+    titles = [t for t, _y in found["h2"]]
+    assert titles[:2] == ["Verdict", "Thesis Figures 4.24 and 4.25"]
+    verdict_y = found["h2"][0][1]
+    assert verdict_y < found["first_img"] < 2000, found
+    assert 1 <= found["verdict_lines"] <= MAX_VERDICT_LINES
+    # the long tables (metrics and worst case: 121 rows each) are folded, below the figure
+    assert len(found["long_tables"]) >= 2 and all(found["long_folded"])
+    assert min(found["long_tables"]) > found["first_img"]
+    md = (run / "report.md").read_text()
+    assert "| basis | 36.8 s |" in md and "| compositions | 66.3 s |" in md  # timings
+    assert "66.3000" not in md
+    assert re.search(r"\| road1 \| [0-9.]+% \|", md)  # the gap closed, as shares
+    assert "| 4500 | 20 |" in md  # steps and replicates as integers
+
+
+def test_evaluate_report_answers_first_in_chromium(tmp_path):
+    """The run report of an evaluate-like run: a verdict, then its headline figure before the
+    long tables (the metrics written as lanegame evaluate writes them)."""
+    run = tmp_path / "eval"
+    run.mkdir()
+    metrics_table().to_csv(run / "metrics.csv", index=False)
+    (run / "manifest.json").write_text(json.dumps({"command": "evaluate", "seed": 0}))
+    assert not is_reproduction_run(run)
+    assert main(["report", str(run)]) == 0
+    found = layout(run / "report.html", tmp_path)
+    assert found["h2"][0][0] == "Verdict"
+    assert found["h2"][0][1] < found["first_img"] < 2000
+    assert all(y > found["first_img"] for y in found["long_tables"])
+    assert 1 <= found["verdict_lines"] <= MAX_VERDICT_LINES
+
+
+def test_write_report_folds_long_tables_below_the_figures(tmp_path):
+    from lanegame.evaluation.sections import Report
+
+    long = pd.DataFrame({"road": [f"r{i}" for i in range(FOLD_ROWS + 1)], "seconds": 1.5})
+    short = pd.DataFrame({"road": ["a"], "gap_closed": [0.5]})
+    report = Report("t", [Section("S", ["words"], [("long", long), ("short", short)],
+                                  [("fig", _png(), "a caption")], verdict=["answer"])])
+    md, page = write_report(report, tmp_path)
+    text = page.read_text()
+    i_verdict, i_fig = text.index('class="verdict"'), text.index("<img")
+    i_short, i_long = text.index("<em>short</em>"), text.index("<details><summary><em>long")
+    assert i_verdict < i_fig < i_short < i_long
+    assert "a caption" in text and "1.5 s" in text and "50.0%" in text
+    assert f"*long* ({FOLD_ROWS + 1} rows)" in md.read_text()
