@@ -176,7 +176,7 @@ window.addEventListener("load", function () {
   var h2 = Array.prototype.slice.call(document.querySelectorAll("h2"));
   var imgs = Array.prototype.slice.call(document.images);
   var long = Array.prototype.slice.call(document.querySelectorAll("table")).filter(
-      function (t) { return t.querySelectorAll("tbody tr").length > %d; });
+      function (t) { return t.querySelectorAll("tbody tr").length > FOLD_ROWS; });
   var out = document.createElement("pre");
   out.id = "layout";
   out.textContent = JSON.stringify({
@@ -192,7 +192,7 @@ window.addEventListener("load", function () {
   document.body.appendChild(out);
 });
 </script>
-""" % FOLD_ROWS
+""".replace("FOLD_ROWS", str(FOLD_ROWS))
 
 
 def layout(page: Path, tmp_path: Path) -> dict:

@@ -18,7 +18,7 @@ calibration.json and manifest.json; for a reproduce run its evaluation/, experim
 basis/), and writes DIR/report.md with its figures in DIR/report/, and DIR/report.html, one
 self-contained file.
 
-It opens with a verdict of at most five lines and its headline figure; long tables are
+It opens with a verdict (at most five sentences) and its headline figure; long tables are
 folded below their figures. For an evaluate or batch run: the verdict (each composite
 against the best primitive per road and backend, within the 95% interval of the difference;
 the headline composite and why; the oracle as a reference row; how each backend agrees with

@@ -7,7 +7,10 @@ aggregates across roads (:func:`aggregates`, stratified bootstrap); and from the
 the descriptive ones (each composite against the best primitive within the unpaired 95% CI of
 the difference, for runs written without replicates; the grid against each simulator; the
 rank correlation of the policies' orderings between backends). Pure functions of a run's
-tables; the report (:mod:`lanegame.evaluation.report`) lays them out.
+tables; the reports (:mod:`lanegame.evaluation.run_report`, :mod:`lanegame.evaluation.summary`)
+lay them out. Over 500 lines on purpose: the descriptive comparisons of the metrics table and
+the tests of the per-replicate table share the policy roles, the orderings and the column
+lists, and each is a short pure function of its own.
 """
 
 from __future__ import annotations

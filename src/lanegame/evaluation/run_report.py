@@ -1,342 +1,69 @@
-"""``lanegame report DIR``: a report built from a run's outputs only (no recomputation).
+"""``lanegame report DIR`` on an evaluate or batch run: a report built from the run's outputs
+only (no recomputation), laid out by the report engine
+(:func:`lanegame.evaluation.report.write_report`).
 
 Reads ``DIR/metrics.parquet`` (or ``DIR/metrics.csv``; the columns of ``lanegame evaluate``,
 plus the settings columns of ``lanegame batch``), every ``calibration.json`` under ``DIR``
-(``lanegame calibrate``) and ``DIR/manifest.json``, and writes
+(``lanegame calibrate``), ``DIR/manifest.json`` and the statistical tables beside them
+(:mod:`lanegame.evaluation.run_data`). Contents, answers first:
 
-- ``DIR/report.md`` with its figures in ``DIR/report/*.png``;
-- ``DIR/report.html``: one self-contained file, the same figures embedded as base64 PNG.
-
-Contents:
-
-1. a computed summary: each composite (every policy named ``composite*``, thesis Algorithm 3)
-   against the best primitive on each road and backend by reward per step, within the 95% CI
-   of the difference; which composite is the headline and why (at least as good as the best
-   primitive in the most cells, then the larger mean margin); the oracle ``optimal`` (the
-   exact best response, a reference row, never counted as a learner or a primitive); how
-   each backend's rates agree with the grid's; where the backends' policy orderings agree;
-2. the settings that produced the numbers, from ``manifest.json``;
-3. the composites against the best primitive, at a glance (road x backend) and in detail;
-4. grid against the simulators: per rate (off-paved, collisions, reward) a scatter of the grid
-   (x) against each other backend (y), one point per (road, policy) with 95% CI bars and
-   y = x, its agreement statistics (bias, Pearson r, Spearman rho, share within CI) beside it;
-5. the roads' terrain (paved/unpaved legend, region boundaries);
-6. per road, small multiples of the three rates (thesis 4.5, docs/model.md section 5) with
-   the policies as rows and one marker per backend, and the numbers behind them;
-7. the rank correlation (Spearman's rho, ``scipy.stats.spearmanr``) of the policies' ordering
-   between each pair of backends, per road and metric;
-8. the calibrated traffic parameters, with their 95% intervals;
-9. the thesis's Appendix C numbers (Tables C.1, C.2; reference data shipped in
-   ``lanegame.evaluation.reference``) beside ours on the grid.
+1. the verdict (at most five computed sentences, :func:`lanegame.evaluation.summary.run_verdict`:
+   the headline composite and why, its verdicts against the best primitive, its aggregates,
+   how the backends agree) and its headline figure, every policy's reward per step per road;
+2. the computed summary (:func:`lanegame.evaluation.summary.summary_lines`): each composite
+   (``composite*``, thesis Algorithm 3) against the best primitive on each road and backend;
+   the oracle ``optimal`` (the exact best response, a reference row, never counted as a
+   learner or a primitive); how each backend's rates agree with the grid's;
+3. the settings that produced the numbers, from ``manifest.json``, and per task for a batch;
+4. the composites against the best primitive, at a glance (road x backend) and in detail;
+5. grid against the simulators: per rate a scatter of the grid (x) against each other
+   backend (y) with 95% CI bars and y = x, its agreement statistics beside it;
+6. the roads' terrain (paved/unpaved legend, region boundaries);
+7. per road, small multiples of the three rates (thesis 4.5, docs/model.md section 5);
+8. the rank correlation (Spearman's rho) of the policies' ordering between backends;
+9. the calibrated traffic parameters, with their 95% intervals;
+10. the thesis's Appendix C numbers (Tables C.1, C.2) beside ours on the grid;
+11. with traffic modes, the robustness sections (:mod:`lanegame.evaluation.robustness`).
 
 A backend column is the ``backend`` value, with ``@<simulator>`` appended for the grid run
 with traffic calibrated on that simulator (``calibrated_on``). When a run holds several
 learners, seeds or settings, each distinct combination becomes its own "variant".
-
-The comparisons themselves are :mod:`lanegame.evaluation.compare`, the figures
-:mod:`lanegame.evaluation.figures`, the tables :mod:`lanegame.evaluation.tables`; this module
-(a little over 600 lines) loads a run, builds the nine sections above, one function each, and
-writes the Markdown and the self-contained HTML.
 """
 
 from __future__ import annotations
 
 import itertools
-import json
 import math
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from ..errors import UserError
 from ..road import natural_key
 from .compare import (
-    COMPOSITE,
     METRICS,
     _backend_order,
     _display,
-    _pct,
     _policy_order,
     _thesis_pairs,
-    aggregate_lines,
     agreement,
     agreement_counts,
-    agreement_lines,
     composite_comparison,
-    composite_lines,
     equivalence_lines,
     grid_pairs,
     headline_composite,
     paired_headline,
     rank_correlations,
-    role,
-    verdict_lines,
 )
 from .figures import road_figure, scatter_figure, thesis_figure, thesis_rate_figure
 from .robustness import equivalence_figure, robustness_sections
 from .sections import Report, Section
 from .tables import reference_tables
 
-__all__ = ["build_report", "load_run", "load_stats"]
+__all__ = ["build_report", "load_run", "load_stats", "verdict_section"]
 
-#: The tables computed from ``replicates.csv`` when the run was written
-#: (lanegame.evaluation.compare.stat_tables; docs/model.md section 9).
-STAT_TABLES = ("comparisons", "agreement", "aggregates")
-
-# Columns that identify a row's cell apart from road, policy and backend.
-_VARIANT_CANDIDATES = ("learner", "seed", "kind")
-_NOT_VARIANT = {"road", "policy", "backend", "task", "calibrated_on", "steps", "replicates",
-                "off_paved_rate", "off_paved_ci95", "collision_rate", "collision_ci95",
-                "reward_per_step", "reward_ci95", "exact_off_paved_rate",
-                "exact_collision_rate", "horizon_off_paved_rate", "horizon_collision_rate",
-                "horizon_reward_per_step"}
-
-
-# ----------------------------------------------------------------------------------------------
-# Loading
-
-
-def load_run(run_dir: Path) -> tuple[pd.DataFrame, list[dict], dict]:
-    """The run's metrics table, its calibrations and its manifest (``{}`` if none)."""
-    run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise UserError(f"{run_dir}: DIR: no such run directory")
-    parquet, csv = run_dir / "metrics.parquet", run_dir / "metrics.csv"
-    try:
-        if parquet.is_file():
-            table = pd.read_parquet(parquet)
-        elif csv.is_file():
-            table = pd.read_csv(csv, keep_default_na=False, na_values=[""])
-        else:
-            raise UserError(f"{run_dir}: DIR: no metrics.parquet or metrics.csv (run "
-                            f"lanegame batch or lanegame evaluate first)")
-    except UserError:
-        raise
-    except Exception as exc:
-        raise UserError(f"{run_dir}: metrics: cannot read: {exc}") from None
-    need = {"road", "policy", "backend"} | {c for m in METRICS for c in m[:2]}
-    missing = sorted(need - set(table.columns))
-    if missing:
-        raise UserError(f"{run_dir}: metrics: missing column(s) {', '.join(missing)}")
-    source = parquet if parquet.is_file() else csv
-    for col in sorted(need - {"road", "policy", "backend"}):
-        values = pd.to_numeric(table[col], errors="coerce")
-        bad = values.isna() & table[col].notna()
-        if bad.any():  # a cell that is neither a number nor empty
-            i = int(bad.to_numpy().nonzero()[0][0])
-            raise UserError(f"{source}: row {i + 2}, column {col}: {table[col].iloc[i]!r} is "
-                            f"not a number")
-        table[col] = values
-    calibrations = []
-    for path in sorted(run_dir.rglob("calibration.json")):
-        try:
-            data = json.loads(path.read_text())
-        except (OSError, ValueError) as exc:
-            raise UserError(f"{path}: cannot read: {exc}") from None
-        _check_calibration(path, data)
-        data["_file"] = str(path.relative_to(run_dir))
-        calibrations.append(data)
-    manifest = {}
-    if (run_dir / "manifest.json").is_file():
-        try:
-            manifest = json.loads((run_dir / "manifest.json").read_text())
-        except ValueError:
-            manifest = {}
-    return table, calibrations, manifest
-
-
-def _number(v) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _check_calibration(path: Path, data) -> None:
-    """The fields the report shows (written by ``lanegame calibrate``), or a one-line error
-    naming the file and the field."""
-    if not isinstance(data, dict):
-        raise UserError(f"{path}: expected a JSON object (a lanegame calibrate result)")
-    sp, ci = data.get("spawn_probability"), data.get("spawn_ci95")
-    if not _number(sp):
-        raise UserError(f"{path}: spawn_probability: expected a number, got {sp!r}")
-    if not (isinstance(ci, list) and len(ci) == 2 and all(map(_number, ci))):
-        raise UserError(f"{path}: spawn_ci95: expected [low, high], got {ci!r}")
-    w, wci = data.get("lane_weights"), data.get("lane_weights_ci95")
-    if not (isinstance(w, list) and w and all(map(_number, w))):
-        raise UserError(f"{path}: lane_weights: expected a list of numbers, got {w!r}")
-    if not (isinstance(wci, list) and len(wci) == len(w) and all(
-            isinstance(c, list) and len(c) == 2 and all(map(_number, c)) for c in wci)):
-        raise UserError(f"{path}: lane_weights_ci95: expected {len(w)} [low, high] pairs, "
-                        f"got {wci!r}")
-
-
-def load_stats(run_dir: Path) -> dict[str, pd.DataFrame]:
-    """The run's ``comparisons.csv``, ``agreement.csv`` and ``aggregates.csv`` (those it has;
-    a run written before them has none, and the report falls back to the unpaired
-    comparison of its metrics)."""
-    out = {}
-    for name in STAT_TABLES:
-        path = Path(run_dir) / f"{name}.csv"
-        if path.is_file():
-            try:
-                out[name] = pd.read_csv(path, keep_default_na=False, na_values=[""])
-            except Exception as exc:
-                raise UserError(f"{path}: cannot read: {exc}") from None
-    return out
-
-
-def _labels(table: pd.DataFrame) -> pd.DataFrame:
-    """Add ``label`` (backend, with ``@sim`` for calibrated grid) and ``variant``."""
-    t = table.copy()
-    on = t["calibrated_on"].fillna("").astype(str) if "calibrated_on" in t else ""
-    t["label"] = t["backend"].astype(str) + np.where(on != "", "@" + on, "")
-    cols = [c for c in t.columns if c not in _NOT_VARIANT and c not in ("label",)
-            and t[c].nunique(dropna=False) > 1]
-    cols = [c for c in _VARIANT_CANDIDATES if c in cols] + sorted(
-        c for c in cols if c not in _VARIANT_CANDIDATES)
-    if cols:
-        t["variant"] = t[cols].astype(str).apply(
-            lambda r: ", ".join(f"{c}={v}" for c, v in zip(cols, r, strict=True)), axis=1)
-    else:
-        t["variant"] = ""
-    return t
-
-
-# ----------------------------------------------------------------------------------------------
-# Computation (of the report only: orderings and comparisons of numbers already in the run)
-
-
-def summary_lines(t: pd.DataFrame, rho: pd.DataFrame, over: pd.DataFrame,
-                  reference: dict[str, pd.DataFrame],
-                  agree: pd.DataFrame | None = None,
-                  stats: dict[str, pd.DataFrame] | None = None) -> list[str]:
-    """Sentences computed from the tables: the headline composite's aggregates across roads
-    and the paired verdicts (``stats``, :func:`load_stats`; without them the unpaired
-    comparison ``over``, :func:`composite_comparison`), the calibrated grid's equivalence
-    with each simulator, and where the backends agree and where they differ."""
-    stats = stats or {}
-    if agree is None:
-        agree = agreement(grid_pairs(t))
-    lines = []
-    labels = _backend_order(t["label"])
-    roads = sorted(t["road"].unique(), key=natural_key)
-    paired = stats.get("comparisons")
-    if paired is not None and len(paired):
-        headline, _ = paired_headline(paired)
-        lines += aggregate_lines(stats.get("aggregates", pd.DataFrame()), headline)
-    lines.append(f"{len(t)} rows: {len(roads)} road(s), {t['policy'].nunique()} policies, "
-                 f"backend(s) {', '.join(labels)}"
-                 + (f", {t['variant'].nunique()} variants" if t["variant"].nunique() > 1 else "")
-                 + ".")
-    lines += (verdict_lines(paired) if paired is not None and len(paired)
-              else composite_lines(over, labels))
-    if "agreement" in stats and len(stats["agreement"]):
-        lines += equivalence_lines(agreement_counts(stats["agreement"]))
-    lines += agreement_lines(agree)
-    scored = []
-    for a, b in itertools.combinations(labels, 2):
-        if "@" in a or "@" in b:  # the calibrated grid's agreement line above covers it
-            continue
-        line, score = _pair_line(t, rho, a, b)
-        if line:
-            lines.append(line)
-        if score is not None:
-            scored.append((score, a, b))
-    if len(scored) > 1:
-        hi, lo = max(scored), min(scored)
-        lines.append(f"Closest policy orderings: {hi[1]} and {hi[2]} (reward rho {hi[0]:+.2f}); "
-                     f"furthest apart: {lo[1]} and {lo[2]} (reward rho {lo[0]:+.2f}).")
-    lines += _thesis_lines(t, reference)
-    return lines
-
-
-def _pair_line(t: pd.DataFrame, rho: pd.DataFrame, a: str, b: str
-               ) -> tuple[str | None, float | None]:
-    """One pair of backends: the mean Spearman rho of their policy orderings per rate, the
-    roads with the same best policy, the rates beyond both CIs; and the mean reward rho (the
-    closest/furthest line), or None."""
-    r = rho[(rho.a == a) & (rho.b == b)]
-    parts, n_roads = [], 0
-    for metric, _ci, name, _low in METRICS:
-        vals = r[r.metric == metric]["rho"].dropna()
-        if len(vals):
-            parts.append(f"{name.split()[0]} {vals.mean():+.2f}")
-            n_roads = max(n_roads, len(vals))
-    agree = []
-    for (_variant, _road), g in t[t.label.isin([a, b])].groupby(["variant", "road"]):
-        g = g[g.policy.map(role) != "oracle"]  # the oracle is best by construction
-        w = g.pivot_table(index="policy", columns="label", values="reward_per_step")
-        if a in w and b in w and len(w[[a, b]].dropna()) >= 2:
-            w = w[[a, b]].dropna()
-            agree.append(w[a].idxmax() == w[b].idxmax())
-    # differences beyond both confidence intervals, and the largest one
-    w = t[t.label.isin([a, b])].pivot_table(
-        index=["variant", "road", "policy"], columns="label",
-        values=["off_paved_rate", "off_paved_ci95", "collision_rate", "collision_ci95"])
-    beyond, largest = [], None
-    for metric, ci, name in (("off_paved_rate", "off_paved_ci95", "off-paved"),
-                             ("collision_rate", "collision_ci95", "collisions")):
-        try:
-            d = (w[(metric, a)] - w[(metric, b)]).dropna()
-            half = (w[(ci, a)].fillna(0) + w[(ci, b)].fillna(0)).reindex(d.index)
-        except KeyError:
-            continue
-        if d.empty:
-            continue
-        beyond.append(f"{name} {int((d.abs() > half).sum())}/{len(d)}")
-        k = d.abs().idxmax()
-        if largest is None or abs(d[k]) > largest[0]:
-            largest = (abs(d[k]), (f"{name} of {k[2]} on {k[1]}: "
-                                  f"{_pct(w.loc[k, (metric, a)])} vs "
-                                  f"{_pct(w.loc[k, (metric, b)])}"))
-    if not parts and not beyond:
-        return None, None
-    text = f"{a} vs {b}:"
-    if parts:
-        text += f" Spearman rho of the policy orderings (mean over {n_roads} road(s)) " \
-                + ", ".join(parts) + ";"
-    if agree:
-        text += f" same best policy by reward on {sum(agree)} of {len(agree)} road(s);"
-    if beyond:
-        text += (" rates that differ by more than their combined 95% half-widths: "
-                 + ", ".join(beyond) + f" (largest: {largest[1]})")
-    reward_rho = r[r.metric == "reward_per_step"]["rho"].dropna()
-    return text.rstrip(";") + ".", (float(reward_rho.mean()) if len(reward_rho) else None)
-
-
-def _thesis_lines(t: pd.DataFrame, reference: dict[str, pd.DataFrame]) -> list[str]:
-    """Our composite against the thesis's Appendix C on the grid, per rate."""
-    lines = []
-    grid = t[t.label == "grid"]
-    for metric, name in (("off_paved_rate", "off-paved rate"), ("collision_rate",
-                                                                 "collision rate")):
-        ref = reference.get(metric)
-        if ref is None or grid.empty:
-            continue
-        pairs = _thesis_pairs(grid, ref, metric)
-        comp = pairs[pairs.policy == COMPOSITE]
-        if len(comp):
-            lower = int((comp["ours"] < comp["thesis"]).sum())
-            lines.append(f"Thesis vs ours (grid), {name}: our composite is lower than the "
-                         f"thesis's on {lower} of {len(comp)} road(s); mean |difference| over "
-                         f"all {len(pairs)} (road, policy) pairs "
-                         f"{(pairs['ours'] - pairs['thesis']).abs().mean():.3f}.")
-    return lines
-
-
-def run_verdict(summary: list[str], headline: str | None) -> list[str]:
-    """At most five lines of the summary, answers first: the headline composite and why, its
-    verdicts against the best primitive per road, its aggregates across roads, the first
-    backend agreement line and what the run holds."""
-    def first(pred) -> list[str]:
-        return next(([x] for x in summary if pred(x)), [])
-
-    lines = first(lambda x: x.startswith(("Headline", "No composite")))
-    if headline:
-        lines += first(lambda x: x.startswith(f"{headline} against the best primitive"))
-        lines += first(lambda x: x.startswith(f"{headline} on "))
-    lines += first(lambda x: " against grid " in x or x.startswith("Equivalence"))
-    lines += first(lambda x: " rows: " in x)
-    return lines[:5]
+from .run_data import _NOT_VARIANT, _labels, load_run, load_stats
+from .summary import run_verdict, summary_lines
 
 
 def _headline(t: pd.DataFrame, comp: pd.DataFrame, stats: dict) -> str | None:

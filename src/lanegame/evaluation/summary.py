@@ -1,0 +1,168 @@
+"""The run report's sentences (:mod:`lanegame.evaluation.run_report`): the summary computed
+from a run's tables (the headline composite's aggregates and paired verdicts, the calibrated
+grid's equivalence with each simulator, where the backends agree and where they differ, our
+composite against the thesis's Appendix C) and the verdict, at most five of those sentences,
+answers first. Orderings and comparisons of numbers already in the run: nothing is
+recomputed.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import pandas as pd
+
+from ..road import natural_key
+from .compare import (
+    COMPOSITE,
+    METRICS,
+    _backend_order,
+    _pct,
+    _thesis_pairs,
+    aggregate_lines,
+    agreement,
+    agreement_counts,
+    agreement_lines,
+    composite_lines,
+    equivalence_lines,
+    grid_pairs,
+    paired_headline,
+    role,
+    verdict_lines,
+)
+
+__all__ = ["run_verdict", "summary_lines"]
+
+
+def summary_lines(t: pd.DataFrame, rho: pd.DataFrame, over: pd.DataFrame,
+                  reference: dict[str, pd.DataFrame],
+                  agree: pd.DataFrame | None = None,
+                  stats: dict[str, pd.DataFrame] | None = None) -> list[str]:
+    """Sentences computed from the tables: the headline composite's aggregates across roads
+    and the paired verdicts (``stats``, :func:`load_stats`; without them the unpaired
+    comparison ``over``, :func:`composite_comparison`), the calibrated grid's equivalence
+    with each simulator, and where the backends agree and where they differ."""
+    stats = stats or {}
+    if agree is None:
+        agree = agreement(grid_pairs(t))
+    lines = []
+    labels = _backend_order(t["label"])
+    roads = sorted(t["road"].unique(), key=natural_key)
+    paired = stats.get("comparisons")
+    if paired is not None and len(paired):
+        headline, _ = paired_headline(paired)
+        lines += aggregate_lines(stats.get("aggregates", pd.DataFrame()), headline)
+    lines.append(f"{len(t)} rows: {len(roads)} road(s), {t['policy'].nunique()} policies, "
+                 f"backend(s) {', '.join(labels)}"
+                 + (f", {t['variant'].nunique()} variants" if t["variant"].nunique() > 1 else "")
+                 + ".")
+    lines += (verdict_lines(paired) if paired is not None and len(paired)
+              else composite_lines(over, labels))
+    if "agreement" in stats and len(stats["agreement"]):
+        lines += equivalence_lines(agreement_counts(stats["agreement"]))
+    lines += agreement_lines(agree)
+    scored = []
+    for a, b in itertools.combinations(labels, 2):
+        if "@" in a or "@" in b:  # the calibrated grid's agreement line above covers it
+            continue
+        line, score = _pair_line(t, rho, a, b)
+        if line:
+            lines.append(line)
+        if score is not None:
+            scored.append((score, a, b))
+    if len(scored) > 1:
+        hi, lo = max(scored), min(scored)
+        lines.append(f"Closest policy orderings: {hi[1]} and {hi[2]} (reward rho {hi[0]:+.2f}); "
+                     f"furthest apart: {lo[1]} and {lo[2]} (reward rho {lo[0]:+.2f}).")
+    lines += _thesis_lines(t, reference)
+    return lines
+
+
+def _pair_line(t: pd.DataFrame, rho: pd.DataFrame, a: str, b: str
+               ) -> tuple[str | None, float | None]:
+    """One pair of backends: the mean Spearman rho of their policy orderings per rate, the
+    roads with the same best policy, the rates beyond both CIs; and the mean reward rho (the
+    closest/furthest line), or None."""
+    r = rho[(rho.a == a) & (rho.b == b)]
+    parts, n_roads = [], 0
+    for metric, _ci, name, _low in METRICS:
+        vals = r[r.metric == metric]["rho"].dropna()
+        if len(vals):
+            parts.append(f"{name.split()[0]} {vals.mean():+.2f}")
+            n_roads = max(n_roads, len(vals))
+    agree = []
+    for (_variant, _road), g in t[t.label.isin([a, b])].groupby(["variant", "road"]):
+        g = g[g.policy.map(role) != "oracle"]  # the oracle is best by construction
+        w = g.pivot_table(index="policy", columns="label", values="reward_per_step")
+        if a in w and b in w and len(w[[a, b]].dropna()) >= 2:
+            w = w[[a, b]].dropna()
+            agree.append(w[a].idxmax() == w[b].idxmax())
+    # differences beyond both confidence intervals, and the largest one
+    w = t[t.label.isin([a, b])].pivot_table(
+        index=["variant", "road", "policy"], columns="label",
+        values=["off_paved_rate", "off_paved_ci95", "collision_rate", "collision_ci95"])
+    beyond, largest = [], None
+    for metric, ci, name in (("off_paved_rate", "off_paved_ci95", "off-paved"),
+                             ("collision_rate", "collision_ci95", "collisions")):
+        try:
+            d = (w[(metric, a)] - w[(metric, b)]).dropna()
+            half = (w[(ci, a)].fillna(0) + w[(ci, b)].fillna(0)).reindex(d.index)
+        except KeyError:
+            continue
+        if d.empty:
+            continue
+        beyond.append(f"{name} {int((d.abs() > half).sum())}/{len(d)}")
+        k = d.abs().idxmax()
+        if largest is None or abs(d[k]) > largest[0]:
+            largest = (abs(d[k]), (f"{name} of {k[2]} on {k[1]}: "
+                                  f"{_pct(w.loc[k, (metric, a)])} vs "
+                                  f"{_pct(w.loc[k, (metric, b)])}"))
+    if not parts and not beyond:
+        return None, None
+    text = f"{a} vs {b}:"
+    if parts:
+        text += f" Spearman rho of the policy orderings (mean over {n_roads} road(s)) " \
+                + ", ".join(parts) + ";"
+    if agree:
+        text += f" same best policy by reward on {sum(agree)} of {len(agree)} road(s);"
+    if beyond:
+        text += (" rates that differ by more than their combined 95% half-widths: "
+                 + ", ".join(beyond) + f" (largest: {largest[1]})")
+    reward_rho = r[r.metric == "reward_per_step"]["rho"].dropna()
+    return text.rstrip(";") + ".", (float(reward_rho.mean()) if len(reward_rho) else None)
+
+
+def _thesis_lines(t: pd.DataFrame, reference: dict[str, pd.DataFrame]) -> list[str]:
+    """Our composite against the thesis's Appendix C on the grid, per rate."""
+    lines = []
+    grid = t[t.label == "grid"]
+    for metric, name in (("off_paved_rate", "off-paved rate"), ("collision_rate",
+                                                                 "collision rate")):
+        ref = reference.get(metric)
+        if ref is None or grid.empty:
+            continue
+        pairs = _thesis_pairs(grid, ref, metric)
+        comp = pairs[pairs.policy == COMPOSITE]
+        if len(comp):
+            lower = int((comp["ours"] < comp["thesis"]).sum())
+            lines.append(f"Thesis vs ours (grid), {name}: our composite is lower than the "
+                         f"thesis's on {lower} of {len(comp)} road(s); mean |difference| over "
+                         f"all {len(pairs)} (road, policy) pairs "
+                         f"{(pairs['ours'] - pairs['thesis']).abs().mean():.3f}.")
+    return lines
+
+
+def run_verdict(summary: list[str], headline: str | None) -> list[str]:
+    """At most five lines of the summary, answers first: the headline composite and why, its
+    verdicts against the best primitive per road, its aggregates across roads, the first
+    backend agreement line and what the run holds."""
+    def first(pred) -> list[str]:
+        return next(([x] for x in summary if pred(x)), [])
+
+    lines = first(lambda x: x.startswith(("Headline", "No composite")))
+    if headline:
+        lines += first(lambda x: x.startswith(f"{headline} against the best primitive"))
+        lines += first(lambda x: x.startswith(f"{headline} on "))
+    lines += first(lambda x: " against grid " in x or x.startswith("Equivalence"))
+    lines += first(lambda x: " rows: " in x)
+    return lines[:5]
