@@ -56,8 +56,9 @@ def column_kind(name: object) -> str:
 
 
 def seconds(x: float) -> str:
-    """``66.3 s`` (a tenth of a second; ``66.3000`` read as a rate)."""
-    return f"{x:.1f} s"
+    """``66.3 s`` (a tenth of a second; ``66.3000`` read as a rate); under a second to the
+    hundredth (``0.23 s``)."""
+    return f"{x:.2f} s" if abs(x) < 1 else f"{x:.1f} s"
 
 
 def rate(x: float) -> str:

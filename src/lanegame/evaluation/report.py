@@ -37,7 +37,7 @@ h2{border-bottom:1px solid #ccc;margin-top:1.6em}
 .verdict p{margin:0.25em 0}
 table{border-collapse:collapse;margin:0.6em 0 1.2em;font-size:0.85em}
 th,td{border:1px solid #bbb;padding:2px 6px;text-align:right}th{background:#eee}
-td.t{text-align:left}th{text-align:center}
+td.t{text-align:left}td.t:first-child{white-space:nowrap}th{text-align:center}
 figure{margin:0.6em 0}img{max-width:100%;display:block;margin:0.5em 0}
 figcaption{font-style:italic;color:#444}
 .beside{display:flex;gap:1.2em;align-items:flex-start}.beside img{max-width:60%}

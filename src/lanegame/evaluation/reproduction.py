@@ -459,8 +459,8 @@ def _tables_section(m: pd.DataFrame) -> Section:
                 "Each (road, policy) of Appendix C: the thesis's rate (x) against ours (y); "
                 "on the line they agree.")] if pairs else []
     return Section("Tables C.1 and C.2: lanegame beside the thesis",
-                   ["`<road>` ours, `<road> thesis` the thesis's Appendix C (4,500 steps per "
-                    "policy); blank: the thesis has no such row."],
+                   ["Columns: each road's rate ours, then the thesis's (Appendix C, 4,500 steps "
+                    "per policy); blank where the thesis has no such policy."],
                    [("Table C.1: off-paved rate", tabs["c1"].reset_index()),
                     ("Table C.2: collision rate", tabs["c2"].reset_index())], figures)
 
