@@ -353,3 +353,21 @@ def test_batch_then_report_end_to_end(tmp_path, capsys):
     # only backend)
     assert found["images"] == 4 and found["broken"] == 0
     assert "No composite in this run" in out
+
+
+def test_batch_settings_per_task(tmp_path):
+    """A batch's manifest has no run seed (each task has its own): the settings say so and list
+    the tasks with their seeds."""
+    run = synthetic_run(tmp_path)
+    t = pd.read_csv(run / "metrics.csv")
+    t["seed"] = np.where(t.road == "road1", 0, 1)
+    t["task"] = "evaluate-" + t.road + "-s" + t.seed.astype(str)
+    t.to_csv(run / "metrics.csv", index=False)
+    man = json.loads((run / "manifest.json").read_text())
+    (run / "manifest.json").write_text(json.dumps({**man, "seed": None}))
+    sec = next(s for s in build_report(run).sections if s.title == "Settings")
+    settings = dict(sec.tables[0][1].itertuples(index=False))
+    assert settings["seed"] == "per task: 0, 1"
+    tasks = sec.tables[1][1]
+    assert list(tasks["task"]) == ["evaluate-road1-s0", "evaluate-road6-s1"]
+    assert list(tasks["seed"]) == [0, 1]

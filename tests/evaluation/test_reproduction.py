@@ -264,3 +264,47 @@ def test_write_report_folds_long_tables_below_the_figures(tmp_path):
     assert i_verdict < i_fig < i_short < i_long
     assert "a caption" in text and "1.5 s" in text and "50.0%" in text
     assert f"*long* ({FOLD_ROWS + 1} rows)" in md.read_text()
+
+
+def test_coincident_lines_are_grouped():
+    from lanegame.evaluation.figures import coincident_groups
+
+    a = np.array([0.1, 0.5, 0.3])
+    groups = coincident_groups({"composite": a, "composite-purified": a + 0.004,
+                                "composite-gpi": a - 0.05, "composite-assigned": a - 0.003},
+                               tol=0.005)
+    assert groups == [["composite", "composite-purified", "composite-assigned"],
+                      ["composite-gpi"]]
+
+
+def test_rate_figure_legend_outside_the_axes():
+    """Figures 4.24/4.25: the legend lies right of the axes (it covers no point), and the
+    coinciding composites are one line labelled with all their names."""
+    from lanegame.evaluation import figures
+
+    drawn = {}
+    real = figures.png_bytes
+
+    def keep(fig, dpi=90):
+        drawn["fig"] = fig
+        return real(fig, dpi)
+
+    m = metrics_table()
+    # apart from the composite by more than 1% of the axis: lines of their own
+    m.loc[m.policy == "optimal", "off_paved_rate"] = 0.1
+    m.loc[m.policy == "composite-gpi", "off_paved_rate"] = 0.05
+    m = pd.concat([m, m[m.policy == "composite"].assign(policy="composite-purified")])
+    try:
+        figures.png_bytes = keep
+        figures.thesis_rate_figure(m, "off_paved_rate", "t", "y")
+    finally:
+        figures.png_bytes = real
+    fig = drawn["fig"]
+    ax = fig.axes[0]
+    renderer = fig.canvas.get_renderer()
+    legend = ax.get_legend().get_window_extent(renderer)
+    assert legend.x0 >= ax.get_window_extent(renderer).x1
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "composite = composite-purified (one line)" in labels
+    assert "thesis composite" in labels and "optimal (oracle)" in labels
+    assert "composite, GPI per state" in labels
