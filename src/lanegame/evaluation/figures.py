@@ -352,7 +352,9 @@ def thesis_rate_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: s
         ax.plot(x, t.loc[p], marker=".", linewidth=0.8, alpha=0.6, label=p,
                 color=colours[k % len(colours)])
     if prim:
-        ax.plot(x, t.loc[prim].mean(axis=0), "k--", linewidth=1.5, label="primitive average")
+        # a marker too: on a single road a line has no length
+        ax.plot(x, t.loc[prim].mean(axis=0), "k--", marker="_", markersize=14,
+                linewidth=1.5, label="primitive average")
     for p in [p for p in t.index if role(p) == "baseline"]:  # expert, random, keep-lane
         ax.plot(x, t.loc[p], "-.", marker="x", linewidth=1.0, label=p)
     if reference is None:
@@ -363,7 +365,8 @@ def thesis_rate_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: s
         ax.plot(xi, reference.loc["composite", have], color="0.6", marker="s", linewidth=2,
                 label="thesis composite")
         ax.plot(xi, reference.drop(index="composite")[have].mean(axis=0), color="0.6",
-                linestyle=":", linewidth=1.5, label="thesis primitive average")
+                linestyle=":", marker="_", markersize=14, linewidth=1.5,
+                label="thesis primitive average")
     styles = {name: (style, width, label) for name, style, width, label in _RATE_STYLE}
     shown = {n: t.loc[n].to_numpy(dtype=float) for n, *_ in _RATE_STYLE if n in t.index}
     shown |= {p: t.loc[p].to_numpy(dtype=float) for p in t.index

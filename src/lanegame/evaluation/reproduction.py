@@ -378,6 +378,9 @@ def _composites_line(data: ReproductionData) -> str | None:
         g = data.gaps[data.gaps.policy.isin(names)].groupby("policy", sort=False).gap_closed
         mean, low = g.mean(), g.min()
         order = mean.sort_values(ascending=False).index
+        if data.gaps.road.nunique() == 1:
+            return ("Composites, share of the random-to-optimal gap closed (exact long-run "
+                    "reward): " + ", ".join(f"{n} {mean[n]:.1%}" for n in order) + ".")
         return ("Composites, share of the random-to-optimal gap closed (exact long-run reward, "
                 "mean over roads, least in brackets): " + ", ".join(
                     f"{n} {mean[n]:.1%} ({low[n]:.1%})" for n in order) + ".")
