@@ -122,12 +122,12 @@ def test_verdict_is_computed_from_the_data(tmp_path):
     ref = reference_tables()["off_paved_rate"]
     thesis_best = sum(ref.at["composite", r] <= ref[r].drop("composite").min() for r in ROADS)
     assert text.startswith("Reproduced:")
-    assert f"lowest on 11 of 11 (the thesis: {thesis_best} of 11)" in text
+    assert f"lowest on 11 of 11 (thesis: {thesis_best} of 11)" in text
     # the primitives' off-paved rates are the thesis's: no difference, r = 1
     assert "Table C.1 (off-paved) agrees" in text and "0.000 from the thesis's" in text
-    assert "Pearson r 1.00 over 88" in text
-    assert f"{COLLISION_FACTOR}x lower" in text  # the collisions, computed
-    assert "exact best responses keep the demonstrated lanes" in text  # the basis is exact
+    assert "(r 1.00, 88 cells)" in text
+    assert f"differs: ours {COLLISION_FACTOR}x fewer" in text  # computed from the tables
+    assert "exact best responses keep their lanes" in text  # the basis is exact
     assert data.experiments[0].figure == "4.12" and data.experiments[1].figure == ""
 
 
@@ -187,7 +187,10 @@ window.addEventListener("load", function () {
     long_tables: long.map(function (t) { return top(t.closest("details") || t); }),
     long_folded: long.map(function (t) { return !!t.closest("details"); }),
     verdict_lines: document.querySelectorAll(".verdict p").length,
-    verdict_height: document.querySelector(".verdict").getBoundingClientRect().height
+    verdict_rendered_lines: Array.prototype.reduce.call(
+        document.querySelectorAll(".verdict p"), function (n, p) {
+          var lh = parseFloat(getComputedStyle(p).lineHeight);
+          return n + Math.round(p.getBoundingClientRect().height / lh); }, 0)
   });
   document.body.appendChild(out);
 });
@@ -224,6 +227,8 @@ def test_reproduce_report_answers_first_in_chromium(tmp_path, capsys):
     verdict_y = found["h2"][0][1]
     assert verdict_y < found["first_img"] < 2000, found
     assert 1 <= found["verdict_lines"] <= MAX_VERDICT_LINES
+    # ... and each fits on one line at 1400 px: five lines on the screen
+    assert found["verdict_rendered_lines"] == found["verdict_lines"], found
     # the long tables (metrics and worst case: 121 rows each) are folded, below the figure
     assert len(found["long_tables"]) >= 2 and all(found["long_folded"])
     assert min(found["long_tables"]) > found["first_img"]

@@ -341,15 +341,13 @@ def _off_paved_line(metrics: pd.DataFrame) -> str | None:
         return None
     r = float(p.ours.corr(p.thesis))
     mad = float((p.ours - p.thesis).abs().mean())
-    agrees = r >= 0.7
     ours_c = metrics[metrics.policy == "composite"].set_index("road").off_paved_rate
     ref = reference_tables()["off_paved_rate"]
     roads = [x for x in ours_c.index if x in ref.columns]
     lower = sum(float(ours_c[x]) < float(ref.at["composite", x]) for x in roads)
-    return (f"Table C.1 (off-paved) {'agrees' if agrees else 'differs'}: our primitives' rates "
-            f"are {mad:.3f} from the thesis's on average (Pearson r {r:.2f} over "
-            f"{len(p)} road x primitive cells); our composite is below the thesis's on "
-            f"{lower} of {len(roads)} roads.")
+    return (f"Table C.1 (off-paved) {'agrees' if r >= 0.7 else 'differs'}: our primitives are "
+            f"{mad:.3f} from the thesis's on average (r {r:.2f}, {len(p)} cells); our "
+            f"composite is below its composite on {lower} of {len(roads)} roads.")
 
 
 def _collision_line(metrics: pd.DataFrame, basis_config: Mapping) -> str | None:
@@ -359,36 +357,41 @@ def _collision_line(metrics: pd.DataFrame, basis_config: Mapping) -> str | None:
     ours, theirs = float(p.ours.mean()), float(p.thesis.mean())
     per = p.groupby("policy").ours.max()
     never = int((per == 0).sum())
-    head = (f"Table C.2 (collisions): our primitives collide {ours:.4f} per step on average, "
-            f"the thesis's {theirs:.4f}")
+    rates = f"{ours:.4f} vs {theirs:.4f} per step"
     if ours > 0 and 0.5 <= theirs / ours <= 2:
-        return head + f", within a factor of {max(theirs / ours, ours / theirs):.1f}."
+        return (f"Table C.2 (collisions) agrees within a factor of "
+                f"{max(theirs / ours, ours / theirs):.1f}: our primitives {rates}.")
     if ours < theirs:
-        why = (" (exact best responses keep the demonstrated lanes; the thesis's sampled "
-               "learner drifts into traffic)" if basis_config.get("solver") == "exact" else "")
+        why = (": exact best responses keep their lanes"
+               if basis_config.get("solver") == "exact" else "")
         times = f"{theirs / ours:.0f}x" if ours > 0 else "far"
-        return (head + f": {times} lower; {never} of {len(per)} primitives never collide"
-                + why + ".")
-    return head + f": {ours / max(theirs, 1e-12):.1f}x higher."
+        return (f"Table C.2 (collisions) differs: ours {times} fewer (primitives {rates}; "
+                f"{never} of {len(per)} never collide){why}.")
+    return (f"Table C.2 (collisions) differs: our primitives collide "
+            f"{ours / max(theirs, 1e-12):.1f}x more ({rates}).")
 
 
 def _composites_line(data: ReproductionData) -> str | None:
     names = _composite_names(data.metrics.policy)
+
+    def short(n: str) -> str:
+        return "mixture" if n == "composite" else n.removeprefix("composite-")
+
     if data.gaps is not None and len(data.gaps):
-        g = data.gaps[data.gaps.policy.isin(names)].groupby("policy", sort=False).gap_closed
-        mean, low = g.mean(), g.min()
-        order = mean.sort_values(ascending=False).index
-        if data.gaps.road.nunique() == 1:
-            return ("Composites, share of the random-to-optimal gap closed (exact long-run "
-                    "reward): " + ", ".join(f"{n} {mean[n]:.1%}" for n in order) + ".")
-        return ("Composites, share of the random-to-optimal gap closed (exact long-run reward, "
-                "mean over roads, least in brackets): " + ", ".join(
-                    f"{n} {mean[n]:.1%} ({low[n]:.1%})" for n in order) + ".")
+        gaps = data.gaps[data.gaps.policy.isin(names)]
+        mean = gaps.groupby("policy", sort=False).gap_closed.mean().sort_values(
+            ascending=False)
+        line = ("Random-to-optimal gap closed" + (" (mean over roads)" if gaps.road.nunique() > 1
+                                                 else "") + ": "
+                + ", ".join(f"{short(n)} {v:.1%}" for n, v in mean.items()))
+        if gaps.road.nunique() > 1 and len(gaps):
+            worst = gaps.loc[gaps.gap_closed.idxmin()]
+            line += f"; least {worst.gap_closed:.1%} ({short(worst.policy)}, {worst.road})"
+        return line + "."
     if not names:
         return None
-    parts = [f"{n} {targets(data.metrics, n)['mean_margin']:+.4f}" for n in names]
-    return ("Composites, mean margin over the best primitive (reward per step): "
-            + ", ".join(parts) + ".")
+    parts = [f"{short(n)} {targets(data.metrics, n)['mean_margin']:+.4f}" for n in names]
+    return "Composites, mean reward margin over the best primitive: " + ", ".join(parts) + "."
 
 
 def _worst_line(worst: pd.DataFrame | None) -> str | None:
@@ -402,7 +405,7 @@ def _worst_line(worst: pd.DataFrame | None) -> str | None:
             better += int(g.at["composite", "reward_per_step"] >= g.drop(
                 _not_primitives(g.index)).reward_per_step.max() - 1e-9)
     return (f"Against nature's 12 traffic processes the composite's worst case is at least "
-            f"every primitive's worst case on {better} of {n} roads.") if n else None
+            f"every primitive's on {better} of {n} roads.") if n else None
 
 
 def verdict_lines(data: ReproductionData) -> list[str]:
@@ -416,13 +419,13 @@ def verdict_lines(data: ReproductionData) -> list[str]:
         off = t["off_paved_best"] >= t["thesis_off_paved_best"]
         word = ("Reproduced" if reward and off else
                 "Partly reproduced" if reward or off else "Not reproduced")
-        thesis = f" (the thesis: {t['thesis_off_paved_best']} of {t['thesis_roads']})"
+        thesis = f" (thesis: {t['thesis_off_paved_best']} of {t['thesis_roads']})"
     else:
         word, thesis = "No thesis numbers for these roads", ""
     how = "not worse than" if data.comparisons is not None else "at least"
-    lines = [f"{word}: the composite's reward per step is {how} the best primitive's on "
-             f"{t['reward_ok']} of {t['decided']} roads and its off-paved rate is the lowest "
-             f"on {t['off_paved_best']} of {t['roads']}{thesis}."]
+    lines = [f"{word}: the composite's reward is {how} the best primitive's on "
+             f"{t['reward_ok']} of {t['decided']} roads; its off-paved rate is the lowest on "
+             f"{t['off_paved_best']} of {t['roads']}{thesis}."]
     for line in (_off_paved_line(m), _collision_line(m, data.basis_config),
                  _composites_line(data), _worst_line(data.worst)):
         if line:
