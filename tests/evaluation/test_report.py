@@ -132,6 +132,17 @@ def test_summary_names_the_headline_and_marks_the_oracle(tmp_path):
             "within CI 100%") in text
     assert "highway against grid (14 (road, policy) points): off-paved bias" in text
     assert "off-paved bias +0.000, r -1.00" not in text  # highway's bias is not zero
+    # the verdict: at most five of these answers, the headline first
+    verdict = report.sections[0].verdict
+    assert report.sections[0].title == "Verdict" and 3 <= len(verdict) <= 5
+    assert verdict[0].startswith("composite leads: at least as good as the best primitive in "
+                                 "6 of 8 (road, backend) cells within the 95% CI (better 6, "
+                                 "within CI 0, worse 2)")
+    assert verdict[1] == "The other composites, cells not worse: composite-purified 6 of 8."
+    assert verdict[2].startswith("Against the grid, reward per step: ")
+    assert "sumo r +1.00, within CI 100%" in verdict[2] and "highway r -1.00" in verdict[2]
+    assert verdict[-1] == "56 rows: 2 road(s), 7 policies, backend(s) grid, highway, sumo, " \
+        "grid-calibrated@sumo."
     road = next(s for s in report.sections if s.title == "Road road1")
     rates = road.details[0][1]
     assert rates["policy"].iloc[0] == "composite" and rates["policy"].iloc[-1] == "optimal (oracle)"

@@ -73,9 +73,11 @@ def _headline(t: pd.DataFrame, comp: pd.DataFrame, stats: dict) -> str | None:
     return headline_composite(comp)[0] if len(comp) else None
 
 
-def verdict_section(t: pd.DataFrame, summary: list[str], headline: str | None) -> Section:
-    """The verdict and the headline figure: every policy's reward per step per road on the
-    grid (or the first backend), the composites bold, the legend beside the axes."""
+def verdict_section(t: pd.DataFrame, comp: pd.DataFrame, stats: dict, agree: pd.DataFrame
+                    ) -> Section:
+    """The verdict (:func:`lanegame.evaluation.summary.run_verdict`) and the headline figure:
+    every policy's reward per step per road on the grid (or the first backend), the
+    composites bold, the legend beside the axes."""
     label = "grid" if "grid" in set(t.label) else _backend_order(t.label)[0]
     g = t[t.label == label]
     many = g["variant"].nunique() > 1
@@ -84,7 +86,7 @@ def verdict_section(t: pd.DataFrame, summary: list[str], headline: str | None) -
     return Section("Verdict", [], figures=[(
         "headline", fig, f"Reward per step (higher is better) of every policy on each road, "
         f"{label}; roads by length, the composites bold, the oracle dotted.")],
-        verdict=run_verdict(summary, headline))
+        verdict=run_verdict(t, comp, stats, agree, _headline(t, comp, stats)))
 
 
 def _pm(v: float, h: float) -> str:
@@ -355,7 +357,7 @@ def build_report(run_dir: Path) -> Report:
     stats = load_stats(run_dir)
     title = f"lanegame report: {manifest.get('suite', Path(run_dir).name)}"
     summary = summary_lines(t, rho, comp, reference, agree, stats)
-    sections = [verdict_section(t, summary, _headline(t, comp, stats)),
+    sections = [verdict_section(t, comp, stats, agree),
                 Section("Summary", summary, bullets=True),
                 settings_section(manifest, t),
                 paired_section(stats) if "comparisons" in stats else overview_section(comp, t),

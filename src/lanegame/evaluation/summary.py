@@ -26,6 +26,7 @@ from .compare import (
     composite_lines,
     equivalence_lines,
     grid_pairs,
+    headline_composite,
     paired_headline,
     role,
     verdict_lines,
@@ -152,17 +153,92 @@ def _thesis_lines(t: pd.DataFrame, reference: dict[str, pd.DataFrame]) -> list[s
     return lines
 
 
-def run_verdict(summary: list[str], headline: str | None) -> list[str]:
-    """At most five lines of the summary, answers first: the headline composite and why, its
-    verdicts against the best primitive per road, its aggregates across roads, the first
-    backend agreement line and what the run holds."""
-    def first(pred) -> list[str]:
-        return next(([x] for x in summary if pred(x)), [])
+def _headline_lines(t: pd.DataFrame, comp: pd.DataFrame, stats: dict) -> list[str]:
+    """The headline composite's verdict against the best primitive and the others' counts."""
+    paired = stats.get("comparisons")
+    if paired is not None and len(paired):
+        name, score = paired_headline(paired)
+        if name is None:
+            return ["No composite and primitive driven together in this run: no paired "
+                    "verdict."]
+        s = score.iloc[0]
+        lines = [f"{name} leads: not worse than the best primitive in {s.at_least} of "
+                 f"{s.cells - s.undecided} (road, backend) cells by the paired 95% interval "
+                 f"(better {s.better}, equivalent {s.equivalent}, tied {s.tied}, worse "
+                 f"{s.worse}); mean margin {s.mean_diff:+.4f} reward per step."]
+        decided = score.cells - score.undecided
+    elif len(comp):
+        name, score = headline_composite(comp)
+        if score.empty:
+            return [f"{name}: no interval to compare it with the best primitive."]
+        s = score.iloc[0]
+        lines = [f"{name} leads: at least as good as the best primitive in {s.at_least} of "
+                 f"{s.cells} (road, backend) cells within the 95% CI (better {s.better}, "
+                 f"within CI {s.within}, worse {s.worse}); mean margin {s.mean_diff:+.4f} "
+                 f"reward per step."]
+        decided = score.cells
+    else:
+        return ["No composite in this run: nothing to compare with the primitives."]
+    others = [f"{r.composite} {r.at_least} of {d}" for r, d in
+              zip(score.iloc[1:].itertuples(index=False), decided.iloc[1:], strict=True)]
+    if others:
+        lines.append("The other composites, cells not worse: " + ", ".join(others) + ".")
+    return lines
 
-    lines = first(lambda x: x.startswith(("Headline", "No composite")))
-    if headline:
-        lines += first(lambda x: x.startswith(f"{headline} against the best primitive"))
-        lines += first(lambda x: x.startswith(f"{headline} on "))
-    lines += first(lambda x: " against grid " in x or x.startswith("Equivalence"))
-    lines += first(lambda x: " rows: " in x)
-    return lines[:5]
+
+def _aggregate_line(stats: dict, headline: str | None) -> list[str]:
+    agg = stats.get("aggregates")
+    if agg is None or not len(agg) or headline is None:
+        return []
+    a = agg[agg.policy == headline]
+    if a.empty:
+        return []
+    # one (backend, traffic, variant) group: the first, the others are in the summary
+    keys = [c for c in a.columns if c not in ("policy", "statistic", "roads", "value", "low",
+                                              "high")]
+    groups = list(a.groupby(keys, sort=False, dropna=False))
+    g = groups[0][1].drop_duplicates("statistic").set_index("statistic")
+    backend, mode = g["backend"].iloc[0], g["traffic"].iloc[0]
+    parts = []
+    if "mean_gap_closed" in g.index:
+        r = g.loc["mean_gap_closed"]
+        parts.append(f"gap closed {r.value:.1%} [{r.low:.1%}, {r.high:.1%}]")
+    if "p_beats_best" in g.index:
+        r = g.loc["p_beats_best"]
+        parts.append(f"P(beats the best primitive) {r.value:.2f} [{r.low:.2f}, {r.high:.2f}]")
+    if not parts:
+        return []
+    where = backend + (f" ({mode})" if mode != "thesis" else "") + (
+        f", the first of {len(groups)} variants" if len(groups) > 1 else "")
+    return [f"{headline} across {int(g['roads'].max())} roads on {where} (bootstrap 95%): "
+            + ", ".join(parts) + "."]
+
+
+def _backend_line(agree: pd.DataFrame, stats: dict) -> list[str]:
+    if "agreement" in stats and len(stats["agreement"]):
+        counts = agreement_counts(stats["agreement"])
+        return ["Calibrated grid equivalent to the simulator (TOST at 5%): " + ", ".join(
+            f"{r.simulator}" + (f" ({r.traffic})" if r.traffic != "thesis" else "")
+            + f" {r.equivalent} of {r.rows} rows" for r in counts.itertuples(index=False))
+            + "."]
+    reward = agree[agree.metric == "reward_per_step"] if len(agree) else agree
+    if reward is None or not len(reward):
+        return []
+    return ["Against the grid, reward per step: " + "; ".join(
+        f"{r['backend']} r {r['r']:+.2f}, within CI {r['within CI']:.0%}"
+        for r in reward.to_dict("records")) + "."]
+
+
+def run_verdict(t: pd.DataFrame, comp: pd.DataFrame, stats: dict, agree: pd.DataFrame,
+                headline: str | None) -> list[str]:
+    """At most five short sentences, answers first: which composite leads and its verdict
+    against the best primitive, the other composites', the headline's aggregates across
+    roads, how the other backends agree with the grid, and what the run holds."""
+    labels = _backend_order(t["label"])
+    rows = (f"{len(t)} rows: {t['road'].nunique()} road(s), {t['policy'].nunique()} policies, "
+            f"backend(s) {', '.join(labels)}"
+            + (f", {t['variant'].nunique()} variants" if t["variant"].nunique() > 1 else "")
+            + ".")
+    lines = (_headline_lines(t, comp, stats) + _aggregate_line(stats, headline)
+             + _backend_line(agree, stats))
+    return lines[:4] + [rows]
