@@ -155,7 +155,8 @@ def roads_figure(roads: list[Road], max_per_row: int = 11) -> Figure:
     cols = min(len(roads), max_per_row)
     n_rows = -(-len(roads) // cols)
     tallest = max(r.rows for r in roads)
-    fig = Figure(figsize=(1.25 * cols + 0.6, n_rows * (0.13 * tallest + 1.1) + 0.4),
+    # at least the width of the shared legend (three entries in a row) below the panels
+    fig = Figure(figsize=(max(1.25 * cols + 0.6, 4.6), n_rows * (0.13 * tallest + 1.1) + 0.4),
                  layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(n_rows, cols, squeeze=False)
