@@ -313,3 +313,29 @@ def test_rate_figure_legend_outside_the_axes():
     assert "composite = composite-purified (one line)" in labels
     assert "thesis composite" in labels and "optimal (oracle)" in labels
     assert "composite, GPI per state" in labels
+
+
+def test_the_engine_and_the_robustness_sections_import_neither_the_other():
+    """report.py (the engine) and robustness.py (sections) share only sections.py: no import
+    between them at any level, lazy ones included."""
+    import ast
+
+    import lanegame.evaluation as ev
+
+    folder = Path(ev.__file__).parent
+
+    def imports(name: str) -> set[str]:
+        tree = ast.parse((folder / f"{name}.py").read_text())
+        return {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+
+    assert not {"report", "lanegame.evaluation.report", "run_report"} & imports("robustness")
+    assert not {"robustness", "lanegame.evaluation.robustness"} & imports("report")
+
+
+def test_experiments_in_the_given_order_without_a_manifest(tmp_path):
+    run = synthetic_reproduction(tmp_path)
+    (run / "manifest.json").unlink()  # as while lanegame reproduce still runs
+    data = load_reproduction_data(run, {"road1-R7R8": ("4.13", "R7 -> R8"), "road6": ("4.12",
+                                                                                     "")})
+    assert [e.id for e in data.experiments] == ["road1-R7R8", "road6"]
+    assert data.times == {} and data.basis_config["iterations"] == 100

@@ -128,10 +128,13 @@ def _experiment(d: Path, figure: str, description: str) -> ExperimentData:
 
 
 def load_reproduction_data(run_dir: Path, experiments: Mapping[str, tuple[str, str]] | None
-                           = None) -> ReproductionData:
+                           = None, basis_dir: Path | None = None) -> ReproductionData:
     """Read a reproduce run directory as ``lanegame reproduce`` writes it. ``experiments``:
     each experiment id's (thesis figure, description), which the run's files do not hold
-    (:data:`lanegame.pipeline.compose.EXPERIMENTS`); unknown ids get blanks."""
+    (:data:`lanegame.pipeline.compose.EXPERIMENTS`), in the order to show them when the run's
+    manifest does not list them; unknown ids get blanks. ``basis_dir``: the basis, when it is
+    neither ``run_dir/basis`` nor named by the run's manifest (a reused basis, before the
+    manifest is written); ``dataclasses.replace(data, times=...)`` sets the timings then."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise UserError(f"{run_dir}: DIR: no such run directory")
@@ -147,16 +150,19 @@ def load_reproduction_data(run_dir: Path, experiments: Mapping[str, tuple[str, s
             w.insert(0, "road", road)
             worst_rows.append(w)
     # the run's own basis first (a copied run still names where it was written)
-    basis_dir = run_dir / "basis"
-    if not (basis_dir / "manifest.json").is_file() and man.get("basis_dir"):
-        basis_dir = Path(man["basis_dir"])
+    if basis_dir is None:
+        basis_dir = run_dir / "basis"
+        if not (basis_dir / "manifest.json").is_file() and man.get("basis_dir"):
+            basis_dir = Path(man["basis_dir"])
+    basis_dir = Path(basis_dir)
     basis_config = (_json(basis_dir / "manifest.json").get("config", {})
                     if (basis_dir / "manifest.json").is_file() else {})
     comp = next(iter(sorted((eval_dir / "compositions").glob("*/manifest.json"))), None)
     comp_config = (_json(comp).get("config", {}).get("composition", {}) if comp else {})
     known = dict(experiments or {})
-    ids = list(config.get("experiments") or sorted(
-        p.name for p in (run_dir / "experiments").glob("*") if p.is_dir()))
+    found = sorted(p.name for p in (run_dir / "experiments").glob("*") if p.is_dir())
+    ids = list(config.get("experiments") or [i for i in known if i in found]
+               + [i for i in found if i not in known])
     exps = tuple(_experiment(run_dir / "experiments" / i, *known.get(i, ("", "")))
                  for i in ids if (run_dir / "experiments" / i / "manifest.json").is_file())
     try:
