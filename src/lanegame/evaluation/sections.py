@@ -8,7 +8,7 @@ engine import it and never each other.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import pandas as pd
@@ -35,10 +35,10 @@ class Section:
 
     title: str
     text: list[str]
-    tables: list[TableItem] = field(default_factory=list)
-    figures: list[FigureItem] = field(default_factory=list)
+    tables: Sequence[TableItem] = field(default_factory=list)
+    figures: Sequence[FigureItem] = field(default_factory=list)
     beside: list[tuple[str, bytes, str, pd.DataFrame]] = field(default_factory=list)
-    details: list[TableItem] = field(default_factory=list)
+    details: Sequence[TableItem] = field(default_factory=list)
     verdict: list[str] = field(default_factory=list)
     bullets: bool = False
 
@@ -53,5 +53,5 @@ class Report:
     """A title, an optional line under it (``subtitle``) and the sections in reading order."""
 
     title: str
-    sections: list[Section]
+    sections: Sequence[Section]
     subtitle: str = ""
