@@ -353,7 +353,7 @@ def _off_paved_line(metrics: pd.DataFrame) -> str | None:
     lower = sum(float(ours_c[x]) < float(ref.at["composite", x]) for x in roads)
     return (f"Table C.1 (off-paved) {'agrees' if r >= 0.7 else 'differs'}: our primitives are "
             f"{mad:.3f} from the thesis's on average (r {r:.2f}, {len(p)} cells); our "
-            f"composite is below its composite on {lower} of {len(roads)} roads.")
+            f"composite is below the thesis's on {lower} of {len(roads)} roads.")
 
 
 def _collision_line(metrics: pd.DataFrame, basis_config: Mapping) -> str | None:
