@@ -113,8 +113,8 @@ _ALLOWED = {
     # evaluation's tables, figures, reference data, report and the run directories' writers
     # and loaders: it sits above the pipeline, whose results it writes
     "evaluation": _CORE | {"pipeline"},
-    # Phase 1's figures still import evaluation from the pipeline (pipeline.basis); the Phase 2
-    # modules import none of it (tests/pipeline/test_no_writes.py)
+    # pipeline.basis keeps a transitional lazy import of evaluation (its old write_basis); the
+    # other modules import none of it (tests/pipeline/test_no_writes.py)
     "pipeline": _CORE | {"evaluation"},
     "batch": _CORE | {"evaluation", "pipeline"},
     # and the package itself, for its version

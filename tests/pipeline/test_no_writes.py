@@ -28,10 +28,10 @@ from lanegame.scenarios import load_road
 
 PIPELINE = Path(lanegame.pipeline.__file__).resolve().parent
 
-# Phase 1, the calibration and the demo are being turned into compute-only modules by their
-# own change (their writers move beside these, into the evaluation layer); until it is
-# merged their modules are scanned by test_the_pending_modules_are_the_only_writers
-PENDING = frozenset({"basis.py", "calibrate.py", "demo.py"})
+# pipeline.basis keeps a transitional lazy import of the evaluation layer (its old
+# write_basis, for the reproduction's basis step, which now calls the evaluation layer itself:
+# lanegame.evaluation.runs.run_basis_step); the import check skips it until it is deleted
+TRANSITIONAL_IMPORT = frozenset({"basis.py"})
 
 #: Method names that write whatever object they are called on.
 WRITING_METHODS = frozenset({"write_text", "write_bytes", "to_csv", "to_parquet", "savefig",
@@ -104,17 +104,13 @@ def _writes(path: Path) -> list[str]:
             if not any(w.split(": ", 1)[1].startswith(a) for a in allowed)]
 
 
-@pytest.mark.parametrize("path", sorted(p.name for p in PIPELINE.glob("*.py")
-                                        if p.name not in PENDING))
+@pytest.mark.parametrize("path", sorted(p.name for p in PIPELINE.glob("*.py")))
 def test_pipeline_module_writes_nothing(path):
     assert _writes(PIPELINE / path) == [], path
 
 
-def test_the_pending_modules_are_the_only_writers():
-    # the set of modules still writing is exactly the pending change's (none is hidden by it)
-    writers = {p.name for p in PIPELINE.glob("*.py") if _writes(p)}
-    assert writers <= PENDING
-    # and the machine's cache is written where the budget says (the exception is not stale)
+def test_the_machine_cache_is_the_one_exception():
+    # the budget's cache is written where the exception says (it is not stale)
     assert len(writing_calls((PIPELINE / "budget.py").read_text())) == 1
 
 
@@ -134,10 +130,15 @@ def _imports_evaluation(path: Path) -> list[str]:
 
 
 @pytest.mark.parametrize("path", sorted(p.name for p in PIPELINE.glob("*.py")
-                                        if p.name not in PENDING))
+                                        if p.name not in TRANSITIONAL_IMPORT))
 def test_pipeline_module_imports_no_evaluation(path):
     # the evaluation layer writes the pipeline's results: it sits above, never below
     assert _imports_evaluation(PIPELINE / path) == [], path
+
+
+def test_the_transitional_import_is_still_there():
+    # when pipeline.basis drops it, TRANSITIONAL_IMPORT goes (and the layering rule tightens)
+    assert all(_imports_evaluation(PIPELINE / p) for p in TRANSITIONAL_IMPORT)
 
 
 TINY = CompositionConfig(iterations=4, refresh_every=2)

@@ -8,7 +8,8 @@ the commands' ``--help`` lists (:func:`write_composition`, :func:`write_evaluati
 reports, for ``lanegame report``, and for the reuse of a composition already in an output
 directory (:func:`reusable_composition`: composed from the same basis files, SHA-256, with the
 same settings). Beside them: the thesis's Tables C.1/C.2 beside ours and the targets
-(:func:`thesis_tables`, :func:`targets`), the statistics tables (:func:`write_stat_tables`) and
+(:func:`lanegame.evaluation.thesis_targets.thesis_tables` and ``targets``, re-exported), the
+statistics tables (:func:`write_stat_tables`) and
 the reproduction's report (:func:`build_report` and its statements, built from the written
 files only).
 
@@ -23,7 +24,6 @@ import base64
 import html
 import io
 import json
-import math
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -52,7 +52,8 @@ from ..pipeline.results import (
 )
 from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
 from ..scenarios import load_road
-from .tables import html_table, md_table, reference_tables
+from .tables import html_table, md_table
+from .thesis_targets import targets, thesis_tables
 
 __all__ = ["build_report", "load_composition", "load_evaluation", "load_reproduction",
            "render_composites", "reproduction_statements", "reusable_composition",
@@ -381,9 +382,10 @@ def run_basis_step(out: Path, cfg: ReproduceConfig, workers: int) -> Path:
     as ``lanegame basis R1..R8 --out DIR/basis`` writes it (step 1 of
     :mod:`lanegame.pipeline.reproduce`). Returns that directory."""
     from ..grid.size import check_size
-    from ..pipeline.basis import basis_roads, write_basis
+    from ..pipeline.basis import basis_roads
     from ..runio import run_directory
     from ..scenarios import load_suite
+    from .basis_runs import learn_and_write
 
     started = time.time()
     roads = basis_roads(list(load_suite("thesis").basis))
@@ -391,7 +393,7 @@ def run_basis_step(out: Path, cfg: ReproduceConfig, workers: int) -> Path:
         check_size(road)
     bcfg = replace(cfg.basis, workers=workers)
     with run_directory(out / "basis", "basis") as rd:
-        write_basis(roads, bcfg, rd.staging, started)
+        learn_and_write(roads, bcfg, rd.staging, started)
     return rd.path
 
 
@@ -458,103 +460,6 @@ def load_reproduction(d: Path) -> ReproductionResult:
         compositions={e.id: load_composition(d / "experiments" / e.id) for e in exps},
         evaluation=load_evaluation(d / "evaluation", cfg.evaluate),
         times=dict(man.get("times", {})))
-
-
-# ---------------------------------------------------------------------------------------------
-# Thesis tables and targets
-
-
-def thesis_tables(metrics: pd.DataFrame) -> dict[str, pd.DataFrame]:
-    """Ours beside the thesis's in the shape of Tables C.1/C.2: one row per policy, for each
-    road a column ``<road>`` (ours) and ``<road> thesis``; keys ``c1`` and ``c2``."""
-    ref = reference_tables()
-    out = {}
-    for key, metric in (("c1", "off_paved_rate"), ("c2", "collision_rate")):
-        ours = metrics.pivot_table(index="policy", columns="road", values=metric, sort=False)
-        roads = list(dict.fromkeys(metrics["road"]))
-        policies = list(dict.fromkeys(metrics["policy"]))
-        ours = ours.reindex(index=policies, columns=roads)
-        t = pd.DataFrame(index=policies)
-        for road in roads:
-            t[road] = ours[road]
-            th = ref[metric]
-            t[f"{road} thesis"] = [th.at[p, road] if (p in th.index and road in th.columns)
-                                   else math.nan for p in policies]
-        t.index.name = "policy"
-        out[key] = t
-    return out
-
-
-def targets(metrics: pd.DataFrame, composite: str = "composite",
-            gaps: pd.DataFrame | None = None, comparisons: pd.DataFrame | None = None) -> dict:
-    """The targets computed from ``metrics`` (grid rows): per road whether the composite's
-    reward per step is at least the best primitive's, whether its off-paved rate is the
-    lowest, and the thesis's off-paved count from Table C.1. ``composite`` names the row
-    compared (``composite``, ``composite-purified``, ``composite-assigned``, ...); the
-    primitives are the rows that are neither composites nor the oracle.
-
-    With ``comparisons`` (``comparisons.csv``, :func:`lanegame.evaluation.compare.comparisons`)
-    ``reward_ok`` is the paired verdict against the best primitive: not ``worse`` (``better``,
-    ``tied`` or ``equivalent``); a road without an interval (``undecided``) is neither won nor
-    lost (``reward_ok`` None, not counted in ``decided``); ``never_worse`` says that no
-    primitive is worse-than after Holm's correction. Without, the unpaired test (composite
-    mean + its 95% half-width >= the best primitive's mean). With ``gaps``
-    (:func:`gap_table`) each road also has the composite's share of the random-to-optimal gap
-    and whether its exact long-run reward is at least every primitive's
-    (``exact_reward_ok``)."""
-    ref = reference_tables()["off_paved_rate"]
-    per_road = []
-    for road, g in metrics.groupby("road", sort=False):
-        c = g[g.policy == composite].iloc[0]
-        prim = g[g.policy.map(is_primitive)]
-        best = prim.loc[prim.reward_per_step.idxmax()]
-        ok = c.reward_per_step + c.reward_ci95 >= best.reward_per_step
-        row = {"road": road,
-               "reward_ok": None if math.isnan(c.reward_ci95) else bool(ok),
-               "verdict": "", "never_worse": None,
-               "composite_reward": c.reward_per_step, "best_primitive": best.policy,
-               "best_primitive_reward": best.reward_per_step,
-               "margin": float(c.reward_per_step - best.reward_per_step),
-               "off_paved_best": bool(c.off_paved_rate < prim.off_paved_rate.min()),
-               "exact_reward_ok": None}
-        if comparisons is not None and len(comparisons):
-            cr = comparisons[(comparisons.road == road) & (comparisons.policy == composite)
-                             & (comparisons.backend == c.backend)]
-            b = cr[cr["best"].astype(bool)]
-            if len(b):
-                v = str(b.verdict.iloc[0])
-                row.update(verdict=v, best_primitive=b.baseline.iloc[0],
-                           reward_ok=None if v == "undecided" else v != "worse",
-                           never_worse=None if v == "undecided"
-                           else not bool(cr.worse_holm.astype(bool).any()))
-        if gaps is not None and len(gaps):
-            gr = gaps[gaps.road == road].set_index("policy")
-            if composite in gr.index:
-                row["gap_closed"] = float(gr.at[composite, "gap_closed"])
-                ex = gr.exact_reward_per_step
-                row["exact_reward_ok"] = bool(ex[composite] >= ex[[p for p in ex.index
-                                                                   if is_primitive(p)]].max()
-                                              - 1e-9)
-            else:
-                row["gap_closed"] = math.nan
-        if road in ref.columns:
-            row["thesis_off_paved_best"] = bool(ref.at["composite", road] <= ref[road].drop(
-                "composite").min())
-        per_road.append(row)
-    df = pd.DataFrame(per_road)
-    decided = df.reward_ok.notna()
-    verdicts = df.verdict[df.verdict != ""]
-    return {"table": df, "reward_ok": int((df.reward_ok[decided] == True).sum()),  # noqa: E712
-            "roads": len(df), "decided": int(decided.sum()),
-            "verdicts": {v: int((verdicts == v).sum()) for v in
-                         ("better", "equivalent", "tied", "worse", "undecided")},
-            "never_worse": int((df.never_worse == True).sum()),  # noqa: E712
-            "off_paved_best": int(df.off_paved_best.sum()),
-            "mean_margin": float(df.margin.mean()),
-            "thesis_off_paved_best": int(df.get("thesis_off_paved_best",
-                                                pd.Series(dtype=bool)).fillna(False).sum()),
-            "thesis_roads": int(df.get("thesis_off_paved_best", pd.Series(
-                dtype=object)).notna().sum())}
 
 
 # ---------------------------------------------------------------------------------------------
