@@ -57,7 +57,7 @@ def test_the_results_page_smoke_runs_the_scripts_left_out_here():
     # smoke arguments of its own, so `results.py --smoke` runs it with a plain --smoke
     text = (BENCHMARKS / "results.py").read_text(encoding="utf-8")
     plain = set(re.findall(r'_bench\("(bench_\w+)\.py", \[[^\]]*\]\)', text))
-    assert IN_RESULTS <= plain, sorted(IN_RESULTS - plain)
+    assert plain >= IN_RESULTS, sorted(IN_RESULTS - plain)
 
 
 @pytest.mark.parametrize("script", list(_params()))
