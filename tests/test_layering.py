@@ -1,6 +1,7 @@
-"""The package's layering: no import circle, and each layer imports only the layers below it
-(``road`` and ``scenarios`` at the bottom, ``cli`` at the top and imported by nothing; only
-``cli`` parses arguments; highway-env and SUMO only when used)."""
+"""The package's layering: no import circle between modules or between layers, lazy
+(function-level) imports included; each layer imports only the layers below it (the utilities
+and ``road`` at the bottom, ``cli`` at the top and imported by nothing); only ``cli`` parses
+arguments; highway-env and SUMO are imported only when used."""
 
 from __future__ import annotations
 
@@ -88,7 +89,10 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 
 def test_no_import_circle():
+    # lazy imports (inside functions) included: a circle hidden in a function body still ties
+    # the two modules together (each needs the other to work)
     assert _cycles(_graph(module_level=True)) == []
+    assert _cycles(_graph(module_level=False)) == []
 
 
 def _layer(module: str) -> str:
@@ -96,27 +100,57 @@ def _layer(module: str) -> str:
     return parts[1] if len(parts) > 1 else ""
 
 
-# what each layer may import (lazy imports inside functions included: a lazy import that goes
-# upwards is the circle that hid between scenarios and the SUMO adapter)
-_CORE = {"errors", "road", "scenarios", "grid", "learning", "adapters", "envs", "runio", "fmt",
-         "stats", "seeds", "demos"}
+def _layer_graph() -> dict[str, set[str]]:
+    """Which layer imports which (lazy imports included), a layer's own modules left out."""
+    out: dict[str, set[str]] = {}
+    for module, deps in _graph(module_level=False).items():
+        out.setdefault(_layer(module), set()).update(
+            _layer(d) for d in deps if _layer(d) != _layer(module))
+    return out
+
+
+def test_no_circle_between_layers():
+    graph = _layer_graph()
+    assert _cycles({k: v & graph.keys() for k, v in graph.items()}) == []
+
+
+# What each layer may import, lazy (function-level) imports included. From the bottom up: the
+# utilities (errors, the run directories, number formats, statistics, the seed scheme); the
+# roads; the grid's exact model and simulator; the learners, which see only the grid's arrays
+# and model; the simulator adapters; the Gymnasium environments; demonstration sets; the
+# pipeline, which computes and writes nothing; the evaluation layer above it, which writes the
+# run directories and the reports; the batches; the command line, imported by nothing.
+_UTIL = {"errors", "runio", "fmt", "stats", "seeds"}
+_CORE = _UTIL | {"road", "scenarios", "grid", "learning", "adapters", "envs", "demos"}
 _ALLOWED = {
-    # demonstration sets: drive (adapters), store (runio), the env's spaces (envs)
-    "demos": _CORE - {"demos", "learning"},
     "errors": set(),
-    # the statistics and the seed scheme sit at the bottom: numpy and scipy only
+    "fmt": set(),
     "stats": set(),
     "seeds": set(),
+    "runio": {"errors"},
     "road": {"errors"},
-    "scenarios": {"errors", "road"},
-    "adapters": {"errors", "road", "scenarios", "grid", "runio"},
-    # evaluation's tables, figures, reference data and report; the pipeline draws with them
-    "evaluation": _CORE,
-    "pipeline": _CORE | {"evaluation"},
-    "batch": _CORE | {"evaluation", "pipeline"},
+    "scenarios": {"errors", "road", "seeds"},
+    # the grid imports no layer above it (a policy file is written through runio)
+    "grid": _UTIL | {"road"},
+    # the learners: the grid (and the road it is built from) only
+    "learning": {"errors", "stats", "seeds", "road", "grid"},
+    "adapters": _UTIL | {"road", "scenarios", "grid"},
+    # the environments are built on the grid (the highway one on its adapter)
+    "envs": _UTIL | {"road", "scenarios", "grid", "adapters"},
+    # demonstration sets: driven through the adapters and the environments' spaces
+    "demos": _UTIL | {"road", "scenarios", "grid", "adapters", "envs"},
+    "pipeline": _CORE,
+    "evaluation": _CORE | {"pipeline"},
+    "batch": _CORE | {"pipeline", "evaluation"},
     # and the package itself, for its version
-    "cli": _CORE | {"evaluation", "pipeline", "batch", ""},
+    "cli": _CORE | {"pipeline", "evaluation", "batch", ""},
+    # `import lanegame` registers the environments' ids
+    "": {"envs"},
 }
+
+
+def test_every_layer_has_a_rule():
+    assert set(_layer_graph()) <= set(_ALLOWED), sorted(set(_layer_graph()) - set(_ALLOWED))
 
 
 @pytest.mark.parametrize("layer", sorted(_ALLOWED))
