@@ -28,10 +28,6 @@ from lanegame.scenarios import load_road
 
 PIPELINE = Path(lanegame.pipeline.__file__).resolve().parent
 
-# pipeline.basis keeps a transitional lazy import of the evaluation layer (its old
-# write_basis, for the reproduction's basis step, which now calls the evaluation layer itself:
-# lanegame.evaluation.runs.run_basis_step); the import check skips it until it is deleted
-TRANSITIONAL_IMPORT = frozenset({"basis.py"})
 
 #: Method names that write whatever object they are called on.
 WRITING_METHODS = frozenset({"write_text", "write_bytes", "to_csv", "to_parquet", "savefig",
@@ -129,16 +125,10 @@ def _imports_evaluation(path: Path) -> list[str]:
     return out
 
 
-@pytest.mark.parametrize("path", sorted(p.name for p in PIPELINE.glob("*.py")
-                                        if p.name not in TRANSITIONAL_IMPORT))
+@pytest.mark.parametrize("path", sorted(p.name for p in PIPELINE.glob("*.py")))
 def test_pipeline_module_imports_no_evaluation(path):
     # the evaluation layer writes the pipeline's results: it sits above, never below
     assert _imports_evaluation(PIPELINE / path) == [], path
-
-
-def test_the_transitional_import_is_still_there():
-    # when pipeline.basis drops it, TRANSITIONAL_IMPORT goes (and the layering rule tightens)
-    assert all(_imports_evaluation(PIPELINE / p) for p in TRANSITIONAL_IMPORT)
 
 
 TINY = CompositionConfig(iterations=4, refresh_every=2)
@@ -250,6 +240,7 @@ def test_evaluation_round_trip_and_reuse(basis_dir, computed, tmp_path):
 
 
 def test_reproduction_writes_nothing_then_round_trips(basis_dir, tmp_path, monkeypatch):
+    from lanegame.evaluation.reproduction import load_reproduction_data, reproduction_report
     from lanegame.pipeline.reproduce import quick_config, reproduce
 
     cfg = dataclasses.replace(quick_config(), experiments=("road1-R7R8", "road1"),
@@ -263,8 +254,8 @@ def test_reproduction_writes_nothing_then_round_trips(basis_dir, tmp_path, monke
     assert res.evaluation.compositions["road1"] is res.compositions["road1"]
     assert list(res.compositions) == ["road1-R7R8", "road1"]
     assert res.compositions["road1-R7R8"].names == ("R7", "R8")
-    tabs = runs.write_reproduction(res, tmp_path / "out")
-    assert (tmp_path / "out" / "report.md").is_file() and "comparisons" in tabs
+    report = runs.write_reproduction(res, tmp_path / "out")
+    assert (tmp_path / "out" / "report.md").is_file()
     back = runs.load_reproduction(tmp_path / "out")
     assert back.config == res.config and back.basis_hash == res.basis_hash
     assert [e.id for e in back.experiments] == [e.id for e in res.experiments]
@@ -274,7 +265,16 @@ def test_reproduction_writes_nothing_then_round_trips(basis_dir, tmp_path, monke
         pd.testing.assert_frame_equal(getattr(back.evaluation, name),
                                       getattr(res.evaluation, name), check_dtype=False,
                                       obj=name)
-    # the report's statements from the result are those from the files read back
-    assert runs.reproduction_statements(res, tabs["comparisons"]) == \
-        runs.reproduction_statements(back, pd.read_csv(tmp_path / "out" / "evaluation"
-                                                       / "comparisons.csv"))
+    # the report built from the result in memory is the one `lanegame report` builds from
+    # the files: the same sections, sentences and tables (but the timings, which gain the
+    # report's own time and the total once the report is written)
+    again = reproduction_report(load_reproduction_data(tmp_path / "out"))
+    assert [s.title for s in again.sections] == [s.title for s in report.sections]
+    for a, b in zip(report.sections, again.sections, strict=True):
+        if a.title == "Timings":
+            continue
+        assert (a.verdict, a.text) == (b.verdict, b.text), a.title
+        assert [n for n, *_ in a.tables] == [n for n, *_ in b.tables], a.title
+        for (name, ta, *_), (_, tb, *_) in zip(a.tables, b.tables, strict=True):
+            pd.testing.assert_frame_equal(ta.reset_index(drop=True), tb.reset_index(drop=True),
+                                          check_dtype=False, obj=f"{a.title}: {name}")

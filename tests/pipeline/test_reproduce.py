@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from lanegame import cli
-from lanegame.evaluation.runs import statements
+from lanegame.evaluation.reproduction import statements
 
 
 @pytest.fixture(autouse=True)
@@ -29,16 +29,25 @@ def test_reproduce_quick(capsys, tmp_path, basis_dir):
               "experiments/road1/composite.npz", "report/figure_4_24.png"):
         assert (out / f).is_file(), f
     md = (out / "report.md").read_text()
-    # it opens with the computed comparison, then the thesis tables
-    assert md.index("Where we agree") < md.index("Table C.1") < md.index("Table C.2")
+    # it opens with the verdict, then the computed comparison, then the thesis tables
+    heads = [line[3:] for line in md.splitlines() if line.startswith("## ")]
+    assert heads[0] == "Verdict"
+    assert (heads.index("Where we agree and where we differ")
+            < heads.index("Tables C.1 and C.2: lanegame beside the thesis"))
+    assert md.index("*Table C.1: off-paved rate*") < md.index("*Table C.2: collision rate*")
     assert "of 1 roads; the thesis: 1 of 1 (Table C.1)" in md
     assert "worst-case reward" in md
-    # the command prints the report's statements, the worst case over nature among them
+    # the command prints the report's verdict and statements (the worst case over nature
+    # among them), as the report has them
     section = md.split("## Where we agree and where we differ", 1)[1].split("\n## ", 1)[0]
     listed = [line[2:] for line in section.splitlines() if line.startswith("- ")]
-    assert len(listed) > 3 and stdout.splitlines()[:len(listed)] == listed
+    printed = stdout.splitlines()
+    assert len(listed) > 3 and printed[-len(listed) - 2:-2] == listed
+    verdict = printed[:-len(listed) - 2]
+    assert 1 <= len(verdict) <= 5 and all(v in md for v in verdict)
     page = (out / "report.html").read_text()
-    assert page.count("data:image/png;base64,") == 4  # 2 evaluation + 2 experiment figures
+    # Figures 4.24/4.25, the thesis-vs-ours scatter and the 2 experiments' figures
+    assert page.count("data:image/png;base64,") == 5
     assert 'src="report/' not in page  # self-contained
     man = json.loads((out / "manifest.json").read_text())
     assert man["config"]["quick"] is True and man["times"]["total"] > 0

@@ -59,10 +59,8 @@ def run(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir)
     if is_reproduction_run(run_dir):
         from ..evaluation.reproduction import load_reproduction_data, reproduction_report
-        from ..pipeline.compose import EXPERIMENTS
 
-        known = {e.id: (e.figure, e.description) for e in EXPERIMENTS}
-        report = reproduction_report(load_reproduction_data(run_dir, known))
+        report = reproduction_report(load_reproduction_data(run_dir))
     else:
         from ..evaluation.run_report import build_report
 

@@ -11,7 +11,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from ..evaluation.runs import reproduction_statements, run_basis_step, write_reproduction
+from ..evaluation.runs import run_basis_step, write_reproduction
 from ..pipeline.compose import load_basis
 from ..pipeline.reproduce import ReproduceConfig, _say, quick_config, reproduce
 from ..runio import run_directory
@@ -78,9 +78,11 @@ def run(args: argparse.Namespace) -> int:
         res = replace(res, started=started, times={**res.times,
                                                    "basis": basis_seconds + res.times["basis"]})
         _say("step 4/4: report")
-        tabs = write_reproduction(res, out)
-        for s in reproduction_statements(res, tabs.get("comparisons")):
-            print(s)
+        report = write_reproduction(res, out)
+        # what the report answers first: its verdict, then its statements
+        for sec in report.sections[:3]:
+            for line in sec.verdict + (sec.text if sec.bullets else []):
+                print(line)
         print(f"total {res.times['total']:.0f} s")
     print(f"report: {rd.path / 'report.md'} and {rd.path / 'report.html'}")
     return 0

@@ -110,10 +110,11 @@ def _section(sec: Section, out_dir: Path) -> tuple[list[str], list[str]]:
     return md, body
 
 
-def write_report(report: Report, out_dir: Path,
-                 footer: str = "from the run's files only") -> tuple[Path, Path]:
+def write_report(report: Report, out_dir: Path, footer: str = "from the run's files only",
+                 by: str = "lanegame report") -> tuple[Path, Path]:
     """Write ``out_dir/report.md`` (+ ``out_dir/report/*.png``) and the self-contained
-    ``out_dir/report.html``; nothing else in ``out_dir`` is touched. Returns both paths."""
+    ``out_dir/report.html``; nothing else in ``out_dir`` is touched. The last line says which
+    command built it (``by``), when, and from what (``footer``). Returns both paths."""
     out_dir = Path(out_dir)
     md = [f"# {report.title}", ""] + ([report.subtitle, ""] if report.subtitle else [])
     body = [f"<h1>{html.escape(report.title)}</h1>"]
@@ -124,8 +125,8 @@ def write_report(report: Report, out_dir: Path,
         md += m
         body += b
     stamp = time.strftime("%Y-%m-%d %H:%M:%S")
-    md += [f"Built by `lanegame report` on {stamp} {footer}.", ""]
-    body.append(f"<p><small>Built by lanegame report on {stamp} {html.escape(footer)}."
+    md += [f"Built by `{by}` on {stamp} {footer}.", ""]
+    body.append(f"<p><small>Built by {html.escape(by)} on {stamp} {html.escape(footer)}."
                 f"</small></p>")
     page = ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<title>{html.escape(report.title)}</title><style>{CSS}</style></head>"

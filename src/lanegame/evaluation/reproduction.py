@@ -1,9 +1,12 @@
 """The report of a ``lanegame reproduce`` run (the thesis's Chapter 4), built through the report
-engine (:func:`lanegame.evaluation.report.write_report`) from the run's files only.
+engine (:func:`lanegame.evaluation.report.write_report`).
 
-- :func:`load_reproduction_data` reads a reproduce run directory (``DIR/manifest.json``,
-  ``DIR/basis/``, ``DIR/experiments/<id>/``, ``DIR/evaluation/``) into a
-  :class:`ReproductionData`, plain tables;
+- :func:`reproduction_data` takes the tables the report shows from a
+  :class:`lanegame.pipeline.results.ReproductionResult` in memory (``lanegame reproduce``);
+  :func:`load_reproduction_data` reads the same from a reproduce run directory
+  (``DIR/manifest.json``, ``DIR/basis/``, ``DIR/experiments/<id>/``, ``DIR/evaluation/``;
+  ``lanegame report DIR``). Both give a :class:`ReproductionData`, plain tables, and the
+  same report;
 - :func:`reproduction_report` lays it out, answers first: a verdict of at most five lines
   (did the thesis reproduce; which of Tables C.1/C.2 agree and by how much; where ours differ
   and why; how the composites beyond the thesis do), then thesis Figures 4.24 and 4.25, then
@@ -20,19 +23,21 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import pandas as pd
 
 from ..errors import UserError
+from ..pipeline.compose import EXPERIMENTS
+from ..pipeline.results import EvaluationResult, ReproductionResult
 from .figures import thesis_figure, thesis_rate_figure
 from .sections import Report, Section
 from .tables import reference_tables
 from .thesis_targets import is_primitive, targets, thesis_tables
 
 __all__ = ["ExperimentData", "ReproductionData", "is_reproduction_run",
-           "load_reproduction_data", "reproduction_report", "settings_lines", "statements",
+           "load_reproduction_data", "reproduction_data", "worst_table", "reproduction_report", "settings_lines", "statements",
            "targets", "thesis_tables"]
 
 
@@ -84,6 +89,57 @@ class ReproductionData:
 # Loading
 
 
+def worst_table(evaluation: EvaluationResult) -> pd.DataFrame | None:
+    """Every road's worst case over nature (its composition's ``worst_case.csv`` with the road
+    in front), in the order of the metrics; None when no road has one."""
+    rows = []
+    for road in dict.fromkeys(evaluation.metrics.road):
+        rc = evaluation.compositions.get(str(road))
+        if rc is not None and rc.worst_case is not None:
+            w = rc.worst_case.copy()
+            w.insert(0, "road", road)
+            rows.append(w)
+    return pd.concat(rows, ignore_index=True) if rows else None
+
+
+def _shown(basis_dir: Path, run_dir: Path) -> str:
+    # a basis inside the run is named relative to it (the run is written in a staging
+    # directory and moved into place, lanegame.runio)
+    try:
+        return str(Path(basis_dir).resolve().relative_to(Path(run_dir).resolve()))
+    except ValueError:
+        return str(basis_dir)
+
+
+def _budget(metrics: pd.DataFrame) -> dict:
+    return {"steps": int(metrics.steps.iloc[0]) if len(metrics) else None,
+            "replicates": int(metrics.replicates.iloc[0]) if len(metrics) else None,
+            "backend": str(metrics.backend.iloc[0]) if len(metrics) else ""}
+
+
+def reproduction_data(result: ReproductionResult, comparisons: pd.DataFrame | None,
+                      figures: Mapping[str, bytes], run_dir: Path) -> ReproductionData:
+    """The report's tables from a reproduction computed in memory: ``comparisons`` the paired
+    verdicts (:func:`lanegame.evaluation.compare.comparisons`), ``figures`` each experiment's
+    figure (PNG) by id, ``run_dir`` the run directory the report is written into (the basis
+    is named relative to it). The basis's own settings are read from its manifest: the basis
+    is Phase 2's input, written before it (``--basis DIR`` reuses one)."""
+    ev = result.evaluation
+    basis_man = Path(result.basis_dir) / "manifest.json"
+    basis_config = (_json(basis_man).get("config", {}) if basis_man.is_file() else {})
+    exps = tuple(ExperimentData(e.id, e.figure, e.description,
+                                result.compositions[e.id].summary()["final_weights"],
+                                result.compositions[e.id].games, figures.get(e.id, b""))
+                 for e in result.experiments)
+    comp = json.loads(json.dumps(asdict(result.config.evaluate.composition)))
+    return ReproductionData(
+        metrics=ev.metrics, worst=worst_table(ev), gaps=ev.gaps,
+        comparisons=comparisons, search=ev.search if len(ev.search) else None,
+        experiments=exps, basis_config=basis_config, composition_config=comp,
+        evaluation=_budget(ev.metrics), times=dict(result.times),
+        basis=_shown(result.basis_dir, run_dir))
+
+
 def is_reproduction_run(run_dir: Path) -> bool:
     """Whether ``run_dir`` is the top directory of a ``lanegame reproduce`` run."""
     run_dir = Path(run_dir)
@@ -131,8 +187,8 @@ def load_reproduction_data(run_dir: Path, experiments: Mapping[str, tuple[str, s
                            = None, basis_dir: Path | None = None) -> ReproductionData:
     """Read a reproduce run directory as ``lanegame reproduce`` writes it. ``experiments``:
     each experiment id's (thesis figure, description), which the run's files do not hold
-    (:data:`lanegame.pipeline.compose.EXPERIMENTS`), in the order to show them when the run's
-    manifest does not list them; unknown ids get blanks. ``basis_dir``: the basis, when it is
+    (default :data:`lanegame.pipeline.compose.EXPERIMENTS`), in the order to show them when
+    the run's manifest does not list them; unknown ids get blanks. ``basis_dir``: the basis, when it is
     neither ``run_dir/basis`` nor named by the run's manifest (a reused basis, before the
     manifest is written); ``dataclasses.replace(data, times=...)`` sets the timings then."""
     run_dir = Path(run_dir)
@@ -159,19 +215,16 @@ def load_reproduction_data(run_dir: Path, experiments: Mapping[str, tuple[str, s
                     if (basis_dir / "manifest.json").is_file() else {})
     comp = next(iter(sorted((eval_dir / "compositions").glob("*/manifest.json"))), None)
     comp_config = (_json(comp).get("config", {}).get("composition", {}) if comp else {})
-    known = dict(experiments or {})
+    if experiments is None:
+        experiments = {e.id: (e.figure, e.description) for e in EXPERIMENTS}
+    known = dict(experiments)
     found = sorted(p.name for p in (run_dir / "experiments").glob("*") if p.is_dir())
     ids = list(config.get("experiments") or [i for i in known if i in found]
                + [i for i in found if i not in known])
     exps = tuple(_experiment(run_dir / "experiments" / i, *known.get(i, ("", "")))
                  for i in ids if (run_dir / "experiments" / i / "manifest.json").is_file())
-    try:
-        shown = str(basis_dir.resolve().relative_to(run_dir.resolve()))
-    except ValueError:
-        shown = str(basis_dir)
-    evaluation = {"steps": int(metrics.steps.iloc[0]) if len(metrics) else None,
-                  "replicates": int(metrics.replicates.iloc[0]) if len(metrics) else None,
-                  "backend": str(metrics.backend.iloc[0]) if len(metrics) else ""}
+    shown = _shown(basis_dir, run_dir)
+    evaluation = _budget(metrics)
     return ReproductionData(
         metrics=metrics,
         worst=pd.concat(worst_rows, ignore_index=True) if worst_rows else None,

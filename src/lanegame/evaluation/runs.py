@@ -20,8 +20,6 @@ split, each half would need the other's file names.
 
 from __future__ import annotations
 
-import base64
-import html
 import io
 import json
 import time
@@ -41,7 +39,6 @@ from ..pipeline.evaluate import (
     REPLICATE_COLUMNS,
     EvaluateConfig,
     composite_names,
-    is_primitive,
 )
 from ..pipeline.reproduce import ReproduceConfig
 from ..pipeline.results import (
@@ -52,12 +49,13 @@ from ..pipeline.results import (
 )
 from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
 from ..scenarios import load_road
-from .tables import html_table, md_table
+from .sections import Report
+from .tables import md_table
 from .thesis_targets import targets, thesis_tables
 
-__all__ = ["build_report", "load_composition", "load_evaluation", "load_reproduction",
-           "render_composites", "reproduction_statements", "reusable_composition",
-           "run_basis_step", "statements", "targets", "thesis_tables", "write_composites",
+__all__ = ["composition_png", "load_composition", "load_evaluation", "load_reproduction",
+           "render_composites", "reusable_composition",
+           "run_basis_step", "targets", "thesis_tables", "write_composites",
            "write_composition", "write_evaluation", "write_reproduction", "write_stat_tables",
            "write_table"]
 
@@ -112,8 +110,6 @@ def write_composition(rc: RoadComposition, out: Path, figures: bool = True) -> P
     """Every output of ``lanegame compose`` (:mod:`lanegame.pipeline.compose`) for ``rc`` into
     the directory ``out`` (made if missing): the tables, the composites, ``gate.npz``, the
     figure (``figures``) and ``manifest.json``. Returns ``out``."""
-    from .figures import composition_figure
-
     out = prepare_output_dir(out, "--out")
     _csv(out, "weights.csv", rc.weights)
     _csv(out, "game_values.csv", rc.game_values)
@@ -126,17 +122,29 @@ def write_composition(rc: RoadComposition, out: Path, figures: bool = True) -> P
     if rc.nature is not None and rc.worst_case is not None:
         _csv(out, "nature.csv", rc.nature)
         _csv(out, "worst_case.csv", rc.worst_case)
-    if figures and rc.result is not None:
-        cfg = rc.config
-        atomic_write_bytes(out / "figure.png", composition_figure(
-            rc.road, rc.result, rc.usage, rc.collisions,
-            rc.label or f"{rc.road.name}: basis {', '.join(rc.names)} ({cfg.values} values, "
-            f"{cfg.nature} nature, {cfg.solver})", rc.gate_arrays["gated_occupancy"]))
+    png = composition_png(rc) if figures else b""
+    if png:
+        atomic_write_bytes(out / "figure.png", png)
     write_manifest(out, "compose", {"composition": asdict(rc.config), "road": rc.road.name,
                                     "basis_dir": rc.basis_dir, "use": list(rc.names),
                                     "values_from": rc.values_from}, rc.config.seed,
                    rc.started, {"seconds": rc.seconds, **rc.summary()})
     return out
+
+
+def composition_png(rc: RoadComposition) -> bytes:
+    """The composition's figure (as thesis Figures 4.12-4.22; :func:`lanegame.evaluation.
+    figures.composition_figure`) as PNG bytes; empty for a composition read back from a run
+    directory (its learning arrays are not kept)."""
+    from .figures import composition_figure
+
+    if rc.result is None:
+        return b""
+    cfg = rc.config
+    return composition_figure(
+        rc.road, rc.result, rc.usage, rc.collisions,
+        rc.label or f"{rc.road.name}: basis {', '.join(rc.names)} ({cfg.values} values, "
+        f"{cfg.nature} nature, {cfg.solver})", rc.gate_arrays["gated_occupancy"])
 
 
 def load_composition(d: Path) -> RoadComposition:
@@ -266,7 +274,7 @@ def write_evaluation(result: EvaluationResult, out: Path, manifest: bool = True
     replicates.csv/.parquet, comparisons.csv, aggregates.csv (:func:`write_stat_tables`),
     gaps.csv, assignment_search.csv, table_c1.csv, table_c2.csv, tables.md, the two figures
     and (``manifest``) manifest.json with the targets. Returns the statistics tables."""
-    from .figures import performance_figure
+    from .figures import thesis_rate_figure
 
     cfg, metrics = result.config, result.metrics
     out = prepare_output_dir(out, "--out")
@@ -293,10 +301,10 @@ def write_evaluation(result: EvaluationResult, out: Path, manifest: bool = True
           "", "Table C.2: collisions per step (lower is better).", "",
           md_table(thesis["c2"], index=True), ""]
     atomic_write_text(out / "tables.md", "\n".join(md))
-    atomic_write_bytes(out / "figure_4_24.png", performance_figure(
+    atomic_write_bytes(out / "figure_4_24.png", thesis_rate_figure(
         metrics, "off_paved_rate", "Performance: off-paved rate (thesis Figure 4.24)",
         "off-paved steps per step"))
-    atomic_write_bytes(out / "figure_4_25.png", performance_figure(
+    atomic_write_bytes(out / "figure_4_25.png", thesis_rate_figure(
         metrics, "collision_rate", "Performance: collisions (thesis Figure 4.25)",
         "collisions per step"))
     if manifest:
@@ -397,48 +405,38 @@ def run_basis_step(out: Path, cfg: ReproduceConfig, workers: int) -> Path:
     return rd.path
 
 
-def _worst_of(evaluation: EvaluationResult) -> pd.DataFrame | None:
-    """Every road's worst case over nature (worst_case.csv with the road in front), in the
-    order of the metrics: the table the report's statements read."""
-    rows = []
-    for road in dict.fromkeys(evaluation.metrics.road):
-        rc = evaluation.compositions.get(str(road))
-        if rc is not None and rc.worst_case is not None:
-            w = rc.worst_case.copy()
-            w.insert(0, "road", road)
-            rows.append(w)
-    return pd.concat(rows, ignore_index=True) if rows else None
-
-
-def reproduction_statements(result: ReproductionResult,
-                            comparisons: pd.DataFrame | None) -> list[str]:
-    """The report's statements (:func:`statements`) of ``result``: the metrics, the worst
-    cases over nature, the gaps and the paired ``comparisons`` (comparisons.csv)."""
-    ev = result.evaluation
-    return statements(ev.metrics, _worst_of(ev), ev.gaps if len(ev.gaps) else None,
-                      comparisons)
-
-
-def write_reproduction(result: ReproductionResult, out: Path) -> dict[str, pd.DataFrame]:
+def write_reproduction(result: ReproductionResult, out: Path) -> Report:
     """Everything ``lanegame reproduce`` writes beside its basis into ``out``: each
     experiment into ``experiments/<id>/`` (:func:`write_composition`), the evaluation into
-    ``evaluation/`` (:func:`write_evaluation`, no manifest of its own), then the report from
-    those files (:func:`build_report`) and ``manifest.json``. Returns the evaluation's
-    statistics tables; ``result.times`` gains ``report`` and ``total``."""
+    ``evaluation/`` (:func:`write_evaluation`, no manifest of its own), the report
+    (``report.md``, ``report/*.png``, ``report.html``: :func:`lanegame.evaluation.reproduction.
+    reproduction_report` of the result in memory, through :func:`lanegame.evaluation.report.
+    write_report`) and ``manifest.json``. Returns the report (``lanegame reproduce`` prints
+    its verdict and statements); ``result.times`` gains ``report`` and ``total``."""
+    from .report import write_report
+    from .reproduction import reproduction_data, reproduction_report
+
     out = Path(out)
+    pngs = {}
     for e in result.experiments:
-        write_composition(result.compositions[e.id], out / "experiments" / e.id)
+        rc = result.compositions[e.id]
+        write_composition(rc, out / "experiments" / e.id, figures=False)
+        # drawn once: written beside the composition and shown in the report
+        pngs[e.id] = composition_png(rc)
+        if pngs[e.id]:
+            atomic_write_bytes(out / "experiments" / e.id / "figure.png", pngs[e.id])
     tabs = write_evaluation(result.evaluation, out / "evaluation", manifest=False)
     times = result.times
     t3 = time.time()
-    build_report(out, result.basis_dir, list(result.experiments), times)
+    report = reproduction_report(reproduction_data(result, tabs["comparisons"], pngs, out))
+    write_report(report, out, "from its results as computed", by="lanegame reproduce")
     times["report"] = time.time() - t3
     times["total"] = time.time() - result.started
     cfg = result.config
     write_manifest(out, "reproduce", asdict(cfg), cfg.evaluate.seed, result.started,
                    {"times": times, "basis_hash": result.basis_hash,
                     "basis_dir": str(result.basis_dir)})
-    return tabs
+    return report
 
 
 def load_reproduction(d: Path) -> ReproductionResult:
@@ -460,253 +458,3 @@ def load_reproduction(d: Path) -> ReproductionResult:
         compositions={e.id: load_composition(d / "experiments" / e.id) for e in exps},
         evaluation=load_evaluation(d / "evaluation", cfg.evaluate),
         times=dict(man.get("times", {})))
-
-
-# ---------------------------------------------------------------------------------------------
-# The report (only from the run's outputs)
-
-
-def _composite_names(policies) -> list[str]:
-    return [p for p in dict.fromkeys(policies) if str(p).startswith("composite")]
-
-
-def _not_primitives(policies) -> list[str]:
-    """The composites and the oracle: every column that is not a basis primitive."""
-    return [p for p in dict.fromkeys(policies) if not is_primitive(p)]
-
-
-_LABELS = {"composite": "The composite (the thesis's per-state mixture)",
-           "composite-purified": "The purified composite (each region's largest-weight "
-                                 "primitive; beyond the thesis)",
-           "composite-assigned": "The assigned composite (exact search, one primitive per "
-                                 "region; beyond the thesis)",
-           "composite-assigned-rows": "The per-row assigned composite (exact search, one "
-                                      "primitive per row; beyond the thesis)",
-           "composite-gpi": "The GPI composite (generalised policy improvement over the "
-                            "primitives and the region composites; beyond the thesis)",
-           "composite-gated": "The gated composite (one primitive per state by restricted "
-                              "policy iteration; beyond the thesis)"}
-
-
-def statements(metrics: pd.DataFrame, worst: pd.DataFrame | None,
-               gaps: pd.DataFrame | None = None,
-               comparisons: pd.DataFrame | None = None) -> list[str]:
-    """Computed sentences: where lanegame agrees with the thesis and where it differs. With
-    ``comparisons`` (``comparisons.csv``) "at least every primitive's" is the paired verdict
-    against the best primitive (not ``worse``; docs/model.md section 9)."""
-    out = _target_statements(metrics, "composite", "The composite", gaps, comparisons)
-    for name in _composite_names(metrics.policy):
-        if name == "composite":
-            continue
-        pt = targets(metrics, name, gaps, comparisons)
-        tab = pt["table"]
-        lost = tab[tab.reward_ok == False].road  # noqa: E712 (None: undecided, not lost)
-        line = (f"{_LABELS.get(name, name)} has reward per step at least every primitive's on "
-                f"{pt['reward_ok']} of {pt['decided']} roads and the lowest off-paved rate on "
-                f"{pt['off_paved_best']}"
-                + ("" if lost.empty else f" (reward not on {', '.join(lost)})"))
-        if "gap_closed" in tab:
-            line += (f"; it closes {tab.gap_closed.mean():.1%} of the random-to-optimal gap "
-                     f"on average (least {tab.gap_closed.min():.1%}, on "
-                     f"{tab.road[tab.gap_closed.idxmin()]})")
-        out.append(line + ".")
-    coll = metrics.pivot_table(index="road", columns="policy", values="collision_rate")
-    parts = [f"{n} {coll[n].mean():.4f}" for n in _not_primitives(metrics.policy)]
-    prim = coll.drop(columns=_not_primitives(coll.columns)).mean().mean()
-    out.append(f"Mean collision rate per step: {', '.join(parts)}, primitives {prim:.4f}. "
-               f"The optimum accepts collisions where the terrain pays for them; lower "
-               f"collisions are not the goal in themselves.")
-    return out + _other_statements(metrics, worst)
-
-
-def _target_statements(metrics: pd.DataFrame, name: str, label: str,
-                       gaps: pd.DataFrame | None = None,
-                       comparisons: pd.DataFrame | None = None) -> list[str]:
-    t = targets(metrics, name, gaps, comparisons)
-    tab = t["table"]
-    lost = tab[tab.reward_ok == False].road  # noqa: E712 (None: undecided, not lost)
-    how = ("the best primitive's (not worse by the paired 95% interval of the difference)"
-           if comparisons is not None else "every primitive's (within its 95% interval)")
-    out = [f"{label}'s reward per step is at least {how} on "
-           f"{t['reward_ok']} of {t['decided']} roads"
-           + ("." if lost.empty else f"; not on {', '.join(lost)}."),
-           (f"The composite has the best (lowest) off-paved rate on {t['off_paved_best']} of "
-           f"{t['roads']} roads; the thesis: {t['thesis_off_paved_best']} of "
-           f"{t['thesis_roads']} (Table C.1).")]
-    for road in ("road10", "road11"):
-        row = tab[tab.road == road]
-        if len(row):
-            ok = bool(row.off_paved_best.iloc[0])
-            out.append(f"On {road} {label.lower()}'s off-paved rate is "
-                       f"{'below' if ok else 'not below'} every primitive's "
-                       f"(the thesis: below on {road}).")
-    return out
-
-
-def _other_statements(metrics: pd.DataFrame, worst: pd.DataFrame | None) -> list[str]:
-    out = []
-    ref = thesis_tables(metrics)["c1"]
-    roads = list(dict.fromkeys(metrics.road))
-    agree = 0
-    for road in roads:
-        ours = metrics[(metrics.road == road)].set_index("policy").off_paved_rate
-        theirs = ref[f"{road} thesis"].dropna()
-        if len(theirs):
-            agree += int(ours.drop(_not_primitives(ours.index)).idxmin() == theirs.drop(
-                "composite", errors="ignore").idxmin())
-    out.append(f"The best primitive by off-paved rate is the same as the thesis's on {agree} "
-               f"of {len(roads)} roads.")
-    coll = metrics.pivot_table(index="road", columns="policy", values="collision_rate")
-    prim = coll.drop(columns=_not_primitives(coll.columns))
-    between = int(((coll.composite >= prim.min(axis=1)) &
-                   (coll.composite <= prim.max(axis=1))).sum())
-    out.append(f"The composite's collision rate lies within the primitives' range on {between} "
-               f"of {len(coll)} roads (the thesis: between its 'broad' and 'narrow' bands "
-               f"on every road).")
-    if worst is not None and len(worst):
-        better = 0
-        n = 0
-        for _road, g in worst.groupby("road"):
-            g = g.set_index("policy")
-            if "composite" in g.index:
-                n += 1
-                better += int(g.at["composite", "reward_per_step"] >= g.drop(
-                    _not_primitives(g.index)).reward_per_step.max() - 1e-9)
-        out.append(f"Against nature's 12 traffic processes, the composite's worst-case reward "
-                   f"per step is at least every primitive's worst case on {better} of {n} roads.")
-    return out
-
-
-def settings_lines(basis_dir: Path, eval_dir: Path, metrics: pd.DataFrame) -> list[str]:
-    """The settings of the basis, the compositions and the drives, read from the run's
-    manifests (the report states which settings produced its numbers)."""
-    out = []
-    man = Path(basis_dir) / "manifest.json"
-    if man.is_file():
-        c = json.loads(man.read_text()).get("config", {})
-        out.append(f"Phase 1 (lanegame basis): learners {', '.join(c.get('learners', []))}, "
-                   f"{c.get('solver')} best responses, T = {c.get('iterations')}, "
-                   f"{c.get('step_size')} step, {c.get('demos')} demonstrations of "
-                   f"{c.get('demo_steps')} steps, seed {c.get('seed')}.")
-    comp = next(iter(sorted((eval_dir / "compositions").glob("*/manifest.json"))), None)
-    if comp is not None:
-        c = json.loads(comp.read_text()).get("config", {}).get("composition", {})
-        out.append(f"Phase 2 (lanegame compose): T = {c.get('iterations')} Hedge iterations, "
-                   f"{c.get('step_size')} step, {c.get('values')} values, {c.get('nature')} "
-                   f"nature, {c.get('solver')} solver, region values refreshed every "
-                   f"{c.get('refresh_every')} iterations; exact assignment search per region"
-                   + (" and per row" if c.get("assign_rows") else "") + ".")
-    if len(metrics):
-        out.append(f"Evaluation: {int(metrics.steps.iloc[0])} steps x "
-                   f"{int(metrics.replicates.iloc[0])} drives per policy on "
-                   f"{metrics.backend.iloc[0]}; 'optimal' is the oracle (the optimal policy "
-                   f"of each road's own reward on the exact model), not a learner.")
-    return out
-
-
-def _shown(path: Path, out: Path) -> str:
-    # a basis inside the run is named relative to it (the run is written in a staging
-    # directory and moved, lanegame.runio)
-    try:
-        return str(Path(path).relative_to(out))
-    except ValueError:
-        return str(path)
-
-
-def build_report(out: Path, basis_dir: Path, exps, times: dict) -> tuple[Path, Path]:
-    """Write ``report.md`` (+ ``report/*.png``) and a self-contained ``report.html``."""
-    eval_dir = out / "evaluation"
-    metrics = pd.read_csv(eval_dir / "metrics.csv")
-    tabs = thesis_tables(metrics)
-    worst_rows = []
-    for road in dict.fromkeys(metrics.road):
-        p = eval_dir / "compositions" / road / "worst_case.csv"
-        if p.exists():
-            w = pd.read_csv(p)
-            w.insert(0, "road", road)
-            worst_rows.append(w)
-    worst = pd.concat(worst_rows, ignore_index=True) if worst_rows else None
-    fig_dir = out / "report"
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    figures: list[tuple[str, str, bytes]] = []  # (name, caption, png)
-    for name, cap in (("figure_4_24.png", "Off-paved rate per road (thesis Figure 4.24)"),
-                      ("figure_4_25.png", "Collisions per road (thesis Figure 4.25)")):
-        figures.append((name, cap, (eval_dir / name).read_bytes()))
-    exp_rows = []
-    for e in exps:
-        d = out / "experiments" / e.id
-        man = json.loads((d / "manifest.json").read_text())
-        games = pd.read_csv(d / "games.csv")
-        top = "; ".join(f"region {r[-1]}: {max(w, key=w.get)} ({max(w.values()):.2f})"
-                        for r, w in man["final_weights"].items())
-        gap = float((games.lp_value - games.mw_check).abs().max())
-        exp_rows.append({"experiment": e.id, "thesis figure": e.figure,
-                         "description": e.description, "dominant primitive per region": top,
-                         "max |LP - MW| on the final games": gap})
-        figures.append((f"experiment_{e.id}.png", (f"Experiment {e.id} (thesis Figure "
-                        f"{e.figure}): {e.description}"), (d / "figure.png").read_bytes()))
-    for name, _, png in figures:
-        atomic_write_bytes(fig_dir / name, png)
-    gaps_path = eval_dir / "gaps.csv"
-    gaps = pd.read_csv(gaps_path) if gaps_path.exists() else None
-    comp_path = eval_dir / "comparisons.csv"
-    state = statements(metrics, worst, gaps,
-                       pd.read_csv(comp_path) if comp_path.exists() else None)
-    exp_table = pd.DataFrame(exp_rows)
-    time_table = pd.DataFrame([{"step": k, "seconds": round(v, 1)} for k, v in times.items()])
-    sections: list[tuple[str, list]] = [
-        ("Where we agree and where we differ", [("list", state)]),
-        ("Settings behind these numbers", [("list", settings_lines(basis_dir, eval_dir,
-                                                                   metrics))]),
-        ("Table C.1: off-paved rate, lanegame beside the thesis", [("table", tabs["c1"])]),
-        ("Table C.2: collision rate, lanegame beside the thesis", [("table", tabs["c2"])]),
-        ("Section 4.4 experiments", [("table", exp_table)]),
-    ]
-    if worst is not None:
-        sections.append(("Worst case over nature's 12 traffic processes (exact long-run rates)",
-                         [("table", worst)]))
-    if gaps is not None and len(gaps):
-        gt = gaps.pivot_table(index="road", columns="policy", values="gap_closed", sort=False)
-        sections.append(("Share of the random-to-optimal gap closed (exact long-run reward; "
-                         "optimal = 1, random = 0)", [("table", gt.round(3))]))
-    search_path = eval_dir / "assignment_search.csv"
-    if search_path.exists():
-        sections.append(("Exact assignment search: cost per road", [
-            ("table", pd.read_csv(search_path))]))
-    sections.append(("Evaluation metrics (all policies)", [("table", metrics)]))
-    sections.append(("Figures", [("figure", f) for f in figures]))
-    sections.append(("Timings", [("table", time_table)]))
-    md = ["# lanegame reproduction of the thesis's Chapter 4", "",
-          f"Basis: `{_shown(basis_dir, out)}`. Outputs: `experiments/`, `evaluation/`.", ""]
-    body = []
-    for title, items in sections:
-        md += [f"## {title}", ""]
-        body.append(f"<h2>{html.escape(title)}</h2>")
-        for kind, item in items:
-            if kind == "list":
-                md += [f"- {s}" for s in item] + [""]
-                body.append("<ul>" + "".join(f"<li>{html.escape(s)}</li>" for s in item)
-                            + "</ul>")
-            elif kind == "table":
-                idx = item.index.name is not None
-                md += [md_table(item, index=idx), ""]
-                body.append(html_table(item, index=idx))
-            else:
-                name, cap, png = item
-                md += [f"![{cap}](report/{name})", "", f"*{cap}*", ""]
-                b64 = base64.b64encode(png).decode("ascii")
-                body.append(f"<figure><img alt=\"{html.escape(cap)}\" "
-                            f"src=\"data:image/png;base64,{b64}\"><figcaption>"
-                            f"{html.escape(cap)}</figcaption></figure>")
-    md_path = out / "report.md"
-    atomic_write_text(md_path, "\n".join(md) + "\n")
-    style = ("body{font-family:sans-serif;max-width:1300px;margin:2em auto;padding:0 1em}"
-             "table{border-collapse:collapse;font-size:12px;margin:1em 0}"
-             "td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}"
-             "img{max-width:100%}figcaption{font-style:italic}")
-    page = (f"<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>lanegame reproduction"
-            f"</title><style>{style}</style></head><body><h1>lanegame reproduction of the "
-            f"thesis's Chapter 4</h1>{''.join(body)}</body></html>\n")
-    html_path = out / "report.html"
-    atomic_write_text(html_path, page)
-    return md_path, html_path

@@ -479,12 +479,3 @@ def run_basis(roads: list[Road], cfg: BasisConfig, progress: bool = True,
     return BasisResult(tuple(roads), cfg, tuple(results[r.name] for r in roads), started,
                        time.perf_counter() - t0)
 
-
-def __getattr__(name: str):
-    # Transitional, for pipeline.reproduce until its basis step calls the evaluation layer
-    # itself (the old write_basis is basis_runs.learn_and_write); delete then.
-    if name == "write_basis":
-        from ..evaluation.basis_runs import learn_and_write
-
-        return learn_and_write
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
