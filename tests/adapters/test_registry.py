@@ -22,12 +22,6 @@ def test_names_and_capabilities():
         registry.backend_names("fly")
 
 
-def test_the_former_import_path_is_the_same_class():
-    from lanegame.evaluation import backends
-
-    assert backends.Backend is registry.Backend and backends.BACKENDS is registry.BACKENDS
-
-
 def test_unknown_names_name_the_option():
     with pytest.raises(UserError, match=r"^--values-from: unknown backend 'carla' \(choose from "
                                         r"grid, highway, sumo\)$"):

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from lanegame import cli
-from lanegame.evaluation import backends
+from lanegame.adapters import registry
 from lanegame.evaluation.tables import reference_tables
 from lanegame.grid import Records, expert_policy
 from lanegame.pipeline.compose import EXPERIMENTS, load_basis
@@ -301,15 +301,15 @@ def test_reference_tables_and_targets():
 
 
 def test_backend_registry():
-    assert set(backends.BACKENDS) == {"grid", "highway", "sumo"}
+    assert set(registry.BACKENDS) == {"grid", "highway", "sumo"}
     from lanegame.errors import UserError
 
     with pytest.raises(UserError, match="unknown backend"):
-        backends.get_backend("carla")
+        registry.get_backend("carla")
     road = load_road("R1")
     pol = expert_policy(road.terrain, 5)
-    a = backends.drive("grid", road, pol, 30, [5, 6, 7])
-    b = backends.drive("grid", road, pol, 30, [5, 6, 7])
+    a = registry.drive("grid", road, pol, 30, [5, 6, 7])
+    b = registry.drive("grid", road, pol, 30, [5, 6, 7])
     assert a[0].lane.shape == (30, 3)
     np.testing.assert_array_equal(a[0].lane, b[0].lane)
 

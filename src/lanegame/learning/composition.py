@@ -131,16 +131,6 @@ def nature_processes(lanes: int, spawns=(0.3, 0.5, 0.7)) -> tuple[TrafficProcess
     return tuple(out)
 
 
-# ---------------------------------------------------------------------------------------------
-# Batched layer operators: several value arrays (or distributions) at once, one sparse product.
-# They live in lanegame.grid.operators (the one home of the exact numerics); the composition's
-# older names for them stay importable here.
-
-_back_many = ops.back  # (C, L, ...) values on the next layer, blocks (3, C, L, ...)
-_forward_many = ops.forward  # its transpose: distributions pushed one step
-_stationary_layer0 = ops.stationary_layer0  # long-run row-0 distributions (C, L, m)
-
-
 def long_run_many(model: RoadModel, tables: np.ndarray, tol: float = 1e-9,
                   max_laps: int = 20_000) -> dict[str, np.ndarray]:
     """Exact long-run per-step rates of ``m`` policies at once on the cyclic road
