@@ -358,8 +358,12 @@ def versions() -> dict[str, str]:
 
 
 def _jsonable(value: Any) -> Any:
+    """``value`` as JSON data: a value with a ``to_manifest()`` (a traffic mode: its spec) as
+    what that returns, a dataclass as a dict of its fields, containers element by element."""
+    if callable(getattr(value, "to_manifest", None)) and not isinstance(value, type):
+        return _jsonable(value.to_manifest())
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {k: _jsonable(v) for k, v in dataclasses.asdict(value).items()}
+        return {f.name: _jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
     if isinstance(value, dict):
         return {str(k): _jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):

@@ -1,5 +1,5 @@
-"""adapters.traffic: traffic modes parsed, checked against the simulator and turned into the
-adapters' options, in one place (no simulator needed)."""
+"""adapters.traffic: traffic modes parsed and checked against the simulator (no simulator
+needed); each adapter's options of a mode (reached through the registry)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from lanegame.adapters.geometry import Geometry
+from lanegame.adapters.registry import get_backend
 from lanegame.adapters.traffic import MODES, Traffic, car_speed, parse_traffic
-from lanegame.errors import UserError
+from lanegame.errors import SettingError, UserError
 
 
 def test_modes_and_their_defaults():
@@ -41,24 +42,53 @@ def test_spec_round_trips(text):
 ])
 def test_bad_modes_are_one_line_errors(text, message):
     with pytest.raises(UserError, match=message) as e:
-        parse_traffic(text, "--traffic")
-    assert "\n" not in str(e.value) and str(e.value).startswith("--traffic")
+        parse_traffic(text, "demo_traffic")
+    assert "\n" not in str(e.value) and isinstance(e.value, SettingError)
+    assert e.value.setting == "demo_traffic" and str(e.value).startswith("demo_traffic: ")
 
 
 @pytest.mark.parametrize("mode, backend", [("mobil", "sumo"), ("idm", "sumo"),
                                            ("krauss", "highway"), ("krauss-lc", "grid"),
                                            ("idm", "grid")])
 def test_a_mode_on_the_wrong_simulator_is_refused(mode, backend):
-    with pytest.raises(UserError, match=rf"--traffic: {mode}: a \w+ traffic mode, not for "
-                                        rf"--backend {backend}") as e:
+    with pytest.raises(SettingError, match=rf"^traffic: {mode}: a \w+ traffic mode, not for "
+                                           rf"backend {backend}") as e:
         parse_traffic(mode).check(backend)
     assert "\n" not in str(e.value)
 
 
 def test_the_grid_has_no_speed_spread():
-    with pytest.raises(UserError, match="a speed spread needs --backend highway or sumo"):
+    with pytest.raises(SettingError, match="a speed spread needs backend highway or sumo"):
         parse_traffic("thesis:spread=0.1").check("grid")
-    assert parse_traffic("thesis").options("grid") is None
+    assert get_backend("grid").options(parse_traffic("thesis")) is None
+    with pytest.raises(SettingError, match="not for backend grid"):
+        get_backend("grid").options(parse_traffic("idm"))
+
+
+def test_traffic_imports_no_adapter():
+    import ast
+    from pathlib import Path
+
+    import lanegame.adapters.traffic as T
+
+    tree = ast.parse(Path(T.__file__).read_text())
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    imported |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert imported <= {"__future__", "math", "dataclasses", "typing", "errors"}, imported
+
+
+def test_a_manifest_holds_the_spec(tmp_path):
+    import json
+    from dataclasses import dataclass, field
+
+    from lanegame.runio import write_manifest
+
+    @dataclass(frozen=True)
+    class Cfg:
+        traffic: Traffic = field(default_factory=lambda: parse_traffic("krauss:sigma=0.3"))
+
+    config = json.loads(write_manifest(tmp_path, "x", Cfg(), 0, 0.0).read_text())["config"]
+    assert config == {"traffic": "krauss:sigma=0.3"}
 
 
 @pytest.mark.highway
@@ -67,8 +97,9 @@ def test_highway_options_of_each_mode():
 
     want = {"thesis": ("constant", False), "idm": ("idm", False), "mobil": ("idm", True)}
     for mode, (model, mobil) in want.items():
-        o = parse_traffic(mode).options("highway")
-        assert isinstance(o, HighwayOptions)
+        o = get_backend("highway").options(parse_traffic(mode))
+        assert isinstance(o, HighwayOptions) and o == HighwayOptions.from_traffic(Traffic(mode,
+                                                                        0, MODES[mode][1]))
         assert (o.traffic, o.mobil, o.speed_spread) == (model, mobil, MODES[mode][1])
 
 
@@ -79,7 +110,7 @@ def test_sumo_options_of_each_mode():
     want = {"thesis": (0.0, False, 0.0), "krauss": (0.5, False, 0.2),
             "krauss-lc": (0.5, True, 0.2)}
     for mode, (sigma, lc, spread) in want.items():
-        o = parse_traffic(mode).options("sumo")
+        o = get_backend("sumo").options(parse_traffic(mode))
         assert isinstance(o, SumoOptions)
         assert (o.sigma, o.traffic_lane_changes, o.speed_spread) == (sigma, lc, spread)
 

@@ -30,9 +30,9 @@ def _highway_cars(mode: str, steps: int = 500):
     """Per step, {car: (lane, speed)} of a stay-policy drive's traffic in highway-env."""
     from highway_env.vehicle.behavior import IDMVehicle
 
-    from lanegame.adapters.highway import HighwaySession, make_env
+    from lanegame.adapters.highway import HighwayOptions, HighwaySession, make_env
 
-    env = make_env(busy_road(), parse_traffic(mode).options("highway"))
+    env = make_env(busy_road(), HighwayOptions.from_traffic(parse_traffic(mode)))
     s = HighwaySession(env, observer=True)
     s.reset(seed=4)
     seen = []
@@ -86,9 +86,9 @@ def test_highway_mobil_cars_change_lanes():
 
 # --------------------------------------------------------------------------- SUMO
 def _sumo_cars(mode: str, steps: int = 500):
-    from lanegame.adapters.sumo import SumoSession
+    from lanegame.adapters.sumo import SumoOptions, SumoSession
 
-    s = SumoSession(busy_road(), parse_traffic(mode).options("sumo"))
+    s = SumoSession(busy_road(), SumoOptions.from_traffic(parse_traffic(mode)))
     s.reset(seed=4)
     v = s.traci.vehicle
     seen = []
@@ -127,7 +127,7 @@ def test_sumo_krauss_lc_cars_change_lanes():
 def test_sumo_modes_drive_and_calibrate(mode):
     from lanegame.adapters import sumo
 
-    opts = parse_traffic(mode).options("sumo")
+    opts = sumo.SumoOptions.from_traffic(parse_traffic(mode))
     rec = sumo.drive_records(busy_road(0.5), stay(), 200, 1, opts)
     assert rec.lane.shape == (200, 1)
     a, lanes = sumo.observed_arrivals(busy_road(0.5), 300, 2, opts)
@@ -137,15 +137,15 @@ def test_sumo_modes_drive_and_calibrate(mode):
 # --------------------------------------------------------------------------- the commands
 @pytest.mark.parametrize("argv, message", [
     (["evaluate", "--basis", "B", "--backend", "sumo", "--traffic", "mobil"],
-     "--traffic: mobil: a highway traffic mode, not for --backend sumo"),
+     "--traffic: mobil: a highway traffic mode, not for backend sumo"),
     (["evaluate", "--basis", "B", "--backend", "highway", "--traffic", "krauss-lc"],
-     "--traffic: krauss-lc: a sumo traffic mode, not for --backend highway"),
+     "--traffic: krauss-lc: a sumo traffic mode, not for backend highway"),
     (["evaluate", "--basis", "B", "--traffic", "idm"],
-     "--traffic: idm: a highway traffic mode, not for --backend grid"),
+     "--traffic: idm: a highway traffic mode, not for backend grid"),
     (["calibrate", "--backend", "highway", "R1", "--traffic", "krauss"],
-     "--traffic: krauss: a sumo traffic mode, not for --backend highway"),
+     "--traffic: krauss: a sumo traffic mode, not for backend highway"),
     (["basis", "R1", "--demos-from", "sumo", "--traffic", "idm"],
-     "--traffic: idm: a highway traffic mode, not for --backend sumo"),
+     "--traffic: idm: a highway traffic mode, not for backend sumo"),
 ])
 def test_wrong_simulator_is_a_one_line_error(argv, message, tmp_path, capsys):
     code = cli.main([*argv, "--out", str(tmp_path / "out")])

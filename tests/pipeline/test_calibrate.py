@@ -83,9 +83,10 @@ def _fake_backend(monkeypatch, p=0.4):
         return arrived, rng.integers(0, road.lanes, size=int(arrived.sum()))
 
     real = importlib.import_module
-    monkeypatch.setattr(importlib, "import_module", lambda name: types.SimpleNamespace(
-        observed_arrivals=observed_arrivals) if name == "lanegame.adapters.highway" else real(
-        name))
+    fake = types.SimpleNamespace(observed_arrivals=observed_arrivals,
+                                 traffic_options=lambda traffic, base=None: None)
+    monkeypatch.setattr(importlib, "import_module", lambda name: fake
+                        if name == "lanegame.adapters.highway" else real(name))
 
 
 def test_command_writes_calibration_json(tmp_path, capsys, monkeypatch):

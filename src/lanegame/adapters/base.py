@@ -14,7 +14,9 @@ once, here, on top of that interface:
   (the input of ``lanegame calibrate``);
 - :class:`Adapter`: ``drive_records``, ``demo_features``, ``drive_many`` and
   ``observed_arrivals`` for one backend, given its session factory. Each adapter module exports
-  these four as module-level functions (the contract :mod:`lanegame.adapters.registry` loads).
+  these four as module-level functions, and ``traffic_options(traffic, base=None)``, its options
+  for a :class:`lanegame.adapters.traffic.Traffic` (the contract
+  :mod:`lanegame.adapters.registry` loads).
 
 Only numpy and :mod:`lanegame.grid` are imported, so this module works without either
 simulator installed.

@@ -49,7 +49,7 @@ from ..grid.space import Policy, feature_names
 from ..road import Road, off_paved
 from .base import Adapter, GridObservation, as_road, check_policy, step_features
 from .geometry import ArrivalProcess, Geometry
-from .traffic import car_speed
+from .traffic import Traffic, car_speed
 
 ENV_ID = "lanegame/TerrainHighway-v0"
 RAW_ENV_ID = "highway-fast-v0"
@@ -57,7 +57,7 @@ RAW_ENV_ID = "highway-fast-v0"
 __all__ = [
     "ENV_ID", "ADAPTER", "HighwayOptions", "HighwaySession", "TerrainHighwayEnv",
     "demo_features", "drive_many", "drive_records", "make_env", "observed_arrivals",
-    "render_drive",
+    "render_drive", "traffic_options",
 ]
 
 
@@ -109,6 +109,17 @@ class HighwayOptions:
         d = asdict(self)
         d["geometry"] = self.geometry.as_dict()
         return d
+
+    @classmethod
+    def from_traffic(cls, traffic: Traffic, base: HighwayOptions | None = None
+                     ) -> HighwayOptions:
+        """The options that drive traffic mode ``traffic`` (:mod:`lanegame.adapters.traffic`):
+        ``thesis`` constant-speed cars, ``idm`` IDM cars, ``mobil`` IDM cars with MOBIL lane
+        changes; its ``spread`` the cars' speed spread. ``base``: the options to start from
+        (default: the defaults). The mode is checked for this backend first."""
+        traffic.check("highway")
+        return replace(base or cls(), traffic_model="constant" if traffic.mode == "thesis"
+                       else "idm", mobil=traffic.mode == "mobil", speed_spread=traffic.spread)
 
 
 def _highway_modules():
@@ -546,6 +557,7 @@ drive_records = ADAPTER.drive_records
 demo_features = ADAPTER.demo_features
 drive_many = ADAPTER.drive_many
 observed_arrivals = ADAPTER.observed_arrivals
+traffic_options = HighwayOptions.from_traffic
 
 
 def render_drive(road, policy: Policy, steps: int, seed: int, out_dir,

@@ -16,7 +16,9 @@ A simulator's adapter module is imported only when first used (:meth:`Backend.lo
 module imports neither highway-env nor SUMO, and asking for one that is not installed is a
 :class:`UserError` naming the option and the extra to install. Each adapter module exports the
 functions of :class:`lanegame.adapters.base.Adapter`: ``drive_records``, ``demo_features``,
-``drive_many`` and ``observed_arrivals``.
+``drive_many`` and ``observed_arrivals``, and ``traffic_options``: its options for a traffic
+mode (:meth:`Backend.options`; the mode, :class:`lanegame.adapters.traffic.Traffic`, knows no
+simulator).
 
 Capabilities (:data:`CAPABILITIES`): ``drive`` (every backend), ``demos`` (expert
 demonstrations for ``lanegame basis --demos-from``), ``arrivals`` (observed traffic for
@@ -34,6 +36,7 @@ import numpy as np
 
 from ..errors import UserError
 from ..grid.simulator import Records, simulate_road
+from .traffic import Traffic
 
 __all__ = ["BACKENDS", "CAPABILITIES", "Backend", "backend_names", "drive", "get_backend"]
 
@@ -72,6 +75,15 @@ class Backend:
         except ImportError as exc:
             raise UserError(f"{option}: {self.name}: backend needs {self.module}, which cannot "
                             f"be imported ({exc}); install lanegame[{self.extra}]") from None
+
+    def options(self, traffic: Traffic, base: Any = None) -> Any:
+        """This backend's options that drive traffic mode ``traffic`` (the adapter's
+        ``traffic_options``; ``base`` the options to start from), or None for the grid, which
+        drives its own process. A mode that does not run here is a :class:`SettingError`."""
+        if self.module is None:
+            traffic.check(self.name)
+            return None
+        return self.load().traffic_options(traffic, base)
 
     def drive(self, road, policy, steps: int, seeds, workers: int = 1, options: Any = None,
               batched: bool = True) -> list[Records]:

@@ -70,7 +70,7 @@ from ..scenarios.net import (
 )
 from .base import Adapter, GridObservation
 from .geometry import ArrivalProcess, Geometry
-from .traffic import car_speed
+from .traffic import Traffic, car_speed
 
 __all__ = [
     "ADAPTER",
@@ -83,6 +83,7 @@ __all__ = [
     "drive_many",
     "drive_records",
     "observed_arrivals",
+    "traffic_options",
     "session",
     "sumo_geometry",
     "write_road_net",
@@ -142,6 +143,16 @@ class SumoOptions:
         if self.car_length <= 0 or self.car_length >= self.geometry.cell_length:
             raise UserError(f"car_length: {self.car_length} m: must be positive and shorter "
                             f"than a traffic cell ({self.geometry.cell_length:g} m)")
+
+    @classmethod
+    def from_traffic(cls, traffic: Traffic, base: SumoOptions | None = None) -> SumoOptions:
+        """The options that drive traffic mode ``traffic`` (:mod:`lanegame.adapters.traffic`):
+        Krauss imperfection ``sigma``, the cars' speed spread, LC2013 lane changes for
+        ``krauss-lc``. ``base``: the options to start from (default: the defaults). The mode is
+        checked for this backend first."""
+        traffic.check("sumo")
+        return replace(base or cls(), sigma=traffic.sigma, speed_spread=traffic.spread,
+                       traffic_lane_changes=traffic.mode == "krauss-lc")
 
     def sumo_args(self, net: str | os.PathLike, seed: int, config: bool = False) -> list[str]:
         """Command-line options of one SUMO run (without the binary name, as ``load`` wants);
@@ -780,3 +791,4 @@ drive_records = ADAPTER.drive_records
 demo_features = ADAPTER.demo_features
 drive_many = ADAPTER.drive_many
 observed_arrivals = ADAPTER.observed_arrivals
+traffic_options = SumoOptions.from_traffic

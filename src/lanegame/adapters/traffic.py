@@ -2,10 +2,10 @@
 
 The thesis's traffic (docs/model.md section 1) is exogenous: each step a car may appear at the
 far edge of the window and then keeps its lane at one speed. The simulators can drive richer
-traffic, and a *traffic mode* names which (``--traffic`` on ``evaluate``, ``calibrate``,
-``basis --demos-from``; the ``traffic`` setting of a suite's batch). Every mode keeps the grid's
-arrival process at the window edge (so the grid calibrated on the mode's arrivals is the right
-comparison); what changes is what the cars do once they are on the road:
+traffic, and a *traffic mode* names which (the ``traffic`` setting of ``evaluate``,
+``calibrate``, ``basis`` on a simulator's demonstrations and a suite's batch). Every mode keeps
+the grid's arrival process at the window edge (so the grid calibrated on the mode's arrivals is
+the right comparison); what changes is what the cars do once they are on the road:
 
 ========== ========= ==========================================================================
 mode       simulator the traffic cars
@@ -30,11 +30,16 @@ overtake, so the richer modes default to ``spread = 0.2``; ``thesis`` defaults t
 cars all approach one cell per step).
 
 Written as ``MODE[:key=value,...]``: ``krauss:sigma=0.5``, ``mobil:spread=0.1``,
-``thesis:spread=0.2``. :func:`parse_traffic` is the one parser (its errors are one line naming
-the option); :meth:`Traffic.check` refuses a mode on a simulator it does not belong to, and
-:meth:`Traffic.options` builds that backend's options (:class:`~lanegame.adapters.highway.
-HighwayOptions`, :class:`~lanegame.adapters.sumo.SumoOptions`). Only the standard library and
-:mod:`lanegame.errors` are imported here; the options classes are imported when asked for.
+``thesis:spread=0.2``. :func:`parse_traffic` is the one parser, called once where the text
+enters (the command line, a suite's batch table); configs hold the :class:`Traffic` it returns,
+and a manifest holds its spec (:meth:`Traffic.to_manifest`). :meth:`Traffic.check` refuses a
+mode on a simulator it does not belong to. What a mode means to a simulator is that simulator's
+adapter's business: each maps a :class:`Traffic` to its own options
+(:meth:`lanegame.adapters.highway.HighwayOptions.from_traffic`,
+:meth:`lanegame.adapters.sumo.SumoOptions.from_traffic`), reached through
+:meth:`lanegame.adapters.registry.Backend.options`. Only the standard library and
+:mod:`lanegame.errors` are imported here. Errors are :class:`~lanegame.errors.SettingError` of
+the setting ``traffic`` (or the one named), one line.
 """
 
 from __future__ import annotations
@@ -43,9 +48,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from ..errors import UserError
+from ..errors import SettingError
 
-__all__ = ["DEFAULT_TRAFFIC", "MODES", "Traffic", "car_speed", "parse_traffic", "traffic_help"]
+__all__ = ["DEFAULT_TRAFFIC", "MODES", "Traffic", "car_speed", "parse_traffic"]
 
 #: mode -> (the simulators it runs on, its default spread, its default sigma, one line)
 MODES: dict[str, tuple[tuple[str, ...], float, float, str]] = {
@@ -72,15 +77,16 @@ class Traffic:
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
-            raise UserError(f"--traffic: unknown mode {self.mode!r} (choose from "
-                            f"{', '.join(MODES)})")
+            raise SettingError("traffic", f"unknown mode {self.mode!r} (choose from "
+                                          f"{', '.join(MODES)})")
         if not (math.isfinite(self.sigma) and 0.0 <= self.sigma <= 1.0):
-            raise UserError(f"--traffic: {self.mode}: sigma {self.sigma:g} outside [0, 1]")
+            raise SettingError("traffic", f"{self.mode}: sigma {self.sigma:g} outside [0, 1]")
         if not (math.isfinite(self.spread) and 0.0 <= self.spread <= 0.5):
-            raise UserError(f"--traffic: {self.mode}: spread {self.spread:g} outside [0, 0.5]")
+            raise SettingError("traffic", f"{self.mode}: spread {self.spread:g} outside "
+                                          f"[0, 0.5]")
         if self.sigma and "sumo" not in MODES[self.mode][0]:
-            raise UserError(f"--traffic: {self.mode}: sigma is SUMO's Krauss parameter "
-                            f"(use krauss or krauss-lc)")
+            raise SettingError("traffic", f"{self.mode}: sigma is SUMO's Krauss parameter "
+                                          f"(use krauss or krauss-lc)")
 
     @property
     def simulators(self) -> tuple[str, ...]:
@@ -108,71 +114,58 @@ class Traffic:
         return {"mode": self.mode, "sigma": self.sigma, "spread": self.spread,
                 "spec": self.spec()}
 
-    def check(self, backend: str, option: str = "--traffic") -> Traffic:
-        """``self`` if the mode runs on ``backend``, else a one-line :class:`UserError`."""
+    def to_manifest(self) -> str:
+        """What a manifest holds: the spec (:func:`lanegame.runio.write_manifest`)."""
+        return self.spec()
+
+    def check(self, backend: str, setting: str = "traffic") -> Traffic:
+        """``self`` if the mode runs on ``backend``, else a one-line :class:`SettingError` of
+        ``setting``."""
         if backend not in self.simulators:
             where = " or ".join(self.simulators)
-            raise UserError(f"{option}: {self.spec()}: a {where} traffic mode, not for "
-                            f"--backend {backend} (modes for {backend}: "
-                            f"{', '.join(m for m, v in MODES.items() if backend in v[0])})")
+            here = ", ".join(m for m, v in MODES.items() if backend in v[0])
+            raise SettingError(setting, f"{self.spec()}: a {where} traffic mode, not for "
+                                        f"backend {backend} (modes for {backend}: {here})")
         if backend == "grid" and self.spread:
-            raise UserError(f"{option}: {self.spec()}: the grid's cars all drive one speed; "
-                            f"a speed spread needs --backend highway or sumo")
+            raise SettingError(setting, f"{self.spec()}: the grid's cars all drive one speed; "
+                                        f"a speed spread needs backend highway or sumo")
         return self
-
-    def options(self, backend: str, base: Any = None) -> Any:
-        """The options of ``backend`` that drive this mode (None for the grid). ``base``: the
-        backend's options to start from (default: the backend's defaults)."""
-        self.check(backend)
-        if backend == "grid":
-            return None
-        from dataclasses import replace
-
-        if backend == "highway":
-            from .highway import HighwayOptions
-
-            return replace(base or HighwayOptions(),
-                           traffic_model="constant" if self.mode == "thesis" else "idm",
-                           mobil=self.mode == "mobil", speed_spread=self.spread)
-        from .sumo import SumoOptions
-
-        return replace(base or SumoOptions(), sigma=self.sigma, speed_spread=self.spread,
-                       traffic_lane_changes=self.mode == "krauss-lc")
 
 
 #: The default: the thesis's traffic.
 DEFAULT_TRAFFIC = Traffic()
 
 
-def parse_traffic(text: Any, option: str = "--traffic") -> Traffic:
-    """A :class:`Traffic` from ``MODE[:key=value,...]`` (or a :class:`Traffic`); the mode's
-    defaults fill what is not given. Bad text is a one-line :class:`UserError` naming
-    ``option``."""
+def parse_traffic(text: Any, setting: str = "traffic") -> Traffic:
+    """A :class:`Traffic` from ``MODE[:key=value,...]`` (or a :class:`Traffic`, returned as it
+    is); the mode's defaults fill what is not given. Bad text is a one-line
+    :class:`SettingError` of ``setting``."""
     if isinstance(text, Traffic):
         return text
     if not isinstance(text, str) or not text.strip():
-        raise UserError(f"{option}: expected a traffic mode ({', '.join(MODES)}), got {text!r}")
+        raise SettingError(setting, f"expected a traffic mode ({', '.join(MODES)}), got "
+                                    f"{text!r}")
     mode, _, rest = text.strip().partition(":")
     mode = mode.strip()
     if mode not in MODES:
-        raise UserError(f"{option}: unknown traffic mode {mode!r} (choose from "
-                        f"{', '.join(MODES)})")
+        raise SettingError(setting, f"unknown traffic mode {mode!r} (choose from "
+                                    f"{', '.join(MODES)})")
     _, spread, sigma, _ = MODES[mode]
     values = {"sigma": sigma, "spread": spread}
     for item in filter(None, (s.strip() for s in rest.split(","))):
         key, eq, value = item.partition("=")
         key = key.strip()
         if not eq or key not in _KEYS:
-            raise UserError(f"{option}: {text}: {item!r}: expected key=value with key "
-                            f"{' or '.join(_KEYS)}")
+            raise SettingError(setting, f"{text}: {item!r}: expected key=value with key "
+                                        f"{' or '.join(_KEYS)}")
         try:
             values[key] = float(value)
         except ValueError:
-            raise UserError(f"{option}: {text}: {key}: {value!r} is not a number") from None
+            raise SettingError(setting, f"{text}: {key}: {value!r} is not a number") from None
     try:
         return Traffic(mode, values["sigma"], values["spread"])
-    except UserError as exc:
-        raise UserError(str(exc).replace("--traffic", option, 1)) from None
+    except SettingError as exc:
+        raise SettingError(setting, exc.problem) from None
 
 
 def car_speed(geometry: Any, spread: float, rng: Any) -> float:
@@ -185,11 +178,3 @@ def car_speed(geometry: Any, spread: float, rng: Any) -> float:
         return v
     f = min(max(1.0 + float(spread) * float(rng.standard_normal()), 0.5), 1.5)
     return min(v * f, 0.95 * float(geometry.ego_speed))
-
-
-def traffic_help() -> str:
-    """One ``--help`` paragraph listing the modes."""
-    modes = "; ".join(f"{m} ({'/'.join(s for s in v[0] if s != 'grid') or 'grid'}): {v[3]}"
-                      for m, v in MODES.items())
-    return (f"traffic mode MODE[:sigma=S,spread=F] (default thesis). {modes}. spread: "
-            f"relative std of the cars' speeds (default 0.2 for the richer modes)")

@@ -67,11 +67,6 @@ def _check_settings(batch: BatchTable, kind: TaskKind, source: str) -> None:
             if name not in kind.settings:
                 raise UserError(f"{source}: batch.{table}.{name}: not a setting of kind "
                                 f"{kind.name} (its settings: {', '.join(sorted(kind.settings))})")
-        for name in ("traffic", "demo_traffic"):
-            items = values.get(name, [])
-            for k, v in enumerate(items if isinstance(items, list) else [items], start=1):
-                parse_traffic(v, f"{source}: batch.{table}.{name}"
-                                 + (f": entry {k}" if isinstance(items, list) else ""))
 
 
 def _on(backend: str, traffic: str, calibrate: tuple[str, ...]) -> tuple[str, ...]:

@@ -204,11 +204,12 @@ def drive_metrics(road, policy, steps: int, replicates: int, seed: int,
     from ..grid import RoadModel
     from ..pipeline.evaluate import horizon_rates
 
-    label = parse_traffic(traffic).spec()
+    mode = parse_traffic(traffic)
+    label = mode.spec()
     seeds = replicate_seeds(seed, road.name, label, check_replicates(replicates))
     b = get_backend(backend, "batch.backends")
     records = b.drive(road, policy, steps, seeds, 1,
-                      None if b.exact else parse_traffic(traffic).options(backend))
+                      None if b.exact else b.options(mode))
     exact_off = exact_coll = float("nan")
     if b.exact:
         exact = RoadModel.from_road(road).long_run_rates(policy)
@@ -297,6 +298,10 @@ def _run_basis(spec: TaskSpec, out_dir: Path) -> Path:
              "demos_from": "demos_from", "demo_steps": "demo_steps",
              "demo_traffic": "demo_traffic"}
     kwargs = {names[k]: v for k, v in spec.settings if k in names}
+    if "demo_traffic" in kwargs:  # the task's JSON holds the spec; the config, the mode
+        from ..adapters.traffic import parse_traffic
+
+        kwargs["demo_traffic"] = parse_traffic(kwargs["demo_traffic"], "demo_traffic")
     cfg = basis.BasisConfig(learners=(spec.learner,), seed=spec.seed, workers=1, figures=False,
                             **kwargs)
     roads = list(spec.roads)

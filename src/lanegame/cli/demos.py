@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 from ..adapters.registry import backend_names
@@ -123,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"driving {cfg.policy} on {road.name} ({cfg.backend}): {cfg.episodes} episodes "
               f"x {cfg.steps} steps, seed {cfg.seed}")
         demos = drive_demos(road, cfg, progress=True)
-        return _write(rd, demos, asdict(cfg), cfg.seed, started, store)
+        return _write(rd, demos, cfg, cfg.seed, started, store)
 
 
 def _write(rd, demos, config, seed_value, started: float, store) -> int:

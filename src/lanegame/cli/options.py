@@ -9,7 +9,7 @@ import argparse
 import re
 from pathlib import Path
 
-from ..adapters.traffic import parse_traffic, traffic_help
+from ..adapters.traffic import MODES, Traffic, parse_traffic
 from ..errors import UserError
 
 _UNITS = {"": 1, "b": 1, "k": 2**10, "kb": 10**3, "kib": 2**10, "m": 2**20, "mb": 10**6,
@@ -75,6 +75,14 @@ def add_memory_option(p: argparse.ArgumentParser) -> None:
                         "(e.g. 800M, 4G; default: half the machine's memory)")
 
 
+def traffic_help() -> str:
+    """The ``--help`` paragraph of ``--traffic``: the modes of :mod:`lanegame.adapters.traffic`."""
+    modes = "; ".join(f"{m} ({'/'.join(s for s in v[0] if s != 'grid') or 'grid'}): {v[3]}"
+                      for m, v in MODES.items())
+    return (f"traffic mode MODE[:sigma=S,spread=F] (default thesis). {modes}. spread: "
+            f"relative std of the cars' speeds (default 0.2 for the richer modes)")
+
+
 def add_traffic_options(p, scenario: bool = True) -> None:
     """Add ``--traffic`` (and ``--scenario``) to an argparse parser."""
     p.add_argument("--traffic", default="thesis", metavar="MODE", help=traffic_help())
@@ -85,10 +93,10 @@ def add_traffic_options(p, scenario: bool = True) -> None:
                             "road unless more are named)")
 
 
-def traffic_from_args(args, backend: str, option: str = "--traffic") -> str:
-    """The canonical spec of ``args.traffic``, checked for ``backend`` (one-line errors)."""
-    return parse_traffic(getattr(args, "traffic", "thesis") or "thesis", option).check(
-        backend, option).spec()
+def traffic_from_args(args, backend: str) -> Traffic:
+    """``args.traffic`` parsed (the one place a command's ``--traffic`` text becomes a
+    :class:`Traffic`) and checked for ``backend`` (one-line errors)."""
+    return parse_traffic(getattr(args, "traffic", "thesis") or "thesis").check(backend)
 
 
 def scenario_roads(args, default: tuple[str, ...] = ("thesis",), key: str = "roads") -> list:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import asdict
 
 from ..errors import UserError
 from ..runio import run_directory, write_manifest
@@ -93,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         if demos.n_episodes == 0:
             raise UserError("no episode was completed; nothing written")
         dataset_id = store.write(demos, rd.staging)
-        write_manifest(rd.staging, "record", asdict(cfg), cfg.seed, started, {
+        write_manifest(rd.staging, "record", cfg, cfg.seed, started, {
             "road": demos.road, "road_source": demos.road_source, "dataset_id": dataset_id,
             "dataset": f"{store.MINARI_DIR}/{dataset_id}", "steps_table": store.PARQUET,
             "episodes": demos.n_episodes, "steps": demos.n_steps, "source": demos.source})

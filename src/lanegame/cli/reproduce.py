@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 import pandas as pd
@@ -65,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     with run_directory(args.out, "reproduce", overwrite=args.overwrite) as rd:
         out = rd.staging
         res = reproduce(out, cfg, basis, args.workers)
-        write_manifest(out, "reproduce", asdict(cfg), cfg.evaluate.seed, started,
+        write_manifest(out, "reproduce", cfg, cfg.evaluate.seed, started,
                        {"times": res["times"], "basis_hash": res["basis_hash"],
                         "basis_dir": str(basis or rd.path / "basis")})
         metrics = pd.read_csv(out / "evaluation" / "metrics.csv")

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..adapters.registry import backend_names, get_backend
-from ..adapters.traffic import DEFAULT_TRAFFIC, parse_traffic
+from ..adapters.traffic import DEFAULT_TRAFFIC, Traffic
 from ..errors import UserError
 from ..grid.model import GAMMA
 from ..grid.simulator import Records, expert_policy, simulate_road
@@ -52,7 +52,7 @@ class DriveConfig:
 
     policy: str = "expert"
     backend: str = "grid"
-    traffic: str = "thesis"
+    traffic: Traffic = DEFAULT_TRAFFIC
     episodes: int = 500
     steps: int = 2500
     seed: int = 0
@@ -105,8 +105,8 @@ def drive_demos(road: Road, cfg: DriveConfig, progress: bool = False) -> Demonst
     rng = np.random.default_rng(np.random.SeedSequence(cfg.seed).spawn(1)[0])
     source = {"kind": "policy", "policy": _policy_kind(cfg.policy),
               "policy_file": None if cfg.policy in BUILTIN_POLICIES else str(cfg.policy),
-              "backend": cfg.backend, "traffic": cfg.traffic if cfg.backend != "grid" else
-              "grid", "human": False, "trajectory": None}
+              "backend": cfg.backend, "traffic": cfg.traffic.spec() if cfg.backend != "grid"
+              else "grid", "human": False, "trajectory": None}
     T = int(cfg.steps)
     if backend.module is None:  # the grid: one batch, as basis drives it
         drive = simulate_road(road, policy, cfg.episodes, T + 1, rng, GAMMA, record=True,
@@ -114,8 +114,7 @@ def drive_demos(road: Road, cfg: DriveConfig, progress: bool = False) -> Demonst
         assert drive.records is not None
         return Demonstrations.from_records(road, drive.records, T, source, cfg.seed)
     # a simulator: the seeds basis's --demos-from draws (Adapter.demo_features), one session
-    traffic = parse_traffic(cfg.traffic)
-    options = None if traffic == DEFAULT_TRAFFIC else traffic.options(cfg.backend)
+    options = None if cfg.traffic == DEFAULT_TRAFFIC else backend.options(cfg.traffic)
     adapter = backend.load("--backend").ADAPTER
     seeds = episode_seeds(cfg.seed, cfg.episodes)
     session = adapter.session(road, options)

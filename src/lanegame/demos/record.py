@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..adapters.traffic import DEFAULT_TRAFFIC, Traffic
 from ..errors import UserError
 from ..grid.space import LEFT, RIGHT, STAY, car_space, next_lane_map
 from ..road import Road
@@ -68,7 +69,7 @@ class RecordConfig:
     seed: int = 0
     keys: str | None = None
     fps: float = 1.0
-    traffic: str = "thesis"
+    traffic: Traffic = DEFAULT_TRAFFIC
 
 
 # -- key files -----------------------------------------------------------------------------------
@@ -261,12 +262,11 @@ def record(road: Road, cfg: RecordConfig, progress: bool = False) -> Demonstrati
                         "headless with --keys FILE (timed key presses)")
     from ..adapters.geometry import to_config
     from ..adapters.registry import get_backend
-    from ..adapters.traffic import DEFAULT_TRAFFIC, parse_traffic
     from .drive import episode_seeds
 
-    hw = get_backend("highway", "--backend").load("--backend")
-    traffic = parse_traffic(cfg.traffic)
-    options = None if traffic == DEFAULT_TRAFFIC else traffic.options("highway")
+    backend = get_backend("highway")
+    hw = backend.load()
+    options = None if cfg.traffic == DEFAULT_TRAFFIC else backend.options(cfg.traffic)
     import pygame
 
     pygame.display.init()
@@ -334,7 +334,7 @@ def record(road: Road, cfg: RecordConfig, progress: bool = False) -> Demonstrati
         print(f"stopped in episode {stopped[0] + 1} at step {stopped[1]}: that episode is "
               f"not kept; {len(episodes)} complete episode(s) recorded")
     source = {"kind": "human", "policy": "human", "backend": "highway",
-              "traffic": cfg.traffic, "human": True,
+              "traffic": cfg.traffic.spec(), "human": True,
               "keys": str(Path(cfg.keys).resolve()) if cfg.keys else None, "trajectory": None}
     return Demonstrations.from_episodes(road, episodes, source, cfg.seed,
                                         {"requested_episodes": cfg.episodes,

@@ -53,7 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from ..adapters.registry import backend_names, get_backend
-from ..adapters.traffic import DEFAULT_TRAFFIC, parse_traffic
+from ..adapters.traffic import DEFAULT_TRAFFIC, Traffic
 from ..errors import UserError
 from ..grid.model import RoadModel
 from ..grid.simulator import expert_policy, simulate_road
@@ -122,7 +122,7 @@ class BasisConfig:
     gamma: float = 0.99
     figures: bool = True
     compare_steps: bool = False
-    demo_traffic: str = "thesis"
+    demo_traffic: Traffic = DEFAULT_TRAFFIC
     demo_set: str | None = None
 
 
@@ -213,8 +213,9 @@ def demonstrations(road: Road, expert: Policy, cfg: BasisConfig, rng: np.random.
     demo_features = get_backend(cfg.demos_from, "--demos-from", "demos").load(
         "--demos-from").demo_features
     seed = int(rng.integers(2**31))
-    traffic = parse_traffic(cfg.demo_traffic)  # the adapters' defaults are the thesis's
-    extra = {} if traffic == DEFAULT_TRAFFIC else {"options": traffic.options(cfg.demos_from)}
+    traffic = cfg.demo_traffic  # the adapters' defaults are the thesis's
+    extra = ({} if traffic == DEFAULT_TRAFFIC
+             else {"options": get_backend(cfg.demos_from).options(traffic)})
     feats = np.asarray(demo_features(road, expert, cfg.demos, cfg.demo_steps, seed,
                                      gamma=cfg.gamma, **extra), dtype=np.float64)
     if feats.shape != (cfg.demos, road.lanes + 1):
@@ -548,7 +549,7 @@ def write_basis(roads: list[Road], cfg: BasisConfig, out: Path, started: float,
              "mu_E": {r["road"].name: r["mu_E"] for r in results},
              "mu_E_true": {r["road"].name: r["mu_E_true"] for r in results},
              "policies": "policies/<road>.npz: first learner " + cfg.learners[0]}
-    write_manifest(out, "basis", asdict(cfg), cfg.seed, started, json.loads(json.dumps(
+    write_manifest(out, "basis", cfg, cfg.seed, started, json.loads(json.dumps(
         extra, default=lambda v: v.tolist())))
     shutil.rmtree(out / PARTIAL, ignore_errors=True)  # complete: the checkpoints are done with
     return table

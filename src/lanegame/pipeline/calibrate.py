@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from ..adapters.registry import backend_names, get_backend
+from ..adapters.traffic import DEFAULT_TRAFFIC, Traffic, parse_traffic
 from ..errors import UserError
 from ..road import Road
 from ..runio import atomic_write_text, prepare_output_dir, write_manifest
@@ -104,7 +105,7 @@ class CalibrateConfig:
     steps: int = 2000  # [steps] observed per episode
     episodes: int = 1  # episodes per road (independent seeds)
     seed: int = 0
-    traffic: str = "thesis"  # the simulator's traffic mode (lanegame.adapters.traffic)
+    traffic: Traffic = DEFAULT_TRAFFIC  # the simulator's traffic mode (adapters.traffic)
 
 
 def arrivals_observer(backend: str):
@@ -147,7 +148,7 @@ def calibrate(roads: list[Road], config: CalibrateConfig, progress: bool = True)
     arrived, lanes = [], []
     for road, s in iterator:
         a, ln = observe(road, config.steps, s,
-                        road_traffic(config, road).options(config.backend))
+                        get_backend(config.backend).options(road_traffic(config, road)))
         arrived.append(np.asarray(a, dtype=bool))
         lanes.append(np.asarray(ln, dtype=np.int64))
     result = estimate(np.concatenate(arrived), np.concatenate(lanes), L)
@@ -211,13 +212,14 @@ def write_calibration(path: Path, result: dict, config: CalibrateConfig, started
 
 
 def batch_calibrate(roads: list[str], backend: str, seed: int, path, calibration_steps: int = 2000,
-                    calibration_episodes: int = 1, traffic: str = "thesis") -> Path:
+                    calibration_episodes: int = 1, traffic: str | Traffic = "thesis"
+                    ) -> Path:
     """For ``lanegame batch``: calibrate on ``roads`` (names or files) with the simulator's
     ``traffic`` mode and write ``path`` (``calibration.json``, manifest beside it). Returns
     ``path``."""
     started = time.time()
     config = CalibrateConfig(backend, tuple(roads), int(calibration_steps),
-                             int(calibration_episodes), int(seed), str(traffic))
+                             int(calibration_episodes), int(seed), parse_traffic(traffic))
     result = calibrate(resolve_roads(list(roads)), config, progress=False)
     out_dir = prepare_output_dir(Path(path).parent, "calibration")
     return write_calibration(out_dir / Path(path).name, result, config, started)

@@ -45,6 +45,7 @@ import numpy as np
 import pandas as pd
 
 from ..adapters.registry import get_backend
+from ..adapters.traffic import DEFAULT_TRAFFIC, Traffic, parse_traffic
 from ..errors import UserError
 from ..evaluation.tables import md_table, reference_tables
 from ..grid.model import RoadModel
@@ -137,7 +138,7 @@ class EvaluateConfig:
     calibrated: str | None = None
     composition: CompositionConfig = field(default_factory=CompositionConfig)
     nature_table: bool = True
-    traffic: str = "thesis"
+    traffic: Traffic = DEFAULT_TRAFFIC
     margin: float = 0.01
 
     def __post_init__(self):
@@ -291,7 +292,7 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
     rows, reps = [], []
     for k, (name, pol) in enumerate(policies):
         recs = backend.drive(driven, pol, cfg.steps, seeds, cfg.workers,
-                             traffic.options(cfg.backend))
+                             backend.options(traffic))
         labels = {"road": road.name, "policy": name, "backend": cfg.backend, "traffic": label}
         drives = replicate_rows(recs, seeds, **labels)
         reps.extend(drives)
@@ -599,7 +600,7 @@ def write_outputs(metrics: pd.DataFrame, out: Path, gaps: pd.DataFrame | None = 
 
 def batch_evaluate(road, backend: str, basis_dir, work, seed: int,
                    calibrated=None, steps: int = 4500, replicates: int = 20,
-                   traffic: str = "thesis", **settings) -> tuple[list[dict], list[dict]]:
+                   traffic: str | Traffic = "thesis", **settings) -> tuple[list[dict], list[dict]]:
     """For ``lanegame batch``: compose on ``road`` (name, path or Road) with the basis in
     ``basis_dir`` (reusing ``work/composites``) and return the rows of :data:`COLUMNS` and of
     :data:`REPLICATE_COLUMNS` for ``backend``, the drives seeded from master ``seed``
@@ -614,7 +615,7 @@ def batch_evaluate(road, backend: str, basis_dir, work, seed: int,
     comp = replace(CompositionConfig(), **settings)
     cfg = EvaluateConfig(int(steps), int(replicates), backend, 1, int(seed),
                          None if calibrated is None else str(calibrated), comp,
-                         traffic=str(traffic))
+                         traffic=parse_traffic(traffic))
     out = prepare_output_dir(work, "work")
     rows, _, _, reps = evaluate_road(road, basis_dir, cfg, out, progress=False)
     return rows, reps

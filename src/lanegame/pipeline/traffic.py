@@ -1,6 +1,7 @@
 """Which traffic mode drives a road, and the label of its rows: shared by ``evaluate``,
-``calibrate`` and ``basis --demos-from`` so they check and label alike (the options
-``--traffic`` and ``--scenario`` are read by :mod:`lanegame.cli.options`). The modes
+``calibrate`` and ``basis`` on a simulator's demonstrations, so they check and label alike
+(the configs' ``traffic`` is a :class:`lanegame.adapters.traffic.Traffic`, parsed where it
+entered: :mod:`lanegame.cli.options`, the suite's batch). The modes
 themselves (what each one drives in which simulator) are
 :mod:`lanegame.adapters.traffic`; a SUMO scenario (``.sumocfg``) is
 :mod:`lanegame.scenarios.sumocfg` and is driven by :class:`lanegame.adapters.sumo.
@@ -13,8 +14,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ..adapters.traffic import DEFAULT_TRAFFIC, Traffic, parse_traffic
-from ..errors import UserError
+from ..adapters.traffic import DEFAULT_TRAFFIC, Traffic
+from ..errors import SettingError
 from ..road import Road
 
 __all__ = ["SCENARIO_LABEL", "is_scenario_road", "road_traffic", "traffic_label"]
@@ -29,25 +30,27 @@ def is_scenario_road(road: Road) -> bool:
 
 
 def road_traffic(cfg: Any, road: Road) -> Traffic:
-    """The traffic mode that drives ``road`` under a config with ``backend``, ``traffic`` and
-    ``calibrated`` fields: the grid with a calibration drives the thesis's process with the
-    calibrated parameters; a scenario on SUMO drives its own demand (only ``thesis``, the
-    default, is accepted there); a scenario on the grid without a calibration is refused (the
-    grid cannot drive its demand)."""
-    traffic = parse_traffic(cfg.traffic)
+    """The traffic mode that drives ``road`` under a config with ``backend``, ``traffic`` (a
+    :class:`Traffic`) and ``calibrated`` fields: the grid with a calibration drives the thesis's
+    process with the calibrated parameters; a scenario on SUMO drives its own demand (only
+    ``thesis``, the default, is accepted there); a scenario on the grid without a calibration
+    is refused (the grid cannot drive its demand)."""
+    traffic = cfg.traffic
     backend = cfg.backend
     if backend == "grid" and getattr(cfg, "calibrated", None):
         return DEFAULT_TRAFFIC
     if is_scenario_road(road) and backend == "grid":
         # the grid would drive the thesis's arrivals, not the scenario's demand: refused
         # rather than silently substituted (its calibration is what the grid can honour)
-        raise UserError(f"--scenario: {road.source}: the grid backend cannot drive the "
-                        f"scenario's own demand; measure it with `lanegame calibrate "
-                        f"--scenario {road.source} --out CAL` and pass --calibrated "
-                        f"CAL/calibration.json, or drive it with --backend sumo")
+        raise SettingError("scenario", f"{road.source}: the grid backend cannot drive the "
+                                       f"scenario's own demand; measure it with `lanegame "
+                                       f"calibrate` on the scenario and pass its "
+                                       f"calibration.json as the calibrated traffic, or drive "
+                                       f"it on backend sumo")
     if is_scenario_road(road) and backend == "sumo" and traffic != DEFAULT_TRAFFIC:
-        raise UserError(f"--traffic: {traffic.spec()}: scenario {road.source} drives its own "
-                        f"demand and vehicle types (leave --traffic at thesis)")
+        raise SettingError("traffic", f"{traffic.spec()}: scenario {road.source} drives its "
+                                      f"own demand and vehicle types (leave the traffic at "
+                                      f"thesis)")
     return traffic.check(backend)
 
 
@@ -62,4 +65,4 @@ def traffic_label(cfg: Any, road: Road) -> str:
             return str(json.loads(Path(cfg.calibrated).read_text()).get("traffic", "thesis"))
         except (OSError, ValueError, AttributeError):
             return "thesis"
-    return parse_traffic(cfg.traffic).spec()
+    return cfg.traffic.spec()

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..errors import UserError
+from ..errors import SettingError, UserError
 from ..road import Road
 from .catalogue import (
     SUITES_DIR,
@@ -178,7 +178,7 @@ def _settings(table: Any, key: str, source: str) -> dict[str, Any]:
         values = value if isinstance(value, list) else [value]
         if not values:
             raise UserError(f"{source}: {place}: empty list")
-        for v in values:
+        for k, v in enumerate(values, start=1):
             if isinstance(v, (dict, list)) or not isinstance(v, (str, int, float, bool)):
                 raise UserError(f"{source}: {place}: expected a string, number or boolean "
                                 f"(or a list of them, one task each), got {v!r}"[:200])
@@ -190,7 +190,27 @@ def _settings(table: Any, key: str, source: str) -> dict[str, Any]:
                     raise UserError(f"{source}: {place}: expected an integer, got {v!r}"[:200])
                 if v < low:
                     raise UserError(f"{source}: {place}: {v}: {why}")
+            if name in TRAFFIC_SETTINGS:
+                _check_traffic(v, f"{source}: {place}"
+                                  + (f": entry {k}" if isinstance(value, list) else ""))
     return dict(table)
+
+
+#: The settings that name a traffic mode (:mod:`lanegame.adapters.traffic`).
+TRAFFIC_SETTINGS = ("traffic", "demo_traffic")
+
+
+def _check_traffic(value: Any, where: str) -> None:
+    """Parse a traffic setting where the suite is read, so that a bad mode names the file and
+    the place; the table keeps the text (a task's settings are its JSON, and the task parses
+    the spec into the :class:`lanegame.adapters.traffic.Traffic` of its config). Imported
+    here: reading a road imports nothing of the adapters' package."""
+    from ..adapters.traffic import parse_traffic
+
+    try:
+        parse_traffic(value)
+    except SettingError as exc:
+        raise UserError(f"{where}: {exc.problem}") from None
 
 
 def _batch_table(batch: Any, source: str) -> BatchTable:
