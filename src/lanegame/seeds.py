@@ -1,8 +1,31 @@
 """The one seed scheme of lanegame's drives (docs/model.md section 9): common random numbers.
 
-Everything else that is seeded derives from a master seed here too: the ``i``-th of ``n``
-independent streams (a basis road, a generated road, a calibration road) is
-:func:`child_seeds` ``(seed, n)[i]``, and a single stream is :func:`generator` ``(seed)``.
+Everything that is seeded derives from a master seed here, and nowhere else. The streams:
+
+========================= ================================================================
+stream                    derivation
+========================= ================================================================
+replicate ``j``           :func:`replicate_seed` ``(seed, road, traffic, j)`` (below)
+road ``i`` of ``n``       :func:`child_seeds` ``(seed, n)[i]``: a basis road, a generated road
+                          (:func:`lanegame.scenarios.generate.random_roads`), a calibration
+                          road, a demonstration set's road
+one stream                :func:`generator` ``(seed)`` = ``default_rng(seed)``: a drive's
+                          actions (:func:`lanegame.adapters.base.drive`), the grid's batched
+                          episodes (:meth:`lanegame.adapters.registry.Backend.drive`), a
+                          bootstrap's resamples
+demonstrations' seed      :func:`demo_seed` ``(rng)``: one draw of the road's generator, the
+                          seed a simulator's expert demonstrations start from
+episode ``e`` of ``n``    :func:`episode_seeds` ``(seed, n)[e]``: the episodes of a
+                          simulator's demonstrations (:func:`lanegame.adapters.base.
+                          episode_features`, ``lanegame demos``, ``lanegame record``)
+a simulator's own stream  :func:`env_seed` ``(seed)``: the session's reset seed of a drive
+                          seeded ``seed`` (start lane, arrivals), independent of its actions
+the traffic's speeds      :func:`speed_generator` ``(seed)``: the traffic cars' desired speeds
+                          of an episode (a stream of its own, so a speed spread leaves the
+                          arrivals' stream unchanged)
+the simulator's seed      :func:`draw_seed` ``(rng)``: SUMO's ``--seed`` of an episode, one
+                          draw of the session's stream
+========================= ================================================================
 
 Replicate ``j`` of the drives of a road under a traffic mode, from master seed ``seed``, is
 seeded by :func:`replicate_seed` ``(seed, road, traffic, j)`` and by nothing else: never by the
@@ -23,7 +46,8 @@ import zlib
 
 import numpy as np
 
-__all__ = ["child_seeds", "generator", "replicate_seed", "replicate_seeds", "word"]
+__all__ = ["child_seeds", "demo_seed", "draw_seed", "env_seed", "episode_seeds", "generator",
+           "replicate_seed", "replicate_seeds", "speed_generator", "word"]
 
 #: Seeds are drawn in [0, 2**31 - 1): every simulator (SUMO's --seed included) takes them.
 _TOP = 2**31 - 1
@@ -57,3 +81,33 @@ def generator(seed: int | np.random.SeedSequence | None) -> np.random.Generator:
     """The generator of one stream: ``numpy.random.default_rng(seed)``. Functions take a
     generator, never a global state; this is where an integer seed becomes one."""
     return np.random.default_rng(seed)
+
+
+def draw_seed(rng: np.random.Generator) -> int:
+    """One seed in [0, 2**31 - 1) drawn from ``rng`` (SUMO's ``--seed`` of an episode)."""
+    return int(rng.integers(_TOP))
+
+
+def demo_seed(rng: np.random.Generator) -> int:
+    """The seed of a simulator's expert demonstrations of a road: one draw in [0, 2**31) of
+    the road's generator (``rng``)."""
+    return int(rng.integers(2**31))
+
+
+def episode_seeds(seed: int, n: int) -> np.ndarray:
+    """(n,) int64 the seeds of episodes ``0..n-1`` of demonstrations seeded ``seed``: ``n``
+    draws in [0, 2**31 - 1) of ``generator(seed)``."""
+    return np.random.default_rng(seed).integers(0, _TOP, size=int(n))
+
+
+def env_seed(seed: int) -> int:
+    """The simulator's own reset seed of a drive seeded ``seed`` (its start lane and
+    arrivals): one draw of the stream ``[seed, 1]``, independent of ``generator(seed)``, which
+    draws the drive's actions."""
+    return int(np.random.default_rng([int(seed), 1]).integers(_TOP))
+
+
+def speed_generator(seed: int) -> np.random.Generator:
+    """The generator of the traffic cars' desired speeds in an episode reset with ``seed``
+    (the stream ``[seed, 17]``; :func:`lanegame.adapters.traffic.car_speed`)."""
+    return np.random.default_rng([int(seed), 17])

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .seeds import generator
+
 
 def _sps():
     """``scipy.stats``, imported when an interval is first computed: it takes about a second
@@ -245,5 +247,5 @@ def stratified_bootstrap(strata, statistic=None, level: float = 0.95,
 
     res = _sps().bootstrap(tuple(many), stat, n_resamples=n_resamples, confidence_level=level,
                         method="percentile", vectorized=True,
-                        rng=rng if rng is not None else np.random.default_rng(0))
+                        rng=rng if rng is not None else generator(0))
     return point, float(res.confidence_interval.low), float(res.confidence_interval.high)

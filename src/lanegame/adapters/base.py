@@ -44,6 +44,7 @@ from ..grid.space import (
     next_lane_map,
 )
 from ..road import Road
+from ..seeds import env_seed, episode_seeds, generator
 from .geometry import Geometry, config_index
 
 __all__ = [
@@ -156,7 +157,8 @@ def drive(session: Session, policy: Policy, terrain: np.ndarray, region_length: 
     The grid's step (docs/model.md section 1) in a simulator: observe ``(lane, row, c)``, map
     ``c`` to a reachable configuration (:func:`~lanegame.adapters.geometry.to_config`), draw
     the action from ``policy.table[config, lane, row % R]`` with
-    ``np.random.default_rng(seed)``, act. The step's lane is ``clamp(lane + a - 1)``, its
+    :func:`lanegame.seeds.generator` ``(seed)``, act (the session is reset with
+    :func:`lanegame.seeds.env_seed` ``(seed)``). The step's lane is ``clamp(lane + a - 1)``, its
     terrain ``terrain[row, lane]``; ``collision`` is the simulator's crash flag. When the
     simulator ends an episode (a crash in highway-env) the collision is counted and the session
     restarts (``restart="continue"``: at the next terrain row, in the lane the ego was heading
@@ -175,9 +177,9 @@ def drive(session: Session, policy: Policy, terrain: np.ndarray, region_length: 
                          f"of {N} rows x {L} lanes with region length {D}")
     if restart not in ("continue", "fresh"):
         raise ValueError("restart must be 'continue' or 'fresh'")
-    rng = np.random.default_rng(seed)
+    rng = generator(seed)
     # the session's own randomness (start lane, arrivals) gets an independent child seed
-    env_seed = int(np.random.default_rng([seed, 1]).integers(2**31 - 1))
+    reset_seed = env_seed(seed)
     next_lane = next_lane_map(L).tolist()
     powers, lookup = space.powers.tolist(), space.lookup  # to_config's, taken once
     terrain_rows = terrain.tolist()  # plain floats: one list lookup per step
@@ -186,7 +188,7 @@ def drive(session: Session, policy: Policy, terrain: np.ndarray, region_length: 
     cols: dict[str, list] = {k: [] for k, _ in _RECORD_DTYPES}
     (lane_c, prev_c, row_c, config_c, action_c, terrain_c, coll_c, region_c) = (
         cols[k] for k, _ in _RECORD_DTYPES)
-    session.reset(seed=env_seed)
+    session.reset(seed=reset_seed)
     iterator: Iterable[int] = range(steps)
     if progress:
         from tqdm import tqdm
@@ -263,7 +265,7 @@ def episode_features(drive_one: Callable[[int], Records], lanes: int, terrain: n
     the Monte Carlo ``mu`` is its mean over episodes. ``drive_one(seed) -> Records`` drives one
     episode from a fresh reset; each episode's seed is drawn from ``seed``, so every backend's
     demonstrations are seeded alike."""
-    seeds = np.random.default_rng(seed).integers(0, 2**31 - 1, size=int(episodes))
+    seeds = episode_seeds(seed, episodes)
     out = np.empty((int(episodes), lanes + 1))
     iterator: Iterable[int] = range(int(episodes))
     if progress:
@@ -345,7 +347,8 @@ class Adapter:
         """Drive grid ``policy`` for ``steps`` decisions on ``road`` (:func:`drive`; a collision
         is counted and the drive goes on). The policy reads ``policy.table[config, lane,
         row % policy.period]`` on the discretised state; actions are drawn with
-        ``np.random.default_rng(seed)``, the simulator and its arrivals get a child seed. Same
+        ``generator(seed)``, the simulator and its arrivals get ``env_seed(seed)``
+        (:mod:`lanegame.seeds`). Same
         seed, same records. Returns :class:`Records`, every field (steps, 1)."""
         road = as_road(road)
         check_policy(road, policy)

@@ -47,6 +47,7 @@ import numpy as np
 
 from ..grid.space import Policy, feature_names
 from ..road import Road, off_paved
+from ..seeds import env_seed, generator, speed_generator
 from .base import Adapter, GridObservation, as_road, check_policy, step_features
 from .geometry import ArrivalProcess, Geometry
 from .traffic import Traffic, car_speed
@@ -213,7 +214,7 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
         self._feature_names = feature_names(self.lanes)
         # the cars' speeds come from a generator of their own, so the arrivals' stream
         # (np_random) is the same with and without a spread
-        self._speed_rng = np.random.default_rng(0)
+        self._speed_rng = generator(0)
         config = {
             "observation": {"type": "LaneGrid" if self.lg_options.observation == "grid"
                             else "Kinematics"},
@@ -247,7 +248,7 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         self._reset_options = dict(options or {})
         if seed is not None:
-            self._speed_rng = np.random.default_rng([int(seed), 17])
+            self._speed_rng = speed_generator(seed)
         return super().reset(seed=seed, options=options)
 
     def _reset(self) -> None:
@@ -584,9 +585,8 @@ def render_drive(road, policy: Policy, steps: int, seed: int, out_dir,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     space = car_space(road.lanes, road.region_length)
-    rng = np.random.default_rng(seed)
-    env_seed = int(np.random.default_rng([seed, 1]).integers(2**31 - 1))
-    env.reset(seed=env_seed)
+    rng = generator(seed)
+    env.reset(seed=env_seed(seed))
     keep = set(np.linspace(0, max(steps - 1, 0), num=min(frames, steps)).astype(int).tolist())
     paths = []
     for t in range(int(steps)):

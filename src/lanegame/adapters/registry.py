@@ -32,10 +32,9 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
 
-import numpy as np
-
 from ..errors import UserError
 from ..grid.simulator import Records, simulate_road
+from ..seeds import generator
 from .traffic import Traffic
 
 __all__ = ["BACKENDS", "CAPABILITIES", "Backend", "backend_names", "drive", "get_backend"]
@@ -92,10 +91,10 @@ class Backend:
         seeds = [int(s) for s in seeds]
         if self.module is None:
             if batched:
-                rng = np.random.default_rng(seeds[0])
+                rng = generator(seeds[0])
                 return [_records(simulate_road(road, policy, len(seeds), steps, rng,
                                                record=True))]
-            return [_records(simulate_road(road, policy, 1, steps, np.random.default_rng(s),
+            return [_records(simulate_road(road, policy, 1, steps, generator(s),
                                            record=True)) for s in seeds]
         mod = self.load()
         if workers > 1 and len(seeds) > 1:

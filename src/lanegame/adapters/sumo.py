@@ -68,6 +68,7 @@ from ..scenarios.net import (
     grid_to_sumo_lane,
     sumo_to_grid_lane,
 )
+from ..seeds import draw_seed, generator, speed_generator
 from .base import Adapter, GridObservation
 from .geometry import ArrivalProcess, Geometry
 from .traffic import Traffic, car_speed
@@ -352,9 +353,9 @@ class SumoSession:
         self.arrivals = ArrivalProcess.from_road(road)
         self.net = _drive_net(self.lanes, self.options)
         self.traci = _libsumo()
-        self.rng = np.random.default_rng(0)
+        self.rng = generator(0)
         # traffic speeds from a generator of their own: the arrivals' stream stays the same
-        self._speed_rng = np.random.default_rng(0)
+        self._speed_rng = generator(0)
         self._speeds: dict[str, float] = {}  # queued car -> its speed (speed spread only)
         self._collided = False
         self._counter = 0
@@ -489,9 +490,9 @@ class SumoSession:
         row ``start_row`` in grid lane ``start_lane`` (None: drawn), then the grid's first
         arrival (thesis step 2 precedes the first observation)."""
         if seed is not None:
-            self.rng = np.random.default_rng(seed)
-            self._speed_rng = np.random.default_rng([int(seed), 17])
-        sumo_seed = int(self.rng.integers(2**31 - 1))
+            self.rng = generator(seed)
+            self._speed_rng = speed_generator(seed)
+        sumo_seed = draw_seed(self.rng)
         if start_lane is None:
             start_lane = int(self.rng.integers(self.lanes))
         self._load(sumo_seed)
@@ -603,7 +604,7 @@ class ScenarioSession:
         self._wrap = road.rows * g.row_length  # [m] the ego drives [0, wrap) cyclically
         self._offsets = self.scenario.offsets
         self.traci = _libsumo()
-        self.rng = np.random.default_rng(0)
+        self.rng = generator(0)
         self._collided = False
         self.ego = EGO
         self._lap = 0
@@ -698,8 +699,8 @@ class ScenarioSession:
         terrain row ``start_row`` (chain distance ``start_row * row_length``) in grid lane
         ``start_lane`` (None: drawn)."""
         if seed is not None:
-            self.rng = np.random.default_rng(seed)
-        sumo_seed = int(self.rng.integers(2**31 - 1))
+            self.rng = generator(seed)
+        sumo_seed = draw_seed(self.rng)
         if start_lane is None:
             start_lane = int(self.rng.integers(self.lanes))
         self._load(sumo_seed)

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import seeds as seedlib
 from ..adapters.registry import backend_names, get_backend
 from ..adapters.traffic import DEFAULT_TRAFFIC, Traffic
 from ..errors import UserError
@@ -86,9 +87,12 @@ def episode_seeds(seed: int, episodes: int) -> np.ndarray:
     ``seed``: the seed ``lanegame basis --demos-from`` hands the adapter (one draw of the
     road's generator, child 0 of ``SeedSequence(seed)``), expanded as
     :func:`lanegame.adapters.base.episode_features` expands it."""
-    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
-    return np.random.default_rng(int(rng.integers(2**31))).integers(0, 2**31 - 1,
-                                                                     size=int(episodes))
+    return seedlib.episode_seeds(seedlib.demo_seed(_road_generator(seed)), episodes)
+
+
+def _road_generator(seed: int) -> np.random.Generator:
+    """The generator of the set's road: child 0 of master ``seed`` (a one-road basis run)."""
+    return seedlib.generator(seedlib.child_seeds(seed, 1)[0])
 
 
 def _policy_kind(name: str) -> str:
@@ -102,7 +106,7 @@ def drive_demos(road: Road, cfg: DriveConfig, progress: bool = False) -> Demonst
         raise UserError("--episodes and --steps: must be at least 1")
     backend = get_backend(cfg.backend, "--backend", "drive")
     policy = resolve_policy(road, cfg.policy)
-    rng = np.random.default_rng(np.random.SeedSequence(cfg.seed).spawn(1)[0])
+    rng = _road_generator(cfg.seed)
     source = {"kind": "policy", "policy": _policy_kind(cfg.policy),
               "policy_file": None if cfg.policy in BUILTIN_POLICIES else str(cfg.policy),
               "backend": cfg.backend, "traffic": cfg.traffic.spec() if cfg.backend != "grid"

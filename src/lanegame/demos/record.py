@@ -262,6 +262,7 @@ def record(road: Road, cfg: RecordConfig, progress: bool = False) -> Demonstrati
                         "headless with --keys FILE (timed key presses)")
     from ..adapters.geometry import to_config
     from ..adapters.registry import get_backend
+    from ..seeds import env_seed
     from .drive import episode_seeds
 
     backend = get_backend("highway")
@@ -286,8 +287,7 @@ def record(road: Road, cfg: RecordConfig, progress: bool = False) -> Demonstrati
     stopped: tuple[int, int] | None = None
     try:
         for e in range(cfg.episodes):
-            env_seed = int(np.random.default_rng([int(seeds[e]), 1]).integers(2**31 - 1))
-            session.reset(seed=env_seed)
+            session.reset(seed=env_seed(int(seeds[e])))
             ep: dict[str, list] = {k: [] for k in ("lane", "row", "cars", "action",
                                                    "collision")}
             collisions = 0

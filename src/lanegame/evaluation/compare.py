@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from ..road import natural_key
+from ..seeds import generator
 
 __all__ = [
     "BASELINES", "COMPOSITE", "METRICS", "ORACLE", "agreement", "agreement_lines",
@@ -512,7 +513,7 @@ def aggregates(reps: pd.DataFrame, gaps: pd.DataFrame | None = None,
             span = r.optimal_reward_per_step - r.random_reward_per_step
             if span > 0:
                 norm[r.road] = (r.random_reward_per_step, span)
-    rng = np.random.default_rng(seed)
+    rng = generator(seed)
     rows = []
     for k, g in t.groupby(keys, sort=False, dropna=False):
         key = dict(zip(keys, k, strict=True))

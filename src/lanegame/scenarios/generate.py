@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..seeds import child_seeds, generator
 from . import PAVED, UNPAVED, Road
 
 __all__ = ["GeneratorConfig", "random_road", "random_roads", "road_to_toml"]
@@ -138,8 +139,8 @@ def random_roads(count: int, seed: int = 0, config: GeneratorConfig = GeneratorC
                  prefix: str = "gen") -> list[Road]:
     """``count`` random roads named ``<prefix><seed>-<i>`` (i from 1), road i drawn from the
     i-th child of ``SeedSequence(seed)``."""
-    children = np.random.SeedSequence(seed).spawn(count)
-    return [random_road(np.random.default_rng(ss), config, f"{prefix}{seed}-{i + 1}")
+    children = child_seeds(seed, count)
+    return [random_road(generator(ss), config, f"{prefix}{seed}-{i + 1}")
             for i, ss in enumerate(children)]
 
 
