@@ -57,7 +57,7 @@ def main() -> None:
         args.steps, args.resets, args.compare = 30, 2, False
     road = load_road(args.road)
     policy = expert_policy(road.terrain, road.region_length)
-    traci = S._libsumo()
+    traci = S.libsumo_module()
     S.drive_records(road, policy, 50, seed=0)  # warm up: start SUMO, build the net
 
     # adapter drives, timing simulationStep (and, in a second drive, the other SUMO calls)

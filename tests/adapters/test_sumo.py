@@ -18,6 +18,7 @@ import pytest
 from lanegame import cli
 from lanegame.adapters import sumo as S
 from lanegame.adapters.geometry import grid_to_sumo_lane, sumo_to_grid_lane
+from lanegame.adapters.sumo_common import sumo_home
 from lanegame.errors import UserError
 from lanegame.grid.simulator import expert_policy
 from lanegame.grid.space import Policy, car_space, uniform_policy
@@ -173,7 +174,7 @@ def test_discretiser_with_hand_placed_vehicles():
     obs = s.reset(seed=3, start_lane=2)
     assert obs.lane == 2 and obs.row == 0 and not obs.cars.any()
     ids = place(s, [(0, row_dx(5)), (1, row_dx(1)), (4, row_dx(3)), (4, row_dx(2))])
-    traci = S._libsumo()
+    traci = S.libsumo_module()
     # SUMO numbers lanes from the right: grid lane 0 is SUMO lane 4
     assert traci.vehicle.getLaneIndex(ids[0]) == 4 and traci.vehicle.getLaneIndex(ids[2]) == 0
     obs = s.observation()
@@ -196,7 +197,7 @@ def test_collision_latches_until_consumed():
     s.reset(seed=1, start_lane=2)
     place(s, [(2, row_dx(5))])
     assert s.observation().cars[2] == 5 and not s.collided
-    traci = S._libsumo()
+    traci = S.libsumo_module()
     s.advance(1)  # stay: the ego runs into the car
     assert S.EGO in traci.simulation.getCollidingVehiclesIDList()
     assert s.collided
@@ -264,7 +265,7 @@ def test_traffic_options_reach_sumo(sigma, lane_changes):
     s = S.SumoSession(load_road("R1"), S.SumoOptions(sigma=sigma,
                                                      traffic_lane_changes=lane_changes))
     s.reset(seed=5)
-    traci = S._libsumo()
+    traci = S.libsumo_module()
     speeds, modes = [], set()
     for _ in range(30):
         s.advance(1)
@@ -309,7 +310,7 @@ def test_blocked_insertion_is_dropped_not_queried():
     s = S.SumoSession(empty_road(), S.SumoOptions())
     s.reset(seed=4, start_lane=1)
     ids = place(s, [(3, row_dx(2)), (3, row_dx(2))])
-    traci = S._libsumo()
+    traci = S.libsumo_module()
     present = traci.vehicle.getIDList()
     assert ids[0] in present and ids[1] not in present
     assert ids[1] not in traci.simulation.getPendingVehicles()
@@ -325,7 +326,7 @@ def test_user_net_with_internal_links(road6_net, tmp_path):
     out = tmp_path / "user.net.xml"
     subprocess.run([sumolib.checkBinary("netconvert"), "-n", f"{stem}.nod.xml", "-e",
                     f"{stem}.edg.xml", "-o", str(out)], check=True, capture_output=True,
-                   env={**os.environ, "SUMO_HOME": S._sumo_home()})
+                   env={**os.environ, "SUMO_HOME": sumo_home()})
     assert 'function="internal"' in out.read_text()
     road = S.discretise_net(out, spawn_probability=0.25)
     np.testing.assert_array_equal(road.terrain, load_road("road6").terrain)

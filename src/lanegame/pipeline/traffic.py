@@ -4,7 +4,7 @@
 entered: :mod:`lanegame.cli.options`, the suite's batch). The modes
 themselves (what each one drives in which simulator) are
 :mod:`lanegame.adapters.traffic`; a SUMO scenario (``.sumocfg``) is
-:mod:`lanegame.scenarios.sumocfg` and is driven by :class:`lanegame.adapters.sumo.
+:mod:`lanegame.scenarios.sumocfg` and is driven by :class:`lanegame.adapters.sumo_scenario.
 ScenarioSession` (docs/model.md section 8).
 """
 

@@ -3,7 +3,7 @@
 A SUMO scenario is a configuration file naming a network (``<net-file value=...>``) and its
 demand (``<route-files value="a.rou.xml,b.rou.xml">``: vehicle types, routes, flows). lanegame
 reads it with plain XML (no SUMO needed) and drives it as it is with ``--backend sumo``
-(:mod:`lanegame.adapters.sumo`, ``ScenarioSession``):
+(:class:`lanegame.adapters.sumo_scenario.ScenarioSession`):
 
 - the ego drives the network's chain of non-internal edges (each edge ends where the next
   begins; every edge has the same lane count, else the error names the first edge that
