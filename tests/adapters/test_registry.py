@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from lanegame.adapters import registry
-from lanegame.errors import UserError
+from lanegame.errors import SettingError
 from lanegame.grid import car_space, uniform_policy
 from lanegame.scenarios import load_road
 
@@ -22,18 +22,18 @@ def test_names_and_capabilities():
         registry.backend_names("fly")
 
 
-def test_unknown_names_name_the_option():
-    with pytest.raises(UserError, match=r"^--values-from: unknown backend 'carla' \(choose from "
+def test_unknown_names_name_the_setting():
+    with pytest.raises(SettingError, match=r"^values_from: unknown backend 'carla' \(choose from "
                                         r"grid, highway, sumo\)$"):
-        registry.get_backend("carla", "--values-from")
-    with pytest.raises(UserError, match=r"^--backend: unknown backend for arrivals 'grid' "
+        registry.get_backend("carla", "values_from")
+    with pytest.raises(SettingError, match=r"^backend: unknown backend for arrivals 'grid' "
                                         r"\(choose from highway, sumo\)$"):
         registry.get_backend("grid", capability="arrivals")
 
 
 def test_missing_simulator_is_a_user_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "lanegame.adapters.sumo", None)  # not importable
-    with pytest.raises(UserError, match=r"^--backend: sumo: backend needs "
+    with pytest.raises(SettingError, match=r"^backend: sumo: backend needs "
                                         r"lanegame\.adapters\.sumo, which cannot be imported "
                                         r".*install lanegame\[sumo\]$"):
         registry.get_backend("sumo").load()

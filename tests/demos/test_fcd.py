@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from lanegame import cli
-from lanegame.errors import UserError
+from lanegame.errors import SettingError, UserError
 
 pytestmark = pytest.mark.sumo
 pytest.importorskip("minari")
@@ -108,7 +108,7 @@ def test_fcd_splits_a_two_lane_jump(tmp_path):
 
 def test_fcd_errors(live, tmp_path):
     trace = live[2]
-    with pytest.raises(UserError, match="--ego: nobody: no such vehicle"):
+    with pytest.raises(SettingError, match="^ego: nobody: no such vehicle"):
         fcd_demos(FcdConfig(trace, CFG, "nobody"))
     bad = tmp_path / "bad.xml"
     bad.write_text("<fcd-export><timestep time='0'>")

@@ -30,9 +30,11 @@ The drives, demonstrations and observed arrivals are the shared driver's
 imports highway-env (the registry, :mod:`lanegame.adapters.registry`, imports it only when the
 ``highway`` backend is used).
 
-The module is longer than most (~570 lines) because :class:`TerrainHighwayEnv` is one
+The module is longer than most (~610 lines) because :class:`TerrainHighwayEnv` is one
 highway-env subclass whose hooks (scene, traffic, observation, rewards, terrain rendering) only
-make sense together; the session and adapter on top of it are some 80 lines.
+make sense together (some 300 lines); the options and their traffic modes, the session, the
+adapter and the frame renderer on top of it are some 250, and splitting them off would leave
+each importing the subclass (and highway-env) anyway.
 """
 
 from __future__ import annotations

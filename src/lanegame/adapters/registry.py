@@ -14,7 +14,8 @@ or a period dividing them), a number of steps and replicate seeds to one
 
 A simulator's adapter module is imported only when first used (:meth:`Backend.load`), so this
 module imports neither highway-env nor SUMO, and asking for one that is not installed is a
-:class:`UserError` naming the option and the extra to install. Each adapter module exports the
+:class:`~lanegame.errors.SettingError` of the setting that named it, saying which extra to
+install. Each adapter module exports the
 functions of :class:`lanegame.adapters.base.Adapter`: ``drive_records``, ``demo_features``,
 ``drive_many`` and ``observed_arrivals``, and ``traffic_options``: its options for a traffic
 mode (:meth:`Backend.options`; the mode, :class:`lanegame.adapters.traffic.Traffic`, knows no
@@ -32,7 +33,7 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
 
-from ..errors import UserError
+from ..errors import SettingError
 from ..grid.simulator import Records, simulate_road
 from ..seeds import generator
 from .traffic import Traffic
@@ -64,16 +65,17 @@ class Backend:
     extra: str | None
     capabilities: frozenset[str]
 
-    def load(self, option: str = "--backend") -> ModuleType:
-        """The adapter module, imported now (a :class:`UserError` when its simulator is not
-        installed)."""
+    def load(self, setting: str = "backend") -> ModuleType:
+        """The adapter module, imported now (a :class:`SettingError` of ``setting``, the config
+        field that named this backend, when its simulator is not installed)."""
         if self.module is None:
-            raise UserError(f"{option}: {self.name}: the native grid has no adapter module")
+            raise SettingError(setting, f"{self.name}: the native grid has no adapter module")
         try:
             return importlib.import_module(self.module)
         except ImportError as exc:
-            raise UserError(f"{option}: {self.name}: backend needs {self.module}, which cannot "
-                            f"be imported ({exc}); install lanegame[{self.extra}]") from None
+            raise SettingError(setting, f"{self.name}: backend needs {self.module}, which "
+                                        f"cannot be imported ({exc}); install "
+                                        f"lanegame[{self.extra}]") from None
 
     def options(self, traffic: Traffic, base: Any = None) -> Any:
         """This backend's options that drive traffic mode ``traffic`` (the adapter's
@@ -121,13 +123,15 @@ def backend_names(capability: str | None = None) -> tuple[str, ...]:
                  if capability is None or capability in b.capabilities)
 
 
-def get_backend(name: str, option: str = "--backend", capability: str | None = None) -> Backend:
+def get_backend(name: str, setting: str = "backend", capability: str | None = None) -> Backend:
     """The registered backend ``name`` (having ``capability`` when given); anything else is a
-    :class:`UserError` naming ``option`` and the choices."""
+    :class:`SettingError` of ``setting`` (the config field that named it: ``backend``,
+    ``demos_from``, ``values_from``) listing the choices."""
     choices = backend_names(capability)
     if name not in choices:
         what = "backend" if capability is None else f"backend for {capability}"
-        raise UserError(f"{option}: unknown {what} {name!r} (choose from {', '.join(choices)})")
+        raise SettingError(setting, f"unknown {what} {name!r} (choose from "
+                                    f"{', '.join(choices)})")
     return BACKENDS[name]
 
 

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import UserError
+from ..errors import SettingError, UserError
 from ..road import Road
 from ..scenarios.net import (
     REGION_LENGTH_PARAM,
@@ -130,8 +130,8 @@ def sumo_home() -> str:
     try:
         import sumo  # the eclipse-sumo package
     except ImportError as exc:  # pragma: no cover - depends on the install
-        raise UserError("--backend sumo: SUMO is not installed (pip install 'lanegame[sumo]')"
-                        ) from exc
+        raise SettingError("backend", "sumo: SUMO is not installed (pip install "
+                                      "'lanegame[sumo]')") from exc
     os.environ["SUMO_HOME"] = sumo.SUMO_HOME
     return sumo.SUMO_HOME
 
@@ -143,8 +143,8 @@ def libsumo_module():
         with contextlib.redirect_stdout(io.StringIO()):
             import libsumo
     except ImportError as exc:  # pragma: no cover - depends on the install
-        raise UserError("--backend sumo: libsumo is not installed (pip install "
-                        "'lanegame[sumo]')") from exc
+        raise SettingError("backend", "sumo: libsumo is not installed (pip install "
+                                      "'lanegame[sumo]')") from exc
     return libsumo
 
 

@@ -17,7 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..errors import UserError
+from ..errors import SettingError
 from .tasks import TaskSpec, get_kind
 
 __all__ = ["DaskExecutor", "LocalExecutor", "execute"]
@@ -91,8 +91,8 @@ class DaskExecutor:
         try:
             from distributed import Client, LocalCluster
         except ImportError:
-            raise UserError("--executor dask: needs dask[distributed] "
-                            "(pip install 'lanegame[dask]')") from None
+            raise SettingError("executor", "dask: needs dask[distributed] "
+                                           "(pip install 'lanegame[dask]')") from None
         self.cluster: Any = None
         self.client: Any = None
         try:
@@ -104,7 +104,7 @@ class DaskExecutor:
                                             dashboard_address=None)
                 self.client = Client(self.cluster)
         except (OSError, TimeoutError) as exc:
-            raise UserError(f"--scheduler: cannot reach {scheduler}: {exc}") from None
+            raise SettingError("scheduler", f"cannot reach {scheduler}: {exc}") from None
 
     def submit(self, spec: TaskSpec, out_dir: str, attempt: int):
         # retries are the ledger's business, not Dask's; a unique key per attempt

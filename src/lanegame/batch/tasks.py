@@ -207,7 +207,7 @@ def drive_metrics(road, policy, steps: int, replicates: int, seed: int,
     mode = parse_traffic(traffic)
     label = mode.spec()
     seeds = replicate_seeds(seed, road.name, label, check_replicates(replicates))
-    b = get_backend(backend, "batch.backends")
+    b = get_backend(backend)
     records = b.drive(road, policy, steps, seeds, 1,
                       None if b.exact else b.options(mode))
     exact_off = exact_coll = float("nan")

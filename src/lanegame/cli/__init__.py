@@ -167,6 +167,16 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, previous)
 
 
+#: Config fields whose command-line option is not their default name (``option_name``).
+OPTIONS = {"trace": "--from-fcd"}
+
+
+def option_of(setting: str) -> str:
+    """The option that sets config field ``setting`` (``demos_from`` -> ``--demos-from``;
+    :data:`OPTIONS` for the fields named otherwise on the command line)."""
+    return OPTIONS.get(setting) or option_name(setting)
+
+
 def _fail(message: str, status: int) -> int:
     print(f"lanegame: error: {message}", file=sys.stderr)
     return status
@@ -176,7 +186,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args) or 0)
     except SettingError as exc:  # the library names the setting; the command line, its option
-        return _fail(f"{option_name(exc.setting)}: {exc.problem}", exc.exit_status)
+        return _fail(f"{option_of(exc.setting)}: {exc.problem}", exc.exit_status)
     except UserError as exc:
         return _fail(str(exc), exc.exit_status)
     except RunComplete as exc:  # --resume on a complete run: said, nothing changed

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import time
 
-from ..errors import UserError
+from ..errors import SettingError, UserError
 from ..pipeline import calibrate as pipeline
 from ..pipeline.budget import announce, drive_budget
 from ..pipeline.calibrate import BACKENDS, CalibrateConfig
@@ -84,7 +84,10 @@ def _run(args) -> int:
             raise UserError("--backend: required (sumo or highway); only a SUMO scenario "
                             "implies --backend sumo")
         args.backend = "sumo"
-    roads = check_distinct(resolve_roads(items), "ROAD")  # pooled arrivals: each road once
+    try:  # pooled arrivals: each road once
+        roads = check_distinct(resolve_roads(items))
+    except SettingError as exc:  # the roads are this command's positional ROAD
+        raise UserError(f"ROAD: {exc.problem}") from None
     config = CalibrateConfig(args.backend, tuple(r.name for r in roads), args.steps,
                              args.episodes, args.seed, traffic_from_args(args, args.backend))
     for road in roads:

@@ -24,7 +24,7 @@ import numpy as np
 from .. import seeds as seedlib
 from ..adapters.registry import backend_names, get_backend
 from ..adapters.traffic import DEFAULT_TRAFFIC, Traffic
-from ..errors import UserError
+from ..errors import SettingError, UserError
 from ..grid.model import GAMMA
 from ..grid.simulator import Records, expert_policy, simulate_road
 from ..grid.space import Policy, car_space, uniform_policy
@@ -61,30 +61,30 @@ class DriveConfig:
 
 def resolve_policy(road: Road, name: str) -> Policy:
     """The policy ``name`` on ``road``: the expert, the random policy, or a policy file whose
-    table fits the road (one-line :class:`UserError` otherwise)."""
+    table fits the road (one-line :class:`SettingError` of ``policy`` otherwise)."""
     if name == "expert":
         return expert_policy(road.terrain, road.region_length)
     if name == "random":
         return uniform_policy(road.lanes, 1, car_space(road.lanes, road.region_length).size)
     path = Path(name)
     if not path.is_file():
-        raise UserError(f"--policy: {name}: not expert, random or an existing policy file")
+        raise SettingError("policy", f"{name}: not expert, random or an existing policy file")
     try:
         policy = Policy.load(path)
     except (ValueError, OSError) as exc:
-        raise UserError(f"--policy: {name}: {exc}") from None
+        raise SettingError("policy", f"{name}: {exc}") from None
     from ..adapters.base import check_policy
 
     try:
         check_policy(road, policy)
     except UserError as exc:
-        raise UserError(f"--policy: {name}: {exc}") from None
+        raise SettingError("policy", f"{name}: {exc}") from None
     return policy
 
 
 def episode_seeds(seed: int, episodes: int) -> np.ndarray:
     """(episodes,) the per-episode seeds of a simulator's demonstrations with master seed
-    ``seed``: the seed ``lanegame basis --demos-from`` hands the adapter (one draw of the
+    ``seed``: the seed ``lanegame basis`` hands a simulator's adapter (one draw of the
     road's generator, child 0 of ``SeedSequence(seed)``), expanded as
     :func:`lanegame.adapters.base.episode_features` expands it."""
     return seedlib.episode_seeds(seedlib.demo_seed(_road_generator(seed)), episodes)
@@ -102,9 +102,10 @@ def _policy_kind(name: str) -> str:
 def drive_demos(road: Road, cfg: DriveConfig, progress: bool = False) -> Demonstrations:
     """Drive ``cfg.policy`` on ``road`` with ``cfg.backend`` for ``cfg.episodes`` episodes of
     ``cfg.steps`` steps; returns the set (seeding: module docstring)."""
-    if cfg.episodes < 1 or cfg.steps < 1:
-        raise UserError("--episodes and --steps: must be at least 1")
-    backend = get_backend(cfg.backend, "--backend", "drive")
+    for setting in ("episodes", "steps"):
+        if getattr(cfg, setting) < 1:
+            raise SettingError(setting, f"{getattr(cfg, setting)}: must be at least 1")
+    backend = get_backend(cfg.backend, "backend", "drive")
     policy = resolve_policy(road, cfg.policy)
     rng = _road_generator(cfg.seed)
     source = {"kind": "policy", "policy": _policy_kind(cfg.policy),
@@ -119,7 +120,7 @@ def drive_demos(road: Road, cfg: DriveConfig, progress: bool = False) -> Demonst
         return Demonstrations.from_records(road, drive.records, T, source, cfg.seed)
     # a simulator: the seeds basis's --demos-from draws (Adapter.demo_features), one session
     options = None if cfg.traffic == DEFAULT_TRAFFIC else backend.options(cfg.traffic)
-    adapter = backend.load("--backend").ADAPTER
+    adapter = backend.load().ADAPTER
     seeds = episode_seeds(cfg.seed, cfg.episodes)
     session = adapter.session(road, options)
     parts: list[Records] = []

@@ -47,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import UserError
+from ..errors import SettingError, UserError
 from ..grid.space import car_space
 from .format import Demonstrations
 
@@ -77,16 +77,16 @@ class FcdConfig:
 
 
 def check_inputs(cfg: FcdConfig) -> None:
-    """One-line :class:`UserError` for a missing trace or scenario, before anything runs."""
+    """One-line :class:`SettingError` for a missing trace or scenario, before anything runs."""
     if not Path(cfg.trace).is_file():
-        raise UserError(f"--from-fcd: {cfg.trace}: no such file")
+        raise SettingError("trace", f"{cfg.trace}: no such file")
     if not str(cfg.scenario).endswith(".sumocfg") or not Path(cfg.scenario).is_file():
-        raise UserError(f"--scenario: {cfg.scenario}: expected an existing SUMO "
-                        f"configuration (.sumocfg)")
+        raise SettingError("scenario", f"{cfg.scenario}: expected an existing SUMO "
+                                       f"configuration (.sumocfg)")
     if not cfg.egos:
-        raise UserError("--ego: empty (name the vehicle to follow)")
+        raise SettingError("ego", "empty (name the vehicle to follow)")
     if cfg.collisions is not None and not Path(cfg.collisions).is_file():
-        raise UserError(f"--collisions: {cfg.collisions}: no such file")
+        raise SettingError("collisions", f"{cfg.collisions}: no such file")
 
 
 def read_collisions(path: str | os.PathLike) -> list[tuple[float, str, str]]:
@@ -97,7 +97,7 @@ def read_collisions(path: str | os.PathLike) -> list[tuple[float, str, str]]:
         return [(float(c.time), str(c.collider), str(c.victim))
                 for c in sumolib.xml.parse(str(path), "collision")]
     except Exception as exc:
-        raise UserError(f"--collisions: {path}: not a readable SUMO collision output "
+        raise UserError(f"{path}: not a readable SUMO collision output "
                         f"({type(exc).__name__})") from None
 
 
@@ -116,8 +116,8 @@ def read_trace(path: str | os.PathLike, edges: set[str]):
     try:
         import sumolib
     except ImportError:
-        raise UserError("--from-fcd: reading an FCD trace needs sumolib (pip install "
-                        "'lanegame[sumo]')") from None
+        raise SettingError("trace", "reading an FCD trace needs sumolib (pip install "
+                                    "'lanegame[sumo]')") from None
     out = []
     try:
         for ts in sumolib.xml.parse(str(path), "timestep"):
@@ -131,11 +131,11 @@ def read_trace(path: str | os.PathLike, edges: set[str]):
                                   float(getattr(v, "speed", 0.0) or 0.0))
             out.append((float(ts.time), vehicles))
     except Exception as exc:  # sumolib raises the XML parser's errors as they come
-        raise UserError(f"--from-fcd: {path}: not a readable FCD trace "
+        raise UserError(f"{path}: not a readable FCD trace "
                         f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
                         ) from None
     if not out:
-        raise UserError(f"--from-fcd: {path}: no <timestep> records (not an FCD trace?)")
+        raise UserError(f"{path}: no <timestep> records (not an FCD trace?)")
     return out
 
 
@@ -149,7 +149,7 @@ def _decisions(trace, egos: tuple[str, ...], period: float, path: str
     for ego in egos:
         times = [(t, veh) for t, veh in trace if ego in veh]
         if not times:
-            raise UserError(f"--ego: {ego}: no such vehicle in {path}")
+            raise SettingError("ego", f"{ego}: no such vehicle in {path}")
         cur = episodes[-1] if episodes else None
         if cur is None or times[0][0] > cur[-1][0] + period + 1e-6:
             cur = []
@@ -164,7 +164,7 @@ def _decisions(trace, egos: tuple[str, ...], period: float, path: str
                 if gap > period + 1e-6:
                     if len(cur) > 1:
                         break  # the ego left the trace (or the trace skips)
-                    raise UserError(f"--from-fcd: {path}: records of {ego} are {gap:g} s "
+                    raise UserError(f"{path}: records of {ego} are {gap:g} s "
                                     f"apart; the decision period is {period:g} s (write the "
                                     f"trace with --step-length {period:g})")
             cur.append((t, veh, ego))
@@ -215,8 +215,8 @@ def _episode(steps: list[tuple[float, dict, str]], egos: set[str], scenario, geo
         times.append(t)
         s_prev, lane_prev, t_prev = s, lane, t
     if len(lanes) < 2:
-        raise UserError(f"--ego: {steps[0][2]}: fewer than two records on the scenario's road in "
-                        f"{path} (no decision to learn from)")
+        raise SettingError("ego", f"{steps[0][2]}: fewer than two records on the scenario's "
+                                  f"road in {path} (no decision to learn from)")
     # actions: one lane per decision toward the trace's next lane (module docstring)
     T = len(lanes) - 1
     grid_lane = [lanes[0]]

@@ -80,7 +80,7 @@ def parse_keys(path: str | os.PathLike) -> list[tuple[float, str]]:
     try:
         text = p.read_text()
     except OSError as exc:
-        raise UserError(f"--keys: {path}: {exc.strerror or exc}") from None
+        raise UserError(f"{path}: {exc.strerror or exc}") from None
     out = []
     for n, line in enumerate(text.splitlines(), 1):
         line = line.split("#", 1)[0].strip()
@@ -88,16 +88,16 @@ def parse_keys(path: str | os.PathLike) -> list[tuple[float, str]]:
             continue
         parts = line.split()
         if len(parts) != 2:
-            raise UserError(f"--keys: {path}: line {n}: expected 'TIME KEY', got {line!r}")
+            raise UserError(f"{path}: line {n}: expected 'TIME KEY', got {line!r}")
         try:
             t = float(parts[0])
         except ValueError:
-            raise UserError(f"--keys: {path}: line {n}: {parts[0]!r} is not a time in "
+            raise UserError(f"{path}: line {n}: {parts[0]!r} is not a time in "
                             f"seconds") from None
         if not np.isfinite(t) or t < 0:
-            raise UserError(f"--keys: {path}: line {n}: time {parts[0]} must be >= 0")
+            raise UserError(f"{path}: line {n}: time {parts[0]} must be >= 0")
         if parts[1] not in KEYS:
-            raise UserError(f"--keys: {path}: line {n}: unknown key {parts[1]!r} (keys: "
+            raise UserError(f"{path}: line {n}: unknown key {parts[1]!r} (keys: "
                             f"{', '.join(KEYS)})")
         out.append((t, parts[1]))
     out.sort(key=lambda tk: tk[0])  # stable: presses at one time keep their order

@@ -140,7 +140,7 @@ def write(demos: Demonstrations, out_dir: str | os.PathLike, dataset_id: str | N
 
     Write into a run's staging directory (:func:`lanegame.runio.run_directory`): the set
     appears only when the run completes."""
-    minari = require_minari("--out")
+    minari = require_minari(str(out_dir))
     from minari.dataset.minari_storage import MinariStorage
 
     from ..runio import atomic_write_bytes

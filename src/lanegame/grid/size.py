@@ -25,7 +25,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import UserError
+from ..errors import SettingError
 
 #: float64 arrays of shape (C, L, N, 3) a learner holds at once (Q, policy, iterates, mixture,
 #: occupancies); measured: 250-300 bytes per state above the interpreter (bench_sizes.py)
@@ -116,30 +116,34 @@ def human_seconds(s: float) -> str:
 ANNOUNCE_SECONDS = 10.0
 
 
+def memory_limit(limit: int | None) -> tuple[int | None, str]:
+    """The limit in force (``limit``, else :func:`default_limit`) and how it was set, worded
+    for an error (nothing for a given limit; the machine's memory for the default)."""
+    if limit is not None:
+        return limit, ""
+    return default_limit(), f" (half the machine's {human_bytes(machine_memory() or 0)})"
+
+
 def check_size(road, rows: int | None = None, limit: int | None = None,
-               what: str = "its exact model", option: str = "--max-memory",
-               announce: bool = True) -> SizeEstimate:
+               what: str = "its exact model", announce: bool = True) -> SizeEstimate:
     """Refuse ``road`` (a :class:`lanegame.road.Road`) before any allocation when its model
     would need more than ``limit`` bytes (default :func:`default_limit`). ``rows``: rows of
-    the model (default the road's). Raises :class:`UserError` naming the estimate, the limit
-    and what to reduce; returns the estimate otherwise. ``announce``: a model that passes but
-    takes more than :data:`ANNOUNCE_SECONDS` to build is named on stderr first, so that a
-    long silence has an explanation."""
+    the model (default the road's). Raises a :class:`SettingError` of ``max_memory`` (the
+    setting of the limit) naming the road, the estimate, the limit and what to reduce; returns
+    the estimate otherwise. ``announce``: a model that passes but takes more than
+    :data:`ANNOUNCE_SECONDS` to build is named on stderr first, so that a long silence has an
+    explanation."""
     est = estimate(road.lanes, road.region_length, road.rows if rows is None else rows)
-    if limit is None:
-        limit = default_limit()
-        source = f"half the machine's {human_bytes(machine_memory() or 0)}; {option} to change"
-    else:
-        source = option
+    limit, source = memory_limit(limit)
     if limit is not None and est.bytes > limit:
         # a built-in road's source is "builtin:<name>": name it once
         where = (road.source if str(road.source) == f"builtin:{road.name}"
                  else f"{road.source}: {road.name}")
-        raise UserError(
+        raise SettingError("max_memory",
             f"{where}: {what} needs about {human_bytes(est.bytes)} "
             f"({est.configurations:,} car configurations x {road.lanes} lanes x {est.rows} rows "
             f"x 3 actions; build ~{human_seconds(est.seconds)}), over the limit of "
-            f"{human_bytes(limit)} ({source}); reduce lanes or region_length")
+            f"{human_bytes(limit)}{source}; reduce lanes or region_length")
     if announce and est.seconds > ANNOUNCE_SECONDS:
         import sys
 

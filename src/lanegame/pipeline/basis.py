@@ -210,8 +210,8 @@ def demonstrations(road: Road, expert: Policy, cfg: BasisConfig, rng: np.random.
                               record="bc" in cfg.learners)
         return drive.features, drive.records
     # the registry imports the adapter (a one-line error when its simulator is missing)
-    demo_features = get_backend(cfg.demos_from, "--demos-from", "demos").load(
-        "--demos-from").demo_features
+    demo_features = get_backend(cfg.demos_from, "demos_from", "demos").load(
+        "demos_from").demo_features
     seed = int(rng.integers(2**31))
     traffic = cfg.demo_traffic  # the adapters' defaults are the thesis's
     extra = ({} if traffic == DEFAULT_TRAFFIC

@@ -113,7 +113,7 @@ def arrivals_observer(backend: str):
     :class:`UserError` for an unknown backend or one without it)."""
     if backend not in BACKENDS:
         raise UserError(f"--backend: {backend!r}: expected one of {', '.join(BACKENDS)}")
-    module = get_backend(backend, "--backend", "arrivals").load(f"--backend {backend}")
+    module = get_backend(backend, "backend", "arrivals").load()
     fn = getattr(module, "observed_arrivals", None)
     if fn is None:
         raise UserError(f"--backend {backend}: the adapter has no observed_arrivals() yet; "

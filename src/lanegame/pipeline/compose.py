@@ -318,7 +318,7 @@ def _sampler(values_from: str, workers: int = 1):
         return None
     from ..adapters.registry import get_backend
 
-    backend = get_backend(values_from, "--values-from")
+    backend = get_backend(values_from, "values_from")
 
     def sample(road, policy, episodes, steps, seed):
         from ..grid.simulator import Records

@@ -257,9 +257,9 @@ def load_suite(name_or_path: str) -> Suite:
                     f"{', '.join(builtin_suite_names())}; or give a path to a .toml file)")
 
 
-def check_distinct(roads: list[Road], option: str = "--roads") -> list[Road]:
-    """``roads`` when no two share a name; else a one-line :class:`UserError` naming
-    ``option``, the road and where each came from (the same name twice, the same file twice,
+def check_distinct(roads: list[Road]) -> list[Road]:
+    """``roads`` when no two share a name; else a one-line :class:`SettingError` of
+    ``roads`` naming the road and where each came from (the same name twice, the same file twice,
     or two files that define the same road name: its rows would be driven twice and its
     results could not be told apart)."""
     seen: dict[str, Road] = {}
@@ -268,8 +268,8 @@ def check_distinct(roads: list[Road], option: str = "--roads") -> list[Road]:
         if first is not road:
             where = (f"twice by {road.source}" if first.source == road.source
                      else f"by {first.source} and by {road.source}")
-            raise UserError(f"{option}: road {road.name!r} is given {where}; each road may "
-                            f"appear once (a suite counts its roads)")
+            raise SettingError("roads", f"road {road.name!r} is given {where}; each road may "
+                                        f"appear once (a suite counts its roads)")
     return roads
 
 
