@@ -14,7 +14,7 @@ import pytest
 
 from lanegame import cli
 from lanegame.cli.options import memory, seed
-from lanegame.errors import EnvironmentFault, UserError
+from lanegame.errors import EnvironmentFault, SettingError, UserError
 from lanegame.grid.size import check_size, configurations, estimate, human_bytes
 from lanegame.grid.space import car_space
 from lanegame.runio import (
@@ -144,9 +144,12 @@ def test_resume_of_a_complete_run_with_work_left_continues_it(tmp_path):
 
 def test_a_dangling_link_is_refused_before_the_work(tmp_path):
     (tmp_path / "link").symlink_to(tmp_path / "gone")
-    with pytest.raises(UserError, match="link: --out: a symbolic link to .*gone, which does "
-                                        "not exist"), run_directory(tmp_path / "link", "demo"):
+    with pytest.raises(SettingError, match="link: out: a symbolic link to .*gone, which does "
+                                           "not exist") as e, run_directory(tmp_path / "link",
+                                                                            "demo"):
         pass
+    assert e.value.setting == "out" and e.value.path == str(tmp_path / "link")
+    assert e.value.worded("--out").startswith(f"{tmp_path / 'link'}: --out: a symbolic link")
     assert _files(tmp_path) == ["link"]
 
 
@@ -163,7 +166,7 @@ def test_bad_paths(tmp_path, monkeypatch, path, message):
 
 
 def test_an_uncreatable_directory_is_an_environment_fault(tmp_path):
-    with (pytest.raises(EnvironmentFault, match="/proc/x: --out: cannot create"),
+    with (pytest.raises(EnvironmentFault, match="^/proc/x: cannot create"),
           run_directory("/proc/x", "demo")):
         pass
     assert EnvironmentFault("x").exit_status == 1 and UserError("x").exit_status == 2

@@ -24,12 +24,19 @@ class SettingError(UserError):
     """A bad value of one setting of a typed config, raised by the library: ``setting`` is the
     config field (``"steps"``, ``"demos_from"``), ``problem`` says what is wrong with the value.
     The library never names a command-line option; the CLI does, when it reports the error
-    (``--demos-from: ...``; :func:`option_name`)."""
+    (``--demos-from: ...``; :func:`option_name`). ``path``: the file or directory the value
+    names, when the problem is that path's (it leads the message: ``x: --out: problem``)."""
 
-    def __init__(self, setting: str, problem: str):
+    def __init__(self, setting: str, problem: str, path: object = None):
         self.setting = setting
         self.problem = problem
-        super().__init__(f"{setting}: {problem}")
+        self.path = None if path is None else str(path)
+        super().__init__(self.worded(setting))
+
+    def worded(self, place: str) -> str:
+        """The one-line message with ``place`` (the setting, or the CLI's option) named."""
+        head = f"{self.path}: " if self.path is not None else ""
+        return f"{head}{place}: {self.problem}"
 
 
 def option_name(setting: str) -> str:

@@ -38,7 +38,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from .errors import EnvironmentFault, UserError, os_error_message
+from .errors import EnvironmentFault, SettingError, UserError, os_error_message
 
 _VERSIONED = (
     "lanegame", "numpy", "scipy", "pandas", "matplotlib", "pyarrow",
@@ -64,45 +64,47 @@ def _umask() -> int:
     return mask
 
 
-def check_out_path(path: str | os.PathLike | None, option: str = "--out") -> Path:
+def check_out_path(path: str | os.PathLike | None, setting: str = "out") -> Path:
     """``path`` as a :class:`Path` after the checks that need no writing: not empty, not an
-    existing file, no ancestor that is a file. Raises :class:`UserError` naming ``option``."""
+    existing file, no ancestor that is a file. Raises :class:`SettingError` of ``setting``
+    (the config field that gave the path: ``out``, ``render``, ``png``)."""
     if path is None or not str(path).strip():
-        raise UserError(f"{option}: empty path (give a directory; is a shell variable unset?)")
+        raise SettingError(setting, "empty path (give a directory; is a shell variable unset?)")
     out = Path(path)
     if out.name in ("", ".", ".."):  # ".", "..", "/": the staging directory needs a name
         out = out.resolve()
     if out.is_symlink() and not out.exists():  # found now, not at the final rename
-        raise UserError(f"{out}: {option}: a symbolic link to {os.readlink(out)}, which does "
-                        f"not exist (remove the link or create its target)")
+        raise SettingError(setting, f"a symbolic link to {os.readlink(out)}, which does not "
+                                    f"exist (remove the link or create its target)", out)
     if out.exists() and not out.is_dir():
-        raise UserError(f"{out}: {option}: is an existing file, not a directory")
+        raise SettingError(setting, "is an existing file, not a directory", out)
     for parent in out.parents:  # nearest first; the first that exists must be a directory
         if parent.exists():
             if not parent.is_dir():
-                raise UserError(f"{out}: {option}: {parent} is a file, not a directory")
+                raise SettingError(setting, f"{parent} is a file, not a directory", out)
             break
     return out
 
 
-def _mkdirs(path: Path, shown: Path | None = None, option: str = "--out") -> list[Path]:
+def _mkdirs(path: Path, shown: Path | None = None) -> list[Path]:
     """Create ``path`` and its missing ancestors; returns those created, deepest last.
     An :class:`OSError` (permissions, read-only or full file system) becomes an
-    :class:`EnvironmentFault` naming ``shown`` (the path the user gave) and ``option``."""
+    :class:`EnvironmentFault` naming ``shown`` (the path the user gave)."""
     missing = [p for p in (path, *path.parents) if not p.exists()][::-1]
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise EnvironmentFault(f"{shown or path}: {option}: cannot create the directory "
+        raise EnvironmentFault(f"{shown or path}: cannot create the directory "
                                f"({exc.strerror or type(exc).__name__})") from None
     return missing
 
 
-def prepare_output_dir(path: str | os.PathLike, option: str = "--out") -> Path:
+def prepare_output_dir(path: str | os.PathLike, setting: str = "out") -> Path:
     """Create ``path`` as a directory (an existing one is used as it is). For directories
-    inside a run; a command's own ``--out`` goes through :func:`run_directory`."""
-    out = check_out_path(path, option)
-    _mkdirs(out, out, option)
+    inside a run; a command's own output directory goes through :func:`run_directory`.
+    ``setting``: the config field that gave the path (:func:`check_out_path`)."""
+    out = check_out_path(path, setting)
+    _mkdirs(out, out)
     return out
 
 
@@ -212,7 +214,7 @@ def _run_command(path: Path) -> str | None:
 
 
 @contextlib.contextmanager
-def run_directory(path: str | os.PathLike | None, command: str, *, option: str = "--out",
+def run_directory(path: str | os.PathLike | None, command: str, *, setting: str = "out",
                   overwrite: bool = False, resume: bool | None = None,
                   unfinished: Callable[[Path], bool] | None = None) -> Iterator[RunDir]:
     """The run-directory rule (module docstring) for one output directory.
@@ -226,36 +228,36 @@ def run_directory(path: str | os.PathLike | None, command: str, *, option: str =
     directory becomes ``path``; on an exception (Ctrl-C included) it is removed, or kept as
     a marked incomplete run when the command can resume and something was finished.
     """
-    out = check_out_path(path, option)
+    out = check_out_path(path, setting)
     staging = staging_dir(out)
     can_resume = resume is not None
     if resume and overwrite:
-        raise UserError(f"{option}: --resume and --overwrite exclude each other")
+        raise SettingError(setting, "--resume and --overwrite exclude each other")
     again = ("use --resume to finish it or --overwrite to start again" if can_resume
              else "use --overwrite to start again (or remove it)")
     resumed = False
     if staging.exists():
         writer = _live_writer(staging)
         if writer is not None:
-            raise UserError(f"{out}: {option}: a running lanegame (pid {writer}) is writing "
-                            f"{staging}; wait for it or stop it first")
+            raise SettingError(setting, f"a running lanegame (pid {writer}) is writing "
+                                        f"{staging}; wait for it or stop it first", out)
         if not (staging / INCOMPLETE).is_file():
-            raise UserError(f"{staging}: in the way of {option} {out}'s staging directory and "
-                            f"not a lanegame run; move it")
+            raise UserError(f"{staging}: in the way of {out}'s staging directory and not a "
+                            f"lanegame run; move it")
         if resume:
             resumed = True
         elif overwrite:
             pass  # removed below, once every check has passed
         else:
-            raise UserError(f"{out}: {option}: an unfinished run is in {staging}; {again}")
+            raise SettingError(setting, f"an unfinished run is in {staging}; {again}", out)
     previous = out.is_dir() and any(out.iterdir())
     if resume:  # --resume continues a run of this command only
         other = _run_command(staging if resumed else out)
         if other is not None and other != command:
             where = staging if resumed else out
-            raise UserError(f"{where}: {option}: holds a `lanegame {other}` run, not a "
-                            f"`lanegame {command}` run; --resume cannot finish it (choose "
-                            f"another directory)")
+            raise SettingError(setting, f"holds a `lanegame {other}` run, not a "
+                                        f"`lanegame {command}` run; --resume cannot finish it "
+                                        f"(choose another directory)", where)
     if (previous and resume and not resumed and is_run(out)
             and not (out / INCOMPLETE).exists()
             and not (unfinished is not None and unfinished(out))):
@@ -263,13 +265,13 @@ def run_directory(path: str | os.PathLike | None, command: str, *, option: str =
                           f"changed nothing (--overwrite runs it again)")
     if previous and not resumed:
         if not is_run(out):
-            raise UserError(f"{out}: {option}: not empty and not a lanegame run; nothing is "
-                            f"replaced (choose a new or empty directory)")
+            raise SettingError(setting, "not empty and not a lanegame run; nothing is "
+                                        "replaced (choose a new or empty directory)", out)
         if not (resume or overwrite):
             hint = ("use --resume to continue it or --overwrite to replace it" if can_resume
                     else "use --overwrite to replace it")
-            raise UserError(f"{out}: {option}: holds a previous run; {hint}, or choose "
-                            f"another directory")
+            raise SettingError(setting, f"holds a previous run; {hint}, or choose another "
+                                        f"directory", out)
     created: list[Path] = []
     try:
         if staging.exists() and overwrite:
@@ -277,7 +279,7 @@ def run_directory(path: str | os.PathLike | None, command: str, *, option: str =
         if previous and resume and not resumed:
             os.rename(out, staging)  # continue the complete run in place of the staging dir
             resumed = True
-        created = _mkdirs(staging, out, option)
+        created = _mkdirs(staging, out)
         marker = {"command": command, "argv": sys.argv, "pid": os.getpid(), "host": platform.node(),
                   "started": time.strftime("%Y-%m-%dT%H:%M:%S")}
         atomic_write_text(staging / RUN_MARKER, json.dumps(marker) + "\n")
@@ -295,7 +297,7 @@ def run_directory(path: str | os.PathLike | None, command: str, *, option: str =
                 with contextlib.suppress(OSError):
                     p.rmdir()
         if isinstance(exc, OSError):
-            raise EnvironmentFault(f"{out}: {option}: cannot write "
+            raise EnvironmentFault(f"{out}: cannot write "
                                    f"({exc.strerror or type(exc).__name__})") from None
         raise
     try:

@@ -140,7 +140,7 @@ CASES = [
     ("roads-png-empty", ["roads", "R3", "--png", ""], 2, ["--png", "empty path"]),
     ("roads-png-userdir", ["roads", "R3", "--png", "userdir", "--overwrite"], 2,
      ["not a lanegame run"]),
-    ("roads-png-proc", ["roads", "R3", "--png", "/proc/x"], 1, ["/proc/x", "--png"]),
+    ("roads-png-proc", ["roads", "R3", "--png", "/proc/x"], 1, ["/proc/x", "cannot create"]),
     # demo
     ("demo-seed", ["demo", "R3", "--seed", "-1"], 2, ["--seed", "-1"]),
     ("demo-parent-file", ["demo", "R3", "--out", "afile/sub"], 2, ["afile", "is a file"]),

@@ -170,7 +170,7 @@ def run_batch(config: BatchConfig, progress: bool = True) -> BatchResult:
     executor = (LocalExecutor(config.workers) if config.executor == "local"
                 else DaskExecutor(config.workers, config.scheduler))
     try:
-        out = prepare_output_dir(out_path, "--out").resolve()
+        out = prepare_output_dir(out_path).resolve()
     except BaseException:
         executor.close(wait=False)
         raise

@@ -186,7 +186,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args) or 0)
     except SettingError as exc:  # the library names the setting; the command line, its option
-        return _fail(f"{option_of(exc.setting)}: {exc.problem}", exc.exit_status)
+        return _fail(exc.worded(option_of(exc.setting)), exc.exit_status)
     except UserError as exc:
         return _fail(str(exc), exc.exit_status)
     except RunComplete as exc:  # --resume on a complete run: said, nothing changed

@@ -176,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
         # the run-directory rule (lanegame.runio); --resume reuses the finished compositions
         rd = stack.enter_context(run_directory(args.out, "evaluate", overwrite=args.overwrite,
                                                resume=args.resume))
-        rr = (stack.enter_context(run_directory(render, "evaluate", option="--render",
+        rr = (stack.enter_context(run_directory(render, "evaluate", setting="render",
                                                 overwrite=args.overwrite))
               if render else None)
         # once the output directories are accepted (the speed may be measured first)

@@ -81,7 +81,7 @@ def copy_examples(dest: Path) -> list[Path]:
 
 def run(args: argparse.Namespace) -> int:
     if args.copy is not None:
-        dest = check_out_path(args.copy, "--copy")
+        dest = check_out_path(args.copy, "copy")
         written = copy_examples(dest)
         for folder in GROUPS:
             n = sum(1 for w in written if w.parent.name == folder)

@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     if args.png is not None:
         from ..evaluation.figures import save_terrain_png  # matplotlib only when drawing
 
-        with run_directory(args.png, "roads", option="--png", overwrite=args.overwrite) as rd:
+        with run_directory(args.png, "roads", setting="png", overwrite=args.overwrite) as rd:
             for road in roads:
                 save_terrain_png(road, rd.staging / f"{road.name}.png")
         print(f"wrote {len(roads)} PNG file(s) to {rd.path}/")

@@ -241,7 +241,7 @@ def composite_policies(road: Road, basis_dir, cfg: EvaluateConfig, out: Path,
         found = {n: _load_matching(p, digest, want, road.rows) for n, p in paths.items()}
         if all(v is not None for v in found.values()):
             return found, True
-    target = prepare_output_dir(out / "compositions" / road.name, "--out")
+    target = prepare_output_dir(out / "compositions" / road.name)
     s = run_composition(road, basis_dir, None, cfg.composition, target, progress=progress,
                         nature_table=cfg.nature_table)
     # rebuilt as Policy.load rebuilds a saved file (one more normalisation of the rows), so a
@@ -642,7 +642,7 @@ def render_composites(roads: list[Road], cfg: EvaluateConfig, out: Path, render_
 
     for road in roads:
         policy = Policy.load(out / "composites" / f"{road.name}.npz")
-        target = prepare_output_dir(render_dir / road.name, "--render")
+        target = prepare_output_dir(render_dir / road.name, "render")
         paths = render_drive(_calibrated_road(road, cfg.calibrated), policy,
                              min(steps, cfg.steps), cfg.seed, target)
         print(f"rendered {len(paths)} frames of {road.name} into {render_dir.name}/{road.name}")

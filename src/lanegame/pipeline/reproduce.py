@@ -129,7 +129,7 @@ def _reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None, workers:
     comp_cfg = cfg.evaluate.composition
     exps = [e for e in EXPERIMENTS if e.id in cfg.experiments]
     t1 = time.time()
-    eval_dir = prepare_output_dir(out / "evaluation", "--out")
+    eval_dir = prepare_output_dir(out / "evaluation")
     (eval_dir / "composites").mkdir(exist_ok=True)
     # one job per composition: the experiments, then the evaluation roads no experiment covers
     jobs: list[tuple] = []
@@ -202,7 +202,7 @@ def _reproduce(out: Path, cfg: ReproduceConfig, basis_dir: Path | None, workers:
 def _compose_job(arg):
     (road_name, use, target, label, full), basis_dir, comp_cfg = arg
     road = load_road(road_name)
-    out = prepare_output_dir(target, "--out")
+    out = prepare_output_dir(target)
     run_composition(road, basis_dir, use, comp_cfg, out, label=label, nature_table=full,
                     progress=False)
     return road_name, target, full
