@@ -213,23 +213,13 @@ def _run_command(path: Path) -> str | None:
     return None
 
 
-@contextlib.contextmanager
-def run_directory(path: str | os.PathLike | None, command: str, *, setting: str = "out",
-                  overwrite: bool = False, resume: bool | None = None,
-                  unfinished: Callable[[Path], bool] | None = None) -> Iterator[RunDir]:
-    """The run-directory rule (module docstring) for one output directory.
-
-    ``resume`` is None for a command without ``--resume``; True/False is the user's choice.
-    ``--resume`` on a complete run raises :class:`RunComplete` and changes nothing, unless
-    ``unfinished(path)`` says the complete run still has work to redo (a batch's failed
-    tasks).
-    Yields a :class:`RunDir`; write into its ``staging``. All checks happen before anything
-    is created, so refused input leaves the file system as it was. On success the staging
-    directory becomes ``path``; on an exception (Ctrl-C included) it is removed, or kept as
-    a marked incomplete run when the command can resume and something was finished.
-    """
-    out = check_out_path(path, setting)
-    staging = staging_dir(out)
+def _check_run_dir(out: Path, staging: Path, command: str, setting: str, overwrite: bool,
+                   resume: bool | None, unfinished: Callable[[Path], bool] | None
+                   ) -> tuple[bool, bool]:
+    """Every check of :func:`run_directory` before anything is created: ``(resumed,
+    previous)``, whether the staging directory is continued and whether ``out`` holds a
+    previous run. Refusals are one-line :class:`SettingError` of ``setting``;
+    :class:`RunComplete` for ``--resume`` on a complete run."""
     can_resume = resume is not None
     if resume and overwrite:
         raise SettingError(setting, "--resume and --overwrite exclude each other")
@@ -272,6 +262,29 @@ def run_directory(path: str | os.PathLike | None, command: str, *, setting: str 
                     else "use --overwrite to replace it")
             raise SettingError(setting, f"holds a previous run; {hint}, or choose another "
                                         f"directory", out)
+    return resumed, previous
+
+
+@contextlib.contextmanager
+def run_directory(path: str | os.PathLike | None, command: str, *, setting: str = "out",
+                  overwrite: bool = False, resume: bool | None = None,
+                  unfinished: Callable[[Path], bool] | None = None) -> Iterator[RunDir]:
+    """The run-directory rule (module docstring) for one output directory.
+
+    ``resume`` is None for a command without ``--resume``; True/False is the user's choice.
+    ``--resume`` on a complete run raises :class:`RunComplete` and changes nothing, unless
+    ``unfinished(path)`` says the complete run still has work to redo (a batch's failed
+    tasks).
+    Yields a :class:`RunDir`; write into its ``staging``. All checks happen before anything
+    is created, so refused input leaves the file system as it was. On success the staging
+    directory becomes ``path``; on an exception (Ctrl-C included) it is removed, or kept as
+    a marked incomplete run when the command can resume and something was finished.
+    """
+    out = check_out_path(path, setting)
+    staging = staging_dir(out)
+    can_resume = resume is not None
+    resumed, previous = _check_run_dir(out, staging, command, setting, overwrite, resume,
+                                       unfinished)
     created: list[Path] = []
     try:
         if staging.exists() and overwrite:

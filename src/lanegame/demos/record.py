@@ -36,11 +36,12 @@ import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ..adapters.traffic import DEFAULT_TRAFFIC, Traffic
-from ..errors import UserError
+from ..errors import SettingError, UserError
 from ..grid.space import LEFT, RIGHT, STAY, car_space, next_lane_map
 from ..road import Road
 from .format import Demonstrations
@@ -247,22 +248,75 @@ class _Window:
 
 
 # -- the session ---------------------------------------------------------------------------------
+@dataclass
+class _Controls:
+    """What drives a recording's decisions: the key state, the key file's feeder (headless)
+    or the window, the clock, the decision period [s] and the decisions so far (the key
+    file's clock)."""
+
+    keys: Any
+    feeder: Any
+    window: Any
+    clock: Any
+    period: float
+    decision: int = 0
+
+
+def _record_episode(session, road: Road, cfg: RecordConfig, e: int, seed: int,
+                    c: _Controls) -> tuple[dict[str, list], int, int | None]:
+    """Episode ``e``, reset with ``env_seed(seed)``: its records (``lane``, ``row``,
+    ``cars``, ``action``, ``collision``), its collisions and the step Esc / a closed window
+    stopped it at (None: complete)."""
+    from ..adapters.geometry import to_config
+    from ..seeds import env_seed
+
+    N = road.rows
+    space = car_space(road.lanes, road.region_length)
+    nxt = next_lane_map(road.lanes)
+    session.reset(seed=env_seed(seed))
+    ep: dict[str, list] = {k: [] for k in ("lane", "row", "cars", "action", "collision")}
+    collisions = 0
+    for t in range(cfg.steps + 1):  # the last observation closes the episode
+        obs = session.observe()
+        lane, row = int(obs.lane), int(obs.row) % N
+        ep["lane"].append(lane)
+        ep["row"].append(row)
+        ep["cars"].append(space.configs[to_config(space, obs.cars, obs.dx)])
+        if t == cfg.steps:
+            break
+        if c.window is not None:
+            c.window.draw(e, cfg.episodes, t, cfg.steps, collisions)
+            c.clock.tick(cfg.fps)
+        if c.feeder is not None:
+            c.feeder.post_until(c.decision * c.period)
+        action = c.keys.decision()
+        if c.keys.quit:
+            return ep, collisions, t
+        collided, done = session.act(action)
+        c.decision += 1
+        collisions += bool(collided)
+        ep["action"].append(action)
+        ep["collision"].append(bool(collided))
+        if done:  # as lanegame.adapters.base.drive goes on (continue, traffic kept)
+            session.reset(seed=None, start_row=(row + 1) % N,
+                          start_lane=int(nxt[lane, action]))
+    return ep, collisions, None
+
+
 def record(road: Road, cfg: RecordConfig, progress: bool = False) -> Demonstrations:
     """Record ``cfg.episodes`` episodes of ``cfg.steps`` decisions driven by a person (or a key
     file) on highway-env; returns the set of the episodes completed before Esc / the window
-    closed (module docstring). A missing display without ``--keys`` is a one-line
-    :class:`UserError` naming ``--keys``."""
+    closed (module docstring). A missing display without a key file is a one-line
+    :class:`SettingError` of ``keys``."""
     headless = cfg.keys is not None
     presses = parse_keys(cfg.keys) if cfg.keys is not None else []
     video = os.environ.get("SDL_VIDEODRIVER")
     if headless:
         os.environ["SDL_VIDEODRIVER"] = "dummy"  # restored when the session ends
     elif not has_display():
-        raise UserError("no display for highway-env's window (DISPLAY is not set); record "
-                        "headless with --keys FILE (timed key presses)")
-    from ..adapters.geometry import to_config
+        raise SettingError("keys", "no display for highway-env's window (DISPLAY is not set); "
+                                   "record headless with a key file (timed key presses)")
     from ..adapters.registry import get_backend
-    from ..seeds import env_seed
     from .drive import episode_seeds
 
     backend = get_backend("highway")
@@ -273,50 +327,18 @@ def record(road: Road, cfg: RecordConfig, progress: bool = False) -> Demonstrati
     pygame.display.init()
     session = hw.ADAPTER.session(road, options)
     env = session.env
-    period = env.geometry.decision_period
-    keys = _KeyCapture()
-    feeder = _KeyFile(presses) if headless else None
-    window = None if headless else _Window(env)
-    L, D, N = road.lanes, road.region_length, road.rows
-    space = car_space(L, D)
-    nxt = next_lane_map(L)
+    controls = _Controls(_KeyCapture(), _KeyFile(presses) if headless else None,
+                         None if headless else _Window(env), pygame.time.Clock(),
+                         env.geometry.decision_period)
     seeds = episode_seeds(cfg.seed, cfg.episodes)
     episodes: list[dict] = []
-    clock = pygame.time.Clock()
-    decision = 0  # decisions of the whole session (the key file's clock)
     stopped: tuple[int, int] | None = None
     try:
         for e in range(cfg.episodes):
-            session.reset(seed=env_seed(int(seeds[e])))
-            ep: dict[str, list] = {k: [] for k in ("lane", "row", "cars", "action",
-                                                   "collision")}
-            collisions = 0
-            for t in range(cfg.steps + 1):  # the last observation closes the episode
-                obs = session.observe()
-                lane, row = int(obs.lane), int(obs.row) % N
-                ep["lane"].append(lane)
-                ep["row"].append(row)
-                ep["cars"].append(space.configs[to_config(space, obs.cars, obs.dx)])
-                if t == cfg.steps:
-                    break
-                if window is not None:
-                    window.draw(e, cfg.episodes, t, cfg.steps, collisions)
-                    clock.tick(cfg.fps)
-                if feeder is not None:
-                    feeder.post_until(decision * period)
-                action = keys.decision()
-                if keys.quit:
-                    stopped = (e, t)
-                    break
-                collided, done = session.act(action)
-                decision += 1
-                collisions += bool(collided)
-                ep["action"].append(action)
-                ep["collision"].append(bool(collided))
-                if done:  # as lanegame.adapters.base.drive goes on (continue, traffic kept)
-                    session.reset(seed=None, start_row=(row + 1) % N,
-                                  start_lane=int(nxt[lane, action]))
-            if stopped is not None:
+            ep, collisions, at = _record_episode(session, road, cfg, e, int(seeds[e]),
+                                                 controls)
+            if at is not None:
+                stopped = (e, at)
                 break
             episodes.append(ep)
             if progress:
