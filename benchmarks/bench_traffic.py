@@ -44,7 +44,7 @@ def main() -> None:
         for mode, (sims, *_rest) in MODES.items():
             if backend not in sims:
                 continue
-            options = parse_traffic(mode).options(backend)
+            options = adapter.traffic_options(parse_traffic(mode))
             adapter.drive_records(road, policy, 5, 0, options)  # warm-up (imports, first load)
             t = time.perf_counter()
             rec = adapter.drive_records(road, policy, steps, 1, options)
