@@ -257,6 +257,10 @@ CASES = [
                                       "empty/five_lane.sumocfg", "--out", "x"], 2,
      ["no vehicle, trip or flow"]),
     ("roads-scenario-empty", ["roads", "empty/five_lane.sumocfg"], 2, ["no vehicle"]),
+    # a config field named otherwise on the command line: the option, not the field
+    ("demos-fcd-missing-trace", ["demos", "--from-fcd", "none.xml", "--scenario", str(SCENARIO),
+                                 "--ego", "e", "--out", "x"], 2,
+     ["--from-fcd: none.xml: no such file"]),
     # 6. a dangling symbolic link as the output directory
     ("evaluate-out-dangling", ["evaluate", B, "--roads", "road6", "--out", "dangling"], 2,
      ["dangling", "symbolic link", "does not exist"]),

@@ -5,7 +5,10 @@ lanegame imports this package: the library is usable without it.
 
 Failures end here as one line on stderr and no traceback:
 
-* bad input (:class:`lanegame.errors.UserError`, a bad option): exit status 2;
+* bad input (:class:`lanegame.errors.UserError`, a bad option): exit status 2; the library's
+  :class:`lanegame.errors.SettingError` names a config field, printed here as its option
+  (:func:`option_of`: ``demos_from`` -> ``--demos-from``, :data:`OPTIONS` for the fields
+  named otherwise on the command line);
 * a fault of the environment (an unwritable path, a full disk, memory exhausted;
   :class:`lanegame.errors.EnvironmentFault` and :class:`OSError`): exit status 1;
 * anything unexpected (a bug): exit status 1, one line naming a log file that holds the
