@@ -315,7 +315,7 @@ def test_the_table_is_large():
     assert len(CASES) >= 85 and len({c[0] for c in CASES}) == len(CASES)
     assert {c[1][0] for c in CASES} == {"roads", "demo", "basis", "compose", "evaluate",
                                          "batch", "report", "calibrate", "sumo-net",
-                                         "reproduce"}
+                                         "reproduce", "demos"}
 
 
 @pytest.mark.parametrize("argv, status, needles",
