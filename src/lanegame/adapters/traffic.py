@@ -36,7 +36,7 @@ and a manifest holds its spec (:meth:`Traffic.to_manifest`). :meth:`Traffic.chec
 mode on a simulator it does not belong to. What a mode means to a simulator is that simulator's
 adapter's business: each maps a :class:`Traffic` to its own options
 (:meth:`lanegame.adapters.highway.HighwayOptions.from_traffic`,
-:meth:`lanegame.adapters.sumo.SumoOptions.from_traffic`), reached through
+:meth:`lanegame.adapters.sumo_common.SumoOptions.from_traffic`), reached through
 :meth:`lanegame.adapters.registry.Backend.options`. Only the standard library and
 :mod:`lanegame.errors` are imported here. Errors are :class:`~lanegame.errors.SettingError` of
 the setting ``traffic`` (or the one named), one line.
