@@ -58,7 +58,7 @@ def test_a_previous_run_is_refused_then_replaced_as_a_whole(tmp_path):
     out = tmp_path / "run"
     with run_directory(out, "basis") as rd:
         atomic_write_text(rd.staging / "old.csv", "old\n")
-    with (pytest.raises(UserError, match="holds a previous run; use --overwrite"),
+    with (pytest.raises(UserError, match="holds a previous run; use `overwrite`"),
           run_directory(out, "basis")):
         pass
     with run_directory(out, "basis", overwrite=True) as rd:
@@ -102,7 +102,7 @@ def test_an_interrupted_resumable_run_is_kept_and_resumed(tmp_path, capsys):
     assert "--resume finishes it" in capsys.readouterr().err
     staging = staging_dir(out)
     assert (staging / INCOMPLETE).is_file() and (staging / "R1.done").is_file()
-    with (pytest.raises(UserError, match="an unfinished run is in .*--resume"),
+    with (pytest.raises(UserError, match="an unfinished run is in .*`resume`"),
           run_directory(out, "basis", resume=False)):
         pass
     with run_directory(out, "basis", resume=True) as rd:
@@ -338,3 +338,16 @@ def test_the_current_directory_as_out(tmp_path, monkeypatch):
     assert (tmp_path / "here" / "x.csv").is_file()
     with pytest.raises(UserError, match="holds a previous run"), run_directory(".", "demo"):
         pass
+
+
+def test_a_setting_error_names_its_settings_as_the_command_line_does():
+    from lanegame.cli import option_of
+    from lanegame.errors import name_settings
+
+    e = SettingError("out", "holds a previous run; use `overwrite` to replace it", "runs/x")
+    assert str(e) == "runs/x: out: holds a previous run; use `overwrite` to replace it"
+    assert e.worded("--out", option_of) == ("runs/x: --out: holds a previous run; use "
+                                            "--overwrite to replace it")
+    # a field named otherwise on the command line; backquoted text that is not one word stays
+    assert name_settings("`trace` of `demos_from` (`lanegame calibrate`)", option_of) == (
+        "--from-fcd of --demos-from (`lanegame calibrate`)")

@@ -8,6 +8,9 @@ problem, e.g. ``roads/x.toml: terrain row 3: unknown cell 'x' (use '.', '#' or a
 unwritable path, a full disk, memory exhausted): one line, exit status 1.
 """
 
+import re
+from collections.abc import Callable
+
 #: exit status of bad input (a file, an option, an output path the user gave)
 EXIT_BAD_INPUT = 2
 #: exit status of a fault of the environment (permissions, disk, memory) or an internal error
@@ -25,7 +28,10 @@ class SettingError(UserError):
     config field (``"steps"``, ``"demos_from"``), ``problem`` says what is wrong with the value.
     The library never names a command-line option; the CLI does, when it reports the error
     (``--demos-from: ...``; :func:`option_name`). ``path``: the file or directory the value
-    names, when the problem is that path's (it leads the message: ``x: --out: problem``)."""
+    names, when the problem is that path's (it leads the message: ``x: --out: problem``). The
+    problem may name other settings in backquotes (``use `overwrite` to replace it``): the
+    CLI prints each as its option (:func:`name_settings`), as it does in any
+    :class:`UserError`'s message."""
 
     def __init__(self, setting: str, problem: str, path: object = None):
         self.setting = setting
@@ -33,10 +39,23 @@ class SettingError(UserError):
         self.path = None if path is None else str(path)
         super().__init__(self.worded(setting))
 
-    def worded(self, place: str) -> str:
-        """The one-line message with ``place`` (the setting, or the CLI's option) named."""
+    def worded(self, place: str, name: Callable[[str], str] | None = None) -> str:
+        """The one-line message with ``place`` (the setting, or the CLI's option) named, and
+        the settings the problem names in backquotes worded by ``name`` (as they are when
+        None)."""
         head = f"{self.path}: " if self.path is not None else ""
-        return f"{head}{place}: {self.problem}"
+        problem = self.problem if name is None else name_settings(self.problem, name)
+        return f"{head}{place}: {problem}"
+
+
+#: A setting named in a message: one backquoted lower-case word (``resume``, ``demos_from``).
+_SETTING_REF = re.compile(r"`([a-z][a-z0-9_]*)`")
+
+
+def name_settings(text: str, name: Callable[[str], str]) -> str:
+    """``text`` with every backquoted setting (``resume``) replaced by ``name(setting)``: the
+    CLI's option, ``--resume``."""
+    return _SETTING_REF.sub(lambda m: name(m.group(1)), text)
 
 
 def option_name(setting: str) -> str:

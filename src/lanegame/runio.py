@@ -222,9 +222,9 @@ def _check_run_dir(out: Path, staging: Path, command: str, setting: str, overwri
     :class:`RunComplete` for ``--resume`` on a complete run."""
     can_resume = resume is not None
     if resume and overwrite:
-        raise SettingError(setting, "--resume and --overwrite exclude each other")
-    again = ("use --resume to finish it or --overwrite to start again" if can_resume
-             else "use --overwrite to start again (or remove it)")
+        raise SettingError(setting, "`resume` and `overwrite` exclude each other")
+    again = ("use `resume` to finish it or `overwrite` to start again" if can_resume
+             else "use `overwrite` to start again (or remove it)")
     resumed = False
     if staging.exists():
         writer = _live_writer(staging)
@@ -246,20 +246,20 @@ def _check_run_dir(out: Path, staging: Path, command: str, setting: str, overwri
         if other is not None and other != command:
             where = staging if resumed else out
             raise SettingError(setting, f"holds a `lanegame {other}` run, not a "
-                                        f"`lanegame {command}` run; --resume cannot finish it "
+                                        f"`lanegame {command}` run; `resume` cannot finish it "
                                         f"(choose another directory)", where)
     if (previous and resume and not resumed and is_run(out)
             and not (out / INCOMPLETE).exists()
             and not (unfinished is not None and unfinished(out))):
-        raise RunComplete(f"{out}: the run is complete: --resume has nothing to finish and "
-                          f"changed nothing (--overwrite runs it again)")
+        raise RunComplete(f"{out}: the run is complete: `resume` has nothing to finish and "
+                          f"changed nothing (`overwrite` runs it again)")
     if previous and not resumed:
         if not is_run(out):
             raise SettingError(setting, "not empty and not a lanegame run; nothing is "
                                         "replaced (choose a new or empty directory)", out)
         if not (resume or overwrite):
-            hint = ("use --resume to continue it or --overwrite to replace it" if can_resume
-                    else "use --overwrite to replace it")
+            hint = ("use `resume` to continue it or `overwrite` to replace it" if can_resume
+                    else "use `overwrite` to replace it")
             raise SettingError(setting, f"holds a previous run; {hint}, or choose another "
                                         f"directory", out)
     return resumed, previous

@@ -52,16 +52,16 @@ def test_bad_modes_are_one_line_errors(text, message):
                                            ("idm", "grid")])
 def test_a_mode_on_the_wrong_simulator_is_refused(mode, backend):
     with pytest.raises(SettingError, match=rf"^traffic: {mode}: a \w+ traffic mode, not for "
-                                           rf"backend {backend}") as e:
+                                           rf"`backend` {backend}") as e:
         parse_traffic(mode).check(backend)
     assert "\n" not in str(e.value)
 
 
 def test_the_grid_has_no_speed_spread():
-    with pytest.raises(SettingError, match="a speed spread needs backend highway or sumo"):
+    with pytest.raises(SettingError, match="a speed spread needs `backend` highway or sumo"):
         parse_traffic("thesis:spread=0.1").check("grid")
     assert get_backend("grid").options(parse_traffic("thesis")) is None
-    with pytest.raises(SettingError, match="not for backend grid"):
+    with pytest.raises(SettingError, match="not for `backend` grid"):
         get_backend("grid").options(parse_traffic("idm"))
 
 

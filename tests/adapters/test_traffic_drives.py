@@ -137,15 +137,15 @@ def test_sumo_modes_drive_and_calibrate(mode):
 # --------------------------------------------------------------------------- the commands
 @pytest.mark.parametrize("argv, message", [
     (["evaluate", "--basis", "B", "--backend", "sumo", "--traffic", "mobil"],
-     "--traffic: mobil: a highway traffic mode, not for backend sumo"),
+     "--traffic: mobil: a highway traffic mode, not for --backend sumo"),
     (["evaluate", "--basis", "B", "--backend", "highway", "--traffic", "krauss-lc"],
-     "--traffic: krauss-lc: a sumo traffic mode, not for backend highway"),
+     "--traffic: krauss-lc: a sumo traffic mode, not for --backend highway"),
     (["evaluate", "--basis", "B", "--traffic", "idm"],
-     "--traffic: idm: a highway traffic mode, not for backend grid"),
+     "--traffic: idm: a highway traffic mode, not for --backend grid"),
     (["calibrate", "--backend", "highway", "R1", "--traffic", "krauss"],
-     "--traffic: krauss: a sumo traffic mode, not for backend highway"),
+     "--traffic: krauss: a sumo traffic mode, not for --backend highway"),
     (["basis", "R1", "--demos-from", "sumo", "--traffic", "idm"],
-     "--traffic: idm: a highway traffic mode, not for backend sumo"),
+     "--traffic: idm: a highway traffic mode, not for --backend sumo"),
 ])
 def test_wrong_simulator_is_a_one_line_error(argv, message, tmp_path, capsys):
     code = cli.main([*argv, "--out", str(tmp_path / "out")])

@@ -247,9 +247,9 @@ CASES = [
       "lower steps or replicates"]),
     # 4. a scenario's demand is not silently replaced by the grid's traffic
     ("evaluate-scenario-grid", ["evaluate", B, "--scenario", str(SCENARIO), "--out", "x"], 2,
-     ["--scenario", "lanegame calibrate", "calibration.json", "backend sumo"]),
+     ["--scenario", "lanegame calibrate", "--calibrated", "--backend sumo"]),
     ("evaluate-scenario-as-road-grid", ["evaluate", B, "--roads", str(SCENARIO), "--out", "x"],
-     2, ["--scenario", "lanegame calibrate", "calibration.json"]),
+     2, ["--scenario", "lanegame calibrate", "--calibrated"]),
     # 5. a scenario without vehicles, on every backend
     ("calibrate-scenario-empty", ["calibrate", "--scenario", "empty/five_lane.sumocfg", "--out",
                                   "x"], 2, ["five_lane.sumocfg", "no vehicle, trip or flow"]),

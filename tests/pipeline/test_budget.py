@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from lanegame.errors import SettingError
+from lanegame.errors import UserError
 from lanegame.pipeline import budget
 from lanegame.pipeline.budget import (
     RECORD_BYTES,
@@ -23,12 +23,13 @@ from lanegame.pipeline.budget import (
 def test_memory_is_steps_times_replicates_times_the_record_peak():
     assert check_memory(10**7, 20, 10**10) == 10**7 * 20 * RECORD_BYTES == 8 * 10**9
     assert check_memory(10**7, 20, 10**10, held=3) == 10**7 * 3 * RECORD_BYTES
-    with pytest.raises(SettingError, match=r"^max_memory: steps 10,000,000 x replicates 20: "
-                                           r"the drive records need about 7\.5 GiB .* over "
-                                           r"the limit of 4\.0 GiB; lower steps or replicates$"):
+    with pytest.raises(UserError, match=r"^`steps` 10,000,000 x `replicates` 20: the drive "
+                                        r"records need about 7\.5 GiB .* over the limit of "
+                                        r"4\.0 GiB \(`max_memory`\); lower `steps` or "
+                                        r"`replicates`$"):
         check_memory(10**7, 20, 4 * 2**30)
-    with pytest.raises(SettingError, match=r"^max_memory: 7 steps: .* over the limit of 1\.0 KiB; "
-                                           r"fewer$"):
+    with pytest.raises(UserError, match=r"^7 steps: .* over the limit of 1\.0 KiB "
+                                        r"\(`max_memory`\); fewer$"):
         check_memory(7, 40, 1024, place="{steps} steps", advice="fewer")
 
 

@@ -125,10 +125,10 @@ class Traffic:
             where = " or ".join(self.simulators)
             here = ", ".join(m for m, v in MODES.items() if backend in v[0])
             raise SettingError(setting, f"{self.spec()}: a {where} traffic mode, not for "
-                                        f"backend {backend} (modes for {backend}: {here})")
+                                        f"`backend` {backend} (modes for {backend}: {here})")
         if backend == "grid" and self.spread:
             raise SettingError(setting, f"{self.spec()}: the grid's cars all drive one speed; "
-                                        f"a speed spread needs backend highway or sumo")
+                                        f"a speed spread needs `backend` highway or sumo")
         return self
 
 

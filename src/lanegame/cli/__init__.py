@@ -8,7 +8,8 @@ Failures end here as one line on stderr and no traceback:
 * bad input (:class:`lanegame.errors.UserError`, a bad option): exit status 2; the library's
   :class:`lanegame.errors.SettingError` names a config field, printed here as its option
   (:func:`option_of`: ``demos_from`` -> ``--demos-from``, :data:`OPTIONS` for the fields
-  named otherwise on the command line);
+  named otherwise on the command line), as is every setting a library message names in
+  backquotes (:func:`lanegame.errors.name_settings`);
 * a fault of the environment (an unwritable path, a full disk, memory exhausted;
   :class:`lanegame.errors.EnvironmentFault` and :class:`OSError`): exit status 1;
 * anything unexpected (a bug): exit status 1, one line naming a log file that holds the
@@ -35,7 +36,14 @@ import time
 import traceback
 
 from .. import __version__
-from ..errors import EXIT_FAULT, SettingError, UserError, option_name, os_error_message
+from ..errors import (
+    EXIT_FAULT,
+    SettingError,
+    UserError,
+    name_settings,
+    option_name,
+    os_error_message,
+)
 from ..runio import RunComplete
 
 # Modules that provide ``register(subparsers)``; each adds its sub-commands.
@@ -189,11 +197,11 @@ def _dispatch(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args) or 0)
     except SettingError as exc:  # the library names the setting; the command line, its option
-        return _fail(exc.worded(option_of(exc.setting)), exc.exit_status)
-    except UserError as exc:
-        return _fail(str(exc), exc.exit_status)
+        return _fail(exc.worded(option_of(exc.setting), option_of), exc.exit_status)
+    except UserError as exc:  # settings named in backquotes, worded as options
+        return _fail(name_settings(str(exc), option_of), exc.exit_status)
     except RunComplete as exc:  # --resume on a complete run: said, nothing changed
-        print(f"lanegame: {exc}", file=sys.stderr)
+        print(f"lanegame: {name_settings(str(exc), option_of)}", file=sys.stderr)
         return 0
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (Terminated): the same line
         print("lanegame: interrupted", file=sys.stderr)

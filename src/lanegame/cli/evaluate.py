@@ -168,9 +168,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--render: {render}: frames are drawn by the highway backend only "
                         f"(use --backend highway)")
     # the drives' budget: refused past --max-memory before anything runs, announced when long
-    check_memory(cfg.steps, cfg.replicates, args.max_memory,
-                 place="--steps {steps:,} x --replicates {replicates:,}",
-                 advice="lower --steps or --replicates")
+    check_memory(cfg.steps, cfg.replicates, args.max_memory)
     policies = len(composite_names(cfg)) + 1 + len(load_basis(args.basis)[0])
     with contextlib.ExitStack() as stack:
         # the run-directory rule (lanegame.runio); --resume reuses the finished compositions

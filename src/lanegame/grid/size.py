@@ -25,7 +25,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import SettingError
+from ..errors import UserError
 
 #: float64 arrays of shape (C, L, N, 3) a learner holds at once (Q, policy, iterates, mixture,
 #: occupancies); measured: 250-300 bytes per state above the interpreter (bench_sizes.py)
@@ -118,19 +118,21 @@ ANNOUNCE_SECONDS = 10.0
 
 def memory_limit(limit: int | None) -> tuple[int | None, str]:
     """The limit in force (``limit``, else :func:`default_limit`) and how it was set, worded
-    for an error (nothing for a given limit; the machine's memory for the default)."""
+    for an error (the setting ``max_memory`` in backquotes, which the command line words as
+    its option)."""
     if limit is not None:
-        return limit, ""
-    return default_limit(), f" (half the machine's {human_bytes(machine_memory() or 0)})"
+        return limit, "`max_memory`"
+    return default_limit(), (f"half the machine's {human_bytes(machine_memory() or 0)}; "
+                             f"`max_memory` to change")
 
 
 def check_size(road, rows: int | None = None, limit: int | None = None,
                what: str = "its exact model", announce: bool = True) -> SizeEstimate:
     """Refuse ``road`` (a :class:`lanegame.road.Road`) before any allocation when its model
     would need more than ``limit`` bytes (default :func:`default_limit`). ``rows``: rows of
-    the model (default the road's). Raises a :class:`SettingError` of ``max_memory`` (the
-    setting of the limit) naming the road, the estimate, the limit and what to reduce; returns
-    the estimate otherwise. ``announce``: a model that passes but takes more than
+    the model (default the road's). Raises a one-line :class:`UserError` naming the road, the
+    estimate, the limit (and its setting, ``max_memory``) and what to reduce; returns the
+    estimate otherwise. ``announce``: a model that passes but takes more than
     :data:`ANNOUNCE_SECONDS` to build is named on stderr first, so that a long silence has an
     explanation."""
     est = estimate(road.lanes, road.region_length, road.rows if rows is None else rows)
@@ -139,11 +141,11 @@ def check_size(road, rows: int | None = None, limit: int | None = None,
         # a built-in road's source is "builtin:<name>": name it once
         where = (road.source if str(road.source) == f"builtin:{road.name}"
                  else f"{road.source}: {road.name}")
-        raise SettingError("max_memory",
+        raise UserError(
             f"{where}: {what} needs about {human_bytes(est.bytes)} "
             f"({est.configurations:,} car configurations x {road.lanes} lanes x {est.rows} rows "
             f"x 3 actions; build ~{human_seconds(est.seconds)}), over the limit of "
-            f"{human_bytes(limit)}{source}; reduce lanes or region_length")
+            f"{human_bytes(limit)} ({source}); reduce lanes or region_length")
     if announce and est.seconds > ANNOUNCE_SECONDS:
         import sys
 

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..adapters.registry import get_backend
-from ..errors import SettingError, UserError
+from ..errors import UserError
 from ..grid.size import human_bytes, human_seconds, memory_limit
 from ..grid.space import car_space, uniform_policy
 from ..runio import atomic_write_text, versions
@@ -203,22 +203,21 @@ def drive_budget(backend: str, steps: int, replicates: int, drives: int, what: s
 
 
 def check_memory(steps: int, replicates: int, limit: int | None,
-                 place: str = "steps {steps:,} x replicates {replicates:,}",
-                 advice: str = "lower steps or replicates", held: int | None = None) -> int:
-    """Refuse (one-line :class:`SettingError` of ``max_memory``, the setting of the limit,
-    naming ``place``, the estimate, the limit and ``advice``; the command line words ``place``
-    and ``advice`` with its options) records of ``steps x held`` past ``limit`` bytes (None:
-    half the machine's memory). Pure arithmetic: call it before measuring or driving anything.
-    Returns the estimated bytes."""
+                 place: str = "`steps` {steps:,} x `replicates` {replicates:,}",
+                 advice: str = "lower `steps` or `replicates`", held: int | None = None) -> int:
+    """Refuse (one-line :class:`UserError` naming ``place``, the estimate, the limit and its
+    setting ``max_memory``, and ``advice``; settings are named in backquotes, which the
+    command line words as its options) records of ``steps x held`` past
+    ``limit`` bytes (None: half the machine's memory). Pure arithmetic: call it before
+    measuring or driving anything. Returns the estimated bytes."""
     held = replicates if held is None else held
     nbytes = int(steps) * int(held) * RECORD_BYTES
     limit, source = memory_limit(limit)
     if limit is not None and nbytes > limit:
         where = place.format(steps=steps, replicates=replicates)
-        raise SettingError("max_memory", f"{where}: the drive records need about "
-                                         f"{human_bytes(nbytes)} at a time ({RECORD_BYTES} "
-                                         f"bytes per step and replicate), over the limit of "
-                                         f"{human_bytes(limit)}{source}; {advice}")
+        raise UserError(f"{where}: the drive records need about {human_bytes(nbytes)} at a "
+                        f"time ({RECORD_BYTES} bytes per step and replicate), over the limit "
+                        f"of {human_bytes(limit)} ({source}); {advice}")
     return nbytes
 
 

@@ -45,11 +45,11 @@ def road_traffic(cfg: Any, road: Road) -> Traffic:
         raise SettingError("scenario", f"{road.source}: the grid backend cannot drive the "
                                        f"scenario's own demand; measure it with `lanegame "
                                        f"calibrate` on the scenario and pass its "
-                                       f"calibration.json as the calibrated traffic, or drive "
-                                       f"it on backend sumo")
+                                       f"calibration.json as `calibrated`, or drive it with "
+                                       f"`backend` sumo")
     if is_scenario_road(road) and backend == "sumo" and traffic != DEFAULT_TRAFFIC:
         raise SettingError("traffic", f"{traffic.spec()}: scenario {road.source} drives its "
-                                      f"own demand and vehicle types (leave the traffic at "
+                                      f"own demand and vehicle types (leave `traffic` at "
                                       f"thesis)")
     return traffic.check(backend)
 
