@@ -1,5 +1,5 @@
 """Traffic modes' simulator cost: decisions per second of the expert's drive on a road under
-every traffic mode of every simulator (lanegame.adapters.traffic), and the machine's load while
+every traffic mode of every simulator (lanegame.traffic), and the machine's load while
 measuring. Prints one JSON object:
 
 - ``steps_per_s``: ``{"highway": {"thesis": ..., "idm": ..., "mobil": ...}, "sumo": {"thesis":
@@ -20,9 +20,9 @@ import json
 import os
 import time
 
-from lanegame.adapters.traffic import MODES, parse_traffic
 from lanegame.grid.simulator import expert_policy
 from lanegame.scenarios import load_road
+from lanegame.traffic import MODES, parse_traffic
 
 
 def main() -> None:
@@ -44,7 +44,7 @@ def main() -> None:
         for mode, (sims, *_rest) in MODES.items():
             if backend not in sims:
                 continue
-            options = parse_traffic(mode).options(backend)
+            options = adapter.traffic_options(parse_traffic(mode))
             adapter.drive_records(road, policy, 5, 0, options)  # warm-up (imports, first load)
             t = time.perf_counter()
             rec = adapter.drive_records(road, policy, steps, 1, options)

@@ -45,11 +45,13 @@ def _imports(path: Path, module_level: bool) -> set[str]:
                 mod = node.module or ""
             if not mod.startswith("lanegame"):
                 continue
-            out.add(mod)
+            subs = set()
             for alias in node.names:
                 sub = SRC.parent / (f"{mod}.{alias.name}".replace(".", "/"))
                 if sub.with_suffix(".py").exists() or sub.is_dir():
-                    out.add(f"{mod}.{alias.name}")
+                    subs.add(f"{mod}.{alias.name}")
+            # `from .. import seeds` imports the submodule, not the package's own names
+            out |= subs if node.module is None and len(subs) == len(node.names) else subs | {mod}
         elif isinstance(node, ast.Import):
             out |= {a.name for a in node.names if a.name.startswith("lanegame")}
     return out
@@ -127,24 +129,28 @@ def test_no_circle_between_layers():
 # pipeline, which computes and writes nothing; the evaluation layer above it, which writes the
 # run directories and the reports; the batches; the command line, imported by nothing.
 _UTIL = {"errors", "runio", "fmt", "stats", "seeds"}
-_CORE = _UTIL | {"road", "scenarios", "grid", "learning", "adapters", "envs", "demos"}
+_CORE = _UTIL | {"road", "traffic", "scenarios", "grid", "learning", "adapters", "envs",
+                 "demos"}
 _ALLOWED = {
     "errors": set(),
     "fmt": set(),
-    "stats": set(),
+    # the statistics draw their bootstrap resamples from the seed scheme
+    "stats": {"seeds"},
     "seeds": set(),
     "runio": {"errors"},
     "road": {"errors"},
-    "scenarios": {"errors", "road", "seeds"},
+    # the traffic modes, a typed spec beside the road's own traffic: parsed where it enters
+    "traffic": {"errors"},
+    "scenarios": {"errors", "road", "seeds", "traffic"},
     # the grid imports no layer above it (a policy file is written through runio)
     "grid": _UTIL | {"road"},
     # the learners: the grid (and the road it is built from) only
     "learning": {"errors", "stats", "seeds", "road", "grid"},
-    "adapters": _UTIL | {"road", "scenarios", "grid"},
+    "adapters": _UTIL | {"road", "traffic", "scenarios", "grid"},
     # the environments are built on the grid (the highway one on its adapter)
-    "envs": _UTIL | {"road", "scenarios", "grid", "adapters"},
+    "envs": _UTIL | {"road", "traffic", "scenarios", "grid", "adapters"},
     # demonstration sets: driven through the adapters and the environments' spaces
-    "demos": _UTIL | {"road", "scenarios", "grid", "adapters", "envs"},
+    "demos": _UTIL | {"road", "traffic", "scenarios", "grid", "adapters", "envs"},
     "pipeline": _CORE,
     "evaluation": _CORE | {"pipeline"},
     "batch": _CORE | {"pipeline", "evaluation"},

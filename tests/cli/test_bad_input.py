@@ -140,7 +140,7 @@ CASES = [
     ("roads-png-empty", ["roads", "R3", "--png", ""], 2, ["--png", "empty path"]),
     ("roads-png-userdir", ["roads", "R3", "--png", "userdir", "--overwrite"], 2,
      ["not a lanegame run"]),
-    ("roads-png-proc", ["roads", "R3", "--png", "/proc/x"], 1, ["/proc/x", "--png"]),
+    ("roads-png-proc", ["roads", "R3", "--png", "/proc/x"], 1, ["/proc/x", "cannot create"]),
     # demo
     ("demo-seed", ["demo", "R3", "--seed", "-1"], 2, ["--seed", "-1"]),
     ("demo-parent-file", ["demo", "R3", "--out", "afile/sub"], 2, ["afile", "is a file"]),
@@ -249,7 +249,7 @@ CASES = [
     ("evaluate-scenario-grid", ["evaluate", B, "--scenario", str(SCENARIO), "--out", "x"], 2,
      ["--scenario", "lanegame calibrate", "--calibrated", "--backend sumo"]),
     ("evaluate-scenario-as-road-grid", ["evaluate", B, "--roads", str(SCENARIO), "--out", "x"],
-     2, ["lanegame calibrate", "--calibrated"]),
+     2, ["--scenario", "lanegame calibrate", "--calibrated"]),
     # 5. a scenario without vehicles, on every backend
     ("calibrate-scenario-empty", ["calibrate", "--scenario", "empty/five_lane.sumocfg", "--out",
                                   "x"], 2, ["five_lane.sumocfg", "no vehicle, trip or flow"]),
@@ -257,6 +257,10 @@ CASES = [
                                       "empty/five_lane.sumocfg", "--out", "x"], 2,
      ["no vehicle, trip or flow"]),
     ("roads-scenario-empty", ["roads", "empty/five_lane.sumocfg"], 2, ["no vehicle"]),
+    # a config field named otherwise on the command line: the option, not the field
+    ("demos-fcd-missing-trace", ["demos", "--from-fcd", "none.xml", "--scenario", str(SCENARIO),
+                                 "--ego", "e", "--out", "x"], 2,
+     ["--from-fcd: none.xml: no such file"]),
     # 6. a dangling symbolic link as the output directory
     ("evaluate-out-dangling", ["evaluate", B, "--roads", "road6", "--out", "dangling"], 2,
      ["dangling", "symbolic link", "does not exist"]),
@@ -311,7 +315,7 @@ def test_the_table_is_large():
     assert len(CASES) >= 85 and len({c[0] for c in CASES}) == len(CASES)
     assert {c[1][0] for c in CASES} == {"roads", "demo", "basis", "compose", "evaluate",
                                          "batch", "report", "calibrate", "sumo-net",
-                                         "reproduce"}
+                                         "reproduce", "demos"}
 
 
 @pytest.mark.parametrize("argv, status, needles",

@@ -30,9 +30,11 @@ The drives, demonstrations and observed arrivals are the shared driver's
 imports highway-env (the registry, :mod:`lanegame.adapters.registry`, imports it only when the
 ``highway`` backend is used).
 
-The module is longer than most (~570 lines) because :class:`TerrainHighwayEnv` is one
+The module is longer than most (~610 lines) because :class:`TerrainHighwayEnv` is one
 highway-env subclass whose hooks (scene, traffic, observation, rewards, terrain rendering) only
-make sense together; the session and adapter on top of it are some 80 lines.
+make sense together (some 300 lines); the options and their traffic modes, the session, the
+adapter and the frame renderer on top of it are some 250, and splitting them off would leave
+each importing the subclass (and highway-env) anyway.
 """
 
 from __future__ import annotations
@@ -47,9 +49,10 @@ import numpy as np
 
 from ..grid.space import Policy, feature_names
 from ..road import Road, off_paved
+from ..seeds import env_seed, generator, speed_generator
+from ..traffic import Traffic, car_speed
 from .base import Adapter, GridObservation, as_road, check_policy, step_features
 from .geometry import ArrivalProcess, Geometry
-from .traffic import car_speed
 
 ENV_ID = "lanegame/TerrainHighway-v0"
 RAW_ENV_ID = "highway-fast-v0"
@@ -57,7 +60,7 @@ RAW_ENV_ID = "highway-fast-v0"
 __all__ = [
     "ENV_ID", "ADAPTER", "HighwayOptions", "HighwaySession", "TerrainHighwayEnv",
     "demo_features", "drive_many", "drive_records", "make_env", "observed_arrivals",
-    "render_drive",
+    "render_drive", "traffic_options",
 ]
 
 
@@ -74,7 +77,7 @@ class HighwayOptions:
     comparison); ``simulation_frequency`` [Hz] of highway-env's integrator (5 = highway-fast);
     ``max_episode_steps``: decisions before highway-env truncates an episode;
     ``speed_spread``: each traffic car drives ``traffic_speed * f``, ``f ~ Normal(1,
-    speed_spread)`` clipped (:func:`lanegame.adapters.traffic.car_speed`), 0 = all alike."""
+    speed_spread)`` clipped (:func:`lanegame.traffic.car_speed`), 0 = all alike."""
 
     geometry: Geometry = field(default_factory=Geometry)
     traffic_model: str = "constant"
@@ -109,6 +112,17 @@ class HighwayOptions:
         d = asdict(self)
         d["geometry"] = self.geometry.as_dict()
         return d
+
+    @classmethod
+    def from_traffic(cls, traffic: Traffic, base: HighwayOptions | None = None
+                     ) -> HighwayOptions:
+        """The options that drive traffic mode ``traffic`` (:mod:`lanegame.traffic`):
+        ``thesis`` constant-speed cars, ``idm`` IDM cars, ``mobil`` IDM cars with MOBIL lane
+        changes; its ``spread`` the cars' speed spread. ``base``: the options to start from
+        (default: the defaults). The mode is checked for this backend first."""
+        traffic.check("highway")
+        return replace(base or cls(), traffic_model="constant" if traffic.mode == "thesis"
+                       else "idm", mobil=traffic.mode == "mobil", speed_spread=traffic.spread)
 
 
 def _highway_modules():
@@ -202,7 +216,7 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
         self._feature_names = feature_names(self.lanes)
         # the cars' speeds come from a generator of their own, so the arrivals' stream
         # (np_random) is the same with and without a spread
-        self._speed_rng = np.random.default_rng(0)
+        self._speed_rng = generator(0)
         config = {
             "observation": {"type": "LaneGrid" if self.lg_options.observation == "grid"
                             else "Kinematics"},
@@ -236,7 +250,7 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         self._reset_options = dict(options or {})
         if seed is not None:
-            self._speed_rng = np.random.default_rng([int(seed), 17])
+            self._speed_rng = speed_generator(seed)
         return super().reset(seed=seed, options=options)
 
     def _reset(self) -> None:
@@ -546,6 +560,7 @@ drive_records = ADAPTER.drive_records
 demo_features = ADAPTER.demo_features
 drive_many = ADAPTER.drive_many
 observed_arrivals = ADAPTER.observed_arrivals
+traffic_options = HighwayOptions.from_traffic
 
 
 def render_drive(road, policy: Policy, steps: int, seed: int, out_dir,
@@ -572,9 +587,8 @@ def render_drive(road, policy: Policy, steps: int, seed: int, out_dir,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     space = car_space(road.lanes, road.region_length)
-    rng = np.random.default_rng(seed)
-    env_seed = int(np.random.default_rng([seed, 1]).integers(2**31 - 1))
-    env.reset(seed=env_seed)
+    rng = generator(seed)
+    env.reset(seed=env_seed(seed))
     keep = set(np.linspace(0, max(steps - 1, 0), num=min(frames, steps)).astype(int).tolist())
     paths = []
     for t in range(int(steps)):

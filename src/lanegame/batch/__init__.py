@@ -23,7 +23,7 @@ composition settings ``iterations``, ``values``, ``nature``, ``compose_solver``,
 before anything runs.
 
 ``traffic`` is the simulators' traffic mode (``MODE[:sigma=S,spread=F]``:
-``thesis``, ``idm``, ``mobil``, ``krauss``, ``krauss-lc``; :mod:`lanegame.adapters.traffic`).
+``thesis``, ``idm``, ``mobil``, ``krauss``, ``krauss-lc``; :mod:`lanegame.traffic`).
 A list sweeps the modes: each mode runs on the backends it belongs to only (``idm`` on
 highway-env, ``krauss`` on SUMO, ``thesis`` everywhere), and ``grid-calibrated`` is calibrated
 on each simulator mode's own arrivals; the rows' ``traffic`` column names the mode (suite

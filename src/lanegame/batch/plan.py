@@ -12,9 +12,9 @@ from __future__ import annotations
 import itertools
 
 from ..adapters.registry import backend_names
-from ..adapters.traffic import parse_traffic
 from ..errors import UserError
 from ..scenarios import BatchTable, Suite
+from ..traffic import parse_traffic
 from .tasks import (
     BASIS_SETTINGS,
     CALIBRATE_SETTINGS,
@@ -67,11 +67,6 @@ def _check_settings(batch: BatchTable, kind: TaskKind, source: str) -> None:
             if name not in kind.settings:
                 raise UserError(f"{source}: batch.{table}.{name}: not a setting of kind "
                                 f"{kind.name} (its settings: {', '.join(sorted(kind.settings))})")
-        for name in ("traffic", "demo_traffic"):
-            items = values.get(name, [])
-            for k, v in enumerate(items if isinstance(items, list) else [items], start=1):
-                parse_traffic(v, f"{source}: batch.{table}.{name}"
-                                 + (f": entry {k}" if isinstance(items, list) else ""))
 
 
 def _on(backend: str, traffic: str, calibrate: tuple[str, ...]) -> tuple[str, ...]:

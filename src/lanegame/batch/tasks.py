@@ -36,6 +36,7 @@ from ..runio import atomic_write_text, prepare_output_dir
 from ..scenarios import load_road
 from ..seeds import replicate_seeds
 from ..stats import check_replicates
+from ..traffic import parse_traffic
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -53,7 +54,7 @@ DEFAULT_SETTINGS = {"steps": 4500, "replicates": 20}
 # Settings read by the dependency tasks; a sweep over any other setting shares their results.
 BASIS_SETTINGS = ("basis_iterations", "demos", "demo_steps", "solver", "demos_from",
                   "demo_traffic")
-# ``traffic`` (lanegame.adapters.traffic) is a calibration setting too: every simulator mode
+# ``traffic`` (lanegame.traffic) is a calibration setting too: every simulator mode
 # is calibrated on its own arrivals
 CALIBRATE_SETTINGS = ("calibration_steps", "calibration_episodes", "traffic")
 COMPOSE_SETTINGS = ("iterations", "values", "nature", "compose_solver", "refresh_every")
@@ -193,7 +194,7 @@ def drive_metrics(road, policy, steps: int, replicates: int, seed: int,
     """One row of :data:`METRIC_COLUMNS` for ``policy`` driven ``replicates`` times for
     ``steps`` steps on ``backend`` (``grid``: the batched simulator with ``road``'s traffic;
     ``highway``/``sumo``: the adapters' ``drive_records`` with the ``traffic`` mode,
-    :mod:`lanegame.adapters.traffic`), and its rows of ``replicates.csv``. Replicate ``j`` is
+    :mod:`lanegame.traffic`), and its rows of ``replicates.csv``. Replicate ``j`` is
     seeded by :func:`lanegame.seeds.replicate_seed` of (``seed``, road, traffic, ``j``), so
     every policy meets the same traffic. The exact long-run rates of the grid road model
     stand beside the grid's rows (NaN for a simulator, which has no exact model); with
@@ -201,15 +202,15 @@ def drive_metrics(road, policy, steps: int, replicates: int, seed: int,
     a drive of ``steps`` steps (``horizon_*``), which the simulator's drives are tested
     against."""
     from ..adapters.registry import get_backend
-    from ..adapters.traffic import parse_traffic
     from ..grid import RoadModel
     from ..pipeline.evaluate import horizon_rates
 
-    label = parse_traffic(traffic).spec()
+    mode = parse_traffic(traffic)
+    label = mode.spec()
     seeds = replicate_seeds(seed, road.name, label, check_replicates(replicates))
-    b = get_backend(backend, "batch.backends")
+    b = get_backend(backend)
     records = b.drive(road, policy, steps, seeds, 1,
-                      None if b.exact else parse_traffic(traffic).options(backend))
+                      None if b.exact else b.options(mode))
     exact_off = exact_coll = float("nan")
     if b.exact:
         exact = RoadModel.from_road(road).long_run_rates(policy)
@@ -298,6 +299,9 @@ def _run_basis(spec: TaskSpec, out_dir: Path) -> Path:
              "demos_from": "demos_from", "demo_steps": "demo_steps",
              "demo_traffic": "demo_traffic"}
     kwargs = {names[k]: v for k, v in spec.settings if k in names}
+    if "demo_traffic" in kwargs:  # the task's JSON holds the spec; the config, the mode
+
+        kwargs["demo_traffic"] = parse_traffic(kwargs["demo_traffic"], "demo_traffic")
     cfg = basis.BasisConfig(learners=(spec.learner,), seed=spec.seed, workers=1, figures=False,
                             **kwargs)
     roads = list(spec.roads)
@@ -323,7 +327,7 @@ def _run_calibrate(spec: TaskSpec, out_dir: Path) -> Path:
     config = CalibrateConfig(spec.backend, tuple(spec.roads),
                              int(settings.get("calibration_steps", 2000)),
                              int(settings.get("calibration_episodes", 1)), int(spec.seed),
-                             str(settings.get("traffic", "thesis")))
+                             parse_traffic(settings.get("traffic", "thesis")))
     result = calibrate(resolve_roads(list(spec.roads)), config, progress=False)
     return write_calibration(result, prepare_output_dir(path.parent, "calibration") / path.name,
                              started)
@@ -390,7 +394,7 @@ def _run_evaluate(spec: TaskSpec, out_dir: Path) -> Path:
         int(spec.setting("steps", DEFAULT_SETTINGS["steps"])),
         int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"])), backend, 1,
         int(spec.seed), None if calibrated is None else str(calibrated), comp,
-        traffic=str(spec.setting("traffic", "thesis")))
+        traffic=parse_traffic(spec.setting("traffic", "thesis")))
     basis_dir = _basis_dir(out_dir, spec)
     work = prepare_output_dir(_work_dir(out_dir, spec), "work")
     rc = _compose_in_work(road, basis_dir, work, cfg)

@@ -21,13 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import seeds as seedlib
 from ..adapters.registry import backend_names, get_backend
-from ..adapters.traffic import DEFAULT_TRAFFIC, parse_traffic
-from ..errors import UserError
+from ..errors import SettingError, UserError
 from ..grid.model import GAMMA
 from ..grid.simulator import Records, expert_policy, simulate_road
 from ..grid.space import Policy, car_space, uniform_policy
 from ..road import Road
+from ..traffic import DEFAULT_TRAFFIC, Traffic
 from .format import Demonstrations
 
 __all__ = ["DEMO_BACKENDS", "DriveConfig", "drive_demos", "episode_seeds", "resolve_policy"]
@@ -43,7 +44,7 @@ class DriveConfig:
     policy: "expert" (thesis 4.3.1), "random" (4.3.2) or a policy file (.npz, as ``lanegame
         basis`` writes)
     backend: grid, highway or sumo
-    traffic: the simulator's traffic mode (lanegame.adapters.traffic; grid: its own)
+    traffic: the simulator's traffic mode (lanegame.traffic; grid: its own)
     episodes: episodes [1] (basis: 500)
     steps: decisions per episode [steps] (basis: 2,500)
     seed: master seed (the road is child 0 of ``SeedSequence(seed)``, as in a one-road
@@ -52,7 +53,7 @@ class DriveConfig:
 
     policy: str = "expert"
     backend: str = "grid"
-    traffic: str = "thesis"
+    traffic: Traffic = DEFAULT_TRAFFIC
     episodes: int = 500
     steps: int = 2500
     seed: int = 0
@@ -60,35 +61,38 @@ class DriveConfig:
 
 def resolve_policy(road: Road, name: str) -> Policy:
     """The policy ``name`` on ``road``: the expert, the random policy, or a policy file whose
-    table fits the road (one-line :class:`UserError` otherwise)."""
+    table fits the road (one-line :class:`SettingError` of ``policy`` otherwise)."""
     if name == "expert":
         return expert_policy(road.terrain, road.region_length)
     if name == "random":
         return uniform_policy(road.lanes, 1, car_space(road.lanes, road.region_length).size)
     path = Path(name)
     if not path.is_file():
-        raise UserError(f"--policy: {name}: not expert, random or an existing policy file")
+        raise SettingError("policy", f"{name}: not expert, random or an existing policy file")
     try:
         policy = Policy.load(path)
     except (ValueError, OSError) as exc:
-        raise UserError(f"--policy: {name}: {exc}") from None
+        raise SettingError("policy", f"{name}: {exc}") from None
     from ..adapters.base import check_policy
 
     try:
         check_policy(road, policy)
     except UserError as exc:
-        raise UserError(f"--policy: {name}: {exc}") from None
+        raise SettingError("policy", f"{name}: {exc}") from None
     return policy
 
 
 def episode_seeds(seed: int, episodes: int) -> np.ndarray:
     """(episodes,) the per-episode seeds of a simulator's demonstrations with master seed
-    ``seed``: the seed ``lanegame basis --demos-from`` hands the adapter (one draw of the
+    ``seed``: the seed ``lanegame basis`` hands a simulator's adapter (one draw of the
     road's generator, child 0 of ``SeedSequence(seed)``), expanded as
     :func:`lanegame.adapters.base.episode_features` expands it."""
-    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
-    return np.random.default_rng(int(rng.integers(2**31))).integers(0, 2**31 - 1,
-                                                                     size=int(episodes))
+    return seedlib.episode_seeds(seedlib.demo_seed(_road_generator(seed)), episodes)
+
+
+def _road_generator(seed: int) -> np.random.Generator:
+    """The generator of the set's road: child 0 of master ``seed`` (a one-road basis run)."""
+    return seedlib.generator(seedlib.child_seeds(seed, 1)[0])
 
 
 def _policy_kind(name: str) -> str:
@@ -98,15 +102,16 @@ def _policy_kind(name: str) -> str:
 def drive_demos(road: Road, cfg: DriveConfig, progress: bool = False) -> Demonstrations:
     """Drive ``cfg.policy`` on ``road`` with ``cfg.backend`` for ``cfg.episodes`` episodes of
     ``cfg.steps`` steps; returns the set (seeding: module docstring)."""
-    if cfg.episodes < 1 or cfg.steps < 1:
-        raise UserError("--episodes and --steps: must be at least 1")
-    backend = get_backend(cfg.backend, "--backend", "drive")
+    for setting in ("episodes", "steps"):
+        if getattr(cfg, setting) < 1:
+            raise SettingError(setting, f"{getattr(cfg, setting)}: must be at least 1")
+    backend = get_backend(cfg.backend, "backend", "drive")
     policy = resolve_policy(road, cfg.policy)
-    rng = np.random.default_rng(np.random.SeedSequence(cfg.seed).spawn(1)[0])
+    rng = _road_generator(cfg.seed)
     source = {"kind": "policy", "policy": _policy_kind(cfg.policy),
               "policy_file": None if cfg.policy in BUILTIN_POLICIES else str(cfg.policy),
-              "backend": cfg.backend, "traffic": cfg.traffic if cfg.backend != "grid" else
-              "grid", "human": False, "trajectory": None}
+              "backend": cfg.backend, "traffic": cfg.traffic.spec() if cfg.backend != "grid"
+              else "grid", "human": False, "trajectory": None}
     T = int(cfg.steps)
     if backend.module is None:  # the grid: one batch, as basis drives it
         drive = simulate_road(road, policy, cfg.episodes, T + 1, rng, GAMMA, record=True,
@@ -114,9 +119,8 @@ def drive_demos(road: Road, cfg: DriveConfig, progress: bool = False) -> Demonst
         assert drive.records is not None
         return Demonstrations.from_records(road, drive.records, T, source, cfg.seed)
     # a simulator: the seeds basis's --demos-from draws (Adapter.demo_features), one session
-    traffic = parse_traffic(cfg.traffic)
-    options = None if traffic == DEFAULT_TRAFFIC else traffic.options(cfg.backend)
-    adapter = backend.load("--backend").ADAPTER
+    options = None if cfg.traffic == DEFAULT_TRAFFIC else backend.options(cfg.traffic)
+    adapter = backend.load().ADAPTER
     seeds = episode_seeds(cfg.seed, cfg.episodes)
     session = adapter.session(road, options)
     parts: list[Records] = []

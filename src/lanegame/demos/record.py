@@ -36,12 +36,14 @@ import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from ..errors import UserError
+from ..errors import SettingError, UserError
 from ..grid.space import LEFT, RIGHT, STAY, car_space, next_lane_map
 from ..road import Road
+from ..traffic import DEFAULT_TRAFFIC, Traffic
 from .format import Demonstrations
 
 __all__ = ["KEYS", "RecordConfig", "has_display", "keys_from_actions", "parse_keys", "record"]
@@ -60,7 +62,7 @@ class RecordConfig:
     keys: a key file (headless) or None (the window and the keyboard)
     fps: decisions per second of wall-clock time in the window (the person's pace; the
         simulated time is one ``decision_period`` per decision whatever the pace)
-    traffic: highway-env traffic mode (lanegame.adapters.traffic)
+    traffic: highway-env traffic mode (lanegame.traffic)
     """
 
     episodes: int = 3
@@ -68,7 +70,7 @@ class RecordConfig:
     seed: int = 0
     keys: str | None = None
     fps: float = 1.0
-    traffic: str = "thesis"
+    traffic: Traffic = DEFAULT_TRAFFIC
 
 
 # -- key files -----------------------------------------------------------------------------------
@@ -79,7 +81,7 @@ def parse_keys(path: str | os.PathLike) -> list[tuple[float, str]]:
     try:
         text = p.read_text()
     except OSError as exc:
-        raise UserError(f"--keys: {path}: {exc.strerror or exc}") from None
+        raise UserError(f"{path}: {exc.strerror or exc}") from None
     out = []
     for n, line in enumerate(text.splitlines(), 1):
         line = line.split("#", 1)[0].strip()
@@ -87,16 +89,16 @@ def parse_keys(path: str | os.PathLike) -> list[tuple[float, str]]:
             continue
         parts = line.split()
         if len(parts) != 2:
-            raise UserError(f"--keys: {path}: line {n}: expected 'TIME KEY', got {line!r}")
+            raise UserError(f"{path}: line {n}: expected 'TIME KEY', got {line!r}")
         try:
             t = float(parts[0])
         except ValueError:
-            raise UserError(f"--keys: {path}: line {n}: {parts[0]!r} is not a time in "
+            raise UserError(f"{path}: line {n}: {parts[0]!r} is not a time in "
                             f"seconds") from None
         if not np.isfinite(t) or t < 0:
-            raise UserError(f"--keys: {path}: line {n}: time {parts[0]} must be >= 0")
+            raise UserError(f"{path}: line {n}: time {parts[0]} must be >= 0")
         if parts[1] not in KEYS:
-            raise UserError(f"--keys: {path}: line {n}: unknown key {parts[1]!r} (keys: "
+            raise UserError(f"{path}: line {n}: unknown key {parts[1]!r} (keys: "
                             f"{', '.join(KEYS)})")
         out.append((t, parts[1]))
     out.sort(key=lambda tk: tk[0])  # stable: presses at one time keep their order
@@ -246,77 +248,97 @@ class _Window:
 
 
 # -- the session ---------------------------------------------------------------------------------
+@dataclass
+class _Controls:
+    """What drives a recording's decisions: the key state, the key file's feeder (headless)
+    or the window, the clock, the decision period [s] and the decisions so far (the key
+    file's clock)."""
+
+    keys: Any
+    feeder: Any
+    window: Any
+    clock: Any
+    period: float
+    decision: int = 0
+
+
+def _record_episode(session, road: Road, cfg: RecordConfig, e: int, seed: int,
+                    c: _Controls) -> tuple[dict[str, list], int, int | None]:
+    """Episode ``e``, reset with ``env_seed(seed)``: its records (``lane``, ``row``,
+    ``cars``, ``action``, ``collision``), its collisions and the step Esc / a closed window
+    stopped it at (None: complete)."""
+    from ..adapters.geometry import to_config
+    from ..seeds import env_seed
+
+    N = road.rows
+    space = car_space(road.lanes, road.region_length)
+    nxt = next_lane_map(road.lanes)
+    session.reset(seed=env_seed(seed))
+    ep: dict[str, list] = {k: [] for k in ("lane", "row", "cars", "action", "collision")}
+    collisions = 0
+    for t in range(cfg.steps + 1):  # the last observation closes the episode
+        obs = session.observe()
+        lane, row = int(obs.lane), int(obs.row) % N
+        ep["lane"].append(lane)
+        ep["row"].append(row)
+        ep["cars"].append(space.configs[to_config(space, obs.cars, obs.dx)])
+        if t == cfg.steps:
+            break
+        if c.window is not None:
+            c.window.draw(e, cfg.episodes, t, cfg.steps, collisions)
+            c.clock.tick(cfg.fps)
+        if c.feeder is not None:
+            c.feeder.post_until(c.decision * c.period)
+        action = c.keys.decision()
+        if c.keys.quit:
+            return ep, collisions, t
+        collided, done = session.act(action)
+        c.decision += 1
+        collisions += bool(collided)
+        ep["action"].append(action)
+        ep["collision"].append(bool(collided))
+        if done:  # as lanegame.adapters.base.drive goes on (continue, traffic kept)
+            session.reset(seed=None, start_row=(row + 1) % N,
+                          start_lane=int(nxt[lane, action]))
+    return ep, collisions, None
+
+
 def record(road: Road, cfg: RecordConfig, progress: bool = False) -> Demonstrations:
     """Record ``cfg.episodes`` episodes of ``cfg.steps`` decisions driven by a person (or a key
     file) on highway-env; returns the set of the episodes completed before Esc / the window
-    closed (module docstring). A missing display without ``--keys`` is a one-line
-    :class:`UserError` naming ``--keys``."""
+    closed (module docstring). A missing display without a key file is a one-line
+    :class:`SettingError` of ``keys``."""
     headless = cfg.keys is not None
     presses = parse_keys(cfg.keys) if cfg.keys is not None else []
     video = os.environ.get("SDL_VIDEODRIVER")
     if headless:
         os.environ["SDL_VIDEODRIVER"] = "dummy"  # restored when the session ends
     elif not has_display():
-        raise UserError("no display for highway-env's window (DISPLAY is not set); record "
-                        "headless with --keys FILE (timed key presses)")
-    from ..adapters.geometry import to_config
+        raise SettingError("keys", "no display for highway-env's window (DISPLAY is not set); "
+                                   "record headless with a key file (timed key presses)")
     from ..adapters.registry import get_backend
-    from ..adapters.traffic import DEFAULT_TRAFFIC, parse_traffic
     from .drive import episode_seeds
 
-    hw = get_backend("highway", "--backend").load("--backend")
-    traffic = parse_traffic(cfg.traffic)
-    options = None if traffic == DEFAULT_TRAFFIC else traffic.options("highway")
+    backend = get_backend("highway")
+    hw = backend.load()
+    options = None if cfg.traffic == DEFAULT_TRAFFIC else backend.options(cfg.traffic)
     import pygame
 
     pygame.display.init()
     session = hw.ADAPTER.session(road, options)
     env = session.env
-    period = env.geometry.decision_period
-    keys = _KeyCapture()
-    feeder = _KeyFile(presses) if headless else None
-    window = None if headless else _Window(env)
-    L, D, N = road.lanes, road.region_length, road.rows
-    space = car_space(L, D)
-    nxt = next_lane_map(L)
+    controls = _Controls(_KeyCapture(), _KeyFile(presses) if headless else None,
+                         None if headless else _Window(env), pygame.time.Clock(),
+                         env.geometry.decision_period)
     seeds = episode_seeds(cfg.seed, cfg.episodes)
     episodes: list[dict] = []
-    clock = pygame.time.Clock()
-    decision = 0  # decisions of the whole session (the key file's clock)
     stopped: tuple[int, int] | None = None
     try:
         for e in range(cfg.episodes):
-            env_seed = int(np.random.default_rng([int(seeds[e]), 1]).integers(2**31 - 1))
-            session.reset(seed=env_seed)
-            ep: dict[str, list] = {k: [] for k in ("lane", "row", "cars", "action",
-                                                   "collision")}
-            collisions = 0
-            for t in range(cfg.steps + 1):  # the last observation closes the episode
-                obs = session.observe()
-                lane, row = int(obs.lane), int(obs.row) % N
-                ep["lane"].append(lane)
-                ep["row"].append(row)
-                ep["cars"].append(space.configs[to_config(space, obs.cars, obs.dx)])
-                if t == cfg.steps:
-                    break
-                if window is not None:
-                    window.draw(e, cfg.episodes, t, cfg.steps, collisions)
-                    clock.tick(cfg.fps)
-                if feeder is not None:
-                    feeder.post_until(decision * period)
-                action = keys.decision()
-                if keys.quit:
-                    stopped = (e, t)
-                    break
-                collided, done = session.act(action)
-                decision += 1
-                collisions += bool(collided)
-                ep["action"].append(action)
-                ep["collision"].append(bool(collided))
-                if done:  # as lanegame.adapters.base.drive goes on (continue, traffic kept)
-                    session.reset(seed=None, start_row=(row + 1) % N,
-                                  start_lane=int(nxt[lane, action]))
-            if stopped is not None:
+            ep, collisions, at = _record_episode(session, road, cfg, e, int(seeds[e]),
+                                                 controls)
+            if at is not None:
+                stopped = (e, at)
                 break
             episodes.append(ep)
             if progress:
@@ -334,7 +356,7 @@ def record(road: Road, cfg: RecordConfig, progress: bool = False) -> Demonstrati
         print(f"stopped in episode {stopped[0] + 1} at step {stopped[1]}: that episode is "
               f"not kept; {len(episodes)} complete episode(s) recorded")
     source = {"kind": "human", "policy": "human", "backend": "highway",
-              "traffic": cfg.traffic, "human": True,
+              "traffic": cfg.traffic.spec(), "human": True,
               "keys": str(Path(cfg.keys).resolve()) if cfg.keys else None, "trajectory": None}
     return Demonstrations.from_episodes(road, episodes, source, cfg.seed,
                                         {"requested_episodes": cfg.episodes,

@@ -39,6 +39,7 @@ from ..pipeline.calibrate import CalibrateConfig, CalibrationResult
 from ..pipeline.demo import DemoConfig, DemoResult
 from ..runio import atomic_write_bytes, atomic_write_text, write_manifest
 from ..scenarios import Road, load_road
+from ..traffic import parse_traffic
 
 __all__ = ["PARTIAL", "below_expert", "checkpointer", "game_value_figure", "learn_and_write",
            "load_basis_result", "load_calibration_result", "load_demo_result", "load_finished",
@@ -227,7 +228,9 @@ def _basis_config(path: Path, data) -> BasisConfig:
     names = {f.name for f in fields(BasisConfig)}
     if not isinstance(data, dict) or not set(data) <= names:
         raise UserError(f"{path}: config: not the settings of a lanegame basis run")
-    return BasisConfig(**{**data, "learners": tuple(data.get("learners", ("mwal",)))})
+    return BasisConfig(**{**data, "learners": tuple(data.get("learners", ("mwal",))),
+                          "demo_traffic": parse_traffic(data.get("demo_traffic", "thesis"),
+                                                        "demo_traffic")})
 
 
 def _read_policy(path: Path) -> Policy:
@@ -302,7 +305,8 @@ def load_calibration_result(path: Path) -> CalibrationResult:
     data = _read_json(path)
     config = _read_json(path.parent / "manifest.json").get("config", {})
     try:
-        cfg = CalibrateConfig(**{**config, "roads": tuple(config["roads"])})
+        cfg = CalibrateConfig(**{**config, "roads": tuple(config["roads"]),
+                                 "traffic": parse_traffic(config.get("traffic", "thesis"))})
         return CalibrationResult.from_dict(data, cfg)
     except (KeyError, TypeError) as exc:
         raise UserError(f"{path}: not a lanegame calibrate result ({exc})") from None

@@ -37,7 +37,8 @@ from .tables import reference_tables
 from .thesis_targets import is_primitive, targets, thesis_tables
 
 __all__ = ["ExperimentData", "ReproductionData", "is_reproduction_run",
-           "load_reproduction_data", "reproduction_data", "worst_table", "reproduction_report", "settings_lines", "statements",
+           "load_reproduction_data", "reproduction_data", "reproduction_report",
+           "settings_lines", "statements", "worst_table",
            "targets", "thesis_tables"]
 
 
@@ -188,9 +189,9 @@ def load_reproduction_data(run_dir: Path, experiments: Mapping[str, tuple[str, s
     """Read a reproduce run directory as ``lanegame reproduce`` writes it. ``experiments``:
     each experiment id's (thesis figure, description), which the run's files do not hold
     (default :data:`lanegame.pipeline.compose.EXPERIMENTS`), in the order to show them when
-    the run's manifest does not list them; unknown ids get blanks. ``basis_dir``: the basis, when it is
-    neither ``run_dir/basis`` nor named by the run's manifest (a reused basis, before the
-    manifest is written); ``dataclasses.replace(data, times=...)`` sets the timings then."""
+    the run's manifest does not list them; unknown ids get blanks. ``basis_dir``: the basis,
+    when it is neither ``run_dir/basis`` nor named by the run's manifest (a reused basis,
+    before the manifest is written)."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise UserError(f"{run_dir}: DIR: no such run directory")

@@ -73,7 +73,7 @@ def has_traffic_modes(table: pd.DataFrame) -> bool:
 
 
 def _mode_order(modes) -> list[str]:
-    from ..adapters.traffic import MODES
+    from ..traffic import MODES
 
     names = list(MODES)
     return sorted(set(modes), key=lambda m: (names.index(m.split(":")[0])
@@ -300,7 +300,7 @@ def equivalence_figure(counts: pd.DataFrame) -> bytes:
 
 
 def _agreement_words(agr: pd.DataFrame) -> list[str]:
-    from ..adapters.traffic import parse_traffic
+    from ..traffic import parse_traffic
 
     lines = []
     for r in agr.itertuples():
@@ -351,7 +351,7 @@ def robustness_sections(table: pd.DataFrame, stats: dict | None = None) -> list:
     adv = paired_advantage_table(stats["comparisons"]) if paired else advantage_table(table)
     agr = agreement_table(table)
     out = []
-    text = [("Per traffic mode (lanegame.adapters.traffic) and backend: on how many roads "
+    text = [("Per traffic mode (lanegame.traffic) and backend: on how many roads "
              + ("each composite is not worse than the best primitive by the paired 95% "
                 "interval of the difference (docs/model.md section 9.3; undecided roads are "
                 "not counted), " if paired else

@@ -49,6 +49,7 @@ from ..pipeline.results import (
 )
 from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
 from ..scenarios import load_road
+from ..traffic import parse_traffic
 from .sections import Report
 from .tables import md_table
 from .thesis_targets import targets, thesis_tables
@@ -318,7 +319,7 @@ def write_evaluation(result: EvaluationResult, out: Path, manifest: bool = True
 
 def _evaluate_config(data: dict | None) -> EvaluateConfig:
     return _config(EvaluateConfig, data,
-                   composition=lambda v: _config(CompositionConfig, v))
+                   composition=lambda v: _config(CompositionConfig, v), traffic=parse_traffic)
 
 
 def _exact_from_gaps(gaps: pd.DataFrame | None) -> dict[str, dict[str, float]]:
@@ -433,7 +434,7 @@ def write_reproduction(result: ReproductionResult, out: Path) -> Report:
     times["report"] = time.time() - t3
     times["total"] = time.time() - result.started
     cfg = result.config
-    write_manifest(out, "reproduce", asdict(cfg), cfg.evaluate.seed, result.started,
+    write_manifest(out, "reproduce", cfg, cfg.evaluate.seed, result.started,
                    {"times": times, "basis_hash": result.basis_hash,
                     "basis_dir": str(result.basis_dir)})
     return report

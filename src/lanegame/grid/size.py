@@ -116,21 +116,27 @@ def human_seconds(s: float) -> str:
 ANNOUNCE_SECONDS = 10.0
 
 
+def memory_limit(limit: int | None) -> tuple[int | None, str]:
+    """The limit in force (``limit``, else :func:`default_limit`) and how it was set, worded
+    for an error (the setting ``max_memory`` in backquotes, which the command line words as
+    its option)."""
+    if limit is not None:
+        return limit, "`max_memory`"
+    return default_limit(), (f"half the machine's {human_bytes(machine_memory() or 0)}; "
+                             f"`max_memory` to change")
+
+
 def check_size(road, rows: int | None = None, limit: int | None = None,
-               what: str = "its exact model", option: str = "--max-memory",
-               announce: bool = True) -> SizeEstimate:
+               what: str = "its exact model", announce: bool = True) -> SizeEstimate:
     """Refuse ``road`` (a :class:`lanegame.road.Road`) before any allocation when its model
     would need more than ``limit`` bytes (default :func:`default_limit`). ``rows``: rows of
-    the model (default the road's). Raises :class:`UserError` naming the estimate, the limit
-    and what to reduce; returns the estimate otherwise. ``announce``: a model that passes but
-    takes more than :data:`ANNOUNCE_SECONDS` to build is named on stderr first, so that a
-    long silence has an explanation."""
+    the model (default the road's). Raises a one-line :class:`UserError` naming the road, the
+    estimate, the limit (and its setting, ``max_memory``) and what to reduce; returns the
+    estimate otherwise. ``announce``: a model that passes but takes more than
+    :data:`ANNOUNCE_SECONDS` to build is named on stderr first, so that a long silence has an
+    explanation."""
     est = estimate(road.lanes, road.region_length, road.rows if rows is None else rows)
-    if limit is None:
-        limit = default_limit()
-        source = f"half the machine's {human_bytes(machine_memory() or 0)}; {option} to change"
-    else:
-        source = option
+    limit, source = memory_limit(limit)
     if limit is not None and est.bytes > limit:
         # a built-in road's source is "builtin:<name>": name it once
         where = (road.source if str(road.source) == f"builtin:{road.name}"

@@ -42,14 +42,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..adapters.registry import backend_names
-from ..adapters.traffic import DEFAULT_TRAFFIC, parse_traffic
+from ..adapters.registry import backend_names, get_backend
 from ..errors import SettingError, UserError
 from ..grid.model import RoadModel
 from ..grid.simulator import expert_policy, simulate_road
 from ..grid.space import Policy, collision_value, feature_names
 from ..scenarios import Road, resolve_roads
 from ..seeds import child_seeds
+from ..traffic import DEFAULT_TRAFFIC, Traffic
 from .calibrate import adapter_module
 
 LEARNERS = ("mwal", "lpal", "projection", "bc")
@@ -88,7 +88,7 @@ class BasisConfig:
         700 it is 0.044 on the no-collision feature, which the max-min game reads as a real
         margin of every learner over the expert
     demos_from: backend that drives the demonstrations: grid, highway or sumo
-    demo_traffic: the simulator's traffic mode for them (lanegame.adapters.traffic)
+    demo_traffic: the simulator's traffic mode for them (lanegame.traffic)
     mc_episodes, mc_steps, mc_epsilon, mc_batch: Monte Carlo control (thesis 100, 100, 0.01, 1)
     seed: master seed; road i uses the i-th child of SeedSequence(seed)
     workers: processes
@@ -113,7 +113,7 @@ class BasisConfig:
     gamma: float = 0.99
     figures: bool = True
     compare_steps: bool = False
-    demo_traffic: str = "thesis"
+    demo_traffic: Traffic = DEFAULT_TRAFFIC
     demo_set: str | None = None
 
 
@@ -270,8 +270,9 @@ def demonstrations(road: Road, expert: Policy, cfg: BasisConfig, rng: np.random.
     # the registry imports the adapter (a one-line error when its simulator is missing)
     demo_features = adapter_module(cfg.demos_from, "demos", "demos_from").demo_features
     seed = int(rng.integers(2**31))
-    traffic = parse_traffic(cfg.demo_traffic)  # the adapters' defaults are the thesis's
-    extra = {} if traffic == DEFAULT_TRAFFIC else {"options": traffic.options(cfg.demos_from)}
+    traffic = cfg.demo_traffic  # the adapters' defaults are the thesis's
+    extra = ({} if traffic == DEFAULT_TRAFFIC
+             else {"options": get_backend(cfg.demos_from).options(traffic)})
     feats = np.asarray(demo_features(road, expert, cfg.demos, cfg.demo_steps, seed,
                                      gamma=cfg.gamma, **extra), dtype=np.float64)
     if feats.shape != (cfg.demos, road.lanes + 1):

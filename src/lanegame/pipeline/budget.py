@@ -42,7 +42,7 @@ from pathlib import Path
 
 from ..adapters.registry import get_backend
 from ..errors import UserError
-from ..grid.size import default_limit, human_bytes, human_seconds, machine_memory
+from ..grid.size import human_bytes, human_seconds, memory_limit
 from ..grid.space import car_space, uniform_policy
 from ..runio import atomic_write_text, versions
 
@@ -203,20 +203,16 @@ def drive_budget(backend: str, steps: int, replicates: int, drives: int, what: s
 
 
 def check_memory(steps: int, replicates: int, limit: int | None,
-                 place: str = "--steps {steps:,} x --replicates {replicates:,}",
-                 advice: str = "lower --steps or --replicates", option: str = "--max-memory",
-                 held: int | None = None) -> int:
-    """Refuse (one-line :class:`UserError` naming ``place``, the estimate, the limit and
-    ``advice``) records of ``steps x held`` past ``limit`` bytes (None: half the machine's
-    memory). Pure arithmetic: call it before measuring or driving anything. Returns the
-    estimated bytes."""
+                 place: str = "`steps` {steps:,} x `replicates` {replicates:,}",
+                 advice: str = "lower `steps` or `replicates`", held: int | None = None) -> int:
+    """Refuse (one-line :class:`UserError` naming ``place``, the estimate, the limit and its
+    setting ``max_memory``, and ``advice``; settings are named in backquotes, which the
+    command line words as its options) records of ``steps x held`` past
+    ``limit`` bytes (None: half the machine's memory). Pure arithmetic: call it before
+    measuring or driving anything. Returns the estimated bytes."""
     held = replicates if held is None else held
     nbytes = int(steps) * int(held) * RECORD_BYTES
-    if limit is None:
-        limit = default_limit()
-        source = f"half the machine's {human_bytes(machine_memory() or 0)}; {option} to change"
-    else:
-        source = option
+    limit, source = memory_limit(limit)
     if limit is not None and nbytes > limit:
         where = place.format(steps=steps, replicates=replicates)
         raise UserError(f"{where}: the drive records need about {human_bytes(nbytes)} at a "

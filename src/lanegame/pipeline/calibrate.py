@@ -23,7 +23,7 @@ of ``calibration.json`` (written by :func:`lanegame.evaluation.basis_runs.write_
 ``spawn_ci95`` ``[lo, hi]``, ``lane_weights`` (L,), ``lane_weights_ci95`` (L x [lo, hi]),
 ``arrival_steps`` k, ``arrivals`` n, ``lane_counts`` (L,), ``method``, the road's configured
 traffic (``configured``) and the simulator's traffic mode (``traffic``:
-:mod:`lanegame.adapters.traffic`, or ``scenario`` for a SUMO scenario's own demand), plus
+:mod:`lanegame.traffic`, or ``scenario`` for a SUMO scenario's own demand), plus
 ``DIR/manifest.json``. Every simulator mode is calibrated on its own arrivals: car following and
 lane changes change what reaches the window edge (docs/model.md section 8). ``lanegame
 evaluate`` runs the grid with ``spawn_probability`` and ``lane_weights`` from this file
@@ -42,6 +42,7 @@ import numpy as np
 from ..adapters.registry import backend_names, get_backend
 from ..errors import SettingError, UserError
 from ..road import Road
+from ..traffic import DEFAULT_TRAFFIC, Traffic
 from .traffic import road_traffic
 
 __all__ = ["CalibrateConfig", "CalibrationResult", "calibrate", "calibrated_road", "estimate",
@@ -101,7 +102,7 @@ class CalibrateConfig:
     steps: int = 2000  # [steps] observed per episode
     episodes: int = 1  # episodes per road (independent seeds)
     seed: int = 0
-    traffic: str = "thesis"  # the simulator's traffic mode (lanegame.adapters.traffic)
+    traffic: Traffic = DEFAULT_TRAFFIC  # the simulator's traffic mode (lanegame.traffic)
 
 
 @dataclass(frozen=True)
@@ -212,7 +213,7 @@ def calibrate(roads: list[Road], config: CalibrateConfig,
     arrived, lanes = [], []
     for road, s in iterator:
         a, ln = observe(road, config.steps, s,
-                        road_traffic(config, road).options(config.backend))
+                        get_backend(config.backend).options(road_traffic(config, road)))
         arrived.append(np.asarray(a, dtype=bool))
         lanes.append(np.asarray(ln, dtype=np.int64))
     est = estimate(np.concatenate(arrived), np.concatenate(lanes), roads[0].lanes)

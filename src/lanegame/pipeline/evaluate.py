@@ -48,6 +48,7 @@ from ..road import off_paved
 from ..scenarios import Road
 from ..seeds import replicate_seeds
 from ..stats import check_replicates, t_half
+from ..traffic import DEFAULT_TRAFFIC, Traffic
 from .calibrate import calibrated_road, load_calibration
 from .compose import _check_fit, load_basis, run_composition
 from .results import COMPOSITION_FILES, EvaluationResult, RoadComposition
@@ -109,7 +110,7 @@ class EvaluateConfig:
     composition  the composition settings (lanegame compose)
     nature_table whether each composition also writes its worst case over nature (12
                  exact evaluations per policy)
-    traffic      the simulators' traffic mode, MODE[:key=value,...] (lanegame.adapters.traffic)
+    traffic      the simulators' traffic mode, MODE[:key=value,...] (lanegame.traffic)
     margin       equivalence margin of the paired verdicts (comparisons.csv)  [reward/step]
     """
 
@@ -121,7 +122,7 @@ class EvaluateConfig:
     calibrated: str | None = None
     composition: CompositionConfig = field(default_factory=CompositionConfig)
     nature_table: bool = True
-    traffic: str = "thesis"
+    traffic: Traffic = DEFAULT_TRAFFIC
     margin: float = 0.01
 
     def __post_init__(self):
@@ -258,7 +259,7 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
     rows, reps = [], []
     for k, (name, pol) in enumerate(policies):
         recs = backend.drive(driven, pol, cfg.steps, seeds, cfg.workers,
-                             traffic.options(cfg.backend))
+                             backend.options(traffic))
         labels = {"road": road.name, "policy": name, "backend": cfg.backend, "traffic": label}
         drives = replicate_rows(recs, seeds, **labels)
         reps.extend(drives)

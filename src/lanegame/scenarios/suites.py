@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..errors import UserError
+from ..errors import SettingError, UserError
 from ..road import Road
 from .catalogue import (
     SUITES_DIR,
@@ -178,7 +178,7 @@ def _settings(table: Any, key: str, source: str) -> dict[str, Any]:
         values = value if isinstance(value, list) else [value]
         if not values:
             raise UserError(f"{source}: {place}: empty list")
-        for v in values:
+        for k, v in enumerate(values, start=1):
             if isinstance(v, (dict, list)) or not isinstance(v, (str, int, float, bool)):
                 raise UserError(f"{source}: {place}: expected a string, number or boolean "
                                 f"(or a list of them, one task each), got {v!r}"[:200])
@@ -190,7 +190,27 @@ def _settings(table: Any, key: str, source: str) -> dict[str, Any]:
                     raise UserError(f"{source}: {place}: expected an integer, got {v!r}"[:200])
                 if v < low:
                     raise UserError(f"{source}: {place}: {v}: {why}")
+            if name in TRAFFIC_SETTINGS:
+                _check_traffic(v, f"{source}: {place}"
+                                  + (f": entry {k}" if isinstance(value, list) else ""))
     return dict(table)
+
+
+#: The settings that name a traffic mode (:mod:`lanegame.traffic`).
+TRAFFIC_SETTINGS = ("traffic", "demo_traffic")
+
+
+def _check_traffic(value: Any, where: str) -> None:
+    """Parse a traffic setting where the suite is read, so that a bad mode names the file and
+    the place; the table keeps the text (a task's settings are its JSON, and the task parses
+    the spec into the :class:`lanegame.traffic.Traffic` of its config). Imported
+    here: reading a road imports nothing of the adapters' package."""
+    from ..traffic import parse_traffic
+
+    try:
+        parse_traffic(value)
+    except SettingError as exc:
+        raise UserError(f"{where}: {exc.problem}") from None
 
 
 def _batch_table(batch: Any, source: str) -> BatchTable:
@@ -237,9 +257,9 @@ def load_suite(name_or_path: str) -> Suite:
                     f"{', '.join(builtin_suite_names())}; or give a path to a .toml file)")
 
 
-def check_distinct(roads: list[Road], option: str = "--roads") -> list[Road]:
-    """``roads`` when no two share a name; else a one-line :class:`UserError` naming
-    ``option``, the road and where each came from (the same name twice, the same file twice,
+def check_distinct(roads: list[Road]) -> list[Road]:
+    """``roads`` when no two share a name; else a one-line :class:`SettingError` of
+    ``roads`` naming the road and where each came from (the same name twice, the same file twice,
     or two files that define the same road name: its rows would be driven twice and its
     results could not be told apart)."""
     seen: dict[str, Road] = {}
@@ -248,8 +268,8 @@ def check_distinct(roads: list[Road], option: str = "--roads") -> list[Road]:
         if first is not road:
             where = (f"twice by {road.source}" if first.source == road.source
                      else f"by {first.source} and by {road.source}")
-            raise UserError(f"{option}: road {road.name!r} is given {where}; each road may "
-                            f"appear once (a suite counts its roads)")
+            raise SettingError("roads", f"road {road.name!r} is given {where}; each road may "
+                                        f"appear once (a suite counts its roads)")
     return roads
 
 
