@@ -23,7 +23,7 @@ from typing import Any
 
 import pandas as pd
 
-from ..errors import UserError
+from ..errors import SettingError, UserError
 from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
 from ..scenarios import Suite, load_road, load_suite
 from .executors import DaskExecutor, LocalExecutor
@@ -148,13 +148,13 @@ def run_batch(config: BatchConfig, progress: bool = True) -> BatchResult:
     """Run (or resume) a suite's batch into ``config.out``; see the module docstring."""
     started = time.time()
     if config.workers < 1:
-        raise UserError(f"--workers: {config.workers}: need at least 1")
+        raise SettingError("workers", f"{config.workers}: need at least 1")
     if config.retries < 0:
-        raise UserError(f"--retries: {config.retries}: need 0 or more")
+        raise SettingError("retries", f"{config.retries}: need 0 or more")
     if config.executor not in ("local", "dask"):
-        raise UserError(f"--executor: {config.executor!r}: expected local or dask")
+        raise SettingError("executor", f"{config.executor!r}: expected local or dask")
     if config.scheduler and config.executor != "dask":
-        raise UserError("--scheduler: only with --executor dask")
+        raise SettingError("scheduler", "only with `executor` dask")
     suite = load_suite(config.suite)
     specs = plan_tasks(suite, config.quick)
     for road in suite.roads:  # validate the roads before anything is written
@@ -163,8 +163,8 @@ def run_batch(config: BatchConfig, progress: bool = True) -> BatchResult:
     if out_path.is_dir() and not config.resume:
         held = [m for m in _RUN_MARKERS if (out_path / m).exists()]
         if held:
-            raise UserError(f"{out_path}: --out: holds a previous run ({held[0]}); use --resume "
-                            f"to continue it, or choose another directory")
+            raise SettingError("out", f"holds a previous run ({held[0]}); use `resume` to "
+                                      f"continue it, or choose another directory", out_path)
     # start (or reach) the workers before writing anything: a cluster that cannot be reached
     # leaves no half-made run directory behind
     executor = (LocalExecutor(config.workers) if config.executor == "local"
@@ -179,9 +179,10 @@ def run_batch(config: BatchConfig, progress: bool = True) -> BatchResult:
     try:
         previous = ledger.get_meta("plan")
         if previous is not None and previous != fingerprint:
-            raise UserError(f"{out}: --resume: this run was started with another suite or "
-                            f"budget ({json.loads(previous)['suite']}, quick="
-                            f"{json.loads(previous)['quick']}); choose another directory")
+            raise SettingError("resume", f"this run was started with another suite or budget "
+                                         f"({json.loads(previous)['suite']}, quick="
+                                         f"{json.loads(previous)['quick']}); choose another "
+                                         f"directory", out)
         if previous is None:
             ledger.add_tasks(specs)  # idempotent, so a kill between these two lines is harmless
             ledger.set_meta("plan", fingerprint)

@@ -111,7 +111,7 @@ def write_composition(rc: RoadComposition, out: Path, figures: bool = True) -> P
     """Every output of ``lanegame compose`` (:mod:`lanegame.pipeline.compose`) for ``rc`` into
     the directory ``out`` (made if missing): the tables, the composites, ``gate.npz``, the
     figure (``figures``) and ``manifest.json``. Returns ``out``."""
-    out = prepare_output_dir(out, "--out")
+    out = prepare_output_dir(out)
     _csv(out, "weights.csv", rc.weights)
     _csv(out, "game_values.csv", rc.game_values)
     _csv(out, "games.csv", rc.games)
@@ -278,7 +278,7 @@ def write_evaluation(result: EvaluationResult, out: Path, manifest: bool = True
     from .figures import thesis_rate_figure
 
     cfg, metrics = result.config, result.metrics
-    out = prepare_output_dir(out, "--out")
+    out = prepare_output_dir(out)
     for road, rc in result.compositions.items():
         if road not in result.reused:
             write_composition(rc, out / "compositions" / road)
@@ -376,7 +376,7 @@ def render_composites(result: EvaluationResult, render_dir: Path, steps: int = 6
         road = load_road(road_name) if road_name not in result.compositions else \
             result.compositions[road_name].road
         policy = result.composites[road_name]["composite"]
-        target = prepare_output_dir(render_dir / road.name, "--render")
+        target = prepare_output_dir(render_dir / road.name, "render")
         paths = render_drive(_calibrated_road(road, cfg.calibrated), policy,
                              min(steps, cfg.steps), cfg.seed, target)
         print(f"rendered {len(paths)} frames of {road.name} into {render_dir.name}/{road.name}")

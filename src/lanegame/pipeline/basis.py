@@ -319,6 +319,8 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
                              sampler=None if mc is None else GridSampler(road, cfg.gamma),
                              progress=progress, label=road.name)
     demos = Demonstrations(mu_E, StateActions.of(records))
+    facts = {"mu_E": mu_E, "mu_E_true": mu_E_true, "n_demos": n_demos, "lpal_value": lp.value,
+             "rates": rates}
 
     rows, policies, curves, mus = [], {}, {}, {}
     for learner in cfg.learners:
@@ -326,7 +328,7 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
         # LPAL was solved above (its v* is every row's lpal_value): its policy is reused
         res = (LearnerResult.from_lpal(lp) if learner == "lpal"
                else get_learner(learner)(model, demos, settings, rng))
-        policy, iterations, extra = res.policy, res.iterations, res.record()
+        policy, extra = res.policy, res.record()
         if learner == "mwal":
             curves[f"mwal ({cfg.step_size} step)"] = res.trace.game_values
             if cfg.compare_steps:
@@ -335,31 +337,9 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
                 curves[f"mwal ({other} step)"] = alt.trace.game_values
                 extra[f"game_values_{other}"] = alt.trace.game_values.tolist()
         seconds = time.perf_counter() - t0 + (lp_seconds if learner == "lpal" else 0.0)
-        mu = model.feature_expectations(policy)
-        mus[learner] = mu
-        rate = model.long_run_rates(policy)
-        solver = {"lpal": "lp", "bc": "counts"}.get(learner, cfg.solver)
-        row = {"road": road.name, "learner": learner, "solver": solver,
-               "iterations": iterations, "demos": n_demos,
-               "game_value": ap.game_value(mu, mu_E),
-               "game_value_true": ap.game_value(mu, mu_E_true),
-               "lpal_value": lp.value,
-               "expert_game_value": ap.game_value(mu_expert, mu_E),
-               "max_abs_gap": float(np.max(np.abs(mu - mu_E)))}
-        for who, r in (("expert", rates["expert"]), ("apprentice", rate),
-                       ("random", rates["random"])):
-            for key in ("off_paved", "collisions", "reward"):
-                row[f"{who}_{key}"] = float(r[key])
-        row["filled_share"] = float(policy.meta.get("filled_share", float("nan")))
-        row["seconds"] = seconds + base_seconds
-        row["demo_source"] = demo_source(cfg)
+        row, meta, mus[learner] = _learner_row(road, cfg, learner, policy, res.iterations,
+                                               extra, seconds + base_seconds, model, facts)
         rows.append(row)
-        meta = {"road": road.name, "learner": learner, "solver": solver,
-                "iterations": iterations, "demos": n_demos, "mu": mu.tolist(),
-                "mu_E": mu_E.tolist(), "mu_E_true": mu_E_true.tolist(),
-                "game_value": row["game_value"], "lpal_value": lp.value,
-                "filled_share": row["filled_share"],
-                "features": list(feature_names(road.lanes)), **extra}
         policies[learner] = (policy.table, meta)
     first = policies[cfg.learners[0]][0]
     fh = {"expert": model.finite_horizon(expert, 100),
@@ -374,6 +354,42 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
             "bound": ap.mwal_regret_bound(model.n_features, cfg.iterations, cfg.gamma)}
     return {"road": road, "rows": rows, "policies": policies, "plot": plot,
             "mu_E": mu_E, "mu_E_true": mu_E_true}
+
+
+def _learner_row(road: Road, cfg: BasisConfig, learner: str, policy, iterations: int,
+                 extra: dict, seconds: float, model: RoadModel, facts: dict
+                 ) -> tuple[dict, dict, np.ndarray]:
+    """One learner's row of basis.csv (:data:`COLUMNS`), its policy file's metadata and its
+    exact feature expectations mu (k,), from the road's ``facts`` (the demonstrations' mu_E,
+    the expert's exact mu_E_true, their count, LPAL's v* and the expert's and the random
+    policy's long-run rates)."""
+    from ..learning import apprenticeship as ap
+
+    mu_E, mu_E_true = facts["mu_E"], facts["mu_E_true"]
+    mu = model.feature_expectations(policy)
+    rate = model.long_run_rates(policy)
+    solver = {"lpal": "lp", "bc": "counts"}.get(learner, cfg.solver)
+    row = {"road": road.name, "learner": learner, "solver": solver,
+           "iterations": iterations, "demos": facts["n_demos"],
+           "game_value": ap.game_value(mu, mu_E),
+           "game_value_true": ap.game_value(mu, mu_E_true),
+           "lpal_value": facts["lpal_value"],
+           "expert_game_value": ap.game_value(mu_E_true, mu_E),
+           "max_abs_gap": float(np.max(np.abs(mu - mu_E)))}
+    for who, r in (("expert", facts["rates"]["expert"]), ("apprentice", rate),
+                   ("random", facts["rates"]["random"])):
+        for key in ("off_paved", "collisions", "reward"):
+            row[f"{who}_{key}"] = float(r[key])
+    row["filled_share"] = float(policy.meta.get("filled_share", float("nan")))
+    row["seconds"] = seconds
+    row["demo_source"] = demo_source(cfg)
+    meta = {"road": road.name, "learner": learner, "solver": solver,
+            "iterations": iterations, "demos": facts["n_demos"], "mu": mu.tolist(),
+            "mu_E": mu_E.tolist(), "mu_E_true": mu_E_true.tolist(),
+            "game_value": row["game_value"], "lpal_value": facts["lpal_value"],
+            "filled_share": row["filled_share"],
+            "features": list(feature_names(road.lanes)), **extra}
+    return row, meta, mu
 
 
 def road_result(raw: dict) -> RoadResult:

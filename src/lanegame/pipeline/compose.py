@@ -54,7 +54,7 @@ import numpy as np
 import pandas as pd
 
 from ..adapters.registry import backend_names
-from ..errors import UserError
+from ..errors import SettingError, UserError
 from ..grid.model import RoadModel
 from ..grid.operators import limit_blas_threads, long_run_tally
 from ..grid.size import configurations
@@ -130,8 +130,8 @@ def get_experiment(exp_id: str) -> Experiment:
     for e in EXPERIMENTS:
         if e.id == exp_id:
             return e
-    raise UserError(f"--experiment: unknown experiment {exp_id!r} (choose from "
-                    f"{', '.join(e.id for e in EXPERIMENTS)})")
+    raise SettingError("experiment", f"unknown experiment {exp_id!r} (choose from "
+                                   f"{', '.join(e.id for e in EXPERIMENTS)})")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -146,31 +146,31 @@ def _not_a_basis(d: Path) -> str:
     except (OSError, ValueError, AttributeError):
         command = None
     if command:
-        return (f"it holds a `lanegame {command}` run; give the --out of `lanegame basis`, "
-                f"or run `lanegame basis --out NEWDIR` and pass --basis NEWDIR")
+        return (f"it holds a `lanegame {command}` run; give the output directory of `lanegame "
+                f"basis`, or run `lanegame basis --out NEWDIR` and pass NEWDIR as `basis`")
     if any(d.iterdir()):
-        return "run `lanegame basis --out NEWDIR` and pass --basis NEWDIR"
+        return "run `lanegame basis --out NEWDIR` and pass NEWDIR as `basis`"
     return f"run `lanegame basis --out {d}` first"
 
 
 def load_basis(basis_dir, use: list[str] | tuple[str, ...] | None = None,
-               option: str = "--basis") -> tuple[list[str], list[Policy], str]:
+               setting: str = "basis") -> tuple[list[str], list[Policy], str]:
     """The primitives in ``basis_dir/policies/<name>.npz`` (``lanegame basis``), in natural
     name order or in the order of ``use``. Returns ``(names, policies, hash)`` where ``hash``
     is the SHA-256 of the chosen files' names and bytes (it identifies the basis)."""
     d = Path(basis_dir)
     if not d.is_dir():
-        raise UserError(f"{d}: {option}: no such directory")
+        raise SettingError(setting, "no such directory", d)
     pdir = d / "policies"
     files = {p.stem: p for p in pdir.glob("*.npz")} if pdir.is_dir() else {}
     if not files:
-        raise UserError(f"{d}: {option}: no policies/<road>.npz files ({_not_a_basis(d)})")
+        raise SettingError(setting, f"no policies/<road>.npz files ({_not_a_basis(d)})", d)
     if use:
         missing = [u for u in use if u not in files]
         if missing:
-            raise UserError(f"--use: unknown basis polic{'y' if len(missing) == 1 else 'ies'} "
-                            f"{', '.join(missing)} (the basis in {d} has "
-                            f"{', '.join(sorted(files, key=natural_key))})")
+            raise SettingError("use", f"unknown basis polic{'y' if len(missing) == 1 else 'ies'} "
+                                      f"{', '.join(missing)} (the basis in {d} has "
+                                      f"{', '.join(sorted(files, key=natural_key))})")
         names = list(dict.fromkeys(use))
     else:
         names = sorted(files, key=natural_key)
@@ -181,7 +181,7 @@ def load_basis(basis_dir, use: list[str] | tuple[str, ...] | None = None,
         try:
             pol = Policy.load(files[name])
         except (OSError, ValueError, KeyError) as exc:  # a damaged or foreign file
-            raise UserError(f"{files[name]}: {option}: not a policy file ({exc})") from None
+            raise SettingError(setting, f"not a policy file ({exc})", files[name]) from None
         policies.append(Policy(pol.table, name, pol.meta))
     return names, policies, h.hexdigest()
 
