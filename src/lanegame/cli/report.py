@@ -3,7 +3,8 @@ outputs (:func:`lanegame.evaluation.report.write_report`, ``DIR/report.md``, ``D
 and ``DIR/report.html``; nothing else in DIR is touched), then print its verdict. A
 ``lanegame reproduce`` run (:func:`lanegame.evaluation.reproduction.is_reproduction_run`) gets
 the reproduction report (:mod:`lanegame.evaluation.reproduction`), an evaluate or batch run
-the run report (:mod:`lanegame.evaluation.run_report`)."""
+the run report (:mod:`lanegame.evaluation.run_report`), a compose run the composition's
+(:mod:`lanegame.evaluation.compose_report`)."""
 
 from __future__ import annotations
 
@@ -12,11 +13,12 @@ from pathlib import Path
 
 # --help: what the command does and writes, then examples (docs/cli.md is built from these)
 DESCRIPTION = """\
-Builds the report of a run directory of `lanegame evaluate`, `lanegame batch` or
-`lanegame reproduce` from its files only (metrics.parquet or metrics.csv, every
-calibration.json and manifest.json; for a reproduce run its evaluation/, experiments/ and
-basis/), and writes DIR/report.md with its figures in DIR/report/, and DIR/report.html, one
-self-contained file.
+Builds the report of a run directory of `lanegame evaluate`, `lanegame batch`,
+`lanegame reproduce` or `lanegame compose` from its files only (metrics.parquet or
+metrics.csv, every calibration.json and manifest.json; for a reproduce run its evaluation/,
+experiments/ and basis/; for a compose run its tables, figure and manifest), and writes
+DIR/report.md with its figures in DIR/report/, and DIR/report.html, one self-contained
+file.
 
 It opens with a verdict (at most five sentences) and its headline figure; long tables are
 folded below their figures. For an evaluate or batch run: the verdict (each composite
@@ -30,6 +32,8 @@ calibrated traffic; and the thesis's Appendix C beside ours. A run with several 
 seeds or settings shows each combination as its own variant; a run with traffic modes adds
 the robustness sections. For a reproduce run: did the thesis reproduce, thesis Figures 4.24
 and 4.25, Tables C.1 and C.2 beside ours, the section 4.4 experiments and the details.
+For a compose run: the dominant primitive per region, the final games, the worst case over
+nature's traffic processes, the assignment and the state-level gate, under its figure.
 """
 
 EPILOG = """\
@@ -37,6 +41,7 @@ examples:
   lanegame report runs/eval
   lanegame report runs/compare
   lanegame report runs/reproduce
+  lanegame report runs/compose-road6
 """
 
 
@@ -53,11 +58,16 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     # imported here: the report engine brings matplotlib, which no other command's start-up
     # (--help, a refusal, an estimate) needs
+    from ..evaluation.compose_report import is_composition_run
     from ..evaluation.report import write_report
     from ..evaluation.reproduction import is_reproduction_run
 
     run_dir = Path(args.run_dir)
-    if is_reproduction_run(run_dir):
+    if is_composition_run(run_dir):
+        from ..evaluation.compose_report import load_composition_report
+
+        report = load_composition_report(run_dir)
+    elif is_reproduction_run(run_dir):
         from ..evaluation.reproduction import load_reproduction_data, reproduction_report
 
         report = reproduction_report(load_reproduction_data(run_dir))

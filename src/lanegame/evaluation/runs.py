@@ -126,7 +126,11 @@ def write_composition(rc: RoadComposition, out: Path, figures: bool = True) -> P
     png = composition_png(rc) if figures else b""
     if png:
         atomic_write_bytes(out / "figure.png", png)
+    # the road file too, when the road came from one: the run can be read back without it
+    # being built in (lanegame report)
+    source = str(rc.road.source)
     write_manifest(out, "compose", {"composition": asdict(rc.config), "road": rc.road.name,
+                                    "road_file": source if Path(source).is_file() else None,
                                     "basis_dir": rc.basis_dir, "use": list(rc.names),
                                     "values_from": rc.values_from}, rc.config.seed,
                    rc.started, {"seconds": rc.seconds, **rc.summary()})
@@ -148,15 +152,19 @@ def composition_png(rc: RoadComposition) -> bytes:
         f"{cfg.nature} nature, {cfg.solver})", rc.gate_arrays["gated_occupancy"])
 
 
-def load_composition(d: Path) -> RoadComposition:
+def load_composition(d: Path, road=None) -> RoadComposition:
     """A ``lanegame compose`` run directory read back: the tables, the composites, the gate
     arrays and the manifest's costs (``result`` is None: the learning step's arrays are in
-    the tables; ``usage`` and ``collisions`` are empty, (0, L) and (0,))."""
+    the tables; ``usage`` and ``collisions`` are empty, (0, L) and (0,)). ``road``: the
+    :class:`~lanegame.road.Road` composed on; by default the manifest's road file when it
+    still exists, else its built-in road of that name."""
     d = Path(d)
     man = _manifest(d)
     c = man.get("config", {})
     cfg = _config(CompositionConfig, c.get("composition"))
-    road = load_road(c.get("road", d.name))
+    if road is None:
+        where = c.get("road_file")
+        road = load_road(where if where and Path(where).is_file() else c.get("road", d.name))
     composites = {}
     for name, fname in COMPOSITION_FILES.items():
         if (d / fname).is_file():
@@ -230,7 +238,7 @@ def reusable_composition(out: Path, road, basis_dir, cfg: EvaluateConfig
             return None
         found[n] = pol
     try:
-        rc = load_composition(comp_dir)
+        rc = load_composition(comp_dir, road)
     except (UserError, OSError, ValueError, KeyError):
         return None
     return replace(rc, composites={**rc.composites, **found})
