@@ -28,8 +28,10 @@ with 95% bars, bias, Pearson r, Spearman's rho and the share within the interval
 roads' terrain; per road the three rates; the rank correlations between backends; the
 calibrated traffic; and the thesis's Appendix C beside ours. A run with several learners,
 seeds or settings shows each combination as its own variant; a run with traffic modes adds
-the robustness sections. For a reproduce run: did the thesis reproduce, thesis Figures 4.24
-and 4.25, Tables C.1 and C.2 beside ours, the section 4.4 experiments and the details.
+the robustness sections. For a reproduce run: the verdict (did the thesis reproduce), thesis
+Figures 4.24 and 4.25, the statements of where ours agree and differ, the settings, Tables
+C.1 and C.2 beside ours, the section 4.4 experiments and the detail tables. A compose or
+basis run directory has no report (no metrics: it is refused).
 """
 
 EPILOG = """\

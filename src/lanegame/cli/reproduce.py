@@ -27,9 +27,14 @@ Reproduces the thesis's Chapter 4 in one run directory:
    `lanegame compose --experiment <id>` writes it;
 3. the section 4.5 evaluation on road1..road11 into DIR/evaluation/, as
    `lanegame evaluate` writes it;
-4. the report, built from those outputs only: DIR/report.md (figures in DIR/report/) and
-   the self-contained DIR/report.html. It opens with the thesis-vs-lanegame tables and the
-   computed statements of where the two agree and where they differ.
+4. the report, the same as `lanegame report DIR` builds from those outputs:
+   DIR/report.md (figures in DIR/report/) and the self-contained DIR/report.html. It opens
+   with a verdict (did the thesis reproduce: Tables C.1/C.2, where ours differ and why, the
+   composites beyond the thesis), then thesis Figures 4.24 and 4.25, the computed
+   statements of where the two agree and differ, the settings, Tables C.1 and C.2 beside
+   ours, the section 4.4 experiments and the detail tables (long ones folded).
+
+It prints the verdict and the statements when it is done.
 
 --quick runs the same chain on tiny budgets: a check that everything works, not a
 reproduction.
