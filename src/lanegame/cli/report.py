@@ -30,10 +30,12 @@ with 95% bars, bias, Pearson r, Spearman's rho and the share within the interval
 roads' terrain; per road the three rates; the rank correlations between backends; the
 calibrated traffic; and the thesis's Appendix C beside ours. A run with several learners,
 seeds or settings shows each combination as its own variant; a run with traffic modes adds
-the robustness sections. For a reproduce run: did the thesis reproduce, thesis Figures 4.24
-and 4.25, Tables C.1 and C.2 beside ours, the section 4.4 experiments and the details.
-For a compose run: the dominant primitive per region, the final games, the worst case over
-nature's traffic processes, the assignment and the state-level gate, under its figure.
+the robustness sections. For a reproduce run: the verdict (did the thesis reproduce), thesis
+Figures 4.24 and 4.25, the statements of where ours agree and differ, the settings, Tables
+C.1 and C.2 beside ours, the section 4.4 experiments and the detail tables. For a compose
+run: the dominant primitive per region, the final games, the worst case over nature's
+traffic processes, the assignment and the state-level gate, under its figure. A basis run
+directory has no report (no metrics: it is refused).
 """
 
 EPILOG = """\
@@ -51,7 +53,7 @@ def register(subparsers) -> None:
         description=DESCRIPTION, epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dir", metavar="DIR",
-                   help="a lanegame evaluate, batch or reproduce run directory")
+                   help="a lanegame evaluate, batch, reproduce or compose run directory")
     p.set_defaults(func=run)
 
 
