@@ -30,16 +30,15 @@ def main() -> int:
     ap.add_argument("--smoke", action="store_true",
                     help="--quick on a stand-in basis: check the script runs")
     args = ap.parse_args()
+    from lanegame import cli
     from lanegame.errors import UserError
     from lanegame.pipeline.compose import load_basis
-    from lanegame.pipeline.reproduce import ReproduceConfig, quick_config, reproduce
 
     out = Path(args.out or tempfile.mkdtemp(prefix="bench-reproduce-"))
     if args.smoke:
         args.quick = True
         args.basis = args.basis or str(standin_basis(
             Path(tempfile.mkdtemp(prefix="bench-reproduce-basis-"))))
-    cfg = quick_config() if args.quick else ReproduceConfig()
     basis = Path(args.basis) if args.basis else None
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
@@ -47,16 +46,21 @@ def main() -> int:
     try:
         if basis is not None:
             load_basis(basis)
+        # the command itself: the basis step, the compositions and drives, the writing
+        argv = ["reproduce", "--out", str(out), "--overwrite", "--workers", "2",
+                *(["--quick"] if args.quick else []),
+                *(["--basis", str(basis)] if basis is not None else [])]
         with contextlib.redirect_stdout(sys.stderr):
-            times = reproduce(out, cfg, basis, workers=2)["times"]
-        code = 0
+            code = cli.main(argv)
+        if code == 0:
+            times = json.loads((out / "manifest.json").read_text())["times"]
     except UserError as exc:
         print(f"bench_reproduce: {exc}", file=sys.stderr)
         code = 2
     wall = time.time() - t0
     import pandas as pd
 
-    from lanegame.pipeline.evaluate import targets
+    from lanegame.evaluation.thesis_targets import targets
 
     result = {"benchmark": "reproduce", "smoke": args.smoke, "exit": code,
               "wall_seconds": round(wall, 1),

@@ -98,7 +98,10 @@ def _run_reproduce(smoke: bool, work: Path) -> tuple[str, dict]:
         import contextlib
 
         with contextlib.redirect_stdout(sys.stderr):
-            reproduce(out, cfg, standin_basis(work / "standin-basis"), workers=1)
+            from lanegame.evaluation.runs import write_reproduction
+
+            write_reproduction(reproduce(cfg, standin_basis(work / "standin-basis"), workers=1),
+                               out)
         command = "python benchmarks/results.py --smoke (the experts as the basis, one road)"
     else:
         argv = ["lanegame", "reproduce", "--out", str(out)]
