@@ -63,7 +63,9 @@ def t_half(x, level: float = 0.95, axis: int = 0) -> np.ndarray | float:
 def mean_half(x, level: float = 0.95) -> tuple[float, float]:
     """(mean, :func:`t_half`) of a 1-d sample."""
     x = np.asarray(x, dtype=float)
-    return float(x.mean()) if x.size else float("nan"), t_half(x, level)
+    half = t_half(x, level)
+    assert isinstance(half, float)  # t_half of a 1-d sample is a float
+    return float(x.mean()) if x.size else float("nan"), half
 
 
 @dataclass(frozen=True)

@@ -43,7 +43,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -219,7 +219,7 @@ class GridRoadEnv(gym.Env):
     ``reset(seed=..., options={"start_lane": k, "start_row": n})`` starts in grid lane ``k``
     (0-based; default drawn uniformly) on road row ``n`` (default 0)."""
 
-    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 4}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(self, road="road6", reward_weights=None, terminate_on_collision: bool = False,
                  max_episode_steps: int | None = None, render_mode: str | None = None):
@@ -321,6 +321,7 @@ class GridRoadEnv(gym.Env):
     def _obs(self) -> np.ndarray:
         D = self.dynamics.depth
         obs = np.empty(3 + self.dynamics.lanes, dtype=np.int64)
+        assert self._lane is not None  # set by reset, before the first observation
         obs[0] = self._lane
         obs[1], obs[2] = divmod(self._row, D)
         obs[3:] = self.dynamics.configs[self._config]

@@ -28,7 +28,7 @@ and ``paved`` (N,), each key with its ``"_key"`` mask.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
@@ -50,7 +50,7 @@ class GridRoadVectorEnv(VectorEnv):
     (default), ``"SameStep"``, ``"Disabled"``; lower case and underscores accepted).
     Observations (N, 3 + L) int64; actions (N,) in {0, 1, 2}; rewards (N,) float64."""
 
-    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 4,
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 4,
                                 "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, road="road6", reward_weights=None,

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -138,7 +139,7 @@ def composite_comparison(t: pd.DataFrame) -> pd.DataFrame:
         learners = m.loc[comps + prims, "reward_per_step"]
         best = m.loc[prims, "reward_per_step"].idxmax() if prims else None
         for c in comps:
-            r, h = float(m.loc[c, "reward_per_step"]), float(m.loc[c, "reward_ci95"])
+            r, h = float(m["reward_per_step"].at[c]), float(m["reward_ci95"].at[c])
             row = {"variant": variant, "road": road, "backend": label, "composite": c,
                    "reward": r, "reward_ci95": h, "best_primitive": best or "",
                    "best_reward": np.nan, "best_ci95": np.nan, "diff": np.nan,
@@ -146,13 +147,13 @@ def composite_comparison(t: pd.DataFrame) -> pd.DataFrame:
                    "rank": int((learners > r).sum()) + 1, "learners": len(learners),
                    "oracle_reward": np.nan, "oracle_ci95": np.nan}
             if best is not None:
-                br, bh = float(m.loc[best, "reward_per_step"]), float(m.loc[best, "reward_ci95"])
+                br, bh = float(m["reward_per_step"].at[best]), float(m["reward_ci95"].at[best])
                 half = _half(h, bh)
                 row.update(best_reward=br, best_ci95=bh, diff=r - br, diff_ci95=half,
                            verdict=_verdict(r - br, half))
             if ORACLE in m.index:
-                row.update(oracle_reward=float(m.loc[ORACLE, "reward_per_step"]),
-                           oracle_ci95=float(m.loc[ORACLE, "reward_ci95"]))
+                row.update(oracle_reward=float(m["reward_per_step"].at[ORACLE]),
+                           oracle_ci95=float(m["reward_ci95"].at[ORACLE]))
             rows.append(row)
     return pd.DataFrame(rows, columns=cols)
 
@@ -511,6 +512,8 @@ def aggregates(reps: pd.DataFrame, gaps: pd.DataFrame | None = None,
     t["label"] = backend_label(t)
     keys = [k for k in _keys(t) if k != "road"]
     norm = {}
+    # pandas-stubs types an itertuples field as the union of every dtype's scalar
+    r: Any
     if gaps is not None and len(gaps):
         for r in gaps.drop_duplicates("road").itertuples(index=False):
             span = r.optimal_reward_per_step - r.random_reward_per_step
@@ -524,7 +527,8 @@ def aggregates(reps: pd.DataFrame, gaps: pd.DataFrame | None = None,
                                                                                  sort=False)}
         comps = [p for p in _policy_order(g["policy"]) if role(p) == "composite"]
         for c in comps:
-            stats = {"mean_reward": [], "p_beats_best": [], "mean_gap_closed": []}
+            stats: dict[str, list[np.ndarray]] = {"mean_reward": [], "p_beats_best": [],
+                                                  "mean_gap_closed": []}
             for road, w in per_road.items():
                 if c not in w.index:
                     continue
@@ -534,7 +538,7 @@ def aggregates(reps: pd.DataFrame, gaps: pd.DataFrame | None = None,
                 if prims:
                     best = w.loc[prims].mean(axis=1).idxmax()
                     pair = w.loc[[c, best]].dropna(axis=1)
-                    a, b = pair.loc[c].to_numpy(), pair.loc[best].to_numpy()
+                    a, b = pair.to_numpy()  # the rows c and best
                     stats["p_beats_best"].append((a > b) + 0.5 * (a == b))
                 if key["label"] == "grid" and road in norm:
                     rnd, span = norm[road]
@@ -580,12 +584,12 @@ def paired_headline(comp: pd.DataFrame) -> tuple[str | None, pd.DataFrame]:
     worse_any = comp.groupby(["policy", *keys], dropna=False)["worse_holm"].any()
     for name, g in best.groupby("policy", sort=False):
         v = g["verdict"]
-        w = worse_any.loc[name]
+        w = np.asarray(worse_any.loc[name], dtype=bool)
         rows.append({"composite": name, "cells": len(g),
                      **{k: int((v == k).sum()) for k in ("better", "equivalent", "tied",
                                                          "worse", "undecided")},
                      "at_least": int(v.isin(["better", "equivalent", "tied"]).sum()),
-                     "never_worse": int((~w.astype(bool)).sum() - (v == "undecided").sum()),
+                     "never_worse": int((~w).sum() - (v == "undecided").sum()),
                      "mean_diff": float(g["diff"].mean())})
     score = pd.DataFrame(rows, columns=cols)
     order = _policy_order(score["composite"])
@@ -642,11 +646,11 @@ def aggregate_lines(agg: pd.DataFrame, policy: str | None = None) -> list[str]:
     for (label, mode, name), g in a.groupby(["backend", "traffic", "policy"], sort=False):
         parts = []
         for stat in ("mean_gap_closed", "mean_reward", "p_beats_best"):
-            r = g[g.statistic == stat]
-            if len(r):
-                r = r.iloc[0]
-                ci = ("" if not np.isfinite(r.low) else f" [{r.low:.3f}, {r.high:.3f}]")
-                parts.append(f"{names[stat]} {r.value:.3f}{ci}")
+            sel = g[g.statistic == stat]
+            if len(sel):
+                r = sel.iloc[0]
+                ci = ("" if not np.isfinite(r["low"]) else f" [{r['low']:.3f}, {r['high']:.3f}]")
+                parts.append(f"{names[stat]} {r['value']:.3f}{ci}")
         lines.append(f"{name} on {label}" + (f" ({mode})" if mode != "thesis" else "")
                      + f", across {int(g.roads.max())} roads (stratified bootstrap 95%): "
                      + "; ".join(parts) + ".")
@@ -658,6 +662,7 @@ def equivalence_lines(counts: pd.DataFrame) -> list[str]:
     the calibrated grid are equivalent to the simulator, different, inconclusive; the
     collisions' verdicts in words."""
     lines = []
+    r: Any  # pandas-stubs types an itertuples field as the union of every dtype's scalar
     for r in counts.itertuples(index=False):
         line = (f"Calibrated grid against {r.simulator} ({r.traffic} traffic), TOST at 5% "
                 f"against the grid's exact expectation: {r.equivalent} of {r.rows} (road, "

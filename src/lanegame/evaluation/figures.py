@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import os
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -26,7 +27,7 @@ from .compare import COMPOSITE, METRICS, _backend_order, _display, _policy_order
 # unpaved (-1) is black and intermediate terrain values show as intermediate greys.
 TERRAIN_CMAP = "gray"
 TERRAIN_RANGE = (-1.0, 1.0)
-REGION_LINE = {"color": "tab:orange", "linestyle": "--", "linewidth": 1.5}
+REGION_LINE: dict[str, Any] = {"color": "tab:orange", "linestyle": "--", "linewidth": 1.5}
 
 
 def terrain_legend_handles() -> list:
@@ -260,9 +261,9 @@ def scatter_figure(pairs: pd.DataFrame, metric: str, stats: pd.DataFrame) -> byt
         st = stats[(stats.metric == metric) & (stats.backend == label)]
         title = f"{label} against grid"
         if len(st):  # in the title, not in a corner of the axes: no point is covered
-            st = st.iloc[0]
-            title += (f"\nn = {st['points']}, bias {st['bias']:+.3f}\nr = {st['r']:.2f}, "
-                      f"rho = {st['rho']:.2f}, within CI {st['within CI']:.0%}")
+            s0 = st.iloc[0]
+            title += (f"\nn = {s0['points']}, bias {s0['bias']:+.3f}\nr = {s0['r']:.2f}, "
+                      f"rho = {s0['rho']:.2f}, within CI {s0['within CI']:.0%}")
         ax.set_xlim(lim)
         ax.set_ylim(lim)
         ax.set_aspect("equal")
@@ -346,9 +347,14 @@ def thesis_rate_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: s
     x = np.arange(len(roads))
     prim = [p for p in t.index if role(p) == "primitive"]
     from matplotlib import colormaps
+    from matplotlib.colors import ListedColormap
 
+    tab10 = colormaps["tab10"]
+    assert isinstance(tab10, ListedColormap)  # a qualitative map: a list of colours
+    palette = tab10.colors  # typed as any array-like; a tuple of RGB tuples
+    assert isinstance(palette, (list, tuple))
     # tab10 without its grey: grey is the thesis's
-    colours = [c for i, c in enumerate(colormaps["tab10"].colors) if i != 7]
+    colours = [c for i, c in enumerate(palette) if i != 7]
     for k, p in enumerate(prim):
         ax.plot(x, t.loc[p], marker=".", linewidth=0.8, alpha=0.6, label=p,
                 color=colours[k % len(colours)])
@@ -362,6 +368,7 @@ def thesis_rate_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: s
         reference = reference_tables().get(metric)
     have = [] if reference is None else [r for r in roads if r in reference.columns]
     if have:
+        assert reference is not None  # have is empty without a reference
         xi = [roads.index(r) for r in have]
         ax.plot(xi, reference.loc["composite", have], color="0.6", marker="s", linewidth=2,
                 label="thesis composite")

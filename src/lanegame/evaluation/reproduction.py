@@ -179,6 +179,7 @@ def _csv(path: Path, required: bool = False) -> pd.DataFrame | None:
 def _experiment(d: Path, figure: str, description: str) -> ExperimentData:
     man = _json(d / "manifest.json")
     games = _csv(d / "games.csv", required=True)
+    assert games is not None  # required=True raises instead
     png = d / "figure.png"
     return ExperimentData(d.name, figure, description, man.get("final_weights", {}), games,
                           png.read_bytes() if png.is_file() else b"")
@@ -388,10 +389,10 @@ def _primitive_pairs(metrics: pd.DataFrame, metric: str) -> pd.DataFrame:
     """(road, primitive) rows with our rate and the thesis's (Appendix C), where it has one."""
     ref = reference_tables()[metric]
     rows = [{"road": r.road, "policy": r.policy, "ours": getattr(r, metric),
-             "thesis": float(ref.at[r.policy, r.road])}
+             "thesis": float(ref[r.road].at[r.policy])}
             for r in metrics.itertuples(index=False)
-            if is_primitive(r.policy) and r.policy in ref.index and r.road in ref.columns
-            and not math.isnan(float(ref.at[r.policy, r.road]))]
+            if is_primitive(str(r.policy)) and r.policy in ref.index and r.road in ref.columns
+            and not math.isnan(float(ref[r.road].at[r.policy]))]
     return pd.DataFrame(rows, columns=["road", "policy", "ours", "thesis"])
 
 
@@ -404,7 +405,7 @@ def _off_paved_line(metrics: pd.DataFrame) -> str | None:
     ours_c = metrics[metrics.policy == "composite"].set_index("road").off_paved_rate
     ref = reference_tables()["off_paved_rate"]
     roads = [x for x in ours_c.index if x in ref.columns]
-    lower = sum(float(ours_c[x]) < float(ref.at["composite", x]) for x in roads)
+    lower = sum(float(ours_c[x]) < float(ref[x].at["composite"]) for x in roads)
     return (f"Table C.1 (off-paved) {'agrees' if r >= 0.7 else 'differs'}: our primitives are "
             f"{mad:.3f} from the thesis's on average (r {r:.2f}, {len(p)} cells); our "
             f"composite is below the thesis's on {lower} of {len(roads)} roads.")
@@ -443,9 +444,10 @@ def _composites_line(data: ReproductionData) -> str | None:
             ascending=False)
         line = ("Random-to-optimal gap closed" + (" (mean over roads)" if gaps.road.nunique() > 1
                                                  else "") + ": "
-                + ", ".join(f"{short(n)} {v:.1%}" for n, v in mean.items()))
+                + ", ".join(f"{short(str(n))} {v:.1%}" for n, v in mean.items()))
         if gaps.road.nunique() > 1 and len(gaps):
-            worst = gaps.loc[gaps.gap_closed.idxmin()]
+            # pandas-stubs types idxmin as Hashable, which its .loc does not accept
+            worst = gaps.loc[gaps.gap_closed.idxmin()]  # type: ignore[call-overload]
             line += f"; least {worst.gap_closed:.1%} ({short(worst.policy)}, {worst.road})"
         return line + "."
     if not names:
@@ -518,7 +520,7 @@ def _tables_section(m: pd.DataFrame) -> Section:
         t = tabs[key]
         rows = [{"road": c, "policy": p, "thesis": t.at[p, f"{c} thesis"], "ours": t.at[p, c]}
                 for c in t.columns if not c.endswith(" thesis") for p in t.index
-                if p in ref[metric].index and not math.isnan(t.at[p, f"{c} thesis"])]
+                if p in ref[metric].index and not math.isnan(t[f"{c} thesis"].at[p])]
         if rows:
             pairs[metric] = pd.DataFrame(rows)
     figures = [("thesis-vs-ours", thesis_figure(pairs),
@@ -536,7 +538,7 @@ def _experiment_sections(exps: tuple[ExperimentData, ...]) -> list[Section]:
         return []
     rows = []
     for e in exps:
-        top = "; ".join(f"region {r[-1]}: {max(w, key=w.get)} ({max(w.values()):.2f})"
+        top = "; ".join(f"region {r[-1]}: {max(w, key=w.__getitem__)} ({max(w.values()):.2f})"
                         for r, w in e.final_weights.items())
         gap = float((e.games.lp_value - e.games.mw_check).abs().max())
         rows.append({"experiment": e.id, "thesis figure": e.figure,

@@ -36,6 +36,7 @@ describe.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -229,7 +230,8 @@ def _agreement_figure(agr: pd.DataFrame) -> bytes:
 def _advantage_words(adv: pd.DataFrame) -> list[str]:
     lines = []
     for (mode, backend), g in adv.groupby(["traffic", "backend"], sort=False):
-        best = g.loc[(g.wins / g.roads).idxmax()]
+        # pandas-stubs types idxmax as Hashable, which its .loc does not accept
+        best = g.loc[(g.wins / g.roads).idxmax()]  # type: ignore[call-overload]
         verdict = ("holds" if best.wins >= WINS_TARGET * best.roads else "does not hold")
         where = f"; it loses on {best.failed_on}" if best.failed_on else ""
         how = ("is not worse (paired 95% interval)" if "worse" in adv else "wins within CI")
@@ -287,7 +289,7 @@ def equivalence_figure(counts: pd.DataFrame) -> bytes:
         ax.bar(x, share, 0.6, bottom=bottom, color=colour, label=word)
         for xi, b, sh, k in zip(x, bottom, share, counts[word], strict=True):
             if k:
-                ax.text(xi, b + sh / 2, str(int(k)), ha="center", va="center", fontsize=7)
+                ax.text(float(xi), b + sh / 2, str(int(k)), ha="center", va="center", fontsize=7)
         bottom += share
     ax.axhline(AGREEMENT_TARGET, color="k", linestyle="--", linewidth=1, label="95%")
     ax.set_xticks(x, labels, fontsize=7)
@@ -303,6 +305,7 @@ def _agreement_words(agr: pd.DataFrame) -> list[str]:
     from ..traffic import parse_traffic
 
     lines = []
+    r: Any  # pandas-stubs types an itertuples field as the union of every dtype's scalar
     for r in agr.itertuples():
         ok = r.within_ci >= AGREEMENT_TARGET
         line = (f"- {r.traffic} on {r.simulator}: {r.within_ci:.0%} of {r.pairs} (road, "

@@ -39,7 +39,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..errors import UserError
-from ..road import natural_key
+from ..road import Road, natural_key
 from .compare import (
     METRICS,
     _backend_order,
@@ -230,7 +230,8 @@ def paired_section(stats: dict[str, pd.DataFrame]) -> Section:
                                                                   strict=True)])
     glance = glance.pivot_table(index=["road", "policy"], columns=["backend", "traffic"],
                                 values="cell", aggfunc="first")
-    glance.columns = [f"{b}" + (f" ({m})" if m != "thesis" else "") for b, m in glance.columns]
+    glance.columns = [f"{b}" + (f" ({m})" if m != "thesis" else "") for b, m in zip(
+        glance.columns.get_level_values(0), glance.columns.get_level_values(1), strict=True)]
     glance = glance.reset_index()
     glance = glance.iloc[sorted(range(len(glance)), key=lambda i: (
         natural_key(glance["road"].iloc[i]),
@@ -266,7 +267,7 @@ def grid_vs_simulators_section(pairs: pd.DataFrame, agree: pd.DataFrame,
         words = (["Equivalence (docs/model.md section 9.4): the simulator's per-replicate "
                   "rates against the calibrated grid's exact expectation of a drive of the same "
                   "length, two one-sided t tests at 5% with margins (per step) "
-                  + ", ".join(f"{m.split('_')[0]} {g:g}" for m, g in
+                  + ", ".join(f"{str(m).split('_')[0]} {g:g}" for m, g in
                               equiv.groupby("metric", sort=False)["margin"].first().items())
                   + "."] + equivalence_lines(counts))
         tables = [("equivalence: verdicts per simulator and traffic mode", counts)]
@@ -308,7 +309,7 @@ def _run_roads(names: list[str], manifest: dict):
     recomputation: the terrain is an input."""
     from ..scenarios import builtin_road_names, load_road, load_suite
 
-    by_name = {}
+    by_name: dict[str, Road] = {}
     source = str(manifest.get("suite_source", ""))
     if source:
         try:
@@ -337,7 +338,7 @@ def _rates_long(g: pd.DataFrame) -> pd.DataFrame:
                 continue
             row = {"policy": _display(p), "backend": label}
             for metric, ci, name, _low in METRICS:
-                row[name] = _pm(m.loc[(p, label), metric], m.loc[(p, label), ci])
+                row[name] = _pm(m[metric].at[(p, label)], m[ci].at[(p, label)])
             rows.append(row)
     return pd.DataFrame(rows)
 
@@ -375,8 +376,8 @@ def road_sections(t: pd.DataFrame) -> list[Section]:
     """Per road (and variant): the three rates' small multiples and their numbers."""
     out = []
     for (variant, road), g in sorted(t.groupby(["variant", "road"], sort=False),
-                                     key=lambda kv: (kv[0][0], natural_key(kv[0][1]))):
-        name = road + (f" ({variant})" if variant else "")
+                                     key=lambda kv: (kv[0][0], natural_key(str(kv[0][1])))):
+        name = str(road) + (f" ({variant})" if variant else "")
         steps = sorted(g["steps"].unique()) if "steps" in g else []
         reps = sorted(g["replicates"].unique()) if "replicates" in g else []
         text = [(f"{len(g['policy'].unique())} policies on {', '.join(_backend_order(g.label))}; "
@@ -388,7 +389,7 @@ def road_sections(t: pd.DataFrame) -> list[Section]:
             e = g.dropna(subset=exact).groupby(["policy", "label"], as_index=False)[exact].mean()
             tables.append(("exact long-run rates (road model)", e))
         out.append(Section(f"Road {name}", text, [],
-                           [(f"{road}-{variant}" if variant else road, road_figure(g, name))],
+                           [(f"{road}-{variant}" if variant else str(road), road_figure(g, name))],
                            details=tables))
     return out
 
@@ -404,7 +405,8 @@ def rank_section(rho: pd.DataFrame, t: pd.DataFrame) -> Section:
     r["pair"] = r["a"] + " vs " + r["b"]
     wide = r.pivot_table(index=["variant", "road"], columns=["metric", "pair"],
                          values="rho", aggfunc="mean", dropna=False)
-    wide.columns = [f"{m.split('_')[0]} {p}" for m, p in wide.columns]
+    wide.columns = [f"{m.split('_')[0]} {p}" for m, p in zip(
+        wide.columns.get_level_values(0), wide.columns.get_level_values(1), strict=True)]
     wide = wide.reset_index()
     wide = wide.iloc[sorted(range(len(wide)), key=lambda i: natural_key(wide["road"].iloc[i]))]
     if t["variant"].nunique() <= 1:

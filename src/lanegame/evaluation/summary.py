@@ -114,10 +114,11 @@ def _pair_line(t: pd.DataFrame, rho: pd.DataFrame, a: str, b: str
             continue
         beyond.append(f"{name} {int((d.abs() > half).sum())}/{len(d)}")
         k = d.abs().idxmax()
-        if largest is None or abs(d[k]) > largest[0]:
-            largest = (abs(d[k]), (f"{name} of {k[2]} on {k[1]}: "
-                                  f"{_pct(w.loc[k, (metric, a)])} vs "
-                                  f"{_pct(w.loc[k, (metric, b)])}"))
+        assert isinstance(k, tuple)  # a label of the (variant, road, policy) index
+        if largest is None or abs(d.at[k]) > largest[0]:
+            largest = (abs(d.at[k]), (f"{name} of {k[2]} on {k[1]}: "
+                                     f"{_pct(w[(metric, a)].at[k])} vs "
+                                     f"{_pct(w[(metric, b)].at[k])}"))
     if not parts and not beyond:
         return None, None
     text = f"{a} vs {b}:"
@@ -127,6 +128,7 @@ def _pair_line(t: pd.DataFrame, rho: pd.DataFrame, a: str, b: str
     if agree:
         text += f" same best policy by reward on {sum(agree)} of {len(agree)} road(s);"
     if beyond:
+        assert largest is not None  # set with the first entry of beyond
         text += (" rates that differ by more than their combined 95% half-widths: "
                  + ", ".join(beyond) + f" (largest: {largest[1]})")
     reward_rho = r[r.metric == "reward_per_step"]["rho"].dropna()

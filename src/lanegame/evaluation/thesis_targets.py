@@ -38,7 +38,7 @@ def thesis_tables(metrics: pd.DataFrame) -> dict[str, pd.DataFrame]:
         for road in roads:
             t[road] = ours[road]
             th = ref[metric]
-            t[f"{road} thesis"] = [th.at[p, road] if (p in th.index and road in th.columns)
+            t[f"{road} thesis"] = [th[road].at[p] if (p in th.index and road in th.columns)
                                    else math.nan for p in policies]
         t.index.name = "policy"
         out[key] = t
@@ -49,7 +49,8 @@ def _road_target(g: pd.DataFrame, road: str, composite: str, gaps, comparisons,
                  ref: pd.DataFrame) -> dict:
     c = g[g.policy == composite].iloc[0]
     prim = g[g.policy.map(is_primitive)]
-    best = prim.loc[prim.reward_per_step.idxmax()]
+    # pandas-stubs types idxmax as Hashable, which its .loc does not accept
+    best = prim.loc[prim.reward_per_step.idxmax()]  # type: ignore[call-overload]
     ok = c.reward_per_step + c.reward_ci95 >= best.reward_per_step
     row = {"road": road, "reward_ok": None if math.isnan(c.reward_ci95) else bool(ok),
            "verdict": "", "never_worse": None, "composite_reward": c.reward_per_step,
@@ -91,7 +92,7 @@ def targets(metrics: pd.DataFrame, composite: str = "composite",
     the best primitive's mean), whether its off-paved rate is the lowest, its share of the
     random-to-optimal gap (``gaps``), and the thesis's off-paved count from Table C.1."""
     ref = reference_tables()["off_paved_rate"]
-    df = pd.DataFrame([_road_target(g, road, composite, gaps, comparisons, ref)
+    df = pd.DataFrame([_road_target(g, str(road), composite, gaps, comparisons, ref)
                        for road, g in metrics.groupby("road", sort=False)])
     decided = df.reward_ok.notna()
     verdicts = df.verdict[df.verdict != ""]

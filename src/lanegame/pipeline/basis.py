@@ -194,6 +194,7 @@ class GridSampler:
         drive = simulate_road(self.road, Policy(table, "mc"), episodes, steps, rng,
                               self.gamma, record=True)
         rec = drive.records
+        assert rec is not None  # record=True
         L = self.road.lanes
         feats = np.zeros(rec.lane.shape + (L + 1,))
         np.put_along_axis(feats, rec.lane[..., None].astype(np.int64),
@@ -220,7 +221,7 @@ def load_demo_set(path: str, road: Road):
     not empty, actions in {0, 1, 2}); a refusal is a :class:`SettingError` of ``demo_set``."""
     demos = read_demo_set(path)
     try:
-        demos.check_road(road, path)  # type: ignore[attr-defined]
+        demos.check_road(road, path)
     except SettingError:
         raise
     except UserError as exc:  # "<path>: <place>: <problem>"

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -203,7 +204,7 @@ def calibrate(roads: list[Road], config: CalibrateConfig,
         len(roads) * config.episodes) % (2**31 - 1)
     jobs = [(road, int(s)) for road, s in zip(
         [r for r in roads for _ in range(config.episodes)], seeds, strict=True)]
-    iterator = jobs
+    iterator: Iterable[tuple[Road, int]] = jobs
     if progress:
         from tqdm import tqdm
 
@@ -218,6 +219,7 @@ def calibrate(roads: list[Road], config: CalibrateConfig,
         lanes.append(np.asarray(ln, dtype=np.int64))
     est = estimate(np.concatenate(arrived), np.concatenate(lanes), roads[0].lanes)
     first = roads[0]
+    assert first.lane_weights is not None  # Road.__post_init__ resolves the default
     return CalibrationResult.from_dict({
         "backend": config.backend, "road": ",".join(r.name for r in roads),
         "roads": [r.name for r in roads], **est, "steps": config.steps,

@@ -247,7 +247,7 @@ def worst_case_table(road: Road, policies: list[Policy], names: list[str]) -> pd
 def worst_cases(table: pd.DataFrame) -> pd.DataFrame:
     """Each policy's worst process by reward per step (one row per policy, input order)."""
     idx = table.groupby("policy", sort=False)["reward_per_step"].idxmin()
-    return table.loc[idx.values, ["policy", "process", "reward_per_step", "off_paved_rate",
+    return table.loc[idx.to_numpy(), ["policy", "process", "reward_per_step", "off_paved_rate",
                                   "collision_rate"]].reset_index(drop=True)
 
 

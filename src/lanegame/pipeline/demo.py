@@ -95,7 +95,8 @@ def simulate_stats(road: Road, policy, episodes: int, steps: int, rng: np.random
     L = road.lanes
     chunk = chunk_episodes(episodes, steps)
     sizes = [chunk] * (episodes // chunk) + ([episodes % chunk] if episodes % chunk else [])
-    out = {"share": [], "off_paved": [], "collisions": [], "features": []}
+    out: dict[str, list[np.ndarray]] = {"share": [], "off_paved": [], "collisions": [],
+                                        "features": []}
     bar = None
     if progress and len(sizes) > 1:
         from tqdm import tqdm
@@ -106,9 +107,10 @@ def simulate_stats(road: Road, policy, episodes: int, steps: int, rng: np.random
         d = simulate_road(road, policy, size, steps, rng, gamma, record=True,
                           progress=progress and bar is None)
         rec = d.records
+        assert rec is not None  # record=True
         ends = rec.lane[None] == lanes  # (L, T, E)
         out["share"].append(ends.mean(axis=1).T)
-        out["off_paved"].append((ends & off_paved(rec.terrain)[None]).mean(axis=1).T)
+        out["off_paved"].append((ends & np.asarray(off_paved(rec.terrain))[None]).mean(axis=1).T)
         out["collisions"].append((ends & rec.collision[None]).mean(axis=1).T)
         out["features"].append(d.features)
         if bar is not None:

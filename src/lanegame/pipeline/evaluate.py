@@ -35,6 +35,7 @@ import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -131,7 +132,7 @@ class EvaluateConfig:
             raise ValueError(f"margin must be >= 0 (got {self.margin})")
 
 
-def replicate_rates(records: list) -> dict[str, np.ndarray]:
+def replicate_rates(records: list) -> dict[str, Any]:
     """Per-replicate rates of a list of :class:`lanegame.grid.Records` (fields (steps, E);
     every episode column is one replicate): :data:`RATES`, each shape (replicates,), and
     ``steps``."""
@@ -263,7 +264,8 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
         labels = {"road": road.name, "policy": name, "backend": cfg.backend, "traffic": label}
         drives = replicate_rows(recs, seeds, **labels)
         reps.extend(drives)
-        row = dict(labels)  # the summary columns are computed from the replicates' rows
+        # the summary columns are computed from the replicates' rows
+        row: dict[str, object] = dict(labels)
         row.update(_summary(drives[0]["steps"], {c: [d[c] for d in drives] for c in RATES}))
         row.update(exact_off_paved_rate=exact["off_paved"][k],
                    exact_collision_rate=exact["collisions"][k])
@@ -315,7 +317,7 @@ def gap_table(metrics: pd.DataFrame, exact: dict[str, dict[str, float]]) -> pd.D
     out."""
     rows = []
     for road, g in metrics.groupby("road", sort=False):
-        ex = exact.get(road, {})
+        ex = exact.get(str(road), {})
         if ORACLE not in ex or "random" not in ex:
             continue
         opt, rnd = ex[ORACLE], ex["random"]

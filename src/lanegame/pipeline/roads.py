@@ -48,9 +48,10 @@ def roads_table(roads: list[Road]) -> pd.DataFrame:
         frac = r.paved_fraction()
         for k in range(max_lanes):
             row[f"lane{k + 1}"] = float(frac[k]) if k < r.lanes else float("nan")
-        uniform = bool(np.allclose(r.lane_weights, 1.0 / r.lanes))
-        row["spawn lanes"] = "uniform" if uniform else " ".join(
-            f"{w:.2f}" for w in r.lane_weights)
+        weights = r.lane_weights
+        assert weights is not None  # Road.__post_init__ resolves the default
+        uniform = bool(np.allclose(weights, 1.0 / r.lanes))
+        row["spawn lanes"] = "uniform" if uniform else " ".join(f"{w:.2f}" for w in weights)
         row["source"] = r.source
         rows.append(row)
     return pd.DataFrame(rows)
