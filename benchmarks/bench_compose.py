@@ -46,6 +46,7 @@ def main() -> int:
     ap.add_argument("--rows", default="50,100,200")
     ap.add_argument("--smoke", action="store_true")
     args = ap.parse_args()
+    from lanegame.evaluation.runs import write_composition
     from lanegame.learning.composition import CompositionConfig
     from lanegame.pipeline import compose as pc
     from lanegame.runio import prepare_output_dir
@@ -69,17 +70,18 @@ def main() -> int:
         return call
 
     for name, attr in (("compose", "compose"), ("assignment_search", "assignment_search"),
-                       ("worst_case_table", "worst_case_table"),
-                       ("figure", "composition_figure")):
+                       ("worst_case_table", "worst_case_table")):
         setattr(pc, attr, timed(name, getattr(pc, attr)))
+    # the writing (tables, composites, the figure) is the evaluation layer's: timed apart
+    write = timed("write", write_composition)
     runs = []
     for rows in lengths:
         road = road_of(rows)
-        out = prepare_output_dir(tempfile.mkdtemp(prefix=f"bench-compose-{rows}-"), "--out")
+        out = prepare_output_dir(tempfile.mkdtemp(prefix=f"bench-compose-{rows}-"))
         parts.clear()
         load = os.getloadavg()[0]
         t0, c0 = time.perf_counter(), time.process_time()
-        pc.run_composition(road, basis, None, cfg, out, progress=False)
+        write(pc.run_composition(road, basis, None, cfg, progress=False), out)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         runs.append({"rows": rows, "regions": road.n_regions, "wall_s": round(wall, 2),
                      "cpu_s": round(cpu, 2),

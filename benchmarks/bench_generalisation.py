@@ -34,15 +34,15 @@ from pathlib import Path
 def _evaluate_job(arg):
     from lanegame.pipeline.evaluate import evaluate_road
 
-    road, basis, cfg, out = arg
-    rows, _, exact, _replicates = evaluate_road(road, basis, cfg, Path(out), progress=False)
-    return rows, exact
+    road, basis, cfg = arg
+    return evaluate_road(road, basis, cfg, progress=False)
 
 
 def summarise(metrics, gaps) -> dict:
     """Per composite: roads where it is >= every primitive within its CI, mean margin over
     the best primitive (Monte Carlo means), gap closed (exact), mean collision rate."""
-    from lanegame.pipeline.evaluate import ORACLE, is_primitive, targets
+    from lanegame.evaluation.thesis_targets import targets
+    from lanegame.pipeline.evaluate import ORACLE, is_primitive
 
     out = {}
     coll = metrics.pivot_table(index="road", columns="policy", values="collision_rate")
@@ -95,11 +95,11 @@ def main() -> int:
     args = ap.parse_args()
     from dataclasses import replace
 
-    import pandas as pd
-
+    from lanegame.evaluation.basis_runs import learn_and_write
+    from lanegame.evaluation.runs import write_evaluation
     from lanegame.learning.composition import CompositionConfig
-    from lanegame.pipeline.basis import BasisConfig, basis_roads, write_basis
-    from lanegame.pipeline.evaluate import EvaluateConfig, gap_table
+    from lanegame.pipeline.basis import BasisConfig, basis_roads
+    from lanegame.pipeline.evaluate import EvaluateConfig, combine
     from lanegame.pipeline.reproduce import _pool_map
     from lanegame.runio import atomic_write_text
     from lanegame.scenarios.generate import random_roads, road_to_toml
@@ -120,7 +120,7 @@ def main() -> int:
         Path(basis).mkdir(parents=True, exist_ok=True)
         # progress goes to stderr: stdout carries the benchmark's JSON alone
         with contextlib.redirect_stdout(sys.stderr):
-            write_basis(basis_roads(["R6", "R7", "R8"] if smoke else []), bcfg, Path(basis),
+            learn_and_write(basis_roads(["R6", "R7", "R8"] if smoke else []), bcfg, Path(basis),
                         time.time())
     basis_seconds = time.time() - t0
     comp = CompositionConfig(assign_rows=args.assign_rows)
@@ -133,19 +133,16 @@ def main() -> int:
     for r in roads:
         atomic_write_text(out / "roads" / f"{r.name}.toml", road_to_toml(r))
     eval_dir = out / "evaluation"
-    (eval_dir / "composites").mkdir(parents=True, exist_ok=True)
     t1 = time.time()
-    parts = _pool_map(_evaluate_job, [(r, basis, cfg, str(eval_dir)) for r in roads],
+    parts = _pool_map(_evaluate_job, [(r, basis, cfg) for r in roads],
                       args.workers, [r.rows for r in roads])
-    metrics = pd.DataFrame([row for rows, _ in parts for row in rows])
-    gaps = gap_table(metrics, {r.name: exact for r, (_, exact) in zip(roads, parts, strict=True)})
+    result = combine(parts, cfg)
+    write_evaluation(result, eval_dir)
+    metrics, gaps = result.metrics, result.gaps
     atomic_write_text(out / "metrics.csv", metrics.to_csv(index=False))
     atomic_write_text(out / "gaps.csv", gaps.to_csv(index=False))
-    searches, states = [], []
-    for r in roads:
-        man = json.loads((eval_dir / "compositions" / r.name / "manifest.json").read_text())
-        searches.append(man["assignment_search"])
-        states.append(man.get("state_composition", {}))
+    searches = [result.compositions[r.name].search for r in roads]
+    states = [result.compositions[r.name].state_cost for r in roads]
     search_cost = {k: {"evaluations_mean": round(sum(s[k]["evaluations"] for s in searches)
                                                  / len(searches), 1),
                        "seconds_mean": round(sum(s[k]["seconds"] for s in searches)

@@ -40,7 +40,7 @@ def test_local_runner(tmp_path):
     assert all(r[1] == "done" and r[2] == 1 for r in ledger_rows(tmp_path / "out"))
     # a second run without --resume is refused and changes nothing
     before = (tmp_path / "out" / "metrics.csv").read_bytes()
-    with pytest.raises(UserError, match=r"--out: holds a previous run"):
+    with pytest.raises(UserError, match=r"out: holds a previous run"):
         run_batch(BatchConfig(str(path), str(tmp_path / "out")), progress=False)
     assert (tmp_path / "out" / "metrics.csv").read_bytes() == before
 

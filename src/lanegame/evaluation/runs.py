@@ -456,7 +456,7 @@ def load_reproduction(d: Path) -> ReproductionResult:
     d = Path(d)
     man = _manifest(d)
     cfg = _config(ReproduceConfig, man.get("config"), evaluate=_evaluate_config,
-                  basis=lambda v: _config(BasisConfig, v))
+                  basis=lambda v: _config(BasisConfig, v, demo_traffic=parse_traffic))
     exps = tuple(e for e in EXPERIMENTS if e.id in cfg.experiments
                  and (d / "experiments" / e.id).is_dir())
     basis_dir = Path(man.get("basis_dir", d / "basis"))
