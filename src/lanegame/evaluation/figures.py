@@ -455,8 +455,9 @@ def composition_figure(road: Road, result, usage, collisions,
     axs[1].set_xlabel("iteration")
     axs[1].set_ylabel("game value (normalised)")
     axs[1].set_title("(b) game value per region")
-    if R <= 5:
-        axs[1].legend(fontsize=7)
+    if R <= 5:  # below the axes: the region lines run along the top of the panel
+        axs[1].legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2),
+                      ncol=min(R, 3), frameon=False)
     L = road.lanes
     x = np.arange(1, L + 2)
     for r in range(R):
