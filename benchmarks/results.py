@@ -112,7 +112,7 @@ def _run_reproduce(smoke: bool, work: Path) -> tuple[str, dict]:
             raise SystemExit(f"results: lanegame reproduce exited {r.returncode}")
         command = "lanegame reproduce --out RUN"
     wall = time.time() - t0
-    from lanegame.pipeline.evaluate import targets
+    from lanegame.evaluation.thesis_targets import targets
 
     ev = out / "evaluation"
     metrics = pd.read_csv(ev / "metrics.csv")

@@ -166,16 +166,21 @@ def _on_sigterm(signum, frame):
 
 @contextlib.contextmanager
 def _sigterm_as_interrupt():
-    """Handle SIGTERM as :class:`Terminated` while a command runs (main thread only; the
-    previous handler is restored, so that ``main`` called in-process leaves no trace)."""
+    """Handle SIGTERM as :class:`Terminated` and SIGINT as :class:`KeyboardInterrupt` while a
+    command runs (main thread only; the previous handlers are restored, so that ``main``
+    called in-process leaves no trace). SIGINT's handler is installed again because a
+    simulator's C library may have replaced it at the operating-system level in this process
+    (SUMO's signal handling outlives a simulation), which would swallow Ctrl-C."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
 
 
 #: Config fields whose command-line option is not their default name (``option_name``).
