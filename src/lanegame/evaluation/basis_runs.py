@@ -35,7 +35,7 @@ import numpy as np
 from ..errors import UserError
 from ..grid.space import Policy, feature_names
 from ..pipeline.basis import BasisConfig, BasisResult, RoadPlot, RoadResult, run_basis
-from ..pipeline.calibrate import CalibrateConfig, CalibrationResult
+from ..pipeline.calibrate import CalibrateConfig, CalibrationResult, read_json_object
 from ..pipeline.demo import DemoConfig, DemoResult
 from ..runio import atomic_write_bytes, atomic_write_text, write_manifest
 from ..scenarios import Road, load_road
@@ -206,15 +206,7 @@ def learn_and_write(roads: list[Road], cfg: BasisConfig, out: Path, started: flo
 
 
 def _read_json(path: Path) -> dict:
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UserError(f"{path}: not a JSON file ({exc})") from None
-    if not isinstance(data, dict):
-        raise UserError(f"{path}: expected a JSON object")
-    return data
+    return read_json_object(path)
 
 
 def _started(manifest: dict) -> float:

@@ -342,17 +342,24 @@ def _other_statements(metrics: pd.DataFrame, worst: pd.DataFrame | None) -> list
                f"of {len(coll)} roads"
                + (" (the thesis: between its 'broad' and 'narrow' bands on every road)."
                   if compared else "."))
-    if worst is not None and len(worst):
-        better = n = 0
-        for _road, g in worst.groupby("road"):
-            g = g.set_index("policy")
-            if "composite" in g.index:
-                n += 1
-                better += int(g.at["composite", "reward_per_step"] >= g.drop(
-                    _not_primitives(g.index)).reward_per_step.max() - 1e-9)
+    better, n = _worst_count(worst)
+    if n:
         out.append(f"Against nature's 12 traffic processes, the composite's worst-case reward "
                    f"per step is at least every primitive's worst case on {better} of {n} roads.")
     return out
+
+
+def _worst_count(worst: pd.DataFrame | None) -> tuple[int, int]:
+    """(roads where the composite's worst case over nature is at least every primitive's,
+    roads with a composite row) of the worst-case table."""
+    better = n = 0
+    for _road, g in ([] if worst is None else worst.groupby("road")):
+        g = g.set_index("policy")
+        if "composite" in g.index:
+            n += 1
+            better += int(g.at["composite", "reward_per_step"] >= g.drop(
+                _not_primitives(g.index)).reward_per_step.max() - 1e-9)
+    return better, n
 
 
 def settings_lines(basis_config: Mapping, composition_config: Mapping,
@@ -457,15 +464,7 @@ def _composites_line(data: ReproductionData) -> str | None:
 
 
 def _worst_line(worst: pd.DataFrame | None) -> str | None:
-    if worst is None or not len(worst):
-        return None
-    better = n = 0
-    for _road, g in worst.groupby("road"):
-        g = g.set_index("policy")
-        if "composite" in g.index:
-            n += 1
-            better += int(g.at["composite", "reward_per_step"] >= g.drop(
-                _not_primitives(g.index)).reward_per_step.max() - 1e-9)
+    better, n = _worst_count(worst)
     return (f"Against nature's 12 traffic processes the composite's worst case is at least "
             f"every primitive's on {better} of {n} roads.") if n else None
 

@@ -230,18 +230,25 @@ def calibrate(roads: list[Road], config: CalibrateConfig,
                        "lane_weights": first.lane_weights.tolist()}}, config)
 
 
+def read_json_object(path: Path) -> dict:
+    """The JSON object in the file ``path``; a one-line :class:`UserError` naming the file
+    when it is missing, not JSON or not an object."""
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise UserError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise UserError(f"{path}: not a JSON file ({exc})") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: expected a JSON object")
+    return data
+
+
 def load_calibration(path) -> tuple[float, np.ndarray]:
     """``spawn_probability`` and ``lane_weights`` (L,) of a ``lanegame calibrate`` result
     (``calibration.json``); anything else is a :class:`UserError` naming the file."""
     p = Path(path)
-    try:
-        data = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise UserError(f"{p}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UserError(f"{p}: not a JSON file ({exc})") from None
-    if not isinstance(data, dict):
-        raise UserError(f"{p}: expected a JSON object")
+    data = read_json_object(p)
     sp = data.get("spawn_probability")
     if isinstance(sp, bool) or not isinstance(sp, (int, float)) or not 0 <= sp <= 1:
         raise UserError(f"{p}: spawn_probability: expected a number in [0, 1], got {sp!r}")
