@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         res = replace(res, started=started, times={**res.times,
                                                    "basis": basis_seconds + res.times["basis"]})
         _say("step 4/4: report")
-        report = write_reproduction(res, out)
+        report = write_reproduction(res, out, args.workers)
         # what the report answers first: its verdict, then its statements
         for sec in report.sections[:3]:
             for line in sec.verdict + (sec.text if sec.bullets else []):

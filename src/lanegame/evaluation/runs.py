@@ -107,7 +107,7 @@ def _config(cls, data: dict | None, **nested):
 # lanegame compose
 
 
-def write_composition(rc: RoadComposition, out: Path, figures: bool = True) -> Path:
+def write_composition(rc: RoadComposition, out: Path, figures: bool | bytes = True) -> Path:
     """Every output of ``lanegame compose`` (:mod:`lanegame.pipeline.compose`) for ``rc`` into
     the directory ``out`` (made if missing): the tables, the composites, ``gate.npz``, the
     figure (``figures``) and ``manifest.json``. Returns ``out``."""
@@ -123,7 +123,8 @@ def write_composition(rc: RoadComposition, out: Path, figures: bool = True) -> P
     if rc.nature is not None and rc.worst_case is not None:
         _csv(out, "nature.csv", rc.nature)
         _csv(out, "worst_case.csv", rc.worst_case)
-    png = composition_png(rc) if figures else b""
+    # the figure drawn now, or handed in already drawn (bytes; b"" for none)
+    png = figures if isinstance(figures, bytes) else composition_png(rc) if figures else b""
     if png:
         atomic_write_bytes(out / "figure.png", png)
     # the road file too, when the road came from one: the run can be read back without it
@@ -275,21 +276,24 @@ def write_stat_tables(out: Path, replicates: pd.DataFrame, metrics: pd.DataFrame
     return tabs
 
 
-def write_evaluation(result: EvaluationResult, out: Path, manifest: bool = True
-                     ) -> dict[str, pd.DataFrame]:
+def write_evaluation(result: EvaluationResult, out: Path, manifest: bool = True,
+                     figures: dict[str, bytes] | None = None) -> dict[str, pd.DataFrame]:
     """Every output of ``lanegame evaluate`` (:mod:`lanegame.pipeline.evaluate`) into the
     directory ``out``: each road's composition into ``compositions/<road>/``
     (:func:`write_composition`) and its composites into ``composites/``, metrics.csv/.parquet,
     replicates.csv/.parquet, comparisons.csv, aggregates.csv (:func:`write_stat_tables`),
     gaps.csv, assignment_search.csv, table_c1.csv, table_c2.csv, tables.md, the two figures
-    and (``manifest``) manifest.json with the targets. Returns the statistics tables."""
+    and (``manifest``) manifest.json with the targets. ``figures``: each road's composition
+    figure already drawn (PNG bytes by road), else drawn here. Returns the statistics
+    tables."""
     from .figures import thesis_rate_figure
 
     cfg, metrics = result.config, result.metrics
     out = prepare_output_dir(out)
     for road, rc in result.compositions.items():
         if road not in result.reused:
-            write_composition(rc, out / "compositions" / road)
+            write_composition(rc, out / "compositions" / road,
+                              True if figures is None else figures.get(road, True))
     for road, comps in result.composites.items():
         if road not in result.reused:  # a reused composition's files are in place
             write_composites(out, road, comps, cfg)
@@ -414,27 +418,43 @@ def run_basis_step(out: Path, cfg: ReproduceConfig, workers: int) -> Path:
     return rd.path
 
 
-def write_reproduction(result: ReproductionResult, out: Path) -> Report:
+def _draw_all(compositions: list[RoadComposition], workers: int) -> list[bytes]:
+    """:func:`composition_png` of each, in order, in ``workers`` forked processes (in this one
+    when ``workers <= 1`` or there is one figure)."""
+    if workers <= 1 or len(compositions) <= 1:
+        return [composition_png(rc) for rc in compositions]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
+        return list(pool.map(composition_png, compositions))
+
+
+def write_reproduction(result: ReproductionResult, out: Path, workers: int = 1) -> Report:
     """Everything ``lanegame reproduce`` writes beside its basis into ``out``: each
     experiment into ``experiments/<id>/`` (:func:`write_composition`), the evaluation into
     ``evaluation/`` (:func:`write_evaluation`, no manifest of its own), the report
     (``report.md``, ``report/*.png``, ``report.html``: :func:`lanegame.evaluation.reproduction.
     reproduction_report` of the result in memory, through :func:`lanegame.evaluation.report.
     write_report`) and ``manifest.json``. Returns the report (``lanegame reproduce`` prints
-    its verdict and statements); ``result.times`` gains ``report`` and ``total``."""
+    its verdict and statements); ``result.times`` gains ``report`` and ``total``.
+    ``workers``: the processes that draw the compositions' figures."""
     from .report import write_report
     from .reproduction import reproduction_data, reproduction_report
 
     out = Path(out)
-    pngs = {}
+    ev = result.evaluation
+    # each distinct composition's figure drawn once (an experiment on the full basis is also
+    # its road's evaluation composition), in worker processes: drawing is most of the writing
+    distinct = list({id(rc): rc for rc in [*result.compositions.values(),
+                                           *ev.compositions.values()]}.values())
+    drawn = dict(zip([id(rc) for rc in distinct],
+                     _draw_all(distinct, workers), strict=True))
+    pngs = {e.id: drawn[id(result.compositions[e.id])] for e in result.experiments}
     for e in result.experiments:
-        rc = result.compositions[e.id]
-        write_composition(rc, out / "experiments" / e.id, figures=False)
-        # drawn once: written beside the composition and shown in the report
-        pngs[e.id] = composition_png(rc)
-        if pngs[e.id]:
-            atomic_write_bytes(out / "experiments" / e.id / "figure.png", pngs[e.id])
-    tabs = write_evaluation(result.evaluation, out / "evaluation", manifest=False)
+        write_composition(result.compositions[e.id], out / "experiments" / e.id, pngs[e.id])
+    tabs = write_evaluation(ev, out / "evaluation", manifest=False, figures={
+        road: drawn[id(rc)] for road, rc in ev.compositions.items()})
     times = result.times
     t3 = time.time()
     report = reproduction_report(reproduction_data(result, tabs["comparisons"], pngs, out))
