@@ -84,9 +84,11 @@ def run(args: argparse.Namespace) -> int:
                                                    "basis": basis_seconds + res.times["basis"]})
         _say("step 4/4: report")
         report = write_reproduction(res, out, args.workers)
+        from ..evaluation.reproduction import STATEMENTS
+
         # what the report answers first: its verdict, then its statements
-        for sec in report.sections[:3]:
-            for line in sec.verdict + (sec.text if sec.bullets else []):
+        for sec in report.sections:
+            for line in sec.verdict + (sec.text if sec.title == STATEMENTS else []):
                 print(line)
         print(f"total {res.times['total']:.0f} s")
     print(f"report: {rd.path / 'report.md'} and {rd.path / 'report.html'}")

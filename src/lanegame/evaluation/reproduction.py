@@ -36,10 +36,15 @@ from .sections import Report, Section
 from .tables import reference_tables
 from .thesis_targets import is_primitive, targets, thesis_tables
 
-__all__ = ["ExperimentData", "ReproductionData", "is_reproduction_run",
+__all__ = ["STATEMENTS", "ExperimentData", "ReproductionData", "is_reproduction_run",
            "load_reproduction_data", "reproduction_data", "reproduction_report",
            "settings_lines", "statements", "worst_table",
            "targets", "thesis_tables"]
+
+
+#: The title of the report's section of statements (what ``lanegame reproduce`` prints after
+#: the verdict).
+STATEMENTS = "Where we agree and where we differ"
 
 
 @dataclass(frozen=True, eq=False)
@@ -589,7 +594,7 @@ def reproduction_report(data: ReproductionData) -> Report:
     if m.empty:
         raise UserError("evaluation/metrics.csv: no rows")
     sections = [Section("Verdict", [], verdict=verdict_lines(data)), _figures_section(m),
-                Section("Where we agree and where we differ",
+                Section(STATEMENTS,
                         statements(m, data.worst, data.gaps, data.comparisons), bullets=True),
                 Section("Settings behind these numbers",
                         settings_lines(data.basis_config, data.composition_config, m)

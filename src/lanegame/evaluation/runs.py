@@ -40,7 +40,7 @@ from ..pipeline.evaluate import (
     EvaluateConfig,
     composite_names,
 )
-from ..pipeline.reproduce import ReproduceConfig
+from ..pipeline.reproduce import ReproduceConfig, _pool_map
 from ..pipeline.results import (
     COMPOSITION_FILES,
     EvaluationResult,
@@ -418,18 +418,6 @@ def run_basis_step(out: Path, cfg: ReproduceConfig, workers: int) -> Path:
     return rd.path
 
 
-def _draw_all(compositions: list[RoadComposition], workers: int) -> list[bytes]:
-    """:func:`composition_png` of each, in order, in ``workers`` forked processes (in this one
-    when ``workers <= 1`` or there is one figure)."""
-    if workers <= 1 or len(compositions) <= 1:
-        return [composition_png(rc) for rc in compositions]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
-        return list(pool.map(composition_png, compositions))
-
-
 def write_reproduction(result: ReproductionResult, out: Path, workers: int = 1) -> Report:
     """Everything ``lanegame reproduce`` writes beside its basis into ``out``: each
     experiment into ``experiments/<id>/`` (:func:`write_composition`), the evaluation into
@@ -449,7 +437,7 @@ def write_reproduction(result: ReproductionResult, out: Path, workers: int = 1) 
     distinct = list({id(rc): rc for rc in [*result.compositions.values(),
                                            *ev.compositions.values()]}.values())
     drawn = dict(zip([id(rc) for rc in distinct],
-                     _draw_all(distinct, workers), strict=True))
+                     _pool_map(composition_png, distinct, workers), strict=True))
     pngs = {e.id: drawn[id(result.compositions[e.id])] for e in result.experiments}
     for e in result.experiments:
         write_composition(result.compositions[e.id], out / "experiments" / e.id, pngs[e.id])
