@@ -357,6 +357,25 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         raise
 
 
+def npz_bytes(**arrays: Any) -> bytes:
+    """``arrays`` as the bytes of an ``.npz`` archive that ``numpy.load`` reads, as
+    ``numpy.savez_compressed`` writes it but at zlib level 1: policy tables are float
+    probabilities that deflate barely compresses further at higher levels (2.09 against
+    1.98 MB on road10's composite) at twice the time, and compressing them was most of a
+    run's writing (``benchmarks/bench_reproduce.py``)."""
+    import io
+    import zipfile
+
+    import numpy as np
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+        for name, value in arrays.items():
+            with zf.open(name + ".npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
+    return buf.getvalue()
+
+
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 

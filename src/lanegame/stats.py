@@ -30,7 +30,7 @@ def _sps():
 __all__ = [
     "MIN_REPLICATES", "Equivalence", "Paired", "check_replicates", "drives_to_decide",
     "holm", "mean_half", "paired", "paired_verdict", "stratified_bootstrap", "t_half",
-    "tost",
+    "tost", "welch_half",
 ]
 
 #: An interval needs at least two drives (one gives no spread).
@@ -117,6 +117,22 @@ def paired(a, b, margin: float = 0.0, level: float = 0.95) -> Paired:
         else:
             p = 0.0 if mean < 0 else 1.0
     return Paired(mean, low, high, n, p, paired_verdict(low, high, margin))
+
+
+def welch_half(a, b, level: float = 0.95) -> float:
+    """Half-width of Welch's unpaired t interval of ``mean(a) - mean(b)`` (1-d samples,
+    Welch-Satterthwaite degrees of freedom): what the difference's interval would be if the
+    two samples met independent traffic. Against :func:`paired`'s half-width it measures
+    what common random numbers gain (docs/model.md section 9). NaN when either sample has
+    fewer than two values or neither has spread."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.size < 2 or b.size < 2:
+        return float("nan")
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    if va + vb == 0:
+        return float("nan")
+    df = (va + vb) ** 2 / (va ** 2 / (a.size - 1) + vb ** 2 / (b.size - 1))
+    return float(_sps().t.ppf(0.5 + level / 2, df) * math.sqrt(va + vb))
 
 
 def holm(p) -> np.ndarray:

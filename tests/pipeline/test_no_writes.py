@@ -278,3 +278,35 @@ def test_reproduction_writes_nothing_then_round_trips(basis_dir, tmp_path, monke
         for (name, ta, *_), (_, tb, *_) in zip(a.tables, b.tables, strict=True):
             pd.testing.assert_frame_equal(ta.reset_index(drop=True), tb.reset_index(drop=True),
                                           check_dtype=False, obj=f"{a.title}: {name}")
+
+
+def test_writing_as_results_arrive_writes_the_same_run(basis_dir, tmp_path):
+    """``lanegame reproduce`` writes each composition as it arrives (a ReproductionWriter as
+    reproduce's on_composition) and the rest after: the same files, with the same contents, as
+    writing the whole result after the compute."""
+    from lanegame.pipeline.reproduce import quick_config, reproduce
+
+    cfg = dataclasses.replace(quick_config(), experiments=("road1-R7R8", "road1"),
+                              roads=("road1", "road6"))
+    seen = []
+    writer = runs.ReproductionWriter(tmp_path / "live")
+
+    def arrived(exp_id, road, rc):
+        seen.append((exp_id, road))
+        writer(exp_id, road, rc)
+
+    res = reproduce(cfg, basis_dir, workers=1, on_composition=arrived)
+    # every composition once: the experiments, and road6's (no experiment covers it)
+    assert sorted(seen, key=str) == sorted([("road1-R7R8", None), ("road1", "road1"),
+                                            (None, "road6")], key=str)
+    assert (tmp_path / "live" / "experiments" / "road1" / "figure.png").is_file()
+    runs.write_reproduction(res, tmp_path / "live", written=writer)
+    runs.write_reproduction(res, tmp_path / "after")
+    files = sorted(p.relative_to(tmp_path / "after") for p in (tmp_path / "after").rglob("*")
+                   if p.is_file())
+    assert files == sorted(p.relative_to(tmp_path / "live")
+                           for p in (tmp_path / "live").rglob("*") if p.is_file())
+    for f in files:
+        a, b = tmp_path / "after" / f, tmp_path / "live" / f
+        if f.suffix in (".png", ".npz"):
+            assert a.read_bytes() == b.read_bytes(), f

@@ -11,7 +11,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from ..evaluation.runs import run_basis_step, write_reproduction
+from ..evaluation.runs import ReproductionWriter, run_basis_step, write_reproduction
 from ..pipeline.compose import load_basis
 from ..pipeline.reproduce import ReproduceConfig, _say, quick_config, reproduce
 from ..runio import run_directory
@@ -78,12 +78,14 @@ def run(args: argparse.Namespace) -> int:
             _say(f"step 1/4: reusing the basis in {basis}")
             basis_dir = basis
         basis_seconds = time.time() - started
-        res = reproduce(cfg, basis_dir, args.workers)
+        # each composition written as it arrives, while the workers compute the rest
+        writer = ReproductionWriter(out)
+        res = reproduce(cfg, basis_dir, args.workers, on_composition=writer)
         # the basis step ran before reproduce: its time is the basis's
         res = replace(res, started=started, times={**res.times,
                                                    "basis": basis_seconds + res.times["basis"]})
         _say("step 4/4: report")
-        report = write_reproduction(res, out, args.workers)
+        report = write_reproduction(res, out, args.workers, writer)
         from ..evaluation.reproduction import STATEMENTS
 
         # what the report answers first: its verdict, then its statements

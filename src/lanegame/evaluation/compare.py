@@ -382,11 +382,13 @@ def comparisons(reps: pd.DataFrame, margin: float = MARGIN, level: float = 0.95
         if not comps or not prims:
             continue
         best = w.loc[prims].mean(axis=1).idxmax()
+        # rows as arrays once: pandas indexing per pair was most of a run's statistics
+        x = {p: w.loc[p].to_numpy(dtype=float) for p in comps + prims}
         for c in comps:
             block = []
             for p in prims:
-                pair = w.loc[[c, p]].dropna(axis=1)
-                r = paired(pair.loc[c].to_numpy(), pair.loc[p].to_numpy(), margin, level)
+                both = ~(np.isnan(x[c]) | np.isnan(x[p]))  # replicates both drove
+                r = paired(x[c][both], x[p][both], margin, level)
                 block.append({**{x: key[x] for x in keys if x != "label"},
                               "backend": key["label"], "policy": c, "baseline": p,
                               "diff": r.diff, "diff_low": r.low, "diff_high": r.high,

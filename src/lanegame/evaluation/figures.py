@@ -327,6 +327,22 @@ def _road_lengths(roads: list[str]) -> dict[str, int]:
     return out
 
 
+#: Thesis Figures 4.24 and 4.25 as an evaluation and the reproduction report draw them: (file
+#: stem, metric, title, y label).
+THESIS_RATE_FIGURES = (
+    ("figure_4_24", "off_paved_rate", "Off-paved rate per road (thesis Figure 4.24)",
+     "off-paved steps per step"),
+    ("figure_4_25", "collision_rate", "Collisions per road (thesis Figure 4.25)",
+     "collisions per step"))
+
+
+def thesis_rate_pngs(metrics: pd.DataFrame) -> dict[str, bytes]:
+    """:data:`THESIS_RATE_FIGURES` of ``metrics`` (:func:`thesis_rate_figure`), PNG bytes by
+    file stem: drawn once and shared by the evaluation's files and the report."""
+    return {name: thesis_rate_figure(metrics, metric, title, ylabel)
+            for name, metric, title, ylabel in THESIS_RATE_FIGURES}
+
+
 def thesis_rate_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: str,
                        reference: pd.DataFrame | None = None) -> bytes:
     """Thesis Figures 4.24 (off-paved) / 4.25 (collisions): every policy per road, roads sorted

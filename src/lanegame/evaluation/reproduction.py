@@ -31,7 +31,7 @@ import pandas as pd
 from ..errors import UserError
 from ..pipeline.compose import EXPERIMENTS
 from ..pipeline.results import EvaluationResult, ReproductionResult
-from .figures import thesis_figure, thesis_rate_figure
+from .figures import THESIS_RATE_FIGURES, thesis_figure, thesis_rate_figure
 from .sections import Report, Section
 from .tables import reference_tables
 from .thesis_targets import is_primitive, targets, thesis_tables
@@ -76,6 +76,9 @@ class ReproductionData:
     evaluation    the drive budget: ``steps``, ``replicates``, ``backend``
     times         seconds per step of the run (``basis``, ``compositions``, ...)
     basis         the basis directory as shown (relative to the run when inside it)
+    thesis_figures  thesis Figures 4.24/4.25 already drawn (PNG by file stem,
+                  :func:`lanegame.evaluation.figures.thesis_rate_pngs`); drawn from
+                  ``metrics`` where missing
     """
 
     metrics: pd.DataFrame
@@ -89,6 +92,7 @@ class ReproductionData:
     evaluation: Mapping = field(default_factory=dict)
     times: Mapping[str, float] = field(default_factory=dict)
     basis: str = "basis"
+    thesis_figures: Mapping[str, bytes] = field(default_factory=dict)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -124,12 +128,14 @@ def _budget(metrics: pd.DataFrame) -> dict:
 
 
 def reproduction_data(result: ReproductionResult, comparisons: pd.DataFrame | None,
-                      figures: Mapping[str, bytes], run_dir: Path) -> ReproductionData:
+                      figures: Mapping[str, bytes], run_dir: Path,
+                      thesis_figures: Mapping[str, bytes] | None = None) -> ReproductionData:
     """The report's tables from a reproduction computed in memory: ``comparisons`` the paired
     verdicts (:func:`lanegame.evaluation.compare.comparisons`), ``figures`` each experiment's
     figure (PNG) by id, ``run_dir`` the run directory the report is written into (the basis
-    is named relative to it). The basis's own settings are read from its manifest: the basis
-    is Phase 2's input, written before it (``--basis DIR`` reuses one)."""
+    is named relative to it), ``thesis_figures`` Figures 4.24/4.25 already drawn. The basis's
+    own settings are read from its manifest: the basis is Phase 2's input, written before it
+    (``--basis DIR`` reuses one)."""
     ev = result.evaluation
     basis_man = Path(result.basis_dir) / "manifest.json"
     basis_config = (_json(basis_man).get("config", {}) if basis_man.is_file() else {})
@@ -143,7 +149,7 @@ def reproduction_data(result: ReproductionResult, comparisons: pd.DataFrame | No
         comparisons=comparisons, search=ev.search if len(ev.search) else None,
         experiments=exps, basis_config=basis_config, composition_config=comp,
         evaluation=_budget(ev.metrics), times=dict(result.times),
-        basis=_shown(result.basis_dir, run_dir))
+        basis=_shown(result.basis_dir, run_dir), thesis_figures=dict(thesis_figures or {}))
 
 
 def is_reproduction_run(run_dir: Path) -> bool:
@@ -238,7 +244,11 @@ def load_reproduction_data(run_dir: Path, experiments: Mapping[str, tuple[str, s
         gaps=_csv(eval_dir / "gaps.csv"), comparisons=_csv(eval_dir / "comparisons.csv"),
         search=_csv(eval_dir / "assignment_search.csv"), experiments=exps,
         basis_config=basis_config, composition_config=comp_config, evaluation=evaluation,
-        times={k: float(v) for k, v in (man.get("times") or {}).items()}, basis=shown)
+        times={k: float(v) for k, v in (man.get("times") or {}).items()}, basis=shown,
+        # the evaluation's own drawing of Figures 4.24/4.25 (the same as the report's)
+        thesis_figures={name: (eval_dir / f"{name}.png").read_bytes()
+                        for name, *_ in THESIS_RATE_FIGURES
+                        if (eval_dir / f"{name}.png").is_file()})
 
 
 # ---------------------------------------------------------------------------------------------
@@ -503,14 +513,11 @@ def verdict_lines(data: ReproductionData) -> list[str]:
 # The report
 
 
-def _figures_section(m: pd.DataFrame) -> Section:
+def _figures_section(m: pd.DataFrame, drawn: Mapping[str, bytes]) -> Section:
     figures = []
-    for name, metric, title, ylabel in (
-            ("figure_4_24", "off_paved_rate", "Off-paved rate per road (thesis Figure 4.24)",
-             "off-paved steps per step"),
-            ("figure_4_25", "collision_rate", "Collisions per road (thesis Figure 4.25)",
-             "collisions per step")):
-        figures.append((name, thesis_rate_figure(m, metric, title, ylabel),
+    for name, metric, title, ylabel in THESIS_RATE_FIGURES:
+        png = drawn.get(name) or thesis_rate_figure(m, metric, title, ylabel)
+        figures.append((name, png,
                         f"{title}: every policy per road, roads by length; the thesis's "
                         f"composite and primitive average in grey (Appendix C)."))
     return Section("Thesis Figures 4.24 and 4.25", [], figures=figures)
@@ -593,7 +600,8 @@ def reproduction_report(data: ReproductionData) -> Report:
     m = data.metrics
     if m.empty:
         raise UserError("evaluation/metrics.csv: no rows")
-    sections = [Section("Verdict", [], verdict=verdict_lines(data)), _figures_section(m),
+    sections = [Section("Verdict", [], verdict=verdict_lines(data)),
+                _figures_section(m, data.thesis_figures),
                 Section(STATEMENTS,
                         statements(m, data.worst, data.gaps, data.comparisons), bullets=True),
                 Section("Settings behind these numbers",

@@ -47,15 +47,21 @@ from ..pipeline.results import (
     ReproductionResult,
     RoadComposition,
 )
-from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
+from ..runio import (
+    atomic_write_bytes,
+    atomic_write_text,
+    npz_bytes,
+    prepare_output_dir,
+    write_manifest,
+)
 from ..scenarios import load_road
 from ..traffic import parse_traffic
 from .sections import Report
 from .tables import md_table
 from .thesis_targets import targets, thesis_tables
 
-__all__ = ["composition_png", "load_composition", "load_evaluation", "load_reproduction",
-           "render_composites", "reusable_composition",
+__all__ = ["ReproductionWriter", "composition_png", "load_composition", "load_evaluation",
+           "load_reproduction", "render_composites", "reusable_composition",
            "run_basis_step", "targets", "thesis_tables", "write_composites",
            "write_composition", "write_evaluation", "write_reproduction", "write_stat_tables",
            "write_table"]
@@ -63,12 +69,6 @@ __all__ = ["composition_png", "load_composition", "load_evaluation", "load_repro
 
 def _csv(out: Path, name: str, table: pd.DataFrame) -> None:
     atomic_write_text(out / name, table.to_csv(index=False))
-
-
-def _npz(**arrays) -> bytes:
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    return buf.getvalue()
 
 
 def _read_csv(path: Path) -> pd.DataFrame | None:
@@ -119,7 +119,7 @@ def write_composition(rc: RoadComposition, out: Path, figures: bool | bytes = Tr
         pol.save(out / COMPOSITION_FILES[name])
     _csv(out, "assignment.csv", rc.assignment)
     _csv(out, "gate.csv", rc.gate)
-    atomic_write_bytes(out / "gate.npz", _npz(**rc.gate_arrays))
+    atomic_write_bytes(out / "gate.npz", npz_bytes(**rc.gate_arrays))
     if rc.nature is not None and rc.worst_case is not None:
         _csv(out, "nature.csv", rc.nature)
         _csv(out, "worst_case.csv", rc.worst_case)
@@ -277,21 +277,25 @@ def write_stat_tables(out: Path, replicates: pd.DataFrame, metrics: pd.DataFrame
 
 
 def write_evaluation(result: EvaluationResult, out: Path, manifest: bool = True,
-                     figures: dict[str, bytes] | None = None) -> dict[str, pd.DataFrame]:
+                     figures: dict[str, bytes] | None = None,
+                     thesis_figures: dict[str, bytes] | None = None,
+                     written: tuple[str, ...] = ()) -> dict[str, pd.DataFrame]:
     """Every output of ``lanegame evaluate`` (:mod:`lanegame.pipeline.evaluate`) into the
     directory ``out``: each road's composition into ``compositions/<road>/``
     (:func:`write_composition`) and its composites into ``composites/``, metrics.csv/.parquet,
     replicates.csv/.parquet, comparisons.csv, aggregates.csv (:func:`write_stat_tables`),
     gaps.csv, assignment_search.csv, table_c1.csv, table_c2.csv, tables.md, the two figures
     and (``manifest``) manifest.json with the targets. ``figures``: each road's composition
-    figure already drawn (PNG bytes by road), else drawn here. Returns the statistics
-    tables."""
-    from .figures import thesis_rate_figure
+    figure already drawn (PNG bytes by road), else drawn here; ``thesis_figures`` the two
+    thesis figures already drawn (:func:`lanegame.evaluation.figures.thesis_rate_pngs`);
+    ``written`` the roads whose ``compositions/<road>/`` is already written
+    (:class:`ReproductionWriter`). Returns the statistics tables."""
+    from .figures import thesis_rate_pngs
 
     cfg, metrics = result.config, result.metrics
     out = prepare_output_dir(out)
     for road, rc in result.compositions.items():
-        if road not in result.reused:
+        if road not in result.reused and road not in written:
             write_composition(rc, out / "compositions" / road,
                               True if figures is None else figures.get(road, True))
     for road, comps in result.composites.items():
@@ -314,12 +318,8 @@ def write_evaluation(result: EvaluationResult, out: Path, manifest: bool = True,
           "", "Table C.2: collisions per step (lower is better).", "",
           md_table(thesis["c2"], index=True), ""]
     atomic_write_text(out / "tables.md", "\n".join(md))
-    atomic_write_bytes(out / "figure_4_24.png", thesis_rate_figure(
-        metrics, "off_paved_rate", "Performance: off-paved rate (thesis Figure 4.24)",
-        "off-paved steps per step"))
-    atomic_write_bytes(out / "figure_4_25.png", thesis_rate_figure(
-        metrics, "collision_rate", "Performance: collisions (thesis Figure 4.25)",
-        "collisions per step"))
+    for name, png in (thesis_figures or thesis_rate_pngs(metrics)).items():
+        atomic_write_bytes(out / f"{name}.png", png)
     if manifest:
         tg = targets(metrics, gaps=result.gaps, comparisons=tabs["comparisons"])
         write_manifest(out, "evaluate", cfg, cfg.seed, result.started,
@@ -418,7 +418,32 @@ def run_basis_step(out: Path, cfg: ReproduceConfig, workers: int) -> Path:
     return rd.path
 
 
-def write_reproduction(result: ReproductionResult, out: Path, workers: int = 1) -> Report:
+class ReproductionWriter:
+    """Writes each composition of a ``lanegame reproduce`` run as it arrives
+    (:func:`lanegame.pipeline.reproduce.reproduce`'s ``on_composition``, called in the
+    parent while the workers go on): an experiment into ``out/experiments/<id>/``, a
+    full-basis composition of an evaluation road into ``out/evaluation/compositions/<road>/``
+    (:func:`write_composition`), each figure drawn once. :func:`write_reproduction` then
+    writes the rest. Writing was a serial pass after the compute; this overlaps it."""
+
+    def __init__(self, out: Path) -> None:
+        self.out = Path(out)
+        #: PNG bytes by experiment id and by evaluation road
+        self.experiment_pngs: dict[str, bytes] = {}
+        self.road_pngs: dict[str, bytes] = {}
+
+    def __call__(self, exp_id: str | None, road: str | None, rc: RoadComposition) -> None:
+        png = composition_png(rc)
+        if exp_id is not None:
+            write_composition(rc, self.out / "experiments" / exp_id, png)
+            self.experiment_pngs[exp_id] = png
+        if road is not None:
+            write_composition(rc, self.out / "evaluation" / "compositions" / road, png)
+            self.road_pngs[road] = png
+
+
+def write_reproduction(result: ReproductionResult, out: Path, workers: int = 1,
+                       written: ReproductionWriter | None = None) -> Report:
     """Everything ``lanegame reproduce`` writes beside its basis into ``out``: each
     experiment into ``experiments/<id>/`` (:func:`write_composition`), the evaluation into
     ``evaluation/`` (:func:`write_evaluation`, no manifest of its own), the report
@@ -426,26 +451,38 @@ def write_reproduction(result: ReproductionResult, out: Path, workers: int = 1) 
     reproduction_report` of the result in memory, through :func:`lanegame.evaluation.report.
     write_report`) and ``manifest.json``. Returns the report (``lanegame reproduce`` prints
     its verdict and statements); ``result.times`` gains ``report`` and ``total``.
-    ``workers``: the processes that draw the compositions' figures."""
+    ``workers``: the processes that draw the compositions' figures. ``written``: the writer
+    that wrote compositions as they arrived (:class:`ReproductionWriter`); those are not
+    written again."""
+    from .figures import thesis_rate_pngs
     from .report import write_report
     from .reproduction import reproduction_data, reproduction_report
 
     out = Path(out)
     ev = result.evaluation
+    pngs = dict(written.experiment_pngs) if written else {}
+    road_pngs = dict(written.road_pngs) if written else {}
+    exps = [e.id for e in result.experiments if e.id not in pngs]
+    roads = [r for r in ev.compositions if r not in road_pngs]
     # each distinct composition's figure drawn once (an experiment on the full basis is also
     # its road's evaluation composition), in worker processes: drawing is most of the writing
-    distinct = list({id(rc): rc for rc in [*result.compositions.values(),
-                                           *ev.compositions.values()]}.values())
+    distinct = list({id(rc): rc for rc in [*(result.compositions[i] for i in exps),
+                                           *(ev.compositions[r] for r in roads)]}.values())
     drawn = dict(zip([id(rc) for rc in distinct],
                      _pool_map(composition_png, distinct, workers), strict=True))
-    pngs = {e.id: drawn[id(result.compositions[e.id])] for e in result.experiments}
-    for e in result.experiments:
-        write_composition(result.compositions[e.id], out / "experiments" / e.id, pngs[e.id])
-    tabs = write_evaluation(ev, out / "evaluation", manifest=False, figures={
-        road: drawn[id(rc)] for road, rc in ev.compositions.items()})
+    for i in exps:
+        pngs[i] = drawn[id(result.compositions[i])]
+        write_composition(result.compositions[i], out / "experiments" / i, pngs[i])
+    road_pngs.update({r: drawn[id(ev.compositions[r])] for r in roads})
+    # thesis Figures 4.24/4.25 drawn once, for evaluation/ and the report
+    thesis = thesis_rate_pngs(ev.metrics)
+    tabs = write_evaluation(ev, out / "evaluation", manifest=False, figures=road_pngs,
+                            thesis_figures=thesis,
+                            written=tuple(written.road_pngs) if written else ())
     times = result.times
     t3 = time.time()
-    report = reproduction_report(reproduction_data(result, tabs["comparisons"], pngs, out))
+    report = reproduction_report(reproduction_data(result, tabs["comparisons"], pngs, out,
+                                                   thesis))
     write_report(report, out, "from its results as computed", by="lanegame reproduce")
     times["report"] = time.time() - t3
     times["total"] = time.time() - result.started

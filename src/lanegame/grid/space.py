@@ -160,17 +160,14 @@ class Policy:
 
     def save(self, path: str | Path, **extra) -> None:
         """Save as ``.npz`` with the table, name and JSON metadata."""
-        import io
         import json
 
-        from ..runio import atomic_write_bytes
+        from ..runio import atomic_write_bytes, npz_bytes
 
-        buf = io.BytesIO()
         meta = dict(self.meta)
         meta.update(extra)
-        np.savez_compressed(buf, table=self.table, name=np.array(self.name),
-                            meta=np.array(json.dumps(meta, default=str)))
-        atomic_write_bytes(path, buf.getvalue())
+        atomic_write_bytes(path, npz_bytes(table=self.table, name=np.array(self.name),
+                                           meta=np.array(json.dumps(meta, default=str))))
 
     @classmethod
     def load(cls, path: str | Path) -> Policy:

@@ -20,6 +20,7 @@ test, not a reproduction).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -74,11 +75,17 @@ def _say(msg: str) -> None:
     print(f"[reproduce] {msg}", file=sys.stderr, flush=True)
 
 
-def reproduce(cfg: ReproduceConfig, basis_dir: Path | None = None,
-              workers: int = 2) -> ReproductionResult:
+def reproduce(cfg: ReproduceConfig, basis_dir: Path | None = None, workers: int = 2,
+              on_composition: Callable[[str | None, str | None, RoadComposition], None] | None
+              = None) -> ReproductionResult:
     """Steps 2 and 3 (module docstring) on the basis in ``basis_dir``, in memory: each
     composition a :class:`~lanegame.pipeline.results.RoadComposition`, each full-basis one
-    handed straight to its road's evaluation. Writes nothing. ``basis_dir`` is required
+    handed straight to its road's evaluation. Writes nothing. ``on_composition(experiment
+    id, road, composition)`` is called in this process as each composition arrives, while
+    the workers go on (``lanegame reproduce`` writes each one then:
+    :class:`lanegame.evaluation.runs.ReproductionWriter`): the id is None for an evaluation
+    road no experiment covers, the road None unless the composition is an evaluation road's
+    (on the full basis: its evaluation follows). ``basis_dir`` is required
     until Phase 1 returns its basis in memory (step 1 is written by
     :func:`lanegame.evaluation.runs.run_basis_step` first). BLAS runs single-threaded
     meanwhile, in this process and the workers it forks (the pools use the cores;
@@ -87,7 +94,7 @@ def reproduce(cfg: ReproduceConfig, basis_dir: Path | None = None,
         raise SettingError("basis", "no basis directory: write the basis first "
                                     "(lanegame.evaluation.runs.run_basis_step)")
     with limit_blas_threads():
-        return _reproduce(cfg, Path(basis_dir), workers)
+        return _reproduce(cfg, Path(basis_dir), workers, on_composition)
 
 
 def _jobs(cfg: ReproduceConfig, exps: list) -> list[tuple]:
@@ -107,7 +114,8 @@ def _jobs(cfg: ReproduceConfig, exps: list) -> list[tuple]:
     return jobs
 
 
-def _reproduce(cfg: ReproduceConfig, basis_dir: Path, workers: int) -> ReproductionResult:
+def _reproduce(cfg: ReproduceConfig, basis_dir: Path, workers: int,
+               on_composition: Callable | None) -> ReproductionResult:
     times = {}
     t0 = time.time()
     _preload()
@@ -145,6 +153,12 @@ def _reproduce(cfg: ReproduceConfig, basis_dir: Path, workers: int) -> Reproduct
         full[road] = rc
         return [(_evaluate_job, (road, str(basis_dir), cfg.evaluate, rc))]
 
+    def arrived(result) -> None:
+        """The caller's work on a composition (after its road's evaluation is submitted)."""
+        assert on_composition is not None
+        (road, _, exp_id, _, is_full), rc = result
+        on_composition(exp_id, road if is_full else None, rc)
+
     def evaluated(result: EvaluationResult) -> list:
         parts[result.roads[0]] = result
         _say(f"  evaluated {len(parts)}/{len(cfg.roads)}: {result.roads[0]}")
@@ -152,7 +166,8 @@ def _reproduce(cfg: ReproduceConfig, basis_dir: Path, workers: int) -> Reproduct
 
     order = sorted(range(len(jobs)), key=lambda i: -cost[i])
     _run_jobs([(_compose_job, (jobs[i], str(basis_dir), cfg.evaluate.composition))
-               for i in order], {_compose_job: composed, _evaluate_job: evaluated}, workers)
+               for i in order], {_compose_job: composed, _evaluate_job: evaluated}, workers,
+              after={_compose_job: arrived} if on_composition is not None else {})
     times.setdefault("compositions", time.time() - t1)
     # the evaluation job returns its result without the composition it was handed
     evaluation = combine([replace(parts[r], compositions={r: full[r]}, reused=())
@@ -186,21 +201,28 @@ def _preload() -> None:
     own (a second or more per worker; the workers of three pools)."""
     import importlib
 
+    # scipy.stats: the drives' t intervals, and the parent's statistics tables after them
     for name in ("matplotlib.backends.backend_agg", "matplotlib.figure", "scipy.optimize",
-                 "scipy.sparse.linalg"):
+                 "scipy.sparse.linalg", "scipy.stats"):
         importlib.import_module(name)
 
 
-def _run_jobs(jobs: list, then: dict, workers: int) -> None:
+def _run_jobs(jobs: list, then: dict, workers: int, after: dict | None = None) -> None:
     """Run ``jobs`` (``(fn, arg)`` pairs) in ``workers`` forked processes, handing each result
     to ``then[fn](result)`` in this process as it arrives; that returns further jobs, which
     join the queue (the evaluation of a road once its composition is done, so no worker idles
-    between the two steps). In this process, in order, when ``workers <= 1``."""
+    between the two steps). ``after[fn](result)``, where given, runs next, once those jobs are
+    submitted: this process's own work on the result overlaps the workers'. In this process,
+    in order, when ``workers <= 1``."""
+    after = after or {}
     if workers <= 1:
         queue = list(jobs)
         while queue:
             fn, arg = queue.pop(0)
-            queue += then[fn](fn(arg))
+            res = fn(arg)
+            queue += then[fn](res)
+            if fn in after:
+                after[fn](res)
         return
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -211,8 +233,11 @@ def _run_jobs(jobs: list, then: dict, workers: int) -> None:
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in finished:
                 fn = pending.pop(fut)
-                for fn2, arg2 in then[fn](fut.result()):
+                res = fut.result()
+                for fn2, arg2 in then[fn](res):
                     pending[pool.submit(fn2, arg2)] = fn2
+                if fn in after:
+                    after[fn](res)
 
 
 def _warm_traffic_cache(roads) -> None:
