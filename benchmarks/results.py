@@ -118,9 +118,11 @@ def _run_reproduce(smoke: bool, work: Path) -> tuple[str, dict]:
     metrics = pd.read_csv(ev / "metrics.csv")
     gaps = pd.read_csv(ev / "gaps.csv")
     composites = [p for p in dict.fromkeys(metrics.policy) if str(p).startswith("composite")]
+    comparisons = pd.read_csv(ev / "comparisons.csv")
     summary = {}
     for c in composites:
-        t = targets(metrics, c, gaps)
+        # the paired verdicts against the best primitive (not overlapping intervals)
+        t = targets(metrics, c, gaps, comparisons)
         summary[c] = {"reward_ok": t["reward_ok"], "roads": t["roads"],
                       "off_paved_best": t["off_paved_best"],
                       "mean_margin": t["mean_margin"],
@@ -147,9 +149,39 @@ def _run_reproduce(smoke: bool, work: Path) -> tuple[str, dict]:
             "composite_collisions": float(g.at[head, "collision_rate"])})
     figure_road = FIGURE_ROAD if FIGURE_ROAD in set(metrics.road) else per_road[0]["road"]
     drive = draw_drive(out, figure_road, head, work / "drive.png")
+    man = json.loads((out / "manifest.json").read_text())
     return command, {"wall_seconds": round(wall, 1), "steps": int(metrics.steps.iloc[0]),
                      "replicates": int(metrics.replicates.iloc[0]), "summary": summary,
-                     "roads": per_road, "drive": drive}
+                     "roads": per_road, "drive": drive,
+                     "times": {k: round(float(v), 1) for k, v in man.get("times", {}).items()},
+                     "pairing": pairing(pd.read_csv(ev / "replicates.csv"), composites)}
+
+
+def pairing(reps, composites: list[str]) -> dict:
+    """What common random numbers gain: per composite, over the roads, the paired t
+    half-width of (composite - best primitive) reward per step against Welch's unpaired
+    half-width of the same drives (``lanegame.stats.paired`` / ``welch_half``)."""
+    import numpy as np
+
+    from lanegame.pipeline.evaluate import is_primitive
+    from lanegame.stats import paired, welch_half
+
+    out = {}
+    for c in composites:
+        ratios = []
+        for _, g in reps.groupby("road", sort=False):
+            w = g.pivot_table(index="policy", columns="replicate", values="reward_per_step")
+            prims = [p for p in w.index if is_primitive(p)]
+            if c not in w.index or not prims:
+                continue
+            best = w.loc[prims].mean(axis=1).idxmax()
+            a, b = w.loc[c].to_numpy(), w.loc[best].to_numpy()
+            pr = paired(a, b)
+            ratios.append((pr.high - pr.low) / 2 / welch_half(a, b))
+        r = np.array(ratios)
+        out[c] = {"median_ratio": float(np.median(r)), "roads": int(r.size),
+                  "at_most_half": int((r <= 0.5).sum())}
+    return out
 
 
 def draw_drive(run: Path, road_name: str, policy: str, path: Path) -> dict:
@@ -217,7 +249,8 @@ def _rate(x) -> str:
 
 def render_reproduce(r: dict) -> str:
     summary = _table(
-        ["composite", "roads >= every primitive (within CI)", "lowest off-paved rate",
+        ["composite", "roads not worse than the best primitive (paired t interval)",
+         "lowest off-paved rate",
          "mean margin over the best primitive", "mean share of the random-to-optimal gap"],
         [[f"`{c}`", f"{s['reward_ok']} of {s['roads']}", f"{s['off_paved_best']} of "
           f"{s['roads']}", _f(s["mean_margin"]), f"{100 * s['mean_gap_closed']:.1f}%"]
@@ -231,9 +264,25 @@ def render_reproduce(r: dict) -> str:
           f"{_f(x['composite_off_paved'])} / {_f(x['primitive_off_paved_min'])}",
           _f(x["composite_collisions"], 4)] for x in r["roads"]])
     d = r["drive"]
-    return (f"Wall time of the whole run: **{r['wall_seconds']:.0f} s**; drives of "
+    times = r.get("times", {})
+    steps = ", ".join(f"{k} {times[k]:.0f} s" for k in ("basis", "compositions", "evaluation",
+                                                        "report") if k in times)
+    pairing = ""
+    if r.get("pairing"):
+        pairing = (
+            "\n\nWhat common random numbers gain (every policy meets the same traffic in "
+            "replicate j): the paired t half-width of composite minus the best primitive "
+            "against Welch's unpaired half-width of the same drives, over the roads.\n\n"
+            + _table(["composite", "median paired / unpaired half-width",
+                      "roads at or under 0.5"],
+                     [[f"`{c}`", _f(p["median_ratio"], 2),
+                       f"{p['at_most_half']} of {p['roads']}"]
+                      for c, p in r["pairing"].items()]))
+    return (f"Wall time of the whole run: **{r['wall_seconds']:.0f} s**"
+            + (f" ({steps})" if steps else "") + f"; drives of "
             f"{r['steps']} steps x {r['replicates']} seeds per policy and road.\n\n"
-            f"{summary}\n\nPer road, the first composite (`{r['roads'][0]['composite']}`):\n\n"
+            f"{summary}{pairing}\n\n"
+            f"Per road, the first composite (`{r['roads'][0]['composite']}`):\n\n"
             f"{roads}\n\n"
             f"The figure `docs/figures/drive.png` (in the README) is {d['road']} with one lap "
             f"of `{d['policy']}` from this run ({d['rows']} rows, {d['off_paved_steps']} "

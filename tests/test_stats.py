@@ -19,6 +19,7 @@ from lanegame.stats import (
     stratified_bootstrap,
     t_half,
     tost,
+    welch_half,
 )
 
 
@@ -70,6 +71,22 @@ def test_paired_interval_and_verdicts():
     assert paired(a[:1], b[:1]).verdict == "undecided"
     with pytest.raises(ValueError, match="one length"):
         paired(a, b[:2])
+
+
+def test_welch_half_against_scipy_and_pairing():
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(0.0, 1.0, 6), rng.normal(0.5, 2.0, 9)
+    # scipy's Welch test (equal_var=False) gives the same interval
+    ci = sps.ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
+    assert welch_half(a, b) == pytest.approx((ci.high - ci.low) / 2, rel=1e-12)
+    # equal variances and sizes: df = 2 (n - 1), half = t sqrt(2 s^2 / n)
+    x, y = np.array([1.0, 2.0, 3.0]), np.array([2.0, 3.0, 4.0])
+    assert welch_half(x, y) == pytest.approx(sps.t.ppf(0.975, 4) * math.sqrt(2 / 3))
+    # shared noise: the paired interval is far narrower than the unpaired one
+    noise = rng.normal(0.0, 1.0, 20)
+    p = paired(noise + 0.1 + rng.normal(0, 0.05, 20), noise)
+    assert (p.high - p.low) / 2 < 0.2 * welch_half(noise + 0.1, noise)
+    assert math.isnan(welch_half(x[:1], y)) and math.isnan(welch_half(x * 0, y * 0))
 
 
 def test_holm_known_answer():
