@@ -289,6 +289,106 @@ def render_reproduce(r: dict) -> str:
             f"off-paved steps, {d['collisions']} collisions).")
 
 
+#: run directories of the full-budget suites to read (``--compare-run``, ``--robustness-run``):
+#: each takes an hour or more, so the agreement section reads them rather than running them
+SUITE_RUNS: dict[str, Path] = {}
+
+_SMOKE_SUITE = """name = "agreement-smoke"
+description = "results.py --smoke: one road on SUMO and the grid calibrated on it"
+basis = ["R4", "R6"]
+roads = ["road6"]
+
+[batch]
+kind = "evaluate"
+backends = ["sumo", "grid-calibrated"]
+calibrate = ["sumo"]
+learners = ["mwal"]
+seeds = [0]
+
+[batch.settings]
+steps = 60
+replicates = 2
+iterations = 3
+basis_iterations = 2
+demos = 5
+calibration_steps = 100
+"""
+
+
+def _agreement_of(run: Path) -> dict:
+    """The equivalence tests' counts of one batch run directory (its agreement.csv), with the
+    run's budget, date and wall time from its manifest."""
+    import pandas as pd
+
+    from lanegame.evaluation.compare import agreement_counts
+
+    man = json.loads((run / "manifest.json").read_text())
+    counts = agreement_counts(pd.read_csv(run / "agreement.csv"))
+    return {"suite": man.get("suite"), "settings": man.get("settings", {}),
+            "started": man.get("started"), "seconds": man.get("seconds"),
+            "quick": bool(man.get("config", {}).get("quick")),
+            "counts": counts[["simulator", "traffic", "rows", "equivalent", "different",
+                              "inconclusive", "median_drives"]].to_dict("records")}
+
+
+def _run_agreement(smoke: bool, work: Path) -> tuple[str, dict]:
+    """The calibrated grid against each simulator as equivalence tests (docs/model.md section
+    9): ``lanegame batch compare --quick`` run here (smoke: a one-road suite), and the
+    full-budget ``compare`` and ``robustness`` runs named by ``--compare-run`` and
+    ``--robustness-run``, read from their directories."""
+    out = work / "compare-quick"
+    if smoke:
+        suite = work / "agreement-smoke.toml"
+        suite.write_text(_SMOKE_SUITE, encoding="utf-8")
+        argv = [str(suite), "--workers", "1"]
+        command = "python benchmarks/results.py --smoke (one road, SUMO and calibrated grid)"
+    else:
+        argv = ["compare", "--quick", "--workers", "2"]
+        command = "lanegame batch compare --quick --workers 2 --out RUN"
+    r = subprocess.run([sys.executable, "-m", "lanegame.cli", "batch", *argv, "--out",
+                        str(out)], cwd=ROOT, env=dict(os.environ, MPLBACKEND="Agg"),
+                       check=False, stdout=sys.stderr)
+    if r.returncode != 0:
+        raise SystemExit(f"results: lanegame batch exited {r.returncode}")
+    from lanegame.evaluation.compare import MARGINS
+
+    runs = {"quick": _agreement_of(out)}
+    for name, d in SUITE_RUNS.items():
+        runs[name] = _agreement_of(d)
+        command += f"; read {name} run started {runs[name]['started']}"
+    return command, {"runs": runs, "margins": dict(MARGINS)}
+
+
+_METRIC = {"off_paved_rate": "off-paved", "collision_rate": "collisions",
+           "reward_per_step": "reward"}
+
+
+def render_agreement(r: dict) -> str:
+    rows = []
+    for run in r["runs"].values():
+        st = run.get("settings", {})
+        budget = (f"`{run['suite']}`" + (" `--quick`" if run.get("quick") else "")
+                  + f", {st.get('steps', '?')} x {st.get('replicates', '?')}")
+        for c in run["counts"]:
+            md = c.get("median_drives")
+            rows.append([budget, c["simulator"], c["traffic"], c["rows"], c["equivalent"],
+                         c["different"], c["inconclusive"],
+                         f"{100 * c['inconclusive'] / c['rows']:.1f}%" if c["rows"] else "",
+                         "" if md is None or md != md else f"{md:.0f}"])
+    runs = [f"`{run['suite']}` ({run['started']}, {run['seconds'] / 60:.0f} min wall)"
+            for run in r["runs"].values() if not run.get("quick") and run.get("seconds")]
+    return (_table(["suite, steps x drives", "simulator", "traffic", "rows", "equivalent",
+                    "different", "inconclusive", "share inconclusive",
+                    "median drives to decide"], rows)
+            + "\n\nA row is one (road, policy, metric): the simulator's per-drive rates "
+              "against the calibrated grid's exact expectation, a TOST at 5% with the margins "
+              "of docs/model.md section 9.4 (" + ", ".join(
+                  f"{_METRIC.get(m, m)} {v:g}" for m, v in r["margins"].items())
+            + " per step). The last column is the median, over the inconclusive rows, of the "
+              "drives that would decide each at its observed spread."
+            + (f" Full-budget runs read: {', '.join(runs)}." if runs else ""))
+
+
 def render_simulator(r: dict) -> str:
     b, ref = r["batched"], r["reference_loop"]
     return _table(["quantity", "value"], [
@@ -363,6 +463,10 @@ SECTIONS = (
             "The composites against the basis primitives on the thesis roads, on the grid, with "
             "every default (the tutorial *Reproduce the thesis* explains the "
             "columns).", _run_reproduce, render_reproduce),
+    Section("agreement", "The calibrated grid against the simulators",
+            "Is the grid, with traffic calibrated on a simulator's arrivals, equivalent to "
+            "highway-env and SUMO? Equivalence tests per budget, simulator and traffic mode.",
+            _run_agreement, render_agreement),
     Section("learning", "Phase 1 learning time",
             "Exact MWAL and LPAL on the basis roads, the expert's exact feature expectations "
             "as mu_E.",
@@ -443,7 +547,18 @@ def main(argv: list[str] | None = None) -> int:
                     "with --smoke a temporary folder's results.md)")
     ap.add_argument("--render", action="store_true",
                     help="measure nothing: rewrite the page from the stored data")
+    for name in ("compare", "robustness"):
+        ap.add_argument(f"--{name}-run", type=Path, metavar="DIR",
+                        help=f"the agreement section also reads this `lanegame batch {name}` "
+                             "run directory (the full budget: an hour or more to run)")
     args = ap.parse_args(argv)
+    for name in ("compare", "robustness"):
+        d = getattr(args, f"{name}_run")
+        if d is not None:
+            if not (d / "agreement.csv").is_file() or not (d / "manifest.json").is_file():
+                ap.error(f"--{name}-run: {d}: no agreement.csv and manifest.json (not a "
+                         f"finished lanegame batch {name} run)")
+            SUITE_RUNS[name] = d
     names = [s.name for s in SECTIONS]
     only = names if not args.only else [n.strip() for n in args.only.split(",")]
     if args.render:

@@ -21,6 +21,8 @@ EXPECTED = {  # section title -> the header of its data table
     "reproduce": ["road", "composite reward per step", "best primitive", "its reward",
                   "optimal", "gap closed", "off-paved: composite / best primitive",
                   "collisions per step"],
+    "agreement": ["suite, steps x drives", "simulator", "traffic", "rows", "equivalent",
+                  "different", "inconclusive", "share inconclusive", "median drives to decide"],
     "learning": ["learner", "seconds", "game value"],
     "simulator": ["quantity", "value"],
     "model": ["quantity", "value"],
