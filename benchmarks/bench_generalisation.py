@@ -100,7 +100,7 @@ def main() -> int:
     from lanegame.learning.composition import CompositionConfig
     from lanegame.pipeline.basis import BasisConfig, basis_roads
     from lanegame.pipeline.evaluate import EvaluateConfig, combine
-    from lanegame.pipeline.reproduce import _pool_map
+    from lanegame.pipeline.reproduce import pool_map
     from lanegame.runio import atomic_write_text
     from lanegame.scenarios.generate import random_roads, road_to_toml
 
@@ -134,7 +134,7 @@ def main() -> int:
         atomic_write_text(out / "roads" / f"{r.name}.toml", road_to_toml(r))
     eval_dir = out / "evaluation"
     t1 = time.time()
-    parts = _pool_map(_evaluate_job, [(r, basis, cfg) for r in roads],
+    parts = pool_map(_evaluate_job, [(r, basis, cfg) for r in roads],
                       args.workers, [r.rows for r in roads])
     result = combine(parts, cfg)
     write_evaluation(result, eval_dir)

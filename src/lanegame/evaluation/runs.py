@@ -40,7 +40,7 @@ from ..pipeline.evaluate import (
     EvaluateConfig,
     composite_names,
 )
-from ..pipeline.reproduce import ReproduceConfig, _pool_map
+from ..pipeline.reproduce import ReproduceConfig, pool_map
 from ..pipeline.results import (
     COMPOSITION_FILES,
     EvaluationResult,
@@ -469,7 +469,7 @@ def write_reproduction(result: ReproductionResult, out: Path, workers: int = 1,
     distinct = list({id(rc): rc for rc in [*(result.compositions[i] for i in exps),
                                            *(ev.compositions[r] for r in roads)]}.values())
     drawn = dict(zip([id(rc) for rc in distinct],
-                     _pool_map(composition_png, distinct, workers), strict=True))
+                     pool_map(composition_png, distinct, workers), strict=True))
     for i in exps:
         pngs[i] = drawn[id(result.compositions[i])]
         write_composition(result.compositions[i], out / "experiments" / i, pngs[i])

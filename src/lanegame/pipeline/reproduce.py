@@ -35,7 +35,7 @@ from .compose import EXPERIMENTS, load_basis, run_composition
 from .evaluate import EvaluateConfig, combine, evaluate_road
 from .results import EvaluationResult, ReproductionResult, RoadComposition
 
-__all__ = ["ReproduceConfig", "quick_config", "reproduce"]
+__all__ = ["ReproduceConfig", "pool_map", "quick_config", "reproduce"]
 
 
 def _thesis_roads() -> tuple[str, ...]:
@@ -261,7 +261,7 @@ def _warm_traffic_cache(roads) -> None:
         seen |= {key, key[:2]}
 
 
-def _pool_map(fn, args: list, workers: int, cost: list | None = None) -> list:
+def pool_map(fn, args: list, workers: int, cost: list | None = None) -> list:
     """``[fn(a) for a in args]`` in order, in ``workers`` forked processes (a progress bar
     on stderr counts finished jobs). With ``cost`` (one number per job) the jobs are
     submitted most costly first, so that a long job does not start last and leave the other
