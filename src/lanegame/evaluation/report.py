@@ -21,7 +21,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..runio import atomic_write_bytes, atomic_write_text
-from .sections import Report, Section
+from .sections import Report, Section, table_parts
 from .tables import html_table, md_table
 
 __all__ = ["FOLD_ROWS", "Report", "Section", "write_report"]
@@ -99,10 +99,10 @@ def _section(sec: Section, out_dir: Path) -> tuple[list[str], list[str]]:
         body.append(f'<div class="beside">{_img(name, png)}<div><p><em>'
                     f"{html.escape(tname)}</em></p>{html_table(df)}</div></div>")
     # short tables as they are, then the long ones and the details folded: below the figures
-    items = [(*t, None)[:3] for t in sec.tables]
+    items = [table_parts(t) for t in sec.tables]
     tables = [(n, df, k, False) for n, df, k in items if len(df) <= FOLD_ROWS]
     tables += [(n, df, k, True) for n, df, k in items if len(df) > FOLD_ROWS]
-    tables += [(*(*t, None)[:3], True) for t in sec.details]
+    tables += [(*table_parts(t), True) for t in sec.details]
     for name, df, kinds, fold in tables:
         md += [f"*{name}*" + (f" ({len(df)} rows)" if fold else ""), "",
                md_table(df, kinds=kinds), ""]

@@ -25,6 +25,13 @@ FigureItem = tuple[str, bytes] | tuple[str, bytes, str]
 TableItem = tuple[str, pd.DataFrame] | tuple[str, pd.DataFrame, Mapping[str, str]]
 
 
+def table_parts(item: TableItem) -> tuple[str, pd.DataFrame, Mapping[str, str] | None]:
+    """(name, frame, kinds or None) of a :data:`TableItem` of either length."""
+    if len(item) == 3:
+        return item[0], item[1], item[2]
+    return item[0], item[1], None
+
+
 @dataclass
 class Section:
     """One section of a report, shown in this order: ``verdict`` (at most

@@ -26,6 +26,7 @@ re-exports that close an import circle.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -144,8 +145,10 @@ class Mixture:
 
     def feature_expectations(self, model: RoadModel) -> np.ndarray:
         """Exact ``sum_i w_i mu(pi_i)`` (k,)."""
-        return sum(w * model.feature_expectations(self.table(i))
-                   for i, w in enumerate(self.weights) if w > 0)
+        # summed in index order from the first term, as the built-in sum did (bit-identical)
+        terms = [w * model.feature_expectations(self.table(i))
+                 for i, w in enumerate(self.weights) if w > 0]
+        return functools.reduce(np.add, terms)
 
 
 def stationary_table(x: np.ndarray, fallback: np.ndarray | None = None) -> np.ndarray:
@@ -566,7 +569,7 @@ def lpal_full(model: RoadModel, mu_E: np.ndarray, name: str = "lpal") -> LPALRes
         raise RuntimeError(f"LPAL linear program failed: {res.message}")
     xa = np.clip(res.x[:-1], 0.0, None).reshape(N_ACTIONS, S)
     x = xa.T.reshape(model.shape + (N_ACTIONS,))
-    mu = sum(Phi[a].T @ xa[a] for a in range(N_ACTIONS))
+    mu = functools.reduce(np.add, [Phi[a].T @ xa[a] for a in range(N_ACTIONS)])
     policy = Policy(stationary_table(x), name, {"learner": "lpal"})
     return LPALResult(float(-res.fun), policy, x, mu, time.perf_counter() - started,
                       str(res.message), float(-res.fun))
