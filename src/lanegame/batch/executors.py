@@ -25,9 +25,17 @@ __all__ = ["DaskExecutor", "LocalExecutor", "execute"]
 
 def execute(run: Callable[[TaskSpec, Path], Path], spec: TaskSpec,
             out_dir: str) -> tuple[str, float]:
-    """What a worker runs: the task's function on its spec, and its wall time in seconds."""
+    """What a worker runs: the task's function on its spec, and its wall time in seconds.
+
+    BLAS runs single-threaded in the task (:func:`lanegame.grid.operators.limit_blas_threads`),
+    on every executor: a pool of one process per core already fills the cores, a threaded BLAS
+    only spins against the other worker, and a Dask nanny starts its workers with one BLAS
+    thread anyway, so the same limit makes a local and a Dask run agree to the bit."""
+    from ..grid.operators import limit_blas_threads
+
     t0 = time.perf_counter()
-    path = Path(run(spec, Path(out_dir)))
+    with limit_blas_threads():
+        path = Path(run(spec, Path(out_dir)))
     return str(path), time.perf_counter() - t0
 
 
