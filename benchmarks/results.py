@@ -323,12 +323,20 @@ def _agreement_of(run: Path) -> dict:
     from lanegame.evaluation.compare import agreement_counts
 
     man = json.loads((run / "manifest.json").read_text())
-    counts = agreement_counts(pd.read_csv(run / "agreement.csv"))
-    return {"suite": man.get("suite"), "settings": man.get("settings", {}),
+    agr = pd.read_csv(run / "agreement.csv")
+    counts = agreement_counts(agr)
+    # the collision rows the tests call different: how much more (or less) the simulator
+    # collides than the grid predicts, as the median ratio per simulator and traffic mode
+    coll = agr[(agr.metric == "collision_rate") & (agr.verdict == "different")]
+    ratio = {f"{sim} {mode}": float((g.sim_mean / g.grid_exact).median())
+             for (sim, mode), g in coll.groupby(["simulator", "traffic"], sort=False)}
+    return {"collision_ratio": ratio,
+            "suite": man.get("suite"), "settings": man.get("settings", {}),
             "started": man.get("started"), "seconds": man.get("seconds"),
             "quick": bool(man.get("config", {}).get("quick")),
             "counts": counts[["simulator", "traffic", "rows", "equivalent", "different",
-                              "inconclusive", "median_drives"]].to_dict("records")}
+                              "collision_rate_different", "inconclusive",
+                              "median_drives"]].to_dict("records")}
 
 
 def _run_agreement(smoke: bool, work: Path) -> tuple[str, dict]:
@@ -363,6 +371,19 @@ _METRIC = {"off_paved_rate": "off-paved", "collision_rate": "collisions",
            "reward_per_step": "reward"}
 
 
+def _collision_finding(r: dict) -> str:
+    """The sentence on the collision rates the tests call different, if any run has them."""
+    ratio = {k: v for run in r["runs"].values()
+             for k, v in run.get("collision_ratio", {}).items()}
+    if not ratio:
+        return ""
+    return (" Where the grid's collision rate is `different`, the simulator collides "
+            + ", ".join(f"{v:.0f} times as often ({k})" for k, v in ratio.items())
+            + " at the median: the grid has no state for a car that brakes in front of the "
+              "ego or changes into its lane (docs/model.md section 8.8). That is a finding "
+              "about the grid's traffic model, not a failure of the test.")
+
+
 def render_agreement(r: dict) -> str:
     rows = []
     for run in r["runs"].values():
@@ -372,20 +393,22 @@ def render_agreement(r: dict) -> str:
         for c in run["counts"]:
             md = c.get("median_drives")
             rows.append([budget, c["simulator"], c["traffic"], c["rows"], c["equivalent"],
-                         c["different"], c["inconclusive"],
+                         c["different"], c.get("collision_rate_different", ""),
+                         c["inconclusive"],
                          f"{100 * c['inconclusive'] / c['rows']:.1f}%" if c["rows"] else "",
                          "" if md is None or md != md else f"{md:.0f}"])
     runs = [f"`{run['suite']}` ({run['started']}, {run['seconds'] / 60:.0f} min wall)"
             for run in r["runs"].values() if not run.get("quick") and run.get("seconds")]
     return (_table(["suite, steps x drives", "simulator", "traffic", "rows", "equivalent",
-                    "different", "inconclusive", "share inconclusive",
-                    "median drives to decide"], rows)
+                    "different", "of them collision rates", "inconclusive",
+                    "share inconclusive", "median drives to decide"], rows)
             + "\n\nA row is one (road, policy, metric): the simulator's per-drive rates "
               "against the calibrated grid's exact expectation, a TOST at 5% with the margins "
               "of docs/model.md section 9.4 (" + ", ".join(
                   f"{_METRIC.get(m, m)} {v:g}" for m, v in r["margins"].items())
             + " per step). The last column is the median, over the inconclusive rows, of the "
               "drives that would decide each at its observed spread."
+            + _collision_finding(r)
             + (f" Full-budget runs read: {', '.join(runs)}." if runs else ""))
 
 
