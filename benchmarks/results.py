@@ -379,9 +379,11 @@ def _collision_finding(r: dict) -> str:
         return ""
     return (" Where the grid's collision rate is `different`, the simulator collides "
             + ", ".join(f"{v:.0f} times as often ({k})" for k, v in ratio.items())
-            + " at the median: the grid has no state for a car that brakes in front of the "
-              "ego or changes into its lane (docs/model.md section 8.8). That is a finding "
-              "about the grid's traffic model, not a failure of the test.")
+            + " at the median: the grid's state has every car approach one row per step "
+              "in its own lane, and has no place for cars at other speeds, bunched behind "
+              "slower ones or changing lanes (docs/traffic.md section 2, what the grid cannot "
+              "see). That is a finding about the grid's traffic model, not a failure of the "
+              "test.")
 
 
 def render_agreement(r: dict) -> str:
