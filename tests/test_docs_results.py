@@ -22,7 +22,8 @@ EXPECTED = {  # section title -> the header of its data table
                   "optimal", "gap closed", "off-paved: composite / best primitive",
                   "collisions per step"],
     "agreement": ["suite, steps x drives", "simulator", "traffic", "rows", "equivalent",
-                  "different", "inconclusive", "share inconclusive", "median drives to decide"],
+                  "different", "of them collision rates", "inconclusive", "share inconclusive",
+                  "median drives to decide"],
     "learning": ["learner", "seconds", "game value"],
     "simulator": ["quantity", "value"],
     "model": ["quantity", "value"],
@@ -99,3 +100,17 @@ def test_unknown_section_is_a_usage_error(capsys):
     with pytest.raises(SystemExit) as e:
         results.main(["--only", "nope"])
     assert e.value.code == 2
+
+
+def test_the_collision_finding_is_said_only_when_a_run_has_one():
+    """The agreement section says in words how much more the simulator collides where the
+    grid's collision rate is different, and says nothing when no run has such a row."""
+    quiet = {"runs": {"quick": {"collision_ratio": {}}}}
+    assert results._collision_finding(quiet) == ""
+    found = {"runs": {"quick": {"collision_ratio": {}},
+                      "robustness": {"collision_ratio": {"highway idm": 234.4,
+                                                         "sumo krauss": 27.6}}}}
+    line = results._collision_finding(found)
+    assert "234 times as often (highway idm)" in line
+    assert "28 times as often (sumo krauss)" in line
+    assert "finding" in line
