@@ -86,3 +86,23 @@ def test_announced_only_past_a_minute(monkeypatch, capsys):
                    f"steps on grid: ~20 min, records ~76 MiB at a time (speed cached "
                    f"2026-01-01T00:00:00Z, {speed_cache_path()}; Ctrl-C keeps finished work "
                    f"for --resume where the command has it)"]
+
+
+def test_a_simulators_start_is_not_read_as_speed(monkeypatch):
+    """A simulator's first drive carries its start (imports, the first environment: about a
+    second on highway-env). The per-step figure is the slope between two warm drives, not a
+    fraction of the long one: a fake simulator costing 1 s to start and 1 ms per step reads
+    1 ms per step."""
+    costs: list[float] = []
+
+    class Sim:
+        module = "fake"
+
+        def drive(self, road, policy, steps, seeds):
+            costs.append((1.0 if not costs else 0.0) + 1e-3 * steps + 0.01)
+
+    monkeypatch.setattr(budget, "get_backend", lambda name: Sim())
+    monkeypatch.setattr(budget, "_timed", lambda fn: (fn(), costs[-1])[1])
+    per_step, per_episode_step = budget._measure("fake")
+    assert per_step == 0.0
+    assert per_episode_step == pytest.approx(1e-3, rel=1e-9)

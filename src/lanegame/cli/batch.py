@@ -16,6 +16,7 @@ from ..batch.runner import BatchConfig, _fingerprint, run_batch
 from ..batch.tasks import DEFAULT_SETTINGS, TASK_KINDS
 from ..grid.size import check_size
 from ..pipeline.budget import DriveBudget, announce, check_memory, drive_budget
+from ..pipeline.evaluate import COMPOSITES
 from ..runio import run_directory
 from ..scenarios import load_road, load_suite
 from .options import add_memory_option, workers
@@ -143,12 +144,14 @@ def _drive_specs(suite, args: argparse.Namespace) -> list:
 
 def _budget(suite, specs: list, args: argparse.Namespace) -> DriveBudget | None:
     """The estimated drives of ``specs``: ``policies x replicates x steps`` each (policies:
-    the basis and four more for a kind that learns, three baselines otherwise), shared by
-    ``--workers``; the longest total over the backends."""
+    the basis, the composites and the optimum for a kind that learns, three baselines
+    otherwise), shared by ``--workers``; the longest total over the backends."""
     per_backend: dict[str, list] = {}
     for t in specs:
         backend = "grid" if t.backend == CALIBRATED else t.backend
-        policies = len(suite.basis) + 4 if TASK_KINDS[t.kind].learns else 3
+        # a learning kind drives the basis, the composites and the optimum (as evaluate does)
+        policies = (len(suite.basis) + len(COMPOSITES) + 1 if TASK_KINDS[t.kind].learns
+                    else 3)
         per_backend.setdefault(backend, []).append(
             (int(t.setting("steps", DEFAULT_SETTINGS["steps"])),
              int(t.setting("replicates", DEFAULT_SETTINGS["replicates"])), policies))

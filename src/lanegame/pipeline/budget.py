@@ -87,8 +87,14 @@ def speed_cache_path() -> Path:
     return Path(base) / "lanegame" / "speed.json"
 
 
+#: the measuring method's version, part of the cache key: a figure measured by an older
+#: method is measured again rather than trusted (2: simulators warmed up before timing)
+SPEED_METHOD = 2
+
+
 def _key(backend: str) -> str:
-    return f"{backend}@{platform.node()}@{versions().get('lanegame', '?')}"
+    return (f"{backend}@{platform.node()}@{versions().get('lanegame', '?')}"
+            f"@m{SPEED_METHOD}")
 
 
 def _read_cache(path: Path) -> dict:
@@ -108,7 +114,8 @@ def _timed(fn) -> float:
 def _measure(backend: str) -> tuple[float, float]:
     """(per_step, per_episode_step) seconds, from short drives of :data:`SPEED_ROAD` under the
     uniform policy: the grid at 1 and 257 episodes (the slope is the per-episode cost), a
-    simulator at 40 and 160 steps of one episode (the difference leaves out its start)."""
+    simulator at 40 and 160 steps of one episode after a warm-up drive (the difference leaves
+    out the episode's start)."""
     from ..scenarios import load_road
 
     road = load_road(SPEED_ROAD)
@@ -123,9 +130,13 @@ def _measure(backend: str) -> tuple[float, float]:
         per_episode = max(tw - t1, 0.0) / ((wide - 1) * steps)
         return max(t1 / steps - per_episode, 1e-9), per_episode
     short, long = 40, 160
+    # warm-up: the first drive builds the simulator (imports, the first environment or SUMO
+    # start), about a second on highway-env; left in t_short, it made t_long - t_short
+    # negative and the old fallback read a third of the real per-step cost
+    b.drive(road, policy, 20, [0])
     t_short = _timed(lambda: b.drive(road, policy, short, [0]))
     t_long = _timed(lambda: b.drive(road, policy, long, [0]))
-    per = max(t_long - t_short, t_long / 4) / (long - short)
+    per = (t_long - t_short) / (long - short) if t_long > t_short else t_long / long
     return 0.0, per
 
 
