@@ -246,29 +246,30 @@ def test_evaluate_kind_end_to_end(tmp_path):
         np.testing.assert_allclose(ours.table, r.policies["mwal"].table, rtol=1e-9, atol=1e-12)
 
 
-def _blas_threads_seen(spec, out_dir):
-    """A task function that writes how many threads BLAS would use while it runs."""
+def _blas_threads() -> int:
+    """How many threads BLAS would use now in this process."""
     from threadpoolctl import threadpool_info
 
-    n = max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+    return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+
+
+def _blas_threads_seen(spec, out_dir):
+    """A task function that writes how many threads BLAS would use while it runs."""
     path = Path(out_dir) / "threads.txt"
-    path.write_text(str(n))
+    path.write_text(str(_blas_threads()))
     return path
 
 
 def test_tasks_run_with_one_blas_thread(tmp_path):
     """Every executor runs a task with BLAS single-threaded (a Dask nanny does so on its own),
     and the caller's limit is back afterwards: local and Dask runs then agree to the bit."""
-    from threadpoolctl import threadpool_info, threadpool_limits
+    from threadpoolctl import threadpool_limits
 
     from lanegame.batch.executors import execute
 
-    def blas_threads():
-        return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
-
     with threadpool_limits(2, user_api="blas"):
-        assert blas_threads() == 2
+        assert _blas_threads() == 2
         path, seconds = execute(_blas_threads_seen, None, str(tmp_path))
         assert Path(path).read_text() == "1"
         assert seconds >= 0
-        assert blas_threads() == 2
+        assert _blas_threads() == 2

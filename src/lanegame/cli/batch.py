@@ -16,7 +16,7 @@ from ..batch.runner import BatchConfig, _fingerprint, run_batch
 from ..batch.tasks import DEFAULT_SETTINGS, TASK_KINDS
 from ..grid.size import check_size
 from ..pipeline.budget import DriveBudget, announce, check_memory, drive_budget
-from ..pipeline.evaluate import COMPOSITES
+from ..pipeline.evaluate import EvaluateConfig, policy_count
 from ..runio import run_directory
 from ..scenarios import load_road, load_suite
 from .options import add_memory_option, workers
@@ -149,9 +149,10 @@ def _budget(suite, specs: list, args: argparse.Namespace) -> DriveBudget | None:
     per_backend: dict[str, list] = {}
     for t in specs:
         backend = "grid" if t.backend == CALIBRATED else t.backend
-        # a learning kind drives the basis, the composites and the optimum (as evaluate does)
-        policies = (len(suite.basis) + len(COMPOSITES) + 1 if TASK_KINDS[t.kind].learns
-                    else 3)
+        # a learning kind drives what evaluate drives (its tasks compose no per-row
+        # assignment, so the default composition's composites)
+        policies = (policy_count(EvaluateConfig(), len(suite.basis))
+                    if TASK_KINDS[t.kind].learns else 3)
         per_backend.setdefault(backend, []).append(
             (int(t.setting("steps", DEFAULT_SETTINGS["steps"])),
              int(t.setting("replicates", DEFAULT_SETTINGS["replicates"])), policies))

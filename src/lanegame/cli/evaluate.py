@@ -26,9 +26,9 @@ from ..pipeline.compose import load_basis
 from ..pipeline.evaluate import (
     EvaluateConfig,
     check_roads,
-    composite_names,
     evaluate_roads,
     load_calibration,
+    policy_count,
 )
 from ..road import Road
 from ..runio import run_directory
@@ -173,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
                         f"(use --backend highway)")
     # the drives' budget: refused past --max-memory before anything runs, announced when long
     check_memory(cfg.steps, cfg.replicates, args.max_memory)
-    policies = len(composite_names(cfg)) + 1 + len(load_basis(args.basis)[0])
+    policies = policy_count(cfg, len(load_basis(args.basis)[0]))
     with contextlib.ExitStack() as stack:
         # the run-directory rule (lanegame.runio); --resume reuses the finished compositions
         rd = stack.enter_context(run_directory(args.out, "evaluate", overwrite=args.overwrite,

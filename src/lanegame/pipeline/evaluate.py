@@ -61,7 +61,7 @@ from .traffic import (
 __all__ = ["COLUMNS", "COMPOSITES", "COMPOSITE_FILES", "GAP_COLUMNS", "ORACLE",
            "REPLICATE_COLUMNS", "EvaluateConfig", "combine", "composite_names",
            "composite_policies", "evaluate_road", "evaluate_roads", "gap_table", "is_primitive",
-           "load_calibration", "metrics_from_records", "metrics_from_replicates",
+           "load_calibration", "metrics_from_records", "metrics_from_replicates", "policy_count",
            "replicate_rows", "search_rows"]
 
 COLUMNS = (
@@ -200,6 +200,12 @@ def composite_names(cfg: EvaluateConfig) -> list[str]:
     if cfg.composition.assign_rows:
         names.insert(1, "composite-assigned-rows")
     return names
+
+
+def policy_count(cfg: EvaluateConfig, basis_size: int) -> int:
+    """The policies evaluated per road: the basis, the composites (:func:`composite_names`)
+    and the optimum (:data:`ORACLE`)."""
+    return basis_size + len(composite_names(cfg)) + 1
 
 
 def composite_policies(road: Road, basis_dir, cfg: EvaluateConfig,
