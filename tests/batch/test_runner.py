@@ -220,9 +220,20 @@ def test_evaluate_kind_end_to_end(tmp_path):
     res = run_batch(BatchConfig(str(path), str(tmp_path / "o"), workers=2), progress=False)
     assert (res.done, res.failed) == (4, 0)  # 2 basis + 1 compose + 1 evaluate
     policies = list(res.table.policy)
-    assert policies[:7] == ["composite-assigned", "composite-gpi", "composite-gated",
-                            "composite", "composite-purified", "optimal", "R7"]
+    assert policies[:8] == ["composite-assigned", "composite-gpi", "composite-gated",
+                            "composite", "composite-purified", "optimal", "expert", "R7"]
     assert policies[-2:] == ["R7", "R8"]
+    # the demonstrator is driven beside them, and every policy is set against it; on the
+    # grid by the exact difference of the long-run rates
+    ex = pd.read_csv(tmp_path / "o" / "expert.csv")
+    assert set(ex.metric) == {"off_paved_rate", "collision_rate", "reward_per_step"}
+    assert "expert" not in set(ex.policy) and set(ex.method) == {"exact"}
+    t = res.table.set_index("policy")
+    gpi = ex[(ex.policy == "composite-gpi") & (ex.metric == "collision_rate")].iloc[0]
+    assert gpi["diff"] == pytest.approx(t.at["composite-gpi", "exact_collision_rate"]
+                                        - t.at["expert", "exact_collision_rate"], abs=1e-12)
+    comp = pd.read_csv(tmp_path / "o" / "comparisons.csv")
+    assert set(comp.method) == {"exact"} and (comp.diff_low == comp.diff_high).all()
     assert set(res.table.road) == {"road1"} and set(res.table.steps) == {40}
     # the composite is composed once and reused by the evaluation
     (work,) = (tmp_path / "o" / "work").iterdir()

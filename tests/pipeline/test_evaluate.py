@@ -131,7 +131,7 @@ def test_evaluate_files_columns_and_reuse(capsys, tmp_path, basis_dir):
     assert tuple(m.columns) == COLUMNS
     assert list(m.policy) == ["composite-assigned", "composite-gpi", "composite-gated",
                               "composite", "composite-purified",
-                              "optimal"] + [f"R{i}" for i in range(1, 9)]
+                              "optimal", "expert"] + [f"R{i}" for i in range(1, 9)]
     # the oracle is the ceiling of every policy's exact long-run reward
     gaps = pd.read_csv(out / "gaps.csv")
     assert list(gaps.policy) == list(m.policy)

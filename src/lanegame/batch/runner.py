@@ -296,7 +296,12 @@ def _write_results(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out
     atomic_write_bytes(out / "metrics.parquet", buf.getvalue())
     reps = combine_replicates(out, specs, ledger)
     if len(reps):
-        write_stat_tables(out, reps, table)
+        settings = batch_settings(suite, config.quick)
+        # the demonstrator's margins (docs/model.md section 5.4), when the suite sets them
+        tol = {rate: float(settings[name]) for rate, name in (
+            ("off_paved_rate", "off_paved_tolerance"), ("collision_rate", "collision_tolerance"))
+            if isinstance(settings.get(name), int | float)}
+        write_stat_tables(out, reps, table, tolerances=tol)
     rows = ledger.rows()
     done = sum(r["state"] == "done" for r in rows)
     failed = sum(r["state"] == "failed" for r in rows)

@@ -58,6 +58,9 @@ BASIS_SETTINGS = ("basis_iterations", "demos", "demo_steps", "solver", "demos_fr
 # is calibrated on its own arrivals
 CALIBRATE_SETTINGS = ("calibration_steps", "calibration_episodes", "traffic")
 COMPOSE_SETTINGS = ("iterations", "values", "nature", "compose_solver", "refresh_every")
+# Read by the report only (expert.csv's margins, "as good as the demonstrator"; docs/model.md
+# section 5.4): the drives do not depend on them
+YARDSTICK_SETTINGS = ("off_paved_tolerance", "collision_tolerance")
 
 
 @dataclass(frozen=True)
@@ -211,14 +214,16 @@ def drive_metrics(road, policy, steps: int, replicates: int, seed: int,
     b = get_backend(backend)
     records = b.drive(road, policy, steps, seeds, 1,
                       None if b.exact else b.options(mode))
-    exact_off = exact_coll = float("nan")
+    exact_off = exact_coll = exact_reward = float("nan")
     if b.exact:
         exact = RoadModel.from_road(road).long_run_rates(policy)
         exact_off, exact_coll = exact["off_paved"], exact["collisions"]
+        exact_reward = exact["reward"]
     reps = replicate_rows(records, seeds, road=road.name, policy=policy.name, backend=backend,
                           traffic=label)
     row = metrics_from_replicates(pd.DataFrame(reps)).iloc[0].to_dict()
-    row.update(exact_off_paved_rate=exact_off, exact_collision_rate=exact_coll)
+    row.update(exact_off_paved_rate=exact_off, exact_collision_rate=exact_coll,
+               exact_reward_per_step=exact_reward)
     if horizon and b.exact:
         row.update(horizon_rates(RoadModel.from_road(road), policy, steps))
     return {c: row.get(c, float("nan")) for c in METRIC_COLUMNS}, reps
@@ -394,7 +399,9 @@ def _run_evaluate(spec: TaskSpec, out_dir: Path) -> Path:
         int(spec.setting("steps", DEFAULT_SETTINGS["steps"])),
         int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"])), backend, 1,
         int(spec.seed), None if calibrated is None else str(calibrated), comp,
-        traffic=parse_traffic(spec.setting("traffic", "thesis")))
+        traffic=parse_traffic(spec.setting("traffic", "thesis")),
+        # the exact front is evaluate's and reproduce's (front.csv), not the batch's
+        front=False)
     basis_dir = _basis_dir(out_dir, spec)
     work = prepare_output_dir(_work_dir(out_dir, spec), "work")
     rc = _compose_in_work(road, basis_dir, work, cfg)
@@ -416,7 +423,8 @@ TASK_KINDS: dict[str, TaskKind] = {k.name: k for k in (
     TaskKind("compose", _run_compose, frozenset(BASIS_SETTINGS + COMPOSE_SETTINGS),
              suite=False, stage=2),
     TaskKind("evaluate", _run_evaluate,
-             _DRIVES | frozenset(BASIS_SETTINGS + CALIBRATE_SETTINGS + COMPOSE_SETTINGS),
+             _DRIVES | frozenset(BASIS_SETTINGS + CALIBRATE_SETTINGS + COMPOSE_SETTINGS
+                                 + YARDSTICK_SETTINGS),
              learns=True),
     TaskKind("baseline", _run_baseline, _DRIVES | frozenset(CALIBRATE_SETTINGS)),
     TaskKind("grid-expert", run_grid_expert, _DRIVES, grid_only=True),

@@ -49,15 +49,21 @@ from .options import (
 DESCRIPTION = """\
 Composes the basis on each road (--roads: built-in names, suite names or road files;
 default the thesis suite, road1..road11) and drives every composite, the oracle `optimal`
-(the optimal policy of the road's own reward on its exact model: the ceiling, not a learner)
-and every primitive for --steps steps, --replicates times, on --backend (grid, highway or
+(the optimal policy of the road's own reward on its exact model: the ceiling, not a learner),
+the demonstrator `expert` (the thesis's heuristic expert: the yardstick, never shown to the
+composition) and every primitive for --steps steps, --replicates times, on --backend (grid, highway or
 sumo). Compositions already in DIR made from the same basis files and settings are reused.
 --calibrated FILE runs the grid with the traffic of a `lanegame calibrate` result;
 --scenario FILE.sumocfg drives a SUMO scenario of your own as it is.
 
 Writes into DIR: metrics.csv and metrics.parquet (per road, policy and backend: off-paved,
 collision and reward rates per step with 95% half-widths, and the exact rates on the grid),
-gaps.csv (each policy's share of the random-to-optimal gap), assignment_search.csv, the
+gaps.csv (each policy's share of the random-to-optimal gap beside its exact off-paved and
+collision rates, the demonstrator's, whether it is as good as the demonstrator in both, and
+its distance from the front), front.csv and fronts/<road>.png (each grid road's exact front
+of off-paved rate against collisions), expert.csv (every policy against the demonstrator on
+the three rates), comparisons.csv (exact on the grid, paired elsewhere),
+assignment_search.csv, the
 thesis's Tables C.1 and C.2 beside ours (table_c1.csv, table_c2.csv, tables.md), the figures
 and manifest.json; compositions/<road>/ holds each composition (docs/model.md section 5).
 """
@@ -92,6 +98,7 @@ def register(subparsers) -> None:
     p.add_argument("--margin", type=float, default=0.01, metavar="R",
                    help="equivalence margin of the paired composite-vs-primitive verdicts, "
                         "reward per step (default 0.01; docs/model.md section 9)")
+    add_yardstick_options(p)
     p.add_argument("--no-nature-table", action="store_true",
                    help="skip each composition's worst case over nature's 12 processes")
     p.add_argument("--render", metavar="DIR",
@@ -102,6 +109,32 @@ def register(subparsers) -> None:
     add_out_options(p, resume=True)
     add_memory_option(p)
     p.set_defaults(func=run)
+
+
+def add_yardstick_options(p) -> None:
+    """--off-paved-tolerance and --collision-tolerance: when a policy counts as good as the
+    demonstrator (docs/model.md section 5.4); evaluate's and reproduce's."""
+    p.add_argument("--off-paved-tolerance", type=float, default=0.005, metavar="R",
+                   help="as good as the demonstrator: off-paved rate at most the "
+                        "demonstrator's plus R per step (default 0.005; docs/model.md "
+                        "section 5.4)")
+    p.add_argument("--collision-tolerance", type=float, default=0.0005, metavar="R",
+                   help="... and collisions at most the demonstrator's plus R per step "
+                        "(default 0.0005)")
+
+
+def tolerances_from_args(args) -> dict[str, float]:
+    """The two tolerances, each refused unless a number >= 0."""
+    out = {}
+    for opt, name in (("--off-paved-tolerance", "off_paved_tolerance"),
+                      ("--collision-tolerance", "collision_tolerance")):
+        v = getattr(args, name, None)
+        if v is None:
+            continue
+        if not v >= 0 or v == float("inf"):
+            raise UserError(f"{opt}: {v}: need a finite rate >= 0 per step")
+        out[name] = float(v)
+    return out
 
 
 def config_from_args(args) -> EvaluateConfig:
@@ -118,7 +151,8 @@ def config_from_args(args) -> EvaluateConfig:
     traffic = traffic_from_args(args, "grid" if args.calibrated else args.backend)
     return EvaluateConfig(args.steps, args.replicates, args.backend, max(1, args.workers),
                           args.seed, args.calibrated, comp_cfg(args),
-                          not args.no_nature_table, traffic, margin)
+                          not args.no_nature_table, traffic, margin,
+                          **tolerances_from_args(args))
 
 
 def verdict_line(name: str, tn: dict) -> str:
@@ -203,10 +237,19 @@ def _run(args: argparse.Namespace, cfg: EvaluateConfig, roads: list[Road], rd, r
     if render_dir is not None:
         render_composites(result, render_dir)
     metrics = result.metrics
+    from ..evaluation.yardstick import provenance_line, yardstick_lines
+
+    for line in yardstick_lines(metrics, {"off_paved_rate": cfg.off_paved_tolerance,
+                                          "collision_rate": cfg.collision_tolerance}):
+        print(line)
+    note = provenance_line(args.basis)
+    if note:
+        print(note)
     print_targets(metrics, result.gaps, tabs["comparisons"], tabs["aggregates"])
     print(metrics.to_string(index=False, float_format=fixed(4)))
     print(f"wrote {rd.path}/metrics.csv, metrics.parquet, replicates.csv, replicates.parquet, "
-          f"comparisons.csv, aggregates.csv, gaps.csv, assignment_search.csv, "
+          f"comparisons.csv, aggregates.csv, expert.csv, gaps.csv, front.csv, fronts/, "
+          f"model_check.csv, assignment_search.csv, "
           f"table_c1.csv, table_c2.csv, tables.md, figure_4_24.png, figure_4_25.png, "
           f"manifest.json")
     return 0

@@ -325,7 +325,11 @@ MARGIN = 0.01
 
 COMPARISON_COLUMNS = ["road", "backend", "traffic", "policy", "baseline", "diff", "diff_low",
                       "diff_high", "verdict", "best", "n", "p_worse", "p_worse_holm",
-                      "worse_holm"]
+                      "worse_holm", "method"]
+
+#: A difference of exact long-run values within this is a tie (rounding of the exact
+#: evaluation, docs/model.md section 5.3), per step.
+EXACT_TIE = 1e-9
 AGREEMENT_COLUMNS = ["road", "policy", "simulator", "traffic", "metric", "grid_exact",
                      "sim_mean", "low", "high", "margin", "verdict", "drives", "n", "p"]
 AGGREGATE_COLUMNS = ["backend", "traffic", "policy", "statistic", "roads", "value", "low",
@@ -355,8 +359,41 @@ def _wide(g: pd.DataFrame, metric: str) -> pd.DataFrame:
     return g.pivot_table(index="policy", columns="replicate", values=metric, aggfunc="mean")
 
 
-def comparisons(reps: pd.DataFrame, margin: float = MARGIN, level: float = 0.95
-                ) -> pd.DataFrame:
+def exact_values(metrics: pd.DataFrame | None, keys: list[str], key: dict, metric: str
+                 ) -> dict[str, float]:
+    """policy -> the exact long-run value of ``metric`` (``exact_<metric>`` of the metrics
+    rows, docs/model.md section 5.3) in the cell ``key`` (the grouping columns ``keys`` of a
+    per-replicate table, ``label`` the backend label); empty when the cell has none (a
+    simulator, or a run written before the column)."""
+    col = "exact_" + metric
+    if metrics is None or metrics.empty or col not in metrics:
+        return {}
+    m = metrics
+    on = m["label"] if "label" in m else backend_label(m)
+    sel = on.astype(str) == str(key["label"])
+    for c in keys:
+        if c != "label" and c in m:
+            v = key[c]
+            sel &= (m[c].isna() if (isinstance(v, float) and math.isnan(v))
+                    else m[c].astype(str) == str(v))
+    g = m[sel & m[col].notna()]
+    return {str(p): float(v) for p, v in zip(g["policy"], g[col], strict=True)}
+
+
+def exact_verdict(diff: float, margin: float) -> str:
+    """The verdict of an exact difference (no interval; docs/model.md section 9.1), as
+    :func:`lanegame.stats.paired_verdict` words an interval shrunk to the point ``diff``:
+    ``better`` / ``worse`` beyond :data:`EXACT_TIE`, else ``equivalent`` (``tied`` when
+    ``margin`` is 0)."""
+    if diff > EXACT_TIE:
+        return "better"
+    if diff < -EXACT_TIE:
+        return "worse"
+    return "equivalent" if margin > 0 else "tied"
+
+
+def comparisons(reps: pd.DataFrame, margin: float = MARGIN, level: float = 0.95,
+                metrics: pd.DataFrame | None = None) -> pd.DataFrame:
     """Each composite against every primitive, per (backend, traffic, road, ...): the paired t
     interval of the per-replicate reward-per-step differences (composite minus primitive) and
     its verdict (:func:`lanegame.stats.paired_verdict`: better / worse / tied / equivalent
@@ -364,7 +401,13 @@ def comparisons(reps: pd.DataFrame, margin: float = MARGIN, level: float = 0.95
     reward); ``p_worse`` is the one-sided p-value of "the composite is worse" and
     ``p_worse_holm`` its Holm adjustment across the road's primitives, so "never worse than
     any primitive" (no ``worse_holm``) holds at 5% family-wise. Composites and primitives are
-    picked by :func:`role`, whatever their names."""
+    picked by :func:`role`, whatever their names.
+
+    Where ``metrics`` holds the cell's exact long-run rewards (the grid, whose every policy's
+    value is known: ``exact_reward_per_step``), the row is the exact difference instead
+    (``method`` ``exact``; ``diff_low = diff_high = diff``, the verdict of
+    :func:`exact_verdict`, ``p_worse`` 0 for a worse row and 1 otherwise, ``best`` the
+    primitive of the highest exact reward); elsewhere ``method`` is ``paired t``."""
     from ..stats import holm, paired
 
     if reps.empty:
@@ -381,19 +424,32 @@ def comparisons(reps: pd.DataFrame, margin: float = MARGIN, level: float = 0.95
         prims = [p for p in order if role(p) == "primitive"]
         if not comps or not prims:
             continue
-        best = w.loc[prims].mean(axis=1).idxmax()
+        ex = exact_values(metrics, keys, key, "reward_per_step")
+        exact = all(p in ex for p in comps + prims)
+        best = (max(prims, key=lambda p: ex[p]) if exact
+                else w.loc[prims].mean(axis=1).idxmax())
         # rows as arrays once: pandas indexing per pair was most of a run's statistics
         x = {p: w.loc[p].to_numpy(dtype=float) for p in comps + prims}
         for c in comps:
             block = []
             for p in prims:
                 both = ~(np.isnan(x[c]) | np.isnan(x[p]))  # replicates both drove
+                if exact:
+                    d = ex[c] - ex[p]
+                    v = exact_verdict(d, margin)
+                    block.append({**{x: key[x] for x in keys if x != "label"},
+                                  "backend": key["label"], "policy": c, "baseline": p,
+                                  "diff": d, "diff_low": d, "diff_high": d, "verdict": v,
+                                  "best": p == best, "n": int(both.sum()),
+                                  "p_worse": 0.0 if v == "worse" else 1.0,
+                                  "method": "exact"})
+                    continue
                 r = paired(x[c][both], x[p][both], margin, level)
                 block.append({**{x: key[x] for x in keys if x != "label"},
                               "backend": key["label"], "policy": c, "baseline": p,
                               "diff": r.diff, "diff_low": r.low, "diff_high": r.high,
                               "verdict": r.verdict, "best": p == best, "n": r.n,
-                              "p_worse": r.p_worse})
+                              "p_worse": r.p_worse, "method": "paired t"})
             adj = holm([b["p_worse"] for b in block])
             for b, a in zip(block, adj, strict=True):
                 b["p_worse_holm"] = float(a)
@@ -558,12 +614,20 @@ def aggregates(reps: pd.DataFrame, gaps: pd.DataFrame | None = None,
 
 
 def stat_tables(reps: pd.DataFrame, metrics: pd.DataFrame, gaps: pd.DataFrame | None = None,
-                margin: float = MARGIN, margins: dict | None = None) -> dict[str, pd.DataFrame]:
-    """``comparisons``, ``agreement`` and ``aggregates`` of a run (the CSV files of the same
-    names; docs/model.md section 9)."""
-    return {"comparisons": comparisons(reps, margin),
+                margin: float = MARGIN, margins: dict | None = None,
+                tolerances: dict | None = None) -> dict[str, pd.DataFrame]:
+    """``comparisons``, ``agreement``, ``aggregates``, ``expert`` (every policy against the
+    demonstrator on the three rates: :func:`lanegame.evaluation.yardstick.expert_comparisons`,
+    ``tolerances`` its margins per rate) and ``model_check`` (the grid's exact values
+    against its drives' intervals: :func:`lanegame.evaluation.yardstick.model_check`) of a
+    run (the CSV files of the same names; docs/model.md section 9)."""
+    from .yardstick import expert_comparisons, model_check
+
+    return {"comparisons": comparisons(reps, margin, metrics=metrics),
             "agreement": agreement_tests(reps, metrics, margins),
-            "aggregates": aggregates(reps, gaps)}
+            "aggregates": aggregates(reps, gaps),
+            "expert": expert_comparisons(reps, metrics, margin, tolerances),
+            "model_check": model_check(metrics)}
 
 
 # ---------------------------------------------------------------------------------------------

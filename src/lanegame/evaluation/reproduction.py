@@ -35,6 +35,7 @@ from .figures import THESIS_RATE_FIGURES, thesis_figure, thesis_rate_figure
 from .sections import Report, Section
 from .tables import reference_tables
 from .thesis_targets import is_primitive, targets, thesis_tables
+from .yardstick import tolerances_of, yardstick_lines, yardstick_section
 
 __all__ = ["STATEMENTS", "ExperimentData", "ReproductionData", "is_reproduction_run",
            "load_reproduction_data", "reproduction_data", "reproduction_report",
@@ -79,6 +80,11 @@ class ReproductionData:
     thesis_figures  thesis Figures 4.24/4.25 already drawn (PNG by file stem,
                   :func:`lanegame.evaluation.figures.thesis_rate_pngs`); drawn from
                   ``metrics`` where missing
+    front         evaluation/front.csv, each road's exact front (or None)
+    stats         the statistics tables by name (``expert``, ``model_check``, ...)
+    tolerances    the demonstrator's tolerances per rate (docs/model.md section 5.4)
+    basis_dir     the basis directory itself (its manifest says where its demonstrations
+                  came from)
     """
 
     metrics: pd.DataFrame
@@ -93,6 +99,10 @@ class ReproductionData:
     times: Mapping[str, float] = field(default_factory=dict)
     basis: str = "basis"
     thesis_figures: Mapping[str, bytes] = field(default_factory=dict)
+    front: pd.DataFrame | None = None
+    stats: Mapping[str, pd.DataFrame] = field(default_factory=dict)
+    tolerances: Mapping[str, float] = field(default_factory=dict)
+    basis_dir: str = ""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -129,7 +139,8 @@ def _budget(metrics: pd.DataFrame) -> dict:
 
 def reproduction_data(result: ReproductionResult, comparisons: pd.DataFrame | None,
                       figures: Mapping[str, bytes], run_dir: Path,
-                      thesis_figures: Mapping[str, bytes] | None = None) -> ReproductionData:
+                      thesis_figures: Mapping[str, bytes] | None = None,
+                      stats: Mapping[str, pd.DataFrame] | None = None) -> ReproductionData:
     """The report's tables from a reproduction computed in memory: ``comparisons`` the paired
     verdicts (:func:`lanegame.evaluation.compare.comparisons`), ``figures`` each experiment's
     figure (PNG) by id, ``run_dir`` the run directory the report is written into (the basis
@@ -149,7 +160,10 @@ def reproduction_data(result: ReproductionResult, comparisons: pd.DataFrame | No
         comparisons=comparisons, search=ev.search if len(ev.search) else None,
         experiments=exps, basis_config=basis_config, composition_config=comp,
         evaluation=_budget(ev.metrics), times=dict(result.times),
-        basis=_shown(result.basis_dir, run_dir), thesis_figures=dict(thesis_figures or {}))
+        basis=_shown(result.basis_dir, run_dir), thesis_figures=dict(thesis_figures or {}),
+        front=ev.front if len(ev.front) else None, stats=dict(stats or {}),
+        tolerances=tolerances_of(asdict(result.config.evaluate)),
+        basis_dir=str(result.basis_dir))
 
 
 def is_reproduction_run(run_dir: Path) -> bool:
@@ -248,7 +262,11 @@ def load_reproduction_data(run_dir: Path, experiments: Mapping[str, tuple[str, s
         # the evaluation's own drawing of Figures 4.24/4.25 (the same as the report's)
         thesis_figures={name: (eval_dir / f"{name}.png").read_bytes()
                         for name, *_ in THESIS_RATE_FIGURES
-                        if (eval_dir / f"{name}.png").is_file()})
+                        if (eval_dir / f"{name}.png").is_file()},
+        front=_csv(eval_dir / "front.csv"),
+        stats={n: t for n in ("expert", "model_check")
+               if (t := _csv(eval_dir / f"{n}.csv")) is not None},
+        tolerances=tolerances_of(config.get("evaluate")), basis_dir=str(basis_dir))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -464,9 +482,14 @@ def _composites_line(data: ReproductionData) -> str | None:
         gaps = data.gaps[data.gaps.policy.isin(names)]
         mean = gaps.groupby("policy", sort=False).gap_closed.mean().sort_values(
             ascending=False)
+        # every score beside its collision rate (docs/model.md section 5.4)
+        coll = (gaps.groupby("policy", sort=False).collision_rate.mean()
+                if "collision_rate" in gaps else pd.Series(dtype=float))
         line = ("Random-to-optimal gap closed" + (" (mean over roads)" if gaps.road.nunique() > 1
                                                  else "") + ": "
-                + ", ".join(f"{short(str(n))} {v:.1%}" for n, v in mean.items()))
+                + ", ".join(f"{short(str(n))} {v:.1%}"
+                            + (f" ({coll[n]:.4f} collisions/step)" if n in coll.index else "")
+                            for n, v in mean.items()))
         if gaps.road.nunique() > 1 and len(gaps):
             # pandas-stubs types idxmin as Hashable, which its .loc does not accept
             worst = gaps.loc[gaps.gap_closed.idxmin()]  # type: ignore[call-overload]
@@ -499,11 +522,14 @@ def verdict_lines(data: ReproductionData) -> list[str]:
     else:
         word, thesis = "No thesis numbers for these roads", ""
     how = "not worse than" if data.comparisons is not None else "at least"
-    lines = [f"{word}: the composite's reward is {how} the best primitive's on "
-             f"{t['reward_ok']} of {t['decided']} roads; its off-paved rate is the lowest on "
-             f"{t['off_paved_best']} of {t['roads']}{thesis}."]
-    for line in (_off_paved_line(m), _collision_line(m, data.basis_config),
-                 _composites_line(data), _worst_line(data.worst)):
+    # the demonstrator first: as good as it in both criteria, and the collisions in words
+    # (docs/model.md section 5.4)
+    lines = yardstick_lines(m, data.tolerances)
+    lines.append(f"{word}: the composite's reward is {how} the best primitive's on "
+                 f"{t['reward_ok']} of {t['decided']} roads; its off-paved rate is the lowest "
+                 f"on {t['off_paved_best']} of {t['roads']}{thesis}.")
+    for line in (_composites_line(data), _off_paved_line(m),
+                 _collision_line(m, data.basis_config), _worst_line(data.worst)):
         if line:
             lines.append(line)
     return lines[:5]
@@ -600,8 +626,12 @@ def reproduction_report(data: ReproductionData) -> Report:
     m = data.metrics
     if m.empty:
         raise UserError("evaluation/metrics.csv: no rows")
-    sections = [Section("Verdict", [], verdict=verdict_lines(data)),
-                _figures_section(m, data.thesis_figures),
+    sections = [Section("Verdict", [], verdict=verdict_lines(data))]
+    yard = yardstick_section(m, dict(data.stats), data.gaps, data.front, data.tolerances,
+                             data.basis_dir)
+    if yard is not None:
+        sections.append(yard)
+    sections += [_figures_section(m, data.thesis_figures),
                 Section(STATEMENTS,
                         statements(m, data.worst, data.gaps, data.comparisons), bullets=True),
                 Section("Settings behind these numbers",

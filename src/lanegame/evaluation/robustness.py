@@ -54,8 +54,12 @@ WINS_TARGET = 9 / 11
 
 
 def _kind(policy: str) -> str:
+    from .compare import BASELINES
+
     if policy.startswith("composite"):
         return "composite"
+    if policy in BASELINES:  # the demonstrator is the yardstick, never the best primitive
+        return "baseline"
     return "optimal" if policy == "optimal" else "primitive"
 
 

@@ -22,14 +22,14 @@ __all__ = ["STAT_TABLES", "labels", "load_run", "load_stats"]
 
 #: The tables computed from ``replicates.csv`` when the run was written
 #: (lanegame.evaluation.compare.stat_tables; docs/model.md section 9).
-STAT_TABLES = ("comparisons", "agreement", "aggregates")
+STAT_TABLES = ("comparisons", "agreement", "aggregates", "expert", "model_check")
 
 # Columns that identify a row's cell apart from road, policy and backend.
 _VARIANT_CANDIDATES = ("learner", "seed", "kind")
 _NOT_VARIANT = {"road", "policy", "backend", "task", "calibrated_on", "steps", "replicates",
                 "off_paved_rate", "off_paved_ci95", "collision_rate", "collision_ci95",
                 "reward_per_step", "reward_ci95", "exact_off_paved_rate",
-                "exact_collision_rate", "horizon_off_paved_rate", "horizon_collision_rate",
+                "exact_collision_rate", "exact_reward_per_step", "horizon_off_paved_rate", "horizon_collision_rate",
                 "horizon_reward_per_step"}
 
 

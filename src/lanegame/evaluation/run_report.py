@@ -64,6 +64,7 @@ __all__ = ["build_report", "load_run", "load_stats", "verdict_section"]
 
 from .run_data import _NOT_VARIANT, _labels, load_run, load_stats
 from .summary import run_verdict, summary_lines
+from .yardstick import tolerances_of, yardstick_lines, yardstick_section
 
 
 def _headline(t: pd.DataFrame, comp: pd.DataFrame, stats: dict) -> str | None:
@@ -73,11 +74,14 @@ def _headline(t: pd.DataFrame, comp: pd.DataFrame, stats: dict) -> str | None:
     return headline_composite(comp)[0] if len(comp) else None
 
 
-def verdict_section(t: pd.DataFrame, comp: pd.DataFrame, stats: dict, agree: pd.DataFrame
-                    ) -> Section:
-    """The verdict (:func:`lanegame.evaluation.summary.run_verdict`) and the headline figure:
-    every policy's reward per step per road on the grid (or the first backend), the
-    composites bold, the legend beside the axes."""
+def verdict_section(t: pd.DataFrame, comp: pd.DataFrame, stats: dict, agree: pd.DataFrame,
+                    tolerances: dict | None = None) -> Section:
+    """The verdict and the headline figure: every policy's reward per step per road on the
+    grid (or the first backend), the composites bold, the legend beside the axes. The verdict
+    opens with the demonstrator (:func:`lanegame.evaluation.yardstick.yardstick_lines`: as
+    good as it in both criteria on K of N roads, per composite, and the collisions in words;
+    docs/model.md section 5.4), then :func:`lanegame.evaluation.summary.run_verdict`'s
+    lines, its last (what the run holds) kept."""
     label = "grid" if "grid" in set(t.label) else _backend_order(t.label)[0]
     g = t[t.label == label]
     many = g["variant"].nunique() > 1
@@ -86,7 +90,16 @@ def verdict_section(t: pd.DataFrame, comp: pd.DataFrame, stats: dict, agree: pd.
     return Section("Verdict", [], figures=[(
         "headline", fig, f"Reward per step (higher is better) of every policy on each road, "
         f"{label}; roads by length, the composites bold, the oracle dotted.")],
-        verdict=run_verdict(t, comp, stats, agree, _headline(t, comp, stats)))
+        verdict=_with_yardstick(yardstick_lines(t, tolerances),
+                                run_verdict(t, comp, stats, agree, _headline(t, comp, stats))))
+
+
+def _with_yardstick(yard: list[str], verdict: list[str]) -> list[str]:
+    """The demonstrator's lines first, then the verdict's, its last line kept, at most
+    five."""
+    if not yard:
+        return verdict
+    return yard[:2] + verdict[:-1][:max(0, 4 - len(yard[:2]))] + verdict[-1:]
 
 
 def _pm(v: float, h: float) -> str:
@@ -358,8 +371,13 @@ def build_report(run_dir: Path) -> Report:
     stats = load_stats(run_dir)
     title = f"lanegame report: {manifest.get('suite', Path(run_dir).name)}"
     summary = summary_lines(t, rho, comp, reference, agree, stats)
-    sections = [verdict_section(t, comp, stats, agree),
+    # the demonstrator's tolerances: an evaluate run's config, a batch's suite settings
+    cfg = manifest.get("config") if isinstance(manifest.get("config"), dict) else {}
+    tolerances = tolerances_of(cfg if "off_paved_tolerance" in cfg
+                               else manifest.get("settings"))
+    sections = [verdict_section(t, comp, stats, agree, tolerances),
                 Section("Summary", summary, bullets=True),
+                *_yardstick(t, stats, run_dir, manifest, tolerances),
                 settings_section(manifest, t),
                 paired_section(stats) if "comparisons" in stats else overview_section(comp, t),
                 grid_vs_simulators_section(pairs, agree, t, stats.get("agreement")),
@@ -370,6 +388,23 @@ def build_report(run_dir: Path) -> Report:
     sections.append(thesis_section(t, reference))
     sections.extend(robustness_sections(table, stats))
     return Report(title, sections)
+
+
+def _yardstick(t: pd.DataFrame, stats: dict, run_dir: Path, manifest: dict,
+               tolerances: dict) -> list[Section]:
+    """The section on the demonstrator and the exact front
+    (:func:`lanegame.evaluation.yardstick.yardstick_section`), from the run's gaps.csv and
+    front.csv where it has them (an evaluate run; a batch has neither)."""
+    def read(name: str) -> pd.DataFrame | None:
+        path = Path(run_dir) / name
+        try:
+            return pd.read_csv(path) if path.is_file() else None
+        except Exception as exc:
+            raise UserError(f"{path}: cannot read: {exc}") from None
+
+    sec = yardstick_section(t, stats, read("gaps.csv"), read("front.csv"), tolerances,
+                            manifest.get("basis_dir"))
+    return [sec] if sec is not None else []
 
 
 def road_sections(t: pd.DataFrame) -> list[Section]:

@@ -260,18 +260,21 @@ def write_table(out: Path, name: str, table: pd.DataFrame, parquet: bool = False
 
 def write_stat_tables(out: Path, replicates: pd.DataFrame, metrics: pd.DataFrame,
                       gaps: pd.DataFrame | None = None, margin: float = 0.01,
-                      margins: dict | None = None) -> dict[str, pd.DataFrame]:
+                      margins: dict | None = None, tolerances: dict | None = None
+                      ) -> dict[str, pd.DataFrame]:
     """replicates.csv/.parquet and the tables computed from them
-    (:func:`lanegame.evaluation.compare.stat_tables`): comparisons.csv (paired verdicts),
-    aggregates.csv (across roads, stratified bootstrap) and, when the run holds a simulator
-    and the grid calibrated on it, agreement.csv (TOST against the grid's exact expectation).
-    Returns the tables."""
+    (:func:`lanegame.evaluation.compare.stat_tables`): comparisons.csv (the verdicts: exact
+    on the grid, paired elsewhere), aggregates.csv (across roads, stratified bootstrap), and
+    when they have rows agreement.csv (the calibrated grid against a simulator, TOST against
+    the grid's exact expectation), expert.csv (every policy against the demonstrator;
+    ``tolerances`` the margins per rate) and model_check.csv (the grid's exact values against
+    its drives). Returns the tables."""
     from .compare import stat_tables
 
     write_table(out, "replicates", replicates, parquet=True)
-    tabs = stat_tables(replicates, metrics, gaps, margin, margins)
+    tabs = stat_tables(replicates, metrics, gaps, margin, margins, tolerances)
     for name, table in tabs.items():
-        if name != "agreement" or len(table):
+        if name in ("comparisons", "aggregates") or len(table):
             write_table(out, name, table)
     return tabs
 
@@ -302,8 +305,11 @@ def write_evaluation(result: EvaluationResult, out: Path, manifest: bool = True,
         if road not in result.reused:  # a reused composition's files are in place
             write_composites(out, road, comps, cfg)
     atomic_write_text(out / "metrics.csv", metrics.to_csv(index=False))
-    tabs = write_stat_tables(out, result.replicates, metrics, result.gaps, cfg.margin)
+    tabs = write_stat_tables(out, result.replicates, metrics, result.gaps, cfg.margin,
+                             tolerances={"off_paved_rate": cfg.off_paved_tolerance,
+                                         "collision_rate": cfg.collision_tolerance})
     atomic_write_text(out / "gaps.csv", result.gaps.to_csv(index=False))
+    write_front(out, result.front, result.gaps)
     if len(result.search):
         atomic_write_text(out / "assignment_search.csv", result.search.to_csv(index=False))
     buf = io.BytesIO()
@@ -327,6 +333,21 @@ def write_evaluation(result: EvaluationResult, out: Path, manifest: bool = True,
                         "basis_hash": result.basis_hash,
                         "targets": {k: v for k, v in tg.items() if k != "table"}})
     return tabs
+
+
+def write_front(out: Path, front: pd.DataFrame, gaps: pd.DataFrame) -> None:
+    """front.csv (each grid road's exact front: :data:`lanegame.pipeline.front.FRONT_COLUMNS`)
+    and one figure per road, ``fronts/<road>.png``, with every policy placed on it
+    (:func:`lanegame.evaluation.yardstick.front_figure`); nothing without a front."""
+    from .yardstick import front_figure
+
+    if front is None or not len(front):
+        return
+    atomic_write_text(out / "front.csv", front.to_csv(index=False))
+    for road in dict.fromkeys(front["road"]):
+        if len(gaps) and road in set(gaps["road"]):
+            atomic_write_bytes(out / "fronts" / f"{road}.png", front_figure(front, gaps,
+                                                                            [str(road)]))
 
 
 def _evaluate_config(data: dict | None) -> EvaluateConfig:
@@ -360,6 +381,7 @@ def load_evaluation(d: Path, config: EvaluateConfig | None = None) -> Evaluation
     roads = tuple(str(r) for r in man.get("roads", list(dict.fromkeys(metrics.road))))
     reps = _read_csv(d / "replicates.csv")
     gaps = _read_csv(d / "gaps.csv")
+    front = _read_csv(d / "front.csv")
     search = _read_csv(d / "assignment_search.csv")
     compositions = {r: load_composition(d / "compositions" / r) for r in roads
                     if (d / "compositions" / r / "manifest.json").is_file()}
@@ -374,7 +396,8 @@ def load_evaluation(d: Path, config: EvaluateConfig | None = None) -> Evaluation
         replicates=reps if reps is not None else pd.DataFrame(columns=list(REPLICATE_COLUMNS)),
         gaps=gaps if gaps is not None else pd.DataFrame(columns=list(GAP_COLUMNS)),
         search=search if search is not None else pd.DataFrame(), exact=_exact_from_gaps(gaps),
-        composites=composites, compositions=compositions, seed=int(man.get("seed", cfg.seed)))
+        composites=composites, compositions=compositions, seed=int(man.get("seed", cfg.seed)),
+        front=front if front is not None else pd.DataFrame())
 
 
 def render_composites(result: EvaluationResult, render_dir: Path, steps: int = 60) -> None:
@@ -482,7 +505,7 @@ def write_reproduction(result: ReproductionResult, out: Path, workers: int = 1,
     times = result.times
     t3 = time.time()
     report = reproduction_report(reproduction_data(result, tabs["comparisons"], pngs, out,
-                                                   thesis))
+                                                   thesis, tabs))
     write_report(report, out, "from its results as computed", by="lanegame reproduce")
     times["report"] = time.time() - t3
     times["total"] = time.time() - result.started

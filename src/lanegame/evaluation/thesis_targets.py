@@ -12,7 +12,7 @@ import math
 
 import pandas as pd
 
-from .compare import ORACLE
+from .compare import role
 from .tables import reference_tables
 
 __all__ = ["is_primitive", "targets", "thesis_tables"]
@@ -20,8 +20,9 @@ __all__ = ["is_primitive", "targets", "thesis_tables"]
 
 
 def is_primitive(policy: str) -> bool:
-    """A metrics row of a basis primitive: not a composite and not the oracle."""
-    return not str(policy).startswith("composite") and policy != ORACLE
+    """A metrics row of a basis primitive: not a composite, the oracle or a baseline (the
+    demonstrator ``expert`` among them: :func:`lanegame.evaluation.compare.role`)."""
+    return role(policy) == "primitive"
 
 
 def thesis_tables(metrics: pd.DataFrame) -> dict[str, pd.DataFrame]:

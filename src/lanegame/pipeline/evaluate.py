@@ -22,7 +22,7 @@ nothing; :func:`lanegame.evaluation.runs.write_evaluation` writes ``DIR/metrics.
 per replicate the off-paved rate (steps ending on a cell with terrain <= 0, per step; the
 thesis's "accuracy"), the collision rate and the reward per step (the features summed with
 equal weights), their means over replicates with normal 95% half-widths, and beside them the
-exact long-run rates of the grid's road model (grid backend; NaN for a simulator).
+exact long-run rates and reward of the grid's road model (grid backend; NaN for a simulator).
 ``gaps.csv``: each policy's share of the gap between the random policy (thesis 4.3.2) and the
 optimum, ``(reward - random) / (optimal - random)`` from the exact long-run rewards;
 ``assignment_search.csv``: the cost of each road's assignment search (exact evaluations,
@@ -58,7 +58,7 @@ from .traffic import (
     traffic_label,
 )
 
-__all__ = ["COLUMNS", "COMPOSITES", "COMPOSITE_FILES", "GAP_COLUMNS", "ORACLE",
+__all__ = ["COLUMNS", "COMPOSITES", "COMPOSITE_FILES", "EXPERT", "GAP_COLUMNS", "ORACLE",
            "REPLICATE_COLUMNS", "EvaluateConfig", "combine", "composite_names",
            "composite_policies", "evaluate_road", "evaluate_roads", "gap_table", "is_primitive",
            "load_calibration", "metrics_from_records", "metrics_from_replicates", "policy_count",
@@ -68,7 +68,7 @@ COLUMNS = (
     "road", "policy", "backend", "traffic", "steps", "replicates", "off_paved_rate",
     "off_paved_ci95",
     "collision_rate", "collision_ci95", "reward_per_step", "reward_ci95",
-    "exact_off_paved_rate", "exact_collision_rate",
+    "exact_off_paved_rate", "exact_collision_rate", "exact_reward_per_step",
     "horizon_off_paved_rate", "horizon_collision_rate", "horizon_reward_per_step",
 )
 
@@ -89,12 +89,20 @@ COMPOSITES = ("composite-assigned", "composite-gpi", "composite-gated", "composi
 #: The oracle row: the optimal policy of the road's own reward (not a learner).
 ORACLE = "optimal"
 
+#: The demonstrator row: the thesis's heuristic expert (4.3.1), driven on every road as the
+#: yardstick of every evaluation (docs/model.md section 5.4). No composition reads it.
+EXPERT = "expert"
+
 #: Composite files of a composition directory and of ``DIR/composites/<road>...``.
 COMPOSITE_FILES = {name: (fname, fname[len("composite"):-len(".npz")])
                    for name, fname in COMPOSITION_FILES.items()}
 
 GAP_COLUMNS = ("road", "policy", "exact_reward_per_step", "random_reward_per_step",
-               "optimal_reward_per_step", "gap_closed")
+               "optimal_reward_per_step", "gap_closed",
+               # beside each score its exact rates, the demonstrator's, the verdict against it
+               # (docs/model.md section 5.4) and the distance from the road's front (5.5)
+               "off_paved_rate", "collision_rate", "expert_off_paved", "expert_collisions",
+               "as_good_as_expert", "expert_game_value", "front_excess")
 
 
 @dataclass(frozen=True)
@@ -113,6 +121,12 @@ class EvaluateConfig:
                  exact evaluations per policy)
     traffic      the simulators' traffic mode, MODE[:key=value,...] (lanegame.traffic)
     margin       equivalence margin of the paired verdicts (comparisons.csv)  [reward/step]
+    off_paved_tolerance  a policy is as good as the demonstrator when its off-paved rate is
+                 at most the demonstrator's plus this (docs/model.md section 5.4)  [per step]
+    collision_tolerance  ... and its collision rate at most the demonstrator's plus this
+                 [per step]
+    front        whether each grid road's exact front of (off-paved, collisions) is computed
+                 (front.csv; docs/model.md section 5.5)
     """
 
     steps: int = 4500
@@ -125,11 +139,17 @@ class EvaluateConfig:
     nature_table: bool = True
     traffic: Traffic = DEFAULT_TRAFFIC
     margin: float = 0.01
+    off_paved_tolerance: float = 0.005
+    collision_tolerance: float = 0.0005
+    front: bool = True
 
     def __post_init__(self):
         check_replicates(self.replicates)
         if not self.margin >= 0:
             raise ValueError(f"margin must be >= 0 (got {self.margin})")
+        for name in ("off_paved_tolerance", "collision_tolerance"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
 
 
 def replicate_rates(records: list) -> dict[str, Any]:
@@ -203,9 +223,9 @@ def composite_names(cfg: EvaluateConfig) -> list[str]:
 
 
 def policy_count(cfg: EvaluateConfig, basis_size: int) -> int:
-    """The policies evaluated per road: the basis, the composites (:func:`composite_names`)
-    and the optimum (:data:`ORACLE`)."""
-    return basis_size + len(composite_names(cfg)) + 1
+    """The policies evaluated per road: the basis, the composites (:func:`composite_names`),
+    the optimum (:data:`ORACLE`) and the demonstrator (:data:`EXPERT`)."""
+    return basis_size + len(composite_names(cfg)) + 2
 
 
 def composite_policies(road: Road, basis_dir, cfg: EvaluateConfig,
@@ -241,24 +261,29 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
     expectation of a drive of ``cfg.steps`` steps (``horizon_*``,
     :meth:`lanegame.grid.RoadModel.finite_horizon`), what the simulator's drives are tested
     against (docs/model.md section 9)."""
+    from ..grid.simulator import expert_policy
     from ..learning.apprenticeship import random_policy
     from ..learning.planning import optimal_policy
 
     started = time.time()
     names, basis, digest = load_basis(basis_dir)
+    # the composition first: it is made from the basis alone, before the demonstrator of this
+    # road exists (docs/model.md section 5.4; a test makes the expert's constructor raise here)
     comps, composition = composite_policies(road, basis_dir, cfg, given, progress)
     driven = _calibrated_road(road, cfg.calibrated)
     backend = get_backend(cfg.backend)
     traffic = road_traffic(cfg, road)
     m = RoadModel.from_road(driven)
     optimal = optimal_policy(m, name=f"optimal:{road.name}")
-    policies = [*comps.items(), (ORACLE, optimal), *zip(names, basis, strict=True)]
-    exact = {k: [math.nan] * len(policies) for k in ("off_paved", "collisions")}
+    expert = expert_policy(driven.terrain, driven.region_length, name=EXPERT)
+    policies = [*comps.items(), (ORACLE, optimal), (EXPERT, expert),
+                *zip(names, basis, strict=True)]
+    exact = {k: [math.nan] * len(policies) for k in ("off_paved", "collisions", "reward")}
     rewards: dict[str, float] = {}
     if backend.exact:
         lr = long_run_many(m, np.stack([m.table(p) for _, p in policies]
                                        + [m.table(random_policy(m))]))
-        exact = {k: lr[k][:-1].tolist() for k in ("off_paved", "collisions")}
+        exact = {k: lr[k][:-1].tolist() for k in ("off_paved", "collisions", "reward")}
         rewards = dict(zip([n for n, _ in policies] + ["random"], lr["reward"].tolist(),
                            strict=True))
     label = traffic_label(cfg, road)
@@ -274,18 +299,38 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
         row: dict[str, object] = dict(labels)
         row.update(_summary(drives[0]["steps"], {c: [d[c] for d in drives] for c in RATES}))
         row.update(exact_off_paved_rate=exact["off_paved"][k],
-                   exact_collision_rate=exact["collisions"][k])
+                   exact_collision_rate=exact["collisions"][k],
+                   exact_reward_per_step=exact["reward"][k])
         row.update(horizon_rates(m, pol, cfg.steps) if backend.exact and cfg.calibrated
                    else dict.fromkeys(HORIZON, math.nan))
         rows.append({c: row[c] for c in COLUMNS})
     metrics = pd.DataFrame(rows, columns=list(COLUMNS))
+    front = road_front(m, road.name) if backend.exact and cfg.front else empty_front()
     return EvaluationResult(
         config=cfg, roads=(road.name,), basis_dir=str(basis_dir), basis_hash=digest,
         metrics=metrics, replicates=pd.DataFrame(reps, columns=list(REPLICATE_COLUMNS)),
-        gaps=gap_table(metrics, {road.name: rewards}),
+        gaps=gap_table(metrics, {road.name: rewards}, front, cfg),
         search=search_rows(road.name, composition), exact={road.name: rewards},
         composites={road.name: comps}, compositions={road.name: composition},
-        reused=(road.name,) if given is not None else (), seed=cfg.seed, started=started)
+        reused=(road.name,) if given is not None else (), seed=cfg.seed, started=started,
+        front=front)
+
+
+def empty_front() -> pd.DataFrame:
+    """front.csv with no rows (:data:`lanegame.pipeline.front.FRONT_COLUMNS`)."""
+    from .front import FRONT_COLUMNS
+
+    return pd.DataFrame(columns=list(FRONT_COLUMNS))
+
+
+def road_front(model: RoadModel, name: str) -> pd.DataFrame:
+    """The rows of front.csv for one road: the corners of its exact front of (off-paved,
+    collisions) (:func:`lanegame.pipeline.front.exact_front`; docs/model.md section 5.5)."""
+    from .front import exact_front
+
+    t = exact_front(model).table()
+    t["road"] = name
+    return t
 
 
 def search_rows(road: str, composition: RoadComposition) -> pd.DataFrame:
@@ -314,13 +359,27 @@ def horizon_rates(model: RoadModel, policy, steps: int) -> dict[str, float]:
             "horizon_reward_per_step": float(np.sum(fh["rates"]))}
 
 
-def gap_table(metrics: pd.DataFrame, exact: dict[str, dict[str, float]]) -> pd.DataFrame:
+def gap_table(metrics: pd.DataFrame, exact: dict[str, dict[str, float]],
+              front: pd.DataFrame | None = None, cfg: EvaluateConfig | None = None
+              ) -> pd.DataFrame:
     """Each policy's share of the gap between the random policy (thesis 4.3.2) and the
     optimum on each road, from the exact long-run rewards per step ``exact[road][policy]``
     (:func:`evaluate_road`'s third result): ``gap_closed = (reward - random) / (optimal -
-    random)`` (1: as good as the optimum, 0: no better than random). Columns
-    :data:`GAP_COLUMNS`, in the order of ``metrics``; roads without exact rewards are left
-    out."""
+    random)`` (1: as good as the optimum, 0: no better than random). Beside it, from the
+    metrics' exact rates (docs/model.md section 5.4): the policy's ``off_paved_rate`` and
+    ``collision_rate``, the demonstrator's (``expert_off_paved``, ``expert_collisions``: the
+    :data:`EXPERT` row), ``as_good_as_expert`` (off-paved <= the expert's +
+    ``cfg.off_paved_tolerance`` and collisions <= the expert's + ``cfg.collision_tolerance``)
+    and ``expert_game_value``, the apprenticeship game's value against the expert on the two
+    criteria: ``min(expert_off_paved - off_paved_rate, expert_collisions -
+    collision_rate)``, the worse of the two differences (positive: better than the
+    demonstrator in both; negative: worse by that much in the worse one). With ``front``
+    (front.csv rows) also ``front_excess``, the extra off-paved rate over the front at the
+    policy's own collision rate (section 5.5). Columns :data:`GAP_COLUMNS`, in the order of
+    ``metrics``; roads without exact rewards are left out."""
+    from .front import excess_from_corners
+
+    cfg = cfg or EvaluateConfig()
     rows = []
     for road, g in metrics.groupby("road", sort=False):
         ex = exact.get(str(road), {})
@@ -328,11 +387,29 @@ def gap_table(metrics: pd.DataFrame, exact: dict[str, dict[str, float]]) -> pd.D
             continue
         opt, rnd = ex[ORACLE], ex["random"]
         span = opt - rnd
+        rates = g.set_index("policy")[["exact_off_paved_rate", "exact_collision_rate"]]
+        e_off, e_coll = ((float(rates.at[EXPERT, c]) for c in rates.columns)
+                         if EXPERT in rates.index else (math.nan, math.nan))
+        corners = (front[front.road == road] if front is not None and len(front)
+                   else None)
         for policy in g.policy:
             r = ex.get(policy, math.nan)
+            off, coll = (float(rates.at[policy, c]) for c in rates.columns)
+            known = math.isfinite(e_off) and math.isfinite(off)
             rows.append({"road": road, "policy": policy, "exact_reward_per_step": r,
                          "random_reward_per_step": rnd, "optimal_reward_per_step": opt,
-                         "gap_closed": (r - rnd) / span if span > 0 else math.nan})
+                         "gap_closed": (r - rnd) / span if span > 0 else math.nan,
+                         "off_paved_rate": off, "collision_rate": coll,
+                         "expert_off_paved": e_off, "expert_collisions": e_coll,
+                         "as_good_as_expert": (
+                             bool(off <= e_off + cfg.off_paved_tolerance
+                                  and coll <= e_coll + cfg.collision_tolerance)
+                             if known else None),
+                         "expert_game_value": (min(e_off - off, e_coll - coll) if known
+                                               else math.nan),
+                         "front_excess": (excess_from_corners(corners, off, coll)
+                                          if corners is not None and len(corners)
+                                          else math.nan)})
     return pd.DataFrame(rows, columns=list(GAP_COLUMNS))
 
 
@@ -366,20 +443,22 @@ def combine(parts: list[EvaluationResult], cfg: EvaluateConfig,
                         columns=list(REPLICATE_COLUMNS))
     exact = {k: v for p in parts for k, v in p.exact.items()}
     searches = [p.search for p in parts if len(p.search)]
+    fronts = [p.front for p in parts if len(p.front)]
+    front = pd.concat(fronts, ignore_index=True) if fronts else empty_front()
     return EvaluationResult(
         config=cfg, roads=tuple(r for p in parts for r in p.roads),
         basis_dir=parts[0].basis_dir, basis_hash=parts[0].basis_hash, metrics=metrics,
-        replicates=reps, gaps=gap_table(metrics, exact),
+        replicates=reps, gaps=gap_table(metrics, exact, front, cfg),
         search=pd.concat(searches, ignore_index=True) if searches else pd.DataFrame(),
         exact=exact, composites={k: v for p in parts for k, v in p.composites.items()},
         compositions={k: v for p in parts for k, v in p.compositions.items()},
         reused=tuple(r for p in parts for r in p.reused), seed=cfg.seed,
-        started=parts[0].started if started is None else started)
+        started=parts[0].started if started is None else started, front=front)
 
 
 def is_primitive(policy: str) -> bool:
-    """A metrics row of a basis primitive: not a composite and not the oracle."""
-    return not str(policy).startswith("composite") and policy != ORACLE
+    """A metrics row of a basis primitive: not a composite, the oracle or the demonstrator."""
+    return not str(policy).startswith("composite") and policy not in (ORACLE, EXPERT)
 
 
 def check_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig,

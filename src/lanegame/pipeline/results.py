@@ -146,6 +146,9 @@ class EvaluationResult:
                   (``DIR/compositions/<road>/``; roads composed or handed in)
     reused        the roads whose composition was handed in rather than composed
     seed          the drives' master seed; ``started`` wall-clock start
+    front         front.csv: the corners of each grid road's exact front of (off-paved,
+                  collisions) (:data:`lanegame.pipeline.front.FRONT_COLUMNS`; empty for a
+                  simulator backend or without ``config.front``)
     """
 
     config: EvaluateConfig
@@ -162,6 +165,7 @@ class EvaluationResult:
     reused: tuple[str, ...] = ()
     seed: int = 0
     started: float = 0.0
+    front: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,9 @@ _COUNTS = {"replicates": (2, "an interval needs at least 2 drives"),
            "steps": (1, "need at least 1"),
            "calibration_steps": (1, "need at least 1"),
            "calibration_episodes": (1, "need at least 1")}
+#: Settings that are a rate per step, at least 0 (the demonstrator's tolerances,
+#: docs/model.md section 5.4).
+_RATES = ("off_paved_tolerance", "collision_tolerance")
 #: The keys of a suite's ``[batch]`` table.
 BATCH_KEYS = ("kind", "backends", "learners", "seeds", "calibrate", "settings", "quick")
 
@@ -190,6 +193,9 @@ def _settings(table: Any, key: str, source: str) -> dict[str, Any]:
                     raise UserError(f"{source}: {place}: expected an integer, got {v!r}"[:200])
                 if v < low:
                     raise UserError(f"{source}: {place}: {v}: {why}")
+            if name in _RATES and (isinstance(v, bool) or not isinstance(v, int | float)
+                                   or v < 0):
+                raise UserError(f"{source}: {place}: {v!r}: expected a rate >= 0 per step"[:200])
             if name in TRAFFIC_SETTINGS:
                 _check_traffic(v, f"{source}: {place}"
                                   + (f": entry {k}" if isinstance(value, list) else ""))
