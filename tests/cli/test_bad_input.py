@@ -113,6 +113,8 @@ def work(tmp_path_factory) -> Path:
         "s-duproad": _suite(roads='["road1", "road2", "road1"]'),
         "s-budget": _suite(settings="steps = 1000000000000\nreplicates = 20\n"),
         "s-float": _suite(settings="steps = 10.5\nreplicates = 2\n"),
+        "s-coll-tol": _suite(settings="steps = 10\nreplicates = 2\n"
+                                      "collision_tolerance = -0.001\n"),
     }.items():
         (w / f"{name}.toml").write_text(text)
     thesis = (SUITES_DIR / "thesis.toml").read_text()
@@ -308,6 +310,16 @@ CASES = [
      2, ["composed: --basis", "`lanegame compose` run", "--out NEWDIR"]),
     ("evaluate-basis-is-compose-run", ["evaluate", "--basis", "composed", "--roads", "road6",
                                        "--out", "x"], 2, ["`lanegame compose` run"]),
+    # --- the third round: the demonstrator's tolerances ---
+    ("evaluate-collision-tolerance", ["evaluate", B, "--collision-tolerance", "-0.1",
+                                      "--out", "x"], 2, ["--collision-tolerance: -0.1",
+                                                         "rate >= 0"]),
+    ("evaluate-off-paved-tolerance-nan", ["evaluate", B, "--off-paved-tolerance", "nan",
+                                          "--out", "x"], 2, ["--off-paved-tolerance: nan"]),
+    ("reproduce-collision-tolerance", ["reproduce", "--collision-tolerance", "-1", "--out",
+                                       "x"], 2, ["--collision-tolerance: -1"]),
+    ("batch-suite-collision-tolerance", ["batch", "s-coll-tol.toml", "--out", "x"], 2,
+     ["s-coll-tol.toml: batch.settings.collision_tolerance: -0.001", "rate >= 0"]),
 ]
 
 

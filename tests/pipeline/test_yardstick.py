@@ -1,4 +1,4 @@
-"""The demonstrator as the yardstick and the exact front (docs/model.md sections 5.4, 5.5):
+"""The demonstrator as the yardstick and the exact front (docs/model.md sections 5.6, 5.7):
 the expert's exact rates, the composition's blindness to it, gaps.csv's new columns by their
 formulas, the front against the constrained MDP's linear program, the exact verdicts on the
 grid, and the paired verdicts against the demonstrator."""

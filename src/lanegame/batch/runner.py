@@ -297,7 +297,7 @@ def _write_results(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out
     reps = combine_replicates(out, specs, ledger)
     if len(reps):
         settings = batch_settings(suite, config.quick)
-        # the demonstrator's margins (docs/model.md section 5.4), when the suite sets them
+        # the demonstrator's margins (docs/model.md section 5.6), when the suite sets them
         tol = {rate: float(settings[name]) for rate, name in (
             ("off_paved_rate", "off_paved_tolerance"), ("collision_rate", "collision_tolerance"))
             if isinstance(settings.get(name), int | float)}

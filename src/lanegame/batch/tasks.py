@@ -59,7 +59,7 @@ BASIS_SETTINGS = ("basis_iterations", "demos", "demo_steps", "solver", "demos_fr
 CALIBRATE_SETTINGS = ("calibration_steps", "calibration_episodes", "traffic")
 COMPOSE_SETTINGS = ("iterations", "values", "nature", "compose_solver", "refresh_every")
 # Read by the report only (expert.csv's margins, "as good as the demonstrator"; docs/model.md
-# section 5.4): the drives do not depend on them
+# section 5.6): the drives do not depend on them
 YARDSTICK_SETTINGS = ("off_paved_tolerance", "collision_tolerance")
 
 

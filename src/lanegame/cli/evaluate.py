@@ -49,12 +49,12 @@ from .options import (
 DESCRIPTION = """\
 Composes the basis on each road (--roads: built-in names, suite names or road files;
 default the thesis suite, road1..road11) and drives every composite, the oracle `optimal`
-(the optimal policy of the road's own reward on its exact model: the ceiling, not a learner),
-the demonstrator `expert` (the thesis's heuristic expert: the yardstick, never shown to the
-composition) and every primitive for --steps steps, --replicates times, on --backend (grid, highway or
-sumo). Compositions already in DIR made from the same basis files and settings are reused.
---calibrated FILE runs the grid with the traffic of a `lanegame calibrate` result;
---scenario FILE.sumocfg drives a SUMO scenario of your own as it is.
+(the optimal policy of the road's own reward on its exact model: the ceiling, not a
+learner), the demonstrator `expert` (the thesis's heuristic expert: the yardstick, never
+shown to the composition) and every primitive for --steps steps, --replicates times, on
+--backend (grid, highway or sumo). Compositions already in DIR made from the same basis
+files and settings are reused. --calibrated FILE runs the grid with the traffic of a
+`lanegame calibrate` result; --scenario FILE.sumocfg drives a SUMO scenario of your own as it is.
 
 Writes into DIR: metrics.csv and metrics.parquet (per road, policy and backend: off-paved,
 collision and reward rates per step with 95% half-widths, and the exact rates on the grid),
@@ -113,11 +113,11 @@ def register(subparsers) -> None:
 
 def add_yardstick_options(p) -> None:
     """--off-paved-tolerance and --collision-tolerance: when a policy counts as good as the
-    demonstrator (docs/model.md section 5.4); evaluate's and reproduce's."""
+    demonstrator (docs/model.md section 5.6); evaluate's and reproduce's."""
     p.add_argument("--off-paved-tolerance", type=float, default=0.005, metavar="R",
                    help="as good as the demonstrator: off-paved rate at most the "
                         "demonstrator's plus R per step (default 0.005; docs/model.md "
-                        "section 5.4)")
+                        "section 5.6)")
     p.add_argument("--collision-tolerance", type=float, default=0.0005, metavar="R",
                    help="... and collisions at most the demonstrator's plus R per step "
                         "(default 0.0005)")

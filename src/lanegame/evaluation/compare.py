@@ -381,7 +381,7 @@ def exact_values(metrics: pd.DataFrame | None, keys: list[str], key: dict, metri
 
 
 def exact_verdict(diff: float, margin: float) -> str:
-    """The verdict of an exact difference (no interval; docs/model.md section 9.1), as
+    """The verdict of an exact difference (no interval; docs/model.md section 9.3), as
     :func:`lanegame.stats.paired_verdict` words an interval shrunk to the point ``diff``:
     ``better`` / ``worse`` beyond :data:`EXACT_TIE`, else ``equivalent`` (``tied`` when
     ``margin`` is 0)."""

@@ -82,7 +82,7 @@ class ReproductionData:
                   ``metrics`` where missing
     front         evaluation/front.csv, each road's exact front (or None)
     stats         the statistics tables by name (``expert``, ``model_check``, ...)
-    tolerances    the demonstrator's tolerances per rate (docs/model.md section 5.4)
+    tolerances    the demonstrator's tolerances per rate (docs/model.md section 5.6)
     basis_dir     the basis directory itself (its manifest says where its demonstrations
                   came from)
     """
@@ -482,13 +482,13 @@ def _composites_line(data: ReproductionData) -> str | None:
         gaps = data.gaps[data.gaps.policy.isin(names)]
         mean = gaps.groupby("policy", sort=False).gap_closed.mean().sort_values(
             ascending=False)
-        # every score beside its collision rate (docs/model.md section 5.4)
-        coll = (gaps.groupby("policy", sort=False).collision_rate.mean()
-                if "collision_rate" in gaps else pd.Series(dtype=float))
+        # every score beside its collision rate (docs/model.md section 5.6)
+        coll = (gaps.groupby("policy", sort=False).collision_rate.mean().to_dict()
+                if "collision_rate" in gaps else {})
         line = ("Random-to-optimal gap closed" + (" (mean over roads)" if gaps.road.nunique() > 1
                                                  else "") + ": "
                 + ", ".join(f"{short(str(n))} {v:.1%}"
-                            + (f" ({coll[n]:.4f} collisions/step)" if n in coll.index else "")
+                            + (f" ({coll[n]:.4f} collisions/step)" if n in coll else "")
                             for n, v in mean.items()))
         if gaps.road.nunique() > 1 and len(gaps):
             # pandas-stubs types idxmin as Hashable, which its .loc does not accept
@@ -523,7 +523,7 @@ def verdict_lines(data: ReproductionData) -> list[str]:
         word, thesis = "No thesis numbers for these roads", ""
     how = "not worse than" if data.comparisons is not None else "at least"
     # the demonstrator first: as good as it in both criteria, and the collisions in words
-    # (docs/model.md section 5.4)
+    # (docs/model.md section 5.6)
     lines = yardstick_lines(m, data.tolerances)
     lines.append(f"{word}: the composite's reward is {how} the best primitive's on "
                  f"{t['reward_ok']} of {t['decided']} roads; its off-paved rate is the lowest "

@@ -29,8 +29,8 @@ _VARIANT_CANDIDATES = ("learner", "seed", "kind")
 _NOT_VARIANT = {"road", "policy", "backend", "task", "calibrated_on", "steps", "replicates",
                 "off_paved_rate", "off_paved_ci95", "collision_rate", "collision_ci95",
                 "reward_per_step", "reward_ci95", "exact_off_paved_rate",
-                "exact_collision_rate", "exact_reward_per_step", "horizon_off_paved_rate", "horizon_collision_rate",
-                "horizon_reward_per_step"}
+                "exact_collision_rate", "exact_reward_per_step", "horizon_off_paved_rate",
+                "horizon_collision_rate", "horizon_reward_per_step"}
 
 
 def load_run(run_dir: Path) -> tuple[pd.DataFrame, list[dict], dict]:

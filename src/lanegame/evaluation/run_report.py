@@ -80,7 +80,7 @@ def verdict_section(t: pd.DataFrame, comp: pd.DataFrame, stats: dict, agree: pd.
     grid (or the first backend), the composites bold, the legend beside the axes. The verdict
     opens with the demonstrator (:func:`lanegame.evaluation.yardstick.yardstick_lines`: as
     good as it in both criteria on K of N roads, per composite, and the collisions in words;
-    docs/model.md section 5.4), then :func:`lanegame.evaluation.summary.run_verdict`'s
+    docs/model.md section 5.6), then :func:`lanegame.evaluation.summary.run_verdict`'s
     lines, its last (what the run holds) kept."""
     label = "grid" if "grid" in set(t.label) else _backend_order(t.label)[0]
     g = t[t.label == label]
@@ -372,7 +372,7 @@ def build_report(run_dir: Path) -> Report:
     title = f"lanegame report: {manifest.get('suite', Path(run_dir).name)}"
     summary = summary_lines(t, rho, comp, reference, agree, stats)
     # the demonstrator's tolerances: an evaluate run's config, a batch's suite settings
-    cfg = manifest.get("config") if isinstance(manifest.get("config"), dict) else {}
+    cfg: dict = manifest["config"] if isinstance(manifest.get("config"), dict) else {}
     tolerances = tolerances_of(cfg if "off_paved_tolerance" in cfg
                                else manifest.get("settings"))
     sections = [verdict_section(t, comp, stats, agree, tolerances),

@@ -1,5 +1,5 @@
 """The demonstrator as the yardstick of every evaluation, and the exact front (docs/model.md
-sections 5.4 and 5.5): every policy against the thesis's heuristic expert on the three rates
+sections 5.6 and 5.7): every policy against the thesis's heuristic expert on the three rates
 (:func:`expert_comparisons`, ``expert.csv``), the grid's exact values against its own drives
 (:func:`model_check`, ``model_check.csv``), the sentences the reports open with
 (:func:`yardstick_lines`, :func:`simulator_lines`), the note on where the yardstick comes
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -125,7 +126,7 @@ def expert_comparisons(reps: pd.DataFrame, metrics: pd.DataFrame | None = None,
 
 
 def model_check(metrics: pd.DataFrame | None) -> pd.DataFrame:
-    """The simulator against the model on the grid (docs/model.md section 9.1): per (road,
+    """The simulator against the model on the grid (docs/model.md section 9.3): per (road,
     policy, backend, traffic) with exact values and each rate, the exact long-run value, the
     drives' mean and 95% half-width and ``inside`` (|mean - exact| <= half-width). The
     drives start on an empty road in row 1, the exact value is the long run's: a short drive
@@ -160,11 +161,12 @@ def collisions_in_words(rate: float) -> str:
     return f"one every {every:,.0f} steps" if every >= 1.5 else f"{rate:.2f} per step"
 
 
-def as_good_table(t: pd.DataFrame, tolerances: dict | None = None) -> pd.DataFrame:
+def as_good_table(t: pd.DataFrame, tolerances: Mapping[str, float] | None = None
+                  ) -> pd.DataFrame:
     """Per grid (variant, backend label, road) and policy, from the exact long-run rates
     (``exact_off_paved_rate``, ``exact_collision_rate``): the demonstrator's beside them,
     ``as_good_as_expert`` (off-paved <= the expert's + its tolerance and collisions <= the
-    expert's + its tolerance; docs/model.md section 5.4) and ``expert_game_value`` (the worse
+    expert's + its tolerance; docs/model.md section 5.6) and ``expert_game_value`` (the worse
     of the two differences, expert minus policy). Rows with no exact rate are left out."""
     tol = {**TOLERANCES, **(tolerances or {})}
     cols = ["variant", "backend", "road", "policy", "off_paved_rate", "collision_rate",
@@ -184,8 +186,9 @@ def as_good_table(t: pd.DataFrame, tolerances: dict | None = None) -> pd.DataFra
                                               "exact_collision_rate"]].mean()
         if EXPERT not in g.index:
             continue
-        e_off, e_coll = (float(v) for v in g.loc[EXPERT])
-        for p, (off, coll) in g.iterrows():
+        arr = g.to_numpy(dtype=float)
+        e_off, e_coll = arr[list(g.index).index(EXPERT)]
+        for p, (off, coll) in zip(g.index, arr, strict=True):
             rows.append({"variant": variant, "backend": label, "road": road, "policy": p,
                          "off_paved_rate": off, "collision_rate": coll,
                          "expert_off_paved": e_off, "expert_collisions": e_coll,
@@ -196,8 +199,9 @@ def as_good_table(t: pd.DataFrame, tolerances: dict | None = None) -> pd.DataFra
     return pd.DataFrame(rows, columns=cols)
 
 
-def yardstick_lines(t: pd.DataFrame, tolerances: dict | None = None) -> list[str]:
-    """The verdict's opening sentences (docs/model.md section 5.4), from the grid's exact
+def yardstick_lines(t: pd.DataFrame, tolerances: Mapping[str, float] | None = None
+                    ) -> list[str]:
+    """The verdict's opening sentences (docs/model.md section 5.6), from the grid's exact
     rates: per composite "as good as the demonstrator in both criteria on K of N roads", then
     the composites' and the demonstrator's collisions per step in words. Empty when the run
     has no grid rows with the demonstrator."""
@@ -233,7 +237,7 @@ def simulator_lines(stats: dict, t: pd.DataFrame) -> list[str]:
     step beside the demonstrator's and the primitives' (means over roads of the drives), and
     the paired verdicts against the demonstrator on the three rates (``expert.csv``)."""
     ex = stats.get("expert")
-    lines = []
+    lines: list[str] = []
     if t.empty:
         return lines
     tt = t.copy()
@@ -359,7 +363,8 @@ def front_figure(front: pd.DataFrame, gaps: pd.DataFrame, roads: list[str] | Non
 
 
 def yardstick_section(t: pd.DataFrame, stats: dict, gaps: pd.DataFrame | None,
-                      front: pd.DataFrame | None, tolerances: dict | None = None,
+                      front: pd.DataFrame | None,
+                      tolerances: Mapping[str, float] | None = None,
                       basis_dir: str | None = None) -> Section | None:
     """The report's section on the demonstrator and the front: the opening sentences, the
     simulators' collisions and verdicts against the demonstrator, the grid's model check,

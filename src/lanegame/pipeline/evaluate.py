@@ -90,7 +90,7 @@ COMPOSITES = ("composite-assigned", "composite-gpi", "composite-gated", "composi
 ORACLE = "optimal"
 
 #: The demonstrator row: the thesis's heuristic expert (4.3.1), driven on every road as the
-#: yardstick of every evaluation (docs/model.md section 5.4). No composition reads it.
+#: yardstick of every evaluation (docs/model.md section 5.6). No composition reads it.
 EXPERT = "expert"
 
 #: Composite files of a composition directory and of ``DIR/composites/<road>...``.
@@ -100,7 +100,7 @@ COMPOSITE_FILES = {name: (fname, fname[len("composite"):-len(".npz")])
 GAP_COLUMNS = ("road", "policy", "exact_reward_per_step", "random_reward_per_step",
                "optimal_reward_per_step", "gap_closed",
                # beside each score its exact rates, the demonstrator's, the verdict against it
-               # (docs/model.md section 5.4) and the distance from the road's front (5.5)
+               # (docs/model.md section 5.6) and the distance from the road's front (5.7)
                "off_paved_rate", "collision_rate", "expert_off_paved", "expert_collisions",
                "as_good_as_expert", "expert_game_value", "front_excess")
 
@@ -122,11 +122,11 @@ class EvaluateConfig:
     traffic      the simulators' traffic mode, MODE[:key=value,...] (lanegame.traffic)
     margin       equivalence margin of the paired verdicts (comparisons.csv)  [reward/step]
     off_paved_tolerance  a policy is as good as the demonstrator when its off-paved rate is
-                 at most the demonstrator's plus this (docs/model.md section 5.4)  [per step]
+                 at most the demonstrator's plus this (docs/model.md section 5.6)  [per step]
     collision_tolerance  ... and its collision rate at most the demonstrator's plus this
                  [per step]
     front        whether each grid road's exact front of (off-paved, collisions) is computed
-                 (front.csv; docs/model.md section 5.5)
+                 (front.csv; docs/model.md section 5.7)
     """
 
     steps: int = 4500
@@ -268,7 +268,7 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
     started = time.time()
     names, basis, digest = load_basis(basis_dir)
     # the composition first: it is made from the basis alone, before the demonstrator of this
-    # road exists (docs/model.md section 5.4; a test makes the expert's constructor raise here)
+    # road exists (docs/model.md section 5.6; a test makes the expert's constructor raise here)
     comps, composition = composite_policies(road, basis_dir, cfg, given, progress)
     driven = _calibrated_road(road, cfg.calibrated)
     backend = get_backend(cfg.backend)
@@ -325,7 +325,7 @@ def empty_front() -> pd.DataFrame:
 
 def road_front(model: RoadModel, name: str) -> pd.DataFrame:
     """The rows of front.csv for one road: the corners of its exact front of (off-paved,
-    collisions) (:func:`lanegame.pipeline.front.exact_front`; docs/model.md section 5.5)."""
+    collisions) (:func:`lanegame.pipeline.front.exact_front`; docs/model.md section 5.7)."""
     from .front import exact_front
 
     t = exact_front(model).table()
@@ -366,7 +366,7 @@ def gap_table(metrics: pd.DataFrame, exact: dict[str, dict[str, float]],
     optimum on each road, from the exact long-run rewards per step ``exact[road][policy]``
     (:func:`evaluate_road`'s third result): ``gap_closed = (reward - random) / (optimal -
     random)`` (1: as good as the optimum, 0: no better than random). Beside it, from the
-    metrics' exact rates (docs/model.md section 5.4): the policy's ``off_paved_rate`` and
+    metrics' exact rates (docs/model.md section 5.6): the policy's ``off_paved_rate`` and
     ``collision_rate``, the demonstrator's (``expert_off_paved``, ``expert_collisions``: the
     :data:`EXPERT` row), ``as_good_as_expert`` (off-paved <= the expert's +
     ``cfg.off_paved_tolerance`` and collisions <= the expert's + ``cfg.collision_tolerance``)
@@ -375,7 +375,7 @@ def gap_table(metrics: pd.DataFrame, exact: dict[str, dict[str, float]],
     collision_rate)``, the worse of the two differences (positive: better than the
     demonstrator in both; negative: worse by that much in the worse one). With ``front``
     (front.csv rows) also ``front_excess``, the extra off-paved rate over the front at the
-    policy's own collision rate (section 5.5). Columns :data:`GAP_COLUMNS`, in the order of
+    policy's own collision rate (section 5.7). Columns :data:`GAP_COLUMNS`, in the order of
     ``metrics``; roads without exact rewards are left out."""
     from .front import excess_from_corners
 
@@ -387,14 +387,14 @@ def gap_table(metrics: pd.DataFrame, exact: dict[str, dict[str, float]],
             continue
         opt, rnd = ex[ORACLE], ex["random"]
         span = opt - rnd
-        rates = g.set_index("policy")[["exact_off_paved_rate", "exact_collision_rate"]]
-        e_off, e_coll = ((float(rates.at[EXPERT, c]) for c in rates.columns)
-                         if EXPERT in rates.index else (math.nan, math.nan))
+        idx = {str(p): i for i, p in enumerate(g.policy)}
+        arr = g[["exact_off_paved_rate", "exact_collision_rate"]].to_numpy(dtype=float)
+        e_off, e_coll = arr[idx[EXPERT]] if EXPERT in idx else (math.nan, math.nan)
         corners = (front[front.road == road] if front is not None and len(front)
                    else None)
         for policy in g.policy:
             r = ex.get(policy, math.nan)
-            off, coll = (float(rates.at[policy, c]) for c in rates.columns)
+            off, coll = (float(v) for v in arr[idx[str(policy)]])
             known = math.isfinite(e_off) and math.isfinite(off)
             rows.append({"road": road, "policy": policy, "exact_reward_per_step": r,
                          "random_reward_per_step": rnd, "optimal_reward_per_step": opt,

@@ -1,5 +1,5 @@
 """The exact front of a grid road: the least long-run off-paved rate at each collision rate
-(docs/model.md section 5.5). Computes, writes nothing; ``lanegame evaluate`` writes it as
+(docs/model.md section 5.7). Computes, writes nothing; ``lanegame evaluate`` writes it as
 ``front.csv`` (:func:`lanegame.evaluation.runs.write_evaluation`).
 
 Every policy's long-run rates ``(off-paved, collisions)`` per step lie in one convex polygon
@@ -115,7 +115,7 @@ def _lower_hull(points: np.ndarray) -> np.ndarray:
 
 def exact_front(model: RoadModel, weights=WEIGHTS, tol: float = 1e-4, max_plans: int = 40
                 ) -> Front:
-    """The front of ``model``'s road (module docstring; docs/model.md section 5.5): plan the
+    """The front of ``model``'s road (module docstring; docs/model.md section 5.7): plan the
     optimal deterministic policy of ``terrain + w * no_collision`` (two-valued terrain) for
     each ``w`` of ``weights`` (:func:`lanegame.learning.planning.best_response`, warm-started
     from the plan of the nearest weight), take the exact long-run rates of each plan and keep
@@ -199,7 +199,7 @@ def excess_from_corners(corners: pd.DataFrame, off: float, coll: float) -> float
 
 def constrained_lp(model: RoadModel, budget: float) -> dict:
     """The constrained MDP's linear program over stationary state-action measures
-    ``x(c, l, n, a)`` (docs/model.md section 5.5): minimise the long-run off-paved rate
+    ``x(c, l, n, a)`` (docs/model.md section 5.7): minimise the long-run off-paved rate
     subject to a long-run collision rate <= ``budget`` per step, flow balance ``sum_a x(s', a)
     = sum_{s, a} P(s' | s, a) x(s, a)`` and ``sum x = 1``; solved with HiGHS
     (:func:`scipy.optimize.linprog`), the constraint matrix sparse. Size: ``3 C L N``
@@ -229,8 +229,9 @@ def constrained_lp(model: RoadModel, budget: float) -> dict:
     off = off_paved(model.terrain[n_of, new_lane]).astype(float)  # (L N A,)
     coll = np.asarray(model.collide, dtype=float)[:, new_lane]  # (C, L N A)
     cost = np.tile(off, C)
-    res = linprog(cost, A_ub=coll.reshape(1, -1), b_ub=[float(budget)], A_eq=A_eq, b_eq=b_eq,
-                  bounds=(0, None), method="highs")
+    res = linprog(cost, A_ub=coll.reshape(1, -1), b_ub=[float(budget)],
+                  A_eq=A_eq, b_eq=b_eq, bounds=(0, None),  # type: ignore[call-overload]
+                  method="highs")
     if res.status != 0:
         raise ValueError(f"collision budget {budget:g}: {res.message}")
     x = res.x.reshape(C, L, N, A)

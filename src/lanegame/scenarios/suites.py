@@ -48,7 +48,7 @@ _COUNTS = {"replicates": (2, "an interval needs at least 2 drives"),
            "calibration_steps": (1, "need at least 1"),
            "calibration_episodes": (1, "need at least 1")}
 #: Settings that are a rate per step, at least 0 (the demonstrator's tolerances,
-#: docs/model.md section 5.4).
+#: docs/model.md section 5.6).
 _RATES = ("off_paved_tolerance", "collision_tolerance")
 #: The keys of a suite's ``[batch]`` table.
 BATCH_KEYS = ("kind", "backends", "learners", "seeds", "calibrate", "settings", "quick")
