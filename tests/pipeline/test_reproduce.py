@@ -46,8 +46,9 @@ def test_reproduce_quick(capsys, tmp_path, basis_dir):
     verdict = printed[:-len(listed) - 2]
     assert 1 <= len(verdict) <= 5 and all(v in md for v in verdict)
     page = (out / "report.html").read_text()
-    # Figures 4.24/4.25, the thesis-vs-ours scatter and the 2 experiments' figures
-    assert page.count("data:image/png;base64,") == 5
+    # Figures 4.24/4.25, the thesis-vs-ours scatter, the 2 experiments' figures and the
+    # exact fronts (small multiples)
+    assert page.count("data:image/png;base64,") == 6
     assert 'src="report/' not in page  # self-contained
     man = json.loads((out / "manifest.json").read_text())
     assert man["config"]["quick"] is True and man["times"]["total"] > 0

@@ -249,3 +249,13 @@ def test_yardstick_lines_count_roads(road1_result):
 def test_tolerances_are_checked():
     with pytest.raises(ValueError, match="collision_tolerance"):
         ev.EvaluateConfig(collision_tolerance=-1.0)
+
+
+def test_tolerances_from_a_config_or_a_suites_settings():
+    from lanegame.evaluation.yardstick import TOLERANCES, tolerances_of
+
+    assert tolerances_of(None) == TOLERANCES
+    t = tolerances_of({"collision_tolerance": 0.002, "off_paved_tolerance": [0.1, 0.2],
+                       "margin": 0.02})
+    # a swept setting (a list) has no one value: the default stands
+    assert t == {"off_paved_rate": 0.005, "collision_rate": 0.002, "reward_per_step": 0.02}

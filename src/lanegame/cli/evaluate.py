@@ -191,6 +191,9 @@ def print_targets(metrics: pd.DataFrame, gaps: pd.DataFrame | None = None,
         elif "gap_closed" in tn["table"]:
             line += (f"; share of the random-to-optimal gap closed: mean "
                      f"{tn['table'].gap_closed.mean():.3f}, min {tn['table'].gap_closed.min():.3f}")
+        # every score beside its collision rate (docs/model.md section 5.6)
+        coll = metrics[metrics.policy == name].collision_rate.mean()
+        line += f"; collisions per step: mean {coll:.4f}"
         print(line)
     return t
 

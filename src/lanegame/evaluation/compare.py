@@ -614,20 +614,12 @@ def aggregates(reps: pd.DataFrame, gaps: pd.DataFrame | None = None,
 
 
 def stat_tables(reps: pd.DataFrame, metrics: pd.DataFrame, gaps: pd.DataFrame | None = None,
-                margin: float = MARGIN, margins: dict | None = None,
-                tolerances: dict | None = None) -> dict[str, pd.DataFrame]:
-    """``comparisons``, ``agreement``, ``aggregates``, ``expert`` (every policy against the
-    demonstrator on the three rates: :func:`lanegame.evaluation.yardstick.expert_comparisons`,
-    ``tolerances`` its margins per rate) and ``model_check`` (the grid's exact values
-    against its drives' intervals: :func:`lanegame.evaluation.yardstick.model_check`) of a
-    run (the CSV files of the same names; docs/model.md section 9)."""
-    from .yardstick import expert_comparisons, model_check
-
+                margin: float = MARGIN, margins: dict | None = None) -> dict[str, pd.DataFrame]:
+    """``comparisons`` (exact on the grid, paired elsewhere), ``agreement`` and
+    ``aggregates`` of a run (the CSV files of the same names; docs/model.md section 9)."""
     return {"comparisons": comparisons(reps, margin, metrics=metrics),
             "agreement": agreement_tests(reps, metrics, margins),
-            "aggregates": aggregates(reps, gaps),
-            "expert": expert_comparisons(reps, metrics, margin, tolerances),
-            "model_check": model_check(metrics)}
+            "aggregates": aggregates(reps, gaps)}
 
 
 # ---------------------------------------------------------------------------------------------

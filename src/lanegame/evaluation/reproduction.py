@@ -35,7 +35,7 @@ from .figures import THESIS_RATE_FIGURES, thesis_figure, thesis_rate_figure
 from .sections import Report, Section
 from .tables import reference_tables
 from .thesis_targets import is_primitive, targets, thesis_tables
-from .yardstick import tolerances_of, yardstick_lines, yardstick_section
+from .yardstick import collisions_in_words, tolerances_of, yardstick_lines, yardstick_section
 
 __all__ = ["STATEMENTS", "ExperimentData", "ReproductionData", "is_reproduction_run",
            "load_reproduction_data", "reproduction_data", "reproduction_report",
@@ -317,6 +317,13 @@ def statements(metrics: pd.DataFrame, worst: pd.DataFrame | None,
             line += (f"; it closes {tab.gap_closed.mean():.1%} of the random-to-optimal gap "
                      f"on average (least {tab.gap_closed.min():.1%}, on "
                      f"{tab.road[tab.gap_closed.idxmin()]})")
+        # beside the score, its collisions (docs/model.md section 5.6)
+        rows = metrics[metrics.policy == name]
+        col = ("exact_collision_rate" if "exact_collision_rate" in rows
+               and rows["exact_collision_rate"].notna().all() else "collision_rate")
+        if len(rows):
+            c = float(rows[col].mean())
+            line += f", colliding {c:.4f} per step ({collisions_in_words(c)})"
         out.append(line + ".")
     coll = metrics.pivot_table(index="road", columns="policy", values="collision_rate")
     parts = [f"{n} {coll[n].mean():.4f}" for n in _not_primitives(metrics.policy)]

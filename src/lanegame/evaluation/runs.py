@@ -270,9 +270,13 @@ def write_stat_tables(out: Path, replicates: pd.DataFrame, metrics: pd.DataFrame
     ``tolerances`` the margins per rate) and model_check.csv (the grid's exact values against
     its drives). Returns the tables."""
     from .compare import stat_tables
+    from .yardstick import expert_comparisons, model_check
 
     write_table(out, "replicates", replicates, parquet=True)
-    tabs = stat_tables(replicates, metrics, gaps, margin, margins, tolerances)
+    tabs = stat_tables(replicates, metrics, gaps, margin, margins)
+    # the demonstrator's tables (docs/model.md section 5.6, 9.3)
+    tabs["expert"] = expert_comparisons(replicates, metrics, margin, tolerances)
+    tabs["model_check"] = model_check(metrics)
     for name, table in tabs.items():
         if name in ("comparisons", "aggregates") or len(table):
             write_table(out, name, table)

@@ -144,7 +144,8 @@ def model_check(metrics: pd.DataFrame | None) -> pd.DataFrame:
             if ex is None or not np.isfinite(ex):
                 continue
             mean, half = float(r[metric]), float(r[cis[metric]])
-            rows.append({"road": r["road"], "backend": r["backend"], "traffic": r["traffic"],
+            rows.append({"road": r["road"], "backend": r["backend"],
+                         "traffic": r.get("traffic", "thesis"),
                          "policy": r["policy"], "metric": metric, "exact": float(ex),
                          "mean": mean, "ci95": half,
                          "inside": bool(abs(mean - ex) <= (half if np.isfinite(half) else 0))})
@@ -243,6 +244,8 @@ def simulator_lines(stats: dict, t: pd.DataFrame) -> list[str]:
     tt = t.copy()
     if "label" not in tt:
         tt["label"] = backend_label(tt)
+    if "traffic" not in tt:
+        tt["traffic"] = "thesis"
     sims = [b for b in dict.fromkeys(tt["label"].astype(str))
             if not b.startswith("grid")]
     for sim in sims:
