@@ -513,9 +513,10 @@ def test_a_long_evaluate_prints_its_estimate_before_driving(tmp_path, monkeypatc
     if limit is not None and limit < 10**7 * 20 * 40:
         assert code == 2 and "drive records need about 7.5 GiB" in err[0]
         return
-    # the composites, the oracle and the eight primitives of the stand-in basis
+    # the composites, the oracle, the demonstrator and the eight primitives of the stand-in
+    # basis
     from lanegame.pipeline.evaluate import COMPOSITES
-    policies = len(COMPOSITES) + 1 + 8
+    policies = len(COMPOSITES) + 2 + 8
     assert code == 130 and err[0].startswith(f"lanegame: estimate: driving {policies} policies x "
                                              "1 road x 20 replicates x 10,000,000 steps on "
                                              "grid: ~")
