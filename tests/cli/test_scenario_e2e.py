@@ -47,11 +47,11 @@ def test_example_scenario_end_to_end(capsys, tmp_path, basis_dir):
         "--steps", "60", "--replicates", "2", *TINY, "--out", ev)
     m = pd.read_csv(ev / "metrics.csv")
     assert set(m.road) == {"five_lane"} and set(m.traffic) == {"scenario"}
-    # the five composites, the oracle and the eight primitives, one row each
+    # the five composites, the oracle, the demonstrator and the eight primitives, one row each
     assert set(m.policy) == {"composite-assigned", "composite-gpi", "composite-gated",
-                             "composite", "composite-purified", "optimal",
+                             "composite", "composite-purified", "optimal", "expert",
                              *(f"R{i}" for i in range(1, 9))}
-    assert len(m) == 14 and (m.backend == "sumo").all() and (m.steps == 60).all()
+    assert len(m) == 15 and (m.backend == "sumo").all() and (m.steps == 60).all()
     assert m.off_paved_rate.between(0, 1).all() and m.collision_rate.between(0, 1).all()
     manifest = json.loads((ev / "manifest.json").read_text())
     assert manifest["config"]["traffic"] == "thesis"  # --traffic left at its default
