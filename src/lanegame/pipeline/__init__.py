@@ -16,7 +16,8 @@ builds the reports.
 * :mod:`~lanegame.pipeline.roads`: the table of roads; :mod:`~lanegame.pipeline.traffic`: the
   traffic mode that drives a road and its rows' label; :mod:`~lanegame.pipeline.results`:
   the typed results of compose, evaluate and reproduce; :mod:`~lanegame.pipeline.budget`:
-  a drive's memory and time, estimated before it runs.
+  a drive's memory and time, estimated before it runs; :mod:`~lanegame.pipeline.front`: the
+  exact front of a grid road's off-paved and collision rates (docs/model.md section 5.7).
 
 The ``lanegame`` command (:mod:`lanegame.cli`) parses options into these configs and calls
 these functions; the pipeline never calls the command.

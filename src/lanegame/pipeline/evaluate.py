@@ -24,7 +24,11 @@ thesis's "accuracy"), the collision rate and the reward per step (the features s
 equal weights), their means over replicates with normal 95% half-widths, and beside them the
 exact long-run rates and reward of the grid's road model (grid backend; NaN for a simulator).
 ``gaps.csv``: each policy's share of the gap between the random policy (thesis 4.3.2) and the
-optimum, ``(reward - random) / (optimal - random)`` from the exact long-run rewards;
+optimum, ``(reward - random) / (optimal - random)`` from the exact long-run rewards, beside
+its exact rates, the demonstrator's (``expert``, the thesis's heuristic, driven on every
+road as the yardstick and never shown to the composition) and its verdict against it
+(docs/model.md section 5.6); ``front.csv``: each grid road's exact front of (off-paved,
+collisions) (:mod:`lanegame.pipeline.front`, section 5.7);
 ``assignment_search.csv``: the cost of each road's assignment search (exact evaluations,
 sweeps, seconds); the thesis's Tables C.1 and C.2 beside ours and Figures 4.24 and 4.25.
 """
