@@ -73,6 +73,9 @@ def check_out_path(path: str | os.PathLike | None, setting: str = "out") -> Path
     out = Path(path)
     if out.name in ("", ".", ".."):  # ".", "..", "/": the staging directory needs a name
         out = out.resolve()
+    if not out.name:  # "/" (or "//"): no name to stage beside, and never a run's own place
+        raise SettingError(setting, "the root directory; give a directory of its own for the "
+                                    "run", out)
     if out.is_symlink() and not out.exists():  # found now, not at the final rename
         raise SettingError(setting, f"a symbolic link to {os.readlink(out)}, which does not "
                                     f"exist (remove the link or create its target)", out)

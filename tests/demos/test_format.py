@@ -105,7 +105,7 @@ def test_column_reader_equals_minaris_reader(tiny_set, tmp_path):
     ds = minari.MinariDataset(data)
     raw = json.loads((data / "metadata.json").read_text())
     ours = list(S._arrow_episodes(data, raw, ds.total_episodes))
-    theirs = list(S._minari_episodes(ds))
+    theirs = list(S._minari_episodes(ds, data))
     assert len(ours) == len(theirs) == 6
     for a, b in zip(ours, theirs, strict=True):
         assert a[0] == b[0]

@@ -3,6 +3,11 @@ options, call :mod:`lanegame.pipeline` or the library, write the run directory) 
 itself through a ``register(subparsers)`` function listed in ``_COMMANDS``. Nothing else in
 lanegame imports this package: the library is usable without it.
 
+Every path an option or positional names (an output directory, an input file, a road file)
+is made absolute right after parsing, once (:func:`lanegame.cli.options.absolute_paths`), so
+that nothing below depends on the working directory; an error line still shows each path as
+the user typed it (:func:`lanegame.cli.options.as_typed`).
+
 Failures end here as one line on stderr and no traceback:
 
 * bad input (:class:`lanegame.errors.UserError`, a bad option): exit status 2; the library's
@@ -18,7 +23,10 @@ Failures end here as one line on stderr and no traceback:
   SIGPIPE recommends;
 * Ctrl-C (SIGINT) and SIGTERM: ``lanegame: interrupted``, a resumable run kept for
   ``--resume``; exit status 130 and 143 (128 + the signal's number, as a shell reports it);
-* ``--resume`` on a complete run: one line saying so, nothing changed, exit status 0.
+* ``--resume`` on a complete run: one line saying so, nothing changed, exit status 0;
+* a ``TQDM_*`` variable tqdm cannot use (``TQDM_MININTERVAL=abc``): a warning line naming
+  it, the variable ignored, the command run (:func:`lanegame.cli.options.
+  check_progress_environment`).
 """
 
 from __future__ import annotations
@@ -45,6 +53,13 @@ from ..errors import (
     os_error_message,
 )
 from ..runio import RunComplete
+from .options import (
+    NEGATIVE_VALUE,
+    absolute_paths,
+    as_typed,
+    check_progress_environment,
+    subcommand_parser,
+)
 
 # Modules that provide ``register(subparsers)``; each adds its sub-commands.
 _COMMANDS = (
@@ -113,6 +128,9 @@ class Parser(argparse.ArgumentParser):
         if "description" in kwargs:
             kwargs["description"] = plain(kwargs["description"])
         super().__init__(*args, **kwargs)
+        # "-1G" is a value (refused by its type, "must be positive"), not an unknown option:
+        # argparse takes only plain negative numbers ("-1", "-.5") for values
+        self._negative_number_matcher = NEGATIVE_VALUE
 
     def error(self, message: str):
         self.exit(2, f"lanegame: error: {message} (see {self.prog} --help)\n")
@@ -193,20 +211,23 @@ def option_of(setting: str) -> str:
     return OPTIONS.get(setting) or option_name(setting)
 
 
-def _fail(message: str, status: int) -> int:
-    print(f"lanegame: error: {message}", file=sys.stderr)
+def _fail(message: str, status: int, typed: dict[str, str] | None = None) -> int:
+    print(f"lanegame: error: {as_typed(message, typed or {})}", file=sys.stderr)
     return status
 
 
-def _dispatch(args: argparse.Namespace) -> int:
+def _dispatch(args: argparse.Namespace, typed: dict[str, str] | None = None) -> int:
+    """Run the command; a failure is one line, its paths shown as typed (``typed``:
+    :func:`lanegame.cli.options.absolute_paths`)."""
     try:
         return int(args.func(args) or 0)
     except SettingError as exc:  # the library names the setting; the command line, its option
-        return _fail(exc.worded(option_of(exc.setting), option_of), exc.exit_status)
+        return _fail(exc.worded(option_of(exc.setting), option_of), exc.exit_status, typed)
     except UserError as exc:  # settings named in backquotes, worded as options
-        return _fail(name_settings(str(exc), option_of), exc.exit_status)
+        return _fail(name_settings(str(exc), option_of), exc.exit_status, typed)
     except RunComplete as exc:  # --resume on a complete run: said, nothing changed
-        print(f"lanegame: {name_settings(str(exc), option_of)}", file=sys.stderr)
+        print(f"lanegame: {as_typed(name_settings(str(exc), option_of), typed or {})}",
+              file=sys.stderr)
         return 0
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (Terminated): the same line
         print("lanegame: interrupted", file=sys.stderr)
@@ -219,7 +240,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     except BrokenPipeError:
         raise
     except OSError as exc:  # the environment: permissions, a full disk, a vanished path
-        return _fail(os_error_message(exc), EXIT_FAULT)
+        return _fail(os_error_message(exc), EXIT_FAULT, typed)
     except Exception as exc:
         log = crash_log(exc)
         first = (str(exc).splitlines() or [""])[0]
@@ -239,6 +260,8 @@ def _quiet_progress_off_terminal() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    for line in check_progress_environment():  # before tqdm reads them, at its import
+        print(line, file=sys.stderr)
     _quiet_progress_off_terminal()
     parser = build_parser()
     try:
@@ -249,8 +272,10 @@ def main(argv: list[str] | None = None) -> int:
         if not getattr(args, "func", None):
             parser.print_help()
             return 2
+        # every path made absolute here, once (the module docstring)
+        typed = absolute_paths(subcommand_parser(parser, args.command), args)
         with _sigterm_as_interrupt():
-            status = _dispatch(args)
+            status = _dispatch(args, typed)
         sys.stdout.flush()
         return status
     except BrokenPipeError:

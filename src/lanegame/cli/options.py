@@ -43,16 +43,23 @@ def positive_int(text: str) -> int:
 workers = positive_int
 
 
+#: what argparse takes for a negative value rather than an option: a number with an optional
+#: unit (``-1``, ``-.5``, ``-1G``, ``-1.5GiB``), so that ``--max-memory -1G`` reaches its type
+#: and is refused as a negative size rather than as "expected one argument"
+NEGATIVE_VALUE = re.compile(r"^-\d+$|^-\d*\.\d+$|^-(\d*\.)?\d+\s*[a-zA-Z]+$")
+
+
 def memory(text: str) -> int:
     """A memory size in bytes: ``800M``, ``4G``, ``2GiB``, ``1.5GB`` or a plain byte count
-    (K, M, G, T without "B" are binary, 2^10...; KB, MB, GB, TB decimal)."""
-    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+)\s*([a-zA-Z]*)\s*", text)
-    unit = m.group(2).lower() if m else None
+    (K, M, G, T without "B" are binary, 2^10...; KB, MB, GB, TB decimal); more than 0."""
+    m = re.fullmatch(r"\s*([-+]?)\s*([0-9]*\.?[0-9]+)\s*([a-zA-Z]*)\s*", text)
+    unit = m.group(3).lower() if m else None
     if m is None or unit not in _UNITS:
         raise argparse.ArgumentTypeError(f"{text!r}: not a memory size (e.g. 800M, 4G, 2GiB)")
-    value = int(float(m.group(1)) * _UNITS[unit])
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be more than 0")
+    value = int(float(m.group(2)) * _UNITS[unit])
+    if m.group(1) == "-" or value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be positive (a memory size such as "
+                                         f"800M or 4G)")
     return value
 
 
@@ -111,3 +118,131 @@ def scenario_roads(args, default: tuple[str, ...] = ("thesis",), key: str = "roa
             raise UserError(f"--scenario: {sc}: no such file")
         return [*items, str(sc)]
     return items or list(default)
+
+
+# -- paths: resolved once, where the arguments are parsed -----------------------------------------
+#: metavars of options and positionals that always name a path (an output directory, an input
+#: file): made absolute after parsing
+PATH_METAVARS = ("DIR", "FILE")
+PATH_SUFFIXES = (".xml", ".sumocfg")
+#: metavars of values that are a name or a path (a built-in road, suite or policy, a Minari
+#: id, a count): made absolute only when they name an existing file or directory and are no
+#: built-in name (built-in names take precedence, as the readers give them)
+NAME_OR_PATH_METAVARS = ("ROAD", "NAME|FILE|SUITE", "SUITE", "POLICY", "N|SET")
+
+
+def _path_kind(action: argparse.Action) -> str | None:
+    metavar = action.metavar if isinstance(action.metavar, str) else None
+    if metavar is None:
+        return None
+    if metavar.startswith(PATH_METAVARS) or metavar.endswith(PATH_SUFFIXES):
+        return "path"
+    if metavar in NAME_OR_PATH_METAVARS:
+        return "name_or_path"
+    return None
+
+
+def _builtin_names() -> frozenset[str]:
+    from ..demos.drive import BUILTIN_POLICIES
+    from ..scenarios.catalogue import builtin_road_names, builtin_suite_names
+
+    return frozenset([*builtin_road_names(), *builtin_suite_names(), *BUILTIN_POLICIES])
+
+
+def path_actions(parser: argparse.ArgumentParser) -> dict[str, str]:
+    """``{dest: kind}`` of the actions of ``parser`` that name a path (kind ``"path"``) or a
+    name or a path (``"name_or_path"``), found by their metavar (:data:`PATH_METAVARS`,
+    :data:`NAME_OR_PATH_METAVARS`)."""
+    return {a.dest: kind for a in parser._actions if (kind := _path_kind(a)) is not None}
+
+
+def absolute_paths(parser: argparse.ArgumentParser, args: argparse.Namespace
+                   ) -> dict[str, str]:
+    """Make every path of the parsed ``args`` of sub-command parser ``parser`` absolute, in
+    place (``os.path.abspath``: symbolic links are kept as links), so that no later step
+    depends on the working directory (a library that changes it, a writer that joins a
+    relative path twice). Empty values stay empty (the run-directory rule refuses them).
+    Returns ``{absolute: as typed}`` for :func:`as_typed`."""
+    import os
+
+    typed: dict[str, str] = {}
+    builtin: frozenset[str] | None = None
+
+    def absolute(value, kind: str):
+        nonlocal builtin
+        if not isinstance(value, str) or not value.strip():
+            return value
+        if kind == "name_or_path":
+            builtin = _builtin_names() if builtin is None else builtin
+            if value in builtin or not os.path.lexists(value):
+                return value
+        full = os.path.abspath(value)
+        shown = value.rstrip("/") or value
+        if full != value and os.path.basename(shown) not in (".", ".."):
+            typed[full] = shown
+        return full
+
+    for dest, kind in path_actions(parser).items():
+        value = getattr(args, dest, None)
+        if isinstance(value, list):
+            setattr(args, dest, [absolute(v, kind) for v in value])
+        else:
+            setattr(args, dest, absolute(value, kind))
+    return typed
+
+
+def as_typed(message: str, typed: dict[str, str]) -> str:
+    """``message`` with each absolute path of :func:`absolute_paths` shown as the user typed
+    it (``/home/me/runs/x.incomplete/demo.csv`` -> ``runs/x.incomplete/demo.csv`` for ``--out
+    runs/x``): an error names what the user wrote. A path is replaced where it starts (not
+    inside a longer path) and ends (followed by a separator, ``.``, punctuation or the end)."""
+    for full in sorted(typed, key=len, reverse=True):
+        message = re.sub(rf"(?<![\w./~-]){re.escape(full)}(?![\w-])",
+                         lambda m, s=typed[full]: s, message)
+    return message
+
+
+def subcommand_parser(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentParser:
+    """The parser of sub-command ``name`` of the ``lanegame`` parser."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) and name in action.choices:
+            return action.choices[name]
+    raise KeyError(name)
+
+
+# -- tqdm's environment ---------------------------------------------------------------------------
+#: tqdm's numeric parameters, which it reads from ``TQDM_<NAME>`` when it is imported and, on a
+#: value it cannot convert, keeps as text that fails in the middle of a run (``'>=' not
+#: supported between 'float' and 'str'``): the type each must convert to (``unit_scale`` also
+#: takes a boolean)
+TQDM_NUMERIC = {"total": float, "mininterval": float, "maxinterval": float, "miniters": float,
+                "smoothing": float, "delay": float, "unit_divisor": float, "initial": float,
+                "unit_scale": float, "ncols": int, "position": int, "nrows": int}
+_TRUTH = ("true", "yes", "on", "y", "t", "false", "no", "off", "n", "f", "")
+
+
+def check_progress_environment(environ=None) -> list[str]:
+    """Drop the ``TQDM_*`` variables tqdm could not use, before tqdm is imported: a progress
+    bar's setting (often exported for another program) should not stop a run, so each bad
+    one is removed from ``environ`` (default ``os.environ``; worker processes inherit the
+    result) and named in the returned warning lines; the progress bars keep tqdm's default."""
+    import os
+
+    env = os.environ if environ is None else environ
+    warnings = []
+    for key in sorted(k for k in env if k.startswith("TQDM_")):
+        name = key[len("TQDM_"):].lower()
+        kind = TQDM_NUMERIC.get(name)
+        if kind is None:
+            continue
+        text = env[key]
+        if name == "unit_scale" and text.strip().lower() in _TRUTH:
+            continue
+        try:
+            kind(text)
+        except ValueError:
+            del env[key]
+            what = "an integer" if kind is int else "a number"
+            warnings.append(f"lanegame: warning: {key}={text!r} is not {what} (tqdm's "
+                            f"{name}); ignored")
+    return warnings

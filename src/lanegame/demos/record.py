@@ -75,14 +75,27 @@ class RecordConfig:
 
 # -- key files -----------------------------------------------------------------------------------
 def parse_keys(path: str | os.PathLike) -> list[tuple[float, str]]:
-    """The presses of a key file as ``(time [s], key)`` in time order (one-line
-    :class:`UserError` naming the file and line otherwise)."""
+    """The presses of a key file as ``(time [s], key)``, in the file's order, which must be
+    time order (presses at one time keep their order). Anything else (not text, a line that
+    is not ``TIME KEY``, a time before the line above's) is a one-line :class:`UserError`
+    naming the file and the line."""
     p = Path(path)
     try:
-        text = p.read_text()
+        raw = p.read_bytes()
     except OSError as exc:
         raise UserError(f"{path}: {exc.strerror or exc}") from None
-    out = []
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise UserError(f"{path}: line {line}: byte {exc.start} (0x{raw[exc.start]:02x}) is "
+                        f"not text: a key file is UTF-8 text of 'TIME KEY' lines") from None
+    if "\0" in text:
+        line = text[:text.index("\0")].count("\n") + 1
+        raise UserError(f"{path}: line {line}: a NUL byte: a key file is text of 'TIME KEY' "
+                        f"lines, not a binary file")
+    out: list[tuple[float, str]] = []
+    previous: tuple[float, int] | None = None  # the time and line of the press before
     for n, line in enumerate(text.splitlines(), 1):
         line = line.split("#", 1)[0].strip()
         if not line:
@@ -100,8 +113,12 @@ def parse_keys(path: str | os.PathLike) -> list[tuple[float, str]]:
         if parts[1] not in KEYS:
             raise UserError(f"{path}: line {n}: unknown key {parts[1]!r} (keys: "
                             f"{', '.join(KEYS)})")
+        if previous is not None and t < previous[0]:
+            # a press before the one above it: a file edited by hand, or lines swapped
+            raise UserError(f"{path}: line {n}: time {parts[0]} is before line "
+                            f"{previous[1]}'s {previous[0]:g} (presses go in time order)")
+        previous = (t, n)
         out.append((t, parts[1]))
-    out.sort(key=lambda tk: tk[0])  # stable: presses at one time keep their order
     return out
 
 

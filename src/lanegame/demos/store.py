@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import UserError
+from ..errors import EnvironmentFault, UserError
 from ..grid.space import COLLISION_VALUE, N_ACTIONS
 from .format import FORMAT_VERSION, Demonstrations, observation_nvec
 
@@ -145,7 +145,9 @@ def write(demos: Demonstrations, out_dir: str | os.PathLike, dataset_id: str | N
 
     from ..runio import atomic_write_bytes
 
-    out = Path(out_dir)
+    # absolute: pyarrow's partitioned writer joins a relative base directory twice
+    # (DIR/minari/.../data/DIR/minari/.../data/0)
+    out = Path(os.path.abspath(out_dir))
     kind = str(demos.source.get("policy") or demos.source.get("kind") or "demos")
     dataset_id = dataset_id or dataset_id_for(demos.road, kind)
     minari.dataset.minari_dataset.parse_dataset_id(dataset_id)  # ValueError when malformed
@@ -153,35 +155,65 @@ def write(demos: Demonstrations, out_dir: str | os.PathLike, dataset_id: str | N
     data = root / dataset_id / "data"
     if data.exists():
         raise UserError(f"{data}: a dataset is already there")
-    data.parent.mkdir(parents=True, exist_ok=False)
-    parts = dataset_id.split("/")[:-1]  # the namespaces, outermost first
-    for i in range(1, len(parts) + 1):
-        marker = root.joinpath(*parts[:i]) / _NAMESPACE_FILE
-        if not marker.exists():
-            marker.write_text("{}")
-    obs_space, act_space = _spaces(demos.lanes, demos.rows, demos.region_length)
-    storage = MinariStorage.new(data, observation_space=obs_space, action_space=act_space,
-                                env_spec=_env_spec(demos), data_format=DATA_FORMAT,
-                                jpeg_encoding=False)
-    storage.update_metadata({
-        "dataset_id": dataset_id,
-        "algorithm_name": kind,
-        "author": {"lanegame"},
-        "code_permalink": "https://github.com/lanegame/lanegame",
-        "description": description or demos.describe(),
-        "minari_version": minari.__version__,
-        "lanegame": _lanegame_meta(demos),
-    })
-    # Minari 0.5.4 walks the whole directory for the dataset size after every episode
-    # (quadratic: minutes for 500 episodes); the size is computed once, at the end
-    storage.get_size = lambda: 0.0
-    storage.update_episodes(_episode_buffer(demos, e) for e in range(demos.n_episodes))
-    del storage.get_size
-    storage.update_metadata({"dataset_size": storage.get_size()})
-    buf = io.BytesIO()
-    demos.to_frame().to_parquet(buf, index=False)
-    atomic_write_bytes(out / PARQUET, buf.getvalue())
+    where = data / "metadata.json"  # the file being written, named when the disk refuses
+    try:
+        data.parent.mkdir(parents=True, exist_ok=False)
+        parts = dataset_id.split("/")[:-1]  # the namespaces, outermost first
+        for i in range(1, len(parts) + 1):
+            marker = root.joinpath(*parts[:i]) / _NAMESPACE_FILE
+            if not marker.exists():
+                where = marker
+                marker.write_text("{}")
+        where = data / "metadata.json"
+        obs_space, act_space = _spaces(demos.lanes, demos.rows, demos.region_length)
+        storage = MinariStorage.new(data, observation_space=obs_space, action_space=act_space,
+                                    env_spec=_env_spec(demos), data_format=DATA_FORMAT,
+                                    jpeg_encoding=False)
+        storage.update_metadata({
+            "dataset_id": dataset_id,
+            "algorithm_name": kind,
+            "author": {"lanegame"},
+            "code_permalink": "https://github.com/lanegame/lanegame",
+            "description": description or demos.describe(),
+            "minari_version": minari.__version__,
+            "lanegame": _lanegame_meta(demos),
+        })
+        # Minari 0.5.4 walks the whole directory for the dataset size after every episode
+        # (quadratic: minutes for 500 episodes); the size is computed once, at the end
+        storage.get_size = lambda: 0.0
+
+        def episodes():
+            nonlocal where
+            for e in range(demos.n_episodes):
+                where = data / str(e) / "part-0.arrow"
+                yield _episode_buffer(demos, e)
+            where = data / "metadata.json"
+
+        storage.update_episodes(episodes())
+        del storage.get_size
+        storage.update_metadata({"dataset_size": storage.get_size()})
+        where = out / PARQUET
+        buf = io.BytesIO()
+        demos.to_frame().to_parquet(buf, index=False)
+        atomic_write_bytes(out / PARQUET, buf.getvalue())
+    except OSError as exc:
+        if exc.filename is not None:  # the OS named it
+            raise
+        # pyarrow's and json's write errors name no file: the one being written
+        raise EnvironmentFault(f"{where}: cannot write ({_os_problem(exc)})") from None
     return dataset_id
+
+
+def _os_problem(exc: OSError) -> str:
+    """The reason of an :class:`OSError`: the errno pyarrow embeds in its message (``Error
+    writing bytes to file. Detail: [errno 28] No space left on device``) as the system
+    words it, else its ``strerror``, else the message."""
+    m = re.search(r"\[errno (\d+)\]", str(exc))
+    if m:
+        return os.strerror(int(m.group(1)))
+    if exc.strerror:
+        return str(exc.strerror)
+    return (str(exc).splitlines() or [type(exc).__name__])[0]
 
 
 # -- reading -------------------------------------------------------------------------------------
@@ -219,9 +251,20 @@ def find_dataset(path: str | os.PathLike) -> Path:
     return data
 
 
-def _minari_episodes(ds):
-    """``(id, observations, actions, features)`` of every episode, by Minari's reader."""
-    for ep in ds.iterate_episodes():
+def _minari_episodes(ds, data: Path):
+    """``(id, observations, actions, features)`` of every episode, by Minari's reader (an
+    episode it cannot read: a :class:`UserError` naming the set)."""
+    episodes = iter(ds.iterate_episodes())
+    for e in range(ds.total_episodes):
+        try:
+            ep = next(episodes)
+        except StopIteration:
+            return
+        except PermissionError:
+            raise
+        except (OSError, KeyError, ValueError, TypeError) as exc:
+            raise UserError(f"{data}: episode {e}: unreadable ({_first_line(exc)}); the set "
+                            f"is damaged") from None
         feats = (ep.infos or {}).get("features")
         yield (ep.id, ep.observations, np.asarray(ep.actions, dtype=np.int64).reshape(-1),
                None if feats is None else np.asarray(feats, dtype=np.float64))
@@ -242,24 +285,52 @@ def _arrow_episodes(data: Path, raw: dict, total: int):
     episodes of 2,500 steps); this reads the same files (one directory per episode id, the
     last row of the actions padding, ``infos`` a struct) as whole columns. Minari's reader is
     the reference: ``tests/demos`` checks both give the same arrays."""
+    import pyarrow as pa
     import pyarrow.dataset as pds
     from minari.serialization import deserialize_space
 
     obs_space = deserialize_space(raw["observation_space"])
     width = int(np.prod(obs_space.shape))
     for ep_id in range(total):
-        table = pds.dataset(str(data / str(ep_id)), format="arrow",
-                            ignore_prefixes=["_", ".", "metadata.json"]).to_table()
-        obs = _fixed_list(table.column("observations"), width, np.int64)
-        actions = np.asarray(table.column("actions").to_numpy(), dtype=np.int64)[:-1]
-        feats = None
-        if "infos" in table.column_names:
-            infos = table.column("infos").combine_chunks()
-            names = [f.name for f in infos.type]
-            if "features" in names:
-                col = infos.field(names.index("features"))
-                feats = _fixed_list(col, col.type.list_size, np.float64)
+        folder = data / str(ep_id)
+        if not folder.is_dir():
+            raise UserError(f"{folder}: missing: the set's metadata.json lists {total} "
+                            f"episodes, and episode {ep_id}'s directory is not there (a "
+                            f"damaged or partly copied set)")
+        try:
+            table = pds.dataset(str(folder), format="arrow",
+                                ignore_prefixes=["_", ".", "metadata.json"]).to_table()
+            obs = _fixed_list(table.column("observations"), width, np.int64)
+            actions = np.asarray(table.column("actions").to_numpy(), dtype=np.int64)[:-1]
+            feats = None
+            if "infos" in table.column_names:
+                infos = table.column("infos").combine_chunks()
+                names = [f.name for f in infos.type]
+                if "features" in names:
+                    col = infos.field(names.index("features"))
+                    feats = _fixed_list(col, col.type.list_size, np.float64)
+        except PermissionError:
+            raise
+        except (pa.ArrowException, OSError, KeyError, ValueError, TypeError) as exc:
+            raise UserError(f"{_episode_file(folder)}: episode {ep_id}: unreadable "
+                            f"({_first_line(exc)}); the set is damaged (a file truncated or "
+                            f"overwritten)") from None
         yield ep_id, obs, actions, feats
+
+
+def _episode_file(folder: Path) -> Path:
+    """The arrow file of an episode directory (``part-0.arrow``), else the directory."""
+    files = sorted(folder.glob("*.arrow"))
+    return files[0] if len(files) == 1 else folder
+
+
+def _first_line(exc: BaseException) -> str:
+    """An exception's message in one line: pyarrow's reason without its preamble and its
+    repetitions of the path (``Error creating dataset. Could not read schema from '...':
+    ... '...': Not an Arrow file`` -> ``Not an Arrow file``)."""
+    text = (str(exc).splitlines() or [""])[0].strip()
+    text = re.split(r"'[^']*': ", text)[-1].strip()
+    return text or type(exc).__name__
 
 
 def load(path: str | os.PathLike) -> Demonstrations:
@@ -296,7 +367,7 @@ def load(path: str | os.PathLike) -> Demonstrations:
                                               "action", "features", "collision")}
     finals: dict[str, list] = {"lane": [], "row": [], "cars": []}
     episodes = _arrow_episodes(data, raw, ds.total_episodes) \
-        if raw.get("data_format") == DATA_FORMAT else _minari_episodes(ds)
+        if raw.get("data_format") == DATA_FORMAT else _minari_episodes(ds, data)
     for e, (ep_id, obs, actions, feats) in enumerate(episodes):
         obs = np.asarray(obs, dtype=np.int64).reshape(-1, 3 + L)
         T = actions.shape[0]

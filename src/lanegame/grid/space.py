@@ -179,16 +179,26 @@ class Policy:
         import zlib
 
         try:
-            with np.load(path, allow_pickle=False) as data:
-                return cls(data["table"], str(data["name"]), json.loads(str(data["meta"])))
+            data = np.load(path, allow_pickle=False)
+            if not isinstance(data, np.lib.npyio.NpzFile):  # a lone .npy array
+                raise ValueError("a single .npy array, not an .npz archive of a policy")
+            with data:
+                files = list(data.files)
+                if all(k in files for k in ("table", "name", "meta")):
+                    return cls(data["table"], str(data["name"]), json.loads(str(data["meta"])))
         except (zipfile.BadZipFile, EOFError, zlib.error) as exc:
             raise ValueError(f"truncated or damaged .npz archive ({exc})") from None
-        except KeyError as exc:
-            raise ValueError(f"no {exc} array: not a lanegame policy file") from None
+        except KeyError as exc:  # numpy's words: "'x is not a file in the archive'"
+            raise ValueError(f"{exc.args[0] if exc.args else exc}: not a lanegame policy "
+                             f"file") from None
         except ValueError as exc:
             if "pickle" in str(exc):
                 raise ValueError("not an .npz archive of arrays") from None
             raise ValueError(f"not a lanegame policy file ({exc})") from None
+        missing = next(k for k in ("table", "name", "meta") if k not in files)
+        held = ", ".join(repr(f) for f in files) or "none"
+        raise ValueError(f"no {missing!r} array (the archive holds {held}): not a lanegame "
+                         f"policy file")
 
 
 def uniform_policy(lanes: int, rows: int, n_configs: int, name: str = "random") -> Policy:
