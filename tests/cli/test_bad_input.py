@@ -118,7 +118,28 @@ def work(tmp_path_factory) -> Path:
     thesis = (SUITES_DIR / "thesis.toml").read_text()
     (w / "typo.toml").write_text(thesis.replace("[batch.settings]\n",
                                                 "[batch.settings]\nreplicats = 2\n"))
+    _damaged_demonstrations(w)
     return w
+
+
+def _damaged_demonstrations(w: Path) -> None:
+    """The third round's inputs: demonstration sets damaged after they were written (an
+    episode's arrow file cut short, emptied, an episode directory gone), key files that are
+    binary or out of time order, policy archives without a policy."""
+    assert cli.main(["demos", "R3", "--episodes", "3", "--steps", "20", "--out",
+                     str(w / "set")]) == 0
+    data = Path("minari", "lanegame", "R3", "expert-v0", "data")
+    for name in ("set-cut", "set-empty", "set-gone"):
+        shutil.copytree(w / "set", w / name)
+    arrow = w / "set-cut" / data / "1" / "part-0.arrow"
+    arrow.write_bytes(arrow.read_bytes()[: arrow.stat().st_size // 2])
+    (w / "set-empty" / data / "0" / "part-0.arrow").write_bytes(b"")
+    shutil.rmtree(w / "set-gone" / data / "2")
+    (w / "binary.keys").write_bytes(bytes(range(256)))
+    (w / "unordered.keys").write_text("# a press moved by hand\n2 left\n9 right\n5 left\n")
+    np.savez(w / "wrongkeys.npz", weights=np.zeros(3))
+    np.save(w / "lone.npy", np.zeros(3))
+    shutil.copy(w / "lone.npy", w / "lone.npz")
 
 
 def snapshot(root: Path) -> dict[str, tuple]:
@@ -308,6 +329,37 @@ CASES = [
      2, ["composed: --basis", "`lanegame compose` run", "--out NEWDIR"]),
     ("evaluate-basis-is-compose-run", ["evaluate", "--basis", "composed", "--roads", "road6",
                                        "--out", "x"], 2, ["`lanegame compose` run"]),
+    # --- the third round: demonstrations and damaged files ---
+    # 7. an episode's arrow file cut short (or emptied): the file, the episode, "damaged"
+    ("basis-demos-cut-arrow", ["basis", "R3", "--demos", "set-cut", "--out", "x"], 2,
+     ["set-cut/minari/lanegame/R3/expert-v0/data/1/part-0.arrow: episode 1: unreadable",
+      "Not an Arrow file", "damaged"]),
+    ("basis-demos-empty-arrow", ["basis", "R3", "--demos", "set-empty", "--out", "x"], 2,
+     ["set-empty/minari/lanegame/R3/expert-v0/data/0/part-0.arrow", "episode 0", "damaged"]),
+    # 8. an episode directory deleted: named, with the count the metadata promises
+    ("basis-demos-episode-gone", ["basis", "R3", "--demos", "set-gone", "--out", "x"], 2,
+     ["set-gone/minari/lanegame/R3/expert-v0/data/2: missing", "lists 3 episodes"]),
+    # 9. a binary key file; key times out of order
+    ("record-keys-binary", ["record", "R3", "--keys", "binary.keys", "--out", "x"], 2,
+     ["binary.keys: line 1: byte 0 (0x00)"]),
+    ("record-keys-unordered", ["record", "R3", "--keys", "unordered.keys", "--out", "x"], 2,
+     ["unordered.keys: line 4: time 5 is before line 3's 9"]),
+    # 10. an .npz that is no policy: the array it lacks, in plain words
+    ("demos-policy-no-table", ["demos", "R3", "--policy", "wrongkeys.npz", "--out", "x"], 2,
+     ["--policy: wrongkeys.npz: no 'table' array (the archive holds 'weights')"]),
+    ("demos-policy-lone-npy", ["demos", "R3", "--policy", "lone.npz", "--out", "x"], 2,
+     ["lone.npz", "a single .npy array"]),
+    # 11. the root directory as a run directory
+    ("demo-out-root", ["demo", "R3", "--out", "/"], 2, ["/: --out: the root directory"]),
+    ("demos-out-root", ["demos", "R3", "--out", "//", "--episodes", "1", "--steps", "1"], 2,
+     ["--out: the root directory"]),
+    # a negative --max-memory, however it is spelled
+    ("demo-max-memory-negative", ["demo", "R3", "--max-memory", "-1G"], 2,
+     ["--max-memory", "'-1G': must be positive"]),
+    ("demo-max-memory-negative-equals", ["demo", "R3", "--max-memory=-1.5GiB"], 2,
+     ["'-1.5GiB': must be positive"]),
+    ("demo-max-memory-negative-bytes", ["demo", "R3", "--max-memory", "-1"], 2,
+     ["'-1': must be positive"]),
 ]
 
 
@@ -315,7 +367,7 @@ def test_the_table_is_large():
     assert len(CASES) >= 85 and len({c[0] for c in CASES}) == len(CASES)
     assert {c[1][0] for c in CASES} == {"roads", "demo", "basis", "compose", "evaluate",
                                          "batch", "report", "calibrate", "sumo-net",
-                                         "reproduce", "demos"}
+                                         "reproduce", "demos", "record"}
 
 
 @pytest.mark.parametrize("argv, status, needles",

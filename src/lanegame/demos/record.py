@@ -84,16 +84,16 @@ def parse_keys(path: str | os.PathLike) -> list[tuple[float, str]]:
         raw = p.read_bytes()
     except OSError as exc:
         raise UserError(f"{path}: {exc.strerror or exc}") from None
+    bad = raw.find(b"\0")  # a NUL byte, or the first byte that is not UTF-8: binary
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        line = raw[:exc.start].count(b"\n") + 1
-        raise UserError(f"{path}: line {line}: byte {exc.start} (0x{raw[exc.start]:02x}) is "
-                        f"not text: a key file is UTF-8 text of 'TIME KEY' lines") from None
-    if "\0" in text:
-        line = text[:text.index("\0")].count("\n") + 1
-        raise UserError(f"{path}: line {line}: a NUL byte: a key file is text of 'TIME KEY' "
-                        f"lines, not a binary file")
+        bad = exc.start if bad < 0 else min(bad, exc.start)
+    if bad >= 0:
+        line = raw[:bad].count(b"\n") + 1
+        raise UserError(f"{path}: line {line}: byte {bad} "
+                        f"(0x{raw[bad]:02x}) is not text: a key file is UTF-8 text of "
+                        f"'TIME KEY' lines")
     out: list[tuple[float, str]] = []
     previous: tuple[float, int] | None = None  # the time and line of the press before
     for n, line in enumerate(text.splitlines(), 1):
