@@ -482,6 +482,71 @@ def test_a_disk_that_fills_during_the_run_names_the_file(work, monkeypatch, caps
     assert snapshot(work) == before
 
 
+def test_a_disk_that_fills_during_demos_names_the_file(work, monkeypatch, capsys):
+    """pyarrow's write error names no file ("Error writing bytes to file. Detail: [errno 28]
+    No space left on device", as a full tmpfs gives it): the line names the episode's file,
+    as typed under the relative --out, and nothing is left."""
+    import pyarrow.dataset
+
+    real, calls = pyarrow.dataset.write_dataset, []
+
+    def full_at_second_episode(*a, **k):
+        calls.append(1)
+        if len(calls) == 2:
+            raise OSError("Error writing bytes to file. Detail: [errno 28] No space left on "
+                          "device")
+        return real(*a, **k)
+
+    monkeypatch.chdir(work)
+    before = snapshot(work)
+    monkeypatch.setattr(pyarrow.dataset, "write_dataset", full_at_second_episode)
+    code = cli.main(["demos", "R3", "--episodes", "3", "--steps", "10", "--out", "full"])
+    err = capsys.readouterr().err
+    assert code == 1 and "Traceback" not in err and err.strip().splitlines()[-1] == (
+        "lanegame: error: full.incomplete/minari/lanegame/R3/expert-v0/data/1/part-0.arrow: "
+        "cannot write (No space left on device)")
+    assert snapshot(work) == before
+
+
+def test_a_bad_tqdm_variable_is_one_warning_and_the_run_goes_on(work):
+    """tqdm reads TQDM_* when it is imported and keeps a value it cannot convert as text,
+    which failed mid-run ("'>=' not supported between 'float' and 'str'"): a warning line
+    naming the variable, the variable ignored, the command's own result."""
+    src = str(Path(cli.__file__).resolve().parents[2])  # this lanegame, from any directory
+    env = {**os.environ, "TQDM_MININTERVAL": "abc", "TQDM_POSITION": "1.5",
+           "PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
+    r = _lanegame("demo", "R3", "--episodes", "2", "--steps", "10", cwd=work, env=env)
+    lines = [x for x in re.split(r"[\r\n]", r.stderr) if x.startswith("lanegame")]
+    assert r.returncode == 0 and "internal error" not in r.stderr, r.stderr
+    assert lines == [
+        "lanegame: warning: TQDM_MININTERVAL='abc' is not a number (tqdm's mininterval); "
+        "ignored",
+        "lanegame: warning: TQDM_POSITION='1.5' is not an integer (tqdm's position); ignored"]
+    assert "road R3" in r.stdout
+
+
+def test_the_tqdm_check_knows_every_numeric_parameter():
+    """TQDM_NUMERIC against tqdm's own signature: every parameter whose default is a number,
+    and those tqdm's environment reader types as numbers, are checked."""
+    import inspect
+
+    from tqdm.std import tqdm
+
+    from lanegame.cli.options import TQDM_NUMERIC, check_progress_environment
+
+    params = inspect.signature(tqdm.__init__).parameters
+    numeric = {k for k, p in params.items()
+               if isinstance(p.default, int | float) and not isinstance(p.default, bool)}
+    assert numeric | {"total", "ncols", "miniters", "position", "nrows"} <= set(TQDM_NUMERIC)
+    env = {"TQDM_DELAY": "x", "TQDM_NCOLS": "80", "TQDM_UNIT_SCALE": "true", "TQDM_DESC": "x",
+           "TQDM_NROWS": "2.5", "HOME": "/h"}
+    warnings = check_progress_environment(env)
+    assert env == {"TQDM_NCOLS": "80", "TQDM_UNIT_SCALE": "true", "TQDM_DESC": "x",
+                   "HOME": "/h"}
+    assert [w.split("=")[0] for w in warnings] == ["lanegame: warning: TQDM_DELAY",
+                                                   "lanegame: warning: TQDM_NROWS"]
+
+
 # -- signals: SIGTERM as Ctrl-C ------------------------------------------------------------------
 @pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_sigterm_is_handled_as_ctrl_c(tmp_path, monkeypatch, capsys, sig, status):

@@ -177,9 +177,12 @@ def absolute_paths(parser: argparse.ArgumentParser, args: argparse.Namespace
             if value in builtin or not os.path.lexists(value):
                 return value
         full = os.path.abspath(value)
-        shown = value.rstrip("/") or value
-        if full != value and os.path.basename(shown) not in (".", ".."):
-            typed[full] = shown
+        if not os.path.isabs(value):  # the path and its typed ancestors (errors name those)
+            parts = Path(value).parts
+            for i in range(1, len(parts) + 1):
+                if parts[i - 1] not in (".", ".."):
+                    shown = os.path.join(*parts[:i])
+                    typed.setdefault(os.path.abspath(shown), shown)
         return full
 
     for dest, kind in path_actions(parser).items():
