@@ -2,7 +2,7 @@
 blocks are executed in order in one fresh directory, at the small budgets the page shows, and
 every one must succeed (a ``python`` block's asserts check what the commands wrote). A block
 preceded by a ``% not run`` comment line (a full-budget command) is skipped, and the test
-checks that there are few of those."""
+checks that there are few of those. ``docs/demonstrations.md`` is run the same way."""
 
 from __future__ import annotations
 
@@ -35,7 +35,10 @@ def _env(tmp: Path) -> dict[str, str]:
     src = str(ROOT / "src")
     path = os.pathsep.join([src, os.environ["PYTHONPATH"]]) if os.environ.get(
         "PYTHONPATH") else src
-    return dict(os.environ, PATH=f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}",
+    # then this interpreter's scripts (SUMO's `sumo` of the eclipse-sumo package lives there)
+    scripts = Path(sys.executable).parent
+    return dict(os.environ,
+                PATH=os.pathsep.join([str(bin_dir), str(scripts), os.environ.get("PATH", "")]),
                 PYTHONPATH=path, MPLBACKEND="Agg", SDL_VIDEODRIVER="dummy")
 
 
@@ -88,3 +91,22 @@ def test_tutorial_own_road(tmp_path):
 @pytest.mark.slow
 def test_tutorial_own_sumo(tmp_path):
     assert run_page(TUTORIALS / "own-sumo.md", tmp_path) >= 6
+
+
+def test_the_demonstrations_page_has_runnable_blocks():
+    bl = blocks(ROOT / "docs" / "demonstrations.md")
+    assert sum(run for *_, run in bl) >= 12
+    assert [code.split()[0] for lang, code, run in bl if not run] == ["import"]  # imitation's
+
+
+@pytest.mark.highway
+@pytest.mark.sumo
+@pytest.mark.slow
+def test_demonstrations_page(tmp_path):
+    """docs/demonstrations.md as written: the sets, the bit-for-bit mu_E, a key file that
+    records two episodes, the replay, the FCD sets of the example scenario and of a basis
+    road, and basis learning from them."""
+    pytest.importorskip("minari")
+    pytest.importorskip("highway_env")
+    pytest.importorskip("libsumo")
+    assert run_page(ROOT / "docs" / "demonstrations.md", tmp_path) >= 12
