@@ -19,7 +19,7 @@ from lanegame.cli.options import absolute_paths, as_typed, path_actions, subcomm
 
 pytest.importorskip("minari")
 
-from lanegame.demos import load  # noqa: E402
+from lanegame.demos import load
 
 
 @pytest.fixture

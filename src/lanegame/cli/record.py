@@ -7,8 +7,8 @@ Up changes to the lane on the left, Down to the lane on the right, no key stays 
 own manual-control keys); one decision per second of simulated time, ``--fps`` decisions per
 second of your time. Esc or closing the window ends the session: the episodes completed so
 far are written. ``--keys FILE`` drives headless from timed key presses (``TIME KEY`` per
-line, KEY one of left, right, hold-left, hold-right, release, esc, close), through the same
-event loop.
+line in time order, KEY one of left, right, hold-left, hold-right, release, esc, close),
+through the same event loop.
 
 DIR gets the set as ``lanegame demos`` writes it (Minari dataset, steps.parquet,
 manifest.json); ``lanegame basis ROAD --demos DIR`` learns from it. Needs

@@ -16,7 +16,8 @@ directory's staging directory and moved into place: :mod:`lanegame.runio`).
 
 **Headless** (tests, scripted sessions): ``--keys FILE`` posts timed key presses into
 pygame's event queue with ``SDL_VIDEODRIVER=dummy``, and the same loop reads them back
-through the same handler; nothing is drawn. The file has one press per line, ``TIME KEY``:
+through the same handler; nothing is drawn. The file is text with one press per line, in
+time order, ``TIME KEY``:
 ``TIME`` in seconds of simulated time since the session began (decision ``i`` of the session
 happens at ``i * decision_period``; a press is seen by the first decision at or after it),
 ``KEY`` one of ``left`` (Up), ``right`` (Down), ``hold-left`` / ``hold-right`` (key down
@@ -90,8 +91,8 @@ def parse_keys(path: str | os.PathLike) -> list[tuple[float, str]]:
     except UnicodeDecodeError as exc:
         bad = exc.start if bad < 0 else min(bad, exc.start)
     if bad >= 0:
-        line = raw[:bad].count(b"\n") + 1
-        raise UserError(f"{path}: line {line}: byte {bad} "
+        at = raw[:bad].count(b"\n") + 1
+        raise UserError(f"{path}: line {at}: byte {bad} "
                         f"(0x{raw[bad]:02x}) is not text: a key file is UTF-8 text of "
                         f"'TIME KEY' lines")
     out: list[tuple[float, str]] = []
