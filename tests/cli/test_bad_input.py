@@ -532,19 +532,29 @@ def test_the_tqdm_check_knows_every_numeric_parameter():
 
     from tqdm.std import tqdm
 
-    from lanegame.cli.options import TQDM_NUMERIC, check_progress_environment
+    from lanegame.cli.options import TQDM_BAR_FIELDS, TQDM_NUMERIC, check_progress_environment
 
     params = inspect.signature(tqdm.__init__).parameters
     numeric = {k for k, p in params.items()
                if isinstance(p.default, int | float) and not isinstance(p.default, bool)}
     assert numeric | {"total", "ncols", "miniters", "position", "nrows"} <= set(TQDM_NUMERIC)
-    env = {"TQDM_DELAY": "x", "TQDM_NCOLS": "80", "TQDM_UNIT_SCALE": "true", "TQDM_DESC": "x",
-           "TQDM_NROWS": "2.5", "HOME": "/h"}
+    # every bar_format field the check knows, tqdm formats
+    fields = "".join(f"{{{k}}}" for k in TQDM_BAR_FIELDS) + "{eta:%H:%M}"
+    assert tqdm.format_meter(1, 2, 1.0, bar_format=fields, ncols=200)
+    kept = {"TQDM_NCOLS": "80", "TQDM_UNIT_SCALE": "true", "TQDM_DESC": "x", "HOME": "/h",
+            "TQDM_BAR_FORMAT": "{l_bar}{bar}| {n_fmt}/{total_fmt} {percentage:3.0f}%"}
+    env = {**kept, "TQDM_DELAY": "x", "TQDM_NROWS": "2.5", "TQDM_FILE": "log.txt",
+           "TQDM_POSTFIX": "{", "TQDM_ASCII": " 123456789#"}
+    bad = {"TQDM_BAR_FORMAT": "{bogus}", "TQDM_COLOUR": "red"}
     warnings = check_progress_environment(env)
-    assert env == {"TQDM_NCOLS": "80", "TQDM_UNIT_SCALE": "true", "TQDM_DESC": "x",
-                   "HOME": "/h"}
+    assert env == {**kept, "TQDM_POSTFIX": "{", "TQDM_ASCII": " 123456789#"}
     assert [w.split("=")[0] for w in warnings] == ["lanegame: warning: TQDM_DELAY",
+                                                   "lanegame: warning: TQDM_FILE",
                                                    "lanegame: warning: TQDM_NROWS"]
+    warnings = check_progress_environment(bad)
+    assert bad == {"TQDM_COLOUR": "red"} and warnings == [
+        "lanegame: warning: TQDM_BAR_FORMAT='{bogus}' names no field of tqdm's bar_format: "
+        "{bogus}; ignored"]
 
 
 # -- signals: SIGTERM as Ctrl-C ------------------------------------------------------------------

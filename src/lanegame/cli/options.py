@@ -221,31 +221,60 @@ def subcommand_parser(parser: argparse.ArgumentParser, name: str) -> argparse.Ar
 TQDM_NUMERIC = {"total": float, "mininterval": float, "maxinterval": float, "miniters": float,
                 "smoothing": float, "delay": float, "unit_divisor": float, "initial": float,
                 "unit_scale": float, "ncols": int, "position": int, "nrows": int}
-_TRUTH = ("true", "yes", "on", "y", "t", "false", "no", "off", "n", "f", "")
+#: tqdm's parameters that take an object (a stream, an iterable, a lock) or are internal, so no
+#: text from the environment can set them
+TQDM_OBJECTS = ("iterable", "file", "lock_args", "gui", "write_bytes")
+#: the fields a ``TQDM_BAR_FORMAT`` may name (``tqdm.format_meter``'s, and ``bar``), with a
+#: stand-in value of each field's type to try the format on
+TQDM_BAR_FIELDS: dict[str, object] = {
+    **dict.fromkeys(("n", "total", "elapsed_s", "ncols", "rate", "rate_noinv",
+                     "rate_inv", "unit_divisor", "remaining_s", "percentage"), 1.0),
+    **dict.fromkeys(("n_fmt", "total_fmt", "elapsed", "desc", "unit", "rate_fmt",
+                     "rate_noinv_fmt", "rate_inv_fmt", "postfix", "colour", "remaining",
+                     "l_bar", "r_bar", "bar"), "x")}
+_TRUTH = ("true", "yes", "on", "y", "t", "1", "false", "no", "off", "n", "f", "0", "")
+
+
+def _tqdm_problem(name: str, text: str) -> str | None:
+    """What is wrong with ``TQDM_<NAME>=text`` for tqdm (None: nothing it would fail on)."""
+    import datetime
+    import string
+
+    if name in TQDM_OBJECTS:
+        return f"cannot be set from the environment (tqdm's {name} is an object or internal)"
+    kind = TQDM_NUMERIC.get(name)
+    if kind is not None:
+        if name == "unit_scale" and text.strip().lower() in _TRUTH:
+            return None
+        try:
+            kind(text)
+        except ValueError:
+            return f"is not {'an integer' if kind is int else 'a number'} (tqdm's {name})"
+    if name == "bar_format":
+        try:
+            fields = {f for _, f, _, _ in string.Formatter().parse(text) if f is not None}
+            unknown = sorted(f for f in fields if f.split(".")[0].split("[")[0]
+                             not in TQDM_BAR_FIELDS and f != "eta")
+            if unknown:
+                return f"names no field of tqdm's bar_format: {{{unknown[0]}}}"
+            text.format(eta=datetime.datetime.now(), **TQDM_BAR_FIELDS)
+        except (ValueError, KeyError, IndexError, TypeError, AttributeError) as exc:
+            return f"is not a format tqdm's bar_format can use ({exc})"
+    return None
 
 
 def check_progress_environment(environ=None) -> list[str]:
     """Drop the ``TQDM_*`` variables tqdm could not use, before tqdm is imported: a progress
     bar's setting (often exported for another program) should not stop a run, so each bad
     one is removed from ``environ`` (default ``os.environ``; worker processes inherit the
-    result) and named in the returned warning lines; the progress bars keep tqdm's default."""
+    result) and named in the returned warning lines; the progress bars keep their default."""
     import os
 
     env = os.environ if environ is None else environ
     warnings = []
     for key in sorted(k for k in env if k.startswith("TQDM_")):
-        name = key[len("TQDM_"):].lower()
-        kind = TQDM_NUMERIC.get(name)
-        if kind is None:
-            continue
-        text = env[key]
-        if name == "unit_scale" and text.strip().lower() in _TRUTH:
-            continue
-        try:
-            kind(text)
-        except ValueError:
+        problem = _tqdm_problem(key[len("TQDM_"):].lower(), env[key])
+        if problem is not None:
+            warnings.append(f"lanegame: warning: {key}={env[key]!r} {problem}; ignored")
             del env[key]
-            what = "an integer" if kind is int else "a number"
-            warnings.append(f"lanegame: warning: {key}={text!r} is not {what} (tqdm's "
-                            f"{name}); ignored")
     return warnings

@@ -87,7 +87,7 @@ def parse_keys(path: str | os.PathLike) -> list[tuple[float, str]]:
         raise UserError(f"{path}: {exc.strerror or exc}") from None
     bad = raw.find(b"\0")  # a NUL byte, or the first byte that is not UTF-8: binary
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # a byte-order mark (some editors write one) is no press
     except UnicodeDecodeError as exc:
         bad = exc.start if bad < 0 else min(bad, exc.start)
     if bad >= 0:
