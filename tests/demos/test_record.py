@@ -121,3 +121,17 @@ def test_window_session_runs_the_same_loop(monkeypatch):
     d = record(load_road("R1"), RecordConfig(episodes=1, steps=5, fps=60))
     assert d.n_steps == 5 and d.action.tolist() == [1] * 5
     assert d.source["keys"] is None and d.source["human"] is True
+
+
+def test_key_files_are_text_in_time_order(tmp_path):
+    """Presses at one time keep their order; a byte-order mark is no press; a press before
+    the line above it, or a binary file, is refused naming the file and the line."""
+    keys = tmp_path / "k.txt"
+    keys.write_bytes(b"\xef\xbb\xbf1 left\n1 right  # same time: in file order\n\n3 esc\n")
+    assert parse_keys(keys) == [(1.0, "left"), (1.0, "right"), (3.0, "esc")]
+    keys.write_text("1 left\n4 right\n2 left\n")
+    with pytest.raises(UserError, match=r"k\.txt: line 3: time 2 is before line 2's 4"):
+        parse_keys(keys)
+    keys.write_bytes(b"1 left\n2 ri\xffght\n")
+    with pytest.raises(UserError, match=r"k\.txt: line 2: byte 11 \(0xff\) is not text"):
+        parse_keys(keys)
