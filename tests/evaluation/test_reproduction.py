@@ -25,7 +25,7 @@ from lanegame.evaluation.reproduction import (
     reproduction_report,
     statements,
 )
-from lanegame.evaluation.sections import MAX_VERDICT_LINES, Section
+from lanegame.evaluation.sections import MAX_VERDICT_LINES, Section, verdict_problems
 from lanegame.evaluation.tables import reference_tables
 from lanegame.fmt import cell, column_kind
 
@@ -147,6 +147,45 @@ def test_statements_without_a_thesis_reference(tmp_path):
 def test_section_refuses_a_long_verdict():
     with pytest.raises(ValueError, match="at most 5"):
         Section("Verdict", [], verdict=["x"] * (MAX_VERDICT_LINES + 1))
+
+
+def test_section_refuses_a_count_without_its_total():
+    """No verdict line states a count without its total, nor an equivalence count without the
+    share left undecided: the engine refuses such a line for every report kind."""
+    bad = {"Calibrated grid equivalent to the simulator (TOST at 5%): highway 75 of 462 rows.":
+           "without the inconclusive",
+           "The composite is best on 3 of the roads.": "names no total",
+           "highway: 75 equivalent, 387 inconclusive.": "without its total"}
+    for line, why in bad.items():
+        assert any(why in p for p in verdict_problems(line)), line
+        with pytest.raises(ValueError, match=why):
+            Section("Verdict", [], verdict=[line])
+    good = ["highway 75 equivalent, 387 inconclusive, 0 different of 462 rows at 200 steps x "
+            "3 drives: too few drives to decide.",
+            "composite leads: not worse in 6 of 8 cells (better 6, equivalent 0, tied 0, "
+            "worse 2).",
+            "The game value is within 8.95e-03 of the linear programme's on 2 of 2 regions.",
+            "Against nature's 12 traffic processes the composite's worst case is at least "
+            "every primitive's on 11 of 11 roads."]
+    assert [verdict_problems(x) for x in good] == [[]] * len(good)
+
+
+def test_every_report_kind_states_counts_with_their_totals(tmp_path):
+    """The verdicts of a reproduction and of an evaluate run, as built: every "N of" names
+    its total (the engine checks it; here the sentences are read back)."""
+    run = synthetic_reproduction(tmp_path)
+    verdicts = [reproduction_report(load_reproduction_data(run)).sections[0].verdict]
+    ev = tmp_path / "eval"
+    ev.mkdir()
+    metrics_table().to_csv(ev / "metrics.csv", index=False)
+    (ev / "manifest.json").write_text(json.dumps({"command": "evaluate", "seed": 0}))
+    from lanegame.evaluation.run_report import build_report
+
+    verdicts.append(build_report(ev).sections[0].verdict)
+    for verdict in verdicts:
+        counts = [m for x in verdict for m in re.findall(r"\b\d+ of \S+", x)]
+        assert counts and all(re.fullmatch(r"\d+ of \d+\S*", c) for c in counts), verdict
+        assert all(verdict_problems(x) == [] for x in verdict)
 
 
 def test_number_formats_by_column_kind():

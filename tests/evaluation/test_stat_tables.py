@@ -134,11 +134,12 @@ def test_aggregates_stratified_over_roads():
     assert "mean_gap_closed" not in set(agg[agg.backend == "sumo"].statistic)
 
 
-def test_report_states_aggregates_verdicts_and_equivalence(tmp_path):
+def run_with_stats(tmp_path, noise: float):
+    """A run directory with metrics.csv and the statistics tables of :func:`replicates`."""
     from lanegame.evaluation.runs import write_stat_tables
     from lanegame.pipeline.evaluate import metrics_from_replicates
 
-    reps = replicates(noise=0.005)
+    reps = replicates(noise=noise)
     metrics = metrics_from_replicates(reps.drop(columns="calibrated_on"))
     metrics["calibrated_on"] = ""
     cal = metrics.backend == "grid-calibrated"
@@ -149,6 +150,11 @@ def test_report_states_aggregates_verdicts_and_equivalence(tmp_path):
     run.mkdir()
     metrics.to_csv(run / "metrics.csv", index=False)
     write_stat_tables(run, reps, metrics)
+    return run
+
+
+def test_report_states_aggregates_verdicts_and_equivalence(tmp_path):
+    run = run_with_stats(tmp_path, noise=0.005)
     for f in ("replicates.csv", "replicates.parquet", "comparisons.csv", "agreement.csv",
               "aggregates.csv"):
         assert (run / f).is_file(), f
@@ -168,3 +174,22 @@ def test_report_states_aggregates_verdicts_and_equivalence(tmp_path):
 
     md, _ = write_report(report, run)
     assert "grid-vs-simulators-equivalence" in md.read_text()
+
+
+def test_equivalence_verdict_states_the_inconclusive_share_the_total_and_the_budget(tmp_path):
+    """Noisy drives (sd 0.15 over 6 drives) leave most equivalence tests inconclusive: the
+    verdict says so, with the total and the budget, instead of a bare count of the equivalent
+    rows that reads as a failure of the grid."""
+    from lanegame.evaluation.sections import verdict_problems
+
+    run = run_with_stats(tmp_path, noise=0.15)
+    r = agreement_counts(pd.read_csv(run / "agreement.csv")).iloc[0]
+    assert r.rows == 24 and r.inconclusive > r.equivalent + r.different
+    assert (r.steps, r.drives) == (1000, N)
+    verdict = build_report(run).sections[0].verdict
+    line = next(x for x in verdict if "TOST" in x)
+    assert (f"sumo {r.equivalent} equivalent, {r.inconclusive} inconclusive, {r.different} "
+            f"different of 24 rows at 1000 steps x 6 drives: too few drives to decide") in line
+    assert all(verdict_problems(x) == [] for x in verdict)
+    summary = " ".join(next(s for s in build_report(run).sections if s.title == "Summary").text)
+    assert f"{r.inconclusive} inconclusive, {r.different} different of 24 rows" in summary

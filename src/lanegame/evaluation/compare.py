@@ -327,7 +327,7 @@ COMPARISON_COLUMNS = ["road", "backend", "traffic", "policy", "baseline", "diff"
                       "diff_high", "verdict", "best", "n", "p_worse", "p_worse_holm",
                       "worse_holm"]
 AGREEMENT_COLUMNS = ["road", "policy", "simulator", "traffic", "metric", "grid_exact",
-                     "sim_mean", "low", "high", "margin", "verdict", "drives", "n", "p"]
+                     "sim_mean", "low", "high", "margin", "verdict", "drives", "n", "p", "steps"]
 AGGREGATE_COLUMNS = ["backend", "traffic", "policy", "statistic", "roads", "value", "low",
                      "high"]
 
@@ -467,16 +467,18 @@ def agreement_tests(reps: pd.DataFrame, metrics: pd.DataFrame, margins: dict | N
                          "traffic": r.traffic, "metric": metric, "grid_exact": exact,
                          "sim_mean": e.mean, "low": e.low, "high": e.high,
                          "margin": margins[metric], "verdict": e.verdict, "drives": e.drives,
-                         "n": x.size, "p": e.p})
+                         "n": x.size, "p": e.p, "steps": steps})
     return pd.DataFrame(rows, columns=AGREEMENT_COLUMNS).drop_duplicates(
         subset=["road", "policy", "simulator", "traffic", "metric"], ignore_index=True)
 
 
 def agreement_counts(agr: pd.DataFrame) -> pd.DataFrame:
     """Per simulator and traffic mode: rows, ``equivalent``, ``different``, ``inconclusive``
-    and the share equivalent; per metric beside them (``<metric>_equivalent`` etc.)."""
+    and the share equivalent, the budget of the tests (``steps`` per drive and ``drives`` per
+    row, medians; ``steps`` blank for an ``agreement.csv`` written without it); per metric
+    beside them (``<metric>_equivalent`` etc.)."""
     cols = ["simulator", "traffic", "rows", "equivalent", "different", "inconclusive",
-            "share_equivalent", "median_drives"]
+            "share_equivalent", "median_drives", "steps", "drives"]
     out = []
     for (sim, mode), g in agr.groupby(["simulator", "traffic"], sort=False):
         v = g["verdict"]
@@ -486,7 +488,10 @@ def agreement_counts(agr: pd.DataFrame) -> pd.DataFrame:
                "different": int((v == "different").sum()),
                "inconclusive": int((v == "inconclusive").sum()),
                "share_equivalent": float((v == "equivalent").mean()),
-               "median_drives": float(inc[inc > 0].median()) if (inc > 0).any() else math.nan}
+               "median_drives": float(inc[inc > 0].median()) if (inc > 0).any() else math.nan,
+               "steps": (float(g["steps"].median()) if "steps" in g and g["steps"].notna().any()
+                         else math.nan),
+               "drives": float(g["n"].median()) if "n" in g and len(g) else math.nan}
         for metric in RATES:
             gv = g.loc[g.metric == metric, "verdict"]
             for word in ("equivalent", "different", "inconclusive"):
@@ -659,24 +664,41 @@ def aggregate_lines(agg: pd.DataFrame, policy: str | None = None) -> list[str]:
     return lines
 
 
+def equivalence_count(r: Any) -> str:
+    """The equivalence tests' counts of one row of :func:`agreement_counts`, never without the
+    inconclusive share, the total and the budget: "75 equivalent, 387 inconclusive, 0 different
+    of 462 rows at 200 steps x 3 drives: too few drives to decide" (the last words when most
+    rows are inconclusive: at that budget the test cannot tell, which is not a failure)."""
+    budget = ""
+    if np.isfinite(r.drives):
+        budget = (f" at {r.steps:.0f} steps x {r.drives:.0f} drives" if np.isfinite(r.steps)
+                  else f" at {r.drives:.0f} drives")
+    text = (f"{r.equivalent} equivalent, {r.inconclusive} inconclusive, {r.different} "
+            f"different of {r.rows} rows{budget}")
+    if r.inconclusive > r.equivalent + r.different:
+        text += ": too few drives to decide"
+    return text
+
+
 def equivalence_lines(counts: pd.DataFrame) -> list[str]:
     """One sentence per simulator and traffic mode: how many (road, policy, metric) rows of
-    the calibrated grid are equivalent to the simulator, different, inconclusive; the
-    collisions' verdicts in words."""
+    the calibrated grid are equivalent to the simulator, inconclusive and different, of how
+    many, at what budget (:func:`equivalence_count`); the collisions' verdicts in words."""
     lines = []
     r: Any  # pandas-stubs types an itertuples field as the union of every dtype's scalar
     for r in counts.itertuples(index=False):
         line = (f"Calibrated grid against {r.simulator} ({r.traffic} traffic), TOST at 5% "
-                f"against the grid's exact expectation: {r.equivalent} of {r.rows} (road, "
-                f"policy, metric) rows equivalent ({r.share_equivalent:.0%}), {r.different} "
-                f"different, {r.inconclusive} inconclusive")
+                f"against the grid's exact expectation, (road, policy, metric) rows: "
+                f"{equivalence_count(r)} ({r.share_equivalent:.0%} equivalent)")
         if r.inconclusive and np.isfinite(r.median_drives):
-            line += f" (median {r.median_drives:.0f} drives would decide one)"
+            line += f"; a median {r.median_drives:.0f} drives would decide an inconclusive one"
         line += "."
         coll = r.collision_rate_different
+        pairs = (r.collision_rate_equivalent + r.collision_rate_inconclusive
+                 + r.collision_rate_different)
         if coll:
             line += (f" The grid's collision rate is different from {r.simulator}'s on {coll} "
-                     f"(road, policy) pairs: a finding about the traffic model, not a failure "
-                     f"of the test.")
+                     f"of {pairs} (road, policy) pairs: a finding about the "
+                     f"traffic model, not a failure of the test.")
         lines.append(line)
     return lines

@@ -24,6 +24,7 @@ from .compare import (
     agreement_counts,
     agreement_lines,
     composite_lines,
+    equivalence_count,
     equivalence_lines,
     grid_pairs,
     headline_composite,
@@ -219,10 +220,9 @@ def _aggregate_line(stats: dict, headline: str | None) -> list[str]:
 def _backend_line(agree: pd.DataFrame, stats: dict) -> list[str]:
     if "agreement" in stats and len(stats["agreement"]):
         counts = agreement_counts(stats["agreement"])
-        return ["Calibrated grid equivalent to the simulator (TOST at 5%): " + ", ".join(
+        return ["Calibrated grid against the simulator (TOST at 5%): " + "; ".join(
             f"{r.simulator}" + (f" ({r.traffic})" if r.traffic != "thesis" else "")
-            + f" {r.equivalent} of {r.rows} rows" for r in counts.itertuples(index=False))
-            + "."]
+            + f" {equivalence_count(r)}" for r in counts.itertuples(index=False)) + "."]
     reward = agree[agree.metric == "reward_per_step"] if len(agree) else agree
     if reward is None or not len(reward):
         return []
