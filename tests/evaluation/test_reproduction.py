@@ -349,7 +349,16 @@ def test_rate_figure_legend_outside_the_axes():
     legend = ax.get_legend().get_window_extent(renderer)
     assert legend.x0 >= ax.get_window_extent(renderer).x1
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
-    assert "composite = composite-purified (one line)" in labels
+    assert "composite = composite-purified (one marker)" in labels
+    # the roads are categories: markers, no line from one road to the next (the only lines
+    # are the vertical separators between roads)
+    for line in ax.get_lines():
+        xs = np.asarray(line.get_xdata(), dtype=float)
+        assert line.get_linestyle() == "None" or np.ptp(xs) == 0, line.get_label()
+    # the primitives are one legend entry, the legend's type at least 8 pt (10 px at 90 dpi)
+    assert sum(t.startswith("primitives (R1..R8") for t in labels) == 1
+    assert not {f"R{i}" for i in range(1, 9)} & set(labels) and len(labels) <= 10
+    assert min(t.get_fontsize() for t in ax.get_legend().get_texts()) >= 8
     assert "thesis composite" in labels and "optimal (oracle)" in labels
     assert "composite, GPI per state" in labels
 

@@ -82,12 +82,13 @@ def draw_terrain(ax, road: Road, title: str | None = None, legend: bool = True,
         # below the lane axis (the pad, in font sizes, clears its ticks and label), so that
         # no cell is hidden
         ax.legend(handles=terrain_legend_handles(), loc="upper center",
-                  bbox_to_anchor=(0.5, 0.0), borderaxespad=4.6, fontsize=7, frameon=False,
+                  bbox_to_anchor=(0.5, 0.0), borderaxespad=4.0, fontsize=8, frameon=False,
                   handlelength=1.5)
 
 
 def draw_gate(ax, road: Road, drive: np.ndarray, names: list[str],
-              title: str | None = None) -> None:
+              title: str | None = None, aspect: str = "equal", legend_ax=None,
+              fontsize: float = 7) -> None:
     """Which primitive drives where along the road, as a picture of the road like
     :func:`draw_terrain` (rows top to bottom in driving order, lanes left to right):
     each cell in the colour of the primitive that drives most of the composite's long-run
@@ -107,7 +108,7 @@ def draw_gate(ax, road: Road, drive: np.ndarray, names: list[str],
     rgba = np.ones((n_rows, lanes, 4))
     rgba[..., :3] = np.asarray([cmap(i % cmap.N)[:3] for i in range(n)])[who]
     rgba[..., 3] = np.where(cell > 1e-9, 0.15 + 0.85 * alpha, 0.0)
-    ax.imshow(rgba, interpolation="nearest", aspect="equal",
+    ax.imshow(rgba, interpolation="nearest", aspect=aspect,
               extent=(-0.5, lanes - 0.5, n_rows - 0.5, -0.5))
     ax.set_xticks(range(lanes), [str(k + 1) for k in range(lanes)])
     ax.set_xlabel("lane")
@@ -122,8 +123,18 @@ def draw_gate(ax, road: Road, drive: np.ndarray, names: list[str],
         ax.add_patch(Rectangle((l_ - 0.5, n_ - 0.5), 1, 1, fill=False,
                            edgecolor="0.4", linewidth=0.4, hatch="////"))
     used = sorted(set(who[cell > 1e-9].ravel().tolist()))
-    ax.legend(handles=[Patch(facecolor=cmap(i % cmap.N), label=names[i]) for i in used],
-              fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
+    handles = [Patch(facecolor=cmap(i % cmap.N), label=names[i]) for i in used]
+    if legend_ax is None:
+        ax.legend(handles=handles, fontsize=fontsize, loc="upper left",
+                  bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
+    else:
+        handles += [Patch(facecolor="white", edgecolor="0.4", hatch="////",
+                          label="unpaved cell"),
+                    Patch(facecolor="0.5", alpha=0.25, label="faded: seldom driven")]
+        legend_ax.set_axis_off()
+        legend_ax.legend(handles=handles, fontsize=fontsize, loc="upper left",
+                         title="drives the cell", title_fontsize=fontsize, frameon=False,
+                         ncol=1 if len(handles) <= 8 else 2)
     ax.set_title("who drives where" if title is None else title)
 
 
@@ -285,17 +296,19 @@ def scatter_figure(pairs: pd.DataFrame, metric: str, stats: pd.DataFrame) -> byt
     return png_bytes(fig)
 
 
-# the composites and the oracle in Figures 4.24/4.25: line style, width, legend label
+# the composites and the oracle in Figures 4.24/4.25: marker, colour, size, legend label
 _RATE_STYLE = (
-    ("composite", "k-o", 2.5, "composite (mixture)"),
-    ("composite-purified", "r-^", 1.5, "composite, purified"),
-    ("composite-assigned", "b-s", 1.5, "composite, assigned"),
-    ("composite-assigned-rows", "c-d", 1.2, "composite, assigned per row"),
-    ("composite-gpi", "m-v", 1.5, "composite, GPI per state"),
-    ("composite-gated", "y-P", 1.5, "composite, gated per state"),
-    ("optimal", "g:*", 1.5, "optimal (oracle)"),
+    ("composite", "o", "k", 8, "composite (mixture)"),
+    ("composite-purified", "^", "tab:red", 7, "composite, purified"),
+    ("composite-assigned", "s", "tab:blue", 7, "composite, assigned"),
+    ("composite-assigned-rows", "d", "tab:cyan", 7, "composite, assigned per row"),
+    ("composite-gpi", "v", "tab:purple", 7, "composite, GPI per state"),
+    ("composite-gated", "P", "tab:olive", 8, "composite, gated per state"),
+    ("optimal", "*", "tab:green", 11, "optimal (oracle)"),
 )
-
+#: The type of the report's figures, in points: at 90 dpi shown at 100% (the report's page is
+#: 1,168 px wide, a figure at most 12.9 in), 8 pt are 10 px on the screen.
+FONT = 9
 
 def coincident_groups(series: dict[str, np.ndarray], tol: float) -> list[list[str]]:
     """The names of ``series`` (each (R,), one value per road) grouped where the lines would
@@ -346,66 +359,70 @@ def thesis_rate_pngs(metrics: pd.DataFrame) -> dict[str, bytes]:
 def thesis_rate_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: str,
                        reference: pd.DataFrame | None = None) -> bytes:
     """Thesis Figures 4.24 (off-paved) / 4.25 (collisions): every policy per road, roads sorted
-    by length, the primitives thin, their average dashed, the composites and the oracle bold
-    with their own markers; the thesis's composite and primitive average (Appendix C,
-    ``reference``: policy x road, default the shipped table of ``metric``) in grey.
-    Composite lines that coincide (within 1% of the axis' span) are drawn once, labelled with
-    every name they stand for; the legend is outside the axes (it never covers a point)."""
+    by length. The roads are categories, so each policy is a marker, never a line from one
+    road to the next; within a road the groups stand side by side: the primitives (one colour,
+    one legend entry) with their average and the thesis's primitive average (Appendix C,
+    ``reference``: policy x road, default the shipped table of ``metric``) on the left, the
+    baselines in the middle, the composites, the thesis's composite and the oracle on the
+    right. Composites that coincide (within 1% of the axis' span on every road) are one
+    marker, labelled with every name it stands for; the legend is outside the axes (it never
+    covers a point), at :data:`FONT` points."""
     from .tables import reference_tables
 
     roads = list(dict.fromkeys(metrics["road"]))
     lengths = _road_lengths(roads)
     roads.sort(key=lambda r: (lengths[r], natural_key(r)))
     t = metrics.pivot_table(index="policy", columns="road", values=metric)[roads]
-    fig = Figure(figsize=(10.5, 4.2), layout="constrained")
+    fig = Figure(figsize=(12.0, 4.6), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
-    x = np.arange(len(roads))
+    x = np.arange(len(roads), dtype=float)
     prim = [p for p in t.index if role(p) == "primitive"]
-    from matplotlib import colormaps
-    from matplotlib.colors import ListedColormap
-
-    tab10 = colormaps["tab10"]
-    assert isinstance(tab10, ListedColormap)  # a qualitative map: a list of colours
-    palette = tab10.colors  # typed as any array-like; a tuple of RGB tuples
-    assert isinstance(palette, (list, tuple))
-    # tab10 without its grey: grey is the thesis's
-    colours = [c for i, c in enumerate(palette) if i != 7]
-    for k, p in enumerate(prim):
-        ax.plot(x, t.loc[p], marker=".", linewidth=0.8, alpha=0.6, label=p,
-                color=colours[k % len(colours)])
-    if prim:
-        # a marker too: on a single road a line has no length
-        ax.plot(x, t.loc[prim].mean(axis=0), "k--", marker="_", markersize=14,
-                linewidth=1.5, label="primitive average")
-    for p in [p for p in t.index if role(p) == "baseline"]:  # expert, random, keep-lane
-        ax.plot(x, t.loc[p], "-.", marker="x", linewidth=1.0, label=p)
+    baselines = [p for p in t.index if role(p) == "baseline"]  # expert, random, keep-lane
     if reference is None:
         reference = reference_tables().get(metric)
     have = [] if reference is None else [r for r in roads if r in reference.columns]
+    left, mid = -0.27, -0.05
+    if prim:
+        vals = t.loc[prim].to_numpy(dtype=float)
+        names = ", ".join(prim) if len(prim) <= 3 else f"{prim[0]}..{prim[-1]}"
+        ax.scatter(np.repeat(x[None, :] + left, len(prim), axis=0).ravel(), vals.ravel(),
+                   s=22, color="tab:blue", alpha=0.55, linewidths=0,
+                   label=f"primitives ({names}; a dot each)")
+        ax.scatter(x + left, t.loc[prim].mean(axis=0), marker="_", s=420, linewidths=2.2,
+                   color="k", label="primitive average")
     if have:
         assert reference is not None  # have is empty without a reference
-        xi = [roads.index(r) for r in have]
-        ax.plot(xi, reference.loc["composite", have], color="0.6", marker="s", linewidth=2,
-                label="thesis composite")
-        ax.plot(xi, reference.drop(index="composite")[have].mean(axis=0), color="0.6",
-                linestyle=":", marker="_", markersize=14, linewidth=1.5,
-                label="thesis primitive average")
-    styles = {name: (style, width, label) for name, style, width, label in _RATE_STYLE}
+        xi = np.asarray([roads.index(r) for r in have], dtype=float)
+        ax.scatter(xi + left, reference.drop(index="composite")[have].mean(axis=0), marker="_",
+                   s=420, linewidths=2.2, color="0.6", label="thesis primitive average")
+        ax.scatter(xi + 0.08, reference.loc["composite", have], marker="s", s=60, color="0.6",
+                   label="thesis composite")
+    for k, p in enumerate(baselines):
+        ax.scatter(x + mid, t.loc[p], marker="x", s=40, linewidths=1.5,
+                   color=("tab:brown", "tab:pink", "tab:gray")[k % 3], label=p)
+    styles = {name: rest for name, *rest in _RATE_STYLE}
     shown = {n: t.loc[n].to_numpy(dtype=float) for n, *_ in _RATE_STYLE if n in t.index}
     shown |= {p: t.loc[p].to_numpy(dtype=float) for p in t.index
               if role(p) == "composite" and p not in shown}
     span = float(np.nanmax(t.to_numpy(dtype=float)) - np.nanmin(t.to_numpy(dtype=float)))
-    for group in coincident_groups(shown, 0.01 * max(span, 1e-12)):
-        style, width, _ = styles.get(group[0], ("-x", 1.5, group[0]))
-        label = (styles.get(group[0], (None, None, group[0]))[2] if len(group) == 1
-                 else " = ".join(group) + " (one line)")
-        ax.plot(x, shown[group[0]], style, linewidth=width, markersize=6, label=label)
-    ax.set_xticks(x, roads, rotation=30)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    groups = coincident_groups(shown, 0.01 * max(span, 1e-12))
+    # side by side right of the thesis's composite, so that no marker hides another
+    offsets = np.linspace(0.17, 0.36, len(groups)) if len(groups) > 1 else [0.2] * len(groups)
+    for off, group in zip(offsets, groups, strict=True):
+        marker, colour, size, name = styles.get(group[0], ("X", "tab:orange", 7, group[0]))
+        label = name if len(group) == 1 else " = ".join(group) + " (one marker)"
+        ax.plot(x + off, shown[group[0]], linestyle="none", marker=marker, color=colour,
+                markersize=size, markeredgecolor="white", markeredgewidth=0.5, label=label)
+    for b in x[:-1] + 0.5:  # the roads apart
+        ax.axvline(b, color="0.85", linewidth=0.8, zorder=0)
+    ax.set_xlim(-0.5, len(roads) - 0.5)
+    ax.set_xticks(x, roads, fontsize=FONT)
+    ax.tick_params(axis="y", labelsize=FONT)
+    ax.set_ylabel(ylabel, fontsize=FONT + 1)
+    ax.set_title(title, fontsize=FONT + 2)
     ax.grid(axis="y", alpha=0.3)
-    outside_legend(ax)
+    outside_legend(ax, fontsize=FONT)
     return png_bytes(fig)
 
 
@@ -454,14 +471,21 @@ def composition_figure(road: Road, result, usage, collisions,
     from ..evaluation.figures import draw_gate, draw_terrain, png_bytes
 
     R = road.n_regions
-    extra = drive is not None
-    fig = Figure(figsize=(16 if extra else 13, 3.6 if road.rows <= 15 else 4.6),
-                 layout="constrained")
-    FigureCanvasAgg(fig)
-    axs = fig.subplots(1, 5 if extra else 4,
-                       width_ratios=[0.8, 1.4, 1.2, 1.4] + ([1.1] if extra else []))
-    if drive is not None:
-        draw_gate(axs[4], road, drive, result.names, "(e) gate: who drives where")
+    height = 3.6 if road.rows <= 15 else 4.6
+    if drive is None:
+        fig = Figure(figsize=(12.8, height), layout="constrained")
+        FigureCanvasAgg(fig)
+        axs = fig.subplots(1, 4, width_ratios=[0.8, 1.4, 1.2, 1.4])
+    else:
+        # the gate on a row of its own, wide enough to read at 100% (at least 300 px of the
+        # 1,152 the figure is wide, its legend at 10 points)
+        fig = Figure(figsize=(12.8, 2 * height + 0.3), layout="constrained")
+        FigureCanvasAgg(fig)
+        top, bottom = fig.subfigures(2, 1)
+        axs = top.subplots(1, 4, width_ratios=[0.8, 1.4, 1.2, 1.4])
+        gate, key = bottom.subplots(1, 2, width_ratios=[1.0, 1.6])
+        draw_gate(gate, road, drive, result.names, "(e) gate: who drives where",
+                  aspect="auto", legend_ax=key, fontsize=10)
     draw_terrain(axs[0], road, "(a) " + road.name)
     colours = [REGION_COLOURS[r % len(REGION_COLOURS)] for r in range(R)]
     it = np.arange(1, result.game_values.shape[0] + 1)
@@ -472,7 +496,7 @@ def composition_figure(road: Road, result, usage, collisions,
     axs[1].set_ylabel("game value (normalised)")
     axs[1].set_title("(b) game value per region")
     if R <= 5:  # below the axes: the region lines run along the top of the panel
-        axs[1].legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2),
+        axs[1].legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.2),
                       ncol=min(R, 3), frameon=False)
     L = road.lanes
     x = np.arange(1, L + 2)

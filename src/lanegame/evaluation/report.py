@@ -22,7 +22,7 @@ import pandas as pd
 
 from ..runio import atomic_write_bytes, atomic_write_text
 from .sections import Report, Section, table_parts
-from .tables import html_table, md_table
+from .tables import html_table, md_table, split_wide
 
 __all__ = ["FOLD_ROWS", "Report", "Section", "write_report"]
 
@@ -103,7 +103,13 @@ def _section(sec: Section, out_dir: Path) -> tuple[list[str], list[str]]:
     tables = [(n, df, k, False) for n, df, k in items if len(df) <= FOLD_ROWS]
     tables += [(n, df, k, True) for n, df, k in items if len(df) > FOLD_ROWS]
     tables += [(*table_parts(t), True) for t in sec.details]
+    # a table wider than the page in parts, each led by its key columns: nothing hides
+    wide = []
     for name, df, kinds, fold in tables:
+        parts = split_wide(df, kinds)
+        wide += [(name if len(parts) == 1 else f"{name}, {part.attrs['columns']}", part,
+                  kinds, fold) for part in parts]
+    for name, df, kinds, fold in wide:
         md += [f"*{name}*" + (f" ({len(df)} rows)" if fold else ""), "",
                md_table(df, kinds=kinds), ""]
         body.append(_table_html(name, df, fold, kinds))
