@@ -334,6 +334,20 @@ def run_directory(path: str | os.PathLike | None, command: str, *, setting: str 
                                f"{staging})") from None
 
 
+def check_writable(path: str | os.PathLike, what: str) -> None:
+    """Refuse at once, in one line (:class:`EnvironmentFault`, exit 1), a directory ``path``
+    that takes no new file, before any work is done for ``what`` (the files to be written
+    there). Tried by creating and removing an empty temporary file: ``os.access`` says yes
+    to root on a read-only mount."""
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path, prefix=".lanegame-probe.", suffix=".tmp")
+    except OSError as exc:
+        raise EnvironmentFault(f"{path}: cannot write {what} there "
+                               f"({exc.strerror or type(exc).__name__})") from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file and a rename, so a reader (or a
     resumed batch) never sees a half-written file. The file gets the mode ``open`` would give

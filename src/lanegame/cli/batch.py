@@ -197,4 +197,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"failed tasks and their errors: {rd.path / LEDGER} (table tasks)",
               file=sys.stderr)
         return 1
+    print(f"next: lanegame report {rd.path}  (the verdict, figures and tables: "
+          f"{rd.path / 'report.html'})")
     return 0

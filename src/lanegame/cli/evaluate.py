@@ -20,7 +20,6 @@ from ..evaluation.runs import (
     targets,
     write_evaluation,
 )
-from ..fmt import fixed
 from ..pipeline.budget import announce, check_memory, drive_budget
 from ..pipeline.compose import load_basis
 from ..pipeline.evaluate import (
@@ -35,6 +34,7 @@ from ..runio import run_directory
 from ..scenarios import check_distinct, resolve_roads
 from .compose import add_composition_options
 from .compose import config_from_args as comp_cfg
+from .console import metrics_text
 from .options import (
     add_memory_option,
     add_out_options,
@@ -204,7 +204,7 @@ def _run(args: argparse.Namespace, cfg: EvaluateConfig, roads: list[Road], rd, r
         render_composites(result, render_dir)
     metrics = result.metrics
     print_targets(metrics, result.gaps, tabs["comparisons"], tabs["aggregates"])
-    print(metrics.to_string(index=False, float_format=fixed(4)))
+    print(metrics_text(metrics))
     print(f"wrote {rd.path}/metrics.csv, metrics.parquet, replicates.csv, replicates.parquet, "
           f"comparisons.csv, aggregates.csv, gaps.csv, assignment_search.csv, "
           f"table_c1.csv, table_c2.csv, tables.md, figure_4_24.png, figure_4_25.png, "

@@ -63,8 +63,13 @@ def run(args: argparse.Namespace) -> int:
     from ..evaluation.compose_report import is_composition_run
     from ..evaluation.report import write_report
     from ..evaluation.reproduction import is_reproduction_run
+    from ..runio import check_writable
 
     run_dir = Path(args.run_dir)
+    if run_dir.is_dir():  # a read-only run fails now, not after the report is built
+        for d in (run_dir, run_dir / "report"):
+            if d.is_dir():
+                check_writable(d, "the report (report.md, report/, report.html)")
     if is_composition_run(run_dir):
         from ..evaluation.compose_report import load_composition_report
 

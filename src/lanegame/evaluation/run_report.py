@@ -343,12 +343,24 @@ def _rates_long(g: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _no_rows(run_dir: Path, manifest: dict) -> str:
+    """What to do about a run whose metrics have no row: a batch's tasks failed (its ledger
+    says why); an evaluate run (it has no ledger) is run again."""
+    name = "metrics.parquet" if (run_dir / "metrics.parquet").is_file() else "metrics.csv"
+    if (run_dir / "ledger.sqlite").is_file():
+        return (f"{run_dir / name}: no rows (did every task fail? see "
+                f"{run_dir / 'ledger.sqlite'}, table tasks)")
+    command = str(manifest.get("command") or "evaluate")
+    return (f"{run_dir / name}: no rows: the run wrote no metrics; run `lanegame {command} "
+            f"... --out {run_dir} --overwrite` again, then `lanegame report {run_dir}`")
+
+
 def build_report(run_dir: Path) -> Report:
     """Everything the report shows, computed from ``run_dir``'s files: the verdict and its
     headline figure first, then the summary, the settings and the detailed sections."""
     table, calibrations, manifest = load_run(run_dir)
     if table.empty:
-        raise UserError(f"{run_dir}: metrics: no rows (did every task fail? see ledger.sqlite)")
+        raise UserError(_no_rows(Path(run_dir), manifest))
     t = _labels(table)
     reference = reference_tables()
     rho = rank_correlations(t)

@@ -469,7 +469,9 @@ def write_reproduction(result: ReproductionResult, out: Path, workers: int = 1,
     distinct = list({id(rc): rc for rc in [*(result.compositions[i] for i in exps),
                                            *(ev.compositions[r] for r in roads)]}.values())
     drawn = dict(zip([id(rc) for rc in distinct],
-                     pool_map(composition_png, distinct, workers), strict=True))
+                     # no figure left to draw: no pool, and no empty progress bar
+                     pool_map(composition_png, distinct, workers) if distinct else [],
+                     strict=True))
     for i in exps:
         pngs[i] = drawn[id(result.compositions[i])]
         write_composition(result.compositions[i], out / "experiments" / i, pngs[i])

@@ -80,9 +80,10 @@ def html_table(df: pd.DataFrame, index: bool = False,
 
 
 def _width_px(header: str, cells: list[str], first: bool) -> int:
-    """A column's estimated rendered width in CSS pixels (0.85 em sans-serif: about 8 px a
-    character, bold headers and wide digits included, 14 px of padding and border): a header wraps at its spaces; a cell does too,
-    but for the first column's (never wrapped) and a number's."""
+    """A column's estimated rendered width in CSS pixels (0.85 em sans-serif: 9 px a
+    character, bold headers and wide digits included, and 14 px of padding and border): a
+    header wraps at its spaces; a cell does too, but for the first column's (never wrapped)
+    and a number's."""
     def longest(text: str, wrap: bool) -> int:
         return max((len(w) for w in text.split()), default=0) if wrap else len(text)
 
