@@ -137,7 +137,10 @@ def test_quick_cli(tmp_path, capsys):
     assert main(["batch", str(path), "--quick", "--out", str(tmp_path / "q")]) == 0
     table = pd.read_parquet(tmp_path / "q" / "metrics.parquet")
     assert set(table.steps) == {20} and set(table.replicates) == {2}
-    assert "4 task(s) done, 0 failed" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "4 task(s) done, 0 failed" in out
+    # the next step named: the report of the finished run
+    assert out.splitlines()[-1].startswith(f"next: lanegame report {tmp_path / 'q'}")
     # resuming with another budget is refused
     assert main(["batch", str(path), "--resume", "--out", str(tmp_path / "q")]) == 2
     assert "another suite or budget" in capsys.readouterr().err

@@ -83,6 +83,10 @@ def work(tmp_path_factory) -> Path:
         METRIC_HEADER + "road1,R1,grid,10,2,0.1,0.01,0.0,0.0,0.5,0.01\n")
     (w / "nocal" / "calibration.json").write_text(json.dumps({"backend": "sumo"}))
     (w / "nofields.json").write_text(json.dumps({"backend": "sumo"}))
+    # an evaluate run whose metrics.csv holds its header only (an evaluate run has no ledger)
+    (w / "norows").mkdir()
+    (w / "norows" / "metrics.csv").write_text(METRIC_HEADER)
+    (w / "norows" / "manifest.json").write_text(json.dumps({"command": "evaluate"}))
     # two files that define the same road name
     (w / "dup_a.toml").write_text(_big(5, 5, "dupe"))
     (w / "dup_b.toml").write_text(_big(5, 5, "dupe").replace("#", "."))
@@ -308,6 +312,10 @@ CASES = [
      2, ["composed: --basis", "`lanegame compose` run", "--out NEWDIR"]),
     ("evaluate-basis-is-compose-run", ["evaluate", "--basis", "composed", "--roads", "road6",
                                        "--out", "x"], 2, ["`lanegame compose` run"]),
+    # --- the third round: reports ---
+    # an evaluate run with no metrics rows: advice for an evaluate run, not a batch's ledger
+    ("report-evaluate-no-rows", ["report", "norows"], 2,
+     ["norows/metrics.csv: no rows", "`lanegame evaluate ... --out norows --overwrite`"]),
 ]
 
 
@@ -389,6 +397,45 @@ def test_files_get_the_umask_mode(tmp_path):
     assert (tmp_path / "a.csv").stat().st_mode & 0o777 == 0o644
     assert (tmp_path / "b.csv").stat().st_mode & 0o777 == 0o640
     assert np.array_equal(np.frombuffer((tmp_path / "a.csv").read_bytes(), np.uint8), [120])
+
+
+def test_report_on_a_read_only_run_fails_at_once(tmp_path, monkeypatch, capsys):
+    """lanegame report on a run directory it cannot write into: one line naming the
+    directory, exit 1, before any of the report is built. As root (these tests' usual user)
+    a chmod does not stop a write: there the refusal of a read-only mount is simulated where
+    the directory is tried."""
+    import errno
+    import tempfile
+
+    from lanegame.evaluation import run_report
+
+    run = tmp_path / "ro"
+    run.mkdir()
+    (run / "metrics.csv").write_text(METRIC_HEADER + "road1,R1,grid,10,2,0.1,0.01,0.0,0.0,"
+                                                     "0.5,0.01\n")
+    before = snapshot(tmp_path)
+    monkeypatch.setattr(run_report, "build_report",
+                        lambda d: pytest.fail("the report was built before the check"))
+    if os.geteuid() != 0:
+        run.chmod(0o555)
+    else:
+        real = tempfile.mkstemp
+
+        def refuse(*a, dir=None, **k):
+            if dir is not None and Path(dir) == run:
+                raise PermissionError(errno.EROFS, os.strerror(errno.EROFS))
+            return real(*a, dir=dir, **k)
+
+        monkeypatch.setattr("lanegame.runio.tempfile.mkstemp", refuse)
+    try:
+        code = cli.main(["report", str(run)])
+    finally:
+        run.chmod(0o755)
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(lines) == 1, lines
+    assert lines[0].startswith(f"lanegame: error: {run}: cannot write the report"), lines
+    assert "Traceback" not in lines[0] and "internal error" not in lines[0]
+    assert snapshot(tmp_path) == before
 
 
 def test_a_full_disk_is_one_line_exit_1_and_leaves_nothing(work, monkeypatch, capsys):

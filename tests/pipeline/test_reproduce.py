@@ -24,6 +24,8 @@ def test_reproduce_quick(capsys, tmp_path, basis_dir):
     assert code == 0, err
     assert f"report: {out}/report.md and {out}/report.html" in stdout
     assert "step 2/4" in err and "step 3/4" in err  # progress on stderr
+    # every figure was drawn as its composition arrived: no empty bar of jobs at the end
+    assert "0job" not in err and "job/s" not in err.split("step 4/4", 1)[1]
     for f in ("report.md", "report.html", "manifest.json", "evaluation/metrics.csv",
               "evaluation/table_c1.csv", "experiments/road1-R7R8/figure.png",
               "experiments/road1/composite.npz", "report/figure_4_24.png"):

@@ -23,7 +23,7 @@ _EXACT = (("exact_off_paved_rate", "exact off-paved"), ("exact_collision_rate", 
 def metrics_text(metrics: pd.DataFrame, width: int = WIDTH) -> str:
     """The metrics table (one row per road and policy, the columns of ``metrics.csv``) in at
     most ``width`` characters a line: the columns every row shares (backend, traffic, steps,
-    replicates) said once above it, each rate beside its 95% half-width, the exact long-run
+    replicates) said once above it, each rate beside its 95% half-width (``0.0767 ±0.0587``), the exact long-run
     rates where there are any; a column that is blank in every row (NaN) is left out. When
     even that is too wide, the columns on the right go, and a last line says so."""
     m = metrics.dropna(axis=1, how="all")
@@ -38,7 +38,7 @@ def metrics_text(metrics: pd.DataFrame, width: int = WIDTH) -> str:
             cols[c] = [str(v) for v in m[c]]
     for value, ci, name in _RATES:
         if value in m:
-            cols[name] = [rate(v) + (f" ± {rate(h)}" if ci in m and pd.notna(h) else "")
+            cols[name] = [rate(v) + (f" ±{rate(h)}" if ci in m and pd.notna(h) else "")
                           for v, h in zip(m[value], m[ci] if ci in m else [None] * len(m),
                                           strict=True)]
     for value, name in _EXACT:
