@@ -23,9 +23,10 @@ _EXACT = (("exact_off_paved_rate", "exact off-paved"), ("exact_collision_rate", 
 def metrics_text(metrics: pd.DataFrame, width: int = WIDTH) -> str:
     """The metrics table (one row per road and policy, the columns of ``metrics.csv``) in at
     most ``width`` characters a line: the columns every row shares (backend, traffic, steps,
-    replicates) said once above it, each rate beside its 95% half-width (``0.0767 ±0.0587``), the exact long-run
-    rates where there are any; a column that is blank in every row (NaN) is left out. When
-    even that is too wide, the columns on the right go, and a last line says so."""
+    replicates) said once above it, each rate beside its 95% half-width (``0.0767 ±0.0587``),
+    the exact long-run rates where there are any; a column that is blank in every row (NaN)
+    is left out. When even that is too wide, the columns on the right go, and a last line
+    says so."""
     m = metrics.dropna(axis=1, how="all")
     shared = [c for c in ("backend", "traffic", "steps", "replicates")
               if c in m and m[c].nunique(dropna=False) == 1]
