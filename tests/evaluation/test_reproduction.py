@@ -278,6 +278,28 @@ def test_reproduce_report_answers_first_in_chromium(tmp_path, capsys):
     assert "| 4500 | 20 |" in md  # steps and replicates as integers
 
 
+def test_reproduce_report_fits_1280_px(tmp_path, rendered_widths):
+    """The report of a reproduction of all 11 roads at 1280 px, every folded table opened:
+    no table is wider than the room it has (Tables C.1 and C.2, 23 columns, come in parts,
+    each led by the policy), no header is a snake_case name, and every figure drawn from the
+    run's numbers is at least 300 px wide (the experiments' figures here are stand-ins; the
+    real ones are checked on a reproduce run in tests/pipeline/test_reproduce.py)."""
+    run = synthetic_reproduction(tmp_path)
+    assert main(["report", str(run)]) == 0
+    found = rendered_widths(run / "report.html", 1280)
+    assert found["page"] == 1280
+    for t in found["tables"]:
+        assert t["width"] <= t["room"] + 0.5 and t["right"] <= found["page"], t
+    c1 = [t for t in found["tables"] if t["name"].startswith("Table C.1")]
+    assert len(c1) == 2 and sum(t["columns"] - 1 for t in c1) == 22  # 11 roads x 2
+    drawn = [i for i in found["images"] if not i["alt"].startswith("experiment_")]
+    assert {"figure_4_24", "figure_4_25", "thesis-vs-ours"} <= {i["alt"] for i in drawn}
+    assert min(i["width"] for i in drawn) >= 300, drawn
+    page = (run / "report.html").read_text()
+    headers = re.findall(r"<th>([^<]*)</th>", page)
+    assert headers and not [h for h in headers if "_" in h], set(headers)
+
+
 def test_evaluate_report_answers_first_in_chromium(tmp_path):
     """The run report of an evaluate-like run: a verdict, then its headline figure before the
     long tables (the metrics written as lanegame evaluate writes them)."""

@@ -17,7 +17,7 @@ def only_my_commands(monkeypatch):
     monkeypatch.setattr(cli, "_COMMANDS", ("lanegame.cli.reproduce",))
 
 
-def test_reproduce_quick(capsys, tmp_path, basis_dir):
+def test_reproduce_quick(capsys, tmp_path, basis_dir, rendered_widths):
     out = tmp_path / "r"
     code = cli.main(["reproduce", "--quick", "--basis", str(basis_dir), "--out", str(out)])
     stdout, err = capsys.readouterr()
@@ -51,6 +51,11 @@ def test_reproduce_quick(capsys, tmp_path, basis_dir):
     # Figures 4.24/4.25, the thesis-vs-ours scatter and the 2 experiments' figures
     assert page.count("data:image/png;base64,") == 5
     assert 'src="report/' not in page  # self-contained
+    # read at 100% on a 1280 px screen: every figure at least 300 px wide (the experiments'
+    # too, their gate panel on a row of its own), no table wider than its room
+    found = rendered_widths(out / "report.html", 1280)
+    assert len(found["images"]) == 5 and min(i["width"] for i in found["images"]) >= 300
+    assert all(t["width"] <= t["room"] + 0.5 for t in found["tables"]), found["tables"]
     man = json.loads((out / "manifest.json").read_text())
     assert man["config"]["quick"] is True and man["times"]["total"] > 0
     # the evaluation reused the experiment's full-basis composite
