@@ -442,10 +442,12 @@ def thesis_figure(pairs: dict[str, pd.DataFrame]) -> bytes:
         ax.plot([0, hi], [0, hi], color="grey", linewidth=0.8)
         ax.set_xlabel("thesis (Appendix C)")
         ax.set_ylabel("lanegame (grid)")
-        ax.set_title(metric.replace("_", " "), fontsize=9)
+        ax.set_title(metric.replace("off_paved", "off-paved").replace("_", " "),
+                     fontsize=FONT + 1)
+        ax.tick_params(labelsize=FONT)
     # one legend under both panels, outside the axes
     fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=2,
-               fontsize=7, frameon=False)
+               fontsize=FONT, frameon=False)
     return png_bytes(fig)
 
 

@@ -6,8 +6,11 @@ and the reproduction of the thesis's Chapter 4 (:mod:`lanegame.evaluation.reprod
 their sections (:mod:`lanegame.evaluation.sections`) and hand them here.
 
 How a section reads (answers first): its verdict (at most five lines), its words, its figures,
-then its tables, numbers formatted by kind (:mod:`lanegame.fmt`: seconds ``66.3 s``, rates 4
-decimals, shares as percentages, counts as integers); a table of more than
+then its tables (a column blank in every row left out; a table wider than the page in parts,
+each led by its key columns, :func:`lanegame.evaluation.tables.split_wide`; headers in words,
+:func:`lanegame.evaluation.tables.header_words`), numbers formatted by kind
+(:mod:`lanegame.fmt`: seconds ``66.3 s``, rates 4 decimals, shares as percentages, counts as
+integers); a table of more than
 :data:`FOLD_ROWS` rows is folded (``<details>``) so that it never pushes the next figure down.
 """
 
@@ -106,6 +109,9 @@ def _section(sec: Section, out_dir: Path) -> tuple[list[str], list[str]]:
     # a table wider than the page in parts, each led by its key columns: nothing hides
     wide = []
     for name, df, kinds, fold in tables:
+        # a column blank in every row says nothing (the horizon rates of a run without a
+        # calibrated grid)
+        df = df.dropna(axis=1, how="all") if len(df) else df
         parts = split_wide(df, kinds)
         wide += [(name if len(parts) == 1 else f"{name}, {part.attrs['columns']}", part,
                   kinds, fold) for part in parts]

@@ -19,8 +19,9 @@ __all__ = ["PAGE_PX", "header_words", "html_table", "md_table", "reference_table
            "split_wide", "table_cells"]
 
 #: The width a report's table may take, in CSS pixels: the page is at most 1,200 px wide with
-#: 1 em of padding each side (lanegame.evaluation.report.CSS), less a margin for the estimate.
-PAGE_PX = 1080
+#: 1 em of padding each side (lanegame.evaluation.report.CSS), less a margin for the estimate
+#: (measured in Chromium: up to 6% under the rendered width).
+PAGE_PX = 1120
 
 # a column name's words: the parts of a name that are not English words
 _WORDS = (("off_paved", "off-paved"), ("_ci95", " ± 95%"), ("ci95", "± 95%"),
@@ -82,10 +83,12 @@ def html_table(df: pd.DataFrame, index: bool = False,
 def _width_px(header: str, cells: list[str], first: bool) -> int:
     """A column's estimated rendered width in CSS pixels (0.85 em sans-serif: 9 px a
     character, bold headers and wide digits included, and 14 px of padding and border): a
-    header wraps at its spaces; a cell does too, but for the first column's (never wrapped)
-    and a number's."""
+    header wraps at its spaces and hyphens; a cell does too, but for the first column's (never
+    wrapped) and a number's."""
     def longest(text: str, wrap: bool) -> int:
-        return max((len(w) for w in text.split()), default=0) if wrap else len(text)
+        # a browser breaks a line at a space and after a hyphen
+        words = text.replace("-", "- ").split()
+        return max((len(w) for w in words), default=0) if wrap else len(text)
 
     chars = max([longest(header, True)]
                 + [longest(c, not first and not _number(c)) for c in cells])
