@@ -409,3 +409,44 @@ def test_experiments_in_the_given_order_without_a_manifest(tmp_path):
                                                                                      "")})
     assert [e.id for e in data.experiments] == ["road1-R7R8", "road6"]
     assert data.times == {} and data.basis_config["iterations"] == 100
+
+
+def test_gate_panel_is_legible_at_100_percent():
+    """The composition figure's gate panel ((e) who drives where) on a row of its own: at least
+    300 px wide as saved (90 dpi) and shown (the figure fits the 1,200 px page unscaled), its
+    legend at 10 points (12.5 px), every primitive that drives somewhere in it."""
+    from types import SimpleNamespace
+
+    from lanegame.evaluation import figures
+    from lanegame.scenarios import load_road
+
+    road = load_road("road6")
+    rng = np.random.default_rng(0)
+    names = [f"R{i}" for i in range(1, 9)]
+    R, n = road.n_regions, len(names)
+    result = SimpleNamespace(names=names, game_values=rng.uniform(0.5, 1, (20, R)),
+                             final_weights=rng.dirichlet(np.ones(n), R))
+    drive = rng.uniform(0, 1, (road.rows, road.lanes, n))
+    drawn = {}
+    real = figures.png_bytes
+
+    def keep(fig, dpi=90):
+        drawn["fig"], drawn["dpi"] = fig, dpi
+        return real(fig, dpi)
+
+    try:
+        figures.png_bytes = keep
+        png = figures.composition_figure(road, result, rng.uniform(0, 1, (R, road.lanes)),
+                                         rng.uniform(0, 0.1, R), "t", drive)
+    finally:
+        figures.png_bytes = real
+    fig, dpi = drawn["fig"], drawn["dpi"]
+    width_px = int.from_bytes(png[16:20], "big")
+    assert width_px <= 1200  # shown at 100% in the report's page
+    renderer = fig.canvas.get_renderer()
+    gate = next(ax for ax in fig.axes if ax.get_title() == "(e) gate: who drives where")
+    assert gate.get_window_extent(renderer).width / fig.dpi * dpi >= 300
+    legend = next(ax.get_legend() for ax in fig.axes if ax.get_legend() is not None
+                  and ax.get_legend().get_title().get_text() == "drives the cell")
+    texts = [t.get_text() for t in legend.get_texts()]
+    assert set(names) <= set(texts) and min(t.get_fontsize() for t in legend.get_texts()) >= 10
