@@ -39,9 +39,9 @@ def metrics_text(metrics: pd.DataFrame, width: int = WIDTH) -> str:
             cols[c] = [str(v) for v in m[c]]
     for value, ci, name in _RATES:
         if value in m:
-            cols[name] = [rate(v) + (f" ±{rate(h)}" if ci in m and pd.notna(h) else "")
-                          for v, h in zip(m[value], m[ci] if ci in m else [None] * len(m),
-                                          strict=True)]
+            half = (m[ci] if ci in m else pd.Series(float("nan"), index=m.index)).astype(float)
+            cols[name] = [rate(v) + ("" if pd.isna(h) else f" ±{rate(h)}")
+                          for v, h in zip(m[value].astype(float), half, strict=True)]
     for value, name in _EXACT:
         if value in m:
             cols[name] = ["" if pd.isna(v) else rate(v) for v in m[value]]

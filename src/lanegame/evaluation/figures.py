@@ -483,7 +483,9 @@ def composition_figure(road: Road, result, usage, collisions,
         # 1,152 the figure is wide, its legend at 10 points)
         fig = Figure(figsize=(12.8, 2 * height + 0.3), layout="constrained")
         FigureCanvasAgg(fig)
-        top, bottom = fig.subfigures(2, 1)
+        rows = fig.subfigures(2, 1)
+        assert isinstance(rows, np.ndarray)  # two rows: an array of subfigures
+        top, bottom = rows
         axs = top.subplots(1, 4, width_ratios=[0.8, 1.4, 1.2, 1.4])
         gate, key = bottom.subplots(1, 2, width_ratios=[1.0, 1.6])
         draw_gate(gate, road, drive, result.names, "(e) gate: who drives where",
