@@ -76,8 +76,9 @@ def _headline(t: pd.DataFrame, comp: pd.DataFrame, stats: dict) -> str | None:
 def verdict_section(t: pd.DataFrame, comp: pd.DataFrame, stats: dict, agree: pd.DataFrame
                     ) -> Section:
     """The verdict (:func:`lanegame.evaluation.summary.run_verdict`) and the headline figure:
-    every policy's reward per step per road on the grid (or the first backend), the
-    composites bold, the legend beside the axes."""
+    every policy's reward per step per road on the grid (or the first backend), a marker per
+    policy and road (the primitives one colour, the composites and the oracle a marker each),
+    the legend beside the axes."""
     label = "grid" if "grid" in set(t.label) else _backend_order(t.label)[0]
     g = t[t.label == label]
     many = g["variant"].nunique() > 1
@@ -85,7 +86,8 @@ def verdict_section(t: pd.DataFrame, comp: pd.DataFrame, stats: dict, agree: pd.
                              + (" (mean over variants)" if many else ""), "reward per step")
     return Section("Verdict", [], figures=[(
         "headline", fig, f"Reward per step (higher is better) of every policy on each road, "
-        f"{label}; roads by length, the composites bold, the oracle dotted.")],
+        f"{label}; roads by length: the primitives as dots with their average (left), the "
+        f"composites and the oracle a marker each (right).")],
         verdict=run_verdict(t, comp, stats, agree, _headline(t, comp, stats)))
 
 
