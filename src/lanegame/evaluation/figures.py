@@ -175,8 +175,8 @@ def roads_figure(roads: list[Road], max_per_row: int = 11) -> Figure:
     for ax, road in zip(axes.ravel(), roads, strict=False):
         draw_terrain(ax, road, legend=False, region_labels=False)
         ax.set_ylabel("")
-        ax.set_xlabel("lane", fontsize=7)
-        ax.tick_params(labelsize=6)
+        ax.set_xlabel("lane", fontsize=8)
+        ax.tick_params(labelsize=8)
         ax.set_title(f"{road.name} ({road.n_regions} region{'s' if road.n_regions > 1 else ''})",
                      fontsize=8)
         ax.set_anchor("N")  # align the tops of roads of different lengths
