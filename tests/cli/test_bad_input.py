@@ -87,6 +87,8 @@ def work(tmp_path_factory) -> Path:
     (w / "norows").mkdir()
     (w / "norows" / "metrics.csv").write_text(METRIC_HEADER)
     (w / "norows" / "manifest.json").write_text(json.dumps({"command": "evaluate"}))
+    (w / "zerobytes").mkdir()
+    (w / "zerobytes" / "metrics.csv").write_text("")
     # two files that define the same road name
     (w / "dup_a.toml").write_text(_big(5, 5, "dupe"))
     (w / "dup_b.toml").write_text(_big(5, 5, "dupe").replace("#", "."))
@@ -316,6 +318,8 @@ CASES = [
     # an evaluate run with no metrics rows: advice for an evaluate run, not a batch's ledger
     ("report-evaluate-no-rows", ["report", "norows"], 2,
      ["norows/metrics.csv: no rows", "`lanegame evaluate ... --out norows --overwrite`"]),
+    ("report-metrics-0-bytes", ["report", "zerobytes"], 2,
+     ["zerobytes/metrics.csv: empty (0 bytes)", "--out zerobytes --overwrite"]),
 ]
 
 

@@ -43,6 +43,10 @@ def load_run(run_dir: Path) -> tuple[pd.DataFrame, list[dict], dict]:
         if parquet.is_file():
             table = pd.read_parquet(parquet)
         elif csv.is_file():
+            if csv.stat().st_size == 0:  # not even a header: the run wrote no metrics
+                raise UserError(f"{csv}: empty (0 bytes): the run wrote no metrics; run it "
+                                f"again (--out {run_dir} --overwrite), then `lanegame report "
+                                f"{run_dir}`")
             table = pd.read_csv(csv, keep_default_na=False, na_values=[""])
         else:
             raise UserError(f"{run_dir}: DIR: no metrics.parquet or metrics.csv (run "
