@@ -16,7 +16,8 @@ directory's staging directory and moved into place: :mod:`lanegame.runio`).
 
 **Headless** (tests, scripted sessions): ``--keys FILE`` posts timed key presses into
 pygame's event queue with ``SDL_VIDEODRIVER=dummy``, and the same loop reads them back
-through the same handler; nothing is drawn. The file has one press per line, ``TIME KEY``:
+through the same handler; nothing is drawn. The file is text with one press per line, in
+time order, ``TIME KEY``:
 ``TIME`` in seconds of simulated time since the session began (decision ``i`` of the session
 happens at ``i * decision_period``; a press is seen by the first decision at or after it),
 ``KEY`` one of ``left`` (Up), ``right`` (Down), ``hold-left`` / ``hold-right`` (key down
@@ -75,14 +76,27 @@ class RecordConfig:
 
 # -- key files -----------------------------------------------------------------------------------
 def parse_keys(path: str | os.PathLike) -> list[tuple[float, str]]:
-    """The presses of a key file as ``(time [s], key)`` in time order (one-line
-    :class:`UserError` naming the file and line otherwise)."""
+    """The presses of a key file as ``(time [s], key)``, in the file's order, which must be
+    time order (presses at one time keep their order). Anything else (not text, a line that
+    is not ``TIME KEY``, a time before the line above's) is a one-line :class:`UserError`
+    naming the file and the line."""
     p = Path(path)
     try:
-        text = p.read_text()
+        raw = p.read_bytes()
     except OSError as exc:
         raise UserError(f"{path}: {exc.strerror or exc}") from None
-    out = []
+    bad = raw.find(b"\0")  # a NUL byte, or the first byte that is not UTF-8: binary
+    try:
+        text = raw.decode("utf-8-sig")  # a byte-order mark (some editors write one) is no press
+    except UnicodeDecodeError as exc:
+        bad = exc.start if bad < 0 else min(bad, exc.start)
+    if bad >= 0:
+        at = raw[:bad].count(b"\n") + 1
+        raise UserError(f"{path}: line {at}: byte {bad} "
+                        f"(0x{raw[bad]:02x}) is not text: a key file is UTF-8 text of "
+                        f"'TIME KEY' lines")
+    out: list[tuple[float, str]] = []
+    previous: tuple[float, int] | None = None  # the time and line of the press before
     for n, line in enumerate(text.splitlines(), 1):
         line = line.split("#", 1)[0].strip()
         if not line:
@@ -100,8 +114,12 @@ def parse_keys(path: str | os.PathLike) -> list[tuple[float, str]]:
         if parts[1] not in KEYS:
             raise UserError(f"{path}: line {n}: unknown key {parts[1]!r} (keys: "
                             f"{', '.join(KEYS)})")
+        if previous is not None and t < previous[0]:
+            # a press before the one above it: a file edited by hand, or lines swapped
+            raise UserError(f"{path}: line {n}: time {parts[0]} is before line "
+                            f"{previous[1]}'s {previous[0]:g} (presses go in time order)")
+        previous = (t, n)
         out.append((t, parts[1]))
-    out.sort(key=lambda tk: tk[0])  # stable: presses at one time keep their order
     return out
 
 
