@@ -55,7 +55,7 @@ def test_reproduce_quick(capsys, tmp_path, basis_dir, rendered_widths):
     # read at 100% on a 1280 px screen: every figure at least 300 px wide (the experiments'
     # too, their gate panel on a row of its own), no table wider than its room
     found = rendered_widths(out / "report.html", 1280)
-    assert len(found["images"]) == 5 and min(i["width"] for i in found["images"]) >= 300
+    assert len(found["images"]) == 6 and min(i["width"] for i in found["images"]) >= 300
     assert all(t["width"] <= t["room"] + 0.5 for t in found["tables"]), found["tables"]
     man = json.loads((out / "manifest.json").read_text())
     assert man["config"]["quick"] is True and man["times"]["total"] > 0
