@@ -67,19 +67,36 @@ def assigned_policy(basis: list[Policy], row_assignment: np.ndarray,
 
 def assign_primitives(model: RoadModel, basis: list[Policy], segment_rows: int | None = None,
                       start: np.ndarray | None = None, tol: float = 1e-9,
-                      max_sweeps: int = 50) -> AssignmentResult:
+                      max_sweeps: int = 50, method: str = "screened",
+                      verify: int | None = None) -> AssignmentResult:
     """Exact search for one primitive per segment that maximises the long-run reward per step
     (the features summed with equal weights, as the evaluation scores it; docs/model.md
-    section 5), by coordinate ascent on the exact road model.
+    section 5), by coordinate ascent on the exact road model (docs/model.md section 4.8).
 
     ``basis``: primitives of period D; ``segment_rows`` rows per segment (default D: one
     primitive per region; 1: per row, finer than thesis Algorithm 3's regions, which cannot
     follow a band that moves every row); ``start`` (S,) a start assignment (e.g. the purified
     composition's). The search starts from the best of ``start`` and every primitive driven on
-    the whole road, then changes one segment at a time to the primitive that helps most, each
-    candidate evaluated exactly (:func:`lanegame.grid.operators.long_run_rates`, all candidates
-    of a segment in one batch), until a whole sweep changes nothing. The result is at least as
-    good as each primitive alone and as ``start``, by construction."""
+    the whole road and accepts a change only if the exact long-run reward
+    (:func:`lanegame.grid.operators.long_run_rates`) of the changed composite exceeds the
+    current one's by ``tol``, so the result is at least as good as each primitive alone and as
+    ``start``, by construction. It ends when no change it tries helps.
+
+    ``method``:
+
+    - ``"screened"`` (default; cost linear in the road): each round scores every single-segment
+      change at once from the current composite's long-run entry distributions and values
+      (:func:`screen_changes`: one backward pass over the road for all segments and
+      primitives), then evaluates exactly, in one batch, the joint change of the best-scored
+      improving segments (all of them, the best half, quarter, ...) and the ``verify`` best
+      single changes (default ``max(2 n, 16)``), and keeps the best that helps. It ends when
+      none of them helps: a local optimum of the single changes the scores rank highest
+      (every single change when ``S (n - 1) <= verify``). At most ``max_sweeps`` rounds.
+    - ``"sweep"``: plain coordinate ascent, the reference: every segment in turn changed to
+      the primitive that helps most, all ``n - 1`` candidates of a segment evaluated exactly
+      in one batch, until a whole sweep changes nothing (``S (n - 1)`` exact evaluations per
+      sweep: quadratic in the road). At most ``max_sweeps`` sweeps.
+    """
     import time
 
     t0 = time.perf_counter()
@@ -87,6 +104,8 @@ def assign_primitives(model: RoadModel, basis: list[Policy], segment_rows: int |
     seg = D if segment_rows is None else int(segment_rows)
     if seg < 1 or N % seg:
         raise ValueError(f"segment_rows {seg} must divide the road's {N} rows")
+    if method not in ("screened", "sweep"):
+        raise ValueError(f"method must be 'screened' or 'sweep', got {method!r}")
     n = len(basis)
     if n < 1:
         raise ValueError("the basis is empty")
@@ -119,6 +138,20 @@ def assign_primitives(model: RoadModel, basis: list[Policy], segment_rows: int |
     best = int(np.argmax(r0))
     current, value = starts[best].copy(), float(r0[best])
     start_label, start_value = labels[best], value
+    if method == "sweep":
+        current, value, sweeps = _sweep(rewards, current, value, n, tol, max_sweeps)
+    else:
+        k = max(2 * n, 16) if verify is None else max(1, int(verify))
+        current, value, sweeps = _screened(model, blocks, seg, rewards, current, value, tol,
+                                           max_sweeps, k)
+    return AssignmentResult(current, seg, value, start_label, start_value, evaluations, sweeps,
+                            time.perf_counter() - t0)
+
+
+def _sweep(rewards, current: np.ndarray, value: float, n: int, tol: float, max_sweeps: int
+           ) -> tuple[np.ndarray, float, int]:
+    """Plain coordinate ascent (``method="sweep"`` of :func:`assign_primitives`)."""
+    S = current.shape[0]
     sweeps = 0
     changed = n > 1
     while changed and sweeps < max_sweeps:
@@ -135,5 +168,129 @@ def assign_primitives(model: RoadModel, basis: list[Policy], segment_rows: int |
             j = int(np.argmax(r))
             if r[j] > value + tol:
                 current, value, changed = cands[j], float(r[j]), True
-    return AssignmentResult(current, seg, value, start_label, start_value, evaluations, sweeps,
-                            time.perf_counter() - t0)
+    return current, value, sweeps
+
+
+def _screened(model: RoadModel, blocks: np.ndarray, seg: int, rewards, current: np.ndarray,
+              value: float, tol: float, max_rounds: int, verify: int
+              ) -> tuple[np.ndarray, float, int]:
+    """The screened search (``method="screened"`` of :func:`assign_primitives`); returns the
+    assignment, its exact long-run reward and the number of rounds."""
+    n = blocks.shape[0]
+    rounds = 0
+    while n > 1 and rounds < max_rounds:
+        rounds += 1
+        score = screen_changes(model, blocks, seg, current)  # (S, n)
+        score[np.arange(len(current)), current] = -np.inf
+        best_i = score.argmax(axis=1)
+        best_s = score[np.arange(len(current)), best_i]
+        order = np.argsort(-best_s, kind="stable")
+        improving = [int(s) for s in order if best_s[s] > 0.0]
+        cands: list[np.ndarray] = []
+        # joint changes: the best-scored improving segments, all of them, then halves
+        m = len(improving)
+        while m >= 2:
+            c = current.copy()
+            c[improving[:m]] = best_i[improving[:m]]
+            cands.append(c)
+            m //= 2
+        # the best-scored single changes (any primitive in any segment)
+        flat = np.argsort(-score, axis=None, kind="stable")[:verify]
+        for f in flat:
+            s_, i = np.unravel_index(int(f), score.shape)
+            if not np.isfinite(score[s_, i]):
+                continue
+            c = current.copy()
+            c[s_] = i
+            cands.append(c)
+        if not cands:
+            break
+        r = rewards(cands)
+        j = int(np.argmax(r))
+        if not r[j] > value + tol:
+            break
+        current, value = cands[j], float(r[j])
+    return current, value, rounds
+
+
+#: Discount of the values the screen reads (:func:`screen_changes`): near one, so that value
+#: differences approach the long-run criterion's (relative values), yet the lap solve stays
+#: well conditioned (``gamma^N`` at most 0.96 on the thesis roads).
+SCREEN_GAMMA = 0.999
+
+
+def _row_rewards(model: RoadModel, p: np.ndarray, row: int) -> np.ndarray:
+    """Expected summed reward (C, L, ...) of one step on road row ``row`` with action blocks
+    ``p`` (3, C, L, ...): the terrain value of the lane the step ends in plus its collision
+    value (:func:`lanegame.grid.space.step_reward`)."""
+    from ..grid.space import collision_value
+
+    cv = collision_value(model.collide)  # (C, L)
+    extra = (1,) * (p.ndim - 3)
+    out = np.zeros(np.broadcast_shapes(p.shape[1:], cv.shape + extra))
+    for a in range(3):
+        nl = model.next_lane[:, a]  # (L,)
+        term = model.terrain[row, nl][None, :] + cv[:, nl]  # (C, L)
+        out += p[a] * term.reshape(term.shape + extra)
+    return out
+
+
+def screen_changes(model: RoadModel, blocks: np.ndarray, seg: int, assignment: np.ndarray,
+                   gamma: float = SCREEN_GAMMA, tol: float = 1e-10) -> np.ndarray:
+    """Scores of every single-segment change of an assignment, (S, n), in long-run reward per
+    step (docs/model.md section 4.8): ``score[s, i]`` estimates the change of the long-run
+    reward when segment ``s`` drives primitive ``i``.
+
+    ``blocks`` (n, D, 3, C, L) the primitives' action blocks, ``seg`` rows per segment,
+    ``assignment`` (S,) the current primitive of each segment. With ``x_s`` the current
+    composite's long-run distribution at the segment's first row (a probability), ``V`` its
+    values at discount ``gamma`` and ``Q_{s,i}`` the value of driving the segment with
+    ``pi_i`` and then the composite from the segment's exit values (one backward pass over
+    the segment's rows, all segments and primitives at once),
+
+        score[s, i] = x_s . (Q_{s,i} - V_s) / N.
+
+    As ``gamma -> 1`` this is the performance-difference identity of the long-run reward
+    with the changed policy's entry distribution replaced by the current one; the change of
+    the entry distribution (the switch's effect carried once round the road) is what it
+    leaves out, so the search verifies every change it keeps exactly. Cost: one long-run
+    distribution, one evaluation and one backward pass over the road, with n columns."""
+    import dataclasses
+
+    n, D = blocks.shape[0], blocks.shape[1]
+    C, L, N = model.shape
+    S = N // seg
+    ra = np.repeat(np.asarray(assignment, dtype=np.int64), seg)
+    row_of = np.arange(N) % D
+    pis = np.ascontiguousarray(blocks[ra, row_of])  # (N, 3, C, L)
+    rew = np.stack([_row_rewards(model, pis[k], k) for k in range(N)], axis=-1)  # (C, L, N)
+    ms = dataclasses.replace(model, gamma=gamma)
+    V = ops.evaluate(ms, pis, rew, tol)  # (C, L, N)
+    x = ops.stationary_layer0(model, pis[..., None], tol, 20_000)[..., 0]
+    entries = np.empty((C, L, S))
+    for k in range(N):
+        if k % seg == 0:
+            entries[:, :, k // seg] = x
+        x = ops.forward(model, x, pis[k])
+    score = np.empty((S, n))
+    # segments whose rows meet the same rows of the period-D primitives share their blocks
+    # (broadcast over the segments); at most 64 columns per backward pass
+    chunk = max(1, 64 // n)
+    first = np.arange(S) * seg
+    for phase in np.unique(first % D):
+        group = np.flatnonzero(first % D == phase)
+        rows_p = (phase + np.arange(seg)) % D
+        p = blocks[:, rows_p]  # (n, seg, 3, C, L)
+        p = np.ascontiguousarray(np.moveaxis(p, 0, -1))[:, :, :, :, None, :]  # (seg,3,C,L,1,n)
+        for lo in range(0, len(group), chunk):
+            ss = group[lo:lo + chunk]
+            rows = first[ss][None, :] + np.arange(seg)[:, None]  # (seg, m)
+            r = np.stack([np.stack([_row_rewards(model, p[j, :, :, :, 0], int(rows[j, q]))
+                                    for q in range(len(ss))], axis=2)
+                          for j in range(seg)])  # (seg, C, L, m, n)
+            exit_rows = (first[ss] + seg) % N
+            X = np.repeat(V[:, :, exit_rows][:, :, :, None], n, axis=3)  # (C, L, m, n)
+            Q = ops.back_pass(ms, p, r, X)
+            adv = Q - V[:, :, first[ss]][:, :, :, None]
+            score[ss] = np.einsum("clm,clmi->mi", entries[:, :, ss], adv) / N
+    return score

@@ -103,6 +103,7 @@ VALUES = ("thesis", "counterfactual")
 NATURES = ("random", "adversarial")
 SOLVERS = ("exact", "mc")
 STEP_SIZES = ("tuned", "thesis")
+SCHEDULES = ("fixed", "drift", "geometric")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -175,6 +176,15 @@ class CompositionConfig:
     tol          relative GMRES residual of the exact solves (exact solver)
     refresh_every  recompute the region values every this many iterations and play Hedge
                  on the latest values in between (1 = every iteration, the thesis)
+    refresh_schedule  "fixed" (default): a refresh every ``refresh_every`` iterations;
+                 "drift": at those iterations only while some region's weights have moved
+                 by more than ``refresh_drift`` (L1) since the last refresh, and at least
+                 every ``refresh_max_gap`` iterations; "geometric": gaps ``refresh_every``
+                 growing by the factor ``refresh_growth`` (docs/model.md section 4.2, the
+                 regret of stale values)
+    refresh_drift  L1 movement of a region's weights that makes a "drift" refresh due
+    refresh_max_gap  longest gap between "drift" refreshes, in iterations
+    refresh_growth  growth of the "geometric" gaps
     sweeps       warm-started sweeps per refresh (exact solver)
     track_tol    largest relative error bound of the sweeps before an exact solve
     resolve_every  exact solve every this many refreshes regardless
@@ -201,6 +211,10 @@ class CompositionConfig:
     mc_steps: int = 50
     tol: float = 1e-8
     refresh_every: int = 10
+    refresh_schedule: str = "fixed"
+    refresh_drift: float = 1e-3
+    refresh_max_gap: int = 100
+    refresh_growth: float = 1.2
     sweeps: int = 2
     track_tol: float = 5e-2
     resolve_every: int = 10
@@ -223,6 +237,12 @@ class CompositionConfig:
             raise ValueError("gain_scale must be positive")
         if self.step_size not in STEP_SIZES:
             raise ValueError(f"step_size must be one of {STEP_SIZES}")
+        if self.refresh_schedule not in SCHEDULES:
+            raise ValueError(f"refresh_schedule must be one of {SCHEDULES}")
+        if not (self.refresh_drift >= 0 and self.refresh_max_gap >= 1
+                and self.refresh_growth >= 1):
+            raise ValueError("refresh_drift must be >= 0, refresh_max_gap >= 1 and "
+                             "refresh_growth >= 1")
 
 
 @dataclass
@@ -440,12 +460,32 @@ class CompositionSolver:
         self._mats = np.empty((R, n, Mn))
         self._comp_vals = np.empty((R, Mn))  # V_r(composite) under process j, last refresh
         self._refresh = max(1, int(cfg.refresh_every))
+        self._last_refresh = 0  # iteration of the last refresh
+        self._next_gap = float(self._refresh)  # the geometric schedule's next gap
+        self._w_refresh = self.w.copy()  # the weights the values were last refreshed at
+        self.refreshes: list[int] = []  # the iterations at which the values were refreshed
         self.iteration = 0
 
     @property
     def done(self) -> bool:
         """All ``config.iterations`` rounds played."""
         return self.iteration >= self.config.iterations
+
+    def _due(self, t: int) -> bool:
+        """Whether the region values are refreshed before round ``t``
+        (``config.refresh_schedule``; the first round always)."""
+        cfg = self.config
+        if t == 0:
+            return True
+        gap = t - self._last_refresh
+        if cfg.refresh_schedule == "geometric":
+            return gap >= round(self._next_gap)
+        if t % self._refresh:
+            return False
+        if cfg.refresh_schedule == "fixed" or gap >= cfg.refresh_max_gap:
+            return True
+        drift = float(np.abs(self.w - self._w_refresh).sum(axis=1).max())
+        return drift > cfg.refresh_drift
 
     def step(self) -> None:
         """Play one round: refresh the region values when due, then Hedge (thesis G)."""
@@ -456,13 +496,19 @@ class CompositionSolver:
         mats, comp_vals = self._mats, self._comp_vals
         self._W_hist[t] = w
         self._Q_hist[t] = q
-        if t % self._refresh:
-            pass  # Hedge plays on the latest values (refresh_every > 1)
-        elif self._exact is not None:
-            _value_exact(self._exact, w, cfg, self.road.region_length, comp_vals, mats)
+        if not self._due(t):
+            pass  # Hedge plays on the latest values (docs/model.md section 4.2)
         else:
-            _value_mc(self.road, self.basis, self._road_j, self._alone, w, t, cfg,
-                      self.sampler, comp_vals, mats)
+            if t:
+                self._next_gap *= cfg.refresh_growth
+            self._last_refresh = t
+            self._w_refresh = w.copy()
+            self.refreshes.append(t)
+            if self._exact is not None:
+                _value_exact(self._exact, w, cfg, self.road.region_length, comp_vals, mats)
+            else:
+                _value_mc(self.road, self.basis, self._road_j, self._alone, w, t, cfg,
+                          self.sampler, comp_vals, mats)
         # Hedge for the agent (thesis G) and, when nature has a choice, for nature
         for r in range(self.road.n_regions):
             v_comp = float(comp_vals[r] @ q[r])
