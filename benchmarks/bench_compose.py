@@ -12,7 +12,11 @@ a quiet machine), and the seconds of its parts (``compose``: Hedge with the exac
 values; ``assignment_search``; ``worst_case_table``: the 12 processes' long-run rates;
 ``figure``). CPU seconds are this process's (``time.process_time``): on a loaded machine
 the wall clock also counts the time other processes hold the cores (``load_1min``).
-``--basis`` is a ``lanegame basis`` output (default: each basis road's expert as its
+``--reference`` also times the reference assignment search (``method="sweep"``, plain
+coordinate ascent, quadratic in the road) from the same start, in the same run, with the
+ratio of the two and whether they found the same assignment. ``--assign-only`` times the
+two assignment searches alone (no Hedge, no worst-case table): from road11's purified
+composition (Hedge on road11 once) repeated along the road. ``--basis`` is a ``lanegame basis`` output (default: each basis road's expert as its
 primitive, as ``bench_reproduce.py --smoke`` builds it). ``--smoke``: one 10-row road with
 20 Hedge iterations, to check that the script works.
 """
@@ -45,6 +49,8 @@ def main() -> int:
     ap.add_argument("--basis")
     ap.add_argument("--rows", default="50,100,200")
     ap.add_argument("--smoke", action="store_true")
+    ap.add_argument("--reference", action="store_true")
+    ap.add_argument("--assign-only", action="store_true")
     args = ap.parse_args()
     from lanegame.evaluation.runs import write_composition
     from lanegame.learning.composition import CompositionConfig
@@ -75,21 +81,88 @@ def main() -> int:
     # the writing (tables, composites, the figure) is the evaluation layer's: timed apart
     write = timed("write", write_composition)
     runs = []
+    if args.assign_only:
+        return assign_only(basis, cfg, lengths, args.smoke)
     for rows in lengths:
         road = road_of(rows)
         out = prepare_output_dir(tempfile.mkdtemp(prefix=f"bench-compose-{rows}-"))
         parts.clear()
         load = os.getloadavg()[0]
         t0, c0 = time.perf_counter(), time.process_time()
-        write(pc.run_composition(road, basis, None, cfg, progress=False), out)
+        composed = pc.run_composition(road, basis, None, cfg, progress=False)
+        write(composed, out)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        runs.append({"rows": rows, "regions": road.n_regions, "wall_s": round(wall, 2),
-                     "cpu_s": round(cpu, 2),
-                     "parts_wall_s": {k: round(v[0], 2) for k, v in parts.items()},
-                     "parts_cpu_s": {k: round(v[1], 2) for k, v in parts.items()},
-                     "load_1min": [round(load, 2), round(os.getloadavg()[0], 2)]})
+        run = {"rows": rows, "regions": road.n_regions, "wall_s": round(wall, 2),
+               "cpu_s": round(cpu, 2),
+               "parts_wall_s": {k: round(v[0], 2) for k, v in parts.items()},
+               "parts_cpu_s": {k: round(v[1], 2) for k, v in parts.items()},
+               "load_1min": [round(load, 2), round(os.getloadavg()[0], 2)]}
+        if args.reference:
+            run["reference"] = reference(road, basis, composed)
+        runs.append(run)
     print(json.dumps({"benchmark": "compose", "smoke": args.smoke, "basis": str(basis),
                       "iterations": cfg.iterations, "target_s_200_rows": 20, "runs": runs}))
+    return 0
+
+
+def _timed_search(model, basis, start, method: str) -> tuple[object, float, float]:
+    from lanegame.learning.assignment import assign_primitives
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    a = assign_primitives(model, basis, start=start, method=method)
+    return a, time.perf_counter() - t0, time.process_time() - c0
+
+
+def reference(road, basis_dir, composed) -> dict:
+    """The reference (sweep) assignment search from the run's start, beside the run's."""
+    from lanegame.grid import RoadModel
+    from lanegame.pipeline.compose import load_basis
+
+    _, basis, _ = load_basis(basis_dir, list(composed.names))
+    start = composed.result.final_weights.argmax(axis=1)
+    model = RoadModel.from_road(road)
+    ref, wall, cpu = _timed_search(model, basis, start, "sweep")
+    new, wall_n, cpu_n = _timed_search(model, basis, start, "screened")
+    return {"sweep_wall_s": round(wall, 2), "sweep_cpu_s": round(cpu, 2),
+            "screened_wall_s": round(wall_n, 2), "screened_cpu_s": round(cpu_n, 2),
+            "cpu_ratio": round(cpu / max(cpu_n, 1e-9), 2),
+            "same_assignment": bool((ref.assignment == new.assignment).all()),
+            "reward_diff": new.reward - ref.reward}
+
+
+def assign_only(basis_dir, cfg, lengths: list[int], smoke: bool) -> int:
+    """``--assign-only``: both assignment searches on each length from road11's purified
+    composition repeated along the road."""
+    from lanegame.grid import RoadModel
+    from lanegame.learning.composition import compose
+    from lanegame.pipeline.compose import load_basis
+    from lanegame.scenarios import load_road
+
+    _, basis, _ = load_basis(basis_dir)
+    base = load_road("road11")
+    pure = compose(base, basis, cfg).final_weights.argmax(axis=1)
+    runs = []
+    for rows in lengths:
+        road = road_of(rows)
+        model = RoadModel.from_road(road)
+        start = pure[np.arange(road.n_regions) % len(pure)]
+        load = os.getloadavg()[0]
+        run: dict = {"rows": rows, "regions": road.n_regions}
+        found = {}
+        for method in ("screened", "sweep"):
+            a, wall, cpu = _timed_search(model, basis, start, method)
+            found[method] = a
+            run[method] = {"wall_s": round(wall, 2), "cpu_s": round(cpu, 2),
+                           "evaluations": a.evaluations, "rounds": a.sweeps,
+                           "reward": a.reward}
+        run["cpu_ratio"] = round(run["sweep"]["cpu_s"] / max(run["screened"]["cpu_s"], 1e-9),
+                                 2)
+        run["same_assignment"] = bool((found["sweep"].assignment
+                                       == found["screened"].assignment).all())
+        run["load_1min"] = [round(load, 2), round(os.getloadavg()[0], 2)]
+        runs.append(run)
+    print(json.dumps({"benchmark": "compose-assignment", "smoke": smoke,
+                      "basis": str(basis_dir), "runs": runs}))
     return 0
 
 

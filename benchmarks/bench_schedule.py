@@ -2,7 +2,7 @@
 acceptance measurements of docs/model.md sections 4.2 and 4.8). Prints one JSON object.
 
     python benchmarks/bench_schedule.py [--basis DIR] [--roads 24] [--seed 0]
-        [--schedules drift,geometric] [--no-thesis] [--smoke]
+        [--schedules drift,drift:1e-4,geometric] [--no-thesis] [--only-thesis] [--smoke]
 
 On the 11 thesis roads and ``--roads`` random roads (:func:`lanegame.scenarios.generate.
 random_roads` with ``--seed``, the roads of ``bench_generalisation.py``), each composition is
@@ -13,7 +13,7 @@ largest change of a final weight, of the game-value curve (``game_values``), of 
 LP game value and of its composition payoff (``mw_value``), and the seconds. Then the exact
 assignment search of both methods (``sweep``, the reference, and ``screened``) from the
 default run's purified composite: assignments, exact rewards, evaluations and seconds.
-``--basis`` is a ``lanegame basis`` output (default: each basis road's expert, as
+A schedule ``drift:EPS`` sets ``refresh_drift`` to EPS. ``--basis`` is a ``lanegame basis`` output (default: each basis road's expert, as
 ``bench_reproduce.py`` builds it). ``--smoke``: road1 only, 30 Hedge iterations.
 """
 
@@ -35,7 +35,8 @@ def main() -> int:
     ap.add_argument("--basis")
     ap.add_argument("--roads", type=int, default=24)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--schedules", default="drift,geometric")
+    ap.add_argument("--schedules", default="drift,drift:1e-4,geometric")
+    ap.add_argument("--only-thesis", action="store_true")
     ap.add_argument("--no-thesis", action="store_true")
     ap.add_argument("--smoke", action="store_true")
     args = ap.parse_args()
@@ -56,7 +57,7 @@ def main() -> int:
     roads = [] if args.no_thesis else [load_road(r) for r in load_suite("thesis").roads]
     if args.smoke:
         roads = roads[:1]
-    else:
+    elif not args.only_thesis:
         roads += random_roads(args.roads, args.seed)
     schedules = [s for s in args.schedules.split(",") if s]
     rows = []
@@ -69,7 +70,9 @@ def main() -> int:
         pure = ref.final_weights.argmax(axis=1)
         for sch in schedules:
             t0 = time.perf_counter()
-            alt = compose(road, basis, replace(base, refresh_schedule=sch))
+            kind, _, eps = sch.partition(":")
+            alt = compose(road, basis, replace(base, refresh_schedule=kind,
+                                               **({"refresh_drift": float(eps)} if eps else {})))
             sec = time.perf_counter() - t0
             row[sch] = {
                 "seconds": round(sec, 2), "refreshes": alt.extra.get("refreshes"),

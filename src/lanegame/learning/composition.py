@@ -478,6 +478,8 @@ class CompositionSolver:
         if t == 0:
             return True
         gap = t - self._last_refresh
+        if t == (cfg.iterations - 1) // self._refresh * self._refresh:
+            return True  # the fixed schedule's last refresh: the final matrices are current
         if cfg.refresh_schedule == "geometric":
             return gap >= round(self._next_gap)
         if t % self._refresh:
