@@ -1,7 +1,10 @@
 """Exact region assignment (beyond the thesis; docs/model.md section 4.8): one primitive per
 road segment (a region, or a row), found by coordinate ascent on the exact long-run reward per
-step. It starts from the best of a given assignment and every primitive on the whole road, so
-the result is never worse on the grid than any primitive or the start.
+step. It starts from the best of a given assignment and every primitive on the whole road and
+keeps only changes verified exactly, so the result is never worse on the grid than any
+primitive or the start. The default search scores every single change at once
+(:func:`screen_changes`) and verifies the best-scored ones, so its cost is linear in the road;
+the plain sweep over every change is kept as the reference.
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ class AssignmentResult:
     start         where the search started: "given" or a primitive's index as "all:<i>"
     start_reward  the exact long-run reward per step of that start
     evaluations   exact long-run evaluations (one per candidate composite)
-    sweeps        passes over the segments (the last one changes nothing)
+    sweeps        rounds of the search (``method="sweep"``: passes over the segments; the last
+                  one changes nothing)
     seconds       wall time
     """
 

@@ -33,8 +33,8 @@ nothing; written by :func:`lanegame.evaluation.runs.write_composition`):
   discounted criterion. ``gate.npz``: the gate ``k`` (C, L, N), GPI's member per state, and
   the long-run occupancy of each cell split by who drives there; ``gate.csv``: per region
   and primitive (or library member) the share of states and of long-run occupancy;
-- ``manifest.json`` (the search's cost under ``assignment_search``: exact evaluations, sweeps,
-  seconds; the state-level composites' under ``state_composition``: seconds, exact
+- ``manifest.json`` (the search's cost under ``assignment_search``: exact evaluations,
+  rounds (``sweeps``), seconds; the state-level composites' under ``state_composition``: seconds, exact
   evaluations, peak traced memory, the measured discounted guarantee margin, the exact
   long-run reward per step);
 - ``figure.png`` in the style of thesis Figures 4.12-4.22: (a) terrain, (b) game value per
