@@ -122,13 +122,24 @@ def assign_primitives(model: RoadModel, basis: list[Policy], segment_rows: int |
     row_of = np.arange(N) % D
     evaluations = 0
 
+    # the candidates' action blocks (N, 3, C, L, m) take N 3 C L 8 bytes per column: batches
+    # of at most _BATCH_BYTES (a long-run solve costs about the same per column in any batch)
+    per_column = blocks[0].size // D * N * 8
+    by_row = np.ascontiguousarray(np.moveaxis(blocks, 0, -1))  # (D, 3, C, L, n)
+    batch = max(1, _BATCH_BYTES // per_column)
+
     def rewards(assignments: list[np.ndarray]) -> np.ndarray:
         nonlocal evaluations
-        ra = np.stack([np.repeat(a, seg) for a in assignments], axis=-1)  # (N, m)
-        pis = blocks[ra, row_of[:, None]]  # (N, m, 3, C, L)
-        pis = np.ascontiguousarray(np.moveaxis(pis, 1, -1))  # (N, 3, C, L, m)
-        evaluations += ra.shape[1]
-        return ops.long_run_rates(model, pis)["reward"]
+        out = []
+        for lo in range(0, len(assignments), batch):
+            part = assignments[lo:lo + batch]
+            ra = np.stack([np.repeat(a, seg) for a in part], axis=-1)  # (N, m)
+            pis = np.empty((N,) + blocks.shape[2:] + (len(part),))
+            for k in range(N):  # a gather along the primitives' axis, written contiguously
+                np.take(by_row[row_of[k]], ra[k], axis=-1, out=pis[k])
+            evaluations += len(part)
+            out.append(ops.long_run_rates(model, pis)["reward"])
+        return np.concatenate(out)
 
     starts = [np.full(S, i, dtype=np.int64) for i in range(n)]
     labels = [f"all:{i}" for i in range(n)]
@@ -190,32 +201,44 @@ def _screened(model: RoadModel, blocks: np.ndarray, seg: int, rewards, current: 
         best_s = score[np.arange(len(current)), best_i]
         order = np.argsort(-best_s, kind="stable")
         improving = [int(s) for s in order if best_s[s] > 0.0]
-        cands: list[np.ndarray] = []
+        joint: list[np.ndarray] = []
         # joint changes: the best-scored improving segments, all of them, then halves
         m = len(improving)
         while m >= 2:
             c = current.copy()
             c[improving[:m]] = best_i[improving[:m]]
-            cands.append(c)
+            joint.append(c)
             m //= 2
         # the best-scored single changes (any primitive in any segment)
-        flat = np.argsort(-score, axis=None, kind="stable")[:verify]
-        for f in flat:
+        singles: list[np.ndarray] = []
+        for f in np.argsort(-score, axis=None, kind="stable")[:verify]:
             s_, i = np.unravel_index(int(f), score.shape)
-            if not np.isfinite(score[s_, i]):
+            if np.isfinite(score[s_, i]):
+                c = current.copy()
+                c[s_] = i
+                singles.append(c)
+        # first the joint changes and the few best singles; the other singles only if none
+        # of those helps (they certify the local optimum of the last round)
+        found = False
+        for cands in (joint + singles[:_FIRST], singles[_FIRST:]):
+            if not cands:
                 continue
-            c = current.copy()
-            c[s_] = i
-            cands.append(c)
-        if not cands:
+            r = rewards(cands)
+            j = int(np.argmax(r))
+            if r[j] > value + tol:
+                current, value, found = cands[j], float(r[j]), True
+                break
+        if not found:
             break
-        r = rewards(cands)
-        j = int(np.argmax(r))
-        if not r[j] > value + tol:
-            break
-        current, value = cands[j], float(r[j])
     return current, value, rounds
 
+
+#: Single changes verified with the joint ones before the rest of a round's (:func:`_screened`).
+_FIRST = 4
+
+
+#: Largest candidate batch of one exact long-run solve, in bytes of action blocks.
+_BATCH_BYTES = 256 * 2**20
 
 #: Discount of the values the screen reads (:func:`screen_changes`): near one, so that value
 #: differences approach the long-run criterion's (relative values), yet the lap solve stays
