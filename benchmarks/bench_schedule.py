@@ -2,7 +2,8 @@
 acceptance measurements of docs/model.md sections 4.2 and 4.8). Prints one JSON object.
 
     python benchmarks/bench_schedule.py [--basis DIR] [--roads 24] [--seed 0]
-        [--schedules drift,drift:1e-4,geometric] [--no-thesis] [--only-thesis] [--smoke]
+        [--schedules drift,drift:1e-4,geometric] [--no-thesis] [--only-thesis]
+        [--only ROAD,...] [--no-assign] [--smoke]
 
 On the 11 thesis roads and ``--roads`` random roads (:func:`lanegame.scenarios.generate.
 random_roads` with ``--seed``, the roads of ``bench_generalisation.py``), each composition is
@@ -13,7 +14,8 @@ largest change of a final weight, of the game-value curve (``game_values``), of 
 LP game value and of its composition payoff (``mw_value``), and the seconds. Then the exact
 assignment search of both methods (``sweep``, the reference, and ``screened``) from the
 default run's purified composite: assignments, exact rewards, evaluations and seconds.
-A schedule ``drift:EPS`` sets ``refresh_drift`` to EPS. ``--basis`` is a ``lanegame basis`` output (default: each basis road's expert, as
+``--only`` keeps the named roads, ``--no-assign`` skips the assignment searches. A schedule
+``drift:EPS`` sets ``refresh_drift`` to EPS. ``--basis`` is a ``lanegame basis`` output (default: each basis road's expert, as
 ``bench_reproduce.py`` builds it). ``--smoke``: road1 only, 30 Hedge iterations.
 """
 
@@ -37,6 +39,8 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--schedules", default="drift,drift:1e-4,geometric")
     ap.add_argument("--only-thesis", action="store_true")
+    ap.add_argument("--only", default="")
+    ap.add_argument("--no-assign", action="store_true")
     ap.add_argument("--no-thesis", action="store_true")
     ap.add_argument("--smoke", action="store_true")
     args = ap.parse_args()
@@ -59,6 +63,8 @@ def main() -> int:
         roads = roads[:1]
     elif not args.only_thesis:
         roads += random_roads(args.roads, args.seed)
+    if args.only:
+        roads = [r for r in roads if r.name in args.only.split(",")]
     schedules = [s for s in args.schedules.split(",") if s]
     rows = []
     for road in roads:
@@ -83,6 +89,10 @@ def main() -> int:
                                      for a, b in zip(alt.games, ref.games)),
                 "mw_value_dmax": max(abs(a["mw_value"] - b["mw_value"])
                                      for a, b in zip(alt.games, ref.games))}
+        rows.append(row)
+        print(json.dumps(row), file=sys.stderr, flush=True)
+        if args.no_assign:
+            continue
         model = RoadModel.from_road(road)
         for method in ("sweep", "screened"):
             a = assign_primitives(model, basis, start=pure, method=method)
@@ -92,7 +102,6 @@ def main() -> int:
         sw, sc = row["assign_sweep"], row["assign_screened"]
         row["assign_same"] = sw["assignment"] == sc["assignment"]
         row["assign_reward_diff"] = sc["reward"] - sw["reward"]
-        rows.append(row)
         print(json.dumps(row), file=sys.stderr, flush=True)
     summary: dict = {}
     for sch in schedules:
@@ -107,12 +116,13 @@ def main() -> int:
             "seconds": round(sum(r["seconds"] for r in rs), 1)}
     summary["fixed"] = {"refreshes": sum(r["fixed"]["refreshes"] or 0 for r in rows),
                         "seconds": round(sum(r["fixed"]["seconds"] for r in rows), 1)}
-    summary["assignment"] = {
-        "same": sum(r["assign_same"] for r in rows), "roads": len(rows),
-        "reward_diff_min": min(r["assign_reward_diff"] for r in rows),
-        "reward_diff_max": max(r["assign_reward_diff"] for r in rows),
-        "sweep_seconds": round(sum(r["assign_sweep"]["seconds"] for r in rows), 2),
-        "screened_seconds": round(sum(r["assign_screened"]["seconds"] for r in rows), 2)}
+    done = [r for r in rows if "assign_same" in r]
+    summary["assignment"] = {} if not done else {
+        "same": sum(r["assign_same"] for r in done), "roads": len(done),
+        "reward_diff_min": min(r["assign_reward_diff"] for r in done),
+        "reward_diff_max": max(r["assign_reward_diff"] for r in done),
+        "sweep_seconds": round(sum(r["assign_sweep"]["seconds"] for r in done), 2),
+        "screened_seconds": round(sum(r["assign_screened"]["seconds"] for r in done), 2)}
     print(json.dumps({"benchmark": "schedule", "smoke": args.smoke, "basis": str(basis_dir),
                       "iterations": base.iterations, "summary": summary, "roads": rows}))
     return 0

@@ -481,7 +481,7 @@ class CompositionSolver:
         if t == (cfg.iterations - 1) // self._refresh * self._refresh:
             return True  # the fixed schedule's last refresh: the final matrices are current
         if cfg.refresh_schedule == "geometric":
-            return gap >= round(self._next_gap)
+            return gap >= math.ceil(self._next_gap - 1e-9)
         if t % self._refresh:
             return False
         if cfg.refresh_schedule == "fixed" or gap >= cfg.refresh_max_gap:
