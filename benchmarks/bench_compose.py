@@ -51,6 +51,8 @@ def main() -> int:
     ap.add_argument("--smoke", action="store_true")
     ap.add_argument("--reference", action="store_true")
     ap.add_argument("--assign-only", action="store_true")
+    ap.add_argument("--methods", default="screened,sweep",
+                    help="--assign-only: the searches to time (default screened,sweep)")
     args = ap.parse_args()
     from lanegame.evaluation.runs import write_composition
     from lanegame.learning.composition import CompositionConfig
@@ -82,7 +84,7 @@ def main() -> int:
     write = timed("write", write_composition)
     runs = []
     if args.assign_only:
-        return assign_only(basis, cfg, lengths, args.smoke)
+        return assign_only(basis, cfg, lengths, args.smoke, args.methods.split(","))
     for rows in lengths:
         road = road_of(rows)
         out = prepare_output_dir(tempfile.mkdtemp(prefix=f"bench-compose-{rows}-"))
@@ -130,7 +132,7 @@ def reference(road, basis_dir, composed) -> dict:
             "reward_diff": new.reward - ref.reward}
 
 
-def assign_only(basis_dir, cfg, lengths: list[int], smoke: bool) -> int:
+def assign_only(basis_dir, cfg, lengths: list[int], smoke: bool, methods: list[str]) -> int:
     """``--assign-only``: both assignment searches on each length from road11's purified
     composition repeated along the road."""
     from lanegame.grid import RoadModel
@@ -149,18 +151,20 @@ def assign_only(basis_dir, cfg, lengths: list[int], smoke: bool) -> int:
         load = os.getloadavg()[0]
         run: dict = {"rows": rows, "regions": road.n_regions}
         found = {}
-        for method in ("screened", "sweep"):
+        for method in methods:
             a, wall, cpu = _timed_search(model, basis, start, method)
             found[method] = a
             run[method] = {"wall_s": round(wall, 2), "cpu_s": round(cpu, 2),
                            "evaluations": a.evaluations, "rounds": a.sweeps,
                            "reward": a.reward}
-        run["cpu_ratio"] = round(run["sweep"]["cpu_s"] / max(run["screened"]["cpu_s"], 1e-9),
-                                 2)
-        run["same_assignment"] = bool((found["sweep"].assignment
-                                       == found["screened"].assignment).all())
+        if len(found) == 2:
+            run["cpu_ratio"] = round(run["sweep"]["cpu_s"]
+                                     / max(run["screened"]["cpu_s"], 1e-9), 2)
+            run["same_assignment"] = bool((found["sweep"].assignment
+                                           == found["screened"].assignment).all())
         run["load_1min"] = [round(load, 2), round(os.getloadavg()[0], 2)]
         runs.append(run)
+        print(json.dumps(run), file=sys.stderr, flush=True)
     print(json.dumps({"benchmark": "compose-assignment", "smoke": smoke,
                       "basis": str(basis_dir), "runs": runs}))
     return 0
