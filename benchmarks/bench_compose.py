@@ -16,8 +16,9 @@ the wall clock also counts the time other processes hold the cores (``load_1min`
 coordinate ascent, quadratic in the road) from the same start, in the same run, with the
 ratio of the two and whether they found the same assignment. ``--assign-only`` times the
 two assignment searches alone (no Hedge, no worst-case table): from road11's purified
-composition (Hedge on road11 once) repeated along the road. ``--basis`` is a ``lanegame basis`` output (default: each basis road's expert as its
-primitive, as ``bench_reproduce.py --smoke`` builds it). ``--smoke``: one 10-row road with
+composition (Hedge on road11 once) repeated along the road (``--methods`` picks the
+searches). ``--basis`` is a ``lanegame basis`` output (default: each basis road's expert as
+its primitive, as ``bench_reproduce.py --smoke`` builds it). ``--smoke``: one 10-row road with
 20 Hedge iterations, to check that the script works.
 """
 

@@ -15,8 +15,9 @@ LP game value and of its composition payoff (``mw_value``), and the seconds. The
 assignment search of both methods (``sweep``, the reference, and ``screened``) from the
 default run's purified composite: assignments, exact rewards, evaluations and seconds.
 ``--only`` keeps the named roads, ``--no-assign`` skips the assignment searches. A schedule
-``drift:EPS`` sets ``refresh_drift`` to EPS. ``--basis`` is a ``lanegame basis`` output (default: each basis road's expert, as
-``bench_reproduce.py`` builds it). ``--smoke``: road1 only, 30 Hedge iterations.
+``drift:EPS`` sets ``refresh_drift`` to EPS. ``--basis`` is a ``lanegame basis`` output
+(default: each basis road's expert, as ``bench_reproduce.py`` builds it). ``--smoke``: road1
+only, 30 Hedge iterations.
 """
 
 from __future__ import annotations
@@ -86,9 +87,9 @@ def main() -> int:
                 "weights_dmax": float(np.abs(alt.final_weights - ref.final_weights).max()),
                 "game_values_dmax": float(np.abs(alt.game_values - ref.game_values).max()),
                 "lp_value_dmax": max(abs(a["lp_value"] - b["lp_value"])
-                                     for a, b in zip(alt.games, ref.games)),
+                                     for a, b in zip(alt.games, ref.games, strict=True)),
                 "mw_value_dmax": max(abs(a["mw_value"] - b["mw_value"])
-                                     for a, b in zip(alt.games, ref.games))}
+                                     for a, b in zip(alt.games, ref.games, strict=True))}
         rows.append(row)
         print(json.dumps(row), file=sys.stderr, flush=True)
         if args.no_assign:

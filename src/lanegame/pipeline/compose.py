@@ -34,9 +34,9 @@ nothing; written by :func:`lanegame.evaluation.runs.write_composition`):
   the long-run occupancy of each cell split by who drives there; ``gate.csv``: per region
   and primitive (or library member) the share of states and of long-run occupancy;
 - ``manifest.json`` (the search's cost under ``assignment_search``: exact evaluations,
-  rounds (``sweeps``), seconds; the state-level composites' under ``state_composition``: seconds, exact
-  evaluations, peak traced memory, the measured discounted guarantee margin, the exact
-  long-run reward per step);
+  rounds (``sweeps``), seconds; the state-level composites' under ``state_composition``:
+  seconds, exact evaluations, peak traced memory, the measured discounted guarantee margin,
+  the exact long-run reward per step);
 - ``figure.png`` in the style of thesis Figures 4.12-4.22: (a) terrain, (b) game value per
   region against iteration, (c) lane usage and collisions per region, (d) final weights,
   and beyond the thesis (e) which primitive the gate drives where along the road.
