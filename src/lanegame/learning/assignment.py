@@ -95,7 +95,8 @@ def assign_primitives(model: RoadModel, basis: list[Policy], segment_rows: int |
       improving segments (all of them, the best half, quarter, ...) and the ``verify`` best
       single changes (default ``max(2 n, 16)``), and keeps the best that helps. It ends when
       none of them helps: a local optimum of the single changes the scores rank highest
-      (every single change when ``S (n - 1) <= verify``). At most ``max_sweeps`` rounds.
+      (every single change when ``S (n - 1) <= verify``). At most ``max_sweeps S`` rounds
+      (a round keeps at least one change, a sweep at most ``S``).
     - ``"sweep"``: plain coordinate ascent, the reference: every segment in turn changed to
       the primitive that helps most, all ``n - 1`` candidates of a segment evaluated exactly
       in one batch, until a whole sweep changes nothing (``S (n - 1)`` exact evaluations per
@@ -158,7 +159,7 @@ def assign_primitives(model: RoadModel, basis: list[Policy], segment_rows: int |
     else:
         k = max(2 * n, 16) if verify is None else max(1, int(verify))
         current, value, sweeps = _screened(model, blocks, seg, rewards, current, value, tol,
-                                           max_sweeps, k)
+                                           max_sweeps * S, k)
     return AssignmentResult(current, seg, value, start_label, start_value, evaluations, sweeps,
                             time.perf_counter() - t0)
 
