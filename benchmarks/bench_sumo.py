@@ -1,20 +1,24 @@
 """SUMO backend speed: bare ``simulationStep`` against the adapter's decision step, and the cost
 of an episode reset (``simulation.load``). Prints one JSON object.
 
-- ``bare_steps_per_s``: libsumo ``simulationStep`` calls per second with the adapter's own
-  traffic (time spent inside ``simulationStep`` during the adapter's drives, same run);
-- ``bare_loop_steps_per_s``: a loop of nothing but ``simulationStep`` on episodes holding the
-  adapter's traffic (``bare_loop_cars`` cars on average), for reference;
+- ``bare_steps_per_s``: libsumo simulation steps per second with the adapter's own traffic
+  (time spent inside the compiled step, ``libsumo._libsumo.simulation_step``, during the
+  adapter's drives, same run);
+- ``bare_loop_steps_per_s``: a loop of nothing but that step on episodes holding the
+  adapter's traffic (``bare_loop_cars`` vehicles on average besides the ego, the parked cars
+  of the pool edge included), for reference;
 - ``adapter_steps_per_s``: full decisions per second of ``drive_records`` (observation,
   discretiser, policy draw, lane move, arrivals, step, collision latch);
-- ``slowdown``: bare / adapter in wall time (target: at most 2); ``slowdown_cpu`` the same in
+- ``slowdown``: bare / adapter in wall time (target: at most 1.5); ``slowdown_cpu`` the same in
   this thread's CPU time (libsumo runs in-process), the figure to read on a loaded machine,
   where the wall clock also counts the time other processes hold the core (``load_1min``
   before and after the drives);
 - ``per_step_us`` / ``per_step_cpu_us``: where a decision's time goes (a second drive with
-  every SUMO call timed): ``simulationStep``, the other libsumo calls (vehicle
+  compiled libsumo call timed): ``simulationStep``, the other libsumo calls (vehicle
   add/remove/moveTo/getters, the collision list) and lanegame's own Python (drive loop,
-  discretiser, arrivals, records);
+  discretiser, arrivals, records; libsumo's Python wrappers of the calls count here);
+- ``cars_created``: SUMO vehicles the drive added (passed cars are recycled, so about the
+  most that were on the road at once);
 - ``reset_ms``: mean wall time of ``SumoSession.reset`` (load + ego insertion), milliseconds.
 
 With ``--compare``, also ``grid_vs_sumo``: per-step off-paved and collision rates of the
@@ -65,7 +69,8 @@ def main() -> None:
     # this thread): on a loaded machine the wall clock also counts the time other processes
     # hold the core, the CPU clock does not
     clock = {"t": 0.0, "c": 0.0, "n": 0, "other_t": 0.0, "other_c": 0.0}
-    real_step = traci.simulationStep
+    c_api = traci._libsumo  # the compiled functions the session binds at each reset
+    real_step = c_api.simulation_step
 
     def timed_step(*a):
         t0, c0 = time.perf_counter(), time.thread_time()
@@ -84,16 +89,18 @@ def main() -> None:
                 clock["other_t"] += time.perf_counter() - t0
         return call
 
-    patched = [(traci.vehicle, name) for name in (
+    # libsumo's Python wrappers (traci.vehicle.add, ...) call these at call time
+    patched = [(c_api, "vehicle_" + name) for name in (
         "add", "remove", "moveTo", "getLanePosition", "getLaneIndex", "getIDList",
-        "setLaneChangeMode", "setMaxSpeed")]
-    patched.append((traci.simulation, "getCollidingVehiclesIDList"))
+        "setLaneChangeMode", "setMaxSpeed", "setPreviousSpeed", "getSecureGap", "getSpeed",
+        "getDecel")]
+    patched.append((c_api, "simulation_getCollidingVehiclesIDList"))
     originals = [(mod, name, getattr(mod, name)) for mod, name in patched]
 
     def adapter_drive(seed: int, breakdown: bool) -> dict:
         for k in clock:
             clock[k] = 0
-        traci.simulationStep = timed_step
+        c_api.simulation_step = timed_step
         if breakdown:
             for mod, name, fn in originals:
                 setattr(mod, name, timed(fn))
@@ -102,10 +109,11 @@ def main() -> None:
             rec = S.drive_records(road, policy, args.steps, seed=seed)
             c, t = time.thread_time() - c0, time.perf_counter() - t0
         finally:
-            traci.simulationStep = real_step
+            c_api.simulation_step = real_step
             for mod, name, fn in originals:
                 setattr(mod, name, fn)
-        return {"wall": t, "cpu": c, "rec": rec, **clock}
+        created = len(S.session(road)._slot)
+        return {"wall": t, "cpu": c, "rec": rec, "created": created, **clock}
 
     load_before = os.getloadavg()[0]
     run = adapter_drive(1, False)  # the speed and the ratio: only simulationStep is timed
@@ -128,7 +136,7 @@ def main() -> None:
         cars.append(len(traci.vehicle.getIDList()) - 1)
         t0 = time.perf_counter()
         for _ in range(100):
-            real_step()
+            real_step(0.0)
         bare_t += time.perf_counter() - t0
         bare_n += 100
     bare_loop = bare_n / bare_t
@@ -157,7 +165,8 @@ def main() -> None:
         "per_step_cpu_us": _split(parts, args.steps, "c", "cpu"),
         "load_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
         "slowdown_vs_bare_loop": round(bare_loop / adapter, 3),
-        "target_slowdown": 2.0,
+        "target_slowdown": 1.5,
+        "cars_created": run["created"],
         "reset_ms": round(1000 * float(np.mean(times)), 2),
         "reset_ms_max": round(1000 * float(np.max(times)), 2),
         "collision_rate": float(rec.collision.mean()),

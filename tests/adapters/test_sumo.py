@@ -18,7 +18,7 @@ import pytest
 from lanegame import cli
 from lanegame.adapters import sumo as S
 from lanegame.adapters.geometry import grid_to_sumo_lane, sumo_to_grid_lane
-from lanegame.adapters.sumo_common import sumo_home
+from lanegame.adapters.sumo_common import POOL, sumo_home
 from lanegame.errors import UserError
 from lanegame.grid.simulator import expert_policy
 from lanegame.grid.space import Policy, car_space, uniform_policy
@@ -184,7 +184,8 @@ def test_discretiser_with_hand_placed_vehicles():
     # one step later every car is one row nearer; the row-5 car has left the window
     s.advance(1)
     np.testing.assert_array_equal(s.observation().cars, [0, 2, 0, 0, 4])
-    assert ids[0] not in traci.vehicle.getIDList()  # removed once past the window
+    # parked on the pool edge once past the window (it waits there for a later arrival)
+    assert traci.vehicle.getRoadID(ids[0]) == POOL and ids[0] not in s.window
     # moveTo a car to a cell boundary: dx exactly at a row's near edge belongs to that row
     traci.vehicle.moveTo(ids[1], traci.vehicle.getLaneID(ids[1]),
                          s.ego_x + G.window_offset + 1 * G.cell_length)
@@ -302,6 +303,122 @@ def test_calibration_recovers_spawn_probability():
     for wl, (lo, hi) in zip(w, est["lane_weights_ci95"], strict=True):
         assert lo <= wl <= hi
     assert est["lane_weights"][0] > est["lane_weights"][2]  # the skew is seen
+
+
+# --------------------------------------------------------------------------- recycled cars
+def _window_log(s, steps: int) -> list:
+    """Per step, the window's cars as SUMO has them: sorted (grid lane, dx, speed, accel)."""
+    v = s.traci.vehicle
+    out = []
+    for _ in range(steps):
+        s.act(1)
+        out.append(sorted((s.lanes - 1 - v.getLaneIndex(vid), v.getLanePosition(vid) - s.ego_x,
+                           v.getSpeed(vid), v.getAcceleration(vid)) for vid in s.window))
+    return out
+
+
+def test_recycling_changes_nothing_on_thesis_traffic():
+    # the same drive with every arrival a new vehicle (no parking slots: passed cars are
+    # removed, as before the pool) and with passed cars recycled: the same cars, bit for bit
+    road = load_road("road6")
+    s = S.SumoSession(road, S.SumoOptions())
+    s.reset(seed=8)
+    recycled = _window_log(s, 300)
+    assert len(s._slot) < 12 < s._arrival  # the pool was used: few vehicles, many arrivals
+    s.reset(seed=8)
+    s._pool_slots = 0  # every arrival is added, every passed car removed
+    added = _window_log(s, 300)
+    assert not s._slot and not s._pool
+    assert recycled == added
+
+
+@pytest.mark.parametrize("mode", ["thesis", "krauss"])
+def test_a_recycled_car_is_a_new_car(mode):
+    # each arrival, the step it appears: at the spawn point of the window's far edge, at its
+    # own desired speed, no acceleration, in its lane on the road -- whether SUMO inserted it
+    # (vehicle.add) or a parked car was moved there
+    from lanegame.traffic import parse_traffic
+
+    s = S.SumoSession(load_road("R1"), S.SumoOptions.from_traffic(parse_traffic(mode)))
+    s.reset(seed=2)
+    v = s.traci.vehicle
+    seen, kinds = set(), {True: 0, False: 0}
+    for _ in range(300):
+        parked = set(s._pool)
+        s.act(1)
+        for vid, (lane, dx) in s.window.items():
+            if s._active[vid] in seen:
+                continue
+            seen.add(s._active[vid])
+            if len(seen) == 1:  # the reset's arrival is first seen a step after it entered
+                continue
+            kinds[vid in parked] += 1
+            assert v.getRoadID(vid) == S.EDGE and s.lanes - 1 - v.getLaneIndex(vid) == lane
+            assert v.getLanePosition(vid) - s.ego_x == pytest.approx(s._spawn_dx, abs=1e-9)
+            assert dx == v.getLanePosition(vid) - s.ego_x  # the session sees what SUMO has
+            assert v.getSpeed(vid) == v.getMaxSpeed(vid) and v.getAcceleration(vid) == 0.0
+            if mode == "thesis":
+                assert v.getSpeed(vid) == G.traffic_speed
+    assert kinds[True] > 50 and kinds[False] >= 3
+
+
+def test_arrivals_under_recycling_are_the_grids():
+    # the grid's arrival process (docs/model.md section 1.2, step 2): one Bernoulli(p) draw
+    # per step, the lane from w, independent across steps. An observer at the window's far
+    # edge, 4,000 steps of recycled cars, against those exact laws (fixed seed)
+    from scipy import stats
+
+    w = np.array([0.4, 0.3, 0.1, 0.1, 0.1])
+    road = load_road("R1").with_traffic(0.5, w)
+    n = 4000
+    arrived, lanes = S.observed_arrivals(road, n, seed=13)
+    s = S.session(road)
+    assert len(s._slot) < 15 and lanes.size > 1500  # a handful of vehicles did it all
+    assert stats.binomtest(int(arrived.sum()), n, 0.5).pvalue > 1e-3
+    counts = np.bincount(lanes, minlength=5)
+    assert stats.chisquare(counts, w * counts.sum()).pvalue > 1e-3
+    # independence of consecutive steps (2 x 2 table of arrival at t and at t + 1), and of
+    # the lanes of consecutive arrivals (5 x 5)
+    a = arrived.astype(int)
+    table = np.zeros((2, 2))
+    np.add.at(table, (a[:-1], a[1:]), 1)
+    assert stats.chi2_contingency(table).pvalue > 1e-3
+    pairs = np.zeros((5, 5))
+    np.add.at(pairs, (lanes[:-1], lanes[1:]), 1)
+    assert stats.chi2_contingency(pairs).pvalue > 1e-3
+    # and they are the very draws of ArrivalProcess on the session's stream (reset: the SUMO
+    # seed and the start lane, then two uniforms per step): no arrival lost, added or moved
+    from lanegame.adapters.geometry import ArrivalProcess
+    from lanegame.seeds import draw_seed, generator
+
+    rng = generator(13)
+    draw_seed(rng)
+    rng.integers(5)
+    process = ArrivalProcess.from_road(road)
+    drawn = [process.draw(rng) for _ in range(n + 1)]  # the reset's arrival, then each step's
+    np.testing.assert_array_equal(lanes, [k for k in drawn if k >= 0])
+
+
+def test_a_restart_continues_the_arrivals_stream():
+    # the arrivals draw their uniforms ahead in blocks; a restart (reset without a seed)
+    # still continues the session's stream right after the ones used, as if each step had
+    # drawn its own two: the restart's SUMO seed and start lane are the next draws
+    from lanegame.seeds import draw_seed, generator
+
+    s = S.SumoSession(load_road("R1"), S.SumoOptions())
+    s.reset(seed=5)
+    for _ in range(37):
+        s.act(1)
+    obs = s.reset()
+    rng = generator(5)
+    draw_seed(rng)
+    rng.integers(5)
+    rng.random(2 * 38)  # the reset's arrival and 37 steps'
+    draw_seed(rng)
+    assert obs.lane == int(rng.integers(5))
+    rng.random(2)  # the restart's own first arrival
+    s._sync_rng()  # back from the block drawn ahead to the uniforms used
+    assert s.rng.random() == rng.random()
 
 
 def test_blocked_insertion_is_dropped_not_queried():

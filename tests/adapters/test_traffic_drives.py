@@ -94,8 +94,11 @@ def _sumo_cars(mode: str, steps: int = 500):
     seen = []
     for _ in range(steps):
         s.act(1)
-        seen.append({vid: (lane, v.getSpeed(vid), v.getMaxSpeed(vid))
-                     for vid, (lane, _) in s.window.items()})
+        # keyed by the arrival (a parked car is reused for a later one); the lane as SUMO has
+        # it, not the session's record of it
+        seen.append({s._active[vid]: (4 - v.getLaneIndex(vid), v.getSpeed(vid),
+                                      v.getMaxSpeed(vid))
+                     for vid in s.window})
     return seen
 
 

@@ -94,6 +94,9 @@ class Session(Protocol):
       arrival process calls it each step, after the cars moved and before the observation:
       docs/model.md section 1, step 2).
     - ``geometry`` (:class:`~lanegame.adapters.geometry.Geometry`) and ``depth`` (``D``).
+    - optionally ``decision_state()`` -> ``(lane, row, cars, dx)``: the values of
+      ``observe()`` as plain Python (``cars`` a list of L ints, ``dx`` a list of L floats or
+      None); :func:`drive` reads it when a session has it, saving the arrays per decision.
     """
 
     geometry: Geometry
@@ -178,6 +181,9 @@ def drive(session: Session, policy: Policy, terrain: np.ndarray, region_length: 
     if restart not in ("continue", "fresh"):
         raise ValueError("restart must be 'continue' or 'fresh'")
     rng = generator(seed)
+    # one uniform per decision, drawn at once: the same stream as one rng.random() per step
+    # (policy_action's draw), for a fraction of the calls
+    uniforms = rng.random(int(steps)).tolist()
     # the session's own randomness (start lane, arrivals) gets an independent child seed
     reset_seed = env_seed(seed)
     next_lane = next_lane_map(L).tolist()
@@ -188,19 +194,32 @@ def drive(session: Session, policy: Policy, terrain: np.ndarray, region_length: 
     cols: dict[str, list] = {k: [] for k, _ in _RECORD_DTYPES}
     (lane_c, prev_c, row_c, config_c, action_c, terrain_c, coll_c, region_c) = (
         cols[k] for k, _ in _RECORD_DTYPES)
+    table = policy.table
+    period = policy.period
+    state = getattr(session, "decision_state", None)
     session.reset(seed=reset_seed)
     iterator: Iterable[int] = range(steps)
     if progress:
         from tqdm import tqdm
 
         iterator = tqdm(iterator, desc="drive", unit="step", leave=False)
+    item = table.item
+    act = session.act
     for t in iterator:
-        obs = session.observe()
-        lane, row = int(obs.lane), int(obs.row) % N
-        config = config_index(obs.cars, obs.dx, D, powers, lookup)  # to_config
-        action = policy_action(policy, config, lane, row, rng)
+        if state is not None:
+            lane, row, cars, dx = state()
+            row %= N
+        else:
+            obs = session.observe()
+            lane, row, cars, dx = int(obs.lane), int(obs.row) % N, obs.cars, obs.dx
+        config = config_index(cars, dx, D, powers, lookup)  # to_config
+        # policy_action, inlined (once per decision): inverse CDF over left, stay, right
+        r = row % period
+        p0 = item(config, lane, r, 0)
+        u = uniforms[t]
+        action = int(u >= p0) + int(u >= p0 + item(config, lane, r, 1))
         new_lane = next_lane[lane][action]
-        collided, done = session.act(action)
+        collided, done = act(action)
         lane_c.append(new_lane)
         prev_c.append(lane)
         row_c.append(row)

@@ -217,7 +217,9 @@ def config_index(cars: np.ndarray, dx: np.ndarray | None, depth: int, powers: li
     of :mod:`lanegame.adapters.base`)."""
     # once per simulator step on L <= 8 integers: plain Python; resolve_conflicts only when
     # two lanes' nearest cars share a row (it returns a reachable vector unchanged)
-    if isinstance(cars, np.ndarray) and cars.dtype.kind in "iu":
+    if type(cars) is list:  # a session's decision_state (lanegame.adapters.base.Session)
+        c = cars
+    elif isinstance(cars, np.ndarray) and cars.dtype.kind in "iu":
         c = cars.reshape(-1).tolist()
     else:
         c = np.asarray(cars).astype(np.int64).reshape(-1).tolist()
@@ -283,6 +285,12 @@ class ArrivalProcess:
         ``free_lanes_mask`` (L,) bool: lanes where a car may enter (all when None). If the
         drawn spawn finds no free lane with positive weight, no car enters."""
         u_spawn, u_lane = rng.random(2).tolist()
+        return self.draw_uniforms(u_spawn, u_lane, free_lanes_mask)
+
+    def draw_uniforms(self, u_spawn: float, u_lane: float,
+                      free_lanes_mask: np.ndarray | Sequence[bool] | None = None) -> int:
+        """:meth:`draw` on its two uniforms (a caller that draws them ahead in blocks of the
+        same stream)."""
         if u_spawn >= self.spawn_probability:
             return -1
         if free_lanes_mask is None or all(free_lanes_mask):

@@ -40,12 +40,13 @@ backend needs are all importable from here.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
 
 from ..road import Road
-from ..scenarios.net import TERRAIN_PARAM, discretise_net, grid_to_sumo_lane, sumo_to_grid_lane
+from ..scenarios.net import TERRAIN_PARAM, discretise_net, grid_to_sumo_lane
 from ..seeds import draw_seed, generator, speed_generator
 from ..traffic import car_speed
 from .base import Adapter, GridObservation
@@ -58,6 +59,8 @@ from .sumo_common import (
     EGO_LANE_CHANGE_MODE,
     EGO_SPEED_MODE,
     EGO_TYPE,
+    POOL,
+    POOL_SLOT,
     ROUTE,
     SumoOptions,
     add_ego_type,
@@ -65,6 +68,7 @@ from .sumo_common import (
     libsumo_module,
     sumo_geometry,
     window_observation,
+    window_state,
     write_road_net,
 )
 from .sumo_scenario import ScenarioSession
@@ -120,6 +124,30 @@ class SumoSession:
         # traffic speeds from a generator of their own: the arrivals' stream stays the same
         self._speed_rng = generator(0)
         self._speeds: dict[str, float] = {}  # queued car -> its speed (speed spread only)
+        # the arrivals keep SUMO's own state free of traffic that has left the grid's world
+        # yet cost no vehicle.add/remove: a car that passed the window waits on the pool edge
+        # and is moved onto the road for a later arrival (docstring of _recycle)
+        self._pool: list[str] = []  # parked cars, first parked first reused
+        self._slot: dict[str, tuple[str, float]] = {}  # car -> its parking slot (lane, pos)
+        self._pending: tuple[int, float, float] | None = None  # recycled arrival (lane, x, v)
+        self._pool_lane = [f"{POOL}_{k}" for k in range(road.lanes)]
+        self._pool_slots = int(self.options.edge_length // POOL_SLOT) * road.lanes
+        self._road_lane = [f"{EDGE}_{k}" for k in range(road.lanes)]  # by SUMO lane index
+        # thesis traffic (perfect drivers, one speed, no lane changes) stays on the cell
+        # lattice, where the free-lane test of _spawn is exact; otherwise a recycled arrival
+        # also passes SUMO's own insertion test (_insertion_blocked)
+        o = self.options
+        self._lattice = o.sigma == 0 and o.speed_spread == 0 and not o.traffic_lane_changes
+        self._arrival = 0  # arrivals so far: the identity traffic() shows an observer
+        # a traffic car's grid lane, kept when lane changes are off (SUMO cannot change it
+        # then), so the hot loop reads only its position
+        self._lane: dict[str, int] = {}
+        # the arrivals' uniforms, drawn ahead in blocks of self.rng's own stream (the same
+        # numbers as two rng.random() per step); _sync_rng rewinds to the ones used
+        self._uniforms: list[float] = []
+        self._used = 0
+        self._rng_state: dict | None = None
+        self._bind()
         self._collided = False
         self._counter = 0
         self.row = 0
@@ -127,10 +155,31 @@ class SumoSession:
         self.ego_lane = 0
         self.window: dict[str, tuple[int, float]] = {}  # id -> (grid lane, dx) in the window
         self._queued: list[str] = []  # added, pending insertion (never queried)
-        self._active: dict[str, None] = {}  # traffic cars on the road (ordered: determinism)
+        # traffic cars on the road (ordered: determinism) -> their arrival number
+        self._active: dict[str, int] = {}
         ACTIVE["session"] = self
 
     # -- low level
+    def _bind(self) -> None:
+        """The libsumo calls of the hot path, bound once: the compiled functions themselves
+        (``libsumo._libsumo``) where the package has them, so no Python wrapper runs per
+        call (libsumo's ``simulationStep`` wrapper also runs the TraCI step listeners, which
+        lanegame never registers)."""
+        t = self.traci
+        c = getattr(t, "_libsumo", None)
+        if c is not None and hasattr(c, "simulation_step"):
+            self._sim_step = c.simulation_step
+            self._position = c.vehicle_getLanePosition
+            self._index = c.vehicle_getLaneIndex
+            self._colliding = c.simulation_getCollidingVehiclesIDList
+            self._move = c.vehicle_moveTo
+        else:  # pragma: no cover - a libsumo without its compiled module exposed
+            self._sim_step = t.simulationStep
+            self._position = t.vehicle.getLanePosition
+            self._index = t.vehicle.getLaneIndex
+            self._colliding = t.simulation.getCollidingVehiclesIDList
+            self._move = t.vehicle.moveTo
+
     def _load(self, seed: int) -> None:
         args = self.options.sumo_args(self.net, seed)
         t = self.traci
@@ -140,7 +189,7 @@ class SumoSession:
             t.start(["sumo", *args])
             ACTIVE["started"] = True
         o, g = self.options, self.geometry
-        t.route.add(ROUTE, [EDGE])
+        t.route.add(ROUTE, [EDGE, POOL])  # the pool edge is on the route: moveTo needs it
         add_ego_type(t, g.ego_speed, o.car_length)
         t.vehicletype.copy("DEFAULT_VEHTYPE", CAR_TYPE)
         # with a speed spread each car gets its own maximum after insertion; the type's must
@@ -170,12 +219,16 @@ class SumoSession:
         t.vehicle.add(vid, ROUTE, typeID=CAR_TYPE, departLane=self._sumo_lane[grid_lane],
                       departPos=repr(float(x)), departSpeed=speed)
         self._queued.append(vid)
+        self._lane[vid] = grid_lane
+        n = len(self._slot)
+        if n < self._pool_slots:  # its own parking slot (a car beyond them is removed)
+            self._slot[vid] = (self._pool_lane[n % self.lanes], (n // self.lanes + 0.5) * POOL_SLOT)
         return vid
 
     def _simulation_step(self) -> None:
         t = self.traci
-        t.simulationStep()
-        if EGO in t.simulation.getCollidingVehiclesIDList():
+        self._sim_step(0.0)
+        if EGO in self._colliding():
             self._collided = True  # latched until consume_collision()
         if self._queued:
             present = set(t.vehicle.getIDList())
@@ -188,38 +241,113 @@ class SumoSession:
                         t.vehicle.setLaneChangeMode(vid, 0)
                     if vid in self._speeds:  # its own desired speed (the type's is the mean)
                         t.vehicle.setMaxSpeed(vid, self._speeds.pop(vid))
-                    self._active[vid] = None
+                    self._active[vid] = self._arrival
+                    self._arrival += 1
             self._queued = []
             self._speeds.clear()
 
     def _read(self) -> None:
-        """Ego state and the window (grid lane, dx) of every active traffic car; cars that
-        have passed the window's near edge are removed."""
-        v = self.traci.vehicle
-        position, index = v.getLanePosition, v.getLaneIndex
+        """Ego state and the window (grid lane, dx) of every active traffic car; a car that has
+        passed the window's near edge is parked on the pool edge, and this step's recycled
+        arrival (if any) is placed."""
+        position = self._position
         ego_x = self.ego_x = position(EGO)
-        self.ego_lane = sumo_to_grid_lane(index(EGO), self.lanes)
+        # the ego's lane is the one moveTo put it in (lane-change mode 0: SUMO never moves it)
         window = {}
         # a car that has passed the window's near edge has left the grid's world (the step
-        # in which it could collide is over); removing it now keeps a later lane change of the
-        # ego from landing on it. Two getters per car: under libsumo they cost less than a
-        # subscription (measured: subscribing a car costs ~8 getter calls, and a removed car
-        # must be unsubscribed first; benchmarks/bench_sumo.py)
+        # in which it could collide is over); taking it off the road now keeps a later lane
+        # change of the ego from landing on it. One getter per car (two when traffic changes
+        # lanes): under libsumo plain getters cost less than a subscription (measured:
+        # subscribing a car costs ~8 getter calls; benchmarks/bench_sumo.py)
         near = self._offset
-        last = self.lanes - 1
         active = self._active
-        for vid in list(active):
-            dx = position(vid) - ego_x
-            if dx < near:
-                del active[vid]
-                v.remove(vid)
-                continue
-            window[vid] = (last - index(vid), dx)  # sumo_to_grid_lane, inlined (hot loop)
+        if self.options.traffic_lane_changes:
+            index, last = self._index, self.lanes - 1
+            for vid in list(active):
+                dx = position(vid) - ego_x
+                if dx < near:
+                    del active[vid]
+                    self._park(vid)
+                    continue
+                window[vid] = (last - index(vid), dx)  # sumo_to_grid_lane, inlined
+        else:
+            lanes = self._lane
+            for vid in list(active):
+                dx = position(vid) - ego_x
+                if dx < near:
+                    del active[vid]
+                    self._park(vid)
+                    continue
+                window[vid] = (lanes[vid], dx)
         self.window = window
+        if self._pending is not None:
+            self._recycle(*self._pending)
+            self._pending = None
+
+    def _park(self, vid: str) -> None:
+        """Take a passed car off the road: onto its slot of the pool edge (a different edge,
+        so SUMO re-sorts its lanes), or removed when it has none."""
+        slot = self._slot.get(vid)
+        if slot is None:
+            self.traci.vehicle.remove(vid)
+            return
+        self._move(vid, *slot, 0)  # 0: libsumo's MOVE_AUTOMATIC, moveTo's default
+        self._pool.append(vid)
+
+    def _recycle(self, lane: int, x: float, speed: float) -> None:
+        """Place this step's arrival, drawn by :meth:`_spawn` before the step, with a parked
+        car: ``moveTo`` its lane at ``x`` [m] and its speed set (``setPreviousSpeed``: the
+        speed it drives from, no acceleration; its car following stays SUMO's), which is what
+        ``vehicle.add`` would have inserted at the end of the step (a new car's departure
+        position and speed; measured on SUMO 1.28: about 11 us against 76 us for a removal
+        and an addition). Unless the traffic is on the cell lattice, SUMO's own insertion
+        test decides first (:meth:`_insertion_blocked`); a blocked arrival is dropped, as a
+        blocked insertion is."""
+        if not self._lattice and self._insertion_blocked(lane, x, speed):
+            return
+        vid = self._pool.pop(0)
+        v = self.traci.vehicle
+        self._move(vid, self._road_lane[self.lanes - 1 - lane], x, 0)
+        v.setPreviousSpeed(vid, speed, 0.0)
+        if self.options.speed_spread:
+            v.setMaxSpeed(vid, speed)
+        self._lane[vid] = lane
+        self._active[vid] = self._arrival
+        self._arrival += 1
+        self.window[vid] = (lane, x - self.ego_x)
+
+    def _insertion_blocked(self, lane: int, x: float, speed: float) -> bool:
+        """SUMO's insertion test for a car at ``x`` [m] in grid ``lane`` driving ``speed``:
+        the nearest car behind it in that lane needs its secure gap (``getSecureGap``, the
+        car-following model's) to the new car's back; a car ahead (none in practice: every
+        car approaches the ego) needs a car length and the standstill gap."""
+        o = self.options
+        behind, gap_behind = None, math.inf
+        ego_x = self.ego_x
+        for vid, (k, dx) in self.window.items():
+            if k != lane:
+                continue
+            d = x - (ego_x + dx)  # centre to centre, positive: the car is behind
+            if d <= 0:
+                if -d < o.car_length + o.traffic_min_gap:
+                    return True
+            elif d < gap_behind:
+                behind, gap_behind = vid, d
+        if behind is None:
+            return False
+        v = self.traci.vehicle
+        gap = gap_behind - o.car_length - o.traffic_min_gap  # follower's front to new back
+        need = v.getSecureGap(behind, v.getSpeed(behind), speed, v.getDecel(behind))
+        return gap < need
 
     def observation(self) -> GridObservation:
         """The grid observation ``(lane, row, c)`` now (:func:`window_observation`)."""
         return window_observation(self)
+
+    def decision_state(self) -> tuple[int, int, list[int], list[float]]:
+        """:meth:`observation` as plain lists (:class:`lanegame.adapters.base.Session`)."""
+        cars, dx = window_state(self)
+        return self.ego_lane, self.row, cars, dx
 
     def _spawn(self, ego_x_next: float) -> int:
         """Draw this step's arrival (``ArrivalProcess``) and queue it at the window's far edge
@@ -232,11 +360,39 @@ class SumoSession:
                 if free is None:
                     free = np.ones(self.lanes, dtype=bool)
                 free[lane] = False
-        lane = self.arrivals.draw(self.rng, free)
+        u = self._uniforms
+        i = self._used
+        if i >= len(u):
+            u = self._draw_ahead()
+            i = 0
+        self._used = i + 2
+        lane = self.arrivals.draw_uniforms(u[i], u[i + 1], free)  # ArrivalProcess.draw
         if lane < 0:
             return lane
-        self.add_car(lane, x_new)
+        if self._pool:  # a parked car takes it, placed after the step (_recycle)
+            speed = self.geometry.traffic_speed
+            if self.options.speed_spread:  # the same draw add_car makes
+                speed = car_speed(self.geometry, self.options.speed_spread, self._speed_rng)
+            self._pending = (lane, x_new, speed)
+        else:
+            self.add_car(lane, x_new)
         return lane
+
+    def _draw_ahead(self) -> list[float]:
+        """The next block of the arrivals' uniforms (256 steps' worth) from ``self.rng``."""
+        self._rng_state = self.rng.bit_generator.state
+        self._uniforms = self.rng.random(512).tolist()
+        self._used = 0
+        return self._uniforms
+
+    def _sync_rng(self) -> None:
+        """Leave ``self.rng`` just after the uniforms the arrivals used (as if each step had
+        drawn its own two), dropping the rest of the block."""
+        if self._rng_state is not None:
+            self.rng.bit_generator.state = self._rng_state
+            if self._used:
+                self.rng.random(self._used)
+        self._uniforms, self._used, self._rng_state = [], 0, None
 
     def _shift_back(self) -> None:
         """Move every vehicle back by the same distance before the ego runs off the edge."""
@@ -245,6 +401,10 @@ class SumoSession:
         for vid in [EGO, *self._active]:
             v.moveTo(vid, v.getLaneID(vid), v.getLanePosition(vid) - shift)
         self.ego_x -= shift  # window distances are relative and do not change
+        # the parked cars crawl (POOL_SPEED): back to their slots before they drift into the
+        # next one (same lane, every car moved back: the lanes' order is kept)
+        for vid in self._pool:
+            v.moveTo(vid, *self._slot[vid])
 
     # -- the Session interface (lanegame.adapters.base.Session)
     def reset(self, seed: int | None = None, start_row: int = 0,
@@ -255,12 +415,18 @@ class SumoSession:
         if seed is not None:
             self.rng = generator(seed)
             self._speed_rng = speed_generator(seed)
+            self._uniforms, self._used, self._rng_state = [], 0, None
+        else:  # a restart continues the stream where the arrivals left it
+            self._sync_rng()
         sumo_seed = draw_seed(self.rng)
         if start_lane is None:
             start_lane = int(self.rng.integers(self.lanes))
         self._load(sumo_seed)
         t = self.traci
         self._queued, self._active, self.window = [], {}, {}
+        self._pool, self._slot, self._pending, self._arrival = [], {}, None, 0
+        self._lane = {}
+        self._bind()  # again: a benchmark may have wrapped a libsumo call since
         self._collided = False
         x0 = self.options.start_x
         t.vehicle.add(EGO, ROUTE, typeID=EGO_TYPE,
@@ -276,6 +442,7 @@ class SumoSession:
         t.vehicle.setSpeedMode(EGO, EGO_SPEED_MODE)
         t.vehicle.setLaneChangeMode(EGO, EGO_LANE_CHANGE_MODE)
         t.vehicle.setSpeed(EGO, self.geometry.ego_speed)
+        self.ego_lane = int(start_lane)
         self._read()
         self.row = int(start_row) % self.road.rows
         self._collided = False
@@ -284,12 +451,12 @@ class SumoSession:
     def advance(self, action: int) -> None:
         """Apply a grid action (0 left, 1 stay, 2 right) and run one decision period; the
         collision flag latches (see :meth:`consume_collision`)."""
-        t = self.traci
         if self.ego_x > self._wrap_at:
             self._shift_back()
         target = min(max(self.ego_lane + int(action) - 1, 0), self.lanes - 1)
         if target != self.ego_lane:
-            t.vehicle.moveTo(EGO, self._lane_id(target), self.ego_x)
+            self._move(EGO, self._road_lane[self.lanes - 1 - target], self.ego_x, 0)
+            self.ego_lane = target
         self._spawn(self.ego_x + self._row_length)
         self._simulation_step()
         self._read()
@@ -312,12 +479,15 @@ class SumoSession:
         """One decision period; SUMO's episode never ends (collisions warn, the drive goes
         on), so the second value is always False."""
         self.advance(action)
-        return self.consume_collision(), False
+        flag, self._collided = self._collided, False  # consume_collision
+        return flag, False
 
     def traffic(self) -> list[tuple[str, int, float]]:
-        """The active traffic cars as ``(id, grid lane, dx)``; cars that have passed the
-        window's near edge are already removed."""
-        return [(vid, lane, dx) for vid, (lane, dx) in self.window.items()]
+        """The active traffic cars as ``(arrival, grid lane, dx)``; cars that have passed the
+        window's near edge are already parked. A car is named by its arrival's number, not its
+        SUMO id: a recycled car is a new arrival for an observer."""
+        active = self._active
+        return [(active[vid], lane, dx) for vid, (lane, dx) in self.window.items()]
 
     def insert(self, lane: int, dx: float) -> None:
         """Queue a car ``dx`` metres ahead of the ego (SUMO inserts it in the next step)."""

@@ -41,12 +41,13 @@ from .base import GridObservation
 from .geometry import Geometry
 
 __all__ = ["ACTIVE", "CAR_TYPE", "EDGE", "EGO", "EGO_LANE_CHANGE_MODE", "EGO_SPEED_MODE",
-           "EGO_TYPE", "ROUTE", "SumoOptions",
+           "EGO_TYPE", "POOL", "POOL_SLOT", "ROUTE", "SumoOptions",
            "add_ego_type", "drive_net", "libsumo_module", "sumo_geometry", "sumo_home",
-           "window_observation", "write_road_net"]
+           "window_observation", "window_state", "write_road_net"]
 
 EGO = "ego"
 EDGE = "road"
+POOL = "pool"  # the pool edge behind the driving edge (drive_net)
 ROUTE = "lanegame_route"
 EGO_TYPE = "lanegame_ego"
 CAR_TYPE = "lanegame_car"
@@ -215,9 +216,19 @@ def write_road_net(road: Road, out_dir: str | os.PathLike,
 
 _DRIVE_NETS: dict[tuple, Path] = {}
 
+#: [m/s] speed limit of the pool edge: a parked car crawls (SUMO needs a positive limit)
+POOL_SPEED = 0.01
+#: [m] spacing of the pool edge's parking slots (a car's length, gap and braking distance fit)
+POOL_SLOT = 25.0
+
 
 def drive_net(lanes: int, options: SumoOptions) -> Path:
-    """The private straight driving edge for ``lanes`` lanes (built once per process)."""
+    """The private straight driving edge for ``lanes`` lanes (built once per process), and
+    behind its end the pool edge ``POOL`` where passed traffic cars wait to be reused
+    (:class:`lanegame.adapters.sumo.SumoSession`): as long as the driving edge, as many lanes
+    (every lane continues straight on, so no car ahead of the ego sees a reason to change
+    lanes), a crawling speed limit and no lane changes on it (only the class ``custom1``,
+    which no vehicle has, may change)."""
     key = (lanes, options.edge_length, options.geometry.ego_speed)
     net = _DRIVE_NETS.get(key)
     if net is not None and net.exists():
@@ -226,9 +237,15 @@ def drive_net(lanes: int, options: SumoOptions) -> Path:
     nodes = ET.Element("nodes")
     ET.SubElement(nodes, "node", id="a", x="0", y="0")
     ET.SubElement(nodes, "node", id="b", x=fmt_number(options.edge_length), y="0")
+    ET.SubElement(nodes, "node", id="c", x=fmt_number(2 * options.edge_length), y="0")
     edges = ET.Element("edges")
     ET.SubElement(edges, "edge", id=EDGE, **{"from": "a", "to": "b"},  # type: ignore[arg-type]
                   numLanes=str(lanes), speed=fmt_number(options.geometry.ego_speed + 5.0))
+    pool = ET.SubElement(edges, "edge", id=POOL,
+                         **{"from": "b", "to": "c"},  # type: ignore[arg-type]
+                         numLanes=str(lanes), speed=fmt_number(POOL_SPEED))
+    for k in range(lanes):
+        ET.SubElement(pool, "lane", index=str(k), changeLeft="custom1", changeRight="custom1")
     write_xml(tmp / "drive.nod.xml", nodes)
     write_xml(tmp / "drive.edg.xml", edges)
     net = tmp / "drive.net.xml"
@@ -241,29 +258,38 @@ def drive_net(lanes: int, options: SumoOptions) -> Path:
 ACTIVE: dict = {"started": False, "session": None}
 
 
-def window_observation(s) -> GridObservation:
-    """The grid observation ``(lane, row, c)`` of a SUMO session ``s`` now
-    (``geometry.discretise`` of ``s.window``); ``dx`` (L,) per lane the distance [m] of its
-    nearest car into the window (inf for none).
+def window_state(s) -> tuple[list[int], list[float]]:
+    """The nearest-car vector ``cars`` (L ints) and ``dx`` (L floats: per lane the distance
+    [m] of its nearest car into the window, inf for none) of a SUMO session ``s`` now: the
+    ``geometry.discretise`` of ``s.window``, as plain lists.
 
     One pass over the window's handful of cars in plain Python (numpy's per-call overhead
     dominates on 3-5 cars): the arithmetic of :func:`geometry.discretise` operation for
     operation (``dx = x - offset``, row ``max(1, D - floor(dx / cell))``, the nearest car of
     a lane kept), so the vector is bit-for-bit the discretiser's."""
     L, D = s.lanes, s.depth
-    g = s.geometry
-    cell, offset = g.cell_length, g.window_offset
+    cell, offset = s._cell, s._offset
     top = D * cell
     cars = [0] * L
     dx = [math.inf] * L
+    floor = math.floor
     for lane, x in s.window.values():
         d = x - offset
         if 0.0 <= d < top and 0 <= lane < L:  # NaN fails both comparisons: ignored
-            row = max(1, D - math.floor(d / cell))
+            row = D - floor(d / cell)
+            if row < 1:  # the far edge: d a hair below top can round to a quotient of D
+                row = 1
             if row > cars[lane]:
                 cars[lane] = row
             if d < dx[lane]:
                 dx[lane] = d
+    return cars, dx
+
+
+def window_observation(s) -> GridObservation:
+    """The grid observation ``(lane, row, c)`` of a SUMO session ``s`` now
+    (:func:`window_state` as arrays: ``cars`` (L,) int64, ``dx`` (L,) float64)."""
+    cars, dx = window_state(s)
     return GridObservation(s.ego_lane, s.row, np.array(cars, dtype=np.int64), np.array(dx))
 
 

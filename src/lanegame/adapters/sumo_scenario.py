@@ -21,6 +21,7 @@ from .sumo_common import (
     add_ego_type,
     libsumo_module,
     window_observation,
+    window_state,
 )
 
 __all__ = ["ScenarioSession"]
@@ -61,6 +62,7 @@ class ScenarioSession:
         self.depth = road.region_length
         self.lanes = road.lanes
         self._row_length = g.row_length
+        self._cell, self._offset = g.cell_length, g.window_offset  # window_state reads them
         self._wrap = road.rows * g.row_length  # [m] the ego drives [0, wrap) cyclically
         self._offsets = self.scenario.offsets
         self.traci = libsumo_module()
@@ -151,6 +153,11 @@ class ScenarioSession:
 
     def observation(self) -> GridObservation:
         return window_observation(self)
+
+    def decision_state(self) -> tuple[int, int, list[int], list[float]]:
+        """:meth:`observe` as plain lists (:class:`lanegame.adapters.base.Session`)."""
+        cars, dx = window_state(self)
+        return self.ego_lane, self.row, cars, dx
 
     # -- the Session interface
     def reset(self, seed: int | None = None, start_row: int = 0,
