@@ -6,7 +6,8 @@
   and with highway-env's Kinematics observation, driven by the expert through the
   discretiser (``drive`` loop, policy sampling included);
 - the adapter's overhead in the same run: the time spent in lanegame's own code per step
-  (traffic maintenance incl. creating the new cars, discretiser, features, the drive loop)
+  (traffic maintenance incl. creating the new cars, the observation type's ``observe``
+  with the discretiser, features, reward, info and termination tests, the drive loop)
   relative to the highway-env work of the same steps (simulation, collision checks,
   observation), and relative to one raw highway-fast step; in wall time and (``_cpu``) in this
   thread's CPU time, the figure to read on a loaded machine (``load_1min`` before and after).
@@ -80,9 +81,12 @@ def adapter_run(road, steps: int, observation: str, seed: int = 0) -> dict:
     policy = expert_policy(road.terrain, road.region_length)
     env = hw.make_env(road, hw.HighwayOptions(observation=observation))
     lg, step_t = _Timer(), _Timer()
-    # lanegame's own work inside env.step (none of these call each other)
-    for name in ("_maintain_traffic", "grid_observation", "_info", "_reward"):
+    # lanegame's own work inside env.step (none of these call each other): the traffic
+    # (arrivals, new cars, removals), the observation type's observe (the grid state and
+    # its array), the features, reward and info, the termination tests
+    for name in ("_maintain_traffic", "_info", "_reward", "_is_terminated", "_is_truncated"):
         setattr(env, name, lg.wrap(getattr(env, name)))
+    env.observation_type.observe = lg.wrap(env.observation_type.observe)
     env.step = step_t.wrap(env.step)
     backend = hw.HighwaySession(env)
     load = os.getloadavg()[0]

@@ -47,11 +47,11 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..grid.space import Policy, feature_names
-from ..road import Road, off_paved
+from ..grid.space import COLLISION_VALUE, NO_COLLISION_VALUE, Policy, feature_names
+from ..road import Road
 from ..seeds import env_seed, generator, speed_generator
 from ..traffic import Traffic, car_speed
-from .base import Adapter, GridObservation, as_road, check_policy, step_features
+from .base import Adapter, GridObservation, as_road, check_policy
 from .geometry import ArrivalProcess, Geometry
 
 ENV_ID = "lanegame/TerrainHighway-v0"
@@ -183,8 +183,8 @@ class LaneGridObservation(_ObservationType):  # type: ignore[valid-type,misc]
         return spaces.MultiDiscrete(np.array([L, N] + [D + 1] * L, dtype=np.int64))
 
     def observe(self) -> np.ndarray:
-        g = self.env.grid_observation()
-        return np.concatenate(([g.lane, g.row], g.cars)).astype(np.int64)
+        lane, row, cars, _ = self.env.grid_state()
+        return np.array([lane, row, *cars], dtype=np.int64)
 
 
 class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
@@ -211,9 +211,18 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
         self._reset_options: dict = {}
         self._origin = 0.0  # [m] where terrain row 0 of the episode starts
         self._row = 0
-        self._last_obs: GridObservation | None = None  # set by every grid_observation()
+        # the grid state (lane, row, cars, dx) as plain lists, set by every grid_state()
+        self._last_state: tuple[int, int, list[int], list[float]] | None = None
         self._features: dict | None = None  # this step's named features (computed once)
         self._feature_names = feature_names(self.lanes)
+        # geometry constants read every step (Geometry's derived values are properties)
+        self._row_length = g.row_length
+        self._spawn_dx = g.spawn_dx(self.depth)
+        self._offset = g.window_offset
+        self._cell = g.cell_length
+        # a lane is free for a new car unless one is this close to its entry spot [m]
+        self._entry_gap = max(0.5 * g.cell_length, _Vehicle.LENGTH + 1.0)
+        self._behind = 2.0 * _Vehicle.LENGTH  # [m] a car this far behind the ego is removed
         # the cars' speeds come from a generator of their own, so the arrivals' stream
         # (np_random) is the same with and without a spread
         self._speed_rng = generator(0)
@@ -275,7 +284,7 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
         self.controlled_vehicles = [ego]
         self.road.vehicles.append(ego)
         self._row = start_row
-        self._last_obs = None
+        self._last_state = None
         self._features = None
         self._x_decision = float(ego.position[0])
         # cars carried over from a crashed episode: (grid lane, dx [m] ahead of the ego)
@@ -289,27 +298,39 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
             # A lane change turns the ego's heading briefly and costs ~0.28 m of advance in
             # highway-env; hold the advance at exactly one terrain row per decision so rows
             # and traffic cells stay aligned with decisions over long drives (as on the grid).
-            ego.position[0] = self._x_decision + self.geometry.row_length
+            ego.position[0] = self._x_decision + self._row_length
         self._maintain_traffic()
 
     def _maintain_traffic(self) -> None:
         """Remove the cars the ego has passed, then let the arrival process add one at the far
         edge of the window (after the cars moved, before the observation: docs/model.md
         section 1, step 2)."""
-        g = self.geometry
         ego = self.vehicle
         # a crashed ego brakes for the rest of the step: measure from where it would have been,
         # so carried-over and new cars keep their cell phase
         ex = self._reference_x()
-        behind = ex - 2.0 * _Vehicle.LENGTH
+        behind = ex - self._behind
         vehicles = self.road.vehicles
-        vehicles[:] = [v for v in vehicles if v is ego or v.position[0] >= behind]
-        x_new = ex + g.spawn_dx(self.depth)
-        gap = max(0.5 * g.cell_length, _Vehicle.LENGTH + 1.0)
-        free = [True] * self.lanes  # a plain list: ArrivalProcess.draw takes any mask
+        x_new = ex + self._spawn_dx
+        gap = self._entry_gap
+        free = None  # all lanes (the common case: no mask built)
+        kept = [ego]
+        gone = False
         for v in vehicles:
-            if v is not ego and abs(v.position[0] - x_new) < gap:
+            if v is ego:
+                continue
+            x = v.position[0]
+            if x < behind:
+                gone = True
+                continue
+            kept.append(v)
+            if abs(x - x_new) < gap:
+                if free is None:
+                    free = [True] * self.lanes  # ArrivalProcess.draw takes any mask
                 free[v.lane_index[2]] = False  # _lane_of, inlined (per car, per step)
+        if gone:  # the ego first, then the cars in their order (as the filter kept them)
+            vehicles[:] = kept if vehicles[0] is ego else [v for v in vehicles
+                                                           if v is ego or v.position[0] >= behind]
         lane = self.arrivals.draw(self.np_random, free)
         if lane < 0 or len(vehicles) - 1 >= self.lg_options.vehicles_cap:
             return
@@ -338,7 +359,7 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
         """Add a traffic car in grid ``lane`` ``dx`` metres ahead of the ego (the next
         observation shows it)."""
         self._add_car(int(lane), float(self.vehicle.position[0] + dx))
-        self._last_obs = None
+        self._last_state = None
 
     def _add_car(self, lane: int, x: float) -> None:
         g = self.geometry
@@ -366,16 +387,17 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
     def _decision_row(self) -> int:
         return self.geometry.road_row(self.vehicle.position[0] - self._origin, self.rows)
 
-    def grid_observation(self) -> GridObservation:
-        """The grid state now: ego's target lane, the terrain row about to be driven, and the
-        nearest car per lane in the window (with its distance for conflict resolution)."""
-        g = self.geometry
+    def grid_state(self) -> tuple[int, int, list[int], list[float]]:
+        """The grid state now as plain lists: ego's target lane, the terrain row about to be
+        driven, the nearest-car vector ``cars`` (L ints) and each lane's nearest car's
+        distance into the window ``dx`` (L floats, inf for none; conflict resolution)."""
         ego = self.vehicle
-        ex = ego.position[0] + g.window_offset
-        D, c, L = self.depth, g.cell_length, self.lanes
+        ex = ego.position[0] + self._offset
+        D, c, L = self.depth, self._cell, self.lanes
         top = D * c
         # plain Python over the handful of cars (numpy's per-call cost dominates here)
-        dx_near = [math.inf] * L
+        inf = math.inf
+        dx_near = [inf] * L
         for v in self.road.vehicles:
             if v is ego:
                 continue
@@ -385,23 +407,33 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
                 if dx < dx_near[k]:
                     dx_near[k] = dx
         # same rule as geometry.discretise: row D - floor(dx / c), clipped to 1..D
-        cars = [0 if d == math.inf else min(max(D - math.floor(d / c), 1), D)
-                for d in dx_near]
-        obs = GridObservation(int(ego.target_lane_index[2]), self._decision_row(),
-                              np.array(cars, dtype=np.int64), np.array(dx_near))
-        self._last_obs = obs
-        return obs
+        floor = math.floor
+        cars = [0 if d == inf else min(max(D - floor(d / c), 1), D) for d in dx_near]
+        state = (int(ego.target_lane_index[2]), self._decision_row(), cars, dx_near)
+        self._last_state = state
+        return state
+
+    def grid_observation(self) -> GridObservation:
+        """The grid state now (:meth:`grid_state`) with the nearest-car vector and its
+        distances as arrays."""
+        lane, row, cars, dx = self.grid_state()
+        return GridObservation(lane, row, np.array(cars, dtype=np.int64), np.array(dx))
+
+    def last_grid_state(self) -> tuple[int, int, list[int], list[float]]:
+        """The state computed at the end of the last step or reset (no recomputation: the
+        grid observation type already computed it)."""
+        return self._last_state if self._last_state is not None else self.grid_state()
 
     def last_grid_observation(self) -> GridObservation:
-        """The observation computed at the end of the last step or reset (no recomputation:
-        the grid observation type already computed it)."""
-        return self._last_obs if self._last_obs is not None else self.grid_observation()
+        """:meth:`last_grid_state` as a :class:`GridObservation`."""
+        lane, row, cars, dx = self.last_grid_state()
+        return GridObservation(lane, row, np.array(cars, dtype=np.int64), np.array(dx))
 
     # ------------------------------------------------------------------ step
     def step(self, action):
         self._row = self._decision_row()
         self._x_decision = float(self.vehicle.position[0])
-        self._last_obs = None
+        self._last_state = None
         self._features = None
         return super().step(action)
 
@@ -412,8 +444,12 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
     def _rewards(self, action) -> dict[str, float]:
         if self._features is None:
             lane, tv, crashed = self._step_outcome()
-            phi = step_features(lane, tv, crashed, self.lanes)
-            self._features = dict(zip(self._feature_names, phi.tolist(), strict=True))
+            # step_features's phi (thesis 4.2.1), in plain floats: the terrain value in the
+            # lane the step ends in, -1 / +0.5 for a collision / none
+            phi = [0.0] * (self.lanes + 1)
+            phi[lane] = tv
+            phi[self.lanes] = COLLISION_VALUE if crashed else NO_COLLISION_VALUE
+            self._features = dict(zip(self._feature_names, phi, strict=True))
         return dict(self._features)
 
     def _reward(self, action) -> float:
@@ -422,8 +458,9 @@ class TerrainHighwayEnv(_HighwayEnvFast):  # type: ignore[valid-type,misc]
     def _info(self, obs, action=None) -> dict:
         lane, tv, crashed = self._step_outcome()
         feats = self._rewards(action)
+        # "paved" is off_paved's complement (lanegame.road), on the one float
         return {"features": feats, "lane": lane, "row": self._row, "terrain": tv,
-                "paved": not bool(off_paved(tv)), "crashed": crashed,
+                "paved": tv > 0, "crashed": crashed,
                 "speed": float(self.vehicle.speed), "action": action}
 
     def _is_terminated(self) -> bool:
@@ -510,6 +547,10 @@ class HighwaySession:
 
     def observe(self) -> GridObservation:
         return self.env.last_grid_observation()
+
+    def decision_state(self) -> tuple[int, int, list[int], list[float]]:
+        """:meth:`observe` as plain lists (:class:`lanegame.adapters.base.Session`)."""
+        return self.env.last_grid_state()
 
     def act(self, action: int) -> tuple[bool, bool]:
         _, _, terminated, truncated, info = self.env.step(int(action))
