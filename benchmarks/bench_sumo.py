@@ -112,7 +112,7 @@ def main() -> None:
             c_api.simulation_step = real_step
             for mod, name, fn in originals:
                 setattr(mod, name, fn)
-        created = len(S.session(road)._slot)
+        created = len(getattr(S.session(road), "_slot", ()))
         return {"wall": t, "cpu": c, "rec": rec, "created": created, **clock}
 
     load_before = os.getloadavg()[0]

@@ -188,6 +188,8 @@ def drive(session: Session, policy: Policy, terrain: np.ndarray, region_length: 
     reset_seed = env_seed(seed)
     next_lane = next_lane_map(L).tolist()
     powers, lookup = space.powers.tolist(), space.lookup  # to_config's, taken once
+    if lookup.size <= 1 << 16:  # a list reads an element faster; (D+1)^L codes, 7,776 for 5x5
+        lookup = lookup.tolist()
     terrain_rows = terrain.tolist()  # plain floats: one list lookup per step
     # the records are collected as plain lists and converted once at the end (the same
     # values: every field is an integer, a bool or a float64 terrain value cast to float32)

@@ -223,13 +223,21 @@ def config_index(cars: np.ndarray, dx: np.ndarray | None, depth: int, powers: li
         c = cars.reshape(-1).tolist()
     else:
         c = np.asarray(cars).astype(np.int64).reshape(-1).tolist()
-    occupied = [ck for ck in c if ck > 0]
-    if len(set(occupied)) != len(occupied):
-        c = resolve_conflicts(cars, depth, dx).tolist()
-    # the base-(D+1) code of CarSpace, in plain integers
-    code = 0
+    # the base-(D+1) code of CarSpace, in plain integers, and in the same pass whether two
+    # lanes' nearest cars share a row (bit r of ``rows``: a car in row r seen already)
+    code = rows = 0
+    clash = False
     for ck, pk in zip(c, powers, strict=True):
         code += ck * pk
+        if ck > 0:
+            bit = 1 << ck
+            if rows & bit:
+                clash = True
+            rows |= bit
+    if clash:
+        code = 0
+        for ck, pk in zip(resolve_conflicts(cars, depth, dx).tolist(), powers, strict=True):
+            code += ck * pk
     idx = int(lookup[code])
     if idx < 0:  # cannot happen after resolve_conflicts; keep CarSpace.index's contract
         raise ValueError("unreachable car configuration: two lanes' nearest cars share a row")

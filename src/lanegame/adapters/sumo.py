@@ -14,7 +14,22 @@ braking, so it runs into a car as the grid agent does) and a fixed speed; both a
 after every load. Traffic: cars drive SUMO's Krauss car following at ``traffic_speed``
 (driver imperfection ``sigma`` optional), lane changes off (mode 0) unless asked for, and
 arrive by the grid's process (``geometry.ArrivalProcess``) at the far edge of the window; a car
-is removed once it has passed the window's near edge (the grid's car leaves after row D).
+leaves the road once it has passed the window's near edge (the grid's car leaves after row D).
+
+**Recycled cars.** A car that leaves is not removed: it is moved (``moveTo``) onto its slot of
+the pool edge behind the driving edge (:func:`~lanegame.adapters.sumo_common.drive_net`: a
+crawling speed limit, no lane changes), and a later arrival is a parked car moved back onto
+the road at the arrival's spot with the arrival's speed (``setPreviousSpeed``, no acceleration),
+right after the step in which ``vehicle.add`` would have inserted a new one; SUMO's own
+insertion test decides first unless the traffic is on the cell lattice (thesis traffic, where
+the free-lane test is exact). Both moves change edges, so SUMO re-sorts the lanes (a move along
+its own lane would not). The arrivals are the same draws as before, a recycled car is where and
+as fast as a new one would be, and with thesis traffic every drive is the same to the bit;
+``vehicle.add`` runs only while the pool is empty (a move and a speed cost a fraction of a
+removal and an addition: ``benchmarks/bench_sumo.py``). ``traffic()`` names a car by its arrival's
+number, so an observer sees a recycled car as the new arrival it is. The hot path calls
+libsumo's compiled functions directly and reads one getter per car (its position; its lane
+too when traffic changes lanes, else the lane it was placed in, which SUMO cannot change).
 Geometry: :func:`sumo_geometry` (``geometry.Geometry`` with the window offset that makes a row-D
 car level with the ego after the step). Cars are queued with ``vehicle.add`` and inserted by
 SUMO at the end of the next step; a vehicle is queried only once ``vehicle.getIDList`` lists
@@ -299,8 +314,7 @@ class SumoSession:
         car: ``moveTo`` its lane at ``x`` [m] and its speed set (``setPreviousSpeed``: the
         speed it drives from, no acceleration; its car following stays SUMO's), which is what
         ``vehicle.add`` would have inserted at the end of the step (a new car's departure
-        position and speed; measured on SUMO 1.28: about 11 us against 76 us for a removal
-        and an addition). Unless the traffic is on the cell lattice, SUMO's own insertion
+        position and speed). Unless the traffic is on the cell lattice, SUMO's own insertion
         test decides first (:meth:`_insertion_blocked`); a blocked arrival is dropped, as a
         blocked insertion is."""
         if not self._lattice and self._insertion_blocked(lane, x, speed):
