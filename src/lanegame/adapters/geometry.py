@@ -210,8 +210,8 @@ def to_config(space: CarSpace, cars: np.ndarray, dx: np.ndarray | None = None) -
     return config_index(cars, dx, space.depth, space.powers.tolist(), space.lookup)
 
 
-def config_index(cars: np.ndarray, dx: np.ndarray | None, depth: int, powers: list,
-                 lookup) -> int:
+def config_index(cars: np.ndarray | list[int], dx: np.ndarray | list[float] | None, depth: int,
+                 powers: list, lookup) -> int:
     """:func:`to_config` with the car space's ``powers`` (L,) as a list and its ``lookup``
     (a list or an array) taken once by a caller that converts a whole drive (the drive loop
     of :mod:`lanegame.adapters.base`)."""
@@ -236,7 +236,9 @@ def config_index(cars: np.ndarray, dx: np.ndarray | None, depth: int, powers: li
             rows |= bit
     if clash:
         code = 0
-        for ck, pk in zip(resolve_conflicts(cars, depth, dx).tolist(), powers, strict=True):
+        near = None if dx is None else np.asarray(dx, dtype=np.float64)
+        resolved = resolve_conflicts(np.asarray(c, dtype=np.int64), depth, near)
+        for ck, pk in zip(resolved.tolist(), powers, strict=True):
             code += ck * pk
     idx = int(lookup[code])
     if idx < 0:  # cannot happen after resolve_conflicts; keep CarSpace.index's contract

@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -161,7 +162,7 @@ class SumoSession:
         # numbers as two rng.random() per step); _sync_rng rewinds to the ones used
         self._uniforms: list[float] = []
         self._used = 0
-        self._rng_state: dict | None = None
+        self._rng_state: Any = None  # the bit generator's state before the block
         self._bind()
         self._collided = False
         self._counter = 0
@@ -496,7 +497,7 @@ class SumoSession:
         flag, self._collided = self._collided, False  # consume_collision
         return flag, False
 
-    def traffic(self) -> list[tuple[str, int, float]]:
+    def traffic(self) -> list[tuple[int, int, float]]:
         """The active traffic cars as ``(arrival, grid lane, dx)``; cars that have passed the
         window's near edge are already parked. A car is named by its arrival's number, not its
         SUMO id: a recycled car is a new arrival for an observer."""
