@@ -5,7 +5,9 @@ The guarantees, checked state by state on tiny roads and on random generated roa
 random stochastic primitives: V^gpi >= every library member's value, V^gated >= every
 primitive's and the region composites' value, the gate acts only as some primitive acts, no
 primitive improves the gate at convergence; with the optimum in the basis both reach it; ties
-go to the member the region composition prefers, deterministically."""
+go to the member the region composition prefers, deterministically. Every guarantee is
+checked in the reward actually optimised: the default collision weight, and weight 1 (the
+equal-weights reward, whose results are today's to the bit)."""
 
 from __future__ import annotations
 
@@ -15,7 +17,7 @@ import pytest
 from lanegame.grid import RoadModel
 from lanegame.grid.space import Policy, car_space
 from lanegame.learning.assignment import assign_primitives, assigned_policy
-from lanegame.learning.planning import optimal_policy
+from lanegame.learning.planning import COLLISION_WEIGHT, criterion_weights, optimal_policy
 from lanegame.learning.state_composition import (
     StateCompositionConfig,
     evaluate_many,
@@ -30,37 +32,47 @@ from lanegame.scenarios.generate import GeneratorConfig, random_road
 MIXED = ('name = "mixed"\nlanes = 3\nregion_length = 3\nspawn_probability = 0.5\n'
          'terrain = """\n.##\n.##\n#.#\n##.\n##.\n#.#\n...\n.#.\n#..\n"""\n')
 TOL = 1e-9
+#: The GPI actions, the gate and the oracle's actions on MIXED (seed 0) under the
+#: equal-weights reward, recorded from the code before the collision weight existed.
+PINNED_WEIGHT_ONE = "225421001347f7e9ee40a69f20cb47617d0750a8aa32b3818b72189e6c2dcee5"
 
 
 def _random_basis(C: int, L: int, D: int, n: int, rng: np.random.Generator) -> list[Policy]:
     return [Policy(rng.dirichlet(np.full(3, 0.3), size=(C, L, D)), f"p{i}") for i in range(n)]
 
 
-def _values(model: RoadModel, policy) -> np.ndarray:
-    R = model.reward(np.ones(model.n_features))
+def _values(model: RoadModel, policy, w: float = 1.0) -> np.ndarray:
+    """Exact discounted values (C, L, N) under the reward with collision weight ``w``."""
+    R = model.reward(criterion_weights(model.n_features, w))
     t = model.table(policy)
     return model.evaluate(t, (t * R).sum(-1))
 
 
-def _compose(road, basis, rng):
+WEIGHTS = [1.0, COLLISION_WEIGHT]
+
+
+def _compose(road, basis, rng, w: float = COLLISION_WEIGHT):
     """The region composites as the pipeline builds them: the exact assignment and a
     purified composite (here: each region's primitive of random Hedge weights)."""
     model = RoadModel.from_road(road)
     N, R = road.rows, road.n_regions
-    w = rng.dirichlet(np.ones(len(basis)), size=R)
-    purified = w.argmax(axis=1)
+    hw = rng.dirichlet(np.ones(len(basis)), size=R)
+    purified = hw.argmax(axis=1)
     a = assign_primitives(model, basis, start=purified)
     comps = {"composite-assigned": a.row_assignment(N),
              "composite-purified": np.repeat(purified, road.region_length)}
-    res = state_compositions(model, basis, comps, region_preference(w, a.assignment))
+    res = state_compositions(model, basis, comps, region_preference(hw, a.assignment),
+                             StateCompositionConfig(collision_weight=w))
     return model, comps, res
 
 
-def _check_guarantees(model, basis, comps, res):
-    prim_V = np.stack([_values(model, p) for p in basis], axis=-1)
-    comp_V = np.stack([_values(model, assigned_policy(basis, a)) for a in comps.values()],
+def _check_guarantees(model, basis, comps, res, w: float = COLLISION_WEIGHT):
+    """The guarantees of docs/model.md section 4.9, state by state, in the reward with
+    collision weight ``w`` (the one the composites optimised)."""
+    prim_V = np.stack([_values(model, p, w) for p in basis], axis=-1)
+    comp_V = np.stack([_values(model, assigned_policy(basis, a), w) for a in comps.values()],
                       axis=-1)
-    V_gpi, V_gated = _values(model, res.gpi), _values(model, res.gated)
+    V_gpi, V_gated = _values(model, res.gpi, w), _values(model, res.gated, w)
     best_prim = prim_V.max(axis=-1)
     # every state: never worse than any primitive, nor than the assigned (or purified)
     # composite, in the discounted criterion
@@ -75,7 +87,7 @@ def _check_guarantees(model, basis, comps, res):
     support = (prim > 0).any(axis=0)
     assert not np.any((res.gated.table > 0) & ~support)
     # at convergence no primitive, followed for one step, improves on the gate anywhere
-    R = model.reward(np.ones(model.n_features))
+    R = model.reward(criterion_weights(model.n_features, w))
     Q = model.q_values(V_gated, R)
     G = np.einsum("iclna,clna->clni", prim, Q)
     assert (G.max(axis=-1) - V_gated).max() <= 1e-8
@@ -94,42 +106,92 @@ def _check_guarantees(model, basis, comps, res):
     return V_gpi, V_gated
 
 
+@pytest.mark.parametrize("w", WEIGHTS)
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_guarantees_on_a_tiny_road(seed):
+def test_guarantees_on_a_tiny_road(seed, w):
     road = road_from_toml_text(MIXED, "<mixed>")
     rng = np.random.default_rng(seed)
     basis = _random_basis(car_space(3, 3).size, 3, 3, 3, rng)
-    model, comps, res = _compose(road, basis, rng)
-    _check_guarantees(model, basis, comps, res)
+    model, comps, res = _compose(road, basis, rng, w)
+    _check_guarantees(model, basis, comps, res, w)
     assert res.members == ["composite-assigned", "composite-purified", "p0", "p1", "p2"]
     assert res.iterations >= 1 and res.evaluations == 5 + 2 + res.iterations - 1
 
 
+@pytest.mark.parametrize("w", WEIGHTS)
 @pytest.mark.parametrize("seed", [3, 4])
-def test_guarantees_on_random_generated_roads(seed):
+def test_guarantees_on_random_generated_roads(seed, w):
     rng = np.random.default_rng(seed)
     cfg = GeneratorConfig(lanes=3, region_length=3, min_regions=3, max_regions=5,
                           min_width=1.0, max_width=2.0)
     road = random_road(rng, cfg, f"gen{seed}")
     basis = _random_basis(car_space(3, 3).size, 3, 3, 4, rng)
-    model, comps, res = _compose(road, basis, rng)
-    _check_guarantees(model, basis, comps, res)
+    model, comps, res = _compose(road, basis, rng, w)
+    _check_guarantees(model, basis, comps, res, w)
 
 
-def test_the_optimum_in_the_basis_is_reached():
-    """A known answer: with the road's optimal policy among the primitives, GPI and the gate
-    both have the optimal values in every state."""
+@pytest.mark.parametrize("w", WEIGHTS)
+def test_the_optimum_in_the_basis_is_reached(w):
+    """A known answer: with the road's optimal policy (for the same criterion) among the
+    primitives, GPI and the gate both have the optimal values in every state."""
     road = road_from_toml_text(MIXED, "<mixed>")
     model = RoadModel.from_road(road)
     rng = np.random.default_rng(5)
-    opt = optimal_policy(model)
+    opt = optimal_policy(model, collision_weight=w)
     basis = [*_random_basis(car_space(3, 3).size, 3, 3, 2, rng),
              Policy(opt.table, "opt")]  # period N: a road policy is a valid primitive here
     comps = {"composite-assigned": np.zeros(road.rows, dtype=np.int64)}
-    res = state_compositions(model, basis, comps, np.tile(np.arange(3), (3, 1)))
-    V_opt = _values(model, opt)
-    np.testing.assert_allclose(_values(model, res.gpi), V_opt, atol=1e-8)
-    np.testing.assert_allclose(_values(model, res.gated), V_opt, atol=1e-8)
+    res = state_compositions(model, basis, comps, np.tile(np.arange(3), (3, 1)),
+                             StateCompositionConfig(collision_weight=w))
+    V_opt = _values(model, opt, w)
+    np.testing.assert_allclose(_values(model, res.gpi, w), V_opt, atol=1e-8)
+    np.testing.assert_allclose(_values(model, res.gated, w), V_opt, atol=1e-8)
+
+
+#: A road with a known tie: lane 2 is off-paved in rows 1-2, and a car ahead in lane 1 can be
+#: met (-1 + 0.5 paved) or dodged onto gravel (+0.5 - 1): the equal-weights reward prices both
+#: at -0.5, and its optimum (policy iteration's tie-break) keeps the collision.
+TIE = ('name = "tie"\nlanes = 2\nregion_length = 3\nspawn_probability = 0.5\n'
+       'terrain = """\n.#\n.#\n..\n"""\n')
+
+
+def test_the_default_oracle_drops_the_collisions_a_tie_allowed():
+    """On the tie road the equal-weights oracle collides once every six steps; the default
+    criterion's oracle never collides, and it is as good in the equal-weights reward in
+    every state (discounted) and in the long run: the collisions bought nothing."""
+    model = RoadModel.from_road(road_from_toml_text(TIE, "<tie>"))
+    old = optimal_policy(model, collision_weight=1.0)
+    new = optimal_policy(model, collision_weight=COLLISION_WEIGHT)
+    assert new.meta["weights"][-1] == COLLISION_WEIGHT
+    r_old, r_new = model.long_run_rates(old), model.long_run_rates(new)
+    assert r_old["collisions"] == pytest.approx(1 / 6, abs=1e-9)
+    assert r_new["collisions"] <= 1e-12
+    assert r_new["reward"] == pytest.approx(r_old["reward"], abs=1e-9)
+    np.testing.assert_allclose(_values(model, new), _values(model, old), atol=1e-9)
+    # and the default oracle is optimal for its own criterion: no action improves anywhere
+    R = model.reward(criterion_weights(model.n_features, COLLISION_WEIGHT))
+    V = _values(model, new, COLLISION_WEIGHT)
+    assert (model.q_values(V, R).max(-1) - V).max() <= 1e-8
+
+
+def test_weight_one_is_the_equal_weights_reward_to_the_bit():
+    """Collision weight 1 reproduces the composites and the oracle of the equal-weights
+    reward: the weights are exactly ones, and on the tiny road the GPI actions, the gate and
+    the oracle are the ones the equal-weights criterion gave before the weight existed
+    (SHA-256 of the int8 arrays, recorded from that code)."""
+    import hashlib
+
+    assert np.array_equal(criterion_weights(4, 1.0), np.ones(4))
+    road = road_from_toml_text(MIXED, "<mixed>")
+    rng = np.random.default_rng(0)
+    basis = _random_basis(car_space(3, 3).size, 3, 3, 3, rng)
+    model, _, res = _compose(road, basis, rng, 1.0)
+    opt = optimal_policy(model, collision_weight=1.0)
+    h = hashlib.sha256()
+    for arr in (res.gpi.table.argmax(-1), res.gate, opt.table.argmax(-1)):
+        h.update(np.ascontiguousarray(arr, dtype=np.int8).tobytes())
+    assert h.hexdigest() == PINNED_WEIGHT_ONE
+    np.testing.assert_array_equal(opt.table, optimal_policy(model, np.ones(4)).table)
 
 
 def test_ties_go_to_the_preferred_member_deterministically():
@@ -204,3 +266,6 @@ def test_bad_arguments():
         state_compositions(model, [], {}, np.zeros((3, 0)))
     with pytest.raises(ValueError, match="max_iterations"):
         StateCompositionConfig(max_iterations=0)
+    for bad in (0.5, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="collision_weight"):
+            StateCompositionConfig(collision_weight=bad)

@@ -57,7 +57,8 @@ BASIS_SETTINGS = ("basis_iterations", "demos", "demo_steps", "solver", "demos_fr
 # ``traffic`` (lanegame.traffic) is a calibration setting too: every simulator mode
 # is calibrated on its own arrivals
 CALIBRATE_SETTINGS = ("calibration_steps", "calibration_episodes", "traffic")
-COMPOSE_SETTINGS = ("iterations", "values", "nature", "compose_solver", "refresh_every")
+COMPOSE_SETTINGS = ("iterations", "values", "nature", "compose_solver", "refresh_every",
+                    "collision_weight")
 
 
 @dataclass(frozen=True)
@@ -337,8 +338,12 @@ def _composition_settings(spec: TaskSpec) -> dict:
     """The ``CompositionConfig`` fields among the task's settings (``compose_solver`` is the
     composition's ``solver``; plain ``solver`` is the basis learner's)."""
     names = {"iterations": "iterations", "values": "values", "nature": "nature",
-             "compose_solver": "solver", "refresh_every": "refresh_every"}
-    return {names[k]: v for k, v in spec.settings if k in names}
+             "compose_solver": "solver", "refresh_every": "refresh_every",
+             "collision_weight": "collision_weight"}
+    out = {names[k]: v for k, v in spec.settings if k in names}
+    if "collision_weight" in out:  # a TOML integer is a weight too
+        out["collision_weight"] = float(out["collision_weight"])
+    return out
 
 
 def _compose_in_work(road, basis_dir: Path, work: Path, cfg) -> object:

@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 import pandas as pd
@@ -43,7 +44,29 @@ def config_from_args(args) -> CompositionConfig:
     return CompositionConfig(iterations=args.iterations, values=args.values, nature=args.nature,
                              solver=solver, seed=getattr(args, "seed", 0),
                              refresh_every=args.refresh_every, gain_scale=args.gain_scale,
-                             step_size=args.step_size, assign_rows=args.assign_rows)
+                             step_size=args.step_size, assign_rows=args.assign_rows,
+                             collision_weight=collision_weight_from_args(args))
+
+
+def collision_weight_from_args(args) -> float:
+    """``--collision-weight``, refused unless a finite number >= 1."""
+    w = args.collision_weight
+    if not (math.isfinite(w) and w >= 1):
+        raise UserError(f"--collision-weight: {w:g}: need a number >= 1 (1: a collision costs "
+                        f"what the equal-weights reward says)")
+    return float(w)
+
+
+def add_collision_weight_option(p) -> None:
+    """``--collision-weight W`` (compose, evaluate, reproduce)."""
+    p.add_argument("--collision-weight", type=float, default=CompositionConfig.collision_weight,
+                   metavar="W",
+                   help="the factor on no_collision in the reward composite-gpi, "
+                        "composite-gated and the oracle optimal optimise (default "
+                        f"{CompositionConfig.collision_weight:g}: no collision traded for "
+                        "terrain; 1: the equal-weights reward, as before). Hedge and the "
+                        "region assignment keep the thesis's reward; every score reported "
+                        "is the equal-weights reward (docs/model.md section 4.9)")
 
 
 def add_composition_options(p) -> None:
@@ -67,6 +90,7 @@ def add_composition_options(p) -> None:
     p.add_argument("--assign-rows", action="store_true",
                    help="also search one primitive per row (composite-assigned-rows; "
                         "finer than the thesis's regions, for bands that move every row)")
+    add_collision_weight_option(p)
 
 
 # --help: what the command does and writes, then examples (docs/cli.md is built from these)

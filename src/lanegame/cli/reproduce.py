@@ -15,6 +15,7 @@ from ..evaluation.runs import ReproductionWriter, run_basis_step, write_reproduc
 from ..pipeline.compose import load_basis
 from ..pipeline.reproduce import ReproduceConfig, _say, quick_config, reproduce
 from ..runio import run_directory
+from .compose import add_collision_weight_option, collision_weight_from_args
 from .options import add_out_options, workers
 
 # --help: what the command does and writes, then examples (docs/cli.md is built from these)
@@ -59,6 +60,7 @@ def register(subparsers) -> None:
     p.add_argument("--basis", metavar="DIR", help="reuse this basis (skip step 1)")
     p.add_argument("--workers", type=workers, default=2, metavar="N",
                    help="processes for the basis, the compositions and the drives (default 2)")
+    add_collision_weight_option(p)
     add_out_options(p)
     p.set_defaults(func=run)
 
@@ -66,6 +68,9 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     started = time.time()
     cfg = quick_config() if args.quick else ReproduceConfig()
+    ev = cfg.evaluate
+    cfg = replace(cfg, evaluate=replace(ev, composition=replace(
+        ev.composition, collision_weight=collision_weight_from_args(args))))
     basis = Path(args.basis) if args.basis else None
     if basis is not None:
         load_basis(basis)

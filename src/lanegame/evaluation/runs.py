@@ -103,6 +103,14 @@ def _config(cls, data: dict | None, **nested):
     return cls(**kw)
 
 
+def _composition_config(data: dict | None) -> CompositionConfig:
+    """:func:`_config` of a composition's settings; a run written before the collision weight
+    existed composed under the equal-weights reward, so its weight reads as 1."""
+    if data and "collision_weight" not in data:
+        data = {**data, "collision_weight": 1.0}
+    return _config(CompositionConfig, data)
+
+
 # ---------------------------------------------------------------------------------------------
 # lanegame compose
 
@@ -162,7 +170,7 @@ def load_composition(d: Path, road=None) -> RoadComposition:
     d = Path(d)
     man = _manifest(d)
     c = man.get("config", {})
-    cfg = _config(CompositionConfig, c.get("composition"))
+    cfg = _composition_config(c.get("composition"))
     if road is None:
         where = c.get("road_file")
         road = load_road(where if where and Path(where).is_file() else c.get("road", d.name))
@@ -331,7 +339,7 @@ def write_evaluation(result: EvaluationResult, out: Path, manifest: bool = True,
 
 def _evaluate_config(data: dict | None) -> EvaluateConfig:
     return _config(EvaluateConfig, data,
-                   composition=lambda v: _config(CompositionConfig, v), traffic=parse_traffic)
+                   composition=_composition_config, traffic=parse_traffic)
 
 
 def _exact_from_gaps(gaps: pd.DataFrame | None) -> dict[str, dict[str, float]]:

@@ -74,6 +74,7 @@ from ..grid.space import Policy, mix_policies
 from .assignment import AssignmentResult, assign_primitives, assigned_policy
 from .games import solve_matrix_game_lp, solve_matrix_game_mw
 from .hedge import hedge_update, thesis_beta
+from .planning import COLLISION_WEIGHT, check_collision_weight
 from .region_values import (
     _basis_blocks,
     _composite_local_values,
@@ -191,6 +192,9 @@ class CompositionConfig:
                  row (``lanegame compose --assign-rows``; :func:`assign_primitives`)
     gamma        discount (thesis 0.99)
     seed         Monte Carlo seed (iteration t uses seed + t)
+    collision_weight  the factor on ``no_collision`` in the reward of the state-level
+                 composites and the oracle (docs/model.md section 4.9; 1: the equal-weights
+                 reward); Hedge and the region assignment keep the thesis's reward
     """
 
     iterations: int = 1000
@@ -209,8 +213,10 @@ class CompositionConfig:
     assign_rows: bool = False
     gamma: float = 0.99
     seed: int = 0
+    collision_weight: float = COLLISION_WEIGHT
 
     def __post_init__(self):
+        check_collision_weight(self.collision_weight)
         if self.values not in VALUES:
             raise ValueError(f"values must be one of {VALUES}")
         if self.nature not in NATURES:

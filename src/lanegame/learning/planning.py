@@ -16,8 +16,31 @@ import numpy as np
 from ..grid.model import RoadModel
 from ..grid.space import N_ACTIONS
 
-__all__ = ["BestResponse", "best_response", "deterministic_table", "greedy_actions",
-           "optimal_policy"]
+__all__ = ["COLLISION_WEIGHT", "BestResponse", "best_response", "check_collision_weight",
+           "criterion_weights", "deterministic_table", "greedy_actions", "optimal_policy"]
+
+#: The default factor on the ``no_collision`` feature in the reward the state-level
+#: composites and the oracle optimise (docs/model.md section 4.9): a collision is priced
+#: this many times the equal-weights reward's price, so no policy trades one for terrain.
+COLLISION_WEIGHT = 16.0
+
+
+def check_collision_weight(collision_weight: float) -> float:
+    """``collision_weight`` as a float, refused (ValueError) unless finite and >= 1 (below 1 a
+    collision would cost less than the reported reward prices it)."""
+    w = float(collision_weight)
+    if not (np.isfinite(w) and w >= 1.0):
+        raise ValueError(f"collision_weight must be a finite number >= 1 (got {collision_weight})")
+    return w
+
+
+def criterion_weights(n_features: int, collision_weight: float = 1.0) -> np.ndarray:
+    """The reward weights (k,) of the composition criterion (docs/model.md section 4.9): every
+    lane feature weighted one, the last feature (``no_collision``) ``collision_weight``. One
+    gives the equal-weights reward the evaluation reports (docs/model.md section 5)."""
+    w = np.ones(int(n_features))
+    w[-1] = check_collision_weight(collision_weight)
+    return w
 
 
 @dataclass(frozen=True)
@@ -82,18 +105,21 @@ def best_response(model: RoadModel, weights: np.ndarray, start: np.ndarray | Non
 
 
 def optimal_policy(model: RoadModel, weights: np.ndarray | None = None,
-                   name: str = "optimal"):
+                   name: str = "optimal", collision_weight: float = 1.0):
     """The oracle: the optimal deterministic policy (C, L, N, 3) for the road's own reward
-    ``R = weights . phi`` (default every feature weighted one: the reward per step the
-    evaluation reports, docs/model.md section 5), by policy iteration on the exact model of
-    the whole road (:func:`best_response`; the fixed point value iteration converges to).
+    ``R = weights . phi`` (default :func:`criterion_weights` of ``collision_weight``: every
+    lane feature weighted one and ``no_collision`` ``collision_weight``; with 1 the reward per
+    step the evaluation reports, docs/model.md sections 4.9 and 5), by policy iteration on
+    the exact model of the whole road (:func:`best_response`; the fixed point value
+    iteration converges to).
 
     It knows the road's terrain and traffic, which no learner does: no composite of basis
     policies can do better on the discounted criterion, so it is the ceiling the composites
     are measured against, not a learner. ``meta["evaluations"]`` the policy evaluations."""
     from ..grid.space import Policy
 
-    w = np.ones(model.n_features) if weights is None else np.asarray(weights, dtype=float)
+    w = (criterion_weights(model.n_features, collision_weight) if weights is None
+         else np.asarray(weights, dtype=float))
     br = best_response(model, w)
     return Policy(deterministic_table(br.actions), name,
                   {"oracle": True, "weights": w.tolist(), "gamma": model.gamma,

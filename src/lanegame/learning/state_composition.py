@@ -44,6 +44,7 @@ import numpy as np
 from ..grid import operators as ops
 from ..grid.model import RoadModel
 from ..grid.space import Policy
+from .planning import COLLISION_WEIGHT, check_collision_weight, criterion_weights
 
 __all__ = ["StateCompositionConfig", "StateCompositionResult", "evaluate_many",
            "gate_occupancy", "gate_shares", "region_preference", "state_compositions"]
@@ -60,18 +61,25 @@ class StateCompositionConfig:
     improve_tol     policy iteration keeps a state's primitive unless another one improves
                     its value by more than this (relative); it stops when none does
     max_iterations  policy-iteration steps at most
+    collision_weight  the factor on the ``no_collision`` feature in the reward both
+                    composites optimise (:func:`lanegame.learning.planning.criterion_weights`;
+                    docs/model.md section 4.9): 1 is the equal-weights reward the evaluation
+                    reports, the default prices a collision so that no trade of one for
+                    terrain pays
     """
 
     tol: float = 1e-12
     tie_tol: float = 1e-12
     improve_tol: float = 1e-10
     max_iterations: int = 100
+    collision_weight: float = COLLISION_WEIGHT
 
     def __post_init__(self):
         if not (self.tol > 0 and self.tie_tol >= 0 and self.improve_tol >= 0):
             raise ValueError("tol must be positive, tie_tol and improve_tol non-negative")
         if self.max_iterations < 1:
             raise ValueError("max_iterations must be at least 1")
+        check_collision_weight(self.collision_weight)
 
 
 @dataclass
@@ -273,8 +281,10 @@ def state_compositions(model: RoadModel, basis: list[Policy],
     :meth:`lanegame.learning.assignment.AssignmentResult.row_assignment`, the purified
     composite's largest-weight primitive per region repeated over its rows), in the order of
     preference for ties; ``preference`` (R, n) the primitives' ranks per region
-    (:func:`region_preference`). The equal-weights reward (the reward per step the evaluation
-    reports, docs/model.md section 5) is the objective."""
+    (:func:`region_preference`). The objective is the reward of
+    :func:`lanegame.learning.planning.criterion_weights` with ``config.collision_weight``
+    (docs/model.md section 4.9; weight 1: the equal-weights reward per step the evaluation
+    reports, docs/model.md section 5); ``guarantee`` and ``start_values`` are in it."""
     t0 = time.perf_counter()
     cfg = config
     C, L, N = model.shape
@@ -283,7 +293,7 @@ def state_compositions(model: RoadModel, basis: list[Policy],
     comps, pref = _check_composites(model, n, region_composites, preference)
     names = list(names) if names is not None else [p.name for p in basis]
     label = label or model.name
-    R = model.reward(np.ones(model.n_features))  # (C, L, N, 3)
+    R = model.reward(criterion_weights(model.n_features, cfg.collision_weight))  # (C, L, N, 3)
     prim = np.stack([model.table(p) for p in basis])  # (n, C, L, N, 3)
     rows = np.arange(N)
     comp_tables = [prim[a, :, :, rows].transpose(1, 2, 0, 3) for a in comps.values()]

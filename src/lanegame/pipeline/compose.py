@@ -68,7 +68,9 @@ from ..learning.composition import (
     long_run_blocks,
     nature_processes,
 )
+from ..learning.planning import COLLISION_WEIGHT
 from ..learning.state_composition import (
+    StateCompositionConfig,
     gate_occupancy,
     gate_shares,
     region_preference,
@@ -88,6 +90,7 @@ __all__ = [
     "load_basis",
     "region_usage",
     "run_composition",
+    "state_inputs",
     "state_level",
     "weights_table",
     "worst_case_table",
@@ -340,7 +343,8 @@ def _run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, values_
     assigned, search, arows = assignment_search(model, basis, names, res, cfg)
     for pol, _, info in assigned:
         keep(pol.name.split(":")[0], pol, search=info)
-    state, state_cost, gate_rows, drive = state_level(model, basis, names, res, assigned[0][0])
+    state, state_cost, gate_rows, drive = state_level(model, basis, names, res, assigned[0][0],
+                                                      cfg.collision_weight)
     for label_ in STATE_FILES:
         keep(label_, getattr(state, label_.split("-")[1]),
              state_composition=state_cost[label_])
@@ -397,11 +401,25 @@ def assignment_search(model: RoadModel, basis: list[Policy], names: list[str],
 STATE_FILES = {"composite-gpi": "composite_gpi.npz", "composite-gated": "composite_gated.npz"}
 
 
+def state_inputs(res: CompositionResult, assigned: Policy, region_length: int
+                 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The region composites of the GPI library as row assignments (the assigned composite,
+    ``assigned.meta["row_assignment"]``, then the purified composite of ``res``) and the
+    primitives' preference per region (:func:`lanegame.learning.state_composition.
+    region_preference`: the assignment's primitive, then the final Hedge weights)."""
+    row_assign = np.asarray(assigned.meta["row_assignment"], dtype=np.int64)
+    comps = {"composite-assigned": row_assign,
+             "composite-purified": np.repeat(res.final_weights.argmax(axis=1), region_length)}
+    return comps, region_preference(res.final_weights, row_assign[::region_length])
+
+
 def state_level(model: RoadModel, basis: list[Policy], names: list[str],
-                res: CompositionResult, assigned: Policy):
+                res: CompositionResult, assigned: Policy,
+                collision_weight: float = COLLISION_WEIGHT):
     """``composite-gpi`` and ``composite-gated`` on ``model``
-    (:func:`lanegame.learning.state_composition.state_compositions`): the GPI library is the
-    assigned composite (``assigned``, its ``meta["row_assignment"]``), the purified
+    (:func:`lanegame.learning.state_composition.state_compositions`) for the reward with
+    ``collision_weight`` on ``no_collision`` (docs/model.md section 4.9): the GPI library is
+    the assigned composite (``assigned``, its ``meta["row_assignment"]``), the purified
     composite of ``res`` and the primitives; ties go to the region composition's preference
     (the assignment's primitive, then the final Hedge weights). Returns ``(result, cost,
     table, drive)``: the cost per composite for the manifest (seconds, exact evaluations,
@@ -412,17 +430,14 @@ def state_level(model: RoadModel, basis: list[Policy], names: list[str],
     by the member driving there (``gated``: by primitive; ``gpi``: by library member)."""
     import tracemalloc
 
-    D = model.region_length
-    row_assign = np.asarray(assigned.meta["row_assignment"], dtype=np.int64)
-    comps = {"composite-assigned": row_assign,
-             "composite-purified": np.repeat(res.final_weights.argmax(axis=1), D)}
-    pref = region_preference(res.final_weights, row_assign[::D])
+    comps, pref = state_inputs(res, assigned, model.region_length)
     own_trace = not tracemalloc.is_tracing()
     if own_trace:
         tracemalloc.start()
     base = tracemalloc.get_traced_memory()[0]
     tracemalloc.reset_peak()
-    sc = state_compositions(model, basis, comps, pref, names=names)
+    sc = state_compositions(model, basis, comps, pref, names=names,
+                            config=StateCompositionConfig(collision_weight=collision_weight))
     peak = (tracemalloc.get_traced_memory()[1] - base) / 2**20
     if own_trace:
         tracemalloc.stop()
@@ -437,6 +452,7 @@ def state_level(model: RoadModel, basis: list[Policy], names: list[str],
                                                        axis=3), 2))["reward"]
     occupancy_seconds = time.perf_counter() - t0
     common = {"library": sc.members, "exact_evaluations": sc.evaluations,
+              "collision_weight": float(collision_weight),
               "peak_memory_mb": round(peak, 1), "seconds_total": round(sc.seconds["total"], 3),
               "summary_seconds": round(occupancy_seconds, 3),
               "states": int(np.prod(model.shape))}

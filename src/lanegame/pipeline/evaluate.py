@@ -251,7 +251,8 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
     backend = get_backend(cfg.backend)
     traffic = road_traffic(cfg, road)
     m = RoadModel.from_road(driven)
-    optimal = optimal_policy(m, name=f"optimal:{road.name}")
+    optimal = optimal_policy(m, name=f"optimal:{road.name}",
+                             collision_weight=cfg.composition.collision_weight)
     policies = [*comps.items(), (ORACLE, optimal), *zip(names, basis, strict=True)]
     exact = {k: [math.nan] * len(policies) for k in ("off_paved", "collisions")}
     rewards: dict[str, float] = {}

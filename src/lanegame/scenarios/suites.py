@@ -190,6 +190,10 @@ def _settings(table: Any, key: str, source: str) -> dict[str, Any]:
                     raise UserError(f"{source}: {place}: expected an integer, got {v!r}"[:200])
                 if v < low:
                     raise UserError(f"{source}: {place}: {v}: {why}")
+            if name == "collision_weight" and (isinstance(v, bool)
+                                               or not isinstance(v, (int, float)) or v < 1):
+                raise UserError(f"{source}: {place}: {v!r}: need a number >= 1 (the factor "
+                                f"on no_collision, docs/model.md section 4.9)"[:200])
             if name in TRAFFIC_SETTINGS:
                 _check_traffic(v, f"{source}: {place}"
                                   + (f": entry {k}" if isinstance(value, list) else ""))
