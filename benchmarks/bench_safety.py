@@ -77,8 +77,8 @@ def lexicographic_oracle(model, tol: float = 1e-9):
     k = model.n_features
     br = best_response(model, np.ones(k))
     Q = model.q_values(br.values, model.reward(np.ones(k)))
-    allowed = Q >= Q.max(-1, keepdims=True) - tol * np.maximum(1.0, np.abs(Q.max(-1,
-                                                                                  keepdims=True)))
+    best = Q.max(-1, keepdims=True)
+    allowed = Q >= best - tol * np.maximum(1.0, np.abs(best))
     e = np.zeros(k)
     e[-1] = 1.0
     Rc = np.where(allowed, model.reward(e), -1e6)  # no_collision: -1 a collision, +0.5 not

@@ -113,6 +113,7 @@ def work(tmp_path_factory) -> Path:
         "s-duproad": _suite(roads='["road1", "road2", "road1"]'),
         "s-budget": _suite(settings="steps = 1000000000000\nreplicates = 20\n"),
         "s-float": _suite(settings="steps = 10.5\nreplicates = 2\n"),
+        "s-cw": _suite(settings="steps = 10\nreplicates = 2\ncollision_weight = 0.5\n"),
     }.items():
         (w / f"{name}.toml").write_text(text)
     thesis = (SUITES_DIR / "thesis.toml").read_text()
@@ -308,6 +309,15 @@ CASES = [
      2, ["composed: --basis", "`lanegame compose` run", "--out NEWDIR"]),
     ("evaluate-basis-is-compose-run", ["evaluate", "--basis", "composed", "--roads", "road6",
                                        "--out", "x"], 2, ["`lanegame compose` run"]),
+    # --- the third round: collision-aware composition ---
+    ("compose-collision-weight", ["compose", "road6", B, "--collision-weight", "0.5", "--out",
+                                  "x"], 2, ["--collision-weight: 0.5", "need a number >= 1"]),
+    ("evaluate-collision-weight-nan", ["evaluate", B, "--roads", "road6", "--collision-weight",
+                                       "nan", "--out", "x"], 2, ["--collision-weight: nan"]),
+    ("reproduce-collision-weight", ["reproduce", "--collision-weight", "0", "--out", "x"], 2,
+     ["--collision-weight: 0"]),
+    ("batch-suite-collision-weight", ["batch", "s-cw.toml", "--out", "x"], 2,
+     ["batch.settings.collision_weight: 0.5", "need a number >= 1"]),
 ]
 
 

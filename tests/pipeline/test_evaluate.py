@@ -14,6 +14,7 @@ from lanegame.adapters import registry
 from lanegame.evaluation.runs import targets, thesis_tables
 from lanegame.evaluation.tables import reference_tables
 from lanegame.grid import Records, expert_policy
+from lanegame.learning.planning import COLLISION_WEIGHT
 from lanegame.pipeline.compose import EXPERIMENTS, load_basis
 from lanegame.pipeline.evaluate import (
     COLUMNS,
@@ -76,6 +77,7 @@ def test_compose_writes_everything(capsys, tmp_path, basis_dir):
             nat[nat.policy == row.policy].reward_per_step.min())
     man = json.loads((out / "manifest.json").read_text())
     assert man["config"]["composition"]["iterations"] == 4
+    assert man["config"]["composition"]["collision_weight"] == COLLISION_WEIGHT
     assert "worst case" in stdout
     # the assignment search: one primitive per region, its cost in the manifest, and a
     # composite at least as good as each primitive on the exact road model
@@ -94,6 +96,7 @@ def test_compose_writes_everything(capsys, tmp_path, basis_dir):
         assert st["guarantee_margin"] >= -1e-9 and st["seconds"] >= 0
         assert st["peak_memory_mb"] > 0 and st["exact_evaluations"] >= 5 + 2
         assert st["reward_per_step"] == pytest.approx(base[name], abs=1e-6)
+        assert st["collision_weight"] == COLLISION_WEIGHT
         assert f"{name}:" in stdout
     assert man["state_composition"]["composite-gpi"]["library"] == [
         "composite-assigned", "composite-purified", "R7", "R8", "R2"]
@@ -132,13 +135,16 @@ def test_evaluate_files_columns_and_reuse(capsys, tmp_path, basis_dir):
     assert list(m.policy) == ["composite-assigned", "composite-gpi", "composite-gated",
                               "composite", "composite-purified",
                               "optimal"] + [f"R{i}" for i in range(1, 9)]
-    # the oracle is the ceiling of every policy's exact long-run reward
+    # the equal-weights optimum is the ceiling of every policy's exact long-run reward; the
+    # oracle, optimised with the collision weight, reaches it up to what its fewer
+    # collisions cost
     gaps = pd.read_csv(out / "gaps.csv")
     assert list(gaps.policy) == list(m.policy)
     ex = gaps.set_index("policy").exact_reward_per_step
-    assert (ex <= ex["optimal"] + 1e-9).all()
+    ceiling = gaps.optimal_reward_per_step.iloc[0]
+    assert (ex <= ceiling + 1e-9).all() and ex["optimal"] >= ceiling - 0.01
     g = gaps.set_index("policy").gap_closed
-    assert g["optimal"] == pytest.approx(1.0) and (g <= 1.0 + 1e-9).all()
+    assert g["optimal"] <= 1.0 + 1e-9 and (g <= 1.0 + 1e-9).all()
     assert (gaps.random_reward_per_step < ex.min()).all()  # every policy beats random here
     search = pd.read_csv(out / "assignment_search.csv")
     assert list(search.composite) == ["composite-assigned"] and search.evaluations[0] >= 9

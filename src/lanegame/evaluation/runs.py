@@ -34,6 +34,7 @@ from ..grid.space import Policy
 from ..learning.composition import CompositionConfig
 from ..pipeline.compose import EXPERIMENTS, load_basis
 from ..pipeline.evaluate import (
+    CEILING,
     COMPOSITE_FILES,
     GAP_COLUMNS,
     REPLICATE_COLUMNS,
@@ -350,6 +351,7 @@ def _exact_from_gaps(gaps: pd.DataFrame | None) -> dict[str, dict[str, float]]:
     for road, g in gaps.groupby("road", sort=False):
         ex = dict(zip(g.policy, g.exact_reward_per_step.astype(float), strict=True))
         ex["random"] = float(g.random_reward_per_step.iloc[0])
+        ex[CEILING] = float(g.optimal_reward_per_step.iloc[0])
         exact[str(road)] = ex
     return exact
 

@@ -58,7 +58,7 @@ from .traffic import (
     traffic_label,
 )
 
-__all__ = ["COLUMNS", "COMPOSITES", "COMPOSITE_FILES", "GAP_COLUMNS", "ORACLE",
+__all__ = ["CEILING", "COLUMNS", "COMPOSITES", "COMPOSITE_FILES", "GAP_COLUMNS", "ORACLE",
            "REPLICATE_COLUMNS", "EvaluateConfig", "combine", "composite_names",
            "composite_policies", "evaluate_road", "evaluate_roads", "gap_table", "is_primitive",
            "load_calibration", "metrics_from_records", "metrics_from_replicates", "policy_count",
@@ -86,8 +86,14 @@ RATES = ("off_paved_rate", "collision_rate", "reward_per_step")
 COMPOSITES = ("composite-assigned", "composite-gpi", "composite-gated", "composite",
               "composite-purified")
 
-#: The oracle row: the optimal policy of the road's own reward (not a learner).
+#: The oracle row: the optimal policy of the road's own reward under the composition's
+#: collision weight (docs/model.md section 4.9; not a learner).
 ORACLE = "optimal"
+
+#: The key of ``exact[road]`` holding the best equal-weights reward per step on the road
+#: (the equal-weights optimum): the top of ``gap_closed``'s span, whatever the oracle's
+#: collision weight.
+CEILING = "ceiling"
 
 #: Composite files of a composition directory and of ``DIR/composites/<road>...``.
 COMPOSITE_FILES = {name: (fname, fname[len("composite"):-len(".npz")])
@@ -257,11 +263,16 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
     exact = {k: [math.nan] * len(policies) for k in ("off_paved", "collisions")}
     rewards: dict[str, float] = {}
     if backend.exact:
+        # gap_closed's ceiling is the equal-weights optimum: the oracle itself at weight 1
+        ceiling = ([] if cfg.composition.collision_weight == 1.0
+                   else [optimal_policy(m, collision_weight=1.0).table])
         lr = long_run_many(m, np.stack([m.table(p) for _, p in policies]
-                                       + [m.table(random_policy(m))]))
-        exact = {k: lr[k][:-1].tolist() for k in ("off_paved", "collisions")}
-        rewards = dict(zip([n for n, _ in policies] + ["random"], lr["reward"].tolist(),
+                                       + [m.table(random_policy(m)), *ceiling]))
+        n = len(policies)
+        exact = {k: lr[k][:n].tolist() for k in ("off_paved", "collisions")}
+        rewards = dict(zip([n for n, _ in policies] + ["random"], lr["reward"][:n + 1].tolist(),
                            strict=True))
+        rewards[CEILING] = float(lr["reward"][-1]) if ceiling else rewards[ORACLE]
     label = traffic_label(cfg, road)
     seeds = replicate_seeds(cfg.seed, road.name, label, cfg.replicates)
     rows, reps = [], []
@@ -317,17 +328,20 @@ def horizon_rates(model: RoadModel, policy, steps: int) -> dict[str, float]:
 
 def gap_table(metrics: pd.DataFrame, exact: dict[str, dict[str, float]]) -> pd.DataFrame:
     """Each policy's share of the gap between the random policy (thesis 4.3.2) and the
-    optimum on each road, from the exact long-run rewards per step ``exact[road][policy]``
-    (:func:`evaluate_road`'s third result): ``gap_closed = (reward - random) / (optimal -
-    random)`` (1: as good as the optimum, 0: no better than random). Columns
-    :data:`GAP_COLUMNS`, in the order of ``metrics``; roads without exact rewards are left
-    out."""
+    equal-weights optimum on each road, from the exact long-run rewards per step
+    ``exact[road][policy]`` (:func:`evaluate_road`'s third result; the optimum is
+    ``exact[road][CEILING]``, else the oracle's): ``gap_closed = (reward - random) /
+    (optimal - random)`` in the equal-weights reward (1: as good as the equal-weights
+    optimum, 0: no better than random; the collision-aware oracle itself may stay a little
+    below 1, docs/model.md section 4.9). Columns :data:`GAP_COLUMNS`
+    (``optimal_reward_per_step`` the equal-weights optimum's), in the order of ``metrics``;
+    roads without exact rewards are left out."""
     rows = []
     for road, g in metrics.groupby("road", sort=False):
         ex = exact.get(str(road), {})
         if ORACLE not in ex or "random" not in ex:
             continue
-        opt, rnd = ex[ORACLE], ex["random"]
+        opt, rnd = ex.get(CEILING, ex[ORACLE]), ex["random"]
         span = opt - rnd
         for policy in g.policy:
             r = ex.get(policy, math.nan)
