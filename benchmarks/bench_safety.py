@@ -19,12 +19,14 @@ that restricted MDP: ``lex-exact``) and, for all three, as a collision weight ``
 (``lex``; the JSON says whether that oracle equals the exact one on every road).
 
     python benchmarks/bench_safety.py [--basis DIR] [--random 24] [--seed 0]
-        [--weights 1,2,4,8,16,32] [--out DIR] [--smoke [SECONDS]]
+        [--weights 1,2,4,8,16] [--budget] [--no-thesis] [--out DIR] [--smoke [SECONDS]]
 
 Without ``--basis`` the basis is learned first (``lanegame basis``'s defaults, or tiny ones
 with ``--smoke``). ``--out`` also writes every (road, criterion, policy) row as
-``OUT/safety.csv``. ``--smoke``: a three-road basis with 3 MWAL iterations, road1 and one
-random road, 10 Hedge iterations, weights 1 and 4: the figures are then meaningless.
+``OUT/safety.csv``. ``--smoke``: a three-road basis with 3 MWAL iterations, road1 alone, 10
+Hedge iterations, weights 1 and 4: the figures are then meaningless. ``--budget`` adds the
+constrained criterion: per road the smallest collision weight whose oracle collides at most
+0.0002 per step (a Lagrangian on ``no_collision``, bisected).
 """
 
 from __future__ import annotations
@@ -207,8 +209,11 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--basis", help="a lanegame basis output (default: learn one)")
     ap.add_argument("--random", type=int, default=24, help="random roads (default 24)")
+    ap.add_argument("--no-thesis", action="store_true", help="the random roads only")
+    ap.add_argument("--budget", action="store_true",
+                    help="also the constrained criterion (bisection per road: 8 oracles more)")
     ap.add_argument("--seed", type=int, default=0, help="generator seed (default 0)")
-    ap.add_argument("--weights", default="1,2,4,8,16,32", help="collision weights to sweep")
+    ap.add_argument("--weights", default="1,2,4,8,16", help="collision weights to sweep")
     ap.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     ap.add_argument("--out", help="also write OUT/safety.csv")
     ap.add_argument("--smoke", type=float, nargs="?", const=10.0, metavar="SECONDS",
@@ -239,10 +244,12 @@ def main() -> int:
     weights = [1.0, 4.0] if smoke else [float(w) for w in args.weights.split(",")]
     criteria = {f"{w:g}": w for w in weights}
     criteria["lex"] = 1.0 + LEX_EPSILON
-    criteria[BUDGET] = float("nan")  # per road (budget_weight)
+    if args.budget:
+        criteria[BUDGET] = float("nan")  # per road (budget_weight)
     comp = CompositionConfig()
-    thesis = [load_road(r) for r in (["road1"] if smoke else load_suite("thesis").roads)]
-    rand = random_roads(1 if smoke else args.random, args.seed)
+    thesis = ([] if args.no_thesis else
+              [load_road(r) for r in (["road1"] if smoke else load_suite("thesis").roads)])
+    rand = [] if smoke else random_roads(args.random, args.seed)
     if smoke:
         comp = replace(comp, iterations=10, refresh_every=5)
     roads = [*thesis, *rand]
@@ -263,8 +270,8 @@ def main() -> int:
                                  .collision_weight.first().items()},
               "tolerances": {"off_paved": OFF_PAVED_TOL,
                                                    "collisions": COLLISION_TOL},
-              "thesis": summary(df[df.road.isin(tn)], crits),
-              "random": summary(df[~df.road.isin(tn)], crits),
+              "thesis": summary(df[df.road.isin(tn)], crits) if tn else None,
+              "random": summary(df[~df.road.isin(tn)], crits) if len(rand) else None,
               "seconds": {"state_mean": round(float(df[df.policy == "composite-gpi"]
                                                     .seconds.mean()), 3),
                           "oracle_mean": round(float(df[(df.policy == "optimal")

@@ -49,9 +49,10 @@ from .options import (
 DESCRIPTION = """\
 Composes the basis on each road (--roads: built-in names, suite names or road files;
 default the thesis suite, road1..road11) and drives every composite, the oracle `optimal`
-(the optimal policy of the road's own reward on its exact model: the ceiling, not a learner)
-and every primitive for --steps steps, --replicates times, on --backend (grid, highway or
-sumo). Compositions already in DIR made from the same basis files and settings are reused.
+(the optimal policy of the road's own reward, collisions weighted --collision-weight, on its
+exact model: the ceiling, not a learner) and every primitive for --steps steps, --replicates
+times, on --backend (grid, highway or sumo). Compositions already in DIR made from the same
+basis files and settings are reused.
 --calibrated FILE runs the grid with the traffic of a `lanegame calibrate` result;
 --scenario FILE.sumocfg drives a SUMO scenario of your own as it is.
 

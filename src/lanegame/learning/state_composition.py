@@ -8,8 +8,8 @@ other learning):
 - **GPI** (generalised policy improvement; Barreto et al. 2017, "Successor features for
   transfer in reinforcement learning", Theorem 1): a library of policies ``pi_1 .. pi_m`` (the
   primitives and the region composites), each evaluated exactly on the road, ``Q_i(s, a) =
-  R(s, a) + gamma E[V_i(s') | s, a]``; the composite acts by ``argmax_a max_i Q_i(s, a)``.
-  Then ``V^gpi(s) >= max_i V^{pi_i}(s)`` in every state (discounted criterion).
+  R_w(s, a) + gamma E[V_i(s') | s, a]``; the composite acts by ``argmax_a max_i Q_i(s, a)``.
+  Then ``V^gpi(s) >= max_i V^{pi_i}(s)`` in every state (discounted criterion of ``R_w``).
 - **The gate**: a deterministic choice ``k(s)`` of a primitive per state; the composite acts
   as ``pi_{k(s)}(. | s)``. The gate is the optimal policy of the road's MDP restricted, in
   each state, to the primitives' own action distributions, found by policy iteration over
@@ -19,9 +19,13 @@ other learning):
   V^{pi}(s)`` in every state for each of them; the gate never acts outside the primitives'
   supports.
 
-Both guarantees hold for the discounted values (gamma = 0.99) on the grid's exact model;
-the long-run reward per step that the evaluation reports is measured, not guaranteed
-(docs/model.md section 4.9).
+Both optimise the collision-aware reward ``R_w = sum_j phi_j + (w - 1) phi_no_collision``
+(:func:`lanegame.learning.planning.criterion_weights`, ``w`` the config's
+``collision_weight``; 1 the equal-weights reward): the equal-weights reward prices a
+collision like an off-paved step, so its optimum keeps collisions that buy nothing. Both
+guarantees hold for the discounted values of ``R_w`` (gamma = 0.99) on the grid's exact
+model; the long-run equal-weights reward per step that the evaluation reports, and the
+collision rate, are measured, not guaranteed (docs/model.md section 4.9).
 
 Ties are broken by the region composition's preference (:func:`region_preference`): in
 region r the assigned composite's primitive first, then the purified composite's, then the

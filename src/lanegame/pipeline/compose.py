@@ -30,7 +30,8 @@ nothing; written by :func:`lanegame.evaluation.runs.write_composition`):
   4.9): generalised policy improvement over the primitives and the region composites, and a
   gate that picks one primitive per state by policy iteration restricted to the primitives'
   own actions; each is at least every primitive and region composite in every state, in the
-  discounted criterion. ``gate.npz``: the gate ``k`` (C, L, N), GPI's member per state, and
+  discounted criterion of the collision-aware reward (``--collision-weight``, the factor on
+  ``no_collision``; Hedge and the region assignment keep the thesis's equal-weights reward). ``gate.npz``: the gate ``k`` (C, L, N), GPI's member per state, and
   the long-run occupancy of each cell split by who drives there; ``gate.csv``: per region
   and primitive (or library member) the share of states and of long-run occupancy;
 - ``manifest.json`` (the search's cost under ``assignment_search``: exact evaluations, sweeps,

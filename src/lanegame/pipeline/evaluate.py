@@ -11,8 +11,9 @@ never below a primitive on the grid; ``composite-gpi`` and ``composite-gated``: 
 composites of the primitives, docs/model.md section 4.9; ``composite``: the thesis's
 per-state mixture; ``composite-purified``; with ``--assign-rows`` also
 ``composite-assigned-rows``), the oracle
-``optimal`` (the optimal policy of the road's own equal-weights reward on the exact model:
-the ceiling, not a learner) and every primitive then drive the road for ``--steps`` steps,
+``optimal`` (the optimal policy of the road's own reward on the exact model, with the
+composition's collision weight, docs/model.md section 4.9: the ceiling, not a learner) and
+every primitive then drive the road for ``--steps`` steps,
 ``--replicates`` times, on ``--backend`` (:mod:`lanegame.adapters.registry`;
 ``--calibrated FILE`` runs the grid with the traffic of a ``lanegame calibrate`` result).
 
@@ -24,7 +25,8 @@ thesis's "accuracy"), the collision rate and the reward per step (the features s
 equal weights), their means over replicates with normal 95% half-widths, and beside them the
 exact long-run rates of the grid's road model (grid backend; NaN for a simulator).
 ``gaps.csv``: each policy's share of the gap between the random policy (thesis 4.3.2) and the
-optimum, ``(reward - random) / (optimal - random)`` from the exact long-run rewards;
+equal-weights optimum, ``(reward - random) / (optimal - random)`` from the exact long-run
+equal-weights rewards;
 ``assignment_search.csv``: the cost of each road's assignment search (exact evaluations,
 sweeps, seconds); the thesis's Tables C.1 and C.2 beside ours and Figures 4.24 and 4.25.
 """
@@ -235,12 +237,14 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
                   given: RoadComposition | None = None, progress: bool = True
                   ) -> EvaluationResult:
     """The composites (of ``given``, or composed now: :func:`composite_policies`), the oracle
-    (``optimal``: the optimal policy of the road's own equal-weights reward on the exact
-    model, :func:`lanegame.learning.planning.optimal_policy`) and every primitive driven on
+    (``optimal``: the optimal policy of the road's own reward on the exact model with
+    ``cfg.composition.collision_weight``, :func:`lanegame.learning.planning.optimal_policy`)
+    and every primitive driven on
     ``road``: an :class:`~lanegame.pipeline.results.EvaluationResult` of one road (metrics
     rows of :data:`COLUMNS`, the drives' rows of :data:`REPLICATE_COLUMNS` they are computed
-    from, ``exact[road]`` the exact long-run reward per step of each policy and of
-    ``"random"``, the thesis 4.3.2 baseline; empty for a simulator backend). Writes nothing.
+    from, ``exact[road]`` the exact long-run reward per step of each policy, of
+    ``"random"``, the thesis 4.3.2 baseline, and of :data:`CEILING`, the equal-weights
+    optimum; empty for a simulator backend). Writes nothing.
     Every policy is driven with the same replicate seeds
     (:func:`lanegame.seeds.replicate_seeds` of the seed, the road and the traffic: common
     random numbers). The grid with a calibration (``cfg.calibrated``) also gets the exact
