@@ -147,6 +147,14 @@ def test_evaluate_accepts_the_basis_composition_and_calibration_settings(tmp_pat
     """
     tasks = plan_tasks(load_suite(str(write_suite(tmp_path, batch))))
     assert {t.kind for t in tasks} == {"basis", "compose", "evaluate"}
+    # the collision weight reaches the composition's config (a TOML integer as a float)
+    from lanegame.batch.tasks import _composition_settings
+
+    swept = plan_tasks(load_suite(str(write_suite(
+        tmp_path, batch + "collision_weight = [1, 4.5]\n", name="cw.toml"))))
+    weights = {_composition_settings(t).get("collision_weight") for t in swept
+               if t.kind == "compose"}
+    assert weights == {1.0, 4.5} and all(type(w) is float for w in weights)
     with pytest.raises(UserError, match=r"batch\.settings\.fail_road: not a setting of kind "
                                         r"evaluate"):
         bad = write_suite(tmp_path, batch + "fail_road = 'R1'\n", name="b.toml")

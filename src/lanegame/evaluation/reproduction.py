@@ -304,8 +304,9 @@ def statements(metrics: pd.DataFrame, worst: pd.DataFrame | None,
     parts = [f"{n} {coll[n].mean():.4f}" for n in _not_primitives(metrics.policy)]
     prim = coll.drop(columns=_not_primitives(coll.columns)).mean().mean()
     out.append(f"Mean collision rate per step: {', '.join(parts)}, primitives {prim:.4f}. "
-               f"The optimum accepts collisions where the terrain pays for them; lower "
-               f"collisions are not the goal in themselves.")
+               f"The state-level composites and the optimum price a collision by the "
+               f"collision weight, so that none is traded for terrain; the region composites "
+               f"keep the thesis's reward (docs/model.md section 4.9).")
     return out + _other_statements(metrics, worst)
 
 
