@@ -13,20 +13,21 @@ equal-weights oracle), the collision and off-paved rates, and whether the policy
 as the demonstrator in both criteria (off-paved within 0.005 and collisions within 0.0005
 per step of the demonstrator's).
 
-The lexicographic criterion is computed exactly for the oracle (the equal-weights optimum,
-then the fewest discounted collisions among the actions that keep it, by policy iteration on
-that restricted MDP: ``lex-exact``) and, for all three, as a collision weight ``1 + 1e-4``
-(``lex``; the JSON says whether that oracle equals the exact one on every road).
+The default criterion (``default``: weight 4, doubled while the policy collides more than
+0.0002 per step in the long run, :func:`lanegame.learning.planning.weight_ladder`) is
+measured beside the fixed weights; ``collision_weight`` in the rows is the weight each policy
+ended with. The lexicographic criterion is computed exactly for the oracle (the equal-weights
+optimum, then the fewest discounted collisions among the actions that keep it, by policy
+iteration on that restricted MDP: ``lex-exact``) and, for all three, as a collision weight
+``1 + 1e-4`` (``lex``; the JSON gives how far that oracle's rates are from the exact one's).
 
     python benchmarks/bench_safety.py [--basis DIR] [--random 24] [--seed 0]
-        [--weights 1,2,4,8,16] [--budget] [--no-thesis] [--out DIR] [--smoke [SECONDS]]
+        [--weights 1,2,4,8,16|none] [--no-thesis] [--out DIR] [--smoke [SECONDS]]
 
 Without ``--basis`` the basis is learned first (``lanegame basis``'s defaults, or tiny ones
 with ``--smoke``). ``--out`` also writes every (road, criterion, policy) row as
 ``OUT/safety.csv``. ``--smoke``: a three-road basis with 3 MWAL iterations, road1 alone, 10
-Hedge iterations, weights 1 and 4: the figures are then meaningless. ``--budget`` adds the
-constrained criterion: per road the smallest collision weight whose oracle collides at most
-0.0002 per step (a Lagrangian on ``no_collision``, bisected).
+Hedge iterations, weight 1 and the default: the figures are then meaningless.
 """
 
 from __future__ import annotations
@@ -43,30 +44,7 @@ from pathlib import Path
 import numpy as np
 
 LEX_EPSILON = 1e-4
-BUDGET, COLLISION_BUDGET = "budget", 0.0002
-
-
-def budget_weight(model, budget: float = COLLISION_BUDGET, lo: float = 1.0, hi: float = 64.0,
-                  steps: int = 7) -> float:
-    """The constrained criterion by a Lagrangian with bisection on the multiplier: the
-    smallest collision weight (bisected in log space on [lo, hi]) whose oracle collides at
-    most ``budget`` per step in the long run (``hi`` when none does). The constrained MDP's
-    optimum mixes the policies at the two ends of the last bracket (Altman 1999); this is
-    its feasible end, a deterministic policy."""
-    from lanegame.learning.planning import optimal_policy
-
-    def coll(w):
-        return model.long_run_rates(optimal_policy(model, collision_weight=w))["collisions"]
-
-    if coll(lo) <= budget:
-        return lo
-    for _ in range(steps):
-        mid = float(np.sqrt(lo * hi))
-        if coll(mid) <= budget:
-            hi = mid
-        else:
-            lo = mid
-    return hi
+DEFAULT = "default"
 OFF_PAVED_TOL, COLLISION_TOL = 0.005, 0.0005
 
 
@@ -80,7 +58,7 @@ def lexicographic_oracle(model, tol: float = 1e-9):
     br = best_response(model, np.ones(k))
     Q = model.q_values(br.values, model.reward(np.ones(k)))
     best = Q.max(-1, keepdims=True)
-    allowed = Q >= best - tol * np.maximum(1.0, np.abs(best))
+    allowed = np.greater_equal(Q, best - tol * np.maximum(1.0, np.abs(best)))
     e = np.zeros(k)
     e[-1] = 1.0
     Rc = np.where(allowed, model.reward(e), -1e6)  # no_collision: -1 a collision, +0.5 not
@@ -96,11 +74,12 @@ def lexicographic_oracle(model, tol: float = 1e-9):
     return deterministic_table(actions)
 
 
-def road_rows(road, basis_dir: str, comp_cfg, criteria: dict[str, float]) -> list[dict]:
+def road_rows(road, basis_dir: str, comp_cfg, criteria: dict[str, tuple]) -> list[dict]:
+    """Every (criterion, policy) row of one road; ``criteria[name] = (weight, budget)``."""
     from lanegame.grid import RoadModel, expert_policy
     from lanegame.learning.apprenticeship import random_policy
     from lanegame.learning.composition import compose, long_run_many
-    from lanegame.learning.planning import optimal_policy
+    from lanegame.learning.planning import optimal_policy, safe_optimal_policy
     from lanegame.learning.state_composition import StateCompositionConfig, state_compositions
     from lanegame.pipeline.compose import assignment_search, load_basis, state_inputs
 
@@ -113,32 +92,38 @@ def road_rows(road, basis_dir: str, comp_cfg, criteria: dict[str, float]) -> lis
     compose_seconds = time.perf_counter() - t0
     tables = {("-", "expert"): model.table(expert_policy(road.terrain, road.region_length)),
               ("-", "random"): model.table(random_policy(model)),
-              ("-", "composite-assigned"): model.table(assigned[0][0]),
-              ("lex-exact", "optimal"): lexicographic_oracle(model)}
+              ("-", "composite-assigned"): model.table(assigned[0][0])}
+    if "lex" in criteria:
+        tables[("lex-exact", "optimal")] = lexicographic_oracle(model)
     seconds = {}
-    criteria = dict(criteria)
-    if BUDGET in criteria:  # the constrained criterion: this road's own weight
-        criteria[BUDGET] = budget_weight(model)
-    for crit, w in criteria.items():
+    used = {}
+    for crit, (w, budget) in criteria.items():
         t1 = time.perf_counter()
         sc = state_compositions(model, basis, comps, pref, names=names,
-                                config=StateCompositionConfig(collision_weight=w))
+                                config=StateCompositionConfig(collision_weight=w,
+                                                              collision_budget=budget))
         t2 = time.perf_counter()
+        opt = safe_optimal_policy(model, w, budget)
         tables[(crit, "composite-gpi")] = sc.gpi.table
         tables[(crit, "composite-gated")] = sc.gated.table
-        tables[(crit, "optimal")] = optimal_policy(model, collision_weight=w).table
+        tables[(crit, "optimal")] = opt.table
+        used[(crit, "optimal")] = opt.meta["collision_weight"]
+        for key, cw in sc.collision_weights.items():
+            used[(crit, key)] = cw
         seconds[crit] = {"state": t2 - t1, "oracle": time.perf_counter() - t2}
     keys = list(tables)
     lr = long_run_many(model, np.stack([tables[k] for k in keys]))
     rate = {k: {"reward": float(lr["reward"][i]), "off_paved": float(lr["off_paved"][i]),
                 "collisions": float(lr["collisions"][i])} for i, k in enumerate(keys)}
-    rnd, opt = rate[("-", "random")]["reward"], rate[("1", "optimal")]["reward"]
+    rnd = rate[("-", "random")]["reward"]
+    # the equal-weights optimum: gap closed's ceiling and "today's" oracle
+    opt = (rate[("1", "optimal")]["reward"] if ("1", "optimal") in rate else
+           float(long_run_many(model, optimal_policy(model).table[None])["reward"][0]))
     ex = rate[("-", "expert")]
     rows = []
     for (crit, pol), r in rate.items():
         rows.append({"road": road.name, "criterion": crit, "policy": pol,
-                     "collision_weight": criteria.get(crit, float("nan")),
-                     "per_road_weight": crit == BUDGET,
+                     "collision_weight": used.get((crit, pol), float("nan")),
                      "reward_per_step": r["reward"], "off_paved_rate": r["off_paved"],
                      "collision_rate": r["collisions"],
                      "gap_closed": (r["reward"] - rnd) / (opt - rnd),
@@ -197,11 +182,12 @@ def summary(df, criteria: list[str]) -> dict:
                      "gap_closed_mean": round(float(e.gap_closed.mean()), 4),
                      "roads": len(roads)}
     lex = df[(df.policy == "optimal") & df.criterion.isin(["lex", "lex-exact"])]
-    if len(lex):
+    if set(lex.criterion) == {"lex", "lex-exact"}:
         p = lex.pivot_table(index="road", columns="criterion", values="collision_rate")
         q = lex.pivot_table(index="road", columns="criterion", values="reward_per_step")
-        out["lex_equals_exact"] = bool(np.allclose(p["lex"], p["lex-exact"], atol=1e-9)
-                                       and np.allclose(q["lex"], q["lex-exact"], atol=1e-9))
+        out["lex_against_exact"] = {
+            "collisions_max_diff": float((p["lex"] - p["lex-exact"]).abs().max()),
+            "reward_max_diff": float((q["lex"] - q["lex-exact"]).abs().max())}
     return out
 
 
@@ -210,10 +196,9 @@ def main() -> int:
     ap.add_argument("--basis", help="a lanegame basis output (default: learn one)")
     ap.add_argument("--random", type=int, default=24, help="random roads (default 24)")
     ap.add_argument("--no-thesis", action="store_true", help="the random roads only")
-    ap.add_argument("--budget", action="store_true",
-                    help="also the constrained criterion (bisection per road: 8 oracles more)")
     ap.add_argument("--seed", type=int, default=0, help="generator seed (default 0)")
-    ap.add_argument("--weights", default="1,2,4,8,16", help="collision weights to sweep")
+    ap.add_argument("--weights", default="1,2,4,8,16",
+                    help="collision weights to sweep (none: the default criterion alone)")
     ap.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     ap.add_argument("--out", help="also write OUT/safety.csv")
     ap.add_argument("--smoke", type=float, nargs="?", const=10.0, metavar="SECONDS",
@@ -241,11 +226,14 @@ def main() -> int:
         with contextlib.redirect_stdout(sys.stderr):
             learn_and_write(basis_roads(["R6", "R7", "R8"] if smoke else []), bcfg, Path(basis),
                             time.time())
-    weights = [1.0, 4.0] if smoke else [float(w) for w in args.weights.split(",")]
-    criteria = {f"{w:g}": w for w in weights}
-    criteria["lex"] = 1.0 + LEX_EPSILON
-    if args.budget:
-        criteria[BUDGET] = float("nan")  # per road (budget_weight)
+    from lanegame.learning.planning import COLLISION_BUDGET, COLLISION_WEIGHT
+
+    weights = ([1.0] if smoke else [] if args.weights == "none"
+               else [float(w) for w in args.weights.split(",")])
+    criteria: dict[str, tuple] = {f"{w:g}": (w, None) for w in weights}
+    if args.weights != "none" and not smoke:
+        criteria["lex"] = (1.0 + LEX_EPSILON, None)
+    criteria[DEFAULT] = (COLLISION_WEIGHT, COLLISION_BUDGET)
     comp = CompositionConfig()
     thesis = ([] if args.no_thesis else
               [load_road(r) for r in (["road1"] if smoke else load_suite("thesis").roads)])
@@ -259,15 +247,14 @@ def main() -> int:
     if args.out:
         Path(args.out).mkdir(parents=True, exist_ok=True)
         df.to_csv(Path(args.out) / "safety.csv", index=False)
-    crits = [*criteria, "lex-exact"]
+    crits = [*criteria, *(["lex-exact"] if "lex" in criteria else [])]
     tn = {r.name for r in thesis}
     result = {"benchmark": "safety", "smoke": smoke, "seed": args.seed, "basis": basis,
-              "criteria": {k: (v if np.isfinite(v) else f"per road: collisions <= "
-                               f"{COLLISION_BUDGET} for the oracle")
-                           for k, v in criteria.items()},
-              "budget_weights": {r: float(w) for r, w in
-                                 df[df.criterion == BUDGET].groupby("road", sort=False)
-                                 .collision_weight.first().items()},
+              "criteria": {k: {"collision_weight": w, "collision_budget": b}
+                           for k, (w, b) in criteria.items()},
+              "default_weights": {f"{r}/{p}": float(w) for (r, p), w in
+                                  df[df.criterion == DEFAULT].set_index(["road", "policy"])
+                                  .collision_weight.dropna().items()},
               "tolerances": {"off_paved": OFF_PAVED_TOL,
                                                    "collisions": COLLISION_TOL},
               "thesis": summary(df[df.road.isin(tn)], crits) if tn else None,

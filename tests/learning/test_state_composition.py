@@ -17,7 +17,15 @@ import pytest
 from lanegame.grid import RoadModel
 from lanegame.grid.space import Policy, car_space
 from lanegame.learning.assignment import assign_primitives, assigned_policy
-from lanegame.learning.planning import COLLISION_WEIGHT, criterion_weights, optimal_policy
+from lanegame.learning.planning import (
+    COLLISION_BUDGET,
+    COLLISION_WEIGHT,
+    criterion_weights,
+    long_run_collisions,
+    optimal_policy,
+    safe_optimal_policy,
+    weight_ladder,
+)
 from lanegame.learning.state_composition import (
     StateCompositionConfig,
     evaluate_many,
@@ -48,10 +56,12 @@ def _values(model: RoadModel, policy, w: float = 1.0) -> np.ndarray:
     return model.evaluate(t, (t * R).sum(-1))
 
 
-WEIGHTS = [1.0, COLLISION_WEIGHT]
+#: (collision weight, budget): the equal-weights reward, and the default criterion (the
+#: weight doubled while a composite collides more than the budget)
+WEIGHTS = [(1.0, None), (COLLISION_WEIGHT, COLLISION_BUDGET)]
 
 
-def _compose(road, basis, rng, w: float = COLLISION_WEIGHT):
+def _compose(road, basis, rng, w: float = COLLISION_WEIGHT, budget=None):
     """The region composites as the pipeline builds them: the exact assignment and a
     purified composite (here: each region's primitive of random Hedge weights)."""
     model = RoadModel.from_road(road)
@@ -62,75 +72,85 @@ def _compose(road, basis, rng, w: float = COLLISION_WEIGHT):
     comps = {"composite-assigned": a.row_assignment(N),
              "composite-purified": np.repeat(purified, road.region_length)}
     res = state_compositions(model, basis, comps, region_preference(hw, a.assignment),
-                             StateCompositionConfig(collision_weight=w))
+                             StateCompositionConfig(collision_weight=w, collision_budget=budget))
     return model, comps, res
 
 
-def _check_guarantees(model, basis, comps, res, w: float = COLLISION_WEIGHT):
-    """The guarantees of docs/model.md section 4.9, state by state, in the reward with
-    collision weight ``w`` (the one the composites optimised)."""
+def _check_guarantees(model, basis, comps, res, budget=None):
+    """The guarantees of docs/model.md section 4.9, state by state, each composite in the
+    reward it optimised (its collision weight); with a budget, each composite's weight is the
+    first of the ladder whose composite meets it (or the ladder's last)."""
+    coll = long_run_collisions(model, np.stack([res.gpi.table, res.gated.table]))
+    for key, c in zip(("composite-gpi", "composite-gated"), coll, strict=True):
+        assert res.collision_rates[key] == pytest.approx(c, abs=1e-12)
+        w = res.collision_weights[key]
+        if budget is not None:
+            ladder = weight_ladder(COLLISION_WEIGHT, budget)
+            assert w in ladder and (c <= budget or w == ladder[-1])
+        _check_one(model, basis, comps, res, key, w)
+
+
+def _check_one(model, basis, comps, res, key, w):
+    """One composite's guarantees in the reward with collision weight ``w``."""
     prim_V = np.stack([_values(model, p, w) for p in basis], axis=-1)
     comp_V = np.stack([_values(model, assigned_policy(basis, a), w) for a in comps.values()],
                       axis=-1)
-    V_gpi, V_gated = _values(model, res.gpi, w), _values(model, res.gated, w)
-    best_prim = prim_V.max(axis=-1)
+    pol = res.gpi if key == "composite-gpi" else res.gated
+    V = _values(model, pol, w)
     # every state: never worse than any primitive, nor than the assigned (or purified)
-    # composite, in the discounted criterion
-    assert (V_gpi - best_prim).min() >= -TOL
-    assert (V_gated - best_prim).min() >= -TOL
-    assert (V_gpi[..., None] - comp_V).min() >= -TOL
-    assert (V_gated[..., None] - comp_V).min() >= -TOL
-    # the gate acts exactly as the primitive it names, so never outside their supports
-    prim = np.stack([model.table(p) for p in basis])
-    named = np.take_along_axis(prim, res.gate[None, ..., None], axis=0)[0]
-    np.testing.assert_allclose(res.gated.table, named, rtol=0, atol=1e-15)  # renormalised
-    support = (prim > 0).any(axis=0)
-    assert not np.any((res.gated.table > 0) & ~support)
-    # at convergence no primitive, followed for one step, improves on the gate anywhere
+    # composite, in the discounted criterion of the reward it optimised
+    assert (V - prim_V.max(axis=-1)).min() >= -TOL
+    assert (V[..., None] - comp_V).min() >= -TOL
+    # the reported guarantee is the measured one
+    assert res.guarantee[key] >= -TOL
     R = model.reward(criterion_weights(model.n_features, w))
-    Q = model.q_values(V_gated, R)
-    G = np.einsum("iclna,clna->clni", prim, Q)
-    assert (G.max(axis=-1) - V_gated).max() <= 1e-8
+    prim = np.stack([model.table(p) for p in basis])
+    if key == "composite-gated":
+        # the gate acts exactly as the primitive it names, so never outside their supports
+        named = np.take_along_axis(prim, res.gate[None, ..., None], axis=0)[0]
+        np.testing.assert_allclose(res.gated.table, named, rtol=0, atol=1e-15)  # renormalised
+        support = (prim > 0).any(axis=0)
+        assert not np.any((res.gated.table > 0) & ~support)
+        # at convergence no primitive, followed for one step, improves on the gate anywhere
+        G = np.einsum("iclna,clna->clni", prim, model.q_values(V, R))
+        assert (G.max(axis=-1) - V).max() <= 1e-8
+        return
     # GPI is deterministic and greedy with respect to the best library member's Q
     assert set(np.unique(res.gpi.table)) <= {0.0, 1.0}
-    tables = np.stack([model.table(assigned_policy(basis, a)) for a in comps.values()]
-                      + [model.table(p) for p in basis])
     lib_V = np.concatenate([comp_V, prim_V], axis=-1)
     Qmax = np.max([model.q_values(np.ascontiguousarray(lib_V[..., j]), R)
-                   for j in range(tables.shape[0])], axis=0)
+                   for j in range(lib_V.shape[-1])], axis=0)
     chosen = (res.gpi.table * Qmax).sum(-1)
     np.testing.assert_allclose(chosen, Qmax.max(-1), atol=1e-9)
-    # the reported guarantee is the measured one
-    assert res.guarantee["composite-gpi"] >= -TOL
-    assert res.guarantee["composite-gated"] >= -TOL
-    return V_gpi, V_gated
 
 
-@pytest.mark.parametrize("w", WEIGHTS)
+@pytest.mark.parametrize("w,budget", WEIGHTS)
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_guarantees_on_a_tiny_road(seed, w):
+def test_guarantees_on_a_tiny_road(seed, w, budget):
     road = road_from_toml_text(MIXED, "<mixed>")
     rng = np.random.default_rng(seed)
     basis = _random_basis(car_space(3, 3).size, 3, 3, 3, rng)
-    model, comps, res = _compose(road, basis, rng, w)
-    _check_guarantees(model, basis, comps, res, w)
+    model, comps, res = _compose(road, basis, rng, w, budget)
+    _check_guarantees(model, basis, comps, res, budget)
     assert res.members == ["composite-assigned", "composite-purified", "p0", "p1", "p2"]
-    assert res.iterations >= 1 and res.evaluations == 5 + 2 + res.iterations - 1
+    assert res.iterations >= 1 and res.evaluations >= 5 + 2 + res.iterations - 1
+    if res.weights_tried == 1:  # one composition: the library, GPI, switching, the gate
+        assert res.evaluations == 5 + 2 + res.iterations - 1
 
 
-@pytest.mark.parametrize("w", WEIGHTS)
+@pytest.mark.parametrize("w,budget", WEIGHTS)
 @pytest.mark.parametrize("seed", [3, 4])
-def test_guarantees_on_random_generated_roads(seed, w):
+def test_guarantees_on_random_generated_roads(seed, w, budget):
     rng = np.random.default_rng(seed)
     cfg = GeneratorConfig(lanes=3, region_length=3, min_regions=3, max_regions=5,
                           min_width=1.0, max_width=2.0)
     road = random_road(rng, cfg, f"gen{seed}")
     basis = _random_basis(car_space(3, 3).size, 3, 3, 4, rng)
-    model, comps, res = _compose(road, basis, rng, w)
-    _check_guarantees(model, basis, comps, res, w)
+    model, comps, res = _compose(road, basis, rng, w, budget)
+    _check_guarantees(model, basis, comps, res, budget)
 
 
-@pytest.mark.parametrize("w", WEIGHTS)
+@pytest.mark.parametrize("w", [1.0, COLLISION_WEIGHT])
 def test_the_optimum_in_the_basis_is_reached(w):
     """A known answer: with the road's optimal policy (for the same criterion) among the
     primitives, GPI and the gate both have the optimal values in every state."""
@@ -142,7 +162,7 @@ def test_the_optimum_in_the_basis_is_reached(w):
              Policy(opt.table, "opt")]  # period N: a road policy is a valid primitive here
     comps = {"composite-assigned": np.zeros(road.rows, dtype=np.int64)}
     res = state_compositions(model, basis, comps, np.tile(np.arange(3), (3, 1)),
-                             StateCompositionConfig(collision_weight=w))
+                             StateCompositionConfig(collision_weight=w, collision_budget=None))
     V_opt = _values(model, opt, w)
     np.testing.assert_allclose(_values(model, res.gpi, w), V_opt, atol=1e-8)
     np.testing.assert_allclose(_values(model, res.gated, w), V_opt, atol=1e-8)
@@ -161,8 +181,8 @@ def test_the_default_oracle_drops_the_collisions_a_tie_allowed():
     every state (discounted) and in the long run: the collisions bought nothing."""
     model = RoadModel.from_road(road_from_toml_text(TIE, "<tie>"))
     old = optimal_policy(model, collision_weight=1.0)
-    new = optimal_policy(model, collision_weight=COLLISION_WEIGHT)
-    assert new.meta["weights"][-1] == COLLISION_WEIGHT
+    new = safe_optimal_policy(model)  # the default criterion
+    assert new.meta["collision_weight"] == COLLISION_WEIGHT  # met the budget at once
     r_old, r_new = model.long_run_rates(old), model.long_run_rates(new)
     assert r_old["collisions"] == pytest.approx(1 / 6, abs=1e-9)
     assert r_new["collisions"] <= 1e-12
@@ -185,7 +205,7 @@ def test_weight_one_is_the_equal_weights_reward_to_the_bit():
     road = road_from_toml_text(MIXED, "<mixed>")
     rng = np.random.default_rng(0)
     basis = _random_basis(car_space(3, 3).size, 3, 3, 3, rng)
-    model, _, res = _compose(road, basis, rng, 1.0)
+    model, _, res = _compose(road, basis, rng, 1.0, None)
     opt = optimal_policy(model, collision_weight=1.0)
     h = hashlib.sha256()
     for arr in (res.gpi.table.argmax(-1), res.gate, opt.table.argmax(-1)):
@@ -269,3 +289,28 @@ def test_bad_arguments():
     for bad in (0.5, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="collision_weight"):
             StateCompositionConfig(collision_weight=bad)
+    with pytest.raises(ValueError, match="collision_budget"):
+        StateCompositionConfig(collision_budget=-1e-4)
+
+
+def test_the_budget_doubles_the_weight_until_it_is_met():
+    """The ladder, and the oracle's search: it stops at the first weight that meets the
+    budget, and without a budget it solves the weight alone."""
+    assert weight_ladder(4.0, 0.0002) == [4.0, 8.0, 16.0, 32.0, 64.0]
+    assert weight_ladder(4.0, None) == [4.0]
+    assert weight_ladder(3.0, 0.0, max_weight=20.0) == [3.0, 6.0, 12.0]
+    # from weight 1 on MIXED: the first weight whose oracle never collides, found by brute
+    # force over the ladder
+    model = RoadModel.from_road(road_from_toml_text(MIXED, "<mixed>"))
+    ladder = weight_ladder(1.0, 0.0)
+    rates = [float(long_run_collisions(model, optimal_policy(model, collision_weight=w)
+                                       .table[None])[0]) for w in ladder]
+    k = next(i for i, c in enumerate(rates) if c <= 0.0)
+    assert k >= 1 and rates[0] > 0.01  # weight 1 collides: the search must move
+    pol = safe_optimal_policy(model, 1.0, 0.0)
+    assert pol.meta["collision_weight"] == ladder[k] and pol.meta["weights_tried"] == k + 1
+    assert pol.meta["collision_rate"] == pytest.approx(rates[k], abs=1e-12)
+    np.testing.assert_array_equal(pol.table,
+                                  optimal_policy(model, collision_weight=ladder[k]).table)
+    once = safe_optimal_policy(model, 4.0, None)
+    assert once.meta["weights_tried"] == 1 and once.meta["collision_weight"] == 4.0

@@ -58,7 +58,7 @@ BASIS_SETTINGS = ("basis_iterations", "demos", "demo_steps", "solver", "demos_fr
 # is calibrated on its own arrivals
 CALIBRATE_SETTINGS = ("calibration_steps", "calibration_episodes", "traffic")
 COMPOSE_SETTINGS = ("iterations", "values", "nature", "compose_solver", "refresh_every",
-                    "collision_weight")
+                    "collision_weight", "collision_budget")
 
 
 @dataclass(frozen=True)
@@ -339,10 +339,13 @@ def _composition_settings(spec: TaskSpec) -> dict:
     composition's ``solver``; plain ``solver`` is the basis learner's)."""
     names = {"iterations": "iterations", "values": "values", "nature": "nature",
              "compose_solver": "solver", "refresh_every": "refresh_every",
-             "collision_weight": "collision_weight"}
+             "collision_weight": "collision_weight", "collision_budget": "collision_budget"}
     out = {names[k]: v for k, v in spec.settings if k in names}
     if "collision_weight" in out:  # a TOML integer is a weight too
         out["collision_weight"] = float(out["collision_weight"])
+    if "collision_budget" in out:  # "off": the weight alone
+        b = out["collision_budget"]
+        out["collision_budget"] = None if b == "off" else float(b)
     return out
 
 

@@ -17,6 +17,7 @@ from ..fmt import fixed
 from ..grid.size import check_size
 from ..learning.composition import NATURES, SOLVERS, VALUES, CompositionConfig
 from ..learning.composition import STEP_SIZES as COMPOSITION_STEPS
+from ..learning.planning import MAX_COLLISION_WEIGHT
 from ..pipeline.compose import (
     EXPERIMENTS,
     VALUES_FROM,
@@ -45,7 +46,8 @@ def config_from_args(args) -> CompositionConfig:
                              solver=solver, seed=getattr(args, "seed", 0),
                              refresh_every=args.refresh_every, gain_scale=args.gain_scale,
                              step_size=args.step_size, assign_rows=args.assign_rows,
-                             collision_weight=collision_weight_from_args(args))
+                             collision_weight=collision_weight_from_args(args),
+                             collision_budget=collision_budget_from_args(args))
 
 
 def collision_weight_from_args(args) -> float:
@@ -57,16 +59,39 @@ def collision_weight_from_args(args) -> float:
     return float(w)
 
 
+def collision_budget_from_args(args) -> float | None:
+    """``--collision-budget``: a finite number >= 0, or ``off`` (None: no search)."""
+    text = str(args.collision_budget).strip()
+    if text.lower() == "off":
+        return None
+    try:
+        b = float(text)
+    except ValueError:
+        b = math.nan
+    if not (math.isfinite(b) and b >= 0):
+        raise UserError(f"--collision-budget: {text}: need a number >= 0 (collisions per "
+                        f"step) or off")
+    return b
+
+
 def add_collision_weight_option(p) -> None:
-    """``--collision-weight W`` (compose, evaluate, reproduce)."""
+    """``--collision-weight W`` and ``--collision-budget B`` (compose, evaluate,
+    reproduce)."""
     p.add_argument("--collision-weight", type=float, default=CompositionConfig.collision_weight,
                    metavar="W",
                    help="the factor on no_collision in the reward composite-gpi, "
                         "composite-gated and the oracle optimal optimise (default "
-                        f"{CompositionConfig.collision_weight:g}: no collision traded for "
-                        "terrain; 1: the equal-weights reward, as before). Hedge and the "
-                        "region assignment keep the thesis's reward; every score reported "
-                        "is the equal-weights reward (docs/model.md section 4.9)")
+                        f"{CompositionConfig.collision_weight:g}; 1: the equal-weights reward, "
+                        "as before). Hedge and the region assignment keep the thesis's reward; "
+                        "every score reported is the equal-weights reward (docs/model.md "
+                        "section 4.9)")
+    p.add_argument("--collision-budget", default=str(CompositionConfig.collision_budget),
+                   metavar="B|off",
+                   help="collisions per step: each of those three policies that collides more "
+                        "in the long run is computed again with the weight doubled, up to "
+                        f"{MAX_COLLISION_WEIGHT:g} (default {CompositionConfig.collision_budget:g}"
+                        "; off: --collision-weight alone, with --collision-weight 1 the "
+                        "composites of the equal-weights reward to the bit)")
 
 
 def add_composition_options(p) -> None:

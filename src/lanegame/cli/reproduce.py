@@ -15,7 +15,11 @@ from ..evaluation.runs import ReproductionWriter, run_basis_step, write_reproduc
 from ..pipeline.compose import load_basis
 from ..pipeline.reproduce import ReproduceConfig, _say, quick_config, reproduce
 from ..runio import run_directory
-from .compose import add_collision_weight_option, collision_weight_from_args
+from .compose import (
+    add_collision_weight_option,
+    collision_budget_from_args,
+    collision_weight_from_args,
+)
 from .options import add_out_options, workers
 
 # --help: what the command does and writes, then examples (docs/cli.md is built from these)
@@ -70,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = quick_config() if args.quick else ReproduceConfig()
     ev = cfg.evaluate
     cfg = replace(cfg, evaluate=replace(ev, composition=replace(
-        ev.composition, collision_weight=collision_weight_from_args(args))))
+        ev.composition, collision_weight=collision_weight_from_args(args),
+        collision_budget=collision_budget_from_args(args))))
     basis = Path(args.basis) if args.basis else None
     if basis is not None:
         load_basis(basis)

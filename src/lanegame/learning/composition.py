@@ -74,7 +74,12 @@ from ..grid.space import Policy, mix_policies
 from .assignment import AssignmentResult, assign_primitives, assigned_policy
 from .games import solve_matrix_game_lp, solve_matrix_game_mw
 from .hedge import hedge_update, thesis_beta
-from .planning import COLLISION_WEIGHT, check_collision_weight
+from .planning import (
+    COLLISION_BUDGET,
+    COLLISION_WEIGHT,
+    check_collision_budget,
+    check_collision_weight,
+)
 from .region_values import (
     _basis_blocks,
     _composite_local_values,
@@ -195,6 +200,10 @@ class CompositionConfig:
     collision_weight  the factor on ``no_collision`` in the reward of the state-level
                  composites and the oracle (docs/model.md section 4.9; 1: the equal-weights
                  reward); Hedge and the region assignment keep the thesis's reward
+    collision_budget  collisions per step: each of those policies whose exact long-run
+                 collision rate exceeds it is computed again with the weight doubled (up to
+                 :data:`lanegame.learning.planning.MAX_COLLISION_WEIGHT`); None: the weight
+                 alone
     """
 
     iterations: int = 1000
@@ -214,9 +223,11 @@ class CompositionConfig:
     gamma: float = 0.99
     seed: int = 0
     collision_weight: float = COLLISION_WEIGHT
+    collision_budget: float | None = COLLISION_BUDGET
 
     def __post_init__(self):
         check_collision_weight(self.collision_weight)
+        check_collision_budget(self.collision_budget)
         if self.values not in VALUES:
             raise ValueError(f"values must be one of {VALUES}")
         if self.nature not in NATURES:

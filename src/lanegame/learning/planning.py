@@ -16,13 +16,20 @@ import numpy as np
 from ..grid.model import RoadModel
 from ..grid.space import N_ACTIONS
 
-__all__ = ["COLLISION_WEIGHT", "BestResponse", "best_response", "check_collision_weight",
-           "criterion_weights", "deterministic_table", "greedy_actions", "optimal_policy"]
+__all__ = ["COLLISION_BUDGET", "COLLISION_WEIGHT", "MAX_COLLISION_WEIGHT", "BestResponse",
+           "best_response", "check_collision_budget", "check_collision_weight",
+           "criterion_weights", "deterministic_table", "greedy_actions",
+           "long_run_collisions", "optimal_policy", "safe_optimal_policy", "weight_ladder"]
 
-#: The default factor on the ``no_collision`` feature in the reward the state-level
-#: composites and the oracle optimise (docs/model.md section 4.9): a collision is priced
-#: this many times the equal-weights reward's price, so no policy trades one for terrain.
-COLLISION_WEIGHT = 16.0
+#: The collision-aware criterion's defaults (docs/model.md section 4.9): the state-level
+#: composites and the oracle optimise the reward with ``no_collision`` weighted
+#: ``COLLISION_WEIGHT``, and where a policy so computed still collides more than
+#: ``COLLISION_BUDGET`` per step in the long run, the weight is doubled (at most up to
+#: ``MAX_COLLISION_WEIGHT``) until it does not: a Lagrangian on the collision constraint with
+#: the multiplier searched upwards. Chosen by the sweep of ``benchmarks/bench_safety.py``.
+COLLISION_WEIGHT = 4.0
+COLLISION_BUDGET = 0.0002
+MAX_COLLISION_WEIGHT = 64.0
 
 
 def check_collision_weight(collision_weight: float) -> float:
@@ -32,6 +39,39 @@ def check_collision_weight(collision_weight: float) -> float:
     if not (np.isfinite(w) and w >= 1.0):
         raise ValueError(f"collision_weight must be a finite number >= 1 (got {collision_weight})")
     return w
+
+
+def check_collision_budget(budget: float | None) -> float | None:
+    """``budget`` (collisions per step) as a float, or None (no search: the weight as given);
+    refused (ValueError) unless None or a finite number >= 0."""
+    if budget is None:
+        return None
+    b = float(budget)
+    if not (np.isfinite(b) and b >= 0.0):
+        raise ValueError(f"collision_budget must be a finite number >= 0 or None (got {budget})")
+    return b
+
+
+def weight_ladder(collision_weight: float, budget: float | None,
+                  max_weight: float = MAX_COLLISION_WEIGHT) -> list[float]:
+    """The collision weights the budgeted criterion tries, in order: ``collision_weight``,
+    then doubled while at most ``max_weight`` (one weight without a budget)."""
+    w = check_collision_weight(collision_weight)
+    if budget is None:
+        return [w]
+    out = [w]
+    while out[-1] * 2 <= max_weight:
+        out.append(out[-1] * 2)
+    return out
+
+
+def long_run_collisions(model: RoadModel, tables: np.ndarray) -> np.ndarray:
+    """Exact long-run collisions per step (m,) of policy tables (m, C, L, N, 3)
+    (docs/model.md section 5.3)."""
+    from ..grid import operators as ops
+
+    blocks = ops.action_blocks(np.moveaxis(np.asarray(tables, dtype=np.float64), 0, -2), 2)
+    return ops.long_run_rates(model, blocks)["collisions"]
 
 
 def criterion_weights(n_features: int, collision_weight: float = 1.0) -> np.ndarray:
@@ -123,4 +163,26 @@ def optimal_policy(model: RoadModel, weights: np.ndarray | None = None,
     br = best_response(model, w)
     return Policy(deterministic_table(br.actions), name,
                   {"oracle": True, "weights": w.tolist(), "gamma": model.gamma,
-                   "evaluations": br.evaluations})
+                   "collision_weight": float(w[-1]), "evaluations": br.evaluations})
+
+
+def safe_optimal_policy(model: RoadModel, collision_weight: float = COLLISION_WEIGHT,
+                        collision_budget: float | None = COLLISION_BUDGET,
+                        max_weight: float = MAX_COLLISION_WEIGHT, name: str = "optimal"):
+    """The oracle of the collision-aware criterion (docs/model.md section 4.9):
+    :func:`optimal_policy` at the first weight of :func:`weight_ladder` whose exact long-run
+    collision rate is at most ``collision_budget`` per step (the last weight when none is;
+    ``collision_budget`` None: ``collision_weight`` alone). ``meta["collision_weight"]`` the
+    weight used, ``meta["collision_rate"]`` its long-run collisions per step,
+    ``meta["weights_tried"]`` the ladder's weights solved."""
+    budget = check_collision_budget(collision_budget)
+    ladder = weight_ladder(collision_weight, budget, max_weight)
+    pol = None
+    for k, w in enumerate(ladder, start=1):
+        pol = optimal_policy(model, name=name, collision_weight=w)
+        c = float(long_run_collisions(model, pol.table[None])[0])
+        pol.meta.update(collision_rate=c, weights_tried=k, collision_budget=budget)
+        if budget is None or c <= budget:
+            break
+    assert pol is not None
+    return pol

@@ -48,9 +48,18 @@ import numpy as np
 from ..grid import operators as ops
 from ..grid.model import RoadModel
 from ..grid.space import Policy
-from .planning import COLLISION_WEIGHT, check_collision_weight, criterion_weights
+from .planning import (
+    COLLISION_BUDGET,
+    COLLISION_WEIGHT,
+    MAX_COLLISION_WEIGHT,
+    check_collision_budget,
+    check_collision_weight,
+    criterion_weights,
+    long_run_collisions,
+    weight_ladder,
+)
 
-__all__ = ["StateCompositionConfig", "StateCompositionResult", "evaluate_many",
+__all__ = ["StateCompositionConfig", "StateCompositionResult", "composites_at", "evaluate_many",
            "gate_occupancy", "gate_shares", "region_preference", "state_compositions"]
 
 
@@ -68,8 +77,12 @@ class StateCompositionConfig:
     collision_weight  the factor on the ``no_collision`` feature in the reward both
                     composites optimise (:func:`lanegame.learning.planning.criterion_weights`;
                     docs/model.md section 4.9): 1 is the equal-weights reward the evaluation
-                    reports, the default prices a collision so that no trade of one for
-                    terrain pays
+                    reports
+    collision_budget  collisions per step: a composite whose exact long-run collision rate
+                    exceeds it is computed again with the weight doubled, up to
+                    ``max_collision_weight`` (:func:`lanegame.learning.planning.
+                    weight_ladder`); None: ``collision_weight`` alone
+    max_collision_weight  the largest weight the budget's search tries
     """
 
     tol: float = 1e-12
@@ -77,6 +90,8 @@ class StateCompositionConfig:
     improve_tol: float = 1e-10
     max_iterations: int = 100
     collision_weight: float = COLLISION_WEIGHT
+    collision_budget: float | None = COLLISION_BUDGET
+    max_collision_weight: float = MAX_COLLISION_WEIGHT
 
     def __post_init__(self):
         if not (self.tol > 0 and self.tie_tol >= 0 and self.improve_tol >= 0):
@@ -84,6 +99,8 @@ class StateCompositionConfig:
         if self.max_iterations < 1:
             raise ValueError("max_iterations must be at least 1")
         check_collision_weight(self.collision_weight)
+        check_collision_budget(self.collision_budget)
+        check_collision_weight(self.max_collision_weight)
 
 
 @dataclass
@@ -103,8 +120,11 @@ class StateCompositionResult:
                    for c = gpi (over the library) and gated (over the primitives and the
                    region composites); >= -1e-9 up to the solver's tolerance
     start_values   value at the start distribution of each library member and both
-                   composites (discounted)
+                   composites (discounted; the members' in GPI's reward)
     seconds        wall time of the GPI part, the gate part and the total
+    collision_weights  per composite the collision weight of the reward it optimised
+    collision_rates    per composite its exact long-run collisions per step
+    weights_tried  the collision weights computed (one full composition each)
     """
 
     gpi: Policy
@@ -118,6 +138,9 @@ class StateCompositionResult:
     guarantee: dict[str, float]
     start_values: dict[str, float]
     seconds: dict[str, float] = field(default_factory=dict)
+    collision_weights: dict[str, float] = field(default_factory=dict)
+    collision_rates: dict[str, float] = field(default_factory=dict)
+    weights_tried: int = 1
 
 
 def region_preference(final_weights: np.ndarray, assignment: np.ndarray | None = None
@@ -278,7 +301,52 @@ def state_compositions(model: RoadModel, basis: list[Policy],
                        config: StateCompositionConfig = StateCompositionConfig(),
                        names: list[str] | None = None, label: str | None = None
                        ) -> StateCompositionResult:
-    """``composite-gpi`` and ``composite-gated`` on ``model`` (module docstring).
+    """``composite-gpi`` and ``composite-gated`` on ``model`` for the collision-aware
+    criterion of ``config`` (docs/model.md section 4.9): both composed
+    (:func:`composites_at`) for ``config.collision_weight``, and with a budget each one whose
+    exact long-run collision rate exceeds ``config.collision_budget`` composed again at the
+    next weight of :func:`lanegame.learning.planning.weight_ladder` (the last one when the
+    ladder ends first). Each composite carries the weight of its reward
+    (``collision_weights``, ``meta["collision_weight"]``); its guarantee holds in that
+    reward. The other arguments as :func:`composites_at`."""
+    cfg = config
+    budget = cfg.collision_budget
+    ladder = weight_ladder(cfg.collision_weight, budget, cfg.max_collision_weight)
+    keys = ("composite-gpi", "composite-gated")
+    picked: dict[str, tuple[float, float, StateCompositionResult]] = {}
+    done = []
+    for w in ladder:
+        res = composites_at(model, basis, region_composites, preference, cfg, names, label, w)
+        done.append(res)
+        coll = long_run_collisions(model, np.stack([res.gpi.table, res.gated.table]))
+        for key, c in zip(keys, coll, strict=True):
+            if key not in picked and (budget is None or c <= budget):
+                picked[key] = (w, float(c), res)
+        if len(picked) == len(keys):
+            break
+    for key, c in zip(keys, coll, strict=True):  # the ladder's last weight, over budget
+        picked.setdefault(key, (ladder[-1], float(c), done[-1]))
+    (wg, cg, g), (wt, ct, t) = picked["composite-gpi"], picked["composite-gated"]
+    g.gpi.meta["collision_weight"] = wg
+    t.gated.meta["collision_weight"] = wt
+    seconds = {k: sum(r.seconds[k] for r in done) for k in ("gpi", "gated", "total")}
+    start_values = {**g.start_values, "composite-gated": t.start_values["composite-gated"],
+                    "policy switching": t.start_values["policy switching"]}
+    return StateCompositionResult(
+        g.gpi, t.gated, g.members, g.gpi_member, t.gate, t.gate_start, t.iterations,
+        sum(r.evaluations for r in done),
+        {"composite-gpi": g.guarantee["composite-gpi"],
+         "composite-gated": t.guarantee["composite-gated"]}, start_values, seconds,
+        {"composite-gpi": wg, "composite-gated": wt},
+        {"composite-gpi": cg, "composite-gated": ct}, len(done))
+
+
+def composites_at(model: RoadModel, basis: list[Policy],
+                  region_composites: dict[str, np.ndarray], preference: np.ndarray,
+                  config: StateCompositionConfig, names: list[str] | None,
+                  label: str | None, collision_weight: float) -> StateCompositionResult:
+    """``composite-gpi`` and ``composite-gated`` on ``model`` (module docstring) for the
+    reward with ``collision_weight`` on ``no_collision``.
 
     ``basis`` the n primitives (period D or N); ``region_composites`` the region composites
     by name, each a row assignment (N,) of primitive indices (e.g. the assigned composite's
@@ -286,7 +354,7 @@ def state_compositions(model: RoadModel, basis: list[Policy],
     composite's largest-weight primitive per region repeated over its rows), in the order of
     preference for ties; ``preference`` (R, n) the primitives' ranks per region
     (:func:`region_preference`). The objective is the reward of
-    :func:`lanegame.learning.planning.criterion_weights` with ``config.collision_weight``
+    :func:`lanegame.learning.planning.criterion_weights` with ``collision_weight``
     (docs/model.md section 4.9; weight 1: the equal-weights reward per step the evaluation
     reports, docs/model.md section 5); ``guarantee`` and ``start_values`` are in it."""
     t0 = time.perf_counter()
@@ -297,7 +365,7 @@ def state_compositions(model: RoadModel, basis: list[Policy],
     comps, pref = _check_composites(model, n, region_composites, preference)
     names = list(names) if names is not None else [p.name for p in basis]
     label = label or model.name
-    R = model.reward(criterion_weights(model.n_features, cfg.collision_weight))  # (C, L, N, 3)
+    R = model.reward(criterion_weights(model.n_features, collision_weight))  # (C, L, N, 3)
     prim = np.stack([model.table(p) for p in basis])  # (n, C, L, N, 3)
     rows = np.arange(N)
     comp_tables = [prim[a, :, :, rows].transpose(1, 2, 0, 3) for a in comps.values()]
@@ -350,7 +418,8 @@ def state_compositions(model: RoadModel, basis: list[Policy],
         Policy(gpi_table, f"composite-gpi:{label}", {"library": members}),
         Policy(gated_table, f"composite-gated:{label}", meta),
         members, best_i, gate, gate_start, iterations, evaluations, guarantee, start_values,
-        {"gpi": t_gpi, "gated": t_gate, "total": time.perf_counter() - t0})
+        {"gpi": t_gpi, "gated": t_gate, "total": time.perf_counter() - t0},
+        dict.fromkeys(("composite-gpi", "composite-gated"), float(collision_weight)))
 
 
 def gate_occupancy(model: RoadModel, choice: np.ndarray, table: np.ndarray, k: int

@@ -31,7 +31,9 @@ nothing; written by :func:`lanegame.evaluation.runs.write_composition`):
   gate that picks one primitive per state by policy iteration restricted to the primitives'
   own actions; each is at least every primitive and region composite in every state, in the
   discounted criterion of the collision-aware reward (``--collision-weight``, the factor on
-  ``no_collision``; Hedge and the region assignment keep the thesis's equal-weights reward). ``gate.npz``: the gate ``k`` (C, L, N), GPI's member per state, and
+  ``no_collision``, doubled while the composite collides more than ``--collision-budget``
+  per step; Hedge and the region assignment keep the thesis's equal-weights reward).
+  ``gate.npz``: the gate ``k`` (C, L, N), GPI's member per state, and
   the long-run occupancy of each cell split by who drives there; ``gate.csv``: per region
   and primitive (or library member) the share of states and of long-run occupancy;
 - ``manifest.json`` (the search's cost under ``assignment_search``: exact evaluations, sweeps,
@@ -69,7 +71,7 @@ from ..learning.composition import (
     long_run_blocks,
     nature_processes,
 )
-from ..learning.planning import COLLISION_WEIGHT
+from ..learning.planning import COLLISION_BUDGET, COLLISION_WEIGHT
 from ..learning.state_composition import (
     StateCompositionConfig,
     gate_occupancy,
@@ -345,7 +347,8 @@ def _run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, values_
     for pol, _, info in assigned:
         keep(pol.name.split(":")[0], pol, search=info)
     state, state_cost, gate_rows, drive = state_level(model, basis, names, res, assigned[0][0],
-                                                      cfg.collision_weight)
+                                                      cfg.collision_weight,
+                                                      cfg.collision_budget)
     for label_ in STATE_FILES:
         keep(label_, getattr(state, label_.split("-")[1]),
              state_composition=state_cost[label_])
@@ -416,10 +419,12 @@ def state_inputs(res: CompositionResult, assigned: Policy, region_length: int
 
 def state_level(model: RoadModel, basis: list[Policy], names: list[str],
                 res: CompositionResult, assigned: Policy,
-                collision_weight: float = COLLISION_WEIGHT):
+                collision_weight: float = COLLISION_WEIGHT,
+                collision_budget: float | None = COLLISION_BUDGET):
     """``composite-gpi`` and ``composite-gated`` on ``model``
-    (:func:`lanegame.learning.state_composition.state_compositions`) for the reward with
-    ``collision_weight`` on ``no_collision`` (docs/model.md section 4.9): the GPI library is
+    (:func:`lanegame.learning.state_composition.state_compositions`) for the collision-aware
+    reward: ``collision_weight`` on ``no_collision``, doubled for a composite that collides
+    more than ``collision_budget`` per step (docs/model.md section 4.9): the GPI library is
     the assigned composite (``assigned``, its ``meta["row_assignment"]``), the purified
     composite of ``res`` and the primitives; ties go to the region composition's preference
     (the assignment's primitive, then the final Hedge weights). Returns ``(result, cost,
@@ -438,7 +443,8 @@ def state_level(model: RoadModel, basis: list[Policy], names: list[str],
     base = tracemalloc.get_traced_memory()[0]
     tracemalloc.reset_peak()
     sc = state_compositions(model, basis, comps, pref, names=names,
-                            config=StateCompositionConfig(collision_weight=collision_weight))
+                            config=StateCompositionConfig(collision_weight=collision_weight,
+                                                          collision_budget=collision_budget))
     peak = (tracemalloc.get_traced_memory()[1] - base) / 2**20
     if own_trace:
         tracemalloc.stop()
@@ -453,16 +459,20 @@ def state_level(model: RoadModel, basis: list[Policy], names: list[str],
                                                        axis=3), 2))["reward"]
     occupancy_seconds = time.perf_counter() - t0
     common = {"library": sc.members, "exact_evaluations": sc.evaluations,
-              "collision_weight": float(collision_weight),
+              "collision_budget": collision_budget, "weights_tried": sc.weights_tried,
               "peak_memory_mb": round(peak, 1), "seconds_total": round(sc.seconds["total"], 3),
               "summary_seconds": round(occupancy_seconds, 3),
               "states": int(np.prod(model.shape))}
     cost = {"composite-gpi": {"seconds": round(sc.seconds["gpi"], 3),
                               "reward_per_step": float(lr[0]),
+                              "collision_weight": sc.collision_weights["composite-gpi"],
+                              "collision_rate": sc.collision_rates["composite-gpi"],
                               "guarantee_margin": sc.guarantee["composite-gpi"],
                               "start_value": sc.start_values["composite-gpi"], **common},
             "composite-gated": {"seconds": round(sc.seconds["gated"], 3),
                                 "reward_per_step": float(lr[1]),
+                                "collision_weight": sc.collision_weights["composite-gated"],
+                                "collision_rate": sc.collision_rates["composite-gated"],
                                 "iterations": sc.iterations, "start": sc.gate_start,
                                 "guarantee_margin": sc.guarantee["composite-gated"],
                                 "start_value": sc.start_values["composite-gated"], **common}}

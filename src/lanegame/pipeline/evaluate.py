@@ -237,8 +237,9 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
                   given: RoadComposition | None = None, progress: bool = True
                   ) -> EvaluationResult:
     """The composites (of ``given``, or composed now: :func:`composite_policies`), the oracle
-    (``optimal``: the optimal policy of the road's own reward on the exact model with
-    ``cfg.composition.collision_weight``, :func:`lanegame.learning.planning.optimal_policy`)
+    (``optimal``: the optimal policy of the road's own reward on the exact model with the
+    composition's collision weight and budget,
+    :func:`lanegame.learning.planning.safe_optimal_policy`)
     and every primitive driven on
     ``road``: an :class:`~lanegame.pipeline.results.EvaluationResult` of one road (metrics
     rows of :data:`COLUMNS`, the drives' rows of :data:`REPLICATE_COLUMNS` they are computed
@@ -252,7 +253,7 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
     :meth:`lanegame.grid.RoadModel.finite_horizon`), what the simulator's drives are tested
     against (docs/model.md section 9)."""
     from ..learning.apprenticeship import random_policy
-    from ..learning.planning import optimal_policy
+    from ..learning.planning import optimal_policy, safe_optimal_policy
 
     started = time.time()
     names, basis, digest = load_basis(basis_dir)
@@ -261,14 +262,14 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
     backend = get_backend(cfg.backend)
     traffic = road_traffic(cfg, road)
     m = RoadModel.from_road(driven)
-    optimal = optimal_policy(m, name=f"optimal:{road.name}",
-                             collision_weight=cfg.composition.collision_weight)
+    optimal = safe_optimal_policy(m, cfg.composition.collision_weight,
+                                  cfg.composition.collision_budget, name=f"optimal:{road.name}")
     policies = [*comps.items(), (ORACLE, optimal), *zip(names, basis, strict=True)]
     exact = {k: [math.nan] * len(policies) for k in ("off_paved", "collisions")}
     rewards: dict[str, float] = {}
     if backend.exact:
         # gap_closed's ceiling is the equal-weights optimum: the oracle itself at weight 1
-        ceiling = ([] if cfg.composition.collision_weight == 1.0
+        ceiling = ([] if optimal.meta["collision_weight"] == 1.0
                    else [optimal_policy(m, collision_weight=1.0).table])
         lr = long_run_many(m, np.stack([m.table(p) for _, p in policies]
                                        + [m.table(random_policy(m)), *ceiling]))

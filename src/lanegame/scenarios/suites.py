@@ -194,6 +194,10 @@ def _settings(table: Any, key: str, source: str) -> dict[str, Any]:
                                                or not isinstance(v, (int, float)) or v < 1):
                 raise UserError(f"{source}: {place}: {v!r}: need a number >= 1 (the factor "
                                 f"on no_collision, docs/model.md section 4.9)"[:200])
+            if name == "collision_budget" and v != "off" and (
+                    isinstance(v, (bool, str)) or v < 0):
+                raise UserError(f"{source}: {place}: {v!r}: need a number >= 0 (collisions "
+                                f"per step) or \"off\""[:200])
             if name in TRAFFIC_SETTINGS:
                 _check_traffic(v, f"{source}: {place}"
                                   + (f": entry {k}" if isinstance(value, list) else ""))
