@@ -14,7 +14,7 @@ as the demonstrator in both criteria (off-paved within 0.005 and collisions with
 per step of the demonstrator's).
 
 The default criterion (``default``: weight 4, doubled while the policy collides more than
-0.0002 per step in the long run, :func:`lanegame.learning.planning.weight_ladder`) is
+0.0005 per step in the long run, :func:`lanegame.learning.planning.weight_ladder`) is
 measured beside the fixed weights; ``collision_weight`` in the rows is the weight each policy
 ended with. The lexicographic criterion is computed exactly for the oracle (the equal-weights
 optimum, then the fewest discounted collisions among the actions that keep it, by policy

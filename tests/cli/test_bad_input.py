@@ -114,6 +114,7 @@ def work(tmp_path_factory) -> Path:
         "s-budget": _suite(settings="steps = 1000000000000\nreplicates = 20\n"),
         "s-float": _suite(settings="steps = 10.5\nreplicates = 2\n"),
         "s-cw": _suite(settings="steps = 10\nreplicates = 2\ncollision_weight = 0.5\n"),
+        "s-cb": _suite(settings="steps = 10\nreplicates = 2\ncollision_budget = -1\n"),
     }.items():
         (w / f"{name}.toml").write_text(text)
     thesis = (SUITES_DIR / "thesis.toml").read_text()
@@ -318,6 +319,10 @@ CASES = [
      ["--collision-weight: 0"]),
     ("batch-suite-collision-weight", ["batch", "s-cw.toml", "--out", "x"], 2,
      ["batch.settings.collision_weight: 0.5", "need a number >= 1"]),
+    ("compose-collision-budget", ["compose", "road6", B, "--collision-budget", "few", "--out",
+                                  "x"], 2, ["--collision-budget: few", "or off"]),
+    ("batch-suite-collision-budget", ["batch", "s-cb.toml", "--out", "x"], 2,
+     ["batch.settings.collision_budget: -1", "or \"off\""]),
 ]
 
 

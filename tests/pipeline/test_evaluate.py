@@ -14,7 +14,7 @@ from lanegame.adapters import registry
 from lanegame.evaluation.runs import targets, thesis_tables
 from lanegame.evaluation.tables import reference_tables
 from lanegame.grid import Records, expert_policy
-from lanegame.learning.planning import COLLISION_WEIGHT
+from lanegame.learning.planning import COLLISION_BUDGET, COLLISION_WEIGHT, weight_ladder
 from lanegame.pipeline.compose import EXPERIMENTS, load_basis
 from lanegame.pipeline.evaluate import (
     COLUMNS,
@@ -78,6 +78,7 @@ def test_compose_writes_everything(capsys, tmp_path, basis_dir):
     man = json.loads((out / "manifest.json").read_text())
     assert man["config"]["composition"]["iterations"] == 4
     assert man["config"]["composition"]["collision_weight"] == COLLISION_WEIGHT
+    assert man["config"]["composition"]["collision_budget"] == COLLISION_BUDGET
     assert "worst case" in stdout
     # the assignment search: one primitive per region, its cost in the manifest, and a
     # composite at least as good as each primitive on the exact road model
@@ -96,7 +97,9 @@ def test_compose_writes_everything(capsys, tmp_path, basis_dir):
         assert st["guarantee_margin"] >= -1e-9 and st["seconds"] >= 0
         assert st["peak_memory_mb"] > 0 and st["exact_evaluations"] >= 5 + 2
         assert st["reward_per_step"] == pytest.approx(base[name], abs=1e-6)
-        assert st["collision_weight"] == COLLISION_WEIGHT
+        # the default criterion: the first weight of the ladder that meets the budget
+        assert st["collision_weight"] in weight_ladder(COLLISION_WEIGHT, COLLISION_BUDGET)
+        assert st["collision_rate"] <= COLLISION_BUDGET or st["collision_weight"] == 64.0
         assert f"{name}:" in stdout
     assert man["state_composition"]["composite-gpi"]["library"] == [
         "composite-assigned", "composite-purified", "R7", "R8", "R2"]

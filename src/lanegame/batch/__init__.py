@@ -18,9 +18,10 @@ A suite file (:mod:`lanegame.scenarios`) declares a batch in its ``[batch]`` tab
 Every setting must be one the kind reads (``steps``, ``replicates``; for ``evaluate`` also the
 basis settings ``basis_iterations``, ``demos``, ``demo_steps``, ``solver``, ``demos_from``, the
 composition settings ``iterations``, ``values``, ``nature``, ``compose_solver``,
-``refresh_every``, ``collision_weight`` (a number >= 1, docs/model.md section 4.9), and the
-calibration settings ``calibration_steps``, ``calibration_episodes`` and ``traffic``, which
-``baseline`` reads too), so a typo is refused before anything runs.
+``refresh_every``, ``collision_weight`` (a number >= 1) and ``collision_budget`` (a number
+>= 0 or ``"off"``; docs/model.md section 4.9), and the calibration settings
+``calibration_steps``, ``calibration_episodes`` and ``traffic``, which ``baseline`` reads
+too), so a typo is refused before anything runs.
 
 ``traffic`` is the simulators' traffic mode (``MODE[:sigma=S,spread=F]``:
 ``thesis``, ``idm``, ``mobil``, ``krauss``, ``krauss-lc``; :mod:`lanegame.traffic`).

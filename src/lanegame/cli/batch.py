@@ -49,10 +49,10 @@ suite's [batch] table declares it:
 
 Every setting must be one the task kind reads (steps, replicates; for evaluate also
 basis_iterations, demos, demo_steps, solver, demos_from, iterations, values, nature,
-compose_solver, refresh_every, collision_weight, calibration_steps, calibration_episodes and
-traffic), so a typo is refused before anything runs. traffic sweeps the traffic modes; each
-mode runs on the simulators it belongs to, and grid-calibrated is calibrated on each mode's
-arrivals.
+compose_solver, refresh_every, collision_weight, collision_budget, calibration_steps,
+calibration_episodes and traffic), so a typo is refused before anything runs. traffic sweeps
+the traffic modes; each mode runs on the simulators it belongs to, and grid-calibrated is
+calibrated on each mode's arrivals.
 Shared work (the basis of a learner, the calibration on a simulator) runs once and is cached
 in DIR.
 

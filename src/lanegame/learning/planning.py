@@ -28,7 +28,7 @@ __all__ = ["COLLISION_BUDGET", "COLLISION_WEIGHT", "MAX_COLLISION_WEIGHT", "Best
 #: ``MAX_COLLISION_WEIGHT``) until it does not: a Lagrangian on the collision constraint with
 #: the multiplier searched upwards. Chosen by the sweep of ``benchmarks/bench_safety.py``.
 COLLISION_WEIGHT = 4.0
-COLLISION_BUDGET = 0.0002
+COLLISION_BUDGET = 0.0005
 MAX_COLLISION_WEIGHT = 64.0
 
 
