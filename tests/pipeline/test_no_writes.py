@@ -170,7 +170,9 @@ def test_compose_and_evaluate_write_nothing(computed):
     assert len(rc.worst_case) == len(rc.composites) + len(rc.names)
     assert set(ev.metrics.road) == {"road1"} and len(ev.replicates) == 2 * len(ev.metrics)
     assert list(ev.gaps.policy) == list(ev.metrics.policy)
-    assert ev.exact["road1"]["optimal"] >= max(ev.exact["road1"].values()) - 1e-12
+    # the equal-weights optimum is the ceiling of every policy's equal-weights reward, the
+    # collision-aware oracle's included
+    assert ev.exact["road1"]["ceiling"] >= max(ev.exact["road1"].values()) - 1e-12
 
 
 def test_a_handed_in_composition_is_driven_as_composed(basis_dir, computed):
