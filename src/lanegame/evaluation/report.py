@@ -6,8 +6,11 @@ and the reproduction of the thesis's Chapter 4 (:mod:`lanegame.evaluation.reprod
 their sections (:mod:`lanegame.evaluation.sections`) and hand them here.
 
 How a section reads (answers first): its verdict (at most five lines), its words, its figures,
-then its tables, numbers formatted by kind (:mod:`lanegame.fmt`: seconds ``66.3 s``, rates 4
-decimals, shares as percentages, counts as integers); a table of more than
+then its tables (a column blank in every row left out; a table wider than the page in parts,
+each led by its key columns, :func:`lanegame.evaluation.tables.split_wide`; headers in words,
+:func:`lanegame.evaluation.tables.header_words`), numbers formatted by kind
+(:mod:`lanegame.fmt`: seconds ``66.3 s``, rates 4 decimals, shares as percentages, counts as
+integers); a table of more than
 :data:`FOLD_ROWS` rows is folded (``<details>``) so that it never pushes the next figure down.
 """
 
@@ -22,7 +25,7 @@ import pandas as pd
 
 from ..runio import atomic_write_bytes, atomic_write_text
 from .sections import Report, Section, table_parts
-from .tables import html_table, md_table
+from .tables import html_table, md_table, split_wide
 
 __all__ = ["FOLD_ROWS", "Report", "Section", "write_report"]
 
@@ -103,7 +106,16 @@ def _section(sec: Section, out_dir: Path) -> tuple[list[str], list[str]]:
     tables = [(n, df, k, False) for n, df, k in items if len(df) <= FOLD_ROWS]
     tables += [(n, df, k, True) for n, df, k in items if len(df) > FOLD_ROWS]
     tables += [(*table_parts(t), True) for t in sec.details]
+    # a table wider than the page in parts, each led by its key columns: nothing hides
+    wide = []
     for name, df, kinds, fold in tables:
+        # a column blank in every row says nothing (the horizon rates of a run without a
+        # calibrated grid)
+        df = df.dropna(axis=1, how="all") if len(df) else df
+        parts = split_wide(df, kinds)
+        wide += [(name if len(parts) == 1 else f"{name}, {part.attrs['columns']}", part,
+                  kinds, fold) for part in parts]
+    for name, df, kinds, fold in wide:
         md += [f"*{name}*" + (f" ({len(df)} rows)" if fold else ""), "",
                md_table(df, kinds=kinds), ""]
         body.append(_table_html(name, df, fold, kinds))
