@@ -25,7 +25,7 @@ from lanegame.evaluation.reproduction import (
     reproduction_report,
     statements,
 )
-from lanegame.evaluation.sections import MAX_VERDICT_LINES, Section
+from lanegame.evaluation.sections import MAX_VERDICT_LINES, Section, verdict_problems
 from lanegame.evaluation.tables import reference_tables
 from lanegame.fmt import cell, column_kind
 
@@ -149,6 +149,45 @@ def test_section_refuses_a_long_verdict():
         Section("Verdict", [], verdict=["x"] * (MAX_VERDICT_LINES + 1))
 
 
+def test_section_refuses_a_count_without_its_total():
+    """No verdict line states a count without its total, nor an equivalence count without the
+    share left undecided: the engine refuses such a line for every report kind."""
+    bad = {"Calibrated grid equivalent to the simulator (TOST at 5%): highway 75 of 462 rows.":
+           "without the inconclusive",
+           "The composite is best on 3 of the roads.": "names no total",
+           "highway: 75 equivalent, 387 inconclusive.": "without its total"}
+    for line, why in bad.items():
+        assert any(why in p for p in verdict_problems(line)), line
+        with pytest.raises(ValueError, match=why):
+            Section("Verdict", [], verdict=[line])
+    good = ["highway 75 equivalent, 387 inconclusive, 0 different of 462 rows at 200 steps x "
+            "3 drives: too few drives to decide.",
+            "composite leads: not worse in 6 of 8 cells (better 6, equivalent 0, tied 0, "
+            "worse 2).",
+            "The game value is within 8.95e-03 of the linear programme's on 2 of 2 regions.",
+            "Against nature's 12 traffic processes the composite's worst case is at least "
+            "every primitive's on 11 of 11 roads."]
+    assert [verdict_problems(x) for x in good] == [[]] * len(good)
+
+
+def test_every_report_kind_states_counts_with_their_totals(tmp_path):
+    """The verdicts of a reproduction and of an evaluate run, as built: every "N of" names
+    its total (the engine checks it; here the sentences are read back)."""
+    run = synthetic_reproduction(tmp_path)
+    verdicts = [reproduction_report(load_reproduction_data(run)).sections[0].verdict]
+    ev = tmp_path / "eval"
+    ev.mkdir()
+    metrics_table().to_csv(ev / "metrics.csv", index=False)
+    (ev / "manifest.json").write_text(json.dumps({"command": "evaluate", "seed": 0}))
+    from lanegame.evaluation.run_report import build_report
+
+    verdicts.append(build_report(ev).sections[0].verdict)
+    for verdict in verdicts:
+        counts = [m for x in verdict for m in re.findall(r"\b\d+ of \S+", x)]
+        assert counts and all(re.fullmatch(r"\d+ of \d+\S*", c) for c in counts), verdict
+        assert all(verdict_problems(x) == [] for x in verdict)
+
+
 def test_number_formats_by_column_kind():
     assert [column_kind(c) for c in ("seconds", "gap_closed", "steps", "reward_per_step",
                                      "within CI")] == ["seconds", "share", "count", "rate",
@@ -239,6 +278,28 @@ def test_reproduce_report_answers_first_in_chromium(tmp_path, capsys):
     assert "| 4500 | 20 |" in md  # steps and replicates as integers
 
 
+def test_reproduce_report_fits_1280_px(tmp_path, rendered_widths):
+    """The report of a reproduction of all 11 roads at 1280 px, every folded table opened:
+    no table is wider than the room it has (Tables C.1 and C.2, 23 columns, come in parts,
+    each led by the policy), no header is a snake_case name, and every figure drawn from the
+    run's numbers is at least 300 px wide (the experiments' figures here are stand-ins; the
+    real ones are checked on a reproduce run in tests/pipeline/test_reproduce.py)."""
+    run = synthetic_reproduction(tmp_path)
+    assert main(["report", str(run)]) == 0
+    found = rendered_widths(run / "report.html", 1280)
+    assert found["page"] == 1280
+    for t in found["tables"]:
+        assert t["width"] <= t["room"] + 0.5 and t["right"] <= found["page"], t
+    c1 = [t for t in found["tables"] if t["name"].startswith("Table C.1")]
+    assert len(c1) == 2 and sum(t["columns"] - 1 for t in c1) == 22  # 11 roads x 2
+    drawn = [i for i in found["images"] if not i["alt"].startswith("experiment_")]
+    assert {"figure_4_24", "figure_4_25", "thesis-vs-ours"} <= {i["alt"] for i in drawn}
+    assert min(i["width"] for i in drawn) >= 300, drawn
+    page = (run / "report.html").read_text()
+    headers = re.findall(r"<th>([^<]*)</th>", page)
+    assert headers and not [h for h in headers if "_" in h], set(headers)
+
+
 def test_evaluate_report_answers_first_in_chromium(tmp_path):
     """The run report of an evaluate-like run: a verdict, then its headline figure before the
     long tables (the metrics written as lanegame evaluate writes them)."""
@@ -310,7 +371,16 @@ def test_rate_figure_legend_outside_the_axes():
     legend = ax.get_legend().get_window_extent(renderer)
     assert legend.x0 >= ax.get_window_extent(renderer).x1
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
-    assert "composite = composite-purified (one line)" in labels
+    assert "composite = composite-purified (one marker)" in labels
+    # the roads are categories: markers, no line from one road to the next (the only lines
+    # are the vertical separators between roads)
+    for line in ax.get_lines():
+        xs = np.asarray(line.get_xdata(), dtype=float)
+        assert line.get_linestyle() == "None" or np.ptp(xs) == 0, line.get_label()
+    # the primitives are one legend entry, the legend's type at least 8 pt (10 px at 90 dpi)
+    assert sum(t.startswith("primitives (R1..R8") for t in labels) == 1
+    assert not {f"R{i}" for i in range(1, 9)} & set(labels) and len(labels) <= 10
+    assert min(t.get_fontsize() for t in ax.get_legend().get_texts()) >= 8
     assert "thesis composite" in labels and "optimal (oracle)" in labels
     assert "composite, GPI per state" in labels
 
@@ -339,3 +409,44 @@ def test_experiments_in_the_given_order_without_a_manifest(tmp_path):
                                                                                      "")})
     assert [e.id for e in data.experiments] == ["road1-R7R8", "road6"]
     assert data.times == {} and data.basis_config["iterations"] == 100
+
+
+def test_gate_panel_is_legible_at_100_percent():
+    """The composition figure's gate panel ((e) who drives where) on a row of its own: at least
+    300 px wide as saved (90 dpi) and shown (the figure fits the 1,200 px page unscaled), its
+    legend at 10 points (12.5 px), every primitive that drives somewhere in it."""
+    from types import SimpleNamespace
+
+    from lanegame.evaluation import figures
+    from lanegame.scenarios import load_road
+
+    road = load_road("road6")
+    rng = np.random.default_rng(0)
+    names = [f"R{i}" for i in range(1, 9)]
+    R, n = road.n_regions, len(names)
+    result = SimpleNamespace(names=names, game_values=rng.uniform(0.5, 1, (20, R)),
+                             final_weights=rng.dirichlet(np.ones(n), R))
+    drive = rng.uniform(0, 1, (road.rows, road.lanes, n))
+    drawn = {}
+    real = figures.png_bytes
+
+    def keep(fig, dpi=90):
+        drawn["fig"], drawn["dpi"] = fig, dpi
+        return real(fig, dpi)
+
+    try:
+        figures.png_bytes = keep
+        png = figures.composition_figure(road, result, rng.uniform(0, 1, (R, road.lanes)),
+                                         rng.uniform(0, 0.1, R), "t", drive)
+    finally:
+        figures.png_bytes = real
+    fig, dpi = drawn["fig"], drawn["dpi"]
+    width_px = int.from_bytes(png[16:20], "big")
+    assert width_px <= 1200  # shown at 100% in the report's page
+    renderer = fig.canvas.get_renderer()
+    gate = next(ax for ax in fig.axes if ax.get_title() == "(e) gate: who drives where")
+    assert gate.get_window_extent(renderer).width / fig.dpi * dpi >= 300
+    legend = next(ax.get_legend() for ax in fig.axes if ax.get_legend() is not None
+                  and ax.get_legend().get_title().get_text() == "drives the cell")
+    texts = [t.get_text() for t in legend.get_texts()]
+    assert set(names) <= set(texts) and min(t.get_fontsize() for t in legend.get_texts()) >= 10

@@ -34,6 +34,7 @@ from ..grid.space import Policy
 from ..learning.composition import CompositionConfig
 from ..pipeline.compose import EXPERIMENTS, load_basis
 from ..pipeline.evaluate import (
+    CEILING,
     COMPOSITE_FILES,
     GAP_COLUMNS,
     REPLICATE_COLUMNS,
@@ -103,6 +104,14 @@ def _config(cls, data: dict | None, **nested):
     return cls(**kw)
 
 
+def _composition_config(data: dict | None) -> CompositionConfig:
+    """:func:`_config` of a composition's settings; a run written before the collision weight
+    existed composed under the equal-weights reward, so its weight reads as 1."""
+    if data and "collision_weight" not in data:
+        data = {**data, "collision_weight": 1.0}
+    return _config(CompositionConfig, data)
+
+
 # ---------------------------------------------------------------------------------------------
 # lanegame compose
 
@@ -162,7 +171,7 @@ def load_composition(d: Path, road=None) -> RoadComposition:
     d = Path(d)
     man = _manifest(d)
     c = man.get("config", {})
-    cfg = _config(CompositionConfig, c.get("composition"))
+    cfg = _composition_config(c.get("composition"))
     if road is None:
         where = c.get("road_file")
         road = load_road(where if where and Path(where).is_file() else c.get("road", d.name))
@@ -331,7 +340,7 @@ def write_evaluation(result: EvaluationResult, out: Path, manifest: bool = True,
 
 def _evaluate_config(data: dict | None) -> EvaluateConfig:
     return _config(EvaluateConfig, data,
-                   composition=lambda v: _config(CompositionConfig, v), traffic=parse_traffic)
+                   composition=_composition_config, traffic=parse_traffic)
 
 
 def _exact_from_gaps(gaps: pd.DataFrame | None) -> dict[str, dict[str, float]]:
@@ -342,6 +351,7 @@ def _exact_from_gaps(gaps: pd.DataFrame | None) -> dict[str, dict[str, float]]:
     for road, g in gaps.groupby("road", sort=False):
         ex = dict(zip(g.policy, g.exact_reward_per_step.astype(float), strict=True))
         ex["random"] = float(g.random_reward_per_step.iloc[0])
+        ex[CEILING] = float(g.optimal_reward_per_step.iloc[0])
         exact[str(road)] = ex
     return exact
 
@@ -469,7 +479,9 @@ def write_reproduction(result: ReproductionResult, out: Path, workers: int = 1,
     distinct = list({id(rc): rc for rc in [*(result.compositions[i] for i in exps),
                                            *(ev.compositions[r] for r in roads)]}.values())
     drawn = dict(zip([id(rc) for rc in distinct],
-                     pool_map(composition_png, distinct, workers), strict=True))
+                     # no figure left to draw: no pool, and no empty progress bar
+                     pool_map(composition_png, distinct, workers) if distinct else [],
+                     strict=True))
     for i in exps:
         pngs[i] = drawn[id(result.compositions[i])]
         write_composition(result.compositions[i], out / "experiments" / i, pngs[i])
