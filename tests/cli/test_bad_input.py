@@ -119,6 +119,8 @@ def work(tmp_path_factory) -> Path:
         "s-duproad": _suite(roads='["road1", "road2", "road1"]'),
         "s-budget": _suite(settings="steps = 1000000000000\nreplicates = 20\n"),
         "s-float": _suite(settings="steps = 10.5\nreplicates = 2\n"),
+        "s-cw": _suite(settings="steps = 10\nreplicates = 2\ncollision_weight = 0.5\n"),
+        "s-cb": _suite(settings="steps = 10\nreplicates = 2\ncollision_budget = -1\n"),
         "s-coll-tol": _suite(settings="steps = 10\nreplicates = 2\n"
                                       "collision_tolerance = -0.001\n"),
     }.items():
@@ -374,6 +376,19 @@ CASES = [
      ["norows/metrics.csv: no rows", "`lanegame evaluate ... --out norows --overwrite`"]),
     ("report-metrics-0-bytes", ["report", "zerobytes"], 2,
      ["zerobytes/metrics.csv: empty (0 bytes)", "--out zerobytes --overwrite"]),
+    # --- the third round: collision-aware composition ---
+    ("compose-collision-weight", ["compose", "road6", B, "--collision-weight", "0.5", "--out",
+                                  "x"], 2, ["--collision-weight: 0.5", "need a number >= 1"]),
+    ("evaluate-collision-weight-nan", ["evaluate", B, "--roads", "road6", "--collision-weight",
+                                       "nan", "--out", "x"], 2, ["--collision-weight: nan"]),
+    ("reproduce-collision-weight", ["reproduce", "--collision-weight", "0", "--out", "x"], 2,
+     ["--collision-weight: 0"]),
+    ("batch-suite-collision-weight", ["batch", "s-cw.toml", "--out", "x"], 2,
+     ["batch.settings.collision_weight: 0.5", "need a number >= 1"]),
+    ("compose-collision-budget", ["compose", "road6", B, "--collision-budget", "few", "--out",
+                                  "x"], 2, ["--collision-budget: few", "or off"]),
+    ("batch-suite-collision-budget", ["batch", "s-cb.toml", "--out", "x"], 2,
+     ["batch.settings.collision_budget: -1", "or \"off\""]),
     # --- the third round: the demonstrator's tolerances ---
     ("evaluate-collision-tolerance", ["evaluate", B, "--collision-tolerance", "-0.1",
                                       "--out", "x"], 2, ["--collision-tolerance: -0.1",

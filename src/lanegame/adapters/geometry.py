@@ -210,24 +210,36 @@ def to_config(space: CarSpace, cars: np.ndarray, dx: np.ndarray | None = None) -
     return config_index(cars, dx, space.depth, space.powers.tolist(), space.lookup)
 
 
-def config_index(cars: np.ndarray, dx: np.ndarray | None, depth: int, powers: list,
-                 lookup) -> int:
+def config_index(cars: np.ndarray | list[int], dx: np.ndarray | list[float] | None, depth: int,
+                 powers: list, lookup) -> int:
     """:func:`to_config` with the car space's ``powers`` (L,) as a list and its ``lookup``
     (a list or an array) taken once by a caller that converts a whole drive (the drive loop
     of :mod:`lanegame.adapters.base`)."""
     # once per simulator step on L <= 8 integers: plain Python; resolve_conflicts only when
     # two lanes' nearest cars share a row (it returns a reachable vector unchanged)
-    if isinstance(cars, np.ndarray) and cars.dtype.kind in "iu":
+    if type(cars) is list:  # a session's decision_state (lanegame.adapters.base.Session)
+        c = cars
+    elif isinstance(cars, np.ndarray) and cars.dtype.kind in "iu":
         c = cars.reshape(-1).tolist()
     else:
         c = np.asarray(cars).astype(np.int64).reshape(-1).tolist()
-    occupied = [ck for ck in c if ck > 0]
-    if len(set(occupied)) != len(occupied):
-        c = resolve_conflicts(cars, depth, dx).tolist()
-    # the base-(D+1) code of CarSpace, in plain integers
-    code = 0
+    # the base-(D+1) code of CarSpace, in plain integers, and in the same pass whether two
+    # lanes' nearest cars share a row (bit r of ``rows``: a car in row r seen already)
+    code = rows = 0
+    clash = False
     for ck, pk in zip(c, powers, strict=True):
         code += ck * pk
+        if ck > 0:
+            bit = 1 << ck
+            if rows & bit:
+                clash = True
+            rows |= bit
+    if clash:
+        code = 0
+        near = None if dx is None else np.asarray(dx, dtype=np.float64)
+        resolved = resolve_conflicts(np.asarray(c, dtype=np.int64), depth, near)
+        for ck, pk in zip(resolved.tolist(), powers, strict=True):
+            code += ck * pk
     idx = int(lookup[code])
     if idx < 0:  # cannot happen after resolve_conflicts; keep CarSpace.index's contract
         raise ValueError("unreachable car configuration: two lanes' nearest cars share a row")
@@ -283,6 +295,12 @@ class ArrivalProcess:
         ``free_lanes_mask`` (L,) bool: lanes where a car may enter (all when None). If the
         drawn spawn finds no free lane with positive weight, no car enters."""
         u_spawn, u_lane = rng.random(2).tolist()
+        return self.draw_uniforms(u_spawn, u_lane, free_lanes_mask)
+
+    def draw_uniforms(self, u_spawn: float, u_lane: float,
+                      free_lanes_mask: np.ndarray | Sequence[bool] | None = None) -> int:
+        """:meth:`draw` on its two uniforms (a caller that draws them ahead in blocks of the
+        same stream)."""
         if u_spawn >= self.spawn_probability:
             return -1
         if free_lanes_mask is None or all(free_lanes_mask):

@@ -74,6 +74,12 @@ from ..grid.space import Policy, mix_policies
 from .assignment import AssignmentResult, assign_primitives, assigned_policy
 from .games import solve_matrix_game_lp, solve_matrix_game_mw
 from .hedge import hedge_update, thesis_beta
+from .planning import (
+    COLLISION_BUDGET,
+    COLLISION_WEIGHT,
+    check_collision_budget,
+    check_collision_weight,
+)
 from .region_values import (
     _basis_blocks,
     _composite_local_values,
@@ -103,6 +109,7 @@ VALUES = ("thesis", "counterfactual")
 NATURES = ("random", "adversarial")
 SOLVERS = ("exact", "mc")
 STEP_SIZES = ("tuned", "thesis")
+SCHEDULES = ("fixed", "drift", "geometric")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -175,6 +182,15 @@ class CompositionConfig:
     tol          relative GMRES residual of the exact solves (exact solver)
     refresh_every  recompute the region values every this many iterations and play Hedge
                  on the latest values in between (1 = every iteration, the thesis)
+    refresh_schedule  "fixed" (default): a refresh every ``refresh_every`` iterations;
+                 "drift": at those iterations only while some region's weights have moved
+                 by more than ``refresh_drift`` (L1) since the last refresh, and at least
+                 every ``refresh_max_gap`` iterations; "geometric": gaps ``refresh_every``
+                 growing by the factor ``refresh_growth`` (docs/model.md section 4.2, the
+                 regret of stale values)
+    refresh_drift  L1 movement of a region's weights that makes a "drift" refresh due
+    refresh_max_gap  longest gap between "drift" refreshes, in iterations
+    refresh_growth  growth of the "geometric" gaps
     sweeps       warm-started sweeps per refresh (exact solver)
     track_tol    largest relative error bound of the sweeps before an exact solve
     resolve_every  exact solve every this many refreshes regardless
@@ -191,6 +207,13 @@ class CompositionConfig:
                  row (``lanegame compose --assign-rows``; :func:`assign_primitives`)
     gamma        discount (thesis 0.99)
     seed         Monte Carlo seed (iteration t uses seed + t)
+    collision_weight  the factor on ``no_collision`` in the reward of the state-level
+                 composites and the oracle (docs/model.md section 4.9; 1: the equal-weights
+                 reward); Hedge and the region assignment keep the thesis's reward
+    collision_budget  collisions per step: each of those policies whose exact long-run
+                 collision rate exceeds it is computed again with the weight doubled (up to
+                 :data:`lanegame.learning.planning.MAX_COLLISION_WEIGHT`); None: the weight
+                 alone
     """
 
     iterations: int = 1000
@@ -201,6 +224,10 @@ class CompositionConfig:
     mc_steps: int = 50
     tol: float = 1e-8
     refresh_every: int = 10
+    refresh_schedule: str = "fixed"
+    refresh_drift: float = 1e-3
+    refresh_max_gap: int = 100
+    refresh_growth: float = 1.2
     sweeps: int = 2
     track_tol: float = 5e-2
     resolve_every: int = 10
@@ -209,8 +236,12 @@ class CompositionConfig:
     assign_rows: bool = False
     gamma: float = 0.99
     seed: int = 0
+    collision_weight: float = COLLISION_WEIGHT
+    collision_budget: float | None = COLLISION_BUDGET
 
     def __post_init__(self):
+        check_collision_weight(self.collision_weight)
+        check_collision_budget(self.collision_budget)
         if self.values not in VALUES:
             raise ValueError(f"values must be one of {VALUES}")
         if self.nature not in NATURES:
@@ -223,6 +254,12 @@ class CompositionConfig:
             raise ValueError("gain_scale must be positive")
         if self.step_size not in STEP_SIZES:
             raise ValueError(f"step_size must be one of {STEP_SIZES}")
+        if self.refresh_schedule not in SCHEDULES:
+            raise ValueError(f"refresh_schedule must be one of {SCHEDULES}")
+        if not (self.refresh_drift >= 0 and self.refresh_max_gap >= 1
+                and self.refresh_growth >= 1):
+            raise ValueError("refresh_drift must be >= 0, refresh_max_gap >= 1 and "
+                             "refresh_growth >= 1")
 
 
 @dataclass
@@ -440,12 +477,34 @@ class CompositionSolver:
         self._mats = np.empty((R, n, Mn))
         self._comp_vals = np.empty((R, Mn))  # V_r(composite) under process j, last refresh
         self._refresh = max(1, int(cfg.refresh_every))
+        self._last_refresh = 0  # iteration of the last refresh
+        self._next_gap = float(self._refresh)  # the geometric schedule's next gap
+        self._w_refresh = self.w.copy()  # the weights the values were last refreshed at
+        self.refreshes: list[int] = []  # the iterations at which the values were refreshed
         self.iteration = 0
 
     @property
     def done(self) -> bool:
         """All ``config.iterations`` rounds played."""
         return self.iteration >= self.config.iterations
+
+    def _due(self, t: int) -> bool:
+        """Whether the region values are refreshed before round ``t``
+        (``config.refresh_schedule``; the first round always)."""
+        cfg = self.config
+        if t == 0:
+            return True
+        gap = t - self._last_refresh
+        if t == (cfg.iterations - 1) // self._refresh * self._refresh:
+            return True  # the fixed schedule's last refresh: the final matrices are current
+        if cfg.refresh_schedule == "geometric":
+            return gap >= math.ceil(self._next_gap - 1e-9)
+        if t % self._refresh:
+            return False
+        if cfg.refresh_schedule == "fixed" or gap >= cfg.refresh_max_gap:
+            return True
+        drift = float(np.abs(self.w - self._w_refresh).sum(axis=1).max())
+        return drift > cfg.refresh_drift
 
     def step(self) -> None:
         """Play one round: refresh the region values when due, then Hedge (thesis G)."""
@@ -456,13 +515,19 @@ class CompositionSolver:
         mats, comp_vals = self._mats, self._comp_vals
         self._W_hist[t] = w
         self._Q_hist[t] = q
-        if t % self._refresh:
-            pass  # Hedge plays on the latest values (refresh_every > 1)
-        elif self._exact is not None:
-            _value_exact(self._exact, w, cfg, self.road.region_length, comp_vals, mats)
+        if not self._due(t):
+            pass  # Hedge plays on the latest values (docs/model.md section 4.2)
         else:
-            _value_mc(self.road, self.basis, self._road_j, self._alone, w, t, cfg,
-                      self.sampler, comp_vals, mats)
+            if t:
+                self._next_gap *= cfg.refresh_growth
+            self._last_refresh = t
+            self._w_refresh = w.copy()
+            self.refreshes.append(t)
+            if self._exact is not None:
+                _value_exact(self._exact, w, cfg, self.road.region_length, comp_vals, mats)
+            else:
+                _value_mc(self.road, self.basis, self._road_j, self._alone, w, t, cfg,
+                          self.sampler, comp_vals, mats)
         # Hedge for the agent (thesis G) and, when nature has a choice, for nature
         for r in range(self.road.n_regions):
             v_comp = float(comp_vals[r] @ q[r])

@@ -30,13 +30,16 @@ nothing; written by :func:`lanegame.evaluation.runs.write_composition`):
   4.9): generalised policy improvement over the primitives and the region composites, and a
   gate that picks one primitive per state by policy iteration restricted to the primitives'
   own actions; each is at least every primitive and region composite in every state, in the
-  discounted criterion. ``gate.npz``: the gate ``k`` (C, L, N), GPI's member per state, and
+  discounted criterion of the collision-aware reward (``--collision-weight``, the factor on
+  ``no_collision``, doubled while the composite collides more than ``--collision-budget``
+  per step; Hedge and the region assignment keep the thesis's equal-weights reward).
+  ``gate.npz``: the gate ``k`` (C, L, N), GPI's member per state, and
   the long-run occupancy of each cell split by who drives there; ``gate.csv``: per region
   and primitive (or library member) the share of states and of long-run occupancy;
-- ``manifest.json`` (the search's cost under ``assignment_search``: exact evaluations, sweeps,
-  seconds; the state-level composites' under ``state_composition``: seconds, exact
-  evaluations, peak traced memory, the measured discounted guarantee margin, the exact
-  long-run reward per step);
+- ``manifest.json`` (the search's cost under ``assignment_search``: exact evaluations,
+  rounds (``sweeps``), seconds; the state-level composites' under ``state_composition``:
+  seconds, exact evaluations, peak traced memory, the measured discounted guarantee margin,
+  the exact long-run reward per step);
 - ``figure.png`` in the style of thesis Figures 4.12-4.22: (a) terrain, (b) game value per
   region against iteration, (c) lane usage and collisions per region, (d) final weights,
   and beyond the thesis (e) which primitive the gate drives where along the road.
@@ -68,7 +71,9 @@ from ..learning.composition import (
     long_run_blocks,
     nature_processes,
 )
+from ..learning.planning import COLLISION_BUDGET, COLLISION_WEIGHT
 from ..learning.state_composition import (
+    StateCompositionConfig,
     gate_occupancy,
     gate_shares,
     region_preference,
@@ -88,6 +93,7 @@ __all__ = [
     "load_basis",
     "region_usage",
     "run_composition",
+    "state_inputs",
     "state_level",
     "weights_table",
     "worst_case_table",
@@ -340,7 +346,9 @@ def _run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, values_
     assigned, search, arows = assignment_search(model, basis, names, res, cfg)
     for pol, _, info in assigned:
         keep(pol.name.split(":")[0], pol, search=info)
-    state, state_cost, gate_rows, drive = state_level(model, basis, names, res, assigned[0][0])
+    state, state_cost, gate_rows, drive = state_level(model, basis, names, res, assigned[0][0],
+                                                      cfg.collision_weight,
+                                                      cfg.collision_budget)
     for label_ in STATE_FILES:
         keep(label_, getattr(state, label_.split("-")[1]),
              state_composition=state_cost[label_])
@@ -397,11 +405,27 @@ def assignment_search(model: RoadModel, basis: list[Policy], names: list[str],
 STATE_FILES = {"composite-gpi": "composite_gpi.npz", "composite-gated": "composite_gated.npz"}
 
 
+def state_inputs(res: CompositionResult, assigned: Policy, region_length: int
+                 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The region composites of the GPI library as row assignments (the assigned composite,
+    ``assigned.meta["row_assignment"]``, then the purified composite of ``res``) and the
+    primitives' preference per region (:func:`lanegame.learning.state_composition.
+    region_preference`: the assignment's primitive, then the final Hedge weights)."""
+    row_assign = np.asarray(assigned.meta["row_assignment"], dtype=np.int64)
+    comps = {"composite-assigned": row_assign,
+             "composite-purified": np.repeat(res.final_weights.argmax(axis=1), region_length)}
+    return comps, region_preference(res.final_weights, row_assign[::region_length])
+
+
 def state_level(model: RoadModel, basis: list[Policy], names: list[str],
-                res: CompositionResult, assigned: Policy):
+                res: CompositionResult, assigned: Policy,
+                collision_weight: float = COLLISION_WEIGHT,
+                collision_budget: float | None = COLLISION_BUDGET):
     """``composite-gpi`` and ``composite-gated`` on ``model``
-    (:func:`lanegame.learning.state_composition.state_compositions`): the GPI library is the
-    assigned composite (``assigned``, its ``meta["row_assignment"]``), the purified
+    (:func:`lanegame.learning.state_composition.state_compositions`) for the collision-aware
+    reward: ``collision_weight`` on ``no_collision``, doubled for a composite that collides
+    more than ``collision_budget`` per step (docs/model.md section 4.9): the GPI library is
+    the assigned composite (``assigned``, its ``meta["row_assignment"]``), the purified
     composite of ``res`` and the primitives; ties go to the region composition's preference
     (the assignment's primitive, then the final Hedge weights). Returns ``(result, cost,
     table, drive)``: the cost per composite for the manifest (seconds, exact evaluations,
@@ -412,17 +436,15 @@ def state_level(model: RoadModel, basis: list[Policy], names: list[str],
     by the member driving there (``gated``: by primitive; ``gpi``: by library member)."""
     import tracemalloc
 
-    D = model.region_length
-    row_assign = np.asarray(assigned.meta["row_assignment"], dtype=np.int64)
-    comps = {"composite-assigned": row_assign,
-             "composite-purified": np.repeat(res.final_weights.argmax(axis=1), D)}
-    pref = region_preference(res.final_weights, row_assign[::D])
+    comps, pref = state_inputs(res, assigned, model.region_length)
     own_trace = not tracemalloc.is_tracing()
     if own_trace:
         tracemalloc.start()
     base = tracemalloc.get_traced_memory()[0]
     tracemalloc.reset_peak()
-    sc = state_compositions(model, basis, comps, pref, names=names)
+    sc = state_compositions(model, basis, comps, pref, names=names,
+                            config=StateCompositionConfig(collision_weight=collision_weight,
+                                                          collision_budget=collision_budget))
     peak = (tracemalloc.get_traced_memory()[1] - base) / 2**20
     if own_trace:
         tracemalloc.stop()
@@ -437,15 +459,20 @@ def state_level(model: RoadModel, basis: list[Policy], names: list[str],
                                                        axis=3), 2))["reward"]
     occupancy_seconds = time.perf_counter() - t0
     common = {"library": sc.members, "exact_evaluations": sc.evaluations,
+              "collision_budget": collision_budget, "weights_tried": sc.weights_tried,
               "peak_memory_mb": round(peak, 1), "seconds_total": round(sc.seconds["total"], 3),
               "summary_seconds": round(occupancy_seconds, 3),
               "states": int(np.prod(model.shape))}
     cost = {"composite-gpi": {"seconds": round(sc.seconds["gpi"], 3),
                               "reward_per_step": float(lr[0]),
+                              "collision_weight": sc.collision_weights["composite-gpi"],
+                              "collision_rate": sc.collision_rates["composite-gpi"],
                               "guarantee_margin": sc.guarantee["composite-gpi"],
                               "start_value": sc.start_values["composite-gpi"], **common},
             "composite-gated": {"seconds": round(sc.seconds["gated"], 3),
                                 "reward_per_step": float(lr[1]),
+                                "collision_weight": sc.collision_weights["composite-gated"],
+                                "collision_rate": sc.collision_rates["composite-gated"],
                                 "iterations": sc.iterations, "start": sc.gate_start,
                                 "guarantee_margin": sc.guarantee["composite-gated"],
                                 "start_value": sc.start_values["composite-gated"], **common}}

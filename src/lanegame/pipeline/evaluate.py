@@ -11,8 +11,9 @@ never below a primitive on the grid; ``composite-gpi`` and ``composite-gated``: 
 composites of the primitives, docs/model.md section 4.9; ``composite``: the thesis's
 per-state mixture; ``composite-purified``; with ``--assign-rows`` also
 ``composite-assigned-rows``), the oracle
-``optimal`` (the optimal policy of the road's own equal-weights reward on the exact model:
-the ceiling, not a learner) and every primitive then drive the road for ``--steps`` steps,
+``optimal`` (the optimal policy of the road's own reward on the exact model, with the
+composition's collision weight, docs/model.md section 4.9: the ceiling, not a learner) and
+every primitive then drive the road for ``--steps`` steps,
 ``--replicates`` times, on ``--backend`` (:mod:`lanegame.adapters.registry`;
 ``--calibrated FILE`` runs the grid with the traffic of a ``lanegame calibrate`` result).
 
@@ -24,11 +25,11 @@ thesis's "accuracy"), the collision rate and the reward per step (the features s
 equal weights), their means over replicates with normal 95% half-widths, and beside them the
 exact long-run rates and reward of the grid's road model (grid backend; NaN for a simulator).
 ``gaps.csv``: each policy's share of the gap between the random policy (thesis 4.3.2) and the
-optimum, ``(reward - random) / (optimal - random)`` from the exact long-run rewards, beside
-its exact rates, the demonstrator's (``expert``, the thesis's heuristic, driven on every
-road as the yardstick and never shown to the composition) and its verdict against it
-(docs/model.md section 5.6); ``front.csv``: each grid road's exact front of (off-paved,
-collisions) (:mod:`lanegame.pipeline.front`, section 5.7);
+equal-weights optimum, ``(reward - random) / (optimal - random)`` from the exact long-run
+equal-weights rewards, beside its exact rates, the demonstrator's (``expert``, the thesis's
+heuristic, driven on every road as the yardstick and never shown to the composition) and
+its verdict against it (docs/model.md section 5.6); ``front.csv``: each grid road's exact
+front of (off-paved, collisions) (:mod:`lanegame.pipeline.front`, section 5.7);
 ``assignment_search.csv``: the cost of each road's assignment search (exact evaluations,
 sweeps, seconds); the thesis's Tables C.1 and C.2 beside ours and Figures 4.24 and 4.25.
 """
@@ -62,7 +63,8 @@ from .traffic import (
     traffic_label,
 )
 
-__all__ = ["COLUMNS", "COMPOSITES", "COMPOSITE_FILES", "EXPERT", "GAP_COLUMNS", "ORACLE",
+__all__ = ["CEILING", "COLUMNS", "COMPOSITES", "COMPOSITE_FILES", "EXPERT", "GAP_COLUMNS",
+           "ORACLE",
            "REPLICATE_COLUMNS", "EvaluateConfig", "combine", "composite_names",
            "composite_policies", "evaluate_road", "evaluate_roads", "gap_table", "is_primitive",
            "load_calibration", "metrics_from_records", "metrics_from_replicates", "policy_count",
@@ -90,12 +92,18 @@ RATES = ("off_paved_rate", "collision_rate", "reward_per_step")
 COMPOSITES = ("composite-assigned", "composite-gpi", "composite-gated", "composite",
               "composite-purified")
 
-#: The oracle row: the optimal policy of the road's own reward (not a learner).
+#: The oracle row: the optimal policy of the road's own reward under the composition's
+#: collision weight (docs/model.md section 4.9; not a learner).
 ORACLE = "optimal"
 
 #: The demonstrator row: the thesis's heuristic expert (4.3.1), driven on every road as the
 #: yardstick of every evaluation (docs/model.md section 5.6). No composition reads it.
 EXPERT = "expert"
+
+#: The key of ``exact[road]`` holding the best equal-weights reward per step on the road
+#: (the equal-weights optimum): the top of ``gap_closed``'s span, whatever the oracle's
+#: collision weight.
+CEILING = "ceiling"
 
 #: Composite files of a composition directory and of ``DIR/composites/<road>...``.
 COMPOSITE_FILES = {name: (fname, fname[len("composite"):-len(".npz")])
@@ -253,12 +261,15 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
                   given: RoadComposition | None = None, progress: bool = True
                   ) -> EvaluationResult:
     """The composites (of ``given``, or composed now: :func:`composite_policies`), the oracle
-    (``optimal``: the optimal policy of the road's own equal-weights reward on the exact
-    model, :func:`lanegame.learning.planning.optimal_policy`) and every primitive driven on
+    (``optimal``: the optimal policy of the road's own reward on the exact model with the
+    composition's collision weight and budget,
+    :func:`lanegame.learning.planning.safe_optimal_policy`)
+    and every primitive driven on
     ``road``: an :class:`~lanegame.pipeline.results.EvaluationResult` of one road (metrics
     rows of :data:`COLUMNS`, the drives' rows of :data:`REPLICATE_COLUMNS` they are computed
-    from, ``exact[road]`` the exact long-run reward per step of each policy and of
-    ``"random"``, the thesis 4.3.2 baseline; empty for a simulator backend). Writes nothing.
+    from, ``exact[road]`` the exact long-run reward per step of each policy, of
+    ``"random"``, the thesis 4.3.2 baseline, and of :data:`CEILING`, the equal-weights
+    optimum; empty for a simulator backend). Writes nothing.
     Every policy is driven with the same replicate seeds
     (:func:`lanegame.seeds.replicate_seeds` of the seed, the road and the traffic: common
     random numbers). The grid with a calibration (``cfg.calibrated``) also gets the exact
@@ -267,7 +278,7 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
     against (docs/model.md section 9)."""
     from ..grid.simulator import expert_policy
     from ..learning.apprenticeship import random_policy
-    from ..learning.planning import optimal_policy
+    from ..learning.planning import optimal_policy, safe_optimal_policy
 
     started = time.time()
     names, basis, digest = load_basis(basis_dir)
@@ -278,18 +289,24 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
     backend = get_backend(cfg.backend)
     traffic = road_traffic(cfg, road)
     m = RoadModel.from_road(driven)
-    optimal = optimal_policy(m, name=f"optimal:{road.name}")
+    optimal = safe_optimal_policy(m, cfg.composition.collision_weight,
+                                  cfg.composition.collision_budget, name=f"optimal:{road.name}")
     expert = expert_policy(driven.terrain, driven.region_length, name=EXPERT)
     policies = [*comps.items(), (ORACLE, optimal), (EXPERT, expert),
                 *zip(names, basis, strict=True)]
     exact = {k: [math.nan] * len(policies) for k in ("off_paved", "collisions", "reward")}
     rewards: dict[str, float] = {}
     if backend.exact:
+        # gap_closed's ceiling is the equal-weights optimum: the oracle itself at weight 1
+        ceiling = ([] if optimal.meta["collision_weight"] == 1.0
+                   else [optimal_policy(m, collision_weight=1.0).table])
         lr = long_run_many(m, np.stack([m.table(p) for _, p in policies]
-                                       + [m.table(random_policy(m))]))
-        exact = {k: lr[k][:-1].tolist() for k in ("off_paved", "collisions", "reward")}
-        rewards = dict(zip([n for n, _ in policies] + ["random"], lr["reward"].tolist(),
+                                       + [m.table(random_policy(m)), *ceiling]))
+        n = len(policies)
+        exact = {k: lr[k][:n].tolist() for k in ("off_paved", "collisions", "reward")}
+        rewards = dict(zip([n for n, _ in policies] + ["random"], lr["reward"][:n + 1].tolist(),
                            strict=True))
+        rewards[CEILING] = float(lr["reward"][-1]) if ceiling else rewards[ORACLE]
     label = traffic_label(cfg, road)
     seeds = replicate_seeds(cfg.seed, road.name, label, cfg.replicates)
     rows, reps = [], []
@@ -367,20 +384,24 @@ def gap_table(metrics: pd.DataFrame, exact: dict[str, dict[str, float]],
               front: pd.DataFrame | None = None, cfg: EvaluateConfig | None = None
               ) -> pd.DataFrame:
     """Each policy's share of the gap between the random policy (thesis 4.3.2) and the
-    optimum on each road, from the exact long-run rewards per step ``exact[road][policy]``
-    (:func:`evaluate_road`'s third result): ``gap_closed = (reward - random) / (optimal -
-    random)`` (1: as good as the optimum, 0: no better than random). Beside it, from the
-    metrics' exact rates (docs/model.md section 5.6): the policy's ``off_paved_rate`` and
-    ``collision_rate``, the demonstrator's (``expert_off_paved``, ``expert_collisions``: the
-    :data:`EXPERT` row), ``as_good_as_expert`` (off-paved <= the expert's +
-    ``cfg.off_paved_tolerance`` and collisions <= the expert's + ``cfg.collision_tolerance``)
-    and ``expert_game_value``, the apprenticeship game's value against the expert on the two
-    criteria: ``min(expert_off_paved - off_paved_rate, expert_collisions -
-    collision_rate)``, the worse of the two differences (positive: better than the
-    demonstrator in both; negative: worse by that much in the worse one). With ``front``
-    (front.csv rows) also ``front_excess``, the extra off-paved rate over the front at the
-    policy's own collision rate (section 5.7). Columns :data:`GAP_COLUMNS`, in the order of
-    ``metrics``; roads without exact rewards are left out."""
+    equal-weights optimum on each road, from the exact long-run rewards per step
+    ``exact[road][policy]`` (:func:`evaluate_road`'s third result; the optimum is
+    ``exact[road][CEILING]``, else the oracle's): ``gap_closed = (reward - random) /
+    (optimal - random)`` in the equal-weights reward (1: as good as the equal-weights
+    optimum, 0: no better than random; the collision-aware oracle itself may stay a little
+    below 1, docs/model.md section 4.9; ``optimal_reward_per_step`` the equal-weights
+    optimum's). Beside it, from the metrics' exact rates (docs/model.md section 5.6): the
+    policy's ``off_paved_rate`` and ``collision_rate``, the demonstrator's
+    (``expert_off_paved``, ``expert_collisions``: the :data:`EXPERT` row),
+    ``as_good_as_expert`` (off-paved <= the expert's + ``cfg.off_paved_tolerance`` and
+    collisions <= the expert's + ``cfg.collision_tolerance``) and ``expert_game_value``, the
+    apprenticeship game's value against the expert on the two criteria:
+    ``min(expert_off_paved - off_paved_rate, expert_collisions - collision_rate)``, the worse
+    of the two differences (positive: better than the demonstrator in both; negative: worse
+    by that much in the worse one). With ``front`` (front.csv rows) also ``front_excess``,
+    the extra off-paved rate over the front at the policy's own collision rate (section 5.7).
+    Columns :data:`GAP_COLUMNS`, in the order of ``metrics``; roads without exact rewards are
+    left out."""
     from .front import excess_from_corners
 
     cfg = cfg or EvaluateConfig()
@@ -389,7 +410,7 @@ def gap_table(metrics: pd.DataFrame, exact: dict[str, dict[str, float]],
         ex = exact.get(str(road), {})
         if ORACLE not in ex or "random" not in ex:
             continue
-        opt, rnd = ex[ORACLE], ex["random"]
+        opt, rnd = ex.get(CEILING, ex[ORACLE]), ex["random"]
         span = opt - rnd
         idx = {str(p): i for i, p in enumerate(g.policy)}
         arr = g[["exact_off_paved_rate", "exact_collision_rate"]].to_numpy(dtype=float)
