@@ -23,6 +23,8 @@ fills in the other layers by one pass (docs/model.md section 1.6).
 
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -31,12 +33,13 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..road import off_paved
+from . import kernels
 from .space import COLLISION_VALUE, NO_COLLISION_VALUE, step_reward
 
 __all__ = [
     "LayerModel", "Tally", "action_blocks", "back", "back_pass", "evaluate", "forward",
     "forward_pass", "lap_back", "lap_forward", "limit_blas_threads", "long_run_rates",
-    "long_run_tally", "move",
+    "long_run_tally", "move", "back_numpy", "move_numpy", "tally_numpy", "traffic_step_numpy",
     "occupancy", "rates", "solve_lap", "stationary_layer0", "tally", "traffic_step",
 ]
 
@@ -107,7 +110,84 @@ def back(model: LayerModel, X: np.ndarray, p: np.ndarray) -> np.ndarray:
         (B X)[c, l] = sum_a p[a][c, l] sum_c' P[c, c'] X[c', next_lane(l, a)]
 
     ``X`` (C, L, ...) values on the next layer, ``p`` action blocks (3, C, L, ...) (broadcast
-    against X's trailing axes). One sparse product for all columns; the lane shifts are the
+    against X's trailing axes). Compiled (:mod:`lanegame.grid.kernels`) unless the numpy
+    reference is chosen (:func:`back_numpy`)."""
+    k = kernels.compiled()
+    if k is None or not _compilable(model.traffic, X, p):
+        return back_numpy(model, X, p)
+    C, L = X.shape[:2]
+    tail = np.broadcast_shapes(X.shape[2:], p.shape[3:])
+    out = np.empty((C, L) + tail)
+    A = model.traffic
+    k.back_kernel(A.indptr, A.indices, A.data, _layer(X), _blocks(p),
+                  _columns(X.shape[2:], tail), _columns(p.shape[3:], tail), _layer(out))
+    return out
+
+
+def move(x: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The agent's part of a step: the measure ``x`` (C, L, ...) after each state's action by
+    ``p`` (3, C, L, ...), indexed by the (unchanged) configuration and the lane the step ends
+    in, (C, L, ...). Collisions and the step's features are read off it (:func:`tally`).
+    Compiled unless the numpy reference is chosen (:func:`move_numpy`)."""
+    k = kernels.compiled()
+    if k is None or not _compilable(None, x, p):
+        return move_numpy(x, p)
+    C, L = x.shape[:2]
+    tail = np.broadcast_shapes(x.shape[2:], p.shape[3:])
+    out = np.empty((C, L) + tail)
+    k.move_kernel(_layer(x), _blocks(p), _columns(x.shape[2:], tail),
+                  _columns(p.shape[3:], tail), _layer(out))
+    return out
+
+
+def traffic_step(model: LayerModel, moved: np.ndarray) -> np.ndarray:
+    """Traffic's part of a step: ``sum_c moved[c, l] P[c, c']``, (C, L, ...)."""
+    k = kernels.compiled()
+    if k is None or not _compilable(model.traffic_T, moved, None):
+        return traffic_step_numpy(model, moved)
+    out = np.empty(moved.shape)
+    A = model.traffic_T
+    k.spmm_kernel(A.indptr, A.indices, A.data, _flat(moved), _flat(out))
+    return out
+
+
+def forward(model: LayerModel, x: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Transpose of :func:`back`: distributions ``x`` (C, L, ...) on one layer pushed one step
+    (actions by ``p`` (3, C, L, ...), then traffic) onto the next, (C, L, ...)."""
+    k = kernels.compiled()
+    if k is None or not _compilable(model.traffic_T, x, p):
+        return traffic_step_numpy(model, move_numpy(x, p))
+    C, L = x.shape[:2]
+    tail = np.broadcast_shapes(x.shape[2:], p.shape[3:])
+    moved = np.empty((C, L) + tail)
+    out = np.empty_like(moved)
+    A = model.traffic_T
+    k.forward_kernel(A.indptr, A.indices, A.data, _layer(x), _blocks(p),
+                     _columns(x.shape[2:], tail), _columns(p.shape[3:], tail), _layer(moved),
+                     _layer(out))
+    return out
+
+
+def tally(model: LayerModel, moved: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mass and collision mass by ending lane, each (L, ...), of a measure ``moved``
+    (C, L, ...) from :func:`move` (a collision: a car in row D of the lane the step ends in).
+    Compiled unless the numpy reference is chosen (:func:`tally_numpy`)."""
+    k = kernels.compiled()
+    if k is None or not _compilable(None, moved, None) or model.collide.shape != moved.shape[:2]:
+        return tally_numpy(model, moved)
+    mass = np.empty(moved.shape[1:])
+    coll = np.empty_like(mass)
+    k.tally_kernel(_layer(moved), np.ascontiguousarray(model.collide, dtype=np.bool_),
+                   _flat(mass), _flat(coll))
+    return mass, coll
+
+
+# The numpy reference of each layer operator: whole-array operations, the definitions the
+# kernels are tested against (tests/grid/test_kernels.py) and the implementation in force with
+# LANEGAME_KERNELS=numpy.
+
+def back_numpy(model: LayerModel, X: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """:func:`back` in numpy: one sparse product for all columns; the lane shifts are the
     clamped next-lane map (one lane left / right, staying at the edges) as slice copies."""
     C = X.shape[0]
     EV = (model.traffic @ X.reshape(C, -1)).reshape(X.shape)
@@ -125,10 +205,8 @@ def back(model: LayerModel, X: np.ndarray, p: np.ndarray) -> np.ndarray:
     return out
 
 
-def move(x: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """The agent's part of a step: the measure ``x`` (C, L, ...) after each state's action by
-    ``p`` (3, C, L, ...), indexed by the (unchanged) configuration and the lane the step ends
-    in, (C, L, ...). Collisions and the step's features are read off it (:func:`tally`)."""
+def move_numpy(x: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """:func:`move` in numpy (slices of the lane axis)."""
     moved = x * p[1]
     moved[:, :-1] += x[:, 1:] * p[0][:, 1:]
     moved[:, 0] += x[:, 0] * p[0][:, 0]
@@ -137,16 +215,64 @@ def move(x: np.ndarray, p: np.ndarray) -> np.ndarray:
     return moved
 
 
-def traffic_step(model: LayerModel, moved: np.ndarray) -> np.ndarray:
-    """Traffic's part of a step: ``sum_c moved[c, l] P[c, c']``, (C, L, ...)."""
+def traffic_step_numpy(model: LayerModel, moved: np.ndarray) -> np.ndarray:
+    """:func:`traffic_step` by scipy's sparse product."""
     C = moved.shape[0]
     return (model.traffic_T @ moved.reshape(C, -1)).reshape(moved.shape)
 
 
-def forward(model: LayerModel, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Transpose of :func:`back`: distributions ``x`` (C, L, ...) on one layer pushed one step
-    (actions by ``p`` (3, C, L, ...), then traffic) onto the next, (C, L, ...)."""
-    return traffic_step(model, move(x, p))
+def tally_numpy(model: LayerModel, moved: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`tally` in numpy (sums over the configuration axis)."""
+    coll = model.collide.reshape(model.collide.shape + (1,) * (moved.ndim - 2))
+    return moved.sum(axis=0), (moved * coll).sum(axis=0)
+
+
+# Argument preparation for the kernels: float64 layers in C order with their trailing axes as
+# one column axis, and the broadcast of the trailing axes as column indices.
+
+def _compilable(matrix, x: np.ndarray, p: np.ndarray | None) -> bool:
+    """Whether the kernels take these arguments: float64 arrays of at least two axes, blocks
+    (3, C, L, ...) with x's first two axes and as many axes as x has after them (numpy's
+    broadcast of ``p[a]`` against x is then the broadcast of the trailing axes), a float64 CSR
+    matrix (C, C); anything else runs in numpy (which also raises the errors of mismatched
+    shapes)."""
+    if x.dtype != np.float64 or x.ndim < 2:
+        return False
+    if p is not None and (p.dtype != np.float64 or p.ndim != x.ndim + 1
+                          or p.shape[:3] != (3,) + x.shape[:2]):
+        return False
+    return matrix is None or (getattr(matrix, "format", None) == "csr"
+                              and matrix.shape == (x.shape[0], x.shape[0])
+                              and matrix.dtype == np.float64)
+
+
+def _layer(a: np.ndarray) -> np.ndarray:
+    """``a`` (C, L, ...) as a C-ordered (C, L, M) array (a view when it already is one)."""
+    a = np.ascontiguousarray(a)
+    return a.reshape(a.shape[:2] + (math.prod(a.shape[2:]),))
+
+
+def _blocks(p: np.ndarray) -> np.ndarray:
+    """Action blocks (3, C, L, ...) as a C-ordered (3, C, L, Mp) array."""
+    p = np.ascontiguousarray(p)
+    return p.reshape(p.shape[:3] + (math.prod(p.shape[3:]),))
+
+
+def _flat(a: np.ndarray) -> np.ndarray:
+    """``a`` (C, ...) as a C-ordered (C, K) array."""
+    a = np.ascontiguousarray(a)
+    return a.reshape(a.shape[0], math.prod(a.shape[1:]))
+
+
+@functools.lru_cache(maxsize=256)
+def _columns(own: tuple[int, ...], tail: tuple[int, ...]) -> np.ndarray:
+    """For each column of the trailing shape ``tail`` (flattened), the column of an operand
+    whose trailing shape ``own`` broadcasts to it, (prod(tail),) int64, read-only (shared by
+    the calls; always read-only, so that the kernels see one array type)."""
+    index = np.arange(math.prod(own), dtype=np.int64).reshape(own)
+    out = np.array(np.broadcast_to(index, tail), dtype=np.int64).reshape(-1)
+    out.flags.writeable = False
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -332,13 +458,6 @@ class Tally:
     rows: np.ndarray
     mass: np.ndarray
     collisions: np.ndarray
-
-
-def tally(model: LayerModel, moved: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mass and collision mass by ending lane, each (L, ...), of a measure ``moved``
-    (C, L, ...) from :func:`move` (a collision: a car in row D of the lane the step ends in)."""
-    coll = model.collide.reshape(model.collide.shape + (1,) * (moved.ndim - 2))
-    return moved.sum(axis=0), (moved * coll).sum(axis=0)
 
 
 def long_run_tally(model: LayerModel, blocks: np.ndarray, tol: float = 1e-9,
