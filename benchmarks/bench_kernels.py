@@ -18,11 +18,12 @@ Shapes: a layer (C, L, ...) of a basis road of ``L`` lanes and regions of ``D`` 
 configurations), with the trailing axes the pipeline gives it: one policy, 13 policies side
 by side (the basis's GMRES), 6 features under one policy, road11's 9 regions x 8 primitives
 (the composition's region values), 45 rows of one policy. Each figure is the best of
-``--repeats`` timings of a loop of calls (wall clock, one BLAS thread).
+``--repeats`` timings of a loop of calls, in CPU time of the calling thread (one BLAS thread;
+the kernels are serial), so that a loaded machine's preemptions do not count.
 
 ``compile``: a small command (``lanegame demo R3 --episodes 2 --steps 20``) run in fresh
 processes with an empty numba cache (cold: the kernels are compiled), again (warm: loaded from
-the cache), and with ``LANEGAME_KERNELS=numpy`` (no numba at all).
+the cache), and with ``LANEGAME_KERNELS=numpy`` (no numba at all), in wall and CPU seconds.
 
 Prints one JSON object. Usage: ``python benchmarks/bench_kernels.py [--sizes 5x5,6x6]
 [--pythran] [--smoke]`` (``--smoke``: a 4 x 4 road, two shapes, one repeat). The machine's
@@ -36,6 +37,7 @@ import inspect
 import json
 import math
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -178,19 +180,21 @@ def with_kernels(module, name: str, model: RoadModel, x: np.ndarray, p: np.ndarr
 
 # --- timing ----------------------------------------------------------------------------------
 
-def best_us(fn, repeats: int, budget: float = 0.2) -> float:
-    """Best time of one call, in microseconds, over ``repeats`` loops of ~``budget`` s."""
+def best_us(fn, repeats: int, budget: float = 0.1) -> float:
+    """Best CPU time of one call, in microseconds, over ``repeats`` loops of ~``budget`` s of
+    this thread's CPU (``time.thread_time``: the kernels and the reference run on this thread
+    alone, so a loaded machine's preemptions do not count)."""
     fn()
-    t = time.perf_counter()
+    t = time.thread_time()
     fn()
-    once = max(time.perf_counter() - t, 1e-6)
+    once = max(time.thread_time() - t, 1e-6)
     n = max(1, int(budget / once))
     best = math.inf
     for _ in range(repeats):
-        t = time.perf_counter()
+        t = time.thread_time()
         for _ in range(n):
             fn()
-        best = min(best, (time.perf_counter() - t) / n)
+        best = min(best, (time.thread_time() - t) / n)
     return round(1e6 * best, 1)
 
 
@@ -237,16 +241,25 @@ def measure_shapes(sizes: list[tuple[int, int]], shapes, repeats: int, pyk) -> l
     return rows
 
 
-def command_seconds(args: list[str], env: dict) -> float:
+def command_seconds(args: list[str], env: dict) -> tuple[float, float]:
+    """Wall seconds and CPU seconds (user + system) of one ``lanegame`` command in a fresh
+    process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     subprocess.run([sys.executable, "-m", "lanegame.cli", *args], env=env, check=True,
                    capture_output=True)
-    return round(time.perf_counter() - t, 2)
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return round(wall, 2), round(cpu, 2)
 
 
 def measure_compile(runs: int) -> dict:
-    """Wall seconds of :data:`DEMO` in fresh processes: cold numba cache, warm, numpy."""
-    out: dict[str, list[float]] = {"cold_cache": [], "warm_cache": [], "numpy_reference": []}
+    """Wall and CPU seconds of :data:`DEMO` in fresh processes: with an empty numba cache
+    (cold: the kernels are compiled), again with that cache (warm), and with the numpy
+    reference (``LANEGAME_KERNELS=numpy``: numba is not imported)."""
+    out: dict[str, list[tuple[float, float]]] = {"cold_cache": [], "warm_cache": [],
+                                                 "numpy_reference": []}
     for _ in range(runs):
         with tempfile.TemporaryDirectory() as cache:
             env = dict(os.environ, NUMBA_CACHE_DIR=cache, LANEGAME_KERNELS="numba")
@@ -255,7 +268,9 @@ def measure_compile(runs: int) -> dict:
         out["numpy_reference"].append(command_seconds(DEMO, dict(os.environ,
                                                                   LANEGAME_KERNELS="numpy")))
     return {"command": "lanegame " + " ".join(DEMO), "runs": runs,
-            **{k: {"seconds": v, "best": min(v)} for k, v in out.items()}}
+            **{k: {"wall_s": [w for w, _ in v], "cpu_s": [c for _, c in v],
+                   "best_wall_s": min(w for w, _ in v), "best_cpu_s": min(c for _, c in v)}
+               for k, v in out.items()}}
 
 
 def main() -> None:

@@ -465,6 +465,35 @@ def render_sizes(r: dict) -> str:
         "the libraries.")
 
 
+def _us(x) -> str:
+    return "" if x is None else (f"{x:,.0f}" if x >= 100 else f"{x:.1f}")
+
+
+def render_kernels(r: dict) -> str:
+    head = ["road", "layer", "operator", "numpy µs", "numba µs", "numba speed-up",
+            "scipy.sparse µs (prebuilt)", "scipy.sparse µs (with build)"]
+    rows = [[k["road"], f"{k['label']} {tuple(k['shape'])}", k["op"], _us(k["numpy_us"]),
+             _us(k["numba_us"]), f"{k['numba_speedup']}x", _us(k["scipy_us"]),
+             _us(k["scipy_with_build_us"])] for k in r["rows"]]
+    c = r["compile"]
+    names = {"cold_cache": "first run (empty numba cache: compiles)",
+             "warm_cache": "later run (kernels loaded from the cache)",
+             "numpy_reference": "`LANEGAME_KERNELS=numpy` (no numba)"}
+    comp = _table(["`" + c["command"] + "`", "wall", "CPU"],
+                  [[names[k], f"{c[k]['best_wall_s']:.2f} s", f"{c[k]['best_cpu_s']:.2f} s"]
+                   for k in names])
+    worst = max(k["numba_max_abs_diff"] for k in r["rows"])
+    return (_table(head, rows)
+            + "\n\nCPU time of one call on the calling thread, best of several loops (one BLAS "
+              "thread; the kernels are serial). scipy.sparse: the lane shift as a sparse matrix "
+              "built from the action blocks, applied by scipy's CSR product (prebuilt: what a "
+              "lap repeated by GMRES could reuse). Largest difference of a compiled kernel from "
+              f"the numpy reference: {worst:.1e}. (`--pythran` adds the same kernel source "
+              "compiled ahead of time by pythran, where it is installed.)"
+            + "\n\nThe compile cost, best of " + str(c["runs"]) + " fresh processes each:\n\n"
+            + comp)
+
+
 def render_learning(r: dict) -> str:
     rows = []
     one = r.get("mwal_exact_one_road")
@@ -504,6 +533,11 @@ SECTIONS = (
             "road and one Bellman backup on it.", _bench("bench_model.py", []), render_model),
     Section("env", "Gymnasium environments", "Steps per second of `lanegame/GridRoad-v0` "
             "under random actions.", _bench("bench_env.py", []), render_env),
+    Section("kernels", "The layer kernels",
+            "The exact model's layer steps (docs/model.md section 1.6) per implementation, on "
+            "the layer shapes the pipeline produces, and what the compiled kernels cost a "
+            "command the first time and later (docs/development.md, \"Compiled kernels\").",
+            _bench("bench_kernels.py", ["--sizes", "5x5,6x6"]), render_kernels),
     Section("sizes", "Reachable sizes of the exact model",
             "One basis road of `L` lanes and regions of `D` rows per fresh process.",
             _bench("bench_sizes.py", ["--sizes", "5x5,6x5,5x6,6x6"]), render_sizes),

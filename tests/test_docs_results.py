@@ -28,6 +28,8 @@ EXPECTED = {  # section title -> the header of its data table
     "simulator": ["quantity", "value"],
     "model": ["quantity", "value"],
     "env": ["environment", "steps/s"],
+    "kernels": ["road", "layer", "operator", "numpy µs", "numba µs", "numba speed-up",
+                "scipy.sparse µs (prebuilt)", "scipy.sparse µs (with build)"],
     "sizes": ["lanes x D", "configurations", "states", "guard's estimate", "peak memory",
               "build", "learn"],
 }

@@ -3,7 +3,8 @@ how the operators choose them; docs/model.md section 1.6).
 
 Shapes: a layer ``x`` (C, L, Mx), action blocks ``p`` (3, C, L, Mp), an output (C, L, M);
 ``xidx`` and ``pidx`` (M,) int64 give the column of ``x`` and of ``p`` each output column reads
-(a broadcast as an index). A CSR matrix enters as its ``indptr``, ``indices`` and ``data``.
+(a broadcast as an index). The ``*_same`` kernels take the common case of one trailing shape for
+all three as (C, L M) arrays, without the indices (twice as fast: contiguous runs). A CSR matrix enters as its ``indptr``, ``indices`` and ``data``.
 Every sum runs in the order of the numpy reference (:mod:`lanegame.grid.operators`), and no
 kernel uses threads, so the results do not depend on ``NUMBA_NUM_THREADS``.
 """
@@ -64,30 +65,102 @@ def spmm_kernel(indptr, indices, data, x, out):  # pragma: no cover - compiled
 @_jit
 def back_kernel(indptr, indices, data, x, p, xidx, pidx, out):  # pragma: no cover - compiled
     """``out[c, l] = sum_a p[a][c, l] sum_c' P[c, c'] x[c', next_lane(l, a)]`` (C, L, M) with
-    ``P`` the CSR traffic matrix: each row's expected next values ``ev`` (L, Mx) first, then
-    the three actions (the order of ``operators.back``: stay, left, right)."""
+    ``P`` the CSR traffic matrix: each row's expected next values ``ev`` (L, Mx) first (one
+    contiguous run of L Mx per stored entry), then the three actions (the order of
+    ``operators.back``: stay, left, right)."""
     C, L, M = out.shape
     Mx = x.shape[2]
+    K = L * Mx
     last = L - 1
-    ev = np.empty((L, Mx))
+    x2 = x.reshape(x.shape[0], K)
+    ev = np.empty(K)
     for c in range(C):
-        for l in range(L):
-            for k in range(Mx):
-                ev[l, k] = 0.0
+        for k in range(K):
+            ev[k] = 0.0
         for jj in range(indptr[c], indptr[c + 1]):
             w = data[jj]
             j = indices[jj]
-            for l in range(L):
-                for k in range(Mx):
-                    ev[l, k] += w * x[j, l, k]
+            for k in range(K):
+                ev[k] += w * x2[j, k]
         for l in range(L):
-            left = l - 1 if l > 0 else 0
-            right = l + 1 if l < last else last
+            here = l * Mx
+            left = (l - 1 if l > 0 else 0) * Mx
+            right = (l + 1 if l < last else last) * Mx
             for m in range(M):
                 q = pidx[m]
                 k = xidx[m]
-                out[c, l, m] = (p[1, c, l, q] * ev[l, k] + ev[left, k] * p[0, c, l, q]
-                                + ev[right, k] * p[2, c, l, q])
+                out[c, l, m] = (p[1, c, l, q] * ev[here + k] + ev[left + k] * p[0, c, l, q]
+                                + ev[right + k] * p[2, c, l, q])
+
+
+@_jit
+def move_same(x, p, M, out):  # pragma: no cover - compiled
+    """:func:`move_kernel` when the layer and the blocks have the same trailing axes: ``x``
+    (C, L M), ``p`` (3, C, L M), ``out`` (C, L M), lane l's columns ``l M .. l M + M - 1``;
+    the lane shifts are then offsets of M in contiguous runs (numpy's order of sums)."""
+    C, K = out.shape
+    for c in range(C):
+        for k in range(K):
+            out[c, k] = x[c, k] * p[1, c, k]
+        for k in range(K - M):
+            out[c, k] += x[c, k + M] * p[0, c, k + M]
+        for k in range(M):
+            out[c, k] += x[c, k] * p[0, c, k]
+        for k in range(M, K):
+            out[c, k] += x[c, k - M] * p[2, c, k - M]
+        for k in range(K - M, K):
+            out[c, k] += x[c, k] * p[2, c, k]
+
+
+@_jit
+def back_same(indptr, indices, data, x, p, M, out):  # pragma: no cover - compiled
+    """:func:`back_kernel` when the layer and the blocks have the same trailing axes (the
+    layout of :func:`move_same`)."""
+    C, K = out.shape
+    ev = np.empty(K)
+    for c in range(C):
+        for k in range(K):
+            ev[k] = 0.0
+        for jj in range(indptr[c], indptr[c + 1]):
+            w = data[jj]
+            j = indices[jj]
+            for k in range(K):
+                ev[k] += w * x[j, k]
+        for k in range(K):
+            out[c, k] = p[1, c, k] * ev[k]
+        for k in range(M):
+            out[c, k] += ev[k] * p[0, c, k]
+        for k in range(M, K):
+            out[c, k] += ev[k - M] * p[0, c, k]
+        for k in range(K - M):
+            out[c, k] += ev[k + M] * p[2, c, k]
+        for k in range(K - M, K):
+            out[c, k] += ev[k] * p[2, c, k]
+
+
+@_jit
+def shift_same(ev, p, M, out):  # pragma: no cover - compiled
+    """The action part of :func:`back_same` on expected next values ``ev`` (C, L M) already
+    computed (``P @ x`` by scipy, faster for short rows): ``out`` (C, L M)."""
+    C, K = out.shape
+    for c in range(C):
+        for k in range(K):
+            out[c, k] = p[1, c, k] * ev[c, k]
+        for k in range(M):
+            out[c, k] += ev[c, k] * p[0, c, k]
+        for k in range(M, K):
+            out[c, k] += ev[c, k - M] * p[0, c, k]
+        for k in range(K - M):
+            out[c, k] += ev[c, k + M] * p[2, c, k]
+        for k in range(K - M, K):
+            out[c, k] += ev[c, k] * p[2, c, k]
+
+
+@_jit
+def forward_same(indptr, indices, data, x, p, M, moved, out):  # pragma: no cover - compiled
+    """:func:`forward_kernel` in the layout of :func:`move_same`."""
+    move_same(x, p, M, moved)
+    spmm_kernel(indptr, indices, data, moved, out)
 
 
 @_jit

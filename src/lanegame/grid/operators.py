@@ -103,6 +103,12 @@ def limit_blas_threads(threads: int = 1):
 # ---------------------------------------------------------------------------------------------
 # One layer step
 
+#: below this many numbers per configuration (L x the trailing columns) the traffic product is
+#: scipy's CSR product (its fixed-length inner loop beats the compiled one on short rows; about
+#: 1.5x at L = 5, one column), above it the compiled kernels fuse it with the lane shifts
+#: (benchmarks/bench_kernels.py measures both)
+FUSED_COLUMNS = 16
+
 
 def back(model: LayerModel, X: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Policy-weighted expected next values, (C, L, ...):
@@ -116,9 +122,18 @@ def back(model: LayerModel, X: np.ndarray, p: np.ndarray) -> np.ndarray:
     if k is None or not _compilable(model.traffic, X, p):
         return back_numpy(model, X, p)
     C, L = X.shape[:2]
+    A = model.traffic
+    if X.shape[2:] == p.shape[3:]:  # one trailing shape: the kernels without indices
+        M = math.prod(X.shape[2:])
+        out = np.empty(X.shape)
+        if L * M < FUSED_COLUMNS:  # short rows: scipy's product, then the actions compiled
+            EV = A @ X.reshape(C, -1)
+            k.shift_same(EV, _blocks_flat(p), M, _flat(out))
+        else:
+            k.back_same(A.indptr, A.indices, A.data, _flat(X), _blocks_flat(p), M, _flat(out))
+        return out
     tail = np.broadcast_shapes(X.shape[2:], p.shape[3:])
     out = np.empty((C, L) + tail)
-    A = model.traffic
     k.back_kernel(A.indptr, A.indices, A.data, _layer(X), _blocks(p),
                   _columns(X.shape[2:], tail), _columns(p.shape[3:], tail), _layer(out))
     return out
@@ -133,6 +148,10 @@ def move(x: np.ndarray, p: np.ndarray) -> np.ndarray:
     if k is None or not _compilable(None, x, p):
         return move_numpy(x, p)
     C, L = x.shape[:2]
+    if x.shape[2:] == p.shape[3:]:
+        out = np.empty(x.shape)
+        k.move_same(_flat(x), _blocks_flat(p), math.prod(x.shape[2:]), _flat(out))
+        return out
     tail = np.broadcast_shapes(x.shape[2:], p.shape[3:])
     out = np.empty((C, L) + tail)
     k.move_kernel(_layer(x), _blocks(p), _columns(x.shape[2:], tail),
@@ -141,10 +160,13 @@ def move(x: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 
 def traffic_step(model: LayerModel, moved: np.ndarray) -> np.ndarray:
-    """Traffic's part of a step: ``sum_c moved[c, l] P[c, c']``, (C, L, ...)."""
+    """Traffic's part of a step: ``sum_c moved[c, l] P[c, c']``, (C, L, ...). scipy's sparse
+    product for rows of fewer than :data:`FUSED_COLUMNS` numbers, else compiled."""
     k = kernels.compiled()
     if k is None or not _compilable(model.traffic_T, moved, None):
         return traffic_step_numpy(model, moved)
+    if moved.size < FUSED_COLUMNS * moved.shape[0]:
+        return (model.traffic_T @ moved.reshape(moved.shape[0], -1)).reshape(moved.shape)
     out = np.empty(moved.shape)
     A = model.traffic_T
     k.spmm_kernel(A.indptr, A.indices, A.data, _flat(moved), _flat(out))
@@ -158,10 +180,20 @@ def forward(model: LayerModel, x: np.ndarray, p: np.ndarray) -> np.ndarray:
     if k is None or not _compilable(model.traffic_T, x, p):
         return traffic_step_numpy(model, move_numpy(x, p))
     C, L = x.shape[:2]
+    A = model.traffic_T
+    if x.shape[2:] == p.shape[3:]:
+        M = math.prod(x.shape[2:])
+        moved = np.empty(x.shape)
+        if L * M < FUSED_COLUMNS:  # short rows: the move compiled, then scipy's product
+            k.move_same(_flat(x), _blocks_flat(p), M, _flat(moved))
+            return (A @ moved.reshape(C, -1)).reshape(x.shape)
+        out = np.empty(x.shape)
+        k.forward_same(A.indptr, A.indices, A.data, _flat(x), _blocks_flat(p), M,
+                       _flat(moved), _flat(out))
+        return out
     tail = np.broadcast_shapes(x.shape[2:], p.shape[3:])
     moved = np.empty((C, L) + tail)
     out = np.empty_like(moved)
-    A = model.traffic_T
     k.forward_kernel(A.indptr, A.indices, A.data, _layer(x), _blocks(p),
                      _columns(x.shape[2:], tail), _columns(p.shape[3:], tail), _layer(moved),
                      _layer(out))
@@ -256,6 +288,12 @@ def _blocks(p: np.ndarray) -> np.ndarray:
     """Action blocks (3, C, L, ...) as a C-ordered (3, C, L, Mp) array."""
     p = np.ascontiguousarray(p)
     return p.reshape(p.shape[:3] + (math.prod(p.shape[3:]),))
+
+
+def _blocks_flat(p: np.ndarray) -> np.ndarray:
+    """Action blocks (3, C, L, ...) as a C-ordered (3, C, L M) array."""
+    p = np.ascontiguousarray(p)
+    return p.reshape(p.shape[0], p.shape[1], math.prod(p.shape[2:]))
 
 
 def _flat(a: np.ndarray) -> np.ndarray:
