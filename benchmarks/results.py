@@ -537,7 +537,7 @@ SECTIONS = (
             "The exact model's layer steps (docs/model.md section 1.6) per implementation, on "
             "the layer shapes the pipeline produces, and what the compiled kernels cost a "
             "command the first time and later (docs/development.md, \"Compiled kernels\").",
-            _bench("bench_kernels.py", ["--sizes", "5x5,6x6"]), render_kernels),
+            _bench("bench_kernels.py", ["--sizes", "5x5,6x6", "--repeats", "3"]), render_kernels),
     Section("sizes", "Reachable sizes of the exact model",
             "One basis road of `L` lanes and regions of `D` rows per fresh process.",
             _bench("bench_sizes.py", ["--sizes", "5x5,6x5,5x6,6x6"]), render_sizes),
