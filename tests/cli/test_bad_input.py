@@ -509,3 +509,26 @@ def test_a_long_evaluate_prints_its_estimate_before_driving(tmp_path, monkeypatc
                                              "grid: ~")
     assert "records ~7.5 GiB at a time" in err[0] and err[1] == "lanegame: interrupted"
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+# --- the third round: compiled layer kernels ---
+def test_unknown_layer_kernels(work, monkeypatch, capsys):
+    """An unknown LANEGAME_KERNELS (docs/development.md, "Compiled kernels") is bad input: one
+    line naming the variable and its value, exit status 2, nothing changed."""
+    from lanegame.grid import kernels
+
+    monkeypatch.chdir(work)
+    monkeypatch.setenv(kernels.ENV, "fortran")
+    kernels.use(None)
+    before = snapshot(work)
+    try:
+        code = cli.main(["demo", "R3", "--episodes", "2", "--steps", "5"])
+    finally:
+        kernels.use(None)
+        monkeypatch.delenv(kernels.ENV)
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, err
+    assert lines[0].startswith("lanegame: error: environment variable LANEGAME_KERNELS='fortran'")
+    assert "numba, numpy" in lines[0] and "Traceback" not in err
+    assert snapshot(work) == before

@@ -3,10 +3,11 @@ how the operators choose them; docs/model.md section 1.6).
 
 Shapes: a layer ``x`` (C, L, Mx), action blocks ``p`` (3, C, L, Mp), an output (C, L, M);
 ``xidx`` and ``pidx`` (M,) int64 give the column of ``x`` and of ``p`` each output column reads
-(a broadcast as an index). The ``*_same`` kernels take the common case of one trailing shape for
-all three as (C, L M) arrays, without the indices (twice as fast: contiguous runs). A CSR matrix enters as its ``indptr``, ``indices`` and ``data``.
-Every sum runs in the order of the numpy reference (:mod:`lanegame.grid.operators`), and no
-kernel uses threads, so the results do not depend on ``NUMBA_NUM_THREADS``.
+(a broadcast as an index). The ``*_same`` kernels take the common case of one trailing shape
+for all three as (C, L M) arrays, without the indices (twice as fast: contiguous runs). A CSR
+matrix enters as its ``indptr``, ``indices`` and ``data``. Every sum runs in the order of the
+numpy reference (:mod:`lanegame.grid.operators`), and no kernel uses threads, so the results do
+not depend on ``NUMBA_NUM_THREADS``.
 """
 
 from __future__ import annotations

@@ -8,21 +8,26 @@ columns the slices are short strided runs and numpy's per-operation overhead and
 dominate. The kernels here do the same arithmetic in one pass each, in the same order (so the
 two agree to the last bits, and to 1e-12 by test), without temporaries:
 
-- :func:`move_kernel`    the agent's part of a step (``operators.move``);
-- :func:`spmm_kernel`    a CSR matrix times a (C, L, M) layer (``operators.traffic_step``);
-- :func:`back_kernel`    the backward step ``B X`` (``operators.back``), traffic and lane
-  shifts fused row by row;
-- :func:`forward_kernel` the forward step ``F x`` (``operators.forward``);
-- :func:`tally_kernel`   mass and collision mass by ending lane (``operators.tally``).
+- ``move_kernel``    the agent's part of a step (``operators.move``);
+- ``spmm_kernel``    a CSR matrix times a (C, K) layer (``operators.traffic_step``);
+- ``back_kernel``    the backward step ``B X`` (``operators.back``), traffic and lane shifts
+  fused row by row;
+- ``forward_kernel`` the forward step ``F x`` (``operators.forward``);
+- ``tally_kernel``   mass and collision mass by ending lane (``operators.tally``);
+- ``move_same``, ``back_same``, ``forward_same``, ``shift_same``: the same when the layer and
+  the action blocks have one trailing shape (the common case), without column indices.
 
 Layout: a layer is passed as (C, L, M), its trailing axes flattened into M columns; the action
 blocks as (3, C, L, Mp) with Mp their own trailing columns, and ``pidx`` (M,) the column of p
 each output column reads (the broadcast of p's trailing axes against the layer's, as an index:
-no copy of p). The kernels are serial: the same answer whatever ``NUMBA_NUM_THREADS`` is.
+no copy of p). Where a configuration's row holds fewer than
+:data:`lanegame.grid.operators.FUSED_COLUMNS` numbers, the traffic product stays scipy's CSR
+product (faster on short rows) and only the lane shifts are compiled. The kernels are serial:
+the same answer whatever ``NUMBA_NUM_THREADS`` is.
 
 Which implementation the operators use is :func:`backend`: ``numba`` (the default) or
 ``numpy`` (the reference), set by the environment variable ``LANEGAME_KERNELS`` or by
-:func:`use`. Compiled code is cached on disk (numba's ``cache=True``: beside this file, or in
+:func:`use`. Compiled code is cached on disk (numba's ``cache=True``: beside ``_numba_kernels.py``, or in
 the user's cache directory when the package is read-only, or in ``NUMBA_CACHE_DIR``), so the
 compilation is paid once per machine, not per command (docs/development.md, "Compiled
 kernels"). numba itself is imported only when a kernel is first needed.
