@@ -27,10 +27,11 @@ the same answer whatever ``NUMBA_NUM_THREADS`` is.
 
 Which implementation the operators use is :func:`backend`: ``numba`` (the default) or
 ``numpy`` (the reference), set by the environment variable ``LANEGAME_KERNELS`` or by
-:func:`use`. Compiled code is cached on disk (numba's ``cache=True``: beside ``_numba_kernels.py``, or in
-the user's cache directory when the package is read-only, or in ``NUMBA_CACHE_DIR``), so the
-compilation is paid once per machine, not per command (docs/development.md, "Compiled
-kernels"). numba itself is imported only when a kernel is first needed.
+:func:`use`. Compiled code is cached on disk (numba's ``cache=True``: beside
+``_numba_kernels.py``, or in the user's cache directory when the package is read-only, or in
+``NUMBA_CACHE_DIR``), so the compilation is paid once per machine, not per command
+(docs/development.md, "Compiled kernels"). numba itself is imported only when a kernel is first
+needed.
 """
 
 from __future__ import annotations
