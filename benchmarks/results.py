@@ -540,7 +540,7 @@ SECTIONS = (
             _bench("bench_kernels.py", ["--sizes", "5x5,6x6", "--repeats", "3"]), render_kernels),
     Section("sizes", "Reachable sizes of the exact model",
             "One basis road of `L` lanes and regions of `D` rows per fresh process.",
-            _bench("bench_sizes.py", ["--sizes", "5x5,6x5,5x6,6x6"]), render_sizes),
+            _bench("bench_sizes.py", ["--sizes", "5x5,6x6,7x5,8x5,7x6"]), render_sizes),
 )
 
 
