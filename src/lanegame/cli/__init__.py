@@ -200,6 +200,10 @@ def _fail(message: str, status: int) -> int:
 
 def _dispatch(args: argparse.Namespace) -> int:
     try:
+        # the layer kernels' choice (LANEGAME_KERNELS) is checked before any work starts
+        from ..grid.kernels import backend
+
+        backend()
         return int(args.func(args) or 0)
     except SettingError as exc:  # the library names the setting; the command line, its option
         return _fail(exc.worded(option_of(exc.setting), option_of), exc.exit_status)
