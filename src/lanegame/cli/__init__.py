@@ -220,6 +220,10 @@ def _dispatch(args: argparse.Namespace, typed: dict[str, str] | None = None) -> 
     """Run the command; a failure is one line, its paths shown as typed (``typed``:
     :func:`lanegame.cli.options.absolute_paths`)."""
     try:
+        # the layer kernels' choice (LANEGAME_KERNELS) is checked before any work starts
+        from ..grid.kernels import backend
+
+        backend()
         return int(args.func(args) or 0)
     except SettingError as exc:  # the library names the setting; the command line, its option
         return _fail(exc.worded(option_of(exc.setting), option_of), exc.exit_status, typed)
