@@ -390,13 +390,13 @@ class Adapter:
         seeds = [int(s) for s in seeds]
         if workers <= 1 or len(seeds) <= 1:
             return [self.drive_records(road, policy, steps, s, options) for s in seeds]
-        from concurrent.futures import ProcessPoolExecutor
-        from multiprocessing import get_context
+        from ..workers import pool_size, process_pool
 
-        workers = min(int(workers), len(seeds))
+        workers = pool_size(workers, len(seeds))
         chunks = [seeds[i::workers] for i in range(workers)]
         jobs = [(self.name, road, policy, int(steps), c, options) for c in chunks]
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        # Ctrl-C stops the simulators at once (lanegame.workers)
+        with process_pool(workers, len(jobs), "spawn") as pool:
             parts = list(pool.map(_drive_chunk, jobs))
         out: list[Records | None] = [None] * len(seeds)
         for i, part in enumerate(parts):

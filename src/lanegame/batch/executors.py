@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import SettingError
+from ..workers import new_pool, pool_size, stop_pool
 from .tasks import TaskSpec, get_kind
 
 __all__ = ["DaskExecutor", "LocalExecutor", "execute"]
@@ -53,20 +54,17 @@ def _watch_parent(parent: int) -> None:
 
 class LocalExecutor:
     """A process pool (spawned processes: no state shared with the coordinator; one
-    simulation per process, as libsumo needs)."""
+    simulation per process, as libsumo needs) of ``workers`` processes, at most one per task
+    (``tasks``: the batch's tasks left to run)."""
 
-    def __init__(self, workers: int):
-        import multiprocessing
-
-        self.workers = workers
-        self._ctx = multiprocessing.get_context("spawn")
+    def __init__(self, workers: int, tasks: int | None = None):
+        self.workers = workers if tasks is None else pool_size(workers, tasks)
         self._new_pool()
 
     def _new_pool(self) -> None:
-        from concurrent.futures import ProcessPoolExecutor
-
-        self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=self._ctx,
-                                        initializer=_watch_parent, initargs=(os.getpid(),))
+        # workers leave Ctrl-C to the coordinator, which stops them (close(wait=False))
+        self.pool = new_pool(self.workers, self.workers, "spawn", initializer=_watch_parent,
+                             initargs=(os.getpid(),))
 
     def submit(self, spec: TaskSpec, out_dir: str, attempt: int):
         return self.pool.submit(execute, get_kind(spec.kind).run, spec, out_dir)
@@ -88,7 +86,12 @@ class LocalExecutor:
         return False
 
     def close(self, wait: bool = True) -> None:
-        self.pool.shutdown(wait=wait, cancel_futures=True)  # a second call does nothing
+        """Shut the pool down: after its tasks (``wait``), or at once, the running tasks'
+        workers terminated (an interrupted or failed batch; a second call does nothing)."""
+        if wait:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+        else:
+            stop_pool(self.pool)
 
 
 class DaskExecutor:

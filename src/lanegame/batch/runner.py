@@ -26,6 +26,7 @@ import pandas as pd
 from ..errors import SettingError, UserError
 from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
 from ..scenarios import Suite, load_road, load_suite
+from ..workers import check_workers, pool_size
 from .executors import DaskExecutor, LocalExecutor
 from .ledger import LEDGER, Ledger
 from .plan import batch_settings, plan_tasks
@@ -147,8 +148,7 @@ def combine_replicates(out: Path, specs: list[TaskSpec], ledger: Ledger) -> pd.D
 def run_batch(config: BatchConfig, progress: bool = True) -> BatchResult:
     """Run (or resume) a suite's batch into ``config.out``; see the module docstring."""
     started = time.time()
-    if config.workers < 1:
-        raise SettingError("workers", f"{config.workers}: need at least 1")
+    check_workers(config.workers)  # 1 .. a few per core (lanegame.workers)
     if config.retries < 0:
         raise SettingError("retries", f"{config.retries}: need 0 or more")
     if config.executor not in ("local", "dask"):
@@ -167,8 +167,9 @@ def run_batch(config: BatchConfig, progress: bool = True) -> BatchResult:
                                       f"continue it, or choose another directory", out_path)
     # start (or reach) the workers before writing anything: a cluster that cannot be reached
     # leaves no half-made run directory behind
-    executor = (LocalExecutor(config.workers) if config.executor == "local"
-                else DaskExecutor(config.workers, config.scheduler))
+    # at most one process per task
+    executor = (LocalExecutor(config.workers, len(specs)) if config.executor == "local"
+                else DaskExecutor(pool_size(config.workers, len(specs)), config.scheduler))
     try:
         out = prepare_output_dir(out_path).resolve()
     except BaseException:

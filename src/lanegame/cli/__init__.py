@@ -198,6 +198,16 @@ def _fail(message: str, status: int) -> int:
     return status
 
 
+def _clear_progress() -> None:
+    """Close the progress bars an interruption left open, clearing them (``leave=False``):
+    closed later, at exit, each would print itself again after the last line."""
+    tqdm = sys.modules.get("tqdm")
+    for bar in list(getattr(getattr(tqdm, "tqdm", None), "_instances", None) or []):
+        with contextlib.suppress(Exception):
+            bar.leave = False
+            bar.close()
+
+
 def _dispatch(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args) or 0)
@@ -209,6 +219,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         print(f"lanegame: {name_settings(str(exc), option_of)}", file=sys.stderr)
         return 0
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (Terminated): the same line
+        _clear_progress()
         print("lanegame: interrupted", file=sys.stderr)
         return 128 + (exc.signum if isinstance(exc, Terminated) else int(signal.SIGINT))
     except MemoryError:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import sys
 import time
 from dataclasses import replace
 
@@ -15,8 +16,10 @@ import pandas as pd
 from ..adapters.registry import BACKENDS
 from ..errors import UserError
 from ..evaluation.runs import (
+    load_finished_roads,
     render_composites,
     reusable_composition,
+    road_checkpointer,
     targets,
     write_evaluation,
 )
@@ -193,11 +196,18 @@ def _run(args: argparse.Namespace, cfg: EvaluateConfig, roads: list[Road], rd, r
          started: float) -> int:
     out = rd.staging
     render_dir = rr.staging if rr is not None else None
-    # a composition already in the run (--resume) is reused when made from the same basis
-    # files with the same settings
-    given = {r.name: rc for r in roads
-             if (rc := reusable_composition(out, r, args.basis, cfg)) is not None}
-    result = evaluate_roads(roads, args.basis, cfg, given)
+    # the roads an interrupted run finished (--resume) are not driven again, and each road
+    # is saved as it finishes, so that Ctrl-C keeps it; a composition already in the run is
+    # reused when made from the same basis files with the same settings
+    digest = load_basis(args.basis)[2]
+    done = load_finished_roads(out, roads, digest, cfg)
+    given = {r.name: rc for r in roads if r.name not in done
+             and (rc := reusable_composition(out, r, args.basis, cfg)) is not None}
+    if done:
+        print(f"lanegame: resuming: {len(done)} of {len(roads)} roads already evaluated "
+              f"({', '.join(done)})", file=sys.stderr)
+    result = evaluate_roads(roads, args.basis, cfg, given, done=done,
+                            finished=road_checkpointer(out, roads, digest, cfg))
     result = replace(result, started=started)
     tabs = write_evaluation(result, out)
     if render_dir is not None:

@@ -9,8 +9,9 @@ import argparse
 import re
 from pathlib import Path
 
-from ..errors import UserError
+from ..errors import SettingError, UserError
 from ..traffic import MODES, Traffic, parse_traffic
+from ..workers import check_workers
 
 _UNITS = {"": 1, "b": 1, "k": 2**10, "kb": 10**3, "kib": 2**10, "m": 2**20, "mb": 10**6,
           "mib": 2**20, "g": 2**30, "gb": 10**9, "gib": 2**30, "t": 2**40, "tb": 10**12,
@@ -33,14 +34,21 @@ def seed(text: str) -> int:
 
 
 def positive_int(text: str) -> int:
-    """An integer >= 1 (``--workers``, counts of steps, episodes, iterations)."""
+    """An integer >= 1 (counts of steps, episodes, iterations)."""
     value = _integer(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"{value}: need at least 1")
     return value
 
 
-workers = positive_int
+def workers(text: str) -> int:
+    """``--workers``: 1 .. :data:`lanegame.workers.PER_CORE` processes per core
+    (:func:`lanegame.workers.check_workers`); a pool never gets more processes than tasks."""
+    value = _integer(text)
+    try:
+        return check_workers(value)
+    except SettingError as exc:
+        raise argparse.ArgumentTypeError(exc.problem) from None
 
 
 def memory(text: str) -> int:

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import io
 import json
+import pickle
+import shutil
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -60,8 +62,9 @@ from .sections import Report
 from .tables import md_table
 from .thesis_targets import targets, thesis_tables
 
-__all__ = ["ReproductionWriter", "composition_png", "load_composition", "load_evaluation",
-           "load_reproduction", "render_composites", "reusable_composition",
+__all__ = ["ROAD_CHECKPOINTS", "ReproductionWriter", "composition_png", "load_composition",
+           "load_evaluation", "load_finished_roads", "load_reproduction", "render_composites",
+           "reusable_composition", "road_checkpointer",
            "run_basis_step", "targets", "thesis_tables", "write_composites",
            "write_composition", "write_evaluation", "write_reproduction", "write_stat_tables",
            "write_table"]
@@ -248,6 +251,51 @@ def reusable_composition(out: Path, road, basis_dir, cfg: EvaluateConfig
 # ---------------------------------------------------------------------------------------------
 # lanegame evaluate
 
+#: each finished road of an unfinished ``evaluate`` run, one pickle each (written and read only
+#: here, inside the run's own staging directory), so that Ctrl-C keeps them and ``--resume``
+#: drives only the roads that are left; removed when the run is written
+ROAD_CHECKPOINTS = ".finished-roads"
+
+
+def _road_key(road, basis_hash: str, cfg: EvaluateConfig) -> dict:
+    # what a road's evaluation depends on (not the worker count)
+    return {"road": road, "basis_hash": basis_hash,
+            "config": {k: v for k, v in asdict(cfg).items() if k != "workers"}}
+
+
+def road_checkpointer(out: Path, roads: list, basis_hash: str, cfg: EvaluateConfig):
+    """The ``finished`` callback of :func:`lanegame.pipeline.evaluate.evaluate_roads` that
+    saves each evaluated road (its one-road :class:`EvaluationResult`) into
+    ``out/.finished-roads/`` for :func:`load_finished_roads`, as it arrives."""
+    by_name = {r.name: r for r in roads}
+
+    def save(part: EvaluationResult) -> None:
+        road = by_name[part.roads[0]]
+        atomic_write_bytes(Path(out) / ROAD_CHECKPOINTS / f"{road.name}.pkl",
+                           pickle.dumps({**_road_key(road, basis_hash, cfg), "result": part}))
+
+    return save
+
+
+def load_finished_roads(out: Path, roads: list, basis_hash: str, cfg: EvaluateConfig
+                        ) -> dict[str, EvaluationResult]:
+    """The roads of ``roads`` that an interrupted run into ``out`` evaluated on the basis of
+    ``basis_hash`` with the settings of ``cfg`` (:func:`road_checkpointer`), by name; absent,
+    unreadable or differently made checkpoints are left out (those roads are driven again)."""
+    found = {}
+    for road in roads:
+        path = Path(out) / ROAD_CHECKPOINTS / f"{road.name}.pkl"
+        try:
+            saved = pickle.loads(path.read_bytes())
+        except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError,
+                TypeError, ImportError):
+            continue
+        key = _road_key(road, basis_hash, cfg)
+        if (isinstance(saved, dict) and all(saved.get(k) == v for k, v in key.items())
+                and isinstance(saved.get("result"), EvaluationResult)):
+            found[road.name] = saved["result"]
+    return found
+
 
 def write_table(out: Path, name: str, table: pd.DataFrame, parquet: bool = False) -> None:
     """``out/<name>.csv`` (and ``.parquet``), atomically."""
@@ -320,6 +368,7 @@ def write_evaluation(result: EvaluationResult, out: Path, manifest: bool = True,
     atomic_write_text(out / "tables.md", "\n".join(md))
     for name, png in (thesis_figures or thesis_rate_pngs(metrics)).items():
         atomic_write_bytes(out / f"{name}.png", png)
+    shutil.rmtree(out / ROAD_CHECKPOINTS, ignore_errors=True)  # the run's tables are written
     if manifest:
         tg = targets(metrics, gaps=result.gaps, comparisons=tabs["comparisons"])
         write_manifest(out, "evaluate", cfg, cfg.seed, result.started,

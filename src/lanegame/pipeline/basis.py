@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,6 +50,7 @@ from ..grid.space import Policy, collision_value, feature_names
 from ..scenarios import Road, resolve_roads
 from ..seeds import child_seeds
 from ..traffic import DEFAULT_TRAFFIC, Traffic
+from ..workers import process_pool
 from .calibrate import adapter_module
 
 LEARNERS = ("mwal", "lpal", "projection", "bc")
@@ -485,11 +486,8 @@ def run_basis(roads: list[Road], cfg: BasisConfig, progress: bool = True,
         for road, ss in todo:
             learned(road, road_result(learn_road(road, cfg, ss, progress=progress)))
     else:
-        import multiprocessing as mp
-
-        ctx = mp.get_context("fork")
-        with ProcessPoolExecutor(max_workers=min(cfg.workers, len(todo)),
-                                 mp_context=ctx) as pool:
+        # at most one process per road; Ctrl-C stops them at once (lanegame.workers)
+        with process_pool(cfg.workers, len(todo)) as pool:
             futures = {pool.submit(learn_road, road, cfg, ss): road for road, ss in todo}
             for fut in as_completed(futures):
                 learned(futures[fut], road_result(fut.result()))

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -338,19 +338,36 @@ def gap_table(metrics: pd.DataFrame, exact: dict[str, dict[str, float]]) -> pd.D
 
 def evaluate_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig,
                    given: Mapping[str, RoadComposition] | None = None,
-                   progress: bool = True) -> EvaluationResult:
+                   progress: bool = True,
+                   done: Mapping[str, EvaluationResult] | None = None,
+                   finished: Callable[[EvaluationResult], None] | None = None
+                   ) -> EvaluationResult:
     """Every road in turn (:func:`evaluate_road`; ``given[road.name]`` a composition handed
     in for that road), combined (:func:`combine`). Writes nothing
-    (:func:`lanegame.evaluation.runs.write_evaluation` writes the result)."""
+    (:func:`lanegame.evaluation.runs.write_evaluation` writes the result).
+
+    done: roads already evaluated with these settings, by name (an interrupted run's
+    checkpoints, :func:`lanegame.evaluation.runs.load_finished_roads`): not driven again.
+    finished: called with each road's result as soon as it is evaluated (the caller's
+    checkpoint, :func:`lanegame.evaluation.runs.road_checkpointer`)."""
     from tqdm import tqdm
 
     started = time.time()
+    done = done or {}
     parts = []
-    bar = tqdm(roads, desc="evaluate roads", unit="road", disable=not progress)
-    for road in bar:
+    bar = tqdm(total=len(roads), initial=sum(r.name in done for r in roads),
+               desc="evaluate roads", unit="road", disable=not progress)
+    for road in roads:
+        if road.name in done:
+            parts.append(done[road.name])
+            continue
         bar.set_postfix_str(road.name)
-        parts.append(evaluate_road(road, basis_dir, cfg, (given or {}).get(road.name),
-                                   progress))
+        part = evaluate_road(road, basis_dir, cfg, (given or {}).get(road.name), progress)
+        if finished is not None:
+            finished(part)
+        parts.append(part)
+        bar.update()
+    bar.close()
     return combine(parts, cfg, started)
 
 

@@ -30,6 +30,7 @@ from ..errors import SettingError
 from ..grid.operators import limit_blas_threads
 from ..learning.composition import CompositionConfig
 from ..scenarios import load_road, load_suite
+from ..workers import process_pool
 from .basis import BasisConfig
 from .compose import EXPERIMENTS, load_basis, run_composition
 from .evaluate import EvaluateConfig, combine, evaluate_road
@@ -167,7 +168,8 @@ def _reproduce(cfg: ReproduceConfig, basis_dir: Path, workers: int,
     order = sorted(range(len(jobs)), key=lambda i: -cost[i])
     _run_jobs([(_compose_job, (jobs[i], str(basis_dir), cfg.evaluate.composition))
                for i in order], {_compose_job: composed, _evaluate_job: evaluated}, workers,
-              after={_compose_job: arrived} if on_composition is not None else {})
+              after={_compose_job: arrived} if on_composition is not None else {},
+              tasks=len(jobs) + sum(1 for j in jobs if j[4]))
     times.setdefault("compositions", time.time() - t1)
     # the evaluation job returns its result without the composition it was handed
     evaluation = combine([replace(parts[r], compositions={r: full[r]}, reused=())
@@ -207,13 +209,16 @@ def _preload() -> None:
         importlib.import_module(name)
 
 
-def _run_jobs(jobs: list, then: dict, workers: int, after: dict | None = None) -> None:
+def _run_jobs(jobs: list, then: dict, workers: int, after: dict | None = None,
+              tasks: int | None = None) -> None:
     """Run ``jobs`` (``(fn, arg)`` pairs) in ``workers`` forked processes, handing each result
     to ``then[fn](result)`` in this process as it arrives; that returns further jobs, which
     join the queue (the evaluation of a road once its composition is done, so no worker idles
     between the two steps). ``after[fn](result)``, where given, runs next, once those jobs are
     submitted: this process's own work on the result overlaps the workers'. In this process,
-    in order, when ``workers <= 1``."""
+    in order, when ``workers <= 1``. The pool has at most one process per job (``tasks``:
+    the jobs in all, those ``then`` adds included; default ``len(jobs)``), and Ctrl-C stops
+    it at once (:func:`lanegame.workers.process_pool`)."""
     after = after or {}
     if workers <= 1:
         queue = list(jobs)
@@ -224,10 +229,9 @@ def _run_jobs(jobs: list, then: dict, workers: int, after: dict | None = None) -
             if fn in after:
                 after[fn](res)
         return
-    import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import FIRST_COMPLETED, wait
 
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
+    with process_pool(workers, tasks or len(jobs)) as pool:
         pending = {pool.submit(fn, arg): fn for fn, arg in jobs}
         while pending:
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -262,7 +266,8 @@ def _warm_traffic_cache(roads) -> None:
 
 
 def pool_map(fn, args: list, workers: int, cost: list | None = None) -> list:
-    """``[fn(a) for a in args]`` in order, in ``workers`` forked processes (a progress bar
+    """``[fn(a) for a in args]`` in order, in ``workers`` forked processes (at most one per
+    job; Ctrl-C stops them at once: :func:`lanegame.workers.process_pool`; a progress bar
     on stderr counts finished jobs). With ``cost`` (one number per job) the jobs are
     submitted most costly first, so that a long job does not start last and leave the other
     workers idle."""
@@ -270,12 +275,10 @@ def pool_map(fn, args: list, workers: int, cost: list | None = None) -> list:
 
     if workers <= 1 or len(args) <= 1:
         return [fn(a) for a in tqdm(args, unit="job", leave=False)]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import as_completed
 
     order = sorted(range(len(args)), key=lambda i: -cost[i]) if cost else range(len(args))
-    with ProcessPoolExecutor(max_workers=min(workers, len(args)),
-                             mp_context=mp.get_context("fork")) as pool:
+    with process_pool(workers, len(args)) as pool:
         futures = {pool.submit(fn, args[i]): i for i in order}
         out = [None] * len(args)
         for fut in tqdm(as_completed(futures), total=len(args), unit="job", leave=False):
