@@ -128,7 +128,7 @@ def test_no_circle_between_layers():
 # and model; the simulator adapters; the Gymnasium environments; demonstration sets; the
 # pipeline, which computes and writes nothing; the evaluation layer above it, which writes the
 # run directories and the reports; the batches; the command line, imported by nothing.
-_UTIL = {"errors", "runio", "fmt", "stats", "seeds"}
+_UTIL = {"errors", "runio", "fmt", "stats", "seeds", "workers"}
 _CORE = _UTIL | {"road", "traffic", "scenarios", "grid", "learning", "adapters", "envs",
                  "demos"}
 _ALLOWED = {
@@ -138,6 +138,8 @@ _ALLOWED = {
     "stats": {"seeds"},
     "seeds": set(),
     "runio": {"errors"},
+    # the process pools (sized to the work, stopped at once on Ctrl-C)
+    "workers": {"errors"},
     "road": {"errors"},
     # the traffic modes, a typed spec beside the road's own traffic: parsed where it enters
     "traffic": {"errors"},

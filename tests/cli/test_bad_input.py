@@ -499,7 +499,7 @@ def test_a_long_evaluate_prints_its_estimate_before_driving(tmp_path, monkeypatc
     err = capsys.readouterr().err.strip().splitlines()
     limit = default_limit()
     if limit is not None and limit < 10**7 * 20 * 40:
-        assert code == 2 and "drive records need about 7.5 GiB" in err[0]
+        assert code == 2 and "the run needs about 7.5 GiB" in err[0]
         return
     # the composites, the oracle and the eight primitives of the stand-in basis
     from lanegame.pipeline.evaluate import COMPOSITES

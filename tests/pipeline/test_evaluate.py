@@ -343,3 +343,52 @@ def test_render_needs_the_highway_backend(capsys, tmp_path, basis_dir):
                        "--render", str(tmp_path / "f"), "--out", str(tmp_path / "ev"))
     one_line_error(code, err, "--render", "highway")
     assert not (tmp_path / "ev").exists()
+
+
+def _csvs(d):
+    """Every CSV of a run directory, by relative path; the wall-clock columns (``seconds``,
+    which differ between any two runs) left out."""
+    out = {}
+    for p in sorted(d.rglob("*.csv")):
+        t = pd.read_csv(p)
+        out[str(p.relative_to(d))] = t.drop(columns=[c for c in t.columns if c == "seconds"])
+    return out
+
+
+def test_interrupted_evaluate_keeps_finished_roads_and_resume_drives_the_rest(
+        capsys, tmp_path, basis_dir, monkeypatch):
+    """Ctrl-C after the first of three roads keeps that road; --resume drives only the other
+    two, and every table equals an uninterrupted run's."""
+    from lanegame.pipeline import evaluate
+
+    args = ["evaluate", "--basis", str(basis_dir), "--roads", "road1", "road2", "road3",
+            "--steps", "40", "--replicates", "3", *TINY, "--no-nature-table"]
+    code, _, _ = run(capsys, *args, "--out", str(tmp_path / "full"))
+    assert code == 0
+    real, driven = evaluate.evaluate_road, []
+
+    def interrupted(road, *a, **k):
+        driven.append(road.name)
+        if len(driven) == 2:
+            raise KeyboardInterrupt  # Ctrl-C while the second road drives
+        return real(road, *a, **k)
+
+    monkeypatch.setattr(evaluate, "evaluate_road", interrupted)
+    part = tmp_path / "part"
+    code, _, err = run(capsys, *args, "--out", str(part))
+    assert code == 130 and err.strip().splitlines()[-1] == "lanegame: interrupted"
+    assert not part.exists()
+    assert sorted(p.name for p in (tmp_path / "part.incomplete" / ".finished-roads").iterdir()
+                  ) == ["road1.pkl"]
+    driven.clear()
+    monkeypatch.setattr(evaluate, "evaluate_road",
+                        lambda road, *a, **k: (driven.append(road.name), real(road, *a, **k))[1])
+    code, _, err = run(capsys, *args, "--out", str(part), "--resume")
+    assert code == 0, err
+    assert driven == ["road2", "road3"]
+    assert "1 of 3 roads already evaluated (road1)" in err
+    assert not (part / ".finished-roads").exists() and not (tmp_path / "part.incomplete").exists()
+    full, resumed = _csvs(tmp_path / "full"), _csvs(part)
+    assert list(resumed) == list(full) and len(full) > 10
+    for name, table in full.items():
+        pd.testing.assert_frame_equal(resumed[name], table, check_exact=True, obj=name)

@@ -198,6 +198,45 @@ def _fail(message: str, status: int) -> int:
     return status
 
 
+#: The options (argparse dests) that name a directory a command writes.
+OUTPUTS = ("out", "render", "png", "copy")
+#: The options and arguments that name a file or directory a command reads, as the messages
+#: name them (a value that is not an existing path, a built-in road's name say, is no file).
+INPUTS = {"basis": "--basis", "demos": "--demos", "calibrated": "--calibrated",
+          "policy": "--policy", "keys": "--keys", "from_fcd": "--from-fcd",
+          "collisions": "--collisions", "scenario": "--scenario", "roads": "road",
+          "road": "road", "items": "road", "suite": "suite"}
+
+
+def _check_outputs_not_inputs(args: argparse.Namespace) -> None:
+    """Refuse an output directory that is an input of the run, contains one or lies inside
+    one (``--out B`` with ``--basis B``, ``--out runs`` with ``--basis runs/basis``): the run
+    directory rule (:mod:`lanegame.runio`) would replace it, ``--overwrite`` or ``--resume``
+    given, or write into it. One line naming both, exit status 2."""
+    inputs = []
+    for dest, name in INPUTS.items():
+        values = getattr(args, dest, None)
+        for v in values if isinstance(values, list | tuple) else [values]:
+            if isinstance(v, str) and v.strip() and os.path.exists(v):
+                inputs.append((name, v, os.path.realpath(v)))
+    for dest in OUTPUTS:
+        out = getattr(args, dest, None)
+        if not isinstance(out, str) or not out.strip():
+            continue
+        real, opt = os.path.realpath(out), option_of(dest)
+        for name, given, path in inputs:
+            if real == path:
+                how = f"is the {name} this run reads"
+            elif path.startswith(real.rstrip(os.sep) + os.sep):
+                how = f"contains {given}, the {name} this run reads"
+            elif real.startswith(path.rstrip(os.sep) + os.sep):
+                how = f"is inside {given}, the {name} this run reads"
+            else:
+                continue
+            raise UserError(f"{out}: {opt}: {how}; the run would replace or write into its "
+                            f"own input, even with --overwrite (choose another directory)")
+
+
 def _clear_progress() -> None:
     """Close the progress bars an interruption left open, clearing them (``leave=False``):
     closed later, at exit, each would print itself again after the last line."""
@@ -210,6 +249,7 @@ def _clear_progress() -> None:
 
 def _dispatch(args: argparse.Namespace) -> int:
     try:
+        _check_outputs_not_inputs(args)
         return int(args.func(args) or 0)
     except SettingError as exc:  # the library names the setting; the command line, its option
         return _fail(exc.worded(option_of(exc.setting), option_of), exc.exit_status)

@@ -136,9 +136,13 @@ def _drive_specs(suite, args: argparse.Namespace) -> list:
     for t in specs:
         steps = int(t.setting("steps", DEFAULT_SETTINGS["steps"]))
         replicates = int(t.setting("replicates", DEFAULT_SETTINGS["replicates"]))
+        # a task's records, and its rows of replicates.csv until they are written
+        policies = (policy_count(EvaluateConfig(), len(suite.basis))
+                    if TASK_KINDS[t.kind].learns else 3)
         check_memory(steps, replicates, args.max_memory,
                      place=f"{where}: steps = {{steps:,}} x replicates = {{replicates:,}}",
-                     advice="lower steps or replicates")
+                     advice="lower steps or replicates", rows=policies * replicates,
+                     row_what="rows of replicates.csv")
     return specs
 
 
@@ -161,7 +165,8 @@ def _budget(suite, specs: list, args: argparse.Namespace) -> DriveBudget | None:
         seconds = 0.0
         b = None
         for steps, replicates, policies in cells:
-            b = drive_budget(backend, steps, replicates, policies, "", 1)
+            b = drive_budget(backend, steps, replicates, policies, "", 1,
+                             rows=policies * replicates)
             if b.seconds is None:
                 break
             seconds += b.seconds

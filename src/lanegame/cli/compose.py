@@ -20,6 +20,7 @@ from ..pipeline.compose import (
     EXPERIMENTS,
     VALUES_FROM,
     _check_fit,
+    check_plan,
     get_experiment,
     load_basis,
     run_composition,
@@ -27,6 +28,7 @@ from ..pipeline.compose import (
 from ..pipeline.results import RoadComposition
 from ..runio import run_directory
 from ..scenarios import load_road
+from ..scenarios.catalogue import empty_road_name
 from .options import add_memory_option, add_out_options, seed
 
 
@@ -126,6 +128,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"{e.id:12s} road {e.road:7s} basis {use:18s} thesis Fig {e.figure}: "
                   f"{e.description}")
         return 0
+    if args.experiment is not None and not args.experiment.strip():
+        raise UserError(f"--experiment: {args.experiment!r}: the ID is empty (one of "
+                        f"{', '.join(e.id for e in EXPERIMENTS)}; is a shell variable unset?)")
+    if args.road is not None and not args.road.strip():
+        raise empty_road_name()
     if bool(args.road) == bool(args.experiment):
         raise UserError("ROAD: give a road or --experiment ID (not both)")
     if not args.basis:
@@ -138,6 +145,10 @@ def run(args: argparse.Namespace) -> int:
         if not use:
             raise UserError(f"--use: {args.use!r}: no basis policy named (e.g. --use R1,R2; "
                             f"leave --use out for all)")
+        twice = sorted({u for u in use if use.count(u) > 1})
+        if twice:
+            raise UserError(f"--use: {args.use!r}: {', '.join(twice)} named more than once "
+                            f"(each basis policy once)")
     label = None
     if args.experiment:
         exp = get_experiment(args.experiment)
@@ -148,8 +159,10 @@ def run(args: argparse.Namespace) -> int:
         road = load_road(args.road)
     cfg = config_from_args(args)
     # validate before creating anything: the basis, its fit to the road, the model's size
-    _, basis, _ = load_basis(args.basis, use)
+    names, basis, _ = load_basis(args.basis, use)
     _check_fit(road, basis, args.basis)
+    if use is None:  # the whole basis: it must hold every primitive the road is built from
+        check_plan(road, names, args.basis)
     check_size(road, limit=args.max_memory)
     with run_directory(args.out, "compose", overwrite=args.overwrite) as rd:
         rc = run_composition(road, args.basis, use, cfg, args.values_from, label=label)

@@ -11,7 +11,7 @@ import time
 from ..evaluation.basis_runs import write_demo
 from ..grid.size import check_size
 from ..pipeline import demo as pipeline
-from ..pipeline.budget import announce, check_memory, drive_budget
+from ..pipeline.budget import announce, check_memory, demo_episode_bytes, drive_budget
 from ..pipeline.demo import POLICIES, DemoConfig
 from ..road import Road
 from ..runio import run_directory
@@ -72,15 +72,19 @@ def run(args: argparse.Namespace) -> int:
     check_size(road, limit=args.max_memory)
     # the drives' budget: episodes run in chunks of a bounded number of step records
     held = pipeline.chunk_episodes(config.episodes, config.steps)
+    # and each episode's statistics, kept until the table is made
     check_memory(config.steps, config.episodes, args.max_memory, held=held,
-                 place="--steps {steps:,} x --episodes {replicates:,}", advice="lower --steps")
+                 place="--steps {steps:,} x --episodes {replicates:,}",
+                 advice="lower --episodes or --steps", rows=config.episodes,
+                 row_bytes=demo_episode_bytes(road.lanes), row_what="episodes' statistics")
     # the run-directory rule (lanegame.runio): refused before anything is driven
     with (run_directory(args.out, "demo", overwrite=args.overwrite) if args.out is not None
           else contextlib.nullcontext()) as rd:
         chunks = -(-config.episodes // held)
         announce(drive_budget("grid", config.steps, held, chunks,
                               f"{config.episodes:,} episodes ({chunks:,} batch(es) of "
-                              f"{held:,})"))
+                              f"{held:,})", rows=config.episodes,
+                              row_bytes=demo_episode_bytes(road.lanes)))
         return _run(args, config, road, rd, started)
 
 

@@ -175,8 +175,11 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--render: {render}: frames are drawn by the highway backend only "
                         f"(use --backend highway)")
     # the drives' budget: refused past --max-memory before anything runs, announced when long
-    check_memory(cfg.steps, cfg.replicates, args.max_memory)
+    # and every drive's row of replicates.csv, kept until the run is written
     policies = policy_count(cfg, len(load_basis(args.basis)[0]))
+    rows = policies * len(roads) * cfg.replicates
+    check_memory(cfg.steps, cfg.replicates, args.max_memory, rows=rows,
+                 row_what="rows of replicates.csv")
     with contextlib.ExitStack() as stack:
         # the run-directory rule (lanegame.runio); --resume reuses the finished compositions
         rd = stack.enter_context(run_directory(args.out, "evaluate", overwrite=args.overwrite,
@@ -187,8 +190,8 @@ def run(args: argparse.Namespace) -> int:
         # once the output directories are accepted (the speed may be measured first)
         announce(drive_budget(cfg.backend, cfg.steps, cfg.replicates, policies * len(roads),
                               f"{policies} policies x {len(roads)} "
-                              f"road{'s' * (len(roads) > 1)} x {cfg.replicates} replicates",
-                              cfg.workers))
+                              f"road{'s' * (len(roads) > 1)} x {cfg.replicates:,} "
+                              f"replicates", cfg.workers, rows=rows))
         return _run(args, cfg, roads, rd, rr, started)
 
 

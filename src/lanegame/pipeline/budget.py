@@ -15,6 +15,11 @@ first. Two estimates, from arithmetic and one measured figure:
   running sums: the simulator and the adapters return full records by contract
   (:mod:`lanegame.adapters.registry`) and the statistics read them, so streaming would change
   every backend's drive loop; refusing early keeps the results as they are.
+  Beside the records, each drive's result is kept until the run is written: a row of
+  ``replicates.csv`` per policy, road and replicate (:data:`REPLICATE_ROW_BYTES`, with the
+  statistics and the files made from it), an episode's statistics for ``demo``
+  (:func:`demo_episode_bytes`); :func:`run_bytes` adds both, so that many short drives
+  (``--steps 1 --episodes 10^9``) are refused as many long ones are.
 * **time.** ``seconds = steps x (per_step + per_episode_step x episodes)`` for the grid (one
   batch of ``replicates`` episodes per policy: a per-step overhead plus a per-episode cost),
   and ``steps x replicates x per_episode_step / workers`` for a simulator (one episode at a
@@ -46,12 +51,22 @@ from ..grid.size import human_bytes, human_seconds, memory_limit
 from ..grid.space import car_space, uniform_policy
 from ..runio import atomic_write_text, versions
 
-__all__ = ["ANNOUNCE_SECONDS", "RECORD_BYTES", "DriveBudget", "Speed", "announce",
-           "check_budget", "drive_budget", "speed", "speed_cache_path"]
+__all__ = ["ANNOUNCE_SECONDS", "RECORD_BYTES", "REPLICATE_ROW_BYTES", "REPLICATE_ROW_SECONDS",
+           "DriveBudget", "Speed", "announce", "check_budget", "demo_episode_bytes",
+           "drive_budget", "run_bytes", "speed", "speed_cache_path"]
 
 #: peak bytes per step and replicate while one policy's drive is recorded and read (18 bytes
 #: of records, the previous policy's still held, the metrics' temporaries; measured 35)
 RECORD_BYTES = 40
+#: bytes per row of ``replicates.csv`` (one drive of one policy) held until the run is
+#: written: the row itself, the combined table, the statistics computed from it (paired
+#: comparisons, bootstrap aggregates) and the CSV and Parquet it is written as. Measured
+#: (``ru_maxrss`` of ``evaluate`` on road1, 14 policies, 2 steps, 20,000 and 80,000
+#: replicates): 2,540 bytes per row; ``tests/pipeline/test_memory_estimate.py`` checks it
+REPLICATE_ROW_BYTES = 2600
+#: seconds per row of ``replicates.csv`` (the same work, in Python per row; measured about
+#: 0.2 ms on a shared 2-core machine)
+REPLICATE_ROW_SECONDS = 2e-4
 #: drives estimated to take longer than this are announced on stderr before they start [s]
 ANNOUNCE_SECONDS = 60.0
 #: a cached speed older than this is measured again [s]
@@ -198,42 +213,71 @@ class DriveBudget:
         return out
 
 
+def demo_episode_bytes(lanes: int) -> int:
+    """Bytes ``demo`` holds per episode until its table is made: four arrays of per-episode
+    statistics (share, off-paved, collisions: (E, L); features: (E, L + 1); float64), twice
+    while the chunks are joined, and one (E, L) temporary of the intervals; 376 bytes for
+    five lanes (measured 348: ``ru_maxrss`` of ``demo R3`` at 1 and 3 million episodes)."""
+    return 2 * 8 * (4 * int(lanes) + 1) + 8 * int(lanes)
+
+
+def run_bytes(steps: int, held: int, rows: int = 0, row_bytes: int = REPLICATE_ROW_BYTES
+              ) -> int:
+    """The peak a drive command holds: the records of ``held`` replicates (or episodes) of
+    ``steps`` steps at a time (:data:`RECORD_BYTES` per step and replicate), and ``rows``
+    per-drive results kept until the run is written, ``row_bytes`` each (a row of
+    ``replicates.csv``: :data:`REPLICATE_ROW_BYTES`; an episode of ``demo``:
+    :func:`demo_episode_bytes`)."""
+    return int(steps) * int(held) * RECORD_BYTES + int(rows) * int(row_bytes)
+
+
 def drive_budget(backend: str, steps: int, replicates: int, drives: int, what: str,
-                 workers: int = 1, held: int | None = None, measure: bool = True
-                 ) -> DriveBudget:
+                 workers: int = 1, held: int | None = None, measure: bool = True,
+                 rows: int = 0, row_bytes: int = REPLICATE_ROW_BYTES) -> DriveBudget:
     """The budget of ``drives`` drives of ``replicates`` x ``steps`` steps each on ``backend``
     (``what`` describes the drives, e.g. ``"12 policies x 1 road x 20 replicates"``).
     ``held``: replicates whose records are held at once (default ``replicates``; ``demo``
-    drives in chunks)."""
+    drives in chunks); ``rows``: per-drive results kept until the run is written
+    (:func:`run_bytes`), each also costing :data:`REPLICATE_ROW_SECONDS`."""
     held = replicates if held is None else held
-    nbytes = int(steps) * int(held) * RECORD_BYTES
+    nbytes = run_bytes(steps, held, rows, row_bytes)
     sp = speed(backend, measure) if steps * replicates * drives > 0 else None
     batched = get_backend(backend).module is None
-    seconds = None if sp is None else drives * sp.seconds(steps, replicates, workers, batched)
+    seconds = None if sp is None else (drives * sp.seconds(steps, replicates, workers, batched)
+                                       + rows * REPLICATE_ROW_SECONDS)
     return DriveBudget(what, backend, int(steps), int(replicates), nbytes, seconds, sp)
 
 
 def check_memory(steps: int, replicates: int, limit: int | None,
                  place: str = "`steps` {steps:,} x `replicates` {replicates:,}",
-                 advice: str = "lower `steps` or `replicates`", held: int | None = None) -> int:
+                 advice: str = "lower `steps` or `replicates`", held: int | None = None,
+                 rows: int = 0, row_bytes: int = REPLICATE_ROW_BYTES,
+                 row_what: str = "drive results") -> int:
     """Refuse (one-line :class:`UserError` naming ``place``, the estimate, the limit and its
     setting ``max_memory``, and ``advice``; settings are named in backquotes, which the
-    command line words as its options) records of ``steps x held`` past
-    ``limit`` bytes (None: half the machine's memory). Pure arithmetic: call it before
+    command line words as its options) a run past ``limit`` bytes (None: half the machine's
+    memory): records of ``steps x held`` and ``rows`` per-drive results (``row_what``, plural)
+    held until the run is written (:func:`run_bytes`). Pure arithmetic: call it before
     measuring or driving anything. Returns the estimated bytes."""
     held = replicates if held is None else held
-    nbytes = int(steps) * int(held) * RECORD_BYTES
+    nbytes = run_bytes(steps, held, rows, row_bytes)
     limit, source = memory_limit(limit)
     if limit is not None and nbytes > limit:
         where = place.format(steps=steps, replicates=replicates)
-        raise UserError(f"{where}: the drive records need about {human_bytes(nbytes)} at a "
-                        f"time ({RECORD_BYTES} bytes per step and replicate), over the limit "
-                        f"of {human_bytes(limit)} ({source}); {advice}")
+        over = f"over the limit of {human_bytes(limit)} ({source}); {advice}"
+        if not rows:
+            raise UserError(f"{where}: the drive records need about {human_bytes(nbytes)} at "
+                            f"a time ({RECORD_BYTES} bytes per step and replicate), {over}")
+        records = run_bytes(steps, held)
+        raise UserError(f"{where}: the run needs about {human_bytes(nbytes)} (drive records "
+                        f"{human_bytes(records)} at a time, {RECORD_BYTES} bytes per step and "
+                        f"replicate; {rows:,} {row_what} kept until the run is written "
+                        f"{human_bytes(nbytes - records)}, {row_bytes:,} bytes each), {over}")
     return nbytes
 
 
 def check_budget(budget: DriveBudget, limit: int | None, **kw) -> None:
-    """:func:`check_memory` for an estimated budget."""
+    """:func:`check_memory` for an estimated budget (its records; pass ``rows`` in ``kw``)."""
     check_memory(budget.steps, budget.replicates, limit, **kw)
 
 

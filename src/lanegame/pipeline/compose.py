@@ -83,10 +83,12 @@ __all__ = [
     "STATE_FILES",
     "Experiment",
     "basis_hash",
+    "check_plan",
     "gate_arrays",
     "get_experiment",
     "load_basis",
     "region_usage",
+    "road_plan",
     "run_composition",
     "state_level",
     "weights_table",
@@ -188,6 +190,45 @@ def load_basis(basis_dir, use: list[str] | tuple[str, ...] | None = None,
 
 def basis_hash(basis_dir, use=None) -> str:
     return load_basis(basis_dir, use)[2]
+
+
+def road_plan(road: Road) -> list[str | None]:
+    """The basis road each region of ``road`` is built from: per region (``region_length``
+    rows), the thesis suite's basis road (R1..R8) whose terrain it repeats, else None (a
+    region of its own; thesis 4.4: the evaluation roads are basis roads in sequence)."""
+    from ..scenarios import load_road, load_suite
+
+    D = road.region_length
+    basis = [load_road(n) for n in load_suite("thesis").basis]
+    plan: list[str | None] = []
+    for r in range(road.n_regions):
+        region = road.terrain[r * D:(r + 1) * D]
+        plan.append(next((b.name for b in basis if b.lanes == road.lanes
+                          and b.terrain.shape == region.shape
+                          and np.array_equal(b.terrain, region)), None))
+    return plan
+
+
+def check_plan(road: Road, names: list[str], basis_dir) -> None:
+    """Refuse composing ``road`` from a basis of the thesis's basis roads (every primitive
+    named R1..R8) that lacks a primitive the road's regions are built from
+    (:func:`road_plan`): road6 (R3 -> R4 -> R1) from a basis without R1 would be composed
+    from the other primitives without a word. One-line :class:`SettingError` of ``basis``
+    naming the missing primitive(s) (``use`` composes from a subset knowingly)."""
+    from ..scenarios import load_suite
+
+    if not set(names) <= set(load_suite("thesis").basis):
+        return  # a basis of the user's own roads: their plan is not known here
+    plan = road_plan(road)
+    missing = [n for n in dict.fromkeys(p for p in plan if p is not None) if n not in names]
+    if missing:
+        where = ", ".join(f"region {i + 1} is {p}" for i, p in enumerate(plan) if p in missing)
+        raise SettingError("basis", f"has no {', '.join(missing)} (policies/"
+                                    f"{missing[0]}.npz), a primitive {road.name} needs "
+                                    f"({where}; its plan: "
+                                    f"{' -> '.join(p or '?' for p in plan)}); learn it, or "
+                                    f"name the primitives to compose from with `use`",
+                           basis_dir)
 
 
 def _check_fit(road: Road, policies: list[Policy], basis_dir) -> None:

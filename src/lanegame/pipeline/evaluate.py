@@ -51,7 +51,7 @@ from ..seeds import replicate_seeds
 from ..stats import check_replicates, t_half
 from ..traffic import DEFAULT_TRAFFIC, Traffic
 from .calibrate import calibrated_road, load_calibration
-from .compose import _check_fit, load_basis, run_composition
+from .compose import _check_fit, check_plan, load_basis, run_composition
 from .results import COMPOSITION_FILES, EvaluationResult, RoadComposition
 from .traffic import (
     road_traffic,
@@ -264,7 +264,11 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
     label = traffic_label(cfg, road)
     seeds = replicate_seeds(cfg.seed, road.name, label, cfg.replicates)
     rows, reps = [], []
-    for k, (name, pol) in enumerate(policies):
+    from tqdm import tqdm
+
+    # a bar that moves per policy driven (a long drive is many policies' drives)
+    for k, (name, pol) in enumerate(tqdm(policies, desc=f"drive {road.name}", unit="policy",
+                                         leave=False, disable=not progress)):
         recs = backend.drive(driven, pol, cfg.steps, seeds, cfg.workers,
                              backend.options(traffic))
         labels = {"road": road.name, "policy": name, "backend": cfg.backend, "traffic": label}
@@ -404,9 +408,10 @@ def check_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig,
     """Refuse, before anything is written, a road that the calibration, the basis (its car
     space), the size guard (``max_memory`` bytes; None: half the machine's memory) or the
     traffic mode does not fit: one-line :class:`UserError`."""
-    _, basis, _ = load_basis(basis_dir)
+    names, basis, _ = load_basis(basis_dir)
     for road in roads:
         _calibrated_road(road, cfg.calibrated)
         _check_fit(road, basis, basis_dir)
+        check_plan(road, names, basis_dir)  # the basis holds every primitive the road needs
         check_size(road, limit=max_memory)
         road_traffic(cfg, road)  # and the traffic mode every road's simulator

@@ -43,12 +43,21 @@ def unknown_name(name: str, suites: bool) -> UserError:
     return UserError(msg + "; or give a path to a .toml, SUMO .net.xml or .sumocfg file)")
 
 
+def empty_road_name() -> UserError:
+    """The error of an empty road name (``--roads ""``: an unset shell variable): said as
+    such, not as the current directory that ``Path("")`` is."""
+    return UserError("an empty road name was given (give a built-in road name such as road6, "
+                     "a suite name or a road file; is a shell variable unset?)")
+
+
 def load_road(name_or_path: str) -> Road:
     """A built-in road by name (source ``"builtin:<name>"``), or a road file by path: TOML, or
     a SUMO ``.net.xml`` with terrain lane parameters (:func:`~lanegame.scenarios.net.
     discretise_net`, with the thesis's traffic: spawn probability 0.5, uniform lanes), or a
     SUMO scenario ``.sumocfg`` (:mod:`~lanegame.scenarios.sumocfg`: its network's road)."""
     name_or_path = str(name_or_path)
+    if not name_or_path.strip():
+        raise empty_road_name()
     if name_or_path in builtin_road_names():
         source = f"builtin:{name_or_path}"
         road = road_from_toml_text(read_text(ROADS_DIR / f"{name_or_path}.toml"), source)

@@ -21,6 +21,7 @@ from .catalogue import (
     SUITES_DIR,
     builtin_road_names,
     builtin_suite_names,
+    empty_road_name,
     load_road,
     looks_like_path,
     unknown_name,
@@ -282,6 +283,8 @@ def resolve_roads(items: list[str]) -> list[Road]:
     roads, suites = builtin_road_names(), builtin_suite_names()
     for item in items:
         item = str(item)
+        if not item.strip():
+            raise empty_road_name()
         if item in roads:
             out.append(load_road(item))
         elif item in suites:
