@@ -118,6 +118,21 @@ def work(tmp_path_factory) -> Path:
     thesis = (SUITES_DIR / "thesis.toml").read_text()
     (w / "typo.toml").write_text(thesis.replace("[batch.settings]\n",
                                                 "[batch.settings]\nreplicats = 2\n"))
+    # the third round: a basis of every thesis basis road (R3..R8 the expert's tables beside
+    # the learned R1 and R2), the same without R1; a folder that holds a road and a suite file
+    from lanegame.grid import expert_policy
+    from lanegame.scenarios import load_road
+
+    for i in range(3, 9):
+        expert_policy(load_road(f"R{i}").terrain, 5, name=f"R{i}").save(
+            w / "basis" / "policies" / f"R{i}.npz")
+    (w / "noR1" / "policies").mkdir(parents=True)
+    for i in range(2, 9):
+        shutil.copy(w / "basis" / "policies" / f"R{i}.npz", w / "noR1" / "policies")
+    (w / "inputs").mkdir()
+    (w / "inputs" / "four.toml").write_text(ROAD4)
+    (w / "inputs" / "s.toml").write_text(_suite())
+    (w / "s-manyreps.toml").write_text(_suite(settings="steps = 2\nreplicates = 5000000\n"))
     return w
 
 
@@ -173,7 +188,7 @@ CASES = [
     ("compose-garbage-npz", ["compose", "road6", "--basis", "garbage", "--out", "x"], 2,
      ["R2.npz", "not an .npz archive"]),
     ("compose-out-proc", ["compose", "road6", B, "--out", "/proc/x"], 1, ["/proc/x"]),
-    ("compose-previous-run", ["compose", "road6", B, "--out", "basis"], 2, ["previous run"]),
+    ("compose-previous-run", ["compose", "road6", B, "--out", "composed"], 2, ["previous run"]),
     ("compose-no-out", ["compose", "road6", B], 2, ["--out"]),
     ("compose-no-road", ["compose", B, "--out", "x"], 2, ["ROAD"]),
     ("compose-use", ["compose", "road6", B, "--use", "R9", "--out", "x"], 2, ["R9"]),
@@ -190,7 +205,7 @@ CASES = [
     ("evaluate-backend", ["evaluate", B, "--backend", "carla", "--out", "x"], 2, ["carla"]),
     ("evaluate-render-grid", ["evaluate", B, "--roads", "road6", "--render", "r", "--out", "x"],
      2, ["--render"]),
-    ("evaluate-previous-run", ["evaluate", B, "--roads", "road6", "--out", "basis"], 2,
+    ("evaluate-previous-run", ["evaluate", B, "--roads", "road6", "--out", "composed"], 2,
      ["previous run"]),
     # batch
     ("batch-setting-typo", ["batch", "typo.toml", "--out", "x"], 2,
@@ -269,7 +284,7 @@ CASES = [
     ("basis-resume-complete", ["basis", "R1", "R2", "--resume", "--out", "basis"], 0,
      ["basis: the run is complete", "changed nothing"]),
     ("evaluate-resume-other-command", ["evaluate", B, "--roads", "road6", "--resume", "--out",
-                                       "basis"], 2, ["`lanegame basis` run", "--resume"]),
+                                       "composed"], 2, ["`lanegame compose` run", "--resume"]),
     # 9. an empty --use is not "all"
     ("compose-use-empty", ["compose", "road6", B, "--use", "", "--out", "x"], 2,
      ["--use", "no basis policy"]),
@@ -308,6 +323,79 @@ CASES = [
      2, ["composed: --basis", "`lanegame compose` run", "--out NEWDIR"]),
     ("evaluate-basis-is-compose-run", ["evaluate", "--basis", "composed", "--roads", "road6",
                                        "--out", "x"], 2, ["`lanegame compose` run"]),
+    # --- the third round: resources, interruption, inputs ---
+    # --workers past a few per core: refused at the option, for every command that takes it
+    ("reproduce-workers-huge", ["reproduce", "--quick", "--workers", "100000", "--out", "x"], 2,
+     ["argument --workers: 100000", "processes per core"]),
+    ("basis-workers-huge", ["basis", "R3", "--workers", "100000", "--out", "x"], 2,
+     ["argument --workers: 100000", "processes per core"]),
+    ("evaluate-workers-huge", ["evaluate", B, "--workers", "100000", "--out", "x"], 2,
+     ["argument --workers: 100000", "processes per core"]),
+    ("batch-workers-huge", ["batch", "thesis", "--workers", "100000", "--out", "x"], 2,
+     ["argument --workers: 100000", "processes per core"]),
+    # the memory guard counts what a run holds: per episode, per replicate row, per step
+    ("demo-many-short-episodes", ["demo", "R3", "--episodes", "1000000000", "--steps", "1"], 2,
+     ["--steps 1 x --episodes 1,000,000,000", "the run needs about 350 GiB",
+      "episodes' statistics", "376 bytes each", "over the limit"]),
+    ("demo-episodes-max-memory", ["demo", "R3", "--episodes", "1000000", "--steps", "1",
+                                  "--max-memory", "100M"], 2,
+     ["the run needs about 397 MiB", "over the limit of 100 MiB (--max-memory)"]),
+    ("evaluate-many-replicates", ["evaluate", B, "--roads", "road6", "--steps", "2",
+                                  "--replicates", "5000000", "--out", "x"], 2,
+     ["--steps 2 x --replicates 5,000,000", "70,000,000 rows of replicates.csv",
+      "over the limit"]),
+    ("batch-many-replicates", ["batch", "s-manyreps.toml", "--out", "x"], 2,
+     ["s-manyreps.toml: batch.settings: steps = 2 x replicates = 5,000,000",
+      "rows of replicates.csv", "over the limit"]),
+    # an --out that is an input of the run, holds one or lies inside one: refused, even with
+    # --overwrite (the basis was replaced by the evaluation)
+    ("evaluate-out-is-basis", ["evaluate", B, "--roads", "road6", "--out", "basis",
+                               "--overwrite"], 2,
+     ["basis: --out: is the --basis this run reads", "even with --overwrite"]),
+    ("evaluate-out-inside-basis", ["evaluate", B, "--roads", "road6", "--out",
+                                   "basis/policies/x", "--overwrite"], 2,
+     ["--out: is inside basis, the --basis this run reads"]),
+    ("evaluate-out-holds-basis", ["evaluate", "--basis", "inputs/../basis", "--roads", "road6",
+                                  "--out", ".", "--overwrite"], 2,
+     [".: --out: contains inputs/../basis, the --basis this run reads"]),
+    ("evaluate-out-resume-is-basis", ["evaluate", B, "--roads", "road6", "--out", "basis",
+                                      "--resume"], 2, ["is the --basis this run reads"]),
+    ("compose-out-is-basis", ["compose", "road6", B, "--out", "basis", "--overwrite"], 2,
+     ["basis: --out: is the --basis"]),
+    ("reproduce-out-is-basis", ["reproduce", "--quick", B, "--out", "basis", "--overwrite"], 2,
+     ["basis: --out: is the --basis"]),
+    ("basis-out-is-demos", ["basis", "R3", "--demos", "basis", "--out", "basis",
+                            "--overwrite"], 2, ["basis: --out: is the --demos"]),
+    ("evaluate-out-holds-calibration", ["evaluate", B, "--roads", "road6", "--calibrated",
+                                        "nocal/calibration.json", "--out", "nocal",
+                                        "--overwrite"], 2,
+     ["nocal: --out: contains nocal/calibration.json, the --calibrated"]),
+    ("demo-out-holds-road-file", ["demo", "inputs/four.toml", "--out", "inputs",
+                                  "--overwrite"], 2,
+     ["inputs: --out: contains inputs/four.toml, the road this run reads"]),
+    ("evaluate-out-holds-road-file", ["evaluate", B, "--roads", "inputs/four.toml", "--out",
+                                      "inputs", "--overwrite"], 2,
+     ["contains inputs/four.toml, the road"]),
+    ("batch-out-holds-suite", ["batch", "inputs/s.toml", "--out", "inputs", "--overwrite"], 2,
+     ["inputs: --out: contains inputs/s.toml, the suite this run reads"]),
+    ("roads-png-is-road-file", ["roads", "inputs/four.toml", "--png", "inputs/four.toml"], 2,
+     ["--png: is the road this run reads"]),
+    # a basis without a primitive the road's plan needs; duplicates; empty names
+    ("compose-basis-lacks-plan-primitive", ["compose", "road6", "--basis", "noR1", "--out",
+                                            "x"], 2,
+     ["noR1: --basis: has no R1 (policies/R1.npz)", "road6", "region 3 is R1",
+      "R3 -> R4 -> R1", "--use"]),
+    ("evaluate-basis-lacks-plan-primitive", ["evaluate", "--basis", "noR1", "--roads", "road6",
+                                             "--out", "x"], 2, ["has no R1", "road6"]),
+    ("compose-use-duplicate", ["compose", "road6", B, "--use", "R1,R3,R1", "--out", "x"], 2,
+     ["--use: 'R1,R3,R1': R1 named more than once"]),
+    ("evaluate-roads-empty-name", ["evaluate", B, "--roads", "", "--out", "x"], 2,
+     ["an empty road name was given", "shell variable"]),
+    ("demo-empty-road-name", ["demo", ""], 2, ["an empty road name was given"]),
+    ("compose-empty-road-name", ["compose", "", B, "--out", "x"], 2,
+     ["an empty road name was given"]),
+    ("compose-experiment-empty", ["compose", "--experiment", "", B, "--out", "x"], 2,
+     ["--experiment: '': the ID is empty", "road1-R7R8"]),
 ]
 
 

@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     # and each episode's statistics, kept until the table is made
     check_memory(config.steps, config.episodes, args.max_memory, held=held,
                  place="--steps {steps:,} x --episodes {replicates:,}",
-                 advice="lower --episodes or --steps", rows=config.episodes,
+                 advice="lower --steps or --episodes", rows=config.episodes,
                  row_bytes=demo_episode_bytes(road.lanes), row_what="episodes' statistics")
     # the run-directory rule (lanegame.runio): refused before anything is driven
     with (run_directory(args.out, "demo", overwrite=args.overwrite) if args.out is not None
