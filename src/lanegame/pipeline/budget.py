@@ -64,9 +64,9 @@ RECORD_BYTES = 40
 #: (``ru_maxrss`` of ``evaluate`` on road1, 14 policies, 2 steps, 20,000 and 80,000
 #: replicates): 2,540 bytes per row; ``tests/pipeline/test_memory_estimate.py`` checks it
 REPLICATE_ROW_BYTES = 2600
-#: seconds per row of ``replicates.csv`` (the same work, in Python per row; measured about
-#: 0.2 ms on a shared 2-core machine)
-REPLICATE_ROW_SECONDS = 2e-4
+#: seconds per row of ``replicates.csv`` (the same work, in Python per row; measured 0.32 ms
+#: on a shared 2-core machine: ``evaluate`` on road1 at 5,000 and 25,000 replicates)
+REPLICATE_ROW_SECONDS = 3e-4
 #: drives estimated to take longer than this are announced on stderr before they start [s]
 ANNOUNCE_SECONDS = 60.0
 #: a cached speed older than this is measured again [s]
