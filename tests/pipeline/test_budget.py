@@ -106,3 +106,17 @@ def test_a_simulators_start_is_not_read_as_speed(monkeypatch):
     per_step, per_episode_step = budget._measure("fake")
     assert per_step == 0.0
     assert per_episode_step == pytest.approx(1e-3, rel=1e-9)
+
+
+def test_the_guard_counts_the_rows_kept_beside_the_records():
+    from lanegame.pipeline.budget import REPLICATE_ROW_BYTES, run_bytes
+
+    assert run_bytes(10, 3, 7, 100) == 10 * 3 * RECORD_BYTES + 700
+    # many short drives: the rows, not the records, are what a run holds
+    assert check_memory(2, 10**6, 10**11, rows=14 * 10**6) == (
+        2 * 10**6 * RECORD_BYTES + 14 * 10**6 * REPLICATE_ROW_BYTES)
+    with pytest.raises(UserError, match=r"^`steps` 2 x `replicates` 1,000,000: the run needs "
+                                        r"about 34 GiB \(drive records 76 MiB at a time, .*; "
+                                        r"14,000,000 rows kept until the run is written 34 GiB, "
+                                        r"2,600 bytes each\), over the limit of 1\.0 GiB"):
+        check_memory(2, 10**6, 2**30, rows=14 * 10**6, row_what="rows")
