@@ -597,3 +597,28 @@ def test_a_long_evaluate_prints_its_estimate_before_driving(tmp_path, monkeypatc
                                              "grid: ~")
     assert "records ~7.5 GiB at a time" in err[0] and err[1] == "lanegame: interrupted"
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_many_short_drives_print_an_estimate_that_counts_the_replicates(tmp_path, monkeypatch,
+                                                                         capsys, basis_dir):
+    """evaluate --steps 2 --replicates 5000000 (accepted with --max-memory 1T): the estimate
+    is printed first, and it counts the rows of replicates.csv (hours, not the seconds the
+    two steps of driving take); the work itself is stopped there."""
+    from lanegame.cli import evaluate
+    from lanegame.pipeline.budget import REPLICATE_ROW_SECONDS
+
+    def stop(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(evaluate, "_run", stop)
+    code = cli.main(["evaluate", "--basis", str(basis_dir), "--roads", "road6", "--steps", "2",
+                     "--replicates", "5000000", "--max-memory", "1T",
+                     "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err.strip().splitlines()
+    hours = 14 * 5_000_000 * REPLICATE_ROW_SECONDS / 3600
+    assert code == 130 and err[0].startswith(
+        "lanegame: estimate: driving 14 policies x 1 road x 5,000,000 replicates x 2 steps on "
+        "grid: ~")
+    shown = float(err[0].split(": ~")[1].split(" h,")[0])
+    assert hours <= shown <= hours + 0.2 and "GiB at a time" in err[0]
+    assert err[1] == "lanegame: interrupted"

@@ -234,7 +234,8 @@ def _check_outputs_not_inputs(args: argparse.Namespace) -> None:
             else:
                 continue
             raise UserError(f"{out}: {opt}: {how}; the run would replace or write into its "
-                            f"own input, even with --overwrite (choose another directory)")
+                            f"own input, even with --overwrite or --resume (choose another "
+                            f"directory)")
 
 
 def _clear_progress() -> None:
