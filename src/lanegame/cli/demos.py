@@ -28,7 +28,7 @@ from pathlib import Path
 from ..adapters.registry import backend_names
 from ..errors import UserError
 from ..runio import run_directory, write_manifest
-from .options import add_out_options, add_traffic_options, positive_int, seed
+from .options import add_memory_option, add_out_options, add_traffic_options, positive_int, seed
 
 EPILOG = """\
 examples:
@@ -65,6 +65,7 @@ def register(subparsers) -> None:
                         "a collision is a car in the ego's row of its new lane)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     add_out_options(p)
+    add_memory_option(p)
     p.set_defaults(func=run)
 
 
@@ -118,6 +119,13 @@ def run(args: argparse.Namespace) -> int:
                       traffic=traffic_from_args(args, args.backend), episodes=args.episodes,
                       steps=args.steps, seed=args.seed)
     resolve_policy(road, cfg.policy)  # a bad policy is refused before the directory is made
+    # every episode's records at once, and the set's recorded steps (lanegame.pipeline.budget)
+    from ..pipeline.budget import DEMO_STEP_BYTES, check_memory
+
+    check_memory(cfg.steps + 1, cfg.episodes, args.max_memory,
+                 place=f"--steps {cfg.steps:,} x --episodes {{replicates:,}}",
+                 advice="lower --episodes or --steps", rows=cfg.episodes * (cfg.steps + 1),
+                 row_bytes=DEMO_STEP_BYTES, row_what="recorded steps of the set")
     with run_directory(args.out, "demos", overwrite=args.overwrite) as rd:
         print(f"driving {cfg.policy} on {road.name} ({cfg.backend}): {cfg.episodes} episodes "
               f"x {cfg.steps} steps, seed {cfg.seed}")

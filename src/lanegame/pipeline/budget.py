@@ -51,7 +51,8 @@ from ..grid.size import human_bytes, human_seconds, memory_limit
 from ..grid.space import car_space, uniform_policy
 from ..runio import atomic_write_text, versions
 
-__all__ = ["ANNOUNCE_SECONDS", "RECORD_BYTES", "REPLICATE_ROW_BYTES", "REPLICATE_ROW_SECONDS",
+__all__ = ["ANNOUNCE_SECONDS", "DEMO_STEP_BYTES", "RECORD_BYTES", "REPLICATE_ROW_BYTES",
+           "REPLICATE_ROW_SECONDS",
            "DriveBudget", "Speed", "announce", "check_budget", "demo_episode_bytes",
            "drive_budget", "run_bytes", "speed", "speed_cache_path"]
 
@@ -67,6 +68,11 @@ REPLICATE_ROW_BYTES = 2600
 #: seconds per row of ``replicates.csv`` (the same work, in Python per row; measured 0.32 ms
 #: on a shared 2-core machine: ``evaluate`` on road1 at 5,000 and 25,000 replicates)
 REPLICATE_ROW_SECONDS = 3e-4
+#: bytes per recorded step of a demonstration set (``demos``) beside its drive records: the
+#: observations, actions and features of the set and the Parquet and Minari copies written
+#: (measured: 337 bytes per step in all, ``ru_maxrss`` of ``demos R3`` at 100 and 500
+#: episodes of 200 steps)
+DEMO_STEP_BYTES = 300
 #: drives estimated to take longer than this are announced on stderr before they start [s]
 ANNOUNCE_SECONDS = 60.0
 #: a cached speed older than this is measured again [s]
