@@ -73,6 +73,9 @@ def check_out_path(path: str | os.PathLike | None, setting: str = "out") -> Path
     out = Path(path)
     if out.name in ("", ".", ".."):  # ".", "..", "/": the staging directory needs a name
         out = out.resolve()
+    if not out.name:  # "/" (or "//"): no name to stage beside, and never a run's own place
+        raise SettingError(setting, "the root directory; give a directory of its own for the "
+                                    "run", out)
     if out.is_symlink() and not out.exists():  # found now, not at the final rename
         raise SettingError(setting, f"a symbolic link to {os.readlink(out)}, which does not "
                                     f"exist (remove the link or create its target)", out)
@@ -332,6 +335,20 @@ def run_directory(path: str | os.PathLike | None, command: str, *, setting: str 
     except OSError as exc:
         raise EnvironmentFault(f"{os_error_message(exc, str(out))} (the finished run is in "
                                f"{staging})") from None
+
+
+def check_writable(path: str | os.PathLike, what: str) -> None:
+    """Refuse at once, in one line (:class:`EnvironmentFault`, exit 1), a directory ``path``
+    that takes no new file, before any work is done for ``what`` (the files to be written
+    there). Tried by creating and removing an empty temporary file: ``os.access`` says yes
+    to root on a read-only mount."""
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path, prefix=".lanegame-probe.", suffix=".tmp")
+    except OSError as exc:
+        raise EnvironmentFault(f"{path}: cannot write {what} there "
+                               f"({exc.strerror or type(exc).__name__})") from None
+    os.close(fd)
+    os.unlink(tmp)
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:

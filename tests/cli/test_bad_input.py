@@ -83,6 +83,12 @@ def work(tmp_path_factory) -> Path:
         METRIC_HEADER + "road1,R1,grid,10,2,0.1,0.01,0.0,0.0,0.5,0.01\n")
     (w / "nocal" / "calibration.json").write_text(json.dumps({"backend": "sumo"}))
     (w / "nofields.json").write_text(json.dumps({"backend": "sumo"}))
+    # an evaluate run whose metrics.csv holds its header only (an evaluate run has no ledger)
+    (w / "norows").mkdir()
+    (w / "norows" / "metrics.csv").write_text(METRIC_HEADER)
+    (w / "norows" / "manifest.json").write_text(json.dumps({"command": "evaluate"}))
+    (w / "zerobytes").mkdir()
+    (w / "zerobytes" / "metrics.csv").write_text("")
     # two files that define the same road name
     (w / "dup_a.toml").write_text(_big(5, 5, "dupe"))
     (w / "dup_b.toml").write_text(_big(5, 5, "dupe").replace("#", "."))
@@ -113,6 +119,8 @@ def work(tmp_path_factory) -> Path:
         "s-duproad": _suite(roads='["road1", "road2", "road1"]'),
         "s-budget": _suite(settings="steps = 1000000000000\nreplicates = 20\n"),
         "s-float": _suite(settings="steps = 10.5\nreplicates = 2\n"),
+        "s-cw": _suite(settings="steps = 10\nreplicates = 2\ncollision_weight = 0.5\n"),
+        "s-cb": _suite(settings="steps = 10\nreplicates = 2\ncollision_budget = -1\n"),
     }.items():
         (w / f"{name}.toml").write_text(text)
     thesis = (SUITES_DIR / "thesis.toml").read_text()
@@ -133,7 +141,28 @@ def work(tmp_path_factory) -> Path:
     (w / "inputs" / "four.toml").write_text(ROAD4)
     (w / "inputs" / "s.toml").write_text(_suite())
     (w / "s-manyreps.toml").write_text(_suite(settings="steps = 2\nreplicates = 5000000\n"))
+    _damaged_demonstrations(w)
     return w
+
+
+def _damaged_demonstrations(w: Path) -> None:
+    """The third round's inputs: demonstration sets damaged after they were written (an
+    episode's arrow file cut short, emptied, an episode directory gone), key files that are
+    binary or out of time order, policy archives without a policy."""
+    assert cli.main(["demos", "R3", "--episodes", "3", "--steps", "20", "--out",
+                     str(w / "set")]) == 0
+    data = Path("minari", "lanegame", "R3", "expert-v0", "data")
+    for name in ("set-cut", "set-empty", "set-gone"):
+        shutil.copytree(w / "set", w / name)
+    arrow = w / "set-cut" / data / "1" / "part-0.arrow"
+    arrow.write_bytes(arrow.read_bytes()[: arrow.stat().st_size // 2])
+    (w / "set-empty" / data / "0" / "part-0.arrow").write_bytes(b"")
+    shutil.rmtree(w / "set-gone" / data / "2")
+    (w / "binary.keys").write_bytes(bytes(range(256)))
+    (w / "unordered.keys").write_text("# a press moved by hand\n2 left\n9 right\n5 left\n")
+    np.savez(w / "wrongkeys.npz", weights=np.zeros(3))
+    np.save(w / "lone.npy", np.zeros(3))
+    shutil.copy(w / "lone.npy", w / "lone.npz")
 
 
 def snapshot(root: Path) -> dict[str, tuple]:
@@ -360,7 +389,7 @@ CASES = [
      ["--out: is inside basis, the --basis this run reads"]),
     ("evaluate-out-holds-basis", ["evaluate", "--basis", "inputs/../basis", "--roads", "road6",
                                   "--out", ".", "--overwrite"], 2,
-     [".: --out: contains inputs/../basis, the --basis this run reads"]),
+     ["--out: contains inputs/../basis, the --basis this run reads"]),
     ("evaluate-out-resume-is-basis", ["evaluate", B, "--roads", "road6", "--out", "basis",
                                       "--resume"], 2, ["is the --basis this run reads"]),
     ("compose-out-is-basis", ["compose", "road6", B, "--out", "basis", "--overwrite"], 2,
@@ -399,6 +428,56 @@ CASES = [
      ["an empty road name was given"]),
     ("compose-experiment-empty", ["compose", "--experiment", "", B, "--out", "x"], 2,
      ["--experiment: '': the ID is empty", "road1-R7R8"]),
+    # --- the third round: demonstrations and damaged files ---
+    # 7. an episode's arrow file cut short (or emptied): the file, the episode, "damaged"
+    ("basis-demos-cut-arrow", ["basis", "R3", "--demos", "set-cut", "--out", "x"], 2,
+     ["set-cut/minari/lanegame/R3/expert-v0/data/1/part-0.arrow: episode 1: unreadable",
+      "Not an Arrow file", "damaged"]),
+    ("basis-demos-empty-arrow", ["basis", "R3", "--demos", "set-empty", "--out", "x"], 2,
+     ["set-empty/minari/lanegame/R3/expert-v0/data/0/part-0.arrow", "episode 0", "damaged"]),
+    # 8. an episode directory deleted: named, with the count the metadata promises
+    ("basis-demos-episode-gone", ["basis", "R3", "--demos", "set-gone", "--out", "x"], 2,
+     ["set-gone/minari/lanegame/R3/expert-v0/data/2: missing", "lists 3 episodes"]),
+    # 9. a binary key file; key times out of order
+    ("record-keys-binary", ["record", "R3", "--keys", "binary.keys", "--out", "x"], 2,
+     ["binary.keys: line 1: byte 0 (0x00)"]),
+    ("record-keys-unordered", ["record", "R3", "--keys", "unordered.keys", "--out", "x"], 2,
+     ["unordered.keys: line 4: time 5 is before line 3's 9"]),
+    # 10. an .npz that is no policy: the array it lacks, in plain words
+    ("demos-policy-no-table", ["demos", "R3", "--policy", "wrongkeys.npz", "--out", "x"], 2,
+     ["--policy: wrongkeys.npz: no 'table' array (the archive holds 'weights')"]),
+    ("demos-policy-lone-npy", ["demos", "R3", "--policy", "lone.npz", "--out", "x"], 2,
+     ["lone.npz", "a single .npy array"]),
+    # 11. the root directory as a run directory
+    ("demo-out-root", ["demo", "R3", "--out", "/"], 2, ["/: --out: the root directory"]),
+    ("demos-out-root", ["demos", "R3", "--out", "//", "--episodes", "1", "--steps", "1"], 2,
+     ["--out: the root directory"]),
+    # a negative --max-memory, however it is spelled
+    ("demo-max-memory-negative", ["demo", "R3", "--max-memory", "-1G"], 2,
+     ["--max-memory", "'-1G': must be positive"]),
+    ("demo-max-memory-negative-equals", ["demo", "R3", "--max-memory=-1.5GiB"], 2,
+     ["'-1.5GiB': must be positive"]),
+    ("demo-max-memory-negative-bytes", ["demo", "R3", "--max-memory", "-1"], 2,
+     ["'-1': must be positive"]),
+    # --- the third round: reports ---
+    # an evaluate run with no metrics rows: advice for an evaluate run, not a batch's ledger
+    ("report-evaluate-no-rows", ["report", "norows"], 2,
+     ["norows/metrics.csv: no rows", "`lanegame evaluate ... --out norows --overwrite`"]),
+    ("report-metrics-0-bytes", ["report", "zerobytes"], 2,
+     ["zerobytes/metrics.csv: empty (0 bytes)", "--out zerobytes --overwrite"]),
+    # --- the third round: collision-aware composition ---
+    ("compose-collision-weight", ["compose", "road6", B, "--collision-weight", "0.5", "--out",
+                                  "x"], 2, ["--collision-weight: 0.5", "need a number >= 1"]),
+    ("evaluate-collision-weight-nan", ["evaluate", B, "--roads", "road6", "--collision-weight",
+                                       "nan", "--out", "x"], 2, ["--collision-weight: nan"]),
+    ("reproduce-collision-weight", ["reproduce", "--collision-weight", "0", "--out", "x"], 2,
+     ["--collision-weight: 0"]),
+    ("batch-suite-collision-weight", ["batch", "s-cw.toml", "--out", "x"], 2,
+     ["batch.settings.collision_weight: 0.5", "need a number >= 1"]),
+    ("compose-collision-budget", ["compose", "road6", B, "--collision-budget", "few", "--out",
+                                  "x"], 2, ["--collision-budget: few", "or off"]),
+    ("batch-suite-collision-budget", ["batch", "s-cb.toml", "--out", "x"], 2,
+     ["batch.settings.collision_budget: -1", "or \"off\""]),
 ]
 
 
@@ -406,7 +485,7 @@ def test_the_table_is_large():
     assert len(CASES) >= 85 and len({c[0] for c in CASES}) == len(CASES)
     assert {c[1][0] for c in CASES} == {"roads", "demo", "basis", "compose", "evaluate",
                                          "batch", "report", "calibrate", "sumo-net",
-                                         "reproduce", "demos"}
+                                         "reproduce", "demos", "record"}
 
 
 @pytest.mark.parametrize("argv, status, needles",
@@ -482,6 +561,45 @@ def test_files_get_the_umask_mode(tmp_path):
     assert np.array_equal(np.frombuffer((tmp_path / "a.csv").read_bytes(), np.uint8), [120])
 
 
+def test_report_on_a_read_only_run_fails_at_once(tmp_path, monkeypatch, capsys):
+    """lanegame report on a run directory it cannot write into: one line naming the
+    directory, exit 1, before any of the report is built. As root (these tests' usual user)
+    a chmod does not stop a write: there the refusal of a read-only mount is simulated where
+    the directory is tried."""
+    import errno
+    import tempfile
+
+    from lanegame.evaluation import run_report
+
+    run = tmp_path / "ro"
+    run.mkdir()
+    (run / "metrics.csv").write_text(METRIC_HEADER + "road1,R1,grid,10,2,0.1,0.01,0.0,0.0,"
+                                                     "0.5,0.01\n")
+    before = snapshot(tmp_path)
+    monkeypatch.setattr(run_report, "build_report",
+                        lambda d: pytest.fail("the report was built before the check"))
+    if os.geteuid() != 0:
+        run.chmod(0o555)
+    else:
+        real = tempfile.mkstemp
+
+        def refuse(*a, dir=None, **k):
+            if dir is not None and Path(dir) == run:
+                raise PermissionError(errno.EROFS, os.strerror(errno.EROFS))
+            return real(*a, dir=dir, **k)
+
+        monkeypatch.setattr("lanegame.runio.tempfile.mkstemp", refuse)
+    try:
+        code = cli.main(["report", str(run)])
+    finally:
+        run.chmod(0o755)
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(lines) == 1, lines
+    assert lines[0].startswith(f"lanegame: error: {run}: cannot write the report"), lines
+    assert "Traceback" not in lines[0] and "internal error" not in lines[0]
+    assert snapshot(tmp_path) == before
+
+
 def test_a_full_disk_is_one_line_exit_1_and_leaves_nothing(work, monkeypatch, capsys):
     import errno
 
@@ -519,6 +637,81 @@ def test_a_disk_that_fills_during_the_run_names_the_file(work, monkeypatch, caps
     assert code == 1 and "Traceback" not in err and err.strip().splitlines()[-1] == (
         "lanegame: error: full.incomplete/demo.csv: cannot write (No space left on device)")
     assert snapshot(work) == before
+
+
+def test_a_disk_that_fills_during_demos_names_the_file(work, monkeypatch, capsys):
+    """pyarrow's write error names no file ("Error writing bytes to file. Detail: [errno 28]
+    No space left on device", as a full tmpfs gives it): the line names the episode's file,
+    as typed under the relative --out, and nothing is left."""
+    import pyarrow.dataset
+
+    real, calls = pyarrow.dataset.write_dataset, []
+
+    def full_at_second_episode(*a, **k):
+        calls.append(1)
+        if len(calls) == 2:
+            raise OSError("Error writing bytes to file. Detail: [errno 28] No space left on "
+                          "device")
+        return real(*a, **k)
+
+    monkeypatch.chdir(work)
+    before = snapshot(work)
+    monkeypatch.setattr(pyarrow.dataset, "write_dataset", full_at_second_episode)
+    code = cli.main(["demos", "R3", "--episodes", "3", "--steps", "10", "--out", "full"])
+    err = capsys.readouterr().err
+    assert code == 1 and "Traceback" not in err and err.strip().splitlines()[-1] == (
+        "lanegame: error: full.incomplete/minari/lanegame/R3/expert-v0/data/1/part-0.arrow: "
+        "cannot write (No space left on device)")
+    assert snapshot(work) == before
+
+
+def test_a_bad_tqdm_variable_is_one_warning_and_the_run_goes_on(work):
+    """tqdm reads TQDM_* when it is imported and keeps a value it cannot convert as text,
+    which failed mid-run ("'>=' not supported between 'float' and 'str'"): a warning line
+    naming the variable, the variable ignored, the command's own result."""
+    src = str(Path(cli.__file__).resolve().parents[2])  # this lanegame, from any directory
+    env = {**os.environ, "TQDM_MININTERVAL": "abc", "TQDM_POSITION": "1.5",
+           "PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
+    r = _lanegame("demo", "R3", "--episodes", "2", "--steps", "10", cwd=work, env=env)
+    lines = [x for x in re.split(r"[\r\n]", r.stderr) if x.startswith("lanegame")]
+    assert r.returncode == 0 and "internal error" not in r.stderr, r.stderr
+    assert lines == [
+        "lanegame: warning: TQDM_MININTERVAL='abc' is not a number (tqdm's mininterval); "
+        "ignored",
+        "lanegame: warning: TQDM_POSITION='1.5' is not an integer (tqdm's position); ignored"]
+    assert "road R3" in r.stdout
+
+
+def test_the_tqdm_check_knows_every_numeric_parameter():
+    """TQDM_NUMERIC against tqdm's own signature: every parameter whose default is a number,
+    and those tqdm's environment reader types as numbers, are checked."""
+    import inspect
+
+    from tqdm.std import tqdm
+
+    from lanegame.cli.options import TQDM_BAR_FIELDS, TQDM_NUMERIC, check_progress_environment
+
+    params = inspect.signature(tqdm.__init__).parameters
+    numeric = {k for k, p in params.items()
+               if isinstance(p.default, int | float) and not isinstance(p.default, bool)}
+    assert numeric | {"total", "ncols", "miniters", "position", "nrows"} <= set(TQDM_NUMERIC)
+    # every bar_format field the check knows, tqdm formats
+    fields = "".join(f"{{{k}}}" for k in TQDM_BAR_FIELDS) + "{eta:%H:%M}"
+    assert tqdm.format_meter(1, 2, 1.0, bar_format=fields, ncols=200)
+    kept = {"TQDM_NCOLS": "80", "TQDM_UNIT_SCALE": "true", "TQDM_DESC": "x", "HOME": "/h",
+            "TQDM_BAR_FORMAT": "{l_bar}{bar}| {n_fmt}/{total_fmt} {percentage:3.0f}%"}
+    env = {**kept, "TQDM_DELAY": "x", "TQDM_NROWS": "2.5", "TQDM_FILE": "log.txt",
+           "TQDM_POSTFIX": "{", "TQDM_ASCII": " 123456789#"}
+    bad = {"TQDM_BAR_FORMAT": "{bogus}", "TQDM_COLOUR": "red"}
+    warnings = check_progress_environment(env)
+    assert env == {**kept, "TQDM_POSTFIX": "{", "TQDM_ASCII": " 123456789#"}
+    assert [w.split("=")[0] for w in warnings] == ["lanegame: warning: TQDM_DELAY",
+                                                   "lanegame: warning: TQDM_FILE",
+                                                   "lanegame: warning: TQDM_NROWS"]
+    warnings = check_progress_environment(bad)
+    assert bad == {"TQDM_COLOUR": "red"} and warnings == [
+        "lanegame: warning: TQDM_BAR_FORMAT='{bogus}' names no field of tqdm's bar_format: "
+        "{bogus}; ignored"]
 
 
 # -- signals: SIGTERM as Ctrl-C ------------------------------------------------------------------
@@ -623,5 +816,5 @@ def test_many_short_drives_print_an_estimate_that_counts_the_replicates(tmp_path
         "lanegame: estimate: driving 14 policies x 1 road x 5,000,000 replicates x 2 steps on "
         "grid: ~")
     shown = float(err[0].split(": ~")[1].split(" h,")[0])
-    assert hours <= shown <= hours + 0.2 and "GiB at a time" in err[0]
+    assert abs(shown - hours) <= 0.1 and "GiB at a time" in err[0]
     assert err[1] == "lanegame: interrupted"

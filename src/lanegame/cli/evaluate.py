@@ -23,7 +23,6 @@ from ..evaluation.runs import (
     targets,
     write_evaluation,
 )
-from ..fmt import fixed
 from ..pipeline.budget import announce, check_memory, drive_budget
 from ..pipeline.compose import load_basis
 from ..pipeline.evaluate import (
@@ -38,6 +37,7 @@ from ..runio import run_directory
 from ..scenarios import check_distinct, resolve_roads
 from .compose import add_composition_options
 from .compose import config_from_args as comp_cfg
+from .console import metrics_text
 from .options import (
     add_memory_option,
     add_out_options,
@@ -52,9 +52,10 @@ from .options import (
 DESCRIPTION = """\
 Composes the basis on each road (--roads: built-in names, suite names or road files;
 default the thesis suite, road1..road11) and drives every composite, the oracle `optimal`
-(the optimal policy of the road's own reward on its exact model: the ceiling, not a learner)
-and every primitive for --steps steps, --replicates times, on --backend (grid, highway or
-sumo). Compositions already in DIR made from the same basis files and settings are reused.
+(the optimal policy of the road's own reward, collisions weighted --collision-weight, on its
+exact model: the ceiling, not a learner) and every primitive for --steps steps, --replicates
+times, on --backend (grid, highway or sumo). Compositions already in DIR made from the same
+basis files and settings are reused.
 --calibrated FILE runs the grid with the traffic of a `lanegame calibrate` result;
 --scenario FILE.sumocfg drives a SUMO scenario of your own as it is.
 
@@ -217,7 +218,7 @@ def _run(args: argparse.Namespace, cfg: EvaluateConfig, roads: list[Road], rd, r
         render_composites(result, render_dir)
     metrics = result.metrics
     print_targets(metrics, result.gaps, tabs["comparisons"], tabs["aggregates"])
-    print(metrics.to_string(index=False, float_format=fixed(4)))
+    print(metrics_text(metrics))
     print(f"wrote {rd.path}/metrics.csv, metrics.parquet, replicates.csv, replicates.parquet, "
           f"comparisons.csv, aggregates.csv, gaps.csv, assignment_search.csv, "
           f"table_c1.csv, table_c2.csv, tables.md, figure_4_24.png, figure_4_25.png, "

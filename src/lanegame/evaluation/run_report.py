@@ -76,8 +76,9 @@ def _headline(t: pd.DataFrame, comp: pd.DataFrame, stats: dict) -> str | None:
 def verdict_section(t: pd.DataFrame, comp: pd.DataFrame, stats: dict, agree: pd.DataFrame
                     ) -> Section:
     """The verdict (:func:`lanegame.evaluation.summary.run_verdict`) and the headline figure:
-    every policy's reward per step per road on the grid (or the first backend), the
-    composites bold, the legend beside the axes."""
+    every policy's reward per step per road on the grid (or the first backend), a marker per
+    policy and road (the primitives one colour, the composites and the oracle a marker each),
+    the legend beside the axes."""
     label = "grid" if "grid" in set(t.label) else _backend_order(t.label)[0]
     g = t[t.label == label]
     many = g["variant"].nunique() > 1
@@ -85,7 +86,8 @@ def verdict_section(t: pd.DataFrame, comp: pd.DataFrame, stats: dict, agree: pd.
                              + (" (mean over variants)" if many else ""), "reward per step")
     return Section("Verdict", [], figures=[(
         "headline", fig, f"Reward per step (higher is better) of every policy on each road, "
-        f"{label}; roads by length, the composites bold, the oracle dotted.")],
+        f"{label}; roads by length: the primitives as dots with their average (left), the "
+        f"composites and the oracle a marker each (right).")],
         verdict=run_verdict(t, comp, stats, agree, _headline(t, comp, stats)))
 
 
@@ -343,12 +345,24 @@ def _rates_long(g: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _no_rows(run_dir: Path, manifest: dict) -> str:
+    """What to do about a run whose metrics have no row: a batch's tasks failed (its ledger
+    says why); an evaluate run (it has no ledger) is run again."""
+    name = "metrics.parquet" if (run_dir / "metrics.parquet").is_file() else "metrics.csv"
+    if (run_dir / "ledger.sqlite").is_file():
+        return (f"{run_dir / name}: no rows (did every task fail? see "
+                f"{run_dir / 'ledger.sqlite'}, table tasks)")
+    command = str(manifest.get("command") or "evaluate")
+    return (f"{run_dir / name}: no rows: the run wrote no metrics; run `lanegame {command} "
+            f"... --out {run_dir} --overwrite` again, then `lanegame report {run_dir}`")
+
+
 def build_report(run_dir: Path) -> Report:
     """Everything the report shows, computed from ``run_dir``'s files: the verdict and its
     headline figure first, then the summary, the settings and the detailed sections."""
     table, calibrations, manifest = load_run(run_dir)
     if table.empty:
-        raise UserError(f"{run_dir}: metrics: no rows (did every task fail? see ledger.sqlite)")
+        raise UserError(_no_rows(Path(run_dir), manifest))
     t = _labels(table)
     reference = reference_tables()
     rho = rank_correlations(t)
