@@ -128,6 +128,21 @@ def work(tmp_path_factory) -> Path:
     thesis = (SUITES_DIR / "thesis.toml").read_text()
     (w / "typo.toml").write_text(thesis.replace("[batch.settings]\n",
                                                 "[batch.settings]\nreplicats = 2\n"))
+    # the third round: a basis of every thesis basis road (R3..R8 the expert's tables beside
+    # the learned R1 and R2), the same without R1; a folder that holds a road and a suite file
+    from lanegame.grid import expert_policy
+    from lanegame.scenarios import load_road
+
+    for i in range(3, 9):
+        expert_policy(load_road(f"R{i}").terrain, 5, name=f"R{i}").save(
+            w / "basis" / "policies" / f"R{i}.npz")
+    (w / "noR1" / "policies").mkdir(parents=True)
+    for i in range(2, 9):
+        shutil.copy(w / "basis" / "policies" / f"R{i}.npz", w / "noR1" / "policies")
+    (w / "inputs").mkdir()
+    (w / "inputs" / "four.toml").write_text(ROAD4)
+    (w / "inputs" / "s.toml").write_text(_suite())
+    (w / "s-manyreps.toml").write_text(_suite(settings="steps = 2\nreplicates = 5000000\n"))
     _damaged_demonstrations(w)
     return w
 
@@ -204,7 +219,7 @@ CASES = [
     ("compose-garbage-npz", ["compose", "road6", "--basis", "garbage", "--out", "x"], 2,
      ["R2.npz", "not an .npz archive"]),
     ("compose-out-proc", ["compose", "road6", B, "--out", "/proc/x"], 1, ["/proc/x"]),
-    ("compose-previous-run", ["compose", "road6", B, "--out", "basis"], 2, ["previous run"]),
+    ("compose-previous-run", ["compose", "road6", B, "--out", "composed"], 2, ["previous run"]),
     ("compose-no-out", ["compose", "road6", B], 2, ["--out"]),
     ("compose-no-road", ["compose", B, "--out", "x"], 2, ["ROAD"]),
     ("compose-use", ["compose", "road6", B, "--use", "R9", "--out", "x"], 2, ["R9"]),
@@ -221,7 +236,7 @@ CASES = [
     ("evaluate-backend", ["evaluate", B, "--backend", "carla", "--out", "x"], 2, ["carla"]),
     ("evaluate-render-grid", ["evaluate", B, "--roads", "road6", "--render", "r", "--out", "x"],
      2, ["--render"]),
-    ("evaluate-previous-run", ["evaluate", B, "--roads", "road6", "--out", "basis"], 2,
+    ("evaluate-previous-run", ["evaluate", B, "--roads", "road6", "--out", "composed"], 2,
      ["previous run"]),
     # batch
     ("batch-setting-typo", ["batch", "typo.toml", "--out", "x"], 2,
@@ -300,7 +315,7 @@ CASES = [
     ("basis-resume-complete", ["basis", "R1", "R2", "--resume", "--out", "basis"], 0,
      ["basis: the run is complete", "changed nothing"]),
     ("evaluate-resume-other-command", ["evaluate", B, "--roads", "road6", "--resume", "--out",
-                                       "basis"], 2, ["`lanegame basis` run", "--resume"]),
+                                       "composed"], 2, ["`lanegame compose` run", "--resume"]),
     # 9. an empty --use is not "all"
     ("compose-use-empty", ["compose", "road6", B, "--use", "", "--out", "x"], 2,
      ["--use", "no basis policy"]),
@@ -339,6 +354,82 @@ CASES = [
      2, ["composed: --basis", "`lanegame compose` run", "--out NEWDIR"]),
     ("evaluate-basis-is-compose-run", ["evaluate", "--basis", "composed", "--roads", "road6",
                                        "--out", "x"], 2, ["`lanegame compose` run"]),
+    # --- the third round: resources, interruption, inputs ---
+    # --workers past a few per core: refused at the option, for every command that takes it
+    ("reproduce-workers-huge", ["reproduce", "--quick", "--workers", "100000", "--out", "x"], 2,
+     ["argument --workers: 100000", "processes per core"]),
+    ("basis-workers-huge", ["basis", "R3", "--workers", "100000", "--out", "x"], 2,
+     ["argument --workers: 100000", "processes per core"]),
+    ("evaluate-workers-huge", ["evaluate", B, "--workers", "100000", "--out", "x"], 2,
+     ["argument --workers: 100000", "processes per core"]),
+    ("batch-workers-huge", ["batch", "thesis", "--workers", "100000", "--out", "x"], 2,
+     ["argument --workers: 100000", "processes per core"]),
+    # the memory guard counts what a run holds: per episode, per replicate row, per step
+    ("demo-many-short-episodes", ["demo", "R3", "--episodes", "1000000000", "--steps", "1"], 2,
+     ["--steps 1 x --episodes 1,000,000,000", "the run needs about 350 GiB",
+      "episodes' statistics", "376 bytes each", "over the limit"]),
+    ("demo-episodes-max-memory", ["demo", "R3", "--episodes", "1000000", "--steps", "1",
+                                  "--max-memory", "100M"], 2,
+     ["the run needs about 397 MiB", "over the limit of 100 MiB (--max-memory)"]),
+    ("demos-many-episodes", ["demos", "R3", "--episodes", "1000000000", "--out", "x"], 2,
+     ["--steps 2,500 x --episodes 1,000,000,000", "recorded steps of the set",
+      "over the limit"]),
+    ("evaluate-many-replicates", ["evaluate", B, "--roads", "road6", "--steps", "2",
+                                  "--replicates", "5000000", "--out", "x"], 2,
+     ["--steps 2 x --replicates 5,000,000", "70,000,000 rows of replicates.csv",
+      "over the limit"]),
+    ("batch-many-replicates", ["batch", "s-manyreps.toml", "--out", "x"], 2,
+     ["s-manyreps.toml: batch.settings: steps = 2 x replicates = 5,000,000",
+      "rows of replicates.csv", "over the limit"]),
+    # an --out that is an input of the run, holds one or lies inside one: refused, even with
+    # --overwrite (the basis was replaced by the evaluation)
+    ("evaluate-out-is-basis", ["evaluate", B, "--roads", "road6", "--out", "basis",
+                               "--overwrite"], 2,
+     ["basis: --out: is the --basis this run reads", "even with --overwrite"]),
+    ("evaluate-out-inside-basis", ["evaluate", B, "--roads", "road6", "--out",
+                                   "basis/policies/x", "--overwrite"], 2,
+     ["--out: is inside basis, the --basis this run reads"]),
+    ("evaluate-out-holds-basis", ["evaluate", "--basis", "inputs/../basis", "--roads", "road6",
+                                  "--out", ".", "--overwrite"], 2,
+     ["--out: contains inputs/../basis, the --basis this run reads"]),
+    ("evaluate-out-resume-is-basis", ["evaluate", B, "--roads", "road6", "--out", "basis",
+                                      "--resume"], 2, ["is the --basis this run reads"]),
+    ("compose-out-is-basis", ["compose", "road6", B, "--out", "basis", "--overwrite"], 2,
+     ["basis: --out: is the --basis"]),
+    ("reproduce-out-is-basis", ["reproduce", "--quick", B, "--out", "basis", "--overwrite"], 2,
+     ["basis: --out: is the --basis"]),
+    ("basis-out-is-demos", ["basis", "R3", "--demos", "basis", "--out", "basis",
+                            "--overwrite"], 2, ["basis: --out: is the --demos"]),
+    ("evaluate-out-holds-calibration", ["evaluate", B, "--roads", "road6", "--calibrated",
+                                        "nocal/calibration.json", "--out", "nocal",
+                                        "--overwrite"], 2,
+     ["nocal: --out: contains nocal/calibration.json, the --calibrated"]),
+    ("demo-out-holds-road-file", ["demo", "inputs/four.toml", "--out", "inputs",
+                                  "--overwrite"], 2,
+     ["inputs: --out: contains inputs/four.toml, the road this run reads"]),
+    ("evaluate-out-holds-road-file", ["evaluate", B, "--roads", "inputs/four.toml", "--out",
+                                      "inputs", "--overwrite"], 2,
+     ["contains inputs/four.toml, the road"]),
+    ("batch-out-holds-suite", ["batch", "inputs/s.toml", "--out", "inputs", "--overwrite"], 2,
+     ["inputs: --out: contains inputs/s.toml, the suite this run reads"]),
+    ("roads-png-is-road-file", ["roads", "inputs/four.toml", "--png", "inputs/four.toml"], 2,
+     ["--png: is the road this run reads"]),
+    # a basis without a primitive the road's plan needs; duplicates; empty names
+    ("compose-basis-lacks-plan-primitive", ["compose", "road6", "--basis", "noR1", "--out",
+                                            "x"], 2,
+     ["noR1: --basis: has no R1 (policies/R1.npz)", "road6", "region 3 is R1",
+      "R3 -> R4 -> R1", "--use"]),
+    ("evaluate-basis-lacks-plan-primitive", ["evaluate", "--basis", "noR1", "--roads", "road6",
+                                             "--out", "x"], 2, ["has no R1", "road6"]),
+    ("compose-use-duplicate", ["compose", "road6", B, "--use", "R1,R3,R1", "--out", "x"], 2,
+     ["--use: 'R1,R3,R1': R1 named more than once"]),
+    ("evaluate-roads-empty-name", ["evaluate", B, "--roads", "", "--out", "x"], 2,
+     ["an empty road name was given", "shell variable"]),
+    ("demo-empty-road-name", ["demo", ""], 2, ["an empty road name was given"]),
+    ("compose-empty-road-name", ["compose", "", B, "--out", "x"], 2,
+     ["an empty road name was given"]),
+    ("compose-experiment-empty", ["compose", "--experiment", "", B, "--out", "x"], 2,
+     ["--experiment: '': the ID is empty", "road1-R7R8"]),
     # --- the third round: demonstrations and damaged files ---
     # 7. an episode's arrow file cut short (or emptied): the file, the episode, "damaged"
     ("basis-demos-cut-arrow", ["basis", "R3", "--demos", "set-cut", "--out", "x"], 2,
@@ -704,7 +795,7 @@ def test_a_long_evaluate_prints_its_estimate_before_driving(tmp_path, monkeypatc
     err = capsys.readouterr().err.strip().splitlines()
     limit = default_limit()
     if limit is not None and limit < 10**7 * 20 * 40:
-        assert code == 2 and "drive records need about 7.5 GiB" in err[0]
+        assert code == 2 and "the run needs about 7.5 GiB" in err[0]
         return
     # the composites, the oracle, the demonstrator and the eight primitives of the stand-in
     # basis
@@ -738,3 +829,30 @@ def test_unknown_layer_kernels(work, monkeypatch, capsys):
     assert lines[0].startswith("lanegame: error: environment variable LANEGAME_KERNELS='fortran'")
     assert "numba, numpy" in lines[0] and "Traceback" not in err
     assert snapshot(work) == before
+
+
+def test_many_short_drives_print_an_estimate_that_counts_the_replicates(tmp_path, monkeypatch,
+                                                                         capsys, basis_dir):
+    """evaluate --steps 2 --replicates 5000000 (accepted with --max-memory 1T): the estimate
+    is printed first, and it counts the rows of replicates.csv (hours, not the seconds the
+    two steps of driving take); the work itself is stopped there."""
+    from lanegame.cli import evaluate
+    from lanegame.pipeline.budget import REPLICATE_ROW_SECONDS
+
+    def stop(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(evaluate, "_run", stop)
+    code = cli.main(["evaluate", "--basis", str(basis_dir), "--roads", "road6", "--steps", "2",
+                     "--replicates", "5000000", "--max-memory", "1T",
+                     "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err.strip().splitlines()
+    from lanegame.pipeline.evaluate import COMPOSITES
+    policies = len(COMPOSITES) + 2 + 8  # the composites, the oracle, the demonstrator, R1..R8
+    hours = policies * 5_000_000 * REPLICATE_ROW_SECONDS / 3600
+    assert code == 130 and err[0].startswith(
+        f"lanegame: estimate: driving {policies} policies x 1 road x 5,000,000 replicates x 2 steps on "
+        "grid: ~")
+    shown = float(err[0].split(": ~")[1].split(" h,")[0])
+    assert abs(shown - hours) <= 0.1 and "GiB at a time" in err[0]
+    assert err[1] == "lanegame: interrupted"

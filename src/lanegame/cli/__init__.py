@@ -216,6 +216,56 @@ def _fail(message: str, status: int, typed: dict[str, str] | None = None) -> int
     return status
 
 
+#: The options (argparse dests) that name a directory a command writes.
+OUTPUTS = ("out", "render", "png", "copy")
+#: The options and arguments that name a file or directory a command reads, as the messages
+#: name them (a value that is not an existing path, a built-in road's name say, is no file).
+INPUTS = {"basis": "--basis", "demos": "--demos", "calibrated": "--calibrated",
+          "policy": "--policy", "keys": "--keys", "from_fcd": "--from-fcd",
+          "collisions": "--collisions", "scenario": "--scenario", "roads": "road",
+          "road": "road", "items": "road", "suite": "suite"}
+
+
+def _check_outputs_not_inputs(args: argparse.Namespace) -> None:
+    """Refuse an output directory that is an input of the run, contains one or lies inside
+    one (``--out B`` with ``--basis B``, ``--out runs`` with ``--basis runs/basis``): the run
+    directory rule (:mod:`lanegame.runio`) would replace it, ``--overwrite`` or ``--resume``
+    given, or write into it. One line naming both, exit status 2."""
+    inputs = []
+    for dest, name in INPUTS.items():
+        values = getattr(args, dest, None)
+        for v in values if isinstance(values, list | tuple) else [values]:
+            if isinstance(v, str) and v.strip() and os.path.exists(v):
+                inputs.append((name, v, os.path.realpath(v)))
+    for dest in OUTPUTS:
+        out = getattr(args, dest, None)
+        if not isinstance(out, str) or not out.strip():
+            continue
+        real, opt = os.path.realpath(out), option_of(dest)
+        for name, given, path in inputs:
+            if real == path:
+                how = f"is the {name} this run reads"
+            elif path.startswith(real.rstrip(os.sep) + os.sep):
+                how = f"contains {given}, the {name} this run reads"
+            elif real.startswith(path.rstrip(os.sep) + os.sep):
+                how = f"is inside {given}, the {name} this run reads"
+            else:
+                continue
+            raise UserError(f"{out}: {opt}: {how}; the run would replace or write into its "
+                            f"own input, even with --overwrite or --resume (choose another "
+                            f"directory)")
+
+
+def _clear_progress() -> None:
+    """Close the progress bars an interruption left open, clearing them (``leave=False``):
+    closed later, at exit, each would print itself again after the last line."""
+    tqdm = sys.modules.get("tqdm")
+    for bar in list(getattr(getattr(tqdm, "tqdm", None), "_instances", None) or []):
+        with contextlib.suppress(Exception):
+            bar.leave = False
+            bar.close()
+
+
 def _dispatch(args: argparse.Namespace, typed: dict[str, str] | None = None) -> int:
     """Run the command; a failure is one line, its paths shown as typed (``typed``:
     :func:`lanegame.cli.options.absolute_paths`)."""
@@ -224,6 +274,7 @@ def _dispatch(args: argparse.Namespace, typed: dict[str, str] | None = None) -> 
         from ..grid.kernels import backend
 
         backend()
+        _check_outputs_not_inputs(args)
         return int(args.func(args) or 0)
     except SettingError as exc:  # the library names the setting; the command line, its option
         return _fail(exc.worded(option_of(exc.setting), option_of), exc.exit_status, typed)
@@ -234,6 +285,7 @@ def _dispatch(args: argparse.Namespace, typed: dict[str, str] | None = None) -> 
               file=sys.stderr)
         return 0
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (Terminated): the same line
+        _clear_progress()
         print("lanegame: interrupted", file=sys.stderr)
         return 128 + (exc.signum if isinstance(exc, Terminated) else int(signal.SIGINT))
     except MemoryError:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import sys
 import time
 from dataclasses import replace
 
@@ -15,8 +16,10 @@ import pandas as pd
 from ..adapters.registry import BACKENDS
 from ..errors import UserError
 from ..evaluation.runs import (
+    load_finished_roads,
     render_composites,
     reusable_composition,
+    road_checkpointer,
     targets,
     write_evaluation,
 )
@@ -210,8 +213,11 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--render: {render}: frames are drawn by the highway backend only "
                         f"(use --backend highway)")
     # the drives' budget: refused past --max-memory before anything runs, announced when long
-    check_memory(cfg.steps, cfg.replicates, args.max_memory)
+    # and every drive's row of replicates.csv, kept until the run is written
     policies = policy_count(cfg, len(load_basis(args.basis)[0]))
+    rows = policies * len(roads) * cfg.replicates
+    check_memory(cfg.steps, cfg.replicates, args.max_memory, rows=rows,
+                 row_what="rows of replicates.csv")
     with contextlib.ExitStack() as stack:
         # the run-directory rule (lanegame.runio); --resume reuses the finished compositions
         rd = stack.enter_context(run_directory(args.out, "evaluate", overwrite=args.overwrite,
@@ -222,8 +228,8 @@ def run(args: argparse.Namespace) -> int:
         # once the output directories are accepted (the speed may be measured first)
         announce(drive_budget(cfg.backend, cfg.steps, cfg.replicates, policies * len(roads),
                               f"{policies} policies x {len(roads)} "
-                              f"road{'s' * (len(roads) > 1)} x {cfg.replicates} replicates",
-                              cfg.workers))
+                              f"road{'s' * (len(roads) > 1)} x {cfg.replicates:,} "
+                              f"replicates", cfg.workers, rows=rows))
         return _run(args, cfg, roads, rd, rr, started)
 
 
@@ -231,11 +237,18 @@ def _run(args: argparse.Namespace, cfg: EvaluateConfig, roads: list[Road], rd, r
          started: float) -> int:
     out = rd.staging
     render_dir = rr.staging if rr is not None else None
-    # a composition already in the run (--resume) is reused when made from the same basis
-    # files with the same settings
-    given = {r.name: rc for r in roads
-             if (rc := reusable_composition(out, r, args.basis, cfg)) is not None}
-    result = evaluate_roads(roads, args.basis, cfg, given)
+    # the roads an interrupted run finished (--resume) are not driven again, and each road
+    # is saved as it finishes, so that Ctrl-C keeps it; a composition already in the run is
+    # reused when made from the same basis files with the same settings
+    digest = load_basis(args.basis)[2]
+    done = load_finished_roads(out, roads, digest, cfg)
+    given = {r.name: rc for r in roads if r.name not in done
+             and (rc := reusable_composition(out, r, args.basis, cfg)) is not None}
+    if done:
+        print(f"lanegame: resuming: {len(done)} of {len(roads)} roads already evaluated "
+              f"({', '.join(done)})", file=sys.stderr)
+    result = evaluate_roads(roads, args.basis, cfg, given, done=done,
+                            finished=road_checkpointer(out, roads, digest, cfg))
     result = replace(result, started=started)
     tabs = write_evaluation(result, out)
     if render_dir is not None:

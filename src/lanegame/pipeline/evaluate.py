@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -56,7 +56,7 @@ from ..seeds import replicate_seeds
 from ..stats import check_replicates, t_half
 from ..traffic import DEFAULT_TRAFFIC, Traffic
 from .calibrate import calibrated_road, load_calibration
-from .compose import _check_fit, load_basis, run_composition
+from .compose import _check_fit, check_plan, load_basis, run_composition
 from .results import COMPOSITION_FILES, EvaluationResult, RoadComposition
 from .traffic import (
     road_traffic,
@@ -310,7 +310,11 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
     label = traffic_label(cfg, road)
     seeds = replicate_seeds(cfg.seed, road.name, label, cfg.replicates)
     rows, reps = [], []
-    for k, (name, pol) in enumerate(policies):
+    from tqdm import tqdm
+
+    # a bar that moves per policy driven (a long drive is many policies' drives)
+    for k, (name, pol) in enumerate(tqdm(policies, desc=f"drive {road.name}", unit="policy",
+                                         leave=False, disable=not progress)):
         recs = backend.drive(driven, pol, cfg.steps, seeds, cfg.workers,
                              backend.options(traffic))
         labels = {"road": road.name, "policy": name, "backend": cfg.backend, "traffic": label}
@@ -440,19 +444,36 @@ def gap_table(metrics: pd.DataFrame, exact: dict[str, dict[str, float]],
 
 def evaluate_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig,
                    given: Mapping[str, RoadComposition] | None = None,
-                   progress: bool = True) -> EvaluationResult:
+                   progress: bool = True,
+                   done: Mapping[str, EvaluationResult] | None = None,
+                   finished: Callable[[EvaluationResult], None] | None = None
+                   ) -> EvaluationResult:
     """Every road in turn (:func:`evaluate_road`; ``given[road.name]`` a composition handed
     in for that road), combined (:func:`combine`). Writes nothing
-    (:func:`lanegame.evaluation.runs.write_evaluation` writes the result)."""
+    (:func:`lanegame.evaluation.runs.write_evaluation` writes the result).
+
+    done: roads already evaluated with these settings, by name (an interrupted run's
+    checkpoints, :func:`lanegame.evaluation.runs.load_finished_roads`): not driven again.
+    finished: called with each road's result as soon as it is evaluated (the caller's
+    checkpoint, :func:`lanegame.evaluation.runs.road_checkpointer`)."""
     from tqdm import tqdm
 
     started = time.time()
+    done = done or {}
     parts = []
-    bar = tqdm(roads, desc="evaluate roads", unit="road", disable=not progress)
-    for road in bar:
+    bar = tqdm(total=len(roads), initial=sum(r.name in done for r in roads),
+               desc="evaluate roads", unit="road", disable=not progress)
+    for road in roads:
+        if road.name in done:
+            parts.append(done[road.name])
+            continue
         bar.set_postfix_str(road.name)
-        parts.append(evaluate_road(road, basis_dir, cfg, (given or {}).get(road.name),
-                                   progress))
+        part = evaluate_road(road, basis_dir, cfg, (given or {}).get(road.name), progress)
+        if finished is not None:
+            finished(part)
+        parts.append(part)
+        bar.update()
+    bar.close()
     return combine(parts, cfg, started)
 
 
@@ -491,9 +512,10 @@ def check_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig,
     """Refuse, before anything is written, a road that the calibration, the basis (its car
     space), the size guard (``max_memory`` bytes; None: half the machine's memory) or the
     traffic mode does not fit: one-line :class:`UserError`."""
-    _, basis, _ = load_basis(basis_dir)
+    names, basis, _ = load_basis(basis_dir)
     for road in roads:
         _calibrated_road(road, cfg.calibrated)
         _check_fit(road, basis, basis_dir)
+        check_plan(road, names, basis_dir)  # the basis holds every primitive the road needs
         check_size(road, limit=max_memory)
         road_traffic(cfg, road)  # and the traffic mode every road's simulator
