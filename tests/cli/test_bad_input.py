@@ -851,8 +851,8 @@ def test_many_short_drives_print_an_estimate_that_counts_the_replicates(tmp_path
     policies = len(COMPOSITES) + 2 + 8  # the composites, the oracle, the demonstrator, R1..R8
     hours = policies * 5_000_000 * REPLICATE_ROW_SECONDS / 3600
     assert code == 130 and err[0].startswith(
-        f"lanegame: estimate: driving {policies} policies x 1 road x 5,000,000 replicates x 2 steps on "
-        "grid: ~")
+        f"lanegame: estimate: driving {policies} policies x 1 road x 5,000,000 replicates x 2 "
+        "steps on grid: ~")
     shown = float(err[0].split(": ~")[1].split(" h,")[0])
     assert abs(shown - hours) <= 0.1 and "GiB at a time" in err[0]
     assert err[1] == "lanegame: interrupted"
