@@ -113,6 +113,7 @@ def _run_reproduce(smoke: bool, work: Path) -> tuple[str, dict]:
         command = "lanegame reproduce --out RUN"
     wall = time.time() - t0
     from lanegame.evaluation.thesis_targets import targets
+    from lanegame.pipeline.evaluate import is_primitive
 
     ev = out / "evaluation"
     metrics = pd.read_csv(ev / "metrics.csv")
@@ -133,7 +134,7 @@ def _run_reproduce(smoke: bool, work: Path) -> tuple[str, dict]:
     head = composites[0]
     for road, g in metrics.groupby("road", sort=False):
         g = g.set_index("policy")
-        prim = g[[not str(p).startswith("composite") and p != "optimal" for p in g.index]]
+        prim = g[[is_primitive(p) for p in g.index]]
         best = prim.reward_per_step.idxmax()
         gap = gaps[(gaps.road == road) & (gaps.policy == head)].gap_closed
         per_road.append({
