@@ -376,7 +376,7 @@ CASES = [
       "over the limit"]),
     ("evaluate-many-replicates", ["evaluate", B, "--roads", "road6", "--steps", "2",
                                   "--replicates", "5000000", "--out", "x"], 2,
-     ["--steps 2 x --replicates 5,000,000", "70,000,000 rows of replicates.csv",
+     ["--steps 2 x --replicates 5,000,000", "75,000,000 rows of replicates.csv",
       "over the limit"]),
     ("batch-many-replicates", ["batch", "s-manyreps.toml", "--out", "x"], 2,
      ["s-manyreps.toml: batch.settings: steps = 2 x replicates = 5,000,000",

@@ -91,7 +91,7 @@ def test_an_error_names_the_path_as_typed(cwd, capsys):
 # -- the resolution itself -----------------------------------------------------------------------
 #: metavars of every option and positional that names no path
 NOT_PATHS = {None, "N", "T", "S", "K", "R", "SIZE", "MODE", "ID", "NAME", "ADDRESS", "VEH_ID",
-             "STEPS", "COMMAND", "R1,R2,..."}
+             "STEPS", "COMMAND", "R1,R2,...", "W", "B|off"}
 
 
 def _commands() -> dict[str, argparse.ArgumentParser]:

@@ -28,7 +28,10 @@ print(json.dumps({"code": code,
 
 
 def _peak(argv: list[str], cwd: Path) -> int:
-    env = {**os.environ, "TQDM_DISABLE": "1",
+    # the numpy layer operators: loading the compiled kernels (LLVM) sets a peak of its own,
+    # the same at both sizes, that can hide the growth measured here (docs/development.md,
+    # "Compiled kernels"); the guard counts what the run's data holds
+    env = {**os.environ, "TQDM_DISABLE": "1", "LANEGAME_KERNELS": "numpy",
            "PYTHONPATH": str(Path(lanegame.__file__).resolve().parents[1])}
     r = subprocess.run([sys.executable, "-c", _PEAK, json.dumps(argv)], cwd=cwd, env=env,
                        capture_output=True, text=True, check=False, timeout=900)
