@@ -80,6 +80,24 @@ def summarise(metrics, gaps) -> dict:
     return out
 
 
+def learn_basis(dest: Path, smoke: bool, workers: int = 1) -> None:
+    """A basis for a benchmark, written to ``dest``: as `lanegame basis --no-figures` (smoke:
+    `lanegame basis R6 R7 R8 --iterations 3 --demos 10 --demo-steps 50 --no-figures`)."""
+    from dataclasses import replace
+
+    from lanegame.evaluation.basis_runs import learn_and_write
+    from lanegame.pipeline.basis import BasisConfig, basis_roads
+
+    bcfg = BasisConfig(workers=workers, figures=False)
+    if smoke:
+        bcfg = replace(bcfg, iterations=3, demos=10, demo_steps=50)
+    dest.mkdir(parents=True, exist_ok=True)
+    # progress goes to stderr: stdout carries the benchmark's JSON alone
+    with contextlib.redirect_stdout(sys.stderr):
+        learn_and_write(basis_roads(["R6", "R7", "R8"] if smoke else []), bcfg, dest,
+                        time.time())
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--basis", help="a lanegame basis output (default: learn one)")
@@ -95,10 +113,8 @@ def main() -> int:
     args = ap.parse_args()
     from dataclasses import replace
 
-    from lanegame.evaluation.basis_runs import learn_and_write
     from lanegame.evaluation.runs import write_evaluation
     from lanegame.learning.composition import CompositionConfig
-    from lanegame.pipeline.basis import BasisConfig, basis_roads
     from lanegame.pipeline.evaluate import EvaluateConfig, combine
     from lanegame.pipeline.reproduce import pool_map
     from lanegame.runio import atomic_write_text
@@ -113,15 +129,7 @@ def main() -> int:
     basis = args.basis
     if basis is None:
         basis = str(out / "basis")
-        # as `lanegame basis [R6 R7 R8 --iterations 3 --demos 10 --demo-steps 50] --no-figures`
-        bcfg = BasisConfig(workers=args.workers, figures=False)
-        if smoke:
-            bcfg = replace(bcfg, iterations=3, demos=10, demo_steps=50)
-        Path(basis).mkdir(parents=True, exist_ok=True)
-        # progress goes to stderr: stdout carries the benchmark's JSON alone
-        with contextlib.redirect_stdout(sys.stderr):
-            learn_and_write(basis_roads(["R6", "R7", "R8"] if smoke else []), bcfg, Path(basis),
-                        time.time())
+        learn_basis(Path(basis), smoke, args.workers)
     basis_seconds = time.time() - t0
     comp = CompositionConfig(assign_rows=args.assign_rows)
     cfg = EvaluateConfig(nature_table=False, composition=comp)

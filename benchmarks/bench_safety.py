@@ -33,7 +33,6 @@ Hedge iterations, weight 1 and the default: the figures are then meaningless.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import sys
 import tempfile
@@ -206,12 +205,13 @@ def main() -> int:
     args = ap.parse_args()
     import pandas as pd
 
-    from lanegame.evaluation.basis_runs import learn_and_write
     from lanegame.learning.composition import CompositionConfig
-    from lanegame.pipeline.basis import BasisConfig, basis_roads
     from lanegame.pipeline.reproduce import pool_map
     from lanegame.scenarios import load_road, load_suite
     from lanegame.scenarios.generate import random_roads
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_generalisation import learn_basis  # the benchmarks' one basis learner
 
     t0 = time.time()
     smoke = args.smoke is not None
@@ -219,13 +219,7 @@ def main() -> int:
     basis = args.basis
     if basis is None:
         basis = str(tmp / "basis")
-        bcfg = BasisConfig(figures=False)
-        if smoke:
-            bcfg = replace(bcfg, iterations=3, demos=10, demo_steps=50)
-        Path(basis).mkdir(parents=True, exist_ok=True)
-        with contextlib.redirect_stdout(sys.stderr):
-            learn_and_write(basis_roads(["R6", "R7", "R8"] if smoke else []), bcfg, Path(basis),
-                            time.time())
+        learn_basis(Path(basis), smoke)
     from lanegame.learning.planning import COLLISION_BUDGET, COLLISION_WEIGHT
 
     weights = ([1.0] if smoke else [] if args.weights == "none"

@@ -39,21 +39,10 @@ TINY = {"steps": 60, "replicates": 3,
 
 
 @pytest.fixture(scope="module")
-def road1_result(basis_dir_module):
+def road1_result(basis_dir):
     """road1 evaluated on the grid at a tiny budget, the front included."""
-    return ev.evaluate_roads([load_road("road1")], basis_dir_module,
+    return ev.evaluate_roads([load_road("road1")], basis_dir,
                              ev.EvaluateConfig(**TINY), progress=False)
-
-
-@pytest.fixture(scope="module")
-def basis_dir_module(tmp_path_factory):
-    """The stand-in basis of conftest (each basis road's expert as its primitive)."""
-    d = tmp_path_factory.mktemp("basis")
-    (d / "policies").mkdir()
-    for i in range(1, 9):
-        expert_policy(load_road(f"R{i}").terrain, 5, name=f"R{i}").save(
-            d / "policies" / f"R{i}.npz")
-    return d
 
 
 def _tiny_road(seed: int = 3) -> Road:
@@ -76,7 +65,7 @@ def test_expert_is_driven_and_its_exact_rates_are_lanegame_demos(road1_result):
     assert ev.policy_count(ev.EvaluateConfig(), 8) == len(m)
 
 
-def test_composition_never_sees_the_expert(monkeypatch, basis_dir_module):
+def test_composition_never_sees_the_expert(monkeypatch, basis_dir):
     """While the road is composed, every name the expert's constructor is bound to raises:
     the composition reads the basis only. After it, evaluate builds the expert and drives it."""
     composing = {"now": False}
@@ -101,7 +90,7 @@ def test_composition_never_sees_the_expert(monkeypatch, basis_dir_module):
             composing["now"] = False
 
     monkeypatch.setattr(ev, "run_composition", composed)
-    res = ev.evaluate_road(load_road("road2"), basis_dir_module,
+    res = ev.evaluate_road(load_road("road2"), basis_dir,
                            ev.EvaluateConfig(**TINY, front=False), progress=False)
     assert "expert" in set(res.metrics.policy)
     # the composition's own inputs: the basis and the road, nothing of the demonstrator

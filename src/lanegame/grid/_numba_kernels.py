@@ -49,18 +49,26 @@ def move_kernel(x, p, xidx, pidx, out):  # pragma: no cover - compiled
 
 
 @_jit
+def _csr_row(indptr, indices, data, x, i, out):  # pragma: no cover - compiled
+    """``out`` (K,) = row ``i`` of ``A @ x`` for a CSR matrix ``A`` and ``x`` (C, K): the terms
+    in the order of the row's stored entries (scipy's order), shared by every kernel below that
+    applies the traffic matrix."""
+    K = out.shape[0]
+    for k in range(K):
+        out[k] = 0.0
+    for jj in range(indptr[i], indptr[i + 1]):
+        w = data[jj]
+        j = indices[jj]
+        for k in range(K):
+            out[k] += w * x[j, k]
+
+
+@_jit
 def spmm_kernel(indptr, indices, data, x, out):  # pragma: no cover - compiled
     """``out = A @ x`` for a CSR matrix ``A`` (R, C) and ``x`` (C, K), ``out`` (R, K): the
     terms of each row in the order of its stored entries (scipy's order)."""
-    R, K = out.shape
-    for i in range(R):
-        for k in range(K):
-            out[i, k] = 0.0
-        for jj in range(indptr[i], indptr[i + 1]):
-            w = data[jj]
-            j = indices[jj]
-            for k in range(K):
-                out[i, k] += w * x[j, k]
+    for i in range(out.shape[0]):
+        _csr_row(indptr, indices, data, x, i, out[i])
 
 
 @_jit
@@ -76,13 +84,7 @@ def back_kernel(indptr, indices, data, x, p, xidx, pidx, out):  # pragma: no cov
     x2 = x.reshape(x.shape[0], K)
     ev = np.empty(K)
     for c in range(C):
-        for k in range(K):
-            ev[k] = 0.0
-        for jj in range(indptr[c], indptr[c + 1]):
-            w = data[jj]
-            j = indices[jj]
-            for k in range(K):
-                ev[k] += w * x2[j, k]
+        _csr_row(indptr, indices, data, x2, c, ev)
         for l in range(L):
             here = l * Mx
             left = (l - 1 if l > 0 else 0) * Mx
@@ -120,13 +122,7 @@ def back_same(indptr, indices, data, x, p, M, out):  # pragma: no cover - compil
     C, K = out.shape
     ev = np.empty(K)
     for c in range(C):
-        for k in range(K):
-            ev[k] = 0.0
-        for jj in range(indptr[c], indptr[c + 1]):
-            w = data[jj]
-            j = indices[jj]
-            for k in range(K):
-                ev[k] += w * x[j, k]
+        _csr_row(indptr, indices, data, x, c, ev)
         for k in range(K):
             out[c, k] = p[1, c, k] * ev[k]
         for k in range(M):
