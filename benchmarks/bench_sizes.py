@@ -1,7 +1,7 @@
 """Reachable sizes of the exact model: lanes x region_length -> car configurations, peak
 memory, and the seconds to build the model and to learn one basis road with MWAL.
 
-Each size runs in a fresh subprocess (so its peak resident set, ``ru_maxrss``, is its own):
+Each size runs in a fresh subprocess (so its peak resident set, ``VmHWM``, is its own):
 a one-region basis road of ``L`` lanes and ``D`` rows (paved centre, unpaved edges), the exact
 model built (thesis 4.2; docs/model.md section 1, "the exact model"), then ``learn_road`` with
 MWAL (thesis Algorithm 2) on a small budget (``--demos``, ``--iterations``). The estimate of
@@ -19,7 +19,11 @@ import subprocess
 import sys
 
 _CHILD = r"""
-import json, resource, sys, time
+import json, sys, time
+def own_peak_kib():
+    # VmHWM, not ru_maxrss: ru_maxrss keeps the parent's peak across fork and exec
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmHWM:"))
 import numpy as np
 from lanegame.road import Road
 from lanegame.grid.model import RoadModel
@@ -41,8 +45,7 @@ learn = time.perf_counter() - t
 print(json.dumps({"lanes": L, "region_length": D, "configurations": model.n_configs,
                   "states": model.n_states, "traffic_nnz": int(model.traffic.nnz),
                   "build_s": round(build, 2), "learn_s": round(learn, 2),
-                  "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-                                        / 1024, 1),
+                  "peak_rss_mib": round(own_peak_kib() / 1024, 1),
                   "estimate_mib": round(est.bytes / 2**20, 1),
                   "estimate_build_s": round(est.seconds, 2)}))
 """

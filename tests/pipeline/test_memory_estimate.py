@@ -1,5 +1,5 @@
 """The memory guard's estimate (lanegame.pipeline.budget.run_bytes) against what a run really
-holds: the peak resident memory (``ru_maxrss``) of a command at two sizes, in fresh
+holds: the peak resident memory (``VmHWM``) of a command at two sizes, in fresh
 subprocesses; the growth between them is what the extra episodes or replicates cost, and the
 estimate's growth must be within a factor of two of it."""
 
@@ -17,13 +17,17 @@ import lanegame
 from lanegame.pipeline.budget import demo_episode_bytes, run_bytes
 from lanegame.pipeline.evaluate import EvaluateConfig, policy_count
 
+# The child's own high-water mark, VmHWM, not ru_maxrss: Linux carries the parent's peak into
+# ru_maxrss across fork and exec, so under a pytest process that has grown past the command's
+# peak (the full suite) both sizes read the parent's figure and the growth measures as 0.
 _PEAK = """
-import contextlib, io, json, resource, sys
+import contextlib, io, json, sys
 from lanegame import cli
 with contextlib.redirect_stdout(io.StringIO()):
     code = cli.main(json.loads(sys.argv[1]))
-print(json.dumps({"code": code,
-                  "peak": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+with open("/proc/self/status") as f:
+    kib = next(int(line.split()[1]) for line in f if line.startswith("VmHWM:"))
+print(json.dumps({"code": code, "peak": kib * 1024}))
 """
 
 

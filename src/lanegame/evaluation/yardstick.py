@@ -128,7 +128,7 @@ def expert_comparisons(reps: pd.DataFrame, metrics: pd.DataFrame | None = None,
 def model_check(metrics: pd.DataFrame | None) -> pd.DataFrame:
     """The simulator against the model on the grid (docs/model.md section 9.3): per (road,
     policy, backend, traffic) with exact values and each rate, the exact long-run value, the
-    drives' mean and 95% half-width and ``inside`` (|mean - exact| <= half-width). The
+    drives' mean and 95% half-width and ``inside`` (``|mean - exact| <= half-width``). The
     drives start on an empty road in row 1, the exact value is the long run's: a short drive
     may miss it by its start. Columns :data:`MODEL_CHECK_COLUMNS`."""
     if metrics is None or metrics.empty or "exact_reward_per_step" not in metrics:
