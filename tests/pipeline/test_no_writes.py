@@ -20,10 +20,12 @@ import pytest
 
 import lanegame.pipeline
 from lanegame.evaluation import runs
+from lanegame.evaluation.basis_runs import load_basis
+from lanegame.evaluation.runs import COMPOSITION_FILES
 from lanegame.learning.composition import CompositionConfig
 from lanegame.pipeline.compose import run_composition
 from lanegame.pipeline.evaluate import EvaluateConfig, evaluate_roads
-from lanegame.pipeline.results import COMPOSITION_FILES, EvaluationResult, RoadComposition
+from lanegame.pipeline.results import EvaluationResult, RoadComposition
 from lanegame.scenarios import load_road
 
 PIPELINE = Path(lanegame.pipeline.__file__).resolve().parent
@@ -146,9 +148,10 @@ def computed(basis_dir, tmp_path_factory):
     os.chdir(cwd)
     try:
         road = load_road("road1")
-        rc = run_composition(road, basis_dir, None, TINY, progress=False)
+        basis = load_basis(basis_dir)
+        rc = run_composition(road, basis, TINY, progress=False)
         cfg = EvaluateConfig(steps=30, replicates=2, composition=TINY)
-        ev = evaluate_roads([road], basis_dir, cfg, progress=False)
+        ev = evaluate_roads([road], basis, cfg, progress=False)
     finally:
         os.chdir(old)
     after = {p: p.stat().st_mtime_ns for p in Path(basis_dir).rglob("*")}
@@ -178,8 +181,8 @@ def test_compose_and_evaluate_write_nothing(computed):
 def test_a_handed_in_composition_is_driven_as_composed(basis_dir, computed):
     # the evaluation of the composition handed in equals the one that composed its own
     rc, ev, *_ = computed
-    again = evaluate_roads([rc.road], basis_dir, ev.config, {"road1": ev.compositions["road1"]},
-                           progress=False)
+    again = evaluate_roads([rc.road], load_basis(basis_dir), ev.config,
+                           given={"road1": ev.compositions["road1"]}, progress=False)
     assert again.reused == ("road1",)
     pd.testing.assert_frame_equal(again.metrics, ev.metrics)
     pd.testing.assert_frame_equal(again.replicates, ev.replicates)
@@ -233,12 +236,16 @@ def test_evaluation_round_trip_and_reuse(basis_dir, computed, tmp_path):
     _same_composition(ev.compositions["road1"], back.compositions["road1"])
     # the reuse: the composition in the directory, from the same basis and settings
     road = load_road("road1")
-    again = runs.reusable_composition(tmp_path / "e", road, basis_dir, ev.config)
+    basis = load_basis(basis_dir)
+    again = runs.reusable_composition(tmp_path / "e", road, basis, ev.config)
     assert again is not None
     for n, pol in ev.composites["road1"].items():
         np.testing.assert_array_equal(again.composites[n].table, pol.table)
     other = dataclasses.replace(ev.config, composition=dataclasses.replace(TINY, iterations=5))
-    assert runs.reusable_composition(tmp_path / "e", road, basis_dir, other) is None
+    assert runs.reusable_composition(tmp_path / "e", road, basis, other) is None
+    # nor from other primitives (the digest of the basis's tables differs)
+    assert runs.reusable_composition(tmp_path / "e", road, basis.subset(
+        list(reversed(basis.names))), ev.config) is None
 
 
 def test_reproduction_writes_nothing_then_round_trips(basis_dir, tmp_path, monkeypatch):
@@ -250,7 +257,7 @@ def test_reproduction_writes_nothing_then_round_trips(basis_dir, tmp_path, monke
     cwd = tmp_path / "cwd"
     cwd.mkdir()
     monkeypatch.chdir(cwd)
-    res = reproduce(cfg, basis_dir, workers=1)
+    res = reproduce(cfg, load_basis(basis_dir), workers=1)
     assert list(cwd.rglob("*")) == []
     # the experiment on the full basis is the composition its road's evaluation drove
     assert res.evaluation.compositions["road1"] is res.compositions["road1"]
@@ -297,7 +304,7 @@ def test_writing_as_results_arrive_writes_the_same_run(basis_dir, tmp_path):
         seen.append((exp_id, road))
         writer(exp_id, road, rc)
 
-    res = reproduce(cfg, basis_dir, workers=1, on_composition=arrived)
+    res = reproduce(cfg, load_basis(basis_dir), workers=1, on_composition=arrived)
     # every composition once: the experiments, and road6's (no experiment covers it)
     assert sorted(seen, key=str) == sorted([("road1-R7R8", None), ("road1", "road1"),
                                             (None, "road6")], key=str)

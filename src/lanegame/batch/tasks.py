@@ -255,13 +255,14 @@ def _baseline_policies(road, names: tuple[str, ...]) -> list:
 
 
 def _run_baselines(spec: TaskSpec, out_dir: Path, names: tuple[str, ...]) -> Path:
+    from ..evaluation.basis_runs import load_calibration
     from ..pipeline.calibrate import calibrated_road
 
     road = load_road(spec.road)
     backend = spec.backend
     if backend == "grid-calibrated":
         path = _calibration_path(out_dir, spec, spec.calibrated_on)
-        road, backend = calibrated_road(road, path), "grid"
+        road, backend = calibrated_road(road, load_calibration(path)), "grid"
     steps = int(spec.setting("steps", DEFAULT_SETTINGS["steps"]))
     reps = int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"]))
     traffic = str(spec.setting("traffic", "thesis"))
@@ -354,16 +355,17 @@ def _composition_settings(spec: TaskSpec) -> dict:
     return out
 
 
-def _compose_in_work(road, basis_dir: Path, work: Path, cfg) -> object:
+def _compose_in_work(road, basis, work: Path, cfg) -> object:
     """The road's composition in the work directory (``lanegame evaluate``'s compose-or-reuse
-    step): the one already there when composed from the same basis with the same settings,
-    else composed now and written there (``compositions/<road>/``, ``composites/``)."""
+    step): the one already there when composed from the same basis (a
+    :class:`lanegame.pipeline.values.Basis`) with the same settings, else composed now and
+    written there (``compositions/<road>/``, ``composites/``)."""
     from ..evaluation import runs
     from ..pipeline import evaluate
 
-    rc = runs.reusable_composition(work, road, basis_dir, cfg)
+    rc = runs.reusable_composition(work, road, basis, cfg)
     if rc is None:
-        _, rc = evaluate.composite_policies(road, basis_dir, cfg, None, False)
+        _, rc = evaluate.composite_policies(road, basis, cfg, None, False)
         runs.write_composition(rc, work / "compositions" / road.name)
         runs.write_composites(work, road.name, rc.composites, cfg)
     return rc
@@ -383,7 +385,9 @@ def _run_compose(spec: TaskSpec, out_dir: Path) -> Path:
     comp = replace(CompositionConfig(), **_composition_settings(spec))
     # the worst case over nature's processes is lanegame compose's report, not the batch's
     cfg = evaluate.EvaluateConfig(composition=comp, nature_table=False)
-    _compose_in_work(road, _basis_dir(out_dir, spec), work, cfg)
+    from ..evaluation.basis_runs import load_basis
+
+    _compose_in_work(road, load_basis(_basis_dir(out_dir, spec)), work, cfg)
     return work / "composites" / f"{road.name}.npz"
 
 
@@ -394,13 +398,15 @@ def _run_evaluate(spec: TaskSpec, out_dir: Path) -> Path:
     :data:`METRIC_COLUMNS`. The same policies (composed on the grid with the road's own
     traffic) go to every backend, so backends are compared on identical strategies;
     ``grid-calibrated`` drives them on the grid with the simulator's calibrated traffic."""
+    from ..evaluation.basis_runs import load_basis, load_calibration
     from ..learning.composition import CompositionConfig
     from ..pipeline import evaluate
 
-    calibrated = None
+    calibrated = calibration = None
     backend = spec.backend
     if backend == "grid-calibrated":
         calibrated, backend = _calibration_path(out_dir, spec, spec.calibrated_on), "grid"
+        calibration = load_calibration(calibrated)
     road = load_road(spec.road)
     comp = replace(CompositionConfig(), **_composition_settings(spec))
     cfg = evaluate.EvaluateConfig(
@@ -410,10 +416,11 @@ def _run_evaluate(spec: TaskSpec, out_dir: Path) -> Path:
         traffic=parse_traffic(spec.setting("traffic", "thesis")),
         # the exact front is evaluate's and reproduce's (front.csv), not the batch's
         front=False)
-    basis_dir = _basis_dir(out_dir, spec)
+    basis = load_basis(_basis_dir(out_dir, spec))
     work = prepare_output_dir(_work_dir(out_dir, spec), "work")
-    rc = _compose_in_work(road, basis_dir, work, cfg)
-    result = evaluate.evaluate_roads([road], basis_dir, cfg, {road.name: rc}, progress=False)
+    rc = _compose_in_work(road, basis, work, cfg)
+    result = evaluate.evaluate_roads([road], basis, cfg, calibration, {road.name: rc},
+                                     progress=False)
     frame = result.metrics.copy()
     frame["backend"] = spec.backend
     reps = result.replicates.to_dict("records")

@@ -12,6 +12,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..errors import UserError
+from ..evaluation.basis_runs import load_basis
 from ..evaluation.runs import write_composition
 from ..fmt import fixed
 from ..grid.size import check_size
@@ -21,10 +22,9 @@ from ..learning.planning import MAX_COLLISION_WEIGHT
 from ..pipeline.compose import (
     EXPERIMENTS,
     VALUES_FROM,
-    _check_fit,
+    check_fit,
     check_plan,
     get_experiment,
-    load_basis,
     run_composition,
 )
 from ..pipeline.results import RoadComposition
@@ -208,13 +208,13 @@ def run(args: argparse.Namespace) -> int:
         road = load_road(args.road)
     cfg = config_from_args(args)
     # validate before creating anything: the basis, its fit to the road, the model's size
-    names, basis, _ = load_basis(args.basis, use)
-    _check_fit(road, basis, args.basis)
+    basis = load_basis(args.basis, use)
+    check_fit(road, basis)
     if use is None:  # the whole basis: it must hold every primitive the road is built from
-        check_plan(road, names, args.basis)
+        check_plan(road, basis)
     check_size(road, limit=args.max_memory)
     with run_directory(args.out, "compose", overwrite=args.overwrite) as rd:
-        rc = run_composition(road, args.basis, use, cfg, args.values_from, label=label)
+        rc = run_composition(road, basis, cfg, args.values_from, label=label)
         write_composition(rc, rd.staging)
         _print_summary(rc, rd.path)
     return 0

@@ -15,6 +15,7 @@ import pandas as pd
 
 from ..adapters.registry import BACKENDS
 from ..errors import UserError
+from ..evaluation.basis_runs import load_basis, load_calibration
 from ..evaluation.runs import (
     load_finished_roads,
     render_composites,
@@ -24,14 +25,13 @@ from ..evaluation.runs import (
     write_evaluation,
 )
 from ..pipeline.budget import announce, check_memory, drive_budget
-from ..pipeline.compose import load_basis
 from ..pipeline.evaluate import (
     EvaluateConfig,
     check_roads,
     evaluate_roads,
-    load_calibration,
     policy_count,
 )
+from ..pipeline.values import Basis, Calibration
 from ..road import Road
 from ..runio import run_directory
 from ..scenarios import check_distinct, resolve_roads
@@ -149,8 +149,6 @@ def config_from_args(args) -> EvaluateConfig:
     margin = getattr(args, "margin", 0.01)
     if not margin >= 0:
         raise UserError(f"--margin: {margin}: need a margin >= 0")
-    if args.calibrated:
-        load_calibration(args.calibrated)
     args.values_from = "grid"
     traffic = traffic_from_args(args, "grid" if args.calibrated else args.backend)
     return EvaluateConfig(args.steps, args.replicates, args.backend, max(1, args.workers),
@@ -205,16 +203,19 @@ def print_targets(metrics: pd.DataFrame, gaps: pd.DataFrame | None = None,
 def run(args: argparse.Namespace) -> int:
     started = time.time()
     cfg = config_from_args(args)
+    # the inputs, each read once: the calibration, the roads and the basis
+    calibration = load_calibration(args.calibrated) if args.calibrated else None
     roads = check_distinct(resolve_roads(scenario_roads(args)))
+    basis = load_basis(args.basis)
     # traffic, basis and size must fit every road before anything is written
-    check_roads(roads, args.basis, cfg, args.max_memory)
+    check_roads(roads, basis, cfg, calibration, args.max_memory)
     render = getattr(args, "render", None)
     if render and cfg.backend != "highway":
         raise UserError(f"--render: {render}: frames are drawn by the highway backend only "
                         f"(use --backend highway)")
     # the drives' budget: refused past --max-memory before anything runs, announced when long
     # and every drive's row of replicates.csv, kept until the run is written
-    policies = policy_count(cfg, len(load_basis(args.basis)[0]))
+    policies = policy_count(cfg, len(basis))
     rows = policies * len(roads) * cfg.replicates
     check_memory(cfg.steps, cfg.replicates, args.max_memory, rows=rows,
                  row_what="rows of replicates.csv")
@@ -230,24 +231,24 @@ def run(args: argparse.Namespace) -> int:
                               f"{policies} policies x {len(roads)} "
                               f"road{'s' * (len(roads) > 1)} x {cfg.replicates:,} "
                               f"replicates", cfg.workers, rows=rows))
-        return _run(args, cfg, roads, rd, rr, started)
+        return _run(args, cfg, roads, basis, calibration, rd, rr, started)
 
 
-def _run(args: argparse.Namespace, cfg: EvaluateConfig, roads: list[Road], rd, rr,
-         started: float) -> int:
+def _run(args: argparse.Namespace, cfg: EvaluateConfig, roads: list[Road], basis: Basis,
+         calibration: Calibration | None, rd, rr, started: float) -> int:
     out = rd.staging
     render_dir = rr.staging if rr is not None else None
     # the roads an interrupted run finished (--resume) are not driven again, and each road
     # is saved as it finishes, so that Ctrl-C keeps it; a composition already in the run is
     # reused when made from the same basis files with the same settings
-    digest = load_basis(args.basis)[2]
+    digest = basis.digest
     done = load_finished_roads(out, roads, digest, cfg)
     given = {r.name: rc for r in roads if r.name not in done
-             and (rc := reusable_composition(out, r, args.basis, cfg)) is not None}
+             and (rc := reusable_composition(out, r, basis, cfg)) is not None}
     if done:
         print(f"lanegame: resuming: {len(done)} of {len(roads)} roads already evaluated "
               f"({', '.join(done)})", file=sys.stderr)
-    result = evaluate_roads(roads, args.basis, cfg, given, done=done,
+    result = evaluate_roads(roads, basis, cfg, calibration, given, done=done,
                             finished=road_checkpointer(out, roads, digest, cfg))
     result = replace(result, started=started)
     tabs = write_evaluation(result, out)

@@ -11,8 +11,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from ..evaluation.basis_runs import load_basis
 from ..evaluation.runs import ReproductionWriter, run_basis_step, write_reproduction
-from ..pipeline.compose import load_basis
 from ..pipeline.reproduce import ReproduceConfig, _say, quick_config, reproduce
 from ..runio import run_directory
 from .compose import (
@@ -81,21 +81,20 @@ def run(args: argparse.Namespace) -> int:
     tol = tolerances_from_args(args)
     if tol:
         cfg = replace(cfg, evaluate=replace(cfg.evaluate, **tol))
-    basis = Path(args.basis) if args.basis else None
-    if basis is not None:
-        load_basis(basis)
+    # a basis to reuse is read (and checked) once, before anything is written
+    given = load_basis(Path(args.basis)) if args.basis else None
     with run_directory(args.out, "reproduce", overwrite=args.overwrite) as rd:
         out = rd.staging
-        if basis is None:
+        if given is None:
             _say("step 1/4: basis (Phase 1, MWAL on R1..R8)")
-            basis_dir = run_basis_step(out, cfg, args.workers)
+            basis = run_basis_step(out, cfg, args.workers)  # handed on in memory
         else:
-            _say(f"step 1/4: reusing the basis in {basis}")
-            basis_dir = basis
+            _say(f"step 1/4: reusing the basis in {args.basis}")
+            basis = given
         basis_seconds = time.time() - started
         # each composition written as it arrives, while the workers compute the rest
         writer = ReproductionWriter(out)
-        res = reproduce(cfg, basis_dir, args.workers, on_composition=writer)
+        res = reproduce(cfg, basis, args.workers, on_composition=writer)
         # the basis step ran before reproduce: its time is the basis's
         res = replace(res, started=started, times={**res.times,
                                                    "basis": basis_seconds + res.times["basis"]})

@@ -14,36 +14,59 @@ DIR/manifest.json (settings, roads, ``mu_E`` and ``mu_E_true`` per road).
 While a run is unfinished its learned roads wait in DIR/.finished-roads/ (:func:`checkpointer`,
 :func:`load_finished`), so that an interrupted run resumes where it stopped.
 
+Phase 2's input is read from such a run by :func:`load_basis` (a
+:class:`~lanegame.pipeline.values.Basis`: DIR/policies/<road>.npz, the first learner's), or
+made in memory from a :class:`~lanegame.pipeline.basis.BasisResult` by :func:`basis_of`; the
+paths of a basis run are named here once (:func:`policy_path`).
+
 A calibration (``lanegame calibrate``): DIR/calibration.json and DIR/manifest.json
-(:func:`write_calibration`, :func:`load_calibration_result`). A drive (``lanegame demo``):
-DIR/demo.csv and DIR/manifest.json (:func:`write_demo`, :func:`load_demo_result`).
+(:func:`write_calibration`, :func:`load_calibration_result`); the grid's traffic in it is read
+by :func:`load_calibration` (a :class:`~lanegame.pipeline.values.Calibration`). A drive
+(``lanegame demo``): DIR/demo.csv and DIR/manifest.json (:func:`write_demo`,
+:func:`load_demo_result`).
 """
 
 from __future__ import annotations
 
 import io
 import json
+import math
 import pickle
 import shutil
 import time
-from collections.abc import Callable
-from dataclasses import asdict, fields
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, fields, replace
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import UserError
+from ..errors import SettingError, UserError
 from ..grid.space import Policy, feature_names
 from ..pipeline.basis import BasisConfig, BasisResult, RoadPlot, RoadResult, run_basis
-from ..pipeline.calibrate import CalibrateConfig, CalibrationResult, read_json_object
+from ..pipeline.calibrate import CalibrateConfig, CalibrationResult
 from ..pipeline.demo import DemoConfig, DemoResult
+from ..pipeline.values import Basis, Calibration
+from ..road import natural_key
 from ..runio import atomic_write_bytes, atomic_write_text, write_manifest
 from ..scenarios import Road, load_road
 from ..traffic import parse_traffic
 
-__all__ = ["PARTIAL", "below_expert", "checkpointer", "game_value_figure", "learn_and_write",
-           "load_basis_result", "load_calibration_result", "load_demo_result", "load_finished",
-           "road_figure", "write_basis", "write_calibration", "write_demo"]
+__all__ = ["PARTIAL", "POLICIES", "basis_of", "below_expert", "checkpointer",
+           "game_value_figure", "learn_and_write", "load_basis", "load_basis_result",
+           "load_calibration", "load_calibration_result", "load_demo_result", "load_finished",
+           "policy_path", "read_json_object", "road_figure", "write_basis", "write_calibration",
+           "write_demo"]
+
+#: A basis run's policies: ``DIR/policies/<road>.npz`` (the first learner's, Phase 2's input)
+#: and ``DIR/policies/<learner>/<road>.npz`` (every learner's).
+POLICIES = "policies"
+
+
+def policy_path(run: Path, road: str, learner: str | None = None) -> Path:
+    """Where a basis run ``run`` keeps the policy of ``road`` (the first learner's, or
+    ``learner``'s)."""
+    d = Path(run) / POLICIES
+    return (d if learner is None else d / learner) / f"{road}.npz"
 
 # finished roads of an unfinished run, one pickle each (written and read only by this module,
 # inside the run's own staging directory), so that Ctrl-C keeps them and --resume skips them
@@ -158,8 +181,8 @@ def _write_road(res: RoadResult, cfg: BasisConfig, out: Path) -> None:
     road = res.road
     for j, (learner, pol) in enumerate(res.policies.items()):
         if j == 0:
-            pol.save(out / "policies" / f"{road.name}.npz")
-        pol.save(out / "policies" / learner / f"{road.name}.npz")
+            pol.save(policy_path(out, road.name))
+        pol.save(policy_path(out, road.name, learner))
     if cfg.figures and res.plot is not None:
         atomic_write_bytes(out / "figures" / f"{road.name}.png",
                            road_figure(road, res.plot, cfg.learners[0]))
@@ -205,8 +228,92 @@ def learn_and_write(roads: list[Road], cfg: BasisConfig, out: Path, started: flo
     return write_basis(result, out, started)
 
 
-def _read_json(path: Path) -> dict:
-    return read_json_object(path)
+def read_json_object(path: Path) -> dict:
+    """The JSON object in the file ``path``; a one-line :class:`UserError` naming the file
+    when it is missing, not JSON or not an object."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise UserError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise UserError(f"{path}: not a JSON file ({exc})") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: expected a JSON object")
+    return data
+
+
+# -- Phase 2's input: the basis ------------------------------------------------------------------
+def _not_a_basis(d: Path) -> str:
+    """What ``d`` is instead of a basis, and advice that the run-directory rule accepts:
+    ``lanegame basis --out d`` only when ``d`` is empty (an occupied directory is refused)."""
+    try:
+        command = json.loads((d / "manifest.json").read_text()).get("command")
+    except (OSError, ValueError, AttributeError):
+        command = None
+    if command:
+        return (f"it holds a `lanegame {command}` run; give the output directory of `lanegame "
+                f"basis`, or run `lanegame basis --out NEWDIR` and pass NEWDIR as `basis`")
+    if any(d.iterdir()):
+        return "run `lanegame basis --out NEWDIR` and pass NEWDIR as `basis`"
+    return f"run `lanegame basis --out {d}` first"
+
+
+def _provenance(d: Path) -> dict:
+    """The basis run's ``command`` and settings from its manifest (empty when it has none)."""
+    try:
+        man = json.loads((d / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return {k: man[k] for k in ("command", "config") if isinstance(man, dict) and k in man}
+
+
+def load_basis(basis_dir, use: Sequence[str] | None = None, setting: str = "basis") -> Basis:
+    """The :class:`~lanegame.pipeline.values.Basis` of the basis run ``basis_dir`` (``lanegame
+    basis``): the primitives in ``DIR/policies/<name>.npz`` in natural name order, or in the
+    order of ``use`` (:meth:`Basis.subset`). Every file is read and checked once; a missing
+    directory, a directory without policies or a damaged file is a one-line
+    :class:`SettingError` of ``setting`` naming the path."""
+    d = Path(basis_dir)
+    if not d.is_dir():
+        raise SettingError(setting, "no such directory", d)
+    pdir = d / POLICIES
+    files = {p.stem: p for p in pdir.glob("*.npz")} if pdir.is_dir() else {}
+    if not files:
+        raise SettingError(setting, f"no policies/<road>.npz files ({_not_a_basis(d)})", d)
+    if use:
+        missing = [u for u in use if u not in files]
+        if missing:
+            raise SettingError("use", f"unknown basis polic{'y' if len(missing) == 1 else 'ies'} "
+                                      f"{', '.join(missing)} (the basis in {d} has "
+                                      f"{', '.join(sorted(files, key=natural_key))})")
+        names = list(dict.fromkeys(use))
+    else:
+        names = sorted(files, key=natural_key)
+    policies = []
+    for name in names:
+        try:
+            pol = Policy.load(files[name])
+        except (OSError, ValueError, KeyError) as exc:  # a damaged or foreign file
+            raise SettingError(setting, f"not a policy file ({exc})", files[name]) from None
+        policies.append(replace(pol, name=name, normalise=False))
+    return Basis(tuple(names), tuple(policies), str(basis_dir), _provenance(d))
+
+
+def basis_of(result: BasisResult, source: str | Path = "") -> Basis:
+    """The :class:`~lanegame.pipeline.values.Basis` Phase 1 learned, in memory: each road's
+    first learner's policy (the one ``DIR/policies/<road>.npz`` holds), named by its road, in
+    natural order, with the metadata as its file keeps it; ``source``: where it is written,
+    for messages. The same value :func:`load_basis` reads back from the run written from
+    ``result`` (a test checks it)."""
+    by_name = {r.road.name: next(iter(r.policies.values())) for r in result.results}
+    names = sorted(by_name, key=natural_key)
+    policies = tuple(replace(by_name[n], name=n,
+                             meta=json.loads(json.dumps(by_name[n].meta, default=str)),
+                             normalise=False)
+                     for n in names)
+    return Basis(tuple(names), policies, str(source),
+                 {"command": "basis", "config": json.loads(json.dumps(
+                     asdict(result.config), default=str))})
 
 
 def _started(manifest: dict) -> float:
@@ -225,18 +332,6 @@ def _basis_config(path: Path, data) -> BasisConfig:
                                                         "demo_traffic")})
 
 
-def _read_policy(path: Path) -> Policy:
-    """The policy file ``path`` with its table exactly as written (:meth:`Policy.load`
-    checks the file, and normalises the rows once more, which can move a probability by an
-    ulp; a result read back must equal the one written)."""
-    pol = Policy.load(path)
-    with np.load(path, allow_pickle=False) as data:
-        table = np.array(data["table"], dtype=np.float64)
-    table.setflags(write=False)
-    object.__setattr__(pol, "table", table)  # as Policy.__post_init__ sets it
-    return pol
-
-
 def load_basis_result(run: Path, roads: list[Road] | None = None) -> BasisResult:
     """The basis run in directory ``run`` (written by :func:`write_basis`) as the
     :class:`~lanegame.pipeline.basis.BasisResult` it was written from: settings, per road the
@@ -246,7 +341,7 @@ def load_basis_result(run: Path, roads: list[Road] | None = None) -> BasisResult
     import pandas as pd
 
     run = Path(run)
-    manifest = _read_json(run / "manifest.json")
+    manifest = read_json_object(run / "manifest.json")
     if manifest.get("command") != "basis":
         raise UserError(f"{run / 'manifest.json'}: command: not a lanegame basis run")
     cfg = _basis_config(run / "manifest.json", manifest.get("config"))
@@ -258,7 +353,7 @@ def load_basis_result(run: Path, roads: list[Road] | None = None) -> BasisResult
         for name in names:
             road = by_name.get(name) or load_road(name)
             rows = tuple(r for r in table.to_dict("records") if r["road"] == name)
-            policies = {learner: _read_policy(run / "policies" / learner / f"{name}.npz")
+            policies = {learner: Policy.load(policy_path(run, name, learner))
                         for learner in cfg.learners}
             results.append(RoadResult(road, rows, policies,
                                       np.asarray(manifest["mu_E"][name], dtype=float),
@@ -294,14 +389,33 @@ def load_calibration_result(path: Path) -> CalibrationResult:
     """The :class:`CalibrationResult` of a calibration JSON written by
     :func:`write_calibration` (its settings from the manifest beside it)."""
     path = Path(path)
-    data = _read_json(path)
-    config = _read_json(path.parent / "manifest.json").get("config", {})
+    data = read_json_object(path)
+    config = read_json_object(path.parent / "manifest.json").get("config", {})
     try:
         cfg = CalibrateConfig(**{**config, "roads": tuple(config["roads"]),
                                  "traffic": parse_traffic(config.get("traffic", "thesis"))})
         return CalibrationResult.from_dict(data, cfg)
     except (KeyError, TypeError) as exc:
         raise UserError(f"{path}: not a lanegame calibrate result ({exc})") from None
+
+
+def load_calibration(path) -> Calibration:
+    """The grid's traffic of a ``lanegame calibrate`` result (``calibration.json``):
+    ``spawn_probability``, ``lane_weights`` (L,) and the ``traffic`` mode it observed
+    (``thesis`` for older files), as a :class:`~lanegame.pipeline.values.Calibration`;
+    anything else is a one-line :class:`UserError` naming the file."""
+    p = Path(path)
+    data = read_json_object(p)
+    sp = data.get("spawn_probability")
+    if isinstance(sp, bool) or not isinstance(sp, (int, float)) or not 0 <= sp <= 1:
+        raise UserError(f"{p}: spawn_probability: expected a number in [0, 1], got {sp!r}")
+    w = data.get("lane_weights")
+    if (not isinstance(w, list) or not w or any(isinstance(v, bool) or not isinstance(
+            v, (int, float)) or v < 0 or not math.isfinite(v) for v in w) or sum(w) <= 0):
+        raise UserError(f"{p}: lane_weights: expected a list of non-negative numbers, "
+                        f"not all zero, got {w!r}")
+    return Calibration(float(sp), tuple(float(v) for v in w),
+                       str(data.get("traffic", "thesis")), str(path))
 
 
 # -- a drive -------------------------------------------------------------------------------------
@@ -320,7 +434,7 @@ def load_demo_result(run: Path) -> DemoResult:
     import pandas as pd
 
     run = Path(run)
-    config = _read_json(run / "manifest.json").get("config", {})
+    config = read_json_object(run / "manifest.json").get("config", {})
     try:
         cfg = DemoConfig(**config)
         return DemoResult(load_road(cfg.road), cfg, pd.read_csv(run / "demo.csv"))

@@ -34,22 +34,23 @@ import pandas as pd
 from ..errors import UserError
 from ..grid.space import Policy
 from ..learning.composition import CompositionConfig
-from ..pipeline.compose import EXPERIMENTS, load_basis
 from ..pipeline.evaluate import (
     CEILING,
-    COMPOSITE_FILES,
     GAP_COLUMNS,
     REPLICATE_COLUMNS,
     EvaluateConfig,
     composite_names,
 )
-from ..pipeline.reproduce import ReproduceConfig, pool_map
+from ..pipeline.reproduce import pool_map
 from ..pipeline.results import (
-    COMPOSITION_FILES,
+    COMPOSITION_NAMES,
+    EXPERIMENTS,
     EvaluationResult,
+    ReproduceConfig,
     ReproductionResult,
     RoadComposition,
 )
+from ..pipeline.values import Basis
 from ..runio import (
     atomic_write_bytes,
     atomic_write_text,
@@ -59,16 +60,28 @@ from ..runio import (
 )
 from ..scenarios import load_road
 from ..traffic import parse_traffic
+from .basis_runs import POLICIES, load_basis, load_calibration
 from .sections import Report
 from .tables import md_table
 from .thesis_targets import targets, thesis_tables
 
-__all__ = ["ROAD_CHECKPOINTS", "ReproductionWriter", "composition_png", "load_composition",
+__all__ = ["COMPOSITE_FILES", "COMPOSITION_FILES", "ROAD_CHECKPOINTS", "ReproductionWriter",
+           "composition_png", "load_composition",
            "load_evaluation", "load_finished_roads", "load_reproduction", "render_composites",
            "reusable_composition", "road_checkpointer",
            "run_basis_step", "targets", "thesis_tables", "write_composites",
            "write_composition", "write_evaluation", "write_reproduction", "write_stat_tables",
            "write_table"]
+
+
+#: A composition run's composites (``lanegame compose``'s outputs), by name, in the order of
+#: :data:`lanegame.pipeline.results.COMPOSITION_NAMES`.
+COMPOSITION_FILES = {name: name.replace("-", "_") + ".npz" for name in COMPOSITION_NAMES}
+
+#: Each composite's file in a composition directory and its suffix in ``DIR/composites/<road>``
+#: (``composite-purified``: ``composite_purified.npz`` and ``<road>_purified.npz``).
+COMPOSITE_FILES = {name: (fname, fname[len("composite"):-len(".npz")])
+                   for name, fname in COMPOSITION_FILES.items()}
 
 
 def _csv(out: Path, name: str, table: pd.DataFrame) -> None:
@@ -232,13 +245,14 @@ def _load_matching(path: Path, digest: str, want: dict, rows: int) -> Policy | N
     return pol if ok else None
 
 
-def reusable_composition(out: Path, road, basis_dir, cfg: EvaluateConfig
+def reusable_composition(out: Path, road, basis: Basis, cfg: EvaluateConfig
                          ) -> RoadComposition | None:
     """The composition of ``road`` already in ``out`` (``out/composites/<road>*.npz`` and
-    ``out/compositions/<road>/``) when its composites were composed from the same basis files
-    (SHA-256) with the same settings, with those composites; else None (compose again)."""
+    ``out/compositions/<road>/``) when its composites were composed from the same primitives
+    (``basis.digest``) with the same settings, with those composites; else None (compose
+    again)."""
     out = Path(out)
-    digest = load_basis(basis_dir)[2]
+    digest = basis.digest
     want = json.loads(json.dumps(asdict(cfg.composition)))
     paths = _cache_paths(out, road.name, cfg)
     comp_dir = out / "compositions" / road.name
@@ -467,15 +481,16 @@ def render_composites(result: EvaluationResult, render_dir: Path, steps: int = 6
     """Save a few PNG frames of each road's composite driving ``steps`` steps in highway-env,
     into ``render_dir/<road>/``."""
     from ..adapters.highway import render_drive
-    from ..pipeline.evaluate import _calibrated_road
+    from ..pipeline.evaluate import driven_road
 
     cfg = result.config
+    calibration = load_calibration(cfg.calibrated) if cfg.calibrated else None
     for road_name in result.roads:
         road = load_road(road_name) if road_name not in result.compositions else \
             result.compositions[road_name].road
         policy = result.composites[road_name]["composite"]
         target = prepare_output_dir(render_dir / road.name, "render")
-        paths = render_drive(_calibrated_road(road, cfg.calibrated), policy,
+        paths = render_drive(driven_road(road, calibration), policy,
                              min(steps, cfg.steps), cfg.seed, target)
         print(f"rendered {len(paths)} frames of {road.name} into {render_dir.name}/{road.name}")
 
@@ -484,15 +499,17 @@ def render_composites(result: EvaluationResult, render_dir: Path, steps: int = 6
 # lanegame reproduce
 
 
-def run_basis_step(out: Path, cfg: ReproduceConfig, workers: int) -> Path:
+def run_basis_step(out: Path, cfg: ReproduceConfig, workers: int) -> Basis:
     """Phase 1 on the thesis suite's basis roads (R1..R8) into ``out/basis``, a run directory
     as ``lanegame basis R1..R8 --out DIR/basis`` writes it (step 1 of
-    :mod:`lanegame.pipeline.reproduce`). Returns that directory."""
+    :mod:`lanegame.pipeline.reproduce`). Returns the learned basis in memory
+    (:func:`lanegame.evaluation.basis_runs.basis_of`; its source that directory), for
+    Phase 2."""
     from ..grid.size import check_size
-    from ..pipeline.basis import basis_roads
+    from ..pipeline.basis import basis_roads, run_basis
     from ..runio import run_directory
     from ..scenarios import load_suite
-    from .basis_runs import learn_and_write
+    from .basis_runs import basis_of, write_basis
 
     started = time.time()
     roads = basis_roads(list(load_suite("thesis").basis))
@@ -500,8 +517,9 @@ def run_basis_step(out: Path, cfg: ReproduceConfig, workers: int) -> Path:
         check_size(road)
     bcfg = replace(cfg.basis, workers=workers)
     with run_directory(out / "basis", "basis") as rd:
-        learn_and_write(roads, bcfg, rd.staging, started)
-    return rd.path
+        result = run_basis(roads, bcfg)
+        write_basis(result, rd.staging, started)
+    return basis_of(result, rd.path)
 
 
 class ReproductionWriter:
@@ -593,9 +611,9 @@ def load_reproduction(d: Path) -> ReproductionResult:
     exps = tuple(e for e in EXPERIMENTS if e.id in cfg.experiments
                  and (d / "experiments" / e.id).is_dir())
     basis_dir = Path(man.get("basis_dir", d / "basis"))
-    names = load_basis(basis_dir)[0] if (basis_dir / "policies").is_dir() else []
+    names = load_basis(basis_dir).names if (basis_dir / POLICIES).is_dir() else ()
     return ReproductionResult(
-        config=cfg, basis_dir=basis_dir, names=tuple(names),
+        config=cfg, basis_dir=str(basis_dir), names=tuple(names),
         basis_hash=str(man.get("basis_hash", "")), experiments=exps,
         compositions={e.id: load_composition(d / "experiments" / e.id) for e in exps},
         evaluation=load_evaluation(d / "evaluation", cfg.evaluate),

@@ -16,7 +16,7 @@ terrain value of the agent's cell when it ends the step in lane ``j`` (else 0); 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import InitVar, dataclass, field
 from functools import lru_cache
 from itertools import combinations, permutations
 from pathlib import Path
@@ -122,21 +122,30 @@ class Policy:
     rows the policy reads row ``road_row % R``: a basis policy has ``R = D`` (row within the
     region, the thesis's state), a road policy such as the composite has ``R = N`` (one table
     per region, stacked along the rows). Rows of the table sum to 1.
+
+    The rows are normalised once, when the table is made; ``normalise=False`` keeps a table
+    that already is a policy's (non-negative rows summing to 1 within 1e-12) to the bit, as
+    :meth:`load` reads a saved one back and a renamed policy keeps its own (one more division
+    could move a probability by an ulp).
     """
 
     table: np.ndarray = field(repr=False)
     name: str = "policy"
     meta: dict = field(default_factory=dict, repr=False)
+    normalise: InitVar[bool] = True
 
-    def __post_init__(self):
+    def __post_init__(self, normalise: bool = True):
         t = np.asarray(self.table, dtype=np.float64)
         if t.ndim != 4 or t.shape[-1] != N_ACTIONS:
             raise ValueError(f"policy table must have shape (C, L, R, 3), got {t.shape}")
         sums = t.sum(axis=-1)
         if np.any(t < -1e-12) or not np.allclose(sums, 1.0, atol=1e-8):
             raise ValueError("policy table rows must be probability distributions")
-        t = np.clip(t, 0.0, None)
-        t = t / t.sum(axis=-1, keepdims=True)
+        if normalise or np.any(t < 0) or not np.all(np.abs(sums - 1.0) <= 1e-12):
+            t = np.clip(t, 0.0, None)
+            t = t / t.sum(axis=-1, keepdims=True)
+        elif t is self.table and t.flags.writeable:
+            t = t.copy()  # the caller's array stays the caller's
         t.setflags(write=False)
         object.__setattr__(self, "table", t)
 
@@ -171,7 +180,8 @@ class Policy:
 
     @classmethod
     def load(cls, path: str | Path) -> Policy:
-        """Read a file written by :meth:`save`. A file that is not one (truncated, not an
+        """Read a file written by :meth:`save`, its table exactly as saved (checked, not
+        normalised again). A file that is not one (truncated, not an
         .npz archive, arrays missing) raises ``ValueError`` with a plain reason (never
         numpy's advice to allow pickles, which would run code from the file)."""
         import json
@@ -185,7 +195,8 @@ class Policy:
             with data:
                 files = list(data.files)
                 if all(k in files for k in ("table", "name", "meta")):
-                    return cls(data["table"], str(data["name"]), json.loads(str(data["meta"])))
+                    return cls(data["table"], str(data["name"]), json.loads(str(data["meta"])),
+                               normalise=False)  # the table as saved
         except (zipfile.BadZipFile, EOFError, zlib.error) as exc:
             raise ValueError(f"truncated or damaged .npz archive ({exc})") from None
         except KeyError as exc:  # numpy's words: "'x is not a file in the archive'"

@@ -26,17 +26,17 @@ traffic (``configured``) and the simulator's traffic mode (``traffic``:
 :mod:`lanegame.traffic`, or ``scenario`` for a SUMO scenario's own demand), plus
 ``DIR/manifest.json``. Every simulator mode is calibrated on its own arrivals: car following and
 lane changes change what reaches the window edge (docs/model.md section 8). ``lanegame
-evaluate`` runs the grid with ``spawn_probability`` and ``lane_weights`` from this file
-(:func:`calibrated_road`, which ``lanegame batch``'s ``grid-calibrated`` rows use too).
+evaluate`` runs the grid with ``spawn_probability`` and ``lane_weights`` from this file, read
+into a :class:`lanegame.pipeline.values.Calibration` by
+:func:`lanegame.evaluation.basis_runs.load_calibration` (:func:`calibrated_road`, which
+``lanegame batch``'s ``grid-calibrated`` rows use too); nothing here reads a file.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -45,9 +45,10 @@ from ..errors import SettingError, UserError
 from ..road import Road
 from ..traffic import DEFAULT_TRAFFIC, Traffic
 from .traffic import road_traffic
+from .values import Calibration
 
 __all__ = ["CalibrateConfig", "CalibrationResult", "calibrate", "calibrated_road", "estimate",
-           "arrivals_observer", "load_calibration", "wilson_interval"]
+           "arrivals_observer", "wilson_interval"]
 
 Z95 = 1.959963984540054
 #: The simulators whose traffic can be observed (registry capability ``arrivals``).
@@ -147,6 +148,11 @@ class CalibrationResult:
                              "lane_weights": list(self.configured_lane_weights)}
         return out
 
+    def calibration(self, source: str = "") -> Calibration:
+        """The grid's traffic this result measured, as the value ``evaluate`` takes
+        (``source``: where it was written, for messages)."""
+        return Calibration(self.spawn_probability, self.lane_weights, self.traffic, source)
+
     @classmethod
     def from_dict(cls, data: dict, config: CalibrateConfig) -> CalibrationResult:
         """The result of a ``calibration.json`` object (:meth:`as_dict`'s inverse)."""
@@ -230,41 +236,12 @@ def calibrate(roads: list[Road], config: CalibrateConfig,
                        "lane_weights": first.lane_weights.tolist()}}, config)
 
 
-def read_json_object(path: Path) -> dict:
-    """The JSON object in the file ``path``; a one-line :class:`UserError` naming the file
-    when it is missing, not JSON or not an object."""
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UserError(f"{path}: not a JSON file ({exc})") from None
-    if not isinstance(data, dict):
-        raise UserError(f"{path}: expected a JSON object")
-    return data
-
-
-def load_calibration(path) -> tuple[float, np.ndarray]:
-    """``spawn_probability`` and ``lane_weights`` (L,) of a ``lanegame calibrate`` result
-    (``calibration.json``); anything else is a :class:`UserError` naming the file."""
-    p = Path(path)
-    data = read_json_object(p)
-    sp = data.get("spawn_probability")
-    if isinstance(sp, bool) or not isinstance(sp, (int, float)) or not 0 <= sp <= 1:
-        raise UserError(f"{p}: spawn_probability: expected a number in [0, 1], got {sp!r}")
-    w = data.get("lane_weights")
-    if (not isinstance(w, list) or not w or any(isinstance(v, bool) or not isinstance(
-            v, (int, float)) or v < 0 or not math.isfinite(v) for v in w) or sum(w) <= 0):
-        raise UserError(f"{p}: lane_weights: expected a list of non-negative numbers, "
-                        f"not all zero, got {w!r}")
-    return float(sp), np.asarray(w, dtype=float)
-
-
-def calibrated_road(road: Road, path) -> Road:
-    """``road`` with the traffic of the calibration file ``path`` (spawn probability and lane
-    weights; the road normalises the weights); the file's lane count must be the road's."""
-    sp, w = load_calibration(path)
+def calibrated_road(road: Road, calibration: Calibration) -> Road:
+    """``road`` with the traffic of ``calibration`` (spawn probability and lane weights; the
+    road normalises the weights); the calibration's lane count must be the road's (a one-line
+    :class:`UserError` led by the calibration's source)."""
+    w = np.asarray(calibration.lane_weights, dtype=float)
     if w.shape != (road.lanes,):
-        raise UserError(f"{path}: lane_weights: {w.size} weights for road {road.name} "
-                        f"with {road.lanes} lanes")
-    return road.with_traffic(sp, w)
+        raise UserError(f"{calibration.source or 'calibration'}: lane_weights: {w.size} weights "
+                        f"for road {road.name} with {road.lanes} lanes")
+    return road.with_traffic(calibration.spawn_probability, w)

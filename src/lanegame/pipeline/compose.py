@@ -3,9 +3,10 @@
 
 ROAD is a built-in road name or a road file; ``--experiment ID`` runs one of the thesis's 4.4
 experiments instead (road and basis subset built in; ``--list-experiments`` lists them).
-The basis is ``DIR/policies/<name>.npz`` as written by ``lanegame basis``; ``--use R1,R2``
-restricts it. Defaults: counterfactual values, the thesis's random traffic, exact values,
-T = 1,000 iterations.
+The basis is a :class:`lanegame.pipeline.values.Basis` (the command reads ``--basis DIR``, a
+``lanegame basis`` run, with :func:`lanegame.evaluation.basis_runs.load_basis`); ``--use R1,R2``
+restricts it (:meth:`~lanegame.pipeline.values.Basis.subset`). Defaults: counterfactual values,
+the thesis's random traffic, exact values, T = 1,000 iterations.
 
 ``lanegame compose`` writes into ``--out`` (computed here by :func:`run_composition`, writing
 nothing; written by :func:`lanegame.evaluation.runs.write_composition`):
@@ -47,11 +48,8 @@ nothing; written by :func:`lanegame.evaluation.runs.write_composition`):
 
 from __future__ import annotations
 
-import hashlib
-import json
 import time
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import asdict
 
 import numpy as np
 import pandas as pd
@@ -79,19 +77,18 @@ from ..learning.state_composition import (
     region_preference,
     state_compositions,
 )
-from ..road import natural_key
 from ..scenarios import Road
-from .results import RoadComposition
+from .results import EXPERIMENTS, Experiment, RoadComposition
+from .values import Basis
 
 __all__ = [
     "EXPERIMENTS",
-    "STATE_FILES",
+    "STATE_COMPOSITES",
     "Experiment",
-    "basis_hash",
+    "check_fit",
     "check_plan",
     "gate_arrays",
     "get_experiment",
-    "load_basis",
     "region_usage",
     "road_plan",
     "run_composition",
@@ -105,35 +102,6 @@ __all__ = [
 VALUES_FROM = backend_names("drive")  # any registered backend can drive Monte Carlo values
 
 
-@dataclass(frozen=True)
-class Experiment:
-    """One of the thesis's section 4.4 experiments: a road and the basis subset it uses
-    (``None``: the full basis), with the thesis figure it reproduces."""
-
-    id: str
-    road: str
-    use: tuple[str, ...] | None
-    figure: str
-    description: str
-
-
-#: The thesis's section 4.4 experiments, in the order of the text.
-EXPERIMENTS: tuple[Experiment, ...] = (
-    Experiment("road6", "road6", None, "4.12", "R3 -> R4 -> R1 with the full basis"),
-    Experiment("road1-R7R8", "road1", ("R7", "R8"), "4.13", "R7 -> R8 with the basis {R7, R8}"),
-    Experiment("road1-R1-R6", "road1", ("R1", "R2", "R3", "R4", "R5", "R6"), "4.14",
-               "R7 -> R8 with the basis {R1..R6}"),
-    Experiment("road1", "road1", None, "4.15", "R7 -> R8 with the full basis {R1..R8}"),
-    Experiment("road7", "road7", None, "4.16", "unseen road 7"),
-    Experiment("road8", "road8", None, "4.17", "unseen road 8"),
-    Experiment("road9", "road9", None, "4.18", "unseen road 9"),
-    Experiment("road2", "road2", None, "4.19", "diagonal 1: right part paved, widening"),
-    Experiment("road3", "road3", None, "4.20", "diagonal 2: left part paved, widening"),
-    Experiment("road4", "road4", None, "4.21", "diagonal 3: narrowing to the right"),
-    Experiment("road5", "road5", None, "4.22", "diagonal 4: narrowing to the left"),
-)
-
-
 def get_experiment(exp_id: str) -> Experiment:
     for e in EXPERIMENTS:
         if e.id == exp_id:
@@ -143,59 +111,7 @@ def get_experiment(exp_id: str) -> Experiment:
 
 
 # ---------------------------------------------------------------------------------------------
-# The basis directory
-
-
-def _not_a_basis(d: Path) -> str:
-    """What ``d`` is instead of a basis, and advice that the run-directory rule accepts:
-    ``lanegame basis --out d`` only when ``d`` is empty (an occupied directory is refused)."""
-    try:
-        command = json.loads((d / "manifest.json").read_text()).get("command")
-    except (OSError, ValueError, AttributeError):
-        command = None
-    if command:
-        return (f"it holds a `lanegame {command}` run; give the output directory of `lanegame "
-                f"basis`, or run `lanegame basis --out NEWDIR` and pass NEWDIR as `basis`")
-    if any(d.iterdir()):
-        return "run `lanegame basis --out NEWDIR` and pass NEWDIR as `basis`"
-    return f"run `lanegame basis --out {d}` first"
-
-
-def load_basis(basis_dir, use: list[str] | tuple[str, ...] | None = None,
-               setting: str = "basis") -> tuple[list[str], list[Policy], str]:
-    """The primitives in ``basis_dir/policies/<name>.npz`` (``lanegame basis``), in natural
-    name order or in the order of ``use``. Returns ``(names, policies, hash)`` where ``hash``
-    is the SHA-256 of the chosen files' names and bytes (it identifies the basis)."""
-    d = Path(basis_dir)
-    if not d.is_dir():
-        raise SettingError(setting, "no such directory", d)
-    pdir = d / "policies"
-    files = {p.stem: p for p in pdir.glob("*.npz")} if pdir.is_dir() else {}
-    if not files:
-        raise SettingError(setting, f"no policies/<road>.npz files ({_not_a_basis(d)})", d)
-    if use:
-        missing = [u for u in use if u not in files]
-        if missing:
-            raise SettingError("use", f"unknown basis polic{'y' if len(missing) == 1 else 'ies'} "
-                                      f"{', '.join(missing)} (the basis in {d} has "
-                                      f"{', '.join(sorted(files, key=natural_key))})")
-        names = list(dict.fromkeys(use))
-    else:
-        names = sorted(files, key=natural_key)
-    policies, h = [], hashlib.sha256()
-    for name in names:
-        data = files[name].read_bytes()
-        h.update(name.encode() + b"\0" + data)
-        try:
-            pol = Policy.load(files[name])
-        except (OSError, ValueError, KeyError) as exc:  # a damaged or foreign file
-            raise SettingError(setting, f"not a policy file ({exc})", files[name]) from None
-        policies.append(Policy(pol.table, name, pol.meta))
-    return names, policies, h.hexdigest()
-
-
-def basis_hash(basis_dir, use=None) -> str:
-    return load_basis(basis_dir, use)[2]
+# The basis and the road
 
 
 def road_plan(road: Road) -> list[str | None]:
@@ -215,7 +131,7 @@ def road_plan(road: Road) -> list[str | None]:
     return plan
 
 
-def check_plan(road: Road, names: list[str], basis_dir) -> None:
+def check_plan(road: Road, basis: Basis) -> None:
     """Refuse composing ``road`` from a basis of the thesis's basis roads (every primitive
     named R1..R8) that lacks a primitive the road's regions are built from
     (:func:`road_plan`): road6 (R3 -> R4 -> R1) from a basis without R1 would be composed
@@ -223,6 +139,7 @@ def check_plan(road: Road, names: list[str], basis_dir) -> None:
     naming the missing primitive(s) (``use`` composes from a subset knowingly)."""
     from ..scenarios import load_suite
 
+    names = basis.names
     if not set(names) <= set(load_suite("thesis").basis):
         return  # a basis of the user's own roads: their plan is not known here
     plan = road_plan(road)
@@ -234,12 +151,15 @@ def check_plan(road: Road, names: list[str], basis_dir) -> None:
                                     f"({where}; its plan: "
                                     f"{' -> '.join(p or '?' for p in plan)}); learn it, or "
                                     f"name the primitives to compose from with `use`",
-                           basis_dir)
+                           basis.source or None)
 
 
-def _check_fit(road: Road, policies: list[Policy], basis_dir) -> None:
+def check_fit(road: Road, basis: Basis) -> None:
     """Every primitive's table fits ``road`` (lanes, region length, car configurations),
-    from arithmetic alone: checked before any model of the road is built."""
+    from arithmetic alone: checked before any model of the road is built. One-line
+    :class:`UserError` led by the basis's source."""
+    basis_dir = basis.source or "basis"
+    policies = basis.policies
     for p in policies:
         if p.table.shape[1] != road.lanes:
             raise UserError(f"{basis_dir}: --basis: policy {p.name} is for {p.table.shape[1]} "
@@ -323,17 +243,16 @@ def _sampler(values_from: str, workers: int = 1):
     return sample
 
 
-def run_composition(road: Road, basis_dir, use, cfg: CompositionConfig,
+def run_composition(road: Road, basis: Basis, cfg: CompositionConfig,
                     values_from: str = "grid", progress: bool = True, label: str | None = None,
                     nature_table: bool = True) -> RoadComposition:
-    """Compose ``road`` with the basis in ``basis_dir`` (subset ``use``): every output of
-    ``lanegame compose`` (module docstring) in memory, written by
-    :func:`lanegame.evaluation.runs.write_composition`; ``label`` is the figure's title.
-    Writes nothing. BLAS runs single-threaded meanwhile
+    """Compose ``road`` from the primitives of ``basis`` (all of them, in its order; a subset
+    is :meth:`Basis.subset`): every output of ``lanegame compose`` (module docstring) in
+    memory, written by :func:`lanegame.evaluation.runs.write_composition`; ``label`` is the
+    figure's title. Reads and writes nothing. BLAS runs single-threaded meanwhile
     (:func:`lanegame.grid.operators.limit_blas_threads`)."""
     with limit_blas_threads():
-        return _run_composition(road, basis_dir, use, cfg, values_from, progress, label,
-                                nature_table)
+        return _run_composition(road, basis, cfg, values_from, progress, label, nature_table)
 
 
 def weights_table(res: CompositionResult, names: list[str], regions: int) -> pd.DataFrame:
@@ -358,11 +277,11 @@ def weights_table(res: CompositionResult, names: list[str], regions: int) -> pd.
     return wrows
 
 
-def _run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, values_from: str,
+def _run_composition(road: Road, primitives: Basis, cfg: CompositionConfig, values_from: str,
                      progress: bool, label: str | None, nature_table: bool) -> RoadComposition:
     started = time.time()
-    names, basis, digest = load_basis(basis_dir, use)
-    _check_fit(road, basis, basis_dir)
+    check_fit(road, primitives)
+    names, basis, digest = list(primitives.names), list(primitives.policies), primitives.digest
     res = compose(road, basis, cfg, names=names, progress=progress,
                   sampler=_sampler(values_from))
     T, R = cfg.iterations, road.n_regions
@@ -390,19 +309,20 @@ def _run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, values_
     state, state_cost, gate_rows, drive = state_level(model, basis, names, res, assigned[0][0],
                                                       cfg.collision_weight,
                                                       cfg.collision_budget)
-    for label_ in STATE_FILES:
+    for label_ in STATE_COMPOSITES:
         keep(label_, getattr(state, label_.split("-")[1]),
              state_composition=state_cost[label_])
     usage, coll = region_usage(model, comp.table)
     nat = worst = None
-    extra_names = [a[0].name.split(":")[0] for a in assigned] + list(STATE_FILES)
+    extra_names = [a[0].name.split(":")[0] for a in assigned] + list(STATE_COMPOSITES)
     if nature_table:
         nat = worst_case_table(road, [comp, pur, *(a[0] for a in assigned), state.gpi,
                                       state.gated, *basis],
                                ["composite", "composite-purified", *extra_names, *names])
         worst = worst_cases(nat)
     return RoadComposition(
-        road=road, config=cfg, basis_dir=str(basis_dir), names=tuple(names), basis_hash=digest,
+        road=road, config=cfg, basis_dir=primitives.source, names=tuple(names),
+        basis_hash=digest,
         values_from=values_from, label=label, result=res, composites=saved,
         weights=weights_table(res, names, R), game_values=gv, games=games, assignment=arows,
         gate=gate_rows, gate_arrays=gate_arrays(state, names, drive), nature=nat,
@@ -416,25 +336,24 @@ def assignment_search(model: RoadModel, basis: list[Policy], names: list[str],
     """The exact region-assignment search beside Hedge
     (:func:`lanegame.learning.composition.assign_primitives`), started from the purified
     composition; with ``cfg.assign_rows`` also the per-row search, started from the region
-    result. Returns ``(policies, search, table)``: ``[(policy, file name, cost dict)]``, the
+    result. Returns ``(policies, search, table)``: ``[(policy, composite name, cost dict)]``, the
     cost per composite (exact evaluations, sweeps, seconds, exact long-run reward per step,
     start) and the assignment table (composite, segment, first_row, last_row, primitive)."""
     N = model.rows
-    found = [("composite-assigned", "composite_assigned.npz",
+    found = [("composite-assigned",
               assign_primitives(model, basis, start=res.final_weights.argmax(axis=1)))]
     if cfg.assign_rows:
-        found.append(("composite-assigned-rows", "composite_assigned_rows.npz",
-                      assign_primitives(model, basis, 1,
-                                        start=found[0][2].row_assignment(N))))
+        found.append(("composite-assigned-rows",
+                      assign_primitives(model, basis, 1, start=found[0][1].row_assignment(N))))
     policies, search, rows = [], {}, []
-    for label, fname, a in found:
+    for label, a in found:
         info = {"evaluations": a.evaluations, "sweeps": a.sweeps,
                 "seconds": round(a.seconds, 3), "reward_per_step": a.reward,
                 "start": names[int(a.start[4:])] + " everywhere" if a.start.startswith("all:")
                 else "purified composite", "start_reward_per_step": a.start_reward,
                 "segment_rows": a.segment_rows}
         search[label] = info
-        policies.append((a.policy(basis, N, f"{label}:{model.name}"), fname, info))
+        policies.append((a.policy(basis, N, f"{label}:{model.name}"), label, info))
         for k, i in enumerate(a.assignment):
             rows.append({"composite": label, "segment": k + 1,
                          "first_row": k * a.segment_rows + 1,
@@ -442,8 +361,8 @@ def assignment_search(model: RoadModel, basis: list[Policy], names: list[str],
     return policies, search, pd.DataFrame(rows)
 
 
-#: The state-level composites (:mod:`lanegame.learning.state_composition`) and their files.
-STATE_FILES = {"composite-gpi": "composite_gpi.npz", "composite-gated": "composite_gated.npz"}
+#: The state-level composites (:mod:`lanegame.learning.state_composition`).
+STATE_COMPOSITES = ("composite-gpi", "composite-gated")
 
 
 def state_inputs(res: CompositionResult, assigned: Policy, region_length: int

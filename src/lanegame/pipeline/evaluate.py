@@ -39,35 +39,35 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from ..adapters.registry import get_backend
+from ..errors import SettingError
 from ..grid.model import RoadModel
 from ..grid.size import check_size
 from ..grid.space import Policy, step_reward
-from ..learning.composition import CompositionConfig, long_run_many
+from ..learning.composition import long_run_many
 from ..road import off_paved
 from ..scenarios import Road
 from ..seeds import replicate_seeds
-from ..stats import check_replicates, t_half
-from ..traffic import DEFAULT_TRAFFIC, Traffic
-from .calibrate import calibrated_road, load_calibration
-from .compose import _check_fit, check_plan, load_basis, run_composition
-from .results import COMPOSITION_FILES, EvaluationResult, RoadComposition
+from ..stats import t_half
+from .calibrate import calibrated_road
+from .compose import check_fit, check_plan, run_composition
+from .results import EvaluateConfig, EvaluationResult, RoadComposition
 from .traffic import (
     road_traffic,
     traffic_label,
 )
+from .values import Basis, Calibration
 
-__all__ = ["CEILING", "COLUMNS", "COMPOSITES", "COMPOSITE_FILES", "EXPERT", "GAP_COLUMNS",
-           "ORACLE",
-           "REPLICATE_COLUMNS", "EvaluateConfig", "combine", "composite_names",
-           "composite_policies", "evaluate_road", "evaluate_roads", "gap_table", "is_primitive",
-           "load_calibration", "metrics_from_records", "metrics_from_replicates", "policy_count",
+__all__ = ["CEILING", "COLUMNS", "COMPOSITES", "EXPERT", "GAP_COLUMNS", "ORACLE",
+           "REPLICATE_COLUMNS", "EvaluateConfig", "check_roads", "combine", "composite_names",
+           "composite_policies", "driven_road", "evaluate_road", "evaluate_roads", "gap_table",
+           "is_primitive", "metrics_from_records", "metrics_from_replicates", "policy_count",
            "replicate_rows", "search_rows"]
 
 COLUMNS = (
@@ -105,63 +105,12 @@ EXPERT = "expert"
 #: collision weight.
 CEILING = "ceiling"
 
-#: Composite files of a composition directory and of ``DIR/composites/<road>...``.
-COMPOSITE_FILES = {name: (fname, fname[len("composite"):-len(".npz")])
-                   for name, fname in COMPOSITION_FILES.items()}
-
 GAP_COLUMNS = ("road", "policy", "exact_reward_per_step", "random_reward_per_step",
                "optimal_reward_per_step", "gap_closed",
                # beside each score its exact rates, the demonstrator's, the verdict against it
                # (docs/model.md section 5.6) and the distance from the road's front (5.7)
                "off_paved_rate", "collision_rate", "expert_off_paved", "expert_collisions",
                "as_good_as_expert", "expert_game_value", "front_excess")
-
-
-@dataclass(frozen=True)
-class EvaluateConfig:
-    """Settings of ``lanegame evaluate``.
-
-    steps        steps per drive (thesis 4,500)   [steps]
-    replicates   drives per policy and road, at least 2 (replicate j of every policy meets
-                 the same traffic: lanegame.seeds, docs/model.md section 9)
-    backend      grid | highway | sumo (lanegame.adapters.registry)
-    workers      processes for the simulator backends
-    seed         master seed of the drives
-    calibrated   path of a calibration.json (grid traffic), or None
-    composition  the composition settings (lanegame compose)
-    nature_table whether each composition also writes its worst case over nature (12
-                 exact evaluations per policy)
-    traffic      the simulators' traffic mode, MODE[:key=value,...] (lanegame.traffic)
-    margin       equivalence margin of the paired verdicts (comparisons.csv)  [reward/step]
-    off_paved_tolerance  a policy is as good as the demonstrator when its off-paved rate is
-                 at most the demonstrator's plus this (docs/model.md section 5.6)  [per step]
-    collision_tolerance  ... and its collision rate at most the demonstrator's plus this
-                 [per step]
-    front        whether each grid road's exact front of (off-paved, collisions) is computed
-                 (front.csv; docs/model.md section 5.7)
-    """
-
-    steps: int = 4500
-    replicates: int = 20
-    backend: str = "grid"
-    workers: int = 1
-    seed: int = 0
-    calibrated: str | None = None
-    composition: CompositionConfig = field(default_factory=CompositionConfig)
-    nature_table: bool = True
-    traffic: Traffic = DEFAULT_TRAFFIC
-    margin: float = 0.01
-    off_paved_tolerance: float = 0.005
-    collision_tolerance: float = 0.0005
-    front: bool = True
-
-    def __post_init__(self):
-        check_replicates(self.replicates)
-        if not self.margin >= 0:
-            raise ValueError(f"margin must be >= 0 (got {self.margin})")
-        for name in ("off_paved_tolerance", "collision_tolerance"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
 
 
 def replicate_rates(records: list) -> dict[str, Any]:
@@ -220,9 +169,10 @@ def metrics_from_replicates(reps: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _calibrated_road(road: Road, calibrated) -> Road:
-    """``road`` with the traffic of ``calibrated`` (a calibration.json), or ``road`` itself."""
-    return calibrated_road(road, calibrated) if calibrated else road
+def driven_road(road: Road, calibration: Calibration | None) -> Road:
+    """``road`` with the traffic of ``calibration`` (:func:`lanegame.pipeline.calibrate.
+    calibrated_road`), or ``road`` itself without one."""
+    return road if calibration is None else calibrated_road(road, calibration)
 
 
 def composite_names(cfg: EvaluateConfig) -> list[str]:
@@ -240,24 +190,21 @@ def policy_count(cfg: EvaluateConfig, basis_size: int) -> int:
     return basis_size + len(composite_names(cfg)) + 2
 
 
-def composite_policies(road: Road, basis_dir, cfg: EvaluateConfig,
+def composite_policies(road: Road, basis: Basis, cfg: EvaluateConfig,
                        given: RoadComposition | None = None, progress: bool = True
                        ) -> tuple[dict[str, Policy], RoadComposition]:
     """The road's composites (:func:`composite_names`) from ``given`` (a composition handed
-    in, e.g. read back from a run directory), else composed now
+    in, e.g. read back from a run directory), else composed now from ``basis``
     (:func:`lanegame.pipeline.compose.run_composition`, writing nothing). Returns
     ({name: policy}, the composition)."""
     if given is None:
-        given = run_composition(road, basis_dir, None, cfg.composition, progress=progress,
+        given = run_composition(road, basis, cfg.composition, progress=progress,
                                 nature_table=cfg.nature_table)
-    # rebuilt as Policy.load rebuilds a saved file (one more normalisation of the rows), so a
-    # composite composed now and one read back from a run directory are the same to the bit
-    found = {n: Policy(p.table, p.name, p.meta) for n, p in
-             ((n, given.composites[n]) for n in composite_names(cfg))}
-    return found, given
+    return {n: given.composites[n] for n in composite_names(cfg)}, given
 
 
-def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
+def evaluate_road(road: Road, basis: Basis, cfg: EvaluateConfig,
+                  calibration: Calibration | None = None,
                   given: RoadComposition | None = None, progress: bool = True
                   ) -> EvaluationResult:
     """The composites (of ``given``, or composed now: :func:`composite_policies`), the oracle
@@ -272,7 +219,8 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
     optimum; empty for a simulator backend). Writes nothing.
     Every policy is driven with the same replicate seeds
     (:func:`lanegame.seeds.replicate_seeds` of the seed, the road and the traffic: common
-    random numbers). The grid with a calibration (``cfg.calibrated``) also gets the exact
+    random numbers). The grid with a ``calibration`` drives the road with its traffic
+    (:func:`driven_road`) and also gets the exact
     expectation of a drive of ``cfg.steps`` steps (``horizon_*``,
     :meth:`lanegame.grid.RoadModel.finite_horizon`), what the simulator's drives are tested
     against (docs/model.md section 9)."""
@@ -281,19 +229,18 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
     from ..learning.planning import optimal_policy, safe_optimal_policy
 
     started = time.time()
-    names, basis, digest = load_basis(basis_dir)
     # the composition first: it is made from the basis alone, before the demonstrator of this
     # road exists (docs/model.md section 5.6; a test makes the expert's constructor raise here)
-    comps, composition = composite_policies(road, basis_dir, cfg, given, progress)
-    driven = _calibrated_road(road, cfg.calibrated)
+    comps, composition = composite_policies(road, basis, cfg, given, progress)
+    driven = driven_road(road, calibration)
     backend = get_backend(cfg.backend)
-    traffic = road_traffic(cfg, road)
+    traffic = road_traffic(cfg, road, calibration)
     m = RoadModel.from_road(driven)
     optimal = safe_optimal_policy(m, cfg.composition.collision_weight,
                                   cfg.composition.collision_budget, name=f"optimal:{road.name}")
     expert = expert_policy(driven.terrain, driven.region_length, name=EXPERT)
     policies = [*comps.items(), (ORACLE, optimal), (EXPERT, expert),
-                *zip(names, basis, strict=True)]
+                *zip(basis.names, basis.policies, strict=True)]
     exact = {k: [math.nan] * len(policies) for k in ("off_paved", "collisions", "reward")}
     rewards: dict[str, float] = {}
     if backend.exact:
@@ -307,7 +254,7 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
         rewards = dict(zip([n for n, _ in policies] + ["random"], lr["reward"][:n + 1].tolist(),
                            strict=True))
         rewards[CEILING] = float(lr["reward"][-1]) if ceiling else rewards[ORACLE]
-    label = traffic_label(cfg, road)
+    label = traffic_label(cfg, road, calibration)
     seeds = replicate_seeds(cfg.seed, road.name, label, cfg.replicates)
     rows, reps = [], []
     from tqdm import tqdm
@@ -326,13 +273,13 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
         row.update(exact_off_paved_rate=exact["off_paved"][k],
                    exact_collision_rate=exact["collisions"][k],
                    exact_reward_per_step=exact["reward"][k])
-        row.update(horizon_rates(m, pol, cfg.steps) if backend.exact and cfg.calibrated
+        row.update(horizon_rates(m, pol, cfg.steps) if backend.exact and calibration is not None
                    else dict.fromkeys(HORIZON, math.nan))
         rows.append({c: row[c] for c in COLUMNS})
     metrics = pd.DataFrame(rows, columns=list(COLUMNS))
     front = road_front(m, road.name) if backend.exact and cfg.front else empty_front()
     return EvaluationResult(
-        config=cfg, roads=(road.name,), basis_dir=str(basis_dir), basis_hash=digest,
+        config=cfg, roads=(road.name,), basis_dir=basis.source, basis_hash=basis.digest,
         metrics=metrics, replicates=pd.DataFrame(reps, columns=list(REPLICATE_COLUMNS)),
         gaps=gap_table(metrics, {road.name: rewards}, front, cfg),
         search=search_rows(road.name, composition), exact={road.name: rewards},
@@ -442,14 +389,17 @@ def gap_table(metrics: pd.DataFrame, exact: dict[str, dict[str, float]],
     return pd.DataFrame(rows, columns=list(GAP_COLUMNS))
 
 
-def evaluate_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig,
+def evaluate_roads(roads: list[Road], basis: Basis, cfg: EvaluateConfig,
+                   calibration: Calibration | None = None,
                    given: Mapping[str, RoadComposition] | None = None,
                    progress: bool = True,
                    done: Mapping[str, EvaluationResult] | None = None,
                    finished: Callable[[EvaluationResult], None] | None = None
                    ) -> EvaluationResult:
     """Every road in turn (:func:`evaluate_road`; ``given[road.name]`` a composition handed
-    in for that road), combined (:func:`combine`). Writes nothing
+    in for that road), combined (:func:`combine`), from the primitives of ``basis`` and, on
+    the grid, with the traffic of ``calibration`` (``cfg.calibrated`` is set to its source,
+    for the record). Reads and writes nothing
     (:func:`lanegame.evaluation.runs.write_evaluation` writes the result).
 
     done: roads already evaluated with these settings, by name (an interrupted run's
@@ -459,6 +409,7 @@ def evaluate_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig,
     from tqdm import tqdm
 
     started = time.time()
+    cfg = with_calibration(cfg, calibration)
     done = done or {}
     parts = []
     bar = tqdm(total=len(roads), initial=sum(r.name in done for r in roads),
@@ -468,7 +419,8 @@ def evaluate_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig,
             parts.append(done[road.name])
             continue
         bar.set_postfix_str(road.name)
-        part = evaluate_road(road, basis_dir, cfg, (given or {}).get(road.name), progress)
+        part = evaluate_road(road, basis, cfg, calibration, (given or {}).get(road.name),
+                             progress)
         if finished is not None:
             finished(part)
         parts.append(part)
@@ -507,15 +459,28 @@ def is_primitive(policy: str) -> bool:
     return not str(policy).startswith("composite") and policy not in (ORACLE, EXPERT)
 
 
-def check_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig,
+def with_calibration(cfg: EvaluateConfig, calibration: Calibration | None) -> EvaluateConfig:
+    """``cfg`` with ``calibrated`` naming the source of ``calibration`` (the record of where
+    the grid's traffic came from); a config that names a calibration none was handed for is
+    refused (the pipeline reads no file: :func:`lanegame.evaluation.basis_runs.
+    load_calibration` makes the value)."""
+    if calibration is None:
+        if cfg.calibrated:
+            raise SettingError("calibrated", f"{cfg.calibrated}: a calibration named but not "
+                                             f"handed in (pass its Calibration value)")
+        return cfg
+    return replace(cfg, calibrated=calibration.source or "in memory")
+
+
+def check_roads(roads: list[Road], basis: Basis, cfg: EvaluateConfig,
+                calibration: Calibration | None = None,
                 max_memory: int | None = None) -> None:
     """Refuse, before anything is written, a road that the calibration, the basis (its car
     space), the size guard (``max_memory`` bytes; None: half the machine's memory) or the
     traffic mode does not fit: one-line :class:`UserError`."""
-    names, basis, _ = load_basis(basis_dir)
     for road in roads:
-        _calibrated_road(road, cfg.calibrated)
-        _check_fit(road, basis, basis_dir)
-        check_plan(road, names, basis_dir)  # the basis holds every primitive the road needs
+        driven_road(road, calibration)
+        check_fit(road, basis)
+        check_plan(road, basis)  # the basis holds every primitive the road needs
         check_size(road, limit=max_memory)
-        road_traffic(cfg, road)  # and the traffic mode every road's simulator
+        road_traffic(cfg, road, calibration)  # and the traffic mode every road's simulator

@@ -1,9 +1,10 @@
 """The thesis's Chapter 4, end to end (:func:`reproduce`; ``lanegame reproduce [--out DIR]
 [--quick]``, :mod:`lanegame.cli.reproduce`, runs it).
 
-1. Phase 1, the basis on R1..R8 (thesis 4.3), as ``lanegame basis`` writes it, into
-   ``DIR/basis`` (:func:`lanegame.evaluation.runs.run_basis_step`), or ``--basis DIR`` reuses
-   one;
+1. Phase 1, the basis on R1..R8 (thesis 4.3), learned and written into ``DIR/basis`` as
+   ``lanegame basis`` writes it (:func:`lanegame.evaluation.runs.run_basis_step`, which hands
+   the learned :class:`~lanegame.pipeline.values.Basis` on in memory), or ``--basis DIR``
+   reuses one (read once, :func:`lanegame.evaluation.basis_runs.load_basis`);
 2. Phase 2, the section 4.4 experiments (:data:`lanegame.pipeline.compose.EXPERIMENTS`), each
    a :class:`~lanegame.pipeline.results.RoadComposition` (written into
    ``DIR/experiments/<id>/`` as ``lanegame compose --experiment <id>`` writes it);
@@ -12,7 +13,8 @@
 4. the report, built only from the written outputs (``DIR/report.md``, ``DIR/report/``,
    ``DIR/report.html``): :func:`lanegame.evaluation.runs.write_reproduction`.
 
-:func:`reproduce` computes steps 2 and 3 and writes nothing; it returns a
+:func:`reproduce` computes steps 2 and 3 from the :class:`~lanegame.pipeline.values.Basis` it is
+handed and reads and writes nothing; it returns a
 :class:`~lanegame.pipeline.results.ReproductionResult`. ``--quick`` uses tiny budgets (a smoke
 test, not a reproduction).
 """
@@ -21,45 +23,28 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
-from pathlib import Path
+from dataclasses import replace
 
 import numpy as np
 
-from ..errors import SettingError
 from ..grid.operators import limit_blas_threads
 from ..learning.composition import CompositionConfig
-from ..scenarios import load_road, load_suite
+from ..scenarios import load_road
 from ..workers import process_pool
 from .basis import BasisConfig
-from .compose import EXPERIMENTS, load_basis, run_composition
-from .evaluate import EvaluateConfig, combine, evaluate_road
-from .results import EvaluationResult, ReproductionResult, RoadComposition
+from .compose import run_composition
+from .evaluate import combine, evaluate_road
+from .results import (
+    EXPERIMENTS,
+    EvaluateConfig,
+    EvaluationResult,
+    ReproduceConfig,
+    ReproductionResult,
+    RoadComposition,
+)
+from .values import Basis
 
 __all__ = ["ReproduceConfig", "pool_map", "quick_config", "reproduce"]
-
-
-def _thesis_roads() -> tuple[str, ...]:
-    # read when a config is made, not when the module is imported
-    return tuple(load_suite("thesis").roads)
-
-
-@dataclass(frozen=True)
-class ReproduceConfig:
-    """Budgets of one reproduction (defaults: the thesis's; ``--quick``: a smoke test).
-
-    basis         the Phase 1 settings (``lanegame basis``; its ``workers`` is replaced by
-                  :func:`reproduce`'s)
-    experiments   ids of the 4.4 experiments to run
-    roads         evaluation roads (default: the ``thesis`` suite's, road1..road11)
-    evaluate      drive settings and composition settings (lanegame evaluate)
-    """
-
-    basis: BasisConfig = field(default_factory=BasisConfig)
-    experiments: tuple[str, ...] = tuple(e.id for e in EXPERIMENTS)
-    roads: tuple[str, ...] = field(default_factory=_thesis_roads)
-    evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
-    quick: bool = False
 
 
 def quick_config() -> ReproduceConfig:
@@ -76,26 +61,22 @@ def _say(msg: str) -> None:
     print(f"[reproduce] {msg}", file=sys.stderr, flush=True)
 
 
-def reproduce(cfg: ReproduceConfig, basis_dir: Path | None = None, workers: int = 2,
+def reproduce(cfg: ReproduceConfig, basis: Basis, workers: int = 2,
               on_composition: Callable[[str | None, str | None, RoadComposition], None] | None
               = None) -> ReproductionResult:
-    """Steps 2 and 3 (module docstring) on the basis in ``basis_dir``, in memory: each
+    """Steps 2 and 3 (module docstring) on ``basis`` (Phase 1's result), in memory: each
     composition a :class:`~lanegame.pipeline.results.RoadComposition`, each full-basis one
     handed straight to its road's evaluation. Writes nothing. ``on_composition(experiment
     id, road, composition)`` is called in this process as each composition arrives, while
     the workers go on (``lanegame reproduce`` writes each one then:
     :class:`lanegame.evaluation.runs.ReproductionWriter`): the id is None for an evaluation
     road no experiment covers, the road None unless the composition is an evaluation road's
-    (on the full basis: its evaluation follows). ``basis_dir`` is required
-    until Phase 1 returns its basis in memory (step 1 is written by
-    :func:`lanegame.evaluation.runs.run_basis_step` first). BLAS runs single-threaded
+    (on the full basis: its evaluation follows). Each job is handed its primitives with it
+    (the basis, or an experiment's subset). BLAS runs single-threaded
     meanwhile, in this process and the workers it forks (the pools use the cores;
     :func:`lanegame.grid.operators.limit_blas_threads`)."""
-    if basis_dir is None:
-        raise SettingError("basis", "no basis directory: write the basis first "
-                                    "(lanegame.evaluation.runs.run_basis_step)")
     with limit_blas_threads():
-        return _reproduce(cfg, Path(basis_dir), workers, on_composition)
+        return _reproduce(cfg, basis, workers, on_composition)
 
 
 def _jobs(cfg: ReproduceConfig, exps: list) -> list[tuple]:
@@ -115,12 +96,12 @@ def _jobs(cfg: ReproduceConfig, exps: list) -> list[tuple]:
     return jobs
 
 
-def _reproduce(cfg: ReproduceConfig, basis_dir: Path, workers: int,
+def _reproduce(cfg: ReproduceConfig, basis: Basis, workers: int,
                on_composition: Callable | None) -> ReproductionResult:
     times = {}
     t0 = time.time()
     _preload()
-    names, _, digest = load_basis(basis_dir)
+    names = basis.names
     times["basis"] = time.time() - t0
     exps = [e for e in EXPERIMENTS if e.id in cfg.experiments]
     t1 = time.time()
@@ -152,7 +133,7 @@ def _reproduce(cfg: ReproduceConfig, basis_dir: Path, workers: int,
         if not is_full:
             return []
         full[road] = rc
-        return [(_evaluate_job, (road, str(basis_dir), cfg.evaluate, rc))]
+        return [(_evaluate_job, (road, basis, cfg.evaluate, rc))]
 
     def arrived(result) -> None:
         """The caller's work on a composition (after its road's evaluation is submitted)."""
@@ -166,7 +147,7 @@ def _reproduce(cfg: ReproduceConfig, basis_dir: Path, workers: int,
         return []
 
     order = sorted(range(len(jobs)), key=lambda i: -cost[i])
-    _run_jobs([(_compose_job, (jobs[i], str(basis_dir), cfg.evaluate.composition))
+    _run_jobs([(_compose_job, (jobs[i], basis.subset(jobs[i][1]), cfg.evaluate.composition))
                for i in order], {_compose_job: composed, _evaluate_job: evaluated}, workers,
               after={_compose_job: arrived} if on_composition is not None else {},
               tasks=len(jobs) + sum(1 for j in jobs if j[4]))
@@ -177,23 +158,23 @@ def _reproduce(cfg: ReproduceConfig, basis_dir: Path, workers: int,
     # the evaluation overlaps the compositions: its time is what it added after them
     times["evaluation"] = time.time() - t1 - times["compositions"]
     return ReproductionResult(
-        config=cfg, basis_dir=basis_dir, names=tuple(names), basis_hash=digest,
+        config=cfg, basis_dir=basis.source, names=tuple(names), basis_hash=basis.digest,
         experiments=tuple(exps), compositions={e.id: experiments[e.id] for e in exps},
         evaluation=evaluation, times=times, started=t0)
 
 
 def _compose_job(arg):
-    job, basis_dir, comp_cfg = arg
-    road_name, use, _, label, full = job
-    return job, run_composition(load_road(road_name), basis_dir, use, comp_cfg, label=label,
+    job, primitives, comp_cfg = arg
+    road_name, _, _, label, full = job
+    return job, run_composition(load_road(road_name), primitives, comp_cfg, label=label,
                                 nature_table=full, progress=False)
 
 
 def _evaluate_job(arg):
     """The road's evaluation, returned without the composition it was handed (the parent
     holds it; it need not travel back)."""
-    road_name, basis_dir, ecfg, rc = arg
-    result = evaluate_road(load_road(road_name), basis_dir, ecfg, rc, progress=False)
+    road_name, basis, ecfg, rc = arg
+    result = evaluate_road(load_road(road_name), basis, ecfg, given=rc, progress=False)
     return replace(result, compositions={})
 
 

@@ -1,7 +1,10 @@
-"""Typed, frozen results of the pipeline's Phase 2 steps: what :func:`lanegame.pipeline.compose.
-run_composition`, :func:`lanegame.pipeline.evaluate.evaluate_roads` and
-:func:`lanegame.pipeline.reproduce.reproduce` compute. They write nothing; the evaluation layer
-writes them as run directories and reads them back (:mod:`lanegame.evaluation.runs`).
+"""Typed, frozen settings and results of the pipeline's Phase 2 steps: what
+:func:`lanegame.pipeline.compose.run_composition`, :func:`lanegame.pipeline.evaluate.
+evaluate_roads` and :func:`lanegame.pipeline.reproduce.reproduce` take (:class:`EvaluateConfig`,
+:class:`ReproduceConfig`, the thesis's :data:`EXPERIMENTS`) and compute. The steps import them
+from here, never the other way round. They write nothing; the evaluation layer writes them as
+run directories and reads them back (:mod:`lanegame.evaluation.runs`); the inputs are
+:mod:`lanegame.pipeline.values`.
 
 Every table is a :class:`pandas.DataFrame` (its columns listed below), every array a numpy
 array (its shape below). The results are plain data (picklable), so a worker process returns
@@ -11,31 +14,128 @@ them to the parent that forked it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from ..grid.space import Policy
 from ..learning.composition import CompositionConfig, CompositionResult
-from ..scenarios import Road
+from ..scenarios import Road, load_suite
+from ..stats import check_replicates
+from ..traffic import DEFAULT_TRAFFIC, Traffic
+from .basis import BasisConfig
 
-if TYPE_CHECKING:  # the configs' modules import this one
-    from .compose import Experiment
-    from .evaluate import EvaluateConfig
-    from .reproduce import ReproduceConfig
+__all__ = ["COMPOSITION_NAMES", "EXPERIMENTS", "EvaluateConfig", "EvaluationResult", "Experiment",
+           "ReproduceConfig", "ReproductionResult", "RoadComposition"]
 
-__all__ = ["COMPOSITION_FILES", "EvaluationResult", "ReproductionResult", "RoadComposition"]
+#: The composites of a composition, in the order they are made (their files in a run
+#: directory: :data:`lanegame.evaluation.runs.COMPOSITION_FILES`).
+COMPOSITION_NAMES = ("composite", "composite-purified", "composite-assigned",
+                     "composite-assigned-rows", "composite-gpi", "composite-gated")
 
-#: The composites of a composition, in the order they are made, and their files in its run
-#: directory (``lanegame compose``'s outputs).
-COMPOSITION_FILES = {"composite": "composite.npz",
-                     "composite-purified": "composite_purified.npz",
-                     "composite-assigned": "composite_assigned.npz",
-                     "composite-assigned-rows": "composite_assigned_rows.npz",
-                     "composite-gpi": "composite_gpi.npz",
-                     "composite-gated": "composite_gated.npz"}
+
+@dataclass(frozen=True)
+class Experiment:
+    """One of the thesis's section 4.4 experiments: a road and the basis subset it uses
+    (``None``: the full basis), with the thesis figure it reproduces."""
+
+    id: str
+    road: str
+    use: tuple[str, ...] | None
+    figure: str
+    description: str
+
+
+#: The thesis's section 4.4 experiments, in the order of the text.
+EXPERIMENTS: tuple[Experiment, ...] = (
+    Experiment("road6", "road6", None, "4.12", "R3 -> R4 -> R1 with the full basis"),
+    Experiment("road1-R7R8", "road1", ("R7", "R8"), "4.13", "R7 -> R8 with the basis {R7, R8}"),
+    Experiment("road1-R1-R6", "road1", ("R1", "R2", "R3", "R4", "R5", "R6"), "4.14",
+               "R7 -> R8 with the basis {R1..R6}"),
+    Experiment("road1", "road1", None, "4.15", "R7 -> R8 with the full basis {R1..R8}"),
+    Experiment("road7", "road7", None, "4.16", "unseen road 7"),
+    Experiment("road8", "road8", None, "4.17", "unseen road 8"),
+    Experiment("road9", "road9", None, "4.18", "unseen road 9"),
+    Experiment("road2", "road2", None, "4.19", "diagonal 1: right part paved, widening"),
+    Experiment("road3", "road3", None, "4.20", "diagonal 2: left part paved, widening"),
+    Experiment("road4", "road4", None, "4.21", "diagonal 3: narrowing to the right"),
+    Experiment("road5", "road5", None, "4.22", "diagonal 4: narrowing to the left"),
+)
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """Settings of ``lanegame evaluate`` (:func:`lanegame.pipeline.evaluate.evaluate_roads`).
+
+    steps        steps per drive (thesis 4,500)   [steps]
+    replicates   drives per policy and road, at least 2 (replicate j of every policy meets
+                 the same traffic: lanegame.seeds, docs/model.md section 9)
+    backend      grid | highway | sumo (lanegame.adapters.registry)
+    workers      processes for the simulator backends
+    seed         master seed of the drives
+    calibrated   where the grid's calibrated traffic came from (its calibration.json), or
+                 None: recorded with the settings; the traffic itself is the
+                 :class:`lanegame.pipeline.values.Calibration` handed to ``evaluate_roads``
+                 (which sets this field from it)
+    composition  the composition settings (lanegame compose)
+    nature_table whether each composition also writes its worst case over nature (12
+                 exact evaluations per policy)
+    traffic      the simulators' traffic mode, MODE[:key=value,...] (lanegame.traffic)
+    margin       equivalence margin of the paired verdicts (comparisons.csv)  [reward/step]
+    off_paved_tolerance  a policy is as good as the demonstrator when its off-paved rate is
+                 at most the demonstrator's plus this (docs/model.md section 5.6)  [per step]
+    collision_tolerance  ... and its collision rate at most the demonstrator's plus this
+                 [per step]
+    front        whether each grid road's exact front of (off-paved, collisions) is computed
+                 (front.csv; docs/model.md section 5.7)
+    """
+
+    steps: int = 4500
+    replicates: int = 20
+    backend: str = "grid"
+    workers: int = 1
+    seed: int = 0
+    calibrated: str | None = None
+    composition: CompositionConfig = field(default_factory=CompositionConfig)
+    nature_table: bool = True
+    traffic: Traffic = DEFAULT_TRAFFIC
+    margin: float = 0.01
+    off_paved_tolerance: float = 0.005
+    collision_tolerance: float = 0.0005
+    front: bool = True
+
+    def __post_init__(self):
+        check_replicates(self.replicates)
+        if not self.margin >= 0:
+            raise ValueError(f"margin must be >= 0 (got {self.margin})")
+        for name in ("off_paved_tolerance", "collision_tolerance"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
+
+
+def _thesis_roads() -> tuple[str, ...]:
+    # read when a config is made, not when the module is imported
+    return tuple(load_suite("thesis").roads)
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """Budgets of one reproduction (:func:`lanegame.pipeline.reproduce.reproduce`; defaults:
+    the thesis's; ``--quick``: a smoke test).
+
+    basis         the Phase 1 settings (``lanegame basis``; its ``workers`` is replaced by
+                  :func:`reproduce`'s)
+    experiments   ids of the 4.4 experiments to run
+    roads         evaluation roads (default: the ``thesis`` suite's, road1..road11)
+    evaluate      drive settings and composition settings (lanegame evaluate)
+    """
+
+    basis: BasisConfig = field(default_factory=BasisConfig)
+    experiments: tuple[str, ...] = tuple(e.id for e in EXPERIMENTS)
+    roads: tuple[str, ...] = field(default_factory=_thesis_roads)
+    evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
+    quick: bool = False
 
 
 @dataclass(frozen=True)
@@ -44,15 +144,16 @@ class RoadComposition:
     ``lanegame compose`` writes, in memory.
 
     road, config     the road and the composition settings
-    basis_dir        the basis directory (``lanegame basis``); ``names`` its primitives (n,)
-                     in the order used, ``basis_hash`` the SHA-256 of their files
+    basis_dir        where the basis came from (:attr:`lanegame.pipeline.values.Basis.source`:
+                     its directory, ``""`` in memory); ``names`` its primitives (n,) in the
+                     order used, ``basis_hash`` their digest (``Basis.digest``)
     values_from      ``grid`` or the backend that sampled Monte Carlo values
     label            the figure's title (None: a title made of the road, basis and settings)
     result           the learning step's :class:`lanegame.learning.composition.CompositionResult`
                      (weights (T + 1, R, n), game values (T, R), ...); None when the
                      composition was read back from a run directory
     composites       name -> :class:`lanegame.grid.Policy` over the road's rows (C, L, N, 3), as
-                     saved (metadata included), in the order of :data:`COMPOSITION_FILES`
+                     saved (metadata included), in the order of :data:`COMPOSITION_NAMES`
     weights          weights.csv: iteration, region, player (agent|nature), strategy, weight
     game_values      game_values.csv: iteration, region, game_value
     games            games.csv: region, mw_value, lp_value, mw_check, lp_weights (text), ...
@@ -131,7 +232,8 @@ class EvaluationResult:
     what ``lanegame evaluate`` writes, in memory.
 
     config        the :class:`lanegame.pipeline.evaluate.EvaluateConfig`
-    roads         the roads' names, in order; ``basis_dir``, ``basis_hash`` the basis
+    roads         the roads' names, in order; ``basis_dir``, ``basis_hash`` the basis's source
+                  and digest (:class:`lanegame.pipeline.values.Basis`)
     metrics       metrics.csv: the columns of :data:`lanegame.pipeline.evaluate.COLUMNS`, one
                   row per (road, policy)
     replicates    replicates.csv: :data:`lanegame.pipeline.evaluate.REPLICATE_COLUMNS`, one row
@@ -173,7 +275,8 @@ class ReproductionResult:
     """The thesis's Chapter 4 end to end (:func:`lanegame.pipeline.reproduce.reproduce`).
 
     config        the :class:`lanegame.pipeline.reproduce.ReproduceConfig`
-    basis_dir     the Phase 1 basis; ``names`` its primitives, ``basis_hash`` their SHA-256
+    basis_dir     where the Phase 1 basis came from (``Basis.source``; ``""`` in memory);
+                  ``names`` its primitives, ``basis_hash`` their digest
     experiments   the section 4.4 experiments run, in the order of the text
     compositions  experiment id -> its :class:`RoadComposition`
     evaluation    the section 4.5 evaluation (:class:`EvaluationResult`)
@@ -182,7 +285,7 @@ class ReproductionResult:
     """
 
     config: ReproduceConfig
-    basis_dir: Path
+    basis_dir: str
     names: tuple[str, ...]
     basis_hash: str
     experiments: tuple[Experiment, ...]

@@ -10,13 +10,12 @@ ScenarioSession` (docs/model.md section 8).
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
 from typing import Any
 
 from ..errors import SettingError
 from ..road import Road
 from ..traffic import DEFAULT_TRAFFIC, Traffic
+from .values import Calibration
 
 __all__ = ["SCENARIO_LABEL", "is_scenario_road", "road_traffic", "traffic_label"]
 
@@ -29,15 +28,15 @@ def is_scenario_road(road: Road) -> bool:
     return str(road.source).endswith(".sumocfg")
 
 
-def road_traffic(cfg: Any, road: Road) -> Traffic:
-    """The traffic mode that drives ``road`` under a config with ``backend``, ``traffic`` (a
-    :class:`Traffic`) and ``calibrated`` fields: the grid with a calibration drives the thesis's
+def road_traffic(cfg: Any, road: Road, calibration: Calibration | None = None) -> Traffic:
+    """The traffic mode that drives ``road`` under a config with ``backend`` and ``traffic``
+    (a :class:`Traffic`) fields: the grid with a ``calibration`` drives the thesis's
     process with the calibrated parameters; a scenario on SUMO drives its own demand (only
     ``thesis``, the default, is accepted there); a scenario on the grid without a calibration
     is refused (the grid cannot drive its demand)."""
     traffic = cfg.traffic
     backend = cfg.backend
-    if backend == "grid" and getattr(cfg, "calibrated", None):
+    if backend == "grid" and calibration is not None:
         return DEFAULT_TRAFFIC
     if is_scenario_road(road) and backend == "grid":
         # the grid would drive the thesis's arrivals, not the scenario's demand: refused
@@ -54,15 +53,12 @@ def road_traffic(cfg: Any, road: Road) -> Traffic:
     return traffic.check(backend)
 
 
-def traffic_label(cfg: Any, road: Road) -> str:
+def traffic_label(cfg: Any, road: Road, calibration: Calibration | None = None) -> str:
     """The ``traffic`` column of ``road``'s rows: the mode's spec; ``scenario`` for a
-    scenario's own demand on SUMO; for the grid with a calibration, the mode the calibration
-    observed (its ``traffic`` key; ``thesis`` for older files)."""
+    scenario's own demand on SUMO; for the grid with a ``calibration``, the mode the
+    calibration observed (:attr:`Calibration.traffic`)."""
     if is_scenario_road(road) and cfg.backend == "sumo":
         return SCENARIO_LABEL
-    if cfg.backend == "grid" and getattr(cfg, "calibrated", None):
-        try:
-            return str(json.loads(Path(cfg.calibrated).read_text()).get("traffic", "thesis"))
-        except (OSError, ValueError, AttributeError):
-            return "thesis"
+    if cfg.backend == "grid" and calibration is not None:
+        return calibration.traffic
     return cfg.traffic.spec()
