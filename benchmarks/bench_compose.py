@@ -86,13 +86,16 @@ def main() -> int:
     runs = []
     if args.assign_only:
         return assign_only(basis, cfg, lengths, args.smoke, args.methods.split(","))
+    from lanegame.evaluation.basis_runs import load_basis
+
+    primitives = load_basis(basis)
     for rows in lengths:
         road = road_of(rows)
         out = prepare_output_dir(tempfile.mkdtemp(prefix=f"bench-compose-{rows}-"))
         parts.clear()
         load = os.getloadavg()[0]
         t0, c0 = time.perf_counter(), time.process_time()
-        composed = pc.run_composition(road, basis, None, cfg, progress=False)
+        composed = pc.run_composition(road, primitives, cfg, progress=False)
         write(composed, out)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         run = {"rows": rows, "regions": road.n_regions, "wall_s": round(wall, 2),
@@ -118,10 +121,10 @@ def _timed_search(model, basis, start, method: str) -> tuple[object, float, floa
 
 def reference(road, basis_dir, composed) -> dict:
     """The reference (sweep) assignment search from the run's start, beside the run's."""
+    from lanegame.evaluation.basis_runs import load_basis
     from lanegame.grid import RoadModel
-    from lanegame.pipeline.compose import load_basis
 
-    _, basis, _ = load_basis(basis_dir, list(composed.names))
+    basis = list(load_basis(basis_dir, list(composed.names)).policies)
     start = composed.result.final_weights.argmax(axis=1)
     model = RoadModel.from_road(road)
     ref, wall, cpu = _timed_search(model, basis, start, "sweep")
@@ -136,12 +139,12 @@ def reference(road, basis_dir, composed) -> dict:
 def assign_only(basis_dir, cfg, lengths: list[int], smoke: bool, methods: list[str]) -> int:
     """``--assign-only``: both assignment searches on each length from road11's purified
     composition repeated along the road."""
+    from lanegame.evaluation.basis_runs import load_basis
     from lanegame.grid import RoadModel
     from lanegame.learning.composition import compose
-    from lanegame.pipeline.compose import load_basis
     from lanegame.scenarios import load_road
 
-    _, basis, _ = load_basis(basis_dir)
+    basis = list(load_basis(basis_dir).policies)
     base = load_road("road11")
     pure = compose(base, basis, cfg).final_weights.argmax(axis=1)
     runs = []

@@ -142,7 +142,10 @@ def main() -> int:
         atomic_write_text(out / "roads" / f"{r.name}.toml", road_to_toml(r))
     eval_dir = out / "evaluation"
     t1 = time.time()
-    parts = pool_map(_evaluate_job, [(r, basis, cfg) for r in roads],
+    from lanegame.evaluation.basis_runs import load_basis
+
+    primitives = load_basis(basis)  # read once, handed to every job
+    parts = pool_map(_evaluate_job, [(r, primitives, cfg) for r in roads],
                       args.workers, [r.rows for r in roads])
     result = combine(parts, cfg)
     write_evaluation(result, eval_dir)

@@ -32,7 +32,7 @@ def main() -> int:
     args = ap.parse_args()
     from lanegame import cli
     from lanegame.errors import UserError
-    from lanegame.pipeline.compose import load_basis
+    from lanegame.evaluation.basis_runs import load_basis
 
     out = Path(args.out or tempfile.mkdtemp(prefix="bench-reproduce-"))
     if args.smoke:

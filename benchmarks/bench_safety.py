@@ -75,14 +75,16 @@ def lexicographic_oracle(model, tol: float = 1e-9):
 
 def road_rows(road, basis_dir: str, comp_cfg, criteria: dict[str, tuple]) -> list[dict]:
     """Every (criterion, policy) row of one road; ``criteria[name] = (weight, budget)``."""
+    from lanegame.evaluation.basis_runs import load_basis
     from lanegame.grid import RoadModel, expert_policy
     from lanegame.learning.apprenticeship import random_policy
     from lanegame.learning.composition import compose, long_run_many
     from lanegame.learning.planning import optimal_policy, safe_optimal_policy
     from lanegame.learning.state_composition import StateCompositionConfig, state_compositions
-    from lanegame.pipeline.compose import assignment_search, load_basis, state_inputs
+    from lanegame.pipeline.compose import assignment_search, state_inputs
 
-    names, basis, _ = load_basis(basis_dir)
+    primitives = load_basis(basis_dir)
+    names, basis = list(primitives.names), list(primitives.policies)
     model = RoadModel.from_road(road)
     t0 = time.perf_counter()
     res = compose(road, basis, comp_cfg, names=names, progress=False)

@@ -45,10 +45,10 @@ def main() -> int:
     ap.add_argument("--no-thesis", action="store_true")
     ap.add_argument("--smoke", action="store_true")
     args = ap.parse_args()
+    from lanegame.evaluation.basis_runs import load_basis
     from lanegame.grid import RoadModel
     from lanegame.learning.assignment import assign_primitives
     from lanegame.learning.composition import CompositionConfig, compose
-    from lanegame.pipeline.compose import load_basis
     from lanegame.scenarios import load_road, load_suite
     from lanegame.scenarios.generate import random_roads
 
@@ -57,7 +57,7 @@ def main() -> int:
 
     basis_dir = Path(args.basis) if args.basis else standin_basis(
         Path(tempfile.mkdtemp(prefix="bench-schedule-basis-")))
-    names, basis, _ = load_basis(basis_dir)
+    basis = list(load_basis(basis_dir).policies)
     base = CompositionConfig(iterations=30) if args.smoke else CompositionConfig()
     roads = [] if args.no_thesis else [load_road(r) for r in load_suite("thesis").roads]
     if args.smoke:

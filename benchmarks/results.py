@@ -98,10 +98,11 @@ def _run_reproduce(smoke: bool, work: Path) -> tuple[str, dict]:
         import contextlib
 
         with contextlib.redirect_stdout(sys.stderr):
+            from lanegame.evaluation.basis_runs import load_basis
             from lanegame.evaluation.runs import write_reproduction
 
-            write_reproduction(reproduce(cfg, standin_basis(work / "standin-basis"), workers=1),
-                               out)
+            basis = load_basis(standin_basis(work / "standin-basis"))
+            write_reproduction(reproduce(cfg, basis, workers=1), out)
         command = "python benchmarks/results.py --smoke (the experts as the basis, one road)"
     else:
         argv = ["lanegame", "reproduce", "--out", str(out)]

@@ -248,12 +248,13 @@ def test_evaluate_kind_end_to_end(tmp_path):
     ref = basis_mod.run_basis(roads, cfg, progress=False).results
     (bdir,) = (tmp_path / "o" / "basis").iterdir()
     # evaluate's reuse check accepts the composite the compose task left (no recomposition)
+    from lanegame.evaluation.basis_runs import load_basis
     from lanegame.evaluation.runs import reusable_composition
     from lanegame.learning.composition import CompositionConfig
     from lanegame.pipeline import evaluate as ev
 
     cfg_ev = ev.EvaluateConfig(composition=CompositionConfig(iterations=10))
-    assert reusable_composition(work, load_road("road1"), bdir, cfg_ev) is not None
+    assert reusable_composition(work, load_road("road1"), load_basis(bdir), cfg_ev) is not None
     for road, r in zip(roads, ref, strict=True):
         ours = Policy.load(bdir / "policies" / f"{road.name}.npz")
         # equal up to rounding (BLAS summation order may differ between processes)

@@ -136,7 +136,11 @@ def test_bad_options(tmp_path, capsys, monkeypatch):
 
 
 def test_calibrate_writes_nothing_and_the_result_round_trips(tmp_path, monkeypatch):
-    from lanegame.evaluation.basis_runs import load_calibration_result, write_calibration
+    from lanegame.evaluation.basis_runs import (
+        load_calibration,
+        load_calibration_result,
+        write_calibration,
+    )
     from lanegame.scenarios import load_road
 
     _fake_backend(monkeypatch, p=0.2)
@@ -154,7 +158,8 @@ def test_calibrate_writes_nothing_and_the_result_round_trips(tmp_path, monkeypat
                           "traffic", "method", "configured"]
     assert data["roads"] == ["R1", "R2"] and data["configured"]["spawn_probability"] == 0.5
     assert load_calibration_result(path) == res
-    assert C.load_calibration(path)[0] == res.spawn_probability
+    # the value evaluate takes: read from the file, or of the result in memory
+    assert load_calibration(path) == res.calibration(str(path))
 
 
 def test_calibrate_names_the_setting():
@@ -181,15 +186,17 @@ def test_command_on_sumo(tmp_path, capsys):
 
 
 def test_calibrated_road_checks_the_lane_count(tmp_path):
+    from lanegame.evaluation.basis_runs import load_calibration
     from lanegame.scenarios import load_road
 
     path = tmp_path / "calibration.json"
     path.write_text(json.dumps({"spawn_probability": 0.3, "lane_weights": [1, 1, 2, 0, 0]}))
-    road = C.calibrated_road(load_road("R1"), path)
+    road = C.calibrated_road(load_road("R1"), load_calibration(path))
     assert road.spawn_probability == 0.3
     np.testing.assert_allclose(road.lane_weights, [0.25, 0.25, 0.5, 0, 0])
     path.write_text(json.dumps({"spawn_probability": 0.3, "lane_weights": [1, 1, 2]}))
-    with pytest.raises(UserError, match=r"lane_weights: 3 weights for road R1 with 5 lanes"):
-        C.calibrated_road(load_road("R1"), path)
+    with pytest.raises(UserError, match=r"calibration.json: lane_weights: 3 weights for road R1 "
+                                        r"with 5 lanes"):
+        C.calibrated_road(load_road("R1"), load_calibration(path))
     with pytest.raises(UserError, match=r"none.json: no such file"):
-        C.calibrated_road(load_road("R1"), tmp_path / "none.json")
+        load_calibration(tmp_path / "none.json")

@@ -15,7 +15,7 @@ from lanegame.evaluation.runs import targets, thesis_tables
 from lanegame.evaluation.tables import reference_tables
 from lanegame.grid import Records, expert_policy
 from lanegame.learning.planning import COLLISION_BUDGET, COLLISION_WEIGHT, weight_ladder
-from lanegame.pipeline.compose import EXPERIMENTS, load_basis
+from lanegame.pipeline.compose import EXPERIMENTS
 from lanegame.pipeline.evaluate import (
     COLUMNS,
     REPLICATE_COLUMNS,
@@ -246,14 +246,6 @@ def test_bad_basis_and_use(capsys, tmp_path, basis_dir):
                        "--out", str(f))
     one_line_error(code, err, "--out", "existing file")
     assert f.read_text() == "x"
-
-
-def test_load_basis_order_and_hash(basis_dir):
-    names, pols, h = load_basis(basis_dir)
-    assert names == [f"R{i}" for i in range(1, 9)] and len(pols) == 8
-    names2, _, h2 = load_basis(basis_dir, ["R8", "R1"])
-    assert names2 == ["R8", "R1"] and h2 != h
-    assert load_basis(basis_dir)[2] == h
 
 
 def test_metrics_from_records_known_answer():

@@ -62,14 +62,14 @@ def test_demo_holds_what_the_guard_counts_per_episode(tmp_path):
 def test_evaluate_holds_what_the_guard_counts_per_replicate_row(tmp_path, basis_dir):
     """evaluate road1 (basis R7, R8: 8 policies) at 2 steps and 1,000 and 5,000 replicates:
     the extra rows of replicates.csv, their statistics and files."""
-    from lanegame.pipeline.compose import load_basis
+    from lanegame.evaluation.basis_runs import load_basis
 
     basis = tmp_path / "basis"
     (basis / "policies").mkdir(parents=True)
     for name in ("R7", "R8"):
         (basis / "policies" / f"{name}.npz").write_bytes(
             (basis_dir / "policies" / f"{name}.npz").read_bytes())
-    policies = policy_count(EvaluateConfig(), len(load_basis(basis)[0]))
+    policies = policy_count(EvaluateConfig(), len(load_basis(basis)))
 
     def run(replicates: int) -> int:
         return _peak(["evaluate", "--basis", str(basis), "--roads", "road1", "--steps", "2",

@@ -42,13 +42,15 @@ LIBRARIES = {Path(p).resolve() for p in (sys.prefix, sys.base_prefix, sys.exec_p
 
 
 def _allowed(path: str) -> bool:
-    """The package's built-in roads and suites, its compiled kernels' cache, the Python
-    installation's own files and the process's own state (``/proc/self``, which the BLAS
-    thread limiter reads): what a computation may open that no user named."""
-    if path.startswith("/proc/self/"):
+    """The package's built-in roads and suites, its own source and compiled kernels' cache
+    (numba checks a kernel's source against its cache), the Python installation's own files
+    and the machine's state in ``/proc`` (the BLAS thread limiter and numba read it): what a
+    computation may open that no user named."""
+    if path.startswith("/proc/"):
         return True
     p = Path(path).resolve()
-    if p.is_relative_to(PACKAGE / "scenarios") or "__pycache__" in p.parts:
+    if p.is_relative_to(PACKAGE / "scenarios") or "__pycache__" in p.parts or (
+            p.is_relative_to(PACKAGE) and p.suffix == ".py"):
         return True
     return any(p.is_relative_to(lib) for lib in LIBRARIES)
 
@@ -171,9 +173,11 @@ def test_a_saved_and_reloaded_basis_gives_identical_results(learned, tmp_path):
     road = load_road("road1")
     cfg = EvaluateConfig(steps=40, replicates=2, composition=TINY, front=False)
     ra, rb = (evaluate_roads([road], basis, cfg, progress=False) for basis in (mem, disk))
-    for name in ("metrics", "replicates", "gaps", "search"):
+    for name in ("metrics", "replicates", "gaps"):
         pd.testing.assert_frame_equal(getattr(ra, name), getattr(rb, name), check_exact=True,
                                       obj=name)
+    pd.testing.assert_frame_equal(ra.search.drop(columns="seconds"),  # timing aside
+                                  rb.search.drop(columns="seconds"), check_exact=True)
     ca, cb = ra.compositions["road1"], rb.compositions["road1"]
     for name in ("weights", "game_values", "games", "assignment", "gate", "nature"):
         pd.testing.assert_frame_equal(getattr(ca, name), getattr(cb, name), check_exact=True,
@@ -185,8 +189,9 @@ def test_a_saved_and_reloaded_basis_gives_identical_results(learned, tmp_path):
 
 def test_a_policy_rebuilt_or_read_back_is_the_same_to_the_bit(tmp_path):
     rng = np.random.default_rng(3)
-    raw = rng.random((7, 3, 4, 3))
+    raw = rng.dirichlet(np.ones(3), size=(7, 3, 4)) * (1 + 1e-10)  # rows a little off 1
     p = Policy(raw, "p", {"k": 1})
+    assert not np.array_equal(p.table, raw)  # normalised when made
     assert raw.flags.writeable  # the caller's array is left alone
     p.save(tmp_path / "p.npz")
     back = Policy.load(tmp_path / "p.npz")
@@ -194,9 +199,10 @@ def test_a_policy_rebuilt_or_read_back_is_the_same_to_the_bit(tmp_path):
     again = dataclasses.replace(p, name="q", normalise=False)
     np.testing.assert_array_equal(again.table, p.table)
     np.testing.assert_allclose(Policy(p.table).table.sum(axis=-1), 1.0, atol=1e-15)
-    # a table that is not a policy's is refused either way
+    # a table a little off is normalised even so; one that is not a policy's is refused
+    np.testing.assert_array_equal(Policy(raw, normalise=False).table, p.table)
     with pytest.raises(ValueError):
-        Policy(raw, normalise=False)
+        Policy(raw * 1.5, normalise=False)
 
 
 def test_basis_value_subset_and_digest(basis_dir):

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from lanegame.evaluation.basis_runs import load_basis
 from lanegame.evaluation.compare import comparisons, exact_verdict
 from lanegame.evaluation.yardstick import (
     as_good_table,
@@ -41,7 +42,7 @@ TINY = {"steps": 60, "replicates": 3,
 @pytest.fixture(scope="module")
 def road1_result(basis_dir):
     """road1 evaluated on the grid at a tiny budget, the front included."""
-    return ev.evaluate_roads([load_road("road1")], basis_dir,
+    return ev.evaluate_roads([load_road("road1")], load_basis(basis_dir),
                              ev.EvaluateConfig(**TINY), progress=False)
 
 
@@ -90,7 +91,7 @@ def test_composition_never_sees_the_expert(monkeypatch, basis_dir):
             composing["now"] = False
 
     monkeypatch.setattr(ev, "run_composition", composed)
-    res = ev.evaluate_road(load_road("road2"), basis_dir,
+    res = ev.evaluate_road(load_road("road2"), load_basis(basis_dir),
                            ev.EvaluateConfig(**TINY, front=False), progress=False)
     assert "expert" in set(res.metrics.policy)
     # the composition's own inputs: the basis and the road, nothing of the demonstrator
