@@ -1,8 +1,11 @@
 """The pipeline: library functions that take a typed, frozen config and return typed, frozen
 results, one module per step of the thesis's Chapter 4 (docs/model.md sections 3-5). The
-pipeline computes and writes nothing: :mod:`lanegame.evaluation` writes its results into run
-directories (:mod:`lanegame.evaluation.runs`, :mod:`lanegame.evaluation.basis_runs`) and
-builds the reports.
+pipeline computes and writes nothing, and takes its inputs as values (a
+:class:`~lanegame.pipeline.values.Basis`, a :class:`~lanegame.pipeline.values.Calibration`):
+the one file it reads itself is a demonstration set the user names (Phase 1's
+``demos_from``). :mod:`lanegame.evaluation` reads run directories into those values and
+writes the results into run directories (:mod:`lanegame.evaluation.runs`,
+:mod:`lanegame.evaluation.basis_runs`) and builds the reports.
 
 * :mod:`~lanegame.pipeline.basis`: Phase 1, a primitive policy per basis road (thesis 4.3,
   Algorithm 2);
@@ -14,8 +17,9 @@ builds the reports.
   :mod:`lanegame.evaluation.reproduction`'s);
 * :mod:`~lanegame.pipeline.demo`: one road driven, Monte Carlo beside the exact model;
 * :mod:`~lanegame.pipeline.roads`: the table of roads; :mod:`~lanegame.pipeline.traffic`: the
-  traffic mode that drives a road and its rows' label; :mod:`~lanegame.pipeline.results`:
-  the typed results of compose, evaluate and reproduce; :mod:`~lanegame.pipeline.budget`:
+  traffic mode that drives a road and its rows' label; :mod:`~lanegame.pipeline.values`: the
+  inputs of Phase 2 (a basis, a calibration); :mod:`~lanegame.pipeline.results`: the typed
+  settings and results of compose, evaluate and reproduce; :mod:`~lanegame.pipeline.budget`:
   a drive's memory and time, estimated before it runs; :mod:`~lanegame.pipeline.front`: the
   exact front of a grid road's off-paved and collision rates (docs/model.md section 5.7).
 
