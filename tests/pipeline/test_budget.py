@@ -1,5 +1,5 @@
 """The drive budget (lanegame.pipeline.budget): the memory arithmetic and its refusal, the
-time model, and the measured speed's cache."""
+time model, and the measured speed's cache (lanegame.evaluation.speed)."""
 
 from __future__ import annotations
 
@@ -8,15 +8,15 @@ import json
 import pytest
 
 from lanegame.errors import UserError
+from lanegame.evaluation import speed as machine
+from lanegame.evaluation.speed import drive_budget, speed_cache_path
+from lanegame.evaluation.speed import machine_speed as speed
 from lanegame.pipeline import budget
 from lanegame.pipeline.budget import (
     RECORD_BYTES,
     Speed,
     announce,
     check_memory,
-    drive_budget,
-    speed,
-    speed_cache_path,
 )
 
 
@@ -47,13 +47,13 @@ def test_the_time_model():
 def test_the_speed_is_measured_once_and_cached(tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     calls = []
-    real = budget._measure
+    real = budget.measure_speed
 
     def counted(backend):
         calls.append(backend)
         return real(backend)
 
-    monkeypatch.setattr(budget, "_measure", counted)
+    monkeypatch.setattr(budget, "measure_speed", counted)
     first = speed("grid")
     assert first is not None and not first.cached and calls == ["grid"]
     assert first.per_step > 0 and first.per_episode_step >= 0
@@ -75,8 +75,8 @@ def test_an_unwritable_cache_still_gives_a_speed(tmp_path, monkeypatch):
 
 
 def test_announced_only_past_a_minute(monkeypatch, capsys):
-    monkeypatch.setattr(budget, "speed", lambda backend, measure=True: Speed(
-        backend, 1e-3, 0.0, "2026-01-01T00:00:00Z", cached=True))
+    monkeypatch.setattr(machine, "machine_speed", lambda backend, measure=True: Speed(
+        backend, 1e-3, 0.0, "2026-01-01T00:00:00Z", cached=True, source=str(speed_cache_path())))
     short = drive_budget("grid", 1000, 20, 12, "12 policies x 1 road x 20 replicates")
     assert short.seconds == pytest.approx(12.0) and not announce(short)
     long = drive_budget("grid", 100_000, 20, 12, "12 policies x 1 road x 20 replicates")

@@ -91,25 +91,10 @@ def test_the_scan_finds_every_kind_of_write():
                          "pd.read_csv(p)\nPolicy.load(p)\nx.copy()\n") == []
 
 
-# the one write that is not a run's output: the drive-speed figure the budget measures once per
-# machine, cached in $XDG_CACHE_HOME (lanegame.pipeline.budget)
-MACHINE_CACHE = {"budget.py": ["atomic_write_text(path, json.dumps(cache, indent=2, sort_keys"]}
-
-
-def _writes(path: Path) -> list[str]:
-    allowed = MACHINE_CACHE.get(path.name, [])
-    return [w for w in writing_calls(path.read_text())
-            if not any(w.split(": ", 1)[1].startswith(a) for a in allowed)]
-
-
 @pytest.mark.parametrize("path", sorted(p.name for p in PIPELINE.glob("*.py")))
 def test_pipeline_module_writes_nothing(path):
-    assert _writes(PIPELINE / path) == [], path
-
-
-def test_the_machine_cache_is_the_one_exception():
-    # the budget's cache is written where the exception says (it is not stale)
-    assert len(writing_calls((PIPELINE / "budget.py").read_text())) == 1
+    # the drive-speed cache of the budget included: lanegame.evaluation.speed keeps it
+    assert writing_calls((PIPELINE / path).read_text()) == [], path
 
 
 def _imports_evaluation(path: Path) -> list[str]:

@@ -14,8 +14,9 @@ from ..batch.ledger import LEDGER
 from ..batch.plan import CALIBRATED, plan_tasks
 from ..batch.runner import BatchConfig, _fingerprint, run_batch
 from ..batch.tasks import DEFAULT_SETTINGS, TASK_KINDS
+from ..evaluation.speed import drive_budget
 from ..grid.size import check_size
-from ..pipeline.budget import DriveBudget, announce, check_memory, drive_budget
+from ..pipeline.budget import DriveBudget, announce, check_memory
 from ..pipeline.evaluate import EvaluateConfig, policy_count
 from ..runio import run_directory
 from ..scenarios import load_road, load_suite

@@ -8,8 +8,9 @@ from __future__ import annotations
 import time
 
 from ..errors import SettingError, UserError
+from ..evaluation.speed import drive_budget
 from ..pipeline import calibrate as pipeline
-from ..pipeline.budget import announce, drive_budget
+from ..pipeline.budget import announce
 from ..pipeline.calibrate import BACKENDS, CalibrateConfig, CalibrationResult
 from ..pipeline.traffic import road_traffic
 from ..runio import run_directory

@@ -9,9 +9,10 @@ import contextlib
 import time
 
 from ..evaluation.basis_runs import write_demo
+from ..evaluation.speed import drive_budget
 from ..grid.size import check_size
 from ..pipeline import demo as pipeline
-from ..pipeline.budget import announce, check_memory, demo_episode_bytes, drive_budget
+from ..pipeline.budget import announce, check_memory, demo_episode_bytes
 from ..pipeline.demo import POLICIES, DemoConfig
 from ..road import Road
 from ..runio import run_directory

@@ -24,7 +24,8 @@ from ..evaluation.runs import (
     targets,
     write_evaluation,
 )
-from ..pipeline.budget import announce, check_memory, drive_budget
+from ..evaluation.speed import drive_budget
+from ..pipeline.budget import announce, check_memory
 from ..pipeline.evaluate import (
     EvaluateConfig,
     check_roads,

@@ -24,10 +24,10 @@ first. Two estimates, from arithmetic and one measured figure:
   batch of ``replicates`` episodes per policy: a per-step overhead plus a per-episode cost),
   and ``steps x replicates x per_episode_step / workers`` for a simulator (one episode at a
   time). The two figures of a backend are measured on this machine the first time they are
-  needed (a few short drives of ``road6``: a fraction of a second on the grid, a few seconds
-  for a simulator) and cached in ``$XDG_CACHE_HOME/lanegame/speed.json`` (default
-  ``~/.cache/lanegame``), keyed by backend, host and lanegame version; delete the file to
-  measure again. The estimate is printed on stderr when the drives will take longer than
+  needed (:func:`measure_speed`: a few short drives of ``road6``, a fraction of a second on
+  the grid, a few seconds for a simulator) and cached by the evaluation layer in
+  ``$XDG_CACHE_HOME/lanegame/speed.json`` (:mod:`lanegame.evaluation.speed`; this module
+  reads and writes no file). The estimate is printed on stderr when the drives will take longer than
   :data:`ANNOUNCE_SECONDS`.
 
 Composition and model building are not in the time estimate (the size guard announces a long
@@ -36,25 +36,20 @@ model build itself).
 
 from __future__ import annotations
 
-import contextlib
-import json
-import os
-import platform
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 from ..adapters.registry import get_backend
 from ..errors import UserError
 from ..grid.size import human_bytes, human_seconds, memory_limit
 from ..grid.space import car_space, uniform_policy
-from ..runio import atomic_write_text, versions
 
 __all__ = ["ANNOUNCE_SECONDS", "DEMO_STEP_BYTES", "RECORD_BYTES", "REPLICATE_ROW_BYTES",
            "REPLICATE_ROW_SECONDS",
            "DriveBudget", "Speed", "announce", "check_budget", "demo_episode_bytes",
-           "drive_budget", "run_bytes", "speed", "speed_cache_path"]
+           "drive_budget", "measure_speed", "run_bytes"]
 
 #: peak bytes per step and replicate while one policy's drive is recorded and read (18 bytes
 #: of records, the previous policy's still held, the metrics' temporaries; measured 35)
@@ -75,8 +70,6 @@ REPLICATE_ROW_SECONDS = 3e-4
 DEMO_STEP_BYTES = 300
 #: drives estimated to take longer than this are announced on stderr before they start [s]
 ANNOUNCE_SECONDS = 60.0
-#: a cached speed older than this is measured again [s]
-SPEED_MAX_AGE = 30 * 86400
 #: the road the speeds are measured on (five lanes, as the thesis's evaluation roads)
 SPEED_ROAD = "road6"
 
@@ -84,14 +77,17 @@ SPEED_ROAD = "road6"
 @dataclass(frozen=True)
 class Speed:
     """A backend's measured speed: ``per_step`` seconds of overhead per step of a batch,
-    ``per_episode_step`` seconds per step of each episode; ``measured`` a UTC timestamp;
-    ``cached`` whether it came from the cache file."""
+    ``per_episode_step`` seconds per step of each episode; ``measured`` a UTC timestamp
+    (``measured_at`` the same as a ``time.time()``); ``cached`` whether it came from a cache
+    and ``source`` where that cache is (the machine's: :mod:`lanegame.evaluation.speed`)."""
 
     backend: str
     per_step: float
     per_episode_step: float
     measured: str
     cached: bool = False
+    source: str = ""
+    measured_at: float = 0.0
 
     def seconds(self, steps: int, replicates: int, workers: int = 1, batched: bool = True
                 ) -> float:
@@ -100,30 +96,6 @@ class Speed:
             return steps * (self.per_step + self.per_episode_step * replicates)
         return steps * replicates * (self.per_step + self.per_episode_step) / max(
             1, min(workers, replicates))
-
-
-def speed_cache_path() -> Path:
-    """``$XDG_CACHE_HOME/lanegame/speed.json`` (default ``~/.cache/lanegame/speed.json``)."""
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache")
-    return Path(base) / "lanegame" / "speed.json"
-
-
-#: the measuring method's version, part of the cache key: a figure measured by an older
-#: method is measured again rather than trusted (2: simulators warmed up before timing)
-SPEED_METHOD = 2
-
-
-def _key(backend: str) -> str:
-    return (f"{backend}@{platform.node()}@{versions().get('lanegame', '?')}"
-            f"@m{SPEED_METHOD}")
-
-
-def _read_cache(path: Path) -> dict:
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
-    return data if isinstance(data, dict) else {}
 
 
 def _timed(fn) -> float:
@@ -161,34 +133,14 @@ def _measure(backend: str) -> tuple[float, float]:
     return 0.0, per
 
 
-def speed(backend: str, measure: bool = True) -> Speed | None:
-    """The speed of ``backend`` on this machine: cached (:func:`speed_cache_path`), else
-    measured now and cached (``measure``); None when it cannot be measured (a simulator that
-    is not installed: the command reports that itself). A cache that cannot be written is
-    left alone: the figure is used once."""
-    path = speed_cache_path()
-    cache = _read_cache(path)
-    entry = cache.get(_key(backend))
-    try:
-        if isinstance(entry, dict) and time.time() - float(entry["time"]) < SPEED_MAX_AGE:
-            return Speed(backend, float(entry["per_step"]), float(entry["per_episode_step"]),
-                         str(entry["measured"]), cached=True)
-    except (KeyError, TypeError, ValueError):
-        pass
-    if not measure:
-        return None
-    try:
-        per_step, per_episode = _measure(backend)
-    except Exception:  # the estimate is advice: a backend that cannot drive here is reported
-        return None    # by the command itself, with its own line, not by the estimate
+def measure_speed(backend: str) -> Speed:
+    """The speed of ``backend`` measured now (:func:`_measure`; a few short drives of
+    :data:`SPEED_ROAD`), stamped with the time (UTC). Nothing is read or written: the
+    machine's cache of these figures is :func:`lanegame.evaluation.speed.machine_speed`'s."""
+    per_step, per_episode = _measure(backend)
     now = time.time()
-    stamp = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(now))
-    cache[_key(backend)] = {"per_step": per_step, "per_episode_step": per_episode,
-                            "measured": stamp, "time": now, "road": SPEED_ROAD}
-    # an unwritable cache directory: the figure is used once and measured again next time
-    with contextlib.suppress(UserError, OSError):
-        atomic_write_text(path, json.dumps(cache, indent=2, sort_keys=True) + "\n")
-    return Speed(backend, per_step, per_episode, stamp)
+    return Speed(backend, per_step, per_episode,
+                 time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(now)), measured_at=now)
 
 
 @dataclass(frozen=True)
@@ -214,7 +166,8 @@ class DriveBudget:
                f"~{human_bytes(self.bytes)} at a time")
         if self.speed is not None:
             how = "cached" if self.speed.cached else "measured now"
-            out += (f" (speed {how} {self.speed.measured}, {speed_cache_path()}; "
+            where = f", {self.speed.source}" if self.speed.source else ""
+            out += (f" (speed {how} {self.speed.measured}{where}; "
                     f"Ctrl-C keeps finished work for --resume where the command has it)")
         return out
 
@@ -239,15 +192,20 @@ def run_bytes(steps: int, held: int, rows: int = 0, row_bytes: int = REPLICATE_R
 
 def drive_budget(backend: str, steps: int, replicates: int, drives: int, what: str,
                  workers: int = 1, held: int | None = None, measure: bool = True,
-                 rows: int = 0, row_bytes: int = REPLICATE_ROW_BYTES) -> DriveBudget:
+                 rows: int = 0, row_bytes: int = REPLICATE_ROW_BYTES,
+                 speed_of: Callable[[str, bool], Speed | None] | None = None) -> DriveBudget:
     """The budget of ``drives`` drives of ``replicates`` x ``steps`` steps each on ``backend``
     (``what`` describes the drives, e.g. ``"12 policies x 1 road x 20 replicates"``).
     ``held``: replicates whose records are held at once (default ``replicates``; ``demo``
     drives in chunks); ``rows``: per-drive results kept until the run is written
-    (:func:`run_bytes`), each also costing :data:`REPLICATE_ROW_SECONDS`."""
+    (:func:`run_bytes`), each also costing :data:`REPLICATE_ROW_SECONDS`. ``speed_of(backend,
+    measure)``: the backend's speed (:func:`lanegame.evaluation.speed.machine_speed`, the
+    machine's cached figure; ``lanegame.evaluation.speed.drive_budget`` passes it); without
+    it the time is unknown."""
     held = replicates if held is None else held
     nbytes = run_bytes(steps, held, rows, row_bytes)
-    sp = speed(backend, measure) if steps * replicates * drives > 0 else None
+    sp = (speed_of(backend, measure) if speed_of is not None and steps * replicates * drives > 0
+          else None)
     batched = get_backend(backend).module is None
     seconds = None if sp is None else (drives * sp.seconds(steps, replicates, workers, batched)
                                        + rows * REPLICATE_ROW_SECONDS)
