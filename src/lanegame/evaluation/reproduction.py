@@ -122,7 +122,7 @@ def worst_table(evaluation: EvaluationResult) -> pd.DataFrame | None:
     return pd.concat(rows, ignore_index=True) if rows else None
 
 
-def _shown(basis_dir: Path, run_dir: Path) -> str:
+def _shown(basis_dir: str | Path, run_dir: Path) -> str:
     # a basis inside the run is named relative to it (the run is written in a staging
     # directory and moved into place, lanegame.runio)
     try:
