@@ -254,7 +254,7 @@ def _run(args: argparse.Namespace, cfg: EvaluateConfig, roads: list[Road], basis
     result = replace(result, started=started)
     tabs = write_evaluation(result, out)
     if render_dir is not None:
-        render_composites(result, render_dir)
+        render_composites(result, render_dir, calibration=calibration)
     metrics = result.metrics
     from ..evaluation.yardstick import provenance_line, yardstick_lines
 

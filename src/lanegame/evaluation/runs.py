@@ -50,7 +50,7 @@ from ..pipeline.results import (
     ReproductionResult,
     RoadComposition,
 )
-from ..pipeline.values import Basis
+from ..pipeline.values import Basis, Calibration
 from ..runio import (
     atomic_write_bytes,
     atomic_write_text,
@@ -60,7 +60,7 @@ from ..runio import (
 )
 from ..scenarios import load_road
 from ..traffic import parse_traffic
-from .basis_runs import POLICIES, load_basis, load_calibration
+from .basis_runs import POLICIES, load_basis
 from .sections import Report
 from .tables import md_table
 from .thesis_targets import targets, thesis_tables
@@ -477,14 +477,15 @@ def load_evaluation(d: Path, config: EvaluateConfig | None = None) -> Evaluation
         front=front if front is not None else pd.DataFrame())
 
 
-def render_composites(result: EvaluationResult, render_dir: Path, steps: int = 60) -> None:
+def render_composites(result: EvaluationResult, render_dir: Path, steps: int = 60,
+                      calibration: Calibration | None = None) -> None:
     """Save a few PNG frames of each road's composite driving ``steps`` steps in highway-env,
-    into ``render_dir/<road>/``."""
+    into ``render_dir/<road>/`` (each road with the traffic of ``calibration``, when the
+    evaluation had one)."""
     from ..adapters.highway import render_drive
     from ..pipeline.evaluate import driven_road
 
     cfg = result.config
-    calibration = load_calibration(cfg.calibrated) if cfg.calibrated else None
     for road_name in result.roads:
         road = load_road(road_name) if road_name not in result.compositions else \
             result.compositions[road_name].road
