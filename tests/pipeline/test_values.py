@@ -246,3 +246,42 @@ def test_calibration_value_of_a_result_and_of_its_file(tmp_path):
                                                                          "krauss")
     with pytest.raises(UserError, match="2 weights for road road1 with 5 lanes"):
         calibrated_road(load_road("road1"), back)
+
+
+def _pipeline_imports() -> dict[str, set[str]]:
+    """pipeline module -> the pipeline modules it imports, type-only and lazy imports
+    included (every ``from .x import`` and ``from lanegame.pipeline.x import`` anywhere)."""
+    import ast
+
+    root = PACKAGE / "pipeline"
+    names = {p.stem for p in root.glob("*.py")}
+    graph = {}
+    for p in root.glob("*.py"):
+        deps = set()
+        for n in ast.walk(ast.parse(p.read_text())):
+            if isinstance(n, ast.ImportFrom) and n.level == 1:
+                deps |= {n.module.split(".")[0]} if n.module else {a.name for a in n.names}
+            elif isinstance(n, ast.ImportFrom) and (n.module or "").startswith(
+                    "lanegame.pipeline."):
+                deps.add(n.module.split(".")[2])
+        graph[p.stem] = deps & names
+    return graph
+
+
+def test_no_import_circle_in_the_pipeline_even_through_type_only_imports():
+    graph = _pipeline_imports()
+    # the settings and results live where the steps import them from
+    assert {"compose", "evaluate", "reproduce"} <= {m for m, d in graph.items() if "results" in d}
+    assert graph["results"] & {"compose", "evaluate", "reproduce"} == set()
+    seen: dict[str, int] = {}
+
+    def visit(m: str, path: tuple[str, ...]) -> None:
+        assert m not in path, " -> ".join((*path, m))
+        if seen.get(m) == 2:
+            return
+        for d in sorted(graph[m]):
+            visit(d, (*path, m))
+        seen[m] = 2
+
+    for m in sorted(graph):
+        visit(m, ())
