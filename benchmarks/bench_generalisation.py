@@ -42,11 +42,11 @@ def summarise(metrics, gaps) -> dict:
     """Per composite: roads where it is >= every primitive within its CI, mean margin over
     the best primitive (Monte Carlo means), gap closed (exact), mean collision rate."""
     from lanegame.evaluation.thesis_targets import targets
-    from lanegame.pipeline.evaluate import ORACLE, is_primitive
+    from lanegame.pipeline.roles import ORACLE, Role, is_primitive, role_of
 
     out = {}
     coll = metrics.pivot_table(index="road", columns="policy", values="collision_rate")
-    for name in [p for p in dict.fromkeys(metrics.policy) if str(p).startswith("composite")]:
+    for name in [p for p in dict.fromkeys(metrics.policy) if role_of(p) is Role.COMPOSITE]:
         t = targets(metrics, name, gaps)
         tab = t["table"]
         out[name] = {"roads_ok": t["reward_ok"], "roads": t["roads"],

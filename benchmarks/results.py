@@ -113,12 +113,12 @@ def _run_reproduce(smoke: bool, work: Path) -> tuple[str, dict]:
         command = "lanegame reproduce --out RUN"
     wall = time.time() - t0
     from lanegame.evaluation.thesis_targets import targets
-    from lanegame.pipeline.evaluate import is_primitive
+    from lanegame.pipeline.roles import Role, is_primitive, role_of
 
     ev = out / "evaluation"
     metrics = pd.read_csv(ev / "metrics.csv")
     gaps = pd.read_csv(ev / "gaps.csv")
-    composites = [p for p in dict.fromkeys(metrics.policy) if str(p).startswith("composite")]
+    composites = [p for p in dict.fromkeys(metrics.policy) if role_of(p) is Role.COMPOSITE]
     comparisons = pd.read_csv(ev / "comparisons.csv")
     summary = {}
     for c in composites:
@@ -164,7 +164,7 @@ def pairing(reps, composites: list[str]) -> dict:
     half-width of the same drives (``lanegame.stats.paired`` / ``welch_half``)."""
     import numpy as np
 
-    from lanegame.pipeline.evaluate import is_primitive
+    from lanegame.pipeline.roles import is_primitive
     from lanegame.stats import paired, welch_half
 
     out = {}
@@ -321,7 +321,7 @@ def _agreement_of(run: Path) -> dict:
     run's budget, date and wall time from its manifest."""
     import pandas as pd
 
-    from lanegame.evaluation.compare import agreement_counts
+    from lanegame.pipeline.verdicts import agreement_counts
 
     man = json.loads((run / "manifest.json").read_text())
     agr = pd.read_csv(run / "agreement.csv")
@@ -359,7 +359,7 @@ def _run_agreement(smoke: bool, work: Path) -> tuple[str, dict]:
                        check=False, stdout=sys.stderr)
     if r.returncode != 0:
         raise SystemExit(f"results: lanegame batch exited {r.returncode}")
-    from lanegame.evaluation.compare import MARGINS
+    from lanegame.pipeline.verdicts import MARGINS
 
     runs = {"quick": _agreement_of(out)}
     for name, d in SUITE_RUNS.items():

@@ -20,17 +20,16 @@ import pytest
 from lanegame.batch import METRIC_COLUMNS, BatchConfig, run_batch
 from lanegame.cli import main
 from lanegame.errors import UserError
-from lanegame.evaluation.compare import (
+from lanegame.evaluation.report import write_report
+from lanegame.evaluation.run_report import _labels, build_report
+from lanegame.evaluation.tables import reference_tables
+from lanegame.pipeline.verdicts import (
     agreement,
     composite_comparison,
     grid_pairs,
     headline_composite,
     rank_correlations,
-    role,
 )
-from lanegame.evaluation.report import write_report
-from lanegame.evaluation.run_report import _labels, build_report
-from lanegame.evaluation.tables import reference_tables
 
 # off-paved rate of each policy on the grid (reward = 1 - 1.5 * off): the composite beats the
 # best primitive (R1), the purified composite ties with it within the CI, the oracle is best.
@@ -88,12 +87,6 @@ def test_rank_correlations_known_orderings(tmp_path):
     assert reward[("road1", "grid", "highway")] == pytest.approx(-1.0)
     assert reward[("road6", "grid", "grid-calibrated@sumo")] == pytest.approx(1.0)
     assert set(rho.policies) == {7}
-
-
-def test_roles():
-    assert [role(p) for p in ("composite", "composite-purified", "composite-assigned",
-                              "optimal", "R3", "expert", "keep-lane")] == [
-        "composite", "composite", "composite", "oracle", "primitive", "baseline", "baseline"]
 
 
 def test_each_composite_against_the_best_primitive(tmp_path):

@@ -7,16 +7,17 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lanegame.evaluation.compare import (
+from lanegame.evaluation.compare import equivalence_lines
+from lanegame.evaluation.run_report import build_report
+from lanegame.pipeline.verdicts import (
     MARGINS,
     aggregates,
     agreement_counts,
     agreement_tests,
     comparisons,
-    equivalence_lines,
     paired_headline,
+    verdicts,
 )
-from lanegame.evaluation.run_report import build_report
 
 N = 6
 
@@ -149,7 +150,7 @@ def run_with_stats(tmp_path, noise: float):
     run = tmp_path / "run"
     run.mkdir()
     metrics.to_csv(run / "metrics.csv", index=False)
-    write_stat_tables(run, reps, metrics)
+    write_stat_tables(run, reps, verdicts(reps, metrics))
     return run
 
 

@@ -11,14 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lanegame.evaluation.compare import comparisons, exact_verdict
-from lanegame.evaluation.yardstick import (
-    as_good_table,
-    collisions_in_words,
-    expert_comparisons,
-    model_check,
-    yardstick_lines,
-)
+from lanegame.evaluation.yardstick import as_good_table, collisions_in_words, yardstick_lines
 from lanegame.grid import RoadModel, expert_policy
 from lanegame.learning.composition import CompositionConfig
 from lanegame.learning.planning import optimal_policy
@@ -29,6 +22,12 @@ from lanegame.pipeline.front import (
     constrained_lp,
     exact_front,
     excess_from_corners,
+)
+from lanegame.pipeline.verdicts import (
+    comparisons,
+    exact_verdict,
+    expert_comparisons,
+    model_check,
 )
 from lanegame.road import Road
 from lanegame.scenarios import load_road
@@ -241,7 +240,8 @@ def test_tolerances_are_checked():
 
 
 def test_tolerances_from_a_config_or_a_suites_settings():
-    from lanegame.evaluation.yardstick import TOLERANCES, tolerances_of
+    from lanegame.evaluation.yardstick import tolerances_of
+    from lanegame.pipeline.verdicts import TOLERANCES
 
     assert tolerances_of(None) == TOLERANCES
     t = tolerances_of({"collision_tolerance": 0.002, "off_paved_tolerance": [0.1, 0.2],

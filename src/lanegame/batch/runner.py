@@ -4,8 +4,9 @@
 ledger (:mod:`lanegame.batch.ledger`), submits every task whose dependencies are done to the
 executor (:mod:`lanegame.batch.executors`), retries failures, and finally writes
 ``metrics.csv``/``metrics.parquet`` (all rows in plan order), ``replicates.csv``/``.parquet``
-(one row per drive) with the tables computed from it (``comparisons.csv``, ``agreement.csv``,
-``aggregates.csv``: :func:`lanegame.evaluation.runs.write_stat_tables`) and
+(one row per drive) with the verdicts computed from it (``comparisons.csv``, ``agreement.csv``,
+``aggregates.csv``: :func:`lanegame.pipeline.verdicts.verdicts`, written by
+:func:`lanegame.evaluation.runs.write_stat_tables`) and
 ``manifest.json``. Behaviour on failure, resume and kill: :mod:`lanegame.batch`.
 """
 
@@ -289,6 +290,7 @@ def _write_results(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out
     """``metrics.csv``, ``metrics.parquet`` and ``manifest.json`` from the ledger's done
     tasks."""
     from ..evaluation.runs import write_stat_tables
+    from ..pipeline.verdicts import verdicts
 
     table = combine(out, specs, ledger)
     atomic_write_text(out / "metrics.csv", table.to_csv(index=False))
@@ -302,7 +304,7 @@ def _write_results(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out
         tol = {rate: float(settings[name]) for rate, name in (
             ("off_paved_rate", "off_paved_tolerance"), ("collision_rate", "collision_tolerance"))
             if isinstance(settings.get(name), int | float)}
-        write_stat_tables(out, reps, table, tolerances=tol)
+        write_stat_tables(out, reps, verdicts(reps, table, tolerances=tol))
     rows = ledger.rows()
     done = sum(r["state"] == "done" for r in rows)
     failed = sum(r["state"] == "failed" for r in rows)

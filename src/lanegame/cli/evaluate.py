@@ -32,6 +32,7 @@ from ..pipeline.evaluate import (
     load_calibration,
     policy_count,
 )
+from ..pipeline.roles import Role, role_of
 from ..road import Road
 from ..runio import run_directory
 from ..scenarios import check_distinct, resolve_roads
@@ -176,7 +177,7 @@ def print_targets(metrics: pd.DataFrame, gaps: pd.DataFrame | None = None,
                   comparisons: pd.DataFrame | None = None,
                   aggregates: pd.DataFrame | None = None) -> dict:
     t = targets(metrics, gaps=gaps, comparisons=comparisons)
-    for name in [p for p in dict.fromkeys(metrics.policy) if str(p).startswith("composite")]:
+    for name in [p for p in dict.fromkeys(metrics.policy) if role_of(p) is Role.COMPOSITE]:
         tn = targets(metrics, name, gaps, comparisons)
         if tn["verdicts"] and sum(tn["verdicts"].values()):
             line = verdict_line(name, tn)

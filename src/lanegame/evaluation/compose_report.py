@@ -20,6 +20,7 @@ import pandas as pd
 
 from ..errors import UserError
 from ..pipeline.results import RoadComposition
+from ..pipeline.roles import Role, is_primitive, role_of
 from .sections import Report, Section
 
 __all__ = ["composition_report", "is_composition_run", "load_composition_report"]
@@ -45,11 +46,11 @@ def _worst_lines(worst: pd.DataFrame, processes: int | None) -> list[str]:
     """The composites' worst-case reward per step against the best primitive's worst case,
     over nature's ``processes`` traffic processes."""
     w = worst.set_index("policy").reward_per_step
-    prim = w[[not str(p).startswith("composite") for p in w.index]]
+    prim = w[[is_primitive(p) for p in w.index]]
     if prim.empty:
         return []
     best, best_v = str(prim.idxmax()), float(prim.max())
-    comps = w[[str(p).startswith("composite") for p in w.index]]
+    comps = w[[role_of(p) is Role.COMPOSITE for p in w.index]]
     above = [str(p) for p, v in comps.items() if v >= best_v - 1e-9]
     top = str(comps.idxmax()) if len(comps) else None
     if top is None:

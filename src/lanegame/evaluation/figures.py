@@ -18,10 +18,12 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 
+from ..pipeline.roles import COMPOSITE, Role, is_primitive, policy_order, role_of
+from ..pipeline.verdicts import METRICS, backend_order
 from ..road import natural_key
 from ..runio import atomic_write_bytes
 from ..scenarios import Road
-from .compare import COMPOSITE, METRICS, _backend_order, _display, _policy_order, role
+from .compare import display
 
 # Terrain colours: a grey map over the full value range [-1, 1], so paved (+0.5) is light,
 # unpaved (-1) is black and intermediate terrain values show as intermediate greys.
@@ -191,10 +193,10 @@ def roads_figure(roads: list[Road], max_per_row: int = 11) -> Figure:
 # The report's figures
 
 _ROLE_STYLE = {  # marker, colour, label of each policy role in the scatter figures
-    "composite": ("D", "tab:red", "composites"),
-    "primitive": ("o", "tab:blue", "primitives"),
-    "baseline": ("s", "tab:gray", "baselines"),
-    "oracle": ("*", "goldenrod", "oracle (optimal)"),
+    (Role.COMPOSITE,): ("D", "tab:red", "composites"),
+    (Role.PRIMITIVE,): ("o", "tab:blue", "primitives"),
+    (Role.DEMONSTRATOR, Role.BASELINE): ("s", "tab:gray", "baselines"),
+    (Role.ORACLE,): ("*", "goldenrod", "oracle (optimal)"),
 }
 
 
@@ -205,8 +207,8 @@ def road_figure(g: pd.DataFrame, road: str) -> bytes:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    policies = _policy_order(g["policy"])
-    labels = _backend_order(g["label"])
+    policies = policy_order(g["policy"])
+    labels = backend_order(g["label"])
     P = len(policies)
     fig = Figure(figsize=(11.0, 0.3 * P * max(1.0, len(labels) / 4) + 1.6),
                  layout="constrained")
@@ -221,14 +223,14 @@ def road_figure(g: pd.DataFrame, road: str) -> bytes:
             ax.errorbar(m[metric], y + offsets[k], xerr=m[ci].fillna(0), fmt=markers[k % 8],
                         markersize=4, capsize=2, linewidth=1, label=label)
         for i, p in enumerate(policies):  # shade the composites' rows
-            if role(p) == "composite":
+            if role_of(p) is Role.COMPOSITE:
                 ax.axhspan(i - 0.45, i + 0.45, color="tab:red", alpha=0.07, linewidth=0)
         ax.set_title(f"{name} ({'lower' if low else 'higher'} is better)", fontsize=9)
         ax.grid(axis="x", alpha=0.3)
         ax.tick_params(labelsize=8)
-    axes[0].set_yticks(y, [_display(p) for p in policies])
+    axes[0].set_yticks(y, [display(p) for p in policies])
     for tick, p in zip(axes[0].get_yticklabels(), policies, strict=False):
-        if role(p) == "composite":
+        if role_of(p) is Role.COMPOSITE:
             tick.set_fontweight("bold")
     axes[0].set_ylim(P - 0.5, -0.5)
     fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center",
@@ -246,7 +248,7 @@ def scatter_figure(pairs: pd.DataFrame, metric: str, stats: pd.DataFrame) -> byt
 
     name = next(n for m, _c, n, _l in METRICS if m == metric)
     p = pairs[pairs.metric == metric]
-    labels = list(_backend_order(p["backend"]))
+    labels = list(backend_order(p["backend"]))
     ncols = min(2, len(labels))
     nrows = -(-len(labels) // ncols)
     fig = Figure(figsize=(3.3 * ncols + 0.3, 3.2 * nrows + 0.5), layout="constrained")
@@ -261,12 +263,12 @@ def scatter_figure(pairs: pd.DataFrame, metric: str, stats: pd.DataFrame) -> byt
         q = p[p.backend == label]
         ax.plot(lim, lim, color="grey", linewidth=0.8, linestyle="--", zorder=0)
         for r, (marker, colour, text) in _ROLE_STYLE.items():
-            sel = q[q.policy.map(role) == r]
+            sel = q[q.policy.map(role_of).isin(r)]
             if sel.empty:
                 continue
             ax.errorbar(sel["x"], sel["y"], xerr=sel["x_ci95"].fillna(0),
                         yerr=sel["y_ci95"].fillna(0), fmt=marker, color=colour,
-                        markersize=6 if r == "oracle" else 4, elinewidth=0.6, capsize=1.5,
+                        markersize=6 if Role.ORACLE in r else 4, elinewidth=0.6, capsize=1.5,
                         alpha=0.85, label=None if r in seen else text)
             seen.add(r)
         st = stats[(stats.metric == metric) & (stats.backend == label)]
@@ -377,8 +379,8 @@ def thesis_rate_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: s
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     x = np.arange(len(roads), dtype=float)
-    prim = [p for p in t.index if role(p) == "primitive"]
-    baselines = [p for p in t.index if role(p) == "baseline"]  # expert, random, keep-lane
+    prim = [p for p in t.index if is_primitive(p)]
+    baselines = [p for p in t.index if role_of(p).is_baseline]  # expert, random, keep-lane
     if reference is None:
         reference = reference_tables().get(metric)
     have = [] if reference is None else [r for r in roads if r in reference.columns]
@@ -404,7 +406,7 @@ def thesis_rate_figure(metrics: pd.DataFrame, metric: str, title: str, ylabel: s
     styles = {name: rest for name, *rest in _RATE_STYLE}
     shown = {n: t.loc[n].to_numpy(dtype=float) for n, *_ in _RATE_STYLE if n in t.index}
     shown |= {p: t.loc[p].to_numpy(dtype=float) for p in t.index
-              if role(p) == "composite" and p not in shown}
+              if role_of(p) is Role.COMPOSITE and p not in shown}
     span = float(np.nanmax(t.to_numpy(dtype=float)) - np.nanmin(t.to_numpy(dtype=float)))
     groups = coincident_groups(shown, 0.01 * max(span, 1e-12))
     # side by side right of the thesis's composite, so that no marker hides another

@@ -31,10 +31,11 @@ import pandas as pd
 from ..errors import UserError
 from ..pipeline.compose import EXPERIMENTS
 from ..pipeline.results import EvaluationResult, ReproductionResult
+from ..pipeline.roles import Role, is_primitive, role_of
 from .figures import THESIS_RATE_FIGURES, thesis_figure, thesis_rate_figure
 from .sections import Report, Section
 from .tables import reference_tables
-from .thesis_targets import is_primitive, targets, thesis_tables
+from .thesis_targets import targets, thesis_tables
 from .yardstick import collisions_in_words, tolerances_of, yardstick_lines, yardstick_section
 
 __all__ = ["STATEMENTS", "ExperimentData", "ReproductionData", "is_reproduction_run",
@@ -142,7 +143,7 @@ def reproduction_data(result: ReproductionResult, comparisons: pd.DataFrame | No
                       thesis_figures: Mapping[str, bytes] | None = None,
                       stats: Mapping[str, pd.DataFrame] | None = None) -> ReproductionData:
     """The report's tables from a reproduction computed in memory: ``comparisons`` the paired
-    verdicts (:func:`lanegame.evaluation.compare.comparisons`), ``figures`` each experiment's
+    verdicts (:func:`lanegame.pipeline.verdicts.comparisons`), ``figures`` each experiment's
     figure (PNG) by id, ``run_dir`` the run directory the report is written into (the basis
     is named relative to it), ``thesis_figures`` Figures 4.24/4.25 already drawn. The basis's
     own settings are read from its manifest: the basis is Phase 2's input, written before it
@@ -274,7 +275,7 @@ def load_reproduction_data(run_dir: Path, experiments: Mapping[str, tuple[str, s
 
 
 def _composite_names(policies) -> list[str]:
-    return [p for p in dict.fromkeys(policies) if str(p).startswith("composite")]
+    return [p for p in dict.fromkeys(policies) if role_of(p) is Role.COMPOSITE]
 
 
 def _not_primitives(policies) -> list[str]:

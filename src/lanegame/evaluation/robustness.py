@@ -42,6 +42,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import UserError
+from ..pipeline.roles import ORACLE, Role, is_primitive, role_of
 from ..road import natural_key
 from .sections import Section
 
@@ -51,16 +52,6 @@ __all__ = ["advantage_table", "agreement_table", "has_traffic_modes", "robustnes
 AGREEMENT_TARGET = 0.95
 #: Roads out of 11 on which the composite's advantage must hold to count as surviving.
 WINS_TARGET = 9 / 11
-
-
-def _kind(policy: str) -> str:
-    from .compare import BASELINES
-
-    if policy.startswith("composite"):
-        return "composite"
-    if policy in BASELINES:  # the demonstrator is the yardstick, never the best primitive
-        return "baseline"
-    return "optimal" if policy == "optimal" else "primitive"
 
 
 def _label(t: pd.DataFrame) -> pd.Series:
@@ -96,13 +87,14 @@ def advantage_table(table: pd.DataFrame) -> pd.DataFrame:
     t = t[~t["label"].str.contains("@")]
     rows = []
     for (mode, label), g in t.groupby(["traffic", "label"], sort=False):
-        composites = sorted(p for p in g["policy"].unique() if _kind(p) == "composite")
+        composites = sorted(p for p in g["policy"].unique() if role_of(p) is Role.COMPOSITE)
         for comp in composites:
             wins, margins, gaps, failed = 0, [], [], []
             roads = 0
             for road, r in g.groupby("road", sort=False):
                 c = r[r.policy == comp]
-                prim = r[r.policy.map(_kind) == "primitive"]
+                # the demonstrator is the yardstick, never the best primitive
+                prim = r[r.policy.map(is_primitive)]
                 if c.empty or prim.empty:
                     continue
                 roads += 1
@@ -113,7 +105,7 @@ def advantage_table(table: pd.DataFrame) -> pd.DataFrame:
                 if not ok:
                     failed.append(str(road))
                 margins.append(c.reward_per_step - best)
-                opt = r[r.policy == "optimal"]
+                opt = r[r.policy == ORACLE]
                 if not opt.empty:
                     gaps.append(opt.reward_per_step.iloc[0] - c.reward_per_step)
             if roads:
@@ -349,7 +341,8 @@ def robustness_sections(table: pd.DataFrame, stats: dict | None = None) -> list:
     traffic modes; ``[]`` for a run without (:func:`has_traffic_modes`). ``stats``: the run's
     ``comparisons`` and ``agreement`` tables (:func:`lanegame.evaluation.run_report.load_stats`),
     which replace the CI-overlap tests where present."""
-    from .compare import agreement_counts, equivalence_lines
+    from ..pipeline.verdicts import agreement_counts
+    from .compare import equivalence_lines
 
     if not has_traffic_modes(table):
         return []

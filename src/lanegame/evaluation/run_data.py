@@ -16,12 +16,12 @@ import numpy as np
 import pandas as pd
 
 from ..errors import UserError
-from .compare import METRICS
+from ..pipeline.verdicts import METRICS
 
 __all__ = ["STAT_TABLES", "labels", "load_run", "load_stats"]
 
 #: The tables computed from ``replicates.csv`` when the run was written
-#: (lanegame.evaluation.compare.stat_tables; docs/model.md section 9).
+#: (lanegame.pipeline.verdicts.Verdicts; docs/model.md section 9).
 STAT_TABLES = ("comparisons", "agreement", "aggregates", "expert", "model_check")
 
 # Columns that identify a row's cell apart from road, policy and backend.

@@ -9,7 +9,7 @@ reports, for ``lanegame report``, and for the reuse of a composition already in 
 directory (:func:`reusable_composition`: composed from the same basis files, SHA-256, with the
 same settings). Beside them: the thesis's Tables C.1/C.2 beside ours and the targets
 (:func:`lanegame.evaluation.thesis_targets.thesis_tables` and ``targets``, re-exported), the
-statistics tables (:func:`write_stat_tables`) and
+verdicts' tables (:func:`write_stat_tables`) and
 the reproduction's report (:func:`build_report` and its statements, built from the written
 files only).
 
@@ -49,6 +49,15 @@ from ..pipeline.results import (
     EvaluationResult,
     ReproductionResult,
     RoadComposition,
+)
+from ..pipeline.verdicts import (
+    AGGREGATE_COLUMNS,
+    AGREEMENT_COLUMNS,
+    COMPARISON_COLUMNS,
+    EXPERT_COLUMNS,
+    MODEL_CHECK_COLUMNS,
+    Verdicts,
+    evaluation_verdicts,
 )
 from ..runio import (
     atomic_write_bytes,
@@ -315,25 +324,16 @@ def write_table(out: Path, name: str, table: pd.DataFrame, parquet: bool = False
         atomic_write_bytes(out / f"{name}.parquet", buf.getvalue())
 
 
-def write_stat_tables(out: Path, replicates: pd.DataFrame, metrics: pd.DataFrame,
-                      gaps: pd.DataFrame | None = None, margin: float = 0.01,
-                      margins: dict | None = None, tolerances: dict | None = None
+def write_stat_tables(out: Path, replicates: pd.DataFrame, verdicts: Verdicts
                       ) -> dict[str, pd.DataFrame]:
-    """replicates.csv/.parquet and the tables computed from them
-    (:func:`lanegame.evaluation.compare.stat_tables`): comparisons.csv (the verdicts: exact
-    on the grid, paired elsewhere), aggregates.csv (across roads, stratified bootstrap), and
+    """replicates.csv/.parquet and the verdicts computed from them
+    (:class:`lanegame.pipeline.verdicts.Verdicts`): comparisons.csv (the verdicts: exact on
+    the grid, paired elsewhere), aggregates.csv (across roads, stratified bootstrap), and
     when they have rows agreement.csv (the calibrated grid against a simulator, TOST against
-    the grid's exact expectation), expert.csv (every policy against the demonstrator;
-    ``tolerances`` the margins per rate) and model_check.csv (the grid's exact values against
-    its drives). Returns the tables."""
-    from .compare import stat_tables
-    from .yardstick import expert_comparisons, model_check
-
+    the grid's exact expectation), expert.csv (every policy against the demonstrator) and
+    model_check.csv (the grid's exact values against its drives). Returns the tables."""
     write_table(out, "replicates", replicates, parquet=True)
-    tabs = stat_tables(replicates, metrics, gaps, margin, margins)
-    # the demonstrator's tables (docs/model.md section 5.6, 9.3)
-    tabs["expert"] = expert_comparisons(replicates, metrics, margin, tolerances)
-    tabs["model_check"] = model_check(metrics)
+    tabs = verdicts.tables()
     for name, table in tabs.items():
         if name in ("comparisons", "aggregates") or len(table):
             write_table(out, name, table)
@@ -366,9 +366,9 @@ def write_evaluation(result: EvaluationResult, out: Path, manifest: bool = True,
         if road not in result.reused:  # a reused composition's files are in place
             write_composites(out, road, comps, cfg)
     atomic_write_text(out / "metrics.csv", metrics.to_csv(index=False))
-    tabs = write_stat_tables(out, result.replicates, metrics, result.gaps, cfg.margin,
-                             tolerances={"off_paved_rate": cfg.off_paved_tolerance,
-                                         "collision_rate": cfg.collision_tolerance})
+    verdicts = (result.verdicts if result.verdicts is not None  # a result made by hand
+                else evaluation_verdicts(result.replicates, metrics, result.gaps, cfg))
+    tabs = write_stat_tables(out, result.replicates, verdicts)
     atomic_write_text(out / "gaps.csv", result.gaps.to_csv(index=False))
     write_front(out, result.front, result.gaps)
     if len(result.search):
@@ -430,6 +430,21 @@ def _exact_from_gaps(gaps: pd.DataFrame | None) -> dict[str, dict[str, float]]:
     return exact
 
 
+def _load_verdicts(d: Path) -> Verdicts | None:
+    """The verdicts' tables written by :func:`write_stat_tables` read back (a table written
+    only when it has rows is empty when its file is absent); None for a run written without
+    comparisons.csv."""
+    if not (d / "comparisons.csv").is_file():
+        return None
+    empty = {"comparisons": COMPARISON_COLUMNS, "agreement": AGREEMENT_COLUMNS,
+             "aggregates": AGGREGATE_COLUMNS, "expert": EXPERT_COLUMNS,
+             "model_check": MODEL_CHECK_COLUMNS}
+    return Verdicts(**{name: (pd.read_csv(d / f"{name}.csv", keep_default_na=False,
+                                          na_values=[""])
+                              if (d / f"{name}.csv").is_file() else pd.DataFrame(columns=cols))
+                       for name, cols in empty.items()})
+
+
 def load_evaluation(d: Path, config: EvaluateConfig | None = None) -> EvaluationResult:
     """A ``lanegame evaluate`` run directory (or a reproduction's ``evaluation/``) read back:
     the tables, the composites of ``composites/`` and the compositions of
@@ -460,7 +475,7 @@ def load_evaluation(d: Path, config: EvaluateConfig | None = None) -> Evaluation
         gaps=gaps if gaps is not None else pd.DataFrame(columns=list(GAP_COLUMNS)),
         search=search if search is not None else pd.DataFrame(), exact=_exact_from_gaps(gaps),
         composites=composites, compositions=compositions, seed=int(man.get("seed", cfg.seed)),
-        front=front if front is not None else pd.DataFrame())
+        front=front if front is not None else pd.DataFrame(), verdicts=_load_verdicts(d))
 
 
 def render_composites(result: EvaluationResult, render_dir: Path, steps: int = 60) -> None:

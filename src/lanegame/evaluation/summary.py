@@ -12,24 +12,25 @@ import itertools
 
 import pandas as pd
 
+from ..pipeline.roles import COMPOSITE, Role, role_of
+from ..pipeline.verdicts import (
+    METRICS,
+    agreement,
+    agreement_counts,
+    backend_order,
+    grid_pairs,
+    headline_composite,
+    paired_headline,
+)
 from ..road import natural_key
 from .compare import (
-    COMPOSITE,
-    METRICS,
-    _backend_order,
     _pct,
     _thesis_pairs,
     aggregate_lines,
-    agreement,
-    agreement_counts,
     agreement_lines,
     composite_lines,
     equivalence_count,
     equivalence_lines,
-    grid_pairs,
-    headline_composite,
-    paired_headline,
-    role,
     verdict_lines,
 )
 
@@ -48,7 +49,7 @@ def summary_lines(t: pd.DataFrame, rho: pd.DataFrame, over: pd.DataFrame,
     if agree is None:
         agree = agreement(grid_pairs(t))
     lines = []
-    labels = _backend_order(t["label"])
+    labels = backend_order(t["label"])
     roads = sorted(t["road"].unique(), key=natural_key)
     paired = stats.get("comparisons")
     if paired is not None and len(paired):
@@ -94,7 +95,7 @@ def _pair_line(t: pd.DataFrame, rho: pd.DataFrame, a: str, b: str
             n_roads = max(n_roads, len(vals))
     agree = []
     for (_variant, _road), g in t[t.label.isin([a, b])].groupby(["variant", "road"]):
-        g = g[g.policy.map(role) != "oracle"]  # the oracle is best by construction
+        g = g[g.policy.map(role_of) != Role.ORACLE]  # the oracle is best by construction
         w = g.pivot_table(index="policy", columns="label", values="reward_per_step")
         if a in w and b in w and len(w[[a, b]].dropna()) >= 2:
             w = w[[a, b]].dropna()
@@ -236,7 +237,7 @@ def run_verdict(t: pd.DataFrame, comp: pd.DataFrame, stats: dict, agree: pd.Data
     """At most five short sentences, answers first: which composite leads and its verdict
     against the best primitive, the other composites', the headline's aggregates across
     roads, how the other backends agree with the grid, and what the run holds."""
-    labels = _backend_order(t["label"])
+    labels = backend_order(t["label"])
     rows = (f"{len(t)} rows: {t['road'].nunique()} road(s), {t['policy'].nunique()} policies, "
             f"backend(s) {', '.join(labels)}"
             + (f", {t['variant'].nunique()} variants" if t["variant"].nunique() > 1 else "")

@@ -2,8 +2,8 @@
 policy, the columns of ``lanegame evaluate``): per road whether a composite's reward per step
 is at least the best primitive's and whether its off-paved rate is the lowest, beside the
 thesis's Appendix C (Tables C.1 and C.2, :func:`thesis_tables`). The reproduction report
-(:mod:`lanegame.evaluation.reproduction`) states them; ``lanegame evaluate`` computes the same
-(the evaluation layer sits below the pipeline and does not import it).
+(:mod:`lanegame.evaluation.reproduction`) states them; ``lanegame evaluate`` computes the same.
+The primitives are the policies of :func:`lanegame.pipeline.roles.is_primitive`.
 """
 
 from __future__ import annotations
@@ -12,17 +12,11 @@ import math
 
 import pandas as pd
 
-from .compare import role
+from ..pipeline.roles import is_primitive
 from .tables import reference_tables
 
-__all__ = ["is_primitive", "targets", "thesis_tables"]
+__all__ = ["targets", "thesis_tables"]
 
-
-
-def is_primitive(policy: str) -> bool:
-    """A metrics row of a basis primitive: not a composite, the oracle or a baseline (the
-    demonstrator ``expert`` among them: :func:`lanegame.evaluation.compare.role`)."""
-    return role(policy) == "primitive"
 
 
 def thesis_tables(metrics: pd.DataFrame) -> dict[str, pd.DataFrame]:

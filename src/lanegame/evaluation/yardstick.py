@@ -1,10 +1,12 @@
 """The demonstrator as the yardstick of every evaluation, and the exact front (docs/model.md
-sections 5.6 and 5.7): every policy against the thesis's heuristic expert on the three rates
-(:func:`expert_comparisons`, ``expert.csv``), the grid's exact values against its own drives
-(:func:`model_check`, ``model_check.csv``), the sentences the reports open with
-(:func:`yardstick_lines`, :func:`simulator_lines`), the note on where the yardstick comes
-from (:func:`provenance_line`) and the front's figures (:func:`front_figure`). Pure functions
-of a run's tables, apart from the figures' PNG bytes; the reports lay them out.
+sections 5.6 and 5.7): the sentences the reports open with (:func:`yardstick_lines`,
+:func:`simulator_lines`) from every policy against the thesis's heuristic expert on the three
+rates (``expert.csv``) and the grid's exact values against its own drives
+(``model_check.csv``), both computed in the pipeline
+(:func:`lanegame.pipeline.verdicts.expert_comparisons`,
+:func:`lanegame.pipeline.verdicts.model_check`); the note on where the yardstick comes from
+(:func:`provenance_line`) and the front's figures (:func:`front_figure`). Pure functions of a
+run's tables, apart from the figures' PNG bytes; the reports lay them out.
 """
 
 from __future__ import annotations
@@ -18,37 +20,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .compare import (
-    BASELINES,
-    MARGIN,
-    RATES,
-    _keys,
-    _policy_order,
-    _wide,
-    backend_label,
-    exact_values,
-    exact_verdict,
-    role,
-)
+from ..pipeline.roles import EXPERT, Role, is_primitive, policy_order, role_of
+from ..pipeline.verdicts import RATES, TOLERANCES, backend_label
 from .sections import Section
 
-__all__ = ["EXPERT", "EXPERT_COLUMNS", "MODEL_CHECK_COLUMNS", "TOLERANCES", "as_good_table",
-           "collisions_in_words", "expert_comparisons", "front_figure", "model_check",
-           "provenance_line", "simulator_lines", "yardstick_lines", "yardstick_section"]
+__all__ = ["as_good_table", "collisions_in_words", "front_figure", "provenance_line",
+           "simulator_lines", "tolerances_of", "yardstick_lines", "yardstick_section"]
 
-#: The demonstrator's row in every table (lanegame.pipeline.evaluate.EXPERT).
-EXPERT = "expert"
-
-#: The default tolerances of "as good as the demonstrator" and the margins of the paired
-#: verdicts against it, per rate (reward: the composite-vs-primitive margin).
-TOLERANCES = {"off_paved_rate": 0.005, "collision_rate": 0.0005, "reward_per_step": MARGIN}
-
-EXPERT_COLUMNS = ["road", "backend", "traffic", "policy", "metric", "rate", "expert_rate",
-                  "diff", "diff_low", "diff_high", "verdict", "method", "n"]
-MODEL_CHECK_COLUMNS = ["road", "backend", "traffic", "policy", "metric", "exact", "mean",
-                       "ci95", "inside"]
-
-_LOWER_BETTER = {"off_paved_rate": True, "collision_rate": True, "reward_per_step": False}
 _SHORT = {"off_paved_rate": "off-paved", "collision_rate": "collisions",
           "reward_per_step": "reward"}
 
@@ -65,92 +43,6 @@ def tolerances_of(config: dict | None) -> dict[str, float]:
         if isinstance(v, int | float) and not isinstance(v, bool):  # a sweep's list: default
             out[rate] = float(v)
     return out
-
-
-def expert_comparisons(reps: pd.DataFrame, metrics: pd.DataFrame | None = None,
-                       margin: float = MARGIN, tolerances: dict | None = None
-                       ) -> pd.DataFrame:
-    """Every policy against the demonstrator (``expert``) on each rate, per (backend,
-    traffic, road, ...): ``diff`` = policy minus expert (per step; lower is better for the
-    off-paved and collision rates, higher for the reward), its interval and the verdict
-    worded for the policy (``better`` means better than the demonstrator on that rate). On
-    the grid (the metrics' ``exact_*`` values known) the exact difference
-    (:func:`lanegame.evaluation.compare.exact_verdict`, ``method`` ``exact``); elsewhere the
-    paired t interval of the per-replicate differences (common random numbers;
-    :func:`lanegame.stats.paired`), equivalent inside the rate's margin (``tolerances``:
-    :data:`TOLERANCES`, the reward's ``margin``). Columns :data:`EXPERT_COLUMNS` (and a
-    batch's task columns)."""
-    from ..stats import paired
-
-    tol = {**TOLERANCES, "reward_per_step": margin, **(tolerances or {})}
-    if reps.empty or EXPERT not in set(reps["policy"]):
-        return pd.DataFrame(columns=EXPERT_COLUMNS)
-    t = reps.copy()
-    t["label"] = backend_label(t)
-    keys = _keys(t)
-    m = None
-    if metrics is not None and len(metrics):
-        m = metrics.copy()
-        m["label"] = backend_label(m)
-    rows = []
-    for k, g in t.groupby(keys, sort=False, dropna=False):
-        key = dict(zip(keys, k, strict=True))
-        if EXPERT not in set(g["policy"]):
-            continue
-        others = [p for p in _policy_order(g["policy"]) if p != EXPERT]
-        for metric in RATES:
-            w = _wide(g, metric)
-            ex = exact_values(m, keys, key, metric)
-            sign = -1.0 if _LOWER_BETTER[metric] else 1.0
-            e = w.loc[EXPERT].to_numpy(dtype=float)
-            for p in others:
-                x = w.loc[p].to_numpy(dtype=float)
-                both = ~(np.isnan(x) | np.isnan(e))
-                base = {**{c: key[c] for c in keys if c != "label"}, "backend": key["label"],
-                        "policy": p, "metric": metric, "n": int(both.sum())}
-                if p in ex and EXPERT in ex:
-                    d = ex[p] - ex[EXPERT]
-                    rows.append({**base, "rate": ex[p], "expert_rate": ex[EXPERT], "diff": d,
-                                 "diff_low": d, "diff_high": d,
-                                 "verdict": exact_verdict(sign * d, tol[metric]),
-                                 "method": "exact"})
-                    continue
-                r = paired(sign * x[both], sign * e[both], tol[metric])
-                lo, hi = sorted((sign * r.low, sign * r.high))
-                rows.append({**base, "rate": float(np.mean(x[both])) if both.any() else math.nan,
-                             "expert_rate": float(np.mean(e[both])) if both.any() else math.nan,
-                             "diff": sign * r.diff, "diff_low": lo, "diff_high": hi,
-                             "verdict": r.verdict, "method": "paired t"})
-    extra = [c for c in keys if c not in ("label", "traffic", "road")]
-    return pd.DataFrame(rows, columns=EXPERT_COLUMNS + extra)
-
-
-def model_check(metrics: pd.DataFrame | None) -> pd.DataFrame:
-    """The simulator against the model on the grid (docs/model.md section 9.3): per (road,
-    policy, backend, traffic) with exact values and each rate, the exact long-run value, the
-    drives' mean and 95% half-width and ``inside`` (``|mean - exact| <= half-width``). The
-    drives start on an empty road in row 1, the exact value is the long run's: a short drive
-    may miss it by its start. Columns :data:`MODEL_CHECK_COLUMNS`."""
-    if metrics is None or metrics.empty or "exact_reward_per_step" not in metrics:
-        return pd.DataFrame(columns=MODEL_CHECK_COLUMNS)
-    m = metrics.copy()
-    m["backend"] = backend_label(m)
-    cis = {"off_paved_rate": "off_paved_ci95", "collision_rate": "collision_ci95",
-           "reward_per_step": "reward_ci95"}
-    rows = []
-    for r in m.to_dict("records"):
-        for metric in RATES:
-            ex = r.get("exact_" + metric, math.nan)
-            if ex is None or not np.isfinite(ex):
-                continue
-            mean, half = float(r[metric]), float(r[cis[metric]])
-            rows.append({"road": r["road"], "backend": r["backend"],
-                         "traffic": r.get("traffic", "thesis"),
-                         "policy": r["policy"], "metric": metric, "exact": float(ex),
-                         "mean": mean, "ci95": half,
-                         "inside": bool(abs(mean - ex) <= (half if np.isfinite(half) else 0))})
-    return pd.DataFrame(rows, columns=MODEL_CHECK_COLUMNS)
-
 
 def collisions_in_words(rate: float) -> str:
     """A collision rate per step as what it is: ``none``, or ``one every 50 steps``."""
@@ -212,7 +104,7 @@ def yardstick_lines(t: pd.DataFrame, tolerances: Mapping[str, float] | None = No
     a = a[a["backend"] == label] if label else a.iloc[0:0]
     if a.empty:
         return []
-    comps = [p for p in _policy_order(a["policy"]) if role(p) == "composite"]
+    comps = [p for p in policy_order(a["policy"]) if role_of(p) is Role.COMPOSITE]
     if not comps:
         return []
     # the first variant's roads (a batch of several learners or seeds: the first, as
@@ -255,8 +147,8 @@ def simulator_lines(stats: dict, t: pd.DataFrame) -> list[str]:
             mean = g.groupby("policy")["collision_rate"].mean()
             if EXPERT not in mean.index:
                 continue
-            prims = [p for p in mean.index if role(p) == "primitive"]
-            comps = [p for p in _policy_order(mean.index) if role(p) == "composite"]
+            prims = [p for p in mean.index if is_primitive(p)]
+            comps = [p for p in policy_order(mean.index) if role_of(p) is Role.COMPOSITE]
             where = sim + (f" ({mode} traffic)" if mode != "thesis" else " (thesis traffic)")
             prim = (f"; the primitives {mean[prims].mean():.4f} (least {mean[prims].min():.4f})"
                     if prims else "")
@@ -309,26 +201,26 @@ def _draw_front(ax, corners: pd.DataFrame, g: pd.DataFrame, road: str, legend: b
     ax.plot(c.collision_rate, c.off_paved_rate, "-", color="black", linewidth=1.2,
             label="front (exact)")
     ax.plot(c.collision_rate, c.off_paved_rate, "o", color="black", markersize=3)
-    style: dict[str, dict[str, Any]] = {
-        "primitive": {"marker": ".", "color": "tab:gray", "s": 30},
-        "oracle": {"marker": "*", "color": "tab:green", "s": 90},
-        "baseline": {"marker": "D", "color": "tab:red", "s": 40}}
+    style: dict[Role, dict[str, Any]] = {
+        Role.PRIMITIVE: {"marker": ".", "color": "tab:gray", "s": 30},
+        Role.ORACLE: {"marker": "*", "color": "tab:green", "s": 90},
+        Role.DEMONSTRATOR: {"marker": "D", "color": "tab:red", "s": 40}}
     shown: set[str] = set()
     markers = "osv^P"
-    comps = [p for p in _policy_order(g["policy"]) if role(p) == "composite"]
-    for p in _policy_order(g["policy"]):
+    comps = [p for p in policy_order(g["policy"]) if role_of(p) is Role.COMPOSITE]
+    for p in policy_order(g["policy"]):
         r = g[g.policy == p].iloc[0]
-        kind = role(p)
-        if kind == "baseline" and p not in (EXPERT,) and p in BASELINES:
+        kind = role_of(p)
+        if kind is Role.BASELINE:  # random, keep-lane: not on the front's figure
             continue
-        if kind == "composite":
+        if kind is Role.COMPOSITE:
             kw = {"marker": markers[comps.index(p) % len(markers)], "s": 45,
                   "facecolors": "none", "edgecolors": f"C{comps.index(p) % 10}"}
             lab = p
         else:
             kw = style[kind]
-            lab = {"primitive": "primitives", "oracle": "optimal (oracle)",
-                   "baseline": "demonstrator (expert)"}[kind]
+            lab = {Role.PRIMITIVE: "primitives", Role.ORACLE: "optimal (oracle)",
+                   Role.DEMONSTRATOR: "demonstrator (expert)"}[kind]
         ax.scatter([r.collision_rate], [r.off_paved_rate], zorder=3,
                    label=None if lab in shown else lab, **kw)
         shown.add(lab)

@@ -58,15 +58,16 @@ from ..traffic import DEFAULT_TRAFFIC, Traffic
 from .calibrate import calibrated_road, load_calibration
 from .compose import _check_fit, check_plan, load_basis, run_composition
 from .results import COMPOSITION_FILES, EvaluationResult, RoadComposition
+from .roles import EXPERT, ORACLE
 from .traffic import (
     road_traffic,
     traffic_label,
 )
+from .verdicts import evaluation_verdicts
 
-__all__ = ["CEILING", "COLUMNS", "COMPOSITES", "COMPOSITE_FILES", "EXPERT", "GAP_COLUMNS",
-           "ORACLE",
+__all__ = ["CEILING", "COLUMNS", "COMPOSITES", "COMPOSITE_FILES", "GAP_COLUMNS",
            "REPLICATE_COLUMNS", "EvaluateConfig", "combine", "composite_names",
-           "composite_policies", "evaluate_road", "evaluate_roads", "gap_table", "is_primitive",
+           "composite_policies", "evaluate_road", "evaluate_roads", "gap_table",
            "load_calibration", "metrics_from_records", "metrics_from_replicates", "policy_count",
            "replicate_rows", "search_rows"]
 
@@ -91,14 +92,6 @@ RATES = ("off_paved_rate", "collision_rate", "reward_per_step")
 #: statements lead with: the exact assignment, which is never below a primitive on the grid).
 COMPOSITES = ("composite-assigned", "composite-gpi", "composite-gated", "composite",
               "composite-purified")
-
-#: The oracle row: the optimal policy of the road's own reward under the composition's
-#: collision weight (docs/model.md section 4.9; not a learner).
-ORACLE = "optimal"
-
-#: The demonstrator row: the thesis's heuristic expert (4.3.1), driven on every road as the
-#: yardstick of every evaluation (docs/model.md section 5.6). No composition reads it.
-EXPERT = "expert"
 
 #: The key of ``exact[road]`` holding the best equal-weights reward per step on the road
 #: (the equal-weights optimum): the top of ``gap_closed``'s span, whatever the oracle's
@@ -491,20 +484,17 @@ def combine(parts: list[EvaluationResult], cfg: EvaluateConfig,
     searches = [p.search for p in parts if len(p.search)]
     fronts = [p.front for p in parts if len(p.front)]
     front = pd.concat(fronts, ignore_index=True) if fronts else empty_front()
+    gaps = gap_table(metrics, exact, front, cfg)
     return EvaluationResult(
         config=cfg, roads=tuple(r for p in parts for r in p.roads),
         basis_dir=parts[0].basis_dir, basis_hash=parts[0].basis_hash, metrics=metrics,
-        replicates=reps, gaps=gap_table(metrics, exact, front, cfg),
+        replicates=reps, gaps=gaps,
         search=pd.concat(searches, ignore_index=True) if searches else pd.DataFrame(),
         exact=exact, composites={k: v for p in parts for k, v in p.composites.items()},
         compositions={k: v for p in parts for k, v in p.compositions.items()},
         reused=tuple(r for p in parts for r in p.reused), seed=cfg.seed,
-        started=parts[0].started if started is None else started, front=front)
-
-
-def is_primitive(policy: str) -> bool:
-    """A metrics row of a basis primitive: not a composite, the oracle or the demonstrator."""
-    return not str(policy).startswith("composite") and policy not in (ORACLE, EXPERT)
+        started=parts[0].started if started is None else started, front=front,
+        verdicts=evaluation_verdicts(reps, metrics, gaps, cfg))
 
 
 def check_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig,

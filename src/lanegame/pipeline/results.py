@@ -20,6 +20,7 @@ import pandas as pd
 from ..grid.space import Policy
 from ..learning.composition import CompositionConfig, CompositionResult
 from ..scenarios import Road
+from .verdicts import Verdicts
 
 if TYPE_CHECKING:  # the configs' modules import this one
     from .compose import Experiment
@@ -149,6 +150,11 @@ class EvaluationResult:
     front         front.csv: the corners of each grid road's exact front of (off-paved,
                   collisions) (:data:`lanegame.pipeline.front.FRONT_COLUMNS`; empty for a
                   simulator backend or without ``config.front``)
+    verdicts      the run's verdicts (:class:`lanegame.pipeline.verdicts.Verdicts`: the
+                  paired comparisons, the agreement tests, the aggregates, the verdicts
+                  against the demonstrator, the model check) over all its roads; None for
+                  one road's part before :func:`lanegame.pipeline.evaluate.combine` (and a
+                  run directory read back without them)
     """
 
     config: EvaluateConfig
@@ -166,6 +172,7 @@ class EvaluationResult:
     seed: int = 0
     started: float = 0.0
     front: pd.DataFrame = field(default_factory=pd.DataFrame)
+    verdicts: Verdicts | None = None
 
 
 @dataclass(frozen=True)
