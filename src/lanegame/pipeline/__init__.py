@@ -17,7 +17,10 @@ builds the reports.
   traffic mode that drives a road and its rows' label; :mod:`~lanegame.pipeline.results`:
   the typed results of compose, evaluate and reproduce; :mod:`~lanegame.pipeline.budget`:
   a drive's memory and time, estimated before it runs; :mod:`~lanegame.pipeline.front`: the
-  exact front of a grid road's off-paved and collision rates (docs/model.md section 5.7).
+  exact front of a grid road's off-paved and collision rates (docs/model.md section 5.7);
+  :mod:`~lanegame.pipeline.verdicts`: the verdicts of a run (paired comparisons, agreement
+  tests, aggregates, rank correlations; docs/model.md section 9), returned in the evaluation's
+  result; :mod:`~lanegame.pipeline.roles`: a policy's role from its name.
 
 The ``lanegame`` command (:mod:`lanegame.cli`) parses options into these configs and calls
 these functions; the pipeline never calls the command.

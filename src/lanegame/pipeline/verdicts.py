@@ -694,9 +694,12 @@ class _Margins(Protocol):
     """The settings of an evaluation that its verdicts read
     (:class:`lanegame.pipeline.evaluate.EvaluateConfig`)."""
 
-    margin: float
-    off_paved_tolerance: float
-    collision_tolerance: float
+    @property
+    def margin(self) -> float: ...
+    @property
+    def off_paved_tolerance(self) -> float: ...
+    @property
+    def collision_tolerance(self) -> float: ...
 
 
 def evaluation_verdicts(reps: pd.DataFrame, metrics: pd.DataFrame, gaps: pd.DataFrame | None,
