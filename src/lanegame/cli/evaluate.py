@@ -32,6 +32,7 @@ from ..pipeline.evaluate import (
     evaluate_roads,
     policy_count,
 )
+from ..pipeline.roles import Role, role_of
 from ..pipeline.values import Basis, Calibration
 from ..road import Road
 from ..runio import run_directory
@@ -175,7 +176,7 @@ def print_targets(metrics: pd.DataFrame, gaps: pd.DataFrame | None = None,
                   comparisons: pd.DataFrame | None = None,
                   aggregates: pd.DataFrame | None = None) -> dict:
     t = targets(metrics, gaps=gaps, comparisons=comparisons)
-    for name in [p for p in dict.fromkeys(metrics.policy) if str(p).startswith("composite")]:
+    for name in [p for p in dict.fromkeys(metrics.policy) if role_of(p) is Role.COMPOSITE]:
         tn = targets(metrics, name, gaps, comparisons)
         if tn["verdicts"] and sum(tn["verdicts"].values()):
             line = verdict_line(name, tn)

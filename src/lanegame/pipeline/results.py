@@ -25,6 +25,7 @@ from ..scenarios import Road, load_suite
 from ..stats import check_replicates
 from ..traffic import DEFAULT_TRAFFIC, Traffic
 from .basis import BasisConfig
+from .verdicts import Verdicts
 
 __all__ = ["COMPOSITION_NAMES", "EXPERIMENTS", "EvaluateConfig", "EvaluationResult", "Experiment",
            "ReproduceConfig", "ReproductionResult", "RoadComposition"]
@@ -251,6 +252,11 @@ class EvaluationResult:
     front         front.csv: the corners of each grid road's exact front of (off-paved,
                   collisions) (:data:`lanegame.pipeline.front.FRONT_COLUMNS`; empty for a
                   simulator backend or without ``config.front``)
+    verdicts      the run's verdicts (:class:`lanegame.pipeline.verdicts.Verdicts`: the
+                  paired comparisons, the agreement tests, the aggregates, the verdicts
+                  against the demonstrator, the model check) over all its roads; None for
+                  one road's part before :func:`lanegame.pipeline.evaluate.combine` (and a
+                  run directory read back without them)
     """
 
     config: EvaluateConfig
@@ -268,6 +274,7 @@ class EvaluationResult:
     seed: int = 0
     started: float = 0.0
     front: pd.DataFrame = field(default_factory=pd.DataFrame)
+    verdicts: Verdicts | None = None
 
 
 @dataclass(frozen=True)
