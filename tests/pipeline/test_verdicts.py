@@ -14,6 +14,7 @@ import pytest
 import scipy.stats
 
 from lanegame.evaluation import runs
+from lanegame.evaluation.basis_runs import load_basis
 from lanegame.learning.composition import CompositionConfig
 from lanegame.pipeline.evaluate import EvaluateConfig, evaluate_roads
 from lanegame.pipeline.roles import Role, role_of
@@ -38,7 +39,7 @@ def _drives(ev, road: str, policy: str, metric: str) -> np.ndarray:
 @pytest.fixture(scope="module")
 def grid_eval(basis_dir):
     cfg = EvaluateConfig(steps=40, replicates=3, composition=TINY, nature_table=False)
-    return evaluate_roads([load_road("road1")], basis_dir, cfg, progress=False)
+    return evaluate_roads([load_road("road1")], load_basis(basis_dir), cfg, progress=False)
 
 
 def test_evaluate_roads_returns_the_verdicts(grid_eval):
@@ -132,7 +133,7 @@ def test_evaluate_roads_on_a_simulator_returns_scipy_paired_verdicts(basis_dir):
     # test of its own replicates
     cfg = EvaluateConfig(steps=12, replicates=3, backend="highway", composition=TINY,
                          nature_table=False, front=False)
-    ev = evaluate_roads([load_road("road1")], basis_dir, cfg, progress=False)
+    ev = evaluate_roads([load_road("road1")], load_basis(basis_dir), cfg, progress=False)
     comp = ev.verdicts.comparisons
     assert len(comp) and (comp.method == "paired t").all()
     for r in comp.itertuples():
