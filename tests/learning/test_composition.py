@@ -11,8 +11,6 @@ from lanegame.grid.space import Policy, mix_policies
 from lanegame.learning.composition import (
     CompositionConfig,
     CompositionSolver,
-    _entries,
-    _summed_reward,
     compose,
     counterfactual_values,
     counterfactual_values_full,
@@ -22,6 +20,7 @@ from lanegame.learning.composition import (
     solve_matrix_game_lp,
     solve_matrix_game_mw,
 )
+from lanegame.learning.region_values import region_entries, summed_reward
 from lanegame.scenarios import Road
 
 L, D = 3, 2
@@ -137,10 +136,10 @@ def test_counterfactual_values_against_full_evaluation():
     basis = [random_policy(rng, f"p{i}") for i in range(3)]
     w = rng.dirichlet(np.ones(3), size=road.n_regions)
     comp = m.table(mix_policies(basis, w, road.rows))
-    V = m.evaluate(comp, _summed_reward(m, comp))
-    e = _entries(m, m.occupancy(comp))
+    V = m.evaluate(comp, summed_reward(m, comp))
+    e = region_entries(m, m.occupancy(comp))
     rows = np.stack([p.table for p in basis], axis=3)
-    rew = np.stack([_summed_reward(m, m.table(p)) for p in basis], axis=-1)
+    rew = np.stack([summed_reward(m, m.table(p)) for p in basis], axis=-1)
     fast = counterfactual_values(m, rows, rew, V, e)
     full = counterfactual_values_full(m, basis, w)
     np.testing.assert_allclose(fast, full, atol=2e-3)
@@ -148,8 +147,8 @@ def test_counterfactual_values_against_full_evaluation():
     one_hot = np.zeros_like(w)
     one_hot[:, 1] = 1.0
     comp1 = m.table(mix_policies(basis, one_hot, road.rows))
-    V1 = m.evaluate(comp1, _summed_reward(m, comp1))
-    e1 = _entries(m, m.occupancy(comp1))
+    V1 = m.evaluate(comp1, summed_reward(m, comp1))
+    e1 = region_entries(m, m.occupancy(comp1))
     adv = counterfactual_values(m, rows, rew, V1, e1)
     np.testing.assert_allclose(adv[:, 1], 0.0, atol=1e-8)
 

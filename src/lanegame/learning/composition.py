@@ -52,10 +52,11 @@ thesis's settings (``solver="mc"``: 100 episodes of 50 steps per valuation, comm
 numbers across the policies of one iteration).
 
 :class:`CompositionSolver` plays Algorithm 3 one Hedge round at a time (``step()``,
-``iteration``, ``result()``); :func:`compose` is its loop. The module is a little over 500
+``iteration``, ``result()``); :func:`compose` is its loop. The module is a little over 600
 lines on purpose: the solver, its config and result types and the two refreshes of the region
-values it steps (exact and Monte Carlo) read one another's fields; the region values
-themselves are in :mod:`lanegame.learning.region_values`.
+values it steps (exact and Monte Carlo, with the mixture of the primitives under the weights
+that they share) read one another's fields; the region values themselves are in
+:mod:`lanegame.learning.region_values`.
 """
 
 from __future__ import annotations
@@ -70,7 +71,7 @@ import numpy as np
 from ..grid import operators as ops
 from ..grid.model import RoadModel
 from ..grid.operators import action_blocks
-from ..grid.space import Policy, mix_policies
+from ..grid.space import N_ACTIONS, Policy, mix_policies
 from .assignment import AssignmentResult, assign_primitives, assigned_policy
 from .games import solve_matrix_game_lp, solve_matrix_game_mw
 from .hedge import hedge_update, thesis_beta
@@ -81,19 +82,17 @@ from .planning import (
     check_collision_weight,
 )
 from .region_values import (
-    _basis_blocks,
-    _composite_local_values,
-    _counterfactual,
-    _entries,
-    _ExactComposite,
-    _mc_region_values,
-    _mix_rewards,
-    _mix_rows,
-    _summed_reward,
+    ExactComposite,
+    basis_blocks,
+    composite_local_values,
+    counterfactual_from_blocks,
     counterfactual_values,
     counterfactual_values_full,
     grid_sampler,
+    mc_region_values,
+    region_entries,
     region_values_alone,
+    summed_reward,
 )
 
 __all__ = [
@@ -318,7 +317,7 @@ class _ExactSetup:
     basis_rew: list[np.ndarray]
     blocks: list[tuple[np.ndarray, np.ndarray]] | None
     alone: np.ndarray | None
-    engines: list[_ExactComposite]
+    engines: list[ExactComposite]
 
 
 def _nature_set(road, cfg: CompositionConfig, processes) -> tuple[TrafficProcess, ...]:
@@ -344,14 +343,33 @@ def _exact_setup(road, basis: list[Policy], cfg: CompositionConfig, processes) -
             raise ValueError(f"primitive {p.name!r} has period {p.period}, expected {D}")
     basis_rows = np.stack([p.table for p in basis], axis=3)  # (C, L, D, n, 3)
     flat_basis = np.stack([p.table.ravel() for p in basis])  # (n, C*L*D*3)
-    basis_rew = [np.stack([_summed_reward(m, t) for t in tables], axis=-1) for m in models]
-    blocks = ([_basis_blocks(basis_rows, b, R) for b in basis_rew]
+    basis_rew = [np.stack([summed_reward(m, t) for t in tables], axis=-1) for m in models]
+    blocks = ([basis_blocks(basis_rows, b, R) for b in basis_rew]
               if cfg.values == "counterfactual" else None)
     alone = (np.stack([region_values_alone(m, tables) for m in models], axis=-1)
              if cfg.values == "thesis" else None)
-    engines = [_ExactComposite(m, cfg.tol, cfg.track_tol, cfg.resolve_every, cfg.sweeps)
+    engines = [ExactComposite(m, cfg.tol, cfg.track_tol, cfg.resolve_every, cfg.sweeps)
                for m in models]
     return _ExactSetup(models, basis_rows, flat_basis, basis_rew, blocks, alone, engines)
+
+
+def _mix_rows(flat_basis: np.ndarray, shape: tuple, w: np.ndarray) -> np.ndarray:
+    """Per-region mixture of period-D primitives as one road table (one BLAS product):
+    ``flat_basis`` (n, C*L*D*3) the primitives' tables, flattened,
+    ``shape`` = (C, L, D), ``w`` (R, n) -> (C, L, R * D, 3)."""
+    C, L, D = shape
+    R = w.shape[0]
+    # einsum without optimize runs its own loop; a BLAS call here contends for threads
+    mixed = np.einsum("rn,nx->rx", w, flat_basis).reshape(R, C, L, D, N_ACTIONS)
+    return np.ascontiguousarray(mixed.transpose(1, 2, 0, 3, 4)).reshape(C, L, R * D, N_ACTIONS)
+
+
+def _mix_rewards(basis_rew: np.ndarray, w: np.ndarray, D: int) -> np.ndarray:
+    """Per-region mixture of immediate rewards (linear in the weights): ``basis_rew``
+    (C, L, N, n), ``w`` (R, n) -> (C, L, N)."""
+    C, L, N, n = basis_rew.shape
+    R = w.shape[0]
+    return np.einsum("clrdn,rn->clrd", basis_rew.reshape(C, L, R, D, n), w).reshape(C, L, N)
 
 
 def _value_exact(ex: _ExactSetup, w: np.ndarray, cfg: CompositionConfig, D: int,
@@ -365,14 +383,14 @@ def _value_exact(ex: _ExactSetup, w: np.ndarray, cfg: CompositionConfig, D: int,
         # thesis values: V(composite) only feeds the game-value curve and nature's
         # update; it cancels in the agent's update (docs/model.md section 6, item 6)
         V, occ = ex.engines[j].update(pi, rows, rew, values=cfg.values == "counterfactual")
-        e = _entries(m, occ)
-        comp_vals[:, j] = _composite_local_values(m, rows, rew, e)
+        e = region_entries(m, occ)
+        comp_vals[:, j] = composite_local_values(m, rows, rew, e)
         if ex.alone is not None:
             mats[:, :, j] = ex.alone[:, :, j].T
         else:
             assert ex.blocks is not None
             rows_j, rew_j = ex.blocks[j]
-            adv = _counterfactual(m, rows_j, rew_j, V, e)
+            adv = counterfactual_from_blocks(m, rows_j, rew_j, V, e)
             mats[:, :, j] = comp_vals[:, j, None] + adv / (2.0 * D)
 
 
@@ -384,7 +402,7 @@ def _value_mc(road, basis: list[Policy], road_j: list, alone, w: np.ndarray, t: 
     comp = mix_policies(basis, w, N, name=f"composite:{road.name}")
     for j, rj in enumerate(road_j):
         seed = cfg.seed + 1000 * (t + 1) + j  # common random numbers within (t, j)
-        base = _mc_region_values(rj, comp, cfg.mc_episodes, cfg.mc_steps, seed,
+        base = mc_region_values(rj, comp, cfg.mc_episodes, cfg.mc_steps, seed,
                                  cfg.gamma, sampler)
         comp_vals[:, j] = base
         if alone is not None:
@@ -396,7 +414,7 @@ def _value_mc(road, basis: list[Policy], road_j: list, alone, w: np.ndarray, t: 
                 ws[r] = 0.0
                 ws[r, i] = 1.0
                 sw = mix_policies(basis, ws, N)
-                v = _mc_region_values(rj, sw, cfg.mc_episodes, cfg.mc_steps,
+                v = mc_region_values(rj, sw, cfg.mc_episodes, cfg.mc_steps,
                                       seed, cfg.gamma, sampler)
                 mats[r, i, j] = base[r] + (v.sum() - base.sum())
 
@@ -471,7 +489,7 @@ class CompositionSolver:
                             for pr in self.processes]
             if cfg.values == "thesis":
                 self._alone = np.stack([
-                    np.stack([_mc_region_values(rj, p, cfg.mc_episodes, cfg.mc_steps,
+                    np.stack([mc_region_values(rj, p, cfg.mc_episodes, cfg.mc_steps,
                                                 cfg.seed + j, cfg.gamma, sampler)
                               for p in basis]) for j, rj in enumerate(self._road_j)], axis=-1)
         self._mats = np.empty((R, n, Mn))

@@ -12,10 +12,16 @@ the region (docs/model.md section 4.2).
   by one batched D-row backward pass per region from the composite's values at the region's
   exit (docs/model.md section 4.4); :func:`counterfactual_values_full` is the exact
   alternative (one full evaluation per pair) used in the tests.
-- :class:`_ExactComposite`: the composite's values and occupancy tracked across refreshes
+- :class:`ExactComposite`: the composite's values and occupancy tracked across refreshes
   (warm-started sweeps with a checked error bound, exact solves as fallback).
-- :func:`_mc_region_values`: Monte Carlo values with the thesis's settings (docs/model.md
+- :func:`mc_region_values`: Monte Carlo values with the thesis's settings (docs/model.md
   section 4.7), from the grid simulator or any sampler.
+- the pieces the composition's exact refresh assembles per round (docs/model.md section 4.4):
+  :func:`summed_reward` (a policy's expected step reward), :func:`region_entries` (its entry
+  distributions), :func:`composite_local_values` (the composite's own region values) and
+  :func:`basis_blocks` with :func:`counterfactual_from_blocks` (the counterfactual advantages
+  from blocks built once per composition). The mixture of the primitives under the weights
+  is the composition's (:mod:`lanegame.learning.composition`).
 
 Every exact quantity here is built from :mod:`lanegame.grid.operators`. Shapes: C car
 configurations, L lanes, N road rows, D rows per region, R regions, n primitives.
@@ -28,13 +34,13 @@ import numpy as np
 from ..grid import operators as ops
 from ..grid.model import RoadModel
 from ..grid.operators import action_blocks
-from ..grid.space import N_ACTIONS, Policy, mix_policies, step_reward
+from ..grid.space import Policy, mix_policies, step_reward
 
 # ---------------------------------------------------------------------------------------------
 # Exact region values
 
 
-def _summed_reward(model: RoadModel, table: np.ndarray) -> np.ndarray:
+def summed_reward(model: RoadModel, table: np.ndarray) -> np.ndarray:
     """Expected immediate reward with all features weighted one (the reward per step of
     :func:`lanegame.grid.space.step_reward`, in expectation over the policy), (C, L, N)."""
     return model.policy_features(table).sum(axis=-1)
@@ -45,7 +51,7 @@ def _normalise(v: np.ndarray, D: int) -> np.ndarray:
     return (np.asarray(v) + D) / (2.0 * D)
 
 
-def _entries(model: RoadModel, occupancy: np.ndarray) -> np.ndarray:
+def region_entries(model: RoadModel, occupancy: np.ndarray) -> np.ndarray:
     """Normalised discounted entry distributions into each region, (C, L, R)."""
     D = model.region_length
     e = occupancy[:, :, ::D]
@@ -72,8 +78,8 @@ def region_values_alone(model: RoadModel, tables: np.ndarray) -> np.ndarray:
     D, R = model.region_length, model.n_regions
     out = np.empty((tables.shape[0], R))
     for i, t in enumerate(tables):
-        e = _entries(model, model.occupancy(t))  # (C, L, R)
-        rew = _summed_reward(model, t)
+        e = region_entries(model, model.occupancy(t))  # (C, L, R)
+        rew = summed_reward(model, t)
         for r in range(R):
             rows = slice(r * D, (r + 1) * D)
             w = _local_pass(model, action_blocks(t[:, :, rows, None], 2),
@@ -82,7 +88,7 @@ def region_values_alone(model: RoadModel, tables: np.ndarray) -> np.ndarray:
     return _normalise(out, D)
 
 
-def _composite_local_values(model, pi_rows, rew, entries) -> np.ndarray:
+def composite_local_values(model, pi_rows, rew, entries) -> np.ndarray:
     """Region-local values of one road policy, normalised, (R,): ``pi_rows`` (N, 3, C, L) its
     action blocks per row, ``rew`` (C, L, N) its immediate rewards."""
     D, R = model.region_length, model.n_regions
@@ -94,9 +100,9 @@ def _composite_local_values(model, pi_rows, rew, entries) -> np.ndarray:
     return _normalise((entries * w).sum(axis=(0, 1)), D)
 
 
-def _basis_blocks(basis_rows: np.ndarray, basis_rew: np.ndarray, R: int
+def basis_blocks(basis_rows: np.ndarray, basis_rew: np.ndarray, R: int
                   ) -> tuple[np.ndarray, np.ndarray]:
-    """The constant inputs of :func:`_counterfactual` from those of
+    """The constant inputs of :func:`counterfactual_from_blocks` from those of
     :func:`counterfactual_values`: action blocks (D, 3, C, L, 1, n) and rewards per region
     row (D, C, L, R, n), contiguous."""
     C, L, N, n = basis_rew.shape
@@ -115,13 +121,13 @@ def counterfactual_values(model: RoadModel, basis_rows: np.ndarray, basis_rew: n
     road, ``V`` (C, L, N) the composite's values, ``entries`` (C, L, R) its normalised entry
     distributions. ``A[r, i] = E_e[Q_{r,i} - V]`` where ``Q_{r,i}`` drives region r with pi_i
     and then the composite (module docstring)."""
-    rows, rew = _basis_blocks(basis_rows, basis_rew, model.n_regions)
-    return _counterfactual(model, rows, rew, V, entries)
+    rows, rew = basis_blocks(basis_rows, basis_rew, model.n_regions)
+    return counterfactual_from_blocks(model, rows, rew, V, entries)
 
 
-def _counterfactual(model: RoadModel, rows: np.ndarray, rew: np.ndarray,
+def counterfactual_from_blocks(model: RoadModel, rows: np.ndarray, rew: np.ndarray,
                     V: np.ndarray | None, entries: np.ndarray) -> np.ndarray:
-    """:func:`counterfactual_values` on the blocks of :func:`_basis_blocks` (computed once
+    """:func:`counterfactual_values` on the blocks of :func:`basis_blocks` (computed once
     per composition: the primitives never change). ``V`` is Optional only because the
     composite's tracker returns no values when none were asked for."""
     if V is None:
@@ -144,8 +150,8 @@ def counterfactual_values_full(model: RoadModel, basis: list[Policy], weights: n
     one-pass quantity of :func:`counterfactual_values` plus the effect of changed revisits."""
     D, R, N = model.region_length, model.n_regions, model.rows
     comp = model.table(mix_policies(basis, weights, N))
-    V = model.evaluate(comp, _summed_reward(model, comp))
-    e = _entries(model, model.occupancy(comp))
+    V = model.evaluate(comp, summed_reward(model, comp))
+    e = region_entries(model, model.occupancy(comp))
     out = np.empty((R, len(basis)))
     for r in range(R):
         for i in range(len(basis)):
@@ -153,7 +159,7 @@ def counterfactual_values_full(model: RoadModel, basis: list[Policy], weights: n
             w[r] = 0.0
             w[r, i] = 1.0
             t = model.table(mix_policies(basis, w, N))
-            Vs = model.evaluate(t, _summed_reward(model, t))
+            Vs = model.evaluate(t, summed_reward(model, t))
             out[r, i] = (e[:, :, r] * (Vs[:, :, r * D] - V[:, :, r * D])).sum()
     return out
 
@@ -172,7 +178,7 @@ def _rows_last(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a.transpose(1, 2, 0))
 
 
-class _ExactComposite:
+class ExactComposite:
     """The composite's values and occupancy on one model, tracked across refreshes.
 
     The first call (and every ``resolve_every``-th) solves exactly: GMRES on the lap operator
@@ -263,25 +269,6 @@ class _ExactComposite:
         return V, occ
 
 
-def _mix_rows(flat_basis: np.ndarray, shape: tuple, w: np.ndarray) -> np.ndarray:
-    """Per-region mixture of period-D primitives as one road table (one BLAS product):
-    ``flat_basis`` (n, C*L*D*3) the primitives' tables, flattened,
-    ``shape`` = (C, L, D), ``w`` (R, n) -> (C, L, R * D, 3)."""
-    C, L, D = shape
-    R = w.shape[0]
-    # einsum without optimize runs its own loop; a BLAS call here contends for threads
-    mixed = np.einsum("rn,nx->rx", w, flat_basis).reshape(R, C, L, D, N_ACTIONS)
-    return np.ascontiguousarray(mixed.transpose(1, 2, 0, 3, 4)).reshape(C, L, R * D, N_ACTIONS)
-
-
-def _mix_rewards(basis_rew: np.ndarray, w: np.ndarray, D: int) -> np.ndarray:
-    """Per-region mixture of immediate rewards (linear in the weights): ``basis_rew``
-    (C, L, N, n), ``w`` (R, n) -> (C, L, N)."""
-    C, L, N, n = basis_rew.shape
-    R = w.shape[0]
-    return np.einsum("clrdn,rn->clrd", basis_rew.reshape(C, L, R, D, n), w).reshape(C, L, N)
-
-
 # ---------------------------------------------------------------------------------------------
 # Monte Carlo region values (thesis Appendix B ``simulate``, without the departure of
 # docs/model.md section 6, item 7)
@@ -297,7 +284,7 @@ def grid_sampler(road, policy: Policy, episodes: int, steps: int, seed: int):
     return simulate_road(road, policy, episodes, steps, rng, record=True).records
 
 
-def _mc_region_values(road, policy: Policy, episodes: int, steps: int, seed: int,
+def mc_region_values(road, policy: Policy, episodes: int, steps: int, seed: int,
                       gamma: float, sampler=None) -> np.ndarray:
     """Thesis-normalised region values from ``episodes`` sampled episodes of ``steps`` steps,
     discount ``gamma^(t mod D)``: ``(sum mu_r + T/n) / (2T/n)``, shape (R,)."""
