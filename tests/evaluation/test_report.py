@@ -29,7 +29,7 @@ from lanegame.evaluation.compare import (
     role,
 )
 from lanegame.evaluation.report import write_report
-from lanegame.evaluation.run_report import _labels, build_report
+from lanegame.evaluation.run_report import build_report, run_labels
 from lanegame.evaluation.tables import reference_tables
 
 # off-paved rate of each policy on the grid (reward = 1 - 1.5 * off): the composite beats the
@@ -82,7 +82,7 @@ def summary_of(report) -> list[str]:
 def test_rank_correlations_known_orderings(tmp_path):
     table = pd.read_csv(synthetic_run(tmp_path) / "metrics.csv", keep_default_na=False,
                         na_values=[""])
-    rho = rank_correlations(_labels(table))
+    rho = rank_correlations(run_labels(table))
     reward = rho[rho.metric == "reward_per_step"].set_index(["road", "a", "b"])["rho"]
     assert reward[("road1", "grid", "sumo")] == pytest.approx(1.0)
     assert reward[("road1", "grid", "highway")] == pytest.approx(-1.0)
@@ -97,7 +97,7 @@ def test_roles():
 
 
 def test_each_composite_against_the_best_primitive(tmp_path):
-    comp = composite_comparison(_labels(pd.read_csv(synthetic_run(tmp_path) / "metrics.csv",
+    comp = composite_comparison(run_labels(pd.read_csv(synthetic_run(tmp_path) / "metrics.csv",
                                                     keep_default_na=False, na_values=[""])))
     grid = comp[(comp.backend == "grid") & (comp.road == "road1")].set_index("composite")
     assert grid.loc["composite", "best_primitive"] == "R1"
@@ -149,7 +149,7 @@ def test_summary_names_the_headline_and_marks_the_oracle(tmp_path):
 
 
 def test_agreement_statistics_known_answers(tmp_path):
-    t = _labels(pd.read_csv(synthetic_run(tmp_path) / "metrics.csv", keep_default_na=False,
+    t = run_labels(pd.read_csv(synthetic_run(tmp_path) / "metrics.csv", keep_default_na=False,
                             na_values=[""]))
     st = agreement(grid_pairs(t)).set_index(["metric", "backend"])
     assert st.loc[("off_paved_rate", "sumo"), "r"] == pytest.approx(1.0)

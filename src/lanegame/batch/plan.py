@@ -23,7 +23,7 @@ from .tasks import (
     TASK_KINDS,
     TaskKind,
     TaskSpec,
-    _settings_tuple,
+    settings_tuple,
 )
 
 __all__ = ["CALIBRATED", "batch_backends", "batch_settings", "plan_tasks", "simulators"]
@@ -136,12 +136,12 @@ def plan_tasks(suite: Suite, quick: bool = False) -> list[TaskSpec]:
         composed: dict[str, str] = {}
         if kind.learns:  # one basis task per basis road, one composite per road
             deps = tuple(add(TaskSpec("basis", b, "", learner, seed,
-                                      _settings_tuple(cell, lambda k: k in BASIS_SETTINGS),
+                                      settings_tuple(cell, lambda k: k in BASIS_SETTINGS),
                                       roads=suite.basis)) for b in suite.basis)
             for road in suite.roads:
                 composed[road] = add(TaskSpec(
                     "compose", road, "", learner, seed,
-                    _settings_tuple(cell, lambda k: k in BASIS_SETTINGS + COMPOSE_SETTINGS),
+                    settings_tuple(cell, lambda k: k in BASIS_SETTINGS + COMPOSE_SETTINGS),
                     roads=suite.basis, depends=deps))
         for road, backend in itertools.product(suite.roads, batch.backends):
             on = _on(backend, str(cell.get("traffic", "thesis")), batch.calibrate)
@@ -149,10 +149,10 @@ def plan_tasks(suite: Suite, quick: bool = False) -> list[TaskSpec]:
                 more: tuple[str, ...] = (composed[road],) if road in composed else ()
                 if sim:
                     more += (add(TaskSpec("calibrate", "", sim, "", seed,
-                                         _settings_tuple(cell,
+                                         settings_tuple(cell,
                                                          lambda k: k in CALIBRATE_SETTINGS),
                                          roads=suite.roads)),)
-                add(TaskSpec(kind.name, road, backend, learner, seed, _settings_tuple(cell),
+                add(TaskSpec(kind.name, road, backend, learner, seed, settings_tuple(cell),
                              calibrated_on=sim, roads=suite.basis if composed else (),
                              depends=more or deps))
     return sorted(tasks.values(), key=lambda s: TASK_KINDS[s.kind].stage)

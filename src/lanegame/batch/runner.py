@@ -67,7 +67,7 @@ class BatchResult:
 _RUN_MARKERS = (LEDGER, "metrics.csv", "metrics.parquet", "manifest.json", "tasks")
 
 
-def _fingerprint(suite: Suite, quick: bool, specs: list[TaskSpec]) -> str:
+def suite_fingerprint(suite: Suite, quick: bool, specs: list[TaskSpec]) -> str:
     ids = "\n".join(s.id for s in specs)
     return json.dumps({"suite": suite.name, "quick": quick,
                        "tasks": hashlib.sha1(ids.encode()).hexdigest()})
@@ -175,7 +175,7 @@ def run_batch(config: BatchConfig, progress: bool = True) -> BatchResult:
     except BaseException:
         executor.close(wait=False)
         raise
-    fingerprint = _fingerprint(suite, config.quick, specs)
+    fingerprint = suite_fingerprint(suite, config.quick, specs)
     ledger = Ledger(out / LEDGER)
     try:
         previous = ledger.get_meta("plan")

@@ -138,7 +138,7 @@ class TaskKind:
         return self.stage >= 3
 
 
-def _settings_tuple(settings: dict, keep: Callable[[str], bool] = lambda k: True) -> tuple:
+def settings_tuple(settings: dict, keep: Callable[[str], bool] = lambda k: True) -> tuple:
     return tuple(sorted((k, v) for k, v in settings.items() if keep(k)))
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 from ..batch import __doc__ as _package_doc
 from ..batch.ledger import LEDGER
 from ..batch.plan import CALIBRATED, plan_tasks
-from ..batch.runner import BatchConfig, _fingerprint, run_batch
+from ..batch.runner import BatchConfig, run_batch, suite_fingerprint
 from ..batch.tasks import DEFAULT_SETTINGS, TASK_KINDS
 from ..grid.size import check_size
 from ..pipeline.budget import DriveBudget, announce, check_memory, drive_budget
@@ -111,7 +111,7 @@ def _unfinished(suite, quick: bool):
     (failed ones, which ``--resume`` retries), or it was planned from another suite or budget
     (the runner refuses that with its own line). An unreadable ledger counts too, so that the
     runner reports it."""
-    fingerprint = _fingerprint(suite, quick, plan_tasks(suite, quick))
+    fingerprint = suite_fingerprint(suite, quick, plan_tasks(suite, quick))
 
     def unfinished(run_dir: Path) -> bool:
         try:

@@ -21,7 +21,7 @@ from ..learning.planning import MAX_COLLISION_WEIGHT
 from ..pipeline.compose import (
     EXPERIMENTS,
     VALUES_FROM,
-    _check_fit,
+    check_fit,
     check_plan,
     get_experiment,
     load_basis,
@@ -209,7 +209,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     # validate before creating anything: the basis, its fit to the road, the model's size
     names, basis, _ = load_basis(args.basis, use)
-    _check_fit(road, basis, args.basis)
+    check_fit(road, basis, args.basis)
     if use is None:  # the whole basis: it must hold every primitive the road is built from
         check_plan(road, names, args.basis)
     check_size(road, limit=args.max_memory)

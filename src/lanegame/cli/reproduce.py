@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..evaluation.runs import ReproductionWriter, run_basis_step, write_reproduction
 from ..pipeline.compose import load_basis
-from ..pipeline.reproduce import ReproduceConfig, _say, quick_config, reproduce
+from ..pipeline.reproduce import ReproduceConfig, quick_config, reproduce, say
 from ..runio import run_directory
 from .compose import (
     add_collision_weight_option,
@@ -87,10 +87,10 @@ def run(args: argparse.Namespace) -> int:
     with run_directory(args.out, "reproduce", overwrite=args.overwrite) as rd:
         out = rd.staging
         if basis is None:
-            _say("step 1/4: basis (Phase 1, MWAL on R1..R8)")
+            say("step 1/4: basis (Phase 1, MWAL on R1..R8)")
             basis_dir = run_basis_step(out, cfg, args.workers)
         else:
-            _say(f"step 1/4: reusing the basis in {basis}")
+            say(f"step 1/4: reusing the basis in {basis}")
             basis_dir = basis
         basis_seconds = time.time() - started
         # each composition written as it arrives, while the workers compute the rest
@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
         # the basis step ran before reproduce: its time is the basis's
         res = replace(res, started=started, times={**res.times,
                                                    "basis": basis_seconds + res.times["basis"]})
-        _say("step 4/4: report")
+        say("step 4/4: report")
         report = write_reproduction(res, out, args.workers, writer)
         from ..evaluation.reproduction import STATEMENTS
 

@@ -63,7 +63,7 @@ from ..scenarios import Road, load_road
 __all__ = ["GridRoadEnv", "RoadDynamics", "draw_frame", "resolve_weights", "state_index"]
 
 
-def _as_road(road) -> Road:
+def as_road(road) -> Road:
     if isinstance(road, Road):
         return road
     if isinstance(road, (str, os.PathLike)):
@@ -223,7 +223,7 @@ class GridRoadEnv(gym.Env):
 
     def __init__(self, road="road6", reward_weights=None, terminate_on_collision: bool = False,
                  max_episode_steps: int | None = None, render_mode: str | None = None):
-        road = _as_road(road)
+        road = as_road(road)
         self.dynamics = RoadDynamics(road, resolve_weights(road.lanes, reward_weights),
                                      bool(terminate_on_collision))
         if max_episode_steps is not None and int(max_episode_steps) < 1:

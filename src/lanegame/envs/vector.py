@@ -36,7 +36,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..grid.space import COLLISION_VALUE, N_ACTIONS, NO_COLLISION_VALUE, feature_names
-from .grid_road import RoadDynamics, _as_road, draw_frame, resolve_weights, state_index
+from .grid_road import RoadDynamics, as_road, draw_frame, resolve_weights, state_index
 
 __all__ = ["GridRoadVectorEnv"]
 
@@ -63,7 +63,7 @@ class GridRoadVectorEnv(VectorEnv):
             raise ValueError(f"max_episode_steps: {max_episode_steps}, need at least 1")
         if render_mode is not None and render_mode != "rgb_array":
             raise ValueError(f"render_mode: {render_mode!r} (supported: 'rgb_array' or None)")
-        road = _as_road(road)
+        road = as_road(road)
         self.road = road
         self.dynamics = RoadDynamics(road, resolve_weights(road.lanes, reward_weights),
                                      bool(terminate_on_collision))

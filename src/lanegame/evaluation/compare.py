@@ -65,17 +65,17 @@ def role(policy: str) -> str:
 _ROLE_ORDER = {"composite": 0, "primitive": 1, "baseline": 2, "oracle": 3}
 
 
-def _policy_order(policies) -> list[str]:
+def policy_order(policies) -> list[str]:
     """Composites (``composite`` first), primitives, baselines, then the oracle."""
     return sorted(set(policies), key=lambda p: (_ROLE_ORDER[role(p)], p != COMPOSITE,
                                                  natural_key(p)))
 
 
-def _display(policy: str) -> str:
+def display_name(policy: str) -> str:
     return f"{policy} (oracle)" if role(policy) == "oracle" else str(policy)
 
 
-def _backend_order(labels) -> list[str]:
+def backend_order(labels) -> list[str]:
     first = ["grid", "highway", "sumo"]
     ls = set(labels)
     return [b for b in first if b in ls] + sorted(ls - set(first))
@@ -89,7 +89,7 @@ def rank_correlations(t: pd.DataFrame) -> pd.DataFrame:
 
     rows = []
     for (variant, road), g in t.groupby(["variant", "road"], sort=False):
-        labels = _backend_order(g["label"])
+        labels = backend_order(g["label"])
         for metric, _ci, _name, _low in METRICS:
             wide = g.pivot_table(index="policy", columns="label", values=metric,
                                  aggfunc="mean")
@@ -131,7 +131,7 @@ def composite_comparison(t: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for (variant, road, label), g in t.groupby(["variant", "road", "label"], sort=False):
         m = g.groupby("policy")[["reward_per_step", "reward_ci95"]].mean()
-        order = _policy_order(m.index)
+        order = policy_order(m.index)
         comps = [p for p in order if role(p) == "composite"]
         prims = [p for p in order if role(p) == "primitive"]
         if not comps:
@@ -178,7 +178,7 @@ def headline_composite(comp: pd.DataFrame) -> tuple[str | None, pd.DataFrame]:
     score = pd.DataFrame(rows, columns=cols)
     score = score.iloc[sorted(range(len(score)), key=lambda i: (
         -score["at_least"].iloc[i], -score["mean_diff"].iloc[i],
-        _policy_order(score["composite"]).index(score["composite"].iloc[i])))]
+        policy_order(score["composite"]).index(score["composite"].iloc[i])))]
     return str(score["composite"].iloc[0]), score.reset_index(drop=True)
 
 
@@ -191,7 +191,7 @@ def grid_pairs(t: pd.DataFrame) -> pd.DataFrame:
     m = t.groupby(keys + ["label"], as_index=False).mean(numeric_only=True)
     grid = m[m.label == "grid"].set_index(keys)
     rows = []
-    for label in _backend_order(m["label"]):
+    for label in backend_order(m["label"]):
         if label == "grid":
             continue
         other = m[m.label == label].set_index(keys)
@@ -232,7 +232,7 @@ def agreement(pairs: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=cols)
 
 
-def _pct(x: float) -> str:
+def pct(x: float) -> str:
     return f"{x:.3f}"
 
 
@@ -243,7 +243,7 @@ def composite_lines(comp: pd.DataFrame, labels: list[str]) -> list[str]:
         return ["No composite in this run: nothing to compare with the primitives."]
     lines = []
     headline, score = headline_composite(comp)
-    for name in _policy_order(comp["composite"]):
+    for name in policy_order(comp["composite"]):
         c = comp[comp.composite == name]
         parts = []
         for label in labels:
@@ -299,7 +299,7 @@ def agreement_lines(agree: pd.DataFrame) -> list[str]:
     return lines
 
 
-def _thesis_pairs(grid: pd.DataFrame, ref: pd.DataFrame, metric: str) -> pd.DataFrame:
+def thesis_pairs(grid: pd.DataFrame, ref: pd.DataFrame, metric: str) -> pd.DataFrame:
     g = grid.groupby(["road", "policy"], as_index=False)[metric].mean()
     rows = []
     for _, r in g.iterrows():
@@ -347,14 +347,14 @@ def backend_label(t: pd.DataFrame) -> pd.Series:
     return t["backend"].astype(str) + np.where(on != "", "@" + on, "")
 
 
-def _keys(reps: pd.DataFrame) -> list[str]:
+def pair_keys(reps: pd.DataFrame) -> list[str]:
     """The grouping columns of a per-replicate table: backend label, traffic, road, then any
     other column (a batch's learner, seed or swept setting)."""
     rest = [c for c in reps.columns if c not in _DRIVE_COLUMNS | {"label", "road", "traffic"}]
     return ["label", "traffic", "road", *rest]
 
 
-def _wide(g: pd.DataFrame, metric: str) -> pd.DataFrame:
+def wide_table(g: pd.DataFrame, metric: str) -> pd.DataFrame:
     """policy x replicate of ``metric`` (replicates paired by index)."""
     return g.pivot_table(index="policy", columns="replicate", values=metric, aggfunc="mean")
 
@@ -414,12 +414,12 @@ def comparisons(reps: pd.DataFrame, margin: float = MARGIN, level: float = 0.95,
         return pd.DataFrame(columns=COMPARISON_COLUMNS)
     t = reps.copy()
     t["label"] = backend_label(t)
-    keys = _keys(t)
+    keys = pair_keys(t)
     rows = []
     for k, g in t.groupby(keys, sort=False, dropna=False):
         key = dict(zip(keys, k, strict=True))
-        w = _wide(g, "reward_per_step")
-        order = _policy_order(w.index)
+        w = wide_table(g, "reward_per_step")
+        order = policy_order(w.index)
         comps = [p for p in order if role(p) == "composite"]
         prims = [p for p in order if role(p) == "primitive"]
         if not comps or not prims:
@@ -573,7 +573,7 @@ def aggregates(reps: pd.DataFrame, gaps: pd.DataFrame | None = None,
         return pd.DataFrame(columns=AGGREGATE_COLUMNS)
     t = reps.copy()
     t["label"] = backend_label(t)
-    keys = [k for k in _keys(t) if k != "road"]
+    keys = [k for k in pair_keys(t) if k != "road"]
     norm = {}
     # pandas-stubs types an itertuples field as the union of every dtype's scalar
     r: Any
@@ -586,9 +586,9 @@ def aggregates(reps: pd.DataFrame, gaps: pd.DataFrame | None = None,
     rows = []
     for k, g in t.groupby(keys, sort=False, dropna=False):
         key = dict(zip(keys, k, strict=True))
-        per_road = {road: _wide(gr, "reward_per_step") for road, gr in g.groupby("road",
+        per_road = {road: wide_table(gr, "reward_per_step") for road, gr in g.groupby("road",
                                                                                  sort=False)}
-        comps = [p for p in _policy_order(g["policy"]) if role(p) == "composite"]
+        comps = [p for p in policy_order(g["policy"]) if role(p) == "composite"]
         for c in comps:
             stats: dict[str, list[np.ndarray]] = {"mean_reward": [], "p_beats_best": [],
                                                   "mean_gap_closed": []}
@@ -655,7 +655,7 @@ def paired_headline(comp: pd.DataFrame) -> tuple[str | None, pd.DataFrame]:
                      "never_worse": int((~w).sum() - (v == "undecided").sum()),
                      "mean_diff": float(g["diff"].mean())})
     score = pd.DataFrame(rows, columns=cols)
-    order = _policy_order(score["composite"])
+    order = policy_order(score["composite"])
     score = score.iloc[sorted(range(len(score)), key=lambda i: (
         -score["at_least"].iloc[i], -score["mean_diff"].iloc[i],
         order.index(score["composite"].iloc[i])))].reset_index(drop=True)
@@ -669,7 +669,7 @@ def verdict_lines(comp: pd.DataFrame, margin: float = MARGIN) -> list[str]:
     if best.empty:
         return ["No composite and primitive driven together in this run: no paired verdict."]
     lines = []
-    for name in _policy_order(best["policy"]):
+    for name in policy_order(best["policy"]):
         parts = []
         for (label, mode), g in best[best.policy == name].groupby(["backend", "traffic"],
                                                                  sort=False):

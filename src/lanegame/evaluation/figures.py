@@ -21,7 +21,7 @@ from matplotlib.patches import Patch, Rectangle
 from ..road import natural_key
 from ..runio import atomic_write_bytes
 from ..scenarios import Road
-from .compare import COMPOSITE, METRICS, _backend_order, _display, _policy_order, role
+from .compare import COMPOSITE, METRICS, backend_order, display_name, policy_order, role
 
 # Terrain colours: a grey map over the full value range [-1, 1], so paved (+0.5) is light,
 # unpaved (-1) is black and intermediate terrain values show as intermediate greys.
@@ -205,8 +205,8 @@ def road_figure(g: pd.DataFrame, road: str) -> bytes:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    policies = _policy_order(g["policy"])
-    labels = _backend_order(g["label"])
+    policies = policy_order(g["policy"])
+    labels = backend_order(g["label"])
     P = len(policies)
     fig = Figure(figsize=(11.0, 0.3 * P * max(1.0, len(labels) / 4) + 1.6),
                  layout="constrained")
@@ -226,7 +226,7 @@ def road_figure(g: pd.DataFrame, road: str) -> bytes:
         ax.set_title(f"{name} ({'lower' if low else 'higher'} is better)", fontsize=9)
         ax.grid(axis="x", alpha=0.3)
         ax.tick_params(labelsize=8)
-    axes[0].set_yticks(y, [_display(p) for p in policies])
+    axes[0].set_yticks(y, [display_name(p) for p in policies])
     for tick, p in zip(axes[0].get_yticklabels(), policies, strict=False):
         if role(p) == "composite":
             tick.set_fontweight("bold")
@@ -246,7 +246,7 @@ def scatter_figure(pairs: pd.DataFrame, metric: str, stats: pd.DataFrame) -> byt
 
     name = next(n for m, _c, n, _l in METRICS if m == metric)
     p = pairs[pairs.metric == metric]
-    labels = list(_backend_order(p["backend"]))
+    labels = list(backend_order(p["backend"]))
     ncols = min(2, len(labels))
     nrows = -(-len(labels) // ncols)
     fig = Figure(figsize=(3.3 * ncols + 0.3, 3.2 * nrows + 0.5), layout="constrained")

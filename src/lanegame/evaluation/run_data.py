@@ -26,7 +26,7 @@ STAT_TABLES = ("comparisons", "agreement", "aggregates", "expert", "model_check"
 
 # Columns that identify a row's cell apart from road, policy and backend.
 _VARIANT_CANDIDATES = ("learner", "seed", "kind")
-_NOT_VARIANT = {"road", "policy", "backend", "task", "calibrated_on", "steps", "replicates",
+NOT_VARIANT = {"road", "policy", "backend", "task", "calibrated_on", "steps", "replicates",
                 "off_paved_rate", "off_paved_ci95", "collision_rate", "collision_ci95",
                 "reward_per_step", "reward_ci95", "exact_off_paved_rate",
                 "exact_collision_rate", "exact_reward_per_step", "horizon_off_paved_rate",
@@ -124,12 +124,12 @@ def load_stats(run_dir: Path) -> dict[str, pd.DataFrame]:
     return out
 
 
-def _labels(table: pd.DataFrame) -> pd.DataFrame:
+def run_labels(table: pd.DataFrame) -> pd.DataFrame:
     """Add ``label`` (backend, with ``@sim`` for calibrated grid) and ``variant``."""
     t = table.copy()
     on = t["calibrated_on"].fillna("").astype(str) if "calibrated_on" in t else ""
     t["label"] = t["backend"].astype(str) + np.where(on != "", "@" + on, "")
-    cols = [c for c in t.columns if c not in _NOT_VARIANT and c not in ("label",)
+    cols = [c for c in t.columns if c not in NOT_VARIANT and c not in ("label",)
             and t[c].nunique(dropna=False) > 1]
     cols = [c for c in _VARIANT_CANDIDATES if c in cols] + sorted(
         c for c in cols if c not in _VARIANT_CANDIDATES)
@@ -141,4 +141,4 @@ def _labels(table: pd.DataFrame) -> pd.DataFrame:
     return t
 
 
-labels = _labels
+labels = run_labels

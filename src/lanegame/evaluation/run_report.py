@@ -42,18 +42,18 @@ from ..errors import UserError
 from ..road import Road, natural_key
 from .compare import (
     METRICS,
-    _backend_order,
-    _display,
-    _policy_order,
-    _thesis_pairs,
     agreement,
     agreement_counts,
+    backend_order,
     composite_comparison,
+    display_name,
     equivalence_lines,
     grid_pairs,
     headline_composite,
     paired_headline,
+    policy_order,
     rank_correlations,
+    thesis_pairs,
 )
 from .figures import road_figure, scatter_figure, thesis_figure, thesis_rate_figure
 from .robustness import equivalence_figure, robustness_sections
@@ -62,7 +62,7 @@ from .tables import reference_tables
 
 __all__ = ["build_report", "load_run", "load_stats", "verdict_section"]
 
-from .run_data import _NOT_VARIANT, _labels, load_run, load_stats
+from .run_data import NOT_VARIANT, load_run, load_stats, run_labels
 from .summary import run_verdict, summary_lines
 from .yardstick import tolerances_of, yardstick_lines, yardstick_section
 
@@ -83,7 +83,7 @@ def verdict_section(t: pd.DataFrame, comp: pd.DataFrame, stats: dict, agree: pd.
     it in both criteria on K of N roads, per composite, and the collisions in words;
     docs/model.md section 5.6), then :func:`lanegame.evaluation.summary.run_verdict`'s
     lines, its last (what the run holds) kept."""
-    label = "grid" if "grid" in set(t.label) else _backend_order(t.label)[0]
+    label = "grid" if "grid" in set(t.label) else backend_order(t.label)[0]
     g = t[t.label == label]
     many = g["variant"].nunique() > 1
     fig = thesis_rate_figure(g, "reward_per_step", f"Reward per step per road on {label}"
@@ -174,7 +174,7 @@ def _task_settings(t: pd.DataFrame) -> pd.DataFrame | None:
     vary between tasks; None for a run of one task."""
     if "task" not in t or t["task"].nunique() <= 1:
         return None
-    skip = _NOT_VARIANT - {"steps", "replicates", "calibrated_on"} | {"label", "variant"}
+    skip = NOT_VARIANT - {"steps", "replicates", "calibrated_on"} | {"label", "variant"}
     cols = [c for c in t.columns if c not in skip and c != "task"]
     per = t.groupby("task", sort=False)[cols].first()
     keep = [c for c in cols if c in ("seed", "learner", "kind", "backend")
@@ -202,8 +202,8 @@ def overview_section(comp: pd.DataFrame, t: pd.DataFrame) -> Section:
         ov["oracle ± CI"] = [_pm(v, h)
                              for v, h in zip(ov.oracle_reward, ov.oracle_ci95, strict=True)]
         cols.append("oracle ± CI")
-    order = _backend_order(t["label"])
-    comps = _policy_order(ov["composite"])
+    order = backend_order(t["label"])
+    comps = policy_order(ov["composite"])
     ov = ov.iloc[sorted(range(len(ov)), key=lambda i: (
         str(ov["variant"].iloc[i]), natural_key(ov["road"].iloc[i]),
         order.index(ov["backend"].iloc[i]), comps.index(ov["composite"].iloc[i])))]
@@ -250,7 +250,7 @@ def paired_section(stats: dict[str, pd.DataFrame]) -> Section:
     glance = glance.reset_index()
     glance = glance.iloc[sorted(range(len(glance)), key=lambda i: (
         natural_key(glance["road"].iloc[i]),
-        _policy_order(glance["policy"]).index(glance["policy"].iloc[i])))]
+        policy_order(glance["policy"]).index(glance["policy"].iloc[i])))]
     _, score = paired_headline(comp)
     text = ["Aggregates across roads (rliable; stratified bootstrap 95% intervals over roads "
             "and replicates): the mean gap closed (grid), the mean reward per step and the "
@@ -275,7 +275,7 @@ def grid_vs_simulators_section(pairs: pd.DataFrame, agree: pd.DataFrame,
     title = "Grid against the simulators"
     if pairs.empty:
         return Section(title, ["Needs the grid and at least one other backend; this run has "
-                               + ", ".join(_backend_order(t.label)) + "."], [], [])
+                               + ", ".join(backend_order(t.label)) + "."], [], [])
     tables, details, words, figures = [], [], [], []
     if equiv is not None and len(equiv):
         counts = agreement_counts(equiv)
@@ -347,11 +347,11 @@ def _rates_long(g: pd.DataFrame) -> pd.DataFrame:
     ci95``."""
     m = g.groupby(["policy", "label"]).mean(numeric_only=True)
     rows = []
-    for p in _policy_order(g["policy"]):
-        for label in _backend_order(g["label"]):
+    for p in policy_order(g["policy"]):
+        for label in backend_order(g["label"]):
             if (p, label) not in m.index:
                 continue
-            row = {"policy": _display(p), "backend": label}
+            row = {"policy": display_name(p), "backend": label}
             for metric, ci, name, _low in METRICS:
                 row[name] = _pm(m[metric].at[(p, label)], m[ci].at[(p, label)])
             rows.append(row)
@@ -376,7 +376,7 @@ def build_report(run_dir: Path) -> Report:
     table, calibrations, manifest = load_run(run_dir)
     if table.empty:
         raise UserError(_no_rows(Path(run_dir), manifest))
-    t = _labels(table)
+    t = run_labels(table)
     reference = reference_tables()
     rho = rank_correlations(t)
     comp = composite_comparison(t)
@@ -429,7 +429,7 @@ def road_sections(t: pd.DataFrame) -> list[Section]:
         name = str(road) + (f" ({variant})" if variant else "")
         steps = sorted(g["steps"].unique()) if "steps" in g else []
         reps = sorted(g["replicates"].unique()) if "replicates" in g else []
-        text = [(f"{len(g['policy'].unique())} policies on {', '.join(_backend_order(g.label))}; "
+        text = [(f"{len(g['policy'].unique())} policies on {', '.join(backend_order(g.label))}; "
                 f"steps {', '.join(map(str, steps))}; replicates {', '.join(map(str, reps))}. "
                  "Composites (shaded, bold) on top; the oracle, when present, at the bottom.")]
         tables = [("rates (the figure's numbers)", _rates_long(g))]
@@ -450,7 +450,7 @@ def rank_section(rho: pd.DataFrame, t: pd.DataFrame) -> Section:
     r = rho.copy()
     if r.empty or not r["rho"].notna().any():
         return Section(title, ["Needs at least two backends with 3 or more shared policies; "
-                               "this run has " + ", ".join(_backend_order(t.label)) + "."])
+                               "this run has " + ", ".join(backend_order(t.label)) + "."])
     r["pair"] = r["a"] + " vs " + r["b"]
     wide = r.pivot_table(index=["variant", "road"], columns=["metric", "pair"],
                          values="rho", aggfunc="mean", dropna=False)
@@ -468,7 +468,7 @@ def rank_section(rho: pd.DataFrame, t: pd.DataFrame) -> Section:
                     if m in mean.columns]
     mean["roads"] = agg["count"].groupby(level="pair").max()
     pairs_order = [f"{a} vs {b}" for a, b in itertools.combinations(
-        _backend_order(t["label"]), 2)]
+        backend_order(t["label"]), 2)]
     mean = mean.reindex([p for p in pairs_order if p in mean.index]).reset_index()
     return Section(title, [("Spearman's rho of the policies' ordering on each road (1: the "
                             "same order; -1: reversed; blank: fewer than 3 shared policies or "
@@ -501,7 +501,7 @@ def calibration_section(calibrations: list[dict]) -> Section:
 def thesis_section(t: pd.DataFrame, reference: dict[str, pd.DataFrame]) -> Section:
     """The thesis's Appendix C beside our grid rates: a scatter, the tables folded."""
     grid = t[t.label == "grid"]
-    pairs = {m: _thesis_pairs(grid, ref, m) for m, ref in reference.items()}
+    pairs = {m: thesis_pairs(grid, ref, m) for m, ref in reference.items()}
     pairs = {m: p for m, p in pairs.items() if len(p)}
     if not pairs:
         why = ("the reference tables are not installed" if not reference else
@@ -511,7 +511,7 @@ def thesis_section(t: pd.DataFrame, reference: dict[str, pd.DataFrame]) -> Secti
     for metric, p in pairs.items():
         wide = p.assign(diff=p["ours"] - p["thesis"])
         wide = wide.iloc[sorted(range(len(wide)), key=lambda i: (
-            natural_key(wide["road"].iloc[i]), _policy_order(p.policy).index(
+            natural_key(wide["road"].iloc[i]), policy_order(p.policy).index(
                 wide["policy"].iloc[i])))]
         tables.append((metric.replace("_", " "), wide))
     return Section(

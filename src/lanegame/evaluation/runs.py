@@ -467,7 +467,7 @@ def render_composites(result: EvaluationResult, render_dir: Path, steps: int = 6
     """Save a few PNG frames of each road's composite driving ``steps`` steps in highway-env,
     into ``render_dir/<road>/``."""
     from ..adapters.highway import render_drive
-    from ..pipeline.evaluate import _calibrated_road
+    from ..pipeline.evaluate import with_calibration
 
     cfg = result.config
     for road_name in result.roads:
@@ -475,7 +475,7 @@ def render_composites(result: EvaluationResult, render_dir: Path, steps: int = 6
             result.compositions[road_name].road
         policy = result.composites[road_name]["composite"]
         target = prepare_output_dir(render_dir / road.name, "render")
-        paths = render_drive(_calibrated_road(road, cfg.calibrated), policy,
+        paths = render_drive(with_calibration(road, cfg.calibrated), policy,
                              min(steps, cfg.steps), cfg.seed, target)
         print(f"rendered {len(paths)} frames of {road.name} into {render_dir.name}/{road.name}")
 

@@ -16,20 +16,20 @@ from ..road import natural_key
 from .compare import (
     COMPOSITE,
     METRICS,
-    _backend_order,
-    _pct,
-    _thesis_pairs,
     aggregate_lines,
     agreement,
     agreement_counts,
     agreement_lines,
+    backend_order,
     composite_lines,
     equivalence_count,
     equivalence_lines,
     grid_pairs,
     headline_composite,
     paired_headline,
+    pct,
     role,
+    thesis_pairs,
     verdict_lines,
 )
 
@@ -48,7 +48,7 @@ def summary_lines(t: pd.DataFrame, rho: pd.DataFrame, over: pd.DataFrame,
     if agree is None:
         agree = agreement(grid_pairs(t))
     lines = []
-    labels = _backend_order(t["label"])
+    labels = backend_order(t["label"])
     roads = sorted(t["road"].unique(), key=natural_key)
     paired = stats.get("comparisons")
     if paired is not None and len(paired):
@@ -118,8 +118,8 @@ def _pair_line(t: pd.DataFrame, rho: pd.DataFrame, a: str, b: str
         assert isinstance(k, tuple)  # a label of the (variant, road, policy) index
         if largest is None or abs(d.at[k]) > largest[0]:
             largest = (abs(d.at[k]), (f"{name} of {k[2]} on {k[1]}: "
-                                     f"{_pct(w[(metric, a)].at[k])} vs "
-                                     f"{_pct(w[(metric, b)].at[k])}"))
+                                     f"{pct(w[(metric, a)].at[k])} vs "
+                                     f"{pct(w[(metric, b)].at[k])}"))
     if not parts and not beyond:
         return None, None
     text = f"{a} vs {b}:"
@@ -145,7 +145,7 @@ def _thesis_lines(t: pd.DataFrame, reference: dict[str, pd.DataFrame]) -> list[s
         ref = reference.get(metric)
         if ref is None or grid.empty:
             continue
-        pairs = _thesis_pairs(grid, ref, metric)
+        pairs = thesis_pairs(grid, ref, metric)
         comp = pairs[pairs.policy == COMPOSITE]
         if len(comp):
             lower = int((comp["ours"] < comp["thesis"]).sum())
@@ -236,7 +236,7 @@ def run_verdict(t: pd.DataFrame, comp: pd.DataFrame, stats: dict, agree: pd.Data
     """At most five short sentences, answers first: which composite leads and its verdict
     against the best primitive, the other composites', the headline's aggregates across
     roads, how the other backends agree with the grid, and what the run holds."""
-    labels = _backend_order(t["label"])
+    labels = backend_order(t["label"])
     rows = (f"{len(t)} rows: {t['road'].nunique()} road(s), {t['policy'].nunique()} policies, "
             f"backend(s) {', '.join(labels)}"
             + (f", {t['variant'].nunique()} variants" if t["variant"].nunique() > 1 else "")

@@ -22,13 +22,13 @@ from .compare import (
     BASELINES,
     MARGIN,
     RATES,
-    _keys,
-    _policy_order,
-    _wide,
     backend_label,
     exact_values,
     exact_verdict,
+    pair_keys,
+    policy_order,
     role,
+    wide_table,
 )
 from .sections import Section
 
@@ -87,7 +87,7 @@ def expert_comparisons(reps: pd.DataFrame, metrics: pd.DataFrame | None = None,
         return pd.DataFrame(columns=EXPERT_COLUMNS)
     t = reps.copy()
     t["label"] = backend_label(t)
-    keys = _keys(t)
+    keys = pair_keys(t)
     m = None
     if metrics is not None and len(metrics):
         m = metrics.copy()
@@ -97,9 +97,9 @@ def expert_comparisons(reps: pd.DataFrame, metrics: pd.DataFrame | None = None,
         key = dict(zip(keys, k, strict=True))
         if EXPERT not in set(g["policy"]):
             continue
-        others = [p for p in _policy_order(g["policy"]) if p != EXPERT]
+        others = [p for p in policy_order(g["policy"]) if p != EXPERT]
         for metric in RATES:
-            w = _wide(g, metric)
+            w = wide_table(g, metric)
             ex = exact_values(m, keys, key, metric)
             sign = -1.0 if _LOWER_BETTER[metric] else 1.0
             e = w.loc[EXPERT].to_numpy(dtype=float)
@@ -212,7 +212,7 @@ def yardstick_lines(t: pd.DataFrame, tolerances: Mapping[str, float] | None = No
     a = a[a["backend"] == label] if label else a.iloc[0:0]
     if a.empty:
         return []
-    comps = [p for p in _policy_order(a["policy"]) if role(p) == "composite"]
+    comps = [p for p in policy_order(a["policy"]) if role(p) == "composite"]
     if not comps:
         return []
     # the first variant's roads (a batch of several learners or seeds: the first, as
@@ -256,7 +256,7 @@ def simulator_lines(stats: dict, t: pd.DataFrame) -> list[str]:
             if EXPERT not in mean.index:
                 continue
             prims = [p for p in mean.index if role(p) == "primitive"]
-            comps = [p for p in _policy_order(mean.index) if role(p) == "composite"]
+            comps = [p for p in policy_order(mean.index) if role(p) == "composite"]
             where = sim + (f" ({mode} traffic)" if mode != "thesis" else " (thesis traffic)")
             prim = (f"; the primitives {mean[prims].mean():.4f} (least {mean[prims].min():.4f})"
                     if prims else "")
@@ -315,8 +315,8 @@ def _draw_front(ax, corners: pd.DataFrame, g: pd.DataFrame, road: str, legend: b
         "baseline": {"marker": "D", "color": "tab:red", "s": 40}}
     shown: set[str] = set()
     markers = "osv^P"
-    comps = [p for p in _policy_order(g["policy"]) if role(p) == "composite"]
-    for p in _policy_order(g["policy"]):
+    comps = [p for p in policy_order(g["policy"]) if role(p) == "composite"]
+    for p in policy_order(g["policy"]):
         r = g[g.policy == p].iloc[0]
         kind = role(p)
         if kind == "baseline" and p not in (EXPERT,) and p in BASELINES:

@@ -237,7 +237,7 @@ def check_plan(road: Road, names: list[str], basis_dir) -> None:
                            basis_dir)
 
 
-def _check_fit(road: Road, policies: list[Policy], basis_dir) -> None:
+def check_fit(road: Road, policies: list[Policy], basis_dir) -> None:
     """Every primitive's table fits ``road`` (lanes, region length, car configurations),
     from arithmetic alone: checked before any model of the road is built."""
     for p in policies:
@@ -362,7 +362,7 @@ def _run_composition(road: Road, basis_dir, use, cfg: CompositionConfig, values_
                      progress: bool, label: str | None, nature_table: bool) -> RoadComposition:
     started = time.time()
     names, basis, digest = load_basis(basis_dir, use)
-    _check_fit(road, basis, basis_dir)
+    check_fit(road, basis, basis_dir)
     res = compose(road, basis, cfg, names=names, progress=progress,
                   sampler=_sampler(values_from))
     T, R = cfg.iterations, road.n_regions

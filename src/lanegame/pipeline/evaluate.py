@@ -56,7 +56,7 @@ from ..seeds import replicate_seeds
 from ..stats import check_replicates, t_half
 from ..traffic import DEFAULT_TRAFFIC, Traffic
 from .calibrate import calibrated_road, load_calibration
-from .compose import _check_fit, check_plan, load_basis, run_composition
+from .compose import check_fit, check_plan, load_basis, run_composition
 from .results import COMPOSITION_FILES, EvaluationResult, RoadComposition
 from .traffic import (
     road_traffic,
@@ -220,7 +220,7 @@ def metrics_from_replicates(reps: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _calibrated_road(road: Road, calibrated) -> Road:
+def with_calibration(road: Road, calibrated) -> Road:
     """``road`` with the traffic of ``calibrated`` (a calibration.json), or ``road`` itself."""
     return calibrated_road(road, calibrated) if calibrated else road
 
@@ -285,7 +285,7 @@ def evaluate_road(road: Road, basis_dir, cfg: EvaluateConfig,
     # the composition first: it is made from the basis alone, before the demonstrator of this
     # road exists (docs/model.md section 5.6; a test makes the expert's constructor raise here)
     comps, composition = composite_policies(road, basis_dir, cfg, given, progress)
-    driven = _calibrated_road(road, cfg.calibrated)
+    driven = with_calibration(road, cfg.calibrated)
     backend = get_backend(cfg.backend)
     traffic = road_traffic(cfg, road)
     m = RoadModel.from_road(driven)
@@ -514,8 +514,8 @@ def check_roads(roads: list[Road], basis_dir, cfg: EvaluateConfig,
     traffic mode does not fit: one-line :class:`UserError`."""
     names, basis, _ = load_basis(basis_dir)
     for road in roads:
-        _calibrated_road(road, cfg.calibrated)
-        _check_fit(road, basis, basis_dir)
+        with_calibration(road, cfg.calibrated)
+        check_fit(road, basis, basis_dir)
         check_plan(road, names, basis_dir)  # the basis holds every primitive the road needs
         check_size(road, limit=max_memory)
         road_traffic(cfg, road)  # and the traffic mode every road's simulator

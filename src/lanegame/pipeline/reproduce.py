@@ -70,7 +70,7 @@ def quick_config() -> ReproduceConfig:
         evaluate=EvaluateConfig(steps=200, replicates=3, composition=comp), quick=True)
 
 
-def _say(msg: str) -> None:
+def say(msg: str) -> None:
     import sys
 
     print(f"[reproduce] {msg}", file=sys.stderr, flush=True)
@@ -125,7 +125,7 @@ def _reproduce(cfg: ReproduceConfig, basis_dir: Path, workers: int,
     exps = [e for e in EXPERIMENTS if e.id in cfg.experiments]
     t1 = time.time()
     jobs = _jobs(cfg, exps)
-    _say(f"step 2/4: {len(jobs)} compositions ({len(exps)} section 4.4 experiments), "
+    say(f"step 2/4: {len(jobs)} compositions ({len(exps)} section 4.4 experiments), "
          f"{workers} process(es); step 3/4, the evaluation on {len(cfg.roads)} roads, starts "
          f"on each road as soon as its composition is done")
     roads = {name: load_road(name) for name in dict.fromkeys(
@@ -144,7 +144,7 @@ def _reproduce(cfg: ReproduceConfig, basis_dir: Path, workers: int,
         it is a full-basis one (the composition goes with it, in memory)."""
         (road, _, exp_id, _, is_full), rc = result
         done["compositions"] += 1
-        _say(f"  composed {done['compositions']}/{len(jobs)}: {exp_id or road}")
+        say(f"  composed {done['compositions']}/{len(jobs)}: {exp_id or road}")
         if done["compositions"] == len(jobs):
             times["compositions"] = time.time() - t1
         if exp_id is not None:
@@ -162,7 +162,7 @@ def _reproduce(cfg: ReproduceConfig, basis_dir: Path, workers: int,
 
     def evaluated(result: EvaluationResult) -> list:
         parts[result.roads[0]] = result
-        _say(f"  evaluated {len(parts)}/{len(cfg.roads)}: {result.roads[0]}")
+        say(f"  evaluated {len(parts)}/{len(cfg.roads)}: {result.roads[0]}")
         return []
 
     order = sorted(range(len(jobs)), key=lambda i: -cost[i])
