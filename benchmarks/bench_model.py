@@ -6,12 +6,12 @@ Prints one JSON object. Usage: ``python benchmarks/bench_model.py [--road road11
 The build clears the traffic-matrix and car-space caches first, and is measured once in wall
 time (``time.perf_counter``) and once under ``tracemalloc`` (peak Python allocations); the
 resident-set growth (``resource.getrusage`` maxrss delta) is taken over both. The backup is
-``RoadModel.bellman_backup(V, R_by_action)`` (the optimal backup, max over actions, as value
-iteration runs it) and ``RoadModel.q_values(V, R)`` (the full Q array) (median and best of
-``--repeats``), with a breakdown of the latter's parts
-so that a slow backup can be traced; ``R`` is used both as ``RoadModel.reward`` returns it and
-as a C-contiguous copy. One exact ``evaluate`` and ``feature_expectations`` of the expert are
-timed too.
+``RoadModel.q_values(V, R)`` (the full Q array, as policy iteration's greedy step reads it) and
+its maximum over the actions (the optimal backup) (median and best of ``--repeats``), checked
+against the layer operator of :mod:`lanegame.grid.operators` (``back`` with one action's
+blocks per action) and with a breakdown of its parts so that a slow backup can be traced;
+``R`` is used both as ``RoadModel.reward`` returns it and as a C-contiguous copy. One exact
+``evaluate`` and ``feature_expectations`` of the expert are timed too.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import tracemalloc
 import numpy as np
 
 import lanegame.grid.model as model_mod
+from lanegame.grid import operators as ops
 from lanegame.grid.model import RoadModel
 from lanegame.grid.simulator import expert_policy
 from lanegame.grid.space import car_space
@@ -91,15 +92,23 @@ def main() -> None:
     np.testing.assert_allclose(one_take_backup(P, V, flat_idx, model.gamma, Rc),
                                model.q_values(V, R), rtol=1e-12)
     backup = timed(lambda: model.q_values(V, R), args.repeats)
-    # The optimal backup as value iteration runs it: max over actions without materialising Q.
-    Ra = model.reward_by_action(np.full(L + 1, 1.0 / (L + 1)))
-    np.testing.assert_allclose(model.bellman_backup(V, Ra), model.q_values(V, R).max(-1),
-                               rtol=1e-12)
-    bellman = timed(lambda: model.bellman_backup(V, Ra), args.repeats)
+    # Q checked against the layer operator: action a's column is R_a + gamma B_a V(next row),
+    # B_a the operators' back with all of the policy's mass on a (every row at once)
+    V_next = np.ascontiguousarray(V[:, :, model.next_row])
+    for a in range(3):
+        one_hot = np.zeros((3, C, L, N))
+        one_hot[a] = 1.0
+        np.testing.assert_allclose(model.q_values(V, R)[..., a],
+                                   R[..., a] + model.gamma * ops.back(model, V_next, one_hot),
+                                   rtol=1e-12)
+    # the optimal backup (max over the actions)
+    bellman = timed(lambda: model.q_values(V, R).max(-1), args.repeats)
+    stay = np.zeros((3, C, L, N))
+    stay[1] = 1.0
     profile = {
         "q_values_contiguous_R": timed(lambda: model.q_values(V, Rc), args.repeats),
         "sparse_product": timed(lambda: P @ V.reshape(C, L * N), args.repeats),
-        "expected_next": timed(lambda: model.expected_next(V), args.repeats),
+        "operators_back_stay": timed(lambda: ops.back(model, V_next, stay), args.repeats),
         "lane_gather_transposed": timed(
             lambda: EV[:, model.next_lane, :].transpose(0, 1, 3, 2), args.repeats),
         "add_R_as_returned": timed(lambda: R + model.gamma * gathered, args.repeats),

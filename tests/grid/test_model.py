@@ -9,6 +9,7 @@ import itertools
 import numpy as np
 import pytest
 
+from lanegame.grid import operators as ops
 from lanegame.grid.model import RoadModel, traffic_matrix
 from lanegame.grid.simulator import expert_policy
 from lanegame.grid.space import Policy, car_space, uniform_policy
@@ -251,21 +252,30 @@ def test_region_model_and_table_checks():
 
 
 def test_operators_agree_with_each_other():
-    """push_forward (whole array) = layer_forward per row; evaluate's values are a fixed point of
-    evaluate_backup (one reward and k features at once); step_features . w = reward(w)."""
+    """One step of the whole distribution (every row at once, the rows as trailing columns of
+    :func:`lanegame.grid.operators.forward`) = the layer step per row onto the next row;
+    evaluate's values are a fixed point of the policy-evaluation backup ``V = r_pi + gamma
+    B V(next row)`` (:func:`lanegame.grid.operators.back`; one reward and k features at once);
+    step_features . w = reward(w)."""
     m = RoadModel.from_road(tiny_road())
     pi = random_policy_table(m, seed=3)
+    blocks = ops.action_blocks(pi, 2)  # (N, 3, C, L)
+    p_all = np.moveaxis(pi, -1, 0)  # (3, C, L, N): every row's blocks as trailing columns
     d = np.random.default_rng(4).random(m.shape)
-    layers = np.stack([m.layer_forward(d[:, :, n], pi[:, :, n]) for n in range(m.rows)], 2)
-    np.testing.assert_allclose(m.push_forward(d, pi), np.roll(layers, 1, axis=2), atol=1e-15)
+    layers = np.stack([ops.forward(m, d[:, :, n], blocks[n]) for n in range(m.rows)], 2)
+    whole = ops.forward(m, d, p_all)  # [:, :, n]: row n's mass, moved onto row n + 1
+    np.testing.assert_allclose(whole, layers, atol=1e-15)
+    np.testing.assert_allclose(whole.sum(), d.sum(), rtol=1e-13)  # mass is conserved
     w = np.array([0.3, -0.2, 0.5, 1.0])
     R = m.reward(w)
     np.testing.assert_allclose(m.step_features() @ w, R, atol=1e-15)
     r_pi = (pi * R).sum(-1)
     V = m.evaluate(pi, r_pi)
-    np.testing.assert_allclose(m.evaluate_backup(V, r_pi, pi), V, atol=1e-10)
+    backup = r_pi + m.gamma * ops.back(m, V[:, :, m.next_row], p_all)
+    np.testing.assert_allclose(backup, V, atol=1e-10)
     phi = m.policy_features(pi)
     np.testing.assert_allclose(phi @ w, r_pi, atol=1e-14)
     Vk = m.evaluate(pi, phi)
-    np.testing.assert_allclose(m.evaluate_backup(Vk, phi, pi), Vk, atol=1e-10)
+    backup_k = phi + m.gamma * ops.back(m, Vk[:, :, m.next_row], p_all[..., None])
+    np.testing.assert_allclose(backup_k, Vk, atol=1e-10)
     np.testing.assert_allclose(Vk @ w, V, atol=1e-9)

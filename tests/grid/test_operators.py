@@ -61,10 +61,10 @@ def test_batched_back_and_forward_equal_the_per_policy_ones(small):
         batched_fwd = ops.forward(small, X, blocks[n])
         for i in range(m):
             pi_n = tables[i][:, :, n]
-            np.testing.assert_allclose(batched_back[..., i], small.layer_back(X[..., i], pi_n),
+            p_n = np.moveaxis(pi_n, -1, 0)  # one policy's blocks (3, C, L)
+            np.testing.assert_allclose(batched_back[..., i], ops.back(small, X[..., i], p_n),
                                        rtol=1e-14, atol=1e-15)
-            np.testing.assert_allclose(batched_fwd[..., i],
-                                       small.layer_forward(X[..., i], pi_n),
+            np.testing.assert_allclose(batched_fwd[..., i], ops.forward(small, X[..., i], p_n),
                                        rtol=1e-14, atol=1e-15)
 
 
@@ -107,7 +107,7 @@ def test_back_pass_is_the_bellman_recursion_and_evaluate_its_fixed_point(small):
     first = ops.back_pass(small, blocks, rows, exit_values, out=out)
     X = exit_values
     for n in range(small.rows - 1, -1, -1):
-        X = rows[n] + small.gamma * small.layer_back(X, pi[:, :, n])
+        X = rows[n] + small.gamma * ops.back(small, X, blocks[n])
         np.testing.assert_allclose(out[n], X, rtol=1e-13, atol=1e-13)
     np.testing.assert_array_equal(first, out[0])
     # the exact values satisfy V_n = r_n + gamma B_n V_{n+1} on the cycle

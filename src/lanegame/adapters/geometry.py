@@ -100,10 +100,6 @@ class Geometry:
         """[m] gap the ego closes on traffic per decision step = length of one traffic cell."""
         return (self.ego_speed - self.traffic_speed) * self.decision_period
 
-    def window_length(self, depth: int) -> float:
-        """[m] extent of the ``depth``-row traffic window."""
-        return depth * self.cell_length
-
     def spawn_dx(self, depth: int) -> float:
         """[m] ``x_car - x_ego`` of a newly spawned car: in window row 1, at ``spawn_phase``.
 

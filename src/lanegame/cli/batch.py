@@ -9,7 +9,6 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from ..batch import __doc__ as _package_doc
 from ..batch.ledger import LEDGER
 from ..batch.plan import CALIBRATED, plan_tasks
 from ..batch.runner import BatchConfig, run_batch, suite_fingerprint
@@ -22,11 +21,6 @@ from ..scenarios import load_road, load_suite
 from .options import add_memory_option, workers
 
 __all__ = ["register", "run"]
-
-
-def _help() -> str:
-    """The package docstring without its first paragraph (the usage line)."""
-    return (_package_doc or "").split("\n\n", 1)[1]
 
 
 # --help: what the command does and writes, then examples (docs/cli.md is built from these)

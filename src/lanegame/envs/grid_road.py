@@ -49,6 +49,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ..grid.model import RoadModel
 from ..grid.simulator import window_configs
 from ..grid.space import (
     COLLISION_VALUE,
@@ -56,7 +57,6 @@ from ..grid.space import (
     NO_COLLISION_VALUE,
     car_space,
     feature_names,
-    next_lane_map,
 )
 from ..scenarios import Road, load_road
 
@@ -102,34 +102,43 @@ def resolve_weights(lanes: int, weights=None) -> np.ndarray:
 class RoadDynamics:
     """Everything a step needs, as arrays (shared by the single and the vectorised env).
 
-    ``terrain`` (N, L); ``weights`` (k,); ``cum_lane`` (L,) cumulative spawn-lane weights;
-    ``next_lane`` (L, 3); ``code_config`` ((L+1)^D,) window code -> config index; ``configs``
-    (C, L) the nearest-car rows of each config; ``collide`` (C * L,) flat: a car in row D of
-    lane l of config c, at ``c * L + l``."""
+    The agent's part of a step is the road model's (:class:`lanegame.grid.RoadModel`, the
+    exact MDP the learners see): ``terrain`` (N, L), ``next_lane`` (L, 3), ``next_row`` (N,)
+    and ``collide`` (C * L,), the model's (C, L) collision cells flat (a car in row D of lane
+    l of config c, at ``c * L + l``). The traffic's part is sampled as
+    :func:`lanegame.grid.simulate` samples it: ``cum_lane`` (L,) cumulative spawn-lane
+    weights, ``code_config`` ((L+1)^D,) window code -> config index, ``configs`` (C, L) the
+    nearest-car rows of each config. ``weights`` (k,) the reward weights."""
 
     road: Road
     weights: np.ndarray
     terminate_on_collision: bool = False
+    model: RoadModel = field(init=False, repr=False)
     terrain: np.ndarray = field(init=False, repr=False)
-    cum_lane: np.ndarray = field(init=False, repr=False)
     next_lane: np.ndarray = field(init=False, repr=False)
+    next_row: np.ndarray = field(init=False, repr=False)
+    collide: np.ndarray = field(init=False, repr=False)
+    cum_lane: np.ndarray = field(init=False, repr=False)
     code_config: np.ndarray = field(init=False, repr=False)
     configs: np.ndarray = field(init=False, repr=False)
-    collide: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
         road = self.road
         L, D = road.lanes, road.region_length
-        space = car_space(L, D)
+        # the model's own arrays, read-only (its traffic matrix is cached per traffic process)
+        model = RoadModel.from_road(road)
         w = np.asarray(road.lane_weights, dtype=np.float64)
         cum = np.cumsum(w / w.sum())
         cum[-1] = 1.0  # as the simulator: a uniform draw never falls past the last lane
-        values = {"terrain": np.asarray(road.terrain, dtype=np.float64), "cum_lane": cum,
-                  "next_lane": next_lane_map(L), "code_config": window_configs(L, D),
-                  "configs": space.configs.astype(np.int64),
-                  "collide": (space.configs == D).ravel()}
+        cum.setflags(write=False)
+        configs = model.space.configs.astype(np.int64)
+        configs.setflags(write=False)
+        code_config = window_configs(L, D)
+        code_config.setflags(write=False)
+        values = {"model": model, "terrain": model.terrain, "next_lane": model.next_lane,
+                  "next_row": model.next_row, "collide": model.collide.reshape(-1),
+                  "cum_lane": cum, "code_config": code_config, "configs": configs}
         for name, value in values.items():
-            value.setflags(write=False)
             object.__setattr__(self, name, value)
 
     @property
@@ -293,7 +302,7 @@ class GridRoadEnv(gym.Env):
         info = {"features": features, "collision": collision, "lane": lane, "row": self._row,
                 "terrain": terrain, "paved": terrain > 0}
         self._lane = lane
-        self._row = (self._row + 1) % dyn.rows
+        self._row = int(dyn.next_row[self._row])
         self._steps += 1
         self._traffic()
         terminated = collision and dyn.terminate_on_collision

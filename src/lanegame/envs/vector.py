@@ -152,8 +152,7 @@ class GridRoadVectorEnv(VectorEnv):
         phi[:, L] = coll_value
         driven = self._row.copy()
         self._lane = lane.copy()  # the info keeps ``lane``; restarts write into ``_lane``
-        self._row += 1
-        self._row %= dyn.rows
+        self._row = dyn.next_row[self._row]
         self._steps += 1
         if dyn.terminate_on_collision:
             terminated = collision.copy()

@@ -239,14 +239,7 @@ class RoadModel:
         return np.ascontiguousarray(lane_val.T[nl].transpose(0, 2, 1)[None, :, :, :]
                                     + coll[:, nl][:, :, None, :])
 
-    # -- dynamics as operators --------------------------------------------------------------
-    def expected_next(self, V: np.ndarray) -> np.ndarray:
-        """``EV[c, l', n] = sum_c' P(c'|c) V[c', l', n + 1]``, shape (C, L, N): the expected
-        next value of an agent now in row ``n`` that moves to lane ``l'``."""
-        C, L, N = self.shape
-        EV = (self.traffic @ V.reshape(C, L * N)).reshape(C, L, N)
-        return EV[:, :, self.next_row]
-
+    # -- one Bellman backup (the planner's greedy step; the layer operators are in ops) -----
     def q_values(self, V: np.ndarray, R: np.ndarray) -> np.ndarray:
         """One Bellman backup: ``Q[c, l, n, a] = R + gamma EV[c, next_lane[l, a], n]``."""
         C, L, N = self.shape
@@ -259,82 +252,10 @@ class RoadModel:
         Q += R
         return Q
 
-    def reward_by_action(self, weights: np.ndarray) -> np.ndarray:
-        """:meth:`reward` in action-major layout, shape (3, C, L, N), for fast backups."""
-        return np.ascontiguousarray(np.moveaxis(self.reward(weights), -1, 0))
-
-    def bellman_backup(self, V: np.ndarray, R_by_action: np.ndarray,
-                       greedy: bool = False):
-        """Optimal Bellman backup ``V <- max_a (R_a + gamma E[V(s') | s, a])`` without
-        materialising Q: one sparse product, one roll along the rows, then the lane shifts of
-        "left" and "right" as slice copies (clamped at the edges).
-
-        ``V`` (C, L, N), ``R_by_action`` (3, C, L, N) from :meth:`reward_by_action`. Returns the
-        new values (C, L, N), and with ``greedy=True`` also the greedy action (C, L, N) int8
-        (ties go to "stay", then "left")."""
-        C, L, N = self.shape
-        EV = (self.traffic @ V.reshape(C, L * N)).reshape(C, L, N)
-        EV = np.concatenate((EV[:, :, 1:], EV[:, :, :1]), axis=2)  # row n sees row n + 1
-        EV *= self.gamma
-        best = R_by_action[1] + EV
-        left = np.empty_like(EV)
-        left[:, 1:] = EV[:, :-1]
-        left[:, 0] = EV[:, 0]
-        left += R_by_action[0]
-        right = EV  # reuse the buffer: "stay" is already in best
-        right[:, :-1] = EV[:, 1:].copy()
-        right += R_by_action[2]
-        if greedy:
-            arg = np.ones((C, L, N), dtype=np.int8)
-            arg[left > best] = 0
-            np.maximum(best, left, out=best)
-            arg[right > best] = 2
-            np.maximum(best, right, out=best)
-            return best, arg
-        np.maximum(best, left, out=best)
-        np.maximum(best, right, out=best)
-        return best
-
-    def evaluate_backup(self, V: np.ndarray, r_pi: np.ndarray, pi: np.ndarray) -> np.ndarray:
-        """Policy-evaluation backup ``V <- r_pi + gamma sum_a pi(a|s) EV[c, next_lane, n]``.
-
-        ``r_pi`` (C, L, N[, k]) is the expected immediate reward (or feature vector) under pi."""
-        C, L, N = self.shape
-        extra = V.shape[3:]
-        EV = (self.traffic @ V.reshape(C, -1)).reshape((C, L, N) + extra)[:, :, self.next_row]
-        out = r_pi.copy()
-        for a in range(N_ACTIONS):
-            w = pi[..., a]
-            if extra:
-                w = w[..., None]
-            out += self.gamma * w * EV[:, self.next_lane[:, a]]
-        return out
-
-    def push_forward(self, d: np.ndarray, pi: np.ndarray) -> np.ndarray:
-        """One step of the state distribution, shape (C, L, N): ``d'[c', l', n+1] =
-        sum d[c,l,n] pi[c,l,n,a] [next_lane[l,a] = l'] P(c'|c)``."""
-        C, L, N = self.shape
-        moved = ops.move(d, np.moveaxis(pi, -1, 0))  # every row at once
-        moved = moved[:, :, np.argsort(self.next_row)]  # row n -> n + 1
-        return ops.traffic_step(self, moved)
-
     # -- exact evaluation (lanegame.grid.operators; docs/model.md section 1.6) ---------------
     # The row advances deterministically, so the chain is a cycle of N layers (one per row);
     # exact evaluation solves the lap operator's fixed point on the row-0 layer and fills in
     # the other rows by one pass.
-    def layer_back(self, V_next: np.ndarray, pi_n: np.ndarray) -> np.ndarray:
-        """``(B_n V)[c, l] = sum_a pi_n[c, l, a] sum_c' P[c, c'] V_next[c', next_lane[l, a]]``
-        (:func:`lanegame.grid.operators.back`).
-
-        ``V_next`` (C, L[, m]) values on the next layer, ``pi_n`` (C, L, 3) -> (C, L[, m])."""
-        p = np.moveaxis(pi_n, -1, 0)
-        return ops.back(self, V_next, p[..., None] if V_next.ndim == 3 else p)
-
-    def layer_forward(self, x: np.ndarray, pi_n: np.ndarray) -> np.ndarray:
-        """Transpose of :meth:`layer_back`: the distribution ``x`` (C, L) on layer n pushed one
-        step (actions by ``pi_n`` (C, L, 3), then traffic) onto layer n + 1."""
-        return ops.forward(self, x, np.moveaxis(pi_n, -1, 0))
-
     def blocks(self, policy: Policy | np.ndarray) -> np.ndarray:
         """A policy's action blocks on this road, (N, 3, C, L) (the layout the operators read:
         :func:`lanegame.grid.operators.action_blocks`)."""
