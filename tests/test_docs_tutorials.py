@@ -106,7 +106,5 @@ def test_demonstrations_page(tmp_path):
     """docs/demonstrations.md as written: the sets, the bit-for-bit mu_E, a key file that
     records two episodes, the replay, the FCD sets of the example scenario and of a basis
     road, and basis learning from them."""
-    pytest.importorskip("minari")
-    pytest.importorskip("highway_env")
-    pytest.importorskip("libsumo")
+    pytest.importorskip("minari")  # the demos extra; the simulators are the markers'
     assert run_page(ROOT / "docs" / "demonstrations.md", tmp_path) >= 12

@@ -6,7 +6,6 @@ import warnings
 import numpy as np
 import pytest
 
-from lanegame.adapters import highway as hw
 from lanegame.adapters.base import records_features
 from lanegame.adapters.geometry import Geometry
 from lanegame.grid import (
@@ -23,6 +22,19 @@ pytestmark = [pytest.mark.highway,
               pytest.mark.filterwarnings("ignore::UserWarning")]
 
 LEFT, STAY, RIGHT = 0, 1, 2
+
+#: lanegame.adapters.highway, bound when the module's first test runs: the adapter imports
+#: highway-env, and a plain install (no simulator extras) collects this module and deselects
+#: its tests with -m "not highway"; a selected test without highway-env fails, never skips
+hw = None
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _highway_adapter():
+    global hw
+    from lanegame.adapters import highway
+
+    hw = highway
 
 
 @pytest.fixture(scope="module")

@@ -47,7 +47,6 @@ def test_demos_with_a_relative_out(cwd, out, capsys):
 def test_record_from_a_key_file_with_relative_paths(cwd, monkeypatch, capsys):
     """The drive runs first: a relative --out lost the recording after it (and a relative
     key file is read from where the command started)."""
-    pytest.importorskip("highway_env")
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     (cwd.parent / "k.txt").write_text("1 left\n3 right\n")
     code = cli.main(["record", "R3", "--keys", "../k.txt", "--episodes", "1", "--steps", "6",

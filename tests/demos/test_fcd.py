@@ -15,9 +15,7 @@ from lanegame import cli
 from lanegame.errors import SettingError, UserError
 
 pytestmark = pytest.mark.sumo
-pytest.importorskip("minari")
-pytest.importorskip("libsumo")
-pytest.importorskip("sumolib")
+pytest.importorskip("minari")  # the demos extra; SUMO itself is the marker's
 
 from lanegame.adapters.base import drive  # noqa: E402
 from lanegame.adapters.sumo import ScenarioSession, SumoOptions  # noqa: E402

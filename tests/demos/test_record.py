@@ -11,8 +11,7 @@ from lanegame import cli
 from lanegame.errors import UserError
 
 pytestmark = pytest.mark.highway
-pytest.importorskip("minari")
-pytest.importorskip("highway_env")
+pytest.importorskip("minari")  # the demos extra; highway-env itself is the marker's
 
 from lanegame.demos import load  # noqa: E402
 from lanegame.demos.drive import DriveConfig, drive_demos  # noqa: E402

@@ -32,6 +32,7 @@ from ..errors import UserError
 from ..grid.space import Policy
 from ..pipeline.evaluate import COLUMNS as METRIC_COLUMNS
 from ..pipeline.evaluate import REPLICATE_COLUMNS, metrics_from_replicates, replicate_rows
+from ..pipeline.results import RoadComposition
 from ..runio import atomic_write_text, prepare_output_dir
 from ..scenarios import load_road
 from ..seeds import replicate_seeds
@@ -354,7 +355,7 @@ def _composition_settings(spec: TaskSpec) -> dict:
     return out
 
 
-def _compose_in_work(road, basis_dir: Path, work: Path, cfg) -> object:
+def _compose_in_work(road, basis_dir: Path, work: Path, cfg) -> RoadComposition:
     """The road's composition in the work directory (``lanegame evaluate``'s compose-or-reuse
     step): the one already there when composed from the same basis with the same settings,
     else composed now and written there (``compositions/<road>/``, ``composites/``)."""

@@ -17,6 +17,7 @@ from ..learning.learners import LEARNERS
 from ..pipeline import basis as pipeline
 from ..pipeline.basis import DEMO_SOURCES, SOLVERS, STEP_SIZES, BasisConfig
 from ..runio import run_directory
+from ..traffic import DEFAULT_TRAFFIC
 from .options import (
     add_memory_option,
     add_out_options,
@@ -159,7 +160,7 @@ def _config_from_args(args) -> BasisConfig:
         args.demos_from, args.mc_episodes, args.mc_steps, args.mc_epsilon, args.mc_batch,
         args.seed, args.workers, figures=not args.no_figures, compare_steps=args.compare_steps,
         demo_traffic=traffic_from_args(args, args.demos_from)
-        if args.demos_from in DEMO_SOURCES else "thesis",
+        if args.demos_from in DEMO_SOURCES else DEFAULT_TRAFFIC,
         demo_set=None if isinstance(args.demos, int) else args.demos))
 
 

@@ -173,8 +173,8 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.list_experiments:
         for e in EXPERIMENTS:
-            use = ",".join(e.use) if e.use else "all"
-            print(f"{e.id:12s} road {e.road:7s} basis {use:18s} thesis Fig {e.figure}: "
+            used = ",".join(e.use) if e.use else "all"
+            print(f"{e.id:12s} road {e.road:7s} basis {used:18s} thesis Fig {e.figure}: "
                   f"{e.description}")
         return 0
     if args.experiment is not None and not args.experiment.strip():

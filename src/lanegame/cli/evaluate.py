@@ -10,6 +10,7 @@ import contextlib
 import sys
 import time
 from dataclasses import replace
+from typing import Any
 
 import pandas as pd
 
@@ -127,9 +128,10 @@ def add_yardstick_options(p) -> None:
                         "(default 0.0005)")
 
 
-def tolerances_from_args(args) -> dict[str, float]:
-    """The two tolerances, each refused unless a number >= 0."""
-    out = {}
+def tolerances_from_args(args) -> dict[str, Any]:
+    """The two tolerances, each refused unless a number >= 0 (keyword arguments of
+    :class:`~lanegame.pipeline.evaluate.EvaluateConfig`: floats)."""
+    out: dict[str, Any] = {}
     for opt, name in (("--off-paved-tolerance", "off_paved_tolerance"),
                       ("--collision-tolerance", "collision_tolerance")):
         v = getattr(args, name, None)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 from ..errors import SettingError, UserError
@@ -209,8 +210,13 @@ def as_typed(message: str, typed: dict[str, str]) -> str:
     inside a longer path) and ends (followed by a separator, ``.``, punctuation or the end)."""
     for full in sorted(typed, key=len, reverse=True):
         message = re.sub(rf"(?<![\w./~-]){re.escape(full)}(?![\w-])",
-                         lambda m, s=typed[full]: s, message)
+                         _literal(typed[full]), message)
     return message
+
+
+def _literal(text: str) -> Callable[[re.Match[str]], str]:
+    """A replacement for :func:`re.sub` that inserts ``text`` as it is (no escapes read)."""
+    return lambda _match: text
 
 
 def subcommand_parser(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentParser:

@@ -60,7 +60,8 @@ from ..grid.space import (
 )
 from ..scenarios import Road, load_road
 
-__all__ = ["GridRoadEnv", "RoadDynamics", "draw_frame", "resolve_weights", "state_index"]
+__all__ = ["GridRoadEnv", "RoadDynamics", "TabularView", "draw_frame", "resolve_weights",
+           "state_index"]
 
 
 def as_road(road) -> Road:
@@ -100,12 +101,11 @@ def resolve_weights(lanes: int, weights=None) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class RoadDynamics:
-    """Everything a step needs, as arrays (shared by the single and the vectorised env).
+    """Everything a step needs (shared by the single and the vectorised env).
 
-    The agent's part of a step is the road model's (:class:`lanegame.grid.RoadModel`, the
-    exact MDP the learners see): ``terrain`` (N, L), ``next_lane`` (L, 3), ``next_row`` (N,)
-    and ``collide`` (C * L,), the model's (C, L) collision cells flat (a car in row D of lane
-    l of config c, at ``c * L + l``). The traffic's part is sampled as
+    The agent's part of a step is the road model's (``model``, the
+    :class:`lanegame.grid.RoadModel` the learners see): its ``terrain`` (N, L), ``next_lane``
+    (L, 3), ``next_row`` (N,) and ``collide`` (C, L). The traffic's part is sampled as
     :func:`lanegame.grid.simulate` samples it: ``cum_lane`` (L,) cumulative spawn-lane
     weights, ``code_config`` ((L+1)^D,) window code -> config index, ``configs`` (C, L) the
     nearest-car rows of each config. ``weights`` (k,) the reward weights."""
@@ -114,31 +114,21 @@ class RoadDynamics:
     weights: np.ndarray
     terminate_on_collision: bool = False
     model: RoadModel = field(init=False, repr=False)
-    terrain: np.ndarray = field(init=False, repr=False)
-    next_lane: np.ndarray = field(init=False, repr=False)
-    next_row: np.ndarray = field(init=False, repr=False)
-    collide: np.ndarray = field(init=False, repr=False)
     cum_lane: np.ndarray = field(init=False, repr=False)
     code_config: np.ndarray = field(init=False, repr=False)
     configs: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
         road = self.road
-        L, D = road.lanes, road.region_length
-        # the model's own arrays, read-only (its traffic matrix is cached per traffic process)
-        model = RoadModel.from_road(road)
+        # the model's traffic matrix is cached per road and traffic process
+        object.__setattr__(self, "model", RoadModel.from_road(road))
         w = np.asarray(road.lane_weights, dtype=np.float64)
         cum = np.cumsum(w / w.sum())
         cum[-1] = 1.0  # as the simulator: a uniform draw never falls past the last lane
-        cum.setflags(write=False)
-        configs = model.space.configs.astype(np.int64)
-        configs.setflags(write=False)
-        code_config = window_configs(L, D)
-        code_config.setflags(write=False)
-        values = {"model": model, "terrain": model.terrain, "next_lane": model.next_lane,
-                  "next_row": model.next_row, "collide": model.collide.reshape(-1),
-                  "cum_lane": cum, "code_config": code_config, "configs": configs}
-        for name, value in values.items():
+        for name, value in (("cum_lane", cum),
+                            ("code_config", window_configs(road.lanes, road.region_length)),
+                            ("configs", self.model.space.configs.astype(np.int64))):
+            value.setflags(write=False)
             object.__setattr__(self, name, value)
 
     @property
@@ -201,7 +191,7 @@ def draw_frame(dyn: RoadDynamics, lane: int, row: int, window: int) -> np.ndarra
         n = (row + D - r) % dyn.rows
         y = (r - 1) * P
         for k in range(L):
-            t = (dyn.terrain[n, k] + 1.0) / 2.0
+            t = (dyn.model.terrain[n, k] + 1.0) / 2.0
             frame[y:y + P, k * P:(k + 1) * P] = (1 - t) * _UNPAVED_RGB + t * _PAVED_RGB
         digit = (int(window) // B ** (D - r)) % B
         if digit:
@@ -214,7 +204,24 @@ def draw_frame(dyn: RoadDynamics, lane: int, row: int, window: int) -> np.ndarra
     return frame
 
 
-class GridRoadEnv(gym.Env):
+class TabularView:
+    """The tabular view of a grid env (single or vectorised): its road's flat states."""
+
+    road: Road
+    dynamics: RoadDynamics
+
+    @property
+    def n_states(self) -> int:
+        """Number of flat states ``C * L * N`` (:func:`state_index`'s range)."""
+        return self.dynamics.n_states
+
+    def state_index(self, obs):
+        """:func:`state_index` on this road: observations (..., 3 + L) -> flat indices
+        (...)."""
+        return state_index(obs, self.road.lanes, self.road.region_length, self.road.rows)
+
+
+class GridRoadEnv(TabularView, gym.Env):
     """The grid road of thesis 4.2 as a gymnasium ``Env`` (see the module docstring).
 
     Parameters: ``road`` a :class:`lanegame.scenarios.Road`, a built-in road name (default
@@ -251,16 +258,6 @@ class GridRoadEnv(gym.Env):
         self._config = 0
         self._steps = 0
 
-    # -- the tabular view ---------------------------------------------------------------------
-    @property
-    def n_states(self) -> int:
-        """Number of flat states ``C * L * N`` (:func:`state_index`'s range)."""
-        return self.dynamics.n_states
-
-    def state_index(self, obs):
-        """:func:`state_index` on this road."""
-        return state_index(obs, self.road.lanes, self.road.region_length, self.road.rows)
-
     # -- gymnasium API ------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -290,10 +287,10 @@ class GridRoadEnv(gym.Env):
         if not 0 <= a < N_ACTIONS:
             raise ValueError(f"action {action!r} outside Discrete(3) (0 left, 1 stay, 2 right)")
         dyn = self.dynamics
-        L = dyn.lanes
-        lane = int(dyn.next_lane[self._lane, a])
-        collision = bool(dyn.collide[self._config * L + lane])
-        terrain = float(dyn.terrain[self._row, lane])
+        L, model = dyn.lanes, dyn.model
+        lane = int(model.next_lane[self._lane, a])
+        collision = bool(model.collide[self._config, lane])
+        terrain = float(model.terrain[self._row, lane])
         coll_value = COLLISION_VALUE if collision else NO_COLLISION_VALUE
         reward = float(dyn.weights[lane] * terrain + dyn.weights[L] * coll_value)
         features = dict.fromkeys(self.feature_names, 0.0)
@@ -302,7 +299,7 @@ class GridRoadEnv(gym.Env):
         info = {"features": features, "collision": collision, "lane": lane, "row": self._row,
                 "terrain": terrain, "paved": terrain > 0}
         self._lane = lane
-        self._row = int(dyn.next_row[self._row])
+        self._row = int(model.next_row[self._row])
         self._steps += 1
         self._traffic()
         terminated = collision and dyn.terminate_on_collision

@@ -36,12 +36,12 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..grid.space import COLLISION_VALUE, N_ACTIONS, NO_COLLISION_VALUE, feature_names
-from .grid_road import RoadDynamics, as_road, draw_frame, resolve_weights, state_index
+from .grid_road import RoadDynamics, TabularView, as_road, draw_frame, resolve_weights
 
 __all__ = ["GridRoadVectorEnv"]
 
 
-class GridRoadVectorEnv(VectorEnv):
+class GridRoadVectorEnv(TabularView, VectorEnv):
     """``num_envs`` grid roads in lockstep (see the module docstring).
 
     Parameters as :class:`~lanegame.envs.grid_road.GridRoadEnv` (``road``, ``reward_weights``,
@@ -94,15 +94,6 @@ class GridRoadVectorEnv(VectorEnv):
         self._w_lane = np.ascontiguousarray(self.dynamics.weights[:L])
         self._w_coll = float(self.dynamics.weights[L])
 
-    # -- the tabular view ---------------------------------------------------------------------
-    @property
-    def n_states(self) -> int:
-        return self.dynamics.n_states
-
-    def state_index(self, obs):
-        """Flat state indices (N,) of observations (N, 3 + L) (:func:`state_index`)."""
-        return state_index(obs, self.road.lanes, self.road.region_length, self.road.rows)
-
     # -- gymnasium API ------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None and not isinstance(seed, (int, np.integer)):
@@ -132,7 +123,7 @@ class GridRoadVectorEnv(VectorEnv):
         if not self._started:
             raise RuntimeError("GridRoadVectorEnv: call reset() before step()")
         dyn = self.dynamics
-        L = dyn.lanes
+        L, model = dyn.lanes, dyn.model
         act = np.asarray(actions)
         if act.shape != (self.num_envs,):
             raise ValueError(f"actions: expected shape ({self.num_envs},), got {act.shape}")
@@ -142,9 +133,9 @@ class GridRoadVectorEnv(VectorEnv):
         if mode is AutoresetMode.DISABLED and self._autoreset.any():
             raise RuntimeError("GridRoadVectorEnv (autoreset disabled): reset the ended roads "
                                "with reset(options={'reset_mask': ...}) before stepping them")
-        lane = dyn.next_lane[self._lane, act]
-        collision = dyn.collide[self._config * L + lane]
-        terrain = dyn.terrain[self._row, lane]
+        lane = model.next_lane[self._lane, act]
+        collision = model.collide[self._config, lane]
+        terrain = model.terrain[self._row, lane]
         coll_value = self._coll_value[collision.view(np.int8)]
         reward = self._w_lane[lane] * terrain + self._w_coll * coll_value
         phi = np.zeros((self.num_envs, L + 1))
@@ -152,7 +143,7 @@ class GridRoadVectorEnv(VectorEnv):
         phi[:, L] = coll_value
         driven = self._row.copy()
         self._lane = lane.copy()  # the info keeps ``lane``; restarts write into ``_lane``
-        self._row = dyn.next_row[self._row]
+        self._row = model.next_row[self._row]
         self._steps += 1
         if dyn.terminate_on_collision:
             terminated = collision.copy()

@@ -128,8 +128,8 @@ def random_road(rng: np.random.Generator, config: GeneratorConfig = GeneratorCon
             paved[n, idx[idx.size // 2]] = False
         features.append(f"island rows {first + 1}-{first + k}")
     empty = ~paved.any(axis=1)
-    for n in np.flatnonzero(empty):  # never a row without pavement
-        paved[n, int(np.clip(round(centre[n]), 0, L - 1))] = True
+    for row in np.flatnonzero(empty):  # never a row without pavement
+        paved[row, int(np.clip(round(centre[row]), 0, L - 1))] = True
     terrain = np.where(paved, PAVED, UNPAVED)
     source = "<generated: corridor" + "".join(f", {f}" for f in features) + ">"
     return Road(name, terrain, D, cfg.spawn_probability, None, source)
@@ -160,6 +160,7 @@ def road_to_toml(road: Road, description: str | None = None) -> str:
         lines.append(f'description = "{desc}"')
     lines += [f"lanes = {road.lanes}", f"region_length = {road.region_length}",
               f"spawn_probability = {road.spawn_probability:g}"]
+    assert road.lane_weights is not None  # a Road's own weights, set when it is made
     if not np.allclose(road.lane_weights, 1.0 / road.lanes):
         lines.append("lane_weights = [" + ", ".join(f"{w:g}" for w in road.lane_weights) + "]")
     lines.append(f'terrain = """\n{rows}\n"""')
