@@ -25,10 +25,16 @@ BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 SCRIPTS = sorted(BENCHMARKS.glob("bench_*.py"))
 
 # which simulator (or how long) a benchmark needs, read from its name
-_MARKS = {"highway": pytest.mark.highway, "sumo": pytest.mark.sumo,
-          "reproduce": pytest.mark.slow,
+_MARKS = {"highway": (pytest.mark.highway,), "sumo": (pytest.mark.sumo,),
+          "reproduce": (pytest.mark.slow,),
           # bench_env times TerrainHighway-v0 beside the grid environments
-          "bench_env": pytest.mark.highway}
+          "bench_env": (pytest.mark.highway,),
+          # bench_traffic drives every traffic mode on both simulators
+          "bench_traffic": (pytest.mark.highway, pytest.mark.sumo)}
+
+
+def _marks(stem: str) -> list:
+    return [m for key, marks in _MARKS.items() if key in stem for m in marks]
 
 
 # run with a plain --smoke by a section of benchmarks/results.py (see the module docstring)
@@ -39,8 +45,7 @@ def _params():
     for script in SCRIPTS:
         if script.stem in IN_RESULTS:
             continue
-        marks = [m for key, m in _MARKS.items() if key in script.stem]
-        yield pytest.param(script, id=script.stem, marks=marks)
+        yield pytest.param(script, id=script.stem, marks=_marks(script.stem))
 
 
 def test_benchmarks_are_discovered():
@@ -50,6 +55,18 @@ def test_benchmarks_are_discovered():
     assert {"bench_simulator", "bench_model", "bench_learning", "bench_reproduce",
             "bench_batch", "bench_highway", "bench_sumo", "bench_env",
             "bench_traffic"} <= names
+
+
+def test_a_benchmark_that_names_a_simulator_backend_carries_its_marker():
+    # a script that drives highway-env or SUMO (a backend named as a string) needs the
+    # simulator: without the marker the grid tier (-m "not highway and not sumo") would run it
+    # on an install without that simulator
+    for script in SCRIPTS:
+        text = script.read_text(encoding="utf-8")
+        names = {m.name for m in _marks(script.stem)}
+        for backend in ("highway", "sumo"):
+            if f'"{backend}"' in text:
+                assert backend in names, f"{script.name} drives {backend} but has no marker"
 
 
 def test_the_results_page_smoke_runs_the_scripts_left_out_here():
