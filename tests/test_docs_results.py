@@ -60,6 +60,9 @@ def check_page(text: str) -> None:
         assert EXPECTED[name] in heads, (name, heads)
 
 
+# the page's agreement section runs a batch on highway-env and SUMO beside the grid
+@pytest.mark.highway
+@pytest.mark.sumo
 @pytest.mark.slow
 def test_smoke_writes_every_table(tmp_path):
     out = tmp_path / "results.md"
