@@ -179,3 +179,72 @@ def test_adapter_demo_features_are_used(tmp_path, tiny_file, capsys, monkeypatch
     assert calls["args"] == ("tiny", 6, 50)
     pol = Policy.load(out / "policies" / "tiny.npz")
     assert pol.meta["mu_E"] == [0.0, 10.0, 5.0, 40.0]
+
+
+@pytest.fixture
+def uniform_learner():
+    """docs/development.md "Adding a learner", as written: one registration of a learner that
+    plays every action with probability 1/3 and asks for the demonstrations' records (so the
+    pipeline must record them for it); unregistered afterwards."""
+    import math
+
+    from lanegame.grid.space import uniform_policy
+    from lanegame.learning import (
+        FunctionLearner,
+        LearnerResult,
+        Trace,
+        register,
+        unregister,
+    )
+
+    seen = []
+
+    def learn_uniform(model, demonstrations, config, rng):
+        seen.append(demonstrations)
+        policy = uniform_policy(model.lanes, model.rows, model.n_configs,
+                                name=config.name("uniform"))
+        return LearnerResult("uniform", policy, math.nan, Trace.empty(model.n_features))
+
+    register(FunctionLearner("uniform", learn_uniform, solver="uniform", needs_records=True))
+    try:
+        yield seen
+    finally:
+        unregister("uniform")
+
+
+def test_a_registered_learner_runs_through_basis(tmp_path, tiny_file, capsys, uniform_learner):
+    from lanegame.learning import learner_names
+
+    assert learner_names()[-1] == "uniform"
+    out = tmp_path / "run"
+    code, stdout, err = run(capsys, str(tiny_file), "--iterations", "3", "--demos", "10",
+                            "--demo-steps", "200", "--learner", "uniform,lpal",
+                            "--no-figures", "--out", str(out))
+    assert code == 0, err
+    table = pd.read_csv(out / "basis.csv")
+    assert list(table.learner) == ["uniform", "lpal"]
+    row = table.iloc[0]
+    assert (row.solver, row.iterations, row.demos) == ("uniform", 0, 10)
+    # the uniform policy is the random baseline (thesis 4.3.2): the same exact rates
+    for key in ("off_paved", "collisions", "reward"):
+        assert row[f"apprentice_{key}"] == pytest.approx(row[f"random_{key}"], abs=1e-12)
+    # no policy beats the LP's max-min value v*; the random one is below the expert's
+    assert row.game_value <= row.lpal_value + 1e-9
+    assert row.apprentice_reward < row.expert_reward
+    # it asked for records: the pipeline drove the grid's demonstrations with them
+    (demos,) = uniform_learner
+    assert demos.state_actions is not None and demos.state_actions.action.size == 10 * 200
+    # its policy is the first learner's, downstream
+    pol = Policy.load(out / "policies" / "tiny.npz")
+    np.testing.assert_allclose(pol.table, 1.0 / 3.0, atol=1e-15)
+    # refused where its records cannot come from (the capability, not the name)
+    code, _, err = run(capsys, str(tiny_file), "--learner", "uniform", "--demos-from",
+                       "highway", "--out", str(tmp_path / "hw"))
+    assert code == 2 and "uniform: needs state-action records" in err
+    assert not (tmp_path / "hw").exists()
+
+
+def test_an_unregistered_learner_is_refused(tmp_path, tiny_file, capsys):
+    code, _, err = run(capsys, str(tiny_file), "--learner", "uniform", "--out",
+                       str(tmp_path / "run"))
+    assert code == 2 and "'uniform': unknown learner" in err

@@ -18,22 +18,25 @@ import lanegame.learning as learning
 from lanegame.errors import SettingError
 from lanegame.grid import RoadModel, expert_policy, simulate_road
 from lanegame.learning import (
-    LEARNERS,
     Demonstrations,
     ExactResponder,
     Iterate,
+    Learner,
     LearnerConfig,
     LearnerResult,
     MWALSolver,
     StateActions,
     game_value,
     get_learner,
+    learner_names,
     lpal,
     mwal,
     mwal_regret_bound,
 )
 from lanegame.learning.montecarlo import MCConfig, Samples
 from lanegame.scenarios import road_from_toml_text
+
+LEARNERS = learner_names()
 
 TINY = ('name = "tiny"\nlanes = 3\nregion_length = 3\nspawn_probability = 0.5\n'
         'terrain = """\n#..\n.#.\n..#\n"""\n')
@@ -57,13 +60,16 @@ def results(tiny):
             for name in LEARNERS}
 
 
-def test_the_registry_names_the_four_learners():
-    from lanegame.pipeline.basis import LEARNERS as BASIS_LEARNERS
-
+def test_the_registry_names_the_four_learners_and_their_capabilities():
     assert LEARNERS == ("mwal", "lpal", "projection", "bc")
-    assert BASIS_LEARNERS == LEARNERS  # what lanegame basis checks its --learner against
+    caps = {name: (get_learner(name).needs_records, get_learner(name).solves_lp,
+                   get_learner(name).hedge_step, get_learner(name).solver) for name in LEARNERS}
+    assert caps == {"mwal": (False, False, True, None), "lpal": (False, True, False, "lp"),
+                    "projection": (False, False, False, None),
+                    "bc": (True, False, False, "counts")}
     for name in LEARNERS:
-        assert callable(get_learner(name))
+        learner = get_learner(name)
+        assert isinstance(learner, Learner) and learner.name == name
 
 
 @pytest.mark.parametrize("name", ["", "MWAL", "random", None])

@@ -13,9 +13,11 @@ from ..errors import SettingError, UserError
 from ..evaluation import basis_runs
 from ..fmt import fixed
 from ..grid.size import check_size
-from ..learning.learners import LEARNERS
+from ..learning.hedge import STEP_SIZES
+from ..learning.learners import learner_names
+from ..learning.planning import SOLVERS
 from ..pipeline import basis as pipeline
-from ..pipeline.basis import DEMO_SOURCES, SOLVERS, STEP_SIZES, BasisConfig
+from ..pipeline.basis import DEMO_SOURCES, BasisConfig
 from ..runio import run_directory
 from .options import (
     add_memory_option,
@@ -67,8 +69,8 @@ def register(subparsers) -> None:
                    help="basis road names, suite names or .toml files (default: the basis "
                         "suite, R1..R8)")
     p.add_argument("--learner", action="append", metavar="NAME",
-                   help=f"one of {', '.join(LEARNERS)}; repeat or comma-separate for several "
-                        "(default mwal); the first learner's policies are used downstream")
+                   help=f"one of {', '.join(learner_names())}; repeat or comma-separate for "
+                        "several (default mwal); the first learner's policies are used downstream")
     p.add_argument("--solver", default="exact", choices=SOLVERS,
                    help="best responses: exact (policy iteration on the exact model) or mc "
                         "(Monte Carlo control, thesis Algorithm 1)")
@@ -126,9 +128,9 @@ def _parse_learners(values) -> tuple[str, ...]:
     for v in values or ["mwal"]:
         for name in v.split(","):
             name = name.strip()
-            if name not in LEARNERS:
+            if name not in learner_names():
                 raise UserError(f"--learner: {name!r}: unknown learner (choose from "
-                                f"{', '.join(LEARNERS)})")
+                                f"{', '.join(learner_names())})")
             if name not in out:
                 out.append(name)
     return tuple(out)

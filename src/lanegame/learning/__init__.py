@@ -2,12 +2,12 @@
 Algorithm 2), LPAL, projection, behaviour cloning, the random baseline, and Monte Carlo control
 (thesis Algorithm 1). Learners see the model contract and a sampler, never a simulator.
 
-Every Phase 1 learner has one signature, ``learn(model, demonstrations, config, rng) ->
-LearnerResult``, and is found by name: :func:`get_learner`, :data:`LEARNERS`
+Every Phase 1 learner is a :class:`Learner` (its capabilities and one method ``learn(model,
+demonstrations, config, rng) -> LearnerResult``), registered once and found by name:
+:func:`register`, :func:`get_learner`, :func:`learner_names`
 (:mod:`lanegame.learning.learners`)."""
 
 from .apprenticeship import (
-    STEP_SIZES,
     ApprenticeResult,
     ExactResponder,
     Iterate,
@@ -27,26 +27,30 @@ from .apprenticeship import (
     stationary_policy,
     stationary_table,
 )
-from .hedge import hedge_beta_from_eta, hedge_regret_bound, hedge_update, thesis_beta
+from .hedge import STEP_SIZES, hedge_beta_from_eta, hedge_regret_bound, hedge_update, thesis_beta
 from .learners import (
-    LEARNERS,
     Demonstrations,
+    FunctionLearner,
     Learner,
     LearnerConfig,
     LearnerResult,
     StateActions,
     Trace,
     get_learner,
+    learner_names,
+    register,
+    unregister,
 )
 from .montecarlo import MCConfig, MCResponder, Sampler, Samples, mc_control
-from .planning import BestResponse, best_response, deterministic_table, optimal_policy
+from .planning import SOLVERS, BestResponse, best_response, deterministic_table, optimal_policy
 
 __all__ = [
-    "LEARNERS", "STEP_SIZES", "ApprenticeResult", "BestResponse", "Demonstrations",
-    "ExactResponder", "Iterate", "LPALResult", "Learner", "LearnerConfig", "LearnerResult",
+    "SOLVERS", "STEP_SIZES", "ApprenticeResult", "BestResponse", "Demonstrations",
+    "ExactResponder", "FunctionLearner", "Iterate", "LPALResult", "Learner", "LearnerConfig",
+    "LearnerResult",
     "MCConfig", "MCResponder", "MWALSolver", "Mixture", "Responder", "Sampler", "Samples",
     "StateActions", "Trace", "behaviour_cloning", "best_response", "filled_share",
-    "deterministic_table", "game_value", "get_learner",
+    "deterministic_table", "game_value", "get_learner", "learner_names", "register", "unregister",
     "hedge_beta_from_eta", "hedge_regret_bound", "hedge_update", "lpal", "lpal_full",
     "mc_control", "mwal", "mwal_regret_bound", "optimal_policy", "projection", "random_policy",
     "stationary_policy", "stationary_table", "thesis_beta",

@@ -37,7 +37,7 @@ import scipy.sparse as sp
 
 from ..grid.model import RoadModel
 from ..grid.space import N_ACTIONS, Policy, uniform_policy
-from .hedge import hedge_regret_bound, hedge_update, thesis_beta
+from .hedge import STEP_SIZES, hedge_regret_bound, hedge_update, thesis_beta
 from .planning import best_response, deterministic_table
 
 __all__ = [
@@ -61,8 +61,6 @@ __all__ = [
     "stationary_policy",
     "stationary_table",
 ]
-
-STEP_SIZES = ("thesis", "tuned", "optimistic")
 
 
 def game_value(mu: np.ndarray, mu_E: np.ndarray) -> float:

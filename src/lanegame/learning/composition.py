@@ -73,10 +73,12 @@ from ..grid.operators import action_blocks
 from ..grid.space import Policy, mix_policies
 from .assignment import AssignmentResult, assign_primitives, assigned_policy
 from .games import solve_matrix_game_lp, solve_matrix_game_mw
+from .hedge import COMPOSITION_STEP_SIZES as STEP_SIZES
 from .hedge import hedge_update, thesis_beta
 from .planning import (
     COLLISION_BUDGET,
     COLLISION_WEIGHT,
+    SOLVERS,
     check_collision_budget,
     check_collision_weight,
 )
@@ -107,8 +109,6 @@ __all__ = [
 
 VALUES = ("thesis", "counterfactual")
 NATURES = ("random", "adversarial")
-SOLVERS = ("exact", "mc")
-STEP_SIZES = ("tuned", "thesis")
 SCHEDULES = ("fixed", "drift", "geometric")
 
 

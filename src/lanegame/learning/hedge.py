@@ -12,7 +12,16 @@ import math
 
 import numpy as np
 
-__all__ = ["hedge_beta_from_eta", "hedge_regret_bound", "hedge_update", "thesis_beta"]
+__all__ = ["COMPOSITION_STEP_SIZES", "STEP_SIZES", "hedge_beta_from_eta", "hedge_regret_bound",
+           "hedge_update", "thesis_beta"]
+
+#: Hedge's step-size rules, the one vocabulary of ``--step-size``: ``tuned`` (Hedge's
+#: ``eta = sqrt(8 ln n / T)`` over the observed gain spread), ``thesis`` (:func:`thesis_beta`)
+#: and ``optimistic`` (optimistic Hedge with the tuned step; MWAL only,
+#: :class:`lanegame.learning.apprenticeship.MWALSolver`).
+STEP_SIZES = ("tuned", "thesis", "optimistic")
+#: the rules the composition's Hedge offers (thesis Algorithm 3; no optimistic variant)
+COMPOSITION_STEP_SIZES = STEP_SIZES[:2]
 
 
 def hedge_update(weights: np.ndarray, gains: np.ndarray, beta: float) -> np.ndarray:

@@ -1,23 +1,29 @@
 """The Phase 1 learner contract and its registry (docs/model.md section 3; thesis 4.3).
 
-Every Phase 1 learner is one function
+Every Phase 1 learner is a :class:`Learner`: a registered ``name``, the capabilities the
+pipeline dispatches on (``needs_records``, ``solves_lp``, ``hedge_step``, ``solver``) and one
+method
 
     ``learn(model, demonstrations, config, rng) -> LearnerResult``
 
 ``model`` the basis road's exact model (:class:`lanegame.grid.model.RoadModel`), with
 ``k = model.n_features`` features; ``demonstrations`` (:class:`Demonstrations`) the expert's
-estimated feature expectations ``mu_E`` (k,) and, for behaviour cloning, its state-action
-records; ``config`` (:class:`LearnerConfig`) the typed, frozen settings; ``rng`` the
-generator Monte Carlo best responses draw from (the exact learners never draw from it).
+estimated feature expectations ``mu_E`` (k,) and, for a learner that ``needs_records``, its
+state-action records; ``config`` (:class:`LearnerConfig`) the typed, frozen settings; ``rng``
+the generator Monte Carlo best responses draw from (the exact learners never draw from it).
+:class:`FunctionLearner` makes one of a function and its capabilities (imitation's
+``DemonstrationAlgorithm`` is the model: one base, thin variants); :func:`register` adds one.
 
-The registered learners (:data:`LEARNERS`, in this order; :func:`get_learner`):
+The registered learners (:func:`learner_names`, in this order; :func:`get_learner`):
 
 - ``mwal``: MWAL (thesis Algorithm 2; :class:`~lanegame.learning.apprenticeship.MWALSolver`),
-  best responses exact or Monte Carlo (``config.solver``);
-- ``lpal``: LPAL, the max-min linear program (:func:`~lanegame.learning.apprenticeship.lpal`);
+  best responses exact or Monte Carlo (``config.solver``), Hedge's step ``config.step_size``;
+- ``lpal``: LPAL, the max-min linear program (:func:`~lanegame.learning.apprenticeship.lpal`;
+  ``solves_lp``);
 - ``projection``: Abbeel & Ng's projection
   (:func:`~lanegame.learning.apprenticeship.projection`);
-- ``bc``: behaviour cloning (:func:`~lanegame.learning.apprenticeship.behaviour_cloning`).
+- ``bc``: behaviour cloning (:func:`~lanegame.learning.apprenticeship.behaviour_cloning`;
+  ``needs_records``).
 
 :class:`LearnerResult` ``value`` is each learner's own guarantee or objective in the game
 ``min_i (mu(i) - mu_E(i))`` (thesis 3.2): MWAL's and projection's game value of their mixture
@@ -33,7 +39,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -41,7 +47,6 @@ from ..errors import SettingError
 from ..grid.model import RoadModel
 from ..grid.space import Policy
 from .apprenticeship import (
-    STEP_SIZES,
     ApprenticeResult,
     ExactResponder,
     LPALResult,
@@ -51,12 +56,13 @@ from .apprenticeship import (
     mwal,
     projection,
 )
+from .hedge import STEP_SIZES
 from .montecarlo import MCConfig, MCResponder, Sampler
+from .planning import SOLVERS
 
-__all__ = ["LEARNERS", "SOLVERS", "Demonstrations", "Learner", "LearnerConfig",
-           "LearnerResult", "StateActions", "Trace", "get_learner"]
-
-SOLVERS = ("exact", "mc")
+__all__ = ["Demonstrations", "FunctionLearner", "LearnFunction", "Learner", "LearnerConfig",
+           "LearnerResult", "StateActions", "Trace", "get_learner", "learner_names", "register",
+           "unregister"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -215,15 +221,12 @@ class LearnerResult:
         return out
 
     @classmethod
-    def from_lpal(cls, res: LPALResult) -> LearnerResult:
-        """An LPAL solution (:func:`~lanegame.learning.apprenticeship.lpal`) as a learner
-        result, e.g. one solved once for its ``v*`` and then used as a learner."""
-        return cls("lpal", res.policy, float(res.value), Trace.empty(res.mu.shape[0]), {}, res)
-
-
-#: a Phase 1 learner: ``learn(model, demonstrations, config, rng) -> LearnerResult``
-Learner = Callable[[RoadModel, Demonstrations, LearnerConfig, np.random.Generator],
-                   LearnerResult]
+    def from_lpal(cls, res: LPALResult, learner: str = "lpal") -> LearnerResult:
+        """An LPAL solution (:func:`~lanegame.learning.apprenticeship.lpal`) as the result of
+        ``learner``, e.g. one solved once for its ``v*`` and then used as a learner that
+        :attr:`~Learner.solves_lp`."""
+        return cls(learner, res.policy, float(res.value), Trace.empty(res.mu.shape[0]), {},
+                   res)
 
 
 def _responder(model: RoadModel, config: LearnerConfig, rng: np.random.Generator) -> Responder:
@@ -291,18 +294,112 @@ def learn_bc(model: RoadModel, demos: Demonstrations, config: LearnerConfig,
     return LearnerResult("bc", policy, math.nan, Trace.empty(model.n_features))
 
 
-_REGISTRY: dict[str, Learner] = {"mwal": learn_mwal, "lpal": learn_lpal,
-                                 "projection": learn_projection, "bc": learn_bc}
+@runtime_checkable
+class Learner(Protocol):
+    """A Phase 1 learner (module docstring): its registered :attr:`name`, the capabilities
+    the pipeline dispatches on (never on the name), and :meth:`learn`.
 
-#: the registered learners' names, in the order the command line lists them
-LEARNERS: tuple[str, ...] = tuple(_REGISTRY)
+    name           the registered name, e.g. ``"mwal"`` (``lanegame basis --learner``)
+    needs_records  learns from the demonstrations' state-action records
+                   (``demonstrations.state_actions``), not from ``mu_E`` alone: the pipeline
+                   records the grid's demonstrations for it, and refuses demonstrations that
+                   carry feature sums only (a simulator's)
+    solves_lp      its policy is LPAL's linear program's solution for ``mu_E``: the pipeline
+                   solves that program once per road (its ``v*`` is every row's
+                   ``lpal_value``) and passes the solution to :meth:`from_lp` instead of
+                   calling :meth:`learn`
+    hedge_step     plays Hedge with ``config.step_size``: the basis figures draw its trace
+                   per step size, and ``compare_steps`` runs it again with the other one
+    solver         basis.csv's ``solver`` column: ``None`` for a learner that makes best
+                   responses with ``config.solver`` (``"exact"`` / ``"mc"``, and has a trace
+                   of them), else its own word (``"lp"``, ``"counts"``)
+    """
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def needs_records(self) -> bool: ...
+
+    @property
+    def solves_lp(self) -> bool: ...
+
+    @property
+    def hedge_step(self) -> bool: ...
+
+    @property
+    def solver(self) -> str | None: ...
+
+    def learn(self, model: RoadModel, demonstrations: Demonstrations, config: LearnerConfig,
+              rng: np.random.Generator) -> LearnerResult:
+        """The learned policy and its value and trace (:class:`LearnerResult`)."""
+        ...
+
+
+#: the signature of a learner's function: ``learn(model, demonstrations, config, rng)``
+LearnFunction = Callable[[RoadModel, Demonstrations, LearnerConfig, np.random.Generator],
+                         LearnerResult]
+
+
+@dataclass(frozen=True)
+class FunctionLearner:
+    """A :class:`Learner` made of one function ``learn(model, demonstrations, config, rng)
+    -> LearnerResult`` and its capabilities (:class:`Learner`; the defaults are those of a
+    learner that reads ``mu_E`` only, solves no LP, has no Hedge step and names its own
+    ``solver``). Calling it calls the function."""
+
+    name: str
+    function: LearnFunction
+    solver: str | None = None
+    needs_records: bool = False
+    solves_lp: bool = False
+    hedge_step: bool = False
+
+    def learn(self, model: RoadModel, demonstrations: Demonstrations, config: LearnerConfig,
+              rng: np.random.Generator) -> LearnerResult:
+        return self.function(model, demonstrations, config, rng)
+
+    __call__ = learn
+
+
+_REGISTRY: dict[str, Learner] = {}
+
+
+def register(learner: Learner) -> Learner:
+    """Register ``learner`` under its name, after those registered before it (the order the
+    command line lists them in); ``lanegame basis --learner`` and a batch's ``learners``
+    then accept it. A name registered already raises ``ValueError``. Returns ``learner``."""
+    if not isinstance(learner, Learner):
+        raise TypeError(f"{learner!r} does not keep the learner contract (Learner)")
+    if learner.name in _REGISTRY:
+        raise ValueError(f"a learner named {learner.name!r} is registered already")
+    _REGISTRY[learner.name] = learner
+    return learner
+
+
+def unregister(name: str) -> None:
+    """Remove the registered learner ``name`` (e.g. a test's own learner)."""
+    del _REGISTRY[name]
+
+
+for _learner in (FunctionLearner("mwal", learn_mwal, hedge_step=True),
+                 FunctionLearner("lpal", learn_lpal, solver="lp", solves_lp=True),
+                 FunctionLearner("projection", learn_projection),
+                 FunctionLearner("bc", learn_bc, solver="counts", needs_records=True)):
+    register(_learner)
+
+
+def learner_names() -> tuple[str, ...]:
+    """The registered learners' names, in the order the command line lists them (the four
+    of the module docstring, then any registered since)."""
+    return tuple(_REGISTRY)
 
 
 def get_learner(name: str) -> Learner:
-    """The registered learner ``name`` (one of :data:`LEARNERS`); an unknown name raises
+    """The registered learner ``name`` (one of :func:`learner_names`); an unknown name raises
     :class:`~lanegame.errors.SettingError` for the setting ``learner``."""
     try:
         return _REGISTRY[name]
     except (KeyError, TypeError):
         raise SettingError("learner", f"{name!r}: unknown learner (choose from "
-                                      f"{', '.join(LEARNERS)})") from None
+                                      f"{', '.join(_REGISTRY)})") from None

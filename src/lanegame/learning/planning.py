@@ -16,10 +16,15 @@ import numpy as np
 from ..grid.model import RoadModel
 from ..grid.space import N_ACTIONS
 
-__all__ = ["COLLISION_BUDGET", "COLLISION_WEIGHT", "MAX_COLLISION_WEIGHT", "BestResponse",
-           "best_response", "check_collision_budget", "check_collision_weight",
+__all__ = ["COLLISION_BUDGET", "COLLISION_WEIGHT", "MAX_COLLISION_WEIGHT", "SOLVERS",
+           "BestResponse", "best_response", "check_collision_budget", "check_collision_weight",
            "criterion_weights", "deterministic_table", "greedy_actions",
            "long_run_collisions", "optimal_policy", "safe_optimal_policy", "weight_ladder"]
+
+#: The best-response solvers, the one vocabulary of ``--solver``: ``exact`` (policy iteration
+#: on the exact model, :func:`best_response`) or ``mc`` (Monte Carlo control, thesis
+#: Algorithm 1; :mod:`lanegame.learning.montecarlo`).
+SOLVERS = ("exact", "mc")
 
 #: The collision-aware criterion's defaults (docs/model.md section 4.9): the state-level
 #: composites and the oracle optimise the reward with ``no_collision`` weighted

@@ -47,15 +47,15 @@ from ..errors import SettingError, UserError
 from ..grid.model import RoadModel
 from ..grid.simulator import expert_policy, simulate_road
 from ..grid.space import Policy, collision_value, feature_names
+from ..learning.hedge import STEP_SIZES
+from ..learning.learners import Learner, get_learner, learner_names
+from ..learning.planning import SOLVERS
 from ..scenarios import Road, resolve_roads
 from ..seeds import child_seeds
 from ..traffic import DEFAULT_TRAFFIC, Traffic
 from ..workers import process_pool
 from .calibrate import adapter_module
 
-LEARNERS = ("mwal", "lpal", "projection", "bc")
-STEP_SIZES = ("tuned", "thesis", "optimistic")
-SOLVERS = ("exact", "mc")
 DEMO_SOURCES = backend_names("demos")  # the registry's backends that drive demonstrations
 COLUMNS = (
     "road", "learner", "solver", "iterations", "demos", "game_value", "game_value_true",
@@ -258,6 +258,12 @@ class _SetRecords:
         self.action = demos.action
 
 
+def learners(cfg: BasisConfig) -> tuple[Learner, ...]:
+    """The registered learners ``cfg.learners`` names, in order (:func:`check_config` has
+    checked the names)."""
+    return tuple(get_learner(name) for name in cfg.learners)
+
+
 def demonstrations(road: Road, expert: Policy, cfg: BasisConfig, rng: np.random.Generator):
     """Expert demonstrations: (features (E, k) discounted sums, records or None). With
     ``cfg.demo_set`` the set's episodes (:meth:`lanegame.demos.Demonstrations.feature_sums`,
@@ -267,7 +273,7 @@ def demonstrations(road: Road, expert: Policy, cfg: BasisConfig, rng: np.random.
         return demos.feature_sums(cfg.gamma), _SetRecords(demos)
     if cfg.demos_from == "grid":
         drive = simulate_road(road, expert, cfg.demos, cfg.demo_steps, rng, cfg.gamma,
-                              record="bc" in cfg.learners)
+                              record=any(learner.needs_records for learner in learners(cfg)))
         return drive.features, drive.records
     # the registry imports the adapter (a one-line error when its simulator is missing)
     demo_features = adapter_module(cfg.demos_from, "demos", "demos_from").demo_features
@@ -289,13 +295,7 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
     from dataclasses import replace
 
     from ..learning import apprenticeship as ap
-    from ..learning.learners import (
-        Demonstrations,
-        LearnerConfig,
-        LearnerResult,
-        StateActions,
-        get_learner,
-    )
+    from ..learning.learners import Demonstrations, LearnerConfig, LearnerResult, StateActions
     from ..learning.montecarlo import MCConfig
 
     started = time.perf_counter()
@@ -325,24 +325,25 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
              "rates": rates}
 
     rows, policies, curves, mus = [], {}, {}, {}
-    for learner in cfg.learners:
+    for learner in learners(cfg):
+        name = learner.name
         t0 = time.perf_counter()
-        # LPAL was solved above (its v* is every row's lpal_value): its policy is reused
-        res = (LearnerResult.from_lpal(lp) if learner == "lpal"
-               else get_learner(learner)(model, demos, settings, rng))
+        # the LP was solved above (its v* is every row's lpal_value): its solution is reused
+        res = (LearnerResult.from_lpal(lp, name) if learner.solves_lp
+               else learner.learn(model, demos, settings, rng))
         policy, extra = res.policy, res.record()
-        if learner == "mwal":
-            curves[f"mwal ({cfg.step_size} step)"] = res.trace.game_values
+        if learner.hedge_step:
+            curves[f"{name} ({cfg.step_size} step)"] = res.trace.game_values
             if cfg.compare_steps:
                 other = "thesis" if cfg.step_size != "thesis" else "tuned"
-                alt = get_learner("mwal")(model, demos, replace(settings, step_size=other), rng)
-                curves[f"mwal ({other} step)"] = alt.trace.game_values
+                alt = learner.learn(model, demos, replace(settings, step_size=other), rng)
+                curves[f"{name} ({other} step)"] = alt.trace.game_values
                 extra[f"game_values_{other}"] = alt.trace.game_values.tolist()
-        seconds = time.perf_counter() - t0 + (lp_seconds if learner == "lpal" else 0.0)
-        row, meta, mus[learner] = _learner_row(road, cfg, learner, policy, res.iterations,
-                                               extra, seconds + base_seconds, model, facts)
+        seconds = time.perf_counter() - t0 + (lp_seconds if learner.solves_lp else 0.0)
+        row, meta, mus[name] = _learner_row(road, cfg, learner, policy, res.iterations,
+                                            extra, seconds + base_seconds, model, facts)
         rows.append(row)
-        policies[learner] = (policy.table, meta)
+        policies[name] = (policy.table, meta)
     first = policies[cfg.learners[0]][0]
     fh = {"expert": model.finite_horizon(expert, 100),
           "apprentice": model.finite_horizon(first, 100),
@@ -358,7 +359,7 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
             "mu_E": mu_E, "mu_E_true": mu_E_true}
 
 
-def _learner_row(road: Road, cfg: BasisConfig, learner: str, policy, iterations: int,
+def _learner_row(road: Road, cfg: BasisConfig, learner: Learner, policy, iterations: int,
                  extra: dict, seconds: float, model: RoadModel, facts: dict
                  ) -> tuple[dict, dict, np.ndarray]:
     """One learner's row of basis.csv (:data:`COLUMNS`), its policy file's metadata and its
@@ -370,8 +371,8 @@ def _learner_row(road: Road, cfg: BasisConfig, learner: str, policy, iterations:
     mu_E, mu_E_true = facts["mu_E"], facts["mu_E_true"]
     mu = model.feature_expectations(policy)
     rate = model.long_run_rates(policy)
-    solver = {"lpal": "lp", "bc": "counts"}.get(learner, cfg.solver)
-    row = {"road": road.name, "learner": learner, "solver": solver,
+    solver = cfg.solver if learner.solver is None else learner.solver
+    row = {"road": road.name, "learner": learner.name, "solver": solver,
            "iterations": iterations, "demos": facts["n_demos"],
            "game_value": ap.game_value(mu, mu_E),
            "game_value_true": ap.game_value(mu, mu_E_true),
@@ -385,7 +386,7 @@ def _learner_row(road: Road, cfg: BasisConfig, learner: str, policy, iterations:
     row["filled_share"] = float(policy.meta.get("filled_share", float("nan")))
     row["seconds"] = seconds
     row["demo_source"] = demo_source(cfg)
-    meta = {"road": road.name, "learner": learner, "solver": solver,
+    meta = {"road": road.name, "learner": learner.name, "solver": solver,
             "iterations": iterations, "demos": facts["n_demos"], "mu": mu.tolist(),
             "mu_E": mu_E.tolist(), "mu_E_true": mu_E_true.tolist(),
             "game_value": row["game_value"], "lpal_value": facts["lpal_value"],
@@ -408,10 +409,11 @@ def road_result(raw: dict) -> RoadResult:
 def check_config(cfg: BasisConfig) -> BasisConfig:
     """``cfg`` if its settings are usable, else a one-line :class:`SettingError` naming the
     setting and the problem."""
+    names = learner_names()  # the registry's, at this moment (a learner may be added)
     for name in cfg.learners:
-        if name not in LEARNERS:
+        if name not in names:
             raise SettingError("learners", f"{name!r}: unknown learner (choose from "
-                                           f"{', '.join(LEARNERS)})")
+                                           f"{', '.join(names)})")
     for setting, value, choices in (("solver", cfg.solver, SOLVERS),
                                     ("step_size", cfg.step_size, STEP_SIZES),
                                     ("demos_from", cfg.demos_from, DEMO_SOURCES)):
@@ -429,10 +431,11 @@ def check_config(cfg: BasisConfig) -> BasisConfig:
     if cfg.demo_set is not None and cfg.demos_from != "grid":
         raise SettingError("demos_from", f"{cfg.demos_from}: not with a demonstration set "
                                          f"(the set {cfg.demo_set} is what the learners see)")
-    if "bc" in cfg.learners and cfg.demos_from != "grid":
-        raise SettingError("learners", f"bc: needs state-action records, which only "
-                                       f"demonstrations on the grid provide (got "
-                                       f"{cfg.demos_from})")
+    for learner in learners(cfg):
+        if learner.needs_records and cfg.demos_from != "grid":
+            raise SettingError("learners", f"{learner.name}: needs state-action records, "
+                                           f"which only demonstrations on the grid provide "
+                                           f"(got {cfg.demos_from})")
     return cfg
 
 
