@@ -82,3 +82,39 @@ def test_highway_replicates_share_traffic_across_names():
     for x, y in zip(one, two, strict=True):
         np.testing.assert_array_equal(x.config, y.config)
         np.testing.assert_array_equal(x.terrain, y.terrain)
+
+
+def test_the_named_derivations_are_the_documented_streams():
+    """A basis road's stream in a batch task is its child in the whole basis; a calibration's
+    episode seeds are SeedSequence(seed)'s state words mod 2**31 - 1 (the derivation the
+    calibrations were seeded by before it moved here)."""
+    from lanegame.seeds import calibration_seeds, child_seeds, road_seed
+
+    roads = ["R1", "R2", "R3"]
+    for i, road in enumerate(roads):
+        a, b = road_seed(7, roads, road), child_seeds(7, 3)[i]
+        assert (a.entropy, a.spawn_key) == (b.entropy, b.spawn_key) == (7, (i,))
+    words = calibration_seeds(0, 4)
+    assert words.tolist() == [int(w) % (2**31 - 1) for w in
+                              np.random.SeedSequence(0).generate_state(4)]
+    assert (words < 2**31 - 1).all() and len(set(words.tolist())) == 4
+
+
+def test_every_seed_is_derived_in_lanegame_seeds():
+    """No module but lanegame.seeds builds a SeedSequence or a generator from a seed (docs/
+    model.md section 9: one scheme)."""
+    import ast
+    from pathlib import Path
+
+    import lanegame
+
+    root = Path(lanegame.__file__).resolve().parent
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        if path.name == "seeds.py" and path.parent == root:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Attribute) and node.attr in ("SeedSequence", "default_rng",
+                                                                  "spawn"):
+                found.append(f"{path.relative_to(root)}:{node.lineno} {node.attr}")
+    assert found == []

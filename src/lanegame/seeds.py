@@ -6,13 +6,17 @@ Everything that is seeded derives from a master seed here, and nowhere else. The
 stream                    derivation
 ========================= ================================================================
 replicate ``j``           :func:`replicate_seed` ``(seed, road, traffic, j)`` (below)
-road ``i`` of ``n``       :func:`child_seeds` ``(seed, n)[i]``: a basis road, a generated road
-                          (:func:`lanegame.scenarios.generate.random_roads`), a calibration
-                          road, a demonstration set's road
+road ``i`` of ``n``       :func:`child_seeds` ``(seed, n)[i]``: a basis road (in a batch task
+                          :func:`road_seed` ``(seed, roads, road)``), a generated road
+                          (:func:`lanegame.scenarios.generate.random_roads`), a demonstration
+                          set's road
+calibration episode ``m`` :func:`calibration_seeds` ``(seed, n)[m]``: episode ``j`` of road
+                          ``i`` of a calibration is ``m = i * episodes + j``
 one stream                :func:`generator` ``(seed)`` = ``default_rng(seed)``: a drive's
                           actions (:func:`lanegame.adapters.base.drive`), the grid's batched
                           episodes (:meth:`lanegame.adapters.registry.Backend.drive`), a
-                          bootstrap's resamples
+                          bootstrap's resamples, a basis road's learning (from its child
+                          seed), the Monte Carlo region values' grid episodes
 demonstrations' seed      :func:`demo_seed` ``(rng)``: one draw of the road's generator, the
                           seed a simulator's expert demonstrations start from
 episode ``e`` of ``n``    :func:`episode_seeds` ``(seed, n)[e]``: the episodes of a
@@ -46,8 +50,9 @@ import zlib
 
 import numpy as np
 
-__all__ = ["child_seeds", "demo_seed", "draw_seed", "env_seed", "episode_seeds", "generator",
-           "replicate_seed", "replicate_seeds", "speed_generator", "word"]
+__all__ = ["calibration_seeds", "child_seeds", "demo_seed", "draw_seed", "env_seed",
+           "episode_seeds", "generator", "replicate_seed", "replicate_seeds", "road_seed",
+           "speed_generator", "word"]
 
 #: Seeds are drawn in [0, 2**31 - 1): every simulator (SUMO's --seed included) takes them.
 _TOP = 2**31 - 1
@@ -75,6 +80,20 @@ def child_seeds(seed: int | np.random.SeedSequence, n: int) -> list[np.random.Se
     child ``i`` is the ``i``-th road of a basis, of generated roads, of a calibration."""
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(int(seed))
     return ss.spawn(int(n))
+
+
+def road_seed(seed: int, roads: list[str], road: str) -> np.random.SeedSequence:
+    """The child stream of ``road`` among the basis roads ``roads`` (names, in the basis's
+    order) of master ``seed``: ``child_seeds(seed, len(roads))[roads.index(road)]``, so one
+    road learned alone (a batch task) is seeded as in the whole basis."""
+    return child_seeds(seed, len(roads))[list(roads).index(road)]
+
+
+def calibration_seeds(seed: int, n: int) -> np.ndarray:
+    """(n,) the seeds of a calibration's ``n`` episodes (episode ``j`` of road ``i`` is
+    ``i * episodes + j``): the first ``n`` 32-bit state words of ``SeedSequence(seed)``, mod
+    2**31 - 1."""
+    return np.random.SeedSequence(int(seed)).generate_state(int(n)) % _TOP
 
 
 def generator(seed: int | np.random.SeedSequence | None) -> np.random.Generator:

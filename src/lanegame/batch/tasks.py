@@ -34,7 +34,7 @@ from ..pipeline.evaluate import COLUMNS as METRIC_COLUMNS
 from ..pipeline.evaluate import REPLICATE_COLUMNS, metrics_from_replicates, replicate_rows
 from ..runio import atomic_write_text, prepare_output_dir
 from ..scenarios import load_road
-from ..seeds import replicate_seeds
+from ..seeds import replicate_seeds, road_seed
 from ..stats import check_replicates
 from ..traffic import parse_traffic
 
@@ -311,7 +311,7 @@ def _run_basis(spec: TaskSpec, out_dir: Path) -> Path:
     cfg = basis.BasisConfig(learners=(spec.learner,), seed=spec.seed, workers=1, figures=False,
                             **kwargs)
     roads = list(spec.roads)
-    seed_seq = np.random.SeedSequence(spec.seed).spawn(len(roads))[roads.index(spec.road)]
+    seed_seq = road_seed(spec.seed, roads, spec.road)
     road = load_road(spec.road)
     result = basis.road_result(basis.learn_road(road, cfg, seed_seq))
     result.policies[spec.learner].save(target / "policies" / f"{road.name}.npz")

@@ -29,6 +29,7 @@ from ..grid import operators as ops
 from ..grid.model import RoadModel
 from ..grid.operators import action_blocks
 from ..grid.space import N_ACTIONS, Policy, mix_policies, step_reward
+from ..seeds import generator
 
 # ---------------------------------------------------------------------------------------------
 # Exact region values
@@ -293,7 +294,7 @@ def grid_sampler(road, policy: Policy, episodes: int, steps: int, seed: int):
     seed gives the same traffic for every policy (the simulator draws traffic first)."""
     from ..grid.simulator import simulate_road
 
-    rng = np.random.default_rng(seed)
+    rng = generator(seed)
     return simulate_road(road, policy, episodes, steps, rng, record=True).records
 
 

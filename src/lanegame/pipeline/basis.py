@@ -51,7 +51,7 @@ from ..learning.hedge import STEP_SIZES
 from ..learning.learners import Learner, get_learner, learner_names
 from ..learning.planning import SOLVERS
 from ..scenarios import Road, resolve_roads
-from ..seeds import child_seeds
+from ..seeds import child_seeds, demo_seed, generator
 from ..traffic import DEFAULT_TRAFFIC, Traffic
 from ..workers import process_pool
 from .calibrate import adapter_module
@@ -277,7 +277,7 @@ def demonstrations(road: Road, expert: Policy, cfg: BasisConfig, rng: np.random.
         return drive.features, drive.records
     # the registry imports the adapter (a one-line error when its simulator is missing)
     demo_features = adapter_module(cfg.demos_from, "demos", "demos_from").demo_features
-    seed = int(rng.integers(2**31))
+    seed = demo_seed(rng)
     traffic = cfg.demo_traffic  # the adapters' defaults are the thesis's
     extra = ({} if traffic == DEFAULT_TRAFFIC
              else {"options": get_backend(cfg.demos_from).options(traffic)})
@@ -299,7 +299,7 @@ def learn_road(road: Road, cfg: BasisConfig, seed_seq, progress: bool = False) -
     from ..learning.montecarlo import MCConfig
 
     started = time.perf_counter()
-    rng = np.random.default_rng(seed_seq)
+    rng = generator(seed_seq)
     model = RoadModel.from_road(road, gamma=cfg.gamma)
     expert = expert_policy(road.terrain, road.region_length)
     demo_feats, records = demonstrations(road, expert, cfg, rng)

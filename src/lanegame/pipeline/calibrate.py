@@ -43,6 +43,7 @@ import numpy as np
 from ..adapters.registry import backend_names, get_backend
 from ..errors import SettingError, UserError
 from ..road import Road
+from ..seeds import calibration_seeds
 from ..traffic import DEFAULT_TRAFFIC, Traffic
 from .traffic import road_traffic
 
@@ -200,8 +201,7 @@ def calibrate(roads: list[Road], config: CalibrateConfig,
         if getattr(config, setting) < 1:
             raise SettingError(setting, f"{getattr(config, setting)}: must be at least 1")
     observe = arrivals_observer(config.backend)
-    seeds = np.random.SeedSequence(int(config.seed)).generate_state(
-        len(roads) * config.episodes) % (2**31 - 1)
+    seeds = calibration_seeds(config.seed, len(roads) * config.episodes)
     jobs = [(road, int(s)) for road, s in zip(
         [r for r in roads for _ in range(config.episodes)], seeds, strict=True)]
     iterator: Iterable[tuple[Road, int]] = jobs
