@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -39,3 +41,26 @@ def test_natural_key_orders_digit_runs_by_value():
     names = ["road10", "R2", "road2", "R10", "road1", "R1"]
     assert sorted(names, key=natural_key) == ["R1", "R2", "R10", "road1", "road2", "road10"]
     assert sorted(["a", "10", "9"], key=natural_key) == ["9", "10", "a"]
+
+
+def test_a_road_knows_its_kind():
+    """What a road was read from is a field (RoadKind), kept by its regions and its traffic
+    variants, and part of its identity: the shipped SUMO scenario is a SCENARIO, its network
+    a NETWORK, a road file GRID."""
+    from pathlib import Path
+
+    import lanegame.scenarios as sc
+    from lanegame.road import RoadKind
+
+    sumo = Path(sc.__file__).parent / "sumo"
+    scenario = sc.load_road(str(sumo / "five_lane.sumocfg"))
+    network = sc.load_road(str(sumo / "five_lane.net.xml"))
+    grid = sc.load_road("road6")
+    assert (scenario.kind, network.kind, grid.kind) == (RoadKind.SCENARIO, RoadKind.NETWORK,
+                                                        RoadKind.GRID)
+    assert scenario.region(0).kind is RoadKind.SCENARIO
+    assert scenario.with_traffic(0.25).kind is RoadKind.SCENARIO
+    same_grid = dataclasses.replace(scenario, kind=RoadKind.GRID)
+    assert same_grid != scenario and same_grid.kind is RoadKind.GRID
+    with pytest.raises(TypeError, match="kind"):
+        dataclasses.replace(grid, kind="scenario")

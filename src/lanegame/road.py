@@ -9,12 +9,14 @@ This module is the bottom of the package: it imports numpy and :mod:`lanegame.er
 so the scenario files (:mod:`lanegame.scenarios`), the grid, the learners and the adapters can
 all use it without an import circle. It also holds the small vocabulary that goes with a road:
 the terrain values of the ``.``/``#`` cells (:data:`PAVED`, :data:`UNPAVED`), what counts as
-off the pavement (:func:`off_paved`), and the natural order of road names
-(:func:`natural_key`: ``R2`` before ``R10``).
+off the pavement (:func:`off_paved`), the natural order of road names
+(:func:`natural_key`: ``R2`` before ``R10``) and what a road was read from
+(:class:`RoadKind`: a grid road file, a SUMO network or a SUMO scenario).
 """
 
 from __future__ import annotations
 
+import enum
 import math
 import re
 from dataclasses import dataclass
@@ -28,6 +30,7 @@ __all__ = [
     "PAVED",
     "UNPAVED",
     "Road",
+    "RoadKind",
     "check_lanes",
     "check_region_length",
     "natural_key",
@@ -38,6 +41,21 @@ __all__ = [
 PAVED = 0.5
 #: Terrain value of an unpaved cell (``#`` in a road file).
 UNPAVED = -1.0
+
+
+class RoadKind(enum.Enum):
+    """What a road was read from, which decides how the simulators drive it.
+
+    GRID      a grid road: a TOML road file, a built-in road or a generated one
+    NETWORK   a SUMO network (``.net.xml`` with terrain lane parameters): its edges are the
+              rows, its traffic the grid's arrivals (a network has no demand)
+    SCENARIO  a SUMO scenario (``.sumocfg``): its network's road, driven on SUMO with the
+              scenario's own routes and flows (docs/traffic.md)
+    """
+
+    GRID = "grid"
+    NETWORK = "network"
+    SCENARIO = "scenario"
 
 
 def off_paved(terrain: Any) -> np.ndarray | np.bool_:
@@ -137,9 +155,10 @@ class Road:
     ``terrain[i, j]`` is the terrain value in [-1, 1] of row ``i`` (0-based, driving order) and
     lane ``j + 1`` (lane 1 leftmost); shape ``(N, L)``, float64, read-only.
     ``lane_weights`` (shape ``(L,)``, sums to 1, read-only) is the lane distribution of a new
-    car; ``None`` at construction means uniform. Construction validates and raises
+    car; ``None`` at construction means uniform. ``kind`` (:class:`RoadKind`) what the road
+    was read from (``source`` names the file). Construction validates and raises
     :class:`UserError` naming ``source``. Equality and hashing use the content (name, grid,
-    region length and traffic), not ``source``.
+    region length, traffic and kind), not ``source``.
     """
 
     name: str
@@ -148,9 +167,12 @@ class Road:
     spawn_probability: float
     lane_weights: np.ndarray | None = None
     source: str = "<memory>"
+    kind: RoadKind = RoadKind.GRID
 
     def __post_init__(self) -> None:
         where = self.source
+        if not isinstance(self.kind, RoadKind):
+            raise TypeError(f"{where}: kind: expected a RoadKind, got {self.kind!r}")
         terrain = np.array(self.terrain, dtype=np.float64)  # a private copy
         if terrain.ndim != 2:
             raise UserError(f"{where}: terrain: expected a 2-d grid, got shape {terrain.shape}")
@@ -189,7 +211,7 @@ class Road:
             raise IndexError(f"{self.name}: region {r} out of range 0..{self.n_regions - 1}")
         d = self.region_length
         return Road(f"{self.name}[{r + 1}]", self.terrain[r * d:(r + 1) * d], d,
-                    self.spawn_probability, self.lane_weights, self.source)
+                    self.spawn_probability, self.lane_weights, self.source, self.kind)
 
     def with_traffic(self, spawn_probability: float | None = None,
                      lane_weights: Any = None) -> Road:
@@ -197,7 +219,8 @@ class Road:
         ``lane_weights`` are normalised)."""
         return Road(self.name, self.terrain, self.region_length,
                     self.spawn_probability if spawn_probability is None else spawn_probability,
-                    self.lane_weights if lane_weights is None else lane_weights, self.source)
+                    self.lane_weights if lane_weights is None else lane_weights, self.source,
+                    self.kind)
 
     def paved_fraction(self) -> np.ndarray:
         """Shape ``(L,)``: the fraction of each lane's cells that are paved (not
@@ -207,7 +230,7 @@ class Road:
     # -- value semantics
     def _key(self) -> tuple:
         return (self.name, self.terrain.shape, self.terrain.tobytes(), self.region_length,
-                self.spawn_probability, np.asarray(self.lane_weights).tobytes())
+                self.spawn_probability, np.asarray(self.lane_weights).tobytes(), self.kind)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Road):
@@ -220,4 +243,5 @@ class Road:
     def __repr__(self) -> str:
         return (f"Road(name={self.name!r}, rows={self.rows}, lanes={self.lanes}, "
                 f"region_length={self.region_length}, "
-                f"spawn_probability={self.spawn_probability:g}, source={self.source!r})")
+                f"spawn_probability={self.spawn_probability:g}, source={self.source!r}, "
+                f"kind={self.kind.value})")

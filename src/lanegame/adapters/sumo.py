@@ -61,7 +61,7 @@ from typing import Any
 
 import numpy as np
 
-from ..road import Road
+from ..road import Road, RoadKind
 from ..scenarios.net import TERRAIN_PARAM, discretise_net, grid_to_sumo_lane
 from ..seeds import draw_seed, generator, speed_generator
 from ..traffic import car_speed
@@ -519,7 +519,7 @@ def session(road: Road, options: SumoOptions | None = None):
     :class:`ScenarioSession` when ``options.scenario`` is set or ``road`` was read from a
     ``.sumocfg``, else a :class:`SumoSession` on the private straight edge."""
     options = options or SumoOptions()
-    if options.scenario is None and str(road.source).endswith(".sumocfg"):
+    if options.scenario is None and road.kind is RoadKind.SCENARIO:
         options = replace(options, scenario=road.source)
     s = ACTIVE.get("session")
     if s is not None and s.road == road and s.options == options:

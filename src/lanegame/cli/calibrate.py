@@ -14,6 +14,7 @@ from ..pipeline.calibrate import BACKENDS, CalibrateConfig, CalibrationResult
 from ..pipeline.traffic import road_traffic
 from ..runio import run_directory
 from ..scenarios import check_distinct, resolve_roads
+from ..scenarios.sumocfg import is_scenario
 from .options import add_out_options, add_traffic_options, scenario_roads, seed, traffic_from_args
 
 
@@ -80,7 +81,7 @@ def _run(args) -> int:
     if not items:
         raise UserError("ROAD: no road given (name roads, or a SUMO scenario with --scenario)")
     if args.backend is None:
-        if not all(str(i).endswith(".sumocfg") for i in items):
+        if not all(is_scenario(i) for i in items):
             raise UserError("--backend: required (sumo or highway); only a SUMO scenario "
                             "implies --backend sumo")
         args.backend = "sumo"

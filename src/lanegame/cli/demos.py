@@ -71,8 +71,9 @@ def register(subparsers) -> None:
 
 def _road(args):
     from ..scenarios import load_road
+    from ..scenarios.sumocfg import is_scenario
 
-    if args.scenario and not str(args.scenario).endswith(".sumocfg"):
+    if args.scenario and not is_scenario(args.scenario):
         raise UserError(f"--scenario: {args.scenario}: expected a SUMO configuration (.sumocfg)")
     if args.scenario and not Path(args.scenario).is_file():
         raise UserError(f"--scenario: {args.scenario}: no such file")

@@ -10,6 +10,7 @@ import re
 from pathlib import Path
 
 from ..errors import SettingError, UserError
+from ..scenarios.sumocfg import is_scenario
 from ..traffic import MODES, Traffic, parse_traffic
 from ..workers import check_workers
 
@@ -120,7 +121,7 @@ def scenario_roads(args, default: tuple[str, ...] = ("thesis",), key: str = "roa
     items = list(getattr(args, key, None) or [])
     sc = getattr(args, "scenario", None)
     if sc:
-        if not str(sc).endswith(".sumocfg"):
+        if not is_scenario(sc):
             raise UserError(f"--scenario: {sc}: expected a SUMO configuration (.sumocfg)")
         if not Path(sc).is_file():
             raise UserError(f"--scenario: {sc}: no such file")

@@ -80,7 +80,9 @@ def check_inputs(cfg: FcdConfig) -> None:
     """One-line :class:`SettingError` for a missing trace or scenario, before anything runs."""
     if not Path(cfg.trace).is_file():
         raise SettingError("trace", f"{cfg.trace}: no such file")
-    if not str(cfg.scenario).endswith(".sumocfg") or not Path(cfg.scenario).is_file():
+    from ..scenarios.sumocfg import is_scenario
+
+    if not is_scenario(cfg.scenario) or not Path(cfg.scenario).is_file():
         raise SettingError("scenario", f"{cfg.scenario}: expected an existing SUMO "
                                        f"configuration (.sumocfg)")
     if not cfg.egos:

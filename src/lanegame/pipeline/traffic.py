@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import SettingError
-from ..road import Road
+from ..road import Road, RoadKind
 from ..traffic import DEFAULT_TRAFFIC, Traffic
 
 __all__ = ["SCENARIO_LABEL", "is_scenario_road", "road_traffic", "traffic_label"]
@@ -26,7 +26,7 @@ SCENARIO_LABEL = "scenario"
 
 def is_scenario_road(road: Road) -> bool:
     """Whether ``road`` was read from a SUMO scenario (its traffic is the scenario's)."""
-    return str(road.source).endswith(".sumocfg")
+    return road.kind is RoadKind.SCENARIO
 
 
 def road_traffic(cfg: Any, road: Road) -> Traffic:

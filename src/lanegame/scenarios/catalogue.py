@@ -13,6 +13,7 @@ from ..errors import UserError
 from ..road import Road, natural_key
 from .net import discretise_net
 from .parse import read_text, road_from_toml_text
+from .sumocfg import is_scenario
 
 __all__ = ["builtin_road_names", "builtin_suite_names", "load_road"]
 
@@ -66,7 +67,7 @@ def load_road(name_or_path: str) -> Road:
         return road
     if name_or_path.endswith(".net.xml"):
         return discretise_net(name_or_path)
-    if name_or_path.endswith(".sumocfg"):
+    if is_scenario(name_or_path):
         from .sumocfg import scenario_road
 
         return scenario_road(name_or_path)

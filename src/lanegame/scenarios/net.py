@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
-from ..road import Road
+from ..road import Road, RoadKind
 
 __all__ = [
     "REGION_LENGTH_PARAM",
@@ -221,7 +221,7 @@ def _region_length(d_params: set[str], src: str) -> int:
 def discretise_net(path: str | os.PathLike, region_length: int | None = None,
                    spawn_probability: float = 0.5, lane_weights=None,
                    name: str | None = None, row_length: float = ROW_LENGTH,
-                   source: str | None = None) -> Road:
+                   source: str | None = None, kind: RoadKind = RoadKind.NETWORK) -> Road:
     """The terrain grid of a SUMO ``.net.xml`` whose lanes carry ``terrain`` parameters.
 
     The non-internal edges in chain order (driving order) resampled into rows of
@@ -229,7 +229,8 @@ def discretise_net(path: str | os.PathLike, region_length: int | None = None,
     ``length``); columns are grid lanes (column 0 = leftmost = the highest SUMO lane index).
     ``region_length`` defaults to the edges' ``region_length`` parameter, else 5. Returns a
     :class:`Road` (N, L) with the given traffic (default: the thesis's, spawn probability 0.5
-    and uniform lanes) and ``source`` (default: the network's path).
+    and uniform lanes), ``source`` (default: the network's path) and ``kind`` (a network's;
+    a scenario's road is its network's, of kind :attr:`~lanegame.road.RoadKind.SCENARIO`).
     Raises :class:`UserError` ``"<file>: edge <id>[ lane <id>]: <problem>"`` on bad input.
     """
     path = Path(path)
@@ -256,4 +257,5 @@ def discretise_net(path: str | os.PathLike, region_length: int | None = None,
     if all(x is not None for x in lengths):
         terrain = resample_rows(lengths, terrain, row_length, int(region_length), src)
     return Road(name or path.name.removesuffix(".xml").removesuffix(".net"), terrain,
-                int(region_length), spawn_probability, lane_weights, source=source or src)
+                int(region_length), spawn_probability, lane_weights, source=source or src,
+                kind=kind)

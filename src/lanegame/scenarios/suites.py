@@ -36,6 +36,7 @@ from .parse import (
     read_text,
     road_from_data,
 )
+from .sumocfg import is_scenario
 
 __all__ = ["BATCH_KEYS", "BatchTable", "Suite", "check_distinct", "load_suite", "resolve_roads",
            "suite_from_toml_text"]
@@ -303,7 +304,7 @@ def resolve_roads(items: list[str]) -> list[Road]:
             out.append(load_road(item))
         elif item in suites:
             out.extend(load_suite(item).evaluation_roads())
-        elif item.endswith((".net.xml", ".sumocfg")):
+        elif item.endswith(".net.xml") or is_scenario(item):
             out.append(load_road(item))
         elif looks_like_path(item):
             path = Path(item)

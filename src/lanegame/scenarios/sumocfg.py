@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import UserError
-from ..road import Road
+from ..road import Road, RoadKind
 from .net import ROW_LENGTH, chain_edges, discretise_net, parse_sumo_xml
 
 __all__ = ["SumoScenario", "describe_network_road", "is_scenario", "load_scenario",
@@ -137,7 +137,7 @@ def load_scenario(path: str | os.PathLike, row_length: float = ROW_LENGTH) -> Su
         raise UserError(f"{nets[0]}: lanes without a length: not a netconvert network")
     name = cfg.name.removesuffix(".sumocfg")
     road = discretise_net(nets[0], name=name, row_length=row_length,
-                          source=str(cfg.resolve()))
+                          source=str(cfg.resolve()), kind=RoadKind.SCENARIO)
     return SumoScenario(str(cfg.resolve()), str(nets[0]), tuple(str(r) for r in routes),
                         tuple(e for e, _, _ in chain),
                         tuple(float(length) for _, _, length in chain if length is not None),
@@ -154,10 +154,10 @@ def describe_network_road(road: Road, row_length: float = ROW_LENGTH) -> list[st
     edge with its length and the rows whose midpoints fall on it, then the terrain grid
     (``.`` paved, ``#`` unpaved, grid lane 1 leftmost). ``[]`` for other roads."""
     src = str(road.source)
-    if src.endswith(".sumocfg"):
+    if road.kind is RoadKind.SCENARIO:
         sc = load_scenario(src, row_length)
         net, demand = sc.net, f"traffic: the scenario's routes/flows ({len(sc.routes)} file(s))"
-    elif src.endswith(".net.xml"):
+    elif road.kind is RoadKind.NETWORK:
         net, demand = src, "traffic: the grid's arrivals (a network has no demand)"
     else:
         return []
