@@ -185,7 +185,7 @@ def test_a_traffic_sweep_runs_each_mode_on_its_own_simulators(tmp_path):
     from collections import Counter
 
     tasks = plan_tasks(load_suite(str(write_suite(tmp_path, SWEEP, roads='["R1"]'))))
-    cells = Counter((s.backend, s.calibrated_on, s.setting("traffic"))
+    cells = Counter((s.backend, s.calibrated_on, str(s.setting("traffic")))
                     for s in tasks if s.kind == "evaluate")
     assert cells == Counter({
         ("grid", "", "thesis"): 1, ("highway", "", "thesis"): 1, ("sumo", "", "thesis"): 1,
@@ -193,7 +193,8 @@ def test_a_traffic_sweep_runs_each_mode_on_its_own_simulators(tmp_path):
         ("highway", "", "mobil"): 1, ("grid-calibrated", "highway", "mobil"): 1,
         ("sumo", "", "krauss:sigma=0.3"): 1, ("grid-calibrated", "sumo", "krauss:sigma=0.3"): 1})
     # every simulator mode is calibrated on its own arrivals; basis and composition are shared
-    cal = Counter((s.backend, s.setting("traffic")) for s in tasks if s.kind == "calibrate")
+    cal = Counter((s.backend, str(s.setting("traffic"))) for s in tasks
+                  if s.kind == "calibrate")
     assert cal == Counter({("highway", "thesis"): 1, ("sumo", "thesis"): 1,
                            ("highway", "mobil"): 1, ("sumo", "krauss:sigma=0.3"): 1})
     assert sum(s.kind == "compose" for s in tasks) == 1

@@ -52,3 +52,30 @@ def test_run_task_is_deterministic_and_atomic(tmp_path):
     assert not [p for p in a.parent.iterdir() if p.name.endswith(".tmp")]
 
 
+
+
+def test_a_task_carries_its_traffic_as_a_value_and_writes_its_spec_at_the_edge():
+    """The traffic settings of a task are Traffic values, parsed once; its JSON (the ledger,
+    the task id) holds the spec, exactly as a task of that text did before."""
+    import dataclasses
+    import hashlib
+    import json
+
+    from lanegame.traffic import Traffic, parse_traffic
+
+    spec = TaskSpec("evaluate", "R1", "sumo", "mwal", 0,
+                    (("demo_traffic", "idm"), ("steps", 60), ("traffic", "krauss:sigma=0.3")))
+    assert spec.traffic == Traffic("krauss", 0.3, 0.2) == parse_traffic("krauss:sigma=0.3")
+    assert isinstance(spec.setting("demo_traffic"), Traffic)
+    assert dict(spec.plain_settings) == {"demo_traffic": "idm", "steps": 60,
+                                         "traffic": "krauss:sigma=0.3"}
+    text = spec.to_json()
+    assert json.loads(text)["settings"] == [["demo_traffic", "idm"], ["steps", 60],
+                                            ["traffic", "krauss:sigma=0.3"]]
+    back = TaskSpec.from_json(text)
+    assert back == spec and back.id == spec.id and back.traffic == spec.traffic
+    # the id hashes the same JSON as the text-carrying task of before
+    plain = dataclasses.asdict(spec) | {"settings": spec.plain_settings}
+    digest = hashlib.sha1(json.dumps(plain, sort_keys=True).encode()).hexdigest()[:8]
+    assert spec.id.endswith(digest)
+    assert TaskSpec("calibrate", "", "sumo", "", 0).traffic == Traffic()

@@ -14,7 +14,7 @@ import itertools
 from ..adapters.registry import backend_names
 from ..errors import UserError
 from ..scenarios import BatchTable, Suite
-from ..traffic import parse_traffic
+from ..traffic import DEFAULT_TRAFFIC, Traffic
 from .tasks import (
     BASIS_SETTINGS,
     CALIBRATE_SETTINGS,
@@ -24,6 +24,7 @@ from .tasks import (
     TaskKind,
     TaskSpec,
     _settings_tuple,
+    task_settings,
 )
 
 __all__ = ["CALIBRATED", "batch_backends", "batch_settings", "plan_tasks", "simulators"]
@@ -69,12 +70,12 @@ def _check_settings(batch: BatchTable, kind: TaskKind, source: str) -> None:
                                 f"{kind.name} (its settings: {', '.join(sorted(kind.settings))})")
 
 
-def _on(backend: str, traffic: str, calibrate: tuple[str, ...]) -> tuple[str, ...]:
+def _on(backend: str, traffic: Traffic, calibrate: tuple[str, ...]) -> tuple[str, ...]:
     """The simulators a cell of ``backend`` with mode ``traffic`` runs on: ``("",)`` for a
     plain backend that runs the mode, the calibration simulators that run it for
     ``grid-calibrated``, ``()`` when the mode does not belong (a sweep over traffic modes runs
     each mode on its own simulators: docs/model.md section 8)."""
-    sims = parse_traffic(traffic).simulators
+    sims = traffic.simulators
     if backend == CALIBRATED:
         return tuple(s for s in calibrate if s in sims)
     return ("",) if backend in sims else ()
@@ -124,7 +125,8 @@ def plan_tasks(suite: Suite, quick: bool = False) -> list[TaskSpec]:
     and learner, one ``compose`` task per road (kinds that learn) and one ``calibrate`` task
     per simulator (``grid-calibrated``), each shared by every cell that reads it."""
     batch, kind, learners = _checked(suite)
-    cells = _expand_settings({**DEFAULT_SETTINGS, **batch.settings_for(quick)})
+    cells = [task_settings(cell) for cell in
+             _expand_settings({**DEFAULT_SETTINGS, **batch.settings_for(quick)})]
     tasks: dict[str, TaskSpec] = {}
 
     def add(spec: TaskSpec) -> str:
@@ -144,7 +146,7 @@ def plan_tasks(suite: Suite, quick: bool = False) -> list[TaskSpec]:
                     _settings_tuple(cell, lambda k: k in BASIS_SETTINGS + COMPOSE_SETTINGS),
                     roads=suite.basis, depends=deps))
         for road, backend in itertools.product(suite.roads, batch.backends):
-            on = _on(backend, str(cell.get("traffic", "thesis")), batch.calibrate)
+            on = _on(backend, cell.get("traffic", DEFAULT_TRAFFIC), batch.calibrate)
             for sim in on:
                 more: tuple[str, ...] = (composed[road],) if road in composed else ()
                 if sim:

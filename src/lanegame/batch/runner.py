@@ -109,7 +109,7 @@ def combine(out: Path, specs: list[TaskSpec], ledger: Ledger) -> pd.DataFrame:
         df = pd.read_csv(out / row["result"])
         extra = {"task": spec.id, "kind": spec.kind, "learner": spec.learner,
                  "seed": spec.seed, "calibrated_on": spec.calibrated_on}
-        for name, value in spec.settings:
+        for name, value in spec.plain_settings:
             if name not in METRIC_COLUMNS:
                 extra[name] = value
                 setting_names.add(name)
@@ -136,7 +136,7 @@ def combine_replicates(out: Path, specs: list[TaskSpec], ledger: Ledger) -> pd.D
         df["calibrated_on"] = spec.calibrated_on
         df["learner"] = spec.learner
         df["master_seed"] = spec.seed
-        for name, value in spec.settings:
+        for name, value in spec.plain_settings:
             if name not in METRIC_COLUMNS and name not in REPLICATE_COLUMNS:
                 df[name] = value
                 names.add(name)

@@ -34,9 +34,10 @@ from ..pipeline.evaluate import COLUMNS as METRIC_COLUMNS
 from ..pipeline.evaluate import REPLICATE_COLUMNS, metrics_from_replicates, replicate_rows
 from ..runio import atomic_write_text, prepare_output_dir
 from ..scenarios import load_road
+from ..scenarios.suites import TRAFFIC_SETTINGS
 from ..seeds import replicate_seeds, road_seed
 from ..stats import check_replicates
-from ..traffic import parse_traffic
+from ..traffic import DEFAULT_TRAFFIC, Traffic, parse_traffic
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -46,6 +47,7 @@ __all__ = [
     "drive_metrics",
     "register_task_kind",
     "run_task",
+    "task_settings",
     "unregister_task_kind",
 ]
 
@@ -64,14 +66,28 @@ COMPOSE_SETTINGS = ("iterations", "values", "nature", "compose_solver", "refresh
 YARDSTICK_SETTINGS = ("off_paved_tolerance", "collision_tolerance")
 
 
+def task_settings(settings: dict) -> dict:
+    """A suite's settings as a task holds them: each traffic setting (``traffic``,
+    ``demo_traffic``) a :class:`~lanegame.traffic.Traffic`, parsed once here (the suite's
+    reader has checked the text), the others as they are."""
+    return {k: parse_traffic(v, k) if k in TRAFFIC_SETTINGS else v for k, v in settings.items()}
+
+
+def _plain(value: Any) -> Any:
+    """A setting's JSON value: a :class:`~lanegame.traffic.Traffic` is its spec."""
+    return value.spec() if isinstance(value, Traffic) else value
+
+
 @dataclass(frozen=True)
 class TaskSpec:
-    """One cell of a batch: what to run, with which settings. Plain data, picklable, JSON-able.
+    """One cell of a batch: what to run, with which settings. Picklable, JSON-able.
 
     ``kind`` names the function in :data:`TASK_KINDS`; ``road`` is a built-in road name or a
     road file path ("" for basis/calibrate tasks, which read ``roads``); ``settings`` is a
-    sorted tuple of ``(name, value)`` pairs; ``depends`` lists the ids of the tasks whose
-    results this one reads."""
+    sorted tuple of ``(name, value)`` pairs, a traffic setting a
+    :class:`~lanegame.traffic.Traffic` value (:func:`task_settings`; text given here is parsed
+    once, and the spec is written only at the edge: :meth:`to_json`, :attr:`plain_settings`);
+    ``depends`` lists the ids of the tasks whose results this one reads."""
 
     kind: str
     road: str
@@ -82,6 +98,11 @@ class TaskSpec:
     calibrated_on: str = ""
     roads: tuple[str, ...] = ()
     depends: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if any(k in TRAFFIC_SETTINGS and not isinstance(v, Traffic) for k, v in self.settings):
+            object.__setattr__(self, "settings", tuple(task_settings(dict(self.settings))
+                                                       .items()))
 
     @property
     def id(self) -> str:
@@ -100,8 +121,20 @@ class TaskSpec:
     def setting(self, name: str, default: Any = None) -> Any:
         return dict(self.settings).get(name, default)
 
+    @property
+    def traffic(self) -> Traffic:
+        """The task's traffic mode (setting ``traffic``; default the thesis's)."""
+        return self.setting("traffic", DEFAULT_TRAFFIC)
+
+    @property
+    def plain_settings(self) -> tuple[tuple[str, Any], ...]:
+        """:attr:`settings` with JSON values (a traffic mode its spec): what a table's
+        settings columns and the task's JSON hold."""
+        return tuple((k, _plain(v)) for k, v in self.settings)
+
     def to_json(self) -> str:
-        return json.dumps(dataclasses.asdict(self), sort_keys=True)
+        data = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        return json.dumps({**data, "settings": self.plain_settings}, sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str) -> TaskSpec:
@@ -152,7 +185,7 @@ def replicates_path(result: Path) -> Path:
 
 
 def _suffix(spec: TaskSpec, names: tuple[str, ...]) -> str:
-    chosen = [(k, v) for k, v in spec.settings if k in names]
+    chosen = [(k, v) for k, v in spec.plain_settings if k in names]
     if not chosen:
         return ""
     return "-" + hashlib.sha1(json.dumps(chosen).encode()).hexdigest()[:6]
@@ -193,8 +226,8 @@ def write_rows(path: Path, rows: list[dict], replicates: list[dict] | None = Non
 
 
 def drive_metrics(road, policy, steps: int, replicates: int, seed: int,
-                  backend: str = "grid", traffic: str = "thesis", horizon: bool = False
-                  ) -> tuple[dict, list[dict]]:
+                  backend: str = "grid", traffic: Traffic = DEFAULT_TRAFFIC,
+                  horizon: bool = False) -> tuple[dict, list[dict]]:
     """One row of :data:`METRIC_COLUMNS` for ``policy`` driven ``replicates`` times for
     ``steps`` steps on ``backend`` (``grid``: the batched simulator with ``road``'s traffic;
     ``highway``/``sumo``: the adapters' ``drive_records`` with the ``traffic`` mode,
@@ -209,12 +242,11 @@ def drive_metrics(road, policy, steps: int, replicates: int, seed: int,
     from ..grid import RoadModel
     from ..pipeline.evaluate import horizon_rates
 
-    mode = parse_traffic(traffic)
-    label = mode.spec()
+    label = traffic.spec()
     seeds = replicate_seeds(seed, road.name, label, check_replicates(replicates))
     b = get_backend(backend)
     records = b.drive(road, policy, steps, seeds, 1,
-                      None if b.exact else b.options(mode))
+                      None if b.exact else b.options(traffic))
     exact_off = exact_coll = exact_reward = float("nan")
     if b.exact:
         exact = RoadModel.from_road(road).long_run_rates(policy)
@@ -264,16 +296,16 @@ def _run_baselines(spec: TaskSpec, out_dir: Path, names: tuple[str, ...]) -> Pat
         road, backend = calibrated_road(road, path), "grid"
     steps = int(spec.setting("steps", DEFAULT_SETTINGS["steps"]))
     reps = int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"]))
-    traffic = str(spec.setting("traffic", "thesis"))
+    traffic = spec.traffic
     rows, drives = [], []
     for pi in _baseline_policies(road, names):
         row, dr = drive_metrics(road, pi, steps, reps, spec.seed, backend,
-                                "thesis" if spec.calibrated_on else traffic,
+                                DEFAULT_TRAFFIC if spec.calibrated_on else traffic,
                                 horizon=bool(spec.calibrated_on))
         rows.append(row)
         drives.extend(dr)
     for row in rows + drives:
-        row["traffic"] = traffic
+        row["traffic"] = traffic.spec()
         row["backend"] = spec.backend
     return write_rows(result_path(out_dir, spec), rows, drives)
 
@@ -304,10 +336,7 @@ def _run_basis(spec: TaskSpec, out_dir: Path) -> Path:
     names = {"basis_iterations": "iterations", "demos": "demos", "solver": "solver",
              "demos_from": "demos_from", "demo_steps": "demo_steps",
              "demo_traffic": "demo_traffic"}
-    kwargs = {names[k]: v for k, v in spec.settings if k in names}
-    if "demo_traffic" in kwargs:  # the task's JSON holds the spec; the config, the mode
-
-        kwargs["demo_traffic"] = parse_traffic(kwargs["demo_traffic"], "demo_traffic")
+    kwargs = {names[k]: v for k, v in spec.settings if k in names}  # demo_traffic: a Traffic
     cfg = basis.BasisConfig(learners=(spec.learner,), seed=spec.seed, workers=1, figures=False,
                             **kwargs)
     roads = list(spec.roads)
@@ -333,7 +362,7 @@ def _run_calibrate(spec: TaskSpec, out_dir: Path) -> Path:
     config = CalibrateConfig(spec.backend, tuple(spec.roads),
                              int(settings.get("calibration_steps", 2000)),
                              int(settings.get("calibration_episodes", 1)), int(spec.seed),
-                             parse_traffic(settings.get("traffic", "thesis")))
+                             spec.traffic)
     result = calibrate(resolve_roads(list(spec.roads)), config, progress=False)
     return write_calibration(result, prepare_output_dir(path.parent, "calibration") / path.name,
                              started)
@@ -407,7 +436,7 @@ def _run_evaluate(spec: TaskSpec, out_dir: Path) -> Path:
         int(spec.setting("steps", DEFAULT_SETTINGS["steps"])),
         int(spec.setting("replicates", DEFAULT_SETTINGS["replicates"])), backend, 1,
         int(spec.seed), None if calibrated is None else str(calibrated), comp,
-        traffic=parse_traffic(spec.setting("traffic", "thesis")),
+        traffic=spec.traffic,
         # the exact front is evaluate's and reproduce's (front.csv), not the batch's
         front=False)
     basis_dir = _basis_dir(out_dir, spec)
