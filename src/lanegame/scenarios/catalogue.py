@@ -33,7 +33,7 @@ def builtin_suite_names() -> list[str]:
 
 
 def looks_like_path(s: str) -> bool:
-    return (s.endswith((".toml", ".net.xml", ".sumocfg")) or "/" in s or "\\" in s
+    return (s.endswith((".toml", ".net.xml")) or is_scenario(s) or "/" in s or "\\" in s
             or Path(s).exists())
 
 
