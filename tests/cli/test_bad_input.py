@@ -490,6 +490,16 @@ CASES = [
                                        "x"], 2, ["--collision-tolerance: -1"]),
     ("batch-suite-collision-tolerance", ["batch", "s-coll-tol.toml", "--out", "x"], 2,
      ["s-coll-tol.toml: batch.settings.collision_tolerance: -0.001", "rate >= 0"]),
+    # --- the third round: one home for every vocabulary ---
+    ("basis-unknown-learner", ["basis", "R3", "--learner", "uniform", "--out", "x"], 2,
+     ["--learner: 'uniform': unknown learner", "mwal, lpal, projection, bc"]),
+    ("basis-records-from-a-simulator", ["basis", "R3", "--learner", "mwal,bc", "--demos-from",
+                                        "highway", "--out", "x"], 2,
+     ["bc: needs state-action records", "got highway"]),
+    ("basis-step-size", ["basis", "R3", "--step-size", "fast", "--out", "x"], 2,
+     ["--step-size", "'fast'", "tuned", "optimistic"]),
+    ("evaluate-scenario-suffix", ["evaluate", B, "--scenario", "five_lane.net.xml", "--out",
+                                  "x"], 2, ["--scenario: five_lane.net.xml", "(.sumocfg)"]),
 ]
 
 
