@@ -317,3 +317,19 @@ def test_the_learning_layer_imports_only_grid_road_and_the_bottom():
             if mod.startswith("lanegame"):
                 layer = (mod.split(".") + [""])[1]
                 assert layer in allowed, f"{path.name} imports {mod}"
+
+
+def test_registration_refuses_a_taken_name_and_a_non_learner():
+    from lanegame.learning import FunctionLearner, register, unregister
+
+    with pytest.raises(ValueError, match="'mwal' is registered already"):
+        register(FunctionLearner("mwal", get_learner("lpal").learn))
+    with pytest.raises(TypeError, match="learner contract"):
+        register(get_learner("mwal").learn)  # type: ignore[arg-type]  # a bare function
+    assert learner_names() == ("mwal", "lpal", "projection", "bc")
+    toy = register(FunctionLearner("toy", get_learner("lpal").learn, solver="lp"))
+    try:
+        assert learner_names()[-1] == "toy" and get_learner("toy") is toy
+    finally:
+        unregister("toy")
+    assert "toy" not in learner_names()
