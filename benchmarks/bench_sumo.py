@@ -12,11 +12,18 @@ of an episode reset (``simulation.load``). Prints one JSON object.
 - ``slowdown``: bare / adapter in wall time (target: at most 1.5); ``slowdown_cpu`` the same in
   this thread's CPU time (libsumo runs in-process), the figure to read on a loaded machine,
   where the wall clock also counts the time other processes hold the core (``load_1min``
-  before and after the drives);
-- ``per_step_us`` / ``per_step_cpu_us``: where a decision's time goes (a second drive with
-  compiled libsumo call timed): ``simulationStep``, the other libsumo calls (vehicle
-  add/remove/moveTo/getters, the collision list) and lanegame's own Python (drive loop,
-  discretiser, arrivals, records; libsumo's Python wrappers of the calls count here);
+  before and after the drives). The adapter is timed on a drive with nothing wrapped, the
+  bare stepping on the same drive again (same seed, the same SUMO work) with
+  ``simulationStep`` timed, its CPU figure less the timer's own cost (``timer_cost_us``,
+  measured on a timed call of nothing: ``thread_time`` is a system call, microseconds on a
+  loaded machine); ``slowdown_step_timed`` / ``slowdown_cpu_step_timed`` are the figures of
+  earlier versions of this script: the adapter timed on the drive whose steps were timed,
+  the timer's whole cost counted as lanegame's (and part of it as the step's);
+- ``per_step_us`` / ``per_step_cpu_us``: where a decision's time goes (a third drive with
+  every compiled libsumo call timed; CPU figures less the timers' cost):
+  ``simulationStep``, the other libsumo calls (vehicle add/remove/moveTo/getters, the
+  collision list) and lanegame's own Python (drive loop, discretiser, arrivals, records;
+  libsumo's Python wrappers of the calls count here);
 - ``cars_created``: SUMO vehicles the drive added (passed cars are recycled, so about the
   most that were on the road at once);
 - ``reset_ms``: mean wall time of ``SumoSession.reset`` (load + ego insertion), milliseconds.
@@ -68,26 +75,45 @@ def main() -> None:
     # inside them, in wall time and in this thread's CPU time (libsumo runs in-process, in
     # this thread): on a loaded machine the wall clock also counts the time other processes
     # hold the core, the CPU clock does not
-    clock = {"t": 0.0, "c": 0.0, "n": 0, "other_t": 0.0, "other_c": 0.0}
+    clock = {"t": 0.0, "c": 0.0, "n": 0, "other_t": 0.0, "other_c": 0.0, "other_n": 0}
     c_api = traci._libsumo  # the compiled functions the session binds at each reset
     real_step = c_api.simulation_step
 
-    def timed_step(*a):
-        t0, c0 = time.perf_counter(), time.thread_time()
-        real_step(*a)
-        clock["c"] += time.thread_time() - c0
-        clock["t"] += time.perf_counter() - t0
-        clock["n"] += 1
-
-    def timed(fn):
+    def timer(fn, key: str = ""):
         def call(*a, **k):
-            t0, c0 = time.perf_counter(), time.thread_time()
+            # the CPU clock outside the wall clock: the wall window holds only perf_counter
+            c0 = time.thread_time()
+            t0 = time.perf_counter()
             try:
                 return fn(*a, **k)
             finally:
-                clock["other_c"] += time.thread_time() - c0
-                clock["other_t"] += time.perf_counter() - t0
+                t1 = time.perf_counter()
+                clock[key + "c"] += time.thread_time() - c0
+                clock[key + "t"] += t1 - t0
+                clock[key + "n"] += 1
         return call
+
+    timed_step = timer(real_step)
+
+    def timed(fn):
+        return timer(fn, "other_")
+
+    # the timer's own CPU cost (thread_time is a system call: microseconds on a loaded
+    # machine), from a timed call of nothing: what one timed call adds inside its CPU window
+    # (``inside_c``, taken off the timed calls) and in all (``outer_c``, taken off lanegame's
+    # share). The wall figures are not corrected: their window holds only perf_counter (a
+    # fraction of a microsecond), and on a loaded machine a calibration of the wall clock
+    # measures the other processes
+    probe = timer(lambda *a: None)
+    for k in clock:
+        clock[k] = 0
+    calls = 2000 if args.smoke else 20000
+    t0, c0 = time.perf_counter(), time.thread_time()
+    for _ in range(calls):
+        probe(0.0)
+    timer_cost = {"inside_t": clock["t"] / calls, "inside_c": clock["c"] / calls,
+                  "outer_t": (time.perf_counter() - t0) / calls,
+                  "outer_c": (time.thread_time() - c0) / calls}
 
     # libsumo's Python wrappers (traci.vehicle.add, ...) call these at call time
     patched = [(c_api, "vehicle_" + name) for name in (
@@ -97,11 +123,14 @@ def main() -> None:
     patched.append((c_api, "simulation_getCollidingVehiclesIDList"))
     originals = [(mod, name, getattr(mod, name)) for mod, name in patched]
 
-    def adapter_drive(seed: int, breakdown: bool) -> dict:
+    def adapter_drive(seed: int, timing: str) -> dict:
+        """One drive; ``timing``: "none" (nothing wrapped: the adapter's own speed), "step"
+        (simulationStep timed) or "all" (every SUMO call timed)."""
         for k in clock:
             clock[k] = 0
-        c_api.simulation_step = timed_step
-        if breakdown:
+        if timing != "none":
+            c_api.simulation_step = timed_step
+        if timing == "all":
             for mod, name, fn in originals:
                 setattr(mod, name, timed(fn))
         try:
@@ -116,14 +145,21 @@ def main() -> None:
         return {"wall": t, "cpu": c, "rec": rec, "created": created, **clock}
 
     load_before = os.getloadavg()[0]
-    run = adapter_drive(1, False)  # the speed and the ratio: only simulationStep is timed
-    parts = adapter_drive(1, True)  # where the time goes (every SUMO call timed)
-    rec = run["rec"]
-    adapter_s = run["wall"]
+    # the same drive three times (same seed: SUMO does the same work in each): unwrapped for
+    # the adapter's speed (a timer around every step would add its own cost to it), with
+    # simulationStep timed for the bare stepping, with every SUMO call timed for the split
+    own = adapter_drive(1, "none")
+    run = adapter_drive(1, "step")
+    parts = adapter_drive(1, "all")
+    rec = own["rec"]
     bare_in_run = run["n"] / run["t"]
-    bare_in_run_cpu = run["n"] / run["c"]
-    adapter = args.steps / adapter_s
-    adapter_cpu = args.steps / run["cpu"]
+    bare_in_run_cpu = run["n"] / (run["c"] - run["n"] * timer_cost["inside_c"])
+    adapter = args.steps / own["wall"]
+    adapter_cpu = args.steps / own["cpu"]
+    # the figures of earlier versions of this script: the speed of the drive whose steps
+    # were timed (the timer's own cost counted as the adapter's, and partly as the step's)
+    timed_adapter, timed_adapter_cpu = args.steps / run["wall"], args.steps / run["cpu"]
+    timed_bare, timed_bare_cpu = run["n"] / run["t"], run["n"] / run["c"]
 
     # a bare loop: episodes with the adapter's traffic (50 adapter steps), then nothing but
     # simulationStep for 100 steps (before the ego reaches the end of the driving edge)
@@ -161,12 +197,15 @@ def main() -> None:
         "bare_steps_per_cpu_s": round(bare_in_run_cpu, 1),
         "adapter_steps_per_cpu_s": round(adapter_cpu, 1),
         "slowdown_cpu": round(bare_in_run_cpu / adapter_cpu, 3),
-        "per_step_us": _split(parts, args.steps, "t", "wall"),
-        "per_step_cpu_us": _split(parts, args.steps, "c", "cpu"),
+        "slowdown_step_timed": round(timed_bare / timed_adapter, 3),
+        "slowdown_cpu_step_timed": round(timed_bare_cpu / timed_adapter_cpu, 3),
+        "per_step_us": _split(parts, args.steps, "t", "wall", timer_cost),
+        "per_step_cpu_us": _split(parts, args.steps, "c", "cpu", timer_cost),
+        "timer_cost_us": {k: round(1e6 * v, 2) for k, v in timer_cost.items()},
         "load_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
         "slowdown_vs_bare_loop": round(bare_loop / adapter, 3),
         "target_slowdown": 1.5,
-        "cars_created": run["created"],
+        "cars_created": own["created"],
         "reset_ms": round(1000 * float(np.mean(times)), 2),
         "reset_ms_max": round(1000 * float(np.max(times)), 2),
         "collision_rate": float(rec.collision.mean()),
@@ -177,13 +216,18 @@ def main() -> None:
     print(json.dumps(result))
 
 
-def _split(run: dict, steps: int, key: str, total: str) -> dict:
-    """Per decision [us]: simulationStep, the other libsumo calls, lanegame's own Python."""
-    other = run["other_" + key]
-    return {"simulationStep": round(1e6 * run[key] / steps, 1),
+def _split(run: dict, steps: int, key: str, total: str, cost: dict) -> dict:
+    """Per decision [us]: simulationStep, the other libsumo calls, lanegame's own Python, and
+    the total; CPU figures without the timer's own cost (``cost``: per timed call, inside its
+    window and in all)."""
+    inside, outer = (cost["inside_c"], cost["outer_c"]) if key == "c" else (0.0, 0.0)
+    step = run[key] - run["n"] * inside
+    other = run["other_" + key] - run["other_n"] * inside
+    whole = run[total] - (run["n"] + run["other_n"]) * outer
+    return {"simulationStep": round(1e6 * step / steps, 1),
             "other_sumo_calls": round(1e6 * other / steps, 1),
-            "lanegame": round(1e6 * (run[total] - run[key] - other) / steps, 1),
-            "total": round(1e6 * run[total] / steps, 1)}
+            "lanegame": round(1e6 * (whole - step - other) / steps, 1),
+            "total": round(1e6 * whole / steps, 1)}
 
 
 def _rate(x: np.ndarray) -> tuple[float, float]:

@@ -207,14 +207,25 @@ def drive(session: Session, policy: Policy, terrain: np.ndarray, region_length: 
         iterator = tqdm(iterator, desc="drive", unit="step", leave=False)
     item = table.item
     act = session.act
+    # to_config of a vector whose cars are in distinct rows depends on the vector alone (no
+    # tie-break by distance): such a vector's index is kept, keyed by the tuple of its L rows
+    # (a drive meets a few hundred; a dictionary read costs less than the code's sum)
+    known: dict[tuple, int] = {}
     for t in iterator:
         if state is not None:
             lane, row, cars, dx = state()
             row %= N
+            key = tuple(cars)
+            config = known.get(key, -1)
+            if config < 0:
+                config = config_index(cars, dx, D, powers, lookup)  # to_config
+                taken = [c for c in cars if c > 0]
+                if len(set(taken)) == len(taken):
+                    known[key] = config
         else:
             obs = session.observe()
             lane, row, cars, dx = int(obs.lane), int(obs.row) % N, obs.cars, obs.dx
-        config = config_index(cars, dx, D, powers, lookup)  # to_config
+            config = config_index(cars, dx, D, powers, lookup)  # to_config
         # policy_action, inlined (once per decision): inverse CDF over left, stay, right
         r = row % period
         p0 = item(config, lane, r, 0)

@@ -56,6 +56,7 @@ backend needs are all importable from here.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import replace
 from typing import Any
 
@@ -84,7 +85,6 @@ from .sumo_common import (
     libsumo_module,
     sumo_geometry,
     window_observation,
-    window_state,
     write_road_net,
 )
 from .sumo_scenario import ScenarioSession
@@ -143,7 +143,7 @@ class SumoSession:
         # the arrivals keep SUMO's own state free of traffic that has left the grid's world
         # yet cost no vehicle.add/remove: a car that passed the window waits on the pool edge
         # and is moved onto the road for a later arrival (docstring of _recycle)
-        self._pool: list[str] = []  # parked cars, first parked first reused
+        self._pool: deque[str] = deque()  # parked cars, first parked first reused
         self._slot: dict[str, tuple[str, float]] = {}  # car -> its parking slot (lane, pos)
         self._pending: tuple[int, float, float] | None = None  # recycled arrival (lane, x, v)
         self._pool_lane = [f"{POOL}_{k}" for k in range(road.lanes)]
@@ -170,6 +170,13 @@ class SumoSession:
         self.ego_x = 0.0
         self.ego_lane = 0
         self.window: dict[str, tuple[int, float]] = {}  # id -> (grid lane, dx) in the window
+        # what _read computes in its one pass over the cars besides the window: the
+        # observation (window_state's lists) and the lanes whose entry spot the next step's
+        # arrival would find taken (_spawn's test, for an entry spot at _spawn_at [m])
+        self._cars: list[int] = [0] * self.lanes
+        self._dx: list[float] = [math.inf] * self.lanes
+        self._blocked: list[int] = []
+        self._spawn_at = math.nan  # none predicted (NaN equals no entry spot)
         self._queued: list[str] = []  # added, pending insertion (never queried)
         # traffic cars on the road (ordered: determinism) -> their arrival number
         self._active: dict[str, int] = {}
@@ -189,12 +196,14 @@ class SumoSession:
             self._index = c.vehicle_getLaneIndex
             self._colliding = c.simulation_getCollidingVehiclesIDList
             self._move = c.vehicle_moveTo
+            self._previous_speed = c.vehicle_setPreviousSpeed
         else:  # pragma: no cover - a libsumo without its compiled module exposed
             self._sim_step = t.simulationStep
             self._position = t.vehicle.getLanePosition
             self._index = t.vehicle.getLaneIndex
             self._colliding = t.simulation.getCollidingVehiclesIDList
             self._move = t.vehicle.moveTo
+            self._previous_speed = t.vehicle.setPreviousSpeed
 
     def _load(self, seed: int) -> None:
         args = self.options.sumo_args(self.net, seed)
@@ -265,7 +274,13 @@ class SumoSession:
     def _read(self) -> None:
         """Ego state and the window (grid lane, dx) of every active traffic car; a car that has
         passed the window's near edge is parked on the pool edge, and this step's recycled
-        arrival (if any) is placed."""
+        arrival (if any) is placed.
+
+        One pass over the cars also computes what the next decision reads of them: the
+        observation (the arithmetic of :func:`~lanegame.adapters.sumo_common.window_state`,
+        operation for operation, kept for :meth:`decision_state`) and the lanes whose entry
+        spot the next arrival finds taken (:meth:`_spawn`'s test, used when the entry spot is
+        the one predicted here)."""
         position = self._position
         ego_x = self.ego_x = position(EGO)
         # the ego's lane is the one moveTo put it in (lane-change mode 0: SUMO never moves it)
@@ -277,28 +292,59 @@ class SumoSession:
         # subscribing a car costs ~8 getter calls; benchmarks/bench_sumo.py)
         near = self._offset
         active = self._active
-        if self.options.traffic_lane_changes:
-            index, last = self._index, self.lanes - 1
-            for vid in list(active):
-                dx = position(vid) - ego_x
-                if dx < near:
-                    del active[vid]
-                    self._park(vid)
-                    continue
-                window[vid] = (last - index(vid), dx)  # sumo_to_grid_lane, inlined
-        else:
-            lanes = self._lane
-            for vid in list(active):
-                dx = position(vid) - ego_x
-                if dx < near:
-                    del active[vid]
-                    self._park(vid)
-                    continue
-                window[vid] = (lanes[vid], dx)
+        # a car's lane: the one it was placed in when traffic keeps its lanes (SUMO cannot
+        # change it then), else read (sumo_to_grid_lane of its lane index, inlined)
+        lanes = None if self.options.traffic_lane_changes else self._lane
+        index, last = self._index, self.lanes - 1
+        L, D, cell = self.lanes, self.depth, self._cell
+        top = D * cell
+        cars = [0] * L
+        nearest = [math.inf] * L
+        floor = math.floor
+        # the next step's entry spot (advance's ego_x_next + spawn_dx) and _spawn's test
+        spawn_at = ego_x + self._row_length + self._spawn_dx
+        step, half = self._traffic_step, cell - 1e-9
+        blocked = []
+        for vid in list(active):
+            dx = position(vid) - ego_x
+            if dx < near:
+                del active[vid]
+                self._park(vid)
+                continue
+            lane = lanes[vid] if lanes is not None else last - index(vid)
+            window[vid] = (lane, dx)
+            d = dx - near  # window_state: the nearest car per lane and its distance
+            if 0.0 <= d < top and 0 <= lane < L:  # NaN fails both comparisons: ignored
+                row = D - floor(d / cell)
+                if row < 1:  # the far edge: d a hair below top can round to a quotient of D
+                    row = 1
+                if row > cars[lane]:
+                    cars[lane] = row
+                if d < nearest[lane]:
+                    nearest[lane] = d
+            if abs(ego_x + dx + step - spawn_at) < half:  # _spawn: predicted after the step
+                blocked.append(lane)
         self.window = window
-        if self._pending is not None:
-            self._recycle(*self._pending)
+        self._cars, self._dx, self._blocked, self._spawn_at = cars, nearest, blocked, spawn_at
+        pending = self._pending
+        if pending is not None:
             self._pending = None
+            if self._recycle(*pending):
+                self._see(pending[0], pending[1] - ego_x)
+
+    def _see(self, lane: int, dx: float) -> None:
+        """Add one car of the window, ``(lane, dx)``, to what :meth:`_read`'s pass computed
+        (the same arithmetic as its loop): the car :meth:`_recycle` placed after it."""
+        D, cell = self.depth, self._cell
+        d = dx - self._offset
+        if 0.0 <= d < D * cell and 0 <= lane < self.lanes:
+            row = max(D - math.floor(d / cell), 1)
+            if row > self._cars[lane]:
+                self._cars[lane] = row
+            if d < self._dx[lane]:
+                self._dx[lane] = d
+        if abs(self.ego_x + dx + self._traffic_step - self._spawn_at) < cell - 1e-9:
+            self._blocked.append(lane)
 
     def _park(self, vid: str) -> None:
         """Take a passed car off the road: onto its slot of the pool edge (a different edge,
@@ -310,26 +356,26 @@ class SumoSession:
         self._move(vid, *slot, 0)  # 0: libsumo's MOVE_AUTOMATIC, moveTo's default
         self._pool.append(vid)
 
-    def _recycle(self, lane: int, x: float, speed: float) -> None:
+    def _recycle(self, lane: int, x: float, speed: float) -> bool:
         """Place this step's arrival, drawn by :meth:`_spawn` before the step, with a parked
         car: ``moveTo`` its lane at ``x`` [m] and its speed set (``setPreviousSpeed``: the
         speed it drives from, no acceleration; its car following stays SUMO's), which is what
         ``vehicle.add`` would have inserted at the end of the step (a new car's departure
         position and speed). Unless the traffic is on the cell lattice, SUMO's own insertion
         test decides first (:meth:`_insertion_blocked`); a blocked arrival is dropped, as a
-        blocked insertion is."""
+        blocked insertion is. Returns whether the car was placed."""
         if not self._lattice and self._insertion_blocked(lane, x, speed):
-            return
-        vid = self._pool.pop(0)
-        v = self.traci.vehicle
+            return False
+        vid = self._pool.popleft()
         self._move(vid, self._road_lane[self.lanes - 1 - lane], x, 0)
-        v.setPreviousSpeed(vid, speed, 0.0)
+        self._previous_speed(vid, speed, 0.0)
         if self.options.speed_spread:
-            v.setMaxSpeed(vid, speed)
+            self.traci.vehicle.setMaxSpeed(vid, speed)
         self._lane[vid] = lane
         self._active[vid] = self._arrival
         self._arrival += 1
         self.window[vid] = (lane, x - self.ego_x)
+        return True
 
     def _insertion_blocked(self, lane: int, x: float, speed: float) -> bool:
         """SUMO's insertion test for a car at ``x`` [m] in grid ``lane`` driving ``speed``:
@@ -360,21 +406,24 @@ class SumoSession:
         return window_observation(self)
 
     def decision_state(self) -> tuple[int, int, list[int], list[float]]:
-        """:meth:`observation` as plain lists (:class:`lanegame.adapters.base.Session`)."""
-        cars, dx = window_state(self)
-        return self.ego_lane, self.row, cars, dx
+        """:meth:`observation` as plain lists (:class:`lanegame.adapters.base.Session`), as
+        :meth:`_read` computed them after the step."""
+        return self.ego_lane, self.row, self._cars, self._dx
 
     def _spawn(self, ego_x_next: float) -> int:
         """Draw this step's arrival (``ArrivalProcess``) and queue it at the window's far edge
         as seen after the step; returns its grid lane or -1."""
         x_new = ego_x_next + self._spawn_dx
+        if x_new == self._spawn_at:  # the entry spot _read predicted: its test is made
+            blocked = self._blocked
+        else:  # (a reset, a shift back, a recycled car)
+            step, cell = self._traffic_step, self._cell - 1e-9
+            blocked = [lane for lane, dx in self.window.values()  # positions after the step
+                       if abs(self.ego_x + dx + step - x_new) < cell]
         free = None  # all lanes (the common case: skip building a mask)
-        step, cell = self._traffic_step, self._cell - 1e-9
-        for lane, dx in self.window.values():  # positions predicted after the step
-            if abs(self.ego_x + dx + step - x_new) < cell:
-                if free is None:
-                    free = np.ones(self.lanes, dtype=bool)
-                free[lane] = False
+        if blocked:
+            free = np.ones(self.lanes, dtype=bool)
+            free[blocked] = False
         u = self._uniforms
         i = self._used
         if i >= len(u):
@@ -439,7 +488,8 @@ class SumoSession:
         self._load(sumo_seed)
         t = self.traci
         self._queued, self._active, self.window = [], {}, {}
-        self._pool, self._slot, self._pending, self._arrival = [], {}, None, 0
+        self._pool, self._slot, self._pending, self._arrival = deque(), {}, None, 0
+        self._spawn_at = math.nan
         self._lane = {}
         self._bind()  # again: a benchmark may have wrapped a libsumo call since
         self._collided = False
