@@ -7,7 +7,10 @@ model built (thesis 4.2; docs/model.md section 1, "the exact model"), then ``lea
 MWAL (thesis Algorithm 2) on a small budget (``--demos``, ``--iterations``). The estimate of
 :mod:`lanegame.grid.size` is printed beside the measurement so the guard can be checked.
 
-Prints one JSON object. Usage: ``python benchmarks/bench_sizes.py [--sizes 5x5,6x6] [--smoke]``
+``build_s`` / ``learn_s`` are wall seconds, ``build_cpu_s`` / ``learn_cpu_s`` the process's CPU
+seconds (all its threads): on a loaded machine the wall clock also counts the time other
+processes hold the cores, so read the CPU figures there. Prints one JSON object.
+Usage: ``python benchmarks/bench_sizes.py [--sizes 5x5,6x6] [--smoke]``
 (``--smoke``: 3x3 and 4x4 only). The machine's load changes the times; say so when quoting.
 """
 
@@ -35,16 +38,17 @@ terrain = np.full((D, L), 0.5)
 terrain[:, 0] = terrain[:, -1] = -1.0
 road = Road(name=f"L{L}xD{D}", terrain=terrain, region_length=D, spawn_probability=0.5)
 est = estimate(L, D, D)
-t = time.perf_counter()
+t, c = time.perf_counter(), time.process_time()
 model = RoadModel.from_road(road)
-build = time.perf_counter() - t
-t = time.perf_counter()
+build, build_cpu = time.perf_counter() - t, time.process_time() - c
+t, c = time.perf_counter(), time.process_time()
 learn_road(road, BasisConfig(demos=demos, demo_steps=700, iterations=iters, figures=False),
            np.random.SeedSequence(0))
-learn = time.perf_counter() - t
+learn, learn_cpu = time.perf_counter() - t, time.process_time() - c
 print(json.dumps({"lanes": L, "region_length": D, "configurations": model.n_configs,
                   "states": model.n_states, "traffic_nnz": int(model.traffic.nnz),
                   "build_s": round(build, 2), "learn_s": round(learn, 2),
+                  "build_cpu_s": round(build_cpu, 2), "learn_cpu_s": round(learn_cpu, 2),
                   "peak_rss_mib": round(own_peak_kib() / 1024, 1),
                   "estimate_mib": round(est.bytes / 2**20, 1),
                   "estimate_build_s": round(est.seconds, 2)}))

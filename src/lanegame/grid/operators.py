@@ -100,6 +100,41 @@ def limit_blas_threads(threads: int = 1):
     return threadpool_limits(threads, user_api="blas")
 
 
+#: vectors of at least this many numbers are where OpenBLAS runs a dot product or an update
+#: on several threads (its threshold for ``ddot`` and ``daxpy``); GMRES on such a layer runs
+#: with one BLAS thread (:func:`_one_blas_thread`)
+BLAS_THREADED_SIZE = 10_000
+
+
+@functools.lru_cache(maxsize=1)
+def _blas_controller():
+    """threadpoolctl's controller of the loaded BLAS libraries, found once (finding them costs
+    milliseconds; setting a limit with it a fraction of one)."""
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
+
+
+def _one_blas_thread(size: int):
+    """A context in which BLAS runs one thread, for GMRES on vectors of ``size`` numbers (the
+    solves of :func:`solve_lap` and :func:`stationary_layer0`); nothing below
+    :data:`BLAS_THREADED_SIZE`, where BLAS runs one thread anyway. GMRES's dot products and
+    updates on one layer are memory-bound: a second thread does not speed them up and, on a
+    loaded machine, waits for the core (measured on a 6 x 6 basis road, 80,000 numbers per
+    layer: a best response took 0.19-0.31 s of CPU with one thread, 0.46 s with two; on
+    7 x 6, GMRES's own work and norms were half of its time with two). One thread also makes
+    the sums' order, hence the last bits, independent of the machine's cores
+    (:func:`limit_blas_threads` says the same of the process pools)."""
+    import contextlib
+
+    if size < BLAS_THREADED_SIZE:
+        return contextlib.nullcontext()
+    try:
+        return _blas_controller().limit(limits=1, user_api="blas")
+    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
+        return contextlib.nullcontext()
+
+
 # ---------------------------------------------------------------------------------------------
 # One layer step
 
@@ -370,10 +405,11 @@ def solve_lap(apply_lap: Callable[[np.ndarray], np.ndarray], rhs: np.ndarray, di
               tol: float, x0: np.ndarray | None = None) -> np.ndarray:
     """Solve ``x - discount Lap(x) = rhs`` for ``x`` of ``rhs``'s shape (a layer, (C, L, ...)).
 
-    GMRES (restart 60, at most 50 restarts) to relative residual ``tol``, warm-started from
-    ``x0``. If it stalls, fixed-point iteration finishes from its iterate (a contraction by
-    ``discount`` = gamma^N per lap) until the change is at most ``tol`` relative to the largest
-    entry (docs/model.md section 1.6)."""
+    GMRES (restart 60, at most 50 restarts; one BLAS thread on a large layer:
+    :func:`_one_blas_thread`) to relative residual ``tol``, warm-started from ``x0``. If it
+    stalls, fixed-point iteration finishes from its iterate (a contraction by ``discount`` =
+    gamma^N per lap) until the change is at most ``tol`` relative to the largest entry
+    (docs/model.md section 1.6)."""
     from scipy.sparse.linalg import LinearOperator, gmres
 
     shape = rhs.shape
@@ -384,8 +420,9 @@ def solve_lap(apply_lap: Callable[[np.ndarray], np.ndarray], rhs: np.ndarray, di
         return (v - discount * apply_lap(v)).ravel()
 
     op = LinearOperator((n, n), matvec=matvec, dtype=np.float64)
-    sol, info = gmres(op, rhs.ravel(), x0=None if x0 is None else x0.ravel(), rtol=tol,
-                      atol=0.0, restart=60, maxiter=50)
+    with _one_blas_thread(n):
+        sol, info = gmres(op, rhs.ravel(), x0=None if x0 is None else x0.ravel(), rtol=tol,
+                          atol=0.0, restart=60, maxiter=50)
     x = np.asarray(sol).reshape(shape)
     if info != 0:  # not converged: finish by fixed-point iteration
         for _ in range(100_000):
@@ -471,7 +508,9 @@ def stationary_layer0(model: LayerModel, blocks: np.ndarray, tol: float, max_lap
         return (v - lap(v)).ravel()
 
     op = LinearOperator((C * L * m,) * 2, matvec=matvec, dtype=np.float64)
-    z, _ = gmres(op, (lap(rho) - rho).ravel(), rtol=1e-12, atol=0.0, restart=80, maxiter=10)
+    with _one_blas_thread(C * L * m):
+        z, _ = gmres(op, (lap(rho) - rho).ravel(), rtol=1e-12, atol=0.0, restart=80,
+                     maxiter=10)
     x = np.clip(rho + np.asarray(z).reshape(C, L, m), 0.0, None)
     x /= x.sum(axis=(0, 1), keepdims=True)
     for _ in range(max_laps):

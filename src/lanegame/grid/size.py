@@ -3,14 +3,21 @@
 With ``L`` lanes and region length ``D`` the reachable car configurations are the partial
 injections of lanes into rows (thesis 4.2.1; docs/model.md section 1, "the exact model"):
 ``C = sum_k binom(L, k) D! / (D - k)!`` (1,546 for L = D = 5, 12,975,561 for L = 8, D = 10).
-The model holds
+The peak of a process that builds and learns on it is
 
+* :data:`BASE_BYTES` for the process itself before any model: the interpreter, numpy, scipy,
+  numba's compiler and the compiled layer kernels (:mod:`lanegame.grid.kernels`);
 * the code lookup table of the car space, ``(D + 1)^L`` int32 entries;
 * the traffic matrix and its transpose (CSR, ``C (L + 1)`` non-zeros each, 12 bytes per
   non-zero), built from Python lists (about 110 bytes per non-zero while it is built);
 * value, Q and policy arrays of ``C x L x N x 3`` float64 (``N`` the rows of the model: the
   region for a basis road, the whole road for a composition); the learners hold
   :data:`TABLES_HELD` of them at once.
+
+The constants are measured peaks (``VmHWM``) of ``benchmarks/bench_sizes.py`` (a one-region
+basis road built and learned with MWAL, one fresh process per size): on 6 x 6, 7 x 5, 7 x 6 and
+8 x 5 the estimate is within 10% of the measured peak (docs/results.md, "Reachable sizes of
+the exact model").
 
 The build takes about :data:`SECONDS_PER_NONZERO` per non-zero of the traffic matrix (a
 Python loop over configurations), measured on a 2-core machine (``benchmarks/bench_sizes.py``).
@@ -27,9 +34,14 @@ from pathlib import Path
 
 from ..errors import UserError
 
+#: bytes of the process before any model: the interpreter with numpy, scipy, numba (LLVM) and
+#: the compiled kernels loaded; measured: a 5 x 5 basis road, whose tables hold about 10 MiB,
+#: peaks at 200 MiB (bench_sizes.py, VmHWM)
+BASE_BYTES = 190 * 2**20
 #: float64 arrays of shape (C, L, N, 3) a learner holds at once (Q, policy, iterates, mixture,
-#: occupancies); measured: 250-300 bytes per state above the interpreter (bench_sizes.py)
-TABLES_HELD = 12
+#: occupancies); measured: 350-400 bytes per state above BASE_BYTES on 6 x 6, 7 x 5 and 7 x 6
+#: (bench_sizes.py, VmHWM; 16 tables are 384 bytes per state)
+TABLES_HELD = 16
 #: bytes per traffic non-zero while the matrix is built (three Python lists)
 BUILD_BYTES_PER_NONZERO = 110
 #: seconds per traffic non-zero to build the model (2-core machine, shared)
@@ -67,7 +79,7 @@ def estimate(lanes: int, region_length: int, rows: int) -> SizeEstimate:
     lookup = 4 * (region_length + 1) ** lanes
     traffic = 2 * 12 * nnz + 4 * (C + 1) * 2
     tables = TABLES_HELD * C * lanes * rows * N_ACTIONS * 8
-    peak = lookup + traffic + max(BUILD_BYTES_PER_NONZERO * nnz, tables)
+    peak = BASE_BYTES + lookup + traffic + max(BUILD_BYTES_PER_NONZERO * nnz, tables)
     return SizeEstimate(lanes, region_length, rows, C, C * lanes * rows, int(peak),
                         SECONDS_PER_NONZERO * nnz)
 
