@@ -454,16 +454,47 @@ def render_env(r: dict) -> str:
 
 
 def render_sizes(r: dict) -> str:
+    def cpu(s: dict, key: str) -> str:
+        return "" if s.get(key) is None else f"{s[key]:.1f} s"
+
     return _table(
         ["lanes x D", "configurations", "states", "guard's estimate", "peak memory", "build",
-         "learn"],
+         "learn", "learn (CPU)"],
         [[f"{s['lanes']} x {s['region_length']}", f"{s['configurations']:,}",
           f"{s['states']:,}", f"{s['estimate_mib']:.0f} MiB", f"{s['peak_rss_mib']:.0f} MiB",
-          f"{s['build_s']:.2f} s", "" if s.get("learn_s") is None else f"{s['learn_s']:.1f} s"]
+          f"{s['build_s']:.2f} s", "" if s.get("learn_s") is None else f"{s['learn_s']:.1f} s",
+          cpu(s, "learn_cpu_s")]
          for s in r["sizes"]]) + (
         f"\n\nLearning: MWAL with {r['iterations']} exact best responses on "
-        f"{r['demos']} demonstrations; peak memory includes about 90 MiB of Python and "
-        "the libraries.")
+        f"{r['demos']} demonstrations; build and learn in wall time, learn (CPU) in the "
+        "process's CPU time (the figure to read on a loaded machine). Peak memory (VmHWM) "
+        "includes about 190 MiB of Python, the libraries and the compiled kernels, which the "
+        "guard's estimate counts (`lanegame.grid.size.BASE_BYTES`).")
+
+
+def render_sumo(r: dict) -> str:
+    c, w = r["per_step_cpu_us"], r["per_step_us"]
+    split = "simulationStep {simulationStep} + other SUMO calls {other_sumo_calls} + " \
+            "lanegame {lanegame} = {total}"
+    return _table(["quantity", "value"], [
+        ["road, decisions per drive", f"{r['road']}, {r['steps']:,}"],
+        ["bare `simulationStep` in the adapter's drives (CPU / wall)",
+         f"{_rate(r['bare_steps_per_cpu_s'])} / {_rate(r['bare_steps_per_s'])} steps/s"],
+        ["adapter decisions (CPU / wall)",
+         f"{_rate(r['adapter_steps_per_cpu_s'])} / {_rate(r['adapter_steps_per_s'])} /s"],
+        [f"slowdown, CPU / wall (target {r['target_slowdown']})",
+         f"{r['slowdown_cpu']} / {r['slowdown']}"],
+        ["slowdown with the step's timer counted as lanegame's (CPU / wall)",
+         f"{r['slowdown_cpu_step_timed']} / {r['slowdown_step_timed']}"],
+        ["per decision, CPU µs", split.format(**c)],
+        ["per decision, wall µs", split.format(**w)],
+        ["SUMO vehicles created (passed cars recycled)", f"{r['cars_created']}"],
+        ["episode reset (`simulation.load`), mean / max", f"{r['reset_ms']} / "
+         f"{r['reset_ms_max']} ms"]]) + (
+        "\n\nThe CPU figures are this thread's time (libsumo runs in-process), less the "
+        "timer's own cost; on a loaded machine they are the ones to read (the wall clock also "
+        "counts the time other processes hold the cores). The ratios move by 10-20% from run "
+        "to run on a loaded machine.")
 
 
 def _us(x) -> str:
@@ -539,6 +570,11 @@ SECTIONS = (
             "the layer shapes the pipeline produces, and what the compiled kernels cost a "
             "command the first time and later (docs/development.md, \"Compiled kernels\").",
             _bench("bench_kernels.py", ["--sizes", "5x5,6x6", "--repeats", "3"]), render_kernels),
+    Section("sumo", "The SUMO backend's speed",
+            "Bare `simulationStep` against the adapter's decisions on the same drive "
+            "(`benchmarks/bench_sumo.py`: observation, discretiser, policy draw, lane move, "
+            "arrivals with recycled cars, step, collision latch).",
+            _bench("bench_sumo.py", []), render_sumo),
     Section("sizes", "Reachable sizes of the exact model",
             "One basis road of `L` lanes and regions of `D` rows per fresh process.",
             _bench("bench_sizes.py", ["--sizes", "5x5,6x6,7x5,8x5,7x6"]), render_sizes),

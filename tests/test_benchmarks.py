@@ -32,7 +32,8 @@ _MARKS = {"highway": pytest.mark.highway, "sumo": pytest.mark.sumo,
 
 
 # run with a plain --smoke by a section of benchmarks/results.py (see the module docstring)
-IN_RESULTS = {"bench_simulator", "bench_model", "bench_env", "bench_sizes", "bench_kernels"}
+IN_RESULTS = {"bench_simulator", "bench_model", "bench_env", "bench_sizes", "bench_kernels",
+              "bench_sumo"}
 
 
 def _params():

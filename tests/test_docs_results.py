@@ -30,8 +30,9 @@ EXPECTED = {  # section title -> the header of its data table
     "env": ["environment", "steps/s"],
     "kernels": ["road", "layer", "operator", "numpy µs", "numba µs", "numba speed-up",
                 "scipy.sparse µs (prebuilt)", "scipy.sparse µs (with build)"],
+    "sumo": ["quantity", "value"],
     "sizes": ["lanes x D", "configurations", "states", "guard's estimate", "peak memory",
-              "build", "learn"],
+              "build", "learn", "learn (CPU)"],
 }
 
 

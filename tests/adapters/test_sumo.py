@@ -421,6 +421,37 @@ def test_a_restart_continues_the_arrivals_stream():
     assert s.rng.random() == rng.random()
 
 
+@pytest.mark.parametrize("mode", ["thesis", "krauss-lc"])
+def test_the_one_pass_read_is_the_window_recomputed(mode, monkeypatch):
+    # _read's one pass over the cars keeps the observation and the next arrival's blocked
+    # lanes; at every decision they must be what the window gives when recomputed from
+    # scratch (window_state; _spawn's test over every car in the window), recycled cars,
+    # shifts back to the edge's start, lane-changing traffic and SUMO's own insertion test
+    # included
+    from lanegame.adapters.sumo_common import window_state
+    from lanegame.traffic import parse_traffic
+
+    s = S.SumoSession(load_road("road6"), S.SumoOptions.from_traffic(parse_traffic(mode)))
+    monkeypatch.setattr(s, "_wrap_at", s.ego_x + 40 * G.row_length)  # a shift back within
+    s.reset(seed=3)
+    blocked_steps = shifts = 0
+    cell = G.cell_length - 1e-9
+    for t in range(400):
+        lane, row, cars, dx = s.decision_state()
+        assert (cars, dx) == window_state(s) and (lane, row) == (s.ego_lane, s.row)
+        x_new = s.ego_x + G.row_length + s._spawn_dx
+        fresh = sorted(k for k, d in s.window.values()
+                       if abs(s.ego_x + d + s._traffic_step - x_new) < cell)
+        assert x_new == s._spawn_at and sorted(s._blocked) == fresh
+        blocked_steps += bool(fresh)
+        before = s.ego_x
+        if t % 7 == 0:  # a car on the entry spot of the step after next: a lane blocked
+            s.insert(t % 5, 2 * G.row_length + s._spawn_dx - s._traffic_step)
+        s.act([0, 1, 2][t % 3])
+        shifts += s.ego_x < before
+    assert shifts >= 1 and s._arrival > 100 and blocked_steps > 20
+
+
 def test_blocked_insertion_is_dropped_not_queried():
     # two cars on one spot: SUMO keeps the second pending; the session removes it without
     # ever querying it (querying a pending vehicle returns garbage or crashes libsumo)
