@@ -369,8 +369,8 @@ CASES = [
      ["--steps 1 x --episodes 1,000,000,000", "the run needs about 350 GiB",
       "episodes' statistics", "376 bytes each", "over the limit"]),
     ("demo-episodes-max-memory", ["demo", "R3", "--episodes", "1000000", "--steps", "1",
-                                  "--max-memory", "100M"], 2,
-     ["the run needs about 397 MiB", "over the limit of 100 MiB (--max-memory)"]),
+                                  "--max-memory", "300M"], 2,  # R3's model: ~204 MiB
+     ["the run needs about 397 MiB", "over the limit of 300 MiB (--max-memory)"]),
     ("demos-many-episodes", ["demos", "R3", "--episodes", "1000000000", "--out", "x"], 2,
      ["--steps 2,500 x --episodes 1,000,000,000", "recorded steps of the set",
       "over the limit"]),
