@@ -14,12 +14,13 @@ of an episode reset (``simulation.load``). Prints one JSON object.
   where the wall clock also counts the time other processes hold the core (``load_1min``
   before and after the drives). The adapter is timed on a drive with nothing wrapped, the
   bare stepping on the same drive again (same seed, the same SUMO work) with
-  ``simulationStep`` timed, its CPU figure less the timer's own cost (``timer_cost_us``,
-  measured on a timed call of nothing: ``thread_time`` is a system call, microseconds on a
-  loaded machine); ``slowdown_step_timed`` / ``slowdown_cpu_step_timed`` are the figures of
-  earlier versions of this script: the adapter timed on the drive whose steps were timed,
-  the timer's whole cost counted as lanegame's (and part of it as the step's);
-- ``per_step_us`` / ``per_step_cpu_us``: where a decision's time goes (a third drive with
+  ``simulationStep`` timed (``--repeats`` drives of each, alternately, the fastest kept),
+  its CPU figure less the timer's own cost (``timer_cost_us``, measured on a timed call of
+  nothing: ``thread_time`` is a system call, microseconds on a loaded machine);
+  ``slowdown_step_timed`` / ``slowdown_cpu_step_timed`` are the figures of earlier versions
+  of this script: the adapter timed on the drive whose steps were timed, the timer's whole
+  cost counted as lanegame's (and part of it as the step's);
+- ``per_step_us`` / ``per_step_cpu_us``: where a decision's time goes (one more drive with
   every compiled libsumo call timed; CPU figures less the timers' cost):
   ``simulationStep``, the other libsumo calls (vehicle add/remove/moveTo/getters, the
   collision list) and lanegame's own Python (drive loop, discretiser, arrivals, records;
@@ -34,8 +35,8 @@ expert and the random policy on R1, R3 and road6, exact on the grid (``finite_ho
 half-widths).
 
 Usage: ``python benchmarks/bench_sumo.py [--road road6] [--steps 2000] [--resets 20]
-[--compare [--compare-steps 1000]] [--smoke]``; ``--smoke`` drives 30 steps and two resets
-(seconds) to check that the script works.
+[--repeats 3] [--compare [--compare-steps 1000]] [--smoke]``; ``--smoke`` drives 30 steps and
+two resets (seconds) to check that the script works.
 """
 
 from __future__ import annotations
@@ -60,12 +61,14 @@ def main() -> None:
     ap.add_argument("--road", default="road6")
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--resets", type=int, default=20)
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="drives of each timing kind; the fastest is kept")
     ap.add_argument("--compare", action="store_true")
     ap.add_argument("--compare-steps", type=int, default=1000)
     ap.add_argument("--smoke", action="store_true", help="tiny budget: check the script runs")
     args = ap.parse_args()
     if args.smoke:
-        args.steps, args.resets, args.compare = 30, 2, False
+        args.steps, args.resets, args.compare, args.repeats = 30, 2, False, 1
     road = load_road(args.road)
     policy = expert_policy(road.terrain, road.region_length)
     traci = S.libsumo_module()
@@ -145,11 +148,20 @@ def main() -> None:
         return {"wall": t, "cpu": c, "rec": rec, "created": created, **clock}
 
     load_before = os.getloadavg()[0]
-    # the same drive three times (same seed: SUMO does the same work in each): unwrapped for
-    # the adapter's speed (a timer around every step would add its own cost to it), with
-    # simulationStep timed for the bare stepping, with every SUMO call timed for the split
-    own = adapter_drive(1, "none")
-    run = adapter_drive(1, "step")
+    # the same drive (same seed: SUMO does the same work in each) unwrapped for the adapter's
+    # speed (a timer around every step would add its own cost to it) and with simulationStep
+    # timed for the bare stepping, --repeats times each, alternately; the fastest of each
+    # kind is kept (other processes only ever add time); then once with every SUMO call
+    # timed for the split
+    owns, runs = [], []
+    for _ in range(args.repeats):
+        owns.append(adapter_drive(1, "none"))
+        runs.append(adapter_drive(1, "step"))
+    own = min(owns, key=lambda r: r["cpu"])
+    own["wall"] = min(r["wall"] for r in owns)
+    run = min(runs, key=lambda r: r["c"])
+    run_wall = min(runs, key=lambda r: r["t"])
+    run["t"], run["wall"] = run_wall["t"], run_wall["wall"]
     parts = adapter_drive(1, "all")
     rec = own["rec"]
     bare_in_run = run["n"] / run["t"]
