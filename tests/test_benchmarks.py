@@ -38,7 +38,8 @@ def _marks(stem: str) -> list:
 
 
 # run with a plain --smoke by a section of benchmarks/results.py (see the module docstring)
-IN_RESULTS = {"bench_simulator", "bench_model", "bench_env", "bench_sizes", "bench_kernels"}
+IN_RESULTS = {"bench_simulator", "bench_model", "bench_env", "bench_sizes", "bench_kernels",
+              "bench_sumo"}
 
 
 def _params():

@@ -18,22 +18,25 @@ import lanegame.learning as learning
 from lanegame.errors import SettingError
 from lanegame.grid import RoadModel, expert_policy, simulate_road
 from lanegame.learning import (
-    LEARNERS,
     Demonstrations,
     ExactResponder,
     Iterate,
+    Learner,
     LearnerConfig,
     LearnerResult,
     MWALSolver,
     StateActions,
     game_value,
     get_learner,
+    learner_names,
     lpal,
     mwal,
     mwal_regret_bound,
 )
 from lanegame.learning.montecarlo import MCConfig, Samples
 from lanegame.scenarios import road_from_toml_text
+
+LEARNERS = learner_names()
 
 TINY = ('name = "tiny"\nlanes = 3\nregion_length = 3\nspawn_probability = 0.5\n'
         'terrain = """\n#..\n.#.\n..#\n"""\n')
@@ -57,13 +60,16 @@ def results(tiny):
             for name in LEARNERS}
 
 
-def test_the_registry_names_the_four_learners():
-    from lanegame.pipeline.basis import LEARNERS as BASIS_LEARNERS
-
+def test_the_registry_names_the_four_learners_and_their_capabilities():
     assert LEARNERS == ("mwal", "lpal", "projection", "bc")
-    assert BASIS_LEARNERS == LEARNERS  # what lanegame basis checks its --learner against
+    caps = {name: (get_learner(name).needs_records, get_learner(name).solves_lp,
+                   get_learner(name).hedge_step, get_learner(name).solver) for name in LEARNERS}
+    assert caps == {"mwal": (False, False, True, None), "lpal": (False, True, False, "lp"),
+                    "projection": (False, False, False, None),
+                    "bc": (True, False, False, "counts")}
     for name in LEARNERS:
-        assert callable(get_learner(name))
+        learner = get_learner(name)
+        assert isinstance(learner, Learner) and learner.name == name
 
 
 @pytest.mark.parametrize("name", ["", "MWAL", "random", None])
@@ -311,3 +317,19 @@ def test_the_learning_layer_imports_only_grid_road_and_the_bottom():
             if mod.startswith("lanegame"):
                 layer = (mod.split(".") + [""])[1]
                 assert layer in allowed, f"{path.name} imports {mod}"
+
+
+def test_registration_refuses_a_taken_name_and_a_non_learner():
+    from lanegame.learning import FunctionLearner, register, unregister
+
+    with pytest.raises(ValueError, match="'mwal' is registered already"):
+        register(FunctionLearner("mwal", get_learner("lpal").learn))
+    with pytest.raises(TypeError, match="learner contract"):
+        register(get_learner("mwal").learn)  # type: ignore[arg-type]  # a bare function
+    assert learner_names() == ("mwal", "lpal", "projection", "bc")
+    toy = register(FunctionLearner("toy", get_learner("lpal").learn, solver="lp"))
+    try:
+        assert learner_names()[-1] == "toy" and get_learner("toy") is toy
+    finally:
+        unregister("toy")
+    assert "toy" not in learner_names()

@@ -39,22 +39,20 @@ from pathlib import Path
 import pandas as pd
 
 from ..errors import UserError
-from ..road import Road, natural_key
-from .compare import (
+from ..pipeline.roles import policy_order
+from ..pipeline.verdicts import (
     METRICS,
     agreement,
     agreement_counts,
     backend_order,
     composite_comparison,
-    display_name,
-    equivalence_lines,
     grid_pairs,
     headline_composite,
     paired_headline,
-    policy_order,
     rank_correlations,
-    thesis_pairs,
 )
+from ..road import Road, natural_key
+from .compare import display, equivalence_lines, thesis_pairs
 from .figures import road_figure, scatter_figure, thesis_figure, thesis_rate_figure
 from .robustness import equivalence_figure, robustness_sections
 from .sections import Report, Section
@@ -351,7 +349,7 @@ def _rates_long(g: pd.DataFrame) -> pd.DataFrame:
         for label in backend_order(g["label"]):
             if (p, label) not in m.index:
                 continue
-            row = {"policy": display_name(p), "backend": label}
+            row = {"policy": display(p), "backend": label}
             for metric, ci, name, _low in METRICS:
                 row[name] = _pm(m[metric].at[(p, label)], m[ci].at[(p, label)])
             rows.append(row)

@@ -12,23 +12,24 @@ import itertools
 
 import pandas as pd
 
-from ..road import natural_key
-from .compare import (
-    COMPOSITE,
+from ..pipeline.roles import COMPOSITE, Role, role_of
+from ..pipeline.verdicts import (
     METRICS,
-    aggregate_lines,
     agreement,
     agreement_counts,
-    agreement_lines,
     backend_order,
-    composite_lines,
-    equivalence_count,
-    equivalence_lines,
     grid_pairs,
     headline_composite,
     paired_headline,
+)
+from ..road import natural_key
+from .compare import (
+    aggregate_lines,
+    agreement_lines,
+    composite_lines,
+    equivalence_count,
+    equivalence_lines,
     pct,
-    role,
     thesis_pairs,
     verdict_lines,
 )
@@ -94,7 +95,7 @@ def _pair_line(t: pd.DataFrame, rho: pd.DataFrame, a: str, b: str
             n_roads = max(n_roads, len(vals))
     agree = []
     for (_variant, _road), g in t[t.label.isin([a, b])].groupby(["variant", "road"]):
-        g = g[g.policy.map(role) != "oracle"]  # the oracle is best by construction
+        g = g[g.policy.map(role_of) != Role.ORACLE]  # the oracle is best by construction
         w = g.pivot_table(index="policy", columns="label", values="reward_per_step")
         if a in w and b in w and len(w[[a, b]].dropna()) >= 2:
             w = w[[a, b]].dropna()
