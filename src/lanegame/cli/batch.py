@@ -9,10 +9,9 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from ..batch import __doc__ as _package_doc
 from ..batch.ledger import LEDGER
 from ..batch.plan import CALIBRATED, plan_tasks
-from ..batch.runner import BatchConfig, _fingerprint, run_batch
+from ..batch.runner import BatchConfig, run_batch, suite_fingerprint
 from ..batch.tasks import DEFAULT_SETTINGS, TASK_KINDS
 from ..grid.size import check_size
 from ..pipeline.budget import DriveBudget, announce, check_memory, drive_budget
@@ -22,11 +21,6 @@ from ..scenarios import load_road, load_suite
 from .options import add_memory_option, workers
 
 __all__ = ["register", "run"]
-
-
-def _help() -> str:
-    """The package docstring without its first paragraph (the usage line)."""
-    return (_package_doc or "").split("\n\n", 1)[1]
 
 
 # --help: what the command does and writes, then examples (docs/cli.md is built from these)
@@ -111,7 +105,7 @@ def _unfinished(suite, quick: bool):
     (failed ones, which ``--resume`` retries), or it was planned from another suite or budget
     (the runner refuses that with its own line). An unreadable ledger counts too, so that the
     runner reports it."""
-    fingerprint = _fingerprint(suite, quick, plan_tasks(suite, quick))
+    fingerprint = suite_fingerprint(suite, quick, plan_tasks(suite, quick))
 
     def unfinished(run_dir: Path) -> bool:
         try:

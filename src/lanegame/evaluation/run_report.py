@@ -52,7 +52,7 @@ from ..pipeline.verdicts import (
     rank_correlations,
 )
 from ..road import Road, natural_key
-from .compare import _thesis_pairs, display, equivalence_lines
+from .compare import display, equivalence_lines, thesis_pairs
 from .figures import road_figure, scatter_figure, thesis_figure, thesis_rate_figure
 from .robustness import equivalence_figure, robustness_sections
 from .sections import Report, Section
@@ -60,7 +60,7 @@ from .tables import reference_tables
 
 __all__ = ["build_report", "load_run", "load_stats", "verdict_section"]
 
-from .run_data import _NOT_VARIANT, _labels, load_run, load_stats
+from .run_data import NOT_VARIANT, load_run, load_stats, run_labels
 from .summary import run_verdict, summary_lines
 from .yardstick import tolerances_of, yardstick_lines, yardstick_section
 
@@ -172,7 +172,7 @@ def _task_settings(t: pd.DataFrame) -> pd.DataFrame | None:
     vary between tasks; None for a run of one task."""
     if "task" not in t or t["task"].nunique() <= 1:
         return None
-    skip = _NOT_VARIANT - {"steps", "replicates", "calibrated_on"} | {"label", "variant"}
+    skip = NOT_VARIANT - {"steps", "replicates", "calibrated_on"} | {"label", "variant"}
     cols = [c for c in t.columns if c not in skip and c != "task"]
     per = t.groupby("task", sort=False)[cols].first()
     keep = [c for c in cols if c in ("seed", "learner", "kind", "backend")
@@ -374,7 +374,7 @@ def build_report(run_dir: Path) -> Report:
     table, calibrations, manifest = load_run(run_dir)
     if table.empty:
         raise UserError(_no_rows(Path(run_dir), manifest))
-    t = _labels(table)
+    t = run_labels(table)
     reference = reference_tables()
     rho = rank_correlations(t)
     comp = composite_comparison(t)
@@ -499,7 +499,7 @@ def calibration_section(calibrations: list[dict]) -> Section:
 def thesis_section(t: pd.DataFrame, reference: dict[str, pd.DataFrame]) -> Section:
     """The thesis's Appendix C beside our grid rates: a scatter, the tables folded."""
     grid = t[t.label == "grid"]
-    pairs = {m: _thesis_pairs(grid, ref, m) for m, ref in reference.items()}
+    pairs = {m: thesis_pairs(grid, ref, m) for m, ref in reference.items()}
     pairs = {m: p for m, p in pairs.items() if len(p)}
     if not pairs:
         why = ("the reference tables are not installed" if not reference else
