@@ -30,8 +30,9 @@ EXPECTED = {  # section title -> the header of its data table
     "env": ["environment", "steps/s"],
     "kernels": ["road", "layer", "operator", "numpy µs", "numba µs", "numba speed-up",
                 "scipy.sparse µs (prebuilt)", "scipy.sparse µs (with build)"],
+    "sumo": ["quantity", "value"],
     "sizes": ["lanes x D", "configurations", "states", "guard's estimate", "peak memory",
-              "build", "learn"],
+              "build", "learn", "learn (CPU)"],
 }
 
 
@@ -60,6 +61,9 @@ def check_page(text: str) -> None:
         assert EXPECTED[name] in heads, (name, heads)
 
 
+# the page's agreement section runs a batch on highway-env and SUMO beside the grid
+@pytest.mark.highway
+@pytest.mark.sumo
 @pytest.mark.slow
 def test_smoke_writes_every_table(tmp_path):
     out = tmp_path / "results.md"

@@ -68,7 +68,7 @@ class BatchResult:
 _RUN_MARKERS = (LEDGER, "metrics.csv", "metrics.parquet", "manifest.json", "tasks")
 
 
-def _fingerprint(suite: Suite, quick: bool, specs: list[TaskSpec]) -> str:
+def suite_fingerprint(suite: Suite, quick: bool, specs: list[TaskSpec]) -> str:
     ids = "\n".join(s.id for s in specs)
     return json.dumps({"suite": suite.name, "quick": quick,
                        "tasks": hashlib.sha1(ids.encode()).hexdigest()})
@@ -110,7 +110,7 @@ def combine(out: Path, specs: list[TaskSpec], ledger: Ledger) -> pd.DataFrame:
         df = pd.read_csv(out / row["result"])
         extra = {"task": spec.id, "kind": spec.kind, "learner": spec.learner,
                  "seed": spec.seed, "calibrated_on": spec.calibrated_on}
-        for name, value in spec.settings:
+        for name, value in spec.plain_settings:
             if name not in METRIC_COLUMNS:
                 extra[name] = value
                 setting_names.add(name)
@@ -137,7 +137,7 @@ def combine_replicates(out: Path, specs: list[TaskSpec], ledger: Ledger) -> pd.D
         df["calibrated_on"] = spec.calibrated_on
         df["learner"] = spec.learner
         df["master_seed"] = spec.seed
-        for name, value in spec.settings:
+        for name, value in spec.plain_settings:
             if name not in METRIC_COLUMNS and name not in REPLICATE_COLUMNS:
                 df[name] = value
                 names.add(name)
@@ -176,7 +176,7 @@ def run_batch(config: BatchConfig, progress: bool = True) -> BatchResult:
     except BaseException:
         executor.close(wait=False)
         raise
-    fingerprint = _fingerprint(suite, config.quick, specs)
+    fingerprint = suite_fingerprint(suite, config.quick, specs)
     ledger = Ledger(out / LEDGER)
     try:
         previous = ledger.get_meta("plan")

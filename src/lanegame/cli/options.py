@@ -7,9 +7,11 @@ from __future__ import annotations
 
 import argparse
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 from ..errors import SettingError, UserError
+from ..scenarios.sumocfg import is_scenario
 from ..traffic import MODES, Traffic, parse_traffic
 from ..workers import check_workers
 
@@ -120,7 +122,7 @@ def scenario_roads(args, default: tuple[str, ...] = ("thesis",), key: str = "roa
     items = list(getattr(args, key, None) or [])
     sc = getattr(args, "scenario", None)
     if sc:
-        if not str(sc).endswith(".sumocfg"):
+        if not is_scenario(sc):
             raise UserError(f"--scenario: {sc}: expected a SUMO configuration (.sumocfg)")
         if not Path(sc).is_file():
             raise UserError(f"--scenario: {sc}: no such file")
@@ -209,8 +211,13 @@ def as_typed(message: str, typed: dict[str, str]) -> str:
     inside a longer path) and ends (followed by a separator, ``.``, punctuation or the end)."""
     for full in sorted(typed, key=len, reverse=True):
         message = re.sub(rf"(?<![\w./~-]){re.escape(full)}(?![\w-])",
-                         lambda m, s=typed[full]: s, message)
+                         _literal(typed[full]), message)
     return message
+
+
+def _literal(text: str) -> Callable[[re.Match[str]], str]:
+    """A replacement for :func:`re.sub` that inserts ``text`` as it is (no escapes read)."""
+    return lambda _match: text
 
 
 def subcommand_parser(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentParser:

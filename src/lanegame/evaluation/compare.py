@@ -26,7 +26,7 @@ def display(policy: str) -> str:
     return f"{policy} (oracle)" if role_of(policy) is Role.ORACLE else str(policy)
 
 
-def _pct(x: float) -> str:
+def pct(x: float) -> str:
     return f"{x:.3f}"
 
 
@@ -93,7 +93,7 @@ def agreement_lines(agree: pd.DataFrame) -> list[str]:
     return lines
 
 
-def _thesis_pairs(grid: pd.DataFrame, ref: pd.DataFrame, metric: str) -> pd.DataFrame:
+def thesis_pairs(grid: pd.DataFrame, ref: pd.DataFrame, metric: str) -> pd.DataFrame:
     g = grid.groupby(["road", "policy"], as_index=False)[metric].mean()
     rows = []
     for _, r in g.iterrows():

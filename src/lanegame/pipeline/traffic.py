@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import Any
 
 from ..errors import SettingError
-from ..road import Road
+from ..road import Road, RoadKind
 from ..traffic import DEFAULT_TRAFFIC, Traffic
 from .values import Calibration
 
@@ -25,7 +25,7 @@ SCENARIO_LABEL = "scenario"
 
 def is_scenario_road(road: Road) -> bool:
     """Whether ``road`` was read from a SUMO scenario (its traffic is the scenario's)."""
-    return str(road.source).endswith(".sumocfg")
+    return road.kind is RoadKind.SCENARIO
 
 
 def road_traffic(cfg: Any, road: Road, calibration: Calibration | None = None) -> Traffic:
