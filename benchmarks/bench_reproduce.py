@@ -85,14 +85,15 @@ def main() -> int:
 def standin_basis(d: Path) -> Path:
     """The expert of each basis road as its primitive, in ``d/policies/<road>.npz`` as
     ``lanegame basis`` writes them."""
+    from lanegame.evaluation.files import write_policy
     from lanegame.grid import expert_policy
     from lanegame.scenarios import load_road, load_suite
 
     (d / "policies").mkdir(parents=True, exist_ok=True)
     for name in load_suite("thesis").basis:
         road = load_road(name)
-        expert_policy(road.terrain, road.region_length, name=name).save(
-            d / "policies" / f"{name}.npz")
+        write_policy(expert_policy(road.terrain, road.region_length, name=name),
+                     d / "policies" / f"{name}.npz")
     return d
 
 

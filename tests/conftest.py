@@ -6,6 +6,7 @@ import os
 
 import pytest
 
+from lanegame.evaluation.files import write_policy
 from lanegame.grid import expert_policy
 from lanegame.scenarios import load_road
 
@@ -46,8 +47,8 @@ def basis_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("basis")
     (d / "policies").mkdir()
     for i in range(1, 9):
-        expert_policy(load_road(f"R{i}").terrain, 5, name=f"R{i}").save(
-            d / "policies" / f"R{i}.npz")
+        write_policy(expert_policy(load_road(f"R{i}").terrain, 5, name=f"R{i}"),
+                     d / "policies" / f"R{i}.npz")
     return d
 
 

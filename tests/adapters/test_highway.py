@@ -196,13 +196,18 @@ def test_mobil_option_runs_and_resolves_conflicts():
     assert records_features(rec, road.terrain).shape == (1, 6)
 
 
-def test_render_drive_headless(tmp_path, monkeypatch):
+def test_drive_frames_headless(tmp_path, monkeypatch):
     import matplotlib.pyplot as plt
+
+    from lanegame.evaluation.files import write_frames
 
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     road = load_road("R3")
     ex = expert_policy(road.terrain, road.region_length)
-    paths = hw.render_drive(road, ex, 6, seed=0, out_dir=tmp_path / "frames", frames=2)
+    frames = hw.drive_frames(road, ex, 6, seed=0, frames=2)
+    assert [t for t, _ in frames] == [0, 5]
+    assert all(img.ndim == 3 and img.shape[-1] == 3 for _, img in frames)
+    paths = write_frames(tmp_path / "frames", frames)
     assert [p.name for p in paths] == ["frame_00000.png", "frame_00005.png"]
     img = plt.imread(paths[-1])[..., :3]
     # unpaved lanes of R3 are drawn brown (red > green), paved ones green

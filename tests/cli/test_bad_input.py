@@ -130,12 +130,13 @@ def work(tmp_path_factory) -> Path:
                                                 "[batch.settings]\nreplicats = 2\n"))
     # the third round: a basis of every thesis basis road (R3..R8 the expert's tables beside
     # the learned R1 and R2), the same without R1; a folder that holds a road and a suite file
+    from lanegame.evaluation.files import write_policy
     from lanegame.grid import expert_policy
     from lanegame.scenarios import load_road
 
     for i in range(3, 9):
-        expert_policy(load_road(f"R{i}").terrain, 5, name=f"R{i}").save(
-            w / "basis" / "policies" / f"R{i}.npz")
+        write_policy(expert_policy(load_road(f"R{i}").terrain, 5, name=f"R{i}"),
+                     w / "basis" / "policies" / f"R{i}.npz")
     (w / "noR1" / "policies").mkdir(parents=True)
     for i in range(2, 9):
         shutil.copy(w / "basis" / "policies" / f"R{i}.npz", w / "noR1" / "policies")

@@ -12,7 +12,9 @@ import pandas as pd
 import pytest
 
 from lanegame import cli
-from lanegame.demos import load, write
+from lanegame.demos import load
+from lanegame.evaluation.files import write_demonstrations as write
+from lanegame.evaluation.files import write_policy
 
 pytest.importorskip("minari")
 
@@ -96,7 +98,7 @@ def test_random_and_policy_file_sets(tmp_path, roads, capsys):
     from lanegame.scenarios import load_road
 
     road = load_road(roads["tiny"])
-    expert_policy(road.terrain, 3, name="mine").save(tmp_path / "mine.npz")
+    write_policy(expert_policy(road.terrain, 3, name="mine"), tmp_path / "mine.npz")
     assert run(capsys, "demos", roads["tiny"], "--policy", str(tmp_path / "mine.npz"),
                "--episodes", "2", "--steps", "50", "--out", str(tmp_path / "p"))[0] == 0
     assert (tmp_path / "p" / "minari" / "lanegame" / "tiny" / "mine-v0").is_dir()

@@ -9,10 +9,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lanegame.demos import Demonstrations, load, write
+from lanegame.demos import Demonstrations, load
 from lanegame.demos import store as S
 from lanegame.demos.drive import DriveConfig, drive_demos, episode_seeds
 from lanegame.errors import UserError
+from lanegame.evaluation.files import write_demonstrations as write
 from lanegame.grid import expert_policy
 from lanegame.grid.simulator import simulate_road
 from lanegame.pipeline.basis import BasisConfig, demonstrations

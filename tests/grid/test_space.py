@@ -8,6 +8,7 @@ import itertools
 import numpy as np
 import pytest
 
+from lanegame.evaluation.files import write_policy
 from lanegame.grid.model import RoadModel
 from lanegame.grid.space import (
     Policy,
@@ -90,7 +91,7 @@ def test_policy_validation_and_rows(tmp_path):
     with pytest.raises(ValueError, match="shape"):
         Policy(np.ones((C, 3, 2)))
     path = tmp_path / "p.npz"
-    pol.save(path, note="x")
+    write_policy(pol, path, note="x")
     back = Policy.load(path)
     np.testing.assert_array_equal(back.table, pol.table)
     assert back.name == "random" and back.meta["note"] == "x"

@@ -42,7 +42,6 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
@@ -60,7 +59,7 @@ RAW_ENV_ID = "highway-fast-v0"
 __all__ = [
     "ENV_ID", "ADAPTER", "HighwayOptions", "HighwaySession", "TerrainHighwayEnv",
     "demo_features", "drive_many", "drive_records", "make_env", "observed_arrivals",
-    "render_drive", "traffic_options",
+    "drive_frames", "traffic_options",
 ]
 
 
@@ -604,48 +603,35 @@ observed_arrivals = ADAPTER.observed_arrivals
 traffic_options = HighwayOptions.from_traffic
 
 
-def render_drive(road, policy: Policy, steps: int, seed: int, out_dir,
-                 options: HighwayOptions | None = None, frames: int = 6) -> list[Path]:
-    """Drive ``policy`` for ``steps`` decisions headless and save ``frames`` PNG frames
-    (evenly spaced) with the terrain drawn on the road into ``out_dir`` (created if missing;
-    existing frames of the same names are replaced atomically). Returns the paths."""
+def drive_frames(road, policy: Policy, steps: int, seed: int,
+                 options: HighwayOptions | None = None, frames: int = 6
+                 ) -> list[tuple[int, np.ndarray]]:
+    """Drive ``policy`` for ``steps`` decisions headless and render ``frames`` of them (evenly
+    spaced) with the terrain drawn on the road: ``(step, image)`` pairs, each image an RGB
+    array ``(height, width, 3)``. The adapter renders; :func:`lanegame.evaluation.files.
+    write_frames` writes them as PNG files."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    import io
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from ..grid.space import car_space
-    from ..runio import atomic_write_bytes
     from .base import policy_action
     from .geometry import to_config
 
     road = as_road(road)
     check_policy(road, policy)
     env = make_env(road, options, render_mode="rgb_array")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     space = car_space(road.lanes, road.region_length)
     rng = generator(seed)
     env.reset(seed=env_seed(seed))
     keep = set(np.linspace(0, max(steps - 1, 0), num=min(frames, steps)).astype(int).tolist())
-    paths = []
+    out = []
     for t in range(int(steps)):
         obs = env.grid_observation()
         a = policy_action(policy, to_config(space, obs.cars, obs.dx), obs.lane,
                           obs.row % road.rows, rng)
         _, _, term, trunc, info = env.step(a)
         if t in keep:
-            img = env.render_with_terrain()
-            buf = io.BytesIO()
-            plt.imsave(buf, img, format="png")
-            p = out / f"frame_{t:05d}.png"
-            atomic_write_bytes(p, buf.getvalue())
-            paths.append(p)
+            out.append((t, env.render_with_terrain()))
         if term or trunc:
             env.reset(options={"start_row": (obs.row + 1) % road.rows,
                                "start_lane": info["lane"]})
     env.close()
-    return paths
+    return out

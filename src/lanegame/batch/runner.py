@@ -12,7 +12,6 @@ executor (:mod:`lanegame.batch.executors`), retries failures, and finally writes
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import os
 import sys
@@ -24,13 +23,14 @@ from typing import Any
 import pandas as pd
 
 from ..errors import SettingError, UserError
-from ..runio import atomic_write_bytes, atomic_write_text, prepare_output_dir, write_manifest
+from ..pipeline.evaluate import REPLICATE_COLUMNS
+from ..runio import prepare_output_dir
 from ..scenarios import Suite, load_road, load_suite
 from ..workers import check_workers, pool_size
 from .executors import DaskExecutor, LocalExecutor
 from .ledger import LEDGER, Ledger
 from .plan import batch_settings, plan_tasks
-from .tasks import METRIC_COLUMNS, REPLICATE_COLUMNS, TaskSpec, get_kind, replicates_path
+from .tasks import METRIC_COLUMNS, TaskSpec, get_kind, replicates_path
 
 __all__ = ["TASK_COLUMNS", "BatchConfig", "BatchResult", "combine", "combine_replicates",
            "run_batch"]
@@ -286,29 +286,23 @@ def _resume_states(ledger: Ledger, out: Path) -> dict[str, str]:
 
 def _write_results(config: BatchConfig, suite: Suite, specs: list[TaskSpec], out: Path,
                    ledger: Ledger, started: float) -> BatchResult:
-    """``metrics.csv``, ``metrics.parquet`` and ``manifest.json`` from the ledger's done
-    tasks."""
-    from ..evaluation.runs import write_stat_tables
+    """``metrics.csv``, ``metrics.parquet``, the drives' tables and ``manifest.json`` from the
+    ledger's done tasks (written by :func:`lanegame.evaluation.batch_runs.write_batch_results`)."""
+    from ..evaluation.batch_runs import write_batch_results
 
     table = combine(out, specs, ledger)
-    atomic_write_text(out / "metrics.csv", table.to_csv(index=False))
-    buf = io.BytesIO()
-    table.to_parquet(buf, index=False)
-    atomic_write_bytes(out / "metrics.parquet", buf.getvalue())
     reps = combine_replicates(out, specs, ledger)
-    if len(reps):
-        settings = batch_settings(suite, config.quick)
-        # the demonstrator's margins (docs/model.md section 5.6), when the suite sets them
-        tol = {rate: float(settings[name]) for rate, name in (
-            ("off_paved_rate", "off_paved_tolerance"), ("collision_rate", "collision_tolerance"))
-            if isinstance(settings.get(name), int | float)}
-        write_stat_tables(out, reps, table, tolerances=tol)
+    settings = batch_settings(suite, config.quick)
+    # the demonstrator's margins (docs/model.md section 5.6), when the suite sets them
+    tol = {rate: float(settings[name]) for rate, name in (
+        ("off_paved_rate", "off_paved_tolerance"), ("collision_rate", "collision_tolerance"))
+        if isinstance(settings.get(name), int | float)}
     rows = ledger.rows()
     done = sum(r["state"] == "done" for r in rows)
     failed = sum(r["state"] == "failed" for r in rows)
-    write_manifest(out, "batch", config, None, started,
-                   {"suite": suite.name, "suite_source": suite.source,
-                    "settings": batch_settings(suite, config.quick),
-                    "tasks": len(rows), "done": done, "failed": failed,
-                    "task_seconds": round(sum(r["seconds"] or 0.0 for r in rows), 3)})
+    write_batch_results(out, table, reps, tol, config, started,
+                        {"suite": suite.name, "suite_source": suite.source,
+                         "settings": batch_settings(suite, config.quick),
+                         "tasks": len(rows), "done": done, "failed": failed,
+                         "task_seconds": round(sum(r["seconds"] or 0.0 for r in rows), 3)})
     return BatchResult(out, done, failed, table)

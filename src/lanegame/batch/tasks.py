@@ -1,4 +1,5 @@
-"""Task kinds of ``lanegame batch``: what one cell of a batch runs, and where it writes.
+"""Task kinds of ``lanegame batch``: what one cell of a batch runs, and where its results go
+(written by :mod:`lanegame.evaluation.batch_runs`).
 
 A task is a :class:`TaskSpec` (plain, picklable, JSON-able data); its *kind* names a
 :class:`TaskKind` in :data:`TASK_KINDS`: the function ``run(spec, out_dir) -> path of its
@@ -31,8 +32,7 @@ import pandas as pd
 from ..errors import UserError
 from ..grid.space import Policy
 from ..pipeline.evaluate import COLUMNS as METRIC_COLUMNS
-from ..pipeline.evaluate import REPLICATE_COLUMNS, metrics_from_replicates, replicate_rows
-from ..runio import atomic_write_text, prepare_output_dir
+from ..pipeline.evaluate import metrics_from_replicates, replicate_rows
 from ..scenarios import load_road
 from ..seeds import replicate_seeds
 from ..stats import check_replicates
@@ -180,12 +180,12 @@ def _work_dir(out_dir: Path, spec: TaskSpec) -> Path:
 
 def write_rows(path: Path, rows: list[dict], replicates: list[dict] | None = None) -> Path:
     """The task's rows into ``path``; with ``replicates`` its per-replicate rows beside it
-    (:func:`replicates_path`), written first, so a result file never lacks them."""
-    if replicates is not None:
-        atomic_write_text(replicates_path(path), pd.DataFrame(
-            replicates, columns=list(REPLICATE_COLUMNS)).to_csv(index=False))
-    atomic_write_text(path, pd.DataFrame(rows).to_csv(index=False))
-    return path
+    (:func:`replicates_path`), written first, so a result file never lacks them
+    (:func:`lanegame.evaluation.batch_runs.write_rows` writes them)."""
+    from ..evaluation import batch_runs
+
+    return batch_runs.write_rows(path, rows, replicates,
+                                 None if replicates is None else replicates_path(path))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -298,6 +298,7 @@ def _run_basis(spec: TaskSpec, out_dir: Path) -> Path:
     ``spec.roads``), so the primitives equal those of ``lanegame basis``. Writes
     ``DIR/basis/<learner>-s<seed>/policies/<road>.npz`` (what Phase 2 reads) and returns the
     road's row of ``basis.csv`` (``rows/<road>.csv``)."""
+    from ..evaluation.basis_runs import write_primitive
     from ..pipeline import basis
 
     target = _basis_dir(out_dir, spec)
@@ -314,7 +315,7 @@ def _run_basis(spec: TaskSpec, out_dir: Path) -> Path:
     seed_seq = np.random.SeedSequence(spec.seed).spawn(len(roads))[roads.index(spec.road)]
     road = load_road(spec.road)
     result = basis.road_result(basis.learn_road(road, cfg, seed_seq))
-    result.policies[spec.learner].save(target / "policies" / f"{road.name}.npz")
+    write_primitive(result.policies[spec.learner], road.name, target)
     return write_rows(target / "rows" / f"{road.name}.csv", list(result.rows))
 
 
@@ -335,8 +336,7 @@ def _run_calibrate(spec: TaskSpec, out_dir: Path) -> Path:
                              int(settings.get("calibration_episodes", 1)), int(spec.seed),
                              parse_traffic(settings.get("traffic", "thesis")))
     result = calibrate(resolve_roads(list(spec.roads)), config, progress=False)
-    return write_calibration(result, prepare_output_dir(path.parent, "calibration") / path.name,
-                             started)
+    return write_calibration(result, path, started)
 
 
 def _composition_settings(spec: TaskSpec) -> dict:
@@ -379,7 +379,7 @@ def _run_compose(spec: TaskSpec, out_dir: Path) -> Path:
     from ..pipeline import evaluate
 
     road = load_road(spec.road)
-    work = prepare_output_dir(_work_dir(out_dir, spec), "work")
+    work = _work_dir(out_dir, spec)  # made by the composition's writers
     comp = replace(CompositionConfig(), **_composition_settings(spec))
     # the worst case over nature's processes is lanegame compose's report, not the batch's
     cfg = evaluate.EvaluateConfig(composition=comp, nature_table=False)
@@ -411,7 +411,7 @@ def _run_evaluate(spec: TaskSpec, out_dir: Path) -> Path:
         # the exact front is evaluate's and reproduce's (front.csv), not the batch's
         front=False)
     basis_dir = _basis_dir(out_dir, spec)
-    work = prepare_output_dir(_work_dir(out_dir, spec), "work")
+    work = _work_dir(out_dir, spec)  # made by the compose task's writers
     rc = _compose_in_work(road, basis_dir, work, cfg)
     result = evaluate.evaluate_roads([road], basis_dir, cfg, {road.name: rc}, progress=False)
     frame = result.metrics.copy()

@@ -154,20 +154,12 @@ def crash_log(exc: BaseException) -> str:
     text = (f"lanegame {__version__}, {time.strftime('%Y-%m-%dT%H:%M:%S')}\n"
             f"argv: {sys.argv}\n\n" + "".join(traceback.format_exception(exc)))
     stamp = f"lanegame-crash-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.log"
-    for base in (os.environ.get("XDG_STATE_HOME"), os.path.expanduser("~/.local/state"),
-                 tempfile.gettempdir()):
-        if not base:
-            continue
-        try:
-            d = os.path.join(base, "lanegame") if base != tempfile.gettempdir() else base
-            os.makedirs(d, exist_ok=True)
-            path = os.path.join(d, stamp)
-            with open(path, "w") as fh:
-                fh.write(text)
-            return path
-        except OSError:
-            continue
-    return "(no writable place for a log)"
+    from ..evaluation.files import write_crash_log
+
+    places = [os.path.join(base, "lanegame") if base != tempfile.gettempdir() else base
+              for base in (os.environ.get("XDG_STATE_HOME"), os.path.expanduser("~/.local/state"),
+                           tempfile.gettempdir()) if base]
+    return write_crash_log(text, stamp, places) or "(no writable place for a log)"
 
 
 class Terminated(KeyboardInterrupt):

@@ -27,7 +27,8 @@ from pathlib import Path
 
 from ..adapters.registry import backend_names
 from ..errors import UserError
-from ..runio import run_directory, write_manifest
+from ..evaluation.files import write_demonstration_run
+from ..runio import run_directory
 from .options import add_memory_option, add_out_options, add_traffic_options, positive_int, seed
 
 EPILOG = """\
@@ -136,13 +137,9 @@ def run(args: argparse.Namespace) -> int:
 def _write(rd, demos, config, seed_value, started: float, store) -> int:
     import numpy as np
 
-    dataset_id = store.write(demos, rd.staging)
     mu = demos.mu(0.99)
-    write_manifest(rd.staging, "demos", config, seed_value, started, {
-        "road": demos.road, "road_source": demos.road_source, "dataset_id": dataset_id,
-        "dataset": f"{store.MINARI_DIR}/{dataset_id}", "steps_table": store.PARQUET,
-        "episodes": demos.n_episodes, "steps": demos.n_steps, "source": demos.source,
-        "mu_gamma_0.99": np.asarray(mu).tolist()})
+    dataset_id = write_demonstration_run(demos, rd.staging, "demos", config, seed_value,
+                                         started, {"mu_gamma_0.99": np.asarray(mu).tolist()})
     print(demos.describe())
     names = ", ".join(f"{n} {v:.4f}" for n, v in zip(demos.feature_names, mu, strict=True))
     print(f"mu (gamma 0.99): {names}")

@@ -4,11 +4,11 @@ with the paths they are installed at, and (``--copy DIR``) copy them out for edi
 from __future__ import annotations
 
 import argparse
-import shutil
 import textwrap
 from pathlib import Path
 
 from ..errors import UserError
+from ..evaluation.files import copy_files
 from ..road import natural_key
 from ..runio import check_out_path
 
@@ -71,12 +71,7 @@ def copy_examples(dest: Path) -> list[Path]:
                         f"(choose another DIR or move those files away)")
     if dest.exists() and not dest.is_dir():
         raise UserError(f"--copy: {dest} is a file, not a directory")
-    written = []
-    for src, target in targets:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(src, target)
-        written.append(target)
-    return written
+    return copy_files(targets)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -21,7 +21,8 @@ import argparse
 import time
 
 from ..errors import UserError
-from ..runio import run_directory, write_manifest
+from ..evaluation.files import write_demonstration_run
+from ..runio import run_directory
 from .options import add_out_options, positive_int, seed
 
 
@@ -91,11 +92,8 @@ def run(args: argparse.Namespace) -> int:
         demos = rec.record(road, cfg, progress=True)
         if demos.n_episodes == 0:
             raise UserError("no episode was completed; nothing written")
-        dataset_id = store.write(demos, rd.staging)
-        write_manifest(rd.staging, "record", cfg, cfg.seed, started, {
-            "road": demos.road, "road_source": demos.road_source, "dataset_id": dataset_id,
-            "dataset": f"{store.MINARI_DIR}/{dataset_id}", "steps_table": store.PARQUET,
-            "episodes": demos.n_episodes, "steps": demos.n_steps, "source": demos.source})
+        dataset_id = write_demonstration_run(demos, rd.staging, "record", cfg, cfg.seed,
+                                             started)
         print(demos.describe())
         print(f"wrote {rd.path}/{store.MINARI_DIR}/{dataset_id}, {store.PARQUET}, "
               f"manifest.json")

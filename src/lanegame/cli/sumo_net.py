@@ -1,5 +1,6 @@
 """``lanegame sumo-net ROAD --out DIR``: write a road as a SUMO network
-(:func:`lanegame.adapters.sumo.write_road_net`) into a run directory, checked to read back as
+(:func:`lanegame.adapters.sumo.write_road_net`: SUMO's own files, the one writer outside
+:mod:`lanegame.evaluation`) into a run directory, checked to read back as
 the road (:func:`lanegame.scenarios.net.discretise_net`)."""
 
 from __future__ import annotations
@@ -10,7 +11,8 @@ import time
 import numpy as np
 
 from ..adapters.sumo import sumo_geometry, write_road_net
-from ..runio import run_directory, write_manifest
+from ..evaluation.files import write_sumo_net_manifest
+from ..runio import run_directory
 from ..scenarios import load_road
 from ..scenarios.net import discretise_net
 
@@ -51,9 +53,7 @@ def run(args: argparse.Namespace) -> int:
         back = discretise_net(net)  # the written network must read back as the road
         if not np.array_equal(back.terrain, road.terrain):  # pragma: no cover - self-check
             raise RuntimeError(f"{net}: terrain does not round-trip")
-        write_manifest(rd.staging, "sumo-net", {"road": road.name,
-                                                "geometry": geometry.as_dict()}, None,
-                       started, {"net": net.name})
+        write_sumo_net_manifest(rd.staging, road.name, geometry.as_dict(), net, started)
     net = rd.path / net.name
     print(f"{net}: {road.rows} edges x {road.lanes} lanes, "
           f"{geometry.row_length:g} m per row")

@@ -9,13 +9,14 @@ from a SUMO floating-car-data trace (:mod:`lanegame.demos.fcd`, ``lanegame demos
 
 - :class:`Demonstrations` (:mod:`lanegame.demos.format`): the steps as flat arrays, the
   road and the source; ``mu(gamma)`` the Monte Carlo feature expectations;
-- :func:`load` / :func:`write`: the set on disk (needs ``pip install 'lanegame[demos]'``).
+- :func:`load`: the set on disk (needs ``pip install 'lanegame[demos]'``; written by
+  :func:`lanegame.evaluation.files.write_demonstrations`).
 
 Importing this package imports numpy and :mod:`lanegame.grid` only; Minari, highway-env and
 SUMO are imported by the functions that need them.
 """
 
 from .format import Demonstrations
-from .store import dataset_id_for, find_dataset, load, write
+from .store import dataset_id_for, find_dataset, load
 
-__all__ = ["Demonstrations", "dataset_id_for", "find_dataset", "load", "write"]
+__all__ = ["Demonstrations", "dataset_id_for", "find_dataset", "load"]

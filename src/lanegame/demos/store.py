@@ -24,7 +24,9 @@ its collision ``no_collision == -1``. The dataset's metadata holds, under ``lane
 road (name, source, lanes, rows, region length, terrain), the source of the set (policy,
 backend, traffic, human, trajectory file, ego) and the seed.
 
-**Writing** goes through Minari's storage API (``MinariStorage.new`` and
+**Writing** (:func:`lanegame.evaluation.files.write_demonstrations`; this module gives
+the values: :func:`spaces`, :func:`env_spec`, :func:`minari_metadata`, :func:`episode_buffer`)
+goes through Minari's storage API (``MinariStorage.new`` and
 ``update_episodes`` with whole-episode ``EpisodeBuffer`` objects). ``minari[create]``'s jax
 is needed only by Minari's ``DataCollector``, which appends one step at a time; lanegame has
 whole episodes as arrays, so reading and writing need ``minari`` and pyarrow only
@@ -33,7 +35,6 @@ whole episodes as arrays, so reading and writing need ``minari`` and pyarrow onl
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import re
@@ -42,17 +43,18 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import EnvironmentFault, UserError
+from ..errors import UserError
 from ..grid.space import COLLISION_VALUE, N_ACTIONS
 from .format import FORMAT_VERSION, Demonstrations, observation_nvec
 
-__all__ = ["MINARI_DIR", "PARQUET", "dataset_id_for", "find_dataset", "load", "require_minari",
-           "write"]
+__all__ = ["MINARI_DIR", "NAMESPACE_FILE", "PARQUET", "dataset_id_for", "env_spec",
+           "episode_buffer", "find_dataset", "load", "minari_metadata", "require_minari",
+           "source_kind", "spaces"]
 
 MINARI_DIR = "minari"
 PARQUET = "steps.parquet"
 DATA_FORMAT = "arrow"
-_NAMESPACE_FILE = "namespace_metadata.json"  # Minari's marker of a namespace directory
+NAMESPACE_FILE = "namespace_metadata.json"  # Minari's marker of a namespace directory
 
 
 def require_minari(what: str):
@@ -77,14 +79,14 @@ def dataset_id_for(road_name: str, kind: str) -> str:
     return f"lanegame/{_slug(road_name)}/{_slug(kind)}-v0"
 
 
-def _spaces(lanes: int, rows: int, region_length: int):
+def spaces(lanes: int, rows: int, region_length: int):
     from gymnasium import spaces
 
     return (spaces.MultiDiscrete(observation_nvec(lanes, rows, region_length), dtype=np.int64),
             spaces.Discrete(N_ACTIONS))
 
 
-def _env_spec(demos: Demonstrations):
+def env_spec(demos: Demonstrations):
     """``lanegame/GridRoad-v0``'s spec with the set's road (its file, or the built-in's name)
     as ``road``, so that ``MinariDataset.recover_environment()`` drives the same road."""
     from dataclasses import replace
@@ -99,7 +101,7 @@ def _env_spec(demos: Demonstrations):
     return replace(spec, kwargs={**spec.kwargs, "road": road})
 
 
-def _episode_buffer(demos: Demonstrations, e: int):
+def episode_buffer(demos: Demonstrations, e: int):
     from minari.data_collector.episode_buffer import EpisodeBuffer
 
     sl = demos.episode_slice(e)
@@ -132,88 +134,25 @@ def _lanegame_meta(demos: Demonstrations) -> dict:
             "meta": demos.meta}
 
 
-def write(demos: Demonstrations, out_dir: str | os.PathLike, dataset_id: str | None = None,
-          description: str | None = None) -> str:
-    """Write ``demos`` into ``out_dir`` (the layout of the module docstring): the Minari
-    dataset ``out_dir/minari/<dataset_id>`` and ``out_dir/steps.parquet``. ``dataset_id``
-    defaults to :func:`dataset_id_for` the road and the source's kind. Returns the id.
-
-    Write into a run's staging directory (:func:`lanegame.runio.run_directory`): the set
-    appears only when the run completes."""
-    minari = require_minari(str(out_dir))
-    from minari.dataset.minari_storage import MinariStorage
-
-    from ..runio import atomic_write_bytes
-
-    # absolute: pyarrow's partitioned writer joins a relative base directory twice
-    # (DIR/minari/.../data/DIR/minari/.../data/0)
-    out = Path(os.path.abspath(out_dir))
-    kind = str(demos.source.get("policy") or demos.source.get("kind") or "demos")
-    dataset_id = dataset_id or dataset_id_for(demos.road, kind)
-    minari.dataset.minari_dataset.parse_dataset_id(dataset_id)  # ValueError when malformed
-    root = out / MINARI_DIR
-    data = root / dataset_id / "data"
-    if data.exists():
-        raise UserError(f"{data}: a dataset is already there")
-    where = data / "metadata.json"  # the file being written, named when the disk refuses
-    try:
-        data.parent.mkdir(parents=True, exist_ok=False)
-        parts = dataset_id.split("/")[:-1]  # the namespaces, outermost first
-        for i in range(1, len(parts) + 1):
-            marker = root.joinpath(*parts[:i]) / _NAMESPACE_FILE
-            if not marker.exists():
-                where = marker
-                marker.write_text("{}")
-        where = data / "metadata.json"
-        obs_space, act_space = _spaces(demos.lanes, demos.rows, demos.region_length)
-        storage = MinariStorage.new(data, observation_space=obs_space, action_space=act_space,
-                                    env_spec=_env_spec(demos), data_format=DATA_FORMAT,
-                                    jpeg_encoding=False)
-        storage.update_metadata({
-            "dataset_id": dataset_id,
-            "algorithm_name": kind,
-            "author": {"lanegame"},
-            "code_permalink": "https://github.com/lanegame/lanegame",
-            "description": description or demos.describe(),
-            "minari_version": minari.__version__,
-            "lanegame": _lanegame_meta(demos),
-        })
-        # Minari 0.5.4 walks the whole directory for the dataset size after every episode
-        # (quadratic: minutes for 500 episodes); the size is computed once, at the end
-        storage.get_size = lambda: 0.0
-
-        def episodes():
-            nonlocal where
-            for e in range(demos.n_episodes):
-                where = data / str(e) / "part-0.arrow"
-                yield _episode_buffer(demos, e)
-            where = data / "metadata.json"
-
-        storage.update_episodes(episodes())
-        del storage.get_size
-        storage.update_metadata({"dataset_size": storage.get_size()})
-        where = out / PARQUET
-        buf = io.BytesIO()
-        demos.to_frame().to_parquet(buf, index=False)
-        atomic_write_bytes(out / PARQUET, buf.getvalue())
-    except OSError as exc:
-        if exc.filename is not None:  # the OS named it
-            raise
-        # pyarrow's and json's write errors name no file: the one being written
-        raise EnvironmentFault(f"{where}: cannot write ({_os_problem(exc)})") from None
-    return dataset_id
+def source_kind(demos: Demonstrations) -> str:
+    """The kind of the set's source (its policy, else its kind), which names the dataset."""
+    return str(demos.source.get("policy") or demos.source.get("kind") or "demos")
 
 
-def _os_problem(exc: OSError) -> str:
-    """The reason of an :class:`OSError`: the errno pyarrow embeds in its message (``Error
-    writing bytes to file. Detail: [errno 28] No space left on device``) as the system
-    words it, else its ``strerror``, else the message."""
-    m = re.search(r"\[errno (\d+)\]", str(exc))
-    if m:
-        return os.strerror(int(m.group(1)))
-    if exc.strerror:
-        return str(exc.strerror)
-    return (str(exc).splitlines() or [type(exc).__name__])[0]
+def minari_metadata(demos: Demonstrations, dataset_id: str, kind: str,
+                    description: str | None, minari_version: str) -> dict:
+    """The Minari dataset's metadata (the module docstring): its id, the source's kind, the
+    description (default :meth:`Demonstrations.describe`) and, under ``lanegame``, the road
+    and the source."""
+    return {
+        "dataset_id": dataset_id,
+        "algorithm_name": kind,
+        "author": {"lanegame"},
+        "code_permalink": "https://github.com/lanegame/lanegame",
+        "description": description or demos.describe(),
+        "minari_version": minari_version,
+        "lanegame": _lanegame_meta(demos),
+    }
 
 
 # -- reading -------------------------------------------------------------------------------------

@@ -40,10 +40,11 @@ from ..pipeline.demo import DemoConfig, DemoResult
 from ..runio import atomic_write_bytes, atomic_write_text, write_manifest
 from ..scenarios import Road, load_road
 from ..traffic import parse_traffic
+from .files import write_policy
 
 __all__ = ["PARTIAL", "below_expert", "checkpointer", "game_value_figure", "learn_and_write",
            "load_basis_result", "load_calibration_result", "load_demo_result", "load_finished",
-           "road_figure", "write_basis", "write_calibration", "write_demo"]
+           "road_figure", "write_basis", "write_calibration", "write_demo", "write_primitive"]
 
 # finished roads of an unfinished run, one pickle each (written and read only by this module,
 # inside the run's own staging directory), so that Ctrl-C keeps them and --resume skips them
@@ -153,13 +154,21 @@ def game_value_figure(road: Road, plot: RoadPlot, title: str) -> bytes:
 
 
 # -- a basis run ---------------------------------------------------------------------------------
+def write_primitive(policy: Policy, road_name: str, out: Path) -> Path:
+    """``policy`` as the primitive of road ``road_name`` in the basis directory ``out``:
+    ``out/policies/<road>.npz``, the file Phase 2 reads. Returns its path."""
+    path = Path(out) / "policies" / f"{road_name}.npz"
+    write_policy(policy, path)
+    return path
+
+
 def _write_road(res: RoadResult, cfg: BasisConfig, out: Path) -> None:
     """One road's policies (the first learner's also at policies/<road>.npz) and figures."""
     road = res.road
     for j, (learner, pol) in enumerate(res.policies.items()):
         if j == 0:
-            pol.save(out / "policies" / f"{road.name}.npz")
-        pol.save(out / "policies" / learner / f"{road.name}.npz")
+            write_primitive(pol, road.name, out)
+        write_policy(pol, out / "policies" / learner / f"{road.name}.npz")
     if cfg.figures and res.plot is not None:
         atomic_write_bytes(out / "figures" / f"{road.name}.png",
                            road_figure(road, res.plot, cfg.learners[0]))

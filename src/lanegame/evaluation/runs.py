@@ -59,6 +59,7 @@ from ..runio import (
 )
 from ..scenarios import load_road
 from ..traffic import parse_traffic
+from .files import write_policy
 from .sections import Report
 from .tables import md_table
 from .thesis_targets import targets, thesis_tables
@@ -128,7 +129,7 @@ def write_composition(rc: RoadComposition, out: Path, figures: bool | bytes = Tr
     _csv(out, "game_values.csv", rc.game_values)
     _csv(out, "games.csv", rc.games)
     for name, pol in rc.composites.items():
-        pol.save(out / COMPOSITION_FILES[name])
+        write_policy(pol, out / COMPOSITION_FILES[name])
     _csv(out, "assignment.csv", rc.assignment)
     _csv(out, "gate.csv", rc.gate)
     atomic_write_bytes(out / "gate.npz", npz_bytes(**rc.gate_arrays))
@@ -219,7 +220,7 @@ def write_composites(out: Path, road: str, composites: dict[str, Policy],
     :func:`lanegame.pipeline.evaluate.composite_names`): what :func:`reusable_composition`
     reads back."""
     for n, path in _cache_paths(out, road, cfg).items():
-        composites[n].save(path)
+        write_policy(composites[n], path)
 
 
 def _load_matching(path: Path, digest: str, want: dict, rows: int) -> Policy | None:
@@ -466,8 +467,9 @@ def load_evaluation(d: Path, config: EvaluateConfig | None = None) -> Evaluation
 def render_composites(result: EvaluationResult, render_dir: Path, steps: int = 60) -> None:
     """Save a few PNG frames of each road's composite driving ``steps`` steps in highway-env,
     into ``render_dir/<road>/``."""
-    from ..adapters.highway import render_drive
+    from ..adapters.highway import drive_frames
     from ..pipeline.evaluate import _calibrated_road
+    from .files import write_frames
 
     cfg = result.config
     for road_name in result.roads:
@@ -475,8 +477,8 @@ def render_composites(result: EvaluationResult, render_dir: Path, steps: int = 6
             result.compositions[road_name].road
         policy = result.composites[road_name]["composite"]
         target = prepare_output_dir(render_dir / road.name, "render")
-        paths = render_drive(_calibrated_road(road, cfg.calibrated), policy,
-                             min(steps, cfg.steps), cfg.seed, target)
+        paths = write_frames(target, drive_frames(_calibrated_road(road, cfg.calibrated),
+                                                  policy, min(steps, cfg.steps), cfg.seed))
         print(f"rendered {len(paths)} frames of {road.name} into {render_dir.name}/{road.name}")
 
 

@@ -158,21 +158,23 @@ class Policy:
             return self.table
         return np.take(self.table, np.arange(rows) % self.period, axis=2)
 
-    def save(self, path: str | Path, **extra) -> None:
-        """Save as ``.npz`` with the table, name and JSON metadata."""
+    def arrays(self, **extra) -> dict[str, np.ndarray]:
+        """The arrays of the policy's ``.npz`` file, in the file's order: ``table`` (C, L, R,
+        3), ``name`` (a 0-d string) and ``meta`` (0-d, the metadata and ``extra`` as JSON).
+        :func:`lanegame.evaluation.files.write_policy` writes them; :meth:`load` reads them
+        back."""
         import json
-
-        from ..runio import atomic_write_bytes, npz_bytes
 
         meta = dict(self.meta)
         meta.update(extra)
-        atomic_write_bytes(path, npz_bytes(table=self.table, name=np.array(self.name),
-                                           meta=np.array(json.dumps(meta, default=str))))
+        return {"table": self.table, "name": np.array(self.name),
+                "meta": np.array(json.dumps(meta, default=str))}
 
     @classmethod
     def load(cls, path: str | Path) -> Policy:
-        """Read a file written by :meth:`save`. A file that is not one (truncated, not an
-        .npz archive, arrays missing) raises ``ValueError`` with a plain reason (never
+        """Read a policy file (:meth:`arrays`, written by
+        :func:`lanegame.evaluation.files.write_policy`). A file that is not one (truncated,
+        not an .npz archive, arrays missing) raises ``ValueError`` with a plain reason (never
         numpy's advice to allow pickles, which would run code from the file)."""
         import json
         import zipfile
