@@ -144,7 +144,7 @@ _ALLOWED = {
     # the traffic modes, a typed spec beside the road's own traffic: parsed where it enters
     "traffic": {"errors"},
     "scenarios": {"errors", "road", "seeds", "traffic"},
-    # the grid imports no layer above it (a policy file is written through runio)
+    # the grid imports no layer above it (a policy gives its arrays; evaluation writes the file)
     "grid": _UTIL | {"road"},
     # the learners: the grid (and the road it is built from) only
     "learning": {"errors", "stats", "seeds", "road", "grid"},

@@ -3,8 +3,11 @@
 **Networks.** ``lanegame sumo-net ROAD --out DIR`` writes a road as a SUMO network
 (:func:`write_road_net`: ``DIR/<name>.nod.xml`` and ``DIR/<name>.edg.xml``, plain netconvert
 input, and ``netconvert --no-internal-links --no-turnarounds``'s ``DIR/<name>.net.xml``), one
-``Geometry.row_length``-metre edge per terrain row with the terrain as lane parameters. The
-format, and reading a network back as a road
+``Geometry.row_length``-metre edge per terrain row with the terrain as lane parameters.
+These files and the private driving network (:func:`drive_net`) are the one stated exception
+to "evaluation writes" (docs/architecture.md): SUMO's own network files, which netconvert and
+the simulator read and write on disk, are written here. The format, and reading a network
+back as a road
 (:func:`~lanegame.scenarios.net.discretise_net`, pure XML, no SUMO needed), live in
 :mod:`lanegame.scenarios.net`.
 
@@ -172,6 +175,10 @@ def fmt_number(x: float) -> str:
 
 
 def write_xml(path: Path, root: ET.Element) -> None:
+    """``root`` as the XML file ``path``, atomically, for SUMO to read."""
+    # the one writer outside lanegame.evaluation (docs/architecture.md, "Pipeline computes,
+    # evaluation writes"): SUMO's own network files, which the simulator itself needs on disk
+    # (netconvert reads the node and edge files and writes the .net.xml, SUMO loads it)
     from ..runio import atomic_write_bytes
 
     ET.indent(root)
