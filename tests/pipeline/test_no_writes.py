@@ -3,7 +3,7 @@ them back (:mod:`lanegame.evaluation.runs`).
 
 Two checks of "writes nothing": a scan of the pipeline's source for every call that writes a
 file (an open for writing, pandas' and numpy's writers, savefig, mkdir, shutil's copies, the
-package's own atomic writers, manifests and run directories, ``Policy.save``), and a run of
+package's own atomic writers, manifests and run directories, a ``.save``), and a run of
 Phase 2 and the evaluation on a small road in an empty working directory that must stay empty.
 Then the loaders' round trips: written, then read back, the tables and arrays are equal.
 """
@@ -36,7 +36,7 @@ WRITING_METHODS = frozenset({"write_text", "write_bytes", "to_csv", "to_parquet"
 WRITING_FUNCTIONS = frozenset({"atomic_write_text", "atomic_write_bytes", "write_manifest",
                                "run_directory", "prepare_output_dir"})
 #: Writers of the standard library and numpy, as attributes of their module (``np.save`` and
-#: ``Policy.save`` are both caught: ``save`` is a writing method)
+#: a policy's ``.save`` are both caught: ``save`` is a writing method)
 MODULES_THAT_WRITE = {"np": {"save", "savez", "savez_compressed"},
                       "shutil": {"copy", "copy2", "copyfile", "copytree", "move", "rmtree"},
                       "os": {"makedirs", "mkdir", "rename", "replace", "remove", "unlink"}}

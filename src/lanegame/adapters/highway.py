@@ -608,8 +608,8 @@ def drive_frames(road, policy: Policy, steps: int, seed: int,
                  ) -> list[tuple[int, np.ndarray]]:
     """Drive ``policy`` for ``steps`` decisions headless and render ``frames`` of them (evenly
     spaced) with the terrain drawn on the road: ``(step, image)`` pairs, each image an RGB
-    array ``(height, width, 3)``. The adapter renders; :func:`lanegame.evaluation.files.
-    write_frames` writes them as PNG files."""
+    array ``(height, width, 3)``. The adapter renders;
+    :func:`lanegame.evaluation.files.write_frames` writes them as PNG files."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     from ..grid.space import car_space
     from .base import policy_action
