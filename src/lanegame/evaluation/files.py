@@ -32,7 +32,8 @@ from ..runio import atomic_write_bytes, atomic_write_text, npz_bytes, write_mani
 if TYPE_CHECKING:
     import numpy as np
 
-    from ..demos.format import Demonstrations
+    # by its module: two classes are named Demonstrations (a set, and the learners' input)
+    from ..demos import format as demo_format
     from ..grid.space import Policy
 
 __all__ = ["copy_files", "write_crash_log", "write_demonstration_run", "write_demonstrations",
@@ -48,7 +49,7 @@ def write_policy(policy: Policy, path: str | os.PathLike, **extra: Any) -> None:
 
 
 # -- demonstration sets --------------------------------------------------------------------------
-def write_demonstrations(demos: Demonstrations, out_dir: str | os.PathLike,
+def write_demonstrations(demos: demo_format.Demonstrations, out_dir: str | os.PathLike,
                          dataset_id: str | None = None, description: str | None = None) -> str:
     """Write ``demos`` into ``out_dir`` (the layout of :mod:`lanegame.demos.store`): the
     Minari dataset ``out_dir/minari/<dataset_id>``, written by Minari's storage API, and
@@ -128,8 +129,9 @@ def _os_problem(exc: OSError) -> str:
     return (str(exc).splitlines() or [type(exc).__name__])[0]
 
 
-def write_demonstration_run(demos: Demonstrations, out: Path, command: str, config: Any,
-                            seed: int | None, started: float, extra: dict | None = None) -> str:
+def write_demonstration_run(demos: demo_format.Demonstrations, out: Path, command: str,
+                            config: Any, seed: int | None, started: float,
+                            extra: dict | None = None) -> str:
     """The run directory of ``lanegame demos`` or ``record`` (``command``): the set
     (:func:`write_demonstrations`) and ``manifest.json`` (``config``, ``seed``, ``started`` a
     ``time.time()``; the road, the set's place, its size and source, then ``extra``). Returns
