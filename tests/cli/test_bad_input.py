@@ -370,8 +370,8 @@ CASES = [
      ["--steps 1 x --episodes 1,000,000,000", "the run needs about 350 GiB",
       "episodes' statistics", "376 bytes each", "over the limit"]),
     ("demo-episodes-max-memory", ["demo", "R3", "--episodes", "1000000", "--steps", "1",
-                                  "--max-memory", "100M"], 2,
-     ["the run needs about 397 MiB", "over the limit of 100 MiB (--max-memory)"]),
+                                  "--max-memory", "300M"], 2,  # R3's model: ~204 MiB
+     ["the run needs about 397 MiB", "over the limit of 300 MiB (--max-memory)"]),
     ("demos-many-episodes", ["demos", "R3", "--episodes", "1000000000", "--out", "x"], 2,
      ["--steps 2,500 x --episodes 1,000,000,000", "recorded steps of the set",
       "over the limit"]),
@@ -491,6 +491,16 @@ CASES = [
                                        "x"], 2, ["--collision-tolerance: -1"]),
     ("batch-suite-collision-tolerance", ["batch", "s-coll-tol.toml", "--out", "x"], 2,
      ["s-coll-tol.toml: batch.settings.collision_tolerance: -0.001", "rate >= 0"]),
+    # --- the third round: one home for every vocabulary ---
+    ("basis-unknown-learner", ["basis", "R3", "--learner", "uniform", "--out", "x"], 2,
+     ["--learner: 'uniform': unknown learner", "mwal, lpal, projection, bc"]),
+    ("basis-records-from-a-simulator", ["basis", "R3", "--learner", "mwal,bc", "--demos-from",
+                                        "highway", "--out", "x"], 2,
+     ["bc: needs state-action records", "got highway"]),
+    ("basis-step-size", ["basis", "R3", "--step-size", "fast", "--out", "x"], 2,
+     ["--step-size", "'fast'", "tuned", "optimistic"]),
+    ("evaluate-scenario-suffix", ["evaluate", B, "--scenario", "five_lane.net.xml", "--out",
+                                  "x"], 2, ["--scenario: five_lane.net.xml", "(.sumocfg)"]),
 ]
 
 

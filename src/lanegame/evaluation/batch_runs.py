@@ -23,6 +23,8 @@ from .runs import write_stat_tables, write_table
 if TYPE_CHECKING:
     import pandas as pd
 
+    from ..pipeline.verdicts import Verdicts
+
 __all__ = ["write_batch_results", "write_rows"]
 
 
@@ -45,15 +47,14 @@ def write_rows(path: Path, rows: list[dict], replicates: list[dict] | None = Non
 
 
 def write_batch_results(out: Path, table: pd.DataFrame, replicates: pd.DataFrame,
-                        tolerances: dict[str, float], config: Any, started: float,
+                        verdicts: Verdicts | None, config: Any, started: float,
                         extra: dict) -> None:
     """A batch's combined results into its run directory ``out``: ``metrics.csv`` and
-    ``metrics.parquet`` (``table``, every task's rows in plan order), the tables of the
-    drives when there are any (``replicates``:
-    :func:`lanegame.evaluation.runs.write_stat_tables`, with the demonstrator's margins
-    ``tolerances``) and ``manifest.json`` (``config``, ``started`` a ``time.time()``, the
-    run's counts in ``extra``)."""
+    ``metrics.parquet`` (``table``, every task's rows in plan order), the drives and their
+    verdicts when there are drives (``replicates``, ``verdicts``:
+    :func:`lanegame.evaluation.runs.write_stat_tables`) and ``manifest.json`` (``config``,
+    ``started`` a ``time.time()``, the run's counts in ``extra``)."""
     write_table(out, "metrics", table, parquet=True)
-    if len(replicates):
-        write_stat_tables(out, replicates, table, tolerances=tolerances)
+    if verdicts is not None:
+        write_stat_tables(out, replicates, verdicts)
     write_manifest(out, "batch", config, None, started, extra)
