@@ -26,7 +26,7 @@ TOL = 1e-12
 
 #: (layer trailing axes, action blocks' trailing axes) as the pipeline passes them: one
 #: policy; m policies side by side; k features under one policy; regions x primitives (the
-#: composition's region values); every row at once (push_forward)
+#: composition's region values); every row at once (the rows as trailing columns)
 TRAILING = [((), ()), ((1,), (1,)), ((4,), (4,)), ((6,), (1,)), ((3, 2), (1, 2)),
             ((2, 3), (2, 1)), ((5,), (5,))]
 

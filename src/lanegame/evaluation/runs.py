@@ -483,7 +483,7 @@ def render_composites(result: EvaluationResult, render_dir: Path, steps: int = 6
     """Save a few PNG frames of each road's composite driving ``steps`` steps in highway-env,
     into ``render_dir/<road>/``."""
     from ..adapters.highway import drive_frames
-    from ..pipeline.evaluate import _calibrated_road
+    from ..pipeline.evaluate import with_calibration
     from .files import write_frames
 
     cfg = result.config
@@ -492,7 +492,7 @@ def render_composites(result: EvaluationResult, render_dir: Path, steps: int = 6
             result.compositions[road_name].road
         policy = result.composites[road_name]["composite"]
         target = prepare_output_dir(render_dir / road.name, "render")
-        paths = write_frames(target, drive_frames(_calibrated_road(road, cfg.calibrated),
+        paths = write_frames(target, drive_frames(with_calibration(road, cfg.calibrated),
                                                   policy, min(steps, cfg.steps), cfg.seed))
         print(f"rendered {len(paths)} frames of {road.name} into {render_dir.name}/{road.name}")
 

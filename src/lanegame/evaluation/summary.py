@@ -24,13 +24,13 @@ from ..pipeline.verdicts import (
 )
 from ..road import natural_key
 from .compare import (
-    _pct,
-    _thesis_pairs,
     aggregate_lines,
     agreement_lines,
     composite_lines,
     equivalence_count,
     equivalence_lines,
+    pct,
+    thesis_pairs,
     verdict_lines,
 )
 
@@ -119,8 +119,8 @@ def _pair_line(t: pd.DataFrame, rho: pd.DataFrame, a: str, b: str
         assert isinstance(k, tuple)  # a label of the (variant, road, policy) index
         if largest is None or abs(d.at[k]) > largest[0]:
             largest = (abs(d.at[k]), (f"{name} of {k[2]} on {k[1]}: "
-                                     f"{_pct(w[(metric, a)].at[k])} vs "
-                                     f"{_pct(w[(metric, b)].at[k])}"))
+                                     f"{pct(w[(metric, a)].at[k])} vs "
+                                     f"{pct(w[(metric, b)].at[k])}"))
     if not parts and not beyond:
         return None, None
     text = f"{a} vs {b}:"
@@ -146,7 +146,7 @@ def _thesis_lines(t: pd.DataFrame, reference: dict[str, pd.DataFrame]) -> list[s
         ref = reference.get(metric)
         if ref is None or grid.empty:
             continue
-        pairs = _thesis_pairs(grid, ref, metric)
+        pairs = thesis_pairs(grid, ref, metric)
         comp = pairs[pairs.policy == COMPOSITE]
         if len(comp):
             lower = int((comp["ours"] < comp["thesis"]).sum())
