@@ -8,7 +8,7 @@ from pathlib import Path
 
 import lanegame
 from lanegame.pipeline.evaluate import COMPOSITES
-from lanegame.pipeline.results import COMPOSITION_FILES
+from lanegame.pipeline.results import COMPOSITION_NAMES
 from lanegame.pipeline.roles import EXPERT, ORACLE, Role, is_primitive, policy_order, role_of
 
 
@@ -24,7 +24,7 @@ def test_roles_of_names():
 
 
 def test_every_composite_the_pipeline_makes_is_a_composite():
-    assert {role_of(n) for n in (*COMPOSITES, *COMPOSITION_FILES)} == {Role.COMPOSITE}
+    assert {role_of(n) for n in (*COMPOSITES, *COMPOSITION_NAMES)} == {Role.COMPOSITE}
 
 
 def test_policy_order():

@@ -28,6 +28,7 @@ from lanegame import cli
 from lanegame.errors import SettingError, UserError
 from lanegame.evaluation import basis_runs
 from lanegame.evaluation.basis_runs import basis_of, load_basis, load_calibration, write_basis
+from lanegame.evaluation.files import write_policy
 from lanegame.grid.space import Policy
 from lanegame.learning.composition import CompositionConfig
 from lanegame.pipeline.basis import BasisConfig, basis_roads, run_basis
@@ -193,7 +194,7 @@ def test_a_policy_rebuilt_or_read_back_is_the_same_to_the_bit(tmp_path):
     p = Policy(raw, "p", {"k": 1})
     assert not np.array_equal(p.table, raw)  # normalised when made
     assert raw.flags.writeable  # the caller's array is left alone
-    p.save(tmp_path / "p.npz")
+    write_policy(p, tmp_path / "p.npz")
     back = Policy.load(tmp_path / "p.npz")
     np.testing.assert_array_equal(back.table, p.table)
     again = dataclasses.replace(p, name="q", normalise=False)

@@ -50,12 +50,13 @@ from ..road import natural_key
 from ..runio import atomic_write_bytes, atomic_write_text, write_manifest
 from ..scenarios import Road, load_road
 from ..traffic import parse_traffic
+from .files import write_policy
 
 __all__ = ["PARTIAL", "POLICIES", "basis_of", "below_expert", "checkpointer",
            "game_value_figure", "learn_and_write", "load_basis", "load_basis_result",
            "load_calibration", "load_calibration_result", "load_demo_result", "load_finished",
            "policy_path", "read_json_object", "road_figure", "write_basis", "write_calibration",
-           "write_demo"]
+           "write_demo", "write_primitive"]
 
 #: A basis run's policies: ``DIR/policies/<road>.npz`` (the first learner's, Phase 2's input)
 #: and ``DIR/policies/<learner>/<road>.npz`` (every learner's).
@@ -176,13 +177,21 @@ def game_value_figure(road: Road, plot: RoadPlot, title: str) -> bytes:
 
 
 # -- a basis run ---------------------------------------------------------------------------------
+def write_primitive(policy: Policy, road_name: str, out: Path) -> Path:
+    """``policy`` as the primitive of road ``road_name`` in the basis directory ``out``:
+    ``out/policies/<road>.npz``, the file Phase 2 reads. Returns its path."""
+    path = policy_path(out, road_name)
+    write_policy(policy, path)
+    return path
+
+
 def _write_road(res: RoadResult, cfg: BasisConfig, out: Path) -> None:
     """One road's policies (the first learner's also at policies/<road>.npz) and figures."""
     road = res.road
     for j, (learner, pol) in enumerate(res.policies.items()):
         if j == 0:
-            pol.save(policy_path(out, road.name))
-        pol.save(policy_path(out, road.name, learner))
+            write_primitive(pol, road.name, out)
+        write_policy(pol, policy_path(out, road.name, learner))
     if cfg.figures and res.plot is not None:
         atomic_write_bytes(out / "figures" / f"{road.name}.png",
                            road_figure(road, res.plot, cfg.learners[0]))
