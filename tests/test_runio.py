@@ -21,6 +21,7 @@ from lanegame.runio import (
     INCOMPLETE,
     RunComplete,
     atomic_write_text,
+    read_checkpoint,
     run_directory,
     staging_dir,
 )
@@ -230,6 +231,22 @@ def test_basis_keeps_finished_roads_on_ctrl_c_and_resume_matches(tmp_path, monke
     b = pd.read_csv(tmp_path / "ref" / "basis.csv").drop(columns="seconds")
     pd.testing.assert_frame_equal(a, b)
     assert not staging.exists() and not (out / PARTIAL).exists()
+
+
+def test_read_checkpoint_keeps_only_a_readable_result_of_its_type(tmp_path):
+    import pickle
+
+    good = tmp_path / "good.pkl"
+    good.write_bytes(pickle.dumps({"road": "R1", "result": 3.5}))
+    assert read_checkpoint(good, float) == {"road": "R1", "result": 3.5}
+    assert read_checkpoint(good, str) is None  # another kind of result
+    assert read_checkpoint(tmp_path / "absent.pkl", float) is None
+    cut = tmp_path / "cut.pkl"
+    cut.write_bytes(good.read_bytes()[:-3])  # truncated by a crash mid-write
+    assert read_checkpoint(cut, float) is None
+    other = tmp_path / "list.pkl"
+    other.write_bytes(pickle.dumps([1, 2]))
+    assert read_checkpoint(other, float) is None
 
 
 # -- the size guard ------------------------------------------------------------------------------

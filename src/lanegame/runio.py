@@ -27,6 +27,7 @@ import contextlib
 import dataclasses
 import json
 import os
+import pickle
 import platform
 import shutil
 import sys
@@ -395,6 +396,21 @@ def npz_bytes(**arrays: Any) -> bytes:
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def read_checkpoint(path: str | os.PathLike, result_type: type) -> dict | None:
+    """A checkpoint pickle an interrupted run left at ``path`` (a dict whose ``"result"`` is a
+    ``result_type``), or None when it is absent, unreadable, from another version of the
+    classes or not one. Only a run's own staging directory holds these files, written by this
+    package's checkpointers, so unpickling them runs no one else's code."""
+    try:
+        saved = pickle.loads(Path(path).read_bytes())
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError, TypeError,
+            ImportError):
+        return None
+    if not isinstance(saved, dict) or not isinstance(saved.get("result"), result_type):
+        return None
+    return saved
 
 
 def versions() -> dict[str, str]:

@@ -47,7 +47,7 @@ from ..pipeline.calibrate import CalibrateConfig, CalibrationResult
 from ..pipeline.demo import DemoConfig, DemoResult
 from ..pipeline.values import Basis, Calibration
 from ..road import natural_key
-from ..runio import atomic_write_bytes, atomic_write_text, write_manifest
+from ..runio import atomic_write_bytes, atomic_write_text, read_checkpoint, write_manifest
 from ..scenarios import Road, load_road
 from ..traffic import parse_traffic
 from .files import write_policy
@@ -86,16 +86,9 @@ def load_finished(out: Path, roads: list[Road], cfg: BasisConfig) -> dict[str, R
     ``cfg`` (:func:`checkpointer`), by name; absent or unreadable checkpoints are left out."""
     found = {}
     for road in roads:
-        path = Path(out) / PARTIAL / f"{road.name}.pkl"
-        try:
-            saved = pickle.loads(path.read_bytes())
-        except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError,
-                TypeError):
-            continue  # absent or unreadable: learn the road again
-        key = _checkpoint_key(road, cfg)
-        if (isinstance(saved, dict) and saved.get("road") == key["road"]
-                and saved.get("config") == key["config"]
-                and isinstance(saved.get("result"), RoadResult)):
+        saved = read_checkpoint(Path(out) / PARTIAL / f"{road.name}.pkl", RoadResult)
+        key = _checkpoint_key(road, cfg)  # absent, unreadable or other: learn the road again
+        if saved is not None and all(saved.get(k) == v for k, v in key.items()):
             found[road.name] = saved["result"]
     return found
 

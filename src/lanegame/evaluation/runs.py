@@ -65,6 +65,7 @@ from ..runio import (
     atomic_write_text,
     npz_bytes,
     prepare_output_dir,
+    read_checkpoint,
     write_manifest,
 )
 from ..scenarios import load_road
@@ -317,15 +318,10 @@ def load_finished_roads(out: Path, roads: list, basis_hash: str, cfg: EvaluateCo
     unreadable or differently made checkpoints are left out (those roads are driven again)."""
     found = {}
     for road in roads:
-        path = Path(out) / ROAD_CHECKPOINTS / f"{road.name}.pkl"
-        try:
-            saved = pickle.loads(path.read_bytes())
-        except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError,
-                TypeError, ImportError):
-            continue
+        saved = read_checkpoint(Path(out) / ROAD_CHECKPOINTS / f"{road.name}.pkl",
+                                EvaluationResult)
         key = _road_key(road, basis_hash, cfg)
-        if (isinstance(saved, dict) and all(saved.get(k) == v for k, v in key.items())
-                and isinstance(saved.get("result"), EvaluationResult)):
+        if saved is not None and all(saved.get(k) == v for k, v in key.items()):
             found[road.name] = saved["result"]
     return found
 
