@@ -57,6 +57,10 @@ _OLD_MARKERS = ("manifest.json", "ledger.sqlite")
 _umask_lock = threading.Lock()
 
 
+#: How a kept unfinished run is said (the note an interruption carries to the command line).
+KEPT = "the unfinished run is kept in"
+
+
 def _umask() -> int:
     """The process's umask (read by setting and restoring it, under a lock)."""
     with _umask_lock:
@@ -319,10 +323,13 @@ def run_directory(path: str | os.PathLike | None, command: str, *, setting: str 
         raise
     try:
         yield RunDir(out, staging, resumed)
-    except BaseException:
+    except BaseException as exc:
         if can_resume and _has_results(staging):
-            print(f"lanegame: the unfinished run is kept in {staging} (--resume finishes it)",
-                  file=sys.stderr)
+            kept = f"{KEPT} {staging} (--resume finishes it)"
+            if isinstance(exc, KeyboardInterrupt):  # said on the command's one "interrupted"
+                exc.add_note(kept)                  # line (lanegame.cli), after the bars close
+            else:
+                print(f"lanegame: {kept}", file=sys.stderr)
         else:
             _remove(staging)
             for p in reversed(created):

@@ -421,7 +421,8 @@ CASES = [
      ["noR1: --basis: has no R1 (policies/R1.npz)", "road6", "region 3 is R1",
       "R3 -> R4 -> R1", "--use"]),
     ("evaluate-basis-lacks-plan-primitive", ["evaluate", "--basis", "noR1", "--roads", "road6",
-                                             "--out", "x"], 2, ["has no R1", "road6"]),
+                                             "--out", "x"], 2,
+     ["has no R1", "road6", "learn it into the basis, or give a basis that has it"]),
     ("compose-use-duplicate", ["compose", "road6", B, "--use", "R1,R3,R1", "--out", "x"], 2,
      ["--use: 'R1,R3,R1': R1 named more than once"]),
     ("evaluate-roads-empty-name", ["evaluate", B, "--roads", "", "--out", "x"], 2,
@@ -764,8 +765,8 @@ def test_sigterm_is_handled_as_ctrl_c(tmp_path, monkeypatch, capsys, sig, status
     err = [x[x.index("lanegame: "):] for x in re.split(r"[\r\n]", capsys.readouterr().err)
            if "lanegame: " in x]
     assert code == status and signal.getsignal(signal.SIGTERM) is before
-    assert err == [f"lanegame: the unfinished run is kept in {out}.incomplete (--resume "
-                        f"finishes it)", "lanegame: interrupted"]
+    assert err == [f"lanegame: interrupted; the unfinished run is kept in {out}.incomplete "
+                   f"(--resume finishes it)"]
     assert not out.exists() and sorted(p.name for p in (
         tmp_path / "run.incomplete" / PARTIAL).iterdir()) == ["R1.pkl"]
 
@@ -784,7 +785,7 @@ def test_sigterm_from_outside_exits_143_with_one_line(tmp_path):
     proc.send_signal(signal.SIGTERM)
     err = proc.communicate(timeout=60)[1]
     assert proc.returncode == 143 and "Traceback" not in err
-    assert err.strip().splitlines()[-1] == "lanegame: interrupted"
+    assert err.strip().splitlines()[-1].startswith("lanegame: interrupted")
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 

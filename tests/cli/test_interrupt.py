@@ -65,7 +65,7 @@ def test_ctrl_c_stops_the_command_and_its_workers_within_5_s(tmp_path, argv, pid
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130, err
     assert elapsed < 5, f"{elapsed:.1f} s from Ctrl-C to exit"
-    assert err.strip().splitlines()[-1] == "lanegame: interrupted", err
+    assert err.strip().splitlines()[-1].startswith("lanegame: interrupted"), err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err
     time.sleep(0.5)
     assert _group(proc.pid) == [], "worker processes were left running"

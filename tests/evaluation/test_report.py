@@ -375,3 +375,16 @@ def test_batch_settings_per_task(tmp_path):
     tasks = sec.tables[1][1]
     assert list(tasks["task"]) == ["evaluate-road1-s0", "evaluate-road6-s1"]
     assert list(tasks["seed"]) == [0, 1]
+
+
+def test_headers_in_words_match_whole_parts_of_a_name():
+    from lanegame.evaluation.tables import header_words
+
+    assert header_words("off_paved_ci95") == "off-paved ± 95%"
+    assert header_words("lp_value") == "LP value"
+    assert header_words("mw_check_bound") == "MW check bound"
+    assert header_words("p_value") == "P value"
+    # a part's letters inside another word stay as they are ("step_" holds "p_")
+    assert header_words("reward_per_step_ci95") == "reward per step ± 95%"
+    assert header_words("help_lp") == "help LP"
+    assert header_words("composite") == "composite"

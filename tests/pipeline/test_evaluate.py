@@ -377,7 +377,10 @@ def test_interrupted_evaluate_keeps_finished_roads_and_resume_drives_the_rest(
     monkeypatch.setattr(evaluate, "evaluate_road", interrupted)
     part = tmp_path / "part"
     code, _, err = run(capsys, *args, "--out", str(part))
-    assert code == 130 and err.strip().splitlines()[-1] == "lanegame: interrupted"
+    # one line: the interruption and where the finished road is kept
+    assert code == 130 and [x for x in err.splitlines() if "lanegame: " in x] == [
+        f"lanegame: interrupted; the unfinished run is kept in {part}.incomplete "
+        f"(--resume finishes it)"]
     assert not part.exists()
     assert sorted(p.name for p in (tmp_path / "part.incomplete" / ".finished-roads").iterdir()
                   ) == ["road1.pkl"]

@@ -21,8 +21,9 @@ Failures end here as one line on stderr and no traceback:
   traceback, for a bug report;
 * a closed stdout (``lanegame roads thesis | head -3``): quiet, as Python's documentation on
   SIGPIPE recommends;
-* Ctrl-C (SIGINT) and SIGTERM: ``lanegame: interrupted``, a resumable run kept for
-  ``--resume``; exit status 130 and 143 (128 + the signal's number, as a shell reports it);
+* Ctrl-C (SIGINT) and SIGTERM: one line, ``lanegame: interrupted`` (and, for a run kept for
+  ``--resume``, ``; the unfinished run is kept in DIR.incomplete (--resume finishes it)``);
+  exit status 130 and 143 (128 + the signal's number, as a shell reports it);
 * ``--resume`` on a complete run: one line saying so, nothing changed, exit status 0;
 * a ``TQDM_*`` variable tqdm cannot use (``TQDM_MININTERVAL=abc``): a warning line naming
   it, the variable ignored, the command run (:func:`lanegame.cli.options.
@@ -52,7 +53,7 @@ from ..errors import (
     option_name,
     os_error_message,
 )
-from ..runio import RunComplete
+from ..runio import KEPT, RunComplete
 from .options import (
     NEGATIVE_VALUE,
     absolute_paths,
@@ -278,7 +279,8 @@ def _dispatch(args: argparse.Namespace, typed: dict[str, str] | None = None) -> 
         return 0
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (Terminated): the same line
         _clear_progress()
-        print("lanegame: interrupted", file=sys.stderr)
+        kept = [n for n in getattr(exc, "__notes__", ()) if n.startswith(KEPT)]
+        print("lanegame: interrupted" + (f"; {kept[-1]}" if kept else ""), file=sys.stderr)
         return 128 + (exc.signum if isinstance(exc, Terminated) else int(signal.SIGINT))
     except MemoryError:
         # the guards refuse what they can foresee; this is what they did not: name both causes

@@ -23,9 +23,9 @@ __all__ = ["PAGE_PX", "header_words", "html_table", "md_table", "reference_table
 #: (measured in Chromium: up to 6% under the rendered width).
 PAGE_PX = 1120
 
-# a column name's words: the parts of a name that are not English words
-_WORDS = (("off_paved", "off-paved"), ("_ci95", " ± 95%"), ("ci95", "± 95%"),
-          ("lp_", "LP "), ("mw_", "MW "), ("_lp", " LP"), ("_mw", " MW"), ("p_", "P "))
+# a column name's words: the parts of a name that are not English words, matched as whole
+# parts between underscores (so that "step_" is not read as a "p" part)
+_WORDS = {"lp": "LP", "mw": "MW", "p": "P", "ci95": "± 95%"}
 
 
 def header_words(name: object) -> str:
@@ -35,9 +35,8 @@ def header_words(name: object) -> str:
     text = str(name)
     if "_" not in text:
         return text
-    for raw, words in _WORDS:
-        text = text.replace(raw, words)
-    return text.replace("_", " ").strip()
+    parts = text.replace("off_paved", "off-paved").split("_")
+    return " ".join(_WORDS.get(w, w) for w in parts if w).strip()
 
 
 def table_cells(df: pd.DataFrame, index: bool = False,

@@ -131,12 +131,13 @@ def road_plan(road: Road) -> list[str | None]:
     return plan
 
 
-def check_plan(road: Road, basis: Basis) -> None:
+def check_plan(road: Road, basis: Basis, subset: bool = True) -> None:
     """Refuse composing ``road`` from a basis of the thesis's basis roads (every primitive
     named R1..R8) that lacks a primitive the road's regions are built from
     (:func:`road_plan`): road6 (R3 -> R4 -> R1) from a basis without R1 would be composed
     from the other primitives without a word. One-line :class:`SettingError` of ``basis``
-    naming the missing primitive(s) (``use`` composes from a subset knowingly)."""
+    naming the missing primitive(s); with ``subset`` it points to ``use`` (compose's way to
+    compose from a subset knowingly; ``evaluate`` has none)."""
     from ..scenarios import load_suite
 
     names = basis.names
@@ -149,8 +150,10 @@ def check_plan(road: Road, basis: Basis) -> None:
         raise SettingError("basis", f"has no {', '.join(missing)} (policies/"
                                     f"{missing[0]}.npz), a primitive {road.name} needs "
                                     f"({where}; its plan: "
-                                    f"{' -> '.join(p or '?' for p in plan)}); learn it, or "
-                                    f"name the primitives to compose from with `use`",
+                                    f"{' -> '.join(p or '?' for p in plan)}); learn it"
+                                    + (", or name the primitives to compose from with `use`"
+                                       if subset else " into the basis, or give a basis that "
+                                       "has it"),
                            basis.source or None)
 
 

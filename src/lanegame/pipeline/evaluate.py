@@ -472,6 +472,6 @@ def check_roads(roads: list[Road], basis: Basis, cfg: EvaluateConfig,
     for road in roads:
         driven_road(road, calibration)
         check_fit(road, basis)
-        check_plan(road, basis)  # the basis holds every primitive the road needs
+        check_plan(road, basis, subset=False)  # the basis holds every primitive the road needs
         check_size(road, limit=max_memory)
         road_traffic(cfg, road, calibration)  # and the traffic mode every road's simulator
