@@ -21,7 +21,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-__all__ = ["KINDS", "cell", "column_kind", "count", "fixed", "rate", "seconds", "share"]
+__all__ = ["KINDS", "cell", "column_kind", "count", "fixed", "rate", "seconds", "share",
+           "small_rate"]
 
 KINDS = ("seconds", "share", "count", "rate")
 
@@ -64,6 +65,18 @@ def seconds(x: float) -> str:
 def rate(x: float) -> str:
     """Four decimals, without a negative zero (``0.0150``)."""
     return fixed(4)(x)
+
+
+def small_rate(x: float) -> str:
+    """A rate in a sentence: four decimals, or as many as show two significant digits of a
+    rate below 0.001 (``0.0008`` -> ``0.00080``, ``1.9e-5`` -> ``0.000019``), so that a rare
+    collision is not printed as ``0.0000``; exactly 0 is ``0``."""
+    import math
+
+    if x == 0 or not math.isfinite(x):
+        return "0" if x == 0 else f"{x}"
+    digits = max(4, 1 - math.floor(math.log10(abs(x))))
+    return f"{x:.{digits}f}"
 
 
 def share(x: float) -> str:

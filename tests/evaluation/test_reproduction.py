@@ -450,3 +450,13 @@ def test_gate_panel_is_legible_at_100_percent():
                   and ax.get_legend().get_title().get_text() == "drives the cell")
     texts = [t.get_text() for t in legend.get_texts()]
     assert set(names) <= set(texts) and min(t.get_fontsize() for t in legend.get_texts()) >= 10
+
+
+def test_a_rare_collision_rate_is_not_printed_as_zero():
+    from lanegame.fmt import small_rate
+
+    assert small_rate(0.0) == "0"
+    assert small_rate(0.0115) == "0.0115"  # four decimals as the tables
+    assert small_rate(0.0008) == "0.00080"  # two significant digits below 0.001
+    assert small_rate(1.9e-5) == "0.000019"
+    assert float(small_rate(3.3e-7)) == pytest.approx(3.3e-7)

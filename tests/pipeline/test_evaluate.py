@@ -48,6 +48,15 @@ def one_line_error(code, err, *needles):
         assert n in lines[0], lines[0]
 
 
+def _wrote(stdout: str, out) -> set[str]:
+    """The files evaluate's "wrote" line names, each checked to exist in ``out``."""
+    line = next(x for x in stdout.splitlines() if x.startswith(f"wrote {out}/"))
+    names = set(line.removeprefix(f"wrote {out}/").split(", "))
+    missing = [n for n in names if not (out / n.rstrip("/")).exists()]
+    assert not missing, f"the wrote line names files that are not there: {missing}"
+    return names
+
+
 def test_compose_writes_everything(capsys, tmp_path, basis_dir):
     out = tmp_path / "c"
     code, stdout, _ = run(capsys, "compose", "road1", "--basis", str(basis_dir), "--use",
@@ -133,6 +142,7 @@ def test_evaluate_files_columns_and_reuse(capsys, tmp_path, basis_dir):
             "--replicates", "3", *TINY, "--no-nature-table", "--out", str(out)]
     code, stdout, _ = run(capsys, *args)
     assert code == 0
+    assert _wrote(stdout, out) >= {"front.csv", "model_check.csv", "manifest.json"}
     m = pd.read_csv(out / "metrics.csv")
     assert tuple(m.columns) == COLUMNS
     assert list(m.policy) == ["composite-assigned", "composite-gpi", "composite-gated",
@@ -334,6 +344,8 @@ def test_evaluate_on_highway_renders_frames(capsys, tmp_path, basis_dir):
     m = pd.read_csv(out / "metrics.csv")
     assert (m.backend == "highway").all() and (m.steps == 12).all()
     assert m.exact_off_paved_rate.isna().all()  # no exact model of a simulator
+    # and no exact front or model check: the "wrote" line names only what is there
+    assert not _wrote(stdout, out) & {"front.csv", "model_check.csv"}
     pngs = sorted((frames / "road1").glob("*.png"))
     assert len(pngs) >= 2 and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
     assert "rendered" in stdout

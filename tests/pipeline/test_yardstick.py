@@ -124,7 +124,8 @@ def test_no_policy_below_the_front_and_the_oracle_on_it(road1_result):
     front = road1_result.front
     bound = float(front.bound.iloc[0])
     assert (g.front_excess >= -bound - 1e-9).all(), g.front_excess
-    # the oracle (the optimum of the equal-weights reward, collision weight 1) is on the front
+    # the oracle (the optimum of R_w at its collision weight: a weighted sum of the two
+    # criteria, so a point of the lower hull) is on the front
     assert g.at["optimal", "front_excess"] == pytest.approx(0.0, abs=bound + 1e-9)
     c = front.sort_values("corner")
     assert np.all(np.diff(c.collision_rate) > 0) and np.all(np.diff(c.off_paved_rate) < 0)

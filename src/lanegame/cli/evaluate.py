@@ -269,10 +269,15 @@ def _run(args: argparse.Namespace, cfg: EvaluateConfig, roads: list[Road], basis
         print(note)
     print_targets(metrics, result.gaps, tabs["comparisons"], tabs["aggregates"])
     print(metrics_text(metrics))
-    print(f"wrote {rd.path}/metrics.csv, metrics.parquet, replicates.csv, replicates.parquet, "
-          f"comparisons.csv, aggregates.csv, expert.csv, gaps.csv, front.csv, fronts/, "
-          f"model_check.csv, assignment_search.csv, "
-          f"table_c1.csv, table_c2.csv, tables.md, figure_4_24.png, figure_4_25.png, "
-          f"manifest.json")
+    # the files this run made (a simulator's run has no exact front or model check)
+    made = [n for n in WROTE if (out / n.rstrip("/")).exists()]
+    print(f"wrote {rd.path}/{', '.join(made)}")
     return 0
+
+
+#: The files an evaluate run may write, in the order the "wrote" line names them.
+WROTE = ("metrics.csv", "metrics.parquet", "replicates.csv", "replicates.parquet",
+         "comparisons.csv", "aggregates.csv", "expert.csv", "gaps.csv", "front.csv", "fronts/",
+         "model_check.csv", "assignment_search.csv", "table_c1.csv", "table_c2.csv",
+         "tables.md", "figure_4_24.png", "figure_4_25.png", "manifest.json")
 

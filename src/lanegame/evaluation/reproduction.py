@@ -29,6 +29,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..errors import UserError
+from ..fmt import small_rate
 from ..pipeline.compose import EXPERIMENTS
 from ..pipeline.results import EvaluationResult, ReproductionResult
 from ..pipeline.roles import Role, is_primitive, role_of
@@ -324,12 +325,12 @@ def statements(metrics: pd.DataFrame, worst: pd.DataFrame | None,
                and rows["exact_collision_rate"].notna().all() else "collision_rate")
         if len(rows):
             c = float(rows[col].mean())
-            line += f", colliding {c:.4f} per step ({collisions_in_words(c)})"
+            line += f", colliding {small_rate(c)} per step ({collisions_in_words(c)})"
         out.append(line + ".")
     coll = metrics.pivot_table(index="road", columns="policy", values="collision_rate")
-    parts = [f"{n} {coll[n].mean():.4f}" for n in _not_primitives(metrics.policy)]
+    parts = [f"{n} {small_rate(coll[n].mean())}" for n in _not_primitives(metrics.policy)]
     prim = coll.drop(columns=_not_primitives(coll.columns)).mean().mean()
-    out.append(f"Mean collision rate per step: {', '.join(parts)}, primitives {prim:.4f}. "
+    out.append(f"Mean collision rate per step: {', '.join(parts)}, primitives {small_rate(prim)}. "
                f"The state-level composites and the optimum price a collision by the "
                f"collision weight, so that none is traded for terrain; the region composites "
                f"keep the thesis's reward (docs/model.md section 4.9).")
@@ -421,13 +422,26 @@ def settings_lines(basis_config: Mapping, composition_config: Mapping,
                    f"{c.get('step_size')} step, {c.get('values')} values, {c.get('nature')} "
                    f"nature, {c.get('solver')} solver, region values refreshed every "
                    f"{c.get('refresh_every')} iterations; exact assignment search per region"
-                   + (" and per row" if c.get("assign_rows") else "") + ".")
+                   + (" and per row" if c.get("assign_rows") else "") + "; "
+                   + _collision_setting(c) + ".")
     if len(metrics):
         out.append(f"Evaluation: {int(metrics.steps.iloc[0])} steps x "
                    f"{int(metrics.replicates.iloc[0])} drives per policy on "
                    f"{metrics.backend.iloc[0]}; 'optimal' is the oracle (the optimal policy "
-                   f"of each road's own reward on the exact model), not a learner.")
+                   f"of each road's own reward, collision-aware as the state-level "
+                   f"composites, on the exact model), not a learner.")
     return out
+
+
+def _collision_setting(c: Mapping) -> str:
+    """How the state-level composites and the oracle price a collision (docs/model.md section
+    4.9), from a composition's settings."""
+    w, budget = c.get("collision_weight"), c.get("collision_budget")
+    if w is None:
+        return "the collision weight not recorded"
+    return (f"the state-level composites and the oracle price a collision at weight {w:g}"
+            + (f", doubled while a policy collides more than {budget:g} per step"
+               if budget is not None else " (no collision budget)"))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -497,7 +511,8 @@ def _composites_line(data: ReproductionData) -> str | None:
         line = ("Random-to-optimal gap closed" + (" (mean over roads)" if gaps.road.nunique() > 1
                                                  else "") + ": "
                 + ", ".join(f"{short(str(n))} {v:.1%}"
-                            + (f" ({coll[n]:.4f} collisions/step)" if n in coll else "")
+                            + (f" ({small_rate(coll[n])} collisions/step)" if n in coll
+                               else "")
                             for n, v in mean.items()))
         if gaps.road.nunique() > 1 and len(gaps):
             # pandas-stubs types idxmin as Hashable, which its .loc does not accept

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..fmt import small_rate
 from ..pipeline.roles import EXPERT, Role, is_primitive, policy_order, role_of
 from ..pipeline.verdicts import RATES, TOLERANCES, backend_label
 from .sections import Section
@@ -120,8 +121,8 @@ def yardstick_lines(t: pd.DataFrame, tolerances: Mapping[str, float] | None = No
     mean = a.groupby("policy", sort=False)["collision_rate"].mean()
     e = float(a[a.policy == EXPERT]["collision_rate"].mean())
     coll = ("Collisions, mean over roads: " + ", ".join(
-        f"{c} {collisions_in_words(float(mean[c]))} ({mean[c]:.4f} per step)" for c in comps)
-        + f"; the demonstrator {collisions_in_words(e)} ({e:.4f}).")
+        f"{c} {collisions_in_words(float(mean[c]))} ({small_rate(mean[c])} per step)"
+        for c in comps) + f"; the demonstrator {collisions_in_words(e)} ({small_rate(e)}).")
     return [first, coll]
 
 
