@@ -234,6 +234,28 @@ def test_yardstick_lines_count_roads(road1_result):
     k = int(a[a.policy == "composite-gpi"].as_good_as_expert.sum())
     assert f"composite-gpi on {k} of 1 roads" in lines[0]
     assert "the demonstrator none" in lines[1]
+    # the better state-level composite: the one of larger exact equal-weights reward
+    r = t.groupby("policy").exact_reward_per_step.mean()
+    best = max(("composite-gpi", "composite-gated"), key=lambda c: r[c])
+    k = int(a[a.policy == best].as_good_as_expert.sum())
+    assert lines[0].endswith(f"the better state-level composite per road (by equal-weights "
+                             f"reward) on {k} of 1 roads.")
+
+
+def test_the_better_state_level_composite_is_chosen_per_road():
+    # two roads: gpi the better on road a and as good; gated the better on road b, not as good
+    rows = []
+    for road, (gpi, gated) in {"a": ((0.02, 0.0, 0.9), (0.3, 0.0, 0.8)),
+                               "b": ((0.02, 0.0, 0.8), (0.3, 0.0, 0.9))}.items():
+        for policy, (off, coll, rew) in {"composite-gpi": gpi, "composite-gated": gated,
+                                         "expert": (0.02, 0.0, 0.85)}.items():
+            rows.append({"road": road, "policy": policy, "backend": "grid",
+                         "exact_off_paved_rate": off, "exact_collision_rate": coll,
+                         "exact_reward_per_step": rew})
+    lines = yardstick_lines(pd.DataFrame(rows))
+    assert "composite-gpi on 2 of 2 roads" in lines[0]
+    assert "composite-gated on 0 of 2 roads" in lines[0]
+    assert lines[0].endswith("(by equal-weights reward) on 1 of 2 roads.")
 
 
 def test_tolerances_are_checked():

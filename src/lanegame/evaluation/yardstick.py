@@ -93,6 +93,29 @@ def as_good_table(t: pd.DataFrame, tolerances: Mapping[str, float] | None = None
     return pd.DataFrame(rows, columns=cols)
 
 
+def _better_state_level(t: pd.DataFrame, a: pd.DataFrame) -> str:
+    """"the better state-level composite ... on K of N roads": per road the one of
+    ``composite-gpi`` and ``composite-gated`` with the larger exact equal-weights reward (the
+    larger share of the random-to-optimal gap), judged against the demonstrator as in ``a``
+    (:func:`as_good_table`'s rows of one variant); empty unless both were driven."""
+    from ..pipeline.compose import STATE_COMPOSITES
+
+    if "exact_reward_per_step" not in t or not set(STATE_COMPOSITES) <= set(a["policy"]):
+        return ""
+    rows = t[t["exact_reward_per_step"].notna()]
+    if "variant" in rows:
+        rows = rows[rows["variant"] == a["variant"].iloc[0]]
+    reward = rows.groupby(["road", "policy"])["exact_reward_per_step"].mean()
+    good = a.set_index(["road", "policy"])["as_good_as_expert"]
+    roads = list(dict.fromkeys(a["road"]))
+    k = 0
+    for road in roads:
+        best = max(STATE_COMPOSITES, key=lambda c: reward.get((road, c), -np.inf))
+        k += bool(good.get((road, best), False))
+    return (f"the better state-level composite per road (by equal-weights reward) on {k} of "
+            f"{len(roads)} roads")
+
+
 def yardstick_lines(t: pd.DataFrame, tolerances: Mapping[str, float] | None = None
                     ) -> list[str]:
     """The verdict's opening sentences (docs/model.md section 5.6), from the grid's exact
@@ -115,6 +138,9 @@ def yardstick_lines(t: pd.DataFrame, tolerances: Mapping[str, float] | None = No
     for c in comps:
         g = a[a.policy == c]
         parts.append(f"{c} on {int(g.as_good_as_expert.sum())} of {len(g)} roads")
+    better = _better_state_level(t, a)
+    if better:
+        parts.append(better)
     first = ("As good as the demonstrator in both criteria (exact long-run rates on the grid; "
              f"off-paved within +{tol['off_paved_rate']:g}, collisions within "
              f"+{tol['collision_rate']:g} per step): " + ", ".join(parts) + ".")
