@@ -97,11 +97,15 @@ def test_a_failure_leaves_nothing_not_even_parents(tmp_path):
 
 def test_an_interrupted_resumable_run_is_kept_and_resumed(tmp_path, capsys):
     out = tmp_path / "run"
-    with pytest.raises(KeyboardInterrupt), run_directory(out, "basis", resume=False) as rd:
+    with (pytest.raises(KeyboardInterrupt) as caught,
+          run_directory(out, "basis", resume=False) as rd):
         atomic_write_text(rd.staging / "R1.done", "1\n")
         raise KeyboardInterrupt
-    assert "--resume finishes it" in capsys.readouterr().err
     staging = staging_dir(out)
+    # said on the command's one "interrupted" line (lanegame.cli), not printed here
+    assert caught.value.__notes__ == [
+        f"the unfinished run is kept in {staging} (--resume finishes it)"]
+    assert capsys.readouterr().err == ""
     assert (staging / INCOMPLETE).is_file() and (staging / "R1.done").is_file()
     with (pytest.raises(UserError, match="an unfinished run is in .*`resume`"),
           run_directory(out, "basis", resume=False)):
