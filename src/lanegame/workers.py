@@ -96,6 +96,20 @@ def stop_pool(pool: ProcessPoolExecutor) -> None:
             if p.is_alive():
                 p.kill()
                 p.join(GRACE_SECONDS)
+    # the pool's own management thread joins the same processes when it shuts down: when it
+    # reaps one first, this thread's poll can miss the exit status for a moment, and the
+    # process still reads as alive. Wait (briefly) until every exit status is known.
+    deadline = time.monotonic() + GRACE_SECONDS
+    while time.monotonic() < deadline and any(_alive(p) for p in procs):
+        time.sleep(0.01)
+
+
+def _alive(p) -> bool:
+    """``p.is_alive()``, a process that cannot be asked counted as gone."""
+    try:
+        return bool(p.is_alive())
+    except Exception:
+        return False
 
 
 def new_pool(workers: int, tasks: int, context: str = "fork",
