@@ -71,8 +71,6 @@ def small_rate(x: float) -> str:
     """A rate in a sentence: four decimals, or as many as show two significant digits of a
     rate below 0.001 (``0.0008`` -> ``0.00080``, ``1.9e-5`` -> ``0.000019``), so that a rare
     collision is not printed as ``0.0000``; exactly 0 is ``0``."""
-    import math
-
     if x == 0 or not math.isfinite(x):
         return "0" if x == 0 else f"{x}"
     digits = max(4, 1 - math.floor(math.log10(abs(x))))
